@@ -1,0 +1,24 @@
+//! The one error type of the engine. Every message names the argument and, where it applies,
+//! the index of the offending element, so that the bindings can pass it on unchanged.
+
+use std::fmt;
+
+/// An invalid argument (bad shape, value, ordering) detected by the engine.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CoreError(pub String);
+
+impl CoreError {
+    pub fn new(msg: impl Into<String>) -> Self {
+        CoreError(msg.into())
+    }
+}
+
+impl fmt::Display for CoreError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for CoreError {}
+
+pub type Result<T> = std::result::Result<T, CoreError>;

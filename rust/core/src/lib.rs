@@ -1,0 +1,11 @@
+//! echovox-core: the engine of echovox, in plain Rust (no Python types).
+//!
+//! Conventions (see DESIGN.md): millimetres, seconds, radians; a pose is a 4x4 homogeneous
+//! matrix stored row-major as `[f64; 16]`; quaternions are scalar-last `[x, y, z, w]`.
+
+pub mod error;
+pub mod filter;
+pub mod geometry;
+pub mod resample;
+
+pub use error::{CoreError, Result};

@@ -1,0 +1,139 @@
+//! PyO3 bindings of echovox-core. Thin by design: each function checks shapes, borrows numpy
+//! memory as slices, releases the GIL around the engine call, and turns every engine error
+//! into a Python `ValueError`. No algorithm lives here.
+
+use echovox_core::{filter, resample, CoreError};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+fn value_error(e: CoreError) -> PyErr {
+    PyValueError::new_err(e.0)
+}
+
+/// Borrows a C-contiguous array as a slice, or says which argument is not contiguous.
+fn slice_of<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    a: &'a numpy::PyReadonlyArray<'_, T, D>,
+    name: &str,
+) -> PyResult<&'a [T]> {
+    a.as_slice().map_err(|_| PyValueError::new_err(format!("{name} must be a C-contiguous array")))
+}
+
+#[pyfunction]
+#[pyo3(signature = (times, poses, query_times, max_gap))]
+fn resample_poses<'py>(
+    py: Python<'py>,
+    times: PyReadonlyArray1<'py, f64>,
+    poses: PyReadonlyArray3<'py, f64>,
+    query_times: PyReadonlyArray1<'py, f64>,
+    max_gap: f64,
+) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray1<bool>>)> {
+    let shape = poses.shape();
+    if shape[1] != 4 || shape[2] != 4 || shape[0] != times.len() {
+        return Err(PyValueError::new_err(format!(
+            "poses must have shape ({}, 4, 4) to match times, got {:?}",
+            times.len(),
+            shape
+        )));
+    }
+    let (t, p, q) = (slice_of(&times, "times")?, slice_of(&poses, "poses")?, slice_of(&query_times, "query_times")?);
+    let nq = q.len();
+    let out = PyArray3::<f64>::zeros(py, [nq, 4, 4], false);
+    let valid = PyArray1::<bool>::from_vec(py, vec![false; nq]);
+    {
+        // SAFETY: both arrays were created above and are not shared with Python yet
+        let (o, v) = unsafe { (out.as_slice_mut()?, valid.as_slice_mut()?) };
+        py.detach(|| resample::resample_poses(t, p, q, max_gap, o, v)).map_err(value_error)?;
+    }
+    Ok((out, valid))
+}
+
+#[pyfunction]
+#[pyo3(signature = (times, query_times))]
+fn nearest_indices<'py>(
+    py: Python<'py>,
+    times: PyReadonlyArray1<'py, f64>,
+    query_times: PyReadonlyArray1<'py, f64>,
+) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>)> {
+    let (t, q) = (slice_of(&times, "times")?, slice_of(&query_times, "query_times")?);
+    let mut index = vec![0usize; q.len()];
+    let dt = PyArray1::<f64>::zeros(py, [q.len()], false);
+    {
+        // SAFETY: created above, not shared yet
+        let d = unsafe { dt.as_slice_mut()? };
+        py.detach(|| resample::nearest_indices(t, q, &mut index, d)).map_err(value_error)?;
+    }
+    let index: Vec<i64> = index.into_iter().map(|i| i as i64).collect();
+    Ok((PyArray1::from_vec(py, index), dt))
+}
+
+#[pyfunction]
+#[pyo3(signature = (x, window, polyorder, deriv, delta))]
+fn savgol<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArray2<'py, f64>,
+    window: usize,
+    polyorder: usize,
+    deriv: usize,
+    delta: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (n, m) = (x.shape()[0], x.shape()[1]);
+    let xs = slice_of(&x, "x")?;
+    let out = PyArray2::<f64>::zeros(py, [n, m], false);
+    {
+        // SAFETY: created above, not shared yet
+        let o = unsafe { out.as_slice_mut()? };
+        py.detach(|| filter::savgol(xs, n, m, window, polyorder, deriv, delta, o)).map_err(value_error)?;
+    }
+    Ok(out)
+}
+
+/// Causal Savitzky–Golay filter (see echovox.SavgolStream for the documented Python face).
+#[pyclass(module = "echovox._core", name = "SavgolStream")]
+struct PySavgolStream {
+    inner: filter::SavgolStream,
+}
+
+#[pymethods]
+impl PySavgolStream {
+    #[new]
+    fn new(window: usize, polyorder: usize, dim: usize) -> PyResult<Self> {
+        Ok(PySavgolStream { inner: filter::SavgolStream::new(window, polyorder, dim).map_err(value_error)? })
+    }
+
+    fn push<'py>(&mut self, py: Python<'py>, sample: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let s = slice_of(&sample, "sample")?;
+        let mut out = vec![0.0; self.inner.dim()];
+        self.inner.push(s, &mut out).map_err(value_error)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    #[getter]
+    fn window(&self) -> usize {
+        self.inner.window()
+    }
+
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+
+    #[getter]
+    fn count(&self) -> usize {
+        self.inner.count()
+    }
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(resample_poses, m)?)?;
+    m.add_function(wrap_pyfunction!(nearest_indices, m)?)?;
+    m.add_function(wrap_pyfunction!(savgol, m)?)?;
+    m.add_class::<PySavgolStream>()?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
