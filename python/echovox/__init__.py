@@ -1,0 +1,23 @@
+"""echovox: a Rust-accelerated point-cloud and volume engine for tracked ultrasound.
+
+Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
+``FromToTo`` (``p_to = T @ p_from``); quaternions are scalar-last (x, y, z, w).
+"""
+
+from . import io, transforms
+from ._core import __version__
+from .filter import SavgolStream, savgol
+from .repository import TransformRepository
+from .resample import nearest_indices, resample_poses, resample_sequence_transform
+
+__all__ = [
+    "__version__",
+    "io",
+    "transforms",
+    "resample_poses",
+    "nearest_indices",
+    "resample_sequence_transform",
+    "savgol",
+    "SavgolStream",
+    "TransformRepository",
+]

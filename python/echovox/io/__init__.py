@@ -1,0 +1,9 @@
+"""File I/O: tracked sequences (PLUS / IGSIO .mha, .mhd, .nrrd; 3D Slicer .seq.nrrd) and
+volumes (NRRD, MetaImage)."""
+
+from .errors import FormatError
+from .sequence import read_sequence, write_sequence
+from .tracked_sequence import TrackedSequence
+from .volume import Volume, read_volume, write_volume
+
+__all__ = ["FormatError", "TrackedSequence", "read_sequence", "write_sequence", "Volume", "read_volume", "write_volume"]
