@@ -19,19 +19,25 @@ pub fn savgol_weights(window: usize, polyorder: usize, deriv: usize, delta: f64,
     if deriv > polyorder {
         return vec![0.0; window];
     }
-    // abscissae scaled to about [-1, 1] keep the Vandermonde matrix well conditioned
-    let scale = ((window.max(2) - 1) as f64 / 2.0).max(1.0);
-    let a = DMatrix::from_fn(window, polyorder + 1, |k, j| ((k as f64 - pos as f64) / scale).powi(j as i32));
+    // abscissae centred on the window and scaled to [-1, 1] keep the Vandermonde matrix well
+    // conditioned for every evaluation position, the edges included
+    let centre = (window - 1) as f64 / 2.0;
+    let scale = centre.max(1.0);
+    let a = DMatrix::from_fn(window, polyorder + 1, |k, j| ((k as f64 - centre) / scale).powi(j as i32));
     // pinv(A) = R^-1 Q^T from a thin QR; A has full column rank because window > polyorder
     let qr = a.qr();
     let (q, r) = (qr.q(), qr.r());
-    let mut e = nalgebra::DVector::zeros(polyorder + 1);
-    e[deriv] = 1.0;
-    // row `deriv` of R^-1 Q^T = (R^-T e)^T Q^T
-    let y = r.transpose().solve_lower_triangular(&e).expect("R has a non-zero diagonal");
-    let row = q * y;
-    let factor = factorial(deriv) / (scale * delta).powi(deriv as i32);
-    row.iter().map(|v| v * factor).collect()
+    // value of the deriv-th derivative of each monomial u^j at the evaluation point
+    let u = (pos as f64 - centre) / scale;
+    let mut basis = nalgebra::DVector::zeros(polyorder + 1);
+    for j in deriv..=polyorder {
+        basis[j] = factorial(j) / factorial(j - deriv) * u.powi((j - deriv) as i32);
+    }
+    // weights^T = basis^T R^-1 Q^T  =>  weights = Q (R^-T basis)
+    let y = r.transpose().solve_lower_triangular(&basis).expect("R has a non-zero diagonal");
+    let weights = q * y;
+    let factor = 1.0 / (scale * delta).powi(deriv as i32);
+    weights.iter().map(|v| v * factor).collect()
 }
 
 /// Checks the filter parameters shared by the offline and the causal filter.

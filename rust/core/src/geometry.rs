@@ -107,6 +107,35 @@ pub fn rotation_to_quat(m: &Pose) -> Quat {
     [sign * q[0] / n, sign * q[1] / n, sign * q[2] / n, sign * q[3] / n]
 }
 
+/// Unit quaternion (w >= 0) of the rotation nearest to the 3x3 part of `m` in the Frobenius
+/// norm (the orthogonal polar factor), as scipy's `Rotation.from_matrix` computes it. Tracking
+/// files store rotations orthonormal only to ~1e-6; normalising a quaternion taken from such a
+/// matrix directly would differ from the nearest rotation at that level.
+pub fn nearest_rotation_quat(m: &Pose) -> Quat {
+    let a = nalgebra::Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
+    let defect = (a.transpose() * a - nalgebra::Matrix3::identity()).abs().max();
+    if defect < 1e-14 {
+        return rotation_to_quat(m);
+    }
+    let svd = a.svd(true, true);
+    let (u, v_t) = (svd.u.expect("computed"), svd.v_t.expect("computed"));
+    let mut r = u * v_t;
+    if r.determinant() < 0.0 {
+        // reflection: flip the axis of the smallest singular value
+        let k = svd.singular_values.imin();
+        let mut u2 = u;
+        u2.column_mut(k).neg_mut();
+        r = u2 * v_t;
+    }
+    let mut p = IDENTITY;
+    for i in 0..3 {
+        for j in 0..3 {
+            p[4 * i + j] = r[(i, j)];
+        }
+    }
+    rotation_to_quat(&p)
+}
+
 /// Rotation matrix of a unit quaternion, written into the rotation part of `out`.
 pub fn quat_to_rotation(q: &Quat, out: &mut Pose) {
     let [x, y, z, w] = *q;
@@ -227,6 +256,20 @@ mod tests {
         nan[3] = f64::NAN;
         assert!(rigidity_defect(&nan, RIGID_TOLERANCE).unwrap().contains("non-finite"));
         assert!(check_rigid(&scaled, "poses", 4).unwrap_err().0.contains("poses[4]"));
+    }
+
+    #[test]
+    fn nearest_rotation_of_a_perturbed_matrix() {
+        let mut m = rot_x(0.4);
+        m[0] += 2e-6;
+        m[6] -= 1e-6;
+        let q = nearest_rotation_quat(&m);
+        let mut r = IDENTITY;
+        quat_to_rotation(&q, &mut r);
+        // the polar factor of a matrix close to rot_x(0.4) is close to it, and orthonormal
+        assert!(close(&r, &rot_x(0.4), 3e-6));
+        assert_eq!(rigidity_defect(&r, 1e-14), None);
+        assert_eq!(nearest_rotation_quat(&rot_x(0.4)), rotation_to_quat(&rot_x(0.4)));
     }
 
     #[test]

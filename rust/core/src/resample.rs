@@ -6,7 +6,7 @@
 //! no value depends on the thread count.
 
 use crate::error::{CoreError, Result};
-use crate::geometry::{check_rigid, quat_to_rotation, rotation_to_quat, slerp, Pose, Quat};
+use crate::geometry::{check_rigid, nearest_rotation_quat, quat_to_rotation, slerp, Pose, Quat};
 use rayon::prelude::*;
 
 /// Query counts above this run in parallel.
@@ -70,7 +70,7 @@ impl<'a> PoseStream<'a> {
         for (i, p) in poses.iter().enumerate() {
             check_rigid(p, "poses", i)?;
         }
-        let quats = poses.iter().map(rotation_to_quat).collect();
+        let quats = poses.iter().map(nearest_rotation_quat).collect();
         Ok(PoseStream { times, poses, quats })
     }
 
