@@ -79,7 +79,8 @@ def read(path) -> TrackedSequence:
     decoded = decode_frames(path, n, frames)
     if lists:
         index_key = f"axis {lists[0]} index values"
-        if index_key in glob and not np.any(np.isfinite(decoded["timestamps"])):
+        # Slicer's own files carry the time in the index values; PLUS fields win where present
+        if index_key in glob and not frames:
             values = parse_numbers(path, index_key, glob[index_key])
             if len(values) != n:
                 raise FormatError(path, index_key, f"expected {n} values, got {len(values)}")
@@ -106,7 +107,8 @@ def write(path, seq: TrackedSequence, orientation: str, compress: bool, layout: 
     if key not in DTYPE_NAME:
         raise TypeError(f"pixel type {images.dtype} cannot be written to NRRD")
     fields = dict(seq.fields)
-    sx, sy = (parse_numbers(path, "ElementSpacing", fields.pop("ElementSpacing")) + [1.0, 1.0])[:2] \
+    # the pixel spacing goes into the space directions; the full ElementSpacing text is kept too
+    sx, sy = (parse_numbers(path, "ElementSpacing", fields["ElementSpacing"]) + [1.0, 1.0])[:2] \
         if "ElementSpacing" in fields else (1.0, 1.0)
     comp_kind, comp_size, comp_dir = (["vector"], [str(seq.components)], ["none"]) if comp else ([], [], [])
     if layout == "plus":

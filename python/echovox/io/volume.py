@@ -10,6 +10,7 @@ places a volume identically whichever of the two formats it was saved in.
 from __future__ import annotations
 
 import os
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -96,7 +97,7 @@ def _read_nrrd(path: Path) -> Volume:
         data, header = nrrd.read(str(path), index_order="C")
     except nrrd.NRRDError as exc:
         raise FormatError(path, None, str(exc)) from None
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, zlib.error) as exc:
         raise FormatError(path, "data", f"unreadable data: {exc}") from None
     kinds = [str(k).lower() for k in header.get("kinds", ["domain"] * data.ndim)]
     if data.ndim not in (3, 4) or sum(k in ("domain", "space") for k in kinds) != 3:
