@@ -18,6 +18,7 @@ def test_inverse_of_composition(r1, t1, r2, t2):
     np.testing.assert_allclose(tf.compose(a, tf.invert(a)), np.eye(4), atol=1e-12)
 
 
+@pytest.mark.filterwarnings("ignore:Gimbal lock")
 @settings(max_examples=60, deadline=None)
 @given(vec3, pos3)
 def test_conversions_round_trip(rv, t):

@@ -80,35 +80,57 @@ pub fn savgol(
     if let Some(i) = x.iter().position(|v| !v.is_finite()) {
         return Err(CoreError::new(format!("x holds a non-finite value at flat index {i}")));
     }
-    let half = window / 2;
+    if m == 0 || n == 0 {
+        return Ok(());
+    }
     // weights for every window position: the centre for the interior, the others for the edges
     let weights: Vec<Vec<f64>> = (0..window).map(|pos| savgol_weights(window, polyorder, deriv, delta, pos)).collect();
-    let row = |i: usize, o: &mut [f64]| {
-        let (start, w) = if i < half {
-            (0, &weights[i])
-        } else if i + half >= n {
-            (n - window, &weights[i + window - n])
-        } else {
-            (i - half, &weights[half])
-        };
-        o.fill(0.0);
-        for (k, c) in w.iter().enumerate() {
-            let src = &x[(start + k) * m..(start + k + 1) * m];
-            for (oj, sj) in o.iter_mut().zip(src) {
-                *oj += c * sj;
+    filter_rows(x, out, m, &weights);
+    Ok(())
+}
+
+/// Filters the rows of `x` (`m` values a row, row-major); `weights[pos]` are the weights for
+/// evaluation position `pos` of the window (the centre one for the interior). Shifting by one
+/// row is shifting the flat array by `m`, so the interior is a sum of `window` shifted,
+/// contiguous slices (which vectorises). Each output is a sum over the window in ascending
+/// order, whatever the blocking or the thread count.
+fn filter_rows(x: &[f64], y: &mut [f64], m: usize, weights: &[Vec<f64>]) {
+    let (n, window) = (x.len() / m, weights.len());
+    let half = window / 2;
+    for i in 0..half {
+        let j = n - half + i;
+        for c in 0..m {
+            y[i * m + c] = (0..window).fold(0.0, |acc, k| acc + weights[i][k] * x[k * m + c]);
+            y[j * m + c] = (0..window).fold(0.0, |acc, k| acc + weights[half + 1 + i][k] * x[(n - window + k) * m + c]);
+        }
+    }
+    let centre = &weights[half];
+    let interior = &mut y[half * m..(n - half) * m];
+    // ys holds the flat outputs of interior rows from `start` on: ys[t] = sum_k w[k] x[start + t + k m]
+    let block = |start: usize, ys: &mut [f64]| {
+        for sub in 0..ys.len().div_ceil(BLOCK) {
+            let lo = sub * BLOCK;
+            let hi = (lo + BLOCK).min(ys.len());
+            let yb = &mut ys[lo..hi];
+            yb.fill(0.0);
+            for (k, wk) in centre.iter().enumerate() {
+                let xb = &x[start + lo + k * m..start + hi + k * m];
+                for (yi, xi) in yb.iter_mut().zip(xb) {
+                    *yi += wk * xi;
+                }
             }
         }
     };
-    if m == 0 {
-        return Ok(());
-    }
+    let chunk = (PARALLEL_ROWS / 2) * m;
     if n >= PARALLEL_ROWS {
-        out.par_chunks_mut(m).enumerate().for_each(|(i, o)| row(i, o));
+        interior.par_chunks_mut(chunk).enumerate().for_each(|(c, ys)| block(c * chunk, ys));
     } else {
-        out.chunks_mut(m).enumerate().for_each(|(i, o)| row(i, o));
+        block(0, interior);
     }
-    Ok(())
 }
+
+const BLOCK: usize = 512;
+
 
 /// Causal Savitzky–Golay filter over a stream of `dim`-dimensional samples: each `push` returns
 /// the least-squares polynomial through the last `window` samples evaluated at the newest one.

@@ -77,10 +77,20 @@ impl<'a> PoseStream<'a> {
     /// Pose at time `q` and whether it is valid (inside the sampled range, with neighbours no
     /// more than `max_gap` apart). A query equal to a sample time returns that sample's matrix
     /// bit for bit. Outside the range the nearest end pose is returned (invalid); inside a gap
-    /// the interpolated pose is returned (invalid).
+    /// the interpolated pose is returned (invalid). Sample rotations that are orthonormal only
+    /// approximately (as stored in files) are interpolated from their nearest rotation.
     pub fn at(&self, q: f64, max_gap: f64) -> (Pose, bool) {
+        let mut cursor = Cursor::default();
+        self.at_with(q, max_gap, &mut cursor)
+    }
+
+    /// [`PoseStream::at`] reusing the search position and the interval set-up of the previous
+    /// query: sorted queries then cost no binary search and, within one interval, no
+    /// trigonometry beyond one `sin_cos`. The result does not depend on the cursor's state.
+    pub fn at_with(&self, q: f64, max_gap: f64, cursor: &mut Cursor) -> (Pose, bool) {
         let n = self.times.len();
-        let hi = self.times.partition_point(|&t| t <= q);
+        let hi = self.find(q, cursor.hi);
+        cursor.hi = hi;
         if hi == 0 {
             return (self.poses[0], false);
         }
@@ -91,16 +101,101 @@ impl<'a> PoseStream<'a> {
         if hi == n {
             return (self.poses[n - 1], false);
         }
-        let (t0, t1) = (self.times[lo], self.times[hi]);
-        let gap = t1 - t0;
-        let alpha = (q - t0) / gap;
+        if cursor.interval.as_ref().map(|iv| iv.lo) != Some(lo) {
+            cursor.interval = Some(Interval::new(self, lo));
+        }
+        let iv = cursor.interval.as_ref().expect("set above");
+        let alpha = (q - iv.t0) / iv.gap;
         let mut out = self.poses[lo];
-        quat_to_rotation(&slerp(&self.quats[lo], &self.quats[hi], alpha), &mut out);
+        quat_to_rotation(&iv.rotation(alpha), &mut out);
         let (a, b) = (&self.poses[lo], &self.poses[hi]);
         for r in 0..3 {
             out[4 * r + 3] = a[4 * r + 3] + alpha * (b[4 * r + 3] - a[4 * r + 3]);
         }
-        (out, gap <= max_gap)
+        (out, iv.gap <= max_gap)
+    }
+
+    /// Index of the first sample later than `q`, searched from `hint` outwards first.
+    fn find(&self, q: f64, hint: usize) -> usize {
+        let t = self.times;
+        let n = t.len();
+        let mut hi = hint.min(n);
+        // a few steps forward or back cover sorted and nearly sorted queries
+        for _ in 0..4 {
+            let above = hi == n || t[hi] > q;
+            let below_ok = hi == 0 || t[hi - 1] <= q;
+            if above && below_ok {
+                return hi;
+            }
+            if !above {
+                hi += 1;
+            } else {
+                hi -= 1;
+            }
+        }
+        t.partition_point(|&x| x <= q)
+    }
+}
+
+/// Search state carried from one query to the next (see [`PoseStream::at_with`]).
+#[derive(Default)]
+pub struct Cursor {
+    hi: usize,
+    interval: Option<Interval>,
+}
+
+/// SLERP set-up of one interval between samples `lo` and `lo + 1`: the rotation at `alpha` is
+/// `q0 cos(alpha theta) + perp sin(alpha theta)`, with `perp` the unit quaternion orthogonal to
+/// `q0` in the plane of `q0` and `q1` (shortest arc).
+struct Interval {
+    lo: usize,
+    t0: f64,
+    gap: f64,
+    q0: Quat,
+    q1: Quat,
+    perp: Quat,
+    theta: f64,
+}
+
+impl Interval {
+    fn new(s: &PoseStream<'_>, lo: usize) -> Self {
+        let q0 = s.quats[lo];
+        let mut q1 = s.quats[lo + 1];
+        let mut dot: f64 = (0..4).map(|k| q0[k] * q1[k]).sum();
+        if dot < 0.0 {
+            dot = -dot;
+            q1 = [-q1[0], -q1[1], -q1[2], -q1[3]];
+        }
+        let mut perp = [0.0; 4];
+        let mut theta = 0.0;
+        if dot < 1.0 - 1e-12 {
+            for k in 0..4 {
+                perp[k] = q1[k] - dot * q0[k];
+            }
+            let norm = (perp.iter().map(|v| v * v).sum::<f64>()).sqrt();
+            for v in perp.iter_mut() {
+                *v /= norm;
+            }
+            // the angle from both its sine and cosine keeps full precision at any size
+            theta = norm.atan2(dot);
+        }
+        Interval { lo, t0: s.times[lo], gap: s.times[lo + 1] - s.times[lo], q0, q1, perp, theta }
+    }
+
+    fn rotation(&self, alpha: f64) -> Quat {
+        if self.theta == 0.0 {
+            // nearly identical rotations: normalised linear blend
+            return slerp(&self.q0, &self.q1, alpha);
+        }
+        let (sn, cs) = (alpha * self.theta).sin_cos();
+        let q = [
+            cs * self.q0[0] + sn * self.perp[0],
+            cs * self.q0[1] + sn * self.perp[1],
+            cs * self.q0[2] + sn * self.perp[2],
+            cs * self.q0[3] + sn * self.perp[3],
+        ];
+        let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+        [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
     }
 }
 
@@ -128,18 +223,19 @@ pub fn resample_poses(
     if !rest.is_empty() || out.len() != query.len() || out_valid.len() != query.len() {
         return Err(CoreError::new("output buffers must match the number of query times"));
     }
-    let work = |(q, (o, v)): (&f64, (&mut Pose, &mut bool))| {
-        let (p, ok) = stream.at(*q, max_gap);
-        *o = p;
-        *v = ok;
+    let chunk = |qc: &[f64], oc: &mut [Pose], vc: &mut [bool]| {
+        let mut cursor = Cursor::default();
+        for ((q, o), v) in qc.iter().zip(oc.iter_mut()).zip(vc.iter_mut()) {
+            (*o, *v) = stream.at_with(*q, max_gap, &mut cursor);
+        }
     };
     if query.len() >= PARALLEL_THRESHOLD {
         query
             .par_chunks(CHUNK)
             .zip(out.par_chunks_mut(CHUNK).zip(out_valid.par_chunks_mut(CHUNK)))
-            .for_each(|(qc, (oc, vc))| qc.iter().zip(oc.iter_mut().zip(vc.iter_mut())).for_each(work));
+            .for_each(|(qc, (oc, vc))| chunk(qc, oc, vc));
     } else {
-        query.iter().zip(out.iter_mut().zip(out_valid.iter_mut())).for_each(work);
+        chunk(query, out, out_valid);
     }
     Ok(())
 }
@@ -262,6 +358,23 @@ mod tests {
             let a: Pose = par[16 * (i - 1)..16 * i].try_into().unwrap();
             let b: Pose = par[16 * i..16 * i + 16].try_into().unwrap();
             assert!(rotation_angle_between(&a, &b) < 0.01);
+        }
+    }
+
+    #[test]
+    fn query_order_does_not_change_results() {
+        let n = 50;
+        let times: Vec<f64> = (0..n).map(|i| i as f64 * 0.01 + (i % 3) as f64 * 1e-3).collect();
+        let poses: Vec<Pose> = (0..n).map(|i| pose((i as f64 * 0.37).sin(), i as f64)).collect();
+        let sorted: Vec<f64> = (0..997).map(|i| -0.02 + i as f64 * 0.00055).collect();
+        // a fixed scramble of the same queries
+        let scrambled: Vec<f64> = (0..997).map(|i| sorted[(i * 389) % 997]).collect();
+        let (a, va) = run(&times, &poses, &sorted, 0.5).unwrap();
+        let (b, vb) = run(&times, &poses, &scrambled, 0.5).unwrap();
+        for i in 0..997 {
+            let j = (i * 389) % 997;
+            assert_eq!(&b[16 * i..16 * i + 16], &a[16 * j..16 * j + 16]);
+            assert_eq!(vb[i], va[j]);
         }
     }
 
