@@ -10,9 +10,10 @@ from ._checks import as_float_array, as_int, as_positive
 __all__ = ["savgol", "SavgolStream"]
 
 
-def savgol(x, window: int, polyorder: int, deriv: int = 0, delta: float = 1.0, axis: int = 0) -> np.ndarray:
+def savgol(x, window: int, polyorder: int, deriv: int = 0, axis: int = 0, *, delta: float = 1.0) -> np.ndarray:
     """Savitzky–Golay filter of ``x`` along ``axis``, equal to
-    ``scipy.signal.savgol_filter(x, window, polyorder, deriv, delta, axis, mode="interp")``.
+    ``scipy.signal.savgol_filter(x, window, polyorder, deriv, delta, axis, mode="interp")``
+    (``delta`` is keyword-only here).
 
     ``window`` is odd and at most the length of ``x`` along ``axis``; ``polyorder < window``;
     ``deriv`` is the derivative order and ``delta`` the sample spacing it refers to.

@@ -67,10 +67,19 @@ impl<'a> PoseStream<'a> {
         }
         check_increasing(times, "times")?;
         let poses = as_poses(poses, times.len(), "poses")?;
-        for (i, p) in poses.iter().enumerate() {
-            check_rigid(p, "poses", i)?;
-        }
-        let quats = poses.iter().map(nearest_rotation_quat).collect();
+        let rigid = |(i, p): (usize, &Pose)| check_rigid(p, "poses", i).err();
+        let quats = if poses.len() >= PARALLEL_THRESHOLD {
+            // the error reported is the one of the first bad pose, as in the serial path
+            if let Some(e) = poses.par_iter().enumerate().find_map_first(rigid) {
+                return Err(e);
+            }
+            poses.par_iter().map(nearest_rotation_quat).collect()
+        } else {
+            if let Some(e) = poses.iter().enumerate().find_map(rigid) {
+                return Err(e);
+            }
+            poses.iter().map(nearest_rotation_quat).collect()
+        };
         Ok(PoseStream { times, poses, quats })
     }
 

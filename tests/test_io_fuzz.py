@@ -1,0 +1,43 @@
+"""Fuzzing of the sequence readers: damaged files either read or raise FormatError, never
+anything else (no crash, no other exception type, no runaway allocation)."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from echovox.io import FormatError, read_sequence, write_sequence
+from echovox.sample import sample_sequence
+
+
+@pytest.fixture(scope="module")
+def originals(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fuzz")
+    seq = sample_sequence(frames=4, width=16, height=12)
+    out = {}
+    for suffix, compress in ((".mha", True), (".mha", False), (".nrrd", True), (".nrrd", False)):
+        p = folder / f"s{int(compress)}{suffix}"
+        write_sequence(p, seq, compress=compress)
+        out[p.name] = p.read_bytes()
+    return out
+
+
+edits = st.lists(st.tuples(st.floats(0, 1, exclude_max=True), st.integers(0, 255)), min_size=1, max_size=8)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(which=st.integers(0, 3), cut=st.floats(0, 1), mutations=edits)
+def test_damaged_files_raise_format_error_only(originals, tmp_path, which, cut, mutations):
+    name = sorted(originals)[which]
+    data = bytearray(originals[name])
+    for where, value in mutations:
+        data[int(where * len(data))] = value
+    data = data[: max(1, int(cut * len(data) * 1.2))]  # sometimes truncated, sometimes whole
+    p = tmp_path / name
+    p.write_bytes(bytes(data))
+    try:
+        seq = read_sequence(p)
+    except FormatError:
+        return
+    assert len(seq) >= 1
+    assert np.all(np.isfinite(seq.timestamps) | np.isnan(seq.timestamps))
