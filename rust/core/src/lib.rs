@@ -7,5 +7,6 @@ pub mod error;
 pub mod filter;
 pub mod geometry;
 pub mod resample;
+pub mod volume;
 
 pub use error::{CoreError, Result};

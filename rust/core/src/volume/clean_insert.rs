@@ -1,0 +1,177 @@
+//! Frame insertion in double precision (the default path): every pixel inside the frame mask
+//! goes through the ImagePixel -> VolumeVoxel matrix in f64 and is put into the nearest voxel
+//! (round half up) or splatted trilinearly into the voxels around it that lie inside the
+//! volume. MEAN and IMPORTANCE keep a float weighted sum and weight per voxel, so there is no
+//! saturation and no rounding until the volume is read.
+
+use super::options::{Compounding, Interpolation, Options};
+use super::pixel::Pixel;
+use super::slab::{row_range, Slab};
+
+/// Per-row pixel spans `[lo, hi]` inside the clip rectangle and the fan (computed once).
+#[derive(Clone, Debug)]
+pub struct CleanRows {
+    spans: Vec<Vec<(i32, i32)>>,
+}
+
+impl CleanRows {
+    pub fn new(opts: &Options, width: usize, height: usize) -> Self {
+        let [psx, psy] = opts.pixel_spacing;
+        let (cx0, cx1, cy0, cy1) = match opts.clip {
+            // the clip rectangle covers pixels origin .. origin + size - 1
+            Some(c) => (c[0].ceil() as i64, (c[0] + c[2]).ceil() as i64 - 1, c[1].ceil() as i64, (c[1] + c[3]).ceil() as i64 - 1),
+            None => (0, width as i64 - 1, 0, height as i64 - 1),
+        };
+        let (x0, x1) = (cx0.max(0), cx1.min(width as i64 - 1));
+        let (y0, y1) = (cy0.max(0), cy1.min(height as i64 - 1));
+        let fan = opts.fan.map(|f| {
+            let (a0, a1) = (f.angles_deg[0].min(f.angles_deg[1]).to_radians(), f.angles_deg[0].max(f.angles_deg[1]).to_radians());
+            (f, a0, a1)
+        });
+        let spans = (0..height as i64)
+            .map(|row| {
+                let mut out = Vec::new();
+                if row < y0 || row > y1 || x0 > x1 {
+                    return out;
+                }
+                let mut open: Option<i32> = None;
+                for col in x0..=x1 {
+                    let inside = match fan {
+                        None => true,
+                        Some((f, a0, a1)) => {
+                            let dx = (col as f64 - f.origin[0]) * psx;
+                            let dy = (row as f64 - f.origin[1]) * psy;
+                            let r = dx.hypot(dy);
+                            let angle = dx.atan2(dy);
+                            dy >= 0.0 && r >= f.radius_start && r <= f.radius_stop && angle >= a0 && angle <= a1
+                        }
+                    };
+                    match (inside, open) {
+                        (true, None) => open = Some(col as i32),
+                        (false, Some(s)) => {
+                            out.push((s, col as i32 - 1));
+                            open = None;
+                        }
+                        _ => {}
+                    }
+                }
+                if let Some(s) = open {
+                    out.push((s, x1 as i32));
+                }
+                out
+            })
+            .collect();
+        CleanRows { spans }
+    }
+
+    /// Number of pixels a frame contributes at most.
+    pub fn pixels(&self) -> usize {
+        self.spans.iter().flatten().map(|(a, b)| (b - a + 1) as usize).sum()
+    }
+}
+
+/// Inserts one frame into the slab. `m` is the row-major ImagePixel -> VolumeVoxel matrix.
+pub fn insert<T: Pixel>(
+    slab: &mut Slab<'_, T, f32>,
+    frame: &[T],
+    importance: Option<&[u8]>,
+    width: usize,
+    m: &[f64; 16],
+    rows: &CleanRows,
+    opts: &Options,
+    nz: i32,
+) {
+    let comps = slab.comps;
+    let max = [slab.nx - 1, slab.ny - 1, nz - 1];
+    let reject = opts.pixel_rejection.map(|t| t * comps as f64);
+    for (row, spans) in rows.spans.iter().enumerate() {
+        let v = row as f64;
+        let base = [m[1] * v + m[3], m[5] * v + m[7], m[9] * v + m[11]];
+        let line = &frame[row * width * comps..(row + 1) * width * comps];
+        let imp_line = importance.map(|im| &im[row * width..(row + 1) * width]);
+        for &(s, e) in spans {
+            let (a, b) = row_range(base[2] + m[8] * s as f64, m[8], s, e, slab.z0, slab.z1);
+            for i in a..=b {
+                let px = &line[i as usize * comps..(i as usize + 1) * comps];
+                if let Some(t) = reject {
+                    if px.iter().map(|v| v.to_f64()).sum::<f64>() < t {
+                        continue;
+                    }
+                }
+                let weight = match opts.compounding {
+                    Compounding::Importance => imp_line.map_or(0.0, |l| l[i as usize] as f32),
+                    _ => 1.0,
+                };
+                if weight == 0.0 {
+                    continue;
+                }
+                let u = i as f64;
+                let p = [base[0] + m[0] * u, base[1] + m[4] * u, base[2] + m[8] * u];
+                match opts.interpolation {
+                    Interpolation::Nearest => {
+                        let (x, y, z) = ((p[0] + 0.5).floor(), (p[1] + 0.5).floor(), (p[2] + 0.5).floor());
+                        if x < 0.0 || y < 0.0 || x > max[0] as f64 || y > max[1] as f64 || !slab.owns(z as i32) || z < 0.0 {
+                            continue;
+                        }
+                        apply(slab, px, x as i32, y as i32, z as i32, weight, 1.0, opts.compounding);
+                    }
+                    Interpolation::Linear => {
+                        let f = [p[0].floor(), p[1].floor(), p[2].floor()];
+                        let t = [p[0] - f[0], p[1] - f[1], p[2] - f[2]];
+                        for j in 0..8 {
+                            let (dx, dy, dz) = ((j >> 2) & 1, (j >> 1) & 1, j & 1);
+                            let wj = (if dx == 1 { t[0] } else { 1.0 - t[0] })
+                                * (if dy == 1 { t[1] } else { 1.0 - t[1] })
+                                * (if dz == 1 { t[2] } else { 1.0 - t[2] });
+                            if wj <= 0.0 {
+                                continue;
+                            }
+                            let (x, y, z) = (f[0] as i32 + dx, f[1] as i32 + dy, f[2] as i32 + dz);
+                            if x < 0 || y < 0 || z < 0 || x > max[0] || y > max[1] || z > max[2] || !slab.owns(z) {
+                                continue;
+                            }
+                            apply(slab, px, x, y, z, weight, wj, opts.compounding);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// One pixel's contribution `frac` (1 for nearest neighbour, the trilinear weight otherwise)
+/// to voxel (x, y, z). MAXIMUM and LATEST with trilinear splatting update only the voxels
+/// that get at least 1/8 of the pixel, as PLUS does.
+#[inline]
+fn apply<T: Pixel>(slab: &mut Slab<'_, T, f32>, px: &[T], x: i32, y: i32, z: i32, weight: f32, frac: f64, mode: Compounding) {
+    let v = slab.voxel(x, y, z);
+    let comps = slab.comps;
+    match mode {
+        Compounding::Mean | Compounding::Importance => {
+            let w = weight * frac as f32;
+            for (s, i) in slab.sum[v * comps..(v + 1) * comps].iter_mut().zip(px) {
+                *s += w * i.to_f64() as f32;
+            }
+            slab.acc[v] += w;
+        }
+        Compounding::Maximum => {
+            if frac < 0.125 {
+                return;
+            }
+            let first = slab.acc[v] == 0.0;
+            for (o, i) in slab.data[v * comps..(v + 1) * comps].iter_mut().zip(px) {
+                if first || *o < *i {
+                    *o = *i;
+                }
+            }
+            slab.acc[v] += frac as f32;
+        }
+        Compounding::Latest => {
+            if frac < 0.125 {
+                return;
+            }
+            slab.data[v * comps..(v + 1) * comps].copy_from_slice(px);
+            slab.acc[v] += frac as f32;
+        }
+    }
+}

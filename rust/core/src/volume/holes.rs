@@ -1,0 +1,323 @@
+//! Hole filling after compounding, as PLUS's vtkFillHolesInVolume: every voxel that no pixel
+//! reached (accumulation 0) is estimated from the reached voxels around it by the first of a
+//! list of methods that succeeds. Every estimate reads only the unfilled volume, so the result
+//! does not depend on the visiting order, and planes are filled in parallel.
+
+use super::pixel::Pixel;
+use crate::error::{CoreError, Result};
+use rayon::prelude::*;
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum HoleFill {
+    /// Gaussian-weighted mean of the reached voxels in a size^3 cube.
+    Gaussian { size: usize, stdev: f32, min_ratio: f32 },
+    /// As Gaussian, each voxel's weight also multiplied by its accumulation.
+    GaussianAccumulation { size: usize, stdev: f32, min_ratio: f32 },
+    /// Inverse-distance-weighted mean in a size^3 cube.
+    DistanceWeightInverse { size: usize, min_ratio: f32 },
+    /// Mean of the reached voxels in the smallest cube (radius up to (size-1)/2) holding any.
+    NearestNeighbor { size: usize, min_ratio: f32 },
+    /// Linear interpolation along the best of 13 directions ("sticks") through the hole.
+    Stick { length_limit: usize, sticks: usize },
+}
+
+impl HoleFill {
+    pub fn check(&self) -> Result<()> {
+        let size_ok = |s: usize| s >= 1 && s % 2 == 1 && s <= 31;
+        match *self {
+            HoleFill::Gaussian { size, stdev, .. } | HoleFill::GaussianAccumulation { size, stdev, .. } => {
+                if !size_ok(size) {
+                    return Err(CoreError::new(format!("hole filling size must be odd, 1..31, got {size}")));
+                }
+                if !(stdev.is_finite() && stdev > 0.0) {
+                    return Err(CoreError::new(format!("hole filling stdev must be > 0, got {stdev}")));
+                }
+            }
+            HoleFill::DistanceWeightInverse { size, .. } | HoleFill::NearestNeighbor { size, .. } => {
+                if !size_ok(size) {
+                    return Err(CoreError::new(format!("hole filling size must be odd, 1..31, got {size}")));
+                }
+            }
+            HoleFill::Stick { length_limit, sticks } => {
+                if length_limit < 2 || sticks < 1 {
+                    return Err(CoreError::new(format!(
+                        "STICK needs a length limit >= 2 and at least one stick, got {length_limit} and {sticks}"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn kernel(&self) -> Vec<f32> {
+        match *self {
+            HoleFill::Gaussian { size, stdev, .. } | HoleFill::GaussianAccumulation { size, stdev, .. } => {
+                let range = (size as f32 - 1.0) / 2.0;
+                let divisor = (stdev as f64 * stdev as f64 * 2.0) as f32;
+                let term = ((2.0 * std::f64::consts::PI).powf(1.5) * (stdev as f64).powi(3)) as f32;
+                let mut k = Vec::with_capacity(size * size * size);
+                for z in 0..size {
+                    for y in 0..size {
+                        for x in 0..size {
+                            let e = -((x as f64 - range as f64).powi(2) / divisor as f64
+                                + (y as f64 - range as f64).powi(2) / divisor as f64
+                                + (z as f64 - range as f64).powi(2) / divisor as f64);
+                            k.push(((1.0f32 / term) as f64 * e.exp()) as f32);
+                        }
+                    }
+                }
+                k
+            }
+            HoleFill::DistanceWeightInverse { size, .. } => {
+                let range = (size as f32 - 1.0) / 2.0;
+                let mut k = Vec::with_capacity(size * size * size);
+                for z in 0..size {
+                    for y in 0..size {
+                        for x in 0..size {
+                            let (dx, dy, dz) = (x as f32 - range, y as f32 - range, z as f32 - range);
+                            let d = (dx * dx + dy * dy + dz * dz).sqrt();
+                            k.push(if d != 0.0 { (1.0f32 / d).abs() } else { 0.0 });
+                        }
+                    }
+                }
+                k
+            }
+            _ => Vec::new(),
+        }
+    }
+}
+
+const STICKS: [[i32; 3]; 13] = [
+    [1, 0, 0], [0, 1, 0], [0, 0, 1],
+    [1, 1, 0], [1, 0, 1], [0, 1, 1],
+    [1, -1, 0], [1, 0, -1], [0, 1, -1],
+    [1, 1, 1],
+    [-1, 1, 1], [1, -1, 1], [-1, -1, 1],
+];
+
+struct Volume<'a, T> {
+    data: &'a [T],
+    acc: &'a [f32],
+    dims: [i32; 3],
+    comps: usize,
+}
+
+impl<T: Pixel> Volume<'_, T> {
+    #[inline]
+    fn inside(&self, x: i32, y: i32, z: i32) -> bool {
+        x >= 0 && y >= 0 && z >= 0 && x < self.dims[0] && y < self.dims[1] && z < self.dims[2]
+    }
+    #[inline]
+    fn index(&self, x: i32, y: i32, z: i32) -> usize {
+        ((z * self.dims[1] + y) * self.dims[0] + x) as usize
+    }
+}
+
+/// Fills the holes of `data` (voxels with `acc == 0`) with the first method of `methods` that
+/// succeeds for each; holes no method fills stay 0. Returns the filled volume and the number
+/// of holes left.
+pub fn fill_holes<T: Pixel>(data: &[T], acc: &[f32], dims: [usize; 3], comps: usize, methods: &[HoleFill]) -> Result<(Vec<T>, usize)> {
+    for m in methods {
+        m.check()?;
+    }
+    let n = dims[0] * dims[1] * dims[2];
+    if data.len() != n * comps || acc.len() != n {
+        return Err(CoreError::new("data and accumulation must match the volume dimensions"));
+    }
+    let vol = Volume { data, acc, dims: dims.map(|d| d as i32), comps };
+    let kernels: Vec<Vec<f32>> = methods.iter().map(|m| m.kernel()).collect();
+    let plane = dims[0] * dims[1];
+    let mut out = vec![T::default(); n * comps];
+    let left: usize = out
+        .par_chunks_mut(plane * comps)
+        .enumerate()
+        .map(|(z, slice)| {
+            let mut left = 0;
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    let v = (z * dims[1] + y) * dims[0] + x;
+                    let o = &mut slice[(y * dims[0] + x) * comps..(y * dims[0] + x + 1) * comps];
+                    if acc[v] != 0.0 {
+                        o.copy_from_slice(&data[v * comps..(v + 1) * comps]);
+                        continue;
+                    }
+                    let pos = [x as i32, y as i32, z as i32];
+                    let mut all = true;
+                    for (c, oc) in o.iter_mut().enumerate() {
+                        let got = methods.iter().zip(&kernels).find_map(|(m, k)| estimate(&vol, m, k, pos, c));
+                        match got {
+                            Some(val) => *oc = val,
+                            None => all = false,
+                        }
+                    }
+                    if !all {
+                        left += 1;
+                    }
+                }
+            }
+            left
+        })
+        .sum();
+    Ok((out, left))
+}
+
+fn estimate<T: Pixel>(vol: &Volume<'_, T>, method: &HoleFill, kernel: &[f32], p: [i32; 3], c: usize) -> Option<T> {
+    match *method {
+        HoleFill::Gaussian { size, min_ratio, .. } | HoleFill::DistanceWeightInverse { size, min_ratio } => {
+            weighted(vol, kernel, size, min_ratio, p, c, false)
+        }
+        HoleFill::GaussianAccumulation { size, min_ratio, .. } => weighted(vol, kernel, size, min_ratio, p, c, true),
+        HoleFill::NearestNeighbor { size, min_ratio } => nearest(vol, size, min_ratio, p, c),
+        HoleFill::Stick { length_limit, sticks } => stick(vol, length_limit as i32, sticks, p, c),
+    }
+}
+
+fn weighted<T: Pixel>(vol: &Volume<'_, T>, kernel: &[f32], size: usize, min_ratio: f32, p: [i32; 3], c: usize, by_acc: bool) -> Option<T> {
+    let r = (size as i32 - 1) / 2;
+    let (mut sum, mut wsum, mut known) = (0.0f64, 0.0f64, 0usize);
+    // x outermost, z innermost: PLUS's summation order
+    for x in p[0] - r..=p[0] + r {
+        for y in p[1] - r..=p[1] + r {
+            for z in p[2] - r..=p[2] + r {
+                if !vol.inside(x, y, z) {
+                    continue;
+                }
+                let v = vol.index(x, y, z);
+                let a = vol.acc[v];
+                if a == 0.0 {
+                    continue;
+                }
+                let k = (size as i32 * size as i32 * (z - p[2] + r) + size as i32 * (y - p[1] + r) + (x - p[0] + r)) as usize;
+                let w = if by_acc { a as f64 * kernel[k] as f64 } else { kernel[k] as f64 };
+                sum += vol.data[v * vol.comps + c].to_f64() * w;
+                wsum += w;
+                known += 1;
+            }
+        }
+    }
+    if wsum == 0.0 || (known as f64 / (size * size * size) as f64) <= min_ratio as f64 {
+        return None;
+    }
+    Some(T::from_f64_trunc(sum / wsum))
+}
+
+fn nearest<T: Pixel>(vol: &Volume<'_, T>, size: usize, min_ratio: f32, p: [i32; 3], c: usize) -> Option<T> {
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for r in 1..=(size as i32 - 1) / 2 {
+        for x in p[0] - r..=p[0] + r {
+            for y in p[1] - r..=p[1] + r {
+                for z in p[2] - r..=p[2] + r {
+                    if vol.inside(x, y, z) {
+                        let v = vol.index(x, y, z);
+                        if vol.acc[v] != 0.0 {
+                            sum += vol.data[v * vol.comps + c].to_f64();
+                            count += 1;
+                        }
+                    }
+                }
+            }
+        }
+        if count > 0 {
+            break;
+        }
+    }
+    if count == 0 || (count as f64 / (size * size * size) as f64) <= min_ratio as f64 {
+        return None;
+    }
+    Some(T::from_f64_trunc(sum / count as f64))
+}
+
+fn stick<T: Pixel>(vol: &Volume<'_, T>, limit: i32, use_sticks: usize, p: [i32; 3], c: usize) -> Option<T> {
+    let mut values = [T::default(); 13];
+    let mut weights = [0.0f64; 13];
+    for (i, d) in STICKS.iter().enumerate() {
+        let walk = |sign: i32, max_steps: i32| -> Option<(i32, T)> {
+            let (mut x, mut y, mut z) = (p[0], p[1], p[2]);
+            let mut j = 1;
+            while j <= max_steps {
+                x += sign * d[0];
+                y += sign * d[1];
+                z += sign * d[2];
+                if !vol.inside(x, y, z) {
+                    return None;
+                }
+                let v = vol.index(x, y, z);
+                if vol.acc[v] != 0.0 {
+                    return Some((j, vol.data[v * vol.comps + c]));
+                }
+                j += 1;
+            }
+            None
+        };
+        let Some((fwd, fv)) = walk(1, limit - 1) else { continue };
+        let Some((rvs, rv)) = walk(-1, limit - fwd - 1) else { continue };
+        let total = (fwd + rvs + 1) as f64;
+        let w_fwd = (rvs + 1) as f64 / total;
+        let w_rvs = 1.0 - w_fwd;
+        let len = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
+        weights[i] = 1.0 / (total * len);
+        values[i] = T::from_f64_trunc(w_rvs * rv.to_f64() + w_fwd * fv.to_f64());
+    }
+    let (mut used, mut sum, mut wsum) = (0usize, 0.0f64, 0.0f64);
+    while used < use_sticks {
+        let best = weights.iter().cloned().fold(0.0f64, f64::max);
+        if best == 0.0 {
+            break;
+        }
+        for i in 0..13 {
+            if weights[i] == best {
+                sum += values[i].to_f64() * weights[i];
+                wsum += weights[i];
+                used += 1;
+                weights[i] = 0.0;
+            }
+        }
+    }
+    (wsum != 0.0).then(|| T::from_f64_trunc(sum / wsum))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stick_interpolates_a_gap_as_plus_does() {
+        // a 5x1x1 line: 10, hole, hole, 40, 50. PLUS weighs the far end by (near steps + 1) /
+        // (steps forward + steps back + 1), then truncates: x=1 gets 10/2 + 40/2 = 25 and
+        // x=2 gets 10/4 + 40 * 3/4 = 32.5 -> 32
+        let data: Vec<u8> = vec![10, 0, 0, 40, 50];
+        let acc = vec![1.0, 0.0, 0.0, 1.0, 1.0];
+        let (out, left) = fill_holes(&data, &acc, [5, 1, 1], 1, &[HoleFill::Stick { length_limit: 9, sticks: 1 }]).unwrap();
+        assert_eq!(out, vec![10, 25, 32, 40, 50]);
+        assert_eq!(left, 0);
+    }
+
+    #[test]
+    fn methods_fall_through_in_order() {
+        let mut data = vec![0u8; 27];
+        let mut acc = vec![0.0f32; 27];
+        data[0] = 90;
+        acc[0] = 1.0;
+        // a stick needs filled voxels on both sides: fails; the nearest neighbour fills
+        let methods = [HoleFill::Stick { length_limit: 5, sticks: 1 }, HoleFill::NearestNeighbor { size: 3, min_ratio: 0.0 }];
+        let (out, left) = fill_holes(&data, &acc, [3, 3, 3], 1, &methods).unwrap();
+        assert_eq!(out[1], 90); // (1,0,0) sees (0,0,0) at radius 1
+        assert_eq!(out[26], 0); // (2,2,2) is two voxels away along every axis
+        // only the 7 holes in the 2x2x2 corner cube see the filled voxel within radius 1
+        assert_eq!(left, 26 - 7);
+    }
+
+    #[test]
+    fn gaussian_needs_enough_known_voxels() {
+        let data = vec![100u8; 27];
+        let mut acc = vec![1.0f32; 27];
+        acc[13] = 0.0;
+        let g = HoleFill::Gaussian { size: 3, stdev: 1.0, min_ratio: 0.5 };
+        let (out, _) = fill_holes(&data, &acc, [3, 3, 3], 1, &[g]).unwrap();
+        assert!(out[13] >= 99); // PLUS truncates the weighted mean
+        let strict = HoleFill::Gaussian { size: 3, stdev: 1.0, min_ratio: 0.99 };
+        let (out, left) = fill_holes(&data, &acc, [3, 3, 3], 1, &[strict]).unwrap();
+        assert_eq!((out[13], left), (0, 1));
+        assert!(HoleFill::Gaussian { size: 4, stdev: 1.0, min_ratio: 0.5 }.check().is_err());
+    }
+}

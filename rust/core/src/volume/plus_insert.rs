@@ -1,0 +1,328 @@
+//! Frame insertion in PLUS's default "FULL" arithmetic (vtkOptimizedInsertSlice with fixed
+//! point): the ImagePixel -> VolumeVoxel matrix in 32-bit fixed point with 14 fractional bits,
+//! PLUS's row extent search, its one-pixel fan inset, its tolerant rounding, and its uint16
+//! accumulation buffer (256 per full-weight hit, saturating at 65535; nearest-neighbour MEAN
+//! stops averaging above 65279 and then blends 1/256 of each new pixel).
+//!
+//! Known PLUS defects that are not reproduced (there are no baselines for them, and they
+//! corrupt data): a zero importance-mask pixel ends PLUS's row and misaligns later rows (here
+//! the pixel is skipped); the saturated-voxel blend updates only the first component and
+//! shifts the remaining ones (here every component is blended); pixels that PLUS's extent
+//! search lets through outside the volume are written out of bounds by PLUS (here skipped).
+
+use super::fixed::{floor_fixed, plus_floor, round_fixed, Fixed};
+use super::options::{Compounding, Interpolation, Options};
+use super::pixel::Pixel;
+use super::plus_extent::find_extent;
+use super::slab::{row_range, Slab};
+
+const MULTIPLIER: u16 = 256;
+const THRESHOLD: u16 = 65279;
+const MAXIMUM: u16 = 65535;
+
+/// Per-row clipping computed once for a frame size: the clip rectangle and the fan bounds.
+#[derive(Clone, Debug)]
+pub struct PlusRows {
+    width: i32,
+    clip: [i32; 4],
+    fan: Option<Vec<FanRow>>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct FanRow {
+    /// outside the stop radius: nothing on this row
+    empty: bool,
+    lo: i32,
+    hi: i32,
+    /// pixels skipped in the middle (inside the start radius)
+    skip: Option<(i32, i32)>,
+}
+
+impl PlusRows {
+    pub fn new(opts: &Options, width: usize, height: usize) -> Self {
+        let (w, h) = (width as i32, height as i32);
+        let (cx, cy, sx, sy) = match opts.clip {
+            Some(c) => (c[0], c[1], c[2], c[3]),
+            None => (0.0, 0.0, (w - 1) as f64, (h - 1) as f64),
+        };
+        let [psx, psy] = opts.pixel_spacing;
+        // GetClipExtent: ceil/floor of the rectangle in pixels; the upper bound is inclusive
+        let (mut x0, mut x1) = ((cx / psx).ceil() as i32, ((cx + sx) / psx).floor() as i32);
+        let (mut y0, mut y1) = ((cy / psy).ceil() as i32, ((cy + sy) / psy).floor() as i32);
+        if x0 > x1 {
+            std::mem::swap(&mut x0, &mut x1);
+        }
+        if y0 > y1 {
+            std::mem::swap(&mut y0, &mut y1);
+        }
+        x0 = x0.max(0);
+        x1 = x1.min(w - 1);
+        if x0 > x1 {
+            (x0, x1) = (0, -1);
+        }
+        y0 = y0.max(0);
+        y1 = y1.min(h - 1);
+        if y0 > y1 {
+            (y0, y1) = (0, -1);
+        }
+        let fan = opts.fan.and_then(|f| {
+            let aspect = (psy / psx).abs();
+            let mut left = (f.angles_deg[0] * (std::f64::consts::PI / 180.0)).tan() * aspect;
+            let mut right = (f.angles_deg[1] * (std::f64::consts::PI / 180.0)).tan() * aspect;
+            if left > right {
+                std::mem::swap(&mut left, &mut right);
+            }
+            if left == 0.0 && right == 0.0 {
+                return None;
+            }
+            let (ox, oy) = (f.origin[0] / psx, f.origin[1] / psy);
+            let (sq_start, sq_stop) = (f.radius_start * f.radius_start, f.radius_stop * f.radius_stop);
+            let (sx2, sy2) = (psx * psx, psy * psy);
+            let rows = (0..h)
+                .map(|row| {
+                    let y = row as f64 - oy;
+                    let mut lo = -plus_floor(-(left * y + ox + 1.0));
+                    let mut hi = plus_floor(right * y + ox - 1.0);
+                    let depth2 = (y * y) * sy2;
+                    let stop = sq_stop - depth2;
+                    if stop < 0.0 {
+                        return FanRow { empty: true, lo, hi, skip: None };
+                    }
+                    let stop = (stop / sx2).sqrt();
+                    lo = lo.max(-plus_floor(-(ox - stop + 1.0)));
+                    hi = hi.min(plus_floor(ox + stop - 1.0));
+                    let start = sq_start - depth2;
+                    let skip = (start > 0.0).then(|| {
+                        let start = (start / sx2).sqrt();
+                        (-plus_floor(-(ox - start + 1.0)), plus_floor(ox + start - 1.0))
+                    });
+                    FanRow { empty: false, lo, hi, skip }
+                })
+                .collect();
+            Some(rows)
+        });
+        PlusRows { width: w, clip: [x0, x1, y0, y1], fan }
+    }
+
+    /// The pixel segments of row `row` to insert, given PLUS's extent `[start, end]`.
+    fn segments(&self, row: i32, mut start: i32, mut end: i32) -> [(i32, i32); 2] {
+        let none = (0, -1);
+        let mut skip = None;
+        if let Some(fan) = &self.fan {
+            if start <= end {
+                let f = fan[row as usize];
+                start = start.max(f.lo);
+                end = end.min(f.hi);
+                if f.empty {
+                    (start, end) = (0, -1);
+                } else {
+                    skip = f.skip;
+                }
+            }
+        }
+        start = start.max(self.clip[0]);
+        end = end.min(self.clip[1]);
+        if start > end || row < self.clip[2] || row > self.clip[3] {
+            (start, end) = (0, -1);
+        }
+        if let Some((s, e)) = skip {
+            if s < start {
+                if start < e + 1 {
+                    start = e + 1;
+                    if end < start {
+                        end = start - 1;
+                    }
+                }
+                skip = None;
+            } else if e > end {
+                if end > s - 1 {
+                    end = s - 1;
+                    if end < start {
+                        end = start - 1;
+                    }
+                }
+                skip = None;
+            }
+        }
+        match skip {
+            Some((s, e)) => [(start, s - 1), (e + 1, end)],
+            None => [(start, end), none],
+        }
+    }
+}
+
+/// The ImagePixel -> VolumeVoxel matrix as PLUS holds it: x, y axes and origin in fixed point.
+pub struct PlusMatrix {
+    x: [Fixed; 3],
+    y: [Fixed; 3],
+    o: [Fixed; 3],
+}
+
+impl PlusMatrix {
+    pub fn new(m: &[f64; 16]) -> Self {
+        let f = |i: usize| Fixed::from_f64(m[i]);
+        PlusMatrix { x: [f(0), f(4), f(8)], y: [f(1), f(5), f(9)], o: [f(3), f(7), f(11)] }
+    }
+}
+
+/// Inserts one frame (`width * height * comps` pixels, row-major) into the slab.
+pub fn insert<T: Pixel>(
+    slab: &mut Slab<'_, T, u16>,
+    frame: &[T],
+    importance: Option<&[u8]>,
+    width: usize,
+    height: usize,
+    m: &PlusMatrix,
+    rows: &PlusRows,
+    opts: &Options,
+    nz: i32,
+) {
+    let max = [slab.nx - 1, slab.ny - 1, nz - 1];
+    let ext = [0, rows.width - 1];
+    let comps = slab.comps;
+    let reject = opts.pixel_rejection.map(|t| t * comps as f64);
+    for row in 0..height as i32 {
+        let p1 = [m.o[0].add(m.y[0].mul_int(row)), m.o[1].add(m.y[1].mul_int(row)), m.o[2].add(m.y[2].mul_int(row))];
+        let (start, end) = find_extent(&p1, &m.x, &[0, 0, 0], &max, ext);
+        for (s, e) in rows.segments(row, start, end) {
+            if s > e {
+                continue;
+            }
+            let pz = p1[2].add(m.x[2].mul_int(s)).to_f64();
+            let (a, b) = row_range(pz, m.x[2].to_f64(), s, e, slab.z0, slab.z1);
+            let line = &frame[row as usize * width * comps..(row as usize + 1) * width * comps];
+            let imp_line = importance.map(|im| &im[row as usize * width..(row as usize + 1) * width]);
+            for i in a..=b {
+                let px = &line[i as usize * comps..(i as usize + 1) * comps];
+                if let Some(t) = reject {
+                    if px.iter().map(|v| v.to_f64()).sum::<f64>() < t {
+                        continue;
+                    }
+                }
+                let imp = imp_line.map_or(0, |l| l[i as usize]);
+                let p = [p1[0].add(m.x[0].mul_int(i)), p1[1].add(m.x[1].mul_int(i)), p1[2].add(m.x[2].mul_int(i))];
+                match opts.interpolation {
+                    Interpolation::Nearest => nearest(slab, px, imp, &p, &max, opts.compounding),
+                    Interpolation::Linear => trilinear(slab, px, imp, &p, &max, opts.compounding),
+                }
+            }
+        }
+    }
+}
+
+#[inline]
+fn nearest<T: Pixel>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed; 3], max: &[i32; 3], mode: Compounding) {
+    let (x, y, z) = (round_fixed(p[0]), round_fixed(p[1]), round_fixed(p[2]));
+    if !slab.owns(z) || x < 0 || y < 0 || x > max[0] || y > max[1] {
+        return;
+    }
+    let v = slab.voxel(x, y, z);
+    let comps = slab.comps;
+    let out = &mut slab.data[v * comps..(v + 1) * comps];
+    let acc = &mut slab.acc[v];
+    match mode {
+        Compounding::Mean | Compounding::Importance => {
+            let weight = if mode == Compounding::Mean { MULTIPLIER } else { imp as u16 };
+            if weight == 0 {
+                return;
+            }
+            if *acc <= THRESHOLD {
+                let new_acc = (*acc as u32 + weight as u32).min(u16::MAX as u32) as u16;
+                if new_acc > THRESHOLD {
+                    slab.overflow += 1;
+                }
+                for (o, i) in out.iter_mut().zip(px) {
+                    *o = T::plus_nn_mean(*i, *o, weight, *acc, new_acc);
+                }
+                *acc = if new_acc < MAXIMUM { new_acc } else { MAXIMUM };
+            } else {
+                for (o, i) in out.iter_mut().zip(px) {
+                    *o = T::from_f64_trunc(i.to_f64() * (1.0 / 256.0) + o.to_f64() * (255.0 / 256.0));
+                }
+            }
+        }
+        Compounding::Maximum => {
+            for (o, i) in out.iter_mut().zip(px) {
+                if *o < *i {
+                    *o = *i;
+                }
+            }
+            *acc = MULTIPLIER;
+        }
+        Compounding::Latest => {
+            out.copy_from_slice(px);
+            *acc = MULTIPLIER;
+        }
+    }
+}
+
+#[inline]
+fn trilinear<T: Pixel>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed; 3], max: &[i32; 3], mode: Compounding) {
+    let (x0, fx) = floor_fixed(p[0]);
+    let (y0, fy) = floor_fixed(p[1]);
+    let (z0, fz) = floor_fixed(p[2]);
+    let x1 = x0 + (fx.0 != 0) as i32;
+    let y1 = y0 + (fy.0 != 0) as i32;
+    let z1 = z0 + (fz.0 != 0) as i32;
+    // PLUS drops the pixel unless all eight neighbours are inside
+    if (x0 | (max[0] - x1) | y0 | (max[1] - y1) | z0 | (max[2] - z1)) < 0 {
+        return;
+    }
+    if z1 < slab.z0 || z0 >= slab.z1 {
+        return;
+    }
+    let one = Fixed::from_int(1);
+    let (rx, ry, rz) = (one.sub(fx), one.sub(fy), one.sub(fz));
+    let (ryrz, ryfz, fyrz, fyfz) = (ry.mul(rz), ry.mul(fz), fy.mul(rz), fy.mul(fz));
+    let w = [rx.mul(ryrz), rx.mul(ryfz), rx.mul(fyrz), rx.mul(fyfz), fx.mul(ryrz), fx.mul(ryfz), fx.mul(fyrz), fx.mul(fyfz)];
+    let min_weight = Fixed::from_f64(0.125);
+    let comps = slab.comps;
+    for j in (0..8).rev() {
+        let f = w[j];
+        if f.0 == 0 {
+            continue;
+        }
+        let (x, y, z) = (if j & 4 != 0 { x1 } else { x0 }, if j & 2 != 0 { y1 } else { y0 }, if j & 1 != 0 { z1 } else { z0 });
+        if !slab.owns(z) {
+            continue;
+        }
+        let v = slab.voxel(x, y, z);
+        let acc_now = slab.acc[v];
+        let mut a = Fixed::from_int(acc_now as i32);
+        let out = &mut slab.data[v * comps..(v + 1) * comps];
+        for (o, i) in out.iter_mut().zip(px) {
+            match mode {
+                Compounding::Maximum => {
+                    if f >= min_weight && *i > *o {
+                        *o = *i;
+                        a = f.mul_int(MULTIPLIER as i32);
+                    }
+                }
+                Compounding::Latest => {
+                    if f >= min_weight {
+                        *o = *i;
+                        a = f.mul_int(MULTIPLIER as i32);
+                    }
+                }
+                Compounding::Mean => {
+                    let r = Fixed::from_f64(acc_now as f64 / MULTIPLIER as f64);
+                    a = f.add(r);
+                    *o = T::plus_linear_mean(*i, *o, f, r, a);
+                    a = a.mul_int(MULTIPLIER as i32);
+                }
+                Compounding::Importance => {
+                    if imp == 0 {
+                        continue;
+                    }
+                    a = f.mul_int(imp as i32).add(Fixed::from_int(acc_now as i32));
+                    let val = f.mul_int(i.to_f64() as i32 * imp as i32).div(a).add(Fixed::from_int(acc_now as i32).div(a).mul_int(o.to_f64() as i32));
+                    *o = if T::IS_FLOAT { T::from_f64_trunc(val.to_f64()) } else { T::from_f64_trunc(round_fixed(val) as f64) };
+                }
+            }
+        }
+        if a > Fixed::from_int(THRESHOLD as i32) && acc_now <= THRESHOLD {
+            slab.overflow += 1;
+        }
+        slab.acc[v] = if a < Fixed::from_int(MAXIMUM as i32) { round_fixed(a) as u16 } else { MAXIMUM };
+    }
+}
