@@ -9,7 +9,6 @@ from collections import deque
 import numpy as np
 
 from ._checks import as_poses
-from .transforms import invert
 
 __all__ = ["TransformRepository", "split_transform_name"]
 
@@ -27,6 +26,13 @@ def split_transform_name(name: str) -> tuple[str, str]:
     return m.group(1), m.group(2)
 
 
+def _inverse(stack: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.inv(stack)
+    except np.linalg.LinAlgError:
+        raise ValueError("a transform in the chain is singular and cannot be inverted") from None
+
+
 class TransformRepository:
     """Transforms between named frames.
 
@@ -37,6 +43,11 @@ class TransformRepository:
     A transform that would close a loop (its frames are already connected through others) is
     refused, so every answer is unambiguous. All trajectories must share one length; single
     matrices broadcast against them.
+
+    A link used backwards is inverted exactly as stored (the general matrix inverse, as PLUS's
+    repository does), not as the rigid transform it approximates: tracking files store
+    rotations to about six digits, and the rigid shortcut R^T would differ from the true
+    inverse at that level, enough to move reconstructed pixels between voxels.
     """
 
     def __init__(self):
@@ -65,7 +76,7 @@ class TransformRepository:
         if (src, dst) in self._edges:
             key = (src, dst)
         elif (dst, src) in self._edges:
-            key, stack = (dst, src), invert(stack)  # one edge per pair, kept in its first direction
+            key, stack = (dst, src), _inverse(stack)  # one edge per pair, kept in its first direction
         else:
             path = self._path(src, dst)
             if path is not None:
@@ -142,7 +153,7 @@ class TransformRepository:
                 m, v, s = self._edges[(a, b)]
             else:
                 m, v, s = self._edges[(b, a)]
-                m = invert(m)
+                m = _inverse(m)
             # result maps src -> a; m maps a -> b; so b <- m @ result
             result = np.matmul(m, result)
             valid = valid & v

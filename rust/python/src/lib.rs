@@ -7,7 +7,9 @@ use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyRe
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-fn value_error(e: CoreError) -> PyErr {
+mod volume;
+
+pub(crate) fn value_error(e: CoreError) -> PyErr {
     PyValueError::new_err(e.0)
 }
 
@@ -134,6 +136,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(nearest_indices, m)?)?;
     m.add_function(wrap_pyfunction!(savgol, m)?)?;
     m.add_class::<PySavgolStream>()?;
+    m.add_class::<volume::PyReconstructor>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
