@@ -86,15 +86,31 @@ pub fn plus_round(x: f64) -> i32 {
     ((x + ROUND_OFFSET) as i64 - INT_OFFSET) as i32
 }
 
-/// `igsioMath::Round(fixed)`, which converts to double first.
+/// `igsioMath::Round(fixed)`, which converts to double first. For a fixed-point value the
+/// tolerance has no effect: the offset constant rounds to 103079215104.5 exactly (2^-17 is
+/// half an ulp there and rounds to even) and `k / 2^14 + offset` is exact, so the result is
+/// `floor(k / 2^14 + 1/2)` = `(k + 2^13) >> 14`. `round_fixed_reference` below is the
+/// literal form; a test checks they agree.
 #[inline]
 pub fn round_fixed(x: Fixed) -> i32 {
+    ((x.0 as i64 + (1 << (POINT - 1))) >> POINT) as i32
+}
+
+/// `igsioMath::Floor(fixed, fraction)`: the integer part `k >> 14` (see `round_fixed`) and the
+/// fraction.
+#[inline]
+pub fn floor_fixed(x: Fixed) -> (i32, Fixed) {
+    let i = x.0 >> POINT;
+    (i, Fixed(x.0 & (ONE - 1)))
+}
+
+#[cfg(test)]
+fn round_fixed_reference(x: Fixed) -> i32 {
     plus_round(x.to_f64())
 }
 
-/// `igsioMath::Floor(fixed, fraction)`.
-#[inline]
-pub fn floor_fixed(x: Fixed) -> (i32, Fixed) {
+#[cfg(test)]
+fn floor_fixed_reference(x: Fixed) -> (i32, Fixed) {
     let i = plus_floor(x.to_f64());
     (i, x.sub(Fixed::from_int(i)))
 }
@@ -124,6 +140,22 @@ mod tests {
         assert_eq!(plus_round(2.4999999), 3);
         let (i, f) = floor_fixed(Fixed::from_f64(3.25));
         assert_eq!((i, f.0), (3, 4096));
+    }
+
+    #[test]
+    fn integer_round_and_floor_equal_plus_double_forms() {
+        let mut k: i64 = i32::MIN as i64;
+        // every value near the integers and half-integers, and a sweep over the whole range
+        let special = (-70_000i64..70_000).flat_map(|i| [i * 8192 - 1, i * 8192, i * 8192 + 1]);
+        let sweep = std::iter::from_fn(move || {
+            k += 65_537;
+            (k < i32::MAX as i64).then_some(k)
+        });
+        for raw in special.chain(sweep) {
+            let x = Fixed(raw as i32);
+            assert_eq!(round_fixed(x), round_fixed_reference(x), "{raw}");
+            assert_eq!(floor_fixed(x), floor_fixed_reference(x), "{raw}");
+        }
     }
 
     #[test]

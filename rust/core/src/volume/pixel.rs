@@ -21,7 +21,7 @@ pub trait Pixel: Copy + Send + Sync + Default + PartialOrd + std::fmt::Debug + '
 }
 
 macro_rules! int_pixel {
-    ($t:ty, $name:expr) => {
+    ($t:ty, $name:expr, $wide:ty) => {
         impl Pixel for $t {
             const NAME: &'static str = $name;
             const IS_FLOAT: bool = false;
@@ -39,9 +39,9 @@ macro_rules! int_pixel {
             }
             #[inline]
             fn plus_nn_mean(input: Self, out: Self, weight: u16, acc: u16, new_acc: u16) -> Self {
-                // C promotes to int (64-bit here, so 16- and 32-bit pixel types do not wrap)
-                let num = (input as i64) * (weight as i64) + (out as i64) * (acc as i64);
-                (num / new_acc as i64) as $t
+                // C promotes to int; 16- and 32-bit pixels use 64 bits here so that they do not wrap
+                let num = (input as $wide) * (weight as $wide) + (out as $wide) * (acc as $wide);
+                (num / new_acc as $wide) as $t
             }
             #[inline]
             fn plus_linear_mean(input: Self, out: Self, f: Fixed, r: Fixed, a: Fixed) -> Self {
@@ -52,12 +52,12 @@ macro_rules! int_pixel {
     };
 }
 
-int_pixel!(u8, "uint8");
-int_pixel!(i8, "int8");
-int_pixel!(u16, "uint16");
-int_pixel!(i16, "int16");
-int_pixel!(u32, "uint32");
-int_pixel!(i32, "int32");
+int_pixel!(u8, "uint8", i32);
+int_pixel!(i8, "int8", i32);
+int_pixel!(u16, "uint16", i64);
+int_pixel!(i16, "int16", i64);
+int_pixel!(u32, "uint32", i64);
+int_pixel!(i32, "int32", i64);
 
 macro_rules! float_pixel {
     ($t:ty, $name:expr) => {
