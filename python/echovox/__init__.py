@@ -7,6 +7,8 @@ Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
 from . import io, transforms
 from ._core import __version__
 from .filter import SavgolStream, savgol
+from .reconstruct import reconstruct
+from .reconstruction import Fan, HoleFilling, VolumeReconstructor, grid_from_frames
 from .repository import TransformRepository
 from .resample import nearest_indices, resample_poses, resample_sequence_transform
 
@@ -20,4 +22,9 @@ __all__ = [
     "savgol",
     "SavgolStream",
     "TransformRepository",
+    "VolumeReconstructor",
+    "Fan",
+    "HoleFilling",
+    "grid_from_frames",
+    "reconstruct",
 ]

@@ -305,7 +305,7 @@ class VolumeReconstructor:
     def fill_holes(self, methods=(HoleFilling("stick"),)) -> Volume:
         """The volume with its holes (voxels no pixel reached) filled by the first method of
         ``methods`` that succeeds for each (PLUS's order of HoleFillingElements); reads only
-        the unfilled volume. ``holes_left`` on the result counts the holes still empty."""
+        the unfilled volume. ``info["holes_left"]`` on the result counts the holes still empty."""
         if self._core is None:
             raise ValueError("no frame has been inserted yet")
         methods = [m if isinstance(m, HoleFilling) else HoleFilling(**m) for m in methods]
@@ -314,5 +314,5 @@ class VolumeReconstructor:
         data, left = self._core.fill_holes([m.as_tuple() for m in methods])
         _, acc = self._core.snapshot()
         vol = self._volume(data, acc)
-        vol.holes_left = int(left)
+        vol.info["holes_left"] = int(left)
         return vol

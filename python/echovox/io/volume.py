@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,13 +25,16 @@ __all__ = ["Volume", "read_volume", "write_volume"]
 @dataclass
 class Volume:
     """data (Z, Y, X[, C]); origin (3,) mm; spacing (3,) mm; direction (3, 3) whose columns are
-    the x, y, z axis directions; accumulation: optional (Z, Y, X) weight array."""
+    the x, y, z axis directions; accumulation: optional (Z, Y, X) weight array; info: a dict
+    describing how it was made (not written to files)."""
 
     data: np.ndarray
     origin: np.ndarray
     spacing: np.ndarray
     direction: np.ndarray | None = None
     accumulation: np.ndarray | None = None
+    #: how the volume was made (frames used, timings, ...); not written to files
+    info: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.data = np.asarray(self.data)
