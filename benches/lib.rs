@@ -18,3 +18,35 @@ pub fn trajectory(n: usize) -> (Vec<f64>, Vec<f64>) {
     }
     (times, poses)
 }
+
+/// An 820 x 616 uint8 frame of speckle-like values and poses of a sweep through a
+/// 147 x 106 x 105 grid at 0.5 mm (the size of PLUS's SpinePhantom test volume): the frame
+/// (0.08 mm/px) spans about 66 x 49 mm, tilted, moving 1.5 mm per frame.
+pub fn sweep(frames: usize) -> (Vec<u8>, Vec<[f64; 16]>) {
+    let frame: Vec<u8> = (0..820 * 616).map(|i: u32| ((i.wrapping_mul(2_654_435_761) >> 24) as u8) | 1).collect();
+    let poses = (0..frames)
+        .map(|k| {
+            let a = 0.3 + 0.02 * k as f64;
+            let (s, c) = a.sin_cos();
+            let p = 0.08;
+            [p * c, 0.0, -s, 3.0, 0.0, p, 0.0, 2.0, p * s, 0.0, c, 10.0 + 1.5 * k as f64, 0.0, 0.0, 0.0, 1.0]
+        })
+        .collect();
+    (frame, poses)
+}
+
+/// The smallest grid at `spacing` holding every frame of `sweep` (as echovox sizes it).
+pub fn grid_for(poses: &[[f64; 16]], width: usize, height: usize, spacing: f64) -> echovox_core::volume::Grid {
+    let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
+    for m in poses {
+        for (u, v) in [(0.0, 0.0), ((width - 1) as f64, 0.0), (0.0, (height - 1) as f64), ((width - 1) as f64, (height - 1) as f64)] {
+            for r in 0..3 {
+                let p = m[4 * r] * u + m[4 * r + 1] * v + m[4 * r + 3];
+                lo[r] = lo[r].min(p);
+                hi[r] = hi[r].max(p);
+            }
+        }
+    }
+    let dims = [0, 1, 2].map(|r| ((hi[r] - lo[r]) / spacing).ceil() as usize + 1);
+    echovox_core::volume::Grid { origin: lo, spacing: [spacing; 3], dims }
+}

@@ -70,8 +70,50 @@ impl CleanRows {
     }
 }
 
+/// Floor of a finite value as an integer without a libm call (saturating far outside i32).
+#[inline]
+fn floor_i(x: f64) -> i32 {
+    let i = x as i32;
+    i - ((x < i as f64) as i32)
+}
+
+const MEAN: u8 = 0;
+const MAXIMUM: u8 = 1;
+const LATEST: u8 = 2;
+const IMPORTANCE: u8 = 3;
+
 /// Inserts one frame into the slab. `m` is the row-major ImagePixel -> VolumeVoxel matrix.
+#[allow(clippy::too_many_arguments)]
 pub fn insert<T: Pixel>(
+    slab: &mut Slab<'_, T, f32>,
+    frame: &[T],
+    importance: Option<&[u8]>,
+    width: usize,
+    m: &[f64; 16],
+    rows: &CleanRows,
+    opts: &Options,
+    nz: i32,
+) {
+    let linear = opts.interpolation == Interpolation::Linear;
+    macro_rules! go {
+        ($mode:expr) => {
+            if linear {
+                insert_impl::<T, true, { $mode }>(slab, frame, importance, width, m, rows, opts, nz)
+            } else {
+                insert_impl::<T, false, { $mode }>(slab, frame, importance, width, m, rows, opts, nz)
+            }
+        };
+    }
+    match opts.compounding {
+        Compounding::Mean => go!(MEAN),
+        Compounding::Maximum => go!(MAXIMUM),
+        Compounding::Latest => go!(LATEST),
+        Compounding::Importance => go!(IMPORTANCE),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
     slab: &mut Slab<'_, T, f32>,
     frame: &[T],
     importance: Option<&[u8]>,
@@ -91,6 +133,14 @@ pub fn insert<T: Pixel>(
         let imp_line = importance.map(|im| &im[row * width..(row + 1) * width]);
         for &(s, e) in spans {
             let (a, b) = row_range(base[2] + m[8] * s as f64, m[8], s, e, slab.z0, slab.z1);
+            // pixels that map outside the volume in x or y cost nothing (a superset is kept;
+            // every pixel is still checked)
+            let (a, b) = axis_range(base[0], m[0], max[0], a, b);
+            let (a, b) = axis_range(base[1], m[4], max[1], a, b);
+            // consecutive pixels that land in the same voxel are summed in a run before they
+            // touch memory (several pixels share a voxel at usual spacings), which removes the
+            // store-to-load dependency between them
+            let mut run = Run::new();
             for i in a..=b {
                 let px = &line[i as usize * comps..(i as usize + 1) * comps];
                 if let Some(t) = reject {
@@ -98,25 +148,38 @@ pub fn insert<T: Pixel>(
                         continue;
                     }
                 }
-                let weight = match opts.compounding {
-                    Compounding::Importance => imp_line.map_or(0.0, |l| l[i as usize] as f32),
-                    _ => 1.0,
-                };
-                if weight == 0.0 {
+                let weight = if MODE == IMPORTANCE { imp_line.map_or(0.0, |l| l[i as usize] as f32) } else { 1.0 };
+                if MODE == IMPORTANCE && weight == 0.0 {
                     continue;
                 }
                 let u = i as f64;
                 let p = [base[0] + m[0] * u, base[1] + m[4] * u, base[2] + m[8] * u];
-                match opts.interpolation {
-                    Interpolation::Nearest => {
-                        let (x, y, z) = ((p[0] + 0.5).floor(), (p[1] + 0.5).floor(), (p[2] + 0.5).floor());
-                        if x < 0.0 || y < 0.0 || x > max[0] as f64 || y > max[1] as f64 || !slab.owns(z as i32) || z < 0.0 {
+                if !LINEAR {
+                        // round half up; for non-negative values truncation is the floor
+                        let (qx, qy, qz) = (p[0] + 0.5, p[1] + 0.5, p[2] + 0.5);
+                        if qx < 0.0 || qy < 0.0 || qz < 0.0 {
                             continue;
                         }
-                        apply(slab, px, x as i32, y as i32, z as i32, weight, 1.0, opts.compounding);
-                    }
-                    Interpolation::Linear => {
-                        let f = [p[0].floor(), p[1].floor(), p[2].floor()];
+                        let (x, y, z) = (qx as i32, qy as i32, qz as i32);
+                        if x > max[0] || y > max[1] || !slab.owns(z) {
+                            continue;
+                        }
+                        if (MODE == MEAN || MODE == IMPORTANCE) && comps <= RUN_COMPONENTS {
+                            let v = slab.voxel(x, y, z);
+                            if v != run.voxel {
+                                run.flush(slab);
+                                run.voxel = v;
+                            }
+                            for (c, val) in px.iter().enumerate() {
+                                run.sum[c] += weight as f64 * val.to_f64();
+                            }
+                            run.weight += weight as f64;
+                        } else {
+                            apply::<T, MODE>(slab, px, x, y, z, weight, 1.0);
+                        }
+                } else {
+                        let fi = [floor_i(p[0]), floor_i(p[1]), floor_i(p[2])];
+                        let f = [fi[0] as f64, fi[1] as f64, fi[2] as f64];
                         let t = [p[0] - f[0], p[1] - f[1], p[2] - f[2]];
                         for j in 0..8 {
                             let (dx, dy, dz) = ((j >> 2) & 1, (j >> 1) & 1, j & 1);
@@ -126,35 +189,79 @@ pub fn insert<T: Pixel>(
                             if wj <= 0.0 {
                                 continue;
                             }
-                            let (x, y, z) = (f[0] as i32 + dx, f[1] as i32 + dy, f[2] as i32 + dz);
+                            let (x, y, z) = (fi[0] + dx, fi[1] + dy, fi[2] + dz);
                             if x < 0 || y < 0 || z < 0 || x > max[0] || y > max[1] || z > max[2] || !slab.owns(z) {
                                 continue;
                             }
-                            apply(slab, px, x, y, z, weight, wj, opts.compounding);
+                            apply::<T, MODE>(slab, px, x, y, z, weight, wj);
                         }
-                    }
                 }
             }
+            run.flush(slab);
         }
+    }
+}
+
+/// Pixel sub-range of `a..=b` where `base + d * u` can lie within `-1 ..= max + 1`.
+fn axis_range(base: f64, d: f64, max: i32, a: i32, b: i32) -> (i32, i32) {
+    let (lo, hi) = (-1.0, max as f64 + 1.0);
+    if d.abs() < 1e-12 {
+        return if base >= lo && base <= hi { (a, b) } else { (a, a - 1) };
+    }
+    let (u1, u2) = ((lo - base) / d, (hi - base) / d);
+    let (u1, u2) = if u1 < u2 { (u1, u2) } else { (u2, u1) };
+    let lo_u = (u1.floor() - 1.0).max(a as f64);
+    let hi_u = (u2.ceil() + 1.0).min(b as f64);
+    if lo_u > hi_u {
+        (a, a - 1)
+    } else {
+        (lo_u as i32, hi_u as i32)
+    }
+}
+
+const RUN_COMPONENTS: usize = 4;
+
+/// Weighted sum of consecutive pixels that fall in one voxel (nearest neighbour MEAN).
+struct Run {
+    voxel: usize,
+    sum: [f64; RUN_COMPONENTS],
+    weight: f64,
+}
+
+impl Run {
+    fn new() -> Self {
+        Run { voxel: usize::MAX, sum: [0.0; RUN_COMPONENTS], weight: 0.0 }
+    }
+
+    #[inline]
+    fn flush<T: Pixel>(&mut self, slab: &mut Slab<'_, T, f32>) {
+        if self.voxel != usize::MAX && self.weight != 0.0 {
+            let comps = slab.comps;
+            for (s, r) in slab.sum[self.voxel * comps..(self.voxel + 1) * comps].iter_mut().zip(&self.sum) {
+                *s += *r as f32;
+            }
+            slab.acc[self.voxel] += self.weight as f32;
+        }
+        *self = Run::new();
     }
 }
 
 /// One pixel's contribution `frac` (1 for nearest neighbour, the trilinear weight otherwise)
 /// to voxel (x, y, z). MAXIMUM and LATEST with trilinear splatting update only the voxels
 /// that get at least 1/8 of the pixel, as PLUS does.
-#[inline]
-fn apply<T: Pixel>(slab: &mut Slab<'_, T, f32>, px: &[T], x: i32, y: i32, z: i32, weight: f32, frac: f64, mode: Compounding) {
+#[inline(always)]
+fn apply<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, px: &[T], x: i32, y: i32, z: i32, weight: f32, frac: f64) {
     let v = slab.voxel(x, y, z);
     let comps = slab.comps;
-    match mode {
-        Compounding::Mean | Compounding::Importance => {
+    match MODE {
+        MEAN | IMPORTANCE => {
             let w = weight * frac as f32;
             for (s, i) in slab.sum[v * comps..(v + 1) * comps].iter_mut().zip(px) {
                 *s += w * i.to_f64() as f32;
             }
             slab.acc[v] += w;
         }
-        Compounding::Maximum => {
+        MAXIMUM => {
             if frac < 0.125 {
                 return;
             }
@@ -166,7 +273,7 @@ fn apply<T: Pixel>(slab: &mut Slab<'_, T, f32>, px: &[T], x: i32, y: i32, z: i32
             }
             slab.acc[v] += frac as f32;
         }
-        Compounding::Latest => {
+        _ => {
             if frac < 0.125 {
                 return;
             }

@@ -15,13 +15,33 @@ pub trait Pixel: Copy + Send + Sync + Default + PartialOrd + std::fmt::Debug + '
     /// PLUS's nearest-neighbour MEAN / IMPORTANCE update of one component, in its C integer
     /// (or float) arithmetic: `(in * weight + out * acc) / new_acc`.
     fn plus_nn_mean(input: Self, out: Self, weight: u16, acc: u16, new_acc: u16) -> Self;
+    /// The same for a full-weight hit on a voxel hit `k` times before (acc = 256 k), where the
+    /// update is `(in + out k) / (k + 1)`; 8-bit types replace the division by an exact
+    /// multiply-and-shift (see `RECIPROCAL`).
+    #[inline]
+    fn plus_nn_mean_hits(input: Self, out: Self, k: u16) -> Self {
+        Self::plus_nn_mean(input, out, 256, k * 256, (k + 1) * 256)
+    }
     /// PLUS's trilinear MEAN update in fixed point: `Round((f * in + r * out) / a)` for
     /// integer types; `(float(f) * in + float(r) * out) / float(a)` for floats.
     fn plus_linear_mean(input: Self, out: Self, f: Fixed, r: Fixed, a: Fixed) -> Self;
 }
 
 macro_rules! int_pixel {
+    ($t:ty, $name:expr, $wide:ty, fast) => {
+        int_pixel!(@impl $t, $name, $wide,
+            #[inline]
+            fn plus_nn_mean_hits(input: Self, out: Self, k: u16) -> Self {
+                // acc <= 65279 means k <= 254, so n = in + out k < 2^16 and d = k + 1 <= 255
+                let n = input as u32 + out as u32 * k as u32;
+                ((n as u64 * RECIPROCAL[k as usize + 1] as u64) >> 24) as $t
+            }
+        );
+    };
     ($t:ty, $name:expr, $wide:ty) => {
+        int_pixel!(@impl $t, $name, $wide,);
+    };
+    (@impl $t:ty, $name:expr, $wide:ty, $($extra:item)*) => {
         impl Pixel for $t {
             const NAME: &'static str = $name;
             const IS_FLOAT: bool = false;
@@ -48,12 +68,42 @@ macro_rules! int_pixel {
                 let num = f.mul_int(input as i32).add(r.mul_int(out as i32));
                 round_fixed(num.div(a)) as $t
             }
+            $($extra)*
         }
     };
 }
 
-int_pixel!(u8, "uint8", i32);
+/// `RECIPROCAL[d] = ceil(2^24 / d)`: for n < 2^16 and 1 <= d <= 255, `(n * RECIPROCAL[d]) >> 24`
+/// is exactly `n / d` (the rounding excess `n * (RECIPROCAL[d] * d - 2^24)` stays below 2^24).
+static RECIPROCAL: [u32; 256] = {
+    let mut t = [0u32; 256];
+    let mut d = 1;
+    while d < 256 {
+        t[d] = (((1u64 << 24) + d as u64 - 1) / d as u64) as u32;
+        d += 1;
+    }
+    t
+};
+
+int_pixel!(u8, "uint8", i32, fast);
 int_pixel!(i8, "int8", i32);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_8bit_mean_equals_the_division() {
+        for k in 0..=254u16 {
+            for out in 0..=255u8 {
+                for input in [0u8, 1, 7, 100, 128, 254, 255] {
+                    let slow = <u8 as Pixel>::plus_nn_mean(input, out, 256, k * 256, (k + 1) * 256);
+                    assert_eq!(<u8 as Pixel>::plus_nn_mean_hits(input, out, k), slow, "k={k} out={out} in={input}");
+                }
+            }
+        }
+    }
+}
 int_pixel!(u16, "uint16", i64);
 int_pixel!(i16, "int16", i64);
 int_pixel!(u32, "uint32", i64);

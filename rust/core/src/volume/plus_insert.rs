@@ -165,8 +165,44 @@ impl PlusMatrix {
     }
 }
 
+const MEAN: u8 = 0;
+const MAX: u8 = 1;
+const LATEST: u8 = 2;
+const IMPORTANCE: u8 = 3;
+
 /// Inserts one frame (`width * height * comps` pixels, row-major) into the slab.
+#[allow(clippy::too_many_arguments)]
 pub fn insert<T: Pixel>(
+    slab: &mut Slab<'_, T, u16>,
+    frame: &[T],
+    importance: Option<&[u8]>,
+    width: usize,
+    height: usize,
+    m: &PlusMatrix,
+    rows: &PlusRows,
+    opts: &Options,
+    nz: i32,
+) {
+    let linear = opts.interpolation == Interpolation::Linear;
+    macro_rules! go {
+        ($mode:expr) => {
+            if linear {
+                insert_impl::<T, true, { $mode }>(slab, frame, importance, width, height, m, rows, opts, nz)
+            } else {
+                insert_impl::<T, false, { $mode }>(slab, frame, importance, width, height, m, rows, opts, nz)
+            }
+        };
+    }
+    match opts.compounding {
+        Compounding::Mean => go!(MEAN),
+        Compounding::Maximum => go!(MAX),
+        Compounding::Latest => go!(LATEST),
+        Compounding::Importance => go!(IMPORTANCE),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
     slab: &mut Slab<'_, T, u16>,
     frame: &[T],
     importance: Option<&[u8]>,
@@ -201,17 +237,18 @@ pub fn insert<T: Pixel>(
                 }
                 let imp = imp_line.map_or(0, |l| l[i as usize]);
                 let p = [p1[0].add(m.x[0].mul_int(i)), p1[1].add(m.x[1].mul_int(i)), p1[2].add(m.x[2].mul_int(i))];
-                match opts.interpolation {
-                    Interpolation::Nearest => nearest(slab, px, imp, &p, &max, opts.compounding),
-                    Interpolation::Linear => trilinear(slab, px, imp, &p, &max, opts.compounding),
+                if LINEAR {
+                    trilinear::<T, MODE>(slab, px, imp, &p, &max)
+                } else {
+                    nearest::<T, MODE>(slab, px, imp, &p, &max)
                 }
             }
         }
     }
 }
 
-#[inline]
-fn nearest<T: Pixel>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed; 3], max: &[i32; 3], mode: Compounding) {
+#[inline(always)]
+fn nearest<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed; 3], max: &[i32; 3]) {
     let (x, y, z) = (round_fixed(p[0]), round_fixed(p[1]), round_fixed(p[2]));
     if !slab.owns(z) || x < 0 || y < 0 || x > max[0] || y > max[1] {
         return;
@@ -220,9 +257,9 @@ fn nearest<T: Pixel>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed;
     let comps = slab.comps;
     let out = &mut slab.data[v * comps..(v + 1) * comps];
     let acc = &mut slab.acc[v];
-    match mode {
-        Compounding::Mean | Compounding::Importance => {
-            let weight = if mode == Compounding::Mean { MULTIPLIER } else { imp as u16 };
+    match MODE {
+        MEAN | IMPORTANCE => {
+            let weight = if MODE == MEAN { MULTIPLIER } else { imp as u16 };
             if weight == 0 {
                 return;
             }
@@ -231,8 +268,16 @@ fn nearest<T: Pixel>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed;
                 if new_acc > THRESHOLD {
                     slab.overflow += 1;
                 }
-                for (o, i) in out.iter_mut().zip(px) {
-                    *o = T::plus_nn_mean(*i, *o, weight, *acc, new_acc);
+                if MODE == MEAN {
+                    // acc is always a multiple of 256 here: k earlier hits
+                    let k = *acc / MULTIPLIER;
+                    for (o, i) in out.iter_mut().zip(px) {
+                        *o = T::plus_nn_mean_hits(*i, *o, k);
+                    }
+                } else {
+                    for (o, i) in out.iter_mut().zip(px) {
+                        *o = T::plus_nn_mean(*i, *o, weight, *acc, new_acc);
+                    }
                 }
                 *acc = if new_acc < MAXIMUM { new_acc } else { MAXIMUM };
             } else {
@@ -241,7 +286,7 @@ fn nearest<T: Pixel>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed;
                 }
             }
         }
-        Compounding::Maximum => {
+        MAX => {
             for (o, i) in out.iter_mut().zip(px) {
                 if *o < *i {
                     *o = *i;
@@ -249,15 +294,15 @@ fn nearest<T: Pixel>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed;
             }
             *acc = MULTIPLIER;
         }
-        Compounding::Latest => {
+        _ => {
             out.copy_from_slice(px);
             *acc = MULTIPLIER;
         }
     }
 }
 
-#[inline]
-fn trilinear<T: Pixel>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed; 3], max: &[i32; 3], mode: Compounding) {
+#[inline(always)]
+fn trilinear<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixed; 3], max: &[i32; 3]) {
     let (x0, fx) = floor_fixed(p[0]);
     let (y0, fy) = floor_fixed(p[1]);
     let (z0, fz) = floor_fixed(p[2]);
@@ -291,26 +336,26 @@ fn trilinear<T: Pixel>(slab: &mut Slab<'_, T, u16>, px: &[T], imp: u8, p: &[Fixe
         let mut a = Fixed::from_int(acc_now as i32);
         let out = &mut slab.data[v * comps..(v + 1) * comps];
         for (o, i) in out.iter_mut().zip(px) {
-            match mode {
-                Compounding::Maximum => {
+            match MODE {
+                MAX => {
                     if f >= min_weight && *i > *o {
                         *o = *i;
                         a = f.mul_int(MULTIPLIER as i32);
                     }
                 }
-                Compounding::Latest => {
+                LATEST => {
                     if f >= min_weight {
                         *o = *i;
                         a = f.mul_int(MULTIPLIER as i32);
                     }
                 }
-                Compounding::Mean => {
+                MEAN => {
                     let r = Fixed::from_f64(acc_now as f64 / MULTIPLIER as f64);
                     a = f.add(r);
                     *o = T::plus_linear_mean(*i, *o, f, r, a);
                     a = a.mul_int(MULTIPLIER as i32);
                 }
-                Compounding::Importance => {
+                _ => {
                     if imp == 0 {
                         continue;
                     }
