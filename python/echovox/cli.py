@@ -58,6 +58,56 @@ def _info(args) -> int:
     return 0
 
 
+def _reconstruct(args) -> int:
+    from tqdm import tqdm
+
+    from . import io
+    from .reconstruct import reconstruct
+
+    try:
+        cfg = io.read_plus_config(args.config_file)
+        t0 = time.perf_counter()
+        seq = io.read_sequence(args.source_seq_file)
+        t_read = time.perf_counter() - t0
+    except (io.FormatError, FileNotFoundError, ValueError) as exc:
+        print(f"echovox: {exc}", file=sys.stderr)
+        return 2
+    plus = None if args.arithmetic == "config" else args.arithmetic == "plus"
+    bar = tqdm(total=len(seq), desc="inserting frames", unit="frame", disable=args.quiet)
+    try:
+        vol = reconstruct(seq, cfg, image_to_reference=args.image_to_reference_transform, plus_compatible=plus,
+                          threads=args.threads, progress=lambda done, total: (setattr(bar, "total", total), bar.update(done - bar.n)),
+                          sequence_path=args.source_seq_file, max_bytes=args.max_bytes)
+    except (ValueError, FileNotFoundError) as exc:
+        bar.close()
+        print(f"echovox: {exc}", file=sys.stderr)
+        return 2
+    bar.close()
+    try:
+        io.write_volume(args.output_volume_file, vol, accumulation_path=args.output_volume_accumulation_file)
+    except (ValueError, OSError) as exc:
+        print(f"echovox: cannot write the volume: {exc}", file=sys.stderr)
+        return 2
+    i = vol.info
+    nx, ny, nz = vol.dimensions
+    print(f"frames: {i['frames_used']} used, {i['frames_skipped']} skipped of {i['frames_total']} "
+          f"({i['frames_invalid_transform']} with an invalid {i['image_to_reference']}, {i['frames_invalid_image']} invalid images)")
+    print(f"volume: {nx} x {ny} x {nz} voxels at {' x '.join(f'{s:g}' for s in vol.spacing)} mm, origin "
+          f"({', '.join(f'{o:.4f}' for o in vol.origin)}) mm; {i['voxels_filled']} voxels filled "
+          f"({100 * i['voxels_filled'] / i['voxels']:.1f}%)" + (f", {i['holes_left']} holes left after hole filling" if i.get('holes_left') is not None else ""))
+    print(f"arithmetic: {'PLUS-compatible fixed point' if i['plus_compatible'] else 'double precision'}; "
+          f"time: read {t_read:.2f} s, insert {i['seconds_insert']:.2f} s, total {i['seconds_total']:.2f} s")
+    print(f"wrote {args.output_volume_file}" + (f" and {args.output_volume_accumulation_file}" if args.output_volume_accumulation_file else ""))
+    return 0
+
+
+def _demo(args) -> int:
+    from .demo import run_demo
+
+    run_demo(args.output_dir, frames=args.frames, spacing=args.spacing, threads=args.threads, quiet=args.quiet)
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="echovox", description="Tracked-ultrasound engine: files, poses, volumes.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -66,10 +116,26 @@ def main(argv=None) -> int:
     info.add_argument("--output-dir", help="where to write the built-in sample (default: a new temporary folder)")
     info.add_argument("--resample", nargs="?", const=True, metavar="TRANSFORM",
                       help="also resample a transform (default: the first) at 5x the frame rate")
+    rec = sub.add_parser("reconstruct", help="reconstruct a volume from a tracked sequence and a PLUS configuration")
+    rec.add_argument("--config-file", required=True, help="PLUS XML configuration with a VolumeReconstruction element")
+    rec.add_argument("--source-seq-file", required=True, help="tracked sequence (.mha, .mhd, .nrrd, .seq.nrrd)")
+    rec.add_argument("--output-volume-file", required=True, help="volume to write (.nrrd, .mha, .mhd)")
+    rec.add_argument("--output-volume-accumulation-file", help="also write the accumulation buffer here")
+    rec.add_argument("--image-to-reference-transform", help="transform name to use (default: from the config, ImageToReference)")
+    rec.add_argument("--arithmetic", choices=("config", "plus", "double"), default="config",
+                     help="config: as Optimization says (FULL = PLUS-compatible); plus or double to override")
+    rec.add_argument("--threads", type=int, help="worker threads (default: the config's, else all cores)")
+    rec.add_argument("--max-bytes", type=int, help="memory budget for the volume (default 4 GiB)")
+    rec.add_argument("--quiet", action="store_true", help="no progress bar")
+    demo = sub.add_parser("demo", help="simulate a tracked sweep over a built-in bone phantom, reconstruct it, check it")
+    demo.add_argument("--output-dir", default="echovox-demo", help="where to write the sweep, volume and slices (default ./echovox-demo)")
+    demo.add_argument("--frames", type=int, default=120, help="frames in the sweep (default 120)")
+    demo.add_argument("--spacing", type=float, default=0.4, help="voxel size in mm (default 0.4)")
+    demo.add_argument("--threads", type=int, help="worker threads (default all cores)")
+    demo.add_argument("--quiet", action="store_true", help="print nothing")
     args = parser.parse_args(argv)
-    if args.command == "info":
-        return _info(args)
-    return 1
+    handlers = {"info": _info, "reconstruct": _reconstruct, "demo": _demo}
+    return handlers[args.command](args)
 
 
 if __name__ == "__main__":
