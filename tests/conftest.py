@@ -2,6 +2,11 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# the same examples on every run, so that CI is reproducible
+settings.register_profile("echovox", derandomize=True, deadline=None)
+settings.load_profile("echovox")
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -29,7 +29,8 @@ def test_conversions_round_trip(rv, t):
     np.testing.assert_allclose(tf.from_quaternion(q, tt), m, atol=1e-12)
     for seq in ("xyz", "ZYX", "zxz"):
         e, tt = tf.to_euler(m, seq)
-        np.testing.assert_allclose(tf.from_euler(seq, e, tt), m, atol=1e-9)
+        # near gimbal lock Euler angles resolve the rotation only to about sqrt(eps)
+        np.testing.assert_allclose(tf.from_euler(seq, e, tt), m, atol=1e-6)
     r, tt = tf.to_rotvec(m)
     np.testing.assert_allclose(tf.from_rotvec(r, tt), m, atol=1e-9)
 
