@@ -109,6 +109,136 @@ def case_savgol_stream(repeats, quick):
                 diff_kind="relative")
 
 
+def _spine():
+    """SpinePhantomFreehand (21 frames of 820 x 616 uint8) and its ImageToReference, from the
+    reference data when present; otherwise a synthetic sweep of the same size."""
+    from pathlib import Path
+
+    data = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "plus"
+    seq_path = data / "TestImages" / "SpinePhantomFreehand.igs.mha"
+    if seq_path.is_file():
+        seq = ev.io.read_sequence(seq_path)
+        cfg = ev.io.read_plus_config(data / "ConfigFiles" / "Testing" / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml")
+        repo = ev.TransformRepository()
+        repo.set_from_sequence(seq)
+        repo.set("ImageToProbe", cfg.transforms["ImageToProbe"])
+        mats, valid = repo.get("ImageToReference")
+        return seq.images, mats[valid], "SpinePhantomFreehand (PLUS test data)"
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 255, (21, 616, 820), dtype=np.uint8)
+    poses = tf.from_rotvec(np.column_stack([np.linspace(0, 0.4, 21), np.zeros(21), np.zeros(21)]),
+                           np.column_stack([np.zeros(21), np.linspace(0, 30, 21), np.zeros(21)]))
+    return images, poses @ np.diag([0.08, 0.08, 0.08, 1.0]), "synthetic 820 x 616 sweep"
+
+
+def numpy_nn(images, mats, origin, dims, spacing, mode):
+    """The fastest plain-numpy reconstruction a Python user would write: all pixels of a frame
+    mapped at once, np.bincount for MEAN, fancy assignment for LATEST."""
+    nx, ny, nz = dims
+    h, w = images.shape[1:]
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
+    n = nx * ny * nz
+    total = np.zeros(n)
+    count = np.zeros(n)
+    latest = np.zeros(n, images.dtype)
+    to_index = np.diag(np.r_[1.0 / spacing, 1.0])
+    to_index[:3, 3] = -origin / spacing
+    for img, m in zip(images, mats):
+        p = np.floor((to_index @ m @ pix)[:3] + 0.5).astype(np.int64)
+        ok = np.all((p >= 0) & (p < np.array([[nx], [ny], [nz]])), axis=0)
+        flat = (p[2, ok] * ny + p[1, ok]) * nx + p[0, ok]
+        vals = img.ravel()[ok]
+        if mode == "mean":
+            total += np.bincount(flat, weights=vals, minlength=n)
+            count += np.bincount(flat, minlength=n)
+        else:
+            latest[flat] = vals
+            count[flat] = 1
+    if mode == "mean":
+        return np.divide(total, count, out=np.zeros(n), where=count > 0).round().astype(images.dtype), count
+    return latest, count
+
+
+def numpy_linear_mean(images, mats, origin, dims, spacing):
+    nx, ny, nz = dims
+    h, w = images.shape[1:]
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
+    n = nx * ny * nz
+    total = np.zeros(n)
+    weight = np.zeros(n)
+    to_index = np.diag(np.r_[1.0 / spacing, 1.0])
+    to_index[:3, 3] = -origin / spacing
+    for img, m in zip(images, mats):
+        p = (to_index @ m @ pix)[:3]
+        f = np.floor(p)
+        t = p - f
+        f = f.astype(np.int64)
+        vals = img.ravel().astype(np.float64)
+        for dx in (0, 1):
+            for dy in (0, 1):
+                for dz in (0, 1):
+                    x, y, z = f[0] + dx, f[1] + dy, f[2] + dz
+                    wgt = (t[0] if dx else 1 - t[0]) * (t[1] if dy else 1 - t[1]) * (t[2] if dz else 1 - t[2])
+                    ok = (x >= 0) & (x < nx) & (y >= 0) & (y < ny) & (z >= 0) & (z < nz) & (wgt > 0)
+                    flat = (z[ok] * ny + y[ok]) * nx + x[ok]
+                    total += np.bincount(flat, weights=vals[ok] * wgt[ok], minlength=n)
+                    weight += np.bincount(flat, weights=wgt[ok], minlength=n)
+    return np.divide(total, weight, out=np.zeros(n), where=weight > 0).round().astype(images.dtype), weight
+
+
+def reconstruction_cases(repeats, quick):
+    images, mats, source = _spine()
+    if quick:
+        images, mats = images[:6], mats[:6]
+    nframes = len(images)
+    px = nframes * images.shape[1] * images.shape[2]
+    spacing = np.array([0.5, 0.5, 0.5])
+    origin, dims = ev.grid_from_frames(mats, (images.shape[2], images.shape[1]), spacing)
+    fan = ev.Fan(origin=(380, 20), angles_deg=(-45, 45), radius_start=120, radius_stop=360)
+    rows = []
+    setups = [
+        ("NN-MEAN", dict(interpolation="nearest", compounding="mean"), lambda: numpy_nn(images, mats, origin, dims, spacing, "mean")),
+        ("NN-LATE", dict(interpolation="nearest", compounding="latest"), lambda: numpy_nn(images, mats, origin, dims, spacing, "latest")),
+        ("NN-LATE fan", dict(interpolation="nearest", compounding="latest", fan=fan, clip_rectangle=(192, 16, 420, 580)), None),
+        ("LN-MEAN", dict(interpolation="linear", compounding="mean"), lambda: numpy_linear_mean(images, mats, origin, dims, spacing)),
+        ("LN-MAX", dict(interpolation="linear", compounding="max"), None),
+    ]
+    for name, opts, peer in setups:
+        peer_time = None
+        if peer is not None:
+            ref, _ = peer()
+            peer_time = median_time(peer, max(3, repeats // 2))
+        for plus in (False, True):
+            for threads in (1, os.cpu_count() or 1):
+                def run():
+                    r = ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=plus, threads=threads, **opts)
+                    r.insert_many(images, mats)
+                    return r
+                r = run()
+                t = median_time(run, repeats)
+                diff = ""
+                if peer is not None and not plus:
+                    got = r.volume().data.ravel()
+                    diff = f"{np.mean(got != ref) * 100:.3f}% voxels differ"
+                rows.append(dict(
+                    case=f"{name} {'PLUS-compatible' if plus else 'double'} {threads} thread{'s' if threads > 1 else ''}: "
+                         f"{nframes} frames 820x616 uint8 ({source})",
+                    peer="numpy (vectorised per frame)" if peer is not None else "-",
+                    ours=t, theirs=peer_time if peer_time is not None else float("nan"),
+                    rate=f"{nframes / t:.0f} frames/s, {px / t / 1e6:.0f} Mpx/s, {t / nframes * 1e3:.2f} ms/frame",
+                    diff_text=diff))
+    # hole filling of the NN-MEAN volume (the STICK element of PLUS's NN_MEAN test config)
+    for threads in (1, os.cpu_count() or 1):
+        r = ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=True, threads=threads)
+        r.insert_many(images, mats)
+        t = median_time(lambda: r.fill_holes([ev.HoleFilling("stick", stick_length_limit=9, sticks=1)]), max(3, repeats // 2))
+        rows.append(dict(case=f"STICK hole filling (9, 1), {dims[0]}x{dims[1]}x{dims[2]} NN-MEAN volume, {threads} thread{'s' if threads > 1 else ''}",
+                         peer="-", ours=t, theirs=float("nan"), rate=f"{t * 1e3:.0f} ms per volume", diff_text=""))
+    return rows
+
+
 CASES = [case_resample, case_savgol, case_savgol_stream]
 
 
@@ -139,6 +269,12 @@ def main(argv=None) -> int:
         print(f"{r['case']}: echovox {r['ours'] * 1e3:.2f} ms, {r['peer']} {r['theirs'] * 1e3:.2f} ms, "
               f"{r['ratio']:.1f}x, max diff {r['diff']:.1e}", flush=True)
         rows.append(r)
+    recon = []
+    for r in reconstruction_cases(args.repeats, args.quick):
+        r["ratio"] = r["theirs"] / r["ours"]
+        print(f"{r['case']}: echovox {r['ours'] * 1e3:.2f} ms ({r['rate']}), peer {r['theirs'] * 1e3:.2f} ms, "
+              f"{r['ratio']:.1f}x {r['diff_text']}", flush=True)
+        recon.append(r)
     if args.quick:
         return 0
     lines = [
@@ -160,6 +296,25 @@ def main(argv=None) -> int:
         kind = f" ({r['diff_kind']})" if "diff_kind" in r else ""
         lines.append(f"| {r['case']} | {r['peer']} | {r['ours'] * 1e3:.2f} ms | {r['theirs'] * 1e3:.2f} ms | "
                      f"{r['ratio']:.1f}x | {r['diff']:.1e}{kind} |")
+    lines += [
+        "",
+        "## Volume reconstruction",
+        "",
+        "Each row reconstructs the whole sweep (grid sized from the frames, 0.5 mm) and is timed",
+        "from an empty volume. The numpy peer maps all pixels of a frame at once and accumulates",
+        "with np.bincount (MEAN) or fancy assignment (LATEST); the agreement column compares it",
+        "with echovox's double-precision path (same rounding rule: half up).",
+        "For reference, the issue quotes PLUS's C++ reconstructor on this machine kind, one thread:",
+        "NN-MEAN 3.45 ms per frame, NN-LATE with the TRUS fan 0.69 ms, linear MAXIMUM 25.5 ms,",
+        "linear MEAN with fan 5.6 ms, STICK hole filling 307 ms (147x106x105 volume); PLUS was not run here.",
+        "",
+        "| case | peer | echovox median | peer median | ratio | echovox rate | agreement with peer |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in recon:
+        peer = f"{r['theirs'] * 1e3:.1f} ms" if r["theirs"] == r["theirs"] else "-"
+        ratio = f"{r['ratio']:.1f}x" if r["ratio"] == r["ratio"] else "-"
+        lines.append(f"| {r['case']} | {r['peer']} | {r['ours'] * 1e3:.1f} ms | {peer} | {ratio} | {r['rate']} | {r['diff_text'] or '-'} |")
     Path(args.output).write_text("\n".join(lines) + "\n")
     print(f"wrote {args.output}")
     return 0

@@ -132,7 +132,7 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
         let line = &frame[row * width * comps..(row + 1) * width * comps];
         let imp_line = importance.map(|im| &im[row * width..(row + 1) * width]);
         for &(s, e) in spans {
-            let (a, b) = row_range(base[2] + m[8] * s as f64, m[8], s, e, slab.z0, slab.z1);
+            let (a, b) = row_range(base[2] + m[8] * s as f64, m[8], s, e, slab.z0, slab.z1, LINEAR);
             // pixels that map outside the volume in x or y cost nothing (a superset is kept;
             // every pixel is still checked)
             let (a, b) = axis_range(base[0], m[0], max[0], a, b);
@@ -141,6 +141,7 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             // touch memory (several pixels share a voxel at usual spacings), which removes the
             // store-to-load dependency between them
             let mut run = Run::new();
+            let mut cube = Cube::new();
             for i in a..=b {
                 let px = &line[i as usize * comps..(i as usize + 1) * comps];
                 if let Some(t) = reject {
@@ -181,6 +182,25 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
                         let fi = [floor_i(p[0]), floor_i(p[1]), floor_i(p[2])];
                         let f = [fi[0] as f64, fi[1] as f64, fi[2] as f64];
                         let t = [p[0] - f[0], p[1] - f[1], p[2] - f[2]];
+                        if (MODE == MEAN || MODE == IMPORTANCE) && comps <= RUN_COMPONENTS {
+                            // consecutive pixels with the same base voxel accumulate their eight
+                            // corner contributions in a run, flushed when the base changes
+                            if fi != cube.base {
+                                cube.flush(slab, &max);
+                                cube.base = fi;
+                            }
+                            let wx = [1.0 - t[0], t[0]];
+                            let wy = [1.0 - t[1], t[1]];
+                            let wz = [1.0 - t[2], t[2]];
+                            for j in 0..8 {
+                                let wj = weight as f64 * wx[(j >> 2) & 1] * wy[(j >> 1) & 1] * wz[j & 1];
+                                cube.weight[j] += wj;
+                                for (c, val) in px.iter().enumerate() {
+                                    cube.sum[j][c] += wj * val.to_f64();
+                                }
+                            }
+                            continue;
+                        }
                         for j in 0..8 {
                             let (dx, dy, dz) = ((j >> 2) & 1, (j >> 1) & 1, j & 1);
                             let wj = (if dx == 1 { t[0] } else { 1.0 - t[0] })
@@ -198,6 +218,7 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
                 }
             }
             run.flush(slab);
+            cube.flush(slab, &max);
         }
     }
 }
@@ -243,6 +264,41 @@ impl Run {
             slab.acc[self.voxel] += self.weight as f32;
         }
         *self = Run::new();
+    }
+}
+
+/// The trilinear contributions of consecutive pixels around one base voxel (MEAN).
+struct Cube {
+    base: [i32; 3],
+    sum: [[f64; RUN_COMPONENTS]; 8],
+    weight: [f64; 8],
+}
+
+impl Cube {
+    fn new() -> Self {
+        Cube { base: [i32::MIN; 3], sum: [[0.0; RUN_COMPONENTS]; 8], weight: [0.0; 8] }
+    }
+
+    #[inline]
+    fn flush<T: Pixel>(&mut self, slab: &mut Slab<'_, T, f32>, max: &[i32; 3]) {
+        if self.base[0] != i32::MIN {
+            let comps = slab.comps;
+            for j in 0..8 {
+                if self.weight[j] <= 0.0 {
+                    continue;
+                }
+                let (x, y, z) = (self.base[0] + ((j as i32 >> 2) & 1), self.base[1] + ((j as i32 >> 1) & 1), self.base[2] + (j as i32 & 1));
+                if x < 0 || y < 0 || z < 0 || x > max[0] || y > max[1] || z > max[2] || !slab.owns(z) {
+                    continue;
+                }
+                let v = slab.voxel(x, y, z);
+                for (s, r) in slab.sum[v * comps..(v + 1) * comps].iter_mut().zip(&self.sum[j]) {
+                    *s += *r as f32;
+                }
+                slab.acc[v] += self.weight[j] as f32;
+            }
+        }
+        *self = Cube::new();
     }
 }
 

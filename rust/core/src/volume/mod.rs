@@ -227,8 +227,8 @@ impl<T: Pixel> Reconstructor<T> {
         let m = self.index_matrix(image_to_reference);
         let (nx, ny, nz) = (self.grid.dims[0], self.grid.dims[1], self.grid.dims[2]);
         let plane = nx * ny;
-        // slabs of whole z planes, a few per thread for balance
-        let tasks = (self.threads * 4).min(nz).max(1);
+        // slabs of whole z planes: one for a single thread, a few per thread otherwise (balance)
+        let tasks = if self.threads == 1 { 1 } else { (self.threads * 3).min(nz) };
         let per = nz.div_ceil(tasks);
         let comps = self.comps;
         let (width, height) = (self.width, self.height);
@@ -237,10 +237,10 @@ impl<T: Pixel> Reconstructor<T> {
         let rows = &self.rows;
         let overflow: u64 = match (&mut self.acc, rows) {
             (Accumulation::Plus(acc), Rows::Plus(plus_rows)) => {
-                let pm = plus_insert::PlusMatrix::new(&m);
+                let plan = plus_insert::PlusFrame::new(&m, plus_rows, height, self.grid.dims);
                 let mut slabs = make_slabs(&mut self.data, acc, &mut [], nx, ny, nz, comps, per);
                 self.pool.install(|| {
-                    slabs.par_iter_mut().for_each(|s| plus_insert::insert(s, frame, importance, width, height, &pm, plus_rows, opts, nz as i32));
+                    slabs.par_iter_mut().for_each(|s| plus_insert::insert(s, frame, importance, width, &plan, opts, nz as i32));
                 });
                 slabs.iter().map(|s| s.overflow).sum()
             }

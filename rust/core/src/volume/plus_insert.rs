@@ -151,17 +151,28 @@ impl PlusRows {
     }
 }
 
-/// The ImagePixel -> VolumeVoxel matrix as PLUS holds it: x, y axes and origin in fixed point.
-pub struct PlusMatrix {
+/// A frame placed in the volume as PLUS places it: the ImagePixel -> VolumeVoxel x axis in
+/// fixed point and, per row, its start point and the pixel segments PLUS inserts (its extent
+/// search, fan and clip applied). Computed once per frame, shared by every slab.
+pub struct PlusFrame {
     x: [Fixed; 3],
-    y: [Fixed; 3],
-    o: [Fixed; 3],
+    rows: Vec<([Fixed; 3], [(i32, i32); 2])>,
 }
 
-impl PlusMatrix {
-    pub fn new(m: &[f64; 16]) -> Self {
+impl PlusFrame {
+    pub fn new(m: &[f64; 16], rows: &PlusRows, height: usize, dims: [usize; 3]) -> Self {
         let f = |i: usize| Fixed::from_f64(m[i]);
-        PlusMatrix { x: [f(0), f(4), f(8)], y: [f(1), f(5), f(9)], o: [f(3), f(7), f(11)] }
+        let (x, y, o) = ([f(0), f(4), f(8)], [f(1), f(5), f(9)], [f(3), f(7), f(11)]);
+        let max = [dims[0] as i32 - 1, dims[1] as i32 - 1, dims[2] as i32 - 1];
+        let ext = [0, rows.width - 1];
+        let plans = (0..height as i32)
+            .map(|row| {
+                let p1 = [o[0].add(y[0].mul_int(row)), o[1].add(y[1].mul_int(row)), o[2].add(y[2].mul_int(row))];
+                let (start, end) = find_extent(&p1, &x, &[0, 0, 0], &max, ext);
+                (p1, rows.segments(row, start, end))
+            })
+            .collect();
+        PlusFrame { x, rows: plans }
     }
 }
 
@@ -177,9 +188,7 @@ pub fn insert<T: Pixel>(
     frame: &[T],
     importance: Option<&[u8]>,
     width: usize,
-    height: usize,
-    m: &PlusMatrix,
-    rows: &PlusRows,
+    plan: &PlusFrame,
     opts: &Options,
     nz: i32,
 ) {
@@ -187,9 +196,9 @@ pub fn insert<T: Pixel>(
     macro_rules! go {
         ($mode:expr) => {
             if linear {
-                insert_impl::<T, true, { $mode }>(slab, frame, importance, width, height, m, rows, opts, nz)
+                insert_impl::<T, true, { $mode }>(slab, frame, importance, width, plan, opts, nz)
             } else {
-                insert_impl::<T, false, { $mode }>(slab, frame, importance, width, height, m, rows, opts, nz)
+                insert_impl::<T, false, { $mode }>(slab, frame, importance, width, plan, opts, nz)
             }
         };
     }
@@ -207,27 +216,26 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
     frame: &[T],
     importance: Option<&[u8]>,
     width: usize,
-    height: usize,
-    m: &PlusMatrix,
-    rows: &PlusRows,
+    plan: &PlusFrame,
     opts: &Options,
     nz: i32,
 ) {
     let max = [slab.nx - 1, slab.ny - 1, nz - 1];
-    let ext = [0, rows.width - 1];
     let comps = slab.comps;
     let reject = opts.pixel_rejection.map(|t| t * comps as f64);
-    for row in 0..height as i32 {
-        let p1 = [m.o[0].add(m.y[0].mul_int(row)), m.o[1].add(m.y[1].mul_int(row)), m.o[2].add(m.y[2].mul_int(row))];
-        let (start, end) = find_extent(&p1, &m.x, &[0, 0, 0], &max, ext);
-        for (s, e) in rows.segments(row, start, end) {
+    let x = &plan.x;
+    for (row, (p1, segments)) in plan.rows.iter().enumerate() {
+        for &(s, e) in segments {
             if s > e {
                 continue;
             }
-            let pz = p1[2].add(m.x[2].mul_int(s)).to_f64();
-            let (a, b) = row_range(pz, m.x[2].to_f64(), s, e, slab.z0, slab.z1);
-            let line = &frame[row as usize * width * comps..(row as usize + 1) * width * comps];
-            let imp_line = importance.map(|im| &im[row as usize * width..(row as usize + 1) * width]);
+            let pz = p1[2].add(x[2].mul_int(s)).to_f64();
+            let (a, b) = row_range(pz, x[2].to_f64(), s, e, slab.z0, slab.z1, LINEAR);
+            if a > b {
+                continue;
+            }
+            let line = &frame[row * width * comps..(row + 1) * width * comps];
+            let imp_line = importance.map(|im| &im[row * width..(row + 1) * width]);
             for i in a..=b {
                 let px = &line[i as usize * comps..(i as usize + 1) * comps];
                 if let Some(t) = reject {
@@ -236,7 +244,7 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
                     }
                 }
                 let imp = imp_line.map_or(0, |l| l[i as usize]);
-                let p = [p1[0].add(m.x[0].mul_int(i)), p1[1].add(m.x[1].mul_int(i)), p1[2].add(m.x[2].mul_int(i))];
+                let p = [p1[0].add(x[0].mul_int(i)), p1[1].add(x[1].mul_int(i)), p1[2].add(x[2].mul_int(i))];
                 if LINEAR {
                     trilinear::<T, MODE>(slab, px, imp, &p, &max)
                 } else {

@@ -38,10 +38,12 @@ impl<T: Pixel, A> Slab<'_, T, A> {
 }
 
 /// Pixel sub-range `[a, b]` of `start..=end` whose position along z, `pz0 + (i - start) * dz`
-/// (in voxel units), can touch `z0..z1` (with a one-voxel margin for trilinear splatting).
-/// A superset: callers still check each pixel.
-pub fn row_range(pz_start: f64, dz: f64, start: i32, end: i32, z0: i32, z1: i32) -> (i32, i32) {
-    let (lo, hi) = (z0 as f64 - 2.0, z1 as f64 + 1.0);
+/// (in voxel units), can land in `z0..z1`: nearest neighbour rounds, so `z0 - 1/2 <= pz <
+/// z1 - 1/2`; trilinear splatting reaches `floor(pz) + 1`, so `z0 - 1 <= pz < z1`. A superset
+/// (one pixel and a little rounding slack either side): callers still check each pixel.
+pub fn row_range(pz_start: f64, dz: f64, start: i32, end: i32, z0: i32, z1: i32, linear: bool) -> (i32, i32) {
+    const SLACK: f64 = 1e-3;
+    let (lo, hi) = if linear { (z0 as f64 - 1.0 - SLACK, z1 as f64 + SLACK) } else { (z0 as f64 - 0.5 - SLACK, z1 as f64 - 0.5 + SLACK) };
     if dz.abs() < 1e-12 {
         return if pz_start >= lo && pz_start <= hi { (start, end) } else { (start, start - 1) };
     }
