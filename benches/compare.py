@@ -131,19 +131,25 @@ def _spine():
     return images, poses @ np.diag([0.08, 0.08, 0.08, 1.0]), "synthetic 820 x 616 sweep"
 
 
+def _pixels_and_index(images, origin, spacing):
+    """Homogeneous pixel coordinates of a frame and the Reference -> voxel index matrix."""
+    h, w = images.shape[1:]
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
+    to_index = np.diag(np.r_[1.0 / spacing, 1.0])
+    to_index[:3, 3] = -origin / spacing
+    return pix, to_index
+
+
 def numpy_nn(images, mats, origin, dims, spacing, mode):
     """The fastest plain-numpy reconstruction a Python user would write: all pixels of a frame
     mapped at once, np.bincount for MEAN, fancy assignment for LATEST."""
     nx, ny, nz = dims
-    h, w = images.shape[1:]
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
+    pix, to_index = _pixels_and_index(images, origin, spacing)
     n = nx * ny * nz
     total = np.zeros(n)
     count = np.zeros(n)
     latest = np.zeros(n, images.dtype)
-    to_index = np.diag(np.r_[1.0 / spacing, 1.0])
-    to_index[:3, 3] = -origin / spacing
     for img, m in zip(images, mats):
         p = np.floor((to_index @ m @ pix)[:3] + 0.5).astype(np.int64)
         ok = np.all((p >= 0) & (p < np.array([[nx], [ny], [nz]])), axis=0)
@@ -162,14 +168,10 @@ def numpy_nn(images, mats, origin, dims, spacing, mode):
 
 def numpy_linear_mean(images, mats, origin, dims, spacing):
     nx, ny, nz = dims
-    h, w = images.shape[1:]
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
+    pix, to_index = _pixels_and_index(images, origin, spacing)
     n = nx * ny * nz
     total = np.zeros(n)
     weight = np.zeros(n)
-    to_index = np.diag(np.r_[1.0 / spacing, 1.0])
-    to_index[:3, 3] = -origin / spacing
     for img, m in zip(images, mats):
         p = (to_index @ m @ pix)[:3]
         f = np.floor(p)

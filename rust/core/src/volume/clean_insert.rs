@@ -4,7 +4,8 @@
 //! volume. MEAN and IMPORTANCE keep a float weighted sum and weight per voxel, so there is no
 //! saturation and no rounding until the volume is read.
 
-use super::options::{Compounding, Interpolation, Options};
+use super::options::mode::{IMPORTANCE, MAXIMUM, MEAN};
+use super::options::{dispatch, Options};
 use super::pixel::Pixel;
 use super::slab::{row_range, Slab};
 
@@ -77,10 +78,6 @@ fn floor_i(x: f64) -> i32 {
     i - ((x < i as f64) as i32)
 }
 
-const MEAN: u8 = 0;
-const MAXIMUM: u8 = 1;
-const LATEST: u8 = 2;
-const IMPORTANCE: u8 = 3;
 
 /// Inserts one frame into the slab. `m` is the row-major ImagePixel -> VolumeVoxel matrix.
 #[allow(clippy::too_many_arguments)]
@@ -94,22 +91,7 @@ pub fn insert<T: Pixel>(
     opts: &Options,
     nz: i32,
 ) {
-    let linear = opts.interpolation == Interpolation::Linear;
-    macro_rules! go {
-        ($mode:expr) => {
-            if linear {
-                insert_impl::<T, true, { $mode }>(slab, frame, importance, width, m, rows, opts, nz)
-            } else {
-                insert_impl::<T, false, { $mode }>(slab, frame, importance, width, m, rows, opts, nz)
-            }
-        };
-    }
-    match opts.compounding {
-        Compounding::Mean => go!(MEAN),
-        Compounding::Maximum => go!(MAXIMUM),
-        Compounding::Latest => go!(LATEST),
-        Compounding::Importance => go!(IMPORTANCE),
-    }
+    dispatch!(opts, insert_impl::<T>(slab, frame, importance, width, m, rows, opts, nz))
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -122,3 +122,32 @@ impl Options {
         Ok(())
     }
 }
+
+/// Compounding modes as const-generic parameters of the insertion loops.
+pub(crate) mod mode {
+    pub const MEAN: u8 = 0;
+    pub const MAXIMUM: u8 = 1;
+    pub const LATEST: u8 = 2;
+    pub const IMPORTANCE: u8 = 3;
+}
+
+/// Calls `$f::<$t, LINEAR, MODE>($args)` with the interpolation and the compounding of `$opts`
+/// as const parameters, so that each combination compiles to its own loop.
+macro_rules! dispatch {
+    ($opts:expr, $f:ident::<$t:ty>($($arg:expr),* $(,)?)) => {{
+        use $crate::volume::options::{mode, Compounding, Interpolation};
+        let linear = $opts.interpolation == Interpolation::Linear;
+        macro_rules! go {
+            ($m:expr) => {
+                if linear { $f::<$t, true, { $m }>($($arg),*) } else { $f::<$t, false, { $m }>($($arg),*) }
+            };
+        }
+        match $opts.compounding {
+            Compounding::Mean => go!(mode::MEAN),
+            Compounding::Maximum => go!(mode::MAXIMUM),
+            Compounding::Latest => go!(mode::LATEST),
+            Compounding::Importance => go!(mode::IMPORTANCE),
+        }
+    }};
+}
+pub(crate) use dispatch;

@@ -11,14 +11,15 @@
 //! search lets through outside the volume are written out of bounds by PLUS (here skipped).
 
 use super::fixed::{floor_fixed, plus_floor, round_fixed, Fixed};
-use super::options::{Compounding, Interpolation, Options};
+use super::options::mode::{self, IMPORTANCE, LATEST, MEAN};
+use super::options::{dispatch, Options};
 use super::pixel::Pixel;
 use super::plus_extent::find_extent;
 use super::slab::{row_range, Slab};
 
 const MULTIPLIER: u16 = 256;
 const THRESHOLD: u16 = 65279;
-const MAXIMUM: u16 = 65535;
+const SATURATED: u16 = 65535;
 
 /// Per-row clipping computed once for a frame size: the clip rectangle and the fan bounds.
 #[derive(Clone, Debug)]
@@ -176,10 +177,6 @@ impl PlusFrame {
     }
 }
 
-const MEAN: u8 = 0;
-const MAX: u8 = 1;
-const LATEST: u8 = 2;
-const IMPORTANCE: u8 = 3;
 
 /// Inserts one frame (`width * height * comps` pixels, row-major) into the slab.
 #[allow(clippy::too_many_arguments)]
@@ -192,22 +189,7 @@ pub fn insert<T: Pixel>(
     opts: &Options,
     nz: i32,
 ) {
-    let linear = opts.interpolation == Interpolation::Linear;
-    macro_rules! go {
-        ($mode:expr) => {
-            if linear {
-                insert_impl::<T, true, { $mode }>(slab, frame, importance, width, plan, opts, nz)
-            } else {
-                insert_impl::<T, false, { $mode }>(slab, frame, importance, width, plan, opts, nz)
-            }
-        };
-    }
-    match opts.compounding {
-        Compounding::Mean => go!(MEAN),
-        Compounding::Maximum => go!(MAX),
-        Compounding::Latest => go!(LATEST),
-        Compounding::Importance => go!(IMPORTANCE),
-    }
+    dispatch!(opts, insert_impl::<T>(slab, frame, importance, width, plan, opts, nz))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -287,14 +269,14 @@ fn nearest<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], imp:
                         *o = T::plus_nn_mean(*i, *o, weight, *acc, new_acc);
                     }
                 }
-                *acc = if new_acc < MAXIMUM { new_acc } else { MAXIMUM };
+                *acc = if new_acc < SATURATED { new_acc } else { SATURATED };
             } else {
                 for (o, i) in out.iter_mut().zip(px) {
                     *o = T::from_f64_trunc(i.to_f64() * (1.0 / 256.0) + o.to_f64() * (255.0 / 256.0));
                 }
             }
         }
-        MAX => {
+        mode::MAXIMUM => {
             for (o, i) in out.iter_mut().zip(px) {
                 if *o < *i {
                     *o = *i;
@@ -345,7 +327,7 @@ fn trilinear<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], im
         let out = &mut slab.data[v * comps..(v + 1) * comps];
         for (o, i) in out.iter_mut().zip(px) {
             match MODE {
-                MAX => {
+                mode::MAXIMUM => {
                     if f >= min_weight && *i > *o {
                         *o = *i;
                         a = f.mul_int(MULTIPLIER as i32);
@@ -376,6 +358,6 @@ fn trilinear<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], im
         if a > Fixed::from_int(THRESHOLD as i32) && acc_now <= THRESHOLD {
             slab.overflow += 1;
         }
-        slab.acc[v] = if a < Fixed::from_int(MAXIMUM as i32) { round_fixed(a) as u16 } else { MAXIMUM };
+        slab.acc[v] = if a < Fixed::from_int(SATURATED as i32) { round_fixed(a) as u16 } else { SATURATED };
     }
 }
