@@ -23,3 +23,36 @@ class SavgolStream:
     def dim(self) -> int: ...
     @property
     def count(self) -> int: ...
+
+class Reconstructor:
+    """Voxel compounding engine; use echovox.VolumeReconstructor, which checks arguments."""
+
+    def __init__(
+        self,
+        dtype: str,
+        origin: list[float],
+        spacing: list[float],
+        dims: list[int],
+        width: int,
+        height: int,
+        comps: int,
+        interpolation: str,
+        compounding: str,
+        clip: list[float] | None,
+        fan: list[float] | None,
+        pixel_rejection: float | None,
+        plus_compatible: bool,
+        pixel_spacing: list[float],
+        importance: NDArray[np.uint8] | None,
+        threads: int | None,
+        max_bytes: int,
+    ) -> None: ...
+    def insert_many(self, frames: NDArray, matrices: NDArray[np.float64], valid: NDArray[np.bool_]) -> int: ...
+    def snapshot(self) -> tuple[NDArray, NDArray]: ...
+    def fill_holes(self, methods: list[tuple[str, float, float, float]]) -> tuple[NDArray, int]: ...
+    @property
+    def frames_inserted(self) -> int: ...
+    @property
+    def overflow(self) -> int: ...
+    @property
+    def threads(self) -> int: ...

@@ -147,16 +147,13 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
                         if x > max[0] || y > max[1] || !slab.owns(z) {
                             continue;
                         }
-                        if (MODE == MEAN || MODE == IMPORTANCE) && comps <= RUN_COMPONENTS {
+                        if comps <= RUN_COMPONENTS {
                             let v = slab.voxel(x, y, z);
                             if v != run.voxel {
-                                run.flush(slab);
+                                run.flush::<T, MODE>(slab);
                                 run.voxel = v;
                             }
-                            for (c, val) in px.iter().enumerate() {
-                                run.sum[c] += weight as f64 * val.to_f64();
-                            }
-                            run.weight += weight as f64;
+                            run.hits.add::<T, MODE>(px, weight as f64);
                         } else {
                             apply::<T, MODE>(slab, px, x, y, z, weight, 1.0);
                         }
@@ -164,21 +161,24 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
                         let fi = [floor_i(p[0]), floor_i(p[1]), floor_i(p[2])];
                         let f = [fi[0] as f64, fi[1] as f64, fi[2] as f64];
                         let t = [p[0] - f[0], p[1] - f[1], p[2] - f[2]];
-                        if (MODE == MEAN || MODE == IMPORTANCE) && comps <= RUN_COMPONENTS {
+                        if comps <= RUN_COMPONENTS {
                             // consecutive pixels with the same base voxel accumulate their eight
                             // corner contributions in a run, flushed when the base changes
                             if fi != cube.base {
-                                cube.flush(slab, &max);
+                                cube.flush::<T, MODE>(slab, &max);
                                 cube.base = fi;
                             }
                             let wx = [1.0 - t[0], t[0]];
                             let wy = [1.0 - t[1], t[1]];
                             let wz = [1.0 - t[2], t[2]];
                             for j in 0..8 {
-                                let wj = weight as f64 * wx[(j >> 2) & 1] * wy[(j >> 1) & 1] * wz[j & 1];
-                                cube.weight[j] += wj;
-                                for (c, val) in px.iter().enumerate() {
-                                    cube.sum[j][c] += wj * val.to_f64();
+                                let frac = wx[(j >> 2) & 1] * wy[(j >> 1) & 1] * wz[j & 1];
+                                if MODE == MEAN || MODE == IMPORTANCE {
+                                    if frac > 0.0 {
+                                        cube.corners[j].add::<T, MODE>(px, weight as f64 * frac);
+                                    }
+                                } else if frac >= 0.125 {
+                                    cube.corners[j].add::<T, MODE>(px, frac);
                                 }
                             }
                             continue;
@@ -199,8 +199,8 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
                         }
                 }
             }
-            run.flush(slab);
-            cube.flush(slab, &max);
+            run.flush::<T, MODE>(slab);
+            cube.flush::<T, MODE>(slab, &max);
         }
     }
 }
@@ -227,46 +227,108 @@ const RUN_COMPONENTS: usize = 4;
 /// Weighted sum of consecutive pixels that fall in one voxel (nearest neighbour MEAN).
 struct Run {
     voxel: usize,
-    sum: [f64; RUN_COMPONENTS],
+    hits: Hits,
+}
+
+/// What the pixels of a run did to one voxel: for MEAN / IMPORTANCE the weighted sums, for
+/// MAXIMUM the largest value, for LATEST the last one; and the total weight.
+#[derive(Clone, Copy)]
+struct Hits {
+    val: [f64; RUN_COMPONENTS],
     weight: f64,
+    any: bool,
+}
+
+impl Hits {
+    const EMPTY: Hits = Hits { val: [0.0; RUN_COMPONENTS], weight: 0.0, any: false };
+
+    #[inline(always)]
+    fn add<T: Pixel, const MODE: u8>(&mut self, px: &[T], w: f64) {
+        match MODE {
+            MEAN | IMPORTANCE => {
+                for (v, p) in self.val.iter_mut().zip(px) {
+                    *v += w * p.to_f64();
+                }
+            }
+            MAXIMUM => {
+                for (v, p) in self.val.iter_mut().zip(px) {
+                    if !self.any || *v < p.to_f64() {
+                        *v = p.to_f64();
+                    }
+                }
+            }
+            _ => {
+                for (v, p) in self.val.iter_mut().zip(px) {
+                    *v = p.to_f64();
+                }
+            }
+        }
+        self.weight += w;
+        self.any = true;
+    }
+
+    /// Applies the hits to voxel `v` (values of type T round-trip exactly through f64).
+    #[inline(always)]
+    fn apply<T: Pixel, const MODE: u8>(&self, slab: &mut Slab<'_, T, f32>, v: usize) {
+        if !self.any {
+            return;
+        }
+        let comps = slab.comps;
+        match MODE {
+            MEAN | IMPORTANCE => {
+                for (s, r) in slab.sum[v * comps..(v + 1) * comps].iter_mut().zip(&self.val) {
+                    *s += *r as f32;
+                }
+            }
+            MAXIMUM => {
+                let first = slab.acc[v] == 0.0;
+                for (o, r) in slab.data[v * comps..(v + 1) * comps].iter_mut().zip(&self.val) {
+                    if first || o.to_f64() < *r {
+                        *o = T::from_f64_trunc(*r);
+                    }
+                }
+            }
+            _ => {
+                for (o, r) in slab.data[v * comps..(v + 1) * comps].iter_mut().zip(&self.val) {
+                    *o = T::from_f64_trunc(*r);
+                }
+            }
+        }
+        slab.acc[v] += self.weight as f32;
+    }
 }
 
 impl Run {
     fn new() -> Self {
-        Run { voxel: usize::MAX, sum: [0.0; RUN_COMPONENTS], weight: 0.0 }
+        Run { voxel: usize::MAX, hits: Hits::EMPTY }
     }
 
     #[inline]
-    fn flush<T: Pixel>(&mut self, slab: &mut Slab<'_, T, f32>) {
-        if self.voxel != usize::MAX && self.weight != 0.0 {
-            let comps = slab.comps;
-            for (s, r) in slab.sum[self.voxel * comps..(self.voxel + 1) * comps].iter_mut().zip(&self.sum) {
-                *s += *r as f32;
-            }
-            slab.acc[self.voxel] += self.weight as f32;
+    fn flush<T: Pixel, const MODE: u8>(&mut self, slab: &mut Slab<'_, T, f32>) {
+        if self.voxel != usize::MAX {
+            self.hits.apply::<T, MODE>(slab, self.voxel);
         }
         *self = Run::new();
     }
 }
 
-/// The trilinear contributions of consecutive pixels around one base voxel (MEAN).
+/// The trilinear contributions of consecutive pixels around one base voxel. MAXIMUM and
+/// LATEST take only the corners that get at least 1/8 of a pixel, as PLUS does.
 struct Cube {
     base: [i32; 3],
-    sum: [[f64; RUN_COMPONENTS]; 8],
-    weight: [f64; 8],
+    corners: [Hits; 8],
 }
 
 impl Cube {
     fn new() -> Self {
-        Cube { base: [i32::MIN; 3], sum: [[0.0; RUN_COMPONENTS]; 8], weight: [0.0; 8] }
+        Cube { base: [i32::MIN; 3], corners: [Hits::EMPTY; 8] }
     }
 
     #[inline]
-    fn flush<T: Pixel>(&mut self, slab: &mut Slab<'_, T, f32>, max: &[i32; 3]) {
+    fn flush<T: Pixel, const MODE: u8>(&mut self, slab: &mut Slab<'_, T, f32>, max: &[i32; 3]) {
         if self.base[0] != i32::MIN {
-            let comps = slab.comps;
             for j in 0..8 {
-                if self.weight[j] <= 0.0 {
+                if !self.corners[j].any {
                     continue;
                 }
                 let (x, y, z) = (self.base[0] + ((j as i32 >> 2) & 1), self.base[1] + ((j as i32 >> 1) & 1), self.base[2] + (j as i32 & 1));
@@ -274,10 +336,7 @@ impl Cube {
                     continue;
                 }
                 let v = slab.voxel(x, y, z);
-                for (s, r) in slab.sum[v * comps..(v + 1) * comps].iter_mut().zip(&self.sum[j]) {
-                    *s += *r as f32;
-                }
-                slab.acc[v] += self.weight[j] as f32;
+                self.corners[j].apply::<T, MODE>(slab, v);
             }
         }
         *self = Cube::new();

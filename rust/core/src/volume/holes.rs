@@ -98,8 +98,42 @@ const STICKS: [[i32; 3]; 13] = [
 struct Volume<'a, T> {
     data: &'a [T],
     acc: &'a [f32],
+    /// 1 where a pixel reached the voxel (acc != 0)
+    filled: &'a [u8],
     dims: [i32; 3],
     comps: usize,
+}
+
+/// 1 where some voxel of `mask` lies within `r` voxels along every axis (a cube dilation, by
+/// running counts along x, y and z). A hole outside it cannot be filled by a method that looks
+/// no further than `r`, so it is skipped at once.
+fn dilate(mask: &[u8], dims: [usize; 3], r: usize) -> Vec<u8> {
+    let [nx, ny, nz] = dims;
+    let mut cur = mask.to_vec();
+    let strides = [1, nx, nx * ny];
+    for (axis, &n) in [nx, ny, nz].iter().enumerate() {
+        let stride = strides[axis];
+        let mut next = vec![0u8; cur.len()];
+        let lines: Vec<usize> = (0..cur.len()).filter(|&i| (i / stride) % n == 0).collect();
+        for start in lines {
+            let mut count = 0usize;
+            // window [k - r, k + r]: add k + r as k advances, drop k - r - 1
+            for k in 0..n.min(r) {
+                count += cur[start + k * stride] as usize;
+            }
+            for k in 0..n {
+                if k + r < n {
+                    count += cur[start + (k + r) * stride] as usize;
+                }
+                if k > r {
+                    count -= cur[start + (k - r - 1) * stride] as usize;
+                }
+                next[start + k * stride] = (count > 0) as u8;
+            }
+        }
+        cur = next;
+    }
+    cur
 }
 
 impl<T: Pixel> Volume<'_, T> {
@@ -124,8 +158,22 @@ pub fn fill_holes<T: Pixel>(data: &[T], acc: &[f32], dims: [usize; 3], comps: us
     if data.len() != n * comps || acc.len() != n {
         return Err(CoreError::new("data and accumulation must match the volume dimensions"));
     }
-    let vol = Volume { data, acc, dims: dims.map(|d| d as i32), comps };
+    let filled: Vec<u8> = acc.iter().map(|a| (*a != 0.0) as u8).collect();
+    let vol = Volume { data, acc, filled: &filled, dims: dims.map(|d| d as i32), comps };
     let kernels: Vec<Vec<f32>> = methods.iter().map(|m| m.kernel()).collect();
+    let reach: Vec<Vec<u8>> = methods
+        .iter()
+        .map(|m| {
+            let r = match *m {
+                HoleFill::Stick { length_limit, .. } => length_limit.saturating_sub(1),
+                HoleFill::Gaussian { size, .. }
+                | HoleFill::GaussianAccumulation { size, .. }
+                | HoleFill::DistanceWeightInverse { size, .. }
+                | HoleFill::NearestNeighbor { size, .. } => (size - 1) / 2,
+            };
+            dilate(&filled, dims, r)
+        })
+        .collect();
     let plane = dims[0] * dims[1];
     let mut out = vec![T::default(); n * comps];
     let left: usize = out
@@ -144,7 +192,11 @@ pub fn fill_holes<T: Pixel>(data: &[T], acc: &[f32], dims: [usize; 3], comps: us
                     let pos = [x as i32, y as i32, z as i32];
                     let mut all = true;
                     for (c, oc) in o.iter_mut().enumerate() {
-                        let got = methods.iter().zip(&kernels).find_map(|(m, k)| estimate(&vol, m, k, pos, c));
+                        let got = methods
+                            .iter()
+                            .zip(&kernels)
+                            .zip(&reach)
+                            .find_map(|((m, k), near)| if near[v] == 0 { None } else { estimate(&vol, m, k, pos, c) });
                         match got {
                             Some(val) => *oc = val,
                             None => all = false,
@@ -242,7 +294,7 @@ fn stick<T: Pixel>(vol: &Volume<'_, T>, limit: i32, use_sticks: usize, p: [i32; 
                     return None;
                 }
                 let v = vol.index(x, y, z);
-                if vol.acc[v] != 0.0 {
+                if vol.filled[v] != 0 {
                     return Some((j, vol.data[v * vol.comps + c]));
                 }
                 j += 1;
@@ -305,6 +357,22 @@ mod tests {
         assert_eq!(out[26], 0); // (2,2,2) is two voxels away along every axis
         // only the 7 holes in the 2x2x2 corner cube see the filled voxel within radius 1
         assert_eq!(left, 26 - 7);
+    }
+
+    #[test]
+    fn dilation_is_a_cube() {
+        let dims = [7, 6, 5];
+        let mut mask = vec![0u8; 7 * 6 * 5];
+        mask[(2 * 6 + 3) * 7 + 4] = 1; // (4, 3, 2)
+        let d = dilate(&mask, dims, 2);
+        for z in 0..5 {
+            for y in 0..6 {
+                for x in 0..7 {
+                    let inside = (x as i32 - 4).abs() <= 2 && (y as i32 - 3).abs() <= 2 && (z as i32 - 2).abs() <= 2;
+                    assert_eq!(d[(z * 6 + y) * 7 + x] == 1, inside, "({x}, {y}, {z})");
+                }
+            }
+        }
     }
 
     #[test]
