@@ -162,7 +162,8 @@ def numpy_nn(images, mats, origin, dims, spacing, mode):
             latest[flat] = vals
             count[flat] = 1
     if mode == "mean":
-        return np.divide(total, count, out=np.zeros(n), where=count > 0).round().astype(images.dtype), count
+        # means rounded half up, as echovox rounds (np.round would round ties to even)
+        return np.floor(np.divide(total, count, out=np.zeros(n), where=count > 0) + 0.5).astype(images.dtype), count
     return latest, count
 
 
@@ -187,7 +188,7 @@ def numpy_linear_mean(images, mats, origin, dims, spacing):
                     flat = (z[ok] * ny + y[ok]) * nx + x[ok]
                     total += np.bincount(flat, weights=vals[ok] * wgt[ok], minlength=n)
                     weight += np.bincount(flat, weights=wgt[ok], minlength=n)
-    return np.divide(total, weight, out=np.zeros(n), where=weight > 0).round().astype(images.dtype), weight
+    return np.floor(np.divide(total, weight, out=np.zeros(n), where=weight > 0) + 0.5).astype(images.dtype), weight
 
 
 def reconstruction_cases(repeats, quick):
@@ -305,7 +306,7 @@ def main(argv=None) -> int:
         "Each row reconstructs the whole sweep (grid sized from the frames, 0.5 mm) and is timed",
         "from an empty volume. The numpy peer maps all pixels of a frame at once and accumulates",
         "with np.bincount (MEAN) or fancy assignment (LATEST); the agreement column compares it",
-        "with echovox's double-precision path (same rounding rule: half up).",
+        "with echovox's double-precision path (positions and means both rounded half up).",
         "For reference, the issue quotes PLUS's C++ reconstructor on this machine kind, one thread:",
         "NN-MEAN 3.45 ms per frame, NN-LATE with the TRUS fan 0.69 ms, linear MAXIMUM 25.5 ms,",
         "linear MEAN with fan 5.6 ms, STICK hole filling 307 ms (147x106x105 volume); PLUS was not run here.",

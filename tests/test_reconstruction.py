@@ -261,3 +261,37 @@ def test_demo_reconstructs_the_phantom(tmp_path):
     for name in ("sweep.igs.mha", "volume.nrrd", "volume_accumulation.nrrd", "slice_axial.png"):
         assert (tmp_path / name).is_file()
     assert ev.io.read_png(tmp_path / "slice_axial.png").std() > 10
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int16, np.uint32, np.int32, np.float32, np.float64])
+@pytest.mark.parametrize("plus", [False, True])
+def test_pixel_types(dtype, plus):
+    images, mats = _sphere_sweep(n=8)
+    vals = images.astype(np.float64)
+    if dtype == np.int8:
+        vals = vals / 2 - 60  # 20, 200 -> -50, 40
+    elif np.issubdtype(dtype, np.signedinteger):
+        vals = vals - 60
+    images = vals.astype(dtype)
+    r = ev.VolumeReconstructor(0.5, plus_compatible=plus)
+    r.insert_many(images, mats)
+    vol = r.volume()
+    assert vol.data.dtype == dtype
+    hit = vol.accumulation > 0
+    # every reached voxel holds a mean of the two pixel values present (20 and 200, shifted)
+    lo, hi = vals.min(), vals.max()
+    assert hit.sum() > 1000
+    assert vol.data[hit].min() >= lo - 1 and vol.data[hit].max() <= hi + 1
+    assert np.isclose(np.median(vol.data[hit].astype(float)), lo, atol=1)
+
+
+def test_multicomponent_frames():
+    images, mats = _sphere_sweep(n=8)
+    rgb = np.stack([images, images // 2, 255 - images], axis=-1)
+    r = ev.VolumeReconstructor(0.5)
+    r.insert_many(rgb, mats)
+    vol = r.volume()
+    assert vol.data.shape[-1] == 3
+    grey = ev.VolumeReconstructor(0.5)
+    grey.insert_many(images, mats)
+    np.testing.assert_array_equal(vol.data[..., 0], grey.volume().data)
