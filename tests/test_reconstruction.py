@@ -295,3 +295,24 @@ def test_multicomponent_frames():
     grey = ev.VolumeReconstructor(0.5)
     grey.insert_many(images, mats)
     np.testing.assert_array_equal(vol.data[..., 0], grey.volume().data)
+
+
+@pytest.mark.parametrize("plus", [False, True])
+def test_importance_mask_weights_pixels(plus):
+    """Two frames on the same plane: the left half of the mask weighs 255, the right half 0,
+    so the right half of the second frame never counts and IMPORTANCE gives the first."""
+    m = np.eye(4)
+    mask = np.zeros((4, 8), np.uint8)
+    mask[:, :4] = 255
+    r = ev.VolumeReconstructor(1.0, origin=[0, 0, 0], dimensions=[8, 4, 1], compounding="importance",
+                               importance_mask=mask, plus_compatible=plus)
+    r.insert(np.full((4, 8), 100, np.uint8), m)
+    vol = r.volume()
+    assert (vol.data[0, :, :4] == 100).all() and (vol.accumulation[0, :, 4:] == 0).all()
+    r.insert(np.full((4, 8), 200, np.uint8), m)
+    vol = r.volume()
+    assert (vol.data[0, :, :4] == 150).all()  # equal weights: the mean
+    assert (vol.accumulation[0, :, 4:] == 0).all()
+    with pytest.raises(ValueError, match="importance_mask must have shape"):
+        ev.VolumeReconstructor(1.0, origin=[0, 0, 0], dimensions=[8, 4, 1], compounding="importance",
+                               importance_mask=mask).insert(np.zeros((5, 8), np.uint8), m)
