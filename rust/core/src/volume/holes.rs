@@ -95,6 +95,65 @@ const STICKS: [[i32; 3]; 13] = [
     [-1, 1, 1], [1, -1, 1], [-1, -1, 1],
 ];
 
+/// For one stick length limit L and each of the 13 directions d, the number of steps (1..L-1)
+/// from every voxel to the first reached voxel along +d (`fwd`) and along -d (`rvs`), 0 when
+/// there is none before the limit or the volume's edge: exactly what PLUS's stick walks find,
+/// computed by one scan per direction and orientation instead of a walk per hole.
+struct StickTable {
+    fwd: Vec<Vec<u8>>,
+    rvs: Vec<Vec<u8>>,
+}
+
+impl StickTable {
+    fn new(filled: &[u8], dims: [usize; 3], limit: usize) -> Self {
+        let max_steps = limit.saturating_sub(1).min(u8::MAX as usize - 1) as u8;
+        let scans: Vec<Vec<u8>> = (0..26)
+            .into_par_iter()
+            .map(|k| {
+                let d = STICKS[k / 2];
+                let sign = if k % 2 == 0 { 1 } else { -1 };
+                steps_to_filled(filled, dims, [sign * d[0], sign * d[1], sign * d[2]], max_steps)
+            })
+            .collect();
+        let mut fwd = Vec::with_capacity(13);
+        let mut rvs = Vec::with_capacity(13);
+        for (k, scan) in scans.into_iter().enumerate() {
+            if k % 2 == 0 { fwd.push(scan) } else { rvs.push(scan) }
+        }
+        StickTable { fwd, rvs }
+    }
+}
+
+/// Steps from each voxel to the first filled voxel along `d` (within `max_steps`, inside the
+/// volume), 0 for none: `s[v] = 1` if `v + d` is filled, else `s[v + d] + 1` when that is
+/// nonzero and within the limit. Voxels are visited so that `v + d` comes before `v`.
+fn steps_to_filled(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps: u8) -> Vec<u8> {
+    let [nx, ny, nz] = dims.map(|v| v as i32);
+    let mut s = vec![0u8; filled.len()];
+    let order = |n: i32, step: i32| -> Vec<i32> { if step > 0 { (0..n).rev().collect() } else { (0..n).collect() } };
+    let (zs, ys, xs) = (order(nz, d[2]), order(ny, d[1]), order(nx, d[0]));
+    for &z in &zs {
+        for &y in &ys {
+            for &x in &xs {
+                let (x2, y2, z2) = (x + d[0], y + d[1], z + d[2]);
+                if x2 < 0 || y2 < 0 || z2 < 0 || x2 >= nx || y2 >= ny || z2 >= nz {
+                    continue;
+                }
+                let v2 = ((z2 * ny + y2) * nx + x2) as usize;
+                let v = ((z * ny + y) * nx + x) as usize;
+                s[v] = if filled[v2] != 0 {
+                    if max_steps >= 1 { 1 } else { 0 }
+                } else if s[v2] != 0 && s[v2] < max_steps {
+                    s[v2] + 1
+                } else {
+                    0
+                };
+            }
+        }
+    }
+    s
+}
+
 struct Volume<'a, T> {
     data: &'a [T],
     acc: &'a [f32],
@@ -161,6 +220,13 @@ pub fn fill_holes<T: Pixel>(data: &[T], acc: &[f32], dims: [usize; 3], comps: us
     let filled: Vec<u8> = acc.iter().map(|a| (*a != 0.0) as u8).collect();
     let vol = Volume { data, acc, filled: &filled, dims: dims.map(|d| d as i32), comps };
     let kernels: Vec<Vec<f32>> = methods.iter().map(|m| m.kernel()).collect();
+    let sticks: Vec<Option<StickTable>> = methods
+        .iter()
+        .map(|m| match *m {
+            HoleFill::Stick { length_limit, .. } => Some(StickTable::new(&filled, dims, length_limit)),
+            _ => None,
+        })
+        .collect();
     let reach: Vec<Vec<u8>> = methods
         .iter()
         .map(|m| {
@@ -192,11 +258,15 @@ pub fn fill_holes<T: Pixel>(data: &[T], acc: &[f32], dims: [usize; 3], comps: us
                     let pos = [x as i32, y as i32, z as i32];
                     let mut all = true;
                     for (c, oc) in o.iter_mut().enumerate() {
-                        let got = methods
-                            .iter()
-                            .zip(&kernels)
-                            .zip(&reach)
-                            .find_map(|((m, k), near)| if near[v] == 0 { None } else { estimate(&vol, m, k, pos, c) });
+                        let got = methods.iter().zip(&kernels).zip(&reach).zip(&sticks).find_map(|(((m, k), near), table)| {
+                            if near[v] == 0 {
+                                None
+                            } else if let (HoleFill::Stick { length_limit, sticks }, Some(t)) = (m, table) {
+                                stick_from_table(&vol, t, *length_limit as i32, *sticks, v, c)
+                            } else {
+                                estimate(&vol, m, k, pos, c)
+                            }
+                        });
                         match got {
                             Some(val) => *oc = val,
                             None => all = false,
@@ -279,6 +349,52 @@ fn nearest<T: Pixel>(vol: &Volume<'_, T>, size: usize, min_ratio: f32, p: [i32; 
     Some(T::from_f64_trunc(sum / count as f64))
 }
 
+/// PLUS's stick estimate (see `stick`) from the precomputed step tables.
+fn stick_from_table<T: Pixel>(vol: &Volume<'_, T>, t: &StickTable, limit: i32, use_sticks: usize, v: usize, c: usize) -> Option<T> {
+    let (nx, ny) = (vol.dims[0] as isize, vol.dims[1] as isize);
+    let mut values = [T::default(); 13];
+    let mut weights = [0.0f64; 13];
+    for (i, d) in STICKS.iter().enumerate() {
+        let (fwd, rvs) = (t.fwd[i][v] as i32, t.rvs[i][v] as i32);
+        if fwd == 0 || rvs == 0 || rvs > limit - fwd - 1 {
+            continue;
+        }
+        let off = d[0] as isize + d[1] as isize * nx + d[2] as isize * nx * ny;
+        let fv = vol.data[(v as isize + fwd as isize * off) as usize * vol.comps + c];
+        let rv = vol.data[(v as isize - rvs as isize * off) as usize * vol.comps + c];
+        let total = (fwd + rvs + 1) as f64;
+        let w_fwd = (rvs + 1) as f64 / total;
+        let w_rvs = 1.0 - w_fwd;
+        let len = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
+        weights[i] = 1.0 / (total * len);
+        values[i] = T::from_f64_trunc(w_rvs * rv.to_f64() + w_fwd * fv.to_f64());
+    }
+    pick_sticks(&mut weights, &values, use_sticks)
+}
+
+/// PLUS's selection: repeatedly take every stick of the highest remaining weight until
+/// `use_sticks` are taken, and average their values by weight.
+fn pick_sticks<T: Pixel>(weights: &mut [f64; 13], values: &[T; 13], use_sticks: usize) -> Option<T> {
+    let (mut used, mut sum, mut wsum) = (0usize, 0.0f64, 0.0f64);
+    while used < use_sticks {
+        let best = weights.iter().cloned().fold(0.0f64, f64::max);
+        if best == 0.0 {
+            break;
+        }
+        for i in 0..13 {
+            if weights[i] == best {
+                sum += values[i].to_f64() * weights[i];
+                wsum += weights[i];
+                used += 1;
+                weights[i] = 0.0;
+            }
+        }
+    }
+    (wsum != 0.0).then(|| T::from_f64_trunc(sum / wsum))
+}
+
+/// PLUS's stick walk for one hole (the reference form; `stick_from_table` is what runs).
+#[cfg_attr(not(test), allow(dead_code))]
 fn stick<T: Pixel>(vol: &Volume<'_, T>, limit: i32, use_sticks: usize, p: [i32; 3], c: usize) -> Option<T> {
     let mut values = [T::default(); 13];
     let mut weights = [0.0f64; 13];
@@ -310,22 +426,7 @@ fn stick<T: Pixel>(vol: &Volume<'_, T>, limit: i32, use_sticks: usize, p: [i32; 
         weights[i] = 1.0 / (total * len);
         values[i] = T::from_f64_trunc(w_rvs * rv.to_f64() + w_fwd * fv.to_f64());
     }
-    let (mut used, mut sum, mut wsum) = (0usize, 0.0f64, 0.0f64);
-    while used < use_sticks {
-        let best = weights.iter().cloned().fold(0.0f64, f64::max);
-        if best == 0.0 {
-            break;
-        }
-        for i in 0..13 {
-            if weights[i] == best {
-                sum += values[i].to_f64() * weights[i];
-                wsum += weights[i];
-                used += 1;
-                weights[i] = 0.0;
-            }
-        }
-    }
-    (wsum != 0.0).then(|| T::from_f64_trunc(sum / wsum))
+    pick_sticks(&mut weights, &values, use_sticks)
 }
 
 #[cfg(test)]
@@ -357,6 +458,33 @@ mod tests {
         assert_eq!(out[26], 0); // (2,2,2) is two voxels away along every axis
         // only the 7 holes in the 2x2x2 corner cube see the filled voxel within radius 1
         assert_eq!(left, 26 - 7);
+    }
+
+    #[test]
+    fn stick_tables_equal_the_walks() {
+        let dims = [13usize, 11, 9];
+        let n = dims[0] * dims[1] * dims[2];
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 33) as u32
+        };
+        for density in [3u32, 10, 40] {
+            let data: Vec<u8> = (0..n).map(|_| (next() % 256) as u8).collect();
+            let acc: Vec<f32> = (0..n).map(|_| if next() % 100 < density { 1.0 } else { 0.0 }).collect();
+            let filled: Vec<u8> = acc.iter().map(|a| (*a != 0.0) as u8).collect();
+            let vol = Volume { data: &data, acc: &acc, filled: &filled, dims: dims.map(|d| d as i32), comps: 1 };
+            for (limit, sticks) in [(2, 1), (5, 1), (9, 2), (9, 13)] {
+                let t = StickTable::new(&filled, dims, limit);
+                for v in 0..n {
+                    if filled[v] != 0 {
+                        continue;
+                    }
+                    let p = [(v % dims[0]) as i32, ((v / dims[0]) % dims[1]) as i32, (v / (dims[0] * dims[1])) as i32];
+                    assert_eq!(stick_from_table(&vol, &t, limit as i32, sticks, v, 0), stick(&vol, limit as i32, sticks, p, 0), "{v} {limit}");
+                }
+            }
+        }
     }
 
     #[test]
