@@ -119,6 +119,10 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             // every pixel is still checked)
             let (a, b) = axis_range(base[0], m[0], max[0], a, b);
             let (a, b) = axis_range(base[1], m[4], max[1], a, b);
+            if !LINEAR {
+                nearest_segment::<T, MODE>(slab, line, imp_line, &base, m, a, b, comps, reject, &max);
+                continue;
+            }
             // consecutive pixels that land in the same voxel are summed in a run before they
             // touch memory (several pixels share a voxel at usual spacings), which removes the
             // store-to-load dependency between them
@@ -203,6 +207,99 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             cube.flush::<T, MODE>(slab, &max);
         }
     }
+}
+
+/// `base + step * u + 1/2`: the position whose truncation is the nearest voxel (round half up).
+#[inline(always)]
+fn q_at(base: f64, step: f64, u: i32) -> f64 {
+    (base + step * u as f64) + 0.5
+}
+
+/// Smallest `u` in `a..=b` with `pred(u)` (false then true along `u`), or `b + 1`.
+fn first_true(a: i32, b: i32, pred: impl Fn(i32) -> bool) -> i32 {
+    let (mut lo, mut hi) = (a, b + 1);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if pred(mid) {
+            hi = mid;
+        } else {
+            lo = mid + 1;
+        }
+    }
+    lo
+}
+
+/// The pixels `u` of `a..=b` with `lo <= q_at(base, step, u) < hi`, as an interval. `q_at` is
+/// monotonic in `u` (each floating-point step is), so the set is an interval and binary
+/// searches with the very same arithmetic as the insertion loop find its exact ends.
+fn exact_span(base: f64, step: f64, lo: f64, hi: f64, a: i32, b: i32) -> (i32, i32) {
+    if a > b {
+        return (a, a - 1);
+    }
+    let q = |u| q_at(base, step, u);
+    if step == 0.0 {
+        let v = q(a);
+        return if v >= lo && v < hi { (a, b) } else { (a, a - 1) };
+    }
+    let (first, end) = if step > 0.0 {
+        (first_true(a, b, |u| q(u) >= lo), first_true(a, b, |u| q(u) >= hi))
+    } else {
+        (first_true(a, b, |u| q(u) < hi), first_true(a, b, |u| q(u) < lo))
+    };
+    (first, end - 1)
+}
+
+/// Nearest-neighbour insertion of one row segment: the exact sub-segment that lands inside the
+/// slab is found first, so the loop itself needs no bounds checks; consecutive pixels that
+/// fall in one voxel are combined in a run before they touch memory.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn nearest_segment<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, f32>,
+    line: &[T],
+    imp_line: Option<&[u8]>,
+    base: &[f64; 3],
+    m: &[f64; 16],
+    a: i32,
+    b: i32,
+    comps: usize,
+    reject: Option<f64>,
+    max: &[i32; 3],
+) {
+    let (a, b) = exact_span(base[0], m[0], 0.0, (max[0] + 1) as f64, a, b);
+    let (a, b) = exact_span(base[1], m[4], 0.0, (max[1] + 1) as f64, a, b);
+    let (a, b) = exact_span(base[2], m[8], slab.z0 as f64, slab.z1 as f64, a, b);
+    if a > b {
+        return;
+    }
+    let mut run = Run::new();
+    for i in a..=b {
+        let px = &line[i as usize * comps..(i as usize + 1) * comps];
+        if let Some(t) = reject {
+            if px.iter().map(|v| v.to_f64()).sum::<f64>() < t {
+                continue;
+            }
+        }
+        let weight = if MODE == IMPORTANCE { imp_line.map_or(0.0, |l| l[i as usize] as f64) } else { 1.0 };
+        if MODE == IMPORTANCE && weight == 0.0 {
+            continue;
+        }
+        // inside the span every coordinate is in range, so truncation is the floor
+        let x = q_at(base[0], m[0], i) as i32;
+        let y = q_at(base[1], m[4], i) as i32;
+        let z = q_at(base[2], m[8], i) as i32;
+        if comps <= RUN_COMPONENTS {
+            let v = slab.voxel(x, y, z);
+            if v != run.voxel {
+                run.flush::<T, MODE>(slab);
+                run.voxel = v;
+            }
+            run.hits.add::<T, MODE>(px, weight);
+        } else {
+            apply::<T, MODE>(slab, px, x, y, z, weight as f32, 1.0);
+        }
+    }
+    run.flush::<T, MODE>(slab);
 }
 
 /// Pixel sub-range of `a..=b` where `base + d * u` can lie within `-1 ..= max + 1`.
@@ -376,6 +473,31 @@ fn apply<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, px: &[T], x: i32
             }
             slab.data[v * comps..(v + 1) * comps].copy_from_slice(px);
             slab.acc[v] += frac as f32;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exact_span_matches_a_pixel_by_pixel_check() {
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for _ in 0..2000 {
+            let base = rnd() * 50.0;
+            let step = if rnd() > 0.8 { 0.0 } else { rnd() * 0.3 };
+            let (lo, hi) = (rnd().abs() * 10.0, 10.0 + rnd().abs() * 40.0);
+            let (a, b) = (0, 819);
+            let (s, e) = exact_span(base, step, lo, hi, a, b);
+            for u in a..=b {
+                let q = q_at(base, step, u);
+                assert_eq!(q >= lo && q < hi, u >= s && u <= e, "base {base} step {step} u {u}");
+            }
         }
     }
 }
