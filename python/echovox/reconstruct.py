@@ -95,7 +95,6 @@ def reconstruct(sequence: TrackedSequence, config, image_to_reference: str | Non
     if images.dtype.name not in ("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64"):
         images = images.astype(np.float32)
     total = int(use.sum())
-    done_before = [0]
 
     def report(done):
         if progress is not None:
@@ -105,7 +104,6 @@ def reconstruct(sequence: TrackedSequence, config, image_to_reference: str | Non
     inserted_at = time.perf_counter()
     vol = rec.fill_holes(cfg.hole_filling) if cfg.hole_filling else rec.volume()
     end = time.perf_counter()
-    del done_before
     vol.info.update(
         frames_total=n,
         frames_used=int(used),

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _core
-from ._checks import as_float_array, as_int, as_poses, as_positive
+from ._checks import as_float_array, as_int, as_poses
 from .io.volume import Volume
 
 __all__ = ["VolumeReconstructor", "Fan", "HoleFilling", "grid_from_frames", "DEFAULT_MAX_BYTES"]

@@ -226,7 +226,6 @@ impl<T: Pixel> Reconstructor<T> {
         check_affine(image_to_reference, "image_to_reference")?;
         let m = self.index_matrix(image_to_reference);
         let (nx, ny, nz) = (self.grid.dims[0], self.grid.dims[1], self.grid.dims[2]);
-        let plane = nx * ny;
         // slabs of whole z planes: one for a single thread, a few per thread otherwise (balance)
         let tasks = if self.threads == 1 { 1 } else { (self.threads * 3).min(nz) };
         let per = nz.div_ceil(tasks);
@@ -253,7 +252,6 @@ impl<T: Pixel> Reconstructor<T> {
             }
             _ => unreachable!("the accumulation and the rows are built for the same path"),
         };
-        let _ = plane;
         self.overflow += overflow;
         self.frames_inserted += 1;
         Ok(())
