@@ -35,6 +35,10 @@ impl CleanRows {
                 if row < y0 || row > y1 || x0 > x1 {
                     return out;
                 }
+                if fan.is_none() {
+                    out.push((x0 as i32, x1 as i32));
+                    return out;
+                }
                 let mut open: Option<i32> = None;
                 for col in x0..=x1 {
                     let inside = match fan {
