@@ -134,15 +134,8 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             let mut cube = Cube::new();
             for i in a..=b {
                 let px = &line[i as usize * comps..(i as usize + 1) * comps];
-                if let Some(t) = reject {
-                    if px.iter().map(|v| v.to_f64()).sum::<f64>() < t {
-                        continue;
-                    }
-                }
-                let weight = if MODE == IMPORTANCE { imp_line.map_or(0.0, |l| l[i as usize] as f32) } else { 1.0 };
-                if MODE == IMPORTANCE && weight == 0.0 {
-                    continue;
-                }
+                let Some(weight) = pixel_weight::<T, MODE>(px, imp_line, i, reject) else { continue };
+                let weight = weight as f32;
                 let u = i as f64;
                 let p = [base[0] + m[0] * u, base[1] + m[4] * u, base[2] + m[8] * u];
                 if !LINEAR {
@@ -213,6 +206,22 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
     }
 }
 
+/// The weight a pixel enters with (its importance for IMPORTANCE, else 1), or None when it is
+/// rejected (darker than the threshold summed over components, or of zero importance).
+#[inline(always)]
+fn pixel_weight<T: Pixel, const MODE: u8>(px: &[T], imp_line: Option<&[u8]>, i: i32, reject: Option<f64>) -> Option<f64> {
+    if let Some(t) = reject {
+        if px.iter().map(|v| v.to_f64()).sum::<f64>() < t {
+            return None;
+        }
+    }
+    if MODE == IMPORTANCE {
+        let w = imp_line.map_or(0.0, |l| l[i as usize] as f64);
+        return (w != 0.0).then_some(w);
+    }
+    Some(1.0)
+}
+
 /// `base + step * u + 1/2`: the position whose truncation is the nearest voxel (round half up).
 #[inline(always)]
 fn q_at(base: f64, step: f64, u: i32) -> f64 {
@@ -279,15 +288,7 @@ fn nearest_segment<T: Pixel, const MODE: u8>(
     let mut run = Run::new();
     for i in a..=b {
         let px = &line[i as usize * comps..(i as usize + 1) * comps];
-        if let Some(t) = reject {
-            if px.iter().map(|v| v.to_f64()).sum::<f64>() < t {
-                continue;
-            }
-        }
-        let weight = if MODE == IMPORTANCE { imp_line.map_or(0.0, |l| l[i as usize] as f64) } else { 1.0 };
-        if MODE == IMPORTANCE && weight == 0.0 {
-            continue;
-        }
+        let Some(weight) = pixel_weight::<T, MODE>(px, imp_line, i, reject) else { continue };
         // inside the span every coordinate is in range, so truncation is the floor
         let x = q_at(base[0], m[0], i) as i32;
         let y = q_at(base[1], m[4], i) as i32;

@@ -362,14 +362,21 @@ fn stick_from_table<T: Pixel>(vol: &Volume<'_, T>, t: &StickTable, limit: i32, u
         let off = d[0] as isize + d[1] as isize * nx + d[2] as isize * nx * ny;
         let fv = vol.data[(v as isize + fwd as isize * off) as usize * vol.comps + c];
         let rv = vol.data[(v as isize - rvs as isize * off) as usize * vol.comps + c];
-        let total = (fwd + rvs + 1) as f64;
-        let w_fwd = (rvs + 1) as f64 / total;
-        let w_rvs = 1.0 - w_fwd;
-        let len = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
-        weights[i] = 1.0 / (total * len);
-        values[i] = T::from_f64_trunc(w_rvs * rv.to_f64() + w_fwd * fv.to_f64());
+        (weights[i], values[i]) = stick_estimate(d, fwd, rvs, fv, rv);
     }
     pick_sticks(&mut weights, &values, use_sticks)
+}
+
+/// PLUS's score and value of one stick through a hole, found `fwd` steps ahead (value `fv`) and
+/// `rvs` steps back (`rv`): weight 1 / ((fwd + rvs + 1) |d|), value the two ends blended by
+/// (rvs + 1) / (fwd + rvs + 1), truncated to the pixel type.
+#[inline]
+fn stick_estimate<T: Pixel>(d: &[i32; 3], fwd: i32, rvs: i32, fv: T, rv: T) -> (f64, T) {
+    let total = (fwd + rvs + 1) as f64;
+    let w_fwd = (rvs + 1) as f64 / total;
+    let w_rvs = 1.0 - w_fwd;
+    let len = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
+    (1.0 / (total * len), T::from_f64_trunc(w_rvs * rv.to_f64() + w_fwd * fv.to_f64()))
 }
 
 /// PLUS's selection: repeatedly take every stick of the highest remaining weight until
@@ -419,12 +426,7 @@ fn stick<T: Pixel>(vol: &Volume<'_, T>, limit: i32, use_sticks: usize, p: [i32; 
         };
         let Some((fwd, fv)) = walk(1, limit - 1) else { continue };
         let Some((rvs, rv)) = walk(-1, limit - fwd - 1) else { continue };
-        let total = (fwd + rvs + 1) as f64;
-        let w_fwd = (rvs + 1) as f64 / total;
-        let w_rvs = 1.0 - w_fwd;
-        let len = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
-        weights[i] = 1.0 / (total * len);
-        values[i] = T::from_f64_trunc(w_rvs * rv.to_f64() + w_fwd * fv.to_f64());
+        (weights[i], values[i]) = stick_estimate(d, fwd, rvs, fv, rv);
     }
     pick_sticks(&mut weights, &values, use_sticks)
 }
