@@ -6,6 +6,7 @@
 
 use super::options::mode::{IMPORTANCE, MAXIMUM, MEAN};
 use super::options::{dispatch, Options};
+use super::nearest_runs;
 use super::pixel::Pixel;
 use super::slab::{row_range, Slab};
 
@@ -112,6 +113,7 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
     let comps = slab.comps;
     let max = [slab.nx - 1, slab.ny - 1, nz - 1];
     let reject = opts.pixel_rejection.map(|t| t * comps as f64);
+    let mut scratch = (comps == 1 && nearest_runs::fits(slab)).then(|| nearest_runs::Scratch::<T>::new(width));
     for (row, spans) in rows.spans.iter().enumerate() {
         let v = row as f64;
         let base = [m[1] * v + m[3], m[5] * v + m[7], m[9] * v + m[11]];
@@ -124,7 +126,7 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             let (a, b) = axis_range(base[0], m[0], max[0], a, b);
             let (a, b) = axis_range(base[1], m[4], max[1], a, b);
             if !LINEAR {
-                nearest_segment::<T, MODE>(slab, line, imp_line, &base, m, a, b, comps, reject, &max);
+                nearest_segment::<T, MODE>(slab, line, imp_line, &base, m, a, b, comps, reject, &max, scratch.as_mut());
                 continue;
             }
             // consecutive pixels that land in the same voxel are summed in a run before they
@@ -278,12 +280,16 @@ fn nearest_segment<T: Pixel, const MODE: u8>(
     comps: usize,
     reject: Option<f64>,
     max: &[i32; 3],
+    scratch: Option<&mut nearest_runs::Scratch<T>>,
 ) {
     let (a, b) = exact_span(base[0], m[0], 0.0, (max[0] + 1) as f64, a, b);
     let (a, b) = exact_span(base[1], m[4], 0.0, (max[1] + 1) as f64, a, b);
     let (a, b) = exact_span(base[2], m[8], slab.z0 as f64, slab.z1 as f64, a, b);
     if a > b {
         return;
+    }
+    if let Some(scratch) = scratch {
+        return nearest_runs::insert_segment::<T, MODE>(slab, line, imp_line, base, [m[0], m[4], m[8]], a, b, reject, scratch);
     }
     let mut run = Run::new();
     for i in a..=b {

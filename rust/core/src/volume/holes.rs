@@ -4,6 +4,7 @@
 //! does not depend on the visiting order, and planes are filled in parallel.
 
 use super::pixel::Pixel;
+use super::stick::StickTable;
 use crate::error::{CoreError, Result};
 use rayon::prelude::*;
 
@@ -87,80 +88,13 @@ impl HoleFill {
     }
 }
 
-const STICKS: [[i32; 3]; 13] = [
-    [1, 0, 0], [0, 1, 0], [0, 0, 1],
-    [1, 1, 0], [1, 0, 1], [0, 1, 1],
-    [1, -1, 0], [1, 0, -1], [0, 1, -1],
-    [1, 1, 1],
-    [-1, 1, 1], [1, -1, 1], [-1, -1, 1],
-];
-
-/// For one stick length limit L and each of the 13 directions d, the number of steps (1..L-1)
-/// from every voxel to the first reached voxel along +d (`fwd`) and along -d (`rvs`), 0 when
-/// there is none before the limit or the volume's edge: exactly what PLUS's stick walks find,
-/// computed by one scan per direction and orientation instead of a walk per hole.
-struct StickTable {
-    fwd: Vec<Vec<u8>>,
-    rvs: Vec<Vec<u8>>,
-}
-
-impl StickTable {
-    fn new(filled: &[u8], dims: [usize; 3], limit: usize) -> Self {
-        let max_steps = limit.saturating_sub(1).min(u8::MAX as usize - 1) as u8;
-        let scans: Vec<Vec<u8>> = (0..26)
-            .into_par_iter()
-            .map(|k| {
-                let d = STICKS[k / 2];
-                let sign = if k % 2 == 0 { 1 } else { -1 };
-                steps_to_filled(filled, dims, [sign * d[0], sign * d[1], sign * d[2]], max_steps)
-            })
-            .collect();
-        let mut fwd = Vec::with_capacity(13);
-        let mut rvs = Vec::with_capacity(13);
-        for (k, scan) in scans.into_iter().enumerate() {
-            if k % 2 == 0 { fwd.push(scan) } else { rvs.push(scan) }
-        }
-        StickTable { fwd, rvs }
-    }
-}
-
-/// Steps from each voxel to the first filled voxel along `d` (within `max_steps`, inside the
-/// volume), 0 for none: `s[v] = 1` if `v + d` is filled, else `s[v + d] + 1` when that is
-/// nonzero and within the limit. Voxels are visited so that `v + d` comes before `v`.
-fn steps_to_filled(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps: u8) -> Vec<u8> {
-    let [nx, ny, nz] = dims.map(|v| v as i32);
-    let mut s = vec![0u8; filled.len()];
-    let order = |n: i32, step: i32| -> Vec<i32> { if step > 0 { (0..n).rev().collect() } else { (0..n).collect() } };
-    let (zs, ys, xs) = (order(nz, d[2]), order(ny, d[1]), order(nx, d[0]));
-    for &z in &zs {
-        for &y in &ys {
-            for &x in &xs {
-                let (x2, y2, z2) = (x + d[0], y + d[1], z + d[2]);
-                if x2 < 0 || y2 < 0 || z2 < 0 || x2 >= nx || y2 >= ny || z2 >= nz {
-                    continue;
-                }
-                let v2 = ((z2 * ny + y2) * nx + x2) as usize;
-                let v = ((z * ny + y) * nx + x) as usize;
-                s[v] = if filled[v2] != 0 {
-                    if max_steps >= 1 { 1 } else { 0 }
-                } else if s[v2] != 0 && s[v2] < max_steps {
-                    s[v2] + 1
-                } else {
-                    0
-                };
-            }
-        }
-    }
-    s
-}
-
-struct Volume<'a, T> {
-    data: &'a [T],
-    acc: &'a [f32],
+pub(super) struct Volume<'a, T> {
+    pub data: &'a [T],
+    pub acc: &'a [f32],
     /// 1 where a pixel reached the voxel (acc != 0)
-    filled: &'a [u8],
-    dims: [i32; 3],
-    comps: usize,
+    pub filled: &'a [u8],
+    pub dims: [i32; 3],
+    pub comps: usize,
 }
 
 /// 1 where some voxel of `mask` lies within `r` voxels along every axis (a cube dilation, by
@@ -168,40 +102,77 @@ struct Volume<'a, T> {
 /// no further than `r`, so it is skipped at once.
 fn dilate(mask: &[u8], dims: [usize; 3], r: usize) -> Vec<u8> {
     let [nx, ny, nz] = dims;
-    let mut cur = mask.to_vec();
-    let strides = [1, nx, nx * ny];
-    for (axis, &n) in [nx, ny, nz].iter().enumerate() {
-        let stride = strides[axis];
-        let mut next = vec![0u8; cur.len()];
-        let lines: Vec<usize> = (0..cur.len()).filter(|&i| (i / stride) % n == 0).collect();
-        for start in lines {
-            let mut count = 0usize;
-            // window [k - r, k + r]: add k + r as k advances, drop k - r - 1
-            for k in 0..n.min(r) {
-                count += cur[start + k * stride] as usize;
-            }
-            for k in 0..n {
-                if k + r < n {
-                    count += cur[start + (k + r) * stride] as usize;
-                }
-                if k > r {
-                    count -= cur[start + (k - r - 1) * stride] as usize;
-                }
-                next[start + k * stride] = (count > 0) as u8;
-            }
+    // along x: a running count per row, rows in parallel
+    let mut along_x = vec![0u8; mask.len()];
+    along_x.par_chunks_mut(nx).zip(mask.par_chunks(nx)).for_each(|(out, row)| {
+        let mut count = 0usize;
+        for k in 0..nx.min(r) {
+            count += row[k] as usize;
         }
-        cur = next;
+        for k in 0..nx {
+            if k + r < nx {
+                count += row[k + r] as usize;
+            }
+            if k > r {
+                count -= row[k - r - 1] as usize;
+            }
+            out[k] = (count > 0) as u8;
+        }
+    });
+    // along y (within each plane, planes in parallel) and then z: the same running count with
+    // whole rows (planes) as elements, so the inner loops run over contiguous memory
+    let mut along_y = vec![0u8; mask.len()];
+    along_y.par_chunks_mut(nx * ny).zip(along_x.par_chunks(nx * ny)).for_each(|(out, plane)| dilate_lines(plane, out, nx, ny, r));
+    let mut along_z = vec![0u8; mask.len()];
+    let plane = nx * ny;
+    let chunk = plane.div_ceil(rayon::current_num_threads().max(1) * 4).max(1024);
+    // z lines: split each plane's voxels into column blocks handled in parallel
+    let blocks: Vec<(usize, usize)> = (0..plane).step_by(chunk).map(|a| (a, (a + chunk).min(plane))).collect();
+    let results: Vec<Vec<u8>> = blocks
+        .par_iter()
+        .map(|&(a, b)| {
+            let w = b - a;
+            let src: Vec<u8> = (0..nz).flat_map(|z| along_y[z * plane + a..z * plane + b].iter().copied()).collect();
+            let mut out = vec![0u8; w * nz];
+            dilate_lines(&src, &mut out, w, nz, r);
+            out
+        })
+        .collect();
+    for (&(a, b), out) in blocks.iter().zip(&results) {
+        let w = b - a;
+        for z in 0..nz {
+            along_z[z * plane + a..z * plane + b].copy_from_slice(&out[z * w..(z + 1) * w]);
+        }
     }
-    cur
+    along_z
+}
+
+/// Cube dilation of radius `r` along the second axis of an `n` x `width` array (rows of
+/// `width`): `out[k] = 1` where one of rows `k - r ..= k + r` is nonzero.
+fn dilate_lines(src: &[u8], out: &mut [u8], width: usize, n: usize, r: usize) {
+    let mut count = vec![0u32; width];
+    let row = |k: usize| &src[k * width..(k + 1) * width];
+    for k in 0..n.min(r) {
+        count.iter_mut().zip(row(k)).for_each(|(c, v)| *c += *v as u32);
+    }
+    for k in 0..n {
+        if k + r < n {
+            count.iter_mut().zip(row(k + r)).for_each(|(c, v)| *c += *v as u32);
+        }
+        if k > r {
+            count.iter_mut().zip(row(k - r - 1)).for_each(|(c, v)| *c -= *v as u32);
+        }
+        out[k * width..(k + 1) * width].iter_mut().zip(&count).for_each(|(o, c)| *o = (*c > 0) as u8);
+    }
 }
 
 impl<T: Pixel> Volume<'_, T> {
     #[inline]
-    fn inside(&self, x: i32, y: i32, z: i32) -> bool {
+    pub fn inside(&self, x: i32, y: i32, z: i32) -> bool {
         x >= 0 && y >= 0 && z >= 0 && x < self.dims[0] && y < self.dims[1] && z < self.dims[2]
     }
     #[inline]
-    fn index(&self, x: i32, y: i32, z: i32) -> usize {
+    pub fn index(&self, x: i32, y: i32, z: i32) -> usize {
         ((z * self.dims[1] + y) * self.dims[0] + x) as usize
     }
 }
@@ -223,7 +194,7 @@ pub fn fill_holes<T: Pixel>(data: &[T], acc: &[f32], dims: [usize; 3], comps: us
     let sticks: Vec<Option<StickTable>> = methods
         .iter()
         .map(|m| match *m {
-            HoleFill::Stick { length_limit, .. } => Some(StickTable::new(&filled, dims, length_limit)),
+            HoleFill::Stick { length_limit, sticks } => Some(StickTable::new(&filled, dims, length_limit, sticks)),
             _ => None,
         })
         .collect();
@@ -261,8 +232,8 @@ pub fn fill_holes<T: Pixel>(data: &[T], acc: &[f32], dims: [usize; 3], comps: us
                         let got = methods.iter().zip(&kernels).zip(&reach).zip(&sticks).find_map(|(((m, k), near), table)| {
                             if near[v] == 0 {
                                 None
-                            } else if let (HoleFill::Stick { length_limit, sticks }, Some(t)) = (m, table) {
-                                stick_from_table(&vol, t, *length_limit as i32, *sticks, v, c)
+                            } else if let Some(t) = table {
+                                t.estimate(&vol, v, pos, c)
                             } else {
                                 estimate(&vol, m, k, pos, c)
                             }
@@ -290,7 +261,7 @@ fn estimate<T: Pixel>(vol: &Volume<'_, T>, method: &HoleFill, kernel: &[f32], p:
         }
         HoleFill::GaussianAccumulation { size, min_ratio, .. } => weighted(vol, kernel, size, min_ratio, p, c, true),
         HoleFill::NearestNeighbor { size, min_ratio } => nearest(vol, size, min_ratio, p, c),
-        HoleFill::Stick { length_limit, sticks } => stick(vol, length_limit as i32, sticks, p, c),
+        HoleFill::Stick { length_limit, sticks } => super::stick::stick(vol, length_limit as i32, sticks, p, c),
     }
 }
 
@@ -349,88 +320,6 @@ fn nearest<T: Pixel>(vol: &Volume<'_, T>, size: usize, min_ratio: f32, p: [i32; 
     Some(T::from_f64_trunc(sum / count as f64))
 }
 
-/// PLUS's stick estimate (see `stick`) from the precomputed step tables.
-fn stick_from_table<T: Pixel>(vol: &Volume<'_, T>, t: &StickTable, limit: i32, use_sticks: usize, v: usize, c: usize) -> Option<T> {
-    let (nx, ny) = (vol.dims[0] as isize, vol.dims[1] as isize);
-    let mut values = [T::default(); 13];
-    let mut weights = [0.0f64; 13];
-    for (i, d) in STICKS.iter().enumerate() {
-        let (fwd, rvs) = (t.fwd[i][v] as i32, t.rvs[i][v] as i32);
-        if fwd == 0 || rvs == 0 || rvs > limit - fwd - 1 {
-            continue;
-        }
-        let off = d[0] as isize + d[1] as isize * nx + d[2] as isize * nx * ny;
-        let fv = vol.data[(v as isize + fwd as isize * off) as usize * vol.comps + c];
-        let rv = vol.data[(v as isize - rvs as isize * off) as usize * vol.comps + c];
-        (weights[i], values[i]) = stick_estimate(d, fwd, rvs, fv, rv);
-    }
-    pick_sticks(&mut weights, &values, use_sticks)
-}
-
-/// PLUS's score and value of one stick through a hole, found `fwd` steps ahead (value `fv`) and
-/// `rvs` steps back (`rv`): weight 1 / ((fwd + rvs + 1) |d|), value the two ends blended by
-/// (rvs + 1) / (fwd + rvs + 1), truncated to the pixel type.
-#[inline]
-fn stick_estimate<T: Pixel>(d: &[i32; 3], fwd: i32, rvs: i32, fv: T, rv: T) -> (f64, T) {
-    let total = (fwd + rvs + 1) as f64;
-    let w_fwd = (rvs + 1) as f64 / total;
-    let w_rvs = 1.0 - w_fwd;
-    let len = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
-    (1.0 / (total * len), T::from_f64_trunc(w_rvs * rv.to_f64() + w_fwd * fv.to_f64()))
-}
-
-/// PLUS's selection: repeatedly take every stick of the highest remaining weight until
-/// `use_sticks` are taken, and average their values by weight.
-fn pick_sticks<T: Pixel>(weights: &mut [f64; 13], values: &[T; 13], use_sticks: usize) -> Option<T> {
-    let (mut used, mut sum, mut wsum) = (0usize, 0.0f64, 0.0f64);
-    while used < use_sticks {
-        let best = weights.iter().cloned().fold(0.0f64, f64::max);
-        if best == 0.0 {
-            break;
-        }
-        for i in 0..13 {
-            if weights[i] == best {
-                sum += values[i].to_f64() * weights[i];
-                wsum += weights[i];
-                used += 1;
-                weights[i] = 0.0;
-            }
-        }
-    }
-    (wsum != 0.0).then(|| T::from_f64_trunc(sum / wsum))
-}
-
-/// PLUS's stick walk for one hole (the reference form; `stick_from_table` is what runs).
-#[cfg_attr(not(test), allow(dead_code))]
-fn stick<T: Pixel>(vol: &Volume<'_, T>, limit: i32, use_sticks: usize, p: [i32; 3], c: usize) -> Option<T> {
-    let mut values = [T::default(); 13];
-    let mut weights = [0.0f64; 13];
-    for (i, d) in STICKS.iter().enumerate() {
-        let walk = |sign: i32, max_steps: i32| -> Option<(i32, T)> {
-            let (mut x, mut y, mut z) = (p[0], p[1], p[2]);
-            let mut j = 1;
-            while j <= max_steps {
-                x += sign * d[0];
-                y += sign * d[1];
-                z += sign * d[2];
-                if !vol.inside(x, y, z) {
-                    return None;
-                }
-                let v = vol.index(x, y, z);
-                if vol.filled[v] != 0 {
-                    return Some((j, vol.data[v * vol.comps + c]));
-                }
-                j += 1;
-            }
-            None
-        };
-        let Some((fwd, fv)) = walk(1, limit - 1) else { continue };
-        let Some((rvs, rv)) = walk(-1, limit - fwd - 1) else { continue };
-        (weights[i], values[i]) = stick_estimate(d, fwd, rvs, fv, rv);
-    }
-    pick_sticks(&mut weights, &values, use_sticks)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -463,33 +352,6 @@ mod tests {
     }
 
     #[test]
-    fn stick_tables_equal_the_walks() {
-        let dims = [13usize, 11, 9];
-        let n = dims[0] * dims[1] * dims[2];
-        let mut seed = 12345u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 33) as u32
-        };
-        for density in [3u32, 10, 40] {
-            let data: Vec<u8> = (0..n).map(|_| (next() % 256) as u8).collect();
-            let acc: Vec<f32> = (0..n).map(|_| if next() % 100 < density { 1.0 } else { 0.0 }).collect();
-            let filled: Vec<u8> = acc.iter().map(|a| (*a != 0.0) as u8).collect();
-            let vol = Volume { data: &data, acc: &acc, filled: &filled, dims: dims.map(|d| d as i32), comps: 1 };
-            for (limit, sticks) in [(2, 1), (5, 1), (9, 2), (9, 13)] {
-                let t = StickTable::new(&filled, dims, limit);
-                for v in 0..n {
-                    if filled[v] != 0 {
-                        continue;
-                    }
-                    let p = [(v % dims[0]) as i32, ((v / dims[0]) % dims[1]) as i32, (v / (dims[0] * dims[1])) as i32];
-                    assert_eq!(stick_from_table(&vol, &t, limit as i32, sticks, v, 0), stick(&vol, limit as i32, sticks, p, 0), "{v} {limit}");
-                }
-            }
-        }
-    }
-
-    #[test]
     fn dilation_is_a_cube() {
         let dims = [7, 6, 5];
         let mut mask = vec![0u8; 7 * 6 * 5];
@@ -500,6 +362,38 @@ mod tests {
                 for x in 0..7 {
                     let inside = (x as i32 - 4).abs() <= 2 && (y as i32 - 3).abs() <= 2 && (z as i32 - 2).abs() <= 2;
                     assert_eq!(d[(z * 6 + y) * 7 + x] == 1, inside, "({x}, {y}, {z})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn dilation_equals_a_brute_force_cube() {
+        let dims = [23usize, 9, 14];
+        let mut seed = 99u64;
+        let mask: Vec<u8> = (0..dims[0] * dims[1] * dims[2])
+            .map(|_| {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((seed >> 33) % 50 == 0) as u8
+            })
+            .collect();
+        for r in [0usize, 1, 3, 8, 30] {
+            let d = dilate(&mask, dims, r);
+            for z in 0..dims[2] {
+                for y in 0..dims[1] {
+                    for x in 0..dims[0] {
+                        let near = (0..dims[2]).any(|z2| {
+                            (0..dims[1]).any(|y2| {
+                                (0..dims[0]).any(|x2| {
+                                    mask[(z2 * dims[1] + y2) * dims[0] + x2] == 1
+                                        && x.abs_diff(x2) <= r
+                                        && y.abs_diff(y2) <= r
+                                        && z.abs_diff(z2) <= r
+                                })
+                            })
+                        });
+                        assert_eq!(d[(z * dims[1] + y) * dims[0] + x] == 1, near, "r={r} ({x}, {y}, {z})");
+                    }
                 }
             }
         }

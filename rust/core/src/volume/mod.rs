@@ -7,11 +7,13 @@
 pub mod clean_insert;
 pub mod fixed;
 pub mod holes;
+pub mod nearest_runs;
 pub mod options;
 pub mod pixel;
 pub mod plus_extent;
 pub mod plus_insert;
 pub mod slab;
+mod stick;
 
 pub use holes::HoleFill;
 pub use options::{Compounding, Fan, Grid, Interpolation, Options};

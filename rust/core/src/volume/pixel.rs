@@ -6,7 +6,10 @@ use super::fixed::{round_fixed, Fixed};
 pub trait Pixel: Copy + Send + Sync + Default + PartialOrd + std::fmt::Debug + 'static {
     const NAME: &'static str;
     const IS_FLOAT: bool;
+    /// What nearest-neighbour runs accumulate in: exact integers, or doubles for floats.
+    type Run: super::nearest_runs::RunValue;
     fn to_f64(self) -> f64;
+    fn to_run(self) -> Self::Run;
     /// C's conversion from double: truncation towards zero (saturating here where C is undefined).
     fn from_f64_trunc(v: f64) -> Self;
     /// Round half away from zero and clamp to the type's range (floats: unchanged).
@@ -45,9 +48,14 @@ macro_rules! int_pixel {
         impl Pixel for $t {
             const NAME: &'static str = $name;
             const IS_FLOAT: bool = false;
+            type Run = i64;
             #[inline]
             fn to_f64(self) -> f64 {
                 self as f64
+            }
+            #[inline(always)]
+            fn to_run(self) -> i64 {
+                self as i64
             }
             #[inline]
             fn from_f64_trunc(v: f64) -> Self {
@@ -114,8 +122,13 @@ macro_rules! float_pixel {
         impl Pixel for $t {
             const NAME: &'static str = $name;
             const IS_FLOAT: bool = true;
+            type Run = f64;
             #[inline]
             fn to_f64(self) -> f64 {
+                self as f64
+            }
+            #[inline(always)]
+            fn to_run(self) -> f64 {
                 self as f64
             }
             #[inline]

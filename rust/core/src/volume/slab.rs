@@ -28,7 +28,7 @@ impl<T: Pixel, A> Slab<'_, T, A> {
     /// Offset of voxel (x, y, z), z inside the slab.
     #[inline]
     pub fn voxel(&self, x: i32, y: i32, z: i32) -> usize {
-        (((z - self.z0) * self.ny + y) * self.nx + x) as usize
+        ((z - self.z0) as usize * self.ny as usize + y as usize) * self.nx as usize + x as usize
     }
 
     #[inline]

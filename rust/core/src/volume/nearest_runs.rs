@@ -1,0 +1,298 @@
+//! Nearest-neighbour insertion of one row segment of a single-component frame, in passes
+//! without data-dependent branches.
+//!
+//! A row of pixels is a straight line through the volume, and several consecutive pixels fall
+//! in each voxel (about six at PLUS's usual 0.5 mm voxels and 0.08 mm pixels). The voxel
+//! changes at unpredictable pixels, so a loop that tests "same voxel as before?" mispredicts
+//! once per voxel. Here the segment is processed in three passes instead:
+//!
+//! 1. the voxel offset of every pixel (`voxel_offsets`, straight-line arithmetic that the
+//!    compiler vectorises);
+//! 2. one pass that folds consecutive pixels with the same offset into a run record (sum,
+//!    maximum or last value, and total weight), writing a record at every pixel and advancing
+//!    the write position only where a run ends, so it never branches on the data;
+//! 3. one read-modify-write of the volume per run.
+//!
+//! The arithmetic is that of the per-pixel loop it replaces: the same rounding of positions,
+//! and run sums that are exact integers for integer pixels (so their order cannot matter) and
+//! are added in pixel order for float pixels.
+
+use super::options::mode::{IMPORTANCE, LATEST, MAXIMUM, MEAN};
+use super::pixel::Pixel;
+use super::slab::Slab;
+
+/// What a run of pixels accumulates: an exact integer for integer pixel types, a double for
+/// floats.
+pub trait RunValue: Copy + PartialOrd + Default + Send + Sync {
+    fn weighted(self, w: u32) -> Self;
+    fn plus(self, other: Self) -> Self;
+    fn minus(self, other: Self) -> Self;
+    fn to_f64(self) -> f64;
+}
+
+impl RunValue for i64 {
+    #[inline(always)]
+    fn weighted(self, w: u32) -> Self {
+        self * w as i64
+    }
+    #[inline(always)]
+    fn plus(self, other: Self) -> Self {
+        self + other
+    }
+    #[inline(always)]
+    fn minus(self, other: Self) -> Self {
+        self - other
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+}
+
+impl RunValue for f64 {
+    #[inline(always)]
+    fn weighted(self, w: u32) -> Self {
+        w as f64 * self
+    }
+    #[inline(always)]
+    fn plus(self, other: Self) -> Self {
+        self + other
+    }
+    #[inline(always)]
+    fn minus(self, other: Self) -> Self {
+        self - other
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self
+    }
+}
+
+/// One run: the voxel (offset in the slab), the total weight of its pixels (0 when every
+/// pixel was rejected) and their sum, maximum or last value.
+#[derive(Clone, Copy, Default)]
+struct Record<A> {
+    voxel: u32,
+    weight: u32,
+    value: A,
+}
+
+/// Buffers reused across the rows of a frame.
+pub struct Scratch<T: Pixel> {
+    offsets: Vec<u32>,
+    records: Vec<Record<T::Run>>,
+    /// first pixel of each run, then the segment length
+    starts: Vec<u32>,
+    /// prefix sums of weighted values and of weights
+    sums: Vec<T::Run>,
+    weights: Vec<u32>,
+}
+
+impl<T: Pixel> Scratch<T> {
+    pub fn new(width: usize) -> Self {
+        Scratch {
+            offsets: vec![0; width],
+            records: vec![Record::default(); width + 1],
+            starts: vec![0; width + 1],
+            sums: vec![T::Run::default(); width + 1],
+            weights: vec![0; width + 1],
+        }
+    }
+}
+
+/// Writes the first pixel of every run of equal offsets to `starts`, then the number of
+/// pixels; returns the number of runs.
+#[inline(always)]
+fn run_starts(offsets: &[u32], starts: &mut [u32]) -> usize {
+    let starts = &mut starts[..offsets.len() + 1];
+    let mut prev = offsets[0] ^ 1;
+    let mut n = 0usize;
+    for (k, &o) in offsets.iter().enumerate() {
+        starts[n.min(k)] = k as u32;
+        n += (o != prev) as usize;
+        prev = o;
+    }
+    starts[n.min(offsets.len())] = offsets.len() as u32;
+    n
+}
+
+/// Prefix sums of `weight * value` and of the weights (exact: integer pixels only).
+#[inline(always)]
+fn prefix_sums<T: Pixel>(pixels: &[T], sums: &mut [T::Run], weights: &mut [u32], weight: impl Fn(usize) -> u32) {
+    let (sums, weights) = (&mut sums[..pixels.len() + 1], &mut weights[..pixels.len() + 1]);
+    let (mut s, mut w) = (T::Run::default(), 0u32);
+    sums[0] = s;
+    weights[0] = w;
+    for (k, px) in pixels.iter().enumerate() {
+        let wk = weight(k);
+        s = s.plus(px.to_run().weighted(wk));
+        w += wk;
+        sums[k + 1] = s;
+        weights[k + 1] = w;
+    }
+}
+
+/// Whether the offsets of a slab fit the 32-bit run records.
+pub fn fits(slab: &Slab<'_, impl Pixel, f32>) -> bool {
+    slab.acc.len() <= u32::MAX as usize
+}
+
+/// Slab offsets of pixels `a..a + out.len()` of the row whose voxel position is
+/// `base + step * u` (per axis). The caller guarantees (by `exact_span`) that every pixel of
+/// the range lands inside the slab, so truncation is the floor of a value in range.
+#[inline(always)]
+fn voxel_offsets_body(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32, nx: i32, ny: i32, out: &mut [u32]) {
+    for (k, o) in out.iter_mut().enumerate() {
+        let u = (a + k as i32) as f64;
+        // the very expressions of the per-pixel loop (`q_at`): round half up
+        let qx = (base[0] + step[0] * u) + 0.5;
+        let qy = (base[1] + step[1] * u) + 0.5;
+        let qz = (base[2] + step[2] * u) + 0.5;
+        // SAFETY: every q lies in [0, dim) (guaranteed by the caller), so it fits an i32
+        let (x, y, z): (i32, i32, i32) = unsafe { (qx.to_int_unchecked(), qy.to_int_unchecked(), qz.to_int_unchecked()) };
+        *o = (((z - z0) * ny + y) * nx + x) as u32;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn voxel_offsets_avx2(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32, nx: i32, ny: i32, out: &mut [u32]) {
+    voxel_offsets_body(base, step, a, z0, nx, ny, out)
+}
+
+fn voxel_offsets(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32, nx: i32, ny: i32, out: &mut [u32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above)
+        return unsafe { voxel_offsets_avx2(base, step, a, z0, nx, ny, out) };
+    }
+    voxel_offsets_body(base, step, a, z0, nx, ny, out)
+}
+
+/// Folds the pixels into runs of equal offset; returns the number of records.
+#[inline(always)]
+fn fold_runs<T: Pixel, const MODE: u8>(pixels: &[T], offsets: &[u32], records: &mut [Record<T::Run>], weight: impl Fn(usize) -> u32) -> usize {
+    let records = &mut records[..offsets.len() + 1];
+    let mut current = offsets[0];
+    let mut value = T::Run::default();
+    let mut total = 0u32;
+    let mut n = 0usize;
+    for (k, (&offset, &px)) in offsets.iter().zip(pixels).enumerate() {
+        let new = offset != current;
+        // written at every pixel, kept only where a run ends
+        records[n.min(k)] = Record { voxel: current, weight: total, value };
+        n += new as usize;
+        let (prev, prev_total) = if new { (T::Run::default(), 0) } else { (value, total) };
+        let w = weight(k);
+        let v = px.to_run();
+        value = match MODE {
+            MEAN | IMPORTANCE => prev.plus(v.weighted(w)),
+            MAXIMUM => {
+                if w != 0 && (prev_total == 0 || prev < v) {
+                    v
+                } else {
+                    prev
+                }
+            }
+            _ => {
+                if w != 0 {
+                    v
+                } else {
+                    prev
+                }
+            }
+        };
+        total = prev_total + w;
+        current = offset;
+    }
+    let last = n.min(offsets.len());
+    records[last] = Record { voxel: current, weight: total, value };
+    last + 1
+}
+
+/// Inserts pixels `a..=b` of a single-component row (every one inside the slab) whose voxel
+/// position is `base + step * u`.
+#[allow(clippy::too_many_arguments)]
+pub fn insert_segment<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, f32>,
+    line: &[T],
+    importance: Option<&[u8]>,
+    base: &[f64; 3],
+    step: [f64; 3],
+    a: i32,
+    b: i32,
+    reject: Option<f64>,
+    scratch: &mut Scratch<T>,
+) {
+    let (s, e) = (a as usize, b as usize + 1);
+    let pixels = &line[s..e];
+    let offsets = &mut scratch.offsets[..e - s];
+    voxel_offsets(base, step, a, slab.z0, slab.nx, slab.ny, offsets);
+    let offsets = &scratch.offsets[..e - s];
+    let unit = MODE != IMPORTANCE && reject.is_none();
+    if (MODE == MEAN || MODE == IMPORTANCE) && !T::IS_FLOAT || MODE == LATEST && unit {
+        // integer sums from prefix sums (exact), the latest value from the run's last pixel
+        let runs = run_starts(offsets, &mut scratch.starts);
+        if MODE != LATEST {
+            match (MODE == IMPORTANCE, reject) {
+                (false, None) => prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |_| 1),
+                (false, Some(t)) => prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |k| (pixels[k].to_f64() >= t) as u32),
+                (true, None) => {
+                    let imp = &importance.expect("IMPORTANCE has a mask")[s..e];
+                    prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |k| imp[k] as u32)
+                }
+                (true, Some(t)) => {
+                    let imp = &importance.expect("IMPORTANCE has a mask")[s..e];
+                    prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |k| if pixels[k].to_f64() >= t { imp[k] as u32 } else { 0 })
+                }
+            }
+        }
+        let starts = &scratch.starts[..runs + 1];
+        for j in 0..runs {
+            let (p, q) = (starts[j] as usize, starts[j + 1] as usize);
+            let v = offsets[p] as usize;
+            if MODE == LATEST {
+                slab.data[v] = pixels[q - 1];
+                slab.acc[v] += (q - p) as f32;
+                continue;
+            }
+            let w = scratch.weights[q] - scratch.weights[p];
+            if w == 0 {
+                continue;
+            }
+            let sum = scratch.sums[q].minus(scratch.sums[p]).to_f64();
+            slab.sum[v] += sum as f32;
+            slab.acc[v] += w as f32;
+        }
+        return;
+    }
+    let records = &mut scratch.records;
+    let n = match (MODE == IMPORTANCE, reject) {
+        (false, None) => fold_runs::<T, MODE>(pixels, offsets, records, |_| 1),
+        (false, Some(t)) => fold_runs::<T, MODE>(pixels, offsets, records, |k| (pixels[k].to_f64() >= t) as u32),
+        (true, None) => {
+            let imp = &importance.expect("IMPORTANCE has a mask")[s..e];
+            fold_runs::<T, MODE>(pixels, offsets, records, |k| imp[k] as u32)
+        }
+        (true, Some(t)) => {
+            let imp = &importance.expect("IMPORTANCE has a mask")[s..e];
+            fold_runs::<T, MODE>(pixels, offsets, records, |k| if pixels[k].to_f64() >= t { imp[k] as u32 } else { 0 })
+        }
+    };
+    for r in &scratch.records[..n] {
+        if r.weight == 0 {
+            continue;
+        }
+        let v = r.voxel as usize;
+        match MODE {
+            MEAN | IMPORTANCE => slab.sum[v] += r.value.to_f64() as f32,
+            MAXIMUM => {
+                if slab.acc[v] == 0.0 || slab.data[v].to_f64() < r.value.to_f64() {
+                    slab.data[v] = T::from_f64_trunc(r.value.to_f64());
+                }
+            }
+            _ => slab.data[v] = T::from_f64_trunc(r.value.to_f64()),
+        }
+        slab.acc[v] += r.weight as f32;
+    }
+}
