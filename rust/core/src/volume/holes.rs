@@ -4,7 +4,7 @@
 //! does not depend on the visiting order, and planes are filled in parallel.
 
 use super::pixel::Pixel;
-use super::stick::StickTable;
+use super::stick::{StickChunk, StickSetup};
 use crate::error::{CoreError, Result};
 use rayon::prelude::*;
 
@@ -40,9 +40,9 @@ impl HoleFill {
                 }
             }
             HoleFill::Stick { length_limit, sticks } => {
-                if length_limit < 2 || sticks < 1 {
+                if !(2..=255).contains(&length_limit) || sticks < 1 {
                     return Err(CoreError::new(format!(
-                        "STICK needs a length limit >= 2 and at least one stick, got {length_limit} and {sticks}"
+                        "STICK needs a length limit of 2..255 and at least one stick, got {length_limit} and {sticks}"
                     )));
                 }
             }
@@ -88,9 +88,28 @@ impl HoleFill {
     }
 }
 
-pub(super) struct Volume<'a, T> {
+/// An accumulation value: f32 weights (double path) or PLUS's u16 counts.
+pub trait Weight: Copy + Send + Sync {
+    fn to_f32(self) -> f32;
+}
+
+impl Weight for f32 {
+    #[inline]
+    fn to_f32(self) -> f32 {
+        self
+    }
+}
+
+impl Weight for u16 {
+    #[inline]
+    fn to_f32(self) -> f32 {
+        self as f32
+    }
+}
+
+pub(super) struct Volume<'a, T, A = f32> {
     pub data: &'a [T],
-    pub acc: &'a [f32],
+    pub acc: &'a [A],
     /// 1 where a pixel reached the voxel (acc != 0)
     pub filled: &'a [u8],
     pub dims: [i32; 3],
@@ -166,7 +185,7 @@ fn dilate_lines(src: &[u8], out: &mut [u8], width: usize, n: usize, r: usize) {
     }
 }
 
-impl<T: Pixel> Volume<'_, T> {
+impl<T: Pixel, A> Volume<'_, T, A> {
     #[inline]
     pub fn inside(&self, x: i32, y: i32, z: i32) -> bool {
         x >= 0 && y >= 0 && z >= 0 && x < self.dims[0] && y < self.dims[1] && z < self.dims[2]
@@ -180,7 +199,13 @@ impl<T: Pixel> Volume<'_, T> {
 /// Fills the holes of `data` (voxels with `acc == 0`) with the first method of `methods` that
 /// succeeds for each; holes no method fills stay 0. Returns the filled volume and the number
 /// of holes left.
-pub fn fill_holes<T: Pixel>(data: &[T], acc: &[f32], dims: [usize; 3], comps: usize, methods: &[HoleFill]) -> Result<(Vec<T>, usize)> {
+pub fn fill_holes<T: Pixel, A: Weight>(
+    data: &[T],
+    acc: &[A],
+    dims: [usize; 3],
+    comps: usize,
+    methods: &[HoleFill],
+) -> Result<(Vec<T>, usize)> {
     for m in methods {
         m.check()?;
     }
@@ -188,73 +213,94 @@ pub fn fill_holes<T: Pixel>(data: &[T], acc: &[f32], dims: [usize; 3], comps: us
     if data.len() != n * comps || acc.len() != n {
         return Err(CoreError::new("data and accumulation must match the volume dimensions"));
     }
-    let filled: Vec<u8> = acc.iter().map(|a| (*a != 0.0) as u8).collect();
+    let filled: Vec<u8> = acc.iter().map(|a| (a.to_f32() != 0.0) as u8).collect();
     let vol = Volume { data, acc, filled: &filled, dims: dims.map(|d| d as i32), comps };
     let kernels: Vec<Vec<f32>> = methods.iter().map(|m| m.kernel()).collect();
-    let sticks: Vec<Option<StickTable>> = methods
+    let setups: Vec<Option<StickSetup>> = methods
         .iter()
         .map(|m| match *m {
-            HoleFill::Stick { length_limit, sticks } => Some(StickTable::new(&filled, dims, length_limit, sticks)),
+            HoleFill::Stick { length_limit, sticks } => Some(StickSetup::new(length_limit, sticks)),
             _ => None,
         })
         .collect();
+    // a hole farther than a method's reach from every filled voxel is skipped at once (STICK
+    // knows that from its scans)
     let reach: Vec<Vec<u8>> = methods
         .iter()
-        .map(|m| {
-            let r = match *m {
-                HoleFill::Stick { length_limit, .. } => length_limit.saturating_sub(1),
-                HoleFill::Gaussian { size, .. }
-                | HoleFill::GaussianAccumulation { size, .. }
-                | HoleFill::DistanceWeightInverse { size, .. }
-                | HoleFill::NearestNeighbor { size, .. } => (size - 1) / 2,
-            };
-            dilate(&filled, dims, r)
+        .map(|m| match *m {
+            HoleFill::Stick { .. } => Vec::new(),
+            HoleFill::Gaussian { size, .. }
+            | HoleFill::GaussianAccumulation { size, .. }
+            | HoleFill::DistanceWeightInverse { size, .. }
+            | HoleFill::NearestNeighbor { size, .. } => dilate(&filled, dims, (size - 1) / 2),
         })
         .collect();
     let plane = dims[0] * dims[1];
+    // chunks of z planes, a few per thread, each at least two STICK halos deep (the scans of
+    // a chunk cover its halo too)
+    let halo = methods.iter().map(|m| if let HoleFill::Stick { length_limit, .. } = *m { length_limit - 1 } else { 0 }).max().unwrap_or(0);
+    let chunk = dims[2].div_ceil(rayon::current_num_threads().max(1) * 3).max(2 * halo).max(8).min(dims[2]);
     let mut out = vec![T::default(); n * comps];
     let left: usize = out
-        .par_chunks_mut(plane * comps)
+        .par_chunks_mut(chunk * plane * comps)
         .enumerate()
-        .map(|(z, slice)| {
-            let mut left = 0;
-            for y in 0..dims[1] {
-                for x in 0..dims[0] {
-                    let v = (z * dims[1] + y) * dims[0] + x;
-                    let o = &mut slice[(y * dims[0] + x) * comps..(y * dims[0] + x + 1) * comps];
-                    if acc[v] != 0.0 {
-                        o.copy_from_slice(&data[v * comps..(v + 1) * comps]);
-                        continue;
-                    }
-                    let pos = [x as i32, y as i32, z as i32];
-                    let mut all = true;
-                    for (c, oc) in o.iter_mut().enumerate() {
-                        let got = methods.iter().zip(&kernels).zip(&reach).zip(&sticks).find_map(|(((m, k), near), table)| {
-                            if near[v] == 0 {
-                                None
-                            } else if let Some(t) = table {
-                                t.estimate(&vol, v, pos, c)
-                            } else {
-                                estimate(&vol, m, k, pos, c)
-                            }
-                        });
-                        match got {
-                            Some(val) => *oc = val,
-                            None => all = false,
-                        }
-                    }
-                    if !all {
-                        left += 1;
+        .map_init(
+            || setups.iter().map(|s| s.as_ref().map(|_| StickChunk::new())).collect::<Vec<_>>(),
+            |sticks, (ci, slice)| {
+                let (z0, z1) = (ci * chunk, ((ci + 1) * chunk).min(dims[2]));
+                for (st, setup) in sticks.iter_mut().zip(&setups) {
+                    if let (Some(st), Some(setup)) = (st, setup) {
+                        st.prepare(setup, &filled, dims, z0, z1);
                     }
                 }
-            }
-            left
-        })
+                let mut left = 0;
+                for z in z0..z1 {
+                    for y in 0..dims[1] {
+                        let row = (z * dims[1] + y) * dims[0];
+                        let local = row - z0 * plane;
+                        if filled[row..row + dims[0]].iter().all(|&f| f != 0) {
+                            slice[local * comps..(local + dims[0]) * comps].copy_from_slice(&data[row * comps..(row + dims[0]) * comps]);
+                            continue;
+                        }
+                        for (st, setup) in sticks.iter_mut().zip(&setups) {
+                            if let (Some(st), Some(setup)) = (st, setup) {
+                                st.prepare_row(setup, dims, y, z);
+                            }
+                        }
+                        for x in 0..dims[0] {
+                            let v = row + x;
+                            let o = &mut slice[(local + x) * comps..(local + x + 1) * comps];
+                            if filled[v] != 0 {
+                                o.copy_from_slice(&data[v * comps..(v + 1) * comps]);
+                                continue;
+                            }
+                            let pos = [x as i32, y as i32, z as i32];
+                            let mut all = true;
+                            for (c, oc) in o.iter_mut().enumerate() {
+                                let got = methods.iter().enumerate().find_map(|(k, m)| match (&sticks[k], &setups[k]) {
+                                    (Some(st), Some(setup)) => st.estimate(setup, &vol, v, x, c),
+                                    _ if reach[k][v] == 0 => None,
+                                    _ => estimate(&vol, m, &kernels[k], pos, c),
+                                });
+                                match got {
+                                    Some(val) => *oc = val,
+                                    None => all = false,
+                                }
+                            }
+                            if !all {
+                                left += 1;
+                            }
+                        }
+                    }
+                }
+                left
+            },
+        )
         .sum();
     Ok((out, left))
 }
 
-fn estimate<T: Pixel>(vol: &Volume<'_, T>, method: &HoleFill, kernel: &[f32], p: [i32; 3], c: usize) -> Option<T> {
+fn estimate<T: Pixel, A: Weight>(vol: &Volume<'_, T, A>, method: &HoleFill, kernel: &[f32], p: [i32; 3], c: usize) -> Option<T> {
     match *method {
         HoleFill::Gaussian { size, min_ratio, .. } | HoleFill::DistanceWeightInverse { size, min_ratio } => {
             weighted(vol, kernel, size, min_ratio, p, c, false)
@@ -265,7 +311,15 @@ fn estimate<T: Pixel>(vol: &Volume<'_, T>, method: &HoleFill, kernel: &[f32], p:
     }
 }
 
-fn weighted<T: Pixel>(vol: &Volume<'_, T>, kernel: &[f32], size: usize, min_ratio: f32, p: [i32; 3], c: usize, by_acc: bool) -> Option<T> {
+fn weighted<T: Pixel, A: Weight>(
+    vol: &Volume<'_, T, A>,
+    kernel: &[f32],
+    size: usize,
+    min_ratio: f32,
+    p: [i32; 3],
+    c: usize,
+    by_acc: bool,
+) -> Option<T> {
     let r = (size as i32 - 1) / 2;
     let (mut sum, mut wsum, mut known) = (0.0f64, 0.0f64, 0usize);
     // x outermost, z innermost: PLUS's summation order
@@ -276,7 +330,7 @@ fn weighted<T: Pixel>(vol: &Volume<'_, T>, kernel: &[f32], size: usize, min_rati
                     continue;
                 }
                 let v = vol.index(x, y, z);
-                let a = vol.acc[v];
+                let a = vol.acc[v].to_f32();
                 if a == 0.0 {
                     continue;
                 }
@@ -294,7 +348,7 @@ fn weighted<T: Pixel>(vol: &Volume<'_, T>, kernel: &[f32], size: usize, min_rati
     Some(T::from_f64_trunc(sum / wsum))
 }
 
-fn nearest<T: Pixel>(vol: &Volume<'_, T>, size: usize, min_ratio: f32, p: [i32; 3], c: usize) -> Option<T> {
+fn nearest<T: Pixel, A: Weight>(vol: &Volume<'_, T, A>, size: usize, min_ratio: f32, p: [i32; 3], c: usize) -> Option<T> {
     let (mut sum, mut count) = (0.0f64, 0usize);
     for r in 1..=(size as i32 - 1) / 2 {
         for x in p[0] - r..=p[0] + r {
@@ -302,7 +356,7 @@ fn nearest<T: Pixel>(vol: &Volume<'_, T>, size: usize, min_ratio: f32, p: [i32; 
                 for z in p[2] - r..=p[2] + r {
                     if vol.inside(x, y, z) {
                         let v = vol.index(x, y, z);
-                        if vol.acc[v] != 0.0 {
+                        if vol.filled[v] != 0 {
                             sum += vol.data[v * vol.comps + c].to_f64();
                             count += 1;
                         }
@@ -347,7 +401,7 @@ mod tests {
         let (out, left) = fill_holes(&data, &acc, [3, 3, 3], 1, &methods).unwrap();
         assert_eq!(out[1], 90); // (1,0,0) sees (0,0,0) at radius 1
         assert_eq!(out[26], 0); // (2,2,2) is two voxels away along every axis
-        // only the 7 holes in the 2x2x2 corner cube see the filled voxel within radius 1
+                                // only the 7 holes in the 2x2x2 corner cube see the filled voxel within radius 1
         assert_eq!(left, 26 - 7);
     }
 

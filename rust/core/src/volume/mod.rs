@@ -30,11 +30,8 @@ pub const DEFAULT_MAX_BYTES: u64 = 4 << 30;
 pub fn required_bytes(grid: &Grid, opts: &Options, pixel_bytes: usize, comps: usize) -> u64 {
     let n = grid.dims.iter().map(|&d| d as u64).product::<u64>();
     let acc = if opts.plus_compatible { 2 } else { 4 };
-    let sum = if !opts.plus_compatible && matches!(opts.compounding, Compounding::Mean | Compounding::Importance) {
-        4 * comps as u64
-    } else {
-        0
-    };
+    let sum =
+        if !opts.plus_compatible && matches!(opts.compounding, Compounding::Mean | Compounding::Importance) { 4 * comps as u64 } else { 0 };
     n * (pixel_bytes as u64 * comps as u64 + acc + sum)
 }
 
@@ -123,10 +120,7 @@ impl<T: Pixel> Reconstructor<T> {
         match (&importance, opts.compounding) {
             (None, Compounding::Importance) => return Err(CoreError::new("IMPORTANCE compounding needs an importance mask")),
             (Some(m), _) if m.len() != width * height => {
-                return Err(CoreError::new(format!(
-                    "importance mask must have one value per pixel ({width} x {height}), got {}",
-                    m.len()
-                )))
+                return Err(CoreError::new(format!("importance mask must have one value per pixel ({width} x {height}), got {}", m.len())))
             }
             _ => {}
         }
@@ -152,7 +146,8 @@ impl<T: Pixel> Reconstructor<T> {
         let (acc, sum) = if opts.plus_compatible {
             (Accumulation::Plus(vec![0; n]), Vec::new())
         } else {
-            let sum = if matches!(opts.compounding, Compounding::Mean | Compounding::Importance) { vec![0.0; n * comps] } else { Vec::new() };
+            let sum =
+                if matches!(opts.compounding, Compounding::Mean | Compounding::Importance) { vec![0.0; n * comps] } else { Vec::new() };
             (Accumulation::Weight(vec![0.0; n]), sum)
         };
         let rows = if opts.plus_compatible {
@@ -290,9 +285,13 @@ impl<T: Pixel> Reconstructor<T> {
     /// Hole filling of the current volume (see [`holes::fill_holes`]); returns the filled
     /// values and how many holes no method could fill.
     pub fn fill_holes(&self, methods: &[HoleFill]) -> Result<(Vec<T>, usize)> {
-        let (data, acc) = self.snapshot();
-        let acc = acc.as_f32();
-        self.pool.install(|| holes::fill_holes(&data, &acc, self.grid.dims, self.comps, methods))
+        let dims = self.grid.dims;
+        self.pool.install(|| match &self.acc {
+            // the voxel values are the volume itself: no copy
+            Accumulation::Plus(acc) => holes::fill_holes(&self.data, acc, dims, self.comps, methods),
+            Accumulation::Weight(acc) if self.sum.is_empty() => holes::fill_holes(&self.data, acc, dims, self.comps, methods),
+            Accumulation::Weight(acc) => holes::fill_holes(&self.snapshot().0, acc, dims, self.comps, methods),
+        })
     }
 }
 
@@ -316,11 +315,7 @@ fn make_slabs<'a, T: Pixel, A>(
         let k = per.min(nz - z);
         let (d, dr) = std::mem::take(&mut data).split_at_mut(k * plane * comps);
         let (a, ar) = std::mem::take(&mut acc).split_at_mut(k * plane);
-        let (s, sr) = if sum.is_empty() {
-            (&mut [][..], &mut [][..])
-        } else {
-            std::mem::take(&mut sum).split_at_mut(k * plane * comps)
-        };
+        let (s, sr) = if sum.is_empty() { (&mut [][..], &mut [][..]) } else { std::mem::take(&mut sum).split_at_mut(k * plane * comps) };
         out.push(Slab { z0: z as i32, z1: (z + k) as i32, nx: nx as i32, ny: ny as i32, comps, data: d, acc: a, sum: s, overflow: 0 });
         data = dr;
         acc = ar;

@@ -1,17 +1,15 @@
 //! PLUS's STICK hole filling: a hole is interpolated along the best of 13 directions
 //! ("sticks") that reach a filled voxel on both sides within the length limit.
 //!
-//! PLUS walks every direction from every hole. Here the steps to the nearest filled voxel
-//! along the three axes come from six scans of the whole volume (each a branch-free pass over
-//! rows that the compiler vectorises), and the ten diagonal directions are walked only when
-//! they can still matter: a stick's score is 1 / ((steps forward + steps back + 1) |d|), so
-//! with a single stick to use (PLUS's configurations) a diagonal whose best possible score is
-//! below the best axis stick found cannot be chosen and is not walked. The result is the same,
-//! bit for bit, as walking everything (tested against the walks).
+//! PLUS walks every direction from every hole. Here the volume is filled in chunks of z
+//! planes, one chunk per task: the steps to the nearest filled voxel along the 26 directions
+//! come from scans of the chunk and of the planes its sticks can reach (each scan a
+//! branch-free pass over rows that the compiler vectorises), every direction's stick is then
+//! ranked for a whole row at once, and only the best sticks of each hole are evaluated. The result is the
+//! same, bit for bit, as walking (tested against the walks).
 
 use super::holes::Volume;
 use super::pixel::Pixel;
-use rayon::prelude::*;
 
 #[rustfmt::skip]
 const STICKS: [[i32; 3]; 13] = [
@@ -22,93 +20,170 @@ const STICKS: [[i32; 3]; 13] = [
     [-1, 1, 1], [1, -1, 1], [-1, -1, 1],
 ];
 
-/// The scans and score tables of one STICK element.
-pub(super) struct StickTable {
-    /// steps (1 ..= limit - 1) from each voxel to the first filled voxel along +axis and
-    /// -axis for the three axes, 0 for none within the limit and the volume
-    fwd: [Vec<u8>; 3],
-    rvs: [Vec<u8>; 3],
+/// |d| of each direction class (axis, face diagonal, body diagonal) and each direction's class.
+const CLASS_LEN: [f32; 3] = [1.0, std::f32::consts::SQRT_2, 1.732_050_8];
+const CLASS: [usize; 13] = [0, 0, 0, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2];
+
+/// What one STICK element needs whatever the volume: its parameters and score tables.
+pub(super) struct StickSetup {
+    limit: usize,
+    use_sticks: usize,
+    max_steps: u8,
     /// PLUS's blend weight of the far end, (rvs + 1) / (fwd + rvs + 1), at `fwd * l + rvs`
     w_fwd: Vec<f64>,
-    /// the three axes' stick score, at `fwd * l + rvs`; 0 where a stick is longer than the
-    /// limit or an end is missing (fwd or rvs = 0)
-    score: Vec<f64>,
-    /// the score of a stick of each total length (fwd + rvs + 1), for |d|^2 = 1, 2, 3
-    by_total: [Vec<f64>; 3],
     l: usize,
-    limit: i32,
-    use_sticks: usize,
+    /// PLUS's score 1 / (total |d|) of a stick of each total length (fwd + rvs + 1), per class
+    by_total: [Vec<f64>; 3],
 }
 
-impl StickTable {
-    pub fn new(filled: &[u8], dims: [usize; 3], limit: usize, use_sticks: usize) -> Self {
+impl StickSetup {
+    pub fn new(limit: usize, use_sticks: usize) -> Self {
         let max_steps = limit.saturating_sub(1).min(u8::MAX as usize - 1) as u8;
-        let scans: Vec<Vec<u8>> = (0..6)
-            .into_par_iter()
-            .map(|k| {
-                let d = STICKS[k / 2];
-                let sign = if k % 2 == 0 { 1 } else { -1 };
-                steps_to_filled(filled, dims, [sign * d[0], sign * d[1], sign * d[2]], max_steps)
-            })
-            .collect();
-        // the scans alternate +axis, -axis
-        let mut scans = scans.into_iter();
-        let mut take = || scans.next().unwrap_or_default();
-        let (fx, rx, fy, ry, fz, rz) = (take(), take(), take(), take(), take(), take());
-        let (fwd, rvs) = ([fx, fy, fz], [rx, ry, rz]);
         let l = max_steps as usize + 1;
         let mut w_fwd = vec![0.0; l * l];
-        let mut score = vec![0.0; l * l];
         for f in 1..l {
             for r in 1..l {
-                // the very expressions of `stick_estimate`, evaluated once per (fwd, rvs)
+                // the very expression of `stick_estimate`, evaluated once per (fwd, rvs)
                 w_fwd[f * l + r] = (r + 1) as f64 / (f + r + 1) as f64;
-                if f + r < limit {
-                    score[f * l + r] = stick_estimate::<u8>(&STICKS[0], f as i32, r as i32, 0, 0).0;
-                }
             }
         }
-        let longest = limit.min(2 * max_steps as usize + 1);
+        let longest = 2 * max_steps as usize + 1;
         let by_total = [[1, 0, 0], [1, 1, 0], [1, 1, 1]]
             .map(|d| (0..=longest).map(|t| if t >= 3 { stick_estimate::<u8>(&d, 1, t as i32 - 2, 0, 0).0 } else { 0.0 }).collect());
-        StickTable { fwd, rvs, w_fwd, score, by_total, l, limit: limit.min(i32::MAX as usize) as i32, use_sticks }
+        StickSetup { limit, use_sticks, max_steps, w_fwd, l, by_total }
     }
 
-    /// PLUS's stick estimate of component `c` of hole `v` at position `p`.
-    pub fn estimate<T: Pixel>(&self, vol: &Volume<'_, T>, v: usize, p: [i32; 3], c: usize) -> Option<T> {
+}
+
+/// The step tables of a z-range of the volume (and of the planes its sticks can reach on
+/// either side), and for the row being filled every direction's stick key, the best key and
+/// the directions that reach it. Scratch of one thread, reused from chunk to chunk.
+///
+/// The key of a stick is `total * |d|` in f32, `f32::INFINITY` for none: the score PLUS
+/// compares is 1 / (total |d|) in f64, and for totals up to 509 the products of distinct
+/// (total, class) pairs are more than 5e-4 apart (|2 m^2 - n^2| >= 1 and the like), far more
+/// than f32's resolution, so keys order and tie exactly as the scores do (tested).
+pub(super) struct StickChunk {
+    /// steps along +d (2 i) and -d (2 i + 1) of direction i, each for planes `base[k]..`
+    tables: Vec<Vec<u8>>,
+    base: [usize; 26],
+    keys: Vec<f32>,
+    best: Vec<f32>,
+    ties: Vec<u16>,
+    /// offset of the prepared row in each table
+    row: [usize; 26],
+}
+
+impl StickChunk {
+    pub fn new() -> Self {
+        StickChunk { tables: vec![Vec::new(); 26], base: [0; 26], keys: Vec::new(), best: Vec::new(), ties: Vec::new(), row: [0; 26] }
+    }
+
+    /// Scans planes `z0..z1` along the 26 directions, each also over the planes its steps can
+    /// reach beyond the chunk (up to `limit - 1` planes above for directions towards +z,
+    /// below for -z), so that the steps of planes `z0..z1` are those of the whole volume.
+    pub fn prepare(&mut self, setup: &StickSetup, filled: &[u8], dims: [usize; 3], z0: usize, z1: usize) {
+        let plane = dims[0] * dims[1];
+        let halo = setup.max_steps as usize;
+        for (k, table) in self.tables.iter_mut().enumerate() {
+            let d = STICKS[k / 2];
+            let sign = if k % 2 == 0 { 1 } else { -1 };
+            let d = [sign * d[0], sign * d[1], sign * d[2]];
+            let (ze0, ze1) = match d[2] {
+                0 => (z0, z1),
+                dz if dz > 0 => (z0, (z1 + halo).min(dims[2])),
+                _ => (z0.saturating_sub(halo), z1),
+            };
+            steps_to_filled(&filled[ze0 * plane..ze1 * plane], [dims[0], dims[1], ze1 - ze0], d, setup.max_steps, table);
+            self.base[k] = ze0;
+        }
+        self.keys.resize(13 * dims[0], 0.0);
+        self.best.resize(dims[0], 0.0);
+        self.ties.resize(dims[0], 0);
+    }
+
+    /// Keys, best key and ties of every voxel of row (y, z), in passes over the row.
+    pub fn prepare_row(&mut self, setup: &StickSetup, dims: [usize; 3], y: usize, z: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above)
+            return unsafe { self.prepare_row_avx2(setup, dims, y, z) };
+        }
+        self.prepare_row_body(setup, dims, y, z)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn prepare_row_avx2(&mut self, setup: &StickSetup, dims: [usize; 3], y: usize, z: usize) {
+        self.prepare_row_body(setup, dims, y, z)
+    }
+
+    #[inline(always)]
+    fn prepare_row_body(&mut self, setup: &StickSetup, dims: [usize; 3], y: usize, z: usize) {
+        let nx = dims[0];
+        for k in 0..26 {
+            self.row[k] = ((z - self.base[k]) * dims[1] + y) * nx;
+        }
+        let limit = setup.limit.min(u16::MAX as usize) as u16;
+        self.best.fill(f32::INFINITY);
+        for i in 0..13 {
+            let (rf, rr) = (self.row[2 * i], self.row[2 * i + 1]);
+            let (f, r) = (&self.tables[2 * i][rf..rf + nx], &self.tables[2 * i + 1][rr..rr + nx]);
+            let len = CLASS_LEN[CLASS[i]];
+            let keys = &mut self.keys[i * nx..(i + 1) * nx];
+            for (((k, b), &f), &r) in keys.iter_mut().zip(self.best.iter_mut()).zip(f).zip(r) {
+                let total = f as u16 + r as u16 + 1;
+                *k = if f != 0 && r != 0 && total <= limit { total as f32 * len } else { f32::INFINITY };
+                *b = if *k < *b { *k } else { *b };
+            }
+        }
+        self.ties.fill(0);
+        for i in 0..13 {
+            let keys = &self.keys[i * nx..(i + 1) * nx];
+            for ((t, &k), &b) in self.ties.iter_mut().zip(keys).zip(&self.best) {
+                *t |= ((k == b && b != f32::INFINITY) as u16) << i;
+            }
+        }
+    }
+
+    /// PLUS's stick estimate of component `c` of hole `v` (voxel `x` of the prepared row).
+    pub fn estimate<T: Pixel, A>(&self, setup: &StickSetup, vol: &Volume<'_, T, A>, v: usize, x: usize, c: usize) -> Option<T> {
+        let ties = self.ties[x];
+        if ties == 0 {
+            return None;
+        }
         let (nx, ny) = (vol.dims[0] as isize, vol.dims[1] as isize);
-        let mut values = [T::default(); 13];
-        let mut weights = [0.0f64; 13];
-        // the axes from the scans, without branches on the data: a missing end (0 steps)
-        // reads the hole itself and scores 0, so `pick_sticks` never takes its value
-        for (i, off) in [1, nx, nx * ny].into_iter().enumerate() {
-            let (fwd, rvs) = (self.fwd[i][v] as usize, self.rvs[i][v] as usize);
+        let stick = |i: usize| -> (f64, T) {
+            let d = STICKS[i];
+            let off = d[0] as isize + d[1] as isize * nx + d[2] as isize * nx * ny;
+            let (fwd, rvs) = (self.tables[2 * i][self.row[2 * i] + x] as usize, self.tables[2 * i + 1][self.row[2 * i + 1] + x] as usize);
             let fv = vol.data[(v as isize + fwd as isize * off) as usize * vol.comps + c];
             let rv = vol.data[(v as isize - rvs as isize * off) as usize * vol.comps + c];
-            let k = fwd * self.l + rvs;
-            let w_fwd = self.w_fwd[k];
-            weights[i] = self.score[k];
-            values[i] = T::from_f64_trunc((1.0 - w_fwd) * rv.to_f64() + w_fwd * fv.to_f64());
-        }
-        let mut best = weights[0].max(weights[1]).max(weights[2]);
-        for i in 3..13 {
-            // with one stick to use, only sticks scoring at least `best` can be chosen: walk
-            // no further than the longest such stick (none at all if even the shortest cannot)
-            let longest = if self.use_sticks == 1 && best > 0.0 {
-                let scores = &self.by_total[if i < 9 { 1 } else { 2 }];
-                (3..scores.len()).take_while(|&t| scores[t] >= best).last().unwrap_or(0) as i32
-            } else {
-                self.limit
-            };
-            if longest < 3 {
-                continue;
+            let w_fwd = setup.w_fwd[fwd * setup.l + rvs];
+            let value = T::from_f64_trunc((1.0 - w_fwd) * rv.to_f64() + w_fwd * fv.to_f64());
+            (setup.by_total[CLASS[i]][fwd + rvs + 1], value)
+        };
+        if setup.use_sticks == 1 {
+            // PLUS's first (and here only) round: every stick of the best score, in order
+            let (mut sum, mut wsum) = (0.0f64, 0.0f64);
+            let mut bits = ties;
+            while bits != 0 {
+                let i = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let (w, value) = stick(i);
+                sum += value.to_f64() * w;
+                wsum += w;
             }
-            if let Some((w, value)) = walk_stick(vol, &STICKS[i], longest, p, c) {
-                (weights[i], values[i]) = (w, value);
-                best = best.max(w);
+            return Some(T::from_f64_trunc(sum / wsum));
+        }
+        let mut values = [T::default(); 13];
+        let mut weights = [0.0f64; 13];
+        for i in 0..13 {
+            if self.keys[i * vol.dims[0] as usize + x] != f32::INFINITY {
+                (weights[i], values[i]) = stick(i);
             }
         }
-        pick_sticks(&mut weights, &values, self.use_sticks)
+        pick_sticks(&mut weights, &values, setup.use_sticks)
     }
 }
 
@@ -116,12 +191,30 @@ impl StickTable {
 /// volume), 0 for none: `s[v] = 1` if `v + d` is filled, else `s[v + d] + 1` when that is
 /// nonzero and within the limit. Rows of x are visited so that the row of `v + d` comes
 /// first; unless `d` runs along x, a row then depends only on another, finished row, and the
-/// update is one branch-free pass over the row.
-fn steps_to_filled(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps: u8) -> Vec<u8> {
+/// update is one branch-free pass over the row that the compiler vectorises.
+fn steps_to_filled(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps: u8, s: &mut Vec<u8>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above)
+        return unsafe { steps_to_filled_avx2(filled, dims, d, max_steps, s) };
+    }
+    steps_to_filled_body(filled, dims, d, max_steps, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn steps_to_filled_avx2(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps: u8, s: &mut Vec<u8>) {
+    steps_to_filled_body(filled, dims, d, max_steps, s)
+}
+
+#[inline(always)]
+fn steps_to_filled_body(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps: u8, s: &mut Vec<u8>) {
     let [nx, ny, nz] = dims;
-    let mut s = vec![0u8; filled.len()];
+    // every row below is written whole, so a reused buffer needs no clearing
+    s.resize(filled.len(), 0);
     if max_steps == 0 {
-        return s;
+        s.fill(0);
+        return;
     }
     let step = |f: u8, p: u8| -> u8 {
         let next = if p != 0 && p < max_steps { p + 1 } else { 0 };
@@ -136,19 +229,34 @@ fn steps_to_filled(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps: u8) 
     let dx = d[0] as isize;
     let (x0, x1) = (0isize.max(-dx) as usize, (nx as isize).min(nx as isize - dx).max(0) as usize);
     if x0 >= x1 {
-        return s;
+        s.fill(0);
+        return;
     }
     for z in order(nz, d[2]) {
         for y in order(ny, d[1]) {
             let (y2, z2) = (y as isize + d[1] as isize, z as isize + d[2] as isize);
+            let r = (z * ny + y) * nx;
             if y2 < 0 || z2 < 0 || y2 >= ny as isize || z2 >= nz as isize {
+                s[r..r + nx].fill(0);
                 continue;
             }
-            let (r, r2) = ((z * ny + y) * nx, (z2 as usize * ny + y2 as usize) * nx);
+            let r2 = (z2 as usize * ny + y2 as usize) * nx;
             let f2 = &filled[r2..r2 + nx];
             if r == r2 {
-                // along x (dx = +-1): the previous result is carried in a register
+                // along x (dx = +-1): the step is the smallest k with f[x + k dx] set; for
+                // short limits one vectorised pass per k, else a serial scan that carries the
+                // previous result in a register
                 let row = &mut s[r..r + nx];
+                row.fill(0);
+                if max_steps <= 16 {
+                    for k in 1..=(max_steps as usize).min(nx - 1) {
+                        let (dst, src) = if dx > 0 { (&mut row[..nx - k], &f2[k..]) } else { (&mut row[k..], &f2[..nx - k]) };
+                        for (o, &f) in dst.iter_mut().zip(src) {
+                            *o = if *o == 0 && f != 0 { k as u8 } else { *o };
+                        }
+                    }
+                    continue;
+                }
                 let mut prev = 0u8;
                 if dx > 0 {
                     for x in (x0..x1).rev() {
@@ -174,13 +282,14 @@ fn steps_to_filled(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps: u8) 
             for ((o, &f), &p) in dst[x0..x1].iter_mut().zip(&f2[a..b]).zip(&src[a..b]) {
                 *o = step(f, p);
             }
+            dst[..x0].fill(0);
+            dst[x1..].fill(0);
         }
     }
-    s
 }
 
 /// The first filled voxel within `max_steps` along `sign * d` from `p`: (steps, value).
-fn walk<T: Pixel>(vol: &Volume<'_, T>, p: [i32; 3], d: &[i32; 3], sign: i32, max_steps: i32, c: usize) -> Option<(i32, T)> {
+fn walk<T: Pixel, A>(vol: &Volume<'_, T, A>, p: [i32; 3], d: &[i32; 3], sign: i32, max_steps: i32, c: usize) -> Option<(i32, T)> {
     let (mut x, mut y, mut z) = (p[0], p[1], p[2]);
     for j in 1..=max_steps {
         x += sign * d[0];
@@ -198,7 +307,7 @@ fn walk<T: Pixel>(vol: &Volume<'_, T>, p: [i32; 3], d: &[i32; 3], sign: i32, max
 }
 
 /// PLUS's stick along `d` through `p`: forward up to the limit, then back within what is left.
-fn walk_stick<T: Pixel>(vol: &Volume<'_, T>, d: &[i32; 3], limit: i32, p: [i32; 3], c: usize) -> Option<(f64, T)> {
+fn walk_stick<T: Pixel, A>(vol: &Volume<'_, T, A>, d: &[i32; 3], limit: i32, p: [i32; 3], c: usize) -> Option<(f64, T)> {
     let (fwd, fv) = walk(vol, p, d, 1, limit - 1, c)?;
     let (rvs, rv) = walk(vol, p, d, -1, limit - fwd - 1, c)?;
     Some(stick_estimate(d, fwd, rvs, fv, rv))
@@ -238,8 +347,8 @@ fn pick_sticks<T: Pixel>(weights: &mut [f64; 13], values: &[T; 13], use_sticks: 
 }
 
 /// PLUS's stick estimate by walking all 13 directions (the reference form; what runs is
-/// [`StickTable::estimate`], which gives the same result).
-pub(super) fn stick<T: Pixel>(vol: &Volume<'_, T>, limit: i32, use_sticks: usize, p: [i32; 3], c: usize) -> Option<T> {
+/// [`StickChunk::estimate`], which gives the same result).
+pub(super) fn stick<T: Pixel, A>(vol: &Volume<'_, T, A>, limit: i32, use_sticks: usize, p: [i32; 3], c: usize) -> Option<T> {
     let mut values = [T::default(); 13];
     let mut weights = [0.0f64; 13];
     for (i, d) in STICKS.iter().enumerate() {
@@ -269,16 +378,30 @@ mod tests {
             let filled: Vec<u8> = acc.iter().map(|a| (*a != 0.0) as u8).collect();
             let vol = Volume { data: &data, acc: &acc, filled: &filled, dims: dims.map(|d| d as i32), comps: 1 };
             for (limit, sticks) in [(2, 1), (3, 1), (5, 1), (9, 1), (9, 2), (9, 13), (20, 1)] {
-                let t = StickTable::new(&filled, dims, limit, sticks);
+                let setup = StickSetup::new(limit, sticks);
                 let mut found = 0;
-                for v in 0..n {
-                    if filled[v] != 0 {
-                        continue;
+                // chunks of several depths, so that the halos are exercised
+                for chunk in [1usize, 2, 4, 9] {
+                    let mut ch = StickChunk::new();
+                    for z0 in (0..dims[2]).step_by(chunk) {
+                        let z1 = (z0 + chunk).min(dims[2]);
+                        ch.prepare(&setup, &filled, dims, z0, z1);
+                        for z in z0..z1 {
+                            for y in 0..dims[1] {
+                                ch.prepare_row(&setup, dims, y, z);
+                                for x in 0..dims[0] {
+                                    let v = (z * dims[1] + y) * dims[0] + x;
+                                    if filled[v] != 0 {
+                                        continue;
+                                    }
+                                    let p = [x as i32, y as i32, z as i32];
+                                    let got = ch.estimate(&setup, &vol, v, x, 0);
+                                    assert_eq!(got, stick(&vol, limit as i32, sticks, p, 0), "voxel {p:?}, limit {limit}, sticks {sticks}, chunk {chunk}");
+                                    found += got.is_some() as usize;
+                                }
+                            }
+                        }
                     }
-                    let p = [(v % dims[0]) as i32, ((v / dims[0]) % dims[1]) as i32, (v / (dims[0] * dims[1])) as i32];
-                    let got = t.estimate(&vol, v, p, 0);
-                    assert_eq!(got, stick(&vol, limit as i32, sticks, p, 0), "voxel {v}, limit {limit}, sticks {sticks}");
-                    found += got.is_some() as usize;
                 }
                 assert!(limit == 2 || found > 0, "the case must exercise some sticks");
             }
@@ -286,20 +409,42 @@ mod tests {
     }
 
     #[test]
-    fn axis_scans_equal_the_walks() {
+    fn scans_equal_the_walks() {
         let dims = [17usize, 6, 5];
         let n = dims[0] * dims[1] * dims[2];
-        let filled: Vec<u8> = (0..n).map(|i| ((i * 7919) % 11 == 0) as u8).collect();
+        let filled: Vec<u8> = (0..n).map(|i| ((i * 7919) % 23 == 0) as u8).collect();
         let data = vec![1u8; n];
         let acc: Vec<f32> = filled.iter().map(|&f| f as f32).collect();
         let vol = Volume { data: &data, acc: &acc, filled: &filled, dims: dims.map(|d| d as i32), comps: 1 };
-        for d in STICKS {
-            for sign in [1, -1] {
-                let s = steps_to_filled(&filled, dims, [sign * d[0], sign * d[1], sign * d[2]], 8);
-                for v in 0..n {
-                    let p = [(v % dims[0]) as i32, ((v / dims[0]) % dims[1]) as i32, (v / (dims[0] * dims[1])) as i32];
-                    assert_eq!(s[v] as i32, walk(&vol, p, &d, sign, 8, 0).map_or(0, |w| w.0), "{d:?} {sign} {v}");
+        for max_steps in [1u8, 8, 16, 17, 40] {
+            for d in STICKS {
+                for sign in [1, -1] {
+                    // a reused buffer holding garbage
+                    let mut s = vec![77u8; n];
+                    steps_to_filled(&filled, dims, [sign * d[0], sign * d[1], sign * d[2]], max_steps, &mut s);
+                    for v in 0..n {
+                        let p = [(v % dims[0]) as i32, ((v / dims[0]) % dims[1]) as i32, (v / (dims[0] * dims[1])) as i32];
+                        let walked = walk(&vol, p, &d, sign, max_steps as i32, 0).map_or(0, |w| w.0);
+                        assert_eq!(s[v] as i32, walked, "{d:?} {sign} {v} {max_steps}");
+                    }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn keys_order_and_tie_as_the_scores() {
+        let setup = StickSetup::new(255, 1);
+        let mut all: Vec<(f32, f64)> = Vec::new();
+        for class in 0..3 {
+            for total in 3..setup.by_total[class].len() {
+                all.push((total as f32 * CLASS_LEN[class], setup.by_total[class][total]));
+            }
+        }
+        for a in &all {
+            for b in &all {
+                assert_eq!(a.0 < b.0, a.1 > b.1, "{a:?} {b:?}");
+                assert_eq!(a.0 == b.0, a.1 == b.1, "{a:?} {b:?}");
             }
         }
     }
