@@ -6,6 +6,7 @@
 
 use super::options::mode::{IMPORTANCE, MAXIMUM, MEAN};
 use super::options::{dispatch, Options};
+use super::linear_runs;
 use super::nearest_runs;
 use super::pixel::Pixel;
 use super::slab::{row_range, Slab};
@@ -32,26 +33,26 @@ impl CleanRows {
         });
         let spans = (0..height as i64)
             .map(|row| {
-                let mut out = Vec::new();
                 if row < y0 || row > y1 || x0 > x1 {
-                    return out;
+                    return Vec::new();
                 }
-                if fan.is_none() {
-                    out.push((x0 as i32, x1 as i32));
-                    return out;
-                }
+                let Some((f, a0, a1)) = fan else { return vec![(x0 as i32, x1 as i32)] };
+                let inside = |col: i64| {
+                    let dx = (col as f64 - f.origin[0]) * psx;
+                    let dy = (row as f64 - f.origin[1]) * psy;
+                    let r = dx.hypot(dy);
+                    let angle = dx.atan2(dy);
+                    dy >= 0.0 && r >= f.radius_start && r <= f.radius_stop && angle >= a0 && angle <= a1
+                };
+                // the exact test runs only near the edges of the fan's intervals along the row
+                // (found in closed form); elsewhere a pixel is inside or outside by a margin
+                let pieces = fan_row_intervals(&f, a0, a1, psx, psy, row);
+                let near = |col: f64| pieces.iter().any(|&(lo, hi)| (col - lo).abs() <= 2.0 || (col - hi).abs() <= 2.0);
+                let mut out = Vec::new();
                 let mut open: Option<i32> = None;
                 for col in x0..=x1 {
-                    let inside = match fan {
-                        None => true,
-                        Some((f, a0, a1)) => {
-                            let dx = (col as f64 - f.origin[0]) * psx;
-                            let dy = (row as f64 - f.origin[1]) * psy;
-                            let r = dx.hypot(dy);
-                            let angle = dx.atan2(dy);
-                            dy >= 0.0 && r >= f.radius_start && r <= f.radius_stop && angle >= a0 && angle <= a1
-                        }
-                    };
+                    let c = col as f64;
+                    let inside = if near(c) { inside(col) } else { pieces.iter().any(|&(lo, hi)| c > lo && c < hi) };
                     match (inside, open) {
                         (true, None) => open = Some(col as i32),
                         (false, Some(s)) => {
@@ -74,6 +75,31 @@ impl CleanRows {
     pub fn pixels(&self) -> usize {
         self.spans.iter().flatten().map(|(a, b)| (b - a + 1) as usize).sum()
     }
+}
+
+/// The column intervals (open, in pixel units, before the exact test at their ends) where row
+/// `row` crosses the fan: the wedge a0 <= atan2(dx, dy) <= a1 intersected with the ring
+/// radius_start <= |(dx, dy)| <= radius_stop, at most two intervals.
+fn fan_row_intervals(f: &super::options::Fan, a0: f64, a1: f64, psx: f64, psy: f64, row: i64) -> Vec<(f64, f64)> {
+    let dy = (row as f64 - f.origin[1]) * psy;
+    if dy < 0.0 {
+        return Vec::new();
+    }
+    let (w0, w1) = (dy * a0.tan(), dy * a1.tan());
+    let outer = f.radius_stop * f.radius_stop - dy * dy;
+    if outer < 0.0 {
+        return Vec::new();
+    }
+    let outer = outer.sqrt();
+    let inner = (f.radius_start * f.radius_start - dy * dy).max(0.0).sqrt();
+    let to_col = |dx: f64| f.origin[0] + dx / psx;
+    [(-outer, -inner), (inner, outer)]
+        .iter()
+        .filter_map(|&(lo, hi)| {
+            let (lo, hi) = (lo.max(w0), hi.min(w1));
+            (lo <= hi).then(|| (to_col(lo), to_col(hi)))
+        })
+        .collect()
 }
 
 /// Floor of a finite value as an integer without a libm call (saturating far outside i32).
@@ -113,7 +139,8 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
     let comps = slab.comps;
     let max = [slab.nx - 1, slab.ny - 1, nz - 1];
     let reject = opts.pixel_rejection.map(|t| t * comps as f64);
-    let mut scratch = (comps == 1 && nearest_runs::fits(slab)).then(|| nearest_runs::Scratch::<T>::new(width));
+    let mut scratch = (!LINEAR && comps == 1 && nearest_runs::fits(slab)).then(|| nearest_runs::Scratch::<T>::new(width));
+    let mut linear = (LINEAR && comps == 1).then(|| linear_runs::Scratch::new(width));
     for (row, spans) in rows.spans.iter().enumerate() {
         let v = row as f64;
         let base = [m[1] * v + m[3], m[5] * v + m[7], m[9] * v + m[11]];
@@ -127,6 +154,10 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             let (a, b) = axis_range(base[1], m[4], max[1], a, b);
             if !LINEAR {
                 nearest_segment::<T, MODE>(slab, line, imp_line, &base, m, a, b, comps, reject, &max, scratch.as_mut());
+                continue;
+            }
+            if let Some(lin) = linear.as_mut() {
+                linear_runs::insert_segment::<T, MODE>(slab, line, imp_line, &base, [m[0], m[4], m[8]], a, b, reject, &max, lin);
                 continue;
             }
             // consecutive pixels that land in the same voxel are summed in a run before they
@@ -248,10 +279,20 @@ fn first_true(a: i32, b: i32, pred: impl Fn(i32) -> bool) -> i32 {
 /// monotonic in `u` (each floating-point step is), so the set is an interval and binary
 /// searches with the very same arithmetic as the insertion loop find its exact ends.
 fn exact_span(base: f64, step: f64, lo: f64, hi: f64, a: i32, b: i32) -> (i32, i32) {
+    span_where(|u| q_at(base, step, u), step, lo, hi, a, b)
+}
+
+/// The pixels `u` of `a..=b` with `lo <= base + step * u < hi` (the position itself, as the
+/// trilinear loop computes it), as an interval.
+pub(super) fn position_span(base: f64, step: f64, lo: f64, hi: f64, a: i32, b: i32) -> (i32, i32) {
+    span_where(|u| base + step * u as f64, step, lo, hi, a, b)
+}
+
+/// The pixels `u` of `a..=b` with `lo <= q(u) < hi` for `q` monotonic along `step`'s sign.
+fn span_where(q: impl Fn(i32) -> f64, step: f64, lo: f64, hi: f64, a: i32, b: i32) -> (i32, i32) {
     if a > b {
         return (a, a - 1);
     }
-    let q = |u| q_at(base, step, u);
     if step == 0.0 {
         let v = q(a);
         return if v >= lo && v < hi { (a, b) } else { (a, a - 1) };
@@ -490,7 +531,35 @@ fn apply<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, px: &[T], x: i32
 
 #[cfg(test)]
 mod tests {
+    use super::super::options::Fan;
     use super::*;
+
+    #[test]
+    fn fan_spans_equal_the_pixel_test() {
+        let fans = [
+            (Fan { origin: [380.0, 20.0], angles_deg: [-45.0, 45.0], radius_start: 120.0, radius_stop: 360.0 }, [1.0, 1.0], None),
+            (Fan { origin: [100.5, -30.25], angles_deg: [-70.0, 10.0], radius_start: 0.0, radius_stop: 150.0 }, [0.3, 0.45], Some([5.0, 3.0, 180.0, 140.0])),
+            (Fan { origin: [64.0, 0.0], angles_deg: [-30.0, 30.0], radius_start: 40.0, radius_stop: 41.0 }, [1.0, 1.0], None),
+            (Fan { origin: [64.0, 10.0], angles_deg: [0.0, 0.0], radius_start: 0.0, radius_stop: 100.0 }, [1.0, 2.0], None),
+        ];
+        for (fan, ps, clip) in fans {
+            let opts = Options { fan: Some(fan), pixel_spacing: ps, clip, ..Options::default() };
+            let (w, h) = (200usize, 160usize);
+            let rows = CleanRows::new(&opts, w, h);
+            let (a0, a1) = (fan.angles_deg[0].to_radians(), fan.angles_deg[1].to_radians());
+            for row in 0..h {
+                for col in 0..w {
+                    let dx = (col as f64 - fan.origin[0]) * ps[0];
+                    let dy = (row as f64 - fan.origin[1]) * ps[1];
+                    let in_clip = clip.is_none_or(|c: [f64; 4]| col as f64 >= c[0].ceil() && (col as f64) < (c[0] + c[2]).ceil() && row as f64 >= c[1].ceil() && (row as f64) < (c[1] + c[3]).ceil());
+                    let angle = dx.atan2(dy);
+                    let want = in_clip && dy >= 0.0 && dx.hypot(dy) >= fan.radius_start && dx.hypot(dy) <= fan.radius_stop && angle >= a0 && angle <= a1;
+                    let got = rows.spans[row].iter().any(|&(a, b)| col as i32 >= a && col as i32 <= b);
+                    assert_eq!(got, want, "{fan:?} row {row} col {col}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn exact_span_matches_a_pixel_by_pixel_check() {
