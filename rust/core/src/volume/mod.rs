@@ -147,8 +147,8 @@ impl<T: Pixel> Reconstructor<T> {
         let (acc, sum) = if opts.plus_compatible {
             (Accumulation::Plus(vec![0; n]), Vec::new())
         } else {
-            let sum =
-                if matches!(opts.compounding, Compounding::Mean | Compounding::Importance) { vec![0.0; n * comps] } else { Vec::new() };
+            let mean = matches!(opts.compounding, Compounding::Mean | Compounding::Importance);
+            let sum = if mean { vec![0.0; n * comps] } else { Vec::new() };
             (Accumulation::Weight(vec![0.0; n]), sum)
         };
         let rows = if opts.plus_compatible {
@@ -236,16 +236,12 @@ impl<T: Pixel> Reconstructor<T> {
             (Accumulation::Plus(acc), Rows::Plus(plus_rows)) => {
                 let plan = plus_insert::PlusFrame::new(&m, plus_rows, height, self.grid.dims);
                 let mut slabs = make_slabs(&mut self.data, acc, &mut [], nx, ny, nz, comps, per);
-                self.pool.install(|| {
-                    slabs.par_iter_mut().for_each(|s| plus_insert::insert(s, frame, importance, width, &plan, opts, nz as i32));
-                });
+                Self::run_slabs(&self.pool, self.threads, &mut slabs, |s| plus_insert::insert(s, frame, importance, width, &plan, opts, nz as i32));
                 slabs.iter().map(|s| s.overflow).sum()
             }
             (Accumulation::Weight(acc), Rows::Clean(clean_rows)) => {
                 let mut slabs = make_slabs(&mut self.data, acc, &mut self.sum, nx, ny, nz, comps, per);
-                self.pool.install(|| {
-                    slabs.par_iter_mut().for_each(|s| clean_insert::insert(s, frame, importance, width, &m, clean_rows, opts, nz as i32));
-                });
+                Self::run_slabs(&self.pool, self.threads, &mut slabs, |s| clean_insert::insert(s, frame, importance, width, &m, clean_rows, opts, nz as i32));
                 0
             }
             _ => unreachable!("the accumulation and the rows are built for the same path"),
@@ -253,6 +249,16 @@ impl<T: Pixel> Reconstructor<T> {
         self.overflow += overflow;
         self.frames_inserted += 1;
         Ok(())
+    }
+
+    /// Runs `f` on every slab: on the calling thread for one thread (waking a pool thread for
+    /// each frame would cost more than small frames take), else in the pool.
+    fn run_slabs<S: Send>(pool: &rayon::ThreadPool, threads: usize, slabs: &mut [S], f: impl Fn(&mut S) + Sync + Send) {
+        if threads == 1 {
+            slabs.iter_mut().for_each(f);
+        } else {
+            pool.install(|| slabs.par_iter_mut().for_each(&f));
+        }
     }
 
     /// The volume as it stands: voxel values (x fastest, components interleaved) and the

@@ -116,6 +116,26 @@ fn run_starts(offsets: &[u32], starts: &mut [u32]) -> usize {
     n
 }
 
+/// Run starts (as `run_starts`) and prefix sums of the values, in one pass, for pixels that
+/// all enter with weight 1 (exact: integer pixels only).
+#[inline(always)]
+fn unit_runs<T: Pixel>(offsets: &[u32], pixels: &[T], starts: &mut [u32], sums: &mut [T::Run]) -> usize {
+    let len = offsets.len();
+    let (starts, sums) = (&mut starts[..len + 1], &mut sums[..len + 1]);
+    let mut prev = offsets[0] ^ 1;
+    let (mut n, mut s) = (0usize, T::Run::default());
+    sums[0] = s;
+    for (k, (&o, px)) in offsets.iter().zip(pixels).enumerate() {
+        starts[n.min(k)] = k as u32;
+        n += (o != prev) as usize;
+        prev = o;
+        s = s.plus(px.to_run());
+        sums[k + 1] = s;
+    }
+    starts[n.min(len)] = len as u32;
+    n
+}
+
 /// Prefix sums of `weight * value` and of the weights (exact: integer pixels only).
 #[inline(always)]
 fn prefix_sums<T: Pixel>(pixels: &[T], sums: &mut [T::Run], weights: &mut [u32], weight: impl Fn(usize) -> u32) {
@@ -160,7 +180,18 @@ unsafe fn voxel_offsets_avx2(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32, n
     voxel_offsets_body(base, step, a, z0, nx, ny, out)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn voxel_offsets_avx512(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32, nx: i32, ny: i32, out: &mut [u32]) {
+    voxel_offsets_body(base, step, a, z0, nx, ny, out)
+}
+
 fn voxel_offsets(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32, nx: i32, ny: i32, out: &mut [u32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F (checked just above)
+        return unsafe { voxel_offsets_avx512(base, step, a, z0, nx, ny, out) };
+    }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above)
@@ -232,6 +263,17 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(
     let unit = MODE != IMPORTANCE && reject.is_none();
     if (MODE == MEAN || MODE == IMPORTANCE) && !T::IS_FLOAT || MODE == LATEST && unit {
         // integer sums from prefix sums (exact), the latest value from the run's last pixel
+        if MODE != LATEST && unit {
+            let runs = unit_runs(offsets, pixels, &mut scratch.starts, &mut scratch.sums);
+            let starts = &scratch.starts[..runs + 1];
+            for j in 0..runs {
+                let (p, q) = (starts[j] as usize, starts[j + 1] as usize);
+                let v = offsets[p] as usize;
+                slab.sum[v] += scratch.sums[q].minus(scratch.sums[p]).to_f64() as f32;
+                slab.acc[v] += (q - p) as f32;
+            }
+            return;
+        }
         let runs = run_starts(offsets, &mut scratch.starts);
         if MODE != LATEST {
             match (MODE == IMPORTANCE, reject) {
