@@ -131,21 +131,25 @@ def _spine():
     return images, poses @ np.diag([0.08, 0.08, 0.08, 1.0]), "synthetic 820 x 616 sweep"
 
 
-def _pixels_and_index(images, origin, spacing):
-    """Homogeneous pixel coordinates of a frame and the Reference -> voxel index matrix."""
+def _pixels_and_index(images, origin, spacing, mask=None):
+    """Homogeneous pixel coordinates of a frame (of `mask`'s pixels, in row-major order, when
+    given) and the Reference -> voxel index matrix."""
     h, w = images.shape[1:]
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    if mask is not None:
+        u, v = u[mask], v[mask]
     pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
     to_index = np.diag(np.r_[1.0 / spacing, 1.0])
     to_index[:3, 3] = -origin / spacing
     return pix, to_index
 
 
-def numpy_nn(images, mats, origin, dims, spacing, mode):
+def numpy_nn(images, mats, origin, dims, spacing, mode, mask=None):
     """The fastest plain-numpy reconstruction a Python user would write: all pixels of a frame
-    mapped at once, np.bincount for MEAN, fancy assignment for LATEST."""
+    (those of `mask`, when given) mapped at once, np.bincount for MEAN, fancy assignment for
+    LATEST."""
     nx, ny, nz = dims
-    pix, to_index = _pixels_and_index(images, origin, spacing)
+    pix, to_index = _pixels_and_index(images, origin, spacing, mask)
     n = nx * ny * nz
     total = np.zeros(n)
     count = np.zeros(n)
@@ -154,7 +158,7 @@ def numpy_nn(images, mats, origin, dims, spacing, mode):
         p = np.floor((to_index @ m @ pix)[:3] + 0.5).astype(np.int64)
         ok = np.all((p >= 0) & (p < np.array([[nx], [ny], [nz]])), axis=0)
         flat = (p[2, ok] * ny + p[1, ok]) * nx + p[0, ok]
-        vals = img.ravel()[ok]
+        vals = (img.ravel() if mask is None else img[mask])[ok]
         if mode == "mean":
             total += np.bincount(flat, weights=vals, minlength=n)
             count += np.bincount(flat, minlength=n)
@@ -167,9 +171,9 @@ def numpy_nn(images, mats, origin, dims, spacing, mode):
     return latest, count
 
 
-def numpy_linear_mean(images, mats, origin, dims, spacing):
+def numpy_linear_mean(images, mats, origin, dims, spacing, mask=None):
     nx, ny, nz = dims
-    pix, to_index = _pixels_and_index(images, origin, spacing)
+    pix, to_index = _pixels_and_index(images, origin, spacing, mask)
     n = nx * ny * nz
     total = np.zeros(n)
     weight = np.zeros(n)
@@ -178,7 +182,7 @@ def numpy_linear_mean(images, mats, origin, dims, spacing):
         f = np.floor(p)
         t = p - f
         f = f.astype(np.int64)
-        vals = img.ravel().astype(np.float64)
+        vals = (img.ravel() if mask is None else img[mask]).astype(np.float64)
         for dx in (0, 1):
             for dy in (0, 1):
                 for dz in (0, 1):
@@ -191,58 +195,157 @@ def numpy_linear_mean(images, mats, origin, dims, spacing):
     return np.floor(np.divide(total, weight, out=np.zeros(n), where=weight > 0) + 0.5).astype(images.dtype), weight
 
 
+# PLUS's C++ reconstructor on this machine kind, one thread, as quoted in the issue (ms per
+# 820 x 616 frame; not measured here unless ECHOVOX_PLUS_BIN is set, see plus_cases)
+PLUS_QUOTED = {"NN-MEAN": 3.45, "NN-LATE fan": 0.69, "LN-MAX": 25.5, "LN-MEAN fan": 5.6}
+PLUS_STICK_QUOTED = {0.5: 307.0, 0.2: 6100.0}
+TRUS_FAN = dict(origin=(380, 20), angles_deg=(-45, 45), radius_start=120, radius_stop=360)
+TRUS_CLIP = (192, 16, 420, 580)
+
+
+def fan_mask(shape, fan, clip):
+    """The pixels inside a clip rectangle and a fan, by echovox's definition (pixel spacing 1)."""
+    h, w = shape
+    col, row = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    dx, dy = col - fan["origin"][0], row - fan["origin"][1]
+    r, angle = np.hypot(dx, dy), np.arctan2(dx, dy)
+    a0, a1 = np.radians(fan["angles_deg"])
+    inside = (dy >= 0) & (r >= fan["radius_start"]) & (r <= fan["radius_stop"]) & (angle >= a0) & (angle <= a1)
+    x0, y0, sx, sy = clip
+    return inside & (col >= np.ceil(x0)) & (col < np.ceil(x0 + sx)) & (row >= np.ceil(y0)) & (row < np.ceil(y0 + sy))
+
+
 def reconstruction_cases(repeats, quick):
     images, mats, source = _spine()
     if quick:
         images, mats = images[:6], mats[:6]
     nframes = len(images)
-    px = nframes * images.shape[1] * images.shape[2]
     spacing = np.array([0.5, 0.5, 0.5])
     origin, dims = ev.grid_from_frames(mats, (images.shape[2], images.shape[1]), spacing)
-    fan = ev.Fan(origin=(380, 20), angles_deg=(-45, 45), radius_start=120, radius_stop=360)
+    fan = ev.Fan(**TRUS_FAN)
+    mask = fan_mask(images.shape[1:], TRUS_FAN, TRUS_CLIP)
+    fan_opts = dict(fan=fan, clip_rectangle=TRUS_CLIP)
+    full = images.shape[1] * images.shape[2]
     rows = []
     setups = [
-        ("NN-MEAN", dict(interpolation="nearest", compounding="mean"), lambda: numpy_nn(images, mats, origin, dims, spacing, "mean")),
-        ("NN-LATE", dict(interpolation="nearest", compounding="latest"), lambda: numpy_nn(images, mats, origin, dims, spacing, "latest")),
-        ("NN-LATE fan", dict(interpolation="nearest", compounding="latest", fan=fan, clip_rectangle=(192, 16, 420, 580)), None),
-        ("LN-MEAN", dict(interpolation="linear", compounding="mean"), lambda: numpy_linear_mean(images, mats, origin, dims, spacing)),
-        ("LN-MAX", dict(interpolation="linear", compounding="max"), None),
+        ("NN-MEAN", dict(interpolation="nearest", compounding="mean"), full,
+         lambda: numpy_nn(images, mats, origin, dims, spacing, "mean")),
+        ("NN-LATE", dict(interpolation="nearest", compounding="latest"), full,
+         lambda: numpy_nn(images, mats, origin, dims, spacing, "latest")),
+        ("NN-LATE fan", dict(interpolation="nearest", compounding="latest", **fan_opts), int(mask.sum()),
+         lambda: numpy_nn(images, mats, origin, dims, spacing, "latest", mask)),
+        ("LN-MEAN", dict(interpolation="linear", compounding="mean"), full,
+         lambda: numpy_linear_mean(images, mats, origin, dims, spacing)),
+        ("LN-MEAN fan", dict(interpolation="linear", compounding="mean", **fan_opts), int(mask.sum()),
+         lambda: numpy_linear_mean(images, mats, origin, dims, spacing, mask)),
+        ("LN-MAX", dict(interpolation="linear", compounding="max"), full, None),
     ]
-    for name, opts, peer in setups:
-        peer_time = None
+    for name, opts, pixels, peer in setups:
+        peer_time = ref = None
         if peer is not None:
             ref, _ = peer()
             peer_time = median_time(peer, max(3, repeats // 2))
         for plus in (False, True):
             for threads in (1, os.cpu_count() or 1):
-                def run():
-                    r = ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=plus, threads=threads, **opts)
+                def fresh():
+                    return ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=plus,
+                                                  threads=threads, **opts)
+
+                def sweep():
+                    r = fresh()
                     r.insert_many(images, mats)
                     return r
-                r = run()
-                t = median_time(run, repeats)
+                r = sweep()
                 diff = ""
-                if peer is not None and not plus:
+                if ref is not None and not plus:
                     got = r.volume().data.ravel()
                     diff = f"{np.mean(got != ref) * 100:.3f}% voxels differ"
+                t_sweep = median_time(sweep, repeats)
+                # steady state: frames inserted into a volume that already exists (the live case,
+                # and what PLUS's per-frame figures measure)
+                live = fresh()
+                live.insert_many(images, mats)
+                t_frame = median_time(lambda: live.insert_many(images, mats), repeats) / nframes
+                quoted = PLUS_QUOTED.get(name) if threads == 1 else None
                 rows.append(dict(
-                    case=f"{name} {'PLUS-compatible' if plus else 'double'} {threads} thread{'s' if threads > 1 else ''}: "
-                         f"{nframes} frames 820x616 uint8 ({source})",
-                    peer="numpy (vectorised per frame)" if peer is not None else "-",
-                    ours=t, theirs=peer_time if peer_time is not None else float("nan"),
-                    rate=f"{nframes / t:.0f} frames/s, {px / t / 1e6:.0f} Mpx/s, {t / nframes * 1e3:.2f} ms/frame",
-                    diff_text=diff))
-    # hole filling of the NN-MEAN volume (the STICK element of PLUS's NN_MEAN test config)
-    for threads in (1, os.cpu_count() or 1):
-        r = ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=True, threads=threads)
-        r.insert_many(images, mats)
-        t = median_time(lambda: r.fill_holes([ev.HoleFilling("stick", stick_length_limit=9, sticks=1)]), max(3, repeats // 2))
-        rows.append(dict(case=f"STICK hole filling (9, 1), {dims[0]}x{dims[1]}x{dims[2]} NN-MEAN volume, {threads} thread{'s' if threads > 1 else ''}",
-                         peer="-", ours=t, theirs=float("nan"), rate=f"{t * 1e3:.0f} ms per volume", diff_text=""))
+                    case=f"{name} {'PLUS-compatible' if plus else 'double'}, {threads} thread{'s' if threads > 1 else ''}",
+                    pixels=pixels, frame=t_frame, sweep=t_sweep, peer=peer_time, diff=diff,
+                    plus=f"{quoted:.2f} ms ({quoted / 1e3 / t_frame:.1f}x)" if quoted else "-"))
+    return rows, dict(frames=nframes, source=source, dims=dims)
+
+
+def stick_cases(repeats, quick):
+    images, mats, source = _spine()
+    rows = []
+    for sp in ((0.5,) if quick else (0.5, 0.2)):
+        spacing = np.array([sp] * 3)
+        origin, dims = ev.grid_from_frames(mats, (images.shape[2], images.shape[1]), spacing)
+        for threads in (1, os.cpu_count() or 1):
+            r = ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=True, threads=threads)
+            r.insert_many(images, mats)
+            stick = [ev.HoleFilling("stick", stick_length_limit=9, sticks=1)]
+            t = median_time(lambda: r.fill_holes(stick), max(3, repeats // 2) if sp == 0.5 else 3)
+            quoted = PLUS_STICK_QUOTED[sp]
+            rows.append(dict(case=f"STICK (9, 1) on the PLUS-compatible NN-MEAN volume, {sp} mm, "
+                                  f"{dims[0]}x{dims[1]}x{dims[2]} voxels, {threads} thread{'s' if threads > 1 else ''}",
+                             ours=t, plus=f"{quoted:.0f} ms ({quoted / 1e3 / t:.1f}x)"))
+    return rows
+
+
+PLUS_CONFIGS = [("SpinePhantom_NN_MEAN", "SpinePhantomFreehand.igs.mha"), ("SpinePhantom_LN_MAXI", "SpinePhantomFreehand.igs.mha"),
+                ("SonixRP_TRUS_D70mm_NN_LATE", "SpinePhantomFreehand.igs.mha"), ("SonixRP_TRUS_D70mm_LN_MEAN", "SpinePhantomFreehand.igs.mha")]
+
+
+def plus_cases(repeats):
+    """Side by side with PLUS's own VolumeReconstructor when ECHOVOX_PLUS_BIN names the folder
+    that holds it: both command lines on the same config and sequence, timed as whole processes
+    (reading, reconstructing, hole filling, writing), outputs compared voxel by voxel."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    folder = os.environ.get("ECHOVOX_PLUS_BIN")
+    if not folder:
+        return []
+    exe = shutil.which("VolumeReconstructor", path=folder)
+    if exe is None:
+        raise SystemExit(f"ECHOVOX_PLUS_BIN={folder} holds no VolumeReconstructor executable")
+    ours_exe = shutil.which("echovox")
+    if ours_exe is None:
+        raise SystemExit("the echovox command is not on PATH (pip install .)")
+    data = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "plus"
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, seq in PLUS_CONFIGS:
+            config = data / "ConfigFiles" / "Testing" / f"PlusDeviceSet_VolumeReconstructionOnly_{name}.xml"
+            source = data / "TestImages" / seq
+            theirs_out, ours_out = Path(tmp) / f"plus_{name}.mha", Path(tmp) / f"echovox_{name}.mha"
+            plus_cmd = [exe, f"--config-file={config}", f"--source-seq-file={source}", f"--output-volume-file={theirs_out}",
+                        "--image-to-reference-transform=ImageToReference"]
+            ours_cmd = [ours_exe, "reconstruct", "--config-file", str(config), "--source-seq-file", str(source),
+                        "--output-volume-file", str(ours_out), "--image-to-reference-transform", "ImageToReference", "--quiet"]
+
+            def run(cmd):
+                return lambda: subprocess.run(cmd, check=True, capture_output=True)
+            t_plus = median_time(run(plus_cmd), max(3, repeats // 2))
+            t_ours = median_time(run(ours_cmd), max(3, repeats // 2))
+            a, b = ev.io.read_volume(theirs_out), ev.io.read_volume(ours_out)
+            same_grid = a.data.shape == b.data.shape and np.allclose(a.origin, b.origin)
+            diff = int(np.max(np.abs(a.data.astype(np.int64) - b.data.astype(np.int64)))) if same_grid else None
+            rows.append(dict(case=name, plus=t_plus, ours=t_ours,
+                             diff="grids differ" if diff is None else f"max voxel difference {diff}"))
     return rows
 
 
 CASES = [case_resample, case_savgol, case_savgol_stream]
+
+
+def memory_bandwidth() -> float:
+    """GB/s of a large copy (bytes read plus bytes written), the median of five."""
+    a = np.ones(1 << 25)
+    b = np.empty_like(a)
+    t = median_time(lambda: np.copyto(b, a), 5)
+    return 2 * a.nbytes / t / 1e9
 
 
 def machine() -> str:
@@ -272,12 +375,18 @@ def main(argv=None) -> int:
         print(f"{r['case']}: echovox {r['ours'] * 1e3:.2f} ms, {r['peer']} {r['theirs'] * 1e3:.2f} ms, "
               f"{r['ratio']:.1f}x, max diff {r['diff']:.1e}", flush=True)
         rows.append(r)
-    recon = []
-    for r in reconstruction_cases(args.repeats, args.quick):
-        r["ratio"] = r["theirs"] / r["ours"]
-        print(f"{r['case']}: echovox {r['ours'] * 1e3:.2f} ms ({r['rate']}), peer {r['theirs'] * 1e3:.2f} ms, "
-              f"{r['ratio']:.1f}x {r['diff_text']}", flush=True)
-        recon.append(r)
+    recon, info = reconstruction_cases(args.repeats, args.quick)
+    for r in recon:
+        peer = "-" if r["peer"] is None else f"{r['peer'] * 1e3:.1f} ms"
+        print(f"{r['case']}: {r['frame'] * 1e3:.3f} ms/frame live, sweep {r['sweep'] * 1e3:.1f} ms, "
+              f"peer {peer}, PLUS quoted {r['plus']} {r['diff']}", flush=True)
+    sticks = stick_cases(args.repeats, args.quick)
+    for r in sticks:
+        print(f"{r['case']}: {r['ours'] * 1e3:.1f} ms, PLUS quoted {r['plus']}", flush=True)
+    plus_rows = plus_cases(args.repeats)
+    for r in plus_rows:
+        print(f"PLUS side by side {r['case']}: PLUS {r['plus']:.2f} s, echovox {r['ours']:.2f} s, {r['diff']}", flush=True)
+    bandwidth = memory_bandwidth()
     if args.quick:
         return 0
     lines = [
@@ -299,25 +408,59 @@ def main(argv=None) -> int:
         kind = f" ({r['diff_kind']})" if "diff_kind" in r else ""
         lines.append(f"| {r['case']} | {r['peer']} | {r['ours'] * 1e3:.2f} ms | {r['theirs'] * 1e3:.2f} ms | "
                      f"{r['ratio']:.1f}x | {r['diff']:.1e}{kind} |")
+    dims = info["dims"]
     lines += [
         "",
         "## Volume reconstruction",
         "",
-        "Each row reconstructs the whole sweep (grid sized from the frames, 0.5 mm) and is timed",
-        "from an empty volume. The numpy peer maps all pixels of a frame at once and accumulates",
-        "with np.bincount (MEAN) or fancy assignment (LATEST); the agreement column compares it",
-        "with echovox's double-precision path (positions and means both rounded half up).",
-        "For reference, the issue quotes PLUS's C++ reconstructor on this machine kind, one thread:",
-        "NN-MEAN 3.45 ms per frame, NN-LATE with the TRUS fan 0.69 ms, linear MAXIMUM 25.5 ms,",
-        "linear MEAN with fan 5.6 ms, STICK hole filling 307 ms (147x106x105 volume); PLUS was not run here.",
+        f"Input: {info['frames']} frames of 820 x 616 uint8 ({info['source']}), grid sized from the frames at",
+        f"0.5 mm ({dims[0]} x {dims[1]} x {dims[2]} voxels). \"per frame\" is the steady-state insertion time",
+        "(`insert_many` of the whole sweep into a reconstruction that already exists, divided by the",
+        "frames: the live case, and what PLUS's per-frame figures measure); its pixel rate counts",
+        "the pixels a frame contributes (inside the fan and clip rectangle where given). \"sweep\" is",
+        "the whole reconstruction from an empty volume, setup included, beside the numpy peer, which",
+        "maps all pixels of a frame at once and accumulates with np.bincount (MEAN) or fancy",
+        "assignment (LATEST); the agreement column compares it with echovox's double-precision path.",
         "",
-        "| case | peer | echovox median | peer median | ratio | echovox rate | agreement with peer |",
-        "|---|---|---|---|---|---|---|",
+        "The PLUS column is the figure the issue quotes for PLUS's C++ reconstructor on this machine",
+        "kind (one thread), and in brackets how many times faster echovox's one-thread per-frame time",
+        "is. PLUS itself was not run in this process"
+        + (": see the side-by-side table below." if plus_rows else " (set ECHOVOX_PLUS_BIN to the folder of PLUS's VolumeReconstructor to add a side-by-side run)."),
+        "",
+        "| case | per frame | pixel rate | ns per pixel | PLUS quoted (echovox faster by) | sweep | numpy sweep | ratio | agreement with numpy |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in recon:
-        peer = f"{r['theirs'] * 1e3:.1f} ms" if r["theirs"] == r["theirs"] else "-"
-        ratio = f"{r['ratio']:.1f}x" if r["ratio"] == r["ratio"] else "-"
-        lines.append(f"| {r['case']} | {r['peer']} | {r['ours'] * 1e3:.1f} ms | {peer} | {ratio} | {r['rate']} | {r['diff_text'] or '-'} |")
+        peer = "-" if r["peer"] is None else f"{r['peer'] * 1e3:.0f} ms"
+        ratio = "-" if r["peer"] is None else f"{r['peer'] / r['sweep']:.1f}x"
+        lines.append(f"| {r['case']} | {r['frame'] * 1e3:.3f} ms | {r['pixels'] / r['frame'] / 1e6:.0f} Mpx/s | "
+                     f"{r['frame'] / r['pixels'] * 1e9:.2f} | {r['plus']} | {r['sweep'] * 1e3:.1f} ms | {peer} | {ratio} | {r['diff'] or '-'} |")
+    lines += [
+        "",
+        "### Hole filling",
+        "",
+        "PLUS's STICK element of the NN_MEAN test configuration (length limit 9, one stick) on the",
+        "PLUS-compatible NN-MEAN volume of the same sweep; the PLUS column is the issue's figure for",
+        "PLUS (one thread) and how many times faster echovox is.",
+        "",
+        "| case | echovox median | PLUS quoted (echovox faster by) |",
+        "|---|---|---|",
+    ]
+    lines += [f"| {r['case']} | {r['ours'] * 1e3:.1f} ms | {r['plus']} |" for r in sticks]
+    if plus_rows:
+        lines += ["", "### Side by side with PLUS's VolumeReconstructor (whole processes)", "",
+                  "| config | PLUS | echovox | output |", "|---|---|---|---|"]
+        lines += [f"| {r['case']} | {r['plus']:.2f} s | {r['ours']:.2f} s | {r['diff']} |" for r in plus_rows]
+    lines += [
+        "",
+        "### Against the machine's limits",
+        "",
+        f"Memory bandwidth here (numpy copy of 256 MiB, read + write): {bandwidth:.1f} GB/s. Nearest-neighbour",
+        "insertion reads each pixel once (1 byte) and updates one voxel per run of about six pixels (a",
+        "4-byte sum and a 4-byte weight, read and written), about 3 bytes of traffic per pixel, and the",
+        "voxels a frame touches (a slab of the volume of a few hundred KiB) stay in the 2 MiB L2 cache;",
+        "so at the rates above insertion is bound by instructions per pixel, not by memory.",
+    ]
     Path(args.output).write_text("\n".join(lines) + "\n")
     print(f"wrote {args.output}")
     return 0

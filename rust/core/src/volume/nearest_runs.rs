@@ -86,6 +86,8 @@ pub struct Scratch<T: Pixel> {
     /// prefix sums of weighted values and of weights
     sums: Vec<T::Run>,
     weights: Vec<u32>,
+    /// prefix sums of 8-bit pixels (the AVX-512 pass)
+    sums8: Vec<i32>,
 }
 
 impl<T: Pixel> Scratch<T> {
@@ -93,9 +95,11 @@ impl<T: Pixel> Scratch<T> {
         Scratch {
             offsets: vec![0; width],
             records: vec![Record::default(); width + 1],
-            starts: vec![0; width + 1],
+            // room for a whole vector of starts past the last one
+            starts: vec![0; width + 17],
             sums: vec![T::Run::default(); width + 1],
             weights: vec![0; width + 1],
+            sums8: vec![0; width + 1],
         }
     }
 }
@@ -134,6 +138,76 @@ fn unit_runs<T: Pixel>(offsets: &[u32], pixels: &[T], starts: &mut [u32], sums: 
     }
     starts[n.min(len)] = len as u32;
     n
+}
+
+/// `unit_runs` for 8-bit pixels with AVX-512, 16 pixels at a time: run starts by comparing
+/// each offset with the previous one and compressing the lane numbers where they differ,
+/// prefix sums by four shifted additions within the vector plus the running total. The sums
+/// are exact 32-bit integers (at most 255 per pixel; rows are below 2^23 pixels here).
+///
+/// # Safety
+/// The CPU must support AVX-512F; `starts` must hold `offsets.len() + 17` values and `sums`
+/// `offsets.len() + 1`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn unit_runs_u8_avx512(offsets: &[u32], pixels: &[u8], starts: &mut [u32], sums: &mut [i32]) -> usize {
+    use std::arch::x86_64::*;
+    let len = offsets.len().min(pixels.len());
+    assert!(starts.len() >= len + 17 && sums.len() > len);
+    let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let (zero, last) = (_mm512_setzero_si512(), _mm512_set1_epi32(15));
+    let mut prev = _mm512_set1_epi32((offsets[0] ^ 1) as i32);
+    let mut total = zero;
+    let mut n = 0usize;
+    sums[0] = 0;
+    let mut k = 0usize;
+    while k + 16 <= len {
+        // SAFETY: k + 16 <= len bounds every 16-lane load; `starts` has 16 spare values past
+        // n <= k, and `sums` holds k + 16 + 1 values
+        let cur = _mm512_loadu_si512(offsets.as_ptr().add(k) as *const _);
+        let before = _mm512_alignr_epi32::<15>(cur, prev);
+        let changed = _mm512_cmpneq_epi32_mask(cur, before);
+        let index = _mm512_add_epi32(lanes, _mm512_set1_epi32(k as i32));
+        _mm512_storeu_si512(starts.as_mut_ptr().add(n) as *mut _, _mm512_maskz_compress_epi32(changed, index));
+        n += changed.count_ones() as usize;
+        prev = cur;
+        let mut x = _mm512_cvtepu8_epi32(_mm_loadu_si128(pixels.as_ptr().add(k) as *const __m128i));
+        x = _mm512_add_epi32(x, _mm512_alignr_epi32::<15>(x, zero));
+        x = _mm512_add_epi32(x, _mm512_alignr_epi32::<14>(x, zero));
+        x = _mm512_add_epi32(x, _mm512_alignr_epi32::<12>(x, zero));
+        x = _mm512_add_epi32(x, _mm512_alignr_epi32::<8>(x, zero));
+        x = _mm512_add_epi32(x, total);
+        _mm512_storeu_si512(sums.as_mut_ptr().add(k + 1) as *mut _, x);
+        total = _mm512_permutexvar_epi32(last, x);
+        k += 16;
+    }
+    let mut prev = if k == 0 { offsets[0] ^ 1 } else { offsets[k - 1] };
+    let mut s = sums[k];
+    for k in k..len {
+        if offsets[k] != prev {
+            starts[n] = k as u32;
+            n += 1;
+        }
+        prev = offsets[k];
+        s += pixels[k] as i32;
+        sums[k + 1] = s;
+    }
+    starts[n] = len as u32;
+    n
+}
+
+/// The AVX-512 run pass applies: 8-bit pixels, a CPU with AVX-512F, rows short enough for
+/// 32-bit sums.
+fn use_avx512_runs<T: Pixel>(len: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && len < (1 << 23) && std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = len;
+        false
+    }
 }
 
 /// Prefix sums of `weight * value` and of the weights (exact: integer pixels only).
@@ -263,6 +337,26 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(
     let unit = MODE != IMPORTANCE && reject.is_none();
     if (MODE == MEAN || MODE == IMPORTANCE) && !T::IS_FLOAT || MODE == LATEST && unit {
         // integer sums from prefix sums (exact), the latest value from the run's last pixel
+        #[cfg(target_arch = "x86_64")]
+        if unit && use_avx512_runs::<T>(pixels.len()) {
+            // SAFETY: T is u8 (checked), so the cast views the same bytes; the CPU has AVX-512F
+            // (checked) and the scratch buffers are sized for the row
+            let bytes = unsafe { std::slice::from_raw_parts(pixels.as_ptr() as *const u8, pixels.len()) };
+            let runs = unsafe { unit_runs_u8_avx512(offsets, bytes, &mut scratch.starts, &mut scratch.sums8) };
+            let starts = &scratch.starts[..runs + 1];
+            for j in 0..runs {
+                let (p, q) = (starts[j] as usize, starts[j + 1] as usize);
+                let v = offsets[p] as usize;
+                if MODE == LATEST {
+                    slab.data[v] = pixels[q - 1];
+                } else {
+                    // an exact integer below 2^24, so the same f32 as through i64 and f64
+                    slab.sum[v] += (scratch.sums8[q] - scratch.sums8[p]) as f32;
+                }
+                slab.acc[v] += (q - p) as f32;
+            }
+            return;
+        }
         if MODE != LATEST && unit {
             let runs = unit_runs(offsets, pixels, &mut scratch.starts, &mut scratch.sums);
             let starts = &scratch.starts[..runs + 1];
@@ -336,5 +430,47 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(
             _ => slab.data[v] = T::from_f64_trunc(r.value.to_f64()),
         }
         slab.acc[v] += r.weight as f32;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_avx512_run_pass_equals_the_scalar_one() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !std::arch::is_x86_feature_detected!("avx512f") {
+                eprintln!("no AVX-512F on this CPU: only the scalar pass runs here");
+                return;
+            }
+            let mut seed = 3u64;
+            let mut next = || {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (seed >> 33) as u32
+            };
+            for len in [1usize, 2, 15, 16, 17, 31, 32, 33, 100, 820] {
+                // runs of random lengths (1..8) of increasing offsets, and random pixels
+                let mut offsets = Vec::with_capacity(len);
+                let mut o = next() % 1000;
+                while offsets.len() < len {
+                    o += 1 + next() % 3;
+                    for _ in 0..1 + next() % 8 {
+                        offsets.push(o);
+                    }
+                }
+                offsets.truncate(len);
+                let pixels: Vec<u8> = (0..len).map(|_| next() as u8).collect();
+                let (mut s1, mut p1) = (vec![0u32; len + 17], vec![0i64; len + 1]);
+                let n1 = unit_runs::<u8>(&offsets, &pixels, &mut s1, &mut p1);
+                let (mut s2, mut p2) = (vec![7u32; len + 17], vec![7i32; len + 1]);
+                // SAFETY: AVX-512F is present (checked above) and the buffers are sized
+                let n2 = unsafe { unit_runs_u8_avx512(&offsets, &pixels, &mut s2, &mut p2) };
+                assert_eq!(n1, n2, "len {len}");
+                assert_eq!(&s1[..=n1], &s2[..=n2], "len {len}");
+                assert_eq!(p1, p2.iter().map(|&v| v as i64).collect::<Vec<_>>(), "len {len}");
+            }
+        }
     }
 }
