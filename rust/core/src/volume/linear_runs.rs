@@ -175,10 +175,33 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(
     scratch: &mut Scratch,
 ) {
     #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F (checked just above)
+        return unsafe { insert_segment_avx512::<T, MODE>(slab, line, importance, base, step, a, b, reject, max, scratch) };
+    }
+    #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above)
         return unsafe { insert_segment_avx2::<T, MODE>(slab, line, importance, base, step, a, b, reject, max, scratch) };
     }
+    insert_segment_body::<T, MODE>(slab, line, importance, base, step, a, b, reject, max, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn insert_segment_avx512<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, f32>,
+    line: &[T],
+    importance: Option<&[u8]>,
+    base: &[f64; 3],
+    step: [f64; 3],
+    a: i32,
+    b: i32,
+    reject: Option<f64>,
+    max: &[i32; 3],
+    scratch: &mut Scratch,
+) {
     insert_segment_body::<T, MODE>(slab, line, importance, base, step, a, b, reject, max, scratch)
 }
 
@@ -227,30 +250,29 @@ fn insert_segment_body<T: Pixel, const MODE: u8>(
     }
     let [cx, cy, cz] = &scratch.cube;
     let [tx, ty, tz] = &scratch.frac;
-    let mut current = [i32::MIN; 3];
-    let mut corners = Corners::empty::<MODE>();
-    for k in 0..e - s {
+    // one run of pixels with the same cube at a time: its corners stay in registers
+    let n = e - s;
+    let mut k = 0;
+    while k < n {
         let cube = [cx[k], cy[k], cz[k]];
-        let t = [tx[k], ty[k], tz[k]];
-        let px = line[s + k];
-        let mut weight = 1.0f32;
-        if let Some(t) = reject {
-            weight = if px.to_f64() < t { 0.0 } else { weight };
+        let mut end = k + 1;
+        while end < n && cx[end] == cube[0] && cy[end] == cube[1] && cz[end] == cube[2] {
+            end += 1;
         }
-        if MODE == IMPORTANCE {
-            let w = importance.map_or(0, |im| im[s + k]);
-            weight = if w == 0 { 0.0 } else { weight * w as f32 };
-        }
-        if cube != current {
-            if current[0] != i32::MIN {
-                corners.flush::<T, MODE>(slab, current, max);
+        let mut corners = Corners::empty::<MODE>();
+        for j in k..end {
+            let px = line[s + j];
+            let mut weight = 1.0f32;
+            if let Some(t) = reject {
+                weight = if px.to_f64() < t { 0.0 } else { weight };
             }
-            current = cube;
-            corners = Corners::empty::<MODE>();
+            if MODE == IMPORTANCE {
+                let w = importance.map_or(0, |im| im[s + j]);
+                weight = if w == 0 { 0.0 } else { weight * w as f32 };
+            }
+            corners.add::<MODE>(px.to_f64(), weight, &[tx[j], ty[j], tz[j]]);
         }
-        corners.add::<MODE>(px.to_f64(), weight, &t);
-    }
-    if current[0] != i32::MIN {
-        corners.flush::<T, MODE>(slab, current, max);
+        corners.flush::<T, MODE>(slab, cube, max);
+        k = end;
     }
 }
