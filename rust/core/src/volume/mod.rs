@@ -77,7 +77,12 @@ pub struct Reconstructor<T: Pixel> {
     threads: usize,
     frames_inserted: u64,
     overflow: u64,
+    /// voxel updates a frame makes at most: its pixels inside the masks, times 8 for trilinear
+    work: usize,
 }
+
+/// Frames making fewer voxel updates than this are inserted on the calling thread.
+const PARALLEL_WORK: usize = 250_000;
 
 /// Checks that `m` is an affine transform with an invertible linear part (it may carry the
 /// pixel scale, as PLUS's ImageToProbe does).
@@ -151,6 +156,8 @@ impl<T: Pixel> Reconstructor<T> {
             let sum = if mean { vec![0.0; n * comps] } else { Vec::new() };
             (Accumulation::Weight(vec![0.0; n]), sum)
         };
+        let mask_pixels = clean_insert::CleanRows::new(&opts, width, height).pixels();
+        let work = mask_pixels * if opts.interpolation == Interpolation::Linear { 8 } else { 1 };
         let rows = if opts.plus_compatible {
             Rows::Plus(plus_insert::PlusRows::new(&opts, width, height))
         } else {
@@ -171,6 +178,7 @@ impl<T: Pixel> Reconstructor<T> {
             threads,
             frames_inserted: 0,
             overflow: 0,
+            work,
         })
     }
 
@@ -224,9 +232,13 @@ impl<T: Pixel> Reconstructor<T> {
         check_affine(image_to_reference, "image_to_reference")?;
         let m = self.index_matrix(image_to_reference);
         let (nx, ny, nz) = (self.grid.dims[0], self.grid.dims[1], self.grid.dims[2]);
-        // slabs of whole z planes: one for a single thread, a few per thread otherwise (balance)
-        let tasks = if self.threads == 1 { 1 } else { (self.threads * 3).min(nz) };
-        let per = nz.div_ceil(tasks);
+        // slabs of whole z planes over the planes this frame can reach: one for a single
+        // thread or a small frame (waking the pool would cost more than it saves), two per
+        // thread otherwise (balance)
+        let (z0, z1) = frame_z_range(&m, self.width, self.height, nz);
+        let tasks = if self.threads == 1 || self.work < PARALLEL_WORK { 1 } else { self.threads * 2 };
+        let bounds: Vec<usize> = (0..=tasks).map(|k| z0 + (z1 - z0) * k / tasks).collect();
+        let bounds: Vec<usize> = bounds.iter().enumerate().filter(|&(k, &b)| k == 0 || b > bounds[k - 1]).map(|(_, &b)| b).collect();
         let comps = self.comps;
         let (width, height) = (self.width, self.height);
         let importance = self.importance.as_deref();
@@ -235,13 +247,13 @@ impl<T: Pixel> Reconstructor<T> {
         let overflow: u64 = match (&mut self.acc, rows) {
             (Accumulation::Plus(acc), Rows::Plus(plus_rows)) => {
                 let plan = plus_insert::PlusFrame::new(&m, plus_rows, height, self.grid.dims);
-                let mut slabs = make_slabs(&mut self.data, acc, &mut [], nx, ny, nz, comps, per);
-                Self::run_slabs(&self.pool, self.threads, &mut slabs, |s| plus_insert::insert(s, frame, importance, width, &plan, opts, nz as i32));
+                let mut slabs = make_slabs(&mut self.data, acc, &mut [], nx, ny, comps, &bounds);
+                Self::run_slabs(&self.pool, &mut slabs, |s| plus_insert::insert(s, frame, importance, width, &plan, opts, nz as i32));
                 slabs.iter().map(|s| s.overflow).sum()
             }
             (Accumulation::Weight(acc), Rows::Clean(clean_rows)) => {
-                let mut slabs = make_slabs(&mut self.data, acc, &mut self.sum, nx, ny, nz, comps, per);
-                Self::run_slabs(&self.pool, self.threads, &mut slabs, |s| clean_insert::insert(s, frame, importance, width, &m, clean_rows, opts, nz as i32));
+                let mut slabs = make_slabs(&mut self.data, acc, &mut self.sum, nx, ny, comps, &bounds);
+                Self::run_slabs(&self.pool, &mut slabs, |s| clean_insert::insert(s, frame, importance, width, &m, clean_rows, opts, nz as i32));
                 0
             }
             _ => unreachable!("the accumulation and the rows are built for the same path"),
@@ -251,10 +263,9 @@ impl<T: Pixel> Reconstructor<T> {
         Ok(())
     }
 
-    /// Runs `f` on every slab: on the calling thread for one thread (waking a pool thread for
-    /// each frame would cost more than small frames take), else in the pool.
-    fn run_slabs<S: Send>(pool: &rayon::ThreadPool, threads: usize, slabs: &mut [S], f: impl Fn(&mut S) + Sync + Send) {
-        if threads == 1 {
+    /// Runs `f` on every slab: in the pool, or on the calling thread for a single slab.
+    fn run_slabs<S: Send>(pool: &rayon::ThreadPool, slabs: &mut [S], f: impl Fn(&mut S) + Sync + Send) {
+        if slabs.len() <= 1 {
             slabs.iter_mut().for_each(f);
         } else {
             pool.install(|| slabs.par_iter_mut().for_each(&f));
@@ -302,7 +313,20 @@ impl<T: Pixel> Reconstructor<T> {
     }
 }
 
-/// Cuts the volume buffers into slabs of `per` z planes.
+/// The z planes `z0..z1` a frame can reach through `m` (ImagePixel -> VolumeVoxel): its
+/// position is affine in the pixel, so its extremes are at the frame's corners; two planes of
+/// margin cover rounding, trilinear splatting's upper neighbour and PLUS's fixed point.
+fn frame_z_range(m: &[f64; 16], width: usize, height: usize, nz: usize) -> (usize, usize) {
+    let (u, v) = ((width - 1) as f64, (height - 1) as f64);
+    let zs = [m[11], m[8] * u + m[11], m[9] * v + m[11], m[8] * u + m[9] * v + m[11]];
+    let (lo, hi) = zs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &z| (a.min(z), b.max(z)));
+    let z0 = (lo.floor() - 2.0).clamp(0.0, nz as f64) as usize;
+    let z1 = (hi.floor() + 3.0).clamp(0.0, nz as f64) as usize;
+    (z0, z1.max(z0))
+}
+
+/// Cuts planes `bounds[0]..bounds[last]` of the volume buffers into slabs between consecutive
+/// bounds.
 #[allow(clippy::too_many_arguments)]
 fn make_slabs<'a, T: Pixel, A>(
     data: &'a mut [T],
@@ -310,24 +334,23 @@ fn make_slabs<'a, T: Pixel, A>(
     sum: &'a mut [f32],
     nx: usize,
     ny: usize,
-    nz: usize,
     comps: usize,
-    per: usize,
+    bounds: &[usize],
 ) -> Vec<Slab<'a, T, A>> {
     let plane = nx * ny;
     let mut out = Vec::new();
-    let (mut data, mut acc, mut sum) = (data, acc, sum);
-    let mut z = 0;
-    while z < nz {
-        let k = per.min(nz - z);
+    let Some(&first) = bounds.first() else { return out };
+    let has_sum = !sum.is_empty();
+    let (mut data, mut acc, mut sum) = (&mut data[first * plane * comps..], &mut acc[first * plane..], if has_sum { &mut sum[first * plane * comps..] } else { sum });
+    for w in bounds.windows(2) {
+        let k = w[1] - w[0];
         let (d, dr) = std::mem::take(&mut data).split_at_mut(k * plane * comps);
         let (a, ar) = std::mem::take(&mut acc).split_at_mut(k * plane);
-        let (s, sr) = if sum.is_empty() { (&mut [][..], &mut [][..]) } else { std::mem::take(&mut sum).split_at_mut(k * plane * comps) };
-        out.push(Slab { z0: z as i32, z1: (z + k) as i32, nx: nx as i32, ny: ny as i32, comps, data: d, acc: a, sum: s, overflow: 0 });
+        let (s, sr) = if has_sum { std::mem::take(&mut sum).split_at_mut(k * plane * comps) } else { (&mut [][..], &mut [][..]) };
+        out.push(Slab { z0: w[0] as i32, z1: w[1] as i32, nx: nx as i32, ny: ny as i32, comps, data: d, acc: a, sum: s, overflow: 0 });
         data = dr;
         acc = ar;
         sum = sr;
-        z += k;
     }
     out
 }
