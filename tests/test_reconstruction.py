@@ -101,22 +101,25 @@ def test_clean_mode_puts_a_sphere_where_it_is(interpolation):
 
 def test_thread_count_and_live_insertion_give_the_same_bits(plus_images, spine):
     mats, valid = _spine_transforms(spine, plus_images)
+    stick = [ev.HoleFilling("stick", stick_length_limit=9, sticks=1)]
     for plus in (False, True):
-        results = []
-        for threads, live in ((1, False), (2, False), (2, True)):
-            r = ev.VolumeReconstructor(0.5, interpolation="linear", plus_compatible=plus, threads=threads)
-            r.fit_grid(mats, spine.frame_size, valid)
-            if live:
-                for img, m, ok in zip(spine.images, mats, valid):
-                    if ok:
-                        r.insert(img, m)
-            else:
-                r.insert_many(spine.images, mats, valid)
-            v = r.volume()
-            results.append((v.data, v.accumulation))
-        for d, a in results[1:]:
-            np.testing.assert_array_equal(d, results[0][0])
-            np.testing.assert_array_equal(a, results[0][1])
+        for interpolation in ("linear", "nearest"):
+            results = []
+            for threads, live in ((1, False), (2, False), (2, True), (3, False)):
+                r = ev.VolumeReconstructor(0.5, interpolation=interpolation, plus_compatible=plus, threads=threads)
+                r.fit_grid(mats, spine.frame_size, valid)
+                if live:
+                    for img, m, ok in zip(spine.images, mats, valid):
+                        if ok:
+                            r.insert(img, m)
+                else:
+                    r.insert_many(spine.images, mats, valid)
+                v = r.volume()
+                results.append((v.data, v.accumulation, r.fill_holes(stick).data))
+            for d, a, f in results[1:]:
+                np.testing.assert_array_equal(d, results[0][0])
+                np.testing.assert_array_equal(a, results[0][1])
+                np.testing.assert_array_equal(f, results[0][2])
 
 
 def test_snapshot_while_inserting_and_hole_filling_methods():
@@ -137,6 +140,8 @@ def test_snapshot_while_inserting_and_hole_filling_methods():
         assert filled.info["holes_left"] < holes_before
         hit = later.accumulation > 0
         np.testing.assert_array_equal(filled.data[hit], later.data[hit])  # reached voxels unchanged
+    with pytest.raises(ValueError, match="length limit of 2..255"):
+        r.fill_holes([ev.HoleFilling("stick", stick_length_limit=300)])
 
 
 def test_bad_input():

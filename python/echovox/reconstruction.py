@@ -61,7 +61,7 @@ class HoleFilling:
 
     kind: "gaussian", "gaussian_accumulation", "distance_weight_inverse", "nearest_neighbor"
     (``size`` odd, ``stdev`` for the Gaussians, ``min_ratio`` = PLUS's
-    MinimumKnownVoxelsRatio) or "stick" (``stick_length_limit``, ``sticks`` = PLUS's
+    MinimumKnownVoxelsRatio) or "stick" (``stick_length_limit`` 2..255, ``sticks`` = PLUS's
     StickLengthLimit and NumberOfSticksToUse)."""
 
     kind: str
