@@ -312,7 +312,7 @@ class VolumeReconstructor:
         if not methods:
             raise ValueError("give at least one hole-filling method")
         data, left = self._core.fill_holes([m.as_tuple() for m in methods])
-        _, acc = self._core.snapshot()
+        acc = self._core.accumulation()
         vol = self._volume(data, acc)
         vol.info["holes_left"] = int(left)
         return vol

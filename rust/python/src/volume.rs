@@ -177,6 +177,18 @@ impl PyReconstructor {
         })
     }
 
+    /// The accumulation (nz, ny, nx), uint16 or float32, without the voxel values.
+    fn accumulation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        each!(&self.inner, r, T => {
+            let g = *r.grid();
+            let shape = vec![g.dims[2], g.dims[1], g.dims[0]];
+            Ok(match py.detach(|| r.accumulation()) {
+                Accumulation::Plus(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), a).expect("sized").into_pyarray(py).into_any(),
+                Accumulation::Weight(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), a).expect("sized").into_pyarray(py).into_any(),
+            })
+        })
+    }
+
     /// methods: list of (name, a, b, c) with name in gaussian, gaussian_accumulation,
     /// distance_weight_inverse, nearest_neighbor (a = size, b = stdev, c = min_ratio) or stick
     /// (a = length limit, b = number of sticks). Returns (filled values, holes left).

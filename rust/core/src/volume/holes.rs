@@ -240,7 +240,8 @@ pub fn fill_holes<T: Pixel, A: Weight>(
     // a chunk cover its halo too)
     let halo = methods.iter().map(|m| if let HoleFill::Stick { length_limit, .. } = *m { length_limit - 1 } else { 0 }).max().unwrap_or(0);
     let chunk = dims[2].div_ceil(rayon::current_num_threads().max(1) * 3).max(2 * halo).max(8).min(dims[2]);
-    let mut out = vec![T::default(); n * comps];
+    // the volume as it is; the holes are written below
+    let mut out = data.to_vec();
     let left: usize = out
         .par_chunks_mut(chunk * plane * comps)
         .enumerate()
@@ -259,7 +260,6 @@ pub fn fill_holes<T: Pixel, A: Weight>(
                         let row = (z * dims[1] + y) * dims[0];
                         let local = row - z0 * plane;
                         if filled[row..row + dims[0]].iter().all(|&f| f != 0) {
-                            slice[local * comps..(local + dims[0]) * comps].copy_from_slice(&data[row * comps..(row + dims[0]) * comps]);
                             continue;
                         }
                         for (st, setup) in sticks.iter_mut().zip(&setups) {
@@ -269,23 +269,24 @@ pub fn fill_holes<T: Pixel, A: Weight>(
                         }
                         for x in 0..dims[0] {
                             let v = row + x;
-                            let o = &mut slice[(local + x) * comps..(local + x + 1) * comps];
                             if filled[v] != 0 {
-                                o.copy_from_slice(&data[v * comps..(v + 1) * comps]);
                                 continue;
                             }
+                            let o = &mut slice[(local + x) * comps..(local + x + 1) * comps];
                             let pos = [x as i32, y as i32, z as i32];
                             let mut all = true;
                             for (c, oc) in o.iter_mut().enumerate() {
-                                let got = methods.iter().enumerate().find_map(|(k, m)| match (&sticks[k], &setups[k]) {
-                                    (Some(st), Some(setup)) => st.estimate(setup, &vol, v, x, c),
-                                    _ if reach[k][v] == 0 => None,
-                                    _ => estimate(&vol, m, &kernels[k], pos, c),
-                                });
-                                match got {
-                                    Some(val) => *oc = val,
-                                    None => all = false,
-                                }
+                                let got = match (&sticks[..], &setups[..]) {
+                                    // the usual single STICK element, without the search
+                                    ([Some(st)], [Some(setup)]) => st.estimate(setup, &vol, v, x, c),
+                                    _ => methods.iter().enumerate().find_map(|(k, m)| match (&sticks[k], &setups[k]) {
+                                        (Some(st), Some(setup)) => st.estimate(setup, &vol, v, x, c),
+                                        _ if reach[k][v] == 0 => None,
+                                        _ => estimate(&vol, m, &kernels[k], pos, c),
+                                    }),
+                                };
+                                *oc = got.unwrap_or_default();
+                                all &= got.is_some();
                             }
                             if !all {
                                 left += 1;

@@ -272,14 +272,19 @@ impl<T: Pixel> Reconstructor<T> {
         }
     }
 
+    /// A copy of the accumulation buffer as it stands.
+    pub fn accumulation(&self) -> Accumulation {
+        match &self.acc {
+            Accumulation::Plus(a) => Accumulation::Plus(a.clone()),
+            Accumulation::Weight(w) => Accumulation::Weight(w.clone()),
+        }
+    }
+
     /// The volume as it stands: voxel values (x fastest, components interleaved) and the
     /// accumulation. MEAN / IMPORTANCE on the double-precision path divide the weighted sums
     /// here, rounding half away from zero for integer pixel types.
     pub fn snapshot(&self) -> (Vec<T>, Accumulation) {
-        let acc = match &self.acc {
-            Accumulation::Plus(a) => Accumulation::Plus(a.clone()),
-            Accumulation::Weight(w) => Accumulation::Weight(w.clone()),
-        };
+        let acc = self.accumulation();
         if self.sum.is_empty() {
             return (self.data.clone(), acc);
         }
