@@ -9,7 +9,7 @@ use super::options::{dispatch, Options};
 use super::linear_runs;
 use super::nearest_runs;
 use super::pixel::Pixel;
-use super::slab::{row_range, Slab};
+use super::slab::{row_range, Segment, Slab};
 
 /// Per-row pixel spans `[lo, hi]` inside the clip rectangle and the fan (computed once).
 #[derive(Clone, Debug)]
@@ -157,7 +157,8 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
                 continue;
             }
             if let Some(lin) = linear.as_mut() {
-                linear_runs::insert_segment::<T, MODE>(slab, line, imp_line, &base, [m[0], m[4], m[8]], a, b, reject, &max, lin);
+                let seg = Segment { line, importance: imp_line, base, step: [m[0], m[4], m[8]], a, b, reject };
+                linear_runs::insert_segment::<T, MODE>(slab, &seg, &max, lin);
                 continue;
             }
             // consecutive pixels that land in the same voxel are summed in a run before they
@@ -348,7 +349,8 @@ fn nearest_segment<T: Pixel, const MODE: u8>(
         return;
     }
     if let Some(scratch) = scratch {
-        return nearest_runs::insert_segment::<T, MODE>(slab, line, imp_line, base, [m[0], m[4], m[8]], a, b, reject, scratch);
+        let seg = Segment { line, importance: imp_line, base: *base, step: [m[0], m[4], m[8]], a, b, reject };
+        return nearest_runs::insert_segment::<T, MODE>(slab, &seg, scratch);
     }
     let mut run = Run::new();
     for i in a..=b {

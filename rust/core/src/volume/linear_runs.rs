@@ -10,7 +10,7 @@
 use super::options::mode::{IMPORTANCE, MAXIMUM, MEAN};
 use super::pixel::Pixel;
 use super::clean_insert::position_span;
-use super::slab::Slab;
+use super::slab::{Segment, Slab};
 
 /// Buffers reused across the rows of a frame: per pixel the cube (floor of the position) and
 /// the fractions, one array per axis.
@@ -160,83 +160,36 @@ impl Corners {
     }
 }
 
-/// Splats pixels `a..=b` of a single-component row whose voxel position is `base + step * u`.
-#[allow(clippy::too_many_arguments)]
-pub fn insert_segment<T: Pixel, const MODE: u8>(
-    slab: &mut Slab<'_, T, f32>,
-    line: &[T],
-    importance: Option<&[u8]>,
-    base: &[f64; 3],
-    step: [f64; 3],
-    a: i32,
-    b: i32,
-    reject: Option<f64>,
-    max: &[i32; 3],
-    scratch: &mut Scratch,
-) {
+/// Splats the pixels of `seg` into the slab.
+pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, max: &[i32; 3], scratch: &mut Scratch) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU supports AVX-512F (checked just above)
-        return unsafe { insert_segment_avx512::<T, MODE>(slab, line, importance, base, step, a, b, reject, max, scratch) };
+        return unsafe { insert_segment_avx512::<T, MODE>(slab, seg, max, scratch) };
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above)
-        return unsafe { insert_segment_avx2::<T, MODE>(slab, line, importance, base, step, a, b, reject, max, scratch) };
+        return unsafe { insert_segment_avx2::<T, MODE>(slab, seg, max, scratch) };
     }
-    insert_segment_body::<T, MODE>(slab, line, importance, base, step, a, b, reject, max, scratch)
+    insert_segment_body::<T, MODE>(slab, seg, max, scratch)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn insert_segment_avx512<T: Pixel, const MODE: u8>(
-    slab: &mut Slab<'_, T, f32>,
-    line: &[T],
-    importance: Option<&[u8]>,
-    base: &[f64; 3],
-    step: [f64; 3],
-    a: i32,
-    b: i32,
-    reject: Option<f64>,
-    max: &[i32; 3],
-    scratch: &mut Scratch,
-) {
-    insert_segment_body::<T, MODE>(slab, line, importance, base, step, a, b, reject, max, scratch)
+unsafe fn insert_segment_avx512<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, max: &[i32; 3], scratch: &mut Scratch) {
+    insert_segment_body::<T, MODE>(slab, seg, max, scratch)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn insert_segment_avx2<T: Pixel, const MODE: u8>(
-    slab: &mut Slab<'_, T, f32>,
-    line: &[T],
-    importance: Option<&[u8]>,
-    base: &[f64; 3],
-    step: [f64; 3],
-    a: i32,
-    b: i32,
-    reject: Option<f64>,
-    max: &[i32; 3],
-    scratch: &mut Scratch,
-) {
-    insert_segment_body::<T, MODE>(slab, line, importance, base, step, a, b, reject, max, scratch)
+unsafe fn insert_segment_avx2<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, max: &[i32; 3], scratch: &mut Scratch) {
+    insert_segment_body::<T, MODE>(slab, seg, max, scratch)
 }
 
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn insert_segment_body<T: Pixel, const MODE: u8>(
-    slab: &mut Slab<'_, T, f32>,
-    line: &[T],
-    importance: Option<&[u8]>,
-    base: &[f64; 3],
-    step: [f64; 3],
-    a: i32,
-    b: i32,
-    reject: Option<f64>,
-    max: &[i32; 3],
-    scratch: &mut Scratch,
-) {
+fn insert_segment_body<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, max: &[i32; 3], scratch: &mut Scratch) {
+    let Segment { line, importance, base, step, a, b, reject } = *seg;
     // only pixels whose cube reaches the slab: cube corners at floor(p) and floor(p) + 1
     let (a, b) = position_span(base[0], step[0], -1.0, (max[0] + 1) as f64, a, b);
     let (a, b) = position_span(base[1], step[1], -1.0, (max[1] + 1) as f64, a, b);

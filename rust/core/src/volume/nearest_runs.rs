@@ -19,7 +19,7 @@
 
 use super::options::mode::{IMPORTANCE, LATEST, MAXIMUM, MEAN};
 use super::pixel::Pixel;
-use super::slab::Slab;
+use super::slab::{Segment, Slab};
 
 /// What a run of pixels accumulates: an exact integer for integer pixel types, a double for
 /// floats.
@@ -315,20 +315,10 @@ fn fold_runs<T: Pixel, const MODE: u8>(pixels: &[T], offsets: &[u32], records: &
     last + 1
 }
 
-/// Inserts pixels `a..=b` of a single-component row (every one inside the slab) whose voxel
-/// position is `base + step * u`.
-#[allow(clippy::too_many_arguments)]
-pub fn insert_segment<T: Pixel, const MODE: u8>(
-    slab: &mut Slab<'_, T, f32>,
-    line: &[T],
-    importance: Option<&[u8]>,
-    base: &[f64; 3],
-    step: [f64; 3],
-    a: i32,
-    b: i32,
-    reject: Option<f64>,
-    scratch: &mut Scratch<T>,
-) {
+/// Inserts the pixels of `seg` (every one inside the slab).
+pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, scratch: &mut Scratch<T>) {
+    let Segment { line, importance, base, step, a, b, reject } = *seg;
+    let base = &base;
     let (s, e) = (a as usize, b as usize + 1);
     let pixels = &line[s..e];
     let offsets = &mut scratch.offsets[..e - s];

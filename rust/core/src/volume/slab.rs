@@ -37,6 +37,19 @@ impl<T: Pixel, A> Slab<'_, T, A> {
     }
 }
 
+/// Pixels `a..=b` of one row of a single-component frame on the double-precision path: the
+/// row, its importance weights, its voxel position `base + step * u` at pixel `u`, and the
+/// rejection threshold.
+pub struct Segment<'a, T> {
+    pub line: &'a [T],
+    pub importance: Option<&'a [u8]>,
+    pub base: [f64; 3],
+    pub step: [f64; 3],
+    pub a: i32,
+    pub b: i32,
+    pub reject: Option<f64>,
+}
+
 /// Pixel sub-range `[a, b]` of `start..=end` whose position along z, `pz0 + (i - start) * dz`
 /// (in voxel units), can land in `z0..z1`: nearest neighbour rounds, so `z0 - 1/2 <= pz <
 /// z1 - 1/2`; trilinear splatting reaches `floor(pz) + 1`, so `z0 - 1 <= pz < z1`. A superset
