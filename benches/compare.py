@@ -284,7 +284,7 @@ def stick_cases(repeats, quick):
             r = ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=True, threads=threads)
             r.insert_many(images, mats)
             stick = [ev.HoleFilling("stick", stick_length_limit=9, sticks=1)]
-            t = median_time(lambda: r.fill_holes(stick), max(3, repeats // 2) if sp == 0.5 else 3)
+            t = median_time(lambda: r.fill_holes(stick), max(7, repeats) if sp == 0.5 else 3)
             quoted = PLUS_STICK_QUOTED[sp]
             rows.append(dict(case=f"STICK (9, 1) on the PLUS-compatible NN-MEAN volume, {sp} mm, "
                                   f"{dims[0]}x{dims[1]}x{dims[2]} voxels, {threads} thread{'s' if threads > 1 else ''}",
@@ -451,15 +451,22 @@ def main(argv=None) -> int:
         lines += ["", "### Side by side with PLUS's VolumeReconstructor (whole processes)", "",
                   "| config | PLUS | echovox | output |", "|---|---|---|---|"]
         lines += [f"| {r['case']} | {r['plus']:.2f} s | {r['ours']:.2f} s | {r['diff']} |" for r in plus_rows]
+    nn = next(r for r in recon if r["case"] == "NN-MEAN double, 1 thread")
+    rate = nn["pixels"] / nn["frame"]
+    # bytes per pixel: the pixel, and a 4-byte sum and a 4-byte weight read and written per run
+    # of about six pixels (0.5 mm voxels, 0.08 mm pixels)
+    per_pixel = 1 + 16 / 6
     lines += [
         "",
         "### Against the machine's limits",
         "",
         f"Memory bandwidth here (numpy copy of 256 MiB, read + write): {bandwidth:.1f} GB/s. Nearest-neighbour",
-        "insertion reads each pixel once (1 byte) and updates one voxel per run of about six pixels (a",
-        "4-byte sum and a 4-byte weight, read and written), about 3 bytes of traffic per pixel, and the",
-        "voxels a frame touches (a slab of the volume of a few hundred KiB) stay in the 2 MiB L2 cache;",
-        "so at the rates above insertion is bound by instructions per pixel, not by memory.",
+        "MEAN reads each pixel once (1 byte) and updates one voxel per run of about six pixels (a 4-byte",
+        f"sum and a 4-byte weight, read and written): about {per_pixel:.1f} bytes per pixel, so its one-thread rate",
+        f"of {rate / 1e6:.0f} Mpx/s ({nn['frame'] / nn['pixels'] * 1e9:.2f} ns, about {nn['frame'] / nn['pixels'] * 2.6e9:.0f} cycles at 2.6 GHz, per pixel) moves",
+        f"{rate * per_pixel / 1e9:.1f} GB/s, {rate * per_pixel / 1e9 / bandwidth * 100:.0f}% of the bandwidth. The voxels a frame touches (a slab",
+        "of a few hundred KiB) stay in the 2 MiB L2 cache, so insertion is bound by the instructions",
+        "per pixel (index arithmetic, run detection), not by memory.",
     ]
     Path(args.output).write_text("\n".join(lines) + "\n")
     print(f"wrote {args.output}")

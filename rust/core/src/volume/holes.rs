@@ -7,6 +7,7 @@ use super::pixel::Pixel;
 use super::stick::{StickChunk, StickSetup};
 use crate::error::{CoreError, Result};
 use rayon::prelude::*;
+use std::sync::Mutex;
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum HoleFill {
@@ -196,15 +197,40 @@ impl<T: Pixel, A> Volume<'_, T, A> {
     }
 }
 
+/// STICK scan buffers kept from one hole filling to the next (a few tens of MiB: fresh pages
+/// would cost more than the scans that fill them).
+#[derive(Default)]
+pub struct HoleScratch(Mutex<Vec<Vec<Option<StickChunk>>>>);
+
+/// A task's scan buffers, given back to the scratch when the task ends.
+struct Spare<'a> {
+    sticks: Vec<Option<StickChunk>>,
+    home: &'a HoleScratch,
+}
+
+impl Drop for Spare<'_> {
+    fn drop(&mut self) {
+        if let Ok(mut s) = self.home.0.lock() {
+            s.push(std::mem::take(&mut self.sticks));
+        }
+    }
+}
+
 /// Fills the holes of `data` (voxels with `acc == 0`) with the first method of `methods` that
 /// succeeds for each; holes no method fills stay 0. Returns the filled volume and the number
 /// of holes left.
-pub fn fill_holes<T: Pixel, A: Weight>(
+pub fn fill_holes<T: Pixel, A: Weight>(data: &[T], acc: &[A], dims: [usize; 3], comps: usize, methods: &[HoleFill]) -> Result<(Vec<T>, usize)> {
+    fill_holes_with(data, acc, dims, comps, methods, &HoleScratch::default())
+}
+
+/// [`fill_holes`] with scan buffers taken from and returned to `scratch`.
+pub fn fill_holes_with<T: Pixel, A: Weight>(
     data: &[T],
     acc: &[A],
     dims: [usize; 3],
     comps: usize,
     methods: &[HoleFill],
+    scratch: &HoleScratch,
 ) -> Result<(Vec<T>, usize)> {
     for m in methods {
         m.check()?;
@@ -246,8 +272,12 @@ pub fn fill_holes<T: Pixel, A: Weight>(
         .par_chunks_mut(chunk * plane * comps)
         .enumerate()
         .map_init(
-            || setups.iter().map(|s| s.as_ref().map(|_| StickChunk::new())).collect::<Vec<_>>(),
-            |sticks, (ci, slice)| {
+            || {
+                let spare = scratch.0.lock().ok().and_then(|mut s| s.pop()).filter(|s: &Vec<Option<StickChunk>>| s.len() == setups.len());
+                Spare { sticks: spare.unwrap_or_else(|| setups.iter().map(|s| s.as_ref().map(|_| StickChunk::new())).collect()), home: scratch }
+            },
+            |spare, (ci, slice)| {
+                let sticks = &mut spare.sticks;
                 let (z0, z1) = (ci * chunk, ((ci + 1) * chunk).min(dims[2]));
                 for (st, setup) in sticks.iter_mut().zip(&setups) {
                     if let (Some(st), Some(setup)) = (st, setup) {

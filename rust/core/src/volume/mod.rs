@@ -79,6 +79,8 @@ pub struct Reconstructor<T: Pixel> {
     overflow: u64,
     /// voxel updates a frame makes at most: its pixels inside the masks, times 8 for trilinear
     work: usize,
+    /// STICK scan buffers kept between hole fillings
+    hole_scratch: holes::HoleScratch,
 }
 
 /// Frames making fewer voxel updates than this are inserted on the calling thread.
@@ -179,6 +181,7 @@ impl<T: Pixel> Reconstructor<T> {
             frames_inserted: 0,
             overflow: 0,
             work,
+            hole_scratch: holes::HoleScratch::default(),
         })
     }
 
@@ -311,9 +314,9 @@ impl<T: Pixel> Reconstructor<T> {
         let dims = self.grid.dims;
         self.pool.install(|| match &self.acc {
             // the voxel values are the volume itself: no copy
-            Accumulation::Plus(acc) => holes::fill_holes(&self.data, acc, dims, self.comps, methods),
-            Accumulation::Weight(acc) if self.sum.is_empty() => holes::fill_holes(&self.data, acc, dims, self.comps, methods),
-            Accumulation::Weight(acc) => holes::fill_holes(&self.snapshot().0, acc, dims, self.comps, methods),
+            Accumulation::Plus(acc) => holes::fill_holes_with(&self.data, acc, dims, self.comps, methods, &self.hole_scratch),
+            Accumulation::Weight(acc) if self.sum.is_empty() => holes::fill_holes_with(&self.data, acc, dims, self.comps, methods, &self.hole_scratch),
+            Accumulation::Weight(acc) => holes::fill_holes_with(&self.snapshot().0, acc, dims, self.comps, methods, &self.hole_scratch),
         })
     }
 }
