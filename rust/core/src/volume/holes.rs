@@ -197,10 +197,13 @@ impl<T: Pixel, A> Volume<'_, T, A> {
     }
 }
 
-/// STICK scan buffers kept from one hole filling to the next (a few tens of MiB: fresh pages
-/// would cost more than the scans that fill them).
+/// STICK scan buffers kept from one hole filling to the next (up to STICK_TABLE_BYTES a
+/// thread: fresh pages would cost more than the scans that fill them).
 #[derive(Default)]
 pub struct HoleScratch(Mutex<Vec<Vec<Option<StickChunk>>>>);
+
+/// Memory a thread's STICK scan tables may take; chunks of the volume are cut thinner beyond.
+const STICK_TABLE_BYTES: usize = 128 << 20;
 
 /// A task's scan buffers, given back to the scratch when the task ends.
 struct Spare<'a> {
@@ -262,10 +265,13 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
         })
         .collect();
     let plane = dims[0] * dims[1];
-    // chunks of z planes, a few per thread, each at least two STICK halos deep (the scans of
-    // a chunk cover its halo too)
+    // chunks of z planes (the scans of a chunk cover the planes its sticks reach, its halo)
     let halo = methods.iter().map(|m| if let HoleFill::Stick { length_limit, .. } = *m { length_limit - 1 } else { 0 }).max().unwrap_or(0);
-    let chunk = dims[2].div_ceil(rayon::current_num_threads().max(1) * 3).max(2 * halo).max(8).min(dims[2]);
+    let threads = rayon::current_num_threads().max(1);
+    // a few chunks per thread, each at least two halos deep, and thin enough that a thread's
+    // scan tables (26 bytes a voxel, halo included) stay within STICK_TABLE_BYTES
+    let by_memory = (STICK_TABLE_BYTES / (26 * plane.max(1))).saturating_sub(halo);
+    let chunk = dims[2].div_ceil(threads * 3).min(by_memory).max(2 * halo).max(8).min(dims[2]);
     // the volume as it is; the holes are written below
     let mut out = data.to_vec();
     let left: usize = out
