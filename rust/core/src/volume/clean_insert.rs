@@ -161,10 +161,8 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
                 linear_runs::insert_segment::<T, MODE>(slab, &seg, &max, lin);
                 continue;
             }
-            // consecutive pixels that land in the same voxel are summed in a run before they
-            // touch memory (several pixels share a voxel at usual spacings), which removes the
-            // store-to-load dependency between them
-            let mut run = Run::new();
+            // multi-component frames: consecutive pixels with the same base voxel accumulate
+            // their corner contributions in a cube before they touch memory
             let mut cube = Cube::new();
             for i in a..=b {
                 let px = &line[i as usize * comps..(i as usize + 1) * comps];
@@ -172,69 +170,46 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
                 let weight = weight as f32;
                 let u = i as f64;
                 let p = [base[0] + m[0] * u, base[1] + m[4] * u, base[2] + m[8] * u];
-                if !LINEAR {
-                        // round half up; for non-negative values truncation is the floor
-                        let (qx, qy, qz) = (p[0] + 0.5, p[1] + 0.5, p[2] + 0.5);
-                        if qx < 0.0 || qy < 0.0 || qz < 0.0 {
-                            continue;
-                        }
-                        let (x, y, z) = (qx as i32, qy as i32, qz as i32);
-                        if x > max[0] || y > max[1] || !slab.owns(z) {
-                            continue;
-                        }
-                        if comps <= RUN_COMPONENTS {
-                            let v = slab.voxel(x, y, z);
-                            if v != run.voxel {
-                                run.flush::<T, MODE>(slab);
-                                run.voxel = v;
+                let fi = [floor_i(p[0]), floor_i(p[1]), floor_i(p[2])];
+                let f = [fi[0] as f64, fi[1] as f64, fi[2] as f64];
+                let t = [p[0] - f[0], p[1] - f[1], p[2] - f[2]];
+                if comps <= RUN_COMPONENTS {
+                    // consecutive pixels with the same base voxel accumulate their eight
+                    // corner contributions in a run, flushed when the base changes
+                    if fi != cube.base {
+                        cube.flush::<T, MODE>(slab, &max);
+                        cube.base = fi;
+                    }
+                    let wx = [1.0 - t[0], t[0]];
+                    let wy = [1.0 - t[1], t[1]];
+                    let wz = [1.0 - t[2], t[2]];
+                    for j in 0..8 {
+                        let frac = wx[(j >> 2) & 1] * wy[(j >> 1) & 1] * wz[j & 1];
+                        if MODE == MEAN || MODE == IMPORTANCE {
+                            if frac > 0.0 {
+                                cube.corners[j].add::<T, MODE>(px, weight as f64 * frac);
                             }
-                            run.hits.add::<T, MODE>(px, weight as f64);
-                        } else {
-                            apply::<T, MODE>(slab, px, x, y, z, weight, 1.0);
+                        } else if frac >= 0.125 {
+                            cube.corners[j].add::<T, MODE>(px, frac);
                         }
-                } else {
-                        let fi = [floor_i(p[0]), floor_i(p[1]), floor_i(p[2])];
-                        let f = [fi[0] as f64, fi[1] as f64, fi[2] as f64];
-                        let t = [p[0] - f[0], p[1] - f[1], p[2] - f[2]];
-                        if comps <= RUN_COMPONENTS {
-                            // consecutive pixels with the same base voxel accumulate their eight
-                            // corner contributions in a run, flushed when the base changes
-                            if fi != cube.base {
-                                cube.flush::<T, MODE>(slab, &max);
-                                cube.base = fi;
-                            }
-                            let wx = [1.0 - t[0], t[0]];
-                            let wy = [1.0 - t[1], t[1]];
-                            let wz = [1.0 - t[2], t[2]];
-                            for j in 0..8 {
-                                let frac = wx[(j >> 2) & 1] * wy[(j >> 1) & 1] * wz[j & 1];
-                                if MODE == MEAN || MODE == IMPORTANCE {
-                                    if frac > 0.0 {
-                                        cube.corners[j].add::<T, MODE>(px, weight as f64 * frac);
-                                    }
-                                } else if frac >= 0.125 {
-                                    cube.corners[j].add::<T, MODE>(px, frac);
-                                }
-                            }
-                            continue;
-                        }
-                        for j in 0..8 {
-                            let (dx, dy, dz) = ((j >> 2) & 1, (j >> 1) & 1, j & 1);
-                            let wj = (if dx == 1 { t[0] } else { 1.0 - t[0] })
-                                * (if dy == 1 { t[1] } else { 1.0 - t[1] })
-                                * (if dz == 1 { t[2] } else { 1.0 - t[2] });
-                            if wj <= 0.0 {
-                                continue;
-                            }
-                            let (x, y, z) = (fi[0] + dx, fi[1] + dy, fi[2] + dz);
-                            if x < 0 || y < 0 || z < 0 || x > max[0] || y > max[1] || z > max[2] || !slab.owns(z) {
-                                continue;
-                            }
-                            apply::<T, MODE>(slab, px, x, y, z, weight, wj);
-                        }
+                    }
+                    continue;
+                }
+                for j in 0..8 {
+                    let (dx, dy, dz) = ((j >> 2) & 1, (j >> 1) & 1, j & 1);
+                    let wj = (if dx == 1 { t[0] } else { 1.0 - t[0] })
+                        * (if dy == 1 { t[1] } else { 1.0 - t[1] })
+                        * (if dz == 1 { t[2] } else { 1.0 - t[2] });
+                    if wj <= 0.0 {
+                        continue;
+                    }
+                    let (x, y, z) = (fi[0] + dx, fi[1] + dy, fi[2] + dz);
+                    if x < 0 || y < 0 || z < 0 || x > max[0] || y > max[1] || z > max[2] || !slab.owns(z) {
+                        continue;
+                    }
+                    apply::<T, MODE>(slab, px, x, y, z, weight, wj);
                 }
             }
-            run.flush::<T, MODE>(slab);
             cube.flush::<T, MODE>(slab, &max);
         }
     }

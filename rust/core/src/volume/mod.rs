@@ -158,13 +158,10 @@ impl<T: Pixel> Reconstructor<T> {
             let sum = if mean { vec![0.0; n * comps] } else { Vec::new() };
             (Accumulation::Weight(vec![0.0; n]), sum)
         };
-        let mask_pixels = clean_insert::CleanRows::new(&opts, width, height).pixels();
-        let work = mask_pixels * if opts.interpolation == Interpolation::Linear { 8 } else { 1 };
-        let rows = if opts.plus_compatible {
-            Rows::Plus(plus_insert::PlusRows::new(&opts, width, height))
-        } else {
-            Rows::Clean(clean_insert::CleanRows::new(&opts, width, height))
-        };
+        // the clean masks also count the pixels a frame contributes (for the PLUS path too)
+        let clean_rows = clean_insert::CleanRows::new(&opts, width, height);
+        let work = clean_rows.pixels() * if opts.interpolation == Interpolation::Linear { 8 } else { 1 };
+        let rows = if opts.plus_compatible { Rows::Plus(plus_insert::PlusRows::new(&opts, width, height)) } else { Rows::Clean(clean_rows) };
         Ok(Reconstructor {
             grid,
             opts,
