@@ -291,6 +291,36 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
                     }
                 }
                 let mut left = 0;
+                if let ([Some(st)], [Some(setup)]) = (&mut sticks[..], &setups[..]) {
+                    // the usual single STICK element: a plane at a time, and only the holes
+                    // that have a stick are visited
+                    for z in z0..z1 {
+                        let local = (z - z0) * plane;
+                        let fplane = &filled[z * plane..(z + 1) * plane];
+                        left += st.prepare_rows(setup, dims, z, 0..dims[1], fplane);
+                        // holes without a stick stay 0, as below
+                        let out = &mut slice[local * comps..(local + plane) * comps];
+                        if comps == 1 {
+                            for (o, &f) in out.iter_mut().zip(fplane) {
+                                *o = if f == 0 { T::default() } else { *o };
+                            }
+                        } else {
+                            for (o, &f) in out.chunks_exact_mut(comps).zip(fplane) {
+                                if f == 0 {
+                                    o.fill(T::default());
+                                }
+                            }
+                        }
+                        for &x in st.holes() {
+                            let x = x as usize;
+                            for c in 0..comps {
+                                // a hole that has a stick has an estimate for every component
+                                out[x * comps + c] = st.estimate(setup, &vol, z * plane + x, x, c).unwrap_or_default();
+                            }
+                        }
+                    }
+                    return left;
+                }
                 for z in z0..z1 {
                     for y in 0..dims[1] {
                         let row = (z * dims[1] + y) * dims[0];
@@ -300,7 +330,7 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
                         }
                         for (st, setup) in sticks.iter_mut().zip(&setups) {
                             if let (Some(st), Some(setup)) = (st, setup) {
-                                st.prepare_row(setup, dims, y, z);
+                                st.prepare_rows(setup, dims, z, y..y + 1, &filled[row..row + dims[0]]);
                             }
                         }
                         for x in 0..dims[0] {
@@ -312,15 +342,11 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
                             let pos = [x as i32, y as i32, z as i32];
                             let mut all = true;
                             for (c, oc) in o.iter_mut().enumerate() {
-                                let got = match (&sticks[..], &setups[..]) {
-                                    // the usual single STICK element, without the search
-                                    ([Some(st)], [Some(setup)]) => st.estimate(setup, &vol, v, x, c),
-                                    _ => methods.iter().enumerate().find_map(|(k, m)| match (&sticks[k], &setups[k]) {
-                                        (Some(st), Some(setup)) => st.estimate(setup, &vol, v, x, c),
-                                        _ if reach[k][v] == 0 => None,
-                                        _ => estimate(&vol, m, &kernels[k], pos, c),
-                                    }),
-                                };
+                                let got = methods.iter().enumerate().find_map(|(k, m)| match (&sticks[k], &setups[k]) {
+                                    (Some(st), Some(setup)) => st.estimate(setup, &vol, v, x, c),
+                                    _ if reach[k][v] == 0 => None,
+                                    _ => estimate(&vol, m, &kernels[k], pos, c),
+                                });
                                 *oc = got.unwrap_or_default();
                                 all &= got.is_some();
                             }

@@ -56,27 +56,49 @@ impl StickSetup {
 }
 
 /// The step tables of a z-range of the volume (and of the planes its sticks can reach on
-/// either side), and for the row being filled every direction's stick key, the best key and
-/// the directions that reach it. Scratch of one thread, reused from chunk to chunk.
+/// either side), and for the row being filled every direction's stick, the directions of the
+/// best sticks of each voxel and the holes that have one. Scratch of one thread, reused from
+/// chunk to chunk.
 ///
-/// The key of a stick is `total * |d|` in f32, `f32::INFINITY` for none: the score PLUS
-/// compares is 1 / (total |d|) in f64, and for totals up to 509 the products of distinct
-/// (total, class) pairs are more than 5e-4 apart (|2 m^2 - n^2| >= 1 and the like), far more
-/// than f32's resolution, so keys order and tie exactly as the scores do (tested).
+/// A stick is ranked by its key `total * |d|` in f32: the score PLUS compares is
+/// 1 / (total |d|) in f64, and for totals up to 509 the products of distinct (total, class)
+/// pairs are more than 5e-4 apart (|2 m^2 - n^2| >= 1 and the like), far more than f32's
+/// resolution, so keys order and tie exactly as the scores do (tested). Within a class the
+/// key orders as the total, so only the shortest stick of each of the 3 classes needs a key.
 pub(super) struct StickChunk {
     /// steps along +d (2 i) and -d (2 i + 1) of direction i, each for planes `base[k]..`
     tables: Vec<Vec<u8>>,
     base: [usize; 26],
-    keys: Vec<f32>,
-    best: Vec<f32>,
+    /// fwd + rvs of direction i's stick (its total less one), NONE for no stick
+    sums: Vec<u8>,
+    /// the shortest sum of each class, later the sum a direction of the class must have to be
+    /// among the best sticks (0, which no stick has, when the class is not the best)
+    class_best: Vec<u8>,
     ties: Vec<u16>,
-    /// offset of the prepared row in each table
+    /// the holes of the prepared rows that have a stick, and how many there are
+    holes: Vec<u32>,
+    n_holes: usize,
+    /// offset of the prepared rows in each table, and their length
     row: [usize; 26],
+    span: usize,
 }
+
+/// No stick along a direction (a valid sum is at most `limit - 1`, 254).
+const NONE: u8 = u8::MAX;
 
 impl StickChunk {
     pub fn new() -> Self {
-        StickChunk { tables: vec![Vec::new(); 26], base: [0; 26], keys: Vec::new(), best: Vec::new(), ties: Vec::new(), row: [0; 26] }
+        StickChunk {
+            tables: vec![Vec::new(); 26],
+            base: [0; 26],
+            sums: Vec::new(),
+            class_best: Vec::new(),
+            ties: Vec::new(),
+            holes: Vec::new(),
+            n_holes: 0,
+            row: [0; 26],
+            span: 0,
+        }
     }
 
     /// Scans planes `z0..z1` along the 26 directions, each also over the planes its steps can
@@ -97,56 +119,99 @@ impl StickChunk {
             steps_to_filled(&filled[ze0 * plane..ze1 * plane], [dims[0], dims[1], ze1 - ze0], d, setup.max_steps, table);
             self.base[k] = ze0;
         }
-        self.keys.resize(13 * dims[0], 0.0);
-        self.best.resize(dims[0], 0.0);
-        self.ties.resize(dims[0], 0);
+        self.sums.clear();
+        self.class_best.clear();
+        self.ties.clear();
+        self.holes.clear();
     }
 
-    /// Keys, best key and ties of every voxel of row (y, z), in passes over the row.
-    pub fn prepare_row(&mut self, setup: &StickSetup, dims: [usize; 3], y: usize, z: usize) {
+    /// Sticks, best sticks and holes with a stick of rows `ys` of plane z (`filled` is those
+    /// rows), in passes over the rows; returns the holes without a stick. A voxel of the rows
+    /// is then named by its index among them.
+    pub fn prepare_rows(&mut self, setup: &StickSetup, dims: [usize; 3], z: usize, ys: std::ops::Range<usize>, filled: &[u8]) -> usize {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above)
-            return unsafe { self.prepare_row_avx2(setup, dims, y, z) };
+            return unsafe { self.prepare_rows_avx2(setup, dims, z, ys, filled) };
         }
-        self.prepare_row_body(setup, dims, y, z)
+        self.prepare_rows_body(setup, dims, z, ys, filled)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn prepare_row_avx2(&mut self, setup: &StickSetup, dims: [usize; 3], y: usize, z: usize) {
-        self.prepare_row_body(setup, dims, y, z)
+    unsafe fn prepare_rows_avx2(&mut self, setup: &StickSetup, dims: [usize; 3], z: usize, ys: std::ops::Range<usize>, filled: &[u8]) -> usize {
+        self.prepare_rows_body(setup, dims, z, ys, filled)
     }
 
     #[inline(always)]
-    fn prepare_row_body(&mut self, setup: &StickSetup, dims: [usize; 3], y: usize, z: usize) {
-        let nx = dims[0];
+    fn prepare_rows_body(&mut self, setup: &StickSetup, dims: [usize; 3], z: usize, ys: std::ops::Range<usize>, filled: &[u8]) -> usize {
+        // `nx` is the span of rows from here on
+        let nx = dims[0] * ys.len();
         for k in 0..26 {
-            self.row[k] = ((z - self.base[k]) * dims[1] + y) * nx;
+            self.row[k] = ((z - self.base[k]) * dims[1] + ys.start) * dims[0];
         }
-        let limit = setup.limit.min(u16::MAX as usize) as u16;
-        self.best.fill(f32::INFINITY);
+        if self.sums.len() < 13 * nx {
+            self.sums.resize(13 * nx, 0);
+            self.class_best.resize(3 * nx, 0);
+            self.ties.resize(nx, 0);
+            self.holes.resize(nx, 0);
+        }
+        self.span = nx;
+        // sums in u8: f, r <= limit - 1 <= 254, and a saturated sum (255) exceeds every limit
+        let max_sum = (setup.limit - 1) as u8;
+        self.class_best[..3 * nx].fill(NONE);
         for i in 0..13 {
             let (rf, rr) = (self.row[2 * i], self.row[2 * i + 1]);
             let (f, r) = (&self.tables[2 * i][rf..rf + nx], &self.tables[2 * i + 1][rr..rr + nx]);
-            let len = CLASS_LEN[CLASS[i]];
-            let keys = &mut self.keys[i * nx..(i + 1) * nx];
-            for (((k, b), &f), &r) in keys.iter_mut().zip(self.best.iter_mut()).zip(f).zip(r) {
-                let total = f as u16 + r as u16 + 1;
-                *k = if f != 0 && r != 0 && total <= limit { total as f32 * len } else { f32::INFINITY };
-                *b = if *k < *b { *k } else { *b };
+            let sums = &mut self.sums[i * nx..(i + 1) * nx];
+            let best = &mut self.class_best[CLASS[i] * nx..(CLASS[i] + 1) * nx];
+            for (((s, b), &f), &r) in sums.iter_mut().zip(best.iter_mut()).zip(f).zip(r) {
+                let sum = f.saturating_add(r);
+                *s = if f != 0 && r != 0 && sum <= max_sum { sum } else { NONE };
+                *b = (*b).min(*s);
             }
         }
-        self.ties.fill(0);
+        // the best class of each voxel (classes never tie: the keys of distinct classes differ)
+        {
+            let (b0, rest) = self.class_best[..3 * nx].split_at_mut(nx);
+            let (b1, b2) = rest.split_at_mut(nx);
+            let key = |m: u8, len: f32| if m == NONE { f32::INFINITY } else { (m as f32 + 1.0) * len };
+            for ((m0, m1), m2) in b0.iter_mut().zip(b1.iter_mut()).zip(b2.iter_mut()) {
+                let (k0, k1, k2) = (key(*m0, CLASS_LEN[0]), key(*m1, CLASS_LEN[1]), key(*m2, CLASS_LEN[2]));
+                let best = k0.min(k1).min(k2);
+                *m0 = if k0 == best { *m0 } else { 0 };
+                *m1 = if k1 == best { *m1 } else { 0 };
+                *m2 = if k2 == best { *m2 } else { 0 };
+            }
+        }
+        // a voxel with no stick keeps NONE in every class, which no sum matches either
+        let ties = &mut self.ties[..nx];
+        ties.fill(0);
         for i in 0..13 {
-            let keys = &self.keys[i * nx..(i + 1) * nx];
-            for ((t, &k), &b) in self.ties.iter_mut().zip(keys).zip(&self.best) {
-                *t |= ((k == b && b != f32::INFINITY) as u16) << i;
+            let sums = &self.sums[i * nx..(i + 1) * nx];
+            let best = &self.class_best[CLASS[i] * nx..(CLASS[i] + 1) * nx];
+            for ((t, &s), &b) in ties.iter_mut().zip(sums).zip(best) {
+                *t |= ((s == b && s != NONE) as u16) << i;
             }
         }
+        let mut n = 0;
+        let mut without = 0;
+        for (x, (&t, &f)) in self.ties[..nx].iter().zip(&filled[..nx]).enumerate() {
+            self.holes[n] = x as u32;
+            let hole = f == 0;
+            n += (hole && t != 0) as usize;
+            without += (hole && t == 0) as usize;
+        }
+        self.n_holes = n;
+        without
     }
 
-    /// PLUS's stick estimate of component `c` of hole `v` (voxel `x` of the prepared row).
+    /// The holes of the prepared rows that have a stick.
+    pub fn holes(&self) -> &[u32] {
+        &self.holes[..self.n_holes]
+    }
+
+    /// PLUS's stick estimate of component `c` of hole `v` (voxel `x` of the prepared rows).
     pub fn estimate<T: Pixel, A>(&self, setup: &StickSetup, vol: &Volume<'_, T, A>, v: usize, x: usize, c: usize) -> Option<T> {
         let ties = self.ties[x];
         if ties == 0 {
@@ -179,7 +244,7 @@ impl StickChunk {
         let mut values = [T::default(); 13];
         let mut weights = [0.0f64; 13];
         for i in 0..13 {
-            if self.keys[i * vol.dims[0] as usize + x] != f32::INFINITY {
+            if self.sums[i * self.span + x] != NONE {
                 (weights[i], values[i]) = stick(i);
             }
         }
@@ -387,17 +452,27 @@ mod tests {
                         let z1 = (z0 + chunk).min(dims[2]);
                         ch.prepare(&setup, &filled, dims, z0, z1);
                         for z in z0..z1 {
-                            for y in 0..dims[1] {
-                                ch.prepare_row(&setup, dims, y, z);
-                                for x in 0..dims[0] {
-                                    let v = (z * dims[1] + y) * dims[0] + x;
-                                    if filled[v] != 0 {
-                                        continue;
+                            // row by row, and a whole plane at once
+                            for whole in [false, true] {
+                                let spans: Vec<std::ops::Range<usize>> = if whole { vec![0..dims[1]] } else { (0..dims[1]).map(|y| y..y + 1).collect() };
+                                for ys in spans {
+                                    let (a, b) = ((z * dims[1] + ys.start) * dims[0], (z * dims[1] + ys.end) * dims[0]);
+                                    let without = ch.prepare_rows(&setup, dims, z, ys.clone(), &filled[a..b]);
+                                    let mut with = Vec::new();
+                                    for v in a..b {
+                                        if filled[v] != 0 {
+                                            continue;
+                                        }
+                                        let p = [(v % dims[0]) as i32, ((v / dims[0]) % dims[1]) as i32, z as i32];
+                                        let got = ch.estimate(&setup, &vol, v, v - a, 0);
+                                        assert_eq!(got, stick(&vol, limit as i32, sticks, p, 0), "voxel {p:?}, limit {limit}, sticks {sticks}, chunk {chunk}");
+                                        if got.is_some() {
+                                            with.push((v - a) as u32);
+                                        }
                                     }
-                                    let p = [x as i32, y as i32, z as i32];
-                                    let got = ch.estimate(&setup, &vol, v, x, 0);
-                                    assert_eq!(got, stick(&vol, limit as i32, sticks, p, 0), "voxel {p:?}, limit {limit}, sticks {sticks}, chunk {chunk}");
-                                    found += got.is_some() as usize;
+                                    assert_eq!(ch.holes(), &with[..], "holes with a stick, rows {ys:?} of {z}");
+                                    assert_eq!(without + with.len(), filled[a..b].iter().filter(|&&f| f == 0).count());
+                                    found += with.len();
                                 }
                             }
                         }
