@@ -297,7 +297,44 @@ fn steps_to_filled_body(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps:
         s.fill(0);
         return;
     }
+    let plane = nx * ny;
     for z in order(nz, d[2]) {
+        if d[2] != 0 {
+            // plane z reads only plane z + dz, at a constant offset: one pass over the plane,
+            // then the voxels whose neighbour leaves the rows (x + dx or y + dy outside) are 0
+            let z2 = z as isize + d[2] as isize;
+            if z2 < 0 || z2 >= nz as isize {
+                s[z * plane..(z + 1) * plane].fill(0);
+                continue;
+            }
+            let z2 = z2 as usize;
+            let (dst, src) = if z2 > z {
+                let (lo, hi) = s.split_at_mut(z2 * plane);
+                (&mut lo[z * plane..(z + 1) * plane], &hi[..plane])
+            } else {
+                let (lo, hi) = s.split_at_mut(z * plane);
+                (&mut hi[..plane], &lo[z2 * plane..(z2 + 1) * plane])
+            };
+            let f2 = &filled[z2 * plane..(z2 + 1) * plane];
+            let off = d[1] as isize * nx as isize + dx;
+            // voxels whose neighbour row y + dy is inside, and whose neighbour index is in the plane
+            let (ya, yb) = ((-d[1]).max(0) as usize, ny - d[1].max(0) as usize);
+            let i0 = ((ya * nx) as isize).max(-off) as usize;
+            let i1 = ((yb * nx) as isize).min(plane as isize - off).max(i0 as isize) as usize;
+            let (a, b) = ((i0 as isize + off) as usize, (i1 as isize + off) as usize);
+            for ((o, &f), &p) in dst[i0..i1].iter_mut().zip(&f2[a..b]).zip(&src[a..b]) {
+                *o = step(f, p);
+            }
+            dst[..i0].fill(0);
+            dst[i1..].fill(0);
+            if dx != 0 {
+                let edge = if dx > 0 { nx - 1 } else { 0 };
+                for row in dst.chunks_exact_mut(nx) {
+                    row[edge] = 0;
+                }
+            }
+            continue;
+        }
         for y in order(ny, d[1]) {
             let (y2, z2) = (y as isize + d[1] as isize, z as isize + d[2] as isize);
             let r = (z * ny + y) * nx;
