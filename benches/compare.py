@@ -261,11 +261,17 @@ def reconstruction_cases(repeats, quick):
                     got = r.volume().data.ravel()
                     diff = f"{np.mean(got != ref) * 100:.3f}% voxels differ"
                 t_sweep = median_time(sweep, repeats)
-                # steady state: frames inserted into a volume that already exists (the live case,
-                # and what PLUS's per-frame figures measure)
-                live = fresh()
-                live.insert_many(images, mats)
-                t_frame = median_time(lambda: live.insert_many(images, mats), repeats) / nframes
+                # steady state: the sweep inserted again into a volume that already holds it once
+                # (the live case, and what PLUS's per-frame figures measure); a new volume each
+                # time, so that PLUS's accumulation never saturates (after about six sweeps it
+                # would, and PLUS then blends instead of averaging)
+                times = []
+                for _ in range(repeats + 1):
+                    live = sweep()
+                    t0 = time.perf_counter()
+                    live.insert_many(images, mats)
+                    times.append(time.perf_counter() - t0)
+                t_frame = statistics.median(times[1:]) / nframes
                 quoted = PLUS_QUOTED.get(name) if threads == 1 else None
                 rows.append(dict(
                     case=f"{name} {'PLUS-compatible' if plus else 'double'}, {threads} thread{'s' if threads > 1 else ''}",
@@ -415,8 +421,9 @@ def main(argv=None) -> int:
         "",
         f"Input: {info['frames']} frames of 820 x 616 uint8 ({info['source']}), grid sized from the frames at",
         f"0.5 mm ({dims[0]} x {dims[1]} x {dims[2]} voxels). \"per frame\" is the steady-state insertion time",
-        "(`insert_many` of the whole sweep into a reconstruction that already exists, divided by the",
-        "frames: the live case, and what PLUS's per-frame figures measure); its pixel rate counts",
+        "(`insert_many` of the whole sweep into a reconstruction that already holds it once, divided",
+        "by the frames: the live case, and what PLUS's per-frame figures measure; a new reconstruction",
+        "each time, so that PLUS's accumulation never saturates); its pixel rate counts",
         "the pixels a frame contributes (inside the fan and clip rectangle where given). \"sweep\" is",
         "the whole reconstruction from an empty volume, setup included, beside the numpy peer, which",
         "maps all pixels of a frame at once and accumulates with np.bincount (MEAN) or fancy",

@@ -107,7 +107,7 @@ impl<T: Pixel> Scratch<T> {
 /// Writes the first pixel of every run of equal offsets to `starts`, then the number of
 /// pixels; returns the number of runs.
 #[inline(always)]
-fn run_starts(offsets: &[u32], starts: &mut [u32]) -> usize {
+pub(super) fn run_starts(offsets: &[u32], starts: &mut [u32]) -> usize {
     let starts = &mut starts[..offsets.len() + 1];
     let mut prev = offsets[0] ^ 1;
     let mut n = 0usize;

@@ -25,6 +25,14 @@ pub trait Pixel: Copy + Send + Sync + Default + PartialOrd + std::fmt::Debug + '
     fn plus_nn_mean_hits(input: Self, out: Self, k: u16) -> Self {
         Self::plus_nn_mean(input, out, 256, k * 256, (k + 1) * 256)
     }
+    /// PLUS's update of a voxel whose accumulation is saturated (above 65279):
+    /// `in * (1 / 256) + out * (255 / 256)` in double, truncated. Integer types compute it in
+    /// integers, `(in + 255 out) / 256` truncated towards zero, which is the same: both terms
+    /// are multiples of 2^-8 below 2^41 in magnitude, so the double sum is exact.
+    #[inline]
+    fn plus_saturated_blend(input: Self, out: Self) -> Self {
+        Self::from_f64_trunc(input.to_f64() * (1.0 / 256.0) + out.to_f64() * (255.0 / 256.0))
+    }
     /// PLUS's trilinear MEAN update in fixed point: `Round((f * in + r * out) / a)` for
     /// integer types; `(float(f) * in + float(r) * out) / float(a)` for floats.
     fn plus_linear_mean(input: Self, out: Self, f: Fixed, r: Fixed, a: Fixed) -> Self;
@@ -76,6 +84,10 @@ macro_rules! int_pixel {
                 let num = f.mul_int(input as i32).add(r.mul_int(out as i32));
                 round_fixed(num.div(a)) as $t
             }
+            #[inline(always)]
+            fn plus_saturated_blend(input: Self, out: Self) -> Self {
+                ((input as i64 + 255 * out as i64) / 256) as $t
+            }
             $($extra)*
         }
     };
@@ -99,6 +111,37 @@ int_pixel!(i8, "int8", i32);
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn blend_reference<T: Pixel>(input: T, out: T) -> T {
+        T::from_f64_trunc(input.to_f64() * (1.0 / 256.0) + out.to_f64() * (255.0 / 256.0))
+    }
+
+    #[test]
+    fn integer_saturated_blend_equals_the_double_expression() {
+        for input in 0..=255u8 {
+            for out in 0..=255u8 {
+                assert_eq!(u8::plus_saturated_blend(input, out), blend_reference(input, out), "{input} {out}");
+                let (i, o) = (input as i8, out as i8);
+                assert_eq!(i8::plus_saturated_blend(i, o), blend_reference(i, o), "{i} {o}");
+            }
+        }
+        let edges16: Vec<i16> = vec![i16::MIN, i16::MIN + 1, -32000, -257, -256, -255, -129, -128, -1, 0, 1, 127, 255, 256, 257, 32000, i16::MAX];
+        for &i in &edges16 {
+            for o in (i16::MIN..=i16::MAX).step_by(97).chain(edges16.iter().copied()) {
+                assert_eq!(i16::plus_saturated_blend(i, o), blend_reference(i, o), "{i} {o}");
+                let (iu, ou) = (i as u16, o as u16);
+                assert_eq!(u16::plus_saturated_blend(iu, ou), blend_reference(iu, ou), "{iu} {ou}");
+            }
+        }
+        let edges32 = [i32::MIN, i32::MIN + 1, -16777217, -256, -255, -1, 0, 1, 255, 256, 16777217, i32::MAX - 1, i32::MAX];
+        for &i in &edges32 {
+            for &o in &edges32 {
+                assert_eq!(i32::plus_saturated_blend(i, o), blend_reference(i, o), "{i} {o}");
+                let (iu, ou) = (i as u32, o as u32);
+                assert_eq!(u32::plus_saturated_blend(iu, ou), blend_reference(iu, ou), "{iu} {ou}");
+            }
+        }
+    }
 
     #[test]
     fn fast_8bit_mean_equals_the_division() {

@@ -206,6 +206,7 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
     let comps = slab.comps;
     let reject = opts.pixel_rejection.map(|t| t * comps as f64);
     let x = &plan.x;
+    let mut scratch = PlusScratch::new::<T, MODE>(if !LINEAR && comps == 1 { width } else { 0 });
     for (row, (p1, segments)) in plan.rows.iter().enumerate() {
         for &(s, e) in segments {
             if s > e {
@@ -218,6 +219,10 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             }
             let line = &frame[row * width * comps..(row + 1) * width * comps];
             let imp_line = importance.map(|im| &im[row * width..(row + 1) * width]);
+            if !LINEAR && comps == 1 {
+                nearest_segment::<T, MODE>(slab, line, imp_line, (a, b), p1, x, reject, &max, &mut scratch);
+                continue;
+            }
             for i in a..=b {
                 let px = &line[i as usize * comps..(i as usize + 1) * comps];
                 if let Some(t) = reject {
@@ -245,8 +250,12 @@ fn nearest<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], imp:
     }
     let v = slab.voxel(x, y, z);
     let comps = slab.comps;
-    let out = &mut slab.data[v * comps..(v + 1) * comps];
-    let acc = &mut slab.acc[v];
+    update_nearest::<T, MODE>(&mut slab.data[v * comps..(v + 1) * comps], &mut slab.acc[v], px, imp, &mut slab.overflow);
+}
+
+/// PLUS's update of one voxel (`out`, `acc`) by one pixel in nearest-neighbour insertion.
+#[inline(always)]
+fn update_nearest<T: Pixel, const MODE: u8>(out: &mut [T], acc: &mut u16, px: &[T], imp: u8, overflow: &mut u64) {
     match MODE {
         MEAN | IMPORTANCE => {
             let weight = if MODE == MEAN { MULTIPLIER } else { imp as u16 };
@@ -256,7 +265,7 @@ fn nearest<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], imp:
             if *acc <= THRESHOLD {
                 let new_acc = (*acc as u32 + weight as u32).min(u16::MAX as u32) as u16;
                 if new_acc > THRESHOLD {
-                    slab.overflow += 1;
+                    *overflow += 1;
                 }
                 if MODE == MEAN {
                     // acc is always a multiple of 256 here: k earlier hits
@@ -272,7 +281,7 @@ fn nearest<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], imp:
                 *acc = if new_acc < SATURATED { new_acc } else { SATURATED };
             } else {
                 for (o, i) in out.iter_mut().zip(px) {
-                    *o = T::from_f64_trunc(i.to_f64() * (1.0 / 256.0) + o.to_f64() * (255.0 / 256.0));
+                    *o = T::plus_saturated_blend(*i, *o);
                 }
             }
         }
@@ -287,6 +296,166 @@ fn nearest<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], imp:
         _ => {
             out.copy_from_slice(px);
             *acc = MULTIPLIER;
+        }
+    }
+}
+
+/// PLUS's `Round` of a fixed-point value (as `round_fixed`) in 32-bit arithmetic, for the
+/// vectorised passes: `(p + 2^13) >> 14` is `p >> 14` plus bit 13 of `p`.
+#[inline(always)]
+fn round_raw(p: i32) -> i32 {
+    (p >> 14) + ((p >> 13) & 1)
+}
+
+/// Buffers of the single-component nearest-neighbour path, reused across the rows of a frame.
+pub struct PlusScratch {
+    offsets: Vec<u32>,
+    starts: Vec<u32>,
+    /// 8-bit MEAN on a CPU with AVX-512: the runs, sixteen at a time
+    runs: Option<super::plus_nearest_mean::Runs>,
+}
+
+impl PlusScratch {
+    pub fn new<T: Pixel, const MODE: u8>(width: usize) -> Self {
+        let lanes = MODE == MEAN && std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && super::plus_nearest_mean::available();
+        PlusScratch { offsets: vec![0; width], starts: vec![0; width + 17], runs: lanes.then(|| super::plus_nearest_mean::Runs::new(width)) }
+    }
+}
+
+/// No voxel: the pixel is outside the slab or the volume, rejected, or of zero importance.
+const SKIP: u32 = u32::MAX;
+
+/// Nearest-neighbour insertion of pixels `a..=b` of a single-component row, with the
+/// arithmetic of the per-pixel loop: the slab offset of every pixel in one vectorised pass,
+/// then each run of consecutive pixels in one voxel updates that voxel held in registers
+/// (PLUS's per-pixel updates in pixel order, without a store and reload between pixels).
+#[allow(clippy::too_many_arguments)]
+fn nearest_segment<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, u16>,
+    line: &[T],
+    imp_line: Option<&[u8]>,
+    (a, b): (i32, i32),
+    p1: &[Fixed; 3],
+    x: &[Fixed; 3],
+    reject: Option<f64>,
+    max: &[i32; 3],
+    sc: &mut PlusScratch,
+) {
+    let len = (b - a + 1) as usize;
+    let pixels = &line[a as usize..=b as usize];
+    let imps = imp_line.map(|l| &l[a as usize..=b as usize]);
+    let offsets = &mut sc.offsets[..len];
+    plus_offsets(slab, pixels, imps.filter(|_| MODE == IMPORTANCE), a, p1, x, reject, max, offsets);
+    let n = super::nearest_runs::run_starts(offsets, &mut sc.starts);
+    #[cfg(target_arch = "x86_64")]
+    if let Some(runs) = sc.runs.as_mut() {
+        // the runs that reach a voxel, without branching on which do
+        let mut m = 0;
+        for r in 0..n {
+            let (s, e) = (sc.starts[r], sc.starts[r + 1]);
+            runs.voxel[m] = offsets[s as usize];
+            runs.start[m] = s;
+            runs.len[m] = e - s;
+            m += (offsets[s as usize] != SKIP) as usize;
+        }
+        // SAFETY: PlusScratch only holds runs for u8 pixels on a CPU that has AVX-512F and CD
+        // (`available`); the runs lie in the segment and their voxels in the slab
+        let (data, px) = unsafe { (&mut *(&mut *slab.data as *mut [T] as *mut [u8]), &*(pixels as *const [T] as *const [u8])) };
+        slab.overflow += unsafe {
+            super::plus_nearest_mean::mean_runs_u8(data, slab.acc, px, runs, m, |o, a, p, ov| {
+                update_nearest::<u8, MEAN>(std::slice::from_mut(o), a, &[p], 0, ov)
+            })
+        };
+        return;
+    }
+    let mut overflow = 0;
+    for r in 0..n {
+        let (s, e) = (sc.starts[r] as usize, sc.starts[r + 1] as usize);
+        let v = offsets[s];
+        if v == SKIP {
+            continue;
+        }
+        let v = v as usize;
+        let mut o = [slab.data[v]];
+        let mut acc = slab.acc[v];
+        for k in s..e {
+            let imp = imps.map_or(0, |m| m[k]);
+            update_nearest::<T, MODE>(&mut o, &mut acc, std::slice::from_ref(&pixels[k]), imp, &mut overflow);
+        }
+        slab.data[v] = o[0];
+        slab.acc[v] = acc;
+    }
+    slab.overflow += overflow;
+}
+
+/// Slab offset of each pixel of a segment starting at pixel `a`, or SKIP.
+#[allow(clippy::too_many_arguments)]
+fn plus_offsets<T: Pixel>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    imps: Option<&[u8]>,
+    a: i32,
+    p1: &[Fixed; 3],
+    x: &[Fixed; 3],
+    reject: Option<f64>,
+    max: &[i32; 3],
+    out: &mut [u32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above)
+        return unsafe { plus_offsets_avx2(slab, pixels, imps, a, p1, x, reject, max, out) };
+    }
+    plus_offsets_body(slab, pixels, imps, a, p1, x, reject, max, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn plus_offsets_avx2<T: Pixel>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    imps: Option<&[u8]>,
+    a: i32,
+    p1: &[Fixed; 3],
+    x: &[Fixed; 3],
+    reject: Option<f64>,
+    max: &[i32; 3],
+    out: &mut [u32],
+) {
+    plus_offsets_body(slab, pixels, imps, a, p1, x, reject, max, out)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn plus_offsets_body<T: Pixel>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    imps: Option<&[u8]>,
+    a: i32,
+    p1: &[Fixed; 3],
+    x: &[Fixed; 3],
+    reject: Option<f64>,
+    max: &[i32; 3],
+    out: &mut [u32],
+) {
+    let (z0, z1, nx, ny) = (slab.z0, slab.z1, slab.nx, slab.ny);
+    for (k, o) in out.iter_mut().enumerate() {
+        let i = a + k as i32;
+        // the positions of the per-pixel loop: p1 + x * i, wrapping as PLUS's 32-bit ints do
+        let (vx, vy, vz) = (round_raw(p1[0].add(x[0].mul_int(i)).0), round_raw(p1[1].add(x[1].mul_int(i)).0), round_raw(p1[2].add(x[2].mul_int(i)).0));
+        let inside = vx >= 0 && vy >= 0 && vx <= max[0] && vy <= max[1] && vz >= z0 && vz < z1;
+        let offset = ((vz.wrapping_sub(z0)).wrapping_mul(ny).wrapping_add(vy)).wrapping_mul(nx).wrapping_add(vx) as u32;
+        *o = if inside { offset } else { SKIP };
+    }
+    if let Some(t) = reject {
+        for (o, px) in out.iter_mut().zip(pixels) {
+            *o = if px.to_f64() < t { SKIP } else { *o };
+        }
+    }
+    if let Some(m) = imps {
+        for (o, &w) in out.iter_mut().zip(m) {
+            *o = if w == 0 { SKIP } else { *o };
         }
     }
 }
