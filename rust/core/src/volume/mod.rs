@@ -13,6 +13,7 @@ pub mod options;
 pub mod pixel;
 pub mod plus_extent;
 pub mod plus_insert;
+pub mod plus_linear_runs;
 pub mod plus_nearest_mean;
 pub mod slab;
 mod stick;

@@ -120,6 +120,52 @@ pub(super) fn run_starts(offsets: &[u32], starts: &mut [u32]) -> usize {
     n
 }
 
+/// `run_starts`, with AVX-512 where the CPU has it: the offsets are compared with their
+/// predecessors 16 at a time and the lane numbers where they differ are compressed out.
+pub(super) fn run_starts_fast(offsets: &[u32], starts: &mut [u32]) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") && starts.len() >= offsets.len() + 17 {
+        // SAFETY: the CPU supports AVX-512F (checked just above), and `starts` has the room
+        return unsafe { run_starts_avx512(offsets, starts) };
+    }
+    run_starts(offsets, starts)
+}
+
+/// # Safety
+/// The CPU must support AVX-512F; `starts` must hold `offsets.len() + 17` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn run_starts_avx512(offsets: &[u32], starts: &mut [u32]) -> usize {
+    use std::arch::x86_64::*;
+    let len = offsets.len();
+    assert!(starts.len() >= len + 17);
+    let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let mut prev = _mm512_set1_epi32((offsets[0] ^ 1) as i32);
+    let mut n = 0usize;
+    let mut k = 0usize;
+    while k + 16 <= len {
+        // SAFETY: k + 16 <= len bounds the load; `starts` has 16 spare values past n <= k
+        let cur = _mm512_loadu_si512(offsets.as_ptr().add(k) as *const _);
+        let before = _mm512_alignr_epi32::<15>(cur, prev);
+        let changed = _mm512_cmpneq_epi32_mask(cur, before);
+        let index = _mm512_add_epi32(lanes, _mm512_set1_epi32(k as i32));
+        _mm512_storeu_si512(starts.as_mut_ptr().add(n) as *mut _, _mm512_maskz_compress_epi32(changed, index));
+        n += changed.count_ones() as usize;
+        prev = cur;
+        k += 16;
+    }
+    let mut prev = if k == 0 { offsets[0] ^ 1 } else { offsets[k - 1] };
+    for (k, &o) in offsets.iter().enumerate().skip(k) {
+        if o != prev {
+            starts[n] = k as u32;
+            n += 1;
+        }
+        prev = o;
+    }
+    starts[n] = len as u32;
+    n
+}
+
 /// Run starts (as `run_starts`) and prefix sums of the values, in one pass, for pixels that
 /// all enter with weight 1 (exact: integer pixels only).
 #[inline(always)]
@@ -460,6 +506,9 @@ mod tests {
                 assert_eq!(n1, n2, "len {len}");
                 assert_eq!(&s1[..=n1], &s2[..=n2], "len {len}");
                 assert_eq!(p1, p2.iter().map(|&v| v as i64).collect::<Vec<_>>(), "len {len}");
+                let mut s3 = vec![9u32; len + 17];
+                let n3 = run_starts_fast(&offsets, &mut s3);
+                assert_eq!(&s1[..=n1], &s3[..=n3], "len {len}");
             }
         }
     }

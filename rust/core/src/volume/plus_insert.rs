@@ -4,6 +4,13 @@
 //! accumulation buffer (256 per full-weight hit, saturating at 65535; nearest-neighbour MEAN
 //! stops averaging above 65279 and then blends 1/256 of each new pixel).
 //!
+//! Single-component rows take faster routes to the same result: the voxel (or cube) of every
+//! pixel in one vectorised pass, then one update per run of consecutive pixels in a voxel
+//! (or cube), the voxels held in registers and updated by each pixel in order (8-bit MEAN
+//! follows 16 voxels at once, `plus_nearest_mean`; 8-bit trilinear MEAN, MAXIMUM and LATEST
+//! put a cube's 8 corners in vector lanes, `plus_linear_runs`). A test checks them against the
+//! per-pixel loop.
+//!
 //! Known PLUS defects that are not reproduced (there are no baselines for them, and they
 //! corrupt data): a zero importance-mask pixel ends PLUS's row and misaligns later rows (here
 //! the pixel is skipped); the saturated-voxel blend updates only the first component and
@@ -189,7 +196,7 @@ pub fn insert<T: Pixel>(
     opts: &Options,
     nz: i32,
 ) {
-    dispatch!(opts, insert_impl::<T>(slab, frame, importance, width, plan, opts, nz))
+    dispatch!(opts, insert_impl::<T>(slab, frame, importance, width, plan, opts, nz, true))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -201,12 +208,22 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
     plan: &PlusFrame,
     opts: &Options,
     nz: i32,
+    runs: bool,
 ) {
     let max = [slab.nx - 1, slab.ny - 1, nz - 1];
     let comps = slab.comps;
     let reject = opts.pixel_rejection.map(|t| t * comps as f64);
     let x = &plan.x;
-    let mut scratch = PlusScratch::new::<T, MODE>(if !LINEAR && comps == 1 { width } else { 0 });
+    // the run paths name voxels by 32-bit slab offsets (two values reserved)
+    let runs_fit = runs && slab.acc.len() < (u32::MAX - 1) as usize;
+    // trilinear runs with the cube's corners in vector lanes: 8-bit MEAN, MAXIMUM and LATEST
+    let linear_lanes = LINEAR
+        && comps == 1
+        && runs_fit
+        && matches!(MODE, MEAN | mode::MAXIMUM | LATEST)
+        && std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>()
+        && super::plus_linear_runs::available();
+    let mut scratch = PlusScratch::new::<T, MODE>(if (!LINEAR && comps == 1) || linear_lanes { width } else { 0 });
     for (row, (p1, segments)) in plan.rows.iter().enumerate() {
         for &(s, e) in segments {
             if s > e {
@@ -219,8 +236,13 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             }
             let line = &frame[row * width * comps..(row + 1) * width * comps];
             let imp_line = importance.map(|im| &im[row * width..(row + 1) * width]);
-            if !LINEAR && comps == 1 {
+            if !LINEAR && comps == 1 && runs_fit {
                 nearest_segment::<T, MODE>(slab, line, imp_line, (a, b), p1, x, reject, &max, &mut scratch);
+                continue;
+            }
+            #[cfg(target_arch = "x86_64")]
+            if linear_lanes {
+                linear_segment::<T, MODE>(slab, line, (a, b), p1, x, reject, &max, &mut scratch);
                 continue;
             }
             for i in a..=b {
@@ -311,6 +333,8 @@ fn round_raw(p: i32) -> i32 {
 pub struct PlusScratch {
     offsets: Vec<u32>,
     starts: Vec<u32>,
+    /// position fractions of the trilinear runs
+    fractions: [Vec<i32>; 3],
     /// 8-bit MEAN on a CPU with AVX-512: the runs, sixteen at a time
     runs: Option<super::plus_nearest_mean::Runs>,
 }
@@ -318,12 +342,15 @@ pub struct PlusScratch {
 impl PlusScratch {
     pub fn new<T: Pixel, const MODE: u8>(width: usize) -> Self {
         let lanes = MODE == MEAN && std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && super::plus_nearest_mean::available();
-        PlusScratch { offsets: vec![0; width], starts: vec![0; width + 17], runs: lanes.then(|| super::plus_nearest_mean::Runs::new(width)) }
+        let fractions = [vec![0; width], vec![0; width], vec![0; width]];
+        PlusScratch { offsets: vec![0; width], starts: vec![0; width + 17], fractions, runs: lanes.then(|| super::plus_nearest_mean::Runs::new(width)) }
     }
 }
 
 /// No voxel: the pixel is outside the slab or the volume, rejected, or of zero importance.
 const SKIP: u32 = u32::MAX;
+/// A trilinear pixel whose cube is not wholly inside the slab: updated on its own.
+const EDGE: u32 = u32::MAX - 1;
 
 /// Nearest-neighbour insertion of pixels `a..=b` of a single-component row, with the
 /// arithmetic of the per-pixel loop: the slab offset of every pixel in one vectorised pass,
@@ -346,27 +373,34 @@ fn nearest_segment<T: Pixel, const MODE: u8>(
     let imps = imp_line.map(|l| &l[a as usize..=b as usize]);
     let offsets = &mut sc.offsets[..len];
     plus_offsets(slab, pixels, imps.filter(|_| MODE == IMPORTANCE), a, p1, x, reject, max, offsets);
-    let n = super::nearest_runs::run_starts(offsets, &mut sc.starts);
+    let n = super::nearest_runs::run_starts_fast(offsets, &mut sc.starts);
     #[cfg(target_arch = "x86_64")]
-    if let Some(runs) = sc.runs.as_mut() {
-        // the runs that reach a voxel, without branching on which do
+    if let Some(runs) = sc.runs.as_mut().filter(|_| straight(p1, x, a, b)) {
+        // the runs that reach a voxel, without branching on which do; a voxel met again
+        // right after rejected pixels is the only way two runs can share one
         let mut m = 0;
+        let mut shared = false;
         for r in 0..n {
             let (s, e) = (sc.starts[r], sc.starts[r + 1]);
-            runs.voxel[m] = offsets[s as usize];
+            let v = offsets[s as usize];
+            runs.voxel[m] = v;
             runs.start[m] = s;
             runs.len[m] = e - s;
-            m += (offsets[s as usize] != SKIP) as usize;
+            shared |= m > 0 && runs.voxel[m - 1] == v;
+            m += (v != SKIP) as usize;
         }
-        // SAFETY: PlusScratch only holds runs for u8 pixels on a CPU that has AVX-512F and CD
-        // (`available`); the runs lie in the segment and their voxels in the slab
-        let (data, px) = unsafe { (&mut *(&mut *slab.data as *mut [T] as *mut [u8]), &*(pixels as *const [T] as *const [u8])) };
-        slab.overflow += unsafe {
-            super::plus_nearest_mean::mean_runs_u8(data, slab.acc, px, runs, m, |o, a, p, ov| {
-                update_nearest::<u8, MEAN>(std::slice::from_mut(o), a, &[p], 0, ov)
-            })
-        };
-        return;
+        if !shared {
+            // SAFETY: PlusScratch only holds runs for u8 pixels on a CPU with AVX-512F
+            // (`available`); the runs lie in the segment, their voxels in the slab, and no two
+            // share a voxel (the row is straight and no voxel repeats after a gap)
+            let (data, px) = unsafe { (&mut *(&mut *slab.data as *mut [T] as *mut [u8]), &*(pixels as *const [T] as *const [u8])) };
+            slab.overflow += unsafe {
+                super::plus_nearest_mean::mean_runs_u8(data, slab.acc, px, runs, m, |o, a, p, ov| {
+                    update_nearest::<u8, MEAN>(std::slice::from_mut(o), a, &[p], 0, ov)
+                })
+            };
+            return;
+        }
     }
     let mut overflow = 0;
     for r in 0..n {
@@ -388,6 +422,147 @@ fn nearest_segment<T: Pixel, const MODE: u8>(
     slab.overflow += overflow;
 }
 
+/// Trilinear splatting of pixels `a..=b` of an 8-bit row (MEAN, MAXIMUM or LATEST): the cube
+/// and fractions of every pixel in one vectorised pass, then each run of consecutive pixels in
+/// one cube wholly inside the slab updates its 8 corners held in vector lanes
+/// (`plus_linear_runs`); pixels of cubes at the slab's or the volume's edge go through the
+/// per-pixel update. Voxels see the same updates in the same order as in the per-pixel loop.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+fn linear_segment<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, u16>,
+    line: &[T],
+    (a, b): (i32, i32),
+    p1: &[Fixed; 3],
+    x: &[Fixed; 3],
+    reject: Option<f64>,
+    max: &[i32; 3],
+    sc: &mut PlusScratch,
+) {
+    let len = (b - a + 1) as usize;
+    let pixels = &line[a as usize..=b as usize];
+    let offsets = &mut sc.offsets[..len];
+    let [fx, fy, fz] = &mut sc.fractions;
+    let (fx, fy, fz) = (&mut fx[..len], &mut fy[..len], &mut fz[..len]);
+    cube_offsets(slab, pixels, a, p1, x, reject, max, offsets, fx, fy, fz);
+    let n = super::nearest_runs::run_starts_fast(offsets, &mut sc.starts);
+    let (nx, plane) = (slab.nx as usize, slab.nx as usize * slab.ny as usize);
+    for r in 0..n {
+        let (s, e) = (sc.starts[r] as usize, sc.starts[r + 1] as usize);
+        match offsets[s] {
+            SKIP => {}
+            EDGE => {
+                for k in s..e {
+                    let i = a + k as i32;
+                    let p = [p1[0].add(x[0].mul_int(i)), p1[1].add(x[1].mul_int(i)), p1[2].add(x[2].mul_int(i))];
+                    trilinear::<T, MODE>(slab, &pixels[k..k + 1], 0, &p, max);
+                }
+            }
+            v => {
+                // SAFETY: `linear_lanes` allows this path only for u8 pixels on a CPU that has
+                // AVX-512F and AVX2; the cube of a non-edge run lies wholly in the slab
+                let (data, px) = unsafe { (&mut *(&mut *slab.data as *mut [T] as *mut [u8]), &*(pixels as *const [T] as *const [u8])) };
+                slab.overflow += unsafe {
+                    match MODE {
+                        MEAN => super::plus_linear_runs::run_u8::<MEAN>(data, slab.acc, v as usize, nx, plane, &px[s..e], &fx[s..e], &fy[s..e], &fz[s..e]),
+                        mode::MAXIMUM => super::plus_linear_runs::run_u8::<{ mode::MAXIMUM }>(data, slab.acc, v as usize, nx, plane, &px[s..e], &fx[s..e], &fy[s..e], &fz[s..e]),
+                        _ => super::plus_linear_runs::run_u8::<LATEST>(data, slab.acc, v as usize, nx, plane, &px[s..e], &fx[s..e], &fy[s..e], &fz[s..e]),
+                    }
+                };
+            }
+        }
+    }
+}
+
+/// For each pixel of a segment starting at pixel `a`: the slab offset of the first corner of
+/// its cube (EDGE when the cube is not wholly inside the slab, SKIP when the pixel is
+/// rejected) and its position fractions.
+#[allow(clippy::too_many_arguments)]
+fn cube_offsets<T: Pixel>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    a: i32,
+    p1: &[Fixed; 3],
+    x: &[Fixed; 3],
+    reject: Option<f64>,
+    max: &[i32; 3],
+    out: &mut [u32],
+    fx: &mut [i32],
+    fy: &mut [i32],
+    fz: &mut [i32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F (checked just above)
+        return unsafe { cube_offsets_avx512(slab, pixels, a, p1, x, reject, max, out, fx, fy, fz) };
+    }
+    cube_offsets_body(slab, pixels, a, p1, x, reject, max, out, fx, fy, fz)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn cube_offsets_avx512<T: Pixel>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    a: i32,
+    p1: &[Fixed; 3],
+    x: &[Fixed; 3],
+    reject: Option<f64>,
+    max: &[i32; 3],
+    out: &mut [u32],
+    fx: &mut [i32],
+    fy: &mut [i32],
+    fz: &mut [i32],
+) {
+    cube_offsets_body(slab, pixels, a, p1, x, reject, max, out, fx, fy, fz)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn cube_offsets_body<T: Pixel>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    a: i32,
+    p1: &[Fixed; 3],
+    x: &[Fixed; 3],
+    reject: Option<f64>,
+    max: &[i32; 3],
+    out: &mut [u32],
+    fx: &mut [i32],
+    fy: &mut [i32],
+    fz: &mut [i32],
+) {
+    let (z0, z1, nx, ny) = (slab.z0, slab.z1, slab.nx, slab.ny);
+    // positions as in the per-pixel loop, step by step (see plus_offsets_body)
+    let mut p = [p1[0].add(x[0].mul_int(a)).0, p1[1].add(x[1].mul_int(a)).0, p1[2].add(x[2].mul_int(a)).0];
+    for ((((o, f_x), f_y), f_z), _) in out.iter_mut().zip(fx.iter_mut()).zip(fy.iter_mut()).zip(fz.iter_mut()).zip(pixels) {
+        // floor_fixed: the integer part and the 14-bit fraction
+        let (vx, vy, vz) = (p[0] >> 14, p[1] >> 14, p[2] >> 14);
+        (*f_x, *f_y, *f_z) = (p[0] & 0x3fff, p[1] & 0x3fff, p[2] & 0x3fff);
+        p = [p[0].wrapping_add(x[0].0), p[1].wrapping_add(x[1].0), p[2].wrapping_add(x[2].0)];
+        let inside = vx >= 0 && vy >= 0 && vx < max[0] && vy < max[1] && vz >= z0 && vz + 1 < z1;
+        let offset = ((vz.wrapping_sub(z0)).wrapping_mul(ny).wrapping_add(vy)).wrapping_mul(nx).wrapping_add(vx) as u32;
+        *o = if inside { offset } else { EDGE };
+    }
+    if let Some(t) = reject {
+        for (o, px) in out.iter_mut().zip(pixels) {
+            *o = if px.to_f64() < t { SKIP } else { *o };
+        }
+    }
+}
+
+/// Whether the positions `p1 + x * i` of pixels `a..=b` are free of 32-bit wrapping, so that
+/// each voxel coordinate is monotonic along the segment and a voxel, once left, is never met
+/// again.
+fn straight(p1: &[Fixed; 3], x: &[Fixed; 3], a: i32, b: i32) -> bool {
+    (0..3).all(|c| {
+        let at = |i: i32| p1[c].0 as i64 + x[c].0 as i64 * i as i64;
+        let fits = |v: i64| v >= i32::MIN as i64 && v <= i32::MAX as i64;
+        fits(x[c].0 as i64 * a as i64) && fits(x[c].0 as i64 * b as i64) && fits(at(a)) && fits(at(b))
+    })
+}
+
 /// Slab offset of each pixel of a segment starting at pixel `a`, or SKIP.
 #[allow(clippy::too_many_arguments)]
 fn plus_offsets<T: Pixel>(
@@ -402,10 +577,32 @@ fn plus_offsets<T: Pixel>(
     out: &mut [u32],
 ) {
     #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F (checked just above)
+        return unsafe { plus_offsets_avx512(slab, pixels, imps, a, p1, x, reject, max, out) };
+    }
+    #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above)
         return unsafe { plus_offsets_avx2(slab, pixels, imps, a, p1, x, reject, max, out) };
     }
+    plus_offsets_body(slab, pixels, imps, a, p1, x, reject, max, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn plus_offsets_avx512<T: Pixel>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    imps: Option<&[u8]>,
+    a: i32,
+    p1: &[Fixed; 3],
+    x: &[Fixed; 3],
+    reject: Option<f64>,
+    max: &[i32; 3],
+    out: &mut [u32],
+) {
     plus_offsets_body(slab, pixels, imps, a, p1, x, reject, max, out)
 }
 
@@ -440,10 +637,12 @@ fn plus_offsets_body<T: Pixel>(
     out: &mut [u32],
 ) {
     let (z0, z1, nx, ny) = (slab.z0, slab.z1, slab.nx, slab.ny);
-    for (k, o) in out.iter_mut().enumerate() {
-        let i = a + k as i32;
-        // the positions of the per-pixel loop: p1 + x * i, wrapping as PLUS's 32-bit ints do
-        let (vx, vy, vz) = (round_raw(p1[0].add(x[0].mul_int(i)).0), round_raw(p1[1].add(x[1].mul_int(i)).0), round_raw(p1[2].add(x[2].mul_int(i)).0));
+    // the positions of the per-pixel loop, p1 + x * i, wrapping as PLUS's 32-bit ints do; the
+    // same values step by step (wrapping addition is exact modulo 2^32)
+    let mut p = [p1[0].add(x[0].mul_int(a)).0, p1[1].add(x[1].mul_int(a)).0, p1[2].add(x[2].mul_int(a)).0];
+    for o in out.iter_mut() {
+        let (vx, vy, vz) = (round_raw(p[0]), round_raw(p[1]), round_raw(p[2]));
+        p = [p[0].wrapping_add(x[0].0), p[1].wrapping_add(x[1].0), p[2].wrapping_add(x[2].0)];
         let inside = vx >= 0 && vy >= 0 && vx <= max[0] && vy <= max[1] && vz >= z0 && vz < z1;
         let offset = ((vz.wrapping_sub(z0)).wrapping_mul(ny).wrapping_add(vy)).wrapping_mul(nx).wrapping_add(vx) as u32;
         *o = if inside { offset } else { SKIP };
@@ -528,5 +727,81 @@ fn trilinear<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], im
             slab.overflow += 1;
         }
         slab.acc[v] = if a < Fixed::from_int(SATURATED as i32) { round_fixed(a) as u16 } else { SATURATED };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::options::{Compounding, Fan, Interpolation};
+
+    /// Inserts `frames` into a volume of `dims` cut into slabs at `cuts`, by runs or pixel by
+    /// pixel; returns the voxels, accumulation and overflow count.
+    fn reconstruct(opts: &Options, frames: &[(Vec<u8>, [f64; 16])], importance: &[u8], dims: [usize; 3], cuts: &[usize], runs: bool) -> (Vec<u8>, Vec<u16>, u64) {
+        let (w, h) = (64usize, 48usize);
+        let rows = PlusRows::new(opts, w, h);
+        let plane = dims[0] * dims[1];
+        let mut data = vec![0u8; plane * dims[2]];
+        let mut acc = vec![0u16; plane * dims[2]];
+        let mut overflow = 0;
+        for (frame, m) in frames {
+            let plan = PlusFrame::new(m, &rows, h, dims);
+            let (mut d, mut a) = (&mut data[..], &mut acc[..]);
+            let mut z = 0;
+            for &cut in cuts.iter().chain([dims[2]].iter()) {
+                let (d0, d1) = d.split_at_mut((cut - z) * plane);
+                let (a0, a1) = a.split_at_mut((cut - z) * plane);
+                let mut slab = Slab { z0: z as i32, z1: cut as i32, nx: dims[0] as i32, ny: dims[1] as i32, comps: 1, data: d0, acc: a0, sum: &mut [], overflow: 0 };
+                let imp = (opts.compounding == Compounding::Importance).then_some(importance);
+                dispatch!(opts, insert_impl::<u8>(&mut slab, frame, imp, w, &plan, opts, dims[2] as i32, runs));
+                overflow += slab.overflow;
+                (d, a, z) = (d1, a1, cut);
+            }
+        }
+        (data, acc, overflow)
+    }
+
+    #[test]
+    fn runs_equal_the_per_pixel_loop() {
+        let mut seed = 5u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 33) as u32
+        };
+        let dims = [21usize, 17, 15];
+        // pixel -> voxel maps that cross the volume's edges, steep and shallow, with repeats so
+        // that voxels pass PLUS's threshold
+        let mut frames = Vec::new();
+        for f in 0..12 {
+            let t = f as f64 * 0.37;
+            let m = [0.11 + 0.05 * t.sin(), 0.03, 0.0, -2.0 + t, 0.02 * t.cos(), 0.31, 0.0, -1.5 + 0.5 * t, 0.05, 0.09 + 0.01 * t, 0.0, 1.3 + t, 0.0, 0.0, 0.0, 1.0];
+            let frame: Vec<u8> = (0..64 * 48).map(|_| next() as u8).collect();
+            for _ in 0..if f < 2 { 40 } else { 1 } {
+                frames.push((frame.clone(), m));
+            }
+        }
+        // positions on half voxels: fractions 0 and 1/2, so weights of exactly 0 and 1/8
+        for (k, z) in [(0.5, 3.5), (0.25, 4.0)] {
+            let frame: Vec<u8> = (0..64 * 48).map(|_| next() as u8).collect();
+            frames.push((frame, [k, 0.0, 0.0, 0.5, 0.0, 0.5, 0.0, 0.5, 0.0, 0.0, 0.0, z, 0.0, 0.0, 0.0, 1.0]));
+        }
+        let importance: Vec<u8> = (0..64 * 48).map(|_| next() as u8 % 4 * 80).collect();
+        let fan = Fan { origin: [32.0, 2.0], angles_deg: [-40.0, 35.0], radius_start: 6.0, radius_stop: 44.0 };
+        let mut checked = 0;
+        for interpolation in [Interpolation::Nearest, Interpolation::Linear] {
+            for compounding in [Compounding::Mean, Compounding::Maximum, Compounding::Latest, Compounding::Importance] {
+                for (fan, clip, reject) in [(None, None, None), (Some(fan), Some([3.0, 2.0, 50.0, 40.0]), None), (None, None, Some(60.0))] {
+                    let opts = Options { interpolation, compounding, fan, clip, pixel_rejection: reject, plus_compatible: true, ..Options::default() };
+                    for cuts in [&[][..], &[6][..], &[1, 2, 9][..]] {
+                        let by_runs = reconstruct(&opts, &frames, &importance, dims, cuts, true);
+                        let by_pixels = reconstruct(&opts, &frames, &importance, dims, cuts, false);
+                        assert!(by_pixels.1.iter().any(|&a| a != 0), "the frames must reach the volume");
+                        assert_eq!(by_runs, by_pixels, "{interpolation:?} {compounding:?} fan {} reject {reject:?} cuts {cuts:?}", fan.is_some());
+                        checked += (by_pixels.2 > 0) as usize;
+                    }
+                }
+            }
+        }
+        assert!(checked > 0, "some case must pass PLUS's threshold");
     }
 }

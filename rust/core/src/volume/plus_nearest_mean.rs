@@ -9,9 +9,9 @@
 //! rounding error of at most 2^-9 near 2^16, and truncating the rounded quotient gives
 //! `floor(n / d)` (tested exhaustively).
 //!
-//! Lanes whose voxel would pass PLUS's averaging threshold within the run, and groups where
-//! two runs share a voxel (possible only when rejected pixels split a run), go through the
-//! per-pixel update in pixel order instead.
+//! Lanes whose voxel would pass PLUS's averaging threshold within the run go through the
+//! per-pixel update instead. The runs of one call must be in distinct voxels (the caller
+//! checks; a row is a straight line, so it leaves each voxel for good).
 
 /// Runs of one row segment: voxel offset in the slab, first pixel in the segment, length.
 pub struct Runs {
@@ -32,7 +32,7 @@ impl Runs {
 pub fn available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512cd")
+        std::arch::is_x86_feature_detected!("avx512f")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -40,15 +40,18 @@ pub fn available() -> bool {
     }
 }
 
+/// Vectors of runs followed together (their chains overlap in the pipeline).
+const GROUPS: usize = 4;
+
 /// Applies the first `m` runs of `runs` (voxels of `data` / `acc`, pixels of `pixels`) in
 /// PLUS's MEAN arithmetic; `scalar` is the per-pixel update of one voxel by one pixel, used
 /// where the lanes do not apply. Returns the voxels whose accumulation passed the threshold.
 ///
 /// # Safety
-/// The CPU must support AVX-512F and AVX-512CD ([`available`]); every run must lie inside
-/// `pixels` and every voxel inside `data` and `acc`.
+/// The CPU must support AVX-512F ([`available`]); every run must lie inside `pixels`, every
+/// voxel inside `data` and `acc`, and no two runs may share a voxel.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512cd")]
+#[target_feature(enable = "avx512f")]
 pub unsafe fn mean_runs_u8(
     data: &mut [u8],
     acc: &mut [u16],
@@ -64,55 +67,61 @@ pub unsafe fn mean_runs_u8(
         *w = p as u32;
     }
     let one = _mm512_set1_epi32(1);
-    let mut g = 0;
-    while g < m {
-        let lanes = (m - g).min(16);
-        let live: __mmask16 = if lanes == 16 { u16::MAX } else { (1u16 << lanes) - 1 };
-        // SAFETY (all loads below): lanes past `m` are masked off; g + 16 <= the buffers' length
-        // is not needed by masked loads
-        let v = _mm512_maskz_loadu_epi32(live, runs.voxel.as_ptr().add(g) as *const i32);
-        let conflicts = _mm512_mask_test_epi32_mask(live, _mm512_maskz_conflict_epi32(live, v), _mm512_maskz_conflict_epi32(live, v));
-        let (mut o, mut k) = ([0u32; 16], [0u32; 16]);
-        let mut simple: u16 = 0;
+    let block = 16 * GROUPS;
+    let mut g0 = 0;
+    while g0 < m {
+        let lanes = (m - g0).min(block);
+        let (mut o, mut k) = ([0u32; 16 * GROUPS], [0u32; 16 * GROUPS]);
+        let mut simple = [0u16; GROUPS];
         for r in 0..lanes {
-            let vx = runs.voxel[g + r] as usize;
+            let vx = runs.voxel[g0 + r] as usize;
             let a = acc[vx];
             o[r] = data[vx] as u32;
             k[r] = (a >> 8) as u32;
             // every step stays at or below the threshold: k + len <= 255 hits in the end
-            let ok = a <= THRESHOLD && a & 0xff == 0 && (a >> 8) as u32 + runs.len[g + r] <= 255;
-            simple |= (ok as u16) << r;
+            let ok = a <= THRESHOLD && a & 0xff == 0 && (a >> 8) as u32 + runs.len[g0 + r] <= 255;
+            simple[r / 16] |= (ok as u16) << (r % 16);
         }
-        if conflicts != 0 {
-            simple = 0;
+        let mut ov = [_mm512_setzero_si512(); GROUPS];
+        let mut kv = ov;
+        let (mut s, mut l) = (ov, ov);
+        let mut longest = 0;
+        for q in 0..GROUPS {
+            let live = (lanes.saturating_sub(16 * q)).min(16);
+            let live: __mmask16 = if live == 16 { u16::MAX } else { (1u16 << live) - 1 };
+            simple[q] &= live;
+            // SAFETY: lanes past `m` are masked off
+            s[q] = _mm512_maskz_loadu_epi32(live, runs.start.as_ptr().add(g0 + 16 * q) as *const i32);
+            l[q] = _mm512_maskz_loadu_epi32(live, runs.len.as_ptr().add(g0 + 16 * q) as *const i32);
+            ov[q] = _mm512_loadu_si512(o.as_ptr().add(16 * q) as *const _);
+            kv[q] = _mm512_loadu_si512(k.as_ptr().add(16 * q) as *const _);
+            longest = longest.max(_mm512_mask_reduce_max_epu32(simple[q], l[q]));
         }
-        let s = _mm512_maskz_loadu_epi32(live, runs.start.as_ptr().add(g) as *const i32);
-        let l = _mm512_maskz_loadu_epi32(live, runs.len.as_ptr().add(g) as *const i32);
-        let mut ov = _mm512_loadu_si512(o.as_ptr() as *const _);
-        let mut kv = _mm512_loadu_si512(k.as_ptr() as *const _);
-        let longest = _mm512_mask_reduce_max_epu32(simple, l);
         for j in 0..longest {
             let jv = _mm512_set1_epi32(j as i32);
-            let act = _mm512_mask_cmpgt_epu32_mask(simple, l, jv);
-            let idx = _mm512_add_epi32(s, jv);
-            let inp = _mm512_mask_i32gather_epi32::<4>(_mm512_setzero_si512(), act, idx, runs.wide.as_ptr() as *const i32);
-            let n = _mm512_add_epi32(inp, _mm512_mullo_epi32(ov, kv));
-            let d = _mm512_add_epi32(kv, one);
-            let q = _mm512_cvttps_epi32(_mm512_div_ps(_mm512_cvtepi32_ps(n), _mm512_cvtepi32_ps(d)));
-            ov = _mm512_mask_mov_epi32(ov, act, q);
-            kv = _mm512_mask_add_epi32(kv, act, kv, one);
+            for q in 0..GROUPS {
+                let act = _mm512_mask_cmpgt_epu32_mask(simple[q], l[q], jv);
+                let idx = _mm512_add_epi32(s[q], jv);
+                let inp = _mm512_mask_i32gather_epi32::<4>(_mm512_setzero_si512(), act, idx, runs.wide.as_ptr() as *const i32);
+                let n = _mm512_add_epi32(inp, _mm512_mullo_epi32(ov[q], kv[q]));
+                let d = _mm512_add_epi32(kv[q], one);
+                let quot = _mm512_cvttps_epi32(_mm512_div_ps(_mm512_cvtepi32_ps(n), _mm512_cvtepi32_ps(d)));
+                ov[q] = _mm512_mask_mov_epi32(ov[q], act, quot);
+                kv[q] = _mm512_mask_add_epi32(kv[q], act, kv[q], one);
+            }
         }
-        _mm512_storeu_si512(o.as_mut_ptr() as *mut _, ov);
-        _mm512_storeu_si512(k.as_mut_ptr() as *mut _, kv);
+        for q in 0..GROUPS {
+            _mm512_storeu_si512(o.as_mut_ptr().add(16 * q) as *mut _, ov[q]);
+            _mm512_storeu_si512(k.as_mut_ptr().add(16 * q) as *mut _, kv[q]);
+        }
         for r in 0..lanes {
-            let vx = runs.voxel[g + r] as usize;
-            if simple & (1 << r) != 0 {
+            let vx = runs.voxel[g0 + r] as usize;
+            if simple[r / 16] & (1 << (r % 16)) != 0 {
                 data[vx] = o[r] as u8;
                 acc[vx] = (k[r] << 8) as u16;
                 overflow += (k[r] == 255) as u64;
             } else {
-                // in pixel order (groups with a shared voxel take this path for every run)
-                let (start, len) = (runs.start[g + r] as usize, runs.len[g + r] as usize);
+                let (start, len) = (runs.start[g0 + r] as usize, runs.len[g0 + r] as usize);
                 let (mut out, mut a) = (data[vx], acc[vx]);
                 for &p in &pixels[start..start + len] {
                     scalar(&mut out, &mut a, p, &mut overflow);
@@ -121,7 +130,7 @@ pub unsafe fn mean_runs_u8(
                 acc[vx] = a;
             }
         }
-        g += lanes;
+        g0 += lanes;
     }
     overflow
 }
@@ -139,5 +148,67 @@ mod tests {
         }
         // the largest numerator: in + out k with in, out <= 255, k <= 254
         assert!(255 + 255 * 254 < 65536);
+    }
+
+    /// PLUS's per-pixel MEAN update of an 8-bit voxel (the rule the lanes must follow).
+    fn reference(o: &mut u8, a: &mut u16, p: u8, overflow: &mut u64) {
+        if *a <= 65279 {
+            let new = *a as u32 + 256;
+            if new > 65279 {
+                *overflow += 1;
+            }
+            *o = ((p as u32 + *o as u32 * (*a as u32 / 256)) / (new / 256)) as u8;
+            *a = new.min(65535) as u16;
+        } else {
+            *o = ((p as u32 + 255 * *o as u32) / 256) as u8;
+        }
+    }
+
+    #[test]
+    fn the_lanes_equal_the_per_pixel_updates() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !super::available() {
+                eprintln!("no AVX-512F on this CPU: only the per-pixel path runs here");
+                return;
+            }
+            let mut seed = 11u64;
+            let mut next = || {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (seed >> 33) as u32
+            };
+            for m in [1usize, 15, 16, 17, 63, 64, 65, 200] {
+                let voxels = 3 * m + 5;
+                let data: Vec<u8> = (0..voxels).map(|_| next() as u8).collect();
+                // empty, mid-way, near and past the threshold, saturated
+                let acc: Vec<u16> = (0..voxels).map(|_| [0u16, 256, 256 * (next() % 255) as u16, 256 * 250, 256 * 254, 65280, 65535][next() as usize % 7]).collect();
+                let mut runs = super::Runs::new(40 * m);
+                let mut pixels = Vec::new();
+                let mut used: Vec<u32> = (0..voxels as u32).collect();
+                for r in 0..m {
+                    // distinct voxels in a random order
+                    let pick = r + next() as usize % (voxels - r);
+                    used.swap(r, pick);
+                    runs.voxel[r] = used[r];
+                    runs.start[r] = pixels.len() as u32;
+                    let len = 1 + next() % 12;
+                    runs.len[r] = len;
+                    pixels.extend((0..len).map(|_| next() as u8));
+                }
+                let (mut d1, mut a1, mut o1) = (data.clone(), acc.clone(), 0u64);
+                for r in 0..m {
+                    let v = runs.voxel[r] as usize;
+                    for &p in &pixels[runs.start[r] as usize..(runs.start[r] + runs.len[r]) as usize] {
+                        reference(&mut d1[v], &mut a1[v], p, &mut o1);
+                    }
+                }
+                runs.wide.resize(pixels.len().max(runs.wide.len()), 0);
+                let (mut d2, mut a2) = (data.clone(), acc.clone());
+                // SAFETY: AVX-512F is present (checked above); runs lie in `pixels`, voxels in
+                // the volume, all distinct
+                let o2 = unsafe { super::mean_runs_u8(&mut d2, &mut a2, &pixels, &mut runs, m, reference) };
+                assert_eq!((d1, a1, o1), (d2, a2, o2), "{m} runs");
+            }
+        }
     }
 }
