@@ -131,6 +131,25 @@ pub(super) fn run_starts_fast(offsets: &[u32], starts: &mut [u32]) -> usize {
     run_starts(offsets, starts)
 }
 
+/// Stores the lane numbers (plus `k`) of the 16 offsets `cur` that differ from their
+/// predecessors (`prev` holds the 16 before) at `starts[n..]`; returns the new count.
+///
+/// # Safety
+/// The CPU must support AVX-512F; `starts` must have 16 values of room past `n`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn compress_starts(cur: std::arch::x86_64::__m512i, prev: std::arch::x86_64::__m512i, k: usize, starts: &mut [u32], n: usize) -> usize {
+    use std::arch::x86_64::*;
+    let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let changed = _mm512_cmpneq_epi32_mask(cur, _mm512_alignr_epi32::<15>(cur, prev));
+    let index = _mm512_add_epi32(lanes, _mm512_set1_epi32(k as i32));
+    debug_assert!(starts.len() >= n + 16);
+    // SAFETY: the caller guarantees 16 values of room past n
+    _mm512_storeu_si512(starts.as_mut_ptr().add(n) as *mut _, _mm512_maskz_compress_epi32(changed, index));
+    n + changed.count_ones() as usize
+}
+
 /// # Safety
 /// The CPU must support AVX-512F; `starts` must hold `offsets.len() + 17` values.
 #[cfg(target_arch = "x86_64")]
@@ -139,18 +158,13 @@ unsafe fn run_starts_avx512(offsets: &[u32], starts: &mut [u32]) -> usize {
     use std::arch::x86_64::*;
     let len = offsets.len();
     assert!(starts.len() >= len + 17);
-    let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
     let mut prev = _mm512_set1_epi32((offsets[0] ^ 1) as i32);
     let mut n = 0usize;
     let mut k = 0usize;
     while k + 16 <= len {
         // SAFETY: k + 16 <= len bounds the load; `starts` has 16 spare values past n <= k
         let cur = _mm512_loadu_si512(offsets.as_ptr().add(k) as *const _);
-        let before = _mm512_alignr_epi32::<15>(cur, prev);
-        let changed = _mm512_cmpneq_epi32_mask(cur, before);
-        let index = _mm512_add_epi32(lanes, _mm512_set1_epi32(k as i32));
-        _mm512_storeu_si512(starts.as_mut_ptr().add(n) as *mut _, _mm512_maskz_compress_epi32(changed, index));
-        n += changed.count_ones() as usize;
+        n = compress_starts(cur, prev, k, starts, n);
         prev = cur;
         k += 16;
     }
@@ -200,7 +214,6 @@ unsafe fn unit_runs_u8_avx512(offsets: &[u32], pixels: &[u8], starts: &mut [u32]
     use std::arch::x86_64::*;
     let len = offsets.len().min(pixels.len());
     assert!(starts.len() >= len + 17 && sums.len() > len);
-    let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
     let (zero, last) = (_mm512_setzero_si512(), _mm512_set1_epi32(15));
     let mut prev = _mm512_set1_epi32((offsets[0] ^ 1) as i32);
     let mut total = zero;
@@ -211,11 +224,7 @@ unsafe fn unit_runs_u8_avx512(offsets: &[u32], pixels: &[u8], starts: &mut [u32]
         // SAFETY: k + 16 <= len bounds every 16-lane load; `starts` has 16 spare values past
         // n <= k, and `sums` holds k + 16 + 1 values
         let cur = _mm512_loadu_si512(offsets.as_ptr().add(k) as *const _);
-        let before = _mm512_alignr_epi32::<15>(cur, prev);
-        let changed = _mm512_cmpneq_epi32_mask(cur, before);
-        let index = _mm512_add_epi32(lanes, _mm512_set1_epi32(k as i32));
-        _mm512_storeu_si512(starts.as_mut_ptr().add(n) as *mut _, _mm512_maskz_compress_epi32(changed, index));
-        n += changed.count_ones() as usize;
+        n = compress_starts(cur, prev, k, starts, n);
         prev = cur;
         let mut x = _mm512_cvtepu8_epi32(_mm_loadu_si128(pixels.as_ptr().add(k) as *const __m128i));
         x = _mm512_add_epi32(x, _mm512_alignr_epi32::<15>(x, zero));

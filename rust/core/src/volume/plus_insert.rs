@@ -237,12 +237,12 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             let line = &frame[row * width * comps..(row + 1) * width * comps];
             let imp_line = importance.map(|im| &im[row * width..(row + 1) * width]);
             if !LINEAR && comps == 1 && runs_fit {
-                nearest_segment::<T, MODE>(slab, line, imp_line, (a, b), p1, x, reject, &max, &mut scratch);
+                nearest_segment::<T, MODE>(slab, line, imp_line, &Placement { p1: *p1, x: *x, a, max, reject }, b, &mut scratch);
                 continue;
             }
             #[cfg(target_arch = "x86_64")]
             if linear_lanes {
-                linear_segment::<T, MODE>(slab, line, (a, b), p1, x, reject, &max, &mut scratch);
+                linear_segment::<T, MODE>(slab, line, &Placement { p1: *p1, x: *x, a, max, reject }, b, &mut scratch);
                 continue;
             }
             for i in a..=b {
@@ -361,34 +361,41 @@ fn nearest_segment<T: Pixel, const MODE: u8>(
     slab: &mut Slab<'_, T, u16>,
     line: &[T],
     imp_line: Option<&[u8]>,
-    (a, b): (i32, i32),
-    p1: &[Fixed; 3],
-    x: &[Fixed; 3],
-    reject: Option<f64>,
-    max: &[i32; 3],
+    at: &Placement,
+    b: i32,
     sc: &mut PlusScratch,
 ) {
+    let (a, p1, x) = (at.a, &at.p1, &at.x);
     let len = (b - a + 1) as usize;
     let pixels = &line[a as usize..=b as usize];
     let imps = imp_line.map(|l| &l[a as usize..=b as usize]);
     let offsets = &mut sc.offsets[..len];
-    plus_offsets(slab, pixels, imps.filter(|_| MODE == IMPORTANCE), a, p1, x, reject, max, offsets);
+    pixel_offsets::<T, false>(slab, pixels, imps.filter(|_| MODE == IMPORTANCE), at, offsets, &mut sc.fractions);
     let n = super::nearest_runs::run_starts_fast(offsets, &mut sc.starts);
     #[cfg(target_arch = "x86_64")]
     if let Some(runs) = sc.runs.as_mut().filter(|_| straight(p1, x, a, b)) {
         // the runs that reach a voxel, without branching on which do; a voxel met again
         // right after rejected pixels is the only way two runs can share one
-        let mut m = 0;
-        let mut shared = false;
-        for r in 0..n {
-            let (s, e) = (sc.starts[r], sc.starts[r + 1]);
-            let v = offsets[s as usize];
-            runs.voxel[m] = v;
-            runs.start[m] = s;
-            runs.len[m] = e - s;
-            shared |= m > 0 && runs.voxel[m - 1] == v;
-            m += (v != SKIP) as usize;
-        }
+        // SAFETY: the CPU has AVX-512F (`available`); starts[..=n] hold the n runs and the
+        // length, and the run buffers are a vector longer than the row
+        let compact = unsafe { super::plus_nearest_mean::compact_runs(offsets, &sc.starts, n, SKIP, runs) };
+        let (m, shared) = match compact {
+            Some(m) => (m, false),
+            None => {
+                let mut m = 0;
+                let mut shared = false;
+                for r in 0..n {
+                    let (s, e) = (sc.starts[r], sc.starts[r + 1]);
+                    let v = offsets[s as usize];
+                    runs.voxel[m] = v;
+                    runs.start[m] = s;
+                    runs.len[m] = e - s;
+                    shared |= m > 0 && runs.voxel[m - 1] == v;
+                    m += (v != SKIP) as usize;
+                }
+                (m, shared)
+            }
+        };
         if !shared {
             // SAFETY: PlusScratch only holds runs for u8 pixels on a CPU with AVX-512F
             // (`available`); the runs lie in the segment, their voxels in the slab, and no two
@@ -432,19 +439,16 @@ fn nearest_segment<T: Pixel, const MODE: u8>(
 fn linear_segment<T: Pixel, const MODE: u8>(
     slab: &mut Slab<'_, T, u16>,
     line: &[T],
-    (a, b): (i32, i32),
-    p1: &[Fixed; 3],
-    x: &[Fixed; 3],
-    reject: Option<f64>,
-    max: &[i32; 3],
+    at: &Placement,
+    b: i32,
     sc: &mut PlusScratch,
 ) {
+    let (a, p1, x, max) = (at.a, &at.p1, &at.x, &at.max);
     let len = (b - a + 1) as usize;
     let pixels = &line[a as usize..=b as usize];
     let offsets = &mut sc.offsets[..len];
-    let [fx, fy, fz] = &mut sc.fractions;
-    let (fx, fy, fz) = (&mut fx[..len], &mut fy[..len], &mut fz[..len]);
-    cube_offsets(slab, pixels, a, p1, x, reject, max, offsets, fx, fy, fz);
+    pixel_offsets::<T, true>(slab, pixels, None, at, offsets, &mut sc.fractions);
+    let [fx, fy, fz] = &sc.fractions;
     let n = super::nearest_runs::run_starts_fast(offsets, &mut sc.starts);
     let (nx, plane) = (slab.nx as usize, slab.nx as usize * slab.ny as usize);
     for r in 0..n {
@@ -474,84 +478,6 @@ fn linear_segment<T: Pixel, const MODE: u8>(
     }
 }
 
-/// For each pixel of a segment starting at pixel `a`: the slab offset of the first corner of
-/// its cube (EDGE when the cube is not wholly inside the slab, SKIP when the pixel is
-/// rejected) and its position fractions.
-#[allow(clippy::too_many_arguments)]
-fn cube_offsets<T: Pixel>(
-    slab: &Slab<'_, T, u16>,
-    pixels: &[T],
-    a: i32,
-    p1: &[Fixed; 3],
-    x: &[Fixed; 3],
-    reject: Option<f64>,
-    max: &[i32; 3],
-    out: &mut [u32],
-    fx: &mut [i32],
-    fy: &mut [i32],
-    fz: &mut [i32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU supports AVX-512F (checked just above)
-        return unsafe { cube_offsets_avx512(slab, pixels, a, p1, x, reject, max, out, fx, fy, fz) };
-    }
-    cube_offsets_body(slab, pixels, a, p1, x, reject, max, out, fx, fy, fz)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn cube_offsets_avx512<T: Pixel>(
-    slab: &Slab<'_, T, u16>,
-    pixels: &[T],
-    a: i32,
-    p1: &[Fixed; 3],
-    x: &[Fixed; 3],
-    reject: Option<f64>,
-    max: &[i32; 3],
-    out: &mut [u32],
-    fx: &mut [i32],
-    fy: &mut [i32],
-    fz: &mut [i32],
-) {
-    cube_offsets_body(slab, pixels, a, p1, x, reject, max, out, fx, fy, fz)
-}
-
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn cube_offsets_body<T: Pixel>(
-    slab: &Slab<'_, T, u16>,
-    pixels: &[T],
-    a: i32,
-    p1: &[Fixed; 3],
-    x: &[Fixed; 3],
-    reject: Option<f64>,
-    max: &[i32; 3],
-    out: &mut [u32],
-    fx: &mut [i32],
-    fy: &mut [i32],
-    fz: &mut [i32],
-) {
-    let (z0, z1, nx, ny) = (slab.z0, slab.z1, slab.nx, slab.ny);
-    // positions as in the per-pixel loop, step by step (see plus_offsets_body)
-    let mut p = [p1[0].add(x[0].mul_int(a)).0, p1[1].add(x[1].mul_int(a)).0, p1[2].add(x[2].mul_int(a)).0];
-    for ((((o, f_x), f_y), f_z), _) in out.iter_mut().zip(fx.iter_mut()).zip(fy.iter_mut()).zip(fz.iter_mut()).zip(pixels) {
-        // floor_fixed: the integer part and the 14-bit fraction
-        let (vx, vy, vz) = (p[0] >> 14, p[1] >> 14, p[2] >> 14);
-        (*f_x, *f_y, *f_z) = (p[0] & 0x3fff, p[1] & 0x3fff, p[2] & 0x3fff);
-        p = [p[0].wrapping_add(x[0].0), p[1].wrapping_add(x[1].0), p[2].wrapping_add(x[2].0)];
-        let inside = vx >= 0 && vy >= 0 && vx < max[0] && vy < max[1] && vz >= z0 && vz + 1 < z1;
-        let offset = ((vz.wrapping_sub(z0)).wrapping_mul(ny).wrapping_add(vy)).wrapping_mul(nx).wrapping_add(vx) as u32;
-        *o = if inside { offset } else { EDGE };
-    }
-    if let Some(t) = reject {
-        for (o, px) in out.iter_mut().zip(pixels) {
-            *o = if px.to_f64() < t { SKIP } else { *o };
-        }
-    }
-}
-
 /// Whether the positions `p1 + x * i` of pixels `a..=b` are free of 32-bit wrapping, so that
 /// each voxel coordinate is monotonic along the segment and a voxel, once left, is never met
 /// again.
@@ -563,91 +489,75 @@ fn straight(p1: &[Fixed; 3], x: &[Fixed; 3], a: i32, b: i32) -> bool {
     })
 }
 
-/// Slab offset of each pixel of a segment starting at pixel `a`, or SKIP.
-#[allow(clippy::too_many_arguments)]
-fn plus_offsets<T: Pixel>(
-    slab: &Slab<'_, T, u16>,
-    pixels: &[T],
-    imps: Option<&[u8]>,
+/// Where the pixels of a row segment go, as the per-pixel loop places them: pixel `i` at
+/// `p1 + x * i` (fixed point), the segment starting at pixel `a`; the volume's largest voxel
+/// index per axis and the rejection threshold.
+#[derive(Clone, Copy)]
+struct Placement {
+    p1: [Fixed; 3],
+    x: [Fixed; 3],
     a: i32,
-    p1: &[Fixed; 3],
-    x: &[Fixed; 3],
+    max: [i32; 3],
     reject: Option<f64>,
-    max: &[i32; 3],
-    out: &mut [u32],
-) {
+}
+
+/// For each pixel of a segment, in one vectorised pass: nearest neighbour, the slab offset of
+/// its voxel (SKIP when outside the slab or the volume, rejected, or of zero importance);
+/// trilinear, the slab offset of the first corner of its cube (EDGE when the cube is not wholly
+/// inside the slab, SKIP when rejected) and its position fractions in `fractions`.
+fn pixel_offsets<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: &[T], imps: Option<&[u8]>, at: &Placement, out: &mut [u32], fractions: &mut [Vec<i32>; 3]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU supports AVX-512F (checked just above)
-        return unsafe { plus_offsets_avx512(slab, pixels, imps, a, p1, x, reject, max, out) };
+        return unsafe { pixel_offsets_avx512::<T, LINEAR>(slab, pixels, imps, at, out, fractions) };
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above)
-        return unsafe { plus_offsets_avx2(slab, pixels, imps, a, p1, x, reject, max, out) };
+        return unsafe { pixel_offsets_avx2::<T, LINEAR>(slab, pixels, imps, at, out, fractions) };
     }
-    plus_offsets_body(slab, pixels, imps, a, p1, x, reject, max, out)
+    pixel_offsets_body::<T, LINEAR>(slab, pixels, imps, at, out, fractions)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn plus_offsets_avx512<T: Pixel>(
-    slab: &Slab<'_, T, u16>,
-    pixels: &[T],
-    imps: Option<&[u8]>,
-    a: i32,
-    p1: &[Fixed; 3],
-    x: &[Fixed; 3],
-    reject: Option<f64>,
-    max: &[i32; 3],
-    out: &mut [u32],
-) {
-    plus_offsets_body(slab, pixels, imps, a, p1, x, reject, max, out)
+unsafe fn pixel_offsets_avx512<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: &[T], imps: Option<&[u8]>, at: &Placement, out: &mut [u32], fractions: &mut [Vec<i32>; 3]) {
+    pixel_offsets_body::<T, LINEAR>(slab, pixels, imps, at, out, fractions)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn plus_offsets_avx2<T: Pixel>(
-    slab: &Slab<'_, T, u16>,
-    pixels: &[T],
-    imps: Option<&[u8]>,
-    a: i32,
-    p1: &[Fixed; 3],
-    x: &[Fixed; 3],
-    reject: Option<f64>,
-    max: &[i32; 3],
-    out: &mut [u32],
-) {
-    plus_offsets_body(slab, pixels, imps, a, p1, x, reject, max, out)
+unsafe fn pixel_offsets_avx2<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: &[T], imps: Option<&[u8]>, at: &Placement, out: &mut [u32], fractions: &mut [Vec<i32>; 3]) {
+    pixel_offsets_body::<T, LINEAR>(slab, pixels, imps, at, out, fractions)
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn plus_offsets_body<T: Pixel>(
-    slab: &Slab<'_, T, u16>,
-    pixels: &[T],
-    imps: Option<&[u8]>,
-    a: i32,
-    p1: &[Fixed; 3],
-    x: &[Fixed; 3],
-    reject: Option<f64>,
-    max: &[i32; 3],
-    out: &mut [u32],
-) {
+fn pixel_offsets_body<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: &[T], imps: Option<&[u8]>, at: &Placement, out: &mut [u32], fractions: &mut [Vec<i32>; 3]) {
     let (z0, z1, nx, ny) = (slab.z0, slab.z1, slab.nx, slab.ny);
+    let (x, max) = (&at.x, &at.max);
+    let offset = |vx: i32, vy: i32, vz: i32| ((vz.wrapping_sub(z0)).wrapping_mul(ny).wrapping_add(vy)).wrapping_mul(nx).wrapping_add(vx) as u32;
     // the positions of the per-pixel loop, p1 + x * i, wrapping as PLUS's 32-bit ints do; the
     // same values step by step (wrapping addition is exact modulo 2^32)
-    let mut p = [p1[0].add(x[0].mul_int(a)).0, p1[1].add(x[1].mul_int(a)).0, p1[2].add(x[2].mul_int(a)).0];
-    for o in out.iter_mut() {
-        let (vx, vy, vz) = (round_raw(p[0]), round_raw(p[1]), round_raw(p[2]));
-        p = [p[0].wrapping_add(x[0].0), p[1].wrapping_add(x[1].0), p[2].wrapping_add(x[2].0)];
-        let inside = vx >= 0 && vy >= 0 && vx <= max[0] && vy <= max[1] && vz >= z0 && vz < z1;
-        let offset = ((vz.wrapping_sub(z0)).wrapping_mul(ny).wrapping_add(vy)).wrapping_mul(nx).wrapping_add(vx) as u32;
-        *o = if inside { offset } else { SKIP };
+    let mut p = [at.p1[0].add(x[0].mul_int(at.a)).0, at.p1[1].add(x[1].mul_int(at.a)).0, at.p1[2].add(x[2].mul_int(at.a)).0];
+    if LINEAR {
+        let [fx, fy, fz] = fractions;
+        for (((o, f_x), f_y), f_z) in out.iter_mut().zip(fx.iter_mut()).zip(fy.iter_mut()).zip(fz.iter_mut()) {
+            // floor_fixed: the integer part and the 14-bit fraction
+            let (vx, vy, vz) = (p[0] >> 14, p[1] >> 14, p[2] >> 14);
+            (*f_x, *f_y, *f_z) = (p[0] & 0x3fff, p[1] & 0x3fff, p[2] & 0x3fff);
+            p = [p[0].wrapping_add(x[0].0), p[1].wrapping_add(x[1].0), p[2].wrapping_add(x[2].0)];
+            let inside = vx >= 0 && vy >= 0 && vx < max[0] && vy < max[1] && vz >= z0 && vz + 1 < z1;
+            *o = if inside { offset(vx, vy, vz) } else { EDGE };
+        }
+    } else {
+        for o in out.iter_mut() {
+            let (vx, vy, vz) = (round_raw(p[0]), round_raw(p[1]), round_raw(p[2]));
+            p = [p[0].wrapping_add(x[0].0), p[1].wrapping_add(x[1].0), p[2].wrapping_add(x[2].0)];
+            let inside = vx >= 0 && vy >= 0 && vx <= max[0] && vy <= max[1] && vz >= z0 && vz < z1;
+            *o = if inside { offset(vx, vy, vz) } else { SKIP };
+        }
     }
-    if let Some(t) = reject {
+    if let Some(t) = at.reject {
         for (o, px) in out.iter_mut().zip(pixels) {
             *o = if px.to_f64() < t { SKIP } else { *o };
         }

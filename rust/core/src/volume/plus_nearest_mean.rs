@@ -24,7 +24,8 @@ pub struct Runs {
 
 impl Runs {
     pub fn new(width: usize) -> Self {
-        Runs { voxel: vec![0; width], start: vec![0; width], len: vec![0; width], wide: vec![0; width] }
+        // room for a whole vector past the last run
+        Runs { voxel: vec![0; width + 16], start: vec![0; width + 16], len: vec![0; width + 16], wide: vec![0; width] }
     }
 }
 
@@ -38,6 +39,39 @@ pub fn available() -> bool {
     {
         false
     }
+}
+
+/// The runs of a segment from its pixels' voxel offsets and its run starts (`n` runs, then
+/// the segment length), when no run is skipped (offset `skip`); None otherwise. Without
+/// skipped pixels consecutive runs differ in voxel, and a straight row never comes back to a
+/// voxel it left, so the runs are in distinct voxels.
+///
+/// # Safety
+/// The CPU must support AVX-512F; `starts` must hold `n + 1` starts within `offsets` (and
+/// the length), and the buffers of `runs` room for `n + 16` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub unsafe fn compact_runs(offsets: &[u32], starts: &[u32], n: usize, skip: u32, runs: &mut Runs) -> Option<usize> {
+    use std::arch::x86_64::*;
+    assert!(starts.len() > n && runs.voxel.len() >= n + 16 && runs.start.len() >= n + 16 && runs.len.len() >= n + 16);
+    let skip = _mm512_set1_epi32(skip as i32);
+    let mut r = 0;
+    while r < n {
+        let live: __mmask16 = if n - r >= 16 { u16::MAX } else { (1u16 << (n - r)) - 1 };
+        // SAFETY: masked lanes are not read; starts[r..=n] are in bounds and below
+        // offsets.len() except starts[n], which is only read as an end
+        let st = _mm512_maskz_loadu_epi32(live, starts.as_ptr().add(r) as *const i32);
+        let en = _mm512_maskz_loadu_epi32(live, starts.as_ptr().add(r + 1) as *const i32);
+        let v = _mm512_mask_i32gather_epi32::<4>(skip, live, st, offsets.as_ptr() as *const i32);
+        if _mm512_mask_cmpeq_epi32_mask(live, v, skip) != 0 {
+            return None;
+        }
+        _mm512_storeu_si512(runs.voxel.as_mut_ptr().add(r) as *mut _, v);
+        _mm512_storeu_si512(runs.start.as_mut_ptr().add(r) as *mut _, st);
+        _mm512_storeu_si512(runs.len.as_mut_ptr().add(r) as *mut _, _mm512_sub_epi32(en, st));
+        r += 16;
+    }
+    Some(n)
 }
 
 /// Vectors of runs followed together (their chains overlap in the pipeline).
@@ -72,29 +106,29 @@ pub unsafe fn mean_runs_u8(
     while g0 < m {
         let lanes = (m - g0).min(block);
         let (mut o, mut k) = ([0u32; 16 * GROUPS], [0u32; 16 * GROUPS]);
-        let mut simple = [0u16; GROUPS];
         for r in 0..lanes {
             let vx = runs.voxel[g0 + r] as usize;
-            let a = acc[vx];
             o[r] = data[vx] as u32;
-            k[r] = (a >> 8) as u32;
-            // every step stays at or below the threshold: k + len <= 255 hits in the end
-            let ok = a <= THRESHOLD && a & 0xff == 0 && (a >> 8) as u32 + runs.len[g0 + r] <= 255;
-            simple[r / 16] |= (ok as u16) << (r % 16);
+            k[r] = acc[vx] as u32;
         }
         let mut ov = [_mm512_setzero_si512(); GROUPS];
         let mut kv = ov;
         let (mut s, mut l) = (ov, ov);
+        let mut simple = [0u16; GROUPS];
         let mut longest = 0;
         for q in 0..GROUPS {
             let live = (lanes.saturating_sub(16 * q)).min(16);
             let live: __mmask16 = if live == 16 { u16::MAX } else { (1u16 << live) - 1 };
-            simple[q] &= live;
             // SAFETY: lanes past `m` are masked off
             s[q] = _mm512_maskz_loadu_epi32(live, runs.start.as_ptr().add(g0 + 16 * q) as *const i32);
             l[q] = _mm512_maskz_loadu_epi32(live, runs.len.as_ptr().add(g0 + 16 * q) as *const i32);
             ov[q] = _mm512_loadu_si512(o.as_ptr().add(16 * q) as *const _);
-            kv[q] = _mm512_loadu_si512(k.as_ptr().add(16 * q) as *const _);
+            let a = _mm512_loadu_si512(k.as_ptr().add(16 * q) as *const _);
+            kv[q] = _mm512_srli_epi32::<8>(a);
+            // every step stays at or below the threshold: k + len <= 255 hits in the end
+            simple[q] = _mm512_mask_cmple_epu32_mask(live, a, _mm512_set1_epi32(THRESHOLD as i32))
+                & _mm512_testn_epi32_mask(a, _mm512_set1_epi32(0xff))
+                & _mm512_cmple_epu32_mask(_mm512_add_epi32(kv[q], l[q]), _mm512_set1_epi32(255));
             longest = longest.max(_mm512_mask_reduce_max_epu32(simple[q], l[q]));
         }
         for j in 0..longest {
@@ -113,6 +147,17 @@ pub unsafe fn mean_runs_u8(
         for q in 0..GROUPS {
             _mm512_storeu_si512(o.as_mut_ptr().add(16 * q) as *mut _, ov[q]);
             _mm512_storeu_si512(k.as_mut_ptr().add(16 * q) as *mut _, kv[q]);
+        }
+        if simple.iter().zip(0..GROUPS).all(|(&m, q)| m.count_ones() as usize == lanes.saturating_sub(16 * q).min(16)) {
+            // the usual case: every lane followed its run
+            for r in 0..lanes {
+                let vx = runs.voxel[g0 + r] as usize;
+                data[vx] = o[r] as u8;
+                acc[vx] = (k[r] << 8) as u16;
+                overflow += (k[r] == 255) as u64;
+            }
+            g0 += lanes;
+            continue;
         }
         for r in 0..lanes {
             let vx = runs.voxel[g0 + r] as usize;
