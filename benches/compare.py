@@ -28,10 +28,13 @@ from echovox import transforms as tf
 HERE = Path(__file__).resolve().parent
 
 
-def median_time(fn, repeats: int) -> float:
+def median_time(fn, repeats: int, seconds: float = 0.0, most: int = 1000) -> float:
+    """Median time of `fn` over at least `repeats` calls after a warm-up, and more (up to
+    `most`) until the calls add up to `seconds`: the machine is shared, and its slow spells
+    last seconds, so a short case needs samples spread over a few seconds for a stable median."""
     fn()  # warm-up
     times = []
-    for _ in range(repeats):
+    while len(times) < repeats or (sum(times) < seconds and len(times) < most):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
@@ -247,11 +250,12 @@ def reconstruction_cases(repeats, quick):
             peer_time = median_time(peer, max(3, repeats // 2))
         for plus in (False, True):
             for threads in (1, os.cpu_count() or 1):
-                def fresh():
+                # (the loop's values bound now: the samplers run after the loop)
+                def fresh(plus=plus, threads=threads, opts=opts):
                     return ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=plus,
                                                   threads=threads, **opts)
 
-                def sweep():
+                def sweep(fresh=fresh):
                     r = fresh()
                     r.insert_many(images, mats)
                     return r
@@ -261,40 +265,66 @@ def reconstruction_cases(repeats, quick):
                     got = r.volume().data.ravel()
                     diff = f"{np.mean(got != ref) * 100:.3f}% voxels differ"
                 t_sweep = median_time(sweep, repeats)
+
                 # steady state: the sweep inserted again into a volume that already holds it once
                 # (the live case, and what PLUS's per-frame figures measure); a new volume each
                 # time, so that PLUS's accumulation never saturates (after about six sweeps it
                 # would, and PLUS then blends instead of averaging)
-                times = []
-                for _ in range(repeats + 1):
+                def live_sample(sweep=sweep):
                     live = sweep()
                     t0 = time.perf_counter()
                     live.insert_many(images, mats)
-                    times.append(time.perf_counter() - t0)
-                t_frame = statistics.median(times[1:]) / nframes
+                    return time.perf_counter() - t0
                 quoted = PLUS_QUOTED.get(name) if threads == 1 else None
                 rows.append(dict(
                     case=f"{name} {'PLUS-compatible' if plus else 'double'}, {threads} thread{'s' if threads > 1 else ''}",
-                    pixels=pixels, frame=t_frame, sweep=t_sweep, peer=peer_time, diff=diff,
-                    plus=f"{quoted:.2f} ms ({quoted / 1e3 / t_frame:.1f}x)" if quoted else "-"))
+                    pixels=pixels, sweep=t_sweep, peer=peer_time, diff=diff, sample=live_sample, quoted=quoted))
+    # the per-frame samples of all cases in turns, so that a slow spell of the shared machine
+    # (they last seconds) is spread over every case instead of falling on one
+    samples = round_robin([r.pop("sample") for r in rows], max(repeats, 15))
+    for r, times in zip(rows, samples):
+        r["frame"] = statistics.median(times) / nframes
+        quoted = r.pop("quoted")
+        r["plus"] = f"{quoted:.2f} ms ({quoted / 1e3 / r['frame']:.1f}x)" if quoted else "-"
     return rows, dict(frames=nframes, source=source, dims=dims)
+
+
+def round_robin(samplers, rounds):
+    """Calls each sampler (a function returning one time) once per round, after one warm-up
+    round; returns each sampler's times."""
+    for f in samplers:
+        f()
+    times = [[] for _ in samplers]
+    for _ in range(rounds):
+        for t, f in zip(times, samplers):
+            t.append(f())
+    return times
 
 
 def stick_cases(repeats, quick):
     images, mats, source = _spine()
-    rows = []
+    rows, samplers = [], []
+    stick = [ev.HoleFilling("stick", stick_length_limit=9, sticks=1)]
     for sp in ((0.5,) if quick else (0.5, 0.2)):
         spacing = np.array([sp] * 3)
         origin, dims = ev.grid_from_frames(mats, (images.shape[2], images.shape[1]), spacing)
         for threads in (1, os.cpu_count() or 1):
             r = ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=True, threads=threads)
             r.insert_many(images, mats)
-            stick = [ev.HoleFilling("stick", stick_length_limit=9, sticks=1)]
-            t = median_time(lambda: r.fill_holes(stick), max(7, repeats) if sp == 0.5 else 3)
-            quoted = PLUS_STICK_QUOTED[sp]
+
+            def sample(r=r, n=7 if sp == 0.5 else 1):
+                # a few calls per turn at 0.5 mm, where one takes a few tens of milliseconds
+                t0 = time.perf_counter()
+                for _ in range(n):
+                    r.fill_holes(stick)
+                return (time.perf_counter() - t0) / n
+            samplers.append(sample)
             rows.append(dict(case=f"STICK (9, 1) on the PLUS-compatible NN-MEAN volume, {sp} mm, "
-                                  f"{dims[0]}x{dims[1]}x{dims[2]} voxels, {threads} thread{'s' if threads > 1 else ''}",
-                             ours=t, plus=f"{quoted:.0f} ms ({quoted / 1e3 / t:.1f}x)"))
+                                  f"{dims[0]}x{dims[1]}x{dims[2]} voxels, {threads} thread{'s' if threads > 1 else ''}", sp=sp))
+    for r, times in zip(rows, round_robin(samplers, max(repeats, 15))):
+        t = statistics.median(times)
+        quoted = PLUS_STICK_QUOTED[r.pop("sp")]
+        r.update(ours=t, plus=f"{quoted:.0f} ms ({quoted / 1e3 / t:.1f}x)")
     return rows
 
 
@@ -423,7 +453,9 @@ def main(argv=None) -> int:
         f"0.5 mm ({dims[0]} x {dims[1]} x {dims[2]} voxels). \"per frame\" is the steady-state insertion time",
         "(`insert_many` of the whole sweep into a reconstruction that already holds it once, divided",
         "by the frames: the live case, and what PLUS's per-frame figures measure; a new reconstruction",
-        "each time, so that PLUS's accumulation never saturates); its pixel rate counts",
+        "each time, so that PLUS's accumulation never saturates; the median of 15 such sweeps taken",
+        "in turns with every other case, so that the shared machine's slow spells fall on all cases",
+        "alike); its pixel rate counts",
         "the pixels a frame contributes (inside the fan and clip rectangle where given). \"sweep\" is",
         "the whole reconstruction from an empty volume, setup included, beside the numpy peer, which",
         "maps all pixels of a frame at once and accumulates with np.bincount (MEAN) or fancy",
@@ -448,7 +480,8 @@ def main(argv=None) -> int:
         "",
         "PLUS's STICK element of the NN_MEAN test configuration (length limit 9, one stick) on the",
         "PLUS-compatible NN-MEAN volume of the same sweep; the PLUS column is the issue's figure for",
-        "PLUS (one thread) and how many times faster echovox is.",
+        "PLUS (one thread) and how many times faster echovox is. Medians of 15 turns taken in rotation",
+        "with the other STICK cases (a turn is the mean of 7 calls at 0.5 mm, one call at 0.2 mm).",
         "",
         "| case | echovox median | PLUS quoted (echovox faster by) |",
         "|---|---|---|",
