@@ -212,7 +212,6 @@ impl StickChunk {
     }
 
     /// PLUS's stick estimate of component `c` of hole `v` (voxel `x` of the prepared rows).
-    #[inline(always)]
     pub fn estimate<T: Pixel, A>(&self, setup: &StickSetup, vol: &Volume<'_, T, A>, v: usize, x: usize, c: usize) -> Option<T> {
         let ties = self.ties[x];
         if ties == 0 {
