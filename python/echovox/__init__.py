@@ -9,6 +9,7 @@ from ._core import __version__
 from .filter import SavgolStream, savgol
 from .reconstruct import reconstruct
 from .reconstruction import Fan, HoleFilling, VolumeReconstructor, grid_from_frames
+from .register import RigidRegistration, rigid_register
 from .repository import TransformRepository
 from .resample import nearest_indices, resample_poses, resample_sequence_transform
 
@@ -27,4 +28,6 @@ __all__ = [
     "HoleFilling",
     "grid_from_frames",
     "reconstruct",
+    "rigid_register",
+    "RigidRegistration",
 ]

@@ -6,6 +6,7 @@
 pub mod error;
 pub mod filter;
 pub mod geometry;
+pub mod register;
 pub mod resample;
 pub mod volume;
 

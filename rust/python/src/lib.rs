@@ -2,7 +2,7 @@
 //! memory as slices, releases the GIL around the engine call, and turns every engine error
 //! into a Python `ValueError`. No algorithm lives here.
 
-use echovox_core::{filter, resample, CoreError};
+use echovox_core::{filter, register, resample, CoreError};
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -130,11 +130,37 @@ impl PySavgolStream {
     }
 }
 
+/// Closed-form rigid (or similarity) registration of paired points: (transform, scale, fre,
+/// residuals).
+#[pyfunction]
+#[pyo3(signature = (source, target, weights, scale))]
+#[allow(clippy::type_complexity)]
+fn rigid_register<'py>(
+    py: Python<'py>,
+    source: PyReadonlyArray2<'py, f64>,
+    target: PyReadonlyArray2<'py, f64>,
+    weights: Option<PyReadonlyArray1<'py, f64>>,
+    scale: bool,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, f64, f64, Bound<'py, PyArray1<f64>>)> {
+    for (name, a) in [("source", &source), ("target", &target)] {
+        if a.shape()[1] != 3 {
+            return Err(PyValueError::new_err(format!("{name} must have shape (N, 3), got {:?}", a.shape())));
+        }
+    }
+    let points = |a: &[f64]| -> Vec<[f64; 3]> { a.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect() };
+    let (s, t) = (points(slice_of(&source, "source")?), points(slice_of(&target, "target")?));
+    let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
+    let fit = py.detach(|| register::rigid::register(&s, &t, w, scale)).map_err(value_error)?;
+    let m = PyArray1::from_slice(py, &fit.transform).reshape([4, 4])?;
+    Ok((m, fit.scale, fit.fre, PyArray1::from_vec(py, fit.residuals)))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(resample_poses, m)?)?;
     m.add_function(wrap_pyfunction!(nearest_indices, m)?)?;
     m.add_function(wrap_pyfunction!(savgol, m)?)?;
+    m.add_function(wrap_pyfunction!(rigid_register, m)?)?;
     m.add_class::<PySavgolStream>()?;
     m.add_class::<volume::PyReconstructor>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
