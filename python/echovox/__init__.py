@@ -12,6 +12,7 @@ from .reconstruction import Fan, HoleFilling, VolumeReconstructor, grid_from_fra
 from .register import RigidRegistration, rigid_register
 from .repository import TransformRepository
 from .resample import nearest_indices, resample_poses, resample_sequence_transform
+from .surface import ClosestPoints, SurfaceModel
 
 __all__ = [
     "__version__",
@@ -30,4 +31,6 @@ __all__ = [
     "reconstruct",
     "rigid_register",
     "RigidRegistration",
+    "SurfaceModel",
+    "ClosestPoints",
 ]

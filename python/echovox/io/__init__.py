@@ -1,5 +1,5 @@
-"""File I/O: tracked sequences (PLUS / IGSIO .mha, .mhd, .nrrd; 3D Slicer .seq.nrrd) and
-volumes (NRRD, MetaImage)."""
+"""File I/O: tracked sequences (PLUS / IGSIO .mha, .mhd, .nrrd; 3D Slicer .seq.nrrd),
+volumes (NRRD, MetaImage) and triangle meshes (STL, PLY, OBJ)."""
 
 from .errors import FormatError
 from .sequence import read_sequence, write_sequence
@@ -10,5 +10,6 @@ __all__ = ["FormatError", "TrackedSequence", "read_sequence", "write_sequence", 
 
 from .plus_config import PlusConfig, read_plus_config  # noqa: E402
 from .png import read_png, write_png  # noqa: E402
+from .mesh import Mesh, read_mesh  # noqa: E402
 
-__all__ += ["PlusConfig", "read_plus_config", "read_png", "write_png"]
+__all__ += ["PlusConfig", "read_plus_config", "read_png", "write_png", "Mesh", "read_mesh"]

@@ -8,6 +8,7 @@ pub mod filter;
 pub mod geometry;
 pub mod register;
 pub mod resample;
+pub mod spatial;
 pub mod volume;
 
 pub use error::{CoreError, Result};

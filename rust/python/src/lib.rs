@@ -7,6 +7,7 @@ use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyRe
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
+mod spatial;
 mod volume;
 
 pub(crate) fn value_error(e: CoreError) -> PyErr {
@@ -14,7 +15,7 @@ pub(crate) fn value_error(e: CoreError) -> PyErr {
 }
 
 /// Borrows a C-contiguous array as a slice, or says which argument is not contiguous.
-fn slice_of<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+pub(crate) fn slice_of<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
     a: &'a numpy::PyReadonlyArray<'_, T, D>,
     name: &str,
 ) -> PyResult<&'a [T]> {
@@ -163,6 +164,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rigid_register, m)?)?;
     m.add_class::<PySavgolStream>()?;
     m.add_class::<volume::PyReconstructor>()?;
+    m.add_class::<spatial::PySurfaceModel>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

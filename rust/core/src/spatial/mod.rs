@@ -1,0 +1,3 @@
+//! Spatial queries: a surface model over a triangle mesh.
+
+pub mod surface;

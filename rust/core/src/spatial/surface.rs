@@ -1,0 +1,290 @@
+//! A bone surface model over a triangle mesh: exact closest points on the surface (a parry
+//! BVH over the triangles), with the triangle, the feature the projection fell on (face, edge
+//! or vertex) and that feature's normal: the face normal, or the angle-weighted pseudo-normal
+//! of an edge or vertex (Bærentzen and Aanæs), which also gives the sign of the distance.
+//!
+//! Vertices at exactly the same position count as one for the normals (STL files repeat each
+//! vertex for every triangle). Triangles of zero area are left out of the queries and counted.
+
+use crate::error::{CoreError, Result};
+use parry3d_f64::math::Vector;
+use parry3d_f64::query::PointQueryWithLocation;
+use parry3d_f64::shape::{TriMesh, TriMeshFlags, TrianglePointLocation};
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+/// Where on its triangle a closest point lies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Feature {
+    Face = 0,
+    Edge = 1,
+    Vertex = 2,
+}
+
+/// The closest point on the surface to a query point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Closest {
+    pub point: [f64; 3],
+    /// distance from the query, negative behind the surface (against the feature's normal)
+    pub signed_distance: f64,
+    /// the triangle, as numbered in the input faces
+    pub triangle: u32,
+    pub feature: Feature,
+    /// unit normal of the feature (outward for consistently wound, closed meshes)
+    pub normal: [f64; 3],
+}
+
+pub struct SurfaceModel {
+    mesh: TriMesh,
+    /// input triangle of each triangle in `mesh`
+    ids: Vec<u32>,
+    /// per input triangle: unit face normal, and the pseudo-normals of its edges AB, BC, CA
+    face_normals: Vec<[f64; 3]>,
+    edge_normals: Vec<[[f64; 3]; 3]>,
+    /// per input vertex: the angle-weighted pseudo-normal of its position
+    vertex_normals: Vec<[f64; 3]>,
+    degenerate: usize,
+    n_vertices: usize,
+}
+
+type V = [f64; 3];
+
+fn sub(a: V, b: V) -> V {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn cross(a: V, b: V) -> V {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+fn dot(a: V, b: V) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn norm(a: V) -> f64 {
+    dot(a, a).sqrt()
+}
+fn unit(a: V) -> V {
+    let n = norm(a);
+    if n > 0.0 {
+        [a[0] / n, a[1] / n, a[2] / n]
+    } else {
+        [0.0; 3]
+    }
+}
+fn add_scaled(acc: &mut V, v: V, s: f64) {
+    for k in 0..3 {
+        acc[k] += v[k] * s;
+    }
+}
+
+impl SurfaceModel {
+    /// Builds the model from vertices and triangles (indices into `vertices`).
+    pub fn new(vertices: &[V], faces: &[[u32; 3]]) -> Result<Self> {
+        if let Some(i) = vertices.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
+            return Err(CoreError::new(format!("vertices must be finite, got {:?} at index {i}", vertices[i])));
+        }
+        if let Some(i) = faces.iter().position(|f| f.iter().any(|&k| k as usize >= vertices.len())) {
+            return Err(CoreError::new(format!("faces index vertices 0..{}, got {:?} at index {i}", vertices.len(), faces[i])));
+        }
+        // one id per distinct position, for the normals
+        let mut position_id: HashMap<[u64; 3], u32> = HashMap::new();
+        let merged: Vec<u32> = vertices
+            .iter()
+            .map(|v| {
+                let key = v.map(|c| if c == 0.0 { 0 } else { c.to_bits() });
+                let next = position_id.len() as u32;
+                *position_id.entry(key).or_insert(next)
+            })
+            .collect();
+        let mut face_normals = vec![[0.0; 3]; faces.len()];
+        let mut by_position = vec![[0.0; 3]; position_id.len()];
+        let mut edges: HashMap<(u32, u32), V> = HashMap::new();
+        let mut kept = Vec::new();
+        for (t, f) in faces.iter().enumerate() {
+            let p = f.map(|k| vertices[k as usize]);
+            let n = cross(sub(p[1], p[0]), sub(p[2], p[0]));
+            let m = f.map(|k| merged[k as usize]);
+            if norm(n) == 0.0 || m[0] == m[1] || m[1] == m[2] || m[0] == m[2] {
+                continue;
+            }
+            kept.push(t as u32);
+            let n = unit(n);
+            face_normals[t] = n;
+            for k in 0..3 {
+                // the angle at corner k weights the face normal into the vertex pseudo-normal
+                let (a, b) = (unit(sub(p[(k + 1) % 3], p[k])), unit(sub(p[(k + 2) % 3], p[k])));
+                add_scaled(&mut by_position[m[k] as usize], n, dot(a, b).clamp(-1.0, 1.0).acos());
+                let e = (m[k].min(m[(k + 1) % 3]), m[k].max(m[(k + 1) % 3]));
+                add_scaled(edges.entry(e).or_insert([0.0; 3]), n, 1.0);
+            }
+        }
+        if kept.is_empty() {
+            return Err(CoreError::new(format!("the mesh has no triangle of positive area ({} faces given)", faces.len())));
+        }
+        let edge_normals = faces
+            .iter()
+            .map(|f| {
+                let m = f.map(|k| merged[k as usize]);
+                std::array::from_fn(|k| unit(*edges.get(&(m[k].min(m[(k + 1) % 3]), m[k].max(m[(k + 1) % 3]))).unwrap_or(&[0.0; 3])))
+            })
+            .collect();
+        let vertex_normals = merged.iter().map(|&m| unit(by_position[m as usize])).collect();
+        let points: Vec<Vector> = vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
+        let indices: Vec<[u32; 3]> = kept.iter().map(|&t| faces[t as usize]).collect();
+        let mesh = TriMesh::with_flags(points, indices, TriMeshFlags::empty()).map_err(|e| CoreError::new(format!("cannot build the surface: {e:?}")))?;
+        Ok(SurfaceModel { mesh, degenerate: faces.len() - kept.len(), ids: kept, face_normals, edge_normals, vertex_normals, n_vertices: vertices.len() })
+    }
+
+    /// Triangles left out because they have no area.
+    pub fn degenerate_triangles(&self) -> usize {
+        self.degenerate
+    }
+
+    pub fn n_triangles(&self) -> usize {
+        self.face_normals.len()
+    }
+
+    pub fn n_vertices(&self) -> usize {
+        self.n_vertices
+    }
+
+    /// The closest point on the surface to `p` within `max_distance`, or None (also for a
+    /// non-finite `p`).
+    pub fn closest(&self, p: V, max_distance: f64) -> Option<Closest> {
+        if !p.iter().all(|c| c.is_finite()) {
+            return None;
+        }
+        let q = Vector::new(p[0], p[1], p[2]);
+        let (proj, (part, location)) = self.mesh.project_local_point_and_get_location_with_max_dist(q, false, max_distance)?;
+        let t = self.ids[part as usize] as usize;
+        let idx = self.mesh.indices()[part as usize];
+        let (feature, normal) = match location {
+            TrianglePointLocation::OnVertex(k) => (Feature::Vertex, self.vertex_normals[idx[k as usize] as usize]),
+            // parry's edges: 0 = AB, 1 = BC, 2 = AC (our CA)
+            TrianglePointLocation::OnEdge(k, _) => (Feature::Edge, self.edge_normals[t][k as usize]),
+            _ => (Feature::Face, self.face_normals[t]),
+        };
+        let point = [proj.point.x, proj.point.y, proj.point.z];
+        let d = sub(p, point);
+        let distance = norm(d);
+        if distance > max_distance {
+            return None;
+        }
+        let signed_distance = if dot(d, normal) < 0.0 { -distance } else { distance };
+        Some(Closest { point, signed_distance, triangle: t as u32, feature, normal })
+    }
+
+    /// `closest` for many points, in parallel (the same result whatever the thread count).
+    pub fn closest_many(&self, points: &[V], max_distance: f64) -> Result<Vec<Option<Closest>>> {
+        if !(max_distance >= 0.0) {
+            return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
+        }
+        Ok(points.par_iter().with_min_len(64).map(|&p| self.closest(p, max_distance)).collect())
+    }
+}
+
+impl std::fmt::Debug for SurfaceModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SurfaceModel({} vertices, {} triangles, {} degenerate)", self.n_vertices, self.face_normals.len(), self.degenerate)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closest point on triangle abc by brute force over its regions (Ericson, RTCD 5.1.5).
+    fn closest_on_triangle(p: V, a: V, b: V, c: V) -> V {
+        let (ab, ac, ap) = (sub(b, a), sub(c, a), sub(p, a));
+        let (d1, d2) = (dot(ab, ap), dot(ac, ap));
+        if d1 <= 0.0 && d2 <= 0.0 {
+            return a;
+        }
+        let bp = sub(p, b);
+        let (d3, d4) = (dot(ab, bp), dot(ac, bp));
+        if d3 >= 0.0 && d4 <= d3 {
+            return b;
+        }
+        let vc = d1 * d4 - d3 * d2;
+        if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+            let v = d1 / (d1 - d3);
+            return [a[0] + v * ab[0], a[1] + v * ab[1], a[2] + v * ab[2]];
+        }
+        let cp = sub(p, c);
+        let (d5, d6) = (dot(ab, cp), dot(ac, cp));
+        if d6 >= 0.0 && d5 <= d6 {
+            return c;
+        }
+        let vb = d5 * d2 - d1 * d6;
+        if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+            let w = d2 / (d2 - d6);
+            return [a[0] + w * ac[0], a[1] + w * ac[1], a[2] + w * ac[2]];
+        }
+        let va = d3 * d6 - d5 * d4;
+        if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+            let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+            let bc = sub(c, b);
+            return [b[0] + w * bc[0], b[1] + w * bc[1], b[2] + w * bc[2]];
+        }
+        let denom = 1.0 / (va + vb + vc);
+        let (v, w) = (vb * denom, vc * denom);
+        [a[0] + ab[0] * v + ac[0] * w, a[1] + ab[1] * v + ac[1] * w, a[2] + ab[2] * v + ac[2] * w]
+    }
+
+    /// An octahedron, each triangle with its own vertices (as in STL), wound outward, plus a
+    /// degenerate triangle.
+    fn octahedron() -> (Vec<V>, Vec<[u32; 3]>) {
+        let p = [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
+        let tris = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
+        let mut v = Vec::new();
+        let mut f = Vec::new();
+        for t in tris {
+            f.push([v.len() as u32, v.len() as u32 + 1, v.len() as u32 + 2]);
+            v.extend(t.map(|k| p[k]));
+        }
+        f.push([0, 0, 1]);
+        (v, f)
+    }
+
+    #[test]
+    fn closest_points_equal_brute_force_with_the_right_feature_and_normal() {
+        let (v, f) = octahedron();
+        let model = SurfaceModel::new(&v, &f).unwrap();
+        assert_eq!(model.degenerate_triangles(), 1);
+        let mut seed = 9u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 2.0
+        };
+        let mut seen = [0usize; 3];
+        for _ in 0..3000 {
+            let p = [next(), next(), next()];
+            let got = model.closest(p, f64::INFINITY).unwrap();
+            let best = f[..8].iter().map(|t| closest_on_triangle(p, v[t[0] as usize], v[t[1] as usize], v[t[2] as usize])).map(|q| norm(sub(p, q))).fold(f64::INFINITY, f64::min);
+            assert!((got.signed_distance.abs() - best).abs() < 1e-12, "{p:?}");
+            // the octahedron |x| + |y| + |z| = 1: inside is behind every normal
+            let inside = p.iter().map(|c| c.abs()).sum::<f64>() < 1.0;
+            assert_eq!(got.signed_distance < 0.0, inside, "{p:?} {got:?}");
+            assert!((norm(got.normal) - 1.0).abs() < 1e-12);
+            seen[got.feature as usize] += 1;
+            if got.feature == Feature::Vertex {
+                // a vertex of the octahedron: its pseudo-normal is the axis through it
+                let axis = unit(got.point);
+                assert!(dot(axis, got.normal) > 1.0 - 1e-12, "{got:?}");
+            }
+            if got.feature == Feature::Edge {
+                // the mean of the two face normals: along the edge's midpoint direction
+                let m = unit(got.point.map(|c| if c.abs() < 1e-12 { 0.0 } else { c.signum() }));
+                assert!(dot(m, got.normal) > 1.0 - 1e-12, "{got:?}");
+            }
+        }
+        assert!(seen.iter().all(|&n| n > 50), "every feature must occur: {seen:?}");
+        assert!(model.closest([5.0, 0.0, 0.0], 1.0).is_none());
+        assert!(model.closest([f64::NAN, 0.0, 0.0], 1.0).is_none());
+    }
+
+    #[test]
+    fn bad_meshes_are_refused() {
+        assert!(SurfaceModel::new(&[[0.0; 3]; 3], &[[0, 1, 2]]).unwrap_err().0.contains("positive area"));
+        assert!(SurfaceModel::new(&[[0.0; 3]; 3], &[[0, 1, 3]]).unwrap_err().0.contains("index"));
+        assert!(SurfaceModel::new(&[[f64::NAN, 0.0, 0.0]], &[]).unwrap_err().0.contains("finite"));
+    }
+}

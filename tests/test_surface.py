@@ -1,0 +1,160 @@
+"""SurfaceModel: exact closest points on a real bone model (the VHF tibia), against a
+brute-force projection over every triangle, with the feature and normal of each."""
+
+import numpy as np
+import pytest
+
+import echovox as ev
+from echovox.io import FormatError
+
+
+def closest_on_triangles(p, a, b, c):
+    """Closest point of p on each triangle (a, b, c are (M, 3)), by Ericson's regions."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        out = a + ab * (vb * denom)[:, None] + ac * (vc * denom)[:, None]
+        e_bc = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+        out[e_bc] = (b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None])[e_bc]
+        e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        out[e_ac] = (a + ac * (d2 / (d2 - d6))[:, None])[e_ac]
+        v_c = (d6 >= 0) & (d5 <= d6)
+        out[v_c] = c[v_c]
+        e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        out[e_ab] = (a + ab * (d1 / (d1 - d3))[:, None])[e_ab]
+        v_b = (d3 >= 0) & (d4 <= d3)
+        out[v_b] = b[v_b]
+        v_a = (d1 <= 0) & (d2 <= 0)
+        out[v_a] = a[v_a]
+    return out
+
+
+@pytest.fixture(scope="module")
+def tibia(shared_data):
+    return ev.SurfaceModel.from_file(shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl")
+
+
+def test_closest_points_equal_brute_force_on_the_tibia(tibia):
+    v, f = tibia.vertices, tibia.faces
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    rng = np.random.default_rng(1)
+    # near the surface (both sides), and farther away
+    base = v[rng.choice(len(v), 150)]
+    queries = np.vstack([base + rng.normal(scale=1.5, size=base.shape), base[:50] + rng.normal(scale=25.0, size=(50, 3))])
+    got = tibia.closest_points(queries)
+    assert got.found.all()
+    normals = np.cross(b - a, c - a)
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    seen = set()
+    for i, p in enumerate(queries):
+        q = closest_on_triangles(p, a, b, c)
+        dist = np.linalg.norm(q - p, axis=1)
+        best = dist.min()
+        assert abs(abs(got.distance[i]) - best) < 1e-9, i
+        # the triangle reported is a closest one, and the point is its closest point
+        assert abs(dist[got.triangle[i]] - best) < 1e-9
+        assert np.linalg.norm(got.points[i] - q[got.triangle[i]]) < 1e-6
+        assert np.isclose(np.linalg.norm(got.normal[i]), 1.0)
+        if got.feature[i] == ev.surface.FACE:
+            assert np.allclose(got.normal[i], normals[got.triangle[i]], atol=1e-12)
+        seen.add(int(got.feature[i]))
+        # the sign: the query lies on the side of the feature's normal it says
+        assert np.sign(np.dot(p - got.points[i], got.normal[i])) == np.sign(got.distance[i]) or abs(got.distance[i]) < 1e-12
+    assert seen == {ev.surface.FACE, ev.surface.EDGE, ev.surface.VERTEX}
+
+
+def test_points_off_the_surface_along_the_normal_are_outside(tibia):
+    # the tibia is closed and wound outward: moving off a face along its normal is outside
+    v, f = tibia.vertices, tibia.faces
+    rng = np.random.default_rng(2)
+    t = rng.choice(len(f), 300)
+    centre = v[f[t]].mean(axis=1)
+    n = np.cross(v[f[t, 1]] - v[f[t, 0]], v[f[t, 2]] - v[f[t, 0]])
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    out = tibia.closest_points(centre + 0.05 * n)
+    inside = tibia.closest_points(centre - 0.05 * n)
+    assert np.all(out.distance > 0) and np.all(inside.distance < 0)
+    assert np.allclose(np.abs(out.distance), 0.05, atol=1e-9)
+
+
+def test_max_distance_and_non_finite_queries(tibia):
+    far = tibia.vertices[0] + [500.0, 0, 0]
+    got = tibia.closest_points(np.array([far, [np.nan, 0, 0], tibia.vertices[10]]), max_distance=10.0)
+    assert got.found.tolist() == [False, False, True]
+    assert got.triangle[0] == -1 and got.feature[1] == -1 and np.isnan(got.distance[0])
+    one = tibia.closest_points(tibia.vertices[10])
+    assert one.found and abs(one.distance) < 1e-9
+    with pytest.raises(ValueError, match="max_distance"):
+        tibia.closest_points(far, max_distance=-1)
+    with pytest.raises(ValueError, match="shape"):
+        tibia.closest_points(np.zeros((4, 2)))
+
+
+def test_same_result_whatever_the_thread_count(tibia):
+    # the queries run in parallel; each answer depends only on its point
+    rng = np.random.default_rng(3)
+    q = tibia.vertices[rng.choice(len(tibia.vertices), 5000)] + rng.normal(scale=3, size=(5000, 3))
+    all_at_once = tibia.closest_points(q)
+    one_by_one = [tibia.closest_points(p) for p in q[:200]]
+    for i, c in enumerate(one_by_one):
+        assert c.distance == all_at_once.distance[i] and c.triangle == all_at_once.triangle[i]
+
+
+def test_degenerate_triangles_and_duplicate_vertices():
+    # a tetrahedron with one vertex repeated and a zero-area triangle appended
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 0, 0]], float)
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [4, 2, 3], [0, 1, 4]])
+    m = ev.SurfaceModel(v, f)
+    assert m.degenerate_triangles == 1
+    got = m.closest_points([[1.5, -0.2, -0.2]])
+    # nearest to the vertex at (1, 0, 0), given twice: its pseudo-normal points away from the solid
+    assert got.feature[0] == ev.surface.VERTEX and got.distance[0] > 0
+    assert np.dot(got.normal[0], [1, -0.2, -0.2]) > 0.5
+    assert m.closest_points([[0.1, 0.1, 0.1]]).distance[0] < 0
+
+
+@pytest.mark.parametrize("vertices, faces, error, message", [
+    (np.zeros((3, 3)), [[0, 1, 2]], ValueError, "positive area"),
+    (np.eye(3), [[0, 1, 3]], ValueError, "index"),
+    (np.eye(3), [[0, 1]], ValueError, "shape"),
+    (np.eye(3), [[0.0, 1.0, 2.0]], TypeError, "integers"),
+    ([[np.inf, 0, 0], [0, 1, 0], [0, 0, 1]], [[0, 1, 2]], ValueError, "non-finite"),
+])
+def test_bad_meshes_raise_clear_errors(vertices, faces, error, message):
+    with pytest.raises(error, match=message):
+        ev.SurfaceModel(vertices, faces)
+
+
+def test_read_mesh_formats_and_errors(tmp_path, shared_data):
+    stl = shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+    mesh = ev.io.read_mesh(stl)
+    assert mesh.faces.shape == (59456, 3) and mesh.vertices.shape[1] == 3
+    # the same triangles through ascii STL, PLY and OBJ written by trimesh
+    import trimesh
+
+    t = trimesh.Trimesh(mesh.vertices[:300], mesh.faces[:100], process=False)
+    for ext in ("stl", "ply", "obj"):
+        path = tmp_path / f"part.{ext}"
+        t.export(path, file_type="stl_ascii" if ext == "stl" else ext)
+        back = ev.io.read_mesh(path)
+        tri = back.vertices[back.faces]
+        assert np.allclose(np.sort(tri.reshape(-1, 9), axis=0), np.sort(mesh.vertices[mesh.faces[:100]].reshape(-1, 9), axis=0), atol=1e-5)
+    bad = tmp_path / "bad.stl"
+    bad.write_text("solid nonsense\n facet normal 0 0 x\n")
+    with pytest.raises(FormatError, match="bad.stl"):
+        ev.io.read_mesh(bad)
+    with pytest.raises(FormatError, match="unknown mesh format"):
+        ev.io.read_mesh(_touch(tmp_path / "mesh.xyz"))
+    with pytest.raises(FileNotFoundError):
+        ev.io.read_mesh(tmp_path / "missing.stl")
+
+
+def _touch(path):
+    path.write_text("")
+    return path
