@@ -158,3 +158,51 @@ def test_read_mesh_formats_and_errors(tmp_path, shared_data):
 def _touch(path):
     path.write_text("")
     return path
+
+
+def ray_triangles(o, d, a, b, c):
+    """Möller–Trumbore: distance along unit d to each triangle, inf where missed."""
+    e1, e2 = b - a, c - a
+    pvec = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, pvec)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        tvec = o - a
+        u = np.einsum("ij,ij->i", tvec, pvec) * inv
+        qvec = np.cross(tvec, e1)
+        v = (qvec @ d) * inv
+        t = np.einsum("ij,ij->i", e2, qvec) * inv
+    ok = (np.abs(det) > 1e-15) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0)
+    return np.where(ok, t, np.inf)
+
+
+def test_raycast_equals_brute_force_on_the_tibia(tibia):
+    v, f = tibia.vertices, tibia.faces
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    rng = np.random.default_rng(4)
+    centre = v.mean(axis=0)
+    # aimed at triangle centres (a ray through a vertex is an edge case for the brute force)
+    targets = v[f[rng.choice(len(f), 120)]].mean(axis=1)
+    # beams from 40 mm outside towards surface points, and from inside the bone outwards
+    dirs = targets - centre
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    origins = targets + 40.0 * dirs
+    hits = tibia.raycast(origins, -dirs)
+    assert hits.found.all()
+    for i in range(len(origins)):
+        t = ray_triangles(origins[i], -dirs[i], a, b, c)
+        assert abs(hits.distance[i] - t.min()) < 1e-9, i
+        assert abs(t[hits.triangle[i]] - t.min()) < 1e-9
+    assert np.allclose(hits.points, origins - dirs * hits.distance[:, None])
+    assert np.array_equal(hits.front, np.einsum("ij,ij->i", -dirs, hits.normal) < 0)
+    # culling back faces: a front hit stays, a back hit is passed through to a later front one
+    culled = tibia.raycast(origins, -dirs, cull_back_faces=True)
+    assert culled.front[culled.found].all()
+    assert np.array_equal(culled.distance[hits.front], hits.distance[hits.front])
+    back = ~hits.front
+    assert back.any()
+    assert np.all(~culled.found[back] | (culled.distance[back] > hits.distance[back]))
+    misses = tibia.raycast([[1e4, 0, 0], [0, 0, 0]], [[1.0, 0, 0], [0, 0, 0]])
+    assert not misses.found.any() and (misses.triangle == -1).all()
+    with pytest.raises(ValueError, match="pair up"):
+        tibia.raycast(np.zeros((3, 3)), np.ones((2, 3)))

@@ -10,7 +10,7 @@ import numpy as np
 from . import _core
 from ._checks import as_float_array
 
-__all__ = ["SurfaceModel", "ClosestPoints", "FACE", "EDGE", "VERTEX"]
+__all__ = ["SurfaceModel", "ClosestPoints", "RayHits", "FACE", "EDGE", "VERTEX"]
 
 #: values of ``ClosestPoints.feature``
 FACE, EDGE, VERTEX = 0, 1, 2
@@ -31,6 +31,22 @@ class ClosestPoints:
     triangle: np.ndarray
     feature: np.ndarray
     normal: np.ndarray
+    found: np.ndarray
+
+
+@dataclass(frozen=True)
+class RayHits:
+    """Where rays first meet the surface, one row per ray: ``found`` (N,) is False for rays
+    that meet nothing within the maximum distance (or are not finite, or have a zero
+    direction); those rows hold NaN and triangle -1. ``distance`` is measured along the unit
+    direction, ``normal`` is the hit triangle's unit face normal and ``front`` says whether the
+    ray met its front (travelling against the normal)."""
+
+    points: np.ndarray
+    distance: np.ndarray
+    triangle: np.ndarray
+    normal: np.ndarray
+    front: np.ndarray
     found: np.ndarray
 
 
@@ -96,6 +112,28 @@ class SurfaceModel:
         if single:
             out = ClosestPoints(*(a[0] for a in (q, d, t, f, n, ok)))
         return out
+
+    def raycast(self, origins, directions, max_distance: float = np.inf, cull_back_faces: bool = False) -> RayHits:
+        """The first point where each ray (origins and directions (N, 3) or (3,), directions of
+        any non-zero length) meets the surface within ``max_distance`` mm: for A-mode beams and
+        depth maps. With ``cull_back_faces`` triangles met from behind are passed through. Releases
+        the GIL and runs on all cores."""
+        o = as_float_array(origins, "origins", ndim=(1, 2), finite=False)
+        d = as_float_array(directions, "directions", ndim=(1, 2), finite=False)
+        single = o.ndim == 1 and d.ndim == 1
+        if o.shape[-1:] != (3,) or d.shape[-1:] != (3,):
+            raise ValueError(f"origins and directions must have shape (3,) or (N, 3), got {o.shape} and {d.shape}")
+        o, d = np.broadcast_arrays(o.reshape(-1, 3), d.reshape(-1, 3)) if len(o.reshape(-1, 3)) == 1 or len(d.reshape(-1, 3)) == 1 else (o.reshape(-1, 3), d.reshape(-1, 3))
+        if o.shape != d.shape:
+            raise ValueError(f"origins and directions must pair up, got {o.shape} and {d.shape}")
+        md = float(max_distance)
+        if not md >= 0:
+            raise ValueError(f"max_distance must be >= 0, got {max_distance!r}")
+        out = self._core.raycast(np.ascontiguousarray(o), np.ascontiguousarray(d), md, bool(cull_back_faces))
+        hits = RayHits(*out)
+        if single:
+            hits = RayHits(*(a[0] for a in out))
+        return hits
 
     def __repr__(self) -> str:
         return f"SurfaceModel({len(self.vertices)} vertices, {len(self.faces)} triangles)"

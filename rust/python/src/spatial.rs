@@ -69,6 +69,44 @@ impl PySurfaceModel {
         ))
     }
 
+    /// (points, distances, triangles (-1: none), normals, front, found)
+    #[allow(clippy::type_complexity)]
+    fn raycast<'py>(
+        &self,
+        py: Python<'py>,
+        origins: PyReadonlyArray2<'py, f64>,
+        directions: PyReadonlyArray2<'py, f64>,
+        max_distance: f64,
+        cull_back_faces: bool,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<i64>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+    )> {
+        let (o, d) = (points_of(&origins, "origins")?, points_of(&directions, "directions")?);
+        let hits = py.detach(|| self.inner.raycast_many(&o, &d, max_distance, cull_back_faces)).map_err(value_error)?;
+        let n = hits.len();
+        let (mut q, mut dist, mut t, mut nn, mut front, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![f64::NAN; 3 * n], vec![false; n], vec![false; n]);
+        for (i, h) in hits.iter().enumerate() {
+            if let Some(h) = h {
+                q[3 * i..3 * i + 3].copy_from_slice(&h.point);
+                nn[3 * i..3 * i + 3].copy_from_slice(&h.normal);
+                (dist[i], t[i], front[i], ok[i]) = (h.distance, h.triangle as i64, h.front, true);
+            }
+        }
+        Ok((
+            PyArray1::from_vec(py, q).reshape([n, 3])?,
+            PyArray1::from_vec(py, dist),
+            PyArray1::from_vec(py, t),
+            PyArray1::from_vec(py, nn).reshape([n, 3])?,
+            PyArray1::from_vec(py, front),
+            PyArray1::from_vec(py, ok),
+        ))
+    }
+
     #[getter]
     fn degenerate_triangles(&self) -> usize {
         self.inner.degenerate_triangles()

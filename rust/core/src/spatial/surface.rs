@@ -8,7 +8,7 @@
 
 use crate::error::{CoreError, Result};
 use parry3d_f64::math::Vector;
-use parry3d_f64::query::PointQueryWithLocation;
+use parry3d_f64::query::{PointQueryWithLocation, Ray, RayCast, RayCullingMode};
 use parry3d_f64::shape::{TriMesh, TriMeshFlags, TrianglePointLocation};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -32,6 +32,20 @@ pub struct Closest {
     pub feature: Feature,
     /// unit normal of the feature (outward for consistently wound, closed meshes)
     pub normal: [f64; 3],
+}
+
+/// Where a ray first meets the surface.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    /// distance along the (unit) direction from the origin, mm
+    pub distance: f64,
+    pub point: [f64; 3],
+    /// the triangle, as numbered in the input faces
+    pub triangle: u32,
+    /// unit face normal of that triangle
+    pub normal: [f64; 3],
+    /// whether the ray met the triangle's front (it travels against the normal)
+    pub front: bool,
 }
 
 pub struct SurfaceModel {
@@ -172,6 +186,39 @@ impl SurfaceModel {
         Some(Closest { point, signed_distance, triangle: t as u32, feature, normal })
     }
 
+    /// The first point where the ray from `origin` along `direction` (any length, not zero)
+    /// meets the surface within `max_distance`; with `cull_back_faces`, triangles met from
+    /// behind are passed through. None when nothing is met (also for a non-finite ray or a zero
+    /// direction).
+    pub fn raycast(&self, origin: V, direction: V, max_distance: f64, cull_back_faces: bool) -> Option<Hit> {
+        let len = norm(direction);
+        if !(origin.iter().all(|c| c.is_finite()) && len.is_finite() && len > 0.0) {
+            return None;
+        }
+        let d = [direction[0] / len, direction[1] / len, direction[2] / len];
+        let ray = Ray::new(Vector::new(origin[0], origin[1], origin[2]), Vector::new(d[0], d[1], d[2]));
+        let hit = if cull_back_faces {
+            self.mesh.cast_local_ray_with_culling(&ray, max_distance, RayCullingMode::IgnoreBackfaces)?
+        } else {
+            self.mesh.cast_local_ray_and_get_normal(&ray, max_distance, false)?
+        };
+        let t = self.ids[hit.subshape as usize];
+        let normal = self.face_normals[t as usize];
+        let point = [origin[0] + d[0] * hit.time_of_impact, origin[1] + d[1] * hit.time_of_impact, origin[2] + d[2] * hit.time_of_impact];
+        Some(Hit { distance: hit.time_of_impact, point, triangle: t, normal, front: dot(d, normal) < 0.0 })
+    }
+
+    /// `raycast` for many rays, in parallel (the same result whatever the thread count).
+    pub fn raycast_many(&self, origins: &[V], directions: &[V], max_distance: f64, cull_back_faces: bool) -> Result<Vec<Option<Hit>>> {
+        if origins.len() != directions.len() {
+            return Err(CoreError::new(format!("origins and directions must pair up, got {} and {}", origins.len(), directions.len())));
+        }
+        if !(max_distance >= 0.0) {
+            return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
+        }
+        Ok(origins.par_iter().zip(directions).with_min_len(64).map(|(&o, &d)| self.raycast(o, d, max_distance, cull_back_faces)).collect())
+    }
+
     /// `closest` for many points, in parallel (the same result whatever the thread count).
     pub fn closest_many(&self, points: &[V], max_distance: f64) -> Result<Vec<Option<Closest>>> {
         if !(max_distance >= 0.0) {
@@ -279,6 +326,23 @@ mod tests {
         assert!(seen.iter().all(|&n| n > 50), "every feature must occur: {seen:?}");
         assert!(model.closest([5.0, 0.0, 0.0], 1.0).is_none());
         assert!(model.closest([f64::NAN, 0.0, 0.0], 1.0).is_none());
+    }
+
+    #[test]
+    fn rays_meet_the_octahedron_where_they_should() {
+        let (v, f) = octahedron();
+        let model = SurfaceModel::new(&v, &f).unwrap();
+        // from outside along -x: the face x + y + z = 1 at (0.6, 0.2, 0.2)
+        let hit = model.raycast([3.0, 0.2, 0.2], [-2.0, 0.0, 0.0], f64::INFINITY, false).unwrap();
+        assert!((hit.distance - 2.4).abs() < 1e-12 && (hit.point[0] - 0.6).abs() < 1e-12 && hit.front, "{hit:?}");
+        assert_eq!(hit.triangle, 0);
+        // from inside: the first meeting is a back face, which culling passes through
+        let back = model.raycast([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], f64::INFINITY, false).unwrap();
+        assert!(!back.front && (back.distance - 1.0 / 3f64.sqrt()).abs() < 1e-12, "{back:?}");
+        assert!(model.raycast([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], f64::INFINITY, true).is_none());
+        assert!(model.raycast([3.0, 0.2, 0.2], [-1.0, 0.0, 0.0], 1.0, false).is_none());
+        assert!(model.raycast([3.0, 0.2, 0.2], [0.0, 0.0, 0.0], 10.0, false).is_none());
+        assert!(model.raycast([3.0, 0.2, 0.2], [1.0, 0.0, 0.0], 10.0, false).is_none());
     }
 
     #[test]
