@@ -206,3 +206,22 @@ def test_raycast_equals_brute_force_on_the_tibia(tibia):
     assert not misses.found.any() and (misses.triangle == -1).all()
     with pytest.raises(ValueError, match="pair up"):
         tibia.raycast(np.zeros((3, 3)), np.ones((2, 3)))
+
+
+def test_nearest_vertices_equal_brute_force_on_the_tibia(tibia):
+    v = tibia.vertices
+    rng = np.random.default_rng(5)
+    q = v[rng.choice(len(v), 60)] + rng.normal(scale=2.0, size=(60, 3))
+    got = tibia.nearest_vertices(q)
+    assert got.found.all()
+    d = np.linalg.norm(v[None, :, :] - q[:, None, :], axis=2)
+    assert np.allclose(got.distance, d.min(axis=1), atol=1e-12)
+    assert np.allclose(v[got.vertex], got.points)
+    # the first vertex at that position, whose normal is the pseudo-normal of the position
+    first = np.array([np.flatnonzero(np.all(v == p, axis=1))[0] for p in got.points])
+    assert np.array_equal(got.vertex, first)
+    assert np.allclose(np.linalg.norm(got.normal, axis=1), 1.0)
+    exact = tibia.closest_points(got.points + 0.01 * got.normal)
+    assert np.all(exact.distance > 0)  # the pseudo-normal points out of the bone
+    one = tibia.nearest_vertices(q[0], max_distance=0.0)
+    assert not one.found and one.vertex == -1

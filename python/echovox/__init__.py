@@ -12,7 +12,7 @@ from .reconstruction import Fan, HoleFilling, VolumeReconstructor, grid_from_fra
 from .register import RigidRegistration, rigid_register
 from .repository import TransformRepository
 from .resample import nearest_indices, resample_poses, resample_sequence_transform
-from .surface import ClosestPoints, RayHits, SurfaceModel
+from .surface import ClosestPoints, NearestVertices, RayHits, SurfaceModel
 
 __all__ = [
     "__version__",
@@ -34,4 +34,5 @@ __all__ = [
     "SurfaceModel",
     "ClosestPoints",
     "RayHits",
+    "NearestVertices",
 ]

@@ -68,6 +68,9 @@ class SurfaceModel:
     ) -> tuple[
         NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.int8], NDArray[np.float64], NDArray[np.bool_]
     ]: ...
+    def nearest_vertices(
+        self, points: NDArray[np.float64], max_distance: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.bool_]]: ...
     def raycast(
         self, origins: NDArray[np.float64], directions: NDArray[np.float64], max_distance: float, cull_back_faces: bool
     ) -> tuple[

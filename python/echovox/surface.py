@@ -10,7 +10,7 @@ import numpy as np
 from . import _core
 from ._checks import as_float_array
 
-__all__ = ["SurfaceModel", "ClosestPoints", "RayHits", "FACE", "EDGE", "VERTEX"]
+__all__ = ["SurfaceModel", "ClosestPoints", "NearestVertices", "RayHits", "FACE", "EDGE", "VERTEX"]
 
 #: values of ``ClosestPoints.feature``
 FACE, EDGE, VERTEX = 0, 1, 2
@@ -30,6 +30,20 @@ class ClosestPoints:
     distance: np.ndarray
     triangle: np.ndarray
     feature: np.ndarray
+    normal: np.ndarray
+    found: np.ndarray
+
+
+@dataclass(frozen=True)
+class NearestVertices:
+    """The nearest model vertex to each query point (the fast, approximate correspondence):
+    ``vertex`` (N,) indexes the model's vertices (the first of those at that position; -1 where
+    nothing lies within the maximum distance or the query was not finite), ``normal`` is the
+    vertex's angle-weighted pseudo-normal."""
+
+    points: np.ndarray
+    distance: np.ndarray
+    vertex: np.ndarray
     normal: np.ndarray
     found: np.ndarray
 
@@ -96,22 +110,32 @@ class SurfaceModel:
         mm (exact: the nearest point over all triangles). Non-finite points are not found,
         never an error. Releases the GIL and runs on all cores; the result does not depend on
         the thread count."""
+        p, single, md = self._queries(points, max_distance)
+        q, d, t, f, n, ok = self._core.closest_points(p, md)
+        out = ClosestPoints(points=q, distance=d, triangle=t, feature=f, normal=n, found=ok)
+        if single:
+            out = ClosestPoints(*(a[0] for a in (q, d, t, f, n, ok)))
+        return out
+
+    def nearest_vertices(self, points, max_distance: float = np.inf) -> NearestVertices:
+        """The nearest vertex to each of the (N, 3) ``points`` within ``max_distance`` mm, from a
+        kd-tree over the distinct vertex positions (faster than ``closest_points``; exact only at
+        the vertices). Releases the GIL and runs on all cores."""
+        p, single, md = self._queries(points, max_distance)
+        out = self._core.nearest_vertices(p, md)
+        return NearestVertices(*(a[0] for a in out)) if single else NearestVertices(*out)
+
+    def _queries(self, points, max_distance):
         p = as_float_array(points, "points", ndim=(1, 2), finite=False)
-        single = p.ndim == 1
-        p = p.reshape(-1, 3) if p.shape[-1:] == (3,) else None
-        if p is None:
-            raise ValueError(f"points must have shape (3,) or (N, 3), got {np.shape(points)}")
+        if p.shape[-1:] != (3,):
+            raise ValueError(f"points must have shape (3,) or (N, 3), got {p.shape}")
         try:
             md = float(max_distance)
         except (TypeError, ValueError):
             raise TypeError(f"max_distance must be a number, got {max_distance!r}") from None
         if not md >= 0:
             raise ValueError(f"max_distance must be >= 0, got {max_distance!r}")
-        q, d, t, f, n, ok = self._core.closest_points(np.ascontiguousarray(p), md)
-        out = ClosestPoints(points=q, distance=d, triangle=t, feature=f, normal=n, found=ok)
-        if single:
-            out = ClosestPoints(*(a[0] for a in (q, d, t, f, n, ok)))
-        return out
+        return np.ascontiguousarray(p.reshape(-1, 3)), p.ndim == 1, md
 
     def raycast(self, origins, directions, max_distance: float = np.inf, cull_back_faces: bool = False) -> RayHits:
         """The first point where each ray (origins and directions (N, 3) or (3,), directions of

@@ -69,6 +69,28 @@ impl PySurfaceModel {
         ))
     }
 
+    /// (points, distances, vertices (-1: none), normals, found)
+    #[allow(clippy::type_complexity)]
+    fn nearest_vertices<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        max_distance: f64,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<bool>>)> {
+        let p = points_of(&points, "points")?;
+        let found = py.detach(|| self.inner.nearest_vertices(&p, max_distance)).map_err(value_error)?;
+        let n = found.len();
+        let (mut q, mut d, mut k, mut nn, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![f64::NAN; 3 * n], vec![false; n]);
+        for (i, c) in found.iter().enumerate() {
+            if let Some(c) = c {
+                q[3 * i..3 * i + 3].copy_from_slice(&c.point);
+                nn[3 * i..3 * i + 3].copy_from_slice(&c.normal);
+                (d[i], k[i], ok[i]) = (c.distance, c.vertex as i64, true);
+            }
+        }
+        Ok((PyArray1::from_vec(py, q).reshape([n, 3])?, PyArray1::from_vec(py, d), PyArray1::from_vec(py, k), PyArray1::from_vec(py, nn).reshape([n, 3])?, PyArray1::from_vec(py, ok)))
+    }
+
     /// (points, distances, triangles (-1: none), normals, front, found)
     #[allow(clippy::type_complexity)]
     fn raycast<'py>(

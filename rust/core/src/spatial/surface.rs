@@ -3,6 +3,9 @@
 //! or vertex) and that feature's normal: the face normal, or the angle-weighted pseudo-normal
 //! of an edge or vertex (Bærentzen and Aanæs), which also gives the sign of the distance.
 //!
+//! A kd-tree (kiddo) over the distinct vertex positions gives the nearest vertex and its
+//! pseudo-normal: the faster, approximate correspondence.
+//!
 //! Vertices at exactly the same position count as one for the normals (STL files repeat each
 //! vertex for every triangle). Triangles of zero area are left out of the queries and counted.
 
@@ -10,6 +13,7 @@ use crate::error::{CoreError, Result};
 use parry3d_f64::math::Vector;
 use parry3d_f64::query::{PointQueryWithLocation, Ray, RayCast, RayCullingMode};
 use parry3d_f64::shape::{TriMesh, TriMeshFlags, TrianglePointLocation};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -48,8 +52,23 @@ pub struct Hit {
     pub front: bool,
 }
 
+/// The nearest vertex of the model to a query point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NearestVertex {
+    /// an input vertex at that position (the first one given)
+    pub vertex: u32,
+    pub point: [f64; 3],
+    pub distance: f64,
+    /// the vertex's angle-weighted pseudo-normal (zero for a vertex of no triangle)
+    pub normal: [f64; 3],
+}
+
 pub struct SurfaceModel {
     mesh: TriMesh,
+    /// distinct vertex positions, and for each the first input vertex there
+    tree: ImmutableKdTree<f64, 3>,
+    positions: Vec<[f64; 3]>,
+    first_vertex: Vec<u32>,
     /// input triangle of each triangle in `mesh`
     ids: Vec<u32>,
     /// per input triangle: unit face normal, and the pseudo-normals of its edges AB, BC, CA
@@ -141,10 +160,27 @@ impl SurfaceModel {
             })
             .collect();
         let vertex_normals = merged.iter().map(|&m| unit(by_position[m as usize])).collect();
+        let mut first_vertex = vec![u32::MAX; position_id.len()];
+        for (i, &m) in merged.iter().enumerate().rev() {
+            first_vertex[m as usize] = i as u32;
+        }
+        let positions: Vec<[f64; 3]> = first_vertex.iter().map(|&i| vertices[i as usize]).collect();
+        let tree = ImmutableKdTree::new_from_slice(&positions).map_err(|e| CoreError::new(format!("cannot build the vertex tree: {e:?}")))?;
         let points: Vec<Vector> = vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
         let indices: Vec<[u32; 3]> = kept.iter().map(|&t| faces[t as usize]).collect();
         let mesh = TriMesh::with_flags(points, indices, TriMeshFlags::empty()).map_err(|e| CoreError::new(format!("cannot build the surface: {e:?}")))?;
-        Ok(SurfaceModel { mesh, degenerate: faces.len() - kept.len(), ids: kept, face_normals, edge_normals, vertex_normals, n_vertices: vertices.len() })
+        Ok(SurfaceModel {
+            mesh,
+            tree,
+            positions,
+            first_vertex,
+            degenerate: faces.len() - kept.len(),
+            ids: kept,
+            face_normals,
+            edge_normals,
+            vertex_normals,
+            n_vertices: vertices.len(),
+        })
     }
 
     /// Triangles left out because they have no area.
@@ -184,6 +220,31 @@ impl SurfaceModel {
         }
         let signed_distance = if dot(d, normal) < 0.0 { -distance } else { distance };
         Some(Closest { point, signed_distance, triangle: t as u32, feature, normal })
+    }
+
+    /// The nearest vertex to `p` within `max_distance` (kd-tree), or None (also for a
+    /// non-finite `p`).
+    pub fn nearest_vertex(&self, p: V, max_distance: f64) -> Option<NearestVertex> {
+        if !p.iter().all(|c| c.is_finite()) {
+            return None;
+        }
+        let found = self.tree.query(&p).nearest_one::<SquaredEuclidean<f64>>().execute();
+        let k = found.item as usize;
+        let point = self.positions[k];
+        let distance = norm(sub(p, point));
+        if distance > max_distance {
+            return None;
+        }
+        let vertex = self.first_vertex[k];
+        Some(NearestVertex { vertex, point, distance, normal: self.vertex_normals[vertex as usize] })
+    }
+
+    /// `nearest_vertex` for many points, in parallel.
+    pub fn nearest_vertices(&self, points: &[V], max_distance: f64) -> Result<Vec<Option<NearestVertex>>> {
+        if !(max_distance >= 0.0) {
+            return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
+        }
+        Ok(points.par_iter().with_min_len(64).map(|&p| self.nearest_vertex(p, max_distance)).collect())
     }
 
     /// The first point where the ray from `origin` along `direction` (any length, not zero)
@@ -343,6 +404,29 @@ mod tests {
         assert!(model.raycast([3.0, 0.2, 0.2], [-1.0, 0.0, 0.0], 1.0, false).is_none());
         assert!(model.raycast([3.0, 0.2, 0.2], [0.0, 0.0, 0.0], 10.0, false).is_none());
         assert!(model.raycast([3.0, 0.2, 0.2], [1.0, 0.0, 0.0], 10.0, false).is_none());
+    }
+
+    #[test]
+    fn nearest_vertices_equal_brute_force() {
+        let (v, f) = octahedron();
+        let model = SurfaceModel::new(&v, &f).unwrap();
+        let mut seed = 4u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 2.0
+        };
+        for _ in 0..500 {
+            let p = [next(), next(), next()];
+            let got = model.nearest_vertex(p, f64::INFINITY).unwrap();
+            let best = v.iter().map(|q| norm(sub(p, *q))).fold(f64::INFINITY, f64::min);
+            assert!((got.distance - best).abs() < 1e-12);
+            assert_eq!(v[got.vertex as usize], got.point);
+            // the first of the repeated vertices at that position, and the axis as its normal
+            assert_eq!(v.iter().position(|q| *q == got.point).unwrap() as u32, got.vertex);
+            assert!(dot(got.normal, got.point) > 1.0 - 1e-12);
+        }
+        assert!(model.nearest_vertex([5.0, 0.0, 0.0], 1.0).is_none());
+        assert!(model.nearest_vertex([f64::INFINITY, 0.0, 0.0], 1.0).is_none());
     }
 
     #[test]
