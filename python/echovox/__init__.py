@@ -9,7 +9,7 @@ from ._core import __version__
 from .filter import SavgolStream, savgol
 from .reconstruct import reconstruct
 from .reconstruction import Fan, HoleFilling, VolumeReconstructor, grid_from_frames
-from .register import RigidRegistration, rigid_register
+from .register import IcpResult, RigidRegistration, icp, rigid_register
 from .repository import TransformRepository
 from .resample import nearest_indices, resample_poses, resample_sequence_transform
 from .surface import ClosestPoints, NearestVertices, RayHits, SurfaceModel
@@ -31,6 +31,8 @@ __all__ = [
     "reconstruct",
     "rigid_register",
     "RigidRegistration",
+    "icp",
+    "IcpResult",
     "SurfaceModel",
     "ClosestPoints",
     "RayHits",

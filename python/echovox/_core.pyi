@@ -82,3 +82,17 @@ class SurfaceModel:
     def n_triangles(self) -> int: ...
     @property
     def n_vertices(self) -> int: ...
+
+def icp_register(
+    model: SurfaceModel,
+    points: NDArray[np.float64],
+    init: NDArray[np.float64],
+    weights: NDArray[np.float64] | None,
+    max_iterations: int,
+    max_distance: float,
+    kernel: str,
+    kernel_scale: float,
+    trim_fraction: float,
+    correspondence: str,
+    tolerance: float,
+) -> tuple[NDArray[np.float64], int, str, float, float, NDArray[np.bool_], float, NDArray[np.float64]]: ...

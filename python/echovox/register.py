@@ -9,7 +9,7 @@ import numpy as np
 from . import _core
 from ._checks import as_float_array
 
-__all__ = ["rigid_register", "RigidRegistration"]
+__all__ = ["rigid_register", "RigidRegistration", "icp", "IcpResult"]
 
 
 @dataclass(frozen=True)
@@ -51,3 +51,79 @@ def rigid_register(source, target, weights=None, scale: bool = False) -> RigidRe
         raise TypeError(f"scale must be True or False, got {scale!r}")
     m, s, fre, residuals = _core.rigid_register(src, dst, w, bool(scale))
     return RigidRegistration(transform=m, scale=float(s), fre=float(fre), residuals=residuals)
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """The result of :func:`icp`.
+
+    ``transform`` is the 4x4 PointsToModel pose found; ``iterations`` the Gauss–Newton steps
+    taken; ``stop`` one of "converged", "max_iterations", "too_few_correspondences" (fewer than
+    6 usable pairs) and "degenerate" (the normal equations have no solution). ``rms_plane`` is
+    the weighted RMS point-to-plane residual and ``rms_surface`` the weighted RMS true distance to
+    the surface of the inliers at that pose (mm); ``inliers`` (N,) marks the points paired within
+    ``max_distance`` (and kept by trimming). ``condition`` is the condition number of the 6x6
+    normal equations (rotations scaled by the points' RMS radius about their centroid) and
+    ``weakest`` their least constrained direction: a unit 6-vector (rotation axis part, then
+    translation part, in the model frame). A large condition number with a rotational weakest
+    direction means the points cannot pin the rotation about that axis (e.g. points on a bone
+    shaft, about its long axis)."""
+
+    transform: np.ndarray
+    iterations: int
+    stop: str
+    rms_plane: float
+    rms_surface: float
+    inliers: np.ndarray
+    condition: float
+    weakest: np.ndarray
+
+    @property
+    def weakest_rotation_axis(self) -> np.ndarray:
+        """The rotation part of ``weakest``, normalised (zero if it has none)."""
+        r = self.weakest[:3]
+        n = np.linalg.norm(r)
+        return r / n if n > 0 else np.zeros(3)
+
+
+KERNELS = ("l2", "huber", "tukey", "cauchy")
+
+
+def icp(model, points, init, weights=None, max_iterations: int = 30, max_distance: float = 10.0, kernel: str = "l2",
+        kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh", tolerance: float = 1e-6) -> IcpResult:
+    """Weighted point-to-plane ICP of the (N, 3) ``points`` (in their own frame, e.g. a brace's)
+    against a :class:`echovox.SurfaceModel`, starting from ``init`` (4x4 PointsToModel).
+
+    Each iteration pairs every point with its closest point on the surface
+    (``correspondence="mesh"``, exact) or its nearest vertex (``"vertex"``), keeps pairs within
+    ``max_distance`` mm (and the best ``1 - trim_fraction`` of them), weighs them by ``weights``
+    times the robust ``kernel`` ("l2", "huber", "tukey", "cauchy" with ``kernel_scale`` mm),
+    and takes one Gauss–Newton step of the point-to-plane residuals; it stops when a step moves
+    the points by less than ``tolerance`` mm. Non-finite points and points of weight 0 are left
+    out (not inliers). Deterministic: the same input gives the same bits."""
+    from ._checks import as_poses, as_int
+
+    from .surface import SurfaceModel
+
+    if not isinstance(model, SurfaceModel):
+        raise TypeError(f"model must be an echovox.SurfaceModel, got {type(model).__name__}")
+    p = as_float_array(points, "points", ndim=2, finite=False)
+    if p.shape[1:] != (3,):
+        raise ValueError(f"points must have shape (N, 3), got {p.shape}")
+    m, single = as_poses(init, "init")
+    if not single:
+        raise ValueError(f"init must be one 4x4 pose, got shape {m.shape}")
+    w = None
+    if weights is not None:
+        w = as_float_array(weights, "weights", ndim=1)
+        if w.shape != (len(p),):
+            raise ValueError(f"weights must have shape ({len(p)},), got {w.shape}")
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+    if correspondence not in ("mesh", "vertex"):
+        raise ValueError(f"correspondence must be 'mesh' or 'vertex', got {correspondence!r}")
+    out = _core.icp_register(model._core, p, np.ascontiguousarray(m[0]), w, as_int(max_iterations, "max_iterations", minimum=1),
+                             float(max_distance), kernel, float(kernel_scale), float(trim_fraction), correspondence, float(tolerance))
+    t, it, stop, rp, rs, inl, cond, weak = out
+    return IcpResult(transform=t, iterations=int(it), stop=stop, rms_plane=float(rp), rms_surface=float(rs), inliers=inl,
+                     condition=float(cond), weakest=weak)

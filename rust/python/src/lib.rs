@@ -165,6 +165,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySavgolStream>()?;
     m.add_class::<volume::PyReconstructor>()?;
     m.add_class::<spatial::PySurfaceModel>()?;
+    m.add_function(wrap_pyfunction!(spatial::icp_register, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

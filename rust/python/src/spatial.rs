@@ -1,5 +1,6 @@
 //! Bindings of echovox_core::spatial: the surface model.
 
+use echovox_core::register::icp::{self, Correspondence, IcpOptions, Kernel, Stop};
 use echovox_core::spatial::surface::SurfaceModel;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
@@ -143,4 +144,61 @@ impl PySurfaceModel {
     fn n_vertices(&self) -> usize {
         self.inner.n_vertices()
     }
+}
+
+/// Point-to-plane ICP of `points` against `model` from `init`: (transform, iterations, stop,
+/// rms_plane, rms_surface, inliers, condition, weakest direction).
+#[pyfunction]
+#[pyo3(signature = (model, points, init, weights, max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+pub fn icp_register<'py>(
+    py: Python<'py>,
+    model: &PySurfaceModel,
+    points: PyReadonlyArray2<'py, f64>,
+    init: PyReadonlyArray2<'py, f64>,
+    weights: Option<numpy::PyReadonlyArray1<'py, f64>>,
+    max_iterations: usize,
+    max_distance: f64,
+    kernel: &str,
+    kernel_scale: f64,
+    trim_fraction: f64,
+    correspondence: &str,
+    tolerance: f64,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, usize, &'static str, f64, f64, Bound<'py, PyArray1<bool>>, f64, Bound<'py, PyArray1<f64>>)> {
+    let p = points_of(&points, "points")?;
+    if init.shape() != [4, 4] {
+        return Err(PyValueError::new_err(format!("init must have shape (4, 4), got {:?}", init.shape())));
+    }
+    let m: [f64; 16] = slice_of(&init, "init")?.try_into().expect("4 x 4");
+    let kernel = match kernel {
+        "l2" => Kernel::L2,
+        "huber" => Kernel::Huber,
+        "tukey" => Kernel::Tukey,
+        "cauchy" => Kernel::Cauchy,
+        _ => return Err(PyValueError::new_err(format!("kernel must be 'l2', 'huber', 'tukey' or 'cauchy', got {kernel:?}"))),
+    };
+    let correspondence = match correspondence {
+        "mesh" => Correspondence::Mesh,
+        "vertex" => Correspondence::Vertex,
+        _ => return Err(PyValueError::new_err(format!("correspondence must be 'mesh' or 'vertex', got {correspondence:?}"))),
+    };
+    let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
+    let o = IcpOptions { max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance };
+    let r = py.detach(|| icp::icp(&model.inner, &p, &m, w, &o)).map_err(crate::value_error)?;
+    let stop = match r.stop {
+        Stop::Converged => "converged",
+        Stop::MaxIterations => "max_iterations",
+        Stop::TooFewCorrespondences => "too_few_correspondences",
+        Stop::Degenerate => "degenerate",
+    };
+    Ok((
+        PyArray1::from_slice(py, &r.transform).reshape([4, 4])?,
+        r.iterations,
+        stop,
+        r.rms_plane,
+        r.rms_surface,
+        PyArray1::from_vec(py, r.inliers),
+        r.condition,
+        PyArray1::from_slice(py, &r.weakest),
+    ))
 }

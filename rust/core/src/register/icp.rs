@@ -1,0 +1,282 @@
+//! Weighted point-to-plane ICP of a few measured points against a surface model.
+//!
+//! Each iteration pairs every point (moved by the current pose) with its closest point on the
+//! surface (or nearest vertex) and that feature's normal, keeps the pairs within
+//! `max_distance` (and, with trimming, the best fraction of them), weighs them by the given
+//! weights times the robust kernel's IRLS weight, and takes one Gauss–Newton step on the 6x6
+//! normal equations of the point-to-plane residuals `n . (q - c)`. The step is solved in a
+//! frame centred at the points' weighted centroid with rotations scaled by their RMS radius
+//! (so that rotation and translation are commensurate), with Levenberg damping when the
+//! equations are ill-conditioned; it is applied as an exact rotation (Rodrigues) about the
+//! centroid, so the pose stays orthonormal. Weights enter the equations once.
+
+use crate::error::{CoreError, Result};
+use crate::spatial::surface::SurfaceModel;
+use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    L2,
+    Huber,
+    Tukey,
+    Cauchy,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Correspondence {
+    /// the exact closest point on the triangles
+    Mesh,
+    /// the nearest vertex (faster, approximate)
+    Vertex,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IcpOptions {
+    pub max_iterations: usize,
+    pub max_distance: f64,
+    pub kernel: Kernel,
+    pub kernel_scale: f64,
+    pub trim_fraction: f64,
+    pub correspondence: Correspondence,
+    /// stop when a step moves the points by less than this (mm), rotation included
+    pub tolerance: f64,
+}
+
+impl Default for IcpOptions {
+    fn default() -> Self {
+        IcpOptions { max_iterations: 30, max_distance: 10.0, kernel: Kernel::L2, kernel_scale: 1.0, trim_fraction: 0.0, correspondence: Correspondence::Mesh, tolerance: 1e-6 }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stop {
+    Converged,
+    MaxIterations,
+    TooFewCorrespondences,
+    Degenerate,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct IcpResult {
+    /// 4x4 row-major PointsToModel
+    pub transform: [f64; 16],
+    pub iterations: usize,
+    pub stop: Stop,
+    /// weighted RMS of the point-to-plane residuals of the inliers at the final pose
+    pub rms_plane: f64,
+    /// weighted RMS of the true point-to-surface distances of the inliers at the final pose
+    pub rms_surface: f64,
+    pub inliers: Vec<bool>,
+    /// of the normal equations in the centred, scaled frame at the last step
+    pub condition: f64,
+    /// their weakest direction: (rotation axis, translation), unit in the scaled frame
+    pub weakest: [f64; 6],
+}
+
+/// Fewest correspondences for the 6 unknowns.
+const MIN_PAIRS: usize = 6;
+/// Condition number above which the step is damped.
+const ILL: f64 = 1e8;
+
+struct Pairs {
+    q: Vec<Vector3<f64>>,
+    c: Vec<Vector3<f64>>,
+    n: Vec<Vector3<f64>>,
+    w: Vec<f64>,
+    inlier: Vec<bool>,
+}
+
+fn apply(m: &[f64; 16], p: &[f64; 3]) -> Vector3<f64> {
+    Vector3::new(
+        m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3],
+        m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7],
+        m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11],
+    )
+}
+
+fn kernel_weight(k: Kernel, scale: f64, r: f64) -> f64 {
+    let a = r.abs() / scale;
+    match k {
+        Kernel::L2 => 1.0,
+        Kernel::Huber => {
+            if a <= 1.0 {
+                1.0
+            } else {
+                1.0 / a
+            }
+        }
+        Kernel::Tukey => {
+            if a < 1.0 {
+                (1.0 - a * a) * (1.0 - a * a)
+            } else {
+                0.0
+            }
+        }
+        Kernel::Cauchy => 1.0 / (1.0 + a * a),
+    }
+}
+
+fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Result<()> {
+    if o.max_iterations == 0 {
+        return Err(CoreError::new("max_iterations must be >= 1"));
+    }
+    for (name, v) in [("max_distance", o.max_distance), ("kernel_scale", o.kernel_scale), ("tolerance", o.tolerance)] {
+        if !(v > 0.0) {
+            return Err(CoreError::new(format!("{name} must be > 0, got {v}")));
+        }
+    }
+    if !(0.0..1.0).contains(&o.trim_fraction) {
+        return Err(CoreError::new(format!("trim_fraction must be in [0, 1), got {}", o.trim_fraction)));
+    }
+    if !init.iter().all(|v| v.is_finite()) {
+        return Err(CoreError::new("init must be finite"));
+    }
+    let r = Matrix3::new(init[0], init[1], init[2], init[4], init[5], init[6], init[8], init[9], init[10]);
+    if (r.transpose() * r - Matrix3::identity()).abs().max() > 1e-6 || r.determinant() < 0.0 || init[12..] != [0.0, 0.0, 0.0, 1.0] {
+        return Err(CoreError::new("init must be a rigid transform (orthonormal rotation, last row 0 0 0 1)"));
+    }
+    if let Some(w) = weights {
+        if w.len() != points.len() {
+            return Err(CoreError::new(format!("weights must hold one value per point ({}), got {}", points.len(), w.len())));
+        }
+        if let Some(i) = w.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(CoreError::new(format!("weights must be finite and >= 0, got {} at index {i}", w[i])));
+        }
+    }
+    Ok(())
+}
+
+/// The pairs of `points` moved by `m`, with their weights (given weight times kernel) and
+/// which are inliers.
+fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Pairs {
+    let n = points.len();
+    let mut pairs = Pairs { q: vec![Vector3::zeros(); n], c: vec![Vector3::zeros(); n], n: vec![Vector3::zeros(); n], w: vec![0.0; n], inlier: vec![false; n] };
+    let mut dist = vec![f64::INFINITY; n];
+    for (i, p) in points.iter().enumerate() {
+        let given = weights.map_or(1.0, |w| w[i]);
+        if !p.iter().all(|v| v.is_finite()) || given == 0.0 {
+            continue;
+        }
+        let q = apply(m, p);
+        let found = match o.correspondence {
+            Correspondence::Mesh => model.closest([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.signed_distance.abs())),
+            Correspondence::Vertex => model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance)),
+        };
+        if let Some((c, nrm, d)) = found {
+            let nv = Vector3::new(nrm[0], nrm[1], nrm[2]);
+            if nv.norm() == 0.0 {
+                continue;
+            }
+            pairs.q[i] = q;
+            pairs.c[i] = Vector3::new(c[0], c[1], c[2]);
+            pairs.n[i] = nv;
+            pairs.inlier[i] = true;
+            dist[i] = d;
+        }
+    }
+    if o.trim_fraction > 0.0 {
+        let mut order: Vec<usize> = (0..n).filter(|&i| pairs.inlier[i]).collect();
+        order.sort_by(|&a, &b| dist[a].total_cmp(&dist[b]).then(a.cmp(&b)));
+        let keep = ((order.len() as f64) * (1.0 - o.trim_fraction)).ceil() as usize;
+        for &i in &order[keep..] {
+            pairs.inlier[i] = false;
+        }
+    }
+    for i in 0..n {
+        if pairs.inlier[i] {
+            let r = pairs.n[i].dot(&(pairs.q[i] - pairs.c[i]));
+            pairs.w[i] = weights.map_or(1.0, |w| w[i]) * kernel_weight(o.kernel, o.kernel_scale, r);
+        }
+    }
+    pairs
+}
+
+/// Rotation by the vector `w` (axis times angle), exactly orthonormal.
+fn rodrigues(w: &Vector3<f64>) -> Matrix3<f64> {
+    let theta = w.norm();
+    let k = if theta > 0.0 { w / theta } else { Vector3::zeros() };
+    let kx = Matrix3::new(0.0, -k[2], k[1], k[2], 0.0, -k[0], -k[1], k[0], 0.0);
+    Matrix3::identity() + kx * theta.sin() + kx * kx * (1.0 - theta.cos())
+}
+
+/// Registers `points` (in their own frame) to the model, starting from `init` (PointsToModel).
+pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Result<IcpResult> {
+    check(points, init, weights, o)?;
+    let mut m = *init;
+    let mut stop = Stop::MaxIterations;
+    let mut iterations = 0;
+    let (mut condition, mut weakest) = (f64::INFINITY, [0.0; 6]);
+    for _ in 0..o.max_iterations {
+        let pairs = pair(model, points, &m, weights, o);
+        let used: Vec<usize> = (0..points.len()).filter(|&i| pairs.inlier[i] && pairs.w[i] > 0.0).collect();
+        if used.len() < MIN_PAIRS {
+            stop = Stop::TooFewCorrespondences;
+            break;
+        }
+        iterations += 1;
+        let total: f64 = used.iter().map(|&i| pairs.w[i]).sum();
+        let mu = used.iter().fold(Vector3::zeros(), |a, &i| a + pairs.q[i] * pairs.w[i]) / total;
+        let radius = (used.iter().map(|&i| pairs.w[i] * (pairs.q[i] - mu).norm_squared()).sum::<f64>() / total).sqrt().max(1e-9);
+        let (mut a, mut b) = (Matrix6::zeros(), Vector6::zeros());
+        for &i in &used {
+            let (q, n) = (pairs.q[i] - mu, pairs.n[i]);
+            let rot = q.cross(&n) / radius;
+            let j = Vector6::new(rot[0], rot[1], rot[2], n[0], n[1], n[2]);
+            let r = n.dot(&(pairs.q[i] - pairs.c[i]));
+            a += j * j.transpose() * pairs.w[i];
+            b -= j * (r * pairs.w[i]);
+        }
+        let eig = SymmetricEigen::new(a);
+        let (mut lo, mut hi) = (0, 0);
+        for k in 0..6 {
+            if eig.eigenvalues[k] < eig.eigenvalues[lo] {
+                lo = k;
+            }
+            if eig.eigenvalues[k] > eig.eigenvalues[hi] {
+                hi = k;
+            }
+        }
+        let (emin, emax) = (eig.eigenvalues[lo].max(0.0), eig.eigenvalues[hi]);
+        if !(emax > 0.0) {
+            stop = Stop::Degenerate;
+            break;
+        }
+        condition = if emin > 0.0 { emax / emin } else { f64::INFINITY };
+        let v = eig.eigenvectors.column(lo);
+        weakest = [v[0], v[1], v[2], v[3], v[4], v[5]];
+        let damped = if condition > ILL { a + Matrix6::identity() * (emax / ILL) } else { a };
+        let Some(step) = damped.cholesky().map(|c| c.solve(&b)) else {
+            stop = Stop::Degenerate;
+            break;
+        };
+        let w = Vector3::new(step[0], step[1], step[2]) / radius;
+        let t = Vector3::new(step[3], step[4], step[5]);
+        // apply: x -> R (x - mu) + mu + t, composed on the left of the pose
+        let r = rodrigues(&w);
+        let shift = mu + t - r * mu;
+        let cur = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
+        let nr = r * cur;
+        let nt = r * Vector3::new(m[3], m[7], m[11]) + shift;
+        m = [nr[(0, 0)], nr[(0, 1)], nr[(0, 2)], nt[0], nr[(1, 0)], nr[(1, 1)], nr[(1, 2)], nt[1], nr[(2, 0)], nr[(2, 1)], nr[(2, 2)], nt[2], 0.0, 0.0, 0.0, 1.0];
+        // how far the step moved the points at most: rotation over their radius, translation
+        let moved = w.norm() * radius * 2.0 + t.norm();
+        if moved < o.tolerance {
+            stop = Stop::Converged;
+            break;
+        }
+    }
+    // the residuals at the final pose
+    let pairs = pair(model, points, &m, weights, o);
+    let (mut sp, mut ss, mut sw) = (0.0, 0.0, 0.0);
+    for i in 0..points.len() {
+        if pairs.inlier[i] && pairs.w[i] > 0.0 {
+            let r = pairs.n[i].dot(&(pairs.q[i] - pairs.c[i]));
+            let d = model.closest([pairs.q[i][0], pairs.q[i][1], pairs.q[i][2]], f64::INFINITY).map_or(f64::NAN, |c| c.signed_distance);
+            sp += pairs.w[i] * r * r;
+            ss += pairs.w[i] * d * d;
+            sw += pairs.w[i];
+        }
+    }
+    let (rms_plane, rms_surface) = if sw > 0.0 { ((sp / sw).sqrt(), (ss / sw).sqrt()) } else { (f64::NAN, f64::NAN) };
+    Ok(IcpResult { transform: m, iterations, stop, rms_plane, rms_surface, inliers: pairs.inlier, condition, weakest })
+}

@@ -1,0 +1,131 @@
+"""icp: weighted point-to-plane ICP against the VHF tibia model."""
+
+import numpy as np
+import pytest
+
+import echovox as ev
+from echovox import transforms as tf
+
+
+@pytest.fixture(scope="module")
+def tibia(shared_data):
+    return ev.SurfaceModel.from_file(shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl")
+
+
+def surface_points(model, n, rng, where=None):
+    f = model.faces
+    centres = model.vertices[f].mean(axis=1)
+    pick = np.flatnonzero(where(centres)) if where is not None else np.arange(len(f))
+    return centres[rng.choice(pick, n, replace=False)]
+
+
+def long_axis(model):
+    c = model.vertices - model.vertices.mean(axis=0)
+    return np.linalg.svd(c, full_matrices=False)[2][0]
+
+
+def perturb(pose, rng, mm, deg, about):
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    r = tf.from_rotvec(np.radians(deg) * axis)
+    d = rng.normal(size=3)
+    shift = np.eye(4)
+    shift[:3, 3] = mm * d / np.linalg.norm(d)
+    move = tf.compose(tf.from_rotvec(np.zeros(3), about), r, tf.from_rotvec(np.zeros(3), -about))
+    return tf.compose(shift, move, pose)
+
+
+def point_error(a, b, pts):
+    return np.max(np.linalg.norm((pts @ a[:3, :3].T + a[:3, 3]) - (pts @ b[:3, :3].T + b[:3, 3]), axis=1))
+
+
+def test_noise_free_points_recover_the_pose_to_a_micrometre_fraction(tibia):
+    rng = np.random.default_rng(0)
+    on_bone = surface_points(tibia, 25, rng)
+    truth = tf.from_rotvec([0.3, -0.2, 0.5], [10.0, -20.0, 5.0])  # PointsToModel
+    local = tf.invert(truth)
+    pts = on_bone @ local[:3, :3].T + local[:3, 3]
+    for k in range(5):
+        init = perturb(truth, rng, 2.0, 2.0, on_bone.mean(axis=0))
+        res = ev.icp(tibia, pts, init, max_iterations=100, tolerance=1e-10, max_distance=20.0)
+        assert res.stop == "converged", res
+        assert point_error(res.transform, truth, pts) < 1e-6
+        assert res.rms_surface < 1e-6 and res.inliers.all()
+        assert np.allclose(res.transform[:3, :3] @ res.transform[:3, :3].T, np.eye(3), atol=1e-12)
+
+
+def test_same_input_same_bits(tibia):
+    rng = np.random.default_rng(1)
+    pts = surface_points(tibia, 25, rng) + rng.normal(scale=0.3, size=(25, 3))
+    init = tf.from_rotvec([0.01, 0.02, 0.0], [1.0, 0.5, -1.0])
+    a = ev.icp(tibia, pts, init, kernel="huber", kernel_scale=0.5)
+    b = ev.icp(tibia, pts, init, kernel="huber", kernel_scale=0.5)
+    assert np.array_equal(a.transform, b.transform) and a.iterations == b.iterations
+
+
+def test_shaft_points_are_weak_in_rotation_about_the_long_axis(tibia):
+    rng = np.random.default_rng(2)
+    axis = long_axis(tibia)
+    centre = tibia.vertices.mean(axis=0)
+    along = (tibia.vertices - centre) @ axis
+    span = along.max() - along.min()
+
+    def shaft(c):
+        s = (c - centre) @ axis
+        return np.abs(s) < 0.15 * span
+
+    shaft_fit = ev.icp(tibia, surface_points(tibia, 25, rng, shaft), np.eye(4))
+    assert abs(shaft_fit.weakest_rotation_axis @ axis) > 0.9
+    # points on either end of the bone (condyles, malleolus) pin that rotation far better
+    for end in (1, -1):
+        end_fit = ev.icp(tibia, surface_points(tibia, 25, rng, lambda c: end * ((c - centre) @ axis) > 0.35 * span), np.eye(4))
+        assert shaft_fit.condition > 3 * end_fit.condition
+
+
+def test_outliers_are_left_out_and_kernels_work(tibia):
+    rng = np.random.default_rng(3)
+    on_bone = surface_points(tibia, 30, rng)
+    pts = on_bone.copy()
+    normals = tibia.closest_points(pts).normal
+    pts[:3] += 6.0 * normals[:3]  # three points 6 mm off the surface
+    init = tf.from_rotvec([0.0, 0.0, 0.005], [0.5, 0.0, 0.0])
+    res = ev.icp(tibia, pts, init, max_distance=4.0, tolerance=1e-9, max_iterations=60)
+    assert not res.inliers[:3].any() and res.inliers[3:].all()
+    assert point_error(res.transform, np.eye(4), on_bone[3:]) < 1e-5
+    for kernel in ("huber", "tukey", "cauchy"):
+        r = ev.icp(tibia, pts, init, max_distance=20.0, kernel=kernel, kernel_scale=0.5, tolerance=1e-9, max_iterations=100)
+        assert point_error(r.transform, np.eye(4), on_bone[3:]) < (0.05 if kernel != "huber" else 0.5), kernel
+    trimmed = ev.icp(tibia, pts, init, max_distance=20.0, trim_fraction=0.2, tolerance=1e-9, max_iterations=60)
+    assert not trimmed.inliers[:3].any()
+    vertex = ev.icp(tibia, on_bone, init, correspondence="vertex")
+    assert vertex.stop in ("converged", "max_iterations") and point_error(vertex.transform, np.eye(4), on_bone) < 1.0
+
+
+def test_stop_reasons_and_bad_frames(tibia):
+    rng = np.random.default_rng(4)
+    pts = surface_points(tibia, 10, rng)
+    far = ev.icp(tibia, pts + 100.0, np.eye(4), max_distance=1.0)
+    assert far.stop == "too_few_correspondences" and not far.inliers.any()
+    with_nan = pts.copy()
+    with_nan[0] = np.nan
+    res = ev.icp(tibia, with_nan, np.eye(4))
+    assert not res.inliers[0] and res.inliers[1:].all()
+
+
+@pytest.mark.parametrize("kwargs, error, message", [
+    (dict(init=np.eye(3)), ValueError, "init"),
+    (dict(init=np.diag([1.0, 1.0, -1.0, 1.0])), ValueError, "rigid"),
+    (dict(kernel="l1"), ValueError, "kernel"),
+    (dict(correspondence="nearest"), ValueError, "correspondence"),
+    (dict(max_distance=0.0), ValueError, "max_distance"),
+    (dict(trim_fraction=1.0), ValueError, "trim_fraction"),
+    (dict(max_iterations=0), ValueError, "max_iterations"),
+    (dict(weights=np.ones(3)), ValueError, "weights"),
+    (dict(points=np.zeros((5, 2))), ValueError, "points"),
+    (dict(model="tibia"), TypeError, "SurfaceModel"),
+])
+def test_bad_arguments_raise_clear_errors(tibia, kwargs, error, message):
+    args = dict(model=tibia, points=np.zeros((10, 3)), init=np.eye(4))
+    args.update(kwargs)
+    with pytest.raises(error, match=message):
+        ev.icp(**args)
