@@ -51,3 +51,13 @@ def as_int(value, name: str, *, minimum: int = 0) -> int:
     if value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value}")
     return int(value)
+
+
+def as_weights(value, n: int, name: str = "weights") -> np.ndarray | None:
+    """Optional per-point weights: None, or a finite float64 array of shape (n,)."""
+    if value is None:
+        return None
+    w = as_float_array(value, name, ndim=1)
+    if w.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {w.shape}")
+    return w

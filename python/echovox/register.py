@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _core
-from ._checks import as_float_array
+from ._checks import as_float_array, as_weights
 
 __all__ = ["rigid_register", "RigidRegistration", "icp", "IcpResult"]
 
@@ -42,11 +42,7 @@ def rigid_register(source, target, weights=None, scale: bool = False) -> RigidRe
         raise ValueError(f"source and target must have shape (N, 3), got {src.shape} and {dst.shape}")
     if src.shape != dst.shape:
         raise ValueError(f"source and target must pair up point by point, got {src.shape} and {dst.shape}")
-    w = None
-    if weights is not None:
-        w = as_float_array(weights, "weights", ndim=1)
-        if w.shape != (len(src),):
-            raise ValueError(f"weights must have shape ({len(src)},), got {w.shape}")
+    w = as_weights(weights, len(src))
     if not isinstance(scale, (bool, np.bool_)):
         raise TypeError(f"scale must be True or False, got {scale!r}")
     m, s, fre, residuals = _core.rigid_register(src, dst, w, bool(scale))
@@ -113,11 +109,7 @@ def icp(model, points, init, weights=None, max_iterations: int = 30, max_distanc
     m, single = as_poses(init, "init")
     if not single:
         raise ValueError(f"init must be one 4x4 pose, got shape {m.shape}")
-    w = None
-    if weights is not None:
-        w = as_float_array(weights, "weights", ndim=1)
-        if w.shape != (len(p),):
-            raise ValueError(f"weights must have shape ({len(p)},), got {w.shape}")
+    w = as_weights(weights, len(p))
     if kernel not in KERNELS:
         raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
     if correspondence not in ("mesh", "vertex"):
