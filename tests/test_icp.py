@@ -129,3 +129,17 @@ def test_bad_arguments_raise_clear_errors(tibia, kwargs, error, message):
     args.update(kwargs)
     with pytest.raises(error, match=message):
         ev.icp(**args)
+
+
+def test_noisy_problems_converge_without_cycling(tibia):
+    # the pairs change with the pose; without its step control ICP can cycle between them and
+    # never meet the tolerance. Here every step must lower the cost, so it converges.
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        on_bone = surface_points(tibia, 25, rng)
+        normals = tibia.closest_points(on_bone).normal
+        pts = on_bone + rng.normal(scale=0.3, size=(25, 1)) * normals
+        init = perturb(np.eye(4), rng, 4.0, 4.0, pts.mean(axis=0))
+        res = ev.icp(tibia, pts, init, tolerance=1e-9, max_iterations=100)
+        assert res.stop == "converged", res.stop
+        assert res.rms_surface < 0.5

@@ -8,7 +8,9 @@
 //! frame centred at the points' weighted centroid with rotations scaled by their RMS radius
 //! (so that rotation and translation are commensurate), with Levenberg damping when the
 //! equations are ill-conditioned; it is applied as an exact rotation (Rodrigues) about the
-//! centroid, so the pose stays orthonormal. Weights enter the equations once.
+//! centroid, so the pose stays orthonormal, and halved until it lowers the robust cost with the
+//! new pairs (pairs change with the pose; a full step can overshoot and cycle between them).
+//! Weights enter the equations once.
 
 use crate::error::{CoreError, Result};
 use crate::spatial::surface::SurfaceModel;
@@ -116,6 +118,43 @@ fn kernel_weight(k: Kernel, scale: f64, r: f64) -> f64 {
     }
 }
 
+/// The robust cost of one residual (`r^2` near 0 for every kernel), capped at its value at
+/// `cap` so that pairs lost to the maximum distance do not make a step look better.
+fn kernel_cost(k: Kernel, scale: f64, cap: f64, r: f64) -> f64 {
+    let rho = |r: f64| {
+        let a = r.abs() / scale;
+        let s2 = scale * scale;
+        match k {
+            Kernel::L2 => r * r,
+            Kernel::Huber => {
+                if a <= 1.0 {
+                    r * r
+                } else {
+                    s2 * (2.0 * a - 1.0)
+                }
+            }
+            Kernel::Tukey => s2 / 3.0 * (1.0 - (1.0 - a.min(1.0) * a.min(1.0)).powi(3)),
+            Kernel::Cauchy => s2 * (1.0 + a * a).ln(),
+        }
+    };
+    rho(r.abs().min(cap))
+}
+
+/// The cost the steps must lower: robust costs of the point-to-plane residuals, points without
+/// a pair (or trimmed) at the cap, each times its given weight.
+fn total_cost(pairs: &Pairs, points: &[[f64; 3]], weights: Option<&[f64]>, o: &IcpOptions) -> f64 {
+    let mut c = 0.0;
+    for i in 0..points.len() {
+        let given = weights.map_or(1.0, |w| w[i]);
+        if given == 0.0 || !points[i].iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        let r = if pairs.inlier[i] { pairs.n[i].dot(&(pairs.q[i] - pairs.c[i])) } else { o.max_distance };
+        c += given * kernel_cost(o.kernel, o.kernel_scale, o.max_distance, r);
+    }
+    c
+}
+
 fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Result<()> {
     if o.max_iterations == 0 {
         return Err(CoreError::new("max_iterations must be >= 1"));
@@ -199,6 +238,16 @@ fn rodrigues(w: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::identity() + kx * theta.sin() + kx * kx * (1.0 - theta.cos())
 }
 
+/// `m` moved by the rotation `w` (axis times angle) about `mu` and then by `t`.
+fn moved_pose(m: &[f64; 16], w: &Vector3<f64>, t: &Vector3<f64>, mu: &Vector3<f64>) -> [f64; 16] {
+    let r = rodrigues(w);
+    let shift = mu + t - r * mu;
+    let cur = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
+    let nr = r * cur;
+    let nt = r * Vector3::new(m[3], m[7], m[11]) + shift;
+    [nr[(0, 0)], nr[(0, 1)], nr[(0, 2)], nt[0], nr[(1, 0)], nr[(1, 1)], nr[(1, 2)], nt[1], nr[(2, 0)], nr[(2, 1)], nr[(2, 2)], nt[2], 0.0, 0.0, 0.0, 1.0]
+}
+
 /// Registers `points` (in their own frame) to the model, starting from `init` (PointsToModel).
 pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Result<IcpResult> {
     check(points, init, weights, o)?;
@@ -206,8 +255,9 @@ pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights:
     let mut stop = Stop::MaxIterations;
     let mut iterations = 0;
     let (mut condition, mut weakest) = (f64::INFINITY, [0.0; 6]);
+    let mut pairs = pair(model, points, &m, weights, o);
+    let mut cost = total_cost(&pairs, points, weights, o);
     for _ in 0..o.max_iterations {
-        let pairs = pair(model, points, &m, weights, o);
         let used: Vec<usize> = (0..points.len()).filter(|&i| pairs.inlier[i] && pairs.w[i] > 0.0).collect();
         if used.len() < MIN_PAIRS {
             stop = Stop::TooFewCorrespondences;
@@ -249,17 +299,29 @@ pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights:
             stop = Stop::Degenerate;
             break;
         };
-        let w = Vector3::new(step[0], step[1], step[2]) / radius;
-        let t = Vector3::new(step[3], step[4], step[5]);
-        // apply: x -> R (x - mu) + mu + t, composed on the left of the pose
-        let r = rodrigues(&w);
-        let shift = mu + t - r * mu;
-        let cur = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
-        let nr = r * cur;
-        let nt = r * Vector3::new(m[3], m[7], m[11]) + shift;
-        m = [nr[(0, 0)], nr[(0, 1)], nr[(0, 2)], nt[0], nr[(1, 0)], nr[(1, 1)], nr[(1, 2)], nt[1], nr[(2, 0)], nr[(2, 1)], nr[(2, 2)], nt[2], 0.0, 0.0, 0.0, 1.0];
+        // the Gauss-Newton step, halved until it lowers the cost with the new pairs (the
+        // pairs change with the pose, so a full step can overshoot and cycle)
+        let mut accepted = None;
+        let mut scale = 1.0;
+        for _ in 0..8 {
+            let w = Vector3::new(step[0], step[1], step[2]) * (scale / radius);
+            let t = Vector3::new(step[3], step[4], step[5]) * scale;
+            let candidate = moved_pose(&m, &w, &t, &mu);
+            let next = pair(model, points, &candidate, weights, o);
+            let next_cost = total_cost(&next, points, weights, o);
+            if next_cost <= cost {
+                accepted = Some((candidate, next, next_cost, w.norm() * radius * 2.0 + t.norm()));
+                break;
+            }
+            scale *= 0.5;
+        }
+        let Some((candidate, next, next_cost, moved)) = accepted else {
+            // no step lowers the cost: a minimum, as far as these steps can tell
+            stop = Stop::Converged;
+            break;
+        };
+        (m, pairs, cost) = (candidate, next, next_cost);
         // how far the step moved the points at most: rotation over their radius, translation
-        let moved = w.norm() * radius * 2.0 + t.norm();
         if moved < o.tolerance {
             stop = Stop::Converged;
             break;
