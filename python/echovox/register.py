@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _core
-from ._checks import as_float_array, as_weights
+from ._checks import as_float_array, as_int, as_poses, as_weights
+from .surface import SurfaceModel
 
 __all__ = ["rigid_register", "RigidRegistration", "icp", "IcpResult"]
 
@@ -97,10 +98,6 @@ def icp(model, points, init, weights=None, max_iterations: int = 30, max_distanc
     and takes one Gauss–Newton step of the point-to-plane residuals; it stops when a step moves
     the points by less than ``tolerance`` mm. Non-finite points and points of weight 0 are left
     out (not inliers). Deterministic: the same input gives the same bits."""
-    from ._checks import as_poses, as_int
-
-    from .surface import SurfaceModel
-
     if not isinstance(model, SurfaceModel):
         raise TypeError(f"model must be an echovox.SurfaceModel, got {type(model).__name__}")
     p = as_float_array(points, "points", ndim=2, finite=False)

@@ -110,54 +110,51 @@ class SurfaceModel:
         mm (exact: the nearest point over all triangles). Non-finite points are not found,
         never an error. Releases the GIL and runs on all cores; the result does not depend on
         the thread count."""
-        p, single, md = self._queries(points, max_distance)
-        q, d, t, f, n, ok = self._core.closest_points(p, md)
-        out = ClosestPoints(points=q, distance=d, triangle=t, feature=f, normal=n, found=ok)
-        if single:
-            out = ClosestPoints(*(a[0] for a in (q, d, t, f, n, ok)))
-        return out
+        p, single = _rows(points, "points")
+        return _result(ClosestPoints, self._core.closest_points(p, _max_distance(max_distance)), single)
 
     def nearest_vertices(self, points, max_distance: float = np.inf) -> NearestVertices:
         """The nearest vertex to each of the (N, 3) ``points`` within ``max_distance`` mm, from a
         kd-tree over the distinct vertex positions (faster than ``closest_points``; exact only at
         the vertices). Releases the GIL and runs on all cores."""
-        p, single, md = self._queries(points, max_distance)
-        out = self._core.nearest_vertices(p, md)
-        return NearestVertices(*(a[0] for a in out)) if single else NearestVertices(*out)
-
-    def _queries(self, points, max_distance):
-        p = as_float_array(points, "points", ndim=(1, 2), finite=False)
-        if p.shape[-1:] != (3,):
-            raise ValueError(f"points must have shape (3,) or (N, 3), got {p.shape}")
-        try:
-            md = float(max_distance)
-        except (TypeError, ValueError):
-            raise TypeError(f"max_distance must be a number, got {max_distance!r}") from None
-        if not md >= 0:
-            raise ValueError(f"max_distance must be >= 0, got {max_distance!r}")
-        return np.ascontiguousarray(p.reshape(-1, 3)), p.ndim == 1, md
+        p, single = _rows(points, "points")
+        return _result(NearestVertices, self._core.nearest_vertices(p, _max_distance(max_distance)), single)
 
     def raycast(self, origins, directions, max_distance: float = np.inf, cull_back_faces: bool = False) -> RayHits:
         """The first point where each ray (origins and directions (N, 3) or (3,), directions of
-        any non-zero length) meets the surface within ``max_distance`` mm: for A-mode beams and
-        depth maps. With ``cull_back_faces`` triangles met from behind are passed through. Releases
-        the GIL and runs on all cores."""
-        o = as_float_array(origins, "origins", ndim=(1, 2), finite=False)
-        d = as_float_array(directions, "directions", ndim=(1, 2), finite=False)
-        single = o.ndim == 1 and d.ndim == 1
-        if o.shape[-1:] != (3,) or d.shape[-1:] != (3,):
-            raise ValueError(f"origins and directions must have shape (3,) or (N, 3), got {o.shape} and {d.shape}")
-        o, d = np.broadcast_arrays(o.reshape(-1, 3), d.reshape(-1, 3)) if len(o.reshape(-1, 3)) == 1 or len(d.reshape(-1, 3)) == 1 else (o.reshape(-1, 3), d.reshape(-1, 3))
+        any non-zero length; one origin or one direction is shared by all rays) meets the surface
+        within ``max_distance`` mm: for A-mode beams and depth maps. With ``cull_back_faces``
+        triangles met from behind are passed through. Releases the GIL and runs on all cores."""
+        (o, one_o), (d, one_d) = _rows(origins, "origins"), _rows(directions, "directions")
+        if len(o) != len(d) and 1 in (len(o), len(d)):
+            o, d = (np.ascontiguousarray(a) for a in np.broadcast_arrays(o, d))
         if o.shape != d.shape:
             raise ValueError(f"origins and directions must pair up, got {o.shape} and {d.shape}")
-        md = float(max_distance)
-        if not md >= 0:
-            raise ValueError(f"max_distance must be >= 0, got {max_distance!r}")
-        out = self._core.raycast(np.ascontiguousarray(o), np.ascontiguousarray(d), md, bool(cull_back_faces))
-        hits = RayHits(*out)
-        if single:
-            hits = RayHits(*(a[0] for a in out))
-        return hits
+        out = self._core.raycast(o, d, _max_distance(max_distance), bool(cull_back_faces))
+        return _result(RayHits, out, one_o and one_d)
 
     def __repr__(self) -> str:
         return f"SurfaceModel({len(self.vertices)} vertices, {len(self.faces)} triangles)"
+
+
+def _rows(points, name: str) -> tuple[np.ndarray, bool]:
+    """(3,) or (N, 3) points as a contiguous (N, 3) float64 array, and whether one was given."""
+    p = as_float_array(points, name, ndim=(1, 2), finite=False)
+    if p.shape[-1:] != (3,):
+        raise ValueError(f"{name} must have shape (3,) or (N, 3), got {p.shape}")
+    return np.ascontiguousarray(p.reshape(-1, 3)), p.ndim == 1
+
+
+def _max_distance(value) -> float:
+    try:
+        md = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"max_distance must be a number, got {value!r}") from None
+    if not md >= 0:
+        raise ValueError(f"max_distance must be >= 0, got {value!r}")
+    return md
+
+
+def _result(kind, arrays, single: bool):
+    """The engine's arrays as a result of ``kind``; its rows' first entries for one query."""
+    return kind(*(a[0] for a in arrays)) if single else kind(*arrays)

@@ -8,6 +8,16 @@ use pyo3::prelude::*;
 
 use crate::{slice_of, value_error};
 
+/// The arrays the queries return.
+type Rows<'py> = Bound<'py, PyArray2<f64>>;
+type Col<'py, T> = Bound<'py, PyArray1<T>>;
+
+/// Points stored x, y, z after each other as an (N, 3) array.
+fn rows3(py: Python<'_>, v: Vec<f64>) -> PyResult<Rows<'_>> {
+    let n = v.len() / 3;
+    PyArray1::from_vec(py, v).reshape([n, 3])
+}
+
 #[pyclass(module = "echovox._core", name = "SurfaceModel", frozen)]
 pub struct PySurfaceModel {
     inner: SurfaceModel,
@@ -42,12 +52,12 @@ impl PySurfaceModel {
         points: PyReadonlyArray2<'py, f64>,
         max_distance: f64,
     ) -> PyResult<(
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<i64>>,
-        Bound<'py, PyArray1<i8>>,
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray1<bool>>,
+        Rows<'py>,
+        Col<'py, f64>,
+        Col<'py, i64>,
+        Col<'py, i8>,
+        Rows<'py>,
+        Col<'py, bool>,
     )> {
         let p = points_of(&points, "points")?;
         let found = py.detach(|| self.inner.closest_many(&p, max_distance)).map_err(value_error)?;
@@ -61,11 +71,11 @@ impl PySurfaceModel {
             }
         }
         Ok((
-            PyArray1::from_vec(py, q).reshape([n, 3])?,
+            rows3(py, q)?,
             PyArray1::from_vec(py, d),
             PyArray1::from_vec(py, t),
             PyArray1::from_vec(py, f),
-            PyArray1::from_vec(py, nn).reshape([n, 3])?,
+            rows3(py, nn)?,
             PyArray1::from_vec(py, ok),
         ))
     }
@@ -77,7 +87,7 @@ impl PySurfaceModel {
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f64>,
         max_distance: f64,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<bool>>)> {
+    ) -> PyResult<(Rows<'py>, Col<'py, f64>, Col<'py, i64>, Rows<'py>, Col<'py, bool>)> {
         let p = points_of(&points, "points")?;
         let found = py.detach(|| self.inner.nearest_vertices(&p, max_distance)).map_err(value_error)?;
         let n = found.len();
@@ -89,7 +99,7 @@ impl PySurfaceModel {
                 (d[i], k[i], ok[i]) = (c.distance, c.vertex as i64, true);
             }
         }
-        Ok((PyArray1::from_vec(py, q).reshape([n, 3])?, PyArray1::from_vec(py, d), PyArray1::from_vec(py, k), PyArray1::from_vec(py, nn).reshape([n, 3])?, PyArray1::from_vec(py, ok)))
+        Ok((rows3(py, q)?, PyArray1::from_vec(py, d), PyArray1::from_vec(py, k), rows3(py, nn)?, PyArray1::from_vec(py, ok)))
     }
 
     /// (points, distances, triangles (-1: none), normals, front, found)
@@ -102,12 +112,12 @@ impl PySurfaceModel {
         max_distance: f64,
         cull_back_faces: bool,
     ) -> PyResult<(
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<i64>>,
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyArray1<bool>>,
+        Rows<'py>,
+        Col<'py, f64>,
+        Col<'py, i64>,
+        Rows<'py>,
+        Col<'py, bool>,
+        Col<'py, bool>,
     )> {
         let (o, d) = (points_of(&origins, "origins")?, points_of(&directions, "directions")?);
         let hits = py.detach(|| self.inner.raycast_many(&o, &d, max_distance, cull_back_faces)).map_err(value_error)?;
@@ -121,10 +131,10 @@ impl PySurfaceModel {
             }
         }
         Ok((
-            PyArray1::from_vec(py, q).reshape([n, 3])?,
+            rows3(py, q)?,
             PyArray1::from_vec(py, dist),
             PyArray1::from_vec(py, t),
-            PyArray1::from_vec(py, nn).reshape([n, 3])?,
+            rows3(py, nn)?,
             PyArray1::from_vec(py, front),
             PyArray1::from_vec(py, ok),
         ))
@@ -164,7 +174,7 @@ pub fn icp_register<'py>(
     trim_fraction: f64,
     correspondence: &str,
     tolerance: f64,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, usize, &'static str, f64, f64, Bound<'py, PyArray1<bool>>, f64, Bound<'py, PyArray1<f64>>)> {
+) -> PyResult<(Rows<'py>, usize, &'static str, f64, f64, Col<'py, bool>, f64, Col<'py, f64>)> {
     let p = points_of(&points, "points")?;
     if init.shape() != [4, 4] {
         return Err(PyValueError::new_err(format!("init must have shape (4, 4), got {:?}", init.shape())));

@@ -13,6 +13,7 @@
 //! Weights enter the equations once.
 
 use crate::error::{CoreError, Result};
+use crate::geometry::{rigidity_defect, RIGID_TOLERANCE};
 use crate::spatial::surface::SurfaceModel;
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 
@@ -86,6 +87,8 @@ struct Pairs {
     n: Vec<Vector3<f64>>,
     w: Vec<f64>,
     inlier: Vec<bool>,
+    /// distance of each paired point from its pair (to the surface itself for mesh pairs)
+    dist: Vec<f64>,
 }
 
 fn apply(m: &[f64; 16], p: &[f64; 3]) -> Vector3<f64> {
@@ -167,12 +170,8 @@ fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &Icp
     if !(0.0..1.0).contains(&o.trim_fraction) {
         return Err(CoreError::new(format!("trim_fraction must be in [0, 1), got {}", o.trim_fraction)));
     }
-    if !init.iter().all(|v| v.is_finite()) {
-        return Err(CoreError::new("init must be finite"));
-    }
-    let r = Matrix3::new(init[0], init[1], init[2], init[4], init[5], init[6], init[8], init[9], init[10]);
-    if (r.transpose() * r - Matrix3::identity()).abs().max() > 1e-6 || r.determinant() < 0.0 || init[12..] != [0.0, 0.0, 0.0, 1.0] {
-        return Err(CoreError::new("init must be a rigid transform (orthonormal rotation, last row 0 0 0 1)"));
+    if let Some(why) = rigidity_defect(init, RIGID_TOLERANCE) {
+        return Err(CoreError::new(format!("init is not a rigid transform: {why}")));
     }
     if let Some(w) = weights {
         if w.len() != points.len() {
@@ -189,8 +188,14 @@ fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &Icp
 /// which are inliers.
 fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Pairs {
     let n = points.len();
-    let mut pairs = Pairs { q: vec![Vector3::zeros(); n], c: vec![Vector3::zeros(); n], n: vec![Vector3::zeros(); n], w: vec![0.0; n], inlier: vec![false; n] };
-    let mut dist = vec![f64::INFINITY; n];
+    let mut pairs = Pairs {
+        q: vec![Vector3::zeros(); n],
+        c: vec![Vector3::zeros(); n],
+        n: vec![Vector3::zeros(); n],
+        w: vec![0.0; n],
+        inlier: vec![false; n],
+        dist: vec![f64::INFINITY; n],
+    };
     for (i, p) in points.iter().enumerate() {
         let given = weights.map_or(1.0, |w| w[i]);
         if !p.iter().all(|v| v.is_finite()) || given == 0.0 {
@@ -210,12 +215,12 @@ fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Optio
             pairs.c[i] = Vector3::new(c[0], c[1], c[2]);
             pairs.n[i] = nv;
             pairs.inlier[i] = true;
-            dist[i] = d;
+            pairs.dist[i] = d;
         }
     }
     if o.trim_fraction > 0.0 {
         let mut order: Vec<usize> = (0..n).filter(|&i| pairs.inlier[i]).collect();
-        order.sort_by(|&a, &b| dist[a].total_cmp(&dist[b]).then(a.cmp(&b)));
+        order.sort_by(|&a, &b| pairs.dist[a].total_cmp(&pairs.dist[b]).then(a.cmp(&b)));
         let keep = ((order.len() as f64) * (1.0 - o.trim_fraction)).ceil() as usize;
         for &i in &order[keep..] {
             pairs.inlier[i] = false;
@@ -327,13 +332,15 @@ pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights:
             break;
         }
     }
-    // the residuals at the final pose
-    let pairs = pair(model, points, &m, weights, o);
+    // the residuals at the final pose (`pairs` are those of `m`)
     let (mut sp, mut ss, mut sw) = (0.0, 0.0, 0.0);
     for i in 0..points.len() {
         if pairs.inlier[i] && pairs.w[i] > 0.0 {
             let r = pairs.n[i].dot(&(pairs.q[i] - pairs.c[i]));
-            let d = model.closest([pairs.q[i][0], pairs.q[i][1], pairs.q[i][2]], f64::INFINITY).map_or(f64::NAN, |c| c.signed_distance);
+            let d = match o.correspondence {
+                Correspondence::Mesh => pairs.dist[i],
+                Correspondence::Vertex => model.closest([pairs.q[i][0], pairs.q[i][1], pairs.q[i][2]], f64::INFINITY).map_or(f64::NAN, |c| c.signed_distance),
+            };
             sp += pairs.w[i] * r * r;
             ss += pairs.w[i] * d * d;
             sw += pairs.w[i];
