@@ -223,7 +223,7 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
         && matches!(MODE, MEAN | mode::MAXIMUM | LATEST)
         && std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>()
         && super::plus_linear_runs::available();
-    let mut scratch = PlusScratch::new::<T, MODE>(if (!LINEAR && comps == 1) || linear_lanes { width } else { 0 });
+    let mut scratch = PlusScratch::new::<T, LINEAR, MODE>(if (!LINEAR && comps == 1) || linear_lanes { width } else { 0 });
     for (row, (p1, segments)) in plan.rows.iter().enumerate() {
         for &(s, e) in segments {
             if s > e {
@@ -340,9 +340,12 @@ pub struct PlusScratch {
 }
 
 impl PlusScratch {
-    pub fn new<T: Pixel, const MODE: u8>(width: usize) -> Self {
-        let lanes = MODE == MEAN && std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && super::plus_nearest_mean::available();
-        let fractions = [vec![0; width], vec![0; width], vec![0; width]];
+    /// Buffers for rows of `width` pixels: the fractions for trilinear splatting, the run
+    /// lanes for nearest-neighbour 8-bit MEAN.
+    pub fn new<T: Pixel, const LINEAR: bool, const MODE: u8>(width: usize) -> Self {
+        let lanes = !LINEAR && MODE == MEAN && std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && super::plus_nearest_mean::available();
+        let f = if LINEAR { width } else { 0 };
+        let fractions = [vec![0; f], vec![0; f], vec![0; f]];
         PlusScratch { offsets: vec![0; width], starts: vec![0; width + 17], fractions, runs: lanes.then(|| super::plus_nearest_mean::Runs::new(width)) }
     }
 }
