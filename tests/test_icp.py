@@ -133,7 +133,8 @@ def test_bad_arguments_raise_clear_errors(tibia, kwargs, error, message):
 
 def test_noisy_problems_converge_without_cycling(tibia):
     # the pairs change with the pose; without its step control ICP can cycle between them and
-    # never meet the tolerance. Here every step must lower the cost, so it converges.
+    # never meet the tolerance. Here a step that raises the cost beyond the facets' ripple is
+    # halved, so it converges.
     rng = np.random.default_rng(6)
     for _ in range(20):
         on_bone = surface_points(tibia, 25, rng)
@@ -143,3 +144,44 @@ def test_noisy_problems_converge_without_cycling(tibia):
         res = ev.icp(tibia, pts, init, tolerance=1e-9, max_iterations=100)
         assert res.stop == "converged", res.stop
         assert res.rms_surface < 0.5
+
+
+def rotation_angle(a, b):
+    return np.degrees(np.arccos(np.clip((np.trace(a[:3, :3] @ b[:3, :3].T) - 1) / 2, -1, 1)))
+
+
+def test_brace_like_points_reach_the_optimum_from_five_mm_and_five_degrees(tibia):
+    # 25 points on the distal 40% of the tibia, not on its posterior quarter (where a brace
+    # sits), 0.3 mm noise along the normal, starts up to 5 mm and 5 degrees off about the
+    # points' centre: ICP must reach the optimum it reaches from the true pose (noisy
+    # 25-point problems have nearby minima: the mesh's facets ripple the cost) in 99% of trials
+    rng = np.random.default_rng(11)
+    axis = long_axis(tibia)
+    mid = tibia.vertices.mean(axis=0)
+    centres = tibia.vertices[tibia.faces].mean(axis=1)
+    s = (centres - mid) @ axis
+    distal = s > s.max() - 0.4 * (s.max() - s.min())
+    assert centres[distal, 2].mean() < mid[2]  # the distal end is at -z in this model
+    radial = centres - mid - np.outer(s, axis)
+    posterior = radial @ [0.0, 1.0, 0.0] > np.cos(np.radians(45)) * np.linalg.norm(radial, axis=1)
+    where = distal & ~posterior
+    trials, reached, errors, ref_errors = 300, 0, [], []
+    for _ in range(trials):
+        on_bone = centres[rng.choice(np.flatnonzero(where), 25, replace=False)]
+        noisy = on_bone + rng.normal(scale=0.3, size=(25, 1)) * tibia.closest_points(on_bone).normal
+        truth = tf.from_rotvec(rng.normal(size=3) * 0.5, rng.normal(size=3) * 30)  # PointsToModel
+        local = tf.invert(truth)
+        pts = noisy @ local[:3, :3].T + local[:3, 3]
+        ref = ev.icp(tibia, pts, truth)
+        init = perturb(truth, rng, rng.uniform(0, 5), rng.uniform(0, 5), noisy.mean(axis=0))
+        res = ev.icp(tibia, pts, init)
+        centre = pts.mean(axis=0)[None]
+        reached += point_error(res.transform, ref.transform, centre) < 0.1 and rotation_angle(res.transform, ref.transform) < 0.1
+        err = lambda m: (np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - noisy, axis=1).mean(), rotation_angle(m, truth))
+        errors.append(err(res.transform))
+        ref_errors.append(err(ref.transform))
+    assert reached >= 0.99 * trials, reached
+    median, ref_median = np.median(errors, axis=0), np.median(ref_errors, axis=0)
+    assert np.all(median <= ref_median * 1.05), (median, ref_median)
+    # the noise allows about 0.3 mm of mean point error and 0.7 degree on this part of the bone
+    assert median[0] < 0.4 and median[1] < 0.8, median

@@ -225,3 +225,21 @@ def test_nearest_vertices_equal_brute_force_on_the_tibia(tibia):
     assert np.all(exact.distance > 0)  # the pseudo-normal points out of the bone
     one = tibia.nearest_vertices(q[0], max_distance=0.0)
     assert not one.found and one.vertex == -1
+
+
+def test_smooth_normals_interpolate_the_vertex_normals(tibia):
+    rng = np.random.default_rng(5)
+    lo, hi = tibia.vertices.min(axis=0), tibia.vertices.max(axis=0)
+    q = rng.uniform(lo - 5, hi + 5, size=(300, 3))
+    got = tibia.closest_points(q)
+    corners = tibia.vertices[tibia.faces[got.triangle]]  # (N, 3, 3)
+    vertex_normals = tibia.nearest_vertices(corners.reshape(-1, 3)).normal.reshape(-1, 3, 3)
+    e0, e1, e2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0], got.points - corners[:, 0]
+    gram = np.stack([np.stack([np.sum(e0 * e0, 1), np.sum(e0 * e1, 1)], 1), np.stack([np.sum(e0 * e1, 1), np.sum(e1 * e1, 1)], 1)], 1)
+    vw = np.linalg.solve(gram, np.stack([np.sum(e2 * e0, 1), np.sum(e2 * e1, 1)], 1)[..., None])[..., 0]
+    bary = np.clip(np.column_stack([1 - vw.sum(1), vw]), 0, 1)
+    expected = np.einsum("nk,nkj->nj", bary, vertex_normals)
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    assert np.allclose(got.smooth_normal, expected, atol=1e-9)
+    # on a smooth bone mesh they stay close to the face normals
+    assert np.all(np.sum(got.smooth_normal * got.normal, axis=1) > np.cos(np.radians(30)))

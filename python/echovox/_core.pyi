@@ -66,7 +66,7 @@ class SurfaceModel:
     def closest_points(
         self, points: NDArray[np.float64], max_distance: float
     ) -> tuple[
-        NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.int8], NDArray[np.float64], NDArray[np.bool_]
+        NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.int8], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]
     ]: ...
     def nearest_vertices(
         self, points: NDArray[np.float64], max_distance: float

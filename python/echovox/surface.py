@@ -24,7 +24,10 @@ class ClosestPoints:
     query was not finite; those rows hold NaN, triangle -1 and feature -1. ``distance`` is
     signed: negative behind the surface (against ``normal``). ``feature`` says where on its
     triangle the point fell (FACE, EDGE or VERTEX) and ``normal`` is that feature's unit normal:
-    the face normal, or the angle-weighted pseudo-normal of the edge or vertex."""
+    the face normal, or the angle-weighted pseudo-normal of the edge or vertex.
+    ``smooth_normal`` is the vertex pseudo-normals interpolated (barycentric) at the point and
+    normalised: the normal of the smooth surface the mesh samples, which :func:`echovox.icp`
+    uses for its tangent planes."""
 
     points: np.ndarray
     distance: np.ndarray
@@ -32,6 +35,7 @@ class ClosestPoints:
     feature: np.ndarray
     normal: np.ndarray
     found: np.ndarray
+    smooth_normal: np.ndarray
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ impl PySurfaceModel {
     }
 
     /// (points, signed distances, triangles (-1: none), features (0 face, 1 edge, 2 vertex,
-    /// -1 none), normals, found)
+    /// -1 none), normals, found, smooth normals)
     #[allow(clippy::type_complexity)]
     fn closest_points<'py>(
         &self,
@@ -58,15 +58,18 @@ impl PySurfaceModel {
         Col<'py, i8>,
         Rows<'py>,
         Col<'py, bool>,
+        Rows<'py>,
     )> {
         let p = points_of(&points, "points")?;
         let found = py.detach(|| self.inner.closest_many(&p, max_distance)).map_err(value_error)?;
         let n = found.len();
         let (mut q, mut d, mut t, mut f, mut nn, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![-1i8; n], vec![f64::NAN; 3 * n], vec![false; n]);
+        let mut sn = vec![f64::NAN; 3 * n];
         for (i, c) in found.iter().enumerate() {
             if let Some(c) = c {
                 q[3 * i..3 * i + 3].copy_from_slice(&c.point);
                 nn[3 * i..3 * i + 3].copy_from_slice(&c.normal);
+                sn[3 * i..3 * i + 3].copy_from_slice(&c.smooth_normal);
                 (d[i], t[i], f[i], ok[i]) = (c.signed_distance, c.triangle as i64, c.feature as i8, true);
             }
         }
@@ -77,6 +80,7 @@ impl PySurfaceModel {
             PyArray1::from_vec(py, f),
             rows3(py, nn)?,
             PyArray1::from_vec(py, ok),
+            rows3(py, sn)?,
         ))
     }
 

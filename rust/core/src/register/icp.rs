@@ -1,15 +1,18 @@
 //! Weighted point-to-plane ICP of a few measured points against a surface model.
 //!
 //! Each iteration pairs every point (moved by the current pose) with its closest point on the
-//! surface (or nearest vertex) and that feature's normal, keeps the pairs within
+//! surface and the smooth normal there (the vertex pseudo-normals interpolated at that point:
+//! the tangent plane of the smooth bone the mesh samples), or with its nearest vertex and that
+//! vertex's pseudo-normal, keeps the pairs within
 //! `max_distance` (and, with trimming, the best fraction of them), weighs them by the given
 //! weights times the robust kernel's IRLS weight, and takes one Gauss–Newton step on the 6x6
 //! normal equations of the point-to-plane residuals `n . (q - c)`. The step is solved in a
 //! frame centred at the points' weighted centroid with rotations scaled by their RMS radius
 //! (so that rotation and translation are commensurate), with Levenberg damping when the
 //! equations are ill-conditioned; it is applied as an exact rotation (Rodrigues) about the
-//! centroid, so the pose stays orthonormal, and halved until it lowers the robust cost with the
-//! new pairs (pairs change with the pose; a full step can overshoot and cycle between them).
+//! centroid, so the pose stays orthonormal, and halved while it raises the robust cost with the
+//! new pairs by more than the facets' ripple (pairs change with the pose; a full step can
+//! overshoot and cycle between them, and a strictly descending one stops in the ripples).
 //! Weights enter the equations once.
 
 use crate::error::{CoreError, Result};
@@ -78,6 +81,11 @@ pub struct IcpResult {
 
 /// Fewest correspondences for the 6 unknowns.
 const MIN_PAIRS: usize = 6;
+/// A step may raise the cost by this fraction and still be taken whole: the mesh's facets make
+/// ripples of about this size in the cost, with shallow minima of their own along weakly
+/// constrained directions (0.1–1 degree apart for 25 points on a tibia) that a strictly
+/// descending step would stop in.
+const RIPPLE: f64 = 1e-3;
 /// Condition number above which the step is damped.
 const ILL: f64 = 1e8;
 
@@ -203,7 +211,7 @@ fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Optio
         }
         let q = apply(m, p);
         let found = match o.correspondence {
-            Correspondence::Mesh => model.closest([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.signed_distance.abs())),
+            Correspondence::Mesh => model.closest([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.smooth_normal, c.signed_distance.abs())),
             Correspondence::Vertex => model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance)),
         };
         if let Some((c, nrm, d)) = found {
@@ -314,7 +322,7 @@ pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights:
             let candidate = moved_pose(&m, &w, &t, &mu);
             let next = pair(model, points, &candidate, weights, o);
             let next_cost = total_cost(&next, points, weights, o);
-            if next_cost <= cost {
+            if next_cost <= cost * (1.0 + RIPPLE) {
                 accepted = Some((candidate, next, next_cost, w.norm() * radius * 2.0 + t.norm()));
                 break;
             }
@@ -349,3 +357,4 @@ pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights:
     let (rms_plane, rms_surface) = if sw > 0.0 { ((sp / sw).sqrt(), (ss / sw).sqrt()) } else { (f64::NAN, f64::NAN) };
     Ok(IcpResult { transform: m, iterations, stop, rms_plane, rms_surface, inliers: pairs.inlier, condition, weakest })
 }
+

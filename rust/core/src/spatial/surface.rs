@@ -36,6 +36,9 @@ pub struct Closest {
     pub feature: Feature,
     /// unit normal of the feature (outward for consistently wound, closed meshes)
     pub normal: [f64; 3],
+    /// the vertex pseudo-normals interpolated at the point (barycentric), normalised: the
+    /// normal of the smooth surface the mesh samples
+    pub smooth_normal: [f64; 3],
 }
 
 /// Where a ray first meets the surface.
@@ -219,7 +222,23 @@ impl SurfaceModel {
             return None;
         }
         let signed_distance = if dot(d, normal) < 0.0 { -distance } else { distance };
-        Some(Closest { point, signed_distance, triangle: t as u32, feature, normal })
+        let smooth_normal = self.interpolated_normal(idx, point);
+        Some(Closest { point, signed_distance, triangle: t as u32, feature, normal, smooth_normal })
+    }
+
+    /// The vertex normals of the triangle with vertices `idx` interpolated at `point` (on it).
+    fn interpolated_normal(&self, idx: [u32; 3], point: V) -> V {
+        let p = idx.map(|k| { let v = self.mesh.vertices()[k as usize]; [v.x, v.y, v.z] });
+        let (e0, e1, e2) = (sub(p[1], p[0]), sub(p[2], p[0]), sub(point, p[0]));
+        let (d00, d01, d11, d20, d21) = (dot(e0, e0), dot(e0, e1), dot(e1, e1), dot(e2, e0), dot(e2, e1));
+        let den = d00 * d11 - d01 * d01;
+        let (v, w) = ((d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den);
+        let u = 1.0 - v - w;
+        let mut n = [0.0; 3];
+        for (k, b) in [u, v, w].into_iter().enumerate() {
+            add_scaled(&mut n, self.vertex_normals[idx[k] as usize], b.clamp(0.0, 1.0));
+        }
+        unit(n)
     }
 
     /// The nearest vertex to `p` within `max_distance` (kd-tree), or None (also for a
