@@ -13,6 +13,7 @@ from .register import IcpResult, RigidRegistration, icp, rigid_register
 from .repository import TransformRepository
 from .resample import nearest_indices, resample_poses, resample_sequence_transform
 from .surface import ClosestPoints, NearestVertices, RayHits, SurfaceModel
+from .track import BoneTracker, TrackState, TrackStates, anatomical_frame
 
 __all__ = [
     "__version__",
@@ -37,4 +38,8 @@ __all__ = [
     "ClosestPoints",
     "RayHits",
     "NearestVertices",
+    "BoneTracker",
+    "TrackState",
+    "TrackStates",
+    "anatomical_frame",
 ]

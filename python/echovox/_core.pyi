@@ -96,3 +96,36 @@ def icp_register(
     correspondence: str,
     tolerance: float,
 ) -> tuple[NDArray[np.float64], int, str, float, float, NDArray[np.bool_], float, NDArray[np.float64]]: ...
+
+def track_status_names() -> list[str]: ...
+
+class BoneTracker:
+    def __init__(
+        self,
+        model: SurfaceModel,
+        init: NDArray[np.float64],
+        max_speed: float,
+        jitter: float,
+        min_points: int,
+        max_iterations: int,
+        max_distance: float,
+        kernel: str,
+        kernel_scale: float,
+        trim_fraction: float,
+        correspondence: str,
+        tolerance: float,
+    ) -> None: ...
+    def update(
+        self, points: NDArray[np.float64], weights: NDArray[np.float64] | None, timestamp: float
+    ) -> tuple[NDArray[np.float64], str, float, float, int, bool, float, int, bool]: ...
+    def update_many(
+        self, points: NDArray[np.float64], weights: NDArray[np.float64] | None, timestamps: NDArray[np.float64]
+    ) -> tuple[
+        NDArray[np.float64], NDArray[np.int8], NDArray[np.float64], NDArray[np.uint32], NDArray[np.bool_], NDArray[np.float64],
+        NDArray[np.uint32], NDArray[np.bool_]
+    ]: ...
+    @property
+    def pose(self) -> NDArray[np.float64]: ...
+    @property
+    def last_time(self) -> float | None: ...
+    def reset(self, pose: NDArray[np.float64]) -> None: ...

@@ -8,6 +8,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 mod spatial;
+mod track;
 mod volume;
 
 pub(crate) fn value_error(e: CoreError) -> PyErr {
@@ -166,6 +167,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<volume::PyReconstructor>()?;
     m.add_class::<spatial::PySurfaceModel>()?;
     m.add_function(wrap_pyfunction!(spatial::icp_register, m)?)?;
+    m.add_class::<track::PyBoneTracker>()?;
+    m.add_function(wrap_pyfunction!(track::track_status_names, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

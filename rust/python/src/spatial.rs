@@ -13,17 +13,17 @@ type Rows<'py> = Bound<'py, PyArray2<f64>>;
 type Col<'py, T> = Bound<'py, PyArray1<T>>;
 
 /// Points stored x, y, z after each other as an (N, 3) array.
-fn rows3(py: Python<'_>, v: Vec<f64>) -> PyResult<Rows<'_>> {
+pub(crate) fn rows3(py: Python<'_>, v: Vec<f64>) -> PyResult<Rows<'_>> {
     let n = v.len() / 3;
     PyArray1::from_vec(py, v).reshape([n, 3])
 }
 
 #[pyclass(module = "echovox._core", name = "SurfaceModel", frozen)]
 pub struct PySurfaceModel {
-    inner: SurfaceModel,
+    pub(crate) inner: SurfaceModel,
 }
 
-fn points_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<[f64; 3]>> {
+pub(crate) fn points_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<[f64; 3]>> {
     if a.shape()[1] != 3 {
         return Err(PyValueError::new_err(format!("{name} must have shape (N, 3), got {:?}", a.shape())));
     }
@@ -160,6 +160,23 @@ impl PySurfaceModel {
     }
 }
 
+/// The ICP options from their Python spelling.
+pub(crate) fn icp_options(max_iterations: usize, max_distance: f64, kernel: &str, kernel_scale: f64, trim_fraction: f64, correspondence: &str, tolerance: f64) -> PyResult<IcpOptions> {
+    let kernel = match kernel {
+        "l2" => Kernel::L2,
+        "huber" => Kernel::Huber,
+        "tukey" => Kernel::Tukey,
+        "cauchy" => Kernel::Cauchy,
+        _ => return Err(PyValueError::new_err(format!("kernel must be 'l2', 'huber', 'tukey' or 'cauchy', got {kernel:?}"))),
+    };
+    let correspondence = match correspondence {
+        "mesh" => Correspondence::Mesh,
+        "vertex" => Correspondence::Vertex,
+        _ => return Err(PyValueError::new_err(format!("correspondence must be 'mesh' or 'vertex', got {correspondence:?}"))),
+    };
+    Ok(IcpOptions { max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance })
+}
+
 /// Point-to-plane ICP of `points` against `model` from `init`: (transform, iterations, stop,
 /// rms_plane, rms_surface, inliers, condition, weakest direction).
 #[pyfunction]
@@ -184,20 +201,8 @@ pub fn icp_register<'py>(
         return Err(PyValueError::new_err(format!("init must have shape (4, 4), got {:?}", init.shape())));
     }
     let m: [f64; 16] = slice_of(&init, "init")?.try_into().expect("4 x 4");
-    let kernel = match kernel {
-        "l2" => Kernel::L2,
-        "huber" => Kernel::Huber,
-        "tukey" => Kernel::Tukey,
-        "cauchy" => Kernel::Cauchy,
-        _ => return Err(PyValueError::new_err(format!("kernel must be 'l2', 'huber', 'tukey' or 'cauchy', got {kernel:?}"))),
-    };
-    let correspondence = match correspondence {
-        "mesh" => Correspondence::Mesh,
-        "vertex" => Correspondence::Vertex,
-        _ => return Err(PyValueError::new_err(format!("correspondence must be 'mesh' or 'vertex', got {correspondence:?}"))),
-    };
+    let o = icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)?;
     let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
-    let o = IcpOptions { max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance };
     let r = py.detach(|| icp::icp(&model.inner, &p, &m, w, &o)).map_err(crate::value_error)?;
     let stop = match r.stop {
         Stop::Converged => "converged",

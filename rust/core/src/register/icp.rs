@@ -86,8 +86,8 @@ const MIN_PAIRS: usize = 6;
 /// constrained directions (0.1–1 degree apart for 25 points on a tibia) that a strictly
 /// descending step would stop in.
 const RIPPLE: f64 = 1e-3;
-/// Condition number above which the step is damped.
-const ILL: f64 = 1e8;
+/// Condition number above which the step is damped (and a tracker calls the frame degenerate).
+pub const ILL: f64 = 1e8;
 
 struct Pairs {
     q: Vec<Vector3<f64>>,
@@ -166,7 +166,8 @@ fn total_cost(pairs: &Pairs, points: &[[f64; 3]], weights: Option<&[f64]>, o: &I
     c
 }
 
-fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Result<()> {
+/// Checks the options alone (for callers that run ICP many times).
+pub fn check_options(o: &IcpOptions) -> Result<()> {
     if o.max_iterations == 0 {
         return Err(CoreError::new("max_iterations must be >= 1"));
     }
@@ -178,6 +179,11 @@ fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &Icp
     if !(0.0..1.0).contains(&o.trim_fraction) {
         return Err(CoreError::new(format!("trim_fraction must be in [0, 1), got {}", o.trim_fraction)));
     }
+    Ok(())
+}
+
+fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Result<()> {
+    check_options(o)?;
     if let Some(why) = rigidity_defect(init, RIGID_TOLERANCE) {
         return Err(CoreError::new(format!("init is not a rigid transform: {why}")));
     }
@@ -261,8 +267,39 @@ fn moved_pose(m: &[f64; 16], w: &Vector3<f64>, t: &Vector3<f64>, mu: &Vector3<f6
     [nr[(0, 0)], nr[(0, 1)], nr[(0, 2)], nt[0], nr[(1, 0)], nr[(1, 1)], nr[(1, 2)], nt[1], nr[(2, 0)], nr[(2, 1)], nr[(2, 2)], nt[2], 0.0, 0.0, 0.0, 1.0]
 }
 
+fn iterate(m: &[f64; 16], iteration: usize, cost: f64, pairs: &Pairs) -> Iterate {
+    let (mut sp, mut sw, mut inliers) = (0.0, 0.0, 0);
+    for i in 0..pairs.q.len() {
+        if pairs.inlier[i] && pairs.w[i] > 0.0 {
+            let r = pairs.n[i].dot(&(pairs.q[i] - pairs.c[i]));
+            sp += pairs.w[i] * r * r;
+            sw += pairs.w[i];
+            inliers += 1;
+        }
+    }
+    Iterate { transform: *m, iteration, cost, rms: if sw > 0.0 { (sp / sw).sqrt() } else { f64::NAN }, inliers }
+}
+
 /// Registers `points` (in their own frame) to the model, starting from `init` (PointsToModel).
 pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Result<IcpResult> {
+    icp_visiting(model, points, init, weights, o, &mut |_| {})
+}
+
+/// One pose ICP went through: the start, then the pose after each step.
+#[derive(Clone, Copy, Debug)]
+pub struct Iterate {
+    pub transform: [f64; 16],
+    /// the number of steps taken to reach it (0: the start)
+    pub iteration: usize,
+    /// the robust cost the steps lower (unpaired points counted at the maximum distance)
+    pub cost: f64,
+    /// weighted RMS point-to-plane residual of the inliers there
+    pub rms: f64,
+    pub inliers: usize,
+}
+
+/// `icp`, calling `visit` with every pose it goes through (the start included).
+pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, visit: &mut dyn FnMut(&Iterate)) -> Result<IcpResult> {
     check(points, init, weights, o)?;
     let mut m = *init;
     let mut stop = Stop::MaxIterations;
@@ -270,6 +307,7 @@ pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights:
     let (mut condition, mut weakest) = (f64::INFINITY, [0.0; 6]);
     let mut pairs = pair(model, points, &m, weights, o);
     let mut cost = total_cost(&pairs, points, weights, o);
+    visit(&iterate(&m, 0, cost, &pairs));
     for _ in 0..o.max_iterations {
         let used: Vec<usize> = (0..points.len()).filter(|&i| pairs.inlier[i] && pairs.w[i] > 0.0).collect();
         if used.len() < MIN_PAIRS {
@@ -334,6 +372,7 @@ pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights:
             break;
         };
         (m, pairs, cost) = (candidate, next, next_cost);
+        visit(&iterate(&m, iterations, cost, &pairs));
         // how far the step moved the points at most: rotation over their radius, translation
         if moved < o.tolerance {
             stop = Stop::Converged;

@@ -1,0 +1,192 @@
+//! Frame-by-frame bone tracking: ICP warm-started from the last pose, with a speed gate.
+//!
+//! Each frame's points (e.g. the echoes of an A-mode brace, in the brace frame) are registered
+//! to the bone model starting from the last accepted pose. ICP's final pose is taken when the
+//! movement it implies is plausible: the largest displacement of the frame's points between
+//! the last accepted pose and this one at most `max_speed` times the time since it, plus a
+//! `jitter` allowance for the estimate's own noise. Otherwise the lowest-cost pose
+//! ICP went through that is plausible is taken (`SpeedLimited`), and when that is only the
+//! start, the last pose is kept (`Implausible`), as the A-mode tracking literature does. A bad
+//! frame (too few finite points, too few pairs, degenerate geometry, a timestamp not after the
+//! last accepted one) never fails: it keeps the last pose and says why. Only accepted frames
+//! move the clock the speed is measured from, so the gate widens while frames are rejected and
+//! a real fast movement is caught up with.
+
+use crate::error::{CoreError, Result};
+use crate::geometry::{rigidity_defect, RIGID_TOLERANCE};
+use crate::register::icp::{check_options, icp_visiting, IcpOptions, Iterate, Stop, ILL};
+use crate::spatial::surface::SurfaceModel;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackerOptions {
+    pub icp: IcpOptions,
+    /// the fastest plausible bone movement, mm/s
+    pub max_speed: f64,
+    /// displacement allowed on top of `max_speed` times the time step, mm: the pose estimate's
+    /// own frame-to-frame noise (0.3 mm of echo noise moves 25 points' pose by up to about
+    /// 0.5 mm, which at 100 frames/s alone reads as 50 mm/s)
+    pub jitter: f64,
+    /// fewest finite points of positive weight a frame needs
+    pub min_points: usize,
+}
+
+impl Default for TrackerOptions {
+    fn default() -> Self {
+        TrackerOptions { icp: IcpOptions { max_iterations: 20, ..IcpOptions::default() }, max_speed: 100.0, jitter: 1.0, min_points: 6 }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrackStatus {
+    /// ICP's pose, plausible
+    Tracked = 0,
+    /// an earlier pose of ICP's: its later ones implied an implausible speed
+    SpeedLimited = 1,
+    /// every pose ICP found implied an implausible speed: the last pose kept
+    Implausible = 2,
+    /// fewer than `min_points` finite points of positive weight: the last pose kept
+    TooFewPoints = 3,
+    /// fewer than 6 points paired within the maximum distance: the last pose kept
+    TooFewCorrespondences = 4,
+    /// the points cannot fix a pose (normal equations without solution or with a condition
+    /// number above 1e8): the last pose kept
+    Degenerate = 5,
+    /// a timestamp not finite or not after the last accepted frame's: the last pose kept
+    BadTimestamp = 6,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackState {
+    /// 4x4 row-major PointsToModel
+    pub transform: [f64; 16],
+    pub status: TrackStatus,
+    pub timestamp: f64,
+    /// weighted RMS point-to-plane residual at the pose given (NaN when no ICP ran)
+    pub rms: f64,
+    /// ICP steps taken this frame
+    pub iterations: usize,
+    /// whether the pose given is the last accepted one
+    pub kept_previous: bool,
+    /// the bone speed ICP's final pose implied, mm/s (0 on the first frame, NaN when no ICP ran)
+    pub speed: f64,
+    pub inliers: usize,
+    /// whether ICP met its tolerance (rather than its iteration limit)
+    pub converged: bool,
+}
+
+pub struct BoneTracker {
+    pose: [f64; 16],
+    last_time: Option<f64>,
+    o: TrackerOptions,
+}
+
+fn apply(m: &[f64; 16], p: &[f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|r| m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3])
+}
+
+impl BoneTracker {
+    pub fn new(init: &[f64; 16], o: TrackerOptions) -> Result<Self> {
+        if let Some(why) = rigidity_defect(init, RIGID_TOLERANCE) {
+            return Err(CoreError::new(format!("init is not a rigid transform: {why}")));
+        }
+        if !(o.max_speed > 0.0) {
+            return Err(CoreError::new(format!("max_speed must be > 0 mm/s, got {}", o.max_speed)));
+        }
+        if !(o.jitter >= 0.0 && o.jitter.is_finite()) {
+            return Err(CoreError::new(format!("jitter must be finite and >= 0 mm, got {}", o.jitter)));
+        }
+        if o.min_points < 6 {
+            return Err(CoreError::new(format!("min_points must be >= 6 (a pose has 6 unknowns), got {}", o.min_points)));
+        }
+        check_options(&o.icp)?;
+        Ok(BoneTracker { pose: *init, last_time: None, o })
+    }
+
+    /// The last accepted pose (PointsToModel).
+    pub fn pose(&self) -> [f64; 16] {
+        self.pose
+    }
+
+    /// The time of the last accepted frame, if any.
+    pub fn last_time(&self) -> Option<f64> {
+        self.last_time
+    }
+
+    /// Starts again from `pose`, forgetting the clock.
+    pub fn reset(&mut self, pose: &[f64; 16]) -> Result<()> {
+        if let Some(why) = rigidity_defect(pose, RIGID_TOLERANCE) {
+            return Err(CoreError::new(format!("pose is not a rigid transform: {why}")));
+        }
+        self.pose = *pose;
+        self.last_time = None;
+        Ok(())
+    }
+
+    /// One frame: its points (their own frame), optional weights (one per point, >= 0) and its
+    /// time in seconds. Errors only for weights of the wrong length or negative/non-finite ones
+    /// (a caller's mistake, not a bad frame).
+    pub fn update(&mut self, model: &SurfaceModel, points: &[[f64; 3]], weights: Option<&[f64]>, timestamp: f64) -> Result<TrackState> {
+        if let Some(w) = weights {
+            if w.len() != points.len() {
+                return Err(CoreError::new(format!("weights must hold one value per point ({}), got {}", points.len(), w.len())));
+            }
+            if let Some(i) = w.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+                return Err(CoreError::new(format!("weights must be finite and >= 0, got {} at index {i}", w[i])));
+            }
+        }
+        let keep = |status, rms, iterations, speed, inliers| TrackState {
+            transform: self.pose,
+            status,
+            timestamp,
+            rms,
+            iterations,
+            kept_previous: true,
+            speed,
+            inliers,
+            converged: false,
+        };
+        let dt = match self.last_time {
+            _ if !timestamp.is_finite() => return Ok(keep(TrackStatus::BadTimestamp, f64::NAN, 0, f64::NAN, 0)),
+            Some(t) if timestamp <= t => return Ok(keep(TrackStatus::BadTimestamp, f64::NAN, 0, f64::NAN, 0)),
+            Some(t) => Some(timestamp - t),
+            None => None,
+        };
+        let used: Vec<usize> = (0..points.len()).filter(|&i| points[i].iter().all(|v| v.is_finite()) && weights.is_none_or(|w| w[i] > 0.0)).collect();
+        if used.len() < self.o.min_points {
+            return Ok(keep(TrackStatus::TooFewPoints, f64::NAN, 0, f64::NAN, 0));
+        }
+        let start = self.pose;
+        let moved = |m: &[f64; 16]| used.iter().map(|&i| {
+            let (a, b) = (apply(m, &points[i]), apply(&start, &points[i]));
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        }).fold(0.0, f64::max);
+        let limit = dt.map_or(f64::INFINITY, |dt| self.o.max_speed * dt + self.o.jitter);
+        // the plausible pose of lowest cost so far (the latest of equal cost)
+        let mut best: Option<Iterate> = None;
+        let r = icp_visiting(model, points, &start, weights, &self.o.icp, &mut |it| {
+            if moved(&it.transform) <= limit && best.is_none_or(|b| it.cost <= b.cost) {
+                best = Some(*it);
+            }
+        })?;
+        let speed = dt.map_or(0.0, |dt| moved(&r.transform) / dt);
+        match r.stop {
+            Stop::TooFewCorrespondences => return Ok(keep(TrackStatus::TooFewCorrespondences, f64::NAN, r.iterations, f64::NAN, r.inliers.iter().filter(|&&b| b).count())),
+            _ if !(r.condition <= ILL) => return Ok(keep(TrackStatus::Degenerate, f64::NAN, r.iterations, f64::NAN, r.inliers.iter().filter(|&&b| b).count())),
+            Stop::Degenerate => return Ok(keep(TrackStatus::Degenerate, f64::NAN, r.iterations, f64::NAN, r.inliers.iter().filter(|&&b| b).count())),
+            Stop::Converged | Stop::MaxIterations => {}
+        }
+        let converged = r.stop == Stop::Converged;
+        let (transform, status, rms, inliers) = if moved(&r.transform) <= limit {
+            (r.transform, TrackStatus::Tracked, r.rms_plane, r.inliers.iter().filter(|&&b| b).count())
+        } else {
+            match best {
+                Some(b) if b.iteration > 0 => (b.transform, TrackStatus::SpeedLimited, b.rms, b.inliers),
+                // only the start was plausible
+                b => return Ok(TrackState { speed, iterations: r.iterations, ..keep(TrackStatus::Implausible, b.map_or(f64::NAN, |b| b.rms), r.iterations, speed, b.map_or(0, |b| b.inliers)) }),
+            }
+        };
+        self.pose = transform;
+        self.last_time = Some(timestamp);
+        Ok(TrackState { transform, status, timestamp, rms, iterations: r.iterations, kept_previous: false, speed, inliers, converged })
+    }
+}

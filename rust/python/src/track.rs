@@ -1,0 +1,165 @@
+//! Bindings of echovox_core::register::track: the bone tracker.
+
+use echovox_core::register::track::{BoneTracker, TrackState, TrackStatus, TrackerOptions};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use crate::spatial::{icp_options, points_of, PySurfaceModel};
+use crate::{slice_of, value_error};
+
+fn status_name(s: TrackStatus) -> &'static str {
+    match s {
+        TrackStatus::Tracked => "tracked",
+        TrackStatus::SpeedLimited => "speed_limited",
+        TrackStatus::Implausible => "implausible",
+        TrackStatus::TooFewPoints => "too_few_points",
+        TrackStatus::TooFewCorrespondences => "too_few_correspondences",
+        TrackStatus::Degenerate => "degenerate",
+        TrackStatus::BadTimestamp => "bad_timestamp",
+    }
+}
+
+/// The status names, by code (the codes `update_many` returns).
+#[pyfunction]
+pub fn track_status_names() -> Vec<&'static str> {
+    [TrackStatus::Tracked, TrackStatus::SpeedLimited, TrackStatus::Implausible, TrackStatus::TooFewPoints, TrackStatus::TooFewCorrespondences, TrackStatus::Degenerate, TrackStatus::BadTimestamp]
+        .into_iter()
+        .map(status_name)
+        .collect()
+}
+
+#[pyclass(module = "echovox._core", name = "BoneTracker")]
+pub struct PyBoneTracker {
+    model: Py<PySurfaceModel>,
+    inner: BoneTracker,
+}
+
+type State<'py> = (Bound<'py, numpy::PyArray2<f64>>, &'static str, f64, f64, usize, bool, f64, usize, bool);
+
+fn pose_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<[f64; 16]> {
+    if a.shape() != [4, 4] {
+        return Err(PyValueError::new_err(format!("{name} must have shape (4, 4), got {:?}", a.shape())));
+    }
+    Ok(slice_of(a, name)?.try_into().expect("4 x 4"))
+}
+
+#[pymethods]
+impl PyBoneTracker {
+    #[new]
+    #[pyo3(signature = (model, init, max_speed, jitter, min_points, max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: Py<PySurfaceModel>,
+        init: PyReadonlyArray2<'_, f64>,
+        max_speed: f64,
+        jitter: f64,
+        min_points: usize,
+        max_iterations: usize,
+        max_distance: f64,
+        kernel: &str,
+        kernel_scale: f64,
+        trim_fraction: f64,
+        correspondence: &str,
+        tolerance: f64,
+    ) -> PyResult<Self> {
+        let icp = icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)?;
+        let inner = BoneTracker::new(&pose_of(&init, "init")?, TrackerOptions { icp, max_speed, jitter, min_points }).map_err(value_error)?;
+        Ok(PyBoneTracker { model, inner })
+    }
+
+    /// (transform, status, timestamp, rms, iterations, kept_previous, speed, inliers, converged)
+    #[pyo3(signature = (points, weights, timestamp))]
+    fn update<'py>(&mut self, py: Python<'py>, points: PyReadonlyArray2<'py, f64>, weights: Option<PyReadonlyArray1<'py, f64>>, timestamp: f64) -> PyResult<State<'py>> {
+        let p = points_of(&points, "points")?;
+        let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
+        let model = &self.model.get().inner;
+        let inner = &mut self.inner;
+        let s = py.detach(|| inner.update(model, &p, w, timestamp)).map_err(value_error)?;
+        Ok((
+            PyArray1::from_slice(py, &s.transform).reshape([4, 4])?,
+            status_name(s.status),
+            s.timestamp,
+            s.rms,
+            s.iterations,
+            s.kept_previous,
+            s.speed,
+            s.inliers,
+            s.converged,
+        ))
+    }
+
+    /// A recorded series: points (F, N, 3), weights (F, N) or None, timestamps (F,). Returns
+    /// (transforms (F, 4, 4), status codes, rms, iterations, kept_previous, speed, inliers,
+    /// converged).
+    #[pyo3(signature = (points, weights, timestamps))]
+    #[allow(clippy::type_complexity)]
+    fn update_many<'py>(
+        &mut self,
+        py: Python<'py>,
+        points: PyReadonlyArray3<'py, f64>,
+        weights: Option<PyReadonlyArray2<'py, f64>>,
+        timestamps: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(
+        Bound<'py, numpy::PyArray3<f64>>,
+        Bound<'py, PyArray1<i8>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<u32>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<u32>>,
+        Bound<'py, PyArray1<bool>>,
+    )> {
+        let shape = points.shape().to_vec();
+        if shape[2] != 3 {
+            return Err(PyValueError::new_err(format!("points must have shape (F, N, 3), got {shape:?}")));
+        }
+        let (f, n) = (shape[0], shape[1]);
+        if timestamps.len() != f {
+            return Err(PyValueError::new_err(format!("timestamps must hold one time per frame ({f}), got {}", timestamps.len())));
+        }
+        if let Some(w) = &weights {
+            if w.shape() != [f, n] {
+                return Err(PyValueError::new_err(format!("weights must have shape ({f}, {n}), got {:?}", w.shape())));
+            }
+        }
+        let flat = slice_of(&points, "points")?;
+        let pts: Vec<[f64; 3]> = flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
+        let t = slice_of(&timestamps, "timestamps")?;
+        let model = &self.model.get().inner;
+        let inner = &mut self.inner;
+        let states: Vec<TrackState> = py
+            .detach(|| (0..f).map(|k| inner.update(model, &pts[k * n..(k + 1) * n], w.map(|w| &w[k * n..(k + 1) * n]), t[k])).collect::<Result<Vec<_>, _>>())
+            .map_err(value_error)?;
+        let mut m = Vec::with_capacity(16 * f);
+        for s in &states {
+            m.extend_from_slice(&s.transform);
+        }
+        Ok((
+            PyArray1::from_vec(py, m).reshape([f, 4, 4])?,
+            PyArray1::from_vec(py, states.iter().map(|s| s.status as i8).collect()),
+            PyArray1::from_vec(py, states.iter().map(|s| s.rms).collect()),
+            PyArray1::from_vec(py, states.iter().map(|s| s.iterations as u32).collect()),
+            PyArray1::from_vec(py, states.iter().map(|s| s.kept_previous).collect()),
+            PyArray1::from_vec(py, states.iter().map(|s| s.speed).collect()),
+            PyArray1::from_vec(py, states.iter().map(|s| s.inliers as u32).collect()),
+            PyArray1::from_vec(py, states.iter().map(|s| s.converged).collect()),
+        ))
+    }
+
+    /// The last accepted pose.
+    #[getter]
+    fn pose<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+        PyArray1::from_slice(py, &self.inner.pose()).reshape([4, 4])
+    }
+
+    #[getter]
+    fn last_time(&self) -> Option<f64> {
+        self.inner.last_time()
+    }
+
+    fn reset(&mut self, pose: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        self.inner.reset(&pose_of(&pose, "pose")?).map_err(value_error)
+    }
+}
