@@ -376,6 +376,132 @@ def plus_cases(repeats):
 CASES = [case_resample, case_savgol, case_savgol_stream]
 
 
+def _tibia_problems(model, count, points, noise, mm, deg, seed):
+    """`count` registration problems on the tibia: `points` surface points (distal 40%, not the
+    posterior quarter when few, the whole bone for a cloud) with `noise` mm along the normal,
+    in a random frame, and a start `mm` / `deg` off about their centre. Yields (points,
+    truth PointsToModel, start, the noisy model-frame points)."""
+    rng = np.random.default_rng(seed)
+    v, f = model.vertices, model.faces
+    centres = v[f].mean(axis=1)
+    axis = np.linalg.svd(v - v.mean(axis=0), full_matrices=False)[2][0]
+    s = (centres - v.mean(axis=0)) @ axis
+    radial = centres - v.mean(axis=0) - np.outer(s, axis)
+    posterior = radial @ [0.0, 1.0, 0.0] > np.cos(np.radians(45)) * np.linalg.norm(radial, axis=1)
+    region = np.flatnonzero((s > s.max() - 0.4 * (s.max() - s.min())) & ~posterior) if points < 1000 else np.arange(len(f))
+    out = []
+    for _ in range(count):
+        tri = rng.choice(region, points, replace=points > len(region))
+        # uniform points on the chosen triangles
+        a, b = rng.uniform(size=(2, points, 1))
+        flip = (a + b) > 1
+        a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
+        on = v[f[tri, 0]] + a * (v[f[tri, 1]] - v[f[tri, 0]]) + b * (v[f[tri, 2]] - v[f[tri, 0]])
+        noisy = on + rng.normal(scale=noise, size=(points, 1)) * model.closest_points(on).normal
+        truth = tf.from_rotvec(rng.normal(size=3) * 0.5, rng.normal(size=3) * 30)
+        local = tf.invert(truth)
+        pts = noisy @ local[:3, :3].T + local[:3, 3]
+        c = noisy.mean(axis=0)
+        ax = rng.normal(size=3)
+        d = rng.normal(size=3)
+        move = tf.compose(tf.from_rotvec(np.zeros(3), c + mm * d / np.linalg.norm(d)),
+                          tf.from_rotvec(np.radians(deg) * ax / np.linalg.norm(ax)), tf.from_rotvec(np.zeros(3), -c))
+        out.append((np.ascontiguousarray(pts), truth, tf.compose(move, truth), noisy))
+    return out
+
+
+def _pose_error(m, pts, noisy, truth):
+    """Mean point error (mm) and rotation error (degrees) of the pose `m` against the truth."""
+    e = np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - noisy, axis=1).mean()
+    r = m[:3, :3] @ truth[:3, :3].T
+    return e, np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1)))
+
+
+def registration_cases(repeats, quick):
+    """Per-frame registration of 25 points on the VHF tibia, a 20,000-point cloud, and the
+    BoneTracker loop, beside small_gicp and Open3D when they are installed."""
+    data = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+    model = ev.SurfaceModel.from_file(data)
+    verts, first = np.unique(model.vertices, axis=0, return_index=True)
+    normals = model.nearest_vertices(verts).normal
+    tools = {}
+    try:
+        import small_gicp as sg
+        target = sg.PointCloud(verts)
+        tree = sg.KdTree(target)
+        sg.estimate_normals(target, tree, num_neighbors=20)
+        tools["small_gicp"] = lambda pts, init, md, tol: sg.align(
+            target, sg.PointCloud(pts), tree, init_T_target_source=init, registration_type="PLANE_ICP", max_correspondence_distance=md,
+            num_threads=1, max_iterations=30, translation_epsilon=tol, rotation_epsilon=tol / 30.0).T_target_source
+    except ImportError:
+        pass
+    try:
+        import open3d as o3d
+        reg = o3d.pipelines.registration
+        o3_target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(verts))
+        o3_target.normals = o3d.utility.Vector3dVector(normals)
+        criteria = reg.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=30)
+        tools["Open3D"] = lambda pts, init, md, tol: np.asarray(reg.registration_icp(
+            o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)), o3_target, md, init, reg.TransformationEstimationPointToPlane(),
+            criteria).transformation)
+    except ImportError:
+        pass
+    tol = 1e-4
+    rows = []
+    for label, count, points, mm, deg, md in (("25 points, start 1 mm / 1 deg off (a frame of tracking)", 20 if quick else 100, 25, 1.0, 1.0, 10.0),
+                                              ("25 points, start 5 mm / 5 deg off", 20 if quick else 100, 25, 5.0, 5.0, 10.0),
+                                              ("20,000-point cloud, start 2 mm / 2 deg off", 2 if quick else 6, 20000, 2.0, 2.0, 10.0)):
+        problems = _tibia_problems(model, count, points, 0.3, mm, deg, seed=points + int(mm))
+        runners = {"echovox icp (exact mesh)": lambda pts, init, md, tol: ev.icp(model, pts, init, max_distance=md, tolerance=tol).transform,
+                   "echovox icp (nearest vertex)": lambda pts, init, md, tol: ev.icp(model, pts, init, max_distance=md, tolerance=tol,
+                                                                                     correspondence="vertex").transform}
+        if points > 1000:
+            runners.pop("echovox icp (nearest vertex)")
+        runners |= tools
+        times = {k: [] for k in runners}
+        errors = {k: [] for k in runners}
+        rounds = 1 if points > 1000 else max(1, repeats // 3)
+        for _ in range(rounds):
+            for pts, truth, init, noisy in problems:
+                # the tools in turns on each problem (the machine's slow spells fall on all alike)
+                for name, run in runners.items():
+                    t0 = time.perf_counter()
+                    m = run(pts, init, md, tol)
+                    times[name].append(time.perf_counter() - t0)
+                    errors[name].append(_pose_error(m, pts, noisy, truth))
+        for name in runners:
+            e = np.median(errors[name], axis=0)
+            rows.append(dict(case=label, tool=name, time=statistics.median(times[name]), error=e[0], angle=e[1], problems=count))
+    # the tracker loop: a swinging bone, 25 points per frame, 100 frames/s
+    rng = np.random.default_rng(5)
+    pts0, truth0, _, _ = _tibia_problems(model, 1, 25, 0.0, 0.0, 0.0, seed=99)[0]
+    on = pts0 @ truth0[:3, :3].T + truth0[:3, 3]
+    nrm = model.closest_points(on).normal
+    n = 500 if quick else 5000
+    t = np.arange(n) / 100.0
+    c0 = pts0.mean(axis=0)
+    # 5 degrees of swing about the points' centre at 0.5 Hz and 10 mm of slide at 0.25 Hz
+    poses = np.stack([tf.compose(truth0, tf.from_rotvec(np.zeros(3), c0), tf.from_rotvec([np.radians(5) * np.sin(np.pi * tt), 0.0, 0.0]),
+                                 tf.from_rotvec(np.zeros(3), [10 * np.sin(0.5 * np.pi * tt) - c0[0], -c0[1], -c0[2]])) for tt in t])
+    frames = np.stack([(on + rng.normal(scale=0.3, size=(25, 1)) * nrm) @ tf.invert(m)[:3, :3].T + tf.invert(m)[:3, 3] for m in poses])
+    tracker_times = []
+    for _ in range(3):
+        tracker = ev.BoneTracker(model, poses[0], tolerance=tol)
+        t0 = time.perf_counter()
+        states = tracker.update_many(frames, t)
+        tracker_times.append(time.perf_counter() - t0)
+    tracked = np.mean(states.status == 0)
+    err = np.median([_pose_error(m, f, (f @ p[:3, :3].T + p[:3, 3]), p)[0] for m, f, p in zip(states.transform, frames, poses)])
+    one = ev.BoneTracker(model, poses[0], tolerance=tol)
+    t0 = time.perf_counter()
+    for f, tt in zip(frames, t):
+        one.update(f, timestamp=tt)
+    per_call = (time.perf_counter() - t0) / n
+    tracker_row = dict(vertices=len(verts), frames=n, rate=n / statistics.median(tracker_times), per_call=per_call, tracked=tracked, error=err,
+                       iterations=float(np.median(states.iterations)))
+    return rows, tracker_row, sorted(tools)
+
+
 def memory_bandwidth() -> float:
     """GB/s of a large copy (bytes read plus bytes written), the median of five."""
     a = np.ones(1 << 25)
@@ -422,6 +548,10 @@ def main(argv=None) -> int:
     plus_rows = plus_cases(args.repeats)
     for r in plus_rows:
         print(f"PLUS side by side {r['case']}: PLUS {r['plus']:.2f} s, echovox {r['ours']:.2f} s, {r['diff']}", flush=True)
+    reg_rows, tracker_row, peers = registration_cases(args.repeats, args.quick)
+    for r in reg_rows:
+        print(f"{r['case']}: {r['tool']} {r['time'] * 1e6:.0f} us, error {r['error']:.3f} mm / {r['angle']:.3f} deg", flush=True)
+    print(f"BoneTracker: {tracker_row}", flush=True)
     bandwidth = memory_bandwidth()
     if args.quick:
         return 0
@@ -491,6 +621,36 @@ def main(argv=None) -> int:
         lines += ["", "### Side by side with PLUS's VolumeReconstructor (whole processes)", "",
                   "| config | PLUS | echovox | output |", "|---|---|---|---|"]
         lines += [f"| {r['case']} | {r['plus']:.2f} s | {r['ours']:.2f} s | {r['diff']} |" for r in plus_rows]
+    lines += [
+        "",
+        "## Registration",
+        "",
+        "ICP of noisy points (0.3 mm along the normal) on the VHF tibia model (59,456 triangles, its",
+        f"{tracker_row['vertices']:,} distinct vertices the peers' target cloud, with echovox's vertex normals for Open3D and",
+        "small_gicp's own 20-neighbour normals for small_gicp), each problem in a random frame with a",
+        "start off about the points' centre; the tools take turns on each problem. 25-point sets lie on",
+        "the distal 40% of the bone, not its posterior quarter (where a brace sits). All stop at 1e-4 mm",
+        "(small_gicp: translation 1e-4 mm, rotation 1e-4/30 rad; Open3D: relative fitness and RMSE",
+        "1e-9), at most 30 iterations, pairs within 10 mm, one thread for the peers (echovox pairs",
+        "clouds of 512 points or more on both cores). Error: median over the problems of the mean",
+        "distance of the points from where the true pose puts them, and of the rotation error."
+        + ("" if peers else " small_gicp and Open3D were not installed (`pip install small_gicp open3d`; Open3D needs libusb-1.0-0)."),
+        "",
+        "| problem | tool | median time | ratio to echovox (exact mesh) | median error | median rotation error |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in reg_rows:
+        base = next(x for x in reg_rows if x["case"] == r["case"] and x["tool"] == "echovox icp (exact mesh)")
+        lines.append(f"| {r['case']} ({r['problems']} problems) | {r['tool']} | {r['time'] * 1e6:.0f} us | {r['time'] / base['time']:.2f} | "
+                     f"{r['error']:.3f} mm | {r['angle']:.3f} deg |")
+    tr = tracker_row
+    lines += [
+        "",
+        f"BoneTracker (`update_many`, one thread) over {tr['frames']} frames of a swinging tibia at 100 frames/s, 25 points",
+        f"per frame: {tr['rate']:,.0f} frames/s (median of 3 runs), {tr['per_call'] * 1e6:.0f} us per frame when `update` is called from",
+        f"Python frame by frame; {tr['tracked'] * 100:.1f}% of frames tracked, median {tr['iterations']:.0f} ICP iterations, median mean point error",
+        f"{tr['error']:.3f} mm.",
+    ]
     nn = next(r for r in recon if r["case"] == "NN-MEAN double, 1 thread")
     rate = nn["pixels"] / nn["frame"]
     # bytes per pixel: the pixel, and a 4-byte sum and a 4-byte weight read and written per run

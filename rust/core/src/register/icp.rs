@@ -19,6 +19,7 @@ use crate::error::{CoreError, Result};
 use crate::geometry::{rigidity_defect, RIGID_TOLERANCE};
 use crate::spatial::surface::SurfaceModel;
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
+use rayon::prelude::*;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kernel {
@@ -79,6 +80,8 @@ pub struct IcpResult {
     pub weakest: [f64; 6],
 }
 
+/// Clouds of at least this many points are paired in parallel.
+const PARALLEL: usize = 512;
 /// Fewest correspondences for the 6 unknowns.
 const MIN_PAIRS: usize = 6;
 /// A step may raise the cost by this fraction and still be taken whole: the mesh's facets make
@@ -210,17 +213,22 @@ fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Optio
         inlier: vec![false; n],
         dist: vec![f64::INFINITY; n],
     };
-    for (i, p) in points.iter().enumerate() {
-        let given = weights.map_or(1.0, |w| w[i]);
-        if !p.iter().all(|v| v.is_finite()) || given == 0.0 {
-            continue;
+    let one = |i: usize| -> Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)> {
+        let p = &points[i];
+        if !p.iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0 {
+            return None;
         }
         let q = apply(m, p);
         let found = match o.correspondence {
             Correspondence::Mesh => model.closest([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.smooth_normal, c.signed_distance.abs())),
             Correspondence::Vertex => model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance)),
         };
-        if let Some((c, nrm, d)) = found {
+        found.map(|(c, nrm, d)| (q, c, nrm, d))
+    };
+    // large clouds are paired in parallel (each point on its own: the same result)
+    let found: Vec<_> = if n >= PARALLEL { (0..n).into_par_iter().with_min_len(PARALLEL / 2).map(one).collect() } else { (0..n).map(one).collect() };
+    for (i, f) in found.into_iter().enumerate() {
+        if let Some((q, c, nrm, d)) = f {
             let nv = Vector3::new(nrm[0], nrm[1], nrm[2]);
             if nv.norm() == 0.0 {
                 continue;
