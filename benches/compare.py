@@ -631,8 +631,9 @@ def main(argv=None) -> int:
         "start off about the points' centre; the tools take turns on each problem. 25-point sets lie on",
         "the distal 40% of the bone, not its posterior quarter (where a brace sits). All stop at 1e-4 mm",
         "(small_gicp: translation 1e-4 mm, rotation 1e-4/30 rad; Open3D: relative fitness and RMSE",
-        "1e-9), at most 30 iterations, pairs within 10 mm, one thread for the peers (echovox pairs",
-        "clouds of 512 points or more on both cores). Error: median over the problems of the mean",
+        "1e-9), at most 30 iterations, pairs within 10 mm; small_gicp on one thread, Open3D on its own",
+        "threads (both cores), echovox on one thread for 25 points and both cores for clouds of 512 points",
+        "or more. Error: median over the problems of the mean",
         "distance of the points from where the true pose puts them, and of the rotation error."
         + ("" if peers else " small_gicp and Open3D were not installed (`pip install small_gicp open3d`; Open3D needs libusb-1.0-0)."),
         "",

@@ -182,7 +182,7 @@ impl BoneTracker {
             match best {
                 Some(b) if b.iteration > 0 => (b.transform, TrackStatus::SpeedLimited, b.rms, b.inliers),
                 // only the start was plausible
-                b => return Ok(TrackState { speed, iterations: r.iterations, ..keep(TrackStatus::Implausible, b.map_or(f64::NAN, |b| b.rms), r.iterations, speed, b.map_or(0, |b| b.inliers)) }),
+                b => return Ok(keep(TrackStatus::Implausible, b.map_or(f64::NAN, |b| b.rms), r.iterations, speed, b.map_or(0, |b| b.inliers))),
             }
         };
         self.pose = transform;
