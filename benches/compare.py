@@ -472,6 +472,29 @@ def registration_cases(repeats, quick):
         for name in runners:
             e = np.median(errors[name], axis=0)
             rows.append(dict(case=label, tool=name, time=statistics.median(times[name]), error=e[0], angle=e[1], problems=count))
+    # pre-registration: five landmarks (0.5 mm noise) in 10 mm regions about points 3 mm off
+    # them, and multi-start ICP of 25 points from 10 mm / 25 degrees off
+    rng = np.random.default_rng(7)
+    dv = model.distinct_vertices
+    z, span = dv[:, 2], dv[:, 2].max() - dv[:, 2].min()
+    def at(fraction, direction):
+        band = dv[np.abs(z - (z.min() + fraction * span)) < 3]
+        return band[np.argmax(band[:, :2] @ direction)]
+    lm = np.stack([at(0.05, [1, 0]), at(0.12, [-1, 0]), at(0.25, [0, 1]), at(0.35, [0, -1]), at(0.3, [1, 1])])
+    pre = {"landmarks": [], "multistart": []}
+    for pts, truth, _, noisy in _tibia_problems(model, 3 if quick else 10, 25, 0.3, 10.0, 25.0, seed=77):
+        local = tf.invert(truth)
+        measured = (lm + rng.normal(scale=0.5, size=lm.shape)) @ local[:3, :3].T + local[:3, 3]
+        regions = [ev.region_points(model, p + rng.normal(scale=3, size=3), 10.0) for p in lm]
+        t0 = time.perf_counter()
+        ev.landmark_preregister(measured, regions)
+        pre["landmarks"].append(time.perf_counter() - t0)
+        c = noisy.mean(axis=0)
+        start = tf.compose(tf.from_rotvec(np.zeros(3), c + [10.0, 0.0, 0.0]), tf.from_rotvec(np.radians([25.0, 0.0, 0.0])),
+                           tf.from_rotvec(np.zeros(3), -c), truth)
+        t0 = time.perf_counter()
+        ev.multistart_icp(model, pts, start)
+        pre["multistart"].append(time.perf_counter() - t0)
     # the tracker loop: a swinging bone, 25 points per frame, 100 frames/s
     rng = np.random.default_rng(5)
     pts0, truth0, _, _ = _tibia_problems(model, 1, 25, 0.0, 0.0, 0.0, seed=99)[0]
@@ -498,7 +521,8 @@ def registration_cases(repeats, quick):
         one.update(f, timestamp=tt)
     per_call = (time.perf_counter() - t0) / n
     tracker_row = dict(vertices=len(verts), frames=n, rate=n / statistics.median(tracker_times), per_call=per_call, tracked=tracked, error=err,
-                       iterations=float(np.median(states.iterations)))
+                       iterations=float(np.median(states.iterations)), landmarks=statistics.median(pre["landmarks"]),
+                       multistart=statistics.median(pre["multistart"]))
     return rows, tracker_row, sorted(tools)
 
 
@@ -651,6 +675,10 @@ def main(argv=None) -> int:
         f"per frame: {tr['rate']:,.0f} frames/s (median of 3 runs), {tr['per_call'] * 1e6:.0f} us per frame when `update` is called from",
         f"Python frame by frame; {tr['tracked'] * 100:.1f}% of frames tracked, median {tr['iterations']:.0f} ICP iterations, median mean point error",
         f"{tr['error']:.3f} mm.",
+        "",
+        f"Pre-registration (no starting pose): `landmark_preregister` of five landmarks (0.5 mm noise) in 10 mm",
+        f"model regions, median {tr['landmarks'] * 1e3:.0f} ms; `multistart_icp` of 25 points from 10 mm / 25 degrees off (59",
+        f"ICP starts on both cores), median {tr['multistart'] * 1e3:.0f} ms.",
     ]
     nn = next(r for r in recon if r["case"] == "NN-MEAN double, 1 thread")
     rate = nn["pixels"] / nn["frame"]

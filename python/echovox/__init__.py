@@ -9,6 +9,7 @@ from ._core import __version__
 from .filter import SavgolStream, savgol
 from .reconstruct import reconstruct
 from .reconstruction import Fan, HoleFilling, VolumeReconstructor, grid_from_frames
+from .prereg import LandmarkCandidate, StartCandidate, landmark_preregister, multistart_icp, region_points
 from .register import IcpResult, RigidRegistration, icp, rigid_register
 from .repository import TransformRepository
 from .resample import nearest_indices, resample_poses, resample_sequence_transform
@@ -42,4 +43,9 @@ __all__ = [
     "TrackState",
     "TrackStates",
     "anatomical_frame",
+    "landmark_preregister",
+    "LandmarkCandidate",
+    "multistart_icp",
+    "StartCandidate",
+    "region_points",
 ]

@@ -129,3 +129,33 @@ class BoneTracker:
     @property
     def last_time(self) -> float | None: ...
     def reset(self, pose: NDArray[np.float64]) -> None: ...
+
+def landmark_preregister(
+    points: NDArray[np.float64],
+    regions: list[NDArray[np.float64]],
+    weights: NDArray[np.float64] | None,
+    grid: float,
+    tolerance: float,
+    refine_radius: float,
+    keep: int,
+    max_combinations: int,
+) -> list[tuple[NDArray[np.float64], float, list[int]]]: ...
+def multistart_icp(
+    model: SurfaceModel,
+    points: NDArray[np.float64],
+    init: NDArray[np.float64],
+    weights: NDArray[np.float64] | None,
+    max_iterations: int,
+    max_distance: float,
+    kernel: str,
+    kernel_scale: float,
+    trim_fraction: float,
+    correspondence: str,
+    tolerance: float,
+    max_angle: float,
+    angle_steps: int,
+    max_shift: float,
+    shift_steps: int,
+    merge: float,
+    keep: int,
+) -> list[tuple[NDArray[np.float64], float, float, int]]: ...

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 
@@ -104,6 +105,12 @@ class SurfaceModel:
         model = cls(mesh.vertices, mesh.faces)
         model.path = os.fspath(path)
         return model
+
+    @functools.cached_property
+    def distinct_vertices(self) -> np.ndarray:
+        """The distinct vertex positions (K, 3), sorted (STL files repeat each vertex for every
+        triangle)."""
+        return np.unique(self.vertices, axis=0)
 
     @property
     def degenerate_triangles(self) -> int:

@@ -1,0 +1,70 @@
+//! Bindings of echovox_core::register::prereg: pre-registration without a starting pose.
+
+use echovox_core::register::prereg::{self, LandmarkOptions, MultiStartOptions};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use crate::spatial::{icp_options, points_of, PySurfaceModel};
+use crate::{slice_of, value_error};
+
+type Pose<'py> = Bound<'py, PyArray2<f64>>;
+
+/// Ranked landmark candidates: [(transform, fre, matches)].
+#[pyfunction]
+#[pyo3(signature = (points, regions, weights, grid, tolerance, refine_radius, keep, max_combinations))]
+#[allow(clippy::too_many_arguments)]
+pub fn landmark_preregister<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    regions: Vec<PyReadonlyArray2<'py, f64>>,
+    weights: Option<PyReadonlyArray1<'py, f64>>,
+    grid: f64,
+    tolerance: f64,
+    refine_radius: f64,
+    keep: usize,
+    max_combinations: usize,
+) -> PyResult<Vec<(Pose<'py>, f64, Vec<usize>)>> {
+    let p = points_of(&points, "points")?;
+    let r = regions.iter().enumerate().map(|(k, a)| points_of(a, &format!("regions[{k}]"))).collect::<PyResult<Vec<_>>>()?;
+    let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
+    let o = LandmarkOptions { grid, tolerance, refine_radius, keep, max_combinations };
+    let found = py.detach(|| prereg::landmark_search(&p, &r, w, &o)).map_err(value_error)?;
+    found.into_iter().map(|c| Ok((PyArray1::from_slice(py, &c.transform).reshape([4, 4])?, c.fre, c.matches))).collect()
+}
+
+/// Ranked multi-start ICP candidates: [(transform, rms, inlier_fraction, votes)].
+#[pyfunction]
+#[pyo3(signature = (model, points, init, weights, max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance, max_angle, angle_steps, max_shift, shift_steps, merge, keep))]
+#[allow(clippy::too_many_arguments)]
+pub fn multistart_icp<'py>(
+    py: Python<'py>,
+    model: &PySurfaceModel,
+    points: PyReadonlyArray2<'py, f64>,
+    init: PyReadonlyArray2<'py, f64>,
+    weights: Option<PyReadonlyArray1<'py, f64>>,
+    max_iterations: usize,
+    max_distance: f64,
+    kernel: &str,
+    kernel_scale: f64,
+    trim_fraction: f64,
+    correspondence: &str,
+    tolerance: f64,
+    max_angle: f64,
+    angle_steps: usize,
+    max_shift: f64,
+    shift_steps: usize,
+    merge: f64,
+    keep: usize,
+) -> PyResult<Vec<(Pose<'py>, f64, f64, usize)>> {
+    let p = points_of(&points, "points")?;
+    if init.shape() != [4, 4] {
+        return Err(PyValueError::new_err(format!("init must have shape (4, 4), got {:?}", init.shape())));
+    }
+    let m: [f64; 16] = slice_of(&init, "init")?.try_into().expect("4 x 4");
+    let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
+    let icp_o = icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)?;
+    let o = MultiStartOptions { max_angle, angle_steps, max_shift, shift_steps, merge, keep };
+    let found = py.detach(|| prereg::multistart_icp(&model.inner, &p, &m, w, &icp_o, &o)).map_err(value_error)?;
+    found.into_iter().map(|c| Ok((PyArray1::from_slice(py, &c.transform).reshape([4, 4])?, c.rms, c.inlier_fraction, c.votes))).collect()
+}
