@@ -243,3 +243,47 @@ def test_smooth_normals_interpolate_the_vertex_normals(tibia):
     assert np.allclose(got.smooth_normal, expected, atol=1e-9)
     # on a smooth bone mesh they stay close to the face normals
     assert np.all(np.sum(got.smooth_normal * got.normal, axis=1) > np.cos(np.radians(30)))
+
+
+def test_point_cloud_models_pair_by_nearest_point(tibia):
+    points = tibia.distinct_vertices
+    normals = tibia.nearest_vertices(points).normal
+    cloud = ev.SurfaceModel.from_points(points, normals * 3.0)  # normals are made unit
+    assert not cloud.has_surface and tibia.has_surface
+    assert len(cloud.vertices) == len(points) and len(cloud.faces) == 0 and cloud._core.n_vertices == len(points)
+    rng = np.random.default_rng(8)
+    q = points[rng.choice(len(points), 200, replace=False)] + rng.normal(scale=0.4, size=(200, 3))
+    a, b = cloud.nearest_vertices(q), tibia.nearest_vertices(q)
+    assert np.array_equal(a.points, b.points) and np.allclose(a.normal, b.normal, atol=1e-12)
+    assert np.array_equal(a.distance, b.distance)
+    with pytest.raises(ValueError, match="point cloud"):
+        cloud.closest_points(q)
+    with pytest.raises(ValueError, match="point cloud"):
+        cloud.raycast(q, np.tile([0.0, 0.0, 1.0], (200, 1)))
+    # ICP by nearest point recovers the pose of some of the cloud's own points
+    from echovox import transforms as tf
+    truth = tf.from_rotvec([0.1, -0.2, 0.05], [3.0, -2.0, 1.0])
+    own = points[rng.choice(len(points), 400, replace=False)]
+    local = own @ tf.invert(truth)[:3, :3].T + tf.invert(truth)[:3, 3]
+    init = tf.compose(tf.from_rotvec([0.0, 0.0, 0.0], [0.3, 0.2, -0.2]), truth)
+    res = ev.icp(cloud, local, init, correspondence="vertex", tolerance=1e-10, max_iterations=100)
+    assert np.abs(local @ res.transform[:3, :3].T + res.transform[:3, 3] - own).max() < 1e-6
+    with pytest.raises(ValueError, match="point cloud"):
+        ev.icp(cloud, local, init)
+    with pytest.raises(ValueError, match="point cloud"):
+        ev.BoneTracker(cloud, init)
+
+
+@pytest.mark.parametrize(
+    "points, normals, message",
+    [
+        (np.zeros((0, 3)), np.zeros((0, 3)), "empty"),
+        (np.zeros((2, 3)), np.ones((3, 3)), "pair up"),
+        (np.zeros((2, 3)), np.array([[0.0, 0, 1], [0, 0, 0]]), "not zero"),
+        (np.array([[0.0, 0, np.nan], [1, 0, 0]]), np.ones((2, 3)), "finite"),
+        (np.zeros((2, 2)), np.ones((2, 2)), "shape"),
+    ],
+)
+def test_bad_point_clouds_raise_clear_errors(points, normals, message):
+    with pytest.raises(ValueError, match=message):
+        ev.SurfaceModel.from_points(points, normals)

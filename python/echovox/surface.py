@@ -106,6 +106,28 @@ class SurfaceModel:
         model.path = os.fspath(path)
         return model
 
+    @classmethod
+    def from_points(cls, points, normals) -> "SurfaceModel":
+        """The model of a plain point cloud with normals (N, 3) each, e.g. a reconstructed
+        ultrasound or RGB-D surface: its points are the model's vertices (``faces`` is empty),
+        kept in a kd-tree for :meth:`nearest_vertices` and for :func:`echovox.icp` with
+        ``correspondence="vertex"``. Closest points on a surface and ray casts need triangles
+        and raise ValueError here. Normals are made unit length; zero or non-finite ones raise."""
+        p = as_float_array(points, "points", ndim=2)
+        n = as_float_array(normals, "normals", ndim=2)
+        if p.shape[1:] != (3,) or n.shape[1:] != (3,):
+            raise ValueError(f"points and normals must have shape (N, 3), got {p.shape} and {n.shape}")
+        model = cls.__new__(cls)
+        model._core = _core.SurfaceModel.from_points(p, n)
+        model.vertices = p
+        model.faces = np.zeros((0, 3), dtype=np.int64)
+        return model
+
+    @property
+    def has_surface(self) -> bool:
+        """Whether the model has triangles (False for one made :meth:`from_points`)."""
+        return self._core.has_surface
+
     @functools.cached_property
     def distinct_vertices(self) -> np.ndarray:
         """The distinct vertex positions (K, 3), sorted (STL files repeat each vertex for every

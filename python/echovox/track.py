@@ -141,6 +141,8 @@ class BoneTracker:
             raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
         if correspondence not in ("mesh", "vertex"):
             raise ValueError(f"correspondence must be 'mesh' or 'vertex', got {correspondence!r}")
+        if correspondence == "mesh" and not model.has_surface:
+            raise ValueError("correspondence 'mesh' needs a model with triangles; this one is a point cloud: use correspondence='vertex'")
         self.anatomy = None
         if anatomy is not None:
             a, one = as_poses(anatomy, "anatomy")

@@ -43,6 +43,19 @@ impl PySurfaceModel {
         Ok(PySurfaceModel { inner })
     }
 
+    /// A model of a point cloud with normals (no triangles).
+    #[staticmethod]
+    fn from_points(py: Python<'_>, points: PyReadonlyArray2<'_, f64>, normals: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+        let (p, n) = (points_of(&points, "points")?, points_of(&normals, "normals")?);
+        let inner = py.detach(|| SurfaceModel::from_points(&p, &n)).map_err(value_error)?;
+        Ok(PySurfaceModel { inner })
+    }
+
+    #[getter]
+    fn has_surface(&self) -> bool {
+        self.inner.has_surface()
+    }
+
     /// (points, signed distances, triangles (-1: none), features (0 face, 1 edge, 2 vertex,
     /// -1 none), normals, found, smooth normals)
     #[allow(clippy::type_complexity)]

@@ -309,6 +309,9 @@ pub struct Iterate {
 /// `icp`, calling `visit` with every pose it goes through (the start included).
 pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, visit: &mut dyn FnMut(&Iterate)) -> Result<IcpResult> {
     check(points, init, weights, o)?;
+    if o.correspondence == Correspondence::Mesh {
+        model.need_surface("correspondence 'mesh' (closest points on the surface)")?;
+    }
     let mut m = *init;
     let mut stop = Stop::MaxIterations;
     let mut iterations = 0;

@@ -67,7 +67,8 @@ pub struct NearestVertex {
 }
 
 pub struct SurfaceModel {
-    mesh: TriMesh,
+    /// the triangles (None for a point cloud)
+    mesh: Option<TriMesh>,
     /// distinct vertex positions, and for each the first input vertex there
     tree: ImmutableKdTree<f64, 3>,
     positions: Vec<[f64; 3]>,
@@ -111,6 +112,31 @@ fn add_scaled(acc: &mut V, v: V, s: f64) {
     }
 }
 
+/// One id per distinct position (+0 and -0 alike), and how many there are.
+fn merge_positions(vertices: &[V]) -> (Vec<u32>, usize) {
+    let mut position_id: HashMap<[u64; 3], u32> = HashMap::new();
+    let merged = vertices
+        .iter()
+        .map(|v| {
+            let key = v.map(|c| if c == 0.0 { 0 } else { c.to_bits() });
+            let next = position_id.len() as u32;
+            *position_id.entry(key).or_insert(next)
+        })
+        .collect();
+    (merged, position_id.len())
+}
+
+/// The distinct positions, the first input vertex at each, and a kd-tree over them.
+fn vertex_tree(vertices: &[V], merged: &[u32], distinct: usize) -> Result<(Vec<V>, Vec<u32>, ImmutableKdTree<f64, 3>)> {
+    let mut first_vertex = vec![u32::MAX; distinct];
+    for (i, &m) in merged.iter().enumerate().rev() {
+        first_vertex[m as usize] = i as u32;
+    }
+    let positions: Vec<V> = first_vertex.iter().map(|&i| vertices[i as usize]).collect();
+    let tree = ImmutableKdTree::new_from_slice(&positions).map_err(|e| CoreError::new(format!("cannot build the vertex tree: {e:?}")))?;
+    Ok((positions, first_vertex, tree))
+}
+
 impl SurfaceModel {
     /// Builds the model from vertices and triangles (indices into `vertices`).
     pub fn new(vertices: &[V], faces: &[[u32; 3]]) -> Result<Self> {
@@ -121,17 +147,9 @@ impl SurfaceModel {
             return Err(CoreError::new(format!("faces index vertices 0..{}, got {:?} at index {i}", vertices.len(), faces[i])));
         }
         // one id per distinct position, for the normals
-        let mut position_id: HashMap<[u64; 3], u32> = HashMap::new();
-        let merged: Vec<u32> = vertices
-            .iter()
-            .map(|v| {
-                let key = v.map(|c| if c == 0.0 { 0 } else { c.to_bits() });
-                let next = position_id.len() as u32;
-                *position_id.entry(key).or_insert(next)
-            })
-            .collect();
+        let (merged, distinct) = merge_positions(vertices);
         let mut face_normals = vec![[0.0; 3]; faces.len()];
-        let mut by_position = vec![[0.0; 3]; position_id.len()];
+        let mut by_position = vec![[0.0; 3]; distinct];
         let mut edges: HashMap<(u32, u32), V> = HashMap::new();
         let mut kept = Vec::new();
         for (t, f) in faces.iter().enumerate() {
@@ -163,17 +181,12 @@ impl SurfaceModel {
             })
             .collect();
         let vertex_normals = merged.iter().map(|&m| unit(by_position[m as usize])).collect();
-        let mut first_vertex = vec![u32::MAX; position_id.len()];
-        for (i, &m) in merged.iter().enumerate().rev() {
-            first_vertex[m as usize] = i as u32;
-        }
-        let positions: Vec<[f64; 3]> = first_vertex.iter().map(|&i| vertices[i as usize]).collect();
-        let tree = ImmutableKdTree::new_from_slice(&positions).map_err(|e| CoreError::new(format!("cannot build the vertex tree: {e:?}")))?;
+        let (positions, first_vertex, tree) = vertex_tree(vertices, &merged, distinct)?;
         let points: Vec<Vector> = vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
         let indices: Vec<[u32; 3]> = kept.iter().map(|&t| faces[t as usize]).collect();
         let mesh = TriMesh::with_flags(points, indices, TriMeshFlags::empty()).map_err(|e| CoreError::new(format!("cannot build the surface: {e:?}")))?;
         Ok(SurfaceModel {
-            mesh,
+            mesh: Some(mesh),
             tree,
             positions,
             first_vertex,
@@ -184,6 +197,46 @@ impl SurfaceModel {
             vertex_normals,
             n_vertices: vertices.len(),
         })
+    }
+
+    /// A model of a plain point cloud with normals (e.g. a reconstructed surface): only the
+    /// nearest-point queries (`nearest_vertex`) and ICP by nearest point; no triangles, so no
+    /// closest points on a surface and no ray casts. Normals are made unit; points at the same
+    /// position count as one (the first one's normal).
+    pub fn from_points(points: &[V], normals: &[V]) -> Result<Self> {
+        if points.is_empty() {
+            return Err(CoreError::new("the point cloud is empty"));
+        }
+        if normals.len() != points.len() {
+            return Err(CoreError::new(format!("normals must pair up with the points ({}), got {}", points.len(), normals.len())));
+        }
+        if let Some(i) = points.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
+            return Err(CoreError::new(format!("points must be finite, got {:?} at index {i}", points[i])));
+        }
+        if let Some(i) = normals.iter().position(|n| !(n.iter().all(|c| c.is_finite()) && norm(*n) > 0.0)) {
+            return Err(CoreError::new(format!("normals must be finite and not zero, got {:?} at index {i}", normals[i])));
+        }
+        let (merged, distinct) = merge_positions(points);
+        let (positions, first_vertex, tree) = vertex_tree(points, &merged, distinct)?;
+        // every point takes the normal of the first point at its position
+        let vertex_normals = merged.iter().map(|&m| unit(normals[first_vertex[m as usize] as usize])).collect();
+        Ok(SurfaceModel {
+            mesh: None,
+            tree,
+            positions,
+            first_vertex,
+            degenerate: 0,
+            ids: Vec::new(),
+            face_normals: Vec::new(),
+            edge_normals: Vec::new(),
+            vertex_normals,
+            n_vertices: points.len(),
+        })
+    }
+
+    /// Whether the model has triangles (false for a point cloud).
+    pub fn has_surface(&self) -> bool {
+        self.mesh.is_some()
     }
 
     /// Triangles left out because they have no area.
@@ -206,9 +259,9 @@ impl SurfaceModel {
             return None;
         }
         let q = Vector::new(p[0], p[1], p[2]);
-        let (proj, (part, location)) = self.mesh.project_local_point_and_get_location_with_max_dist(q, false, max_distance)?;
+        let (proj, (part, location)) = self.mesh.as_ref()?.project_local_point_and_get_location_with_max_dist(q, false, max_distance)?;
         let t = self.ids[part as usize] as usize;
-        let idx = self.mesh.indices()[part as usize];
+        let idx = self.mesh.as_ref()?.indices()[part as usize];
         let (feature, normal) = match location {
             TrianglePointLocation::OnVertex(k) => (Feature::Vertex, self.vertex_normals[idx[k as usize] as usize]),
             // parry's edges: 0 = AB, 1 = BC, 2 = AC (our CA)
@@ -228,7 +281,11 @@ impl SurfaceModel {
 
     /// The vertex normals of the triangle with vertices `idx` interpolated at `point` (on it).
     fn interpolated_normal(&self, idx: [u32; 3], point: V) -> V {
-        let p = idx.map(|k| { let v = self.mesh.vertices()[k as usize]; [v.x, v.y, v.z] });
+        let vertices = self.mesh.as_ref().map_or(&[][..], |m| m.vertices());
+        let p = idx.map(|k| {
+            let v = vertices[k as usize];
+            [v.x, v.y, v.z]
+        });
         let (e0, e1, e2) = (sub(p[1], p[0]), sub(p[2], p[0]), sub(point, p[0]));
         let (d00, d01, d11, d20, d21) = (dot(e0, e0), dot(e0, e1), dot(e1, e1), dot(e2, e0), dot(e2, e1));
         let den = d00 * d11 - d01 * d01;
@@ -278,9 +335,9 @@ impl SurfaceModel {
         let d = [direction[0] / len, direction[1] / len, direction[2] / len];
         let ray = Ray::new(Vector::new(origin[0], origin[1], origin[2]), Vector::new(d[0], d[1], d[2]));
         let hit = if cull_back_faces {
-            self.mesh.cast_local_ray_with_culling(&ray, max_distance, RayCullingMode::IgnoreBackfaces)?
+            self.mesh.as_ref()?.cast_local_ray_with_culling(&ray, max_distance, RayCullingMode::IgnoreBackfaces)?
         } else {
-            self.mesh.cast_local_ray_and_get_normal(&ray, max_distance, false)?
+            self.mesh.as_ref()?.cast_local_ray_and_get_normal(&ray, max_distance, false)?
         };
         let t = self.ids[hit.subshape as usize];
         let normal = self.face_normals[t as usize];
@@ -290,6 +347,7 @@ impl SurfaceModel {
 
     /// `raycast` for many rays, in parallel (the same result whatever the thread count).
     pub fn raycast_many(&self, origins: &[V], directions: &[V], max_distance: f64, cull_back_faces: bool) -> Result<Vec<Option<Hit>>> {
+        self.need_surface("ray casts")?;
         if origins.len() != directions.len() {
             return Err(CoreError::new(format!("origins and directions must pair up, got {} and {}", origins.len(), directions.len())));
         }
@@ -299,8 +357,17 @@ impl SurfaceModel {
         Ok(origins.par_iter().zip(directions).with_min_len(64).map(|(&o, &d)| self.raycast(o, d, max_distance, cull_back_faces)).collect())
     }
 
+    /// An error for a query that needs triangles, on a point cloud.
+    pub fn need_surface(&self, what: &str) -> Result<()> {
+        if self.mesh.is_none() {
+            return Err(CoreError::new(format!("{what} need a model with triangles; this one is a point cloud (built from points)")));
+        }
+        Ok(())
+    }
+
     /// `closest` for many points, in parallel (the same result whatever the thread count).
     pub fn closest_many(&self, points: &[V], max_distance: f64) -> Result<Vec<Option<Closest>>> {
+        self.need_surface("closest points on the surface")?;
         if !(max_distance >= 0.0) {
             return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
         }
