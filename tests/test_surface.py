@@ -227,22 +227,54 @@ def test_nearest_vertices_equal_brute_force_on_the_tibia(tibia):
     assert not one.found and one.vertex == -1
 
 
-def test_smooth_normals_interpolate_the_vertex_normals(tibia):
+def test_smooth_normals_interpolate_the_corner_normals(tibia):
+    # a corner's normal: the angle-weighted normals of the triangles at that vertex within 30
+    # degrees of the triangle's own (a crease beyond that keeps flat faces flat), interpolated
+    # barycentrically at the closest point and normalised
     rng = np.random.default_rng(5)
-    lo, hi = tibia.vertices.min(axis=0), tibia.vertices.max(axis=0)
+    v, f = tibia.vertices, tibia.faces
+    lo, hi = v.min(axis=0), v.max(axis=0)
     q = rng.uniform(lo - 5, hi + 5, size=(300, 3))
     got = tibia.closest_points(q)
-    corners = tibia.vertices[tibia.faces[got.triangle]]  # (N, 3, 3)
-    vertex_normals = tibia.nearest_vertices(corners.reshape(-1, 3)).normal.reshape(-1, 3, 3)
-    e0, e1, e2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0], got.points - corners[:, 0]
-    gram = np.stack([np.stack([np.sum(e0 * e0, 1), np.sum(e0 * e1, 1)], 1), np.stack([np.sum(e0 * e1, 1), np.sum(e1 * e1, 1)], 1)], 1)
-    vw = np.linalg.solve(gram, np.stack([np.sum(e2 * e0, 1), np.sum(e2 * e1, 1)], 1)[..., None])[..., 0]
-    bary = np.clip(np.column_stack([1 - vw.sum(1), vw]), 0, 1)
-    expected = np.einsum("nk,nkj->nj", bary, vertex_normals)
-    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    _, position = np.unique(v, axis=0, return_inverse=True)
+    position = position.ravel()
+    corners = v[f]
+    n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    angle = np.stack([np.arccos(np.clip(np.sum(_unit(corners[:, (k + 1) % 3] - corners[:, k]) * _unit(corners[:, (k + 2) % 3] - corners[:, k]), 1), -1, 1))
+                      for k in range(3)], 1)
+    at = {}
+    for t, tri in enumerate(position[f]):
+        for k, p in enumerate(tri):
+            at.setdefault(p, []).append((t, angle[t, k]))
+    expected = []
+    for i, t in enumerate(got.triangle):
+        a, b, c = corners[t]
+        e0, e1, e2 = b - a, c - a, got.points[i] - a
+        gram = np.array([[e0 @ e0, e0 @ e1], [e0 @ e1, e1 @ e1]])
+        vw = np.linalg.solve(gram, [e2 @ e0, e2 @ e1])
+        bary = np.clip([1 - vw.sum(), vw[0], vw[1]], 0, 1)
+        normals = []
+        for p in position[f[t]]:
+            m = sum(w * n[u] for u, w in at[p] if n[u] @ n[t] >= np.cos(np.radians(30)))
+            normals.append(_unit(m[None])[0])
+        e = bary @ np.array(normals)
+        expected.append(e / np.linalg.norm(e))
     assert np.allclose(got.smooth_normal, expected, atol=1e-9)
     # on a smooth bone mesh they stay close to the face normals
     assert np.all(np.sum(got.smooth_normal * got.normal, axis=1) > np.cos(np.radians(30)))
+
+
+def _unit(x):
+    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def test_smooth_normals_keep_a_box_flat():
+    v = np.array([[0, 0, 0], [40, 0, 0], [40, 30, 0], [0, 30, 0], [0, 0, 20], [40, 0, 20], [40, 30, 20], [0, 30, 20]], float)
+    f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
+    box = ev.SurfaceModel(v, f)
+    got = box.closest_points([[10.0, 10.0, 25.0], [39.0, 1.0, 21.0], [-3.0, 15.0, 10.0]])
+    assert np.allclose(got.smooth_normal, [[0, 0, 1], [0, 0, 1], [-1, 0, 0]], atol=1e-12)
 
 
 def test_point_cloud_models_pair_by_nearest_point(tibia):

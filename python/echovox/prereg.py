@@ -50,7 +50,8 @@ def landmark_preregister(points, regions, weights=None, grid: float = 3.0, toler
     from the measured distance between the same landmarks by more than ``tolerance`` mm (plus
     what thinning moves a point); each complete one is fitted by weighted Horn
     (:func:`echovox.rigid_register`), and the ``keep`` best by fiducial error are searched again
-    among all region points within ``refine_radius`` mm of their matches. Collinear matches
+    among all region points within ``refine_radius`` mm of their matches (at least as far as
+    thinning moved a point). Collinear matches
     are no candidate. ValueError when the search would fit more than ``max_combinations``
     combinations (smaller regions, a coarser grid or a tighter tolerance help)."""
     p = as_float_array(points, "points", ndim=2)

@@ -26,9 +26,11 @@ class ClosestPoints:
     signed: negative behind the surface (against ``normal``). ``feature`` says where on its
     triangle the point fell (FACE, EDGE or VERTEX) and ``normal`` is that feature's unit normal:
     the face normal, or the angle-weighted pseudo-normal of the edge or vertex.
-    ``smooth_normal`` is the vertex pseudo-normals interpolated (barycentric) at the point and
-    normalised: the normal of the smooth surface the mesh samples, which :func:`echovox.icp`
-    uses for its tangent planes."""
+    ``smooth_normal`` is the normal of the smooth surface the mesh samples, which
+    :func:`echovox.icp` uses for its tangent planes: the triangle's corner normals (at each
+    corner, the angle-weighted normals of the triangles there that meet this one at less than
+    30 degrees, so that a creased model such as a box keeps its flat faces flat) interpolated
+    barycentrically at the point and normalised."""
 
     points: np.ndarray
     distance: np.ndarray

@@ -1,8 +1,8 @@
 //! Weighted point-to-plane ICP of a few measured points against a surface model.
 //!
 //! Each iteration pairs every point (moved by the current pose) with its closest point on the
-//! surface and the smooth normal there (the vertex pseudo-normals interpolated at that point:
-//! the tangent plane of the smooth bone the mesh samples), or with its nearest vertex and that
+//! surface and the smooth normal there (the triangle's corner normals interpolated at that
+//! point: the tangent plane of the smooth bone the mesh samples), or with its nearest vertex and that
 //! vertex's pseudo-normal, keeps the pairs within
 //! `max_distance` (and, with trimming, the best fraction of them), weighs them by the given
 //! weights times the robust kernel's IRLS weight, and takes one Gauss–Newton step on the 6x6

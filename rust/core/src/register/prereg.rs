@@ -37,7 +37,8 @@ pub struct LandmarkOptions {
     pub grid: f64,
     /// how far (mm) a measured distance between two landmarks may differ from the model's
     pub tolerance: f64,
-    /// radius (mm) about each coarse match searched again among all region points
+    /// radius (mm) about each coarse match searched again among all region points (at least
+    /// the farthest any region point lies from its thinned representative)
     pub refine_radius: f64,
     /// how many candidates to keep (and to refine)
     pub keep: usize,
@@ -251,13 +252,15 @@ pub fn landmark_search(points: &[V], regions: &[Vec<V>], weights: Option<&[f64]>
         .collect();
     fitted.sort_by(|a, b| a.fre.total_cmp(&b.fre).then_with(|| a.matches.cmp(&b.matches)));
     fitted.truncate(o.keep);
-    // refine each among all region points within the radius of its matches
+    // refine each among all region points within the radius of its matches (at least as far
+    // as thinning moved a point, so that the true match is among them)
+    let radius = o.refine_radius.max(spread);
     let mut out: Vec<LandmarkCandidate> = Vec::new();
     for c in &fitted {
         let near: Vec<Vec<usize>> = (0..points.len())
             .map(|k| {
                 let m = regions[k][c.matches[k]];
-                (0..regions[k].len()).filter(|&i| dist(&regions[k][i], &m) <= o.refine_radius).collect()
+                (0..regions[k].len()).filter(|&i| dist(&regions[k][i], &m) <= radius).collect()
             })
             .collect();
         // the same search among all those points, at the measured tolerance
@@ -441,4 +444,79 @@ pub fn multistart_icp(model: &SurfaceModel, points: &[V], init: &[f64; 16], weig
     }
     merged.truncate(o.keep);
     Ok(merged)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn moved(m: &[f64; 16], p: &[V]) -> Vec<V> {
+        p.iter().map(|q| apply(m, q)).collect()
+    }
+
+    /// A rigid PointsToModel: rotation about (1, 2, 2)/3 by 0.7 rad and a shift.
+    fn pose() -> [f64; 16] {
+        let r = rotation(&[1.0 / 3.0, 2.0 / 3.0, 2.0 / 3.0], 0.7);
+        [r[0][0], r[0][1], r[0][2], 10.0, r[1][0], r[1][1], r[1][2], -5.0, r[2][0], r[2][1], r[2][2], 3.0, 0.0, 0.0, 0.0, 1.0]
+    }
+
+    /// `c` and pseudo-random points within `radius` of it (no lattice: a lattice's shifts would
+    /// match every region equally well).
+    fn region(c: V, radius: f64, seed: u64) -> Vec<V> {
+        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut out = vec![c];
+        while out.len() < 60 {
+            let p = [c[0] + radius * next(), c[1] + radius * next(), c[2] + radius * next()];
+            if dist(&p, &c) <= radius {
+                out.push(p);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn exact_landmarks_give_the_exact_pose() {
+        let model: Vec<V> = vec![[0.0, 0.0, 0.0], [40.0, 0.0, 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 25.0], [20.0, 20.0, 10.0]];
+        let truth = pose();
+        // the landmarks in their own frame: the inverse pose of the model points
+        let r = [[truth[0], truth[4], truth[8]], [truth[1], truth[5], truth[9]], [truth[2], truth[6], truth[10]]];
+        let measured: Vec<V> = model.iter().map(|p| std::array::from_fn(|i| (0..3).map(|k| r[i][k] * (p[k] - truth[4 * k + 3])).sum())).collect();
+        let regions: Vec<Vec<V>> = model.iter().enumerate().map(|(k, &c)| region(c, 3.0, k as u64)).collect();
+        let o = LandmarkOptions { tolerance: 0.5, refine_radius: 2.0, keep: 3, ..LandmarkOptions::default() };
+        let found = landmark_search(&measured, &regions, None, &o).unwrap();
+        let best = &found[0];
+        assert!(best.fre < 1e-9, "{}", best.fre);
+        for (a, b) in moved(&best.transform, &measured).iter().zip(&model) {
+            assert!(dist(a, b) < 1e-9);
+        }
+        assert!(found.windows(2).all(|w| w[0].fre <= w[1].fre));
+    }
+
+    #[test]
+    fn bad_landmark_input_is_an_error() {
+        let p: Vec<V> = vec![[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let r = vec![vec![[0.0; 3]]; 3];
+        let o = LandmarkOptions::default();
+        assert!(landmark_search(&p[..2], &r[..2], None, &o).unwrap_err().to_string().contains("at least 3"));
+        assert!(landmark_search(&p, &r[..2], None, &o).unwrap_err().to_string().contains("one region per landmark"));
+        assert!(landmark_search(&p, &[r[0].clone(), vec![], r[2].clone()], None, &o).unwrap_err().to_string().contains("region 1"));
+        assert!(landmark_search(&p, &r, None, &LandmarkOptions { grid: 0.0, ..o }).unwrap_err().to_string().contains("grid"));
+        // all matches at one point: collinear, no candidate, no error
+        assert!(landmark_search(&p, &r, None, &LandmarkOptions { tolerance: 10.0, ..o }).unwrap().is_empty());
+    }
+
+    #[test]
+    fn starts_are_rigid_and_begin_with_init() {
+        let init = pose();
+        let s = starts(&init, &[1.0, 2.0, 3.0], &MultiStartOptions::default());
+        assert_eq!(s.len(), 1 + 26 * 2 + 6);
+        assert_eq!(s[0], init);
+        for m in &s {
+            assert!(crate::geometry::rigidity_defect(m, 1e-9).is_none());
+        }
+    }
 }

@@ -190,3 +190,79 @@ impl BoneTracker {
         Ok(TrackState { transform, status, timestamp, rms, iterations: r.iterations, kept_previous: false, speed, inliers, converged })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A closed 40 x 30 x 20 mm box, outward wound.
+    fn cuboid() -> SurfaceModel {
+        let (a, b, c) = (40.0, 30.0, 20.0);
+        let v = [[0.0, 0.0, 0.0], [a, 0.0, 0.0], [a, b, 0.0], [0.0, b, 0.0], [0.0, 0.0, c], [a, 0.0, c], [a, b, c], [0.0, b, c]];
+        let f = [[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]];
+        SurfaceModel::new(&v, &f).unwrap()
+    }
+
+    /// Points on three faces of the box (model frame).
+    fn on_box() -> Vec<[f64; 3]> {
+        let mut p = Vec::new();
+        for k in 0..4 {
+            let s = 3.0 + 7.0 * k as f64;
+            p.push([s, 0.0, 2.0 + 4.0 * k as f64]); // y = 0
+            p.push([0.0, 2.0 + 6.0 * k as f64, 3.0 + 3.0 * k as f64]); // x = 0
+            p.push([5.0 + 8.0 * k as f64, 4.0 + 5.0 * k as f64, 20.0]); // z = 20
+        }
+        p
+    }
+
+    fn shift(x: f64) -> [f64; 16] {
+        [1.0, 0.0, 0.0, x, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    }
+
+    #[test]
+    fn tracks_gates_and_keeps_the_last_pose_on_bad_frames() {
+        let model = cuboid();
+        let pts = on_box();
+        // the points seen from a frame shifted by -x: PointsToModel = shift(x)
+        let seen = |x: f64| pts.iter().map(|p| [p[0] - x, p[1], p[2]]).collect::<Vec<_>>();
+        let mut t = BoneTracker::new(&shift(0.5), TrackerOptions::default()).unwrap();
+        let s = t.update(&model, &seen(0.0), None, 0.0).unwrap();
+        assert_eq!(s.status, TrackStatus::Tracked);
+        assert!((s.transform[3] - 0.0).abs() < 1e-6 && !s.kept_previous);
+        // 0.5 mm in 10 ms is 50 mm/s: plausible
+        let s = t.update(&model, &seen(0.5), None, 0.01).unwrap();
+        assert_eq!(s.status, TrackStatus::Tracked);
+        assert!((s.transform[3] - 0.5).abs() < 1e-6 && (s.speed - 50.0).abs() < 1e-3);
+        // 5 mm in 10 ms: beyond 100 mm/s plus 1 mm of jitter
+        let s = t.update(&model, &seen(5.5), None, 0.02).unwrap();
+        assert!(matches!(s.status, TrackStatus::SpeedLimited | TrackStatus::Implausible), "{:?}", s.status);
+        assert!((s.transform[3] - 0.5).abs() <= 100.0 * 0.01 + 1.0 + 1e-9);
+        let last = t.pose();
+        for (frame, time, status) in [
+            (vec![[f64::NAN; 3]; 12], 0.03, TrackStatus::TooFewPoints),
+            (seen(0.5), 0.0, TrackStatus::BadTimestamp),
+            (seen(0.5), f64::NAN, TrackStatus::BadTimestamp),
+            (seen(500.0), 0.04, TrackStatus::TooFewCorrespondences),
+            (vec![seen(0.5)[0]; 12], 0.05, TrackStatus::Degenerate),
+        ] {
+            let s = t.update(&model, &frame, None, time).unwrap();
+            assert_eq!(s.status, status);
+            assert!(s.kept_previous && s.transform == last);
+        }
+        assert!(t.update(&model, &seen(0.5), Some(&[1.0; 3]), 0.06).is_err());
+        // the clock only moved with accepted frames, so a later frame may move farther
+        let s = t.update(&model, &seen(5.5), None, 0.1).unwrap();
+        assert_eq!(s.status, TrackStatus::Tracked, "{s:?}");
+    }
+
+    #[test]
+    fn bad_options_are_errors() {
+        let o = TrackerOptions::default();
+        assert!(BoneTracker::new(&shift(0.0), TrackerOptions { max_speed: 0.0, ..o }).is_err());
+        assert!(BoneTracker::new(&shift(0.0), TrackerOptions { jitter: -1.0, ..o }).is_err());
+        assert!(BoneTracker::new(&shift(0.0), TrackerOptions { min_points: 5, ..o }).is_err());
+        let mut scaled = shift(0.0);
+        scaled[0] = 2.0;
+        assert!(BoneTracker::new(&scaled, o).is_err());
+    }
+}

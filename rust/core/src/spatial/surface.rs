@@ -25,6 +25,10 @@ pub enum Feature {
     Vertex = 2,
 }
 
+/// Triangles meeting at a vertex at a larger angle than this are a crease: they do not share
+/// a smooth normal there.
+const CREASE: f64 = 30.0 * std::f64::consts::PI / 180.0;
+
 /// The closest point on the surface to a query point.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Closest {
@@ -36,8 +40,9 @@ pub struct Closest {
     pub feature: Feature,
     /// unit normal of the feature (outward for consistently wound, closed meshes)
     pub normal: [f64; 3],
-    /// the vertex pseudo-normals interpolated at the point (barycentric), normalised: the
-    /// normal of the smooth surface the mesh samples
+    /// the triangle's corner normals (angle-weighted normals of the triangles at each corner
+    /// within the crease angle of this one) interpolated at the point (barycentric),
+    /// normalised: the normal of the smooth surface the mesh samples
     pub smooth_normal: [f64; 3],
 }
 
@@ -80,6 +85,8 @@ pub struct SurfaceModel {
     edge_normals: Vec<[[f64; 3]; 3]>,
     /// per input vertex: the angle-weighted pseudo-normal of its position
     vertex_normals: Vec<[f64; 3]>,
+    /// per input triangle and corner: the normal the smooth surface has there (see `new`)
+    corner_normals: Vec<[[f64; 3]; 3]>,
     degenerate: usize,
     n_vertices: usize,
 }
@@ -150,6 +157,8 @@ impl SurfaceModel {
         let (merged, distinct) = merge_positions(vertices);
         let mut face_normals = vec![[0.0; 3]; faces.len()];
         let mut by_position = vec![[0.0; 3]; distinct];
+        // the triangles at each position, with their angle there
+        let mut around: Vec<Vec<(u32, f64)>> = vec![Vec::new(); distinct];
         let mut edges: HashMap<(u32, u32), V> = HashMap::new();
         let mut kept = Vec::new();
         for (t, f) in faces.iter().enumerate() {
@@ -165,7 +174,9 @@ impl SurfaceModel {
             for k in 0..3 {
                 // the angle at corner k weights the face normal into the vertex pseudo-normal
                 let (a, b) = (unit(sub(p[(k + 1) % 3], p[k])), unit(sub(p[(k + 2) % 3], p[k])));
-                add_scaled(&mut by_position[m[k] as usize], n, dot(a, b).clamp(-1.0, 1.0).acos());
+                let angle = dot(a, b).clamp(-1.0, 1.0).acos();
+                add_scaled(&mut by_position[m[k] as usize], n, angle);
+                around[m[k] as usize].push((t as u32, angle));
                 let e = (m[k].min(m[(k + 1) % 3]), m[k].max(m[(k + 1) % 3]));
                 add_scaled(edges.entry(e).or_insert([0.0; 3]), n, 1.0);
             }
@@ -181,6 +192,25 @@ impl SurfaceModel {
             })
             .collect();
         let vertex_normals = merged.iter().map(|&m| unit(by_position[m as usize])).collect();
+        // each corner's normal for the smooth surface: the angle-weighted normals of the
+        // triangles there within the crease angle of this one's (so that a box's flat faces
+        // stay flat, while a smooth bone's normals vary smoothly across its triangles)
+        let cos_crease = CREASE.cos();
+        let corner_normals = faces
+            .iter()
+            .enumerate()
+            .map(|(t, f)| {
+                std::array::from_fn(|k| {
+                    let mut n = [0.0; 3];
+                    for &(u, angle) in &around[merged[f[k] as usize] as usize] {
+                        if dot(face_normals[u as usize], face_normals[t]) >= cos_crease {
+                            add_scaled(&mut n, face_normals[u as usize], angle);
+                        }
+                    }
+                    unit(n)
+                })
+            })
+            .collect();
         let (positions, first_vertex, tree) = vertex_tree(vertices, &merged, distinct)?;
         let points: Vec<Vector> = vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
         let indices: Vec<[u32; 3]> = kept.iter().map(|&t| faces[t as usize]).collect();
@@ -195,6 +225,7 @@ impl SurfaceModel {
             face_normals,
             edge_normals,
             vertex_normals,
+            corner_normals,
             n_vertices: vertices.len(),
         })
     }
@@ -230,6 +261,7 @@ impl SurfaceModel {
             face_normals: Vec::new(),
             edge_normals: Vec::new(),
             vertex_normals,
+            corner_normals: Vec::new(),
             n_vertices: points.len(),
         })
     }
@@ -275,12 +307,12 @@ impl SurfaceModel {
             return None;
         }
         let signed_distance = if dot(d, normal) < 0.0 { -distance } else { distance };
-        let smooth_normal = self.interpolated_normal(idx, point);
+        let smooth_normal = self.interpolated_normal(t, idx, point);
         Some(Closest { point, signed_distance, triangle: t as u32, feature, normal, smooth_normal })
     }
 
-    /// The vertex normals of the triangle with vertices `idx` interpolated at `point` (on it).
-    fn interpolated_normal(&self, idx: [u32; 3], point: V) -> V {
+    /// The corner normals of triangle `t` (vertices `idx`) interpolated at `point` (on it).
+    fn interpolated_normal(&self, t: usize, idx: [u32; 3], point: V) -> V {
         let vertices = self.mesh.as_ref().map_or(&[][..], |m| m.vertices());
         let p = idx.map(|k| {
             let v = vertices[k as usize];
@@ -293,7 +325,7 @@ impl SurfaceModel {
         let u = 1.0 - v - w;
         let mut n = [0.0; 3];
         for (k, b) in [u, v, w].into_iter().enumerate() {
-            add_scaled(&mut n, self.vertex_normals[idx[k] as usize], b.clamp(0.0, 1.0));
+            add_scaled(&mut n, self.corner_normals[t][k], b.clamp(0.0, 1.0));
         }
         unit(n)
     }
