@@ -509,13 +509,13 @@ def registration_cases(repeats, quick):
     frames = np.stack([(on + rng.normal(scale=0.3, size=(25, 1)) * nrm) @ tf.invert(m)[:3, :3].T + tf.invert(m)[:3, 3] for m in poses])
     tracker_times = []
     for _ in range(3):
-        tracker = ev.BoneTracker(model, poses[0], tolerance=tol)
+        tracker = ev.BoneTracker(model, poses[0])
         t0 = time.perf_counter()
         states = tracker.update_many(frames, t)
         tracker_times.append(time.perf_counter() - t0)
     tracked = np.mean(states.status == 0)
     err = np.median([_pose_error(m, f, (f @ p[:3, :3].T + p[:3, 3]), p)[0] for m, f, p in zip(states.transform, frames, poses)])
-    one = ev.BoneTracker(model, poses[0], tolerance=tol)
+    one = ev.BoneTracker(model, poses[0])
     t0 = time.perf_counter()
     for f, tt in zip(frames, t):
         one.update(f, timestamp=tt)
@@ -671,7 +671,7 @@ def main(argv=None) -> int:
     tr = tracker_row
     lines += [
         "",
-        f"BoneTracker (`update_many`, one thread) over {tr['frames']} frames of a swinging tibia at 100 frames/s, 25 points",
+        f"BoneTracker (`update_many`, one thread, its defaults: ICP to 0.01 mm) over {tr['frames']} frames of a swinging tibia at 100 frames/s, 25 points",
         f"per frame: {tr['rate']:,.0f} frames/s (median of 3 runs), {tr['per_call'] * 1e6:.0f} us per frame when `update` is called from",
         f"Python frame by frame; {tr['tracked'] * 100:.1f}% of frames tracked, median {tr['iterations']:.0f} ICP iterations, median mean point error",
         f"{tr['error']:.3f} mm.",

@@ -125,13 +125,15 @@ class BoneTracker:
     not after the last accepted one) never raises: it keeps the last pose and says why in the
     :class:`TrackState`. Only accepted frames move the clock the speed is measured from.
 
-    The ICP options are those of :func:`echovox.icp` (``max_iterations`` defaults to 20 here).
+    The ICP options are those of :func:`echovox.icp`; here ``max_iterations`` defaults to 20 and
+    ``tolerance`` to 0.01 mm (a frame's pose is no better than its echoes' noise, tenths of a
+    millimetre; a tighter tolerance costs iterations and changes no pose by more than it).
     ``anatomy``, a 4x4 AnatomyToModel frame (see :func:`anatomical_frame`), adds its pose in
     the points' frame to every state. Deterministic: the same frames give the same bits."""
 
     def __init__(self, model, init, max_speed: float = 100.0, jitter: float = 1.0, max_iterations: int = 20, max_distance: float = 10.0,
                  kernel: str = "l2", kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh",
-                 tolerance: float = 1e-6, min_points: int = 6, anatomy=None):
+                 tolerance: float = 0.01, min_points: int = 6, anatomy=None):
         if not isinstance(model, SurfaceModel):
             raise TypeError(f"model must be an echovox.SurfaceModel, got {type(model).__name__}")
         m, single = as_poses(init, "init")

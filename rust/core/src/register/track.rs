@@ -32,7 +32,7 @@ pub struct TrackerOptions {
 
 impl Default for TrackerOptions {
     fn default() -> Self {
-        TrackerOptions { icp: IcpOptions { max_iterations: 20, ..IcpOptions::default() }, max_speed: 100.0, jitter: 1.0, min_points: 6 }
+        TrackerOptions { icp: IcpOptions { max_iterations: 20, tolerance: 0.01, ..IcpOptions::default() }, max_speed: 100.0, jitter: 1.0, min_points: 6 }
     }
 }
 
