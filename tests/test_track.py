@@ -145,10 +145,10 @@ def test_anatomical_frame_gives_the_origin_trajectory(tibia):
     frame = ev.anatomical_frame(origin, knee, origin + [10.0, 0.0, 0.0])
     assert np.allclose(frame[:3, :3] @ frame[:3, :3].T, np.eye(3)) and np.isclose(np.linalg.det(frame[:3, :3]), 1)
     assert np.allclose(frame[:3, 2], (knee - origin) / np.linalg.norm(knee - origin))
-    states = ev.BoneTracker(tibia, poses[0], anatomy=frame).update_many(frames, t)
+    states = ev.BoneTracker(tibia, poses[0], anatomy=frame, tolerance=1e-9).update_many(frames, t)
     expected = np.stack([tf.invert(m) @ np.append(origin, 1.0) for m in poses])[:, :3]
     assert np.allclose(states.origins, expected, atol=1e-4)
-    single = ev.BoneTracker(tibia, poses[0], anatomy=frame).update(frames[0], timestamp=0.0)
+    single = ev.BoneTracker(tibia, poses[0], anatomy=frame, tolerance=1e-9).update(frames[0], timestamp=0.0)
     assert np.allclose(single.anatomy_to_points[:3, 3], expected[0], atol=1e-4)
     with pytest.raises(ValueError, match="must not lie on the axis"):
         ev.anatomical_frame(origin, knee, origin + 2 * (knee - origin))

@@ -95,8 +95,8 @@ def icp(model, points, init, weights=None, max_iterations: int = 30, max_distanc
     (``correspondence="mesh"``, exact) or its nearest vertex (``"vertex"``), keeps pairs within
     ``max_distance`` mm (and the best ``1 - trim_fraction`` of them), weighs them by ``weights``
     times the robust ``kernel`` ("l2", "huber", "tukey", "cauchy" with ``kernel_scale`` mm),
-    and takes one Gauss–Newton step of the point-to-plane residuals; it stops when a step moves
-    the points by less than ``tolerance`` mm. Non-finite points and points of weight 0 are left
+    and takes one Gauss–Newton step of the point-to-plane residuals; it stops when the next step
+    would move the points by less than ``tolerance`` mm. Non-finite points and points of weight 0 are left
     out (not inliers). Deterministic: the same input gives the same bits."""
     if not isinstance(model, SurfaceModel):
         raise TypeError(f"model must be an echovox.SurfaceModel, got {type(model).__name__}")

@@ -45,7 +45,8 @@ pub struct IcpOptions {
     pub kernel_scale: f64,
     pub trim_fraction: f64,
     pub correspondence: Correspondence,
-    /// stop when a step moves the points by less than this (mm), rotation included
+    /// stop when a step moves (or the next would move) the points by less than this (mm),
+    /// rotation included
     pub tolerance: f64,
 }
 
@@ -361,6 +362,13 @@ pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16],
             stop = Stop::Degenerate;
             break;
         };
+        // a step that would move the points by less than the tolerance is not taken: converged
+        // (this saves pairing the points once more for nothing)
+        if (Vector3::new(step[0], step[1], step[2]).norm() * 2.0 + Vector3::new(step[3], step[4], step[5]).norm()) < o.tolerance {
+            iterations -= 1;
+            stop = Stop::Converged;
+            break;
+        }
         // the Gauss-Newton step, halved until it lowers the cost with the new pairs (the
         // pairs change with the pose, so a full step can overshoot and cycle)
         let mut accepted = None;
