@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _core
-from ._checks import as_float_array, as_int, as_poses, as_weights
-from .register import KERNELS
+from ._checks import as_float_array, as_int, as_weights
+from .register import _icp_options, _model_and_pose, _points
 from .surface import SurfaceModel
 
 __all__ = ["landmark_preregister", "LandmarkCandidate", "multistart_icp", "StartCandidate", "region_points"]
@@ -95,19 +95,11 @@ def multistart_icp(model, points, init, weights=None, max_angle: float = 30.0, a
     (1 + 26 * angle_steps + 6 * shift_steps starts, run on all cores). Results that put every
     point within ``merge`` mm of each other are one candidate; the ``keep`` best are returned,
     most points paired first, then lowest RMS."""
-    if not isinstance(model, SurfaceModel):
-        raise TypeError(f"model must be an echovox.SurfaceModel, got {type(model).__name__}")
-    p = as_float_array(points, "points", ndim=2, finite=False)
-    if p.shape[1:] != (3,):
-        raise ValueError(f"points must have shape (N, 3), got {p.shape}")
-    m, single = as_poses(init, "init")
-    if not single:
-        raise ValueError(f"init must be one 4x4 pose, got shape {m.shape}")
-    if kernel not in KERNELS:
-        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+    model, m = _model_and_pose(model, init)
+    p = _points(points)
     w = as_weights(weights, len(p))
-    found = _core.multistart_icp(model._core, p, np.ascontiguousarray(m[0]), w, as_int(max_iterations, "max_iterations", minimum=1),
-                                 float(max_distance), kernel, float(kernel_scale), float(trim_fraction), correspondence, float(tolerance),
+    opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
+    found = _core.multistart_icp(model._core, p, m, w, *opts,
                                  np.radians(float(max_angle)), as_int(angle_steps, "angle_steps"), float(max_shift),
                                  as_int(shift_steps, "shift_steps"), float(merge), as_int(keep, "keep", minimum=1))
     return [StartCandidate(transform=t, rms=float(rms), inlier_fraction=float(f), votes=int(v)) for t, rms, f, v in found]

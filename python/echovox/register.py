@@ -86,6 +86,33 @@ class IcpResult:
 KERNELS = ("l2", "huber", "tukey", "cauchy")
 
 
+def _model_and_pose(model, init) -> tuple[SurfaceModel, np.ndarray]:
+    """The checked model and one 4x4 start pose (C-contiguous) of the ICP-based calls."""
+    if not isinstance(model, SurfaceModel):
+        raise TypeError(f"model must be an echovox.SurfaceModel, got {type(model).__name__}")
+    m, single = as_poses(init, "init")
+    if not single:
+        raise ValueError(f"init must be one 4x4 pose, got shape {m.shape}")
+    return model, np.ascontiguousarray(m[0])
+
+
+def _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance) -> tuple:
+    """The ICP options checked and in the engine's order (its bindings take them as they are)."""
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+    if correspondence not in ("mesh", "vertex"):
+        raise ValueError(f"correspondence must be 'mesh' or 'vertex', got {correspondence!r}")
+    return (as_int(max_iterations, "max_iterations", minimum=1), float(max_distance), kernel, float(kernel_scale), float(trim_fraction),
+            correspondence, float(tolerance))
+
+
+def _points(points) -> np.ndarray:
+    p = as_float_array(points, "points", ndim=2, finite=False)
+    if p.shape[1:] != (3,):
+        raise ValueError(f"points must have shape (N, 3), got {p.shape}")
+    return p
+
+
 def icp(model, points, init, weights=None, max_iterations: int = 30, max_distance: float = 10.0, kernel: str = "l2",
         kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh", tolerance: float = 1e-6) -> IcpResult:
     """Weighted point-to-plane ICP of the (N, 3) ``points`` (in their own frame, e.g. a brace's)
@@ -98,21 +125,11 @@ def icp(model, points, init, weights=None, max_iterations: int = 30, max_distanc
     and takes one Gauss–Newton step of the point-to-plane residuals; it stops when the next step
     would move the points by less than ``tolerance`` mm. Non-finite points and points of weight 0 are left
     out (not inliers). Deterministic: the same input gives the same bits."""
-    if not isinstance(model, SurfaceModel):
-        raise TypeError(f"model must be an echovox.SurfaceModel, got {type(model).__name__}")
-    p = as_float_array(points, "points", ndim=2, finite=False)
-    if p.shape[1:] != (3,):
-        raise ValueError(f"points must have shape (N, 3), got {p.shape}")
-    m, single = as_poses(init, "init")
-    if not single:
-        raise ValueError(f"init must be one 4x4 pose, got shape {m.shape}")
+    model, m = _model_and_pose(model, init)
+    p = _points(points)
     w = as_weights(weights, len(p))
-    if kernel not in KERNELS:
-        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-    if correspondence not in ("mesh", "vertex"):
-        raise ValueError(f"correspondence must be 'mesh' or 'vertex', got {correspondence!r}")
-    out = _core.icp_register(model._core, p, np.ascontiguousarray(m[0]), w, as_int(max_iterations, "max_iterations", minimum=1),
-                             float(max_distance), kernel, float(kernel_scale), float(trim_fraction), correspondence, float(tolerance))
+    opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
+    out = _core.icp_register(model._core, p, m, w, *opts)
     t, it, stop, rp, rs, inl, cond, weak = out
     return IcpResult(transform=t, iterations=int(it), stop=stop, rms_plane=float(rp), rms_surface=float(rs), inliers=inl,
                      condition=float(cond), weakest=weak)

@@ -9,8 +9,7 @@ import numpy as np
 from . import _core
 from . import transforms as tf
 from ._checks import as_float_array, as_int, as_poses, as_positive, as_weights
-from .register import KERNELS
-from .surface import SurfaceModel
+from .register import _icp_options, _model_and_pose
 
 __all__ = ["BoneTracker", "TrackState", "TrackStates", "STATUSES", "anatomical_frame"]
 
@@ -134,15 +133,8 @@ class BoneTracker:
     def __init__(self, model, init, max_speed: float = 100.0, jitter: float = 1.0, max_iterations: int = 20, max_distance: float = 10.0,
                  kernel: str = "l2", kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh",
                  tolerance: float = 0.01, min_points: int = 6, anatomy=None):
-        if not isinstance(model, SurfaceModel):
-            raise TypeError(f"model must be an echovox.SurfaceModel, got {type(model).__name__}")
-        m, single = as_poses(init, "init")
-        if not single:
-            raise ValueError(f"init must be one 4x4 pose, got shape {m.shape}")
-        if kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-        if correspondence not in ("mesh", "vertex"):
-            raise ValueError(f"correspondence must be 'mesh' or 'vertex', got {correspondence!r}")
+        model, m = _model_and_pose(model, init)
+        opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
         if correspondence == "mesh" and not model.has_surface:
             raise ValueError("correspondence 'mesh' needs a model with triangles; this one is a point cloud: use correspondence='vertex'")
         self.anatomy = None
@@ -152,10 +144,8 @@ class BoneTracker:
                 raise ValueError(f"anatomy must be one 4x4 frame, got shape {a.shape}")
             self.anatomy = a[0]
         self.model = model
-        self._core = _core.BoneTracker(model._core, np.ascontiguousarray(m[0]), as_positive(max_speed, "max_speed"), float(jitter),
-                                       as_int(min_points, "min_points", minimum=6), as_int(max_iterations, "max_iterations", minimum=1),
-                                       float(max_distance), kernel, float(kernel_scale), float(trim_fraction), correspondence,
-                                       float(tolerance))
+        self._core = _core.BoneTracker(model._core, m, as_positive(max_speed, "max_speed"), float(jitter),
+                                       as_int(min_points, "min_points", minimum=6), *opts)
 
     @property
     def pose(self) -> np.ndarray:
