@@ -92,14 +92,11 @@ def icp_register(
     points: NDArray[np.float64],
     init: NDArray[np.float64],
     weights: NDArray[np.float64] | None,
-    max_iterations: int,
-    max_distance: float,
-    kernel: str,
-    kernel_scale: float,
-    trim_fraction: float,
-    correspondence: str,
-    tolerance: float,
+    options: IcpOptions,
 ) -> tuple[NDArray[np.float64], int, str, float, float, NDArray[np.bool_], float, NDArray[np.float64]]: ...
+
+# (max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
+IcpOptions = tuple[int, float, str, float, float, str, float]
 
 def track_status_names() -> list[str]: ...
 
@@ -111,13 +108,7 @@ class BoneTracker:
         max_speed: float,
         jitter: float,
         min_points: int,
-        max_iterations: int,
-        max_distance: float,
-        kernel: str,
-        kernel_scale: float,
-        trim_fraction: float,
-        correspondence: str,
-        tolerance: float,
+        options: IcpOptions,
     ) -> None: ...
     def update(
         self, points: NDArray[np.float64], weights: NDArray[np.float64] | None, timestamp: float
@@ -149,13 +140,7 @@ def multistart_icp(
     points: NDArray[np.float64],
     init: NDArray[np.float64],
     weights: NDArray[np.float64] | None,
-    max_iterations: int,
-    max_distance: float,
-    kernel: str,
-    kernel_scale: float,
-    trim_fraction: float,
-    correspondence: str,
-    tolerance: float,
+    options: IcpOptions,
     max_angle: float,
     angle_steps: int,
     max_shift: float,

@@ -99,7 +99,7 @@ def multistart_icp(model, points, init, weights=None, max_angle: float = 30.0, a
     p = _points(points)
     w = as_weights(weights, len(p))
     opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
-    found = _core.multistart_icp(model._core, p, m, w, *opts,
+    found = _core.multistart_icp(model._core, p, m, w, opts,
                                  np.radians(float(max_angle)), as_int(angle_steps, "angle_steps"), float(max_shift),
                                  as_int(shift_steps, "shift_steps"), float(merge), as_int(keep, "keep", minimum=1))
     return [StartCandidate(transform=t, rms=float(rms), inlier_fraction=float(f), votes=int(v)) for t, rms, f, v in found]

@@ -129,7 +129,7 @@ def icp(model, points, init, weights=None, max_iterations: int = 30, max_distanc
     p = _points(points)
     w = as_weights(weights, len(p))
     opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
-    out = _core.icp_register(model._core, p, m, w, *opts)
+    out = _core.icp_register(model._core, p, m, w, opts)
     t, it, stop, rp, rs, inl, cond, weak = out
     return IcpResult(transform=t, iterations=int(it), stop=stop, rms_plane=float(rp), rms_surface=float(rs), inliers=inl,
                      condition=float(cond), weakest=weak)

@@ -145,7 +145,7 @@ class BoneTracker:
             self.anatomy = a[0]
         self.model = model
         self._core = _core.BoneTracker(model._core, m, as_positive(max_speed, "max_speed"), float(jitter),
-                                       as_int(min_points, "min_points", minimum=6), *opts)
+                                       as_int(min_points, "min_points", minimum=6), opts)
 
     @property
     def pose(self) -> np.ndarray:

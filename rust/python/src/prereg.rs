@@ -1,11 +1,10 @@
 //! Bindings of echovox_core::register::prereg: pre-registration without a starting pose.
 
 use echovox_core::register::prereg::{self, LandmarkOptions, MultiStartOptions};
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 
-use crate::spatial::{icp_options, points_of, PySurfaceModel};
+use crate::spatial::{icp_options, points_of, pose_of, IcpArgs, PySurfaceModel};
 use crate::{slice_of, value_error};
 
 type Pose<'py> = Bound<'py, PyArray2<f64>>;
@@ -35,7 +34,7 @@ pub fn landmark_preregister<'py>(
 
 /// Ranked multi-start ICP candidates: [(transform, rms, inlier_fraction, votes)].
 #[pyfunction]
-#[pyo3(signature = (model, points, init, weights, max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance, max_angle, angle_steps, max_shift, shift_steps, merge, keep))]
+#[pyo3(signature = (model, points, init, weights, options, max_angle, angle_steps, max_shift, shift_steps, merge, keep))]
 #[allow(clippy::too_many_arguments)]
 pub fn multistart_icp<'py>(
     py: Python<'py>,
@@ -43,13 +42,7 @@ pub fn multistart_icp<'py>(
     points: PyReadonlyArray2<'py, f64>,
     init: PyReadonlyArray2<'py, f64>,
     weights: Option<PyReadonlyArray1<'py, f64>>,
-    max_iterations: usize,
-    max_distance: f64,
-    kernel: &str,
-    kernel_scale: f64,
-    trim_fraction: f64,
-    correspondence: &str,
-    tolerance: f64,
+    options: IcpArgs,
     max_angle: f64,
     angle_steps: usize,
     max_shift: f64,
@@ -58,12 +51,9 @@ pub fn multistart_icp<'py>(
     keep: usize,
 ) -> PyResult<Vec<(Pose<'py>, f64, f64, usize)>> {
     let p = points_of(&points, "points")?;
-    if init.shape() != [4, 4] {
-        return Err(PyValueError::new_err(format!("init must have shape (4, 4), got {:?}", init.shape())));
-    }
-    let m: [f64; 16] = slice_of(&init, "init")?.try_into().expect("4 x 4");
+    let m = pose_of(&init, "init")?;
     let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
-    let icp_o = icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)?;
+    let icp_o = icp_options(options)?;
     let o = MultiStartOptions { max_angle, angle_steps, max_shift, shift_steps, merge, keep };
     let found = py.detach(|| prereg::multistart_icp(&model.inner, &p, &m, w, &icp_o, &o)).map_err(value_error)?;
     found.into_iter().map(|c| Ok((PyArray1::from_slice(py, &c.transform).reshape([4, 4])?, c.rms, c.inlier_fraction, c.votes))).collect()

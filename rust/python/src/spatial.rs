@@ -173,16 +173,29 @@ impl PySurfaceModel {
     }
 }
 
+/// The ICP options as Python passes them: (max_iterations, max_distance, kernel, kernel_scale,
+/// trim_fraction, correspondence, tolerance).
+pub(crate) type IcpArgs = (usize, f64, String, f64, f64, String, f64);
+
+/// A 4x4 pose from Python.
+pub(crate) fn pose_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<[f64; 16]> {
+    if a.shape() != [4, 4] {
+        return Err(PyValueError::new_err(format!("{name} must have shape (4, 4), got {:?}", a.shape())));
+    }
+    Ok(slice_of(a, name)?.try_into().expect("4 x 4"))
+}
+
 /// The ICP options from their Python spelling.
-pub(crate) fn icp_options(max_iterations: usize, max_distance: f64, kernel: &str, kernel_scale: f64, trim_fraction: f64, correspondence: &str, tolerance: f64) -> PyResult<IcpOptions> {
-    let kernel = match kernel {
+pub(crate) fn icp_options(args: IcpArgs) -> PyResult<IcpOptions> {
+    let (max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance) = args;
+    let kernel = match kernel.as_str() {
         "l2" => Kernel::L2,
         "huber" => Kernel::Huber,
         "tukey" => Kernel::Tukey,
         "cauchy" => Kernel::Cauchy,
         _ => return Err(PyValueError::new_err(format!("kernel must be 'l2', 'huber', 'tukey' or 'cauchy', got {kernel:?}"))),
     };
-    let correspondence = match correspondence {
+    let correspondence = match correspondence.as_str() {
         "mesh" => Correspondence::Mesh,
         "vertex" => Correspondence::Vertex,
         _ => return Err(PyValueError::new_err(format!("correspondence must be 'mesh' or 'vertex', got {correspondence:?}"))),
@@ -193,28 +206,19 @@ pub(crate) fn icp_options(max_iterations: usize, max_distance: f64, kernel: &str
 /// Point-to-plane ICP of `points` against `model` from `init`: (transform, iterations, stop,
 /// rms_plane, rms_surface, inliers, condition, weakest direction).
 #[pyfunction]
-#[pyo3(signature = (model, points, init, weights, max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance))]
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+#[pyo3(signature = (model, points, init, weights, options))]
+#[allow(clippy::type_complexity)]
 pub fn icp_register<'py>(
     py: Python<'py>,
     model: &PySurfaceModel,
     points: PyReadonlyArray2<'py, f64>,
     init: PyReadonlyArray2<'py, f64>,
     weights: Option<numpy::PyReadonlyArray1<'py, f64>>,
-    max_iterations: usize,
-    max_distance: f64,
-    kernel: &str,
-    kernel_scale: f64,
-    trim_fraction: f64,
-    correspondence: &str,
-    tolerance: f64,
+    options: IcpArgs,
 ) -> PyResult<(Rows<'py>, usize, &'static str, f64, f64, Col<'py, bool>, f64, Col<'py, f64>)> {
     let p = points_of(&points, "points")?;
-    if init.shape() != [4, 4] {
-        return Err(PyValueError::new_err(format!("init must have shape (4, 4), got {:?}", init.shape())));
-    }
-    let m: [f64; 16] = slice_of(&init, "init")?.try_into().expect("4 x 4");
-    let o = icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)?;
+    let m = pose_of(&init, "init")?;
+    let o = icp_options(options)?;
     let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
     let r = py.detach(|| icp::icp(&model.inner, &p, &m, w, &o)).map_err(crate::value_error)?;
     let stop = match r.stop {

@@ -5,7 +5,7 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyRead
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use crate::spatial::{icp_options, points_of, PySurfaceModel};
+use crate::spatial::{icp_options, points_of, pose_of, IcpArgs, PySurfaceModel};
 use crate::{slice_of, value_error};
 
 fn status_name(s: TrackStatus) -> &'static str {
@@ -37,33 +37,12 @@ pub struct PyBoneTracker {
 
 type State<'py> = (Bound<'py, numpy::PyArray2<f64>>, &'static str, f64, f64, usize, bool, f64, usize, bool);
 
-fn pose_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<[f64; 16]> {
-    if a.shape() != [4, 4] {
-        return Err(PyValueError::new_err(format!("{name} must have shape (4, 4), got {:?}", a.shape())));
-    }
-    Ok(slice_of(a, name)?.try_into().expect("4 x 4"))
-}
-
 #[pymethods]
 impl PyBoneTracker {
     #[new]
-    #[pyo3(signature = (model, init, max_speed, jitter, min_points, max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        model: Py<PySurfaceModel>,
-        init: PyReadonlyArray2<'_, f64>,
-        max_speed: f64,
-        jitter: f64,
-        min_points: usize,
-        max_iterations: usize,
-        max_distance: f64,
-        kernel: &str,
-        kernel_scale: f64,
-        trim_fraction: f64,
-        correspondence: &str,
-        tolerance: f64,
-    ) -> PyResult<Self> {
-        let icp = icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)?;
+    #[pyo3(signature = (model, init, max_speed, jitter, min_points, options))]
+    fn new(model: Py<PySurfaceModel>, init: PyReadonlyArray2<'_, f64>, max_speed: f64, jitter: f64, min_points: usize, options: IcpArgs) -> PyResult<Self> {
+        let icp = icp_options(options)?;
         let inner = BoneTracker::new(&pose_of(&init, "init")?, TrackerOptions { icp, max_speed, jitter, min_points }).map_err(value_error)?;
         Ok(PyBoneTracker { model, inner })
     }
