@@ -58,6 +58,11 @@ fn det3(m: &Pose) -> f64 {
         + m[2] * (m[4] * m[9] - m[5] * m[8])
 }
 
+/// `m @ [p, 1]`: the point `p` moved by the pose `m`.
+pub fn transform_point(m: &Pose, p: &[f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|r| m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3])
+}
+
 /// `a @ b`.
 pub fn compose(a: &Pose, b: &Pose) -> Pose {
     let mut out = [0.0; 16];

@@ -16,7 +16,7 @@
 //! Weights enter the equations once.
 
 use crate::error::{CoreError, Result};
-use crate::geometry::{rigidity_defect, RIGID_TOLERANCE};
+use crate::geometry::{rigidity_defect, transform_point, RIGID_TOLERANCE};
 use crate::spatial::surface::SurfaceModel;
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 use rayon::prelude::*;
@@ -101,14 +101,6 @@ struct Pairs {
     inlier: Vec<bool>,
     /// distance of each paired point from its pair (to the surface itself for mesh pairs)
     dist: Vec<f64>,
-}
-
-fn apply(m: &[f64; 16], p: &[f64; 3]) -> Vector3<f64> {
-    Vector3::new(
-        m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3],
-        m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7],
-        m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11],
-    )
 }
 
 fn kernel_weight(k: Kernel, scale: f64, r: f64) -> f64 {
@@ -219,7 +211,7 @@ fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Optio
         if !p.iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0 {
             return None;
         }
-        let q = apply(m, p);
+        let q = Vector3::from(transform_point(m, p));
         let found = match o.correspondence {
             Correspondence::Mesh => model.closest([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.smooth_normal, c.signed_distance.abs())),
             Correspondence::Vertex => model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance)),
@@ -398,21 +390,21 @@ pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16],
             break;
         }
     }
-    // the residuals at the final pose (`pairs` are those of `m`)
-    let (mut sp, mut ss, mut sw) = (0.0, 0.0, 0.0);
+    // the residuals at the final pose (`pairs` are those of `m`): point-to-plane as for every
+    // iterate, and the true distance to the surface
+    let rms_plane = iterate(&m, iterations, cost, &pairs).rms;
+    let (mut ss, mut sw) = (0.0, 0.0);
     for i in 0..points.len() {
         if pairs.inlier[i] && pairs.w[i] > 0.0 {
-            let r = pairs.n[i].dot(&(pairs.q[i] - pairs.c[i]));
             let d = match o.correspondence {
                 Correspondence::Mesh => pairs.dist[i],
                 Correspondence::Vertex => model.closest([pairs.q[i][0], pairs.q[i][1], pairs.q[i][2]], f64::INFINITY).map_or(f64::NAN, |c| c.signed_distance),
             };
-            sp += pairs.w[i] * r * r;
             ss += pairs.w[i] * d * d;
             sw += pairs.w[i];
         }
     }
-    let (rms_plane, rms_surface) = if sw > 0.0 { ((sp / sw).sqrt(), (ss / sw).sqrt()) } else { (f64::NAN, f64::NAN) };
+    let rms_surface = if sw > 0.0 { (ss / sw).sqrt() } else { f64::NAN };
     Ok(IcpResult { transform: m, iterations, stop, rms_plane, rms_surface, inliers: pairs.inlier, condition, weakest })
 }
 

@@ -19,6 +19,7 @@
 //! their residual.
 
 use crate::error::{CoreError, Result};
+use crate::geometry::{compose, transform_point};
 use crate::register::icp::{icp, IcpOptions, Stop};
 use crate::register::rigid;
 use crate::spatial::surface::SurfaceModel;
@@ -88,7 +89,7 @@ struct Search<'a> {
     /// per landmark, the candidate indices into its region
     cands: Vec<Vec<usize>>,
     /// the landmarks in search order: the three spanning the largest triangle first
-    order: Vec<usize>,
+    order: &'a [usize],
     tolerance: f64,
     /// how many complete combinations to keep, by their distance mismatch
     keep: usize,
@@ -98,7 +99,15 @@ struct Search<'a> {
     best: BinaryHeap<(u64, Vec<usize>)>,
 }
 
-impl Search<'_> {
+impl<'a> Search<'a> {
+    /// The `keep` combinations (one candidate index per landmark) whose distances fit best,
+    /// best first.
+    fn shortlist(points: &'a [V], regions: &'a [Vec<V>], cands: Vec<Vec<usize>>, order: &'a [usize], tolerance: f64, keep: usize, budget: usize) -> Result<Vec<Vec<usize>>> {
+        let mut s = Search { points, regions, cands, order, tolerance, keep, budget, visited: 0, best: BinaryHeap::new() };
+        s.run(&mut Vec::new())?;
+        Ok(s.best.into_sorted_vec().into_iter().map(|(_, m)| m).collect())
+    }
+
     /// Depth-first over one candidate for each of the first three landmarks (in `order`),
     /// dropping any whose model distances do not fit the measured ones; the others are matched
     /// to the candidate nearest where the three's fit puts them.
@@ -143,7 +152,7 @@ impl Search<'_> {
             matches[k] = c;
         }
         for &k in &self.order[3..] {
-            let q = apply(&fit.transform, &self.points[k]);
+            let q = transform_point(&fit.transform, &self.points[k]);
             let near = self.cands[k].iter().copied().min_by(|&a, &b| dist(&self.regions[k][a], &q).total_cmp(&dist(&self.regions[k][b], &q)).then(a.cmp(&b)));
             match near {
                 Some(c) if dist(&self.regions[k][c], &q) <= self.tolerance => matches[k] = c,
@@ -227,29 +236,16 @@ pub fn landmark_search(points: &[V], regions: &[Vec<V>], weights: Option<&[f64]>
     // coarse: thinned regions, the tolerance widened by how far thinning moves a point
     let thinned: Vec<(Vec<usize>, f64)> = regions.iter().map(|r| thin(r, o.grid)).collect();
     let spread = thinned.iter().map(|t| t.1).fold(0.0, f64::max);
-    // the combinations whose distances fit best, then the best of those by a weighted Horn fit
-    let mut coarse = Search {
-        points,
-        regions,
-        cands: thinned.into_iter().map(|t| t.0).collect(),
-        order: search_order(points),
-        tolerance: o.tolerance + 2.0 * spread,
-        keep: o.keep * SHORTLIST,
-        budget: o.max_combinations,
-        visited: 0,
-        best: BinaryHeap::new(),
+    let order = search_order(points);
+    // the weighted Horn fit of some matches (collinear or coincident ones fix no pose: none)
+    let fit = |matches: Vec<usize>| {
+        let target: Vec<V> = matches.iter().enumerate().map(|(k, &i)| regions[k][i]).collect();
+        rigid::register(points, &target, weights, false).ok().map(|f| LandmarkCandidate { transform: f.transform, fre: f.fre, matches })
     };
-    coarse.run(&mut Vec::new())?;
-    let mut fitted: Vec<LandmarkCandidate> = coarse
-        .best
-        .into_sorted_vec()
-        .into_iter()
-        .filter_map(|(_, matches)| {
-            let target: Vec<V> = matches.iter().enumerate().map(|(k, &i)| regions[k][i]).collect();
-            // collinear or coincident matches cannot fix a pose: no candidate
-            rigid::register(points, &target, weights, false).ok().map(|f| LandmarkCandidate { transform: f.transform, fre: f.fre, matches })
-        })
-        .collect();
+    // the combinations whose distances fit best, then the best of those by a weighted Horn fit
+    let cands = thinned.into_iter().map(|t| t.0).collect();
+    let coarse = Search::shortlist(points, regions, cands, &order, o.tolerance + 2.0 * spread, o.keep * SHORTLIST, o.max_combinations)?;
+    let mut fitted: Vec<LandmarkCandidate> = coarse.into_iter().filter_map(fit).collect();
     fitted.sort_by(|a, b| a.fre.total_cmp(&b.fre).then_with(|| a.matches.cmp(&b.matches)));
     fitted.truncate(o.keep);
     // refine each among all region points within the radius of its matches (at least as far
@@ -264,25 +260,11 @@ pub fn landmark_search(points: &[V], regions: &[Vec<V>], weights: Option<&[f64]>
             })
             .collect();
         // the same search among all those points, at the measured tolerance
-        let mut fine = Search {
-            points,
-            regions,
-            cands: near.clone(),
-            order: search_order(points),
-            tolerance: o.tolerance,
-            keep: SHORTLIST,
-            budget: o.max_combinations,
-            visited: 0,
-            best: BinaryHeap::new(),
-        };
-        fine.run(&mut Vec::new())?;
+        let fine = Search::shortlist(points, regions, near.clone(), &order, o.tolerance, SHORTLIST, o.max_combinations)?;
         let mut best = c.clone();
-        for (_, matches) in fine.best.into_sorted_vec() {
-            let target: Vec<V> = matches.iter().enumerate().map(|(k, &i)| regions[k][i]).collect();
-            if let Ok(fit) = rigid::register(points, &target, weights, false) {
-                if fit.fre < best.fre {
-                    best = LandmarkCandidate { transform: fit.transform, fre: fit.fre, matches };
-                }
+        for f in fine.into_iter().filter_map(fit) {
+            if f.fre < best.fre {
+                best = f;
             }
         }
         // then one landmark at a time, each region point within the radius, while the fit improves
@@ -295,12 +277,9 @@ pub fn landmark_search(points: &[V], regions: &[Vec<V>], weights: Option<&[f64]>
                     }
                     let mut matches = best.matches.clone();
                     matches[k] = i;
-                    let target: Vec<V> = matches.iter().enumerate().map(|(j, &m)| regions[j][m]).collect();
-                    if let Ok(fit) = rigid::register(points, &target, weights, false) {
-                        if fit.fre < best.fre {
-                            best = LandmarkCandidate { transform: fit.transform, fre: fit.fre, matches };
-                            improved = true;
-                        }
+                    if let Some(f) = fit(matches).filter(|f| f.fre < best.fre) {
+                        best = f;
+                        improved = true;
                     }
                 }
             }
@@ -364,49 +343,39 @@ fn directions() -> Vec<V> {
     out
 }
 
-fn rotation(axis: &V, angle: f64) -> [[f64; 3]; 3] {
+/// The pose moving points by `angle` about the unit `axis` through `centre`, then by `shift`.
+fn motion(axis: &V, angle: f64, centre: &V, shift: &V) -> [f64; 16] {
     let (s, c) = angle.sin_cos();
     let [x, y, z] = *axis;
     let t = 1.0 - c;
-    [[t * x * x + c, t * x * y - s * z, t * x * z + s * y], [t * x * y + s * z, t * y * y + c, t * y * z - s * x], [t * x * z - s * y, t * y * z + s * x, t * z * z + c]]
+    let r = [[t * x * x + c, t * x * y - s * z, t * x * z + s * y], [t * x * y + s * z, t * y * y + c, t * y * z - s * x], [t * x * z - s * y, t * y * z + s * x, t * z * z + c]];
+    let mut m = [0.0; 16];
+    for i in 0..3 {
+        m[4 * i..4 * i + 3].copy_from_slice(&r[i]);
+        m[4 * i + 3] = centre[i] + shift[i] - (0..3).map(|k| r[i][k] * centre[k]).sum::<f64>();
+    }
+    m[15] = 1.0;
+    m
 }
 
 /// The starts: `init` moved by every rotation (26 axes x `angle_steps` angles up to
 /// `max_angle`) about `centre` (model frame) and every shift (6 directions x `shift_steps`),
 /// `init` itself first.
 fn starts(init: &[f64; 16], centre: &V, o: &MultiStartOptions) -> Vec<[f64; 16]> {
-    let mut moves: Vec<([[f64; 3]; 3], V)> = vec![([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3])];
+    let still = [0.0; 3];
+    let mut moves = vec![motion(&[1.0, 0.0, 0.0], 0.0, centre, &still)];
     for axis in directions() {
         for k in 1..=o.angle_steps {
-            moves.push((rotation(&axis, o.max_angle * k as f64 / o.angle_steps as f64), [0.0; 3]));
+            moves.push(motion(&axis, o.max_angle * k as f64 / o.angle_steps as f64, centre, &still));
         }
     }
     for axis in [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]] {
         for k in 1..=o.shift_steps {
             let d = o.max_shift * k as f64 / o.shift_steps as f64;
-            moves.push(([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [axis[0] * d, axis[1] * d, axis[2] * d]));
+            moves.push(motion(&axis, 0.0, centre, &axis.map(|a| a * d)));
         }
     }
-    moves
-        .iter()
-        .map(|(r, t)| {
-            // x -> r (init x - centre) + centre + t
-            let mut m = [0.0; 16];
-            for i in 0..3 {
-                for j in 0..3 {
-                    m[4 * i + j] = (0..3).map(|k| r[i][k] * init[4 * k + j]).sum();
-                }
-                let moved: f64 = (0..3).map(|k| r[i][k] * (init[4 * k + 3] - centre[k])).sum();
-                m[4 * i + 3] = moved + centre[i] + t[i];
-            }
-            m[15] = 1.0;
-            m
-        })
-        .collect()
-}
-
-fn apply(m: &[f64; 16], p: &V) -> V {
-    std::array::from_fn(|r| m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3])
+    moves.iter().map(|m| compose(m, init)).collect()
 }
 
 /// ICP from many starts around `init`, merged and ranked: most points paired first, then
@@ -423,7 +392,7 @@ pub fn multistart_icp(model: &SurfaceModel, points: &[V], init: &[f64; 16], weig
         return Err(CoreError::new("no finite point to register"));
     }
     let centre_local = finite.iter().fold([0.0; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]).map(|c| c / finite.len() as f64);
-    let centre = apply(init, &centre_local);
+    let centre = transform_point(init, &centre_local);
     let runs: Vec<Result<_>> = starts(init, &centre, o).par_iter().map(|s| icp(model, points, s, weights, icp_o)).collect();
     let mut results = Vec::new();
     for r in runs {
@@ -436,7 +405,7 @@ pub fn multistart_icp(model: &SurfaceModel, points: &[V], init: &[f64; 16], weig
     results.sort_by(|a, b| b.inlier_fraction.total_cmp(&a.inlier_fraction).then(a.rms.total_cmp(&b.rms)));
     let mut merged: Vec<MultiStartCandidate> = Vec::new();
     for r in results {
-        let same = merged.iter_mut().find(|m| finite.iter().map(|p| dist(&apply(&m.transform, p), &apply(&r.transform, p))).fold(0.0, f64::max) < o.merge);
+        let same = merged.iter_mut().find(|m| finite.iter().map(|p| dist(&transform_point(&m.transform, p), &transform_point(&r.transform, p))).fold(0.0, f64::max) < o.merge);
         match same {
             Some(m) => m.votes += 1,
             None => merged.push(r),
@@ -451,13 +420,12 @@ mod tests {
     use super::*;
 
     fn moved(m: &[f64; 16], p: &[V]) -> Vec<V> {
-        p.iter().map(|q| apply(m, q)).collect()
+        p.iter().map(|q| transform_point(m, q)).collect()
     }
 
     /// A rigid PointsToModel: rotation about (1, 2, 2)/3 by 0.7 rad and a shift.
     fn pose() -> [f64; 16] {
-        let r = rotation(&[1.0 / 3.0, 2.0 / 3.0, 2.0 / 3.0], 0.7);
-        [r[0][0], r[0][1], r[0][2], 10.0, r[1][0], r[1][1], r[1][2], -5.0, r[2][0], r[2][1], r[2][2], 3.0, 0.0, 0.0, 0.0, 1.0]
+        motion(&[1.0 / 3.0, 2.0 / 3.0, 2.0 / 3.0], 0.7, &[0.0; 3], &[10.0, -5.0, 3.0])
     }
 
     /// `c` and pseudo-random points within `radius` of it (no lattice: a lattice's shifts would

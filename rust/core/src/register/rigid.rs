@@ -97,10 +97,6 @@ pub fn register(source: &[[f64; 3]], target: &[[f64; 3]], weights: Option<&[f64]
 mod tests {
     use super::*;
 
-    fn apply(m: &[f64; 16], p: &[f64; 3]) -> [f64; 3] {
-        std::array::from_fn(|r| m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3])
-    }
-
     #[test]
     fn recovers_a_rotation_with_a_reflection_nearby() {
         // a rotation of 170 degrees about z and a translation; planar points, where a naive
@@ -108,7 +104,7 @@ mod tests {
         let (c, s) = (170f64.to_radians().cos(), 170f64.to_radians().sin());
         let truth = [c, -s, 0.0, 5.0, s, c, 0.0, -3.0, 0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 1.0];
         let src = [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 7.0, 0.0], [4.0, 4.0, 0.0]];
-        let dst: Vec<[f64; 3]> = src.iter().map(|p| apply(&truth, p)).collect();
+        let dst: Vec<[f64; 3]> = src.iter().map(|p| crate::geometry::transform_point(&truth, p)).collect();
         let got = register(&src, &dst, None, false).unwrap();
         for (a, b) in got.transform.iter().zip(&truth) {
             assert!((a - b).abs() < 1e-12, "{:?}", got.transform);

@@ -13,7 +13,7 @@
 //! a real fast movement is caught up with.
 
 use crate::error::{CoreError, Result};
-use crate::geometry::{rigidity_defect, RIGID_TOLERANCE};
+use crate::geometry::{rigidity_defect, transform_point, RIGID_TOLERANCE};
 use crate::register::icp::{check_options, icp_visiting, IcpOptions, Iterate, Stop, ILL};
 use crate::spatial::surface::SurfaceModel;
 
@@ -78,10 +78,6 @@ pub struct BoneTracker {
     pose: [f64; 16],
     last_time: Option<f64>,
     o: TrackerOptions,
-}
-
-fn apply(m: &[f64; 16], p: &[f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|r| m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3])
 }
 
 impl BoneTracker {
@@ -157,7 +153,7 @@ impl BoneTracker {
         }
         let start = self.pose;
         let moved = |m: &[f64; 16]| used.iter().map(|&i| {
-            let (a, b) = (apply(m, &points[i]), apply(&start, &points[i]));
+            let (a, b) = (transform_point(m, &points[i]), transform_point(&start, &points[i]));
             ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
         }).fold(0.0, f64::max);
         let limit = dt.map_or(f64::INFINITY, |dt| self.o.max_speed * dt + self.o.jitter);
@@ -168,16 +164,20 @@ impl BoneTracker {
                 best = Some(*it);
             }
         })?;
-        let speed = dt.map_or(0.0, |dt| moved(&r.transform) / dt);
-        match r.stop {
-            Stop::TooFewCorrespondences => return Ok(keep(TrackStatus::TooFewCorrespondences, f64::NAN, r.iterations, f64::NAN, r.inliers.iter().filter(|&&b| b).count())),
-            _ if !(r.condition <= ILL) => return Ok(keep(TrackStatus::Degenerate, f64::NAN, r.iterations, f64::NAN, r.inliers.iter().filter(|&&b| b).count())),
-            Stop::Degenerate => return Ok(keep(TrackStatus::Degenerate, f64::NAN, r.iterations, f64::NAN, r.inliers.iter().filter(|&&b| b).count())),
-            Stop::Converged | Stop::MaxIterations => {}
+        let (shift, inliers) = (moved(&r.transform), r.inliers.iter().filter(|&&b| b).count());
+        let speed = dt.map_or(0.0, |dt| shift / dt);
+        let failed = match r.stop {
+            Stop::TooFewCorrespondences => Some(TrackStatus::TooFewCorrespondences),
+            Stop::Degenerate => Some(TrackStatus::Degenerate),
+            _ if !(r.condition <= ILL) => Some(TrackStatus::Degenerate),
+            Stop::Converged | Stop::MaxIterations => None,
+        };
+        if let Some(status) = failed {
+            return Ok(keep(status, f64::NAN, r.iterations, f64::NAN, inliers));
         }
         let converged = r.stop == Stop::Converged;
-        let (transform, status, rms, inliers) = if moved(&r.transform) <= limit {
-            (r.transform, TrackStatus::Tracked, r.rms_plane, r.inliers.iter().filter(|&&b| b).count())
+        let (transform, status, rms, inliers) = if shift <= limit {
+            (r.transform, TrackStatus::Tracked, r.rms_plane, inliers)
         } else {
             match best {
                 Some(b) if b.iteration > 0 => (b.transform, TrackStatus::SpeedLimited, b.rms, b.inliers),

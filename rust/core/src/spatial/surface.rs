@@ -291,9 +291,10 @@ impl SurfaceModel {
             return None;
         }
         let q = Vector::new(p[0], p[1], p[2]);
-        let (proj, (part, location)) = self.mesh.as_ref()?.project_local_point_and_get_location_with_max_dist(q, false, max_distance)?;
+        let mesh = self.mesh.as_ref()?;
+        let (proj, (part, location)) = mesh.project_local_point_and_get_location_with_max_dist(q, false, max_distance)?;
         let t = self.ids[part as usize] as usize;
-        let idx = self.mesh.as_ref()?.indices()[part as usize];
+        let idx = mesh.indices()[part as usize];
         let (feature, normal) = match location {
             TrianglePointLocation::OnVertex(k) => (Feature::Vertex, self.vertex_normals[idx[k as usize] as usize]),
             // parry's edges: 0 = AB, 1 = BC, 2 = AC (our CA)
