@@ -185,3 +185,14 @@ def test_brace_like_points_reach_the_optimum_from_five_mm_and_five_degrees(tibia
     assert np.all(median <= ref_median * 1.05), (median, ref_median)
     # the noise allows about 0.3 mm of mean point error and 0.7 degree on this part of the bone
     assert median[0] < 0.4 and median[1] < 0.8, median
+
+
+@pytest.mark.parametrize("correspondence", ["mesh", "vertex"])
+def test_rms_surface_is_the_true_distance_to_the_surface_at_the_final_pose(tibia, correspondence):
+    rng = np.random.default_rng(21)
+    on_bone = surface_points(tibia, 25, rng)
+    pts = on_bone + rng.normal(scale=0.5, size=(25, 1)) * tibia.closest_points(on_bone).normal
+    res = ev.icp(tibia, pts, perturb(np.eye(4), rng, 1.0, 1.0, pts.mean(axis=0)), correspondence=correspondence, tolerance=1e-4)
+    moved = pts @ res.transform[:3, :3].T + res.transform[:3, 3]
+    d = tibia.closest_points(moved).distance[res.inliers]
+    assert res.rms_surface == pytest.approx(np.sqrt(np.mean(d ** 2)), rel=1e-9)

@@ -398,7 +398,11 @@ pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16],
         if pairs.inlier[i] && pairs.w[i] > 0.0 {
             let d = match o.correspondence {
                 Correspondence::Mesh => pairs.dist[i],
-                Correspondence::Vertex => model.closest([pairs.q[i][0], pairs.q[i][1], pairs.q[i][2]], f64::INFINITY).map_or(f64::NAN, |c| c.signed_distance),
+                // the nearest vertex lies on the surface, so the surface is no farther than it:
+                // that bound keeps the search small
+                Correspondence::Vertex => {
+                    model.closest([pairs.q[i][0], pairs.q[i][1], pairs.q[i][2]], pairs.dist[i] * (1.0 + 1e-12) + 1e-12).map_or(f64::NAN, |c| c.signed_distance)
+                }
             };
             ss += pairs.w[i] * d * d;
             sw += pairs.w[i];
