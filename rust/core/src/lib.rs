@@ -3,6 +3,7 @@
 //! Conventions (see DESIGN.md): millimetres, seconds, radians; a pose is a 4x4 homogeneous
 //! matrix stored row-major as `[f64; 16]`; quaternions are scalar-last `[x, y, z, w]`.
 
+pub mod amode;
 pub mod error;
 pub mod filter;
 pub mod geometry;

@@ -7,6 +7,7 @@ use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyRe
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
+mod amode;
 mod prereg;
 mod spatial;
 mod track;
@@ -169,6 +170,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<spatial::PySurfaceModel>()?;
     m.add_function(wrap_pyfunction!(spatial::icp_register, m)?)?;
     m.add_class::<track::PyBoneTracker>()?;
+    m.add_class::<amode::PyEchoDetector>()?;
     m.add_function(wrap_pyfunction!(prereg::landmark_preregister, m)?)?;
     m.add_function(wrap_pyfunction!(prereg::multistart_icp, m)?)?;
     m.add_function(wrap_pyfunction!(track::track_status_names, m)?)?;

@@ -1,0 +1,223 @@
+"""Echo detection in A-mode RF frames (the work runs in Rust, ``echovox._core``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _core
+from .._checks import as_float_array, as_positive
+
+__all__ = ["EchoDetector", "Echoes", "METHODS", "gaussian_pulse", "barker_pulse"]
+
+METHODS = ("onset", "peak", "matched")
+ENVELOPES = ("rectified", "hilbert")
+
+
+@dataclass(frozen=True)
+class Echoes:
+    """The echo of each transducer (arrays of shape (n_transducers,), or (F, n_transducers)
+    from :meth:`EchoDetector.detect_many`).
+
+    ``depth``: mm from the transducer face, NaN where no echo was found (none in the window,
+    one cut by the window's or the record's edge, or a stronger one outside the window);
+    ``confidence``: the echo's envelope peak above the line's noise level over the noise
+    envelope's spread (medians of the means and standard deviations of blocks of 96 samples:
+    noise alone stays below about 4), 0 where no echo; ``sharpness``: the second-derivative peak
+    of the envelope on the echo's rising slope over the noise's spread, per microsecond squared; ``valid``: an echo with at least the detector's
+    threshold confidence (depth is still given for weaker ones)."""
+
+    depth: np.ndarray
+    confidence: np.ndarray
+    sharpness: np.ndarray
+    valid: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.depth)
+
+
+def _frames(frames, name: str = "frame") -> np.ndarray:
+    a = np.asarray(frames)
+    if a.dtype == object or not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+        raise TypeError(f"{name} must be an array of RF samples (int16 or float), got dtype {a.dtype}")
+    if a.dtype not in (np.int16, np.float32, np.float64):
+        if np.issubdtype(a.dtype, np.integer):
+            a = a.astype(np.float64)
+        else:
+            a = a.astype(np.float64)
+    a = np.ascontiguousarray(a)
+    if a.dtype != np.int16 and not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise ValueError(f"{name} holds a non-finite sample at index {tuple(int(i) for i in bad)}")
+    return a
+
+
+class EchoDetector:
+    """Finds the bone echo in every RF line of a frame (one line per transducer).
+
+    ``sampling_rate`` (Hz) and ``speed_of_sound`` (m/s) give the depth of a sample,
+    ``v t / 2``. Each line is high-passed (second-order Butterworth at ``highpass`` Hz, 0 to
+    turn it off: the transducer's low-frequency drift), gain-compensated (``tgc`` dB per mm of
+    depth) and its envelope taken (``envelope="rectified"``: fourth-order Butterworth low-pass
+    at ``lowpass`` Hz of the rectified line; ``"hilbert"``: magnitude of the analytic signal).
+    Depths up to ``ring_down`` mm (the transducer's near-field ring-down) are blanked. The echo
+    is sought in the transducer's window (``windows``: (n_transducers, 2) depth bounds in mm;
+    None: the whole line) beyond them:
+
+    - ``method="onset"``: where the envelope's second derivative peaks on the echo's rising
+      slope (the interface's arrival, least affected by the echo's length); it needs the
+      smooth rectified envelope (with ``"hilbert"`` the slope's ripple loses about half the
+      echoes at 20 dB SNR);
+    - ``"peak"``: the envelope's maximum;
+    - ``"matched"``: the envelope maximum of the line correlated with ``template`` (a pulse or a
+      code such as :func:`barker_pulse`, in samples).
+
+    An echo at the window's edge, one whose rise begins before it, and one weaker than
+    ``dominance`` times the line's strongest envelope outside the window are "no echo" (depth
+    NaN): the echo sought lies outside. Echoes below ``threshold`` confidence are not valid.
+
+    Every method reports depths at a constant offset from the true interface for a given pulse
+    and filter setting (the causal filters' delay; the onset lies before the pulse centre):
+    ``offset`` mm is added to every depth; :meth:`calibrate_offset` measures it on echoes of
+    known depth (e.g. from :func:`echovox.amode.simulate_rf`, or a water-tank target)."""
+
+    def __init__(self, sampling_rate: float, speed_of_sound: float = 1590.0, method: str = "onset", windows=None, *,
+                 envelope: str = "rectified", highpass: float = 3.5e6, lowpass: float = 1e6, tgc: float = 0.0,
+                 ring_down: float = 2.0, threshold: float = 6.0, dominance: float = 0.5, offset: float = 0.0, template=None):
+        self.sampling_rate = as_positive(sampling_rate, "sampling_rate")
+        self.speed_of_sound = as_positive(speed_of_sound, "speed_of_sound")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if envelope not in ENVELOPES:
+            raise ValueError(f"envelope must be one of {ENVELOPES}, got {envelope!r}")
+        self.method, self.envelope = method, envelope
+        if windows is not None:
+            windows = as_float_array(windows, "windows", ndim=2)
+            if windows.shape[1] != 2:
+                raise ValueError(f"windows must have shape (n_transducers, 2), got {windows.shape}")
+        self.windows = windows
+        if method == "matched":
+            if template is None:
+                raise ValueError("method 'matched' needs a template (e.g. echovox.amode.gaussian_pulse or barker_pulse)")
+            template = as_float_array(template, "template", ndim=1)
+        elif template is not None:
+            raise ValueError(f"template is only used by method 'matched', not {method!r}")
+        self.template = template
+        self._settings = dict(highpass=float(highpass), lowpass=float(lowpass), tgc=float(tgc), ring_down=float(ring_down),
+                              threshold=float(threshold), dominance=float(dominance))
+        self._offset = float(offset)
+        self._core = None
+        if windows is not None:
+            # checks every setting now rather than at the first frame (any line length will do)
+            self._engine(len(windows), 1500)
+            self._core = None
+
+    def _engine(self, lines: int, samples: int):
+        if self._core is None or self._shape != (lines, samples):
+            if self.windows is not None and len(self.windows) != lines:
+                raise ValueError(f"a frame must hold one line per window ({len(self.windows)}), got {lines}")
+            s = self._settings
+            self._core = _core.EchoDetector(lines, samples, self.sampling_rate, self.speed_of_sound, self.method, self.envelope, s["highpass"],
+                                            s["lowpass"], s["tgc"], s["ring_down"], s["threshold"], s["dominance"], self._offset,
+                                            self.template, self.windows)
+            self._shape = (lines, samples)
+        return self._core
+
+    @property
+    def offset(self) -> float:
+        """mm added to every depth (see :meth:`calibrate_offset`)."""
+        return self._offset
+
+    @offset.setter
+    def offset(self, value: float) -> None:
+        v = float(value)
+        if not np.isfinite(v):
+            raise ValueError(f"offset must be finite, got {value!r}")
+        self._offset = v
+        if self._core is not None:
+            self._core.offset = v
+
+    @property
+    def depth_step(self) -> float:
+        """mm of depth per sample: ``speed_of_sound / (2 sampling_rate)``."""
+        return self.speed_of_sound * 1e3 / (2.0 * self.sampling_rate)
+
+    def detect(self, frame) -> Echoes:
+        """The echoes of one frame, (n_transducers, n_samples) int16 or float."""
+        f = _frames(frame)
+        if f.ndim != 2:
+            raise ValueError(f"frame must have shape (n_transducers, n_samples), got {f.shape}")
+        return Echoes(*self._engine(*f.shape).detect(f))
+
+    def detect_many(self, frames) -> Echoes:
+        """The echoes of a recording, (F, n_transducers, n_samples): arrays of shape (F, n_transducers)."""
+        f = _frames(frames, "frames")
+        if f.ndim != 3:
+            raise ValueError(f"frames must have shape (F, n_transducers, n_samples), got {f.shape}")
+        out = self._engine(*f.shape[1:]).detect(f)
+        return Echoes(*(a.reshape(f.shape[:2]) for a in out))
+
+    def filtered(self, frame) -> tuple[np.ndarray, np.ndarray]:
+        """The high-passed, gain-compensated lines of ``frame`` and their envelopes (for plots
+        and for checking a setting)."""
+        f = as_float_array(frame, "frame", ndim=2)
+        return self._engine(*f.shape).filtered(f)
+
+    def calibrate_offset(self, frames, true_depths) -> float:
+        """Sets :attr:`offset` so that the median depth error over the valid echoes of ``frames``
+        ((F, n, samples) or one (n, samples) frame) against ``true_depths`` (same leading shape,
+        mm; NaN where unknown) is zero, and returns it."""
+        f = _frames(frames, "frames")
+        many = f.ndim == 3
+        truth = as_float_array(true_depths, "true_depths", finite=False)
+        if truth.shape != f.shape[:-1]:
+            raise ValueError(f"true_depths must have shape {f.shape[:-1]}, got {truth.shape}")
+        keep = self.offset
+        self.offset = 0.0
+        try:
+            e = self.detect_many(f) if many else self.detect(f)
+        finally:
+            self.offset = keep
+        use = e.valid & np.isfinite(truth)
+        if not use.any():
+            raise ValueError("no valid echo of known depth to calibrate the offset on")
+        self.offset = float(np.median(truth[use] - e.depth[use]))
+        return self.offset
+
+
+def gaussian_pulse(frequency: float, sampling_rate: float, bandwidth: float = 0.6, cycles: float = 3.0) -> np.ndarray:
+    """A Gaussian-modulated cosine at ``frequency`` Hz with fractional -6 dB ``bandwidth``, sampled
+    at ``sampling_rate`` Hz over ``cycles`` periods on either side of its centre (a matched-filter
+    template; the simulator's pulse shape)."""
+    f0, fs = as_positive(frequency, "frequency"), as_positive(sampling_rate, "sampling_rate")
+    sigma = _pulse_sigma(f0, as_positive(bandwidth, "bandwidth"))
+    half = int(np.ceil(max(cycles / f0, 3 * sigma) * fs))
+    t = np.arange(-half, half + 1) / fs
+    return np.exp(-0.5 * (t / sigma) ** 2) * np.cos(2 * np.pi * f0 * t)
+
+
+def _pulse_sigma(f0: float, bandwidth: float) -> float:
+    """The envelope's time sigma of a Gaussian pulse of fractional -6 dB bandwidth."""
+    # spectrum exp(-(f - f0)^2 / (2 s_f^2)) falls by half at f0 +- bw f0 / 2
+    s_f = bandwidth * f0 / 2 / np.sqrt(2 * np.log(2))
+    return 1.0 / (2 * np.pi * s_f)
+
+
+BARKER = {2: [1, -1], 3: [1, 1, -1], 4: [1, 1, -1, 1], 5: [1, 1, 1, -1, 1], 7: [1, 1, 1, -1, -1, 1, -1],
+          11: [1, 1, 1, -1, -1, -1, 1, -1, -1, 1, -1], 13: [1, 1, 1, 1, 1, -1, -1, 1, 1, -1, 1, -1, 1]}
+
+
+def barker_pulse(frequency: float, sampling_rate: float, length: int = 13, cycles_per_chip: int = 1) -> np.ndarray:
+    """A Barker-coded pulse: ``length`` chips (2, 3, 4, 5, 7, 11 or 13) of ``cycles_per_chip``
+    periods of a sine at ``frequency`` Hz each, sign-modulated by the code, sampled at
+    ``sampling_rate`` Hz."""
+    if length not in BARKER:
+        raise ValueError(f"length must be one of {sorted(BARKER)}, got {length!r}")
+    f0, fs = as_positive(frequency, "frequency"), as_positive(sampling_rate, "sampling_rate")
+    chip = int(round(cycles_per_chip * fs / f0))
+    if chip < 2:
+        raise ValueError("a chip needs at least 2 samples: raise cycles_per_chip or the sampling rate")
+    t = np.arange(chip) / fs
+    carrier = np.sin(2 * np.pi * f0 * t)
+    return np.concatenate([c * carrier for c in BARKER[length]])

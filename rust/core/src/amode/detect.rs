@@ -1,0 +1,662 @@
+//! Echo detection in a frame of RF lines (one line per transducer).
+//!
+//! Per line: a second-order Butterworth high-pass removes the transducer's low-frequency
+//! drift; linear time-gain compensation multiplies sample `n` by `10^(tgc * z_n / 20)` (`tgc`
+//! in dB per mm of depth `z_n`) and blanks the near-field ring-down (depths up to `ring_down`);
+//! the envelope is the low-pass of the rectified signal
+//! (fourth-order Butterworth: its second derivative must not see the rectified carrier) or the
+//! magnitude of the analytic signal (FIR Hilbert transformer). The echo is searched in the
+//! transducer's depth window beyond the near-field ring-down: the envelope's maximum there
+//! (`Peak`), the maximum of the envelope's second derivative on the rising slope before it
+//! (`Onset`), or the maximum of the envelope of the signal correlated with a pulse or code
+//! template (`Matched`). Positions are refined to a fraction of a sample by a parabola through
+//! the three samples about the maximum, and depth is `v t / 2` plus a calibration offset.
+//!
+//! A maximum on the edge of the search range is not an echo in it (the echo lies beyond the
+//! edge, or straddles it), nor is an onset whose rising slope begins before the range, nor an
+//! echo weaker than `dominance` times the line's strongest envelope outside the range (the echo
+//! sought, the bone's, is the strongest; it lies outside): such a transducer reports no echo
+//! rather than a different, weaker peak. The confidence is the echo's envelope peak above the
+//! line's noise level in units of the noise envelope's spread, `(peak - level) / spread`, where
+//! level and spread are the medians of the envelope's means and standard deviations over blocks
+//! of 96 samples beyond the ring-down (robust to the line's other echoes): noise alone stays
+//! below about 4 with either envelope. An echo below the threshold is reported with its depth
+//! but not valid.
+//!
+//! The systematic offset: with causal filters the envelope lags the signal (the low-pass's
+//! group delay, about 0.45 us for the fourth-order low-pass at 1 MHz), and the onset of a Gaussian pulse envelope lies
+//! sqrt(3) sigma before its centre, so measured depths differ from the true interface's by a
+//! constant for a given pulse and filter setting; `offset` (mm, added to every depth) corrects
+//! it once calibrated on echoes of known depth.
+
+use super::filters::{hilbert_taps, Biquad, Lanes, LANES};
+use crate::error::{CoreError, Result};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    Onset,
+    Peak,
+    Matched,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Envelope {
+    /// low-pass of the rectified signal
+    Rectified,
+    /// magnitude of the analytic signal
+    Hilbert,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct DetectorOptions {
+    /// Hz
+    pub sampling_rate: f64,
+    /// m/s
+    pub speed_of_sound: f64,
+    pub method: Method,
+    pub envelope: Envelope,
+    /// high-pass cutoff, Hz (0: off)
+    pub highpass: f64,
+    /// envelope low-pass cutoff, Hz
+    pub lowpass: f64,
+    /// time-gain compensation, dB per mm of depth
+    pub tgc: f64,
+    /// depths up to this (mm) are the transducer's ring-down: never searched
+    pub ring_down: f64,
+    /// least confidence of a valid echo
+    pub threshold: f64,
+    /// an echo in the window weaker than this fraction of the line's strongest envelope
+    /// outside it (beyond the ring-down) is not the echo sought: that one lies outside (0: off)
+    pub dominance: f64,
+    /// mm added to every depth (the calibrated offset of the method)
+    pub offset: f64,
+    /// the pulse or code the `Matched` method correlates with, in samples
+    pub template: Vec<f64>,
+}
+
+impl Default for DetectorOptions {
+    fn default() -> Self {
+        DetectorOptions {
+            sampling_rate: 50e6,
+            speed_of_sound: 1590.0,
+            method: Method::Onset,
+            envelope: Envelope::Rectified,
+            highpass: 3.5e6,
+            lowpass: 1e6,
+            tgc: 0.0,
+            ring_down: 2.0,
+            threshold: 6.0,
+            dominance: 0.5,
+            offset: 0.0,
+            template: Vec::new(),
+        }
+    }
+}
+
+/// The echo of one transducer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Echo {
+    /// mm from the transducer face (NaN: no echo)
+    pub depth: f64,
+    /// envelope peak above the line's noise level over the noise's spread (0: no echo)
+    pub confidence: f64,
+    /// the envelope's second-derivative peak on the echo's rising slope over the noise's
+    /// spread, per microsecond squared (0: no echo)
+    pub sharpness: f64,
+    /// an echo with at least the threshold's confidence
+    pub valid: bool,
+}
+
+impl Echo {
+    pub const NONE: Echo = Echo { depth: f64::NAN, confidence: 0.0, sharpness: 0.0, valid: false };
+}
+
+/// An RF sample type.
+pub trait Sample: Copy + Send + Sync {
+    fn value(self) -> f64;
+}
+impl Sample for i16 {
+    fn value(self) -> f64 {
+        self as f64
+    }
+}
+impl Sample for f32 {
+    fn value(self) -> f64 {
+        self as f64
+    }
+}
+impl Sample for f64 {
+    fn value(self) -> f64 {
+        self
+    }
+}
+
+const HILBERT_HALF: usize = 15;
+
+/// A detector for frames of `n_lines` x `n_samples`; holds all its scratch memory, so that
+/// `detect` allocates nothing.
+pub struct EchoDetector {
+    o: DetectorOptions,
+    n_lines: usize,
+    n_samples: usize,
+    /// mm per sample of depth
+    step: f64,
+    /// first sample past the ring-down, and each line's search range [lo, hi)
+    start: usize,
+    ranges: Vec<(usize, usize)>,
+    gain: Vec<f64>,
+    hp: Biquad,
+    lp: [Biquad; 2],
+    hilbert: Vec<f64>,
+    /// LANES-interleaved scratch: filtered signal, envelope, matched-filter output and its envelope
+    y: Vec<f64>,
+    e: Vec<f64>,
+    c: Vec<f64>,
+    ce: Vec<f64>,
+}
+
+impl EchoDetector {
+    /// `windows`: per line, [near, far] depth bounds in mm (None: the whole line).
+    pub fn new(o: DetectorOptions, n_lines: usize, n_samples: usize, windows: Option<&[[f64; 2]]>) -> Result<Self> {
+        for (name, v) in [("sampling_rate", o.sampling_rate), ("speed_of_sound", o.speed_of_sound), ("lowpass", o.lowpass)] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(CoreError::new(format!("{name} must be > 0, got {v}")));
+            }
+        }
+        let nyquist = o.sampling_rate / 2.0;
+        if !(o.highpass >= 0.0 && o.highpass < nyquist) {
+            return Err(CoreError::new(format!("highpass must be in [0, {nyquist}) Hz (half the sampling rate), got {}", o.highpass)));
+        }
+        if o.lowpass >= nyquist {
+            return Err(CoreError::new(format!("lowpass must be below {nyquist} Hz (half the sampling rate), got {}", o.lowpass)));
+        }
+        for (name, v) in [("tgc", o.tgc), ("offset", o.offset)] {
+            if !v.is_finite() {
+                return Err(CoreError::new(format!("{name} must be finite, got {v}")));
+            }
+        }
+        if !(0.0..=1.0).contains(&o.dominance) {
+            return Err(CoreError::new(format!("dominance must be in [0, 1], got {}", o.dominance)));
+        }
+        for (name, v) in [("ring_down", o.ring_down), ("threshold", o.threshold)] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(CoreError::new(format!("{name} must be >= 0, got {v}")));
+            }
+        }
+        if o.method == Method::Matched {
+            if o.template.len() < 2 || !o.template.iter().all(|v| v.is_finite()) || o.template.iter().all(|v| *v == 0.0) {
+                return Err(CoreError::new("the matched method needs a template of at least 2 finite samples, not all zero"));
+            }
+            if o.template.len() > n_samples {
+                return Err(CoreError::new(format!("the template ({} samples) is longer than a line ({n_samples})", o.template.len())));
+            }
+        }
+        if n_lines == 0 || n_samples < 8 {
+            return Err(CoreError::new(format!("a frame needs at least 1 line of 8 samples, got {n_lines} x {n_samples}")));
+        }
+        let step = o.speed_of_sound * 1e3 / (2.0 * o.sampling_rate);
+        let start = ((o.ring_down / step).ceil() as usize).max(1).min(n_samples);
+        let ranges = match windows {
+            None => vec![(start, n_samples); n_lines],
+            Some(w) => {
+                if w.len() != n_lines {
+                    return Err(CoreError::new(format!("windows must hold one [near, far] pair per line ({n_lines}), got {}", w.len())));
+                }
+                let mut r = Vec::with_capacity(n_lines);
+                for (i, [a, b]) in w.iter().enumerate() {
+                    if !(a.is_finite() && b.is_finite() && *a >= 0.0 && a < b) {
+                        return Err(CoreError::new(format!("window {i} must be finite depths 0 <= near < far (mm), got [{a}, {b}]")));
+                    }
+                    // samples whose depth lies in [a, b], clipped to the record and the ring-down
+                    let lo = ((a / step).ceil() as usize).max(start).min(n_samples);
+                    let hi = (((b / step).floor() as usize) + 1).min(n_samples);
+                    r.push((lo, hi.max(lo)));
+                }
+                r
+            }
+        };
+        let gain = (0..n_samples).map(|n| 10f64.powf(o.tgc * n as f64 * step / 20.0)).collect();
+        let hp = if o.highpass > 0.0 { Biquad::highpass(o.highpass, o.sampling_rate) } else { Biquad::pass() };
+        let lp = Biquad::lowpass4(o.lowpass, o.sampling_rate);
+        let size = n_samples * LANES;
+        let matched = o.method == Method::Matched;
+        Ok(EchoDetector {
+            n_lines,
+            n_samples,
+            step,
+            start,
+            ranges,
+            gain,
+            hp,
+            lp,
+            hilbert: hilbert_taps(HILBERT_HALF),
+            y: vec![0.0; size],
+            e: vec![0.0; size],
+            c: if matched { vec![0.0; size] } else { Vec::new() },
+            ce: if matched { vec![0.0; size] } else { Vec::new() },
+            o,
+        })
+    }
+
+    pub fn options(&self) -> &DetectorOptions {
+        &self.o
+    }
+
+    pub fn shape(&self) -> (usize, usize) {
+        (self.n_lines, self.n_samples)
+    }
+
+    /// mm of depth per sample
+    pub fn depth_step(&self) -> f64 {
+        self.step
+    }
+
+    /// Each line's search range in samples, [first, end).
+    pub fn ranges(&self) -> &[(usize, usize)] {
+        &self.ranges
+    }
+
+    pub fn set_offset(&mut self, offset: f64) -> Result<()> {
+        if !offset.is_finite() {
+            return Err(CoreError::new(format!("offset must be finite, got {offset}")));
+        }
+        self.o.offset = offset;
+        Ok(())
+    }
+
+    fn check<T: Sample>(&self, frame: &[T]) -> Result<()> {
+        if frame.len() != self.n_lines * self.n_samples {
+            return Err(CoreError::new(format!("a frame must hold {} x {} samples, got {}", self.n_lines, self.n_samples, frame.len())));
+        }
+        Ok(())
+    }
+
+    /// High-pass, TGC and envelope of the lines `first..first + LANES` into the scratch.
+    fn filter_block<T: Sample>(&mut self, frame: &[T], first: usize) {
+        let ns = self.n_samples;
+        let lanes = LANES.min(self.n_lines - first);
+        let (mut hp, mut lp, mut lp2) = (Lanes::new(), Lanes::new(), Lanes::new());
+        for n in 0..ns {
+            let mut x = [0.0; LANES];
+            for l in 0..lanes {
+                x[l] = frame[(first + l) * ns + n].value();
+            }
+            hp.step(&self.hp, &mut x);
+            // the ring-down is blanked before the envelope, whose low-pass would smear it on
+            let g = if n < self.start { 0.0 } else { self.gain[n] };
+            for v in x.iter_mut() {
+                *v *= g;
+            }
+            self.y[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
+            if self.o.envelope == Envelope::Rectified {
+                for v in x.iter_mut() {
+                    *v = v.abs();
+                }
+                lp.step(&self.lp[0], &mut x);
+                lp2.step(&self.lp[1], &mut x);
+                self.e[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
+            }
+        }
+        if self.o.envelope == Envelope::Hilbert {
+            analytic_envelope(&self.y, &mut self.e, &self.hilbert, 0, ns);
+        }
+    }
+
+    /// The matched filter's output and its envelope over `lo..hi` of the block (and the
+    /// Hilbert transformer's reach about it).
+    fn matched_block(&mut self, lo: usize, hi: usize) {
+        let ns = self.n_samples as i64;
+        let t = &self.o.template;
+        let centre = (t.len() / 2) as i64;
+        let from = (lo as i64 - HILBERT_HALF as i64).max(0);
+        let to = (hi as i64 + HILBERT_HALF as i64).min(ns);
+        for n in from..to {
+            let mut acc = [0.0; LANES];
+            for (k, tk) in t.iter().enumerate() {
+                let m = n + k as i64 - centre;
+                if m < 0 || m >= ns {
+                    continue;
+                }
+                let m = m as usize;
+                for l in 0..LANES {
+                    acc[l] += tk * self.y[m * LANES + l];
+                }
+            }
+            let n = n as usize;
+            self.c[n * LANES..(n + 1) * LANES].copy_from_slice(&acc);
+        }
+        analytic_envelope_range(&self.c, &mut self.ce, &self.hilbert, lo, hi, from as usize, to as usize);
+    }
+
+    /// Detects the echo of every line into `out` (one per line).
+    pub fn detect<T: Sample>(&mut self, frame: &[T], out: &mut [Echo]) -> Result<()> {
+        self.check(frame)?;
+        if out.len() != self.n_lines {
+            return Err(CoreError::new(format!("out must hold one echo per line ({}), got {}", self.n_lines, out.len())));
+        }
+        let mut first = 0;
+        while first < self.n_lines {
+            self.filter_block(frame, first);
+            let lanes = LANES.min(self.n_lines - first);
+            if self.o.method == Method::Matched {
+                let lo = (first..first + lanes).map(|i| self.ranges[i].0).min().unwrap_or(0);
+                let hi = (first..first + lanes).map(|i| self.ranges[i].1).max().unwrap_or(0);
+                if lo < hi {
+                    self.matched_block(lo, hi);
+                }
+            }
+            for l in 0..lanes {
+                out[first + l] = self.line_echo(first + l, l);
+            }
+            first += LANES;
+        }
+        Ok(())
+    }
+
+    /// The filtered lines (high-pass and TGC) and their envelopes, each n_lines x n_samples.
+    pub fn filtered<T: Sample>(&mut self, frame: &[T], signal: &mut [f64], envelope: &mut [f64]) -> Result<()> {
+        self.check(frame)?;
+        let ns = self.n_samples;
+        if signal.len() != frame.len() || envelope.len() != frame.len() {
+            return Err(CoreError::new("signal and envelope must have the frame's size"));
+        }
+        let mut first = 0;
+        while first < self.n_lines {
+            self.filter_block(frame, first);
+            for l in 0..LANES.min(self.n_lines - first) {
+                for n in 0..ns {
+                    signal[(first + l) * ns + n] = self.y[n * LANES + l];
+                    envelope[(first + l) * ns + n] = self.e[n * LANES + l];
+                }
+            }
+            first += LANES;
+        }
+        Ok(())
+    }
+
+    /// The echo of line `line`, lane `l` of the scratch.
+    fn line_echo(&self, line: usize, l: usize) -> Echo {
+        let (lo, hi) = self.ranges[line];
+        if hi < lo + 3 {
+            return Echo::NONE;
+        }
+        let matched = self.o.method == Method::Matched;
+        let env = if matched { &self.ce } else { &self.e };
+        let at = |n: usize| env[n * LANES + l];
+        let mut k = lo;
+        for n in lo..hi {
+            if at(n) > at(k) {
+                k = n;
+            }
+        }
+        let peak = at(k);
+        // a maximum on an edge of the range belongs to an echo beyond it
+        if k == lo || k == hi - 1 || !(peak > 0.0) {
+            return Echo::NONE;
+        }
+        // a stronger echo outside the range is the one sought
+        if self.o.dominance > 0.0 {
+            let inside = (lo..hi).map(|n| self.e[n * LANES + l]).fold(0.0, f64::max);
+            let outside = (self.start..lo.max(self.start)).chain(hi..self.n_samples).map(|n| self.e[n * LANES + l]).fold(0.0, f64::max);
+            if inside < self.o.dominance * outside {
+                return Echo::NONE;
+            }
+        }
+        // the noise level and spread: medians of the envelope's means and standard deviations
+        // over blocks of the line beyond the ring-down (the matched output only exists over the
+        // search range), so that the line's echoes do not raise them
+        let (from, to) = if matched { (lo, hi) } else { (self.start, self.n_samples) };
+        let (level, spread) = block_medians(&|n| at(n), from, to);
+        let confidence = if spread > 0.0 { (peak - level) / spread } else { f64::INFINITY };
+        // the rising slope: back from the peak while the envelope falls (to its foot in the
+        // noise), down to 5% of the peak
+        let floor = 0.05 * peak;
+        let mut j = k;
+        while j > lo && at(j - 1) >= floor && at(j - 1) <= at(j) {
+            j -= 1;
+        }
+        let rise_in_range = j > lo;
+        let (mut m, mut d2m) = (k, f64::NEG_INFINITY);
+        let d2 = |n: usize| at(n + 1) - 2.0 * at(n) + at(n - 1);
+        for n in j.max(1)..k {
+            let v = d2(n);
+            if v > d2m {
+                (m, d2m) = (n, v);
+            }
+        }
+        let per_us2 = (self.o.sampling_rate / 1e6).powi(2);
+        let sharpness = if !(d2m > 0.0) { 0.0 } else if spread > 0.0 { d2m * per_us2 / spread } else { f64::INFINITY };
+        let position = match self.o.method {
+            Method::Peak | Method::Matched => k as f64 + vertex(at(k - 1), at(k), at(k + 1)),
+            Method::Onset => {
+                // the onset needs its whole rising slope inside the range, and a maximum of
+                // the second derivative inside the slope
+                if !rise_in_range || m <= j || m >= k || !(d2m > 0.0) {
+                    return Echo::NONE;
+                }
+                m as f64 + vertex(d2(m - 1), d2m, d2(m + 1))
+            }
+        };
+        let depth = position * self.step + self.o.offset;
+        Echo { depth, confidence, sharpness, valid: confidence >= self.o.threshold }
+    }
+}
+
+/// Samples per block of the noise statistics.
+const BLOCK: usize = 96;
+const MAX_BLOCKS: usize = 64;
+
+/// The medians of the means and of the standard deviations of `f` over blocks of `BLOCK`
+/// samples of `from..to` (at most `MAX_BLOCKS` blocks, spread over the range; a last, partial
+/// block left out unless it is the only one).
+fn block_medians(f: &dyn Fn(usize) -> f64, from: usize, to: usize) -> (f64, f64) {
+    let (mut means, mut sds) = ([0.0; MAX_BLOCKS], [0.0; MAX_BLOCKS]);
+    let blocks = ((to - from) / BLOCK).max(1);
+    let stride = blocks.div_ceil(MAX_BLOCKS);
+    let mut count = 0;
+    let mut b = 0;
+    while b < blocks && count < MAX_BLOCKS {
+        let (a, z) = (from + b * BLOCK, (from + (b + 1) * BLOCK).min(to));
+        let len = (z - a).max(1) as f64;
+        let (s, s2) = (a..z).map(f).fold((0.0, 0.0), |(s, s2), v| (s + v, s2 + v * v));
+        let mean = s / len;
+        means[count] = mean;
+        sds[count] = (s2 / len - mean * mean).max(0.0).sqrt();
+        count += 1;
+        b += stride;
+    }
+    let mid = count / 2;
+    let (m, d) = (&mut means[..count], &mut sds[..count]);
+    m.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    d.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    (m[mid], d[mid])
+}
+
+/// The offset (in samples, within half a sample) of the vertex of the parabola through
+/// (-1, a), (0, b), (1, c), with b the largest.
+fn vertex(a: f64, b: f64, c: f64) -> f64 {
+    let den = a - 2.0 * b + c;
+    if den < 0.0 {
+        (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    }
+}
+
+/// `out[n] = |x[n] + i H(x)[n]|` over samples `0..ns` of LANES-interleaved `x`.
+fn analytic_envelope(x: &[f64], out: &mut [f64], h: &[f64], lo: usize, ns: usize) {
+    analytic_envelope_range(x, out, h, lo, ns, 0, ns)
+}
+
+/// The analytic envelope over `lo..hi`, with `x` defined on `from..to`.
+fn analytic_envelope_range(x: &[f64], out: &mut [f64], h: &[f64], lo: usize, hi: usize, from: usize, to: usize) {
+    let half = h.len() / 2;
+    for n in lo..hi {
+        let mut im = [0.0; LANES];
+        // odd offsets only (the even taps are zero)
+        let mut k = 1;
+        while k <= half {
+            let w = h[half + k];
+            let (ahead, behind) = (n + k, n as i64 - k as i64);
+            for l in 0..LANES {
+                let xb = if behind >= from as i64 { x[behind as usize * LANES + l] } else { 0.0 };
+                let xa = if ahead < to { x[ahead * LANES + l] } else { 0.0 };
+                // h[-k] = -h[k]: y[n] = sum_k h[k] (x[n - k] - x[n + k])
+                im[l] += w * (xb - xa);
+            }
+            k += 2;
+        }
+        for l in 0..LANES {
+            let re = x[n * LANES + l];
+            out[n * LANES + l] = (re * re + im[l] * im[l]).sqrt();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const RATE: f64 = 50e6;
+    const F0: f64 = 7.5e6;
+
+    /// mm per sample at 1590 m/s and 50 MHz
+    fn step() -> f64 {
+        1590.0 * 1e3 / (2.0 * RATE)
+    }
+
+    /// A Gaussian-modulated 7.5 MHz pulse of amplitude `a` centred at depth `z` mm.
+    fn pulse(line: &mut [f64], z: f64, a: f64) {
+        let (t0, sigma) = (z / step() / RATE, 0.15e-6);
+        for (n, v) in line.iter_mut().enumerate() {
+            let t = n as f64 / RATE - t0;
+            *v += a * (-0.5 * (t / sigma).powi(2)).exp() * (2.0 * std::f64::consts::PI * F0 * t).cos();
+        }
+    }
+
+    struct Lcg(u64);
+    impl Lcg {
+        fn normal(&mut self) -> f64 {
+            let mut u = || {
+                self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+        }
+    }
+
+    fn detector(method: Method, lines: usize, windows: Option<&[[f64; 2]]>) -> EchoDetector {
+        let template = if method == Method::Matched {
+            let mut t = vec![0.0; 41];
+            pulse(&mut t, 20.0 * step(), 1.0);
+            t
+        } else {
+            Vec::new()
+        };
+        EchoDetector::new(DetectorOptions { method, template, ..Default::default() }, lines, 1500, windows).unwrap()
+    }
+
+    #[test]
+    fn depths_move_with_the_echo_by_the_same_offset_for_every_method() {
+        for method in [Method::Onset, Method::Peak, Method::Matched] {
+            for envelope in [Envelope::Rectified, Envelope::Hilbert] {
+                let mut d = detector(method, 3, None);
+                d.o.envelope = envelope;
+                let depths = [6.0, 12.3456, 19.9];
+                let mut frame = vec![0.0; 3 * 1500];
+                for (i, z) in depths.iter().enumerate() {
+                    pulse(&mut frame[i * 1500..(i + 1) * 1500], *z, 1000.0);
+                }
+                let mut out = [Echo::NONE; 3];
+                d.detect(&frame, &mut out).unwrap();
+                let off: Vec<f64> = out.iter().zip(depths).map(|(e, z)| e.depth - z).collect();
+                assert!(out.iter().all(|e| e.valid), "{method:?} {envelope:?} {out:?}");
+                assert!((off[0] - off[1]).abs() < 0.01 && (off[0] - off[2]).abs() < 0.01, "{method:?} {envelope:?} {off:?}");
+                // the onset precedes the peak
+                if method == Method::Onset {
+                    let mut p = detector(Method::Peak, 3, None);
+                    p.o.envelope = envelope;
+                    let mut peaks = [Echo::NONE; 3];
+                    p.detect(&frame, &mut peaks).unwrap();
+                    assert!(out.iter().zip(peaks).all(|(o, p)| o.depth < p.depth - 0.1), "{out:?} {peaks:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn an_echo_beyond_the_window_or_the_record_is_no_echo() {
+        // line 0: a strong echo at 15 mm and a weak one at 8 mm, window [5, 14.9]: the strong
+        // echo's rise reaches into the window; line 1: window beyond the record
+        let mut frame = vec![0.0; 2 * 1500];
+        pulse(&mut frame[..1500], 15.0, 1000.0);
+        pulse(&mut frame[..1500], 8.0, 20.0);
+        pulse(&mut frame[1500..], 10.0, 1000.0);
+        for method in [Method::Onset, Method::Peak] {
+            let mut d = detector(method, 2, Some(&[[5.0, 14.9], [30.0, 60.0]]));
+            let mut out = [Echo::NONE; 2];
+            d.detect(&frame, &mut out).unwrap();
+            assert!(out[0].depth.is_nan() && !out[0].valid, "{method:?} {:?}", out[0]);
+            assert!(out[1].depth.is_nan() && !out[1].valid);
+            // a window about the weak echo alone: the strong one outside is the echo sought
+            let mut d = detector(method, 2, Some(&[[5.0, 12.0], [1.0, 20.0]]));
+            d.detect(&frame, &mut out).unwrap();
+            assert!(out[0].depth.is_nan() && (out[1].depth - 10.0).abs() < 0.5 && out[1].valid, "{method:?} {out:?}");
+            // unless told the window holds the echo whatever lies outside
+            d.o.dominance = 0.0;
+            d.detect(&frame, &mut out).unwrap();
+            assert!((out[0].depth - 8.0).abs() < 0.5 && out[0].valid, "{method:?} {out:?}");
+        }
+    }
+
+    #[test]
+    fn noise_alone_is_not_valid_and_echoes_at_20_db_are() {
+        let mut rng = Lcg(3);
+        let mut frame: Vec<f64> = (0..4 * 1500).map(|_| 10.0 * rng.normal()).collect();
+        pulse(&mut frame[1500..3000], 14.0, 100.0);
+        let mut d = detector(Method::Onset, 4, None);
+        let mut out = [Echo::NONE; 4];
+        d.detect(&frame, &mut out).unwrap();
+        assert!(!out[0].valid && !out[2].valid && !out[3].valid, "{out:?}");
+        assert!(out[1].valid && out[1].confidence > 5.0, "{:?}", out[1]);
+    }
+
+    #[test]
+    fn each_line_is_detected_as_if_alone() {
+        let mut rng = Lcg(9);
+        let frame: Vec<f64> = (0..6 * 1500).map(|_| rng.normal()).collect();
+        let mut frame = frame;
+        for i in 0..6 {
+            pulse(&mut frame[i * 1500..(i + 1) * 1500], 5.0 + 3.0 * i as f64, 50.0);
+        }
+        let mut all = [Echo::NONE; 6];
+        detector(Method::Onset, 6, None).detect(&frame, &mut all).unwrap();
+        for i in 0..6 {
+            let mut one = [Echo::NONE; 1];
+            detector(Method::Onset, 1, None).detect(&frame[i * 1500..(i + 1) * 1500], &mut one).unwrap();
+            assert_eq!(one[0].depth.to_bits(), all[i].depth.to_bits());
+            assert_eq!(one[0].confidence.to_bits(), all[i].confidence.to_bits());
+        }
+        // int16 input gives what the same values as floats give
+        let ints: Vec<i16> = frame.iter().map(|v| (v * 100.0).round() as i16).collect();
+        let floats: Vec<f64> = ints.iter().map(|&v| v as f64).collect();
+        let (mut a, mut b) = ([Echo::NONE; 6], [Echo::NONE; 6]);
+        let mut d = detector(Method::Peak, 6, None);
+        d.detect(&ints, &mut a).unwrap();
+        d.detect(&floats, &mut b).unwrap();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn bad_settings_are_refused() {
+        let bad = |o: DetectorOptions, w: Option<&[[f64; 2]]>| EchoDetector::new(o, 2, 1500, w).err().unwrap().0;
+        assert!(bad(DetectorOptions { sampling_rate: 0.0, ..Default::default() }, None).contains("sampling_rate"));
+        assert!(bad(DetectorOptions { highpass: 30e6, ..Default::default() }, None).contains("highpass"));
+        assert!(bad(DetectorOptions { method: Method::Matched, ..Default::default() }, None).contains("template"));
+        assert!(bad(DetectorOptions::default(), Some(&[[1.0, 2.0]])).contains("one [near, far] pair per line"));
+        assert!(bad(DetectorOptions::default(), Some(&[[1.0, 2.0], [5.0, 3.0]])).contains("window 1"));
+        let mut d = EchoDetector::new(DetectorOptions::default(), 2, 1500, None).unwrap();
+        assert!(d.detect(&[0.0f64; 10], &mut [Echo::NONE; 2]).is_err());
+    }
+}

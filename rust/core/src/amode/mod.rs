@@ -1,0 +1,5 @@
+//! A-mode ultrasound: echo detection in RF lines (filters, envelope, echo position and
+//! confidence per transducer).
+
+pub mod detect;
+pub mod filters;

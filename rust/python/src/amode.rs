@@ -1,0 +1,168 @@
+//! Bindings of echovox_core::amode: the echo detector.
+
+use echovox_core::amode::detect::{DetectorOptions, Echo, EchoDetector, Envelope, Method, Sample};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+
+use crate::{slice_of, value_error};
+
+#[pyclass(module = "echovox._core", name = "EchoDetector")]
+pub struct PyEchoDetector {
+    inner: EchoDetector,
+}
+
+/// (depth, confidence, sharpness, valid), each of the leading shape.
+type Echoes<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>);
+
+fn method_of(name: &str) -> PyResult<Method> {
+    match name {
+        "onset" => Ok(Method::Onset),
+        "peak" => Ok(Method::Peak),
+        "matched" => Ok(Method::Matched),
+        _ => Err(PyValueError::new_err(format!("method must be 'onset', 'peak' or 'matched', got {name:?}"))),
+    }
+}
+
+fn envelope_of(name: &str) -> PyResult<Envelope> {
+    match name {
+        "rectified" => Ok(Envelope::Rectified),
+        "hilbert" => Ok(Envelope::Hilbert),
+        _ => Err(PyValueError::new_err(format!("envelope must be 'rectified' or 'hilbert', got {name:?}"))),
+    }
+}
+
+impl PyEchoDetector {
+    /// Runs `f` over the frames of `frames` (shape (..., n_lines, n_samples), int16, float32 or
+    /// float64, C-contiguous), the GIL released.
+    fn each<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>, out: &mut [Echo]) -> PyResult<()> {
+        let (lines, samples) = self.inner.shape();
+        let per = lines * samples;
+        fn run<T: Sample + numpy::Element>(d: &mut EchoDetector, py: Python<'_>, a: &PyReadonlyArrayDyn<'_, T>, out: &mut [Echo], lines: usize, per: usize) -> PyResult<()> {
+            let s = slice_of(a, "frame")?;
+            py.detach(|| {
+                for (k, o) in out.chunks_exact_mut(lines).enumerate() {
+                    d.detect(&s[k * per..(k + 1) * per], o)?;
+                }
+                Ok(())
+            })
+            .map_err(value_error)
+        }
+        let shape: Vec<usize> = frames.cast::<numpy::PyUntypedArray>().map_err(|_| PyTypeError::new_err("frame must be a numpy array"))?.shape().to_vec();
+        let n = shape.len();
+        if n < 2 || shape[n - 2] != lines || shape[n - 1] != samples {
+            return Err(PyValueError::new_err(format!("frames must have shape (..., {lines}, {samples}), got {shape:?}")));
+        }
+        if out.len() != shape[..n - 2].iter().product::<usize>() * lines {
+            return Err(PyValueError::new_err("internal: output size"));
+        }
+        let d = &mut self.inner;
+        if let Ok(a) = frames.extract::<PyReadonlyArrayDyn<'py, i16>>() {
+            run(d, py, &a, out, lines, per)
+        } else if let Ok(a) = frames.extract::<PyReadonlyArrayDyn<'py, f32>>() {
+            run(d, py, &a, out, lines, per)
+        } else if let Ok(a) = frames.extract::<PyReadonlyArrayDyn<'py, f64>>() {
+            run(d, py, &a, out, lines, per)
+        } else {
+            Err(PyTypeError::new_err("frames must be int16, float32 or float64"))
+        }
+    }
+}
+
+#[pymethods]
+impl PyEchoDetector {
+    #[new]
+    #[pyo3(signature = (n_lines, n_samples, sampling_rate, speed_of_sound, method, envelope, highpass, lowpass, tgc, ring_down, threshold, dominance, offset, template, windows))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        n_lines: usize,
+        n_samples: usize,
+        sampling_rate: f64,
+        speed_of_sound: f64,
+        method: &str,
+        envelope: &str,
+        highpass: f64,
+        lowpass: f64,
+        tgc: f64,
+        ring_down: f64,
+        threshold: f64,
+        dominance: f64,
+        offset: f64,
+        template: Option<PyReadonlyArray1<'_, f64>>,
+        windows: Option<PyReadonlyArray2<'_, f64>>,
+    ) -> PyResult<Self> {
+        let template = template.map(|t| slice_of(&t, "template").map(|s| s.to_vec())).transpose()?.unwrap_or_default();
+        let o = DetectorOptions {
+            sampling_rate,
+            speed_of_sound,
+            method: method_of(method)?,
+            envelope: envelope_of(envelope)?,
+            highpass,
+            lowpass,
+            tgc,
+            ring_down,
+            threshold,
+            dominance,
+            offset,
+            template,
+        };
+        let w = match &windows {
+            Some(w) => {
+                if w.shape()[1] != 2 {
+                    return Err(PyValueError::new_err(format!("windows must have shape (n_transducers, 2), got {:?}", w.shape())));
+                }
+                Some(slice_of(w, "windows")?.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>())
+            }
+            None => None,
+        };
+        Ok(PyEchoDetector { inner: EchoDetector::new(o, n_lines, n_samples, w.as_deref()).map_err(value_error)? })
+    }
+
+    /// The echoes of every frame of `frames` ((..., n_lines, n_samples)), flat.
+    fn detect<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>) -> PyResult<Echoes<'py>> {
+        let shape: Vec<usize> = frames.cast::<numpy::PyUntypedArray>().map_err(|_| PyTypeError::new_err("frame must be a numpy array"))?.shape().to_vec();
+        let count = if shape.len() >= 2 { shape[..shape.len() - 2].iter().product::<usize>() * self.inner.shape().0 } else { 0 };
+        let mut out = vec![Echo::NONE; count];
+        self.each(py, frames, &mut out)?;
+        Ok((
+            PyArray1::from_iter(py, out.iter().map(|e| e.depth)),
+            PyArray1::from_iter(py, out.iter().map(|e| e.confidence)),
+            PyArray1::from_iter(py, out.iter().map(|e| e.sharpness)),
+            PyArray1::from_iter(py, out.iter().map(|e| e.valid)),
+        ))
+    }
+
+    /// The high-passed, gain-compensated lines and their envelopes.
+    fn filtered<'py>(&mut self, py: Python<'py>, frame: PyReadonlyArray2<'py, f64>) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let (lines, samples) = self.inner.shape();
+        if frame.shape() != [lines, samples] {
+            return Err(PyValueError::new_err(format!("frame must have shape ({lines}, {samples}), got {:?}", frame.shape())));
+        }
+        let f = slice_of(&frame, "frame")?;
+        let (mut s, mut e) = (vec![0.0; f.len()], vec![0.0; f.len()]);
+        let d = &mut self.inner;
+        py.detach(|| d.filtered(f, &mut s, &mut e)).map_err(value_error)?;
+        Ok((PyArray1::from_vec(py, s).reshape([lines, samples])?, PyArray1::from_vec(py, e).reshape([lines, samples])?))
+    }
+
+    #[getter]
+    fn offset(&self) -> f64 {
+        self.inner.options().offset
+    }
+
+    #[setter]
+    fn set_offset(&mut self, offset: f64) -> PyResult<()> {
+        self.inner.set_offset(offset).map_err(value_error)
+    }
+
+    #[getter]
+    fn depth_step(&self) -> f64 {
+        self.inner.depth_step()
+    }
+
+    /// Each line's search range in samples, [first, end).
+    #[getter]
+    fn ranges(&self) -> Vec<(usize, usize)> {
+        self.inner.ranges().to_vec()
+    }
+}
