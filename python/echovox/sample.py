@@ -55,3 +55,33 @@ def transforms_text(scale: float) -> str:
     m = np.diag([scale, scale, scale, 1.0])
     m[:3, 3] = [-12.8, 0.0, 0.0]
     return " ".join(repr(float(v)) for v in m.ravel())
+
+
+def sample_bone(length: float = 300.0, sections: int = 150, around: int = 96):
+    """A tibia-like bone surface that echovox builds itself (for the A-mode demo and tests):
+    a shaft ``length`` mm long along +z whose cross-section is rounded-triangular (as a tibia's,
+    so that rotation about the long axis is constrained), about 12 mm in radius at the
+    distal end (z = 0), flaring to a wider plateau proximally, slightly bowed; closed by flat
+    caps, wound with outward normals. Returns (vertices (N, 3), faces (M, 3))."""
+    s = np.linspace(0.0, 1.0, sections)
+    th = np.linspace(0.0, 2 * np.pi, around, endpoint=False)
+    flare = 1.0 + 0.9 * np.clip((s - 0.7) / 0.3, 0, 1) ** 2 + 0.35 * np.clip((0.15 - s) / 0.15, 0, 1) ** 2
+    radius = 12.0 * flare[:, None] * (1.0 + 0.16 * np.cos(3 * th) + 0.08 * np.cos(th))[None, :]
+    bow = 6.0 * np.sin(np.pi * s)
+    x = radius * np.cos(th)[None, :] + bow[:, None]
+    y = radius * np.sin(th)[None, :]
+    z = np.repeat(length * s[:, None], around, axis=1)
+    v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    faces = []
+    for i in range(sections - 1):
+        for j in range(around):
+            a, b = i * around + j, i * around + (j + 1) % around
+            c, d = a + around, b + around
+            faces += [(a, b, d), (a, d, c)]
+    bottom, top = len(v), len(v) + 1
+    v = np.vstack([v, [bow[0], 0.0, 0.0], [bow[-1], 0.0, length]])
+    last = (sections - 1) * around
+    for j in range(around):
+        faces.append((bottom, (j + 1) % around, j))
+        faces.append((top, last + j, last + (j + 1) % around))
+    return v, np.array(faces, dtype=np.int64)

@@ -195,7 +195,7 @@ impl EchoDetector {
             return Err(CoreError::new(format!("a frame needs at least 1 line of 8 samples, got {n_lines} x {n_samples}")));
         }
         let step = o.speed_of_sound * 1e3 / (2.0 * o.sampling_rate);
-        let start = ((o.ring_down / step).ceil() as usize).max(1).min(n_samples);
+        let start = ((o.ring_down / step).ceil() as usize).min(n_samples);
         let ranges = match windows {
             None => vec![(start, n_samples); n_lines],
             Some(w) => {

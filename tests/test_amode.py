@@ -1,0 +1,193 @@
+"""echovox.amode: echo detection, brace geometry and files, the RF simulator and the pipeline
+from RF frames to bone poses (on echovox's own sample bone, and on the VHF tibia)."""
+
+import numpy as np
+import pytest
+import scipy.signal as ss
+
+import echovox as ev
+from echovox import transforms as tf
+from echovox.amode import Brace, EchoDetector, Transducer
+from echovox.io import FormatError
+from echovox.sample import sample_bone
+
+
+@pytest.fixture(scope="module")
+def bone():
+    return ev.SurfaceModel(*sample_bone())
+
+
+@pytest.fixture(scope="module")
+def tibia(shared_data):
+    return ev.SurfaceModel.from_file(shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl")
+
+
+def test_the_filters_are_scipys_butterworth_filters():
+    rng = np.random.default_rng(0)
+    frame = rng.normal(size=(5, 1500)) * 100
+    det = EchoDetector(50e6, ring_down=0.0)
+    signal, envelope = det.filtered(frame)
+    hp = ss.butter(2, 3.5e6, "highpass", fs=50e6, output="sos")
+    lp = ss.butter(4, 1e6, fs=50e6, output="sos")
+    want = ss.sosfilt(hp, frame, axis=1)
+    assert np.allclose(signal, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
+    want_env = ss.sosfilt(lp, np.abs(want), axis=1)
+    assert np.allclose(envelope, want_env, rtol=1e-9, atol=1e-9 * want_env.max())
+    # the analytic envelope against scipy's (FFT) Hilbert transform, away from the line's ends
+    sig, env = EchoDetector(50e6, ring_down=0.0, envelope="hilbert").filtered(frame)
+    ref = np.abs(ss.hilbert(sig, axis=1))
+    assert np.median(np.abs(env[:, 100:-100] - ref[:, 100:-100])) < 0.05 * np.median(ref)
+
+
+def test_depths_at_20_db_and_perpendicular_incidence_are_within_a_tenth_of_a_millimetre(bone):
+    brace, rest = ev.amode.brace_on_bone(bone, window=4.0)
+    sims = [ev.amode.simulate_rf(brace, bone, rest, snr=20.0, seed=s) for s in range(30)]
+    assert np.nanmax(np.concatenate([s.incidence for s in sims])) < 1.0
+    frames, truth = np.stack([s.frame for s in sims]), np.stack([s.depth for s in sims])
+    for method, kw in (("onset", {}), ("peak", {}), ("matched", {"template": ev.amode.gaussian_pulse(7.5e6, 50e6)})):
+        det = EchoDetector(50e6, method=method, windows=brace.windows, **kw)
+        offset = det.calibrate_offset(frames[:10], truth[:10])
+        e = det.detect_many(frames[10:])
+        err = np.abs(e.depth - truth[10:])[e.valid]
+        assert e.valid.mean() > 0.98, method
+        assert np.median(err) <= 0.1, (method, offset, np.median(err))
+    # without the offset, the onset is off by it: the documented systematic offset
+    raw = EchoDetector(50e6, windows=brace.windows).detect_many(frames)
+    assert abs(np.nanmedian(raw.depth - truth)) > 0.05
+
+
+def test_misses_and_bones_outside_the_window_are_flagged(bone):
+    brace, rest = ev.amode.brace_on_bone(bone, n=8, levels=1, window=3.0)
+    # transducer 0 looks away from the bone; transducer 1's window lies beyond its bone
+    t = brace.transducers
+    away = Transducer(t[0].id, t[0].local_to_brace @ tf.from_rotvec([np.pi, 0, 0]), window=t[0].window)
+    d1 = np.mean(t[1].window)
+    far = Transducer(t[1].id, t[1].local_to_brace, window=(d1 + 4.0, d1 + 10.0))
+    b = Brace([away, far] + t[2:], frequency=brace.frequency)
+    sim = ev.amode.simulate_rf(b, bone, rest, seed=3)
+    assert not sim.hit[0] and np.isnan(sim.depth[0]) and sim.hit[1:].all()
+    det = EchoDetector(50e6, windows=b.windows)
+    det.offset = -0.095
+    e = det.detect(sim.frame)
+    assert not e.valid[0] and np.isnan(e.depth[1]) and not e.valid[1]
+    assert e.valid[2:].all() and np.all(np.abs(e.depth[2:] - sim.depth[2:]) < 0.2)
+
+
+def test_noise_alone_is_rarely_an_echo():
+    rng = np.random.default_rng(1)
+    for envelope in ("rectified", "hilbert"):
+        e = EchoDetector(50e6, envelope=envelope).detect_many((rng.normal(size=(40, 26, 1500)) * 300).astype(np.int16))
+        assert e.valid.mean() < 0.01, envelope
+
+
+def test_bad_detector_input_is_refused():
+    with pytest.raises(ValueError, match="template"):
+        EchoDetector(50e6, method="matched")
+    with pytest.raises(ValueError, match="method"):
+        EchoDetector(50e6, method="loudest")
+    with pytest.raises(ValueError, match="window 1"):
+        EchoDetector(50e6, windows=[[1, 5], [6, 2]])
+    det = EchoDetector(50e6, windows=[[1, 5], [2, 6]])
+    with pytest.raises(ValueError, match="one line per window"):
+        det.detect(np.zeros((3, 1500)))
+    with pytest.raises(ValueError, match="non-finite"):
+        EchoDetector(50e6).detect(np.full((2, 100), np.nan))
+    with pytest.raises(TypeError):
+        EchoDetector(50e6).detect(np.array([["a"]]))
+
+
+def test_pitch_and_roll_follow_the_stated_convention():
+    t = Transducer(1, np.eye(4), pitch=90.0)
+    assert np.allclose(Brace([t]).directions[0], [0, -1, 0])  # Rx(90) takes z to -y
+    t = Transducer(1, np.eye(4), roll=90.0)
+    assert np.allclose(Brace([t]).directions[0], [1, 0, 0])  # Ry(90) takes z to x
+    # R = R_pitch R_roll: roll about the pitched y axis
+    t = Transducer(1, np.eye(4), pitch=90.0, roll=90.0, padding=2.0)
+    b = Brace([t])
+    assert np.allclose(b.directions[0], [1, 0, 0])
+    assert np.allclose(b.points([5.0])[0], [3.0, 0, 0])
+
+
+def test_brace_files_round_trip_and_bad_ones_name_file_and_line(tmp_path):
+    table = tmp_path / "holders.csv"
+    table.write_text("Number;Group;WindowPosition;WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;Local_ty;Local_tz;Comment\n"
+                     "1;1;5,5;10;0;90;0;10;0;0;lateral\n"
+                     "2;2;3.0;8,25;-90;0;0;0;10;0;anterior\n")
+    b = Brace.from_table(table)
+    assert list(b.ids) == [1, 2] and list(b.groups) == [1, 2]
+    assert np.allclose(b.windows, [[5.5, 15.5], [3.0, 11.25]])
+    assert np.allclose(b.directions, [[1, 0, 0], [0, 1, 0]], atol=1e-12)
+    ini = tmp_path / "rig.ini"
+    ini.write_text('[Transducer_01]\nLowerBound = "6,5"\nUpperBound = 14,0\nGroup = 3\nRoll = 0,0\nPitch = 2,5\nPadding = 1,5\n'
+                   "[Transducer_02]\nLowerBound = 2\nUpperBound = 9\nGroup = 2\nRoll = -1,25\nPitch = 0\nPadding = 0\n")
+    r = Brace.from_ini(ini, geometry=table)
+    assert np.allclose(r.windows, [[6.5, 14.0], [2.0, 9.0]])
+    one = r.transducers[0]
+    assert (one.group, one.pitch, one.roll, one.padding) == (3, 2.5, 0.0, 1.5)
+    assert np.allclose(one.local_to_brace, b.transducers[0].local_to_brace)
+    with pytest.raises(FormatError, match=r"rig.ini: \[Transducer_01\].*geometry"):
+        Brace.from_ini(ini)
+    js = tmp_path / "brace.json"
+    r.to_json(js)
+    back = Brace.from_json(js)
+    assert np.allclose(back.adjusted, r.adjusted) and np.allclose(back.windows, r.windows)
+    bad = tmp_path / "bad.csv"
+    bad.write_text(table.read_text().replace("8,25", "eight"))
+    with pytest.raises(FormatError, match=r"bad.csv: line 3, WindowWidth: not a number"):
+        Brace.from_table(bad)
+
+
+def swing(rest, n, rate=100.0):
+    t = np.arange(n) / rate
+    return t, np.stack([tf.compose(tf.from_rotvec([np.radians(3) * np.sin(np.pi * s), np.radians(2) * np.sin(0.7 * np.pi * s), 0.0],
+                                                  [2 * np.sin(0.5 * np.pi * s), 1.5 * np.sin(np.pi * s), 0.5]), rest) for s in t])
+
+
+def pose_errors(estimated, truth, points):
+    """Mean displacement (mm) of the brace's bone points and rotation error (deg), per frame."""
+    mm, deg = [], []
+    for e, p, h in zip(estimated, truth, points):
+        a, b = tf.invert(e), tf.invert(p)
+        h = h[np.isfinite(h).all(axis=1)]
+        mm.append(np.mean(np.linalg.norm((h @ a[:3, :3].T + a[:3, 3]) - (h @ b[:3, :3].T + b[:3, 3]), axis=1)))
+        deg.append(np.degrees(np.arccos(np.clip((np.trace(e[:3, :3] @ p[:3, :3].T) - 1) / 2, -1, 1))))
+    return np.array(mm), np.array(deg)
+
+
+@pytest.mark.parametrize("which", ["bone", "tibia"])
+def test_rf_to_pose_tracks_a_swinging_bone_within_a_millimetre_and_a_degree(which, request):
+    model = request.getfixturevalue(which)
+    brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
+    assert len(brace) == 26
+    t, poses = swing(rest, 150)
+    sims = [ev.amode.simulate_rf(brace, model, p, seed=i) for i, p in enumerate(poses)]
+    cal = [ev.amode.simulate_rf(brace, model, rest, seed=1000 + i) for i in range(4)]
+    det = EchoDetector(50e6, windows=brace.windows)
+    det.calibrate_offset(np.stack([c.frame for c in cal]), np.stack([c.depth for c in cal]))
+    tracker = ev.BoneTracker(model, tf.invert(poses[0]), kernel="tukey", kernel_scale=2.0)
+    pipe = ev.amode.Pipeline(brace, det, tracker)
+    res = pipe.process_many(np.stack([s.frame for s in sims]), t)
+    assert np.mean(res.states.status == 0) > 0.95
+    mm, deg = pose_errors(res.bone_to_brace, poses, np.stack([s.points for s in sims]))
+    assert np.median(mm) < 0.3 and mm.max() < 1.0, (np.median(mm), mm.max())
+    assert np.median(deg) < 0.3 and deg.max() < 1.0, (np.median(deg), deg.max())
+    # frame by frame gives the same poses
+    tracker.reset(tf.invert(poses[0]))
+    one = [pipe.process(s.frame, tt) for s, tt in zip(sims[:20], t)]
+    assert np.array_equal(np.stack([o.transform for o in one]), res.states.transform[:20])
+
+
+def test_the_speed_gate_rejects_an_implausible_jump(bone):
+    brace, rest = ev.amode.brace_on_bone(bone, n=26, window=4.0, seed=4)
+    t, poses = swing(rest, 40)
+    shown = poses.copy()
+    shown[20] = tf.compose(tf.from_rotvec(np.zeros(3), [3.0, 0.0, 0.0]), poses[20])  # 3 mm in 10 ms: 300 mm/s
+    sims = [ev.amode.simulate_rf(brace, bone, p, seed=i) for i, p in enumerate(shown)]
+    det = EchoDetector(50e6, windows=brace.windows, offset=-0.095)
+    # (a kernel wide enough that ICP follows the jump, so that the gate has to judge it)
+    pipe = ev.amode.Pipeline(brace, det, ev.BoneTracker(bone, tf.invert(poses[0]), kernel="tukey", kernel_scale=4.0))
+    res = pipe.process_many(np.stack([s.frame for s in sims]), t)
+    st = res.states.statuses
+    assert st[20] in ("speed_limited", "implausible") and st.count("tracked") >= 37, st
+    mm, _ = pose_errors(res.bone_to_brace, poses, np.stack([s.points for s in sims]))
+    assert mm[20] < 1.0 and np.median(mm) < 0.3, mm
