@@ -526,6 +526,77 @@ def registration_cases(repeats, quick):
     return rows, tracker_row, sorted(tools)
 
 
+def amode_cases(repeats, quick):
+    """Echo detection of one 30 x 1500 int16 frame beside the same filters and peak search in
+    scipy.signal + numpy, and the whole RF-to-pose pipeline in frames per second."""
+    import scipy.signal as ss
+    from echovox.sample import sample_bone
+    model = ev.SurfaceModel(*sample_bone())
+    brace30, rest30 = ev.amode.brace_on_bone(model, n=30, window=4.0, seed=1)
+    frame = ev.amode.simulate_rf(brace30, model, rest30, seed=1).frame
+    win = brace30.windows
+    det = ev.amode.EchoDetector(50e6, method="peak", windows=win)
+    onset = ev.amode.EchoDetector(50e6, method="onset", windows=win)
+    hp = ss.butter(2, 3.5e6, "highpass", fs=50e6, output="sos")
+    lp = ss.butter(4, 1e6, fs=50e6, output="sos")
+    step = det.depth_step
+    n = np.arange(frame.shape[1])
+    ring = n < np.ceil(2.0 / step)
+    inside = (n[None, :] >= np.maximum(np.ceil(win[:, :1] / step), np.ceil(2.0 / step))) & (n[None, :] <= np.floor(win[:, 1:] / step))
+
+    def scipy_peak():
+        y = ss.sosfilt(hp, frame.astype(np.float64), axis=1)
+        y[:, ring] = 0.0
+        e = ss.sosfilt(lp, np.abs(y), axis=1)
+        k = np.argmax(np.where(inside, e, -np.inf), axis=1)
+        rows = np.arange(len(e))
+        a, b, c = e[rows, k - 1], e[rows, k], e[rows, k + 1]
+        return (k + 0.5 * (a - c) / (a - 2 * b + c)) * step
+
+    ours = det.detect(frame)
+    ref = scipy_peak()
+    diff = float(np.nanmax(np.abs(ours.depth - ref)))
+    assert diff < 1e-6, diff
+    a = median_time(lambda: det.detect(frame), repeats * 20, seconds=2.0)
+    a_onset = median_time(lambda: onset.detect(frame), repeats * 20, seconds=2.0)
+    b = median_time(scipy_peak, repeats * 20, seconds=2.0)
+    detect_row = dict(case="echo detection, one 30 x 1500 int16 frame (high-pass, ring-down blanking, 4th-order envelope low-pass, peak in windows)",
+                      peer="scipy.signal.sosfilt + numpy (the same filters and peak search)", ours=a, theirs=b, diff=diff, onset=a_onset)
+    # the pipeline: 26 transducers on the sample bone, a swing at 100 frames/s
+    brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
+    frames_n = 100 if quick else 500
+    t = np.arange(frames_n) / 100.0
+    poses = np.stack([tf.compose(tf.from_rotvec([np.radians(3) * np.sin(np.pi * s), np.radians(2) * np.sin(0.7 * np.pi * s), 0.0],
+                                                [2 * np.sin(0.5 * np.pi * s), 1.5 * np.sin(np.pi * s), 0.5]), rest) for s in t])
+    sims = [ev.amode.simulate_rf(brace, model, p, seed=i) for i, p in enumerate(poses)]
+    frames = np.stack([x.frame for x in sims])
+    detector = ev.amode.EchoDetector(50e6, windows=brace.windows, offset=-0.095)
+
+    def pipeline():
+        return ev.amode.Pipeline(brace, detector, ev.BoneTracker(model, tf.invert(poses[0]), kernel="tukey", kernel_scale=2.0))
+
+    many = []
+    for _ in range(3):
+        p = pipeline()
+        t0 = time.perf_counter()
+        res = p.process_many(frames, t)
+        many.append(time.perf_counter() - t0)
+    p = pipeline()
+    t0 = time.perf_counter()
+    for f, tt in zip(frames, t):
+        p.process(f, tt)
+    per_frame = (time.perf_counter() - t0) / frames_n
+    est = res.bone_to_brace
+    err = []
+    for e, q, x in zip(est, poses, sims):
+        h = x.points[x.hit]
+        ea, qa = tf.invert(e), tf.invert(q)
+        err.append(np.mean(np.linalg.norm((h @ ea[:3, :3].T + ea[:3, 3]) - (h @ qa[:3, :3].T + qa[:3, 3]), axis=1)))
+    pipe_row = dict(frames=frames_n, rate=frames_n / statistics.median(many), per_frame=per_frame, tracked=float(np.mean(res.states.status == 0)),
+                    error=float(np.median(err)), valid=float(np.median(res.valid_points)))
+    return detect_row, pipe_row
+
+
 def memory_bandwidth() -> float:
     """GB/s of a large copy (bytes read plus bytes written), the median of five."""
     a = np.ones(1 << 25)
@@ -576,6 +647,10 @@ def main(argv=None) -> int:
     for r in reg_rows:
         print(f"{r['case']}: {r['tool']} {r['time'] * 1e6:.0f} us, error {r['error']:.3f} mm / {r['angle']:.3f} deg", flush=True)
     print(f"BoneTracker: {tracker_row}", flush=True)
+    detect_row, pipe_row = amode_cases(args.repeats, args.quick)
+    print(f"{detect_row['case']}: echovox {detect_row['ours'] * 1e6:.0f} us (onset {detect_row['onset'] * 1e6:.0f} us), "
+          f"{detect_row['peer']} {detect_row['theirs'] * 1e6:.0f} us, {detect_row['theirs'] / detect_row['ours']:.1f}x", flush=True)
+    print(f"A-mode pipeline: {pipe_row}", flush=True)
     bandwidth = memory_bandwidth()
     if args.quick:
         return 0
@@ -679,6 +754,25 @@ def main(argv=None) -> int:
         f"Pre-registration (no starting pose): `landmark_preregister` of five landmarks (0.5 mm noise) in 10 mm",
         f"model regions, median {tr['landmarks'] * 1e3:.0f} ms; `multistart_icp` of 25 points from 10 mm / 25 degrees off (59",
         f"ICP starts on both cores), median {tr['multistart'] * 1e3:.0f} ms.",
+    ]
+    d, pr = detect_row, pipe_row
+    lines += [
+        "",
+        "## A-mode",
+        "",
+        "Frames simulated by `echovox.amode.simulate_rf` on echovox's sample bone (20 dB SNR, 50 MHz, 1500 samples",
+        "per line); echovox on one thread.",
+        "",
+        "| case | peer | echovox median | peer median | ratio | max diff |",
+        "|---|---|---|---|---|---|",
+        f"| {d['case']} | {d['peer']} | {d['ours'] * 1e6:.0f} us | {d['theirs'] * 1e6:.0f} us | {d['theirs'] / d['ours']:.1f}x | {d['diff']:.1e} mm |",
+        "",
+        f"The onset method (the default) takes {d['onset'] * 1e6:.0f} us per frame (scipy has no equivalent to compare).",
+        "",
+        f"RF to pose (`Pipeline.process_many`: detection, brace points, BoneTracker with a Tukey kernel) over {pr['frames']} frames",
+        f"of 26 transducers on a swinging bone: {pr['rate']:,.0f} frames/s (median of 3 runs; the study's system reached 10 Hz),",
+        f"{pr['per_frame'] * 1e6:.0f} us per frame when `process` is called from Python frame by frame; {pr['tracked'] * 100:.1f}% of frames",
+        f"tracked with a median of {pr['valid']:.0f} valid echoes, median mean point error {pr['error']:.3f} mm.",
     ]
     nn = next(r for r in recon if r["case"] == "NN-MEAN double, 1 thread")
     rate = nn["pixels"] / nn["frame"]

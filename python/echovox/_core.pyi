@@ -148,3 +148,32 @@ def multistart_icp(
     merge: float,
     keep: int,
 ) -> list[tuple[NDArray[np.float64], float, float, int]]: ...
+
+class EchoDetector:
+    def __init__(
+        self,
+        n_lines: int,
+        n_samples: int,
+        sampling_rate: float,
+        speed_of_sound: float,
+        method: str,
+        envelope: str,
+        highpass: float,
+        lowpass: float,
+        tgc: float,
+        ring_down: float,
+        threshold: float,
+        dominance: float,
+        offset: float,
+        template: NDArray[np.float64] | None,
+        windows: NDArray[np.float64] | None,
+    ) -> None: ...
+    def detect(
+        self, frames: NDArray[np.int16] | NDArray[np.float32] | NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]: ...
+    def filtered(self, frame: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+    offset: float
+    @property
+    def depth_step(self) -> float: ...
+    @property
+    def ranges(self) -> list[tuple[int, int]]: ...

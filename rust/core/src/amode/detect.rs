@@ -153,6 +153,9 @@ pub struct EchoDetector {
     e: Vec<f64>,
     c: Vec<f64>,
     ce: Vec<f64>,
+    /// one line's envelopes, contiguous
+    lane_env: Vec<f64>,
+    lane_e: Vec<f64>,
 }
 
 impl EchoDetector {
@@ -234,6 +237,8 @@ impl EchoDetector {
             e: vec![0.0; size],
             c: if matched { vec![0.0; size] } else { Vec::new() },
             ce: if matched { vec![0.0; size] } else { Vec::new() },
+            lane_env: vec![0.0; n_samples],
+            lane_e: vec![0.0; n_samples],
             o,
         })
     }
@@ -271,8 +276,28 @@ impl EchoDetector {
         Ok(())
     }
 
-    /// High-pass, TGC and envelope of the lines `first..first + LANES` into the scratch.
+    /// High-pass, TGC and envelope of the lines `first..first + LANES` into the scratch (with
+    /// AVX2 where the CPU has it: the same operations in the same order, so the same bits).
     fn filter_block<T: Sample>(&mut self, frame: &[T], first: usize) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2
+                unsafe { self.filter_block_avx2(frame, first) };
+                return;
+            }
+        }
+        self.filter_block_lanes(frame, first)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn filter_block_avx2<T: Sample>(&mut self, frame: &[T], first: usize) {
+        self.filter_block_lanes(frame, first)
+    }
+
+    #[inline(always)]
+    fn filter_block_lanes<T: Sample>(&mut self, frame: &[T], first: usize) {
         let ns = self.n_samples;
         let lanes = LANES.min(self.n_lines - first);
         let (mut hp, mut lp, mut lp2) = (Lanes::new(), Lanes::new(), Lanes::new());
@@ -345,9 +370,20 @@ impl EchoDetector {
                     self.matched_block(lo, hi);
                 }
             }
+            let (mut env, mut e) = (std::mem::take(&mut self.lane_env), std::mem::take(&mut self.lane_e));
+            let matched = self.o.method == Method::Matched;
             for l in 0..lanes {
-                out[first + l] = self.line_echo(first + l, l);
+                for n in 0..self.n_samples {
+                    e[n] = self.e[n * LANES + l];
+                }
+                if matched {
+                    for n in 0..self.n_samples {
+                        env[n] = self.ce[n * LANES + l];
+                    }
+                }
+                out[first + l] = self.line_echo(first + l, if matched { &env } else { &e }, &e);
             }
+            (self.lane_env, self.lane_e) = (env, e);
             first += LANES;
         }
         Ok(())
@@ -375,14 +411,15 @@ impl EchoDetector {
     }
 
     /// The echo of line `line`, lane `l` of the scratch.
-    fn line_echo(&self, line: usize, l: usize) -> Echo {
+    /// The echo of line `line`, from its envelope `env` (of the matched output for `Matched`)
+    /// and its plain envelope `e`, contiguous.
+    fn line_echo(&self, line: usize, env: &[f64], e: &[f64]) -> Echo {
         let (lo, hi) = self.ranges[line];
         if hi < lo + 3 {
             return Echo::NONE;
         }
         let matched = self.o.method == Method::Matched;
-        let env = if matched { &self.ce } else { &self.e };
-        let at = |n: usize| env[n * LANES + l];
+        let at = |n: usize| env[n];
         let mut k = lo;
         for n in lo..hi {
             if at(n) > at(k) {
@@ -396,8 +433,8 @@ impl EchoDetector {
         }
         // a stronger echo outside the range is the one sought
         if self.o.dominance > 0.0 {
-            let inside = (lo..hi).map(|n| self.e[n * LANES + l]).fold(0.0, f64::max);
-            let outside = (self.start..lo.max(self.start)).chain(hi..self.n_samples).map(|n| self.e[n * LANES + l]).fold(0.0, f64::max);
+            let inside = e[lo..hi].iter().fold(0.0, |a: f64, &b| a.max(b));
+            let outside = e[self.start..lo.max(self.start)].iter().chain(&e[hi..]).fold(0.0, |a: f64, &b| a.max(b));
             if inside < self.o.dominance * outside {
                 return Echo::NONE;
             }
@@ -406,7 +443,7 @@ impl EchoDetector {
         // over blocks of the line beyond the ring-down (the matched output only exists over the
         // search range), so that the line's echoes do not raise them
         let (from, to) = if matched { (lo, hi) } else { (self.start, self.n_samples) };
-        let (level, spread) = block_medians(&|n| at(n), from, to);
+        let (level, spread) = block_medians(&env[from..to]);
         let confidence = if spread > 0.0 { (peak - level) / spread } else { f64::INFINITY };
         // the rising slope: back from the peak while the envelope falls (to its foot in the
         // noise), down to 5% of the peak
@@ -446,19 +483,19 @@ impl EchoDetector {
 const BLOCK: usize = 96;
 const MAX_BLOCKS: usize = 64;
 
-/// The medians of the means and of the standard deviations of `f` over blocks of `BLOCK`
-/// samples of `from..to` (at most `MAX_BLOCKS` blocks, spread over the range; a last, partial
+/// The medians of the means and of the standard deviations of `x` over blocks of `BLOCK`
+/// samples (at most `MAX_BLOCKS` blocks, spread over the range; a last, partial
 /// block left out unless it is the only one).
-fn block_medians(f: &dyn Fn(usize) -> f64, from: usize, to: usize) -> (f64, f64) {
+fn block_medians(x: &[f64]) -> (f64, f64) {
     let (mut means, mut sds) = ([0.0; MAX_BLOCKS], [0.0; MAX_BLOCKS]);
-    let blocks = ((to - from) / BLOCK).max(1);
+    let blocks = (x.len() / BLOCK).max(1);
     let stride = blocks.div_ceil(MAX_BLOCKS);
     let mut count = 0;
     let mut b = 0;
     while b < blocks && count < MAX_BLOCKS {
-        let (a, z) = (from + b * BLOCK, (from + (b + 1) * BLOCK).min(to));
-        let len = (z - a).max(1) as f64;
-        let (s, s2) = (a..z).map(f).fold((0.0, 0.0), |(s, s2), v| (s + v, s2 + v * v));
+        let block = &x[b * BLOCK..((b + 1) * BLOCK).min(x.len())];
+        let len = block.len().max(1) as f64;
+        let (s, s2) = block.iter().fold((0.0, 0.0), |(s, s2), &v| (s + v, s2 + v * v));
         let mean = s / len;
         means[count] = mean;
         sds[count] = (s2 / len - mean * mean).max(0.0).sqrt();
