@@ -191,3 +191,112 @@ def test_the_speed_gate_rejects_an_implausible_jump(bone):
     assert st[20] in ("speed_limited", "implausible") and st.count("tracked") >= 37, st
     mm, _ = pose_errors(res.bone_to_brace, poses, np.stack([s.points for s in sims]))
     assert mm[20] < 1.0 and np.median(mm) < 0.3, mm
+
+
+# --- recordings ----------------------------------------------------------------------
+
+
+def small_recording(n=6, lines=4, samples=300, seed=0):
+    rng = np.random.default_rng(seed)
+    frames = rng.integers(-3000, 3000, size=(n, lines, samples)).astype(np.int16)
+    frames[0, 0, :3] = [-32768, 32767, -1]  # the sign bit survives the uint16 files
+    return frames, 1_700_000_000.0 + np.arange(n) / 50.0
+
+
+def test_tiff_folders_read_as_int16_with_dropped_frames(tmp_path):
+    frames, t = small_recording()
+    paths = ev.amode.write_tiff_folder(tmp_path / "rf", frames, t)
+    paths[2].unlink()  # a dropped frame
+    (tmp_path / "rf" / "notes.txt").write_text("not a frame")
+    rec = ev.amode.read_recording(tmp_path / "rf")
+    assert rec.format == "tiff" and rec.frames.dtype == np.int16
+    assert np.array_equal(rec.frames, frames[[0, 1, 3, 4, 5]])
+    assert np.array_equal(rec.indices, [0, 1, 3, 4, 5]) and list(rec.dropped) == [2]
+    assert np.allclose(rec.timestamps, t[[0, 1, 3, 4, 5]], atol=1e-3)
+    assert rec.rate == pytest.approx(50.0, rel=1e-3)
+    streamed = list(ev.amode.iter_recording(tmp_path / "rf"))
+    assert len(streamed) == 5 and np.array_equal(streamed[2][0], frames[3])
+    (tmp_path / "rf" / "1700000000_7.tiff").write_bytes(b"garbage")
+    with pytest.raises(FormatError, match="1700000000_7.tiff"):
+        ev.amode.read_recording(tmp_path / "rf")
+
+
+def test_tdms_recordings_stream_in_chunks(tmp_path):
+    frames, t = small_recording(n=10)
+    ev.amode.write_tdms(tmp_path / "rf.tdms", frames, t)
+    rec = ev.amode.read_recording(tmp_path / "rf.tdms")
+    assert rec.format == "tdms" and np.array_equal(rec.frames, frames) and np.allclose(rec.timestamps, t)
+    chunks = list(ev.amode.iter_recording(tmp_path / "rf.tdms", chunk=3))
+    assert np.array_equal(np.stack([c[0] for c in chunks]), frames)
+    from nptdms import ChannelObject, TdmsWriter
+    with TdmsWriter(tmp_path / "bad.tdms") as w:
+        w.write_segment([ChannelObject("RF", "T01", np.zeros(1000, np.int16))])
+    with pytest.raises(FormatError, match="bad.tdms.*samples_per_line"):
+        ev.amode.read_recording(tmp_path / "bad.tdms")
+    rec = ev.amode.read_recording(tmp_path / "bad.tdms", samples_per_line=250, frame_rate=40.0)
+    assert rec.frames.shape == (4, 1, 250) and np.allclose(np.diff(rec.timestamps), 0.025)
+
+
+def test_csv_exports_read_and_bad_rows_name_the_line(tmp_path):
+    frames, t = small_recording(n=3)
+    ev.amode.write_csv(tmp_path / "rf.csv", frames, t)
+    rec = ev.amode.read_recording(tmp_path / "rf.csv")
+    assert np.array_equal(rec.frames, frames) and np.allclose(rec.timestamps, t)
+    lines = (tmp_path / "rf.csv").read_text().splitlines()
+    lines[3] = lines[3].replace(",", ",x", 3)
+    (tmp_path / "bad.csv").write_text("\n".join(lines))
+    with pytest.raises(FormatError, match=r"bad.csv: line 4"):
+        ev.amode.read_recording(tmp_path / "bad.csv")
+    (tmp_path / "rf.bin").write_bytes(b"")
+    with pytest.raises(FormatError, match="unknown recording format"):
+        ev.amode.read_recording(tmp_path / "rf.bin")
+    with pytest.raises(FormatError, match="no such file"):
+        ev.amode.read_recording(tmp_path / "nothing.tdms")
+
+
+def test_qualisys_6dof_rotations_are_column_major(tmp_path):
+    r = tf.from_euler("xyz", [10.0, -20.0, 35.0], degrees=True)[:3, :3]
+    rot = "\t".join(f"{v:.9f}" for v in r.T.ravel())  # Rot[0..8], column-major
+    text = ("NO_OF_FRAMES\t3\nNO_OF_CAMERAS\t8\nNO_OF_BODIES\t2\nFREQUENCY\t100\nNO_OF_ANALOG\t0\nDATA_INCLUDED\t6D\n"
+            "BODY_NAMES\tbrace\tshank\n"
+            "Frame\tTime\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\t" + "\t".join(f"Rot[{k}]" for k in range(9)) +
+            "\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\t" + "\t".join(f"Rot[{k}]" for k in range(9)) + "\n")
+    eye = "\t".join(["1", "0", "0", "0", "1", "0", "0", "0", "1"])
+    for f in range(3):
+        second = "\t".join(["0"] * 16) if f == 1 else f"5\t6\t7\t0\t0\t0\t0.5\t{eye}"
+        text += f"{f + 1}\t{f / 100:.3f}\t{100 + f}\t200\t300\t10\t-20\t35\t0.8\t{rot}\t{second}\n"
+    p = tmp_path / "take_6D.tsv"
+    p.write_text(text)
+    bodies = ev.io.read_qualisys(p)
+    assert set(bodies) == {"brace", "shank"}
+    b = bodies["brace"]
+    assert np.allclose(b.times, [0, 0.01, 0.02]) and b.valid.all()
+    assert np.allclose(b.poses[:, :3, :3], r, atol=1e-8) and np.allclose(b.poses[2, :3, 3], [102, 200, 300])
+    assert list(bodies["shank"].valid) == [True, False, True] and np.isnan(bodies["shank"].poses[1]).all()
+    p.write_text(text.replace(rot, rot.replace("0.", "2.", 1), 1))
+    with pytest.raises(FormatError, match="line 9, brace.*not a rotation"):
+        ev.io.read_qualisys(p)
+
+
+def test_trc_markers_give_rigid_body_poses(tmp_path):
+    body = np.array([[0, 0, 0], [50, 0, 0], [0, 30, 0], [0, 0, 20.0]])
+    truth = [tf.from_rotvec([0, 0, 0.1 * k], [k, 2 * k, 0]) for k in range(4)]
+    rows = []
+    for k, m in enumerate(truth):
+        pts = (body @ m[:3, :3].T + m[:3, 3]) / 1000.0  # metres in the file
+        cells = [f"{v:.9f}" for v in pts.ravel()]
+        if k == 2:
+            cells[3:6] = ["", "", ""]  # marker 2 missing
+        rows.append("\t".join([str(k + 1), f"{k / 100:.2f}"] + cells))
+    text = ("PathFileType\t4\t(X/Y/Z)\ttake.trc\n"
+            "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n"
+            "100\t100\t4\t4\tm\t100\t1\t4\n"
+            "Frame#\tTime\tA\t\t\tB\t\t\tC\t\t\tD\n"
+            "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\tX3\tY3\tZ3\tX4\tY4\tZ4\n\n" + "\n".join(rows) + "\n")
+    (tmp_path / "take.trc").write_text(text)
+    m = ev.io.read_trc(tmp_path / "take.trc")
+    assert m.names == ["A", "B", "C", "D"] and np.isnan(m.positions[2, 1]).all()
+    assert np.allclose(m.positions[1, 1], (body[1] @ truth[1][:3, :3].T + truth[1][:3, 3]), atol=1e-5)
+    poses, valid = m.poses(reference=body)
+    assert valid.all()
+    assert np.allclose(poses, np.stack(truth), atol=1e-5)

@@ -1,7 +1,10 @@
 import subprocess
 import sys
 
+import numpy as np
+
 import echovox as ev
+from echovox import transforms as tf
 from echovox.cli import main
 
 
@@ -27,3 +30,35 @@ def test_info_on_a_real_file_and_on_errors(plus_images, tmp_path, capsys):
 def test_console_script_runs():
     r = subprocess.run([sys.executable, "-m", "echovox.cli", "info", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "built-in sample" in r.stdout
+
+
+def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
+    from echovox.demo_amode import run_amode_demo
+
+    r = run_amode_demo(tmp_path, frames=80, quiet=True)
+    assert r["statuses"] == {"tracked": 80}
+    assert r["error_median_mm"] < 0.3 and r["error_max_mm"] < 1.0 and r["rotation_max_deg"] < 1.0
+    d = tmp_path / "amode"
+    # the command on the demo's files: the same poses, CSV and PLUS sequence written
+    offset = f"{r['offset_mm']:.6f}"
+    args = ["amode-track", str(d / "rf"), "--brace", str(d / "brace.json"), "--mesh", str(d / "bone.stl"), "--init",
+            str(d / "init_BoneToBrace.txt"), "--offset", offset, "--output-dir", str(tmp_path / "out"), "--quiet"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "80 frames (0 dropped" in out and "80 tracked" in out
+    rows = (tmp_path / "out" / "poses.csv").read_text().splitlines()
+    assert len(rows) == 81 and rows[1].split(",")[2] == "tracked"
+    seq = ev.io.read_sequence(tmp_path / "out" / "BoneToBrace.igs.mha")
+    demo_poses = np.loadtxt(d / "poses.csv", delimiter=",", skiprows=1, usecols=range(5, 21)).reshape(-1, 4, 4)
+    assert np.allclose(seq.transforms["BoneToBrace"], demo_poses, atol=1e-6)
+    # --search from a rough start reaches the same track
+    rough = tf.compose(tf.from_rotvec([0.0, 0.0, np.radians(8)], [4.0, -3.0, 2.0]), np.loadtxt(d / "init_BoneToBrace.txt"))
+    np.savetxt(tmp_path / "rough.txt", rough)
+    args[args.index("--init") + 1] = str(tmp_path / "rough.txt")
+    assert main(args + ["--search", "--output-dir", str(tmp_path / "out2")]) == 0
+    searched = ev.io.read_sequence(tmp_path / "out2" / "BoneToBrace.igs.mha").transforms["BoneToBrace"]
+    assert np.abs(searched[:, :3, 3] - demo_poses[:, :3, 3]).max() < 0.5
+    # errors name the file
+    assert main(["amode-track", str(tmp_path / "missing"), "--brace", str(d / "brace.json"), "--mesh", str(d / "bone.stl"),
+                 "--init", str(d / "init_BoneToBrace.txt"), "--quiet"]) == 2
+    assert "missing" in capsys.readouterr().err

@@ -105,6 +105,54 @@ def _demo(args) -> int:
     from .demo import run_demo
 
     run_demo(args.output_dir, frames=args.frames, spacing=args.spacing, threads=args.threads, quiet=args.quiet)
+    if args.amode_frames > 0:
+        from .demo_amode import run_amode_demo
+
+        run_amode_demo(args.output_dir, frames=args.amode_frames, quiet=args.quiet)
+    return 0
+
+
+def _load_pose(path) -> np.ndarray:
+    p = Path(path)
+    try:
+        m = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter="," if p.suffix == ".csv" else None)
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"echovox: cannot read the pose {p}: {exc}")
+    m = np.asarray(m, float).reshape(-1)
+    if m.size != 16:
+        raise SystemExit(f"echovox: {p} must hold one 4x4 matrix (16 numbers), got {m.size}")
+    return m.reshape(4, 4)
+
+
+def _amode_track(args) -> int:
+    from . import amode, io
+    from .surface import SurfaceModel
+    from .track import STATUSES
+
+    try:
+        return _amode_track_checked(args, amode, SurfaceModel, STATUSES)
+    except (io.FormatError, FileNotFoundError, ValueError) as exc:
+        print(f"echovox amode-track: {exc}", file=sys.stderr)
+        return 2
+
+
+def _amode_track_checked(args, amode, SurfaceModel, STATUSES) -> int:
+    brace = amode.read_brace(args.brace, geometry=args.geometry)
+    model = SurfaceModel.from_file(args.mesh)
+    det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method=args.method, windows=brace.windows, envelope=args.envelope,
+                             threshold=args.threshold, offset=args.offset)
+    read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}
+    out = Path(args.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
+    summary = amode.track_recording(args.recording, brace, model, _load_pose(args.init), det, out_csv=csv_path, out_sequence=seq_path,
+                                    search=args.search, progress=not args.quiet,
+                                    tracker_options=dict(max_speed=args.max_speed, kernel=args.kernel, kernel_scale=args.kernel_scale), **read)
+    counts = ", ".join(f"{summary['statuses'].get(s, 0)} {s}" for s in STATUSES if summary["statuses"].get(s))
+    print(f"{summary['frames']} frames ({summary['dropped']} dropped in the recording): {summary['rate']:,.0f} frames/s in the pipeline, "
+          f"{summary['wall_rate']:,.0f} with reading and writing the files; "
+          f"median {summary['valid_echoes']:.0f} valid echoes of {len(brace)} per frame, median rms {summary['rms_median']:.3f} mm; {counts}")
+    print(f"wrote {csv_path} and {seq_path}")
     return 0
 
 
@@ -127,14 +175,35 @@ def main(argv=None) -> int:
     rec.add_argument("--threads", type=int, help="worker threads (default: the config's, else all cores)")
     rec.add_argument("--max-bytes", type=int, help="memory budget for the volume (default 4 GiB)")
     rec.add_argument("--quiet", action="store_true", help="no progress bar")
-    demo = sub.add_parser("demo", help="simulate a tracked sweep over a built-in bone phantom, reconstruct it, check it")
+    demo = sub.add_parser("demo", help="simulate a tracked sweep over a built-in bone phantom, reconstruct it, check it; then track a simulated A-mode brace on a built-in bone")
     demo.add_argument("--output-dir", default="echovox-demo", help="where to write the sweep, volume and slices (default ./echovox-demo)")
     demo.add_argument("--frames", type=int, default=120, help="frames in the sweep (default 120)")
     demo.add_argument("--spacing", type=float, default=0.4, help="voxel size in mm (default 0.4)")
     demo.add_argument("--threads", type=int, help="worker threads (default all cores)")
+    demo.add_argument("--amode-frames", type=int, default=300, help="frames of the A-mode tracking part (default 300; 0 skips it)")
     demo.add_argument("--quiet", action="store_true", help="print nothing")
+    am = sub.add_parser("amode-track", help="track a bone through an A-mode RF recording (TIFF folder, TDMS or CSV)")
+    am.add_argument("recording", help="a folder of <unix_time>_<index>.tiff frames, a .tdms file or a .csv export")
+    am.add_argument("--brace", required=True, help="brace geometry: .json, a ;-separated holder table, or a LabVIEW .ini (with --geometry)")
+    am.add_argument("--geometry", help="for an .ini brace: the JSON or holder table with the transducers' nominal poses")
+    am.add_argument("--mesh", required=True, help="bone model (STL, PLY, OBJ), in mm")
+    am.add_argument("--init", required=True, help="initial BoneToBrace pose: a text (or .npy) file of one 4x4 matrix")
+    am.add_argument("--search", action="store_true", help="refine a rough --init on the first frame by multi-start ICP")
+    am.add_argument("--output-dir", default="amode-track", help="where to write poses.csv and BoneToBrace.igs.mha (default ./amode-track)")
+    am.add_argument("--sampling-rate", type=float, default=50e6, help="RF sampling rate, Hz (default 50e6)")
+    am.add_argument("--speed-of-sound", type=float, default=1590.0, help="m/s (default 1590)")
+    am.add_argument("--method", choices=("onset", "peak"), default="onset", help="echo position (default onset)")
+    am.add_argument("--envelope", choices=("rectified", "hilbert"), default="rectified")
+    am.add_argument("--threshold", type=float, default=6.0, help="least echo confidence (default 6)")
+    am.add_argument("--offset", type=float, default=0.0, help="mm added to every depth: the method's calibrated offset (default 0)")
+    am.add_argument("--max-speed", type=float, default=100.0, help="speed gate, mm/s (default 100)")
+    am.add_argument("--kernel", choices=("l2", "huber", "tukey", "cauchy"), default="tukey", help="ICP's robust kernel (default tukey)")
+    am.add_argument("--kernel-scale", type=float, default=2.0, help="mm (default 2)")
+    am.add_argument("--samples-per-line", type=int, help="for TDMS files without that property")
+    am.add_argument("--frame-rate", type=float, help="for TDMS files without a Time channel, frames/s")
+    am.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    handlers = {"info": _info, "reconstruct": _reconstruct, "demo": _demo}
+    handlers = {"info": _info, "reconstruct": _reconstruct, "demo": _demo, "amode-track": _amode_track}
     return handlers[args.command](args)
 
 

@@ -13,3 +13,6 @@ from .png import read_png, write_png  # noqa: E402
 from .mesh import Mesh, read_mesh  # noqa: E402
 
 __all__ += ["PlusConfig", "read_plus_config", "read_png", "write_png", "Mesh", "read_mesh"]
+from .qualisys import MarkerTrajectories, PoseTrajectory, read_qualisys, read_trc  # noqa: E402
+
+__all__ += ["read_qualisys", "read_trc", "PoseTrajectory", "MarkerTrajectories"]
