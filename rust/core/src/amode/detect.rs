@@ -153,9 +153,11 @@ pub struct EchoDetector {
     e: Vec<f64>,
     c: Vec<f64>,
     ce: Vec<f64>,
-    /// one line's envelopes, contiguous
+    /// one line's matched-filter envelope, contiguous
     lane_env: Vec<f64>,
-    lane_e: Vec<f64>,
+    /// per block of BLOCK samples of the envelope from `start` on, per lane (b * LANES + l):
+    /// sum, sum of squares, maximum
+    stats: Vec<[f64; 3]>,
 }
 
 impl EchoDetector {
@@ -237,8 +239,8 @@ impl EchoDetector {
             e: vec![0.0; size],
             c: if matched { vec![0.0; size] } else { Vec::new() },
             ce: if matched { vec![0.0; size] } else { Vec::new() },
-            lane_env: vec![0.0; n_samples],
-            lane_e: vec![0.0; n_samples],
+            lane_env: if matched { vec![0.0; n_samples] } else { Vec::new() },
+            stats: vec![[0.0; 3]; (n_samples - start).div_ceil(BLOCK).max(1) * LANES],
             o,
         })
     }
@@ -276,56 +278,37 @@ impl EchoDetector {
         Ok(())
     }
 
-    /// High-pass, TGC and envelope of the lines `first..first + LANES` into the scratch (with
-    /// AVX2 where the CPU has it: the same operations in the same order, so the same bits).
+    /// High-pass, TGC and envelope of the lines `first..first + LANES` into the scratch, and the
+    /// envelope's block statistics (with AVX2 where the CPU has it: the same operations in the
+    /// same order, so the same bits).
     fn filter_block<T: Sample>(&mut self, frame: &[T], first: usize) {
+        let ns = self.n_samples;
+        let lanes = LANES.min(self.n_lines - first);
+        // a lane past the last line repeats the first (its results are never read)
+        let lines: [&[T]; LANES] = std::array::from_fn(|l| {
+            let i = first + if l < lanes { l } else { 0 };
+            &frame[i * ns..(i + 1) * ns]
+        });
+        let rectified = self.o.envelope == Envelope::Rectified;
+        let filters = [self.hp, self.lp[0], self.lp[1]];
+        let mut done = false;
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU has AVX2
-                unsafe { self.filter_block_avx2(frame, first) };
-                return;
+                unsafe { fused_avx2(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats) };
+                done = true;
             }
         }
-        self.filter_block_lanes(frame, first)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn filter_block_avx2<T: Sample>(&mut self, frame: &[T], first: usize) {
-        self.filter_block_lanes(frame, first)
-    }
-
-    #[inline(always)]
-    fn filter_block_lanes<T: Sample>(&mut self, frame: &[T], first: usize) {
-        let ns = self.n_samples;
-        let lanes = LANES.min(self.n_lines - first);
-        let (mut hp, mut lp, mut lp2) = (Lanes::new(), Lanes::new(), Lanes::new());
-        for n in 0..ns {
-            let mut x = [0.0; LANES];
-            for l in 0..lanes {
-                x[l] = frame[(first + l) * ns + n].value();
-            }
-            hp.step(&self.hp, &mut x);
-            // the ring-down is blanked before the envelope, whose low-pass would smear it on
-            let g = if n < self.start { 0.0 } else { self.gain[n] };
-            for v in x.iter_mut() {
-                *v *= g;
-            }
-            self.y[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
-            if self.o.envelope == Envelope::Rectified {
-                for v in x.iter_mut() {
-                    *v = v.abs();
-                }
-                lp.step(&self.lp[0], &mut x);
-                lp2.step(&self.lp[1], &mut x);
-                self.e[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
-            }
+        if !done {
+            fused(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats);
         }
-        if self.o.envelope == Envelope::Hilbert {
+        if !rectified {
             analytic_envelope(&self.y, &mut self.e, &self.hilbert, 0, ns);
+            self.block_stats();
         }
     }
+
 
     /// The matched filter's output and its envelope over `lo..hi` of the block (and the
     /// Hilbert transformer's reach about it).
@@ -370,20 +353,17 @@ impl EchoDetector {
                     self.matched_block(lo, hi);
                 }
             }
-            let (mut env, mut e) = (std::mem::take(&mut self.lane_env), std::mem::take(&mut self.lane_e));
+            let mut env = std::mem::take(&mut self.lane_env);
             let matched = self.o.method == Method::Matched;
             for l in 0..lanes {
-                for n in 0..self.n_samples {
-                    e[n] = self.e[n * LANES + l];
-                }
                 if matched {
                     for n in 0..self.n_samples {
                         env[n] = self.ce[n * LANES + l];
                     }
                 }
-                out[first + l] = self.line_echo(first + l, if matched { &env } else { &e }, &e);
+                out[first + l] = self.line_echo(first + l, l, &env);
             }
-            (self.lane_env, self.lane_e) = (env, e);
+            self.lane_env = env;
             first += LANES;
         }
         Ok(())
@@ -411,21 +391,108 @@ impl EchoDetector {
     }
 
     /// The echo of line `line`, lane `l` of the scratch.
-    /// The echo of line `line`, from its envelope `env` (of the matched output for `Matched`)
-    /// and its plain envelope `e`, contiguous.
-    fn line_echo(&self, line: usize, env: &[f64], e: &[f64]) -> Echo {
+    /// The block statistics of the envelope in the scratch.
+    fn block_stats(&mut self) {
+        let (start, ns) = (self.start, self.n_samples);
+        for (b, chunk) in self.stats.chunks_exact_mut(LANES).enumerate() {
+            let (a, z) = (start + b * BLOCK, (start + (b + 1) * BLOCK).min(ns));
+            let (mut s, mut s2, mut mx) = ([0.0; LANES], [0.0; LANES], [0.0f64; LANES]);
+            for n in a..z {
+                let v: &[f64; LANES] = self.e[n * LANES..(n + 1) * LANES].try_into().unwrap();
+                for l in 0..LANES {
+                    s[l] += v[l];
+                    s2[l] += v[l] * v[l];
+                    mx[l] = if mx[l] > v[l] { mx[l] } else { v[l] };
+                }
+            }
+            for l in 0..LANES {
+                chunk[l] = [s[l], s2[l], mx[l]];
+            }
+        }
+    }
+
+    /// The first index of the largest envelope value of lane `l` in `a..b` (`start <= a < b`),
+    /// from the block maxima and scans of the blocks' parts at the ends.
+    fn argmax(&self, l: usize, a: usize, b: usize) -> usize {
+        let at = |n: usize| self.e[n * LANES + l];
+        let scan = |from: usize, to: usize| {
+            let mut k = from;
+            for n in from..to {
+                if at(n) > at(k) {
+                    k = n;
+                }
+            }
+            k
+        };
+        let (mut best, mut seg) = (f64::NEG_INFINITY, (a, a));
+        let mut n = a;
+        while n < b {
+            let blk = (n - self.start) / BLOCK;
+            let end = (self.start + (blk + 1) * BLOCK).min(b);
+            let whole = n == self.start + blk * BLOCK && end == (self.start + (blk + 1) * BLOCK).min(self.n_samples);
+            let v = if whole { self.stats[blk * LANES + l][2] } else { at(scan(n, end)) };
+            if v > best {
+                (best, seg) = (v, (n, end));
+            }
+            n = end;
+        }
+        scan(seg.0, seg.1)
+    }
+
+    /// The largest envelope value of lane `l` in `a..b` (0 for an empty range).
+    fn max_in(&self, l: usize, a: usize, b: usize) -> f64 {
+        if a >= b {
+            return 0.0;
+        }
+        self.e[self.argmax(l, a, b) * LANES + l].max(0.0)
+    }
+
+    /// The medians of the envelope's block means and standard deviations of lane `l`.
+    fn noise(&self, l: usize) -> (f64, f64) {
+        let len = self.n_samples - self.start;
+        let blocks = len / BLOCK;
+        let (mut means, mut sds) = ([0.0; MAX_BLOCKS], [0.0; MAX_BLOCKS]);
+        let mut count = 0;
+        let mut put = |st: [f64; 3], n: f64| {
+            let mean = st[0] / n;
+            means[count] = mean;
+            sds[count] = (st[1] / n - mean * mean).max(0.0).sqrt();
+            count += 1;
+        };
+        if blocks == 0 {
+            put(self.stats[l], len.max(1) as f64);
+        } else {
+            let stride = blocks.div_ceil(MAX_BLOCKS);
+            let mut b = 0;
+            while b < blocks {
+                put(self.stats[b * LANES + l], BLOCK as f64);
+                b += stride;
+            }
+        }
+        median_pair(&mut means[..count], &mut sds[..count])
+    }
+
+    /// The echo of line `line` (lane `l` of the scratch); `env` is the line's matched-filter
+    /// envelope for `Matched`.
+    fn line_echo(&self, line: usize, l: usize, env: &[f64]) -> Echo {
         let (lo, hi) = self.ranges[line];
         if hi < lo + 3 {
             return Echo::NONE;
         }
         let matched = self.o.method == Method::Matched;
-        let at = |n: usize| env[n];
-        let mut k = lo;
-        for n in lo..hi {
-            if at(n) > at(k) {
-                k = n;
+        let e = |n: usize| self.e[n * LANES + l];
+        let at = |n: usize| if matched { env[n] } else { e(n) };
+        let k = if matched {
+            let mut k = lo;
+            for n in lo..hi {
+                if env[n] > env[k] {
+                    k = n;
+                }
             }
-        }
+            k
+        } else {
+            self.argmax(l, lo, hi)
+        };
         let peak = at(k);
         // a maximum on an edge of the range belongs to an echo beyond it
         if k == lo || k == hi - 1 || !(peak > 0.0) {
@@ -433,8 +500,8 @@ impl EchoDetector {
         }
         // a stronger echo outside the range is the one sought
         if self.o.dominance > 0.0 {
-            let inside = e[lo..hi].iter().fold(0.0, |a: f64, &b| a.max(b));
-            let outside = e[self.start..lo.max(self.start)].iter().chain(&e[hi..]).fold(0.0, |a: f64, &b| a.max(b));
+            let inside = if matched { self.max_in(l, lo, hi) } else { peak };
+            let outside = self.max_in(l, self.start, lo.max(self.start)).max(self.max_in(l, hi, self.n_samples));
             if inside < self.o.dominance * outside {
                 return Echo::NONE;
             }
@@ -442,8 +509,7 @@ impl EchoDetector {
         // the noise level and spread: medians of the envelope's means and standard deviations
         // over blocks of the line beyond the ring-down (the matched output only exists over the
         // search range), so that the line's echoes do not raise them
-        let (from, to) = if matched { (lo, hi) } else { (self.start, self.n_samples) };
-        let (level, spread) = block_medians(&env[from..to]);
+        let (level, spread) = if matched { block_medians(&env[lo..hi]) } else { self.noise(l) };
         let confidence = if spread > 0.0 { (peak - level) / spread } else { f64::INFINITY };
         // the rising slope: back from the peak while the envelope falls (to its foot in the
         // noise), down to 5% of the peak
@@ -479,6 +545,110 @@ impl EchoDetector {
     }
 }
 
+/// The fused per-sample loop over a block of LANES lines: high-pass, gain (zero over the
+/// ring-down), stored interleaved in `y` (lane l of sample n at n * LANES + l); with
+/// `rectified`, the rectified envelope (the two low-pass sections) stored in `e` and its block
+/// statistics from `start` on in `stats`. `f`: high-pass, low-pass 1, low-pass 2.
+#[allow(clippy::too_many_arguments)]
+fn fused<T: Sample>(lines: &[&[T]; LANES], y: &mut [f64], e: &mut [f64], gains: &[f64], start: usize, f: &[Biquad; 3], rectified: bool, stats: &mut [[f64; 3]]) {
+    let ns = gains.len();
+    let (mut hp, mut lp, mut lp2) = (Lanes::new(), Lanes::new(), Lanes::new());
+    let (mut sum, mut sq, mut mx) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    for n in 0..ns {
+        let mut x: [f64; LANES] = std::array::from_fn(|l| lines[l][n].value());
+        hp.step(&f[0], &mut x);
+        let g = if n < start { 0.0 } else { gains[n] };
+        for v in x.iter_mut() {
+            *v *= g;
+        }
+        y[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
+        if rectified {
+            for v in x.iter_mut() {
+                *v = v.abs();
+            }
+            lp.step(&f[1], &mut x);
+            lp2.step(&f[2], &mut x);
+            e[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
+            if n >= start {
+                for l in 0..LANES {
+                    sum[l] += x[l];
+                    sq[l] += x[l] * x[l];
+                    mx[l] = if mx[l] > x[l] { mx[l] } else { x[l] };
+                }
+                if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
+                    let b = (n - start) / BLOCK;
+                    for l in 0..LANES {
+                        stats[b * LANES + l] = [sum[l], sq[l], mx[l]];
+                    }
+                    (sum, sq, mx) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+                }
+            }
+        }
+    }
+}
+
+/// `fused` in AVX2 registers (LANES / 4 independent sets of four doubles, so that the filters'
+/// recurrences of one set run while the other's wait): the same operations in the same order.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn fused_avx2<T: Sample>(lines: &[&[T]; LANES], y: &mut [f64], e: &mut [f64], gains: &[f64], start: usize, f: &[Biquad; 3], rectified: bool, stats: &mut [[f64; 3]]) {
+    use std::arch::x86_64::*;
+    const H: usize = LANES / 4;
+    const _: () = assert!(LANES % 4 == 0);
+    let ns = gains.len();
+    assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
+    assert!(stats.len() >= (ns - start.min(ns)).div_ceil(BLOCK) * LANES);
+    let c = |v: f64| _mm256_set1_pd(v);
+    let [k0, k1, k2] = f.map(|q| [c(q.b[0]), c(q.b[1]), c(q.b[2]), c(q.a[0]), c(q.a[1])]);
+    let zero = _mm256_setzero_pd();
+    let sign = _mm256_set1_pd(-0.0);
+    let mut s = [[[zero; 2]; 3]; H];
+    #[inline(always)]
+    unsafe fn step(k: &[__m256d; 5], s: &mut [__m256d; 2], x: __m256d) -> __m256d {
+        // y = b0 x + s1; s1 = (b1 x - a1 y) + s2; s2 = b2 x - a2 y
+        let yv = _mm256_add_pd(_mm256_mul_pd(k[0], x), s[0]);
+        s[0] = _mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(k[1], x), _mm256_mul_pd(k[3], yv)), s[1]);
+        s[1] = _mm256_sub_pd(_mm256_mul_pd(k[2], x), _mm256_mul_pd(k[4], yv));
+        yv
+    }
+    let (yp, ep) = (y.as_mut_ptr(), e.as_mut_ptr());
+    let (mut sum, mut sq, mut mx) = ([zero; H], [zero; H], [zero; H]);
+    for n in 0..ns {
+        let g = _mm256_set1_pd(if n < start { 0.0 } else { *gains.get_unchecked(n) });
+        for h in 0..H {
+            let v = |l: usize| lines[4 * h + l].get_unchecked(n).value();
+            let x = _mm256_set_pd(v(3), v(2), v(1), v(0));
+            let out = _mm256_mul_pd(step(&k0, &mut s[h][0], x), g);
+            _mm256_storeu_pd(yp.add(n * LANES + 4 * h), out);
+            if rectified {
+                let a = _mm256_andnot_pd(sign, out);
+                let l1 = step(&k1, &mut s[h][1], a);
+                let l2 = step(&k2, &mut s[h][2], l1);
+                _mm256_storeu_pd(ep.add(n * LANES + 4 * h), l2);
+                if n >= start {
+                    sum[h] = _mm256_add_pd(sum[h], l2);
+                    sq[h] = _mm256_add_pd(sq[h], _mm256_mul_pd(l2, l2));
+                    mx[h] = _mm256_max_pd(mx[h], l2);
+                }
+            }
+        }
+        if rectified && n >= start && ((n + 1 - start) % BLOCK == 0 || n + 1 == ns) {
+            let b = (n - start) / BLOCK;
+            for h in 0..H {
+                let (mut a1, mut a2, mut a3) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+                _mm256_storeu_pd(a1.as_mut_ptr(), sum[h]);
+                _mm256_storeu_pd(a2.as_mut_ptr(), sq[h]);
+                _mm256_storeu_pd(a3.as_mut_ptr(), mx[h]);
+                for l in 0..4 {
+                    stats[b * LANES + 4 * h + l] = [a1[l], a2[l], a3[l]];
+                }
+            }
+            (sum, sq, mx) = ([zero; H], [zero; H], [zero; H]);
+        }
+    }
+}
+
 /// Samples per block of the noise statistics.
 const BLOCK: usize = 96;
 const MAX_BLOCKS: usize = 64;
@@ -502,8 +672,12 @@ fn block_medians(x: &[f64]) -> (f64, f64) {
         count += 1;
         b += stride;
     }
-    let mid = count / 2;
-    let (m, d) = (&mut means[..count], &mut sds[..count]);
+    median_pair(&mut means[..count], &mut sds[..count])
+}
+
+/// The medians of two lists of the same length (the upper one of an even count).
+fn median_pair(m: &mut [f64], d: &mut [f64]) -> (f64, f64) {
+    let mid = m.len() / 2;
     m.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
     d.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
     (m[mid], d[mid])
@@ -683,6 +857,32 @@ mod tests {
         d.detect(&ints, &mut a).unwrap();
         d.detect(&floats, &mut b).unwrap();
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn the_avx2_loop_gives_the_portable_loops_bits() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !std::is_x86_feature_detected!("avx2") {
+                return;
+            }
+            let mut rng = Lcg(5);
+            let ns = 700;
+            let x: Vec<Vec<f64>> = (0..LANES).map(|_| (0..ns).map(|_| 1000.0 * rng.normal()).collect()).collect();
+            let lines: [&[f64]; LANES] = std::array::from_fn(|l| &x[l][..]);
+            let gains: Vec<f64> = (0..ns).map(|n| 1.0 + n as f64 * 1e-3).collect();
+            let f = [Biquad::highpass(3.5e6, 50e6), Biquad::lowpass4(1e6, 50e6)[0], Biquad::lowpass4(1e6, 50e6)[1]];
+            let size = ns * LANES;
+            let blocks = (ns - 40).div_ceil(BLOCK) * LANES;
+            let (mut y1, mut e1, mut s1) = (vec![0.0; size], vec![0.0; size], vec![[0.0; 3]; blocks]);
+            let (mut y2, mut e2, mut s2) = (vec![0.0; size], vec![0.0; size], vec![[0.0; 3]; blocks]);
+            fused(&lines, &mut y1, &mut e1, &gains, 40, &f, true, &mut s1);
+            // SAFETY: the CPU has AVX2
+            unsafe { fused_avx2(&lines, &mut y2, &mut e2, &gains, 40, &f, true, &mut s2) };
+            let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same(&y1, &y2) && same(&e1, &e2));
+            assert!(s1.iter().zip(&s2).all(|(a, b)| same(a, b)));
+        }
     }
 
     #[test]

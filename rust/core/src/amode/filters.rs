@@ -60,12 +60,18 @@ impl Lanes {
     /// Filters one sample of every lane in place.
     #[inline(always)]
     pub fn step(&mut self, f: &Biquad, x: &mut [f64; LANES]) {
+        // one operation over all lanes at a time (what vectorises cleanly)
+        let mut y = [0.0; LANES];
         for l in 0..LANES {
-            let y = f.b[0] * x[l] + self.s1[l];
-            self.s1[l] = f.b[1] * x[l] - f.a[0] * y + self.s2[l];
-            self.s2[l] = f.b[2] * x[l] - f.a[1] * y;
-            x[l] = y;
+            y[l] = f.b[0] * x[l] + self.s1[l];
         }
+        for l in 0..LANES {
+            self.s1[l] = f.b[1] * x[l] - f.a[0] * y[l] + self.s2[l];
+        }
+        for l in 0..LANES {
+            self.s2[l] = f.b[2] * x[l] - f.a[1] * y[l];
+        }
+        *x = y;
     }
 }
 
