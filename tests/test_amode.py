@@ -300,3 +300,19 @@ def test_trc_markers_give_rigid_body_poses(tmp_path):
     poses, valid = m.poses(reference=body)
     assert valid.all()
     assert np.allclose(poses, np.stack(truth), atol=1e-5)
+
+
+def test_a_brace_with_and_without_windows_feeds_the_detector():
+    a = Transducer(1, np.eye(4), window=(2.0, 9.0))
+    b = Transducer(2, tf.from_rotvec([0, 0, 0], [5.0, 0, 0]))
+    brace = Brace([a, b])
+    assert np.array_equal(brace.windows, [[2.0, 9.0], [0.0, np.inf]])
+    det = EchoDetector(50e6, windows=brace.windows)
+    frame = np.zeros((2, 1500))
+    step = det.depth_step
+    pulse = ev.amode.gaussian_pulse(7.5e6, 50e6)
+    for i, z in enumerate((6.0, 20.0)):
+        n = int(round(z / step))
+        frame[i, n - len(pulse) // 2: n + len(pulse) // 2 + 1] += 1000 * pulse
+    e = det.detect(frame)
+    assert e.valid.all() and abs(e.depth[1] - e.depth[0] - 14.0) < 0.05

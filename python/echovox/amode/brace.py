@@ -28,6 +28,7 @@ import numpy as np
 from .. import transforms as tf
 from .._checks import as_float_array
 from ..io.errors import FormatError
+from ..io.text import read_text_lines
 
 __all__ = ["Brace", "Transducer"]
 
@@ -180,7 +181,7 @@ class Brace:
         ``Pitch;Roll;Padding`` (more columns are ignored). Rotations in degrees, R = Rz Ry Rx
         (about the fixed x, then y, then z axes); translations and windows in mm (the window is
         [WindowPosition, WindowPosition + WindowWidth]); decimals with a point or a comma."""
-        lines = _read_lines(path)
+        lines = read_text_lines(path)
         rows = [(i, l) for i, l in enumerate(lines, 1) if l.strip() and not l.lstrip().startswith("#")]
         if not rows:
             raise FormatError(path, None, "empty holder table")
@@ -224,7 +225,7 @@ class Brace:
         parser = configparser.ConfigParser(interpolation=None, strict=False)
         parser.optionxform = str
         try:
-            parser.read_string("\n".join(_read_lines(path)), source=str(path))
+            parser.read_string("\n".join(read_text_lines(path)), source=str(path))
         except configparser.Error as exc:
             raise FormatError(path, None, f"not an INI file: {exc}") from None
         sections = [s for s in parser.sections() if re.fullmatch(r"Transducer_?\d+", s, flags=re.IGNORECASE)]
@@ -269,19 +270,6 @@ class Brace:
         if w.shape != (len(self), 2):
             raise ValueError(f"windows must have shape ({len(self)}, 2), got {w.shape}")
         return Brace([replace(t, window=tuple(r)) for t, r in zip(self.transducers, w)], self.name, self.frequency)
-
-
-def _read_lines(path) -> list[str]:
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise FormatError(path, None, f"cannot read: {exc.strerror}") from None
-    for enc in ("utf-8-sig", "cp1252"):
-        try:
-            return raw.decode(enc).splitlines()
-        except UnicodeDecodeError:
-            continue
-    raise FormatError(path, None, "not text")
 
 
 def _number(text: str, path, where: str) -> float:

@@ -42,10 +42,7 @@ def _frames(frames, name: str = "frame") -> np.ndarray:
     if a.dtype == object or not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
         raise TypeError(f"{name} must be an array of RF samples (int16 or float), got dtype {a.dtype}")
     if a.dtype not in (np.int16, np.float32, np.float64):
-        if np.issubdtype(a.dtype, np.integer):
-            a = a.astype(np.float64)
-        else:
-            a = a.astype(np.float64)
+        a = a.astype(np.float64)
     a = np.ascontiguousarray(a)
     if a.dtype != np.int16 and not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a))[0]
@@ -62,8 +59,8 @@ class EchoDetector:
     depth) and its envelope taken (``envelope="rectified"``: fourth-order Butterworth low-pass
     at ``lowpass`` Hz of the rectified line; ``"hilbert"``: magnitude of the analytic signal).
     Depths up to ``ring_down`` mm (the transducer's near-field ring-down) are blanked. The echo
-    is sought in the transducer's window (``windows``: (n_transducers, 2) depth bounds in mm;
-    None: the whole line) beyond them:
+    is sought in the transducer's window (``windows``: (n_transducers, 2) depth bounds in mm,
+    a far bound may be ``inf``; None: the whole line) beyond them:
 
     - ``method="onset"``: where the envelope's second derivative peaks on the echo's rising
       slope (the interface's arrival, least affected by the echo's length); it needs the
@@ -93,9 +90,11 @@ class EchoDetector:
             raise ValueError(f"envelope must be one of {ENVELOPES}, got {envelope!r}")
         self.method, self.envelope = method, envelope
         if windows is not None:
-            windows = as_float_array(windows, "windows", ndim=2)
+            windows = as_float_array(windows, "windows", ndim=2, finite=False)
             if windows.shape[1] != 2:
                 raise ValueError(f"windows must have shape (n_transducers, 2), got {windows.shape}")
+            if np.isnan(windows).any():
+                raise ValueError("windows must not hold NaN (a far bound may be inf)")
         self.windows = windows
         if method == "matched":
             if template is None:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FormatError
+from .text import read_text_lines
 
 __all__ = ["read_qualisys", "read_trc", "PoseTrajectory", "MarkerTrajectories"]
 
@@ -29,19 +30,6 @@ class PoseTrajectory:
 
     def __len__(self) -> int:
         return len(self.times)
-
-
-def _lines(path) -> list[str]:
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise FormatError(path, None, f"cannot read: {exc.strerror}") from None
-    for enc in ("utf-8-sig", "cp1252"):
-        try:
-            return raw.decode(enc).splitlines()
-        except UnicodeDecodeError:
-            continue
-    raise FormatError(path, None, "not text")
 
 
 def _float(text: str, path, where: str) -> float:
@@ -63,7 +51,7 @@ def read_qualisys(path) -> dict[str, PoseTrajectory]:
     (``R[r, c] = Rot[3 c + r]``), which is what the poses are built from. Column names may
     carry the body's name as a prefix. Frames without data (empty, NaN or an all-zero rotation)
     are not valid. Times come from the ``Time`` column, else from ``Frame`` and ``FREQUENCY``."""
-    lines = _lines(path)
+    lines = read_text_lines(path)
     header: dict[str, list[str]] = {}
     start = None
     for i, line in enumerate(lines):
@@ -188,7 +176,7 @@ def read_trc(path) -> MarkerTrajectories:
     """A TRC marker file (``PathFileType 4``: a line of ``DataRate ... Units ...`` keys and their
     values, then ``Frame# Time name1 <tab> <tab> name2 ...`` and ``X1 Y1 Z1 X2 ...``), positions
     converted to mm from the file's ``Units`` (mm, cm or m); empty cells are missing markers."""
-    lines = _lines(path)
+    lines = read_text_lines(path)
     if len(lines) < 5 or not lines[0].startswith("PathFileType"):
         raise FormatError(path, "line 1", "not a TRC file (it must start with PathFileType)")
     keys = lines[1].split("\t")

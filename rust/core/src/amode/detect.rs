@@ -209,12 +209,12 @@ impl EchoDetector {
                 }
                 let mut r = Vec::with_capacity(n_lines);
                 for (i, [a, b]) in w.iter().enumerate() {
-                    if !(a.is_finite() && b.is_finite() && *a >= 0.0 && a < b) {
-                        return Err(CoreError::new(format!("window {i} must be finite depths 0 <= near < far (mm), got [{a}, {b}]")));
+                    if !(a.is_finite() && *a >= 0.0 && a < b) {
+                        return Err(CoreError::new(format!("window {i} must be depths 0 <= near < far (mm; far may be infinite), got [{a}, {b}]")));
                     }
                     // samples whose depth lies in [a, b], clipped to the record and the ring-down
                     let lo = ((a / step).ceil() as usize).max(start).min(n_samples);
-                    let hi = (((b / step).floor() as usize) + 1).min(n_samples);
+                    let hi = if b.is_finite() { (((b / step).floor() as usize) + 1).min(n_samples) } else { n_samples };
                     r.push((lo, hi.max(lo)));
                 }
                 r
