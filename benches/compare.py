@@ -553,6 +553,50 @@ def amode_cases(repeats, quick):
         a, b, c = e[rows, k - 1], e[rows, k], e[rows, k + 1]
         return (k + 0.5 * (a - c) / (a - 2 * b + c)) * step
 
+    lo_all = np.argmax(inside, axis=1)
+    hi_all = inside.shape[1] - np.argmax(inside[:, ::-1], axis=1)
+    col = np.arange(frame.shape[1])[None, :]
+
+    def scipy_onset():
+        """The default detector's whole output (onset depth, confidence, validity) in scipy +
+        numpy, vectorised over the lines throughout: the same filters, block statistics,
+        dominance test, rising-slope walk (the last sample before the peak where the envelope
+        stops falling backwards) and second-derivative peak."""
+        y = ss.sosfilt(hp, frame.astype(np.float64), axis=1)
+        y[:, ring] = 0.0
+        e = ss.sosfilt(lp, np.abs(y), axis=1)
+        s0 = int(np.ceil(2.0 / step))
+        nb = (e.shape[1] - s0) // 96
+        blocks = e[:, s0:s0 + nb * 96].reshape(len(e), nb, 96)
+        mean = blocks.mean(axis=2)
+        sd = np.sqrt(np.maximum((blocks * blocks).mean(axis=2) - mean * mean, 0.0))
+        level, spread = np.sort(mean, axis=1)[:, nb // 2], np.sort(sd, axis=1)[:, nb // 2]
+        k = np.argmax(np.where(inside, e, -np.inf), axis=1)
+        rows = np.arange(len(e))
+        peak = e[rows, k]
+        outside = np.where(~inside & ~ring[None, :], e, 0.0).max(axis=1)
+        conf = (peak - level) / spread
+        # the walk: j = one past the last n in [lo, k) where e[n] < 5% of the peak or e[n] > e[n + 1]
+        stop = np.zeros_like(e, dtype=bool)
+        stop[:, :-1] = (e[:, :-1] < 0.05 * peak[:, None]) | (e[:, :-1] > e[:, 1:])
+        stop &= (col >= lo_all[:, None]) & (col < k[:, None])
+        j = np.where(stop.any(axis=1), e.shape[1] - 1 - np.argmax(stop[:, ::-1], axis=1) + 1, lo_all)
+        d2 = np.full_like(e, -np.inf)
+        d2[:, 1:-1] = e[:, 2:] - 2 * e[:, 1:-1] + e[:, :-2]
+        m = np.argmax(np.where((col >= np.maximum(j, 1)[:, None]) & (col < k[:, None]), d2, -np.inf), axis=1)
+        a, b, c = d2[rows, np.maximum(m - 1, 0)], d2[rows, m], d2[rows, np.minimum(m + 1, e.shape[1] - 1)]
+        ok = (k > lo_all) & (k < hi_all - 1) & (peak >= 0.5 * outside) & (j > lo_all) & (m > j) & (m < k) & (b > 0)
+        den = a - 2 * b + c
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac = np.where(den < 0, np.clip(0.5 * (a - c) / den, -0.5, 0.5), 0.0)
+        depth = np.where(ok, (m + frac) * step, np.nan)
+        return depth, conf, conf >= 6.0
+
+    ours_onset = onset.detect(frame)
+    ref_depth, ref_conf, ref_valid = scipy_onset()
+    onset_diff = float(np.nanmax(np.abs(ours_onset.depth - ref_depth)))
+    assert np.array_equal(np.isnan(ours_onset.depth), np.isnan(ref_depth)) and onset_diff < 1e-6, onset_diff
+    assert np.array_equal(ours_onset.valid, ref_valid)
     ours = det.detect(frame)
     ref = scipy_peak()
     diff = float(np.nanmax(np.abs(ours.depth - ref)))
@@ -560,8 +604,12 @@ def amode_cases(repeats, quick):
     a = median_time(lambda: det.detect(frame), repeats * 20, seconds=2.0)
     a_onset = median_time(lambda: onset.detect(frame), repeats * 20, seconds=2.0)
     b = median_time(scipy_peak, repeats * 20, seconds=2.0)
-    detect_row = dict(case="echo detection, one 30 x 1500 int16 frame (high-pass, ring-down blanking, 4th-order envelope low-pass, peak in windows)",
-                      peer="scipy.signal.sosfilt + numpy (the same filters and peak search)", ours=a, theirs=b, diff=diff, onset=a_onset)
+    b_onset = median_time(scipy_onset, repeats * 20, seconds=2.0)
+    detect_row = dict(case="echo detection, one 30 x 1500 int16 frame, peak method: the filters (high-pass, ring-down blanking, 4th-order envelope low-pass) and the peak in each window",
+                      peer="scipy.signal.sosfilt + numpy, the same filters and peak search (no confidence)", ours=a, theirs=b, diff=diff)
+    onset_row = dict(case="echo detection, one 30 x 1500 int16 frame, the default onset method: depth, confidence and validity",
+                     peer="scipy.signal.sosfilt + numpy, the same filters, noise statistics, dominance test and onset search (vectorised)", ours=a_onset,
+                     theirs=b_onset, diff=onset_diff)
     # the pipeline: 26 transducers on the sample bone, a swing at 100 frames/s
     brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
     frames_n = 100 if quick else 500
@@ -594,7 +642,7 @@ def amode_cases(repeats, quick):
         err.append(np.mean(np.linalg.norm((h @ ea[:3, :3].T + ea[:3, 3]) - (h @ qa[:3, :3].T + qa[:3, 3]), axis=1)))
     pipe_row = dict(frames=frames_n, rate=frames_n / statistics.median(many), per_frame=per_frame, tracked=float(np.mean(res.states.status == 0)),
                     error=float(np.median(err)), valid=float(np.median(res.valid_points)))
-    return detect_row, pipe_row
+    return [onset_row, detect_row], pipe_row
 
 
 def memory_bandwidth() -> float:
@@ -647,9 +695,9 @@ def main(argv=None) -> int:
     for r in reg_rows:
         print(f"{r['case']}: {r['tool']} {r['time'] * 1e6:.0f} us, error {r['error']:.3f} mm / {r['angle']:.3f} deg", flush=True)
     print(f"BoneTracker: {tracker_row}", flush=True)
-    detect_row, pipe_row = amode_cases(args.repeats, args.quick)
-    print(f"{detect_row['case']}: echovox {detect_row['ours'] * 1e6:.0f} us (onset {detect_row['onset'] * 1e6:.0f} us), "
-          f"{detect_row['peer']} {detect_row['theirs'] * 1e6:.0f} us, {detect_row['theirs'] / detect_row['ours']:.1f}x", flush=True)
+    detect_rows, pipe_row = amode_cases(args.repeats, args.quick)
+    for d in detect_rows:
+        print(f"{d['case']}: echovox {d['ours'] * 1e6:.0f} us, {d['peer']} {d['theirs'] * 1e6:.0f} us, {d['theirs'] / d['ours']:.1f}x", flush=True)
     print(f"A-mode pipeline: {pipe_row}", flush=True)
     bandwidth = memory_bandwidth()
     if args.quick:
@@ -755,7 +803,7 @@ def main(argv=None) -> int:
         f"model regions, median {tr['landmarks'] * 1e3:.0f} ms; `multistart_icp` of 25 points from 10 mm / 25 degrees off (59",
         f"ICP starts on both cores), median {tr['multistart'] * 1e3:.0f} ms.",
     ]
-    d, pr = detect_row, pipe_row
+    pr = pipe_row
     lines += [
         "",
         "## A-mode",
@@ -765,9 +813,14 @@ def main(argv=None) -> int:
         "",
         "| case | peer | echovox median | peer median | ratio | max diff |",
         "|---|---|---|---|---|---|",
-        f"| {d['case']} | {d['peer']} | {d['ours'] * 1e6:.0f} us | {d['theirs'] * 1e6:.0f} us | {d['theirs'] / d['ours']:.1f}x | {d['diff']:.1e} mm |",
+    ]
+    lines += [f"| {d['case']} | {d['peer']} | {d['ours'] * 1e6:.0f} us | {d['theirs'] * 1e6:.0f} us | {d['theirs'] / d['ours']:.1f}x | {d['diff']:.1e} mm |"
+              for d in detect_rows]
+    lines += [
         "",
-        f"The onset method (the default) takes {d['onset'] * 1e6:.0f} us per frame (scipy has no equivalent to compare).",
+        "Both peers give the same depths (max diff) and, for the onset method, the same valid flags; both are numpy",
+        "vectorised over the 30 lines throughout (no Python loop). echovox runs one call from Python on one thread",
+        "(AVX-512 or AVX2 with FMA where the CPU has them).",
         "",
         f"RF to pose (`Pipeline.process_many`: detection, brace points, BoneTracker with a Tukey kernel) over {pr['frames']} frames",
         f"of 26 transducers on a swinging bone: {pr['rate']:,.0f} frames/s (median of 3 runs; the study's system reached 10 Hz),",

@@ -114,10 +114,21 @@ impl Echo {
 /// An RF sample type.
 pub trait Sample: Copy + Send + Sync {
     fn value(self) -> f64;
+    /// The samples as int16, if they are (for the vectorised loads).
+    fn as_i16(s: &[Self]) -> Option<&[i16]>
+    where
+        Self: Sized,
+    {
+        let _ = s;
+        None
+    }
 }
 impl Sample for i16 {
     fn value(self) -> f64 {
         self as f64
+    }
+    fn as_i16(s: &[i16]) -> Option<&[i16]> {
+        Some(s)
     }
 }
 impl Sample for f32 {
@@ -132,6 +143,37 @@ impl Sample for f64 {
 }
 
 const HILBERT_HALF: usize = 15;
+
+/// Per lane of a block: the envelope's largest value in the lane's search range and where it
+/// first occurs (NEG_INFINITY and 0 for an empty range), and its largest value beyond the
+/// ring-down outside the range (0 if none).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Peaks {
+    inside: [f64; LANES],
+    at: [f64; LANES],
+    outside: [f64; LANES],
+}
+
+impl Peaks {
+    fn new() -> Self {
+        Peaks { inside: [f64::NEG_INFINITY; LANES], at: [0.0; LANES], outside: [0.0; LANES] }
+    }
+
+    /// Takes the envelope value `v` of every lane at sample `n` (beyond the ring-down).
+    #[inline(always)]
+    fn take(&mut self, n: usize, v: &[f64; LANES], lo: &[f64; LANES], hi: &[f64; LANES]) {
+        let nf = n as f64;
+        for l in 0..LANES {
+            if nf >= lo[l] && nf < hi[l] {
+                if v[l] > self.inside[l] {
+                    (self.inside[l], self.at[l]) = (v[l], nf);
+                }
+            } else {
+                self.outside[l] = if self.outside[l] > v[l] { self.outside[l] } else { v[l] };
+            }
+        }
+    }
+}
 
 /// A detector for frames of `n_lines` x `n_samples`; holds all its scratch memory, so that
 /// `detect` allocates nothing.
@@ -158,6 +200,8 @@ pub struct EchoDetector {
     /// per block of BLOCK samples of the envelope from `start` on, per lane (b * LANES + l):
     /// sum, sum of squares, maximum
     stats: Vec<[f64; 3]>,
+    /// the block's peaks
+    peaks: Peaks,
 }
 
 impl EchoDetector {
@@ -241,6 +285,7 @@ impl EchoDetector {
             ce: if matched { vec![0.0; size] } else { Vec::new() },
             lane_env: if matched { vec![0.0; n_samples] } else { Vec::new() },
             stats: vec![[0.0; 3]; (n_samples - start).div_ceil(BLOCK).max(1) * LANES],
+            peaks: Peaks::new(),
             o,
         })
     }
@@ -291,21 +336,44 @@ impl EchoDetector {
         });
         let rectified = self.o.envelope == Envelope::Rectified;
         let filters = [self.hp, self.lp[0], self.lp[1]];
+        // each lane's search range as sample numbers (a padding lane's is empty)
+        let lo: [f64; LANES] = std::array::from_fn(|l| if l < lanes { self.ranges[first + l].0 as f64 } else { 0.0 });
+        let hi: [f64; LANES] = std::array::from_fn(|l| if l < lanes { self.ranges[first + l].1 as f64 } else { 0.0 });
+        let bounds = [lo, hi];
+        self.peaks = Peaks::new();
         let mut done = false;
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2
-                unsafe { fused_avx2(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats) };
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F (and so AVX2)
+                unsafe { fused_avx512(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks) };
+                done = true;
+            } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU has AVX2 and FMA
+                unsafe { fused_avx2(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks) };
                 done = true;
             }
         }
         if !done {
-            fused(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats);
+            fused(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks);
         }
         if !rectified {
             analytic_envelope(&self.y, &mut self.e, &self.hilbert, 0, ns);
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::is_x86_feature_detected!("fma") {
+                    // SAFETY: the CPU has FMA (the statistics' mul_add in hardware)
+                    unsafe { self.block_stats_fma() };
+                } else {
+                    self.block_stats();
+                }
+            }
+            #[cfg(not(target_arch = "x86_64"))]
             self.block_stats();
+            for n in self.start..ns {
+                let v: &[f64; LANES] = self.e[n * LANES..(n + 1) * LANES].try_into().unwrap();
+                self.peaks.take(n, v, &lo, &hi);
+            }
         }
     }
 
@@ -391,7 +459,14 @@ impl EchoDetector {
     }
 
     /// The echo of line `line`, lane `l` of the scratch.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "fma")]
+    unsafe fn block_stats_fma(&mut self) {
+        self.block_stats()
+    }
+
     /// The block statistics of the envelope in the scratch.
+    #[inline(always)]
     fn block_stats(&mut self) {
         let (start, ns) = (self.start, self.n_samples);
         for (b, chunk) in self.stats.chunks_exact_mut(LANES).enumerate() {
@@ -401,7 +476,7 @@ impl EchoDetector {
                 let v: &[f64; LANES] = self.e[n * LANES..(n + 1) * LANES].try_into().unwrap();
                 for l in 0..LANES {
                     s[l] += v[l];
-                    s2[l] += v[l] * v[l];
+                    s2[l] = v[l].mul_add(v[l], s2[l]);
                     mx[l] = if mx[l] > v[l] { mx[l] } else { v[l] };
                 }
             }
@@ -409,42 +484,6 @@ impl EchoDetector {
                 chunk[l] = [s[l], s2[l], mx[l]];
             }
         }
-    }
-
-    /// The first index of the largest envelope value of lane `l` in `a..b` (`start <= a < b`),
-    /// from the block maxima and scans of the blocks' parts at the ends.
-    fn argmax(&self, l: usize, a: usize, b: usize) -> usize {
-        let at = |n: usize| self.e[n * LANES + l];
-        let scan = |from: usize, to: usize| {
-            let mut k = from;
-            for n in from..to {
-                if at(n) > at(k) {
-                    k = n;
-                }
-            }
-            k
-        };
-        let (mut best, mut seg) = (f64::NEG_INFINITY, (a, a));
-        let mut n = a;
-        while n < b {
-            let blk = (n - self.start) / BLOCK;
-            let end = (self.start + (blk + 1) * BLOCK).min(b);
-            let whole = n == self.start + blk * BLOCK && end == (self.start + (blk + 1) * BLOCK).min(self.n_samples);
-            let v = if whole { self.stats[blk * LANES + l][2] } else { at(scan(n, end)) };
-            if v > best {
-                (best, seg) = (v, (n, end));
-            }
-            n = end;
-        }
-        scan(seg.0, seg.1)
-    }
-
-    /// The largest envelope value of lane `l` in `a..b` (0 for an empty range).
-    fn max_in(&self, l: usize, a: usize, b: usize) -> f64 {
-        if a >= b {
-            return 0.0;
-        }
-        self.e[self.argmax(l, a, b) * LANES + l].max(0.0)
     }
 
     /// The medians of the envelope's block means and standard deviations of lane `l`.
@@ -491,7 +530,7 @@ impl EchoDetector {
             }
             k
         } else {
-            self.argmax(l, lo, hi)
+            self.peaks.at[l] as usize
         };
         let peak = at(k);
         // a maximum on an edge of the range belongs to an echo beyond it
@@ -500,8 +539,7 @@ impl EchoDetector {
         }
         // a stronger echo outside the range is the one sought
         if self.o.dominance > 0.0 {
-            let inside = if matched { self.max_in(l, lo, hi) } else { peak };
-            let outside = self.max_in(l, self.start, lo.max(self.start)).max(self.max_in(l, hi, self.n_samples));
+            let (inside, outside) = (self.peaks.inside[l], self.peaks.outside[l]);
             if inside < self.o.dominance * outside {
                 return Echo::NONE;
             }
@@ -550,7 +588,18 @@ impl EchoDetector {
 /// `rectified`, the rectified envelope (the two low-pass sections) stored in `e` and its block
 /// statistics from `start` on in `stats`. `f`: high-pass, low-pass 1, low-pass 2.
 #[allow(clippy::too_many_arguments)]
-fn fused<T: Sample>(lines: &[&[T]; LANES], y: &mut [f64], e: &mut [f64], gains: &[f64], start: usize, f: &[Biquad; 3], rectified: bool, stats: &mut [[f64; 3]]) {
+fn fused<T: Sample>(
+    lines: &[&[T]; LANES],
+    y: &mut [f64],
+    e: &mut [f64],
+    gains: &[f64],
+    start: usize,
+    f: &[Biquad; 3],
+    rectified: bool,
+    stats: &mut [[f64; 3]],
+    bounds: &[[f64; LANES]; 2],
+    peaks: &mut Peaks,
+) {
     let ns = gains.len();
     let (mut hp, mut lp, mut lp2) = (Lanes::new(), Lanes::new(), Lanes::new());
     let (mut sum, mut sq, mut mx) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
@@ -562,17 +611,21 @@ fn fused<T: Sample>(lines: &[&[T]; LANES], y: &mut [f64], e: &mut [f64], gains: 
             *v *= g;
         }
         y[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
-        if rectified {
+        if rectified && n < start {
+            // blanked: the low-pass input is zero and so is its state
+            e[n * LANES..(n + 1) * LANES].fill(0.0);
+        } else if rectified {
             for v in x.iter_mut() {
                 *v = v.abs();
             }
             lp.step(&f[1], &mut x);
             lp2.step(&f[2], &mut x);
             e[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
-            if n >= start {
+            peaks.take(n, &x, &bounds[0], &bounds[1]);
+            {
                 for l in 0..LANES {
                     sum[l] += x[l];
-                    sq[l] += x[l] * x[l];
+                    sq[l] = x[l].mul_add(x[l], sq[l]);
                     mx[l] = if mx[l] > x[l] { mx[l] } else { x[l] };
                 }
                 if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
@@ -587,12 +640,25 @@ fn fused<T: Sample>(lines: &[&[T]; LANES], y: &mut [f64], e: &mut [f64], gains: 
     }
 }
 
-/// `fused` in AVX2 registers (LANES / 4 independent sets of four doubles, so that the filters'
-/// recurrences of one set run while the other's wait): the same operations in the same order.
+/// `fused` in AVX2 registers (LANES / 4 sets of four doubles, whose recurrences run side by
+/// side): the same operations in the same order. int16 lines are loaded four samples at a
+/// time and transposed in registers; the low-pass sections are skipped over the ring-down,
+/// where their input and state are zero.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn fused_avx2<T: Sample>(lines: &[&[T]; LANES], y: &mut [f64], e: &mut [f64], gains: &[f64], start: usize, f: &[Biquad; 3], rectified: bool, stats: &mut [[f64; 3]]) {
+unsafe fn fused_avx2<T: Sample>(
+    lines: &[&[T]; LANES],
+    y: &mut [f64],
+    e: &mut [f64],
+    gains: &[f64],
+    start: usize,
+    f: &[Biquad; 3],
+    rectified: bool,
+    stats: &mut [[f64; 3]],
+    bounds: &[[f64; LANES]; 2],
+    peaks: &mut Peaks,
+) {
     use std::arch::x86_64::*;
     const H: usize = LANES / 4;
     const _: () = assert!(LANES % 4 == 0);
@@ -600,52 +666,250 @@ unsafe fn fused_avx2<T: Sample>(lines: &[&[T]; LANES], y: &mut [f64], e: &mut [f
     assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
     assert!(stats.len() >= (ns - start.min(ns)).div_ceil(BLOCK) * LANES);
     let c = |v: f64| _mm256_set1_pd(v);
-    let [k0, k1, k2] = f.map(|q| [c(q.b[0]), c(q.b[1]), c(q.b[2]), c(q.a[0]), c(q.a[1])]);
+    let k = f.map(|q| [c(q.b[0]), c(q.b[1]), c(q.b[2]), c(q.a[0]), c(q.a[1])]);
     let zero = _mm256_setzero_pd();
-    let sign = _mm256_set1_pd(-0.0);
-    let mut s = [[[zero; 2]; 3]; H];
+    struct State {
+        s: [[[__m256d; 2]; 3]; H],
+        acc: [[__m256d; 3]; H],
+        /// per set: range bounds, the peak inside and where, the peak outside
+        lo: [__m256d; H],
+        hi: [__m256d; H],
+        pk: [[__m256d; 3]; H],
+    }
+    let ld = |a: &[f64; LANES], h: usize| _mm256_loadu_pd(a.as_ptr().add(4 * h));
+    let mut st = State {
+        s: [[[zero; 2]; 3]; H],
+        acc: [[zero; 3]; H],
+        lo: std::array::from_fn(|h| ld(&bounds[0], h)),
+        hi: std::array::from_fn(|h| ld(&bounds[1], h)),
+        pk: std::array::from_fn(|h| [ld(&peaks.inside, h), ld(&peaks.at, h), ld(&peaks.outside, h)]),
+    };
     #[inline(always)]
     unsafe fn step(k: &[__m256d; 5], s: &mut [__m256d; 2], x: __m256d) -> __m256d {
-        // y = b0 x + s1; s1 = (b1 x - a1 y) + s2; s2 = b2 x - a2 y
-        let yv = _mm256_add_pd(_mm256_mul_pd(k[0], x), s[0]);
-        s[0] = _mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(k[1], x), _mm256_mul_pd(k[3], yv)), s[1]);
-        s[1] = _mm256_sub_pd(_mm256_mul_pd(k[2], x), _mm256_mul_pd(k[4], yv));
+        // y = b0 x + s1; s1 = (b1 x + s2) - a1 y; s2 = b2 x - a2 y, fused as in `Lanes::step`
+        let yv = _mm256_fmadd_pd(k[0], x, s[0]);
+        s[0] = _mm256_fnmadd_pd(k[3], yv, _mm256_fmadd_pd(k[1], x, s[1]));
+        s[1] = _mm256_fnmadd_pd(k[4], yv, _mm256_mul_pd(k[2], x));
+        yv
+    }
+    /// One sample `x[h]` (one vector per set of lanes) at `n`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn sample(st: &mut State, k: &[[__m256d; 5]; 3], n: usize, x: [__m256d; H], g: f64, start: usize, ns: usize, rectified: bool, yp: *mut f64, ep: *mut f64, stats: &mut [[f64; 3]]) {
+        let g = _mm256_set1_pd(g);
+        let mut out = [_mm256_setzero_pd(); H];
+        for h in 0..H {
+            out[h] = _mm256_mul_pd(step(&k[0], &mut st.s[h][0], x[h]), g);
+            _mm256_storeu_pd(yp.add(n * LANES + 4 * h), out[h]);
+        }
+        if !rectified {
+            return;
+        }
+        if n < start {
+            // blanked: the low-pass input is zero and so is its state
+            for h in 0..H {
+                _mm256_storeu_pd(ep.add(n * LANES + 4 * h), _mm256_setzero_pd());
+            }
+            return;
+        }
+        for h in 0..H {
+            let a = _mm256_andnot_pd(_mm256_set1_pd(-0.0), out[h]);
+            let l1 = step(&k[1], &mut st.s[h][1], a);
+            let l2 = step(&k[2], &mut st.s[h][2], l1);
+            _mm256_storeu_pd(ep.add(n * LANES + 4 * h), l2);
+            let acc = &mut st.acc[h];
+            acc[0] = _mm256_add_pd(acc[0], l2);
+            acc[1] = _mm256_fmadd_pd(l2, l2, acc[1]);
+            acc[2] = _mm256_max_pd(acc[2], l2);
+            let nv = _mm256_set1_pd(n as f64);
+            let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(nv, st.lo[h]), _mm256_cmp_pd::<_CMP_LT_OQ>(nv, st.hi[h]));
+            let pk = &mut st.pk[h];
+            let gt = _mm256_and_pd(inside, _mm256_cmp_pd::<_CMP_GT_OQ>(l2, pk[0]));
+            pk[0] = _mm256_blendv_pd(pk[0], l2, gt);
+            pk[1] = _mm256_blendv_pd(pk[1], nv, gt);
+            pk[2] = _mm256_blendv_pd(_mm256_max_pd(pk[2], l2), pk[2], inside);
+        }
+        if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
+            let b = (n - start) / BLOCK;
+            for h in 0..H {
+                let mut v = [[0.0; 4]; 3];
+                for (q, acc) in v.iter_mut().zip(&st.acc[h]) {
+                    _mm256_storeu_pd(q.as_mut_ptr(), *acc);
+                }
+                for l in 0..4 {
+                    stats[b * LANES + 4 * h + l] = [v[0][l], v[1][l], v[2][l]];
+                }
+                st.acc[h] = [_mm256_setzero_pd(); 3];
+            }
+        }
+    }
+    let (yp, ep) = (y.as_mut_ptr(), e.as_mut_ptr());
+    let gain = |n: usize| if n < start { 0.0 } else { *gains.get_unchecked(n) };
+    let mut n = 0;
+    let i16s = lines.map(|l| T::as_i16(l));
+    if i16s.iter().all(|l| l.is_some()) {
+        let q: [&[i16]; LANES] = i16s.map(|l| l.unwrap_or(&[]));
+        while n + 4 <= ns {
+            // four samples of each set's four lines, transposed: one vector per sample and set
+            let mut v = [[_mm_setzero_si128(); 4]; H];
+            for h in 0..H {
+                let r: [__m128i; 4] = std::array::from_fn(|l| _mm_loadl_epi64(q[4 * h + l].as_ptr().add(n) as *const __m128i));
+                let (t0, t1) = (_mm_unpacklo_epi16(r[0], r[1]), _mm_unpacklo_epi16(r[2], r[3]));
+                let (u0, u1) = (_mm_unpacklo_epi32(t0, t1), _mm_unpackhi_epi32(t0, t1));
+                v[h] = [u0, _mm_srli_si128::<8>(u0), u1, _mm_srli_si128::<8>(u1)];
+            }
+            for i in 0..4 {
+                let x: [__m256d; H] = std::array::from_fn(|h| _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(v[h][i])));
+                sample(&mut st, &k, n + i, x, gain(n + i), start, ns, rectified, yp, ep, stats);
+            }
+            n += 4;
+        }
+    }
+    while n < ns {
+        let x: [__m256d; H] = std::array::from_fn(|h| {
+            let v = |l: usize| lines[4 * h + l].get_unchecked(n).value();
+            _mm256_set_pd(v(3), v(2), v(1), v(0))
+        });
+        sample(&mut st, &k, n, x, gain(n), start, ns, rectified, yp, ep, stats);
+        n += 1;
+    }
+    for h in 0..H {
+        _mm256_storeu_pd(peaks.inside.as_mut_ptr().add(4 * h), st.pk[h][0]);
+        _mm256_storeu_pd(peaks.at.as_mut_ptr().add(4 * h), st.pk[h][1]);
+        _mm256_storeu_pd(peaks.outside.as_mut_ptr().add(4 * h), st.pk[h][2]);
+    }
+}
+
+/// `fused` in AVX-512 registers (the eight lanes of doubles in one register): the same
+/// operations in the same order. int16 lines are loaded eight samples at a time and transposed
+/// in registers; the low-pass sections are skipped over the ring-down.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn fused_avx512<T: Sample>(
+    lines: &[&[T]; LANES],
+    y: &mut [f64],
+    e: &mut [f64],
+    gains: &[f64],
+    start: usize,
+    f: &[Biquad; 3],
+    rectified: bool,
+    stats: &mut [[f64; 3]],
+    bounds: &[[f64; LANES]; 2],
+    peaks: &mut Peaks,
+) {
+    use std::arch::x86_64::*;
+    const H: usize = LANES / 8;
+    const _: () = assert!(LANES % 8 == 0);
+    let ns = gains.len();
+    assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
+    assert!(stats.len() >= (ns - start.min(ns)).div_ceil(BLOCK) * LANES);
+    let c = |v: f64| _mm512_set1_pd(v);
+    let k = f.map(|q| [c(q.b[0]), c(q.b[1]), c(q.b[2]), c(q.a[0]), c(q.a[1])]);
+    let zero = _mm512_setzero_pd();
+    let mut s = [[[zero; 2]; 3]; H];
+    let mut acc = [[zero; 3]; H];
+    let ld = |a: &[f64; LANES], h: usize| _mm512_loadu_pd(a.as_ptr().add(8 * h));
+    let (lo, hi): ([__m512d; H], [__m512d; H]) = (std::array::from_fn(|h| ld(&bounds[0], h)), std::array::from_fn(|h| ld(&bounds[1], h)));
+    let mut pk: [[__m512d; 3]; H] = std::array::from_fn(|h| [ld(&peaks.inside, h), ld(&peaks.at, h), ld(&peaks.outside, h)]);
+    #[inline(always)]
+    unsafe fn step(k: &[__m512d; 5], s: &mut [__m512d; 2], x: __m512d) -> __m512d {
+        // y = b0 x + s1; s1 = (b1 x + s2) - a1 y; s2 = b2 x - a2 y, fused as in `Lanes::step`
+        let yv = _mm512_fmadd_pd(k[0], x, s[0]);
+        s[0] = _mm512_fnmadd_pd(k[3], yv, _mm512_fmadd_pd(k[1], x, s[1]));
+        s[1] = _mm512_fnmadd_pd(k[4], yv, _mm512_mul_pd(k[2], x));
         yv
     }
     let (yp, ep) = (y.as_mut_ptr(), e.as_mut_ptr());
-    let (mut sum, mut sq, mut mx) = ([zero; H], [zero; H], [zero; H]);
-    for n in 0..ns {
-        let g = _mm256_set1_pd(if n < start { 0.0 } else { *gains.get_unchecked(n) });
+    let gain = |n: usize| if n < start { 0.0 } else { *gains.get_unchecked(n) };
+    let mut one = |n: usize, x: [__m512d; H], s: &mut [[[__m512d; 2]; 3]; H], acc: &mut [[__m512d; 3]; H]| {
+        let g = _mm512_set1_pd(gain(n));
+        let mut out = [_mm512_setzero_pd(); H];
         for h in 0..H {
-            let v = |l: usize| lines[4 * h + l].get_unchecked(n).value();
-            let x = _mm256_set_pd(v(3), v(2), v(1), v(0));
-            let out = _mm256_mul_pd(step(&k0, &mut s[h][0], x), g);
-            _mm256_storeu_pd(yp.add(n * LANES + 4 * h), out);
-            if rectified {
-                let a = _mm256_andnot_pd(sign, out);
-                let l1 = step(&k1, &mut s[h][1], a);
-                let l2 = step(&k2, &mut s[h][2], l1);
-                _mm256_storeu_pd(ep.add(n * LANES + 4 * h), l2);
-                if n >= start {
-                    sum[h] = _mm256_add_pd(sum[h], l2);
-                    sq[h] = _mm256_add_pd(sq[h], _mm256_mul_pd(l2, l2));
-                    mx[h] = _mm256_max_pd(mx[h], l2);
-                }
-            }
+            out[h] = _mm512_mul_pd(step(&k[0], &mut s[h][0], x[h]), g);
+            _mm512_storeu_pd(yp.add(n * LANES + 8 * h), out[h]);
         }
-        if rectified && n >= start && ((n + 1 - start) % BLOCK == 0 || n + 1 == ns) {
+        if !rectified {
+            return;
+        }
+        if n < start {
+            for h in 0..H {
+                _mm512_storeu_pd(ep.add(n * LANES + 8 * h), _mm512_setzero_pd());
+            }
+            return;
+        }
+        for h in 0..H {
+            let a = _mm512_abs_pd(out[h]);
+            let l1 = step(&k[1], &mut s[h][1], a);
+            let l2 = step(&k[2], &mut s[h][2], l1);
+            _mm512_storeu_pd(ep.add(n * LANES + 8 * h), l2);
+            acc[h][0] = _mm512_add_pd(acc[h][0], l2);
+            acc[h][1] = _mm512_fmadd_pd(l2, l2, acc[h][1]);
+            acc[h][2] = _mm512_max_pd(acc[h][2], l2);
+            let nv = _mm512_set1_pd(n as f64);
+            let inside = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(nv, lo[h]) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(nv, hi[h]);
+            let gt = _mm512_mask_cmp_pd_mask::<_CMP_GT_OQ>(inside, l2, pk[h][0]);
+            pk[h][0] = _mm512_mask_blend_pd(gt, pk[h][0], l2);
+            pk[h][1] = _mm512_mask_blend_pd(gt, pk[h][1], nv);
+            pk[h][2] = _mm512_mask_max_pd(pk[h][2], !inside, pk[h][2], l2);
+        }
+        if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
             let b = (n - start) / BLOCK;
             for h in 0..H {
-                let (mut a1, mut a2, mut a3) = ([0.0; 4], [0.0; 4], [0.0; 4]);
-                _mm256_storeu_pd(a1.as_mut_ptr(), sum[h]);
-                _mm256_storeu_pd(a2.as_mut_ptr(), sq[h]);
-                _mm256_storeu_pd(a3.as_mut_ptr(), mx[h]);
-                for l in 0..4 {
-                    stats[b * LANES + 4 * h + l] = [a1[l], a2[l], a3[l]];
+                let mut v = [[0.0; 8]; 3];
+                for (q, a) in v.iter_mut().zip(acc[h].iter()) {
+                    _mm512_storeu_pd(q.as_mut_ptr(), *a);
                 }
+                for l in 0..8 {
+                    stats[b * LANES + 8 * h + l] = [v[0][l], v[1][l], v[2][l]];
+                }
+                acc[h] = [_mm512_setzero_pd(); 3];
             }
-            (sum, sq, mx) = ([zero; H], [zero; H], [zero; H]);
         }
+    };
+    let mut n = 0;
+    let i16s = lines.map(|l| T::as_i16(l));
+    if i16s.iter().all(|l| l.is_some()) {
+        let q: [&[i16]; LANES] = i16s.map(|l| l.unwrap_or(&[]));
+        while n + 8 <= ns {
+            // eight samples of each set's eight lines, transposed: one vector per sample and set
+            let mut w = [[_mm_setzero_si128(); 8]; H];
+            for h in 0..H {
+                let r: [__m128i; 8] = std::array::from_fn(|l| _mm_loadu_si128(q[8 * h + l].as_ptr().add(n) as *const __m128i));
+                let a: [__m128i; 8] = std::array::from_fn(|i| {
+                    let (x, z) = (r[2 * (i / 2)], r[2 * (i / 2) + 1]);
+                    if i % 2 == 0 { _mm_unpacklo_epi16(x, z) } else { _mm_unpackhi_epi16(x, z) }
+                });
+                // b: lines 0-3 then 4-7, samples (0,1), (2,3), (4,5), (6,7)
+                let b: [__m128i; 8] = std::array::from_fn(|i| {
+                    let (g, j) = (i / 4, i % 4);
+                    let (x, z) = (a[4 * g + j / 2], a[4 * g + 2 + j / 2]);
+                    if j % 2 == 0 { _mm_unpacklo_epi32(x, z) } else { _mm_unpackhi_epi32(x, z) }
+                });
+                w[h] = std::array::from_fn(|i| {
+                    let (x, z) = (b[i / 2], b[4 + i / 2]);
+                    if i % 2 == 0 { _mm_unpacklo_epi64(x, z) } else { _mm_unpackhi_epi64(x, z) }
+                });
+            }
+            for i in 0..8 {
+                let x: [__m512d; H] = std::array::from_fn(|h| _mm512_cvtepi32_pd(_mm256_cvtepi16_epi32(w[h][i])));
+                one(n + i, x, &mut s, &mut acc);
+            }
+            n += 8;
+        }
+    }
+    while n < ns {
+        let x: [__m512d; H] = std::array::from_fn(|h| {
+            let v = |l: usize| lines[8 * h + l].get_unchecked(n).value();
+            _mm512_set_pd(v(7), v(6), v(5), v(4), v(3), v(2), v(1), v(0))
+        });
+        one(n, x, &mut s, &mut acc);
+        n += 1;
+    }
+    for h in 0..H {
+        _mm512_storeu_pd(peaks.inside.as_mut_ptr().add(8 * h), pk[h][0]);
+        _mm512_storeu_pd(peaks.at.as_mut_ptr().add(8 * h), pk[h][1]);
+        _mm512_storeu_pd(peaks.outside.as_mut_ptr().add(8 * h), pk[h][2]);
     }
 }
 
@@ -859,30 +1123,52 @@ mod tests {
         assert_eq!(a, b);
     }
 
-    #[test]
-    fn the_avx2_loop_gives_the_portable_loops_bits() {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if !std::is_x86_feature_detected!("avx2") {
-                return;
-            }
-            let mut rng = Lcg(5);
-            let ns = 700;
-            let x: Vec<Vec<f64>> = (0..LANES).map(|_| (0..ns).map(|_| 1000.0 * rng.normal()).collect()).collect();
-            let lines: [&[f64]; LANES] = std::array::from_fn(|l| &x[l][..]);
-            let gains: Vec<f64> = (0..ns).map(|n| 1.0 + n as f64 * 1e-3).collect();
-            let f = [Biquad::highpass(3.5e6, 50e6), Biquad::lowpass4(1e6, 50e6)[0], Biquad::lowpass4(1e6, 50e6)[1]];
-            let size = ns * LANES;
-            let blocks = (ns - 40).div_ceil(BLOCK) * LANES;
-            let (mut y1, mut e1, mut s1) = (vec![0.0; size], vec![0.0; size], vec![[0.0; 3]; blocks]);
-            let (mut y2, mut e2, mut s2) = (vec![0.0; size], vec![0.0; size], vec![[0.0; 3]; blocks]);
-            fused(&lines, &mut y1, &mut e1, &gains, 40, &f, true, &mut s1);
-            // SAFETY: the CPU has AVX2
-            unsafe { fused_avx2(&lines, &mut y2, &mut e2, &gains, 40, &f, true, &mut s2) };
-            let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits());
-            assert!(same(&y1, &y2) && same(&e1, &e2));
-            assert!(s1.iter().zip(&s2).all(|(a, b)| same(a, b)));
+    /// Runs the portable loop and each vector loop the CPU has over `lines`, and checks they
+    /// give the same bits: signal, envelope, block statistics and peaks.
+    #[cfg(target_arch = "x86_64")]
+    fn same_bits_in_every_loop<T: Sample>(lines: &[&[T]; LANES], gains: &[f64]) {
+        let ns = gains.len();
+        let f = [Biquad::highpass(3.5e6, 50e6), Biquad::lowpass4(1e6, 50e6)[0], Biquad::lowpass4(1e6, 50e6)[1]];
+        let bounds: [[f64; LANES]; 2] = [std::array::from_fn(|l| (60 + 37 * l) as f64), std::array::from_fn(|l| (300 + 41 * l) as f64)];
+        let (size, blocks) = (ns * LANES, (ns - 40).div_ceil(BLOCK) * LANES);
+        type Out = (Vec<f64>, Vec<f64>, Vec<[f64; 3]>, Peaks);
+        let fresh = || -> Out { (vec![0.0; size], vec![0.0; size], vec![[0.0; 3]; blocks], Peaks::new()) };
+        let mut want = fresh();
+        fused(lines, &mut want.0, &mut want.1, gains, 40, &f, true, &mut want.2, &bounds, &mut want.3);
+        let bits = |a: &[f64]| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let check = |got: &Out| {
+            assert_eq!(bits(&got.0), bits(&want.0));
+            assert_eq!(bits(&got.1), bits(&want.1));
+            assert_eq!(bits(got.2.as_flattened()), bits(want.2.as_flattened()));
+            assert_eq!(got.3, want.3);
+        };
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            let mut got = fresh();
+            // SAFETY: the CPU has AVX2 and FMA
+            unsafe { fused_avx2(lines, &mut got.0, &mut got.1, gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
+            check(&got);
         }
+        if std::is_x86_feature_detected!("avx512f") {
+            let mut got = fresh();
+            // SAFETY: the CPU has AVX-512F
+            unsafe { fused_avx512(lines, &mut got.0, &mut got.1, gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
+            check(&got);
+        }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_vector_loops_give_the_portable_loops_bits() {
+        let mut rng = Lcg(5);
+        let x: Vec<Vec<f64>> = (0..LANES).map(|_| (0..700).map(|_| 1000.0 * rng.normal()).collect()).collect();
+        let gains: Vec<f64> = (0..700).map(|n| 1.0 + n as f64 * 1e-3).collect();
+        same_bits_in_every_loop(&std::array::from_fn(|l| &x[l][..]), &gains);
+        // int16 lines (the transposed loads), an odd length for the scalar tail
+        let q: Vec<Vec<i16>> = (0..LANES).map(|_| (0..701).map(|_| (3000.0 * rng.normal()) as i16).collect()).collect();
+        same_bits_in_every_loop(&std::array::from_fn(|l| &q[l][..]), &vec![1.5; 701]);
+        // no TGC: gains of 1 beyond the ring-down
+        let ones: Vec<f64> = (0..701).map(|n| if n < 40 { 0.0 } else { 1.0 }).collect();
+        same_bits_in_every_loop(&std::array::from_fn(|l| &q[l][..]), &ones);
     }
 
     #[test]

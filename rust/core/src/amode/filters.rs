@@ -4,7 +4,7 @@
 //! transformer of the analytic-signal envelope.
 
 /// Lines filtered together.
-pub const LANES: usize = 4;
+pub const LANES: usize = 8;
 
 /// A second-order section `b0 + b1 z^-1 + b2 z^-2 / (1 + a1 z^-1 + a2 z^-2)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -57,19 +57,21 @@ impl Lanes {
         Lanes { s1: [0.0; LANES], s2: [0.0; LANES] }
     }
 
-    /// Filters one sample of every lane in place.
+    /// Filters one sample of every lane in place, with fused multiply-adds (one rounding
+    /// each, as the vector loops do it):
+    /// `y = b0 x + s1; s1 = (b1 x + s2) - a1 y; s2 = b2 x - a2 y`.
     #[inline(always)]
     pub fn step(&mut self, f: &Biquad, x: &mut [f64; LANES]) {
         // one operation over all lanes at a time (what vectorises cleanly)
         let mut y = [0.0; LANES];
         for l in 0..LANES {
-            y[l] = f.b[0] * x[l] + self.s1[l];
+            y[l] = f.b[0].mul_add(x[l], self.s1[l]);
         }
         for l in 0..LANES {
-            self.s1[l] = f.b[1] * x[l] - f.a[0] * y[l] + self.s2[l];
+            self.s1[l] = (-f.a[0]).mul_add(y[l], f.b[1].mul_add(x[l], self.s2[l]));
         }
         for l in 0..LANES {
-            self.s2[l] = f.b[2] * x[l] - f.a[1] * y[l];
+            self.s2[l] = (-f.a[1]).mul_add(y[l], f.b[2] * x[l]);
         }
         *x = y;
     }
