@@ -323,9 +323,9 @@ impl EchoDetector {
         Ok(())
     }
 
-    /// High-pass, TGC and envelope of the lines `first..first + LANES` into the scratch, and the
-    /// envelope's block statistics (with AVX2 where the CPU has it: the same operations in the
-    /// same order, so the same bits).
+    /// High-pass, TGC and envelope of the lines `first..first + LANES` into the scratch, the
+    /// envelope's block statistics and each lane's peaks (with AVX-512, or AVX2 and FMA, where
+    /// the CPU has them: the same operations in the same order, so the same bits on every path).
     fn filter_block<T: Sample>(&mut self, frame: &[T], first: usize) {
         let ns = self.n_samples;
         let lanes = LANES.min(self.n_lines - first);
