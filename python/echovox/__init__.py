@@ -4,7 +4,7 @@ Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
 ``FromToTo`` (``p_to = T @ p_from``); quaternions are scalar-last (x, y, z, w).
 """
 
-from . import amode, io, transforms
+from . import amode, io, tracking, transforms
 from ._core import __version__
 from .filter import SavgolStream, savgol
 from .reconstruct import reconstruct
@@ -20,6 +20,7 @@ __all__ = [
     "__version__",
     "amode",
     "io",
+    "tracking",
     "transforms",
     "resample_poses",
     "nearest_indices",

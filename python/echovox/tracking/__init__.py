@@ -1,0 +1,12 @@
+"""Optical tracking with ArUco markers: dictionaries, cameras, marker rigs (the dodecahedron of
+the freehand studies, planar rigs and grids, scikit-surgery tag files), marker detection and
+ChArUco camera calibration. Over opencv-python-headless."""
+
+from .calibrate import Calibration, CharucoBoard, calibrate_camera
+from .camera import Camera
+from .detect import REFINEMENTS, detect_markers, detector_parameters
+from .dictionary import DICTIONARY_NAMES, custom_dictionary, dictionary, load_dictionary, save_dictionary
+from .rig import MarkerRig, dodecahedron_faces
+
+__all__ = ["Camera", "MarkerRig", "dodecahedron_faces", "detect_markers", "detector_parameters", "REFINEMENTS", "dictionary",
+           "DICTIONARY_NAMES", "custom_dictionary", "load_dictionary", "save_dictionary", "CharucoBoard", "calibrate_camera", "Calibration"]

@@ -1,0 +1,161 @@
+"""A pinhole camera with OpenCV's distortion model: intrinsics, distortion and image size,
+read and written as OpenCV FileStorage (YAML/JSON) files."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .._checks import as_float_array
+from ..io.errors import FormatError
+
+__all__ = ["Camera"]
+
+DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """``matrix`` (3, 3) intrinsics in pixels, ``distortion`` OpenCV coefficients (k1, k2, p1,
+    p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]]), ``size`` (width, height) in pixels."""
+
+    matrix: np.ndarray
+    distortion: np.ndarray
+    size: tuple[int, int]
+
+    def __post_init__(self):
+        m = as_float_array(self.matrix, "matrix", ndim=2)
+        if m.shape != (3, 3) or not (m[0, 0] > 0 and m[1, 1] > 0) or np.any(m[2] != [0, 0, 1]) or m[1, 0] != 0:
+            raise ValueError(f"matrix must be a 3x3 camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {m.tolist()}")
+        d = as_float_array(self.distortion, "distortion").ravel()
+        if len(d) not in DISTORTION_LENGTHS:
+            raise ValueError(f"distortion must hold {DISTORTION_LENGTHS[1:]} coefficients (or none), got {len(d)}")
+        try:
+            w, h = (int(v) for v in self.size)
+        except (TypeError, ValueError):
+            raise TypeError(f"size must be (width, height), got {self.size!r}") from None
+        if w <= 0 or h <= 0:
+            raise ValueError(f"size must be positive (width, height), got {self.size!r}")
+        object.__setattr__(self, "matrix", m)
+        object.__setattr__(self, "distortion", d)
+        object.__setattr__(self, "size", (w, h))
+
+    @property
+    def focal(self) -> tuple[float, float]:
+        return float(self.matrix[0, 0]), float(self.matrix[1, 1])
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        return float(self.matrix[0, 2]), float(self.matrix[1, 2])
+
+    def check_image(self, image) -> np.ndarray:
+        """``image`` as an array this camera took: (H, W) or (H, W, 3|4) uint8/uint16 of the
+        camera's size, or a clear error."""
+        a = np.asarray(image)
+        if a.dtype not in (np.uint8, np.uint16):
+            raise TypeError(f"image must be uint8 or uint16 (a camera image), got {a.dtype}")
+        if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] not in (1, 3, 4)):
+            raise ValueError(f"image must have shape (H, W) or (H, W, 1|3|4), got {a.shape}")
+        if (a.shape[1], a.shape[0]) != self.size:
+            raise ValueError(f"image is {a.shape[1]} x {a.shape[0]} px but the camera was calibrated at {self.size[0]} x {self.size[1]}")
+        return a
+
+    # --- files ---------------------------------------------------------------------------
+
+    @classmethod
+    def read(cls, path, size=None) -> "Camera":
+        """An OpenCV FileStorage calibration (YAML, XML or JSON) with ``camera_matrix`` (or
+        ``cameraMatrix``), ``distortion_coefficients`` (or ``dist_coeffs``/``distCoeffs``) and
+        ``image_width``/``image_height`` (or ``image_size``); ``size`` (width, height) for files
+        that do not say it."""
+        import cv2
+
+        p = Path(path)
+        if not p.is_file():
+            raise FormatError(p, None, "no such camera file")
+        fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
+        if not fs.isOpened():
+            raise FormatError(p, None, "not an OpenCV FileStorage file")
+        try:
+            def first(*names):
+                for n in names:
+                    node = fs.getNode(n)
+                    if not node.empty():
+                        return n, node
+                return None, None
+
+            name, node = first("camera_matrix", "cameraMatrix", "K")
+            if node is None:
+                raise FormatError(p, "camera_matrix", "missing")
+            matrix = node.mat()
+            dname, dnode = first("distortion_coefficients", "dist_coeffs", "distCoeffs", "D")
+            dist = dnode.mat() if dnode is not None else np.zeros(5)
+            _, wn = first("image_width")
+            _, hn = first("image_height")
+            if wn is not None and hn is not None:
+                size = (int(wn.real()), int(hn.real()))
+            else:
+                _, sn = first("image_size", "imageSize")
+                if sn is not None:
+                    vals = sn.mat()
+                    if vals is None:
+                        vals = [sn.at(i).real() for i in range(sn.size())]
+                    size = tuple(int(v) for v in np.ravel(vals)[:2])
+                elif size is None:
+                    raise FormatError(p, "image_width", "missing (image_width and image_height, or image_size): give size=(width, height)")
+        finally:
+            fs.release()
+        if matrix is None:
+            raise FormatError(p, name, "not a matrix")
+        try:
+            return cls(matrix, dist if dist is not None else np.zeros(5), size)
+        except (TypeError, ValueError) as exc:
+            raise FormatError(p, name, str(exc)) from None
+
+    def write(self, path) -> None:
+        """Writes the tutorial layout (``image_width``, ``image_height``, ``camera_matrix``,
+        ``distortion_coefficients``); YAML or JSON by the suffix."""
+        import cv2
+
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+        if not fs.isOpened():
+            raise OSError(f"cannot write {path}")
+        fs.write("image_width", int(self.size[0]))
+        fs.write("image_height", int(self.size[1]))
+        fs.write("camera_matrix", self.matrix)
+        fs.write("distortion_coefficients", self.distortion.reshape(1, -1))
+        fs.release()
+
+    @classmethod
+    def from_realsense(cls, intrinsics: dict) -> "Camera":
+        """From a RealSense-style intrinsics dict: ``fx``, ``fy``, ``ppx``, ``ppy``, ``width``,
+        ``height`` and ``coeffs`` (Brown-Conrady k1, k2, p1, p2, k3; "inverse_brown_conrady" and
+        other models are refused rather than misread)."""
+        need = ("fx", "fy", "ppx", "ppy", "width", "height")
+        missing = [k for k in need if k not in intrinsics]
+        if missing:
+            raise ValueError(f"RealSense intrinsics lack {missing}")
+        model = str(intrinsics.get("model", "brown_conrady")).lower().replace(" ", "_")
+        if model not in ("brown_conrady", "none", "distortion.brown_conrady", "distortion.none"):
+            raise ValueError(f"distortion model {intrinsics.get('model')!r} is not OpenCV's; only brown_conrady (or none) maps directly")
+        m = np.array([[intrinsics["fx"], 0, intrinsics["ppx"]], [0, intrinsics["fy"], intrinsics["ppy"]], [0, 0, 1]], float)
+        coeffs = np.asarray(intrinsics.get("coeffs", [0, 0, 0, 0, 0]), float)
+        return cls(m, coeffs, (int(intrinsics["width"]), int(intrinsics["height"])))
+
+    @classmethod
+    def from_matrix_file(cls, path, size) -> "Camera":
+        """A plain-text calibration: three rows of the camera matrix, then one row of
+        distortion coefficients (the scikit-surgery layout), for images of ``size`` (w, h)."""
+        p = Path(path)
+        try:
+            rows = [[float(v) for v in line.split()] for line in p.read_text().splitlines() if line.strip()]
+        except (OSError, ValueError) as exc:
+            raise FormatError(p, None, f"cannot read a matrix: {exc}") from None
+        if len(rows) < 3 or any(len(r) != 3 for r in rows[:3]):
+            raise FormatError(p, "line 1", "expected three rows of three numbers (the camera matrix)")
+        try:
+            return cls(np.array(rows[:3]), np.array(rows[3] if len(rows) > 3 else []), size)
+        except (TypeError, ValueError) as exc:
+            raise FormatError(p, None, str(exc)) from None

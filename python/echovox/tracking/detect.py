@@ -1,0 +1,60 @@
+"""Plain ArUco marker detection (OpenCV's ArucoDetector), with the corner refinement chosen by
+name."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .dictionary import dictionary as get_dictionary
+
+__all__ = ["detect_markers", "REFINEMENTS", "detector_parameters"]
+
+#: corner refinements by name (OpenCV's CORNER_REFINE_*)
+REFINEMENTS = ("none", "subpix", "contour", "apriltag")
+
+
+def detector_parameters(refine: str = "none"):
+    """OpenCV DetectorParameters with the corner refinement ``refine``."""
+    import cv2
+
+    if refine not in REFINEMENTS:
+        raise ValueError(f"refine must be one of {REFINEMENTS}, got {refine!r}")
+    p = cv2.aruco.DetectorParameters()
+    p.cornerRefinementMethod = getattr(cv2.aruco, f"CORNER_REFINE_{refine.upper()}")
+    return p
+
+
+def gray_image(image) -> np.ndarray:
+    """A camera image as one 8-bit channel (OpenCV's detector works on grey levels)."""
+    import cv2
+
+    a = np.asarray(image)
+    if a.dtype == np.uint16:
+        a = (a >> 8).astype(np.uint8)
+    if a.dtype != np.uint8:
+        raise TypeError(f"image must be uint8 or uint16 (a camera image), got {a.dtype}")
+    if a.ndim == 3 and a.shape[2] in (3, 4):
+        return cv2.cvtColor(a, cv2.COLOR_BGR2GRAY if a.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+    if a.ndim == 3 and a.shape[2] == 1:
+        return a[:, :, 0]
+    if a.ndim != 2:
+        raise ValueError(f"image must have shape (H, W) or (H, W, 1|3|4), got {a.shape}")
+    return a
+
+
+def detect_markers(image, dictionary, refine: str = "none", parameters=None) -> dict[int, np.ndarray]:
+    """The markers of ``dictionary`` (a name, a file or a cv2.aruco.Dictionary) in ``image``
+    (BGR or grey, uint8 or uint16): {marker id: (4, 2) corners in pixels, OpenCV order}, with
+    the corner ``refine``-ment ("none" as OpenCV's default, "subpix", "contour", "apriltag").
+    A marker seen twice keeps its first detection."""
+    import cv2
+
+    params = parameters if parameters is not None else detector_parameters(refine)
+    det = cv2.aruco.ArucoDetector(get_dictionary(dictionary), params)
+    corners, ids, _ = det.detectMarkers(gray_image(image))
+    out: dict[int, np.ndarray] = {}
+    if ids is None:
+        return out
+    for c, i in zip(corners, np.asarray(ids).ravel()):
+        out.setdefault(int(i), np.asarray(c, float).reshape(4, 2))
+    return out

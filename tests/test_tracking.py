@@ -1,0 +1,159 @@
+"""echovox.tracking: dictionaries, cameras, marker rigs, detection and ChArUco calibration, on
+OpenCV's tutorial photos and scikit-surgeryarucotracker's files."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import echovox as ev
+from echovox.io import FormatError
+from echovox.tracking import Camera, CharucoBoard, MarkerRig, calibrate_camera, detect_markers
+
+
+@pytest.fixture(scope="module")
+def tutorial(shared_data):
+    return shared_data / "aruco" / "opencv_tutorial"
+
+
+def imread(path):
+    import cv2
+
+    img = cv2.imread(str(path))
+    assert img is not None, path
+    return img
+
+
+@pytest.mark.parametrize("photo", ["singlemarkersoriginal.jpg", "choriginal.jpg", "chocclusion_original.jpg"])
+@pytest.mark.parametrize("refine", ["none", "subpix"])
+def test_detected_corners_are_the_gold_corners(tutorial, photo, refine):
+    gold = json.loads((tutorial / "gold_corners_from_opencv_test_aruco_tutorial.json").read_text())[photo]
+    found = detect_markers(imread(tutorial / photo), gold["dictionary"], refine=refine)
+    assert set(found) == {int(k) for k in gold["markers"]}
+    for k, corners in gold["markers"].items():
+        assert np.abs(found[int(k)] - np.reshape(corners, (4, 2))).max() <= gold["tolerance_px"], (k, found[int(k)])
+
+
+def test_the_custom_dictionary_decodes_its_grid_board(tutorial, tmp_path):
+    d = ev.tracking.load_dictionary(tutorial / "tutorial_dict.yml")
+    found = detect_markers(imread(tutorial / "gboriginal.png"), d)
+    assert sorted(found) == list(range(35))
+    # saved and loaded again, it still decodes them
+    ev.tracking.save_dictionary(tmp_path / "d.yml", d)
+    again = detect_markers(imread(tutorial / "gboriginal.png"), tmp_path / "d.yml")
+    assert sorted(again) == list(range(35))
+    # the stock 6x6 dictionary does not
+    assert len(detect_markers(imread(tutorial / "gboriginal.png"), "DICT_6X6_250")) < 35
+
+
+def test_charuco_calibration_lands_near_the_reference_intrinsics(tutorial):
+    ref = Camera.read(tutorial / "tutorial_camera_charuco.yml")
+    cal = calibrate_camera([imread(tutorial / f"img_0{i}.jpg") for i in range(4)], CharucoBoard((5, 7), 40.0, 20.0, "DICT_6X6_250"))
+    assert cal.corners == [24, 24, 24, 24]
+    assert cal.rms < 0.3
+    (fx, fy), (cx, cy) = cal.camera.focal, cal.camera.centre
+    (rfx, rfy), (rcx, rcy) = ref.focal, ref.centre
+    assert abs(fx / rfx - 1) < 0.03 and abs(fy / rfy - 1) < 0.03
+    assert abs(cx - rcx) < 0.03 * rcx and abs(cy - rcy) < 0.03 * rcy
+    assert cal.camera.size == (640, 480) == ref.size
+
+
+def test_camera_files_round_trip_and_bad_ones_are_named(tutorial, tmp_path):
+    with pytest.raises(FormatError, match="give size"):
+        Camera.read(tutorial / "tutorial_camera_params.yml")
+    cam = Camera.read(tutorial / "tutorial_camera_params.yml", size=(640, 480))
+    assert cam.focal[0] == pytest.approx(628.158, abs=1e-3)
+    for suffix in (".yml", ".json"):
+        cam.write(tmp_path / f"c{suffix}")
+        back = Camera.read(tmp_path / f"c{suffix}")
+        assert np.allclose(back.matrix, cam.matrix) and np.allclose(back.distortion, cam.distortion) and back.size == cam.size
+    rs = Camera.from_realsense({"fx": 900.0, "fy": 901.0, "ppx": 640.5, "ppy": 360.2, "width": 1280, "height": 720, "coeffs": [0.1, 0, 0, 0, 0]})
+    assert rs.size == (1280, 720) and rs.centre == (640.5, 360.2)
+    with pytest.raises(ValueError, match="distortion model"):
+        Camera.from_realsense({"fx": 9, "fy": 9, "ppx": 1, "ppy": 1, "width": 2, "height": 2, "model": "inverse_brown_conrady"})
+    (tmp_path / "bad.yml").write_text("%YAML:1.0\n---\nimage_width: 640\n")
+    with pytest.raises(FormatError, match="bad.yml: camera_matrix"):
+        Camera.read(tmp_path / "bad.yml")
+    with pytest.raises(ValueError, match="fx, fy > 0"):
+        Camera(np.eye(3) * [[-1], [1], [1]], np.zeros(5), (640, 480))
+    with pytest.raises(ValueError, match="calibrated at 640 x 480"):
+        cam.check_image(np.zeros((720, 1280, 3), np.uint8))
+    with pytest.raises(TypeError, match="uint8 or uint16"):
+        cam.check_image(np.zeros((480, 640), np.float32))
+
+
+def test_the_dodecahedron_is_exact():
+    edge, size = 40.0, 25.0
+    rig = MarkerRig.dodecahedron(edge, size, edge_gap=2.5)
+    assert rig.ids == list(range(12))
+    inradius = edge / 2 * math.sqrt((25 + 11 * math.sqrt(5)) / 10)
+    normals = []
+    for k, c in rig.markers.items():
+        centre = c.mean(axis=0)
+        n = centre / np.linalg.norm(centre)
+        normals.append(n)
+        assert np.linalg.norm(centre) == pytest.approx(inradius, rel=1e-12)  # centred on its face
+        assert np.allclose((c - centre) @ n, 0, atol=1e-9)  # flat on it
+        sides = np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)
+        assert np.allclose(sides, size) and np.linalg.norm(c[2] - c[0]) == pytest.approx(size * math.sqrt(2))
+        # OpenCV's order: clockwise seen from outside
+        assert np.dot(np.cross(c[1] - c[0], c[2] - c[1]), n) < 0
+    normals = np.array(normals)
+    cos = np.clip(normals @ normals.T, -1, 1)
+    # each face has five neighbours at the dihedral angle (116.57 degrees between the faces)
+    neighbours = np.isclose(np.degrees(np.arccos(cos)), 180 - 116.56505117707799, atol=1e-9).sum(axis=1)
+    assert np.all(neighbours == 5)
+    # the marker stays edge_gap inside its pentagon: the corners' distance to the nearest face
+    # edge (in the face plane) is at least the gap
+    frames = ev.tracking.dodecahedron_faces(edge)
+    apothem = edge / (2 * math.tan(math.pi / 5))
+    for f, (k, c) in zip(frames, sorted(rig.markers.items())):
+        local = (np.linalg.inv(f) @ np.c_[c, np.ones(4)].T).T[:, :2]
+        for j in range(5):
+            a = math.radians(90 + 72 * j)
+            assert np.all(apothem - local @ [math.cos(a), math.sin(a)] >= 2.5 - 1e-9)
+    # a bigger marker does not fit, and the error says the minimum edge
+    with pytest.raises(ValueError, match=r"at least 2\d\.\d\d mm"):
+        MarkerRig.dodecahedron(20.0, size)
+    # a bare face and another reference edge
+    r2 = MarkerRig.dodecahedron(edge, size, ids=[None] + list(range(1, 12)), reference_edges=[2] + [0] * 11)
+    assert 0 not in r2.markers and np.allclose(r2.markers[5], rig.markers[5])
+
+
+def test_tag_files_grids_and_rig_json(shared_data, tmp_path):
+    ref = MarkerRig.from_tag_file(shared_data / "aruco" / "sksurgeryarucotracker" / "reference.txt", "DICT_ARUCO_ORIGINAL")
+    assert len(ref.markers) == 12 and ref.name == "reference"
+    assert np.allclose(ref.markers[860], [[0, 0, 0], [14.5, 0, 0], [14.5, 14.5, 0], [0, 14.5, 0]])
+    g = MarkerRig.grid(3, 2, 10.0, 2.0, first_id=4)
+    assert g.ids == [4, 5, 6, 7, 8, 9] and np.allclose(g.markers[5][0], [12, 0, 0])
+    ref.to_json(tmp_path / "ref.json")
+    back = MarkerRig.from_json(tmp_path / "ref.json")
+    assert back.ids == ref.ids and all(np.allclose(back.markers[k], ref.markers[k]) for k in ref.ids)
+    text = (tmp_path / "ref.json").read_text()
+    dup = text.replace('"759"', '"860"', 1)
+    (tmp_path / "dup.json").write_text(dup)
+    with pytest.raises(FormatError, match="dup.json: markers: marker id 860 appears twice"):
+        MarkerRig.from_json(tmp_path / "dup.json")
+    # a custom dictionary goes beside the rig
+    d = ev.tracking.custom_dictionary(8, 3, seed=1)
+    small = MarkerRig.planar({0: (0, 0, 10), 7: (20, 0, 10, 90)}, dictionary=d, name="clip")
+    small.to_json(tmp_path / "clip.json")
+    assert (tmp_path / "clip.dict.yml").is_file()
+    again = MarkerRig.from_json(tmp_path / "clip.json")
+    assert again.aruco_dictionary.markerSize == 3 and len(again.aruco_dictionary.bytesList) == 8
+
+
+def test_bad_rigs_and_dictionaries_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown ArUco dictionary 'DICT_9X9'"):
+        ev.tracking.dictionary("DICT_9X9")
+    with pytest.raises(ValueError, match="not in the dictionary"):
+        MarkerRig("r", {300: np.zeros((4, 3))}, "DICT_4X4_50")
+    with pytest.raises(ValueError, match=r"\(4, 3\)"):
+        MarkerRig("r", {1: np.zeros((3, 3))})
+    (tmp_path / "t.txt").write_text("1 0 0 0 " + "0 " * 12 + "\n1 0 0 0 " + "0 " * 12 + "\n")
+    with pytest.raises(FormatError, match="t.txt: line 2: marker id 1 appears twice"):
+        MarkerRig.from_tag_file(tmp_path / "t.txt", "DICT_4X4_50")
+    with pytest.raises(TypeError, match="uint8 or uint16"):
+        detect_markers(np.zeros((10, 10), np.float64), "DICT_4X4_50")
+    assert detect_markers(np.zeros((100, 100), np.uint8), "DICT_4X4_50") == {}
