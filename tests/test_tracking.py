@@ -157,3 +157,91 @@ def test_bad_rigs_and_dictionaries_are_refused(tmp_path):
     with pytest.raises(TypeError, match="uint8 or uint16"):
         detect_markers(np.zeros((10, 10), np.float64), "DICT_4X4_50")
     assert detect_markers(np.zeros((100, 100), np.uint8), "DICT_4X4_50") == {}
+
+
+# --- poses -----------------------------------------------------------------------------
+
+CUBE = np.array([[x, y, z, 1.0] for x in (-250, 250) for y in (-250, 250) for z in (0, 500)])
+
+
+def cube_error(a, b):
+    """scikit-surgery's criterion: the 8 corners of a 500 mm cube (camera at the centre of its
+    z = 0 face) moved by both transforms, largest difference (mm)."""
+    return np.abs(CUBE @ np.asarray(a).T - CUBE @ np.asarray(b).T).max()
+
+
+@pytest.fixture(scope="module")
+def sks(shared_data):
+    base = shared_data / "aruco" / "sksurgeryarucotracker"
+    return base, json.loads((base / "expected_results_from_tests.json").read_text())
+
+
+@pytest.mark.parametrize("case", ["frame0_reference_pose_with_K_test", "frame0_reference_pose_with_calibration_txt"])
+def test_the_reference_body_in_multipattern_matches_scikit_surgery(sks, case):
+    base, exp = sks
+    want = exp["multipattern.avi"][case]
+    cam = Camera(np.array(want["K"]), np.array(want["dist"]), (640, 480))
+    rigs = [MarkerRig.from_tag_file(base / f, "DICT_ARUCO_ORIGINAL") for f in ("reference.txt", "pointer.txt")]
+    # upstream's corners are OpenCV's unrefined ones
+    poses = ev.tracking.ArucoTracker(cam, rigs, refine="none").track(imread(base / "multipattern_frame0.png"), timestamp=0.0)
+    ref = poses["reference"]
+    assert ref.tracked and len(ref.markers) == 11 and ref.timestamp == 0.0
+    assert cube_error(ref.rig_to_camera, want["T"]) < 5.0
+    assert poses["pointer"].tracked and len(poses["pointer"].markers) == 5  # upstream: quality 5/6
+
+
+def test_the_single_tag_in_output_matches_scikit_surgery(sks):
+    base, exp = sks
+    cam = Camera.from_matrix_file(base / "calibration.txt", (640, 480))
+    tag = MarkerRig.single(0, 50.0, "DICT_4X4_50")
+    pose = ev.tracking.ArucoTracker(cam, tag, refine="none").track(imread(base / "output_frame1.png"))["marker0"]
+    assert pose.tracked and pose.points == 4
+    assert cube_error(pose.rig_to_camera, exp["output.avi"]["frame1_pose"]) < 5.0
+
+
+def project(cam, rig, rig_to_camera):
+    import cv2
+
+    r, _ = cv2.Rodrigues(rig_to_camera[:3, :3])
+    return {k: cv2.projectPoints(c, r, rig_to_camera[:3, 3], cam.matrix, cam.distortion)[0].reshape(4, 2) for k, c in rig.markers.items()}
+
+
+def test_exact_corners_give_the_exact_pose_and_midpoints_are_biased():
+    cam = Camera([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]], np.zeros(5), (1280, 720))
+    rig = MarkerRig.dodecahedron(40.0, 25.0)
+    truth = ev.transforms.from_rotvec([0.5, -0.4, 0.3], [10.0, -5.0, 300.0])
+    corners = project(cam, rig, truth)
+    # the faces the camera sees
+    seen = {k: c for k, c in corners.items() if (truth[:3, :3] @ rig.markers[k].mean(axis=0) + truth[:3, 3])[2] > 0
+            and np.dot(truth[:3, :3] @ (rig.markers[k].mean(axis=0) / np.linalg.norm(rig.markers[k].mean(axis=0))),
+                       truth[:3, :3] @ rig.markers[k].mean(axis=0) + truth[:3, 3]) < 0}
+    assert len(seen) >= 4
+    results = {}
+    for how in (None, "centers", "midpoints"):
+        t = ev.tracking.ArucoTracker(cam, rig, augment=how)
+        est = t.pose(rig, seen)
+        assert est.tracked
+        pts = np.c_[rig.object_points(est.markers), np.ones(4 * len(est.markers))]
+        results[how] = np.abs(pts @ est.rig_to_camera.T - pts @ truth.T).max()
+    assert results[None] < 1e-4 and results["centers"] < 1e-4
+    assert results["midpoints"] > 0.05  # the image midpoints pull the pose off (0.37 mm here)
+    # the bias itself: the midpoint of a side's image is not the image of the side's midpoint
+    k = next(iter(seen))
+    obj, img = ev.tracking.augment_points(rig.markers[k], seen[k], "midpoints")
+    true_mid = project(cam, MarkerRig("m", {0: obj[4:8]}), truth)[0]
+    assert np.abs(img[4:8] - true_mid).max() > 0.01
+    obj, img = ev.tracking.augment_points(rig.markers[k], seen[k], "centers")
+    assert np.abs(img[4] - project(cam, MarkerRig("c", {0: np.repeat(obj[4:5], 4, axis=0)}), truth)[0][0]).max() < 1e-9
+
+
+def test_frames_without_the_rig_are_a_status_and_bad_input_an_error():
+    cam = Camera([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]], np.zeros(5), (1280, 720))
+    t = ev.tracking.ArucoTracker(cam, MarkerRig.grid(2, 2, 30.0, 5.0))
+    p = t.track(np.zeros((720, 1280), np.uint8))["grid"]
+    assert p.status == "not_seen" and not p.tracked and np.isnan(p.rig_to_camera).all()
+    with pytest.raises(ValueError, match="calibrated at 1280 x 720"):
+        t.track(np.zeros((480, 640), np.uint8))
+    with pytest.raises(ValueError, match="refine"):
+        ev.tracking.ArucoTracker(cam, MarkerRig.grid(2, 2, 30.0, 5.0), refine="best")
+    with pytest.raises(ValueError, match="distinct"):
+        ev.tracking.ArucoTracker(cam, [MarkerRig.grid(2, 2, 30.0, 5.0), MarkerRig.grid(2, 2, 30.0, 5.0)])

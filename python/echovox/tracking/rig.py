@@ -190,6 +190,15 @@ class MarkerRig:
         return cls(name, {int(i): p for i, p in zip(board.getIds().ravel(), pts)}, d)
 
     @classmethod
+    def single(cls, marker_id: int, size: float, dictionary="DICT_6X6_250", name: str | None = None) -> "MarkerRig":
+        """One square marker of side ``size`` mm in OpenCV's single-marker frame: centred at the
+        origin, x right, y up, z out of the marker (as estimatePoseSingleMarkers and
+        SOLVEPNP_IPPE_SQUARE)."""
+        if not (size > 0):
+            raise ValueError(f"size must be > 0, got {size!r}")
+        return cls(name or f"marker{marker_id}", {int(marker_id): _square(float(size))}, dictionary)
+
+    @classmethod
     def planar(cls, markers: dict, dictionary="DICT_6X6_250", name: str = "planar") -> "MarkerRig":
         """Square markers in the z = 0 plane: ``markers`` {id: (centre x, centre y, size[, angle in
         degrees])}, corners in OpenCV order with x right and y down (as OpenCV's boards)."""
