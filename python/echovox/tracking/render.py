@@ -1,0 +1,80 @@
+"""A synthetic renderer: images of a marker rig at a known pose, as the camera would see it,
+for tests, the demo and for judging corner refinements against the truth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .camera import Camera
+from .rig import MarkerRig
+
+__all__ = ["render_rig"]
+
+
+def _marker_frame(c: np.ndarray) -> np.ndarray:
+    """MarkerToRig from a marker's corners (OpenCV order): origin at the centre, x from the
+    top-left to the top-right corner, y from the bottom-left to the top-left corner."""
+    x = c[1] - c[0]
+    y = c[0] - c[3]
+    x, y = x / np.linalg.norm(x), y / np.linalg.norm(y)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, np.cross(x, y), c.mean(axis=0)
+    return m
+
+
+def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera, *, background: int = 90, quiet_zone: float = 0.2, supersample: int = 4,
+               blur: float = 0.0, noise: float = 0.0, light=(0.3, -0.5, 1.0), ambient: float = 0.35, seed=None) -> np.ndarray:
+    """The grey image (uint8, the camera's size) of ``rig`` at ``rig_to_camera`` (4x4, mm):
+    each marker facing the camera drawn in its dictionary's bits on a white quiet zone
+    ``quiet_zone`` times its side wide, shaded by the angle to a directional ``light`` (the
+    direction the light travels, camera frame) over ``ambient``, rendered ``supersample`` times finer and area-averaged down (so
+    edges are anti-aliased and sub-pixel exact), then blurred (Gaussian ``blur`` px) and noised
+    (Gaussian ``noise`` grey levels). The camera's distortion is not rendered (give a camera
+    without distortion)."""
+    import cv2
+
+    if np.any(camera.distortion != 0):
+        raise ValueError("render_rig draws pinhole images: give a camera without distortion")
+    m = np.asarray(rig_to_camera, float)
+    s = int(supersample)
+    w, h = camera.size
+    # the supersampled camera: pixel (u, v) of the fine image covers the coarse pixel's
+    # (u + 0.5) / s - 0.5
+    k = camera.matrix.copy()
+    k[:2] *= s
+    k[0, 2] += (s - 1) / 2
+    k[1, 2] += (s - 1) / 2
+    canvas = np.full((h * s, w * s), float(background), np.float32)
+    light_dir = np.asarray(light, float) / np.linalg.norm(light)
+    texture_px = 64
+    d = rig.aruco_dictionary
+    markers = []
+    for mid, c in rig.markers.items():
+        frame = m @ _marker_frame(c)
+        centre, normal = frame[:3, 3], frame[:3, 2]
+        if centre[2] <= 0 or np.dot(normal, centre) >= 0:
+            continue  # behind the camera, or facing away
+        markers.append((centre[2], mid, c, frame))
+    for _, mid, c, frame in sorted(markers, key=lambda t: -t[0]):
+        side = float(np.linalg.norm(c[1] - c[0]))
+        shade = ambient + (1 - ambient) * max(0.0, -float(np.dot(frame[:3, 2], light_dir)))
+        bits = d.markerSize + 2
+        cell = texture_px // bits
+        img = cv2.aruco.generateImageMarker(d, int(mid), cell * bits, borderBits=1).astype(np.float32)
+        pad = int(round(quiet_zone * cell * bits))
+        tex = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255.0)
+        n = tex.shape[0]
+        span = side * n / (cell * bits)
+        # texture sample t (OpenCV coordinates) <-> marker plane x = (t + 0.5) span / n - span / 2
+        a = np.array([[span / n, 0, span / 2 / n - span / 2], [0, -span / n, span / 2 - span / 2 / n], [0, 0, 1.0]])
+        rt = frame[:3, [0, 1, 3]]
+        hom = k @ rt @ a
+        warped = cv2.warpPerspective(tex * shade, hom, (w * s, h * s), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
+        mask = cv2.warpPerspective(np.ones_like(tex), hom, (w * s, h * s), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        canvas = np.where(mask > 0, mask * np.maximum(warped, 0) + (1 - mask) * canvas, canvas).astype(np.float32)
+    out = cv2.resize(canvas, (w, h), interpolation=cv2.INTER_AREA) if s > 1 else canvas
+    if blur > 0:
+        out = cv2.GaussianBlur(out, (0, 0), blur)
+    if noise > 0:
+        out = out + np.random.default_rng(seed).normal(scale=noise, size=out.shape)
+    return np.clip(np.round(out), 0, 255).astype(np.uint8)
