@@ -270,3 +270,46 @@ def test_a_rendered_dodecahedron_is_tracked_to_tenths_of_a_millimetre():
     pos, rot = (np.median(v) for v in err["subpix"])
     assert pos <= 0.4 and rot <= 0.3, (pos, rot)
     assert np.median(err["none"][0]) > pos  # the refinement matters
+
+
+def test_stereo_triangulation_and_the_direct_and_concatenated_probe_poses():
+    left = Camera([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]], np.zeros(5), (1280, 720))
+    right = Camera([[905.0, 0, 630], [0, 905, 365], [0, 0, 1]], np.zeros(5), (1280, 720))
+    left_to_right = ev.transforms.from_rotvec([0.0, -0.05, 0.0], [-60.0, 0.0, 0.0])
+    rig = MarkerRig.dodecahedron(40.0, 25.0)
+    truth = ev.transforms.from_rotvec([0.4, 0.2, 0.1], [5.0, 0.0, 300.0])
+    imgs = [ev.tracking.render_rig(c, rig, m, blur=0.8, noise=1.0, seed=k) for k, (c, m) in enumerate(((left, truth), (right, left_to_right @ truth)))]
+    stereo = ev.tracking.StereoCamera(left, right, left_to_right)
+    for mono in (False, True):
+        p = stereo.track(imgs[0], imgs[1], rig, mono_rotation=mono)
+        assert p.tracked and len(p.markers) >= 3 and p.rms < 0.5
+        assert np.linalg.norm(p.rig_to_camera[:3, 3] - truth[:3, 3]) < 1.0
+    # exact image points triangulate exactly
+    pts = rig.object_points()
+    cam_pts = pts @ truth[:3, :3].T + truth[:3, 3]
+    uv = lambda c, x: (x @ c.matrix.T)[:, :2] / x[:, 2:]  # noqa: E731
+    right_pts = cam_pts @ left_to_right[:3, :3].T + left_to_right[:3, 3]
+    assert np.abs(ev.tracking.triangulate(left, right, left_to_right, uv(left, cam_pts), uv(right, right_pts)) - cam_pts).max() < 1e-6
+    # the probe: concatenation and direct PnP agree
+    rig_to_probe = ev.transforms.from_rotvec([0.0, 0.3, 0.0], [0.0, 0.0, -120.0])
+    mono = ev.tracking.ArucoTracker(left, rig).track(imgs[0])["dodecahedron"]
+    direct = ev.tracking.ArucoTracker(left, rig.transformed(rig_to_probe, "probe")).track(imgs[0])["probe"]
+    assert np.abs(ev.tracking.probe_to_camera(mono.rig_to_camera, rig_to_probe) - direct.rig_to_camera).max() < 1e-3
+
+
+def test_smoothing_never_spans_a_gap():
+    t = np.arange(60) / 30.0
+    t[30:] += 1.0  # a second of lost tracking
+    rng = np.random.default_rng(0)
+    poses = ev.transforms.from_rotvec(np.zeros((60, 3)), np.c_[np.where(np.arange(60) < 30, 0.0, 50.0) + rng.normal(scale=0.3, size=60),
+                                                              np.zeros(60), np.full(60, 300.0)])
+    valid = np.ones(60, bool)
+    valid[10] = False
+    out = ev.tracking.smooth_translations(t, poses, valid, window=9, polyorder=2, max_gap=0.1)
+    # each run is smoothed on its own: nothing of the 50 mm step leaks across the gap
+    assert np.abs(out[:30, 0, 3]).max() < 1.0 and np.abs(out[30:, 0, 3] - 50).max() < 1.0
+    assert np.allclose(out[11:30, 0, 3], ev.savgol(poses[11:30, 0, 3], 9, 2))
+    assert np.array_equal(out[10], poses[10])
+    live = ev.tracking.PoseSmoother(window=9, polyorder=2, max_gap=0.1)
+    got = np.array([live.push(tt, p, v)[0, 3] for tt, p, v in zip(t, poses, valid)])
+    assert np.abs(got[:30]).max() < 1.0 and got[30] == pytest.approx(poses[30, 0, 3])  # restarted after the gap

@@ -8,8 +8,11 @@ from .detect import REFINEMENTS, detect_markers, detector_parameters
 from .dictionary import DICTIONARY_NAMES, custom_dictionary, dictionary, load_dictionary, save_dictionary
 from .render import render_rig
 from .rig import MarkerRig, dodecahedron_faces
-from .tracker import AUGMENTS, TRACK_STATUSES, ArucoTracker, PoseEstimate, augment_points
+from .smooth import PoseSmoother, smooth_translations
+from .stereo import StereoCamera, triangulate
+from .tracker import AUGMENTS, TRACK_STATUSES, ArucoTracker, PoseEstimate, augment_points, probe_to_camera
 
 __all__ = ["Camera", "MarkerRig", "dodecahedron_faces", "detect_markers", "detector_parameters", "REFINEMENTS", "dictionary",
            "DICTIONARY_NAMES", "custom_dictionary", "load_dictionary", "save_dictionary", "CharucoBoard", "calibrate_camera", "Calibration",
-           "ArucoTracker", "PoseEstimate", "TRACK_STATUSES", "AUGMENTS", "augment_points", "render_rig"]
+           "ArucoTracker", "PoseEstimate", "TRACK_STATUSES", "AUGMENTS", "augment_points", "render_rig",
+           "smooth_translations", "PoseSmoother", "StereoCamera", "triangulate", "probe_to_camera"]

@@ -148,6 +148,15 @@ class MarkerRig:
         """(4 k, 3) corners of the markers ``ids`` (default all, sorted) stacked."""
         return np.concatenate([self.markers[i] for i in (self.ids if ids is None else ids)])
 
+    def transformed(self, transform, name: str | None = None) -> "MarkerRig":
+        """The same markers with their corners mapped by ``transform`` (4x4, e.g. RigToProbe):
+        tracking that rig gives the probe's pose directly (the "direct" method, PnP on the
+        corners expressed in the probe frame)."""
+        m = np.asarray(transform, float)
+        if m.shape != (4, 4):
+            raise ValueError(f"transform must be 4x4, got {m.shape}")
+        return MarkerRig(name or self.name, {k: c @ m[:3, :3].T + m[:3, 3] for k, c in self.markers.items()}, self.dictionary)
+
     # --- builders --------------------------------------------------------------------------
 
     @classmethod

@@ -11,7 +11,7 @@ from .camera import Camera
 from .detect import REFINEMENTS, detector_parameters, gray_image
 from .rig import MarkerRig
 
-__all__ = ["ArucoTracker", "PoseEstimate", "TRACK_STATUSES", "AUGMENTS", "augment_points"]
+__all__ = ["ArucoTracker", "PoseEstimate", "TRACK_STATUSES", "AUGMENTS", "augment_points", "probe_to_camera"]
 
 #: a rig's status in a frame
 TRACK_STATUSES = ("tracked", "not_seen", "too_few_points", "pnp_failed", "too_few_inliers")
@@ -169,3 +169,12 @@ class ArucoTracker:
         m[:3, :3] = cv2.Rodrigues(rvec)[0]
         m[:3, 3] = np.asarray(tvec).ravel()
         return PoseEstimate(m, ids, len(obj), len(inliers), rms, "tracked", timestamp)
+
+
+def probe_to_camera(rig_to_camera, rig_to_probe) -> np.ndarray:
+    """The probe's pose by concatenation: the tracked ``rig_to_camera`` times the calibrated
+    ProbeToRig (the inverse of ``rig_to_probe``). The "direct" alternative tracks
+    ``rig.transformed(rig_to_probe)``, whose corners are in the probe frame."""
+    from .. import transforms as tf
+
+    return tf.compose(np.asarray(rig_to_camera, float), tf.invert(np.asarray(rig_to_probe, float)))
