@@ -62,3 +62,47 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     assert main(["amode-track", str(tmp_path / "missing"), "--brace", str(d / "brace.json"), "--mesh", str(d / "bone.stl"),
                  "--init", str(d / "init_BoneToBrace.txt"), "--quiet"]) == 2
     assert "missing" in capsys.readouterr().err
+
+
+def test_track_replays_a_video_and_records_a_plus_sequence(shared_data, tmp_path, capsys):
+    from echovox.tracking import Camera, MarkerRig
+
+    base = shared_data / "aruco" / "sksurgeryarucotracker"
+    Camera.from_matrix_file(base / "calibration.txt", (640, 480)).write(tmp_path / "camera.yml")
+    MarkerRig.single(0, 50.0, "DICT_4X4_50", name="tag").to_json(tmp_path / "tag.json")
+    out = tmp_path / "tracked.igs.mha"
+    args = ["track", "--camera", str(tmp_path / "camera.yml"), "--rig", str(tmp_path / "tag.json"), "--video", str(base / "output.avi"),
+            "--record", str(out), "--refine", "none"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "10 frames" in text and "tag in 10" in text
+    seq = ev.io.read_sequence(out)
+    assert len(seq) == 10 and seq.images.shape[1:3] == (480, 640)
+    assert seq.transform_valid["TagToCamera"].all()
+    assert np.allclose(seq.timestamps, np.arange(10) / 10.0)
+    assert not (tmp_path / "tracked.igs.mha.frames").exists()
+    # frame 1 as scikit-surgery found it (its 5 mm criterion on a 500 mm cube)
+    import json
+    want = np.array(json.loads((base / "expected_results_from_tests.json").read_text())["output.avi"]["frame1_pose"])
+    cube = np.array([[x, y, z, 1.0] for x in (-250, 250) for y in (-250, 250) for z in (0, 500)])
+    assert np.abs(cube @ seq.transforms["TagToCamera"][1].T - cube @ want.T).max() < 5.0
+    # a missing video is an error, not a traceback
+    assert main(args[:6] + [str(tmp_path / "none.avi")]) == 2
+    assert "none.avi" in capsys.readouterr().err
+
+
+def test_a_recording_survives_a_crash(tmp_path):
+    from echovox.stream import Recorder
+
+    rec = Recorder(tmp_path / "r.igs.mha", ["ProbeToCamera"])
+    for k in range(5):
+        rec.write(k / 30, {"ProbeToCamera": np.eye(4) if k != 2 else None}, np.full((8, 10), k, np.uint8))
+    # the process dies here (no close); the last frame's pixels are cut short
+    rec._frames.close()
+    rec._journal.close()
+    raw = (tmp_path / "r.igs.mha.frames").read_bytes()
+    (tmp_path / "r.igs.mha.frames").write_bytes(raw[:-7])
+    Recorder.recover(tmp_path / "r.igs.mha")
+    seq = ev.io.read_sequence(tmp_path / "r.igs.mha")
+    assert len(seq) == 4 and list(seq.transform_valid["ProbeToCamera"]) == [True, True, False, True]
+    assert np.array_equal(seq.images[:, 0, 0], [0, 1, 2, 3])

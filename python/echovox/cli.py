@@ -156,6 +156,56 @@ def _amode_track_checked(args, amode, SurfaceModel, STATUSES) -> int:
     return 0
 
 
+def _track(args) -> int:
+    from . import io
+    from .stream import CameraSource, Recorder
+    from .tracking import ArucoTracker, Camera, MarkerRig
+
+    try:
+        cam = Camera.read(args.camera)
+        rigs = [MarkerRig.from_json(r) for r in args.rig]
+        tracker = ArucoTracker(cam, rigs, refine=args.refine)
+        source = CameraSource(args.device if args.video is None else args.video)
+    except (io.FormatError, FileNotFoundError, OSError, ValueError, TypeError) as exc:
+        print(f"echovox track: {exc}", file=sys.stderr)
+        return 2
+    names = {r.name: r.name[:1].upper() + r.name[1:] + "ToCamera" for r in rigs}
+    recorder = Recorder(args.record, list(names.values())) if args.record else None
+    seen = {r.name: 0 for r in rigs}
+    frames, start, last_print = 0, time.perf_counter(), time.perf_counter()
+    try:
+        with source:
+            for image, t in source:
+                try:
+                    poses = tracker.track(image, t)
+                except ValueError as exc:  # a frame of the wrong size: say so once and stop
+                    print(f"echovox track: {exc}", file=sys.stderr)
+                    return 2
+                frames += 1
+                for name, p in poses.items():
+                    seen[name] += p.tracked
+                if recorder:
+                    recorder.write(t, {names[n]: (p.rig_to_camera if p.tracked else None) for n, p in poses.items()}, image)
+                now = time.perf_counter()
+                if not args.quiet and (now - last_print >= 1.0 or args.video is not None):
+                    parts = []
+                    for n, p in poses.items():
+                        xyz = p.rig_to_camera[:3, 3]
+                        parts.append(f"{n}: " + (f"({xyz[0]:.1f}, {xyz[1]:.1f}, {xyz[2]:.1f}) mm, {len(p.markers)} markers, {p.rms:.2f} px" if p.tracked else p.status))
+                    print(f"t={t:.3f} s  " + "; ".join(parts) + f"  [{frames / (now - start):.0f} frames/s]")
+                    last_print = now
+                if args.frames and frames >= args.frames:
+                    break
+    finally:
+        if recorder:
+            recorder.close()
+    rate = frames / max(time.perf_counter() - start, 1e-9)
+    print(f"{frames} frames at {rate:.0f} frames/s; tracked " + ", ".join(f"{n} in {seen[n]}" for n in seen))
+    if recorder:
+        print(f"wrote {args.record}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="echovox", description="Tracked-ultrasound engine: files, poses, volumes.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -202,8 +252,18 @@ def main(argv=None) -> int:
     am.add_argument("--samples-per-line", type=int, help="for TDMS files without that property")
     am.add_argument("--frame-rate", type=float, help="for TDMS files without a Time channel, frames/s")
     am.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr = sub.add_parser("track", help="track ArUco marker rigs in a camera or a video, printing poses and rates")
+    tr.add_argument("--camera", required=True, help="camera calibration (OpenCV FileStorage YAML/JSON)")
+    tr.add_argument("--rig", required=True, action="append", help="marker rig JSON (MarkerRig.to_json); repeat for several")
+    src = tr.add_mutually_exclusive_group(required=True)
+    src.add_argument("--device", type=int, help="camera device index")
+    src.add_argument("--video", help="video file to replay")
+    tr.add_argument("--record", help="write frames and poses to this PLUS sequence (.mha, .mhd, .nrrd)")
+    tr.add_argument("--refine", choices=("none", "subpix", "contour", "apriltag"), default="subpix", help="corner refinement (default subpix)")
+    tr.add_argument("--frames", type=int, help="stop after this many frames")
+    tr.add_argument("--quiet", action="store_true", help="print only the summary")
     args = parser.parse_args(argv)
-    handlers = {"info": _info, "reconstruct": _reconstruct, "demo": _demo, "amode-track": _amode_track}
+    handlers = {"info": _info, "reconstruct": _reconstruct, "demo": _demo, "amode-track": _amode_track, "track": _track}
     return handlers[args.command](args)
 
 
