@@ -645,6 +645,40 @@ def amode_cases(repeats, quick):
     return [onset_row, detect_row], pipe_row
 
 
+def tracking_cases(repeats, quick):
+    """ArUco tracking of a rendered 12-marker dodecahedron in 1280 x 720 frames, by corner
+    refinement: accuracy against the rendered truth and where the time goes."""
+    cam = ev.tracking.Camera([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]], np.zeros(5), (1280, 720))
+    rig = ev.tracking.MarkerRig.dodecahedron(40.0, 25.0)
+    rng = np.random.default_rng(3)
+    frames = []
+    for i in range(6 if quick else 24):
+        rv = rng.normal(size=3)
+        rv *= rng.uniform(0, np.pi) / np.linalg.norm(rv)
+        truth = tf.from_rotvec(rv, [rng.uniform(-40, 40), rng.uniform(-30, 30), 300.0])
+        frames.append((ev.tracking.render_rig(cam, rig, truth, blur=1.0, noise=2.0, seed=i), truth))
+    rows = []
+    for refine in ev.tracking.REFINEMENTS:
+        t = ev.tracking.ArucoTracker(cam, rig, refine=refine)
+        key = id(rig.aruco_dictionary)
+        pos, rot, det_t, pose_t = [], [], [], []
+        for img, truth in frames:
+            seen = t.detect(img)[key]
+            p = t.pose(rig, seen)
+            if p.tracked:
+                e = p.rig_to_camera
+                pos.append(np.linalg.norm(e[:3, 3] - truth[:3, 3]))
+                rot.append(np.degrees(np.arccos(np.clip((np.trace(e[:3, :3] @ truth[:3, :3].T) - 1) / 2, -1, 1))))
+        n = 1 if refine == "apriltag" else max(3, repeats)
+        for img, _ in frames[: 3 if refine == "apriltag" else len(frames)]:
+            det_t.append(median_time(lambda: t.detect(img), n))
+            seen = t.detect(img)[key]
+            pose_t.append(median_time(lambda: t.pose(rig, seen), n))
+        rows.append(dict(refine=refine, pos=float(np.median(pos)), rot=float(np.median(rot)), tracked=len(pos) / len(frames),
+                         detect=statistics.median(det_t), pose=statistics.median(pose_t), frames=len(frames)))
+    return rows
+
+
 def memory_bandwidth() -> float:
     """GB/s of a large copy (bytes read plus bytes written), the median of five."""
     a = np.ones(1 << 25)
@@ -699,6 +733,9 @@ def main(argv=None) -> int:
     for d in detect_rows:
         print(f"{d['case']}: echovox {d['ours'] * 1e6:.0f} us, {d['peer']} {d['theirs'] * 1e6:.0f} us, {d['theirs'] / d['ours']:.1f}x", flush=True)
     print(f"A-mode pipeline: {pipe_row}", flush=True)
+    track_rows = tracking_cases(args.repeats, args.quick)
+    for r in track_rows:
+        print(f"tracking {r}", flush=True)
     bandwidth = memory_bandwidth()
     if args.quick:
         return 0
@@ -827,6 +864,20 @@ def main(argv=None) -> int:
         f"{pr['per_frame'] * 1e6:.0f} us per frame when `process` is called from Python frame by frame; {pr['tracked'] * 100:.1f}% of frames",
         f"tracked with a median of {pr['valid']:.0f} valid echoes, median mean point error {pr['error']:.3f} mm.",
     ]
+    lines += [
+        "",
+        "## Optical tracking",
+        "",
+        f"ArUco tracking (`echovox.tracking.ArucoTracker`) of a 12-marker dodecahedron (40 mm edge, 25 mm DICT_6X6_250 markers)",
+        f"rendered by `render_rig` at 1280 x 720 (f = 900 px, 300 mm away, blur 1 px, noise 2 grey levels), {track_rows[0]['frames']} random",
+        "poses; errors against the rendered truth (position of the rig's centre, rotation). Detection is OpenCV's ArucoDetector",
+        "with that corner refinement; pose is RANSAC PnP then Levenberg-Marquardt. Medians per frame.",
+        "",
+        "| refinement | detection | pose | total | frames tracked | median position error | median rotation error |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [f"| {r['refine']} | {r['detect'] * 1e3:.2f} ms | {r['pose'] * 1e3:.2f} ms | {(r['detect'] + r['pose']) * 1e3:.2f} ms | "
+              f"{r['tracked'] * 100:.0f}% | {r['pos']:.3f} mm | {r['rot']:.3f} deg |" for r in track_rows]
     nn = next(r for r in recon if r["case"] == "NN-MEAN double, 1 thread")
     rate = nn["pixels"] / nn["frame"]
     # bytes per pixel: the pixel, and a 4-byte sum and a 4-byte weight read and written per run

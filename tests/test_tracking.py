@@ -313,3 +313,28 @@ def test_smoothing_never_spans_a_gap():
     live = ev.tracking.PoseSmoother(window=9, polyorder=2, max_gap=0.1)
     got = np.array([live.push(tt, p, v)[0, 3] for tt, p, v in zip(t, poses, valid)])
     assert np.abs(got[:30]).max() < 1.0 and got[30] == pytest.approx(poses[30, 0, 3])  # restarted after the gap
+
+
+def test_trajectory_metrics_recover_the_time_offset_and_the_error():
+    rng = np.random.default_rng(4)
+    rt = np.arange(0, 10, 0.005)  # a 200 Hz reference tracker
+    ref = ev.transforms.from_rotvec(np.c_[0.3 * np.sin(rt), 0.2 * np.cos(0.7 * rt), 0.1 * rt],
+                                    np.c_[80 * np.sin(0.9 * rt), 40 * np.cos(1.3 * rt), 30 * np.sin(0.5 * rt)])
+    camera_to_tracker = ev.transforms.from_rotvec([0.2, -1.0, 0.4], [500.0, -200.0, 1000.0])
+    t = np.arange(0.5, 9.5, 1 / 30)  # the 30 Hz camera, 40 ms late
+    at, _ = ev.resample_poses(rt, ref, t + 0.04)
+    est = ev.transforms.compose(ev.transforms.invert(camera_to_tracker), at)
+    est[:, :3, 3] += rng.normal(scale=0.2, size=(len(t), 3))
+    valid = rng.uniform(size=len(t)) > 0.1
+    est[~valid] = np.nan
+    assert ev.tracking.success_rate(valid) == pytest.approx(valid.mean())
+    assert ev.tracking.time_offset(t[valid], est[valid], rt, ref) == pytest.approx(0.04, abs=0.005)
+    err = ev.tracking.compare_trajectories(t, est, rt, ref, points=ev.tracking.image_corners(40.0, 60.0), valid=valid)
+    assert err.time_offset == pytest.approx(0.04, abs=0.005) and err.frames == valid.sum()
+    assert np.all(err.norm_mean < 0.6) and np.all(np.abs(err.mean) < 0.1)
+    assert np.allclose(err.registration[:3, :3], camera_to_tracker[:3, :3], atol=2e-3)
+    assert np.allclose(err.registration[:3, 3], camera_to_tracker[:3, 3], atol=1.0)
+    still = np.repeat(ref[:1], 50, axis=0)
+    still[:, :3, 3] += rng.normal(scale=0.1, size=(50, 3))
+    jitter = ev.tracking.consecutive_motion(still)
+    assert 0.1 < jitter["displacement_mean"] < 0.3 and jitter["rotation_mean"] == pytest.approx(0, abs=1e-6)
