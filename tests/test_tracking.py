@@ -248,28 +248,36 @@ def test_frames_without_the_rig_are_a_status_and_bad_input_an_error():
 
 
 def test_a_rendered_dodecahedron_is_tracked_to_tenths_of_a_millimetre():
-    # 1280 x 720, f = 900 px, 300 mm away, blur and noise; the default (sub-pixel) refinement,
-    # beside OpenCV's unrefined corners on the same images
+    # 1280 x 720, f = 900 px, 300 mm away, blur and noise; the default refinement (echovox's
+    # edges) beside OpenCV's sub-pixel and unrefined corners on the same images
     cam = Camera([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]], np.zeros(5), (1280, 720))
     rig = MarkerRig.dodecahedron(40.0, 25.0)
-    trackers = {"subpix": ev.tracking.ArucoTracker(cam, rig), "none": ev.tracking.ArucoTracker(cam, rig, refine="none")}
-    assert trackers["subpix"].refine == "subpix"
+    trackers = {k: ev.tracking.ArucoTracker(cam, rig, refine=k) for k in ("edges", "subpix", "none")}
+    assert ev.tracking.ArucoTracker(cam, rig).refine == "edges"
     rng = np.random.default_rng(3)
-    err = {k: ([], []) for k in trackers}
+    err = {k: ([], [], []) for k in trackers}
+    import cv2
     for i in range(12):
         rv = rng.normal(size=3)
         rv *= rng.uniform(0, np.pi) / np.linalg.norm(rv)
         truth = ev.transforms.from_rotvec(rv, [rng.uniform(-40, 40), rng.uniform(-30, 30), 300.0])
         img = ev.tracking.render_rig(cam, rig, truth, blur=1.0, noise=2.0, seed=i)
+        r, _ = cv2.Rodrigues(truth[:3, :3])
         for name, t in trackers.items():
-            p = t.track(img)["dodecahedron"]
+            seen = t.detect(img)[id(rig.aruco_dictionary)]
+            for k, c in seen.items():
+                proj = cv2.projectPoints(rig.markers[k], r, truth[:3, 3], cam.matrix, cam.distortion)[0].reshape(4, 2)
+                err[name][2].append(np.linalg.norm(c - proj, axis=1).mean())
+            p = t.pose(rig, seen)
             assert p.tracked and len(p.markers) >= 3, p.status
             e = p.rig_to_camera
             err[name][0].append(np.linalg.norm(e[:3, 3] - truth[:3, 3]))
             err[name][1].append(np.degrees(np.arccos(np.clip((np.trace(e[:3, :3] @ truth[:3, :3].T) - 1) / 2, -1, 1))))
-    pos, rot = (np.median(v) for v in err["subpix"])
-    assert pos <= 0.4 and rot <= 0.3, (pos, rot)
-    assert np.median(err["none"][0]) > pos  # the refinement matters
+    med = {k: [float(np.median(x)) for x in v] for k, v in err.items()}
+    assert med["edges"][0] <= 0.2 and med["edges"][1] <= 0.3, med
+    # OpenCV's corners sit further from the truth, and so do their poses
+    assert med["edges"][2] < med["subpix"][2] < med["none"][2], med
+    assert med["edges"][0] < med["subpix"][0] < med["none"][0], med
 
 
 def test_stereo_triangulation_and_the_direct_and_concatenated_probe_poses():

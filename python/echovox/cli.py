@@ -259,7 +259,7 @@ def main(argv=None) -> int:
     src.add_argument("--device", type=int, help="camera device index")
     src.add_argument("--video", help="video file to replay")
     tr.add_argument("--record", help="write frames and poses to this PLUS sequence (.mha, .mhd, .nrrd)")
-    tr.add_argument("--refine", choices=("none", "subpix", "contour", "apriltag"), default="subpix", help="corner refinement (default subpix)")
+    tr.add_argument("--refine", choices=("none", "subpix", "contour", "apriltag", "edges"), default="edges", help="corner refinement (default edges, echovox's own)")
     tr.add_argument("--frames", type=int, help="stop after this many frames")
     tr.add_argument("--quiet", action="store_true", help="print only the summary")
     args = parser.parse_args(argv)

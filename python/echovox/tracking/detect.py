@@ -7,10 +7,11 @@ import numpy as np
 
 from .dictionary import dictionary as get_dictionary
 
-__all__ = ["detect_markers", "REFINEMENTS", "detector_parameters"]
+__all__ = ["detect_markers", "REFINEMENTS", "detector_parameters", "refine_corners"]
 
-#: corner refinements by name (OpenCV's CORNER_REFINE_*)
-REFINEMENTS = ("none", "subpix", "contour", "apriltag")
+#: corner refinements by name: OpenCV's CORNER_REFINE_*, and "edges", echovox's own (the
+#: marker's sides located where the gradient peaks, lines fitted, corners where they cross)
+REFINEMENTS = ("none", "subpix", "contour", "apriltag", "edges")
 
 
 def detector_parameters(refine: str = "none"):
@@ -20,8 +21,19 @@ def detector_parameters(refine: str = "none"):
     if refine not in REFINEMENTS:
         raise ValueError(f"refine must be one of {REFINEMENTS}, got {refine!r}")
     p = cv2.aruco.DetectorParameters()
-    p.cornerRefinementMethod = getattr(cv2.aruco, f"CORNER_REFINE_{refine.upper()}")
+    # "edges" refines OpenCV's unrefined corners afterwards (see refine_corners)
+    p.cornerRefinementMethod = getattr(cv2.aruco, f"CORNER_REFINE_{'NONE' if refine == 'edges' else refine.upper()}")
     return p
+
+
+def refine_corners(gray, found: dict, refine: str) -> dict:
+    """Detected corners {id: (4, 2)} after echovox's own refinement when ``refine`` is "edges"
+    (OpenCV's refinements are applied by the detector itself)."""
+    if refine != "edges":
+        return found
+    from .edges import refine_edges
+
+    return {k: refine_edges(gray, c) for k, c in found.items()}
 
 
 def gray_image(image) -> np.ndarray:
@@ -45,16 +57,17 @@ def gray_image(image) -> np.ndarray:
 def detect_markers(image, dictionary, refine: str = "none", parameters=None) -> dict[int, np.ndarray]:
     """The markers of ``dictionary`` (a name, a file or a cv2.aruco.Dictionary) in ``image``
     (BGR or grey, uint8 or uint16): {marker id: (4, 2) corners in pixels, OpenCV order}, with
-    the corner ``refine``-ment ("none" as OpenCV's default, "subpix", "contour", "apriltag").
-    A marker seen twice keeps its first detection."""
+    the corner ``refine``-ment ("none" as OpenCV's default, "subpix", "contour", "apriltag", or
+    "edges", echovox's own). A marker seen twice keeps its first detection."""
     import cv2
 
     params = parameters if parameters is not None else detector_parameters(refine)
     det = cv2.aruco.ArucoDetector(get_dictionary(dictionary), params)
-    corners, ids, _ = det.detectMarkers(gray_image(image))
+    gray = gray_image(image)
+    corners, ids, _ = det.detectMarkers(gray)
     out: dict[int, np.ndarray] = {}
     if ids is None:
         return out
     for c, i in zip(corners, np.asarray(ids).ravel()):
         out.setdefault(int(i), np.asarray(c, float).reshape(4, 2))
-    return out
+    return refine_corners(gray, out, refine if parameters is None else "none")

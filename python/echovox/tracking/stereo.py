@@ -48,7 +48,7 @@ class StereoCamera:
             raise ValueError("left_to_right must be one 4x4 transform")
         self.left_to_right = m[0]
 
-    def track(self, left_image, right_image, rig: MarkerRig, refine: str = "subpix", mono_rotation: bool = False,
+    def track(self, left_image, right_image, rig: MarkerRig, refine: str = "edges", mono_rotation: bool = False,
               timestamp=None) -> PoseEstimate:
         tl = ArucoTracker(self.left, rig, refine=refine)
         tr = ArucoTracker(self.right, rig, refine=refine)

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Camera
-from .detect import REFINEMENTS, detector_parameters, gray_image
+from .detect import REFINEMENTS, detector_parameters, gray_image, refine_corners
 from .rig import MarkerRig
 
 __all__ = ["ArucoTracker", "PoseEstimate", "TRACK_STATUSES", "AUGMENTS", "augment_points", "probe_to_camera"]
@@ -74,8 +74,9 @@ def augment_points(obj: np.ndarray, img: np.ndarray, how) -> tuple[np.ndarray, n
 class ArucoTracker:
     """Tracks ``rigs`` (MarkerRig or a list of them) in images from ``camera``.
 
-    Per frame and dictionary, markers are detected once (corner refinement ``refine``:
-    "subpix" by default, the most accurate of OpenCV's that stays fast); for each rig with at
+    Per frame and dictionary, markers are detected once (corner refinement ``refine``: by
+    default "edges", echovox's own, the most accurate that stays fast: see benches/RESULTS.md);
+    for each rig with at
     least ``min_markers`` markers seen and ``min_points`` correspondences, the pose comes from
     RANSAC PnP (reprojection threshold ``ransac_px``) over all its matched corners, then
     Levenberg-Marquardt on the inliers; a single marker uses the square-marker solution (IPPE)
@@ -84,7 +85,7 @@ class ArucoTracker:
 
     camera: Camera
     rigs: list[MarkerRig] | MarkerRig
-    refine: str = "subpix"
+    refine: str = "edges"
     min_markers: int = 1
     min_points: int = 4
     ransac_px: float = 8.0
@@ -125,7 +126,7 @@ class ArucoTracker:
             if ids is not None:
                 for c, i in zip(corners, np.asarray(ids).ravel()):
                     found.setdefault(int(i), np.asarray(c, float).reshape(4, 2))
-            out[key] = found
+            out[key] = refine_corners(gray, found, self.refine)
         return out
 
     def track(self, image, timestamp: float | None = None) -> dict[str, PoseEstimate]:
