@@ -601,15 +601,26 @@ def amode_cases(repeats, quick):
     ref = scipy_peak()
     diff = float(np.nanmax(np.abs(ours.depth - ref)))
     assert diff < 1e-6, diff
-    a = median_time(lambda: det.detect(frame), repeats * 20, seconds=2.0)
-    a_onset = median_time(lambda: onset.detect(frame), repeats * 20, seconds=2.0)
-    b = median_time(scipy_peak, repeats * 20, seconds=2.0)
-    b_onset = median_time(scipy_onset, repeats * 20, seconds=2.0)
+    # the four calls in turns, one each per round (each echovox call right after a peer's, so
+    # that it finds its caches as the peer left them), so that the shared machine's slow
+    # spells fall on all of them alike
+    calls = [scipy_peak, lambda: det.detect(frame), scipy_onset, lambda: onset.detect(frame)]
+    for c in calls:
+        c()
+    spent = [[] for _ in calls]
+    for _ in range(100 if quick else 600):
+        for k, c in enumerate(calls):
+            t0 = time.perf_counter()
+            c()
+            spent[k].append(time.perf_counter() - t0)
+    b, a, b_onset, a_onset = (statistics.median(x) for x in spent)
+    # and each repeated on its own (warm caches, as in a loop doing nothing else)
+    warm = [median_time(c, 200, seconds=1.0) for c in (lambda: onset.detect(frame), scipy_onset)]
     detect_row = dict(case="echo detection, one 30 x 1500 int16 frame, peak method: the filters (high-pass, ring-down blanking, 4th-order envelope low-pass) and the peak in each window",
                       peer="scipy.signal.sosfilt + numpy, the same filters and peak search (no confidence)", ours=a, theirs=b, diff=diff)
     onset_row = dict(case="echo detection, one 30 x 1500 int16 frame, the default onset method: depth, confidence and validity",
                      peer="scipy.signal.sosfilt + numpy, the same filters, noise statistics, dominance test and onset search (vectorised)", ours=a_onset,
-                     theirs=b_onset, diff=onset_diff)
+                     theirs=b_onset, diff=onset_diff, warm=warm)
     # the pipeline: 26 transducers on the sample bone, a swing at 100 frames/s
     brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
     frames_n = 100 if quick else 500
@@ -707,6 +718,16 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="smaller inputs (a smoke run; does not write RESULTS.md)")
     ap.add_argument("--output", default=str(HERE / "RESULTS.md"))
     args = ap.parse_args(argv)
+    # A-mode and tracking first, in a fresh process: after the reconstruction cases (and Open3D's
+    # OpenMP threads, which keep spinning after its calls) the 50-us detection call measured
+    # 30-50% slower, the peers less so
+    detect_rows, pipe_row = amode_cases(args.repeats, args.quick)
+    for d in detect_rows:
+        print(f"{d['case']}: echovox {d['ours'] * 1e6:.0f} us, {d['peer']} {d['theirs'] * 1e6:.0f} us, {d['theirs'] / d['ours']:.1f}x", flush=True)
+    print(f"A-mode pipeline: {pipe_row}", flush=True)
+    track_rows = tracking_cases(args.repeats, args.quick)
+    for r in track_rows:
+        print(f"tracking {r}", flush=True)
     rows = []
     for case in CASES:
         r = case(args.repeats, args.quick)
@@ -729,13 +750,6 @@ def main(argv=None) -> int:
     for r in reg_rows:
         print(f"{r['case']}: {r['tool']} {r['time'] * 1e6:.0f} us, error {r['error']:.3f} mm / {r['angle']:.3f} deg", flush=True)
     print(f"BoneTracker: {tracker_row}", flush=True)
-    detect_rows, pipe_row = amode_cases(args.repeats, args.quick)
-    for d in detect_rows:
-        print(f"{d['case']}: echovox {d['ours'] * 1e6:.0f} us, {d['peer']} {d['theirs'] * 1e6:.0f} us, {d['theirs'] / d['ours']:.1f}x", flush=True)
-    print(f"A-mode pipeline: {pipe_row}", flush=True)
-    track_rows = tracking_cases(args.repeats, args.quick)
-    for r in track_rows:
-        print(f"tracking {r}", flush=True)
     bandwidth = memory_bandwidth()
     if args.quick:
         return 0
@@ -857,7 +871,11 @@ def main(argv=None) -> int:
         "",
         "Both peers give the same depths (max diff) and, for the onset method, the same valid flags; both are numpy",
         "vectorised over the 30 lines throughout (no Python loop). echovox runs one call from Python on one thread",
-        "(AVX-512 or AVX2 with FMA where the CPU has them).",
+        "(AVX-512 or AVX2 with FMA where the CPU has them). The four calls take turns, one each per round, 600",
+        "rounds, each echovox call right after a peer's (so with the caches the peer left); medians. Each repeated",
+        f"on its own instead (warm caches), the onset detector takes {detect_rows[0]['warm'][0] * 1e6:.0f} us and its peer "
+        f"{detect_rows[0]['warm'][1] * 1e6:.0f} us ({detect_rows[0]['warm'][1] / detect_rows[0]['warm'][0]:.1f}x). These cases run first in the",
+        "process: after the multithreaded reconstruction cases the echovox call measured 30-50% slower (the peers about 15%).",
         "",
         f"RF to pose (`Pipeline.process_many`: detection, brace points, BoneTracker with a Tukey kernel) over {pr['frames']} frames",
         f"of 26 transducers on a swinging bone: {pr['rate']:,.0f} frames/s (median of 3 runs; the study's system reached 10 Hz),",

@@ -326,7 +326,7 @@ impl EchoDetector {
     /// High-pass, TGC and envelope of the lines `first..first + LANES` into the scratch, the
     /// envelope's block statistics and each lane's peaks (with AVX-512, or AVX2 and FMA, where
     /// the CPU has them: the same operations in the same order, so the same bits on every path).
-    fn filter_block<T: Sample>(&mut self, frame: &[T], first: usize) {
+    fn filter_block<T: Sample>(&mut self, frame: &[T], first: usize, keep_signal: bool) {
         let ns = self.n_samples;
         let lanes = LANES.min(self.n_lines - first);
         // a lane past the last line repeats the first (its results are never read)
@@ -346,7 +346,13 @@ impl EchoDetector {
         {
             if std::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU has AVX-512F (and so AVX2)
-                unsafe { fused_avx512(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks) };
+                unsafe {
+                    if keep_signal {
+                        fused_avx512::<T, true>(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                    } else {
+                        fused_avx512::<T, false>(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                    }
+                };
                 done = true;
             } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
                 // SAFETY: the CPU has AVX2 and FMA
@@ -412,7 +418,8 @@ impl EchoDetector {
         }
         let mut first = 0;
         while first < self.n_lines {
-            self.filter_block(frame, first);
+            // the signal is read again only by the Hilbert envelope and the matched filter
+            self.filter_block(frame, first, self.o.envelope == Envelope::Hilbert || self.o.method == Method::Matched);
             let lanes = LANES.min(self.n_lines - first);
             if self.o.method == Method::Matched {
                 let lo = (first..first + lanes).map(|i| self.ranges[i].0).min().unwrap_or(0);
@@ -446,7 +453,7 @@ impl EchoDetector {
         }
         let mut first = 0;
         while first < self.n_lines {
-            self.filter_block(frame, first);
+            self.filter_block(frame, first, true);
             for l in 0..LANES.min(self.n_lines - first) {
                 for n in 0..ns {
                     signal[(first + l) * ns + n] = self.y[n * LANES + l];
@@ -781,12 +788,13 @@ unsafe fn fused_avx2<T: Sample>(
 }
 
 /// `fused` in AVX-512 registers (the eight lanes of doubles in one register): the same
-/// operations in the same order. int16 lines are loaded eight samples at a time and transposed
+/// operations in the same order; without `KEEP_SIGNAL` the filtered signal is not stored (the
+/// rectified envelope's methods do not read it again). int16 lines are loaded eight samples at a time and transposed
 /// in registers; the low-pass sections are skipped over the ring-down.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn fused_avx512<T: Sample>(
+unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
     lines: &[&[T]; LANES],
     y: &mut [f64],
     e: &mut [f64],
@@ -827,7 +835,9 @@ unsafe fn fused_avx512<T: Sample>(
         let mut out = [_mm512_setzero_pd(); H];
         for h in 0..H {
             out[h] = _mm512_mul_pd(step(&k[0], &mut s[h][0], x[h]), g);
-            _mm512_storeu_pd(yp.add(n * LANES + 8 * h), out[h]);
+            if KEEP_SIGNAL {
+                _mm512_storeu_pd(yp.add(n * LANES + 8 * h), out[h]);
+            }
         }
         if !rectified {
             return;
@@ -1151,7 +1161,7 @@ mod tests {
         if std::is_x86_feature_detected!("avx512f") {
             let mut got = fresh();
             // SAFETY: the CPU has AVX-512F
-            unsafe { fused_avx512(lines, &mut got.0, &mut got.1, gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
+            unsafe { fused_avx512::<T, true>(lines, &mut got.0, &mut got.1, gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
             check(&got);
         }
     }
