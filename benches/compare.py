@@ -850,7 +850,7 @@ def main(argv=None) -> int:
         f"Python frame by frame; {tr['tracked'] * 100:.1f}% of frames tracked, median {tr['iterations']:.0f} ICP iterations, median mean point error",
         f"{tr['error']:.3f} mm.",
         "",
-        f"Pre-registration (no starting pose): `landmark_preregister` of five landmarks (0.5 mm noise) in 10 mm",
+        "Pre-registration (no starting pose): `landmark_preregister` of five landmarks (0.5 mm noise) in 10 mm",
         f"model regions, median {tr['landmarks'] * 1e3:.0f} ms; `multistart_icp` of 25 points from 10 mm / 25 degrees off (59",
         f"ICP starts on both cores), median {tr['multistart'] * 1e3:.0f} ms.",
     ]
@@ -886,7 +886,7 @@ def main(argv=None) -> int:
         "",
         "## Optical tracking",
         "",
-        f"ArUco tracking (`echovox.tracking.ArucoTracker`) of a 12-marker dodecahedron (40 mm edge, 25 mm DICT_6X6_250 markers)",
+        "ArUco tracking (`echovox.tracking.ArucoTracker`) of a 12-marker dodecahedron (40 mm edge, 25 mm DICT_6X6_250 markers)",
         f"rendered by `render_rig` at 1280 x 720 (f = 900 px, 300 mm away, blur 1 px, noise 2 grey levels), {track_rows[0]['frames']} random",
         "poses; errors against the rendered truth (position of the rig's centre, rotation). Detection is OpenCV's ArucoDetector",
         "with that corner refinement; pose is RANSAC PnP then Levenberg-Marquardt. Medians per frame.",

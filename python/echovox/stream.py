@@ -46,8 +46,6 @@ class CameraSource:
 
     def read(self):
         """The next (image, timestamp), or None at the end of a file."""
-        import cv2
-
         ok, img = self._cap.read()
         if not ok:
             return None

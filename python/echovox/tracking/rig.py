@@ -65,9 +65,8 @@ def dodecahedron_faces(edge: float, reference_edges=None) -> np.ndarray:
         if np.linalg.norm(up) < 1e-9:
             up = np.array([1.0, 0.0, 0.0]) - n[0] * n
         up /= np.linalg.norm(up)
-        side = np.cross(up, n)
-        # the edge middles lie at angles 90 + 72 k degrees in the face plane (x = side, y = up)
-        # of some rotation of the pentagon; find it from the true vertices
+        # the face's edges from its true vertices: edge 0 the one whose middle lies furthest
+        # along `up`, then counterclockwise about the normal
         verts = _face_vertices(i) * edge
         centre = n * INRADIUS * edge
         v = verts - centre
