@@ -28,6 +28,7 @@ import numpy as np
 from .. import transforms as tf
 from .._checks import as_float_array
 from ..io.errors import FormatError
+from ..io.text import parse_number as _number
 from ..io.text import read_text_lines
 
 __all__ = ["Brace", "Transducer"]
@@ -270,14 +271,3 @@ class Brace:
         if w.shape != (len(self), 2):
             raise ValueError(f"windows must have shape ({len(self)}, 2), got {w.shape}")
         return Brace([replace(t, window=tuple(r)) for t, r in zip(self.transducers, w)], self.name, self.frequency)
-
-
-def _number(text: str, path, where: str) -> float:
-    t = text.strip().strip('"').replace(",", ".")
-    try:
-        v = float(t)
-    except ValueError:
-        raise FormatError(path, where, f"not a number: {text!r}") from None
-    if not math.isfinite(v):
-        raise FormatError(path, where, f"not finite: {text!r}")
-    return v

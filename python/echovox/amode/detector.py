@@ -138,6 +138,11 @@ class EchoDetector:
             self._core.offset = v
 
     @property
+    def threshold(self) -> float:
+        """The least confidence of a valid echo."""
+        return self._settings["threshold"]
+
+    @property
     def depth_step(self) -> float:
         """mm of depth per sample: ``speed_of_sound / (2 sampling_rate)``."""
         return self.speed_of_sound * 1e3 / (2.0 * self.sampling_rate)

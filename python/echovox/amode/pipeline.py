@@ -60,7 +60,7 @@ class Pipeline:
         d = np.where(echoes.valid, echoes.depth, np.nan)
         pts = self._origins + d[..., None] * self._directions
         if self.weighted:
-            cap = self.max_weight * max(self.detector._settings["threshold"], 1e-12)
+            cap = self.max_weight * max(self.detector.threshold, 1e-12)
             w = np.where(echoes.valid, np.minimum(echoes.confidence, cap) / cap, 0.0)
         else:
             w = echoes.valid.astype(np.float64)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import FormatError
-from .text import read_text_lines
+from .text import parse_number, read_text_lines
 
 __all__ = ["read_qualisys", "read_trc", "PoseTrajectory", "MarkerTrajectories"]
 
@@ -32,13 +32,7 @@ class PoseTrajectory:
 
 
 def _float(text: str, path, where: str) -> float:
-    t = text.strip()
-    if t == "" or t.lower() in ("nan", "-nan", "null", "-"):
-        return math.nan
-    try:
-        return float(t.replace(",", ".")) if t.count(",") == 1 and "." not in t else float(t)
-    except ValueError:
-        raise FormatError(path, where, f"not a number: {text!r}") from None
+    return parse_number(text, path, where, missing_ok=True)
 
 
 def read_qualisys(path) -> dict[str, PoseTrajectory]:

@@ -3,6 +3,7 @@ write)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from .errors import FormatError
@@ -21,3 +22,27 @@ def read_text_lines(path) -> list[str]:
         except UnicodeDecodeError:
             continue
     raise FormatError(path, None, "not text")
+
+
+MISSING = ("", "nan", "-nan", "null", "-")
+
+
+def parse_number(text: str, path, where: str, missing_ok: bool = False) -> float:
+    """A number of a rig or tracker file: quotes stripped, a decimal comma read as a point
+    (when the text holds no point: "6,5" is 6.5); FormatError naming the file and ``where``
+    otherwise. An empty cell (or "nan", "null", "-") is NaN with ``missing_ok``, else an
+    error, as is a non-finite value."""
+    t = text.strip().strip('"').strip()
+    if t.lower() in MISSING:
+        if missing_ok:
+            return math.nan
+        raise FormatError(path, where, f"missing number: {text!r}")
+    if t.count(",") == 1 and "." not in t:
+        t = t.replace(",", ".")
+    try:
+        v = float(t)
+    except ValueError:
+        raise FormatError(path, where, f"not a number: {text!r}") from None
+    if not math.isfinite(v):
+        raise FormatError(path, where, f"not finite: {text!r}")
+    return v

@@ -64,10 +64,16 @@ def detect_markers(image, dictionary, refine: str = "none", parameters=None) -> 
     params = parameters if parameters is not None else detector_parameters(refine)
     det = cv2.aruco.ArucoDetector(get_dictionary(dictionary), params)
     gray = gray_image(image)
-    corners, ids, _ = det.detectMarkers(gray)
+    return refine_corners(gray, detected(det, gray), refine if parameters is None else "none")
+
+
+def detected(detector, gray) -> dict[int, np.ndarray]:
+    """OpenCV's detections as {marker id: (4, 2) corners}, reshaped whatever the OpenCV
+    version returns (1-D or 2-D ids); a marker seen twice keeps its first detection."""
+    corners, ids, _ = detector.detectMarkers(gray)
     out: dict[int, np.ndarray] = {}
     if ids is None:
         return out
     for c, i in zip(corners, np.asarray(ids).ravel()):
         out.setdefault(int(i), np.asarray(c, float).reshape(4, 2))
-    return refine_corners(gray, out, refine if parameters is None else "none")
+    return out

@@ -3,7 +3,7 @@ to them by rigid registration."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -41,6 +41,7 @@ class StereoCamera:
     left: Camera
     right: Camera
     left_to_right: np.ndarray
+    _trackers: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         m, one = as_poses(self.left_to_right, "left_to_right")
@@ -50,8 +51,11 @@ class StereoCamera:
 
     def track(self, left_image, right_image, rig: MarkerRig, refine: str = "edges", mono_rotation: bool = False,
               timestamp=None) -> PoseEstimate:
-        tl = ArucoTracker(self.left, rig, refine=refine)
-        tr = ArucoTracker(self.right, rig, refine=refine)
+        # the detectors are built once per rig and refinement, not per frame
+        key = (id(rig), refine)
+        if key not in self._trackers:
+            self._trackers[key] = (rig, ArucoTracker(self.left, rig, refine=refine), ArucoTracker(self.right, rig, refine=refine))
+        _, tl, tr = self._trackers[key]
         key = id(rig.aruco_dictionary)
         seen_l, seen_r = tl.detect(left_image)[key], tr.detect(right_image)[key]
         both = [i for i in rig.ids if i in seen_l and i in seen_r]

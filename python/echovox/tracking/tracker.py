@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Camera
-from .detect import REFINEMENTS, detector_parameters, gray_image, refine_corners
+from .detect import REFINEMENTS, detected, detector_parameters, gray_image, refine_corners
 from .rig import MarkerRig
 
 __all__ = ["ArucoTracker", "PoseEstimate", "TRACK_STATUSES", "AUGMENTS", "augment_points", "probe_to_camera"]
@@ -121,12 +121,7 @@ class ArucoTracker:
         gray = gray_image(self.camera.check_image(image))
         out = {}
         for key, (det, _) in self._detectors.items():
-            corners, ids, _ = det.detectMarkers(gray)
-            found = {}
-            if ids is not None:
-                for c, i in zip(corners, np.asarray(ids).ravel()):
-                    found.setdefault(int(i), np.asarray(c, float).reshape(4, 2))
-            out[key] = refine_corners(gray, found, self.refine)
+            out[key] = refine_corners(gray, detected(det, gray), self.refine)
         return out
 
     def track(self, image, timestamp: float | None = None) -> dict[str, PoseEstimate]:

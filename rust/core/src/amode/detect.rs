@@ -364,7 +364,7 @@ impl EchoDetector {
             fused(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks);
         }
         if !rectified {
-            analytic_envelope(&self.y, &mut self.e, &self.hilbert, 0, ns);
+            analytic_envelope(&self.y, &mut self.e, &self.hilbert, ns);
             #[cfg(target_arch = "x86_64")]
             {
                 if std::is_x86_feature_detected!("fma") {
@@ -969,8 +969,8 @@ fn vertex(a: f64, b: f64, c: f64) -> f64 {
 }
 
 /// `out[n] = |x[n] + i H(x)[n]|` over samples `0..ns` of LANES-interleaved `x`.
-fn analytic_envelope(x: &[f64], out: &mut [f64], h: &[f64], lo: usize, ns: usize) {
-    analytic_envelope_range(x, out, h, lo, ns, 0, ns)
+fn analytic_envelope(x: &[f64], out: &mut [f64], h: &[f64], ns: usize) {
+    analytic_envelope_range(x, out, h, 0, ns, 0, ns)
 }
 
 /// The analytic envelope over `lo..hi`, with `x` defined on `from..to`.
