@@ -346,3 +346,37 @@ def test_trajectory_metrics_recover_the_time_offset_and_the_error():
     still[:, :3, 3] += rng.normal(scale=0.1, size=(50, 3))
     jitter = ev.tracking.consecutive_motion(still)
     assert 0.1 < jitter["displacement_mean"] < 0.3 and jitter["rotation_mean"] == pytest.approx(0, abs=1e-6)
+
+
+def test_through_a_distorting_lens_the_edges_are_fitted_where_they_are_straight():
+    from echovox.tracking.edges import refine_edges
+    # strong barrel distortion, the rig near the image's corners where the sides curve most
+    import cv2
+    cam = Camera([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]], np.array([-0.3, 0.12, 0.0, 0.0, 0.0]), (1280, 720))
+    grid = np.stack(np.meshgrid(np.arange(0, 1280, 7.0), np.arange(0, 720, 7.0)), axis=-1)
+    assert np.abs(cam.distort_points(cam.undistort_points(grid)) - grid).max() < 1e-6
+    rig = MarkerRig.dodecahedron(40.0, 25.0)
+    tracker = ev.tracking.ArucoTracker(cam, rig)
+    rng = np.random.default_rng(3)
+    err = {"ideal": ([], []), "image": ([], [])}
+    for i in range(6):
+        rv = rng.normal(size=3)
+        rv *= rng.uniform(0, np.pi) / np.linalg.norm(rv)
+        truth = ev.transforms.from_rotvec(rv, [rng.choice([-1, 1]) * 150.0, rng.choice([-1, 1]) * 70.0, 300.0])
+        img = ev.tracking.render_rig(cam, rig, truth, blur=1.0, noise=2.0, seed=i)
+        r, _ = cv2.Rodrigues(truth[:3, :3])
+        raw = ev.tracking.detect_markers(img, rig.dictionary, "none")
+        for name, lens in (("ideal", cam), ("image", None)):
+            found = {k: refine_edges(img, c, lens) for k, c in raw.items()}
+            for k, c in found.items():
+                proj = cv2.projectPoints(rig.markers[k], r, truth[:3, 3], cam.matrix, cam.distortion)[0].reshape(4, 2)
+                err[name][0].append(np.linalg.norm(c - proj, axis=1).mean())
+            p = tracker.pose(rig, found)
+            assert p.tracked, p.status
+            err[name][1].append(np.linalg.norm(p.rig_to_camera[:3, 3] - truth[:3, 3]))
+        # the tracker fits in ideal pixels itself
+        assert np.allclose(tracker.track(img)[rig.name].rig_to_camera, tracker.pose(rig, {k: refine_edges(img, c, cam) for k, c in raw.items()}).rig_to_camera)
+    med = {k: [float(np.median(x)) for x in v] for k, v in err.items()}
+    assert med["ideal"][0] <= 0.3 and med["ideal"][1] <= 0.25, med
+    # lines fitted in the distorted image itself miss the curved sides
+    assert med["ideal"][0] < med["image"][0] and med["ideal"][1] < med["image"][1], med

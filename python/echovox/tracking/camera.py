@@ -50,6 +50,38 @@ class Camera:
     def centre(self) -> tuple[float, float]:
         return float(self.matrix[0, 2]), float(self.matrix[1, 2])
 
+    @property
+    def distorted(self) -> bool:
+        """Whether the lens distortion is not zero (ideal and image pixels differ)."""
+        return bool(np.any(self.distortion != 0))
+
+    def undistort_points(self, points) -> np.ndarray:
+        """Image pixels (..., 2) of this camera mapped to ideal pixels: where a pinhole camera
+        with the same matrix and no distortion would see the same rays (straight lines in the
+        scene are straight there). Iterated to convergence (OpenCV's default stops after five
+        steps, which leaves errors towards the corners of a strongly distorted image)."""
+        import cv2
+
+        p = np.asarray(points, np.float64)
+        if not self.distorted:
+            return p.copy()
+        crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+        out = cv2.undistortPoints(p.reshape(-1, 1, 2), self.matrix, self.distortion, P=self.matrix, criteria=crit)
+        return out.reshape(p.shape)
+
+    def distort_points(self, points) -> np.ndarray:
+        """Ideal pixels (..., 2) mapped to this camera's image pixels (the inverse of
+        :meth:`undistort_points`, exact: OpenCV's forward distortion model)."""
+        import cv2
+
+        p = np.asarray(points, np.float64)
+        if not self.distorted:
+            return p.copy()
+        flat = p.reshape(-1, 2)
+        rays = np.column_stack([flat, np.ones(len(flat))]) @ np.linalg.inv(self.matrix).T
+        out, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), self.matrix, self.distortion)
+        return out.reshape(p.shape)
+
     def check_image(self, image) -> np.ndarray:
         """``image`` as an array this camera took: (H, W) or (H, W, 3|4) uint8/uint16 of the
         camera's size, or a clear error."""

@@ -26,14 +26,15 @@ def detector_parameters(refine: str = "none"):
     return p
 
 
-def refine_corners(gray, found: dict, refine: str) -> dict:
+def refine_corners(gray, found: dict, refine: str, camera=None) -> dict:
     """Detected corners {id: (4, 2)} after echovox's own refinement when ``refine`` is "edges"
-    (OpenCV's refinements are applied by the detector itself)."""
+    (OpenCV's refinements are applied by the detector itself); with a distorting ``camera``
+    the sides are fitted in its ideal pixels, where they are straight."""
     if refine != "edges":
         return found
     from .edges import refine_edges
 
-    return {k: refine_edges(gray, c) for k, c in found.items()}
+    return {k: refine_edges(gray, c, camera) for k, c in found.items()}
 
 
 def gray_image(image) -> np.ndarray:
@@ -54,17 +55,18 @@ def gray_image(image) -> np.ndarray:
     return a
 
 
-def detect_markers(image, dictionary, refine: str = "none", parameters=None) -> dict[int, np.ndarray]:
+def detect_markers(image, dictionary, refine: str = "none", parameters=None, camera=None) -> dict[int, np.ndarray]:
     """The markers of ``dictionary`` (a name, a file or a cv2.aruco.Dictionary) in ``image``
     (BGR or grey, uint8 or uint16): {marker id: (4, 2) corners in pixels, OpenCV order}, with
     the corner ``refine``-ment ("none" as OpenCV's default, "subpix", "contour", "apriltag", or
-    "edges", echovox's own). A marker seen twice keeps its first detection."""
+    "edges", echovox's own, which fits the sides in ideal pixels when given the ``camera`` and
+    its lens distorts). A marker seen twice keeps its first detection."""
     import cv2
 
     params = parameters if parameters is not None else detector_parameters(refine)
     det = cv2.aruco.ArucoDetector(get_dictionary(dictionary), params)
     gray = gray_image(image)
-    return refine_corners(gray, detected(det, gray), refine if parameters is None else "none")
+    return refine_corners(gray, detected(det, gray), refine if parameters is None else "none", camera)
 
 
 def detected(detector, gray) -> dict[int, np.ndarray]:

@@ -27,24 +27,38 @@ def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera, *, background: int
     """The grey image (uint8, the camera's size) of ``rig`` at ``rig_to_camera`` (4x4, mm):
     each marker facing the camera drawn in its dictionary's bits on a white quiet zone
     ``quiet_zone`` times its side wide, shaded by the angle to a directional ``light`` (the
-    direction the light travels, camera frame) over ``ambient``, rendered ``supersample`` times finer and area-averaged down (so
-    edges are anti-aliased and sub-pixel exact), then blurred (Gaussian ``blur`` px) and noised
-    (Gaussian ``noise`` grey levels). The camera's distortion is not rendered (give a camera
-    without distortion)."""
+    direction the light travels, camera frame) over ``ambient``, rendered ``supersample`` times
+    finer and area-averaged down (so edges are anti-aliased and sub-pixel exact), then blurred
+    (Gaussian ``blur`` px) and noised (Gaussian ``noise`` grey levels). A camera with lens
+    distortion sees the pinhole image warped by its distortion (OpenCV's model): each image
+    pixel shows the scene along its undistorted ray."""
     import cv2
 
-    if np.any(camera.distortion != 0):
-        raise ValueError("render_rig draws pinhole images: give a camera without distortion")
     m = np.asarray(rig_to_camera, float)
     s = int(supersample)
+    if s < 1:
+        raise ValueError(f"supersample must be >= 1, got {supersample}")
     w, h = camera.size
-    # the supersampled camera: pixel (u, v) of the fine image covers the coarse pixel's
-    # (u + 0.5) / s - 0.5
+    if camera.distorted:
+        # where each image pixel looks, in ideal pixels; the pinhole image is drawn over their span
+        grid = np.stack(np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float)), axis=-1)
+        look = camera.undistort_points(grid).astype(np.float32)
+        x0, y0 = np.floor(look[..., 0].min()) - 2, np.floor(look[..., 1].min()) - 2
+        cw, ch = int(np.ceil(look[..., 0].max() - x0)) + 3, int(np.ceil(look[..., 1].max() - y0)) + 3
+        if not np.isfinite(look).all() or cw * ch > 9 * w * h:
+            raise ValueError("render_rig: the camera's distortion spreads its image over more than 3x its size in ideal pixels "
+                             "(a fisheye-like lens this renderer does not model)")
+    else:
+        x0, y0, cw, ch = 0.0, 0.0, w, h
+    # the supersampled pinhole camera: its pixel (u, v) covers the coarse ideal pixel
+    # (u + 0.5) / s - 0.5 + (x0, y0)
     k = camera.matrix.copy()
+    k[0, 2] -= x0
+    k[1, 2] -= y0
     k[:2] *= s
     k[0, 2] += (s - 1) / 2
     k[1, 2] += (s - 1) / 2
-    canvas = np.full((h * s, w * s), float(background), np.float32)
+    canvas = np.full((ch * s, cw * s), float(background), np.float32)
     light_dir = np.asarray(light, float) / np.linalg.norm(light)
     texture_px = 64
     d = rig.aruco_dictionary
@@ -69,9 +83,17 @@ def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera, *, background: int
         a = np.array([[span / n, 0, span / 2 / n - span / 2], [0, -span / n, span / 2 - span / 2 / n], [0, 0, 1.0]])
         rt = frame[:3, [0, 1, 3]]
         hom = k @ rt @ a
-        warped = cv2.warpPerspective(tex * shade, hom, (w * s, h * s), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
-        mask = cv2.warpPerspective(np.ones_like(tex), hom, (w * s, h * s), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        warped = cv2.warpPerspective(tex * shade, hom, (cw * s, ch * s), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
+        mask = cv2.warpPerspective(np.ones_like(tex), hom, (cw * s, ch * s), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
         canvas = np.where(mask > 0, mask * np.maximum(warped, 0) + (1 - mask) * canvas, canvas).astype(np.float32)
+    if camera.distorted:
+        # each fine image pixel samples the fine pinhole canvas where its ray lands (the ray map,
+        # smooth, interpolated from the coarse pixels' rays)
+        fine = cv2.resize(look, (w * s, h * s), interpolation=cv2.INTER_LINEAR)
+        map_x = (fine[..., 0] - np.float32(x0)) * s + (s - 1) / 2
+        map_y = (fine[..., 1] - np.float32(y0)) * s + (s - 1) / 2
+        canvas = cv2.remap(canvas, map_x.astype(np.float32), map_y.astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                           borderValue=float(background))
     out = cv2.resize(canvas, (w, h), interpolation=cv2.INTER_AREA) if s > 1 else canvas
     if blur > 0:
         out = cv2.GaussianBlur(out, (0, 0), blur)

@@ -21,8 +21,11 @@ def triangulate(left: Camera, right: Camera, left_to_right, pts_left, pts_right)
     cameras; ``left_to_right`` (4x4) maps left-camera coordinates to right-camera ones."""
     import cv2
 
-    a = cv2.undistortPoints(np.asarray(pts_left, np.float64).reshape(-1, 1, 2), left.matrix, left.distortion).reshape(-1, 2)
-    b = cv2.undistortPoints(np.asarray(pts_right, np.float64).reshape(-1, 1, 2), right.matrix, right.distortion).reshape(-1, 2)
+    def rays(cam, pts):  # normalised image coordinates, the distortion undone to convergence
+        ideal = cam.undistort_points(np.asarray(pts, np.float64).reshape(-1, 2))
+        return (np.column_stack([ideal, np.ones(len(ideal))]) @ np.linalg.inv(cam.matrix).T)[:, :2]
+
+    a, b = rays(left, pts_left), rays(right, pts_right)
     p1 = np.hstack([np.eye(3), np.zeros((3, 1))])
     p2 = np.asarray(left_to_right, float)[:3]
     x = cv2.triangulatePoints(p1, p2, a.T, b.T)

@@ -121,7 +121,7 @@ class ArucoTracker:
         gray = gray_image(self.camera.check_image(image))
         out = {}
         for key, (det, _) in self._detectors.items():
-            out[key] = refine_corners(gray, detected(det, gray), self.refine)
+            out[key] = refine_corners(gray, detected(det, gray), self.refine, self.camera)
         return out
 
     def track(self, image, timestamp: float | None = None) -> dict[str, PoseEstimate]:
