@@ -106,3 +106,23 @@ def test_a_recording_survives_a_crash(tmp_path):
     seq = ev.io.read_sequence(tmp_path / "r.igs.mha")
     assert len(seq) == 4 and list(seq.transform_valid["ProbeToCamera"]) == [True, True, False, True]
     assert np.array_equal(seq.images[:, 0, 0], [0, 1, 2, 3])
+
+
+def test_tracking_demo_then_track_from_its_files(tmp_path, capsys):
+    from echovox.demo_tracking import run_tracking_demo
+
+    r = run_tracking_demo(tmp_path, frames=30, quiet=True)
+    e, s = r["edges"], r["subpix"]
+    assert r["frames"] == 30 and e["tracked"] == 1.0
+    assert e["position_median_mm"] <= 0.2 and e["rotation_median_deg"] <= 0.3, e
+    assert e["position_median_mm"] < s["position_median_mm"], (e, s)
+    d = tmp_path / "tracking"
+    demo = ev.io.read_sequence(d / "tracked.igs.mha").transforms["DodecahedronToCamera"]
+    truth = np.load(d / "true_RigToCamera.npy")
+    assert demo.shape == (30, 4, 4) and np.median(np.linalg.norm(demo[:, :3, 3] - truth[:, :3, 3], axis=1)) <= 0.2
+    # the command on the demo's files records the same poses
+    out = tmp_path / "again.igs.mha"
+    assert main(["track", "--camera", str(d / "camera.yml"), "--rig", str(d / "rig.json"), "--video", str(d / "probe.avi"), "--record", str(out),
+                 "--quiet"]) == 0
+    again = ev.io.read_sequence(out)
+    assert np.allclose(again.transforms["DodecahedronToCamera"], demo, atol=1e-6)

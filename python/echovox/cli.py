@@ -109,6 +109,10 @@ def _demo(args) -> int:
         from .demo_amode import run_amode_demo
 
         run_amode_demo(args.output_dir, frames=args.amode_frames, quiet=args.quiet)
+    if args.tracking_frames > 0:
+        from .demo_tracking import run_tracking_demo
+
+        run_tracking_demo(args.output_dir, frames=args.tracking_frames, quiet=args.quiet)
     return 0
 
 
@@ -225,12 +229,13 @@ def main(argv=None) -> int:
     rec.add_argument("--threads", type=int, help="worker threads (default: the config's, else all cores)")
     rec.add_argument("--max-bytes", type=int, help="memory budget for the volume (default 4 GiB)")
     rec.add_argument("--quiet", action="store_true", help="no progress bar")
-    demo = sub.add_parser("demo", help="simulate a tracked sweep over a built-in bone phantom, reconstruct it, check it; then track a simulated A-mode brace on a built-in bone")
+    demo = sub.add_parser("demo", help="simulate a tracked sweep over a built-in bone phantom, reconstruct it, check it; then track a simulated A-mode brace on a built-in bone, and an ArUco dodecahedron in rendered camera frames")
     demo.add_argument("--output-dir", default="echovox-demo", help="where to write the sweep, volume and slices (default ./echovox-demo)")
     demo.add_argument("--frames", type=int, default=120, help="frames in the sweep (default 120)")
     demo.add_argument("--spacing", type=float, default=0.4, help="voxel size in mm (default 0.4)")
     demo.add_argument("--threads", type=int, help="worker threads (default all cores)")
     demo.add_argument("--amode-frames", type=int, default=300, help="frames of the A-mode tracking part (default 300; 0 skips it)")
+    demo.add_argument("--tracking-frames", type=int, default=90, help="camera frames of the optical (ArUco) tracking part (default 90; 0 skips it)")
     demo.add_argument("--quiet", action="store_true", help="print nothing")
     am = sub.add_parser("amode-track", help="track a bone through an A-mode RF recording (TIFF folder, TDMS or CSV)")
     am.add_argument("recording", help="a folder of <unix_time>_<index>.tiff frames, a .tdms file or a .csv export")

@@ -32,9 +32,12 @@ def refine_corners(gray, found: dict, refine: str, camera=None) -> dict:
     the sides are fitted in its ideal pixels, where they are straight."""
     if refine != "edges":
         return found
-    from .edges import refine_edges
+    from .edges import refine_edges_many
 
-    return {k: refine_edges(gray, c, camera) for k, c in found.items()}
+    if not found:
+        return found
+    refined = refine_edges_many(gray, np.stack(list(found.values())), camera)
+    return dict(zip(found, refined))
 
 
 def gray_image(image) -> np.ndarray:

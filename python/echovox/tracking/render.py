@@ -22,6 +22,40 @@ def _marker_frame(c: np.ndarray) -> np.ndarray:
     return m
 
 
+_RAY_MAPS: dict = {}
+
+
+def _ray_map(camera: Camera, s: int):
+    """For a distorting camera and supersampling ``s``: the ideal-pixel origin (x0, y0) and size
+    (cw, ch) of the pinhole canvas that covers every ray of the image, and the remap tables
+    giving, for each fine image pixel, the fine canvas position its ray lands on (computed for
+    the coarse pixels, which is exact, and interpolated between them, the map being smooth).
+    The last camera's tables are kept: renders of a sequence share them."""
+    import cv2
+
+    key = (camera.matrix.tobytes(), camera.distortion.tobytes(), camera.size, s)
+    if key in _RAY_MAPS:
+        return _RAY_MAPS[key]
+    w, h = camera.size
+    grid = np.stack(np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float)), axis=-1)
+    look = camera.undistort_points(grid).astype(np.float32)
+    if not np.isfinite(look).all():
+        raise ValueError("render_rig: the camera's distortion does not map every pixel to a ray")
+    x0, y0 = float(np.floor(look[..., 0].min()) - 2), float(np.floor(look[..., 1].min()) - 2)
+    cw, ch = int(np.ceil(look[..., 0].max() - x0)) + 3, int(np.ceil(look[..., 1].max() - y0)) + 3
+    if cw * ch > 9 * w * h:
+        raise ValueError("render_rig: the camera's distortion spreads its image over more than 3x its size in ideal pixels "
+                         "(a fisheye-like lens this renderer does not model)")
+    fine = cv2.resize(look, (w * s, h * s), interpolation=cv2.INTER_LINEAR)
+    fine -= np.array([x0, y0], np.float32)
+    fine *= s
+    fine += (s - 1) / 2
+    maps = (np.ascontiguousarray(fine[..., 0]), np.ascontiguousarray(fine[..., 1]))
+    _RAY_MAPS.clear()
+    _RAY_MAPS[key] = (x0, y0, cw, ch, maps)
+    return _RAY_MAPS[key]
+
+
 def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera, *, background: int = 90, quiet_zone: float = 0.2, supersample: int = 4,
                blur: float = 0.0, noise: float = 0.0, light=(0.3, -0.5, 1.0), ambient: float = 0.35, seed=None) -> np.ndarray:
     """The grey image (uint8, the camera's size) of ``rig`` at ``rig_to_camera`` (4x4, mm):
@@ -40,16 +74,9 @@ def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera, *, background: int
         raise ValueError(f"supersample must be >= 1, got {supersample}")
     w, h = camera.size
     if camera.distorted:
-        # where each image pixel looks, in ideal pixels; the pinhole image is drawn over their span
-        grid = np.stack(np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float)), axis=-1)
-        look = camera.undistort_points(grid).astype(np.float32)
-        x0, y0 = np.floor(look[..., 0].min()) - 2, np.floor(look[..., 1].min()) - 2
-        cw, ch = int(np.ceil(look[..., 0].max() - x0)) + 3, int(np.ceil(look[..., 1].max() - y0)) + 3
-        if not np.isfinite(look).all() or cw * ch > 9 * w * h:
-            raise ValueError("render_rig: the camera's distortion spreads its image over more than 3x its size in ideal pixels "
-                             "(a fisheye-like lens this renderer does not model)")
+        x0, y0, cw, ch, ray_map = _ray_map(camera, s)
     else:
-        x0, y0, cw, ch = 0.0, 0.0, w, h
+        x0, y0, cw, ch, ray_map = 0.0, 0.0, w, h, None
     # the supersampled pinhole camera: its pixel (u, v) covers the coarse ideal pixel
     # (u + 0.5) / s - 0.5 + (x0, y0)
     k = camera.matrix.copy()
@@ -83,17 +110,22 @@ def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera, *, background: int
         a = np.array([[span / n, 0, span / 2 / n - span / 2], [0, -span / n, span / 2 - span / 2 / n], [0, 0, 1.0]])
         rt = frame[:3, [0, 1, 3]]
         hom = k @ rt @ a
-        warped = cv2.warpPerspective(tex * shade, hom, (cw * s, ch * s), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
-        mask = cv2.warpPerspective(np.ones_like(tex), hom, (cw * s, ch * s), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-        canvas = np.where(mask > 0, mask * np.maximum(warped, 0) + (1 - mask) * canvas, canvas).astype(np.float32)
-    if camera.distorted:
-        # each fine image pixel samples the fine pinhole canvas where its ray lands (the ray map,
-        # smooth, interpolated from the coarse pixels' rays)
-        fine = cv2.resize(look, (w * s, h * s), interpolation=cv2.INTER_LINEAR)
-        map_x = (fine[..., 0] - np.float32(x0)) * s + (s - 1) / 2
-        map_y = (fine[..., 1] - np.float32(y0)) * s + (s - 1) / 2
-        canvas = cv2.remap(canvas, map_x.astype(np.float32), map_y.astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                           borderValue=float(background))
+        # drawn only over the marker's bounding box in the canvas
+        quad = np.array([[-0.5, -0.5, 1], [n - 0.5, -0.5, 1], [n - 0.5, n - 0.5, 1], [-0.5, n - 0.5, 1]]) @ hom.T
+        quad = quad[:, :2] / quad[:, 2:]
+        bx0, by0 = (max(0, int(np.floor(v)) - 2) for v in quad.min(axis=0))
+        bx1, by1 = min(cw * s, int(np.ceil(quad[:, 0].max())) + 3), min(ch * s, int(np.ceil(quad[:, 1].max())) + 3)
+        if bx1 <= bx0 or by1 <= by0:
+            continue
+        box = np.array([[1.0, 0, -bx0], [0, 1, -by0], [0, 0, 1]]) @ hom
+        roi = (bx1 - bx0, by1 - by0)
+        warped = cv2.warpPerspective(tex * shade, box, roi, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
+        mask = cv2.warpPerspective(np.ones_like(tex), box, roi, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        under = canvas[by0:by1, bx0:bx1]
+        canvas[by0:by1, bx0:bx1] = np.where(mask > 0, mask * np.maximum(warped, 0) + (1 - mask) * under, under)
+    if ray_map is not None:
+        # each fine image pixel samples the fine pinhole canvas where its ray lands
+        canvas = cv2.remap(canvas, ray_map[0], ray_map[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
     out = cv2.resize(canvas, (w, h), interpolation=cv2.INTER_AREA) if s > 1 else canvas
     if blur > 0:
         out = cv2.GaussianBlur(out, (0, 0), blur)
