@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from .. import _core
@@ -15,7 +13,6 @@ METHODS = ("onset", "peak", "matched")
 ENVELOPES = ("rectified", "hilbert")
 
 
-@dataclass(frozen=True)
 class Echoes:
     """The echo of each transducer (arrays of shape (n_transducers,), or (F, n_transducers)
     from :meth:`EchoDetector.detect_many`).
@@ -26,15 +23,26 @@ class Echoes:
     envelope's spread (medians of the means and standard deviations of blocks of 96 samples:
     noise alone stays below about 4), 0 where no echo; ``sharpness``: the second-derivative peak
     of the envelope on the echo's rising slope over the noise's spread, per microsecond squared; ``valid``: an echo with at least the detector's
-    threshold confidence (depth is still given for weaker ones)."""
+    threshold confidence (depth is still given for weaker ones).
 
-    depth: np.ndarray
-    confidence: np.ndarray
-    sharpness: np.ndarray
-    valid: np.ndarray
+    A plain record (slots, no checks: it is made once per frame in real-time loops)."""
+
+    __slots__ = ("depth", "confidence", "sharpness", "valid")
+
+    def __init__(self, depth: np.ndarray, confidence: np.ndarray, sharpness: np.ndarray, valid: np.ndarray):
+        self.depth = depth
+        self.confidence = confidence
+        self.sharpness = sharpness
+        self.valid = valid
 
     def __len__(self) -> int:
         return len(self.depth)
+
+    def __repr__(self) -> str:
+        return f"Echoes(depth={self.depth!r}, confidence={self.confidence!r}, sharpness={self.sharpness!r}, valid={self.valid!r})"
+
+
+_I16 = np.dtype(np.int16)
 
 
 def _frames(frames, name: str = "frame") -> np.ndarray:
@@ -149,10 +157,18 @@ class EchoDetector:
 
     def detect(self, frame) -> Echoes:
         """The echoes of one frame, (n_transducers, n_samples) int16 or float."""
-        f = _frames(frame)
-        if f.ndim != 2:
-            raise ValueError(f"frame must have shape (n_transducers, n_samples), got {f.shape}")
-        return Echoes(*self._engine(*f.shape).detect(f))
+        # a device's frame (a C-ordered int16 array) goes straight to the engine: this is called
+        # once per frame in real-time loops, where every microsecond of Python shows
+        if type(frame) is np.ndarray and frame.dtype is _I16 and frame.flags.c_contiguous and frame.ndim == 2:
+            f = frame
+        else:
+            f = _frames(frame)
+            if f.ndim != 2:
+                raise ValueError(f"frame must have shape (n_transducers, n_samples), got {f.shape}")
+        core = self._core
+        if core is None or self._shape != f.shape:
+            core = self._engine(*f.shape)
+        return Echoes(*core.detect(f))
 
     def detect_many(self, frames) -> Echoes:
         """The echoes of a recording, (F, n_transducers, n_samples): arrays of shape (F, n_transducers)."""

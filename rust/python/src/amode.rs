@@ -33,9 +33,9 @@ fn envelope_of(name: &str) -> PyResult<Envelope> {
 }
 
 impl PyEchoDetector {
-    /// Runs `f` over the frames of `frames` (shape (..., n_lines, n_samples), int16, float32 or
-    /// float64, C-contiguous), the GIL released.
-    fn each<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>, out: &mut [Echo]) -> PyResult<()> {
+    /// Detects the echoes of every frame of `frames` (shape (..., n_lines, n_samples), int16,
+    /// float32 or float64, C-contiguous) into `out` (sized here), the GIL released.
+    fn each<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>, out: &mut Vec<Echo>) -> PyResult<()> {
         let (lines, samples) = self.inner.shape();
         let per = lines * samples;
         fn run<T: Sample + numpy::Element>(d: &mut EchoDetector, py: Python<'_>, a: &PyReadonlyArrayDyn<'_, T>, out: &mut [Echo], lines: usize, per: usize) -> PyResult<()> {
@@ -48,14 +48,13 @@ impl PyEchoDetector {
             })
             .map_err(value_error)
         }
-        let shape: Vec<usize> = frames.cast::<numpy::PyUntypedArray>().map_err(|_| PyTypeError::new_err("frame must be a numpy array"))?.shape().to_vec();
+        let array = frames.cast::<numpy::PyUntypedArray>().map_err(|_| PyTypeError::new_err("frame must be a numpy array"))?;
+        let shape = array.shape();
         let n = shape.len();
         if n < 2 || shape[n - 2] != lines || shape[n - 1] != samples {
             return Err(PyValueError::new_err(format!("frames must have shape (..., {lines}, {samples}), got {shape:?}")));
         }
-        if out.len() != shape[..n - 2].iter().product::<usize>() * lines {
-            return Err(PyValueError::new_err("internal: output size"));
-        }
+        out.resize(shape[..n - 2].iter().product::<usize>() * lines, Echo::NONE);
         let d = &mut self.inner;
         if let Ok(a) = frames.extract::<PyReadonlyArrayDyn<'py, i16>>() {
             run(d, py, &a, out, lines, per)
@@ -120,9 +119,7 @@ impl PyEchoDetector {
 
     /// The echoes of every frame of `frames` ((..., n_lines, n_samples)), flat.
     fn detect<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>) -> PyResult<Echoes<'py>> {
-        let shape: Vec<usize> = frames.cast::<numpy::PyUntypedArray>().map_err(|_| PyTypeError::new_err("frame must be a numpy array"))?.shape().to_vec();
-        let count = if shape.len() >= 2 { shape[..shape.len() - 2].iter().product::<usize>() * self.inner.shape().0 } else { 0 };
-        let mut out = vec![Echo::NONE; count];
+        let mut out = Vec::new();
         self.each(py, frames, &mut out)?;
         Ok((
             PyArray1::from_iter(py, out.iter().map(|e| e.depth)),

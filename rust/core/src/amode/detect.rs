@@ -29,7 +29,7 @@
 //! constant for a given pulse and filter setting; `offset` (mm, added to every depth) corrects
 //! it once calibrated on echoes of known depth.
 
-use super::filters::{hilbert_taps, Biquad, Lanes, LANES};
+use super::filters::{hilbert_taps, Biquad, Lanes, Unit, LANES};
 use crate::error::{CoreError, Result};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -186,9 +186,11 @@ pub struct EchoDetector {
     /// first sample past the ring-down, and each line's search range [lo, hi)
     start: usize,
     ranges: Vec<(usize, usize)>,
-    gain: Vec<f64>,
-    hp: Biquad,
-    lp: [Biquad; 2],
+    /// per sample: the signal's gain (TGC times the high-pass's gain; zero over the ring-down)
+    /// and the envelope's (times the low-pass's gains too), interleaved
+    gains: Vec<f64>,
+    /// the high-pass (or the identity) and the two low-pass sections, their gains taken out
+    sections: [Unit; 3],
     hilbert: Vec<f64>,
     /// LANES-interleaved scratch: filtered signal, envelope, matched-filter output and its envelope
     y: Vec<f64>,
@@ -198,8 +200,8 @@ pub struct EchoDetector {
     /// one line's matched-filter envelope, contiguous
     lane_env: Vec<f64>,
     /// per block of BLOCK samples of the envelope from `start` on, per lane (b * LANES + l):
-    /// sum, sum of squares, maximum
-    stats: Vec<[f64; 3]>,
+    /// sum and sum of squares
+    stats: Vec<[f64; 2]>,
     /// the block's peaks
     peaks: Peaks,
 }
@@ -264,9 +266,16 @@ impl EchoDetector {
                 r
             }
         };
-        let gain = (0..n_samples).map(|n| 10f64.powf(o.tgc * n as f64 * step / 20.0)).collect();
-        let hp = if o.highpass > 0.0 { Biquad::highpass(o.highpass, o.sampling_rate) } else { Biquad::pass() };
-        let lp = Biquad::lowpass4(o.lowpass, o.sampling_rate);
+        let unit = |b: Biquad| b.unit().ok_or_else(|| CoreError::new(format!("internal: a Butterworth section without the unit form: {b:?}")));
+        let (hp_gain, hp) = if o.highpass > 0.0 { unit(Biquad::highpass(o.highpass, o.sampling_rate))? } else { (1.0, Unit::identity()) };
+        let [lp1, lp2] = Biquad::lowpass4(o.lowpass, o.sampling_rate);
+        let ((g1, lp1), (g2, lp2)) = (unit(lp1)?, unit(lp2)?);
+        let mut gains = vec![0.0; 2 * n_samples];
+        for n in start..n_samples {
+            let tgc = 10f64.powf(o.tgc * n as f64 * step / 20.0);
+            gains[2 * n] = tgc * hp_gain;
+            gains[2 * n + 1] = tgc * hp_gain * g1 * g2;
+        }
         let size = n_samples * LANES;
         let matched = o.method == Method::Matched;
         Ok(EchoDetector {
@@ -275,16 +284,15 @@ impl EchoDetector {
             step,
             start,
             ranges,
-            gain,
-            hp,
-            lp,
+            gains,
+            sections: [hp, lp1, lp2],
             hilbert: hilbert_taps(HILBERT_HALF),
             y: vec![0.0; size],
             e: vec![0.0; size],
             c: if matched { vec![0.0; size] } else { Vec::new() },
             ce: if matched { vec![0.0; size] } else { Vec::new() },
             lane_env: if matched { vec![0.0; n_samples] } else { Vec::new() },
-            stats: vec![[0.0; 3]; (n_samples - start).div_ceil(BLOCK).max(1) * LANES],
+            stats: vec![[0.0; 2]; (n_samples - start).div_ceil(BLOCK).max(1) * LANES],
             peaks: Peaks::new(),
             o,
         })
@@ -335,7 +343,7 @@ impl EchoDetector {
             &frame[i * ns..(i + 1) * ns]
         });
         let rectified = self.o.envelope == Envelope::Rectified;
-        let filters = [self.hp, self.lp[0], self.lp[1]];
+        let filters = self.sections;
         // each lane's search range as sample numbers (a padding lane's is empty)
         let lo: [f64; LANES] = std::array::from_fn(|l| if l < lanes { self.ranges[first + l].0 as f64 } else { 0.0 });
         let hi: [f64; LANES] = std::array::from_fn(|l| if l < lanes { self.ranges[first + l].1 as f64 } else { 0.0 });
@@ -344,24 +352,24 @@ impl EchoDetector {
         let mut done = false;
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F (and so AVX2)
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq") {
+                // SAFETY: the CPU has AVX-512F and DQ (and so AVX2)
                 unsafe {
                     if keep_signal {
-                        fused_avx512::<T, true>(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                        fused_avx512::<T, true>(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
                     } else {
-                        fused_avx512::<T, false>(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                        fused_avx512::<T, false>(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
                     }
                 };
                 done = true;
             } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
                 // SAFETY: the CPU has AVX2 and FMA
-                unsafe { fused_avx2(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks) };
+                unsafe { fused_avx2(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks) };
                 done = true;
             }
         }
         if !done {
-            fused(&lines, &mut self.y, &mut self.e, &self.gain, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks);
+            fused(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks);
         }
         if !rectified {
             analytic_envelope(&self.y, &mut self.e, &self.hilbert, ns);
@@ -478,17 +486,16 @@ impl EchoDetector {
         let (start, ns) = (self.start, self.n_samples);
         for (b, chunk) in self.stats.chunks_exact_mut(LANES).enumerate() {
             let (a, z) = (start + b * BLOCK, (start + (b + 1) * BLOCK).min(ns));
-            let (mut s, mut s2, mut mx) = ([0.0; LANES], [0.0; LANES], [0.0f64; LANES]);
+            let (mut s, mut s2) = ([0.0; LANES], [0.0; LANES]);
             for n in a..z {
                 let v: &[f64; LANES] = self.e[n * LANES..(n + 1) * LANES].try_into().unwrap();
                 for l in 0..LANES {
                     s[l] += v[l];
                     s2[l] = v[l].mul_add(v[l], s2[l]);
-                    mx[l] = if mx[l] > v[l] { mx[l] } else { v[l] };
                 }
             }
             for l in 0..LANES {
-                chunk[l] = [s[l], s2[l], mx[l]];
+                chunk[l] = [s[l], s2[l]];
             }
         }
     }
@@ -499,7 +506,7 @@ impl EchoDetector {
         let blocks = len / BLOCK;
         let (mut means, mut sds) = ([0.0; MAX_BLOCKS], [0.0; MAX_BLOCKS]);
         let mut count = 0;
-        let mut put = |st: [f64; 3], n: f64| {
+        let mut put = |st: [f64; 2], n: f64| {
             let mean = st[0] / n;
             means[count] = mean;
             sds[count] = (st[1] / n - mean * mean).max(0.0).sqrt();
@@ -526,8 +533,9 @@ impl EchoDetector {
             return Echo::NONE;
         }
         let matched = self.o.method == Method::Matched;
-        let e = |n: usize| self.e[n * LANES + l];
-        let at = |n: usize| if matched { env[n] } else { e(n) };
+        // the line's envelope: its matched-filter envelope, or lane l of the scratch
+        let (buf, stride, lane) = if matched { (env, 1, 0) } else { (&self.e[..], LANES, l) };
+        let at = |n: usize| buf[n * stride + lane];
         let k = if matched {
             let mut k = lo;
             for n in lo..hi {
@@ -590,10 +598,13 @@ impl EchoDetector {
     }
 }
 
-/// The fused per-sample loop over a block of LANES lines: high-pass, gain (zero over the
-/// ring-down), stored interleaved in `y` (lane l of sample n at n * LANES + l); with
-/// `rectified`, the rectified envelope (the two low-pass sections) stored in `e` and its block
-/// statistics from `start` on in `stats`. `f`: high-pass, low-pass 1, low-pass 2.
+/// The fused per-sample loop over a block of LANES lines: the high-pass (a unit section, the
+/// identity when off) and the signal's gain (zero over the ring-down), stored interleaved in
+/// `y` (lane l of sample n at n * LANES + l); with `rectified`, the envelope: the high-passed
+/// samples times the envelope's gain (which holds the low-pass's gains too), rectified, through
+/// the two low-pass unit sections, stored in `e`, with its block statistics from `start` on in
+/// `stats` and each lane's peaks. `gains`: two per sample (signal, envelope); `f`: high-pass,
+/// low-pass 1, low-pass 2.
 #[allow(clippy::too_many_arguments)]
 fn fused<T: Sample>(
     lines: &[&[T]; LANES],
@@ -601,48 +612,45 @@ fn fused<T: Sample>(
     e: &mut [f64],
     gains: &[f64],
     start: usize,
-    f: &[Biquad; 3],
+    f: &[Unit; 3],
     rectified: bool,
-    stats: &mut [[f64; 3]],
+    stats: &mut [[f64; 2]],
     bounds: &[[f64; LANES]; 2],
     peaks: &mut Peaks,
 ) {
-    let ns = gains.len();
+    let ns = gains.len() / 2;
     let (mut hp, mut lp, mut lp2) = (Lanes::new(), Lanes::new(), Lanes::new());
-    let (mut sum, mut sq, mut mx) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    let (mut sum, mut sq) = ([0.0; LANES], [0.0; LANES]);
     for n in 0..ns {
-        let mut x: [f64; LANES] = std::array::from_fn(|l| lines[l][n].value());
-        hp.step(&f[0], &mut x);
-        let g = if n < start { 0.0 } else { gains[n] };
-        for v in x.iter_mut() {
-            *v *= g;
+        let mut u: [f64; LANES] = std::array::from_fn(|l| lines[l][n].value());
+        hp.unit_step(&f[0], &mut u);
+        let (gy, ge) = (gains[2 * n], gains[2 * n + 1]);
+        for l in 0..LANES {
+            y[n * LANES + l] = u[l] * gy;
         }
-        y[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
-        if rectified && n < start {
+        if !rectified {
+            continue;
+        }
+        if n < start {
             // blanked: the low-pass input is zero and so is its state
             e[n * LANES..(n + 1) * LANES].fill(0.0);
-        } else if rectified {
-            for v in x.iter_mut() {
-                *v = v.abs();
+            continue;
+        }
+        let mut x: [f64; LANES] = std::array::from_fn(|l| (u[l] * ge).abs());
+        lp.unit_step(&f[1], &mut x);
+        lp2.unit_step(&f[2], &mut x);
+        e[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
+        peaks.take(n, &x, &bounds[0], &bounds[1]);
+        for l in 0..LANES {
+            sum[l] += x[l];
+            sq[l] = x[l].mul_add(x[l], sq[l]);
+        }
+        if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
+            let b = (n - start) / BLOCK;
+            for l in 0..LANES {
+                stats[b * LANES + l] = [sum[l], sq[l]];
             }
-            lp.step(&f[1], &mut x);
-            lp2.step(&f[2], &mut x);
-            e[n * LANES..(n + 1) * LANES].copy_from_slice(&x);
-            peaks.take(n, &x, &bounds[0], &bounds[1]);
-            {
-                for l in 0..LANES {
-                    sum[l] += x[l];
-                    sq[l] = x[l].mul_add(x[l], sq[l]);
-                    mx[l] = if mx[l] > x[l] { mx[l] } else { x[l] };
-                }
-                if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
-                    let b = (n - start) / BLOCK;
-                    for l in 0..LANES {
-                        stats[b * LANES + l] = [sum[l], sq[l], mx[l]];
-                    }
-                    (sum, sq, mx) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
-                }
-            }
+            (sum, sq) = ([0.0; LANES], [0.0; LANES]);
         }
     }
 }
@@ -660,24 +668,24 @@ unsafe fn fused_avx2<T: Sample>(
     e: &mut [f64],
     gains: &[f64],
     start: usize,
-    f: &[Biquad; 3],
+    f: &[Unit; 3],
     rectified: bool,
-    stats: &mut [[f64; 3]],
+    stats: &mut [[f64; 2]],
     bounds: &[[f64; LANES]; 2],
     peaks: &mut Peaks,
 ) {
     use std::arch::x86_64::*;
     const H: usize = LANES / 4;
     const _: () = assert!(LANES % 4 == 0);
-    let ns = gains.len();
+    let ns = gains.len() / 2;
     assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
     assert!(stats.len() >= (ns - start.min(ns)).div_ceil(BLOCK) * LANES);
     let c = |v: f64| _mm256_set1_pd(v);
-    let k = f.map(|q| [c(q.b[0]), c(q.b[1]), c(q.b[2]), c(q.a[0]), c(q.a[1])]);
+    let k = f.map(|q| [c(q.c1), c(q.a[0]), c(q.a[1])]);
     let zero = _mm256_setzero_pd();
     struct State {
         s: [[[__m256d; 2]; 3]; H],
-        acc: [[__m256d; 3]; H],
+        acc: [[__m256d; 2]; H],
         /// per set: range bounds, the peak inside and where, the peak outside
         lo: [__m256d; H],
         hi: [__m256d; H],
@@ -686,28 +694,29 @@ unsafe fn fused_avx2<T: Sample>(
     let ld = |a: &[f64; LANES], h: usize| _mm256_loadu_pd(a.as_ptr().add(4 * h));
     let mut st = State {
         s: [[[zero; 2]; 3]; H],
-        acc: [[zero; 3]; H],
+        acc: [[zero; 2]; H],
         lo: std::array::from_fn(|h| ld(&bounds[0], h)),
         hi: std::array::from_fn(|h| ld(&bounds[1], h)),
         pk: std::array::from_fn(|h| [ld(&peaks.inside, h), ld(&peaks.at, h), ld(&peaks.outside, h)]),
     };
     #[inline(always)]
-    unsafe fn step(k: &[__m256d; 5], s: &mut [__m256d; 2], x: __m256d) -> __m256d {
-        // y = b0 x + s1; s1 = (b1 x + s2) - a1 y; s2 = b2 x - a2 y, fused as in `Lanes::step`
-        let yv = _mm256_fmadd_pd(k[0], x, s[0]);
-        s[0] = _mm256_fnmadd_pd(k[3], yv, _mm256_fmadd_pd(k[1], x, s[1]));
-        s[1] = _mm256_fnmadd_pd(k[4], yv, _mm256_mul_pd(k[2], x));
+    unsafe fn step(k: &[__m256d; 3], s: &mut [__m256d; 2], x: __m256d) -> __m256d {
+        // y = x + s1; s1 = (c1 x + s2) - a1 y; s2 = x - a2 y, fused as in `Lanes::unit_step`
+        let yv = _mm256_add_pd(x, s[0]);
+        s[0] = _mm256_fnmadd_pd(k[1], yv, _mm256_fmadd_pd(k[0], x, s[1]));
+        s[1] = _mm256_fnmadd_pd(k[2], yv, x);
         yv
     }
     /// One sample `x[h]` (one vector per set of lanes) at `n`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn sample(st: &mut State, k: &[[__m256d; 5]; 3], n: usize, x: [__m256d; H], g: f64, start: usize, ns: usize, rectified: bool, yp: *mut f64, ep: *mut f64, stats: &mut [[f64; 3]]) {
-        let g = _mm256_set1_pd(g);
-        let mut out = [_mm256_setzero_pd(); H];
+    unsafe fn sample(st: &mut State, k: &[[__m256d; 3]; 3], n: usize, x: [__m256d; H], g: *const f64, start: usize, ns: usize, rectified: bool, yp: *mut f64,
+                     ep: *mut f64, stats: &mut [[f64; 2]]) {
+        let gy = _mm256_set1_pd(*g.add(2 * n));
+        let mut u = [_mm256_setzero_pd(); H];
         for h in 0..H {
-            out[h] = _mm256_mul_pd(step(&k[0], &mut st.s[h][0], x[h]), g);
-            _mm256_storeu_pd(yp.add(n * LANES + 4 * h), out[h]);
+            u[h] = step(&k[0], &mut st.s[h][0], x[h]);
+            _mm256_storeu_pd(yp.add(n * LANES + 4 * h), _mm256_mul_pd(u[h], gy));
         }
         if !rectified {
             return;
@@ -719,15 +728,15 @@ unsafe fn fused_avx2<T: Sample>(
             }
             return;
         }
+        let ge = _mm256_set1_pd(*g.add(2 * n + 1));
         for h in 0..H {
-            let a = _mm256_andnot_pd(_mm256_set1_pd(-0.0), out[h]);
+            let a = _mm256_andnot_pd(_mm256_set1_pd(-0.0), _mm256_mul_pd(u[h], ge));
             let l1 = step(&k[1], &mut st.s[h][1], a);
             let l2 = step(&k[2], &mut st.s[h][2], l1);
             _mm256_storeu_pd(ep.add(n * LANES + 4 * h), l2);
             let acc = &mut st.acc[h];
             acc[0] = _mm256_add_pd(acc[0], l2);
             acc[1] = _mm256_fmadd_pd(l2, l2, acc[1]);
-            acc[2] = _mm256_max_pd(acc[2], l2);
             let nv = _mm256_set1_pd(n as f64);
             let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(nv, st.lo[h]), _mm256_cmp_pd::<_CMP_LT_OQ>(nv, st.hi[h]));
             let pk = &mut st.pk[h];
@@ -739,19 +748,18 @@ unsafe fn fused_avx2<T: Sample>(
         if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
             let b = (n - start) / BLOCK;
             for h in 0..H {
-                let mut v = [[0.0; 4]; 3];
+                let mut v = [[0.0; 4]; 2];
                 for (q, acc) in v.iter_mut().zip(&st.acc[h]) {
                     _mm256_storeu_pd(q.as_mut_ptr(), *acc);
                 }
                 for l in 0..4 {
-                    stats[b * LANES + 4 * h + l] = [v[0][l], v[1][l], v[2][l]];
+                    stats[b * LANES + 4 * h + l] = [v[0][l], v[1][l]];
                 }
-                st.acc[h] = [_mm256_setzero_pd(); 3];
+                st.acc[h] = [_mm256_setzero_pd(); 2];
             }
         }
     }
-    let (yp, ep) = (y.as_mut_ptr(), e.as_mut_ptr());
-    let gain = |n: usize| if n < start { 0.0 } else { *gains.get_unchecked(n) };
+    let (yp, ep, gp) = (y.as_mut_ptr(), e.as_mut_ptr(), gains.as_ptr());
     let mut n = 0;
     let i16s = lines.map(|l| T::as_i16(l));
     if i16s.iter().all(|l| l.is_some()) {
@@ -767,7 +775,7 @@ unsafe fn fused_avx2<T: Sample>(
             }
             for i in 0..4 {
                 let x: [__m256d; H] = std::array::from_fn(|h| _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(v[h][i])));
-                sample(&mut st, &k, n + i, x, gain(n + i), start, ns, rectified, yp, ep, stats);
+                sample(&mut st, &k, n + i, x, gp, start, ns, rectified, yp, ep, stats);
             }
             n += 4;
         }
@@ -777,7 +785,7 @@ unsafe fn fused_avx2<T: Sample>(
             let v = |l: usize| lines[4 * h + l].get_unchecked(n).value();
             _mm256_set_pd(v(3), v(2), v(1), v(0))
         });
-        sample(&mut st, &k, n, x, gain(n), start, ns, rectified, yp, ep, stats);
+        sample(&mut st, &k, n, x, gp, start, ns, rectified, yp, ep, stats);
         n += 1;
     }
     for h in 0..H {
@@ -787,12 +795,68 @@ unsafe fn fused_avx2<T: Sample>(
     }
 }
 
+/// Where the lanes' search ranges begin and end, in order: the mask of the lanes whose range
+/// holds a sample changes only there, so the AVX-512 loop keeps it as a mask instead of
+/// comparing every sample against both bounds.
+struct RangeEdges {
+    at: [usize; 2 * LANES],
+    on: [u32; 2 * LANES],
+    off: [u32; 2 * LANES],
+    count: usize,
+    next: usize,
+    i: usize,
+}
+
+impl RangeEdges {
+    fn new(bounds: &[[f64; LANES]; 2]) -> Self {
+        const _: () = assert!(LANES <= 32);
+        let mut r = RangeEdges { at: [0; 2 * LANES], on: [0; 2 * LANES], off: [0; 2 * LANES], count: 0, next: usize::MAX, i: 0 };
+        // (sample, lane, whether the range begins); a range's beginning sorts before its end at
+        // the same sample (an empty range), so that it ends up off
+        let mut ev: [(usize, bool, usize); 2 * LANES] = [(usize::MAX, false, 0); 2 * LANES];
+        for l in 0..LANES {
+            let (lo, hi) = (bounds[0][l] as usize, bounds[1][l] as usize);
+            ev[2 * l] = (lo, false, l);
+            ev[2 * l + 1] = (hi, true, l);
+        }
+        ev.sort_unstable();
+        for (at, ends, l) in ev {
+            if r.count > 0 && r.at[r.count - 1] == at {
+                // several edges at one sample: begin, then end (see above)
+                if ends {
+                    r.off[r.count - 1] |= 1 << l;
+                } else {
+                    r.on[r.count - 1] |= 1 << l;
+                }
+                continue;
+            }
+            r.at[r.count] = at;
+            (r.on[r.count], r.off[r.count]) = if ends { (0, 1 << l) } else { (1 << l, 0) };
+            r.count += 1;
+        }
+        r.next = if r.count > 0 { r.at[0] } else { usize::MAX };
+        r
+    }
+
+    /// The mask from sample `n` on (`n` increasing one by one).
+    #[inline(always)]
+    fn update(&mut self, n: usize, mask: &mut u32) {
+        if n == self.next {
+            *mask = (*mask | self.on[self.i]) & !self.off[self.i];
+            self.i += 1;
+            self.next = if self.i < self.count { self.at[self.i] } else { usize::MAX };
+        }
+    }
+}
+
 /// `fused` in AVX-512 registers (the eight lanes of doubles in one register): the same
 /// operations in the same order; without `KEEP_SIGNAL` the filtered signal is not stored (the
-/// rectified envelope's methods do not read it again). int16 lines are loaded eight samples at a time and transposed
-/// in registers; the low-pass sections are skipped over the ring-down.
+/// rectified envelope's methods do not read it again). int16 lines are loaded eight samples
+/// at a time, transposed in registers and converted through 64-bit integers (AVX-512DQ); the
+/// low-pass sections are skipped over the ring-down; which lanes' ranges hold the sample is a
+/// mask kept up to date at the ranges' edges.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2")]
+#[target_feature(enable = "avx512f,avx512dq,avx2")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
     lines: &[&[T]; LANES],
@@ -800,43 +864,46 @@ unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
     e: &mut [f64],
     gains: &[f64],
     start: usize,
-    f: &[Biquad; 3],
+    f: &[Unit; 3],
     rectified: bool,
-    stats: &mut [[f64; 3]],
+    stats: &mut [[f64; 2]],
     bounds: &[[f64; LANES]; 2],
     peaks: &mut Peaks,
 ) {
     use std::arch::x86_64::*;
     const H: usize = LANES / 8;
     const _: () = assert!(LANES % 8 == 0);
-    let ns = gains.len();
+    let ns = gains.len() / 2;
     assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
     assert!(stats.len() >= (ns - start.min(ns)).div_ceil(BLOCK) * LANES);
     let c = |v: f64| _mm512_set1_pd(v);
-    let k = f.map(|q| [c(q.b[0]), c(q.b[1]), c(q.b[2]), c(q.a[0]), c(q.a[1])]);
+    let k = f.map(|q| [c(q.c1), c(q.a[0]), c(q.a[1])]);
     let zero = _mm512_setzero_pd();
     let mut s = [[[zero; 2]; 3]; H];
-    let mut acc = [[zero; 3]; H];
+    let mut acc = [[zero; 2]; H];
     let ld = |a: &[f64; LANES], h: usize| _mm512_loadu_pd(a.as_ptr().add(8 * h));
-    let (lo, hi): ([__m512d; H], [__m512d; H]) = (std::array::from_fn(|h| ld(&bounds[0], h)), std::array::from_fn(|h| ld(&bounds[1], h)));
     let mut pk: [[__m512d; 3]; H] = std::array::from_fn(|h| [ld(&peaks.inside, h), ld(&peaks.at, h), ld(&peaks.outside, h)]);
+    let mut edges = RangeEdges::new(bounds);
+    let mut inside = 0u32;
+    // the sample number in every lane
+    let mut nv = zero;
+    let one_more = _mm512_set1_pd(1.0);
     #[inline(always)]
-    unsafe fn step(k: &[__m512d; 5], s: &mut [__m512d; 2], x: __m512d) -> __m512d {
-        // y = b0 x + s1; s1 = (b1 x + s2) - a1 y; s2 = b2 x - a2 y, fused as in `Lanes::step`
-        let yv = _mm512_fmadd_pd(k[0], x, s[0]);
-        s[0] = _mm512_fnmadd_pd(k[3], yv, _mm512_fmadd_pd(k[1], x, s[1]));
-        s[1] = _mm512_fnmadd_pd(k[4], yv, _mm512_mul_pd(k[2], x));
+    unsafe fn step(k: &[__m512d; 3], s: &mut [__m512d; 2], x: __m512d) -> __m512d {
+        // y = x + s1; s1 = (c1 x + s2) - a1 y; s2 = x - a2 y, fused as in `Lanes::unit_step`
+        let yv = _mm512_add_pd(x, s[0]);
+        s[0] = _mm512_fnmadd_pd(k[1], yv, _mm512_fmadd_pd(k[0], x, s[1]));
+        s[1] = _mm512_fnmadd_pd(k[2], yv, x);
         yv
     }
-    let (yp, ep) = (y.as_mut_ptr(), e.as_mut_ptr());
-    let gain = |n: usize| if n < start { 0.0 } else { *gains.get_unchecked(n) };
-    let mut one = |n: usize, x: [__m512d; H], s: &mut [[[__m512d; 2]; 3]; H], acc: &mut [[__m512d; 3]; H]| {
-        let g = _mm512_set1_pd(gain(n));
-        let mut out = [_mm512_setzero_pd(); H];
+    let (yp, ep, gp) = (y.as_mut_ptr(), e.as_mut_ptr(), gains.as_ptr());
+    let mut block_end = (start + BLOCK).min(ns);
+    let mut one = |n: usize, x: [__m512d; H], inside: u32, nv: __m512d, s: &mut [[[__m512d; 2]; 3]; H], acc: &mut [[__m512d; 2]; H]| {
+        let mut u = [_mm512_setzero_pd(); H];
         for h in 0..H {
-            out[h] = _mm512_mul_pd(step(&k[0], &mut s[h][0], x[h]), g);
+            u[h] = step(&k[0], &mut s[h][0], x[h]);
             if KEEP_SIGNAL {
-                _mm512_storeu_pd(yp.add(n * LANES + 8 * h), out[h]);
+                _mm512_storeu_pd(yp.add(n * LANES + 8 * h), _mm512_mul_pd(u[h], _mm512_set1_pd(*gp.add(2 * n))));
             }
         }
         if !rectified {
@@ -848,32 +915,33 @@ unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
             }
             return;
         }
+        let ge = _mm512_set1_pd(*gp.add(2 * n + 1));
         for h in 0..H {
-            let a = _mm512_abs_pd(out[h]);
+            let a = _mm512_abs_pd(_mm512_mul_pd(u[h], ge));
             let l1 = step(&k[1], &mut s[h][1], a);
             let l2 = step(&k[2], &mut s[h][2], l1);
             _mm512_storeu_pd(ep.add(n * LANES + 8 * h), l2);
             acc[h][0] = _mm512_add_pd(acc[h][0], l2);
             acc[h][1] = _mm512_fmadd_pd(l2, l2, acc[h][1]);
-            acc[h][2] = _mm512_max_pd(acc[h][2], l2);
-            let nv = _mm512_set1_pd(n as f64);
-            let inside = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(nv, lo[h]) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(nv, hi[h]);
-            let gt = _mm512_mask_cmp_pd_mask::<_CMP_GT_OQ>(inside, l2, pk[h][0]);
+            let m = (inside >> (8 * h)) as __mmask8;
+            let gt = _mm512_mask_cmp_pd_mask::<_CMP_GT_OQ>(m, l2, pk[h][0]);
             pk[h][0] = _mm512_mask_blend_pd(gt, pk[h][0], l2);
             pk[h][1] = _mm512_mask_blend_pd(gt, pk[h][1], nv);
-            pk[h][2] = _mm512_mask_max_pd(pk[h][2], !inside, pk[h][2], l2);
+            pk[h][2] = _mm512_mask_max_pd(pk[h][2], !m, pk[h][2], l2);
         }
-        if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
+        if n + 1 == block_end {
+            // a block of the statistics ends (BLOCK samples, or the line)
             let b = (n - start) / BLOCK;
+            block_end = (block_end + BLOCK).min(ns);
             for h in 0..H {
-                let mut v = [[0.0; 8]; 3];
+                let mut v = [[0.0; 8]; 2];
                 for (q, a) in v.iter_mut().zip(acc[h].iter()) {
                     _mm512_storeu_pd(q.as_mut_ptr(), *a);
                 }
                 for l in 0..8 {
-                    stats[b * LANES + 8 * h + l] = [v[0][l], v[1][l], v[2][l]];
+                    stats[b * LANES + 8 * h + l] = [v[0][l], v[1][l]];
                 }
-                acc[h] = [_mm512_setzero_pd(); 3];
+                acc[h] = [_mm512_setzero_pd(); 2];
             }
         }
     };
@@ -902,8 +970,10 @@ unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
                 });
             }
             for i in 0..8 {
-                let x: [__m512d; H] = std::array::from_fn(|h| _mm512_cvtepi32_pd(_mm256_cvtepi16_epi32(w[h][i])));
-                one(n + i, x, &mut s, &mut acc);
+                let x: [__m512d; H] = std::array::from_fn(|h| _mm512_cvtepi64_pd(_mm512_cvtepi16_epi64(w[h][i])));
+                edges.update(n + i, &mut inside);
+                one(n + i, x, inside, nv, &mut s, &mut acc);
+                nv = _mm512_add_pd(nv, one_more);
             }
             n += 8;
         }
@@ -913,7 +983,9 @@ unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
             let v = |l: usize| lines[8 * h + l].get_unchecked(n).value();
             _mm512_set_pd(v(7), v(6), v(5), v(4), v(3), v(2), v(1), v(0))
         });
-        one(n, x, &mut s, &mut acc);
+        edges.update(n, &mut inside);
+        one(n, x, inside, nv, &mut s, &mut acc);
+        nv = _mm512_add_pd(nv, one_more);
         n += 1;
     }
     for h in 0..H {
@@ -1134,35 +1206,47 @@ mod tests {
     }
 
     /// Runs the portable loop and each vector loop the CPU has over `lines`, and checks they
-    /// give the same bits: signal, envelope, block statistics and peaks.
+    /// give the same bits: signal, envelope, block statistics and peaks (`tgc` the TGC gain
+    /// per sample; zero over the first 40, the ring-down).
     #[cfg(target_arch = "x86_64")]
-    fn same_bits_in_every_loop<T: Sample>(lines: &[&[T]; LANES], gains: &[f64]) {
-        let ns = gains.len();
-        let f = [Biquad::highpass(3.5e6, 50e6), Biquad::lowpass4(1e6, 50e6)[0], Biquad::lowpass4(1e6, 50e6)[1]];
-        let bounds: [[f64; LANES]; 2] = [std::array::from_fn(|l| (60 + 37 * l) as f64), std::array::from_fn(|l| (300 + 41 * l) as f64)];
-        let (size, blocks) = (ns * LANES, (ns - 40).div_ceil(BLOCK) * LANES);
-        type Out = (Vec<f64>, Vec<f64>, Vec<[f64; 3]>, Peaks);
-        let fresh = || -> Out { (vec![0.0; size], vec![0.0; size], vec![[0.0; 3]; blocks], Peaks::new()) };
-        let mut want = fresh();
-        fused(lines, &mut want.0, &mut want.1, gains, 40, &f, true, &mut want.2, &bounds, &mut want.3);
-        let bits = |a: &[f64]| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-        let check = |got: &Out| {
-            assert_eq!(bits(&got.0), bits(&want.0));
-            assert_eq!(bits(&got.1), bits(&want.1));
-            assert_eq!(bits(got.2.as_flattened()), bits(want.2.as_flattened()));
-            assert_eq!(got.3, want.3);
-        };
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            let mut got = fresh();
-            // SAFETY: the CPU has AVX2 and FMA
-            unsafe { fused_avx2(lines, &mut got.0, &mut got.1, gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
-            check(&got);
-        }
-        if std::is_x86_feature_detected!("avx512f") {
-            let mut got = fresh();
-            // SAFETY: the CPU has AVX-512F
-            unsafe { fused_avx512::<T, true>(lines, &mut got.0, &mut got.1, gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
-            check(&got);
+    fn same_bits_in_every_loop<T: Sample>(lines: &[&[T]; LANES], tgc: &[f64]) {
+        let ns = tgc.len();
+        let (hg, hp) = Biquad::highpass(3.5e6, 50e6).unit().unwrap();
+        let [l1, l2] = Biquad::lowpass4(1e6, 50e6).map(|b| b.unit().unwrap());
+        // the high-pass on, then off (the identity)
+        for f in [[hp, l1.1, l2.1], [Unit::identity(), l1.1, l2.1]] {
+            let gains: Vec<f64> = tgc.iter().flat_map(|g| [g * hg, g * hg * l1.0 * l2.0]).collect();
+            let bounds: [[f64; LANES]; 2] = [std::array::from_fn(|l| (60 + 37 * l) as f64), std::array::from_fn(|l| (300 + 41 * l) as f64)];
+            let (size, blocks) = (ns * LANES, (ns - 40).div_ceil(BLOCK) * LANES);
+            type Out = (Vec<f64>, Vec<f64>, Vec<[f64; 2]>, Peaks);
+            let fresh = || -> Out { (vec![0.0; size], vec![0.0; size], vec![[0.0; 2]; blocks], Peaks::new()) };
+            let mut want = fresh();
+            fused(lines, &mut want.0, &mut want.1, &gains, 40, &f, true, &mut want.2, &bounds, &mut want.3);
+            let bits = |a: &[f64]| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            let check = |got: &Out| {
+                assert_eq!(bits(&got.0), bits(&want.0));
+                assert_eq!(bits(&got.1), bits(&want.1));
+                assert_eq!(bits(got.2.as_flattened()), bits(want.2.as_flattened()));
+                assert_eq!(got.3, want.3);
+            };
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                let mut got = fresh();
+                // SAFETY: the CPU has AVX2 and FMA
+                unsafe { fused_avx2(lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
+                check(&got);
+            }
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq") {
+                let mut got = fresh();
+                // SAFETY: the CPU has AVX-512F and DQ
+                unsafe { fused_avx512::<T, true>(lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
+                check(&got);
+                // without the signal: the rest unchanged
+                let mut lean = fresh();
+                // SAFETY: as above
+                unsafe { fused_avx512::<T, false>(lines, &mut lean.0, &mut lean.1, &gains, 40, &f, true, &mut lean.2, &bounds, &mut lean.3) };
+                lean.0 = want.0.clone();
+                check(&lean);
+            }
         }
     }
 
@@ -1171,11 +1255,11 @@ mod tests {
     fn the_vector_loops_give_the_portable_loops_bits() {
         let mut rng = Lcg(5);
         let x: Vec<Vec<f64>> = (0..LANES).map(|_| (0..700).map(|_| 1000.0 * rng.normal()).collect()).collect();
-        let gains: Vec<f64> = (0..700).map(|n| 1.0 + n as f64 * 1e-3).collect();
+        let gains: Vec<f64> = (0..700).map(|n| if n < 40 { 0.0 } else { 1.0 + n as f64 * 1e-3 }).collect();
         same_bits_in_every_loop(&std::array::from_fn(|l| &x[l][..]), &gains);
         // int16 lines (the transposed loads), an odd length for the scalar tail
         let q: Vec<Vec<i16>> = (0..LANES).map(|_| (0..701).map(|_| (3000.0 * rng.normal()) as i16).collect()).collect();
-        same_bits_in_every_loop(&std::array::from_fn(|l| &q[l][..]), &vec![1.5; 701]);
+        same_bits_in_every_loop(&std::array::from_fn(|l| &q[l][..]), &(0..701).map(|n| if n < 40 { 0.0 } else { 1.5 }).collect::<Vec<_>>());
         // no TGC: gains of 1 beyond the ring-down
         let ones: Vec<f64> = (0..701).map(|n| if n < 40 { 0.0 } else { 1.0 }).collect();
         same_bits_in_every_loop(&std::array::from_fn(|l| &q[l][..]), &ones);

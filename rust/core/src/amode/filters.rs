@@ -45,11 +45,38 @@ impl Biquad {
     }
 }
 
+/// A second-order section with its gain taken out, `(1 + c1 z^-1 + z^-2) / (1 + a1 z^-1 + a2
+/// z^-2)`: every Butterworth section is `gain` times one (`c1` = -2 for a high-pass, 2 for a
+/// low-pass), and in series the gains combine into one multiplication. The running form
+/// `y = x + s1; s1 = (c1 x + s2) - a1 y; s2 = x - a2 y` takes four operations instead of five.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Unit {
+    pub c1: f64,
+    pub a: [f64; 2],
+}
+
+impl Unit {
+    /// The identity: `(1 + z^-2) / (1 + z^-2)` with its states exactly zero throughout
+    /// (`s2 = x - 1 y = 0` and `s1 = 0 x + s2 - 0 y = 0`), so that `y = x` exactly.
+    pub fn identity() -> Self {
+        Unit { c1: 0.0, a: [0.0, 1.0] }
+    }
+}
+
+impl Biquad {
+    /// This section as `gain` times a [`Unit`] section, if it has that form (b = b0 (1, +-2,
+    /// 1), as every Butterworth section designed here).
+    pub fn unit(&self) -> Option<(f64, Unit)> {
+        let [b0, b1, b2] = self.b;
+        (b0 != 0.0 && b2 == b0 && (b1 == 2.0 * b0 || b1 == -2.0 * b0)).then(|| (b0, Unit { c1: b1 / b0, a: self.a }))
+    }
+}
+
 /// The state of one biquad over `LANES` lines (transposed direct form II, zero initial state).
 #[derive(Clone, Copy)]
 pub struct Lanes {
-    s1: [f64; LANES],
-    s2: [f64; LANES],
+    pub s1: [f64; LANES],
+    pub s2: [f64; LANES],
 }
 
 impl Lanes {
@@ -72,6 +99,26 @@ impl Lanes {
         }
         for l in 0..LANES {
             self.s2[l] = (-f.a[1]).mul_add(y[l], f.b[2] * x[l]);
+        }
+        *x = y;
+    }
+}
+
+impl Lanes {
+    /// Filters one sample of every lane in place through a [`Unit`] section, with fused
+    /// multiply-adds as the vector loops do it: `y = x + s1; s1 = (c1 x + s2) - a1 y;
+    /// s2 = x - a2 y`.
+    #[inline(always)]
+    pub fn unit_step(&mut self, f: &Unit, x: &mut [f64; LANES]) {
+        let mut y = [0.0; LANES];
+        for l in 0..LANES {
+            y[l] = x[l] + self.s1[l];
+        }
+        for l in 0..LANES {
+            self.s1[l] = (-f.a[0]).mul_add(y[l], f.c1.mul_add(x[l], self.s2[l]));
+        }
+        for l in 0..LANES {
+            self.s2[l] = (-f.a[1]).mul_add(y[l], x[l]);
         }
         *x = y;
     }
@@ -143,6 +190,34 @@ mod tests {
         assert!((gain(0.0) - 1.0).abs() < 1e-12);
         // 80 dB per decade, a little more from the bilinear warp
         assert!(gain(10e6) < 1.1e-4, "{}", gain(10e6));
+    }
+
+    #[test]
+    fn unit_sections_filter_as_their_biquads_and_the_identity_is_exact() {
+        let mut rng = 7u64;
+        let x: Vec<f64> = (0..500).map(|_| {
+            rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }).collect();
+        let rate = 50e6;
+        for f in [Biquad::highpass(3.5e6, rate), Biquad::lowpass(1e6, rate), Biquad::lowpass4(1e6, rate)[0], Biquad::lowpass4(1e6, rate)[1]] {
+            let (gain, u) = f.unit().expect("a Butterworth section has the unit form");
+            let (mut a, mut b) = (Lanes::new(), Lanes::new());
+            for &v in &x {
+                let (mut p, mut q) = ([v; LANES], [v; LANES]);
+                a.step(&f, &mut p);
+                b.unit_step(&u, &mut q);
+                assert!((p[0] - gain * q[0]).abs() <= 1e-12 * (1.0 + p[0].abs()), "{f:?}: {} vs {}", p[0], gain * q[0]);
+            }
+        }
+        assert!(Biquad::pass().unit().is_none());
+        let mut id = Lanes::new();
+        for &v in &x {
+            let mut p = [v * 1e3; LANES];
+            id.unit_step(&Unit::identity(), &mut p);
+            assert_eq!(p[0], v * 1e3);
+            assert_eq!((id.s1[0], id.s2[0]), (0.0, 0.0));
+        }
     }
 
     #[test]
