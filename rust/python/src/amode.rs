@@ -1,7 +1,7 @@
 //! Bindings of echovox_core::amode: the echo detector.
 
 use echovox_core::amode::detect::{DetectorOptions, Echo, EchoDetector, Envelope, Method, Sample};
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
@@ -38,8 +38,12 @@ impl PyEchoDetector {
     fn each<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>, out: &mut Vec<Echo>) -> PyResult<()> {
         let (lines, samples) = self.inner.shape();
         let per = lines * samples;
-        fn run<T: Sample + numpy::Element>(d: &mut EchoDetector, py: Python<'_>, a: &PyReadonlyArrayDyn<'_, T>, out: &mut [Echo], lines: usize, per: usize) -> PyResult<()> {
-            let s = slice_of(a, "frame")?;
+        fn run<T: Sample + numpy::Element>(d: &mut EchoDetector, py: Python<'_>, a: &Bound<'_, PyArrayDyn<T>>, out: &mut [Echo], lines: usize, per: usize) -> PyResult<()> {
+            // SAFETY: the samples are only read, during this call; no code of this extension
+            // ever holds a user's array mutably (rust-numpy's borrow tracking, which costs a
+            // few microseconds per frame, guards against nothing more: writes from Python
+            // itself are not tracked either way)
+            let s = unsafe { a.as_slice() }.map_err(|_| PyValueError::new_err("frame must be a C-contiguous array"))?;
             py.detach(|| {
                 for (k, o) in out.chunks_exact_mut(lines).enumerate() {
                     d.detect(&s[k * per..(k + 1) * per], o)?;
@@ -56,12 +60,12 @@ impl PyEchoDetector {
         }
         out.resize(shape[..n - 2].iter().product::<usize>() * lines, Echo::NONE);
         let d = &mut self.inner;
-        if let Ok(a) = frames.extract::<PyReadonlyArrayDyn<'py, i16>>() {
-            run(d, py, &a, out, lines, per)
-        } else if let Ok(a) = frames.extract::<PyReadonlyArrayDyn<'py, f32>>() {
-            run(d, py, &a, out, lines, per)
-        } else if let Ok(a) = frames.extract::<PyReadonlyArrayDyn<'py, f64>>() {
-            run(d, py, &a, out, lines, per)
+        if let Ok(a) = frames.cast::<PyArrayDyn<i16>>() {
+            run(d, py, a, out, lines, per)
+        } else if let Ok(a) = frames.cast::<PyArrayDyn<f32>>() {
+            run(d, py, a, out, lines, per)
+        } else if let Ok(a) = frames.cast::<PyArrayDyn<f64>>() {
+            run(d, py, a, out, lines, per)
         } else {
             Err(PyTypeError::new_err("frames must be int16, float32 or float64"))
         }
