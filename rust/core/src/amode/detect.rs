@@ -204,6 +204,10 @@ pub struct EchoDetector {
     stats: Vec<[f64; 2]>,
     /// the block's peaks
     peaks: Peaks,
+    /// how many blocks' statistics the noise level is the median of, and the comparators of a
+    /// sorting network over that many (padded to a power of two)
+    noise_blocks: usize,
+    network: Vec<(u8, u8)>,
 }
 
 impl EchoDetector {
@@ -278,6 +282,7 @@ impl EchoDetector {
         }
         let size = n_samples * LANES;
         let matched = o.method == Method::Matched;
+        let noise_blocks = noise_block_numbers(n_samples - start).count();
         Ok(EchoDetector {
             n_lines,
             n_samples,
@@ -294,6 +299,8 @@ impl EchoDetector {
             lane_env: if matched { vec![0.0; n_samples] } else { Vec::new() },
             stats: vec![[0.0; 2]; (n_samples - start).div_ceil(BLOCK).max(1) * LANES],
             peaks: Peaks::new(),
+            noise_blocks,
+            network: sorting_network(noise_blocks.next_power_of_two()),
             o,
         })
     }
@@ -438,13 +445,14 @@ impl EchoDetector {
             }
             let mut env = std::mem::take(&mut self.lane_env);
             let matched = self.o.method == Method::Matched;
+            let noise = if matched { [[0.0; 2]; LANES] } else { self.group_noise() };
             for l in 0..lanes {
                 if matched {
                     for n in 0..self.n_samples {
                         env[n] = self.ce[n * LANES + l];
                     }
                 }
-                out[first + l] = self.line_echo(first + l, l, &env);
+                out[first + l] = self.line_echo(first + l, l, &env, noise[l]);
             }
             self.lane_env = env;
             first += LANES;
@@ -500,34 +508,68 @@ impl EchoDetector {
         }
     }
 
-    /// The medians of the envelope's block means and standard deviations of lane `l`.
-    fn noise(&self, l: usize) -> (f64, f64) {
-        let len = self.n_samples - self.start;
-        let blocks = len / BLOCK;
-        let (mut means, mut sds) = ([0.0; MAX_BLOCKS], [0.0; MAX_BLOCKS]);
-        let mut count = 0;
-        let mut put = |st: [f64; 2], n: f64| {
-            let mean = st[0] / n;
-            means[count] = mean;
-            sds[count] = (st[1] / n - mean * mean).max(0.0).sqrt();
-            count += 1;
-        };
-        if blocks == 0 {
-            put(self.stats[l], len.max(1) as f64);
-        } else {
-            let stride = blocks.div_ceil(MAX_BLOCKS);
-            let mut b = 0;
-            while b < blocks {
-                put(self.stats[b * LANES + l], BLOCK as f64);
-                b += stride;
+    /// The medians of the envelope's block means and standard deviations, the noise's level
+    /// and spread, of every lane of the scratch: over the blocks `noise_block_numbers` picks,
+    /// all lanes at once (a sorting network over the blocks, applied lane by lane). The median
+    /// standard deviation is the square root of the median variance (the root is monotonic).
+    fn group_noise(&self) -> [[f64; 2]; LANES] {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F
+                return unsafe { self.group_noise_avx512() };
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2
+                return unsafe { self.group_noise_avx2() };
             }
         }
-        median_pair(&mut means[..count], &mut sds[..count])
+        self.group_noise_portable()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn group_noise_avx512(&self) -> [[f64; 2]; LANES] {
+        self.group_noise_portable()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn group_noise_avx2(&self) -> [[f64; 2]; LANES] {
+        self.group_noise_portable()
+    }
+
+    #[inline(always)]
+    fn group_noise_portable(&self) -> [[f64; 2]; LANES] {
+        let len = self.n_samples - self.start;
+        let per = 1.0 / if len < BLOCK { len.max(1) as f64 } else { BLOCK as f64 };
+        let (count, rows) = (self.noise_blocks, self.noise_blocks.next_power_of_two());
+        // one row per block, one column per lane; the padding rows sort last
+        let (mut means, mut vars) = ([[0.0; LANES]; MAX_BLOCKS], [[0.0; LANES]; MAX_BLOCKS]);
+        for (r, b) in noise_block_numbers(len).enumerate() {
+            let st: &[[f64; 2]; LANES] = self.stats[b * LANES..(b + 1) * LANES].try_into().unwrap();
+            for l in 0..LANES {
+                let mean = st[l][0] * per;
+                means[r][l] = mean;
+                vars[r][l] = st[l][1] * per - mean * mean;
+            }
+        }
+        let mut median = |x: &mut [[f64; LANES]; MAX_BLOCKS]| -> [f64; LANES] {
+            x[count..rows].fill([f64::INFINITY; LANES]);
+            for &(i, j) in &self.network {
+                let (a, b) = (x[i as usize], x[j as usize]);
+                x[i as usize] = std::array::from_fn(|l| if a[l] < b[l] { a[l] } else { b[l] });
+                x[j as usize] = std::array::from_fn(|l| if a[l] < b[l] { b[l] } else { a[l] });
+            }
+            x[count / 2]
+        };
+        let (m, v) = (median(&mut means), median(&mut vars));
+        std::array::from_fn(|l| [m[l], v[l].max(0.0).sqrt()])
     }
 
     /// The echo of line `line` (lane `l` of the scratch); `env` is the line's matched-filter
-    /// envelope for `Matched`.
-    fn line_echo(&self, line: usize, l: usize, env: &[f64]) -> Echo {
+    /// envelope for `Matched`, `noise` the lane's noise level and spread otherwise.
+    fn line_echo(&self, line: usize, l: usize, env: &[f64], noise: [f64; 2]) -> Echo {
         let (lo, hi) = self.ranges[line];
         if hi < lo + 3 {
             return Echo::NONE;
@@ -562,7 +604,7 @@ impl EchoDetector {
         // the noise level and spread: medians of the envelope's means and standard deviations
         // over blocks of the line beyond the ring-down (the matched output only exists over the
         // search range), so that the line's echoes do not raise them
-        let (level, spread) = if matched { block_medians(&env[lo..hi]) } else { self.noise(l) };
+        let (level, spread) = if matched { block_medians(&env[lo..hi]) } else { (noise[0], noise[1]) };
         let confidence = if spread > 0.0 { (peak - level) / spread } else { f64::INFINITY };
         // the rising slope: back from the peak while the envelope falls (to its foot in the
         // noise), down to 5% of the peak
@@ -995,6 +1037,40 @@ unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
     }
 }
 
+/// The blocks of the line (of `len` samples beyond the ring-down) whose statistics give the
+/// noise level: every block, or at most `MAX_BLOCKS` spread evenly over them (the single,
+/// partial block of a line shorter than one block).
+fn noise_block_numbers(len: usize) -> impl Iterator<Item = usize> {
+    let blocks = len / BLOCK;
+    let stride = blocks.div_ceil(MAX_BLOCKS).max(1);
+    (0..blocks.max(1)).step_by(stride)
+}
+
+/// The comparators of Batcher's odd-even merge sort over `n` (a power of two) values: applied
+/// in order as compare-exchanges, they sort any input.
+fn sorting_network(n: usize) -> Vec<(u8, u8)> {
+    assert!(n.is_power_of_two() && n <= 256);
+    let mut out = Vec::new();
+    let mut p = 1;
+    while p < n {
+        let mut k = p;
+        while k >= 1 {
+            let mut j = k % p;
+            while j + k < n {
+                for i in 0..k.min(n - j - k) {
+                    if (i + j) / (2 * p) == (i + j + k) / (2 * p) {
+                        out.push(((i + j) as u8, (i + j + k) as u8));
+                    }
+                }
+                j += 2 * k;
+            }
+            k /= 2;
+        }
+        p *= 2;
+    }
+    out
+}
+
 /// Samples per block of the noise statistics.
 const BLOCK: usize = 96;
 const MAX_BLOCKS: usize = 64;
@@ -1263,6 +1339,39 @@ mod tests {
         // no TGC: gains of 1 beyond the ring-down
         let ones: Vec<f64> = (0..701).map(|n| if n < 40 { 0.0 } else { 1.0 }).collect();
         same_bits_in_every_loop(&std::array::from_fn(|l| &q[l][..]), &ones);
+    }
+
+    #[test]
+    fn the_sorting_networks_sort_and_the_noise_is_the_medians_of_the_blocks() {
+        let mut rng = Lcg(21);
+        for n in [1usize, 2, 4, 8, 16, 32, 64] {
+            let net = sorting_network(n);
+            for _ in 0..50 {
+                // ties included
+                let mut x: Vec<f64> = (0..n).map(|_| (rng.normal() * 3.0).round()).collect();
+                for &(i, j) in &net {
+                    if x[j as usize] < x[i as usize] {
+                        x.swap(i as usize, j as usize);
+                    }
+                }
+                assert!(x.windows(2).all(|w| w[0] <= w[1]), "{n}: {x:?}");
+            }
+        }
+        // the group's noise is the per-lane medians, as the matched method's block_medians takes them
+        for ns in [60, 200, 1500, 9000] {
+            let mut d = detector(Method::Peak, LANES, None);
+            d = EchoDetector::new(d.o.clone(), LANES, ns, None).unwrap();
+            let frame: Vec<f64> = (0..LANES * ns).map(|_| 50.0 * rng.normal()).collect();
+            let mut sig = vec![0.0; frame.len()];
+            let mut env = vec![0.0; frame.len()];
+            d.filtered(&frame, &mut sig, &mut env).unwrap();
+            let noise = d.group_noise();
+            for l in 0..LANES {
+                let want = block_medians(&env[l * ns + d.start..(l + 1) * ns]);
+                let (a, b) = (noise[l], [want.0, want.1]);
+                assert!((a[0] - b[0]).abs() <= 1e-9 * b[0].abs() && (a[1] - b[1]).abs() <= 1e-9 * b[1].abs(), "{ns} {l}: {a:?} vs {b:?}");
+            }
+        }
     }
 
     #[test]
