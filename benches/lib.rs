@@ -50,3 +50,23 @@ pub fn grid_for(poses: &[[f64; 16]], width: usize, height: usize, spacing: f64) 
     let dims = [0, 1, 2].map(|r| ((hi[r] - lo[r]) / spacing).ceil() as usize + 1);
     echovox_core::volume::Grid { origin: lo, spacing: [spacing; 3], dims }
 }
+
+/// An A-mode frame of 30 x 1500 int16 samples (50 MHz): a 7.5 MHz echo per line at 5..20 mm over noise.
+pub fn amode_frame() -> Vec<i16> {
+    let (lines, samples, rate) = (30, 1500, 50e6);
+    let mut seed = 1u64;
+    let mut noise = move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 600.0
+    };
+    let mut f = vec![0i16; lines * samples];
+    for l in 0..lines {
+        let t0 = 2.0 * (5.0 + 0.5 * l as f64) / 1590e3;
+        for n in 0..samples {
+            let t = n as f64 / rate - t0;
+            let v = 3000.0 * (-0.5 * (t / 0.083e-6).powi(2)).exp() * (2.0 * std::f64::consts::PI * 7.5e6 * t).cos() + noise();
+            f[l * samples + n] = v as i16;
+        }
+    }
+    f
+}

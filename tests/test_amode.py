@@ -73,6 +73,22 @@ def test_misses_and_bones_outside_the_window_are_flagged(bone):
     assert e.valid[2:].all() and np.all(np.abs(e.depth[2:] - sim.depth[2:]) < 0.2)
 
 
+def test_a_frame_in_any_memory_layout_gives_the_same_echoes(bone):
+    brace, rest = ev.amode.brace_on_bone(bone, n=12, levels=1, window=4.0)
+    frame = ev.amode.simulate_rf(brace, bone, rest, seed=2).frame
+    det = EchoDetector(50e6, windows=brace.windows)
+    want = det.detect(frame)
+    assert want.valid.all()
+    wider = np.zeros((frame.shape[0], frame.shape[1] + 37), np.int16)
+    wider[:, 5:5 + frame.shape[1]] = frame
+    for f in (np.asfortranarray(frame), wider[:, 5:5 + frame.shape[1]], frame[::-1][::-1], frame.astype(np.float64), frame.tolist()):
+        got = det.detect(f)
+        for name in ("depth", "confidence", "sharpness", "valid"):
+            assert np.array_equal(getattr(got, name), getattr(want, name), equal_nan=True), name
+    with pytest.raises(ValueError, match="shape"):
+        det.detect(frame[None])
+
+
 def test_noise_alone_is_rarely_an_echo():
     rng = np.random.default_rng(1)
     for envelope in ("rectified", "hilbert"):

@@ -157,9 +157,10 @@ class EchoDetector:
 
     def detect(self, frame) -> Echoes:
         """The echoes of one frame, (n_transducers, n_samples) int16 or float."""
-        # a device's frame (a C-ordered int16 array) goes straight to the engine: this is called
-        # once per frame in real-time loops, where every microsecond of Python shows
-        if type(frame) is np.ndarray and frame.dtype is _I16 and frame.flags.c_contiguous and frame.ndim == 2:
+        # a device's frame (an int16 array) goes straight to the engine (which reads it in place,
+        # or copies a strided view): this is called once per frame in real-time loops, where
+        # every microsecond of Python shows
+        if type(frame) is np.ndarray and frame.dtype is _I16 and frame.ndim == 2:
             f = frame
         else:
             f = _frames(frame)

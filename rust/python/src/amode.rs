@@ -10,6 +10,8 @@ use crate::{slice_of, value_error};
 #[pyclass(module = "echovox._core", name = "EchoDetector")]
 pub struct PyEchoDetector {
     inner: EchoDetector,
+    /// the last call's echoes (kept, so that a frame's call allocates only its arrays)
+    out: Vec<Echo>,
 }
 
 /// (depth, confidence, sharpness, valid), each of the leading shape.
@@ -34,16 +36,25 @@ fn envelope_of(name: &str) -> PyResult<Envelope> {
 
 impl PyEchoDetector {
     /// Detects the echoes of every frame of `frames` (shape (..., n_lines, n_samples), int16,
-    /// float32 or float64, C-contiguous) into `out` (sized here), the GIL released.
+    /// float32 or float64, read in place when C-contiguous) into `out` (sized here), the GIL
+    /// released.
     fn each<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>, out: &mut Vec<Echo>) -> PyResult<()> {
         let (lines, samples) = self.inner.shape();
         let per = lines * samples;
-        fn run<T: Sample + numpy::Element>(d: &mut EchoDetector, py: Python<'_>, a: &Bound<'_, PyArrayDyn<T>>, out: &mut [Echo], lines: usize, per: usize) -> PyResult<()> {
+        fn run<T: Sample + numpy::Element + Copy>(d: &mut EchoDetector, py: Python<'_>, a: &Bound<'_, PyArrayDyn<T>>, out: &mut [Echo], lines: usize, per: usize) -> PyResult<()> {
             // SAFETY: the samples are only read, during this call; no code of this extension
             // ever holds a user's array mutably (rust-numpy's borrow tracking, which costs a
             // few microseconds per frame, guards against nothing more: writes from Python
             // itself are not tracked either way)
-            let s = unsafe { a.as_slice() }.map_err(|_| PyValueError::new_err("frame must be a C-contiguous array"))?;
+            // (any other layout, Fortran order included, is copied in C order first)
+            let copy: Vec<T>;
+            let s = match a.is_c_contiguous().then(|| unsafe { a.as_slice() }) {
+                Some(Ok(s)) => s,
+                _ => {
+                    copy = a.readonly().as_array().iter().copied().collect();
+                    &copy
+                }
+            };
             py.detach(|| {
                 for (k, o) in out.chunks_exact_mut(lines).enumerate() {
                     d.detect(&s[k * per..(k + 1) * per], o)?;
@@ -69,6 +80,21 @@ impl PyEchoDetector {
         } else {
             Err(PyTypeError::new_err("frames must be int16, float32 or float64"))
         }
+    }
+}
+
+/// One field of every echo as a new numpy array, written in place (no intermediate vector, no
+/// owner object besides the array).
+fn column<'py, T: numpy::Element + Copy>(py: Python<'py>, out: &[Echo], field: impl Fn(&Echo) -> T) -> Bound<'py, PyArray1<T>> {
+    // SAFETY: the new array is C-contiguous, of out.len() elements, and every one is written
+    // before it is handed to Python
+    unsafe {
+        let a = PyArray1::<T>::new(py, out.len(), false);
+        let p = a.data();
+        for (i, e) in out.iter().enumerate() {
+            p.add(i).write(field(e));
+        }
+        a
     }
 }
 
@@ -118,19 +144,16 @@ impl PyEchoDetector {
             }
             None => None,
         };
-        Ok(PyEchoDetector { inner: EchoDetector::new(o, n_lines, n_samples, w.as_deref()).map_err(value_error)? })
+        Ok(PyEchoDetector { inner: EchoDetector::new(o, n_lines, n_samples, w.as_deref()).map_err(value_error)?, out: Vec::new() })
     }
 
     /// The echoes of every frame of `frames` ((..., n_lines, n_samples)), flat.
     fn detect<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>) -> PyResult<Echoes<'py>> {
-        let mut out = Vec::new();
-        self.each(py, frames, &mut out)?;
-        Ok((
-            PyArray1::from_iter(py, out.iter().map(|e| e.depth)),
-            PyArray1::from_iter(py, out.iter().map(|e| e.confidence)),
-            PyArray1::from_iter(py, out.iter().map(|e| e.sharpness)),
-            PyArray1::from_iter(py, out.iter().map(|e| e.valid)),
-        ))
+        let mut out = std::mem::take(&mut self.out);
+        let done = self.each(py, frames, &mut out);
+        let arrays = done.map(|_| (column(py, &out, |e| e.depth), column(py, &out, |e| e.confidence), column(py, &out, |e| e.sharpness), column(py, &out, |e| e.valid)));
+        self.out = out;
+        arrays
     }
 
     /// The high-passed, gain-compensated lines and their envelopes.

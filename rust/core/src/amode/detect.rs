@@ -208,6 +208,8 @@ pub struct EchoDetector {
     /// sorting network over that many (padded to a power of two)
     noise_blocks: usize,
     network: Vec<(u8, u8)>,
+    /// the network's rows: the blocks' means, then their variances (one column per lane)
+    rows: Vec<[f64; LANES]>,
 }
 
 impl EchoDetector {
@@ -301,6 +303,7 @@ impl EchoDetector {
             peaks: Peaks::new(),
             noise_blocks,
             network: sorting_network(noise_blocks.next_power_of_two()),
+            rows: vec![[0.0; LANES]; 2 * noise_blocks.next_power_of_two()],
             o,
         })
     }
@@ -512,7 +515,7 @@ impl EchoDetector {
     /// and spread, of every lane of the scratch: over the blocks `noise_block_numbers` picks,
     /// all lanes at once (a sorting network over the blocks, applied lane by lane). The median
     /// standard deviation is the square root of the median variance (the root is monotonic).
-    fn group_noise(&self) -> [[f64; 2]; LANES] {
+    fn group_noise(&mut self) -> [[f64; 2]; LANES] {
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("avx512f") {
@@ -529,23 +532,23 @@ impl EchoDetector {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn group_noise_avx512(&self) -> [[f64; 2]; LANES] {
+    unsafe fn group_noise_avx512(&mut self) -> [[f64; 2]; LANES] {
         self.group_noise_portable()
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn group_noise_avx2(&self) -> [[f64; 2]; LANES] {
+    unsafe fn group_noise_avx2(&mut self) -> [[f64; 2]; LANES] {
         self.group_noise_portable()
     }
 
     #[inline(always)]
-    fn group_noise_portable(&self) -> [[f64; 2]; LANES] {
+    fn group_noise_portable(&mut self) -> [[f64; 2]; LANES] {
         let len = self.n_samples - self.start;
         let per = 1.0 / if len < BLOCK { len.max(1) as f64 } else { BLOCK as f64 };
         let (count, rows) = (self.noise_blocks, self.noise_blocks.next_power_of_two());
         // one row per block, one column per lane; the padding rows sort last
-        let (mut means, mut vars) = ([[0.0; LANES]; MAX_BLOCKS], [[0.0; LANES]; MAX_BLOCKS]);
+        let (means, vars) = self.rows.split_at_mut(rows);
         for (r, b) in noise_block_numbers(len).enumerate() {
             let st: &[[f64; 2]; LANES] = self.stats[b * LANES..(b + 1) * LANES].try_into().unwrap();
             for l in 0..LANES {
@@ -554,16 +557,17 @@ impl EchoDetector {
                 vars[r][l] = st[l][1] * per - mean * mean;
             }
         }
-        let mut median = |x: &mut [[f64; LANES]; MAX_BLOCKS]| -> [f64; LANES] {
-            x[count..rows].fill([f64::INFINITY; LANES]);
-            for &(i, j) in &self.network {
+        let network = &self.network;
+        let median = |x: &mut [[f64; LANES]]| -> [f64; LANES] {
+            x[count..].fill([f64::INFINITY; LANES]);
+            for &(i, j) in network {
                 let (a, b) = (x[i as usize], x[j as usize]);
                 x[i as usize] = std::array::from_fn(|l| if a[l] < b[l] { a[l] } else { b[l] });
                 x[j as usize] = std::array::from_fn(|l| if a[l] < b[l] { b[l] } else { a[l] });
             }
             x[count / 2]
         };
-        let (m, v) = (median(&mut means), median(&mut vars));
+        let (m, v) = (median(means), median(vars));
         std::array::from_fn(|l| [m[l], v[l].max(0.0).sqrt()])
     }
 
