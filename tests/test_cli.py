@@ -58,10 +58,11 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     assert main(args + ["--search", "--output-dir", str(tmp_path / "out2")]) == 0
     searched = ev.io.read_sequence(tmp_path / "out2" / "BoneToBrace.igs.mha").transforms["BoneToBrace"]
     assert np.abs(searched[:, :3, 3] - demo_poses[:, :3, 3]).max() < 0.5
-    # errors name the file
+    # errors name the file, and leave no output folder behind
     assert main(["amode-track", str(tmp_path / "missing"), "--brace", str(d / "brace.json"), "--mesh", str(d / "bone.stl"),
-                 "--init", str(d / "init_BoneToBrace.txt"), "--quiet"]) == 2
+                 "--init", str(d / "init_BoneToBrace.txt"), "--quiet", "--output-dir", str(tmp_path / "out3")]) == 2
     assert "missing" in capsys.readouterr().err
+    assert not (tmp_path / "out3").exists()
 
 
 def test_track_replays_a_video_and_records_a_plus_sequence(shared_data, tmp_path, capsys):

@@ -147,7 +147,6 @@ def _amode_track_checked(args, amode, SurfaceModel, STATUSES) -> int:
                              threshold=args.threshold, offset=args.offset)
     read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}
     out = Path(args.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
     summary = amode.track_recording(args.recording, brace, model, _load_pose(args.init), det, out_csv=csv_path, out_sequence=seq_path,
                                     search=args.search, progress=not args.quiet,

@@ -41,8 +41,11 @@ def track_recording(recording, brace: Brace, model, bone_to_brace, detector: Ech
     around that pose first (a rough initial pose: within about 10 mm and 30 degrees).
 
     Writes ``out_csv`` (per frame: time, index, status, rms, valid echoes, then BoneToBrace row
-    by row) and ``out_sequence`` (a PLUS sequence of the ``BoneToBrace`` transform, invalid
-    where the tracker kept the previous pose), frame by frame as chunks are done. Returns a
+    by row; flushed after every chunk of frames, so that an interrupted run keeps what it
+    tracked) and, at the end, ``out_sequence`` (a PLUS sequence of the ``BoneToBrace`` transform,
+    invalid where the tracker kept the previous pose; written to a temporary name, then
+    renamed). Their folders are made once the recording has given its first frame, so that a
+    recording that cannot be read leaves nothing behind. Returns a
     summary: frames, dropped frames, the processing rate, valid echoes per frame, residuals and
     the count of each status. ``rate`` counts the pipeline's time (frames/s), ``wall_rate`` the
     whole run, reading the files and writing the outputs included."""
@@ -63,6 +66,9 @@ def track_recording(recording, brace: Brace, model, bone_to_brace, detector: Ech
         init = multistart_icp(model, pts[ok], init)[0].transform
     pipe = Pipeline(brace, detector, BoneTracker(model, init, **opts))
     times, indices, poses, status, rms, valid = [], [], [], [], [], []
+    for out in (out_csv, out_sequence):
+        if out:
+            Path(out).parent.mkdir(parents=True, exist_ok=True)
     csv_file = open(out_csv, "w", newline="") if out_csv else None
     writer = csv.writer(csv_file) if csv_file else None
     if writer:
@@ -88,6 +94,8 @@ def track_recording(recording, brace: Brace, model, bone_to_brace, detector: Ech
             valid.append(int(res.valid_points[k]))
             if writer:
                 writer.writerow([repr(float(t[k])), batch[k][2], STATUSES[status[-1]], f"{rms[-1]:.6g}", valid[-1]] + [repr(float(v)) for v in b2b[k].ravel()])
+        if csv_file:
+            csv_file.flush()
         bar.update(len(batch))
 
     try:
