@@ -530,7 +530,7 @@ def amode_cases(repeats, quick):
     """Echo detection of one 30 x 1500 int16 frame beside the same filters and peak search in
     scipy.signal + numpy, and the whole RF-to-pose pipeline in frames per second."""
     import scipy.signal as ss
-    from echovox.sample import sample_bone
+    from echovox.demo.samples import sample_bone
     model = ev.SurfaceModel(*sample_bone())
     brace30, rest30 = ev.amode.brace_on_bone(model, n=30, window=4.0, seed=1)
     frame = ev.amode.simulate_rf(brace30, model, rest30, seed=1).frame

@@ -9,7 +9,7 @@ import echovox as ev
 from echovox import transforms as tf
 from echovox.amode import Brace, EchoDetector, Transducer
 from echovox.io import FormatError
-from echovox.sample import sample_bone
+from echovox.demo.samples import sample_bone
 
 
 @pytest.fixture(scope="module")

@@ -2,6 +2,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import echovox as ev
 from echovox import transforms as tf
@@ -28,12 +29,12 @@ def test_info_on_a_real_file_and_on_errors(plus_images, tmp_path, capsys):
 
 
 def test_console_script_runs():
-    r = subprocess.run([sys.executable, "-m", "echovox.cli", "info", "--help"], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "echovox", "info", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "built-in sample" in r.stdout
 
 
 def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
-    from echovox.demo_amode import run_amode_demo
+    from echovox.demo.amode import run_amode_demo
 
     r = run_amode_demo(tmp_path, frames=80, quiet=True)
     assert r["statuses"] == {"tracked": 80}
@@ -95,22 +96,54 @@ def test_track_replays_a_video_and_records_a_plus_sequence(shared_data, tmp_path
 def test_a_recording_survives_a_crash(tmp_path):
     from echovox.stream import Recorder
 
-    rec = Recorder(tmp_path / "r.igs.mha", ["ProbeToCamera"])
-    for k in range(5):
-        rec.write(k / 30, {"ProbeToCamera": np.eye(4) if k != 2 else None}, np.full((8, 10), k, np.uint8))
-    # the process dies here (no close); the last frame's pixels are cut short
-    rec._frames.close()
-    rec._journal.close()
-    raw = (tmp_path / "r.igs.mha.frames").read_bytes()
-    (tmp_path / "r.igs.mha.frames").write_bytes(raw[:-7])
-    Recorder.recover(tmp_path / "r.igs.mha")
-    seq = ev.io.read_sequence(tmp_path / "r.igs.mha")
+    # a process records five frames and dies without closing the recording
+    script = (
+        "import os, sys, time, numpy as np\n"
+        "from echovox.stream import Recorder\n"
+        "rec = Recorder(sys.argv[1], ['ProbeToCamera'])\n"
+        "for k in range(5):\n"
+        "    rec.write(k / 30, {'ProbeToCamera': np.eye(4) if k != 2 else None}, np.full((8, 10), k, np.uint8))\n"
+        "while rec.frames_written < 5:\n"
+        "    time.sleep(0.01)\n"
+        "os._exit(9)\n"
+    )
+    path = tmp_path / "r.igs.mha"
+    r = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True)
+    assert r.returncode == 9, r.stderr
+    assert not path.exists()
+    # the last frame's pixels were cut short on disk: it is left out, the others come back
+    chunks = tmp_path / "r.igs.mha.frames.z"
+    chunks.write_bytes(chunks.read_bytes()[:-3])
+    Recorder.recover(path)
+    seq = ev.io.read_sequence(path)
     assert len(seq) == 4 and list(seq.transform_valid["ProbeToCamera"]) == [True, True, False, True]
-    assert np.array_equal(seq.images[:, 0, 0], [0, 1, 2, 3])
+    assert np.array_equal(seq.images[:, 0, 0], [0, 1, 2, 3]) and np.all(seq.images[3] == 3)
+    assert not chunks.exists() and not (tmp_path / "r.igs.mha.journal.csv").exists()
+
+
+def test_recorder_writes_colour_frames_losslessly_in_every_format(tmp_path):
+    from echovox.stream import Recorder
+
+    rng = np.random.default_rng(3)
+    frames = [rng.integers(0, 256, (72, 128, 3), dtype=np.uint8) for _ in range(6)]
+    frames[2][:] = 7  # a flat frame (long runs) beside noisy ones
+    for name in ("a.igs.mha", "a.igs.mhd", "a.igs.nrrd"):
+        with Recorder(tmp_path / name, ["ProbeToCamera"], queue_frames=2) as rec:
+            for k, f in enumerate(frames):
+                rec.write(k * 0.04, {"ProbeToCamera": np.diag([1.0, 2.0, 3.0, 1.0])}, f)
+        seq = ev.io.read_sequence(tmp_path / name)
+        assert seq.images.shape == (6, 72, 128, 3)
+        assert all(np.array_equal(seq.images[k], f[..., ::-1]) for k, f in enumerate(frames))  # BGR in, RGB stored
+        assert np.allclose(seq.timestamps, np.arange(6) * 0.04) and seq.transforms["ProbeToCamera"][0, 1, 1] == 2.0
+        assert rec.frames_written == 6 and rec.write_rate > 0
+    with pytest.raises(ValueError, match="PLUS sequence"):
+        Recorder(tmp_path / "a.avi", ["ProbeToCamera"])
+    with pytest.raises(FileNotFoundError, match="folder"):
+        Recorder(tmp_path / "missing" / "a.igs.mha", ["ProbeToCamera"])
 
 
 def test_tracking_demo_then_track_from_its_files(tmp_path, capsys):
-    from echovox.demo_tracking import run_tracking_demo
+    from echovox.demo.tracking import run_tracking_demo
 
     r = run_tracking_demo(tmp_path, frames=30, quiet=True)
     e, s = r["edges"], r["subpix"]

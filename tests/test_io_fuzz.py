@@ -7,7 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from echovox.io import FormatError, read_sequence, write_sequence
-from echovox.sample import sample_sequence
+from echovox.demo.samples import sample_sequence
 
 
 @pytest.fixture(scope="module")

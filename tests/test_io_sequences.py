@@ -7,7 +7,7 @@ import pytest
 import echovox as ev
 from echovox.io import FormatError, TrackedSequence, read_sequence, write_sequence
 from echovox.io.orientation import from_mf, to_mf
-from echovox.sample import sample_sequence
+from echovox.demo.samples import sample_sequence
 
 SEQUENCE_FILES = [
     "ColorNrrdSample.igs.nrrd", "NrrdSample.igs.nrrd", "NwirePhantomFreehand.igs.mha",

@@ -61,12 +61,12 @@ def test_closest_points_equal_brute_force_on_the_tibia(tibia):
         assert abs(dist[got.triangle[i]] - best) < 1e-9
         assert np.linalg.norm(got.points[i] - q[got.triangle[i]]) < 1e-6
         assert np.isclose(np.linalg.norm(got.normal[i]), 1.0)
-        if got.feature[i] == ev.surface.FACE:
+        if got.feature[i] == ev.registration.surface.FACE:
             assert np.allclose(got.normal[i], normals[got.triangle[i]], atol=1e-12)
         seen.add(int(got.feature[i]))
         # the sign: the query lies on the side of the feature's normal it says
         assert np.sign(np.dot(p - got.points[i], got.normal[i])) == np.sign(got.distance[i]) or abs(got.distance[i]) < 1e-12
-    assert seen == {ev.surface.FACE, ev.surface.EDGE, ev.surface.VERTEX}
+    assert seen == {ev.registration.surface.FACE, ev.registration.surface.EDGE, ev.registration.surface.VERTEX}
 
 
 def test_points_off_the_surface_along_the_normal_are_outside(tibia):
@@ -114,7 +114,7 @@ def test_degenerate_triangles_and_duplicate_vertices():
     assert m.degenerate_triangles == 1
     got = m.closest_points([[1.5, -0.2, -0.2]])
     # nearest to the vertex at (1, 0, 0), given twice: its pseudo-normal points away from the solid
-    assert got.feature[0] == ev.surface.VERTEX and got.distance[0] > 0
+    assert got.feature[0] == ev.registration.surface.VERTEX and got.distance[0] > 0
     assert np.dot(got.normal[0], [1, -0.2, -0.2]) > 0.5
     assert m.closest_points([[0.1, 0.1, 0.1]]).distance[0] < 0
 

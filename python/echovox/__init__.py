@@ -4,23 +4,24 @@ Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
 ``FromToTo`` (``p_to = T @ p_from``); quaternions are scalar-last (x, y, z, w).
 """
 
-from . import amode, io, tracking, transforms
+from . import amode, io, registration, stream, tracking, transforms, volume
 from ._core import __version__
 from .filter import SavgolStream, savgol
-from .reconstruct import reconstruct
-from .reconstruction import Fan, HoleFilling, VolumeReconstructor, grid_from_frames
-from .prereg import LandmarkCandidate, StartCandidate, landmark_preregister, multistart_icp, region_points
-from .register import IcpResult, RigidRegistration, icp, rigid_register
+from .registration import (BoneTracker, ClosestPoints, IcpResult, LandmarkCandidate, NearestVertices, RayHits, RigidRegistration,
+                           StartCandidate, SurfaceModel, TrackState, TrackStates, anatomical_frame, icp, landmark_preregister,
+                           multistart_icp, region_points, rigid_register)
 from .repository import TransformRepository
 from .resample import nearest_indices, resample_poses, resample_sequence_transform
-from .surface import ClosestPoints, NearestVertices, RayHits, SurfaceModel
-from .track import BoneTracker, TrackState, TrackStates, anatomical_frame
+from .volume import Fan, HoleFilling, VolumeReconstructor, grid_from_frames, reconstruct
 
 __all__ = [
     "__version__",
     "amode",
     "io",
+    "registration",
+    "stream",
     "tracking",
+    "volume",
     "transforms",
     "resample_poses",
     "nearest_indices",

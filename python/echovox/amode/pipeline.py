@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import transforms as tf
-from ..track import BoneTracker, TrackState, TrackStates
+from ..registration.bone_tracker import BoneTracker, TrackState, TrackStates
 from .brace import Brace
 from .detector import EchoDetector, Echoes
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import transforms as tf
 from .._checks import as_float_array, as_positive
-from ..surface import SurfaceModel
+from ..registration.surface import SurfaceModel
 from .brace import Brace, Transducer
 from .detector import _pulse_sigma
 

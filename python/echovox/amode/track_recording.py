@@ -11,8 +11,8 @@ import numpy as np
 
 from .. import io
 from .. import transforms as tf
-from ..prereg import multistart_icp
-from ..track import STATUSES, BoneTracker
+from ..registration.prereg import multistart_icp
+from ..registration.bone_tracker import STATUSES, BoneTracker
 from .brace import Brace
 from .detector import EchoDetector
 from .pipeline import Pipeline

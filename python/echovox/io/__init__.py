@@ -2,7 +2,7 @@
 volumes (NRRD, MetaImage) and triangle meshes (STL, PLY, OBJ)."""
 
 from .errors import FormatError
-from .sequence import read_sequence, write_sequence
+from .sequence import is_volume_file, read_sequence, write_sequence
 from .tracked_sequence import TrackedSequence
 from .volume import Volume, read_volume, write_volume
 

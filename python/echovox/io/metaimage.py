@@ -133,38 +133,46 @@ def read_pixels(header: MetaHeader, count: int, dtype: np.dtype) -> np.ndarray:
     return np.frombuffer(raw, dtype=dtype).astype(dtype.newbyteorder("="), copy=False)
 
 
-def write(path, fields: list[tuple[str, str]], data: np.ndarray, compressed: bool) -> None:
+def write(path, fields: list[tuple[str, str]], data: np.ndarray, compressed: bool, stream=None) -> None:
     """Writes ``fields`` (without the data-layout ones, which this adds) and ``data`` (written
-    in C order, little endian). ``.mhd`` writes a detached ``.raw`` / ``.zraw`` beside it."""
+    in C order, little endian). ``.mhd`` writes a detached ``.raw`` / ``.zraw`` beside it.
+    ``stream``: an object with ``size`` and ``copy_to(file)`` giving the finished zlib stream of
+    ``data`` (compressed elsewhere, e.g. frame by frame while recording); ``data`` then serves
+    only for its type and may be a broadcast view."""
     path = Path(path)
-    arr = np.ascontiguousarray(data)
-    arr = arr.astype(arr.dtype.newbyteorder("<"), copy=False)
-    key = arr.dtype.str[1:]
+    key = np.dtype(data.dtype).newbyteorder("<").str[1:]
     if key not in DTYPE_TO_MET:
-        raise TypeError(f"pixel type {arr.dtype} cannot be written to MetaImage")
-    payload = arr.tobytes()
-    if compressed and payload:
-        payload = compress(payload, "zlib")
+        raise TypeError(f"pixel type {data.dtype} cannot be written to MetaImage")
+    if stream is not None:
+        if not compressed:
+            raise ValueError("a prepared stream is compressed data")
+        payload = stream
+    else:
+        arr = np.ascontiguousarray(data)
+        payload = arr.astype(arr.dtype.newbyteorder("<"), copy=False).tobytes()
+        if compressed and payload:
+            payload = compress(payload, "zlib")
     layout = [
         ("BinaryData", "True"),
         ("BinaryDataByteOrderMSB", "False"),
         ("CompressedData", "True" if compressed else "False"),
     ]
     if compressed:
-        layout.append(("CompressedDataSize", str(len(payload))))
+        layout.append(("CompressedDataSize", str(payload.size if stream is not None else len(payload))))
     head = [("ObjectType", "Image")] + [kv for kv in fields if kv[0] == "NDims"]
     rest = [kv for kv in fields if kv[0] != "NDims"]
     detached = path.suffix.lower() == ".mhd"
     data_name = path.with_suffix(".zraw" if compressed else ".raw").name if detached else "LOCAL"
     text = "".join(f"{k} = {v}\n" for k, v in head + layout + rest + [("ElementType", DTYPE_TO_MET[key]), ("ElementDataFile", data_name)])
     tmp = path.with_name(path.name + ".part")
+    put = (lambda fh: payload.copy_to(fh)) if stream is not None else (lambda fh: fh.write(payload))
     with open(tmp, "wb") as fh:
         fh.write(text.encode("latin-1"))
         if not detached:
-            fh.write(payload)
+            put(fh)
     if detached:
         data_tmp = path.with_name(data_name + ".part")
         with open(data_tmp, "wb") as fh:
-            fh.write(payload)
+            put(fh)
         os.replace(data_tmp, path.with_name(data_name))
     os.replace(tmp, path)

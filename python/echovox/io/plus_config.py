@@ -20,7 +20,7 @@ class PlusConfig:
     """What a PLUS configuration says about reconstruction. ``options`` holds the keyword
     arguments of :class:`echovox.VolumeReconstructor` (spacing, interpolation, compounding,
     clip_rectangle, fan, plus_compatible, ...); ``hole_filling`` the hole-filling methods in
-    order (empty when FillHoles is OFF); ``transforms`` the CoordinateDefinitions by name
+    order, each a dict of :class:`echovox.HoleFilling`'s fields (empty when FillHoles is OFF); ``transforms`` the CoordinateDefinitions by name
     ("ImageToProbe": 4x4); ``attributes`` every attribute of the element as written."""
 
     path: Path
@@ -144,8 +144,6 @@ def read_plus_config(path) -> PlusConfig:
         hf = vr.find("HoleFilling")
         if hf is None:
             raise FormatError(path, f"{el}/HoleFilling", "FillHoles is ON but there is no HoleFilling element")
-        from ..reconstruction import HoleFilling
-
         for i, e in enumerate(hf.findall("HoleFillingElement")):
             where = f"HoleFillingElement[{i}]"
             kind = (e.get("Type") or "").strip().upper()
@@ -156,14 +154,14 @@ def read_plus_config(path) -> PlusConfig:
                 return _numbers(path, where, key, e.get(key), 1, kind_)[0]
 
             if kind == "STICK":
-                cfg.hole_filling.append(HoleFilling("stick", stick_length_limit=need("StickLengthLimit", int),
-                                                    sticks=need("NumberOfSticksToUse", int)))
+                cfg.hole_filling.append({"kind": "stick", "stick_length_limit": need("StickLengthLimit", int),
+                                         "sticks": need("NumberOfSticksToUse", int)})
             elif kind in ("GAUSSIAN", "GAUSSIAN_ACCUMULATION"):
-                cfg.hole_filling.append(HoleFilling(kind.lower(), size=need("Size", int), stdev=need("Stdev"),
-                                                    min_ratio=need("MinimumKnownVoxelsRatio")))
+                cfg.hole_filling.append({"kind": kind.lower(), "size": need("Size", int), "stdev": need("Stdev"),
+                                         "min_ratio": need("MinimumKnownVoxelsRatio")})
             elif kind in ("DISTANCE_WEIGHT_INVERSE", "NEAREST_NEIGHBOR"):
-                cfg.hole_filling.append(HoleFilling(kind.lower(), size=need("Size", int),
-                                                    min_ratio=need("MinimumKnownVoxelsRatio")))
+                cfg.hole_filling.append({"kind": kind.lower(), "size": need("Size", int),
+                                         "min_ratio": need("MinimumKnownVoxelsRatio")})
             else:
                 raise FormatError(path, f"{where}/@Type", f"unknown hole filling type {e.get('Type')!r}")
         if not cfg.hole_filling:

@@ -129,11 +129,11 @@ class MarkerTrajectories:
 
     def poses(self, names=None, reference=None) -> tuple[np.ndarray, np.ndarray]:
         """The rigid body the markers ``names`` (default: all) form, as (N, 4, 4) BodyToGlobal
-        poses and (N,) validity: each frame's markers registered (:func:`echovox.rigid_register`)
+        poses and (N,) validity: each frame's markers registered (Horn's closed form, as :func:`echovox.rigid_register`)
         from ``reference`` ((k, 3) coordinates in the body frame; default: their positions in
         the first frame that has them all, so that the poses are relative to it). A frame with
         fewer than three of the markers is not valid."""
-        from ..register import rigid_register
+        from .. import _core  # the engine's Horn fit (io depends on nothing above it)
 
         names = list(self.names) if names is None else list(names)
         missing = [n for n in names if n not in self.names]
@@ -158,7 +158,8 @@ class MarkerTrajectories:
             if use.sum() < 3:
                 continue
             try:
-                poses[i] = rigid_register(ref[use], p[i, use]).transform
+                src, dst = np.ascontiguousarray(ref[use], float), np.ascontiguousarray(p[i, use], float)
+                poses[i] = _core.rigid_register(src, dst, np.ones(len(src)), False)[0]
                 valid[i] = True
             except ValueError:  # collinear markers this frame
                 pass

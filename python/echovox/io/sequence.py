@@ -10,7 +10,7 @@ from .errors import FormatError
 from .orientation import check_orientation
 from .tracked_sequence import TrackedSequence
 
-__all__ = ["read_sequence", "write_sequence"]
+__all__ = ["read_sequence", "write_sequence", "is_volume_file"]
 
 
 def _kind(path: Path) -> str:
@@ -20,6 +20,29 @@ def _kind(path: Path) -> str:
     if name.endswith(".nrrd") or name.endswith(".nhdr"):
         return "nrrd"
     raise ValueError(f"{path}: unknown sequence file type (expected .mha, .mhd, .nrrd or .seq.nrrd)")
+
+
+def is_volume_file(path) -> bool:
+    """Whether ``path`` holds one 3D volume rather than a tracked sequence of 2D frames, from
+    its header alone: a MetaImage or NRRD file with three spatial dimensions of more than one
+    slice and no per-frame (``Seq_Frame...``) fields or list axis. Raises FormatError for a
+    malformed header."""
+    from . import metaimage, nrrd_header
+
+    path = Path(os.fspath(path))
+    if _kind(path) == "mha":
+        fields = metaimage.read_header(path).fields
+        if any(k.startswith("Seq_Frame") for k in fields):
+            return False
+        dims = fields.get("DimSize", "").split()
+        return fields.get("NDims", "").strip() == "3" and len(dims) == 3 and dims[2] not in ("0", "1")
+    header = nrrd_header.read_header(path)
+    if any(k.startswith("Seq_Frame") for k in header.key_values):
+        return False
+    kinds = header.fields.get("kinds", "").lower().split()
+    sizes = header.fields.get("sizes", "").split()
+    spatial = [s for s, k in zip(sizes, kinds or ["domain"] * len(sizes)) if k in ("domain", "space")]
+    return not any(k in ("list", "time") for k in kinds) and len(spatial) == 3 and spatial[2] not in ("0", "1")
 
 
 def read_sequence(path) -> TrackedSequence:

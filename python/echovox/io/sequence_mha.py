@@ -59,9 +59,12 @@ def read(path) -> TrackedSequence:
     )
 
 
-def write(path, seq: TrackedSequence, orientation: str, compress: bool) -> None:
+def write(path, seq: TrackedSequence, orientation: str, compress: bool, stream=None) -> None:
+    """Writes ``seq``; ``stream``: its pixels already compressed (see :func:`metaimage.write`)."""
     n = len(seq)
-    images = from_mf(seq.images, orientation)
+    if stream is not None and orientation not in ("MF", ""):
+        raise ValueError("a prepared stream holds frames in MF orientation")
+    images = seq.images if stream is not None else from_mf(seq.images, orientation)
     height, width = images.shape[1], images.shape[2]
     fields = [("NDims", "3")]
     kept = dict(seq.fields)
@@ -77,4 +80,4 @@ def write(path, seq: TrackedSequence, orientation: str, compress: bool) -> None:
         fields.append(("UltrasoundImageType", seq.image_type))
     fields += [(k, v) for k, v in kept.items() if " " not in k]
     fields += encode_frames(seq, "ImageStatus")
-    metaimage.write(Path(path), fields, images, compress)
+    metaimage.write(Path(path), fields, images, compress, stream)

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._checks import as_float_array, as_poses
-from ..register import rigid_register
+from ..registration.rigid import rigid_register
 from ..resample import resample_poses
 
 __all__ = ["success_rate", "consecutive_motion", "time_offset", "compare_trajectories", "TrajectoryError", "image_corners"]

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._checks import as_poses
-from ..register import rigid_register
+from ..registration.rigid import rigid_register
 from .camera import Camera
 from .rig import MarkerRig
 from .tracker import ArucoTracker, PoseEstimate

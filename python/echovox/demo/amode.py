@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import amode
-from . import transforms as tf
-from .sample import sample_bone
-from .surface import SurfaceModel
+from .. import amode
+from .. import transforms as tf
+from .samples import sample_bone
+from ..registration.surface import SurfaceModel
 
 
 def swing(rest: np.ndarray, frames: int, rate: float = 100.0) -> tuple[np.ndarray, np.ndarray]:

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io, transforms
-from .reconstruction import HoleFilling, VolumeReconstructor
-from .repository import TransformRepository
+from .. import io, transforms
+from ..volume import HoleFilling, VolumeReconstructor
+from ..repository import TransformRepository
 
 PIXEL = 0.2  # mm per pixel of the simulated probe
 WIDTH, HEIGHT = 200, 300  # 40 mm wide, 60 mm deep

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _core
-from ._checks import as_float_array
+from .. import _core
+from .._checks import as_float_array
 
 __all__ = ["SurfaceModel", "ClosestPoints", "NearestVertices", "RayHits", "FACE", "EDGE", "VERTEX"]
 
@@ -101,7 +101,7 @@ class SurfaceModel:
     @classmethod
     def from_file(cls, path) -> "SurfaceModel":
         """The model of a mesh file (STL ascii or binary, PLY, OBJ; see echovox.io.read_mesh)."""
-        from .io.mesh import read_mesh
+        from ..io.mesh import read_mesh
 
         mesh = read_mesh(path)
         model = cls(mesh.vertices, mesh.faces)

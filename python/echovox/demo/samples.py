@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import transforms
-from .io.tracked_sequence import TrackedSequence
+from .. import transforms
+from ..io.tracked_sequence import TrackedSequence
 
 
 def sample_sequence(frames: int = 60, width: int = 128, height: int = 96, seed: int = 0) -> TrackedSequence:

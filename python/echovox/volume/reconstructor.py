@@ -20,99 +20,20 @@ trilinear pixel whose eight neighbours are not all inside the volume.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 
-from . import _core
-from ._checks import as_float_array, as_int, as_poses
-from .io.volume import Volume
+from .. import _core
+from .._checks import as_float_array, as_int, as_poses
+from ..io.volume import Volume
+from .grid import grid_from_frames
+from .options import COMPOUNDINGS, INTERPOLATIONS, Fan, HoleFilling, option_name
 
-__all__ = ["VolumeReconstructor", "Fan", "HoleFilling", "grid_from_frames", "DEFAULT_MAX_BYTES"]
+__all__ = ["VolumeReconstructor", "DEFAULT_MAX_BYTES"]
 
 #: Default memory budget of a reconstruction: 4 GiB (the machines we run on have 24).
 DEFAULT_MAX_BYTES = 4 << 30
 
 _DTYPES = ("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64")
-_INTERPOLATION = ("nearest", "linear")
-_COMPOUNDING = ("mean", "max", "latest", "importance")
-
-
-@dataclass(frozen=True)
-class Fan:
-    """Fan geometry of a curvilinear or sector probe, in image pixels: ``origin`` (x, y) (may lie
-    outside the image), ``angles_deg`` (left, right) measured from the image's depth (y) axis,
-    positive towards +x, and the start / stop radius (in pixel-spacing units)."""
-
-    origin: tuple[float, float]
-    angles_deg: tuple[float, float]
-    radius_start: float = 0.0
-    radius_stop: float = 500.0
-
-    def as_tuple(self) -> list[float]:
-        return [float(self.origin[0]), float(self.origin[1]), float(self.angles_deg[0]), float(self.angles_deg[1]),
-                float(self.radius_start), float(self.radius_stop)]
-
-
-@dataclass(frozen=True)
-class HoleFilling:
-    """One hole-filling method, tried in list order for each hole (PLUS's HoleFillingElement).
-
-    kind: "gaussian", "gaussian_accumulation", "distance_weight_inverse", "nearest_neighbor"
-    (``size`` odd, ``stdev`` for the Gaussians, ``min_ratio`` = PLUS's
-    MinimumKnownVoxelsRatio) or "stick" (``stick_length_limit`` 2..255, ``sticks`` = PLUS's
-    StickLengthLimit and NumberOfSticksToUse)."""
-
-    kind: str
-    size: int = 3
-    stdev: float = 1.0
-    min_ratio: float = 0.5
-    stick_length_limit: int = 9
-    sticks: int = 1
-
-    def as_tuple(self):
-        kinds = ("gaussian", "gaussian_accumulation", "distance_weight_inverse", "nearest_neighbor", "stick")
-        if self.kind not in kinds:
-            raise ValueError(f"hole filling kind must be one of {kinds}, got {self.kind!r}")
-        if self.kind == "stick":
-            return ("stick", float(self.stick_length_limit), float(self.sticks), 0.0)
-        return (self.kind, float(self.size), float(self.stdev), float(self.min_ratio))
-
-
-def _clip_corners(frame_size, clip, plus_compatible):
-    w, h = frame_size
-    x0, x1, y0, y1 = 0.0, w - 1.0, 0.0, h - 1.0
-    if clip is not None:
-        cx, cy, sx, sy = clip
-        if plus_compatible:  # PLUS: min(last pixel, origin + size), the upper bound inclusive
-            x0, x1, y0, y1 = max(x0, cx), min(x1, cx + sx), max(y0, cy), min(y1, cy + sy)
-        else:
-            x0, x1 = max(x0, math.ceil(cx)), min(x1, math.ceil(cx + sx) - 1)
-            y0, y1 = max(y0, math.ceil(cy)), min(y1, math.ceil(cy + sy) - 1)
-    return np.array([[x0, y0, 0, 1], [x0, y1, 0, 1], [x1, y0, 0, 1], [x1, y1, 0, 1]], dtype=float).T
-
-
-def grid_from_frames(image_to_reference, frame_size, spacing, clip_rectangle=None, valid=None,
-                     plus_compatible=False, pixel_spacing=(1.0, 1.0)):
-    """(origin, dimensions) of the grid that holds every valid frame, as PLUS sizes it: the
-    origin is the minimum corner of the (clipped) frame corners in Reference, the extent
-    round((max - min) / spacing) (PLUS) or ceil (the default path, so that no pixel falls off)."""
-    mats, _ = as_poses(image_to_reference, "image_to_reference", finite=False)
-    spacing = np.asarray(spacing, dtype=float)
-    keep = np.all(np.isfinite(mats), axis=(1, 2))
-    if valid is not None:
-        keep &= np.asarray(valid, dtype=bool)
-    if not keep.any():
-        raise ValueError("no valid frame to size the volume from")
-    corners = _clip_corners(frame_size, clip_rectangle, plus_compatible)
-    corners[0] *= pixel_spacing[0]
-    corners[1] *= pixel_spacing[1]
-    pts = np.einsum("nij,jk->nik", mats[keep], corners)[:, :3, :]
-    lo, hi = pts.min(axis=(0, 2)), pts.max(axis=(0, 2))
-    ext = (hi - lo) / spacing
-    ext = np.round(ext) if plus_compatible else np.ceil(ext - 1e-9)
-    return lo, (ext.astype(np.int64) + 1)
 
 
 class VolumeReconstructor:
@@ -121,8 +42,10 @@ class VolumeReconstructor:
 
     spacing: voxel size (mm), a number or three. origin (mm) and dimensions (nx, ny, nz) fix the
     grid; without them the grid is sized from the first batch given to ``insert_many`` or by
-    ``fit_grid``. interpolation: "nearest" | "linear"; compounding: "mean" | "max" | "latest" |
-    "importance" (needs ``importance_mask``, one uint8 weight per pixel). clip_rectangle:
+    ``fit_grid``. interpolation: "nearest" | "linear" (or PLUS's NEAREST_NEIGHBOR | LINEAR);
+    compounding: "mean" | "max" | "latest" | "importance" (or PLUS's MEAN | MAXIMUM | LATEST |
+    IMPORTANCE_MASK; any letter case), importance needing ``importance_mask``, one uint8 weight per
+    pixel. The volume's arrays are (z, y, x), as SimpleITK's (pynrrd gives (x, y, z)). clip_rectangle:
     (x, y, width, height) in pixels; fan: a :class:`Fan` (or a dict of its fields);
     pixel_rejection_threshold: pixels darker than this (mean over components) are not
     inserted. plus_compatible: PLUS's fixed-point arithmetic (see the module docs).
@@ -152,10 +75,8 @@ class VolumeReconstructor:
             self.dimensions = dims.astype(np.int64)
             if self.origin.shape != (3,):
                 raise ValueError(f"origin must be three numbers, got {origin!r}")
-        if interpolation not in _INTERPOLATION:
-            raise ValueError(f"interpolation must be one of {_INTERPOLATION}, got {interpolation!r}")
-        if compounding not in _COMPOUNDING:
-            raise ValueError(f"compounding must be one of {_COMPOUNDING}, got {compounding!r}")
+        interpolation = option_name(interpolation, INTERPOLATIONS, "interpolation")
+        compounding = option_name(compounding, COMPOUNDINGS, "compounding")
         self.interpolation, self.compounding = interpolation, compounding
         if clip_rectangle is not None:
             clip = as_float_array(clip_rectangle, "clip_rectangle", ndim=1)

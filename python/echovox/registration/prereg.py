@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _core
-from ._checks import as_float_array, as_int, as_weights
-from .register import _icp_options, _model_and_pose, _points
+from .. import _core
+from .._checks import as_float_array, as_int, as_weights
+from .icp import _icp_options, _model_and_pose, _points
 from .surface import SurfaceModel
 
 __all__ = ["landmark_preregister", "LandmarkCandidate", "multistart_icp", "StartCandidate", "region_points"]

@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _core
-from . import transforms as tf
-from ._checks import as_float_array, as_int, as_poses, as_positive, as_weights
-from .register import _icp_options, _model_and_pose
+from .. import _core
+from .. import transforms as tf
+from .._checks import as_float_array, as_int, as_poses, as_positive, as_weights
+from .icp import _icp_options, _model_and_pose
 
 __all__ = ["BoneTracker", "TrackState", "TrackStates", "STATUSES", "anatomical_frame"]
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import transforms as tf
+from .. import transforms as tf
 
 RATE = 30.0  # camera frames per second
 
@@ -39,8 +39,8 @@ def run_tracking_demo(out_dir, frames: int = 90, quiet: bool = False) -> dict:
     import cv2
     from tqdm import tqdm
 
-    from .stream import CameraSource, Recorder
-    from .tracking import ArucoTracker, Camera, MarkerRig, metrics, render_rig
+    from ..stream import CameraSource, Recorder
+    from ..tracking import ArucoTracker, Camera, MarkerRig, metrics, render_rig
 
     say = (lambda *a: None) if quiet else print
     out = Path(out_dir) / "tracking"

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .io.plus_config import PlusConfig, read_plus_config
-from .io.png import read_png
-from .io.tracked_sequence import TrackedSequence
-from .io.volume import Volume
-from .reconstruction import VolumeReconstructor
-from .repository import TransformRepository
+from ..io.plus_config import PlusConfig, read_plus_config
+from ..io.png import read_png
+from ..io.tracked_sequence import TrackedSequence
+from ..io.volume import Volume
+from .reconstructor import VolumeReconstructor
+from ..repository import TransformRepository
 
 __all__ = ["reconstruct"]
 

@@ -1,0 +1,63 @@
+"""The echovox command line: one module per subcommand, each with ``add_parser(sub)`` and
+``run(args) -> int``. Every failure ends in one line on stderr, ``echovox <command>: error: ...``,
+with exit status 2 for bad usage or input and 1 for a failure while running; no traceback."""
+
+from __future__ import annotations
+
+import sys
+
+from . import amode_track, demo, info, reconstruct, track
+from ._common import BAD_INPUT, FAILED, CliError, Parser, quiet_opencv
+
+__all__ = ["main", "build_parser", "COMMANDS"]
+
+#: The subcommands, by name.
+COMMANDS = {"info": info, "reconstruct": reconstruct, "demo": demo, "amode-track": amode_track, "track": track}
+
+
+def build_parser() -> Parser:
+    """The argument parser of ``echovox`` and all its subcommands."""
+    from .. import __version__
+
+    parser = Parser(prog="echovox", description="echovox: tracked-ultrasound engine (volumes, A-mode bone tracking, optical "
+                                                 "tracking, PLUS files).")
+    parser.add_argument("--version", action="version", version=f"echovox {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
+    for module in COMMANDS.values():
+        module.add_parser(sub)
+    return parser
+
+
+def _message(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        text = f"{exc.strerror}: {exc.filename}"
+    elif isinstance(exc, KeyError):
+        text = f"unknown name {exc.args[0]!r}" if exc.args else "unknown name"
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
+
+
+def _status(exc: BaseException) -> int:
+    from ..io import FormatError
+
+    if isinstance(exc, CliError):
+        return exc.status
+    bad_input = (FormatError, FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError, ValueError, TypeError, KeyError)
+    return BAD_INPUT if isinstance(exc, bad_input) else FAILED
+
+
+def main(argv=None) -> int:
+    """Runs ``echovox`` with ``argv`` (default: the process's arguments); returns the exit status."""
+    quiet_opencv()
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    prog = f"echovox {args.command}"
+    try:
+        return COMMANDS[args.command].run(args)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # the boundary: whatever went wrong, one line and a status
+        print(f"{prog}: error: {_message(exc)}", file=sys.stderr)
+        return _status(exc)
