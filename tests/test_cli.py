@@ -40,10 +40,15 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     assert r["statuses"] == {"tracked": 80}
     assert r["error_median_mm"] < 0.3 and r["error_max_mm"] < 1.0 and r["rotation_max_deg"] < 1.0
     d = tmp_path / "amode"
-    # the command on the demo's files: the same poses, CSV and PLUS sequence written
-    offset = f"{r['offset_mm']:.6f}"
-    args = ["amode-track", str(d / "rf"), "--brace", str(d / "brace.json"), "--mesh", str(d / "bone.stl"), "--init",
-            str(d / "init_BoneToBrace.txt"), "--offset", offset, "--output-dir", str(tmp_path / "out"), "--quiet"]
+    assert (d / "truth_BoneToBrace.igs.mha").is_file()
+    # the command the demo printed, as a user would paste it: the same result
+    import shlex
+
+    words = shlex.split(r["command"])
+    assert words[:2] == ["echovox", "amode-track"] and "--init-bone-to-brace" in words and f"{r['offset_mm']:.6f}" in words
+    args = words[1:]
+    args[args.index("--output-dir") + 1] = str(tmp_path / "out")
+    args.append("--quiet")
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "80 frames (0 dropped" in out and "80 tracked" in out
@@ -55,7 +60,7 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     # --search from a rough start reaches the same track
     rough = tf.compose(tf.from_rotvec([0.0, 0.0, np.radians(8)], [4.0, -3.0, 2.0]), np.loadtxt(d / "init_BoneToBrace.txt"))
     np.savetxt(tmp_path / "rough.txt", rough)
-    args[args.index("--init") + 1] = str(tmp_path / "rough.txt")
+    args[args.index("--init-bone-to-brace") + 1] = str(tmp_path / "rough.txt")
     assert main(args + ["--search", "--output-dir", str(tmp_path / "out2")]) == 0
     searched = ev.io.read_sequence(tmp_path / "out2" / "BoneToBrace.igs.mha").transforms["BoneToBrace"]
     assert np.abs(searched[:, :3, 3] - demo_poses[:, :3, 3]).max() < 0.5

@@ -41,3 +41,17 @@ def test_damaged_files_raise_format_error_only(originals, tmp_path, which, cut, 
         return
     assert len(seq) >= 1
     assert np.all(np.isfinite(seq.timestamps) | np.isnan(seq.timestamps))
+
+
+def test_every_reader_raises_only_format_error_on_mutated_files(tmp_path):
+    """A seeded campaign of tests/fuzzing.py over every reader's seed files (bounded in time;
+    the long campaign's figures are in benches/RESULTS.md)."""
+    import os
+    from pathlib import Path
+
+    from fuzzing import campaign
+
+    data = Path(os.environ.get("ECHOVOX_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
+    r = campaign(6000, seed=20261217, data=data if data.is_dir() else None, seconds=60, folder=tmp_path)
+    assert r["inputs"] >= 1000
+    assert not r["findings"], r["findings"][:5]

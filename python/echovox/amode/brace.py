@@ -157,9 +157,13 @@ class Brace:
         "group", "local_to_brace" (4x4), "pitch", "roll" (degrees), "padding" (mm), "window"
         ([near, far] mm, optional)}]}``."""
         try:
-            doc = json.loads(Path(path).read_text())
+            doc = json.loads(Path(path).read_bytes().decode("utf-8-sig"))
         except json.JSONDecodeError as exc:
             raise FormatError(path, f"line {exc.lineno}", f"not JSON: {exc.msg}") from None
+        except UnicodeDecodeError as exc:
+            raise FormatError(path, None, f"not UTF-8 text: {exc.reason} at byte {exc.start}") from None
+        except OSError as exc:
+            raise FormatError(path, None, f"cannot read: {exc.strerror}") from None
         if not isinstance(doc, dict) or not isinstance(doc.get("transducers"), list):
             raise FormatError(path, "transducers", "a brace needs a list 'transducers'")
         out = []

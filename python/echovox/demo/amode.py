@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import amode
+from .. import amode, io
 from .. import transforms as tf
-from .samples import sample_bone
 from ..registration.surface import SurfaceModel
+from .samples import sample_bone
 
 
 def swing(rest: np.ndarray, frames: int, rate: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
@@ -24,6 +24,10 @@ def swing(rest: np.ndarray, frames: int, rate: float = 100.0) -> tuple[np.ndarra
 
 
 def run_amode_demo(out_dir, frames: int = 300, snr: float = 20.0, quiet: bool = False) -> dict:
+    """Simulates the brace and the swinging bone, writes the rig's files (bone.stl, brace.json,
+    rf/, init_BoneToBrace.txt, truth_BoneToBrace.igs.mha) to ``out_dir``/amode, tracks the bone
+    from them as ``echovox amode-track`` does (the command is printed and reproduces the result)
+    and returns the errors against the truth, per frame and summarised."""
     import trimesh
     from tqdm import tqdm
 
@@ -41,8 +45,10 @@ def run_amode_demo(out_dir, frames: int = 300, snr: float = 20.0, quiet: bool = 
         sims.append(amode.simulate_rf(brace, model, p, snr=snr, seed=i))
     amode.write_tiff_folder(out / "rf", np.stack([s.frame for s in sims]), 1_765_000_000.0 + t)
     np.savetxt(out / "init_BoneToBrace.txt", truth[0])
+    io.write_sequence(out / "truth_BoneToBrace.igs.mha", io.TrackedSequence(images=np.zeros((frames, 0, 0), np.uint8), timestamps=t,
+                                                                            transforms={"BoneToBrace": truth}))
     say(f"wrote {out}: bone.stl, brace.json ({len(brace)} transducers), rf/ ({frames} frames of {len(brace)} x 1500 int16 at "
-        f"{snr:.0f} dB SNR), init_BoneToBrace.txt")
+        f"{snr:.0f} dB SNR), init_BoneToBrace.txt, truth_BoneToBrace.igs.mha")
     # the onset's offset, calibrated on frames of known depth (a rig uses a water-tank target)
     det = amode.EchoDetector(50e6, windows=brace.windows)
     cal = [amode.simulate_rf(brace, model, rest, snr=snr, seed=10_000 + i) for i in range(4)]
@@ -56,12 +62,15 @@ def run_amode_demo(out_dir, frames: int = 300, snr: float = 20.0, quiet: bool = 
         a, b = tf.invert(e), tf.invert(p)
         mm.append(np.mean(np.linalg.norm((h @ a[:3, :3].T + a[:3, 3]) - (h @ b[:3, :3].T + b[:3, 3]), axis=1)))
         deg.append(np.degrees(np.arccos(np.clip((np.trace(e[:3, :3] @ p[:3, :3].T) - 1) / 2, -1, 1))))
+    command = (f"echovox amode-track {out / 'rf'} --brace {out / 'brace.json'} --mesh {out / 'bone.stl'} "
+               f"--init-bone-to-brace {out / 'init_BoneToBrace.txt'} --offset {offset:.6f} --output-dir {out / 'again'}")
     result = dict(frames=summary["frames"], rate=summary["rate"], valid_echoes=summary["valid_echoes"], offset_mm=offset,
+                  error_mm=np.array(mm), rotation_deg=np.array(deg), command=command,
                   error_median_mm=float(np.median(mm)), error_max_mm=float(np.max(mm)), rotation_median_deg=float(np.median(deg)),
                   rotation_max_deg=float(np.max(deg)), statuses=summary["statuses"])
     say(f"A-mode: tracked {result['frames']} frames at {result['rate']:,.0f} frames/s (the rig delivers 100), median "
         f"{result['valid_echoes']:.0f} valid echoes of {len(brace)}; onset offset {offset:.3f} mm")
     say(f"bone pose vs simulated truth: median {result['error_median_mm']:.2f} mm (max {result['error_max_mm']:.2f}), "
         f"{result['rotation_median_deg']:.2f} deg (max {result['rotation_max_deg']:.2f}); statuses {result['statuses']}")
-    say(f"wrote {out / 'poses.csv'} and {out / 'BoneToBrace.igs.mha'}")
+    say(f"wrote {out / 'poses.csv'} and {out / 'BoneToBrace.igs.mha'}; the same from the command line:\n  {command}")
     return result

@@ -85,7 +85,7 @@ def run_tracking_demo(out_dir, frames: int = 90, quiet: bool = False) -> dict:
         e = np.stack(est[k])
         mm, deg = _errors(e, truth[: len(e)])
         valid = np.isfinite(e).all(axis=(1, 2))
-        result[k] = dict(tracked=metrics.success_rate(valid), position_median_mm=float(np.median(mm)), position_p95_mm=float(np.percentile(mm, 95)),
+        result[k] = dict(tracked=metrics.success_rate(valid), error_mm=mm, position_median_mm=float(np.median(mm)), position_p95_mm=float(np.percentile(mm, 95)),
                          rotation_median_deg=float(np.median(deg)), ms_per_frame=1e3 * spent[k] / max(len(e), 1))
     r = result["edges"]
     say(f"tracking (echovox edges): {100 * r['tracked']:.0f}% of {result['frames']} frames, position vs truth median {r['position_median_mm']:.2f} mm "

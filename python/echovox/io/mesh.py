@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 
@@ -34,10 +35,15 @@ def read_mesh(path) -> Mesh:
     ext = os.path.splitext(path)[1].lower().lstrip(".")
     if ext not in ("stl", "ply", "obj"):
         raise FormatError(path, None, f"unknown mesh format {ext!r}: expected .stl, .ply or .obj")
+    log = logging.getLogger("trimesh")
+    level = log.level
+    log.setLevel(logging.CRITICAL)  # trimesh logs tracebacks of what it tries; the FormatError says it once
     try:
         mesh = trimesh.load(path, file_type=ext, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds of errors for malformed files
-        raise FormatError(path, None, f"cannot read the {ext.upper()} mesh: {exc}") from None
+        raise FormatError(path, None, f"cannot read the {ext.upper()} mesh: {' '.join(str(exc).split())[:200]}") from None
+    finally:
+        log.setLevel(level)
     vertices = np.ascontiguousarray(np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64))
     faces = np.ascontiguousarray(np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64))
     if faces.ndim != 2 or faces.shape[1:] != (3,) or len(faces) == 0:

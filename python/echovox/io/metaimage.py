@@ -55,14 +55,28 @@ class MetaHeader:
         raise FormatError(self.path, key, f"expected True or False, got {raw!r}")
 
 
+#: the largest whole number a header field may hold (sizes, counts, frame numbers): 2^62
+MAX_INT = 1 << 62
+
+
 def parse_numbers(path, key: str, raw: str, count: int | None = None, kind=float) -> list:
+    """The numbers of a header field; FormatError naming ``path`` and ``key`` for anything but
+    ``count`` numbers (whole and at most :data:`MAX_INT` in magnitude when ``kind`` is int)."""
     parts = raw.split()
     try:
-        values = [kind(float(p)) if kind is int else float(p) for p in parts]
+        floats = [float(p) for p in parts]
     except ValueError:
-        raise FormatError(path, key, f"expected numbers, got {raw.strip()!r}") from None
-    if kind is int and any(float(p) != int(float(p)) for p in parts):
-        raise FormatError(path, key, f"expected whole numbers, got {raw.strip()!r}")
+        raise FormatError(path, key, f"expected numbers, got {raw.strip()[:80]!r}") from None
+    if kind is int:
+        if any(not (abs(f) <= MAX_INT) for f in floats):
+            raise FormatError(path, key, f"expected whole numbers of at most 2^62, got {raw.strip()[:80]!r}")
+        if any(f != int(f) for f in floats):
+            raise FormatError(path, key, f"expected whole numbers, got {raw.strip()[:80]!r}")
+        values = [int(p) if p.lstrip("+-").isdigit() else int(f) for p, f in zip(parts, floats)]
+        if any(abs(v) > MAX_INT for v in values):
+            raise FormatError(path, key, f"expected whole numbers of at most 2^62, got {raw.strip()[:80]!r}")
+    else:
+        values = floats
     if count is not None and len(values) != count:
         raise FormatError(path, key, f"expected {count} numbers, got {len(values)}")
     return values

@@ -44,9 +44,12 @@ class NrrdHeader:
     def ints(self, key: str) -> list[int]:
         raw = self.require(key)
         try:
-            return [int(v) for v in raw.split()]
+            values = [int(v) for v in raw.split()]
         except ValueError:
-            raise FormatError(self.path, key, f"expected whole numbers, got {raw!r}") from None
+            raise FormatError(self.path, key, f"expected whole numbers, got {raw[:80]!r}") from None
+        if any(abs(v) > 1 << 62 for v in values):
+            raise FormatError(self.path, key, f"expected whole numbers of at most 2^62, got {raw[:80]!r}")
+        return values
 
     def dtype(self) -> np.dtype:
         t = self.require("type").strip().lower()
@@ -101,7 +104,10 @@ def read_header(path) -> NrrdHeader:
 def read_data(header: NrrdHeader) -> np.ndarray:
     """The payload as a flat native-order array of ``prod(sizes)`` elements."""
     sizes = header.ints("sizes")
-    dim = header.ints("dimension")[0]
+    dims = header.ints("dimension")
+    if len(dims) != 1 or not 1 <= dims[0] <= 16:
+        raise FormatError(header.path, "dimension", f"expected one number from 1 to 16, got {header.fields['dimension']!r}")
+    dim = dims[0]
     if len(sizes) != dim or any(s < 0 for s in sizes):
         raise FormatError(header.path, "sizes", f"expected {dim} non-negative sizes, got {sizes}")
     dt = header.dtype()

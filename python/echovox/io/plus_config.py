@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FormatError
+from .metaimage import parse_numbers
 
 __all__ = ["PlusConfig", "read_plus_config"]
 
@@ -42,13 +43,9 @@ class PlusConfig:
 
 
 def _numbers(path, element: str, key: str, raw: str, count: int | None, kind=float):
-    try:
-        values = [kind(float(v)) if kind is int else float(v) for v in raw.replace(",", " ").split()]
-    except ValueError:
-        raise FormatError(path, f"{element}/@{key}", f"expected numbers, got {raw!r}") from None
-    if count is not None and len(values) != count:
-        raise FormatError(path, f"{element}/@{key}", f"expected {count} numbers, got {len(values)}")
-    return values
+    """The numbers of an attribute, separated by spaces or commas (whole numbers of at most
+    2^62 when ``kind`` is int); FormatError naming the element and attribute otherwise."""
+    return parse_numbers(path, f"{element}/@{key}", raw.replace(",", " "), count, kind)
 
 
 def _enum(path, key: str, raw: str, choices: dict):

@@ -60,7 +60,7 @@ def read_sequence(path) -> TrackedSequence:
         return reader(path)
     except FormatError:
         raise
-    except (ValueError, TypeError) as exc:  # a TrackedSequence check failing on file content
+    except (ValueError, TypeError, OverflowError, MemoryError) as exc:  # a TrackedSequence check failing on file content
         raise FormatError(path, None, str(exc)) from None
 
 

@@ -84,7 +84,12 @@ def read_volume(path, accumulation_path=None) -> Volume:
     path = Path(os.fspath(path))
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
-    vol = _read_nrrd(path) if _kind(path) == "nrrd" else _read_mha(path)
+    try:
+        vol = _read_nrrd(path) if _kind(path) == "nrrd" else _read_mha(path)
+    except FormatError:
+        raise
+    except (ValueError, TypeError, OverflowError, MemoryError) as exc:  # a check failing on the file's content
+        raise FormatError(path, None, str(exc)) from None
     if accumulation_path is not None:
         acc = read_volume(accumulation_path)
         if acc.data.shape != vol.data.shape[:3] or not np.allclose(acc.origin, vol.origin) or not np.allclose(acc.spacing, vol.spacing):
@@ -102,6 +107,8 @@ def _read_nrrd(path: Path) -> Volume:
         raise FormatError(path, None, str(exc)) from None
     except (OSError, ValueError, EOFError, zlib.error) as exc:
         raise FormatError(path, "data", f"unreadable data: {exc}") from None
+    except Exception as exc:  # pynrrd raises KeyError, StopIteration, ... on malformed headers
+        raise FormatError(path, None, f"malformed NRRD header ({type(exc).__name__}: {exc})") from None
     kinds = [str(k).lower() for k in header.get("kinds", ["domain"] * data.ndim)]
     if data.ndim not in (3, 4) or sum(k in ("domain", "space") for k in kinds) != 3:
         raise FormatError(path, "dimension", f"a volume has 3 domain axes, got kinds {kinds} and shape {data.shape}")

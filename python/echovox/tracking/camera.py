@@ -98,51 +98,52 @@ class Camera:
 
     @classmethod
     def read(cls, path, size=None) -> "Camera":
-        """An OpenCV FileStorage calibration (YAML, XML or JSON) with ``camera_matrix`` (or
+        """An OpenCV FileStorage calibration (YAML, XML or JSON, read by echovox's own parser:
+        :mod:`echovox.tracking.storage`) with ``camera_matrix`` (or
         ``cameraMatrix``), ``distortion_coefficients`` (or ``dist_coeffs``/``distCoeffs``) and
         ``image_width``/``image_height`` (or ``image_size``); ``size`` (width, height) for files
         that do not say it."""
-        import cv2
+        from .storage import read_storage
 
         p = Path(path)
         if not p.is_file():
             raise FormatError(p, None, "no such camera file")
-        fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-        if not fs.isOpened():
-            raise FormatError(p, None, "not an OpenCV FileStorage file")
-        try:
-            def first(*names):
-                for n in names:
-                    node = fs.getNode(n)
-                    if not node.empty():
-                        return n, node
-                return None, None
+        nodes = read_storage(p)
 
-            name, node = first("camera_matrix", "cameraMatrix", "K")
-            if node is None:
-                raise FormatError(p, "camera_matrix", "missing")
-            matrix = node.mat()
-            dname, dnode = first("distortion_coefficients", "dist_coeffs", "distCoeffs", "D")
-            dist = dnode.mat() if dnode is not None else np.zeros(5)
-            _, wn = first("image_width")
-            _, hn = first("image_height")
-            if wn is not None and hn is not None:
-                size = (int(wn.real()), int(hn.real()))
-            else:
-                _, sn = first("image_size", "imageSize")
-                if sn is not None:
-                    vals = sn.mat()
-                    if vals is None:
-                        vals = [sn.at(i).real() for i in range(sn.size())]
-                    size = tuple(int(v) for v in np.ravel(vals)[:2])
-                elif size is None:
-                    raise FormatError(p, "image_width", "missing (image_width and image_height, or image_size): give size=(width, height)")
-        finally:
-            fs.release()
+        def first(*names):
+            for n in names:
+                if n in nodes:
+                    return n, nodes[n]
+            return None, None
+
+        name, matrix = first("camera_matrix", "cameraMatrix", "K")
         if matrix is None:
+            raise FormatError(p, "camera_matrix", "missing")
+        if not isinstance(matrix, np.ndarray):
             raise FormatError(p, name, "not a matrix")
+        dname, dist = first("distortion_coefficients", "dist_coeffs", "distCoeffs", "D")
+        if dist is None:
+            dist = np.zeros(5)
+        elif not isinstance(dist, (np.ndarray, list)):
+            raise FormatError(p, dname, "not a matrix or a sequence of numbers")
+        _, width = first("image_width")
+        _, height = first("image_height")
+        if width is not None and height is not None:
+            dims = [width, height]
+        else:
+            sname, dims = first("image_size", "imageSize")
+            if dims is None and size is None:
+                raise FormatError(p, "image_width", "missing (image_width and image_height, or image_size): give size=(width, height)")
+        if dims is not None:
+            try:
+                values = np.ravel(np.asarray(dims, dtype=float))[:2]
+                if values.size != 2 or not np.all((values >= 1) & (values <= 1 << 16)) or np.any(values != np.round(values)):
+                    raise ValueError
+            except (TypeError, ValueError):
+                raise FormatError(p, "image_width", f"the image size must be two whole numbers of pixels, got {dims!r}") from None
+            size = (int(values[0]), int(values[1]))
         try:
-            return cls(matrix, dist if dist is not None else np.zeros(5), size)
+            return cls(matrix, np.asarray(dist, dtype=float), size)
         except (TypeError, ValueError) as exc:
             raise FormatError(p, name, str(exc)) from None
 

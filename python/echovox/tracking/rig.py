@@ -268,7 +268,7 @@ class MarkerRig:
         pairs = []
         try:
             doc = json.loads(p.read_text(), object_pairs_hook=lambda kv: pairs.append(kv) or dict(kv))
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
             raise FormatError(p, None, f"not a rig JSON file: {exc}") from None
         if not isinstance(doc, dict) or not isinstance(doc.get("markers"), dict):
             raise FormatError(p, "markers", "a rig needs an object 'markers' {id: corners}")

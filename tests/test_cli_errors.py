@@ -1,0 +1,154 @@
+"""Every subcommand over a table of bad inputs: one line on stderr, ``echovox <command>: error:
+...``, exit status 2 for bad usage or input and 1 for a failure while running, no traceback;
+outputs checked before any work starts."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import echovox as ev
+from echovox.cli import main
+from echovox.demo import sample_bone, sample_sequence
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli-inputs")
+    ev.io.write_sequence(d / "seq.igs.mha", sample_sequence(frames=6, width=16, height=12))
+    ev.io.write_volume(d / "vol.nrrd", ev.io.Volume(np.zeros((3, 4, 5), np.uint8), (0, 0, 0), (1, 1, 1)))
+    ev.tracking.Camera([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]], [0.0] * 5, (640, 480)).write(d / "camera.yml")
+    ev.tracking.MarkerRig.single(0, 50.0, "DICT_4X4_50", name="tag").to_json(d / "rig.json")
+    import trimesh
+
+    v, f = sample_bone(length=60.0, sections=20, around=16)
+    trimesh.Trimesh(v, f, process=False).export(d / "bone.stl")
+    model = ev.SurfaceModel.from_file(d / "bone.stl")
+    brace, bone_to_brace = ev.amode.brace_on_bone(model, n=8, seed=1)
+    brace.to_json(d / "brace.json")
+    np.savetxt(d / "init.txt", bone_to_brace)
+    (d / "rf").mkdir()
+    (d / "bad.mha").write_text("NDims = 3\nDimSize = 1e308 2 3\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n")
+    (d / "bad.xml").write_text("<PlusConfiguration><VolumeReconstruction ")
+    (d / "bad.json").write_text("{\"transducers\": [1, 2")
+    (d / "bad.ini").write_text("[Transducer 1]\nWindow = abc\n")
+    (d / "bad.yml").write_text("camera_matrix: [1, 2\n  bad: : :\n")
+    (d / "fifteen.txt").write_text(" ".join(["1"] * 15))
+    (d / "notes.txt").write_text("not a sequence\n")
+    (d / "afile").write_text("a file where a folder should be\n")
+    return d
+
+
+def _cases(d):
+    seq, vol, cam, rig = d / "seq.igs.mha", d / "vol.nrrd", d / "camera.yml", d / "rig.json"
+    amode = ["--brace", d / "brace.json", "--mesh", d / "bone.stl", "--init-bone-to-brace", d / "init.txt"]
+    return [
+        # (arguments, exit status, words the message must hold)
+        ([], 2, "required"),
+        (["frobnicate"], 2, "invalid choice"),
+        (["info", d / "missing.mha"], 2, "does not exist"),
+        (["info", d], 2, "is a folder"),
+        (["info", d / "notes.txt"], 2, "unknown sequence file type"),
+        (["info", d / "bad.mha"], 2, "DimSize"),
+        (["info", seq, "--resample", "FooToBar"], 2, "no transform named 'FooToBar'"),
+        (["info", vol, "--resample"], 2, "holds a volume"),
+        (["info", "--output-dir", d / "afile" / "x"], 2, "is a file"),
+        (["reconstruct", "--config-file", d / "missing.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.nrrd"], 2, "does not exist"),
+        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.nrrd"], 2, "bad.xml"),
+        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", d / "missing.mha", "--output-volume-file", d / "o.nrrd"], 2,
+         "does not exist"),
+        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.png"], 2,
+         "unsupported file type"),
+        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "afile" / "o.nrrd"], 2,
+         "is a file"),
+        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.nrrd", "--threads", "0"], 2,
+         "at least 1"),
+        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.nrrd", "--max-bytes", "lots"], 2,
+         "not a size"),
+        (["amode-track", d / "missing-rf"] + amode, 2, "does not exist"),
+        (["amode-track", d / "rf", "--brace", d / "bad.json", "--mesh", d / "bone.stl", "--init-bone-to-brace", d / "init.txt"], 2, "bad.json"),
+        (["amode-track", d / "rf", "--brace", d / "bad.ini", "--mesh", d / "bone.stl", "--init-bone-to-brace", d / "init.txt"], 2, "bad.ini"),
+        (["amode-track", d / "rf", "--brace", d / "brace.json", "--mesh", d / "missing.stl", "--init-bone-to-brace", d / "init.txt"], 2,
+         "does not exist"),
+        (["amode-track", d / "rf", "--brace", d / "brace.json", "--mesh", d / "notes.txt", "--init-bone-to-brace", d / "init.txt"], 2,
+         "notes.txt"),
+        (["amode-track", d / "rf", "--brace", d / "brace.json", "--mesh", d / "bone.stl", "--init-bone-to-brace", d / "fifteen.txt"], 2,
+         "16 numbers"),
+        (["amode-track", d / "rf"] + amode + ["--threshold", "high"], 2, "not a number"),
+        (["amode-track", d / "rf"] + amode + ["--output-dir", d / "afile" / "out"], 2, "is a file"),
+        (["amode-track", d / "rf"] + amode + ["--quiet"], 2, "rf"),
+        (["track", "--camera", d / "missing.yml", "--rig", rig, "--video", d / "v.avi"], 2, "does not exist"),
+        (["track", "--camera", d / "bad.yml", "--rig", rig, "--video", d / "v.avi"], 2, "bad.yml"),
+        (["track", "--camera", cam, "--rig", d / "bad.json", "--video", d / "v.avi"], 2, "bad.json"),
+        (["track", "--camera", cam, "--rig", rig, "--video", d / "missing.avi"], 2, "does not exist"),
+        (["track", "--camera", cam, "--rig", rig, "--video", d / "notes.txt"], 1, "cannot open"),
+        (["track", "--camera", cam, "--rig", rig, "--device", "57"], 1, "cannot open camera 57"),
+        (["track", "--camera", cam, "--rig", rig, "--device", "0", "--record", d / "x.avi"], 2, "unsupported file type"),
+        (["track", "--camera", cam, "--rig", rig, "--device", "0", "--record", d / "afile" / "x.igs.mha"], 2, "is a file"),
+        (["track", "--camera", cam, "--rig", rig, "--device", "zero"], 2, "invalid int value"),
+        (["track", "--camera", cam, "--rig", rig, "--rig", rig, "--device", "0"], 2, "different names"),
+        (["demo", "--output-dir", d / "afile" / "demo"], 2, "is a file"),
+        (["demo", "--frames", "0"], 2, "at least 1"),
+        (["demo", "--spacing", "-1", "--output-dir", d / "demo"], 2, "must be > 0"),
+        (["demo", "--amode-frames", "many"], 2, "whole number"),
+    ]
+
+
+def _run(argv, capsys):
+    try:
+        status = main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse's usage errors
+        status = exc.code
+    captured = capsys.readouterr()
+    return status, captured.err
+
+
+def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys):
+    failures = []
+    for argv, status, words in _cases(files):
+        got, err = _run(argv, capsys)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo") else None
+        prefix = f"echovox {command}: error: " if command else "echovox: error: "
+        ok = got == status and len(lines) == 1 and lines[0].startswith(prefix) and words in lines[0] and "Traceback" not in err
+        if not ok:
+            failures.append((argv, status, got, err))
+    assert not failures, "\n".join(f"{a}: expected {s}, got {g}: {e!r}" for a, s, g, e in failures)
+    # nothing was made by the commands that failed
+    assert not (files / "o.nrrd").exists() and not (files / "demo").exists() and not (files / "amode-track").exists()
+
+
+def test_a_real_process_prints_no_traceback_and_no_opencv_log(files):
+    r = subprocess.run([sys.executable, "-m", "echovox", "track", "--camera", str(files / "camera.yml"), "--rig", str(files / "rig.json"),
+                        "--device", "57"], capture_output=True, text=True)
+    assert r.returncode == 1 and r.stderr.strip().splitlines() == ["echovox track: error: cannot open camera 57"], r.stderr
+    r = subprocess.run([sys.executable, "-m", "echovox", "info", str(files / "bad.mha")], capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_version_help_and_module_entry():
+    r = subprocess.run([sys.executable, "-m", "echovox", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip() == f"echovox {ev.__version__}"
+    for command in ("info", "reconstruct", "demo", "amode-track", "track"):
+        r = subprocess.run([sys.executable, "-m", "echovox", command, "--help"], capture_output=True, text=True)
+        assert r.returncode == 0 and "example:" in r.stdout and f"echovox {command}" in r.stdout, command
+
+
+def test_info_summarises_a_volume_as_a_volume(files, capsys):
+    assert main(["info", str(files / "vol.nrrd")]) == 0
+    out = capsys.readouterr().out
+    assert "volume of 5 x 4 x 3 voxels, uint8" in out and "spacing 1 x 1 x 1 mm" in out and "(z, y, x)" in out
+    assert "timestamp" not in out
+
+
+def test_reconstruct_makes_a_missing_output_folder(plus_images, shared_data, tmp_path, capsys):
+    plus_configs = shared_data / "plus" / "ConfigFiles" / "Testing"
+    out = tmp_path / "new" / "folder" / "v.nrrd"
+    args = ["reconstruct", "--config-file", str(plus_configs / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml"),
+            "--source-seq-file", str(plus_images / "SpinePhantomFreehand.igs.mha"), "--output-volume-file", str(out), "--quiet"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert out.is_file() and "MiB" in text or "KiB" in text
+    read, insert, rest, write, total = (float(text.split(k)[1].split()[0]) for k in ("read ", "insert ", "the rest ", "write ", "total "))
+    assert total >= read + insert + rest + write - 0.02
