@@ -1,7 +1,8 @@
 """`echovox track --record` at 1280x720 colour: does tracking plus recording keep up with a
 30 frames/s camera? Renders a dodecahedron probe moving through a distorting webcam (colour,
-blur, sensor noise) into a lossless video, replays it through the command as a user would and
-reports the tracking rate, the background writer's rate and the overall rate.
+blur, sensor noise) into an MJPG video (what a 1280x720 USB webcam sends; decoding it costs
+3 ms a frame where a lossless FFV1 video costs 50), replays it through the command as a user
+would and reports the tracking rate, the background writer's rate and the overall rate.
 
     python benches/record_rate.py [--frames 150] [--out benches/record_rate.txt]
 """
@@ -33,7 +34,7 @@ def main() -> int:
     camera.write(d / "camera.yml")
     rig = ev.tracking.MarkerRig.dodecahedron(40.0, 25.0)
     rig.to_json(d / "rig.json")
-    writer = cv2.VideoWriter(str(d / "probe.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, camera.size, isColor=True)
+    writer = cv2.VideoWriter(str(d / "probe.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, camera.size, isColor=True)
     rng = np.random.default_rng(0)
     y, x = np.mgrid[0:720, 0:1280]
     backdrop = (90 + 40 * np.sin(x / 70.0) * np.cos(y / 55.0)).astype(np.float32)  # a textured scene behind the probe

@@ -10,11 +10,11 @@ import queue
 import threading
 import time
 import zlib
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from .. import _core
 from ..io import TrackedSequence, write_sequence
 from ..io import sequence_mha
 
@@ -47,20 +47,13 @@ class _Stream:
         fh.write(_FINAL_BLOCK + self.adler.to_bytes(4, "big"))
 
 
-def _deflate(data: memoryview) -> bytes:
-    """Raw deflate of ``data`` ending on a byte boundary (a full flush), so that chunks made
-    separately concatenate into one valid stream. Run-length matching at the fastest level:
-    images have runs, and it is three times quicker than zlib's default matching."""
-    c = zlib.compressobj(1, zlib.DEFLATED, -15, 9, zlib.Z_RLE)
-    return c.compress(data) + c.flush(zlib.Z_FULL_FLUSH)
-
-
 class Recorder:
     """Writes a tracked recording to ``path`` (a PLUS sequence: .mha, .mhd or .nrrd).
 
     :meth:`write` hands each frame (its timestamp, ``{transform name: 4x4 or None}`` and its
     image) to a background writer and returns at once; the writer compresses the pixels losslessly
-    (zlib, in ``threads`` strips at once; the work releases the GIL) into ``<path>.frames.z`` and
+    (deflate at its fastest level, in the engine, ``threads`` strips at once, the GIL released)
+    into ``<path>.frames.z`` and
     then journals the frame (timestamp, poses, where its pixels end) in ``<path>.journal.csv``,
     flushing both, so a crash loses at most the frames still queued. When the queue holds
     ``queue_frames`` frames, :meth:`write` waits: nothing is dropped. :meth:`close` waits for the
@@ -100,7 +93,6 @@ class Recorder:
         self.wait_seconds = 0.0
         self._end, self._adler = 0, 1
         self._error: BaseException | None = None
-        self._pool = ThreadPoolExecutor(int(threads) - 1) if int(threads) > 1 else None
         self._threads = int(threads)
         self._queue: queue.Queue = queue.Queue(int(queue_frames))
         self._writer = threading.Thread(target=self._run, name="echovox-recorder", daemon=True)
@@ -142,19 +134,16 @@ class Recorder:
         self.count += 1
 
     def _compress(self, a: np.ndarray) -> bytes:
-        if a.ndim == 3 and a.shape[2] == 3:
-            a = a[..., ::-1]  # OpenCV's BGR stored as RGB
+        """The frame's pixels as stored (BGR colour as RGB, little endian) in byte-aligned
+        deflate strips, compressed in the engine on ``threads`` cores, the GIL released."""
         a = np.ascontiguousarray(a)
         if a.dtype.byteorder == ">":
             a = a.astype(a.dtype.newbyteorder("<"))
-        data = memoryview(a).cast("B")
-        self._adler = zlib.adler32(data, self._adler)
-        if self._pool is None or len(data) < (1 << 20):
-            return _deflate(data)
-        step = -(-len(data) // self._threads)
-        parts = [data[i:i + step] for i in range(0, len(data), step)]
-        futures = [self._pool.submit(_deflate, p) for p in parts[1:]]
-        return b"".join([_deflate(parts[0])] + [f.result() for f in futures])
+        rgb = a.ndim == 3 and a.shape[2] == 3 and a.dtype == np.uint8
+        if a.ndim == 3 and a.shape[2] == 3 and not rgb:  # 16-bit colour: reorder in numpy
+            a = np.ascontiguousarray(a[..., ::-1])
+        chunk, self._adler = _core.deflate_frame(a.reshape(-1).view(np.uint8), self._threads, 1, rgb, self._adler)
+        return chunk
 
     def _run(self) -> None:
         while True:
@@ -187,8 +176,6 @@ class Recorder:
         self._closed = True
         self._queue.put(_STOP)
         self._writer.join()
-        if self._pool is not None:
-            self._pool.shutdown()
         self._chunks.close()
         self._journal.close()
         if self._error is not None:

@@ -8,6 +8,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 mod amode;
+mod codec;
 mod prereg;
 mod spatial;
 mod track;
@@ -165,6 +166,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(nearest_indices, m)?)?;
     m.add_function(wrap_pyfunction!(savgol, m)?)?;
     m.add_function(wrap_pyfunction!(rigid_register, m)?)?;
+    m.add_function(wrap_pyfunction!(codec::deflate_frame, m)?)?;
     m.add_class::<PySavgolStream>()?;
     m.add_class::<volume::PyReconstructor>()?;
     m.add_class::<spatial::PySurfaceModel>()?;
