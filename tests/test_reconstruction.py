@@ -186,8 +186,9 @@ def test_memory_guard_names_the_problem():
     msg = str(info.value)
     assert "100000 x 100000 x 40" in msg and "0.001" in msg and "coarser spacing" in msg
     small = ev.VolumeReconstructor(1.0, origin=[0, 0, 0], dimensions=[100, 100, 100], max_bytes=1000)
-    with pytest.raises(ValueError, match="budget"):
+    with pytest.raises(ValueError, match=r"needs \d+\.\d MiB, more than the budget of 1000 B"):
         small.insert(np.zeros((4, 4), np.uint8), np.eye(4))
+    assert "GiB" in msg and "0.00 GiB" not in msg
 
 
 def test_every_plus_test_config_reads(plus_images):

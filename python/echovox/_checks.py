@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
+import os
+from typing import Union
+
 import numpy as np
+from numpy.typing import ArrayLike
+
+#: what the public API accepts as a file or folder name
+PathLike = Union[str, "os.PathLike[str]"]
+
+__all__ = ["ArrayLike", "PathLike"]
 
 
 def as_float_array(value, name: str, *, ndim: int | tuple[int, ...] | None = None, finite: bool = True) -> np.ndarray:

@@ -6,11 +6,12 @@ import numpy as np
 
 from . import _core
 from ._checks import as_float_array, as_int, as_positive
+from ._checks import ArrayLike
 
 __all__ = ["savgol", "SavgolStream"]
 
 
-def savgol(x, window: int, polyorder: int, deriv: int = 0, axis: int = 0, *, delta: float = 1.0) -> np.ndarray:
+def savgol(x: ArrayLike, window: int, polyorder: int, deriv: int = 0, axis: int = 0, *, delta: float = 1.0) -> np.ndarray:
     """Savitzky–Golay filter of ``x`` along ``axis``, equal to
     ``scipy.signal.savgol_filter(x, window, polyorder, deriv, delta, axis, mode="interp")``
     (``delta`` is keyword-only here).
@@ -50,21 +51,25 @@ class SavgolStream:
             as_int(window, "window", minimum=1), as_int(polyorder, "polyorder"), as_int(dim, "dim", minimum=1)
         )
 
-    def push(self, sample) -> np.ndarray:
+    def push(self, sample: ArrayLike) -> np.ndarray:
+        """The filtered value of the newest sample (dim,), from the window so far (causal)."""
         s = as_float_array(sample, "sample", finite=False).reshape(-1)
         if s.shape != (self._inner.dim,):
             raise ValueError(f"sample must hold {self._inner.dim} values, got shape {np.shape(sample)}")
         return self._inner.push(s)
 
     def reset(self) -> None:
+        """Forgets the samples so far: the next push starts a new stream."""
         self._inner.reset()
 
     @property
     def window(self) -> int:
+        """The window length in samples."""
         return self._inner.window
 
     @property
     def dim(self) -> int:
+        """The number of values per sample."""
         return self._inner.dim
 
     @property

@@ -9,6 +9,11 @@ from collections import deque
 import numpy as np
 
 from ._checks import as_poses
+from ._checks import ArrayLike
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # names used in annotations only
+    from .io.tracked_sequence import TrackedSequence
 
 __all__ = ["TransformRepository", "split_transform_name"]
 
@@ -54,7 +59,10 @@ class TransformRepository:
         self._edges: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, bool]] = {}
 
     # -- storing ---------------------------------------------------------------------------
-    def set(self, name: str, transform, valid=True) -> None:
+    def set(self, name: str, transform: ArrayLike, valid: ArrayLike = True) -> None:
+        """Stores ``transform`` (4x4, or (N, 4, 4) per frame) under its PLUS name, e.g.
+        "ProbeToTracker", with its validity (a bool or (N,)); its inverse is known too.
+        """
         src, dst = split_transform_name(name)
         if src == dst:
             raise ValueError(f"{name}: a transform from a frame to itself is not stored")
@@ -88,6 +96,7 @@ class TransformRepository:
         self._edges[key] = (stack, v, single)
 
     def remove(self, name: str) -> None:
+        """Forgets the transform ``name`` (stored either way round)."""
         src, dst = split_transform_name(name)
         for key in ((src, dst), (dst, src)):
             if key in self._edges:
@@ -95,7 +104,7 @@ class TransformRepository:
                 return
         raise KeyError(f"{name} is not stored")
 
-    def set_from_sequence(self, sequence) -> None:
+    def set_from_sequence(self, sequence: TrackedSequence) -> None:
         """Stores every transform of a TrackedSequence with its per-frame validity."""
         for name, traj in sequence.transforms.items():
             self.set(name, traj, sequence.transform_valid.get(name, True))
@@ -103,6 +112,7 @@ class TransformRepository:
     # -- querying --------------------------------------------------------------------------
     @property
     def frames(self) -> list[str]:
+        """The names of the coordinate frames the stored transforms connect, sorted."""
         return sorted({f for key in self._edges for f in key})
 
     @property
@@ -134,6 +144,7 @@ class TransformRepository:
         return None
 
     def has(self, name: str) -> bool:
+        """Whether ``name`` (e.g. "ImageToReference") can be resolved through the stored transforms."""
         src, dst = split_transform_name(name)
         return src == dst or self._path(src, dst) is not None
 

@@ -6,6 +6,11 @@ import numpy as np
 
 from . import _core
 from ._checks import as_float_array, as_poses, as_positive
+from ._checks import ArrayLike
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # names used in annotations only
+    from .io.tracked_sequence import TrackedSequence
 
 __all__ = ["resample_poses", "nearest_indices", "resample_sequence_transform"]
 
@@ -14,7 +19,7 @@ def _times(value, name: str) -> np.ndarray:
     return as_float_array(value, name, ndim=1, finite=False)
 
 
-def resample_poses(times, poses, query_times, max_gap: float = 0.5):
+def resample_poses(times: ArrayLike, poses: ArrayLike, query_times: ArrayLike, max_gap: float = 0.5):
     """Poses of a stream at other times: SLERP (shortest arc) for rotation, linear for
     translation.
 
@@ -44,14 +49,14 @@ def resample_poses(times, poses, query_times, max_gap: float = 0.5):
     return _core.resample_poses(t, p, q, as_positive(max_gap, "max_gap"))
 
 
-def nearest_indices(times, query_times):
+def nearest_indices(times: ArrayLike, query_times: ArrayLike):
     """For each query time, the index of the nearest sample of ``times`` (strictly increasing;
     ties go to the earlier sample) and the signed difference ``times[index] - query``.
     Returns ``(indices (M,) int64, dt (M,) float64)``."""
     return _core.nearest_indices(_times(times, "times"), _times(query_times, "query_times"))
 
 
-def resample_sequence_transform(sequence, name: str, query_times, max_gap: float = 0.5):
+def resample_sequence_transform(sequence: TrackedSequence, name: str, query_times: ArrayLike, max_gap: float = 0.5):
     """Resamples the transform ``name`` of a TrackedSequence onto ``query_times`` (e.g. a 200 Hz
     tracker stream onto 60 Hz video timestamps). Frames whose transform is invalid, or whose
     timestamp is missing, are left out of the interpolation, so a query next to them is

@@ -12,6 +12,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ._checks import as_float_array, as_poses
+from ._checks import ArrayLike
 
 __all__ = [
     "compose",
@@ -50,7 +51,7 @@ def compose(*transforms) -> np.ndarray:
     return _out(result, all(single for _, single in stacks))
 
 
-def rigidity_error(transforms) -> np.ndarray:
+def rigidity_error(transforms: ArrayLike) -> np.ndarray:
     """Per matrix: max |R^T R - I| plus the bottom row's deviation from [0 0 0 1]; inf for a
     reflection."""
     stack, single = as_poses(transforms, "transforms", finite=False)
@@ -62,12 +63,12 @@ def rigidity_error(transforms) -> np.ndarray:
     return err[0] if single else err
 
 
-def is_rigid(transforms, tol: float = RIGID_TOLERANCE):
+def is_rigid(transforms: ArrayLike, tol: float = RIGID_TOLERANCE):
     """Whether each matrix is a rotation plus translation (to ``tol``)."""
     return rigidity_error(transforms) <= tol
 
 
-def invert(transforms) -> np.ndarray:
+def invert(transforms: ArrayLike) -> np.ndarray:
     """Inverse of each matrix: exact ``[R^T, -R^T t]`` for rigid ones, the general affine
     inverse otherwise (e.g. ImageToProbe, which carries the pixel spacing)."""
     stack, single = as_poses(transforms, "transforms")
@@ -89,13 +90,13 @@ def invert(transforms) -> np.ndarray:
     return _out(out, single)
 
 
-def rotation(transforms) -> np.ndarray:
+def rotation(transforms: ArrayLike) -> np.ndarray:
     """The 3x3 blocks."""
     stack, single = as_poses(transforms, "transforms")
     return _out(stack[:, :3, :3].copy(), single)
 
 
-def translation(transforms) -> np.ndarray:
+def translation(transforms: ArrayLike) -> np.ndarray:
     """The translation columns, (3,) or (N, 3)."""
     stack, single = as_poses(transforms, "transforms")
     return _out(stack[:, :3, 3].copy(), single)
@@ -125,7 +126,7 @@ def _rigid_rotation(transforms, name: str) -> tuple[Rotation, bool]:
     return Rotation.from_matrix(stack[:, :3, :3]), single
 
 
-def from_rotvec(rotvec, translation=None) -> np.ndarray:
+def from_rotvec(rotvec: ArrayLike, translation: ArrayLike | None = None) -> np.ndarray:
     """Rigid transform(s) from rotation vector(s) (axis * angle, radians) and translation(s)."""
     rv = as_float_array(rotvec, "rotvec", ndim=(1, 2))
     if rv.shape[-1] != 3:
@@ -133,7 +134,7 @@ def from_rotvec(rotvec, translation=None) -> np.ndarray:
     return _assemble(Rotation.from_rotvec(rv.reshape(-1, 3)), translation, "translation", rv.ndim == 1)
 
 
-def to_rotvec(transforms) -> tuple[np.ndarray, np.ndarray]:
+def to_rotvec(transforms: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(rotation vector, translation) of rigid transform(s)."""
     rot, single = _rigid_rotation(transforms, "transforms")
     rv = rot.as_rotvec()
@@ -141,7 +142,7 @@ def to_rotvec(transforms) -> tuple[np.ndarray, np.ndarray]:
     return (rv[0], t[0]) if single else (rv, t)
 
 
-def from_quaternion(quaternion, translation=None) -> np.ndarray:
+def from_quaternion(quaternion: ArrayLike, translation: ArrayLike | None = None) -> np.ndarray:
     """Rigid transform(s) from scalar-last unit quaternion(s) (x, y, z, w); a quaternion far
     from unit length is refused, a nearly unit one is normalised."""
     q = as_float_array(quaternion, "quaternion", ndim=(1, 2))
@@ -154,7 +155,7 @@ def from_quaternion(quaternion, translation=None) -> np.ndarray:
     return _assemble(Rotation.from_quat(q.reshape(-1, 4)), translation, "translation", q.ndim == 1)
 
 
-def to_quaternion(transforms) -> tuple[np.ndarray, np.ndarray]:
+def to_quaternion(transforms: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(scalar-last quaternion with w >= 0, translation) of rigid transform(s)."""
     rot, single = _rigid_rotation(transforms, "transforms")
     q = rot.as_quat(canonical=True)
@@ -171,7 +172,7 @@ def _check_seq(seq: str) -> str:
     return seq
 
 
-def from_euler(seq: str, angles, translation=None, degrees: bool = False) -> np.ndarray:
+def from_euler(seq: str, angles: ArrayLike, translation: ArrayLike | None = None, degrees: bool = False) -> np.ndarray:
     """Rigid transform(s) from Euler angles about the axis sequence ``seq`` ('xyz' extrinsic,
     'XYZ' intrinsic, as in scipy), angles (3,) or (N, 3)."""
     a = as_float_array(angles, "angles", ndim=(1, 2))
@@ -181,7 +182,7 @@ def from_euler(seq: str, angles, translation=None, degrees: bool = False) -> np.
     return _assemble(rot, translation, "translation", a.ndim == 1)
 
 
-def to_euler(transforms, seq: str, degrees: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def to_euler(transforms: ArrayLike, seq: str, degrees: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(Euler angles about ``seq``, translation) of rigid transform(s)."""
     rot, single = _rigid_rotation(transforms, "transforms")
     e = rot.as_euler(_check_seq(seq), degrees=degrees)

@@ -30,10 +30,14 @@ from .._checks import as_float_array
 from ..io.errors import FormatError
 from ..io.text import parse_number as _number
 from ..io.text import read_text_lines
+from .._repr import summarised
+from .._checks import ArrayLike, PathLike
+from collections.abc import Iterable
 
 __all__ = ["Brace", "Transducer"]
 
 
+@summarised
 @dataclass(frozen=True)
 class Transducer:
     """One transducer of a brace (see the module's conventions)."""
@@ -69,6 +73,7 @@ class Transducer:
         return self.local_to_brace @ r
 
 
+@summarised
 @dataclass
 class Brace:
     """Transducers on a brace. ``points(depths)`` turns the echo depth of each transducer into a
@@ -92,10 +97,12 @@ class Brace:
 
     @property
     def ids(self) -> np.ndarray:
+        """The transducers' ids, in the brace's order."""
         return np.array([t.id for t in self.transducers])
 
     @property
     def groups(self) -> np.ndarray:
+        """The transducers' groups, in the brace's order."""
         return np.array([t.group for t in self.transducers])
 
     @property
@@ -125,7 +132,7 @@ class Brace:
             return None
         return np.array([t.window if t.window is not None else (0.0, np.inf) for t in self.transducers])
 
-    def points(self, depths) -> np.ndarray:
+    def points(self, depths: ArrayLike) -> np.ndarray:
         """(n, 3) brace-frame points of the echoes at ``depths`` (n,) mm from each face; NaN
         depths give NaN rows."""
         d = as_float_array(depths, "depths", ndim=1, finite=False)
@@ -136,7 +143,10 @@ class Brace:
         o, u = self._cache["rays"]
         return o + d[:, None] * u
 
-    def subset(self, ids) -> "Brace":
+    def subset(self, ids: Iterable[int]) -> "Brace":
+        """The brace of the transducers ``ids`` only (in the brace's order); ValueError naming
+        unknown ids.
+        """
         keep = set(int(i) for i in ids)
         missing = keep - set(int(i) for i in self.ids)
         if missing:
@@ -145,14 +155,15 @@ class Brace:
 
     # --- files -------------------------------------------------------------------------
 
-    def to_json(self, path) -> None:
+    def to_json(self, path: PathLike) -> None:
+        """Writes the brace as JSON (read back by :meth:`from_json`)."""
         doc = {"name": self.name, "frequency": self.frequency, "transducers": [
             {"id": t.id, "group": t.group, "local_to_brace": t.local_to_brace.tolist(), "pitch": t.pitch, "roll": t.roll,
              "padding": t.padding, **({"window": list(t.window)} if t.window is not None else {})} for t in self.transducers]}
         Path(path).write_text(json.dumps(doc, indent=1))
 
     @classmethod
-    def from_json(cls, path) -> "Brace":
+    def from_json(cls, path: PathLike) -> "Brace":
         """A brace written by :meth:`to_json`: ``{"name", "frequency" (Hz), "transducers": [{"id",
         "group", "local_to_brace" (4x4), "pitch", "roll" (degrees), "padding" (mm), "window"
         ([near, far] mm, optional)}]}``."""
@@ -180,7 +191,7 @@ class Brace:
             raise FormatError(path, "transducers", str(exc)) from None
 
     @classmethod
-    def from_table(cls, path, name: str | None = None) -> "Brace":
+    def from_table(cls, path: PathLike, name: str | None = None) -> "Brace":
         """A ``;``-separated holder table with a header row: ``Number;Group;WindowPosition;
         WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;Local_ty;Local_tz`` and optionally
         ``Pitch;Roll;Padding`` (more columns are ignored). Rotations in degrees, R = Rz Ry Rx
@@ -218,7 +229,7 @@ class Brace:
             raise FormatError(path, None, str(exc)) from None
 
     @classmethod
-    def from_ini(cls, path, geometry=None, name: str | None = None) -> "Brace":
+    def from_ini(cls, path: PathLike, geometry: PathLike | Brace | None = None, name: str | None = None) -> "Brace":
         """The LabVIEW INI of a rig: a section ``[Transducer_NN]`` per transducer with
         ``LowerBound`` and ``UpperBound`` (the depth window, mm), ``Group``, ``Roll``, ``Pitch``
         (degrees) and ``Padding`` (mm), numbers written with a comma or a point.
@@ -269,7 +280,7 @@ class Brace:
         except ValueError as exc:
             raise FormatError(path, None, str(exc)) from None
 
-    def with_windows(self, windows) -> "Brace":
+    def with_windows(self, windows: ArrayLike) -> "Brace":
         """A copy with new depth windows ((n, 2) mm)."""
         w = as_float_array(windows, "windows", ndim=2)
         if w.shape != (len(self), 2):

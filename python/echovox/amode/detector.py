@@ -6,6 +6,7 @@ import numpy as np
 
 from .. import _core
 from .._checks import as_float_array, as_positive
+from .._checks import ArrayLike
 
 __all__ = ["EchoDetector", "Echoes", "METHODS", "gaussian_pulse", "barker_pulse"]
 
@@ -87,9 +88,9 @@ class EchoDetector:
     ``offset`` mm is added to every depth; :meth:`calibrate_offset` measures it on echoes of
     known depth (e.g. from :func:`echovox.amode.simulate_rf`, or a water-tank target)."""
 
-    def __init__(self, sampling_rate: float, speed_of_sound: float = 1590.0, method: str = "onset", windows=None, *,
+    def __init__(self, sampling_rate: float, speed_of_sound: float = 1590.0, method: str = "onset", windows: ArrayLike | None = None, *,
                  envelope: str = "rectified", highpass: float = 3.5e6, lowpass: float = 1e6, tgc: float = 0.0,
-                 ring_down: float = 2.0, threshold: float = 6.0, dominance: float = 0.5, offset: float = 0.0, template=None):
+                 ring_down: float = 2.0, threshold: float = 6.0, dominance: float = 0.5, offset: float = 0.0, template: ArrayLike | None = None):
         self.sampling_rate = as_positive(sampling_rate, "sampling_rate")
         self.speed_of_sound = as_positive(speed_of_sound, "speed_of_sound")
         if method not in METHODS:
@@ -155,7 +156,7 @@ class EchoDetector:
         """mm of depth per sample: ``speed_of_sound / (2 sampling_rate)``."""
         return self.speed_of_sound * 1e3 / (2.0 * self.sampling_rate)
 
-    def detect(self, frame) -> Echoes:
+    def detect(self, frame: ArrayLike) -> Echoes:
         """The echoes of one frame, (n_transducers, n_samples) int16 or float."""
         # a device's frame (an int16 array) goes straight to the engine (which reads it in place,
         # or copies a strided view): this is called once per frame in real-time loops, where
@@ -171,7 +172,7 @@ class EchoDetector:
             core = self._engine(*f.shape)
         return Echoes(*core.detect(f))
 
-    def detect_many(self, frames) -> Echoes:
+    def detect_many(self, frames: ArrayLike) -> Echoes:
         """The echoes of a recording, (F, n_transducers, n_samples): arrays of shape (F, n_transducers)."""
         f = _frames(frames, "frames")
         if f.ndim != 3:
@@ -179,13 +180,13 @@ class EchoDetector:
         out = self._engine(*f.shape[1:]).detect(f)
         return Echoes(*(a.reshape(f.shape[:2]) for a in out))
 
-    def filtered(self, frame) -> tuple[np.ndarray, np.ndarray]:
+    def filtered(self, frame: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """The high-passed, gain-compensated lines of ``frame`` and their envelopes (for plots
         and for checking a setting)."""
         f = as_float_array(frame, "frame", ndim=2)
         return self._engine(*f.shape).filtered(f)
 
-    def calibrate_offset(self, frames, true_depths) -> float:
+    def calibrate_offset(self, frames: ArrayLike, true_depths: ArrayLike) -> float:
         """Sets :attr:`offset` so that the median depth error over the valid echoes of ``frames``
         ((F, n, samples) or one (n, samples) frame) against ``true_depths`` (same leading shape,
         mm; NaN where unknown) is zero, and returns it."""

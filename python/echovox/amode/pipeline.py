@@ -10,10 +10,13 @@ from .. import transforms as tf
 from ..registration.bone_tracker import BoneTracker, TrackState, TrackStates
 from .brace import Brace
 from .detector import EchoDetector, Echoes
+from .._repr import summarised
+from .._checks import ArrayLike
 
 __all__ = ["Pipeline", "PipelineResult"]
 
 
+@summarised
 @dataclass(frozen=True)
 class PipelineResult:
     """What :meth:`Pipeline.process_many` gives for a recording: the tracker's states (poses are
@@ -66,7 +69,7 @@ class Pipeline:
             w = echoes.valid.astype(np.float64)
         return pts, w
 
-    def process(self, frame, timestamp: float) -> TrackState:
+    def process(self, frame: ArrayLike, timestamp: float) -> TrackState:
         """One RF frame (n_transducers, n_samples) at ``timestamp`` s: the tracker's state."""
         e = self.detector.detect(frame)
         if len(e) != len(self.brace):
@@ -74,7 +77,7 @@ class Pipeline:
         pts, w = self._points(e)
         return self.tracker.update(pts, w, timestamp)
 
-    def process_many(self, frames, timestamps) -> PipelineResult:
+    def process_many(self, frames: ArrayLike, timestamps: ArrayLike) -> PipelineResult:
         """A recording (F, n_transducers, n_samples) with (F,) timestamps, in two engine calls."""
         e = self.detector.detect_many(frames)
         if e.depth.shape[1] != len(self.brace):

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from ..io.errors import FormatError
+from .._repr import summarised
+from .._checks import ArrayLike, PathLike
 
 __all__ = ["Recording", "read_recording", "iter_recording", "write_tiff_folder", "write_tdms", "write_csv"]
 
@@ -19,6 +21,7 @@ TIFF_NAME = re.compile(r"^(?P<time>\d+(?:\.\d+)?)_(?P<index>\d+)\.tiff?$", re.IG
 MS_THRESHOLD = 1e11
 
 
+@summarised
 @dataclass(frozen=True)
 class Recording:
     """RF frames with their times. ``frames`` (F, n_transducers, n_samples) int16 or float;
@@ -63,7 +66,7 @@ def _kind(path: Path) -> str:
     raise FormatError(path, None, "unknown recording format: give a .tdms file, a .csv export or a folder of <unix_time>_<index>.tiff frames")
 
 
-def iter_recording(path, chunk: int = 64, **options):
+def iter_recording(path: PathLike, chunk: int = 64, **options):
     """The frames of a recording one at a time, as (frame, timestamp, index), without holding the
     whole file in memory (TDMS is read ``chunk`` frames at a time; a TIFF folder one file at a
     time). ``options`` as for :func:`read_recording`."""
@@ -79,7 +82,7 @@ def iter_recording(path, chunk: int = 64, **options):
             yield f, float(t), int(i)
 
 
-def read_recording(path, **options) -> Recording:
+def read_recording(path: PathLike, **options) -> Recording:
     """Reads an RF recording, choosing by what ``path`` is:
 
     - a folder of TIFF frames named ``<unix_time>_<index>.tiff`` (or ``.tif``), each
@@ -146,7 +149,7 @@ def _iter_tiff(folder: Path):
         yield np.ascontiguousarray(img).view(np.int16), t, index
 
 
-def write_tiff_folder(folder, frames, timestamps, indices=None) -> list[Path]:
+def write_tiff_folder(folder: PathLike, frames: ArrayLike, timestamps: ArrayLike, indices: ArrayLike | None = None) -> list[Path]:
     """Writes int16 frames (F, n, s) as ``<unix_time>_<index>.tiff`` files (the samples' bits as
     uint16, as the rigs store them), times in milliseconds; returns the paths."""
     import cv2
@@ -239,7 +242,7 @@ def _iter_tdms(path: Path, chunk: int, group=None, samples_per_line=None, frame_
                 yield block[k], float(t[a + k]), int(idx[a + k])
 
 
-def write_tdms(path, frames, timestamps, group: str = "RF") -> None:
+def write_tdms(path: PathLike, frames: ArrayLike, timestamps: ArrayLike, group: str = "RF") -> None:
     """Writes frames (F, n, s) as the TDMS layout :func:`read_recording` reads: one channel per
     transducer (``T01`` ...), a ``Time`` channel (s) and an ``Index`` channel."""
     from nptdms import ChannelObject, GroupObject, TdmsWriter
@@ -309,7 +312,7 @@ def _read_csv(path: Path) -> Recording:
     return Recording(a, t, idx, _dropped(idx), str(path), "csv")
 
 
-def write_csv(path, frames, timestamps) -> None:
+def write_csv(path: PathLike, frames: ArrayLike, timestamps: ArrayLike) -> None:
     """Writes frames (F, n, s) as the CSV layout :func:`read_recording` reads (with a header)."""
     frames = np.asarray(frames)
     with open(path, "w", newline="") as fh:

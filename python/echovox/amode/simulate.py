@@ -13,6 +13,8 @@ from .._checks import as_float_array, as_positive
 from ..registration.surface import SurfaceModel
 from .brace import Brace, Transducer
 from .detector import _pulse_sigma
+from .._repr import summarised
+from .._checks import ArrayLike
 
 __all__ = ["simulate_rf", "SimulatedFrame", "brace_on_bone", "IMPEDANCE"]
 
@@ -27,6 +29,7 @@ def _reflection(a: str, b: str) -> float:
     return (zb - za) / (zb + za)
 
 
+@summarised
 @dataclass(frozen=True)
 class SimulatedFrame:
     """One simulated frame and its ground truth, one row per transducer.
@@ -46,10 +49,10 @@ class SimulatedFrame:
     noise: float
 
 
-def simulate_rf(brace: Brace, model: SurfaceModel, bone_to_brace, *, sampling_rate: float = 50e6, n_samples: int = 1500,
+def simulate_rf(brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, *, sampling_rate: float = 50e6, n_samples: int = 1500,
                 speed_of_sound: float = 1590.0, snr: float = 20.0, bandwidth: float = 0.6, skin: float = 1.5, fat_fraction: float = 0.3,
                 scatterers_per_mm: float = 20.0, speckle: float = 0.004, specular_width: float = 10.0, diffuse: float = 0.15,
-                ring_down: float = 2.0, drift: float = 0.3, full_scale: float = 2.5, seed=None) -> SimulatedFrame:
+                ring_down: float = 2.0, drift: float = 0.3, full_scale: float = 2.5, seed: int | None = None) -> SimulatedFrame:
     """Simulates the RF frame of ``brace`` on the bone ``model`` at ``bone_to_brace`` (4x4: the
     model frame to the brace frame).
 
@@ -145,7 +148,7 @@ def simulate_rf(brace: Brace, model: SurfaceModel, bone_to_brace, *, sampling_ra
 
 def brace_on_bone(model: SurfaceModel, n: int = 26, *, levels: int = 4, span: tuple[float, float] = (0.15, 0.45), arc: float = 270.0,
                   soft_tissue: tuple[float, float] = (6.0, 20.0), tilt: float = 0.0, window: float = 6.0, frequency: float = 7.5e6,
-                  seed=0) -> tuple[Brace, np.ndarray]:
+                  seed: int = 0) -> tuple[Brace, np.ndarray]:
     """A brace of ``n`` transducers around the bone ``model``, as a rig would place them: on
     ``levels`` rings across the fraction ``span`` of the bone's long axis (from its distal end),
     spread over an ``arc`` (degrees) that leaves the posterior side free, each on the skin

@@ -17,11 +17,16 @@ from .brace import Brace
 from .detector import EchoDetector
 from .pipeline import Pipeline
 from .recording import iter_recording
+from .._checks import ArrayLike, PathLike
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # names used in annotations only
+    from ..registration.surface import SurfaceModel
 
 __all__ = ["track_recording", "read_brace"]
 
 
-def read_brace(path, geometry=None) -> Brace:
+def read_brace(path: PathLike, geometry: PathLike | Brace | None = None) -> Brace:
     """A brace from a JSON description, a holder table (.csv / .txt) or a LabVIEW INI (with
     ``geometry``: the JSON or table holding the nominal poses)."""
     p = Path(path)
@@ -33,8 +38,8 @@ def read_brace(path, geometry=None) -> Brace:
     return Brace.from_table(p)
 
 
-def track_recording(recording, brace: Brace, model, bone_to_brace, detector: EchoDetector, *, out_csv=None, out_sequence=None,
-                    search: bool = False, chunk: int = 256, progress: bool = True, tracker_options=None, **read_options) -> dict:
+def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, detector: EchoDetector, *, out_csv: PathLike | None = None, out_sequence: PathLike | None = None,
+                    search: bool = False, chunk: int = 256, progress: bool = True, tracker_options: dict | None = None, **read_options) -> dict:
     """Runs the A-mode pipeline over a recording (a TIFF folder, TDMS or CSV file, as
     :func:`echovox.amode.read_recording` reads them) from the initial ``bone_to_brace`` pose
     (4x4). With ``search`` the first frame is registered by :func:`echovox.multistart_icp`

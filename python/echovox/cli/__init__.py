@@ -47,7 +47,7 @@ def _status(exc: BaseException) -> int:
     return BAD_INPUT if isinstance(exc, bad_input) else FAILED
 
 
-def main(argv=None) -> int:
+def main(argv: "list[str] | None" = None) -> int:
     """Runs ``echovox`` with ``argv`` (default: the process's arguments); returns the exit status."""
     quiet_opencv()
     parser = build_parser()

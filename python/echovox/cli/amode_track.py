@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
 
-from ._common import CliError, add_command, finite_float, input_file, positive_int, writable_folder
+from ._common import (
+    CliError,
+    add_command,
+    finite_float,
+    input_file,
+    positive_int,
+    writable_folder,
+)
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``amode-track`` to the subcommands."""
     p = add_command(sub, "amode-track", "track a bone through an A-mode RF recording (TIFF folder, TDMS or CSV)",
                     "Detect the bone's echo on every transducer of every RF frame, place the echoes through the brace "
@@ -53,7 +61,7 @@ def read_pose(path) -> np.ndarray:
     return m.reshape(4, 4)
 
 
-def run(args) -> int:
+def run(args: "argparse.Namespace") -> int:
     """Tracks the recording and writes the outputs; returns the exit status."""
     from .. import amode
     from ..registration import STATUSES, SurfaceModel

@@ -2,19 +2,20 @@
 
 from __future__ import annotations
 
+import argparse
+
 from ._common import add_command, finite_float, positive_int, writable_folder
 
 
 def _count(text: str) -> int:
     value = int(text) if text.strip().lstrip("-").isdigit() else -1
     if value < 0:
-        import argparse
 
         raise argparse.ArgumentTypeError(f"must be a whole number of frames (0 skips the part), got {text!r}")
     return value
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``demo`` to the subcommands."""
     p = add_command(sub, "demo", "simulate, reconstruct and track on built-in data, and check the results against the truth",
                     "Simulate a tracked freehand sweep over a built-in bone phantom and reconstruct it; simulate a 26-transducer "
@@ -32,7 +33,7 @@ def add_parser(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="print nothing")
 
 
-def run(args) -> int:
+def run(args: "argparse.Namespace") -> int:
     """Runs the demo's parts and writes the overview picture; returns the exit status."""
     import time
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import tempfile
 import time
 from pathlib import Path
@@ -11,7 +12,7 @@ import numpy as np
 from ._common import CliError, add_command, input_file, writable_folder
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``info`` to the subcommands."""
     p = add_command(sub, "info", "summarise a tracked sequence or a volume file (default: a built-in sample)",
                     "Summarise a tracked sequence (frames, time span and rate, transforms and their validity, path lengths, "
@@ -46,7 +47,7 @@ def _volume_summary(path: Path) -> None:
     print("  array axes: Volume.data is (z, y, x" + (", c)" if comps > 1 else ")"))
 
 
-def run(args) -> int:
+def run(args: "argparse.Namespace") -> int:
     """Summarises the file (or the built-in sample); returns the exit status."""
     from .. import io, resample
     from ..repository import TransformRepository

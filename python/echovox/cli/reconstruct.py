@@ -3,14 +3,22 @@ PLUS's VolumeReconstructor flags."""
 
 from __future__ import annotations
 
+import argparse
 import time
 
-from ._common import add_command, human_bytes, input_file, output_file, parse_bytes, positive_int
+from ._common import (
+    add_command,
+    human_bytes,
+    input_file,
+    output_file,
+    parse_bytes,
+    positive_int,
+)
 
 VOLUME_SUFFIXES = (".nrrd", ".nhdr", ".mha", ".mhd")
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``reconstruct`` to the subcommands."""
     p = add_command(sub, "reconstruct", "reconstruct a volume from a tracked sequence and a PLUS configuration",
                     "Reconstruct a volume from a tracked sequence exactly as a PLUS configuration's VolumeReconstruction "
@@ -29,7 +37,7 @@ def add_parser(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def run(args) -> int:
+def run(args: "argparse.Namespace") -> int:
     """Reconstructs and writes the volume; returns the exit status."""
     from tqdm import tqdm
 

@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+import argparse
 import time
 
-from ._common import FAILED, CliError, add_command, input_file, output_file, positive_int
+from ._common import (
+    FAILED,
+    CliError,
+    add_command,
+    input_file,
+    output_file,
+    positive_int,
+)
 
 RECORD_SUFFIXES = (".mha", ".mhd", ".nrrd")
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``track`` to the subcommands."""
     p = add_command(sub, "track", "track ArUco marker rigs in a camera or a video, printing poses and rates",
                     "Track ArUco marker rigs in a live camera or a video file, print their poses (<Rig>ToCamera) and the "
@@ -28,7 +36,7 @@ def add_parser(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="print only the summary")
 
 
-def run(args) -> int:
+def run(args: "argparse.Namespace") -> int:
     """Tracks (and records) until the source ends or ``--frames``; returns the exit status."""
     from ..stream import CameraSource, Recorder
     from ..tracking import ArucoTracker, Camera, MarkerRig

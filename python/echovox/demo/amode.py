@@ -12,6 +12,7 @@ from .. import amode, io
 from .. import transforms as tf
 from ..registration.surface import SurfaceModel
 from .samples import sample_bone
+from .._checks import PathLike
 
 
 def swing(rest: np.ndarray, frames: int, rate: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
@@ -23,7 +24,7 @@ def swing(rest: np.ndarray, frames: int, rate: float = 100.0) -> tuple[np.ndarra
     return t, np.stack([tf.compose(m, rest) for m in moves])
 
 
-def run_amode_demo(out_dir, frames: int = 300, snr: float = 20.0, quiet: bool = False) -> dict:
+def run_amode_demo(out_dir: PathLike, frames: int = 300, snr: float = 20.0, quiet: bool = False) -> dict:
     """Simulates the brace and the swinging bone, writes the rig's files (bone.stl, brace.json,
     rf/, init_BoneToBrace.txt, truth_BoneToBrace.igs.mha) to ``out_dir``/amode, tracks the bone
     from them as ``echovox amode-track`` does (the command is printed and reproduces the result)

@@ -13,6 +13,8 @@ import numpy as np
 from .. import io, transforms
 from ..volume import HoleFilling, VolumeReconstructor
 from ..repository import TransformRepository
+from .._checks import PathLike
+from collections.abc import Callable
 
 PIXEL = 0.2  # mm per pixel of the simulated probe
 WIDTH, HEIGHT = 200, 300  # 40 mm wide, 60 mm deep
@@ -44,7 +46,7 @@ class Sweep:
 
 
 def simulate_sweep(frames: int = 120, seed: int = 7, tracking_noise_mm: float = 0.15,
-                   tracking_noise_deg: float = 0.1, progress=None) -> Sweep:
+                   tracking_noise_deg: float = 0.1, progress: Callable[[int], object] | None = None) -> Sweep:
     """A hand-held sweep along y at ~15 mm/s, 30 frames/s, with smooth hand tremor (tilt up to a
     few degrees, lateral and pressure wobble of about a millimetre) and tracking noise on the
     recorded ProbeToTracker poses. Images: speckled soft tissue, a bright bone surface with
@@ -112,7 +114,11 @@ def _slice_png(path, img):
     io.write_png(path, np.clip(img / hi * 255.0, 0, 255).astype(np.uint8))
 
 
-def run_demo(out_dir, frames: int = 120, spacing: float = 0.4, threads=None, quiet: bool = False) -> dict:
+def run_demo(out_dir: PathLike, frames: int = 120, spacing: float = 0.4, threads: int | None = None, quiet: bool = False) -> dict:
+    """The freehand part of ``echovox demo``: simulates a tracked sweep over the bone phantom,
+    writes it as a PLUS sequence, reconstructs it from the file, writes the volume and slices to
+    ``out_dir`` and returns the figures (surface error against the phantom, insertion speed).
+    """
     from tqdm import tqdm
 
     out = Path(out_dir)

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import transforms as tf
+from .._checks import PathLike
 
 RATE = 30.0  # camera frames per second
 
@@ -35,7 +36,11 @@ def _errors(est: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return mm, deg
 
 
-def run_tracking_demo(out_dir, frames: int = 90, quiet: bool = False) -> dict:
+def run_tracking_demo(out_dir: PathLike, frames: int = 90, quiet: bool = False) -> dict:
+    """The optical part of ``echovox demo``: renders a dodecahedron probe through a distorting
+    webcam into a lossless video, tracks it from the files (echovox's corners and OpenCV's sub-
+    pixel ones) and returns the errors against the rendered truth, per frame and summarised.
+    """
     import cv2
     from tqdm import tqdm
 

@@ -6,7 +6,7 @@ from .sequence import is_volume_file, read_sequence, write_sequence
 from .tracked_sequence import TrackedSequence
 from .volume import Volume, read_volume, write_volume
 
-__all__ = ["FormatError", "TrackedSequence", "read_sequence", "write_sequence", "Volume", "read_volume", "write_volume"]
+__all__ = ["FormatError", "TrackedSequence", "read_sequence", "write_sequence", "is_volume_file", "Volume", "read_volume", "write_volume"]
 
 from .plus_config import PlusConfig, read_plus_config  # noqa: E402
 from .png import read_png, write_png  # noqa: E402

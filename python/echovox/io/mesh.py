@@ -9,10 +9,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import FormatError
+from .._repr import summarised
+from .._checks import PathLike
 
 __all__ = ["Mesh", "read_mesh"]
 
 
+@summarised
 @dataclass(frozen=True)
 class Mesh:
     """Vertices (N, 3) float64 in the file's units (mm for bone models) and triangles (M, 3)
@@ -22,7 +25,7 @@ class Mesh:
     faces: np.ndarray
 
 
-def read_mesh(path) -> Mesh:
+def read_mesh(path: PathLike) -> Mesh:
     """Reads a triangle mesh from STL (ascii or binary), PLY or OBJ. The triangles are kept as
     the file has them (no merging, reordering or repair; a file's repeated vertices are merged by
     :class:`echovox.SurfaceModel` where it needs to). A file that holds no triangles, or that

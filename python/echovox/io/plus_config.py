@@ -12,10 +12,13 @@ import numpy as np
 
 from .errors import FormatError
 from .metaimage import parse_numbers
+from .._repr import summarised
+from .._checks import PathLike
 
 __all__ = ["PlusConfig", "read_plus_config"]
 
 
+@summarised
 @dataclass
 class PlusConfig:
     """What a PLUS configuration says about reconstruction. ``options`` holds the keyword
@@ -39,6 +42,7 @@ class PlusConfig:
 
     @property
     def image_to_reference_name(self) -> str:
+        """The transform reconstruction uses, e.g. "ImageToReference"."""
         return f"{self.image_frame}To{self.reference_frame}"
 
 
@@ -55,7 +59,7 @@ def _enum(path, key: str, raw: str, choices: dict):
     return choices[v]
 
 
-def read_plus_config(path) -> PlusConfig:
+def read_plus_config(path: PathLike) -> PlusConfig:
     """Reads a PLUS XML configuration. Deprecated attributes are accepted: FanAngles (for
     FanAnglesDeg), FanOrigin (FanOriginPixel), FanDepth (FanRadiusStopPixel), Compounding ON/OFF
     and Calculation WEIGHTED_AVERAGE / MAXIMUM (for CompoundingMode). Optimization FULL (PLUS's

@@ -11,12 +11,13 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FormatError
+from .._checks import ArrayLike, PathLike
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _CHANNELS = {0: 1, 2: 3, 4: 2, 6: 4}
 
 
-def read_png(path) -> np.ndarray:
+def read_png(path: PathLike) -> np.ndarray:
     """(H, W) or (H, W, C) array of the image (uint8, or uint16 for 16-bit files)."""
     path = Path(os.fspath(path))
     data = path.read_bytes()
@@ -89,7 +90,7 @@ def read_png(path) -> np.ndarray:
     return img[..., 0] if ch == 1 else img
 
 
-def write_png(path, image) -> None:
+def write_png(path: PathLike, image: ArrayLike) -> None:
     """Writes a (H, W) or (H, W, 3 | 4) uint8 array (filter 0, zlib level 6)."""
     img = np.ascontiguousarray(image)
     if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4)):

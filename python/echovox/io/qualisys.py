@@ -11,10 +11,14 @@ import numpy as np
 
 from .errors import FormatError
 from .text import parse_number, read_text_lines
+from .._repr import summarised
+from .._checks import ArrayLike, PathLike
+from collections.abc import Sequence
 
 __all__ = ["read_qualisys", "read_trc", "PoseTrajectory", "MarkerTrajectories"]
 
 
+@summarised
 @dataclass(frozen=True)
 class PoseTrajectory:
     """A rigid body's poses over time: ``times`` (N,) s, ``poses`` (N, 4, 4) BodyToGlobal (mm),
@@ -35,7 +39,7 @@ def _float(text: str, path, where: str) -> float:
     return parse_number(text, path, where, missing_ok=True)
 
 
-def read_qualisys(path) -> dict[str, PoseTrajectory]:
+def read_qualisys(path: PathLike) -> dict[str, PoseTrajectory]:
     """The rigid bodies of a Qualisys (QTM) 6DOF TSV export: ``{body name: PoseTrajectory}``.
 
     The header's ``KEY<tab>value`` lines give ``FREQUENCY`` and ``BODY_NAMES``; the column
@@ -118,6 +122,7 @@ def read_qualisys(path) -> dict[str, PoseTrajectory]:
     return out
 
 
+@summarised
 @dataclass(frozen=True)
 class MarkerTrajectories:
     """Marker positions over time: ``times`` (N,) s, ``names`` (M,), ``positions`` (N, M, 3) mm
@@ -127,7 +132,7 @@ class MarkerTrajectories:
     names: list[str]
     positions: np.ndarray
 
-    def poses(self, names=None, reference=None) -> tuple[np.ndarray, np.ndarray]:
+    def poses(self, names: Sequence[str] | None = None, reference: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The rigid body the markers ``names`` (default: all) form, as (N, 4, 4) BodyToGlobal
         poses and (N,) validity: each frame's markers registered (Horn's closed form, as :func:`echovox.rigid_register`)
         from ``reference`` ((k, 3) coordinates in the body frame; default: their positions in
@@ -166,7 +171,7 @@ class MarkerTrajectories:
         return poses, valid
 
 
-def read_trc(path) -> MarkerTrajectories:
+def read_trc(path: PathLike) -> MarkerTrajectories:
     """A TRC marker file (``PathFileType 4``: a line of ``DataRate ... Units ...`` keys and their
     values, then ``Frame# Time name1 <tab> <tab> name2 ...`` and ``X1 Y1 Z1 X2 ...``), positions
     converted to mm from the file's ``Units`` (mm, cm or m); empty cells are missing markers."""

@@ -9,6 +9,7 @@ from . import sequence_mha, sequence_nrrd
 from .errors import FormatError
 from .orientation import check_orientation
 from .tracked_sequence import TrackedSequence
+from .._checks import PathLike
 
 __all__ = ["read_sequence", "write_sequence", "is_volume_file"]
 
@@ -22,7 +23,7 @@ def _kind(path: Path) -> str:
     raise ValueError(f"{path}: unknown sequence file type (expected .mha, .mhd, .nrrd or .seq.nrrd)")
 
 
-def is_volume_file(path) -> bool:
+def is_volume_file(path: PathLike) -> bool:
     """Whether ``path`` holds one 3D volume rather than a tracked sequence of 2D frames, from
     its header alone: a MetaImage or NRRD file with three spatial dimensions of more than one
     slice and no per-frame (``Seq_Frame...``) fields or list axis. Raises FormatError for a
@@ -45,7 +46,7 @@ def is_volume_file(path) -> bool:
     return not any(k in ("list", "time") for k in kinds) and len(spatial) == 3 and spatial[2] not in ("0", "1")
 
 
-def read_sequence(path) -> TrackedSequence:
+def read_sequence(path: PathLike) -> TrackedSequence:
     """Reads a PLUS/IGSIO or 3D Slicer sequence file (.mha, .mhd + .raw/.zraw, .nrrd, .seq.nrrd).
 
     Images come back in MF orientation whatever the file's orientation. Raises FormatError
@@ -64,7 +65,7 @@ def read_sequence(path) -> TrackedSequence:
         raise FormatError(path, None, str(exc)) from None
 
 
-def write_sequence(path, seq: TrackedSequence, orientation: str | None = None, compress: bool = True,
+def write_sequence(path: PathLike, seq: TrackedSequence, orientation: str | None = None, compress: bool = True,
                    layout: str | None = None) -> None:
     """Writes ``seq`` as .mha (data inline), .mhd (+ .raw, or .zraw when compressed), .nrrd or
     .seq.nrrd (gzip when compressed). Images are stored in ``orientation`` (default: the

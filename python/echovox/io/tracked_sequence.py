@@ -11,6 +11,7 @@ import numpy as np
 from .errors import FormatError
 from .metaimage import parse_numbers
 from .orientation import check_orientation
+from .._repr import summarised
 
 __all__ = ["TrackedSequence"]
 
@@ -28,6 +29,7 @@ def fmt_list(values) -> str:
     return " ".join(fmt(v) for v in np.ravel(values))
 
 
+@summarised
 @dataclass
 class TrackedSequence:
     """A tracked recording.
@@ -116,10 +118,12 @@ class TrackedSequence:
 
     @property
     def components(self) -> int:
+        """Components per pixel (1 for grey, 3 for RGB)."""
         return 1 if self.images.ndim == 3 else int(self.images.shape[3])
 
     @property
     def tracking_only(self) -> bool:
+        """Whether the frames hold no pixels (a tracker recording)."""
         return self.images.shape[1] * self.images.shape[2] == 0
 
     @property

@@ -18,10 +18,13 @@ import numpy as np
 
 from . import metaimage
 from .errors import FormatError
+from .._repr import summarised
+from .._checks import PathLike
 
 __all__ = ["Volume", "read_volume", "write_volume"]
 
 
+@summarised
 @dataclass
 class Volume:
     """data (Z, Y, X[, C]); origin (3,) mm; spacing (3,) mm; direction (3, 3) whose columns are
@@ -78,7 +81,7 @@ def _kind(path: Path) -> str:
     raise ValueError(f"{path}: unknown volume file type (expected .nrrd, .mha or .mhd)")
 
 
-def read_volume(path, accumulation_path=None) -> Volume:
+def read_volume(path: PathLike, accumulation_path: PathLike | None = None) -> Volume:
     """Reads a 3D volume (NRRD or MetaImage); ``accumulation_path`` optionally names a second
     file with the weight volume on the same grid."""
     path = Path(os.fspath(path))
@@ -157,7 +160,7 @@ def _read_mha(path: Path) -> Volume:
         raise FormatError(path, "TransformMatrix", str(exc)) from None
 
 
-def write_volume(path, volume: Volume, accumulation_path=None, compress: bool = True) -> None:
+def write_volume(path: PathLike, volume: Volume, accumulation_path: PathLike | None = None, compress: bool = True) -> None:
     """Writes ``volume`` as NRRD (gzip when ``compress``) or MetaImage (.mha / .mhd). Its
     accumulation array, if any, goes to ``accumulation_path`` when given (same grid)."""
     if not isinstance(volume, Volume):

@@ -10,6 +10,12 @@ from .. import _core
 from .. import transforms as tf
 from .._checks import as_float_array, as_int, as_poses, as_positive, as_weights
 from .icp import _icp_options, _model_and_pose
+from .._repr import summarised
+from .._checks import ArrayLike
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # names used in annotations only
+    from ..registration.surface import SurfaceModel
 
 __all__ = ["BoneTracker", "TrackState", "TrackStates", "STATUSES", "anatomical_frame"]
 
@@ -17,6 +23,7 @@ __all__ = ["BoneTracker", "TrackState", "TrackStates", "STATUSES", "anatomical_f
 STATUSES: tuple[str, ...] = tuple(_core.track_status_names())
 
 
+@summarised
 @dataclass(frozen=True)
 class TrackState:
     """One frame's result of :class:`BoneTracker`.
@@ -55,6 +62,7 @@ class TrackState:
     anatomy_to_points: np.ndarray | None = None
 
 
+@summarised
 @dataclass(frozen=True)
 class TrackStates:
     """A series' results of :meth:`BoneTracker.update_many`, one row per frame: the fields of
@@ -74,6 +82,7 @@ class TrackStates:
 
     @property
     def statuses(self) -> list[str]:
+        """Each frame's status as its name (see :data:`STATUSES`)."""
         return [STATUSES[c] for c in self.status]
 
     @property
@@ -85,7 +94,7 @@ class TrackStates:
         return len(self.status)
 
 
-def anatomical_frame(origin, axis_point, reference_point) -> np.ndarray:
+def anatomical_frame(origin: ArrayLike, axis_point: ArrayLike, reference_point: ArrayLike) -> np.ndarray:
     """A bone's anatomical frame from three model landmarks (mm, model frame), as the 4x4
     AnatomyToModel transform: the origin at ``origin``, z towards ``axis_point`` (e.g. from the
     ankle centre to the knee centre along a tibia), x towards ``reference_point`` made
@@ -130,9 +139,9 @@ class BoneTracker:
     ``anatomy``, a 4x4 AnatomyToModel frame (see :func:`anatomical_frame`), adds its pose in
     the points' frame to every state. Deterministic: the same frames give the same bits."""
 
-    def __init__(self, model, init, max_speed: float = 100.0, jitter: float = 1.0, max_iterations: int = 20, max_distance: float = 10.0,
+    def __init__(self, model: SurfaceModel, init: ArrayLike, max_speed: float = 100.0, jitter: float = 1.0, max_iterations: int = 20, max_distance: float = 10.0,
                  kernel: str = "l2", kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh",
-                 tolerance: float = 0.01, min_points: int = 6, anatomy=None):
+                 tolerance: float = 0.01, min_points: int = 6, anatomy: ArrayLike | None = None):
         model, m = _model_and_pose(model, init)
         opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
         if correspondence == "mesh" and not model.has_surface:
@@ -157,7 +166,7 @@ class BoneTracker:
         """The time of the last accepted frame (None before the first)."""
         return self._core.last_time
 
-    def reset(self, pose) -> None:
+    def reset(self, pose: ArrayLike) -> None:
         """Starts again from ``pose`` (4x4 PointsToModel), forgetting the clock."""
         m, single = as_poses(pose, "pose")
         if not single:
@@ -167,7 +176,7 @@ class BoneTracker:
     def _anatomy(self, transforms: np.ndarray) -> np.ndarray | None:
         return None if self.anatomy is None else tf.compose(tf.invert(transforms), self.anatomy)
 
-    def update(self, points, weights=None, timestamp: float = 0.0) -> TrackState:
+    def update(self, points: ArrayLike, weights: ArrayLike | None = None, timestamp: float = 0.0) -> TrackState:
         """One frame: (N, 3) points (NaN rows are left out), optional (N,) weights >= 0 and its
         time in seconds."""
         p = as_float_array(points, "points", ndim=2, finite=False)
@@ -178,7 +187,7 @@ class BoneTracker:
         return TrackState(transform=t, status=status, timestamp=float(ts), rms=float(rms), iterations=int(it), kept_previous=bool(kept),
                           speed=float(speed), inliers=int(inl), converged=bool(conv), anatomy_to_points=self._anatomy(t))
 
-    def update_many(self, points, timestamps, weights=None) -> TrackStates:
+    def update_many(self, points: ArrayLike, timestamps: ArrayLike, weights: ArrayLike | None = None) -> TrackStates:
         """A recorded series in one call: (F, N, 3) points, (F,) timestamps (s) and optional
         (F, N) weights; the same as calling :meth:`update` frame by frame."""
         p = as_float_array(points, "points", ndim=3, finite=False)

@@ -9,10 +9,13 @@ import numpy as np
 from .. import _core
 from .._checks import as_float_array, as_int, as_poses, as_weights
 from .surface import SurfaceModel
+from .._repr import summarised
+from .._checks import ArrayLike
 
 __all__ = ["icp", "IcpResult", "KERNELS"]
 
 
+@summarised
 @dataclass(frozen=True)
 class IcpResult:
     """The result of :func:`icp`.
@@ -76,7 +79,7 @@ def _points(points) -> np.ndarray:
     return p
 
 
-def icp(model, points, init, weights=None, max_iterations: int = 30, max_distance: float = 10.0, kernel: str = "l2",
+def icp(model: SurfaceModel, points: ArrayLike, init: ArrayLike, weights: ArrayLike | None = None, max_iterations: int = 30, max_distance: float = 10.0, kernel: str = "l2",
         kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh", tolerance: float = 1e-6) -> IcpResult:
     """Weighted point-to-plane ICP of the (N, 3) ``points`` (in their own frame, e.g. a brace's)
     against a :class:`echovox.SurfaceModel`, starting from ``init`` (4x4 PointsToModel).

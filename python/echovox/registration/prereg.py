@@ -11,10 +11,14 @@ from .. import _core
 from .._checks import as_float_array, as_int, as_weights
 from .icp import _icp_options, _model_and_pose, _points
 from .surface import SurfaceModel
+from .._repr import summarised
+from .._checks import ArrayLike
+from collections.abc import Sequence
 
 __all__ = ["landmark_preregister", "LandmarkCandidate", "multistart_icp", "StartCandidate", "region_points"]
 
 
+@summarised
 @dataclass(frozen=True)
 class LandmarkCandidate:
     """A pose from :func:`landmark_preregister`: ``transform`` (4x4 PointsToModel), ``fre`` the
@@ -27,7 +31,7 @@ class LandmarkCandidate:
     model_points: np.ndarray
 
 
-def region_points(model, centre, radius: float) -> np.ndarray:
+def region_points(model: SurfaceModel, centre: ArrayLike, radius: float) -> np.ndarray:
     """The model's distinct vertices within ``radius`` mm of ``centre`` (model frame): a
     named anatomical region (e.g. around the medial malleolus) as candidate landmark matches."""
     if not isinstance(model, SurfaceModel):
@@ -39,7 +43,7 @@ def region_points(model, centre, radius: float) -> np.ndarray:
     return v[np.linalg.norm(v - c, axis=1) <= float(radius)]
 
 
-def landmark_preregister(points, regions, weights=None, grid: float = 3.0, tolerance: float = 3.0, refine_radius: float = 4.0,
+def landmark_preregister(points: ArrayLike, regions: Sequence[ArrayLike], weights: ArrayLike | None = None, grid: float = 3.0, tolerance: float = 3.0, refine_radius: float = 4.0,
                          keep: int = 10, max_combinations: int = 2_000_000) -> list[LandmarkCandidate]:
     """Poses of K >= 3 measured landmark ``points`` ((K, 3), their own frame, e.g. echoes of
     chosen transducers of a brace) from the model region each lies in (``regions``: K arrays
@@ -72,6 +76,7 @@ def landmark_preregister(points, regions, weights=None, grid: float = 3.0, toler
                               model_points=np.stack([r[k][i] for k, i in enumerate(m)])) for t, fre, m in found]
 
 
+@summarised
 @dataclass(frozen=True)
 class StartCandidate:
     """A pose from :func:`multistart_icp`: ``transform`` (4x4 PointsToModel), ``rms`` ICP's RMS
@@ -84,7 +89,7 @@ class StartCandidate:
     votes: int
 
 
-def multistart_icp(model, points, init, weights=None, max_angle: float = 30.0, angle_steps: int = 2, max_shift: float = 10.0,
+def multistart_icp(model: SurfaceModel, points: ArrayLike, init: ArrayLike, weights: ArrayLike | None = None, max_angle: float = 30.0, angle_steps: int = 2, max_shift: float = 10.0,
                    shift_steps: int = 1, merge: float = 0.1, keep: int = 5, max_iterations: int = 30, max_distance: float = 10.0,
                    kernel: str = "l2", kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh",
                    tolerance: float = 1e-6) -> list[StartCandidate]:

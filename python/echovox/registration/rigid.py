@@ -8,10 +8,13 @@ import numpy as np
 
 from .. import _core
 from .._checks import as_float_array, as_weights
+from .._repr import summarised
+from .._checks import ArrayLike
 
 __all__ = ["rigid_register", "RigidRegistration"]
 
 
+@summarised
 @dataclass(frozen=True)
 class RigidRegistration:
     """The result of :func:`rigid_register`.
@@ -28,7 +31,7 @@ class RigidRegistration:
     residuals: np.ndarray
 
 
-def rigid_register(source, target, weights=None, scale: bool = False) -> RigidRegistration:
+def rigid_register(source: ArrayLike, target: ArrayLike, weights: ArrayLike | None = None, scale: bool = False) -> RigidRegistration:
     """The rigid transform (rotation and translation, and a uniform scale when ``scale``) that
     best maps the (N, 3) ``source`` points onto their paired ``target`` points in the weighted
     least-squares sense (Horn / Umeyama closed form). Always a rotation, never a reflection,

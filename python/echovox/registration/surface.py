@@ -10,6 +10,8 @@ import numpy as np
 
 from .. import _core
 from .._checks import as_float_array
+from .._repr import summarised
+from .._checks import ArrayLike, PathLike
 
 __all__ = ["SurfaceModel", "ClosestPoints", "NearestVertices", "RayHits", "FACE", "EDGE", "VERTEX"]
 
@@ -17,6 +19,7 @@ __all__ = ["SurfaceModel", "ClosestPoints", "NearestVertices", "RayHits", "FACE"
 FACE, EDGE, VERTEX = 0, 1, 2
 
 
+@summarised
 @dataclass(frozen=True)
 class ClosestPoints:
     """Closest points on the surface, one row per query point.
@@ -41,6 +44,7 @@ class ClosestPoints:
     smooth_normal: np.ndarray
 
 
+@summarised
 @dataclass(frozen=True)
 class NearestVertices:
     """The nearest model vertex to each query point (the fast, approximate correspondence):
@@ -55,6 +59,7 @@ class NearestVertices:
     found: np.ndarray
 
 
+@summarised
 @dataclass(frozen=True)
 class RayHits:
     """Where rays first meet the surface, one row per ray: ``found`` (N,) is False for rays
@@ -80,7 +85,7 @@ class SurfaceModel:
     the same position are merged for the normals; triangles without area are left out of the
     queries and counted in ``degenerate_triangles``."""
 
-    def __init__(self, vertices, faces):
+    def __init__(self, vertices: ArrayLike, faces: ArrayLike):
         v = as_float_array(vertices, "vertices", ndim=2)
         if v.shape[1:] != (3,):
             raise ValueError(f"vertices must have shape (N, 3), got {v.shape}")
@@ -99,7 +104,7 @@ class SurfaceModel:
         self.faces = f.astype(np.int64)
 
     @classmethod
-    def from_file(cls, path) -> "SurfaceModel":
+    def from_file(cls, path: PathLike) -> "SurfaceModel":
         """The model of a mesh file (STL ascii or binary, PLY, OBJ; see echovox.io.read_mesh)."""
         from ..io.mesh import read_mesh
 
@@ -109,7 +114,7 @@ class SurfaceModel:
         return model
 
     @classmethod
-    def from_points(cls, points, normals) -> "SurfaceModel":
+    def from_points(cls, points: ArrayLike, normals: ArrayLike) -> "SurfaceModel":
         """The model of a plain point cloud with normals (N, 3) each, e.g. a reconstructed
         ultrasound or RGB-D surface: its points are the model's vertices (``faces`` is empty),
         kept in a kd-tree for :meth:`nearest_vertices` and for :func:`echovox.icp` with
@@ -138,9 +143,10 @@ class SurfaceModel:
 
     @property
     def degenerate_triangles(self) -> int:
+        """Zero-area triangles of the mesh, left out of every query."""
         return self._core.degenerate_triangles
 
-    def closest_points(self, points, max_distance: float = np.inf) -> ClosestPoints:
+    def closest_points(self, points: ArrayLike, max_distance: float = np.inf) -> ClosestPoints:
         """The closest surface point to each of the (N, 3) ``points`` within ``max_distance``
         mm (exact: the nearest point over all triangles). Non-finite points are not found,
         never an error. Releases the GIL and runs on all cores; the result does not depend on
@@ -148,14 +154,14 @@ class SurfaceModel:
         p, single = _rows(points, "points")
         return _result(ClosestPoints, self._core.closest_points(p, _max_distance(max_distance)), single)
 
-    def nearest_vertices(self, points, max_distance: float = np.inf) -> NearestVertices:
+    def nearest_vertices(self, points: ArrayLike, max_distance: float = np.inf) -> NearestVertices:
         """The nearest vertex to each of the (N, 3) ``points`` within ``max_distance`` mm, from a
         kd-tree over the distinct vertex positions (faster than ``closest_points``; exact only at
         the vertices). Releases the GIL and runs on all cores."""
         p, single = _rows(points, "points")
         return _result(NearestVertices, self._core.nearest_vertices(p, _max_distance(max_distance)), single)
 
-    def raycast(self, origins, directions, max_distance: float = np.inf, cull_back_faces: bool = False) -> RayHits:
+    def raycast(self, origins: ArrayLike, directions: ArrayLike, max_distance: float = np.inf, cull_back_faces: bool = False) -> RayHits:
         """The first point where each ray (origins and directions (N, 3) or (3,), directions of
         any non-zero length; one origin or one direction is shared by all rays) meets the surface
         within ``max_distance`` mm: for A-mode beams and depth maps. With ``cull_back_faces``

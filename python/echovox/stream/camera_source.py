@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from .._checks import PathLike
 
 __all__ = ["CameraSource"]
 
@@ -17,7 +18,7 @@ class CameraSource:
     (width, height) are requested from a camera; a file that cannot be opened raises
     FileNotFoundError / OSError."""
 
-    def __init__(self, source, fps: float | None = None, size: tuple[int, int] | None = None):
+    def __init__(self, source: int | PathLike, fps: float | None = None, size: tuple[int, int] | None = None):
         import cv2
 
         self.live = isinstance(source, (int, np.integer))
@@ -55,6 +56,7 @@ class CameraSource:
             yield item
 
     def close(self) -> None:
+        """Releases the camera or file."""
         self._cap.release()
 
     def __enter__(self):

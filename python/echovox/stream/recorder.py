@@ -17,6 +17,8 @@ import numpy as np
 from .. import _core
 from ..io import TrackedSequence, write_sequence
 from ..io import sequence_mha
+from .._checks import ArrayLike, PathLike
+from collections.abc import Sequence
 
 __all__ = ["Recorder"]
 
@@ -67,7 +69,7 @@ class Recorder:
     (the writer's busy time) and :attr:`write_rate` say how fast the writer goes, apart from the
     caller's own rate; ``wait_seconds`` is the time :meth:`write` spent waiting for room."""
 
-    def __init__(self, path, transforms, images: bool = True, queue_frames: int = 32, threads: int = 2):
+    def __init__(self, path: PathLike, transforms: Sequence[str], images: bool = True, queue_frames: int = 32, threads: int = 2):
         self.path = Path(path)
         if not self.path.name.lower().endswith(_SUFFIXES):
             raise ValueError(f"a recording is a PLUS sequence file ({', '.join(_SUFFIXES)}), got {self.path.name!r}")
@@ -104,7 +106,7 @@ class Recorder:
         """Frames the writer compresses and stores per second of its own time."""
         return self.frames_written / self.write_seconds if self.write_seconds > 0 else float("nan")
 
-    def write(self, timestamp: float, poses: dict, image=None) -> None:
+    def write(self, timestamp: float, poses: dict, image: ArrayLike | None = None) -> None:
         """Queues one frame: ``poses`` {transform name: 4x4 or None (not tracked)}, and its
         image (kept by reference until written: do not change it afterwards)."""
         if self._closed:
@@ -190,7 +192,7 @@ class Recorder:
         self.close()
 
     @staticmethod
-    def recover(path, images: bool = True) -> Path:
+    def recover(path: PathLike, images: bool = True) -> Path:
         """Writes the sequence ``path`` from its working files (after a crash, or from
         :meth:`close`), then removes them. Frames whose pixels are not wholly on disk are left out."""
         path = Path(path)

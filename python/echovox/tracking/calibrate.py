@@ -9,10 +9,13 @@ import numpy as np
 from .camera import Camera
 from .detect import gray_image
 from .dictionary import dictionary as get_dictionary
+from .._repr import summarised
+from .._checks import ArrayLike
 
 __all__ = ["CharucoBoard", "calibrate_camera", "Calibration"]
 
 
+@summarised
 @dataclass(frozen=True)
 class CharucoBoard:
     """A ChArUco board: ``squares`` (columns, rows), ``square_length`` and ``marker_length`` in
@@ -31,12 +34,14 @@ class CharucoBoard:
             raise ValueError(f"marker_length must be in (0, square_length), got {self.marker_length} and {self.square_length}")
 
     def opencv(self):
+        """The board as OpenCV's ``aruco.CharucoBoard``."""
         import cv2
 
         return cv2.aruco.CharucoBoard((int(self.squares[0]), int(self.squares[1])), float(self.square_length), float(self.marker_length),
                                       get_dictionary(self.dictionary))
 
 
+@summarised
 @dataclass(frozen=True)
 class Calibration:
     """What :func:`calibrate_camera` found: the camera, the RMS reprojection error (px), and per
@@ -47,7 +52,7 @@ class Calibration:
     corners: list[int]
 
 
-def calibrate_camera(images, board: CharucoBoard, flags: int = 0, min_corners: int = 6) -> Calibration:
+def calibrate_camera(images: ArrayLike, board: CharucoBoard, flags: int = 0, min_corners: int = 6) -> Calibration:
     """Calibrates a camera from photos of ``board`` (OpenCV's CharucoDetector, matchImagePoints
     and calibrateCamera). Images with fewer than ``min_corners`` corners are left out; at least
     three usable images are needed."""

@@ -10,12 +10,15 @@ import numpy as np
 
 from .._checks import as_float_array
 from ..io.errors import FormatError
+from .._repr import summarised
+from .._checks import ArrayLike, PathLike
 
 __all__ = ["Camera"]
 
 DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
 
 
+@summarised
 @dataclass(frozen=True)
 class Camera:
     """``matrix`` (3, 3) intrinsics in pixels, ``distortion`` OpenCV coefficients (k1, k2, p1,
@@ -44,10 +47,12 @@ class Camera:
 
     @property
     def focal(self) -> tuple[float, float]:
+        """(fx, fy) in pixels."""
         return float(self.matrix[0, 0]), float(self.matrix[1, 1])
 
     @property
     def centre(self) -> tuple[float, float]:
+        """The principal point (cx, cy) in pixels."""
         return float(self.matrix[0, 2]), float(self.matrix[1, 2])
 
     @property
@@ -55,7 +60,7 @@ class Camera:
         """Whether the lens distortion is not zero (ideal and image pixels differ)."""
         return bool(np.any(self.distortion != 0))
 
-    def undistort_points(self, points) -> np.ndarray:
+    def undistort_points(self, points: ArrayLike) -> np.ndarray:
         """Image pixels (..., 2) of this camera mapped to ideal pixels: where a pinhole camera
         with the same matrix and no distortion would see the same rays (straight lines in the
         scene are straight there). Iterated to convergence (OpenCV's default stops after five
@@ -69,7 +74,7 @@ class Camera:
         out = cv2.undistortPoints(p.reshape(-1, 1, 2), self.matrix, self.distortion, P=self.matrix, criteria=crit)
         return out.reshape(p.shape)
 
-    def distort_points(self, points) -> np.ndarray:
+    def distort_points(self, points: ArrayLike) -> np.ndarray:
         """Ideal pixels (..., 2) mapped to this camera's image pixels (the inverse of
         :meth:`undistort_points`, exact: OpenCV's forward distortion model)."""
         import cv2
@@ -82,7 +87,7 @@ class Camera:
         out, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), self.matrix, self.distortion)
         return out.reshape(p.shape)
 
-    def check_image(self, image) -> np.ndarray:
+    def check_image(self, image: ArrayLike) -> np.ndarray:
         """``image`` as an array this camera took: (H, W) or (H, W, 3|4) uint8/uint16 of the
         camera's size, or a clear error."""
         a = np.asarray(image)
@@ -97,7 +102,7 @@ class Camera:
     # --- files ---------------------------------------------------------------------------
 
     @classmethod
-    def read(cls, path, size=None) -> "Camera":
+    def read(cls, path: PathLike, size: tuple[int, int] | None = None) -> "Camera":
         """An OpenCV FileStorage calibration (YAML, XML or JSON, read by echovox's own parser:
         :mod:`echovox.tracking.storage`) with ``camera_matrix`` (or
         ``cameraMatrix``), ``distortion_coefficients`` (or ``dist_coeffs``/``distCoeffs``) and
@@ -147,7 +152,7 @@ class Camera:
         except (TypeError, ValueError) as exc:
             raise FormatError(p, name, str(exc)) from None
 
-    def write(self, path) -> None:
+    def write(self, path: PathLike) -> None:
         """Writes the tutorial layout (``image_width``, ``image_height``, ``camera_matrix``,
         ``distortion_coefficients``); YAML or JSON by the suffix."""
         import cv2
@@ -178,7 +183,7 @@ class Camera:
         return cls(m, coeffs, (int(intrinsics["width"]), int(intrinsics["height"])))
 
     @classmethod
-    def from_matrix_file(cls, path, size) -> "Camera":
+    def from_matrix_file(cls, path: PathLike, size: tuple[int, int] | None) -> "Camera":
         """A plain-text calibration: three rows of the camera matrix, then one row of
         distortion coefficients (the scikit-surgery layout), for images of ``size`` (w, h)."""
         p = Path(path)

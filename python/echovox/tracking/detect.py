@@ -6,6 +6,12 @@ from __future__ import annotations
 import numpy as np
 
 from .dictionary import dictionary as get_dictionary
+from .._checks import ArrayLike
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # names used in annotations only
+    from ..tracking.camera import Camera
+    import cv2
 
 __all__ = ["detect_markers", "REFINEMENTS", "detector_parameters", "refine_corners"]
 
@@ -58,7 +64,7 @@ def gray_image(image) -> np.ndarray:
     return a
 
 
-def detect_markers(image, dictionary, refine: str = "none", parameters=None, camera=None) -> dict[int, np.ndarray]:
+def detect_markers(image: ArrayLike, dictionary: str | cv2.aruco.Dictionary, refine: str = "none", parameters: cv2.aruco.DetectorParameters | None = None, camera: Camera | None = None) -> dict[int, np.ndarray]:
     """The markers of ``dictionary`` (a name, a file or a cv2.aruco.Dictionary) in ``image``
     (BGR or grey, uint8 or uint16): {marker id: (4, 2) corners in pixels, OpenCV order}, with
     the corner ``refine``-ment ("none" as OpenCV's default, "subpix", "contour", "apriltag", or

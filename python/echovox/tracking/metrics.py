@@ -11,11 +11,13 @@ import numpy as np
 from .._checks import as_float_array, as_poses
 from ..registration.rigid import rigid_register
 from ..resample import resample_poses
+from .._repr import summarised
+from .._checks import ArrayLike
 
 __all__ = ["success_rate", "consecutive_motion", "time_offset", "compare_trajectories", "TrajectoryError", "image_corners"]
 
 
-def success_rate(valid) -> float:
+def success_rate(valid: ArrayLike) -> float:
     """The fraction of frames tracked."""
     v = np.asarray(valid, bool)
     if v.size == 0:
@@ -23,7 +25,7 @@ def success_rate(valid) -> float:
     return float(v.mean())
 
 
-def consecutive_motion(poses, valid=None) -> dict:
+def consecutive_motion(poses: ArrayLike, valid: ArrayLike | None = None) -> dict:
     """Displacement (mm) and rotation (degrees) between consecutive frames that are both valid:
     their means and standard deviations (for a still rig: the tracking's jitter)."""
     p, _ = as_poses(poses, "poses", finite=False)
@@ -55,7 +57,7 @@ def _speed(times, poses, grid, window: int = 9):
     return np.interp(grid, times, np.linalg.norm(v, axis=1))
 
 
-def time_offset(times, poses, ref_times, ref_poses, search: float = 0.5, step: float = 0.001) -> float:
+def time_offset(times: ArrayLike, poses: ArrayLike, ref_times: ArrayLike, ref_poses: ArrayLike, search: float = 0.5, step: float = 0.001) -> float:
     """The shift ``dt`` (s) that best aligns the tracked stream with the reference in time
     (reference time = tracked time + dt), from their speed profiles (which do not depend on
     either tracker's frame): the ``dt`` in [-search, search] minimising the squared difference
@@ -82,6 +84,7 @@ def image_corners(width: float, depth: float, near: float = 0.0) -> np.ndarray:
     return np.array([[-h, 0, near], [h, 0, near], [h, 0, depth], [-h, 0, depth]], float)
 
 
+@summarised
 @dataclass(frozen=True)
 class TrajectoryError:
     """Errors of a tracked trajectory against a reference, per point evaluated (rows of
@@ -99,7 +102,7 @@ class TrajectoryError:
     frames: int
 
 
-def compare_trajectories(times, poses, ref_times, ref_poses, points=None, valid=None, time_offset_s=None, register: bool = True,
+def compare_trajectories(times: ArrayLike, poses: ArrayLike, ref_times: ArrayLike, ref_poses: ArrayLike, points: ArrayLike | None = None, valid: ArrayLike | None = None, time_offset_s: float | None = None, register: bool = True,
                          max_gap: float = 0.1) -> TrajectoryError:
     """The error of tracked ``poses`` (N, 4, 4, e.g. ProbeToCamera) against ``ref_poses`` (e.g.
     ProbeToTracker of an optical tracker): the reference is resampled (SLERP) at the tracked

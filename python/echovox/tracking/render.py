@@ -7,6 +7,7 @@ import numpy as np
 
 from .camera import Camera
 from .rig import MarkerRig
+from .._checks import ArrayLike
 
 __all__ = ["render_rig"]
 
@@ -56,8 +57,8 @@ def _ray_map(camera: Camera, s: int):
     return _RAY_MAPS[key]
 
 
-def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera, *, background: int = 90, quiet_zone: float = 0.2, supersample: int = 4,
-               blur: float = 0.0, noise: float = 0.0, light=(0.3, -0.5, 1.0), ambient: float = 0.35, seed=None) -> np.ndarray:
+def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera: ArrayLike, *, background: int = 90, quiet_zone: float = 0.2, supersample: int = 4,
+               blur: float = 0.0, noise: float = 0.0, light: ArrayLike | None = (0.3, -0.5, 1.0), ambient: float = 0.35, seed: int | None = None) -> np.ndarray:
     """The grey image (uint8, the camera's size) of ``rig`` at ``rig_to_camera`` (4x4, mm):
     each marker facing the camera drawn in its dictionary's bits on a white quiet zone
     ``quiet_zone`` times its side wide, shaded by the angle to a directional ``light`` (the

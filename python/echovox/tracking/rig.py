@@ -26,6 +26,13 @@ import numpy as np
 from ..io.errors import FormatError
 from ..io.text import read_text_lines
 from .dictionary import dictionary as get_dictionary
+from .._repr import summarised
+from .._checks import ArrayLike, PathLike
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # names used in annotations only
+    import cv2
 
 __all__ = ["MarkerRig", "dodecahedron_faces"]
 
@@ -53,7 +60,7 @@ def _min_edge(size: float, gap: float) -> float:
     return (float(np.max(corners @ normals.T)) + gap) / APOTHEM
 
 
-def dodecahedron_faces(edge: float, reference_edges=None) -> np.ndarray:
+def dodecahedron_faces(edge: float, reference_edges: Iterable[tuple[int, int]] | None = None) -> np.ndarray:
     """The 12 face frames of a regular dodecahedron of ``edge`` mm centred at the origin, as
     (12, 4, 4) FaceToRig transforms (see the module's conventions)."""
     ref = [0] * 12 if reference_edges is None else list(reference_edges)
@@ -106,6 +113,7 @@ def _edges(v: np.ndarray, n: np.ndarray) -> list[tuple[int, int]]:
     return [(order[k], order[(k + 1) % 5]) for k in range(5)]
 
 
+@summarised
 @dataclass
 class MarkerRig:
     """A named rigid body of markers: ``markers`` {id: (4, 3) corners in mm in the rig frame,
@@ -137,17 +145,19 @@ class MarkerRig:
 
     @property
     def ids(self) -> list[int]:
+        """The rig's marker ids, sorted."""
         return sorted(self.markers)
 
     @property
-    def aruco_dictionary(self):
+    def aruco_dictionary(self) -> "cv2.aruco.Dictionary":
+        """The OpenCV ``aruco.Dictionary`` of the rig's markers."""
         return self._dict
 
-    def object_points(self, ids=None) -> np.ndarray:
+    def object_points(self, ids: Iterable[int] | None = None) -> np.ndarray:
         """(4 k, 3) corners of the markers ``ids`` (default all, sorted) stacked."""
         return np.concatenate([self.markers[i] for i in (self.ids if ids is None else ids)])
 
-    def transformed(self, transform, name: str | None = None) -> "MarkerRig":
+    def transformed(self, transform: ArrayLike, name: str | None = None) -> "MarkerRig":
         """The same markers with their corners mapped by ``transform`` (4x4, e.g. RigToProbe):
         tracking that rig gives the probe's pose directly (the "direct" method, PnP on the
         corners expressed in the probe frame)."""
@@ -159,8 +169,8 @@ class MarkerRig:
     # --- builders --------------------------------------------------------------------------
 
     @classmethod
-    def dodecahedron(cls, edge: float, marker_size: float = 25.0, edge_gap: float = 2.5, ids=None, dictionary="DICT_6X6_250",
-                     reference_edges=None, name: str = "dodecahedron") -> "MarkerRig":
+    def dodecahedron(cls, edge: float, marker_size: float = 25.0, edge_gap: float = 2.5, ids: Iterable[int] | None = None, dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250",
+                     reference_edges: Iterable[tuple[int, int]] | None = None, name: str = "dodecahedron") -> "MarkerRig":
         """The 12 markers (or fewer: None in ``ids`` leaves a face bare, e.g. for the handle) of
         a regular dodecahedron of ``edge`` mm, one centred on each face (see the module's
         conventions), corners exact. A marker that does not fit its face ``edge_gap`` mm inside
@@ -185,7 +195,7 @@ class MarkerRig:
         return cls(name, markers, dictionary)
 
     @classmethod
-    def grid(cls, columns: int, rows: int, marker_size: float, separation: float, first_id: int = 0, dictionary="DICT_6X6_250",
+    def grid(cls, columns: int, rows: int, marker_size: float, separation: float, first_id: int = 0, dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250",
              name: str = "grid") -> "MarkerRig":
         """A planar grid of markers laid out as OpenCV's GridBoard: z = 0, x right, y down from
         the first marker's top-left corner, ids row by row from ``first_id``."""
@@ -198,7 +208,7 @@ class MarkerRig:
         return cls(name, {int(i): p for i, p in zip(board.getIds().ravel(), pts)}, d)
 
     @classmethod
-    def single(cls, marker_id: int, size: float, dictionary="DICT_6X6_250", name: str | None = None) -> "MarkerRig":
+    def single(cls, marker_id: int, size: float, dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250", name: str | None = None) -> "MarkerRig":
         """One square marker of side ``size`` mm in OpenCV's single-marker frame: centred at the
         origin, x right, y up, z out of the marker (as estimatePoseSingleMarkers and
         SOLVEPNP_IPPE_SQUARE)."""
@@ -207,7 +217,7 @@ class MarkerRig:
         return cls(name or f"marker{marker_id}", {int(marker_id): _square(float(size))}, dictionary)
 
     @classmethod
-    def planar(cls, markers: dict, dictionary="DICT_6X6_250", name: str = "planar") -> "MarkerRig":
+    def planar(cls, markers: dict, dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250", name: str = "planar") -> "MarkerRig":
         """Square markers in the z = 0 plane: ``markers`` {id: (centre x, centre y, size[, angle in
         degrees])}, corners in OpenCV order with x right and y down (as OpenCV's boards)."""
         out = {}
@@ -221,7 +231,7 @@ class MarkerRig:
         return cls(name, out, dictionary)
 
     @classmethod
-    def from_tag_file(cls, path, dictionary, name: str | None = None) -> "MarkerRig":
+    def from_tag_file(cls, path: PathLike, dictionary: str | cv2.aruco.Dictionary, name: str | None = None) -> "MarkerRig":
         """scikit-surgeryarucotracker's tag geometry file: one marker per line, ``id  x y z`` of
         its centre then its four corners ``x y z`` (16 numbers; tabs or spaces), in mm."""
         markers = {}
@@ -248,7 +258,7 @@ class MarkerRig:
 
     # --- JSON --------------------------------------------------------------------------
 
-    def to_json(self, path) -> None:
+    def to_json(self, path: PathLike) -> None:
         """Writes ``{"name", "dictionary", "markers": {id: [[x, y, z] x 4]}}``; a custom dictionary
         is written beside it (``<stem>.dict.yml``) and referred to by file name."""
         from .dictionary import save_dictionary
@@ -262,7 +272,7 @@ class MarkerRig:
         Path(path).write_text(json.dumps(doc, indent=1))
 
     @classmethod
-    def from_json(cls, path) -> "MarkerRig":
+    def from_json(cls, path: PathLike) -> "MarkerRig":
         """A rig written by :meth:`to_json`; a duplicate marker id is an error."""
         p = Path(path)
         pairs = []

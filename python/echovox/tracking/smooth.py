@@ -7,6 +7,7 @@ import numpy as np
 
 from .._checks import as_float_array, as_poses
 from ..filter import SavgolStream, savgol
+from .._checks import ArrayLike
 
 __all__ = ["smooth_translations", "PoseSmoother"]
 
@@ -30,7 +31,7 @@ def _segments(times: np.ndarray, valid: np.ndarray, max_gap: float) -> list[tupl
     return out
 
 
-def smooth_translations(times, poses, valid=None, window: int = 9, polyorder: int = 2, max_gap: float = 0.1) -> np.ndarray:
+def smooth_translations(times: ArrayLike, poses: ArrayLike, valid: ArrayLike | None = None, window: int = 9, polyorder: int = 2, max_gap: float = 0.1) -> np.ndarray:
     """The poses (N, 4, 4) with their translation Savitzky-Golay filtered (:func:`echovox.savgol`)
     over each run of valid frames separated by at most ``max_gap`` s; a run shorter than the
     window is filtered with the largest odd window it holds (order lowered to fit), and the
@@ -59,7 +60,7 @@ class PoseSmoother:
         self.max_gap = float(max_gap)
         self._last = None
 
-    def push(self, timestamp: float, pose, valid: bool = True) -> np.ndarray:
+    def push(self, timestamp: float, pose: ArrayLike, valid: bool = True) -> np.ndarray:
         """The smoothed pose at ``timestamp`` (an invalid or non-finite pose restarts the filter and
         comes back as given)."""
         m = np.array(pose, float)

@@ -12,11 +12,13 @@ from ..registration.rigid import rigid_register
 from .camera import Camera
 from .rig import MarkerRig
 from .tracker import ArucoTracker, PoseEstimate
+from .._repr import summarised
+from .._checks import ArrayLike
 
 __all__ = ["StereoCamera", "triangulate"]
 
 
-def triangulate(left: Camera, right: Camera, left_to_right, pts_left, pts_right) -> np.ndarray:
+def triangulate(left: Camera, right: Camera, left_to_right: ArrayLike, pts_left: ArrayLike, pts_right: ArrayLike) -> np.ndarray:
     """3D points (N, 3) in the left camera's frame (mm) from matched image points (N, 2) of both
     cameras; ``left_to_right`` (4x4) maps left-camera coordinates to right-camera ones."""
     import cv2
@@ -32,6 +34,7 @@ def triangulate(left: Camera, right: Camera, left_to_right, pts_left, pts_right)
     return (x[:3] / x[3]).T
 
 
+@summarised
 @dataclass
 class StereoCamera:
     """Two calibrated cameras and ``left_to_right`` (4x4, mm). :meth:`track` detects the rig in
@@ -52,8 +55,12 @@ class StereoCamera:
             raise ValueError("left_to_right must be one 4x4 transform")
         self.left_to_right = m[0]
 
-    def track(self, left_image, right_image, rig: MarkerRig, refine: str = "edges", mono_rotation: bool = False,
-              timestamp=None) -> PoseEstimate:
+    def track(self, left_image: ArrayLike, right_image: ArrayLike, rig: MarkerRig, refine: str = "edges", mono_rotation: bool = False,
+              timestamp: float | None = None) -> PoseEstimate:
+        """The rig's pose in the left camera from one stereo pair: corners detected in both images,
+        triangulated and registered to the rig (Horn); with ``mono_rotation`` the rotation from
+        the left image's PnP.
+        """
         # the detectors are built once per rig and refinement, not per frame
         key = (id(rig), refine)
         if key not in self._trackers:

@@ -10,6 +10,8 @@ import numpy as np
 from .camera import Camera
 from .detect import REFINEMENTS, detected, detector_parameters, gray_image, refine_corners
 from .rig import MarkerRig
+from .._repr import summarised
+from .._checks import ArrayLike
 
 __all__ = ["ArucoTracker", "PoseEstimate", "TRACK_STATUSES", "AUGMENTS", "augment_points", "probe_to_camera"]
 
@@ -19,6 +21,7 @@ TRACK_STATUSES = ("tracked", "not_seen", "too_few_points", "pnp_failed", "too_fe
 AUGMENTS = (None, "midpoints", "centers")
 
 
+@summarised
 @dataclass(frozen=True)
 class PoseEstimate:
     """A rig's pose in one frame. ``rig_to_camera`` (4x4, mm; NaN unless tracked), ``markers``
@@ -36,6 +39,7 @@ class PoseEstimate:
 
     @property
     def tracked(self) -> bool:
+        """Whether a pose was found in this frame."""
         return self.status == "tracked"
 
 
@@ -51,7 +55,7 @@ def _diagonal_centre(c: np.ndarray) -> np.ndarray:
     return p + t * r
 
 
-def augment_points(obj: np.ndarray, img: np.ndarray, how) -> tuple[np.ndarray, np.ndarray]:
+def augment_points(obj: np.ndarray, img: np.ndarray, how: str) -> tuple[np.ndarray, np.ndarray]:
     """Adds correspondences to a marker's four corners (obj (4, 3), img (4, 2)):
 
     - "midpoints" (the published method): the midpoints of the four sides, in the rig and in
@@ -70,6 +74,7 @@ def augment_points(obj: np.ndarray, img: np.ndarray, how) -> tuple[np.ndarray, n
     raise ValueError(f"augment must be one of {AUGMENTS}, got {how!r}")
 
 
+@summarised
 @dataclass
 class ArucoTracker:
     """Tracks ``rigs`` (MarkerRig or a list of them) in images from ``camera``.
@@ -116,7 +121,7 @@ class ArucoTracker:
                 self._detectors[key] = (cv2.aruco.ArucoDetector(r.aruco_dictionary, params), [])
             self._detectors[key][1].append(r)
 
-    def detect(self, image) -> dict[int, dict[int, np.ndarray]]:
+    def detect(self, image: ArrayLike) -> dict[int, dict[int, np.ndarray]]:
         """The markers seen, per dictionary of the rigs: {id(dictionary): {marker id: (4, 2)}}."""
         gray = gray_image(self.camera.check_image(image))
         out = {}
@@ -124,7 +129,7 @@ class ArucoTracker:
             out[key] = refine_corners(gray, detected(det, gray), self.refine, self.camera)
         return out
 
-    def track(self, image, timestamp: float | None = None) -> dict[str, PoseEstimate]:
+    def track(self, image: ArrayLike, timestamp: float | None = None) -> dict[str, PoseEstimate]:
         """The pose of every rig in ``image``: {rig name: PoseEstimate}."""
         seen = self.detect(image)
         return {r.name: self.pose(r, seen[id(r.aruco_dictionary)], timestamp) for key, (_, rigs) in self._detectors.items() for r in rigs}
@@ -167,7 +172,7 @@ class ArucoTracker:
         return PoseEstimate(m, ids, len(obj), len(inliers), rms, "tracked", timestamp)
 
 
-def probe_to_camera(rig_to_camera, rig_to_probe) -> np.ndarray:
+def probe_to_camera(rig_to_camera: ArrayLike, rig_to_probe: ArrayLike) -> np.ndarray:
     """The probe's pose by concatenation: the tracked ``rig_to_camera`` times the calibrated
     ProbeToRig (the inverse of ``rig_to_probe``). The "direct" alternative tracks
     ``rig.transformed(rig_to_probe)``, whose corners are in the probe frame."""

@@ -15,6 +15,8 @@ from ..io.tracked_sequence import TrackedSequence
 from ..io.volume import Volume
 from .reconstructor import VolumeReconstructor
 from ..repository import TransformRepository
+from .._checks import PathLike
+from collections.abc import Callable
 
 __all__ = ["reconstruct"]
 
@@ -32,9 +34,9 @@ def _importance_mask(cfg: PlusConfig, sequence_dir: Path | None) -> np.ndarray:
     raise FileNotFoundError(f"importance mask {name.name} not found (looked in: {', '.join(str(c.parent) for c in candidates)})")
 
 
-def reconstruct(sequence: TrackedSequence, config, image_to_reference: str | None = None,
-                plus_compatible: bool | None = None, threads: int | None = None, progress=None,
-                importance_mask: np.ndarray | None = None, sequence_path=None, max_bytes: int | None = None) -> Volume:
+def reconstruct(sequence: TrackedSequence, config: PathLike | PlusConfig, image_to_reference: str | None = None,
+                plus_compatible: bool | None = None, threads: int | None = None, progress: Callable[[int], object] | None = None,
+                importance_mask: np.ndarray | None = None, sequence_path: PathLike | None = None, max_bytes: int | None = None) -> Volume:
     """Reconstructs ``sequence`` as the PLUS configuration ``config`` (a path or a
     :class:`~echovox.io.PlusConfig`) says: the CoordinateDefinitions and the sequence's
     transforms go into a TransformRepository, ImageToReference (or ``image_to_reference``) is

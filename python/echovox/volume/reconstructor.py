@@ -27,6 +27,8 @@ from .._checks import as_float_array, as_int, as_poses
 from ..io.volume import Volume
 from .grid import grid_from_frames
 from .options import COMPOUNDINGS, INTERPOLATIONS, Fan, HoleFilling, option_name
+from .._checks import ArrayLike
+from collections.abc import Callable, Iterable
 
 __all__ = ["VolumeReconstructor", "DEFAULT_MAX_BYTES"]
 
@@ -55,9 +57,9 @@ class VolumeReconstructor:
     map pixels and keep the default (1, 1).
     """
 
-    def __init__(self, spacing, origin=None, dimensions=None, interpolation="nearest", compounding="mean",
-                 clip_rectangle=None, fan=None, importance_mask=None, pixel_rejection_threshold=None,
-                 plus_compatible=False, threads=None, max_bytes=None, pixel_spacing=(1.0, 1.0)):
+    def __init__(self, spacing: ArrayLike, origin: ArrayLike | None = None, dimensions: ArrayLike | None = None, interpolation: str = "nearest", compounding: str = "mean",
+                 clip_rectangle: ArrayLike | None = None, fan: Fan | dict | None = None, importance_mask: ArrayLike | None = None, pixel_rejection_threshold: float | None = None,
+                 plus_compatible: bool = False, threads: int | None = None, max_bytes: int | None = None, pixel_spacing: ArrayLike = (1.0, 1.0)):
         sp = as_float_array(spacing, "spacing", ndim=(0, 1)).reshape(-1)
         if sp.size == 1:
             sp = np.repeat(sp, 3)
@@ -110,7 +112,7 @@ class VolumeReconstructor:
         self.frames_skipped = 0
 
     # -- grid --------------------------------------------------------------------------------
-    def fit_grid(self, image_to_reference, frame_size, valid=None):
+    def fit_grid(self, image_to_reference: ArrayLike, frame_size: tuple[int, int], valid: ArrayLike | None = None):
         """Sizes the grid to hold every valid frame (see :func:`grid_from_frames`); returns
         (origin, dimensions). Must come before the first insertion."""
         if self._core is not None:
@@ -153,7 +155,7 @@ class VolumeReconstructor:
             return False
         return abs(np.linalg.det(m[:3, :3])) > 1e-9 * np.prod(np.linalg.norm(m[:3, :3], axis=0))
 
-    def insert(self, image, image_to_reference) -> bool:
+    def insert(self, image: ArrayLike, image_to_reference: ArrayLike) -> bool:
         """Inserts one frame (live use; the work releases the GIL). A frame whose transform is
         non-finite, not affine or singular is skipped and counted in ``frames_skipped``;
         returns whether the frame went in. Wrong image shapes or types raise."""
@@ -167,7 +169,7 @@ class VolumeReconstructor:
             return False
         return self._core.insert_many(image[None], np.ascontiguousarray(m[None]), np.ones(1, bool)) == 1
 
-    def insert_many(self, images, image_to_reference, valid=None, progress=None) -> int:
+    def insert_many(self, images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike | None = None, progress: Callable[[int], object] | None = None) -> int:
         """Inserts a batch of frames in order. ``valid`` (N,) excludes frames (e.g. an invalid
         transform chain); frames with unusable transforms are skipped too. Sizes the grid from
         the batch if it is not set. ``progress``: a callable taking the number of frames done,
@@ -206,6 +208,7 @@ class VolumeReconstructor:
     # -- results -----------------------------------------------------------------------------
     @property
     def frames_inserted(self) -> int:
+        """Frames inserted so far."""
         return 0 if self._core is None else self._core.frames_inserted
 
     @property
@@ -223,7 +226,7 @@ class VolumeReconstructor:
         data, acc = self._core.snapshot()
         return self._volume(data, acc)
 
-    def fill_holes(self, methods=(HoleFilling("stick"),)) -> Volume:
+    def fill_holes(self, methods: Iterable[HoleFilling | dict] = (HoleFilling("stick"),)) -> Volume:
         """The volume with its holes (voxels no pixel reached) filled by the first method of
         ``methods`` that succeeds for each (PLUS's order of HoleFillingElements); reads only
         the unfilled volume. ``info["holes_left"]`` on the result counts the holes still empty."""

@@ -26,6 +26,22 @@ use crate::error::{CoreError, Result};
 use rayon::prelude::*;
 use slab::Slab;
 
+/// ``bytes`` in the largest binary unit that keeps the number at or above 1 ("512 B", "3.1 MiB").
+pub fn human_bytes(bytes: u64) -> String {
+    let units = ["B", "KiB", "MiB", "GiB", "TiB"];
+    let mut value = bytes as f64;
+    let mut unit = 0;
+    while value >= 1024.0 && unit + 1 < units.len() {
+        value /= 1024.0;
+        unit += 1;
+    }
+    if unit == 0 {
+        format!("{bytes} B")
+    } else {
+        format!("{value:.1} {}", units[unit])
+    }
+}
+
 /// Default memory budget of a reconstruction (volume, accumulation and sums): 4 GiB.
 pub const DEFAULT_MAX_BYTES: u64 = 4 << 30;
 
@@ -137,14 +153,14 @@ impl<T: Pixel> Reconstructor<T> {
         let need = required_bytes(&grid, &opts, std::mem::size_of::<T>(), comps);
         if need > max_bytes {
             return Err(CoreError::new(format!(
-                "the volume of {} x {} x {} voxels at spacing {:?} mm needs {:.2} GiB, more than the budget of {:.2} GiB; \
+                "the volume of {} x {} x {} voxels at spacing {:?} mm needs {}, more than the budget of {}; \
                  use a coarser spacing, a smaller region (origin and dimensions) or raise max_bytes",
                 grid.dims[0],
                 grid.dims[1],
                 grid.dims[2],
                 grid.spacing,
-                need as f64 / (1u64 << 30) as f64,
-                max_bytes as f64 / (1u64 << 30) as f64
+                human_bytes(need),
+                human_bytes(max_bytes)
             )));
         }
         let n = grid.voxels();
