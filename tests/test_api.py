@@ -80,3 +80,27 @@ def test_layers_import_downward_only():
                     assert target not in above_io, f"{path}: io imports {node.module}"
                 if package not in ("demo", "cli") and node.level >= 1 and target in ("demo", "cli") and package != target:
                     assert package == "__main__.py", f"{path}: imports {node.module}"
+
+
+def test_engine_files_import_in_no_circle():
+    """Inside each module of rust/core, files depend on each other without a circle (shared
+    types in their own small files)."""
+    import re
+
+    core = Path(__file__).resolve().parents[1] / "rust" / "core" / "src"
+    for folder in [p for p in core.iterdir() if p.is_dir()]:
+        files = {p.stem: p.read_text().split("#[cfg(test)]")[0] for p in folder.glob("*.rs") if p.stem not in ("mod", "tests")}
+        graph = {n: (set(re.findall(r"super::(\w+)", t)) & set(files)) - {n} for n, t in files.items()}
+        state = {}
+
+        def visit(n, path):
+            state[n] = "open"
+            for m in graph[n]:
+                assert state.get(m) != "open", f"{folder.name}: files import each other in a circle: {' -> '.join(path + [m])}"
+                if m not in state:
+                    visit(m, path + [m])
+            state[n] = "done"
+
+        for n in graph:
+            if n not in state:
+                visit(n, [n])

@@ -5,6 +5,7 @@
 
 use super::pixel::Pixel;
 use super::stick::{StickChunk, StickSetup};
+use super::volume_view::Volume;
 use crate::error::{CoreError, Result};
 use rayon::prelude::*;
 use std::sync::Mutex;
@@ -108,14 +109,6 @@ impl Weight for u16 {
     }
 }
 
-pub(super) struct Volume<'a, T, A = f32> {
-    pub data: &'a [T],
-    pub acc: &'a [A],
-    /// 1 where a pixel reached the voxel (acc != 0)
-    pub filled: &'a [u8],
-    pub dims: [i32; 3],
-    pub comps: usize,
-}
 
 /// 1 where some voxel of `mask` lies within `r` voxels along every axis (a cube dilation, by
 /// running counts along x, y and z). A hole outside it cannot be filled by a method that looks
@@ -186,16 +179,6 @@ fn dilate_lines(src: &[u8], out: &mut [u8], width: usize, n: usize, r: usize) {
     }
 }
 
-impl<T: Pixel, A> Volume<'_, T, A> {
-    #[inline]
-    pub fn inside(&self, x: i32, y: i32, z: i32) -> bool {
-        x >= 0 && y >= 0 && z >= 0 && x < self.dims[0] && y < self.dims[1] && z < self.dims[2]
-    }
-    #[inline]
-    pub fn index(&self, x: i32, y: i32, z: i32) -> usize {
-        ((z * self.dims[1] + y) * self.dims[0] + x) as usize
-    }
-}
 
 /// STICK scan buffers kept from one hole filling to the next (up to STICK_TABLE_BYTES a
 /// thread: fresh pages would cost more than the scans that fill them).

@@ -9,7 +9,7 @@
 
 use super::options::mode::{IMPORTANCE, MAXIMUM, MEAN};
 use super::pixel::Pixel;
-use super::clean_insert::position_span;
+use super::span::position_span;
 use super::slab::{Segment, Slab};
 
 /// Buffers reused across the rows of a frame: per pixel the cube (floor of the position) and

@@ -15,8 +15,11 @@ pub mod plus_extent;
 pub mod plus_insert;
 pub mod plus_linear_runs;
 pub mod plus_nearest_mean;
+pub mod run_value;
 pub mod slab;
+mod span;
 mod stick;
+mod volume_view;
 
 pub use holes::HoleFill;
 pub use options::{Compounding, Fan, Grid, Interpolation, Options};

@@ -21,52 +21,7 @@ use super::options::mode::{IMPORTANCE, LATEST, MAXIMUM, MEAN};
 use super::pixel::Pixel;
 use super::slab::{Segment, Slab};
 
-/// What a run of pixels accumulates: an exact integer for integer pixel types, a double for
-/// floats.
-pub trait RunValue: Copy + PartialOrd + Default + Send + Sync {
-    fn weighted(self, w: u32) -> Self;
-    fn plus(self, other: Self) -> Self;
-    fn minus(self, other: Self) -> Self;
-    fn to_f64(self) -> f64;
-}
-
-impl RunValue for i64 {
-    #[inline(always)]
-    fn weighted(self, w: u32) -> Self {
-        self * w as i64
-    }
-    #[inline(always)]
-    fn plus(self, other: Self) -> Self {
-        self + other
-    }
-    #[inline(always)]
-    fn minus(self, other: Self) -> Self {
-        self - other
-    }
-    #[inline(always)]
-    fn to_f64(self) -> f64 {
-        self as f64
-    }
-}
-
-impl RunValue for f64 {
-    #[inline(always)]
-    fn weighted(self, w: u32) -> Self {
-        w as f64 * self
-    }
-    #[inline(always)]
-    fn plus(self, other: Self) -> Self {
-        self + other
-    }
-    #[inline(always)]
-    fn minus(self, other: Self) -> Self {
-        self - other
-    }
-    #[inline(always)]
-    fn to_f64(self) -> f64 {
-        self
-    }
-}
+pub use super::run_value::RunValue;
 
 /// One run: the voxel (offset in the slab), the total weight of its pixels (0 when every
 /// pixel was rejected) and their sum, maximum or last value.

@@ -7,7 +7,7 @@ pub trait Pixel: Copy + Send + Sync + Default + PartialOrd + std::fmt::Debug + '
     const NAME: &'static str;
     const IS_FLOAT: bool;
     /// What nearest-neighbour runs accumulate in: exact integers, or doubles for floats.
-    type Run: super::nearest_runs::RunValue;
+    type Run: super::run_value::RunValue;
     fn to_f64(self) -> f64;
     fn to_run(self) -> Self::Run;
     /// C's conversion from double: truncation towards zero (saturating here where C is undefined).

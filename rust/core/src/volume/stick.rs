@@ -8,7 +8,7 @@
 //! ranked for a whole row at once, and only the best sticks of each hole are evaluated. The result is the
 //! same, bit for bit, as walking (tested against the walks).
 
-use super::holes::Volume;
+use super::volume_view::Volume;
 use super::pixel::Pixel;
 
 #[rustfmt::skip]
