@@ -40,6 +40,11 @@ def _readers() -> dict:
         "camera": ev.tracking.Camera.read,
         "rig": ev.tracking.MarkerRig.from_json,
         "recording_csv": amode.read_recording,
+        "recording_tdms": amode.read_recording,
+        "recording_tiff": lambda path: amode.read_recording(path.parent),
+        "png": ev.io.read_png,
+        "tag_file": lambda path: ev.tracking.MarkerRig.from_tag_file(path, "DICT_ARUCO_ORIGINAL"),
+        "camera_matrix": lambda path: ev.tracking.Camera.from_matrix_file(path, (640, 480)),
         "qualisys": ev.io.read_qualisys,
         "trc": ev.io.read_trc,
     }
@@ -88,6 +93,18 @@ def make_seeds(folder: Path, data: Path | None = None) -> list[tuple[str, str, b
     add("brace_table", "holders.csv")
     ev.amode.write_csv(folder / "rf.csv", np.arange(2 * 2 * 16, dtype=np.int16).reshape(2, 2, 16), np.array([0.0, 0.01]))
     add("recording_csv", "rf.csv")
+    rf = np.arange(2 * 2 * 16, dtype=np.int16).reshape(2, 2, 16) - 20
+    ev.amode.write_tdms(folder / "rf.tdms", rf, np.array([0.0, 0.01]))
+    add("recording_tdms", "rf.tdms")
+    tiffs = ev.amode.write_tiff_folder(folder / "rf_tiff", rf[:1], np.array([1_765_000_000.0]))
+    seeds.append(("recording_tiff", f"rf_tiff/{tiffs[0].name}", tiffs[0].read_bytes()))
+    ev.io.write_png(folder / "mask.png", (np.arange(48 * 32) % 251).astype(np.uint8).reshape(32, 48))
+    add("png", "mask.png")
+    (folder / "tag.txt").write_text("0\t0\t0\t0\t-25\t25\t0\t25\t25\t0\t25\t-25\t0\t-25\t-25\t0\n"
+                                    "1\t60\t0\t0\t35\t25\t0\t85\t25\t0\t85\t-25\t0\t35\t-25\t0\n")
+    add("tag_file", "tag.txt")
+    (folder / "calibration.txt").write_text("500 0 320\n0 500 240\n0 0 1\n0.1 -0.01 0 0 0\n")
+    add("camera_matrix", "calibration.txt")
     (folder / "take_6D.tsv").write_text("NO_OF_FRAMES\t2\nNO_OF_BODIES\t1\nFREQUENCY\t100\nBODY_NAMES\tbrace\n"
                                         "Frame\tTime\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\tRot[0]\tRot[1]\tRot[2]\tRot[3]\tRot[4]\tRot[5]\tRot[6]\tRot[7]\tRot[8]\n"
                                         "1\t0.00\t1\t2\t3\t0\t0\t0\t0.1\t1\t0\t0\t0\t1\t0\t0\t0\t1\n"
@@ -165,6 +182,8 @@ def campaign(inputs: int, seed: int = 1, data: Path | None = None, seconds: floa
         while tried < inputs and (seconds is None or time.perf_counter() - start < seconds):
             reader, name, original = seeds[int(rng.integers(0, len(seeds)))]
             path = target / name
+            if "/" in name:  # a file inside a folder the reader is given (a TIFF recording)
+                path.parent.mkdir(exist_ok=True)
             path.write_bytes(mutate(original, rng))
             tried += 1
             if report is not None and tried % 50_000 == 0:

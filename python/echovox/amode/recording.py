@@ -46,11 +46,20 @@ class Recording:
         return float((self.indices[-1] - self.indices[0]) / (self.timestamps[-1] - self.timestamps[0]))
 
 
-def _dropped(indices: np.ndarray) -> np.ndarray:
+#: the most dropped frames a recording's indices may imply before they are taken as damaged
+MAX_DROPPED = 10_000_000
+
+
+def _dropped(indices: np.ndarray, path=None) -> np.ndarray:
+    """The frame indices missing between the first and the last (the dropped frames)."""
     if len(indices) < 2:
         return np.zeros(0, np.int64)
-    full = np.arange(indices[0], indices[-1] + 1)
-    return np.setdiff1d(full, indices)
+    seen = np.unique(indices)
+    gaps = np.diff(seen) - 1
+    if gaps.sum(dtype=np.float64) > MAX_DROPPED:
+        raise FormatError(path, "Index", f"the frame indices leave {gaps.sum(dtype=np.float64):.0f} frames out: not a recording's indices")
+    starts = seen[:-1][gaps > 0] + 1
+    return np.concatenate([np.arange(a, a + g) for a, g in zip(starts, gaps[gaps > 0])]) if len(starts) else np.zeros(0, np.int64)
 
 
 def _kind(path: Path) -> str:
@@ -109,7 +118,7 @@ def read_recording(path: PathLike, **options) -> Recording:
     frames = np.stack([f for f, _, _ in items])
     times = np.array([t for _, t, _ in items])
     idx = np.array([i for _, _, i in items], np.int64)
-    return Recording(frames, times, idx, _dropped(idx), str(path), kind)
+    return Recording(frames, times, idx, _dropped(idx, path), str(path), kind)
 
 
 # --- TIFF folders ------------------------------------------------------------------------
@@ -137,7 +146,12 @@ def _iter_tiff(folder: Path):
 
     shape = None
     for index, t, p in _tiff_files(folder):
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        level = cv2.utils.logging.getLogLevel()
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # libtiff's warnings: the FormatError says it
+        try:
+            img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        finally:
+            cv2.utils.logging.setLogLevel(level)
         if img is None:
             raise FormatError(p, None, "not a readable TIFF image")
         if img.dtype not in (np.uint16, np.int16) or img.ndim != 2:
@@ -191,6 +205,11 @@ def _tdms_layout(tdms, path, group=None, samples_per_line=None, frame_rate=None)
     if len(candidates) > 1:
         raise FormatError(path, None, f"several groups hold channels ({[g.name for g, _ in candidates]}): give group=")
     g, rf = candidates[0]
+    size = Path(path).stat().st_size
+    for c in [c for gg in groups for c in gg.channels()]:
+        itemsize = getattr(getattr(c, "dtype", None), "itemsize", 1) or 1
+        if len(c) * itemsize > size:
+            raise FormatError(path, f"channel {c.name!r}", f"declares {len(c)} values, more than the file's {size} bytes can hold")
     lengths = {len(c) for c in rf}
     if len(lengths) != 1:
         raise FormatError(path, f"group {g.name!r}", f"the RF channels differ in length ({sorted(lengths)})")
@@ -234,10 +253,18 @@ def _iter_tdms(path: Path, chunk: int, group=None, samples_per_line=None, frame_
     except Exception as exc:  # npTDMS raises plain ValueError / struct errors on damaged files
         raise FormatError(path, None, f"not a readable TDMS file: {exc}") from None
     with f as tdms:
-        rf, ns, n_frames, t, idx = _tdms_layout(tdms, path, group, samples_per_line, frame_rate)
+        try:
+            rf, ns, n_frames, t, idx = _tdms_layout(tdms, path, group, samples_per_line, frame_rate)
+        except FormatError:
+            raise
+        except Exception as exc:  # npTDMS's own errors on damaged metadata or data
+            raise FormatError(path, None, f"not a readable TDMS file: {type(exc).__name__}: {exc}") from None
         for a in range(0, n_frames, chunk):
             b = min(a + chunk, n_frames)
-            block = np.stack([np.asarray(c[a * ns:b * ns]).reshape(b - a, ns) for c in rf], axis=1)
+            try:
+                block = np.stack([np.asarray(c[a * ns:b * ns]).reshape(b - a, ns) for c in rf], axis=1)
+            except Exception as exc:  # data cut short or damaged inside a segment
+                raise FormatError(path, f"frames {a}-{b - 1}", f"unreadable RF data: {type(exc).__name__}: {exc}") from None
             for k in range(b - a):
                 yield block[k], float(t[a + k]), int(idx[a + k])
 
@@ -309,7 +336,7 @@ def _read_csv(path: Path) -> Recording:
         k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
         raise FormatError(path, f"frame {k}", "times must increase from frame to frame")
     idx = np.arange(len(a))
-    return Recording(a, t, idx, _dropped(idx), str(path), "csv")
+    return Recording(a, t, idx, _dropped(idx, path), str(path), "csv")
 
 
 def write_csv(path: PathLike, frames: ArrayLike, timestamps: ArrayLike) -> None:

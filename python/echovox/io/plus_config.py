@@ -163,8 +163,12 @@ def read_plus_config(path: PathLike) -> PlusConfig:
             elif kind in ("DISTANCE_WEIGHT_INVERSE", "NEAREST_NEIGHBOR"):
                 cfg.hole_filling.append({"kind": kind.lower(), "size": need("Size", int),
                                          "min_ratio": need("MinimumKnownVoxelsRatio")})
+            elif not kind:
+                raise FormatError(path, f"{where}/@Type", "required attribute is missing (STICK, GAUSSIAN, GAUSSIAN_ACCUMULATION, "
+                                                          "DISTANCE_WEIGHT_INVERSE or NEAREST_NEIGHBOR)")
             else:
-                raise FormatError(path, f"{where}/@Type", f"unknown hole filling type {e.get('Type')!r}")
+                raise FormatError(path, f"{where}/@Type", f"unknown hole filling type {e.get('Type')!r} (STICK, GAUSSIAN, "
+                                                          "GAUSSIAN_ACCUMULATION, DISTANCE_WEIGHT_INVERSE or NEAREST_NEIGHBOR)")
         if not cfg.hole_filling:
             raise FormatError(path, f"{el}/HoleFilling", "FillHoles is ON but no HoleFillingElement is given")
     cfg.options = opts

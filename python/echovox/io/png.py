@@ -31,6 +31,8 @@ def read_png(path: PathLike) -> np.ndarray:
             raise FormatError(path, kind.decode("latin-1"), "chunk is truncated")
         pos += 12 + length
         if kind == b"IHDR":
+            if len(body) != 13:
+                raise FormatError(path, "IHDR", f"expected 13 bytes, got {len(body)}")
             header = struct.unpack(">IIBBBBB", body)
         elif kind == b"IDAT":
             idat.append(body)
@@ -44,8 +46,11 @@ def read_png(path: PathLike) -> np.ndarray:
     ch = _CHANNELS[color]
     bpp = ch * depth // 8
     stride = width * bpp
+    expected = height * (stride + 1)
+    if not 0 < width <= 1 << 20 or not 0 < height <= 1 << 20 or expected > 1 << 32:
+        raise FormatError(path, "IHDR", f"implausible image size {width} x {height}")
     try:
-        raw = zlib.decompress(b"".join(idat))
+        raw = zlib.decompressobj().decompress(b"".join(idat), expected + 1)  # never more than the image can hold
     except zlib.error as exc:
         raise FormatError(path, "IDAT", f"corrupt image data: {exc}") from None
     if len(raw) != height * (stride + 1):

@@ -245,6 +245,8 @@ class MarkerRig:
                 v = [float(c) for c in cells]
             except ValueError:
                 raise FormatError(path, f"line {ln}", "not numbers") from None
+            if not all(np.isfinite(v)) or v[0] != int(v[0]) or not 0 <= v[0] < 1 << 20:
+                raise FormatError(path, f"line {ln}", "the id must be a whole number and the coordinates finite")
             k = int(v[0])
             if k in markers:
                 raise FormatError(path, f"line {ln}", f"marker id {k} appears twice")
