@@ -170,8 +170,9 @@ def campaign(inputs: int, seed: int = 1, data: Path | None = None, seconds: floa
     import warnings
 
     readers = _readers()
-    own = folder is None
-    work = Path(tempfile.mkdtemp(prefix="echovox-fuzz-")) if own else folder
+    # the cases are written and read again at once: in memory (/dev/shm) where there is one
+    shm = Path("/dev/shm")
+    work = folder if folder is not None else Path(tempfile.mkdtemp(prefix="echovox-fuzz-", dir=shm if shm.is_dir() else None))
     seeds = make_seeds(work / "seeds", data)
     rng = np.random.default_rng(seed)
     findings, tried, start = [], 0, time.perf_counter()
