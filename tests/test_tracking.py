@@ -380,3 +380,18 @@ def test_through_a_distorting_lens_the_edges_are_fitted_where_they_are_straight(
     assert med["ideal"][0] <= 0.3 and med["ideal"][1] <= 0.25, med
     # lines fitted in the distorted image itself miss the curved sides
     assert med["ideal"][0] < med["image"][0] and med["ideal"][1] < med["image"][1], med
+
+
+def test_camera_files_are_read_by_echovox_in_every_filestorage_format(tmp_path):
+    """Camera files go through echovox's own FileStorage parser (OpenCV's double-freed on a
+    damaged file): what OpenCV writes as YAML, JSON or XML reads back exactly."""
+    cam = ev.tracking.Camera([[612.5, 0, 330.25], [0, 611.0, 241.5], [0, 0, 1]], [0.11, -0.21, 0.001, -0.002, 0.05], (640, 480))
+    for suffix in (".yml", ".json", ".xml"):
+        path = tmp_path / f"camera{suffix}"
+        cam.write(path)
+        back = ev.tracking.Camera.read(path)
+        assert back.size == (640, 480) and np.array_equal(back.matrix, cam.matrix), suffix
+        assert np.array_equal(np.ravel(back.distortion), np.ravel(cam.distortion)), suffix
+    (tmp_path / "bad.yml").write_text("%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1, 2,\n")
+    with pytest.raises(FormatError, match="never closes"):
+        ev.tracking.Camera.read(tmp_path / "bad.yml")

@@ -123,6 +123,18 @@ def _scalar(text: str):
         return t
 
 
+def _bracketed(path, name: str, start: str, lines: list[str], i: int) -> tuple[str, int]:
+    """A ``[ ... ]`` sequence beginning with ``start`` and going on over the lines from ``i``:
+    its text up to and including the ``]``, and the index of the line after it."""
+    text = start
+    while "]" not in text and i < len(lines):
+        text += " " + lines[i].strip()
+        i += 1
+    if "]" not in text:
+        raise FormatError(path, name, "the sequence never closes its ']'")
+    return text[: text.index("]") + 1], i
+
+
 def _from_yaml(path, text: str) -> dict:
     lines = text.splitlines()
     out: dict = {}
@@ -150,23 +162,14 @@ def _from_yaml(path, text: str) -> dict:
                     raise FormatError(path, f"line {i}", f"expected a matrix field, got {sub[:60]!r}")
                 key, value = k.group(1), k.group(2).strip()
                 if value.startswith("["):
-                    while "]" not in value and i < len(lines):
-                        value += " " + lines[i].strip()
-                        i += 1
-                    if "]" not in value:
-                        raise FormatError(path, name, "the matrix data never closes its ']'")
-                    value = value[1:value.index("]")]
-                    block[key] = [v for v in value.replace(",", " ").split()]
+                    value, i = _bracketed(path, name, value, lines, i)
+                    block[key] = value[1:-1].replace(",", " ").split()
                 else:
                     block[key] = value
             out[name] = _matrix(path, name, block.get("rows"), block.get("cols"), block.get("dt", "d"), block.get("data") or [])
         elif rest.startswith("["):
-            while "]" not in rest and i < len(lines):
-                rest += " " + lines[i].strip()
-                i += 1
-            if "]" not in rest:
-                raise FormatError(path, name, "the sequence never closes its ']'")
-            out[name] = _scalar_or_list(rest[: rest.index("]") + 1])
+            rest, i = _bracketed(path, name, rest, lines, i)
+            out[name] = _scalar_or_list(rest)
         elif rest.startswith(("{", "!!")):
             raise FormatError(path, name, "only numbers, strings, sequences and opencv-matrix nodes are read")
         else:
