@@ -80,7 +80,7 @@ def read_qualisys(path: PathLike) -> dict[str, PoseTrajectory]:
             raise FormatError(path, f"line {start + 1}", f"body {names[b]!r} lacks columns {missing}")
         layout.append(cols)
     time_col = base.index("Time") if "Time" in base else None
-    freq = header.get("FREQUENCY", [""])[0]
+    freq = (header.get("FREQUENCY") or [""])[0]  # a FREQUENCY line without a value reads as none
     rows = []
     for ln in range(start + 1, len(lines)):
         cells = lines[ln].split("\t")
