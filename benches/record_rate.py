@@ -53,6 +53,11 @@ def main() -> int:
         return 1
     seq = ev.io.read_sequence(d / "probe.igs.mha")
     assert seq.images.shape == (args.frames, 720, 1280, 3)
+    video = cv2.VideoCapture(str(d / "probe.avi"))
+    for i in range(args.frames):  # the recording holds the decoded frames exactly, BGR stored as RGB
+        ok, frame = video.read()
+        assert ok and np.array_equal(seq.images[i], frame[..., ::-1]), f"frame {i} differs"
+    video.release()
     size = (d / "probe.igs.mha").stat().st_size
     overall = float(re.search(r"\(([\d.]+) frames/s overall\)", r.stdout).group(1))
     tracking = float(re.search(r"tracking ([\d.]+) frames/s", r.stdout).group(1))
@@ -60,7 +65,7 @@ def main() -> int:
     print(f"{args.frames} colour frames of 1280 x 720: overall {overall:.0f} frames/s in the command "
           f"({args.frames / wall:.0f} with start-up and finishing), tracking {tracking:.0f} frames/s, background writer "
           f"{writing:.0f} frames/s; recording {size / 2**20:.0f} MiB ({100 * size / seq.images.nbytes:.0f}% of the raw pixels), "
-          f"read back losslessly as {seq.images.shape}")
+          f"read back bit for bit as {seq.images.shape}")
     print(r.stdout.strip().splitlines()[-2])
     print(r.stdout.strip().splitlines()[-1])
     return 0
