@@ -26,6 +26,9 @@ import echovox as ev
 from echovox import transforms as tf
 
 HERE = Path(__file__).resolve().parent
+# RESULTS.md below this line holds figures from other scripts (record_rate.py, tests/fuzzing.py),
+# written up by hand; compare.py rewrites what is above it and keeps the rest
+HAND_WRITTEN = "<!-- compare.py writes the sections above this line and keeps those below -->"
 
 
 def median_time(fn, repeats: int, seconds: float = 0.0, most: int = 1000) -> float:
@@ -712,6 +715,14 @@ def machine() -> str:
             f"echovox {ev.__version__}")
 
 
+def write_results(out: Path, lines: list[str]) -> None:
+    """Writes ``lines`` to ``out``, keeping what an earlier file held after ``HAND_WRITTEN``."""
+    kept = out.read_text().split(HAND_WRITTEN, 1) if out.exists() else []
+    if len(kept) == 2:
+        lines = [*lines, "", HAND_WRITTEN + kept[1].rstrip("\n")]
+    out.write_text("\n".join(lines) + "\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
@@ -756,7 +767,7 @@ def main(argv=None) -> int:
     lines = [
         "# Benchmarks: echovox beside its peers",
         "",
-        "Written by `python benches/compare.py` (do not edit by hand). Each row runs both tools in one",
+        "Written by `python benches/compare.py` down to the last sections, which say where their figures come from. Each row runs both tools in one",
         "process on the same input, checks that the results agree (max diff column), then times each",
         f"call {args.repeats} times after a warm-up; the table quotes medians. ratio = peer time / echovox time.",
         "The machine is shared and noisy: compare ratios, not absolute times.",
@@ -913,7 +924,7 @@ def main(argv=None) -> int:
         "of a few hundred KiB) stay in the 2 MiB L2 cache, so insertion is bound by the instructions",
         "per pixel (index arithmetic, run detection), not by memory.",
     ]
-    Path(args.output).write_text("\n".join(lines) + "\n")
+    write_results(Path(args.output), lines)
     print(f"wrote {args.output}")
     return 0
 
