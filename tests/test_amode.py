@@ -130,7 +130,7 @@ def test_brace_files_round_trip_and_bad_ones_name_file_and_line(tmp_path):
                      "1;1;5,5;10;0;90;0;10;0;0;lateral\n"
                      "2;2;3.0;8,25;-90;0;0;0;10;0;anterior\n")
     b = Brace.from_table(table)
-    assert list(b.ids) == [1, 2] and list(b.groups) == [1, 2]
+    assert list(b.ids) == [1, 2] and b.groups == ["1", "2"]
     assert np.allclose(b.windows, [[5.5, 15.5], [3.0, 11.25]])
     assert np.allclose(b.directions, [[1, 0, 0], [0, 1, 0]], atol=1e-12)
     ini = tmp_path / "rig.ini"
@@ -139,10 +139,12 @@ def test_brace_files_round_trip_and_bad_ones_name_file_and_line(tmp_path):
     r = Brace.from_ini(ini, geometry=table)
     assert np.allclose(r.windows, [[6.5, 14.0], [2.0, 9.0]])
     one = r.transducers[0]
-    assert (one.group, one.pitch, one.roll, one.padding) == (3, 2.5, 0.0, 1.5)
+    assert (one.group, one.pitch, one.roll, one.padding) == ("3", 2.5, 0.0, 1.5)
     assert np.allclose(one.local_to_brace, b.transducers[0].local_to_brace)
-    with pytest.raises(FormatError, match=r"rig.ini: \[Transducer_01\].*geometry"):
-        Brace.from_ini(ini)
+    alone = Brace.from_ini(ini)  # no geometry: windows, groups and angles, no poses
+    assert not alone.has_poses and np.allclose(alone.windows, r.windows) and alone.groups == ["3", "2"]
+    with pytest.raises(ValueError, match=r"transducers \[1, 2\] have no nominal pose.*geometry"):
+        alone.points([10.0, 10.0])
     js = tmp_path / "brace.json"
     r.to_json(js)
     back = Brace.from_json(js)
@@ -151,6 +153,74 @@ def test_brace_files_round_trip_and_bad_ones_name_file_and_line(tmp_path):
     bad.write_text(table.read_text().replace("8,25", "eight"))
     with pytest.raises(FormatError, match=r"bad.csv: line 3, WindowWidth: not a number"):
         Brace.from_table(bad)
+
+
+TWENTE_INI = """[Transducer_01]\r
+LowerBound = "6,5" \r
+UpperBound = "14,0"  \r
+Group = "Tibia-Malleolus" \r
+Roll = "0,0"\r
+Pitch = "2,5" \r
+Padding = "1,5"\r
+\r
+[Transducer_02]\r
+LowerBound = "2" \r
+UpperBound = "9,75"\r
+Group = "Tibia-Shaft"\r
+Roll = "-1,25"\r
+Pitch = "0"\r
+Padding = "0"\r
+"""
+TWENTE_TABLE = ("\ufeffNumber;Group;GroupName;WindowPosition;WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;Local_ty;Local_tz;"
+                "Setup_Rx;Setup_Ry;Setup_Rz\r"
+                "1;1;Tibia-Malleolus;5,5;10;0;90;0;10;0;0;0;0;0\r"
+                "2;2;Tibia-Shaft;3,0;8,25;-90;0;0;0;10;0;0;0;0\r"
+                ";;;;;;;;;;;;;\r")
+
+
+@pytest.mark.parametrize("ending", ["\r", "\r\n", "\n"])
+def test_the_twente_labs_own_ini_and_holder_table_read(tmp_path, ending):
+    """The University of Twente rig's files as its lab writes them (issue: Brace.from_ini refused
+    a quoted group name, Brace.from_table the Excel export): quoted names, comma decimals,
+    trailing spaces, a BOM, CR/CRLF/LF line ends, a row of empty fields, extra columns."""
+    table = tmp_path / "holders.csv"
+    table.write_bytes(TWENTE_TABLE.replace("\r", ending).encode("utf-8"))
+    b = Brace.from_table(table)
+    assert list(b.ids) == [1, 2] and b.groups == ["Tibia-Malleolus", "Tibia-Shaft"]
+    assert np.allclose(b.windows, [[5.5, 15.5], [3.0, 11.25]])
+    ini = tmp_path / "rig.ini"
+    ini.write_bytes(TWENTE_INI.replace("\r\n", ending).encode("cp1252"))
+    alone = Brace.from_ini(ini)
+    assert alone.groups == ["Tibia-Malleolus", "Tibia-Shaft"] and not alone.has_poses
+    assert np.allclose(alone.windows, [[6.5, 14.0], [2.0, 9.75]])
+    assert [(t.pitch, t.roll, t.padding) for t in alone.transducers] == [(2.5, 0.0, 1.5), (0.0, -1.25, 0.0)]
+    with pytest.raises(ValueError, match="no nominal pose"):
+        alone.points([5.0, 5.0])
+    alone.to_json(tmp_path / "alone.json")
+    back = Brace.from_json(tmp_path / "alone.json")
+    assert not back.has_poses and back.groups == alone.groups and np.allclose(back.windows, alone.windows)
+    posed = Brace.from_ini(ini, geometry=table)
+    assert posed.has_poses and posed.groups == alone.groups
+    assert np.allclose(posed.transducers[1].local_to_brace, b.transducers[1].local_to_brace)
+    assert np.all(np.isfinite(posed.points([5.0, 5.0])))
+    # a row with some fields and not others is still an error naming its line
+    partial = tmp_path / "partial.csv"
+    partial.write_text(TWENTE_TABLE.replace(";;;;;;;;;;;;;", "3;3;;2;;;;;;;;;;"))
+    with pytest.raises(FormatError, match=r"partial.csv: line 4, Local_Rx: missing number"):
+        Brace.from_table(partial)
+
+
+def test_brace_ini_errors_name_the_file_once(tmp_path):
+    bad = tmp_path / "rig.ini"
+    bad.write_text(TWENTE_INI.replace('"2,5"', '"two"'))
+    with pytest.raises(FormatError) as err:
+        Brace.from_ini(bad)
+    assert str(err.value).count("rig.ini") == 1 and "[Transducer_01] Pitch: not a number" in str(err.value)
+    garbage = tmp_path / "garbage.ini"
+    garbage.write_text("[Transducer_01]\nLowerBound = 1\nthis is no ini line\n")
+    with pytest.raises(FormatError) as err:
+        Brace.from_ini(garbage)
+    assert str(err.value).count("garbage.ini") == 1 and "line 3" in str(err.value)
 
 
 def swing(rest, n, rate=100.0):

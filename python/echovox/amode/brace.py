@@ -12,6 +12,12 @@ Frames and conventions (mm, degrees in the files):
 - ``padding``: the transducer face sits this far behind the local origin, against the beam
   (a stand-off or gel pad); an echo at depth d from the face lies at local (0, 0, d - padding).
 - ``window``: the depths (from the face, mm) where the bone echo is sought.
+- ``group``: the name of the transducer's group (a bone segment such as "Tibia-Malleolus"); a
+  number in a file reads as its text ("1").
+
+A rig file that holds no nominal poses (a LabVIEW INI read without ``geometry=``) gives a brace
+whose windows, groups and holder angles are known and whose ``local_to_brace`` are None; asking
+it for poses or points raises ValueError naming the missing geometry.
 """
 
 from __future__ import annotations
@@ -37,24 +43,52 @@ from collections.abc import Iterable
 __all__ = ["Brace", "Transducer"]
 
 
+def _group_name(value: object) -> str:
+    """A group as its name: quotes and spaces around it dropped; a whole number as its digits."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    return str(value).strip().strip('"').strip()
+
+
+def _whole(value: float, path: PathLike, where: str) -> int:
+    """A transducer number: a whole number, else FormatError naming the file and ``where``."""
+    if not float(value).is_integer():
+        raise FormatError(path, where, f"not a whole number: {value}")
+    return int(value)
+
+
+def _ini_error(exc: Exception) -> str:
+    """configparser's complaint without the file name it repeats (FormatError names the file)."""
+    errors = getattr(exc, "errors", None)
+    if errors:
+        # configparser keeps each bad line as its repr
+        return "; ".join(f"line {n}: {line} is neither a [section] nor key = value" for n, line in errors[:3])
+    line, number = getattr(exc, "line", None), getattr(exc, "lineno", None)
+    if number is not None:
+        return f"line {number}: {str(line).strip()!r} comes before any [section]"
+    return type(exc).__name__
+
+
 @summarised
 @dataclass(frozen=True)
 class Transducer:
     """One transducer of a brace (see the module's conventions)."""
 
     id: int
-    local_to_brace: np.ndarray
-    group: int = 0
+    local_to_brace: np.ndarray | None
+    group: str = ""
     pitch: float = 0.0
     roll: float = 0.0
     padding: float = 0.0
     window: tuple[float, float] | None = None
 
     def __post_init__(self):
-        m = as_float_array(self.local_to_brace, f"transducer {self.id}: local_to_brace", ndim=2)
-        if m.shape != (4, 4) or not tf.is_rigid(m):
-            raise ValueError(f"transducer {self.id}: local_to_brace must be a rigid 4x4 transform")
-        object.__setattr__(self, "local_to_brace", m)
+        if self.local_to_brace is not None:
+            m = as_float_array(self.local_to_brace, f"transducer {self.id}: local_to_brace", ndim=2)
+            if m.shape != (4, 4) or not tf.is_rigid(m):
+                raise ValueError(f"transducer {self.id}: local_to_brace must be a rigid 4x4 transform")
+            object.__setattr__(self, "local_to_brace", m)
+        object.__setattr__(self, "group", _group_name(self.group))
         for name in ("pitch", "roll", "padding"):
             v = float(getattr(self, name))
             if not math.isfinite(v):
@@ -69,6 +103,9 @@ class Transducer:
     @property
     def adjusted(self) -> np.ndarray:
         """The local-to-brace pose with the holder's pitch and roll."""
+        if self.local_to_brace is None:
+            raise ValueError(f"transducer {self.id} has no nominal pose: its rig file holds no geometry "
+                             "(read an INI with geometry=, a brace or holder table)")
         r = tf.from_euler("XYZ", [self.pitch, self.roll, 0.0], degrees=True)
         return self.local_to_brace @ r
 
@@ -101,13 +138,23 @@ class Brace:
         return np.array([t.id for t in self.transducers])
 
     @property
-    def groups(self) -> np.ndarray:
-        """The transducers' groups, in the brace's order."""
-        return np.array([t.group for t in self.transducers])
+    def groups(self) -> list[str]:
+        """The transducers' group names, in the brace's order."""
+        return [t.group for t in self.transducers]
+
+    @property
+    def has_poses(self) -> bool:
+        """Whether every transducer has its nominal pose (False for an INI read without
+        geometry)."""
+        return all(t.local_to_brace is not None for t in self.transducers)
 
     @property
     def adjusted(self) -> np.ndarray:
         """(n, 4, 4) adjusted local-to-brace poses."""
+        if not self.has_poses:
+            missing = [t.id for t in self.transducers if t.local_to_brace is None]
+            raise ValueError(f"brace {self.name!r}: transducers {missing} have no nominal pose: the rig file holds no geometry "
+                             "(read an INI with geometry=, a brace or holder table)")
         if "adjusted" not in self._cache:
             self._cache["adjusted"] = np.stack([t.adjusted for t in self.transducers])
         return self._cache["adjusted"]
@@ -158,14 +205,14 @@ class Brace:
     def to_json(self, path: PathLike) -> None:
         """Writes the brace as JSON (read back by :meth:`from_json`)."""
         doc = {"name": self.name, "frequency": self.frequency, "transducers": [
-            {"id": t.id, "group": t.group, "local_to_brace": t.local_to_brace.tolist(), "pitch": t.pitch, "roll": t.roll,
+            {"id": t.id, "group": t.group, "local_to_brace": None if t.local_to_brace is None else t.local_to_brace.tolist(), "pitch": t.pitch, "roll": t.roll,
              "padding": t.padding, **({"window": list(t.window)} if t.window is not None else {})} for t in self.transducers]}
         Path(path).write_text(json.dumps(doc, indent=1))
 
     @classmethod
     def from_json(cls, path: PathLike) -> "Brace":
         """A brace written by :meth:`to_json`: ``{"name", "frequency" (Hz), "transducers": [{"id",
-        "group", "local_to_brace" (4x4), "pitch", "roll" (degrees), "padding" (mm), "window"
+        "group" (a name; a number reads as its text), "local_to_brace" (4x4, or null: no pose), "pitch", "roll" (degrees), "padding" (mm), "window"
         ([near, far] mm, optional)}]}``."""
         try:
             doc = json.loads(Path(path).read_bytes().decode("utf-8-sig"))
@@ -180,7 +227,8 @@ class Brace:
         out = []
         for i, t in enumerate(doc["transducers"]):
             try:
-                out.append(Transducer(int(t["id"]), np.array(t["local_to_brace"], dtype=float), int(t.get("group", 0)),
+                pose = None if t["local_to_brace"] is None else np.array(t["local_to_brace"], dtype=float)
+                out.append(Transducer(int(t["id"]), pose, _group_name(t.get("group", "")),
                                       float(t.get("pitch", 0.0)), float(t.get("roll", 0.0)), float(t.get("padding", 0.0)),
                                       tuple(t["window"]) if t.get("window") is not None else None))
             except (KeyError, TypeError, ValueError) as exc:
@@ -194,9 +242,14 @@ class Brace:
     def from_table(cls, path: PathLike, name: str | None = None) -> "Brace":
         """A ``;``-separated holder table with a header row: ``Number;Group;WindowPosition;
         WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;Local_ty;Local_tz`` and optionally
-        ``Pitch;Roll;Padding`` (more columns are ignored). Rotations in degrees, R = Rz Ry Rx
+        ``GroupName`` (the group's name, taken over ``Group`` when given) and ``Pitch;Roll;Padding``
+        (more columns, such as ``Setup_Rx``, are ignored). Rotations in degrees, R = Rz Ry Rx
         (about the fixed x, then y, then z axes); translations and windows in mm (the window is
-        [WindowPosition, WindowPosition + WindowWidth]); decimals with a point or a comma."""
+        [WindowPosition, WindowPosition + WindowWidth]); decimals with a point or a comma.
+
+        Read as spreadsheets export tables: LF, CRLF or bare CR line ends, a BOM, spaces around
+        fields, rows of empty fields (skipped). A row with some of the needed fields and not
+        others is a FormatError naming its line."""
         lines = read_text_lines(path)
         rows = [(i, l) for i, l in enumerate(lines, 1) if l.strip() and not l.lstrip().startswith("#")]
         if not rows:
@@ -210,15 +263,19 @@ class Brace:
         out = []
         for ln, line in rows[1:]:
             cells = [c.strip() for c in line.split(";")]
-            if len(cells) < len(header):
+            if not any(cells):
+                continue  # a spreadsheet's row of empty fields
+            last = max(col[h] for h in need)
+            if len(cells) <= last:
                 raise FormatError(path, f"line {ln}", f"{len(cells)} fields, the header has {len(header)}")
             get = lambda h: _number(cells[col[h]], path, f"line {ln}, {h}")  # noqa: E731
+            group = cells[col["GroupName"]] if "GroupName" in col and col["GroupName"] < len(cells) and cells[col["GroupName"]] else cells[col["Group"]]
             try:
                 pose = tf.from_euler("xyz", [get("Local_Rx"), get("Local_Ry"), get("Local_Rz")],
                                      [get("Local_tx"), get("Local_ty"), get("Local_tz")], degrees=True)
                 pos, width = get("WindowPosition"), get("WindowWidth")
-                extra = {k.lower(): get(k) for k in ("Pitch", "Roll", "Padding") if k in col}
-                out.append(Transducer(int(get("Number")), pose, int(get("Group")), window=(pos, pos + width), **extra))
+                extra = {k.lower(): get(k) for k in ("Pitch", "Roll", "Padding") if k in col and col[k] < len(cells)}
+                out.append(Transducer(_whole(get("Number"), path, f"line {ln}, Number"), pose, group, window=(pos, pos + width), **extra))
             except ValueError as exc:
                 if isinstance(exc, FormatError):
                     raise
@@ -234,16 +291,20 @@ class Brace:
         ``LowerBound`` and ``UpperBound`` (the depth window, mm), ``Group``, ``Roll``, ``Pitch``
         (degrees) and ``Padding`` (mm), numbers written with a comma or a point.
 
+        ``Group`` is the group's name (``Group = "Tibia-Malleolus"``; quotes and spaces around
+        values are dropped, as LabVIEW writes them).
+
         The INI holds no nominal poses: they come from ``geometry`` (a :class:`Brace`, or the path
         of a JSON brace or a holder table) by transducer number, or from ``Local_Rx .. Local_tz``
         keys in the sections (as in :meth:`from_table`). The INI's windows and angles replace the
-        geometry's."""
+        geometry's. Without either, the brace holds what the INI gives (windows, groups, holder
+        angles) and no poses (``has_poses`` is False; asking it for points raises)."""
         parser = configparser.ConfigParser(interpolation=None, strict=False)
         parser.optionxform = str
         try:
             parser.read_string("\n".join(read_text_lines(path)), source=str(path))
         except configparser.Error as exc:
-            raise FormatError(path, None, f"not an INI file: {exc}") from None
+            raise FormatError(path, None, f"not an INI file: {_ini_error(exc)}") from None
         sections = [s for s in parser.sections() if re.fullmatch(r"Transducer_?\d+", s, flags=re.IGNORECASE)]
         if not sections:
             raise FormatError(path, None, "no [Transducer_NN] section")
@@ -261,17 +322,21 @@ class Brace:
                                      [get("Local_tx"), get("Local_ty"), get("Local_tz")], degrees=True)
             elif number in nominal:
                 pose = nominal[number].local_to_brace
+            elif geometry is None:
+                pose = None  # the INI alone: no geometry
             else:
-                raise FormatError(path, f"[{s}]", f"no nominal pose for transducer {number}: give geometry= (a brace or holder table) "
-                                  "or Local_Rx .. Local_tz keys")
+                raise FormatError(path, f"[{s}]", f"the geometry {geometry.name!r} has no transducer {number}")
             for key in ("LowerBound", "UpperBound"):
                 if key not in sec:
                     raise FormatError(path, f"[{s}]", f"missing {key}")
             base = nominal.get(number)
             try:
-                out.append(Transducer(number, pose, int(get("Group", base.group if base else 0)), float(get("Pitch", 0.0)),
+                group = _group_name(sec["Group"]) if "Group" in sec else (base.group if base else "")
+                out.append(Transducer(number, pose, group, float(get("Pitch", 0.0)),
                                       float(get("Roll", 0.0)), float(get("Padding", base.padding if base else 0.0)),
                                       (get("LowerBound"), get("UpperBound"))))
+            except FormatError:
+                raise
             except ValueError as exc:
                 raise FormatError(path, f"[{s}]", str(exc)) from None
         try:
