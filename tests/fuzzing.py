@@ -3,7 +3,7 @@
 deleted slices, inserted bytes) and read; a reader must return or raise FormatError, nothing
 else. The test suite runs a short campaign (tests/test_io_fuzz.py); a long one runs as
 
-    python tests/fuzzing.py --inputs 1000000 [--seed 1] [--data ../shared/data]
+    python tests/fuzzing.py --inputs 1000000 [--seed 1] [--data ../shared/data] [--readers brace_ini,brace_table]
 
 and prints the inputs tried, the time and every finding (reader, seed file, exception)."""
 
@@ -91,6 +91,16 @@ def make_seeds(folder: Path, data: Path | None = None) -> list[tuple[str, str, b
     (folder / "holders.csv").write_text("Number;Group;WindowPosition;WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;Local_ty;Local_tz\n"
                                         "1;1;2;28;0;0;0;0;0;0\n2;1;3;32;0;10;0;5;0;0\n")
     add("brace_table", "holders.csv")
+    # as the Twente lab writes them: quoted names, comma decimals, trailing spaces, bare CR line
+    # ends, a BOM, extra columns, a row of empty fields; an INI without poses
+    (folder / "twente.ini").write_bytes(b'[Transducer_01]\r\nLowerBound = "6,5" \r\nUpperBound = "14,0"  \r\nGroup = "Tibia-Malleolus" \r\n'
+                                        b'Roll = "0,0"\r\nPitch = "2,5" \r\nPadding = "1,5"\r\n\r\n[Transducer_02]\r\nLowerBound = "2"\r\n'
+                                        b'UpperBound = "9,75"\r\nGroup = "Tibia-Shaft"\r\nRoll = "-1,25"\r\nPitch = "0"\r\nPadding = "0"\r\n')
+    add("brace_ini", "twente.ini")
+    (folder / "twente.csv").write_bytes("\ufeffNumber;Group;GroupName;WindowPosition;WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;"
+                                        "Local_ty;Local_tz;Setup_Rx\r1;1;Tibia-Malleolus;5,5;10;0;90;0;10;0;0;0\r"
+                                        "2;2;Tibia-Shaft;3,0;8,25;-90;0;0;0;10;0;0\r;;;;;;;;;;;\r".encode("utf-8"))
+    add("brace_table", "twente.csv")
     ev.amode.write_csv(folder / "rf.csv", np.arange(2 * 2 * 16, dtype=np.int16).reshape(2, 2, 16), np.array([0.0, 0.01]))
     add("recording_csv", "rf.csv")
     rf = np.arange(2 * 2 * 16, dtype=np.int16).reshape(2, 2, 16) - 20
@@ -164,9 +174,10 @@ def mutate(data: bytes, rng: np.random.Generator) -> bytes:
 
 
 def campaign(inputs: int, seed: int = 1, data: Path | None = None, seconds: float | None = None, folder: Path | None = None,
-             report=None) -> dict:
-    """Runs ``inputs`` mutated files through their readers (stopping early after ``seconds``);
-    returns the count tried, the time taken and the findings [(reader, seed file, exception text)]."""
+             report=None, only: set[str] | None = None) -> dict:
+    """Runs ``inputs`` mutated files through their readers (stopping early after ``seconds``;
+    ``only`` the seeds of those readers); returns the count tried, the time taken and the
+    findings [(reader, seed file, exception text)]."""
     import warnings
 
     readers = _readers()
@@ -174,6 +185,11 @@ def campaign(inputs: int, seed: int = 1, data: Path | None = None, seconds: floa
     shm = Path("/dev/shm")
     work = folder if folder is not None else Path(tempfile.mkdtemp(prefix="echovox-fuzz-", dir=shm if shm.is_dir() else None))
     seeds = make_seeds(work / "seeds", data)
+    if only is not None:
+        unknown = only - set(readers)
+        if unknown:
+            raise ValueError(f"no reader named {sorted(unknown)}; the readers: {sorted(readers)}")
+        seeds = [s for s in seeds if s[0] in only]
     rng = np.random.default_rng(seed)
     findings, tried, start = [], 0, time.perf_counter()
     target = work / "case"
@@ -202,10 +218,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--inputs", type=int, default=100_000)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--readers", help="comma-separated reader names (default: all), e.g. brace_ini,brace_table")
     p.add_argument("--data", default=os.environ.get("ECHOVOX_DATA", str(Path(__file__).resolve().parents[1].parent / "shared" / "data")))
     args = p.parse_args(argv)
     data = Path(args.data) if Path(args.data).is_dir() else None
-    r = campaign(args.inputs, args.seed, data,
+    only = set(args.readers.split(",")) if args.readers else None
+    r = campaign(args.inputs, args.seed, data, only=only,
                  report=lambda n, s, f: print(f"  {n} inputs, {s:.0f} s, {f} findings", flush=True))
     print(f"{r['inputs']} inputs from {r['seeds']} seed files (reference data: {'yes' if data else 'no'}) in {r['seconds']:.0f} s "
           f"({r['inputs'] / r['seconds']:.0f}/s): {len(r['findings'])} findings")

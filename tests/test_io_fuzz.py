@@ -55,3 +55,17 @@ def test_every_reader_raises_only_format_error_on_mutated_files(tmp_path):
     r = campaign(6000, seed=20261217, data=data if data.is_dir() else None, seconds=60, folder=tmp_path)
     assert r["inputs"] >= 1000
     assert not r["findings"], r["findings"][:5]
+
+
+def test_a_campaign_can_be_limited_to_some_readers(tmp_path):
+    """``only`` (the command's --readers) keeps the seeds of those readers, the Twente-style rig
+    files among them, and names the readers when one is unknown."""
+    from fuzzing import campaign, make_seeds
+
+    seeds = make_seeds(tmp_path / "all")
+    assert {"twente.ini", "twente.csv"} <= {name for _, name, _ in seeds}
+    r = campaign(300, seed=3, folder=tmp_path / "brace", only={"brace_ini", "brace_table"})
+    assert r["inputs"] == 300 and r["seeds"] == sum(reader in ("brace_ini", "brace_table") for reader, _, _ in seeds)
+    assert not r["findings"], r["findings"][:5]
+    with pytest.raises(ValueError, match="no reader named .'brace_xml'."):
+        campaign(10, folder=tmp_path / "bad", only={"brace_xml"})
