@@ -4,7 +4,7 @@ Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
 ``FromToTo`` (``p_to = T @ p_from``); quaternions are scalar-last (x, y, z, w).
 """
 
-from . import amode, io, registration, stream, tracking, transforms, volume
+from . import amode, calibration, io, registration, stream, tracking, transforms, volume
 from ._core import __version__
 from .filter import SavgolStream, savgol
 from .registration import (BoneTracker, ClosestPoints, IcpResult, LandmarkCandidate, NearestVertices, RayHits, RigidRegistration,
@@ -17,6 +17,7 @@ from .volume import Fan, HoleFilling, VolumeReconstructor, grid_from_frames, rec
 __all__ = [
     "__version__",
     "amode",
+    "calibration",
     "io",
     "registration",
     "stream",

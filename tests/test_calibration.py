@@ -1,0 +1,135 @@
+"""Pivot calibration and sphere fitting against what scikit-surgery and LSQRRecipes publish on
+their own recordings (../shared/data/calib), and on poses with a known answer."""
+
+import numpy as np
+import pytest
+
+import echovox as ev
+from echovox import transforms as tf
+from echovox.calibration import fit_sphere, pivot
+
+
+def pivoting_poses(tip, centre, n=60, noise=0.0, seed=0):
+    """ToolToTracker poses of a tool whose ``tip`` rests at ``centre``, rotating up to 40 deg."""
+    rng = np.random.default_rng(seed)
+    rot = tf.from_rotvec(rng.uniform(-0.7, 0.7, (n, 3)))
+    m = rot.copy()
+    m[:, :3, 3] = centre - np.einsum("nij,j->ni", rot[:, :3, :3], tip) + rng.normal(0, noise, (n, 3))
+    return m
+
+
+def test_pivot_recovers_a_known_tip_both_ways_and_ransac_drops_outliers():
+    tip, centre = np.array([3.0, -150.0, 12.0]), np.array([100.0, 20.0, -900.0])
+    m = pivoting_poses(tip, centre)
+    for method in ("algebraic", "sphere"):
+        r = pivot(m, method=method)
+        assert np.allclose(r.tip, tip, atol=1e-8) and np.allclose(r.pivot, centre, atol=1e-8) and r.rms < 1e-8
+    noisy = pivoting_poses(tip, centre, n=200, noise=0.3, seed=1)
+    noisy[::10, :3, 3] += 25.0  # one pose in ten slipped out of the divot
+    plain, robust = pivot(noisy), pivot(noisy, ransac_threshold=2.0)
+    assert not robust.inliers[::10].any() and robust.inliers.sum() >= 170
+    assert np.linalg.norm(robust.tip - tip) < 0.3 < np.linalg.norm(plain.tip - tip)
+    assert robust.residuals.shape == (200,) and robust.rms < 1.0
+    # the same answer each run
+    again = pivot(noisy, ransac_threshold=2.0)
+    assert np.array_equal(again.tip, robust.tip) and np.array_equal(again.inliers, robust.inliers)
+
+
+def test_pivot_refuses_too_little_rotation_and_bad_input():
+    tip, centre = np.array([0.0, 0.0, 100.0]), np.zeros(3)
+    about_z = np.stack([tf.from_rotvec([0, 0, a]) for a in np.linspace(0, 1, 20)])
+    about_z[:, :3, 3] = centre - np.einsum("nij,j->ni", about_z[:, :3, :3], tip)
+    with pytest.raises(ValueError, match="rank deficient.*rotate"):
+        pivot(about_z)
+    with pytest.raises(ValueError, match="shape"):
+        pivot(np.zeros((5, 3, 4)))
+    with pytest.raises(ValueError, match="method"):
+        pivot(pivoting_poses(tip, centre), method="svd")
+    skewed = pivoting_poses(tip, centre)
+    skewed[3, :3, :3] *= 1.1
+    with pytest.raises(ValueError, match=r"rigid.*\[3\]"):
+        pivot(skewed)
+    with pytest.raises(ValueError, match="ransac_threshold"):
+        pivot(pivoting_poses(tip, centre), ransac_threshold=-1.0)
+
+
+def test_pivot_matches_scikit_surgery_on_its_recording(shared_data):
+    """scikit-surgery's 1151 tracked pointer poses: tip (-14.476, 395.143, -7.558), pivot
+    (-805.285, -85.448, -2112.066), residual 1.838 (its RMS over the 3N components)."""
+    folder = shared_data / "calib" / "pivot_sksurgerycore"
+    m = np.stack([np.loadtxt(f) for f in sorted((folder / "PivotCalibration").glob("*.txt"))])
+    r = ev.calibration.pivot(m)
+    assert np.allclose(r.tip, [-14.476, 395.143, -7.558], atol=5e-4)
+    assert np.allclose(r.pivot, [-805.285, -85.448, -2112.066], atol=5e-4)
+    assert round(r.rms / np.sqrt(3), 3) == 1.838
+    with pytest.raises(ValueError, match="rank deficient"):
+        pivot(np.loadtxt(folder / "test_case_data.txt").reshape(-1, 4, 4))
+
+
+def test_pivot_matches_lsqrrecipes_on_its_recording(shared_data):
+    """LSQRRecipes' 481 poses (x y z, then a scalar-last quaternion): its least squares gives
+    [tip; pivot] = [-17.7799, 1.1113, -156.865, 146.901, -62.9689, -1042.14]."""
+    d = np.loadtxt(shared_data / "calib" / "lsqrrecipes" / "pivotCalibrationData.txt")
+    q = d[:, 3:] / np.linalg.norm(d[:, 3:], axis=1, keepdims=True)
+    r = pivot(tf.from_quaternion(q, d[:, :3]))
+    assert np.allclose(np.concatenate([r.tip, r.pivot]), [-17.7799, 1.1113, -156.865, 146.901, -62.9689, -1042.14], atol=1e-3)
+
+
+def test_fit_sphere_matches_scikit_surgery_on_its_segmented_spheres(shared_data):
+    folder = shared_data / "calib" / "sphere_fitting_sksurgery"
+    us = np.loadtxt(folder / "US_Sphere_2_points.csv", delimiter=",", skiprows=1)
+    fixed = fit_sphere(us, radius=4.5)
+    assert np.allclose(fixed.centre, [86.474, -97.243, -208.528], atol=5e-4) and fixed.radius == 4.5
+    ct = np.loadtxt(folder / "CT_Level_1_points.csv", delimiter=",", skiprows=1)
+    free = fit_sphere(ct)
+    assert np.allclose(free.centre, [136.571, 151.973, -95.518], atol=5e-4) and round(free.radius, 3) == 8.119
+    assert free.residuals.shape == (len(ct),) and np.isclose(free.rms, np.sqrt(np.mean(free.residuals**2)))
+
+
+def test_fit_sphere_exact_and_refusals():
+    rng = np.random.default_rng(2)
+    u = rng.normal(size=(50, 3))
+    pts = np.array([1.0, -2.0, 3.0]) + 7.5 * u / np.linalg.norm(u, axis=1, keepdims=True)
+    f = fit_sphere(pts)
+    assert np.allclose(f.centre, [1, -2, 3], atol=1e-9) and abs(f.radius - 7.5) < 1e-9 and f.rms < 1e-9
+    with pytest.raises(ValueError, match="at least 4"):
+        fit_sphere(pts[:3])
+    with pytest.raises(ValueError, match="one plane"):
+        fit_sphere(np.c_[rng.normal(size=(20, 2)), np.zeros(20)])
+    with pytest.raises(ValueError, match="radius"):
+        fit_sphere(pts, radius=-1.0)
+
+
+def test_expected_tre_and_fre_match_scikit_surgerys_cases(shared_data):
+    import json
+
+    anchors = json.loads((shared_data / "calib" / "registration_sksurgerycore" / "anchors.json").read_text())
+    fre = anchors["fre_from_fle"]
+    assert np.isclose(ev.calibration.expected_fre(len(fre["fiducials"]), np.sqrt(fre["mean_fle_squared"])) ** 2,
+                      fre["expected_mean_fre_squared"])
+    cases = [c for c in anchors["tre_from_fle"] if "target" in c]
+    assert len(cases) == 3
+    for c in cases:
+        tre = ev.calibration.expected_tre(c["fiducials"], np.sqrt(c["mean_fle_squared"]), c["target"])
+        assert np.isclose(tre**2, c["expected_mean_tre_squared"]), c
+
+
+def test_expected_tre_agrees_with_simulated_registrations():
+    """Monte Carlo: register noisy copies of the fiducials (FLE 0.5 mm RMS) and measure the
+    target errors; the formula's RMS should be within a few percent."""
+    rng = np.random.default_rng(7)
+    fid = np.array([[0, 0, 0], [60, 0, 5], [10, 70, -5], [40, 40, 30], [-20, 30, 10.0]])
+    targets = np.array([[20, 25, 8], [150, 0, 0], [0, 0, 120.0]])
+    sigma = 0.5 / np.sqrt(3)  # per axis, so the 3D RMS FLE is 0.5
+    errors = []
+    for _ in range(3000):
+        reg = ev.rigid_register(fid, fid + rng.normal(0, sigma, fid.shape))
+        moved = targets @ reg.transform[:3, :3].T + reg.transform[:3, 3]
+        errors.append(np.linalg.norm(moved - targets, axis=1))
+    measured = np.sqrt(np.mean(np.square(errors), axis=0))
+    predicted = ev.calibration.expected_tre(fid, 0.5, targets)
+    assert np.allclose(measured, predicted, rtol=0.06), (measured, predicted)
+    with pytest.raises(ValueError, match="collinear"):
+        ev.calibration.expected_tre([[0, 0, 0], [1, 0, 0], [2, 0, 0]], 0.5, [0, 1, 0])
+    with pytest.raises(ValueError, match="fle_rms"):
+        ev.calibration.expected_tre(fid, -1.0, targets)
