@@ -133,3 +133,33 @@ def test_expected_tre_agrees_with_simulated_registrations():
         ev.calibration.expected_tre([[0, 0, 0], [1, 0, 0], [2, 0, 0]], 0.5, [0, 1, 0])
     with pytest.raises(ValueError, match="fle_rms"):
         ev.calibration.expected_tre(fid, -1.0, targets)
+
+
+def test_pivot_ransac_recovers_scikit_surgerys_solution_with_30_percent_outliers(shared_data):
+    folder = shared_data / "calib" / "pivot_sksurgerycore" / "PivotCalibration"
+    m = np.stack([np.loadtxt(f) for f in sorted(folder.glob("*.txt"))])
+    clean = pivot(m)
+    rng = np.random.default_rng(11)
+    spoiled = m.copy()
+    bad = rng.choice(len(m), size=int(0.3 * len(m)), replace=False)
+    # the pointer lifted out of the divot: other orientations, moved by up to 100 mm
+    spoiled[bad, :3, :3] = tf.from_rotvec(rng.uniform(-1.5, 1.5, (len(bad), 3)))[:, :3, :3]
+    spoiled[bad, :3, 3] += rng.uniform(-100, 100, (len(bad), 3))
+    robust = pivot(spoiled, ransac_threshold=8.0)
+    assert np.linalg.norm(robust.tip - clean.tip) < 1.0 and np.linalg.norm(robust.pivot - clean.pivot) < 1.0
+    assert robust.inliers[bad].mean() < 0.02 and np.delete(robust.inliers, bad).mean() > 0.97
+    assert np.linalg.norm(pivot(spoiled).tip - clean.tip) > 5.0  # without RANSAC the outliers pull it away
+
+
+def test_rigid_register_reproduces_scikit_surgerys_paired_point_cases(shared_data):
+    import json
+
+    anchors = json.loads((shared_data / "calib" / "registration_sksurgerycore" / "anchors.json").read_text())
+    case = anchors["reflection_test"]
+    r = ev.rigid_register(case["moving"], case["fixed"])  # fixed ~= R @ moving + t
+    assert np.allclose(r.transform[:3, :3], case["expected_R"], atol=1e-9) and np.allclose(r.transform[:3, 3], case["expected_t"], atol=1e-9)
+    assert r.fre < case["expected_FRE_max"]
+    bard = anchors["BARD_reflection_test"]
+    r = ev.rigid_register(bard["moving_ct"], bard["fixed_world"])
+    assert np.allclose(r.transform[:3, :3], bard["expected_R"], rtol=1e-7, atol=1e-8)
+    assert np.linalg.det(r.transform[:3, :3]) > 0
