@@ -163,3 +163,66 @@ def test_rigid_register_reproduces_scikit_surgerys_paired_point_cases(shared_dat
     r = ev.rigid_register(bard["moving_ct"], bard["fixed_world"])
     assert np.allclose(r.transform[:3, :3], bard["expected_R"], rtol=1e-7, atol=1e-8)
     assert np.linalg.det(r.transform[:3, :3]) > 0
+
+
+def crosswire_frames(n=40, noise=0.0, seed=0):
+    """Frames of a probe imaging a fixed crossing: the true ImageToProbe (scales 0.15 / 0.12
+    mm/px), the crossing in the tracker frame, and each frame's pixel and pose."""
+    rng = np.random.default_rng(seed)
+    itp = tf.from_rotvec([0.1, -0.2, 1.5], [40.0, -30.0, 7.0])
+    itp[:3, 0] *= 0.15
+    itp[:3, 1] *= 0.12
+    target = np.array([150.0, -60.0, -1000.0])
+    uv = rng.uniform([50, 50], [600, 450], (n, 2))
+    in_probe = itp @ np.c_[uv, np.zeros(n), np.ones(n)].T  # (4, n)
+    poses = []
+    for k in range(n):
+        rot = tf.from_rotvec(rng.uniform(-0.5, 0.5, 3))
+        rot[:3, 3] = target - rot[:3, :3] @ in_probe[:3, k] + rng.normal(0, noise, 3)
+        poses.append(rot)
+    return itp, target, uv, np.stack(poses)
+
+
+def test_crosswire_recovers_a_known_calibration_and_drops_outliers():
+    itp, target, uv, poses = crosswire_frames()
+    r = ev.calibration.crosswire(uv, poses)
+    assert np.allclose(r.image_to_probe, itp, atol=1e-7) and np.allclose(r.scales, [0.15, 0.12], atol=1e-9)
+    assert np.allclose(r.target, target, atol=1e-6) and r.rms < 1e-6 and r.inliers.all()
+    itp, target, uv, poses = crosswire_frames(n=60, noise=0.3, seed=1)
+    uv[::12] += 80.0  # mis-segmented crossings
+    robust = ev.calibration.crosswire(uv, poses, outlier_threshold=3.0)
+    assert not robust.inliers[::12].any() and robust.inliers.sum() >= 50
+    assert np.allclose(robust.scales, [0.15, 0.12], atol=3e-3) and robust.rms < 1.0
+    snippet = robust.to_plus_config()
+    assert snippet.startswith('<Transform From="Image" To="Probe" Matrix="')
+    import xml.etree.ElementTree as ET
+
+    matrix = np.array(ET.fromstring(snippet).get("Matrix").split(), dtype=float).reshape(4, 4)
+    assert np.allclose(matrix, robust.image_to_probe, rtol=1e-8, atol=1e-8)
+
+
+def test_crosswire_refuses_poses_that_cannot_fix_it():
+    itp, target, uv, poses = crosswire_frames()
+    still = poses.copy()
+    still[:, :3, :3] = poses[0, :3, :3]  # translations only: the scales and rotation are not fixed
+    with pytest.raises(ValueError, match="rank deficient"):
+        ev.calibration.crosswire(uv, still)
+    with pytest.raises(ValueError, match=r"shape \(40, 2\)"):
+        ev.calibration.crosswire(uv[:5], poses)
+    with pytest.raises(ValueError, match="at least 6"):
+        ev.calibration.crosswire(uv[:4], poses[:4])
+    skewed = poses.copy()
+    skewed[2, :3, :3] *= 1.2
+    with pytest.raises(ValueError, match=r"rigid.*\[2\]"):
+        ev.calibration.crosswire(uv, skewed)
+
+
+def test_crosswire_matches_lsqrrecipes_on_its_54_frames(shared_data):
+    """LSQRRecipes' cross-wire recording: pixel scales about 0.1478 / 0.1398 mm/px and a residual
+    RMS near 0.98 mm (its poses are 3x4 rows, rotations kept to about single precision)."""
+    folder = shared_data / "calib" / "lsqrrecipes"
+    rows = np.loadtxt(folder / "crossWirePhantomTransformations.txt").reshape(-1, 3, 4)
+    poses = np.concatenate([rows, np.tile([0, 0, 0, 1.0], (len(rows), 1, 1))], axis=1)
+    r = ev.calibration.crosswire(np.loadtxt(folder / "crossWirePhantom2DPoints.txt"), poses)
+    assert np.allclose(r.scales, [0.1478, 0.1398], atol=1e-4)
+    assert abs(r.rms - 0.98) < 0.01 and r.reprojection_3d_mean < r.rms

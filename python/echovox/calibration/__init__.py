@@ -1,9 +1,11 @@
 """Calibrations that tracked tools rest on. So far: pivot calibration of a pointer's tip
-(:func:`pivot`), sphere fitting (:func:`fit_sphere`) and the registration errors to expect from
-a fiducial localisation error (:func:`expected_tre`, :func:`expected_fre`)."""
+(:func:`pivot`), sphere fitting (:func:`fit_sphere`), the registration errors to expect from
+a fiducial localisation error (:func:`expected_tre`, :func:`expected_fre`) and probe calibration
+on a cross-wire or other single-point phantom (:func:`crosswire`)."""
 
 from .pivot import PivotResult, pivot
+from .probe import ProbeCalibration, crosswire
 from .sphere import SphereFit, fit_sphere
 from .tre import expected_fre, expected_tre
 
-__all__ = ["pivot", "PivotResult", "fit_sphere", "SphereFit", "expected_tre", "expected_fre"]
+__all__ = ["pivot", "PivotResult", "fit_sphere", "SphereFit", "expected_tre", "expected_fre", "crosswire", "ProbeCalibration"]

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import transforms as tf
 from .._checks import ArrayLike, as_float_array
 from .._repr import summarised
+from ._poses import tracker_poses
 from .sphere import fit_sphere
 
 __all__ = ["PivotResult", "pivot"]
@@ -68,16 +68,14 @@ def pivot(tool_to_tracker: ArrayLike, method: str = "algebraic", ransac_threshol
     pivot of the best of ``iterations`` random minimal sets (seeded: the same answer each run)
     are left out and the rest refitted. ValueError when the poses rotate too little to fix the
     tip (rank deficient), or are not rigid."""
-    m = as_float_array(tool_to_tracker, "tool_to_tracker", ndim=3)
-    if m.shape[1:] != (4, 4):
-        raise ValueError(f"tool_to_tracker must have shape (N, 4, 4), got {m.shape}")
+    raw = as_float_array(tool_to_tracker, "tool_to_tracker", ndim=3)
+    if raw.shape[1:] != (4, 4):
+        raise ValueError(f"tool_to_tracker must have shape (N, 4, 4), got {raw.shape}")
     if method not in ("algebraic", "sphere"):
         raise ValueError(f"method must be 'algebraic' or 'sphere', got {method!r}")
+    _solve(raw[:, :3, :3], raw[:, :3, 3])  # rank first: too few poses or too little rotation says so
+    m = tracker_poses(raw, "tool_to_tracker")
     r, t = m[:, :3, :3], m[:, :3, 3]
-    _solve(r, t)  # rank first: too few poses or too little rotation says so
-    if not np.all(tf.is_rigid(m)):
-        bad = np.flatnonzero(~np.asarray(tf.is_rigid(m)))
-        raise ValueError(f"tool_to_tracker must be rigid transforms; poses {bad[:10].tolist()} are not")
     inliers = np.ones(len(m), dtype=bool)
     if ransac_threshold is not None:
         if not (np.isfinite(ransac_threshold) and ransac_threshold > 0):

@@ -1,0 +1,128 @@
+"""Probe spatial calibration: the ImageToProbe transform (with the pixel scales) of a tracked
+ultrasound probe, from images of a phantom whose geometry fixes points in the tracker frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .. import transforms as tf
+from .._checks import ArrayLike, as_float_array
+from .._repr import summarised
+from ._poses import tracker_poses
+
+__all__ = ["ProbeCalibration", "crosswire"]
+
+
+@summarised
+@dataclass(frozen=True)
+class ProbeCalibration:
+    """A probe calibration. ``image_to_probe`` is the 4x4 ImageToProbe with the pixel scales in
+    its first two columns (pixel (u, v) to mm in the probe frame, as PLUS stores it); ``scales``
+    (2,) the mm per pixel along u and v; ``target`` the fixed phantom point in the tracker frame
+    where the method has one; ``residuals`` (N,) each frame's 3D distance (mm) between where the
+    calibration puts its image point and where the phantom says it is; ``rms`` their root mean
+    square and ``reprojection_3d_mean`` their mean over the inliers (PLUS reports the mean);
+    ``inliers`` (N,) bool, the frames the fit used."""
+
+    image_to_probe: np.ndarray
+    scales: np.ndarray
+    target: np.ndarray | None
+    residuals: np.ndarray
+    rms: float
+    reprojection_3d_mean: float
+    inliers: np.ndarray
+
+    def to_plus_config(self) -> str:
+        """The PLUS XML element for a device set's ``CoordinateDefinitions``, as fCal writes it
+        (``echovox reconstruct`` and PLUS read it)."""
+        matrix = " ".join(f"{v:.9g}" for v in self.image_to_probe.reshape(-1))
+        return f'<Transform From="Image" To="Probe" Matrix="{matrix}" Error="{self.rms:.6g}" />'
+
+
+def _pixels(points_px: ArrayLike, n: int) -> np.ndarray:
+    uv = as_float_array(points_px, "points_px", ndim=2)
+    if uv.shape != (n, 2):
+        raise ValueError(f"points_px must hold one (u, v) pixel per pose, shape ({n}, 2), got {uv.shape}")
+    return uv
+
+
+def _point_target_start(uv: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """The closed form: with m1 = sx r1, m2 = sy r2 (ImageToProbe's scaled first columns), t its
+    translation and p the target, R_i^T (p - t_i) = u_i m1 + v_i m2 + t is linear in
+    (m1, m2, t, p); its least squares gives the start [rotvec, t, sx, sy, p]."""
+    r, t = m[:, :3, :3], m[:, :3, 3]
+    n = len(m)
+    a = np.zeros((n, 3, 12))
+    a[:, :, 0:3] = uv[:, 0, None, None] * np.eye(3)
+    a[:, :, 3:6] = uv[:, 1, None, None] * np.eye(3)
+    a[:, :, 6:9] = np.eye(3)
+    a[:, :, 9:12] = -np.transpose(r, (0, 2, 1))
+    b = -np.einsum("nji,nj->ni", r, t)
+    a, b = a.reshape(3 * n, 12), b.reshape(-1)
+    s = np.linalg.svd(a, compute_uv=False)
+    if s[-1] <= 1e-10 * s[0]:
+        raise ValueError("the poses do not fix the calibration (rank deficient): image the target from poses that rotate "
+                         "the probe about at least two axes and place the point across the image")
+    x, *_ = np.linalg.lstsq(a, b, rcond=None)
+    m1, m2, t_x, p = x[0:3], x[3:6], x[6:9], x[9:12]
+    sx, sy = np.linalg.norm(m1), np.linalg.norm(m2)
+    # the nearest rotation to [m1/sx, m2/sy, their cross product]
+    r1, r2 = m1 / sx, m2 / sy
+    u, _, vt = np.linalg.svd(np.column_stack([r1, r2, np.cross(r1, r2)]))
+    rot = u @ np.diag([1, 1, np.linalg.det(u @ vt)]) @ vt
+    return np.concatenate([tf.to_rotvec(_as_pose(rot))[0], t_x, [sx, sy], p])
+
+
+def _as_pose(rot: np.ndarray) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = rot
+    return out
+
+
+def _image_to_probe(x: np.ndarray) -> np.ndarray:
+    pose = tf.from_rotvec(x[0:3], x[3:6])
+    pose[:3, 0] *= x[6]
+    pose[:3, 1] *= x[7]
+    return pose
+
+
+def _point_residuals(x: np.ndarray, uv: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(N, 3): each frame's image point in the tracker frame minus the target."""
+    itp = _image_to_probe(x)
+    local = itp[:3, 0] * uv[:, :1] + itp[:3, 1] * uv[:, 1:] + itp[:3, 3]
+    return np.einsum("nij,nj->ni", m[:, :3, :3], local) + m[:, :3, 3] - x[8:11]
+
+
+def crosswire(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None = None) -> ProbeCalibration:
+    """Calibration on a cross-wire (or any single fixed point) phantom: ``points_px`` (N, 2) the
+    crossing's pixel (u, v) in each image, ``probe_to_tracker`` (N, 4, 4) the probe's pose for
+    it. The unknowns, ImageToProbe, the two pixel scales and the crossing in the tracker frame,
+    start from the closed form (linear in the scaled axes) and are refined by
+    Levenberg-Marquardt on the 3D distances. With ``outlier_threshold`` (mm), frames farther than
+    that are left out and the rest refitted (repeated until none is). ValueError when the poses
+    cannot fix the calibration."""
+    m = tracker_poses(probe_to_tracker, "probe_to_tracker")
+    uv = _pixels(points_px, len(m))
+    if len(m) < 6:
+        raise ValueError(f"a point-target calibration needs at least 6 poses (11 unknowns), got {len(m)}")
+    inliers = np.ones(len(m), dtype=bool)
+    x = _point_target_start(uv, m)
+    while True:
+        fit = least_squares(lambda v: _point_residuals(v, uv[inliers], m[inliers]).reshape(-1), x, method="lm", xtol=1e-12, ftol=1e-12)
+        x = fit.x
+        residuals = np.linalg.norm(_point_residuals(x, uv, m), axis=1)
+        if outlier_threshold is None:
+            break
+        keep = residuals <= outlier_threshold
+        if np.array_equal(keep, inliers):
+            break
+        if keep.sum() < 6:
+            raise ValueError(f"fewer than 6 frames lie within {outlier_threshold} mm of the calibration")
+        inliers = keep
+    itp = _image_to_probe(x)
+    used = residuals[inliers]
+    return ProbeCalibration(itp, np.abs(x[6:8]).copy(), x[8:11].copy(), residuals, float(np.sqrt(np.mean(used**2))),
+                            float(used.mean()), inliers)
