@@ -226,3 +226,77 @@ def test_crosswire_matches_lsqrrecipes_on_its_54_frames(shared_data):
     r = ev.calibration.crosswire(np.loadtxt(folder / "crossWirePhantom2DPoints.txt"), poses)
     assert np.allclose(r.scales, [0.1478, 0.1398], atol=1e-4)
     assert abs(r.rms - 0.98) < 0.01 and r.reprojection_3d_mean < r.rms
+
+
+def load_bench(name):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benches" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_hand_eye_recovers_opencvs_regression_case_exactly(shared_data):
+    import json
+
+    case = json.loads((shared_data / "calib" / "opencv_handeye" / "regression_24871.json").read_text())
+
+    def pose(rot, t):
+        m = np.eye(4)
+        m[:3, :3], m[:3, 3] = rot, t
+        return m
+
+    g = np.stack([pose(p["R_gripper2base"], p["t_gripper2base"]) for p in case["poses"]])
+    c = np.stack([pose(p["R_target2cam"], p["t_target2cam"]) for p in case["poses"]])
+    truth = np.array(case["expected_T_cam2gripper"])
+    for refine in (False, True):
+        r = ev.calibration.hand_eye_from_poses(g, c, refine=refine)
+        assert np.linalg.norm(r.transform - truth) < 1e-9
+        assert r.rotation_residuals.max() < 1e-9 and r.translation_residuals.max() < 1e-9 and r.pairs.shape == (6, 2)
+
+
+def test_hand_eye_is_at_least_as_accurate_as_the_best_of_opencvs_methods():
+    """OpenCV's own synthetic protocol, 60 trials of 10 noisy poses, the same data for all."""
+    pytest.importorskip("cv2")
+    result = load_bench("hand_eye").compare(60)
+    ours = result["echovox park_martin + refinement"]
+    theirs = {k: v for k, v in result.items() if k.startswith("OpenCV")}
+    assert ours["rot"] <= min(v["rot"] for v in theirs.values())
+    assert ours["trans"] <= min(v["trans"] for v in theirs.values())
+    # the closed form alone is OpenCV's Park-Martin
+    closed = result["echovox park_martin, closed form"]
+    assert abs(closed["rot"] - result["OpenCV PARK"]["rot"]) < 1e-6 and abs(closed["trans"] - result["OpenCV PARK"]["trans"]) < 1e-6
+
+
+def test_hand_eye_refuses_parallel_rotation_axes_and_bad_input():
+    bench = load_bench("hand_eye")
+    x, g, c = bench.simulate(np.random.default_rng(3), noisy=False)
+    about_z = np.stack([tf.from_rotvec([0, 0, a], [a, 0.2 * a, 0]) for a in np.linspace(0.1, 1.0, 6)])
+    world = tf.from_rotvec([0.3, 0.1, 0], [1, 2, 3])
+    cams = np.stack([tf.invert(x) @ tf.invert(gi) @ world for gi in about_z])
+    with pytest.raises(ValueError, match=r"parallel axes.*pairs 0 \(poses 0, 1\)"):
+        ev.calibration.hand_eye_from_poses(about_z, cams)
+    with pytest.raises(ValueError, match="pair up"):
+        ev.calibration.hand_eye_from_poses(g, c[:-1])
+    with pytest.raises(ValueError, match="at least 3"):
+        ev.calibration.hand_eye_from_poses(g[:2], c[:2])
+    with pytest.raises(ValueError, match="method"):
+        ev.calibration.hand_eye_from_poses(g, c, method="tsai")
+    with pytest.raises(ValueError, match="setup"):
+        ev.calibration.hand_eye_from_poses(g, c, setup="eye_on_hand")
+    r = ev.calibration.hand_eye_from_poses(g, c)
+    assert np.allclose(r.transform, x, atol=1e-9)
+
+
+def test_hand_eye_eye_to_hand_gives_the_camera_in_the_world():
+    bench = load_bench("hand_eye")
+    rng = np.random.default_rng(5)
+    cam_to_base = bench.random_pose(rng, (10, 50), (0.5, 1.5))
+    target_to_gripper = bench.random_pose(rng, (10, 50), (0.05, 0.2))
+    g = np.stack([bench.random_pose(rng, (5, 45), (0.5, 1.5)) for _ in range(8)])
+    c = np.stack([tf.invert(cam_to_base) @ gi @ target_to_gripper for gi in g])
+    r = ev.calibration.hand_eye_from_poses(g, c, setup="eye_to_hand")
+    assert np.allclose(r.transform, cam_to_base, atol=1e-9)

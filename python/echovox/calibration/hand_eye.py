@@ -1,0 +1,117 @@
+"""Hand-eye calibration, A_i X = X B_i: the transform between a tracked marker (or a robot's
+gripper) and a camera rigidly fixed to it, from motions seen by both."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from .. import transforms as tf
+from .._repr import summarised
+from ._poses import tracker_poses
+
+__all__ = ["HandEyeResult", "hand_eye", "hand_eye_from_poses"]
+
+METHODS = ("park_martin",)
+#: the least angle (deg) between the rotation axes of two motions for them to fix X
+PARALLEL_DEG = 2.0
+
+
+@summarised
+@dataclass(frozen=True)
+class HandEyeResult:
+    """``transform`` the 4x4 X of A_i X = X B_i (from :func:`hand_eye_from_poses`: OpenCV's
+    cam2gripper, CameraToMarker); ``rotation_residuals`` (K,) the angle (deg) of each pair's
+    A_i X (X B_i)^-1 and ``translation_residuals`` (K,) the length of its translation (units of
+    the input); ``pairs`` (K, 2) the absolute poses each pair came from (from poses) or None."""
+
+    transform: np.ndarray
+    rotation_residuals: np.ndarray
+    translation_residuals: np.ndarray
+    pairs: np.ndarray | None = None
+
+
+def _residuals(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    d = a @ x @ tf.invert(x @ b)
+    angle = np.degrees(np.linalg.norm(Rotation.from_matrix(d[:, :3, :3]).as_rotvec(), axis=1))
+    return angle, np.linalg.norm(d[:, :3, 3], axis=1)
+
+
+def hand_eye(a, b, method: str = "park_martin", refine: bool = True, *, pairs=None) -> HandEyeResult:
+    """X with A_i X = X B_i from paired relative motions ``a``, ``b`` (K, 4, 4). ``method``:
+    ``"park_martin"`` (Park and Martin 1994: the rotation in closed form from the motions'
+    rotation logarithms, then the translation by least squares; the only one so far). With
+    ``refine`` a joint nonlinear least squares of rotation and translation over all pairs
+    follows (rotation residuals weighted by the motions' translation scale). ValueError when the
+    motions rotate about (nearly) parallel axes, which leaves X undetermined, naming the
+    pairs."""
+    a, b = tracker_poses(a, "a"), tracker_poses(b, "b")
+    if a.shape != b.shape:
+        raise ValueError(f"a and b must pair up, got {len(a)} and {len(b)} motions")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    alpha = Rotation.from_matrix(a[:, :3, :3]).as_rotvec()
+    beta = Rotation.from_matrix(b[:, :3, :3]).as_rotvec()
+    turn = np.linalg.norm(alpha, axis=1)
+    label = (lambda k: f"{k}" if pairs is None else f"{k} (poses {pairs[k][0]}, {pairs[k][1]})")
+    moving = turn > np.radians(0.5)
+    if moving.sum() < 2:
+        raise ValueError(f"hand-eye calibration needs at least two motions that rotate; {moving.sum()} of {len(a)} do")
+    axes = alpha[moving] / turn[moving, None]
+    cos = np.abs(axes @ axes.T)
+    if cos.min() > np.cos(np.radians(PARALLEL_DEG)):
+        names = ", ".join(label(k) for k in np.flatnonzero(moving)[:10])
+        raise ValueError(f"the motions rotate about (nearly) parallel axes (all within {PARALLEL_DEG} deg): X is not determined; "
+                         f"pairs {names}")
+    # Park-Martin: R_X = (M^T M)^(-1/2) M^T with M = sum beta_i alpha_i^T
+    m = beta.T @ alpha
+    w, v = np.linalg.eigh(m.T @ m)
+    rot = v @ np.diag(w**-0.5) @ v.T @ m.T
+    # translation: (R_A - I) t_X = R_X t_B - t_A
+    lhs = (a[:, :3, :3] - np.eye(3)).reshape(-1, 3)
+    rhs = (np.einsum("ij,nj->ni", rot, b[:, :3, 3]) - a[:, :3, 3]).reshape(-1)
+    t, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    x = np.eye(4)
+    x[:3, :3], x[:3, 3] = rot, t
+    if refine:
+        scale = max(float(np.median(np.linalg.norm(a[:, :3, 3], axis=1))), 1e-12)
+
+        def cost(p):
+            xp = tf.from_rotvec(p[:3], p[3:])
+            d = a @ xp @ tf.invert(xp @ b)
+            return np.concatenate([Rotation.from_matrix(d[:, :3, :3]).as_rotvec().reshape(-1) * scale, d[:, :3, 3].reshape(-1)])
+
+        start = np.concatenate([Rotation.from_matrix(rot).as_rotvec(), t])
+        x = tf.from_rotvec(*np.split(least_squares(cost, start, method="lm", xtol=1e-14, ftol=1e-14).x, [3]))
+    angle, dist = _residuals(a, b, x)
+    return HandEyeResult(x, angle, dist, None if pairs is None else np.asarray(pairs))
+
+
+def hand_eye_from_poses(marker_to_tracker, target_to_camera, method: str = "park_martin", refine: bool = True,
+                        setup: str = "eye_in_hand") -> HandEyeResult:
+    """Hand-eye calibration from absolute poses as OpenCV's ``calibrateHandEye`` takes them:
+    ``marker_to_tracker`` (N, 4, 4) its gripper2base, ``target_to_camera`` (N, 4, 4) its
+    target2cam (a calibration target fixed in the tracker's world, seen by the camera). The
+    result's ``transform`` is OpenCV's cam2gripper (CameraToMarker). Every pair of poses forms
+    one motion (A = G_j^-1 G_i, B = C_j C_i^-1). ``setup="eye_to_hand"`` (the camera fixed in the
+    world, the target on the gripper) inverts the gripper poses first, as OpenCV's users pass
+    base2gripper, and the result is then cam2base (CameraToTracker)."""
+    g = tracker_poses(marker_to_tracker, "marker_to_tracker")
+    c = tracker_poses(target_to_camera, "target_to_camera")
+    if len(g) != len(c):
+        raise ValueError(f"marker_to_tracker and target_to_camera must pair up, got {len(g)} and {len(c)} poses")
+    if len(g) < 3:
+        raise ValueError(f"hand-eye calibration needs at least 3 poses, got {len(g)}")
+    if setup not in ("eye_in_hand", "eye_to_hand"):
+        raise ValueError(f"setup must be 'eye_in_hand' or 'eye_to_hand', got {setup!r}")
+    if setup == "eye_to_hand":
+        g = tf.invert(g)
+    pairs = np.array(list(combinations(range(len(g)), 2)))
+    i, j = pairs[:, 0], pairs[:, 1]
+    a = tf.invert(g[j]) @ g[i]
+    b = c[j] @ tf.invert(c[i])
+    return hand_eye(a, b, method, refine, pairs=pairs)
