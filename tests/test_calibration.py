@@ -300,3 +300,26 @@ def test_hand_eye_eye_to_hand_gives_the_camera_in_the_world():
     c = np.stack([tf.invert(cam_to_base) @ gi @ target_to_gripper for gi in g])
     r = ev.calibration.hand_eye_from_poses(g, c, setup="eye_to_hand")
     assert np.allclose(r.transform, cam_to_base, atol=1e-9)
+
+
+def test_calibrate_pivot_command_on_scikit_surgerys_recording(shared_data, tmp_path, capsys):
+    """`echovox calibrate pivot` on scikit-surgery's poses written as a PLUS sequence, two frames
+    marked invalid: the same tip, and a report saying what was left out."""
+    import json
+
+    from echovox.cli import main
+
+    folder = shared_data / "calib" / "pivot_sksurgerycore" / "PivotCalibration"
+    m = np.stack([np.loadtxt(f) for f in sorted(folder.glob("*.txt"))])
+    spoiled = np.concatenate([m, tf.from_rotvec(np.zeros((2, 3)), [[500.0, 0, 0], [0, 500.0, 0]])])
+    valid = np.r_[np.ones(len(m), bool), False, False]
+    seq = ev.io.TrackedSequence(np.zeros((len(spoiled), 0, 0), np.uint8), np.arange(len(spoiled)) / 20.0,
+                                {"StylusToTracker": spoiled}, {"StylusToTracker": valid})
+    ev.io.write_sequence(tmp_path / "pivot.igs.mha", seq)
+    status = main(["calibrate", "pivot", str(tmp_path / "pivot.igs.mha"), "--report", str(tmp_path / "out" / "pivot.json")])
+    out = capsys.readouterr().out
+    assert status == 0 and "(-14.476, 395.143, -7.558) mm" in out and "2 invalid left out" in out
+    report = json.loads((tmp_path / "out" / "pivot.json").read_text())
+    assert np.allclose(report["result"]["tip_in_marker_mm"], [-14.476, 395.143, -7.558], atol=5e-4)
+    assert report["left_out"]["invalid_transform"] == [len(m), len(m) + 1] and report["inputs"]["transform"] == "StylusToTracker"
+    assert len(report["residuals_mm"]["per_frame"]) == len(m)

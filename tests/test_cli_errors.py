@@ -37,6 +37,11 @@ def files(tmp_path_factory):
     (d / "fifteen.txt").write_text(" ".join(["1"] * 15))
     (d / "notes.txt").write_text("not a sequence\n")
     (d / "afile").write_text("a file where a folder should be\n")
+    still = sample_sequence(frames=6, width=4, height=3)  # a pointer that only translates: no pivot
+    still.transforms = {"StylusToTracker": np.stack([np.eye(4)] * 6)}
+    still.transforms["StylusToTracker"][:, 0, 3] = np.arange(6.0)
+    still.transform_valid = {"StylusToTracker": np.ones(6, bool)}
+    ev.io.write_sequence(d / "still.igs.mha", still)
     return d
 
 
@@ -92,6 +97,17 @@ def _cases(d):
         (["demo", "--frames", "0"], 2, "at least 1"),
         (["demo", "--spacing", "-1", "--output-dir", d / "demo"], 2, "must be > 0"),
         (["demo", "--amode-frames", "many"], 2, "whole number"),
+        (["calibrate"], 2, "required"),
+        (["calibrate", "pivot", d / "missing.mha"], 2, "does not exist"),
+        (["calibrate", "pivot", d], 2, "is a folder"),
+        (["calibrate", "pivot", d / "bad.mha"], 2, "DimSize"),
+        (["calibrate", "pivot", seq, "--transform", "FooToBar"], 2, "no transform named 'FooToBar'"),
+        (["calibrate", "pivot", seq], 2, "say which with --transform"),
+        (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--report", d / "r.txt"], 2, "unsupported file type"),
+        (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--report", d / "afile" / "r.json"], 2, "is a file"),
+        (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--ransac", "-2"], 2, "must be a distance"),
+        (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--method", "svd"], 2, "invalid choice"),
+        (["calibrate", "pivot", d / "still.igs.mha"], 2, "rank deficient"),
     ]
 
 
@@ -109,7 +125,9 @@ def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys):
     for argv, status, words in _cases(files):
         got, err = _run(argv, capsys)
         lines = [ln for ln in err.splitlines() if ln.strip()]
-        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo") else None
+        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate") else None
+        if command == "calibrate" and len(argv) > 1 and str(argv[1]) == "pivot":
+            command = "calibrate pivot"
         prefix = f"echovox {command}: error: " if command else "echovox: error: "
         ok = got == status and len(lines) == 1 and lines[0].startswith(prefix) and words in lines[0] and "Traceback" not in err
         if not ok:

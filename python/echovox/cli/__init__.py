@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import sys
 
-from . import amode_track, demo, info, reconstruct, track
+from . import amode_track, calibrate, demo, info, reconstruct, track
 from ._common import BAD_INPUT, FAILED, CliError, Parser, quiet_opencv
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: The subcommands, by name.
-COMMANDS = {"info": info, "reconstruct": reconstruct, "demo": demo, "amode-track": amode_track, "track": track}
+COMMANDS = {"info": info, "reconstruct": reconstruct, "demo": demo, "amode-track": amode_track, "track": track, "calibrate": calibrate}
 
 
 def build_parser() -> Parser:
@@ -52,7 +52,7 @@ def main(argv: "list[str] | None" = None) -> int:
     quiet_opencv()
     parser = build_parser()
     args = parser.parse_args(argv)
-    prog = f"echovox {args.command}"
+    prog = " ".join(["echovox", args.command] + ([args.procedure] if getattr(args, "procedure", None) else []))
     try:
         return COMMANDS[args.command].run(args)
     except KeyboardInterrupt:
