@@ -79,11 +79,15 @@ def hand_eye(a, b, method: str = "park_martin", refine: bool = True, *, pairs=No
     x[:3, :3], x[:3, 3] = rot, t
     if refine:
         scale = max(float(np.median(np.linalg.norm(a[:, :3, 3], axis=1))), 1e-12)
+        ra, ta, rb, tb = a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]
 
         def cost(p):
-            xp = tf.from_rotvec(p[:3], p[3:])
-            d = a @ xp @ tf.invert(xp @ b)
-            return np.concatenate([Rotation.from_matrix(d[:, :3, :3]).as_rotvec().reshape(-1) * scale, d[:, :3, 3].reshape(-1)])
+            # D = A X (X B)^-1 per pair, in plain arrays (this runs ~100 times a solve): its
+            # rotation's angle (scaled to a length) and its translation
+            rx = Rotation.from_rotvec(p[:3]).as_matrix()
+            rd = ra @ rx @ np.transpose(rb, (0, 2, 1)) @ rx.T
+            td = ra @ p[3:] + ta - np.einsum("nij,nj->ni", rd, tb @ rx.T + p[3:])
+            return np.concatenate([Rotation.from_matrix(rd).as_rotvec().reshape(-1) * scale, td.reshape(-1)])
 
         start = np.concatenate([Rotation.from_matrix(rot).as_rotvec(), t])
         x = tf.from_rotvec(*np.split(least_squares(cost, start, method="lm", xtol=1e-14, ftol=1e-14).x, [3]))
