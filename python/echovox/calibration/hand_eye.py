@@ -11,6 +11,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from .. import transforms as tf
+from .._checks import ArrayLike
 from .._repr import summarised
 from ._poses import tracker_poses
 
@@ -35,13 +36,15 @@ class HandEyeResult:
     pairs: np.ndarray | None = None
 
 
-def _residuals(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    d = a @ x @ tf.invert(x @ b)
-    angle = np.degrees(np.linalg.norm(Rotation.from_matrix(d[:, :3, :3]).as_rotvec(), axis=1))
-    return angle, np.linalg.norm(d[:, :3, 3], axis=1)
+def _pair_errors(ra, ta, rb, tb, rx, tx) -> tuple[np.ndarray, np.ndarray]:
+    """Each pair's D = A X (X B)^-1 as its rotation vector (K, 3) and translation (K, 3), in
+    plain arrays (the refinement evaluates this about a hundred times a solve)."""
+    rd = ra @ rx @ np.transpose(rb, (0, 2, 1)) @ rx.T
+    td = ra @ tx + ta - np.einsum("nij,nj->ni", rd, tb @ rx.T + tx)
+    return Rotation.from_matrix(rd).as_rotvec(), td
 
 
-def hand_eye(a, b, method: str = "park_martin", refine: bool = True, *, pairs=None) -> HandEyeResult:
+def hand_eye(a: ArrayLike, b: ArrayLike, method: str = "park_martin", refine: bool = True) -> HandEyeResult:
     """X with A_i X = X B_i from paired relative motions ``a``, ``b`` (K, 4, 4). ``method``:
     ``"park_martin"`` (Park and Martin 1994: the rotation in closed form from the motions'
     rotation logarithms, then the translation by least squares; the only one so far). With
@@ -49,6 +52,12 @@ def hand_eye(a, b, method: str = "park_martin", refine: bool = True, *, pairs=No
     follows (rotation residuals weighted by the motions' translation scale). ValueError when the
     motions rotate about (nearly) parallel axes, which leaves X undetermined, naming the
     pairs."""
+    return _hand_eye(a, b, method, refine, None)
+
+
+def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> HandEyeResult:
+    """:func:`hand_eye`, with the absolute poses each motion came from (``pairs``, (K, 2)) to
+    name in messages and the result."""
     a, b = tracker_poses(a, "a"), tracker_poses(b, "b")
     if a.shape != b.shape:
         raise ValueError(f"a and b must pair up, got {len(a)} and {len(b)} motions")
@@ -77,25 +86,22 @@ def hand_eye(a, b, method: str = "park_martin", refine: bool = True, *, pairs=No
     t, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
     x = np.eye(4)
     x[:3, :3], x[:3, 3] = rot, t
+    ra, ta, rb, tb = a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]
     if refine:
-        scale = max(float(np.median(np.linalg.norm(a[:, :3, 3], axis=1))), 1e-12)
-        ra, ta, rb, tb = a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]
+        scale = max(float(np.median(np.linalg.norm(ta, axis=1))), 1e-12)
 
         def cost(p):
-            # D = A X (X B)^-1 per pair, in plain arrays (this runs ~100 times a solve): its
-            # rotation's angle (scaled to a length) and its translation
-            rx = Rotation.from_rotvec(p[:3]).as_matrix()
-            rd = ra @ rx @ np.transpose(rb, (0, 2, 1)) @ rx.T
-            td = ra @ p[3:] + ta - np.einsum("nij,nj->ni", rd, tb @ rx.T + p[3:])
-            return np.concatenate([Rotation.from_matrix(rd).as_rotvec().reshape(-1) * scale, td.reshape(-1)])
+            # the rotation's angle scaled to a length, and the translation
+            angle, td = _pair_errors(ra, ta, rb, tb, Rotation.from_rotvec(p[:3]).as_matrix(), p[3:])
+            return np.concatenate([angle.reshape(-1) * scale, td.reshape(-1)])
 
         start = np.concatenate([Rotation.from_matrix(rot).as_rotvec(), t])
         x = tf.from_rotvec(*np.split(least_squares(cost, start, method="lm", xtol=1e-14, ftol=1e-14).x, [3]))
-    angle, dist = _residuals(a, b, x)
-    return HandEyeResult(x, angle, dist, None if pairs is None else np.asarray(pairs))
+    angle, td = _pair_errors(ra, ta, rb, tb, x[:3, :3], x[:3, 3])
+    return HandEyeResult(x, np.degrees(np.linalg.norm(angle, axis=1)), np.linalg.norm(td, axis=1), pairs)
 
 
-def hand_eye_from_poses(marker_to_tracker, target_to_camera, method: str = "park_martin", refine: bool = True,
+def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLike, method: str = "park_martin", refine: bool = True,
                         setup: str = "eye_in_hand") -> HandEyeResult:
     """Hand-eye calibration from absolute poses as OpenCV's ``calibrateHandEye`` takes them:
     ``marker_to_tracker`` (N, 4, 4) its gripper2base, ``target_to_camera`` (N, 4, 4) its
@@ -118,4 +124,4 @@ def hand_eye_from_poses(marker_to_tracker, target_to_camera, method: str = "park
     i, j = pairs[:, 0], pairs[:, 1]
     a = tf.invert(g[j]) @ g[i]
     b = c[j] @ tf.invert(c[i])
-    return hand_eye(a, b, method, refine, pairs=pairs)
+    return _hand_eye(a, b, method, refine, pairs)

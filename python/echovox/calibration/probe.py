@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
 
 from .. import transforms as tf
 from .._checks import ArrayLike, as_float_array
@@ -73,13 +74,7 @@ def _point_target_start(uv: np.ndarray, m: np.ndarray) -> np.ndarray:
     r1, r2 = m1 / sx, m2 / sy
     u, _, vt = np.linalg.svd(np.column_stack([r1, r2, np.cross(r1, r2)]))
     rot = u @ np.diag([1, 1, np.linalg.det(u @ vt)]) @ vt
-    return np.concatenate([tf.to_rotvec(_as_pose(rot))[0], t_x, [sx, sy], p])
-
-
-def _as_pose(rot: np.ndarray) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = rot
-    return out
+    return np.concatenate([Rotation.from_matrix(rot).as_rotvec(), t_x, [sx, sy], p])
 
 
 def _image_to_probe(x: np.ndarray) -> np.ndarray:

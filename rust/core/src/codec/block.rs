@@ -131,3 +131,24 @@ fn deflate_strip_any(data: &[u8], reverse_triplets: bool, adler: u32) -> (Vec<u8
     out.extend_from_slice(&[0x00, 0x00, 0xff, 0xff]);
     (out, sum)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_dispatch_level_gives_the_same_bytes() {
+        // the AVX2 build of the strip coder (chosen on this CPU when it has AVX2) against the
+        // generic one, on noisy pixels with runs, reversed and not
+        let mut x = 7u32;
+        let data: Vec<u8> = (0..300_000u32)
+            .map(|i| {
+                x = x.wrapping_mul(1103515245).wrapping_add(12345);
+                if i % 5000 < 900 { 40 } else { (x >> 26) as u8 + 100 }
+            })
+            .collect();
+        for reverse in [false, true] {
+            assert_eq!(deflate_strip(&data, reverse, 1), deflate_strip_any(&data, reverse, 1), "reverse {reverse}");
+        }
+    }
+}

@@ -180,6 +180,15 @@ mod tests {
             reverse_pixels(&data[..len], &mut out);
             let plain: Vec<u8> = data[..len].chunks(3).flat_map(|p| [p[2], p[1], p[0]]).collect();
             assert_eq!(out, plain, "{len} bytes");
+            // the shuffle path alone (the call above takes it where the CPU has SSSE3)
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("ssse3") {
+                let mut shuffled = plain.clone();
+                // SAFETY: the CPU has SSSE3
+                let done = unsafe { reverse_pixels_ssse3(&data[..len], &mut shuffled) };
+                assert_eq!(&shuffled[..done], &plain[..done], "{len} bytes");
+                assert!(len < 16 || done >= len - 15, "{len} bytes, {done} shuffled");
+            }
         }
     }
 }
