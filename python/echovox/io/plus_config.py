@@ -1,5 +1,6 @@
 """PLUS device-set configurations: the ``<VolumeReconstruction>`` element and the
-``<CoordinateDefinitions>`` transforms, read into echovox's reconstruction settings."""
+``<CoordinateDefinitions>`` transforms, read into echovox's reconstruction settings, and an fCal
+configuration's phantom definition and segmentation settings."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 
 from .errors import FormatError
 from .metaimage import parse_numbers
+from .plus_phantom import NWirePhantom, read_phantom, read_segmentation
 from .._repr import summarised
 from .._checks import PathLike
 
@@ -25,7 +27,11 @@ class PlusConfig:
     arguments of :class:`echovox.VolumeReconstructor` (spacing, interpolation, compounding,
     clip_rectangle, fan, plus_compatible, ...); ``hole_filling`` the hole-filling methods in
     order, each a dict of :class:`echovox.HoleFilling`'s fields (empty when FillHoles is OFF); ``transforms`` the CoordinateDefinitions by name
-    ("ImageToProbe": 4x4); ``attributes`` every attribute of the element as written."""
+    ("ImageToProbe": 4x4); ``attributes`` every attribute of the element as written;
+    ``has_reconstruction`` whether the file has a VolumeReconstruction element at all (an fCal
+    calibration configuration may not). ``phantom`` the fCal ``PhantomDefinition``
+    (:class:`NWirePhantom`, None without one) and ``segmentation`` its ``<Segmentation>``
+    settings as written ({attribute: number, tuple or bool})."""
 
     path: Path
     options: dict = field(default_factory=dict)
@@ -39,6 +45,9 @@ class PlusConfig:
     skip_interval: int = 1
     threads: int | None = None
     attributes: dict = field(default_factory=dict)
+    has_reconstruction: bool = True
+    phantom: NWirePhantom | None = None
+    segmentation: dict = field(default_factory=dict)
 
     @property
     def image_to_reference_name(self) -> str:
@@ -64,7 +73,9 @@ def read_plus_config(path: PathLike) -> PlusConfig:
     FanAnglesDeg), FanOrigin (FanOriginPixel), FanDepth (FanRadiusStopPixel), Compounding ON/OFF
     and Calculation WEIGHTED_AVERAGE / MAXIMUM (for CompoundingMode). Optimization FULL (PLUS's
     default) selects the PLUS-compatible fixed-point arithmetic, NONE and PARTIAL the
-    double-precision path. Raises FormatError naming the file and the attribute."""
+    double-precision path. A file without a VolumeReconstruction element reads with
+    ``has_reconstruction`` False (reconstructing from it is refused). Raises FormatError naming
+    the file and the attribute."""
     path = Path(os.fspath(path))
     try:
         root = ET.parse(path).getroot()
@@ -80,10 +91,13 @@ def read_plus_config(path: PathLike) -> PlusConfig:
         if not np.all(np.isfinite(m)):
             raise FormatError(path, f"Transform {src}To{dst}", "matrix holds a non-finite number")
         cfg.transforms[f"{src}To{dst}"] = m
+    cfg.phantom = read_phantom(path, root)
+    cfg.segmentation = read_segmentation(path, root)
 
     vr = root.find(".//VolumeReconstruction")
     if vr is None:
-        raise FormatError(path, "VolumeReconstruction", "the configuration has no VolumeReconstruction element")
+        cfg.has_reconstruction = False
+        return cfg
     a = dict(vr.attrib)
     cfg.attributes = a
     el = "VolumeReconstruction"

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.errors import FormatError
 from ..io.plus_config import PlusConfig, read_plus_config
 from ..io.png import read_png
 from ..io.tracked_sequence import TrackedSequence
@@ -50,6 +51,8 @@ def reconstruct(sequence: TrackedSequence, config: PathLike | PlusConfig, image_
     left and the time taken.
     """
     cfg = config if isinstance(config, PlusConfig) else read_plus_config(config)
+    if not cfg.has_reconstruction:
+        raise FormatError(cfg.path, "VolumeReconstruction", "the configuration has no VolumeReconstruction element")
     if not isinstance(sequence, TrackedSequence):
         raise TypeError(f"sequence must be a TrackedSequence, got {type(sequence).__name__}")
     if sequence.tracking_only:
