@@ -4,15 +4,18 @@ fiducial localisation error (:func:`expected_tre`, :func:`expected_fre`), probe 
 a multi-N-wire phantom as PLUS fCal does it (:func:`nwire`, :func:`nwire_validate`, the wire
 finding in :func:`segment_wires`) and on a cross-wire or other single-point phantom
 (:func:`crosswire`), hand-eye calibration (:func:`hand_eye`, :func:`hand_eye_from_poses`;
-Park-Martin with a joint refinement)."""
+Park-Martin with a joint refinement) and temporal calibration of a tracker against the video
+(:func:`temporal`, PLUS's water-tank method, with :func:`find_line`)."""
 
 from .hand_eye import HandEyeResult, hand_eye, hand_eye_from_poses
 from .nwire import NWireCalibration, NWireValidation, nwire, nwire_validate
 from .pivot import PivotResult, pivot
 from .probe import ProbeCalibration, crosswire
 from .sphere import SphereFit, fit_sphere
+from .temporal import TemporalCalibration, find_line, temporal
 from .tre import expected_fre, expected_tre
 from .wire_segmentation import WireSegmentation, segment_wires
 
 __all__ = ["pivot", "PivotResult", "fit_sphere", "SphereFit", "expected_tre", "expected_fre", "crosswire", "ProbeCalibration", "hand_eye", "hand_eye_from_poses",
-           "HandEyeResult", "nwire", "nwire_validate", "NWireCalibration", "NWireValidation", "segment_wires", "WireSegmentation"]
+           "HandEyeResult", "nwire", "nwire_validate", "NWireCalibration", "NWireValidation", "segment_wires", "WireSegmentation", "temporal",
+           "TemporalCalibration", "find_line"]
