@@ -62,6 +62,8 @@ def solvers():
 
     out = {"echovox park_martin + refinement": lambda g, c: hand_eye_from_poses(g, c).transform,
            "echovox park_martin, closed form": lambda g, c: hand_eye_from_poses(g, c, refine=False).transform}
+    for method in ("tsai", "horaud", "andreff", "daniilidis"):
+        out[f"echovox {method}, closed form"] = (lambda m: lambda g, c: hand_eye_from_poses(g, c, method=m, refine=False).transform)(method)
     for name in ("TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS"):
         out[f"OpenCV {name}"] = opencv(getattr(cv2, f"CALIB_HAND_EYE_{name}"))
     return out

@@ -252,10 +252,40 @@ def test_hand_eye_recovers_opencvs_regression_case_exactly(shared_data):
     g = np.stack([pose(p["R_gripper2base"], p["t_gripper2base"]) for p in case["poses"]])
     c = np.stack([pose(p["R_target2cam"], p["t_target2cam"]) for p in case["poses"]])
     truth = np.array(case["expected_T_cam2gripper"])
-    for refine in (False, True):
-        r = ev.calibration.hand_eye_from_poses(g, c, refine=refine)
-        assert np.linalg.norm(r.transform - truth) < 1e-9
-        assert r.rotation_residuals.max() < 1e-9 and r.translation_residuals.max() < 1e-9 and r.pairs.shape == (6, 2)
+    for method in ("park_martin", "tsai", "horaud", "andreff", "daniilidis"):
+        for refine in (False, True):
+            r = ev.calibration.hand_eye_from_poses(g, c, method=method, refine=refine)
+            assert np.linalg.norm(r.transform - truth) < 1e-9, (method, refine)
+            assert r.rotation_residuals.max() < 1e-9 and r.translation_residuals.max() < 1e-9 and r.pairs.shape == (6, 2)
+            assert r.method == method and r.refined == refine
+    # the six parameters give the transform back
+    p = r.parameters
+    assert np.allclose(tf.from_euler("ZYX", [p["yaw"], p["pitch"], p["roll"]], [p["tx"], p["ty"], p["tz"]], degrees=True), truth,
+                       atol=1e-9)
+    assert "yaw" in r.table() and "translation residual" in r.table()
+
+
+def test_every_hand_eye_method_is_exact_without_noise_and_matches_opencv_with_it():
+    """OpenCV's synthetic protocol: exact poses give X to 1e-9 by every method; with its noise
+    Horaud, Andreff and Daniilidis equal OpenCV's own (the same algorithms), and every method is
+    within OpenCV's pass limits."""
+    cv2 = pytest.importorskip("cv2")
+    bench = load_bench("hand_eye")
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        x, g, c = bench.simulate(rng, noisy=False)
+        for method in ("park_martin", "tsai", "horaud", "andreff", "daniilidis"):
+            assert np.abs(ev.calibration.hand_eye_from_poses(g, c, method=method, refine=False).transform - x).max() < 1e-9
+        x, g, c = bench.simulate(rng)
+        for method in ("tsai", "park_martin", "horaud", "andreff", "daniilidis"):
+            est = ev.calibration.hand_eye_from_poses(g, c, method=method, refine=False).transform
+            rot, trans = bench.errors(x, est)
+            assert rot < (2e-2 if method in ("tsai", "park_martin", "horaud") else 1e-2) and trans < 5e-2
+            if method in ("horaud", "andreff", "daniilidis", "park_martin"):
+                name = "PARK" if method == "park_martin" else method.upper()
+                r, t = cv2.calibrateHandEye(g[:, :3, :3], g[:, :3, 3], c[:, :3, :3], c[:, :3, 3],
+                                            method=getattr(cv2, f"CALIB_HAND_EYE_{name}"))
+                assert np.abs(est[:3, :3] - r).max() < 1e-9 and np.abs(est[:3, 3] - t.ravel()).max() < 1e-9, method
 
 
 def test_hand_eye_is_at_least_as_accurate_as_the_best_of_opencvs_methods():
@@ -284,7 +314,7 @@ def test_hand_eye_refuses_parallel_rotation_axes_and_bad_input():
     with pytest.raises(ValueError, match="at least 3"):
         ev.calibration.hand_eye_from_poses(g[:2], c[:2])
     with pytest.raises(ValueError, match="method"):
-        ev.calibration.hand_eye_from_poses(g, c, method="tsai")
+        ev.calibration.hand_eye_from_poses(g, c, method="shah")
     with pytest.raises(ValueError, match="setup"):
         ev.calibration.hand_eye_from_poses(g, c, setup="eye_on_hand")
     r = ev.calibration.hand_eye_from_poses(g, c)

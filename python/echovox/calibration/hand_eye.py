@@ -14,10 +14,11 @@ from .. import transforms as tf
 from .._checks import ArrayLike
 from .._repr import summarised
 from ._poses import tracker_poses
+from .hand_eye_methods import SOLVERS
 
 __all__ = ["HandEyeResult", "hand_eye", "hand_eye_from_poses"]
 
-METHODS = ("park_martin",)
+METHODS = tuple(SOLVERS)
 #: the least angle (deg) between the rotation axes of two motions for them to fix X
 PARALLEL_DEG = 2.0
 
@@ -28,12 +29,32 @@ class HandEyeResult:
     """``transform`` the 4x4 X of A_i X = X B_i (from :func:`hand_eye_from_poses`: OpenCV's
     cam2gripper, CameraToMarker); ``rotation_residuals`` (K,) the angle (deg) of each pair's
     A_i X (X B_i)^-1 and ``translation_residuals`` (K,) the length of its translation (units of
-    the input); ``pairs`` (K, 2) the absolute poses each pair came from (from poses) or None."""
+    the input); ``pairs`` (K, 2) the absolute poses each pair came from (from poses) or None;
+    ``method`` the closed form it started from and ``refined`` whether the joint refinement
+    followed."""
 
     transform: np.ndarray
     rotation_residuals: np.ndarray
     translation_residuals: np.ndarray
     pairs: np.ndarray | None = None
+    method: str = "park_martin"
+    refined: bool = True
+
+    @property
+    def parameters(self) -> dict:
+        """X as six parameters: yaw, pitch, roll (deg; R = Rz(yaw) Ry(pitch) Rx(roll), the
+        aerospace z-y'-x'' convention) and Tx, Ty, Tz (units of the input)."""
+        yaw, pitch, roll = Rotation.from_matrix(self.transform[:3, :3]).as_euler("ZYX", degrees=True)
+        tx, ty, tz = self.transform[:3, 3]
+        return {"yaw": float(yaw), "pitch": float(pitch), "roll": float(roll), "tx": float(tx), "ty": float(ty), "tz": float(tz)}
+
+    def table(self) -> str:
+        """The six parameters and the residuals' statistics as a plain-text table."""
+        p = self.parameters
+        lines = [f"{'parameter':<10}{'value':>14}"] + [f"{k:<10}{v:>14.6f}" for k, v in p.items()]
+        lines.append(f"rotation residual (deg): mean {self.rotation_residuals.mean():.6f}, max {self.rotation_residuals.max():.6f}")
+        lines.append(f"translation residual: mean {self.translation_residuals.mean():.6f}, max {self.translation_residuals.max():.6f}")
+        return "\n".join(lines)
 
 
 def _pair_errors(ra, ta, rb, tb, rx, tx) -> tuple[np.ndarray, np.ndarray]:
@@ -47,9 +68,13 @@ def _pair_errors(ra, ta, rb, tb, rx, tx) -> tuple[np.ndarray, np.ndarray]:
 def hand_eye(a: ArrayLike, b: ArrayLike, method: str = "park_martin", refine: bool = True) -> HandEyeResult:
     """X with A_i X = X B_i from paired relative motions ``a``, ``b`` (K, 4, 4). ``method``:
     ``"park_martin"`` (Park and Martin 1994: the rotation in closed form from the motions'
-    rotation logarithms, then the translation by least squares; the only one so far). With
-    ``refine`` a joint nonlinear least squares of rotation and translation over all pairs
-    follows (rotation residuals weighted by the motions' translation scale). ValueError when the
+    rotation logarithms, then the translation by least squares), ``"tsai"`` (Tsai and Lenz
+    1989, modified Rodrigues vectors), ``"horaud"`` (Horaud and Dornaika 1995, quaternions),
+    ``"andreff"`` (Andreff et al. 2001, rotation and translation in one linear system) or
+    ``"daniilidis"`` (Daniilidis 1999, dual quaternions); all but Daniilidis's take the
+    translation from (R_A - I) t_X = R_X t_B - t_A by least squares. With ``refine`` a joint
+    nonlinear least squares of rotation and translation over all pairs follows (the same from
+    every start) (rotation residuals weighted by the motions' translation scale). ValueError when the
     motions rotate about (nearly) parallel axes, which leaves X undetermined, naming the
     pairs."""
     return _hand_eye(a, b, method, refine, None)
@@ -64,7 +89,6 @@ def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> Hand
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     alpha = Rotation.from_matrix(a[:, :3, :3]).as_rotvec()
-    beta = Rotation.from_matrix(b[:, :3, :3]).as_rotvec()
     turn = np.linalg.norm(alpha, axis=1)
     label = (lambda k: f"{k}" if pairs is None else f"{k} (poses {pairs[k][0]}, {pairs[k][1]})")
     moving = turn > np.radians(0.5)
@@ -76,17 +100,10 @@ def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> Hand
         names = ", ".join(label(k) for k in np.flatnonzero(moving)[:10])
         raise ValueError(f"the motions rotate about (nearly) parallel axes (all within {PARALLEL_DEG} deg): X is not determined; "
                          f"pairs {names}")
-    # Park-Martin: R_X = (M^T M)^(-1/2) M^T with M = sum beta_i alpha_i^T
-    m = beta.T @ alpha
-    w, v = np.linalg.eigh(m.T @ m)
-    rot = v @ np.diag(w**-0.5) @ v.T @ m.T
-    # translation: (R_A - I) t_X = R_X t_B - t_A
-    lhs = (a[:, :3, :3] - np.eye(3)).reshape(-1, 3)
-    rhs = (np.einsum("ij,nj->ni", rot, b[:, :3, 3]) - a[:, :3, 3]).reshape(-1)
-    t, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    ra, ta, rb, tb = a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]
+    rot, t = SOLVERS[method](ra, ta, rb, tb)
     x = np.eye(4)
     x[:3, :3], x[:3, 3] = rot, t
-    ra, ta, rb, tb = a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]
     if refine:
         scale = max(float(np.median(np.linalg.norm(ta, axis=1))), 1e-12)
 
@@ -98,7 +115,7 @@ def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> Hand
         start = np.concatenate([Rotation.from_matrix(rot).as_rotvec(), t])
         x = tf.from_rotvec(*np.split(least_squares(cost, start, method="lm", xtol=1e-14, ftol=1e-14).x, [3]))
     angle, td = _pair_errors(ra, ta, rb, tb, x[:3, :3], x[:3, 3])
-    return HandEyeResult(x, np.degrees(np.linalg.norm(angle, axis=1)), np.linalg.norm(td, axis=1), pairs)
+    return HandEyeResult(x, np.degrees(np.linalg.norm(angle, axis=1)), np.linalg.norm(td, axis=1), pairs, method, bool(refine))
 
 
 def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLike, method: str = "park_martin", refine: bool = True,
