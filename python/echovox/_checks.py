@@ -70,3 +70,15 @@ def as_weights(value, n: int, name: str = "weights") -> np.ndarray | None:
     if w.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {w.shape}")
     return w
+
+
+def as_chessboard(board) -> tuple[int, int, float]:
+    """(inner corners per row, inner corners per column, square size in mm) checked."""
+    try:
+        cols, rows, square = board
+        cols, rows, square = int(cols), int(rows), float(square)
+    except (TypeError, ValueError):
+        raise ValueError(f"board must be (inner corners per row, inner corners per column, square size in mm), got {board!r}") from None
+    if cols < 2 or rows < 2 or not (np.isfinite(square) and square > 0):
+        raise ValueError(f"board needs at least 2 x 2 inner corners and a positive square size, got {board!r}")
+    return cols, rows, square

@@ -4,9 +4,11 @@ fiducial localisation error (:func:`expected_tre`, :func:`expected_fre`), probe 
 a multi-N-wire phantom as PLUS fCal does it (:func:`nwire`, :func:`nwire_validate`, the wire
 finding in :func:`segment_wires`) and on a cross-wire or other single-point phantom
 (:func:`crosswire`), hand-eye calibration (:func:`hand_eye`, :func:`hand_eye_from_poses`;
-Park-Martin with a joint refinement) and temporal calibration of a tracker against the video
+Park-Martin with a joint refinement), tracker-to-camera co-calibration with a tracked
+chessboard (:func:`chessboard_extrinsics`) and temporal calibration of a tracker against the video
 (:func:`temporal`, PLUS's water-tank method, with :func:`find_line`)."""
 
+from .extrinsics import ExtrinsicsResult, chessboard_corners, chessboard_extrinsics
 from .hand_eye import HandEyeResult, hand_eye, hand_eye_from_poses
 from .nwire import NWireCalibration, NWireValidation, nwire, nwire_validate
 from .pivot import PivotResult, pivot
@@ -18,4 +20,4 @@ from .wire_segmentation import WireSegmentation, segment_wires
 
 __all__ = ["pivot", "PivotResult", "fit_sphere", "SphereFit", "expected_tre", "expected_fre", "crosswire", "ProbeCalibration", "hand_eye", "hand_eye_from_poses",
            "HandEyeResult", "nwire", "nwire_validate", "NWireCalibration", "NWireValidation", "segment_wires", "WireSegmentation", "temporal",
-           "TemporalCalibration", "find_line"]
+           "TemporalCalibration", "find_line", "chessboard_extrinsics", "chessboard_corners", "ExtrinsicsResult"]
