@@ -201,6 +201,18 @@ def test_crosswire_recovers_a_known_calibration_and_drops_outliers():
     assert np.allclose(matrix, robust.image_to_probe, rtol=1e-8, atol=1e-8)
 
 
+def test_single_point_target_with_noisy_tracking_and_its_fre():
+    """A bead on a tank bottom seen from 50 poses, 0.2 mm of tracking noise: the calibration
+    within a few tenths of a millimetre over the image, its FRE at the noise level."""
+    itp, target, uv, poses = crosswire_frames(n=50, noise=0.2, seed=4)
+    r = ev.calibration.single_point(uv, poses)
+    corners = np.array([[0, 0, 0, 1], [640, 0, 0, 1], [0, 480, 0, 1], [640, 480, 0, 1]], float)
+    assert np.linalg.norm((corners @ (r.image_to_probe - itp).T)[:, :3], axis=1).max() < 1.0
+    assert 0.1 < r.fre == r.rms < 0.35 and np.linalg.norm(r.target - target) < 0.5
+    with pytest.raises(ValueError, match="outlier_threshold"):
+        ev.calibration.single_point(uv, poses, outlier_threshold=-1)
+
+
 def test_crosswire_refuses_poses_that_cannot_fix_it():
     itp, target, uv, poses = crosswire_frames()
     still = poses.copy()

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from .. import _core
 from .. import transforms as tf
 from .._checks import ArrayLike
 from .._repr import summarised
@@ -74,7 +74,7 @@ def hand_eye(a: ArrayLike, b: ArrayLike, method: str = "park_martin", refine: bo
     ``"daniilidis"`` (Daniilidis 1999, dual quaternions); all but Daniilidis's take the
     translation from (R_A - I) t_X = R_X t_B - t_A by least squares. With ``refine`` a joint
     nonlinear least squares of rotation and translation over all pairs follows (the same from
-    every start) (rotation residuals weighted by the motions' translation scale). ValueError when the
+    every start; rotation residuals weighted by the motions' translation scale; in the engine). ValueError when the
     motions rotate about (nearly) parallel axes, which leaves X undetermined, naming the
     pairs."""
     return _hand_eye(a, b, method, refine, None)
@@ -83,7 +83,8 @@ def hand_eye(a: ArrayLike, b: ArrayLike, method: str = "park_martin", refine: bo
 def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> HandEyeResult:
     """:func:`hand_eye`, with the absolute poses each motion came from (``pairs``, (K, 2)) to
     name in messages and the result."""
-    a, b = tracker_poses(a, "a"), tracker_poses(b, "b")
+    if pairs is None:  # motions from the poses are products of checked rotations already
+        a, b = tracker_poses(a, "a"), tracker_poses(b, "b")
     if a.shape != b.shape:
         raise ValueError(f"a and b must pair up, got {len(a)} and {len(b)} motions")
     if method not in METHODS:
@@ -105,15 +106,12 @@ def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> Hand
     x = np.eye(4)
     x[:3, :3], x[:3, 3] = rot, t
     if refine:
+        # Levenberg-Marquardt in the engine; the rotation's angle is scaled to a length
         scale = max(float(np.median(np.linalg.norm(ta, axis=1))), 1e-12)
-
-        def cost(p):
-            # the rotation's angle scaled to a length, and the translation
-            angle, td = _pair_errors(ra, ta, rb, tb, Rotation.from_rotvec(p[:3]).as_matrix(), p[3:])
-            return np.concatenate([angle.reshape(-1) * scale, td.reshape(-1)])
-
-        start = np.concatenate([Rotation.from_matrix(rot).as_rotvec(), t])
-        x = tf.from_rotvec(*np.split(least_squares(cost, start, method="lm", xtol=1e-14, ftol=1e-14).x, [3]))
+        start = np.concatenate([Rotation.from_matrix(x[:3, :3]).as_rotvec(), x[:3, 3]])
+        p = _core.hand_eye_refine(np.ascontiguousarray(ra), np.ascontiguousarray(ta), np.ascontiguousarray(rb),
+                                  np.ascontiguousarray(tb), start, scale)
+        x = tf.from_rotvec(p[:3], p[3:])
     angle, td = _pair_errors(ra, ta, rb, tb, x[:3, :3], x[:3, 3])
     return HandEyeResult(x, np.degrees(np.linalg.norm(angle, axis=1)), np.linalg.norm(td, axis=1), pairs, method, bool(refine))
 

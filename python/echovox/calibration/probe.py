@@ -6,15 +6,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from .. import _core
 from .. import transforms as tf
-from .._checks import ArrayLike, as_float_array
+from .._checks import ArrayLike, as_float_array, as_positive
 from .._repr import summarised
 from ._poses import tracker_poses
 
-__all__ = ["ProbeCalibration", "crosswire"]
+__all__ = ["ProbeCalibration", "crosswire", "single_point"]
 
 
 @summarised
@@ -35,6 +35,11 @@ class ProbeCalibration:
     rms: float
     reprojection_3d_mean: float
     inliers: np.ndarray
+
+    @property
+    def fre(self) -> float:
+        """The fiducial registration error: the RMS of the used residuals, mm (= ``rms``)."""
+        return self.rms
 
     def to_plus_config(self) -> str:
         """The PLUS XML element for a device set's ``CoordinateDefinitions``, as fCal writes it
@@ -92,13 +97,30 @@ def _point_residuals(x: np.ndarray, uv: np.ndarray, m: np.ndarray) -> np.ndarray
 
 
 def crosswire(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None = None) -> ProbeCalibration:
-    """Calibration on a cross-wire (or any single fixed point) phantom: ``points_px`` (N, 2) the
-    crossing's pixel (u, v) in each image, ``probe_to_tracker`` (N, 4, 4) the probe's pose for
-    it. The unknowns, ImageToProbe, the two pixel scales and the crossing in the tracker frame,
-    start from the closed form (linear in the scaled axes) and are refined by
-    Levenberg-Marquardt on the 3D distances. With ``outlier_threshold`` (mm), frames farther than
-    that are left out and the rest refitted (repeated until none is). ValueError when the poses
-    cannot fix the calibration."""
+    """Calibration on a cross-wire phantom: ``points_px`` (N, 2) the crossing's pixel (u, v) in
+    each image, ``probe_to_tracker`` (N, 4, 4) the probe's pose for it. The unknowns,
+    ImageToProbe, the two pixel scales and the crossing in the tracker frame, start from the
+    closed form (linear in the scaled axes, solved by SVD least squares) and are refined by
+    Levenberg-Marquardt on the 3D distances (in the engine). With ``outlier_threshold`` (mm),
+    frames farther than that are left out and the rest refitted (repeated until none is).
+    ValueError when the poses cannot fix the calibration."""
+    return _point_target(points_px, probe_to_tracker, outlier_threshold)
+
+
+def single_point(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None = None) -> ProbeCalibration:
+    """Calibration on one fixed point target (a sphere or bead glued to a tank bottom) imaged
+    from many poses: ``points_px`` (N, 2) the target's pixel in each image, ``probe_to_tracker``
+    (N, 4, 4). Every image plane passes through the one target point, which makes the problem
+    linear in ImageToProbe's scaled axes, its origin and the point; that closed form (SVD least
+    squares) starts Levenberg-Marquardt on the 3D distances. The result's ``fre`` (the RMS of
+    the frames' 3D distances to the target) is the fiducial registration error the procedure
+    reports. The mathematics is the cross-wire's (:func:`crosswire`): one point, many views."""
+    return _point_target(points_px, probe_to_tracker, outlier_threshold)
+
+
+def _point_target(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None) -> ProbeCalibration:
+    if outlier_threshold is not None:
+        outlier_threshold = as_positive(outlier_threshold, "outlier_threshold")
     m = tracker_poses(probe_to_tracker, "probe_to_tracker")
     uv = _pixels(points_px, len(m))
     if len(m) < 6:
@@ -106,8 +128,7 @@ def crosswire(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_thresho
     inliers = np.ones(len(m), dtype=bool)
     x = _point_target_start(uv, m)
     while True:
-        fit = least_squares(lambda v: _point_residuals(v, uv[inliers], m[inliers]).reshape(-1), x, method="lm", xtol=1e-12, ftol=1e-12)
-        x = fit.x
+        x = _core.point_target_refine(np.ascontiguousarray(uv[inliers]), np.ascontiguousarray(m[inliers]), x)
         residuals = np.linalg.norm(_point_residuals(x, uv, m), axis=1)
         if outlier_threshold is None:
             break

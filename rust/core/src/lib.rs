@@ -4,6 +4,7 @@
 //! matrix stored row-major as `[f64; 16]`; quaternions are scalar-last `[x, y, z, w]`.
 
 pub mod amode;
+pub mod calib;
 pub mod codec;
 pub mod error;
 pub mod filter;

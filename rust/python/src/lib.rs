@@ -8,6 +8,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 mod amode;
+mod calib;
 mod codec;
 mod prereg;
 mod spatial;
@@ -176,6 +177,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(prereg::landmark_preregister, m)?)?;
     m.add_function(wrap_pyfunction!(prereg::multistart_icp, m)?)?;
     m.add_function(wrap_pyfunction!(track::track_status_names, m)?)?;
+    m.add_function(wrap_pyfunction!(calib::hand_eye_refine, m)?)?;
+    m.add_function(wrap_pyfunction!(calib::point_target_refine, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
