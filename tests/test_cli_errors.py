@@ -42,6 +42,12 @@ def files(tmp_path_factory):
     still.transforms["StylusToTracker"][:, 0, 3] = np.arange(6.0)
     still.transform_valid = {"StylusToTracker": np.ones(6, bool)}
     ev.io.write_sequence(d / "still.igs.mha", still)
+    (d / "nophantom.xml").write_text("<PlusConfiguration/>")
+    np.savetxt(d / "pts6.txt", np.arange(12.0).reshape(6, 2))
+    np.savetxt(d / "pts3.txt", np.arange(6.0).reshape(3, 2))
+    np.savetxt(d / "poses3.txt", np.tile(np.eye(4).reshape(1, 16), (3, 1)))
+    np.savetxt(d / "poses2.txt", np.tile(np.eye(4).reshape(1, 16), (2, 1)))
+    np.savetxt(d / "l2r.txt", np.eye(4).reshape(1, 16))
     return d
 
 
@@ -108,6 +114,45 @@ def _cases(d):
         (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--ransac", "-2"], 2, "must be a distance"),
         (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--method", "svd"], 2, "invalid choice"),
         (["calibrate", "pivot", d / "still.igs.mha"], 2, "rank deficient"),
+        (["calibrate", "probe", seq], 2, "needs --config-file"),
+        (["calibrate", "probe", seq, "--config-file", d / "bad.xml"], 2, "not a readable XML"),
+        (["calibrate", "probe", seq, "--config-file", d / "nophantom.xml"], 2, "no PhantomDefinition"),
+        (["calibrate", "probe", seq, "--config-file", d / "nophantom.xml", "--snippet", d / "s.txt"], 2, "unsupported file type"),
+        (["calibrate", "probe", seq, "--method", "crosswire"], 2, "needs --points"),
+        (["calibrate", "probe", seq, "--points", d / "fifteen.txt"], 2, "expected 2 or 3 numbers"),
+        (["calibrate", "probe", seq, "--points", d / "pts3.txt"], 2, "has 3 lines for 6 frames"),
+        (["calibrate", "probe", seq, "--points", d / "pts6.txt", "--transform", "FooToBar"], 2, "no transform named 'FooToBar'"),
+        (["calibrate", "probe", seq, "--points", d / "pts6.txt", "--outlier-threshold", "0"], 2, "must be a distance"),
+        (["calibrate", "probe", seq, "--method", "mirror"], 2, "invalid choice"),
+        (["calibrate", "temporal", seq], 2, "required"),
+        (["calibrate", "temporal", seq, seq, "--max-lag", "0"], 2, "must be > 0"),
+        (["calibrate", "temporal", seq, seq, "--clip", "0", "0", "0", "5"], 2, "--clip needs"),
+        (["calibrate", "temporal", seq, seq, "--transform", "FooToBar"], 2, "cannot resolve FooToBar"),
+        (["calibrate", "temporal", seq, d / "missing.mha"], 2, "does not exist"),
+        (["calibrate", "hand-eye"], 2, "give a PLUS sequence"),
+        (["calibrate", "hand-eye", seq], 2, "--marker-transform is needed"),
+        (["calibrate", "hand-eye", seq, "--marker-transform", "FooToBar", "--target-transform", "ProbeToTracker"], 2,
+         "no transform named 'FooToBar'"),
+        (["calibrate", "hand-eye", seq, "--marker-poses", d / "poses3.txt"], 2, "not both"),
+        (["calibrate", "hand-eye", "--marker-poses", d / "fifteen.txt", "--target-poses", d / "poses3.txt"], 2, "expected 16 or 12"),
+        (["calibrate", "hand-eye", "--marker-poses", d / "poses2.txt", "--target-poses", d / "poses3.txt"], 2, "must pair up"),
+        (["calibrate", "hand-eye", "--marker-poses", d / "poses2.txt", "--target-poses", d / "poses2.txt"], 2, "at least 3 poses"),
+        (["calibrate", "hand-eye", "--marker-poses", d / "poses3.txt", "--target-poses", d / "poses3.txt", "--method", "shah"], 2,
+         "invalid choice"),
+        (["calibrate", "extrinsics", "--left-camera", cam], 2, "required"),
+        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "l2r.txt", "--left",
+          d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6", "--board-poses", d / "l2r.txt"], 2, "COLSxROWSxSQUARE"),
+        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "fifteen.txt", "--left",
+          d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6x25", "--board-poses", d / "l2r.txt"], 2, "expected 16 or 12"),
+        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "l2r.txt", "--left",
+          d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6x25", "--board-poses", d / "l2r.txt"], 2,
+         "not an image OpenCV can read"),
+        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "l2r.txt", "--left",
+          d / "notes.txt", d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6x25", "--board-poses", d / "l2r.txt"], 2,
+         "must pair up"),
+        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "l2r.txt", "--left",
+          d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6x25", "--board-poses", d / "poses3.txt"], 2,
+         "holds 3 poses for 1 viewpoints"),
     ]
 
 
@@ -126,8 +171,8 @@ def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys):
         got, err = _run(argv, capsys)
         lines = [ln for ln in err.splitlines() if ln.strip()]
         command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate") else None
-        if command == "calibrate" and len(argv) > 1 and str(argv[1]) == "pivot":
-            command = "calibrate pivot"
+        if command == "calibrate" and len(argv) > 1 and str(argv[1]) in ("pivot", "probe", "hand-eye", "extrinsics", "temporal"):
+            command = f"calibrate {argv[1]}"
         prefix = f"echovox {command}: error: " if command else "echovox: error: "
         ok = got == status and len(lines) == 1 and lines[0].startswith(prefix) and words in lines[0] and "Traceback" not in err
         if not ok:

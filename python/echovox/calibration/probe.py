@@ -45,7 +45,7 @@ class ProbeCalibration:
         """The PLUS XML element for a device set's ``CoordinateDefinitions``, as fCal writes it
         (``echovox reconstruct`` and PLUS read it)."""
         matrix = " ".join(f"{v:.9g}" for v in self.image_to_probe.reshape(-1))
-        return f'<Transform From="Image" To="Probe" Matrix="{matrix}" Error="{self.rms:.6g}" />'
+        return f'<Transform From="Image" To="Probe" Matrix="{matrix}" Error="{self.reprojection_3d_mean:.6g}" />'
 
 
 def _pixels(points_px: ArrayLike, n: int) -> np.ndarray:

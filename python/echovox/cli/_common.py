@@ -127,3 +127,42 @@ def writable_folder(folder, what: str) -> Path:
     if not os.access(probe, os.W_OK | os.X_OK):
         raise CliError(f"{what}: the folder {probe} is not writable")
     return folder
+
+
+def write_json(path: Path, doc: dict) -> None:
+    """Writes a JSON report, making its folder, and says so."""
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1))
+    print(f"wrote {path}")
+
+
+def matrix_text(m) -> str:
+    """A 4x4 matrix as four aligned lines."""
+    return "\n".join("  " + " ".join(f"{v:12.6f}" for v in row) for row in m)
+
+
+class ProgressBar:
+    """A progress callback ``(done, total)`` whose bar appears with the first progress (so an
+    error found before the work starts stays one line); a context manager that closes it."""
+
+    def __init__(self, desc: str, unit: str = "frame", quiet: bool = False):
+        self.desc, self.unit, self.quiet, self.bar = desc, unit, quiet, None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.desc, unit=self.unit)
+        self.bar.total = total
+        self.bar.update(done - self.bar.n)
+
+    def __enter__(self) -> "ProgressBar":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.bar is not None:
+            self.bar.close()

@@ -1,4 +1,5 @@
-"""``echovox calibrate``: calibrations from recordings (so far: ``pivot``)."""
+"""``echovox calibrate``: calibrations from recordings: ``pivot`` here, ``probe``, ``hand-eye``,
+``extrinsics`` and ``temporal`` in their own modules."""
 
 from __future__ import annotations
 
@@ -8,14 +9,17 @@ from pathlib import Path
 
 import numpy as np
 
+from . import calibrate_extrinsics, calibrate_hand_eye, calibrate_probe, calibrate_temporal
 from ._common import CliError, Parser, add_command, finite_float, input_file, output_file
 
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``calibrate`` and its procedures to the subcommands."""
-    p = add_command(sub, "calibrate", "calibrations from recordings (pivot)",
-                    "Calibrate from a recording. pivot: a tracked pointer's tip (in its marker frame) and the pivot point "
-                    "(in the tracker frame) from a PLUS sequence recorded while the tip rests in a divot.",
+    p = add_command(sub, "calibrate", "calibrations from recordings (pivot, probe, hand-eye, extrinsics, temporal)",
+                    "Calibrate from a recording. pivot: a tracked pointer's tip and the pivot point. probe: a tracked "
+                    "ultrasound probe's ImageToProbe (N-wire phantom, cross-wire, single point). hand-eye: a camera fixed "
+                    "to a tracked marker (AX = XB). extrinsics: a stereo camera's pose in the tracker from a tracked "
+                    "chessboard. temporal: the tracker's lag behind the video.",
                     "echovox calibrate pivot PivotCalibration.igs.mha --transform StylusToTracker --report pivot.json")
     procedures = p.add_subparsers(dest="procedure", required=True, metavar="PROCEDURE", parser_class=Parser)
     pv = procedures.add_parser("pivot", help="a pointer's tip by pivoting it in a divot",
@@ -30,6 +34,8 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
                     help="algebraic least squares (default, as PLUS and scikit-surgery) or a sphere fit to the marker's positions")
     pv.add_argument("--ransac", type=finite_float, metavar="MM", help="leave out frames whose tip lies farther than MM from the pivot")
     pv.add_argument("--report", help="write a JSON report (inputs, result, residuals, what was left out and why)")
+    for module in (calibrate_probe, calibrate_hand_eye, calibrate_extrinsics, calibrate_temporal):
+        module.add(procedures)
 
 
 def _pick_transform(seq, name: str | None, path: Path) -> str:
@@ -88,4 +94,5 @@ def _pivot(args: "argparse.Namespace") -> int:
 
 def run(args: "argparse.Namespace") -> int:
     """Runs the calibration asked for; returns the exit status."""
-    return {"pivot": _pivot}[args.procedure](args)
+    return {"pivot": _pivot, "probe": calibrate_probe.run, "hand-eye": calibrate_hand_eye.run, "extrinsics": calibrate_extrinsics.run,
+            "temporal": calibrate_temporal.run}[args.procedure](args)

@@ -17,3 +17,6 @@ __all__ += ["PlusConfig", "read_plus_config", "NWirePhantom", "read_png", "write
 from .qualisys import MarkerTrajectories, PoseTrajectory, read_qualisys, read_trc  # noqa: E402
 
 __all__ += ["read_qualisys", "read_trc", "PoseTrajectory", "MarkerTrajectories"]
+from .table import read_poses, read_table  # noqa: E402
+
+__all__ += ["read_table", "read_poses"]
