@@ -374,8 +374,12 @@ def test_through_a_distorting_lens_the_edges_are_fitted_where_they_are_straight(
             p = tracker.pose(rig, found)
             assert p.tracked, p.status
             err[name][1].append(np.linalg.norm(p.rig_to_camera[:3, 3] - truth[:3, 3]))
-        # the tracker fits in ideal pixels itself
-        assert np.allclose(tracker.track(img)[rig.name].rig_to_camera, tracker.pose(rig, {k: refine_edges(img, c, cam) for k, c in raw.items()}).rig_to_camera)
+        # the tracker fits in ideal pixels itself (beside the black cells, falling back where worse)
+        from echovox.tracking.detect import EDGE_SAMPLES
+        from echovox.tracking.edges import marker_bits
+
+        mine = {k: refine_edges(img, c, cam, samples=EDGE_SAMPLES, bits=marker_bits(rig.aruco_dictionary, k)) for k, c in raw.items()}
+        assert np.allclose(tracker.track(img)[rig.name].rig_to_camera, tracker.pose(rig, mine, unrefined=raw).rig_to_camera)
     med = {k: [float(np.median(x)) for x in v] for k, v in err.items()}
     assert med["ideal"][0] <= 0.3 and med["ideal"][1] <= 0.25, med
     # lines fitted in the distorted image itself miss the curved sides

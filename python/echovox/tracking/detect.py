@@ -18,6 +18,8 @@ __all__ = ["detect_markers", "REFINEMENTS", "detector_parameters", "refine_corne
 #: corner refinements by name: OpenCV's CORNER_REFINE_*, and "edges", echovox's own (the
 #: marker's sides located where the gradient peaks, lines fitted, corners where they cross)
 REFINEMENTS = ("none", "subpix", "contour", "apriltag", "edges")
+#: edge points per side for "edges" (enough that each inner cell holds a few)
+EDGE_SAMPLES = 40
 
 
 def detector_parameters(refine: str = "none"):
@@ -32,17 +34,19 @@ def detector_parameters(refine: str = "none"):
     return p
 
 
-def refine_corners(gray, found: dict, refine: str, camera=None) -> dict:
+def refine_corners(gray, found: dict, refine: str, camera=None, dictionary=None) -> dict:
     """Detected corners {id: (4, 2)} after echovox's own refinement when ``refine`` is "edges"
     (OpenCV's refinements are applied by the detector itself); with a distorting ``camera``
-    the sides are fitted in its ideal pixels, where they are straight."""
+    the sides are fitted in its ideal pixels, where they are straight; with the markers'
+    ``dictionary`` (cv2.aruco.Dictionary) each side is measured beside its black inner cells."""
     if refine != "edges":
         return found
-    from .edges import refine_edges_many
+    from .edges import marker_bits, refine_edges_many
 
     if not found:
         return found
-    refined = refine_edges_many(gray, np.stack(list(found.values())), camera)
+    bits = None if dictionary is None else np.stack([marker_bits(dictionary, i) for i in found])
+    refined = refine_edges_many(gray, np.stack(list(found.values())), camera, samples=EDGE_SAMPLES, bits=bits)
     return dict(zip(found, refined))
 
 
@@ -73,9 +77,10 @@ def detect_markers(image: ArrayLike, dictionary: str | cv2.aruco.Dictionary, ref
     import cv2
 
     params = parameters if parameters is not None else detector_parameters(refine)
-    det = cv2.aruco.ArucoDetector(get_dictionary(dictionary), params)
+    d = get_dictionary(dictionary)
+    det = cv2.aruco.ArucoDetector(d, params)
     gray = gray_image(image)
-    return refine_corners(gray, detected(det, gray), refine if parameters is None else "none", camera)
+    return refine_corners(gray, detected(det, gray), refine if parameters is None else "none", camera, d)
 
 
 def detected(detector, gray) -> dict[int, np.ndarray]:

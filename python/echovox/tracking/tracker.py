@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,7 +27,10 @@ class PoseEstimate:
     """A rig's pose in one frame. ``rig_to_camera`` (4x4, mm; NaN unless tracked), ``markers``
     the ids seen, ``points`` the correspondences used (corners, plus augmented points),
     ``inliers`` how many RANSAC kept, ``rms`` the reprojection RMS of the inliers (px),
-    ``status`` one of :data:`TRACK_STATUSES`, ``timestamp`` as given."""
+    ``status`` one of :data:`TRACK_STATUSES`, ``timestamp`` as given. ``marker_rms`` {id: px}
+    each marker's own reprojection RMS under the pose (so a bad fit shows where it is);
+    ``fallbacks`` the markers whose refined corners fitted the pose worse than the detector's
+    unrefined ones and were replaced by them before the final fit ("edges" refinement)."""
 
     rig_to_camera: np.ndarray
     markers: list[int]
@@ -36,6 +39,8 @@ class PoseEstimate:
     rms: float
     status: str
     timestamp: float | None = None
+    marker_rms: dict = field(default_factory=dict)
+    fallbacks: tuple = ()
 
     @property
     def tracked(self) -> bool:
@@ -123,19 +128,43 @@ class ArucoTracker:
 
     def detect(self, image: ArrayLike) -> dict[int, dict[int, np.ndarray]]:
         """The markers seen, per dictionary of the rigs: {id(dictionary): {marker id: (4, 2)}}."""
+        return {key: refined for key, (_, refined) in self._detect_both(image).items()}
+
+    def _detect_both(self, image: ArrayLike) -> dict[int, tuple[dict, dict]]:
+        """Per dictionary, the detector's corners and the refined ones (the same dict unless the
+        refinement is "edges", which refines the detector's unrefined corners)."""
         gray = gray_image(self.camera.check_image(image))
         out = {}
-        for key, (det, _) in self._detectors.items():
-            out[key] = refine_corners(gray, detected(det, gray), self.refine, self.camera)
+        for key, (det, rigs) in self._detectors.items():
+            raw = detected(det, gray)
+            out[key] = (raw, refine_corners(gray, raw, self.refine, self.camera, rigs[0].aruco_dictionary))
         return out
 
     def track(self, image: ArrayLike, timestamp: float | None = None) -> dict[str, PoseEstimate]:
         """The pose of every rig in ``image``: {rig name: PoseEstimate}."""
-        seen = self.detect(image)
-        return {r.name: self.pose(r, seen[id(r.aruco_dictionary)], timestamp) for key, (_, rigs) in self._detectors.items() for r in rigs}
+        seen = self._detect_both(image)
+        return {r.name: self.pose(r, seen[id(r.aruco_dictionary)][1], timestamp,
+                                  unrefined=seen[id(r.aruco_dictionary)][0] if self.refine == "edges" else None)
+                for key, (_, rigs) in self._detectors.items() for r in rigs}
 
-    def pose(self, rig: MarkerRig, found: dict[int, np.ndarray], timestamp: float | None = None) -> PoseEstimate:
-        """The pose of ``rig`` from detected markers {id: (4, 2) corners}."""
+    def pose(self, rig: MarkerRig, found: dict[int, np.ndarray], timestamp: float | None = None,
+             unrefined: dict[int, np.ndarray] | None = None) -> PoseEstimate:
+        """The pose of ``rig`` from detected markers {id: (4, 2) corners}. With ``unrefined``
+        (the same markers' corners before refinement), a marker whose refined corners fit the
+        pose worse than its unrefined ones falls back to them and the pose is fitted again;
+        the estimate lists those markers in ``fallbacks``."""
+        estimate = self._fit(rig, found, timestamp)
+        if unrefined is None or not estimate.tracked:
+            return estimate
+        worse = [i for i in estimate.marker_rms if i in unrefined and
+                 _marker_rms(self.camera, estimate.rig_to_camera, rig.markers[i], unrefined[i]) < estimate.marker_rms[i]]
+        if not worse:
+            return estimate
+        mixed = {i: (unrefined[i] if i in worse else c) for i, c in found.items()}
+        again = self._fit(rig, mixed, timestamp)
+        return replace(again, fallbacks=tuple(worse)) if again.tracked else estimate
+
+    def _fit(self, rig: MarkerRig, found: dict[int, np.ndarray], timestamp: float | None) -> PoseEstimate:
         import cv2
 
         nan = np.full((4, 4), np.nan)
@@ -169,7 +198,17 @@ class ArucoTracker:
         m = np.eye(4)
         m[:3, :3] = cv2.Rodrigues(rvec)[0]
         m[:3, 3] = np.asarray(tvec).ravel()
-        return PoseEstimate(m, ids, len(obj), len(inliers), rms, "tracked", timestamp)
+        per_marker = {i: _marker_rms(self.camera, m, rig.markers[i], found[i]) for i in ids}
+        return PoseEstimate(m, ids, len(obj), len(inliers), rms, "tracked", timestamp, per_marker)
+
+
+def _marker_rms(camera: Camera, rig_to_camera: np.ndarray, obj: np.ndarray, corners: np.ndarray) -> float:
+    """One marker's reprojection RMS (px) under a pose."""
+    import cv2
+
+    rvec = cv2.Rodrigues(rig_to_camera[:3, :3])[0]
+    proj, _ = cv2.projectPoints(np.asarray(obj, np.float64), rvec, rig_to_camera[:3, 3], camera.matrix, camera.distortion)
+    return float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - corners) ** 2, axis=1))))
 
 
 def probe_to_camera(rig_to_camera: ArrayLike, rig_to_probe: ArrayLike) -> np.ndarray:
