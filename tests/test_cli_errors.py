@@ -43,6 +43,11 @@ def files(tmp_path_factory):
     still.transform_valid = {"StylusToTracker": np.ones(6, bool)}
     ev.io.write_sequence(d / "still.igs.mha", still)
     (d / "nophantom.xml").write_text("<PlusConfiguration/>")
+    wires = "".join(f'<Pattern Type="NWire"><Wire EndPointFront="20 0 {z}" EndPointBack="20 40 {z}"/><Wire EndPointFront="40 0 {z}" '
+                    f'EndPointBack="25 40 {z}"/><Wire EndPointFront="45 0 {z}" EndPointBack="45 40 {z}"/></Pattern>' for z in (10, 5, 0))
+    (d / "phantom.xml").write_text('<PlusConfiguration><CoordinateDefinitions><Transform From="Phantom" To="Reference" '
+                                   'Matrix="1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"/></CoordinateDefinitions><PhantomDefinition><Geometry>'
+                                   f"{wires}</Geometry></PhantomDefinition></PlusConfiguration>")
     np.savetxt(d / "pts6.txt", np.arange(12.0).reshape(6, 2))
     np.savetxt(d / "pts3.txt", np.arange(6.0).reshape(3, 2))
     np.savetxt(d / "poses3.txt", np.tile(np.eye(4).reshape(1, 16), (3, 1)))
@@ -124,6 +129,9 @@ def _cases(d):
         (["calibrate", "probe", seq, "--points", d / "pts6.txt", "--transform", "FooToBar"], 2, "no transform named 'FooToBar'"),
         (["calibrate", "probe", seq, "--points", d / "pts6.txt", "--outlier-threshold", "0"], 2, "must be a distance"),
         (["calibrate", "probe", seq, "--method", "mirror"], 2, "invalid choice"),
+        (["calibrate", "probe", seq, "--config-file", d / "phantom.xml", "--quiet"], 2, "0 of 6 frames have it"),
+        (["calibrate", "hand-eye", "--marker-poses", d / "poses3.txt", "--target-poses", d / "poses3.txt"], 2,
+         "at least two motions that rotate"),
         (["calibrate", "temporal", seq], 2, "required"),
         (["calibrate", "temporal", seq, seq, "--max-lag", "0"], 2, "must be > 0"),
         (["calibrate", "temporal", seq, seq, "--clip", "0", "0", "0", "5"], 2, "--clip needs"),

@@ -163,6 +163,8 @@ class ProgressBar:
     def __enter__(self) -> "ProgressBar":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, kind, value, traceback) -> None:
         if self.bar is not None:
+            if kind is not None:  # the error's one line follows: the bar clears itself
+                self.bar.leave = False
             self.bar.close()
