@@ -1,11 +1,13 @@
 """echovox: a Rust-accelerated point-cloud and volume engine for tracked ultrasound.
 
 Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
-``FromToTo`` (``p_to = T @ p_from``); quaternions are scalar-last (x, y, z, w).
+``FromToTo`` (``p_to = T @ p_from``); quaternions are scalar-last (x, y, z, w). ``ECHOVOX_SIMD=scalar|avx2|avx512`` caps the SIMD
+level of the hot paths (see :func:`simd_level`).
 """
 
 from . import amode, calibration, io, registration, stream, tracking, transforms, volume
 from ._core import __version__
+from .simd import best_simd_level, simd_level
 from .filter import SavgolStream, savgol
 from .registration import (BoneTracker, ClosestPoints, IcpResult, LandmarkCandidate, NearestVertices, RayHits, RigidRegistration,
                            StartCandidate, SurfaceModel, TrackState, TrackStates, anatomical_frame, icp, landmark_preregister,
@@ -16,6 +18,8 @@ from .volume import Fan, HoleFilling, VolumeReconstructor, grid_from_frames, rec
 
 __all__ = [
     "__version__",
+    "simd_level",
+    "best_simd_level",
     "amode",
     "calibration",
     "io",

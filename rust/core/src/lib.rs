@@ -11,6 +11,7 @@ pub mod filter;
 pub mod geometry;
 pub mod register;
 pub mod resample;
+pub mod simd;
 pub mod spatial;
 pub mod volume;
 

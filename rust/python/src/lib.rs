@@ -161,6 +161,25 @@ fn rigid_register<'py>(
     Ok((m, fit.scale, fit.fre, PyArray1::from_vec(py, fit.residuals)))
 }
 
+/// The SIMD level the engine runs ("scalar", "avx2", "avx512").
+#[pyfunction]
+fn simd_level() -> &'static str {
+    echovox_core::simd::level().name()
+}
+
+/// Caps the SIMD level at `name` (and at what the CPU has); returns the level that runs.
+#[pyfunction]
+fn set_simd_level(name: &str) -> PyResult<&'static str> {
+    let wanted = echovox_core::simd::Level::parse(name).map_err(value_error)?;
+    Ok(echovox_core::simd::set_level(wanted).name())
+}
+
+/// The most the CPU supports.
+#[pyfunction]
+fn best_simd_level() -> &'static str {
+    echovox_core::simd::best().name()
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(resample_poses, m)?)?;
@@ -179,6 +198,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(track::track_status_names, m)?)?;
     m.add_function(wrap_pyfunction!(calib::hand_eye_refine, m)?)?;
     m.add_function(wrap_pyfunction!(calib::point_target_refine, m)?)?;
+    m.add_function(wrap_pyfunction!(simd_level, m)?)?;
+    m.add_function(wrap_pyfunction!(set_simd_level, m)?)?;
+    m.add_function(wrap_pyfunction!(best_simd_level, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -362,7 +362,7 @@ impl EchoDetector {
         let mut done = false;
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq") {
+            if crate::simd::avx512f() && crate::simd::avx512dq() {
                 // SAFETY: the CPU has AVX-512F and DQ (and so AVX2)
                 unsafe {
                     if keep_signal {
@@ -372,7 +372,7 @@ impl EchoDetector {
                     }
                 };
                 done = true;
-            } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            } else if crate::simd::avx2() && crate::simd::fma() {
                 // SAFETY: the CPU has AVX2 and FMA
                 unsafe { fused_avx2(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks) };
                 done = true;
@@ -385,7 +385,7 @@ impl EchoDetector {
             analytic_envelope(&self.y, &mut self.e, &self.hilbert, ns);
             #[cfg(target_arch = "x86_64")]
             {
-                if std::is_x86_feature_detected!("fma") {
+                if crate::simd::fma() {
                     // SAFETY: the CPU has FMA (the statistics' mul_add in hardware)
                     unsafe { self.block_stats_fma() };
                 } else {
@@ -518,11 +518,11 @@ impl EchoDetector {
     fn group_noise(&mut self) -> [[f64; 2]; LANES] {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx512f") {
+            if crate::simd::avx512f() {
                 // SAFETY: the CPU has AVX-512F
                 return unsafe { self.group_noise_avx512() };
             }
-            if std::is_x86_feature_detected!("avx2") {
+            if crate::simd::avx2() {
                 // SAFETY: the CPU has AVX2
                 return unsafe { self.group_noise_avx2() };
             }
@@ -1309,13 +1309,13 @@ mod tests {
                 assert_eq!(bits(got.2.as_flattened()), bits(want.2.as_flattened()));
                 assert_eq!(got.3, want.3);
             };
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            if crate::simd::avx2() && crate::simd::fma() {
                 let mut got = fresh();
                 // SAFETY: the CPU has AVX2 and FMA
                 unsafe { fused_avx2(lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
                 check(&got);
             }
-            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq") {
+            if crate::simd::avx512f() && crate::simd::avx512dq() {
                 let mut got = fresh();
                 // SAFETY: the CPU has AVX-512F and DQ
                 unsafe { fused_avx512::<T, true>(lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };

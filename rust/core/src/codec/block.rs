@@ -87,7 +87,7 @@ fn write_block(w: &mut BitWriter, data: &[u8], length_code: &[(u16, u8, u16); 25
 pub(super) fn deflate_strip(data: &[u8], reverse_triplets: bool, adler: u32) -> (Vec<u8>, u32) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx2") {
+        if crate::simd::avx2() {
             // SAFETY: the CPU has AVX2
             return unsafe { deflate_strip_avx2(data, reverse_triplets, adler) };
         }

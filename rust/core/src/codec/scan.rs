@@ -87,7 +87,7 @@ pub(super) fn reverse_pixels(src: &[u8], dst: &mut [u8]) {
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("ssse3") {
+        if crate::simd::ssse3() {
             // SAFETY: the CPU has SSSE3
             done = unsafe { reverse_pixels_ssse3(src, dst) };
         }
@@ -182,7 +182,7 @@ mod tests {
             assert_eq!(out, plain, "{len} bytes");
             // the shuffle path alone (the call above takes it where the CPU has SSSE3)
             #[cfg(target_arch = "x86_64")]
-            if std::is_x86_feature_detected!("ssse3") {
+            if crate::simd::ssse3() {
                 let mut shuffled = plain.clone();
                 // SAFETY: the CPU has SSSE3
                 let done = unsafe { reverse_pixels_ssse3(&data[..len], &mut shuffled) };

@@ -163,12 +163,12 @@ impl Corners {
 /// Splats the pixels of `seg` into the slab.
 pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, max: &[i32; 3], scratch: &mut Scratch) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    if crate::simd::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above)
         return unsafe { insert_segment_avx512::<T, MODE>(slab, seg, max, scratch) };
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if crate::simd::avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above)
         return unsafe { insert_segment_avx2::<T, MODE>(slab, seg, max, scratch) };
     }

@@ -79,7 +79,7 @@ pub(super) fn run_starts(offsets: &[u32], starts: &mut [u32]) -> usize {
 /// predecessors 16 at a time and the lane numbers where they differ are compressed out.
 pub(super) fn run_starts_fast(offsets: &[u32], starts: &mut [u32]) -> usize {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") && starts.len() >= offsets.len() + 17 {
+    if crate::simd::avx512f() && starts.len() >= offsets.len() + 17 {
         // SAFETY: the CPU supports AVX-512F (checked just above), and `starts` has the room
         return unsafe { run_starts_avx512(offsets, starts) };
     }
@@ -211,7 +211,7 @@ unsafe fn unit_runs_u8_avx512(offsets: &[u32], pixels: &[u8], starts: &mut [u32]
 fn use_avx512_runs<T: Pixel>(len: usize) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && len < (1 << 23) && std::arch::is_x86_feature_detected!("avx512f")
+        std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && len < (1 << 23) && crate::simd::avx512f()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -272,12 +272,12 @@ unsafe fn voxel_offsets_avx512(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32,
 
 fn voxel_offsets(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32, nx: i32, ny: i32, out: &mut [u32]) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    if crate::simd::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above)
         return unsafe { voxel_offsets_avx512(base, step, a, z0, nx, ny, out) };
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if crate::simd::avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above)
         return unsafe { voxel_offsets_avx2(base, step, a, z0, nx, ny, out) };
     }
@@ -441,7 +441,7 @@ mod tests {
     fn the_avx512_run_pass_equals_the_scalar_one() {
         #[cfg(target_arch = "x86_64")]
         {
-            if !std::arch::is_x86_feature_detected!("avx512f") {
+            if !crate::simd::avx512f() {
                 eprintln!("no AVX-512F on this CPU: only the scalar pass runs here");
                 return;
             }

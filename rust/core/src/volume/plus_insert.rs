@@ -510,12 +510,12 @@ struct Placement {
 /// inside the slab, SKIP when rejected) and its position fractions in `fractions`.
 fn pixel_offsets<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: &[T], imps: Option<&[u8]>, at: &Placement, out: &mut [u32], fractions: &mut [Vec<i32>; 3]) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    if crate::simd::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above)
         return unsafe { pixel_offsets_avx512::<T, LINEAR>(slab, pixels, imps, at, out, fractions) };
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if crate::simd::avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above)
         return unsafe { pixel_offsets_avx2::<T, LINEAR>(slab, pixels, imps, at, out, fractions) };
     }

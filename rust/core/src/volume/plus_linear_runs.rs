@@ -23,7 +23,7 @@ use super::options::mode::{LATEST, MAXIMUM, MEAN};
 pub fn available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx2")
+        crate::simd::avx512f() && crate::simd::avx2()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

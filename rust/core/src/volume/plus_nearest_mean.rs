@@ -33,7 +33,7 @@ impl Runs {
 pub fn available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx512f")
+        crate::simd::avx512f()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

@@ -130,7 +130,7 @@ impl StickChunk {
     /// is then named by its index among them.
     pub fn prepare_rows(&mut self, setup: &StickSetup, dims: [usize; 3], z: usize, ys: std::ops::Range<usize>, filled: &[u8]) -> usize {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        if crate::simd::avx2() {
             // SAFETY: the CPU supports AVX2 (checked just above)
             return unsafe { self.prepare_rows_avx2(setup, dims, z, ys, filled) };
         }
@@ -259,7 +259,7 @@ impl StickChunk {
 /// update is one branch-free pass over the row that the compiler vectorises.
 fn steps_to_filled(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps: u8, s: &mut Vec<u8>) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if crate::simd::avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above)
         return unsafe { steps_to_filled_avx2(filled, dims, d, max_steps, s) };
     }
