@@ -93,6 +93,7 @@ def test_echo_detection_is_the_same_at_every_level(at_level):
     pulse = ev.amode.barker_pulse(5e6, 50e6, 13)
     detectors = [ev.amode.EchoDetector(50e6, method=m, envelope=e, **({"template": pulse} if m == "matched" else {}))
                  for m in ("onset", "peak", "matched") for e in ("rectified", "hilbert")]
+    detectors += [ev.amode.EchoDetector(50e6, method=m, zero_phase=True) for m in ("onset", "peak")]
 
     def detect():
         out = []

@@ -86,11 +86,22 @@ class EchoDetector:
     Every method reports depths at a constant offset from the true interface for a given pulse
     and filter setting (the causal filters' delay; the onset lies before the pulse centre):
     ``offset`` mm is added to every depth; :meth:`calibrate_offset` measures it on echoes of
-    known depth (e.g. from :func:`echovox.amode.simulate_rf`, or a water-tank target)."""
+    known depth (e.g. from :func:`echovox.amode.simulate_rf`, or a water-tank target).
+
+    ``zero_phase=True`` filters each line forward and backward instead (both the high-pass and
+    the envelope's low-pass, exactly as ``scipy.signal.sosfiltfilt`` with its default odd
+    padding: the response is the filter's squared magnitude, with no delay), so the peak of a
+    symmetric pulse lies at its centre and needs no offset; a frame's lines are complete before
+    they are processed, so nothing waits for later samples. It costs more than the fused causal
+    path (benches/RESULTS.md); lines must be longer than 15 samples."""
 
     def __init__(self, sampling_rate: float, speed_of_sound: float = 1590.0, method: str = "onset", windows: ArrayLike | None = None, *,
                  envelope: str = "rectified", highpass: float = 3.5e6, lowpass: float = 1e6, tgc: float = 0.0,
-                 ring_down: float = 2.0, threshold: float = 6.0, dominance: float = 0.5, offset: float = 0.0, template: ArrayLike | None = None):
+                 ring_down: float = 2.0, threshold: float = 6.0, dominance: float = 0.5, offset: float = 0.0, template: ArrayLike | None = None,
+                 zero_phase: bool = False):
+        if not isinstance(zero_phase, (bool, np.bool_)):
+            raise TypeError(f"zero_phase must be True or False, got {zero_phase!r}")
+        self.zero_phase = bool(zero_phase)
         self.sampling_rate = as_positive(sampling_rate, "sampling_rate")
         self.speed_of_sound = as_positive(speed_of_sound, "speed_of_sound")
         if method not in METHODS:
@@ -128,7 +139,7 @@ class EchoDetector:
             s = self._settings
             self._core = _core.EchoDetector(lines, samples, self.sampling_rate, self.speed_of_sound, self.method, self.envelope, s["highpass"],
                                             s["lowpass"], s["tgc"], s["ring_down"], s["threshold"], s["dominance"], self._offset,
-                                            self.template, self.windows)
+                                            self.template, self.windows, self.zero_phase)
             self._shape = (lines, samples)
         return self._core
 

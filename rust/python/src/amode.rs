@@ -101,7 +101,7 @@ fn column<'py, T: numpy::Element + Copy>(py: Python<'py>, out: &[Echo], field: i
 #[pymethods]
 impl PyEchoDetector {
     #[new]
-    #[pyo3(signature = (n_lines, n_samples, sampling_rate, speed_of_sound, method, envelope, highpass, lowpass, tgc, ring_down, threshold, dominance, offset, template, windows))]
+    #[pyo3(signature = (n_lines, n_samples, sampling_rate, speed_of_sound, method, envelope, highpass, lowpass, tgc, ring_down, threshold, dominance, offset, template, windows, zero_phase=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         n_lines: usize,
@@ -119,6 +119,7 @@ impl PyEchoDetector {
         offset: f64,
         template: Option<PyReadonlyArray1<'_, f64>>,
         windows: Option<PyReadonlyArray2<'_, f64>>,
+        zero_phase: bool,
     ) -> PyResult<Self> {
         let template = template.map(|t| slice_of(&t, "template").map(|s| s.to_vec())).transpose()?.unwrap_or_default();
         let o = DetectorOptions {
@@ -134,6 +135,7 @@ impl PyEchoDetector {
             dominance,
             offset,
             template,
+            zero_phase,
         };
         let w = match &windows {
             Some(w) => {

@@ -30,6 +30,7 @@
 //! it once calibrated on echoes of known depth.
 
 use super::filters::{hilbert_taps, Biquad, Lanes, Unit, LANES};
+use super::zero_phase;
 use crate::error::{CoreError, Result};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -72,6 +73,9 @@ pub struct DetectorOptions {
     pub offset: f64,
     /// the pulse or code the `Matched` method correlates with, in samples
     pub template: Vec<f64>,
+    /// filter forward and backward (as `scipy.signal.sosfiltfilt`): no delay, so the peak of a
+    /// symmetric pulse needs no offset; the frame's lines are complete before they are processed
+    pub zero_phase: bool,
 }
 
 impl Default for DetectorOptions {
@@ -89,6 +93,7 @@ impl Default for DetectorOptions {
             dominance: 0.5,
             offset: 0.0,
             template: Vec::new(),
+            zero_phase: false,
         }
     }
 }
@@ -210,6 +215,18 @@ pub struct EchoDetector {
     network: Vec<(u8, u8)>,
     /// the network's rows: the blocks' means, then their variances (one column per lane)
     rows: Vec<[f64; LANES]>,
+    /// with zero-phase filtering: the full sections (gains in) and the plain TGC per sample
+    zero_phase: Option<ZeroPhase>,
+}
+
+/// The filters of the zero-phase path and its scratch.
+struct ZeroPhase {
+    highpass: Vec<Biquad>,
+    lowpass: [Biquad; 2],
+    tgc: Vec<f64>,
+    line: Vec<f64>,
+    out: Vec<f64>,
+    scratch: Vec<f64>,
 }
 
 impl EchoDetector {
@@ -251,6 +268,12 @@ impl EchoDetector {
         if n_lines == 0 || n_samples < 8 {
             return Err(CoreError::new(format!("a frame needs at least 1 line of 8 samples, got {n_lines} x {n_samples}")));
         }
+        if o.zero_phase && n_samples <= zero_phase::pad_length(2) {
+            return Err(CoreError::new(format!(
+                "zero-phase filtering needs lines longer than {} samples (the reflection it pads with), got {n_samples}",
+                zero_phase::pad_length(2)
+            )));
+        }
         let step = o.speed_of_sound * 1e3 / (2.0 * o.sampling_rate);
         let start = ((o.ring_down / step).ceil() as usize).min(n_samples);
         let ranges = match windows {
@@ -284,6 +307,14 @@ impl EchoDetector {
         }
         let size = n_samples * LANES;
         let matched = o.method == Method::Matched;
+        let zero_phase = o.zero_phase.then(|| ZeroPhase {
+            highpass: if o.highpass > 0.0 { vec![Biquad::highpass(o.highpass, o.sampling_rate)] } else { Vec::new() },
+            lowpass: Biquad::lowpass4(o.lowpass, o.sampling_rate),
+            tgc: (0..n_samples).map(|n| if n < start { 0.0 } else { 10f64.powf(o.tgc * n as f64 * step / 20.0) }).collect(),
+            line: vec![0.0; n_samples * LANES],
+            out: vec![0.0; n_samples * LANES],
+            scratch: Vec::with_capacity((n_samples + 2 * zero_phase::pad_length(2)) * LANES),
+        });
         let noise_blocks = noise_block_numbers(n_samples - start).count();
         Ok(EchoDetector {
             n_lines,
@@ -304,6 +335,7 @@ impl EchoDetector {
             noise_blocks,
             network: sorting_network(noise_blocks.next_power_of_two()),
             rows: vec![[0.0; LANES]; 2 * noise_blocks.next_power_of_two()],
+            zero_phase,
             o,
         })
     }
@@ -359,6 +391,11 @@ impl EchoDetector {
         let hi: [f64; LANES] = std::array::from_fn(|l| if l < lanes { self.ranges[first + l].1 as f64 } else { 0.0 });
         let bounds = [lo, hi];
         self.peaks = Peaks::new();
+        if self.zero_phase.is_some() {
+            self.zero_phase_block(&lines, rectified);
+            self.stats_and_peaks(&lo, &hi);
+            return;
+        }
         let mut done = false;
         #[cfg(target_arch = "x86_64")]
         {
@@ -383,22 +420,58 @@ impl EchoDetector {
         }
         if !rectified {
             analytic_envelope(&self.y, &mut self.e, &self.hilbert, ns);
-            #[cfg(target_arch = "x86_64")]
-            {
-                if crate::simd::fma() {
-                    // SAFETY: the CPU has FMA (the statistics' mul_add in hardware)
-                    unsafe { self.block_stats_fma() };
-                } else {
-                    self.block_stats();
-                }
-            }
-            #[cfg(not(target_arch = "x86_64"))]
-            self.block_stats();
-            for n in self.start..ns {
-                let v: &[f64; LANES] = self.e[n * LANES..(n + 1) * LANES].try_into().unwrap();
-                self.peaks.take(n, v, &lo, &hi);
+            self.stats_and_peaks(&lo, &hi);
+        }
+    }
+
+    /// The envelope's block statistics and each lane's peaks, from the envelope in the scratch
+    /// (the paths that do not fuse them into the filtering).
+    fn stats_and_peaks(&mut self, lo: &[f64; LANES], hi: &[f64; LANES]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::simd::fma() {
+                // SAFETY: the CPU has FMA (the statistics' mul_add in hardware)
+                unsafe { self.block_stats_fma() };
+            } else {
+                self.block_stats();
             }
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        self.block_stats();
+        for n in self.start..self.n_samples {
+            let v: &[f64; LANES] = self.e[n * LANES..(n + 1) * LANES].try_into().unwrap();
+            self.peaks.take(n, v, lo, hi);
+        }
+    }
+
+    /// The zero-phase path: each lane's line high-passed forward and backward, gain-compensated
+    /// (zero over the ring-down), and its envelope (the rectified line low-passed forward and
+    /// backward, or the analytic signal's magnitude) into the scratch.
+    fn zero_phase_block<T: Sample>(&mut self, lines: &[&[T]; LANES], rectified: bool) {
+        let ns = self.n_samples;
+        let mut zp = self.zero_phase.take().expect("zero-phase filters");
+        for (l, line) in lines.iter().enumerate() {
+            for (n, s) in line.iter().enumerate() {
+                zp.line[n * LANES + l] = s.value();
+            }
+        }
+        if !zp.highpass.is_empty() {
+            zero_phase::filtfilt_lanes(&zp.highpass, &zp.line, ns, &mut zp.out, &mut zp.scratch);
+            std::mem::swap(&mut zp.line, &mut zp.out);
+        }
+        for n in 0..ns {
+            for l in 0..LANES {
+                let v = zp.line[n * LANES + l] * zp.tgc[n];
+                self.y[n * LANES + l] = v;
+                zp.line[n * LANES + l] = v.abs();
+            }
+        }
+        if rectified {
+            zero_phase::filtfilt_lanes(&zp.lowpass, &zp.line, ns, &mut self.e, &mut zp.scratch);
+        } else {
+            analytic_envelope(&self.y, &mut self.e, &self.hilbert, ns);
+        }
+        self.zero_phase = Some(zp);
     }
 
 

@@ -3,3 +3,4 @@
 
 pub mod detect;
 pub mod filters;
+pub mod zero_phase;
