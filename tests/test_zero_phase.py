@@ -64,3 +64,32 @@ def test_zero_phase_needs_lines_longer_than_its_padding():
         ev.amode.EchoDetector(FS, zero_phase=True).detect(np.zeros((2, 12)))
     with pytest.raises(TypeError, match="zero_phase"):
         ev.amode.EchoDetector(FS, zero_phase="yes")
+
+
+def test_recording_relative_validity_on_an_independent_tissue_simulator():
+    """benches/rf_tissue.py: tissue interfaces, speckle, attenuation, bone with its shadow, 30% of
+    the lines without bone. Off (the default) a soft-tissue interface passes as bone in about a
+    quarter of those lines; with relative=0.5 fewer than 5% do, and every bone echo stays valid."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("rf_tissue", Path(__file__).resolve().parents[1] / "benches" / "rf_tissue.py")
+    sim = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sim)
+    data = sim.frames(16, seed=7)
+    off = sim.rates(ev.amode.EchoDetector(sim.FS, sim.SPEED), data)
+    assert off["absent_valid"] > 0.15 and off["bone_valid"] > 0.99 and off["absent"] > 80
+    d = ev.amode.EchoDetector(sim.FS, sim.SPEED, relative=0.5)
+    on = sim.rates(d, data)
+    assert on["absent_valid"] < 0.05 and on["bone_valid"] >= 0.99, on
+    assert d.bone_level is not None and d.bone_level > 15
+    # a recording at once gives what frame by frame gives; the level is kept until reset
+    many = ev.amode.EchoDetector(sim.FS, sim.SPEED, relative=0.5).detect_many(np.stack([rf for rf, _ in data]))
+    one = ev.amode.EchoDetector(sim.FS, sim.SPEED, relative=0.5)
+    assert np.array_equal(many.valid, np.stack([one.detect(rf).valid for rf, _ in data]))
+    one.reset_statistics()
+    assert one.bone_level is None
+    with pytest.raises(ValueError, match="relative"):
+        ev.amode.EchoDetector(sim.FS, relative=1.5)
+    with pytest.raises(ValueError, match="history"):
+        ev.amode.EchoDetector(sim.FS, history=0)

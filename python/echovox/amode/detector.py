@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
 from .. import _core
@@ -88,6 +90,17 @@ class EchoDetector:
     ``offset`` mm is added to every depth; :meth:`calibrate_offset` measures it on echoes of
     known depth (e.g. from :func:`echovox.amode.simulate_rf`, or a water-tank target).
 
+    Bone is the strongest reflector a brace's transducers see: in a line that misses it (the bone
+    absent, or beyond the record) the strongest echo is a soft-tissue interface, far weaker than
+    the recording's bone echoes yet often above ``threshold``. With ``relative`` (e.g. 0.5; 0,
+    the default, is off) an echo is valid only if its confidence is also at least that fraction
+    of the recording's bone-echo level: the median, over the last ``history`` frames, of each
+    frame's 75th percentile of confidence (a frame whose lines mostly see bone gives its bone
+    echoes' level; frames without bone do not pull it down while most recent frames had it).
+    This makes the detector stateful across frames (:meth:`reset_statistics` forgets them). It
+    suits braces whose beams meet the bone nearly square: bone echoes at steep incidence are
+    weak too, and are lost with the tissue echoes (benches/RESULTS.md gives both sides).
+
     ``zero_phase=True`` filters each line forward and backward instead (both the high-pass and
     the envelope's low-pass, exactly as ``scipy.signal.sosfiltfilt`` with its default odd
     padding: the response is the filter's squared magnitude, with no delay), so the peak of a
@@ -98,7 +111,13 @@ class EchoDetector:
     def __init__(self, sampling_rate: float, speed_of_sound: float = 1590.0, method: str = "onset", windows: ArrayLike | None = None, *,
                  envelope: str = "rectified", highpass: float = 3.5e6, lowpass: float = 1e6, tgc: float = 0.0,
                  ring_down: float = 2.0, threshold: float = 6.0, dominance: float = 0.5, offset: float = 0.0, template: ArrayLike | None = None,
-                 zero_phase: bool = False):
+                 zero_phase: bool = False, relative: float = 0.0, history: int = 32):
+        if not (isinstance(relative, (int, float, np.floating)) and 0.0 <= relative < 1.0):
+            raise ValueError(f"relative must be a fraction in [0, 1), got {relative!r}")
+        if isinstance(history, bool) or not isinstance(history, (int, np.integer)) or history < 1:
+            raise ValueError(f"history must be a whole number >= 1 (frames), got {history!r}")
+        self.relative, self.history = float(relative), int(history)
+        self._levels: deque = deque(maxlen=self.history)
         if not isinstance(zero_phase, (bool, np.bool_)):
             raise TypeError(f"zero_phase must be True or False, got {zero_phase!r}")
         self.zero_phase = bool(zero_phase)
@@ -181,7 +200,22 @@ class EchoDetector:
         core = self._core
         if core is None or self._shape != f.shape:
             core = self._engine(*f.shape)
-        return Echoes(*core.detect(f))
+        e = Echoes(*core.detect(f))
+        if self.relative > 0:
+            self._levels.append(float(np.percentile(e.confidence, 75)))
+            floor = self.relative * float(np.median(self._levels))
+            e.valid &= e.confidence >= floor
+        return e
+
+    def reset_statistics(self) -> None:
+        """Forgets the recording's bone-echo level (a new recording, another brace position)."""
+        self._levels.clear()
+
+    @property
+    def bone_level(self) -> float | None:
+        """The recording's bone-echo confidence level so far (see ``relative``), None before
+        the first frame."""
+        return float(np.median(self._levels)) if self._levels else None
 
     def detect_many(self, frames: ArrayLike) -> Echoes:
         """The echoes of a recording, (F, n_transducers, n_samples): arrays of shape (F, n_transducers)."""
@@ -189,7 +223,15 @@ class EchoDetector:
         if f.ndim != 3:
             raise ValueError(f"frames must have shape (F, n_transducers, n_samples), got {f.shape}")
         out = self._engine(*f.shape[1:]).detect(f)
-        return Echoes(*(a.reshape(f.shape[:2]) for a in out))
+        e = Echoes(*(a.reshape(f.shape[:2]) for a in out))
+        if self.relative > 0 and len(f):
+            q = np.percentile(e.confidence, 75, axis=1)
+            floors = np.empty(len(f))
+            for k, level in enumerate(q):  # the running median, frame by frame, as detect does it
+                self._levels.append(float(level))
+                floors[k] = self.relative * float(np.median(self._levels))
+            e.valid &= e.confidence >= floors[:, None]
+        return e
 
     def filtered(self, frame: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """The high-passed, gain-compensated lines of ``frame`` and their envelopes (for plots
