@@ -92,6 +92,7 @@ def test_hand_eye_from_pose_files_and_from_a_sequence(tmp_path, capsys):
                        "--target-transform", "TargetToCamera", "--report", tmp_path / "he2.json"], capsys)
     report = json.loads((tmp_path / "he2.json").read_text())
     assert status == 0 and 3 not in report["inputs"]["frames"] and np.allclose(report["result"]["transform"], x, atol=1e-5)
+    assert report["left_out"]["invalid_pose"] == [3] and "1 frames with an invalid pose left out" in out
 
 
 def test_extrinsics_from_png_files(tmp_path, capsys):

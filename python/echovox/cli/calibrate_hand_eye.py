@@ -32,7 +32,7 @@ def add(procedures) -> None:
     p.add_argument("--report", help="write a JSON report (inputs, X, six parameters, per-pair residuals)")
 
 
-def _poses(args) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+def _poses(args) -> tuple[np.ndarray, np.ndarray, np.ndarray, str, list]:
     from .. import io
 
     if args.sequence is not None:
@@ -50,7 +50,7 @@ def _poses(args) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
             names.append(name)
         ok = np.asarray(seq.transform_valid[names[0]], bool) & np.asarray(seq.transform_valid[names[1]], bool)
         frames = np.flatnonzero(ok)
-        return seq.transforms[names[0]][frames], seq.transforms[names[1]][frames], frames, str(path)
+        return seq.transforms[names[0]][frames], seq.transforms[names[1]][frames], frames, str(path), np.flatnonzero(~ok).tolist()
     if not (args.marker_poses and args.target_poses):
         raise CliError("give a PLUS sequence (with --marker-transform and --target-transform) or both --marker-poses and "
                        "--target-poses")
@@ -58,17 +58,18 @@ def _poses(args) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     c = io.read_poses(input_file(args.target_poses, "--target-poses"))
     if len(g) != len(c):
         raise CliError(f"--marker-poses has {len(g)} poses and --target-poses {len(c)}; they must pair up line by line")
-    return g, c, np.arange(len(g)), f"{args.marker_poses}, {args.target_poses}"
+    return g, c, np.arange(len(g)), f"{args.marker_poses}, {args.target_poses}", []
 
 
 def run(args: "argparse.Namespace") -> int:
     from ..calibration import hand_eye_from_poses
 
     report = output_file(args.report, "--report", (".json",)) if args.report else None
-    g, c, frames, source = _poses(args)
+    g, c, frames, source, invalid = _poses(args)
     r = hand_eye_from_poses(g, c, method=args.method, refine=not args.no_refine, setup=args.setup)
     what = "CameraToMarker (cam2gripper)" if args.setup == "eye_in_hand" else "CameraToTracker (cam2base)"
-    print(f"{source}: {len(frames)} poses, {len(r.pairs)} motion pairs; {args.method}" + ("" if args.no_refine else " + joint refinement"))
+    print(f"{source}: {len(frames)} poses" + (f" ({len(invalid)} frames with an invalid pose left out)" if invalid else "")
+          + f", {len(r.pairs)} motion pairs; {args.method}" + ("" if args.no_refine else " + joint refinement"))
     print(f"{what}:")
     print(matrix_text(r.transform))
     print(r.table())
@@ -77,6 +78,7 @@ def run(args: "argparse.Namespace") -> int:
                                                                  "method": args.method, "refine": not args.no_refine,
                                                                  "setup": args.setup},
                             "result": {"transform": r.transform.tolist(), "meaning": what, "parameters": r.parameters},
+                            "left_out": {"invalid_pose": invalid},
                             "residuals": {"pairs": [[int(frames[i]), int(frames[j])] for i, j in r.pairs],
                                           "rotation_deg": r.rotation_residuals.tolist(),
                                           "translation": r.translation_residuals.tolist()}})
