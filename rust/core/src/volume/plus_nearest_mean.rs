@@ -1,4 +1,5 @@
-//! PLUS's nearest-neighbour MEAN for 8-bit frames, sixteen voxels at a time (AVX-512).
+//! PLUS's nearest-neighbour MEAN for 8-bit frames, sixteen voxels at a time (AVX-512), or
+//! eight (AVX2; the same steps with vector masks, the same bits).
 //!
 //! Each pixel of a run (consecutive pixels in one voxel) updates the voxel as PLUS does,
 //! `out = (in + out k) / (k + 1)` in integers after `k` earlier hits, so the pixels of a run
@@ -29,11 +30,11 @@ impl Runs {
     }
 }
 
-/// Whether this CPU runs [`mean_runs_u8`].
+/// Whether this CPU runs [`mean_runs_u8`] (at the SIMD level allowed).
 pub fn available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        crate::simd::avx512f()
+        crate::simd::avx512f() || crate::simd::avx2()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -47,11 +48,20 @@ pub fn available() -> bool {
 /// voxel it left, so the runs are in distinct voxels.
 ///
 /// # Safety
-/// The CPU must support AVX-512F; `starts` must hold `n + 1` starts within `offsets` (and
-/// the length), and the buffers of `runs` room for `n + 16` values.
+/// The CPU must support AVX-512F or AVX2 ([`available`]); `starts` must hold `n + 1` starts
+/// within `offsets` (and the length), and the buffers of `runs` room for `n + 16` values.
+#[cfg(target_arch = "x86_64")]
+pub unsafe fn compact_runs(offsets: &[u32], starts: &[u32], n: usize, skip: u32, runs: &mut Runs) -> Option<usize> {
+    if crate::simd::avx512f() {
+        compact_runs_avx512(offsets, starts, n, skip, runs)
+    } else {
+        compact_runs_avx2(offsets, starts, n, skip, runs)
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-pub unsafe fn compact_runs(offsets: &[u32], starts: &[u32], n: usize, skip: u32, runs: &mut Runs) -> Option<usize> {
+unsafe fn compact_runs_avx512(offsets: &[u32], starts: &[u32], n: usize, skip: u32, runs: &mut Runs) -> Option<usize> {
     use std::arch::x86_64::*;
     assert!(starts.len() > n && runs.voxel.len() >= n + 16 && runs.start.len() >= n + 16 && runs.len.len() >= n + 16);
     let skip = _mm512_set1_epi32(skip as i32);
@@ -82,11 +92,27 @@ const GROUPS: usize = 4;
 /// where the lanes do not apply. Returns the voxels whose accumulation passed the threshold.
 ///
 /// # Safety
-/// The CPU must support AVX-512F ([`available`]); every run must lie inside `pixels`, every
-/// voxel inside `data` and `acc`, and no two runs may share a voxel.
+/// The CPU must support AVX-512F or AVX2 ([`available`]); every run must lie inside `pixels`,
+/// every voxel inside `data` and `acc`, and no two runs may share a voxel.
+#[cfg(target_arch = "x86_64")]
+pub unsafe fn mean_runs_u8(
+    data: &mut [u8],
+    acc: &mut [u16],
+    pixels: &[u8],
+    runs: &mut Runs,
+    m: usize,
+    scalar: impl FnMut(&mut u8, &mut u16, u8, &mut u64),
+) -> u64 {
+    if crate::simd::avx512f() {
+        mean_runs_u8_avx512(data, acc, pixels, runs, m, scalar)
+    } else {
+        mean_runs_u8_avx2(data, acc, pixels, runs, m, scalar)
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-pub unsafe fn mean_runs_u8(
+unsafe fn mean_runs_u8_avx512(
     data: &mut [u8],
     acc: &mut [u16],
     pixels: &[u8],
@@ -180,6 +206,138 @@ pub unsafe fn mean_runs_u8(
     overflow
 }
 
+/// [`compact_runs_avx512`] eight runs at a time.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn compact_runs_avx2(offsets: &[u32], starts: &[u32], n: usize, skip: u32, runs: &mut Runs) -> Option<usize> {
+    use std::arch::x86_64::*;
+    assert!(starts.len() > n && runs.voxel.len() >= n + 16 && runs.start.len() >= n + 16 && runs.len.len() >= n + 16);
+    let skip = _mm256_set1_epi32(skip as i32);
+    let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let mut r = 0;
+    while r < n {
+        let live = _mm256_cmpgt_epi32(_mm256_set1_epi32((n - r).min(8) as i32), lane);
+        // SAFETY: masked lanes are not read; starts[r..=n] are in bounds and below
+        // offsets.len() except starts[n], which is only read as an end
+        let st = _mm256_maskload_epi32(starts.as_ptr().add(r) as *const i32, live);
+        let en = _mm256_maskload_epi32(starts.as_ptr().add(r + 1) as *const i32, live);
+        let v = _mm256_mask_i32gather_epi32::<4>(skip, offsets.as_ptr() as *const i32, st, live);
+        if _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_and_si256(live, _mm256_cmpeq_epi32(v, skip)))) != 0 {
+            return None;
+        }
+        _mm256_storeu_si256(runs.voxel.as_mut_ptr().add(r) as *mut _, v);
+        _mm256_storeu_si256(runs.start.as_mut_ptr().add(r) as *mut _, st);
+        _mm256_storeu_si256(runs.len.as_mut_ptr().add(r) as *mut _, _mm256_sub_epi32(en, st));
+        r += 8;
+    }
+    Some(n)
+}
+
+/// [`mean_runs_u8_avx512`] with eight lanes a vector and vector masks.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn mean_runs_u8_avx2(
+    data: &mut [u8],
+    acc: &mut [u16],
+    pixels: &[u8],
+    runs: &mut Runs,
+    m: usize,
+    mut scalar: impl FnMut(&mut u8, &mut u16, u8, &mut u64),
+) -> u64 {
+    use std::arch::x86_64::*;
+    const THRESHOLD: u16 = 65279;
+    const W: usize = 8;
+    const G: usize = 2 * GROUPS;
+    let mut overflow = 0u64;
+    for (w, &p) in runs.wide.iter_mut().zip(pixels) {
+        *w = p as u32;
+    }
+    let one = _mm256_set1_epi32(1);
+    let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let block = W * G;
+    let mut g0 = 0;
+    while g0 < m {
+        let lanes = (m - g0).min(block);
+        let (mut o, mut k) = ([0u32; W * G], [0u32; W * G]);
+        for r in 0..lanes {
+            let vx = runs.voxel[g0 + r] as usize;
+            o[r] = data[vx] as u32;
+            k[r] = acc[vx] as u32;
+        }
+        let mut ov = [_mm256_setzero_si256(); G];
+        let mut kv = ov;
+        let (mut s, mut l, mut simple) = (ov, ov, ov);
+        let mut simple_bits = [0u32; G];
+        let mut longest = 0u32;
+        for q in 0..G {
+            let count = lanes.saturating_sub(W * q).min(W);
+            let live = _mm256_cmpgt_epi32(_mm256_set1_epi32(count as i32), lane);
+            // SAFETY: lanes past `m` are masked off
+            s[q] = _mm256_maskload_epi32(runs.start.as_ptr().add(g0 + W * q) as *const i32, live);
+            l[q] = _mm256_maskload_epi32(runs.len.as_ptr().add(g0 + W * q) as *const i32, live);
+            ov[q] = _mm256_loadu_si256(o.as_ptr().add(W * q) as *const _);
+            let a = _mm256_loadu_si256(k.as_ptr().add(W * q) as *const _);
+            kv[q] = _mm256_srli_epi32::<8>(a);
+            // every step stays at or below the threshold: k + len <= 255 hits in the end (all
+            // values are small enough for signed comparisons)
+            let below = _mm256_xor_si256(_mm256_cmpgt_epi32(a, _mm256_set1_epi32(THRESHOLD as i32)), _mm256_set1_epi32(-1));
+            let whole = _mm256_cmpeq_epi32(_mm256_and_si256(a, _mm256_set1_epi32(0xff)), _mm256_setzero_si256());
+            let fits = _mm256_xor_si256(_mm256_cmpgt_epi32(_mm256_add_epi32(kv[q], l[q]), _mm256_set1_epi32(255)), _mm256_set1_epi32(-1));
+            simple[q] = _mm256_and_si256(_mm256_and_si256(live, below), _mm256_and_si256(whole, fits));
+            simple_bits[q] = _mm256_movemask_ps(_mm256_castsi256_ps(simple[q])) as u32;
+            let mut len = [0u32; W];
+            _mm256_storeu_si256(len.as_mut_ptr() as *mut _, _mm256_and_si256(l[q], simple[q]));
+            longest = longest.max(len.into_iter().max().unwrap_or(0));
+        }
+        for j in 0..longest {
+            let jv = _mm256_set1_epi32(j as i32);
+            for q in 0..G {
+                let act = _mm256_and_si256(simple[q], _mm256_cmpgt_epi32(l[q], jv));
+                let idx = _mm256_add_epi32(s[q], jv);
+                let inp = _mm256_mask_i32gather_epi32::<4>(_mm256_setzero_si256(), runs.wide.as_ptr() as *const i32, idx, act);
+                let n = _mm256_add_epi32(inp, _mm256_mullo_epi32(ov[q], kv[q]));
+                let d = _mm256_add_epi32(kv[q], one);
+                let quot = _mm256_cvttps_epi32(_mm256_div_ps(_mm256_cvtepi32_ps(n), _mm256_cvtepi32_ps(d)));
+                ov[q] = _mm256_blendv_epi8(ov[q], quot, act);
+                kv[q] = _mm256_add_epi32(kv[q], _mm256_and_si256(act, one));
+            }
+        }
+        for q in 0..G {
+            _mm256_storeu_si256(o.as_mut_ptr().add(W * q) as *mut _, ov[q]);
+            _mm256_storeu_si256(k.as_mut_ptr().add(W * q) as *mut _, kv[q]);
+        }
+        if simple_bits.iter().zip(0..G).all(|(&b, q)| b.count_ones() as usize == lanes.saturating_sub(W * q).min(W)) {
+            // the usual case: every lane followed its run
+            for r in 0..lanes {
+                let vx = runs.voxel[g0 + r] as usize;
+                data[vx] = o[r] as u8;
+                acc[vx] = (k[r] << 8) as u16;
+                overflow += (k[r] == 255) as u64;
+            }
+            g0 += lanes;
+            continue;
+        }
+        for r in 0..lanes {
+            let vx = runs.voxel[g0 + r] as usize;
+            if simple_bits[r / W] & (1 << (r % W)) != 0 {
+                data[vx] = o[r] as u8;
+                acc[vx] = (k[r] << 8) as u16;
+                overflow += (k[r] == 255) as u64;
+            } else {
+                let (start, len) = (runs.start[g0 + r] as usize, runs.len[g0 + r] as usize);
+                let (mut out, mut a) = (data[vx], acc[vx]);
+                for &p in &pixels[start..start + len] {
+                    scalar(&mut out, &mut a, p, &mut overflow);
+                }
+                data[vx] = out;
+                acc[vx] = a;
+            }
+        }
+        g0 += lanes;
+    }
+    overflow
+}
+
 /// Checks the claim of the module: truncating the f32 quotient gives the integer quotient.
 #[cfg(test)]
 mod tests {
@@ -214,7 +372,7 @@ mod tests {
         #[cfg(target_arch = "x86_64")]
         {
             if !super::available() {
-                eprintln!("no AVX-512F on this CPU: only the per-pixel path runs here");
+                eprintln!("no AVX-512F or AVX2 on this CPU: only the per-pixel path runs here");
                 return;
             }
             let mut seed = 11u64;
