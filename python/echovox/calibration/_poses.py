@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import transforms as tf
 from .._checks import ArrayLike, as_float_array
 
 __all__ = ["tracker_poses", "TRACKER_RIGIDITY"]
@@ -20,14 +19,16 @@ def tracker_poses(value: ArrayLike, name: str) -> np.ndarray:
     m = as_float_array(value, name, ndim=3)
     if m.shape[1:] != (4, 4):
         raise ValueError(f"{name} must have shape (N, 4, 4), got {m.shape}")
-    error = tf.rigidity_error(m)
-    if np.any(error > TRACKER_RIGIDITY) or not np.allclose(m[:, 3], [0, 0, 0, 1]):
-        bad = np.flatnonzero((error > TRACKER_RIGIDITY) | ~np.all(np.isclose(m[:, 3], [0, 0, 0, 1]), axis=1))
-        raise ValueError(f"{name} must be rigid transforms; poses {bad[:10].tolist()} are not")
-    u, _, vt = np.linalg.svd(m[:, :3, :3])
-    d = np.linalg.det(u @ vt)
+    r = m[:, :3, :3]
+    err = np.abs(np.matmul(np.swapaxes(r, 1, 2), r) - np.eye(3)).max(axis=(1, 2))
+    bottom = m[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])
+    u, _, vt = np.linalg.svd(r)
+    d = np.linalg.det(u @ vt)  # the sign of det(R): a reflection is refused
+    bad = (err > TRACKER_RIGIDITY) | (np.abs(bottom).max(axis=1) > TRACKER_RIGIDITY) | (d < 0) | \
+        ~np.all(np.abs(bottom) <= 1e-8 + 1e-5 * np.array([0.0, 0.0, 0.0, 1.0]), axis=1)
+    if bad.any():
+        raise ValueError(f"{name} must be rigid transforms; poses {np.flatnonzero(bad)[:10].tolist()} are not")
     out = m.copy()
-    flip = np.ones((len(m), 3))
-    flip[:, 2] = d  # a proper rotation, never a reflection
-    out[:, :3, :3] = (u * flip[:, None, :]) @ vt
+    u[:, :, 2] *= d[:, None]  # a proper rotation, never a reflection
+    out[:, :3, :3] = u @ vt
     return out

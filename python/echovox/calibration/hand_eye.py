@@ -80,6 +80,22 @@ def hand_eye(a: ArrayLike, b: ArrayLike, method: str = "park_martin", refine: bo
     return _hand_eye(a, b, method, refine, None)
 
 
+def _check_axes(alpha: np.ndarray, pairs: np.ndarray | None) -> None:
+    """ValueError unless at least two motions rotate, about axes not all (nearly) parallel;
+    ``alpha`` (K, 3) the motions' rotation vectors, the message names the pairs."""
+    turn = np.linalg.norm(alpha, axis=1)
+    label = (lambda k: f"{k}" if pairs is None else f"{k} (poses {pairs[k][0]}, {pairs[k][1]})")
+    moving = turn > np.radians(0.5)
+    if moving.sum() < 2:
+        raise ValueError(f"hand-eye calibration needs at least two motions that rotate; {moving.sum()} of {len(alpha)} do")
+    axes = alpha[moving] / turn[moving, None]
+    cos = np.abs(axes @ axes.T)
+    if cos.min() > np.cos(np.radians(PARALLEL_DEG)):
+        names = ", ".join(label(k) for k in np.flatnonzero(moving)[:10])
+        raise ValueError(f"the motions rotate about (nearly) parallel axes (all within {PARALLEL_DEG} deg): X is not determined; "
+                         f"pairs {names}")
+
+
 def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> HandEyeResult:
     """:func:`hand_eye`, with the absolute poses each motion came from (``pairs``, (K, 2)) to
     name in messages and the result."""
@@ -89,18 +105,7 @@ def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> Hand
         raise ValueError(f"a and b must pair up, got {len(a)} and {len(b)} motions")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    alpha = Rotation.from_matrix(a[:, :3, :3]).as_rotvec()
-    turn = np.linalg.norm(alpha, axis=1)
-    label = (lambda k: f"{k}" if pairs is None else f"{k} (poses {pairs[k][0]}, {pairs[k][1]})")
-    moving = turn > np.radians(0.5)
-    if moving.sum() < 2:
-        raise ValueError(f"hand-eye calibration needs at least two motions that rotate; {moving.sum()} of {len(a)} do")
-    axes = alpha[moving] / turn[moving, None]
-    cos = np.abs(axes @ axes.T)
-    if cos.min() > np.cos(np.radians(PARALLEL_DEG)):
-        names = ", ".join(label(k) for k in np.flatnonzero(moving)[:10])
-        raise ValueError(f"the motions rotate about (nearly) parallel axes (all within {PARALLEL_DEG} deg): X is not determined; "
-                         f"pairs {names}")
+    _check_axes(Rotation.from_matrix(a[:, :3, :3]).as_rotvec(), pairs)
     ra, ta, rb, tb = a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]
     rot, t = SOLVERS[method](ra, ta, rb, tb)
     x = np.eye(4)
@@ -136,6 +141,15 @@ def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLik
     if setup == "eye_to_hand":
         g = tf.invert(g)
     pairs = np.array(list(combinations(range(len(g)), 2)))
+    if method == "park_martin":
+        # the whole default path in the engine: pairs, closed form, refinement, residuals
+        try:
+            x, rot_res, trans_res, alpha = _core.hand_eye_poses(g, c, bool(refine))
+        except ValueError:
+            x = None  # degenerate motions: the checks below name them
+        else:
+            _check_axes(alpha, pairs)
+            return HandEyeResult(x, rot_res, trans_res, pairs, method, bool(refine))
     i, j = pairs[:, 0], pairs[:, 1]
     a = tf.invert(g[j]) @ g[i]
     b = c[j] @ tf.invert(c[i])

@@ -2,10 +2,8 @@
 //! calibration, each one call with the GIL released.
 
 use crate::{slice_of, value_error};
-use echovox_core::calib::{hand_eye, point_target};
-use numpy::{
-    PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
-};
+use echovox_core::calib::{hand_eye, point_target, so3};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -92,4 +90,58 @@ pub(crate) fn point_target_refine<'py>(
         .detach(|| point_target::refine(&pix, &mats, x0))
         .map_err(value_error)?;
     Ok(PyArray1::from_slice(py, &x))
+}
+
+/// Hand-eye calibration from absolute poses (OpenCV's conventions), Park-Martin and, with
+/// `refine`, the joint refinement, in one call: returns X (4x4), each pair's rotation residual
+/// (deg) and translation residual, and each pair's A rotation vector (for the caller's check of
+/// the rotation axes).
+#[pyfunction]
+#[pyo3(signature = (g, c, refine))]
+#[allow(clippy::type_complexity)]
+pub(crate) fn hand_eye_poses<'py>(
+    py: Python<'py>,
+    g: PyReadonlyArray3<'py, f64>,
+    c: PyReadonlyArray3<'py, f64>,
+    refine: bool,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+    let n = g.shape()[0];
+    if g.shape() != [n, 4, 4] || c.shape() != [n, 4, 4] {
+        return Err(PyValueError::new_err(format!("g and c must both be (N, 4, 4), got {:?} and {:?}", g.shape(), c.shape())));
+    }
+    let poses = |s: &[f64]| -> Vec<[f64; 16]> { s.chunks_exact(16).map(|m| m.try_into().unwrap()).collect() };
+    let (gs, cs) = (poses(slice_of(&g, "g")?), poses(slice_of(&c, "c")?));
+    let result = py.detach(|| -> echovox_core::Result<_> {
+        let motions = hand_eye::pairs_from_poses(&gs, &cs);
+        let alpha: Vec<[f64; 3]> = motions.iter().map(|m| so3::log(&m.ra)).collect();
+        let (rot, t) = hand_eye::park_martin(&motions)
+            .ok_or_else(|| echovox_core::CoreError::new("the motions' rotation axes do not span space: X is not determined"))?;
+        let (rot, t) = if refine {
+            let mut norms: Vec<f64> = motions.iter().map(|m| (m.ta[0] * m.ta[0] + m.ta[1] * m.ta[1] + m.ta[2] * m.ta[2]).sqrt()).collect();
+            norms.sort_by(f64::total_cmp);
+            let k = norms.len();
+            let median = if k % 2 == 1 { norms[k / 2] } else { 0.5 * (norms[k / 2 - 1] + norms[k / 2]) };
+            let w = so3::log(&rot);
+            let p = hand_eye::refine(&motions, [w[0], w[1], w[2], t[0], t[1], t[2]], median.max(1e-12))?;
+            (so3::exp([p[0], p[1], p[2]]), [p[3], p[4], p[5]])
+        } else {
+            (rot, t)
+        };
+        let (mut rr, mut tr) = (Vec::with_capacity(motions.len()), Vec::with_capacity(motions.len()));
+        for m in &motions {
+            let (w, d) = hand_eye::discrepancy(m, &rot, t);
+            rr.push((w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt().to_degrees());
+            tr.push((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
+        }
+        let x = [rot[0][0], rot[0][1], rot[0][2], t[0], rot[1][0], rot[1][1], rot[1][2], t[1], rot[2][0], rot[2][1], rot[2][2], t[2], 0.0, 0.0, 0.0, 1.0];
+        Ok((x, rr, tr, alpha))
+    });
+    let (x, rr, tr, alpha) = result.map_err(value_error)?;
+    let flat: Vec<f64> = alpha.iter().flatten().copied().collect();
+    Ok((
+        PyArray1::from_slice(py, &x).reshape([4, 4])?,
+        PyArray1::from_vec(py, rr),
+        PyArray1::from_vec(py, tr),
+        PyArray1::from_vec(py, flat).reshape([alpha.len(), 3])?,
+    ))
 }

@@ -198,6 +198,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(track::track_status_names, m)?)?;
     m.add_function(wrap_pyfunction!(calib::hand_eye_refine, m)?)?;
     m.add_function(wrap_pyfunction!(calib::point_target_refine, m)?)?;
+    m.add_function(wrap_pyfunction!(calib::hand_eye_poses, m)?)?;
     m.add_function(wrap_pyfunction!(simd_level, m)?)?;
     m.add_function(wrap_pyfunction!(set_simd_level, m)?)?;
     m.add_function(wrap_pyfunction!(best_simd_level, m)?)?;

@@ -5,6 +5,7 @@
 use super::lm::{minimise, Options};
 use super::so3::{apply, exp, log, mul, transpose, Mat3};
 use crate::error::{CoreError, Result};
+use crate::geometry::Pose;
 
 /// One motion pair: the rotations and translations of A and B.
 #[derive(Clone, Copy, Debug)]
@@ -58,6 +59,63 @@ pub fn refine(motions: &[Motion], x0: [f64; 6], scale: f64) -> Result<[f64; 6]> 
     let mut out = [0.0; 6];
     out.copy_from_slice(&s.x);
     Ok(out)
+}
+
+/// The motions of every pair of absolute poses i < j, as OpenCV's `calibrateHandEye` forms them:
+/// `A = G_j^-1 G_i` (gripper or marker motion) and `B = C_j C_i^-1` (target seen by the camera).
+/// The poses are rigid (checked by the caller).
+pub fn pairs_from_poses(g: &[Pose], c: &[Pose]) -> Vec<Motion> {
+    let split = |m: &Pose| -> (Mat3, [f64; 3]) { ([[m[0], m[1], m[2]], [m[4], m[5], m[6]], [m[8], m[9], m[10]]], [m[3], m[7], m[11]]) };
+    let gs: Vec<_> = g.iter().map(split).collect();
+    let cs: Vec<_> = c.iter().map(split).collect();
+    let mut out = Vec::with_capacity(g.len() * g.len().saturating_sub(1) / 2);
+    for i in 0..g.len() {
+        for j in i + 1..g.len() {
+            // A = Gj^T (Gi - tj): rotation Rj^T Ri, translation Rj^T (ti - tj)
+            let (ri, ti) = gs[i];
+            let (rj, tj) = gs[j];
+            let rjt = transpose(&rj);
+            let ra = mul(&rjt, &ri);
+            let ta = apply(&rjt, [ti[0] - tj[0], ti[1] - tj[1], ti[2] - tj[2]]);
+            // B = Cj Ci^-1: rotation Rj Ri^T, translation tj - Rj Ri^T ti
+            let (qi, ui) = cs[i];
+            let (qj, uj) = cs[j];
+            let rb = mul(&qj, &transpose(&qi));
+            let bu = apply(&rb, ui);
+            out.push(Motion { ra, ta, rb, tb: [uj[0] - bu[0], uj[1] - bu[1], uj[2] - bu[2]] });
+        }
+    }
+    out
+}
+
+/// Park and Martin's closed form: `R_X = (M^T M)^(-1/2) M^T` with `M = sum beta_i alpha_i^T`
+/// of the motions' rotation logarithms, then `t_X` from `(R_A - I) t_X = R_X t_B - t_A` by least
+/// squares. None when `M^T M` is singular (the rotation axes do not span space).
+pub fn park_martin(motions: &[Motion]) -> Option<(Mat3, [f64; 3])> {
+    use nalgebra::{Matrix3, Vector3};
+    let mut m = Matrix3::<f64>::zeros();
+    for mo in motions {
+        let (a, b) = (log(&mo.ra), log(&mo.rb));
+        m += Vector3::from(b) * Vector3::from(a).transpose();
+    }
+    let mtm = m.transpose() * m;
+    let eig = mtm.symmetric_eigen();
+    if eig.eigenvalues.iter().any(|&w| w.is_nan() || w <= 0.0) {
+        return None;
+    }
+    let inv_sqrt = eig.eigenvectors * Matrix3::from_diagonal(&eig.eigenvalues.map(|w| w.powf(-0.5))) * eig.eigenvectors.transpose();
+    let r = inv_sqrt * m.transpose();
+    let rot: Mat3 = [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]];
+    let (mut lhs, mut rhs) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+    for mo in motions {
+        let a = Matrix3::from_fn(|i, j| mo.ra[i][j] - if i == j { 1.0 } else { 0.0 });
+        let xb = apply(&rot, mo.tb);
+        let v = Vector3::new(xb[0] - mo.ta[0], xb[1] - mo.ta[1], xb[2] - mo.ta[2]);
+        lhs += a.transpose() * a;
+        rhs += a.transpose() * v;
+    }
+    let t = lhs.lu().solve(&rhs)?;
+    Some((rot, [t[0], t[1], t[2]]))
 }
 
 #[cfg(test)]

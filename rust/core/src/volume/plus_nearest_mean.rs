@@ -174,34 +174,35 @@ unsafe fn mean_runs_u8_avx512(
             _mm512_storeu_si512(o.as_mut_ptr().add(16 * q) as *mut _, ov[q]);
             _mm512_storeu_si512(k.as_mut_ptr().add(16 * q) as *mut _, kv[q]);
         }
-        if simple.iter().zip(0..GROUPS).all(|(&m, q)| m.count_ones() as usize == lanes.saturating_sub(16 * q).min(16)) {
-            // the usual case: every lane followed its run
-            for r in 0..lanes {
-                let vx = runs.voxel[g0 + r] as usize;
-                data[vx] = o[r] as u8;
-                acc[vx] = (k[r] << 8) as u16;
-                overflow += (k[r] == 255) as u64;
-            }
-            g0 += lanes;
-            continue;
-        }
-        for r in 0..lanes {
-            let vx = runs.voxel[g0 + r] as usize;
-            if simple[r / 16] & (1 << (r % 16)) != 0 {
-                data[vx] = o[r] as u8;
-                acc[vx] = (k[r] << 8) as u16;
-                overflow += (k[r] == 255) as u64;
-            } else {
-                let (start, len) = (runs.start[g0 + r] as usize, runs.len[g0 + r] as usize);
-                let (mut out, mut a) = (data[vx], acc[vx]);
-                for &p in &pixels[start..start + len] {
-                    scalar(&mut out, &mut a, p, &mut overflow);
-                }
-                data[vx] = out;
-                acc[vx] = a;
-            }
-        }
+        let followed = |r: usize| simple[r / 16] & (1 << (r % 16)) != 0;
+        overflow += write_back(data, acc, pixels, runs, g0, lanes, &o, &k, followed, &mut scalar);
         g0 += lanes;
+    }
+    overflow
+}
+
+/// Writes a block's lanes back to their voxels: a lane that followed its run (`followed`) from
+/// its value and count, any other by the per-pixel update over its run. Returns the voxels
+/// whose accumulation passed the threshold.
+#[allow(clippy::too_many_arguments)]
+fn write_back(data: &mut [u8], acc: &mut [u16], pixels: &[u8], runs: &Runs, g0: usize, lanes: usize, o: &[u32], k: &[u32],
+              followed: impl Fn(usize) -> bool, scalar: &mut impl FnMut(&mut u8, &mut u16, u8, &mut u64)) -> u64 {
+    let mut overflow = 0;
+    for r in 0..lanes {
+        let vx = runs.voxel[g0 + r] as usize;
+        if followed(r) {
+            data[vx] = o[r] as u8;
+            acc[vx] = (k[r] << 8) as u16;
+            overflow += (k[r] == 255) as u64;
+        } else {
+            let (start, len) = (runs.start[g0 + r] as usize, runs.len[g0 + r] as usize);
+            let (mut out, mut a) = (data[vx], acc[vx]);
+            for &p in &pixels[start..start + len] {
+                scalar(&mut out, &mut a, p, &mut overflow);
+            }
+            data[vx] = out;
+            acc[vx] = a;
+        }
     }
     overflow
 }
@@ -306,33 +307,8 @@ unsafe fn mean_runs_u8_avx2(
             _mm256_storeu_si256(o.as_mut_ptr().add(W * q) as *mut _, ov[q]);
             _mm256_storeu_si256(k.as_mut_ptr().add(W * q) as *mut _, kv[q]);
         }
-        if simple_bits.iter().zip(0..G).all(|(&b, q)| b.count_ones() as usize == lanes.saturating_sub(W * q).min(W)) {
-            // the usual case: every lane followed its run
-            for r in 0..lanes {
-                let vx = runs.voxel[g0 + r] as usize;
-                data[vx] = o[r] as u8;
-                acc[vx] = (k[r] << 8) as u16;
-                overflow += (k[r] == 255) as u64;
-            }
-            g0 += lanes;
-            continue;
-        }
-        for r in 0..lanes {
-            let vx = runs.voxel[g0 + r] as usize;
-            if simple_bits[r / W] & (1 << (r % W)) != 0 {
-                data[vx] = o[r] as u8;
-                acc[vx] = (k[r] << 8) as u16;
-                overflow += (k[r] == 255) as u64;
-            } else {
-                let (start, len) = (runs.start[g0 + r] as usize, runs.len[g0 + r] as usize);
-                let (mut out, mut a) = (data[vx], acc[vx]);
-                for &p in &pixels[start..start + len] {
-                    scalar(&mut out, &mut a, p, &mut overflow);
-                }
-                data[vx] = out;
-                acc[vx] = a;
-            }
-        }
+        let followed = |r: usize| simple_bits[r / W] & (1 << (r % W)) != 0;
+        overflow += write_back(data, acc, pixels, runs, g0, lanes, &o, &k, followed, &mut scalar);
         g0 += lanes;
     }
     overflow
