@@ -153,18 +153,32 @@ class ArucoTracker:
         (the same markers' corners before refinement), a marker whose refined corners fit the
         pose worse than its unrefined ones falls back to them and the pose is fitted again;
         the estimate lists those markers in ``fallbacks``."""
-        estimate = self._fit(rig, found, timestamp)
+        estimate, projected = self._fit(rig, found, timestamp)
         if unrefined is None or not estimate.tracked:
             return estimate
-        worse = [i for i in estimate.marker_rms if i in unrefined and
-                 _marker_rms(self.camera, estimate.rig_to_camera, rig.markers[i], unrefined[i]) < estimate.marker_rms[i]]
+        worse = [i for i, p in projected.items() if i in unrefined and _rms(p, unrefined[i]) < estimate.marker_rms[i]]
         if not worse:
             return estimate
         mixed = {i: (unrefined[i] if i in worse else c) for i, c in found.items()}
-        again = self._fit(rig, mixed, timestamp)
+        again, _ = self._fit(rig, mixed, timestamp)
         return replace(again, fallbacks=tuple(worse)) if again.tracked else estimate
 
-    def _fit(self, rig: MarkerRig, found: dict[int, np.ndarray], timestamp: float | None) -> PoseEstimate:
+    def _fit(self, rig: MarkerRig, found: dict[int, np.ndarray], timestamp: float | None) -> tuple[PoseEstimate, dict]:
+        """The estimate, and the seen markers' corners projected by its pose ({id: (4, 2)}; empty
+        unless tracked)."""
+        estimate = self._solve(rig, found, timestamp)
+        if not estimate.tracked:
+            return estimate, {}
+        import cv2
+
+        ids = estimate.markers
+        rvec = cv2.Rodrigues(estimate.rig_to_camera[:3, :3])[0]
+        corners = np.concatenate([rig.markers[i] for i in ids]).astype(np.float64)
+        proj = cv2.projectPoints(corners, rvec, estimate.rig_to_camera[:3, 3], self.camera.matrix, self.camera.distortion)[0]
+        projected = dict(zip(ids, proj.reshape(len(ids), 4, 2)))
+        return replace(estimate, marker_rms={i: _rms(p, found[i]) for i, p in projected.items()}), projected
+
+    def _solve(self, rig: MarkerRig, found: dict[int, np.ndarray], timestamp: float | None) -> PoseEstimate:
         import cv2
 
         nan = np.full((4, 4), np.nan)
@@ -198,17 +212,12 @@ class ArucoTracker:
         m = np.eye(4)
         m[:3, :3] = cv2.Rodrigues(rvec)[0]
         m[:3, 3] = np.asarray(tvec).ravel()
-        per_marker = {i: _marker_rms(self.camera, m, rig.markers[i], found[i]) for i in ids}
-        return PoseEstimate(m, ids, len(obj), len(inliers), rms, "tracked", timestamp, per_marker)
+        return PoseEstimate(m, ids, len(obj), len(inliers), rms, "tracked", timestamp)
 
 
-def _marker_rms(camera: Camera, rig_to_camera: np.ndarray, obj: np.ndarray, corners: np.ndarray) -> float:
-    """One marker's reprojection RMS (px) under a pose."""
-    import cv2
-
-    rvec = cv2.Rodrigues(rig_to_camera[:3, :3])[0]
-    proj, _ = cv2.projectPoints(np.asarray(obj, np.float64), rvec, rig_to_camera[:3, 3], camera.matrix, camera.distortion)
-    return float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - corners) ** 2, axis=1))))
+def _rms(projected: np.ndarray, corners: np.ndarray) -> float:
+    """A marker's reprojection RMS (px): its projected corners against detected ones."""
+    return float(np.sqrt(np.mean(np.sum((projected - corners) ** 2, axis=1))))
 
 
 def probe_to_camera(rig_to_camera: ArrayLike, rig_to_probe: ArrayLike) -> np.ndarray:
