@@ -18,7 +18,7 @@ from .hand_eye_methods import SOLVERS
 
 __all__ = ["HandEyeResult", "hand_eye", "hand_eye_from_poses"]
 
-METHODS = tuple(SOLVERS)
+METHODS = ("park_martin",) + tuple(SOLVERS)
 #: the least angle (deg) between the rotation axes of two motions for them to fix X
 PARALLEL_DEG = 2.0
 
@@ -55,14 +55,6 @@ class HandEyeResult:
         lines.append(f"rotation residual (deg): mean {self.rotation_residuals.mean():.6f}, max {self.rotation_residuals.max():.6f}")
         lines.append(f"translation residual: mean {self.translation_residuals.mean():.6f}, max {self.translation_residuals.max():.6f}")
         return "\n".join(lines)
-
-
-def _pair_errors(ra, ta, rb, tb, rx, tx) -> tuple[np.ndarray, np.ndarray]:
-    """Each pair's D = A X (X B)^-1 as its rotation vector (K, 3) and translation (K, 3), in
-    plain arrays (the refinement evaluates this about a hundred times a solve)."""
-    rd = ra @ rx @ np.transpose(rb, (0, 2, 1)) @ rx.T
-    td = ra @ tx + ta - np.einsum("nij,nj->ni", rd, tb @ rx.T + tx)
-    return Rotation.from_matrix(rd).as_rotvec(), td
 
 
 def hand_eye(a: ArrayLike, b: ArrayLike, method: str = "park_martin", refine: bool = True) -> HandEyeResult:
@@ -106,19 +98,15 @@ def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> Hand
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     _check_axes(Rotation.from_matrix(a[:, :3, :3]).as_rotvec(), pairs)
-    ra, ta, rb, tb = a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]
-    rot, t = SOLVERS[method](ra, ta, rb, tb)
-    x = np.eye(4)
-    x[:3, :3], x[:3, 3] = rot, t
-    if refine:
-        # Levenberg-Marquardt in the engine; the rotation's angle is scaled to a length
-        scale = max(float(np.median(np.linalg.norm(ta, axis=1))), 1e-12)
-        start = np.concatenate([Rotation.from_matrix(x[:3, :3]).as_rotvec(), x[:3, 3]])
-        p = _core.hand_eye_refine(np.ascontiguousarray(ra), np.ascontiguousarray(ta), np.ascontiguousarray(rb),
-                                  np.ascontiguousarray(tb), start, scale)
-        x = tf.from_rotvec(p[:3], p[3:])
-    angle, td = _pair_errors(ra, ta, rb, tb, x[:3, :3], x[:3, 3])
-    return HandEyeResult(x, np.degrees(np.linalg.norm(angle, axis=1)), np.linalg.norm(td, axis=1), pairs, method, bool(refine))
+    ra, ta, rb, tb = (np.ascontiguousarray(v) for v in (a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]))
+    start = None  # Park-Martin's closed form is the engine's own
+    if method != "park_martin":
+        start = np.eye(4)
+        start[:3, :3], start[:3, 3] = SOLVERS[method](ra, ta, rb, tb)
+    # the refinement (Levenberg-Marquardt, the rotation's angle scaled to a length) and the
+    # residuals in the engine
+    x, rot_res, trans_res = _core.hand_eye_motions(ra, ta, rb, tb, start, bool(refine))
+    return HandEyeResult(x, rot_res, trans_res, pairs, method, bool(refine))
 
 
 def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLike, method: str = "park_martin", refine: bool = True,

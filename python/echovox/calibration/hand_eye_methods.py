@@ -1,5 +1,6 @@
-"""Closed-form solutions of A_i X = X B_i: each takes the paired motions' rotations (K, 3, 3)
-and translations (K, 3) and returns X's rotation and translation."""
+"""Closed-form solutions of A_i X = X B_i besides Park-Martin's (which is the engine's, in
+rust/core/src/calib): each takes the paired motions' rotations (K, 3, 3) and translations
+(K, 3) and returns X's rotation and translation."""
 
 from __future__ import annotations
 
@@ -28,17 +29,6 @@ def _translation(ra, ta, rb, tb, rot) -> np.ndarray:
     rhs = (np.einsum("ij,nj->ni", rot, tb) - ta).reshape(-1)
     t, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
     return t
-
-
-def park_martin(ra, ta, rb, tb):
-    """Park and Martin (1994): R_X = (M^T M)^(-1/2) M^T with M = sum beta_i alpha_i^T of the
-    rotation logarithms."""
-    alpha = Rotation.from_matrix(ra).as_rotvec()
-    beta = Rotation.from_matrix(rb).as_rotvec()
-    m = beta.T @ alpha
-    w, v = np.linalg.eigh(m.T @ m)
-    rot = v @ np.diag(w**-0.5) @ v.T @ m.T
-    return rot, _translation(ra, ta, rb, tb, rot)
 
 
 def tsai(ra, ta, rb, tb):
@@ -149,4 +139,4 @@ def daniilidis(ra, ta, rb, tb):
     return _rotation(q), t
 
 
-SOLVERS = {"park_martin": park_martin, "tsai": tsai, "horaud": horaud, "andreff": andreff, "daniilidis": daniilidis}
+SOLVERS = {"tsai": tsai, "horaud": horaud, "andreff": andreff, "daniilidis": daniilidis}

@@ -18,39 +18,41 @@ fn fixed<const N: usize>(a: &PyReadonlyArray1<'_, f64>, name: &str) -> PyResult<
     })
 }
 
+type Solved<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
+fn solved<'py>(py: Python<'py>, s: hand_eye::Solution) -> PyResult<Solved<'py>> {
+    let (r, t) = (s.rotation, s.translation);
+    let x = [r[0][0], r[0][1], r[0][2], t[0], r[1][0], r[1][1], r[1][2], t[1], r[2][0], r[2][1], r[2][2], t[2], 0.0, 0.0, 0.0, 1.0];
+    Ok((PyArray1::from_slice(py, &x).reshape([4, 4])?, PyArray1::from_vec(py, s.rotation_residuals_deg), PyArray1::from_vec(py, s.translation_residuals)))
+}
+
+/// Hand-eye calibration of paired motions (rotations (K, 3, 3), translations (K, 3)): from
+/// `start` (a 4x4 X, e.g. another closed form) or Park-Martin's, refined with `refine`;
+/// returns X and each pair's rotation (deg) and translation residuals.
 #[pyfunction]
-#[pyo3(signature = (ra, ta, rb, tb, start, scale))]
+#[pyo3(signature = (ra, ta, rb, tb, start, refine))]
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn hand_eye_refine<'py>(
+pub(crate) fn hand_eye_motions<'py>(
     py: Python<'py>,
     ra: PyReadonlyArray3<'py, f64>,
     ta: PyReadonlyArray2<'py, f64>,
     rb: PyReadonlyArray3<'py, f64>,
     tb: PyReadonlyArray2<'py, f64>,
-    start: PyReadonlyArray1<'py, f64>,
-    scale: f64,
-) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    start: Option<PyReadonlyArray2<'py, f64>>,
+    refine: bool,
+) -> PyResult<Solved<'py>> {
     let k = ra.shape()[0];
     for (name, shape, want) in [("ra", ra.shape(), [k, 3, 3]), ("rb", rb.shape(), [k, 3, 3])] {
         if shape != want {
-            return Err(PyValueError::new_err(format!(
-                "{name} must have shape ({k}, 3, 3), got {shape:?}"
-            )));
+            return Err(PyValueError::new_err(format!("{name} must have shape ({k}, 3, 3), got {shape:?}")));
         }
     }
     for (name, shape) in [("ta", ta.shape()), ("tb", tb.shape())] {
         if shape != [k, 3] {
-            return Err(PyValueError::new_err(format!(
-                "{name} must have shape ({k}, 3), got {shape:?}"
-            )));
+            return Err(PyValueError::new_err(format!("{name} must have shape ({k}, 3), got {shape:?}")));
         }
     }
-    let (ra, ta, rb, tb) = (
-        slice_of(&ra, "ra")?,
-        slice_of(&ta, "ta")?,
-        slice_of(&rb, "rb")?,
-        slice_of(&tb, "tb")?,
-    );
+    let (ra, ta, rb, tb) = (slice_of(&ra, "ra")?, slice_of(&ta, "ta")?, slice_of(&rb, "rb")?, slice_of(&tb, "tb")?);
     let motions: Vec<hand_eye::Motion> = (0..k)
         .map(|i| hand_eye::Motion {
             ra: mat3(&ra[9 * i..9 * i + 9]),
@@ -59,11 +61,18 @@ pub(crate) fn hand_eye_refine<'py>(
             tb: [tb[3 * i], tb[3 * i + 1], tb[3 * i + 2]],
         })
         .collect();
-    let x0 = fixed::<6>(&start, "start")?;
-    let x = py
-        .detach(|| hand_eye::refine(&motions, x0, scale))
-        .map_err(value_error)?;
-    Ok(PyArray1::from_slice(py, &x))
+    let start = match &start {
+        None => None,
+        Some(x) => {
+            if x.shape() != [4, 4] {
+                return Err(PyValueError::new_err(format!("start must be a 4x4 X, got {:?}", x.shape())));
+            }
+            let m = slice_of(x, "start")?;
+            Some((mat3(&[m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]]), [m[3], m[7], m[11]]))
+        }
+    };
+    let s = py.detach(|| hand_eye::solve(&motions, start, refine)).map_err(value_error)?;
+    solved(py, s)
 }
 
 #[pyfunction]
@@ -92,13 +101,12 @@ pub(crate) fn point_target_refine<'py>(
     Ok(PyArray1::from_slice(py, &x))
 }
 
-/// Hand-eye calibration from absolute poses (OpenCV's conventions), Park-Martin and, with
-/// `refine`, the joint refinement, in one call: returns X (4x4), each pair's rotation residual
-/// (deg) and translation residual, and each pair's A rotation vector (for the caller's check of
-/// the rotation axes).
+/// Hand-eye calibration from absolute poses (OpenCV's conventions): every pair's motions,
+/// Park-Martin and with `refine` the joint refinement, in one call; returns X, each pair's
+/// rotation (deg) and translation residuals, and each pair's A rotation vector (for the
+/// caller's check of the rotation axes).
 #[pyfunction]
 #[pyo3(signature = (g, c, refine))]
-#[allow(clippy::type_complexity)]
 pub(crate) fn hand_eye_poses<'py>(
     py: Python<'py>,
     g: PyReadonlyArray3<'py, f64>,
@@ -111,37 +119,14 @@ pub(crate) fn hand_eye_poses<'py>(
     }
     let poses = |s: &[f64]| -> Vec<[f64; 16]> { s.chunks_exact(16).map(|m| m.try_into().unwrap()).collect() };
     let (gs, cs) = (poses(slice_of(&g, "g")?), poses(slice_of(&c, "c")?));
-    let result = py.detach(|| -> echovox_core::Result<_> {
-        let motions = hand_eye::pairs_from_poses(&gs, &cs);
-        let alpha: Vec<[f64; 3]> = motions.iter().map(|m| so3::log(&m.ra)).collect();
-        let (rot, t) = hand_eye::park_martin(&motions)
-            .ok_or_else(|| echovox_core::CoreError::new("the motions' rotation axes do not span space: X is not determined"))?;
-        let (rot, t) = if refine {
-            let mut norms: Vec<f64> = motions.iter().map(|m| (m.ta[0] * m.ta[0] + m.ta[1] * m.ta[1] + m.ta[2] * m.ta[2]).sqrt()).collect();
-            norms.sort_by(f64::total_cmp);
-            let k = norms.len();
-            let median = if k % 2 == 1 { norms[k / 2] } else { 0.5 * (norms[k / 2 - 1] + norms[k / 2]) };
-            let w = so3::log(&rot);
-            let p = hand_eye::refine(&motions, [w[0], w[1], w[2], t[0], t[1], t[2]], median.max(1e-12))?;
-            (so3::exp([p[0], p[1], p[2]]), [p[3], p[4], p[5]])
-        } else {
-            (rot, t)
-        };
-        let (mut rr, mut tr) = (Vec::with_capacity(motions.len()), Vec::with_capacity(motions.len()));
-        for m in &motions {
-            let (w, d) = hand_eye::discrepancy(m, &rot, t);
-            rr.push((w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt().to_degrees());
-            tr.push((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
-        }
-        let x = [rot[0][0], rot[0][1], rot[0][2], t[0], rot[1][0], rot[1][1], rot[1][2], t[1], rot[2][0], rot[2][1], rot[2][2], t[2], 0.0, 0.0, 0.0, 1.0];
-        Ok((x, rr, tr, alpha))
-    });
-    let (x, rr, tr, alpha) = result.map_err(value_error)?;
+    let (s, alpha) = py
+        .detach(|| {
+            let motions = hand_eye::pairs_from_poses(&gs, &cs);
+            let alpha: Vec<[f64; 3]> = motions.iter().map(|m| so3::log(&m.ra)).collect();
+            hand_eye::solve(&motions, None, refine).map(|s| (s, alpha))
+        })
+        .map_err(value_error)?;
     let flat: Vec<f64> = alpha.iter().flatten().copied().collect();
-    Ok((
-        PyArray1::from_slice(py, &x).reshape([4, 4])?,
-        PyArray1::from_vec(py, rr),
-        PyArray1::from_vec(py, tr),
-        PyArray1::from_vec(py, flat).reshape([alpha.len(), 3])?,
-    ))
+    let (x, rr, tr) = solved(py, s)?;
+    Ok((x, rr, tr, PyArray1::from_vec(py, flat).reshape([alpha.len(), 3])?))
 }

@@ -196,7 +196,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(prereg::landmark_preregister, m)?)?;
     m.add_function(wrap_pyfunction!(prereg::multistart_icp, m)?)?;
     m.add_function(wrap_pyfunction!(track::track_status_names, m)?)?;
-    m.add_function(wrap_pyfunction!(calib::hand_eye_refine, m)?)?;
+    m.add_function(wrap_pyfunction!(calib::hand_eye_motions, m)?)?;
     m.add_function(wrap_pyfunction!(calib::point_target_refine, m)?)?;
     m.add_function(wrap_pyfunction!(calib::hand_eye_poses, m)?)?;
     m.add_function(wrap_pyfunction!(simd_level, m)?)?;

@@ -34,7 +34,7 @@ pub fn discrepancy(m: &Motion, rx: &Mat3, tx: [f64; 3]) -> ([f64; 3], [f64; 3]) 
 
 /// Refines X = (rotation vector, translation) `x0` (6) with rotation residuals weighted by
 /// `scale` (a length: the motions' typical translation). Returns the refined 6 parameters.
-pub fn refine(motions: &[Motion], x0: [f64; 6], scale: f64) -> Result<[f64; 6]> {
+pub fn refine_from(motions: &[Motion], x0: [f64; 6], scale: f64) -> Result<[f64; 6]> {
     if motions.len() < 2 {
         return Err(CoreError::new(format!(
             "the refinement needs at least 2 motion pairs, got {}",
@@ -118,6 +118,42 @@ pub fn park_martin(motions: &[Motion]) -> Option<(Mat3, [f64; 3])> {
     Some((rot, [t[0], t[1], t[2]]))
 }
 
+/// A hand-eye solution: X's rotation and translation, and each motion pair's residual (the
+/// rotation angle of `A X (X B)^-1` in degrees, and its translation's length).
+#[derive(Clone, Debug)]
+pub struct Solution {
+    pub rotation: Mat3,
+    pub translation: [f64; 3],
+    pub rotation_residuals_deg: Vec<f64>,
+    pub translation_residuals: Vec<f64>,
+}
+
+/// X for `motions`: from `start`, or Park-Martin's closed form when None, then with `refine` the
+/// joint refinement (rotation residuals scaled by the median length of the A translations).
+pub fn solve(motions: &[Motion], start: Option<(Mat3, [f64; 3])>, refine: bool) -> Result<Solution> {
+    let (mut rot, mut t) = match start {
+        Some(s) => s,
+        None => park_martin(motions).ok_or_else(|| CoreError::new("the motions' rotation axes do not span space: X is not determined"))?,
+    };
+    if refine {
+        let mut norms: Vec<f64> = motions.iter().map(|m| (m.ta[0] * m.ta[0] + m.ta[1] * m.ta[1] + m.ta[2] * m.ta[2]).sqrt()).collect();
+        norms.sort_by(f64::total_cmp);
+        let k = norms.len();
+        let median = if k == 0 { 0.0 } else if k % 2 == 1 { norms[k / 2] } else { 0.5 * (norms[k / 2 - 1] + norms[k / 2]) };
+        let w = log(&rot);
+        let p = refine_from(motions, [w[0], w[1], w[2], t[0], t[1], t[2]], median.max(1e-12))?;
+        rot = exp([p[0], p[1], p[2]]);
+        t = [p[3], p[4], p[5]];
+    }
+    let (mut rr, mut tr) = (Vec::with_capacity(motions.len()), Vec::with_capacity(motions.len()));
+    for m in motions {
+        let (w, d) = discrepancy(m, &rot, t);
+        rr.push((w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt().to_degrees());
+        tr.push((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
+    }
+    Ok(Solution { rotation: rot, translation: t, rotation_residuals_deg: rr, translation_residuals: tr })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,7 +188,7 @@ mod tests {
             motions.push(Motion { ra, ta, rb, tb });
         }
         let start = [0.35, -0.15, 0.45, 12.0, -2.0, 22.0];
-        let x = refine(&motions, start, 10.0).unwrap();
+        let x = refine_from(&motions, start, 10.0).unwrap();
         let truth = log(&rx);
         for k in 0..3 {
             assert!(
@@ -160,7 +196,10 @@ mod tests {
                 "{x:?}"
             );
         }
-        assert!(refine(&motions[..1], start, 10.0).is_err());
-        assert!(refine(&motions, start, 0.0).is_err());
+        assert!(refine_from(&motions[..1], start, 10.0).is_err());
+        assert!(refine_from(&motions, start, 0.0).is_err());
+        // the closed form alone is exact here too, and the residuals vanish
+        let s = solve(&motions, None, false).unwrap();
+        assert!(s.rotation_residuals_deg.iter().chain(&s.translation_residuals).all(|v| *v < 1e-9));
     }
 }
