@@ -116,8 +116,7 @@ def find_line(image: np.ndarray, clip_rectangle: tuple | None = None, threshold_
 
 def _tracker_signal(seq: TrackedSequence, probe_to_reference: str) -> tuple[np.ndarray, np.ndarray]:
     repo = TransformRepository()
-    for name, traj in seq.transforms.items():
-        repo.set(name, traj, seq.transform_valid[name])
+    repo.set_from_sequence(seq)
     try:
         mats, valid = repo.get(probe_to_reference)
     except KeyError as exc:
