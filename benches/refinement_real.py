@@ -8,7 +8,9 @@
 - dodecapen_realsense: 12 real RealSense frames of such a rig; the reprojection RMS of all
   corners after PnP against the bundle-adjusted layout, at the nominal marker size (20 mm) and
   at the marker size that fits each refinement's corners best (the layout was adjusted on
-  unrefined corners, which are biased inwards: see the rendered radial offsets);
+  unrefined corners, which are biased inwards: see the rendered radial offsets); and each frame
+  against a layout bundle-adjusted on the other 11 frames' corners of the same refinement (the
+  rig as a user would calibrate it with that refinement);
 - multipattern.avi (scikit-surgery): the reference body's reprojection RMS over every frame;
 - the OpenCV tutorial photos: the largest distance to the gold corners (OpenCV's own unrefined
   detections, which its test holds to 1 px: agreement, not truth).
@@ -80,6 +82,23 @@ def rendered(refine: str, cam, rig, frames) -> dict:
 
 
 def dodecapen(refine: str, sizes=np.arange(19.2, 21.21, 0.1)) -> dict:
+    cam, poses, found = _dodecapen_corners(refine)
+
+    def rms(size):
+        import cv2
+
+        h = size / 2
+        local = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], float)
+        layout = {int(k): (np.array(v["R"]) @ local.T).T + np.array(v["t"]) for k, v in poses.items()}
+        e = np.concatenate([_pnp(cam, layout, f)[2] for f in found])
+        return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))), len(e)
+
+    nominal, corners = rms(20.0)
+    best = min(((float(s), rms(s)[0]) for s in sizes), key=lambda x: x[1])
+    return {"nominal": nominal, "best_size": best[0], "best": best[1], "corners": corners}
+
+
+def _dodecapen_corners(refine: str):
     import cv2
 
     from echovox.tracking import Camera, detect_markers
@@ -88,23 +107,69 @@ def dodecapen(refine: str, sizes=np.arange(19.2, 21.21, 0.1)) -> dict:
     cam = Camera.read(d / "realsense_color_intrinsics_1280x720.yaml")
     poses = json.loads((d / "optimized_marker_object_poses_SQPNP.json").read_text())
     found = [detect_markers(cv2.imread(str(f)), "DICT_6X6_250", refine=refine, camera=cam) for f in sorted((d / "images").glob("*.jpg"))]
+    return cam, poses, found
 
-    def rms(size):
-        h = size / 2
-        local = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], float)
-        layout = {int(k): (np.array(v["R"]) @ local.T).T + np.array(v["t"]) for k, v in poses.items()}
-        e = []
-        for f in found:
-            ids = [i for i in f if i in layout]
-            obj, pts = np.concatenate([layout[i] for i in ids]), np.concatenate([f[i] for i in ids])
-            _, r, t = cv2.solvePnP(obj, pts, cam.matrix, cam.distortion, flags=cv2.SOLVEPNP_SQPNP)
-            r, t = cv2.solvePnPRefineLM(obj, pts, cam.matrix, cam.distortion, r, t)
-            e += list(np.sum((cv2.projectPoints(obj, r, t, cam.matrix, cam.distortion)[0].reshape(-1, 2) - pts) ** 2, axis=1))
-        return float(np.sqrt(np.mean(e))), len(e)
 
-    nominal, corners = rms(20.0)
-    best = min(((float(s), rms(s)[0]) for s in sizes), key=lambda x: x[1])
-    return {"nominal": nominal, "best_size": best[0], "best": best[1], "corners": corners}
+def _pnp(cam, layout: dict, corners: dict):
+    """(rvec, tvec, residuals) of one frame's corners against a layout {id: 4x3 corners}."""
+    import cv2
+
+    ids = [i for i in corners if i in layout]
+    obj, pts = np.concatenate([layout[i] for i in ids]), np.concatenate([corners[i] for i in ids])
+    _, r, t = cv2.solvePnP(obj, pts, cam.matrix, cam.distortion, flags=cv2.SOLVEPNP_SQPNP)
+    r, t = cv2.solvePnPRefineLM(obj, pts, cam.matrix, cam.distortion, r, t)
+    return r.ravel(), t.ravel(), cv2.projectPoints(obj, r, t, cam.matrix, cam.distortion)[0].reshape(-1, 2) - pts
+
+
+def _layout(params: np.ndarray, others: list, size: float = 20.0) -> dict:
+    import cv2
+
+    h = size / 2
+    local = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], float)
+    out = {0: local}
+    for j, i in enumerate(others):
+        out[i] = (cv2.Rodrigues(params[6 * j:6 * j + 3])[0] @ local.T).T + params[6 * j + 3:6 * j + 6]
+    return out
+
+
+def _bundle_adjust(cam, start: np.ndarray, others: list, frames: list) -> np.ndarray:
+    """The markers' poses in marker 0's frame that fit these frames' corners best (every frame's
+    pose free too): the rig's layout as one would adjust it on this refinement's corners."""
+    import cv2
+    from scipy.optimize import least_squares
+
+    n = len(start)
+    views = [_pnp(cam, _layout(start, others), f)[:2] for f in frames]
+    x0 = np.concatenate([start] + [np.concatenate(v) for v in views])
+
+    def residuals(x):
+        lay = _layout(x[:n], others)
+        out = []
+        for k, f in enumerate(frames):
+            r, t = x[n + 6 * k:n + 6 * k + 3], x[n + 6 * k + 3:n + 6 * k + 6]
+            out += [(cv2.projectPoints(lay[i], r, t, cam.matrix, cam.distortion)[0].reshape(-1, 2) - c).ravel() for i, c in f.items() if i in lay]
+        return np.concatenate(out)
+
+    return least_squares(residuals, x0, x_scale="jac").x[:n]
+
+
+def dodecapen_held_out(refine: str) -> dict:
+    """Each frame against a layout bundle-adjusted on the other 11 frames' corners of the same
+    refinement (the rig as a user would calibrate it with that refinement): the reprojection RMS
+    of the held-out frames' corners after PnP, markers seen only in the held-out frame left out."""
+    import cv2
+
+    cam, poses, found = _dodecapen_corners(refine)
+    others = sorted(int(k) for k in poses if int(k) != 0)
+    start = np.concatenate([np.concatenate([cv2.Rodrigues(np.array(poses[str(i)]["R"]))[0].ravel(), poses[str(i)]["t"]]) for i in others])
+    e = []
+    for k, f in enumerate(found):
+        rest = found[:k] + found[k + 1:]
+        seen = {i for g in rest for i in g} | {0}
+        lay = _layout(_bundle_adjust(cam, start, others, rest), others)
+        e.append(_pnp(cam, lay, {i: c for i, c in f.items() if i in seen})[2])
+    e = np.concatenate(e)
+    return {"rms": float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))), "corners": len(e)}
 
 
 def multipattern(refine: str) -> dict:
@@ -154,12 +219,13 @@ def main() -> int:
     args = ap.parse_args()
     cam, rig, frames = small_marker_frames(args.frames)
     print("| refinement | rendered: corner RMS | rendered: radial offset | dodecapen: RMS at 20 mm | dodecapen: best size, RMS | "
-          "multipattern: median RMS (fallbacks) | tutorial: max / mean corner error |")
-    print("|---|---|---|---|---|---|---|")
+          "dodecapen: held out, own layout | multipattern: median RMS (fallbacks) | tutorial: max / mean corner error |")
+    print("|---|---|---|---|---|---|---|---|")
     for refine in REFINEMENTS:
         r, dp, mp, tu = rendered(refine, cam, rig, frames), dodecapen(refine), multipattern(refine), tutorial(refine)
+        ho = dodecapen_held_out(refine)
         print(f"| {refine} | {r['rms']:.3f} px | {r['radial']:+.3f} px | {dp['nominal']:.3f} px | {dp['best_size']:.1f} mm, "
-              f"{dp['best']:.3f} px | {mp['median']:.3f} px ({mp['fallbacks']}) | {tu['max']:.2f} / {tu['mean']:.2f} px |")
+              f"{dp['best']:.3f} px | {ho['rms']:.3f} px ({ho['corners']}) | {mp['median']:.3f} px ({mp['fallbacks']}) | {tu['max']:.2f} / {tu['mean']:.2f} px |")
     return 0
 
 

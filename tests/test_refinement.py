@@ -33,12 +33,20 @@ def test_small_compressed_markers_edges_beat_every_opencv_refinement():
 def test_real_realsense_dodecahedron_frames(shared_data, monkeypatch):
     b = bench()
     monkeypatch.setattr(b, "DATA", shared_data)
-    res = {k: b.dodecapen(k, sizes=np.arange(19.8, 20.81, 0.1)) for k in ("none", "subpix", "contour", "edges")}
-    # at the layout's nominal marker size: far from the 1.09-1.20 px it was, not yet at contour's
+    kinds = ("none", "subpix", "contour", "edges")
+    res = {k: b.dodecapen(k, sizes=np.arange(19.8, 20.81, 0.1)) for k in kinds}
+    # at the layout's nominal marker size: far from the 1.09-1.20 px it was; that layout was
+    # bundle-adjusted on unrefined corners, which sit inside the marker (the rendered radial offsets)
     assert res["edges"]["nominal"] < 0.55
-    # the layout was adjusted on unrefined corners; with the marker size each refinement's corners
-    # fit best, edges' corners fit the rigid layout better than any OpenCV refinement but AprilTag's
+    # with the marker size each refinement's corners fit best, edges' corners fit the rigid layout
+    # better than any of these OpenCV refinements
     assert all(res["edges"]["best"] < res[k]["best"] for k in ("none", "subpix", "contour")), res
+    # each frame against a layout adjusted on the other frames' corners of the same refinement:
+    # edges' held-out corners fit better than any refinement's do against any layout
+    held = {k: b.dodecapen_held_out(k) for k in kinds}
+    assert held["edges"]["corners"] == held["none"]["corners"] >= 170
+    assert all(held["edges"]["rms"] < 0.8 * min(held[k]["rms"], res[k]["nominal"]) for k in kinds if k != "edges"), (held, res)
+    assert held["edges"]["rms"] < 0.3
 
 
 def test_real_webcam_clip_edges_is_the_best(shared_data, monkeypatch):
