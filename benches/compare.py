@@ -538,8 +538,10 @@ def amode_cases(repeats, quick):
     brace30, rest30 = ev.amode.brace_on_bone(model, n=30, window=4.0, seed=1)
     frame = ev.amode.simulate_rf(brace30, model, rest30, seed=1).frame
     win = brace30.windows
-    det = ev.amode.EchoDetector(50e6, method="peak", windows=win)
-    onset = ev.amode.EchoDetector(50e6, method="onset", windows=win)
+    # one frame on its own, as the peer computes it: validity from the fixed threshold only (the
+    # recording's levels, on by default, need a recording; they cost about a microsecond a frame)
+    det = ev.amode.EchoDetector(50e6, method="peak", windows=win, relative=0.0)
+    onset = ev.amode.EchoDetector(50e6, method="onset", windows=win, relative=0.0)
     hp = ss.butter(2, 3.5e6, "highpass", fs=50e6, output="sos")
     lp = ss.butter(4, 1e6, fs=50e6, output="sos")
     step = det.depth_step

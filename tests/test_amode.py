@@ -257,8 +257,8 @@ def test_rf_to_pose_tracks_a_swinging_bone_within_a_millimetre_and_a_degree(whic
     mm, deg = pose_errors(res.bone_to_brace, poses, np.stack([s.points for s in sims]))
     assert np.median(mm) < 0.3 and mm.max() < 1.0, (np.median(mm), mm.max())
     assert np.median(deg) < 0.3 and deg.max() < 1.0, (np.median(deg), deg.max())
-    # frame by frame gives the same poses
-    tracker.reset(tf.invert(poses[0]))
+    # frame by frame gives the same poses (a new recording: the detector's levels start afresh)
+    pipe.reset(tf.invert(poses[0]))
     one = [pipe.process(s.frame, tt) for s, tt in zip(sims[:20], t)]
     assert np.array_equal(np.stack([o.transform for o in one]), res.states.transform[:20])
 

@@ -68,28 +68,50 @@ def test_zero_phase_needs_lines_longer_than_its_padding():
 
 def test_recording_relative_validity_on_an_independent_tissue_simulator():
     """benches/rf_tissue.py: tissue interfaces, speckle, attenuation, bone with its shadow, 30% of
-    the lines without bone. Off (the default) a soft-tissue interface passes as bone in about a
-    quarter of those lines; with relative=0.5 fewer than 5% do, and every bone echo stays valid."""
+    the lines without bone. Without the recording's levels (relative=0) a soft-tissue interface
+    passes as bone in about a quarter of those lines; by default fewer than 5% do, and at least
+    99% of the bone echoes stay valid at 20 dB."""
     import importlib.util
     from pathlib import Path
 
     spec = importlib.util.spec_from_file_location("rf_tissue", Path(__file__).resolve().parents[1] / "benches" / "rf_tissue.py")
     sim = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(sim)
-    data = sim.frames(16, seed=7)
-    off = sim.rates(ev.amode.EchoDetector(sim.FS, sim.SPEED), data)
-    assert off["absent_valid"] > 0.15 and off["bone_valid"] > 0.99 and off["absent"] > 80
-    d = ev.amode.EchoDetector(sim.FS, sim.SPEED, relative=0.5)
-    on = sim.rates(d, data)
-    assert on["absent_valid"] < 0.05 and on["bone_valid"] >= 0.99, on
+    data = sim.frames(32, seed=7)
+    off = sim.rates(ev.amode.EchoDetector(sim.FS, sim.SPEED, relative=0.0), data)
+    assert off["absent_valid"] > 0.15 and off["bone_valid"] > 0.99 and off["absent"] > 200
+    for method in ("onset", "peak"):
+        d = ev.amode.EchoDetector(sim.FS, sim.SPEED, method=method)
+        on = sim.rates(d, data)
+        assert on["absent_valid"] < 0.05 and on["bone_valid"] >= 0.99, (method, on)
     assert d.bone_level is not None and d.bone_level > 15
-    # a recording at once gives what frame by frame gives; the level is kept until reset
-    many = ev.amode.EchoDetector(sim.FS, sim.SPEED, relative=0.5).detect_many(np.stack([rf for rf, _ in data]))
-    one = ev.amode.EchoDetector(sim.FS, sim.SPEED, relative=0.5)
+    # a recording at once gives what frame by frame gives; the levels are kept until reset
+    frames = np.stack([rf for rf, _ in data])
+    many = ev.amode.EchoDetector(sim.FS, sim.SPEED).detect_many(frames)
+    one = ev.amode.EchoDetector(sim.FS, sim.SPEED)
     assert np.array_equal(many.valid, np.stack([one.detect(rf).valid for rf, _ in data]))
     one.reset_statistics()
     assert one.bone_level is None
+    assert np.array_equal(one.detect_many(frames).valid, many.valid)
+    assert ev.amode.EchoDetector(sim.FS, sim.SPEED, relative=0.0).bone_level is None
     with pytest.raises(ValueError, match="relative"):
         ev.amode.EchoDetector(sim.FS, relative=1.5)
     with pytest.raises(ValueError, match="history"):
         ev.amode.EchoDetector(sim.FS, history=0)
+
+
+def test_oblique_bone_echoes_keep_their_validity_against_the_lines_own_level():
+    """simulate_rf's beams meet the sample bone at up to steep incidence as it swings: those
+    echoes are weak, yet each line's own level keeps them (the frame level alone would drop
+    about 15% of them)."""
+    from echovox.demo.amode import swing
+    from echovox.demo.samples import sample_bone
+
+    bone = ev.SurfaceModel(*sample_bone())
+    brace, rest = ev.amode.brace_on_bone(bone, n=26, tilt=3.0, window=4.0, seed=2)
+    _, poses = swing(rest, 60)
+    frames = np.stack([ev.amode.simulate_rf(brace, bone, p, seed=i).frame for i, p in enumerate(poses)])
+    plain = ev.amode.EchoDetector(FS, windows=brace.windows, relative=0.0).detect_many(frames).valid
+    levels = ev.amode.EchoDetector(FS, windows=brace.windows).detect_many(frames).valid
+    assert not (levels & ~plain).any()
+    assert levels.sum() >= 0.97 * plain.sum(), (levels.sum(), plain.sum())

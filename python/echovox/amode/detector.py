@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections import deque
+import copy
 
 import numpy as np
 
@@ -92,14 +92,18 @@ class EchoDetector:
 
     Bone is the strongest reflector a brace's transducers see: in a line that misses it (the bone
     absent, or beyond the record) the strongest echo is a soft-tissue interface, far weaker than
-    the recording's bone echoes yet often above ``threshold``. With ``relative`` (e.g. 0.5; 0,
-    the default, is off) an echo is valid only if its confidence is also at least that fraction
-    of the recording's bone-echo level: the median, over the last ``history`` frames, of each
-    frame's 75th percentile of confidence (a frame whose lines mostly see bone gives its bone
-    echoes' level; frames without bone do not pull it down while most recent frames had it).
-    This makes the detector stateful across frames (:meth:`reset_statistics` forgets them). It
-    suits braces whose beams meet the bone nearly square: bone echoes at steep incidence are
-    weak too, and are lost with the tissue echoes (benches/RESULTS.md gives both sides).
+    the recording's bone echoes yet often above ``threshold``. So an echo is valid only if its
+    confidence is also at least ``relative`` (default 0.5; 0 turns it off) times the
+    recording's own level over the last ``history`` frames: the lower of the frame level (the
+    median over those frames of each frame's 75th percentile of confidence: a frame whose lines
+    mostly see bone gives its bone echoes' level, and frames without bone do not pull it down
+    while most recent frames had it) and the line's own level (the 75th percentile of that
+    line's confidences over those frames: a beam that meets the bone obliquely keeps its weaker
+    echoes). The detector is therefore stateful across frames, in the order they are given
+    (:meth:`detect_many` as frame by frame; :meth:`reset_statistics` forgets them, and a new
+    frame shape starts afresh); the first frame is judged against its own levels only.
+    benches/RESULTS.md gives the rates on an independent tissue simulator and on
+    :func:`simulate_rf`.
 
     ``zero_phase=True`` filters each line forward and backward instead (both the high-pass and
     the envelope's low-pass, exactly as ``scipy.signal.sosfiltfilt`` with its default odd
@@ -111,13 +115,12 @@ class EchoDetector:
     def __init__(self, sampling_rate: float, speed_of_sound: float = 1590.0, method: str = "onset", windows: ArrayLike | None = None, *,
                  envelope: str = "rectified", highpass: float = 3.5e6, lowpass: float = 1e6, tgc: float = 0.0,
                  ring_down: float = 2.0, threshold: float = 6.0, dominance: float = 0.5, offset: float = 0.0, template: ArrayLike | None = None,
-                 zero_phase: bool = False, relative: float = 0.0, history: int = 32):
+                 zero_phase: bool = False, relative: float = 0.5, history: int = 16):
         if not (isinstance(relative, (int, float, np.floating)) and 0.0 <= relative < 1.0):
             raise ValueError(f"relative must be a fraction in [0, 1), got {relative!r}")
         if isinstance(history, bool) or not isinstance(history, (int, np.integer)) or history < 1:
             raise ValueError(f"history must be a whole number >= 1 (frames), got {history!r}")
         self.relative, self.history = float(relative), int(history)
-        self._levels: deque = deque(maxlen=self.history)
         if not isinstance(zero_phase, (bool, np.bool_)):
             raise TypeError(f"zero_phase must be True or False, got {zero_phase!r}")
         self.zero_phase = bool(zero_phase)
@@ -158,7 +161,7 @@ class EchoDetector:
             s = self._settings
             self._core = _core.EchoDetector(lines, samples, self.sampling_rate, self.speed_of_sound, self.method, self.envelope, s["highpass"],
                                             s["lowpass"], s["tgc"], s["ring_down"], s["threshold"], s["dominance"], self._offset,
-                                            self.template, self.windows, self.zero_phase)
+                                            self.template, self.windows, self.zero_phase, self.relative, self.history)
             self._shape = (lines, samples)
         return self._core
 
@@ -200,22 +203,18 @@ class EchoDetector:
         core = self._core
         if core is None or self._shape != f.shape:
             core = self._engine(*f.shape)
-        e = Echoes(*core.detect(f))
-        if self.relative > 0:
-            self._levels.append(float(np.percentile(e.confidence, 75)))
-            floor = self.relative * float(np.median(self._levels))
-            e.valid &= e.confidence >= floor
-        return e
+        return Echoes(*core.detect(f))
 
     def reset_statistics(self) -> None:
-        """Forgets the recording's bone-echo level (a new recording, another brace position)."""
-        self._levels.clear()
+        """Forgets the recording's levels (a new recording, another brace position)."""
+        if self._core is not None:
+            self._core.reset_levels()
 
     @property
     def bone_level(self) -> float | None:
-        """The recording's bone-echo confidence level so far (see ``relative``), None before
-        the first frame."""
-        return float(np.median(self._levels)) if self._levels else None
+        """The recording's frame level of confidence so far (see ``relative``), None before the
+        first frame or with ``relative=0``."""
+        return None if self._core is None else self._core.frame_level
 
     def detect_many(self, frames: ArrayLike) -> Echoes:
         """The echoes of a recording, (F, n_transducers, n_samples): arrays of shape (F, n_transducers)."""
@@ -223,15 +222,7 @@ class EchoDetector:
         if f.ndim != 3:
             raise ValueError(f"frames must have shape (F, n_transducers, n_samples), got {f.shape}")
         out = self._engine(*f.shape[1:]).detect(f)
-        e = Echoes(*(a.reshape(f.shape[:2]) for a in out))
-        if self.relative > 0 and len(f):
-            q = np.percentile(e.confidence, 75, axis=1)
-            floors = np.empty(len(f))
-            for k, level in enumerate(q):  # the running median, frame by frame, as detect does it
-                self._levels.append(float(level))
-                floors[k] = self.relative * float(np.median(self._levels))
-            e.valid &= e.confidence >= floors[:, None]
-        return e
+        return Echoes(*(a.reshape(f.shape[:2]) for a in out))
 
     def filtered(self, frame: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """The high-passed, gain-compensated lines of ``frame`` and their envelopes (for plots
@@ -248,12 +239,10 @@ class EchoDetector:
         truth = as_float_array(true_depths, "true_depths", finite=False)
         if truth.shape != f.shape[:-1]:
             raise ValueError(f"true_depths must have shape {f.shape[:-1]}, got {truth.shape}")
-        keep = self.offset
-        self.offset = 0.0
-        try:
-            e = self.detect_many(f) if many else self.detect(f)
-        finally:
-            self.offset = keep
+        # a copy without offset and with levels of its own: these frames do not enter the recording's
+        probe = copy.copy(self)
+        probe._core, probe._offset = None, 0.0
+        e = probe.detect_many(f) if many else probe.detect(f)
         use = e.valid & np.isfinite(truth)
         if not use.any():
             raise ValueError("no valid echo of known depth to calibrate the offset on")

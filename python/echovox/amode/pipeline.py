@@ -69,6 +69,12 @@ class Pipeline:
             w = echoes.valid.astype(np.float64)
         return pts, w
 
+    def reset(self, brace_to_bone: ArrayLike) -> None:
+        """Starts a new recording: the tracker again from ``brace_to_bone`` (4x4), and the
+        detector's recording levels forgotten."""
+        self.tracker.reset(brace_to_bone)
+        self.detector.reset_statistics()
+
     def process(self, frame: ArrayLike, timestamp: float) -> TrackState:
         """One RF frame (n_transducers, n_samples) at ``timestamp`` s: the tracker's state."""
         e = self.detector.detect(frame)

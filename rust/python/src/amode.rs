@@ -101,7 +101,7 @@ fn column<'py, T: numpy::Element + Copy>(py: Python<'py>, out: &[Echo], field: i
 #[pymethods]
 impl PyEchoDetector {
     #[new]
-    #[pyo3(signature = (n_lines, n_samples, sampling_rate, speed_of_sound, method, envelope, highpass, lowpass, tgc, ring_down, threshold, dominance, offset, template, windows, zero_phase=false))]
+    #[pyo3(signature = (n_lines, n_samples, sampling_rate, speed_of_sound, method, envelope, highpass, lowpass, tgc, ring_down, threshold, dominance, offset, template, windows, zero_phase=false, relative=0.0, history=16))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         n_lines: usize,
@@ -120,6 +120,8 @@ impl PyEchoDetector {
         template: Option<PyReadonlyArray1<'_, f64>>,
         windows: Option<PyReadonlyArray2<'_, f64>>,
         zero_phase: bool,
+        relative: f64,
+        history: usize,
     ) -> PyResult<Self> {
         let template = template.map(|t| slice_of(&t, "template").map(|s| s.to_vec())).transpose()?.unwrap_or_default();
         let o = DetectorOptions {
@@ -136,6 +138,8 @@ impl PyEchoDetector {
             offset,
             template,
             zero_phase,
+            relative,
+            history,
         };
         let w = match &windows {
             Some(w) => {
@@ -179,6 +183,17 @@ impl PyEchoDetector {
     #[setter]
     fn set_offset(&mut self, offset: f64) -> PyResult<()> {
         self.inner.set_offset(offset).map_err(value_error)
+    }
+
+    /// Forgets the recording's levels.
+    fn reset_levels(&mut self) {
+        self.inner.reset_levels()
+    }
+
+    /// The recording's frame level so far (None before the first frame or when off).
+    #[getter]
+    fn frame_level(&mut self) -> Option<f64> {
+        self.inner.frame_level()
     }
 
     #[getter]

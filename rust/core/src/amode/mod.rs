@@ -3,4 +3,5 @@
 
 pub mod detect;
 pub mod filters;
+pub mod levels;
 pub mod zero_phase;
