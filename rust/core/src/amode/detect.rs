@@ -30,6 +30,7 @@
 //! it once calibrated on echoes of known depth.
 
 use super::filters::{hilbert_taps, Biquad, Lanes, Unit, LANES};
+use super::levels::RecordingLevels;
 use super::zero_phase;
 use crate::error::{CoreError, Result};
 
@@ -76,6 +77,11 @@ pub struct DetectorOptions {
     /// filter forward and backward (as `scipy.signal.sosfiltfilt`): no delay, so the peak of a
     /// symmetric pulse needs no offset; the frame's lines are complete before they are processed
     pub zero_phase: bool,
+    /// an echo is valid only if its confidence is also at least this fraction of the
+    /// recording's levels over the last `history` frames (see `levels::RecordingLevels`; 0: off,
+    /// and the detector keeps no state between frames)
+    pub relative: f64,
+    pub history: usize,
 }
 
 impl Default for DetectorOptions {
@@ -94,6 +100,8 @@ impl Default for DetectorOptions {
             offset: 0.0,
             template: Vec::new(),
             zero_phase: false,
+            relative: 0.0,
+            history: 16,
         }
     }
 }
@@ -217,6 +225,8 @@ pub struct EchoDetector {
     rows: Vec<[f64; LANES]>,
     /// with zero-phase filtering: the full sections (gains in) and the plain TGC per sample
     zero_phase: Option<ZeroPhase>,
+    /// the recording's levels, when validity is relative to them
+    levels: Option<RecordingLevels>,
 }
 
 /// The filters of the zero-phase path and its scratch.
@@ -307,6 +317,7 @@ impl EchoDetector {
         }
         let size = n_samples * LANES;
         let matched = o.method == Method::Matched;
+        let levels = if o.relative != 0.0 { Some(RecordingLevels::new(o.relative, o.history, n_lines)?) } else { None };
         let zero_phase = o.zero_phase.then(|| ZeroPhase {
             highpass: if o.highpass > 0.0 { vec![Biquad::highpass(o.highpass, o.sampling_rate)] } else { Vec::new() },
             lowpass: Biquad::lowpass4(o.lowpass, o.sampling_rate),
@@ -336,6 +347,7 @@ impl EchoDetector {
             network: sorting_network(noise_blocks.next_power_of_two()),
             rows: vec![[0.0; LANES]; 2 * noise_blocks.next_power_of_two()],
             zero_phase,
+            levels,
             o,
         })
     }
@@ -411,7 +423,13 @@ impl EchoDetector {
                 done = true;
             } else if crate::simd::avx2() && crate::simd::fma() {
                 // SAFETY: the CPU has AVX2 and FMA
-                unsafe { fused_avx2(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks) };
+                unsafe {
+                    if keep_signal {
+                        fused_avx2::<T, true>(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                    } else {
+                        fused_avx2::<T, false>(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                    }
+                };
                 done = true;
             }
         }
@@ -533,7 +551,29 @@ impl EchoDetector {
             self.lane_env = env;
             first += LANES;
         }
+        if let Some(levels) = &mut self.levels {
+            let floors = levels.update(out.iter().map(|e| e.confidence));
+            for (e, &floor) in out.iter_mut().zip(floors) {
+                if e.confidence < floor {
+                    e.valid = false;
+                }
+            }
+        }
         Ok(())
+    }
+
+    /// Forgets the recording's levels (a new recording); nothing to do when validity is not
+    /// relative to them.
+    pub fn reset_levels(&mut self) {
+        if let Some(levels) = &mut self.levels {
+            levels.reset();
+        }
+    }
+
+    /// The recording's frame level so far (None before the first frame, or when validity is
+    /// not relative to it).
+    pub fn frame_level(&mut self) -> Option<f64> {
+        self.levels.as_mut().and_then(|l| l.frame_level())
     }
 
     /// The filtered lines (high-pass and TGC) and their envelopes, each n_lines x n_samples.
@@ -567,21 +607,7 @@ impl EchoDetector {
     /// The block statistics of the envelope in the scratch.
     #[inline(always)]
     fn block_stats(&mut self) {
-        let (start, ns) = (self.start, self.n_samples);
-        for (b, chunk) in self.stats.chunks_exact_mut(LANES).enumerate() {
-            let (a, z) = (start + b * BLOCK, (start + (b + 1) * BLOCK).min(ns));
-            let (mut s, mut s2) = ([0.0; LANES], [0.0; LANES]);
-            for n in a..z {
-                let v: &[f64; LANES] = self.e[n * LANES..(n + 1) * LANES].try_into().unwrap();
-                for l in 0..LANES {
-                    s[l] += v[l];
-                    s2[l] = v[l].mul_add(v[l], s2[l]);
-                }
-            }
-            for l in 0..LANES {
-                chunk[l] = [s[l], s2[l]];
-            }
-        }
+        block_stats(&self.e, self.start, self.n_samples, &mut self.stats);
     }
 
     /// The medians of the envelope's block means and standard deviations, the noise's level
@@ -774,14 +800,39 @@ fn fused<T: Sample>(
     }
 }
 
-/// `fused` in AVX2 registers (LANES / 4 sets of four doubles, whose recurrences run side by
-/// side): the same operations in the same order. int16 lines are loaded four samples at a
-/// time and transposed in registers; the low-pass sections are skipped over the ring-down,
-/// where their input and state are zero.
+/// Per block of BLOCK samples of the interleaved envelope `e` from `start` on, per lane (b *
+/// LANES + l): sum and sum of squares, in the fused loops' order of operations.
+#[inline(always)]
+fn block_stats(e: &[f64], start: usize, ns: usize, stats: &mut [[f64; 2]]) {
+    for (b, chunk) in stats.chunks_exact_mut(LANES).enumerate() {
+        let (a, z) = (start + b * BLOCK, (start + (b + 1) * BLOCK).min(ns));
+        let (mut s, mut s2) = ([0.0; LANES], [0.0; LANES]);
+        for n in a..z {
+            let v: &[f64; LANES] = e[n * LANES..(n + 1) * LANES].try_into().unwrap();
+            for l in 0..LANES {
+                s[l] += v[l];
+                s2[l] = v[l].mul_add(v[l], s2[l]);
+            }
+        }
+        for l in 0..LANES {
+            chunk[l] = [s[l], s2[l]];
+        }
+    }
+}
+
+/// `fused` in AVX2 registers, one set of four lanes (four doubles) at a time: the same
+/// operations in the same order. A set's state in the loop (three sections' recurrences, the
+/// peaks and the range mask) fits the sixteen AVX2 registers, so the recurrences run without
+/// spills: two sets at once would not fit, nor would the block statistics, which a second pass
+/// over the envelope takes (the same sums in the same order). Without `KEEP_SIGNAL` the
+/// filtered signal is not stored (the rectified envelope's methods do not read it again).
+/// int16 lines are loaded four samples at a time and transposed in registers; the low-pass
+/// sections are skipped over the ring-down, where their input and state are zero; which lanes'
+/// ranges hold the sample is a vector mask, changed only at the ranges' edges.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn fused_avx2<T: Sample>(
+unsafe fn fused_avx2<T: Sample, const KEEP_SIGNAL: bool>(
     lines: &[&[T]; LANES],
     y: &mut [f64],
     e: &mut [f64],
@@ -793,31 +844,52 @@ unsafe fn fused_avx2<T: Sample>(
     bounds: &[[f64; LANES]; 2],
     peaks: &mut Peaks,
 ) {
-    use std::arch::x86_64::*;
-    const H: usize = LANES / 4;
     const _: () = assert!(LANES % 4 == 0);
     let ns = gains.len() / 2;
     assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
-    assert!(stats.len() >= (ns - start.min(ns)).div_ceil(BLOCK) * LANES);
+    let blocks = (ns - start.min(ns)).div_ceil(BLOCK) * LANES;
+    assert!(stats.len() >= blocks);
+    for set in 0..LANES / 4 {
+        fused_avx2_set::<T, KEEP_SIGNAL>(lines, set, y, e, gains, start, f, rectified, bounds, peaks);
+    }
+    if rectified {
+        block_stats(e, start, ns, &mut stats[..blocks]);
+    }
+}
+
+/// Lanes `4 set..4 set + 4` of `fused_avx2`, but the block statistics.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn fused_avx2_set<T: Sample, const KEEP_SIGNAL: bool>(
+    lines: &[&[T]; LANES],
+    set: usize,
+    y: &mut [f64],
+    e: &mut [f64],
+    gains: &[f64],
+    start: usize,
+    f: &[Unit; 3],
+    rectified: bool,
+    bounds: &[[f64; LANES]; 2],
+    peaks: &mut Peaks,
+) {
+    use std::arch::x86_64::*;
+    let ns = gains.len() / 2;
+    let first = 4 * set;
     let c = |v: f64| _mm256_set1_pd(v);
     let k = f.map(|q| [c(q.c1), c(q.a[0]), c(q.a[1])]);
     let zero = _mm256_setzero_pd();
     struct State {
-        s: [[[__m256d; 2]; 3]; H],
-        acc: [[__m256d; 2]; H],
-        /// per set: range bounds, the peak inside and where, the peak outside
-        lo: [__m256d; H],
-        hi: [__m256d; H],
-        pk: [[__m256d; 3]; H],
+        s: [[__m256d; 2]; 3],
+        /// the peak inside the range and where, the peak outside
+        pk: [__m256d; 3],
+        /// all ones in the lanes whose range holds the sample
+        inside: __m256d,
     }
-    let ld = |a: &[f64; LANES], h: usize| _mm256_loadu_pd(a.as_ptr().add(4 * h));
-    let mut st = State {
-        s: [[[zero; 2]; 3]; H],
-        acc: [[zero; 2]; H],
-        lo: std::array::from_fn(|h| ld(&bounds[0], h)),
-        hi: std::array::from_fn(|h| ld(&bounds[1], h)),
-        pk: std::array::from_fn(|h| [ld(&peaks.inside, h), ld(&peaks.at, h), ld(&peaks.outside, h)]),
-    };
+    let ld = |a: &[f64; LANES]| _mm256_loadu_pd(a.as_ptr().add(first));
+    let mut st = State { s: [[zero; 2]; 3], pk: [ld(&peaks.inside), ld(&peaks.at), ld(&peaks.outside)], inside: zero };
+    let mut edges = RangeEdges::new(bounds);
+    let mut mask = 0u32;
     #[inline(always)]
     unsafe fn step(k: &[__m256d; 3], s: &mut [__m256d; 2], x: __m256d) -> __m256d {
         // y = x + s1; s1 = (c1 x + s2) - a1 y; s2 = x - a2 y, fused as in `Lanes::unit_step`
@@ -826,92 +898,83 @@ unsafe fn fused_avx2<T: Sample>(
         s[1] = _mm256_fnmadd_pd(k[2], yv, x);
         yv
     }
-    /// One sample `x[h]` (one vector per set of lanes) at `n`.
+    /// One sample `x` (the set's four lanes) at `n`; `yp`, `ep` point at the set's first lane.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn sample(st: &mut State, k: &[[__m256d; 3]; 3], n: usize, x: [__m256d; H], g: *const f64, start: usize, ns: usize, rectified: bool, yp: *mut f64,
-                     ep: *mut f64, stats: &mut [[f64; 2]]) {
-        let gy = _mm256_set1_pd(*g.add(2 * n));
-        let mut u = [_mm256_setzero_pd(); H];
-        for h in 0..H {
-            u[h] = step(&k[0], &mut st.s[h][0], x[h]);
-            _mm256_storeu_pd(yp.add(n * LANES + 4 * h), _mm256_mul_pd(u[h], gy));
+    unsafe fn sample<const KEEP_SIGNAL: bool>(st: &mut State, k: &[[__m256d; 3]; 3], n: usize, x: __m256d, g: *const f64, start: usize, rectified: bool,
+                                              yp: *mut f64, ep: *mut f64) {
+        let u = step(&k[0], &mut st.s[0], x);
+        if KEEP_SIGNAL {
+            _mm256_storeu_pd(yp.add(n * LANES), _mm256_mul_pd(u, _mm256_set1_pd(*g.add(2 * n))));
         }
         if !rectified {
             return;
         }
         if n < start {
             // blanked: the low-pass input is zero and so is its state
-            for h in 0..H {
-                _mm256_storeu_pd(ep.add(n * LANES + 4 * h), _mm256_setzero_pd());
-            }
+            _mm256_storeu_pd(ep.add(n * LANES), _mm256_setzero_pd());
             return;
         }
         let ge = _mm256_set1_pd(*g.add(2 * n + 1));
-        for h in 0..H {
-            let a = _mm256_andnot_pd(_mm256_set1_pd(-0.0), _mm256_mul_pd(u[h], ge));
-            let l1 = step(&k[1], &mut st.s[h][1], a);
-            let l2 = step(&k[2], &mut st.s[h][2], l1);
-            _mm256_storeu_pd(ep.add(n * LANES + 4 * h), l2);
-            let acc = &mut st.acc[h];
-            acc[0] = _mm256_add_pd(acc[0], l2);
-            acc[1] = _mm256_fmadd_pd(l2, l2, acc[1]);
-            let nv = _mm256_set1_pd(n as f64);
-            let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(nv, st.lo[h]), _mm256_cmp_pd::<_CMP_LT_OQ>(nv, st.hi[h]));
-            let pk = &mut st.pk[h];
-            let gt = _mm256_and_pd(inside, _mm256_cmp_pd::<_CMP_GT_OQ>(l2, pk[0]));
-            pk[0] = _mm256_blendv_pd(pk[0], l2, gt);
-            pk[1] = _mm256_blendv_pd(pk[1], nv, gt);
-            pk[2] = _mm256_blendv_pd(_mm256_max_pd(pk[2], l2), pk[2], inside);
-        }
-        if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
-            let b = (n - start) / BLOCK;
-            for h in 0..H {
-                let mut v = [[0.0; 4]; 2];
-                for (q, acc) in v.iter_mut().zip(&st.acc[h]) {
-                    _mm256_storeu_pd(q.as_mut_ptr(), *acc);
-                }
-                for l in 0..4 {
-                    stats[b * LANES + 4 * h + l] = [v[0][l], v[1][l]];
-                }
-                st.acc[h] = [_mm256_setzero_pd(); 2];
-            }
-        }
+        let a = _mm256_andnot_pd(_mm256_set1_pd(-0.0), _mm256_mul_pd(u, ge));
+        let l1 = step(&k[1], &mut st.s[1], a);
+        let l2 = step(&k[2], &mut st.s[2], l1);
+        _mm256_storeu_pd(ep.add(n * LANES), l2);
+        // the peaks as `Peaks::take` has them: inside the range the first largest value and
+        // where (max_pd(a, b) is a > b ? a : b), outside it the largest
+        let pk = &mut st.pk;
+        let gt = _mm256_and_pd(st.inside, _mm256_cmp_pd::<_CMP_GT_OQ>(l2, pk[0]));
+        pk[1] = _mm256_blendv_pd(pk[1], _mm256_set1_pd(n as f64), gt);
+        pk[0] = _mm256_max_pd(_mm256_blendv_pd(pk[0], l2, st.inside), pk[0]);
+        pk[2] = _mm256_max_pd(pk[2], _mm256_blendv_pd(l2, pk[2], st.inside));
     }
-    let (yp, ep, gp) = (y.as_mut_ptr(), e.as_mut_ptr(), gains.as_ptr());
+    /// The mask from sample `n` on, at a range edge (rare: out of the loop's way).
+    #[cold]
+    #[inline(never)]
+    #[target_feature(enable = "avx2")]
+    unsafe fn at_edge(edges: &mut RangeEdges, mask: &mut u32, n: usize, first: usize) -> __m256d {
+        edges.update(n, mask);
+        let bits = _mm256_set1_epi64x(((*mask >> first) & 0xf) as i64);
+        let lane_bits = _mm256_set_epi64x(8, 4, 2, 1);
+        _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(bits, lane_bits), lane_bits))
+    }
+    let (yp, ep, gp) = (y.as_mut_ptr().add(first), e.as_mut_ptr().add(first), gains.as_ptr());
     let mut n = 0;
-    let i16s = lines.map(|l| T::as_i16(l));
+    let i16s: [Option<&[i16]>; 4] = std::array::from_fn(|l| T::as_i16(lines[first + l]));
     if i16s.iter().all(|l| l.is_some()) {
-        let q: [&[i16]; LANES] = i16s.map(|l| l.unwrap_or(&[]));
+        let q: [&[i16]; 4] = i16s.map(|l| l.unwrap_or(&[]));
         while n + 4 <= ns {
-            // four samples of each set's four lines, transposed: one vector per sample and set
-            let mut v = [[_mm_setzero_si128(); 4]; H];
-            for h in 0..H {
-                let r: [__m128i; 4] = std::array::from_fn(|l| _mm_loadl_epi64(q[4 * h + l].as_ptr().add(n) as *const __m128i));
-                let (t0, t1) = (_mm_unpacklo_epi16(r[0], r[1]), _mm_unpacklo_epi16(r[2], r[3]));
-                let (u0, u1) = (_mm_unpacklo_epi32(t0, t1), _mm_unpackhi_epi32(t0, t1));
-                v[h] = [u0, _mm_srli_si128::<8>(u0), u1, _mm_srli_si128::<8>(u1)];
-            }
-            for i in 0..4 {
-                let x: [__m256d; H] = std::array::from_fn(|h| _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(v[h][i])));
-                sample(&mut st, &k, n + i, x, gp, start, ns, rectified, yp, ep, stats);
+            // four samples of the set's four lines, transposed: one vector per sample
+            let r: [__m128i; 4] = std::array::from_fn(|l| _mm_loadl_epi64(q[l].as_ptr().add(n) as *const __m128i));
+            let (t0, t1) = (_mm_unpacklo_epi16(r[0], r[1]), _mm_unpacklo_epi16(r[2], r[3]));
+            let (u0, u1) = (_mm_unpacklo_epi32(t0, t1), _mm_unpackhi_epi32(t0, t1));
+            let v = [u0, _mm_srli_si128::<8>(u0), u1, _mm_srli_si128::<8>(u1)];
+            if edges.next < n + 4 {
+                for (i, w) in v.into_iter().enumerate() {
+                    if n + i == edges.next {
+                        st.inside = at_edge(&mut edges, &mut mask, n + i, first);
+                    }
+                    sample::<KEEP_SIGNAL>(&mut st, &k, n + i, _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)), gp, start, rectified, yp, ep);
+                }
+            } else {
+                for (i, w) in v.into_iter().enumerate() {
+                    sample::<KEEP_SIGNAL>(&mut st, &k, n + i, _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)), gp, start, rectified, yp, ep);
+                }
             }
             n += 4;
         }
     }
     while n < ns {
-        let x: [__m256d; H] = std::array::from_fn(|h| {
-            let v = |l: usize| lines[4 * h + l].get_unchecked(n).value();
-            _mm256_set_pd(v(3), v(2), v(1), v(0))
-        });
-        sample(&mut st, &k, n, x, gp, start, ns, rectified, yp, ep, stats);
+        let v = |l: usize| lines[first + l].get_unchecked(n).value();
+        while n == edges.next {
+            st.inside = at_edge(&mut edges, &mut mask, n, first);
+        }
+        sample::<KEEP_SIGNAL>(&mut st, &k, n, _mm256_set_pd(v(3), v(2), v(1), v(0)), gp, start, rectified, yp, ep);
         n += 1;
     }
-    for h in 0..H {
-        _mm256_storeu_pd(peaks.inside.as_mut_ptr().add(4 * h), st.pk[h][0]);
-        _mm256_storeu_pd(peaks.at.as_mut_ptr().add(4 * h), st.pk[h][1]);
-        _mm256_storeu_pd(peaks.outside.as_mut_ptr().add(4 * h), st.pk[h][2]);
-    }
+    _mm256_storeu_pd(peaks.inside.as_mut_ptr().add(first), st.pk[0]);
+    _mm256_storeu_pd(peaks.at.as_mut_ptr().add(first), st.pk[1]);
+    _mm256_storeu_pd(peaks.outside.as_mut_ptr().add(first), st.pk[2]);
 }
 
 /// Where the lanes' search ranges begin and end, in order: the mask of the lanes whose range
@@ -1385,8 +1448,13 @@ mod tests {
             if crate::simd::avx2() && crate::simd::fma() {
                 let mut got = fresh();
                 // SAFETY: the CPU has AVX2 and FMA
-                unsafe { fused_avx2(lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
+                unsafe { fused_avx2::<T, true>(lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
                 check(&got);
+                let mut lean = fresh();
+                // SAFETY: as above
+                unsafe { fused_avx2::<T, false>(lines, &mut lean.0, &mut lean.1, &gains, 40, &f, true, &mut lean.2, &bounds, &mut lean.3) };
+                lean.0 = want.0.clone();
+                check(&lean);
             }
             if crate::simd::avx512f() && crate::simd::avx512dq() {
                 let mut got = fresh();
