@@ -4,7 +4,7 @@ speckle from random scatterers, tissue attenuation, the bone's strong specular e
 its acoustic shadow, and white noise at a given SNR relative to the bone echo; lines whose bone
 is absent or lies beyond the record carry tissue all along.
 
-    python benches/rf_tissue.py      # the validity rates of EchoDetector's settings on it
+    python benches/rf_tissue.py      # the validity rates of EchoDetector's settings on it and on simulate_rf
 """
 
 from __future__ import annotations
@@ -89,14 +89,33 @@ def rates(detector, data) -> dict:
     return {"absent_valid": false_valid / max(no_bone, 1), "bone_valid": true_valid / max(bone, 1), "absent": no_bone, "bone": bone}
 
 
+def simulate_rf_kept(relative: float, frames: int = 120) -> float:
+    """The fraction of simulate_rf's valid bone echoes (the demo's brace of 26 beams on the sample
+    bone, swinging, 20 dB; valid without the recording's levels) that stay valid with them."""
+    import echovox as ev
+    from echovox.demo.amode import swing
+    from echovox.demo.samples import sample_bone
+
+    model = ev.SurfaceModel(*sample_bone())
+    brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
+    _, poses = swing(rest, frames)
+    rf = np.stack([ev.amode.simulate_rf(brace, model, p, seed=i).frame for i, p in enumerate(poses)])
+    plain = ev.amode.EchoDetector(50e6, windows=brace.windows, relative=0.0).detect_many(rf).valid
+    kept = ev.amode.EchoDetector(50e6, windows=brace.windows, relative=relative).detect_many(rf).valid
+    return float((kept & plain).sum() / max(plain.sum(), 1))
+
+
 def main() -> int:
     import echovox as ev
 
     data = frames()
-    for kw in ({}, {"zero_phase": True}):
+    print("| relative | method | no-bone lines invalid | bone echoes valid | simulate_rf echoes kept |")
+    print("|---|---|---|---|---|")
+    for relative in (0.0, 0.3, 0.5, 0.6):
+        kept = simulate_rf_kept(relative)
         for method in ("onset", "peak"):
-            d = ev.amode.EchoDetector(FS, SPEED, method=method, **kw)
-            print(method, kw, rates(d, data))
+            r = rates(ev.amode.EchoDetector(FS, SPEED, method=method, relative=relative), data)
+            print(f"| {relative:.1f} | {method} | {1 - r['absent_valid']:.1%} | {r['bone_valid']:.1%} | {kept:.1%} |")
     return 0
 
 

@@ -1,6 +1,6 @@
 """The hot paths at every SIMD level this CPU has (ECHOVOX_SIMD's levels, set in-process), in
 turns on the same data: steady-state per-frame insertion of compare.py's sweep (one thread, the
-cases PLUS is quoted for), STICK hole filling, pose resampling beside scipy. PLUS's figures are
+cases PLUS is quoted for), STICK hole filling, pose resampling beside scipy (compare.py's case). PLUS's figures are
 those measured on a 2-core AMD EPYC with AVX2 and no AVX-512 (issue 19's table).
 
     python benches/simd_levels.py [--rounds 15]
@@ -71,18 +71,25 @@ def main() -> int:
             return time.perf_counter() - t0
         samplers.append(stick_sample)
         rows.append(dict(case="STICK (9, 1)", path="PLUS-compatible", level=level))
-    t, poses = compare.trajectory(60.0)
-    q = np.linspace(t[0], t[-1], 40_000)
+    # compare.py's resampling case: 120,000 poses at 200 Hz, 1,000,000 sorted random query times
+    t, poses = compare.trajectory(600.0)
+    q = np.sort(np.random.default_rng(1).uniform(t[0], t[-1], 1_000_000))
     for level in lv:
         def resample_sample(level=level):
             _core.set_simd_level(level)
             t0 = time.perf_counter()
-            ev.resample_poses(t, poses, q)
+            ev.resample_poses(t, poses, q, max_gap=1.0)
             return time.perf_counter() - t0
         samplers.append(resample_sample)
         rows.append(dict(case=f"resample_poses ({len(t):,} poses -> {len(q):,})", path="-", level=level))
-    scipy_t = compare.median_time(lambda: compare.scipy_resample(t, poses, q), 7)
+
+    def scipy_sample():
+        t0 = time.perf_counter()
+        compare.scipy_resample(t, poses, q)
+        return time.perf_counter() - t0
+    samplers.append(scipy_sample)  # in the turns too: the machine's spells fall on both alike
     times = compare.round_robin(samplers, args.rounds)
+    scipy_t = statistics.median(times.pop())
     _core.set_simd_level(before)
     print(f"{source}, {len(images)} frames, one thread; medians of {args.rounds} turns; CPU best level {ev.best_simd_level()}")
     print("| case | path | level | echovox | PLUS (AVX2 EPYC) / scipy | ratio |")

@@ -83,7 +83,52 @@ pub(super) fn run_starts_fast(offsets: &[u32], starts: &mut [u32]) -> usize {
         // SAFETY: the CPU supports AVX-512F (checked just above), and `starts` has the room
         return unsafe { run_starts_avx512(offsets, starts) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::avx2() && !offsets.is_empty() {
+        // SAFETY: the CPU supports AVX2 (checked just above)
+        return unsafe { run_starts_avx2(offsets, starts, |_| {}) };
+    }
     run_starts(offsets, starts)
+}
+
+/// `run_starts` with AVX2: the offsets compared with their predecessors eight at a time, the
+/// lane numbers where they differ taken from the comparison's bit mask; `chunk(k)` is called
+/// for every chunk of eight beginning at `k` (after its starts are written), then the rest
+/// goes one by one.
+///
+/// # Safety
+/// The CPU must support AVX2; `offsets` must not be empty.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn run_starts_avx2(offsets: &[u32], starts: &mut [u32], mut chunk: impl FnMut(usize)) -> usize {
+    use std::arch::x86_64::*;
+    let len = offsets.len();
+    let starts = &mut starts[..len + 1];
+    // the first pixel begins a run
+    starts[0] = 0;
+    let (mut n, mut k) = (1usize, 1usize);
+    while k + 8 <= len {
+        // SAFETY: 1 <= k and k + 8 <= len bound both loads
+        let cur = _mm256_loadu_si256(offsets.as_ptr().add(k) as *const __m256i);
+        let before = _mm256_loadu_si256(offsets.as_ptr().add(k - 1) as *const __m256i);
+        let mut differ = !(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(cur, before))) as u32) & 0xff;
+        while differ != 0 {
+            starts[n] = (k + differ.trailing_zeros() as usize) as u32;
+            n += 1;
+            differ &= differ - 1;
+        }
+        chunk(k);
+        k += 8;
+    }
+    for k in k..len {
+        if offsets[k] != offsets[k - 1] {
+            starts[n] = k as u32;
+            n += 1;
+        }
+    }
+    starts[n] = len as u32;
+    n
 }
 
 /// Stores the lane numbers (plus `k`) of the 16 offsets `cur` that differ from their
@@ -204,6 +249,58 @@ unsafe fn unit_runs_u8_avx512(offsets: &[u32], pixels: &[u8], starts: &mut [u32]
     }
     starts[n] = len as u32;
     n
+}
+
+/// `unit_runs` for 8-bit pixels with AVX2: run starts as `run_starts_avx2`, prefix sums eight
+/// pixels at a time (two shifted additions within each 128-bit half, the low half's total
+/// carried into the high half, plus the running total). Exact 32-bit integers, as with AVX-512.
+///
+/// # Safety
+/// The CPU must support AVX2; `offsets` must not be empty; `sums` must hold `offsets.len() + 1`
+/// values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn unit_runs_u8_avx2(offsets: &[u32], pixels: &[u8], starts: &mut [u32], sums: &mut [i32]) -> usize {
+    use std::arch::x86_64::*;
+    let len = offsets.len().min(pixels.len());
+    let offsets = &offsets[..len];
+    let sums = &mut sums[..len + 1];
+    sums[0] = 0;
+    sums[1] = pixels[0] as i32;
+    let sp = sums.as_mut_ptr();
+    let mut total = _mm256_set1_epi32(pixels[0] as i32);
+    let (zero, low_last, last) = (_mm256_setzero_si256(), _mm256_setr_epi32(0, 0, 0, 0, 3, 3, 3, 3), _mm256_set1_epi32(7));
+    let mut done = 1usize;
+    let n = run_starts_avx2(offsets, starts, |k| {
+        // SAFETY: k + 8 <= len bounds the 8-byte load and the store at k + 1..k + 9
+        let mut x = _mm256_cvtepu8_epi32(_mm_loadl_epi64(pixels.as_ptr().add(k) as *const __m128i));
+        x = _mm256_add_epi32(x, _mm256_slli_si256::<4>(x));
+        x = _mm256_add_epi32(x, _mm256_slli_si256::<8>(x));
+        x = _mm256_add_epi32(x, _mm256_blend_epi32::<0xf0>(zero, _mm256_permutevar8x32_epi32(x, low_last)));
+        x = _mm256_add_epi32(x, total);
+        _mm256_storeu_si256(sp.add(k + 1) as *mut __m256i, x);
+        total = _mm256_permutevar8x32_epi32(x, last);
+        done = k + 8;
+    });
+    let mut s = sums[done];
+    for k in done..len {
+        s += pixels[k] as i32;
+        sums[k + 1] = s;
+    }
+    n
+}
+
+/// The AVX2 run pass applies: 8-bit pixels, a CPU with AVX2, rows short enough for 32-bit sums.
+fn use_avx2_runs<T: Pixel>(len: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && len > 0 && len < (1 << 23) && crate::simd::avx2()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = len;
+        false
+    }
 }
 
 /// The AVX-512 run pass applies: 8-bit pixels, a CPU with AVX-512F, rows short enough for
@@ -338,11 +435,15 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg
     if (MODE == MEAN || MODE == IMPORTANCE) && !T::IS_FLOAT || MODE == LATEST && unit {
         // integer sums from prefix sums (exact), the latest value from the run's last pixel
         #[cfg(target_arch = "x86_64")]
-        if unit && use_avx512_runs::<T>(pixels.len()) {
+        if unit && (use_avx512_runs::<T>(pixels.len()) || use_avx2_runs::<T>(pixels.len())) {
             // SAFETY: T is u8 (checked), so the cast views the same bytes; the CPU has AVX-512F
-            // (checked) and the scratch buffers are sized for the row
+            // or AVX2 (checked), the row is not empty and the scratch buffers are sized for it
             let bytes = unsafe { std::slice::from_raw_parts(pixels.as_ptr() as *const u8, pixels.len()) };
-            let runs = unsafe { unit_runs_u8_avx512(offsets, bytes, &mut scratch.starts, &mut scratch.sums8) };
+            let runs = if use_avx512_runs::<T>(pixels.len()) {
+                unsafe { unit_runs_u8_avx512(offsets, bytes, &mut scratch.starts, &mut scratch.sums8) }
+            } else {
+                unsafe { unit_runs_u8_avx2(offsets, bytes, &mut scratch.starts, &mut scratch.sums8) }
+            };
             let starts = &scratch.starts[..runs + 1];
             for j in 0..runs {
                 let (p, q) = (starts[j] as usize, starts[j + 1] as usize);
@@ -473,6 +574,48 @@ mod tests {
                 let mut s3 = vec![9u32; len + 17];
                 let n3 = run_starts_fast(&offsets, &mut s3);
                 assert_eq!(&s1[..=n1], &s3[..=n3], "len {len}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_avx2_run_passes_equal_the_scalar_ones() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !crate::simd::avx2() {
+                eprintln!("no AVX2 on this CPU: only the scalar pass runs here");
+                return;
+            }
+            let mut seed = 5u64;
+            let mut next = || {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (seed >> 33) as u32
+            };
+            for len in [1usize, 2, 7, 8, 9, 15, 16, 17, 31, 100, 820] {
+                for longest in [1u32, 3, 8, 20] {
+                    let mut offsets = Vec::with_capacity(len);
+                    let mut o = next() % 1000;
+                    while offsets.len() < len {
+                        o += 1 + next() % 3;
+                        for _ in 0..1 + next() % longest {
+                            offsets.push(o);
+                        }
+                    }
+                    offsets.truncate(len);
+                    let pixels: Vec<u8> = (0..len).map(|_| next() as u8).collect();
+                    let (mut s1, mut p1) = (vec![0u32; len + 17], vec![0i64; len + 1]);
+                    let n1 = unit_runs::<u8>(&offsets, &pixels, &mut s1, &mut p1);
+                    let (mut s2, mut p2) = (vec![7u32; len + 1], vec![7i32; len + 1]);
+                    // SAFETY: AVX2 is present (checked above), the row is not empty and the buffers are sized
+                    let n2 = unsafe { unit_runs_u8_avx2(&offsets, &pixels, &mut s2, &mut p2) };
+                    assert_eq!(n1, n2, "len {len}");
+                    assert_eq!(&s1[..=n1], &s2[..=n2], "len {len}");
+                    assert_eq!(p1, p2.iter().map(|&v| v as i64).collect::<Vec<_>>(), "len {len}");
+                    let mut s3 = vec![9u32; len + 1];
+                    // SAFETY: as above
+                    let n3 = unsafe { run_starts_avx2(&offsets, &mut s3, |_| {}) };
+                    assert_eq!(&s1[..=n1], &s3[..=n3], "len {len}");
+                }
             }
         }
     }
