@@ -529,9 +529,9 @@ def registration_cases(repeats, quick):
     return rows, tracker_row, sorted(tools)
 
 
-def amode_cases(repeats, quick):
-    """Echo detection of one 30 x 1500 int16 frame beside the same filters and peak search in
-    scipy.signal + numpy, and the whole RF-to-pose pipeline in frames per second."""
+def amode_setup():
+    """One 30 x 1500 int16 frame of the sample bone, echovox's peak and onset detectors and
+    their scipy.signal + numpy peers: (model, frame, det, onset, scipy_peak, scipy_onset)."""
     import scipy.signal as ss
     from echovox.demo.samples import sample_bone
     model = ev.SurfaceModel(*sample_bone())
@@ -597,6 +597,13 @@ def amode_cases(repeats, quick):
         depth = np.where(ok, (m + frac) * step, np.nan)
         return depth, conf, conf >= 6.0
 
+    return model, frame, det, onset, scipy_peak, scipy_onset
+
+
+def amode_cases(repeats, quick):
+    """Echo detection of one 30 x 1500 int16 frame beside the same filters and peak search in
+    scipy.signal + numpy, and the whole RF-to-pose pipeline in frames per second."""
+    model, frame, det, onset, scipy_peak, scipy_onset = amode_setup()
     ours_onset = onset.detect(frame)
     ref_depth, ref_conf, ref_valid = scipy_onset()
     onset_diff = float(np.nanmax(np.abs(ours_onset.depth - ref_depth)))
@@ -703,6 +710,29 @@ def memory_bandwidth() -> float:
     return 2 * a.nbytes / t / 1e9
 
 
+def simd_section(rounds: int) -> list[str]:
+    """The targets at the AVX2 level beside the best level the CPU has (benches/simd_levels.py's
+    cases, every level in turns in this process)."""
+    import simd_levels
+
+    lv = [x for x in ("avx2", ev.best_simd_level()) if x in ev.simd.LEVELS[:ev.simd.LEVELS.index(ev.best_simd_level()) + 1]]
+    lv = list(dict.fromkeys(lv))
+    rows, header = simd_levels.measure(rounds, lv)
+    return ["", "## Each target at the AVX2 level beside the best level", "",
+            f"`ECHOVOX_SIMD`'s levels set in-process, every level in turns ({header}); the best level here is "
+            f"{ev.best_simd_level()} (CPU features: {cpu_features()}). PLUS's figures are quoted from PLUS/IGSIO's C++",
+            "reconstructor on a 2-core AVX2 EPYC, one thread; scipy is timed in the same turns.", ""] + simd_levels.table(rows)
+
+
+def cpu_features() -> str:
+    """The SIMD features of this CPU that the engine's dispatch reads."""
+    try:
+        flags = next(line.split(":", 1)[1].split() for line in open("/proc/cpuinfo") if line.startswith("flags"))
+    except (OSError, StopIteration):
+        return "unknown"
+    return ", ".join(f for f in ("avx2", "fma", "avx512f", "avx512dq", "avx512bw", "avx512vl") if f in flags) or "none of AVX2 / AVX-512"
+
+
 def machine() -> str:
     cpu = platform.processor() or "unknown CPU"
     try:
@@ -714,7 +744,7 @@ def machine() -> str:
         pass
     return (f"{cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}; "
             f"Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
-            f"echovox {ev.__version__}")
+            f"echovox {ev.__version__}; SIMD: {cpu_features()}, engine level {ev.simd_level()}")
 
 
 def write_results(out: Path, lines: list[str]) -> None:
@@ -730,6 +760,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--quick", action="store_true", help="smaller inputs (a smoke run; does not write RESULTS.md)")
     ap.add_argument("--output", default=str(HERE / "RESULTS.md"))
+    ap.add_argument("--rounds-levels", type=int, default=9, help="turns of the per-SIMD-level table")
     args = ap.parse_args(argv)
     # A-mode and tracking first, in a fresh process: after the reconstruction cases (and Open3D's
     # OpenMP threads, which keep spinning after its calls) the 50-us detection call measured
@@ -926,6 +957,7 @@ def main(argv=None) -> int:
         "of a few hundred KiB) stay in the 2 MiB L2 cache, so insertion is bound by the instructions",
         "per pixel (index arithmetic, run detection), not by memory.",
     ]
+    lines += simd_section(args.rounds_levels)
     write_results(Path(args.output), lines)
     print(f"wrote {args.output}")
     return 0
