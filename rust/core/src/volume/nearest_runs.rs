@@ -538,6 +538,49 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg
 mod tests {
     use super::*;
 
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    /// Rows of `len` pixels: runs of random lengths (1 to `longest`) of increasing offsets, and
+    /// random pixel values.
+    fn random_row(seed: u64, len: usize, longest: u32) -> (Vec<u32>, Vec<u8>) {
+        let mut seed = seed;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 33) as u32
+        };
+        let mut offsets = Vec::with_capacity(len);
+        let mut o = next() % 1000;
+        while offsets.len() < len {
+            o += 1 + next() % 3;
+            for _ in 0..1 + next() % longest {
+                offsets.push(o);
+            }
+        }
+        offsets.truncate(len);
+        let pixels = (0..len).map(|_| next() as u8).collect();
+        (offsets, pixels)
+    }
+
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    /// Checks a vector run pass (`unit_runs_u8_*`) and run-start pass against the scalar ones
+    /// on rows of many lengths and run lengths.
+    fn same_runs(runs: impl Fn(&[u32], &[u8], &mut [u32], &mut [i32]) -> usize, starts: impl Fn(&[u32], &mut [u32]) -> usize) {
+        for (i, len) in [1usize, 2, 7, 8, 9, 15, 16, 17, 31, 32, 33, 100, 820].into_iter().enumerate() {
+            for longest in [1u32, 3, 8, 20] {
+                let (offsets, pixels) = random_row(3 + i as u64 * 31 + longest as u64, len, longest);
+                let (mut s1, mut p1) = (vec![0u32; len + 17], vec![0i64; len + 1]);
+                let n1 = unit_runs::<u8>(&offsets, &pixels, &mut s1, &mut p1);
+                let (mut s2, mut p2) = (vec![7u32; len + 17], vec![7i32; len + 1]);
+                let n2 = runs(&offsets, &pixels, &mut s2, &mut p2);
+                assert_eq!(n1, n2, "len {len}");
+                assert_eq!(&s1[..=n1], &s2[..=n2], "len {len}");
+                assert_eq!(p1, p2.iter().map(|&v| v as i64).collect::<Vec<_>>(), "len {len}");
+                let mut s3 = vec![9u32; len + 17];
+                let n3 = starts(&offsets, &mut s3);
+                assert_eq!(&s1[..=n1], &s3[..=n3], "len {len}");
+            }
+        }
+    }
+
     #[test]
     fn the_avx512_run_pass_equals_the_scalar_one() {
         #[cfg(target_arch = "x86_64")]
@@ -546,35 +589,8 @@ mod tests {
                 eprintln!("no AVX-512F on this CPU: only the scalar pass runs here");
                 return;
             }
-            let mut seed = 3u64;
-            let mut next = || {
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                (seed >> 33) as u32
-            };
-            for len in [1usize, 2, 15, 16, 17, 31, 32, 33, 100, 820] {
-                // runs of random lengths (1..8) of increasing offsets, and random pixels
-                let mut offsets = Vec::with_capacity(len);
-                let mut o = next() % 1000;
-                while offsets.len() < len {
-                    o += 1 + next() % 3;
-                    for _ in 0..1 + next() % 8 {
-                        offsets.push(o);
-                    }
-                }
-                offsets.truncate(len);
-                let pixels: Vec<u8> = (0..len).map(|_| next() as u8).collect();
-                let (mut s1, mut p1) = (vec![0u32; len + 17], vec![0i64; len + 1]);
-                let n1 = unit_runs::<u8>(&offsets, &pixels, &mut s1, &mut p1);
-                let (mut s2, mut p2) = (vec![7u32; len + 17], vec![7i32; len + 1]);
-                // SAFETY: AVX-512F is present (checked above) and the buffers are sized
-                let n2 = unsafe { unit_runs_u8_avx512(&offsets, &pixels, &mut s2, &mut p2) };
-                assert_eq!(n1, n2, "len {len}");
-                assert_eq!(&s1[..=n1], &s2[..=n2], "len {len}");
-                assert_eq!(p1, p2.iter().map(|&v| v as i64).collect::<Vec<_>>(), "len {len}");
-                let mut s3 = vec![9u32; len + 17];
-                let n3 = run_starts_fast(&offsets, &mut s3);
-                assert_eq!(&s1[..=n1], &s3[..=n3], "len {len}");
-            }
+            // SAFETY: AVX-512F is present (checked above) and the buffers are sized
+            same_runs(|o, p, s, q| unsafe { unit_runs_u8_avx512(o, p, s, q) }, run_starts_fast);
         }
     }
 
@@ -586,37 +602,8 @@ mod tests {
                 eprintln!("no AVX2 on this CPU: only the scalar pass runs here");
                 return;
             }
-            let mut seed = 5u64;
-            let mut next = || {
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                (seed >> 33) as u32
-            };
-            for len in [1usize, 2, 7, 8, 9, 15, 16, 17, 31, 100, 820] {
-                for longest in [1u32, 3, 8, 20] {
-                    let mut offsets = Vec::with_capacity(len);
-                    let mut o = next() % 1000;
-                    while offsets.len() < len {
-                        o += 1 + next() % 3;
-                        for _ in 0..1 + next() % longest {
-                            offsets.push(o);
-                        }
-                    }
-                    offsets.truncate(len);
-                    let pixels: Vec<u8> = (0..len).map(|_| next() as u8).collect();
-                    let (mut s1, mut p1) = (vec![0u32; len + 17], vec![0i64; len + 1]);
-                    let n1 = unit_runs::<u8>(&offsets, &pixels, &mut s1, &mut p1);
-                    let (mut s2, mut p2) = (vec![7u32; len + 1], vec![7i32; len + 1]);
-                    // SAFETY: AVX2 is present (checked above), the row is not empty and the buffers are sized
-                    let n2 = unsafe { unit_runs_u8_avx2(&offsets, &pixels, &mut s2, &mut p2) };
-                    assert_eq!(n1, n2, "len {len}");
-                    assert_eq!(&s1[..=n1], &s2[..=n2], "len {len}");
-                    assert_eq!(p1, p2.iter().map(|&v| v as i64).collect::<Vec<_>>(), "len {len}");
-                    let mut s3 = vec![9u32; len + 1];
-                    // SAFETY: as above
-                    let n3 = unsafe { run_starts_avx2(&offsets, &mut s3, |_| {}) };
-                    assert_eq!(&s1[..=n1], &s3[..=n3], "len {len}");
-                }
-            }
+            // SAFETY: AVX2 is present (checked above), the rows are not empty and the buffers are sized
+            same_runs(|o, p, s, q| unsafe { unit_runs_u8_avx2(o, p, s, q) }, |o, s| unsafe { run_starts_avx2(o, s, |_| {}) });
         }
     }
 }
