@@ -92,6 +92,8 @@ def _cases(d):
         (["amode-track", d / "rf", "--brace", d / "brace.json", "--mesh", d / "bone.stl", "--init-bone-to-brace", d / "fifteen.txt"], 2,
          "16 numbers"),
         (["amode-track", d / "rf"] + amode + ["--threshold", "high"], 2, "not a number"),
+        (["amode-track", d / "rf"] + amode + ["--relative", "1.5"], 2, "--relative must be a fraction"),
+        (["amode-track", d / "rf"] + amode + ["--history", "0"], 2, "history"),
         (["amode-track", d / "rf"] + amode + ["--output-dir", d / "afile" / "out"], 2, "is a file"),
         (["amode-track", d / "rf"] + amode + ["--quiet"], 2, "rf"),
         (["track", "--camera", d / "missing.yml", "--rig", rig, "--video", d / "v.avi"], 2, "does not exist"),

@@ -37,6 +37,10 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--method", choices=("onset", "peak"), default="onset", help="echo position (default onset)")
     p.add_argument("--envelope", choices=("rectified", "hilbert"), default="rectified")
     p.add_argument("--threshold", type=finite_float, default=6.0, help="least echo confidence (default 6)")
+    p.add_argument("--relative", type=finite_float, default=0.5,
+                   help="an echo's least confidence as a fraction of the recording's own level over --history frames "
+                        "(the frame's, or the line's if lower; default 0.5, 0 turns it off)")
+    p.add_argument("--history", type=positive_int, default=16, help="frames the recording's level is taken over (default 16)")
     p.add_argument("--offset", type=finite_float, default=0.0, help="mm added to every depth: the method's calibrated offset (default 0)")
     p.add_argument("--max-speed", type=finite_float, default=100.0, help="speed gate, mm/s (default 100)")
     p.add_argument("--kernel", choices=("l2", "huber", "tukey", "cauchy"), default="tukey", help="ICP's robust kernel (default tukey)")
@@ -79,8 +83,10 @@ def run(args: "argparse.Namespace") -> int:
         raise CliError(f"--output-dir {out} is a file")
     brace = amode.read_brace(args.brace, geometry=args.geometry)
     model = SurfaceModel.from_file(args.mesh)
+    if not 0.0 <= args.relative < 1.0:
+        raise CliError(f"--relative must be a fraction in [0, 1), got {args.relative}")
     det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method=args.method, windows=brace.windows, envelope=args.envelope,
-                             threshold=args.threshold, offset=args.offset)
+                             threshold=args.threshold, offset=args.offset, relative=args.relative, history=args.history)
     read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}
     csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
     summary = amode.track_recording(recording, brace, model, init, det, out_csv=csv_path, out_sequence=seq_path,
