@@ -201,10 +201,21 @@ def numpy_linear_mean(images, mats, origin, dims, spacing, mask=None):
     return np.floor(np.divide(total, weight, out=np.zeros(n), where=weight > 0) + 0.5).astype(images.dtype), weight
 
 
-# PLUS's C++ reconstructor on this machine kind, one thread, as quoted in the issue (ms per
-# 820 x 616 frame; not measured here unless ECHOVOX_PLUS_BIN is set, see plus_cases)
-PLUS_QUOTED = {"NN-MEAN": 3.45, "NN-LATE fan": 0.69, "LN-MAX": 25.5, "LN-MEAN fan": 5.6}
-PLUS_STICK_QUOTED = {0.5: 307.0, 0.2: 6100.0}
+# PLUS's C++ reconstructor, one thread, as the issues quote it (ms per 820 x 616 frame; not
+# measured here unless ECHOVOX_PLUS_BIN is set, see plus_cases): on the AVX-512 Xeon of the
+# reconstruction issue, and on the AVX2-only EPYC of issue 19; the figures of the machine kind
+# that matches this CPU are quoted
+PLUS_QUOTED_AVX512 = {"NN-MEAN": 3.45, "NN-LATE fan": 0.69, "LN-MAX": 25.5, "LN-MEAN fan": 5.6}
+PLUS_STICK_QUOTED_AVX512 = {0.5: 307.0, 0.2: 6100.0}
+PLUS_QUOTED_AVX2 = {"NN-MEAN": 7.01, "NN-LATE fan": 1.71, "LN-MAX": 50.2, "LN-MEAN fan": 13.6}
+PLUS_STICK_QUOTED_AVX2 = {0.5: 681.0}
+
+
+def plus_quoted():
+    """(per-frame figures, STICK figures, the machine they were measured on) for this CPU."""
+    if "avx512f" in cpu_features():
+        return PLUS_QUOTED_AVX512, PLUS_STICK_QUOTED_AVX512, "an Intel Xeon with AVX-512 (2 cores)"
+    return PLUS_QUOTED_AVX2, PLUS_STICK_QUOTED_AVX2, "a 2-core AMD EPYC with AVX2 and no AVX-512"
 TRUS_FAN = dict(origin=(380, 20), angles_deg=(-45, 45), radius_start=120, radius_stop=360)
 TRUS_CLIP = (192, 16, 420, 580)
 
@@ -278,7 +289,7 @@ def reconstruction_cases(repeats, quick):
                     t0 = time.perf_counter()
                     live.insert_many(images, mats)
                     return time.perf_counter() - t0
-                quoted = PLUS_QUOTED.get(name) if threads == 1 else None
+                quoted = plus_quoted()[0].get(name) if threads == 1 else None
                 rows.append(dict(
                     case=f"{name} {'PLUS-compatible' if plus else 'double'}, {threads} thread{'s' if threads > 1 else ''}",
                     pixels=pixels, sweep=t_sweep, peer=peer_time, diff=diff, sample=live_sample, quoted=quoted))
@@ -326,8 +337,8 @@ def stick_cases(repeats, quick):
                                   f"{dims[0]}x{dims[1]}x{dims[2]} voxels, {threads} thread{'s' if threads > 1 else ''}", sp=sp))
     for r, times in zip(rows, round_robin(samplers, max(repeats, 15))):
         t = statistics.median(times)
-        quoted = PLUS_STICK_QUOTED[r.pop("sp")]
-        r.update(ours=t, plus=f"{quoted:.0f} ms ({quoted / 1e3 / t:.1f}x)")
+        quoted = plus_quoted()[1].get(r.pop("sp"))
+        r.update(ours=t, plus=f"{quoted:.0f} ms ({quoted / 1e3 / t:.1f}x)" if quoted else "-")
     return rows
 
 
@@ -711,17 +722,20 @@ def memory_bandwidth() -> float:
 
 
 def simd_section(rounds: int) -> list[str]:
-    """The targets at the AVX2 level beside the best level the CPU has (benches/simd_levels.py's
-    cases, every level in turns in this process)."""
-    import simd_levels
+    """The targets at the AVX2 level beside the best level the CPU has: benches/simd_levels.py's
+    cases, every level in turns, in a process of their own (in this one, the threads OpenCV and
+    the peers leave spinning took the multithreaded cases to twice their time)."""
+    import subprocess
 
-    lv = [x for x in ("avx2", ev.best_simd_level()) if x in ev.simd.LEVELS[:ev.simd.LEVELS.index(ev.best_simd_level()) + 1]]
-    lv = list(dict.fromkeys(lv))
-    rows, header = simd_levels.measure(rounds, lv)
+    levels = list(dict.fromkeys(["avx2", ev.best_simd_level()])) if ev.best_simd_level() != "scalar" else ["scalar"]
+    run = subprocess.run([sys.executable, str(HERE / "simd_levels.py"), "--rounds", str(rounds), "--levels", ",".join(levels)],
+                         capture_output=True, text=True, check=True)
+    header, *table = run.stdout.strip().splitlines()
     return ["", "## Each target at the AVX2 level beside the best level", "",
-            f"`ECHOVOX_SIMD`'s levels set in-process, every level in turns ({header}); the best level here is "
-            f"{ev.best_simd_level()} (CPU features: {cpu_features()}). PLUS's figures are quoted from PLUS/IGSIO's C++",
-            "reconstructor on a 2-core AVX2 EPYC, one thread; scipy is timed in the same turns.", ""] + simd_levels.table(rows)
+            f"`python benches/simd_levels.py --levels {','.join(levels)}` run by compare.py in a process of its own: `ECHOVOX_SIMD`'s",
+            f"levels set in-process, every level in turns ({header}); the best level here is {ev.best_simd_level()} (CPU features:",
+            f"{cpu_features()}). PLUS's figures are quoted from PLUS/IGSIO's C++ reconstructor on a 2-core AVX2 EPYC, one",
+            "thread; scipy is timed in the same turns.", ""] + table
 
 
 def cpu_features() -> str:
@@ -762,7 +776,10 @@ def main(argv=None) -> int:
     ap.add_argument("--output", default=str(HERE / "RESULTS.md"))
     ap.add_argument("--rounds-levels", type=int, default=9, help="turns of the per-SIMD-level table")
     args = ap.parse_args(argv)
-    # A-mode and tracking first, in a fresh process: after the reconstruction cases (and Open3D's
+    # the per-level table first, in a process of its own started before this one has any thread
+    # that could spin (OpenCV's and the peers' took the multithreaded cases to twice their time)
+    simd_lines = [] if args.quick else simd_section(args.rounds_levels)
+    # A-mode and tracking next, in a fresh process: after the reconstruction cases (and Open3D's
     # OpenMP threads, which keep spinning after its calls) the 50-us detection call measured
     # 30-50% slower, the peers less so
     detect_rows, pipe_row = amode_cases(args.repeats, args.quick)
@@ -833,8 +850,8 @@ def main(argv=None) -> int:
         "maps all pixels of a frame at once and accumulates with np.bincount (MEAN) or fancy",
         "assignment (LATEST); the agreement column compares it with echovox's double-precision path.",
         "",
-        "The PLUS column is the figure the issue quotes for PLUS's C++ reconstructor on this machine",
-        "kind (one thread), and in brackets how many times faster echovox's one-thread per-frame time",
+        f"The PLUS column is the figure the issues quote for PLUS's C++ reconstructor on {plus_quoted()[2]}",
+        "(this CPU's kind; one thread), and in brackets how many times faster echovox's one-thread per-frame time",
         "is. PLUS itself was not run in this process"
         + (": see the side-by-side table below." if plus_rows else " (set ECHOVOX_PLUS_BIN to the folder of PLUS's VolumeReconstructor to add a side-by-side run)."),
         "",
@@ -957,7 +974,7 @@ def main(argv=None) -> int:
         "of a few hundred KiB) stay in the 2 MiB L2 cache, so insertion is bound by the instructions",
         "per pixel (index arithmetic, run detection), not by memory.",
     ]
-    lines += simd_section(args.rounds_levels)
+    lines += simd_lines
     write_results(Path(args.output), lines)
     print(f"wrote {args.output}")
     return 0

@@ -25,8 +25,8 @@ import echovox as ev  # noqa: E402
 from echovox import _core  # noqa: E402
 
 #: PLUS/IGSIO's C++ reconstructor, one thread, ms per 820 x 616 frame, on the AVX2-only EPYC
-PLUS_AVX2 = {"NN-MEAN": 7.01, "LN-MAX": 50.2, "NN-LATE fan": 1.71, "LN-MEAN fan": 13.6}
-PLUS_STICK_AVX2 = 681.0  # ms, STICK (9, 1) at 0.5 mm
+PLUS_AVX2 = compare.PLUS_QUOTED_AVX2
+PLUS_STICK_AVX2 = compare.PLUS_STICK_QUOTED_AVX2[0.5]  # ms, STICK (9, 1) at 0.5 mm
 #: echo detection calls per turn (one call is too short to time alone between the long cases)
 BURST = 20
 
@@ -85,6 +85,9 @@ def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dic
     for level in lv:
         def resample_sample(level=level):
             _core.set_simd_level(level)
+            # the second of two calls: the first after another case pays the page faults of a
+            # fresh 128 MB output (30-80 ms here, with the machine's memory state), as scipy's does
+            ev.resample_poses(t, poses, q, max_gap=1.0)
             t0 = time.perf_counter()
             ev.resample_poses(t, poses, q, max_gap=1.0)
             return time.perf_counter() - t0
@@ -93,6 +96,7 @@ def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dic
         resample_rows.append(rows[-1])
 
     def scipy_resample():
+        compare.scipy_resample(t, poses, q)
         t0 = time.perf_counter()
         compare.scipy_resample(t, poses, q)
         return time.perf_counter() - t0
@@ -142,8 +146,12 @@ def table(rows: list[dict]) -> list[str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=15)
+    ap.add_argument("--levels", help="comma-separated levels to run (default: every level the CPU has)")
     args = ap.parse_args()
-    rows, header = measure(args.rounds)
+    chosen = args.levels.split(",") if args.levels else None
+    if chosen and any(x not in levels() for x in chosen):
+        ap.error(f"--levels must be among {', '.join(levels())} on this CPU")
+    rows, header = measure(args.rounds, chosen)
     print(header)
     print("\n".join(table(rows)))
     return 0
