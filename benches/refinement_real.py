@@ -121,52 +121,21 @@ def _pnp(cam, layout: dict, corners: dict):
     return r.ravel(), t.ravel(), cv2.projectPoints(obj, r, t, cam.matrix, cam.distortion)[0].reshape(-1, 2) - pts
 
 
-def _layout(params: np.ndarray, others: list, size: float = 20.0) -> dict:
-    import cv2
-
-    h = size / 2
-    local = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], float)
-    out = {0: local}
-    for j, i in enumerate(others):
-        out[i] = (cv2.Rodrigues(params[6 * j:6 * j + 3])[0] @ local.T).T + params[6 * j + 3:6 * j + 6]
-    return out
-
-
-def _bundle_adjust(cam, start: np.ndarray, others: list, frames: list) -> np.ndarray:
-    """The markers' poses in marker 0's frame that fit these frames' corners best (every frame's
-    pose free too): the rig's layout as one would adjust it on this refinement's corners."""
-    import cv2
-    from scipy.optimize import least_squares
-
-    n = len(start)
-    views = [_pnp(cam, _layout(start, others), f)[:2] for f in frames]
-    x0 = np.concatenate([start] + [np.concatenate(v) for v in views])
-
-    def residuals(x):
-        lay = _layout(x[:n], others)
-        out = []
-        for k, f in enumerate(frames):
-            r, t = x[n + 6 * k:n + 6 * k + 3], x[n + 6 * k + 3:n + 6 * k + 6]
-            out += [(cv2.projectPoints(lay[i], r, t, cam.matrix, cam.distortion)[0].reshape(-1, 2) - c).ravel() for i, c in f.items() if i in lay]
-        return np.concatenate(out)
-
-    return least_squares(residuals, x0, x_scale="jac").x[:n]
-
-
 def dodecapen_held_out(refine: str) -> dict:
-    """Each frame against a layout bundle-adjusted on the other 11 frames' corners of the same
-    refinement (the rig as a user would calibrate it with that refinement): the reprojection RMS
-    of the held-out frames' corners after PnP, markers seen only in the held-out frame left out."""
-    import cv2
+    """Each frame against a layout adjusted (`echovox.tracking.adjust_rig`, marker 0 fixed) on
+    the other 11 frames' corners of the same refinement (the rig as a user would calibrate it
+    with that refinement): the reprojection RMS of the held-out frames' corners after PnP,
+    markers seen only in the held-out frame left out."""
+    from echovox.tracking import MarkerRig, adjust_rig
 
     cam, poses, found = _dodecapen_corners(refine)
-    others = sorted(int(k) for k in poses if int(k) != 0)
-    start = np.concatenate([np.concatenate([cv2.Rodrigues(np.array(poses[str(i)]["R"]))[0].ravel(), poses[str(i)]["t"]]) for i in others])
+    local = np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]], float)
+    rig = MarkerRig("dodecapen", {int(k): (np.array(v["R"]) @ local.T).T + np.array(v["t"]) for k, v in poses.items()}, "DICT_6X6_250")
     e = []
     for k, f in enumerate(found):
         rest = found[:k] + found[k + 1:]
-        seen = {i for g in rest for i in g} | {0}
-        lay = _layout(_bundle_adjust(cam, start, others, rest), others)
+        seen = {i for g in rest for i in g}
+        lay = adjust_rig(rig, cam, rest, fixed=0).rig.markers
         e.append(_pnp(cam, lay, {i: c for i, c in f.items() if i in seen})[2])
     e = np.concatenate(e)
     return {"rms": float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))), "corners": len(e)}
