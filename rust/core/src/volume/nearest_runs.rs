@@ -290,30 +290,24 @@ unsafe fn unit_runs_u8_avx2(offsets: &[u32], pixels: &[u8], starts: &mut [u32], 
     n
 }
 
-/// The AVX2 run pass applies: 8-bit pixels, a CPU with AVX2, rows short enough for 32-bit sums.
-fn use_avx2_runs<T: Pixel>(len: usize) -> bool {
+/// Which vector run pass applies to a row of `len` pixels of type T: 8-bit pixels in a non-empty
+/// row short enough for 32-bit sums, on a CPU with AVX-512F (`Some(true)`) or AVX2
+/// (`Some(false)`); None otherwise.
+fn vector_runs<T: Pixel>(len: usize) -> Option<bool> {
     #[cfg(target_arch = "x86_64")]
     {
-        std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && len > 0 && len < (1 << 23) && crate::simd::avx2()
+        if std::any::TypeId::of::<T>() != std::any::TypeId::of::<u8>() || len == 0 || len >= (1 << 23) {
+            return None;
+        }
+        if crate::simd::avx512f() {
+            return Some(true);
+        }
+        crate::simd::avx2().then_some(false)
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
         let _ = len;
-        false
-    }
-}
-
-/// The AVX-512 run pass applies: 8-bit pixels, a CPU with AVX-512F, rows short enough for
-/// 32-bit sums.
-fn use_avx512_runs<T: Pixel>(len: usize) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && len < (1 << 23) && crate::simd::avx512f()
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = len;
-        false
+        None
     }
 }
 
@@ -435,11 +429,11 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg
     if (MODE == MEAN || MODE == IMPORTANCE) && !T::IS_FLOAT || MODE == LATEST && unit {
         // integer sums from prefix sums (exact), the latest value from the run's last pixel
         #[cfg(target_arch = "x86_64")]
-        if unit && (use_avx512_runs::<T>(pixels.len()) || use_avx2_runs::<T>(pixels.len())) {
+        if let Some(avx512) = vector_runs::<T>(pixels.len()).filter(|_| unit) {
             // SAFETY: T is u8 (checked), so the cast views the same bytes; the CPU has AVX-512F
             // or AVX2 (checked), the row is not empty and the scratch buffers are sized for it
             let bytes = unsafe { std::slice::from_raw_parts(pixels.as_ptr() as *const u8, pixels.len()) };
-            let runs = if use_avx512_runs::<T>(pixels.len()) {
+            let runs = if avx512 {
                 unsafe { unit_runs_u8_avx512(offsets, bytes, &mut scratch.starts, &mut scratch.sums8) }
             } else {
                 unsafe { unit_runs_u8_avx2(offsets, bytes, &mut scratch.starts, &mut scratch.sums8) }
