@@ -6,8 +6,8 @@ from .bone_tracker import STATUSES, BoneTracker, TrackState, TrackStates, anatom
 from .icp import KERNELS, IcpResult, icp
 from .prereg import LandmarkCandidate, StartCandidate, landmark_preregister, multistart_icp, region_points
 from .rigid import RigidRegistration, rigid_register
-from .surface import ClosestPoints, NearestVertices, RayHits, SurfaceModel
+from .surface import BandStats, ClosestPoints, NearestVertices, RayHits, SurfaceModel
 
-__all__ = ["SurfaceModel", "ClosestPoints", "NearestVertices", "RayHits", "rigid_register", "RigidRegistration", "icp", "IcpResult",
+__all__ = ["SurfaceModel", "BandStats", "ClosestPoints", "NearestVertices", "RayHits", "rigid_register", "RigidRegistration", "icp", "IcpResult",
            "KERNELS", "landmark_preregister", "LandmarkCandidate", "multistart_icp", "StartCandidate", "region_points", "BoneTracker",
            "TrackState", "TrackStates", "STATUSES", "anatomical_frame"]

@@ -13,7 +13,7 @@ from .._checks import as_float_array
 from .._repr import summarised
 from .._checks import ArrayLike, PathLike
 
-__all__ = ["SurfaceModel", "ClosestPoints", "NearestVertices", "RayHits", "FACE", "EDGE", "VERTEX"]
+__all__ = ["SurfaceModel", "ClosestPoints", "NearestVertices", "RayHits", "BandStats", "FACE", "EDGE", "VERTEX"]
 
 #: values of ``ClosestPoints.feature``
 FACE, EDGE, VERTEX = 0, 1, 2
@@ -76,16 +76,56 @@ class RayHits:
     found: np.ndarray
 
 
+@summarised
+@dataclass(frozen=True)
+class BandStats:
+    """What a model's narrow band holds (see :class:`SurfaceModel`): its settings (``reach``,
+    ``cell`` in mm, ``memory_limit`` in bytes), its blocks of 8 x 8 x 8 cells (``blocks`` in all,
+    ``blocks_built`` so far, ``blocks_over_budget`` built but not kept for the memory limit),
+    the ``cells`` of the built blocks within the band, the triangles they list
+    (``candidates`` in all, ``max_candidates`` in one cell) and the ``bytes`` they take."""
+
+    reach: float
+    cell: float
+    memory_limit: int
+    blocks: int
+    blocks_built: int
+    blocks_over_budget: int
+    cells: int
+    candidates: int
+    max_candidates: int
+    bytes: int
+
+    @property
+    def mean_candidates(self) -> float:
+        """Triangles listed per cell, on average."""
+        return self.candidates / self.cells if self.cells else 0.0
+
+
+#: The narrow band's default memory limit, bytes.
+BAND_MEMORY = 1 << 30
+
+
 class SurfaceModel:
-    """A triangle mesh kept in Rust for exact closest-point queries (a parry BVH over the
-    triangles), built once and queried many times.
+    """A triangle mesh kept in Rust for exact closest-point queries, built once and queried many
+    times.
 
     ``vertices`` (N, 3) in mm, ``faces`` (M, 3) vertex indices, wound consistently (outward
     normals for a closed bone model: distances are then negative inside the bone). Vertices at
     the same position are merged for the normals; triangles without area are left out of the
-    queries and counted in ``degenerate_triangles``."""
+    queries and counted in ``degenerate_triangles``.
 
-    def __init__(self, vertices: ArrayLike, faces: ArrayLike):
+    Closest points come from a narrow band around the surface: cubic cells of ``band_cell`` mm
+    (default: the mesh's mean edge length) covering every point within ``band`` mm of the
+    surface, each listing the few triangles that can be closest to some point in it; a query
+    is one cell lookup and exact tests of those triangles (most ruled out by a bound stored with
+    each). Points outside the band, and every point with ``band=None``, descend a BVH over the
+    triangles (parry's). Both give the same answer bit for bit. The band is built block by block
+    (8 x 8 x 8 cells) where queries first reach it, or all at once by :meth:`build_band`, and
+    keeps at most ``band_memory`` bytes (blocks beyond it are answered by the BVH)."""
+
+    def __init__(self, vertices: ArrayLike, faces: ArrayLike, band: float | None = 5.0, band_cell: float | None = None,
+                 band_memory: int = BAND_MEMORY):
         v = as_float_array(vertices, "vertices", ndim=2)
         if v.shape[1:] != (3,):
             raise ValueError(f"vertices must have shape (N, 3), got {v.shape}")
@@ -99,17 +139,18 @@ class SurfaceModel:
             raise ValueError(f"faces must have shape (M, 3), got {f.shape}")
         if len(f) and (f.min() < 0 or f.max() >= len(v)):
             raise ValueError(f"faces must index vertices 0..{len(v) - 1}, got values {f.min()}..{f.max()}")
-        self._core = _core.SurfaceModel(v, np.ascontiguousarray(f, dtype=np.uint32))
+        self._core = _core.SurfaceModel(v, np.ascontiguousarray(f, dtype=np.uint32), _band_options(band, band_cell, band_memory, len(f)))
         self.vertices = v
         self.faces = f.astype(np.int64)
 
     @classmethod
-    def from_file(cls, path: PathLike) -> "SurfaceModel":
-        """The model of a mesh file (STL ascii or binary, PLY, OBJ; see echovox.io.read_mesh)."""
+    def from_file(cls, path: PathLike, band: float | None = 5.0, band_cell: float | None = None, band_memory: int = BAND_MEMORY) -> "SurfaceModel":
+        """The model of a mesh file (STL ascii or binary, PLY, OBJ; see echovox.io.read_mesh);
+        the band settings as for the constructor."""
         from ..io.mesh import read_mesh
 
         mesh = read_mesh(path)
-        model = cls(mesh.vertices, mesh.faces)
+        model = cls(mesh.vertices, mesh.faces, band=band, band_cell=band_cell, band_memory=band_memory)
         model.path = os.fspath(path)
         return model
 
@@ -134,6 +175,20 @@ class SurfaceModel:
     def has_surface(self) -> bool:
         """Whether the model has triangles (False for one made :meth:`from_points`)."""
         return self._core.has_surface
+
+    def build_band(self) -> BandStats | None:
+        """Builds the whole narrow band now, on all cores (GIL released), rather than block by
+        block as queries reach it; what it holds, or None for a model without a band."""
+        return self._band_stats(self._core.build_band())
+
+    @property
+    def band_stats(self) -> BandStats | None:
+        """What the band's blocks built so far hold, or None for a model without a band."""
+        return self._band_stats(self._core.band_stats)
+
+    def _band_stats(self, counts) -> BandStats | None:
+        options = self._core.band_options
+        return None if counts is None or options is None else BandStats(*options, *counts)
 
     @functools.cached_property
     def distinct_vertices(self) -> np.ndarray:
@@ -176,6 +231,24 @@ class SurfaceModel:
 
     def __repr__(self) -> str:
         return f"SurfaceModel({len(self.vertices)} vertices, {len(self.faces)} triangles)"
+
+
+def _band_options(band, cell, memory, n_faces) -> tuple[float, float, int] | None:
+    """The engine's (reach, cell or 0 for the mean edge, memory limit), checked."""
+    if band is None or n_faces == 0:
+        return None
+    try:
+        reach = float(band)
+        size = 0.0 if cell is None else float(cell)
+    except (TypeError, ValueError):
+        raise TypeError(f"band and band_cell must be numbers (mm) or None, got {band!r} and {cell!r}") from None
+    if not (np.isfinite(reach) and reach >= 0):
+        raise ValueError(f"band must be a finite distance >= 0 mm or None, got {band!r}")
+    if cell is not None and not (np.isfinite(size) and size > 0):
+        raise ValueError(f"band_cell must be a finite size > 0 mm or None, got {cell!r}")
+    if isinstance(memory, bool) or not isinstance(memory, (int, np.integer)) or memory < 0:
+        raise ValueError(f"band_memory must be a number of bytes >= 0, got {memory!r}")
+    return reach, size, int(memory)
 
 
 def _rows(points, name: str) -> tuple[np.ndarray, bool]:

@@ -1,6 +1,7 @@
 //! Bindings of echovox_core::spatial: the surface model.
 
 use echovox_core::register::icp::{self, Correspondence, IcpOptions, Kernel, Stop};
+use echovox_core::spatial::band::{BandOptions, BandStats};
 use echovox_core::spatial::surface::SurfaceModel;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
@@ -32,15 +33,45 @@ pub(crate) fn points_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<V
 
 #[pymethods]
 impl PySurfaceModel {
+    /// `band`: (reach mm, cell mm or 0 for the model's mean edge length, memory limit bytes),
+    /// or None for no narrow band.
     #[new]
-    fn new(py: Python<'_>, vertices: PyReadonlyArray2<'_, f64>, faces: PyReadonlyArray2<'_, u32>) -> PyResult<Self> {
+    #[pyo3(signature = (vertices, faces, band=None))]
+    fn new(py: Python<'_>, vertices: PyReadonlyArray2<'_, f64>, faces: PyReadonlyArray2<'_, u32>, band: Option<(f64, f64, usize)>) -> PyResult<Self> {
         let v = points_of(&vertices, "vertices")?;
         if faces.shape()[1] != 3 {
             return Err(PyValueError::new_err(format!("faces must have shape (M, 3), got {:?}", faces.shape())));
         }
         let f: Vec<[u32; 3]> = slice_of(&faces, "faces")?.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-        let inner = py.detach(|| SurfaceModel::new(&v, &f)).map_err(value_error)?;
+        let mut inner = py.detach(|| SurfaceModel::new(&v, &f)).map_err(value_error)?;
+        if let Some((reach, cell, memory_limit)) = band {
+            let cell = if cell > 0.0 { cell } else { inner.mean_edge() };
+            inner.set_band(Some(BandOptions { reach, cell, memory_limit })).map_err(value_error)?;
+        }
         Ok(PySurfaceModel { inner })
+    }
+
+    /// The band's (reach, cell, memory limit), or None.
+    #[getter]
+    fn band_options(&self) -> Option<(f64, f64, usize)> {
+        self.inner.band_options().map(|o| (o.reach, o.cell, o.memory_limit))
+    }
+
+    /// Builds the whole band now (all cores); its stats (see `band_stats`), None without a band.
+    fn build_band(&self, py: Python<'_>) -> Option<StatsTuple> {
+        py.detach(|| self.inner.build_band()).map(stats_tuple)
+    }
+
+    /// (blocks, blocks built, blocks over budget, cells, candidates, max candidates, bytes) of
+    /// the blocks built so far, or None without a band.
+    #[getter]
+    fn band_stats(&self) -> Option<StatsTuple> {
+        self.inner.band_stats().map(stats_tuple)
+    }
+
+    #[getter]
+    fn mean_edge(&self) -> f64 {
+        self.inner.mean_edge()
     }
 
     /// A model of a point cloud with normals (no triangles).
@@ -59,11 +90,13 @@ impl PySurfaceModel {
     /// (points, signed distances, triangles (-1: none), features (0 face, 1 edge, 2 vertex,
     /// -1 none), normals, found, smooth normals)
     #[allow(clippy::type_complexity)]
+    #[pyo3(signature = (points, max_distance, use_band=true))]
     fn closest_points<'py>(
         &self,
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f64>,
         max_distance: f64,
+        use_band: bool,
     ) -> PyResult<(
         Rows<'py>,
         Col<'py, f64>,
@@ -74,7 +107,7 @@ impl PySurfaceModel {
         Rows<'py>,
     )> {
         let p = points_of(&points, "points")?;
-        let found = py.detach(|| self.inner.closest_many(&p, max_distance)).map_err(value_error)?;
+        let found = py.detach(|| self.inner.closest_many(&p, max_distance, use_band)).map_err(value_error)?;
         let n = found.len();
         let (mut q, mut d, mut t, mut f, mut nn, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![-1i8; n], vec![f64::NAN; 3 * n], vec![false; n]);
         let mut sn = vec![f64::NAN; 3 * n];
@@ -171,6 +204,12 @@ impl PySurfaceModel {
     fn n_vertices(&self) -> usize {
         self.inner.n_vertices()
     }
+}
+
+type StatsTuple = (usize, usize, usize, usize, usize, usize, usize);
+
+fn stats_tuple(s: BandStats) -> StatsTuple {
+    (s.blocks, s.blocks_built, s.blocks_over_budget, s.cells, s.candidates, s.max_candidates, s.bytes)
 }
 
 /// The ICP options as Python passes them: (max_iterations, max_distance, kernel, kernel_scale,

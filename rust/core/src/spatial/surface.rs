@@ -9,10 +9,12 @@
 //! Vertices at exactly the same position count as one for the normals (STL files repeat each
 //! vertex for every triangle). Triangles of zero area are left out of the queries and counted.
 
+use super::band::{closest_by_tree, Band, BandOptions, BandStats};
+use super::triangle::{Location, Triangle};
 use crate::error::{CoreError, Result};
 use parry3d_f64::math::Vector;
-use parry3d_f64::query::{PointQueryWithLocation, Ray, RayCast, RayCullingMode};
-use parry3d_f64::shape::{TriMesh, TriMeshFlags, TrianglePointLocation};
+use parry3d_f64::query::{Ray, RayCast, RayCullingMode};
+use parry3d_f64::shape::{TriMesh, TriMeshFlags};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -74,6 +76,10 @@ pub struct NearestVertex {
 pub struct SurfaceModel {
     /// the triangles (None for a point cloud)
     mesh: Option<TriMesh>,
+    /// the triangles of `mesh`, ready for the exact closest-point test
+    tris: Vec<Triangle>,
+    /// the narrow band of cells over the surface (None: every query descends the BVH)
+    band: Option<Band>,
     /// distinct vertex positions, and for each the first input vertex there
     tree: ImmutableKdTree<f64, 3>,
     positions: Vec<[f64; 3]>,
@@ -82,16 +88,26 @@ pub struct SurfaceModel {
     ids: Vec<u32>,
     /// per input triangle: unit face normal, and the pseudo-normals of its edges AB, BC, CA
     face_normals: Vec<[f64; 3]>,
-    edge_normals: Vec<[[f64; 3]; 3]>,
     /// per input vertex: the angle-weighted pseudo-normal of its position
     vertex_normals: Vec<[f64; 3]>,
-    /// per input triangle and corner: the normal the smooth surface has there (see `new`)
-    corner_normals: Vec<[[f64; 3]; 3]>,
+    /// per triangle of `mesh` (in its order, the order of `tris`): the normals a closest point
+    /// needs, together in memory
+    part_normals: Vec<PartNormals>,
     degenerate: usize,
     n_vertices: usize,
 }
 
 type V = [f64; 3];
+
+/// The normals of one triangle: its face, its edges AB, BC, CA, its corners' pseudo-normals and
+/// its corners' smooth-surface normals.
+#[derive(Clone, Copy, Debug)]
+struct PartNormals {
+    face: V,
+    edges: [V; 3],
+    vertices: [V; 3],
+    corners: [V; 3],
+}
 
 fn sub(a: V, b: V) -> V {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
@@ -144,6 +160,54 @@ fn vertex_tree(vertices: &[V], merged: &[u32], distinct: usize) -> Result<(Vec<V
     Ok((positions, first_vertex, tree))
 }
 
+/// Sorts `items` along a Morton curve of their positions (ties by item).
+fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V) {
+    let at: Vec<V> = items.iter().map(|&t| position(t)).collect();
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in &at {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let span = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max).max(1e-300);
+    let spread = |mut x: u64| {
+        // 21 bits to every third bit of 63
+        x &= 0x1f_ffff;
+        x = (x | x << 32) & 0x1f00000000ffff;
+        x = (x | x << 16) & 0x1f0000ff0000ff;
+        x = (x | x << 8) & 0x100f00f00f00f00f;
+        x = (x | x << 4) & 0x10c30c30c30c30c3;
+        (x | x << 2) & 0x1249249249249249
+    };
+    let mut keyed: Vec<(u64, u32)> = items
+        .iter()
+        .zip(&at)
+        .map(|(&t, p)| {
+            let q = |k: usize| (((p[k] - lo[k]) / span) * 2_097_151.0) as u64;
+            (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, t)
+        })
+        .collect();
+    keyed.sort_unstable();
+    for (slot, (_, t)) in items.iter_mut().zip(keyed) {
+        *slot = t;
+    }
+}
+
+/// The corner normals of the triangle `p` interpolated at `point` (on it), barycentrically.
+fn interpolated_normal(p: &[V; 3], corners: &[V; 3], point: V) -> V {
+    let (e0, e1, e2) = (sub(p[1], p[0]), sub(p[2], p[0]), sub(point, p[0]));
+    let (d00, d01, d11, d20, d21) = (dot(e0, e0), dot(e0, e1), dot(e1, e1), dot(e2, e0), dot(e2, e1));
+    let den = d00 * d11 - d01 * d01;
+    let (v, w) = ((d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den);
+    let u = 1.0 - v - w;
+    let mut n = [0.0; 3];
+    for (k, b) in [u, v, w].into_iter().enumerate() {
+        add_scaled(&mut n, corners[k], b.clamp(0.0, 1.0));
+    }
+    unit(n)
+}
+
 impl SurfaceModel {
     /// Builds the model from vertices and triangles (indices into `vertices`).
     pub fn new(vertices: &[V], faces: &[[u32; 3]]) -> Result<Self> {
@@ -184,19 +248,19 @@ impl SurfaceModel {
         if kept.is_empty() {
             return Err(CoreError::new(format!("the mesh has no triangle of positive area ({} faces given)", faces.len())));
         }
-        let edge_normals = faces
+        let edge_normals: Vec<[V; 3]> = faces
             .iter()
             .map(|f| {
                 let m = f.map(|k| merged[k as usize]);
                 std::array::from_fn(|k| unit(*edges.get(&(m[k].min(m[(k + 1) % 3]), m[k].max(m[(k + 1) % 3]))).unwrap_or(&[0.0; 3])))
             })
             .collect();
-        let vertex_normals = merged.iter().map(|&m| unit(by_position[m as usize])).collect();
+        let vertex_normals: Vec<V> = merged.iter().map(|&m| unit(by_position[m as usize])).collect();
         // each corner's normal for the smooth surface: the angle-weighted normals of the
         // triangles there within the crease angle of this one's (so that a box's flat faces
         // stay flat, while a smooth bone's normals vary smoothly across its triangles)
         let cos_crease = CREASE.cos();
-        let corner_normals = faces
+        let corner_normals: Vec<[V; 3]> = faces
             .iter()
             .enumerate()
             .map(|(t, f)| {
@@ -213,19 +277,39 @@ impl SurfaceModel {
             .collect();
         let (positions, first_vertex, tree) = vertex_tree(vertices, &merged, distinct)?;
         let points: Vec<Vector> = vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
+        // the triangles in space-filling-curve order of their centres, so that neighbours
+        // (a band cell's candidates, a BVH leaf's) lie near each other in memory
+        let mut kept = kept;
+        morton_order(&mut kept, |t| {
+            let f = faces[t as usize];
+            std::array::from_fn(|k| (vertices[f[0] as usize][k] + vertices[f[1] as usize][k] + vertices[f[2] as usize][k]) / 3.0)
+        });
         let indices: Vec<[u32; 3]> = kept.iter().map(|&t| faces[t as usize]).collect();
+        let indices_kept = indices.clone();
+        let tris = indices.iter().map(|f| Triangle::new(vertices[f[0] as usize], vertices[f[1] as usize], vertices[f[2] as usize])).collect();
         let mesh = TriMesh::with_flags(points, indices, TriMeshFlags::empty()).map_err(|e| CoreError::new(format!("cannot build the surface: {e:?}")))?;
+        let part_normals = kept
+            .iter()
+            .zip(&indices_kept)
+            .map(|(&t, f)| PartNormals {
+                face: face_normals[t as usize],
+                edges: edge_normals[t as usize],
+                vertices: f.map(|k| vertex_normals[k as usize]),
+                corners: corner_normals[t as usize],
+            })
+            .collect();
         Ok(SurfaceModel {
             mesh: Some(mesh),
+            tris,
+            band: None,
+            part_normals,
             tree,
             positions,
             first_vertex,
             degenerate: faces.len() - kept.len(),
             ids: kept,
             face_normals,
-            edge_normals,
             vertex_normals,
-            corner_normals,
             n_vertices: vertices.len(),
         })
     }
@@ -253,15 +337,16 @@ impl SurfaceModel {
         let vertex_normals = merged.iter().map(|&m| unit(normals[first_vertex[m as usize] as usize])).collect();
         Ok(SurfaceModel {
             mesh: None,
+            tris: Vec::new(),
+            band: None,
+            part_normals: Vec::new(),
             tree,
             positions,
             first_vertex,
             degenerate: 0,
             ids: Vec::new(),
             face_normals: Vec::new(),
-            edge_normals: Vec::new(),
             vertex_normals,
-            corner_normals: Vec::new(),
             n_vertices: points.len(),
         })
     }
@@ -285,50 +370,101 @@ impl SurfaceModel {
     }
 
     /// The closest point on the surface to `p` within `max_distance`, or None (also for a
-    /// non-finite `p`).
+    /// non-finite `p`): from the narrow band when `p` lies in it, else from the BVH (the same
+    /// bits either way).
+    #[inline]
     pub fn closest(&self, p: V, max_distance: f64) -> Option<Closest> {
+        self.closest_using(p, max_distance, true)
+    }
+
+    /// `closest`, with or without the narrow band (for tests and benchmarks: the answers are
+    /// the same).
+    pub fn closest_using(&self, p: V, max_distance: f64, use_band: bool) -> Option<Closest> {
         if !p.iter().all(|c| c.is_finite()) {
             return None;
         }
-        let q = Vector::new(p[0], p[1], p[2]);
         let mesh = self.mesh.as_ref()?;
-        let (proj, (part, location)) = mesh.project_local_point_and_get_location_with_max_dist(q, false, max_distance)?;
-        let t = self.ids[part as usize] as usize;
-        let idx = mesh.indices()[part as usize];
-        let (feature, normal) = match location {
-            TrianglePointLocation::OnVertex(k) => (Feature::Vertex, self.vertex_normals[idx[k as usize] as usize]),
-            // parry's edges: 0 = AB, 1 = BC, 2 = AC (our CA)
-            TrianglePointLocation::OnEdge(k, _) => (Feature::Edge, self.edge_normals[t][k as usize]),
-            _ => (Feature::Face, self.face_normals[t]),
+        let bvh = mesh.bvh();
+        // the smallest squared distance, then the lowest triangle, either way
+        let banded = if use_band { self.band.as_ref().and_then(|b| b.closest(bvh, &self.tris, p)) } else { None };
+        let part = match banded {
+            Some((_, part)) => part,
+            None => closest_by_tree(bvh, &self.tris, p, max_distance)?.1,
         };
-        let point = [proj.point.x, proj.point.y, proj.point.z];
+        let (_, point, location) = self.tris[part as usize].project(p);
         let d = sub(p, point);
         let distance = norm(d);
         if distance > max_distance {
             return None;
         }
+        let normals = &self.part_normals[part as usize];
+        let (feature, normal) = match location {
+            Location::Vertex(k) => (Feature::Vertex, normals.vertices[k as usize]),
+            Location::Edge(k) => (Feature::Edge, normals.edges[k as usize]),
+            Location::Face => (Feature::Face, normals.face),
+        };
         let signed_distance = if dot(d, normal) < 0.0 { -distance } else { distance };
-        let smooth_normal = self.interpolated_normal(t, idx, point);
-        Some(Closest { point, signed_distance, triangle: t as u32, feature, normal, smooth_normal })
+        let smooth_normal = interpolated_normal(&self.tris[part as usize].corners, &normals.corners, point);
+        Some(Closest { point, signed_distance, triangle: self.ids[part as usize], feature, normal, smooth_normal })
     }
 
-    /// The corner normals of triangle `t` (vertices `idx`) interpolated at `point` (on it).
-    fn interpolated_normal(&self, t: usize, idx: [u32; 3], point: V) -> V {
-        let vertices = self.mesh.as_ref().map_or(&[][..], |m| m.vertices());
-        let p = idx.map(|k| {
-            let v = vertices[k as usize];
-            [v.x, v.y, v.z]
-        });
-        let (e0, e1, e2) = (sub(p[1], p[0]), sub(p[2], p[0]), sub(point, p[0]));
-        let (d00, d01, d11, d20, d21) = (dot(e0, e0), dot(e0, e1), dot(e1, e1), dot(e2, e0), dot(e2, e1));
-        let den = d00 * d11 - d01 * d01;
-        let (v, w) = ((d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den);
-        let u = 1.0 - v - w;
-        let mut n = [0.0; 3];
-        for (k, b) in [u, v, w].into_iter().enumerate() {
-            add_scaled(&mut n, self.corner_normals[t][k], b.clamp(0.0, 1.0));
+    /// Sets up the narrow band (built block by block as queries reach it), replacing any
+    /// earlier one; None turns it off.
+    pub fn set_band(&mut self, o: Option<BandOptions>) -> Result<()> {
+        let Some(o) = o else {
+            self.band = None;
+            return Ok(());
+        };
+        self.need_surface("a narrow band")?;
+        if !(o.reach >= 0.0 && o.reach.is_finite()) {
+            return Err(CoreError::new(format!("the band's reach must be finite and >= 0 mm, got {}", o.reach)));
         }
-        unit(n)
+        if !(o.cell > 0.0 && o.cell.is_finite()) {
+            return Err(CoreError::new(format!("the band's cell must be finite and > 0 mm, got {}", o.cell)));
+        }
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for t in &self.tris {
+            for v in t.corners {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(v[k]);
+                    hi[k] = hi[k].max(v[k]);
+                }
+            }
+        }
+        let cells: f64 = (0..3).map(|k| (hi[k] - lo[k] + 2.0 * (o.reach + o.cell)) / o.cell).product();
+        if cells > 4e9 {
+            return Err(CoreError::new(format!("a band of {} mm cells reaching {} mm spans {cells:.3e} cells; use larger cells", o.cell, o.reach)));
+        }
+        self.band = Some(Band::new(lo, hi, o));
+        Ok(())
+    }
+
+    /// The band's settings, if it has one.
+    pub fn band_options(&self) -> Option<BandOptions> {
+        self.band.as_ref().map(|b| b.options())
+    }
+
+    /// Builds every block of the band now (in parallel) and says what it holds.
+    pub fn build_band(&self) -> Option<BandStats> {
+        let band = self.band.as_ref()?;
+        band.build_all(self.mesh.as_ref()?.bvh(), &self.tris);
+        Some(band.stats())
+    }
+
+    /// What the band's blocks built so far hold.
+    pub fn band_stats(&self) -> Option<BandStats> {
+        self.band.as_ref().map(|b| b.stats())
+    }
+
+    /// The mean edge length of the triangles, mm (the scale a band's cells are chosen from).
+    pub fn mean_edge(&self) -> f64 {
+        let mut sum = 0.0;
+        for t in &self.tris {
+            for k in 0..3 {
+                sum += norm(sub(t.corners[(k + 1) % 3], t.corners[k]));
+            }
+        }
+        sum / (3 * self.tris.len()).max(1) as f64
     }
 
     /// The nearest vertex to `p` within `max_distance` (kd-tree), or None (also for a
@@ -398,13 +534,13 @@ impl SurfaceModel {
         Ok(())
     }
 
-    /// `closest` for many points, in parallel (the same result whatever the thread count).
-    pub fn closest_many(&self, points: &[V], max_distance: f64) -> Result<Vec<Option<Closest>>> {
+    /// `closest_using` for many points, in parallel (the same result whatever the thread count).
+    pub fn closest_many(&self, points: &[V], max_distance: f64, use_band: bool) -> Result<Vec<Option<Closest>>> {
         self.need_surface("closest points on the surface")?;
         if !(max_distance >= 0.0) {
             return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
         }
-        Ok(points.par_iter().with_min_len(64).map(|&p| self.closest(p, max_distance)).collect())
+        Ok(points.par_iter().with_min_len(64).map(|&p| self.closest_using(p, max_distance, use_band)).collect())
     }
 }
 
@@ -506,6 +642,133 @@ mod tests {
         assert!(seen.iter().all(|&n| n > 50), "every feature must occur: {seen:?}");
         assert!(model.closest([5.0, 0.0, 0.0], 1.0).is_none());
         assert!(model.closest([f64::NAN, 0.0, 0.0], 1.0).is_none());
+    }
+
+    fn rng(seed: u64) -> impl FnMut() -> f64 {
+        let mut seed = seed;
+        move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// A wavy open sheet (holes cut in it), slivers along one row, and a closed bumpy sphere.
+    fn hard_meshes() -> Vec<(&'static str, Vec<V>, Vec<[u32; 3]>)> {
+        let mut out = Vec::new();
+        // a 20 x 20 grid over 10 x 10 mm, wavy, with every 7th triangle missing (holes)
+        let n = 20;
+        let mut v = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                let (x, y) = (i as f64 * 0.5, j as f64 * 0.5);
+                // one row squeezed to slivers 1e-4 mm wide
+                let y = if j == 10 { 4.75 + 1e-4 } else { y };
+                v.push([x, y, 0.6 * (x * 0.9).sin() * (y * 0.7).cos()]);
+            }
+        }
+        let mut f = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                let a = (j * (n + 1) + i) as u32;
+                let (b, c, d) = (a + 1, a + n as u32 + 2, a + n as u32 + 1);
+                for (k, t) in [[a, b, c], [a, c, d]].into_iter().enumerate() {
+                    if (2 * (j * n + i) + k) % 7 != 3 {
+                        f.push(t);
+                    }
+                }
+            }
+        }
+        out.push(("sheet with holes and slivers", v, f));
+        // a sphere of radius 5 with bumps, as a latitude-longitude mesh
+        let (rings, seg) = (14, 24);
+        let mut v = vec![[0.0, 0.0, 5.0]];
+        for r in 1..rings {
+            let th = std::f64::consts::PI * r as f64 / rings as f64;
+            for s in 0..seg {
+                let ph = 2.0 * std::f64::consts::PI * s as f64 / seg as f64;
+                let rad = 5.0 + 0.4 * (3.0 * ph).sin() * (2.0 * th).sin();
+                v.push([rad * th.sin() * ph.cos(), rad * th.sin() * ph.sin(), rad * th.cos()]);
+            }
+        }
+        v.push([0.0, 0.0, -5.0]);
+        let at = |r: usize, s: usize| (1 + (r - 1) * seg + s % seg) as u32;
+        let mut f = Vec::new();
+        for s in 0..seg {
+            f.push([0, at(1, s), at(1, s + 1)]);
+            f.push([at(rings - 1, s + 1), at(rings - 1, s), (v.len() - 1) as u32]);
+        }
+        for r in 1..rings - 1 {
+            for s in 0..seg {
+                f.push([at(r, s), at(r + 1, s), at(r + 1, s + 1)]);
+                f.push([at(r, s), at(r + 1, s + 1), at(r, s + 1)]);
+            }
+        }
+        out.push(("bumpy sphere", v, f));
+        let (v, f) = octahedron();
+        out.push(("octahedron", v, f));
+        out
+    }
+
+    #[test]
+    fn the_band_gives_the_bits_of_the_tree_and_of_brute_force() {
+        for (name, v, f) in hard_meshes() {
+            let mut model = SurfaceModel::new(&v, &f).unwrap();
+            let plain = SurfaceModel::new(&v, &f).unwrap();
+            for cell in [0.3, 0.77] {
+                model.set_band(Some(BandOptions { reach: 2.0, cell, memory_limit: 1 << 30 })).unwrap();
+                let mut next = rng(cell.to_bits());
+                let (mut banded, mut tests) = (0, 0);
+                let (lo, hi) = (0..3).fold(([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]), |(mut lo, mut hi), k| {
+                    for p in &v {
+                        lo[k] = lo[k].min(p[k]);
+                        hi[k] = hi[k].max(p[k]);
+                    }
+                    (lo, hi)
+                });
+                for k in 0..3000 {
+                    // near the surface (mostly within the band) and far from it
+                    let pad = if k % 3 == 0 { 8.0 } else { 1.0 };
+                    let p: V = std::array::from_fn(|a| lo[a] - pad + next() * (hi[a] - lo[a] + 2.0 * pad));
+                    let got = model.closest(p, 50.0);
+                    assert_eq!(got, model.closest_using(p, 50.0, false), "{name}: band and tree differ at {p:?}");
+                    assert_eq!(got, plain.closest(p, 50.0), "{name}: {p:?}");
+                    let got = got.unwrap();
+                    // brute force over every triangle with the same test and rule
+                    let mut best = (f64::INFINITY, u32::MAX);
+                    for (part, t) in model.tris.iter().enumerate() {
+                        let d2 = t.distance_squared(p);
+                        if d2 < best.0 || (d2 == best.0 && (part as u32) < best.1) {
+                            best = (d2, part as u32);
+                        }
+                    }
+                    assert_eq!(got.triangle, model.ids[best.1 as usize], "{name}: {p:?}");
+                    // and an independent routine for the distance
+                    let exact = model.tris.iter().map(|t| t.corners).map(|t| norm(sub(p, closest_on_triangle(p, t[0], t[1], t[2])))).fold(f64::INFINITY, f64::min);
+                    assert!((got.signed_distance.abs() - exact).abs() < 1e-9, "{name}: {p:?} {} vs {exact}", got.signed_distance);
+                    tests += 1;
+                    banded += (got.signed_distance.abs() <= 2.0) as usize;
+                }
+                let stats = model.band_stats().unwrap();
+                assert!(banded > tests / 3 && stats.cells > 0 && stats.max_candidates >= 1, "{name}: {banded} of {tests} in the band, {stats:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_band_over_its_memory_budget_leaves_the_answers_alone() {
+        let (_, v, f) = hard_meshes().remove(1);
+        let mut model = SurfaceModel::new(&v, &f).unwrap();
+        model.set_band(Some(BandOptions { reach: 1.0, cell: 0.4, memory_limit: 20_000 })).unwrap();
+        let stats = model.build_band().unwrap();
+        assert!(stats.blocks_over_budget > 0 && stats.bytes <= 20_000, "{stats:?}");
+        let mut next = rng(3);
+        for _ in 0..2000 {
+            let p = [next() * 14.0 - 7.0, next() * 14.0 - 7.0, next() * 14.0 - 7.0];
+            assert_eq!(model.closest(p, 50.0), model.closest_using(p, 50.0, false));
+        }
+        assert!(model.set_band(Some(BandOptions { reach: -1.0, cell: 0.4, memory_limit: 1 })).is_err());
+        assert!(model.set_band(Some(BandOptions { reach: 1.0, cell: 0.0, memory_limit: 1 })).is_err());
+        assert!(model.set_band(Some(BandOptions { reach: 1.0, cell: 1e-6, memory_limit: 1 })).unwrap_err().0.contains("cells"));
     }
 
     #[test]

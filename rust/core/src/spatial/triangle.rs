@@ -1,0 +1,96 @@
+//! The exact closest point on one triangle, the routine every closest-point query of a
+//! surface model uses (the narrow band's candidates and the BVH's leaves alike), so that both
+//! paths give the same bits.
+//!
+//! A triangle keeps what the test needs ready: its corners, edge vectors AB, BC, CA with their
+//! inverse squared lengths, its unit normal and its edges' inward normals in its plane. A point
+//! whose projection falls inside (or on) the triangle is at its plane distance; otherwise the
+//! closest point lies on one of the three edges (clamped to its ends, which are then the
+//! corners themselves, bit for bit).
+
+type V = [f64; 3];
+
+#[inline(always)]
+fn sub(a: V, b: V) -> V {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+#[inline(always)]
+fn dot(a: V, b: V) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline(always)]
+fn cross(a: V, b: V) -> V {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+/// Where on its triangle a closest point lies: the face, an edge (0 = AB, 1 = BC, 2 = CA) or a
+/// corner (0 = A, 1 = B, 2 = C).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Location {
+    Face,
+    Edge(u8),
+    Vertex(u8),
+}
+
+/// One triangle, ready for closest-point tests (256 bytes, four cache lines).
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+pub struct Triangle {
+    pub corners: [V; 3],
+    edges: [V; 3],
+    inverse_lengths: V,
+    pub normal: V,
+    inward: [V; 3],
+}
+
+impl Triangle {
+    /// A triangle of positive area (the caller leaves the others out).
+    pub fn new(a: V, b: V, c: V) -> Self {
+        let edges = [sub(b, a), sub(c, b), sub(a, c)];
+        let n = cross(edges[0], sub(c, a));
+        let len = dot(n, n).sqrt();
+        let normal = [n[0] / len, n[1] / len, n[2] / len];
+        Triangle {
+            corners: [a, b, c],
+            edges,
+            inverse_lengths: edges.map(|e| 1.0 / dot(e, e)),
+            normal,
+            inward: edges.map(|e| cross(normal, e)),
+        }
+    }
+
+    /// The squared distance from `p` to the triangle, its closest point and where that lies.
+    #[inline(always)]
+    pub fn project(&self, p: V) -> (f64, V, Location) {
+        let w = [sub(p, self.corners[0]), sub(p, self.corners[1]), sub(p, self.corners[2])];
+        if dot(self.inward[0], w[0]) >= 0.0 && dot(self.inward[1], w[1]) >= 0.0 && dot(self.inward[2], w[2]) >= 0.0 {
+            let h = dot(self.normal, w[0]);
+            let q = [p[0] - h * self.normal[0], p[1] - h * self.normal[1], p[2] - h * self.normal[2]];
+            return (h * h, q, Location::Face);
+        }
+        let mut best = (f64::INFINITY, p, Location::Face);
+        for k in 0..3 {
+            let s = (dot(w[k], self.edges[k]) * self.inverse_lengths[k]).clamp(0.0, 1.0);
+            let (q, at) = if s >= 1.0 {
+                (self.corners[(k + 1) % 3], Location::Vertex(((k + 1) % 3) as u8))
+            } else if s <= 0.0 {
+                (self.corners[k], Location::Vertex(k as u8))
+            } else {
+                let e = self.edges[k];
+                ([self.corners[k][0] + s * e[0], self.corners[k][1] + s * e[1], self.corners[k][2] + s * e[2]], Location::Edge(k as u8))
+            };
+            let d = sub(p, q);
+            let d2 = dot(d, d);
+            if d2 < best.0 {
+                best = (d2, q, at);
+            }
+        }
+        best
+    }
+
+    /// The squared distance alone (the same bits as `project`'s).
+    #[inline(always)]
+    pub fn distance_squared(&self, p: V) -> f64 {
+        self.project(p).0
+    }
+}
