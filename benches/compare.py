@@ -431,12 +431,11 @@ def _pose_error(m, pts, noisy, truth):
     return e, np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1)))
 
 
-def registration_cases(repeats, quick):
-    """Per-frame registration of 25 points on the VHF tibia, a 20,000-point cloud, and the
-    BoneTracker loop, beside small_gicp and Open3D when they are installed."""
-    data = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
-    model = ev.SurfaceModel.from_file(data)
-    verts, first = np.unique(model.vertices, axis=0, return_index=True)
+def registration_peers(model):
+    """small_gicp point-to-plane (prebuilt tree, one thread) and Open3D point-to-plane ICP
+    against the model's distinct vertices, those that are installed: {name: run(points, init,
+    max_distance, tolerance) -> 4x4}."""
+    verts, _ = np.unique(model.vertices, axis=0, return_index=True)
     normals = model.nearest_vertices(verts).normal
     tools = {}
     try:
@@ -460,6 +459,30 @@ def registration_cases(repeats, quick):
             criteria).transformation)
     except ImportError:
         pass
+    return tools
+
+
+def swinging_tibia(model, n: int):
+    """A swinging tibia seen by 25 points at 100 frames/s (5 degrees at 0.5 Hz, 10 mm of slide
+    at 0.25 Hz, 0.3 mm of noise along the normals): (frames (n, 25, 3), times, true poses)."""
+    rng = np.random.default_rng(5)
+    pts0, truth0, _, _ = _tibia_problems(model, 1, 25, 0.0, 0.0, 0.0, seed=99)[0]
+    on = pts0 @ truth0[:3, :3].T + truth0[:3, 3]
+    nrm = model.closest_points(on).normal
+    t = np.arange(n) / 100.0
+    c0 = pts0.mean(axis=0)
+    poses = np.stack([tf.compose(truth0, tf.from_rotvec(np.zeros(3), c0), tf.from_rotvec([np.radians(5) * np.sin(np.pi * tt), 0.0, 0.0]),
+                                 tf.from_rotvec(np.zeros(3), [10 * np.sin(0.5 * np.pi * tt) - c0[0], -c0[1], -c0[2]])) for tt in t])
+    frames = np.stack([(on + rng.normal(scale=0.3, size=(25, 1)) * nrm) @ tf.invert(m)[:3, :3].T + tf.invert(m)[:3, 3] for m in poses])
+    return frames, t, poses
+
+
+def registration_cases(repeats, quick):
+    """Per-frame registration of 25 points on the VHF tibia, a 20,000-point cloud, and the
+    BoneTracker loop, beside small_gicp and Open3D when they are installed."""
+    data = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+    model = ev.SurfaceModel.from_file(data)
+    tools = registration_peers(model)
     tol = 1e-4
     rows = []
     for label, count, points, mm, deg, md in (("25 points, start 1 mm / 1 deg off (a frame of tracking)", 20 if quick else 100, 25, 1.0, 1.0, 10.0),
@@ -510,17 +533,8 @@ def registration_cases(repeats, quick):
         ev.multistart_icp(model, pts, start)
         pre["multistart"].append(time.perf_counter() - t0)
     # the tracker loop: a swinging bone, 25 points per frame, 100 frames/s
-    rng = np.random.default_rng(5)
-    pts0, truth0, _, _ = _tibia_problems(model, 1, 25, 0.0, 0.0, 0.0, seed=99)[0]
-    on = pts0 @ truth0[:3, :3].T + truth0[:3, 3]
-    nrm = model.closest_points(on).normal
     n = 500 if quick else 5000
-    t = np.arange(n) / 100.0
-    c0 = pts0.mean(axis=0)
-    # 5 degrees of swing about the points' centre at 0.5 Hz and 10 mm of slide at 0.25 Hz
-    poses = np.stack([tf.compose(truth0, tf.from_rotvec(np.zeros(3), c0), tf.from_rotvec([np.radians(5) * np.sin(np.pi * tt), 0.0, 0.0]),
-                                 tf.from_rotvec(np.zeros(3), [10 * np.sin(0.5 * np.pi * tt) - c0[0], -c0[1], -c0[2]])) for tt in t])
-    frames = np.stack([(on + rng.normal(scale=0.3, size=(25, 1)) * nrm) @ tf.invert(m)[:3, :3].T + tf.invert(m)[:3, 3] for m in poses])
+    frames, t, poses = swinging_tibia(model, n)
     tracker_times = []
     for _ in range(3):
         tracker = ev.BoneTracker(model, poses[0])
@@ -534,7 +548,7 @@ def registration_cases(repeats, quick):
     for f, tt in zip(frames, t):
         one.update(f, timestamp=tt)
     per_call = (time.perf_counter() - t0) / n
-    tracker_row = dict(vertices=len(verts), frames=n, rate=n / statistics.median(tracker_times), per_call=per_call, tracked=tracked, error=err,
+    tracker_row = dict(vertices=len(model.distinct_vertices), frames=n, rate=n / statistics.median(tracker_times), per_call=per_call, tracked=tracked, error=err,
                        iterations=float(np.median(states.iterations)), landmarks=statistics.median(pre["landmarks"]),
                        multistart=statistics.median(pre["multistart"]))
     return rows, tracker_row, sorted(tools)

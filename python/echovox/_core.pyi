@@ -103,7 +103,7 @@ def icp_register(
 ) -> tuple[NDArray[np.float64], int, str, float, float, NDArray[np.bool_], float, NDArray[np.float64]]: ...
 
 # (max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
-IcpOptions = tuple[int, float, str, float, float, str, float]
+IcpOptions = tuple[int, float, int, float, float, int, float]
 
 def track_status_names() -> list[str]: ...
 

@@ -31,9 +31,12 @@ def summary(obj, fields) -> str:
 
 
 def summarised(cls):
-    """Class decorator: a dataclass (or a class with ``__slots__``) gets a summarising repr."""
+    """Class decorator: a dataclass (or a named tuple, or a class with ``__slots__``) gets a
+    summarising repr."""
     if dataclasses.is_dataclass(cls):
         names = [f.name for f in dataclasses.fields(cls) if f.repr]
+    elif hasattr(cls, "_fields"):
+        names = list(cls._fields)
     else:
         names = [s for s in getattr(cls, "__slots__", ()) if not s.startswith("_")]
 

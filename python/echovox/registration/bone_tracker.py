@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from .. import _core
 from .. import transforms as tf
 from .._checks import as_float_array, as_int, as_poses, as_positive, as_weights
-from .icp import _icp_options, _model_and_pose
+from .icp import _icp_options, _model_and_pose, _new
 from .._repr import summarised
 from .._checks import ArrayLike
 from typing import TYPE_CHECKING
@@ -24,9 +25,8 @@ STATUSES: tuple[str, ...] = tuple(_core.track_status_names())
 
 
 @summarised
-@dataclass(frozen=True)
-class TrackState:
-    """One frame's result of :class:`BoneTracker`.
+class TrackState(NamedTuple):
+    """One frame's result of :class:`BoneTracker` (a named tuple: light to make every frame).
 
     ``transform`` is the 4x4 PointsToModel pose given for the frame. ``status``:
 
@@ -179,13 +179,18 @@ class BoneTracker:
     def update(self, points: ArrayLike, weights: ArrayLike | None = None, timestamp: float = 0.0) -> TrackState:
         """One frame: (N, 3) points (NaN rows are left out), optional (N,) weights >= 0 and its
         time in seconds."""
-        p = as_float_array(points, "points", ndim=2, finite=False)
-        if p.shape[1:] != (3,):
-            raise ValueError(f"points must have shape (N, 3), got {p.shape}")
-        w = as_weights(weights, len(p))
-        t, status, ts, rms, it, kept, speed, inl, conv = self._core.update(np.ascontiguousarray(p), w, float(timestamp))
-        return TrackState(transform=t, status=status, timestamp=float(ts), rms=float(rms), iterations=int(it), kept_previous=bool(kept),
-                          speed=float(speed), inliers=int(inl), converged=bool(conv), anatomy_to_points=self._anatomy(t))
+        try:
+            # as given, when the engine takes it as it is (float64 C-contiguous arrays, a number)
+            state = self._core.update(points, weights, timestamp)
+        except (TypeError, ValueError):
+            # anything else is converted, or refused with the reason, here
+            p = as_float_array(points, "points", ndim=2, finite=False)
+            if p.shape[1:] != (3,):
+                raise ValueError(f"points must have shape (N, 3), got {p.shape}") from None
+            state = self._core.update(np.ascontiguousarray(p), as_weights(weights, len(p)), float(timestamp))
+        if self.anatomy is None:
+            return _new(TrackState, state)
+        return _new(TrackState, state[:9] + (self._anatomy(state[0]),))
 
     def update_many(self, points: ArrayLike, timestamps: ArrayLike, weights: ArrayLike | None = None) -> TrackStates:
         """A recorded series in one call: (F, N, 3) points, (F,) timestamps (s) and optional

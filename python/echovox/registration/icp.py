@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -16,9 +16,8 @@ __all__ = ["icp", "IcpResult", "KERNELS"]
 
 
 @summarised
-@dataclass(frozen=True)
-class IcpResult:
-    """The result of :func:`icp`.
+class IcpResult(NamedTuple):
+    """The result of :func:`icp` (a named tuple: light to make on every call).
 
     ``transform`` is the 4x4 PointsToModel pose found; ``iterations`` the Gauss–Newton steps
     taken; ``stop`` one of "converged", "max_iterations", "too_few_correspondences" (fewer than
@@ -62,14 +61,30 @@ def _model_and_pose(model, init) -> tuple[SurfaceModel, np.ndarray]:
     return model, np.ascontiguousarray(m[0])
 
 
+#: checked options by their arguments (a dictionary lookup is the cheapest check there is)
+_OPTIONS: dict = {}
+_new = tuple.__new__
+
+
+def _options(*args) -> tuple:
+    """The checked options, remembered when the arguments can be kept."""
+    opts = _icp_options(*args)
+    try:
+        if len(_OPTIONS) < 256 and type(args[0]) is int:
+            _OPTIONS[args] = opts
+    except TypeError:  # unhashable arguments
+        pass
+    return opts
+
+
 def _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance) -> tuple:
     """The ICP options checked and in the engine's order (its bindings take them as they are)."""
     if kernel not in KERNELS:
         raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
     if correspondence not in ("mesh", "vertex"):
         raise ValueError(f"correspondence must be 'mesh' or 'vertex', got {correspondence!r}")
-    return (as_int(max_iterations, "max_iterations", minimum=1), float(max_distance), kernel, float(kernel_scale), float(trim_fraction),
-            correspondence, float(tolerance))
+    return (as_int(max_iterations, "max_iterations", minimum=1), float(max_distance), KERNELS.index(kernel), float(kernel_scale),
+            float(trim_fraction), ("mesh", "vertex").index(correspondence), float(tolerance))
 
 
 def _points(points) -> np.ndarray:
@@ -91,11 +106,17 @@ def icp(model: SurfaceModel, points: ArrayLike, init: ArrayLike, weights: ArrayL
     and takes one Gauss–Newton step of the point-to-plane residuals; it stops when the next step
     would move the points by less than ``tolerance`` mm. Non-finite points and points of weight 0 are left
     out (not inliers). Deterministic: the same input gives the same bits."""
-    model, m = _model_and_pose(model, init)
-    p = _points(points)
-    w = as_weights(weights, len(p))
-    opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
-    out = _core.icp_register(model._core, p, m, w, opts)
-    t, it, stop, rp, rs, inl, cond, weak = out
-    return IcpResult(transform=t, iterations=int(it), stop=stop, rms_plane=float(rp), rms_surface=float(rs), inliers=inl,
-                     condition=float(cond), weakest=weak)
+    key = (max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
+    opts = _OPTIONS.get(key) if type(max_iterations) is int else None
+    if opts is None:
+        opts = _options(*key)
+    try:
+        # as given, when the engine takes it as it is (float64 C-contiguous arrays); it checks
+        # shapes, rigidity and weights itself
+        out = _core.icp_register(model._core, points, init, weights, opts)
+    except (TypeError, ValueError, AttributeError):
+        # anything else is converted, or refused with the reason, here
+        model, m = _model_and_pose(model, init)
+        p = _points(points)
+        out = _core.icp_register(model._core, np.ascontiguousarray(p), m, as_weights(weights, len(p)), opts)
+    return _new(IcpResult, out)

@@ -31,6 +31,16 @@ pub(crate) fn points_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<V
     Ok(slice_of(a, name)?.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
+/// An (N, 3) C-contiguous array's rows as points, without a copy.
+pub(crate) fn points_view<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [[f64; 3]]> {
+    if a.shape()[1] != 3 {
+        return Err(PyValueError::new_err(format!("{name} must have shape (N, 3), got {:?}", a.shape())));
+    }
+    let flat = slice_of(a, name)?;
+    // SAFETY: [f64; 3] has f64's alignment and no padding; the length is a multiple of 3
+    Ok(unsafe { std::slice::from_raw_parts(flat.as_ptr() as *const [f64; 3], flat.len() / 3) })
+}
+
 #[pymethods]
 impl PySurfaceModel {
     /// `band`: (reach mm, cell mm or 0 for the model's mean edge length, memory limit bytes),
@@ -212,9 +222,10 @@ fn stats_tuple(s: BandStats) -> StatsTuple {
     (s.blocks, s.blocks_built, s.blocks_over_budget, s.cells, s.candidates, s.max_candidates, s.bytes)
 }
 
-/// The ICP options as Python passes them: (max_iterations, max_distance, kernel, kernel_scale,
-/// trim_fraction, correspondence, tolerance).
-pub(crate) type IcpArgs = (usize, f64, String, f64, f64, String, f64);
+/// The ICP options as Python passes them: (max_iterations, max_distance, kernel code,
+/// kernel_scale, trim_fraction, correspondence code, tolerance); the codes index
+/// ("l2", "huber", "tukey", "cauchy") and ("mesh", "vertex").
+pub(crate) type IcpArgs = (usize, f64, u8, f64, f64, u8, f64);
 
 /// A 4x4 pose from Python.
 pub(crate) fn pose_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<[f64; 16]> {
@@ -224,20 +235,20 @@ pub(crate) fn pose_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<[f6
     Ok(slice_of(a, name)?.try_into().expect("4 x 4"))
 }
 
-/// The ICP options from their Python spelling.
+/// The ICP options from their Python codes.
 pub(crate) fn icp_options(args: IcpArgs) -> PyResult<IcpOptions> {
     let (max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance) = args;
-    let kernel = match kernel.as_str() {
-        "l2" => Kernel::L2,
-        "huber" => Kernel::Huber,
-        "tukey" => Kernel::Tukey,
-        "cauchy" => Kernel::Cauchy,
-        _ => return Err(PyValueError::new_err(format!("kernel must be 'l2', 'huber', 'tukey' or 'cauchy', got {kernel:?}"))),
+    let kernel = match kernel {
+        0 => Kernel::L2,
+        1 => Kernel::Huber,
+        2 => Kernel::Tukey,
+        3 => Kernel::Cauchy,
+        _ => return Err(PyValueError::new_err(format!("kernel code must be 0..3 (l2, huber, tukey, cauchy), got {kernel}"))),
     };
-    let correspondence = match correspondence.as_str() {
-        "mesh" => Correspondence::Mesh,
-        "vertex" => Correspondence::Vertex,
-        _ => return Err(PyValueError::new_err(format!("correspondence must be 'mesh' or 'vertex', got {correspondence:?}"))),
+    let correspondence = match correspondence {
+        0 => Correspondence::Mesh,
+        1 => Correspondence::Vertex,
+        _ => return Err(PyValueError::new_err(format!("correspondence code must be 0 (mesh) or 1 (vertex), got {correspondence}"))),
     };
     Ok(IcpOptions { max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance })
 }
@@ -255,11 +266,11 @@ pub fn icp_register<'py>(
     weights: Option<numpy::PyReadonlyArray1<'py, f64>>,
     options: IcpArgs,
 ) -> PyResult<(Rows<'py>, usize, &'static str, f64, f64, Col<'py, bool>, f64, Col<'py, f64>)> {
-    let p = points_of(&points, "points")?;
+    let p = points_view(&points, "points")?;
     let m = pose_of(&init, "init")?;
     let o = icp_options(options)?;
     let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
-    let r = py.detach(|| icp::icp(&model.inner, &p, &m, w, &o)).map_err(crate::value_error)?;
+    let r = py.detach(|| icp::icp(&model.inner, p, &m, w, &o)).map_err(crate::value_error)?;
     let stop = match r.stop {
         Stop::Converged => "converged",
         Stop::MaxIterations => "max_iterations",

@@ -5,7 +5,7 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyRead
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use crate::spatial::{icp_options, points_of, pose_of, IcpArgs, PySurfaceModel};
+use crate::spatial::{icp_options, points_view, pose_of, IcpArgs, PySurfaceModel};
 use crate::{slice_of, value_error};
 
 fn status_name(s: TrackStatus) -> &'static str {
@@ -35,7 +35,9 @@ pub struct PyBoneTracker {
     inner: BoneTracker,
 }
 
-type State<'py> = (Bound<'py, numpy::PyArray2<f64>>, &'static str, f64, f64, usize, bool, f64, usize, bool);
+/// A frame's state as Python's TrackState holds it (the anatomical frame, None here, is added
+/// there).
+type State<'py> = (Bound<'py, numpy::PyArray2<f64>>, &'static str, f64, f64, usize, bool, f64, usize, bool, Option<bool>);
 
 #[pymethods]
 impl PyBoneTracker {
@@ -50,11 +52,11 @@ impl PyBoneTracker {
     /// (transform, status, timestamp, rms, iterations, kept_previous, speed, inliers, converged)
     #[pyo3(signature = (points, weights, timestamp))]
     fn update<'py>(&mut self, py: Python<'py>, points: PyReadonlyArray2<'py, f64>, weights: Option<PyReadonlyArray1<'py, f64>>, timestamp: f64) -> PyResult<State<'py>> {
-        let p = points_of(&points, "points")?;
+        let p = points_view(&points, "points")?;
         let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
         let model = &self.model.get().inner;
         let inner = &mut self.inner;
-        let s = py.detach(|| inner.update(model, &p, w, timestamp)).map_err(value_error)?;
+        let s = py.detach(|| inner.update(model, p, w, timestamp)).map_err(value_error)?;
         Ok((
             PyArray1::from_slice(py, &s.transform).reshape([4, 4])?,
             status_name(s.status),
@@ -65,6 +67,7 @@ impl PyBoneTracker {
             s.speed,
             s.inliers,
             s.converged,
+            None,
         ))
     }
 
@@ -103,7 +106,8 @@ impl PyBoneTracker {
             }
         }
         let flat = slice_of(&points, "points")?;
-        let pts: Vec<[f64; 3]> = flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        // SAFETY: [f64; 3] has f64's alignment and no padding; the length is a multiple of 3
+        let pts: &[[f64; 3]] = unsafe { std::slice::from_raw_parts(flat.as_ptr() as *const [f64; 3], flat.len() / 3) };
         let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
         let t = slice_of(&timestamps, "timestamps")?;
         let model = &self.model.get().inner;
