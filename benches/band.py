@@ -72,7 +72,7 @@ def main() -> None:
             if name == "band":
                 banded = out
             else:
-                same = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(banded, out))
+                same = all(np.array_equal(getattr(banded, k), getattr(out, k), equal_nan=True) for k in vars(out))
     print(f"closest points within 5 mm, {n} random queries: band {statistics.median(rates['band']) / 1e6:.2f} M/s, "
           f"BVH {statistics.median(rates['BVH']) / 1e6:.3f} M/s ({statistics.median(rates['band']) / statistics.median(rates['BVH']):.1f}x), "
           f"same bits: {same}")
