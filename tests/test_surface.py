@@ -319,3 +319,43 @@ def test_point_cloud_models_pair_by_nearest_point(tibia):
 def test_bad_point_clouds_raise_clear_errors(points, normals, message):
     with pytest.raises(ValueError, match=message):
         ev.SurfaceModel.from_points(points, normals)
+
+
+def test_the_band_gives_the_bits_of_the_bvh_on_the_tibia(tibia, shared_data):
+    """The default model answers from its narrow band (the brute-force test above runs through
+    it); a model without one descends the BVH: every output the same, bit for bit, near the
+    surface, at the band's edge and beyond it, and for a band squeezed by its memory limit."""
+    path = shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+    plain = ev.SurfaceModel.from_file(path, band=None)
+    small = ev.SurfaceModel.from_file(path, band=2.0, band_cell=0.6, band_memory=2_000_000)
+    assert plain.band_stats is None and plain.build_band() is None
+    rng = np.random.default_rng(4)
+    v, f = tibia.vertices, tibia.faces
+    on = v[f[rng.integers(0, len(f), 20000)]].mean(axis=1)
+    d = rng.normal(size=on.shape)
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    queries = on + d * rng.uniform(0, 8, size=(len(on), 1))
+    reference = plain.closest_points(queries, 6.0)
+    for model in (tibia, small):
+        got = model.closest_points(queries, 6.0)
+        for name in vars(reference):
+            assert np.array_equal(getattr(got, name), getattr(reference, name), equal_nan=True), name
+    stats = tibia.band_stats
+    assert stats.reach == 5.0 and np.isclose(stats.cell, np.mean(np.linalg.norm(v[f] - v[np.roll(f, -1, axis=1)], axis=2)))
+    assert 0 < stats.blocks_built <= stats.blocks and stats.cells > 0 and 1 <= stats.mean_candidates <= stats.max_candidates
+    assert small.band_stats.blocks_over_budget > 0 and small.band_stats.bytes <= 2_000_000
+    assert "BandStats(reach=5" in repr(stats)
+
+
+@pytest.mark.parametrize("kwargs, error, message", [
+    (dict(band=-1.0), ValueError, "band must be"),
+    (dict(band="far"), TypeError, "band and band_cell"),
+    (dict(band_cell=0.0), ValueError, "band_cell must be"),
+    (dict(band_cell=float("nan")), ValueError, "band_cell must be"),
+    (dict(band_memory=-5), ValueError, "band_memory"),
+    (dict(band=1.0, band_cell=1e-4), ValueError, "larger cells"),
+])
+def test_bad_band_settings_raise_clear_errors(kwargs, error, message):
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    with pytest.raises(error, match=message):
+        ev.SurfaceModel(v, [[0, 1, 2]], **kwargs)

@@ -67,13 +67,17 @@ _new = tuple.__new__
 
 
 def _options(*args) -> tuple:
-    """The checked options, remembered when the arguments can be kept."""
-    opts = _icp_options(*args)
+    """The checked options, remembered by their arguments (integer iteration counts only, so
+    that True is not taken for 1); unhashable arguments are checked, and refused, every time."""
+    remember = type(args[0]) is int
     try:
-        if len(_OPTIONS) < 256 and type(args[0]) is int:
+        opts = _OPTIONS.get(args) if remember else None
+    except TypeError:
+        remember, opts = False, None
+    if opts is None:
+        opts = _icp_options(*args)
+        if remember and len(_OPTIONS) < 256:
             _OPTIONS[args] = opts
-    except TypeError:  # unhashable arguments
-        pass
     return opts
 
 
@@ -106,10 +110,7 @@ def icp(model: SurfaceModel, points: ArrayLike, init: ArrayLike, weights: ArrayL
     and takes one Gauss–Newton step of the point-to-plane residuals; it stops when the next step
     would move the points by less than ``tolerance`` mm. Non-finite points and points of weight 0 are left
     out (not inliers). Deterministic: the same input gives the same bits."""
-    key = (max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
-    opts = _OPTIONS.get(key) if type(max_iterations) is int else None
-    if opts is None:
-        opts = _options(*key)
+    opts = _options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
     try:
         # as given, when the engine takes it as it is (float64 C-contiguous arrays); it checks
         # shapes, rigidity and weights itself

@@ -23,7 +23,7 @@ type Solved<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<
 fn solved<'py>(py: Python<'py>, s: hand_eye::Solution) -> PyResult<Solved<'py>> {
     let (r, t) = (s.rotation, s.translation);
     let x = [r[0][0], r[0][1], r[0][2], t[0], r[1][0], r[1][1], r[1][2], t[1], r[2][0], r[2][1], r[2][2], t[2], 0.0, 0.0, 0.0, 1.0];
-    Ok((PyArray1::from_slice(py, &x).reshape([4, 4])?, PyArray1::from_vec(py, s.rotation_residuals_deg), PyArray1::from_vec(py, s.translation_residuals)))
+    Ok((crate::matrix4(py, &x), PyArray1::from_vec(py, s.rotation_residuals_deg), PyArray1::from_vec(py, s.translation_residuals)))
 }
 
 /// Hand-eye calibration of paired motions (rotations (K, 3, 3), translations (K, 3)): from

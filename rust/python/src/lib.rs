@@ -27,6 +27,12 @@ pub(crate) fn slice_of<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
     a.as_slice().map_err(|_| PyValueError::new_err(format!("{name} must be a C-contiguous array")))
 }
 
+/// A 4x4 row-major matrix as a (4, 4) array (one allocation, no reshape).
+pub(crate) fn matrix4<'py>(py: Python<'py>, m: &[f64; 16]) -> Bound<'py, numpy::PyArray2<f64>> {
+    use numpy::IntoPyArray;
+    numpy::ndarray::Array2::from_shape_vec((4, 4), m.to_vec()).expect("16 values").into_pyarray(py)
+}
+
 #[pyfunction]
 #[pyo3(signature = (times, poses, query_times, max_gap))]
 fn resample_poses<'py>(
@@ -157,7 +163,7 @@ fn rigid_register<'py>(
     let (s, t) = (points(slice_of(&source, "source")?), points(slice_of(&target, "target")?));
     let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
     let fit = py.detach(|| register::rigid::register(&s, &t, w, scale)).map_err(value_error)?;
-    let m = PyArray1::from_slice(py, &fit.transform).reshape([4, 4])?;
+    let m = matrix4(py, &fit.transform);
     Ok((m, fit.scale, fit.fre, PyArray1::from_vec(py, fit.residuals)))
 }
 

@@ -1,7 +1,7 @@
 //! Bindings of echovox_core::register::prereg: pre-registration without a starting pose.
 
 use echovox_core::register::prereg::{self, LandmarkOptions, MultiStartOptions};
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 
 use crate::spatial::{icp_options, points_of, pose_of, IcpArgs, PySurfaceModel};
@@ -25,11 +25,11 @@ pub fn landmark_preregister<'py>(
     max_combinations: usize,
 ) -> PyResult<Vec<(Pose<'py>, f64, Vec<usize>)>> {
     let p = points_of(&points, "points")?;
-    let r = regions.iter().enumerate().map(|(k, a)| points_of(a, &format!("regions[{k}]"))).collect::<PyResult<Vec<_>>>()?;
+    let r = regions.iter().enumerate().map(|(k, a)| points_of(a, &format!("regions[{k}]")).map(<[_]>::to_vec)).collect::<PyResult<Vec<_>>>()?;
     let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
     let o = LandmarkOptions { grid, tolerance, refine_radius, keep, max_combinations };
-    let found = py.detach(|| prereg::landmark_search(&p, &r, w, &o)).map_err(value_error)?;
-    found.into_iter().map(|c| Ok((PyArray1::from_slice(py, &c.transform).reshape([4, 4])?, c.fre, c.matches))).collect()
+    let found = py.detach(|| prereg::landmark_search(p, &r, w, &o)).map_err(value_error)?;
+    found.into_iter().map(|c| Ok((crate::matrix4(py, &c.transform), c.fre, c.matches))).collect()
 }
 
 /// Ranked multi-start ICP candidates: [(transform, rms, inlier_fraction, votes)].
@@ -55,6 +55,6 @@ pub fn multistart_icp<'py>(
     let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
     let icp_o = icp_options(options)?;
     let o = MultiStartOptions { max_angle, angle_steps, max_shift, shift_steps, merge, keep };
-    let found = py.detach(|| prereg::multistart_icp(&model.inner, &p, &m, w, &icp_o, &o)).map_err(value_error)?;
-    found.into_iter().map(|c| Ok((PyArray1::from_slice(py, &c.transform).reshape([4, 4])?, c.rms, c.inlier_fraction, c.votes))).collect()
+    let found = py.detach(|| prereg::multistart_icp(&model.inner, p, &m, w, &icp_o, &o)).map_err(value_error)?;
+    found.into_iter().map(|c| Ok((crate::matrix4(py, &c.transform), c.rms, c.inlier_fraction, c.votes))).collect()
 }

@@ -24,21 +24,18 @@ pub struct PySurfaceModel {
     pub(crate) inner: SurfaceModel,
 }
 
-pub(crate) fn points_of(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<[f64; 3]>> {
+/// An (N, 3) C-contiguous array's rows as points, read in place (no copy).
+pub(crate) fn points_of<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [[f64; 3]]> {
     if a.shape()[1] != 3 {
         return Err(PyValueError::new_err(format!("{name} must have shape (N, 3), got {:?}", a.shape())));
     }
-    Ok(slice_of(a, name)?.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+    Ok(as_points(slice_of(a, name)?))
 }
 
-/// An (N, 3) C-contiguous array's rows as points, without a copy.
-pub(crate) fn points_view<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [[f64; 3]]> {
-    if a.shape()[1] != 3 {
-        return Err(PyValueError::new_err(format!("{name} must have shape (N, 3), got {:?}", a.shape())));
-    }
-    let flat = slice_of(a, name)?;
-    // SAFETY: [f64; 3] has f64's alignment and no padding; the length is a multiple of 3
-    Ok(unsafe { std::slice::from_raw_parts(flat.as_ptr() as *const [f64; 3], flat.len() / 3) })
+/// x, y, z after each other as points, in place.
+pub(crate) fn as_points(flat: &[f64]) -> &[[f64; 3]] {
+    // SAFETY: [f64; 3] has f64's alignment and no padding; whole points only
+    unsafe { std::slice::from_raw_parts(flat.as_ptr() as *const [f64; 3], flat.len() / 3) }
 }
 
 #[pymethods]
@@ -53,7 +50,7 @@ impl PySurfaceModel {
             return Err(PyValueError::new_err(format!("faces must have shape (M, 3), got {:?}", faces.shape())));
         }
         let f: Vec<[u32; 3]> = slice_of(&faces, "faces")?.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-        let mut inner = py.detach(|| SurfaceModel::new(&v, &f)).map_err(value_error)?;
+        let mut inner = py.detach(|| SurfaceModel::new(v, &f)).map_err(value_error)?;
         if let Some((reach, cell, memory_limit)) = band {
             let cell = if cell > 0.0 { cell } else { inner.mean_edge() };
             inner.set_band(Some(BandOptions { reach, cell, memory_limit })).map_err(value_error)?;
@@ -88,7 +85,7 @@ impl PySurfaceModel {
     #[staticmethod]
     fn from_points(py: Python<'_>, points: PyReadonlyArray2<'_, f64>, normals: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
         let (p, n) = (points_of(&points, "points")?, points_of(&normals, "normals")?);
-        let inner = py.detach(|| SurfaceModel::from_points(&p, &n)).map_err(value_error)?;
+        let inner = py.detach(|| SurfaceModel::from_points(p, n)).map_err(value_error)?;
         Ok(PySurfaceModel { inner })
     }
 
@@ -117,7 +114,7 @@ impl PySurfaceModel {
         Rows<'py>,
     )> {
         let p = points_of(&points, "points")?;
-        let found = py.detach(|| self.inner.closest_many(&p, max_distance, use_band)).map_err(value_error)?;
+        let found = py.detach(|| self.inner.closest_many(p, max_distance, use_band)).map_err(value_error)?;
         let n = found.len();
         let (mut q, mut d, mut t, mut f, mut nn, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![-1i8; n], vec![f64::NAN; 3 * n], vec![false; n]);
         let mut sn = vec![f64::NAN; 3 * n];
@@ -149,7 +146,7 @@ impl PySurfaceModel {
         max_distance: f64,
     ) -> PyResult<(Rows<'py>, Col<'py, f64>, Col<'py, i64>, Rows<'py>, Col<'py, bool>)> {
         let p = points_of(&points, "points")?;
-        let found = py.detach(|| self.inner.nearest_vertices(&p, max_distance)).map_err(value_error)?;
+        let found = py.detach(|| self.inner.nearest_vertices(p, max_distance)).map_err(value_error)?;
         let n = found.len();
         let (mut q, mut d, mut k, mut nn, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![f64::NAN; 3 * n], vec![false; n]);
         for (i, c) in found.iter().enumerate() {
@@ -180,7 +177,7 @@ impl PySurfaceModel {
         Col<'py, bool>,
     )> {
         let (o, d) = (points_of(&origins, "origins")?, points_of(&directions, "directions")?);
-        let hits = py.detach(|| self.inner.raycast_many(&o, &d, max_distance, cull_back_faces)).map_err(value_error)?;
+        let hits = py.detach(|| self.inner.raycast_many(o, d, max_distance, cull_back_faces)).map_err(value_error)?;
         let n = hits.len();
         let (mut q, mut dist, mut t, mut nn, mut front, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![f64::NAN; 3 * n], vec![false; n], vec![false; n]);
         for (i, h) in hits.iter().enumerate() {
@@ -266,7 +263,7 @@ pub fn icp_register<'py>(
     weights: Option<numpy::PyReadonlyArray1<'py, f64>>,
     options: IcpArgs,
 ) -> PyResult<(Rows<'py>, usize, &'static str, f64, f64, Col<'py, bool>, f64, Col<'py, f64>)> {
-    let p = points_view(&points, "points")?;
+    let p = points_of(&points, "points")?;
     let m = pose_of(&init, "init")?;
     let o = icp_options(options)?;
     let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
@@ -278,7 +275,7 @@ pub fn icp_register<'py>(
         Stop::Degenerate => "degenerate",
     };
     Ok((
-        PyArray1::from_slice(py, &r.transform).reshape([4, 4])?,
+        crate::matrix4(py, &r.transform),
         r.iterations,
         stop,
         r.rms_plane,

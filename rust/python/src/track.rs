@@ -5,7 +5,7 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyRead
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use crate::spatial::{icp_options, points_view, pose_of, IcpArgs, PySurfaceModel};
+use crate::spatial::{as_points, icp_options, points_of, pose_of, IcpArgs, PySurfaceModel};
 use crate::{slice_of, value_error};
 
 fn status_name(s: TrackStatus) -> &'static str {
@@ -52,13 +52,13 @@ impl PyBoneTracker {
     /// (transform, status, timestamp, rms, iterations, kept_previous, speed, inliers, converged)
     #[pyo3(signature = (points, weights, timestamp))]
     fn update<'py>(&mut self, py: Python<'py>, points: PyReadonlyArray2<'py, f64>, weights: Option<PyReadonlyArray1<'py, f64>>, timestamp: f64) -> PyResult<State<'py>> {
-        let p = points_view(&points, "points")?;
+        let p = points_of(&points, "points")?;
         let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
         let model = &self.model.get().inner;
         let inner = &mut self.inner;
         let s = py.detach(|| inner.update(model, p, w, timestamp)).map_err(value_error)?;
         Ok((
-            PyArray1::from_slice(py, &s.transform).reshape([4, 4])?,
+            crate::matrix4(py, &s.transform),
             status_name(s.status),
             s.timestamp,
             s.rms,
@@ -105,9 +105,7 @@ impl PyBoneTracker {
                 return Err(PyValueError::new_err(format!("weights must have shape ({f}, {n}), got {:?}", w.shape())));
             }
         }
-        let flat = slice_of(&points, "points")?;
-        // SAFETY: [f64; 3] has f64's alignment and no padding; the length is a multiple of 3
-        let pts: &[[f64; 3]] = unsafe { std::slice::from_raw_parts(flat.as_ptr() as *const [f64; 3], flat.len() / 3) };
+        let pts = as_points(slice_of(&points, "points")?);
         let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
         let t = slice_of(&timestamps, "timestamps")?;
         let model = &self.model.get().inner;
@@ -134,7 +132,7 @@ impl PyBoneTracker {
     /// The last accepted pose.
     #[getter]
     fn pose<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
-        PyArray1::from_slice(py, &self.inner.pose()).reshape([4, 4])
+        Ok(crate::matrix4(py, &self.inner.pose()))
     }
 
     #[getter]

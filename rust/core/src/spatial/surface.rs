@@ -285,12 +285,10 @@ impl SurfaceModel {
             std::array::from_fn(|k| (vertices[f[0] as usize][k] + vertices[f[1] as usize][k] + vertices[f[2] as usize][k]) / 3.0)
         });
         let indices: Vec<[u32; 3]> = kept.iter().map(|&t| faces[t as usize]).collect();
-        let indices_kept = indices.clone();
         let tris = indices.iter().map(|f| Triangle::new(vertices[f[0] as usize], vertices[f[1] as usize], vertices[f[2] as usize])).collect();
-        let mesh = TriMesh::with_flags(points, indices, TriMeshFlags::empty()).map_err(|e| CoreError::new(format!("cannot build the surface: {e:?}")))?;
         let part_normals = kept
             .iter()
-            .zip(&indices_kept)
+            .zip(&indices)
             .map(|(&t, f)| PartNormals {
                 face: face_normals[t as usize],
                 edges: edge_normals[t as usize],
@@ -298,6 +296,7 @@ impl SurfaceModel {
                 corners: corner_normals[t as usize],
             })
             .collect();
+        let mesh = TriMesh::with_flags(points, indices, TriMeshFlags::empty()).map_err(|e| CoreError::new(format!("cannot build the surface: {e:?}")))?;
         Ok(SurfaceModel {
             mesh: Some(mesh),
             tris,
