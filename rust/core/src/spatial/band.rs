@@ -155,6 +155,11 @@ impl Band {
         Some((b, c))
     }
 
+    /// A key that orders points by their block and cell (those outside the grid last).
+    pub fn order_key(&self, p: V) -> u64 {
+        self.locate(p).map_or(u64::MAX, |(b, c)| (b * BLOCK * BLOCK * BLOCK + c) as u64)
+    }
+
     /// The closest triangle to `p` (squared distance, triangle; the smallest squared distance,
     /// then the lowest triangle), or None when `p` is outside the band (or its block is over
     /// the memory budget).

@@ -539,9 +539,25 @@ impl SurfaceModel {
         if !(max_distance >= 0.0) {
             return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
         }
-        Ok(points.par_iter().with_min_len(64).map(|&p| self.closest_using(p, max_distance, use_band)).collect())
+        let band = self.band.as_ref().filter(|_| use_band);
+        let Some(band) = band.filter(|_| points.len() >= ORDERED) else {
+            return Ok(points.par_iter().with_min_len(64).map(|&p| self.closest_using(p, max_distance, use_band)).collect());
+        };
+        // many queries go in the order of their cells (each cell's list and triangles are then
+        // read from cache by its neighbours) and their answers back to the order given
+        let mut order: Vec<(u64, u32)> = points.par_iter().enumerate().map(|(i, p)| (band.order_key(*p), i as u32)).collect();
+        order.par_sort_unstable();
+        let answers: Vec<Option<Closest>> = order.par_iter().with_min_len(64).map(|&(_, i)| self.closest_using(points[i as usize], max_distance, true)).collect();
+        let mut out = vec![None; points.len()];
+        for (&(_, i), a) in order.iter().zip(answers) {
+            out[i as usize] = a;
+        }
+        Ok(out)
     }
 }
+
+/// Queries from this many on are answered in the order of their band cells.
+const ORDERED: usize = 4096;
 
 impl std::fmt::Debug for SurfaceModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
