@@ -1,5 +1,5 @@
-//! A bone surface model over a triangle mesh: exact closest points on the surface (a parry
-//! BVH over the triangles), with the triangle, the feature the projection fell on (face, edge
+//! A bone surface model over a triangle mesh: exact closest points on the surface (from the
+//! narrow band of `band`, or a parry BVH over the triangles; the same bits), with the triangle, the feature the projection fell on (face, edge
 //! or vertex) and that feature's normal: the face normal, or the angle-weighted pseudo-normal
 //! of an edge or vertex (Bærentzen and Aanæs), which also gives the sign of the distance.
 //!
@@ -86,7 +86,7 @@ pub struct SurfaceModel {
     first_vertex: Vec<u32>,
     /// input triangle of each triangle in `mesh`
     ids: Vec<u32>,
-    /// per input triangle: unit face normal, and the pseudo-normals of its edges AB, BC, CA
+    /// per input triangle: unit face normal (ray hits)
     face_normals: Vec<[f64; 3]>,
     /// per input vertex: the angle-weighted pseudo-normal of its position
     vertex_normals: Vec<[f64; 3]>,
@@ -160,16 +160,22 @@ fn vertex_tree(vertices: &[V], merged: &[u32], distinct: usize) -> Result<(Vec<V
     Ok((positions, first_vertex, tree))
 }
 
-/// Sorts `items` along a Morton curve of their positions (ties by item).
-fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V) {
-    let at: Vec<V> = items.iter().map(|&t| position(t)).collect();
+/// The smallest box holding the points: (lowest, highest corner).
+fn bounds(points: impl IntoIterator<Item = V>) -> (V, V) {
     let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-    for p in &at {
+    for p in points {
         for k in 0..3 {
             lo[k] = lo[k].min(p[k]);
             hi[k] = hi[k].max(p[k]);
         }
     }
+    (lo, hi)
+}
+
+/// Sorts `items` along a Morton curve of their positions (ties by item).
+fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V) {
+    let at: Vec<V> = items.iter().map(|&t| position(t)).collect();
+    let (lo, hi) = bounds(at.iter().copied());
     let span = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max).max(1e-300);
     let spread = |mut x: u64| {
         // 21 bits to every third bit of 63
@@ -421,15 +427,7 @@ impl SurfaceModel {
         if !(o.cell > 0.0 && o.cell.is_finite()) {
             return Err(CoreError::new(format!("the band's cell must be finite and > 0 mm, got {}", o.cell)));
         }
-        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-        for t in &self.tris {
-            for v in t.corners {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(v[k]);
-                    hi[k] = hi[k].max(v[k]);
-                }
-            }
-        }
+        let (lo, hi) = bounds(self.tris.iter().flat_map(|t| t.corners));
         let cells: f64 = (0..3).map(|k| (hi[k] - lo[k] + 2.0 * (o.reach + o.cell)) / o.cell).product();
         if cells > 4e9 {
             return Err(CoreError::new(format!("a band of {} mm cells reaching {} mm spans {cells:.3e} cells; use larger cells", o.cell, o.reach)));
@@ -733,13 +731,7 @@ mod tests {
                 model.set_band(Some(BandOptions { reach: 2.0, cell, memory_limit: 1 << 30 })).unwrap();
                 let mut next = rng(cell.to_bits());
                 let (mut banded, mut tests) = (0, 0);
-                let (lo, hi) = (0..3).fold(([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]), |(mut lo, mut hi), k| {
-                    for p in &v {
-                        lo[k] = lo[k].min(p[k]);
-                        hi[k] = hi[k].max(p[k]);
-                    }
-                    (lo, hi)
-                });
+                let (lo, hi) = bounds(v.iter().copied());
                 for k in 0..3000 {
                     // near the surface (mostly within the band) and far from it
                     let pad = if k % 3 == 0 { 8.0 } else { 1.0 };
