@@ -2,11 +2,12 @@
 //! surface model uses (the narrow band's candidates and the BVH's leaves alike), so that both
 //! paths give the same bits.
 //!
-//! A triangle keeps what the test needs ready: its corners, edge vectors AB, BC, CA with their
-//! inverse squared lengths, its unit normal and its edges' inward normals in its plane. A point
-//! whose projection falls inside (or on) the triangle is at its plane distance; otherwise the
-//! closest point lies on one of the three edges (clamped to its ends, which are then the
-//! corners themselves, bit for bit).
+//! A triangle keeps its corners, its unit normal and the inverse squared lengths of its edges
+//! AB, BC, CA (128 bytes, two cache lines: queries are bound by memory more than by
+//! arithmetic); the edge vectors and the edges' inward normals in its plane are computed
+//! again by each test, the same bits every time. A point whose projection falls inside (or
+//! on) the triangle is at its plane distance; otherwise the closest point lies on one of the
+//! three edges (clamped to its ends, which are then the corners themselves, bit for bit).
 
 type V = [f64; 3];
 
@@ -32,16 +33,16 @@ pub enum Location {
     Vertex(u8),
 }
 
-/// One triangle, ready for closest-point tests (256 bytes, four cache lines).
+/// One triangle, ready for closest-point tests (128 bytes, two cache lines).
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 pub struct Triangle {
     pub corners: [V; 3],
-    edges: [V; 3],
-    inverse_lengths: V,
     pub normal: V,
-    inward: [V; 3],
+    inverse_lengths: V,
 }
+
+const _: () = assert!(std::mem::size_of::<Triangle>() == 128);
 
 impl Triangle {
     /// A triangle of positive area (the caller leaves the others out).
@@ -50,33 +51,35 @@ impl Triangle {
         let n = cross(edges[0], sub(c, a));
         let len = dot(n, n).sqrt();
         let normal = [n[0] / len, n[1] / len, n[2] / len];
-        Triangle {
-            corners: [a, b, c],
-            edges,
-            inverse_lengths: edges.map(|e| 1.0 / dot(e, e)),
-            normal,
-            inward: edges.map(|e| cross(normal, e)),
-        }
+        Triangle { corners: [a, b, c], normal, inverse_lengths: edges.map(|e| 1.0 / dot(e, e)) }
+    }
+
+    #[inline(always)]
+    fn edges(&self) -> [V; 3] {
+        let [a, b, c] = self.corners;
+        [sub(b, a), sub(c, b), sub(a, c)]
     }
 
     /// The squared distance from `p` to the triangle, its closest point and where that lies.
     #[inline(always)]
     pub fn project(&self, p: V) -> (f64, V, Location) {
         let w = [sub(p, self.corners[0]), sub(p, self.corners[1]), sub(p, self.corners[2])];
-        if dot(self.inward[0], w[0]) >= 0.0 && dot(self.inward[1], w[1]) >= 0.0 && dot(self.inward[2], w[2]) >= 0.0 {
+        let edges = self.edges();
+        let inward = edges.map(|e| cross(self.normal, e));
+        if dot(inward[0], w[0]) >= 0.0 && dot(inward[1], w[1]) >= 0.0 && dot(inward[2], w[2]) >= 0.0 {
             let h = dot(self.normal, w[0]);
             let q = [p[0] - h * self.normal[0], p[1] - h * self.normal[1], p[2] - h * self.normal[2]];
             return (h * h, q, Location::Face);
         }
         let mut best = (f64::INFINITY, p, Location::Face);
         for k in 0..3 {
-            let s = (dot(w[k], self.edges[k]) * self.inverse_lengths[k]).clamp(0.0, 1.0);
+            let s = (dot(w[k], edges[k]) * self.inverse_lengths[k]).clamp(0.0, 1.0);
             let (q, at) = if s >= 1.0 {
                 (self.corners[(k + 1) % 3], Location::Vertex(((k + 1) % 3) as u8))
             } else if s <= 0.0 {
                 (self.corners[k], Location::Vertex(k as u8))
             } else {
-                let e = self.edges[k];
+                let e = edges[k];
                 ([self.corners[k][0] + s * e[0], self.corners[k][1] + s * e[1], self.corners[k][2] + s * e[2]], Location::Edge(k as u8))
             };
             let d = sub(p, q);
