@@ -7,7 +7,8 @@ registration calls, side by side in one process on the VHF tibia (59,456 triangl
 - the call overhead: `echovox.icp` and `BoneTracker.update` with no work to do (every point
   NaN), and Python's own empty call;
 - 25-point ICP from 1 mm / 1 deg and 5 mm / 5 deg off (compare.py's problems) with the band,
-  without it, and small_gicp / Open3D when installed, in turns;
+  without it, and small_gicp / Open3D when installed, in turns (each tool over all problems,
+  three rounds);
 - BoneTracker over compare.py's swinging tibia (25 points, 100 frames/s): `update_many` and
   `update` called frame by frame.
 
@@ -91,11 +92,14 @@ def main() -> None:
         problems = _tibia_problems(model, 30 if args.quick else 100, 25, 0.3, mm, mm, seed=25 + int(mm))
         times = {k: [] for k in tools}
         iterations = [ev.icp(model, pts, init, tolerance=1e-4).iterations for pts, _, init, _ in problems]
-        for pts, _, init, _ in problems:
+        # the tools in turns, each over every problem at a time (one tool's call between two
+        # of another's would leave it a cold cache: Open3D's 9 ms calls evict the others' data)
+        for _ in range(3):
             for name, run in tools.items():
-                t0 = time.perf_counter()
-                run(pts, init)
-                times[name].append(time.perf_counter() - t0)
+                for pts, _, init, _ in problems:
+                    t0 = time.perf_counter()
+                    run(pts, init)
+                    times[name].append(time.perf_counter() - t0)
         med = {k: statistics.median(t) for k, t in times.items()}
         print(f"25-point ICP from {mm:g} mm / {mm:g} deg (mean {np.mean(iterations):.2f} steps): "
               + ", ".join(f"{k} {t * 1e6:.0f} us" for k, t in med.items())

@@ -1,0 +1,91 @@
+//! Times the pieces of 25-point ICP on the tibia for a profiler, from files written by
+//! numpy (`tofile`): vertices (f64 n x 3), faces (u32 m x 3), points (f64 k x 25 x 3) and
+//! initial poses (f64 k x 16):
+//! `cargo run --release -p echovox-benches --example icp_profile -- DIR [mm] [repeats]`
+//! (DIR/v.bin, f.bin, p{mm}.bin, i{mm}.bin).
+use echovox_core::geometry::transform_point;
+use echovox_core::register::icp::{icp, IcpOptions};
+use echovox_core::spatial::band::BandOptions;
+use echovox_core::spatial::surface::SurfaceModel;
+use std::hint::black_box;
+use std::time::Instant;
+
+fn read_f64(path: &str) -> Vec<f64> {
+    std::fs::read(path).unwrap().chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap())).collect()
+}
+
+/// One timed ICP call (a function of its own, for `callgrind --toggle-collect=*timed_icp*`).
+#[inline(never)]
+fn timed_icp(model: &SurfaceModel, p: &[[f64; 3]], m: &[f64; 16], o: &IcpOptions) {
+    black_box(icp(model, p, m, None, o).unwrap());
+}
+
+fn median(mut t: Vec<f64>) -> f64 {
+    t.sort_by(|a, b| a.total_cmp(b));
+    t[t.len() / 2]
+}
+
+/// The least of the passes' times (the machine is shared: the least is the least disturbed).
+fn least(t: &[f64]) -> f64 {
+    t.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let dir = &args[1];
+    let mm = args.get(2).map_or("1", |s| s.as_str());
+    let repeats: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(20);
+    let v: Vec<[f64; 3]> = read_f64(&format!("{dir}/v.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let f: Vec<[u32; 3]> = std::fs::read(format!("{dir}/f.bin")).unwrap().chunks_exact(12).map(|b| std::array::from_fn(|k| u32::from_le_bytes(b[4 * k..4 * k + 4].try_into().unwrap()))).collect();
+    let pts: Vec<[f64; 3]> = read_f64(&format!("{dir}/p{mm}.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let inits: Vec<[f64; 16]> = read_f64(&format!("{dir}/i{mm}.bin")).chunks_exact(16).map(|c| c.try_into().unwrap()).collect();
+    let mut model = SurfaceModel::new(&v, &f).unwrap();
+    let cell = model.mean_edge();
+    model.set_band(Some(BandOptions { reach: 5.0, cell, memory_limit: 1 << 30 })).unwrap();
+    // ECHOVOX_PROFILE_PROBLEMS=k: the first k problems only, the band built where they reach
+    // (for callgrind)
+    let limit: Option<usize> = std::env::var("ECHOVOX_PROFILE_PROBLEMS").ok().and_then(|s| s.parse().ok());
+    if limit.is_none() {
+        let t0 = Instant::now();
+        model.build_band();
+        println!("band built in {:.2} s", t0.elapsed().as_secs_f64());
+    }
+    let o = IcpOptions { tolerance: 1e-4, ..Default::default() };
+    let problems: Vec<(&[[f64; 3]], [f64; 16])> = pts.chunks_exact(25).zip(inits.iter().copied()).take(limit.unwrap_or(usize::MAX)).collect();
+    // a first pass builds the blocks the problems reach (when the band is built on use)
+    for (p, m) in &problems {
+        black_box(icp(&model, p, m, None, &o).unwrap());
+    }
+    // the queries of the first pairing, warm
+    let mut t = Vec::new();
+    for _ in 0..repeats * 5 {
+        let t0 = Instant::now();
+        for (p, m) in &problems {
+            for q in p.iter() {
+                black_box(model.closest(transform_point(m, q), 10.0));
+            }
+        }
+        t.push(t0.elapsed().as_secs_f64() * 1e9 / (problems.len() * 25) as f64);
+    }
+    println!("closest, the first pairing's queries: {:.0} ns per query (least pass {:.0} ns)", median(t.clone()), least(&t));
+    let only_warm = args.get(4).is_some_and(|s| s == "warm");
+    for warm in [false, true] {
+        if only_warm && !warm {
+            continue;
+        }
+        let (mut t, mut passes) = (Vec::new(), Vec::new());
+        let each = if warm { 10 } else { 1 };
+        for _ in 0..repeats {
+            let start = Instant::now();
+            for (p, m) in &problems {
+                let t0 = Instant::now();
+                for _ in 0..each {
+                    timed_icp(&model, p, m, &o);
+                }
+                t.push(t0.elapsed().as_secs_f64() * 1e6 / each as f64);
+            }
+            passes.push(start.elapsed().as_secs_f64() * 1e6 / (problems.len() * each) as f64);
+        }
+        println!("icp {}: median {:.1} us per call, least pass {:.1} us", if warm { "each problem 10 times" } else { "problems in turn" }, median(t), least(&passes));
+    }
+}
