@@ -17,7 +17,6 @@
 
 use crate::error::{CoreError, Result};
 use crate::geometry::{rigidity_defect, transform_point, RIGID_TOLERANCE};
-use crate::spatial::band::Warm;
 use crate::spatial::surface::SurfaceModel;
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 use rayon::prelude::*;
@@ -196,9 +195,8 @@ fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &Icp
 }
 
 /// The pairs of `points` moved by `m`, with their weights (given weight times kernel) and
-/// which are inliers. `hints` holds each point's last triangle (warm starts: the same pairs,
-/// found with fewer tests) and gets the new ones.
-fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, hints: &mut [Warm]) -> Pairs {
+/// which are inliers.
+fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Pairs {
     let n = points.len();
     let mut pairs = Pairs {
         q: vec![Vector3::zeros(); n],
@@ -208,24 +206,20 @@ fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Optio
         inlier: vec![false; n],
         dist: vec![f64::INFINITY; n],
     };
-    let one = |i: usize, hint: &mut Warm| -> Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)> {
+    let one = |i: usize| -> Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)> {
         let p = &points[i];
         if !p.iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0 {
             return None;
         }
         let q = Vector3::from(transform_point(m, p));
         let found = match o.correspondence {
-            Correspondence::Mesh => model.closest_warm([q[0], q[1], q[2]], o.max_distance, hint).map(|c| (c.point, c.smooth_normal, c.signed_distance.abs())),
+            Correspondence::Mesh => model.closest([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.smooth_normal, c.signed_distance.abs())),
             Correspondence::Vertex => model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance)),
         };
         found.map(|(c, nrm, d)| (q, c, nrm, d))
     };
     // large clouds are paired in parallel (each point on its own: the same result)
-    let found: Vec<_> = if n >= PARALLEL {
-        hints.par_iter_mut().enumerate().with_min_len(PARALLEL / 2).map(|(i, h)| one(i, h)).collect()
-    } else {
-        hints.iter_mut().enumerate().map(|(i, h)| one(i, h)).collect()
-    };
+    let found: Vec<_> = if n >= PARALLEL { (0..n).into_par_iter().with_min_len(PARALLEL / 2).map(one).collect() } else { (0..n).map(one).collect() };
     for (i, f) in found.into_iter().enumerate() {
         if let Some((q, c, nrm, d)) = f {
             let nv = Vector3::new(nrm[0], nrm[1], nrm[2]);
@@ -307,15 +301,7 @@ pub struct Iterate {
 
 /// `icp`, calling `visit` with every pose it goes through (the start included).
 pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, visit: &mut dyn FnMut(&Iterate)) -> Result<IcpResult> {
-    icp_warm(model, points, init, weights, o, &mut Vec::new(), visit)
-}
-
-/// `icp_visiting`, warm: `hints` holds what each point's closest-point search left in an
-/// earlier call (a tracker's last frame; resized to the points) and gets the last pairing's.
-/// The result is the same with any hints: they only make the searches shorter.
-pub fn icp_warm(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, hints: &mut Vec<Warm>, visit: &mut dyn FnMut(&Iterate)) -> Result<IcpResult> {
     check(points, init, weights, o)?;
-    hints.resize(points.len(), Warm::default());
     if o.correspondence == Correspondence::Mesh {
         model.need_surface("correspondence 'mesh' (closest points on the surface)")?;
     }
@@ -323,7 +309,7 @@ pub fn icp_warm(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], wei
     let mut stop = Stop::MaxIterations;
     let mut iterations = 0;
     let (mut condition, mut weakest) = (f64::INFINITY, [0.0; 6]);
-    let mut pairs = pair(model, points, &m, weights, o, hints);
+    let mut pairs = pair(model, points, &m, weights, o);
     let mut cost = total_cost(&pairs, points, weights, o);
     visit(&iterate(&m, 0, cost, &pairs));
     for _ in 0..o.max_iterations {
@@ -395,7 +381,7 @@ pub fn icp_warm(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], wei
             let w = Vector3::new(step[0], step[1], step[2]) * (scale / radius);
             let t = Vector3::new(step[3], step[4], step[5]) * scale;
             let candidate = moved_pose(&m, &w, &t, &mu);
-            let next = pair(model, points, &candidate, weights, o, hints);
+            let next = pair(model, points, &candidate, weights, o);
             let next_cost = total_cost(&next, points, weights, o);
             if next_cost <= cost * (1.0 + RIPPLE) {
                 accepted = Some((candidate, next, next_cost, w.norm() * radius * 2.0 + t.norm()));

@@ -14,8 +14,7 @@
 
 use crate::error::{CoreError, Result};
 use crate::geometry::{rigidity_defect, transform_point, RIGID_TOLERANCE};
-use crate::register::icp::{check_options, icp_warm, IcpOptions, Iterate, Stop, ILL};
-use crate::spatial::band::Warm;
+use crate::register::icp::{check_options, icp_visiting, IcpOptions, Iterate, Stop, ILL};
 use crate::spatial::surface::SurfaceModel;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -79,9 +78,6 @@ pub struct BoneTracker {
     pose: [f64; 16],
     last_time: Option<f64>,
     o: TrackerOptions,
-    /// each point's triangle at the last frame (warm starts for its closest-point searches;
-    /// the answers do not depend on them)
-    hints: Vec<Warm>,
 }
 
 impl BoneTracker {
@@ -99,7 +95,7 @@ impl BoneTracker {
             return Err(CoreError::new(format!("min_points must be >= 6 (a pose has 6 unknowns), got {}", o.min_points)));
         }
         check_options(&o.icp)?;
-        Ok(BoneTracker { pose: *init, last_time: None, o, hints: Vec::new() })
+        Ok(BoneTracker { pose: *init, last_time: None, o })
     }
 
     /// The last accepted pose (PointsToModel).
@@ -163,7 +159,7 @@ impl BoneTracker {
         let limit = dt.map_or(f64::INFINITY, |dt| self.o.max_speed * dt + self.o.jitter);
         // the plausible pose of lowest cost so far (the latest of equal cost)
         let mut best: Option<Iterate> = None;
-        let r = icp_warm(model, points, &start, weights, &self.o.icp, &mut self.hints, &mut |it| {
+        let r = icp_visiting(model, points, &start, weights, &self.o.icp, &mut |it| {
             if moved(&it.transform) <= limit && best.is_none_or(|b| it.cost <= b.cost) {
                 best = Some(*it);
             }

@@ -23,7 +23,7 @@
 //! parallel) and kept; memory is bounded by a budget beyond which blocks are not kept and
 //! their queries go to the BVH (the same answers, more slowly).
 
-use super::triangle::{Location, Triangle};
+use super::triangle::Triangle;
 use parry3d_f64::math::Vector;
 use parry3d_f64::partitioning::{Bvh, TraversalAction};
 use parry3d_f64::query::PointQuery;
@@ -60,56 +60,6 @@ pub fn closest_by_tree(bvh: &Bvh, tris: &[Triangle], p: V, max_distance: f64) ->
         TraversalAction::Continue
     });
     (best.1 != u32::MAX).then_some(best)
-}
-
-/// The closest triangle to a query: the squared distance, the triangle, the closest point on it
-/// and where that lies.
-#[derive(Clone, Copy, Debug)]
-pub struct Found {
-    pub d2: f64,
-    pub part: u32,
-    pub point: V,
-    pub location: Location,
-}
-
-/// What a query leaves for the next query of a nearby point: the triangle it found, where it
-/// ran and in which cell, and how far from there that triangle stays the closest. Within the
-/// cell the closest triangle is always a listed one; the distance to the found one grows by at
-/// most the move, each other listed triangle's falls by at most the move from its lower bound
-/// there, so within half their gap the found one stays the only closest. `Warm::default()` is
-/// none.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Warm {
-    part: u32,
-    /// the band (`Band::id`) and its cell
-    band: u64,
-    key: u64,
-    at: V,
-    radius: f64,
-}
-
-impl Default for Warm {
-    fn default() -> Self {
-        Warm { part: u32::MAX, band: u64::MAX, key: u64::MAX, at: [f64::NAN; 3], radius: 0.0 }
-    }
-}
-
-impl Warm {
-    /// The triangle the last query found (u32::MAX for none).
-    pub fn part(&self) -> u32 {
-        self.part
-    }
-
-    /// How far from where the last search ran its triangle is certain to stay the closest
-    /// (within its cell; 0 when it may not).
-    pub fn radius(&self) -> f64 {
-        self.radius
-    }
-}
-
-#[inline(always)]
-fn sub(a: V, b: V) -> V {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
 /// The band's settings.
@@ -164,8 +114,6 @@ pub struct BandStats {
 }
 
 pub struct Band {
-    /// this band among all made in the process (what a `Warm` was left by)
-    id: u64,
     o: BandOptions,
     origin: V,
     /// cells along x, y, z
@@ -183,17 +131,16 @@ impl Band {
         let cells: [usize; 3] = std::array::from_fn(|k| (((hi[k] - lo[k] + 2.0 * pad) / o.cell).ceil() as usize).max(1));
         let blocks_along = cells.map(|n| n.div_ceil(BLOCK));
         let count = blocks_along.iter().product();
-        static BANDS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-        Band { id: BANDS.fetch_add(1, Ordering::Relaxed), o, origin, cells, blocks_along, blocks: (0..count).map(|_| OnceLock::new()).collect(), bytes: AtomicUsize::new(0) }
+        Band { o, origin, cells, blocks_along, blocks: (0..count).map(|_| OnceLock::new()).collect(), bytes: AtomicUsize::new(0) }
     }
 
     pub fn options(&self) -> BandOptions {
         self.o
     }
 
-    /// The cell of `p`: (block, cell in block, cell along each axis), or None outside the grid.
+    /// The cell of `p`: (block, cell in block), or None outside the grid.
     #[inline(always)]
-    fn locate(&self, p: V) -> Option<(usize, usize, [usize; 3])> {
+    fn locate(&self, p: V) -> Option<(usize, usize)> {
         let mut at = [0usize; 3];
         for k in 0..3 {
             let f = (p[k] - self.origin[k]) / self.o.cell;
@@ -205,32 +152,20 @@ impl Band {
         }
         let b = ((at[2] / BLOCK) * self.blocks_along[1] + at[1] / BLOCK) * self.blocks_along[0] + at[0] / BLOCK;
         let c = ((at[2] % BLOCK) * BLOCK + at[1] % BLOCK) * BLOCK + at[0] % BLOCK;
-        Some((b, c, at))
+        Some((b, c))
     }
 
     /// A key that orders points by their block and cell (those outside the grid last).
     pub fn order_key(&self, p: V) -> u64 {
-        self.locate(p).map_or(u64::MAX, |(b, c, _)| (b * BLOCK * BLOCK * BLOCK + c) as u64)
+        self.locate(p).map_or(u64::MAX, |(b, c)| (b * BLOCK * BLOCK * BLOCK + c) as u64)
     }
 
-    /// The closest triangle to `p` (the smallest squared distance, then the lowest triangle),
-    /// or None when `p` is outside the band (or its block is over the memory budget).
-    /// `warm` holds what an earlier query of a nearby point left (a point that moved a little:
-    /// ICP's next iteration, a tracker's next frame) and gets what this one leaves; the answer
-    /// is the same with any `warm` or none.
+    /// The closest triangle to `p` (squared distance, triangle; the smallest squared distance,
+    /// then the lowest triangle), or None when `p` is outside the band (or its block is over
+    /// the memory budget).
     #[inline]
-    pub fn closest(&self, bvh: &Bvh, tris: &[Triangle], p: V, warm: &mut Warm) -> Option<Found> {
-        let (b, c, at) = self.locate(p)?;
-        let key = (b * BLOCK * BLOCK * BLOCK + c) as u64;
-        if warm.key == key && warm.band == self.id && warm.part != u32::MAX {
-            // a point within `radius` of where the last search ran, in the same cell, has the
-            // same closest triangle (see `Warm`)
-            let o = sub(p, warm.at);
-            if o[0] * o[0] + o[1] * o[1] + o[2] * o[2] < warm.radius * warm.radius {
-                let (d2, point, location) = tris[warm.part as usize].project(p);
-                return Some(Found { d2, part: warm.part, point, location });
-            }
-        }
+    pub fn closest(&self, bvh: &Bvh, tris: &[Triangle], p: V) -> Option<(f64, u32)> {
+        let (b, c) = self.locate(p)?;
         let block = self.blocks[b].get_or_init(|| self.keep(self.build(bvh, tris, b))).as_ref()?;
         if block.offsets.is_empty() {
             return None;
@@ -239,48 +174,31 @@ impl Band {
         if entries.is_empty() {
             return None;
         }
-        let centre = self.centre_of(at);
-        let d = sub(p, centre);
+        let centre = self.centre(b, c);
+        let d = [p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]];
         let l1 = d[0].abs() + d[1].abs() + d[2].abs();
         let slack = l1 / 254.0 + BOUND_MARGIN;
         // the entries come by their distance from the centre: once that, less the most the
         // bound can fall over the offset (|u| <= 1 + 1/127, times |d| <= |d|_1), passes the
         // best, none of the rest can win
         let reach = l1 * (1.0 + 1.0 / 127.0) + slack;
-        let mut best = Found { d2: f64::INFINITY, part: u32::MAX, point: p, location: Location::Face };
-        // the last answer's distance bounds this one's from above (whether or not this cell
-        // lists it: a triangle a cell leaves out is farther than one it keeps)
-        let hinted = (warm.part != u32::MAX && (warm.part as usize) < tris.len()).then(|| (warm.part, tris[warm.part as usize].project(p)));
-        let mut bound = hinted.map_or(f64::INFINITY, |(_, (d2, _, _))| d2.sqrt()) * (1.0 + 1e-12);
-        // a lower bound of every listed triangle's distance but the best's
-        let mut second = f64::INFINITY;
+        let mut best = (f64::INFINITY, u32::MAX);
+        let mut best_distance = f64::INFINITY;
         for e in entries {
             let g = e.g as f64;
-            if g - reach > bound {
-                second = second.min(g - reach);
+            if g - reach > best_distance * (1.0 + 1e-12) {
                 break;
             }
             let below = g + (e.u[0] as f64 * d[0] + e.u[1] as f64 * d[1] + e.u[2] as f64 * d[2]) * (1.0 / 127.0) - slack - g * 1e-12;
-            if below > bound {
-                second = second.min(below);
+            if below > best_distance * (1.0 + 1e-12) {
                 continue;
             }
-            let (d2, point, location) = match hinted {
-                Some((h, found)) if h == e.triangle => found,
-                _ => tris[e.triangle as usize].project(p),
-            };
-            if d2 < best.d2 || (d2 == best.d2 && e.triangle < best.part) {
-                second = second.min(best.d2.sqrt());
-                best = Found { d2, part: e.triangle, point, location };
-                bound = bound.min(d2.sqrt() * (1.0 + 1e-12));
-            } else {
-                second = second.min(d2.sqrt());
+            let d2 = tris[e.triangle as usize].distance_squared(p);
+            if d2 < best.0 || (d2 == best.0 && e.triangle < best.1) {
+                best = (d2, e.triangle);
+                best_distance = d2.sqrt();
             }
         }
-        // the best is at most its distance plus the move away from p, every other listed one
-        // at least its bound less the move, and no unlisted one is closest in the cell
-        let radius = (second - best.d2.sqrt()) * 0.5 * (1.0 - 1e-9) - 1e-9 * (1.0 + second);
-        *warm = Warm { part: best.part, band: self.id, key, at: p, radius: if radius > 0.0 { radius } else { 0.0 } };
         Some(best)
     }
 
@@ -309,12 +227,7 @@ impl Band {
     fn centre(&self, b: usize, c: usize) -> V {
         let (bx, by, bz) = (b % self.blocks_along[0], (b / self.blocks_along[0]) % self.blocks_along[1], b / (self.blocks_along[0] * self.blocks_along[1]));
         let (cx, cy, cz) = (c % BLOCK, (c / BLOCK) % BLOCK, c / (BLOCK * BLOCK));
-        self.centre_of([bx * BLOCK + cx, by * BLOCK + cy, bz * BLOCK + cz])
-    }
-
-    /// The centre of the cell `at` (along each axis).
-    #[inline(always)]
-    fn centre_of(&self, at: [usize; 3]) -> V {
+        let at = [bx * BLOCK + cx, by * BLOCK + cy, bz * BLOCK + cz];
         std::array::from_fn(|k| self.origin[k] + (at[k] as f64 + 0.5) * self.o.cell)
     }
 

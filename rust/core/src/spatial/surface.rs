@@ -9,7 +9,7 @@
 //! Vertices at exactly the same position count as one for the normals (STL files repeat each
 //! vertex for every triangle). Triangles of zero area are left out of the queries and counted.
 
-use super::band::{closest_by_tree, Band, BandOptions, BandStats, Warm};
+use super::band::{closest_by_tree, Band, BandOptions, BandStats};
 use super::triangle::{Location, Triangle};
 use crate::error::{CoreError, Result};
 use parry3d_f64::math::Vector;
@@ -385,35 +385,18 @@ impl SurfaceModel {
     /// `closest`, with or without the narrow band (for tests and benchmarks: the answers are
     /// the same).
     pub fn closest_using(&self, p: V, max_distance: f64, use_band: bool) -> Option<Closest> {
-        self.closest_part(p, max_distance, use_band, &mut Warm::default()).map(|(c, _)| c)
-    }
-
-    /// `closest`, warm: `warm` holds what the last query of this point left (`Warm::default()`
-    /// at first) and gets this one's. The answer is the same with any `warm`; a point that
-    /// has moved a little needs fewer exact tests, and one that stays near where its last
-    /// search ran needs one.
-    #[inline]
-    pub fn closest_warm(&self, p: V, max_distance: f64, warm: &mut Warm) -> Option<Closest> {
-        self.closest_part(p, max_distance, true, warm).map(|(c, _)| c)
-    }
-
-    #[inline(always)]
-    fn closest_part(&self, p: V, max_distance: f64, use_band: bool, warm: &mut Warm) -> Option<(Closest, u32)> {
         if !p.iter().all(|c| c.is_finite()) {
             return None;
         }
         let mesh = self.mesh.as_ref()?;
         let bvh = mesh.bvh();
         // the smallest squared distance, then the lowest triangle, either way
-        let banded = if use_band { self.band.as_ref().and_then(|b| b.closest(bvh, &self.tris, p, warm)) } else { None };
-        let (part, point, location) = match banded {
-            Some(found) => (found.part, found.point, found.location),
-            None => {
-                let part = closest_by_tree(bvh, &self.tris, p, max_distance)?.1;
-                let (_, point, location) = self.tris[part as usize].project(p);
-                (part, point, location)
-            }
+        let banded = if use_band { self.band.as_ref().and_then(|b| b.closest(bvh, &self.tris, p)) } else { None };
+        let part = match banded {
+            Some((_, part)) => part,
+            None => closest_by_tree(bvh, &self.tris, p, max_distance)?.1,
         };
+        let (_, point, location) = self.tris[part as usize].project(p);
         let d = sub(p, point);
         let distance = norm(d);
         if distance > max_distance {
@@ -427,7 +410,7 @@ impl SurfaceModel {
         };
         let signed_distance = if dot(d, normal) < 0.0 { -distance } else { distance };
         let smooth_normal = interpolated_normal(&self.tris[part as usize].corners, &normals.corners, point);
-        Some((Closest { point, signed_distance, triangle: self.ids[part as usize], feature, normal, smooth_normal }, part))
+        Some(Closest { point, signed_distance, triangle: self.ids[part as usize], feature, normal, smooth_normal })
     }
 
     /// Sets up the narrow band (built block by block as queries reach it), replacing any
@@ -583,7 +566,6 @@ impl std::fmt::Debug for SurfaceModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::spatial::band::Warm;
 
     /// The closest point on triangle abc by brute force over its regions (Ericson, RTCD 5.1.5).
     fn closest_on_triangle(p: V, a: V, b: V, c: V) -> V {
@@ -775,36 +757,6 @@ mod tests {
                 }
                 let stats = model.band_stats().unwrap();
                 assert!(banded > tests / 3 && stats.cells > 0 && stats.max_candidates >= 1, "{name}: {banded} of {tests} in the band, {stats:?}");
-            }
-        }
-    }
-
-    #[test]
-    fn warm_queries_give_the_bits_of_cold_ones() {
-        for (name, v, f) in hard_meshes() {
-            let mut model = SurfaceModel::new(&v, &f).unwrap();
-            for cell in [0.3, 0.77] {
-                model.set_band(Some(BandOptions { reach: 2.0, cell, memory_limit: 1 << 30 })).unwrap();
-                let mut next = rng(cell.to_bits() ^ 7);
-                let (lo, hi) = bounds(v.iter().copied());
-                let (mut steps, mut certain) = (0, 0);
-                for _ in 0..200 {
-                    let mut p: V = std::array::from_fn(|a| lo[a] - 1.0 + next() * (hi[a] - lo[a] + 2.0));
-                    let mut warm = Warm::default();
-                    for _ in 0..40 {
-                        let got = model.closest_warm(p, 50.0, &mut warm);
-                        assert_eq!(got, model.closest(p, 50.0), "{name}: warm and cold differ at {p:?}");
-                        // walks of steps from 1e-7 mm to 0.5 mm (within the last search's
-                        // certain radius and beyond it)
-                        let step = 1e-7 * (0.5f64 / 1e-7).powf(next());
-                        let d: V = std::array::from_fn(|_| next() - 0.5);
-                        let s = step / norm(d);
-                        certain += (step < warm.radius()) as usize;
-                        steps += 1;
-                        p = [p[0] + d[0] * s, p[1] + d[1] * s, p[2] + d[2] * s];
-                    }
-                }
-                assert!(certain > steps / 10, "{name}: {certain} of {steps} steps within the certain radius");
             }
         }
     }

@@ -2,12 +2,13 @@
 //! surface model uses (the narrow band's candidates and the BVH's leaves alike), so that both
 //! paths give the same bits.
 //!
-//! A triangle keeps its corners, its unit normal and the inverse squared lengths of its edges
-//! AB, BC, CA (128 bytes, two cache lines: queries are bound by memory more than by
-//! arithmetic); the edge vectors and the edges' inward normals in its plane are computed
-//! again by each test, the same bits every time. A point whose projection falls inside (or
-//! on) the triangle is at its plane distance; otherwise the closest point lies on one of the
-//! three edges (clamped to its ends, which are then the corners themselves, bit for bit).
+//! A triangle keeps its corners, its unit normal, its edges' inward normals in its plane and
+//! the inverse squared lengths of its edges AB, BC, CA (192 bytes, three cache lines; the edge
+//! vectors, needed only off the face, are computed again, the same bits every time: that
+//! measured faster than keeping them, or than computing the inward normals too). A point
+//! whose projection falls inside (or on) the triangle is at its plane distance; otherwise the
+//! closest point lies on one of the three edges (clamped to its ends, which are then the
+//! corners themselves, bit for bit).
 
 type V = [f64; 3];
 
@@ -33,16 +34,17 @@ pub enum Location {
     Vertex(u8),
 }
 
-/// One triangle, ready for closest-point tests (128 bytes, two cache lines).
+/// One triangle, ready for closest-point tests (192 bytes, three cache lines).
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 pub struct Triangle {
     pub corners: [V; 3],
     pub normal: V,
     inverse_lengths: V,
+    inward: [V; 3],
 }
 
-const _: () = assert!(std::mem::size_of::<Triangle>() == 128);
+const _: () = assert!(std::mem::size_of::<Triangle>() == 192);
 
 impl Triangle {
     /// A triangle of positive area (the caller leaves the others out).
@@ -51,7 +53,7 @@ impl Triangle {
         let n = cross(edges[0], sub(c, a));
         let len = dot(n, n).sqrt();
         let normal = [n[0] / len, n[1] / len, n[2] / len];
-        Triangle { corners: [a, b, c], normal, inverse_lengths: edges.map(|e| 1.0 / dot(e, e)) }
+        Triangle { corners: [a, b, c], normal, inverse_lengths: edges.map(|e| 1.0 / dot(e, e)), inward: edges.map(|e| cross(normal, e)) }
     }
 
     #[inline(always)]
@@ -64,13 +66,13 @@ impl Triangle {
     #[inline(always)]
     pub fn project(&self, p: V) -> (f64, V, Location) {
         let w = [sub(p, self.corners[0]), sub(p, self.corners[1]), sub(p, self.corners[2])];
-        let edges = self.edges();
-        let inward = edges.map(|e| cross(self.normal, e));
+        let inward = &self.inward;
         if dot(inward[0], w[0]) >= 0.0 && dot(inward[1], w[1]) >= 0.0 && dot(inward[2], w[2]) >= 0.0 {
             let h = dot(self.normal, w[0]);
             let q = [p[0] - h * self.normal[0], p[1] - h * self.normal[1], p[2] - h * self.normal[2]];
             return (h * h, q, Location::Face);
         }
+        let edges = self.edges();
         let mut best = (f64::INFINITY, p, Location::Face);
         for k in 0..3 {
             let s = (dot(w[k], edges[k]) * self.inverse_lengths[k]).clamp(0.0, 1.0);
