@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -12,6 +13,9 @@ from .. import _core
 from .._checks import as_float_array
 from .._repr import summarised
 from .._checks import ArrayLike, PathLike
+
+if TYPE_CHECKING:
+    from ..tracking.camera import Camera
 
 __all__ = ["SurfaceModel", "ClosestPoints", "NearestVertices", "RayHits", "BandStats", "FACE", "EDGE", "VERTEX"]
 
@@ -215,6 +219,17 @@ class SurfaceModel:
         the vertices). Releases the GIL and runs on all cores."""
         p, single = _rows(points, "points")
         return _result(NearestVertices, self._core.nearest_vertices(p, _max_distance(max_distance)), single)
+
+    def render_depth(self, camera: "Camera", model_to_camera: ArrayLike, max_depth: float | None = None) -> np.ndarray:
+        """(H, W) float32 z-depth in mm of the surface posed by ``model_to_camera`` (4x4
+        ModelToCamera) as ``camera`` (an :class:`echovox.tracking.Camera`, its distortion
+        included) sees it, NaN where no surface is within ``max_depth``. Pixel centres sit at
+        integer coordinates (OpenCV's convention); each depth is exact (the pixel's ray met with
+        the triangle's plane in float64). Several models in one depth buffer, triangle ids and
+        normals: :func:`echovox.evaluation.render_surface`. Releases the GIL, runs on all cores."""
+        from .render import render_models
+
+        return render_models(camera, [(self, model_to_camera)], max_depth, False)[0].astype(np.float32)
 
     def raycast(self, origins: ArrayLike, directions: ArrayLike, max_distance: float = np.inf, cull_back_faces: bool = False) -> RayHits:
         """The first point where each ray (origins and directions (N, 3) or (3,), directions of

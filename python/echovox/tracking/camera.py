@@ -16,6 +16,8 @@ from .._checks import ArrayLike, PathLike
 __all__ = ["Camera"]
 
 DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
+# the last camera's rays (Camera.rays)
+_RAYS: dict = {}
 
 
 @summarised
@@ -86,6 +88,26 @@ class Camera:
         rays = np.column_stack([flat, np.ones(len(flat))]) @ np.linalg.inv(self.matrix).T
         out, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), self.matrix, self.distortion)
         return out.reshape(p.shape)
+
+    def rays(self) -> np.ndarray:
+        """(H, W, 2) the ray of each pixel centre (pixel centres at integer coordinates,
+        OpenCV's convention): (x, y) for the ray (x, y, 1) in the camera frame, through the lens
+        distortion (:meth:`undistort_points`) when there is any. The last camera's rays are
+        kept (a sequence of renders shares them); the array is read-only."""
+        key = (self.matrix.tobytes(), self.distortion.tobytes(), self.size)
+        if _RAYS.get("key") != key:
+            w, h = self.size
+            grid = np.stack(np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)), axis=-1)
+            ideal = self.undistort_points(grid) if self.distorted else grid
+            (fx, s, cx), (fy, cy) = self.matrix[0], self.matrix[1, 1:]
+            y = (ideal[..., 1] - cy) / fy
+            rays = np.ascontiguousarray(np.stack([(ideal[..., 0] - cx - s * y) / fx, y], axis=-1))
+            if not np.isfinite(rays).all():
+                raise ValueError("the camera's distortion does not map every pixel to a ray")
+            rays.flags.writeable = False
+            _RAYS.clear()
+            _RAYS.update(key=key, rays=rays)
+        return _RAYS["rays"]
 
     def check_image(self, image: ArrayLike) -> np.ndarray:
         """``image`` as an array this camera took: (H, W) or (H, W, 3|4) uint8/uint16 of the

@@ -11,6 +11,7 @@ mod amode;
 mod calib;
 mod codec;
 mod prereg;
+mod render;
 mod spatial;
 mod track;
 mod volume;
@@ -197,6 +198,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<volume::PyReconstructor>()?;
     m.add_class::<spatial::PySurfaceModel>()?;
     m.add_function(wrap_pyfunction!(spatial::icp_register, m)?)?;
+    m.add_function(wrap_pyfunction!(render::render_depth, m)?)?;
+    m.add_class::<render::PyPixelGrid>()?;
     m.add_class::<track::PyBoneTracker>()?;
     m.add_class::<amode::PyEchoDetector>()?;
     m.add_function(wrap_pyfunction!(prereg::landmark_preregister, m)?)?;

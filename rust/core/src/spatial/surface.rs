@@ -523,6 +523,16 @@ impl SurfaceModel {
         Ok(origins.par_iter().zip(directions).with_min_len(64).map(|(&o, &d)| self.raycast(o, d, max_distance, cull_back_faces)).collect())
     }
 
+    /// The triangles ready for tests (in the model's own order) and each one's input number.
+    pub(crate) fn parts(&self) -> (&[Triangle], &[u32]) {
+        (&self.tris, &self.ids)
+    }
+
+    /// The unit normal of input triangle `id` (zero for a triangle of no area).
+    pub fn face_normal(&self, id: u32) -> V {
+        self.face_normals[id as usize]
+    }
+
     /// An error for a query that needs triangles, on a point cloud.
     pub fn need_surface(&self, what: &str) -> Result<()> {
         if self.mesh.is_none() {
