@@ -1,0 +1,154 @@
+"""The evaluation package's engines beside their peers on the VHF tibia (59,456 triangles),
+side by side in one process.
+
+Depth maps through a pinhole camera, echovox's rasteriser against Open3D's RaycastingScene
+(Embree), at
+640 x 480 and 1280 x 720, on one thread and on all threads (each setting in a process of its
+own: RAYON_NUM_THREADS for echovox, `nthreads` for Open3D):
+
+- echovox: `SurfaceModel.render_depth(camera, model_to_camera)` as a user calls it (float32
+  out), and its per-pixel float64 ray casts (`SurfaceModel.raycast`) for reference;
+- Open3D: `create_rays_pinhole` + `cast_rays` (its own rays, half a pixel off OpenCV's
+  centres), and `cast_rays` of rays through OpenCV's pixel centres made beforehand (the
+  accuracy comparison uses these);
+- the largest depth difference where both hit, and the pixels only one of them hits.
+
+Mesh-to-mesh distances of the tibia and a copy moved 0.5 mm / 1 degree about its centre, every
+distinct vertex of each to the other surface: `echovox.evaluation.mesh_distance` as a user
+calls it (the two surface models built inside the call) against trimesh's
+`proximity.closest_point` both ways on the same points (its meshes and trees built inside the
+timing too), and the largest difference of their distances.
+
+    python benches/evaluation.py [--rounds 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def one_setting(threads: int, rounds: int) -> dict:
+    import echovox as ev
+    from echovox import transforms as tf
+    from echovox.tracking import Camera
+
+    import open3d as o3d
+
+    path = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+    model = ev.SurfaceModel.from_file(path, band=None)
+    scene = o3d.t.geometry.RaycastingScene(nthreads=threads if threads > 0 else 0)
+    scene.add_triangles(o3d.core.Tensor(model.vertices.astype(np.float32)), o3d.core.Tensor(model.faces.astype(np.uint32)))
+    c = model.vertices.mean(axis=0)
+    pose = tf.compose(tf.from_rotvec(np.zeros(3), [0.0, 0.0, 400.0]), tf.from_rotvec(np.array([1.2, 0.3, 0.2])), tf.from_rotvec(np.zeros(3), -c))
+    out = {}
+    for w, h, f in ((640, 480, 600.0), (1280, 720, 900.0)):
+        k = np.array([[f, 0, (w - 1) / 2 + 3.3], [0, f, (h - 1) / 2 - 2.1], [0, 0, 1]])
+        camera = Camera(k, np.zeros(5), (w, h))
+        inv = tf.invert(pose)
+        d = np.column_stack([camera.rays().reshape(-1, 2), np.ones(w * h)]) @ inv[:3, :3].T
+        origins = np.ascontiguousarray(np.broadcast_to(inv[:3, 3], d.shape))
+        rays = o3d.core.Tensor(np.column_stack([origins, d]).astype(np.float32))
+        intrinsic, extrinsic = o3d.core.Tensor(k), o3d.core.Tensor(pose)
+        tools = {
+            "echovox render_depth": lambda: model.render_depth(camera, pose),
+            "Open3D create_rays_pinhole + cast_rays": lambda: scene.cast_rays(scene.create_rays_pinhole(intrinsic, extrinsic, w, h))["t_hit"].numpy(),
+            "Open3D cast_rays (rays made beforehand)": lambda: scene.cast_rays(rays)["t_hit"].numpy(),
+            "echovox raycast (float64, per pixel)": lambda: model.raycast(origins, d),
+        }
+        times = {name: [] for name in tools}
+        for r in range(rounds):
+            # the tools in turns, each a few calls at a time
+            for name, run in (list(tools.items())[::-1] if r % 2 else tools.items()):
+                run()
+                t0 = time.perf_counter()
+                run()
+                times[name].append(time.perf_counter() - t0)
+        ours = model.render_depth(camera, pose).astype(np.float64)
+        theirs = scene.cast_rays(rays)["t_hit"].numpy().reshape(h, w).astype(np.float64)
+        theirs[~np.isfinite(theirs)] = np.nan
+        both = np.isfinite(ours) & np.isfinite(theirs)
+        out[f"{w}x{h}"] = dict(times={k: statistics.median(v) for k, v in times.items()}, max_diff=float(np.max(np.abs(ours[both] - theirs[both]))),
+                               both=int(both.sum()), only_ours=int((np.isfinite(ours) & ~np.isfinite(theirs)).sum()),
+                               only_theirs=int((~np.isfinite(ours) & np.isfinite(theirs)).sum()))
+    return out
+
+
+def mesh_distances(rounds: int) -> dict:
+    import trimesh
+
+    import echovox as ev
+    from echovox import transforms as tf
+
+    path = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+    mesh = ev.io.read_mesh(path)
+    c = mesh.vertices.mean(axis=0)
+    move = tf.compose(tf.from_rotvec(np.zeros(3), c + [0.3, -0.2, 0.35]), tf.from_rotvec(np.radians([0.6, -0.5, 0.6])), tf.from_rotvec(np.zeros(3), -c))
+    moved = mesh.vertices @ move[:3, :3].T + move[:3, 3]
+
+    def theirs():
+        a, b = trimesh.Trimesh(moved, mesh.faces), trimesh.Trimesh(mesh.vertices, mesh.faces)
+        return trimesh.proximity.closest_point(b, a.vertices)[1], trimesh.proximity.closest_point(a, b.vertices)[1]
+
+    tools = {"echovox mesh_distance": lambda: ev.evaluation.mesh_distance((moved, mesh.faces), mesh), "trimesh closest_point, both ways": theirs}
+    times = {k: [] for k in tools}
+    for r in range(rounds):
+        for name, run in (list(tools.items())[::-1] if r % 2 else tools.items()):
+            t0 = time.perf_counter()
+            run()
+            times[name].append(time.perf_counter() - t0)
+    ours = tools["echovox mesh_distance"]()
+    # the same distances: a's distinct vertices (a sample) by both
+    a_distinct, b_distinct = np.unique(moved, axis=0), np.unique(mesh.vertices, axis=0)
+    sample = a_distinct[:: max(1, len(a_distinct) // 2000)]
+    mine = np.abs(ev.SurfaceModel(mesh.vertices, mesh.faces, band=None).closest_points(sample).distance)
+    other = trimesh.proximity.closest_point(trimesh.Trimesh(mesh.vertices, mesh.faces), sample)[1]
+    return dict(times={k: statistics.median(v) for k, v in times.items()}, points=len(a_distinct) + len(b_distinct), rmse=ours.rmse,
+                max_diff=float(np.max(np.abs(mine - other))))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--threads", type=int, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.threads is not None:
+        print(json.dumps(one_setting(args.threads, args.rounds)))
+        return
+    sys.path.insert(0, str(HERE))
+    from compare import cpu_features
+
+    print(f"CPU: {cpu_features()}; ECHOVOX_SIMD={os.environ.get('ECHOVOX_SIMD', 'best')} (the rasteriser has no SIMD path of its own)")
+    for threads in (1, 0):
+        env = dict(os.environ)
+        if threads:
+            env["RAYON_NUM_THREADS"] = str(threads)
+        else:
+            env.pop("RAYON_NUM_THREADS", None)
+        run = subprocess.run([sys.executable, __file__, "--threads", str(threads), "--rounds", str(args.rounds)], env=env, check=True, capture_output=True, text=True)
+        result = json.loads(run.stdout.strip().splitlines()[-1])
+        label = "one thread" if threads else f"all threads ({os.cpu_count()})"
+        for size, r in result.items():
+            t = r["times"]
+            base = t["echovox render_depth"]
+            print(f"{size}, {label}: " + ", ".join(f"{k} {v * 1e3:.2f} ms ({v / base:.2f}x)" for k, v in t.items())
+                  + f"; max |echovox - Open3D| {r['max_diff']:.4f} mm over {r['both']} pixels both hit, only echovox {r['only_ours']}, only Open3D {r['only_theirs']}")
+    m = mesh_distances(max(3, args.rounds // 2))
+    t = m["times"]
+    base = t["echovox mesh_distance"]
+    print(f"mesh distances, {m['points']} distinct vertices both ways (RMSE {m['rmse']:.3f} mm), all threads: "
+          + ", ".join(f"{k} {v * 1e3:.0f} ms ({v / base:.1f}x)" for k, v in t.items()) + f"; largest distance difference on a sample {m['max_diff']:.1e} mm")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+"""Distances between two surfaces from exact closest points (mean, RMSE, Hausdorff,
+percentiles, per-vertex distances both ways), and the ICP of one mesh onto another (as a
+reconstructed mass is aligned to its CT mesh before its RMSE is reported)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._checks import ArrayLike
+from .._repr import summarised
+from ..registration.icp import IcpResult, icp
+from ..registration.surface import SurfaceModel
+
+__all__ = ["mesh_distance", "MeshDistance", "register_meshes", "MeshRegistration"]
+
+PERCENTILES = (50.0, 90.0, 95.0, 99.0)
+#: a surface: a SurfaceModel, an echovox.io.Mesh or (vertices, faces)
+MeshLike = "SurfaceModel | Mesh | tuple[ArrayLike, ArrayLike]"
+
+
+@summarised
+@dataclass(frozen=True)
+class MeshDistance:
+    """Surface distances between meshes a and b (mm), from each vertex to the exact closest
+    point of the other surface: ``distances_ab`` (Na,) a's vertices to b, ``distances_ba``
+    (Nb,) b's to a (unsigned). ``mean``, ``rmse``, ``hausdorff`` (the largest) and
+    ``percentiles`` {p: value} are symmetric (over both sets together); ``mean_ab``,
+    ``mean_ba``, ``rmse_ab``, ``rmse_ba``, ``hausdorff_ab``, ``hausdorff_ba`` one way each."""
+
+    mean: float
+    rmse: float
+    hausdorff: float
+    mean_ab: float
+    mean_ba: float
+    rmse_ab: float
+    rmse_ba: float
+    hausdorff_ab: float
+    hausdorff_ba: float
+    percentiles: dict = field(repr=False)
+    distances_ab: np.ndarray = field(repr=False)
+    distances_ba: np.ndarray = field(repr=False)
+
+
+def _surface(mesh, name: str) -> tuple[SurfaceModel, np.ndarray]:
+    """A SurfaceModel of ``mesh`` (a SurfaceModel, an io.Mesh or (vertices, faces)) and the
+    vertices to measure from."""
+    if isinstance(mesh, SurfaceModel):
+        if not mesh.has_surface:
+            raise ValueError(f"{name} must have triangles; this SurfaceModel is a point cloud")
+        return mesh, mesh.vertices
+    if hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
+        v, f = mesh.vertices, mesh.faces
+    else:
+        try:
+            v, f = mesh
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} must be a SurfaceModel, an echovox.io.Mesh or (vertices, faces), got {type(mesh).__name__}") from None
+    # one query set: no narrow band to build (its build costs more than these queries save)
+    model = SurfaceModel(v, f, band=None)
+    return model, model.vertices
+
+
+def _one_way(points: np.ndarray, model: SurfaceModel) -> np.ndarray:
+    """The unsigned distance of each point to the model's surface (a position repeated, as
+    STL files repeat each vertex for each of its triangles, is queried once)."""
+    distinct, inverse = np.unique(points, axis=0, return_inverse=True)
+    found = model.closest_points(distinct if len(distinct) < len(points) else points)
+    d = np.abs(found.distance)
+    return d[inverse.ravel()] if len(distinct) < len(points) else d
+
+
+def mesh_distance(a: MeshLike, b: MeshLike, percentiles: tuple = PERCENTILES) -> MeshDistance:
+    """The distances between surfaces ``a`` and ``b`` (each a :class:`echovox.SurfaceModel`,
+    an :class:`echovox.io.Mesh` or (vertices, faces), in one frame and unit): every vertex of
+    each to its exact closest point on the other (Rust, all cores). A SurfaceModel's narrow band
+    is used when it has one; meshes given as arrays are queried through their BVH."""
+    ma, va = _surface(a, "a")
+    mb, vb = _surface(b, "b")
+    try:
+        ps = tuple(float(p) for p in percentiles)
+    except (TypeError, ValueError):
+        raise TypeError(f"percentiles must be numbers in [0, 100], got {percentiles!r}") from None
+    if not all(0 <= p <= 100 for p in ps):
+        raise ValueError(f"percentiles must be in [0, 100], got {percentiles!r}")
+    ab, ba = _one_way(va, mb), _one_way(vb, ma)
+    both = np.concatenate([ab, ba])
+    rms = lambda d: float(np.sqrt(np.mean(d * d)))  # noqa: E731
+    return MeshDistance(mean=float(both.mean()), rmse=rms(both), hausdorff=float(both.max()), mean_ab=float(ab.mean()), mean_ba=float(ba.mean()),
+                        rmse_ab=rms(ab), rmse_ba=rms(ba), hausdorff_ab=float(ab.max()), hausdorff_ba=float(ba.max()),
+                        percentiles={p: float(np.percentile(both, p)) for p in ps}, distances_ab=ab, distances_ba=ba)
+
+
+@summarised
+@dataclass(frozen=True)
+class MeshRegistration:
+    """``transform`` (4x4 MovingToFixed) from ICP of the moving mesh's vertices onto the fixed
+    surface (``icp``, the full result), and ``distance`` the :class:`MeshDistance` of the moved
+    mesh to the fixed one."""
+
+    transform: np.ndarray
+    icp: IcpResult = field(repr=False)
+    distance: MeshDistance
+
+
+def register_meshes(moving: MeshLike, fixed: MeshLike, init: ArrayLike | None = None, max_distance: float = 10.0, tolerance: float = 1e-6, max_iterations: int = 100,
+                    **icp_options) -> MeshRegistration:
+    """Aligns ``moving`` onto ``fixed`` (each a SurfaceModel, an io.Mesh or (vertices, faces)):
+    point-to-plane ICP (:func:`echovox.icp`, exact closest points) of moving's distinct vertices
+    against fixed's surface from ``init`` (4x4 MovingToFixed, identity by default), then the
+    symmetric distances of the aligned meshes."""
+    mf, _ = _surface(fixed, "fixed")
+    mm, vm = _surface(moving, "moving")
+    start = np.eye(4) if init is None else init
+    points = np.unique(vm, axis=0)
+    result = icp(mf, points, start, max_distance=max_distance, tolerance=tolerance, max_iterations=max_iterations, **icp_options)
+    t = result.transform
+    moved = SurfaceModel(mm.vertices @ t[:3, :3].T + t[:3, 3], mm.faces, band=None)
+    return MeshRegistration(transform=t, icp=result, distance=mesh_distance(moved, mf))

@@ -1,0 +1,234 @@
+"""Evaluation: depth maps of posed models against float64 ray casts (and Open3D's when it is
+installed), RGB-D back-projection round trips, the VBSE, and mesh distances against brute force
+and trimesh."""
+
+import numpy as np
+import pytest
+
+import echovox as ev
+from echovox import evaluation as evl
+from echovox import transforms as tf
+from echovox.demo.samples import sample_bone
+from echovox.tracking import Camera
+
+PINHOLE = Camera(np.array([[180.0, 0.3, 79.6], [0.0, 182.0, 61.2], [0.0, 0.0, 1.0]]), np.zeros(5), (160, 120))
+DISTORTED = Camera(PINHOLE.matrix, np.array([-0.28, 0.09, 0.001, -0.0015, -0.01]), (160, 120))
+
+
+def bone_in_view(model, distance=200.0, tilt=(1.3, 0.2, 0.1)):
+    """ModelToCamera putting the model's centre `distance` mm ahead, tilted."""
+    c = model.vertices.mean(axis=0)
+    return tf.compose(tf.from_rotvec(np.zeros(3), [0.0, 0.0, distance]), tf.from_rotvec(np.array(tilt)), tf.from_rotvec(np.zeros(3), -c))
+
+
+def ray_cast_depth(model, camera, model_to_camera):
+    """The reference: each pixel's ray cast in float64 in the model's frame, as z-depth."""
+    w, h = camera.size
+    rays = camera.rays().reshape(-1, 2)
+    d = np.column_stack([rays, np.ones(len(rays))])
+    inv = tf.invert(model_to_camera)
+    hits = model.raycast(np.broadcast_to(inv[:3, 3], d.shape), d @ inv[:3, :3].T)
+    depth = np.where(hits.found, hits.distance / np.linalg.norm(d, axis=1), np.nan)
+    return depth.reshape(h, w), np.where(hits.found, hits.triangle, -1).reshape(h, w)
+
+
+def near_silhouette(hit):
+    """Pixels next to one whose hit differs (a ray grazing the outline)."""
+    edge = np.zeros_like(hit)
+    for axis in (0, 1):
+        for s in (1, -1):
+            edge |= hit != np.roll(hit, s, axis=axis)
+    return edge
+
+
+@pytest.mark.parametrize("camera", [PINHOLE, DISTORTED], ids=["pinhole", "distorted"])
+def test_depth_maps_equal_float64_ray_casts(camera):
+    model = ev.SurfaceModel(*sample_bone(length=120.0, sections=40, around=32))
+    pose = bone_in_view(model)
+    depth = model.render_depth(camera, pose)
+    assert depth.dtype == np.float32 and depth.shape == (120, 160)
+    r = evl.render_surface(camera, [(model, pose)], normals=True)
+    want, triangles = ray_cast_depth(model, camera, pose)
+    both = r.hit & np.isfinite(want)
+    assert both.sum() > 2000, "the bone fills a good part of the image"
+    assert np.max(np.abs(r.depth[both] - want[both])) < 1e-9
+    # the same hit mask, but for rays that graze the outline
+    differ = r.hit != np.isfinite(want)
+    assert differ.sum() <= 3 and np.all(near_silhouette(r.hit)[differ])
+    # the triangle hit: the same one, or one as deep (an edge shared by two triangles)
+    same = r.triangle[both] == triangles[both]
+    assert same.mean() > 0.99
+    np.testing.assert_array_equal(depth, r.depth.astype(np.float32))
+    # normals are unit, in the camera frame, facing the camera
+    n = r.normal[r.hit]
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0) and np.mean(n[:, 2] < 0) > 0.99
+    # nothing within a depth short of the bone
+    assert np.isnan(model.render_depth(camera, pose, max_depth=150.0)).all()
+
+
+def test_the_nearest_of_several_targets_wins():
+    model = ev.SurfaceModel(*sample_bone(length=120.0, sections=40, around=32))
+    far, near = bone_in_view(model, 300.0), bone_in_view(model, 200.0, tilt=(1.3, -0.2, 0.6))
+    r = evl.render_surface(PINHOLE, [(model, far), (model, near)])
+    a, b = model.render_depth(PINHOLE, far).astype(np.float64), model.render_depth(PINHOLE, near).astype(np.float64)
+    expect = np.fmin(a, b)
+    np.testing.assert_allclose(r.depth.astype(np.float32), expect, rtol=0, atol=0)
+    assert set(np.unique(r.target)) == {-1, 0, 1}
+    assert np.all(r.target[np.isfinite(b) & ~(a < b)] == 1)
+    np.testing.assert_array_equal(evl.render_depth(PINHOLE, [(model, far), (model, near)]), r.depth.astype(np.float32))
+
+
+def test_the_tibia_renders_as_open3d_casts_it(shared_data):
+    """Open3D's RaycastingScene with rays through OpenCV's pixel centres: within its float32
+    precision (0.01 mm) where both hit, the same hit mask but for grazing rays."""
+    o3d = pytest.importorskip("open3d")
+    model = ev.SurfaceModel.from_file(shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl", band=None)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(model.vertices.astype(np.float32)), o3d.core.Tensor(model.faces.astype(np.uint32)))
+    for w, h, f in ((640, 480, 600.0), (1280, 720, 900.0)):
+        camera = Camera(np.array([[f, 0, (w - 1) / 2 + 3.3], [0, f, (h - 1) / 2 - 2.1], [0, 0, 1]]), np.zeros(5), (w, h))
+        pose = bone_in_view(model, 400.0, tilt=(1.2, 0.3, 0.2))
+        depth = model.render_depth(camera, pose).astype(np.float64)
+        inv = tf.invert(pose)
+        d = np.column_stack([camera.rays().reshape(-1, 2), np.ones(w * h)]) @ inv[:3, :3].T
+        rays = np.column_stack([np.broadcast_to(inv[:3, 3], d.shape), d]).astype(np.float32)
+        t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(h, w).astype(np.float64)
+        theirs = np.where(np.isfinite(t), t, np.nan)
+        both = np.isfinite(depth) & np.isfinite(theirs)
+        assert both.sum() > 0.03 * w * h
+        assert np.max(np.abs(depth[both] - theirs[both])) < 0.01
+        differ = np.isfinite(depth) != np.isfinite(theirs)
+        assert differ.sum() <= 0.002 * both.sum() and np.all(near_silhouette(np.isfinite(depth))[differ])
+
+
+@pytest.mark.parametrize("camera", [PINHOLE, DISTORTED], ids=["pinhole", "distorted"])
+def test_depth_to_points_and_back(camera):
+    model = ev.SurfaceModel(*sample_bone(length=120.0, sections=40, around=32))
+    depth = model.render_depth(camera, bone_in_view(model))
+    cloud = evl.depth_to_points(depth, camera)
+    assert len(cloud.points) == np.isfinite(depth).sum() and cloud.colours is None
+    np.testing.assert_array_equal(evl.points_to_depth(cloud.points, camera), depth)
+    # the points lie on the posed surface
+    inv = tf.invert(bone_in_view(model))
+    on = model.closest_points(cloud.points @ inv[:3, :3].T + inv[:3, 3])
+    assert np.max(np.abs(on.distance)) < 1e-4
+    # a mask and colours
+    mask = np.zeros(depth.shape, bool)
+    mask[40:80, 50:110] = True
+    image = np.arange(depth.size * 3, dtype=np.uint32).reshape(*depth.shape, 3)
+    part = evl.depth_to_points(depth, camera, mask=mask, colour=image)
+    u, v = part.pixels.T
+    assert np.all(mask[v, u]) and len(u) == (mask & np.isfinite(depth)).sum()
+    np.testing.assert_array_equal(part.colours, image[v, u])
+
+
+def test_vbse_is_the_median_of_the_known_error():
+    model = ev.SurfaceModel(*sample_bone(length=120.0, sections=40, around=32))
+    rendered = model.render_depth(PINHOLE, bone_in_view(model)).astype(np.float64)
+    rng = np.random.default_rng(4)
+    # sensor-like: noise growing with depth, outliers (flying pixels), quantisation to 0.1 mm,
+    # holes written as 0, and background where the model has no surface
+    error = rng.normal(scale=0.002 * rendered) + np.where(rng.random(rendered.shape) < 0.02, rng.normal(scale=15.0, size=rendered.shape), 0.0)
+    measured = np.round((rendered + error) * 10) / 10
+    holes = rng.random(rendered.shape) < 0.1
+    measured[holes] = 0.0
+    measured[~np.isfinite(rendered)] = np.where(rng.random((~np.isfinite(rendered)).sum()) < 0.5, 900.0, 0.0)
+    s = evl.surface_error(measured, rendered)
+    both = np.isfinite(rendered) & ~holes
+    known = measured[both] - rendered[both]
+    assert s.vbse == pytest.approx(np.median(np.abs(known)), abs=1e-12)
+    assert s.valid_both == both.sum() and s.valid_rendered == np.isfinite(rendered).sum() and s.valid_measured == (measured > 0).sum()
+    assert 0.2 < s.vbse < 0.4 and s.percentiles[50.0] == pytest.approx(s.vbse)
+    assert s.bias == pytest.approx(np.median(known))
+    np.testing.assert_array_equal(np.isfinite(s.signed), both)
+    masked = evl.surface_error(measured, rendered, mask=np.isfinite(rendered) & (np.arange(160) < 80))
+    assert masked.valid_both < s.valid_both
+    empty = evl.surface_error(np.zeros((4, 4)), np.ones((4, 4)))
+    assert np.isnan(empty.vbse) and empty.valid_both == 0
+
+
+def closest_on_triangles(p, a, b, c):
+    """Brute force: the distance from p (3,) to each triangle (Ericson's regions, vectorised)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp, cp = p - b, p - c
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        v, w = vb * denom, vc * denom
+        q = a + ab * v[:, None] + ac * w[:, None]
+        e_ab = a + ab * (d1 / (d1 - d3))[:, None]
+        e_ac = a + ac * (d2 / (d2 - d6))[:, None]
+        e_bc = b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]
+    regions = [(d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6), (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+               (vb <= 0) & (d2 >= 0) & (d6 <= 0), (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)]
+    q = np.select([r[:, None] for r in regions], [a, b, c, e_ab, e_ac, e_bc], q)
+    return np.linalg.norm(p - q, axis=1)
+
+
+def test_mesh_distances_equal_brute_force():
+    va, fa = sample_bone(length=40.0, sections=12, around=10)
+    vb, fb = sample_bone(length=44.0, sections=9, around=14)
+    vb = vb @ tf.from_rotvec([0.05, 0.02, 0.0])[:3, :3].T + [0.7, -0.4, 1.5]
+    d = evl.mesh_distance((va, fa), ev.io.Mesh(vb, fb))
+    for pts, (v, f), got in ((va, (vb, fb), d.distances_ab), (vb, (va, fa), d.distances_ba)):
+        want = np.array([closest_on_triangles(p, v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]).min() for p in pts])
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    both = np.concatenate([d.distances_ab, d.distances_ba])
+    assert d.hausdorff == both.max() and d.rmse == pytest.approx(np.sqrt(np.mean(both**2))) and d.mean == pytest.approx(both.mean())
+    assert d.hausdorff_ab == d.distances_ab.max() and d.percentiles[50.0] == pytest.approx(np.median(both))
+    assert evl.mesh_distance((va, fa), (va, fa)).hausdorff == 0.0
+
+
+def test_mesh_distances_equal_trimesh_on_the_tibia(shared_data):
+    trimesh = pytest.importorskip("trimesh")
+    pytest.importorskip("rtree")
+    mesh = ev.io.read_mesh(shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl")
+    rng = np.random.default_rng(3)
+    moved = mesh.vertices @ tf.from_rotvec([0.01, -0.02, 0.015])[:3, :3].T + [0.5, -1.0, 0.8]
+    idx = rng.choice(len(moved), 3000, replace=False)
+    d = evl.mesh_distance((moved, mesh.faces), mesh)
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    _, theirs, _ = trimesh.proximity.closest_point(tm, moved[idx])
+    np.testing.assert_allclose(d.distances_ab[idx], theirs, rtol=0, atol=1e-6)
+
+
+def test_register_meshes_recovers_a_known_motion():
+    v, f = sample_bone(length=120.0, sections=40, around=32)
+    truth = tf.compose(tf.from_rotvec(np.zeros(3), [0.8, -0.5, 0.6]), tf.from_rotvec([0.02, -0.015, 0.01]))
+    moving = v @ tf.invert(truth)[:3, :3].T + tf.invert(truth)[:3, 3]
+    r = evl.register_meshes((moving, f), (v, f))
+    np.testing.assert_allclose(r.transform, truth, atol=1e-5)
+    assert r.distance.rmse < 1e-5 and r.icp.stop == "converged"
+
+
+def test_bad_evaluation_inputs_raise_clear_errors():
+    model = ev.SurfaceModel(*sample_bone(length=60.0, sections=20, around=16))
+    with pytest.raises(TypeError, match="camera must be an echovox.tracking.Camera"):
+        model.render_depth("camera", np.eye(4))
+    with pytest.raises(ValueError, match="model_to_camera"):
+        model.render_depth(PINHOLE, np.eye(3))
+    with pytest.raises(ValueError, match="not a rigid transform"):
+        model.render_depth(PINHOLE, np.diag([2.0, 1, 1, 1]))
+    with pytest.raises(ValueError, match="max_depth"):
+        model.render_depth(PINHOLE, np.eye(4), max_depth=-1)
+    with pytest.raises(ValueError, match="at least one"):
+        evl.render_surface(PINHOLE, [])
+    with pytest.raises(TypeError, match="SurfaceModel"):
+        evl.render_surface(PINHOLE, [("bone", np.eye(4))])
+    with pytest.raises(ValueError, match="point cloud"):
+        ev.SurfaceModel.from_points(np.eye(3), np.eye(3)).render_depth(PINHOLE, np.eye(4))
+    with pytest.raises(ValueError, match="160 x 120"):
+        evl.depth_to_points(np.zeros((10, 10)), PINHOLE)
+    with pytest.raises(ValueError, match="mask"):
+        evl.depth_to_points(np.zeros((120, 160)), PINHOLE, mask=np.zeros((120, 160)))
+    with pytest.raises(ValueError, match="one shape"):
+        evl.surface_error(np.zeros((4, 4)), np.zeros((4, 5)))
+    with pytest.raises(ValueError, match="percentiles"):
+        evl.surface_error(np.zeros((4, 4)), np.zeros((4, 4)), percentiles=[120])
+    with pytest.raises(TypeError, match="vertices, faces"):
+        evl.mesh_distance(3, model)
+    with pytest.raises(ValueError, match="point cloud"):
+        evl.mesh_distance(ev.SurfaceModel.from_points(np.eye(3), np.eye(3)), model)
