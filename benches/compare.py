@@ -498,14 +498,18 @@ def registration_cases(repeats, quick):
         times = {k: [] for k in runners}
         errors = {k: [] for k in runners}
         rounds = 1 if points > 1000 else max(1, repeats // 3)
-        for _ in range(rounds):
-            for pts, truth, init, noisy in problems:
-                # the tools in turns on each problem (the machine's slow spells fall on all alike)
-                for name, run in runners.items():
+        for r in range(rounds):
+            # the tools in turns, each over every problem at a time and in a new order each round
+            # (the machine's slow spells fall on all alike; one tool's call between two of
+            # another's would leave that one a cold cache: Open3D's 9 ms calls evict the data of
+            # a 0.1 ms call)
+            for name, run in (list(runners.items())[::-1] if r % 2 else runners.items()):
+                for pts, truth, init, noisy in problems:
                     t0 = time.perf_counter()
                     m = run(pts, init, md, tol)
                     times[name].append(time.perf_counter() - t0)
-                    errors[name].append(_pose_error(m, pts, noisy, truth))
+                    if r == 0:
+                        errors[name].append(_pose_error(m, pts, noisy, truth))
         for name in runners:
             e = np.median(errors[name], axis=0)
             rows.append(dict(case=label, tool=name, time=statistics.median(times[name]), error=e[0], angle=e[1], problems=count))
@@ -901,7 +905,9 @@ def main(argv=None) -> int:
         "ICP of noisy points (0.3 mm along the normal) on the VHF tibia model (59,456 triangles, its",
         f"{tracker_row['vertices']:,} distinct vertices the peers' target cloud, with echovox's vertex normals for Open3D and",
         "small_gicp's own 20-neighbour normals for small_gicp), each problem in a random frame with a",
-        "start off about the points' centre; the tools take turns on each problem. 25-point sets lie on",
+        "start off about the points' centre; the tools take turns, each over all the problems at a time",
+        "(a call between two of another tool's would leave it a cold cache: Open3D's evicts the others'",
+        "data). 25-point sets lie on",
         "the distal 40% of the bone, not its posterior quarter (where a brace sits). All stop at 1e-4 mm",
         "(small_gicp: translation 1e-4 mm, rotation 1e-4/30 rad; Open3D: relative fitness and RMSE",
         "1e-9), at most 30 iterations, pairs within 10 mm; small_gicp on one thread, Open3D on its own",

@@ -5,6 +5,7 @@
 //! (DIR/v.bin, f.bin, p{mm}.bin, i{mm}.bin).
 use echovox_core::geometry::transform_point;
 use echovox_core::register::icp::{icp, IcpOptions};
+use echovox_core::register::track::{BoneTracker, TrackerOptions};
 use echovox_core::spatial::band::BandOptions;
 use echovox_core::spatial::surface::SurfaceModel;
 use std::hint::black_box;
@@ -18,6 +19,15 @@ fn read_f64(path: &str) -> Vec<f64> {
 #[inline(never)]
 fn timed_icp(model: &SurfaceModel, p: &[[f64; 3]], m: &[f64; 16], o: &IcpOptions) {
     black_box(icp(model, p, m, None, o).unwrap());
+}
+
+/// One tracker over the frames (a function of its own, for callgrind).
+#[inline(never)]
+fn timed_track(model: &SurfaceModel, frames: &[[f64; 3]], t: &[f64], pose0: &[f64; 16]) {
+    let mut tracker = BoneTracker::new(pose0, TrackerOptions::default()).unwrap();
+    for (f, &tt) in frames.chunks_exact(25).zip(t) {
+        black_box(tracker.update(model, f, None, tt).unwrap());
+    }
 }
 
 fn median(mut t: Vec<f64>) -> f64 {
@@ -69,6 +79,20 @@ fn main() {
     }
     println!("closest, the first pairing's queries: {:.0} ns per query (least pass {:.0} ns)", median(t.clone()), least(&t));
     let only_warm = args.get(4).is_some_and(|s| s == "warm");
+    if args.get(4).is_some_and(|s| s == "track") {
+        // compare.py's swinging tibia (DIR/frames.bin k x 25 x 3, t.bin, pose0.bin)
+        let frames: Vec<[f64; 3]> = read_f64(&format!("{dir}/frames.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let t = read_f64(&format!("{dir}/t.bin"));
+        let pose0: [f64; 16] = read_f64(&format!("{dir}/pose0.bin")).try_into().unwrap();
+        let mut passes = Vec::new();
+        for _ in 0..repeats {
+            let start = Instant::now();
+            timed_track(&model, &frames, &t, &pose0);
+            passes.push(start.elapsed().as_secs_f64() * 1e6 / t.len() as f64);
+        }
+        println!("BoneTracker: least pass {:.1} us per frame, median {:.1}", least(&passes), median(passes));
+        return;
+    }
     for warm in [false, true] {
         if only_warm && !warm {
             continue;
