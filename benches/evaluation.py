@@ -96,11 +96,25 @@ def mesh_distances(rounds: int) -> dict:
     move = tf.compose(tf.from_rotvec(np.zeros(3), c + [0.3, -0.2, 0.35]), tf.from_rotvec(np.radians([0.6, -0.5, 0.6])), tf.from_rotvec(np.zeros(3), -c))
     moved = mesh.vertices @ move[:3, :3].T + move[:3, 3]
 
-    def theirs():
-        a, b = trimesh.Trimesh(moved, mesh.faces), trimesh.Trimesh(mesh.vertices, mesh.faces)
+    def theirs(a=None, b=None):
+        if a is None:
+            a, b = trimesh.Trimesh(moved, mesh.faces), trimesh.Trimesh(mesh.vertices, mesh.faces)
         return trimesh.proximity.closest_point(b, a.vertices)[1], trimesh.proximity.closest_point(a, b.vertices)[1]
 
-    tools = {"echovox mesh_distance": lambda: ev.evaluation.mesh_distance((moved, mesh.faces), mesh), "trimesh closest_point, both ways": theirs}
+    # surfaces kept from call to call (a CT mesh against a series of reconstructions): echovox's
+    # SurfaceModels (default settings; the band is not built, so the BVH answers), trimesh's
+    # meshes with their triangle trees built by a first call
+    kept_a, kept_b = ev.SurfaceModel(moved, mesh.faces), ev.SurfaceModel(mesh.vertices, mesh.faces)
+    banded_a, banded_b = ev.SurfaceModel(moved, mesh.faces), ev.SurfaceModel(mesh.vertices, mesh.faces)
+    band_build = time.perf_counter()
+    banded_a.build_band(), banded_b.build_band()
+    band_build = (time.perf_counter() - band_build) / 2
+    kept = (trimesh.Trimesh(moved, mesh.faces), trimesh.Trimesh(mesh.vertices, mesh.faces))
+    theirs(*kept)
+    tools = {"echovox mesh_distance": lambda: ev.evaluation.mesh_distance((moved, mesh.faces), mesh), "trimesh closest_point, both ways": theirs,
+             "echovox mesh_distance, models kept": lambda: ev.evaluation.mesh_distance(kept_a, kept_b),
+             "echovox mesh_distance, models kept with their bands built": lambda: ev.evaluation.mesh_distance(banded_a, banded_b),
+             "trimesh closest_point, meshes and trees kept": lambda: theirs(*kept)}
     times = {k: [] for k in tools}
     for r in range(rounds):
         for name, run in (list(tools.items())[::-1] if r % 2 else tools.items()):
@@ -113,7 +127,7 @@ def mesh_distances(rounds: int) -> dict:
     sample = a_distinct[:: max(1, len(a_distinct) // 2000)]
     mine = np.abs(ev.SurfaceModel(mesh.vertices, mesh.faces, band=None).closest_points(sample).distance)
     other = trimesh.proximity.closest_point(trimesh.Trimesh(mesh.vertices, mesh.faces), sample)[1]
-    return dict(times={k: statistics.median(v) for k, v in times.items()}, points=len(a_distinct) + len(b_distinct), rmse=ours.rmse,
+    return dict(times={k: statistics.median(v) for k, v in times.items()}, points=len(a_distinct) + len(b_distinct), rmse=ours.rmse, band_build=band_build,
                 max_diff=float(np.max(np.abs(mine - other))))
 
 
@@ -145,9 +159,13 @@ def main() -> None:
                   + f"; max |echovox - Open3D| {r['max_diff']:.4f} mm over {r['both']} pixels both hit, only echovox {r['only_ours']}, only Open3D {r['only_theirs']}")
     m = mesh_distances(max(3, args.rounds // 2))
     t = m["times"]
-    base = t["echovox mesh_distance"]
     print(f"mesh distances, {m['points']} distinct vertices both ways (RMSE {m['rmse']:.3f} mm), all threads: "
-          + ", ".join(f"{k} {v * 1e3:.0f} ms ({v / base:.1f}x)" for k, v in t.items()) + f"; largest distance difference on a sample {m['max_diff']:.1e} mm")
+          + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in t.items())
+          + f"; trimesh / echovox {t['trimesh closest_point, both ways'] / t['echovox mesh_distance']:.1f}x built in the call, "
+          f"{t['trimesh closest_point, meshes and trees kept'] / t['echovox mesh_distance, models kept']:.1f}x kept, "
+          f"{t['trimesh closest_point, meshes and trees kept'] / t['echovox mesh_distance, models kept with their bands built']:.1f}x kept with bands "
+          f"(each band built once in {m['band_build']:.1f} s); "
+          f"largest distance difference on a sample {m['max_diff']:.1e} mm")
 
 
 if __name__ == "__main__":

@@ -43,13 +43,12 @@ class MeshDistance:
     distances_ba: np.ndarray = field(repr=False)
 
 
-def _surface(mesh, name: str) -> tuple[SurfaceModel, np.ndarray]:
-    """A SurfaceModel of ``mesh`` (a SurfaceModel, an io.Mesh or (vertices, faces)) and the
-    vertices to measure from."""
+def _surface(mesh, name: str) -> SurfaceModel:
+    """A SurfaceModel of ``mesh`` (a SurfaceModel, an io.Mesh or (vertices, faces))."""
     if isinstance(mesh, SurfaceModel):
         if not mesh.has_surface:
             raise ValueError(f"{name} must have triangles; this SurfaceModel is a point cloud")
-        return mesh, mesh.vertices
+        return mesh
     if hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
         v, f = mesh.vertices, mesh.faces
     else:
@@ -58,33 +57,36 @@ def _surface(mesh, name: str) -> tuple[SurfaceModel, np.ndarray]:
         except (TypeError, ValueError):
             raise TypeError(f"{name} must be a SurfaceModel, an echovox.io.Mesh or (vertices, faces), got {type(mesh).__name__}") from None
     # one query set: no narrow band to build (its build costs more than these queries save)
-    model = SurfaceModel(v, f, band=None)
-    return model, model.vertices
+    return SurfaceModel(v, f, band=None)
 
 
-def _one_way(points: np.ndarray, model: SurfaceModel) -> np.ndarray:
-    """The unsigned distance of each point to the model's surface (a position repeated, as
-    STL files repeat each vertex for each of its triangles, is queried once)."""
-    distinct, inverse = np.unique(points, axis=0, return_inverse=True)
-    found = model.closest_points(distinct if len(distinct) < len(points) else points)
-    d = np.abs(found.distance)
-    return d[inverse.ravel()] if len(distinct) < len(points) else d
+def _one_way(source: SurfaceModel, target: SurfaceModel) -> np.ndarray:
+    """The unsigned distance of each of source's vertices to target's surface (each distinct
+    position queried once: STL files repeat a vertex for each of its triangles). The target's
+    narrow band answers when it is built whole; a band built block by block as queries reach
+    it would cost more here than the queries it saves, so the BVH answers then."""
+    positions, ids = source._core.distinct_positions()
+    stats = target.band_stats
+    built = stats is not None and stats.blocks_built == stats.blocks and stats.blocks_over_budget == 0
+    found = target._core.closest_points(positions, np.inf, built)
+    return np.abs(found[1])[ids]
 
 
 def mesh_distance(a: MeshLike, b: MeshLike, percentiles: tuple = PERCENTILES) -> MeshDistance:
     """The distances between surfaces ``a`` and ``b`` (each a :class:`echovox.SurfaceModel`,
     an :class:`echovox.io.Mesh` or (vertices, faces), in one frame and unit): every vertex of
     each to its exact closest point on the other (Rust, all cores). A SurfaceModel's narrow band
-    is used when it has one; meshes given as arrays are queried through their BVH."""
-    ma, va = _surface(a, "a")
-    mb, vb = _surface(b, "b")
+    is used when it is built whole (:meth:`SurfaceModel.build_band`); otherwise, and for meshes
+    given as arrays, the BVH answers (the same distances). Each distinct vertex position is
+    queried once; the per-vertex distances follow the vertices as given."""
+    ma, mb = _surface(a, "a"), _surface(b, "b")
     try:
         ps = tuple(float(p) for p in percentiles)
     except (TypeError, ValueError):
         raise TypeError(f"percentiles must be numbers in [0, 100], got {percentiles!r}") from None
     if not all(0 <= p <= 100 for p in ps):
         raise ValueError(f"percentiles must be in [0, 100], got {percentiles!r}")
-    ab, ba = _one_way(va, mb), _one_way(vb, ma)
+    ab, ba = _one_way(ma, mb), _one_way(mb, ma)
     both = np.concatenate([ab, ba])
     rms = lambda d: float(np.sqrt(np.mean(d * d)))  # noqa: E731
     return MeshDistance(mean=float(both.mean()), rmse=rms(both), hausdorff=float(both.max()), mean_ab=float(ab.mean()), mean_ba=float(ba.mean()),
@@ -110,10 +112,9 @@ def register_meshes(moving: MeshLike, fixed: MeshLike, init: ArrayLike | None = 
     point-to-plane ICP (:func:`echovox.icp`, exact closest points) of moving's distinct vertices
     against fixed's surface from ``init`` (4x4 MovingToFixed, identity by default), then the
     symmetric distances of the aligned meshes."""
-    mf, _ = _surface(fixed, "fixed")
-    mm, vm = _surface(moving, "moving")
+    mf, mm = _surface(fixed, "fixed"), _surface(moving, "moving")
     start = np.eye(4) if init is None else init
-    points = np.unique(vm, axis=0)
+    points = mm._core.distinct_positions()[0]
     result = icp(mf, points, start, max_distance=max_distance, tolerance=tolerance, max_iterations=max_iterations, **icp_options)
     t = result.transform
     moved = SurfaceModel(mm.vertices @ t[:3, :3].T + t[:3, 3], mm.faces, band=None)

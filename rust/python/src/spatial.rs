@@ -89,6 +89,12 @@ impl PySurfaceModel {
         Ok(PySurfaceModel { inner })
     }
 
+    /// (distinct vertex positions (K, 3), each input vertex's position index (N,))
+    fn distinct_positions<'py>(&self, py: Python<'py>) -> PyResult<(Rows<'py>, Col<'py, i64>)> {
+        let (p, ids) = self.inner.distinct_positions();
+        Ok((rows3(py, p.iter().flatten().copied().collect())?, PyArray1::from_vec(py, ids.iter().map(|&i| i as i64).collect())))
+    }
+
     #[getter]
     fn has_surface(&self) -> bool {
         self.inner.has_surface()

@@ -84,6 +84,8 @@ pub struct SurfaceModel {
     tree: ImmutableKdTree<f64, 3>,
     positions: Vec<[f64; 3]>,
     first_vertex: Vec<u32>,
+    /// per input vertex: its distinct position (an index into `positions`)
+    position_ids: Vec<u32>,
     /// input triangle of each triangle in `mesh`
     ids: Vec<u32>,
     /// per input triangle: unit face normal (ray hits)
@@ -311,6 +313,7 @@ impl SurfaceModel {
             tree,
             positions,
             first_vertex,
+            position_ids: merged,
             degenerate: faces.len() - kept.len(),
             ids: kept,
             face_normals,
@@ -348,12 +351,19 @@ impl SurfaceModel {
             tree,
             positions,
             first_vertex,
+            position_ids: merged,
             degenerate: 0,
             ids: Vec::new(),
             face_normals: Vec::new(),
             vertex_normals,
             n_vertices: points.len(),
         })
+    }
+
+    /// The distinct vertex positions (the first input vertex's order) and, per input vertex,
+    /// its position's index among them (+0 and -0 alike).
+    pub fn distinct_positions(&self) -> (&[V], &[u32]) {
+        (&self.positions, &self.position_ids)
     }
 
     /// Whether the model has triangles (false for a point cloud).
@@ -547,24 +557,35 @@ impl SurfaceModel {
         if !(max_distance >= 0.0) {
             return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
         }
-        let band = self.band.as_ref().filter(|_| use_band);
-        let Some(band) = band.filter(|_| points.len() >= ORDERED) else {
+        if points.len() < ORDERED {
             return Ok(points.par_iter().with_min_len(64).map(|&p| self.closest_using(p, max_distance, use_band)).collect());
+        }
+        // many queries go in the order of their band cells, or along a Morton curve for the BVH
+        // (each query then finds the lists, nodes and triangles its neighbours read in cache),
+        // and their answers back to the order given
+        let order: Vec<u32> = match self.band.as_ref().filter(|_| use_band) {
+            Some(band) => {
+                let mut keyed: Vec<(u64, u32)> = points.par_iter().enumerate().map(|(i, p)| (band.order_key(*p), i as u32)).collect();
+                keyed.par_sort_unstable();
+                keyed.into_iter().map(|(_, i)| i).collect()
+            }
+            None => {
+                let mut order: Vec<u32> = (0..points.len() as u32).collect();
+                morton_order(&mut order, |i| points[i as usize]);
+                order
+            }
         };
-        // many queries go in the order of their cells (each cell's list and triangles are then
-        // read from cache by its neighbours) and their answers back to the order given
-        let mut order: Vec<(u64, u32)> = points.par_iter().enumerate().map(|(i, p)| (band.order_key(*p), i as u32)).collect();
-        order.par_sort_unstable();
-        let answers: Vec<Option<Closest>> = order.par_iter().with_min_len(64).map(|&(_, i)| self.closest_using(points[i as usize], max_distance, true)).collect();
+        let answers: Vec<Option<Closest>> = order.par_iter().with_min_len(64).map(|&i| self.closest_using(points[i as usize], max_distance, use_band)).collect();
         let mut out = vec![None; points.len()];
-        for (&(_, i), a) in order.iter().zip(answers) {
+        for (&i, a) in order.iter().zip(answers) {
             out[i as usize] = a;
         }
         Ok(out)
     }
 }
 
-/// Queries from this many on are answered in the order of their band cells.
+/// Queries from this many on are answered in the order of their band cells (or along a Morton
+/// curve).
 const ORDERED: usize = 4096;
 
 impl std::fmt::Debug for SurfaceModel {
