@@ -232,3 +232,21 @@ def test_bad_evaluation_inputs_raise_clear_errors():
         evl.mesh_distance(3, model)
     with pytest.raises(ValueError, match="point cloud"):
         evl.mesh_distance(ev.SurfaceModel.from_points(np.eye(3), np.eye(3)), model)
+
+
+def test_target_errors_per_target_and_axis():
+    rng = np.random.default_rng(8)
+    reference = rng.uniform(-50, 50, size=(12, 3))
+    offset = rng.normal(scale=[0.5, 0.2, 1.0], size=(12, 3)) + [0.3, 0.0, -0.2]
+    measured = reference + offset
+    measured[4] = np.nan                                   # a pin not found
+    t = evl.target_errors(measured, reference)
+    keep = np.arange(12) != 4
+    d = np.linalg.norm(offset[keep], axis=1)
+    assert t.count == 11 and np.isnan(t.distances[4])
+    assert t.mean == pytest.approx(d.mean()) and t.rms == pytest.approx(np.sqrt(np.mean(d**2))) and t.max == pytest.approx(d.max())
+    np.testing.assert_allclose(t.axis_mean, offset[keep].mean(axis=0))
+    np.testing.assert_allclose(t.axis_std, offset[keep].std(axis=0, ddof=1))
+    with pytest.raises(ValueError, match="pair up"):
+        evl.target_errors(measured[:3], reference)
+    assert np.isnan(evl.target_errors(np.full((2, 3), np.nan), reference[:2]).mean)

@@ -11,9 +11,10 @@ __all__ = ["FormatError", "TrackedSequence", "read_sequence", "write_sequence", 
 from .plus_config import PlusConfig, read_plus_config  # noqa: E402
 from .plus_phantom import NWirePhantom  # noqa: E402
 from .png import read_png, write_png  # noqa: E402
-from .mesh import Mesh, read_mesh  # noqa: E402
+from .mesh import Mesh, read_mesh, write_mesh  # noqa: E402
+from .depth_image import read_depth_png, write_depth_png  # noqa: E402
 
-__all__ += ["PlusConfig", "read_plus_config", "NWirePhantom", "read_png", "write_png", "Mesh", "read_mesh"]
+__all__ += ["PlusConfig", "read_plus_config", "NWirePhantom", "read_png", "write_png", "Mesh", "read_mesh", "write_mesh", "read_depth_png", "write_depth_png"]
 from .qualisys import MarkerTrajectories, PoseTrajectory, read_qualisys, read_trc  # noqa: E402
 
 __all__ += ["read_qualisys", "read_trc", "PoseTrajectory", "MarkerTrajectories"]

@@ -10,9 +10,9 @@ import numpy as np
 
 from .errors import FormatError
 from .._repr import summarised
-from .._checks import PathLike
+from .._checks import ArrayLike, PathLike
 
-__all__ = ["Mesh", "read_mesh"]
+__all__ = ["Mesh", "read_mesh", "write_mesh"]
 
 
 @summarised
@@ -54,3 +54,43 @@ def read_mesh(path: PathLike) -> Mesh:
     if not np.all(np.isfinite(vertices)):
         raise FormatError(path, None, "the file holds non-finite vertex coordinates")
     return Mesh(vertices=vertices, faces=faces)
+
+
+def write_mesh(path: PathLike, mesh: "Mesh | tuple[ArrayLike, ArrayLike]") -> None:
+    """Writes a triangle mesh (a :class:`Mesh` or (vertices, faces)) as binary STL (float32
+    coordinates, the format's own; facet normals from the winding), binary little-endian PLY
+    (float64 coordinates) or OBJ
+    (17 significant digits: float64 exactly), by the path's extension; triangles and winding as
+    given."""
+    import trimesh
+
+    from .._checks import as_float_array
+
+    v, f = (mesh.vertices, mesh.faces) if isinstance(mesh, Mesh) else mesh
+    vertices = as_float_array(v, "vertices", ndim=2)
+    faces = np.asarray(f)
+    if vertices.shape[1:] != (3,) or faces.ndim != 2 or faces.shape[1:] != (3,) or not np.issubdtype(faces.dtype, np.integer):
+        raise ValueError(f"a mesh is vertices (N, 3) and integer faces (M, 3), got {vertices.shape} and {faces.dtype} {faces.shape}")
+    if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise ValueError(f"faces must index the {len(vertices)} vertices, got indices {faces.min()}..{faces.max()}")
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    if ext not in ("stl", "ply", "obj"):
+        raise ValueError(f"unknown mesh format {ext!r}: write .stl, .ply or .obj")
+    if ext == "ply":
+        header = (f"ply\nformat binary_little_endian 1.0\ncomment echovox\nelement vertex {len(vertices)}\nproperty double x\nproperty double y\n"
+                  f"property double z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
+        rows = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])
+        rows["n"], rows["i"] = 3, faces
+        with open(path, "wb") as out:
+            out.write(header.encode("ascii") + vertices.astype("<f8").tobytes() + rows.tobytes())
+        return
+    if ext == "obj":
+        with open(path, "w") as out:
+            out.write("# echovox\n")
+            np.savetxt(out, vertices, fmt="v %.17g %.17g %.17g")
+            np.savetxt(out, faces + 1, fmt="f %d %d %d")
+        return
+    data = trimesh.Trimesh(vertices, faces.astype(np.int64), process=False).export(file_type="stl")
+    with open(path, "wb") as out:
+        out.write(data)

@@ -96,18 +96,20 @@ def read_png(path: PathLike) -> np.ndarray:
 
 
 def write_png(path: PathLike, image: ArrayLike) -> None:
-    """Writes a (H, W) or (H, W, 3 | 4) uint8 array (filter 0, zlib level 6)."""
+    """Writes a (H, W) or (H, W, 3 | 4) uint8 array, or an (H, W) uint16 one (16-bit greyscale,
+    as depth sensors write them), filter 0, zlib level 6."""
     img = np.ascontiguousarray(image)
-    if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4)):
-        raise ValueError(f"write_png takes (H, W) or (H, W, 3|4) uint8 arrays, got {img.dtype} {img.shape}")
+    sixteen = img.dtype == np.uint16 and img.ndim == 2
+    if not sixteen and (img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4))):
+        raise ValueError(f"write_png takes (H, W) or (H, W, 3|4) uint8 arrays or (H, W) uint16 ones, got {img.dtype} {img.shape}")
     h, w = img.shape[:2]
     color = 0 if img.ndim == 2 else (2 if img.shape[2] == 3 else 6)
-    rows = img.reshape(h, -1)
+    rows = img.astype(">u2").view(np.uint8).reshape(h, -1) if sixteen else img.reshape(h, -1)
     raw = np.concatenate([np.zeros((h, 1), np.uint8), rows], axis=1).tobytes()
 
     def chunk(kind: bytes, body: bytes) -> bytes:
         return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
 
-    blob = _SIGNATURE + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, color, 0, 0, 0))
+    blob = _SIGNATURE + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16 if sixteen else 8, color, 0, 0, 0))
     blob += chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
     Path(os.fspath(path)).write_bytes(blob)
