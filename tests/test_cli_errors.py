@@ -29,6 +29,9 @@ def files(tmp_path_factory):
     brace.to_json(d / "brace.json")
     np.savetxt(d / "init.txt", bone_to_brace)
     (d / "rf").mkdir()
+    ev.io.write_depth_png(d / "depth.png", np.full((480, 640), 500.0))
+    ev.io.write_depth_png(d / "small_depth.png", np.full((48, 64), 500.0))
+    ev.io.write_png(d / "grey.png", np.zeros((4, 4), np.uint8))
     (d / "bad.mha").write_text("NDims = 3\nDimSize = 1e308 2 3\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n")
     (d / "bad.xml").write_text("<PlusConfiguration><VolumeReconstruction ")
     (d / "bad.json").write_text("{\"transducers\": [1, 2")
@@ -163,6 +166,23 @@ def _cases(d):
         (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "l2r.txt", "--left",
           d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6x25", "--board-poses", d / "poses3.txt"], 2,
          "holds 3 poses for 1 viewpoints"),
+        (["evaluate"], 2, "required"),
+        (["evaluate", "mesh", d / "missing.stl", d / "bone.stl"], 2, "does not exist"),
+        (["evaluate", "mesh", d / "notes.txt", d / "bone.stl"], 2, "unknown mesh format"),
+        (["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--report", d / "r.txt"], 2, "unsupported file type"),
+        (["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--init", d / "init.txt"], 2, "add --register"),
+        (["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--register", "--init", d / "fifteen.txt"], 2, "16 numbers"),
+        (["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--register", "--max-distance", "0"], 2, "--max-distance"),
+        (["evaluate", "depth", d / "depth.png", "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "required"),
+        (["evaluate", "depth", d / "missing.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "does not exist"),
+        (["evaluate", "depth", d / "notes.txt", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "not a PNG"),
+        (["evaluate", "depth", d / "grey.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "16-bit"),
+        (["evaluate", "depth", d / "depth.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt", "--model", d / "bone.stl"], 2,
+         "one --pose per --model"),
+        (["evaluate", "depth", d / "small_depth.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "640 x 480"),
+        (["evaluate", "depth", d / "depth.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt", "--depth-scale", "0"], 2,
+         "--depth-scale"),
+        (["evaluate", "depth", d / "depth.png", "--camera", d / "bad.yml", "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "bad.yml"),
     ]
 
 
@@ -180,9 +200,11 @@ def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys):
     for argv, status, words in _cases(files):
         got, err = _run(argv, capsys)
         lines = [ln for ln in err.splitlines() if ln.strip()]
-        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate") else None
+        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate") else None
         if command == "calibrate" and len(argv) > 1 and str(argv[1]) in ("pivot", "probe", "hand-eye", "extrinsics", "temporal"):
             command = f"calibrate {argv[1]}"
+        if command == "evaluate" and len(argv) > 1 and str(argv[1]) in ("mesh", "depth"):
+            command = f"evaluate {argv[1]}"
         prefix = f"echovox {command}: error: " if command else "echovox: error: "
         ok = got == status and len(lines) == 1 and lines[0].startswith(prefix) and words in lines[0] and "Traceback" not in err
         if not ok:

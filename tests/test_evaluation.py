@@ -250,3 +250,39 @@ def test_target_errors_per_target_and_axis():
     with pytest.raises(ValueError, match="pair up"):
         evl.target_errors(measured[:3], reference)
     assert np.isnan(evl.target_errors(np.full((2, 3), np.nan), reference[:2]).mean)
+
+
+def test_the_command_line_evaluates_depth_images_and_meshes(tmp_path, capsys):
+    import json
+
+    import trimesh
+
+    from echovox.cli import main
+
+    v, f = sample_bone(length=120.0, sections=40, around=32)
+    trimesh.Trimesh(v, f, process=False).export(tmp_path / "bone.stl")
+    model = ev.SurfaceModel.from_file(tmp_path / "bone.stl")
+    camera = Camera(np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]]), np.zeros(5), (640, 480))
+    camera.write(tmp_path / "camera.yml")
+    pose = bone_in_view(model, 400.0)
+    np.savetxt(tmp_path / "pose.txt", pose)
+    rendered = model.render_depth(camera, pose).astype(np.float64)
+    measured = rendered + np.random.default_rng(1).normal(scale=1.0, size=rendered.shape)
+    ev.io.write_depth_png(tmp_path / "depth.png", measured)
+    assert main(["evaluate", "depth", str(tmp_path / "depth.png"), "--camera", str(tmp_path / "camera.yml"), "--model", str(tmp_path / "bone.stl"),
+                 "--pose", str(tmp_path / "pose.txt"), "--report", str(tmp_path / "vbse.json"), "--error-image", str(tmp_path / "err.npy")]) == 0
+    report = json.loads((tmp_path / "vbse.json").read_text())
+    want = evl.surface_error(ev.io.read_depth_png(tmp_path / "depth.png"), model.render_depth(camera, pose))
+    assert report["vbse_mm"] == pytest.approx(want.vbse) and report["valid_both"] == want.valid_both > 5000
+    assert 0.5 < report["vbse_mm"] < 1.0 and np.load(tmp_path / "err.npy").shape == (480, 640)
+    # a mesh moved 1 mm / 1 degree: its distance before, and after ICP onto the original
+    truth = tf.compose(tf.from_rotvec(np.zeros(3), [1.0, 0.0, 0.0]), tf.from_rotvec(np.radians([1.0, 0.0, 0.0])))
+    trimesh.Trimesh(v @ truth[:3, :3].T + truth[:3, 3], f, process=False).export(tmp_path / "moved.stl")
+    assert main(["evaluate", "mesh", str(tmp_path / "moved.stl"), str(tmp_path / "bone.stl"), "--report", str(tmp_path / "before.json")]) == 0
+    assert main(["evaluate", "mesh", str(tmp_path / "moved.stl"), str(tmp_path / "bone.stl"), "--register", "--report", str(tmp_path / "after.json"),
+                 "--distances", str(tmp_path / "d.npz")]) == 0
+    before, after = (json.loads((tmp_path / n).read_text()) for n in ("before.json", "after.json"))
+    assert before["distances_mm"]["rmse"] > 0.3 and after["distances_mm"]["rmse"] < 1e-3
+    np.testing.assert_allclose(np.array(after["registration"]["moving_to_reference"]), tf.invert(truth), atol=1e-4)
+    assert len(np.load(tmp_path / "d.npz")["distances_ab"]) == len(trimesh.load(tmp_path / "moved.stl", process=False).vertices)
+    assert "VBSE" in capsys.readouterr().out

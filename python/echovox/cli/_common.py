@@ -8,6 +8,8 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 #: Exit status for bad usage or bad input (a missing or malformed file, a bad number).
 BAD_INPUT = 2
 #: Exit status for a failure while running (a camera that stops, a disk that fills up).
@@ -168,3 +170,18 @@ class ProgressBar:
             if kind is not None:  # the error's one line follows: the bar clears itself
                 self.bar.leave = False
             self.bar.close()
+
+
+def read_pose(path) -> np.ndarray:
+    """One 4x4 pose from a text (whitespace or comma separated) or .npy file."""
+    p = input_file(path, "the pose file")
+    try:
+        m = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter="," if p.suffix == ".csv" else None)
+        m = np.asarray(m, float).reshape(-1)
+    except (OSError, ValueError, TypeError) as exc:
+        raise CliError(f"cannot read the pose {p}: {' '.join(str(exc).split())}") from None
+    if m.size != 16:
+        raise CliError(f"{p} must hold one 4x4 matrix (16 numbers), got {m.size}")
+    if not np.all(np.isfinite(m)):
+        raise CliError(f"{p}: the pose holds non-finite numbers")
+    return m.reshape(4, 4)

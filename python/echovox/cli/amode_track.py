@@ -13,6 +13,7 @@ from ._common import (
     finite_float,
     input_file,
     positive_int,
+    read_pose,
     writable_folder,
 )
 
@@ -48,21 +49,6 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--samples-per-line", type=positive_int, help="for TDMS files without that property")
     p.add_argument("--frame-rate", type=finite_float, help="for TDMS files without a Time channel, frames/s")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def read_pose(path) -> np.ndarray:
-    """One 4x4 pose from a text (whitespace or comma separated) or .npy file."""
-    p = input_file(path, "the pose file")
-    try:
-        m = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter="," if p.suffix == ".csv" else None)
-        m = np.asarray(m, float).reshape(-1)
-    except (OSError, ValueError, TypeError) as exc:
-        raise CliError(f"cannot read the pose {p}: {' '.join(str(exc).split())}") from None
-    if m.size != 16:
-        raise CliError(f"{p} must hold one 4x4 matrix (16 numbers), got {m.size}")
-    if not np.all(np.isfinite(m)):
-        raise CliError(f"{p}: the pose holds non-finite numbers")
-    return m.reshape(4, 4)
 
 
 def run(args: "argparse.Namespace") -> int:

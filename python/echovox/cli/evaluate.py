@@ -1,0 +1,123 @@
+"""``echovox evaluate``: accuracy figures of a registration or a reconstruction. ``mesh``: the
+distances between two surfaces (optionally after aligning one onto the other by ICP). ``depth``:
+the visible-surface error (VBSE) of a measured depth image against the depth map of a posed
+model."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from ._common import CliError, Parser, add_command, finite_float, input_file, matrix_text, output_file, read_pose, write_json
+
+
+def add_parser(sub: "argparse._SubParsersAction") -> None:
+    """Adds ``evaluate`` and its procedures to the subcommands."""
+    p = add_command(sub, "evaluate", "accuracy of registrations and reconstructions (mesh distances, depth-map VBSE)",
+                    "Evaluate a result. mesh: the symmetric surface distances between two meshes (every vertex of each to "
+                    "the exact closest point of the other), optionally after ICP of the first onto the second. depth: the "
+                    "visible-surface error of a measured 16-bit depth image against the depth map rendered from a model "
+                    "posed in the camera.",
+                    "echovox evaluate mesh reconstructed.stl ct.stl --register --report mesh.json")
+    procedures = p.add_subparsers(dest="procedure", required=True, metavar="PROCEDURE", parser_class=Parser)
+    m = procedures.add_parser("mesh", help="surface distances between two meshes",
+                              description="Distances from every vertex of each mesh to the other surface (exact closest points): "
+                                          "mean, RMSE, Hausdorff and percentiles, both ways and together.",
+                              epilog="example: echovox evaluate mesh mass.stl ct_mass.stl --register --report mass.json")
+    m.add_argument("moving", help="the mesh evaluated (STL, PLY or OBJ), e.g. a reconstructed surface")
+    m.add_argument("reference", help="the reference mesh (STL, PLY or OBJ), e.g. from CT")
+    m.add_argument("--register", action="store_true", help="align the first onto the reference by ICP first (from --init)")
+    m.add_argument("--init", help="4x4 MovingToReference start for --register (text or .npy; default identity)")
+    m.add_argument("--max-distance", type=finite_float, default=10.0, help="ICP's pairing distance for --register, mm (default 10)")
+    m.add_argument("--report", help="write a JSON report")
+    m.add_argument("--distances", help="write each vertex's distance (.npz: distances_ab, distances_ba)")
+    d = procedures.add_parser("depth", help="VBSE of a measured depth image against a posed model",
+                              description="Renders the model posed by --pose (ModelToCamera) through the camera and compares the "
+                                          "measured depth image with it over the pixels valid in both: the median absolute "
+                                          "difference (VBSE), mean, RMSE, bias and percentiles.",
+                              epilog="example: echovox evaluate depth frame0001_depth.png --camera camera.yml --model L3.stl "
+                                     "--pose L3_to_camera.txt --depth-scale 1 --report vbse.json")
+    d.add_argument("depth", help="16-bit depth PNG as the sensor wrote it (0: no depth)")
+    d.add_argument("--camera", required=True, help="the depth camera's calibration (OpenCV YAML/JSON/XML)")
+    d.add_argument("--model", required=True, action="append", help="a model mesh (STL, PLY or OBJ); repeat with --pose for several")
+    d.add_argument("--pose", required=True, action="append", help="its 4x4 ModelToCamera in mm (text or .npy), one per --model")
+    d.add_argument("--depth-scale", type=finite_float, default=1.0, help="mm per depth unit (default 1: RealSense D400)")
+    d.add_argument("--max-depth", type=finite_float, help="leave out surfaces farther than this, mm")
+    d.add_argument("--report", help="write a JSON report")
+    d.add_argument("--error-image", help="write the signed error (measured - rendered, mm) as .npy")
+
+
+def _mesh(args: "argparse.Namespace") -> int:
+    from .. import io
+    from ..evaluation import mesh_distance, register_meshes
+
+    moving = io.read_mesh(input_file(args.moving, "the mesh"))
+    reference = io.read_mesh(input_file(args.reference, "the reference mesh"))
+    report = output_file(args.report, "--report", (".json",)) if args.report else None
+    distances = output_file(args.distances, "--distances", (".npz",)) if args.distances else None
+    if args.init and not args.register:
+        raise CliError("--init is the start of --register; add --register")
+    if not args.max_distance > 0:
+        raise CliError(f"--max-distance must be > 0 mm, got {args.max_distance}")
+    doc = {"moving": str(args.moving), "reference": str(args.reference)}
+    if args.register:
+        init = read_pose(args.init) if args.init else np.eye(4)
+        r = register_meshes(moving, reference, init=init, max_distance=args.max_distance)
+        result, transform = r.distance, r.transform
+        doc["registration"] = {"moving_to_reference": transform.tolist(), "iterations": r.icp.iterations, "stop": r.icp.stop,
+                               "rms_surface_mm": r.icp.rms_surface}
+        print(f"MovingToReference after ICP ({r.icp.iterations} iterations, {r.icp.stop}):\n{matrix_text(transform)}")
+    else:
+        result = mesh_distance(moving, reference)
+    fields = ("mean", "rmse", "hausdorff", "mean_ab", "mean_ba", "rmse_ab", "rmse_ba", "hausdorff_ab", "hausdorff_ba")
+    doc["distances_mm"] = {k: getattr(result, k) for k in fields} | {"percentiles": {str(p): v for p, v in result.percentiles.items()}}
+    print(f"surface distance: mean {result.mean:.4f} mm, RMSE {result.rmse:.4f} mm, Hausdorff {result.hausdorff:.4f} mm "
+          f"({len(result.distances_ab)} + {len(result.distances_ba)} vertices)")
+    if distances:
+        distances.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(distances, distances_ab=result.distances_ab, distances_ba=result.distances_ba)
+        print(f"wrote {distances}")
+    if report:
+        write_json(report, doc)
+    return 0
+
+
+def _depth(args: "argparse.Namespace") -> int:
+    from .. import io
+    from ..evaluation import render_depth, surface_error
+    from ..registration import SurfaceModel
+    from ..tracking import Camera
+
+    if len(args.model) != len(args.pose):
+        raise CliError(f"give one --pose per --model (got {len(args.model)} models and {len(args.pose)} poses)")
+    if not args.depth_scale > 0:
+        raise CliError(f"--depth-scale must be > 0 mm per unit, got {args.depth_scale}")
+    if args.max_depth is not None and not args.max_depth > 0:
+        raise CliError(f"--max-depth must be > 0 mm, got {args.max_depth}")
+    measured = io.read_depth_png(input_file(args.depth, "the depth image"), args.depth_scale)
+    camera = Camera.read(input_file(args.camera, "the camera file"), size=(measured.shape[1], measured.shape[0]))
+    if camera.size != (measured.shape[1], measured.shape[0]):
+        raise CliError(f"the depth image is {measured.shape[1]} x {measured.shape[0]} px but the camera's images are {camera.size[0]} x {camera.size[1]}")
+    report = output_file(args.report, "--report", (".json",)) if args.report else None
+    error_image = output_file(args.error_image, "--error-image", (".npy",)) if args.error_image else None
+    targets = [(SurfaceModel.from_file(input_file(m, "the model"), band=None), read_pose(p)) for m, p in zip(args.model, args.pose)]
+    rendered = render_depth(camera, targets, max_depth=args.max_depth)
+    e = surface_error(measured, rendered)
+    print(f"VBSE {e.vbse:.3f} mm over {e.valid_both} pixels valid in both ({e.valid_measured} measured, {e.valid_rendered} rendered); "
+          f"mean {e.mean:.3f} mm, RMSE {e.rmse:.3f} mm, bias {e.bias:+.3f} mm")
+    if error_image:
+        error_image.parent.mkdir(parents=True, exist_ok=True)
+        np.save(error_image, e.signed)
+        print(f"wrote {error_image}")
+    if report:
+        write_json(report, {"depth": str(args.depth), "camera": str(args.camera), "models": [str(m) for m in args.model],
+                            "depth_scale_mm": args.depth_scale, "vbse_mm": e.vbse, "mean_mm": e.mean, "rmse_mm": e.rmse, "bias_mm": e.bias,
+                            "percentiles_mm": {str(p): v for p, v in e.percentiles.items()}, "valid_measured": e.valid_measured,
+                            "valid_rendered": e.valid_rendered, "valid_both": e.valid_both})
+    return 0
+
+
+def run(args: "argparse.Namespace") -> int:
+    """Runs the procedure asked for; returns the exit status."""
+    return {"mesh": _mesh, "depth": _depth}[args.procedure](args)
