@@ -286,3 +286,54 @@ def test_the_command_line_evaluates_depth_images_and_meshes(tmp_path, capsys):
     np.testing.assert_allclose(np.array(after["registration"]["moving_to_reference"]), tf.invert(truth), atol=1e-4)
     assert len(np.load(tmp_path / "d.npz")["distances_ab"]) == len(trimesh.load(tmp_path / "moved.stl", process=False).vertices)
     assert "VBSE" in capsys.readouterr().out
+
+
+def ellipsoid_volume(label: bool):
+    n, h, r = 80, 0.5, np.array([14.0, 11.0, 8.0])
+    z, y, x = np.meshgrid(*(np.arange(n) * h - (n - 1) * h / 2,) * 3, indexing="ij")
+    g = (x / r[0]) ** 2 + (y / r[1]) ** 2 + (z / r[2]) ** 2
+    rotation = tf.from_rotvec([0.3, -0.2, 0.5])[:3, :3]
+    data = (g <= 1).astype(np.uint8) if label else 1 - g
+    return ev.io.Volume(data, origin=[10.0, 20.0, 30.0], spacing=[h, h, h], direction=rotation), r, (n - 1) * h / 2
+
+
+def off_ellipsoid(vertices, volume, r, centre):
+    """First-order distances (mm) of points in the volume's frame to the true ellipsoid."""
+    p = (vertices - volume.origin) @ volume.direction - centre
+    return ((p / r) ** 2).sum(axis=1) - 1, np.linalg.norm(2 * p / r**2, axis=1)
+
+
+@pytest.mark.parametrize("label", [False, True], ids=["field", "label volume"])
+def test_extracted_meshes_are_closed_and_on_the_surface(label):
+    volume, r, centre = ellipsoid_volume(label)
+    mesh = evl.extract_mesh(volume, 0.5 if label else 0.0, smooth=10 if label else 0)
+    g, grad = off_ellipsoid(mesh.vertices, volume, r, centre)
+    d = g / grad
+    # within a fraction of the 0.5 mm voxels (the label volume's steps smoothed)
+    assert np.sqrt(np.mean(d**2)) < (0.15 if label else 0.01)
+    # closed and outward: each directed edge once, its reverse once; positive enclosed volume
+    e = np.concatenate([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]])
+    directed = {tuple(x) for x in e}
+    assert len(directed) == len(e) and all((b, a) in directed for a, b in directed)
+    v = mesh.vertices[mesh.faces]
+    enclosed = np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6
+    assert enclosed == pytest.approx(4 / 3 * np.pi * r.prod(), rel=0.03)
+    # a second, smaller piece is dropped unless asked for
+    data = volume.data.copy()
+    data[:4, :4, :4] = 1
+    two = ev.io.Volume(data, volume.origin, volume.spacing, volume.direction)
+    level = 0.5 if label else 0.0
+    assert len(evl.extract_mesh(two, level).faces) == len(evl.extract_mesh(volume, level).faces)
+    assert len(evl.extract_mesh(two, level, largest=False).faces) > len(evl.extract_mesh(volume, level).faces)
+
+
+def test_bad_volumes_for_meshes_raise_clear_errors():
+    volume, _, _ = ellipsoid_volume(True)
+    with pytest.raises(ValueError, match="never cross"):
+        evl.extract_mesh(volume, 2.0)
+    with pytest.raises(TypeError, match="Volume"):
+        evl.extract_mesh(volume.data, 0.5)
+    with pytest.raises(ValueError, match="smooth"):
+        evl.extract_mesh(volume, 0.5, smooth=-1)
+    with pytest.raises(ValueError, match="non-finite"):
+        evl.extract_mesh(ev.io.Volume(np.full((3, 3, 3), np.nan), (0, 0, 0), (1, 1, 1)), 0.5)

@@ -1,11 +1,12 @@
 """Evaluation of registrations and reconstructions: depth maps of posed models and RGB-D point
 clouds, the visible-surface error of a measured depth map (VBSE), target registration errors,
-and mesh-to-mesh distances and registration. Ray casting and distance queries run in Rust (echovox._core)."""
+meshes of reconstructed volumes, and mesh-to-mesh distances and registration. Ray casting and distance queries run in Rust (echovox._core)."""
 
 from .depth import SurfaceRender, depth_to_points, DepthCloud, points_to_depth, render_depth, render_surface
+from .extract_mesh import extract_mesh
 from .mesh_distance import MeshDistance, MeshRegistration, mesh_distance, register_meshes
 from .surface_error import SurfaceError, surface_error
 from .target_errors import TargetErrors, target_errors
 
 __all__ = ["render_surface", "SurfaceRender", "render_depth", "depth_to_points", "DepthCloud", "points_to_depth", "surface_error", "SurfaceError",
-           "mesh_distance", "MeshDistance", "register_meshes", "MeshRegistration", "target_errors", "TargetErrors"]
+           "mesh_distance", "MeshDistance", "register_meshes", "MeshRegistration", "target_errors", "TargetErrors", "extract_mesh"]

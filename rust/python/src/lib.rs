@@ -196,6 +196,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(codec::deflate_frame, m)?)?;
     m.add_class::<PySavgolStream>()?;
     m.add_class::<volume::PyReconstructor>()?;
+    m.add_function(wrap_pyfunction!(volume::isosurface, m)?)?;
     m.add_class::<spatial::PySurfaceModel>()?;
     m.add_function(wrap_pyfunction!(spatial::icp_register, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_depth, m)?)?;

@@ -232,3 +232,23 @@ impl PyReconstructor {
         each!(&self.inner, r, T => r.threads())
     }
 }
+
+/// (vertices (N, 3) in voxel index coordinates x, y, z; faces (M, 3)) of the level surface of a
+/// (Z, Y, X) float32 volume.
+#[pyfunction]
+#[pyo3(signature = (values, level))]
+#[allow(clippy::type_complexity)]
+pub fn isosurface<'py>(
+    py: Python<'py>,
+    values: PyReadonlyArray3<'py, f32>,
+    level: f64,
+) -> PyResult<(Bound<'py, numpy::PyArray2<f64>>, Bound<'py, numpy::PyArray2<i64>>)> {
+    let shape = values.shape();
+    let dims = [shape[2], shape[1], shape[0]];
+    let v = crate::slice_of(&values, "values")?;
+    let mesh = py.detach(|| volume::isosurface::isosurface(v, dims, level)).map_err(value_error)?;
+    let (nv, nf) = (mesh.vertices.len(), mesh.faces.len());
+    let vertices = numpy::ndarray::Array2::from_shape_vec((nv, 3), mesh.vertices.into_iter().flatten().collect()).expect("three per vertex");
+    let faces = numpy::ndarray::Array2::from_shape_vec((nf, 3), mesh.faces.into_iter().flatten().map(i64::from).collect()).expect("three per face");
+    Ok((vertices.into_pyarray(py), faces.into_pyarray(py)))
+}

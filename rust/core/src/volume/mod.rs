@@ -7,6 +7,7 @@
 pub mod clean_insert;
 pub mod fixed;
 pub mod holes;
+pub mod isosurface;
 pub mod linear_runs;
 pub mod nearest_runs;
 pub mod options;
