@@ -337,3 +337,43 @@ def test_bad_volumes_for_meshes_raise_clear_errors():
         evl.extract_mesh(volume, 0.5, smooth=-1)
     with pytest.raises(ValueError, match="non-finite"):
         evl.extract_mesh(ev.io.Volume(np.full((3, 3, 3), np.nan), (0, 0, 0), (1, 1, 1)), 0.5)
+
+
+@pytest.mark.parametrize("polarity", ["bright", "dark"])
+def test_a_mass_phantom_is_segmented_reconstructed_and_meshed_within_half_a_millimetre(polarity):
+    from echovox.demo.mass import evaluate_mass_sweep, inclusion, simulate_mass_sweep
+    from echovox.demo.sweep import HEIGHT, WIDTH
+
+    ideal = simulate_mass_sweep(polarity=polarity)
+    # frame by frame: the mass found where the frame cuts it (IoU against the truth), not elsewhere
+    u, v = np.meshgrid(np.arange(WIDTH, dtype=float), np.arange(HEIGHT, dtype=float))
+    pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
+    for i in (5, 60, 75, 135):
+        truth = (inclusion((ideal.true_image_to_reference[i] @ pix)[:3].T) < 1).reshape(HEIGHT, WIDTH)
+        seg = evl.segment_mass(ideal.sequence.images[i], roi=(20, 40, 160, 140), polarity=polarity)
+        if truth.sum() > 1000:
+            assert seg.found and (seg.mask & truth).sum() / (seg.mask | truth).sum() > 0.8 and seg.confidence > 0.5
+        elif truth.sum() == 0:
+            assert not seg.found and not seg.mask.any()
+    rows = {}
+    for name, mm, deg in (("ideal", 0.0, 0.0), ("poor", 0.5, 0.3)):
+        sweep = ideal if name == "ideal" else simulate_mass_sweep(polarity=polarity, tracking_noise_mm=mm, tracking_noise_deg=deg)
+        rows[name] = evaluate_mass_sweep(sweep, "recorded", polarity=polarity)
+    assert rows["ideal"]["rmse_after_icp_mm"] < 0.5
+    assert rows["ideal"]["rmse_after_icp_mm"] < rows["poor"]["rmse_after_icp_mm"]
+    assert abs(rows["ideal"]["volume_mm3"] / rows["ideal"]["true_volume_mm3"] - 1) < 0.05
+
+
+def test_bad_frames_for_segmentation_raise_clear_errors():
+    image = np.zeros((60, 80), np.uint8)
+    assert not evl.segment_mass(image).found
+    with pytest.raises(ValueError, match="polarity"):
+        evl.segment_mass(image, polarity="grey")
+    with pytest.raises(ValueError, match="roi"):
+        evl.segment_mass(image, roi=(70, 0, 20, 10))
+    with pytest.raises(TypeError, match="roi"):
+        evl.segment_mass(image, roi="centre")
+    with pytest.raises(TypeError, match="greyscale"):
+        evl.segment_mass(np.zeros((4, 4, 3), np.uint8))
+    with pytest.raises(ValueError, match="min_area"):
+        evl.segment_mass(image, min_area=0)

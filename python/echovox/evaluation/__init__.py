@@ -1,12 +1,14 @@
 """Evaluation of registrations and reconstructions: depth maps of posed models and RGB-D point
 clouds, the visible-surface error of a measured depth map (VBSE), target registration errors,
-meshes of reconstructed volumes, and mesh-to-mesh distances and registration. Ray casting and distance queries run in Rust (echovox._core)."""
+masses segmented in ultrasound frames, meshes of reconstructed volumes, and mesh-to-mesh distances and registration. Ray casting and distance queries run in Rust (echovox._core)."""
 
 from .depth import SurfaceRender, depth_to_points, DepthCloud, points_to_depth, render_depth, render_surface
 from .extract_mesh import extract_mesh
+from .segment_mass import POLARITIES, MassSegmentation, segment_mass
 from .mesh_distance import MeshDistance, MeshRegistration, mesh_distance, register_meshes
 from .surface_error import SurfaceError, surface_error
 from .target_errors import TargetErrors, target_errors
 
 __all__ = ["render_surface", "SurfaceRender", "render_depth", "depth_to_points", "DepthCloud", "points_to_depth", "surface_error", "SurfaceError",
-           "mesh_distance", "MeshDistance", "register_meshes", "MeshRegistration", "target_errors", "TargetErrors", "extract_mesh"]
+           "mesh_distance", "MeshDistance", "register_meshes", "MeshRegistration", "target_errors", "TargetErrors", "extract_mesh",
+           "segment_mass", "MassSegmentation", "POLARITIES"]
