@@ -377,3 +377,28 @@ def test_bad_frames_for_segmentation_raise_clear_errors():
         evl.segment_mass(np.zeros((4, 4, 3), np.uint8))
     with pytest.raises(ValueError, match="min_area"):
         evl.segment_mass(image, min_area=0)
+
+
+def test_the_trajectory_table_of_a_tracked_probe(tmp_path):
+    import csv
+    import json
+
+    rng = np.random.default_rng(5)
+    t = np.arange(200) / 30.0
+    truth = tf.from_rotvec(np.column_stack([0.3 * np.sin(t), 0.2 * np.cos(t), 0.1 * t]), np.column_stack([40 * np.sin(t), 30 * np.cos(0.7 * t), 5 * t]))
+    tracked = truth @ tf.from_rotvec(np.zeros((200, 3)), rng.normal(scale=0.3, size=(200, 3)) + [0.5, 0.0, 0.0])
+    corners = ev.tracking.image_corners(40.0, 60.0)
+    err = ev.tracking.compare_trajectories(t, tracked, t, truth, points=corners, time_offset_s=0.0, register=False)
+    text = evl.trajectory_table(err)
+    assert "near left" in text and "far right" in text and "200 frames compared" in text
+    evl.write_trajectory_table(tmp_path / "t.csv", err)
+    rows = list(csv.DictReader(open(tmp_path / "t.csv")))
+    assert [r["point"] for r in rows] == list(evl.CORNER_NAMES)
+    np.testing.assert_allclose([float(r["norm_mean_mm"]) for r in rows], err.norm_mean, atol=1e-6)
+    np.testing.assert_allclose([[float(r[f"{a}_mean_mm"]) for a in "xyz"] for r in rows], err.mean, atol=1e-6)
+    evl.write_trajectory_table(tmp_path / "t.json", err, names=["a", "b", "c", "d"])
+    assert json.loads((tmp_path / "t.json").read_text())["rows"][2]["point"] == "c"
+    with pytest.raises(ValueError, match="name the 4 points"):
+        evl.trajectory_table(err, names=["a"])
+    with pytest.raises(ValueError, match="csv or .json"):
+        evl.write_trajectory_table(tmp_path / "t.txt", err)
