@@ -183,6 +183,15 @@ def _cases(d):
         (["evaluate", "depth", d / "depth.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt", "--depth-scale", "0"], 2,
          "--depth-scale"),
         (["evaluate", "depth", d / "depth.png", "--camera", d / "bad.yml", "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "bad.yml"),
+        (["evaluate", "mass", seq, "--mesh", d / "m.stl"], 2, "required"),
+        (["evaluate", "mass", d / "missing.mha", "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl"], 2, "does not exist"),
+        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.vtk"], 2, "unsupported file type"),
+        (["evaluate", "mass", seq, "--image-to-probe", d / "fifteen.txt", "--mesh", d / "m.stl"], 2, "16 numbers"),
+        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--roi", "1,2,3"], 2, "--roi"),
+        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--roi", "0,0,400,400"], 2, "roi must be"),
+        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--polarity", "grey"], 2, "invalid choice"),
+        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--spacing", "0"], 2, "--spacing"),
+        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--reference", "Nowhere"], 2, "Nowhere"),
     ]
 
 
@@ -203,7 +212,7 @@ def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys):
         command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate") else None
         if command == "calibrate" and len(argv) > 1 and str(argv[1]) in ("pivot", "probe", "hand-eye", "extrinsics", "temporal"):
             command = f"calibrate {argv[1]}"
-        if command == "evaluate" and len(argv) > 1 and str(argv[1]) in ("mesh", "depth"):
+        if command == "evaluate" and len(argv) > 1 and str(argv[1]) in ("mesh", "depth", "mass"):
             command = f"evaluate {argv[1]}"
         prefix = f"echovox {command}: error: " if command else "echovox: error: "
         ok = got == status and len(lines) == 1 and lines[0].startswith(prefix) and words in lines[0] and "Traceback" not in err

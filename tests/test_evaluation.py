@@ -402,3 +402,22 @@ def test_the_trajectory_table_of_a_tracked_probe(tmp_path):
         evl.trajectory_table(err, names=["a"])
     with pytest.raises(ValueError, match="csv or .json"):
         evl.write_trajectory_table(tmp_path / "t.txt", err)
+
+
+def test_the_command_line_meshes_a_mass_from_a_tracked_sweep(tmp_path):
+    import json
+
+    from echovox.cli import main
+    from echovox.demo.mass import ellipsoid_mesh, simulate_mass_sweep
+    from echovox.demo.sweep import image_to_probe
+
+    sweep = simulate_mass_sweep(frames=100, tracking_noise_mm=0.15, tracking_noise_deg=0.1)
+    ev.io.write_sequence(tmp_path / "mass.igs.mha", sweep.sequence)
+    np.savetxt(tmp_path / "itp.txt", image_to_probe())
+    ev.io.write_mesh(tmp_path / "truth.ply", ellipsoid_mesh(sweep.centre, sweep.axes, sweep.rotation))
+    assert main(["evaluate", "mass", str(tmp_path / "mass.igs.mha"), "--image-to-probe", str(tmp_path / "itp.txt"), "--roi", "20,40,160,140",
+                 "--mesh", str(tmp_path / "out" / "mass.stl"), "--reference-mesh", str(tmp_path / "truth.ply"), "--report", str(tmp_path / "m.json"),
+                 "--quiet"]) == 0
+    report = json.loads((tmp_path / "m.json").read_text())
+    assert report["rmse_after_icp_mm"] < 0.5 and 40 < report["frames_with_mass"] < 100
+    assert len(ev.io.read_mesh(tmp_path / "out" / "mass.stl").faces) == report["triangles"]

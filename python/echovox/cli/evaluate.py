@@ -46,6 +46,27 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     d.add_argument("--max-depth", type=finite_float, help="leave out surfaces farther than this, mm")
     d.add_argument("--report", help="write a JSON report")
     d.add_argument("--error-image", help="write the signed error (measured - rendered, mm) as .npy")
+    s = procedures.add_parser("mass", help="a mass's surface from a tracked sweep (segment, compound, mesh)",
+                              description="Segments the mass in every frame of a tracked PLUS sequence, compounds the masks into a "
+                                          "volume through ImageToReference (the sequence's transforms and --image-to-probe), extracts "
+                                          "its surface and writes it; with --reference-mesh, aligns it by ICP to that mesh and reports "
+                                          "the distances (seed 001's RMSE).",
+                              epilog="example: echovox evaluate mass sweep.igs.mha --image-to-probe ImageToProbe.txt --roi 20,40,160,140 "
+                                     "--mesh mass.stl --reference-mesh ct_mass.stl --report mass.json")
+    s.add_argument("sequence", help="tracked PLUS sequence (.igs.mha / .igs.nrrd) with ProbeToTracker and ReferenceToTracker")
+    s.add_argument("--image-to-probe", required=True, help="the probe calibration's 4x4 ImageToProbe (text or .npy)")
+    s.add_argument("--reference", default="Reference", help="the frame the mesh is built in (default Reference)")
+    s.add_argument("--roi", help="search rectangle x,y,width,height in pixels (default the whole frame)")
+    s.add_argument("--polarity", choices=("bright", "dark"), default="bright", help="the mass echoes more (bright) or less (dark)")
+    s.add_argument("--spacing", type=finite_float, default=0.5, help="voxel size, mm (default 0.5)")
+    s.add_argument("--compounding", choices=("mean", "max"), default="mean",
+                   help="mean (default: the fraction of mask pixels per voxel, an unbiased surface) or max (seed 001's label volume)")
+    s.add_argument("--smooth", type=int, default=10, help="Taubin smoothing steps (default 10)")
+    s.add_argument("--min-contrast", type=finite_float, default=3.0, help="frames whose blob has less contrast do not see the mass (default 3)")
+    s.add_argument("--mesh", required=True, help="write the mass's surface (.stl, .ply or .obj)")
+    s.add_argument("--reference-mesh", help="a mesh of the true mass (e.g. from CT) to align to and compare with")
+    s.add_argument("--report", help="write a JSON report")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _mesh(args: "argparse.Namespace") -> int:
@@ -118,6 +139,57 @@ def _depth(args: "argparse.Namespace") -> int:
     return 0
 
 
+def _roi(text: str | None):
+    if text is None:
+        return None
+    try:
+        x, y, w, h = (int(v) for v in text.split(","))
+    except ValueError:
+        raise CliError(f"--roi must be x,y,width,height in pixels, got {text!r}") from None
+    return x, y, w, h
+
+
+def _mass(args: "argparse.Namespace") -> int:
+    from .. import io
+    from ..evaluation import mass_mesh, mesh_distance, register_meshes
+    from ..repository import TransformRepository
+    from ._common import ProgressBar
+
+    path = input_file(args.sequence, "the sequence")
+    mesh_path = output_file(args.mesh, "--mesh", (".stl", ".ply", ".obj"))
+    report = output_file(args.report, "--report", (".json",)) if args.report else None
+    roi = _roi(args.roi)
+    if not args.spacing > 0:
+        raise CliError(f"--spacing must be > 0 mm, got {args.spacing}")
+    if args.smooth < 0:
+        raise CliError(f"--smooth must be >= 0 steps, got {args.smooth}")
+    image_to_probe = read_pose(args.image_to_probe)
+    reference = io.read_mesh(input_file(args.reference_mesh, "--reference-mesh")) if args.reference_mesh else None
+    seq = io.read_sequence(path)
+    repo = TransformRepository()
+    repo.set_from_sequence(seq)
+    repo.set("ImageToProbe", image_to_probe)
+    i2r, valid = repo.get(f"ImageTo{args.reference}")
+    with ProgressBar("segment", quiet=args.quiet) as bar:
+        found = mass_mesh(seq.images, i2r, valid, roi=roi, polarity=args.polarity, spacing=args.spacing, compounding=args.compounding,
+                          smooth=args.smooth, min_contrast=args.min_contrast, progress=lambda i: bar(i, len(seq.images)))
+    mesh_path.parent.mkdir(parents=True, exist_ok=True)
+    io.write_mesh(mesh_path, found.mesh)
+    print(f"the mass in {found.frames_with_mass} of {len(seq.images)} frames; its surface: {len(found.mesh.faces)} triangles; wrote {mesh_path}")
+    doc = {"sequence": str(path), "frames": len(seq.images), "frames_with_mass": found.frames_with_mass, "mesh": str(mesh_path),
+           "triangles": len(found.mesh.faces), "spacing_mm": args.spacing, "compounding": args.compounding}
+    if reference is not None:
+        before = mesh_distance(found.mesh, reference)
+        aligned = register_meshes(found.mesh, reference, max_distance=max(5.0, 2 * before.hausdorff))
+        doc |= {"rmse_mm": before.rmse, "rmse_after_icp_mm": aligned.distance.rmse, "hausdorff_after_icp_mm": aligned.distance.hausdorff,
+                "mass_to_reference_after_icp": aligned.transform.tolist()}
+        print(f"against {args.reference_mesh}: RMSE {before.rmse:.3f} mm, after ICP {aligned.distance.rmse:.3f} mm "
+              f"(Hausdorff {aligned.distance.hausdorff:.3f} mm)")
+    if report:
+        write_json(report, doc)
+    return 0
+
+
 def run(args: "argparse.Namespace") -> int:
     """Runs the procedure asked for; returns the exit status."""
-    return {"mesh": _mesh, "depth": _depth}[args.procedure](args)
+    return {"mesh": _mesh, "depth": _depth, "mass": _mass}[args.procedure](args)

@@ -108,25 +108,19 @@ def ellipsoid_mesh(centre, axes, rotation, rings: int = 90, around: int = 180) -
 
 def evaluate_mass_sweep(sweep: MassSweep, poses: str = "recorded", spacing: float = 0.5, polarity: str = "bright",
                         roi: tuple = (20, 40, 160, 140), smooth: int = 10, compounding: str = "mean") -> dict:
-    """Seed 001's evaluation of a mass sweep: each frame segmented (``segment_mass`` in ``roi``),
-    the masks compounded by MAXIMUM at ``spacing`` mm through the ``poses`` ("recorded": the
-    tracked ones, "true": the simulation's), the label volume's surface extracted (level 0.5,
-    ``smooth`` Taubin steps), aligned by ICP to the true ellipsoid and compared with it."""
-    from ..evaluation import extract_mesh, mesh_distance, register_meshes, segment_mass
-    from ..volume import VolumeReconstructor
+    """Seed 001's evaluation of a mass sweep: :func:`echovox.evaluation.mass_mesh` through the
+    ``poses`` ("recorded": the tracked ones, "true": the simulation's) with ``compounding``
+    (MEAN by default; seed 001's MAXIMUM grows the surface by up to a voxel), then the surface
+    aligned by ICP to the true ellipsoid and compared with it (RMSE before and after)."""
+    from ..evaluation import mass_mesh, mesh_distance, register_meshes
 
     i2r = sweep.recorded_image_to_reference if poses == "recorded" else sweep.true_image_to_reference
-    segs = [segment_mass(img, roi=roi, polarity=polarity) for img in sweep.sequence.images]
-    masks = np.stack([s.mask for s in segs]).astype(np.uint8)
-    rec = VolumeReconstructor(spacing, interpolation="nearest", compounding=compounding)
-    rec.fit_grid(i2r, (masks.shape[2], masks.shape[1]))
-    rec.insert_many(masks, i2r)
-    volume = rec.volume()
-    mesh = extract_mesh(volume, 0.5, smooth=smooth)
+    found = mass_mesh(sweep.sequence.images, i2r, roi=roi, polarity=polarity, spacing=spacing, compounding=compounding, smooth=smooth)
+    mesh = found.mesh
     truth = ellipsoid_mesh(sweep.centre, sweep.axes, sweep.rotation)
     before = mesh_distance(mesh, truth)
     aligned = register_meshes(mesh, truth, max_distance=5.0)
-    return dict(frames_with_mass=int(sum(s.found for s in segs)), rmse_mm=before.rmse, rmse_after_icp_mm=aligned.distance.rmse,
+    return dict(frames_with_mass=found.frames_with_mass, rmse_mm=before.rmse, rmse_after_icp_mm=aligned.distance.rmse,
                 hausdorff_mm=before.hausdorff, triangles=len(mesh.faces), volume_mm3=float(np.abs(np.einsum(
                     "ij,ij->i", mesh.vertices[mesh.faces[:, 0]], np.cross(mesh.vertices[mesh.faces[:, 1]], mesh.vertices[mesh.faces[:, 2]])).sum() / 6)),
                 true_volume_mm3=float(4 / 3 * np.pi * np.prod(sweep.axes)))

@@ -5,6 +5,7 @@ masses segmented in ultrasound frames, meshes of reconstructed volumes, and mesh
 from .depth import SurfaceRender, depth_to_points, DepthCloud, points_to_depth, render_depth, render_surface
 from .extract_mesh import extract_mesh
 from .segment_mass import POLARITIES, MassSegmentation, segment_mass
+from .mass_mesh import MassMesh, mass_mesh
 from .mesh_distance import MeshDistance, MeshRegistration, mesh_distance, register_meshes
 from .surface_error import SurfaceError, surface_error
 from .target_errors import TargetErrors, target_errors
@@ -12,4 +13,4 @@ from .trajectory_table import CORNER_NAMES, trajectory_table, write_trajectory_t
 
 __all__ = ["render_surface", "SurfaceRender", "render_depth", "depth_to_points", "DepthCloud", "points_to_depth", "surface_error", "SurfaceError",
            "mesh_distance", "MeshDistance", "register_meshes", "MeshRegistration", "target_errors", "TargetErrors", "extract_mesh",
-           "segment_mass", "MassSegmentation", "POLARITIES", "trajectory_table", "write_trajectory_table", "CORNER_NAMES"]
+           "segment_mass", "MassSegmentation", "POLARITIES", "mass_mesh", "MassMesh", "trajectory_table", "write_trajectory_table", "CORNER_NAMES"]
