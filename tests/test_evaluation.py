@@ -421,3 +421,41 @@ def test_the_command_line_meshes_a_mass_from_a_tracked_sweep(tmp_path):
     report = json.loads((tmp_path / "m.json").read_text())
     assert report["rmse_after_icp_mm"] < 0.5 and 40 < report["frames_with_mass"] < 100
     assert len(ev.io.read_mesh(tmp_path / "out" / "mass.stl").faces) == report["triangles"]
+
+
+def render_pins(camera, points, radius=2.0, supersample=8, noise=3.0, seed=0):
+    """Bright discs of ``radius`` mm at camera-frame ``points`` on a grey background, drawn
+    supersampled (the disc centred on the projected centre), blurred a little, with noise."""
+    import cv2
+
+    w, h = camera.size
+    s = supersample
+    big = np.full((h * s, w * s), 60, np.uint8)
+    px = camera.distort_points((points[:, :2] / points[:, 2:]) @ camera.matrix[:2, :2].T + camera.matrix[:2, 2])
+    for (u, v), z in zip(px, points[:, 2]):
+        r = camera.matrix[0, 0] * radius / z
+        cv2.circle(big, (int(round((u + 0.5) * s - 0.5) * 16), int(round((v + 0.5) * s - 0.5) * 16)), int(round(r * s * 16)), 220, -1, cv2.LINE_AA, 4)
+    img = cv2.resize(big.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    img = cv2.GaussianBlur(img, (0, 0), 0.7) + np.random.default_rng(seed).normal(scale=noise, size=img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_pins_triangulated_in_a_stereo_pair_give_the_target_errors():
+    left = Camera([[900.0, 0, 639.5], [0, 900, 359.5], [0, 0, 1]], [-0.1, 0.05, 0, 0, 0], (1280, 720))
+    stereo = ev.tracking.StereoCamera(left, left, tf.from_rotvec([0, -0.1, 0], [-80.0, 0, 0]))
+    rng = np.random.default_rng(11)
+    pins = np.column_stack([rng.uniform(-120, 120, 9), rng.uniform(-80, 80, 9), rng.uniform(550, 700, 9)])
+    in_right = pins @ stereo.left_to_right[:3, :3].T + stereo.left_to_right[:3, 3]
+    a, b = render_pins(left, pins, seed=1), render_pins(left, in_right, seed=2)
+    found = evl.detect_pins(a)
+    assert len(found) == 9
+    t = evl.triangulate_pins(stereo, a, b)
+    assert len(t.points) == 9 and t.unmatched_left == t.unmatched_right == 0 and np.all(t.epipolar < 0.5)
+    # each triangulated pin against the nearest true one
+    nearest = pins[np.argmin(np.linalg.norm(t.points[:, None] - pins[None], axis=2), axis=1)]
+    err = evl.target_errors(t.points, nearest)
+    assert err.count == 9 and err.max < 1.0 and err.mean < 0.5
+    with pytest.raises(TypeError, match="StereoCamera"):
+        evl.triangulate_pins(left, a, b)
+    with pytest.raises(ValueError, match="polarity"):
+        evl.detect_pins(a, polarity="red")
