@@ -9,6 +9,7 @@ import numpy as np
 
 from .._checks import ArrayLike
 from .._repr import summarised
+from ..tracking.stereo import StereoCamera
 
 __all__ = ["detect_pins", "triangulate_pins", "PinTriangulation"]
 
@@ -90,7 +91,7 @@ class PinTriangulation:
     epipolar: np.ndarray = field(repr=False)
 
 
-def triangulate_pins(stereo, left_image: ArrayLike, right_image: ArrayLike, max_epipolar: float = 2.0, **detection) -> PinTriangulation:
+def triangulate_pins(stereo: "StereoCamera", left_image: ArrayLike, right_image: ArrayLike, max_epipolar: float = 2.0, **detection) -> PinTriangulation:
     """The pins seen by both cameras of ``stereo`` (an :class:`echovox.tracking.StereoCamera`):
     :func:`detect_pins` in each image (``detection`` options), matched across the two by the
     epipolar constraint (each left blob to the right blob nearest its epipolar line within
