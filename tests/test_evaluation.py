@@ -270,7 +270,9 @@ def test_the_command_line_evaluates_depth_images_and_meshes(tmp_path, capsys):
     measured = rendered + np.random.default_rng(1).normal(scale=1.0, size=rendered.shape)
     ev.io.write_depth_png(tmp_path / "depth.png", measured)
     assert main(["evaluate", "depth", str(tmp_path / "depth.png"), "--camera", str(tmp_path / "camera.yml"), "--model", str(tmp_path / "bone.stl"),
-                 "--pose", str(tmp_path / "pose.txt"), "--report", str(tmp_path / "vbse.json"), "--error-image", str(tmp_path / "err.npy")]) == 0
+                 "--pose", str(tmp_path / "pose.txt"), "--report", str(tmp_path / "vbse.json"), "--error-image", str(tmp_path / "err.npy"),
+                 "--plot", str(tmp_path / "err.png")]) == 0
+    assert (tmp_path / "err.png").stat().st_size > 1000
     report = json.loads((tmp_path / "vbse.json").read_text())
     want = evl.surface_error(ev.io.read_depth_png(tmp_path / "depth.png"), model.render_depth(camera, pose))
     assert report["vbse_mm"] == pytest.approx(want.vbse) and report["valid_both"] == want.valid_both > 5000
@@ -280,7 +282,8 @@ def test_the_command_line_evaluates_depth_images_and_meshes(tmp_path, capsys):
     trimesh.Trimesh(v @ truth[:3, :3].T + truth[:3, 3], f, process=False).export(tmp_path / "moved.stl")
     assert main(["evaluate", "mesh", str(tmp_path / "moved.stl"), str(tmp_path / "bone.stl"), "--report", str(tmp_path / "before.json")]) == 0
     assert main(["evaluate", "mesh", str(tmp_path / "moved.stl"), str(tmp_path / "bone.stl"), "--register", "--report", str(tmp_path / "after.json"),
-                 "--distances", str(tmp_path / "d.npz")]) == 0
+                 "--distances", str(tmp_path / "d.npz"), "--plot", str(tmp_path / "d.svg")]) == 0
+    assert (tmp_path / "d.svg").read_text().startswith("<?xml")
     before, after = (json.loads((tmp_path / n).read_text()) for n in ("before.json", "after.json"))
     assert before["distances_mm"]["rmse"] > 0.3 and after["distances_mm"]["rmse"] < 1e-3
     np.testing.assert_allclose(np.array(after["registration"]["moving_to_reference"]), tf.invert(truth), atol=1e-4)
@@ -459,3 +462,20 @@ def test_pins_triangulated_in_a_stereo_pair_give_the_target_errors():
         evl.triangulate_pins(left, a, b)
     with pytest.raises(ValueError, match="polarity"):
         evl.detect_pins(a, polarity="red")
+
+
+def test_seed_003s_protocol_takes_the_first_frames_of_each_recording():
+    rng = np.random.default_rng(9)
+    rendered = np.full((6, 20, 30), 500.0)
+    scales = {"cam0": 1.0, "cam1": 2.0, "cam2": 4.0}
+    recordings = {k: (rendered + rng.normal(scale=s, size=rendered.shape), rendered) for k, s in scales.items()}
+    r = evl.recording_errors(recordings, first=4)
+    assert all(len(v) == 4 for v in r.frames.values())
+    for k in scales:
+        assert r.vbse[k] == pytest.approx(np.median([evl.surface_error(recordings[k][0][i], rendered[i]).vbse for i in range(4)]))
+    assert r.vbse["cam0"] < r.vbse["cam1"] < r.vbse["cam2"] and r.median == pytest.approx(r.vbse["cam1"])
+    assert len(evl.recording_errors(recordings).frames["cam0"]) == 6
+    with pytest.raises(ValueError, match="pairs 6 measured frames with 2"):
+        evl.recording_errors({"x": (rendered, rendered[:2])})
+    with pytest.raises(ValueError, match="first"):
+        evl.recording_errors(recordings, first=0)

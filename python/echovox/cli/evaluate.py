@@ -6,6 +6,7 @@ model."""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +33,7 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     m.add_argument("--max-distance", type=finite_float, default=10.0, help="ICP's pairing distance for --register, mm (default 10)")
     m.add_argument("--report", help="write a JSON report")
     m.add_argument("--distances", help="write each vertex's distance (.npz: distances_ab, distances_ba)")
+    m.add_argument("--plot", help="write a histogram of the distances (.png, .pdf, .svg; needs matplotlib: pip install echovox[plots])")
     d = procedures.add_parser("depth", help="VBSE of a measured depth image against a posed model",
                               description="Renders the model posed by --pose (ModelToCamera) through the camera and compares the "
                                           "measured depth image with it over the pixels valid in both: the median absolute "
@@ -46,6 +48,7 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     d.add_argument("--max-depth", type=finite_float, help="leave out surfaces farther than this, mm")
     d.add_argument("--report", help="write a JSON report")
     d.add_argument("--error-image", help="write the signed error (measured - rendered, mm) as .npy")
+    d.add_argument("--plot", help="write the signed error as a figure (.png, .pdf, .svg; needs matplotlib: pip install echovox[plots])")
     s = procedures.add_parser("mass", help="a mass's surface from a tracked sweep (segment, compound, mesh)",
                               description="Segments the mass in every frame of a tracked PLUS sequence, compounds the masks into a "
                                           "volume through ImageToReference (the sequence's transforms and --image-to-probe), extracts "
@@ -77,6 +80,7 @@ def _mesh(args: "argparse.Namespace") -> int:
     reference = io.read_mesh(input_file(args.reference, "the reference mesh"))
     report = output_file(args.report, "--report", (".json",)) if args.report else None
     distances = output_file(args.distances, "--distances", (".npz",)) if args.distances else None
+    plot = _plot_path(args.plot)
     if args.init and not args.register:
         raise CliError("--init is the start of --register; add --register")
     if not args.max_distance > 0:
@@ -99,9 +103,27 @@ def _mesh(args: "argparse.Namespace") -> int:
         distances.parent.mkdir(parents=True, exist_ok=True)
         np.savez(distances, distances_ab=result.distances_ab, distances_ba=result.distances_ba)
         print(f"wrote {distances}")
+    if plot:
+        from ..evaluation import plot_distances
+
+        plot.parent.mkdir(parents=True, exist_ok=True)
+        plot_distances(plot, result.distances_ab, result.distances_ba, title=f"{Path(args.moving).name} and {Path(args.reference).name}")
+        print(f"wrote {plot}")
     if report:
         write_json(report, doc)
     return 0
+
+
+def _plot_path(text: str | None):
+    """The figure's path, checked before any work (and matplotlib with it)."""
+    if text is None:
+        return None
+    path = output_file(text, "--plot", (".png", ".pdf", ".svg"))
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise CliError("--plot needs matplotlib: pip install echovox[plots]") from None
+    return path
 
 
 def _depth(args: "argparse.Namespace") -> int:
@@ -122,6 +144,7 @@ def _depth(args: "argparse.Namespace") -> int:
         raise CliError(f"the depth image is {measured.shape[1]} x {measured.shape[0]} px but the camera's images are {camera.size[0]} x {camera.size[1]}")
     report = output_file(args.report, "--report", (".json",)) if args.report else None
     error_image = output_file(args.error_image, "--error-image", (".npy",)) if args.error_image else None
+    plot = _plot_path(args.plot)
     targets = [(SurfaceModel.from_file(input_file(m, "the model"), band=None), read_pose(p)) for m, p in zip(args.model, args.pose)]
     rendered = render_depth(camera, targets, max_depth=args.max_depth)
     e = surface_error(measured, rendered)
@@ -131,6 +154,12 @@ def _depth(args: "argparse.Namespace") -> int:
         error_image.parent.mkdir(parents=True, exist_ok=True)
         np.save(error_image, e.signed)
         print(f"wrote {error_image}")
+    if plot:
+        from ..evaluation import plot_depth_error
+
+        plot.parent.mkdir(parents=True, exist_ok=True)
+        plot_depth_error(plot, e.signed, title=f"{Path(args.depth).name}: VBSE {e.vbse:.2f} mm")
+        print(f"wrote {plot}")
     if report:
         write_json(report, {"depth": str(args.depth), "camera": str(args.camera), "models": [str(m) for m in args.model],
                             "depth_scale_mm": args.depth_scale, "vbse_mm": e.vbse, "mean_mm": e.mean, "rmse_mm": e.rmse, "bias_mm": e.bias,

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import io, transforms
-from .sweep import HEIGHT, PIXEL, WIDTH, _smooth_noise, image_to_probe
+from .sweep import HEIGHT, WIDTH, hand_sweep, image_to_probe
 
 #: the inclusion: centre (mm, Reference), semi-axes (mm), rotation (axis * angle)
 CENTRE = np.array([1.0, 0.0, 24.0])
@@ -51,12 +51,7 @@ def simulate_mass_sweep(frames: int = 140, polarity: str = "bright", tracking_no
     if polarity not in ("bright", "dark"):
         raise ValueError(f"polarity must be 'bright' or 'dark', got {polarity!r}")
     rng = np.random.default_rng(seed)
-    y = np.linspace(-9.0, 9.0, frames) + _smooth_noise(rng, frames, 0.1, 6)
-    x = _smooth_noise(rng, frames, 0.4, 10)
-    z = _smooth_noise(rng, frames, 0.2, 8)
-    tilt = np.column_stack([_smooth_noise(rng, frames, np.radians(1.0), 12), _smooth_noise(rng, frames, np.radians(1.0), 12),
-                            _smooth_noise(rng, frames, np.radians(0.5), 12)])
-    probe_to_ref = transforms.from_rotvec(tilt, np.column_stack([x, y, z]))
+    probe_to_ref = hand_sweep(rng, frames, 9.0, wobble=(0.4, 0.1, 0.2), tilt_deg=(1.0, 1.0, 0.5))
     ref_to_tracker = transforms.from_euler("zyx", [0.3, 0.1, -0.05], [200.0, 50.0, -700.0])
     true_i2r = probe_to_ref @ image_to_probe()
     u, v = np.meshgrid(np.arange(WIDTH, dtype=float), np.arange(HEIGHT, dtype=float))

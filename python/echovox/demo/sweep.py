@@ -45,6 +45,17 @@ class Sweep:
     true_image_to_reference: np.ndarray
 
 
+def hand_sweep(rng, frames: int, span: float, wobble: tuple = (1.0, 0.4, 0.5), tilt_deg: tuple = (2.5, 2.0, 1.5)) -> np.ndarray:
+    """ProbeToReference (frames, 4, 4) of a hand-held sweep along y over -span..span mm with
+    smooth tremor: lateral, along-track and pressure wobble (mm: x, y, z) and tilt (degrees
+    about x, y, z)."""
+    y = np.linspace(-span, span, frames) + _smooth_noise(rng, frames, wobble[1], 6)
+    x = _smooth_noise(rng, frames, wobble[0], 10)
+    z = _smooth_noise(rng, frames, wobble[2], 8)
+    tilt = np.column_stack([_smooth_noise(rng, frames, np.radians(d), 12) for d in tilt_deg])
+    return transforms.from_rotvec(tilt, np.column_stack([x, y, z]))
+
+
 def simulate_sweep(frames: int = 120, seed: int = 7, tracking_noise_mm: float = 0.15,
                    tracking_noise_deg: float = 0.1, progress: Callable[[int], object] | None = None) -> Sweep:
     """A hand-held sweep along y at ~15 mm/s, 30 frames/s, with smooth hand tremor (tilt up to a
@@ -53,12 +64,7 @@ def simulate_sweep(frames: int = 120, seed: int = 7, tracking_noise_mm: float = 
     an acoustic shadow beneath it."""
     rng = np.random.default_rng(seed)
     t = np.arange(frames) / 30.0
-    y = np.linspace(-28.0, 28.0, frames) + _smooth_noise(rng, frames, 0.4, 6)
-    x = _smooth_noise(rng, frames, 1.0, 10)
-    z = _smooth_noise(rng, frames, 0.5, 8)
-    tilt = np.column_stack([_smooth_noise(rng, frames, np.radians(2.5), 12), _smooth_noise(rng, frames, np.radians(2.0), 12),
-                            _smooth_noise(rng, frames, np.radians(1.5), 12)])
-    probe_to_ref = transforms.from_rotvec(tilt, np.column_stack([x, y, z]))
+    probe_to_ref = hand_sweep(rng, frames, 28.0)
     ref_to_tracker = transforms.from_euler("zyx", [0.4, -0.1, 0.05], [350.0, -120.0, -900.0])
     itp = image_to_probe()
     true_i2r = probe_to_ref @ itp

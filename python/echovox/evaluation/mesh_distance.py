@@ -10,6 +10,7 @@ import numpy as np
 
 from .._checks import ArrayLike
 from .._repr import summarised
+from ._checks import percentile_list
 from ..registration.icp import IcpResult, icp
 from ..registration.surface import SurfaceModel
 
@@ -80,12 +81,7 @@ def mesh_distance(a: MeshLike, b: MeshLike, percentiles: tuple = PERCENTILES) ->
     given as arrays, the BVH answers (the same distances). Each distinct vertex position is
     queried once; the per-vertex distances follow the vertices as given."""
     ma, mb = _surface(a, "a"), _surface(b, "b")
-    try:
-        ps = tuple(float(p) for p in percentiles)
-    except (TypeError, ValueError):
-        raise TypeError(f"percentiles must be numbers in [0, 100], got {percentiles!r}") from None
-    if not all(0 <= p <= 100 for p in ps):
-        raise ValueError(f"percentiles must be in [0, 100], got {percentiles!r}")
+    ps = percentile_list(percentiles)
     ab, ba = _one_way(ma, mb), _one_way(mb, ma)
     both = np.concatenate([ab, ba])
     rms = lambda d: float(np.sqrt(np.mean(d * d)))  # noqa: E731
