@@ -131,6 +131,22 @@ def mesh_distances(rounds: int) -> dict:
                 max_diff=float(np.max(np.abs(mine - other))))
 
 
+def mass_table() -> list[dict]:
+    """Seed 001's table: the mass phantom's surface RMSE against the true ellipsoid per tracking
+    source (three quality levels), bright and dark masses, MEAN and MAXIMUM compounding."""
+    from echovox.demo.mass import evaluate_mass_sweep, simulate_mass_sweep
+
+    rows = []
+    for polarity in ("bright", "dark"):
+        for source, mm, deg in (("ideal (the simulation's poses)", 0.0, 0.0), ("optical (0.15 mm, 0.1 deg per frame)", 0.15, 0.1),
+                                ("poor (0.5 mm, 0.3 deg per frame)", 0.5, 0.3)):
+            sweep = simulate_mass_sweep(polarity=polarity, tracking_noise_mm=mm, tracking_noise_deg=deg)
+            for compounding in ("mean", "max"):
+                r = evaluate_mass_sweep(sweep, "recorded", polarity=polarity, compounding=compounding)
+                rows.append(dict(polarity=polarity, source=source, compounding=compounding, **r))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
@@ -166,6 +182,10 @@ def main() -> None:
           f"{t['trimesh closest_point, meshes and trees kept'] / t['echovox mesh_distance, models kept with their bands built']:.1f}x kept with bands "
           f"(each band built once in {m['band_build']:.1f} s); "
           f"largest distance difference on a sample {m['max_diff']:.1e} mm")
+    print("mass phantom (0.5 mm voxels), RMSE against the true ellipsoid, before / after ICP:")
+    for r in mass_table():
+        print(f"| {r['polarity']} | {r['source']} | {r['compounding']} | {r['frames_with_mass']} | {r['rmse_mm']:.3f} | {r['rmse_after_icp_mm']:.3f} | "
+              f"{r['hausdorff_mm']:.2f} | {r['volume_mm3'] / r['true_volume_mm3']:.3f} |")
 
 
 if __name__ == "__main__":
