@@ -142,3 +142,37 @@ def test_interpolation_stays_on_the_geodesic(r0, t0, r1, t1, alpha):
     assert abs(a - alpha * total) < 1e-7
     np.testing.assert_allclose(got[1, :3, 3], np.add(t0, alpha * np.subtract(t1, t0)), atol=1e-9)
     assert tf.is_rigid(got).all()
+
+
+def test_a_trajectory_grown_sample_by_sample_gives_the_bits_of_resample_poses():
+    from echovox import transforms as tf
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.004, 0.006, 3000))
+    t[2000:] += 0.5                                         # a gap
+    p = tf.from_rotvec(np.column_stack([np.sin(t), np.cos(0.3 * t), 0.1 * t]), np.column_stack([t, 2 * t, np.sin(t)]))
+    q = rng.uniform(t[0] - 0.2, t[-1] + 0.2, 5000)
+    want, want_ok = ev.resample_poses(t, p, q, max_gap=0.1)
+    whole = ev.Trajectory(t, p, max_gap=0.1)
+    grown = ev.Trajectory(max_gap=0.1)
+    for ti, pi in zip(t, p):
+        grown.append(ti, pi)
+    for tr in (whole, grown):
+        got, ok = tr.at(q)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(ok, want_ok)
+    one, valid = grown.at(float(q[7]))
+    np.testing.assert_array_equal(one, want[7])
+    assert valid == want_ok[7] and len(grown) == 3000 and grown.last_time == t[-1]
+    # refused samples change nothing
+    with pytest.raises(ValueError, match="time order"):
+        grown.append(t[-1], p[0])
+    with pytest.raises(ValueError, match="rigid"):
+        grown.append(t[-1] + 1, np.diag([2.0, 1, 1, 1]))
+    with pytest.raises(ValueError, match="4x4"):
+        grown.append(t[-1] + 1, np.stack([np.eye(4)] * 2))
+    assert len(grown) == 3000
+    with pytest.raises(ValueError, match="no sample"):
+        ev.Trajectory().at([0.0])
+    with pytest.raises(ValueError, match="max_gap"):
+        ev.Trajectory(max_gap=0)

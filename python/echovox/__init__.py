@@ -13,7 +13,7 @@ from .registration import (BoneTracker, ClosestPoints, IcpResult, LandmarkCandid
                            StartCandidate, SurfaceModel, TrackState, TrackStates, anatomical_frame, icp, landmark_preregister,
                            multistart_icp, region_points, rigid_register)
 from .repository import TransformRepository
-from .resample import nearest_indices, resample_poses, resample_sequence_transform
+from .resample import Trajectory, nearest_indices, resample_poses, resample_sequence_transform
 from .volume import Fan, HoleFilling, VolumeReconstructor, grid_from_frames, reconstruct
 
 __all__ = [
@@ -29,6 +29,7 @@ __all__ = [
     "volume",
     "transforms",
     "resample_poses",
+    "Trajectory",
     "nearest_indices",
     "resample_sequence_transform",
     "savgol",

@@ -56,7 +56,7 @@ fn as_poses<'a>(poses: &'a [f64], n: usize, what: &str) -> Result<&'a [Pose]> {
 pub struct PoseStream<'a> {
     times: &'a [f64],
     poses: &'a [Pose],
-    quats: Vec<Quat>,
+    quats: std::borrow::Cow<'a, [Quat]>,
 }
 
 impl<'a> PoseStream<'a> {
@@ -68,7 +68,7 @@ impl<'a> PoseStream<'a> {
         check_increasing(times, "times")?;
         let poses = as_poses(poses, times.len(), "poses")?;
         let rigid = |(i, p): (usize, &Pose)| check_rigid(p, "poses", i).err();
-        let quats = if poses.len() >= PARALLEL_THRESHOLD {
+        let quats: Vec<Quat> = if poses.len() >= PARALLEL_THRESHOLD {
             // the error reported is the one of the first bad pose, as in the serial path
             if let Some(e) = poses.par_iter().enumerate().find_map_first(rigid) {
                 return Err(e);
@@ -80,7 +80,7 @@ impl<'a> PoseStream<'a> {
             }
             poses.iter().map(nearest_rotation_quat).collect()
         };
-        Ok(PoseStream { times, poses, quats })
+        Ok(PoseStream { times, poses, quats: quats.into() })
     }
 
     /// Pose at time `q` and whether it is valid (inside the sampled range, with neighbours no
@@ -143,6 +143,81 @@ impl<'a> PoseStream<'a> {
             }
         }
         t.partition_point(|&x| x <= q)
+    }
+}
+
+/// A pose stream that grows as samples arrive (a live tracker's): each sample checked once
+/// when appended (a time after the last, a rigid pose), its quaternion kept, so that a query
+/// costs a binary search and one interpolation however long the stream. Queries give the same
+/// bits as [`resample_poses`] over the samples so far.
+#[derive(Clone, Debug, Default)]
+pub struct Trajectory {
+    times: Vec<f64>,
+    poses: Vec<Pose>,
+    quats: Vec<Quat>,
+}
+
+impl Trajectory {
+    /// A trajectory of `times` (finite, strictly increasing) and `poses` (`16 * n` values,
+    /// rigid); both may be empty.
+    pub fn new(times: &[f64], poses: &[f64]) -> Result<Self> {
+        if times.is_empty() {
+            as_poses(poses, 0, "poses")?;
+            return Ok(Trajectory::default());
+        }
+        let stream = PoseStream::new(times, poses)?;
+        Ok(Trajectory { times: times.to_vec(), poses: stream.poses.to_vec(), quats: stream.quats.into_owned() })
+    }
+
+    pub fn len(&self) -> usize {
+        self.times.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.times.is_empty()
+    }
+
+    /// The last sample's time, if any.
+    pub fn last_time(&self) -> Option<f64> {
+        self.times.last().copied()
+    }
+
+    /// Appends one sample; a time not after the last one, or a pose that is not rigid, is
+    /// refused (the trajectory unchanged).
+    pub fn append(&mut self, time: f64, pose: &Pose) -> Result<()> {
+        if !time.is_finite() {
+            return Err(CoreError::new(format!("time must be finite, got {time}")));
+        }
+        if let Some(&last) = self.times.last() {
+            if time <= last {
+                return Err(CoreError::new(format!("samples must come in time order: {time} is not after the last sample's {last}")));
+            }
+        }
+        check_rigid(pose, "pose", self.times.len())?;
+        self.times.push(time);
+        self.poses.push(*pose);
+        self.quats.push(nearest_rotation_quat(pose));
+        Ok(())
+    }
+
+    /// The poses at `query` and whether each is valid (see [`PoseStream::at`]), written into
+    /// `out_poses` (`16 * query.len()` values) and `out_valid`.
+    pub fn at(&self, query: &[f64], max_gap: f64, out_poses: &mut [f64], out_valid: &mut [bool]) -> Result<()> {
+        check_max_gap(max_gap)?;
+        check_finite(query, "query_times")?;
+        if self.times.is_empty() {
+            return Err(CoreError::new("the trajectory holds no sample yet"));
+        }
+        let (out, rest) = out_poses.as_chunks_mut::<16>();
+        if !rest.is_empty() || out.len() != query.len() || out_valid.len() != query.len() {
+            return Err(CoreError::new("output buffers must match the number of query times"));
+        }
+        let stream = PoseStream { times: &self.times, poses: &self.poses, quats: std::borrow::Cow::Borrowed(&self.quats) };
+        let mut cursor = Cursor::default();
+        for ((q, o), v) in query.iter().zip(out.iter_mut()).zip(out_valid.iter_mut()) {
+            (*o, *v) = stream.at_with(*q, max_gap, &mut cursor);
+        }
+        Ok(())
     }
 }
 
@@ -307,6 +382,28 @@ mod tests {
         let mut valid = vec![false; q.len()];
         resample_poses(times, &flat(poses), q, gap, &mut out, &mut valid)?;
         Ok((out, valid))
+    }
+
+    #[test]
+    fn a_trajectory_grown_sample_by_sample_gives_the_bits_of_resample_poses() {
+        let poses: Vec<Pose> = (0..200).map(|i| pose(0.03 * i as f64 + 0.2 * (i as f64 * 0.7).sin(), 0.5 * i as f64)).collect();
+        let times: Vec<f64> = (0..200).map(|i| 0.01 * i as f64 + if i > 120 { 0.3 } else { 0.0 }).collect();
+        let q: Vec<f64> = (0..500).map(|i| -0.05 + 0.0051 * i as f64).collect();
+        let mut grown = Trajectory::default();
+        for (t, p) in times.iter().zip(&poses) {
+            grown.append(*t, p).unwrap();
+        }
+        let whole = Trajectory::new(&times, &flat(&poses)).unwrap();
+        let (want, want_ok) = run(&times, &poses, &q, 0.05).unwrap();
+        for tr in [&grown, &whole] {
+            let (mut got, mut ok) = (vec![0.0; 16 * q.len()], vec![false; q.len()]);
+            tr.at(&q, 0.05, &mut got, &mut ok).unwrap();
+            assert_eq!(got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), want.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+            assert_eq!(ok, want_ok);
+        }
+        assert!(grown.clone().append(times[199], &poses[0]).is_err());
+        assert!(grown.clone().append(9.0, &[2.0; 16]).is_err());
+        assert!(Trajectory::default().at(&q, 0.05, &mut vec![0.0; 16 * q.len()], &mut vec![false; q.len()]).is_err());
     }
 
     #[test]

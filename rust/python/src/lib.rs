@@ -63,6 +63,55 @@ fn resample_poses<'py>(
     Ok((out, valid))
 }
 
+/// A pose stream that grows as samples arrive (echovox_core::resample::Trajectory).
+#[pyclass(module = "echovox._core", name = "Trajectory")]
+struct PyTrajectory {
+    inner: resample::Trajectory,
+}
+
+#[pymethods]
+impl PyTrajectory {
+    #[new]
+    fn new(times: PyReadonlyArray1<'_, f64>, poses: PyReadonlyArray3<'_, f64>) -> PyResult<Self> {
+        let shape = poses.shape();
+        if shape[1] != 4 || shape[2] != 4 || shape[0] != times.len() {
+            return Err(PyValueError::new_err(format!("poses must have shape ({}, 4, 4) to match times, got {:?}", times.len(), shape)));
+        }
+        let inner = resample::Trajectory::new(slice_of(&times, "times")?, slice_of(&poses, "poses")?).map_err(value_error)?;
+        Ok(PyTrajectory { inner })
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+
+    #[getter]
+    fn last_time(&self) -> Option<f64> {
+        self.inner.last_time()
+    }
+
+    fn append(&mut self, time: f64, pose: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        if pose.shape() != [4, 4] {
+            return Err(PyValueError::new_err(format!("pose must have shape (4, 4), got {:?}", pose.shape())));
+        }
+        let p: [f64; 16] = slice_of(&pose, "pose")?.try_into().expect("4 x 4");
+        self.inner.append(time, &p).map_err(value_error)
+    }
+
+    fn at<'py>(&self, py: Python<'py>, query_times: PyReadonlyArray1<'py, f64>, max_gap: f64) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray1<bool>>)> {
+        let q = slice_of(&query_times, "query_times")?;
+        let nq = q.len();
+        let out = PyArray3::<f64>::zeros(py, [nq, 4, 4], false);
+        let valid = PyArray1::<bool>::from_vec(py, vec![false; nq]);
+        {
+            // SAFETY: both arrays were created above and are not shared with Python yet
+            let (o, v) = unsafe { (out.as_slice_mut()?, valid.as_slice_mut()?) };
+            self.inner.at(q, max_gap, o, v).map_err(value_error)?;
+        }
+        Ok((out, valid))
+    }
+}
+
 #[pyfunction]
 #[pyo3(signature = (times, query_times))]
 fn nearest_indices<'py>(
@@ -191,6 +240,7 @@ fn best_simd_level() -> &'static str {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(resample_poses, m)?)?;
     m.add_function(wrap_pyfunction!(nearest_indices, m)?)?;
+    m.add_class::<PyTrajectory>()?;
     m.add_function(wrap_pyfunction!(savgol, m)?)?;
     m.add_function(wrap_pyfunction!(rigid_register, m)?)?;
     m.add_function(wrap_pyfunction!(codec::deflate_frame, m)?)?;
