@@ -8,8 +8,9 @@ prebuilt `Slerp` + `np.interp`, at 20,000 and 120,000 poses, in one process, in 
 
 from __future__ import annotations
 
-import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -17,15 +18,8 @@ from scipy.spatial.transform import Rotation, Slerp
 import echovox as ev
 from echovox import transforms as tf
 
-
-def per_call(f, n=20_000, rounds=5):
-    out = []
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            f()
-        out.append((time.perf_counter() - t0) / n)
-    return statistics.median(out)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from band import per_call  # noqa: E402
 
 
 def main() -> None:
@@ -37,8 +31,8 @@ def main() -> None:
         qa = np.array([q])
         slerp = Slerp(t, Rotation.from_matrix(p[:, :3, :3]))
         assert np.array_equal(tr.at(qa)[0], ev.resample_poses(t, p, qa, max_gap=0.1)[0])
-        a = per_call(lambda: tr.at(q))
-        b = per_call(lambda: tr.at(qa))
+        a = per_call(lambda: tr.at(q), 20_000)
+        b = per_call(lambda: tr.at(qa), 20_000)
         c = per_call(lambda: ev.resample_poses(t, p, qa, max_gap=0.1), n=200)
         d = per_call(lambda: (slerp(qa).as_matrix(), [np.interp(qa, t, p[:, k, 3]) for k in range(3)]), n=2000)
         print(f"{n} poses, one query: Trajectory.at {a * 1e6:.2f} us (a float), {b * 1e6:.2f} us (an array); "

@@ -103,8 +103,6 @@ def points_to_depth(points: ArrayLike, camera: Camera) -> np.ndarray:
     ``camera``: each point at the pixel nearest its projection (lens distortion included), the
     nearest point where several meet; NaN where none does. Points behind the camera or off the
     image are left out. The inverse of :func:`depth_to_points`."""
-    import cv2
-
     p = as_float_array(points, "points", ndim=2, finite=False)
     if p.shape[1:] != (3,):
         raise ValueError(f"points must have shape (N, 3), got {p.shape}")
@@ -112,13 +110,10 @@ def points_to_depth(points: ArrayLike, camera: Camera) -> np.ndarray:
     w, h = camera.size
     out = np.full(h * w, np.inf)
     if len(p):
-        if camera.distorted:
-            px, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), camera.matrix, camera.distortion)
-            px = px.reshape(-1, 2)
-        else:
-            k = camera.matrix
-            x, y = p[:, 0] / p[:, 2], p[:, 1] / p[:, 2]
-            px = np.column_stack([k[0, 0] * x + k[0, 1] * y + k[0, 2], k[1, 1] * y + k[1, 2]])
+        k = camera.matrix
+        x, y = p[:, 0] / p[:, 2], p[:, 1] / p[:, 2]
+        ideal = np.column_stack([k[0, 0] * x + k[0, 1] * y + k[0, 2], k[1, 1] * y + k[1, 2]])
+        px = camera.distort_points(ideal) if camera.distorted else ideal
         uv = np.floor(px + 0.5)
         inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
         flat = (uv[inside, 1] * w + uv[inside, 0]).astype(np.int64)

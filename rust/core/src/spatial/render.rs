@@ -19,7 +19,7 @@
 
 use super::surface::SurfaceModel;
 use crate::error::{CoreError, Result};
-use crate::geometry::transform_point;
+use crate::geometry::{cross, dot, transform_point};
 use rayon::prelude::*;
 
 type V = [f64; 3];
@@ -84,15 +84,6 @@ struct Setup {
     target: u32,
     id: u32,
     cells: [u32; 4],
-}
-
-#[inline(always)]
-fn cross(a: V, b: V) -> V {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-#[inline(always)]
-fn dot(a: V, b: V) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// A camera's pixels sorted into cells of one ideal pixel, with their rays: cell k's pixels

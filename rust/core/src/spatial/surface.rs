@@ -12,6 +12,7 @@
 use super::band::{closest_by_tree, Band, BandOptions, BandStats};
 use super::triangle::{Location, Triangle};
 use crate::error::{CoreError, Result};
+use crate::geometry::{cross, dot, sub};
 use parry3d_f64::math::Vector;
 use parry3d_f64::query::{Ray, RayCast, RayCullingMode};
 use parry3d_f64::shape::{TriMesh, TriMeshFlags};
@@ -111,15 +112,6 @@ struct PartNormals {
     corners: [V; 3],
 }
 
-fn sub(a: V, b: V) -> V {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn cross(a: V, b: V) -> V {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-fn dot(a: V, b: V) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
 fn norm(a: V) -> f64 {
     dot(a, a).sqrt()
 }

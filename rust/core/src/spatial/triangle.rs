@@ -10,20 +10,9 @@
 //! closest point lies on one of the three edges (clamped to its ends, which are then the
 //! corners themselves, bit for bit).
 
-type V = [f64; 3];
+use crate::geometry::{cross, dot, sub};
 
-#[inline(always)]
-fn sub(a: V, b: V) -> V {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-#[inline(always)]
-fn dot(a: V, b: V) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-#[inline(always)]
-fn cross(a: V, b: V) -> V {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
+type V = [f64; 3];
 
 /// Where on its triangle a closest point lies: the face, an edge (0 = AB, 1 = BC, 2 = CA) or a
 /// corner (0 = A, 1 = B, 2 = C).

@@ -11,6 +11,7 @@
 //! of cut (none, a corner cut off, two corners from two).
 
 use crate::error::{CoreError, Result};
+use crate::geometry::{cross, dot, sub};
 use std::collections::HashMap;
 
 /// The corners of a cell (bit 0: +x, bit 1: +y, bit 2: +z) of its six tetrahedra, each
@@ -99,16 +100,6 @@ pub fn isosurface(values: &[f32], dims: [usize; 3], level: f64) -> Result<IndexM
         }
     }
     Ok(mesh)
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 #[cfg(test)]
