@@ -15,7 +15,8 @@ own: RAYON_NUM_THREADS for echovox, `nthreads` for Open3D):
 
 Mesh-to-mesh distances of the tibia and a copy moved 0.5 mm / 1 degree about its centre, every
 distinct vertex of each to the other surface: `echovox.evaluation.mesh_distance` as a user
-calls it (the two surface models built inside the call) against trimesh's
+calls it on two meshes (its distance-only models built inside the call), with SurfaceModels
+kept and with their bands built, against trimesh's
 `proximity.closest_point` both ways on the same points (its meshes and trees built inside the
 timing too), and the largest difference of their distances.
 

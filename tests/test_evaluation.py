@@ -182,6 +182,24 @@ def test_mesh_distances_equal_brute_force():
     assert evl.mesh_distance((va, fa), (va, fa)).hausdorff == 0.0
 
 
+def test_mesh_distances_are_the_same_bits_from_arrays_models_and_bands():
+    # arrays get a distance-only model; SurfaceModels answer from their tree or built band
+    va, fa = sample_bone(length=40.0, sections=12, around=10)
+    vb, fb = sample_bone(length=44.0, sections=9, around=14)
+    vb = vb @ tf.from_rotvec([0.05, 0.02, 0.0])[:3, :3].T + [0.7, -0.4, 1.5]
+    fb = fb[np.random.default_rng(2).random(len(fb)) > 0.1]  # holes
+    arrays = evl.mesh_distance((va, fa), (vb, fb))
+    models = evl.mesh_distance(ev.SurfaceModel(va, fa, band=None), ev.SurfaceModel(vb, fb, band=None))
+    banded = [ev.SurfaceModel(v, f, band=20.0) for v, f in ((va, fa), (vb, fb))]
+    for m in banded:
+        m.build_band()
+    bands = evl.mesh_distance(*banded)
+    for other in (models, bands):
+        assert np.array_equal(arrays.distances_ab, other.distances_ab) and np.array_equal(arrays.distances_ba, other.distances_ba)
+    with pytest.raises(ValueError, match="faces must index"):
+        evl.mesh_distance((va, fa), (vb, fb + len(vb)))
+
+
 def test_mesh_distances_equal_trimesh_on_the_tibia(shared_data):
     trimesh = pytest.importorskip("trimesh")
     pytest.importorskip("rtree")

@@ -12,7 +12,8 @@ from .._checks import ArrayLike
 from .._repr import summarised
 from ._checks import percentile_list
 from ..registration.icp import IcpResult, icp
-from ..registration.surface import SurfaceModel
+from .. import _core
+from ..registration.surface import SurfaceModel, mesh_arrays
 
 __all__ = ["mesh_distance", "MeshDistance", "register_meshes", "MeshRegistration"]
 
@@ -44,12 +45,8 @@ class MeshDistance:
     distances_ba: np.ndarray = field(repr=False)
 
 
-def _surface(mesh, name: str) -> SurfaceModel:
-    """A SurfaceModel of ``mesh`` (a SurfaceModel, an io.Mesh or (vertices, faces))."""
-    if isinstance(mesh, SurfaceModel):
-        if not mesh.has_surface:
-            raise ValueError(f"{name} must have triangles; this SurfaceModel is a point cloud")
-        return mesh
+def _arrays(mesh, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The checked (vertices, faces) of an io.Mesh or (vertices, faces)."""
     if hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
         v, f = mesh.vertices, mesh.faces
     else:
@@ -57,20 +54,45 @@ def _surface(mesh, name: str) -> SurfaceModel:
             v, f = mesh
         except (TypeError, ValueError):
             raise TypeError(f"{name} must be a SurfaceModel, an echovox.io.Mesh or (vertices, faces), got {type(mesh).__name__}") from None
+    return mesh_arrays(v, f)
+
+
+def _surface(mesh, name: str) -> SurfaceModel:
+    """A SurfaceModel of ``mesh`` (a SurfaceModel, an io.Mesh or (vertices, faces))."""
+    if isinstance(mesh, SurfaceModel):
+        if not mesh.has_surface:
+            raise ValueError(f"{name} must have triangles; this SurfaceModel is a point cloud")
+        return mesh
     # one query set: no narrow band to build (its build costs more than these queries save)
-    return SurfaceModel(v, f, band=None)
+    return SurfaceModel(*_arrays(mesh, name), band=None)
 
 
-def _one_way(source: SurfaceModel, target: SurfaceModel) -> np.ndarray:
+class _Distances:
+    """What one way of a mesh distance needs of a surface: its distinct vertex positions and
+    the unsigned distance of points to it. A SurfaceModel answers from its band when that is
+    built whole (a band built block by block as queries reach it would cost more here than the
+    queries save), else from its tree; a mesh given as arrays gets a distance-only model (the
+    triangles and the tree, none of a SurfaceModel's normals): the same distances, bit for bit."""
+
+    def __init__(self, mesh, name: str):
+        if isinstance(mesh, SurfaceModel):
+            _surface(mesh, name)
+            stats = mesh.band_stats
+            built = stats is not None and stats.blocks_built == stats.blocks and stats.blocks_over_budget == 0
+            self.positions = mesh._core.distinct_positions
+            self.distances = lambda p: np.abs(mesh._core.closest_points(p, np.inf, built)[1])
+        else:
+            v, f = _arrays(mesh, name)
+            model = _core.DistanceModel(v, np.ascontiguousarray(f, dtype=np.uint32))
+            self.positions = model.distinct_positions
+            self.distances = lambda p: model.distances(p, np.inf)
+
+
+def _one_way(source: _Distances, target: _Distances) -> np.ndarray:
     """The unsigned distance of each of source's vertices to target's surface (each distinct
-    position queried once: STL files repeat a vertex for each of its triangles). The target's
-    narrow band answers when it is built whole; a band built block by block as queries reach
-    it would cost more here than the queries it saves, so the BVH answers then."""
-    positions, ids = source._core.distinct_positions()
-    stats = target.band_stats
-    built = stats is not None and stats.blocks_built == stats.blocks and stats.blocks_over_budget == 0
-    found = target._core.closest_points(positions, np.inf, built)
-    return np.abs(found[1])[ids]
+    position queried once: STL files repeat a vertex for each of its triangles)."""
+    positions, ids = source.positions()
+    return target.distances(positions)[ids]
 
 
 def mesh_distance(a: MeshLike, b: MeshLike, percentiles: tuple = PERCENTILES) -> MeshDistance:
@@ -78,9 +100,10 @@ def mesh_distance(a: MeshLike, b: MeshLike, percentiles: tuple = PERCENTILES) ->
     an :class:`echovox.io.Mesh` or (vertices, faces), in one frame and unit): every vertex of
     each to its exact closest point on the other (Rust, all cores). A SurfaceModel's narrow band
     is used when it is built whole (:meth:`SurfaceModel.build_band`); otherwise, and for meshes
-    given as arrays, the BVH answers (the same distances). Each distinct vertex position is
-    queried once; the per-vertex distances follow the vertices as given."""
-    ma, mb = _surface(a, "a"), _surface(b, "b")
+    given as meshes or arrays, a distance-only model of the triangles (no normals) is built and
+    its tree answers (the same distances). Each distinct vertex position is queried once; the
+    per-vertex distances follow the vertices as given."""
+    ma, mb = _Distances(a, "a"), _Distances(b, "b")
     ps = percentile_list(percentiles)
     ab, ba = _one_way(ma, mb), _one_way(mb, ma)
     both = np.concatenate([ab, ba])
@@ -108,10 +131,15 @@ def register_meshes(moving: MeshLike, fixed: MeshLike, init: ArrayLike | None = 
     point-to-plane ICP (:func:`echovox.icp`, exact closest points) of moving's distinct vertices
     against fixed's surface from ``init`` (4x4 MovingToFixed, identity by default), then the
     symmetric distances of the aligned meshes."""
-    mf, mm = _surface(fixed, "fixed"), _surface(moving, "moving")
+    mf = _surface(fixed, "fixed")
+    if isinstance(moving, SurfaceModel):
+        _surface(moving, "moving")
+        vertices, faces = moving.vertices, moving.faces
+    else:
+        vertices, faces = _arrays(moving, "moving")
     start = np.eye(4) if init is None else init
-    points = mm._core.distinct_positions()[0]
+    points = _Distances(moving, "moving").positions()[0]
     result = icp(mf, points, start, max_distance=max_distance, tolerance=tolerance, max_iterations=max_iterations, **icp_options)
     t = result.transform
-    moved = SurfaceModel(mm.vertices @ t[:3, :3].T + t[:3, 3], mm.faces, band=None)
+    moved = (vertices @ t[:3, :3].T + t[:3, 3], faces)
     return MeshRegistration(transform=t, icp=result, distance=mesh_distance(moved, mf))

@@ -110,6 +110,25 @@ class BandStats:
 BAND_MEMORY = 1 << 30
 
 
+def mesh_arrays(vertices: ArrayLike, faces: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Checked (N, 3) float64 vertices and (M, 3) integer faces indexing them (ValueError or
+    TypeError naming the fault)."""
+    v = as_float_array(vertices, "vertices", ndim=2)
+    if v.shape[1:] != (3,):
+        raise ValueError(f"vertices must have shape (N, 3), got {v.shape}")
+    try:
+        f = np.asarray(faces)
+    except Exception as exc:
+        raise TypeError(f"faces must be an array of integers: {exc}") from None
+    if not np.issubdtype(f.dtype, np.integer):
+        raise TypeError(f"faces must be an array of integers, got dtype {f.dtype}")
+    if f.ndim != 2 or f.shape[1:] != (3,):
+        raise ValueError(f"faces must have shape (M, 3), got {f.shape}")
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError(f"faces must index vertices 0..{len(v) - 1}, got values {f.min()}..{f.max()}")
+    return v, f
+
+
 class SurfaceModel:
     """A triangle mesh kept in Rust for exact closest-point queries, built once and queried many
     times.
@@ -123,26 +142,15 @@ class SurfaceModel:
     (default: the mesh's mean edge length) covering every point within ``band`` mm of the
     surface, each listing the few triangles that can be closest to some point in it; a query
     is one cell lookup and exact tests of those triangles (most ruled out by a bound stored with
-    each). Points outside the band, and every point with ``band=None``, descend a BVH over the
-    triangles (parry's). Both give the same answer bit for bit. The band is built block by block
-    (8 x 8 x 8 cells) where queries first reach it, or all at once by :meth:`build_band`, and
-    keeps at most ``band_memory`` bytes (blocks beyond it are answered by the BVH)."""
+    each). Points outside the band, and every point with ``band=None``, descend a bounding-box
+    tree over the triangles (split along their Morton curve). Both give the same answer bit for
+    bit. The band is built block by block (8 x 8 x 8 cells) where queries first reach it, or all
+    at once by :meth:`build_band`, and keeps at most ``band_memory`` bytes (blocks beyond it are
+    answered by the tree). Ray casts use parry's BVH, built on the first ray cast."""
 
     def __init__(self, vertices: ArrayLike, faces: ArrayLike, band: float | None = 5.0, band_cell: float | None = None,
                  band_memory: int = BAND_MEMORY):
-        v = as_float_array(vertices, "vertices", ndim=2)
-        if v.shape[1:] != (3,):
-            raise ValueError(f"vertices must have shape (N, 3), got {v.shape}")
-        try:
-            f = np.asarray(faces)
-        except Exception as exc:
-            raise TypeError(f"faces must be an array of integers: {exc}") from None
-        if not np.issubdtype(f.dtype, np.integer):
-            raise TypeError(f"faces must be an array of integers, got dtype {f.dtype}")
-        if f.ndim != 2 or f.shape[1:] != (3,):
-            raise ValueError(f"faces must have shape (M, 3), got {f.shape}")
-        if len(f) and (f.min() < 0 or f.max() >= len(v)):
-            raise ValueError(f"faces must index vertices 0..{len(v) - 1}, got values {f.min()}..{f.max()}")
+        v, f = mesh_arrays(vertices, faces)
         self._core = _core.SurfaceModel(v, np.ascontiguousarray(f, dtype=np.uint32), _band_options(band, band_cell, band_memory, len(f)))
         self.vertices = v
         self.faces = f.astype(np.int64)

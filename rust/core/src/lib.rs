@@ -7,6 +7,7 @@ pub mod amode;
 pub mod calib;
 pub mod codec;
 pub mod error;
+pub mod fast_hash;
 pub mod filter;
 pub mod geometry;
 pub mod register;

@@ -10,6 +10,7 @@ use pyo3::prelude::*;
 mod amode;
 mod calib;
 mod codec;
+mod distance;
 mod prereg;
 mod render;
 mod spatial;
@@ -248,6 +249,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<volume::PyReconstructor>()?;
     m.add_function(wrap_pyfunction!(volume::isosurface, m)?)?;
     m.add_class::<spatial::PySurfaceModel>()?;
+    m.add_class::<distance::PyDistanceModel>()?;
     m.add_function(wrap_pyfunction!(spatial::icp_register, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_depth, m)?)?;
     m.add_class::<render::PyPixelGrid>()?;

@@ -3,7 +3,7 @@
 //! Space near the surface is cut into cubic cells; each cell within `reach` of the surface
 //! keeps the short list of triangles that can be the closest one to some point of the cell.
 //! A query is one cell lookup and an exact test of each triangle listed; points outside the
-//! band go to the BVH. Both give the same answer bit for bit: the same exact test
+//! band go to the tree (`tree`). Both give the same answer bit for bit: the same exact test
 //! (`Triangle::project`) and the same rule (the smallest squared distance, then the lowest
 //! triangle number).
 //!
@@ -21,12 +21,10 @@
 //!
 //! Cells are grouped in blocks of 8 x 8 x 8, each built on first use (or all at once, in
 //! parallel) and kept; memory is bounded by a budget beyond which blocks are not kept and
-//! their queries go to the BVH (the same answers, more slowly).
+//! their queries go to the tree (the same answers, more slowly).
 
 use super::triangle::Triangle;
-use parry3d_f64::math::Vector;
-use parry3d_f64::partitioning::{Bvh, TraversalAction};
-use parry3d_f64::query::PointQuery;
+use super::tree::TriangleTree;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::OnceLock;
@@ -38,28 +36,12 @@ const BLOCK: usize = 8;
 /// Competitors a candidate must lose to everywhere in the cell to be left out.
 const COMPETITORS: usize = 4;
 
-/// The closest triangle to `p` within `max_distance` by the BVH: (squared distance, triangle),
-/// the smallest squared distance and then the lowest triangle.
-pub fn closest_by_tree(bvh: &Bvh, tris: &[Triangle], p: V, max_distance: f64) -> Option<(f64, u32)> {
-    let q = Vector::new(p[0], p[1], p[2]);
-    let limit = if max_distance.is_finite() { max_distance * (1.0 + 1e-9) + 1e-9 } else { f64::MAX };
-    // best first for a bound, then every leaf whose box is within it, for the tie rule
-    let (_, bound) = bvh.find_best(limit, |node, _| node.aabb().distance_to_local_point(q, true), |leaf, _| Some(tris[leaf as usize].distance_squared(p).sqrt()))?;
-    let reach = bound * (1.0 + 1e-12) + 1e-300;
-    let mut best = (f64::INFINITY, u32::MAX);
-    bvh.traverse(|node| {
-        if node.aabb().distance_to_local_point(q, true) > reach {
-            return TraversalAction::Prune;
-        }
-        if let Some(leaf) = node.leaf_data() {
-            let d2 = tris[leaf as usize].distance_squared(p);
-            if d2 < best.0 || (d2 == best.0 && leaf < best.1) {
-                best = (d2, leaf);
-            }
-        }
-        TraversalAction::Continue
-    });
-    (best.1 != u32::MAX).then_some(best)
+/// The closest triangle to `p` within `max_distance` by the tree: (squared distance,
+/// triangle), the smallest squared distance and then the lowest triangle.
+#[inline]
+pub fn closest_by_tree(tree: &TriangleTree, tris: &[Triangle], p: V, max_distance: f64) -> Option<(f64, u32)> {
+    let limit = if max_distance.is_finite() { max_distance * (1.0 + 1e-9) + 1e-9 } else { f64::INFINITY };
+    tree.closest(tris, p, limit)
 }
 
 /// The band's settings.
@@ -69,7 +51,7 @@ pub struct BandOptions {
     pub reach: f64,
     /// edge of a cell, mm
     pub cell: f64,
-    /// most bytes of cell lists kept; blocks beyond it are not kept (their queries use the BVH)
+    /// most bytes of cell lists kept; blocks beyond it are not kept (their queries use the tree)
     pub memory_limit: usize,
 }
 
@@ -164,9 +146,9 @@ impl Band {
     /// then the lowest triangle), or None when `p` is outside the band (or its block is over
     /// the memory budget).
     #[inline]
-    pub fn closest(&self, bvh: &Bvh, tris: &[Triangle], p: V) -> Option<(f64, u32)> {
+    pub fn closest(&self, tree: &TriangleTree, tris: &[Triangle], p: V) -> Option<(f64, u32)> {
         let (b, c) = self.locate(p)?;
-        let block = self.blocks[b].get_or_init(|| self.keep(self.build(bvh, tris, b))).as_ref()?;
+        let block = self.blocks[b].get_or_init(|| self.keep(self.build(tree, tris, b))).as_ref()?;
         if block.offsets.is_empty() {
             return None;
         }
@@ -203,9 +185,9 @@ impl Band {
     }
 
     /// Builds every block now, in parallel.
-    pub fn build_all(&self, bvh: &Bvh, tris: &[Triangle]) {
+    pub fn build_all(&self, tree: &TriangleTree, tris: &[Triangle]) {
         (0..self.blocks.len()).into_par_iter().for_each(|b| {
-            self.blocks[b].get_or_init(|| self.keep(self.build(bvh, tris, b)));
+            self.blocks[b].get_or_init(|| self.keep(self.build(tree, tris, b)));
         });
     }
 
@@ -231,7 +213,7 @@ impl Band {
         std::array::from_fn(|k| self.origin[k] + (at[k] as f64 + 0.5) * self.o.cell)
     }
 
-    fn build(&self, bvh: &Bvh, tris: &[Triangle], b: usize) -> Block {
+    fn build(&self, tree: &TriangleTree, tris: &[Triangle], b: usize) -> Block {
         let mut offsets = Vec::with_capacity(BLOCK * BLOCK * BLOCK + 1);
         let mut ids: Vec<Entry> = Vec::new();
         offsets.push(0u32);
@@ -241,7 +223,7 @@ impl Band {
             let inside = (0..3).all(|k| centre[k] < self.origin[k] + self.cells[k] as f64 * self.o.cell);
             if inside {
                 let before = ids.len();
-                cell_candidates(bvh, tris, centre, self.o.cell, self.o.reach, &mut ids);
+                cell_candidates(tree, tris, centre, self.o.cell, self.o.reach, &mut ids);
                 any |= ids.len() > before;
             }
             offsets.push(ids.len() as u32);
@@ -278,29 +260,22 @@ impl Band {
 
 /// Appends to `out` the triangles that can be closest to some point of the cell of edge `h`
 /// about `c`, if the cell comes within `reach` of the surface (nothing otherwise).
-fn cell_candidates(bvh: &Bvh, tris: &[Triangle], c: V, h: f64, reach: f64, out: &mut Vec<Entry>) {
+fn cell_candidates(tree: &TriangleTree, tris: &[Triangle], c: V, h: f64, reach: f64, out: &mut Vec<Entry>) {
     let r = h * 3f64.sqrt() / 2.0;
-    let Some((d2, _)) = closest_by_tree(bvh, tris, c, reach + r) else { return };
+    let Some((d2, _)) = closest_by_tree(tree, tris, c, reach + r) else { return };
     let dc = d2.sqrt();
     if dc > reach + r {
         return;
     }
     // every triangle within dc + 2r of the centre, with its distance and foot there
-    let q = Vector::new(c[0], c[1], c[2]);
     let gather = (dc + 2.0 * r) * (1.0 + 1e-9) + 1e-9;
     let mut near: Vec<(f64, u32, V)> = Vec::new();
-    bvh.traverse(|node| {
-        if node.aabb().distance_to_local_point(q, true) > gather {
-            return TraversalAction::Prune;
+    tree.within(c, gather, |leaf| {
+        let (d2, foot, _) = tris[leaf as usize].project(c);
+        let g = d2.sqrt();
+        if g <= gather {
+            near.push((g, leaf, foot));
         }
-        if let Some(leaf) = node.leaf_data() {
-            let (d2, foot, _) = tris[leaf as usize].project(c);
-            let g = d2.sqrt();
-            if g <= gather {
-                near.push((g, leaf, foot));
-            }
-        }
-        TraversalAction::Continue
     });
     near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let half = h / 2.0;

@@ -1,6 +1,6 @@
 //! A bone surface model over a triangle mesh: exact closest points on the surface (from the
-//! narrow band of `band`, or a parry BVH over the triangles; the same bits), with the triangle, the feature the projection fell on (face, edge
-//! or vertex) and that feature's normal: the face normal, or the angle-weighted pseudo-normal
+//! narrow band of `band`, or the bounding-box tree of `tree`; the same bits), with the
+//! triangle, the feature the projection fell on (face, edge or vertex) and that feature's normal: the face normal, or the angle-weighted pseudo-normal
 //! of an edge or vertex (Bærentzen and Aanæs), which also gives the sign of the distance.
 //!
 //! A kd-tree (kiddo) over the distinct vertex positions gives the nearest vertex and its
@@ -8,6 +8,10 @@
 //!
 //! Vertices at exactly the same position count as one for the normals (STL files repeat each
 //! vertex for every triangle). Triangles of zero area are left out of the queries and counted.
+//! Ray casts go through parry's triangle mesh and BVH, made on the first ray cast.
+//!
+//! The build runs in parallel where the bits allow: every sum of normals runs over the
+//! triangles at a position in triangle order, whatever the threads.
 
 use super::band::{closest_by_tree, Band, BandOptions, BandStats};
 use super::triangle::{Location, Triangle};
@@ -18,7 +22,9 @@ use parry3d_f64::query::{Ray, RayCast, RayCullingMode};
 use parry3d_f64::shape::{TriMesh, TriMeshFlags};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
-use std::collections::HashMap;
+use super::tree::TriangleTree;
+use crate::fast_hash::FastMap;
+use std::sync::OnceLock;
 
 /// Where on its triangle a closest point lies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -75,11 +81,16 @@ pub struct NearestVertex {
 }
 
 pub struct SurfaceModel {
-    /// the triangles (None for a point cloud)
-    mesh: Option<TriMesh>,
-    /// the triangles of `mesh`, ready for the exact closest-point test
+    /// the triangles for ray casts (parry's, with its BVH), made on the first ray cast from
+    /// `ray_vertices` and `ray_indices` (empty for a point cloud)
+    mesh: OnceLock<TriMesh>,
+    ray_vertices: Vec<V>,
+    ray_indices: Vec<[u32; 3]>,
+    /// the triangles with area, ready for the exact closest-point test (empty for a point
+    /// cloud), along a Morton curve of their centres, and the tree over them
+    triangle_tree: TriangleTree,
     tris: Vec<Triangle>,
-    /// the narrow band of cells over the surface (None: every query descends the BVH)
+    /// the narrow band of cells over the surface (None: every query descends the tree)
     band: Option<Band>,
     /// distinct vertex positions, and for each the first input vertex there
     tree: ImmutableKdTree<f64, 3>,
@@ -87,13 +98,13 @@ pub struct SurfaceModel {
     first_vertex: Vec<u32>,
     /// per input vertex: its distinct position (an index into `positions`)
     position_ids: Vec<u32>,
-    /// input triangle of each triangle in `mesh`
+    /// input triangle of each triangle in `tris`
     ids: Vec<u32>,
     /// per input triangle: unit face normal (ray hits)
     face_normals: Vec<[f64; 3]>,
     /// per input vertex: the angle-weighted pseudo-normal of its position
     vertex_normals: Vec<[f64; 3]>,
-    /// per triangle of `mesh` (in its order, the order of `tris`): the normals a closest point
+    /// per triangle of `tris` (in its order): the normals a closest point
     /// needs, together in memory
     part_normals: Vec<PartNormals>,
     degenerate: usize,
@@ -130,8 +141,9 @@ fn add_scaled(acc: &mut V, v: V, s: f64) {
 }
 
 /// One id per distinct position (+0 and -0 alike), and how many there are.
-fn merge_positions(vertices: &[V]) -> (Vec<u32>, usize) {
-    let mut position_id: HashMap<[u64; 3], u32> = HashMap::new();
+pub(crate) fn merge_positions(vertices: &[V]) -> (Vec<u32>, usize) {
+    let mut position_id: FastMap<[u64; 3], u32> = FastMap::default();
+    position_id.reserve(vertices.len() / 2 + 16);
     let merged = vertices
         .iter()
         .map(|v| {
@@ -166,8 +178,9 @@ fn bounds(points: impl IntoIterator<Item = V>) -> (V, V) {
     (lo, hi)
 }
 
-/// Sorts `items` along a Morton curve of their positions (ties by item).
-fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V) {
+/// Sorts `items` along a Morton curve of their positions (ties by item); returns their codes,
+/// in the new order.
+fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V + Sync) -> Vec<u64> {
     let at: Vec<V> = items.iter().map(|&t| position(t)).collect();
     let (lo, hi) = bounds(at.iter().copied());
     let span = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max).max(1e-300);
@@ -188,10 +201,11 @@ fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V) {
             (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, t)
         })
         .collect();
-    keyed.sort_unstable();
-    for (slot, (_, t)) in items.iter_mut().zip(keyed) {
+    keyed.par_sort_unstable();
+    for (slot, &(_, t)) in items.iter_mut().zip(&keyed) {
         *slot = t;
     }
+    keyed.into_iter().map(|(c, _)| c).collect()
 }
 
 /// The corner normals of the triangle `p` interpolated at `point` (on it), barycentrically.
@@ -208,65 +222,172 @@ fn interpolated_normal(p: &[V; 3], corners: &[V; 3], point: V) -> V {
     unit(n)
 }
 
+/// Refuses non-finite vertices and faces indexing past them.
+pub(crate) fn check_mesh(vertices: &[V], faces: &[[u32; 3]]) -> Result<()> {
+    if let Some(i) = vertices.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
+        return Err(CoreError::new(format!("vertices must be finite, got {:?} at index {i}", vertices[i])));
+    }
+    if let Some(i) = faces.iter().position(|f| f.iter().any(|&k| k as usize >= vertices.len())) {
+        return Err(CoreError::new(format!("faces index vertices 0..{}, got {:?} at index {i}", vertices.len(), faces[i])));
+    }
+    Ok(())
+}
+
+/// A mesh's triangles with area, ready for exact closest points: `kept` the input triangles
+/// with area (ascending), `ids` the same along a Morton curve of their centres (so that
+/// neighbours, a band cell's candidates or a tree leaf's, lie near each other in memory),
+/// `indices` their faces and `tris` their closest-point triangles in that order, and the tree
+/// over them.
+pub(crate) struct MeshParts {
+    pub kept: Vec<u32>,
+    pub ids: Vec<u32>,
+    pub indices: Vec<[u32; 3]>,
+    pub tris: Vec<Triangle>,
+    pub tree: TriangleTree,
+}
+
+/// The parts of a checked mesh whose vertices' distinct positions are `merged`: triangles of
+/// no area (a zero cross product, or two corners at one position) are left out; an error
+/// when none is left.
+pub(crate) fn mesh_parts(vertices: &[V], faces: &[[u32; 3]], merged: &[u32]) -> Result<MeshParts> {
+    let with_area: Vec<bool> = faces
+        .par_iter()
+        .map(|f| {
+            let p = f.map(|k| vertices[k as usize]);
+            let m = f.map(|k| merged[k as usize]);
+            norm(cross(sub(p[1], p[0]), sub(p[2], p[0]))) != 0.0 && m[0] != m[1] && m[1] != m[2] && m[0] != m[2]
+        })
+        .collect();
+    let kept: Vec<u32> = (0..faces.len() as u32).filter(|&t| with_area[t as usize]).collect();
+    if kept.is_empty() {
+        return Err(CoreError::new(format!("the mesh has no triangle of positive area ({} faces given)", faces.len())));
+    }
+    let mut ids = kept.clone();
+    let codes = morton_order(&mut ids, |t| {
+        let f = faces[t as usize];
+        std::array::from_fn(|k| (vertices[f[0] as usize][k] + vertices[f[1] as usize][k] + vertices[f[2] as usize][k]) / 3.0)
+    });
+    let indices: Vec<[u32; 3]> = ids.iter().map(|&t| faces[t as usize]).collect();
+    let tris: Vec<Triangle> = indices.par_iter().map(|f| Triangle::new(vertices[f[0] as usize], vertices[f[1] as usize], vertices[f[2] as usize])).collect();
+    let tree = TriangleTree::new(&tris, &codes);
+    Ok(MeshParts { kept, ids, indices, tris, tree })
+}
+
+/// `answer(i)` for each of `n` queries, in parallel, taken in `order` (queries near each other
+/// in turn, so that each finds what its neighbours read in cache) and returned in the order
+/// given.
+pub(crate) fn answers_in_order<T: Send + Clone>(order: &[u32], n: usize, fill: T, answer: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let answers: Vec<T> = order.par_iter().with_min_len(64).map(|&i| answer(i as usize)).collect();
+    let mut out = vec![fill; n];
+    for (&i, a) in order.iter().zip(answers) {
+        out[i as usize] = a;
+    }
+    out
+}
+
+/// The queries' indices along a Morton curve of their positions.
+pub(crate) fn space_order(points: &[V]) -> Vec<u32> {
+    let mut order: Vec<u32> = (0..points.len() as u32).collect();
+    morton_order(&mut order, |i| points[i as usize]);
+    order
+}
+
 impl SurfaceModel {
     /// Builds the model from vertices and triangles (indices into `vertices`).
     pub fn new(vertices: &[V], faces: &[[u32; 3]]) -> Result<Self> {
-        if let Some(i) = vertices.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
-            return Err(CoreError::new(format!("vertices must be finite, got {:?} at index {i}", vertices[i])));
-        }
-        if let Some(i) = faces.iter().position(|f| f.iter().any(|&k| k as usize >= vertices.len())) {
-            return Err(CoreError::new(format!("faces index vertices 0..{}, got {:?} at index {i}", vertices.len(), faces[i])));
-        }
+        check_mesh(vertices, faces)?;
         // one id per distinct position, for the normals
         let (merged, distinct) = merge_positions(vertices);
-        let mut face_normals = vec![[0.0; 3]; faces.len()];
-        let mut by_position = vec![[0.0; 3]; distinct];
-        // the triangles at each position, with their angle there
-        let mut around: Vec<Vec<(u32, f64)>> = vec![Vec::new(); distinct];
-        let mut edges: HashMap<(u32, u32), V> = HashMap::new();
-        let mut kept = Vec::new();
-        for (t, f) in faces.iter().enumerate() {
-            let p = f.map(|k| vertices[k as usize]);
-            let n = cross(sub(p[1], p[0]), sub(p[2], p[0]));
-            let m = f.map(|k| merged[k as usize]);
-            if norm(n) == 0.0 || m[0] == m[1] || m[1] == m[2] || m[0] == m[2] {
-                continue;
-            }
-            kept.push(t as u32);
-            let n = unit(n);
-            face_normals[t] = n;
-            for k in 0..3 {
+        let MeshParts { kept, ids, indices, tris, tree: triangle_tree } = mesh_parts(vertices, faces, &merged)?;
+        let mut with_area = vec![false; faces.len()];
+        kept.iter().for_each(|&t| with_area[t as usize] = true);
+        // each triangle's unit normal and its angle at each corner (None: no area), in parallel
+        let shapes: Vec<Option<(V, [f64; 3])>> = faces
+            .par_iter()
+            .zip(&with_area)
+            .map(|(f, &area)| {
+                if !area {
+                    return None;
+                }
+                let p = f.map(|k| vertices[k as usize]);
+                let n = cross(sub(p[1], p[0]), sub(p[2], p[0]));
                 // the angle at corner k weights the face normal into the vertex pseudo-normal
-                let (a, b) = (unit(sub(p[(k + 1) % 3], p[k])), unit(sub(p[(k + 2) % 3], p[k])));
-                let angle = dot(a, b).clamp(-1.0, 1.0).acos();
-                add_scaled(&mut by_position[m[k] as usize], n, angle);
-                around[m[k] as usize].push((t as u32, angle));
-                let e = (m[k].min(m[(k + 1) % 3]), m[k].max(m[(k + 1) % 3]));
-                add_scaled(edges.entry(e).or_insert([0.0; 3]), n, 1.0);
-            }
-        }
-        if kept.is_empty() {
-            return Err(CoreError::new(format!("the mesh has no triangle of positive area ({} faces given)", faces.len())));
-        }
-        let edge_normals: Vec<[V; 3]> = faces
-            .iter()
-            .map(|f| {
-                let m = f.map(|k| merged[k as usize]);
-                std::array::from_fn(|k| unit(*edges.get(&(m[k].min(m[(k + 1) % 3]), m[k].max(m[(k + 1) % 3]))).unwrap_or(&[0.0; 3])))
+                let angles = std::array::from_fn(|k| {
+                    let (a, b) = (unit(sub(p[(k + 1) % 3], p[k])), unit(sub(p[(k + 2) % 3], p[k])));
+                    dot(a, b).clamp(-1.0, 1.0).acos()
+                });
+                Some((unit(n), angles))
             })
             .collect();
-        let vertex_normals: Vec<V> = merged.iter().map(|&m| unit(by_position[m as usize])).collect();
+        // each triangle's corners as distinct positions
+        let fpos: Vec<[u32; 3]> = faces.par_iter().map(|f| f.map(|k| merged[k as usize])).collect();
+        let face_normals: Vec<V> = shapes.iter().map(|s| s.map_or([0.0; 3], |s| s.0)).collect();
+        // the triangles at each position with their angle there, in triangle order (one flat
+        // list, position by position); every sum below runs over such a list in that order,
+        // the order of a loop over the triangles, so the bits do not depend on the threads
+        let mut around_start = vec![0u32; distinct + 1];
+        for &t in &kept {
+            for &m in &fpos[t as usize] {
+                around_start[m as usize + 1] += 1;
+            }
+        }
+        for i in 0..distinct {
+            around_start[i + 1] += around_start[i];
+        }
+        let mut around = vec![(0u32, 0.0f64); around_start[distinct] as usize];
+        let mut filled = around_start.clone();
+        for &t in &kept {
+            let (_, angles) = shapes[t as usize].unwrap();
+            for (k, &m) in fpos[t as usize].iter().enumerate() {
+                let slot = &mut filled[m as usize];
+                around[*slot as usize] = (t, angles[k]);
+                *slot += 1;
+            }
+        }
+        let around_of = |position: u32| &around[around_start[position as usize] as usize..around_start[position as usize + 1] as usize];
+        // an edge's normal: the sum of the normals of the triangles on it (those at one end
+        // that also have the other)
+        let edge_normals: Vec<[V; 3]> = fpos
+            .par_iter()
+            .zip(&shapes)
+            .map(|(&m, shape)| {
+                if shape.is_none() {
+                    return [[0.0; 3]; 3];
+                }
+                std::array::from_fn(|k| {
+                    let mut n = [0.0; 3];
+                    for &(u, _) in around_of(m[k]) {
+                        if fpos[u as usize].contains(&m[(k + 1) % 3]) {
+                            add_scaled(&mut n, face_normals[u as usize], 1.0);
+                        }
+                    }
+                    unit(n)
+                })
+            })
+            .collect();
+        // a position's pseudo-normal: its triangles' normals weighted by their angles there
+        let by_position: Vec<V> = (0..distinct as u32)
+            .into_par_iter()
+            .map(|m| {
+                let mut n = [0.0; 3];
+                for &(t, angle) in around_of(m) {
+                    add_scaled(&mut n, face_normals[t as usize], angle);
+                }
+                n
+            })
+            .collect();
+        let vertex_normals: Vec<V> = merged.par_iter().map(|&m| unit(by_position[m as usize])).collect();
         // each corner's normal for the smooth surface: the angle-weighted normals of the
         // triangles there within the crease angle of this one's (so that a box's flat faces
         // stay flat, while a smooth bone's normals vary smoothly across its triangles)
         let cos_crease = CREASE.cos();
-        let corner_normals: Vec<[V; 3]> = faces
-            .iter()
+        let corner_normals: Vec<[V; 3]> = fpos
+            .par_iter()
             .enumerate()
-            .map(|(t, f)| {
+            .map(|(t, m)| {
                 std::array::from_fn(|k| {
                     let mut n = [0.0; 3];
-                    for &(u, angle) in &around[merged[f[k] as usize] as usize] {
+                    for &(u, angle) in around_of(m[k]) {
                         if dot(face_normals[u as usize], face_normals[t]) >= cos_crease {
                             add_scaled(&mut n, face_normals[u as usize], angle);
                         }
@@ -276,18 +397,8 @@ impl SurfaceModel {
             })
             .collect();
         let (positions, first_vertex, tree) = vertex_tree(vertices, &merged, distinct)?;
-        let points: Vec<Vector> = vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
-        // the triangles in space-filling-curve order of their centres, so that neighbours
-        // (a band cell's candidates, a BVH leaf's) lie near each other in memory
-        let mut kept = kept;
-        morton_order(&mut kept, |t| {
-            let f = faces[t as usize];
-            std::array::from_fn(|k| (vertices[f[0] as usize][k] + vertices[f[1] as usize][k] + vertices[f[2] as usize][k]) / 3.0)
-        });
-        let indices: Vec<[u32; 3]> = kept.iter().map(|&t| faces[t as usize]).collect();
-        let tris = indices.iter().map(|f| Triangle::new(vertices[f[0] as usize], vertices[f[1] as usize], vertices[f[2] as usize])).collect();
-        let part_normals = kept
-            .iter()
+        let part_normals = ids
+            .par_iter()
             .zip(&indices)
             .map(|(&t, f)| PartNormals {
                 face: face_normals[t as usize],
@@ -296,9 +407,11 @@ impl SurfaceModel {
                 corners: corner_normals[t as usize],
             })
             .collect();
-        let mesh = TriMesh::with_flags(points, indices, TriMeshFlags::empty()).map_err(|e| CoreError::new(format!("cannot build the surface: {e:?}")))?;
         Ok(SurfaceModel {
-            mesh: Some(mesh),
+            mesh: OnceLock::new(),
+            ray_vertices: vertices.to_vec(),
+            ray_indices: indices,
+            triangle_tree,
             tris,
             band: None,
             part_normals,
@@ -307,7 +420,7 @@ impl SurfaceModel {
             first_vertex,
             position_ids: merged,
             degenerate: faces.len() - kept.len(),
-            ids: kept,
+            ids,
             face_normals,
             vertex_normals,
             n_vertices: vertices.len(),
@@ -336,7 +449,10 @@ impl SurfaceModel {
         // every point takes the normal of the first point at its position
         let vertex_normals = merged.iter().map(|&m| unit(normals[first_vertex[m as usize] as usize])).collect();
         Ok(SurfaceModel {
-            mesh: None,
+            mesh: OnceLock::new(),
+            ray_vertices: Vec::new(),
+            ray_indices: Vec::new(),
+            triangle_tree: TriangleTree::default(),
             tris: Vec::new(),
             band: None,
             part_normals: Vec::new(),
@@ -360,7 +476,7 @@ impl SurfaceModel {
 
     /// Whether the model has triangles (false for a point cloud).
     pub fn has_surface(&self) -> bool {
-        self.mesh.is_some()
+        !self.tris.is_empty()
     }
 
     /// Triangles left out because they have no area.
@@ -377,7 +493,7 @@ impl SurfaceModel {
     }
 
     /// The closest point on the surface to `p` within `max_distance`, or None (also for a
-    /// non-finite `p`): from the narrow band when `p` lies in it, else from the BVH (the same
+    /// non-finite `p`): from the narrow band when `p` lies in it, else from the tree (the same
     /// bits either way).
     #[inline]
     pub fn closest(&self, p: V, max_distance: f64) -> Option<Closest> {
@@ -390,13 +506,15 @@ impl SurfaceModel {
         if !p.iter().all(|c| c.is_finite()) {
             return None;
         }
-        let mesh = self.mesh.as_ref()?;
-        let bvh = mesh.bvh();
+        if self.tris.is_empty() {
+            return None;
+        }
+        let tree = &self.triangle_tree;
         // the smallest squared distance, then the lowest triangle, either way
-        let banded = if use_band { self.band.as_ref().and_then(|b| b.closest(bvh, &self.tris, p)) } else { None };
+        let banded = if use_band { self.band.as_ref().and_then(|b| b.closest(tree, &self.tris, p)) } else { None };
         let part = match banded {
             Some((_, part)) => part,
-            None => closest_by_tree(bvh, &self.tris, p, max_distance)?.1,
+            None => closest_by_tree(tree, &self.tris, p, max_distance)?.1,
         };
         let (_, point, location) = self.tris[part as usize].project(p);
         let d = sub(p, point);
@@ -446,7 +564,7 @@ impl SurfaceModel {
     /// Builds every block of the band now (in parallel) and says what it holds.
     pub fn build_band(&self) -> Option<BandStats> {
         let band = self.band.as_ref()?;
-        band.build_all(self.mesh.as_ref()?.bvh(), &self.tris);
+        band.build_all(&self.triangle_tree, &self.tris);
         Some(band.stats())
     }
 
@@ -503,14 +621,25 @@ impl SurfaceModel {
         let d = [direction[0] / len, direction[1] / len, direction[2] / len];
         let ray = Ray::new(Vector::new(origin[0], origin[1], origin[2]), Vector::new(d[0], d[1], d[2]));
         let hit = if cull_back_faces {
-            self.mesh.as_ref()?.cast_local_ray_with_culling(&ray, max_distance, RayCullingMode::IgnoreBackfaces)?
+            self.ray_mesh()?.cast_local_ray_with_culling(&ray, max_distance, RayCullingMode::IgnoreBackfaces)?
         } else {
-            self.mesh.as_ref()?.cast_local_ray_and_get_normal(&ray, max_distance, false)?
+            self.ray_mesh()?.cast_local_ray_and_get_normal(&ray, max_distance, false)?
         };
         let t = self.ids[hit.subshape as usize];
         let normal = self.face_normals[t as usize];
         let point = [origin[0] + d[0] * hit.time_of_impact, origin[1] + d[1] * hit.time_of_impact, origin[2] + d[2] * hit.time_of_impact];
         Some(Hit { distance: hit.time_of_impact, point, triangle: t, normal, front: dot(d, normal) < 0.0 })
+    }
+
+    /// Parry's triangle mesh for ray casts, made on first use (None for a point cloud).
+    fn ray_mesh(&self) -> Option<&TriMesh> {
+        if self.ray_indices.is_empty() {
+            return None;
+        }
+        Some(self.mesh.get_or_init(|| {
+            let points: Vec<Vector> = self.ray_vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
+            TriMesh::with_flags(points, self.ray_indices.clone(), TriMeshFlags::empty()).expect("a non-empty mesh of checked indices")
+        }))
     }
 
     /// `raycast` for many rays, in parallel (the same result whatever the thread count).
@@ -537,7 +666,7 @@ impl SurfaceModel {
 
     /// An error for a query that needs triangles, on a point cloud.
     pub fn need_surface(&self, what: &str) -> Result<()> {
-        if self.mesh.is_none() {
+        if self.tris.is_empty() {
             return Err(CoreError::new(format!("{what} need a model with triangles; this one is a point cloud (built from points)")));
         }
         Ok(())
@@ -552,7 +681,7 @@ impl SurfaceModel {
         if points.len() < ORDERED {
             return Ok(points.par_iter().with_min_len(64).map(|&p| self.closest_using(p, max_distance, use_band)).collect());
         }
-        // many queries go in the order of their band cells, or along a Morton curve for the BVH
+        // many queries go in the order of their band cells, or along a Morton curve for the tree
         // (each query then finds the lists, nodes and triangles its neighbours read in cache),
         // and their answers back to the order given
         let order: Vec<u32> = match self.band.as_ref().filter(|_| use_band) {
@@ -561,18 +690,9 @@ impl SurfaceModel {
                 keyed.par_sort_unstable();
                 keyed.into_iter().map(|(_, i)| i).collect()
             }
-            None => {
-                let mut order: Vec<u32> = (0..points.len() as u32).collect();
-                morton_order(&mut order, |i| points[i as usize]);
-                order
-            }
+            None => space_order(points),
         };
-        let answers: Vec<Option<Closest>> = order.par_iter().with_min_len(64).map(|&i| self.closest_using(points[i as usize], max_distance, use_band)).collect();
-        let mut out = vec![None; points.len()];
-        for (&i, a) in order.iter().zip(answers) {
-            out[i as usize] = a;
-        }
-        Ok(out)
+        Ok(answers_in_order(&order, points.len(), None, |i| self.closest_using(points[i], max_distance, use_band)))
     }
 }
 

@@ -11,8 +11,8 @@
 //! of cut (none, a corner cut off, two corners from two).
 
 use crate::error::{CoreError, Result};
+use crate::fast_hash::FastMap;
 use crate::geometry::{cross, dot, sub};
-use std::collections::HashMap;
 
 /// The corners of a cell (bit 0: +x, bit 1: +y, bit 2: +z) of its six tetrahedra, each
 /// (0, 7, a, b) with a, b consecutive around the diagonal.
@@ -44,7 +44,7 @@ pub fn isosurface(values: &[f32], dims: [usize; 3], level: f64) -> Result<IndexM
     }
     let index = |x: usize, y: usize, z: usize| (z * ny + y) * nx + x;
     let inside = |v: f32| v as f64 >= level;
-    let mut on_edge: HashMap<(u64, u64), u32> = HashMap::new();
+    let mut on_edge: FastMap<(u64, u64), u32> = FastMap::default();
     for z in 0..nz - 1 {
         for y in 0..ny - 1 {
             for x in 0..nx - 1 {
@@ -121,7 +121,7 @@ mod tests {
         let (n, r) = (40, [14.0, 11.0, 8.0]);
         let m = isosurface(&ellipsoid(n, r), [n, n, n], 0.0).unwrap();
         // every edge in two triangles, once each way: closed and consistently wound
-        let mut edges: HashMap<(u32, u32), i32> = HashMap::new();
+        let mut edges: std::collections::HashMap<(u32, u32), i32> = std::collections::HashMap::new();
         for f in &m.faces {
             for k in 0..3 {
                 *edges.entry((f[k], f[(k + 1) % 3])).or_default() += 1;
