@@ -35,7 +35,7 @@ def test_the_readme_python_blocks_run(plus_images, tmp_path, monkeypatch, capsys
 def test_the_readme_commands_are_the_ci_commands():
     text = README.read_text()
     ci = (README.parent / ".ci" / "run").read_text()
-    test_command = 'pip install ".[test]" && python -m pytest && cargo test --workspace'
+    test_command = 'bash .ci/system-packages && pip install ".[test]" && python -m pytest && cargo test --workspace'
     assert f"```bash\n{test_command}\n```" in text and test_command in ci
     assert "```bash\npip install . && echovox demo\n```" in text
 

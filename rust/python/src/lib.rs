@@ -245,6 +245,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(savgol, m)?)?;
     m.add_function(wrap_pyfunction!(rigid_register, m)?)?;
     m.add_function(wrap_pyfunction!(codec::deflate_frame, m)?)?;
+    m.add_function(wrap_pyfunction!(codec::crc64, m)?)?;
     m.add_class::<PySavgolStream>()?;
     m.add_class::<volume::PyReconstructor>()?;
     m.add_function(wrap_pyfunction!(volume::isosurface, m)?)?;

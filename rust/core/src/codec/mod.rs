@@ -7,6 +7,7 @@
 mod adler;
 mod bits;
 mod block;
+mod crc64;
 mod huffman;
 mod scan;
 
@@ -14,6 +15,7 @@ use rayon::prelude::*;
 
 use crate::error::{CoreError, Result};
 pub use adler::{adler32, adler32_combine};
+pub use crc64::crc64;
 use block::deflate_strip;
 
 /// A frame's pixels as raw deflate in ``strips`` byte-aligned parts compressed on the rayon pool

@@ -1,0 +1,85 @@
+"""What a server and a client share: the send methods (packed once, queued on each connection)
+and the receive side (the inbox), with the checks of their arguments."""
+
+from __future__ import annotations
+
+from .codec import IgtlMessage, pack_image, pack_status, pack_string, pack_transform, STATUS_OK
+from .connection import DEFAULT_MAX_MESSAGE_BYTES
+from .inbox import Inbox
+
+__all__ = ["Endpoint"]
+
+
+def _positive_int(value, what: str) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{what} must be an int >= 1, got {value!r}")
+    return value
+
+
+class Endpoint:
+    """The send and receive methods of :class:`IgtlServer` and :class:`IgtlClient`."""
+
+    def __init__(self, queue_depth: int, send_depth: int, max_message_bytes: int):
+        self.queue_depth = _positive_int(queue_depth, "queue_depth")
+        self.send_depth = _positive_int(send_depth, "send_depth")
+        self.max_message_bytes = _positive_int(max_message_bytes, "max_message_bytes")
+        self._inbox = Inbox(queue_depth)
+
+    # the subclasses' connections
+    def _connections(self) -> list:
+        raise NotImplementedError
+
+    def _broadcast(self, packed: bytes) -> int:
+        peers = self._connections()
+        for c in peers:
+            c.send(packed)
+        return len(peers)
+
+    def send_transform(self, name: str, matrix, timestamp: float | None = None) -> int:
+        """Sends a TRANSFORM (4x4, last row 0 0 0 1) named ``name`` stamped ``timestamp``
+        (seconds since 1970; now when None); returns the number of peers it went to."""
+        return self._broadcast(pack_transform(name, matrix, timestamp))
+
+    def send_image(self, name: str, image, spacing=(1.0, 1.0, 1.0), image_to_reference=None, timestamp: float | None = None) -> int:
+        """Sends an IMAGE: ``image`` (H, W) frame or (z, y, x) volume (a last axis for
+        components), its IJK-to-RAS matrix ``image_to_reference @ diag(spacing, 1)`` (see
+        :mod:`echovox.stream.igtl.codec`); returns the number of peers it went to."""
+        return self._broadcast(pack_image(name, image, spacing, image_to_reference, timestamp))
+
+    def send_string(self, name: str, text: str, timestamp: float | None = None) -> int:
+        """Sends a STRING; returns the number of peers it went to."""
+        return self._broadcast(pack_string(name, text, timestamp))
+
+    def send_status(self, name: str, code: int = STATUS_OK, text: str = "", subcode: int = 0, error_name: str = "", timestamp: float | None = None) -> int:
+        """Sends a STATUS (``code`` 1 is OK); returns the number of peers it went to."""
+        return self._broadcast(pack_status(name, code, text, subcode, error_name, timestamp))
+
+    def receive(self, name: str | None = None, timeout: float | None = None) -> IgtlMessage | None:
+        """The next message received from device ``name`` (from any device, in arrival order,
+        when None), waiting up to ``timeout`` seconds (forever when None): an
+        :class:`IgtlMessage`, or None on time-out. Each device keeps at most ``queue_depth``
+        messages; older ones are dropped (see :meth:`stats`)."""
+        return self._inbox.get(name, timeout)
+
+    def flush(self, timeout: float | None = 5.0) -> bool:
+        """Waits until everything sent so far is written to every peer (True) or ``timeout``."""
+        return all(c.flush(timeout) for c in self._connections())
+
+    def stats(self) -> dict:
+        """Counts: messages received, dropped per device (a reader behind), waiting per device,
+        and per peer sent / dropped (a peer behind)."""
+        s = self._inbox.stats()
+        s["peers"] = {c.peer: {"sent": c.sent, "dropped": c.dropped} for c in self._connections()}
+        return s
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+DEFAULTS = dict(queue_depth=64, send_depth=64, max_message_bytes=DEFAULT_MAX_MESSAGE_BYTES)
