@@ -132,6 +132,41 @@ def mesh_distances(rounds: int) -> dict:
                 max_diff=float(np.max(np.abs(mine - other))))
 
 
+def isosurfaces(rounds: int) -> dict | None:
+    """extract_mesh against scikit-image's marching cubes (Lewiner) on a 160^3 ellipsoid field at
+    0.5 mm (semi-axes 30, 22, 17 mm): time (the tools in turns), triangles, and the RMS
+    distance of the vertices from the true ellipsoid (radially). None without scikit-image."""
+    try:
+        from skimage import measure
+    except ImportError:
+        return None
+    import echovox as ev
+
+    n, spacing, axes = 160, 0.5, np.array([30.0, 22.0, 17.0])
+    ax = (np.arange(n) - n / 2) * spacing
+    z, y, x = np.meshgrid(ax, ax, ax, indexing="ij")
+    field = (1.0 - np.sqrt((x / axes[0]) ** 2 + (y / axes[1]) ** 2 + (z / axes[2]) ** 2)).astype(np.float32)
+    volume = ev.io.Volume(data=field, origin=np.full(3, ax[0]), spacing=np.full(3, spacing))
+
+    def rms(v):
+        r = np.sqrt(((v / axes) ** 2).sum(axis=1))
+        return float(np.sqrt(np.mean(((r - 1) * np.linalg.norm(v, axis=1) / r) ** 2)))
+
+    tools = {"echovox extract_mesh": lambda: ev.evaluation.extract_mesh(volume, 0.0, largest=False),
+             "scikit-image marching_cubes": lambda: measure.marching_cubes(field, 0.0, spacing=(spacing,) * 3)}
+    times = {k: [] for k in tools}
+    for _ in range(rounds):
+        for k, f in tools.items():
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    ours = tools["echovox extract_mesh"]()
+    verts, faces, _, _ = tools["scikit-image marching_cubes"]()
+    theirs = verts[:, ::-1] + ax[0]
+    return {"times": {k: statistics.median(v) for k, v in times.items()}, "triangles": {"echovox": len(ours.faces), "scikit-image": len(faces)},
+            "rms": {"echovox": rms(ours.vertices), "scikit-image": rms(theirs)}}
+
+
 def mass_table() -> list[dict]:
     """Seed 001's table: the mass phantom's surface RMSE against the true ellipsoid per tracking
     source (three quality levels), bright and dark masses, MEAN and MAXIMUM compounding."""
@@ -152,7 +187,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--threads", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--isosurface", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.isosurface:
+        print(json.dumps(isosurfaces(args.rounds)))
+        return
     if args.threads is not None:
         print(json.dumps(one_setting(args.threads, args.rounds)))
         return
@@ -183,6 +222,22 @@ def main() -> None:
           f"{t['trimesh closest_point, meshes and trees kept'] / t['echovox mesh_distance, models kept with their bands built']:.1f}x kept with bands "
           f"(each band built once in {m['band_build']:.1f} s); "
           f"largest distance difference on a sample {m['max_diff']:.1e} mm")
+    for threads in (1, 0):
+        env = dict(os.environ)
+        if threads:
+            env["RAYON_NUM_THREADS"] = "1"
+        else:
+            env.pop("RAYON_NUM_THREADS", None)
+        run = subprocess.run([sys.executable, __file__, "--isosurface", "--rounds", str(args.rounds)], env=env, check=True, capture_output=True, text=True)
+        iso = json.loads(run.stdout.strip().splitlines()[-1])
+        if iso is None:
+            print("isosurfaces: scikit-image is not installed")
+            break
+        t = iso["times"]
+        print(f"isosurface of a 160^3 ellipsoid field, {'one thread' if threads else 'all threads'} (scikit-image: one): "
+              + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in t.items())
+              + f" ({t['scikit-image marching_cubes'] / t['echovox extract_mesh']:.2f}x); triangles {iso['triangles']}; RMS from the ellipsoid "
+              + ", ".join(f"{k} {v:.4f} mm" for k, v in iso["rms"].items()))
     print("mass phantom (0.5 mm voxels), RMSE against the true ellipsoid, before / after ICP:")
     for r in mass_table():
         print(f"| {r['polarity']} | {r['source']} | {r['compounding']} | {r['frames_with_mass']} | {r['rmse_mm']:.3f} | {r['rmse_after_icp_mm']:.3f} | "

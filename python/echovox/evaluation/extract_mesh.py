@@ -14,18 +14,11 @@ __all__ = ["extract_mesh"]
 
 
 def _largest_piece(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The connected piece with the most triangles (ties: the first), its vertices renumbered."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
+    """The connected piece with the most triangles (ties: the first), its vertices renumbered
+    (the labelling in the engine: union-find over the vertices)."""
     n = len(vertices)
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
-    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
-    _, label = connected_components(graph, directed=False)
-    piece = label[faces[:, 0]]
-    keep = piece == np.argmax(np.bincount(piece))
-    faces = faces[keep]
-    used = np.unique(faces)
+    faces = faces[_core.largest_piece(n, np.ascontiguousarray(faces, dtype=np.int64))]
+    used = np.flatnonzero(np.bincount(faces.ravel(), minlength=n))
     renumber = np.full(n, -1, np.int64)
     renumber[used] = np.arange(len(used))
     return vertices[used], renumber[faces]
@@ -52,8 +45,8 @@ def _taubin(vertices: np.ndarray, faces: np.ndarray, steps: int) -> np.ndarray:
 def extract_mesh(volume: Volume, level: float, smooth: int = 0, largest: bool = True) -> Mesh:
     """The surface where ``volume``'s values cross ``level`` (values at or above it inside), as a
     closed, outward-wound triangle mesh with vertices in mm in the volume's frame (its origin,
-    spacing and direction): marching tetrahedra in Rust, each vertex interpolated linearly on
-    its voxel edge. ``smooth`` Taubin steps smooth a label volume's voxel steps; ``largest``
+    spacing and direction): marching tetrahedra in Rust (rows of cells in parallel, the same
+    mesh whatever the threads), each vertex interpolated linearly on its voxel edge. ``smooth`` Taubin steps smooth a label volume's voxel steps; ``largest``
     keeps only the connected piece with the most triangles. A volume whose values never cross
     the level gives ValueError."""
     if not isinstance(volume, Volume):
@@ -72,8 +65,7 @@ def extract_mesh(volume: Volume, level: float, smooth: int = 0, largest: bool = 
     if isinstance(smooth, bool) or not isinstance(smooth, (int, np.integer)) or smooth < 0:
         raise ValueError(f"smooth must be a whole number of steps >= 0, got {smooth!r}")
     values = np.ascontiguousarray(data, dtype=np.float32)
-    if not np.isfinite(values).all():
-        raise ValueError("the volume holds non-finite values")
+    # the engine refuses non-finite values (and says which voxel)
     index_vertices, faces = _core.isosurface(values, level)
     if len(faces) == 0:
         raise ValueError(f"the volume's values (from {values.min():g} to {values.max():g}) never cross the level {level:g}")

@@ -249,6 +249,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySavgolStream>()?;
     m.add_class::<volume::PyReconstructor>()?;
     m.add_function(wrap_pyfunction!(volume::isosurface, m)?)?;
+    m.add_function(wrap_pyfunction!(volume::largest_piece, m)?)?;
     m.add_class::<spatial::PySurfaceModel>()?;
     m.add_class::<distance::PyDistanceModel>()?;
     m.add_function(wrap_pyfunction!(spatial::icp_register, m)?)?;

@@ -252,3 +252,19 @@ pub fn isosurface<'py>(
     let faces = numpy::ndarray::Array2::from_shape_vec((nf, 3), mesh.faces.into_iter().flatten().map(i64::from).collect()).expect("three per face");
     Ok((vertices.into_pyarray(py), faces.into_pyarray(py)))
 }
+
+/// The indices of the faces of the largest connected piece (see
+/// echovox_core::volume::isosurface::largest_piece), the GIL released.
+#[pyfunction]
+pub fn largest_piece<'py>(py: Python<'py>, n_vertices: usize, faces: numpy::PyReadonlyArray2<'py, i64>) -> PyResult<Bound<'py, numpy::PyArray1<i64>>> {
+    if faces.shape()[1] != 3 {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!("faces must have shape (M, 3), got {:?}", faces.shape())));
+    }
+    let flat = crate::slice_of(&faces, "faces")?;
+    if let Some(v) = flat.iter().find(|&&v| v < 0 || v > u32::MAX as i64) {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!("faces must index vertices 0..{n_vertices}, got {v}")));
+    }
+    let f: Vec<[u32; 3]> = flat.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect();
+    let keep = py.detach(|| volume::isosurface::largest_piece(n_vertices, &f)).map_err(value_error)?;
+    Ok(numpy::PyArray1::from_vec(py, keep.into_iter().map(i64::from).collect()))
+}

@@ -70,6 +70,7 @@ class IgtlClient(Endpoint):
 
     @property
     def connected(self) -> bool:
+        """Whether the connection is up now."""
         with self._lock:
             return self._conn is not None and not self._conn.closed.is_set()
 
