@@ -192,6 +192,15 @@ def _cases(d):
         (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--polarity", "grey"], 2, "invalid choice"),
         (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--spacing", "0"], 2, "--spacing"),
         (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--reference", "Nowhere"], 2, "Nowhere"),
+        (["replay", d / "missing.mha"], 2, "does not exist"),
+        (["replay", seq, "--rate", "0"], 2, "--rate must be > 0"),
+        (["replay", seq, "--image-to", "Nowhere"], 2, "cannot resolve ImageToNowhere"),
+        (["replay", seq, "--host", "0.0.0.0", "--port", "0"], 2, "not a loopback address"),
+        (["replay", seq, "--port", "70000"], 2, "port must be"),
+        (["replay", seq, "--port", "0", "--wait", "0.2"], 1, "no client connected"),
+        (["receive", "--record", d / "o.png"], 2, ".mha"),
+        (["receive", "--record", d / "rec.igs.mha", "--port", "1", "--connect-timeout", "0.3"], 1, "cannot connect"),
+        (["receive", "--record", d / "rec.igs.mha", "--idle", "0"], 2, "--idle must be > 0"),
     ]
 
 
@@ -209,7 +218,7 @@ def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys):
     for argv, status, words in _cases(files):
         got, err = _run(argv, capsys)
         lines = [ln for ln in err.splitlines() if ln.strip()]
-        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate") else None
+        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate", "replay", "receive") else None
         if command == "calibrate" and len(argv) > 1 and str(argv[1]) in ("pivot", "probe", "hand-eye", "extrinsics", "temporal"):
             command = f"calibrate {argv[1]}"
         if command == "evaluate" and len(argv) > 1 and str(argv[1]) in ("mesh", "depth", "mass"):
