@@ -1,5 +1,6 @@
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -165,3 +166,45 @@ def test_tracking_demo_then_track_from_its_files(tmp_path, capsys):
                  "--quiet"]) == 0
     again = ev.io.read_sequence(out)
     assert np.allclose(again.transforms["DodecahedronToCamera"], demo, atol=1e-6)
+
+
+def test_amode_track_streams_bone_to_brace_over_openigtlink(tmp_path, capsys):
+    import socket
+    import threading
+
+    from echovox.demo.amode import run_amode_demo
+
+    r = run_amode_demo(tmp_path, frames=40, quiet=True)
+    import shlex
+
+    args = shlex.split(r["command"])[1:]
+    args[args.index("--output-dir") + 1] = str(tmp_path / "out")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    anatomy = tf.from_rotvec([0.0, 0.2, 0.0], [5.0, 0.0, -3.0])
+    np.savetxt(tmp_path / "anatomy.txt", anatomy)
+    status = {}
+    run = threading.Thread(target=lambda: status.setdefault("run", main(args + ["--quiet", "--igtl-port", str(port), "--igtl-wait", "20",
+                                                                                "--anatomy-to-bone", str(tmp_path / "anatomy.txt")])))
+    run.start()
+    deadline = time.time() + 20
+    while True:
+        try:
+            client = ev.stream.IgtlClient(port=port, connect_timeout=0.5, queue_depth=1000)
+            break
+        except ConnectionError:
+            assert time.time() < deadline
+            time.sleep(0.05)
+    run.join(60)
+    assert status == {"run": 0}
+    got = [client.receive("BoneToBrace", timeout=5) for _ in range(40)]
+    anat = [client.receive("AnatomyToBrace", timeout=5) for _ in range(40)]
+    client.close()
+    assert "streamed 40 poses to 1 client(s)" in capsys.readouterr().out
+    poses = np.loadtxt(tmp_path / "out" / "poses.csv", delimiter=",", skiprows=1, usecols=range(5, 21)).reshape(-1, 4, 4)
+    times = np.loadtxt(tmp_path / "out" / "poses.csv", delimiter=",", skiprows=1, usecols=0)
+    for k in range(40):
+        np.testing.assert_allclose(got[k].matrix, poses[k], atol=1e-4)
+        np.testing.assert_allclose(anat[k].matrix, poses[k] @ anatomy, atol=1e-4, err_msg=f"frame {k}")
+        assert got[k].timestamp == pytest.approx(times[k], abs=1e-6)

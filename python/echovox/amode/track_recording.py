@@ -39,7 +39,7 @@ def read_brace(path: PathLike, geometry: PathLike | Brace | None = None) -> Brac
 
 
 def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, detector: EchoDetector, *, out_csv: PathLike | None = None, out_sequence: PathLike | None = None,
-                    search: bool = False, chunk: int = 256, progress: bool = True, tracker_options: dict | None = None, **read_options) -> dict:
+                    search: bool = False, chunk: int = 256, progress: bool = True, tracker_options: dict | None = None, on_chunk=None, **read_options) -> dict:
     """Runs the A-mode pipeline over a recording (a TIFF folder, TDMS or CSV file, as
     :func:`echovox.amode.read_recording` reads them) from the initial ``bone_to_brace`` pose
     (4x4). With ``search`` the first frame is registered by :func:`echovox.multistart_icp`
@@ -53,7 +53,9 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
     recording that cannot be read leaves nothing behind. Returns a
     summary: frames, dropped frames, the processing rate, valid echoes per frame, residuals and
     the count of each status. ``rate`` counts the pipeline's time (frames/s), ``wall_rate`` the
-    whole run, reading the files and writing the outputs included."""
+    whole run, reading the files and writing the outputs included. ``on_chunk(times, poses,
+    statuses)``, when given, is called after each chunk of frames with their times (K,),
+    BoneToBrace poses (K, 4, 4) and status names (e.g. to stream them as they come)."""
     from tqdm import tqdm
 
     opts = dict(kernel="tukey", kernel_scale=2.0) | dict(tracker_options or {})
@@ -101,6 +103,8 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
                 writer.writerow([repr(float(t[k])), batch[k][2], STATUSES[status[-1]], f"{rms[-1]:.6g}", valid[-1]] + [repr(float(v)) for v in b2b[k].ravel()])
         if csv_file:
             csv_file.flush()
+        if on_chunk is not None:
+            on_chunk(t, b2b, [STATUSES[int(v)] for v in res.states.status])
         bar.update(len(batch))
 
     try:

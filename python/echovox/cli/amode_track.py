@@ -48,6 +48,13 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--kernel-scale", type=finite_float, default=2.0, help="mm (default 2)")
     p.add_argument("--samples-per-line", type=positive_int, help="for TDMS files without that property")
     p.add_argument("--frame-rate", type=finite_float, help="for TDMS files without a Time channel, frames/s")
+    p.add_argument("--igtl-port", type=int, help="stream BoneToBrace over OpenIGTLink from a server on this port as it tracks "
+                                               "(tracked frames only, stamped with the frame's time)")
+    p.add_argument("--igtl-host", default="127.0.0.1", help="the server's interface (default loopback; another needs --allow-remote)")
+    p.add_argument("--allow-remote", action="store_true", help="allow an --igtl-host that is not a loopback address")
+    p.add_argument("--igtl-wait", type=finite_float, default=0.0, help="seconds to wait for a client before tracking (default 0)")
+    p.add_argument("--anatomy-to-bone", metavar="FILE",
+                   help="a 4x4 AnatomyToBone (text): also stream AnatomyToBrace, the bone's anatomical frame")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -75,9 +82,43 @@ def run(args: "argparse.Namespace") -> int:
                              threshold=args.threshold, offset=args.offset, relative=args.relative, history=args.history)
     read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}
     csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
-    summary = amode.track_recording(recording, brace, model, init, det, out_csv=csv_path, out_sequence=seq_path,
-                                    search=args.search, progress=not args.quiet,
-                                    tracker_options=dict(max_speed=args.max_speed, kernel=args.kernel, kernel_scale=args.kernel_scale), **read)
+    anatomy = read_pose(args.anatomy_to_bone) if args.anatomy_to_bone else None
+    if anatomy is not None and args.igtl_port is None:
+        raise CliError("--anatomy-to-bone is streamed with --igtl-port; give both")
+    if args.igtl_wait < 0:
+        raise CliError(f"--igtl-wait must be >= 0 seconds, got {args.igtl_wait:g}")
+    server, streamed = None, [0]
+    if args.igtl_port is not None:
+        from ..stream import IgtlServer
+
+        # poses come a chunk (256 frames) at a time: room for several chunks per client before a
+        # slow one loses the oldest (a TRANSFORM is 106 bytes)
+        server = IgtlServer(host=args.igtl_host, port=args.igtl_port, allow_remote=args.allow_remote, send_depth=8192)
+        print(f"streaming BoneToBrace{' and AnatomyToBrace' if anatomy is not None else ''} on {args.igtl_host}:{server.port}", flush=True)
+        if args.igtl_wait > 0 and not server.wait_for_clients(1, args.igtl_wait):
+            print(f"no OpenIGTLink client within {args.igtl_wait:g} s; tracking anyway", flush=True)
+
+    def stream(times, poses, statuses):
+        for t, m, s in zip(times, poses, statuses):
+            if s in ("tracked", "speed_limited"):
+                stamp = float(t) if np.isfinite(t) and 0 <= t < 2.0**32 else None
+                server.send_transform("BoneToBrace", m, timestamp=stamp)
+                if anatomy is not None:
+                    server.send_transform("AnatomyToBrace", m @ anatomy, timestamp=stamp)
+                streamed[0] += 1
+
+    try:
+        summary = amode.track_recording(recording, brace, model, init, det, out_csv=csv_path, out_sequence=seq_path,
+                                        search=args.search, progress=not args.quiet, on_chunk=stream if server is not None else None,
+                                        tracker_options=dict(max_speed=args.max_speed, kernel=args.kernel, kernel_scale=args.kernel_scale), **read)
+        if server is not None:
+            server.flush(10.0)
+            peers = server.stats()["peers"]
+            dropped = sum(p["dropped"] for p in peers.values())
+            print(f"streamed {streamed[0]} poses to {len(peers)} client(s)" + (f", {dropped} messages dropped for slow clients" if dropped else ""))
+    finally:
+        if server is not None:
+            server.close()
     counts = ", ".join(f"{summary['statuses'].get(s, 0)} {s}" for s in STATUSES if summary["statuses"].get(s))
     print(f"{summary['frames']} frames ({summary['dropped']} dropped in the recording): {summary['rate']:,.0f} frames/s in the pipeline, "
           f"{summary['wall_rate']:,.0f} with reading and writing the files; "
