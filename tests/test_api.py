@@ -12,7 +12,7 @@ import echovox as ev
 import echovox.demo  # noqa: F401 (echovox does not import its demo)
 
 PACKAGES = ["echovox", "echovox.io", "echovox.amode", "echovox.tracking", "echovox.registration", "echovox.volume",
-            "echovox.stream", "echovox.demo", "echovox.transforms", "echovox.cli", "echovox.calibration", "echovox.evaluation"]
+            "echovox.stream", "echovox.demo", "echovox.transforms", "echovox.cli", "echovox.calibration", "echovox.evaluation", "echovox.batch"]
 
 
 def _public():

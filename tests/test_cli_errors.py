@@ -204,6 +204,12 @@ def _cases(d):
         (["receive", "--record", d / "o.png"], 2, ".mha"),
         (["receive", "--record", d / "rec.igs.mha", "--port", "1", "--connect-timeout", "0.3"], 1, "cannot connect"),
         (["receive", "--record", d / "rec.igs.mha", "--idle", "0"], 2, "--idle must be > 0"),
+        (["batch", "frobnicate", "--inputs", seq, "--output-dir", d / "b"], 2, "invalid choice"),
+        (["batch", "reconstruct", "--inputs", d / "nothing*.mha", "--output-dir", d / "b", "--config-file", d / "bad.xml"], 2, "bad.xml"),
+        (["batch", "calibrate", "--inputs", str(d / "nothing*.mha"), "--output-dir", d / "b"], 2, "no input matches"),
+        (["batch", "reconstruct", "--inputs", seq, "--output-dir", d / "b"], 2, "needs config"),
+        (["batch", "amode-track", "--inputs", seq, "--output-dir", d / "b", "--brace", d / "brace.json"], 2, "needs mesh, init"),
+        (["batch", "calibrate", "--inputs", seq, "--output-dir", d / "afile" / "x"], 2, "is a file"),
     ]
 
 
@@ -221,7 +227,7 @@ def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys):
     for argv, status, words in _cases(files):
         got, err = _run(argv, capsys)
         lines = [ln for ln in err.splitlines() if ln.strip()]
-        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate", "replay", "receive") else None
+        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate", "replay", "receive", "batch") else None
         if command == "calibrate" and len(argv) > 1 and str(argv[1]) in ("pivot", "probe", "hand-eye", "extrinsics", "temporal"):
             command = f"calibrate {argv[1]}"
         if command == "evaluate" and len(argv) > 1 and str(argv[1]) in ("mesh", "depth", "mass"):

@@ -5,7 +5,7 @@ Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
 level of the hot paths (see :func:`simd_level`).
 """
 
-from . import amode, calibration, evaluation, io, registration, stream, tracking, transforms, volume
+from . import amode, batch, calibration, evaluation, io, registration, stream, tracking, transforms, volume
 from ._core import __version__
 from .simd import best_simd_level, simd_level
 from .filter import SavgolStream, savgol

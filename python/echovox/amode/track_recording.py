@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Callable
+
 import csv
 import time
 from collections import Counter
@@ -39,7 +41,7 @@ def read_brace(path: PathLike, geometry: PathLike | Brace | None = None) -> Brac
 
 
 def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, detector: EchoDetector, *, out_csv: PathLike | None = None, out_sequence: PathLike | None = None,
-                    search: bool = False, chunk: int = 256, progress: bool = True, tracker_options: dict | None = None, on_chunk=None, **read_options) -> dict:
+                    search: bool = False, chunk: int = 256, progress: bool = True, tracker_options: dict | None = None, on_chunk: "Callable | None" = None, **read_options) -> dict:
     """Runs the A-mode pipeline over a recording (a TIFF folder, TDMS or CSV file, as
     :func:`echovox.amode.read_recording` reads them) from the initial ``bone_to_brace`` pose
     (4x4). With ``search`` the first frame is registered by :func:`echovox.multistart_icp`

@@ -1,0 +1,196 @@
+"""Many recordings, one Dask task each: a LocalCluster by default (worker processes, one task
+at a time each, the engine's threads set to the worker's share of the cores), or the cluster
+whose scheduler address is given. Outputs are written into a scratch folder and moved into
+place, then a completion record is written last, so an output is either whole or absent and a
+rerun skips what is complete. One recording's failure is reported with its input and reason
+while the others finish."""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shutil
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .._repr import summarised
+from .tasks import TASKS, stem, timed
+
+__all__ = ["run", "BatchResult", "run_one"]
+
+
+def _record_path(out: Path, task: str, name: str) -> Path:
+    return out / f".{name}.{task}.done.json"
+
+
+def run_one(task: str, input_path: str, output_dir: str, options: dict) -> dict:
+    """One recording through ``task``: skipped when its outputs and completion record exist,
+    else done in a scratch folder and moved into ``output_dir``. Returns its row (input,
+    status "done" or "skipped", seconds, the task's figures, the engine's thread count)."""
+    spec = TASKS[task]
+    path, out = Path(input_path), Path(output_dir)
+    name = stem(path)
+    outputs = [out / o for o in spec.outputs(name)]
+    record = _record_path(out, task, name)
+    if record.is_file() and all(o.exists() for o in outputs):
+        row = json.loads(record.read_text())
+        return row | {"status": "skipped"}
+    scratch = out / f".{name}.{task}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    scratch.mkdir(parents=True)
+    try:
+        figures, seconds = timed(spec.work, path, scratch, options)
+        for o in outputs:
+            made = scratch / o.name
+            if not made.exists():
+                raise RuntimeError(f"the {task} task did not write {o.name}")
+            if o.is_dir():
+                shutil.rmtree(o)
+            os.replace(made, o)
+        row = {"input": str(path), "task": task, "outputs": [str(o) for o in outputs], "seconds": round(seconds, 4),
+               "engine_threads": os.environ.get("RAYON_NUM_THREADS", "all"), **figures}
+        tmp = record.with_name(record.name + ".tmp")
+        tmp.write_text(json.dumps(row, indent=2, default=str) + "\n")
+        os.replace(tmp, record)
+        return row | {"status": "done"}
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+@summarised
+@dataclass
+class BatchResult:
+    """``rows`` one dict per input in the order given: ``input``, ``status`` ("done",
+    "skipped" or "failed"), ``seconds``, the task's figures (``frames`` among them) or
+    ``error`` (the reason); ``seconds`` the batch's wall time; ``workers`` how many ran it (0:
+    in this process)."""
+
+    task: str
+    rows: list = field(repr=False)
+    seconds: float
+    workers: int
+
+    @property
+    def failed(self) -> list:
+        """The rows that failed."""
+        return [r for r in self.rows if r["status"] == "failed"]
+
+    def table(self) -> str:
+        """The summary table, one line per recording."""
+        keys = [k for k in dict.fromkeys(k for r in self.rows for k in r) if k not in ("input", "status", "task", "outputs", "error", "engine_threads")]
+        head = ["recording", "status"] + keys
+        lines = [head]
+        for r in self.rows:
+            cells = [Path(r["input"]).name, r["status"]] + [("" if r.get(k) is None else str(r.get(k))) for k in keys]
+            if r["status"] == "failed":
+                cells = [Path(r["input"]).name, "failed: " + r.get("error", "")]
+            lines.append(cells)
+        width = [max(len(row[i]) for row in lines if i < len(row)) for i in range(len(head))]
+        return "\n".join("  ".join(c.ljust(width[i]) if i < len(width) else c for i, c in enumerate(row)).rstrip() for row in lines)
+
+
+def _inputs(inputs) -> list[Path]:
+    if isinstance(inputs, (str, os.PathLike)):
+        found = sorted(glob.glob(os.fspath(inputs)))
+        if not found:
+            raise FileNotFoundError(f"no input matches {os.fspath(inputs)!r}")
+        paths = [Path(p) for p in found]
+    else:
+        paths = [Path(p) for p in inputs]
+    if not paths:
+        raise ValueError("no inputs")
+    for p in paths:
+        if not p.exists():
+            raise FileNotFoundError(f"input {p} does not exist")
+    names = [stem(p) for p in paths]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValueError(f"inputs must have different names (their outputs are named after them); repeated: {', '.join(twice)}")
+    return paths
+
+
+def run(task: str, inputs: "str | os.PathLike | list", output_dir: "str | os.PathLike", options: dict | None = None, scheduler: str | None = None, workers: int | None = None,
+        progress: bool = True) -> BatchResult:
+    """Runs ``task`` ("reconstruct", "amode-track", "track" or "calibrate") on each of
+    ``inputs`` (paths, or a glob pattern) into ``output_dir``, one Dask task per recording.
+
+    ``workers``: with no ``scheduler``, a LocalCluster of that many worker processes (default:
+    one per core, at most one per input), each running one task at a time with the engine's
+    threads set to its share of the cores (``RAYON_NUM_THREADS``), so that they do not
+    oversubscribe the machine; ``workers=0`` runs them one after the other in this process (the
+    serial run, the same bits). ``scheduler``: the address of an existing cluster's scheduler
+    (its workers' thread settings are theirs). ``options``: the task's settings (reconstruct:
+    ``config``, optional ``image_to_reference``; amode-track: ``brace``, ``mesh``, ``init``,
+    optional ``geometry``, ``offset``, ``search``; track: ``camera``, ``rigs`` (a list),
+    optional ``refine``; calibrate: optional ``transform``, ``method``, ``ransac``).
+
+    Resumable: an input whose outputs and completion record exist is skipped. A failure is
+    reported in its row (the input and the reason) while the others finish. Returns a
+    :class:`BatchResult`; ``progress`` shows a bar over the recordings."""
+    from tqdm import tqdm
+
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
+    options = dict(options or {})
+    TASKS[task].check(options)
+    paths = _inputs(inputs)
+    out = Path(output_dir)
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"output_dir {out} is a file")
+    out.mkdir(parents=True, exist_ok=True)
+    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 0):
+        raise ValueError(f"workers must be an int >= 0, got {workers!r}")
+    rows: dict[int, dict] = {}
+    start = time.perf_counter()
+    bar = tqdm(total=len(paths), desc=f"batch {task}", unit="recording", disable=not progress)
+
+    def done(i: int, row: dict) -> None:
+        rows[i] = row
+        bar.update(1)
+        if row["status"] == "failed":
+            bar.write(f"{paths[i]}: failed: {row['error']}")
+
+    try:
+        if workers == 0 and scheduler is None:
+            for i, p in enumerate(paths):
+                try:
+                    done(i, run_one(task, str(p), str(out), options))
+                except Exception as exc:  # one recording's failure does not stop the others
+                    done(i, {"input": str(p), "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
+            used = 0
+        else:
+            used = _run_dask(task, paths, out, options, scheduler, workers, done)
+    finally:
+        bar.close()
+    return BatchResult(task=task, rows=[rows[i] for i in range(len(paths))], seconds=time.perf_counter() - start, workers=used)
+
+
+def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        n = workers or max(1, min(len(paths), os.cpu_count() or 1))
+        share = max(1, (os.cpu_count() or 1) // n)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, env={"RAYON_NUM_THREADS": str(share)})
+        client = Client(cluster)
+    else:
+        client = Client(scheduler, timeout="10s")
+    try:
+        used = len(client.scheduler_info().get("workers", {}))
+        futures = {client.submit(run_one, task, str(p), str(out), options, key=f"{task}-{stem(p)}-{uuid.uuid4().hex[:6]}", pure=False): i
+                   for i, p in enumerate(paths)}
+        for f in as_completed(futures):
+            i = futures[f]
+            if f.status == "error":
+                exc = f.exception()
+                done(i, {"input": str(paths[i]), "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
+            else:
+                done(i, f.result())
+        return used
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,103 @@
+"""Batch processing on a real Dask LocalCluster: two workers give the serial run's outputs bit
+for bit; a broken recording fails alone with its reason; a rerun skips what is complete and
+redoes what is not; outputs appear whole or not at all."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import echovox as ev
+from echovox.cli import main
+from echovox.demo.samples import sample_sequence
+
+pytest.importorskip("dask.distributed")
+
+
+def config(tmp_path, seq) -> str:
+    p = tmp_path / "recon.xml"
+    p.write_text(f"""<PlusConfiguration version="2.1">
+  <CoordinateDefinitions><Transform From="Image" To="Probe" Matrix="{seq.fields['ImageToProbeTransform']}"/></CoordinateDefinitions>
+  <VolumeReconstruction OutputSpacing="0.5 0.5 0.5" ImageCoordinateFrame="Image" ReferenceCoordinateFrame="Reference"
+    Interpolation="LINEAR" Optimization="NONE" CompoundingMode="MEAN" FillHoles="OFF" NumberOfThreads="0"/>
+</PlusConfiguration>
+""")
+    return str(p)
+
+
+@pytest.fixture(scope="module")
+def sweeps(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sweeps")
+    seqs = [sample_sequence(frames=20, width=64, height=48, seed=k) for k in range(4)]
+    for k, s in enumerate(seqs):
+        ev.io.write_sequence(d / f"sweep{k}.igs.mha", s)
+    return d, config(d, seqs[0])
+
+
+def test_two_workers_give_the_serial_runs_bits(sweeps, tmp_path):
+    d, cfg = sweeps
+    serial = ev.batch.run("reconstruct", str(d / "sweep*.igs.mha"), tmp_path / "serial", {"config": cfg}, workers=0, progress=False)
+    cluster = ev.batch.run("reconstruct", sorted(d.glob("sweep*.igs.mha")), tmp_path / "dask", {"config": cfg}, workers=2, progress=False)
+    assert serial.workers == 0 and cluster.workers == 2
+    assert [r["status"] for r in serial.rows] == ["done"] * 4 == [r["status"] for r in cluster.rows]
+    # each worker's engine got its share of the two cores
+    assert {r["engine_threads"] for r in cluster.rows} == {"1"}
+    for k in range(4):
+        a, b = ev.io.read_volume(tmp_path / "serial" / f"sweep{k}.nrrd"), ev.io.read_volume(tmp_path / "dask" / f"sweep{k}.nrrd")
+        assert a.data.tobytes() == b.data.tobytes() and np.array_equal(a.origin, b.origin)
+        assert serial.rows[k]["frames"] == cluster.rows[k]["frames"] > 0
+    text = cluster.table()
+    assert "sweep0.igs.mha" in text and "frames" in text.splitlines()[0]
+
+
+def test_a_failure_is_reported_alone_and_a_rerun_resumes(sweeps, tmp_path):
+    d, cfg = sweeps
+    inputs = sorted(d.glob("sweep*.igs.mha"))[:2] + [tmp_path / "broken.igs.mha"]
+    (tmp_path / "broken.igs.mha").write_text("NDims = 3\n")
+    out = tmp_path / "out"
+    first = ev.batch.run("reconstruct", inputs, out, {"config": cfg}, workers=2, progress=False)
+    assert [r["status"] for r in first.rows] == ["done", "done", "failed"]
+    assert "broken.igs.mha" in first.rows[2]["input"] and "FormatError" in first.rows[2]["error"]
+    assert not (out / "broken.nrrd").exists() and not list(out.glob(".*partial*"))
+    # again: the complete ones are skipped; a removed output is made again
+    (out / "sweep1.nrrd").unlink()
+    second = ev.batch.run("reconstruct", inputs, out, {"config": cfg}, workers=0, progress=False)
+    assert [r["status"] for r in second.rows] == ["skipped", "done", "failed"]
+    assert second.rows[0]["frames"] == first.rows[0]["frames"]
+
+
+def test_the_batch_command(sweeps, tmp_path, capsys):
+    d, cfg = sweeps
+    status = main(["batch", "reconstruct", "--inputs", str(d / "sweep*.igs.mha"), "--output-dir", str(tmp_path / "o"), "--config-file", cfg,
+                   "--workers", "0", "--quiet"])
+    out = capsys.readouterr().out
+    assert status == 0 and "4 done" in out and "sweep3.igs.mha" in out
+    assert (tmp_path / "o" / "batch-reconstruct.json").is_file()
+    # a failing input: status 1, the others written
+    (tmp_path / "bad.igs.mha").write_text("NDims = 3\n")
+    status = main(["batch", "reconstruct", "--inputs", str(d / "sweep0.igs.mha"), str(tmp_path / "bad.igs.mha"), "--output-dir", str(tmp_path / "p"),
+                   "--config-file", cfg, "--workers", "0", "--quiet"])
+    assert status == 1 and (tmp_path / "p" / "sweep0.nrrd").is_file() and "1 failed" in capsys.readouterr().out
+
+
+def test_calibrate_task_matches_the_library(tmp_path):
+    rng = np.random.default_rng(4)
+    tip, pivot = np.array([1.0, 2.0, 150.0]), np.array([10.0, -20.0, 5.0])
+    poses = []
+    for _ in range(40):
+        rot = ev.transforms.from_rotvec(rng.normal(scale=0.4, size=3))[:3, :3]
+        m = np.eye(4)
+        m[:3, :3] = rot
+        m[:3, 3] = pivot - rot @ tip + rng.normal(scale=0.05, size=3)
+        poses.append(m)
+    seq = ev.io.TrackedSequence(images=np.zeros((40, 0, 0), np.uint8), timestamps=np.arange(40) / 20.0, transforms={"StylusToTracker": np.stack(poses)})
+    ev.io.write_sequence(tmp_path / "pivot.igs.mha", seq)
+    r = ev.batch.run("calibrate", [tmp_path / "pivot.igs.mha"], tmp_path / "cal", workers=0, progress=False)
+    want = ev.calibration.pivot(np.stack(poses))
+    assert r.rows[0]["status"] == "done" and np.allclose(r.rows[0]["tip_mm"], np.round(want.tip, 4))
+    with pytest.raises(ValueError, match="task must be one of"):
+        ev.batch.run("frobnicate", [tmp_path / "pivot.igs.mha"], tmp_path / "cal")
+    with pytest.raises(ValueError, match="needs config"):
+        ev.batch.run("reconstruct", [tmp_path / "pivot.igs.mha"], tmp_path / "cal")
+    with pytest.raises(FileNotFoundError, match="no input matches"):
+        ev.batch.run("calibrate", str(tmp_path / "nothing*.mha"), tmp_path / "cal")
