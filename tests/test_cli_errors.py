@@ -210,6 +210,13 @@ def _cases(d):
         (["batch", "reconstruct", "--inputs", seq, "--output-dir", d / "b"], 2, "needs config"),
         (["batch", "amode-track", "--inputs", seq, "--output-dir", d / "b", "--brace", d / "brace.json"], 2, "needs mesh, init"),
         (["batch", "calibrate", "--inputs", seq, "--output-dir", d / "afile" / "x"], 2, "is a file"),
+        (["live", "--camera", d / "missing.yml", "--rig", rig, "--image-to-probe", d / "init.txt", "--video", d / "v.avi", "--us-port", "1",
+          "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "10", "10", "10"], 2, "does not exist"),
+        (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--video", d / "v.avi", "--us-port", "1",
+          "--spacing", "0", "--volume-origin", "0", "0", "0", "--volume-size", "10", "10", "10"], 2, "must be positive"),
+        (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--video", d / "missing.avi", "--us-port", "1",
+          "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "10", "10", "10", "--port", "-1"], 2, "does not exist"),
+        (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--device", "0"], 2, "required"),
     ]
 
 
@@ -227,7 +234,7 @@ def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys):
     for argv, status, words in _cases(files):
         got, err = _run(argv, capsys)
         lines = [ln for ln in err.splitlines() if ln.strip()]
-        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate", "replay", "receive", "batch") else None
+        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate", "replay", "receive", "batch", "live") else None
         if command == "calibrate" and len(argv) > 1 and str(argv[1]) in ("pivot", "probe", "hand-eye", "extrinsics", "temporal"):
             command = f"calibrate {argv[1]}"
         if command == "evaluate" and len(argv) > 1 and str(argv[1]) in ("mesh", "depth", "mass"):

@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import sys
 
-from . import amode_track, batch, calibrate, demo, evaluate, info, receive, reconstruct, replay, track
+from . import amode_track, batch, calibrate, demo, evaluate, info, live, receive, reconstruct, replay, track
 from ._common import BAD_INPUT, FAILED, CliError, Parser, quiet_opencv
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: The subcommands, by name.
 COMMANDS = {"info": info, "reconstruct": reconstruct, "demo": demo, "amode-track": amode_track, "track": track, "calibrate": calibrate, "evaluate": evaluate,
-            "replay": replay, "receive": receive, "batch": batch}
+            "replay": replay, "receive": receive, "live": live, "batch": batch}
 
 
 def build_parser() -> Parser:
