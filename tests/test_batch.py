@@ -101,3 +101,16 @@ def test_calibrate_task_matches_the_library(tmp_path):
         ev.batch.run("reconstruct", [tmp_path / "pivot.igs.mha"], tmp_path / "cal")
     with pytest.raises(FileNotFoundError, match="no input matches"):
         ev.batch.run("calibrate", str(tmp_path / "nothing*.mha"), tmp_path / "cal")
+
+
+def test_an_existing_cluster_by_its_schedulers_address(sweeps, tmp_path):
+    from dask.distributed import LocalCluster
+
+    d, cfg = sweeps
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        r = ev.batch.run("reconstruct", sorted(d.glob("sweep*.igs.mha"))[:2], tmp_path / "o", {"config": cfg}, scheduler=cluster.scheduler_address,
+                         progress=False)
+    assert r.workers == 1 and [row["status"] for row in r.rows] == ["done", "done"]
+    serial = ev.batch.run("reconstruct", sorted(d.glob("sweep*.igs.mha"))[:2], tmp_path / "s", {"config": cfg}, workers=0, progress=False)
+    for k in range(2):
+        assert ev.io.read_volume(tmp_path / "o" / f"sweep{k}.nrrd").data.tobytes() == ev.io.read_volume(tmp_path / "s" / f"sweep{k}.nrrd").data.tobytes()
