@@ -24,18 +24,10 @@ sys.path.insert(0, str(HERE))
 import echovox as ev  # noqa: E402
 from compare import cpu_features  # noqa: E402
 from echovox import transforms as tf  # noqa: E402
-from echovox.stream.live import LivePipeline, igtl_frames  # noqa: E402
+from echovox.stream.live import LivePipeline, igtl_frames, paced  # noqa: E402
 from echovox.tracking import ArucoTracker, Camera, MarkerRig, render_rig  # noqa: E402
 
 RATE, US_RATE = 30.0, 20.0
-
-
-def paced(frames, start: float):
-    for image, t in frames:
-        wait = start + t - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-        yield image, t
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ import pytest
 
 import echovox as ev
 from echovox import transforms as tf
-from echovox.stream.live import LivePipeline, igtl_frames
+from echovox.stream.live import LivePipeline, igtl_frames, paced
 from echovox.tracking import ArucoTracker, Camera, MarkerRig, render_rig
 
 RATE, US_RATE = 30.0, 20.0
@@ -39,15 +39,6 @@ def scene():
     us_times = np.arange(0.1, (frames - 3) / RATE, 1 / US_RATE)
     us = [((rng.random((48, 64)) * 200).astype(np.uint8), float(t)) for t in us_times]
     return rig, truth, video, us
-
-
-def paced(frames, start: float):
-    """Each (image, t) when the wall clock reaches start + t, as a live source gives them."""
-    for image, t in frames:
-        wait = start + t - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-        yield image, t
 
 
 def reconstructor_for(truth):
@@ -182,10 +173,16 @@ def test_the_live_command_from_files_and_a_server(scene, tmp_path, capsys):
     feeder.start()
     status = main(["live", "--camera", str(tmp_path / "camera.yml"), "--rig", str(tmp_path / "rig.json"), "--image-to-probe", str(tmp_path / "i2p.txt"),
                    "--video", str(tmp_path / "probe.avi"), "--us-port", str(plus.port), "--spacing", "1", "--volume-origin", *map(str, lo),
-                   "--volume-size", *map(str, size), "--port", "-1", "--record", str(tmp_path / "live.igs.mha"), "--volume-out", str(tmp_path / "v.nrrd")])
+                   "--volume-size", *map(str, size), "--port", "-1", "--record", str(tmp_path / "live.igs.mha"), "--volume-out", str(tmp_path / "v.nrrd"),
+                   "--record-camera", str(tmp_path / "camera.igs.mha")])
     feeder.join()
     out = capsys.readouterr().out
     assert status == 0, out
     assert f"{len(video)} camera frames" in out and "latency ultrasound to insertion" in out
     seq = ev.io.read_sequence(tmp_path / "live.igs.mha")
     assert len(seq) >= len(us) - 3 and (tmp_path / "v.nrrd").is_file()
+    # every camera frame recorded with the probe's pose
+    cam = ev.io.read_sequence(tmp_path / "camera.igs.mha")
+    name = rig.name[:1].upper() + rig.name[1:] + "ToCamera"
+    assert len(cam) == len(video) and np.array_equal(cam.images[5][..., 0], video[5][0])  # the video reads back as BGR and cam.transform_valid[name].sum() >= len(video) - 2
+    np.testing.assert_allclose(cam.transforms[name][10][:3, 3], truth[10][:3, 3], atol=1.0)

@@ -45,20 +45,10 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--port", type=int, default=18944, help="port Slicer connects to (default 18944); -1: no streaming")
     p.add_argument("--snapshot-every", type=finite_float, default=2.0, help="seconds between volume snapshots sent (default 2)")
     p.add_argument("--record", help="record the inserted frames and poses to this PLUS sequence")
+    p.add_argument("--record-camera", help="record every camera frame with the rigs' poses (<Rig>ToCamera) to this PLUS sequence")
     p.add_argument("--volume-out", help="write the volume here at the end (.nrrd, .mha)")
     p.add_argument("--duration", type=finite_float, help="stop after this many seconds")
     p.add_argument("--queue-depth", type=int, default=8, help="frames a stage may fall behind before the oldest is dropped (default 8)")
-
-
-def _paced(source):
-    start = None
-    for image, t in source:
-        if start is None:
-            start = time.monotonic() - t
-        wait = start + t - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-        yield image, t
 
 
 def _shifted(frames, offset: float):
@@ -70,7 +60,7 @@ def run(args: "argparse.Namespace") -> int:
     """Runs the live loop until the sources end, ``--duration`` or Ctrl-C; returns the exit status."""
     from .. import io
     from ..stream import CameraSource, IgtlClient, IgtlServer, Recorder
-    from ..stream.live import LivePipeline, igtl_frames
+    from ..stream.live import LivePipeline, igtl_frames, paced, rig_pose_name
     from ..tracking import ArucoTracker, Camera, MarkerRig
     from ..volume import VolumeReconstructor
 
@@ -84,13 +74,14 @@ def run(args: "argparse.Namespace") -> int:
     if np.prod(dims) > 2e9:
         raise CliError(f"a volume of {dims[0]} x {dims[1]} x {dims[2]} voxels is too large; use larger --spacing")
     record = output_file(args.record, "--record", RECORD_SUFFIXES) if args.record else None
+    record_camera = output_file(args.record_camera, "--record-camera", RECORD_SUFFIXES) if args.record_camera else None
     volume_out = output_file(args.volume_out, "--volume-out", (".nrrd", ".mha", ".mhd")) if args.volume_out else None
     if args.video is not None:
         input_file(args.video, "the video")
     rec = VolumeReconstructor(args.spacing, origin=args.volume_origin, dimensions=dims, interpolation="nearest", compounding="mean")
     server = IgtlServer(port=args.port) if args.port != -1 else None
     client = camera = ultrasound = None
-    recorder = None
+    recorder = camera_recorder = None
     try:
         if args.us_port is not None:
             client = IgtlClient(host=args.us_host, port=args.us_port)
@@ -100,10 +91,13 @@ def run(args: "argparse.Namespace") -> int:
         if record is not None:
             record.parent.mkdir(parents=True, exist_ok=True)
             recorder = Recorder(record, ["ProbeToReference", "ImageToReference"])
+        if record_camera is not None:
+            record_camera.parent.mkdir(parents=True, exist_ok=True)
+            camera_recorder = Recorder(record_camera, [rig_pose_name(r.name) for r in rigs])
         pipe = LivePipeline(ArucoTracker(cam, rigs), probe, image_to_probe, rec, reference=args.reference, server=server, recorder=recorder,
-                            snapshot_every=args.snapshot_every, queue_depth=args.queue_depth)
+                            camera_recorder=camera_recorder, snapshot_every=args.snapshot_every, queue_depth=args.queue_depth)
         camera = CameraSource(args.device if args.video is None else args.video)
-        frames = _paced(camera) if args.video is not None else camera
+        frames = paced(camera) if args.video is not None else camera
         if server is not None:
             print(f"live: streaming to Slicer on 127.0.0.1:{server.port}", flush=True)
         if hasattr(signal, "SIGUSR1"):
@@ -113,8 +107,9 @@ def run(args: "argparse.Namespace") -> int:
         for source in (camera, ultrasound):
             if hasattr(source, "close") and not hasattr(source, "send"):  # a CameraSource, not a generator
                 source.close()
-        if recorder is not None:
-            recorder.close()
+        for r in (recorder, camera_recorder):
+            if r is not None:
+                r.close()
         if client is not None:
             client.close()
         if server is not None:

@@ -4,7 +4,7 @@ loop (``LivePipeline``)."""
 
 from .camera_source import CameraSource
 from .igtl import IgtlClient, IgtlMessage, IgtlServer
-from .live import LivePipeline, LiveReport, igtl_frames
+from .live import LivePipeline, LiveReport, igtl_frames, paced
 from .recorder import Recorder
 
-__all__ = ["CameraSource", "Recorder", "IgtlServer", "IgtlClient", "IgtlMessage", "LivePipeline", "LiveReport", "igtl_frames"]
+__all__ = ["CameraSource", "Recorder", "IgtlServer", "IgtlClient", "IgtlMessage", "LivePipeline", "LiveReport", "igtl_frames", "paced"]

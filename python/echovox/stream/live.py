@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from .igtl import IgtlClient, IgtlServer
     from .recorder import Recorder
 
-__all__ = ["LivePipeline", "LiveReport", "igtl_frames"]
+__all__ = ["LivePipeline", "LiveReport", "igtl_frames", "paced"]
 
 _END = object()
 
@@ -113,13 +113,15 @@ class LivePipeline:
     ultrasound frame waits for a pose at its time before it is counted as without one.
     ``server`` an :class:`IgtlServer` to stream to (ProbeToReference, the image as "Image" with
     ImageToReference, and every ``snapshot_every`` seconds the volume as "Volume"); ``recorder``
-    a :class:`Recorder` (names ProbeToReference and ImageToReference) for every inserted frame.
+    a :class:`Recorder` (names ProbeToReference and ImageToReference) for every inserted frame,
+    ``camera_recorder`` one (names ``<Rig>ToCamera`` of every rig) for every camera frame with
+    its tracked poses (None where a rig was not seen).
     ``queue_depth`` frames each stage may fall behind before its queue drops the oldest."""
 
     def __init__(self, tracker: "ArucoTracker", probe: str, image_to_probe: ArrayLike, reconstructor: "VolumeReconstructor", *,
                  reference: str | None = None, smoothing: tuple | None = (5, 2), max_lag: float = 0.5, max_gap: float = 0.2,
-                 server: "IgtlServer | None" = None, snapshot_every: float = 1.0, recorder: "Recorder | None" = None, queue_depth: int = 8,
-                 stage_delay: dict | None = None):
+                 server: "IgtlServer | None" = None, snapshot_every: float = 1.0, recorder: "Recorder | None" = None,
+                 camera_recorder: "Recorder | None" = None, queue_depth: int = 8, stage_delay: dict | None = None):
         from ..filter import SavgolStream
         from ..resample import Trajectory
 
@@ -133,7 +135,7 @@ class LivePipeline:
         self.reconstructor = reconstructor
         self.smoother = SavgolStream(*smoothing, dim=3) if smoothing else None
         self.trajectory = Trajectory(max_gap=max_gap)
-        self.max_lag, self.server, self.recorder = float(max_lag), server, recorder
+        self.max_lag, self.server, self.recorder, self.camera_recorder = float(max_lag), server, recorder, camera_recorder
         self.snapshot_every = float(snapshot_every)
         if not isinstance(queue_depth, int) or queue_depth < 1:
             raise ValueError(f"queue_depth must be an int >= 1, got {queue_depth!r}")
@@ -160,6 +162,8 @@ class LivePipeline:
             image, t, arrived = item
             self._delay("tracking")
             poses = self.tracker.track(image, t)
+            if self.camera_recorder is not None:
+                self.camera_recorder.write(t, {rig_pose_name(n): (q.rig_to_camera if q.tracked else None) for n, q in poses.items()}, image)
             p = poses[self.probe]
             if self.reference is not None:
                 r = poses[self.reference]
@@ -298,6 +302,24 @@ class LivePipeline:
         report.latency = {k: _stats(v) for k, v in lat.items()}
         report.errors = errors
         return report
+
+
+def rig_pose_name(rig: str) -> str:
+    """The PLUS name of a rig's pose in the camera: ``probe`` -> ``ProbeToCamera``."""
+    return rig[:1].upper() + rig[1:] + "ToCamera"
+
+
+def paced(frames: Iterable, start: float | None = None) -> Iterator:
+    """Each (image, timestamp) of ``frames`` when the monotonic clock reaches ``start`` +
+    timestamp (``start`` None: the first frame now), as a live source would give them: a
+    recorded video or sequence replayed in real time."""
+    for image, t in frames:
+        if start is None:
+            start = time.monotonic() - t
+        wait = start + t - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        yield image, t
 
 
 def igtl_frames(client: "IgtlClient", name: str | None = "Image", idle: float = 5.0) -> Iterator:

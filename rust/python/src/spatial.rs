@@ -32,6 +32,19 @@ pub(crate) fn points_of<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyR
     Ok(as_points(slice_of(a, name)?))
 }
 
+/// An (M, 3) uint32 array's rows as triangles.
+pub(crate) fn faces_of(faces: &PyReadonlyArray2<'_, u32>) -> PyResult<Vec<[u32; 3]>> {
+    if faces.shape()[1] != 3 {
+        return Err(PyValueError::new_err(format!("faces must have shape (M, 3), got {:?}", faces.shape())));
+    }
+    Ok(slice_of(faces, "faces")?.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+}
+
+/// Distinct positions (K, 3) and each vertex's position index (N,), as Python gets them.
+pub(crate) fn positions_out<'py>(py: Python<'py>, p: &[[f64; 3]], ids: &[u32]) -> PyResult<(Rows<'py>, Col<'py, i64>)> {
+    Ok((rows3(py, p.iter().flatten().copied().collect())?, PyArray1::from_vec(py, ids.iter().map(|&i| i as i64).collect())))
+}
+
 /// x, y, z after each other as points, in place.
 pub(crate) fn as_points(flat: &[f64]) -> &[[f64; 3]] {
     // SAFETY: [f64; 3] has f64's alignment and no padding; whole points only
@@ -46,10 +59,7 @@ impl PySurfaceModel {
     #[pyo3(signature = (vertices, faces, band=None))]
     fn new(py: Python<'_>, vertices: PyReadonlyArray2<'_, f64>, faces: PyReadonlyArray2<'_, u32>, band: Option<(f64, f64, usize)>) -> PyResult<Self> {
         let v = points_of(&vertices, "vertices")?;
-        if faces.shape()[1] != 3 {
-            return Err(PyValueError::new_err(format!("faces must have shape (M, 3), got {:?}", faces.shape())));
-        }
-        let f: Vec<[u32; 3]> = slice_of(&faces, "faces")?.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let f = faces_of(&faces)?;
         let mut inner = py.detach(|| SurfaceModel::new(v, &f)).map_err(value_error)?;
         if let Some((reach, cell, memory_limit)) = band {
             let cell = if cell > 0.0 { cell } else { inner.mean_edge() };
@@ -92,7 +102,7 @@ impl PySurfaceModel {
     /// (distinct vertex positions (K, 3), each input vertex's position index (N,))
     fn distinct_positions<'py>(&self, py: Python<'py>) -> PyResult<(Rows<'py>, Col<'py, i64>)> {
         let (p, ids) = self.inner.distinct_positions();
-        Ok((rows3(py, p.iter().flatten().copied().collect())?, PyArray1::from_vec(py, ids.iter().map(|&i| i as i64).collect())))
+        positions_out(py, p, ids)
     }
 
     #[getter]
