@@ -114,3 +114,38 @@ def test_an_existing_cluster_by_its_schedulers_address(sweeps, tmp_path):
     serial = ev.batch.run("reconstruct", sorted(d.glob("sweep*.igs.mha"))[:2], tmp_path / "s", {"config": cfg}, workers=0, progress=False)
     for k in range(2):
         assert ev.io.read_volume(tmp_path / "o" / f"sweep{k}.nrrd").data.tobytes() == ev.io.read_volume(tmp_path / "s" / f"sweep{k}.nrrd").data.tobytes()
+
+
+def test_amode_track_and_track_tasks(tmp_path):
+    import shlex
+
+    import cv2
+
+    from echovox.demo.amode import run_amode_demo
+    from echovox.tracking import Camera, MarkerRig, render_rig
+
+    # amode-track: the demo's recording, as the CLI would track it
+    r = run_amode_demo(tmp_path / "a", frames=30, quiet=True)
+    words = shlex.split(r["command"])
+    opt = lambda flag: words[words.index(flag) + 1]  # noqa: E731
+    res = ev.batch.run("amode-track", [words[2]], tmp_path / "amode", {"brace": opt("--brace"), "mesh": opt("--mesh"), "init": opt("--init-bone-to-brace"),
+                                                                        "offset": float(opt("--offset"))}, workers=0, progress=False)
+    row = res.rows[0]
+    assert row["status"] == "done" and row["frames"] == 30 and row["tracked"] == 30
+    name = words[2].rstrip("/").split("/")[-1].split(".")[0]
+    assert (tmp_path / "amode" / name / "poses.csv").is_file() and (tmp_path / "amode" / name / "BoneToBrace.igs.mha").is_file()
+    # track: a short rendered video of a rig
+    cam = Camera([[700.0, 0, 319.5], [0, 700, 239.5], [0, 0, 1]], [0, 0, 0, 0, 0], (640, 480))
+    rig = MarkerRig.dodecahedron(40.0, 25.0)
+    cam.write(tmp_path / "cam.yml")
+    rig.to_json(tmp_path / "rig.json")
+    writer = cv2.VideoWriter(str(tmp_path / "probe.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, cam.size, isColor=False)
+    poses = [ev.transforms.from_rotvec([0.2, 0.1 * k, 0.0], [5.0 * k, 0.0, 320.0]) for k in range(5)]
+    for m in poses:
+        writer.write(render_rig(cam, rig, m))
+    writer.release()
+    res = ev.batch.run("track", [tmp_path / "probe.avi"], tmp_path / "track", {"camera": str(tmp_path / "cam.yml"), "rigs": [str(tmp_path / "rig.json")]},
+                       workers=0, progress=False)
+    assert res.rows[0]["status"] == "done" and res.rows[0]["frames"] == 5 and res.rows[0][f"tracked_{rig.name}"] == 5
+    rows = np.genfromtxt(tmp_path / "track" / "probe.poses.csv", delimiter=",", skip_header=1, usecols=range(5, 21))
+    assert np.allclose(rows[:, [3, 7, 11]], np.array([m[:3, 3] for m in poses]), atol=1.0)
