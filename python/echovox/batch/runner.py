@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .._repr import summarised
-from .tasks import TASKS, stem, timed
+from .tasks import TASKS, stem
 
 __all__ = ["run", "BatchResult", "run_one"]
 
@@ -41,7 +41,9 @@ def run_one(task: str, input_path: str, output_dir: str, options: dict) -> dict:
     scratch = out / f".{name}.{task}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     scratch.mkdir(parents=True)
     try:
-        figures, seconds = timed(spec.work, path, scratch, options)
+        t0 = time.perf_counter()
+        figures = spec.work(path, scratch, options)
+        seconds = time.perf_counter() - t0
         for o in outputs:
             made = scratch / o.name
             if not made.exists():

@@ -5,7 +5,6 @@ returns the figures its row of the summary shows."""
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -31,16 +30,17 @@ class Task:
     outputs: Callable[[str], list[str]]
     work: Callable[[Path, Path, dict], dict]
     check: Callable[[dict], None]
-    required: tuple[str, ...] = ()
 
 
 def _need(options: dict, *names: str) -> None:
+    """Refuses options that lack ``names`` or whose files (every one named) do not exist."""
     missing = [n for n in names if options.get(n) is None]
     if missing:
         raise ValueError(f"the task needs {', '.join(missing)}")
     for n in names:
-        if n.endswith(("config", "mesh", "brace", "camera", "init")) and not Path(options[n]).is_file():
-            raise FileNotFoundError(f"{n}: {options[n]} does not exist")
+        for f in options[n] if isinstance(options[n], (list, tuple)) else [options[n]]:
+            if not Path(f).is_file():
+                raise FileNotFoundError(f"{n}: {f} does not exist")
 
 
 # -- reconstruct ---------------------------------------------------------------------------------
@@ -112,9 +112,6 @@ def _track(path: Path, scratch: Path, options: dict) -> dict:
 
 def _check_track(options: dict) -> None:
     _need(options, "camera", "rigs")
-    for r in options["rigs"]:
-        if not Path(r).is_file():
-            raise FileNotFoundError(f"rig: {r} does not exist")
 
 
 # -- calibrate (pivot) ---------------------------------------------------------------------------
@@ -146,9 +143,3 @@ TASKS = {
     "calibrate": Task("calibrate", lambda s: [f"{s}.pivot.json"], _calibrate, _check_calibrate),
 }
 
-
-def timed(fn, *args) -> tuple[dict, float]:
-    """fn(*args) and the seconds it took."""
-    t0 = time.perf_counter()
-    out = fn(*args)
-    return out, time.perf_counter() - t0

@@ -144,6 +144,7 @@ class LivePipeline:
         self.stage_delay = dict(stage_delay or {})
         self._pose_lock = threading.Condition()
         self._volume_lock = threading.Lock()
+        self._tracking_done = False  # the tracking stage has ended (no pose will come)
         self._reference_to_camera: np.ndarray | None = None
 
     # -- stages ----------------------------------------------------------------------------------

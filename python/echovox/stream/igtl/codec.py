@@ -77,9 +77,9 @@ class IgtlMessage:
 def _name(text: str, size: int, what: str) -> bytes:
     if not isinstance(text, str):
         raise TypeError(f"{what} must be a str, got {type(text).__name__}")
-    b = text.encode("ascii", errors="strict") if text.isascii() else None
-    if b is None:
+    if not text.isascii():
         raise ValueError(f"{what} must be ASCII, got {text!r}")
+    b = text.encode("ascii")
     if len(b) > size:
         raise ValueError(f"{what} must be at most {size} characters, got {len(b)} ({text!r})")
     return b

@@ -46,6 +46,7 @@ class Connection:
         self.reason: str | None = None
         self.sent = self.dropped = 0
         self._outgoing: deque = deque()
+        self._writing = False  # a message taken from the queue is being written
         self._send_depth = send_depth
         self._wake = threading.Condition()
         self._close_lock = threading.Lock()
@@ -72,8 +73,6 @@ class Connection:
         ``timeout`` passes (False)."""
         with self._wake:
             return self._wake.wait_for(lambda: (not self._outgoing and not self._writing) or self.closed.is_set(), timeout) and not self.closed.is_set()
-
-    _writing = False
 
     def _write_loop(self) -> None:
         while True:

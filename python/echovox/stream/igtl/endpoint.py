@@ -3,6 +3,8 @@ and the receive side (the inbox), with the checks of their arguments."""
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 from .codec import IgtlMessage, pack_image, pack_status, pack_string, pack_transform, STATUS_OK
 from .connection import DEFAULT_MAX_MESSAGE_BYTES
 from .inbox import Inbox
@@ -16,7 +18,7 @@ def _positive_int(value, what: str) -> int:
     return value
 
 
-class Endpoint:
+class Endpoint(ABC):
     """The send and receive methods of :class:`IgtlServer` and :class:`IgtlClient`."""
 
     def __init__(self, queue_depth: int, send_depth: int, max_message_bytes: int):
@@ -25,9 +27,9 @@ class Endpoint:
         self.max_message_bytes = _positive_int(max_message_bytes, "max_message_bytes")
         self._inbox = Inbox(queue_depth)
 
-    # the subclasses' connections
+    @abstractmethod
     def _connections(self) -> list:
-        raise NotImplementedError
+        """The open connections (the server's clients, or the client's one)."""
 
     def _broadcast(self, packed: bytes) -> int:
         peers = self._connections()
@@ -78,8 +80,9 @@ class Endpoint:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    @abstractmethod
     def close(self) -> None:
-        raise NotImplementedError
+        """Closes every connection (a server also stops listening)."""
 
 
 DEFAULTS = dict(queue_depth=64, send_depth=64, max_message_bytes=DEFAULT_MAX_MESSAGE_BYTES)

@@ -1,7 +1,8 @@
 //! A bone surface model over a triangle mesh: exact closest points on the surface (from the
 //! narrow band of `band`, or the bounding-box tree of `tree`; the same bits), with the
-//! triangle, the feature the projection fell on (face, edge or vertex) and that feature's normal: the face normal, or the angle-weighted pseudo-normal
-//! of an edge or vertex (Bærentzen and Aanæs), which also gives the sign of the distance.
+//! triangle, the feature the projection fell on (face, edge or vertex) and that feature's
+//! normal: the face normal, or the angle-weighted pseudo-normal of an edge or vertex (Bærentzen
+//! and Aanæs), which also gives the sign of the distance.
 //!
 //! A kd-tree (kiddo) over the distinct vertex positions gives the nearest vertex and its
 //! pseudo-normal: the faster, approximate correspondence.
