@@ -30,6 +30,14 @@ fn timed_track(model: &SurfaceModel, frames: &[[f64; 3]], t: &[f64], pose0: &[f6
     }
 }
 
+/// Closest points of `q` (a function of its own, for callgrind).
+#[inline(never)]
+fn timed_queries(model: &SurfaceModel, q: &[[f64; 3]]) {
+    for p in q {
+        black_box(model.closest(*p, 5.0));
+    }
+}
+
 fn median(mut t: Vec<f64>) -> f64 {
     t.sort_by(|a, b| a.total_cmp(b));
     t[t.len() / 2]
@@ -50,15 +58,15 @@ fn main() {
     let pts: Vec<[f64; 3]> = read_f64(&format!("{dir}/p{mm}.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     let inits: Vec<[f64; 16]> = read_f64(&format!("{dir}/i{mm}.bin")).chunks_exact(16).map(|c| c.try_into().unwrap()).collect();
     let mut model = SurfaceModel::new(&v, &f).unwrap();
-    let cell = model.mean_edge();
+    let cell = model.mean_edge() * std::env::var("ECHOVOX_CELL").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(1.0);
     model.set_band(Some(BandOptions { reach: 5.0, cell, memory_limit: 1 << 30 })).unwrap();
     // ECHOVOX_PROFILE_PROBLEMS=k: the first k problems only, the band built where they reach
     // (for callgrind)
     let limit: Option<usize> = std::env::var("ECHOVOX_PROFILE_PROBLEMS").ok().and_then(|s| s.parse().ok());
     if limit.is_none() {
         let t0 = Instant::now();
-        model.build_band();
-        println!("band built in {:.2} s", t0.elapsed().as_secs_f64());
+        let st = model.build_band().unwrap();
+        println!("band built in {:.2} s: {} cells, {:.1} candidates per cell, {:.1} MiB", t0.elapsed().as_secs_f64(), st.cells, st.candidates as f64 / st.cells as f64, st.bytes as f64 / 1048576.0);
     }
     let o = IcpOptions { tolerance: 1e-4, ..Default::default() };
     let problems: Vec<(&[[f64; 3]], [f64; 16])> = pts.chunks_exact(25).zip(inits.iter().copied()).take(limit.unwrap_or(usize::MAX)).collect();
@@ -78,6 +86,55 @@ fn main() {
         t.push(t0.elapsed().as_secs_f64() * 1e9 / (problems.len() * 25) as f64);
     }
     println!("closest, the first pairing's queries: {:.0} ns per query (least pass {:.0} ns)", median(t.clone()), least(&t));
+    if args.get(4).is_some_and(|s| s == "random") {
+        // 200,000 points within 5 mm of the surface: a triangle's centre and a random direction
+        let mut seed = 1u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let q: Vec<[f64; 3]> = (0..200_000)
+            .map(|_| {
+                let t = f[(next() * f.len() as f64) as usize];
+                let c: [f64; 3] = std::array::from_fn(|k| (v[t[0] as usize][k] + v[t[1] as usize][k] + v[t[2] as usize][k]) / 3.0);
+                let (z, a) = (next() * 2.0 - 1.0, next() * std::f64::consts::TAU);
+                let r = (1.0 - z * z).sqrt();
+                let s = next() * 5.0;
+                [c[0] + s * r * a.cos(), c[1] + s * r * a.sin(), c[2] + s * z]
+            })
+            .collect();
+        if std::env::var("ECHOVOX_PROFILE_WARM").is_ok() {
+            // the first 2,000 in cell order (a few blocks), for callgrind
+            let mut sorted = q.clone();
+            sorted.sort_by_key(|p| model.band_order_key(*p));
+            let few = &sorted[..2000];
+            timed_queries(&model, few);
+            timed_queries(&model, few);
+            return;
+        }
+        for _ in 0..repeats {
+            let t0 = Instant::now();
+            black_box(model.closest_columns(&q, 5.0, true).unwrap());
+            let many = t0.elapsed().as_secs_f64();
+            let mut sorted = q.clone();
+            sorted.sort_by_key(|p| model.band_order_key(*p));
+            let t0 = Instant::now();
+            for p in &sorted {
+                black_box(model.closest(*p, 5.0));
+            }
+            let bare = t0.elapsed().as_secs_f64();
+            let few = &sorted[..2000];
+            let t0 = Instant::now();
+            for _ in 0..100 {
+                for p in few {
+                    black_box(model.closest(*p, 5.0));
+                }
+            }
+            let warm = t0.elapsed().as_secs_f64() / 0.2;
+            println!("random within 5 mm: closest_many {:.2} M/s, bare queries in cell order {:.2} M/s, 2,000 of them 100 times {:.2} M/s", 0.2 / many, 0.2 / bare, 1.0 / warm);
+        }
+        return;
+    }
     let only_warm = args.get(4).is_some_and(|s| s == "warm");
     if args.get(4).is_some_and(|s| s == "track") {
         // compare.py's swinging tibia (DIR/frames.bin k x 25 x 3, t.bin, pose0.bin)

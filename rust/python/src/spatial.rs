@@ -130,26 +130,15 @@ impl PySurfaceModel {
         Rows<'py>,
     )> {
         let p = points_of(&points, "points")?;
-        let found = py.detach(|| self.inner.closest_many(p, max_distance, use_band)).map_err(value_error)?;
-        let n = found.len();
-        let (mut q, mut d, mut t, mut f, mut nn, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![-1i8; n], vec![f64::NAN; 3 * n], vec![false; n]);
-        let mut sn = vec![f64::NAN; 3 * n];
-        for (i, c) in found.iter().enumerate() {
-            if let Some(c) = c {
-                q[3 * i..3 * i + 3].copy_from_slice(&c.point);
-                nn[3 * i..3 * i + 3].copy_from_slice(&c.normal);
-                sn[3 * i..3 * i + 3].copy_from_slice(&c.smooth_normal);
-                (d[i], t[i], f[i], ok[i]) = (c.signed_distance, c.triangle as i64, c.feature as i8, true);
-            }
-        }
+        let c = py.detach(|| self.inner.closest_columns(p, max_distance, use_band)).map_err(value_error)?;
         Ok((
-            rows3(py, q)?,
-            PyArray1::from_vec(py, d),
-            PyArray1::from_vec(py, t),
-            PyArray1::from_vec(py, f),
-            rows3(py, nn)?,
-            PyArray1::from_vec(py, ok),
-            rows3(py, sn)?,
+            rows3(py, c.point)?,
+            PyArray1::from_vec(py, c.signed_distance),
+            PyArray1::from_vec(py, c.triangle),
+            PyArray1::from_vec(py, c.feature),
+            rows3(py, c.normal)?,
+            PyArray1::from_vec(py, c.found),
+            rows3(py, c.smooth_normal)?,
         ))
     }
 

@@ -17,7 +17,7 @@
 
 use crate::error::{CoreError, Result};
 use crate::geometry::{rigidity_defect, transform_point, RIGID_TOLERANCE};
-use crate::spatial::surface::SurfaceModel;
+use crate::spatial::surface::{Hint, SurfaceModel};
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 use rayon::prelude::*;
 
@@ -101,6 +101,21 @@ struct Pairs {
     inlier: Vec<bool>,
     /// distance of each paired point from its pair (to the surface itself for mesh pairs)
     dist: Vec<f64>,
+}
+
+impl Pairs {
+    fn new() -> Self {
+        Pairs { q: Vec::new(), c: Vec::new(), n: Vec::new(), w: Vec::new(), inlier: Vec::new(), dist: Vec::new() }
+    }
+
+    fn resize(&mut self, n: usize) {
+        self.q.resize(n, Vector3::zeros());
+        self.c.resize(n, Vector3::zeros());
+        self.n.resize(n, Vector3::zeros());
+        self.w.resize(n, 0.0);
+        self.inlier.resize(n, false);
+        self.dist.resize(n, f64::INFINITY);
+    }
 }
 
 fn kernel_weight(k: Kernel, scale: f64, r: f64) -> f64 {
@@ -196,41 +211,39 @@ fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &Icp
 
 /// The pairs of `points` moved by `m`, with their weights (given weight times kernel) and
 /// which are inliers.
-fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Pairs {
+fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, hints: &mut [Hint], pairs: &mut Pairs) {
     let n = points.len();
-    let mut pairs = Pairs {
-        q: vec![Vector3::zeros(); n],
-        c: vec![Vector3::zeros(); n],
-        n: vec![Vector3::zeros(); n],
-        w: vec![0.0; n],
-        inlier: vec![false; n],
-        dist: vec![f64::INFINITY; n],
-    };
-    let one = |i: usize| -> Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)> {
+    pairs.resize(n);
+    let one = |i: usize, hint: &mut Hint| -> Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)> {
         let p = &points[i];
         if !p.iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0 {
             return None;
         }
         let q = Vector3::from(transform_point(m, p));
         let found = match o.correspondence {
-            Correspondence::Mesh => model.closest([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.smooth_normal, c.signed_distance.abs())),
+            Correspondence::Mesh => model.closest_hinted([q[0], q[1], q[2]], o.max_distance, hint).map(|c| (c.point, c.smooth_normal, c.signed_distance.abs())),
             Correspondence::Vertex => model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance)),
         };
         found.map(|(c, nrm, d)| (q, c, nrm, d))
     };
-    // large clouds are paired in parallel (each point on its own: the same result)
-    let found: Vec<_> = if n >= PARALLEL { (0..n).into_par_iter().with_min_len(PARALLEL / 2).map(one).collect() } else { (0..n).map(one).collect() };
-    for (i, f) in found.into_iter().enumerate() {
+    let mut put = |i: usize, f: Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)>| {
+        (pairs.q[i], pairs.c[i], pairs.n[i], pairs.w[i], pairs.inlier[i], pairs.dist[i]) = (Vector3::zeros(), Vector3::zeros(), Vector3::zeros(), 0.0, false, f64::INFINITY);
         if let Some((q, c, nrm, d)) = f {
             let nv = Vector3::new(nrm[0], nrm[1], nrm[2]);
-            if nv.norm() == 0.0 {
-                continue;
+            if nv.norm() != 0.0 {
+                (pairs.q[i], pairs.c[i], pairs.n[i], pairs.inlier[i], pairs.dist[i]) = (q, Vector3::new(c[0], c[1], c[2]), nv, true, d);
             }
-            pairs.q[i] = q;
-            pairs.c[i] = Vector3::new(c[0], c[1], c[2]);
-            pairs.n[i] = nv;
-            pairs.inlier[i] = true;
-            pairs.dist[i] = d;
+        }
+    };
+    // large clouds are paired in parallel (each point on its own: the same result)
+    if n >= PARALLEL {
+        let found: Vec<_> = hints.par_iter_mut().enumerate().with_min_len(PARALLEL / 2).map(|(i, h)| one(i, h)).collect();
+        for (i, f) in found.into_iter().enumerate() {
+            put(i, f);
+        }
+    } else {
+        for (i, h) in hints.iter_mut().enumerate() {
+            put(i, one(i, h));
         }
     }
     if o.trim_fraction > 0.0 {
@@ -247,7 +260,24 @@ fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Optio
             pairs.w[i] = weights.map_or(1.0, |w| w[i]) * kernel_weight(o.kernel, o.kernel_scale, r);
         }
     }
-    pairs
+}
+
+/// The condition number of the normal equations, their weakest direction and largest
+/// eigenvalue.
+fn conditioning(a: &Matrix6<f64>) -> (f64, [f64; 6], f64) {
+    let eig = SymmetricEigen::new(*a);
+    let (mut lo, mut hi) = (0, 0);
+    for k in 0..6 {
+        if eig.eigenvalues[k] < eig.eigenvalues[lo] {
+            lo = k;
+        }
+        if eig.eigenvalues[k] > eig.eigenvalues[hi] {
+            hi = k;
+        }
+    }
+    let (emin, emax) = (eig.eigenvalues[lo].max(0.0), eig.eigenvalues[hi]);
+    let v = eig.eigenvectors.column(lo);
+    (if emin > 0.0 { emax / emin } else { f64::INFINITY }, [v[0], v[1], v[2], v[3], v[4], v[5]], emax)
 }
 
 /// Rotation by the vector `w` (axis times angle), exactly orthonormal.
@@ -301,7 +331,24 @@ pub struct Iterate {
 
 /// `icp`, calling `visit` with every pose it goes through (the start included).
 pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, visit: &mut dyn FnMut(&Iterate)) -> Result<IcpResult> {
+    icp_hinted(model, points, init, weights, o, &mut Vec::new(), visit)
+}
+
+/// `icp_visiting` with a hint per point (`SurfaceModel::closest_hinted`) kept from call to
+/// call (a tracker's frames): the same result, sooner when the points move little. `hints`
+/// is resized to the points (new hints know nothing).
+pub fn icp_hinted(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, hints: &mut Vec<Hint>, visit: &mut dyn FnMut(&Iterate)) -> Result<IcpResult> {
+    icp_run(model, points, init, weights, o, hints, visit, true)
+}
+
+/// ICP itself. Without `exact_condition` the result's condition is exact only where it is
+/// above the damping threshold; below, it may be an upper bound of it (at most 36 times the
+/// true value, never above the threshold) and the weakest direction NaN: all a tracker
+/// needs, without an eigen-decomposition per call.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn icp_run(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, hints: &mut Vec<Hint>, visit: &mut dyn FnMut(&Iterate), exact_condition: bool) -> Result<IcpResult> {
     check(points, init, weights, o)?;
+    hints.resize(points.len(), Hint::default());
     if o.correspondence == Correspondence::Mesh {
         model.need_surface("correspondence 'mesh' (closest points on the surface)")?;
     }
@@ -309,11 +356,17 @@ pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16],
     let mut stop = Stop::MaxIterations;
     let mut iterations = 0;
     let (mut condition, mut weakest) = (f64::INFINITY, [0.0; 6]);
-    let mut pairs = pair(model, points, &m, weights, o);
+    let mut pairs = Pairs::new();
+    let mut next = Pairs::new();
+    pair(model, points, &m, weights, o, hints, &mut pairs);
+    let mut used: Vec<usize> = Vec::with_capacity(points.len());
     let mut cost = total_cost(&pairs, points, weights, o);
+    // the last step's normal equations, and whether their condition was taken there
+    let (mut last, mut conditioned) = (None, false);
     visit(&iterate(&m, 0, cost, &pairs));
     for _ in 0..o.max_iterations {
-        let used: Vec<usize> = (0..points.len()).filter(|&i| pairs.inlier[i] && pairs.w[i] > 0.0).collect();
+        used.clear();
+        used.extend((0..points.len()).filter(|&i| pairs.inlier[i] && pairs.w[i] > 0.0));
         if used.len() < MIN_PAIRS {
             stop = Stop::TooFewCorrespondences;
             break;
@@ -343,28 +396,31 @@ pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16],
                 a[(r_, c_)] = a[(c_, r_)];
             }
         }
-        let eig = SymmetricEigen::new(a);
-        let (mut lo, mut hi) = (0, 0);
-        for k in 0..6 {
-            if eig.eigenvalues[k] < eig.eigenvalues[lo] {
-                lo = k;
+        last = Some(a);
+        // the condition number bounded from above cheaply (trace(A) trace(A^-1), at most 36
+        // times too high) decides when it is surely below the damping threshold; otherwise
+        // the eigen-decomposition decides, as it always did (the same step either way)
+        let plain = a.cholesky().map(|c| (a.trace() * c.inverse().trace(), c)).filter(|(k, _)| *k <= ILL);
+        let step = if let Some((bound, c)) = plain {
+            conditioned = false;
+            if !exact_condition {
+                (condition, weakest) = (bound, [f64::NAN; 6]);
             }
-            if eig.eigenvalues[k] > eig.eigenvalues[hi] {
-                hi = k;
+            c.solve(&b)
+        } else {
+            conditioned = true;
+            let (k, w, emax) = conditioning(&a);
+            if !(emax > 0.0) {
+                stop = Stop::Degenerate;
+                break;
             }
-        }
-        let (emin, emax) = (eig.eigenvalues[lo].max(0.0), eig.eigenvalues[hi]);
-        if !(emax > 0.0) {
-            stop = Stop::Degenerate;
-            break;
-        }
-        condition = if emin > 0.0 { emax / emin } else { f64::INFINITY };
-        let v = eig.eigenvectors.column(lo);
-        weakest = [v[0], v[1], v[2], v[3], v[4], v[5]];
-        let damped = if condition > ILL { a + Matrix6::identity() * (emax / ILL) } else { a };
-        let Some(step) = damped.cholesky().map(|c| c.solve(&b)) else {
-            stop = Stop::Degenerate;
-            break;
+            (condition, weakest) = (k, w);
+            let damped = if condition > ILL { a + Matrix6::identity() * (emax / ILL) } else { a };
+            let Some(step) = damped.cholesky().map(|c| c.solve(&b)) else {
+                stop = Stop::Degenerate;
+                break;
+            };
+            step
         };
         // a step that would move the points by less than the tolerance is not taken: converged
         // (this saves pairing the points once more for nothing)
@@ -381,26 +437,30 @@ pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16],
             let w = Vector3::new(step[0], step[1], step[2]) * (scale / radius);
             let t = Vector3::new(step[3], step[4], step[5]) * scale;
             let candidate = moved_pose(&m, &w, &t, &mu);
-            let next = pair(model, points, &candidate, weights, o);
+            pair(model, points, &candidate, weights, o, hints, &mut next);
             let next_cost = total_cost(&next, points, weights, o);
             if next_cost <= cost * (1.0 + RIPPLE) {
-                accepted = Some((candidate, next, next_cost, w.norm() * radius * 2.0 + t.norm()));
+                accepted = Some((candidate, next_cost, w.norm() * radius * 2.0 + t.norm()));
                 break;
             }
             scale *= 0.5;
         }
-        let Some((candidate, next, next_cost, moved)) = accepted else {
+        let Some((candidate, next_cost, moved)) = accepted else {
             // no step lowers the cost: a minimum, as far as these steps can tell
             stop = Stop::Converged;
             break;
         };
-        (m, pairs, cost) = (candidate, next, next_cost);
+        (m, cost) = (candidate, next_cost);
+        std::mem::swap(&mut pairs, &mut next);
         visit(&iterate(&m, iterations, cost, &pairs));
         // how far the step moved the points at most: rotation over their radius, translation
         if moved < o.tolerance {
             stop = Stop::Converged;
             break;
         }
+    }
+    if let (Some(a), false, true) = (last, conditioned, exact_condition) {
+        (condition, weakest, _) = conditioning(&a);
     }
     // the residuals at the final pose (`pairs` are those of `m`): point-to-plane as for every
     // iterate, and the true distance to the surface

@@ -14,7 +14,8 @@
 
 use crate::error::{CoreError, Result};
 use crate::geometry::{rigidity_defect, transform_point, RIGID_TOLERANCE};
-use crate::register::icp::{check_options, icp_visiting, IcpOptions, Iterate, Stop, ILL};
+use crate::register::icp::{check_options, icp_run, IcpOptions, Iterate, Stop, ILL};
+use crate::spatial::surface::Hint;
 use crate::spatial::surface::SurfaceModel;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -78,6 +79,8 @@ pub struct BoneTracker {
     pose: [f64; 16],
     last_time: Option<f64>,
     o: TrackerOptions,
+    /// each point's closest-point hint from the last frame (the same answers, sooner)
+    hints: Vec<Hint>,
 }
 
 impl BoneTracker {
@@ -95,7 +98,7 @@ impl BoneTracker {
             return Err(CoreError::new(format!("min_points must be >= 6 (a pose has 6 unknowns), got {}", o.min_points)));
         }
         check_options(&o.icp)?;
-        Ok(BoneTracker { pose: *init, last_time: None, o })
+        Ok(BoneTracker { pose: *init, last_time: None, o, hints: Vec::new() })
     }
 
     /// The last accepted pose (PointsToModel).
@@ -159,11 +162,12 @@ impl BoneTracker {
         let limit = dt.map_or(f64::INFINITY, |dt| self.o.max_speed * dt + self.o.jitter);
         // the plausible pose of lowest cost so far (the latest of equal cost)
         let mut best: Option<Iterate> = None;
-        let r = icp_visiting(model, points, &start, weights, &self.o.icp, &mut |it| {
+        // the condition number matters only above the threshold (`icp_run`)
+        let r = icp_run(model, points, &start, weights, &self.o.icp, &mut self.hints, &mut |it| {
             if moved(&it.transform) <= limit && best.is_none_or(|b| it.cost <= b.cost) {
                 best = Some(*it);
             }
-        })?;
+        }, false)?;
         let (shift, inliers) = (moved(&r.transform), r.inliers.iter().filter(|&&b| b).count());
         let speed = dt.map_or(0.0, |dt| shift / dt);
         let failed = match r.stop {

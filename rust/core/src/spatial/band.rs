@@ -23,7 +23,7 @@
 //! parallel) and kept; memory is bounded by a budget beyond which blocks are not kept and
 //! their queries go to the tree (the same answers, more slowly).
 
-use super::triangle::Triangle;
+use super::triangle::{Location, Triangle};
 use super::tree::TriangleTree;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -68,16 +68,269 @@ struct Entry {
 /// Margin (mm, plus a relative part) for the rounding of the bound's float arithmetic.
 const BOUND_MARGIN: f64 = 1e-6;
 
+/// Candidates bounded at once (eight f32 lanes: one AVX2 register).
+const LANES: usize = 8;
+
+/// Eight of a cell's candidates by field, in the order of their distance from the centre
+/// (lanes past the cell's last candidate have a NaN `g`, which no bound passes).
+#[derive(Clone, Copy, Debug)]
+struct Group {
+    g: [f32; LANES],
+    u: [[i8; LANES]; 3],
+    triangle: [u32; LANES],
+}
+
+impl Group {
+    fn of(entries: &[Entry]) -> Group {
+        let mut out = Group { g: [f32::NAN; LANES], u: [[0; LANES]; 3], triangle: [0; LANES] };
+        for (k, e) in entries.iter().enumerate() {
+            out.g[k] = e.g;
+            out.triangle[k] = e.triangle;
+            for a in 0..3 {
+                out.u[a][k] = e.u[a];
+            }
+        }
+        out
+    }
+}
+
 struct Block {
-    /// cell k's triangles are entries[offsets[k]..offsets[k + 1]] (no offsets: no cell in the
+    /// cell k's candidates are groups[offsets[k]..offsets[k + 1]] (no offsets: no cell in the
     /// band)
     offsets: Box<[u32]>,
-    entries: Box<[Entry]>,
+    groups: Box<[Group]>,
 }
 
 impl Block {
     fn bytes(&self) -> usize {
-        4 * self.offsets.len() + std::mem::size_of::<Entry>() * self.entries.len() + std::mem::size_of::<Block>()
+        4 * self.offsets.len() + std::mem::size_of::<Group>() * self.groups.len() + std::mem::size_of::<Block>()
+    }
+}
+
+/// The group's bounds at the offset `d` (divided by 127) from the cell's centre, lowered by
+/// `lift` and by 1e-5 of `g`: more than the rounding of the f32 arithmetic.
+#[inline(always)]
+fn bounds(group: &Group, d: [f32; 3], lift: f32) -> [f32; LANES] {
+    std::array::from_fn(|k| group.g[k] * (1.0 - 1e-5) + (group.u[0][k] as f32 * d[0] + group.u[1][k] as f32 * d[1] + group.u[2][k] as f32 * d[2]) - lift)
+}
+
+/// The lanes whose bound is at most `t`, as bits.
+#[inline(always)]
+fn lanes_at_most(below: &[f32; LANES], t: f32) -> u32 {
+    let mut m = 0u32;
+    for k in 0..LANES {
+        m |= ((below[k] <= t) as u32) << k;
+    }
+    m
+}
+
+/// `bounds` eight lanes at once (fused multiply-adds: other roundings, well within the lift).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn bounds_avx2(group: &Group, d: [f32; 3], lift: f32) -> [f32; LANES] {
+    use std::arch::x86_64::*;
+    let u = |a: usize| unsafe { _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(group.u[a].as_ptr() as *const __m128i))) };
+    unsafe {
+        let mut s = _mm256_mul_ps(u(0), _mm256_set1_ps(d[0]));
+        s = _mm256_fmadd_ps(u(1), _mm256_set1_ps(d[1]), s);
+        s = _mm256_fmadd_ps(u(2), _mm256_set1_ps(d[2]), s);
+        let below = _mm256_sub_ps(_mm256_fmadd_ps(_mm256_loadu_ps(group.g.as_ptr()), _mm256_set1_ps(1.0 - 1e-5), s), _mm256_set1_ps(lift));
+        let mut out = [0f32; LANES];
+        _mm256_storeu_ps(out.as_mut_ptr(), below);
+        out
+    }
+}
+
+/// `lanes_at_most` eight lanes at once.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn lanes_at_most_avx2(below: &[f32; LANES], t: f32) -> u32 {
+    use std::arch::x86_64::*;
+    unsafe { _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_loadu_ps(below.as_ptr()), _mm256_set1_ps(t))) as u32 }
+}
+
+/// `bounds`, with AVX2 when asked.
+#[inline(always)]
+fn group_bounds<const AVX2: bool>(group: &Group, d: [f32; 3], lift: f32) -> [f32; LANES] {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: AVX2 is asked for only by `scan_avx2`, which runs only where the CPU has it
+        return unsafe { bounds_avx2(group, d, lift) };
+    }
+    bounds(group, d, lift)
+}
+
+/// `lanes_at_most`, with AVX2 when asked.
+#[inline(always)]
+fn group_at_most<const AVX2: bool>(below: &[f32; LANES], t: f32) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: as for `group_bounds`
+        return unsafe { lanes_at_most_avx2(below, t) };
+    }
+    lanes_at_most(below, t)
+}
+
+/// `least_untested`, with AVX2 when asked.
+#[inline(always)]
+fn group_least_untested<const AVX2: bool>(below: &[f32; LANES], tested: u32) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: as for `group_bounds`
+        return unsafe { least_untested_avx2(below, tested) };
+    }
+    least_untested(below, tested)
+}
+
+/// `least_untested` eight lanes at once (MINPS keeps its second operand where the first is
+/// NaN, so the NaN lanes drop out).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn least_untested_avx2(below: &[f32; LANES], tested: u32) -> f32 {
+    use std::arch::x86_64::*;
+    unsafe {
+        let bits = _mm256_and_si256(_mm256_set1_epi32(tested as i32), _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128));
+        let untested = _mm256_castsi256_ps(_mm256_cmpeq_epi32(bits, _mm256_setzero_si256()));
+        let inf = _mm256_set1_ps(f32::INFINITY);
+        let v = _mm256_blendv_ps(inf, _mm256_loadu_ps(below.as_ptr()), untested);
+        let m = _mm256_min_ps(v, inf);
+        let m = _mm_min_ps(_mm256_castps256_ps128(m), _mm256_extractf128_ps::<1>(m));
+        let m = _mm_min_ps(m, _mm_movehl_ps(m, m));
+        let m = _mm_min_ss(m, _mm_shuffle_ps::<1>(m, m));
+        _mm_cvtss_f32(m)
+    }
+}
+
+/// An f32 at least `x` (mm, >= 0), for comparing the f32 bounds with.
+#[inline(always)]
+fn above(x: f64) -> f32 {
+    (x * (1.0 + 1e-6)) as f32 * (1.0 + 1e-6)
+}
+
+/// What a band query found: the closest triangle's squared distance, number, foot and where
+/// that lies, and with `certify` a radius about the query within which (in the same cell)
+/// that triangle stays the closest (0 without).
+#[derive(Clone, Copy, Debug)]
+pub struct Found {
+    pub d2: f64,
+    pub part: u32,
+    pub foot: V,
+    pub at: Location,
+    pub clear: f64,
+}
+
+/// The smallest bound of the lanes not in `tested` (NaN lanes aside), infinite for none.
+#[inline(always)]
+fn least_untested(below: &[f32; LANES], tested: u32) -> f32 {
+    let mut m = f32::INFINITY;
+    for k in 0..LANES {
+        let v = if tested >> k & 1 == 1 { f32::INFINITY } else { below[k] };
+        m = if v < m { v } else { m };
+    }
+    m
+}
+
+/// The closest of a cell's candidates to `p` (`d` = `p` less the cell's centre). The bounds
+/// are taken eight at a time in f32, lowered by more than their rounding, so that no candidate
+/// the f64 bound would keep is passed over; the exact test decides.
+///
+/// With CERTIFY, the radius within which the answer stays: every other candidate's distance
+/// is at least its exact distance here (when tested) or its bound, less how far the point
+/// moves (exact distances are 1-Lipschitz; the bounds, tangent planes with gradients of at
+/// most 1 + 1/127 per component plus |.|_1 / 254, fall by at most 1.76 times the move), and
+/// the winner's rises by at most the move: it stays strictly closest while the point moves
+/// less than (next exact - best) / 2 and (next bound - best) / 2.77.
+#[inline(always)]
+fn scan<const AVX2: bool, const CERTIFY: bool>(groups: &[Group], tris: &[Triangle], p: V, d: V) -> Found {
+    let l1 = d[0].abs() + d[1].abs() + d[2].abs();
+    let slack = l1 / 254.0 + BOUND_MARGIN;
+    // the candidates come by their distance from the centre: once that, less the most the
+    // bound can fall over the offset (|u| <= 1 + 1/127, times |d| <= |d|_1), passes the best,
+    // none of the rest can win
+    let reach = l1 * (1.0 + 1.0 / 127.0) + slack;
+    // the f32 bound: lower than the f64 one by more than its rounding (< 1e-6 (g + |d|_1))
+    let lift = (slack + 1e-5 * (1.0 + l1)) as f32;
+    let d32 = d.map(|x| (x / 127.0) as f32);
+    let mut best = (f64::INFINITY, u32::MAX, p, Location::Face);
+    let mut best_distance = f64::INFINITY;
+    let (mut exact_rest, mut bound_rest) = (f64::INFINITY, f64::INFINITY);
+    for group in groups {
+        if group.g[0] as f64 - reach > best_distance * (1.0 + 1e-12) {
+            if CERTIFY {
+                bound_rest = bound_rest.min(group.g[0] as f64 - reach);
+            }
+            break;
+        }
+        let below = group_bounds::<AVX2>(group, d32, lift);
+        let mut lanes = group_at_most::<AVX2>(&below, above(best_distance));
+        let mut tested = 0u32;
+        while lanes != 0 {
+            let k = lanes.trailing_zeros() as usize;
+            lanes &= lanes - 1;
+            tested |= 1 << k;
+            let t = group.triangle[k];
+            match tris[t as usize].project_within(p, best.0) {
+                Err(bound) => {
+                    if CERTIFY {
+                        bound_rest = bound_rest.min(bound.sqrt());
+                    }
+                }
+                Ok((d2, foot, at)) => {
+                    if d2 < best.0 || (d2 == best.0 && t < best.1) {
+                        if CERTIFY {
+                            exact_rest = exact_rest.min(best_distance);
+                        }
+                        best = (d2, t, foot, at);
+                        best_distance = d2.sqrt();
+                        lanes &= group_at_most::<AVX2>(&below, above(best_distance));
+                    } else if CERTIFY {
+                        exact_rest = exact_rest.min(d2.sqrt());
+                    }
+                }
+            }
+        }
+        if CERTIFY {
+            bound_rest = bound_rest.min(group_least_untested::<AVX2>(&below, tested) as f64);
+        }
+    }
+    let clear = if CERTIFY { (((exact_rest - best_distance) / 2.0).min((bound_rest - best_distance) / 2.77) * (1.0 - 1e-9) - 1e-10).max(0.0) } else { 0.0 };
+    Found { d2: best.0, part: best.1, foot: best.2, at: best.3, clear }
+}
+
+/// `scan` with AVX2 when `avx2` (which the caller has checked the CPU for).
+#[inline(always)]
+fn scan_at<const CERTIFY: bool>(groups: &[Group], tris: &[Triangle], p: V, d: V, avx2: bool) -> Found {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is true only below the level the CPU has
+        return unsafe { scan_avx2::<CERTIFY>(groups, tris, p, d) };
+    }
+    let _ = avx2;
+    scan::<false, CERTIFY>(groups, tris, p, d)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn scan_avx2<const CERTIFY: bool>(groups: &[Group], tris: &[Triangle], p: V, d: V) -> Found {
+    scan::<true, CERTIFY>(groups, tris, p, d)
+}
+
+/// A point's cell: its block, its number in the block and its place along each axis.
+#[derive(Clone, Copy, Debug)]
+pub struct Spot {
+    block: usize,
+    cell: usize,
+    at: [usize; 3],
+}
+
+impl Spot {
+    /// The cell's key (`Band::order_key`).
+    #[inline(always)]
+    pub fn key(&self) -> u64 {
+        (self.block * BLOCK * BLOCK * BLOCK + self.cell) as u64
     }
 }
 
@@ -100,6 +353,7 @@ pub struct Band {
     origin: V,
     /// cells along x, y, z
     cells: [usize; 3],
+    inverse_cell: f64,
     blocks_along: [usize; 3],
     blocks: Vec<OnceLock<Option<Block>>>,
     bytes: AtomicUsize,
@@ -113,75 +367,90 @@ impl Band {
         let cells: [usize; 3] = std::array::from_fn(|k| (((hi[k] - lo[k] + 2.0 * pad) / o.cell).ceil() as usize).max(1));
         let blocks_along = cells.map(|n| n.div_ceil(BLOCK));
         let count = blocks_along.iter().product();
-        Band { o, origin, cells, blocks_along, blocks: (0..count).map(|_| OnceLock::new()).collect(), bytes: AtomicUsize::new(0) }
+        Band { o, origin, cells, inverse_cell: 1.0 / o.cell, blocks_along, blocks: (0..count).map(|_| OnceLock::new()).collect(), bytes: AtomicUsize::new(0) }
     }
 
     pub fn options(&self) -> BandOptions {
         self.o
     }
 
-    /// The cell of `p`: (block, cell in block), or None outside the grid.
+    /// The cell of `p`: (block, cell in block, the cell along each axis), or None outside
+    /// the grid.
     #[inline(always)]
-    fn locate(&self, p: V) -> Option<(usize, usize)> {
+    fn locate(&self, p: V) -> Option<(usize, usize, [usize; 3])> {
         let mut at = [0usize; 3];
         for k in 0..3 {
-            let f = (p[k] - self.origin[k]) / self.o.cell;
+            // times the inverse: a point within rounding of a cell's face may land in the
+            // neighbour, whose lists hold for it too (they were chosen with margins far wider)
+            let f = (p[k] - self.origin[k]) * self.inverse_cell;
             // NaN fails both
             if !(f >= 0.0 && f < self.cells[k] as f64) {
                 return None;
             }
-            at[k] = f as usize;
+            // SAFETY: f is finite, >= 0 and below a cell count
+            at[k] = unsafe { f.to_int_unchecked::<u32>() } as usize;
         }
         let b = ((at[2] / BLOCK) * self.blocks_along[1] + at[1] / BLOCK) * self.blocks_along[0] + at[0] / BLOCK;
         let c = ((at[2] % BLOCK) * BLOCK + at[1] % BLOCK) * BLOCK + at[0] % BLOCK;
-        Some((b, c))
+        Some((b, c, at))
     }
 
-    /// A key that orders points by their block and cell (those outside the grid last).
+    /// The centre of the cell `at` (along each axis).
+    #[inline(always)]
+    fn centre_of(&self, at: [usize; 3]) -> V {
+        std::array::from_fn(|k| self.origin[k] + (at[k] as f64 + 0.5) * self.o.cell)
+    }
+
+    /// A key that orders points by their block and cell (those outside the grid last, all
+    /// with the one key past every cell's).
     pub fn order_key(&self, p: V) -> u64 {
-        self.locate(p).map_or(u64::MAX, |(b, c)| (b * BLOCK * BLOCK * BLOCK + c) as u64)
+        self.locate(p).map_or((self.blocks.len() * BLOCK * BLOCK * BLOCK) as u64, |(b, c, _)| (b * BLOCK * BLOCK * BLOCK + c) as u64)
     }
 
-    /// The closest triangle to `p` (squared distance, triangle; the smallest squared distance,
-    /// then the lowest triangle), or None when `p` is outside the band (or its block is over
-    /// the memory budget).
+    /// The cell of `p`, or None outside the grid.
+    #[inline(always)]
+    pub fn spot(&self, p: V) -> Option<Spot> {
+        self.locate(p).map(|(block, cell, at)| Spot { block, cell, at })
+    }
+
+    /// The closest triangle to `p` (the smallest squared distance, then the lowest triangle),
+    /// or None when `p` is outside the band (or its block is over the memory budget). With
+    /// CERTIFY, `Found::clear` says how far `p` may move within the cell before the answer
+    /// could change.
     #[inline]
-    pub fn closest(&self, tree: &TriangleTree, tris: &[Triangle], p: V) -> Option<(f64, u32)> {
-        let (b, c) = self.locate(p)?;
+    pub fn closest<const CERTIFY: bool>(&self, tree: &TriangleTree, tris: &[Triangle], p: V) -> Option<Found> {
+        self.closest_in::<CERTIFY>(&self.spot(p)?, tree, tris, p)
+    }
+
+    /// `closest` for a `p` whose cell is `spot`.
+    #[inline]
+    pub fn closest_in<const CERTIFY: bool>(&self, spot: &Spot, tree: &TriangleTree, tris: &[Triangle], p: V) -> Option<Found> {
+        let (b, c) = (spot.block, spot.cell);
         let block = self.blocks[b].get_or_init(|| self.keep(self.build(tree, tris, b))).as_ref()?;
         if block.offsets.is_empty() {
             return None;
         }
-        let entries = &block.entries[block.offsets[c] as usize..block.offsets[c + 1] as usize];
-        if entries.is_empty() {
+        let groups = &block.groups[block.offsets[c] as usize..block.offsets[c + 1] as usize];
+        if groups.is_empty() {
             return None;
         }
-        let centre = self.centre(b, c);
+        let centre = self.centre_of(spot.at);
         let d = [p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]];
-        let l1 = d[0].abs() + d[1].abs() + d[2].abs();
-        let slack = l1 / 254.0 + BOUND_MARGIN;
-        // the entries come by their distance from the centre: once that, less the most the
-        // bound can fall over the offset (|u| <= 1 + 1/127, times |d| <= |d|_1), passes the
-        // best, none of the rest can win
-        let reach = l1 * (1.0 + 1.0 / 127.0) + slack;
-        let mut best = (f64::INFINITY, u32::MAX);
-        let mut best_distance = f64::INFINITY;
-        for e in entries {
-            let g = e.g as f64;
-            if g - reach > best_distance * (1.0 + 1e-12) {
-                break;
-            }
-            let below = g + (e.u[0] as f64 * d[0] + e.u[1] as f64 * d[1] + e.u[2] as f64 * d[2]) * (1.0 / 127.0) - slack - g * 1e-12;
-            if below > best_distance * (1.0 + 1e-12) {
-                continue;
-            }
-            let d2 = tris[e.triangle as usize].distance_squared(p);
-            if d2 < best.0 || (d2 == best.0 && e.triangle < best.1) {
-                best = (d2, e.triangle);
-                best_distance = d2.sqrt();
-            }
-        }
-        Some(best)
+        Some(scan_at::<CERTIFY>(groups, tris, p, d, crate::simd::level() >= crate::simd::Level::Avx2))
+    }
+
+    /// `closest` by the portable loops and, where the CPU has it, by AVX2 (for tests: the
+    /// answers must be the same bits).
+    #[cfg(test)]
+    pub(crate) fn closest_both_ways<const CERTIFY: bool>(&self, tree: &TriangleTree, tris: &[Triangle], p: V) -> (Option<Found>, Option<Found>) {
+        let level = crate::simd::level();
+        let scalar = crate::simd::set_level(crate::simd::Level::Scalar);
+        debug_assert_eq!(scalar, crate::simd::Level::Scalar);
+        let portable = self.closest::<CERTIFY>(tree, tris, p);
+        crate::simd::set_level(crate::simd::Level::Avx2);
+        let avx2 = self.closest::<CERTIFY>(tree, tris, p);
+        crate::simd::set_level(level);
+        (portable, avx2)
     }
 
     /// Builds every block now, in parallel.
@@ -209,12 +478,12 @@ impl Band {
     fn centre(&self, b: usize, c: usize) -> V {
         let (bx, by, bz) = (b % self.blocks_along[0], (b / self.blocks_along[0]) % self.blocks_along[1], b / (self.blocks_along[0] * self.blocks_along[1]));
         let (cx, cy, cz) = (c % BLOCK, (c / BLOCK) % BLOCK, c / (BLOCK * BLOCK));
-        let at = [bx * BLOCK + cx, by * BLOCK + cy, bz * BLOCK + cz];
-        std::array::from_fn(|k| self.origin[k] + (at[k] as f64 + 0.5) * self.o.cell)
+        self.centre_of([bx * BLOCK + cx, by * BLOCK + cy, bz * BLOCK + cz])
     }
 
     fn build(&self, tree: &TriangleTree, tris: &[Triangle], b: usize) -> Block {
         let mut offsets = Vec::with_capacity(BLOCK * BLOCK * BLOCK + 1);
+        let mut groups: Vec<Group> = Vec::new();
         let mut ids: Vec<Entry> = Vec::new();
         offsets.push(0u32);
         let mut any = false;
@@ -222,16 +491,17 @@ impl Band {
             let centre = self.centre(b, c);
             let inside = (0..3).all(|k| centre[k] < self.origin[k] + self.cells[k] as f64 * self.o.cell);
             if inside {
-                let before = ids.len();
+                ids.clear();
                 cell_candidates(tree, tris, centre, self.o.cell, self.o.reach, &mut ids);
-                any |= ids.len() > before;
+                any |= !ids.is_empty();
+                groups.extend(ids.chunks(LANES).map(Group::of));
             }
-            offsets.push(ids.len() as u32);
+            offsets.push(groups.len() as u32);
         }
         if !any {
-            return Block { offsets: Box::new([]), entries: Box::new([]) };
+            return Block { offsets: Box::new([]), groups: Box::new([]) };
         }
-        Block { offsets: offsets.into_boxed_slice(), entries: ids.into_boxed_slice() }
+        Block { offsets: offsets.into_boxed_slice(), groups: groups.into_boxed_slice() }
     }
 
     /// What the blocks built so far hold.
@@ -246,7 +516,7 @@ impl Band {
             };
             s.bytes += block.bytes();
             for w in block.offsets.windows(2) {
-                let n = (w[1] - w[0]) as usize;
+                let n: usize = block.groups[w[0] as usize..w[1] as usize].iter().map(|g| g.g.iter().filter(|x| !x.is_nan()).count()).sum();
                 if n > 0 {
                     s.cells += 1;
                     s.candidates += n;

@@ -56,6 +56,37 @@ pub struct Closest {
     pub smooth_normal: [f64; 3],
 }
 
+/// What a query leaves for the next one near it (`SurfaceModel::closest_hinted`): its band
+/// cell, the closest triangle and the radius about the query point within which, inside
+/// that cell, the triangle stays the closest.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hint {
+    model: u64,
+    key: u64,
+    part: u32,
+    at: V,
+    clear: f64,
+}
+
+impl Default for Hint {
+    fn default() -> Self {
+        Hint { model: u64::MAX, key: u64::MAX, part: 0, at: [0.0; 3], clear: 0.0 }
+    }
+}
+
+/// A number no other model has had.
+fn next_model_id() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+}
+
+impl Hint {
+    /// Whether the hint can spare a later query its search.
+    pub fn holds(&self) -> bool {
+        self.clear > 0.0
+    }
+}
+
 /// Where a ray first meets the surface.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hit {
@@ -91,6 +122,8 @@ pub struct SurfaceModel {
     /// cloud), along a Morton curve of their centres, and the tree over them
     triangle_tree: TriangleTree,
     tris: Vec<Triangle>,
+    /// this model and band's own number (hints are honoured only by the model that made them)
+    id: u64,
     /// the narrow band of cells over the surface (None: every query descends the tree)
     band: Option<Band>,
     /// distinct vertex positions, and for each the first input vertex there
@@ -414,6 +447,7 @@ impl SurfaceModel {
             ray_indices: indices,
             triangle_tree,
             tris,
+            id: next_model_id(),
             band: None,
             part_normals,
             tree,
@@ -455,6 +489,7 @@ impl SurfaceModel {
             ray_indices: Vec::new(),
             triangle_tree: TriangleTree::default(),
             tris: Vec::new(),
+            id: next_model_id(),
             band: None,
             part_normals: Vec::new(),
             tree,
@@ -512,12 +547,55 @@ impl SurfaceModel {
         }
         let tree = &self.triangle_tree;
         // the smallest squared distance, then the lowest triangle, either way
-        let banded = if use_band { self.band.as_ref().and_then(|b| b.closest(tree, &self.tris, p)) } else { None };
-        let part = match banded {
-            Some((_, part)) => part,
-            None => closest_by_tree(tree, &self.tris, p, max_distance)?.1,
+        let banded = if use_band { self.band.as_ref().and_then(|b| b.closest::<false>(tree, &self.tris, p)) } else { None };
+        match banded {
+            Some(f) => self.closest_at(p, f.part, f.foot, f.at, max_distance),
+            None => self.closest_by_tree(p, max_distance),
+        }
+    }
+
+    /// `closest`, the same bits, sooner when `p` lies near where `hint` was last set: a band
+    /// query leaves in `hint` its cell, triangle and how far the point may move within the
+    /// cell before another triangle could be the closest, so a later query inside that ball
+    /// takes the triangle without a search. A hint of `Hint::default()` knows nothing; any
+    /// hint gives the same answers, only sooner or later.
+    #[inline]
+    pub fn closest_hinted(&self, p: V, max_distance: f64, hint: &mut Hint) -> Option<Closest> {
+        if !p.iter().all(|c| c.is_finite()) || self.tris.is_empty() {
+            return None;
+        }
+        let Some(band) = self.band.as_ref() else {
+            return self.closest_by_tree(p, max_distance);
         };
+        let spot = band.spot(p);
+        if spot.is_some_and(|s| hint.clear > 0.0 && hint.model == self.id && s.key() == hint.key) {
+            let m = sub(p, hint.at);
+            if dot(m, m) < hint.clear * hint.clear {
+                let (_, foot, at) = self.tris[hint.part as usize].project(p);
+                return self.closest_at(p, hint.part, foot, at, max_distance);
+            }
+        }
+        match spot.and_then(|s| band.closest_in::<true>(&s, &self.triangle_tree, &self.tris, p).map(|f| (f, s.key()))) {
+            Some((f, key)) => {
+                *hint = Hint { model: self.id, key, part: f.part, at: p, clear: f.clear };
+                self.closest_at(p, f.part, f.foot, f.at, max_distance)
+            }
+            None => {
+                *hint = Hint::default();
+                self.closest_by_tree(p, max_distance)
+            }
+        }
+    }
+
+    fn closest_by_tree(&self, p: V, max_distance: f64) -> Option<Closest> {
+        let part = closest_by_tree(&self.triangle_tree, &self.tris, p, max_distance)?.1;
         let (_, point, location) = self.tris[part as usize].project(p);
+        self.closest_at(p, part, point, location, max_distance)
+    }
+
+    /// The answer for `p` whose closest point is `point` on triangle `part`, at `location`.
+    #[inline(always)]
+    fn closest_at(&self, p: V, part: u32, point: V, location: Location, max_distance: f64) -> Option<Closest> {
         let d = sub(p, point);
         let distance = norm(d);
         if distance > max_distance {
@@ -539,6 +617,7 @@ impl SurfaceModel {
     pub fn set_band(&mut self, o: Option<BandOptions>) -> Result<()> {
         let Some(o) = o else {
             self.band = None;
+            self.id = next_model_id();
             return Ok(());
         };
         self.need_surface("a narrow band")?;
@@ -554,7 +633,13 @@ impl SurfaceModel {
             return Err(CoreError::new(format!("a band of {} mm cells reaching {} mm spans {cells:.3e} cells; use larger cells", o.cell, o.reach)));
         }
         self.band = Some(Band::new(lo, hi, o));
+        self.id = next_model_id();
         Ok(())
+    }
+
+    /// The key that orders points by their band cell (u64::MAX without a band or outside it).
+    pub fn band_order_key(&self, p: V) -> u64 {
+        self.band.as_ref().map_or(u64::MAX, |b| b.order_key(p))
     }
 
     /// The band's settings, if it has one.
@@ -675,26 +760,144 @@ impl SurfaceModel {
 
     /// `closest_using` for many points, in parallel (the same result whatever the thread count).
     pub fn closest_many(&self, points: &[V], max_distance: f64, use_band: bool) -> Result<Vec<Option<Closest>>> {
+        self.check_many(max_distance)?;
+        let order = self.query_order(points, use_band);
+        Ok(answers_in_order(&order, points.len(), None, |i| self.closest_using(points[i], max_distance, use_band)))
+    }
+
+    /// `closest_many` by field: what the bindings hand on. The queries are gathered in the
+    /// order they are best answered in, answered into columns in that order and the columns
+    /// put back in the order given, each step a loop of its own (memory is then read and
+    /// written in streams, not one scattered access at a time between the queries' work).
+    pub fn closest_columns(&self, points: &[V], max_distance: f64, use_band: bool) -> Result<ClosestColumns> {
+        self.check_many(max_distance)?;
+        let order = self.query_order(points, use_band);
+        let sorted: Vec<V> = order.iter().map(|&i| points[i as usize]).collect();
+        let mut out = ClosestColumns::unfound(points.len());
+        let chunk = 1024;
+        out.point.par_chunks_mut(3 * chunk)
+            .zip(out.signed_distance.par_chunks_mut(chunk))
+            .zip(out.triangle.par_chunks_mut(chunk))
+            .zip(out.feature.par_chunks_mut(chunk))
+            .zip(out.normal.par_chunks_mut(3 * chunk))
+            .zip(out.found.par_chunks_mut(chunk))
+            .zip(out.smooth_normal.par_chunks_mut(3 * chunk))
+            .zip(sorted.par_chunks(chunk))
+            .for_each(|(((((((point, distance), triangle), feature), normal), found), smooth), queries)| {
+                for (j, &p) in queries.iter().enumerate() {
+                    if let Some(c) = self.closest_using(p, max_distance, use_band) {
+                        point[3 * j..3 * j + 3].copy_from_slice(&c.point);
+                        normal[3 * j..3 * j + 3].copy_from_slice(&c.normal);
+                        smooth[3 * j..3 * j + 3].copy_from_slice(&c.smooth_normal);
+                        (distance[j], triangle[j], feature[j], found[j]) = (c.signed_distance, c.triangle as i64, c.feature as i8, true);
+                    }
+                }
+            });
+        if points.len() >= ORDERED {
+            out.put_back(&order);
+        }
+        Ok(out)
+    }
+
+    fn check_many(&self, max_distance: f64) -> Result<()> {
         self.need_surface("closest points on the surface")?;
         if !(max_distance >= 0.0) {
             return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
         }
+        Ok(())
+    }
+
+    /// The order many queries are best answered in: that of their band cells, or along a
+    /// Morton curve for the tree (each query then finds the lists, nodes and triangles its
+    /// neighbours read in cache); few queries in the order given.
+    fn query_order(&self, points: &[V], use_band: bool) -> Vec<u32> {
         if points.len() < ORDERED {
-            return Ok(points.par_iter().with_min_len(64).map(|&p| self.closest_using(p, max_distance, use_band)).collect());
+            return (0..points.len() as u32).collect();
         }
-        // many queries go in the order of their band cells, or along a Morton curve for the tree
-        // (each query then finds the lists, nodes and triangles its neighbours read in cache),
-        // and their answers back to the order given
-        let order: Vec<u32> = match self.band.as_ref().filter(|_| use_band) {
+        match self.band.as_ref().filter(|_| use_band) {
             Some(band) => {
-                let mut keyed: Vec<(u64, u32)> = points.par_iter().enumerate().map(|(i, p)| (band.order_key(*p), i as u32)).collect();
-                keyed.par_sort_unstable();
-                keyed.into_iter().map(|(_, i)| i).collect()
+                let keys: Vec<u64> = points.par_iter().map(|p| band.order_key(*p)).collect();
+                radix_order(&keys)
             }
             None => space_order(points),
-        };
-        Ok(answers_in_order(&order, points.len(), None, |i| self.closest_using(points[i], max_distance, use_band)))
+        }
     }
+}
+
+/// Closest points by field (rows of three for the vectors); a point without one has NaN
+/// vectors and distance, triangle -1, feature -1 and `found` false.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClosestColumns {
+    pub point: Vec<f64>,
+    pub signed_distance: Vec<f64>,
+    pub triangle: Vec<i64>,
+    pub feature: Vec<i8>,
+    pub normal: Vec<f64>,
+    pub found: Vec<bool>,
+    pub smooth_normal: Vec<f64>,
+}
+
+impl ClosestColumns {
+    fn unfound(n: usize) -> Self {
+        ClosestColumns {
+            point: vec![f64::NAN; 3 * n],
+            signed_distance: vec![f64::NAN; n],
+            triangle: vec![-1; n],
+            feature: vec![-1; n],
+            normal: vec![f64::NAN; 3 * n],
+            found: vec![false; n],
+            smooth_normal: vec![f64::NAN; 3 * n],
+        }
+    }
+}
+
+impl ClosestColumns {
+    /// Row j of each column to row order[j].
+    fn put_back(&mut self, order: &[u32]) {
+        fn rows<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32], width: usize) {
+            let mut out = v.clone();
+            for (j, &i) in order.iter().enumerate() {
+                let i = i as usize;
+                out[width * i..width * i + width].copy_from_slice(&v[width * j..width * j + width]);
+            }
+            *v = out;
+        }
+        rows(&mut self.point, order, 3);
+        rows(&mut self.signed_distance, order, 1);
+        rows(&mut self.triangle, order, 1);
+        rows(&mut self.feature, order, 1);
+        rows(&mut self.normal, order, 3);
+        rows(&mut self.found, order, 1);
+        rows(&mut self.smooth_normal, order, 3);
+    }
+}
+
+/// The indices of `keys` in ascending order of their key, ties in the order given (a stable
+/// radix sort, 11 bits a pass, as many passes as the largest key needs).
+pub(crate) fn radix_order(keys: &[u64]) -> Vec<u32> {
+    const BITS: u32 = 11;
+    let top = keys.iter().copied().max().unwrap_or(0);
+    let passes = (64 - top.leading_zeros()).div_ceil(BITS).max(1);
+    let mut order: Vec<u32> = (0..keys.len() as u32).collect();
+    let mut next = vec![0u32; keys.len()];
+    for pass in 0..passes {
+        let shift = pass * BITS;
+        let digit = |i: u32| ((keys[i as usize] >> shift) & ((1 << BITS) - 1)) as usize;
+        let mut start = vec![0usize; (1 << BITS) + 1];
+        for &i in &order {
+            start[digit(i) + 1] += 1;
+        }
+        for k in 1..start.len() {
+            start[k] += start[k - 1];
+        }
+        for &i in &order {
+            let d = digit(i);
+            next[start[d]] = i;
+            start[d] += 1;
+        }
+        std::mem::swap(&mut order, &mut next);
+    }
+    order
 }
 
 /// Queries from this many on are answered in the order of their band cells (or along a Morton
@@ -710,6 +913,7 @@ impl std::fmt::Debug for SurfaceModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::spatial::band::Found;
 
     /// The closest point on triangle abc by brute force over its regions (Ericson, RTCD 5.1.5).
     fn closest_on_triangle(p: V, a: V, b: V, c: V) -> V {
@@ -903,6 +1107,119 @@ mod tests {
                 assert!(banded > tests / 3 && stats.cells > 0 && stats.max_candidates >= 1, "{name}: {banded} of {tests} in the band, {stats:?}");
             }
         }
+    }
+
+    #[test]
+    fn the_band_s_avx2_and_portable_scans_agree_bit_for_bit() {
+        for (name, v, f) in hard_meshes() {
+            let mut model = SurfaceModel::new(&v, &f).unwrap();
+            model.set_band(Some(BandOptions { reach: 2.0, cell: 0.5, memory_limit: 1 << 30 })).unwrap();
+            let band = model.band.as_ref().unwrap();
+            let (lo, hi) = bounds(v.iter().copied());
+            let mut next = rng(11);
+            let mut found = 0;
+            for _ in 0..3000 {
+                let p: V = std::array::from_fn(|a| lo[a] - 1.0 + next() * (hi[a] - lo[a] + 2.0));
+                let (portable, avx2) = band.closest_both_ways::<true>(&model.triangle_tree, &model.tris, p);
+                let key = |f: Option<Found>| f.map(|f| (f.d2.to_bits(), f.part, f.foot.map(f64::to_bits), f.at));
+                assert_eq!(key(portable), key(avx2), "{name}: {p:?}");
+                // the radii may differ with the bounds' rounding, never the answer
+                found += portable.is_some() as usize;
+            }
+            assert!(found > 500, "{name}: {found} in the band");
+        }
+    }
+
+    #[test]
+    fn hints_give_the_bits_of_cold_queries_and_spare_searches() {
+        for (name, v, f) in hard_meshes() {
+            let mut model = SurfaceModel::new(&v, &f).unwrap();
+            model.set_band(Some(BandOptions { reach: 2.0, cell: 0.6, memory_limit: 1 << 30 })).unwrap();
+            let (lo, hi) = bounds(v.iter().copied());
+            let mut next = rng(5);
+            let (mut queries, mut spared) = (0, 0);
+            for walk in 0..60 {
+                let mut p: V = std::array::from_fn(|a| lo[a] - 0.5 + next() * (hi[a] - lo[a] + 1.0));
+                let mut hint = Hint::default();
+                // steps from 1e-7 mm to half a millimetre, as ICP's iterations and a tracker's frames take
+                let step = 10f64.powf(-7.0 + 6.7 * (walk as f64 / 59.0));
+                for _ in 0..40 {
+                    let before = hint;
+                    let got = model.closest_hinted(p, 50.0, &mut hint);
+                    assert_eq!(got, model.closest(p, 50.0), "{name}: {p:?}");
+                    assert_eq!(got, model.closest_using(p, 50.0, false), "{name}: {p:?}");
+                    spared += (before.holds() && hint == before) as usize;
+                    queries += 1;
+                    p = std::array::from_fn(|a| p[a] + step * (2.0 * next() - 1.0));
+                }
+            }
+            assert!(spared > queries / 10, "{name}: {spared} of {queries} spared");
+            // another model's hint is not taken
+            let other = SurfaceModel::new(&v, &f).unwrap();
+            let mut hint = Hint::default();
+            let p = [0.1, 0.2, 0.3];
+            model.closest_hinted(p, 50.0, &mut hint);
+            assert_eq!(other.closest_hinted(p, 50.0, &mut hint), other.closest(p, 50.0));
+        }
+    }
+
+    #[test]
+    fn project_within_is_project_or_a_bound_past_the_limit() {
+        let mut next = rng(9);
+        for _ in 0..20000 {
+            let c: [V; 3] = std::array::from_fn(|_| std::array::from_fn(|_| next() * 2.0 - 1.0));
+            if norm(cross(sub(c[1], c[0]), sub(c[2], c[0]))) < 1e-6 {
+                continue;
+            }
+            let t = Triangle::new(c[0], c[1], c[2]);
+            let p: V = std::array::from_fn(|_| next() * 4.0 - 2.0);
+            let exact = t.project(p);
+            let limit = exact.0 * next() * 1.5;
+            match t.project_within(p, limit) {
+                Ok(got) => assert_eq!((got.0.to_bits(), got.1, got.2), (exact.0.to_bits(), exact.1, exact.2)),
+                Err(bound) => assert!(bound > limit && bound <= exact.0, "{bound} {limit} {}", exact.0),
+            }
+        }
+    }
+
+    #[test]
+    fn columns_hold_the_answers_of_closest_many_in_the_order_given() {
+        let (_, v, f) = hard_meshes().remove(0);
+        let mut model = SurfaceModel::new(&v, &f).unwrap();
+        model.set_band(Some(BandOptions { reach: 1.5, cell: 0.5, memory_limit: 1 << 30 })).unwrap();
+        let (lo, hi) = bounds(v.iter().copied());
+        let mut next = rng(21);
+        let mut q: Vec<V> = (0..ORDERED + 1500).map(|_| std::array::from_fn(|a| lo[a] - 4.0 + next() * (hi[a] - lo[a] + 8.0))).collect();
+        q[7] = [f64::NAN, 0.0, 0.0];
+        for use_band in [true, false] {
+            let many = model.closest_many(&q, 3.0, use_band).unwrap();
+            let cols = model.closest_columns(&q, 3.0, use_band).unwrap();
+            assert!(many.iter().any(|c| c.is_none()) && many.iter().any(|c| c.is_some()));
+            for (i, c) in many.iter().enumerate() {
+                assert_eq!(cols.found[i], c.is_some());
+                match c {
+                    Some(c) => {
+                        assert_eq!(&cols.point[3 * i..3 * i + 3], &c.point);
+                        assert_eq!(&cols.normal[3 * i..3 * i + 3], &c.normal);
+                        assert_eq!(&cols.smooth_normal[3 * i..3 * i + 3], &c.smooth_normal);
+                        assert_eq!((cols.signed_distance[i], cols.triangle[i], cols.feature[i]), (c.signed_distance, c.triangle as i64, c.feature as i8));
+                    }
+                    None => assert!(cols.point[3 * i].is_nan() && cols.triangle[i] == -1 && cols.feature[i] == -1),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn radix_order_is_a_stable_sort() {
+        let mut next = rng(2);
+        for top in [1u64, 300, 1 << 20, 1 << 40] {
+            let keys: Vec<u64> = (0..5000).map(|_| (next() * top as f64) as u64).collect();
+            let mut expect: Vec<u32> = (0..keys.len() as u32).collect();
+            expect.sort_by_key(|&i| keys[i as usize]);
+            assert_eq!(radix_order(&keys), expect);
+        }
+        assert!(radix_order(&[]).is_empty());
     }
 
     #[test]

@@ -61,6 +61,44 @@ impl Triangle {
             let q = [p[0] - h * self.normal[0], p[1] - h * self.normal[1], p[2] - h * self.normal[2]];
             return (h * h, q, Location::Face);
         }
+        self.project_off_face(p, &w)
+    }
+
+    /// `project` (the same bits), or, when the triangle is surely farther from `p` than the
+    /// squared distance `limit` (so that it can neither beat nor tie it), a lower bound of its
+    /// squared distance above `limit`: off the face, the squared distance is at least the
+    /// plane's plus the square of how far the point's projection lies past an edge's line,
+    /// which costs a few products where the edges' closest points cost three clamped
+    /// projections. The bound's square root is 1-Lipschitz in `p`.
+    #[inline(always)]
+    pub fn project_within(&self, p: V, limit: f64) -> Result<(f64, V, Location), f64> {
+        let w = [sub(p, self.corners[0]), sub(p, self.corners[1]), sub(p, self.corners[2])];
+        let inward = &self.inward;
+        let s = [dot(inward[0], w[0]), dot(inward[1], w[1]), dot(inward[2], w[2])];
+        let h = dot(self.normal, w[0]);
+        if s[0] >= 0.0 && s[1] >= 0.0 && s[2] >= 0.0 {
+            let q = [p[0] - h * self.normal[0], p[1] - h * self.normal[1], p[2] - h * self.normal[2]];
+            return Ok((h * h, q, Location::Face));
+        }
+        // |inward_k| = |edge_k| (the unit normal crossed with the edge), so s_k^2 / |edge_k|^2
+        // is the squared distance of the projection past edge k's line
+        let mut past = 0f64;
+        for k in 0..3 {
+            if s[k] < 0.0 {
+                past = past.max(s[k] * s[k] * self.inverse_lengths[k]);
+            }
+        }
+        let bound = (h * h + past) * (1.0 - 1e-11) - 1e-24;
+        if bound > limit {
+            return Err(bound);
+        }
+        Ok(self.project_off_face(p, &w))
+    }
+
+    /// `project`'s answer for a point whose projection is off the face (`w` the point less
+    /// each corner).
+    #[inline(always)]
+    fn project_off_face(&self, p: V, w: &[V; 3]) -> (f64, V, Location) {
         let edges = self.edges();
         let mut best = (f64::INFINITY, p, Location::Face);
         for k in 0..3 {
