@@ -167,7 +167,7 @@ impl BoneTracker {
             if moved(&it.transform) <= limit && best.is_none_or(|b| it.cost <= b.cost) {
                 best = Some(*it);
             }
-        }, false)?;
+        }, false, false)?;
         let (shift, inliers) = (moved(&r.transform), r.inliers.iter().filter(|&&b| b).count());
         let speed = dt.map_or(0.0, |dt| shift / dt);
         let failed = match r.stop {

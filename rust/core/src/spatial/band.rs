@@ -318,6 +318,30 @@ unsafe fn scan_avx2<const CERTIFY: bool>(groups: &[Group], tris: &[Triangle], p:
     scan::<true, CERTIFY>(groups, tris, p, d)
 }
 
+/// Starts loading the cache line of `x` (nothing where the CPU has no prefetch).
+#[inline(always)]
+pub fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults, and the pointer is a valid reference
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(x as *const T as *const i8)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
+/// Starts loading every cache line of `x`.
+#[inline(always)]
+pub fn prefetch_bytes<T>(x: &T) {
+    let start = x as *const T as *const u8;
+    let mut at = 0;
+    while at < std::mem::size_of::<T>() {
+        // SAFETY: within the object
+        prefetch(unsafe { &*start.add(at) });
+        at += 64;
+    }
+}
+
 /// A point's cell: its block, its number in the block and its place along each axis.
 #[derive(Clone, Copy, Debug)]
 pub struct Spot {
@@ -451,6 +475,38 @@ impl Band {
         let avx2 = self.closest::<CERTIFY>(tree, tris, p);
         crate::simd::set_level(level);
         (portable, avx2)
+    }
+
+    /// Starts loading the list offsets of `spot`'s block (the first read of a query there),
+    /// when the block is built.
+    #[inline]
+    pub fn prefetch_offsets(&self, spot: &Spot) {
+        if let Some(Some(block)) = self.blocks[spot.block].get() {
+            if let Some(o) = block.offsets.get(spot.cell) {
+                prefetch(o);
+            }
+        }
+    }
+
+    /// Starts loading `spot`'s first candidates (when its offsets are in, or soon).
+    #[inline]
+    pub fn prefetch_candidates(&self, spot: &Spot) {
+        if let Some(Some(block)) = self.blocks[spot.block].get() {
+            if let (Some(&a), Some(&b)) = (block.offsets.get(spot.cell), block.offsets.get(spot.cell + 1)) {
+                for g in &block.groups[a as usize..(b as usize).min(a as usize + 2)] {
+                    prefetch_bytes(g);
+                }
+            }
+        }
+    }
+
+    /// The first candidate of `spot`'s cell (the nearest to its centre, usually the closest),
+    /// when the block is built: for prefetching its triangle.
+    #[inline]
+    pub fn first_candidate(&self, spot: &Spot) -> Option<u32> {
+        let block = self.blocks[spot.block].get()?.as_ref()?;
+        let a = *block.offsets.get(spot.cell)?;
+        (a < *block.offsets.get(spot.cell + 1)?).then(|| block.groups[a as usize].triangle[0])
     }
 
     /// Builds every block now, in parallel.

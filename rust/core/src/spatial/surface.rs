@@ -14,7 +14,7 @@
 //! The build runs in parallel where the bits allow: every sum of normals runs over the
 //! triangles at a position in triangle order, whatever the threads.
 
-use super::band::{closest_by_tree, Band, BandOptions, BandStats};
+use super::band::{closest_by_tree, prefetch_bytes, Band, BandOptions, BandStats, Spot};
 use super::triangle::{Location, Triangle};
 use crate::error::{CoreError, Result};
 use crate::geometry::{cross, dot, sub};
@@ -583,6 +583,32 @@ impl SurfaceModel {
             None => {
                 *hint = Hint::default();
                 self.closest_by_tree(p, max_distance)
+            }
+        }
+    }
+
+    /// Starts loading what `closest_hinted` will read for each of `points` (with its
+    /// hint), in passes over all of them so that the loads overlap: the band's list offsets,
+    /// then the first candidates, then the likely closest triangle and its normals (the
+    /// hint's, or the cell's first candidate). Only speed depends on it. `spots` is scratch.
+    pub fn prefetch(&self, points: &[V], hints: &[Hint], spots: &mut Vec<Option<Spot>>) {
+        let Some(band) = self.band.as_ref() else { return };
+        spots.clear();
+        spots.extend(points.iter().map(|&p| if p.iter().all(|c| c.is_finite()) { band.spot(p) } else { None }));
+        for s in spots.iter().flatten() {
+            band.prefetch_offsets(s);
+        }
+        for (s, h) in spots.iter().zip(hints) {
+            if let Some(s) = s.as_ref().filter(|s| !(h.model == self.id && h.holds() && s.key() == h.key)) {
+                band.prefetch_candidates(s);
+            }
+        }
+        for (s, h) in spots.iter().zip(hints) {
+            let Some(s) = s else { continue };
+            let part = if h.model == self.id && h.holds() && s.key() == h.key { Some(h.part) } else { band.first_candidate(s) };
+            if let Some(t) = part {
+                prefetch_bytes(&self.tris[t as usize]);
+                prefetch_bytes(&self.part_normals[t as usize]);
             }
         }
     }
