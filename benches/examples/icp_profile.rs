@@ -116,6 +116,10 @@ fn main() {
             let t0 = Instant::now();
             black_box(model.closest_columns(&q, 5.0, true).unwrap());
             let many = t0.elapsed().as_secs_f64();
+            if std::env::var("ECHOVOX_PROFILE_COLUMNS").is_ok() {
+                println!("columns {:.2} M/s", 0.2 / many);
+                continue;
+            }
             let mut sorted = q.clone();
             sorted.sort_by_key(|p| model.band_order_key(*p));
             let t0 = Instant::now();

@@ -259,6 +259,68 @@ mod tests {
         assert_eq!(s.status, TrackStatus::Tracked, "{s:?}");
     }
 
+    /// A bumpy sphere of radius about 20 mm, finely tessellated (about 5,000 triangles).
+    fn bumpy() -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
+        let (n, m) = (40, 64);
+        let mut v = Vec::new();
+        for i in 0..=n {
+            let th = std::f64::consts::PI * i as f64 / n as f64;
+            for j in 0..m {
+                let ph = std::f64::consts::TAU * j as f64 / m as f64;
+                let r = 20.0 + 0.8 * (3.0 * th).sin() * (5.0 * ph).cos();
+                v.push([r * th.sin() * ph.cos(), r * th.sin() * ph.sin(), r * th.cos()]);
+            }
+        }
+        let at = |i: usize, j: usize| (i * m + j % m) as u32;
+        let mut f = Vec::new();
+        for i in 0..n {
+            for j in 0..m {
+                f.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+                f.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+            }
+        }
+        (v, f)
+    }
+
+    #[test]
+    fn hints_and_the_band_leave_every_frame_s_bits_alone() {
+        use crate::spatial::band::BandOptions;
+        let (v, f) = bumpy();
+        let mut banded = SurfaceModel::new(&v, &f).unwrap();
+        banded.set_band(Some(BandOptions { reach: 3.0, cell: banded.mean_edge(), memory_limit: 1 << 30 })).unwrap();
+        let plain = SurfaceModel::new(&v, &f).unwrap();
+        // 25 points on the upper half (0.2 mm off the surface), seen from a frame that turns
+        // and slides a little each frame
+        let pts: Vec<[f64; 3]> = (0..25)
+            .map(|k| {
+                let (th, ph) = (0.3 + 0.05 * k as f64, 0.7 * k as f64);
+                let q = banded.closest([30.0 * th.sin() * ph.cos(), 30.0 * th.sin() * ph.sin(), 30.0 * th.cos()], 50.0).unwrap();
+                std::array::from_fn(|a| q.point[a] + 0.2 * (k as f64 * 1.7).sin() * q.normal[a])
+            })
+            .collect();
+        let pose = |k: usize| {
+            let (a, x) = (0.002 * k as f64, 0.03 * k as f64);
+            [a.cos(), -a.sin(), 0.0, x, a.sin(), a.cos(), 0.0, 0.5 * x, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+        };
+        let (mut a, mut b) = (BoneTracker::new(&pose(0), TrackerOptions::default()).unwrap(), BoneTracker::new(&pose(0), TrackerOptions::default()).unwrap());
+        let mut tracked = 0;
+        for k in 0..60 {
+            // the points as seen: the inverse of the pose applied to them
+            let m = pose(k + 1);
+            let seen: Vec<[f64; 3]> = pts
+                .iter()
+                .map(|p| {
+                    let d = [p[0] - m[3], p[1] - m[7], p[2] - m[11]];
+                    [m[0] * d[0] + m[4] * d[1] + m[8] * d[2], m[1] * d[0] + m[5] * d[1] + m[9] * d[2], m[2] * d[0] + m[6] * d[1] + m[10] * d[2]]
+                })
+                .collect();
+            let (sa, sb) = (a.update(&banded, &seen, None, k as f64 * 0.01).unwrap(), b.update(&plain, &seen, None, k as f64 * 0.01).unwrap());
+            assert_eq!(sa, sb, "frame {k}");
+            tracked += (sa.status == TrackStatus::Tracked) as usize;
+        }
+        assert!(tracked > 50, "{tracked} of 60 frames tracked");
+    }
+
     #[test]
     fn bad_options_are_errors() {
         let o = TrackerOptions::default();

@@ -811,6 +811,18 @@ impl SurfaceModel {
             .zip(sorted.par_chunks(chunk))
             .for_each(|(((((((point, distance), triangle), feature), normal), found), smooth), queries)| {
                 for (j, &p) in queries.iter().enumerate() {
+                    // the candidates of the query eight ahead and the likely triangle of the
+                    // one four ahead start loading now (queries in cell order: the lists are
+                    // read in a stream)
+                    if let Some(band) = self.band.as_ref().filter(|_| use_band) {
+                        if let Some(s) = queries.get(j + 8).and_then(|&q| band.spot(q)) {
+                            band.prefetch_candidates(&s);
+                        }
+                        if let Some(t) = queries.get(j + 4).and_then(|&q| band.spot(q)).and_then(|s| band.first_candidate(&s)) {
+                            prefetch_bytes(&self.tris[t as usize]);
+                            prefetch_bytes(&self.part_normals[t as usize]);
+                        }
+                    }
                     if let Some(c) = self.closest_using(p, max_distance, use_band) {
                         point[3 * j..3 * j + 3].copy_from_slice(&c.point);
                         normal[3 * j..3 * j + 3].copy_from_slice(&c.normal);
@@ -878,10 +890,11 @@ impl ClosestColumns {
 }
 
 impl ClosestColumns {
-    /// Row j of each column to row order[j].
+    /// Row j of each column to row order[j] (`order` a permutation).
     fn put_back(&mut self, order: &[u32]) {
-        fn rows<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32], width: usize) {
-            let mut out = v.clone();
+        fn rows<T: Copy + Default>(v: &mut Vec<T>, order: &[u32], width: usize) {
+            // zeros: memory the system hands over as it is written (no copy of the column)
+            let mut out = vec![T::default(); v.len()];
             for (j, &i) in order.iter().enumerate() {
                 let i = i as usize;
                 out[width * i..width * i + width].copy_from_slice(&v[width * j..width * j + width]);
