@@ -10,9 +10,11 @@ registration calls, side by side in one process on the VHF tibia (59,456 triangl
   without it, and small_gicp / Open3D when installed, in turns (each tool over all problems,
   three rounds);
 - BoneTracker over compare.py's swinging tibia (25 points, 100 frames/s): `update_many` and
-  `update` called frame by frame.
+  `update` called frame by frame;
+- with --cells, the cell size's trade-off: for cells of 0.5 to 1.4 times the mean edge, the
+  build time, memory and candidates per cell, the random queries and the 1 mm ICP calls.
 
-    RAYON_NUM_THREADS=1 python benches/band.py [--quick]
+    RAYON_NUM_THREADS=1 python benches/band.py [--quick] [--cells]
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ def per_call(f, n: int, rounds: int = 5) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--cells", action="store_true", help="measure the cell size's trade-off as well")
     args = ap.parse_args()
     path = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
     model = ev.SurfaceModel.from_file(path)
@@ -105,6 +108,9 @@ def main() -> None:
               + ", ".join(f"{k} {t * 1e6:.0f} us" for k, t in med.items())
               + "".join(f"; band vs {k} {med[k] / med['echovox icp (band)']:.2f}x" for k in med if not k.startswith("echovox")))
 
+    if args.cells:
+        cell_sizes(path, q, _tibia_problems(model, 30 if args.quick else 100, 25, 0.3, 1.0, 1.0, seed=26))
+
     frames, t, poses = swinging_tibia(model, 1000 if args.quick else 5000)
     rates = {"update_many": [], "update": []}
     for _ in range(3):
@@ -119,6 +125,33 @@ def main() -> None:
         rates["update"].append(len(t) / (time.perf_counter() - t0))
     print(f"BoneTracker, {len(t)} frames of 25 points: update_many {statistics.median(rates['update_many']):,.0f} frames/s, "
           f"update frame by frame {statistics.median(rates['update']):,.0f} frames/s")
+
+
+def cell_sizes(path: Path, q: np.ndarray, problems: list) -> None:
+    """The band's cell size against what it costs and gives: build (all of it), memory,
+    candidates per cell, random queries and 1 mm ICP calls (each problem in turn), per cell of
+    0.5 to 1.4 times the mean edge."""
+    mean_edge = ev.SurfaceModel.from_file(path).band_stats.cell
+    print("cell (x mean edge) | cell mm | build s | MiB | candidates per cell (most) | random queries M/s | 1 mm ICP us")
+    for factor in (0.5, 0.7, 1.0, 1.4):
+        m = ev.SurfaceModel.from_file(path, band_cell=factor * mean_edge)
+        t0 = time.perf_counter()
+        stats = m.build_band()
+        build = time.perf_counter() - t0
+        rate = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            m.closest_points(q, 5.0)
+            rate.append(len(q) / (time.perf_counter() - t0))
+        icp = []
+        for _ in range(3):
+            for pts, _, init, _ in problems:
+                t0 = time.perf_counter()
+                ev.icp(m, pts, init, tolerance=1e-4)
+                icp.append(time.perf_counter() - t0)
+        print(f"{factor:g} | {stats.cell:.3f} | {build:.1f} | {stats.bytes / 2**20:.0f} | {stats.mean_candidates:.1f} ({stats.max_candidates}) | "
+              f"{statistics.median(rate) / 1e6:.2f} | {statistics.median(icp) * 1e6:.0f}")
+        del m
 
 
 if __name__ == "__main__":

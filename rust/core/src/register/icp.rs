@@ -229,7 +229,7 @@ fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Optio
         }
         let q = Vector3::from(transform_point(m, p));
         let found = match o.correspondence {
-            Correspondence::Mesh => model.closest_hinted([q[0], q[1], q[2]], o.max_distance, hint).map(|c| (c.point, c.smooth_normal, c.signed_distance.abs())),
+            Correspondence::Mesh => model.pair_hinted([q[0], q[1], q[2]], o.max_distance, hint),
             Correspondence::Vertex => model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance)),
         };
         found.map(|(c, nrm, d)| (q, c, nrm, d))

@@ -151,23 +151,6 @@ unsafe fn lanes_at_most_avx2(below: &[f32; LANES], t: f32) -> u32 {
     unsafe { _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_loadu_ps(below.as_ptr()), _mm256_set1_ps(t))) as u32 }
 }
 
-/// Of the lanes set in `lanes` (not none), the one of the lowest bound (the first of equal
-/// ones).
-#[inline(always)]
-fn lowest_lane(below: &[f32; LANES], lanes: u32) -> usize {
-    let mut rest = lanes;
-    let mut k = rest.trailing_zeros() as usize;
-    rest &= rest - 1;
-    while rest != 0 {
-        let j = rest.trailing_zeros() as usize;
-        rest &= rest - 1;
-        if below[j] < below[k] {
-            k = j;
-        }
-    }
-    k
-}
-
 /// `bounds`, with AVX2 when asked.
 #[inline(always)]
 fn group_bounds<const AVX2: bool>(group: &Group, d: [f32; 3], lift: f32) -> [f32; LANES] {

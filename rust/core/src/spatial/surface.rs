@@ -561,30 +561,45 @@ impl SurfaceModel {
     /// hint gives the same answers, only sooner or later.
     #[inline]
     pub fn closest_hinted(&self, p: V, max_distance: f64, hint: &mut Hint) -> Option<Closest> {
+        let (part, foot, at) = self.hinted(p, max_distance, hint)?;
+        self.closest_at(p, part, foot, at, max_distance)
+    }
+
+    /// `closest_hinted`'s point, smooth normal and (unsigned) distance alone, the same bits:
+    /// what ICP pairs a point with, without the feature's normal, the side and the input
+    /// triangle number (memory a registration does not need to read).
+    #[inline]
+    pub fn pair_hinted(&self, p: V, max_distance: f64, hint: &mut Hint) -> Option<(V, V, f64)> {
+        let (part, point, _) = self.hinted(p, max_distance, hint)?;
+        let distance = norm(sub(p, point));
+        (distance <= max_distance).then(|| (point, interpolated_normal(&self.tris[part as usize].corners, &self.part_normals[part as usize].corners, point), distance))
+    }
+
+    /// The closest triangle to `p` by the band with `hint` (or by the tree), its foot and
+    /// where that lies.
+    #[inline(always)]
+    fn hinted(&self, p: V, max_distance: f64, hint: &mut Hint) -> Option<(u32, V, Location)> {
         if !p.iter().all(|c| c.is_finite()) || self.tris.is_empty() {
             return None;
         }
-        let Some(band) = self.band.as_ref() else {
-            return self.closest_by_tree(p, max_distance);
-        };
-        let spot = band.spot(p);
-        if spot.is_some_and(|s| hint.clear > 0.0 && hint.model == self.id && s.key() == hint.key) {
-            let m = sub(p, hint.at);
-            if dot(m, m) < hint.clear * hint.clear {
-                let (_, foot, at) = self.tris[hint.part as usize].project(p);
-                return self.closest_at(p, hint.part, foot, at, max_distance);
+        if let Some(band) = self.band.as_ref() {
+            let spot = band.spot(p);
+            if spot.is_some_and(|s| hint.clear > 0.0 && hint.model == self.id && s.key() == hint.key) {
+                let m = sub(p, hint.at);
+                if dot(m, m) < hint.clear * hint.clear {
+                    let (_, foot, at) = self.tris[hint.part as usize].project(p);
+                    return Some((hint.part, foot, at));
+                }
             }
-        }
-        match spot.and_then(|s| band.closest_in::<true>(&s, &self.triangle_tree, &self.tris, p).map(|f| (f, s.key()))) {
-            Some((f, key)) => {
+            if let Some((f, key)) = spot.and_then(|s| band.closest_in::<true>(&s, &self.triangle_tree, &self.tris, p).map(|f| (f, s.key()))) {
                 *hint = Hint { model: self.id, key, part: f.part, at: p, clear: f.clear };
-                self.closest_at(p, f.part, f.foot, f.at, max_distance)
-            }
-            None => {
-                *hint = Hint::default();
-                self.closest_by_tree(p, max_distance)
+                return Some((f.part, f.foot, f.at));
             }
         }
+        *hint = Hint::default();
+        let part = closest_by_tree(&self.triangle_tree, &self.tris, p, max_distance)?.1;
+        let (_, foot, at) = self.tris[part as usize].project(p);
+        Some((part, foot, at))
     }
 
     /// Starts loading what `closest_hinted` will read for each of `points` (with its
