@@ -2,10 +2,14 @@
 //!
 //! Space near the surface is cut into cubic cells; each cell within `reach` of the surface
 //! keeps the short list of triangles that can be the closest one to some point of the cell.
-//! A query is one cell lookup and an exact test of each triangle listed; points outside the
-//! band go to the tree (`tree`). Both give the same answer bit for bit: the same exact test
-//! (`Triangle::project`) and the same rule (the smallest squared distance, then the lowest
-//! triangle number).
+//! A query is one cell lookup, the candidates' lower bounds eight at a time (f32 lanes, AVX2
+//! where the CPU has it) and an exact test of those a bound cannot rule out, nearest to the
+//! cell's centre first; points outside the band go to the tree (`tree`). Both give the same
+//! answer bit for bit: the same exact test (`Triangle::project`, or `project_within`, its
+//! bits or a proof that the triangle is farther) and the same rule (the smallest squared
+//! distance, then the lowest triangle number). A query can also certify a radius within
+//! which its answer holds (`Found::clear`), which spares later queries nearby the search
+//! (`SurfaceModel::closest_hinted`).
 //!
 //! Which triangles a cell keeps (c its centre, r its half diagonal, g_t the distance to triangle
 //! t, a convex function of the point): the triangles within g(c) + 2r of c (Lipschitz: the
