@@ -341,7 +341,7 @@ def test_the_band_gives_the_bits_of_the_bvh_on_the_tibia(tibia, shared_data):
         for name in vars(reference):
             assert np.array_equal(getattr(got, name), getattr(reference, name), equal_nan=True), name
     stats = tibia.band_stats
-    assert stats.reach == 5.0 and np.isclose(stats.cell, 0.7 * np.mean(np.linalg.norm(v[f] - v[np.roll(f, -1, axis=1)], axis=2)))
+    assert stats.reach == 5.0 and np.isclose(stats.cell, np.mean(np.linalg.norm(v[f] - v[np.roll(f, -1, axis=1)], axis=2)))
     assert 0 < stats.blocks_built <= stats.blocks and stats.cells > 0 and 1 <= stats.mean_candidates <= stats.max_candidates
     assert small.band_stats.blocks_over_budget > 0 and small.band_stats.bytes <= 2_000_000
     assert "BandStats(reach=5" in repr(stats)

@@ -58,7 +58,7 @@ fn main() {
     let pts: Vec<[f64; 3]> = read_f64(&format!("{dir}/p{mm}.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     let inits: Vec<[f64; 16]> = read_f64(&format!("{dir}/i{mm}.bin")).chunks_exact(16).map(|c| c.try_into().unwrap()).collect();
     let mut model = SurfaceModel::new(&v, &f).unwrap();
-    let cell = model.mean_edge() * std::env::var("ECHOVOX_CELL").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(0.7);
+    let cell = model.mean_edge() * std::env::var("ECHOVOX_CELL").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(1.0);
     model.set_band(Some(BandOptions { reach: 5.0, cell, memory_limit: 1 << 30 })).unwrap();
     // ECHOVOX_PROFILE_PROBLEMS=k: the first k problems only, the band built where they reach
     // (for callgrind)

@@ -139,7 +139,7 @@ class SurfaceModel:
     queries and counted in ``degenerate_triangles``.
 
     Closest points come from a narrow band around the surface: cubic cells of ``band_cell`` mm
-    (default: 0.7 times the mesh's mean edge length) covering every point within ``band`` mm of the
+    (default: the mesh's mean edge length) covering every point within ``band`` mm of the
     surface, each listing the few triangles that can be closest to some point in it; a query
     is one cell lookup and exact tests of those triangles (most ruled out by a bound stored with
     each). Points outside the band, and every point with ``band=None``, descend a bounding-box
@@ -257,7 +257,7 @@ class SurfaceModel:
 
 
 def _band_options(band, cell, memory, n_faces) -> tuple[float, float, int] | None:
-    """The engine's (reach, cell or 0 for the model's default, memory limit), checked."""
+    """The engine's (reach, cell or 0 for the mean edge, memory limit), checked."""
     if band is None or n_faces == 0:
         return None
     try:

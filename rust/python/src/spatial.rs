@@ -53,8 +53,8 @@ pub(crate) fn as_points(flat: &[f64]) -> &[[f64; 3]] {
 
 #[pymethods]
 impl PySurfaceModel {
-    /// `band`: (reach mm, cell mm or 0 for the model's default (0.7 times its mean edge
-    /// length), memory limit bytes), or None for no narrow band.
+    /// `band`: (reach mm, cell mm or 0 for the model's mean edge length, memory limit bytes),
+    /// or None for no narrow band.
     #[new]
     #[pyo3(signature = (vertices, faces, band=None))]
     fn new(py: Python<'_>, vertices: PyReadonlyArray2<'_, f64>, faces: PyReadonlyArray2<'_, u32>, band: Option<(f64, f64, usize)>) -> PyResult<Self> {
@@ -62,7 +62,7 @@ impl PySurfaceModel {
         let f = faces_of(&faces)?;
         let mut inner = py.detach(|| SurfaceModel::new(v, &f)).map_err(value_error)?;
         if let Some((reach, cell, memory_limit)) = band {
-            let cell = if cell > 0.0 { cell } else { inner.default_band_cell() };
+            let cell = if cell > 0.0 { cell } else { inner.mean_edge() };
             inner.set_band(Some(BandOptions { reach, cell, memory_limit })).map_err(value_error)?;
         }
         Ok(PySurfaceModel { inner })

@@ -711,16 +711,6 @@ impl SurfaceModel {
         sum / (3 * self.tris.len()).max(1) as f64
     }
 
-    /// The band's cell when none is asked for: 0.7 times the mean edge. On the VHF tibia
-    /// (benches/band.py --cells) it lists 15.9 triangles a cell where the mean edge lists 26.6,
-    /// and ICP calls, the tracker and random queries run 8-30% faster, for 1.75 times the
-    /// memory and twice the build time once every block is built (most uses build only the
-    /// blocks their points reach); half the mean edge gains little more for 3.4 times the
-    /// memory.
-    pub fn default_band_cell(&self) -> f64 {
-        0.7 * self.mean_edge()
-    }
-
     /// The nearest vertex to `p` within `max_distance` (kd-tree), or None (also for a
     /// non-finite `p`).
     pub fn nearest_vertex(&self, p: V, max_distance: f64) -> Option<NearestVertex> {
