@@ -131,7 +131,7 @@ def cell_sizes(path: Path, q: np.ndarray, problems: list) -> None:
     """The band's cell size against what it costs and gives: build (all of it), memory,
     candidates per cell, random queries and 1 mm ICP calls (each problem in turn), per cell of
     0.5 to 1.4 times the mean edge."""
-    mean_edge = ev.SurfaceModel.from_file(path).band_stats.cell
+    mean_edge = ev.SurfaceModel.from_file(path)._core.mean_edge
     print("cell (x mean edge) | cell mm | build s | MiB | candidates per cell (most) | random queries M/s | 1 mm ICP us")
     for factor in (0.5, 0.7, 1.0, 1.4):
         m = ev.SurfaceModel.from_file(path, band_cell=factor * mean_edge)

@@ -146,7 +146,12 @@ class SurfaceModel:
     tree over the triangles (split along their Morton curve). Both give the same answer bit for
     bit. The band is built block by block (8 x 8 x 8 cells) where queries first reach it, or all
     at once by :meth:`build_band`, and keeps at most ``band_memory`` bytes (blocks beyond it are
-    answered by the tree). Ray casts use parry's BVH, built on the first ray cast."""
+    answered by the tree). Ray casts use parry's BVH, built on the first ray cast.
+
+    Smaller cells list fewer triangles and answer sooner, for more memory and a longer build:
+    on the VHF tibia, cells of 0.7 times the mean edge make ICP calls and the tracker 8-30%
+    faster once built, for 1.75 times the memory and twice the build (benches/band.py
+    --cells), which a tracker's first frames or a cloud that reaches new blocks pay."""
 
     def __init__(self, vertices: ArrayLike, faces: ArrayLike, band: float | None = 5.0, band_cell: float | None = None,
                  band_memory: int = BAND_MEMORY):
