@@ -455,6 +455,12 @@ impl Band {
     /// `closest` for a `p` whose cell is `spot`.
     #[inline]
     pub fn closest_in<const CERTIFY: bool>(&self, spot: &Spot, tree: &TriangleTree, tris: &[Triangle], p: V) -> Option<Found> {
+        self.closest_at_level::<CERTIFY>(spot, tree, tris, p, crate::simd::level() >= crate::simd::Level::Avx2)
+    }
+
+    /// `closest_in` with AVX2 or not (`avx2` only where the CPU has it).
+    #[inline(always)]
+    fn closest_at_level<const CERTIFY: bool>(&self, spot: &Spot, tree: &TriangleTree, tris: &[Triangle], p: V, avx2: bool) -> Option<Found> {
         let (b, c) = (spot.block, spot.cell);
         let block = self.blocks[b].get_or_init(|| self.keep(self.build(tree, tris, b))).as_ref()?;
         if block.offsets.is_empty() {
@@ -466,21 +472,16 @@ impl Band {
         }
         let centre = self.centre_of(spot.at);
         let d = [p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]];
-        Some(scan_at::<CERTIFY>(groups, tris, p, d, crate::simd::level() >= crate::simd::Level::Avx2))
+        Some(scan_at::<CERTIFY>(groups, tris, p, d, avx2))
     }
 
     /// `closest` by the portable loops and, where the CPU has it, by AVX2 (for tests: the
-    /// answers must be the same bits).
+    /// answers must be the same bits; the process's level is left alone).
     #[cfg(test)]
     pub(crate) fn closest_both_ways<const CERTIFY: bool>(&self, tree: &TriangleTree, tris: &[Triangle], p: V) -> (Option<Found>, Option<Found>) {
-        let level = crate::simd::level();
-        let scalar = crate::simd::set_level(crate::simd::Level::Scalar);
-        debug_assert_eq!(scalar, crate::simd::Level::Scalar);
-        let portable = self.closest::<CERTIFY>(tree, tris, p);
-        crate::simd::set_level(crate::simd::Level::Avx2);
-        let avx2 = self.closest::<CERTIFY>(tree, tris, p);
-        crate::simd::set_level(level);
-        (portable, avx2)
+        let Some(spot) = self.spot(p) else { return (None, None) };
+        let avx2 = crate::simd::best() >= crate::simd::Level::Avx2;
+        (self.closest_at_level::<CERTIFY>(&spot, tree, tris, p, false), self.closest_at_level::<CERTIFY>(&spot, tree, tris, p, avx2))
     }
 
     /// Starts loading the list offsets of `spot`'s block (the first read of a query there),
