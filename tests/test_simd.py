@@ -1,7 +1,8 @@
 """The SIMD switch: ECHOVOX_SIMD caps the dispatch level at import (never above the CPU), and
 every level this machine can run gives the same bits: reconstruction (PLUS-compatible and
 double, nearest and linear, every compounding, fans, hole filling), echo detection (every
-method and envelope), the recording codec."""
+method and envelope), the recording codec, the narrow band's closest points, ICP and the
+bone tracker."""
 
 import os
 import subprocess
@@ -106,6 +107,25 @@ def test_echo_detection_is_the_same_at_every_level(at_level):
         return out
 
     same_bits(at_level(detect))
+
+
+def test_closest_points_icp_and_tracking_are_the_same_at_every_level(at_level):
+    v, f = sample_bone(length=80.0, sections=40, around=32)
+    rng = np.random.default_rng(4)
+    q = v[f[rng.integers(0, len(f), 5000)]].mean(axis=1) + rng.normal(scale=1.5, size=(5000, 3))
+    pts = v[f[rng.integers(0, len(f), 25)]].mean(axis=1) + rng.normal(scale=0.2, size=(25, 3))
+    start = ev.transforms.from_rotvec(np.radians([1.0, -0.5, 0.5]), [0.6, -0.4, 0.3])
+    frames = np.stack([pts + [0.0, 0.0, 0.02 * k] for k in range(30)])
+
+    def run():
+        # a model of its own each time: its band is built at that level
+        model = ev.SurfaceModel(v, f, band=3.0)
+        c = model.closest_points(q, 3.0)
+        r = ev.icp(model, pts, start, tolerance=1e-6)
+        states = ev.BoneTracker(model, np.eye(4)).update_many(frames, np.arange(30) * 0.01)
+        return (c.points, c.distance, c.triangle, c.smooth_normal, r.transform, r.iterations, states.transform, states.status)
+
+    same_bits(at_level(run))
 
 
 def test_recording_codec_is_the_same_at_every_level(at_level):
