@@ -119,7 +119,6 @@ impl Pairs {
         self.w.resize(n, 0.0);
         self.inlier.resize(n, false);
         self.dist.resize(n, f64::INFINITY);
-        self.moved.resize(n, [0.0; 3]);
     }
 }
 
@@ -222,12 +221,14 @@ fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &Icp
 fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, hints: &mut [Hint], pairs: &mut Pairs, prefetch: bool) {
     let n = points.len();
     pairs.resize(n);
-    let one = |i: usize, hint: &mut Hint| -> Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)> {
-        let p = &points[i];
-        if !p.iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0 {
+    // the scratch out of `pairs` while `put` writes them
+    let (mut moved, mut spots) = (std::mem::take(&mut pairs.moved), std::mem::take(&mut pairs.spots));
+    // point i moved to q
+    let one = |i: usize, q: [f64; 3], hint: &mut Hint| -> Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)> {
+        if !points[i].iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0 {
             return None;
         }
-        let q = Vector3::from(transform_point(m, p));
+        let q = Vector3::from(q);
         let found = match o.correspondence {
             Correspondence::Mesh => model.pair_hinted([q[0], q[1], q[2]], o.max_distance, hint),
             Correspondence::Vertex => model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance)),
@@ -245,23 +246,23 @@ fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Optio
     };
     // large clouds are paired in parallel (each point on its own: the same result)
     if n >= PARALLEL {
-        let found: Vec<_> = hints.par_iter_mut().enumerate().with_min_len(PARALLEL / 2).map(|(i, h)| one(i, h)).collect();
+        let found: Vec<_> = hints.par_iter_mut().enumerate().with_min_len(PARALLEL / 2).map(|(i, h)| one(i, transform_point(m, &points[i]), h)).collect();
         for (i, f) in found.into_iter().enumerate() {
             put(i, f);
         }
     } else {
+        // the points moved first (and with `prefetch` their memory fetched at once: the loads
+        // overlap, 10-25% off a call whose model is not in cache), then the queries
+        moved.clear();
+        moved.extend(points.iter().map(|p| transform_point(m, p)));
         if prefetch && o.correspondence == Correspondence::Mesh {
-            // the points moved, then their memory fetched at once (the loads overlap), then
-            // the queries: 10-25% off a call whose model is not in cache
-            for (i, p) in points.iter().enumerate() {
-                pairs.moved[i] = transform_point(m, p);
-            }
-            model.prefetch(&pairs.moved, hints, &mut pairs.spots);
+            model.prefetch(&moved, hints, &mut spots);
         }
         for (i, h) in hints.iter_mut().enumerate() {
-            put(i, one(i, h));
+            put(i, one(i, moved[i], h));
         }
     }
+    (pairs.moved, pairs.spots) = (moved, spots);
     if o.trim_fraction > 0.0 {
         let mut order: Vec<usize> = (0..n).filter(|&i| pairs.inlier[i]).collect();
         order.sort_by(|&a, &b| pairs.dist[a].total_cmp(&pairs.dist[b]).then(a.cmp(&b)));

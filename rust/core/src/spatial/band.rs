@@ -434,7 +434,7 @@ impl Band {
     /// A key that orders points by their block and cell (those outside the grid last, all
     /// with the one key past every cell's).
     pub fn order_key(&self, p: V) -> u64 {
-        self.locate(p).map_or((self.blocks.len() * BLOCK * BLOCK * BLOCK) as u64, |(b, c, _)| (b * BLOCK * BLOCK * BLOCK + c) as u64)
+        self.spot(p).map_or((self.blocks.len() * BLOCK * BLOCK * BLOCK) as u64, |s| s.key())
     }
 
     /// The cell of `p`, or None outside the grid.

@@ -548,10 +548,11 @@ impl SurfaceModel {
         let tree = &self.triangle_tree;
         // the smallest squared distance, then the lowest triangle, either way
         let banded = if use_band { self.band.as_ref().and_then(|b| b.closest::<false>(tree, &self.tris, p)) } else { None };
-        match banded {
-            Some(f) => self.closest_at(p, f.part, f.foot, f.at, max_distance),
-            None => self.closest_by_tree(p, max_distance),
-        }
+        let (part, foot, at) = match banded {
+            Some(f) => (f.part, f.foot, f.at),
+            None => self.by_tree(p, max_distance)?,
+        };
+        self.closest_at(p, part, foot, at, max_distance)
     }
 
     /// `closest`, the same bits, sooner when `p` lies near where `hint` was last set: a band
@@ -584,7 +585,7 @@ impl SurfaceModel {
         }
         if let Some(band) = self.band.as_ref() {
             let spot = band.spot(p);
-            if spot.is_some_and(|s| hint.clear > 0.0 && hint.model == self.id && s.key() == hint.key) {
+            if spot.is_some_and(|s| hint.holds() && hint.model == self.id && s.key() == hint.key) {
                 let m = sub(p, hint.at);
                 if dot(m, m) < hint.clear * hint.clear {
                     let (_, foot, at) = self.tris[hint.part as usize].project(p);
@@ -597,9 +598,7 @@ impl SurfaceModel {
             }
         }
         *hint = Hint::default();
-        let part = closest_by_tree(&self.triangle_tree, &self.tris, p, max_distance)?.1;
-        let (_, foot, at) = self.tris[part as usize].project(p);
-        Some((part, foot, at))
+        self.by_tree(p, max_distance)
     }
 
     /// Starts loading what `closest_hinted` will read for each of `points` (with its
@@ -628,10 +627,12 @@ impl SurfaceModel {
         }
     }
 
-    fn closest_by_tree(&self, p: V, max_distance: f64) -> Option<Closest> {
+    /// The closest triangle to `p` within `max_distance` by the tree, its foot and where that
+    /// lies.
+    fn by_tree(&self, p: V, max_distance: f64) -> Option<(u32, V, Location)> {
         let part = closest_by_tree(&self.triangle_tree, &self.tris, p, max_distance)?.1;
-        let (_, point, location) = self.tris[part as usize].project(p);
-        self.closest_at(p, part, point, location, max_distance)
+        let (_, foot, at) = self.tris[part as usize].project(p);
+        Some((part, foot, at))
     }
 
     /// The answer for `p` whose closest point is `point` on triangle `part`, at `location`.
@@ -826,18 +827,6 @@ impl SurfaceModel {
             .zip(sorted.par_chunks(chunk))
             .for_each(|(((((((point, distance), triangle), feature), normal), found), smooth), queries)| {
                 for (j, &p) in queries.iter().enumerate() {
-                    // the candidates of the query eight ahead and the likely triangle of the
-                    // one four ahead start loading now (queries in cell order: the lists are
-                    // read in a stream)
-                    if let Some(band) = self.band.as_ref().filter(|_| use_band) {
-                        if let Some(s) = queries.get(j + 8).and_then(|&q| band.spot(q)) {
-                            band.prefetch_candidates(&s);
-                        }
-                        if let Some(t) = queries.get(j + 4).and_then(|&q| band.spot(q)).and_then(|s| band.first_candidate(&s)) {
-                            prefetch_bytes(&self.tris[t as usize]);
-                            prefetch_bytes(&self.part_normals[t as usize]);
-                        }
-                    }
                     if let Some(c) = self.closest_using(p, max_distance, use_band) {
                         point[3 * j..3 * j + 3].copy_from_slice(&c.point);
                         normal[3 * j..3 * j + 3].copy_from_slice(&c.normal);
