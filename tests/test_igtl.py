@@ -216,12 +216,15 @@ def test_client_reconnects_to_a_server_that_comes_back():
         # and a server keeps serving a client that leaves and comes back
         c.close()
         again = ev.stream.IgtlClient(port=port)
-        assert second.wait_for_clients(1, 5)
-        deadline = time.time() + 5
-        while len(second.clients) != 1 and time.time() < deadline:
-            time.sleep(0.01)
-        second.send_string("A", "three")
-        assert again.receive("A", timeout=5).text == "three"
+        assert again.wait_connected(10)
+        # the server may not have seen the first client leave, nor accepted the new one, when
+        # the new one's connect returns: a message sent before it is accepted is (rightly) not
+        # its, so send until one arrives
+        deadline, got = time.time() + 10, None
+        while got is None and time.time() < deadline:
+            second.send_string("A", "three")
+            got = again.receive("A", timeout=0.2)
+        assert got is not None and got.text == "three"
         again.close()
     finally:
         second.close()
