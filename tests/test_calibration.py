@@ -358,6 +358,7 @@ def test_calibrate_pivot_command_on_scikit_surgerys_recording(shared_data, tmp_p
     seq = ev.io.TrackedSequence(np.zeros((len(spoiled), 0, 0), np.uint8), np.arange(len(spoiled)) / 20.0,
                                 {"StylusToTracker": spoiled}, {"StylusToTracker": valid})
     ev.io.write_sequence(tmp_path / "pivot.igs.mha", seq)
+    (tmp_path / "out").mkdir()
     status = main(["calibrate", "pivot", str(tmp_path / "pivot.igs.mha"), "--report", str(tmp_path / "out" / "pivot.json")])
     out = capsys.readouterr().out
     assert status == 0 and "(-14.476, 395.143, -7.558) mm" in out and "2 invalid left out" in out

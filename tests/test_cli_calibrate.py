@@ -23,6 +23,7 @@ def run(argv, capsys):
 
 
 def test_probe_nwire_on_plus_fcal_recording(plus_images, tmp_path, capsys):
+    (tmp_path / "r").mkdir()
     config = plus_images.parent / "ConfigFiles" / "Testing" / "PlusDeviceSet_fCal_Sim_SpatialCalibration_1.2.xml"
     status, out = run(["calibrate", "probe", plus_images / "fCal_Test_Calibration_3NWires.igs.mha", "--config-file", config,
                        "--report", tmp_path / "r" / "probe.json", "--snippet", tmp_path / "r" / "probe.xml", "--quiet"], capsys)

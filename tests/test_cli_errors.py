@@ -271,13 +271,18 @@ def test_info_summarises_a_volume_as_a_volume(files, capsys):
     assert "timestamp" not in out
 
 
-def test_reconstruct_makes_a_missing_output_folder(plus_images, shared_data, tmp_path, capsys):
+def test_reconstruct_refuses_a_missing_output_folder_then_writes_into_an_existing_one(plus_images, shared_data, tmp_path, capsys):
     plus_configs = shared_data / "plus" / "ConfigFiles" / "Testing"
     out = tmp_path / "new" / "folder" / "v.nrrd"
     args = ["reconstruct", "--config-file", str(plus_configs / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml"),
             "--source-seq-file", str(plus_images / "SpinePhantomFreehand.igs.mha"), "--output-volume-file", str(out), "--quiet"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert f"the folder {out.parent} does not exist (make it first)" in err and not (tmp_path / "new").exists()
+    out.parent.mkdir(parents=True)
     assert main(args) == 0
     text = capsys.readouterr().out
     assert out.is_file() and "MiB" in text or "KiB" in text
     read, insert, rest, write, total = (float(text.split(k)[1].split()[0]) for k in ("read ", "insert ", "the rest ", "write ", "total "))
     assert total >= read + insert + rest + write - 0.02
+    assert sorted(p.name for p in out.parent.iterdir()) == ["v.nrrd"]  # no temporary file left beside it

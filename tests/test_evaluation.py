@@ -436,6 +436,7 @@ def test_the_command_line_meshes_a_mass_from_a_tracked_sweep(tmp_path):
     ev.io.write_sequence(tmp_path / "mass.igs.mha", sweep.sequence)
     np.savetxt(tmp_path / "itp.txt", image_to_probe())
     ev.io.write_mesh(tmp_path / "truth.ply", ellipsoid_mesh(sweep.centre, sweep.axes, sweep.rotation))
+    (tmp_path / "out").mkdir()
     assert main(["evaluate", "mass", str(tmp_path / "mass.igs.mha"), "--image-to-probe", str(tmp_path / "itp.txt"), "--roi", "20,40,160,140",
                  "--mesh", str(tmp_path / "out" / "mass.stl"), "--reference-mesh", str(tmp_path / "truth.ply"), "--report", str(tmp_path / "m.json"),
                  "--quiet"]) == 0

@@ -5,6 +5,7 @@ Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
 level of the hot paths (see :func:`simd_level`).
 """
 
+from . import interrupt  # noqa: E402  (first: long engine calls can be interrupted from here on)
 from . import amode, batch, calibration, evaluation, io, registration, stream, tracking, transforms, volume
 from ._core import __version__
 from .simd import best_simd_level, simd_level
@@ -15,6 +16,8 @@ from .registration import (BoneTracker, ClosestPoints, IcpResult, LandmarkCandid
 from .repository import TransformRepository
 from .resample import Trajectory, nearest_indices, resample_poses, resample_sequence_transform
 from .volume import Fan, HoleFilling, VolumeReconstructor, grid_from_frames, reconstruct
+
+interrupt.hook_engine()
 
 __all__ = [
     "__version__",

@@ -25,9 +25,20 @@ def _value(v) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
+#: the longest repr: fields past it are left out (", ...")
+MAX_REPR = 399
+
+
 def summary(obj, fields) -> str:
-    """``Name(field=value, ...)`` with each value summarised."""
-    return f"{type(obj).__name__}(" + ", ".join(f"{f}={_value(getattr(obj, f, None))}" for f in fields) + ")"
+    """``Name(field=value, ...)`` with each value summarised, at most :data:`MAX_REPR`
+    characters (the fields that do not fit are left out as ``...``)."""
+    head = f"{type(obj).__name__}("
+    parts = [f"{f}={_value(getattr(obj, f, None))}" for f in fields]
+    text = head + ", ".join(parts) + ")"
+    while len(text) > MAX_REPR and parts:
+        parts.pop()
+        text = head + ", ".join(parts + ["..."]) + ")"
+    return text if len(text) <= MAX_REPR else text[:MAX_REPR - 4] + "...)"
 
 
 def summarised(cls):

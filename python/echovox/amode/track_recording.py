@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import sys
+
 from typing import Callable
 
 import csv
@@ -12,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import io
+from ..io.atomic import atomic_path
+from .._stages import mark
 from .. import transforms as tf
 from ..registration.prereg import multistart_icp
 from ..registration.bone_tracker import STATUSES, BoneTracker
@@ -78,7 +83,8 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
     for out in (out_csv, out_sequence):
         if out:
             Path(out).parent.mkdir(parents=True, exist_ok=True)
-    csv_file = open(out_csv, "w", newline="") if out_csv else None
+    outputs = contextlib.ExitStack()  # poses.csv under a temporary name, moved into place when complete
+    csv_file = open(outputs.enter_context(atomic_path(out_csv)), "w", newline="") if out_csv else None
     writer = csv.writer(csv_file) if csv_file else None
     if writer:
         writer.writerow(["time", "index", "status", "rms", "valid_echoes"] + [f"BoneToBrace_{r}{c}" for r in range(4) for c in range(4)])
@@ -108,6 +114,7 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
         if on_chunk is not None:
             on_chunk(t, b2b, [STATUSES[int(v)] for v in res.states.status])
         bar.update(len(batch))
+        mark("progress amode-track")
 
     try:
         batch = [first]
@@ -118,10 +125,16 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
                 batch = []
         if batch:
             run(batch)
-    finally:
-        bar.close()
+    except BaseException:
         if csv_file:
             csv_file.close()
+        outputs.__exit__(*sys.exc_info())
+        raise
+    finally:
+        bar.close()
+    if csv_file:
+        csv_file.close()
+    outputs.close()
     idx = np.array(indices)
     counts = Counter(STATUSES[s] for s in status)
     if out_sequence:

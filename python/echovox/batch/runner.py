@@ -7,6 +7,7 @@ while the others finish."""
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import os
@@ -26,6 +27,37 @@ def _record_path(out: Path, task: str, name: str) -> Path:
     return out / f".{name}.{task}.done.json"
 
 
+_SCRATCH = ".partial-"
+
+
+def remove_scratch(out: Path, only_dead: bool = True) -> list[Path]:
+    """Removes the scratch folders that runs left in ``out`` (killed workers, an interrupted
+    batch): those of processes no longer running, or all with ``only_dead=False``."""
+    gone = []
+    for p in out.glob(f".*{_SCRATCH}*"):
+        if not p.is_dir():
+            continue
+        try:
+            pid = int(p.name.split(_SCRATCH, 1)[1].split("-", 1)[0])
+        except ValueError:
+            continue
+        if only_dead and _alive(pid):
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        gone.append(p)
+    return gone
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def run_one(task: str, input_path: str, output_dir: str, options: dict) -> dict:
     """One recording through ``task``: skipped when its outputs and completion record exist,
     else done in a scratch folder and moved into ``output_dir``. Returns its row (input,
@@ -38,7 +70,7 @@ def run_one(task: str, input_path: str, output_dir: str, options: dict) -> dict:
     if record.is_file() and all(o.exists() for o in outputs):
         row = json.loads(record.read_text())
         return row | {"status": "skipped"}
-    scratch = out / f".{name}.{task}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    scratch = out / f".{name}.{task}{_SCRATCH}{os.getpid()}-{uuid.uuid4().hex[:8]}"
     scratch.mkdir(parents=True)
     try:
         t0 = time.perf_counter()
@@ -142,6 +174,7 @@ def run(task: str, inputs: "str | os.PathLike | list", output_dir: "str | os.Pat
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"output_dir {out} is a file")
     out.mkdir(parents=True, exist_ok=True)
+    remove_scratch(out)  # what killed runs left
     if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 0):
         raise ValueError(f"workers must be an int >= 0, got {workers!r}")
     rows: dict[int, dict] = {}
@@ -164,6 +197,9 @@ def run(task: str, inputs: "str | os.PathLike | list", output_dir: "str | os.Pat
             used = 0
         else:
             used = _run_dask(task, paths, out, options, scheduler, workers, done)
+    except KeyboardInterrupt:
+        remove_scratch(out, only_dead=scheduler is None)  # this run's own workers are gone
+        raise
     finally:
         bar.close()
     return BatchResult(task=task, rows=[rows[i] for i in range(len(paths))], seconds=time.perf_counter() - start, workers=used)
@@ -176,7 +212,9 @@ def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
     if scheduler is None:
         n = workers or max(1, min(len(paths), os.cpu_count() or 1))
         share = max(1, (os.cpu_count() or 1) // n)
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, env={"RAYON_NUM_THREADS": str(share)})
+        with _workers_ignore_interrupts():
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   env={"RAYON_NUM_THREADS": str(share)})
         client = Client(cluster)
     else:
         client = Client(scheduler, timeout="10s")
@@ -184,6 +222,9 @@ def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
         used = len(client.scheduler_info().get("workers", {}))
         futures = {client.submit(run_one, task, str(p), str(out), options, key=f"{task}-{stem(p)}-{uuid.uuid4().hex[:6]}", pure=False): i
                    for i, p in enumerate(paths)}
+        from .._stages import mark
+
+        mark("progress batch")
         for f in as_completed(futures):
             i = futures[f]
             if f.status == "error":
@@ -192,7 +233,52 @@ def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
             else:
                 done(i, f.result())
         return used
+    except KeyboardInterrupt:
+        _quiet_close(client, cluster, futures if "futures" in locals() else {})
+        raise
     finally:
-        client.close()
-        if cluster is not None:
+        if client.status not in ("closed", "closing"):
+            client.close()
+        if cluster is not None and cluster.status.name not in ("closed", "closing"):
             cluster.close()
+
+
+@contextlib.contextmanager
+def _workers_ignore_interrupts():
+    """SIGINT and SIGTERM blocked while the cluster starts: the threads it starts here (the
+    event loop that spawns the workers) and so the worker processes keep them blocked, so a
+    Ctrl-C in the terminal, which reaches the whole process group, is handled by this process
+    alone (it stops the cluster) and no worker prints a traceback. A signal that comes while
+    the cluster starts is delivered here when it has started."""
+    import signal
+
+    blocked = {signal.SIGINT, signal.SIGTERM}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
+def _quiet_close(client, cluster, futures) -> None:
+    """Stops the cluster after an interrupt, fast and without Dask's warnings and tracebacks
+    (the interrupt is the one thing to report)."""
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+    if cluster is not None:  # our own workers: ended at once (a task in the engine would run on)
+        import psutil
+
+        with contextlib.suppress(BaseException):
+            for child in psutil.Process().children(recursive=True):
+                with contextlib.suppress(psutil.Error):
+                    if "resource_tracker" not in " ".join(child.cmdline()):  # multiprocessing's own: left to end itself
+                        child.kill()
+    with contextlib.suppress(BaseException):
+        client.cancel(list(futures), force=True)
+    with contextlib.suppress(BaseException):
+        client.close(timeout=1)
+    if cluster is not None:
+        with contextlib.suppress(BaseException):
+            cluster.close(timeout=1)

@@ -3,7 +3,7 @@ gripper) and a camera rigidly fixed to it, from motions seen by both."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import combinations
 
 import numpy as np
@@ -14,6 +14,7 @@ from .. import transforms as tf
 from .._checks import ArrayLike
 from .._repr import summarised
 from ._poses import tracker_poses
+from ..verdict import FAILED, WEAK, Verdict, judge
 from .hand_eye_methods import SOLVERS
 
 __all__ = ["HandEyeResult", "hand_eye", "hand_eye_from_poses"]
@@ -21,6 +22,14 @@ __all__ = ["HandEyeResult", "hand_eye", "hand_eye_from_poses"]
 METHODS = ("park_martin",) + tuple(SOLVERS)
 #: the least angle (deg) between the rotation axes of two motions for them to fix X
 PARALLEL_DEG = 2.0
+#: the verdict's thresholds: the motions' RMS rotation (deg) about the second principal axis of
+#: their rotation vectors, below which they turn about (nearly) one axis and X is not
+#: determined (failed) or poorly (weak); the largest motion's rotation (deg) below which the
+#: motions are too small (failed) or small (weak); the mean rotation residual (deg) above which
+#: the pairs disagree (weak)
+MIN_SECOND_AXIS_DEG, GOOD_SECOND_AXIS_DEG = 3.0, 8.0
+MIN_TURN_DEG, GOOD_TURN_DEG = 5.0, 15.0
+WEAK_RESIDUAL_DEG = 1.0
 
 
 @summarised
@@ -39,6 +48,8 @@ class HandEyeResult:
     pairs: np.ndarray | None = None
     method: str = "park_martin"
     refined: bool = True
+    #: ok / weak / failed with its reasons (axes too close to parallel, motions too small)
+    verdict: Verdict | None = field(default=None, kw_only=True)
 
     @property
     def parameters(self) -> dict:
@@ -106,7 +117,33 @@ def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> Hand
     # the refinement (Levenberg-Marquardt, the rotation's angle scaled to a length) and the
     # residuals in the engine
     x, rot_res, trans_res = _core.hand_eye_motions(ra, ta, rb, tb, start, bool(refine))
-    return HandEyeResult(x, rot_res, trans_res, pairs, method, bool(refine))
+    verdict = _verdict(Rotation.from_matrix(a[:, :3, :3]).as_rotvec(), rot_res)
+    return HandEyeResult(x, rot_res, trans_res, pairs, method, bool(refine), verdict=verdict)
+
+
+def _verdict(alpha: np.ndarray, rotation_residuals: np.ndarray) -> Verdict:
+    turn = np.degrees(np.linalg.norm(alpha, axis=1))
+    s = np.degrees(np.linalg.svd(alpha, compute_uv=False)) / np.sqrt(len(alpha))
+    first, second = float(s[0]), float(s[1])
+    largest = float(turn.max())
+    checks = []
+    if second < MIN_SECOND_AXIS_DEG:
+        checks.append((FAILED, f"the motions rotate {first:.1f} deg (RMS) about one axis but {second:.1f} deg about any other: "
+                               f"at least {MIN_SECOND_AXIS_DEG:g} deg (better {GOOD_SECOND_AXIS_DEG:g}) about a second axis is needed"))
+    elif second < GOOD_SECOND_AXIS_DEG:
+        checks.append((WEAK, f"the motions rotate {first:.1f} deg (RMS) about one axis and only {second:.1f} deg about any other "
+                             f"(better {GOOD_SECOND_AXIS_DEG:g})"))
+    if largest < MIN_TURN_DEG:
+        checks.append((FAILED, f"the largest motion rotates {largest:.1f} deg; at least {MIN_TURN_DEG:g} deg (better {GOOD_TURN_DEG:g}) is needed"))
+    elif largest < GOOD_TURN_DEG:
+        checks.append((WEAK, f"the largest motion rotates {largest:.1f} deg (better {GOOD_TURN_DEG:g} or more)"))
+    mean_res = float(np.mean(rotation_residuals)) if len(rotation_residuals) else 0.0
+    if mean_res > WEAK_RESIDUAL_DEG:
+        checks.append((WEAK, f"the pairs disagree by {mean_res:.2f} deg on average (more than {WEAK_RESIDUAL_DEG:g})"))
+    advice = {FAILED: "record stations that turn the marker about different axes, by tens of degrees each",
+              WEAK: "add stations with larger rotations about other axes"}
+    return judge(checks, advice, {"first_axis_deg": first, "second_axis_deg": second, "largest_rotation_deg": largest,
+                                  "mean_rotation_residual_deg": mean_res})
 
 
 def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLike, method: str = "park_martin", refine: bool = True,
@@ -137,7 +174,7 @@ def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLik
             x = None  # degenerate motions: the checks below name them
         else:
             _check_axes(alpha, pairs)
-            return HandEyeResult(x, rot_res, trans_res, pairs, method, bool(refine))
+            return HandEyeResult(x, rot_res, trans_res, pairs, method, bool(refine), verdict=_verdict(alpha, rot_res))
     i, j = pairs[:, 0], pairs[:, 1]
     a = tf.invert(g[j]) @ g[i]
     b = c[j] @ tf.invert(c[i])

@@ -16,7 +16,7 @@ from ..io.plus_config import PlusConfig, read_plus_config
 from ..io.plus_phantom import NWirePhantom
 from ..io.tracked_sequence import TrackedSequence
 from ..repository import TransformRepository
-from .probe import ProbeCalibration
+from .probe import ProbeCalibration, probe_verdict
 from .nwire_geometry import intersections
 from .wire_segmentation import WireSegmentation, segment_wires
 
@@ -219,6 +219,34 @@ def _prepare(sequence, config, points_px, probe_to_reference, segmentation, prog
     return phantom, probe_to_phantom, pts, segmented, middle
 
 
+def _why_unsegmented(sequence: TrackedSequence, config, phantom: NWirePhantom, settings, segmented: np.ndarray) -> str:
+    """What the frames that failed show: the dots and the lines of three found against the
+    phantom definition's wires, and the likely cause."""
+    from .wire_segmentation import _dots, _lines
+
+    if sequence.tracking_only:
+        return ""
+    s = settings if settings is not None else WireSegmentation.from_plus(_config(config).segmentation)
+    failed = np.flatnonzero(~segmented)[:: max(1, int(np.sum(~segmented)) // 12)][:12]
+    dots, lines = [], []
+    for i in failed:
+        d = _dots(np.asarray(sequence.images[i]), s)
+        dots.append(len(d))
+        lines.append(len(_lines(d[:12], s)) if len(d) >= 3 else 0)
+    if not dots:
+        return ""
+    need, have = 3 * phantom.patterns, int(np.median(dots))
+    wires = ", ".join(phantom.wire_names[:need]) if hasattr(phantom, "wire_names") else f"{need} wires"
+    where = config if isinstance(config, (str, os.PathLike)) else getattr(config, "path", None) or "the configuration"
+    if have < need:
+        return (f"; the frames that failed show a median of {have} dots where the phantom definition has {need} wires ({wires}): "
+                "the wires are missing from the images (out of view, too faint for the Segmentation threshold), or the "
+                f"phantom definition in {where} is not the phantom recorded")
+    return (f"; the frames that failed show {have} dots (median) and {int(np.median(lines))} lines of three, but no arrangement "
+            f"that fits the phantom definition's {phantom.patterns} N-wires ({wires}): the phantom definition in {where} "
+            "may not match the recording (check its PhantomDefinition and Segmentation elements)")
+
+
 def nwire(sequence: TrackedSequence, config: PathLike | PlusConfig, *, points_px: ArrayLike | None = None,
           probe_to_reference: str = "ProbeToReference", segmentation: WireSegmentation | None = None,
           progress: Callable[[int, int], object] | None = None) -> NWireCalibration:
@@ -238,7 +266,7 @@ def nwire(sequence: TrackedSequence, config: PathLike | PlusConfig, *, points_px
                                                                  progress)
     if segmented.sum() < MIN_FRAMES:
         raise ValueError(f"N-wire calibration needs at least {MIN_FRAMES} frames with the wire pattern found; "
-                         f"{int(segmented.sum())} of {len(sequence)} frames have it")
+                         f"{int(segmented.sum())} of {len(sequence)} frames have it" + _why_unsegmented(sequence, config, phantom, segmentation, segmented))
     uv = pts[segmented][:, 1::3].reshape(-1, 2)
     target = middle[segmented].reshape(-1, 3)
     image_to_probe, kept = _fit(uv, target)
@@ -247,8 +275,10 @@ def nwire(sequence: TrackedSequence, config: PathLike | PlusConfig, *, points_px
     inliers[segmented] = kept.reshape(-1, phantom.patterns)
     used = errors.reprojection_3d[inliers]
     scales = np.linalg.norm(image_to_probe[:3, :2], axis=0)
-    return NWireCalibration(image_to_probe, scales, None, errors.reprojection_3d, float(np.sqrt(np.mean(used**2))),
-                            errors.reprojection_3d_mean, inliers, errors, segmented, pts)
+    rms = float(np.sqrt(np.mean(used**2)))
+    verdict = probe_verdict(rms, int(segmented.sum()), int(len(sequence)), minimum=MIN_FRAMES)
+    return NWireCalibration(image_to_probe, scales, None, errors.reprojection_3d, rms,
+                            errors.reprojection_3d_mean, inliers, errors, segmented, pts, verdict=verdict)
 
 
 def nwire_validate(sequence: TrackedSequence, config: PathLike | PlusConfig, result: ProbeCalibration | ArrayLike, *,

@@ -11,11 +11,23 @@ from .._checks import ArrayLike, as_float_array
 from .._repr import summarised
 from ._poses import tracker_poses
 from .sphere import fit_sphere
+from ..verdict import FAILED, WEAK, Verdict, judge
 
 __all__ = ["PivotResult", "pivot"]
 
 #: the smallest singular value, relative to the largest, of a solvable pivot system
 _RANK_TOLERANCE = 1e-9
+#: the verdict's thresholds: the largest angle between two poses' orientations (deg) below which
+#: the tip is not determined (failed) or poorly (weak); the largest distance between two of the
+#: tool's origins (mm) below which it hardly moved (failed); the RMS tip residual above which
+#: the result is weak, and above which it failed (the tip slipped, or the poses are not of one
+#: rigid tool): the larger of a distance (mm) and a fraction of the tip's distance from the
+#: marker, since a hand-held pointer's scatter grows with its length (scikit-surgery's 395 mm
+#: pointer scatters 3.2 mm RMS on its own recording)
+MIN_ROTATION_DEG, GOOD_ROTATION_DEG = 10.0, 20.0
+MIN_PATH_MM = 10.0
+WEAK_RMS_MM, FAILED_RMS_MM = 1.0, 5.0
+WEAK_RMS_FRACTION, FAILED_RMS_FRACTION = 0.01, 0.015
 
 
 @summarised
@@ -25,7 +37,9 @@ class PivotResult:
     root mean square distance of the tip positions ``ToolToTracker @ tip`` from the pivot over
     the inliers (scikit-surgery's residual is this divided by the square root of 3); those
     distances for every pose (``residuals``, (N,)); ``inliers`` (N,) bool; ``condition`` the
-    condition number of the least-squares system (large: too little rotation)."""
+    condition number of the least-squares system (large: too little rotation); ``verdict`` ok /
+    weak / failed with its reasons (too little rotation about the tip, a tool that hardly
+    moved, a large residual)."""
 
     tip: np.ndarray
     pivot: np.ndarray
@@ -33,6 +47,8 @@ class PivotResult:
     residuals: np.ndarray
     inliers: np.ndarray
     condition: float
+    #: whether the poses determine the tip (see :func:`pivot_verdict`)
+    verdict: Verdict | None = None
 
 
 def _solve(r: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -96,4 +112,44 @@ def pivot(tool_to_tracker: ArrayLike, method: str = "algebraic", ransac_threshol
         inliers = best
     tip, piv, condition = _fit(r[inliers], t[inliers], method)
     residuals = np.linalg.norm(np.einsum("nij,j->ni", r, tip) + t - piv, axis=1)
-    return PivotResult(tip, piv, float(np.sqrt(np.mean(residuals[inliers] ** 2))), residuals, inliers, condition)
+    rms = float(np.sqrt(np.mean(residuals[inliers] ** 2)))
+    return PivotResult(tip, piv, rms, residuals, inliers, condition, pivot_verdict(r[inliers], t[inliers], rms, float(np.linalg.norm(tip))))
+
+
+def _largest_angle_deg(r: np.ndarray) -> float:
+    """The largest angle between two of the rotations ``r`` (N, 3, 3), over at most 400 of them."""
+    pick = r[np.linspace(0, len(r) - 1, min(len(r), 400)).astype(int)]
+    cos = (np.einsum("aij,bij->ab", pick, pick) - 1) / 2
+    return float(np.degrees(np.arccos(np.clip(cos.min(), -1, 1))))
+
+
+def _largest_distance(t: np.ndarray) -> float:
+    pick = t[np.linspace(0, len(t) - 1, min(len(t), 400)).astype(int)]
+    return float(np.sqrt(((pick[:, None] - pick[None]) ** 2).sum(-1).max()))
+
+
+def pivot_verdict(r: np.ndarray, t: np.ndarray, rms: float, tip_length: float = 0.0) -> Verdict:
+    """How far poses (rotations ``r``, origins ``t``) with this residual determine a pivot tip
+    ``tip_length`` mm from the marker: failed below :data:`MIN_ROTATION_DEG` of rotation,
+    :data:`MIN_PATH_MM` of travel or above the failed residual; weak below
+    :data:`GOOD_ROTATION_DEG` or above the weak residual (see the thresholds above)."""
+    angle, path = _largest_angle_deg(r), _largest_distance(t)
+    weak_rms = max(WEAK_RMS_MM, WEAK_RMS_FRACTION * tip_length)
+    failed_rms = max(FAILED_RMS_MM, FAILED_RMS_FRACTION * tip_length)
+    checks = []
+    if angle < MIN_ROTATION_DEG:
+        checks.append((FAILED, f"the tool rotates {angle:.1f} deg about its tip; at least {MIN_ROTATION_DEG:g} deg "
+                               f"(better {GOOD_ROTATION_DEG:g}) in two directions is needed"))
+    elif angle < GOOD_ROTATION_DEG:
+        checks.append((WEAK, f"the tool rotates {angle:.1f} deg about its tip; {GOOD_ROTATION_DEG:g} deg or more fixes the tip well"))
+    if path < MIN_PATH_MM:
+        checks.append((FAILED, f"the tool's origin moves {path:.1f} mm in all; a pivoting tool moves tens of mm "
+                               f"(at least {MIN_PATH_MM:g}): this does not look like a pivot recording"))
+    if rms > failed_rms:
+        checks.append((FAILED, f"the tip positions scatter {rms:.2f} mm RMS about the pivot (more than {failed_rms:.3g} mm): "
+                               "the tip slipped or the poses are not of one rigid tool"))
+    elif rms > weak_rms:
+        checks.append((WEAK, f"the tip positions scatter {rms:.2f} mm RMS about the pivot (more than {weak_rms:.3g} mm)"))
+    advice = {FAILED: "record again, pivoting the tool at least 20 degrees each way in two directions with the tip kept in the divot",
+              WEAK: "check the result, or record again with more rotation and the tip kept still"}
+    return judge(checks, advice, {"rotation_deg": angle, "path_mm": path, "rms_mm": rms})

@@ -3,7 +3,7 @@ ultrasound probe, from images of a phantom whose geometry fixes points in the tr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -13,6 +13,7 @@ from .. import transforms as tf
 from .._checks import ArrayLike, as_float_array, as_positive
 from .._repr import summarised
 from ._poses import tracker_poses
+from ..verdict import FAILED, WEAK, Verdict, judge
 
 __all__ = ["ProbeCalibration", "crosswire", "single_point"]
 
@@ -26,7 +27,8 @@ class ProbeCalibration:
     where the method has one; ``residuals`` (N,) each frame's 3D distance (mm) between where the
     calibration puts its image point and where the phantom says it is; ``rms`` their root mean
     square and ``reprojection_3d_mean`` their mean over the inliers (PLUS reports the mean);
-    ``inliers`` (N,) bool, the frames the fit used."""
+    ``inliers`` (N,) bool, the frames the fit used; ``verdict`` ok / weak / failed with its
+    reasons (see :data:`WEAK_RMS_MM`)."""
 
     image_to_probe: np.ndarray
     scales: np.ndarray
@@ -35,6 +37,7 @@ class ProbeCalibration:
     rms: float
     reprojection_3d_mean: float
     inliers: np.ndarray
+    verdict: Verdict | None = field(default=None, kw_only=True)
 
     @property
     def fre(self) -> float:
@@ -46,6 +49,33 @@ class ProbeCalibration:
         (``echovox reconstruct`` and PLUS read it)."""
         matrix = " ".join(f"{v:.9g}" for v in self.image_to_probe.reshape(-1))
         return f'<Transform From="Image" To="Probe" Matrix="{matrix}" Error="{self.reprojection_3d_mean:.6g}" />'
+
+
+#: the verdict's thresholds: the RMS 3D residual (mm) above which a probe calibration is weak,
+#: and above which it failed; for point targets, the largest angle between two of the probe's
+#: orientations (deg) below which the scales and the target are not determined (failed)
+WEAK_RMS_MM, FAILED_RMS_MM = 2.0, 5.0
+MIN_TILT_DEG = 10.0
+
+
+def probe_verdict(rms: float, used: int, total: int, tilt_deg: float | None = None, minimum: int = 6) -> Verdict:
+    """The verdict of a probe calibration from its RMS residual, the frames it used out of
+    those given and (point targets) how far the probe's orientation varied."""
+    checks = []
+    if tilt_deg is not None and tilt_deg < MIN_TILT_DEG:
+        checks.append((FAILED, f"the probe's orientation varies {tilt_deg:.1f} deg over the frames; at least {MIN_TILT_DEG:g} deg "
+                               "in several directions is needed to separate the scales from the target"))
+    if rms > FAILED_RMS_MM:
+        checks.append((FAILED, f"the residuals are {rms:.2f} mm RMS (more than {FAILED_RMS_MM:g} mm)"))
+    elif rms > WEAK_RMS_MM:
+        checks.append((WEAK, f"the residuals are {rms:.2f} mm RMS (more than {WEAK_RMS_MM:g} mm)"))
+    if used < max(minimum, total // 2):
+        checks.append((WEAK, f"only {used} of {total} frames were used"))
+    advice = {FAILED: "record again with the target in view while the probe is tilted and turned in several directions, "
+                      "and check the points or the phantom definition",
+              WEAK: "check the frames with the largest residuals (the report lists them)"}
+    return judge(checks, advice, {"rms_mm": rms, "frames_used": used, "frames": total}
+                 | ({"tilt_deg": tilt_deg} if tilt_deg is not None else {}))
 
 
 def _pixels(points_px: ArrayLike, n: int) -> np.ndarray:
@@ -140,5 +170,9 @@ def _point_target(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_thr
         inliers = keep
     itp = _image_to_probe(x)
     used = residuals[inliers]
-    return ProbeCalibration(itp, np.abs(x[6:8]).copy(), x[8:11].copy(), residuals, float(np.sqrt(np.mean(used**2))),
-                            float(used.mean()), inliers)
+    rms = float(np.sqrt(np.mean(used**2)))
+    from .pivot import _largest_angle_deg
+
+    verdict = probe_verdict(rms, int(inliers.sum()), len(m), _largest_angle_deg(m[inliers, :3, :3]))
+    return ProbeCalibration(itp, np.abs(x[6:8]).copy(), x[8:11].copy(), residuals, rms, float(used.mean()), inliers,
+                            verdict=verdict)

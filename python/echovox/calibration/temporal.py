@@ -14,6 +14,7 @@ from .._checks import as_positive
 from .._repr import summarised
 from ..io.tracked_sequence import TrackedSequence
 from ..repository import TransformRepository
+from ..verdict import FAILED, WEAK, Verdict, judge
 
 __all__ = ["TemporalCalibration", "find_line", "temporal"]
 
@@ -22,6 +23,13 @@ MIN_SCANLINES = 5  # fewer valid scan lines: no line in the frame
 PEAK_FRACTION = 0.5  # a scan line's echo: the samples above half its peak
 MIN_TRACKER_SWING_MM = 8.0  # PLUS's minimum peak-to-peak motion
 MIN_VIDEO_SWING_PX = 30.0
+#: the verdict's thresholds: a lag within this many video frames of the search's limit is not
+#: a minimum the search found (failed); fewer samples than this on either stream (failed); the
+#: RMS difference of the aligned normalised signals (1 = the signals' own spread) above which
+#: the fit is weak, and above which the two streams do not show one motion (failed)
+EDGE_FRAMES = 3
+MIN_SAMPLES = 20
+WEAK_FIT, FAILED_FIT = 0.35, 0.7
 
 
 @summarised
@@ -51,6 +59,8 @@ class TemporalCalibration:
     video_signal: np.ndarray
     lines: np.ndarray
     inverted: bool
+    #: whether the streams determine the lag (see :func:`temporal`)
+    verdict: Verdict | None = None
 
 
 def _scanline_peak(profile: np.ndarray) -> float | None:
@@ -239,5 +249,27 @@ def temporal(tracker_sequence: TrackedSequence, video_sequence: TrackedSequence,
     lag, _, lags, metric, inverted = best
     signal = -ts if inverted else ts
     _, scale, d = _metric(lag, tt, signal, vt, vs)
+    verdict = _verdict(lag, max_lag, step, len(tt), len(vt), float(np.sqrt(np.mean(d * d))))
     return TemporalCalibration(lag, float(np.sqrt(np.mean(d * d)) * scale), float(np.abs(d).max() * scale), lags, metric, tt,
-                               signal, vt, vs, lines, inverted)
+                               signal, vt, vs, lines, inverted, verdict)
+
+
+def _verdict(lag: float, max_lag: float, step: float, tracker_samples: int, video_samples: int, fit: float) -> Verdict:
+    checks = []
+    edge = max_lag - abs(lag)
+    if edge <= EDGE_FRAMES * step:
+        checks.append((FAILED, f"the lag {lag:+.4f} s is at the limit of the search (+-{max_lag:g} s, {edge / step:.1f} video frames "
+                               "from it): no minimum was found inside it"))
+    if min(tracker_samples, video_samples) < MIN_SAMPLES:
+        checks.append((FAILED, f"{tracker_samples} tracker samples and {video_samples} video samples were compared; at least "
+                               f"{MIN_SAMPLES} of each are needed"))
+    if fit > FAILED_FIT:
+        checks.append((FAILED, f"the aligned signals differ by {fit:.2f} of their spread (RMS; more than {FAILED_FIT:g}): "
+                               "the two recordings do not show the same motion"))
+    elif fit > WEAK_FIT:
+        checks.append((WEAK, f"the aligned signals differ by {fit:.2f} of their spread (RMS; more than {WEAK_FIT:g})"))
+    advice = {FAILED: "check that the files are the tracker and the video of one recording of the probe moved up and down "
+                      "over the reflector, several times; give a larger --max-lag if the lag can be larger",
+              WEAK: "check the signals' plot, or record again with slower, larger up-and-down motion"}
+    return judge(checks, advice, {"lag_s": lag, "edge_frames": edge / step, "tracker_samples": tracker_samples,
+                                  "video_samples": video_samples, "fit": fit})

@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import sys
 
-from . import amode_track, batch, calibrate, demo, evaluate, info, live, receive, reconstruct, replay, track
-from ._common import BAD_INPUT, FAILED, CliError, Parser, quiet_opencv
+from . import amode_track, batch, calibrate, demo, evaluate, info, live, receive, reconstruct, recover, replay, track
+from ._common import BAD_INPUT, FAILED, CliError, Parser, quiet_opencv, reset_claims
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: The subcommands, by name.
 COMMANDS = {"info": info, "reconstruct": reconstruct, "demo": demo, "amode-track": amode_track, "track": track, "calibrate": calibrate, "evaluate": evaluate,
-            "replay": replay, "receive": receive, "live": live, "batch": batch}
+            "replay": replay, "receive": receive, "live": live, "batch": batch, "recover": recover}
 
 
 def build_parser() -> Parser:
@@ -50,14 +50,24 @@ def _status(exc: BaseException) -> int:
 
 def main(argv: "list[str] | None" = None) -> int:
     """Runs ``echovox`` with ``argv`` (default: the process's arguments); returns the exit status."""
+    from ..interrupt import Terminated, handle_termination
+
     quiet_opencv()
+    handle_termination()
     parser = build_parser()
     args = parser.parse_args(argv)
     prog = " ".join(["echovox", args.command] + ([args.procedure] if getattr(args, "procedure", None) else []))
+    reset_claims()
+    from .._stages import mark
+
+    mark("start")
     try:
         return COMMANDS[args.command].run(args)
+    except Terminated:
+        print(f"{prog}: terminated (SIGTERM); outputs not finished were not written", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted; outputs not finished were not written", file=sys.stderr)
         return 130
     except Exception as exc:  # the boundary: whatever went wrong, one line and a status
         print(f"{prog}: error: {_message(exc)}", file=sys.stderr)

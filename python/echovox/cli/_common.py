@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .._progress import ProgressBar  # noqa: F401  (the commands' bar)
+
 #: Exit status for bad usage or bad input (a missing or malformed file, a bad number).
 BAD_INPUT = 2
 #: Exit status for a failure while running (a camera that stops, a disk that fills up).
@@ -92,32 +94,95 @@ def finite_float(text: str) -> float:
     return value
 
 
+#: The files this run of a command reads and writes, so that one output never names another
+#: output or an input (cleared by :func:`main` before each command).
+_CLAIMED: dict = {"inputs": {}, "outputs": {}}
+
+
+def reset_claims() -> None:
+    """Forgets the inputs and outputs named so far (a new command starts)."""
+    _CLAIMED["inputs"].clear()
+    _CLAIMED["outputs"].clear()
+
+
+def _key(p: Path) -> str:
+    return os.path.normcase(os.path.realpath(p))
+
+
 def input_file(path, what: str) -> Path:
     """``path`` as an existing file, else a CliError naming ``what`` it should have been."""
     p = Path(path)
     if p.is_dir():
         raise CliError(f"{what} {p} is a folder, not a file")
     if not p.is_file():
+        if Path(str(p) + ".journal.csv").is_file():
+            raise CliError(f"{what} {p} does not exist, but an unfinished recording of it does: "
+                           f"`echovox recover {p}` writes it from its working files")
         raise CliError(f"{what} {p} does not exist")
+    if p.stat().st_size == 0:
+        raise CliError(f"{what} {p} is an empty file")
+    key = _key(p)
+    if key in _CLAIMED["outputs"]:
+        raise CliError(f"{what} {p} is also the output {_CLAIMED['outputs'][key]}: write the output to another file")
+    _CLAIMED["inputs"].setdefault(key, what)
     return p
 
 
+def _probe_writable(folder: Path, what: str) -> None:
+    """Creates and removes a file in ``folder``: the one check that holds for /proc, read-only
+    mounts and permissions alike."""
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(dir=folder, prefix=".echovox-probe-")
+    except OSError as exc:
+        raise CliError(f"{what}: cannot write in the folder {folder} ({exc.strerror or exc})") from None
+    os.close(fd)
+    os.remove(name)
+
+
+def claim_output(p: Path, what: str) -> None:
+    """Records ``p`` as ``what``'s output; refuses a file another output or an input names."""
+    key = _key(p)
+    other = _CLAIMED["outputs"].get(key)
+    if other is not None and other != what:
+        raise CliError(f"{other} and {what} both name {p}: give each output its own file")
+    if key in _CLAIMED["inputs"]:
+        raise CliError(f"{what} {p} is also the input {_CLAIMED['inputs'][key]}: write the output to another file")
+    _CLAIMED["outputs"][key] = what
+
+
 def output_file(path, what: str, suffixes: tuple[str, ...]) -> Path:
-    """Checks, before any work, that ``path`` has one of ``suffixes`` and that its folder exists
-    or can be made (the folder itself is made only when the output is written)."""
+    """Checks, before any work, that ``path`` has one of ``suffixes``, is not a folder, names no
+    other output or input of the command, and that its folder exists and can be written in.
+    An output file's folder is never made: a missing one is refused (a mistyped path fails at
+    once, before the work)."""
     p = Path(path)
     name = p.name.lower()
     if not any(name.endswith(s) for s in suffixes):
         raise CliError(f"{what} {p}: unsupported file type (use {', '.join(suffixes)})")
     if p.is_dir():
         raise CliError(f"{what} {p} is a folder; give a file name")
-    writable_folder(p.parent, what)
+    folder = p.parent
+    if not folder.exists():
+        raise CliError(f"{what} {p}: the folder {folder} does not exist (make it first)")
+    if not folder.is_dir():
+        raise CliError(f"{what} {p}: {folder} is a file, not a folder")
+    _probe_writable(folder, what)
+    if Path(str(p) + ".journal.csv").is_file():
+        raise CliError(f"{what} {p}: an unfinished recording of that name is there (its working files beside it); "
+                       f"`echovox recover {p}` writes it, or remove {p.name}.journal.csv and {p.name}.frames.z")
+    claim_output(p, what)
+    if name.endswith(".mhd"):  # its pixels go to a file of their own beside it
+        for data in (p.with_suffix(".raw"), p.with_suffix(".zraw")):
+            claim_output(data, what)
     return p
 
 
-def writable_folder(folder, what: str) -> Path:
-    """Checks that ``folder`` exists as a writable folder or can be made: its nearest existing
-    ancestor must be a writable folder."""
+def writable_folder(folder, what: str, make: bool = True) -> Path:
+    """An output folder (``--output-dir``): made, with its parents, when missing (here, before
+    any work, or by the caller when ``make`` is False); refused when it or an ancestor is a file
+    or it cannot be written in."""
     folder = Path(folder)
     probe = folder
     while not probe.exists():
@@ -126,8 +191,13 @@ def writable_folder(folder, what: str) -> Path:
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
         raise CliError(f"{what}: cannot make the folder {folder}: {probe} is a file")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise CliError(f"{what}: the folder {probe} is not writable")
+    _probe_writable(probe, what)
+    if make:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CliError(f"{what}: cannot make the folder {folder} ({exc.strerror or exc})") from None
+    claim_output(folder, what)
     return folder
 
 
@@ -135,41 +205,27 @@ def write_json(path: Path, doc: dict) -> None:
     """Writes a JSON report, making its folder, and says so."""
     import json
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=1))
+    from ..io.atomic import write_text
+
+    write_text(path, json.dumps(doc, indent=1))
     print(f"wrote {path}")
+
+
+def print_verdict(verdict) -> None:
+    """Prints a calibration's verdict line (ok, or weak with its reasons) to stdout."""
+    if verdict is not None and not verdict.failed:
+        print(verdict.line())
+
+
+def fail_on_verdict(verdict, what: str) -> None:
+    """Ends the command with exit status 1, the reasons and the advice, when ``verdict`` failed."""
+    if verdict is not None and verdict.failed:
+        raise CliError(f"{what} failed: " + "; ".join(verdict.reasons) + (f"; {verdict.advice}" if verdict.advice else ""), FAILED)
 
 
 def matrix_text(m) -> str:
     """A 4x4 matrix as four aligned lines."""
     return "\n".join("  " + " ".join(f"{v:12.6f}" for v in row) for row in m)
-
-
-class ProgressBar:
-    """A progress callback ``(done, total)`` whose bar appears with the first progress (so an
-    error found before the work starts stays one line); a context manager that closes it."""
-
-    def __init__(self, desc: str, unit: str = "frame", quiet: bool = False):
-        self.desc, self.unit, self.quiet, self.bar = desc, unit, quiet, None
-
-    def __call__(self, done: int, total: int) -> None:
-        if self.quiet:
-            return
-        if self.bar is None:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, desc=self.desc, unit=self.unit)
-        self.bar.total = total
-        self.bar.update(done - self.bar.n)
-
-    def __enter__(self) -> "ProgressBar":
-        return self
-
-    def __exit__(self, kind, value, traceback) -> None:
-        if self.bar is not None:
-            if kind is not None:  # the error's one line follows: the bar clears itself
-                self.bar.leave = False
-            self.bar.close()
 
 
 def read_pose(path) -> np.ndarray:

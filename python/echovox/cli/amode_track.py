@@ -63,6 +63,7 @@ def run(args: "argparse.Namespace") -> int:
     from .. import amode
     from ..registration import STATUSES, SurfaceModel
 
+    out = writable_folder(args.output_dir, "--output-dir", make=False)  # outputs first: a bad one fails at once
     recording = Path(args.recording)
     if not recording.exists():
         raise CliError(f"the recording {recording} does not exist")
@@ -71,13 +72,11 @@ def run(args: "argparse.Namespace") -> int:
         input_file(args.geometry, "the geometry file")
     input_file(args.mesh, "the mesh")
     init = read_pose(args.init)
-    out = writable_folder(args.output_dir, "--output-dir")
-    if out.exists() and not out.is_dir():
-        raise CliError(f"--output-dir {out} is a file")
     brace = amode.read_brace(args.brace, geometry=args.geometry)
     model = SurfaceModel.from_file(args.mesh)
     if not 0.0 <= args.relative < 1.0:
         raise CliError(f"--relative must be a fraction in [0, 1), got {args.relative}")
+    out.mkdir(parents=True, exist_ok=True)
     det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method=args.method, windows=brace.windows, envelope=args.envelope,
                              threshold=args.threshold, offset=args.offset, relative=args.relative, history=args.history)
     read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 
+from ..io.atomic import write_text
 from ._common import FAILED, CliError, add_command, finite_float, input_file, writable_folder
 
 
@@ -36,11 +38,17 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+#: the batch tasks' option names and the flags that give them
+_FLAGS = {"config": "--config-file", "image_to_reference": "--image-to-reference-transform", "brace": "--brace",
+          "geometry": "--geometry", "mesh": "--mesh", "init": "--init-bone-to-brace", "offset": "--offset", "camera": "--camera",
+          "rigs": "--rig", "transform": "--transform", "method": "--method"}
+
+
 def run(args: "argparse.Namespace") -> int:
     """Runs the batch; returns 0 when every recording succeeded, 1 otherwise."""
     from ..batch import run as run_batch
+    from ..batch.tasks import TASKS
 
-    out = writable_folder(args.output_dir, "--output-dir")
     options = {
         "reconstruct": lambda: {"config": args.config_file and str(input_file(args.config_file, "the config file")),
                                 "image_to_reference": args.image_to_reference_transform},
@@ -48,6 +56,14 @@ def run(args: "argparse.Namespace") -> int:
         "track": lambda: {"camera": args.camera, "rigs": args.rig},
         "calibrate": lambda: {"transform": args.transform, "method": args.method},
     }[args.task]()
+    try:  # the task's options, named by their flags, before anything is made
+        TASKS[args.task].check(options)
+    except (ValueError, FileNotFoundError) as exc:
+        message = str(exc)
+        for key, flag in _FLAGS.items():
+            message = re.sub(rf"(?<![-\w]){key}\b", flag, message)
+        raise CliError(message.replace("the task needs", f"batch {args.task} needs")) from None
+    out = writable_folder(args.output_dir, "--output-dir")
     inputs = args.inputs[0] if len(args.inputs) == 1 and any(c in args.inputs[0] for c in "*?[") else args.inputs
     if args.workers is not None and args.workers < 0:
         raise CliError(f"--workers must be >= 0, got {args.workers}")
@@ -57,6 +73,6 @@ def run(args: "argparse.Namespace") -> int:
     where = f"{result.workers} Dask workers" if result.workers else "this process"
     print(f"batch {args.task}: {len(result.rows)} recordings in {result.seconds:.1f} s on {where}: "
           + ", ".join(f"{n} {s}" for s, n in counts.items() if n))
-    (out / f"batch-{args.task}.json").write_text(json.dumps({"task": args.task, "seconds": result.seconds, "workers": result.workers,
+    write_text(out / f"batch-{args.task}.json", json.dumps({"task": args.task, "seconds": result.seconds, "workers": result.workers,
                                                              "rows": result.rows}, indent=2, default=str) + "\n")
     return FAILED if result.failed else 0

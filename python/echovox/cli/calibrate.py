@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from . import calibrate_extrinsics, calibrate_hand_eye, calibrate_probe, calibrate_temporal
-from ._common import CliError, Parser, add_command, finite_float, input_file, output_file
+from ._common import CliError, Parser, add_command, fail_on_verdict, finite_float, input_file, output_file, print_verdict, write_json
 
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
@@ -71,12 +71,17 @@ def _pivot(args: "argparse.Namespace") -> int:
     res = result.residuals[result.inliers]
     print(f"{path}: {name} in {len(frames)} of {len(seq)} frames ({len(seq) - len(frames)} invalid left out"
           + (f", {len(outliers)} beyond {args.ransac:g} mm left out" if args.ransac is not None else "") + ")")
+    if result.verdict.failed:
+        if report is not None:
+            write_json(report, {"procedure": "pivot", "inputs": {"sequence": str(path), "transform": name, "frames": len(seq)},
+                                "verdict": result.verdict.as_dict()})
+        fail_on_verdict(result.verdict, f"the pivot calibration from {name}")
     print(f"tip in the marker frame: ({', '.join(f'{v:.3f}' for v in result.tip)}) mm")
     print(f"pivot in the tracker frame: ({', '.join(f'{v:.3f}' for v in result.pivot)}) mm")
     print(f"tip positions about the pivot: RMS {result.rms:.3f} mm, median {np.median(res):.3f}, max {res.max():.3f} "
           f"(condition number {result.condition:.3g})")
+    print_verdict(result.verdict)
     if report is not None:
-        report.parent.mkdir(parents=True, exist_ok=True)
         doc = {
             "procedure": "pivot",
             "inputs": {"sequence": str(path), "transform": name, "frames": len(seq), "method": args.method, "ransac_mm": args.ransac},
@@ -86,9 +91,9 @@ def _pivot(args: "argparse.Namespace") -> int:
                              "per_frame": {str(int(f)): float(r) for f, r in zip(frames, result.residuals)}},
             "left_out": {"invalid_transform": np.flatnonzero(~valid).tolist(),
                          "beyond_ransac_threshold": outliers.tolist()},
+            "verdict": result.verdict.as_dict(),
         }
-        report.write_text(json.dumps(doc, indent=1))
-        print(f"wrote {report}")
+        write_json(report, doc)
     return 0
 
 

@@ -7,7 +7,7 @@ import argparse
 
 import numpy as np
 
-from ._common import CliError, input_file, matrix_text, output_file, write_json
+from ._common import CliError, fail_on_verdict, input_file, matrix_text, output_file, print_verdict, write_json
 
 
 def add(procedures) -> None:
@@ -68,11 +68,15 @@ def run(args: "argparse.Namespace") -> int:
     g, c, frames, source, invalid = _poses(args)
     r = hand_eye_from_poses(g, c, method=args.method, refine=not args.no_refine, setup=args.setup)
     what = "CameraToMarker (cam2gripper)" if args.setup == "eye_in_hand" else "CameraToTracker (cam2base)"
+    if r.verdict.failed and report is not None:
+        write_json(report, {"procedure": "hand-eye", "inputs": {"source": source, "poses": len(frames)}, "verdict": r.verdict.as_dict()})
+    fail_on_verdict(r.verdict, "the hand-eye calibration")
     print(f"{source}: {len(frames)} poses" + (f" ({len(invalid)} frames with an invalid pose left out)" if invalid else "")
           + f", {len(r.pairs)} motion pairs; {args.method}" + ("" if args.no_refine else " + joint refinement"))
     print(f"{what}:")
     print(matrix_text(r.transform))
     print(r.table())
+    print_verdict(r.verdict)
     if report is not None:
         write_json(report, {"procedure": "hand-eye", "inputs": {"source": source, "poses": len(frames), "frames": frames.tolist(),
                                                                  "method": args.method, "refine": not args.no_refine,
@@ -81,5 +85,6 @@ def run(args: "argparse.Namespace") -> int:
                             "left_out": {"invalid_pose": invalid},
                             "residuals": {"pairs": [[int(frames[i]), int(frames[j])] for i, j in r.pairs],
                                           "rotation_deg": r.rotation_residuals.tolist(),
-                                          "translation": r.translation_residuals.tolist()}})
+                                          "translation": r.translation_residuals.tolist()},
+                            "verdict": r.verdict.as_dict()})
     return 0

@@ -8,7 +8,7 @@ import argparse
 
 import numpy as np
 
-from ._common import CliError, ProgressBar, finite_float, input_file, matrix_text, output_file, write_json
+from ._common import CliError, ProgressBar, fail_on_verdict, finite_float, input_file, matrix_text, output_file, print_verdict, write_json
 
 
 def add(procedures) -> None:
@@ -117,15 +117,21 @@ def run(args: "argparse.Namespace") -> int:
     args.method = method
     seq = io.read_sequence(path)
     r, doc = _nwire(args, seq, path) if method == "nwire" else _point(args, seq, path)
+    if r.verdict.failed:
+        if report is not None:
+            write_json(report, {"procedure": "probe", "sequence": str(path), "verdict": r.verdict.as_dict()})
+        fail_on_verdict(r.verdict, f"the {method} probe calibration")
     print("ImageToProbe (pixels to mm):")
     print(matrix_text(r.image_to_probe))
     print(f"pixel size: {r.scales[0]:.5f} x {r.scales[1]:.5f} mm")
     print(r.to_plus_config())
+    print_verdict(r.verdict)
     if report is not None:
         write_json(report, {"procedure": "probe", "sequence": str(path), "image_to_probe": r.image_to_probe.tolist(),
-                            "scales_mm_per_px": r.scales.tolist(), **doc})
+                            "scales_mm_per_px": r.scales.tolist(), **doc, "verdict": r.verdict.as_dict()})
     if snippet is not None:
-        snippet.parent.mkdir(parents=True, exist_ok=True)
-        snippet.write_text(r.to_plus_config() + "\n")
+        from ..io.atomic import write_text
+
+        write_text(snippet, r.to_plus_config() + "\n")
         print(f"wrote {snippet}")
     return 0

@@ -7,7 +7,7 @@ import argparse
 
 import numpy as np
 
-from ._common import CliError, ProgressBar, finite_float, input_file, output_file, write_json
+from ._common import CliError, ProgressBar, fail_on_verdict, finite_float, input_file, output_file, print_verdict, write_json
 
 
 def add(procedures) -> None:
@@ -49,15 +49,21 @@ def run(args: "argparse.Namespace") -> int:
     found = int(np.isfinite(r.lines[:, 0]).sum())
     print(f"line found in {found} of {len(video)} video frames; {len(r.tracker_times)} tracker samples"
           + (" (tracker signal mirrored)" if r.inverted else ""))
+    if r.verdict.failed and report is not None:
+        write_json(report, {"procedure": "temporal", "inputs": {"tracker_sequence": str(tpath), "video_sequence": str(vpath)},
+                            "verdict": r.verdict.as_dict()})
+    fail_on_verdict(r.verdict, "the temporal calibration")
     print(f"TrackerLagSec = {r.lag:.4f} s (the tracker stamps the same moment {abs(r.lag) * 1e3:.1f} ms "
           f"{'earlier' if r.lag < 0 else 'later'} than the video)")
     print(f"aligned signals differ by {r.error_mm:.3f} mm RMS, {r.max_error_mm:.3f} mm at most")
+    print_verdict(r.verdict)
     if report is not None:
         write_json(report, {"procedure": "temporal", "inputs": {"tracker_sequence": str(tpath), "video_sequence": str(vpath),
                                                                  "transform": args.transform, "max_lag_s": args.max_lag,
                                                                  "resolution_s": args.resolution, "clip": args.clip},
                             "result": {"tracker_lag_s": r.lag, "error_mm": r.error_mm, "max_error_mm": r.max_error_mm,
                                        "inverted": r.inverted},
+                            "verdict": r.verdict.as_dict(),
                             "video_frames_without_line": np.flatnonzero(~np.isfinite(r.lines[:, 0])).tolist(),
                             "signals": {"tracker_times": r.tracker_times.tolist(), "tracker_mm": r.tracker_signal.tolist(),
                                         "video_times": r.video_times.tolist(), "video_px": r.video_signal.tolist()},

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import add_command, finite_float, positive_int, writable_folder
+from ._common import FAILED, CliError, add_command, finite_float, positive_int, writable_folder
 
 
 def _count(text: str) -> int:
@@ -41,8 +41,6 @@ def run(args: "argparse.Namespace") -> int:
     from ..demo.overview import write_overview
 
     if not args.spacing > 0:
-        from ._common import CliError
-
         raise CliError(f"--spacing must be > 0 mm, got {args.spacing}")
     out = writable_folder(args.output_dir, "--output-dir")
     start = time.perf_counter()
@@ -54,4 +52,33 @@ def run(args: "argparse.Namespace") -> int:
     picture = write_overview(out, results)
     if not args.quiet:
         print(f"wrote {picture}; the demo took {time.perf_counter() - start:.1f} s")
+    broken = _self_check(results)
+    if broken:
+        raise CliError("the demo's self-check failed: " + "; ".join(broken) + " (its outputs are in "
+                       f"{out}; a coarser --spacing or more --frames gives each part data to measure)", FAILED)
     return 0
+
+
+#: each part's figures that must be finite numbers for the demo to pass
+_CHECKED = {"sweep": ("surface_median_mm", "surface_p95_mm"), "amode": ("error_median_mm", "rotation_median_deg"),
+            "tracking": ("position_median_mm",)}
+
+
+def _self_check(results: dict) -> list[str]:
+    """The parts whose error is NaN or missing, named with the figure at fault."""
+    import math
+
+    broken = []
+    for part, keys in _CHECKED.items():
+        if part not in results:
+            continue
+        figures = results[part]
+        if part == "tracking":  # one row of figures per method
+            figures = next((v for v in figures.values() if isinstance(v, dict)), {})
+        for k in keys:
+            v = figures.get(k)
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                what = "missing" if v is None else f"{v}"
+                extra = f" over {figures.get('surface_columns', 0)} columns" if part == "sweep" else ""
+                broken.append(f"the {part} part's {k} is {what}{extra}")
+    return broken

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.atomic import atomic_path
+
 from ._common import CliError, Parser, add_command, finite_float, input_file, matrix_text, output_file, read_pose, write_json
 
 
@@ -100,13 +102,12 @@ def _mesh(args: "argparse.Namespace") -> int:
     print(f"surface distance: mean {result.mean:.4f} mm, RMSE {result.rmse:.4f} mm, Hausdorff {result.hausdorff:.4f} mm "
           f"({len(result.distances_ab)} + {len(result.distances_ba)} vertices)")
     if distances:
-        distances.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(distances, distances_ab=result.distances_ab, distances_ba=result.distances_ba)
+        with atomic_path(distances) as tmp:
+            np.savez(tmp, distances_ab=result.distances_ab, distances_ba=result.distances_ba)
         print(f"wrote {distances}")
     if plot:
         from ..evaluation import plot_distances
 
-        plot.parent.mkdir(parents=True, exist_ok=True)
         plot_distances(plot, result.distances_ab, result.distances_ba, title=f"{Path(args.moving).name} and {Path(args.reference).name}")
         print(f"wrote {plot}")
     if report:
@@ -151,13 +152,12 @@ def _depth(args: "argparse.Namespace") -> int:
     print(f"VBSE {e.vbse:.3f} mm over {e.valid_both} pixels valid in both ({e.valid_measured} measured, {e.valid_rendered} rendered); "
           f"mean {e.mean:.3f} mm, RMSE {e.rmse:.3f} mm, bias {e.bias:+.3f} mm")
     if error_image:
-        error_image.parent.mkdir(parents=True, exist_ok=True)
-        np.save(error_image, e.signed)
+        with atomic_path(error_image) as tmp:
+            np.save(tmp, e.signed)
         print(f"wrote {error_image}")
     if plot:
         from ..evaluation import plot_depth_error
 
-        plot.parent.mkdir(parents=True, exist_ok=True)
         plot_depth_error(plot, e.signed, title=f"{Path(args.depth).name}: VBSE {e.vbse:.2f} mm")
         print(f"wrote {plot}")
     if report:
@@ -192,8 +192,9 @@ def _mass(args: "argparse.Namespace") -> int:
         raise CliError(f"--spacing must be > 0 mm, got {args.spacing}")
     if args.smooth < 0:
         raise CliError(f"--smooth must be >= 0 steps, got {args.smooth}")
+    reference_path = input_file(args.reference_mesh, "--reference-mesh") if args.reference_mesh else None
     image_to_probe = read_pose(args.image_to_probe)
-    reference = io.read_mesh(input_file(args.reference_mesh, "--reference-mesh")) if args.reference_mesh else None
+    reference = io.read_mesh(reference_path) if reference_path else None
     seq = io.read_sequence(path)
     repo = TransformRepository()
     repo.set_from_sequence(seq)
@@ -202,7 +203,6 @@ def _mass(args: "argparse.Namespace") -> int:
     with ProgressBar("segment", quiet=args.quiet) as bar:
         found = mass_mesh(seq.images, i2r, valid, roi=roi, polarity=args.polarity, spacing=args.spacing, compounding=args.compounding,
                           smooth=args.smooth, min_contrast=args.min_contrast, progress=lambda i: bar(i, len(seq.images)))
-    mesh_path.parent.mkdir(parents=True, exist_ok=True)
     io.write_mesh(mesh_path, found.mesh)
     print(f"the mass in {found.frames_with_mass} of {len(seq.images)} frames; its surface: {len(found.mesh.faces)} triangles; wrote {mesh_path}")
     doc = {"sequence": str(path), "frames": len(seq.images), "frames_with_mass": found.frames_with_mass, "mesh": str(mesh_path),

@@ -49,17 +49,21 @@ def _volume_summary(path: Path) -> None:
 
 def run(args: "argparse.Namespace") -> int:
     """Summarises the file (or the built-in sample); returns the exit status."""
-    from .. import io, resample
-    from ..repository import TransformRepository
+    from .. import io
 
     if args.path is None:
         from ..demo.samples import sample_sequence
 
-        folder = writable_folder(args.output_dir, "--output-dir") if args.output_dir else Path(tempfile.mkdtemp(prefix="echovox-"))
-        folder.mkdir(parents=True, exist_ok=True)
-        path = folder / "sample.igs.mha"
-        io.write_sequence(path, sample_sequence())
-        print(f"wrote the built-in sample sequence to {path}")
+        if args.output_dir:
+            folder = writable_folder(args.output_dir, "--output-dir")
+            path = folder / "sample.igs.mha"
+            io.write_sequence(path, sample_sequence())
+            return _sequence_summary(path, args, f"wrote the built-in sample sequence to {path}")
+        with tempfile.TemporaryDirectory(prefix="echovox-") as folder:  # removed when done
+            path = Path(folder) / "sample.igs.mha"
+            io.write_sequence(path, sample_sequence())
+            return _sequence_summary(path, args, "the built-in sample sequence (give --output-dir to keep its file)",
+                                     "the built-in sample")
     else:
         path = input_file(args.path, "the file")
         if io.is_volume_file(path):
@@ -67,8 +71,28 @@ def run(args: "argparse.Namespace") -> int:
                 raise CliError(f"{path} holds a volume, not a tracked sequence: --resample needs a sequence")
             _volume_summary(path)
             return 0
+    return _sequence_summary(path, args)
+
+
+def _sequence_summary(path: Path, args: "argparse.Namespace", banner: str | None = None, label: str | None = None) -> int:
+    """Prints the summary of the sequence at ``path`` (after ``banner``), naming it ``label``
+    in errors (default: its path); returns the exit status."""
+    from .. import io, resample
+    from ..repository import TransformRepository
+
     start = time.perf_counter()
     seq = io.read_sequence(path)
+    where = label or path
+    if args.resample:  # checked before anything is printed
+        if not seq.transforms:
+            raise CliError(f"{where} holds no transforms to resample")
+        name = args.resample if args.resample is not True else next(iter(seq.transforms))
+        if name not in seq.transforms:
+            raise CliError(f"no transform named {name!r} in {where} (it has {', '.join(seq.transforms)})")
+        if np.isfinite(seq.timestamps).sum() < 2:
+            raise CliError(f"{where} has fewer than two timestamped frames: nothing to resample")
+    if banner:
+        print(banner)
     elapsed = time.perf_counter() - start
     print(f"{path} (read in {elapsed * 1000:.1f} ms)")
     print(seq.summary())
@@ -83,14 +107,7 @@ def run(args: "argparse.Namespace") -> int:
             speed = f", mean speed {steps.sum() / span:.1f} mm/s" if span > 0 else ""
             print(f"  {name}: path length {steps.sum():.1f} mm{speed}")
     if args.resample:
-        if not seq.transforms:
-            raise CliError(f"{path} holds no transforms to resample")
-        name = args.resample if args.resample is not True else next(iter(seq.transforms))
-        if name not in seq.transforms:
-            raise CliError(f"no transform named {name!r} in {path} (it has {', '.join(seq.transforms)})")
         keep = np.isfinite(ts)
-        if keep.sum() < 2:
-            raise CliError(f"{path} has fewer than two timestamped frames: nothing to resample")
         query = np.linspace(ts[keep][0], ts[keep][-1], 5 * keep.sum())
         poses, valid = resample.resample_sequence_transform(seq, name, query)
         print(f"  {name} resampled at 5x the frame rate: {valid.sum()}/{len(valid)} valid")

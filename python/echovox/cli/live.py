@@ -64,6 +64,9 @@ def run(args: "argparse.Namespace") -> int:
     from ..tracking import ArucoTracker, Camera, MarkerRig
     from ..volume import VolumeReconstructor
 
+    record = output_file(args.record, "--record", RECORD_SUFFIXES) if args.record else None
+    record_camera = output_file(args.record_camera, "--record-camera", RECORD_SUFFIXES) if args.record_camera else None
+    volume_out = output_file(args.volume_out, "--volume-out", (".nrrd", ".mha", ".mhd")) if args.volume_out else None
     cam = Camera.read(input_file(args.camera, "the camera file"))
     rigs = [MarkerRig.from_json(input_file(r, "the rig file")) for r in args.rig]
     probe = args.probe or rigs[0].name
@@ -73,9 +76,6 @@ def run(args: "argparse.Namespace") -> int:
     dims = np.ceil(np.asarray(args.volume_size) / args.spacing).astype(int) + 1
     if np.prod(dims) > 2e9:
         raise CliError(f"a volume of {dims[0]} x {dims[1]} x {dims[2]} voxels is too large; use larger --spacing")
-    record = output_file(args.record, "--record", RECORD_SUFFIXES) if args.record else None
-    record_camera = output_file(args.record_camera, "--record-camera", RECORD_SUFFIXES) if args.record_camera else None
-    volume_out = output_file(args.volume_out, "--volume-out", (".nrrd", ".mha", ".mhd")) if args.volume_out else None
     if args.video is not None:
         input_file(args.video, "the video")
     rec = VolumeReconstructor(args.spacing, origin=args.volume_origin, dimensions=dims, interpolation="nearest", compounding="mean")
@@ -89,10 +89,8 @@ def run(args: "argparse.Namespace") -> int:
         else:
             ultrasound = CameraSource(args.us_device)
         if record is not None:
-            record.parent.mkdir(parents=True, exist_ok=True)
             recorder = Recorder(record, ["ProbeToReference", "ImageToReference"])
         if record_camera is not None:
-            record_camera.parent.mkdir(parents=True, exist_ok=True)
             camera_recorder = Recorder(record_camera, [rig_pose_name(r.name) for r in rigs])
         pipe = LivePipeline(ArucoTracker(cam, rigs), probe, image_to_probe, rec, reference=args.reference, server=server, recorder=recorder,
                             camera_recorder=camera_recorder, snapshot_every=args.snapshot_every, queue_depth=args.queue_depth)
@@ -118,6 +116,8 @@ def run(args: "argparse.Namespace") -> int:
     if volume_out is not None and rec.frames_inserted:
         io.write_volume(volume_out, rec.volume())
         print(f"wrote {volume_out}")
+    if report.interrupted is not None:
+        raise report.interrupted
     if report.errors:
         raise CliError("; ".join(f"{k}: {v}" for k, v in report.errors.items()), status=1)
     return 0

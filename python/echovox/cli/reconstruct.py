@@ -7,6 +7,7 @@ import argparse
 import time
 
 from ._common import (
+    ProgressBar,
     add_command,
     human_bytes,
     input_file,
@@ -27,7 +28,7 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
                     "--source-seq-file SpinePhantomFreehand.igs.mha --output-volume-file spine.nrrd")
     p.add_argument("--config-file", required=True, help="PLUS XML configuration with a VolumeReconstruction element")
     p.add_argument("--source-seq-file", required=True, help="tracked sequence (.mha, .mhd, .nrrd, .seq.nrrd)")
-    p.add_argument("--output-volume-file", required=True, help="volume to write (.nrrd, .mha, .mhd); its folder is made if needed")
+    p.add_argument("--output-volume-file", required=True, help="volume to write (.nrrd, .mha, .mhd), in a folder that exists")
     p.add_argument("--output-volume-accumulation-file", help="also write the accumulation buffer here")
     p.add_argument("--image-to-reference-transform", help="transform name to use (default: from the config, ImageToReference)")
     p.add_argument("--arithmetic", choices=("config", "plus", "double"), default="config",
@@ -39,8 +40,6 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
 
 def run(args: "argparse.Namespace") -> int:
     """Reconstructs and writes the volume; returns the exit status."""
-    from tqdm import tqdm
-
     from .. import io
     from ..volume import reconstruct
 
@@ -55,15 +54,11 @@ def run(args: "argparse.Namespace") -> int:
     seq = io.read_sequence(source)
     t_read = time.perf_counter() - t0
     plus = None if args.arithmetic == "config" else args.arithmetic == "plus"
-    with tqdm(total=len(seq), desc="inserting frames", unit="frame", disable=args.quiet) as bar:
+    with ProgressBar("inserting frames", quiet=args.quiet) as bar:
         vol = reconstruct(seq, cfg, image_to_reference=args.image_to_reference_transform, plus_compatible=plus,
-                          threads=args.threads, progress=lambda done, total: (setattr(bar, "total", total), bar.update(done - bar.n)),
-                          sequence_path=source, max_bytes=args.max_bytes)
-    t_write = time.perf_counter()
-    for path in (out, acc_out):
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-    io.write_volume(out, vol, accumulation_path=acc_out)
+                          threads=args.threads, progress=bar, sequence_path=source, max_bytes=args.max_bytes)
+        t_write = time.perf_counter()
+        io.write_volume(out, vol, accumulation_path=acc_out, progress=bar)
     end = time.perf_counter()
     i = vol.info
     nx, ny, nz = vol.dimensions

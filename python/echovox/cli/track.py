@@ -41,11 +41,11 @@ def run(args: "argparse.Namespace") -> int:
     from ..stream import CameraSource, Recorder
     from ..tracking import ArucoTracker, Camera, MarkerRig
 
+    record = output_file(args.record, "--record", RECORD_SUFFIXES) if args.record else None
     cam = Camera.read(input_file(args.camera, "the camera file"))
     rigs = [MarkerRig.from_json(input_file(r, "the rig file")) for r in args.rig]
     if len({r.name for r in rigs}) != len(rigs):
         raise CliError(f"the rigs must have different names, got {[r.name for r in rigs]}")
-    record = output_file(args.record, "--record", RECORD_SUFFIXES) if args.record else None
     tracker = ArucoTracker(cam, rigs, refine=args.refine)
     if args.video is not None:
         input_file(args.video, "the video")
@@ -53,7 +53,6 @@ def run(args: "argparse.Namespace") -> int:
     names = {r.name: r.name[:1].upper() + r.name[1:] + "ToCamera" for r in rigs}
     recorder = None
     if record is not None:
-        record.parent.mkdir(parents=True, exist_ok=True)
         recorder = Recorder(record, list(names.values()))
     seen = {r.name: 0 for r in rigs}
     frames, track_seconds = 0, 0.0

@@ -101,7 +101,7 @@ def simulate_sweep(frames: int = 120, seed: int = 7, tracking_noise_mm: float = 
 def surface_error(vol: io.Volume) -> np.ndarray:
     """Per volume column (x, y) with a clear echo: |depth of the brightest voxel - true bone
     depth| in mm."""
-    data = vol.data.astype(np.float32)
+    data = vol.data  # uint8: no float copy of a large volume
     nz, ny, nx = data.shape
     z = vol.origin[2] + vol.spacing[2] * np.arange(nz)
     ys = vol.origin[1] + vol.spacing[1] * np.arange(ny)
@@ -127,6 +127,8 @@ def run_demo(out_dir: PathLike, frames: int = 120, spacing: float = 0.4, threads
     """
     from tqdm import tqdm
 
+    from .._progress import ProgressBar
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     say = (lambda *a: None) if quiet else print
@@ -147,10 +149,11 @@ def run_demo(out_dir: PathLike, frames: int = 120, spacing: float = 0.4, threads
     with tqdm(total=len(seq), desc="reconstruct", unit="frame", disable=quiet, leave=False) as bar:
         used = rec.insert_many(seq.images, i2r, valid, progress=lambda d: bar.update(d - bar.n))
     t1 = time.perf_counter()
-    vol = rec.fill_holes([HoleFilling("stick", stick_length_limit=9, sticks=1)])
-    t2 = time.perf_counter()
-    vol_path = out / "volume.nrrd"
-    io.write_volume(vol_path, vol, accumulation_path=out / "volume_accumulation.nrrd")
+    with ProgressBar("filling holes", quiet=quiet) as bar:
+        vol = rec.fill_holes([HoleFilling("stick", stick_length_limit=9, sticks=1)], progress=bar)
+        t2 = time.perf_counter()
+        vol_path = out / "volume.nrrd"
+        io.write_volume(vol_path, vol, accumulation_path=out / "volume_accumulation.nrrd", progress=bar)
     nz, ny, nx = vol.data.shape
     _slice_png(out / "slice_axial.png", vol.data[:, ny // 2, :])
     _slice_png(out / "slice_sagittal.png", vol.data[:, :, nx // 2])

@@ -38,7 +38,10 @@ def plot_distances(path: PathLike, distances_ab: ArrayLike, distances_ba: ArrayL
     ax.set_title(title)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(os.fspath(path))
+    from ..io.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(os.fspath(tmp))
     plt.close(fig)
 
 
@@ -57,5 +60,8 @@ def plot_depth_error(path: PathLike, signed: ArrayLike, title: str = "measured -
     ax.set_title(title)
     ax.set_axis_off()
     fig.tight_layout()
-    fig.savefig(os.fspath(path))
+    from ..io.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(os.fspath(tmp))
     plt.close(fig)

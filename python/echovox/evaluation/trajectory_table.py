@@ -13,6 +13,7 @@ import numpy as np
 
 from .._checks import PathLike
 from ..tracking.metrics import TrajectoryError
+from ..io.atomic import write_text
 
 __all__ = ["trajectory_table", "write_trajectory_table", "CORNER_NAMES"]
 
@@ -69,7 +70,7 @@ def write_trajectory_table(path: PathLike, error: TrajectoryError, names: "list[
     if ext == ".csv":
         keys = list(rows[0])
         text = ",".join(keys) + "\n" + "".join(",".join(str(r[k]) if k == "point" else f"{r[k]:.6f}" for k in keys) + "\n" for r in rows)
-        p.write_text(text)
+        write_text(p, text)
     else:
-        p.write_text(json.dumps({"rows": rows, "frames": error.frames, "time_offset_s": error.time_offset,
+        write_text(p, json.dumps({"rows": rows, "frames": error.frames, "time_offset_s": error.time_offset,
                                  "registration": np.asarray(error.registration).tolist()}, indent=1))

@@ -75,10 +75,18 @@ def read_payload(path: Path, field: str, source: Path, offset: int, expected: in
     return bytes(out)
 
 
-def compress(data: bytes, codec: str, level: int = 6) -> bytes:
-    if codec == "zlib":
-        return zlib.compress(data, level)
-    if codec == "gzip":
-        c = zlib.compressobj(level, zlib.DEFLATED, zlib.MAX_WBITS | 16)
-        return c.compress(data) + c.flush()
-    raise ValueError(f"unknown codec {codec!r}")
+def compress(data, codec: str, level: int = 6, progress=None) -> bytes:
+    """``data`` (bytes or a C-contiguous array) compressed with ``codec`` ("zlib" or "gzip"), a
+    piece of 4 MiB at a time (zlib releases the GIL; an interrupt ends it between pieces);
+    ``progress(done_bytes, total_bytes)`` after each piece."""
+    if codec not in ("zlib", "gzip"):
+        raise ValueError(f"unknown codec {codec!r}")
+    view = memoryview(data).cast("B")
+    c = zlib.compressobj(level, zlib.DEFLATED, zlib.MAX_WBITS | (16 if codec == "gzip" else 0))
+    parts = []
+    for start in range(0, len(view), _CHUNK):
+        parts.append(c.compress(view[start:start + _CHUNK]))
+        if progress is not None:
+            progress(min(start + _CHUNK, len(view)), len(view))
+    parts.append(c.flush())
+    return b"".join(parts)

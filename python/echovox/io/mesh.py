@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import FormatError
+from .atomic import atomic_path, write_bytes
 from .._repr import summarised
 from .._checks import ArrayLike, PathLike
 
@@ -82,15 +83,13 @@ def write_mesh(path: PathLike, mesh: "Mesh | tuple[ArrayLike, ArrayLike]") -> No
                   f"property double z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
         rows = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])
         rows["n"], rows["i"] = 3, faces
-        with open(path, "wb") as out:
-            out.write(header.encode("ascii") + vertices.astype("<f8").tobytes() + rows.tobytes())
+        write_bytes(path, header.encode("ascii") + vertices.astype("<f8").tobytes() + rows.tobytes())
         return
     if ext == "obj":
-        with open(path, "w") as out:
+        with atomic_path(path) as tmp, open(tmp, "w") as out:
             out.write("# echovox\n")
             np.savetxt(out, vertices, fmt="v %.17g %.17g %.17g")
             np.savetxt(out, faces + 1, fmt="f %d %d %d")
         return
     data = trimesh.Trimesh(vertices, faces.astype(np.int64), process=False).export(file_type="stl")
-    with open(path, "wb") as out:
-        out.write(data)
+    write_bytes(path, data)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ._payload import compress, detached_path, read_payload
+from .atomic import atomic_path
 from .errors import FormatError
 
 # sizes as in MetaIO's metaTypes.h (MET_LONG is 4 bytes there)
@@ -91,6 +92,9 @@ def read_header(path) -> MetaHeader:
         fh = open(path, "rb")
     except OSError as exc:
         raise FormatError(path, None, f"cannot open: {exc.strerror}") from None
+    if os.fstat(fh.fileno()).st_size == 0:
+        fh.close()
+        raise FormatError(path, None, "empty file (0 bytes): nothing was written to it, or it was cut off")
     with fh:
         lineno = 0
         while True:
@@ -147,7 +151,7 @@ def read_pixels(header: MetaHeader, count: int, dtype: np.dtype) -> np.ndarray:
     return np.frombuffer(raw, dtype=dtype).astype(dtype.newbyteorder("="), copy=False)
 
 
-def write(path, fields: list[tuple[str, str]], data: np.ndarray, compressed: bool, stream=None) -> None:
+def write(path, fields: list[tuple[str, str]], data: np.ndarray, compressed: bool, stream=None, progress=None) -> None:
     """Writes ``fields`` (without the data-layout ones, which this adds) and ``data`` (written
     in C order, little endian). ``.mhd`` writes a detached ``.raw`` / ``.zraw`` beside it.
     ``stream``: an object with ``size`` and ``copy_to(file)`` giving the finished zlib stream of
@@ -163,9 +167,11 @@ def write(path, fields: list[tuple[str, str]], data: np.ndarray, compressed: boo
         payload = stream
     else:
         arr = np.ascontiguousarray(data)
-        payload = arr.astype(arr.dtype.newbyteorder("<"), copy=False).tobytes()
-        if compressed and payload:
-            payload = compress(payload, "zlib")
+        payload = np.ascontiguousarray(arr.astype(arr.dtype.newbyteorder("<"), copy=False)).reshape(-1).view(np.uint8)
+        if compressed and payload.size:
+            payload = compress(payload, "zlib", progress=progress)
+        else:
+            payload = payload.tobytes()
     layout = [
         ("BinaryData", "True"),
         ("BinaryDataByteOrderMSB", "False"),
@@ -178,15 +184,11 @@ def write(path, fields: list[tuple[str, str]], data: np.ndarray, compressed: boo
     detached = path.suffix.lower() == ".mhd"
     data_name = path.with_suffix(".zraw" if compressed else ".raw").name if detached else "LOCAL"
     text = "".join(f"{k} = {v}\n" for k, v in head + layout + rest + [("ElementType", DTYPE_TO_MET[key]), ("ElementDataFile", data_name)])
-    tmp = path.with_name(path.name + ".part")
     put = (lambda fh: payload.copy_to(fh)) if stream is not None else (lambda fh: fh.write(payload))
-    with open(tmp, "wb") as fh:
+    if detached:  # the data first: a header never names data that is not there
+        with atomic_path(path.with_name(data_name)) as data_tmp, open(data_tmp, "wb") as fh:
+            put(fh)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write(text.encode("latin-1"))
         if not detached:
             put(fh)
-    if detached:
-        data_tmp = path.with_name(data_name + ".part")
-        with open(data_tmp, "wb") as fh:
-            put(fh)
-        os.replace(data_tmp, path.with_name(data_name))
-    os.replace(tmp, path)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -70,6 +72,9 @@ def read_header(path) -> NrrdHeader:
         fh = open(path, "rb")
     except OSError as exc:
         raise FormatError(path, None, f"cannot open: {exc.strerror}") from None
+    if os.fstat(fh.fileno()).st_size == 0:
+        fh.close()
+        raise FormatError(path, None, "empty file (0 bytes): nothing was written to it, or it was cut off")
     header = NrrdHeader(path)
     with fh:
         magic = fh.readline(64).decode("latin-1").strip()

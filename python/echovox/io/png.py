@@ -112,4 +112,6 @@ def write_png(path: PathLike, image: ArrayLike) -> None:
 
     blob = _SIGNATURE + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16 if sixteen else 8, color, 0, 0, 0))
     blob += chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
-    Path(os.fspath(path)).write_bytes(blob)
+    from .atomic import write_bytes
+
+    write_bytes(path, blob)

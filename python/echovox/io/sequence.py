@@ -26,19 +26,20 @@ def _kind(path: Path) -> str:
 def is_volume_file(path: PathLike) -> bool:
     """Whether ``path`` holds one 3D volume rather than a tracked sequence of 2D frames, from
     its header alone: a MetaImage or NRRD file with three spatial dimensions of more than one
-    slice and no per-frame (``Seq_Frame...``) fields or list axis. Raises FormatError for a
-    malformed header."""
+    slice and no per-frame (``Seq_Frame...``) fields or list axis. PLUS's own reconstructed
+    volumes carry one ``Seq_Frame0000_ImageStatus`` field and nothing else per frame (no
+    timestamp, no transform): they are volumes too. Raises FormatError for a malformed header."""
     from . import metaimage, nrrd_header
 
     path = Path(os.fspath(path))
     if _kind(path) == "mha":
         fields = metaimage.read_header(path).fields
-        if any(k.startswith("Seq_Frame") for k in fields):
+        if any(k.startswith("Seq_Frame") and not k.endswith("_ImageStatus") for k in fields):
             return False
         dims = fields.get("DimSize", "").split()
         return fields.get("NDims", "").strip() == "3" and len(dims) == 3 and dims[2] not in ("0", "1")
     header = nrrd_header.read_header(path)
-    if any(k.startswith("Seq_Frame") for k in header.key_values):
+    if any(k.startswith("Seq_Frame") and not k.endswith("_ImageStatus") for k in header.key_values):
         return False
     kinds = header.fields.get("kinds", "").lower().split()
     sizes = header.fields.get("sizes", "").split()

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -146,9 +145,8 @@ def write(path, seq: TrackedSequence, orientation: str, compress: bool, layout: 
     payload = np.ascontiguousarray(images).astype(images.dtype.newbyteorder("<"), copy=False).tobytes()
     if compress:
         payload = deflate(payload, "gzip")
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "wb") as fh:
+    from .atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write(text.encode("latin-1"))
         fh.write(payload)
-    os.replace(tmp, path)

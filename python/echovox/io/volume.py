@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -160,45 +161,68 @@ def _read_mha(path: Path) -> Volume:
         raise FormatError(path, "TransformMatrix", str(exc)) from None
 
 
-def write_volume(path: PathLike, volume: Volume, accumulation_path: PathLike | None = None, compress: bool = True) -> None:
+def write_volume(path: PathLike, volume: Volume, accumulation_path: PathLike | None = None, compress: bool = True,
+                 progress: Callable[[int, int], object] | None = None) -> None:
     """Writes ``volume`` as NRRD (gzip when ``compress``) or MetaImage (.mha / .mhd). Its
-    accumulation array, if any, goes to ``accumulation_path`` when given (same grid)."""
+    accumulation array, if any, goes to ``accumulation_path`` when given (same grid). Each file
+    is written under a temporary name and moved into place when complete (an interrupt leaves
+    the previous file, or none); ``progress(done, total)`` follows the bytes written (a
+    callback with ``step(name)`` is told which file)."""
+    from .._progress import step
+
     if not isinstance(volume, Volume):
         raise TypeError(f"volume must be a Volume, got {type(volume).__name__}")
     path = Path(os.fspath(path))
     kind = _kind(path)
-    if kind == "nrrd":
-        _write_nrrd(path, volume.data, volume, compress)
-    else:
-        _write_mha(path, volume.data, volume, compress)
     if accumulation_path is not None:
         if volume.accumulation is None:
             raise ValueError("accumulation_path given but the volume has no accumulation array")
+        if Path(os.fspath(accumulation_path)).resolve() == path.resolve():
+            raise ValueError(f"the volume and its accumulation would both be written to {path}")
+    step(progress, f"writing {path.name}", "MiB")
+    scaled = None if progress is None else (lambda done, total: progress(done >> 20, max(total >> 20, 1)))
+    if kind == "nrrd":
+        _write_nrrd(path, volume.data, volume, compress, scaled)
+    else:
+        _write_mha(path, volume.data, volume, compress, scaled)
+    if accumulation_path is not None:
         write_volume(accumulation_path, Volume(volume.accumulation, volume.origin, volume.spacing, volume.direction),
-                     compress=compress)
+                     compress=compress, progress=progress)
 
 
-def _write_nrrd(path: Path, data: np.ndarray, volume: Volume, compress: bool) -> None:
-    import nrrd
+_NRRD_TYPES = {"i1": "int8", "u1": "uint8", "i2": "int16", "u2": "uint16", "i4": "int32", "u4": "uint32", "i8": "int64",
+               "u8": "uint64", "f4": "float", "f8": "double"}
+
+
+def _vector(v) -> str:
+    return "(" + ",".join(format(float(x), ".17g") for x in v) + ")"
+
+
+def _write_nrrd(path: Path, data: np.ndarray, volume: Volume, compress: bool, progress=None) -> None:
+    from ._payload import compress as deflate
+    from .atomic import atomic_path
 
     dirs = (volume.direction * volume.spacing).T  # rows: x, y, z axis vectors
-    header = {
-        "space": "left-posterior-superior",
-        "space origin": volume.origin,
-        "encoding": "gzip" if compress else "raw",
-    }
-    if data.ndim == 4:
-        header["kinds"] = ["vector", "domain", "domain", "domain"]
-        header["space directions"] = np.vstack([np.full(3, np.nan), dirs])
-    else:
-        header["kinds"] = ["domain", "domain", "domain"]
-        header["space directions"] = dirs
-    tmp = path.with_name(path.name + ".part.nrrd")
-    nrrd.write(str(tmp), np.ascontiguousarray(data), header, index_order="C")
-    os.replace(tmp, path)
+    arr = np.ascontiguousarray(data)
+    arr = arr.astype(arr.dtype.newbyteorder("<"), copy=False)
+    key = arr.dtype.str[1:]
+    if key not in _NRRD_TYPES:
+        raise TypeError(f"pixel type {data.dtype} cannot be written to NRRD")
+    sizes = list(arr.shape[::-1])
+    lines = ["NRRD0004", f"type: {_NRRD_TYPES[key]}", f"dimension: {arr.ndim}", "space: left-posterior-superior",
+             "sizes: " + " ".join(str(n) for n in sizes),
+             "space directions: " + ("none " if arr.ndim == 4 else "") + " ".join(_vector(d) for d in dirs),
+             "kinds: " + ("vector " if arr.ndim == 4 else "") + "domain domain domain",
+             "endian: little", f"encoding: {'gzip' if compress else 'raw'}", f"space origin: {_vector(volume.origin)}"]
+    payload = deflate(arr.reshape(-1).view(np.uint8), "gzip", level=1, progress=progress) if compress else arr.reshape(-1).view(np.uint8)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(("\n".join(lines) + "\n\n").encode("ascii"))
+        fh.write(payload)
+    if progress is not None and not compress:
+        progress(arr.nbytes, arr.nbytes)
 
 
-def _write_mha(path: Path, data: np.ndarray, volume: Volume, compress: bool) -> None:
+def _write_mha(path: Path, data: np.ndarray, volume: Volume, compress: bool, progress=None) -> None:
     from .tracked_sequence import fmt_list
 
     nz, ny, nx = data.shape[:3]
@@ -213,4 +237,4 @@ def _write_mha(path: Path, data: np.ndarray, volume: Volume, compress: bool) -> 
     ]
     if data.ndim == 4:
         fields.append(("ElementNumberOfChannels", str(data.shape[3])))
-    metaimage.write(path, fields, data, compress)
+    metaimage.write(path, fields, data, compress, progress=progress)

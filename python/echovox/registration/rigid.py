@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -10,6 +10,14 @@ from .. import _core
 from .._checks import as_float_array, as_weights
 from .._repr import summarised
 from .._checks import ArrayLike
+from ..verdict import FAILED, WEAK, Verdict, judge
+
+#: the verdict's thresholds: the FRE relative to the targets' RMS spread about their centroid
+#: above which a paired-point registration is weak, and above which it failed (points paired
+#: wrongly, or not of one rigid body); the smallest spread across, relative to the largest,
+#: below which the points are (nearly) collinear and the rotation about their line is not fixed
+WEAK_FRE_RATIO, FAILED_FRE_RATIO = 0.05, 0.2
+MIN_FLATNESS = 0.01
 
 __all__ = ["rigid_register", "RigidRegistration"]
 
@@ -29,6 +37,8 @@ class RigidRegistration:
     scale: float
     fre: float
     residuals: np.ndarray
+    #: ok / weak / failed with its reasons (FRE against the points' spread, collinear points)
+    verdict: Verdict | None = field(default=None, kw_only=True)
 
 
 def rigid_register(source: ArrayLike, target: ArrayLike, weights: ArrayLike | None = None, scale: bool = False) -> RigidRegistration:
@@ -49,4 +59,23 @@ def rigid_register(source: ArrayLike, target: ArrayLike, weights: ArrayLike | No
     if not isinstance(scale, (bool, np.bool_)):
         raise TypeError(f"scale must be True or False, got {scale!r}")
     m, s, fre, residuals = _core.rigid_register(src, dst, w, bool(scale))
-    return RigidRegistration(transform=m, scale=float(s), fre=float(fre), residuals=residuals)
+    return RigidRegistration(transform=m, scale=float(s), fre=float(fre), residuals=residuals,
+                             verdict=_verdict(dst if w is None else dst[np.asarray(w) > 0], float(fre)))
+
+
+def _verdict(target: np.ndarray, fre: float) -> Verdict:
+    spread_axes = np.linalg.svd(target - target.mean(axis=0), compute_uv=False) / np.sqrt(max(len(target), 1))
+    spread = float(np.sqrt(np.sum(spread_axes**2)))
+    ratio = fre / spread if spread > 0 else np.inf
+    flat = float(spread_axes[1] / spread_axes[0]) if spread_axes[0] > 0 else 0.0
+    checks = []
+    if flat < MIN_FLATNESS:
+        checks.append((FAILED, f"the points lie (nearly) on a line (spread across {flat:.3g} of along): the rotation about it is not fixed"))
+    if ratio > FAILED_FRE_RATIO:
+        checks.append((FAILED, f"the FRE {fre:.3g} mm is {ratio:.2f} of the points' spread {spread:.3g} mm (more than {FAILED_FRE_RATIO:g}): "
+                               "the points are paired wrongly or do not belong to one rigid body"))
+    elif ratio > WEAK_FRE_RATIO:
+        checks.append((WEAK, f"the FRE {fre:.3g} mm is {ratio:.2f} of the points' spread {spread:.3g} mm (more than {WEAK_FRE_RATIO:g})"))
+    advice = {FAILED: "check the pairing of the points and that they are spread over the body in three dimensions",
+              WEAK: "check the points with the largest residuals"}
+    return judge(checks, advice, {"fre_mm": fre, "spread_mm": spread, "fre_ratio": ratio, "flatness": flat})

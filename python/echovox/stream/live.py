@@ -72,8 +72,9 @@ class LiveReport:
     ``dropped`` {stage queue: frames dropped because that stage fell behind}, ``latency``
     {stage: {"count", "median_ms", "p95_ms", "max_ms"}} from a frame's arrival to its pose
     ("camera to pose"), to its insertion ("ultrasound to insertion") and to its sending
-    ("ultrasound to sent"), ``snapshots`` sent, ``seconds`` of wall time and ``errors`` (a
-    stage's failure, by stage)."""
+    ("ultrasound to sent"), ``snapshots`` sent, ``seconds`` of wall time, ``errors`` (a
+    stage's failure, by stage) and ``interrupted``: the interrupt (KeyboardInterrupt, or
+    :class:`echovox.interrupt.Terminated`) that ended the run, else None."""
 
     camera_frames: int = 0
     tracked: int = 0
@@ -86,6 +87,7 @@ class LiveReport:
     dropped: dict = field(default_factory=dict)
     latency: dict = field(default_factory=dict)
     errors: dict = field(default_factory=dict)
+    interrupted: BaseException | None = field(default=None, repr=False)
 
     def text(self) -> str:
         """The report for people: counts, drops and each stage's latency."""
@@ -259,10 +261,12 @@ class LivePipeline:
 
     # -- the run ---------------------------------------------------------------------------------
     def run(self, camera_frames: Iterable, ultrasound_frames: Iterable, duration: float | None = None) -> LiveReport:
-        """Runs until both sources end (or ``duration`` seconds): ``camera_frames`` and
-        ``ultrasound_frames`` iterables of (image, timestamp) on one clock (e.g. a
-        :class:`CameraSource` and :func:`echovox.stream.igtl_frames` of a PLUS Server).
-        Returns the :class:`LiveReport`."""
+        """Runs until both sources end (or ``duration`` seconds, or an interrupt):
+        ``camera_frames`` and ``ultrasound_frames`` iterables of (image, timestamp) on one clock
+        (e.g. a :class:`CameraSource` and :func:`echovox.stream.igtl_frames` of a PLUS Server).
+        Returns the :class:`LiveReport` (after an interrupt too, with ``interrupted`` set: the
+        stages stop taking frames, finish the ones they hold, and the caller closes the
+        recordings and re-raises)."""
         report = LiveReport()
         self._tracking_done = False
         queues = {name: _Queue(self.queue_depth) for name in ("tracking", "reconstruction", "sending")}
@@ -291,12 +295,24 @@ class LivePipeline:
         start = time.monotonic()
         for t in threads:
             t.start()
-        if duration is not None:
-            threads[0].join(duration)
-            threads[1].join(max(0.0, duration - (time.monotonic() - start)))
+        try:
+            if duration is not None:
+                threads[0].join(duration)
+                threads[1].join(max(0.0, duration - (time.monotonic() - start)))
+                stop.set()
+            for t in threads:
+                t.join()
+        except KeyboardInterrupt as exc:  # Ctrl-C (or SIGTERM under the CLI) ends the session cleanly
+            report.interrupted = exc
             stop.set()
-        for t in threads:
-            t.join()
+            from ..interrupt import deferred
+
+            with deferred():  # the stages finish the frames they hold, at most a second or two
+                for q in queues.values():
+                    q.put(_END)
+                deadline = time.monotonic() + 2.0
+                for t in threads[2:]:
+                    t.join(max(0.0, deadline - time.monotonic()))
         report.seconds = time.monotonic() - start
         report.camera_frames, report.ultrasound_frames = cam_count[0], us_count[0]
         report.dropped = {name: q.dropped for name, q in queues.items()}

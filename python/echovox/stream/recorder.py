@@ -81,6 +81,9 @@ class Recorder:
         if int(queue_frames) < 1 or int(threads) < 1:
             raise ValueError(f"queue_frames and threads must be at least 1, got {queue_frames} and {threads}")
         self.images = bool(images)
+        from .._stages import mark
+
+        mark(f"recording {self.path.name}")
         self._chunks_path, self._journal_path = _working_files(self.path)
         self._chunks = open(self._chunks_path, "wb")
         self._journal = open(self._journal_path, "w", newline="")
@@ -175,15 +178,18 @@ class Recorder:
         """Waits for the writer, writes the sequence and removes the working files."""
         if self._closed:
             return self.path
+        from ..interrupt import deferred
+
         self._closed = True
-        self._queue.put(_STOP)
-        self._writer.join()
-        self._chunks.close()
-        self._journal.close()
-        if self._error is not None:
-            raise OSError(f"the recorder's writer failed after {self.frames_written} frames: {self._error}; "
-                          f"Recorder.recover({str(self.path)!r}) writes what was stored") from self._error
-        return self.recover(self.path, self.images)
+        with deferred():  # an interrupt now would leave the working files: it waits until the file is whole
+            self._queue.put(_STOP)
+            self._writer.join()
+            self._chunks.close()
+            self._journal.close()
+            if self._error is not None:
+                raise OSError(f"the recorder's writer failed after {self.frames_written} frames: {self._error}; "
+                              f"`echovox recover {self.path}` writes what was stored") from self._error
+            return self.recover(self.path, self.images)
 
     def __enter__(self):
         return self

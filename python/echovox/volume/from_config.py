@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .._progress import step
+
 from ..io.errors import FormatError
 from ..io.plus_config import PlusConfig, read_plus_config
 from ..io.png import read_png
@@ -105,9 +107,10 @@ def reconstruct(sequence: TrackedSequence, config: PathLike | PlusConfig, image_
         if progress is not None:
             progress(int(use[:done].sum()), total)
 
+    step(progress, "inserting frames", "frame")
     used = rec.insert_many(images, mats, use, progress=report if progress is not None else None)
     inserted_at = time.perf_counter()
-    vol = rec.fill_holes(cfg.hole_filling) if cfg.hole_filling else rec.volume()
+    vol = rec.fill_holes(cfg.hole_filling, progress=progress) if cfg.hole_filling else rec.volume()
     end = time.perf_counter()
     vol.info.update(
         frames_total=n,

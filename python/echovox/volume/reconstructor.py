@@ -226,16 +226,21 @@ class VolumeReconstructor:
         data, acc = self._core.snapshot()
         return self._volume(data, acc)
 
-    def fill_holes(self, methods: Iterable[HoleFilling | dict] = (HoleFilling("stick"),)) -> Volume:
+    def fill_holes(self, methods: Iterable[HoleFilling | dict] = (HoleFilling("stick"),),
+                   progress: Callable[[int, int], object] | None = None) -> Volume:
         """The volume with its holes (voxels no pixel reached) filled by the first method of
         ``methods`` that succeeds for each (PLUS's order of HoleFillingElements); reads only
-        the unfilled volume. ``info["holes_left"]`` on the result counts the holes still empty."""
+        the unfilled volume. ``info["holes_left"]`` on the result counts the holes still empty.
+        ``progress(done, total)`` follows the z planes filled (an interrupt stops it)."""
         if self._core is None:
             raise ValueError("no frame has been inserted yet")
         methods = [m if isinstance(m, HoleFilling) else HoleFilling(**m) for m in methods]
         if not methods:
             raise ValueError("give at least one hole-filling method")
-        data, left = self._core.fill_holes([m.as_tuple() for m in methods])
+        from .._progress import engine_step
+
+        with engine_step(progress, "filling holes", "plane"):
+            data, left = self._core.fill_holes([m.as_tuple() for m in methods])
         acc = self._core.accumulation()
         vol = self._volume(data, acc)
         vol.info["holes_left"] = int(left)

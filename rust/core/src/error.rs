@@ -7,9 +7,22 @@ use std::fmt;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CoreError(pub String);
 
+/// The message of a call ended by [`crate::cancel`]; [`CoreError::is_cancelled`] tells it apart.
+pub const CANCELLED: &str = "cancelled: the process was asked to stop";
+
 impl CoreError {
     pub fn new(msg: impl Into<String>) -> Self {
         CoreError(msg.into())
+    }
+
+    /// The error of a call that stopped because a stop was asked for ([`crate::cancel`]).
+    pub fn cancelled() -> Self {
+        CoreError(CANCELLED.to_string())
+    }
+
+    /// Whether this error is a cancellation rather than an invalid argument.
+    pub fn is_cancelled(&self) -> bool {
+        self.0 == CANCELLED
     }
 }
 

@@ -5,11 +5,13 @@
 
 pub mod amode;
 pub mod calib;
+pub mod cancel;
 pub mod codec;
 pub mod error;
 pub mod fast_hash;
 pub mod filter;
 pub mod geometry;
+pub mod progress;
 pub mod register;
 pub mod resample;
 pub mod simd;

@@ -11,13 +11,19 @@ mod amode;
 mod calib;
 mod codec;
 mod distance;
+mod interrupt;
 mod prereg;
 mod render;
 mod spatial;
 mod track;
 mod volume;
 
+/// An engine error as a Python exception: a cancelled call as the interrupt that stopped it,
+/// anything else as a ValueError.
 pub(crate) fn value_error(e: CoreError) -> PyErr {
+    if e.is_cancelled() {
+        return interrupt::interrupted();
+    }
     PyValueError::new_err(e.0)
 }
 
@@ -266,6 +272,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simd_level, m)?)?;
     m.add_function(wrap_pyfunction!(set_simd_level, m)?)?;
     m.add_function(wrap_pyfunction!(best_simd_level, m)?)?;
+    m.add_function(wrap_pyfunction!(interrupt::install_interrupt_hook, m)?)?;
+    m.add_function(wrap_pyfunction!(interrupt::stop_requested, m)?)?;
+    m.add_function(wrap_pyfunction!(interrupt::request_stop, m)?)?;
+    m.add_function(wrap_pyfunction!(interrupt::call_progress, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

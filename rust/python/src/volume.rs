@@ -8,6 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyAny;
 
 use crate::value_error;
+use echovox_core::CoreError;
 
 enum Inner {
     U8(Reconstructor<u8>),
@@ -142,18 +143,21 @@ impl PyReconstructor {
             if data.len() != n * per || m.len() != n * 16 {
                 return Err(PyValueError::new_err(format!("expected {n} frames of {h} x {w} x {c} and {n} matrices")));
             }
+            crate::interrupt::begin(py)?;
             py.detach(|| {
                 let mut inserted = 0;
                 for i in 0..n {
                     if !v[i] {
                         continue;
                     }
-                    r.insert(&data[i * per..(i + 1) * per], &matrix_of(&m[16 * i..16 * i + 16])).map_err(|e| format!("frame {i}: {}", e.0))?;
+                    echovox_core::cancel::check()?;
+                    r.insert(&data[i * per..(i + 1) * per], &matrix_of(&m[16 * i..16 * i + 16]))
+                        .map_err(|e| CoreError::new(format!("frame {i}: {}", e.0)))?;
                     inserted += 1;
                 }
-                Ok::<usize, String>(inserted)
+                Ok::<usize, CoreError>(inserted)
             })
-            .map_err(PyValueError::new_err)
+            .map_err(value_error)
         })
     }
 
@@ -162,7 +166,8 @@ impl PyReconstructor {
         let c = self.shape.2;
         each!(&self.inner, r, T => {
             let g = *r.grid();
-            let (data, acc) = py.detach(|| r.snapshot());
+            crate::interrupt::begin(py)?;
+            let (data, acc) = py.detach(|| r.snapshot_cancellable()).map_err(value_error)?;
             let mut shape = vec![g.dims[2], g.dims[1], g.dims[0]];
             let acc_shape = shape.clone();
             if c > 1 {
@@ -182,7 +187,8 @@ impl PyReconstructor {
         each!(&self.inner, r, T => {
             let g = *r.grid();
             let shape = vec![g.dims[2], g.dims[1], g.dims[0]];
-            Ok(match py.detach(|| r.accumulation()) {
+            crate::interrupt::begin(py)?;
+            Ok(match py.detach(|| r.accumulation_cancellable()).map_err(value_error)? {
                 Accumulation::Plus(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), a).expect("sized").into_pyarray(py).into_any(),
                 Accumulation::Weight(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), a).expect("sized").into_pyarray(py).into_any(),
             })
@@ -208,6 +214,7 @@ impl PyReconstructor {
         let c = self.shape.2;
         each!(&self.inner, r, T => {
             let g = *r.grid();
+            crate::interrupt::begin(py)?;
             let (data, left) = py.detach(|| r.fill_holes(&list)).map_err(value_error)?;
             let mut shape = vec![g.dims[2], g.dims[1], g.dims[0]];
             if c > 1 {

@@ -7,6 +7,7 @@ use super::pixel::Pixel;
 use super::stick::{StickChunk, StickSetup};
 use super::volume_view::Volume;
 use crate::error::{CoreError, Result};
+use crate::{cancel, progress};
 use rayon::prelude::*;
 use std::sync::Mutex;
 
@@ -225,7 +226,17 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
     if data.len() != n * comps || acc.len() != n {
         return Err(CoreError::new("data and accumulation must match the volume dimensions"));
     }
-    let filled: Vec<u8> = acc.iter().map(|a| (a.to_f32() != 0.0) as u8).collect();
+    cancel::check()?;
+    let mut filled = vec![0u8; n];
+    filled.par_chunks_mut(1 << 16).zip(acc.par_chunks(1 << 16)).for_each(|(f, a)| {
+        if cancel::requested() {
+            return;
+        }
+        for (f, a) in f.iter_mut().zip(a) {
+            *f = (a.to_f32() != 0.0) as u8;
+        }
+    });
+    cancel::check()?;
     let vol = Volume { data, acc, filled: &filled, dims: dims.map(|d| d as i32), comps };
     let kernels: Vec<Vec<f32>> = methods.iter().map(|m| m.kernel()).collect();
     let setups: Vec<Option<StickSetup>> = methods
@@ -256,7 +267,9 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
     let by_memory = (STICK_TABLE_BYTES / (26 * plane.max(1))).saturating_sub(halo);
     let chunk = dims[2].div_ceil(threads * 3).min(by_memory).max(2 * halo).max(8).min(dims[2]);
     // the volume as it is; the holes are written below
-    let mut out = data.to_vec();
+    cancel::check()?;
+    let mut out = super::copy_cancellable(data)?;
+    progress::begin(dims[2] as u64);
     let left: usize = out
         .par_chunks_mut(chunk * plane * comps)
         .enumerate()
@@ -266,8 +279,12 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
                 Spare { sticks: spare.unwrap_or_else(|| setups.iter().map(|s| s.as_ref().map(|_| StickChunk::new())).collect()), home: scratch }
             },
             |spare, (ci, slice)| {
+                if cancel::requested() {
+                    return 0;
+                }
                 let sticks = &mut spare.sticks;
                 let (z0, z1) = (ci * chunk, ((ci + 1) * chunk).min(dims[2]));
+                
                 for (st, setup) in sticks.iter_mut().zip(&setups) {
                     if let (Some(st), Some(setup)) = (st, setup) {
                         st.prepare(setup, &filled, dims, z0, z1);
@@ -278,6 +295,10 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
                     // the usual single STICK element: a plane at a time, and only the holes
                     // that have a stick are visited
                     for z in z0..z1 {
+                        if cancel::requested() {
+                            return left;
+                        }
+                        progress::advance(1);
                         let local = (z - z0) * plane;
                         let fplane = &filled[z * plane..(z + 1) * plane];
                         left += st.prepare_rows(setup, dims, z, 0..dims[1], fplane);
@@ -302,9 +323,14 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
                             }
                         }
                     }
+                    
                     return left;
                 }
                 for z in z0..z1 {
+                    if cancel::requested() {
+                        return left;
+                    }
+                    progress::advance(1);
                     for y in 0..dims[1] {
                         let row = (z * dims[1] + y) * dims[0];
                         let local = row - z0 * plane;
@@ -343,6 +369,8 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
             },
         )
         .sum();
+    // a chunk that saw a stop request ended early: its planes are not filled
+    cancel::check()?;
     Ok((out, left))
 }
 

@@ -302,19 +302,57 @@ impl<T: Pixel> Reconstructor<T> {
         }
     }
 
+    /// [`Reconstructor::accumulation`], copied in parallel pieces; ends with
+    /// [`crate::CoreError::cancelled`] when a stop is asked for (a large volume's copy takes
+    /// seconds on a machine that faults its pages in slowly).
+    pub fn accumulation_cancellable(&self) -> Result<Accumulation> {
+        Ok(match &self.acc {
+            Accumulation::Plus(a) => Accumulation::Plus(self.pool.install(|| copy_cancellable(a))?),
+            Accumulation::Weight(w) => Accumulation::Weight(self.pool.install(|| copy_cancellable(w))?),
+        })
+    }
+
+    /// [`Reconstructor::snapshot`] that a stop request ends (see [`Reconstructor::accumulation_cancellable`]).
+    pub fn snapshot_cancellable(&self) -> Result<(Vec<T>, Accumulation)> {
+        let values = if self.sum.is_empty() { self.pool.install(|| copy_cancellable(&self.data))? } else { self.values_cancellable()? };
+        Ok((values, self.accumulation_cancellable()?))
+    }
+
     /// The volume as it stands: voxel values (x fastest, components interleaved) and the
     /// accumulation. MEAN / IMPORTANCE on the double-precision path divide the weighted sums
     /// here, rounding half away from zero for integer pixel types.
     pub fn snapshot(&self) -> (Vec<T>, Accumulation) {
-        let acc = self.accumulation();
+        (self.values(), self.accumulation())
+    }
+
+    /// The voxel values as they stand (see [`Reconstructor::snapshot`]), without the
+    /// accumulation; ends with [`crate::CoreError::cancelled`] when a stop is asked for.
+    pub fn values_cancellable(&self) -> Result<Vec<T>> {
         if self.sum.is_empty() {
-            return (self.data.clone(), acc);
+            return self.pool.install(|| copy_cancellable(&self.data));
+        }
+        let out = self.values_until(crate::cancel::requested);
+        crate::cancel::check()?;
+        Ok(out)
+    }
+
+    fn values(&self) -> Vec<T> {
+        self.values_until(|| false)
+    }
+
+    /// The voxel values; chunks after `stop()` turns true are left at zero.
+    fn values_until(&self, stop: impl Fn() -> bool + Sync) -> Vec<T> {
+        if self.sum.is_empty() {
+            return self.data.clone();
         }
         let Accumulation::Weight(w) = &self.acc else { unreachable!("sums exist only on the double path") };
         let comps = self.comps;
         let mut out = vec![T::default(); self.data.len()];
         self.pool.install(|| {
             out.par_chunks_mut(comps * 4096).zip(self.sum.par_chunks(comps * 4096)).zip(w.par_chunks(4096)).for_each(|((o, s), w)| {
+                if stop() {
+                    return;
+                }
                 for (v, wv) in w.iter().enumerate() {
                     if *wv > 0.0 {
                         for c in 0..comps {
@@ -324,7 +362,7 @@ impl<T: Pixel> Reconstructor<T> {
                 }
             });
         });
-        (out, acc)
+        out
     }
 
     /// Hole filling of the current volume (see [`holes::fill_holes`]); returns the filled
@@ -335,9 +373,22 @@ impl<T: Pixel> Reconstructor<T> {
             // the voxel values are the volume itself: no copy
             Accumulation::Plus(acc) => holes::fill_holes_with(&self.data, acc, dims, self.comps, methods, &self.hole_scratch),
             Accumulation::Weight(acc) if self.sum.is_empty() => holes::fill_holes_with(&self.data, acc, dims, self.comps, methods, &self.hole_scratch),
-            Accumulation::Weight(acc) => holes::fill_holes_with(&self.snapshot().0, acc, dims, self.comps, methods, &self.hole_scratch),
+            Accumulation::Weight(acc) => holes::fill_holes_with(&self.values_cancellable()?, acc, dims, self.comps, methods, &self.hole_scratch),
         })
     }
+}
+
+/// A copy of `src` in parallel pieces, each skipped once a stop is asked for (then Err).
+pub(crate) fn copy_cancellable<T: Copy + Default + Send + Sync>(src: &[T]) -> Result<Vec<T>> {
+    crate::cancel::check()?;
+    let mut out = vec![T::default(); src.len()];
+    out.par_chunks_mut(1 << 16).zip(src.par_chunks(1 << 16)).for_each(|(o, s)| {
+        if !crate::cancel::requested() {
+            o.copy_from_slice(s);
+        }
+    });
+    crate::cancel::check()?;
+    Ok(out)
 }
 
 /// The z planes `z0..z1` a frame can reach through `m` (ImagePixel -> VolumeVoxel): its

@@ -1,0 +1,78 @@
+"""Interrupts: Ctrl-C (SIGINT) and SIGTERM stop echovox within a fraction of a second, also
+inside long engine calls. On import, echovox puts a small signal hook in front of Python's
+handlers: it sets the engine's stop flag, which long Rust loops check between pieces of work,
+and then runs Python's handler, so the call ends and Python raises what its handler raises
+(KeyboardInterrupt for Ctrl-C). A handler installed later with ``signal.signal`` replaces the
+hook; call :func:`hook_engine` again after it.
+
+The command line turns SIGTERM into :class:`Terminated` (a KeyboardInterrupt, so the same
+clean-up runs) and exits 130 after SIGINT and 143 after SIGTERM."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import threading
+
+from . import _core
+
+__all__ = ["Terminated", "hook_engine", "handle_termination", "stop_requested", "deferred"]
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread when the process receives SIGTERM (under the command line)."""
+
+
+def hook_engine() -> list[str]:
+    """(Re)installs the hook that lets SIGINT and SIGTERM stop long engine calls; returns the
+    signals hooked (only those Python handles itself)."""
+    return list(_core.install_interrupt_hook())
+
+
+def _terminate(signum, frame):
+    raise Terminated("terminated")
+
+
+def handle_termination() -> None:
+    """Makes SIGTERM raise :class:`Terminated` in the main thread (and reach the engine); for
+    programs that want SIGTERM to clean up as Ctrl-C does. Only from the main thread."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
+        if signal.getsignal(signal.SIGINT) is signal.SIG_DFL:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+    hook_engine()
+
+
+def stop_requested() -> bool:
+    """Whether an interrupt came since the last engine call began (for loops in Python that run
+    on other threads and want to stop with the main thread)."""
+    return bool(_core.stop_requested())
+
+
+@contextlib.contextmanager
+def deferred():
+    """Holds SIGINT and SIGTERM back while the block runs (in the main thread) and raises them
+    when it ends: for the few steps that must finish once begun, such as closing a recording
+    around the frames already on disk. Elsewhere it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list = []
+
+    def hold(signum, frame):
+        got.append(signum)
+
+    old = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        hook_engine()
+        if got:  # what the handler that was in place would have done
+            first, handler = got[0], old[got[0]]
+            if callable(handler):
+                handler(first, None)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), first)
