@@ -120,3 +120,16 @@ def test_extrinsics_refuse_bad_input():
         chessboard_extrinsics(STEREO, li, ri, (9, 6), pose)
     with pytest.raises(ValueError, match="image must be"):
         chessboard_corners(np.zeros((4, 4, 4, 4)), BOARD)
+
+
+def test_the_verdict_passes_a_good_board_and_fails_a_wrong_square_size():
+    """Issue 28: a board given with the wrong square size cannot calibrate anything: failed,
+    with the reason; the rendered board with its true size is ok."""
+    name = next(iter(VIEWS))
+    board_to_camera = VIEWS[name]
+    board_to_tracker = tf.invert(TRACKER_TO_CAMERA) @ board_to_camera
+    li, ri = stereo_pair(board_to_camera, seed=len(name))
+    assert chessboard_extrinsics(STEREO, li, ri, BOARD, board_to_tracker).verdict.status == "ok"
+    cols, rows, square = BOARD
+    v = chessboard_extrinsics(STEREO, li, ri, (cols, rows, 2 * square), board_to_tracker).verdict
+    assert v.failed and "of a square" in v.reasons[0] and "--board" in v.advice

@@ -117,10 +117,12 @@ def check_stopped(status, err, seconds, running, sig=signal.SIGINT, command="") 
     if not running:  # it had finished before the signal: its outputs are complete (checked by the caller)
         assert status == 0, err
         return
-    want = 130 if sig == signal.SIGINT else 143
+    # killed by the signal itself while exiting (Python restores the default action as it
+    # finalises) is what a shell reports as the same status
+    want = {130, -signal.SIGINT} if sig == signal.SIGINT else {143, -signal.SIGTERM}
     # progress bars (tqdm's "[00:01, ...]") aside, one line
     lines = [l for l in err.replace("\r", "\n").splitlines() if l.strip() and not re.search(r"\[\d\d:\d\d", l)]
-    assert status == want, err
+    assert status in want, err
     assert "Traceback" not in err, err
     assert len(lines) == 1 and lines[0].startswith(f"echovox {command}"), lines
     assert seconds < EXIT_WITHIN_S, f"took {seconds:.2f} s to exit"
@@ -506,3 +508,135 @@ def test_an_interrupted_write_leaves_the_old_file(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         ev.io.write_volume(path, big, progress=boom)
     assert path.read_bytes() == old and sorted(p.name for p in tmp_path.iterdir()) == ["v.nrrd"]
+
+
+# -- reprs, messages, volumes from PLUS, the demo's self-check -------------------------------------
+def test_every_public_result_and_container_type_has_a_short_repr(plus_images):
+    """Reprs stay under 400 characters: every public dataclass and named tuple of the package
+    summarises its arrays (echovox._repr) or has a repr of its own that bounds itself, and real
+    instances of the large ones say so."""
+    import dataclasses
+    import importlib
+    import inspect
+    import pkgutil
+
+    own = {"Verdict", "IgtlMessage", "Fan", "HoleFilling", "Task"}  # bounded by their own reprs (scalars, names)
+    unbounded = []
+    for m in pkgutil.walk_packages(ev.__path__, "echovox."):
+        if m.name.startswith("echovox.cli") or m.name.endswith("__main__"):
+            continue
+        mod = importlib.import_module(m.name)
+        for name, cls in vars(mod).items():
+            if not inspect.isclass(cls) or cls.__module__ != m.name or name.startswith("_") or issubclass(cls, BaseException):
+                continue
+            if (dataclasses.is_dataclass(cls) or hasattr(cls, "_fields")) and name not in own:
+                if getattr(cls.__repr__, "__module__", "") != "echovox._repr":
+                    unbounded.append(f"{m.name}.{name}")
+    assert not unbounded, unbounded
+    seq = ev.io.read_sequence(plus_images / "SpinePhantomFreehand.igs.mha")
+    samples = [seq, ev.io.read_volume(plus_images / "vtkVolumeReconstructorTestNNMEANvolumeRef.mha"),
+               ev.io.metaimage.read_header(plus_images / "SpinePhantomFreehand.igs.mha"),
+               ev.stream.igtl.codec.IgtlMessage("STRING", "x" * 200, 0.0, text="y" * 5000) if hasattr(ev.stream, "igtl") else seq,
+               ev.calibration.pivot(seq.transforms["ProbeToTracker"][seq.transform_valid["ProbeToTracker"]]),
+               ev.amode.EchoDetector(50e6).detect(np.random.default_rng(0).normal(size=(30, 1500)).astype(np.float32))]
+    for s in samples:
+        assert len(repr(s)) < 400, (type(s).__name__, len(repr(s)))
+
+
+def test_messages_name_flags_files_and_nothing_is_left_behind(tmp_path, capsys):
+    import tempfile
+
+    from echovox.cli import main
+
+    # an empty file says so, in the reader and on the command line
+    (tmp_path / "empty.igs.mha").write_bytes(b"")
+    with pytest.raises(ev.io.FormatError, match="empty file"):
+        ev.io.read_sequence(tmp_path / "empty.igs.mha")
+    assert main(["info", str(tmp_path / "empty.igs.mha")]) == 2 and "is an empty file" in capsys.readouterr().err
+    # a bad --resample name is refused before anything is printed
+    assert main(["info", "--resample", "Bogus"]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and "no transform named 'Bogus' in the built-in sample" in out.err
+    # info without a file leaves no temporary folder behind
+    before = set(os.listdir(tempfile.gettempdir()))
+    assert main(["info"]) == 0
+    assert {n for n in set(os.listdir(tempfile.gettempdir())) - before if n.startswith("echovox-")} == set()
+
+
+def test_plus_reconstructed_volumes_are_volumes_and_sequences_stay_sequences(plus_images, capsys):
+    from echovox.cli import main
+
+    for name in ("NNMEAN", "NNLATE", "LNMEAN", "LNMAXI"):
+        path = plus_images / f"vtkVolumeReconstructorTest{name}volumeRef.mha"
+        assert ev.io.is_volume_file(path)
+        assert main(["info", str(path)]) == 0
+        out = capsys.readouterr().out
+        assert "volume of" in out and "frame" not in out
+    for name in ("SpinePhantomFreehand.igs.mha", "fCal_Test_Calibration_3NWires.igs.mha", "NwirePhantomFreehand.igs.nrrd"):
+        assert not ev.io.is_volume_file(plus_images / name)
+
+
+def test_the_demo_fails_a_part_it_cannot_measure(tmp_path, capsys):
+    from echovox.cli import main
+
+    assert main(["demo", "--output-dir", str(tmp_path / "d"), "--spacing", "50", "--amode-frames", "0", "--tracking-frames", "0", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "self-check failed" in err and "the sweep part's surface_median_mm is nan" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("command", ["reconstruct", "demo", "track", "calibrate", "evaluate", "receive", "replay", "live", "batch",
+                                     "amode-track", "info", "recover"])
+@pytest.mark.parametrize("moment", ["importing", "start"])
+def test_every_command_interrupted_at_its_start(work, tracking_files, tmp_path, command, moment):
+    """SIGINT while the package is still importing, and as the command begins: one line, 130,
+    nothing written."""
+    f = tracking_files
+    argv = {
+        "reconstruct": ["reconstruct", "--config-file", work / "recon.xml", "--source-seq-file", work / "sweep.igs.mha",
+                        "--output-volume-file", tmp_path / "v.nrrd"],
+        "demo": ["demo", "--output-dir", tmp_path / "d"],
+        "track": ["track", "--camera", f / "camera.yml", "--rig", f / "rig.json", "--video", f / "probe.avi", "--record", tmp_path / "r.igs.mha"],
+        "calibrate": ["calibrate", "pivot", work / "sweep.igs.mha", "--report", tmp_path / "p.json"],
+        "evaluate": ["evaluate", "mesh", f / "rig.json", f / "rig.json", "--report", tmp_path / "m.json"],
+        "receive": ["receive", "--port", free_port(), "--record", tmp_path / "r.igs.mha", "--connect-timeout", "30"],
+        "replay": ["replay", work / "sweep.igs.mha", "--port", free_port(), "--wait", "30"],
+        "live": ["live", "--camera", f / "camera.yml", "--rig", f / "rig.json", "--image-to-probe", work / "recon.xml", "--video",
+                 f / "probe.avi", "--us-port", free_port(), "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "9", "9", "9"],
+        "batch": ["batch", "reconstruct", "--inputs", work / "sweep.igs.mha", "--config-file", work / "recon.xml", "--output-dir", tmp_path / "b"],
+        "amode-track": ["amode-track", work / "sweep.igs.mha", "--brace", work / "recon.xml", "--mesh", f / "rig.json",
+                        "--init-bone-to-brace", work / "recon.xml", "--output-dir", tmp_path / "a"],
+        "info": ["info", "--output-dir", tmp_path / "i"],
+        "recover": ["recover", tmp_path / "r.igs.mha"],
+    }[command]
+    run = Run(argv, tmp_path)
+    if moment == "importing":
+        time.sleep(0.3)
+    else:
+        run.wait_for("start")
+    status, _, err, seconds, running = run.stop(signal.SIGINT)
+    if running:
+        check_stopped(status, err, seconds, running, command=command)
+    else:  # it ended before the signal (a bad input found at once): one line, no traceback
+        assert "Traceback" not in err and status in (0, 1, 2), err
+    assert len([l for l in err.splitlines() if l.strip()]) == 1, err
+    left = [p for p in tmp_path.rglob("*") if p.is_file() and not p.name.startswith(".stages-")]
+    assert not left, left
+
+
+def test_live_killed_is_recovered(tmp_path, tracking_files):
+    from echovox.cli import main
+
+    feeder = Feeder()
+    np.savetxt(tmp_path / "i2p.txt", np.diag([0.2, 0.2, 0.2, 1.0]))
+    try:
+        run = Run(["live", "--camera", tracking_files / "camera.yml", "--rig", tracking_files / "rig.json", "--image-to-probe",
+                   tmp_path / "i2p.txt", "--video", tracking_files / "probe.avi", "--us-port", feeder.port, "--spacing", "2",
+                   "--volume-origin", "-300", "-300", "0", "--volume-size", "600", "600", "900", "--port", "-1",
+                   "--record-camera", tmp_path / "cam.igs.mha"], tmp_path)
+        run.wait_for("recording")
+        time.sleep(1.5)
+        run.stop(signal.SIGKILL)
+    finally:
+        feeder.close()
+    assert main(["recover", str(tmp_path / "cam.igs.mha")]) == 0
+    assert len(ev.io.read_sequence(tmp_path / "cam.igs.mha")) > 0

@@ -5,6 +5,9 @@ Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
 level of the hot paths (see :func:`simd_level`).
 """
 
+from ._startup import quiet_interrupts_while_importing
+
+quiet_interrupts_while_importing()  # before anything heavy: see echovox._startup
 from . import interrupt  # noqa: E402  (first: long engine calls can be interrupted from here on)
 from . import amode, batch, calibration, evaluation, io, registration, stream, tracking, transforms, volume
 from ._core import __version__

@@ -39,7 +39,7 @@ def handle_termination() -> None:
     programs that want SIGTERM to clean up as Ctrl-C does. Only from the main thread."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
-        if signal.getsignal(signal.SIGINT) is signal.SIG_DFL:
+        if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # Python's own (or echovox's while starting)
             signal.signal(signal.SIGINT, signal.default_int_handler)
     hook_engine()
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Verdict", "OK", "WEAK", "FAILED", "judge"]
+__all__ = ["Verdict", "OK", "WEAK", "FAILED", "judge", "grade"]
 
 OK, WEAK, FAILED = "ok", "weak", "failed"
 _RANK = {OK: 0, WEAK: 1, FAILED: 2}
@@ -58,3 +58,15 @@ def judge(checks, advice: dict | None = None, measures: dict | None = None) -> V
         worst = status if _RANK[status] > _RANK[worst] else worst
     reasons = tuple(r for s, r in sorted(checks, key=lambda c: -_RANK[c[0]]))
     return Verdict(worst, reasons, (advice or {}).get(worst, ""), dict(measures or {}))
+
+
+def grade(value: float, failed: float, weak: float, failed_reason: str, weak_reason: str, high_is_bad: bool = False) -> list:
+    """The check of one measure against its two thresholds: ``[(FAILED, failed_reason)]`` past
+    ``failed``, ``[(WEAK, weak_reason)]`` past ``weak``, else ``[]``; "past" is below (or above,
+    with ``high_is_bad``)."""
+    past = (lambda limit: value > limit) if high_is_bad else (lambda limit: value < limit)
+    if past(failed):
+        return [(FAILED, failed_reason)]
+    if past(weak):
+        return [(WEAK, weak_reason)]
+    return []

@@ -42,7 +42,9 @@ class Echoes:
         return len(self.depth)
 
     def __repr__(self) -> str:
-        return f"Echoes(depth={self.depth!r}, confidence={self.confidence!r}, sharpness={self.sharpness!r}, valid={self.valid!r})"
+        from .._repr import summary
+
+        return summary(self, ("depth", "confidence", "sharpness", "valid"))
 
 
 _I16 = np.dtype(np.int16)

@@ -206,15 +206,14 @@ def run(task: str, inputs: "str | os.PathLike | list", output_dir: "str | os.Pat
 
 
 def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, LocalCluster
 
     cluster = None
     if scheduler is None:
         n = workers or max(1, min(len(paths), os.cpu_count() or 1))
         share = max(1, (os.cpu_count() or 1) // n)
-        with _workers_ignore_interrupts():
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   env={"RAYON_NUM_THREADS": str(share)})
+        cluster = _start_cluster(lambda: LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                                      env={"RAYON_NUM_THREADS": str(share)}))
         client = Client(cluster)
     else:
         client = Client(scheduler, timeout="10s")
@@ -225,13 +224,19 @@ def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
         from .._stages import mark
 
         mark("progress batch")
-        for f in as_completed(futures):
-            i = futures[f]
-            if f.status == "error":
-                exc = f.exception()
-                done(i, {"input": str(paths[i]), "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
-            else:
-                done(i, f.result())
+        pending = dict(futures)
+        while pending:  # polled, not blocked on: a signal's handler runs here within a tick whichever thread took it
+            finished = [f for f in pending if f.done()]
+            if not finished:
+                time.sleep(0.05)
+                continue
+            for f in finished:
+                i = pending.pop(f)
+                if f.status == "error":
+                    exc = f.exception()
+                    done(i, {"input": str(paths[i]), "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
+                else:
+                    done(i, f.result())
         return used
     except KeyboardInterrupt:
         _quiet_close(client, cluster, futures if "futures" in locals() else {})
@@ -243,31 +248,45 @@ def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
             cluster.close()
 
 
-@contextlib.contextmanager
-def _workers_ignore_interrupts():
-    """SIGINT and SIGTERM blocked while the cluster starts: the threads it starts here (the
-    event loop that spawns the workers) and so the worker processes keep them blocked, so a
-    Ctrl-C in the terminal, which reaches the whole process group, is handled by this process
-    alone (it stops the cluster) and no worker prints a traceback. A signal that comes while
-    the cluster starts is delivered here when it has started."""
+def _start_cluster(make):
+    """The LocalCluster ``make()`` gives, started on a helper thread with SIGINT and SIGTERM
+    blocked: the event loop it starts, and so the worker processes, keep them blocked, so a
+    Ctrl-C in the terminal (which reaches the whole process group) is handled by this process
+    alone and no worker prints a traceback. This thread waits for it and can be interrupted:
+    then the workers started so far are ended."""
     import signal
+    import threading
 
-    blocked = {signal.SIGINT, signal.SIGTERM}
-    before = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+    box: dict = {}
+
+    def start():
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            box["cluster"] = make()
+        except BaseException as exc:  # handed to the waiting thread
+            box["error"] = exc
+
+    helper = threading.Thread(target=start, name="echovox-cluster-start", daemon=True)
+    helper.start()
     try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+        while helper.is_alive():
+            helper.join(0.05)
+    except KeyboardInterrupt:
+        _quiet_close(None, box.get("cluster"), {}, kill=True)
+        raise
+    if "error" in box:
+        raise box["error"]
+    return box["cluster"]
 
 
-def _quiet_close(client, cluster, futures) -> None:
+def _quiet_close(client, cluster, futures, kill: bool = False) -> None:
     """Stops the cluster after an interrupt, fast and without Dask's warnings and tracebacks
     (the interrupt is the one thing to report)."""
     import logging
 
     for name in ("distributed", "tornado", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL + 1)
-    if cluster is not None:  # our own workers: ended at once (a task in the engine would run on)
+    if cluster is not None or kill:  # our own workers: ended at once (a task in the engine would run on)
         import psutil
 
         with contextlib.suppress(BaseException):
@@ -275,10 +294,11 @@ def _quiet_close(client, cluster, futures) -> None:
                 with contextlib.suppress(psutil.Error):
                     if "resource_tracker" not in " ".join(child.cmdline()):  # multiprocessing's own: left to end itself
                         child.kill()
-    with contextlib.suppress(BaseException):
-        client.cancel(list(futures), force=True)
-    with contextlib.suppress(BaseException):
-        client.close(timeout=1)
+    if client is not None:
+        with contextlib.suppress(BaseException):
+            client.cancel(list(futures), force=True)
+        with contextlib.suppress(BaseException):
+            client.close(timeout=1)
     if cluster is not None:
         with contextlib.suppress(BaseException):
             cluster.close(timeout=1)

@@ -5,7 +5,7 @@ board's geometry and pose, registered by Horn's absolute orientation."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -14,6 +14,7 @@ from .._repr import summarised
 from ..registration.rigid import rigid_register
 from ..tracking.stereo import StereoCamera, triangulate
 from ._poses import tracker_poses
+from ..verdict import FAILED, WEAK, Verdict, grade, judge
 
 __all__ = ["ExtrinsicsResult", "chessboard_corners", "chessboard_extrinsics"]
 
@@ -27,7 +28,8 @@ class ExtrinsicsResult:
     ``points_camera`` / ``points_tracker`` (M, 3) the corners used, in order (viewpoint by
     viewpoint, row by row); ``views`` (M,) the viewpoint each came from; ``rows_used`` per
     viewpoint the board rows kept (the farthest ``drop_rows`` left out); ``reversed`` per
-    viewpoint whether OpenCV had numbered the corners from the board's other end."""
+    viewpoint whether OpenCV had numbered the corners from the board's other end; ``verdict`` ok
+    / weak / failed with its reasons (the corners' RMS residual against the board's size)."""
 
     tracker_to_camera: np.ndarray
     residuals: np.ndarray
@@ -37,6 +39,24 @@ class ExtrinsicsResult:
     views: np.ndarray
     rows_used: list
     reversed: list
+    verdict: Verdict | None = field(default=None, kw_only=True)
+
+
+#: the verdict's thresholds: the corners' RMS residual as a fraction of a board square above
+#: which the result is weak (the stereo calibration, the board's tracking or its geometry is
+#: off), and above which it failed (the wrong board, square size or poses)
+WEAK_RMS_SQUARES, FAILED_RMS_SQUARES = 0.1, 0.5
+
+
+def extrinsics_verdict(rms: float, square: float, views: int) -> Verdict:
+    """The verdict of a tracked-chessboard extrinsic calibration."""
+    ratio = rms / square
+    off = f"the corners lie {rms:.3g} mm RMS from where the calibration puts them, {ratio:.2f} of a square"
+    checks = grade(ratio, FAILED_RMS_SQUARES, WEAK_RMS_SQUARES, f"{off} (more than {FAILED_RMS_SQUARES:g}): the board's size, its poses "
+                   "or the stereo calibration do not match", f"{off} (more than {WEAK_RMS_SQUARES:g})", high_is_bad=True)
+    advice = {FAILED: "check --board (columns x rows x square mm), the board's poses and the stereo calibration",
+              WEAK: "add viewpoints, or leave out the farthest rows (--drop-rows)"}
+    return judge(checks, advice, {"rms_mm": rms, "rms_squares": ratio, "views": views})
 
 
 def _grey(image: ArrayLike, name: str) -> np.ndarray:
@@ -151,4 +171,6 @@ def chessboard_extrinsics(stereo: StereoCamera, left_image: ArrayLike | Sequence
     w = None if weights == "uniform" else cam[:, 2] ** -4.0
     reg = rigid_register(trk, cam, weights=w)
     res = np.linalg.norm((np.column_stack([trk, np.ones(len(trk))]) @ reg.transform.T)[:, :3] - cam, axis=1)
-    return ExtrinsicsResult(reg.transform, res, float(np.sqrt(np.mean(res**2))), cam, trk, np.concatenate(views), rows_used, flips)
+    rms = float(np.sqrt(np.mean(res**2)))
+    return ExtrinsicsResult(reg.transform, res, rms, cam, trk, np.concatenate(views), rows_used, flips,
+                            verdict=extrinsics_verdict(rms, square, len(lefts)))

@@ -14,7 +14,7 @@ from .. import transforms as tf
 from .._checks import ArrayLike
 from .._repr import summarised
 from ._poses import tracker_poses
-from ..verdict import FAILED, WEAK, Verdict, judge
+from ..verdict import FAILED, WEAK, Verdict, grade, judge
 from .hand_eye_methods import SOLVERS
 
 __all__ = ["HandEyeResult", "hand_eye", "hand_eye_from_poses"]
@@ -126,17 +126,13 @@ def _verdict(alpha: np.ndarray, rotation_residuals: np.ndarray) -> Verdict:
     s = np.degrees(np.linalg.svd(alpha, compute_uv=False)) / np.sqrt(len(alpha))
     first, second = float(s[0]), float(s[1])
     largest = float(turn.max())
-    checks = []
-    if second < MIN_SECOND_AXIS_DEG:
-        checks.append((FAILED, f"the motions rotate {first:.1f} deg (RMS) about one axis but {second:.1f} deg about any other: "
-                               f"at least {MIN_SECOND_AXIS_DEG:g} deg (better {GOOD_SECOND_AXIS_DEG:g}) about a second axis is needed"))
-    elif second < GOOD_SECOND_AXIS_DEG:
-        checks.append((WEAK, f"the motions rotate {first:.1f} deg (RMS) about one axis and only {second:.1f} deg about any other "
-                             f"(better {GOOD_SECOND_AXIS_DEG:g})"))
-    if largest < MIN_TURN_DEG:
-        checks.append((FAILED, f"the largest motion rotates {largest:.1f} deg; at least {MIN_TURN_DEG:g} deg (better {GOOD_TURN_DEG:g}) is needed"))
-    elif largest < GOOD_TURN_DEG:
-        checks.append((WEAK, f"the largest motion rotates {largest:.1f} deg (better {GOOD_TURN_DEG:g} or more)"))
+    turning = f"the motions rotate {first:.1f} deg (RMS) about one axis and {second:.1f} deg about any other"
+    checks = grade(second, MIN_SECOND_AXIS_DEG, GOOD_SECOND_AXIS_DEG,
+                   f"{turning}: at least {MIN_SECOND_AXIS_DEG:g} deg (better {GOOD_SECOND_AXIS_DEG:g}) about a second axis is needed",
+                   f"{turning} (better {GOOD_SECOND_AXIS_DEG:g})")
+    checks += grade(largest, MIN_TURN_DEG, GOOD_TURN_DEG,
+                    f"the largest motion rotates {largest:.1f} deg; at least {MIN_TURN_DEG:g} deg (better {GOOD_TURN_DEG:g}) is needed",
+                    f"the largest motion rotates {largest:.1f} deg (better {GOOD_TURN_DEG:g} or more)")
     mean_res = float(np.mean(rotation_residuals)) if len(rotation_residuals) else 0.0
     if mean_res > WEAK_RESIDUAL_DEG:
         checks.append((WEAK, f"the pairs disagree by {mean_res:.2f} deg on average (more than {WEAK_RESIDUAL_DEG:g})"))

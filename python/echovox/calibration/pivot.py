@@ -11,7 +11,7 @@ from .._checks import ArrayLike, as_float_array
 from .._repr import summarised
 from ._poses import tracker_poses
 from .sphere import fit_sphere
-from ..verdict import FAILED, WEAK, Verdict, judge
+from ..verdict import FAILED, WEAK, Verdict, grade, judge
 
 __all__ = ["PivotResult", "pivot"]
 
@@ -136,20 +136,16 @@ def pivot_verdict(r: np.ndarray, t: np.ndarray, rms: float, tip_length: float = 
     angle, path = _largest_angle_deg(r), _largest_distance(t)
     weak_rms = max(WEAK_RMS_MM, WEAK_RMS_FRACTION * tip_length)
     failed_rms = max(FAILED_RMS_MM, FAILED_RMS_FRACTION * tip_length)
-    checks = []
-    if angle < MIN_ROTATION_DEG:
-        checks.append((FAILED, f"the tool rotates {angle:.1f} deg about its tip; at least {MIN_ROTATION_DEG:g} deg "
-                               f"(better {GOOD_ROTATION_DEG:g}) in two directions is needed"))
-    elif angle < GOOD_ROTATION_DEG:
-        checks.append((WEAK, f"the tool rotates {angle:.1f} deg about its tip; {GOOD_ROTATION_DEG:g} deg or more fixes the tip well"))
+    checks = grade(angle, MIN_ROTATION_DEG, GOOD_ROTATION_DEG,
+                   f"the tool rotates {angle:.1f} deg about its tip; at least {MIN_ROTATION_DEG:g} deg (better {GOOD_ROTATION_DEG:g}) "
+                   "in two directions is needed",
+                   f"the tool rotates {angle:.1f} deg about its tip; {GOOD_ROTATION_DEG:g} deg or more fixes the tip well")
     if path < MIN_PATH_MM:
         checks.append((FAILED, f"the tool's origin moves {path:.1f} mm in all; a pivoting tool moves tens of mm "
                                f"(at least {MIN_PATH_MM:g}): this does not look like a pivot recording"))
-    if rms > failed_rms:
-        checks.append((FAILED, f"the tip positions scatter {rms:.2f} mm RMS about the pivot (more than {failed_rms:.3g} mm): "
-                               "the tip slipped or the poses are not of one rigid tool"))
-    elif rms > weak_rms:
-        checks.append((WEAK, f"the tip positions scatter {rms:.2f} mm RMS about the pivot (more than {weak_rms:.3g} mm)"))
+    scatter = f"the tip positions scatter {rms:.2f} mm RMS about the pivot"
+    checks += grade(rms, failed_rms, weak_rms, f"{scatter} (more than {failed_rms:.3g} mm): the tip slipped or the poses are not of "
+                    "one rigid tool", f"{scatter} (more than {weak_rms:.3g} mm)", high_is_bad=True)
     advice = {FAILED: "record again, pivoting the tool at least 20 degrees each way in two directions with the tip kept in the divot",
               WEAK: "check the result, or record again with more rotation and the tip kept still"}
     return judge(checks, advice, {"rotation_deg": angle, "path_mm": path, "rms_mm": rms})

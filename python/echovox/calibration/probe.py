@@ -13,7 +13,7 @@ from .. import transforms as tf
 from .._checks import ArrayLike, as_float_array, as_positive
 from .._repr import summarised
 from ._poses import tracker_poses
-from ..verdict import FAILED, WEAK, Verdict, judge
+from ..verdict import FAILED, WEAK, Verdict, grade, judge
 
 __all__ = ["ProbeCalibration", "crosswire", "single_point"]
 
@@ -65,10 +65,8 @@ def probe_verdict(rms: float, used: int, total: int, tilt_deg: float | None = No
     if tilt_deg is not None and tilt_deg < MIN_TILT_DEG:
         checks.append((FAILED, f"the probe's orientation varies {tilt_deg:.1f} deg over the frames; at least {MIN_TILT_DEG:g} deg "
                                "in several directions is needed to separate the scales from the target"))
-    if rms > FAILED_RMS_MM:
-        checks.append((FAILED, f"the residuals are {rms:.2f} mm RMS (more than {FAILED_RMS_MM:g} mm)"))
-    elif rms > WEAK_RMS_MM:
-        checks.append((WEAK, f"the residuals are {rms:.2f} mm RMS (more than {WEAK_RMS_MM:g} mm)"))
+    checks += grade(rms, FAILED_RMS_MM, WEAK_RMS_MM, f"the residuals are {rms:.2f} mm RMS (more than {FAILED_RMS_MM:g} mm)",
+                    f"the residuals are {rms:.2f} mm RMS (more than {WEAK_RMS_MM:g} mm)", high_is_bad=True)
     if used < max(minimum, total // 2):
         checks.append((WEAK, f"only {used} of {total} frames were used"))
     advice = {FAILED: "record again with the target in view while the probe is tilted and turned in several directions, "

@@ -14,7 +14,7 @@ from .._checks import as_positive
 from .._repr import summarised
 from ..io.tracked_sequence import TrackedSequence
 from ..repository import TransformRepository
-from ..verdict import FAILED, WEAK, Verdict, judge
+from ..verdict import FAILED, WEAK, Verdict, grade, judge
 
 __all__ = ["TemporalCalibration", "find_line", "temporal"]
 
@@ -263,11 +263,9 @@ def _verdict(lag: float, max_lag: float, step: float, tracker_samples: int, vide
     if min(tracker_samples, video_samples) < MIN_SAMPLES:
         checks.append((FAILED, f"{tracker_samples} tracker samples and {video_samples} video samples were compared; at least "
                                f"{MIN_SAMPLES} of each are needed"))
-    if fit > FAILED_FIT:
-        checks.append((FAILED, f"the aligned signals differ by {fit:.2f} of their spread (RMS; more than {FAILED_FIT:g}): "
-                               "the two recordings do not show the same motion"))
-    elif fit > WEAK_FIT:
-        checks.append((WEAK, f"the aligned signals differ by {fit:.2f} of their spread (RMS; more than {WEAK_FIT:g})"))
+    differ = f"the aligned signals differ by {fit:.2f} of their spread"
+    checks += grade(fit, FAILED_FIT, WEAK_FIT, f"{differ} (RMS; more than {FAILED_FIT:g}): the two recordings do not show the same motion",
+                    f"{differ} (RMS; more than {WEAK_FIT:g})", high_is_bad=True)
     advice = {FAILED: "check that the files are the tracker and the video of one recording of the probe moved up and down "
                       "over the reflector, several times; give a larger --max-lag if the lag can be larger",
               WEAK: "check the signals' plot, or record again with slower, larger up-and-down motion"}

@@ -7,7 +7,7 @@ import argparse
 
 import numpy as np
 
-from ._common import CliError, input_file, matrix_text, output_file, write_json
+from ._common import CliError, fail_on_verdict, input_file, matrix_text, output_file, print_verdict, write_json
 
 
 def _board(text: str) -> tuple[int, int, float]:
@@ -74,13 +74,18 @@ def run(args: "argparse.Namespace") -> int:
     lefts, rights = [_image(p) for p in args.left], [_image(p) for p in args.right]
     r = chessboard_extrinsics(stereo, lefts, rights, args.board, poses, drop_rows=args.drop_rows, weights=args.weights)
     print(f"{len(lefts)} viewpoint(s), {len(r.residuals)} corners used" + (f" ({args.drop_rows} far rows left out each)" if args.drop_rows else ""))
+    if r.verdict.failed and report is not None:
+        write_json(report, {"procedure": "extrinsics", "verdict": r.verdict.as_dict()})
+    fail_on_verdict(r.verdict, "the extrinsic calibration")
     print("TrackerToCamera (mm):")
     print(matrix_text(r.tracker_to_camera))
     print(f"corner residuals: RMS {r.rms:.3f} mm, median {np.median(r.residuals):.3f}, max {r.residuals.max():.3f}")
+    print_verdict(r.verdict)
     if report is not None:
         write_json(report, {"procedure": "extrinsics", "inputs": {"left": args.left, "right": args.right, "board": list(args.board),
                                                                    "drop_rows": args.drop_rows, "weights": args.weights},
                             "result": {"tracker_to_camera": r.tracker_to_camera.tolist(), "rms_mm": r.rms},
                             "rows_used": r.rows_used, "numbering_reversed": r.reversed,
-                            "residuals_mm": [{"view": int(v), "mm": float(e)} for v, e in zip(r.views, r.residuals)]})
+                            "residuals_mm": [{"view": int(v), "mm": float(e)} for v, e in zip(r.views, r.residuals)],
+                            "verdict": r.verdict.as_dict()})
     return 0

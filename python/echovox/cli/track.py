@@ -29,7 +29,7 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--device", type=int, help="camera device index")
     src.add_argument("--video", help="video file to replay")
-    p.add_argument("--record", help="write frames and poses to this PLUS sequence (.mha, .mhd, .nrrd); its folder is made if needed")
+    p.add_argument("--record", help="write frames and poses to this PLUS sequence (.mha, .mhd, .nrrd), in a folder that exists")
     p.add_argument("--refine", choices=("none", "subpix", "contour", "apriltag", "edges"), default="edges",
                    help="corner refinement (default edges, echovox's own)")
     p.add_argument("--frames", type=positive_int, help="stop after this many frames")

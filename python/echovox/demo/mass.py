@@ -12,6 +12,7 @@ import numpy as np
 
 from .. import io, transforms
 from .sweep import HEIGHT, WIDTH, hand_sweep, image_to_probe
+from .._repr import summarised
 
 #: the inclusion: centre (mm, Reference), semi-axes (mm), rotation (axis * angle)
 CENTRE = np.array([1.0, 0.0, 24.0])
@@ -21,6 +22,7 @@ TILT = np.array([0.25, -0.15, 0.4])
 FLOOR = 42.0
 
 
+@summarised
 @dataclass
 class MassSweep:
     """The tracked sequence (ProbeToTracker with the tracking noise asked for,

@@ -15,6 +15,7 @@ from ..volume import HoleFilling, VolumeReconstructor
 from ..repository import TransformRepository
 from .._checks import PathLike
 from collections.abc import Callable
+from .._repr import summarised
 
 PIXEL = 0.2  # mm per pixel of the simulated probe
 WIDTH, HEIGHT = 200, 300  # 40 mm wide, 60 mm deep
@@ -39,6 +40,7 @@ def _smooth_noise(rng, n, scale, smooth):
     return scale * x
 
 
+@summarised
 @dataclass
 class Sweep:
     sequence: io.TrackedSequence

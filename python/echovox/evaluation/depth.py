@@ -54,6 +54,7 @@ def render_depth(camera: Camera, targets: list, max_depth: float | None = None) 
     return render_models(camera, targets, max_depth, False)[0].astype(np.float32)
 
 
+@summarised
 class DepthCloud(NamedTuple):
     """Points (N, 3) float64 in the camera frame (mm) of the pixels (N, 2) int64 (u, v) that had
     a depth, row by row, and their colours (N, C) when an image was given (else None)."""

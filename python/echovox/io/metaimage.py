@@ -12,6 +12,7 @@ import numpy as np
 from ._payload import compress, detached_path, read_payload
 from .atomic import atomic_path
 from .errors import FormatError
+from .._repr import summarised
 
 # sizes as in MetaIO's metaTypes.h (MET_LONG is 4 bytes there)
 MET_TO_DTYPE = {
@@ -26,6 +27,7 @@ DTYPE_TO_MET = {
 _MAX_LINE = 1 << 20
 
 
+@summarised
 @dataclass
 class MetaHeader:
     path: Path

@@ -11,6 +11,7 @@ import numpy as np
 
 from ._payload import detached_path, read_payload
 from .errors import FormatError
+from .._repr import summarised
 
 _TYPES = {
     "i1": ("signed char", "int8", "int8_t"),
@@ -31,6 +32,7 @@ _CODEC = {"raw": None, "gzip": "gzip", "gz": "gzip", "bzip2": "bzip2", "bz2": "b
 _MAX_LINE = 1 << 20
 
 
+@summarised
 @dataclass
 class NrrdHeader:
     path: Path

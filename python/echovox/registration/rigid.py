@@ -10,7 +10,7 @@ from .. import _core
 from .._checks import as_float_array, as_weights
 from .._repr import summarised
 from .._checks import ArrayLike
-from ..verdict import FAILED, WEAK, Verdict, judge
+from ..verdict import FAILED, WEAK, Verdict, grade, judge
 
 #: the verdict's thresholds: the FRE relative to the targets' RMS spread about their centroid
 #: above which a paired-point registration is weak, and above which it failed (points paired
@@ -71,11 +71,9 @@ def _verdict(target: np.ndarray, fre: float) -> Verdict:
     checks = []
     if flat < MIN_FLATNESS:
         checks.append((FAILED, f"the points lie (nearly) on a line (spread across {flat:.3g} of along): the rotation about it is not fixed"))
-    if ratio > FAILED_FRE_RATIO:
-        checks.append((FAILED, f"the FRE {fre:.3g} mm is {ratio:.2f} of the points' spread {spread:.3g} mm (more than {FAILED_FRE_RATIO:g}): "
-                               "the points are paired wrongly or do not belong to one rigid body"))
-    elif ratio > WEAK_FRE_RATIO:
-        checks.append((WEAK, f"the FRE {fre:.3g} mm is {ratio:.2f} of the points' spread {spread:.3g} mm (more than {WEAK_FRE_RATIO:g})"))
+    share = f"the FRE {fre:.3g} mm is {ratio:.2f} of the points' spread {spread:.3g} mm"
+    checks += grade(ratio, FAILED_FRE_RATIO, WEAK_FRE_RATIO, f"{share} (more than {FAILED_FRE_RATIO:g}): the points are paired wrongly "
+                    "or do not belong to one rigid body", f"{share} (more than {WEAK_FRE_RATIO:g})", high_is_bad=True)
     advice = {FAILED: "check the pairing of the points and that they are spread over the body in three dimensions",
               WEAK: "check the points with the largest residuals"}
     return judge(checks, advice, {"fre_mm": fre, "spread_mm": spread, "fre_ratio": ratio, "flatness": flat})

@@ -295,13 +295,18 @@ class LivePipeline:
         start = time.monotonic()
         for t in threads:
             t.start()
+        def join(t: threading.Thread, until: float | None = None) -> None:
+            # in short waits: a signal's handler runs between them, whichever thread the signal reached
+            while t.is_alive() and (until is None or time.monotonic() < until):
+                t.join(0.1 if until is None else max(0.0, min(0.1, until - time.monotonic())))
+
         try:
             if duration is not None:
-                threads[0].join(duration)
-                threads[1].join(max(0.0, duration - (time.monotonic() - start)))
+                join(threads[0], start + duration)
+                join(threads[1], start + duration)
                 stop.set()
             for t in threads:
-                t.join()
+                join(t)
         except KeyboardInterrupt as exc:  # Ctrl-C (or SIGTERM under the CLI) ends the session cleanly
             report.interrupted = exc
             stop.set()

@@ -12,10 +12,12 @@ import numpy as np
 
 from .camera import Camera
 from .rig import MarkerRig
+from .._repr import summarised
 
 __all__ = ["RigAdjustment", "adjust_rig"]
 
 
+@summarised
 @dataclass
 class RigAdjustment:
     """What :func:`adjust_rig` found: ``rig`` the adjusted layout (in the frame of the marker

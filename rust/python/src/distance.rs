@@ -31,6 +31,7 @@ impl PyDistanceModel {
     /// The unsigned distance of each point to the surface within max_distance (NaN beyond).
     fn distances<'py>(&self, py: Python<'py>, points: PyReadonlyArray2<'py, f64>, max_distance: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let p = points_of(&points, "points")?;
+        crate::interrupt::begin(py)?;
         let d = py.detach(|| self.inner.distances(p, max_distance)).map_err(value_error)?;
         Ok(PyArray1::from_vec(py, d))
     }

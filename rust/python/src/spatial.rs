@@ -75,8 +75,11 @@ impl PySurfaceModel {
     }
 
     /// Builds the whole band now (all cores); its stats (see `band_stats`), None without a band.
-    fn build_band(&self, py: Python<'_>) -> Option<StatsTuple> {
-        py.detach(|| self.inner.build_band()).map(stats_tuple)
+    fn build_band(&self, py: Python<'_>) -> PyResult<Option<StatsTuple>> {
+        crate::interrupt::begin(py)?;
+        let stats = py.detach(|| self.inner.build_band());
+        echovox_core::cancel::check().map_err(value_error)?;
+        Ok(stats.map(stats_tuple))
     }
 
     /// (blocks, blocks built, blocks over budget, cells, candidates, max candidates, bytes) of
@@ -130,6 +133,7 @@ impl PySurfaceModel {
         Rows<'py>,
     )> {
         let p = points_of(&points, "points")?;
+        crate::interrupt::begin(py)?;
         let c = py.detach(|| self.inner.closest_columns(p, max_distance, use_band)).map_err(value_error)?;
         Ok((
             rows3(py, c.point)?,

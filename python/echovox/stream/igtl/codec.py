@@ -69,9 +69,12 @@ class IgtlMessage:
     body: bytes | None = field(default=None, repr=False)
 
     def __repr__(self) -> str:
-        what = {"TRANSFORM": lambda: "matrix", "IMAGE": lambda: f"image {self.image.shape} {self.image.dtype}", "STRING": lambda: repr(self.text),
-                "STATUS": lambda: f"code {self.code} {self.error_name!r} {self.text!r}"}.get(self.type, lambda: f"{len(self.body or b'')} bytes")()
-        return f"IgtlMessage({self.type} {self.name!r} at {self.timestamp:.6f}: {what})"
+        def short(text):
+            return repr(text if text is None or len(text) <= 80 else text[:77] + "...")
+
+        what = {"TRANSFORM": lambda: "matrix", "IMAGE": lambda: f"image {self.image.shape} {self.image.dtype}", "STRING": lambda: short(self.text),
+                "STATUS": lambda: f"code {self.code} {self.error_name!r} {short(self.text)}"}.get(self.type, lambda: f"{len(self.body or b'')} bytes")()
+        return f"IgtlMessage({self.type} {self.name[:40]!r} at {self.timestamp:.6f}: {what})"
 
 
 def _name(text: str, size: int, what: str) -> bytes:

@@ -519,7 +519,10 @@ impl Band {
     /// Builds every block now, in parallel.
     pub fn build_all(&self, tree: &TriangleTree, tris: &[Triangle]) {
         (0..self.blocks.len()).into_par_iter().for_each(|b| {
-            self.blocks[b].get_or_init(|| self.keep(self.build(tree, tris, b)));
+            if !crate::cancel::requested() {
+                // a block left unbuilt by a stop request is built when a query first needs it
+                self.blocks[b].get_or_init(|| self.keep(self.build(tree, tris, b)));
+            }
         });
     }
 

@@ -73,7 +73,7 @@ impl DistanceModel {
             return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
         }
         let order = space_order(points);
-        Ok(answers_in_order(&order, points.len(), f64::NAN, |i| self.distance(points[i], max_distance).unwrap_or(f64::NAN)))
+        answers_in_order(&order, points.len(), f64::NAN, |i| self.distance(points[i], max_distance).unwrap_or(f64::NAN))
     }
 }
 

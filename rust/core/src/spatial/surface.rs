@@ -310,13 +310,16 @@ pub(crate) fn mesh_parts(vertices: &[V], faces: &[[u32; 3]], merged: &[u32]) -> 
 /// `answer(i)` for each of `n` queries, in parallel, taken in `order` (queries near each other
 /// in turn, so that each finds what its neighbours read in cache) and returned in the order
 /// given.
-pub(crate) fn answers_in_order<T: Send + Clone>(order: &[u32], n: usize, fill: T, answer: impl Fn(usize) -> T + Sync) -> Vec<T> {
-    let answers: Vec<T> = order.par_iter().with_min_len(64).map(|&i| answer(i as usize)).collect();
+pub(crate) fn answers_in_order<T: Send + Sync + Clone>(order: &[u32], n: usize, fill: T, answer: impl Fn(usize) -> T + Sync) -> Result<Vec<T>> {
+    // once a stop is asked for, the remaining queries are skipped and the call ends cancelled
+    let answers: Vec<T> =
+        order.par_iter().with_min_len(64).map(|&i| if crate::cancel::requested() { fill.clone() } else { answer(i as usize) }).collect();
+    crate::cancel::check()?;
     let mut out = vec![fill; n];
     for (&i, a) in order.iter().zip(answers) {
         out[i as usize] = a;
     }
-    out
+    Ok(out)
 }
 
 /// The queries' indices along a Morton curve of their positions.
@@ -804,7 +807,7 @@ impl SurfaceModel {
     pub fn closest_many(&self, points: &[V], max_distance: f64, use_band: bool) -> Result<Vec<Option<Closest>>> {
         self.check_many(max_distance)?;
         let order = self.query_order(points, use_band);
-        Ok(answers_in_order(&order, points.len(), None, |i| self.closest_using(points[i], max_distance, use_band)))
+        answers_in_order(&order, points.len(), None, |i| self.closest_using(points[i], max_distance, use_band))
     }
 
     /// `closest_many` by field: what the bindings hand on. The queries are gathered in the
@@ -826,6 +829,9 @@ impl SurfaceModel {
             .zip(out.smooth_normal.par_chunks_mut(3 * chunk))
             .zip(sorted.par_chunks(chunk))
             .for_each(|(((((((point, distance), triangle), feature), normal), found), smooth), queries)| {
+                if crate::cancel::requested() {
+                    return;
+                }
                 for (j, &p) in queries.iter().enumerate() {
                     if let Some(c) = self.closest_using(p, max_distance, use_band) {
                         point[3 * j..3 * j + 3].copy_from_slice(&c.point);
@@ -835,6 +841,7 @@ impl SurfaceModel {
                     }
                 }
             });
+        crate::cancel::check()?;
         if points.len() >= ORDERED {
             out.put_back(&order);
         }
