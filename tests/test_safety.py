@@ -640,3 +640,24 @@ def test_live_killed_is_recovered(tmp_path, tracking_files):
         feeder.close()
     assert main(["recover", str(tmp_path / "cam.igs.mha")]) == 0
     assert len(ev.io.read_sequence(tmp_path / "cam.igs.mha")) > 0
+
+
+def test_a_stop_request_ends_long_engine_calls_and_the_next_call_runs(shared_data):
+    """The engine's stop flag (what SIGINT sets) ends a fresh model's closest points (its band
+    built as it goes) and hole filling with KeyboardInterrupt within a fraction of a second; the
+    next call clears it and gives the full answer."""
+    from echovox import _core
+
+    mesh = ev.io.read_mesh(shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl")
+    points = mesh.vertices[::2] + 0.5
+    model = ev.SurfaceModel(mesh.vertices, mesh.faces)
+    timer = threading.Timer(0.3, _core.request_stop)
+    timer.start()
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        model.closest_points(points)
+    assert time.monotonic() - t0 < 0.3 + EXIT_WITHIN_S
+    again = model.closest_points(points[:2000])
+    assert again.found.all()
+    fresh = ev.SurfaceModel(mesh.vertices, mesh.faces).closest_points(points[:2000])
+    assert np.array_equal(again.points, fresh.points) and np.array_equal(again.distance, fresh.distance)

@@ -295,8 +295,9 @@ def _quiet_close(client, cluster, futures, kill: bool = False) -> None:
                     if "resource_tracker" not in " ".join(child.cmdline()):  # multiprocessing's own: left to end itself
                         child.kill()
     if client is not None:
-        with contextlib.suppress(BaseException):
-            client.cancel(list(futures), force=True)
+        if cluster is None:  # another cluster's workers: its tasks of ours are cancelled
+            with contextlib.suppress(BaseException):
+                client.cancel(list(futures), force=True)
         with contextlib.suppress(BaseException):
             client.close(timeout=1)
     if cluster is not None:

@@ -3,7 +3,8 @@
 //! call [`check`] between pieces of work (a frame, a chunk of planes, a block of points) and end
 //! with [`CoreError::cancelled`], which the bindings turn into the Python exception of the
 //! signal. A check is one relaxed atomic load, so loops may check as often as every few
-//! microseconds of work.
+//! microseconds of work. (The flag is the process's: it is exercised from the Python tests, one
+//! call at a time, not from Rust unit tests that run in parallel with the engine's others.)
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -38,18 +39,3 @@ pub fn check() -> crate::Result<()> {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_request_is_seen_until_cleared() {
-        clear();
-        assert!(check().is_ok());
-        request();
-        let e = check().unwrap_err();
-        assert!(e.is_cancelled());
-        clear();
-        assert!(check().is_ok());
-    }
-}

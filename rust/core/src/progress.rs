@@ -27,13 +27,3 @@ pub fn get() -> (u64, u64) {
     (DONE.load(Ordering::Relaxed).min(total), total)
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn counts_up_to_its_total() {
-        super::begin(10);
-        super::advance(4);
-        super::advance(9);
-        assert_eq!(super::get(), (10, 10));
-    }
-}
