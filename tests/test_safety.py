@@ -112,7 +112,7 @@ def check_folder(folder: Path, before: dict) -> None:
         readable(p)
 
 
-def check_stopped(status, err, seconds, running, sig=signal.SIGINT, command="") -> None:
+def check_stopped(status, err, seconds, running, sig=signal.SIGINT, command="", within: float = EXIT_WITHIN_S) -> None:
     print(f"echovox {command}: {signal.Signals(sig).name} -> status {status} after {seconds:.3f} s (running: {running})")
     if not running:  # it had finished before the signal: its outputs are complete (checked by the caller)
         assert status == 0, err
@@ -125,7 +125,7 @@ def check_stopped(status, err, seconds, running, sig=signal.SIGINT, command="") 
     assert status in want, err
     assert "Traceback" not in err, err
     assert len(lines) == 1 and lines[0].startswith(f"echovox {command}"), lines
-    assert seconds < EXIT_WITHIN_S, f"took {seconds:.2f} s to exit"
+    assert seconds < within, f"took {seconds:.2f} s to exit"
 
 
 # -- inputs ---------------------------------------------------------------------------------------
@@ -347,9 +347,10 @@ def test_replay_stops_on_a_signal(work, tmp_path, sig):
     check_stopped(status, err, seconds, running, sig, command="replay")
 
 
-def test_live_interrupted_closes_recordings_and_writes_the_volume(tmp_path, tracking_files):
-    """SIGTERM ends a live session as Ctrl-C does: the recordings are closed whole and the
-    volume so far is written."""
+@pytest.mark.parametrize("sig", [signal.SIGTERM])
+def test_live_interrupted_closes_recordings_and_writes_the_volume(tmp_path, tracking_files, sig):
+    """Ctrl-C or SIGTERM ends a live session: the recordings are closed whole and the volume so
+    far is written."""
     from echovox.tracking import Camera
 
     cam = Camera.read(tracking_files / "camera.yml")
@@ -362,11 +363,13 @@ def test_live_interrupted_closes_recordings_and_writes_the_volume(tmp_path, trac
                    "--record-camera", tmp_path / "cam.igs.mha", "--volume-out", tmp_path / "v.nrrd"], tmp_path)
         run.wait_for("recording")
         time.sleep(1.0)
-        status, out, err, seconds, running = run.stop(signal.SIGTERM)
+        status, out, err, seconds, running = run.stop(sig)
     finally:
         feeder.close()
-    assert running and status == 143, err
-    assert "Traceback" not in err and [l for l in err.splitlines() if l.strip()][-1].startswith("echovox live: terminated")
+    # live lets its stages finish the frames they hold (at most 2 s) before it closes the recordings
+    check_stopped(status, err, seconds, running, sig, command="live", within=3.0)
+    inserted = int(re.search(r"(\d+) inserted", out).group(1))  # the report is printed
+    assert (tmp_path / "v.nrrd").is_file() == (inserted > 0)  # and the volume so far written
     cam_seq = ev.io.read_sequence(tmp_path / "cam.igs.mha")
     assert len(cam_seq) > 0 and cam_seq.images.shape[1:3] == tuple(cam.size[::-1])
     check_folder(tmp_path, {})

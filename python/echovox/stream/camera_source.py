@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -38,10 +39,17 @@ class CameraSource:
                 self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, int(size[1]))
         self.fps = float(fps or self._cap.get(cv2.CAP_PROP_FPS) or 30.0)
         self._index = 0
+        # a read and the release never overlap (one thread may read while another closes, as
+        # when an interrupt ends a live session: releasing FFmpeg's decoder mid-read corrupts memory)
+        self._lock = threading.Lock()
+        self._closed = False
 
     def read(self):
-        """The next (image, timestamp), or None at the end of a file."""
-        ok, img = self._cap.read()
+        """The next (image, timestamp), or None at the end of a file (or once closed)."""
+        with self._lock:
+            if self._closed:
+                return None
+            ok, img = self._cap.read()
         if not ok:
             return None
         t = time.monotonic() if self.live else self._index / self.fps
@@ -56,8 +64,10 @@ class CameraSource:
             yield item
 
     def close(self) -> None:
-        """Releases the camera or file."""
-        self._cap.release()
+        """Releases the camera or file (after a read under way in another thread)."""
+        with self._lock:
+            self._closed = True
+            self._cap.release()
 
     def __enter__(self):
         return self

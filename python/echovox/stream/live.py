@@ -280,6 +280,10 @@ class LivePipeline:
             def body():
                 try:
                     fn(*a)
+                except KeyboardInterrupt:  # an engine call the interrupt stopped: the run is ending anyway
+                    stop.set()
+                    for q in queues.values():
+                        q.put(_END)
                 except Exception as exc:  # a stage's failure ends the run and is reported
                     errors[name] = f"{type(exc).__name__}: {exc}"
                     stop.set()
