@@ -51,12 +51,12 @@ def run(args: "argparse.Namespace") -> int:
         input_file(args.video, "the video")
     source = CameraSource(args.device if args.video is None else args.video)
     names = {r.name: r.name[:1].upper() + r.name[1:] + "ToCamera" for r in rigs}
-    recorder = None
-    if record is not None:
-        recorder = Recorder(record, list(names.values()))
     seen = {r.name: 0 for r in rigs}
     frames, track_seconds = 0, 0.0
     start = last_print = time.perf_counter()
+    recorder = None
+    if record is not None:
+        recorder = Recorder(record, list(names.values()))
     try:
         with source:
             for image, t in source:

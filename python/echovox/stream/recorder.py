@@ -84,25 +84,47 @@ class Recorder:
         from .._stages import mark
 
         mark(f"recording {self.path.name}")
-        self._chunks_path, self._journal_path = _working_files(self.path)
-        self._chunks = open(self._chunks_path, "wb")
-        self._journal = open(self._journal_path, "w", newline="")
-        self._csv = csv.writer(self._journal)
-        self._csv.writerow(["timestamp", "shape", "dtype", "end", "adler32"]
-                           + [f"{n}.{k}" for n in self.names for k in ["valid"] + [f"m{i}" for i in range(16)]])
-        self._journal.flush()
-        self._shape = None
-        self.count = 0
-        self.frames_written = 0
-        self.write_seconds = 0.0
-        self.wait_seconds = 0.0
-        self._end, self._adler = 0, 1
-        self._error: BaseException | None = None
-        self._threads = int(threads)
-        self._queue: queue.Queue = queue.Queue(int(queue_frames))
-        self._writer = threading.Thread(target=self._run, name="echovox-recorder", daemon=True)
-        self._writer.start()
-        self._closed = False
+        from ..interrupt import deferred
+
+        self._closed = True
+        try:  # an interrupt while the working files are being set up leaves none behind
+            with deferred():
+                self._chunks_path, self._journal_path = _working_files(self.path)
+                self._chunks = open(self._chunks_path, "wb")
+                self._journal = open(self._journal_path, "w", newline="")
+                self._csv = csv.writer(self._journal)
+                self._csv.writerow(["timestamp", "shape", "dtype", "end", "adler32"]
+                                   + [f"{n}.{k}" for n in self.names for k in ["valid"] + [f"m{i}" for i in range(16)]])
+                self._journal.flush()
+                self._shape = None
+                self.count = 0
+                self.frames_written = 0
+                self.write_seconds = 0.0
+                self.wait_seconds = 0.0
+                self._end, self._adler = 0, 1
+                self._error: BaseException | None = None
+                self._threads = int(threads)
+                self._queue: queue.Queue = queue.Queue(int(queue_frames))
+                self._writer = threading.Thread(target=self._run, name="echovox-recorder", daemon=True)
+                self._writer.start()
+                self._closed = False
+        except BaseException:
+            self._discard()
+            raise
+
+    def _discard(self) -> None:
+        """Ends the writer and removes the working files (a recording that never began)."""
+        writer = getattr(self, "_writer", None)
+        if writer is not None and writer.is_alive():
+            self._queue.put(_STOP)
+            writer.join()
+        for name in ("_chunks", "_journal"):
+            fh = getattr(self, name, None)
+            if fh is not None:
+                fh.close()
+        for p in _working_files(self.path):
+            if p.exists():
+                os.remove(p)
 
     @property
     def write_rate(self) -> float:
