@@ -11,7 +11,7 @@ from typing import Callable
 from . import _core
 from ._stages import mark
 
-__all__ = ["step", "engine_step", "report", "ProgressBar"]
+__all__ = ["step", "engine_step", "ProgressBar"]
 
 Progress = Callable[[int, int], object]
 
@@ -21,12 +21,6 @@ def step(progress: Progress | None, name: str, unit: str | None = None) -> None:
     listens for steps)."""
     if progress is not None and hasattr(progress, "step"):
         progress.step(name, unit)
-
-
-def report(progress: Progress | None, done: int, total: int) -> None:
-    """``progress(done, total)`` if there is a callback."""
-    if progress is not None:
-        progress(int(done), int(total))
 
 
 @contextlib.contextmanager

@@ -6,14 +6,13 @@ path, never the temporary one."""
 from __future__ import annotations
 
 import contextlib
-import glob
 import os
 import secrets
 from pathlib import Path
 
 from .._checks import PathLike
 
-__all__ = ["atomic_path", "write_bytes", "write_text", "TEMP_MARK", "remove_stale_temporaries"]
+__all__ = ["atomic_path", "write_bytes", "write_text", "TEMP_MARK"]
 
 #: What every temporary name holds (``.<name>.echovox-tmp-<random><suffix>``).
 TEMP_MARK = ".echovox-tmp-"
@@ -69,12 +68,3 @@ def write_text(path: PathLike, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
 
-
-def remove_stale_temporaries(folder: PathLike) -> list[Path]:
-    """Removes the temporary files that a killed echovox left in ``folder``; returns them."""
-    gone = []
-    for name in glob.glob(os.path.join(glob.escape(os.fspath(folder)), f".*{TEMP_MARK}*")):
-        with contextlib.suppress(OSError):
-            os.remove(name)
-            gone.append(Path(name))
-    return gone
