@@ -132,6 +132,30 @@ def test_a_slow_stage_drops_frames_and_a_client_comes_back(scene):
     out.close()
 
 
+def test_an_interrupt_ends_the_run_at_once_and_counts_what_was_left(scene):
+    """Ctrl-C in the middle of a session whose stages are behind (queues of 20 holding frames):
+    run() returns within a fraction of a second with the interrupt in its report and the frames
+    the queues still held counted, not processed; every frame is accounted for."""
+    import _thread
+
+    rig, truth, video, us = scene
+    pipe = LivePipeline(ArucoTracker(CAMERA, [rig]), rig.name, IMAGE_TO_PROBE, reconstructor_for(truth), queue_depth=20,
+                        stage_delay={"tracking": 0.1, "reconstruction": 0.1}, smoothing=None)
+    timer = threading.Timer(0.8, _thread.interrupt_main)
+    start = time.monotonic()
+    timer.start()
+    report = pipe.run(iter(video), iter(us))  # unpaced: every frame arrives at once, the stages fall behind
+    ended = time.monotonic() - start - 0.8
+    assert isinstance(report.interrupted, KeyboardInterrupt)
+    assert ended < 0.5, f"run() took {ended:.2f} s after the interrupt"
+    left = report.unprocessed
+    assert left["tracking"] > 0 and left["reconstruction"] > 0
+    assert f"left unprocessed at the interrupt: tracking {left['tracking']}, reconstruction {left['reconstruction']}" in report.text()
+    # each frame was processed (the one in a stage's hands finished), dropped, or left in a queue
+    assert report.camera_frames - 3 <= report.tracked + report.dropped["tracking"] + left["tracking"] <= report.camera_frames
+    assert report.inserted + report.no_pose + report.dropped["reconstruction"] + left["reconstruction"] == report.ultrasound_frames
+
+
 def test_bad_setups_are_refused(scene):
     rig, truth, _, _ = scene
     with pytest.raises(ValueError, match="must be rigs of the tracker"):

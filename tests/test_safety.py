@@ -146,6 +146,7 @@ def work(tmp_path_factory):
 """)
     small = sample_sequence(frames=6, width=32, height=24, seed=2)
     ev.io.write_sequence(d / "small.igs.mha", small)
+    np.savetxt(d / "i2p.txt", np.diag([0.2, 0.2, 0.2, 1.0]))
     return d
 
 
@@ -347,7 +348,7 @@ def test_replay_stops_on_a_signal(work, tmp_path, sig):
     check_stopped(status, err, seconds, running, sig, command="replay")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_live_interrupted_closes_recordings_and_writes_the_volume(tmp_path, tracking_files, sig):
     """Ctrl-C or SIGTERM ends a live session: the recordings are closed whole and the volume so
     far is written."""
@@ -366,8 +367,8 @@ def test_live_interrupted_closes_recordings_and_writes_the_volume(tmp_path, trac
         status, out, err, seconds, running = run.stop(sig)
     finally:
         feeder.close()
-    # live lets its stages finish the frames they hold (at most 2 s) before it closes the recordings
-    check_stopped(status, err, seconds, running, sig, command="live", within=3.0)
+    # the stages end after the frame in hand; the recordings are closed and the 301 x 301 x 451 volume written
+    check_stopped(status, err, seconds, running, sig, command="live")
     inserted = int(re.search(r"(\d+) inserted", out).group(1))  # the report is printed
     assert (tmp_path / "v.nrrd").is_file() == (inserted > 0)  # and the volume so far written
     cam_seq = ev.io.read_sequence(tmp_path / "cam.igs.mha")
@@ -592,7 +593,7 @@ def test_the_demo_fails_a_part_it_cannot_measure(tmp_path, capsys):
 @pytest.mark.parametrize("moment", ["importing", "start"])
 def test_every_command_interrupted_at_its_start(work, tracking_files, tmp_path, command, moment):
     """SIGINT while the package is still importing, and as the command begins: one line, 130,
-    nothing written."""
+    nothing written (but for the frames a recording command had already written, closed whole)."""
     f = tracking_files
     argv = {
         "reconstruct": ["reconstruct", "--config-file", work / "recon.xml", "--source-seq-file", work / "sweep.igs.mha",
@@ -603,7 +604,7 @@ def test_every_command_interrupted_at_its_start(work, tracking_files, tmp_path, 
         "evaluate": ["evaluate", "mesh", f / "rig.json", f / "rig.json", "--report", tmp_path / "m.json"],
         "receive": ["receive", "--port", free_port(), "--record", tmp_path / "r.igs.mha", "--connect-timeout", "30"],
         "replay": ["replay", work / "sweep.igs.mha", "--port", free_port(), "--wait", "30"],
-        "live": ["live", "--camera", f / "camera.yml", "--rig", f / "rig.json", "--image-to-probe", work / "recon.xml", "--video",
+        "live": ["live", "--camera", f / "camera.yml", "--rig", f / "rig.json", "--image-to-probe", work / "i2p.txt", "--video",
                  f / "probe.avi", "--us-port", free_port(), "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "9", "9", "9"],
         "batch": ["batch", "reconstruct", "--inputs", work / "sweep.igs.mha", "--config-file", work / "recon.xml", "--output-dir", tmp_path / "b"],
         "amode-track": ["amode-track", work / "sweep.igs.mha", "--brace", work / "recon.xml", "--mesh", f / "rig.json",
@@ -623,7 +624,33 @@ def test_every_command_interrupted_at_its_start(work, tracking_files, tmp_path, 
         assert "Traceback" not in err and status in (0, 1, 2), err
     assert len([l for l in err.splitlines() if l.strip()]) == 1, err
     left = [p for p in tmp_path.rglob("*") if p.is_file() and not p.name.startswith(".stages-")]
-    assert not left, left
+    if command in ("track", "receive", "live"):  # a recording keeps the frames written before the signal, whole
+        check_folder(tmp_path, {})
+        for p in left:
+            assert len(ev.io.read_sequence(p)) > 0, p
+    else:
+        assert not left, left
+
+
+def test_an_interrupt_while_the_command_shuts_down_is_one_status_not_a_traceback(tmp_path):
+    """After the command's last line, a Ctrl-C that lands in Python's own clean-up (logging's
+    shutdown, here a slow atexit step) ends the process with 130 and nothing more on stderr."""
+    script = tmp_path / "echovox"  # the process is the echovox command: its name is argv[0]
+    script.write_text("import atexit, sys, time\n"
+                      "from echovox.cli import main\n"
+                      "atexit.register(lambda: time.sleep(5))\n"
+                      "status = main(['recover', sys.argv[1]])\n"
+                      "print('main returned', flush=True)\n"
+                      "sys.exit(status)\n")
+    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path / "missing.igs.mha")], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline() == "main returned\n"
+    time.sleep(0.3)  # in the atexit step
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and time.monotonic() - t0 < 2, (proc.returncode, err)
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1 and "echovox recover: error" in err, err
 
 
 def test_live_killed_is_recovered(tmp_path, tracking_files):

@@ -50,6 +50,19 @@ def _status(exc: BaseException) -> int:
 
 def main(argv: "list[str] | None" = None) -> int:
     """Runs ``echovox`` with ``argv`` (default: the process's arguments); returns the exit status."""
+    from .._startup import exit_at_once, quiet_interrupts_while_exiting
+
+    status = None
+    try:
+        status = _main(argv)
+        return status
+    finally:
+        quiet_interrupts_while_exiting()
+        if status in (130, 143):  # interrupted: nothing is left to do but end
+            exit_at_once(status)
+
+
+def _main(argv: "list[str] | None") -> int:
     from ..interrupt import Terminated, handle_termination
 
     quiet_opencv()

@@ -114,7 +114,7 @@ def run(args: "argparse.Namespace") -> int:
             server.close()
     print(report.text())
     if volume_out is not None and rec.frames_inserted:
-        io.write_volume(volume_out, rec.volume())
+        io.write_volume(volume_out, rec.volume(accumulation=False))
         print(f"wrote {volume_out}")
     if report.interrupted is not None:
         raise report.interrupted

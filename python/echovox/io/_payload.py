@@ -75,18 +75,51 @@ def read_payload(path: Path, field: str, source: Path, offset: int, expected: in
     return bytes(out)
 
 
+def _deflate_piece(piece, level: int, last: bool) -> bytes:
+    c = zlib.compressobj(level, zlib.DEFLATED, -zlib.MAX_WBITS)  # raw deflate: the pieces join into one stream
+    return c.compress(piece) + c.flush(zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
+
+
 def compress(data, codec: str, level: int = 6, progress=None) -> bytes:
-    """``data`` (bytes or a C-contiguous array) compressed with ``codec`` ("zlib" or "gzip"), a
-    piece of 4 MiB at a time (zlib releases the GIL; an interrupt ends it between pieces);
-    ``progress(done_bytes, total_bytes)`` after each piece."""
+    """``data`` (bytes or a C-contiguous array) compressed with ``codec`` ("zlib" or "gzip"):
+    one standard stream made of 4 MiB pieces deflated on every core (each piece on its own,
+    ended at a byte boundary, as pigz does; the bytes do not depend on the number of cores).
+    zlib releases the GIL; an interrupt ends it between pieces. ``progress(done_bytes,
+    total_bytes)`` after each piece, in order."""
     if codec not in ("zlib", "gzip"):
         raise ValueError(f"unknown codec {codec!r}")
     view = memoryview(data).cast("B")
-    c = zlib.compressobj(level, zlib.DEFLATED, zlib.MAX_WBITS | (16 if codec == "gzip" else 0))
-    parts = []
-    for start in range(0, len(view), _CHUNK):
-        parts.append(c.compress(view[start:start + _CHUNK]))
-        if progress is not None:
-            progress(min(start + _CHUNK, len(view)), len(view))
-    parts.append(c.flush())
-    return b"".join(parts)
+    n = len(view)
+    starts = list(range(0, n, _CHUNK)) or [0]
+    pieces = [view[a:a + _CHUNK] for a in starts]
+    parts: list[bytes] = []
+    if len(pieces) == 1 or (os.cpu_count() or 1) == 1:
+        for i, piece in enumerate(pieces):
+            parts.append(_deflate_piece(piece, level, i == len(pieces) - 1))
+            if progress is not None:
+                progress(min(starts[i] + _CHUNK, n), n)
+        check = zlib.crc32(view) if codec == "gzip" else zlib.adler32(view)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(max_workers=os.cpu_count(), thread_name_prefix="echovox deflate")
+        try:
+            checksum = pool.submit(zlib.crc32 if codec == "gzip" else zlib.adler32, view)
+            futures = [pool.submit(_deflate_piece, piece, level, i == len(pieces) - 1) for i, piece in enumerate(pieces)]
+            for i, f in enumerate(futures):
+                parts.append(f.result())
+                if progress is not None:
+                    progress(min(starts[i] + _CHUNK, n), n)
+            check = checksum.result()
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+    if codec == "gzip":  # RFC 1952: header (no name, no time, unknown OS), deflate, CRC-32, size mod 2^32
+        head = b"\x1f\x8b\x08\x00\x00\x00\x00\x00" + (b"\x02" if level >= 9 else b"\x04" if level <= 1 else b"\x00") + b"\xff"
+        tail = check.to_bytes(4, "little") + (n & 0xFFFFFFFF).to_bytes(4, "little")
+    else:  # RFC 1950: header (32K window, the level's class), deflate, Adler-32
+        flevel = 0 if level <= 1 else 1 if level <= 5 else 2 if level == 6 else 3
+        cmf, flg = 0x78, flevel << 6
+        flg |= 31 - ((cmf << 8 | flg) % 31)
+        head = bytes([cmf, flg])
+        tail = check.to_bytes(4, "big")
+    return head + b"".join(parts) + tail

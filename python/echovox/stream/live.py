@@ -35,26 +35,39 @@ _END = object()
 
 
 class _Queue:
-    """A bounded queue between two stages: ``put`` drops the oldest item when full (counted)."""
+    """A bounded queue between two stages: ``put`` drops the oldest item when full (counted);
+    ``halt`` ends it at once: the items it holds are left (counted) and ``get`` gives the end."""
 
     def __init__(self, depth: int):
         self.items: deque = deque()
         self.depth = depth
         self.dropped = 0
+        self.unprocessed = 0
+        self.halted = False
         self.cond = threading.Condition()
 
     def put(self, item) -> None:
         with self.cond:
+            if self.halted:
+                return
             if item is not _END and len(self.items) >= self.depth:
                 self.items.popleft()
                 self.dropped += 1
             self.items.append(item)
             self.cond.notify()
 
+    def halt(self) -> None:
+        with self.cond:
+            if not self.halted:
+                self.halted = True
+                self.unprocessed += sum(1 for i in self.items if i is not _END)
+                self.items.clear()
+            self.cond.notify_all()
+
     def get(self):
         with self.cond:
-            self.cond.wait_for(lambda: self.items)
-            return self.items.popleft()
+            self.cond.wait_for(lambda: self.items or self.halted)
+            return _END if self.halted else self.items.popleft()
 
 
 def _stats(values: list) -> dict:
@@ -84,6 +97,7 @@ class LiveReport:
     sent: int = 0
     snapshots: int = 0
     seconds: float = 0.0
+    unprocessed: dict = field(default_factory=dict)
     dropped: dict = field(default_factory=dict)
     latency: dict = field(default_factory=dict)
     errors: dict = field(default_factory=dict)
@@ -99,6 +113,8 @@ class LiveReport:
         for k, s in self.latency.items():
             if s.get("count"):
                 lines.append(f"latency {k}: median {s['median_ms']:.1f} ms, p95 {s['p95_ms']:.1f} ms, max {s['max_ms']:.1f} ms ({s['count']} frames)")
+        if any(self.unprocessed.values()):
+            lines.append("left unprocessed at the interrupt: " + ", ".join(f"{k} {v}" for k, v in self.unprocessed.items() if v))
         for k, e in self.errors.items():
             lines.append(f"{k} failed: {e}")
         return "\n".join(lines)
@@ -229,13 +245,13 @@ class LivePipeline:
                 self.recorder.write(t, {"ProbeToReference": pose, "ImageToReference": i2r}, image)
             report.sent += 1
             latency.append(time.monotonic() - arrived)
-        if self.server is not None and self.reconstructor.frames_inserted:
+        if self.server is not None and self.reconstructor.frames_inserted and not q.halted:
             self._snapshot(None)
             report.snapshots += 1
 
     def _snapshot(self, stamp) -> None:
         with self._volume_lock:
-            vol = self.reconstructor.volume()
+            vol = self.reconstructor.volume(accumulation=False)
         data = vol.data if vol.data.ndim == 3 else vol.data[..., 0]
         m = np.eye(4)
         m[:3, :3] = vol.direction
@@ -265,8 +281,8 @@ class LivePipeline:
         ``camera_frames`` and ``ultrasound_frames`` iterables of (image, timestamp) on one clock
         (e.g. a :class:`CameraSource` and :func:`echovox.stream.igtl_frames` of a PLUS Server).
         Returns the :class:`LiveReport` (after an interrupt too, with ``interrupted`` set: the
-        stages stop taking frames, finish the ones they hold, and the caller closes the
-        recordings and re-raises)."""
+        stages end after the frame each has in hand, the frames still queued are counted in
+        ``unprocessed``, and the caller closes the recordings and re-raises)."""
         report = LiveReport()
         self._tracking_done = False
         queues = {name: _Queue(self.queue_depth) for name in ("tracking", "reconstruction", "sending")}
@@ -276,14 +292,20 @@ class LivePipeline:
         stop = threading.Event()
         errors: dict = {}
 
+        def halt() -> None:  # an interrupt: every stage ends after the item in hand
+            stop.set()
+            for q in queues.values():
+                q.halt()
+            with self._pose_lock:
+                self._tracking_done = True
+                self._pose_lock.notify_all()
+
         def guarded(name, fn, *a):
             def body():
                 try:
                     fn(*a)
                 except KeyboardInterrupt:  # an engine call the interrupt stopped: the run is ending anyway
-                    stop.set()
-                    for q in queues.values():
-                        q.put(_END)
+                    halt()
                 except Exception as exc:  # a stage's failure ends the run and is reported
                     errors[name] = f"{type(exc).__name__}: {exc}"
                     stop.set()
@@ -313,18 +335,17 @@ class LivePipeline:
                 join(t)
         except KeyboardInterrupt as exc:  # Ctrl-C (or SIGTERM under the CLI) ends the session cleanly
             report.interrupted = exc
-            stop.set()
             from ..interrupt import deferred
 
-            with deferred():  # the stages finish the frames they hold, at most a second or two
-                for q in queues.values():
-                    q.put(_END)
+            with deferred():  # each stage ends after the frame in hand (a tracking step, one insertion, one send)
+                halt()
                 deadline = time.monotonic() + 2.0
                 for t in threads[2:]:
                     t.join(max(0.0, deadline - time.monotonic()))
         report.seconds = time.monotonic() - start
         report.camera_frames, report.ultrasound_frames = cam_count[0], us_count[0]
         report.dropped = {name: q.dropped for name, q in queues.items()}
+        report.unprocessed = {name: q.unprocessed for name, q in queues.items()}
         report.latency = {k: _stats(v) for k, v in lat.items()}
         report.errors = errors
         return report

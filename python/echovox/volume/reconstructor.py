@@ -219,10 +219,14 @@ class VolumeReconstructor:
     def _volume(self, data, acc) -> Volume:
         return Volume(data, self.origin, self.spacing, np.eye(3), accumulation=acc)
 
-    def volume(self) -> Volume:
-        """A snapshot of the volume (values and accumulation); inserting may go on."""
+    def volume(self, accumulation: bool = True) -> Volume:
+        """A snapshot of the volume (values and, unless ``accumulation`` is False, the
+        accumulation: a copy as large again, for a live view or a volume written without it);
+        inserting may go on."""
         if self._core is None:
             raise ValueError("no frame has been inserted yet")
+        if not accumulation:
+            return self._volume(self._core.values(), None)
         data, acc = self._core.snapshot()
         return self._volume(data, acc)
 

@@ -182,6 +182,21 @@ impl PyReconstructor {
         })
     }
 
+    /// The voxel values (nz, ny, nx[, c]) without the accumulation.
+    fn values<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let c = self.shape.2;
+        each!(&self.inner, r, T => {
+            let g = *r.grid();
+            let mut shape = vec![g.dims[2], g.dims[1], g.dims[0]];
+            if c > 1 {
+                shape.push(c);
+            }
+            crate::interrupt::begin(py)?;
+            let data = py.detach(|| r.values_cancellable()).map_err(value_error)?;
+            Ok(numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), data).expect("sized by the grid").into_pyarray(py).into_any())
+        })
+    }
+
     /// The accumulation (nz, ny, nx), uint16 or float32, without the voxel values.
     fn accumulation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         each!(&self.inner, r, T => {
