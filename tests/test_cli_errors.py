@@ -198,7 +198,7 @@ def _cases(d):
         (["replay", d / "missing.mha"], 2, "does not exist"),
         (["replay", seq, "--rate", "0"], 2, "--rate must be > 0"),
         (["replay", seq, "--image-to", "Nowhere"], 2, "cannot resolve ImageToNowhere"),
-        (["replay", seq, "--host", "0.0.0.0", "--port", "0"], 2, "not a loopback address"),
+        (["replay", seq, "--host", "0.0.0.0", "--port", "0"], 2, "not a loopback address; add --allow-remote"),
         (["replay", seq, "--port", "70000"], 2, "port must be"),
         (["replay", seq, "--port", "0", "--wait", "0.2"], 1, "no client connected"),
         (["receive", "--record", d / "o.png"], 2, ".mha"),
@@ -217,6 +217,9 @@ def _cases(d):
         (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--video", d / "missing.avi", "--us-port", "1",
           "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "10", "10", "10", "--port", "-1"], 2, "does not exist"),
         (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--device", "0"], 2, "required"),
+        (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--video", d / "v.avi", "--us-port", "1",
+          "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "10", "10", "10", "--host", "0.0.0.0", "--port", "0"], 2,
+         "--host 0.0.0.0 is not a loopback address; add --allow-remote"),
     ]
 
 

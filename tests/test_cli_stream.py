@@ -110,3 +110,51 @@ def test_receive_stops_when_the_server_goes_away(tmp_path, capsys):
     back = ev.io.read_sequence(out)
     assert len(back) == 4 and all(np.array_equal(b, f) for b, f in zip(back.images, frames))
     assert list(back.timestamps) == [10.0, 11.0, 12.0, 13.0]
+
+
+def test_replay_of_plus_recording_with_its_configuration_as_plus_server_sends_it(plus_images, shared_data, capsys):
+    """`replay --config-file` on PLUS's SpinePhantomFreehand recording with the NN_MEAN
+    configuration: pyigtl receives each image with the matrix PLUS Server sends, ImageToReference
+    = ReferenceToTracker^-1 ProbeToTracker ImageToProbe (the configuration's), and the help's
+    example is this command. Without the configuration it says to give it."""
+    pyigtl = pytest.importorskip("pyigtl")
+    src = plus_images / "SpinePhantomFreehand.igs.mha"
+    config = shared_data / "plus" / "ConfigFiles" / "Testing" / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml"
+    assert main(["replay", str(src), "--port", str(free_port()), "--wait", "0.1"]) == 2
+    assert "give the PLUS configuration with --config-file" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["replay", "--help"])
+    assert f"echovox replay {src.name} --config-file {config.name} --realtime" in " ".join(capsys.readouterr().out.split())
+    port = free_port()
+    status = {}
+    replay = threading.Thread(target=lambda: status.setdefault("replay", main(["replay", str(src), "--config-file", str(config), "--port", str(port),
+                                                                               "--rate", "40"])))
+    replay.start()
+    deadline = time.time() + 20
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                break
+        except OSError:
+            assert time.time() < deadline
+            time.sleep(0.05)
+    client = pyigtl.OpenIGTLinkClient("127.0.0.1", port)
+    images, probes = [], []
+    try:
+        end = time.time() + 20
+        while len(images) < 5 and time.time() < end:
+            m = client.wait_for_message("Image", timeout=5)
+            if m is not None:
+                images.append(m)
+    finally:
+        replay.join(30)
+        client.stop()
+    assert status == {"replay": 0} and len(images) >= 5
+    seq = ev.io.read_sequence(src)
+    i2p = ev.io.read_plus_config(config).transforms["ImageToProbe"]
+    want = np.linalg.inv(seq.transforms["ReferenceToTracker"]) @ seq.transforms["ProbeToTracker"] @ i2p
+    for img in images:
+        k = int(np.argmin(np.abs(seq.timestamps - img.timestamp)))
+        assert abs(seq.timestamps[k] - img.timestamp) < 1e-5
+        assert img.image.shape == (1, 616, 820) and np.array_equal(img.image[0], seq.images[k])
+        np.testing.assert_allclose(img.ijk_to_world_matrix, want[k], atol=2e-3)

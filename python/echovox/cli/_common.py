@@ -241,3 +241,15 @@ def read_pose(path) -> np.ndarray:
     if not np.all(np.isfinite(m)):
         raise CliError(f"{p}: the pose holds non-finite numbers")
     return m.reshape(4, 4)
+
+
+def serving_host(host: str, allow_remote: bool, flag: str = "--host") -> str:
+    """The interface a serving command listens on: a loopback address, or another with
+    ``--allow-remote``."""
+    from ..stream.igtl.server import _check_host
+
+    try:
+        return _check_host(host, allow_remote)
+    except ValueError:
+        raise CliError(f"{flag} {host} is not a loopback address; add --allow-remote to listen on another interface "
+                       "(anyone who can reach it may connect)") from None

@@ -14,6 +14,7 @@ from ._common import (
     input_file,
     positive_int,
     read_pose,
+    serving_host,
     writable_folder,
 )
 
@@ -92,7 +93,8 @@ def run(args: "argparse.Namespace") -> int:
 
         # poses come a chunk (256 frames) at a time: room for several chunks per client before a
         # slow one loses the oldest (a TRANSFORM is 106 bytes)
-        server = IgtlServer(host=args.igtl_host, port=args.igtl_port, allow_remote=args.allow_remote, send_depth=8192)
+        host = serving_host(args.igtl_host, args.allow_remote, "--igtl-host")
+        server = IgtlServer(host=host, port=args.igtl_port, allow_remote=args.allow_remote, send_depth=8192)
         print(f"streaming BoneToBrace{' and AnatomyToBrace' if anatomy is not None else ''} on {args.igtl_host}:{server.port}", flush=True)
         if args.igtl_wait > 0 and not server.wait_for_clients(1, args.igtl_wait):
             print(f"no OpenIGTLink client within {args.igtl_wait:g} s; tracking anyway", flush=True)

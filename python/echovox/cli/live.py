@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from ._common import CliError, add_command, finite_float, input_file, output_file, read_pose
+from ._common import CliError, add_command, finite_float, input_file, output_file, read_pose, serving_host
 
 RECORD_SUFFIXES = (".mha", ".mhd", ".nrrd")
 
@@ -43,6 +43,8 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--volume-origin", type=finite_float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="the volume's corner, mm, reference frame")
     p.add_argument("--volume-size", type=finite_float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="the volume's extent, mm")
     p.add_argument("--port", type=int, default=18944, help="port Slicer connects to (default 18944); -1: no streaming")
+    p.add_argument("--host", default="127.0.0.1", help="interface to listen on for Slicer (default loopback)")
+    p.add_argument("--allow-remote", action="store_true", help="allow a --host that is not a loopback address")
     p.add_argument("--snapshot-every", type=finite_float, default=2.0, help="seconds between volume snapshots sent (default 2)")
     p.add_argument("--record", help="record the inserted frames and poses to this PLUS sequence")
     p.add_argument("--record-camera", help="record every camera frame with the rigs' poses (<Rig>ToCamera) to this PLUS sequence")
@@ -64,6 +66,7 @@ def run(args: "argparse.Namespace") -> int:
     from ..tracking import ArucoTracker, Camera, MarkerRig
     from ..volume import VolumeReconstructor
 
+    host = serving_host(args.host, args.allow_remote) if args.port != -1 else None
     record = output_file(args.record, "--record", RECORD_SUFFIXES) if args.record else None
     record_camera = output_file(args.record_camera, "--record-camera", RECORD_SUFFIXES) if args.record_camera else None
     volume_out = output_file(args.volume_out, "--volume-out", (".nrrd", ".mha", ".mhd")) if args.volume_out else None
@@ -79,7 +82,7 @@ def run(args: "argparse.Namespace") -> int:
     if args.video is not None:
         input_file(args.video, "the video")
     rec = VolumeReconstructor(args.spacing, origin=args.volume_origin, dimensions=dims, interpolation="nearest", compounding="mean")
-    server = IgtlServer(port=args.port) if args.port != -1 else None
+    server = IgtlServer(host=host, port=args.port, allow_remote=args.allow_remote) if args.port != -1 else None
     client = camera = ultrasound = None
     recorder = camera_recorder = None
     try:
@@ -97,7 +100,7 @@ def run(args: "argparse.Namespace") -> int:
         camera = CameraSource(args.device if args.video is None else args.video)
         frames = paced(camera) if args.video is not None else camera
         if server is not None:
-            print(f"live: streaming to Slicer on 127.0.0.1:{server.port}", flush=True)
+            print(f"live: streaming to Slicer on {args.host}:{server.port}", flush=True)
         if hasattr(signal, "SIGUSR1"):
             signal.signal(signal.SIGUSR1, lambda *_: print(pipe.status().text(), flush=True))
         report = pipe.run(frames, _shifted(ultrasound, args.us_time_offset), duration=args.duration)

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from ._common import CliError, add_command, finite_float, input_file
+from ._common import CliError, add_command, finite_float, input_file, serving_host
 
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
@@ -17,7 +17,8 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
                     "Server: for each frame every valid transform as a TRANSFORM named as in the file (ProbeToTracker, ...) "
                     "and the image as an IMAGE whose matrix is ImageToReference (or the chain asked for), stamped with the "
                     "frame's timestamp, paced as recorded (or at a fixed rate). Waits for the first client before starting.",
-                    "echovox replay SpinePhantomFreehand.igs.mha --realtime --port 18944")
+                    "echovox replay SpinePhantomFreehand.igs.mha --config-file "
+                    "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml --realtime --port 18944")
     p.add_argument("sequence", help="PLUS sequence (.mha / .mhd / .nrrd)")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--realtime", action="store_true", help="pace frames by their timestamps (the default)")
@@ -25,6 +26,9 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--port", type=int, default=18944, help="port to listen on (default 18944, Slicer's)")
     p.add_argument("--host", default="127.0.0.1", help="interface to listen on (default loopback)")
     p.add_argument("--allow-remote", action="store_true", help="allow a --host that is not a loopback address")
+    p.add_argument("--config-file", metavar="CONFIG",
+                   help="a PLUS device-set configuration whose CoordinateDefinitions (ImageToProbe, ...) join the file's "
+                        "transforms, as PLUS Server's replay uses them")
     p.add_argument("--image-name", default="Image", help="device name of the images (default Image)")
     p.add_argument("--image-to", default="Reference", metavar="FRAME",
                    help="the images' matrix is ImageTo<FRAME> resolved through the file's transforms (default Reference); "
@@ -33,22 +37,27 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--clients", type=int, default=1, help="clients to wait for before starting (default 1)")
 
 
-def _image_poses(seq, path, frame: str):
+def _image_poses(seq, path, frame: str, fixed: dict):
     from ..repository import TransformRepository
 
     if frame.lower() == "none":
         return np.broadcast_to(np.eye(4), (len(seq), 4, 4)), np.ones(len(seq), bool)
     repo = TransformRepository()
     repo.set_from_sequence(seq)
-    if "ImageToProbeTransform" in seq.fields and "ImageToProbe" not in seq.transforms:
+    for name, m in fixed.items():  # the configuration's CoordinateDefinitions
+        if name not in seq.transforms:
+            repo.set(name, m)
+    if "ImageToProbeTransform" in seq.fields and "ImageToProbe" not in seq.transforms and "ImageToProbe" not in fixed:
         try:
             repo.set("ImageToProbe", np.array(seq.fields["ImageToProbeTransform"].split(), float).reshape(4, 4))
         except ValueError:
             raise CliError(f"{path}: the ImageToProbeTransform field is not 16 numbers") from None
     name = f"ImageTo{frame}"
     if not repo.has(name):
-        raise CliError(f"{path}: cannot resolve {name} from its transforms ({', '.join(seq.transforms) or 'none'}); "
-                       "give --image-to FRAME or --image-to none")
+        known = list(seq.transforms) + [n for n in fixed if n not in seq.transforms]
+        hint = "" if fixed else "; give the PLUS configuration with --config-file (its ImageToProbe),"
+        raise CliError(f"{path}: cannot resolve {name} from its transforms ({', '.join(known) or 'none'}){hint} "
+                       "or --image-to FRAME or --image-to none")
     poses, valid = repo.get(name)
     if np.ndim(valid) == 0:
         poses, valid = np.broadcast_to(poses, (len(seq), 4, 4)), np.full(len(seq), bool(valid))
@@ -65,6 +74,7 @@ def run(args: "argparse.Namespace") -> int:
         raise CliError(f"--rate must be > 0 frames per second, got {args.rate:g}")
     if args.clients < 1 or args.wait < 0:
         raise CliError(f"--clients must be >= 1 and --wait >= 0, got {args.clients} and {args.wait:g}")
+    fixed = io.read_plus_config(input_file(args.config_file, "the configuration")).transforms if args.config_file else {}
     seq = io.read_sequence(path)
     if len(seq) == 0:
         raise CliError(f"{path} holds no frames")
@@ -74,7 +84,7 @@ def run(args: "argparse.Namespace") -> int:
     long = [n for n in list(seq.transforms) + [args.image_name] if len(n.encode()) > 20 or not n.isascii()]
     if long:
         raise CliError(f"OpenIGTLink device names are at most 20 ASCII characters; {', '.join(long)} are not")
-    poses, pose_valid = _image_poses(seq, path, args.image_to) if images else (None, None)
+    poses, pose_valid = _image_poses(seq, path, args.image_to, fixed) if images else (None, None)
     ts = seq.timestamps
     stamps = np.where(np.isfinite(ts) & (ts >= 0) & (ts < 2.0**32), ts, 0.0)
     if args.rate is None:
@@ -86,7 +96,7 @@ def run(args: "argparse.Namespace") -> int:
             due = np.arange(len(seq)) / 30.0
     else:
         due = np.arange(len(seq)) / args.rate
-    server = IgtlServer(host=args.host, port=args.port, allow_remote=args.allow_remote)
+    server = IgtlServer(host=serving_host(args.host, args.allow_remote), port=args.port, allow_remote=args.allow_remote)
     try:
         print(f"replay: serving {path.name} ({len(seq)} frames) on {args.host}:{server.port}; waiting for "
               f"{args.clients} client(s)", flush=True)

@@ -238,7 +238,7 @@ def ijk_to_ras_of(directions, centre, size) -> tuple[np.ndarray, tuple]:
     return m, spacing
 
 
-def _image(content: bytes, where: str) -> dict:
+def _image(content, where: str, max_image_bytes: int) -> dict:
     if len(content) < IMAGE_HEADER.size:
         raise IgtlFormatError(f"{where}: an IMAGE body has a {IMAGE_HEADER.size}-byte header, got {len(content)} bytes")
     v = IMAGE_HEADER.unpack_from(content)
@@ -255,7 +255,13 @@ def _image(content: bytes, where: str) -> dict:
     if len(content) - IMAGE_HEADER.size != n * dtype.itemsize:
         raise IgtlFormatError(f"{where}: {sub[0]} x {sub[1]} x {sub[2]} x {comps} {dtype.name} pixels need {n * dtype.itemsize} bytes, "
                               f"the body holds {len(content) - IMAGE_HEADER.size}")
-    pixels = np.frombuffer(content, dtype=dtype, offset=IMAGE_HEADER.size).astype(dtype.newbyteorder("="), copy=True)
+    full_bytes = size[0] * size[1] * size[2] * comps * dtype.itemsize
+    if full_bytes > max_image_bytes:
+        raise IgtlFormatError(f"{where}: a {size[0]} x {size[1]} x {size[2]} x {comps} {dtype.name} image of {full_bytes} bytes "
+                              f"is over the limit of {max_image_bytes}")
+    pixels = np.frombuffer(content, dtype=dtype, count=n, offset=IMAGE_HEADER.size)
+    if not (pixels.flags.writeable and pixels.flags.aligned and pixels.dtype.isnative):  # else the received buffer is the image
+        pixels = pixels.astype(dtype.newbyteorder("="), copy=True)
     shape = (sub[2], sub[1], sub[0]) + ((comps,) if comps > 1 else ())
     image = pixels.reshape(shape)
     if tuple(sub) != tuple(size):
@@ -264,14 +270,19 @@ def _image(content: bytes, where: str) -> dict:
         image = full
     if size[2] == 1:
         image = image[0]
-    matrix, spacing = ijk_to_ras_of([f[0:3], f[3:6], f[6:9]], f[9:12], size)
+    with np.errstate(invalid="ignore", over="ignore"):  # non-finite directions give a non-finite matrix, as sent
+        matrix, spacing = ijk_to_ras_of([f[0:3], f[3:6], f[6:9]], f[9:12], size)
     return {"image": image, "matrix": matrix, "spacing": spacing}
 
 
-def unpack_body(version: int, type_: str, name: str, timestamp: float, body: bytes) -> IgtlMessage:
-    """The message of a body whose header (and CRC) were checked."""
+def unpack_body(version: int, type_: str, name: str, timestamp: float, body, max_image_bytes: int = 1 << 30) -> IgtlMessage:
+    """The message of a body (bytes, or a uint8 array that an IMAGE's pixels may then share)
+    whose header (and CRC) were checked. An IMAGE whose whole image (a sub-volume is filled out
+    to it) would be over ``max_image_bytes`` is refused before anything is allocated."""
     where = f"{type_} message {name!r}"
     metadata = {}
+    if type_ != "IMAGE" and not isinstance(body, bytes):
+        body = bytes(body)
     content = body
     if version == 2:
         if len(body) < EXTENDED_HEADER.size:
@@ -281,18 +292,19 @@ def unpack_body(version: int, type_: str, name: str, timestamp: float, body: byt
         if ext_size < EXTENDED_HEADER.size or end < ext_size:
             raise IgtlFormatError(f"{where}: extended header of {ext_size} bytes and metadata of {meta_header} + {meta_size} do not fit a {len(body)}-byte body")
         content = body[ext_size:end]
-        metadata = _metadata(body[end + meta_header:], body[end:end + meta_header])
+        metadata = _metadata(bytes(body[end + meta_header:]), bytes(body[end:end + meta_header]))
     fields: dict = {}
     if type_ == "TRANSFORM":
         if len(content) < 48:
             raise IgtlFormatError(f"{where}: a TRANSFORM body is 48 bytes, got {len(content)}")
-        v = np.frombuffer(content, dtype=">f4", count=12).astype(np.float64)
+        with np.errstate(invalid="ignore"):  # a NaN sent is a NaN received
+            v = np.frombuffer(content, dtype=">f4", count=12).astype(np.float64)
         m = np.eye(4)
         m[:3, :3] = v[:9].reshape(3, 3).T
         m[:3, 3] = v[9:]
         fields["matrix"] = m
     elif type_ == "IMAGE":
-        fields = _image(content, where)
+        fields = _image(content, where, max_image_bytes)
     elif type_ == "STRING":
         if len(content) < 4:
             raise IgtlFormatError(f"{where}: a STRING body starts with 4 bytes of encoding and length, got {len(content)}")

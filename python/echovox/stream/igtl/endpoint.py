@@ -6,7 +6,8 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 
 from .codec import IgtlMessage, pack_image, pack_status, pack_string, pack_transform, STATUS_OK
-from .connection import DEFAULT_MAX_MESSAGE_BYTES
+from .budget import Budget
+from .connection import DEFAULT_MAX_MESSAGE_BYTES, Limits
 from .inbox import Inbox
 
 __all__ = ["Endpoint"]
@@ -18,14 +19,31 @@ def _positive_int(value, what: str) -> int:
     return value
 
 
-class Endpoint(ABC):
-    """The send and receive methods of :class:`IgtlServer` and :class:`IgtlClient`."""
+def _seconds(value, what: str, none_ok: bool) -> float | None:
+    if value is None and none_ok:
+        return None
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0 or value != value or value == float("inf"):
+        raise ValueError(f"{what} must be {'None or ' if none_ok else ''}a positive number of seconds, got {value!r}")
+    return float(value)
 
-    def __init__(self, queue_depth: int, send_depth: int, max_message_bytes: int):
+
+class Endpoint(ABC):
+    """The send and receive methods of :class:`IgtlServer` and :class:`IgtlClient`, and the
+    limits on what their peers may make them hold (see :data:`DEFAULTS`)."""
+
+    def __init__(self, queue_depth: int, send_depth: int, max_message_bytes: int, max_buffered_bytes: int = None, max_devices: int = None,
+                 message_timeout: float = None, idle_timeout: float | None = None):
         self.queue_depth = _positive_int(queue_depth, "queue_depth")
         self.send_depth = _positive_int(send_depth, "send_depth")
         self.max_message_bytes = _positive_int(max_message_bytes, "max_message_bytes")
-        self._inbox = Inbox(queue_depth)
+        self.max_buffered_bytes = _positive_int(DEFAULTS["max_buffered_bytes"] if max_buffered_bytes is None else max_buffered_bytes, "max_buffered_bytes")
+        self.max_devices = _positive_int(DEFAULTS["max_devices"] if max_devices is None else max_devices, "max_devices")
+        self.message_timeout = _seconds(DEFAULTS["message_timeout"] if message_timeout is None else message_timeout, "message_timeout", False)
+        self.idle_timeout = _seconds(idle_timeout, "idle_timeout", True)
+        self._budget = Budget(self.max_buffered_bytes)
+        self._inbox = Inbox(queue_depth, self.max_devices, self._budget)
+        # a connection may hold a quarter of the device names (a peer cannot take them all)
+        self._limits = Limits(self.max_message_bytes, self.message_timeout, self.idle_timeout, max(1, self.max_devices // 4))
 
     @abstractmethod
     def _connections(self) -> list:
@@ -68,10 +86,14 @@ class Endpoint(ABC):
         return all(c.flush(timeout) for c in self._connections())
 
     def stats(self) -> dict:
-        """Counts: messages received, dropped per device (a reader behind), waiting per device,
-        and per peer sent / dropped (a peer behind)."""
+        """Counts: messages received, dropped per device (a reader behind, or room made for a
+        newer message within ``max_buffered_bytes``), waiting per device, the devices and the
+        messages of new devices refused over ``max_devices``, per peer sent / dropped (a peer
+        behind) / refused_devices (over its quarter of ``max_devices``), and the bytes
+        buffered now and at most."""
         s = self._inbox.stats()
-        s["peers"] = {c.peer: {"sent": c.sent, "dropped": c.dropped} for c in self._connections()}
+        s["peers"] = {c.peer: {"sent": c.sent, "dropped": c.dropped, "refused_devices": c.refused_devices} for c in self._connections()}
+        s["buffered_bytes"], s["buffered_peak_bytes"] = self._budget.used, self._budget.peak
         return s
 
     def __enter__(self):
@@ -85,4 +107,12 @@ class Endpoint(ABC):
         """Closes every connection (a server also stops listening)."""
 
 
-DEFAULTS = dict(queue_depth=64, send_depth=64, max_message_bytes=DEFAULT_MAX_MESSAGE_BYTES)
+#: The limits by default: messages waiting per device (``queue_depth``) and per peer
+#: (``send_depth``); the largest body (``max_message_bytes``, 1 GiB); the bytes an endpoint
+#: holds for its peers, messages being read and waiting together (``max_buffered_bytes``, 2 GiB:
+#: a largest message grows by doubling, so 1.5 of it at most); device names (``max_devices``,
+#: each peer a quarter of them); seconds without a byte in the middle of a message
+#: (``message_timeout``); a server's clients (``max_clients``). ``idle_timeout`` (seconds
+#: without a message) is off: a client such as Slicer may only listen.
+DEFAULTS = dict(queue_depth=64, send_depth=64, max_message_bytes=DEFAULT_MAX_MESSAGE_BYTES, max_buffered_bytes=2 << 30, max_devices=1024,
+                message_timeout=10.0, max_clients=32)

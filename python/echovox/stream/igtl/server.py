@@ -7,9 +7,10 @@ from __future__ import annotations
 import ipaddress
 import socket
 import threading
+from collections import deque
 
 from .connection import Connection, log
-from .endpoint import DEFAULTS, Endpoint
+from .endpoint import DEFAULTS, Endpoint, _positive_int
 
 __all__ = ["IgtlServer"]
 
@@ -41,18 +42,24 @@ class IgtlServer(Endpoint):
     counted in :meth:`stats`), each client at most ``send_depth`` messages waiting to be
     written (a slow client loses the oldest, counted; the others are not held up). A
     malformed message (bad header, CRC mismatch, a body over ``max_message_bytes``, a body
-    that does not parse) closes that client's connection only, with the reason logged on the
-    ``echovox.stream.igtl`` logger and kept in :attr:`closed_reasons`."""
+    that does not parse), a stalled one (``message_timeout``, ``idle_timeout``), one over the
+    buffer budget or any other fault closes that client's connection only, with the reason
+    logged on the ``echovox.stream.igtl`` logger and kept in :attr:`closed_reasons` (the last
+    256). At most ``max_clients`` clients: more are refused, with a reason there too. The
+    limits and their defaults: :data:`echovox.stream.igtl.endpoint.DEFAULTS`."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 18944, allow_remote: bool = False, queue_depth: int = DEFAULTS["queue_depth"],
-                 send_depth: int = DEFAULTS["send_depth"], max_message_bytes: int = DEFAULTS["max_message_bytes"], check_crc: bool = True):
-        super().__init__(queue_depth, send_depth, max_message_bytes)
+                 send_depth: int = DEFAULTS["send_depth"], max_message_bytes: int = DEFAULTS["max_message_bytes"], check_crc: bool = True,
+                 max_buffered_bytes: int = DEFAULTS["max_buffered_bytes"], max_devices: int = DEFAULTS["max_devices"],
+                 message_timeout: float = DEFAULTS["message_timeout"], idle_timeout: float | None = None, max_clients: int = DEFAULTS["max_clients"]):
+        super().__init__(queue_depth, send_depth, max_message_bytes, max_buffered_bytes, max_devices, message_timeout, idle_timeout)
         self.host = _check_host(host, allow_remote)
         self.check_crc = bool(check_crc)
+        self.max_clients = _positive_int(max_clients, "max_clients")
         self._clients: list[Connection] = []
         self._lock = threading.Lock()
         self._connected = threading.Condition(self._lock)
-        self.closed_reasons: list[tuple[str, str]] = []
+        self.closed_reasons: deque[tuple[str, str]] = deque(maxlen=256)
         self._listener = socket.create_server((self.host, _check_port(port)), reuse_port=False)
         self._listener.settimeout(0.2)
         self.port = self._listener.getsockname()[1]
@@ -68,10 +75,24 @@ class IgtlServer(Endpoint):
                 continue
             except OSError:
                 return
-            sock.settimeout(None)
             peer = f"{addr[0]}:{addr[1]}"
-            c = Connection(sock, peer, self._inbox, self.max_message_bytes, self.send_depth, on_close=self._forget, check_crc=self.check_crc)
             with self._connected:
+                full = len(self._clients) >= self.max_clients
+                if full:
+                    self.closed_reasons.append((peer, f"refused: {self.max_clients} clients connected already (max_clients)"))
+            if full:
+                log.warning("OpenIGTLink client %s refused: %d clients connected already", peer, self.max_clients)
+                sock.close()
+                continue
+            try:
+                c = Connection(sock, peer, self._inbox, self._limits, self._budget, self.send_depth, on_close=self._forget, check_crc=self.check_crc)
+            except Exception as exc:  # no thread to be had, the socket gone already: this client only
+                log.warning("OpenIGTLink client %s not served: %s", peer, exc)
+                sock.close()
+                continue
+            with self._connected:
+                if c.closed.is_set():  # closed before it was listed (its on_close found nothing to remove)
+                    continue
                 self._clients.append(c)
                 self._connected.notify_all()
             log.info("OpenIGTLink client %s connected to port %d", peer, self.port)
@@ -104,9 +125,12 @@ class IgtlServer(Endpoint):
             self._listener.close()
         except OSError:
             pass
-        for c in self._connections():
+        self._acceptor.join(timeout=2.0)  # no connection is made after this
+        closing = self._connections()
+        for c in closing:
             c.close("server closed")
-        self._acceptor.join(timeout=2.0)
+        for c in closing:
+            c.join(timeout=2.0)
 
     def __repr__(self) -> str:
         return f"IgtlServer({self.host}:{self.port}, {len(self._connections())} clients)"
