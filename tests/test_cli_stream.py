@@ -23,6 +23,18 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def wait_for_port(port: int, seconds: float) -> None:
+    """Waits until a server listens on ``port``."""
+    deadline = time.time() + seconds
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return
+        except OSError:
+            assert time.time() < deadline
+            time.sleep(0.05)
+
+
 def image_to_reference(seq) -> np.ndarray:
     repo = TransformRepository()
     repo.set_from_sequence(seq)
@@ -67,14 +79,7 @@ def test_pyigtl_sees_replay_as_from_plus_server(tmp_path):
     status = {}
     replay = threading.Thread(target=lambda: status.setdefault("replay", main(["replay", str(src), "--port", str(port), "--rate", "20"])))
     replay.start()
-    deadline = time.time() + 10
-    while True:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                break
-        except OSError:
-            assert time.time() < deadline
-            time.sleep(0.05)
+    wait_for_port(port, 10)
     client = pyigtl.OpenIGTLinkClient("127.0.0.1", port)
     try:
         image = client.wait_for_message("Image", timeout=10)
@@ -130,14 +135,7 @@ def test_replay_of_plus_recording_with_its_configuration_as_plus_server_sends_it
     replay = threading.Thread(target=lambda: status.setdefault("replay", main(["replay", str(src), "--config-file", str(config), "--port", str(port),
                                                                                "--rate", "40"])))
     replay.start()
-    deadline = time.time() + 20
-    while True:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                break
-        except OSError:
-            assert time.time() < deadline
-            time.sleep(0.05)
+    wait_for_port(port, 20)
     client = pyigtl.OpenIGTLinkClient("127.0.0.1", port)
     images, probes = [], []
     try:

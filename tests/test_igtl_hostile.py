@@ -262,3 +262,22 @@ def test_mutated_messages_through_a_live_socket_close_only_their_peer(server, li
     unexpected = [r for r in reasons(server) if not r.startswith(expected)]
     assert not unexpected, unexpected[:3]
     still_serves(server, listener)
+
+
+def test_a_soak_with_hostile_peers_serves_the_good_ones_in_bounded_memory(caplog):
+    """tests/igtl_soak.py for a few seconds: three well-behaved clients get every message the
+    server wrote to them while three hostile peers attack; memory stays within the budget; no
+    thread or socket is left after close()."""
+    import logging
+
+    from igtl_soak import soak
+
+    caplog.set_level(logging.ERROR, "echovox.stream.igtl")
+    r = soak(6.0)
+    assert r["messages_sent"] > 500
+    for k in range(3):
+        assert r["received"][k] + r["client_dropped"][k] == r["written"][k] > 0, r
+    assert sum(r["hostile"].values()) > 30, r["hostile"]
+    assert r["buffered_peak_mib"] <= r["budget_mib"]
+    assert r["rss_peak_mib"] - r["rss_start_mib"] < r["budget_mib"] + 64, r
+    assert r["leaked_threads_fds"] == (0, 0), r

@@ -32,6 +32,7 @@ HEADER = struct.Struct(">H12s20sIIQQ")
 HEADER_SIZE = HEADER.size  # 58
 IMAGE_HEADER = struct.Struct(">HBBBB3H12f3H3H")  # 72 bytes
 EXTENDED_HEADER = struct.Struct(">HHII")  # 12 bytes
+_TWELVE_FLOATS = struct.Struct(">12f")  # a TRANSFORM body
 STATUS_OK = 1
 
 #: OpenIGTLink scalar type codes
@@ -297,8 +298,7 @@ def unpack_body(version: int, type_: str, name: str, timestamp: float, body, max
     if type_ == "TRANSFORM":
         if len(content) < 48:
             raise IgtlFormatError(f"{where}: a TRANSFORM body is 48 bytes, got {len(content)}")
-        with np.errstate(invalid="ignore"):  # a NaN sent is a NaN received
-            v = np.frombuffer(content, dtype=">f4", count=12).astype(np.float64)
+        v = np.array(_TWELVE_FLOATS.unpack_from(content))  # through Python floats: a NaN sent is a NaN received, without a warning
         m = np.eye(4)
         m[:3, :3] = v[:9].reshape(3, 3).T
         m[:3, 3] = v[9:]

@@ -5,7 +5,8 @@ delays nobody but itself (at most ``depth`` messages wait for it, the oldest dro
 counted).
 
 Nothing a peer declares decides the memory used: a body is read into a buffer that grows with
-the bytes that arrive (doubling from 256 KiB), each growth reserved from the endpoint's
+the bytes that arrive (doubling from 256 KiB, or from the largest body the peer has already sent
+whole), each growth reserved from the endpoint's
 :class:`Budget` first. A peer that stops in the middle of a message for ``message_timeout``
 seconds, or sends nothing for ``idle_timeout`` seconds (off by default: Slicer only listens),
 is closed. Whatever goes wrong in a connection's threads (MemoryError included) closes that
@@ -33,6 +34,7 @@ log = logging.getLogger("echovox.stream.igtl")
 #: the largest message body accepted by default (a 512 x 512 x 512 float32 volume fits)
 DEFAULT_MAX_MESSAGE_BYTES = 1 << 30
 _FIRST_BUFFER = 1 << 18
+_SMALL = 1 << 12  # bodies up to this are read whole into bytes (a TRANSFORM, a STRING, a STATUS)
 
 
 class _Closed(Exception):
@@ -62,6 +64,7 @@ class Connection:
         self.sent = self.dropped = 0
         self.refused_devices = 0  # messages of device names beyond the connection's cap
         self._names: set[str] = set()
+        self._largest = 0  # the largest body this peer has sent whole
         self._outgoing: deque = deque()
         self._writing = False  # a message taken from the queue is being written
         self._send_depth = send_depth
@@ -132,11 +135,17 @@ class Connection:
         """Fills ``view``; False when the peer closed before its first byte."""
         got, n = 0, len(view)
         while got < n:
-            if got == 0:
-                self._wait_readable(first_timeout, first_what)
-            else:
-                self._wait_readable(self.limits.message_timeout, "no byte in the middle of a message")
-            k = self.sock.recv_into(view[got:], n - got)
+            try:
+                if got == 0 and first_timeout is None:  # no limit: wait in the call (close() wakes it by shutting the socket)
+                    k = self.sock.recv_into(view, n)
+                else:  # what has arrived already, without a poll
+                    k = self.sock.recv_into(view[got:], n - got, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                if got == 0:
+                    self._wait_readable(first_timeout, first_what)
+                else:
+                    self._wait_readable(self.limits.message_timeout, "no byte in the middle of a message")
+                continue
             if k == 0:
                 if got == 0:
                     return False
@@ -144,9 +153,21 @@ class Connection:
             got += k
         return True
 
-    def _read_body(self, size: int, type_: str, name: str) -> tuple[np.ndarray, int]:
-        """The body (a uint8 array of ``size``) and the budget it holds."""
-        cap = min(size, _FIRST_BUFFER)
+    def _read_body(self, size: int, type_: str, name: str) -> tuple[np.ndarray | bytes, int]:
+        """The body (bytes when small, else a uint8 array an IMAGE's pixels may share) and the
+        budget it holds."""
+        if size <= _SMALL:
+            if not self.budget.take(size):
+                raise _Closed(f"over the buffer budget of {self.budget.limit} bytes reading a {type_} message {name!r}")
+            small = bytearray(size)
+            try:
+                if not self._read_into(memoryview(small), self.limits.message_timeout, "no byte in the middle of a message"):
+                    raise _Closed(f"closed by the peer in the middle of a {type_} message")
+            except BaseException:
+                self.budget.give(size)
+                raise
+            return bytes(small), size
+        cap = min(size, max(_FIRST_BUFFER, self._largest))  # a size this peer has sent whole before is taken at once
         held = cap
         if not self.budget.take(cap):
             raise _Closed(f"over the buffer budget of {self.budget.limit} bytes reading a {type_} message {name!r}")
@@ -158,6 +179,7 @@ class Connection:
                     raise _Closed(f"closed by the peer in the middle of a {type_} message")
                 got = cap
                 if got == size:
+                    self._largest = max(self._largest, size)
                     return buf, held
                 new = min(size, cap * 2)
                 if not self.budget.take(new):
