@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy
-from scipy.signal import savgol_filter
+from scipy.signal import savgol_coeffs, savgol_filter
 from scipy.spatial.transform import Rotation, Slerp
 
 import echovox as ev
@@ -94,16 +94,21 @@ def case_savgol(repeats, quick):
 def case_savgol_stream(repeats, quick):
     n = 5_000 if quick else 20_000
     x = np.cumsum(np.random.default_rng(3).normal(size=(n, 3)), axis=0)
+    coeffs = savgol_coeffs(21, 3, pos=20, use="dot")  # once, as a user would
 
     def ours():
-        s = ev.SavgolStream(21, 3, dim=3)
-        return np.array([s.push(row) for row in x])
+        push = ev.SavgolStream(21, 3, dim=3).push
+        return np.array([push(row) for row in x])
 
-    def theirs():  # without echovox: refit the last full window at every new sample
-        out = x.copy()
-        for i in range(20, len(x)):
-            out[i] = savgol_filter(x[i - 20: i + 1], 21, 3, axis=0, mode="interp")[-1]
-        return out
+    def theirs():  # without echovox: the coefficients computed once, a ring of the last 21 samples, one numpy dot a sample
+        w = len(coeffs)
+        ring, out, dot = np.zeros((2 * w, x.shape[1])), [], np.dot
+        for i, row in enumerate(x):
+            j = i % w
+            ring[j] = row
+            ring[j + w] = row  # the window is always one contiguous slice
+            out.append(dot(coeffs, ring[j + 1:j + 1 + w]))
+        return np.array(out)
 
     a_out, b_out = ours(), theirs()
     diff = float(np.abs(a_out[20:] - b_out[20:]).max() / np.abs(b_out).max())
@@ -111,7 +116,7 @@ def case_savgol_stream(repeats, quick):
     a = median_time(ours, max(3, repeats // 2))
     b = median_time(theirs, max(3, repeats // 2))
     return dict(case=f"SavgolStream.push: {n:,} live samples of dim 3, window 21, one call per sample",
-                peer="scipy savgol_filter on the last 21 samples, per sample", ours=a, theirs=b, diff=diff,
+                peer="scipy savgol_coeffs once, then a numpy dot on a ring of the last 21 samples, per sample", ours=a, theirs=b, diff=diff,
                 diff_kind="relative")
 
 

@@ -107,3 +107,26 @@ def test_polynomials_pass_through(window, polyorder, coef):
     t = np.linspace(-1, 1, 40)
     y = np.polyval(coef[: polyorder + 1], t)
     np.testing.assert_allclose(ev.savgol(y, window, polyorder), y, atol=1e-9)
+
+
+def test_savgol_stream_push_takes_any_vector_form_alike():
+    """A float64 vector goes straight to the engine; a list, other dtypes, a strided view, a
+    big-endian array and a (3, 1) column give the same outputs; bad samples leave the state
+    as it was."""
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=(30, 3))
+    forms = [lambda r: r.copy(), lambda r: r.tolist(), lambda r: tuple(r), lambda r: np.repeat(r, 2)[::2],
+             lambda r: r.astype(">f8"), lambda r: r.reshape(3, 1)]
+    want = None
+    for form in forms:
+        s = ev.SavgolStream(7, 2, dim=3)
+        got = np.array([s.push(form(row)) for row in x])
+        if want is None:
+            want = got
+        assert np.array_equal(got, want)
+    s = ev.SavgolStream(7, 2, dim=3)
+    s.push(x[0])
+    for bad, error in (([1.0, 2.0], ValueError), (np.array([1.0, np.inf, 2.0]), ValueError), ("abc", TypeError), (np.zeros(4), ValueError)):
+        with pytest.raises(error):
+            s.push(bad)
+    assert s.count == 1 and np.array_equal(s.push(x[1]), want[1])

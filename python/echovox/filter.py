@@ -53,7 +53,11 @@ class SavgolStream:
 
     def push(self, sample: ArrayLike) -> np.ndarray:
         """The filtered value of the newest sample (dim,), from the window so far (causal)."""
-        s = as_float_array(sample, "sample", finite=False).reshape(-1)
+        try:  # a contiguous float64 vector goes straight to the engine, which checks its size and values
+            return self._inner.push(sample)
+        except (TypeError, ValueError):  # anything else (a list, another dtype or shape, a bad value): converted and checked here
+            pass
+        s = np.ascontiguousarray(as_float_array(sample, "sample", finite=False).reshape(-1))
         if s.shape != (self._inner.dim,):
             raise ValueError(f"sample must hold {self._inner.dim} values, got shape {np.shape(sample)}")
         return self._inner.push(s)

@@ -172,11 +172,26 @@ impl PySavgolStream {
         Ok(PySavgolStream { inner: filter::SavgolStream::new(window, polyorder, dim).map_err(value_error)? })
     }
 
-    fn push<'py>(&mut self, py: Python<'py>, sample: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let s = slice_of(&sample, "sample")?;
-        let mut out = vec![0.0; self.inner.dim()];
-        self.inner.push(s, &mut out).map_err(value_error)?;
-        Ok(PyArray1::from_vec(py, out))
+    /// One sample: a contiguous float64 vector (anything else raises TypeError, and the Python
+    /// face converts it). Called once per sample in live loops, so it skips numpy's borrow
+    /// bookkeeping: the sample is copied before anything else runs, with the GIL held.
+    fn push<'py>(&mut self, py: Python<'py>, sample: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let a = sample.cast::<PyArray1<f64>>().map_err(|_| pyo3::exceptions::PyTypeError::new_err("sample must be a float64 vector"))?;
+        let dim = self.inner.dim();
+        let mut input = [0.0f64; 8];
+        let mut heap = Vec::new();
+        let s: &mut [f64] = if dim <= 8 { &mut input[..dim] } else { heap.resize(dim, 0.0); &mut heap };
+        // SAFETY: read while the GIL is held and nothing else runs; its length is checked below
+        let src = unsafe { a.as_slice() }.map_err(|_| pyo3::exceptions::PyTypeError::new_err("sample must be contiguous"))?;
+        if src.len() != dim {
+            return Err(PyValueError::new_err(format!("sample must hold {dim} values, got {}", src.len())));
+        }
+        s.copy_from_slice(src);
+        let out = PyArray1::<f64>::zeros(py, dim, false);
+        // SAFETY: created above, not shared yet
+        let o = unsafe { out.as_slice_mut()? };
+        self.inner.push(s, o).map_err(value_error)?;
+        Ok(out)
     }
 
     fn reset(&mut self) {
