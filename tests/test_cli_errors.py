@@ -232,10 +232,14 @@ def _run(argv, capsys):
     return status, captured.err
 
 
-def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys):
+def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys, monkeypatch):
+    monkeypatch.chdir(files)  # where default output folders (./amode-track) would be made
     failures = []
     for argv, status, words in _cases(files):
         got, err = _run(argv, capsys)
+        if (files / "amode-track").exists():
+            failures.append((argv, status, got, "made ./amode-track"))
+            (files / "amode-track").rmdir()
         lines = [ln for ln in err.splitlines() if ln.strip()]
         command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate", "replay", "receive", "batch", "live") else None
         if command == "calibrate" and len(argv) > 1 and str(argv[1]) in ("pivot", "probe", "hand-eye", "extrinsics", "temporal"):

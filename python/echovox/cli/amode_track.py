@@ -62,7 +62,7 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
 def run(args: "argparse.Namespace") -> int:
     """Tracks the recording and writes the outputs; returns the exit status."""
     from .. import amode
-    from ..registration import STATUSES, SurfaceModel
+    from ..registration import SurfaceModel
 
     out = writable_folder(args.output_dir, "--output-dir", make=False)  # outputs first: a bad one fails at once
     recording = Path(args.recording)
@@ -77,23 +77,36 @@ def run(args: "argparse.Namespace") -> int:
     model = SurfaceModel.from_file(args.mesh)
     if not 0.0 <= args.relative < 1.0:
         raise CliError(f"--relative must be a fraction in [0, 1), got {args.relative}")
-    out.mkdir(parents=True, exist_ok=True)
-    det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method=args.method, windows=brace.windows, envelope=args.envelope,
-                             threshold=args.threshold, offset=args.offset, relative=args.relative, history=args.history)
-    read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}
-    csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
     anatomy = read_pose(args.anatomy_to_bone) if args.anatomy_to_bone else None
     if anatomy is not None and args.igtl_port is None:
         raise CliError("--anatomy-to-bone is streamed with --igtl-port; give both")
     if args.igtl_wait < 0:
         raise CliError(f"--igtl-wait must be >= 0 seconds, got {args.igtl_wait:g}")
+    host = serving_host(args.igtl_host, args.allow_remote, "--igtl-host") if args.igtl_port is not None else None
+    made = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)  # every argument checked
+    try:
+        return _track(args, out, recording, brace, model, init, anatomy, host)
+    except BaseException:
+        if made and out.is_dir() and not any(out.iterdir()):  # a folder made for outputs that never came
+            out.rmdir()
+        raise
+
+
+def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
+    from .. import amode
+    from ..registration import STATUSES
+
+    det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method=args.method, windows=brace.windows, envelope=args.envelope,
+                             threshold=args.threshold, offset=args.offset, relative=args.relative, history=args.history)
+    read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}
+    csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
     server, streamed = None, [0]
     if args.igtl_port is not None:
         from ..stream import IgtlServer
 
         # poses come a chunk (256 frames) at a time: room for several chunks per client before a
         # slow one loses the oldest (a TRANSFORM is 106 bytes)
-        host = serving_host(args.igtl_host, args.allow_remote, "--igtl-host")
         server = IgtlServer(host=host, port=args.igtl_port, allow_remote=args.allow_remote, send_depth=8192)
         print(f"streaming BoneToBrace{' and AnatomyToBrace' if anatomy is not None else ''} on {args.igtl_host}:{server.port}", flush=True)
         if args.igtl_wait > 0 and not server.wait_for_clients(1, args.igtl_wait):
