@@ -281,3 +281,16 @@ def test_a_soak_with_hostile_peers_serves_the_good_ones_in_bounded_memory(caplog
     assert r["buffered_peak_mib"] <= r["budget_mib"]
     assert r["rss_peak_mib"] - r["rss_start_mib"] < r["budget_mib"] + 64, r
     assert r["leaked_threads_fds"] == (0, 0), r
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(max_buffered_bytes=0), "max_buffered_bytes"), (dict(max_devices=0), "max_devices"), (dict(max_clients=0), "max_clients"),
+    (dict(message_timeout=0), "message_timeout"), (dict(message_timeout=float("nan")), "message_timeout"),
+    (dict(message_timeout=float("inf")), "message_timeout"), (dict(idle_timeout=-1), "idle_timeout"), (dict(max_devices=2.5), "max_devices"),
+])
+def test_bad_limits_are_refused_before_anything_listens(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ev.stream.IgtlServer(port=0, **kwargs)
+    if "max_clients" not in kwargs:
+        with pytest.raises(ValueError, match=message):
+            ev.stream.IgtlClient(port=1, **kwargs)  # refused before it tries to connect

@@ -31,14 +31,14 @@ class Endpoint(ABC):
     """The send and receive methods of :class:`IgtlServer` and :class:`IgtlClient`, and the
     limits on what their peers may make them hold (see :data:`DEFAULTS`)."""
 
-    def __init__(self, queue_depth: int, send_depth: int, max_message_bytes: int, max_buffered_bytes: int = None, max_devices: int = None,
-                 message_timeout: float = None, idle_timeout: float | None = None):
+    def __init__(self, queue_depth: int, send_depth: int, max_message_bytes: int, max_buffered_bytes: int, max_devices: int,
+                 message_timeout: float, idle_timeout: float | None):
         self.queue_depth = _positive_int(queue_depth, "queue_depth")
         self.send_depth = _positive_int(send_depth, "send_depth")
         self.max_message_bytes = _positive_int(max_message_bytes, "max_message_bytes")
-        self.max_buffered_bytes = _positive_int(DEFAULTS["max_buffered_bytes"] if max_buffered_bytes is None else max_buffered_bytes, "max_buffered_bytes")
-        self.max_devices = _positive_int(DEFAULTS["max_devices"] if max_devices is None else max_devices, "max_devices")
-        self.message_timeout = _seconds(DEFAULTS["message_timeout"] if message_timeout is None else message_timeout, "message_timeout", False)
+        self.max_buffered_bytes = _positive_int(max_buffered_bytes, "max_buffered_bytes")
+        self.max_devices = _positive_int(max_devices, "max_devices")
+        self.message_timeout = _seconds(message_timeout, "message_timeout", False)
         self.idle_timeout = _seconds(idle_timeout, "idle_timeout", True)
         self._budget = Budget(self.max_buffered_bytes)
         self._inbox = Inbox(queue_depth, self.max_devices, self._budget)
