@@ -691,3 +691,36 @@ def test_a_stop_request_ends_long_engine_calls_and_the_next_call_runs(shared_dat
     assert again.found.all()
     fresh = ev.SurfaceModel(mesh.vertices, mesh.faces).closest_points(points[:2000])
     assert np.array_equal(again.points, fresh.points) and np.array_equal(again.distance, fresh.distance)
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_an_interrupt_python_drops_in_a_callback_is_raised_at_the_next_step(monkeypatch):
+    """Python drops an exception raised while it runs a weakref callback (a SIGINT that lands
+    in importlib's module-lock callback, seen once in CI: the demo then ran to its end). Under
+    the command line the interrupt is raised again at the command's next progress step; as a
+    library nothing is kept."""
+    import gc
+    import weakref
+
+    from echovox import interrupt
+    from echovox._progress import ProgressBar
+
+    class Thing:
+        pass
+
+    def lost_interrupt():
+        thing = Thing()
+        ref = weakref.ref(thing, lambda _: interrupt._interrupt(signal.SIGINT, None))
+        del thing  # the callback raises KeyboardInterrupt; Python prints "Exception ignored" and goes on
+        gc.collect()
+        assert ref() is None
+
+    monkeypatch.setattr(interrupt, "_command_line", [True])
+    monkeypatch.setattr(interrupt, "_pending", [])
+    lost_interrupt()
+    with pytest.raises(KeyboardInterrupt):
+        ProgressBar("work", quiet=True)(1, 2)
+    monkeypatch.setattr(interrupt, "_command_line", [False])
+    monkeypatch.setattr(interrupt, "_pending", [])
+    lost_interrupt()
+    ProgressBar("work", quiet=True)(1, 2)  # a library keeps nothing

@@ -10,6 +10,7 @@ from typing import Callable
 
 from . import _core
 from ._stages import mark
+from .interrupt import raise_pending
 
 __all__ = ["step", "engine_step", "ProgressBar"]
 
@@ -62,6 +63,7 @@ class ProgressBar:
 
     def step(self, name: str, unit: str | None = None) -> None:
         """Ends the current step's bar; the next progress shows a bar labelled ``name``."""
+        raise_pending()
         if self.bar is not None:
             self.bar.close()
             self.bar = None
@@ -70,6 +72,7 @@ class ProgressBar:
             self.unit = unit
 
     def __call__(self, done: int, total: int) -> None:
+        raise_pending()
         mark(f"progress {self.desc}")
         if self.quiet:
             return

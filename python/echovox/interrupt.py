@@ -30,8 +30,23 @@ def hook_engine() -> list[str]:
     return list(_core.install_interrupt_hook())
 
 
+#: the signal the command line's handler raised for (the command ends on it): Python drops an
+#: exception raised while it runs a weakref callback or a finaliser ("Exception ignored in ..."),
+#: so the command raises it again at its next step (:func:`raise_pending`)
+_pending: list = []
+_command_line = [False]
+
+
 def _terminate(signum, frame):
+    if _command_line[0]:
+        _pending[:] = [signum]
     raise Terminated("terminated")
+
+
+def _interrupt(signum, frame):
+    if _command_line[0]:
+        _pending[:] = [signum]
+    raise KeyboardInterrupt
 
 
 def handle_termination() -> None:
@@ -40,8 +55,18 @@ def handle_termination() -> None:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
         if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # Python's own (or echovox's while starting)
-            signal.signal(signal.SIGINT, signal.default_int_handler)
+            signal.signal(signal.SIGINT, _interrupt)
     hook_engine()
+
+
+def raise_pending() -> None:
+    """Under the command line, raises again (in the main thread) an interrupt whose exception
+    Python dropped; the command's progress steps call it, so no Ctrl-C is lost. Elsewhere it
+    does nothing."""
+    if _pending and threading.current_thread() is threading.main_thread():
+        if _pending[0] == signal.SIGTERM:
+            raise Terminated("terminated")
+        raise KeyboardInterrupt
 
 
 def stop_requested() -> bool:

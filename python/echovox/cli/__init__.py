@@ -57,15 +57,22 @@ def main(argv: "list[str] | None" = None) -> int:
         status = _main(argv)
         return status
     finally:
+        from .. import interrupt
+
+        interrupt._command_line[0] = False  # in-process callers (tests, notebooks) are a library again
+        interrupt._pending.clear()
         quiet_interrupts_while_exiting()
         if status in (130, 143):  # interrupted: nothing is left to do but end
             exit_at_once(status)
 
 
 def _main(argv: "list[str] | None") -> int:
+    from .. import interrupt
     from ..interrupt import Terminated, handle_termination
 
     quiet_opencv()
+    interrupt._command_line[0] = True
+    interrupt._pending.clear()
     handle_termination()
     parser = build_parser()
     args = parser.parse_args(argv)
