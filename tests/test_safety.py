@@ -697,8 +697,8 @@ def test_a_stop_request_ends_long_engine_calls_and_the_next_call_runs(shared_dat
 def test_an_interrupt_python_drops_in_a_callback_is_raised_at_the_next_step(monkeypatch):
     """Python drops an exception raised while it runs a weakref callback (a SIGINT that lands
     in importlib's module-lock callback, seen once in CI: the demo then ran to its end). Under
-    the command line the interrupt is raised again at the command's next progress step; as a
-    library nothing is kept."""
+    the command line the interrupt is sent again at once (sys.unraisablehook) and raised again at
+    the command's next progress step; as a library nothing is kept."""
     import gc
     import weakref
 
@@ -720,6 +720,17 @@ def test_an_interrupt_python_drops_in_a_callback_is_raised_at_the_next_step(monk
     lost_interrupt()
     with pytest.raises(KeyboardInterrupt):
         ProgressBar("work", quiet=True)(1, 2)
+    # and at once: the command line's unraisable hook sends the signal again, outside the callback
+    monkeypatch.setattr(interrupt, "_pending", [])
+    monkeypatch.setattr(sys, "unraisablehook", interrupt._unraisable)
+    old = signal.signal(signal.SIGINT, interrupt._interrupt)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            lost_interrupt()
+            time.sleep(1.0)
+    finally:
+        signal.signal(signal.SIGINT, old)
+        ev.interrupt.hook_engine()
     monkeypatch.setattr(interrupt, "_command_line", [False])
     monkeypatch.setattr(interrupt, "_pending", [])
     lost_interrupt()

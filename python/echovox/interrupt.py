@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import sys
 import threading
 
 from . import _core
@@ -57,6 +58,21 @@ def handle_termination() -> None:
         if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # Python's own (or echovox's while starting)
             signal.signal(signal.SIGINT, _interrupt)
     hook_engine()
+
+
+def _unraisable(unraisable) -> None:
+    """sys.unraisablehook under the command line: an interrupt Python dropped is sent again (the
+    signal to this process, so that the handler raises it at the next step of the main
+    thread, outside the callback), without the "Exception ignored" report."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) and _command_line[0]:
+        # from a helper thread, a moment later: a signal sent from here would be handled inside
+        # this hook, and dropped again (should it land in a callback again, it comes back here)
+        signum = signal.SIGTERM if isinstance(unraisable.exc_value, Terminated) else signal.SIGINT
+        timer = threading.Timer(0.01, os.kill, (os.getpid(), signum))
+        timer.daemon = True
+        timer.start()
+        return
+    sys.__unraisablehook__(unraisable)
 
 
 def raise_pending() -> None:

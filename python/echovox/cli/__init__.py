@@ -61,6 +61,8 @@ def main(argv: "list[str] | None" = None) -> int:
 
         interrupt._command_line[0] = False  # in-process callers (tests, notebooks) are a library again
         interrupt._pending.clear()
+        if sys.unraisablehook is interrupt._unraisable:
+            sys.unraisablehook = sys.__unraisablehook__
         quiet_interrupts_while_exiting()
         if status in (130, 143):  # interrupted: nothing is left to do but end
             exit_at_once(status)
@@ -73,6 +75,7 @@ def _main(argv: "list[str] | None") -> int:
     quiet_opencv()
     interrupt._command_line[0] = True
     interrupt._pending.clear()
+    sys.unraisablehook = interrupt._unraisable
     handle_termination()
     parser = build_parser()
     args = parser.parse_args(argv)
