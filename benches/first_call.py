@@ -44,6 +44,12 @@ if case == "closest":
         t = clock(); r2 = m.closest_points(q); warm.append(clock() - t)
     out["warm_ms"] = sorted(warm)[2] * 1e3
     out["same_bits"] = bool(np.array_equal(r.points, r2.points) and np.array_equal(r.distance, r2.distance))
+    t = clock(); m.build_band(); out["band_build_ms"] = (clock() - t) * 1e3
+    warm = []
+    for _ in range(5):
+        t = clock(); r3 = m.closest_points(q); warm.append(clock() - t)
+    out["warm_built_ms"] = sorted(warm)[2] * 1e3
+    out["same_bits"] = out["same_bits"] and bool(np.array_equal(r.points, r3.points) and np.array_equal(r.distance, r3.distance))
     plain = ev.SurfaceModel(v, f, band=None)
     t = clock(); plain.closest_points(q); out["tree_only_ms"] = (clock() - t) * 1e3
     try:

@@ -1,6 +1,8 @@
 """SurfaceModel: exact closest points on a real bone model (the VHF tibia), against a
 brute-force projection over every triangle, with the feature and normal of each."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -327,7 +329,8 @@ def test_the_band_gives_the_bits_of_the_bvh_on_the_tibia(tibia, shared_data):
     surface, at the band's edge and beyond it, and for a band squeezed by its memory limit."""
     path = shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
     plain = ev.SurfaceModel.from_file(path, band=None)
-    small = ev.SurfaceModel.from_file(path, band=2.0, band_cell=0.6, band_memory=2_000_000)
+    # built at each block's first query (so that the memory limit is reached within the call)
+    small = ev.SurfaceModel.from_file(path, band=2.0, band_cell=0.6, band_memory=2_000_000, band_build_after=0)
     assert plain.band_stats is None and plain.build_band() is None
     rng = np.random.default_rng(4)
     v, f = tibia.vertices, tibia.faces
@@ -340,11 +343,41 @@ def test_the_band_gives_the_bits_of_the_bvh_on_the_tibia(tibia, shared_data):
         got = model.closest_points(queries, 6.0)
         for name in vars(reference):
             assert np.array_equal(getattr(got, name), getattr(reference, name), equal_nan=True), name
+    stats = small.band_stats
+    assert stats.reach == 2.0 and stats.cell == 0.6 and stats.build_after == 0
+    assert 0 < stats.blocks_built <= stats.blocks and stats.cells > 0 and 1 <= stats.mean_candidates <= stats.max_candidates
+    assert stats.blocks_over_budget > 0 and stats.bytes <= 2_000_000
     stats = tibia.band_stats
     assert stats.reach == 5.0 and np.isclose(stats.cell, np.mean(np.linalg.norm(v[f] - v[np.roll(f, -1, axis=1)], axis=2)))
-    assert 0 < stats.blocks_built <= stats.blocks and stats.cells > 0 and 1 <= stats.mean_candidates <= stats.max_candidates
-    assert small.band_stats.blocks_over_budget > 0 and small.band_stats.bytes <= 2_000_000
+    assert stats.build_after == ev.registration.surface.BAND_BUILD_AFTER
     assert "BandStats(reach=5" in repr(stats)
+
+
+def test_a_fresh_model_s_first_query_gives_the_bits_of_the_built_band(shared_data):
+    """A fresh model answers its first query by the tree (no block has been asked for often
+    enough to be built), blocks are then built in the background once asked for
+    ``band_build_after`` times, or all at once by build_band: the same bits at every stage."""
+    path = shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+    fresh = ev.SurfaceModel.from_file(path)
+    eager = ev.SurfaceModel.from_file(path, band_build_after=1)
+    rng = np.random.default_rng(9)
+    v, f = fresh.vertices, fresh.faces
+    on = v[f[rng.integers(0, len(f), 20000)]].mean(axis=1)
+    d = rng.normal(size=on.shape)
+    queries = on + d / np.linalg.norm(d, axis=1)[:, None] * rng.uniform(0, 6, size=(len(on), 1))
+    first = fresh.closest_points(queries)
+    assert fresh.band_stats.blocks_built == 0
+    eager.closest_points(queries[:300])
+    waited = time.monotonic()
+    while eager.band_stats.blocks_built == 0:
+        assert time.monotonic() - waited < 60, "no block was built in the background"
+        time.sleep(0.01)
+    stats = fresh.build_band()
+    assert stats.blocks_built == stats.blocks and stats.cells > 0
+    for model in (fresh, eager):
+        warm = model.closest_points(queries)
+        for name in vars(first):
+            assert np.array_equal(getattr(warm, name), getattr(first, name), equal_nan=True), name
 
 
 @pytest.mark.parametrize("kwargs, error, message", [
@@ -353,6 +386,8 @@ def test_the_band_gives_the_bits_of_the_bvh_on_the_tibia(tibia, shared_data):
     (dict(band_cell=0.0), ValueError, "band_cell must be"),
     (dict(band_cell=float("nan")), ValueError, "band_cell must be"),
     (dict(band_memory=-5), ValueError, "band_memory"),
+    (dict(band_build_after=-1), ValueError, "band_build_after"),
+    (dict(band_build_after=2.5), ValueError, "band_build_after"),
     (dict(band=1.0, band_cell=1e-4), ValueError, "larger cells"),
 ])
 def test_bad_band_settings_raise_clear_errors(kwargs, error, message):

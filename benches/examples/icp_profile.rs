@@ -59,7 +59,7 @@ fn main() {
     let inits: Vec<[f64; 16]> = read_f64(&format!("{dir}/i{mm}.bin")).chunks_exact(16).map(|c| c.try_into().unwrap()).collect();
     let mut model = SurfaceModel::new(&v, &f).unwrap();
     let cell = model.mean_edge() * std::env::var("ECHOVOX_CELL").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(1.0);
-    model.set_band(Some(BandOptions { reach: 5.0, cell, memory_limit: 1 << 30 })).unwrap();
+    model.set_band(Some(BandOptions { reach: 5.0, cell, memory_limit: 1 << 30, build_after: 0 })).unwrap();
     // ECHOVOX_PROFILE_PROBLEMS=k: the first k problems only, the band built where they reach
     // (for callgrind)
     let limit: Option<usize> = std::env::var("ECHOVOX_PROFILE_PROBLEMS").ok().and_then(|s| s.parse().ok());

@@ -84,7 +84,7 @@ class RayHits:
 @dataclass(frozen=True)
 class BandStats:
     """What a model's narrow band holds (see :class:`SurfaceModel`): its settings (``reach``,
-    ``cell`` in mm, ``memory_limit`` in bytes), its blocks of 8 x 8 x 8 cells (``blocks`` in all,
+    ``cell`` in mm, ``memory_limit`` in bytes, ``build_after`` queries), its blocks of 8 x 8 x 8 cells (``blocks`` in all,
     ``blocks_built`` so far, ``blocks_over_budget`` built but not kept for the memory limit),
     the ``cells`` of the built blocks within the band, the triangles they list
     (``candidates`` in all, ``max_candidates`` in one cell) and the ``bytes`` they take."""
@@ -92,6 +92,7 @@ class BandStats:
     reach: float
     cell: float
     memory_limit: int
+    build_after: int
     blocks: int
     blocks_built: int
     blocks_over_budget: int
@@ -108,6 +109,12 @@ class BandStats:
 
 #: The narrow band's default memory limit, bytes.
 BAND_MEMORY = 1 << 30
+
+#: Queries of a band block answered by the tree before the block is built (in the background).
+#: On the VHF tibia a block takes about as long to build as this many queries save when the
+#: band rather than the tree answers them (benches/band.py), so that the builds never cost more
+#: than twice what they could save, and a call that reaches a block a few times never waits.
+BAND_BUILD_AFTER = 2048
 
 
 def mesh_arrays(vertices: ArrayLike, faces: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -144,30 +151,38 @@ class SurfaceModel:
     is one cell lookup and exact tests of those triangles (most ruled out by a bound stored with
     each). Points outside the band, and every point with ``band=None``, descend a bounding-box
     tree over the triangles (split along their Morton curve). Both give the same answer bit for
-    bit. The band is built block by block (8 x 8 x 8 cells) where queries first reach it, or all
-    at once by :meth:`build_band`, and keeps at most ``band_memory`` bytes (blocks beyond it are
+    bit. The band is built block by block (8 x 8 x 8 cells): a block once queries have asked for
+    it ``band_build_after`` times (the tree answers them until then; the block is built by a
+    thread of the band's own, so no query waits for it; 0 builds a block at its first query,
+    which waits), or all at once, on all cores, by :meth:`build_band` (for the band's full speed
+    from the first query on). It keeps at most ``band_memory`` bytes (blocks beyond it are
     answered by the tree). Ray casts use parry's BVH, built on the first ray cast.
 
     Smaller cells list fewer triangles and answer sooner, for more memory and a longer build:
     on the VHF tibia, cells of 0.7 times the mean edge make ICP calls and the tracker 8-30%
     faster once built, for 1.75 times the memory and twice the build (benches/band.py
-    --cells), which a tracker's first frames or a cloud that reaches new blocks pay."""
+    --cells), paid in the background (or by :meth:`build_band`).
+
+    The model itself is made in about 0.1 s for the tibia's 59,456 triangles; the kd-tree of
+    its vertices (for :meth:`nearest_vertices` and vertex ICP) on their first query."""
 
     def __init__(self, vertices: ArrayLike, faces: ArrayLike, band: float | None = 5.0, band_cell: float | None = None,
-                 band_memory: int = BAND_MEMORY):
+                 band_memory: int = BAND_MEMORY, band_build_after: int = BAND_BUILD_AFTER):
         v, f = mesh_arrays(vertices, faces)
-        self._core = _core.SurfaceModel(v, np.ascontiguousarray(f, dtype=np.uint32), _band_options(band, band_cell, band_memory, len(f)))
+        options = _band_options(band, band_cell, band_memory, band_build_after, len(f))
+        self._core = _core.SurfaceModel(v, np.ascontiguousarray(f, dtype=np.uint32), options)
         self.vertices = v
         self.faces = f.astype(np.int64)
 
     @classmethod
-    def from_file(cls, path: PathLike, band: float | None = 5.0, band_cell: float | None = None, band_memory: int = BAND_MEMORY) -> "SurfaceModel":
+    def from_file(cls, path: PathLike, band: float | None = 5.0, band_cell: float | None = None, band_memory: int = BAND_MEMORY,
+                  band_build_after: int = BAND_BUILD_AFTER) -> "SurfaceModel":
         """The model of a mesh file (STL ascii or binary, PLY, OBJ; see echovox.io.read_mesh);
         the band settings as for the constructor."""
         from ..io.mesh import read_mesh
 
         mesh = read_mesh(path)
-        model = cls(mesh.vertices, mesh.faces, band=band, band_cell=band_cell, band_memory=band_memory)
+        model = cls(mesh.vertices, mesh.faces, band=band, band_cell=band_cell, band_memory=band_memory, band_build_after=band_build_after)
         model.path = os.fspath(path)
         return model
 
@@ -261,8 +276,8 @@ class SurfaceModel:
         return f"SurfaceModel({len(self.vertices)} vertices, {len(self.faces)} triangles)"
 
 
-def _band_options(band, cell, memory, n_faces) -> tuple[float, float, int] | None:
-    """The engine's (reach, cell or 0 for the mean edge, memory limit), checked."""
+def _band_options(band, cell, memory, build_after, n_faces) -> tuple[float, float, int, int] | None:
+    """The engine's (reach, cell or 0 for the mean edge, memory limit, build after), checked."""
     if band is None or n_faces == 0:
         return None
     try:
@@ -276,7 +291,9 @@ def _band_options(band, cell, memory, n_faces) -> tuple[float, float, int] | Non
         raise ValueError(f"band_cell must be a finite size > 0 mm or None, got {cell!r}")
     if isinstance(memory, bool) or not isinstance(memory, (int, np.integer)) or memory < 0:
         raise ValueError(f"band_memory must be a number of bytes >= 0, got {memory!r}")
-    return reach, size, int(memory)
+    if isinstance(build_after, bool) or not isinstance(build_after, (int, np.integer)) or not 0 <= build_after < 2**32:
+        raise ValueError(f"band_build_after must be a number of queries from 0 to 2**32 - 1, got {build_after!r}")
+    return reach, size, int(memory), int(build_after)
 
 
 def _rows(points, name: str) -> tuple[np.ndarray, bool]:

@@ -53,25 +53,26 @@ pub(crate) fn as_points(flat: &[f64]) -> &[[f64; 3]] {
 
 #[pymethods]
 impl PySurfaceModel {
-    /// `band`: (reach mm, cell mm or 0 for the model's mean edge length, memory limit bytes),
-    /// or None for no narrow band.
+    /// `band`: (reach mm, cell mm or 0 for the model's mean edge length, memory limit bytes,
+    /// queries of a block answered by the tree before it is built in the background, 0 to
+    /// build at the first), or None for no narrow band.
     #[new]
     #[pyo3(signature = (vertices, faces, band=None))]
-    fn new(py: Python<'_>, vertices: PyReadonlyArray2<'_, f64>, faces: PyReadonlyArray2<'_, u32>, band: Option<(f64, f64, usize)>) -> PyResult<Self> {
+    fn new(py: Python<'_>, vertices: PyReadonlyArray2<'_, f64>, faces: PyReadonlyArray2<'_, u32>, band: Option<(f64, f64, usize, u32)>) -> PyResult<Self> {
         let v = points_of(&vertices, "vertices")?;
         let f = faces_of(&faces)?;
         let mut inner = py.detach(|| SurfaceModel::new(v, &f)).map_err(value_error)?;
-        if let Some((reach, cell, memory_limit)) = band {
+        if let Some((reach, cell, memory_limit, build_after)) = band {
             let cell = if cell > 0.0 { cell } else { inner.mean_edge() };
-            inner.set_band(Some(BandOptions { reach, cell, memory_limit })).map_err(value_error)?;
+            inner.set_band(Some(BandOptions { reach, cell, memory_limit, build_after })).map_err(value_error)?;
         }
         Ok(PySurfaceModel { inner })
     }
 
-    /// The band's (reach, cell, memory limit), or None.
+    /// The band's (reach, cell, memory limit, build after), or None.
     #[getter]
-    fn band_options(&self) -> Option<(f64, f64, usize)> {
-        self.inner.band_options().map(|o| (o.reach, o.cell, o.memory_limit))
+    fn band_options(&self) -> Option<(f64, f64, usize, u32)> {
+        self.inner.band_options().map(|o| (o.reach, o.cell, o.memory_limit, o.build_after))
     }
 
     /// Builds the whole band now (all cores); its stats (see `band_stats`), None without a band.

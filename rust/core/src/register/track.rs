@@ -287,7 +287,7 @@ mod tests {
         use crate::spatial::band::BandOptions;
         let (v, f) = bumpy();
         let mut banded = SurfaceModel::new(&v, &f).unwrap();
-        banded.set_band(Some(BandOptions { reach: 3.0, cell: banded.mean_edge(), memory_limit: 1 << 30 })).unwrap();
+        banded.set_band(Some(BandOptions { reach: 3.0, cell: banded.mean_edge(), memory_limit: 1 << 30, build_after: 0 })).unwrap();
         let plain = SurfaceModel::new(&v, &f).unwrap();
         // 25 points on the upper half (0.2 mm off the surface), seen from a frame that turns
         // and slides a little each frame

@@ -23,15 +23,20 @@
 //! centre, however far the cell is (the Lipschitz rule alone keeps a disc that grows with the
 //! square root of the distance).
 //!
-//! Cells are grouped in blocks of 8 x 8 x 8, each built on first use (or all at once, in
-//! parallel) and kept; memory is bounded by a budget beyond which blocks are not kept and
-//! their queries go to the tree (the same answers, more slowly).
+//! Cells are grouped in blocks of 8 x 8 x 8, built all at once in parallel (`build_all`) or as
+//! queries need them, and kept; memory is bounded by a budget beyond which blocks are not kept
+//! and their queries go to the tree (the same answers, more slowly). A block costs about as
+//! much to build as a few thousand queries by the tree, so with `build_after` a block is
+//! built only once that many queries have asked for it (until then the tree answers them), by
+//! a thread of the band's own in the background: no query waits for a block, and a block asked
+//! for a handful of times, by one call, is never built. With `build_after` 0 the first query to
+//! reach a block builds it and waits for it.
 
 use super::triangle::{Location, Triangle};
 use super::tree::TriangleTree;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 
 type V = [f64; 3];
 
@@ -57,6 +62,9 @@ pub struct BandOptions {
     pub cell: f64,
     /// most bytes of cell lists kept; blocks beyond it are not kept (their queries use the tree)
     pub memory_limit: usize,
+    /// queries of a block the tree answers before the block is built in the background (0: the
+    /// first query builds it and waits)
+    pub build_after: u32,
 }
 
 /// A cell's candidate triangle, with what bounds its distance from below at any point p of
@@ -378,7 +386,13 @@ pub struct BandStats {
     pub bytes: usize,
 }
 
+/// The band: its grid and blocks, shared with its builder thread.
 pub struct Band {
+    inner: Arc<Grid>,
+}
+
+/// What a band holds (its methods are the band's).
+pub struct Grid {
     o: BandOptions,
     origin: V,
     /// cells along x, y, z
@@ -386,18 +400,156 @@ pub struct Band {
     inverse_cell: f64,
     blocks_along: [usize; 3],
     blocks: Vec<OnceLock<Option<Block>>>,
+    /// queries of each unbuilt block answered by the tree
+    asks: Vec<AtomicU32>,
     bytes: AtomicUsize,
+    tree: Arc<TriangleTree>,
+    tris: Arc<Vec<Triangle>>,
+    /// blocks asked for `build_after` times, waiting for the builder, and whether it runs
+    queue: Mutex<Vec<usize>>,
+    building: AtomicBool,
+}
+
+impl std::ops::Deref for Band {
+    type Target = Grid;
+    fn deref(&self) -> &Grid {
+        &self.inner
+    }
 }
 
 impl Band {
-    /// An empty band over the box `lo`..`hi` of the surface (blocks are built on use).
-    pub fn new(lo: V, hi: V, o: BandOptions) -> Band {
+    /// An empty band over the box `lo`..`hi` of the triangles `tris` (with their tree); blocks
+    /// are built as queries need them, or by `build_all`.
+    pub fn new(tree: Arc<TriangleTree>, tris: Arc<Vec<Triangle>>, lo: V, hi: V, o: BandOptions) -> Band {
         let pad = o.reach + o.cell;
         let origin = [lo[0] - pad, lo[1] - pad, lo[2] - pad];
         let cells: [usize; 3] = std::array::from_fn(|k| (((hi[k] - lo[k] + 2.0 * pad) / o.cell).ceil() as usize).max(1));
         let blocks_along = cells.map(|n| n.div_ceil(BLOCK));
         let count = blocks_along.iter().product();
-        Band { o, origin, cells, inverse_cell: 1.0 / o.cell, blocks_along, blocks: (0..count).map(|_| OnceLock::new()).collect(), bytes: AtomicUsize::new(0) }
+        let grid = Grid {
+            o,
+            origin,
+            cells,
+            inverse_cell: 1.0 / o.cell,
+            blocks_along,
+            blocks: (0..count).map(|_| OnceLock::new()).collect(),
+            asks: (0..count).map(|_| AtomicU32::new(0)).collect(),
+            bytes: AtomicUsize::new(0),
+            tree,
+            tris,
+            queue: Mutex::new(Vec::new()),
+            building: AtomicBool::new(false),
+        };
+        Band { inner: Arc::new(grid) }
+    }
+
+    /// Counts a query of the unbuilt block `b` and, at the `build_after`th, hands the block to
+    /// the builder thread (started when none runs; it ends when no block waits, or when the
+    /// band is dropped).
+    fn asked(&self, b: usize) {
+        if self.asks[b].fetch_add(1, Ordering::Relaxed) + 1 != self.o.build_after {
+            return;
+        }
+        self.queue.lock().unwrap_or_else(|e| e.into_inner()).push(b);
+        if self.building.swap(true, Ordering::AcqRel) {
+            return;
+        }
+        let band = Arc::downgrade(&self.inner);
+        let started = std::thread::Builder::new().name("echovox-band".into()).spawn(move || Grid::build_queued(band));
+        if started.is_err() {
+            // no thread to be had: the blocks wait for the next query that reaches the count
+            self.building.store(false, Ordering::Release);
+            for b in std::mem::take(&mut *self.queue.lock().unwrap_or_else(|e| e.into_inner())) {
+                self.asks[b].store(0, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// The closest triangle to `p` (the smallest squared distance, then the lowest triangle),
+    /// or None when `p` is outside the band (or its block is over the memory budget). With
+    /// CERTIFY, `Found::clear` says how far `p` may move within the cell before the answer
+    /// could change.
+    #[inline]
+    pub fn closest<const CERTIFY: bool>(&self, p: V) -> Option<Found> {
+        self.closest_in::<CERTIFY>(&self.spot(p)?, p)
+    }
+
+    /// `closest` for a `p` whose cell is `spot`.
+    #[inline]
+    pub fn closest_in<const CERTIFY: bool>(&self, spot: &Spot, p: V) -> Option<Found> {
+        self.closest_at_level::<CERTIFY>(spot, p, crate::simd::level() >= crate::simd::Level::Avx2)
+    }
+
+    /// `closest_in` with AVX2 or not (`avx2` only where the CPU has it).
+    #[inline(always)]
+    fn closest_at_level<const CERTIFY: bool>(&self, spot: &Spot, p: V, avx2: bool) -> Option<Found> {
+        let (b, c) = (spot.block, spot.cell);
+        let block = match self.blocks[b].get() {
+            Some(built) => built.as_ref()?,
+            None if self.o.build_after == 0 => self.fill(b).as_ref()?,
+            None => {
+                self.asked(b);
+                return None;
+            }
+        };
+        if block.offsets.is_empty() {
+            return None;
+        }
+        let groups = &block.groups[block.offsets[c] as usize..block.offsets[c + 1] as usize];
+        if groups.is_empty() {
+            return None;
+        }
+        let centre = self.centre_of(spot.at);
+        let d = [p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]];
+        Some(scan_at::<CERTIFY>(groups, &self.tris, p, d, avx2))
+    }
+
+    /// `closest` by the portable loops and, where the CPU has it, by AVX2 (for tests: the
+    /// answers must be the same bits; the process's level is left alone).
+    #[cfg(test)]
+    pub(crate) fn closest_both_ways<const CERTIFY: bool>(&self, p: V) -> (Option<Found>, Option<Found>) {
+        let Some(spot) = self.spot(p) else { return (None, None) };
+        let avx2 = crate::simd::best() >= crate::simd::Level::Avx2;
+        (self.closest_at_level::<CERTIFY>(&spot, p, false), self.closest_at_level::<CERTIFY>(&spot, p, avx2))
+    }
+
+    /// Builds every block now, in parallel.
+    pub fn build_all(&self) {
+        (0..self.blocks.len()).into_par_iter().for_each(|b| {
+            if !crate::cancel::requested() {
+                // a block left unbuilt by a stop request is built when queries need it
+                self.fill(b);
+            }
+        });
+    }
+}
+
+impl Grid {
+    /// The builder thread: the queued blocks, newest first, while the band lives.
+    fn build_queued(band: Weak<Grid>) {
+        loop {
+            let Some(grid) = band.upgrade() else { return };
+            let next = grid.queue.lock().unwrap_or_else(|e| e.into_inner()).pop();
+            match next {
+                Some(b) => {
+                    grid.fill(b);
+                }
+                None => {
+                    grid.building.store(false, Ordering::Release);
+                    // a block queued after the pop and before the store finds the flag still
+                    // set: take it up, unless another builder has started since
+                    let waiting = !grid.queue.lock().unwrap_or_else(|e| e.into_inner()).is_empty();
+                    if !(waiting && !grid.building.swap(true, Ordering::AcqRel)) {
+                        return;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The block `b`, built now if no one has (waiting for whoever builds it).
+    fn fill(&self, b: usize) -> &Option<Block> {
+        self.blocks[b].get_or_init(|| self.keep(self.build(b)))
     }
 
     pub fn options(&self) -> BandOptions {
@@ -443,47 +595,6 @@ impl Band {
         self.locate(p).map(|(block, cell, at)| Spot { block, cell, at })
     }
 
-    /// The closest triangle to `p` (the smallest squared distance, then the lowest triangle),
-    /// or None when `p` is outside the band (or its block is over the memory budget). With
-    /// CERTIFY, `Found::clear` says how far `p` may move within the cell before the answer
-    /// could change.
-    #[inline]
-    pub fn closest<const CERTIFY: bool>(&self, tree: &TriangleTree, tris: &[Triangle], p: V) -> Option<Found> {
-        self.closest_in::<CERTIFY>(&self.spot(p)?, tree, tris, p)
-    }
-
-    /// `closest` for a `p` whose cell is `spot`.
-    #[inline]
-    pub fn closest_in<const CERTIFY: bool>(&self, spot: &Spot, tree: &TriangleTree, tris: &[Triangle], p: V) -> Option<Found> {
-        self.closest_at_level::<CERTIFY>(spot, tree, tris, p, crate::simd::level() >= crate::simd::Level::Avx2)
-    }
-
-    /// `closest_in` with AVX2 or not (`avx2` only where the CPU has it).
-    #[inline(always)]
-    fn closest_at_level<const CERTIFY: bool>(&self, spot: &Spot, tree: &TriangleTree, tris: &[Triangle], p: V, avx2: bool) -> Option<Found> {
-        let (b, c) = (spot.block, spot.cell);
-        let block = self.blocks[b].get_or_init(|| self.keep(self.build(tree, tris, b))).as_ref()?;
-        if block.offsets.is_empty() {
-            return None;
-        }
-        let groups = &block.groups[block.offsets[c] as usize..block.offsets[c + 1] as usize];
-        if groups.is_empty() {
-            return None;
-        }
-        let centre = self.centre_of(spot.at);
-        let d = [p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]];
-        Some(scan_at::<CERTIFY>(groups, tris, p, d, avx2))
-    }
-
-    /// `closest` by the portable loops and, where the CPU has it, by AVX2 (for tests: the
-    /// answers must be the same bits; the process's level is left alone).
-    #[cfg(test)]
-    pub(crate) fn closest_both_ways<const CERTIFY: bool>(&self, tree: &TriangleTree, tris: &[Triangle], p: V) -> (Option<Found>, Option<Found>) {
-        let Some(spot) = self.spot(p) else { return (None, None) };
-        let avx2 = crate::simd::best() >= crate::simd::Level::Avx2;
-        (self.closest_at_level::<CERTIFY>(&spot, tree, tris, p, false), self.closest_at_level::<CERTIFY>(&spot, tree, tris, p, avx2))
-    }
-
     /// Starts loading the list offsets of `spot`'s block (the first read of a query there),
     /// when the block is built.
     #[inline]
@@ -516,16 +627,6 @@ impl Band {
         (a < *block.offsets.get(spot.cell + 1)?).then(|| block.groups[a as usize].triangle[0])
     }
 
-    /// Builds every block now, in parallel.
-    pub fn build_all(&self, tree: &TriangleTree, tris: &[Triangle]) {
-        (0..self.blocks.len()).into_par_iter().for_each(|b| {
-            if !crate::cancel::requested() {
-                // a block left unbuilt by a stop request is built when a query first needs it
-                self.blocks[b].get_or_init(|| self.keep(self.build(tree, tris, b)));
-            }
-        });
-    }
-
     /// The block, if the memory budget allows it.
     fn keep(&self, block: Block) -> Option<Block> {
         let bytes = block.bytes();
@@ -547,7 +648,7 @@ impl Band {
         self.centre_of([bx * BLOCK + cx, by * BLOCK + cy, bz * BLOCK + cz])
     }
 
-    fn build(&self, tree: &TriangleTree, tris: &[Triangle], b: usize) -> Block {
+    fn build(&self, b: usize) -> Block {
         let mut offsets = Vec::with_capacity(BLOCK * BLOCK * BLOCK + 1);
         let mut groups: Vec<Group> = Vec::new();
         let mut ids: Vec<Entry> = Vec::new();
@@ -558,7 +659,7 @@ impl Band {
             let inside = (0..3).all(|k| centre[k] < self.origin[k] + self.cells[k] as f64 * self.o.cell);
             if inside {
                 ids.clear();
-                cell_candidates(tree, tris, centre, self.o.cell, self.o.reach, &mut ids);
+                cell_candidates(&self.tree, &self.tris, centre, self.o.cell, self.o.reach, &mut ids);
                 any |= !ids.is_empty();
                 groups.extend(ids.chunks(LANES).map(Group::of));
             }

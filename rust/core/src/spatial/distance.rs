@@ -28,7 +28,7 @@ impl DistanceModel {
     pub fn new(vertices: &[V], faces: &[[u32; 3]]) -> Result<Self> {
         check_mesh(vertices, faces)?;
         let (merged, distinct) = merge_positions(vertices);
-        let MeshParts { kept, tris, tree, .. } = mesh_parts(vertices, faces, &merged)?;
+        let MeshParts { kept, tris, tree, .. } = mesh_parts(vertices, faces)?;
         let mut positions = vec![[f64::NAN; 3]; distinct];
         let mut seen = vec![false; distinct];
         for (v, &m) in vertices.iter().zip(&merged) {

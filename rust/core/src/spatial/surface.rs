@@ -4,15 +4,16 @@
 //! normal: the face normal, or the angle-weighted pseudo-normal of an edge or vertex (Bærentzen
 //! and Aanæs), which also gives the sign of the distance.
 //!
-//! A kd-tree (kiddo) over the distinct vertex positions gives the nearest vertex and its
-//! pseudo-normal: the faster, approximate correspondence.
+//! A kd-tree (kiddo) over the distinct vertex positions, made on the first such query, gives
+//! the nearest vertex and its pseudo-normal: the faster, approximate correspondence.
 //!
 //! Vertices at exactly the same position count as one for the normals (STL files repeat each
 //! vertex for every triangle). Triangles of zero area are left out of the queries and counted.
 //! Ray casts go through parry's triangle mesh and BVH, made on the first ray cast.
 //!
 //! The build runs in parallel where the bits allow: every sum of normals runs over the
-//! triangles at a position in triangle order, whatever the threads.
+//! triangles at a position in triangle order, whatever the threads. It goes over the triangles
+//! along their Morton curve, so that neighbours on the surface are neighbours in memory.
 
 use super::band::{closest_by_tree, prefetch_bytes, Band, BandOptions, BandStats, Spot};
 use super::triangle::{Location, Triangle};
@@ -25,7 +26,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 use super::tree::TriangleTree;
 use crate::fast_hash::FastMap;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 /// Where on its triangle a closest point lies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -114,20 +115,19 @@ pub struct NearestVertex {
 
 pub struct SurfaceModel {
     /// the triangles for ray casts (parry's, with its BVH), made on the first ray cast from
-    /// `ray_vertices` and `ray_indices` (empty for a point cloud)
+    /// `tris` (their corners as given; none for a point cloud)
     mesh: OnceLock<TriMesh>,
-    ray_vertices: Vec<V>,
-    ray_indices: Vec<[u32; 3]>,
     /// the triangles with area, ready for the exact closest-point test (empty for a point
     /// cloud), along a Morton curve of their centres, and the tree over them
-    triangle_tree: TriangleTree,
-    tris: Vec<Triangle>,
+    triangle_tree: Arc<TriangleTree>,
+    tris: Arc<Vec<Triangle>>,
     /// this model and band's own number (hints are honoured only by the model that made them)
     id: u64,
     /// the narrow band of cells over the surface (None: every query descends the tree)
     band: Option<Band>,
-    /// distinct vertex positions, and for each the first input vertex there
-    tree: ImmutableKdTree<f64, 3>,
+    /// a kd-tree over the distinct vertex positions (made on the first nearest-vertex query of
+    /// a mesh's model), the positions and for each the first input vertex there
+    tree: OnceLock<ImmutableKdTree<f64, 3>>,
     positions: Vec<[f64; 3]>,
     first_vertex: Vec<u32>,
     /// per input vertex: its distinct position (an index into `positions`)
@@ -136,8 +136,9 @@ pub struct SurfaceModel {
     ids: Vec<u32>,
     /// per input triangle: unit face normal (ray hits)
     face_normals: Vec<[f64; 3]>,
-    /// per input vertex: the angle-weighted pseudo-normal of its position
-    vertex_normals: Vec<[f64; 3]>,
+    /// per distinct position: its angle-weighted pseudo-normal (a point cloud's: the normal
+    /// given with its first point there)
+    position_normals: Vec<[f64; 3]>,
     /// per triangle of `tris` (in its order): the normals a closest point
     /// needs, together in memory
     part_normals: Vec<PartNormals>,
@@ -189,16 +190,24 @@ pub(crate) fn merge_positions(vertices: &[V]) -> (Vec<u32>, usize) {
     (merged, position_id.len())
 }
 
-/// The distinct positions, the first input vertex at each, and a kd-tree over them.
-fn vertex_tree(vertices: &[V], merged: &[u32], distinct: usize) -> Result<(Vec<V>, Vec<u32>, ImmutableKdTree<f64, 3>)> {
+/// The distinct positions and the first input vertex at each.
+fn distinct_positions(vertices: &[V], merged: &[u32], distinct: usize) -> (Vec<V>, Vec<u32>) {
     let mut first_vertex = vec![u32::MAX; distinct];
     for (i, &m) in merged.iter().enumerate().rev() {
         first_vertex[m as usize] = i as u32;
     }
     let positions: Vec<V> = first_vertex.iter().map(|&i| vertices[i as usize]).collect();
-    let tree = ImmutableKdTree::new_from_slice(&positions).map_err(|e| CoreError::new(format!("cannot build the vertex tree: {e:?}")))?;
-    Ok((positions, first_vertex, tree))
+    (positions, first_vertex)
 }
+
+/// A kd-tree over `positions` (at most `MAX_VERTICES` of them: kiddo's item numbers are u32,
+/// its one construction error).
+fn vertex_tree(positions: &[V]) -> ImmutableKdTree<f64, 3> {
+    ImmutableKdTree::new_from_slice(positions).expect("no more positions than u32 numbers (checked when the model is made)")
+}
+
+/// Most vertices (or points) a model takes: their numbers are u32.
+const MAX_VERTICES: usize = u32::MAX as usize;
 
 /// The smallest box holding the points: (lowest, highest corner).
 fn bounds(points: impl IntoIterator<Item = V>) -> (V, V) {
@@ -258,6 +267,9 @@ fn interpolated_normal(p: &[V; 3], corners: &[V; 3], point: V) -> V {
 
 /// Refuses non-finite vertices and faces indexing past them.
 pub(crate) fn check_mesh(vertices: &[V], faces: &[[u32; 3]]) -> Result<()> {
+    if vertices.len() > MAX_VERTICES {
+        return Err(CoreError::new(format!("a mesh takes at most {MAX_VERTICES} vertices, got {}", vertices.len())));
+    }
     if let Some(i) = vertices.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
         return Err(CoreError::new(format!("vertices must be finite, got {:?} at index {i}", vertices[i])));
     }
@@ -280,16 +292,14 @@ pub(crate) struct MeshParts {
     pub tree: TriangleTree,
 }
 
-/// The parts of a checked mesh whose vertices' distinct positions are `merged`: triangles of
-/// no area (a zero cross product, or two corners at one position) are left out; an error
-/// when none is left.
-pub(crate) fn mesh_parts(vertices: &[V], faces: &[[u32; 3]], merged: &[u32]) -> Result<MeshParts> {
+/// The parts of a checked mesh: triangles of no area (a zero cross product, which two corners
+/// at one position give too) are left out; an error when none is left.
+pub(crate) fn mesh_parts(vertices: &[V], faces: &[[u32; 3]]) -> Result<MeshParts> {
     let with_area: Vec<bool> = faces
         .par_iter()
         .map(|f| {
             let p = f.map(|k| vertices[k as usize]);
-            let m = f.map(|k| merged[k as usize]);
-            norm(cross(sub(p[1], p[0]), sub(p[2], p[0]))) != 0.0 && m[0] != m[1] && m[1] != m[2] && m[0] != m[2]
+            norm(cross(sub(p[1], p[0]), sub(p[2], p[0]))) != 0.0
         })
         .collect();
     let kept: Vec<u32> = (0..faces.len() as u32).filter(|&t| with_area[t as usize]).collect();
@@ -333,134 +343,128 @@ impl SurfaceModel {
     /// Builds the model from vertices and triangles (indices into `vertices`).
     pub fn new(vertices: &[V], faces: &[[u32; 3]]) -> Result<Self> {
         check_mesh(vertices, faces)?;
-        // one id per distinct position, for the normals
-        let (merged, distinct) = merge_positions(vertices);
-        let MeshParts { kept, ids, indices, tris, tree: triangle_tree } = mesh_parts(vertices, faces, &merged)?;
-        let mut with_area = vec![false; faces.len()];
-        kept.iter().for_each(|&t| with_area[t as usize] = true);
-        // each triangle's unit normal and its angle at each corner (None: no area), in parallel
-        let shapes: Vec<Option<(V, [f64; 3])>> = faces
-            .par_iter()
-            .zip(&with_area)
-            .map(|(f, &area)| {
-                if !area {
-                    return None;
+        // one id per distinct position (for the normals and the nearest vertices), beside the
+        // triangles with area along the Morton curve of their centres and their tree
+        let ((merged, distinct), parts) = rayon::join(|| merge_positions(vertices), || mesh_parts(vertices, faces));
+        let MeshParts { kept, ids, indices, tris, tree: triangle_tree } = parts?;
+        // from here on a triangle goes by its place along the curve (part i is input triangle
+        // ids[i]) and a corner by its position's number in the order the parts first reach it,
+        // so that what lies near on the surface lies near in memory
+        let mut corner = vec![[0u32; 3]; ids.len()];
+        let mut local = vec![u32::MAX; distinct];
+        let mut used = 0u32;
+        for (c, f) in corner.iter_mut().zip(&indices) {
+            for k in 0..3 {
+                let slot = &mut local[merged[f[k] as usize] as usize];
+                if *slot == u32::MAX {
+                    *slot = used;
+                    used += 1;
                 }
-                let p = f.map(|k| vertices[k as usize]);
+                c[k] = *slot;
+            }
+        }
+        let used = used as usize;
+        // each part's unit normal and its angle at each corner, in parallel (from its corners
+        // as `tris` holds them, in the parts' order: the input vertices' values)
+        let shapes: Vec<(V, [f64; 3])> = tris
+            .par_iter()
+            .map(|t| {
+                let p = t.corners;
                 let n = cross(sub(p[1], p[0]), sub(p[2], p[0]));
                 // the angle at corner k weights the face normal into the vertex pseudo-normal
                 let angles = std::array::from_fn(|k| {
                     let (a, b) = (unit(sub(p[(k + 1) % 3], p[k])), unit(sub(p[(k + 2) % 3], p[k])));
                     dot(a, b).clamp(-1.0, 1.0).acos()
                 });
-                Some((unit(n), angles))
+                (unit(n), angles)
             })
             .collect();
-        // each triangle's corners as distinct positions
-        let fpos: Vec<[u32; 3]> = faces.par_iter().map(|f| f.map(|k| merged[k as usize])).collect();
-        let face_normals: Vec<V> = shapes.iter().map(|s| s.map_or([0.0; 3], |s| s.0)).collect();
-        // the triangles at each position with their angle there, in triangle order (one flat
-        // list, position by position); every sum below runs over such a list in that order,
-        // the order of a loop over the triangles, so the bits do not depend on the threads
-        let mut around_start = vec![0u32; distinct + 1];
-        for &t in &kept {
-            for &m in &fpos[t as usize] {
+        let mut face_normals = vec![[0.0; 3]; faces.len()];
+        for (i, &t) in ids.iter().enumerate() {
+            face_normals[t as usize] = shapes[i].0;
+        }
+        // the parts at each position with their angle there, in input triangle order (one flat
+        // list, position by position, filled along the curve and then put in that order); every
+        // sum below runs over such a list in that order, the order of a loop over the input
+        // triangles, so the bits depend neither on the threads nor on the curve
+        let mut around_start = vec![0u32; used + 1];
+        for c in &corner {
+            for &m in c {
                 around_start[m as usize + 1] += 1;
             }
         }
-        for i in 0..distinct {
+        for i in 0..used {
             around_start[i + 1] += around_start[i];
         }
-        let mut around = vec![(0u32, 0.0f64); around_start[distinct] as usize];
+        let mut around = vec![(0u32, 0.0f64); around_start[used] as usize];
         let mut filled = around_start.clone();
-        for &t in &kept {
-            let (_, angles) = shapes[t as usize].unwrap();
-            for (k, &m) in fpos[t as usize].iter().enumerate() {
+        for (i, (c, shape)) in corner.iter().zip(&shapes).enumerate() {
+            for (k, &m) in c.iter().enumerate() {
                 let slot = &mut filled[m as usize];
-                around[*slot as usize] = (t, angles[k]);
+                around[*slot as usize] = (i as u32, shape.1[k]);
                 *slot += 1;
             }
         }
+        for w in around_start.windows(2) {
+            around[w[0] as usize..w[1] as usize].sort_unstable_by_key(|&(i, _)| ids[i as usize]);
+        }
         let around_of = |position: u32| &around[around_start[position as usize] as usize..around_start[position as usize + 1] as usize];
-        // an edge's normal: the sum of the normals of the triangles on it (those at one end
-        // that also have the other)
-        let edge_normals: Vec<[V; 3]> = fpos
-            .par_iter()
-            .zip(&shapes)
-            .map(|(&m, shape)| {
-                if shape.is_none() {
-                    return [[0.0; 3]; 3];
-                }
-                std::array::from_fn(|k| {
-                    let mut n = [0.0; 3];
-                    for &(u, _) in around_of(m[k]) {
-                        if fpos[u as usize].contains(&m[(k + 1) % 3]) {
-                            add_scaled(&mut n, face_normals[u as usize], 1.0);
-                        }
-                    }
-                    unit(n)
-                })
-            })
-            .collect();
         // a position's pseudo-normal: its triangles' normals weighted by their angles there
-        let by_position: Vec<V> = (0..distinct as u32)
+        let by_position: Vec<V> = (0..used as u32)
             .into_par_iter()
             .map(|m| {
                 let mut n = [0.0; 3];
-                for &(t, angle) in around_of(m) {
-                    add_scaled(&mut n, face_normals[t as usize], angle);
+                for &(i, angle) in around_of(m) {
+                    add_scaled(&mut n, shapes[i as usize].0, angle);
                 }
-                n
+                unit(n)
             })
             .collect();
-        let vertex_normals: Vec<V> = merged.par_iter().map(|&m| unit(by_position[m as usize])).collect();
-        // each corner's normal for the smooth surface: the angle-weighted normals of the
-        // triangles there within the crease angle of this one's (so that a box's flat faces
-        // stay flat, while a smooth bone's normals vary smoothly across its triangles)
+        // per distinct position (a position of no triangle with area has none)
+        let position_normals: Vec<V> = local.iter().map(|&l| by_position.get(l as usize).copied().unwrap_or([0.0; 3])).collect();
+        // each part's normals from one pass over the parts at its corners: an edge's normal is
+        // the sum of the normals of the triangles on it (those at one end that also have the
+        // other); a corner's normal for the smooth surface is the angle-weighted sum of the
+        // normals of the triangles there within the crease angle of this one's (so that a
+        // box's flat faces stay flat, while a smooth bone's normals vary smoothly across its
+        // triangles)
         let cos_crease = CREASE.cos();
-        let corner_normals: Vec<[V; 3]> = fpos
-            .par_iter()
-            .enumerate()
-            .map(|(t, m)| {
-                std::array::from_fn(|k| {
-                    let mut n = [0.0; 3];
+        let part_normals = (0..ids.len())
+            .into_par_iter()
+            .map(|i| {
+                let (m, own) = (corner[i], shapes[i].0);
+                let (mut edges, mut corners) = ([[0.0; 3]; 3], [[0.0; 3]; 3]);
+                for k in 0..3 {
+                    let next = m[(k + 1) % 3];
                     for &(u, angle) in around_of(m[k]) {
-                        if dot(face_normals[u as usize], face_normals[t]) >= cos_crease {
-                            add_scaled(&mut n, face_normals[u as usize], angle);
+                        let n = shapes[u as usize].0;
+                        if corner[u as usize].contains(&next) {
+                            add_scaled(&mut edges[k], n, 1.0);
+                        }
+                        if dot(n, own) >= cos_crease {
+                            add_scaled(&mut corners[k], n, angle);
                         }
                     }
-                    unit(n)
-                })
+                }
+                PartNormals { face: own, edges: edges.map(unit), vertices: m.map(|l| by_position[l as usize]), corners: corners.map(unit) }
             })
             .collect();
-        let (positions, first_vertex, tree) = vertex_tree(vertices, &merged, distinct)?;
-        let part_normals = ids
-            .par_iter()
-            .zip(&indices)
-            .map(|(&t, f)| PartNormals {
-                face: face_normals[t as usize],
-                edges: edge_normals[t as usize],
-                vertices: f.map(|k| vertex_normals[k as usize]),
-                corners: corner_normals[t as usize],
-            })
-            .collect();
+        let (positions, first_vertex) = distinct_positions(vertices, &merged, distinct);
         Ok(SurfaceModel {
             mesh: OnceLock::new(),
-            ray_vertices: vertices.to_vec(),
-            ray_indices: indices,
-            triangle_tree,
-            tris,
+            triangle_tree: Arc::new(triangle_tree),
+            tris: Arc::new(tris),
             id: next_model_id(),
             band: None,
             part_normals,
-            tree,
+            tree: OnceLock::new(),
             positions,
             first_vertex,
             position_ids: merged,
             degenerate: faces.len() - kept.len(),
             ids,
             face_normals,
-            vertex_normals,
+            position_normals,
             n_vertices: vertices.len(),
         })
     }
@@ -482,16 +486,18 @@ impl SurfaceModel {
         if let Some(i) = normals.iter().position(|n| !(n.iter().all(|c| c.is_finite()) && norm(*n) > 0.0)) {
             return Err(CoreError::new(format!("normals must be finite and not zero, got {:?} at index {i}", normals[i])));
         }
+        if points.len() > MAX_VERTICES {
+            return Err(CoreError::new(format!("a model takes at most {MAX_VERTICES} points, got {}", points.len())));
+        }
         let (merged, distinct) = merge_positions(points);
-        let (positions, first_vertex, tree) = vertex_tree(points, &merged, distinct)?;
+        let (positions, first_vertex) = distinct_positions(points, &merged, distinct);
+        let tree = OnceLock::from(vertex_tree(&positions));
         // every point takes the normal of the first point at its position
-        let vertex_normals = merged.iter().map(|&m| unit(normals[first_vertex[m as usize] as usize])).collect();
+        let position_normals = first_vertex.iter().map(|&i| unit(normals[i as usize])).collect();
         Ok(SurfaceModel {
             mesh: OnceLock::new(),
-            ray_vertices: Vec::new(),
-            ray_indices: Vec::new(),
-            triangle_tree: TriangleTree::default(),
-            tris: Vec::new(),
+            triangle_tree: Arc::default(),
+            tris: Arc::default(),
             id: next_model_id(),
             band: None,
             part_normals: Vec::new(),
@@ -502,7 +508,7 @@ impl SurfaceModel {
             degenerate: 0,
             ids: Vec::new(),
             face_normals: Vec::new(),
-            vertex_normals,
+            position_normals,
             n_vertices: points.len(),
         })
     }
@@ -548,9 +554,8 @@ impl SurfaceModel {
         if self.tris.is_empty() {
             return None;
         }
-        let tree = &self.triangle_tree;
         // the smallest squared distance, then the lowest triangle, either way
-        let banded = if use_band { self.band.as_ref().and_then(|b| b.closest::<false>(tree, &self.tris, p)) } else { None };
+        let banded = if use_band { self.band.as_ref().and_then(|b| b.closest::<false>(p)) } else { None };
         let (part, foot, at) = match banded {
             Some(f) => (f.part, f.foot, f.at),
             None => self.by_tree(p, max_distance)?,
@@ -595,7 +600,7 @@ impl SurfaceModel {
                     return Some((hint.part, foot, at));
                 }
             }
-            if let Some((f, key)) = spot.and_then(|s| band.closest_in::<true>(&s, &self.triangle_tree, &self.tris, p).map(|f| (f, s.key()))) {
+            if let Some((f, key)) = spot.and_then(|s| band.closest_in::<true>(&s, p).map(|f| (f, s.key()))) {
                 *hint = Hint { model: self.id, key, part: f.part, at: p, clear: f.clear };
                 return Some((f.part, f.foot, f.at));
             }
@@ -677,7 +682,7 @@ impl SurfaceModel {
         if cells > 4e9 {
             return Err(CoreError::new(format!("a band of {} mm cells reaching {} mm spans {cells:.3e} cells; use larger cells", o.cell, o.reach)));
         }
-        self.band = Some(Band::new(lo, hi, o));
+        self.band = Some(Band::new(Arc::clone(&self.triangle_tree), Arc::clone(&self.tris), lo, hi, o));
         self.id = next_model_id();
         Ok(())
     }
@@ -695,7 +700,7 @@ impl SurfaceModel {
     /// Builds every block of the band now (in parallel) and says what it holds.
     pub fn build_band(&self) -> Option<BandStats> {
         let band = self.band.as_ref()?;
-        band.build_all(&self.triangle_tree, &self.tris);
+        band.build_all();
         Some(band.stats())
     }
 
@@ -707,7 +712,7 @@ impl SurfaceModel {
     /// The mean edge length of the triangles, mm (the scale a band's cells are chosen from).
     pub fn mean_edge(&self) -> f64 {
         let mut sum = 0.0;
-        for t in &self.tris {
+        for t in self.tris.iter() {
             for k in 0..3 {
                 sum += norm(sub(t.corners[(k + 1) % 3], t.corners[k]));
             }
@@ -721,7 +726,7 @@ impl SurfaceModel {
         if !p.iter().all(|c| c.is_finite()) {
             return None;
         }
-        let found = self.tree.query(&p).nearest_one::<SquaredEuclidean<f64>>().execute();
+        let found = self.tree.get_or_init(|| vertex_tree(&self.positions)).query(&p).nearest_one::<SquaredEuclidean<f64>>().execute();
         let k = found.item as usize;
         let point = self.positions[k];
         let distance = norm(sub(p, point));
@@ -729,7 +734,7 @@ impl SurfaceModel {
             return None;
         }
         let vertex = self.first_vertex[k];
-        Some(NearestVertex { vertex, point, distance, normal: self.vertex_normals[vertex as usize] })
+        Some(NearestVertex { vertex, point, distance, normal: self.position_normals[k] })
     }
 
     /// `nearest_vertex` for many points, in parallel.
@@ -764,12 +769,14 @@ impl SurfaceModel {
 
     /// Parry's triangle mesh for ray casts, made on first use (None for a point cloud).
     fn ray_mesh(&self) -> Option<&TriMesh> {
-        if self.ray_indices.is_empty() {
+        if self.tris.is_empty() {
             return None;
         }
         Some(self.mesh.get_or_init(|| {
-            let points: Vec<Vector> = self.ray_vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
-            TriMesh::with_flags(points, self.ray_indices.clone(), TriMeshFlags::empty()).expect("a non-empty mesh of checked indices")
+            // each triangle its own three corners: parry's triangle i is part i
+            let points: Vec<Vector> = self.tris.iter().flat_map(|t| t.corners).map(|v| Vector::new(v[0], v[1], v[2])).collect();
+            let indices: Vec<[u32; 3]> = (0..self.tris.len() as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
+            TriMesh::with_flags(points, indices, TriMeshFlags::empty()).expect("a non-empty mesh of checked indices")
         }))
     }
 
@@ -1126,7 +1133,7 @@ mod tests {
             let mut model = SurfaceModel::new(&v, &f).unwrap();
             let plain = SurfaceModel::new(&v, &f).unwrap();
             for cell in [0.3, 0.77] {
-                model.set_band(Some(BandOptions { reach: 2.0, cell, memory_limit: 1 << 30 })).unwrap();
+                model.set_band(Some(BandOptions { reach: 2.0, cell, memory_limit: 1 << 30, build_after: 0 })).unwrap();
                 let mut next = rng(cell.to_bits());
                 let (mut banded, mut tests) = (0, 0);
                 let (lo, hi) = bounds(v.iter().copied());
@@ -1163,14 +1170,14 @@ mod tests {
     fn the_band_s_avx2_and_portable_scans_agree_bit_for_bit() {
         for (name, v, f) in hard_meshes() {
             let mut model = SurfaceModel::new(&v, &f).unwrap();
-            model.set_band(Some(BandOptions { reach: 2.0, cell: 0.5, memory_limit: 1 << 30 })).unwrap();
+            model.set_band(Some(BandOptions { reach: 2.0, cell: 0.5, memory_limit: 1 << 30, build_after: 0 })).unwrap();
             let band = model.band.as_ref().unwrap();
             let (lo, hi) = bounds(v.iter().copied());
             let mut next = rng(11);
             let mut found = 0;
             for _ in 0..3000 {
                 let p: V = std::array::from_fn(|a| lo[a] - 1.0 + next() * (hi[a] - lo[a] + 2.0));
-                let (portable, avx2) = band.closest_both_ways::<true>(&model.triangle_tree, &model.tris, p);
+                let (portable, avx2) = band.closest_both_ways::<true>(p);
                 let key = |f: Option<Found>| f.map(|f| (f.d2.to_bits(), f.part, f.foot.map(f64::to_bits), f.at));
                 assert_eq!(key(portable), key(avx2), "{name}: {p:?}");
                 // the radii may differ with the bounds' rounding, never the answer
@@ -1184,7 +1191,7 @@ mod tests {
     fn hints_give_the_bits_of_cold_queries_and_spare_searches() {
         for (name, v, f) in hard_meshes() {
             let mut model = SurfaceModel::new(&v, &f).unwrap();
-            model.set_band(Some(BandOptions { reach: 2.0, cell: 0.6, memory_limit: 1 << 30 })).unwrap();
+            model.set_band(Some(BandOptions { reach: 2.0, cell: 0.6, memory_limit: 1 << 30, build_after: 0 })).unwrap();
             let (lo, hi) = bounds(v.iter().copied());
             let mut next = rng(5);
             let (mut queries, mut spared) = (0, 0);
@@ -1236,7 +1243,7 @@ mod tests {
     fn columns_hold_the_answers_of_closest_many_in_the_order_given() {
         let (_, v, f) = hard_meshes().remove(0);
         let mut model = SurfaceModel::new(&v, &f).unwrap();
-        model.set_band(Some(BandOptions { reach: 1.5, cell: 0.5, memory_limit: 1 << 30 })).unwrap();
+        model.set_band(Some(BandOptions { reach: 1.5, cell: 0.5, memory_limit: 1 << 30, build_after: 0 })).unwrap();
         let (lo, hi) = bounds(v.iter().copied());
         let mut next = rng(21);
         let mut q: Vec<V> = (0..ORDERED + 1500).map(|_| std::array::from_fn(|a| lo[a] - 4.0 + next() * (hi[a] - lo[a] + 8.0))).collect();
@@ -1273,10 +1280,46 @@ mod tests {
     }
 
     #[test]
+    fn a_block_is_built_in_the_background_after_build_after_queries_with_the_same_answers() {
+        let (_, v, f) = hard_meshes().remove(1);
+        let mut model = SurfaceModel::new(&v, &f).unwrap();
+        model.set_band(Some(BandOptions { reach: 1.0, cell: 0.4, memory_limit: 1 << 30, build_after: 5 })).unwrap();
+        let mut hint = Hint::default();
+        // a point on the surface: its block is in the band
+        let p = v[0];
+        let tree = model.closest_using(p, 50.0, false);
+        for ask in [2, 4] {
+            assert_eq!(model.closest(p, 50.0), tree);
+            assert_eq!(model.closest_hinted(p, 50.0, &mut hint), tree);
+            // the tree answered: nothing built, no hint left
+            assert_eq!(model.band_stats().unwrap().blocks_built, 0, "after {ask} asks");
+            assert!(!hint.holds());
+        }
+        // the fifth ask hands the block to the builder; this one the tree answers too
+        assert_eq!(model.closest(p, 50.0), tree);
+        let waited = std::time::Instant::now();
+        while model.band_stats().unwrap().blocks_built == 0 {
+            assert!(waited.elapsed().as_secs() < 30, "the builder never built the block");
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        assert_eq!(model.band_stats().unwrap().blocks_built, 1);
+        assert_eq!(model.closest(p, 50.0), tree);
+        assert_eq!(model.closest_hinted(p, 50.0, &mut hint), tree);
+        assert_eq!(hint.model, model.id, "the built block answers (and leaves its hint)");
+        // a model dropped while its builder works: the builder ends (no crash, no leak to see)
+        let mut doomed = SurfaceModel::new(&v, &f).unwrap();
+        doomed.set_band(Some(BandOptions { reach: 1.0, cell: 0.4, memory_limit: 1 << 30, build_after: 1 })).unwrap();
+        for q in v.iter().step_by(7) {
+            doomed.closest(*q, 50.0);
+        }
+        drop(doomed);
+    }
+
+    #[test]
     fn a_band_over_its_memory_budget_leaves_the_answers_alone() {
         let (_, v, f) = hard_meshes().remove(1);
         let mut model = SurfaceModel::new(&v, &f).unwrap();
-        model.set_band(Some(BandOptions { reach: 1.0, cell: 0.4, memory_limit: 20_000 })).unwrap();
+        model.set_band(Some(BandOptions { reach: 1.0, cell: 0.4, memory_limit: 20_000, build_after: 0 })).unwrap();
         let stats = model.build_band().unwrap();
         assert!(stats.blocks_over_budget > 0 && stats.bytes <= 20_000, "{stats:?}");
         let mut next = rng(3);
@@ -1284,9 +1327,9 @@ mod tests {
             let p = [next() * 14.0 - 7.0, next() * 14.0 - 7.0, next() * 14.0 - 7.0];
             assert_eq!(model.closest(p, 50.0), model.closest_using(p, 50.0, false));
         }
-        assert!(model.set_band(Some(BandOptions { reach: -1.0, cell: 0.4, memory_limit: 1 })).is_err());
-        assert!(model.set_band(Some(BandOptions { reach: 1.0, cell: 0.0, memory_limit: 1 })).is_err());
-        assert!(model.set_band(Some(BandOptions { reach: 1.0, cell: 1e-6, memory_limit: 1 })).unwrap_err().0.contains("cells"));
+        assert!(model.set_band(Some(BandOptions { reach: -1.0, cell: 0.4, memory_limit: 1, build_after: 0 })).is_err());
+        assert!(model.set_band(Some(BandOptions { reach: 1.0, cell: 0.0, memory_limit: 1, build_after: 0 })).is_err());
+        assert!(model.set_band(Some(BandOptions { reach: 1.0, cell: 1e-6, memory_limit: 1, build_after: 0 })).unwrap_err().0.contains("cells"));
     }
 
     #[test]
