@@ -487,6 +487,10 @@ def registration_cases(repeats, quick):
     BoneTracker loop, beside small_gicp and Open3D when they are installed."""
     data = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
     model = ev.SurfaceModel.from_file(data)
+    # the narrow band built before the clocks start: these are the warm figures (a fresh
+    # model's first calls, with the band's blocks built as queries ask for them, are
+    # benches/first_call.py's)
+    model.build_band()
     tools = registration_peers(model)
     tol = 1e-4
     rows = []

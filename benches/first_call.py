@@ -4,7 +4,7 @@ then the median of the next ones. Cases: a SurfaceModel of the VHF tibia and its
 closest points (surface vertices moved 0.5 mm along their normals) beside trimesh's
 `proximity.closest_point` on the same points (it too builds what it needs in its first call); a
 fresh model and one 26-point ICP; a fresh BoneTracker's first frames on compare.py's swinging
-tibia; a VolumeReconstructor's first frames of compare.py's sweep; an EchoDetector's first frame.
+tibia (and its frames 2000-3000, once the band's blocks it uses are built); a VolumeReconstructor's first frames of compare.py's sweep; an EchoDetector's first frame.
 
     python benches/first_call.py [--runs 3]
 """
@@ -73,13 +73,17 @@ elif case == "icp":
 elif case == "tracker":
     import compare
     m = ev.SurfaceModel(v, f)
-    frames, times, poses = compare.swinging_tibia(ev.SurfaceModel(v, f, band=None), 60)
+    frames, times, poses = compare.swinging_tibia(ev.SurfaceModel(v, f, band=None), 3000)
     tr = ev.BoneTracker(m, poses[0])
     each = []
-    for k in range(60):
+    for k in range(3000):
         t = clock(); tr.update(frames[k], timestamp=times[k]); each.append(clock() - t)
     out["first_ms"], out["second_ms"] = each[0] * 1e3, each[1] * 1e3
-    out["warm_ms"] = sorted(each[10:])[len(each[10:]) // 2] * 1e3
+    out["warm_ms"] = sorted(each[10:60])[25] * 1e3
+    # frames 2000-3000 (20-30 s of tracking at 100 frames/s): the blocks the bone's points
+    # reach have been asked for often enough to be built in the background
+    out["late_ms"] = sorted(each[2000:])[500] * 1e3
+    out["blocks_built"] = m.band_stats.blocks_built
 elif case == "reconstructor":
     import compare
     frames, i2r = compare._spine()[:2]
