@@ -462,6 +462,9 @@ def registration_peers(model):
         tools["Open3D"] = lambda pts, init, md, tol: np.asarray(reg.registration_icp(
             o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)), o3_target, md, init, reg.TransformationEstimationPointToPlane(),
             criteria).transformation)
+        # registration_icp builds a KD-tree of the target in every call (its API takes no
+        # prebuilt one): what that costs, for its time without the build
+        tools["Open3D"].tree_build = lambda: o3d.geometry.KDTreeFlann(o3_target)
     except ImportError:
         pass
     return tools
@@ -522,6 +525,11 @@ def registration_cases(repeats, quick):
         for name in runners:
             e = np.median(errors[name], axis=0)
             rows.append(dict(case=label, tool=name, time=statistics.median(times[name]), error=e[0], angle=e[1], problems=count))
+            build = getattr(runners[name], "tree_build", None)
+            if build is not None:
+                tree = median_time(build, 20)
+                rows.append(dict(case=label, tool=f"{name} less its KD-tree build in each call ({tree * 1e6:.0f} us, timed apart)",
+                                 time=statistics.median(times[name]) - tree, error=e[0], angle=e[1], problems=count))
     # pre-registration: five landmarks (0.5 mm noise) in 10 mm regions about points 3 mm off
     # them, and multi-start ICP of 25 points from 10 mm / 25 degrees off
     rng = np.random.default_rng(7)
@@ -680,6 +688,9 @@ def amode_cases(repeats, quick):
     sims = [ev.amode.simulate_rf(brace, model, p, seed=i) for i, p in enumerate(poses)]
     frames = np.stack([x.frame for x in sims])
     detector = ev.amode.EchoDetector(50e6, windows=brace.windows, offset=-0.095)
+    # warm figures: the band built before the clock (benches/rf_to_pose.py runs the pipeline
+    # from a fresh model, as the command does)
+    model.build_band()
 
     def pipeline():
         return ev.amode.Pipeline(brace, detector, ev.BoneTracker(model, tf.invert(poses[0]), kernel="tukey", kernel_scale=2.0))

@@ -201,6 +201,8 @@ def _cases(d):
         (["replay", seq, "--host", "0.0.0.0", "--port", "0"], 2, "not a loopback address; add --allow-remote"),
         (["replay", seq, "--port", "70000"], 2, "port must be"),
         (["replay", seq, "--port", "0", "--wait", "0.2"], 1, "no client connected"),
+        (["replay", seq, "--config-file", d / "missing.xml", "--port", "0"], 2, "does not exist"),
+        (["replay", seq, "--config-file", d / "bad.xml", "--port", "0"], 2, "not a readable XML file"),
         (["receive", "--record", d / "o.png"], 2, ".mha"),
         (["receive", "--record", d / "rec.igs.mha", "--port", "1", "--connect-timeout", "0.3"], 1, "cannot connect"),
         (["receive", "--record", d / "rec.igs.mha", "--idle", "0"], 2, "--idle must be > 0"),

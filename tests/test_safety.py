@@ -674,13 +674,14 @@ def test_live_killed_is_recovered(tmp_path, tracking_files):
 
 def test_a_stop_request_ends_long_engine_calls_and_the_next_call_runs(shared_data):
     """The engine's stop flag (what SIGINT sets) ends a fresh model's closest points (its band
-    built as it goes) and hole filling with KeyboardInterrupt within a fraction of a second; the
-    next call clears it and gives the full answer."""
+    built as the queries reach it: band_build_after=0, a call of seconds) and hole filling with
+    KeyboardInterrupt within a fraction of a second; the next call clears it and gives the full
+    answer."""
     from echovox import _core
 
     mesh = ev.io.read_mesh(shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl")
     points = mesh.vertices[::2] + 0.5
-    model = ev.SurfaceModel(mesh.vertices, mesh.faces)
+    model = ev.SurfaceModel(mesh.vertices, mesh.faces, band_build_after=0)
     timer = threading.Timer(0.3, _core.request_stop)
     timer.start()
     t0 = time.monotonic()

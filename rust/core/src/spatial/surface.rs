@@ -175,19 +175,59 @@ fn add_scaled(acc: &mut V, v: V, s: f64) {
     }
 }
 
-/// One id per distinct position (+0 and -0 alike), and how many there are.
+/// One id per distinct position (+0 and -0 alike), numbered in the order the positions first
+/// appear, and how many there are. The vertices are split by their position into shards, each
+/// merged through a map of its own on some thread (small maps: cache-resident), and numbered
+/// in one pass after: the same ids whatever the threads.
 pub(crate) fn merge_positions(vertices: &[V]) -> (Vec<u32>, usize) {
-    let mut position_id: FastMap<[u64; 3], u32> = FastMap::default();
-    position_id.reserve(vertices.len() / 2 + 16);
-    let merged = vertices
-        .iter()
-        .map(|v| {
-            let key = v.map(|c| if c == 0.0 { 0 } else { c.to_bits() });
-            let next = position_id.len() as u32;
-            *position_id.entry(key).or_insert(next)
+    const SHARD_BITS: u32 = 6;
+    let key = |v: &V| v.map(|c| if c == 0.0 { 0 } else { c.to_bits() });
+    // a mix of its own (the maps' hash keys their buckets and tags by other bits)
+    let shard_of = |k: &[u64; 3]| ((k[0] ^ k[1].rotate_left(21) ^ k[2].rotate_left(42)).wrapping_mul(0x9e37_79b9_7f4a_7c15) >> (64 - SHARD_BITS)) as usize;
+    let shard: Vec<u8> = vertices.par_iter().with_min_len(4096).map(|v| shard_of(&key(v)) as u8).collect();
+    let mut start = vec![0u32; (1 << SHARD_BITS) + 1];
+    for &s in &shard {
+        start[s as usize + 1] += 1;
+    }
+    for k in 1..start.len() {
+        start[k] += start[k - 1];
+    }
+    // each shard's vertices, in input order
+    let mut members = vec![0u32; vertices.len()];
+    let mut filled = start.clone();
+    for (i, &s) in shard.iter().enumerate() {
+        members[filled[s as usize] as usize] = i as u32;
+        filled[s as usize] += 1;
+    }
+    // in each shard, each vertex's first vertex at its position (the lowest index)
+    let firsts: Vec<Vec<u32>> = start
+        .par_windows(2)
+        .map(|w| {
+            let mine = &members[w[0] as usize..w[1] as usize];
+            let mut seen: FastMap<[u64; 3], u32> = FastMap::default();
+            seen.reserve(mine.len() / 4 + 16);
+            mine.iter().map(|&i| *seen.entry(key(&vertices[i as usize])).or_insert(i)).collect()
         })
         .collect();
-    (merged, position_id.len())
+    let mut first = vec![0u32; vertices.len()];
+    for (w, shard_firsts) in start.windows(2).zip(&firsts) {
+        for (&i, &f) in members[w[0] as usize..w[1] as usize].iter().zip(shard_firsts) {
+            first[i as usize] = f;
+        }
+    }
+    // a position's id: how many positions appeared before its first vertex
+    let mut merged = vec![0u32; vertices.len()];
+    let mut next = 0u32;
+    for i in 0..vertices.len() {
+        let f = first[i] as usize;
+        if f == i {
+            merged[i] = next;
+            next += 1;
+        } else {
+            merged[i] = merged[f];
+        }
+    }
+    (merged, next as usize)
 }
 
 /// The distinct positions and the first input vertex at each.
@@ -1313,6 +1353,29 @@ mod tests {
             doomed.closest(*q, 50.0);
         }
         drop(doomed);
+    }
+
+    #[test]
+    fn merged_positions_are_numbered_in_the_order_they_first_appear() {
+        // many repeats (an STL's), +0 and -0, and enough vertices for every shard
+        let mut next = rng(11);
+        let distinct: Vec<V> = (0..7000).map(|_| [(next() * 50.0).round() / 4.0, (next() * 50.0).round() / 4.0 - 6.25, next()]).collect();
+        let mut vertices: Vec<V> = (0..40_000).map(|_| distinct[(next() * distinct.len() as f64) as usize]).collect();
+        vertices.push([0.0, -0.0, 1.0]);
+        vertices.push([-0.0, 0.0, 1.0]);
+        let (merged, count) = merge_positions(&vertices);
+        let mut reference: std::collections::HashMap<[u64; 3], u32> = Default::default();
+        let expected: Vec<u32> = vertices
+            .iter()
+            .map(|v| {
+                let n = reference.len() as u32;
+                *reference.entry(v.map(|c| if c == 0.0 { 0 } else { c.to_bits() })).or_insert(n)
+            })
+            .collect();
+        assert_eq!(merged, expected);
+        assert_eq!(count, reference.len());
+        assert_eq!(merged[merged.len() - 1], merged[merged.len() - 2]);
+        assert_eq!(merge_positions(&[]), (vec![], 0));
     }
 
     #[test]
