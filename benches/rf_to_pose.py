@@ -1,5 +1,7 @@
 """RF to bone pose three ways on one recording (issue 30): `Pipeline.process` called from Python
-frame by frame, `Pipeline.process_many` over the whole recording, and `echovox amode-track` on
+frame by frame and `Pipeline.process_many` over the whole recording (each from a fresh model,
+whose band is built in the background as the points ask for it, and with the band built
+beforehand), and `echovox amode-track` on
 its files in a process of its own (its own two rates: the pipeline's, and with reading the TIFF
 frames and writing poses.csv and the sequence; and the command's whole run from its start, the
 interpreter's and the imports' included). The recording is the A-mode demo's: 26 transducers on
@@ -30,9 +32,11 @@ from echovox.demo.amode import run_amode_demo
 
 
 def pipeline(folder: Path, offset: float) -> tuple:
-    """The command's pipeline (its defaults: the Tukey kernel at 2 mm) and the recording's frames."""
+    """A maker of the command's pipeline (its defaults: the Tukey kernel at 2 mm) on a given
+    model, a model with its band built, and the recording's frames."""
     brace = amode.Brace.from_json(folder / "brace.json")
-    model = ev.SurfaceModel.from_file(folder / "bone.stl")
+    built = ev.SurfaceModel.from_file(folder / "bone.stl")
+    built.build_band()
     det = amode.EchoDetector(50e6, windows=brace.windows, offset=offset)
     init = tf.invert(np.loadtxt(folder / "init_BoneToBrace.txt"))
     frames, times = [], []
@@ -40,7 +44,7 @@ def pipeline(folder: Path, offset: float) -> tuple:
         frames.append(frame)
         times.append(t)
     frames, times = np.stack(frames), np.array(times)
-    return (lambda: amode.Pipeline(brace, det, ev.BoneTracker(model, init, kernel="tukey", kernel_scale=2.0))), frames, times
+    return (lambda model: amode.Pipeline(brace, det, ev.BoneTracker(model, init, kernel="tukey", kernel_scale=2.0))), built, frames, times
 
 
 def main() -> int:
@@ -51,20 +55,23 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         demo = run_amode_demo(tmp, frames=a.frames, quiet=True)
         folder = Path(tmp) / "amode"
-        make, frames, times = pipeline(folder, demo["offset_mm"])
+        make, built, frames, times = pipeline(folder, demo["offset_mm"])
         words = shlex.split(demo["command"])
         command = [sys.executable, "-m", "echovox"] + words[1:] + ["--quiet"]
-        rates = {"frame by frame": [], "batched": [], "command, pipeline": [], "command, with its files": [], "command, whole run": []}
+        rates = {f"{way}, {kind}": [] for kind in ("fresh model", "band built") for way in ("frame by frame", "batched")}
+        rates |= {"command, pipeline": [], "command, with its files": [], "command, whole run": []}
         for _ in range(a.runs):
-            p = make()
-            t0 = time.perf_counter()
-            for f, t in zip(frames, times):
-                p.process(f, t)
-            rates["frame by frame"].append(len(frames) / (time.perf_counter() - t0))
-            p = make()
-            t0 = time.perf_counter()
-            p.process_many(frames, times)
-            rates["batched"].append(len(frames) / (time.perf_counter() - t0))
+            for kind in ("fresh model", "band built"):
+                # a fresh model's band is built in the background as the bone's points ask for it
+                p = make(ev.SurfaceModel.from_file(folder / "bone.stl") if kind == "fresh model" else built)
+                t0 = time.perf_counter()
+                for f, t in zip(frames, times):
+                    p.process(f, t)
+                rates[f"frame by frame, {kind}"].append(len(frames) / (time.perf_counter() - t0))
+                p = make(ev.SurfaceModel.from_file(folder / "bone.stl") if kind == "fresh model" else built)
+                t0 = time.perf_counter()
+                p.process_many(frames, times)
+                rates[f"batched, {kind}"].append(len(frames) / (time.perf_counter() - t0))
             t0 = time.perf_counter()
             out = subprocess.run(command, capture_output=True, text=True, check=True).stdout
             whole = time.perf_counter() - t0
