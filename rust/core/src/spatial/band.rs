@@ -408,6 +408,8 @@ pub struct Grid {
     /// blocks asked for `build_after` times, waiting for the builder, and whether it runs
     queue: Mutex<Vec<usize>>,
     building: AtomicBool,
+    /// the process whose builder thread `building` speaks of
+    builder_process: AtomicU32,
 }
 
 impl std::ops::Deref for Band {
@@ -439,6 +441,7 @@ impl Band {
             tris,
             queue: Mutex::new(Vec::new()),
             building: AtomicBool::new(false),
+            builder_process: AtomicU32::new(0),
         };
         Band { inner: Arc::new(grid) }
     }
@@ -450,17 +453,31 @@ impl Band {
         if self.asks[b].fetch_add(1, Ordering::Relaxed) + 1 != self.o.build_after {
             return;
         }
-        self.queue.lock().unwrap_or_else(|e| e.into_inner()).push(b);
-        if self.building.swap(true, Ordering::AcqRel) {
+        // never waits on the lock: a process forked while the builder held it has it held for
+        // good (the block is then counted again from zero, its queries answered by the tree)
+        match self.queue.try_lock() {
+            Ok(mut queue) => queue.push(b),
+            Err(std::sync::TryLockError::Poisoned(e)) => e.into_inner().push(b),
+            Err(std::sync::TryLockError::WouldBlock) => {
+                self.asks[b].store(0, Ordering::Relaxed);
+                return;
+            }
+        }
+        // a builder runs, unless it was another process's (this one forked from it)
+        let me = std::process::id();
+        if self.building.swap(true, Ordering::AcqRel) && self.builder_process.load(Ordering::Acquire) == me {
             return;
         }
+        self.builder_process.store(me, Ordering::Release);
         let band = Arc::downgrade(&self.inner);
         let started = std::thread::Builder::new().name("echovox-band".into()).spawn(move || Grid::build_queued(band));
         if started.is_err() {
             // no thread to be had: the blocks wait for the next query that reaches the count
             self.building.store(false, Ordering::Release);
-            for b in std::mem::take(&mut *self.queue.lock().unwrap_or_else(|e| e.into_inner())) {
-                self.asks[b].store(0, Ordering::Relaxed);
+            if let Ok(mut queue) = self.queue.try_lock() {
+                for b in std::mem::take(&mut *queue) {
+                    self.asks[b].store(0, Ordering::Relaxed);
+                }
             }
         }
     }
@@ -511,6 +528,13 @@ impl Band {
         let Some(spot) = self.spot(p) else { return (None, None) };
         let avx2 = crate::simd::best() >= crate::simd::Level::Avx2;
         (self.closest_at_level::<CERTIFY>(&spot, p, false), self.closest_at_level::<CERTIFY>(&spot, p, avx2))
+    }
+
+    /// The builder's queue, held (for tests: a lock that another thread, or a forked-away one,
+    /// holds).
+    #[cfg(test)]
+    pub(crate) fn hold_queue(&self) -> std::sync::MutexGuard<'_, Vec<usize>> {
+        self.queue.lock().unwrap()
     }
 
     /// Builds every block now, in parallel.

@@ -1346,6 +1346,24 @@ mod tests {
         assert_eq!(model.closest(p, 50.0), tree);
         assert_eq!(model.closest_hinted(p, 50.0, &mut hint), tree);
         assert_eq!(hint.model, model.id, "the built block answers (and leaves its hint)");
+        // a queue lock held elsewhere (a process forked while the builder held it) is never
+        // waited for: the block is counted again, the tree answers
+        let mut held = SurfaceModel::new(&v, &f).unwrap();
+        held.set_band(Some(BandOptions { reach: 1.0, cell: 0.4, memory_limit: 1 << 30, build_after: 2 })).unwrap();
+        {
+            let _lock = held.band.as_ref().unwrap().hold_queue();
+            for _ in 0..7 {
+                assert_eq!(held.closest(p, 50.0), tree);
+            }
+        }
+        assert_eq!(held.band_stats().unwrap().blocks_built, 0);
+        assert_eq!(held.closest(p, 50.0), tree);
+        assert_eq!(held.closest(p, 50.0), tree);
+        let waited = std::time::Instant::now();
+        while held.band_stats().unwrap().blocks_built == 0 {
+            assert!(waited.elapsed().as_secs() < 30, "the builder never built the block once the lock was free");
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
         // a model dropped while its builder works: the builder ends (no crash, no leak to see)
         let mut doomed = SurfaceModel::new(&v, &f).unwrap();
         doomed.set_band(Some(BandOptions { reach: 1.0, cell: 0.4, memory_limit: 1 << 30, build_after: 1 })).unwrap();
