@@ -4,6 +4,7 @@
 
 pub mod band;
 pub mod distance;
+pub mod normals;
 pub mod render;
 pub mod surface;
 pub mod tree;

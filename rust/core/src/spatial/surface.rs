@@ -11,11 +11,14 @@
 //! vertex for every triangle). Triangles of zero area are left out of the queries and counted.
 //! Ray casts go through parry's triangle mesh and BVH, made on the first ray cast.
 //!
-//! The build runs in parallel where the bits allow: every sum of normals runs over the
-//! triangles at a position in triangle order, whatever the threads. It goes over the triangles
-//! along their Morton curve, so that neighbours on the surface are neighbours in memory.
+//! The build runs in parallel where the bits allow. It goes over the triangles along their
+//! Morton curve, so that neighbours on the surface are neighbours in memory. The normals are
+//! made a few triangles at a time on their first use (`normals`): every sum of normals runs
+//! over the triangles at a position in triangle order, so the bits depend neither on the
+//! threads nor on the order of the queries.
 
 use super::band::{closest_by_tree, prefetch_bytes, Band, BandOptions, BandStats, Spot};
+use super::normals::Normals;
 use super::triangle::{Location, Triangle};
 use crate::error::{CoreError, Result};
 use crate::geometry::{cross, dot, sub};
@@ -35,10 +38,6 @@ pub enum Feature {
     Edge = 1,
     Vertex = 2,
 }
-
-/// Triangles meeting at a vertex at a larger angle than this are a crease: they do not share
-/// a smooth normal there.
-const CREASE: f64 = 30.0 * std::f64::consts::PI / 180.0;
 
 /// The closest point on the surface to a query point.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -134,29 +133,23 @@ pub struct SurfaceModel {
     position_ids: Vec<u32>,
     /// input triangle of each triangle in `tris`
     ids: Vec<u32>,
-    /// per input triangle: unit face normal (ray hits)
-    face_normals: Vec<[f64; 3]>,
-    /// per distinct position: its angle-weighted pseudo-normal (a point cloud's: the normal
-    /// given with its first point there)
-    position_normals: Vec<[f64; 3]>,
-    /// per triangle of `tris` (in its order): the normals a closest point
-    /// needs, together in memory
-    part_normals: Vec<PartNormals>,
+    /// per input triangle: unit face normal (zero for one of no area), made on first use
+    face_normals: OnceLock<Vec<[f64; 3]>>,
+    /// per distinct position: its angle-weighted pseudo-normal, made on the first
+    /// nearest-vertex query (a point cloud's: the normal given with its first point there)
+    position_normals: OnceLock<Vec<[f64; 3]>>,
+    /// per distinct position, its number among the positions of triangles with area
+    /// (`u32::MAX` for none): the numbers `normals` goes by
+    local: Vec<u32>,
+    /// per triangle of `tris` (in its order): the normals a closest point needs, made a few
+    /// triangles at a time on first use
+    normals: Normals,
+    n_faces: usize,
     degenerate: usize,
     n_vertices: usize,
 }
 
 type V = [f64; 3];
-
-/// The normals of one triangle: its face, its edges AB, BC, CA, its corners' pseudo-normals and
-/// its corners' smooth-surface normals.
-#[derive(Clone, Copy, Debug)]
-struct PartNormals {
-    face: V,
-    edges: [V; 3],
-    vertices: [V; 3],
-    corners: [V; 3],
-}
 
 fn norm(a: V) -> f64 {
     dot(a, a).sqrt()
@@ -264,7 +257,7 @@ fn bounds(points: impl IntoIterator<Item = V>) -> (V, V) {
 /// Sorts `items` along a Morton curve of their positions (ties by item); returns their codes,
 /// in the new order.
 fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V + Sync) -> Vec<u64> {
-    let at: Vec<V> = items.iter().map(|&t| position(t)).collect();
+    let at: Vec<V> = items.par_iter().with_min_len(4096).map(|&t| position(t)).collect();
     let (lo, hi) = bounds(at.iter().copied());
     let span = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max).max(1e-300);
     let spread = |mut x: u64| {
@@ -277,7 +270,8 @@ fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V + Sync) -> Vec<u6
         (x | x << 2) & 0x1249249249249249
     };
     let mut keyed: Vec<(u64, u32)> = items
-        .iter()
+        .par_iter()
+        .with_min_len(4096)
         .zip(&at)
         .map(|(&t, p)| {
             let q = |k: usize| (((p[k] - lo[k]) / span) * 2_097_151.0) as u64;
@@ -403,92 +397,8 @@ impl SurfaceModel {
                 c[k] = *slot;
             }
         }
-        let used = used as usize;
-        // each part's unit normal and its angle at each corner, in parallel (from its corners
-        // as `tris` holds them, in the parts' order: the input vertices' values)
-        let shapes: Vec<(V, [f64; 3])> = tris
-            .par_iter()
-            .map(|t| {
-                let p = t.corners;
-                let n = cross(sub(p[1], p[0]), sub(p[2], p[0]));
-                // the angle at corner k weights the face normal into the vertex pseudo-normal
-                let angles = std::array::from_fn(|k| {
-                    let (a, b) = (unit(sub(p[(k + 1) % 3], p[k])), unit(sub(p[(k + 2) % 3], p[k])));
-                    dot(a, b).clamp(-1.0, 1.0).acos()
-                });
-                (unit(n), angles)
-            })
-            .collect();
-        let mut face_normals = vec![[0.0; 3]; faces.len()];
-        for (i, &t) in ids.iter().enumerate() {
-            face_normals[t as usize] = shapes[i].0;
-        }
-        // the parts at each position with their angle there, in input triangle order (one flat
-        // list, position by position, filled along the curve and then put in that order); every
-        // sum below runs over such a list in that order, the order of a loop over the input
-        // triangles, so the bits depend neither on the threads nor on the curve
-        let mut around_start = vec![0u32; used + 1];
-        for c in &corner {
-            for &m in c {
-                around_start[m as usize + 1] += 1;
-            }
-        }
-        for i in 0..used {
-            around_start[i + 1] += around_start[i];
-        }
-        let mut around = vec![(0u32, 0.0f64); around_start[used] as usize];
-        let mut filled = around_start.clone();
-        for (i, (c, shape)) in corner.iter().zip(&shapes).enumerate() {
-            for (k, &m) in c.iter().enumerate() {
-                let slot = &mut filled[m as usize];
-                around[*slot as usize] = (i as u32, shape.1[k]);
-                *slot += 1;
-            }
-        }
-        for w in around_start.windows(2) {
-            around[w[0] as usize..w[1] as usize].sort_unstable_by_key(|&(i, _)| ids[i as usize]);
-        }
-        let around_of = |position: u32| &around[around_start[position as usize] as usize..around_start[position as usize + 1] as usize];
-        // a position's pseudo-normal: its triangles' normals weighted by their angles there
-        let by_position: Vec<V> = (0..used as u32)
-            .into_par_iter()
-            .map(|m| {
-                let mut n = [0.0; 3];
-                for &(i, angle) in around_of(m) {
-                    add_scaled(&mut n, shapes[i as usize].0, angle);
-                }
-                unit(n)
-            })
-            .collect();
-        // per distinct position (a position of no triangle with area has none)
-        let position_normals: Vec<V> = local.iter().map(|&l| by_position.get(l as usize).copied().unwrap_or([0.0; 3])).collect();
-        // each part's normals from one pass over the parts at its corners: an edge's normal is
-        // the sum of the normals of the triangles on it (those at one end that also have the
-        // other); a corner's normal for the smooth surface is the angle-weighted sum of the
-        // normals of the triangles there within the crease angle of this one's (so that a
-        // box's flat faces stay flat, while a smooth bone's normals vary smoothly across its
-        // triangles)
-        let cos_crease = CREASE.cos();
-        let part_normals = (0..ids.len())
-            .into_par_iter()
-            .map(|i| {
-                let (m, own) = (corner[i], shapes[i].0);
-                let (mut edges, mut corners) = ([[0.0; 3]; 3], [[0.0; 3]; 3]);
-                for k in 0..3 {
-                    let next = m[(k + 1) % 3];
-                    for &(u, angle) in around_of(m[k]) {
-                        let n = shapes[u as usize].0;
-                        if corner[u as usize].contains(&next) {
-                            add_scaled(&mut edges[k], n, 1.0);
-                        }
-                        if dot(n, own) >= cos_crease {
-                            add_scaled(&mut corners[k], n, angle);
-                        }
-                    }
-                }
-                PartNormals { face: own, edges: edges.map(unit), vertices: m.map(|l| by_position[l as usize]), corners: corners.map(unit) }
-            })
-            .collect();
+        // the normals are made from these on first use (see `normals`)
+        let normals = Normals::new(corner, used as usize, &ids);
         let (positions, first_vertex) = distinct_positions(vertices, &merged, distinct);
         Ok(SurfaceModel {
             mesh: OnceLock::new(),
@@ -496,15 +406,17 @@ impl SurfaceModel {
             tris: Arc::new(tris),
             id: next_model_id(),
             band: None,
-            part_normals,
+            normals,
             tree: OnceLock::new(),
             positions,
             first_vertex,
             position_ids: merged,
             degenerate: faces.len() - kept.len(),
             ids,
-            face_normals,
-            position_normals,
+            face_normals: OnceLock::new(),
+            position_normals: OnceLock::new(),
+            local,
+            n_faces: faces.len(),
             n_vertices: vertices.len(),
         })
     }
@@ -533,22 +445,24 @@ impl SurfaceModel {
         let (positions, first_vertex) = distinct_positions(points, &merged, distinct);
         let tree = OnceLock::from(vertex_tree(&positions));
         // every point takes the normal of the first point at its position
-        let position_normals = first_vertex.iter().map(|&i| unit(normals[i as usize])).collect();
+        let position_normals = OnceLock::from(first_vertex.iter().map(|&i| unit(normals[i as usize])).collect::<Vec<V>>());
         Ok(SurfaceModel {
             mesh: OnceLock::new(),
             triangle_tree: Arc::default(),
             tris: Arc::default(),
             id: next_model_id(),
             band: None,
-            part_normals: Vec::new(),
+            normals: Normals::empty(),
             tree,
             positions,
             first_vertex,
             position_ids: merged,
             degenerate: 0,
             ids: Vec::new(),
-            face_normals: Vec::new(),
+            face_normals: OnceLock::from(Vec::new()),
             position_normals,
+            local: Vec::new(),
+            n_faces: 0,
             n_vertices: points.len(),
         })
     }
@@ -570,7 +484,7 @@ impl SurfaceModel {
     }
 
     pub fn n_triangles(&self) -> usize {
-        self.face_normals.len()
+        self.n_faces
     }
 
     pub fn n_vertices(&self) -> usize {
@@ -621,7 +535,7 @@ impl SurfaceModel {
     pub fn pair_hinted(&self, p: V, max_distance: f64, hint: &mut Hint) -> Option<(V, V, f64)> {
         let (part, point, _) = self.hinted(p, max_distance, hint)?;
         let distance = norm(sub(p, point));
-        (distance <= max_distance).then(|| (point, interpolated_normal(&self.tris[part as usize].corners, &self.part_normals[part as usize].corners, point), distance))
+        (distance <= max_distance).then(|| (point, interpolated_normal(&self.tris[part as usize].corners, &self.normals.part(&self.tris, part).corners, point), distance))
     }
 
     /// The closest triangle to `p` by the band with `hint` (or by the tree), its foot and
@@ -670,7 +584,9 @@ impl SurfaceModel {
             let part = if h.model == self.id && h.holds() && s.key() == h.key { Some(h.part) } else { band.first_candidate(s) };
             if let Some(t) = part {
                 prefetch_bytes(&self.tris[t as usize]);
-                prefetch_bytes(&self.part_normals[t as usize]);
+                if let Some(n) = self.normals.made(t) {
+                    prefetch_bytes(n);
+                }
             }
         }
     }
@@ -691,7 +607,7 @@ impl SurfaceModel {
         if distance > max_distance {
             return None;
         }
-        let normals = &self.part_normals[part as usize];
+        let normals = self.normals.part(&self.tris, part);
         let (feature, normal) = match location {
             Location::Vertex(k) => (Feature::Vertex, normals.vertices[k as usize]),
             Location::Edge(k) => (Feature::Edge, normals.edges[k as usize]),
@@ -774,7 +690,7 @@ impl SurfaceModel {
             return None;
         }
         let vertex = self.first_vertex[k];
-        Some(NearestVertex { vertex, point, distance, normal: self.position_normals[k] })
+        Some(NearestVertex { vertex, point, distance, normal: self.position_normals()[k] })
     }
 
     /// `nearest_vertex` for many points, in parallel.
@@ -802,7 +718,7 @@ impl SurfaceModel {
             self.ray_mesh()?.cast_local_ray_and_get_normal(&ray, max_distance, false)?
         };
         let t = self.ids[hit.subshape as usize];
-        let normal = self.face_normals[t as usize];
+        let normal = self.tris[hit.subshape as usize].normal;
         let point = [origin[0] + d[0] * hit.time_of_impact, origin[1] + d[1] * hit.time_of_impact, origin[2] + d[2] * hit.time_of_impact];
         Some(Hit { distance: hit.time_of_impact, point, triangle: t, normal, front: dot(d, normal) < 0.0 })
     }
@@ -839,7 +755,26 @@ impl SurfaceModel {
 
     /// The unit normal of input triangle `id` (zero for a triangle of no area).
     pub fn face_normal(&self, id: u32) -> V {
-        self.face_normals[id as usize]
+        self.face_normals.get_or_init(|| {
+            let mut out = vec![[0.0; 3]; self.n_faces];
+            for (t, &id) in self.tris.iter().zip(&self.ids) {
+                out[id as usize] = t.normal;
+            }
+            out
+        })[id as usize]
+    }
+
+    /// Each distinct position's pseudo-normal (made on the first call, on all cores).
+    fn position_normals(&self) -> &[V] {
+        self.position_normals.get_or_init(|| {
+            self.local.par_iter().with_min_len(1024).map(|&l| if l == u32::MAX { [0.0; 3] } else { self.normals.at_position(&self.tris, l) }).collect()
+        })
+    }
+
+    /// Makes every triangle's normals now (on all cores) rather than as queries first read them
+    /// (the same bits either way).
+    pub fn make_normals(&self) {
+        self.normals.make_all(&self.tris);
     }
 
     /// An error for a query that needs triangles, on a point cloud.
@@ -1003,7 +938,7 @@ const ORDERED: usize = 4096;
 
 impl std::fmt::Debug for SurfaceModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "SurfaceModel({} vertices, {} triangles, {} degenerate)", self.n_vertices, self.face_normals.len(), self.degenerate)
+        write!(f, "SurfaceModel({} vertices, {} triangles, {} degenerate)", self.n_vertices, self.n_faces, self.degenerate)
     }
 }
 
@@ -1165,6 +1100,33 @@ mod tests {
         let (v, f) = octahedron();
         out.push(("octahedron", v, f));
         out
+    }
+
+    #[test]
+    fn normals_made_on_first_use_give_the_bits_of_normals_made_at_once() {
+        for (name, v, f) in hard_meshes() {
+            let (lo, hi) = bounds(v.iter().copied());
+            let mut next = rng(name.len() as u64);
+            let points: Vec<V> = (0..4000).map(|_| std::array::from_fn(|a| lo[a] - 1.0 + next() * (hi[a] - lo[a] + 2.0))).collect();
+            // all at once, on every core
+            let made = SurfaceModel::new(&v, &f).unwrap();
+            made.make_normals();
+            let want = made.closest_many(&points, 50.0, false).unwrap();
+            // as queries reach them: one by one in reverse order, and in parallel
+            let lazy = SurfaceModel::new(&v, &f).unwrap();
+            assert!(lazy.normals.made(0).is_none(), "{name}: no normals before a query");
+            for (p, w) in points.iter().zip(&want).rev() {
+                assert_eq!(&lazy.closest(*p, 50.0), w, "{name}: {p:?}");
+            }
+            let parallel = SurfaceModel::new(&v, &f).unwrap();
+            assert_eq!(parallel.closest_many(&points, 50.0, false).unwrap(), want, "{name}");
+            // the vertices' pseudo-normals and the faces' normals, made on their own first use
+            let nearest = |m: &SurfaceModel| points.iter().map(|&p| m.nearest_vertex(p, 50.0)).collect::<Vec<_>>();
+            assert_eq!(nearest(&SurfaceModel::new(&v, &f).unwrap()), nearest(&made), "{name}");
+            for (id, t) in made.ids.iter().zip(made.tris.iter()) {
+                assert_eq!(lazy.face_normal(*id), t.normal, "{name}");
+            }
+        }
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //! rounding), so ties are all seen.
 
 use super::triangle::Triangle;
+use rayon::prelude::*;
 
 type V = [f64; 3];
 
@@ -62,6 +63,47 @@ fn beyond(d2: f64, best: f64) -> bool {
     d2 > best * (1.0 + SLACK) + 1e-24
 }
 
+/// Where the triangles first..end (more than a leaf's) split: where the highest differing bit
+/// of their codes turns from 0 to 1 (at the middle when the codes are all equal).
+fn split_at(codes: &[u64], first: usize, end: usize) -> usize {
+    let (a, z) = (codes[first], codes[end - 1]);
+    if a == z {
+        (first + end) / 2
+    } else {
+        let bit = 63 - (a ^ z).leading_zeros();
+        let prefix = a >> bit;
+        first + codes[first..end].partition_point(|&c| c >> bit == prefix)
+    }
+}
+
+/// Levels of the tree whose two subtrees are built side by side (up to 2^this tasks).
+const PARALLEL_DEPTH: u32 = 3;
+/// Fewest triangles worth a task of their own.
+const PARALLEL_MIN: usize = 4096;
+
+/// The subtree over triangles first..end as `TriangleTree::build` makes it (the same nodes in
+/// the same order: a node, then its first subtree's nodes, then its second's), with the two
+/// subtrees of the top `depth` levels built in parallel and then put together; its nodes
+/// (numbered from 0), its reference and its box.
+fn build_parallel(boxes: &[(V, V)], codes: &[u64], first: usize, end: usize, depth: u32) -> (Vec<Inner>, u32, (V, V)) {
+    if depth == 0 || end - first < PARALLEL_MIN {
+        let mut tree = TriangleTree::default();
+        tree.nodes.reserve((end - first) / 2 + 1);
+        let (root, b) = tree.build(boxes, codes, first, end);
+        return (tree.nodes, root, b);
+    }
+    let split = split_at(codes, first, end);
+    let ((left, l, lb), (right, r, rb)) =
+        rayon::join(|| build_parallel(boxes, codes, first, split, depth - 1), || build_parallel(boxes, codes, split, end, depth - 1));
+    let moved = |at: u32, by: usize| if at & LEAF_BIT != 0 { at } else { at + by as u32 };
+    let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
+    nodes.push(Inner { lo: [lb.0, rb.0], hi: [lb.1, rb.1], child: [moved(l, 1), moved(r, 1 + left.len())] });
+    for (part, by) in [(&left, 1), (&right, 1 + left.len())] {
+        nodes.extend(part.iter().map(|n| Inner { child: n.child.map(|c| moved(c, by)), ..*n }));
+    }
+    (nodes, 0, merge(lb, rb))
+}
+
 impl TriangleTree {
     /// The tree over `tris`, whose Morton codes `codes` (one per triangle) are in ascending
     /// order. At most 2^28 triangles.
@@ -73,14 +115,15 @@ impl TriangleTree {
             return tree;
         }
         let boxes: Vec<(V, V)> = tris
-            .iter()
+            .par_iter()
+            .with_min_len(4096)
             .map(|t| {
                 let [a, b, c] = t.corners;
                 (std::array::from_fn(|k| a[k].min(b[k]).min(c[k])), std::array::from_fn(|k| a[k].max(b[k]).max(c[k])))
             })
             .collect();
-        tree.nodes.reserve(tris.len() / 2 + 1);
-        let (root, root_box) = tree.build(&boxes, codes, 0, tris.len());
+        let (nodes, root, root_box) = build_parallel(&boxes, codes, 0, tris.len(), PARALLEL_DEPTH);
+        tree.nodes = nodes;
         tree.root = root;
         tree.root_box = root_box;
         tree
@@ -92,16 +135,7 @@ impl TriangleTree {
             let b = boxes[first + 1..end].iter().fold(boxes[first], |acc, &b| merge(acc, b));
             return (leaf(first, end - first), b);
         }
-        // split where the highest differing bit of the codes turns from 0 to 1 (at the middle
-        // when the codes are all equal)
-        let (a, z) = (codes[first], codes[end - 1]);
-        let split = if a == z {
-            (first + end) / 2
-        } else {
-            let bit = 63 - (a ^ z).leading_zeros();
-            let prefix = a >> bit;
-            first + codes[first..end].partition_point(|&c| c >> bit == prefix)
-        };
+        let split = split_at(codes, first, end);
         let slot = self.nodes.len();
         self.nodes.push(Inner { lo: [[0.0; 3]; 2], hi: [[0.0; 3]; 2], child: [0; 2] });
         let (l, lb) = self.build(boxes, codes, first, split);
@@ -232,6 +266,22 @@ mod tests {
             }
         }
         (best.0 <= limit * limit).then_some(best)
+    }
+
+    #[test]
+    fn the_parallel_build_gives_the_serial_build_s_nodes() {
+        for (n, seed) in [(5000, 6), (40_000, 7)] {
+            let (tris, codes) = soup(n, seed);
+            let tree = TriangleTree::new(&tris, &codes);
+            let mut serial = TriangleTree::default();
+            let boxes: Vec<(V, V)> = tris.iter().map(|t| {
+                let [a, b, c] = t.corners;
+                (std::array::from_fn(|k| a[k].min(b[k]).min(c[k])), std::array::from_fn(|k| a[k].max(b[k]).max(c[k])))
+            }).collect();
+            let (root, root_box) = serial.build(&boxes, &codes, 0, tris.len());
+            assert!(tree.nodes.len() > 1000);
+            assert_eq!(format!("{:?}", (root, root_box, &serial.nodes)), format!("{:?}", (tree.root, tree.root_box, &tree.nodes)), "{n}");
+        }
     }
 
     #[test]
