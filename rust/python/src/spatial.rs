@@ -32,12 +32,14 @@ pub(crate) fn points_of<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyR
     Ok(as_points(slice_of(a, name)?))
 }
 
-/// An (M, 3) uint32 array's rows as triangles.
-pub(crate) fn faces_of(faces: &PyReadonlyArray2<'_, u32>) -> PyResult<Vec<[u32; 3]>> {
+/// An (M, 3) uint32 array's rows as triangles, in place.
+pub(crate) fn faces_of<'a>(faces: &'a PyReadonlyArray2<'_, u32>) -> PyResult<&'a [[u32; 3]]> {
     if faces.shape()[1] != 3 {
         return Err(PyValueError::new_err(format!("faces must have shape (M, 3), got {:?}", faces.shape())));
     }
-    Ok(slice_of(faces, "faces")?.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+    let flat = slice_of(faces, "faces")?;
+    // SAFETY: [u32; 3] has u32's alignment and no padding; whole rows only
+    Ok(unsafe { std::slice::from_raw_parts(flat.as_ptr() as *const [u32; 3], flat.len() / 3) })
 }
 
 /// Distinct positions (K, 3) and each vertex's position index (N,), as Python gets them.

@@ -257,8 +257,15 @@ fn bounds(points: impl IntoIterator<Item = V>) -> (V, V) {
 /// Sorts `items` along a Morton curve of their positions (ties by item); returns their codes,
 /// in the new order.
 fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V + Sync) -> Vec<u64> {
-    let at: Vec<V> = items.par_iter().with_min_len(4096).map(|&t| position(t)).collect();
-    let (lo, hi) = bounds(at.iter().copied());
+    // (each position computed twice rather than kept: fresh memory costs more to fault in)
+    let (lo, hi) = items
+        .par_iter()
+        .with_min_len(4096)
+        .fold(|| bounds(std::iter::empty()), |(lo, hi), &t| {
+            let p = position(t);
+            (std::array::from_fn(|k| lo[k].min(p[k])), std::array::from_fn(|k| hi[k].max(p[k])))
+        })
+        .reduce(|| bounds(std::iter::empty()), |a, b| (std::array::from_fn(|k| a.0[k].min(b.0[k])), std::array::from_fn(|k| a.1[k].max(b.1[k]))));
     let span = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max).max(1e-300);
     let spread = |mut x: u64| {
         // 21 bits to every third bit of 63
@@ -272,8 +279,8 @@ fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V + Sync) -> Vec<u6
     let mut keyed: Vec<(u64, u32)> = items
         .par_iter()
         .with_min_len(4096)
-        .zip(&at)
-        .map(|(&t, p)| {
+        .map(|&t| {
+            let p = position(t);
             let q = |k: usize| (((p[k] - lo[k]) / span) * 2_097_151.0) as u64;
             (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, t)
         })
@@ -316,12 +323,11 @@ pub(crate) fn check_mesh(vertices: &[V], faces: &[[u32; 3]]) -> Result<()> {
 /// A mesh's triangles with area, ready for exact closest points: `kept` the input triangles
 /// with area (ascending), `ids` the same along a Morton curve of their centres (so that
 /// neighbours, a band cell's candidates or a tree leaf's, lie near each other in memory),
-/// `indices` their faces and `tris` their closest-point triangles in that order, and the tree
+/// `tris` their closest-point triangles in that order, and the tree
 /// over them.
 pub(crate) struct MeshParts {
     pub kept: Vec<u32>,
     pub ids: Vec<u32>,
-    pub indices: Vec<[u32; 3]>,
     pub tris: Vec<Triangle>,
     pub tree: TriangleTree,
 }
@@ -345,10 +351,15 @@ pub(crate) fn mesh_parts(vertices: &[V], faces: &[[u32; 3]]) -> Result<MeshParts
         let f = faces[t as usize];
         std::array::from_fn(|k| (vertices[f[0] as usize][k] + vertices[f[1] as usize][k] + vertices[f[2] as usize][k]) / 3.0)
     });
-    let indices: Vec<[u32; 3]> = ids.iter().map(|&t| faces[t as usize]).collect();
-    let tris: Vec<Triangle> = indices.par_iter().map(|f| Triangle::new(vertices[f[0] as usize], vertices[f[1] as usize], vertices[f[2] as usize])).collect();
+    let tris: Vec<Triangle> = ids
+        .par_iter()
+        .map(|&t| {
+            let f = faces[t as usize];
+            Triangle::new(vertices[f[0] as usize], vertices[f[1] as usize], vertices[f[2] as usize])
+        })
+        .collect();
     let tree = TriangleTree::new(&tris, &codes);
-    Ok(MeshParts { kept, ids, indices, tris, tree })
+    Ok(MeshParts { kept, ids, tris, tree })
 }
 
 /// `answer(i)` for each of `n` queries, in parallel, taken in `order` (queries near each other
@@ -380,14 +391,15 @@ impl SurfaceModel {
         // one id per distinct position (for the normals and the nearest vertices), beside the
         // triangles with area along the Morton curve of their centres and their tree
         let ((merged, distinct), parts) = rayon::join(|| merge_positions(vertices), || mesh_parts(vertices, faces));
-        let MeshParts { kept, ids, indices, tris, tree: triangle_tree } = parts?;
+        let MeshParts { kept, ids, tris, tree: triangle_tree } = parts?;
         // from here on a triangle goes by its place along the curve (part i is input triangle
         // ids[i]) and a corner by its position's number in the order the parts first reach it,
         // so that what lies near on the surface lies near in memory
         let mut corner = vec![[0u32; 3]; ids.len()];
         let mut local = vec![u32::MAX; distinct];
         let mut used = 0u32;
-        for (c, f) in corner.iter_mut().zip(&indices) {
+        for (c, &t) in corner.iter_mut().zip(&ids) {
+            let f = faces[t as usize];
             for k in 0..3 {
                 let slot = &mut local[merged[f[k] as usize] as usize];
                 if *slot == u32::MAX {

@@ -12,7 +12,6 @@
 //! rounding), so ties are all seen.
 
 use super::triangle::Triangle;
-use rayon::prelude::*;
 
 type V = [f64; 3];
 
@@ -76,6 +75,12 @@ fn split_at(codes: &[u64], first: usize, end: usize) -> usize {
     }
 }
 
+/// The smallest box holding triangle `t`.
+fn tri_box(t: &Triangle) -> (V, V) {
+    let [a, b, c] = t.corners;
+    (std::array::from_fn(|k| a[k].min(b[k]).min(c[k])), std::array::from_fn(|k| a[k].max(b[k]).max(c[k])))
+}
+
 /// Levels of the tree whose two subtrees are built side by side (up to 2^this tasks).
 const PARALLEL_DEPTH: u32 = 3;
 /// Fewest triangles worth a task of their own.
@@ -85,16 +90,16 @@ const PARALLEL_MIN: usize = 4096;
 /// the same order: a node, then its first subtree's nodes, then its second's), with the two
 /// subtrees of the top `depth` levels built in parallel and then put together; its nodes
 /// (numbered from 0), its reference and its box.
-fn build_parallel(boxes: &[(V, V)], codes: &[u64], first: usize, end: usize, depth: u32) -> (Vec<Inner>, u32, (V, V)) {
+fn build_parallel(tris: &[Triangle], codes: &[u64], first: usize, end: usize, depth: u32) -> (Vec<Inner>, u32, (V, V)) {
     if depth == 0 || end - first < PARALLEL_MIN {
         let mut tree = TriangleTree::default();
         tree.nodes.reserve((end - first) / 2 + 1);
-        let (root, b) = tree.build(boxes, codes, first, end);
+        let (root, b) = tree.build(tris, codes, first, end);
         return (tree.nodes, root, b);
     }
     let split = split_at(codes, first, end);
     let ((left, l, lb), (right, r, rb)) =
-        rayon::join(|| build_parallel(boxes, codes, first, split, depth - 1), || build_parallel(boxes, codes, split, end, depth - 1));
+        rayon::join(|| build_parallel(tris, codes, first, split, depth - 1), || build_parallel(tris, codes, split, end, depth - 1));
     let moved = |at: u32, by: usize| if at & LEAF_BIT != 0 { at } else { at + by as u32 };
     let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
     nodes.push(Inner { lo: [lb.0, rb.0], hi: [lb.1, rb.1], child: [moved(l, 1), moved(r, 1 + left.len())] });
@@ -114,15 +119,9 @@ impl TriangleTree {
         if tris.is_empty() {
             return tree;
         }
-        let boxes: Vec<(V, V)> = tris
-            .par_iter()
-            .with_min_len(4096)
-            .map(|t| {
-                let [a, b, c] = t.corners;
-                (std::array::from_fn(|k| a[k].min(b[k]).min(c[k])), std::array::from_fn(|k| a[k].max(b[k]).max(c[k])))
-            })
-            .collect();
-        let (nodes, root, root_box) = build_parallel(&boxes, codes, 0, tris.len(), PARALLEL_DEPTH);
+        // (a leaf's box from its triangles' corners: no array of boxes, whose memory would cost
+        // more to fault in than its boxes cost to compute)
+        let (nodes, root, root_box) = build_parallel(tris, codes, 0, tris.len(), PARALLEL_DEPTH);
         tree.nodes = nodes;
         tree.root = root;
         tree.root_box = root_box;
@@ -130,16 +129,16 @@ impl TriangleTree {
     }
 
     /// Builds the subtree over triangles first..end, returning its reference and box.
-    fn build(&mut self, boxes: &[(V, V)], codes: &[u64], first: usize, end: usize) -> (u32, (V, V)) {
+    fn build(&mut self, tris: &[Triangle], codes: &[u64], first: usize, end: usize) -> (u32, (V, V)) {
         if end - first <= LEAF {
-            let b = boxes[first + 1..end].iter().fold(boxes[first], |acc, &b| merge(acc, b));
+            let b = tris[first + 1..end].iter().fold(tri_box(&tris[first]), |acc, t| merge(acc, tri_box(t)));
             return (leaf(first, end - first), b);
         }
         let split = split_at(codes, first, end);
         let slot = self.nodes.len();
         self.nodes.push(Inner { lo: [[0.0; 3]; 2], hi: [[0.0; 3]; 2], child: [0; 2] });
-        let (l, lb) = self.build(boxes, codes, first, split);
-        let (r, rb) = self.build(boxes, codes, split, end);
+        let (l, lb) = self.build(tris, codes, first, split);
+        let (r, rb) = self.build(tris, codes, split, end);
         self.nodes[slot] = Inner { lo: [lb.0, rb.0], hi: [lb.1, rb.1], child: [l, r] };
         (slot as u32, merge(lb, rb))
     }
@@ -274,11 +273,7 @@ mod tests {
             let (tris, codes) = soup(n, seed);
             let tree = TriangleTree::new(&tris, &codes);
             let mut serial = TriangleTree::default();
-            let boxes: Vec<(V, V)> = tris.iter().map(|t| {
-                let [a, b, c] = t.corners;
-                (std::array::from_fn(|k| a[k].min(b[k]).min(c[k])), std::array::from_fn(|k| a[k].max(b[k]).max(c[k])))
-            }).collect();
-            let (root, root_box) = serial.build(&boxes, &codes, 0, tris.len());
+            let (root, root_box) = serial.build(&tris, &codes, 0, tris.len());
             assert!(tree.nodes.len() > 1000);
             assert_eq!(format!("{:?}", (root, root_box, &serial.nodes)), format!("{:?}", (tree.root, tree.root_box, &tree.nodes)), "{n}");
         }
