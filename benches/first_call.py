@@ -6,13 +6,14 @@ closest points (surface vertices moved 0.5 mm along their normals) beside trimes
 fresh model and one 26-point ICP; a fresh BoneTracker's first frames on compare.py's swinging
 tibia (and its frames 2000-3000, once the band's blocks it uses are built); a VolumeReconstructor's first frames of compare.py's sweep; an EchoDetector's first frame.
 
-    python benches/first_call.py [--runs 3]
+    python benches/first_call.py [--runs 3] [--cases model,icp] [--engines old_tree/python,python]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -29,7 +30,7 @@ import echovox as ev
 case = {case!r}
 out = {{}}
 clock = time.perf_counter
-if case in ("closest", "icp", "tracker"):
+if case in ("closest", "icp", "tracker", "model"):
     mesh = ev.io.read_mesh({tibia!r})
     v, f = mesh.vertices, mesh.faces
 if case == "closest":
@@ -59,6 +60,16 @@ if case == "closest":
         t = clock(); trimesh.proximity.closest_point(tm, q); out["trimesh_second_ms"] = (clock() - t) * 1e3
     except ImportError:
         pass
+elif case == "model":
+    # the making alone, with its page faults and CPU time (fresh memory is most of it on a VM)
+    import resource
+    helper = ev.SurfaceModel(v, f, band=None)
+    del helper
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
+    t0 = clock(); m = ev.SurfaceModel(v, f); t1 = clock()
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    out["model_ms"], out["page_faults"] = (t1 - t0) * 1e3, r1.ru_minflt - r0.ru_minflt
+    out["user_ms"], out["system_ms"] = (r1.ru_utime - r0.ru_utime) * 1e3, (r1.ru_stime - r0.ru_stime) * 1e3
 elif case == "icp":
     import compare
     helper = ev.SurfaceModel(v, f, band=None)
@@ -104,24 +115,37 @@ print(json.dumps(out))
 '''
 
 
-def run_case(case: str) -> dict:
+def run_case(case: str, engine: str | None = None) -> dict:
     code = CASE.format(here=str(HERE), case=case, tibia=str(TIBIA))
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    env = dict(os.environ, PYTHONPATH=engine) if engine else None
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", type=int, default=3)
-    p.add_argument("--cases", default="closest,icp,tracker,reconstructor,detector")
+    p.add_argument("--cases", default="closest,icp,tracker,reconstructor,detector", help="also: model (its making alone, page faults, CPU time)")
+    p.add_argument("--engines", help="folders holding an echovox package each (PYTHONPATH), comma-separated: each case runs "
+                                     "in every one of them, in turns, process by process")
     a = p.parse_args()
+    engines = a.engines.split(",") if a.engines else [None]
     for case in a.cases.split(","):
-        runs = [run_case(case) for _ in range(a.runs)]
-        keys = [k for k in runs[0] if not isinstance(runs[0][k], bool)]
-        cells = ", ".join(f"{k} {statistics.median(r[k] for r in runs):.1f} ({min(r[k] for r in runs):.1f}-{max(r[k] for r in runs):.1f})" for k in keys)
-        flags = {k: all(r[k] for r in runs) for k in runs[0] if isinstance(runs[0][k], bool)}
-        print(f"{case}: {cells}" + (f"; {flags}" if flags else ""), flush=True)
+        by_engine = {e: [] for e in engines}
+        for _ in range(a.runs):
+            for e in engines:
+                by_engine[e].append(run_case(case, e))
+        for e, runs in by_engine.items():
+            report(f"{case} [{e}]" if e else case, runs)
     return 0
+
+
+def report(label: str, runs: list) -> None:
+    """Prints each figure's median (range) over the runs, and the flags true in all."""
+    keys = [k for k in runs[0] if not isinstance(runs[0][k], bool)]
+    cells = ", ".join(f"{k} {statistics.median(r[k] for r in runs):.1f} ({min(r[k] for r in runs):.1f}-{max(r[k] for r in runs):.1f})" for k in keys)
+    flags = {k: all(r[k] for r in runs) for k in runs[0] if isinstance(runs[0][k], bool)}
+    print(f"{label}: {cells}" + (f"; {flags}" if flags else ""), flush=True)
 
 
 if __name__ == "__main__":
