@@ -710,6 +710,9 @@ impl SurfaceModel {
         if !(max_distance >= 0.0) {
             return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
         }
+        // the normals and the tree made before the parallel loop (see `position_normals`)
+        self.position_normals();
+        self.tree.get_or_init(|| vertex_tree(&self.positions));
         Ok(points.par_iter().with_min_len(64).map(|&p| self.nearest_vertex(p, max_distance)).collect())
     }
 
@@ -757,6 +760,8 @@ impl SurfaceModel {
         if !(max_distance >= 0.0) {
             return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
         }
+        // parry's mesh made before the parallel loop (see `position_normals`)
+        self.ray_mesh();
         Ok(origins.par_iter().zip(directions).with_min_len(64).map(|(&o, &d)| self.raycast(o, d, max_distance, cull_back_faces)).collect())
     }
 
@@ -776,11 +781,11 @@ impl SurfaceModel {
         })[id as usize]
     }
 
-    /// Each distinct position's pseudo-normal (made on the first call, on all cores).
+    /// Each distinct position's pseudo-normal (made on the first call). Made on one thread: a
+    /// parallel loop inside the initialisation could, while it waits, be handed another query
+    /// of the same model by rayon, which would wait on this very initialisation.
     fn position_normals(&self) -> &[V] {
-        self.position_normals.get_or_init(|| {
-            self.local.par_iter().with_min_len(1024).map(|&l| if l == u32::MAX { [0.0; 3] } else { self.normals.at_position(&self.tris, l) }).collect()
-        })
+        self.position_normals.get_or_init(|| self.local.iter().map(|&l| if l == u32::MAX { [0.0; 3] } else { self.normals.at_position(&self.tris, l) }).collect())
     }
 
     /// Makes every triangle's normals now (on all cores) rather than as queries first read them
