@@ -210,17 +210,24 @@ def numpy_linear_mean(images, mats, origin, dims, spacing, mask=None):
 # measured here unless ECHOVOX_PLUS_BIN is set, see plus_cases): on the AVX-512 Xeon of the
 # reconstruction issue, and on the AVX2-only EPYC of issue 19; the figures of the machine kind
 # that matches this CPU are quoted
-PLUS_QUOTED_AVX512 = {"NN-MEAN": 3.45, "NN-LATE fan": 0.69, "LN-MAX": 25.5, "LN-MEAN fan": 5.6}
-PLUS_STICK_QUOTED_AVX512 = {0.5: 307.0, 0.2: 6100.0}
-PLUS_QUOTED_AVX2 = {"NN-MEAN": 7.01, "NN-LATE fan": 1.71, "LN-MAX": 50.2, "LN-MEAN fan": 13.6}
-PLUS_STICK_QUOTED_AVX2 = {0.5: 681.0}
-
-
 def plus_quoted():
-    """(per-frame figures, STICK figures, the machine they were measured on) for this CPU."""
-    if "avx512f" in cpu_features():
-        return PLUS_QUOTED_AVX512, PLUS_STICK_QUOTED_AVX512, "an Intel Xeon with AVX-512 (2 cores)"
-    return PLUS_QUOTED_AVX2, PLUS_STICK_QUOTED_AVX2, "a 2-core AMD EPYC with AVX2 and no AVX-512"
+    """(per-frame ms of PLUS's C++ reconstructor by case, STICK ms by voxel size, where they come
+    from, whether this CPU is of the kind they were measured on): the medians of the runs in
+    ../shared/data/plus/peer_timings.json (PLUS timed side by side with echovox, one thread, on a
+    2-core AVX2 EPYC); empty without that file. Ratios are printed only on that kind of CPU."""
+    import json
+
+    path = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "plus" / "peer_timings.json"
+    if not path.is_file():
+        return {}, {}, "(no peer_timings.json here)", False
+    runs = json.loads(path.read_text())["runs"]
+    ms = {}
+    for run in runs:
+        for row in run["rows"]:
+            ms.setdefault(row["case"], []).append(row["plus_ms"])
+    per_frame = {case: statistics.median(v) for case, v in ms.items() if not case.startswith("STICK")}
+    stick = {0.5: statistics.median(v) for case, v in ms.items() if case.startswith("STICK")}
+    return per_frame, stick, f"a 2-core AMD EPYC with AVX2 ({path.name}, {len(runs)} runs side by side)", "avx512f" not in cpu_features()
 TRUS_FAN = dict(origin=(380, 20), angles_deg=(-45, 45), radius_start=120, radius_stop=360)
 TRUS_CLIP = (192, 16, 420, 580)
 
@@ -304,7 +311,8 @@ def reconstruction_cases(repeats, quick):
     for r, times in zip(rows, samples):
         r["frame"] = statistics.median(times) / nframes
         quoted = r.pop("quoted")
-        r["plus"] = f"{quoted:.2f} ms ({quoted / 1e3 / r['frame']:.1f}x)" if quoted else "-"
+        same_kind = plus_quoted()[3]
+        r["plus"] = (f"{quoted:.2f} ms ({quoted / 1e3 / r['frame']:.1f}x)" if same_kind else f"{quoted:.2f} ms (another CPU)") if quoted else "-"
     return rows, dict(frames=nframes, source=source, dims=dims)
 
 
@@ -343,7 +351,8 @@ def stick_cases(repeats, quick):
     for r, times in zip(rows, round_robin(samplers, max(repeats, 15))):
         t = statistics.median(times)
         quoted = plus_quoted()[1].get(r.pop("sp"))
-        r.update(ours=t, plus=f"{quoted:.0f} ms ({quoted / 1e3 / t:.1f}x)" if quoted else "-")
+        same_kind = plus_quoted()[3]
+        r.update(ours=t, plus=(f"{quoted:.0f} ms ({quoted / 1e3 / t:.1f}x)" if same_kind else f"{quoted:.0f} ms (another CPU)") if quoted else "-")
     return rows
 
 
@@ -888,9 +897,9 @@ def main(argv=None) -> int:
         "maps all pixels of a frame at once and accumulates with np.bincount (MEAN) or fancy",
         "assignment (LATEST); the agreement column compares it with echovox's double-precision path.",
         "",
-        f"The PLUS column is the figure the issues quote for PLUS's C++ reconstructor on {plus_quoted()[2]}",
-        "(this CPU's kind; one thread), and in brackets how many times faster echovox's one-thread per-frame time",
-        "is. PLUS itself was not run in this process"
+        f"The PLUS column is PLUS's C++ reconstructor's per-frame time measured side by side with echovox on {plus_quoted()[2]}",
+        "(one thread, each configuration's own grid: ../shared/data/plus/peer_timings.json; the median of its runs), and in brackets",
+        "how many times faster echovox's one-thread per-frame time is, only where this CPU is of that kind. PLUS itself was not run in this process"
         + (": see the side-by-side table below." if plus_rows else " (set ECHOVOX_PLUS_BIN to the folder of PLUS's VolumeReconstructor to add a side-by-side run)."),
         "",
         "| case | per frame | pixel rate | ns per pixel | PLUS quoted (echovox faster by) | sweep | numpy sweep | ratio | agreement with numpy |",

@@ -27,3 +27,27 @@ def test_compare_keeps_the_hand_written_sections(tmp_path):
     results = (BENCHES / "RESULTS.md").read_text()
     assert compare.HAND_WRITTEN in results
     assert "## Recording" in results.split(compare.HAND_WRITTEN, 1)[1]
+
+
+def test_the_plus_column_comes_from_the_side_by_side_timings(monkeypatch, tmp_path):
+    import json
+    import statistics
+
+    import pytest
+
+    compare = load_compare()
+    import os
+
+    data = Path(os.environ.get("ECHOVOX_DATA", compare.HERE.parent.parent / "shared" / "data"))
+    timings = data / "plus" / "peer_timings.json"
+    if not timings.is_file():
+        pytest.skip("../shared/data/plus/peer_timings.json is not here")
+    runs = json.loads(timings.read_text())["runs"]
+    per_frame, stick, where, _ = compare.plus_quoted()
+    nn = [row["plus_ms"] for run in runs for row in run["rows"] if row["case"] == "NN-MEAN"]
+    assert per_frame["NN-MEAN"] == statistics.median(nn) and len(nn) == len(runs)
+    assert set(per_frame) == {"NN-MEAN", "LN-MAX", "NN-LATE fan", "LN-MEAN fan"} and 0.5 in stick
+    assert "peer_timings.json" in where
+    # without the file there is no PLUS column to print
+    monkeypatch.setenv("ECHOVOX_DATA", str(tmp_path))
+    assert compare.plus_quoted()[:2] == ({}, {})
