@@ -433,7 +433,10 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg
             // SAFETY: T is u8 (checked), so the cast views the same bytes; the CPU has AVX-512F
             // or AVX2 (checked), the row is not empty and the scratch buffers are sized for it
             let bytes = unsafe { std::slice::from_raw_parts(pixels.as_ptr() as *const u8, pixels.len()) };
-            let runs = if avx512 {
+            let runs = if MODE == LATEST {
+                // the latest value needs the runs' ends alone, no sums
+                run_starts_fast(offsets, &mut scratch.starts)
+            } else if avx512 {
                 unsafe { unit_runs_u8_avx512(offsets, bytes, &mut scratch.starts, &mut scratch.sums8) }
             } else {
                 unsafe { unit_runs_u8_avx2(offsets, bytes, &mut scratch.starts, &mut scratch.sums8) }
