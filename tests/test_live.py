@@ -210,3 +210,19 @@ def test_the_live_command_from_files_and_a_server(scene, tmp_path, capsys):
     name = rig.name[:1].upper() + rig.name[1:] + "ToCamera"
     assert len(cam) == len(video) and np.array_equal(cam.images[5][..., 0], video[5][0])  # the video reads back as BGR and cam.transform_valid[name].sum() >= len(video) - 2
     np.testing.assert_allclose(cam.transforms[name][10][:3, 3], truth[10][:3, 3], atol=1.0)
+
+
+def test_a_recorder_given_no_frame_leaves_no_file(tmp_path):
+    """Stopped before its first frame (an interrupt as a command begins), a recording has
+    nothing to keep: no sequence and no working files are left."""
+    from echovox.stream.recorder import Recorder
+
+    out = tmp_path / "empty.igs.mha"
+    rec = Recorder(out, ["ProbeToReference"])
+    assert rec.close() == out
+    assert list(tmp_path.iterdir()) == []
+    # one frame is kept, whole
+    rec = Recorder(out, ["ProbeToReference"])
+    rec.write(0.5, {"ProbeToReference": np.eye(4)}, np.zeros((4, 5), np.uint8))
+    rec.close()
+    assert [p.name for p in tmp_path.iterdir()] == ["empty.igs.mha"] and len(ev.io.read_sequence(out)) == 1

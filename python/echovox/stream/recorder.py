@@ -197,7 +197,9 @@ class Recorder:
             self.write_seconds += time.perf_counter() - start
 
     def close(self) -> Path:
-        """Waits for the writer, writes the sequence and removes the working files."""
+        """Waits for the writer, writes the sequence and removes the working files. A recording
+        that was given no frame (stopped before its first one) writes no file: there is nothing
+        in it to keep."""
         if self._closed:
             return self.path
         from ..interrupt import deferred
@@ -211,6 +213,11 @@ class Recorder:
             if self._error is not None:
                 raise OSError(f"the recorder's writer failed after {self.frames_written} frames: {self._error}; "
                               f"`echovox recover {self.path}` writes what was stored") from self._error
+            if self.count == 0:
+                for p in _working_files(self.path):
+                    if p.exists():
+                        os.remove(p)
+                return self.path
             return self.recover(self.path, self.images)
 
     def __enter__(self):
