@@ -39,7 +39,8 @@ pub struct PartNormals {
     pub corners: [V; 3],
 }
 
-fn unit(a: V) -> V {
+/// `a` made unit length (zero stays zero).
+pub(crate) fn unit(a: V) -> V {
     let n = dot(a, a).sqrt();
     if n > 0.0 {
         [a[0] / n, a[1] / n, a[2] / n]
@@ -48,7 +49,8 @@ fn unit(a: V) -> V {
     }
 }
 
-fn add_scaled(acc: &mut V, v: V, s: f64) {
+/// `acc += v * s`.
+pub(crate) fn add_scaled(acc: &mut V, v: V, s: f64) {
     for k in 0..3 {
         acc[k] += v[k] * s;
     }

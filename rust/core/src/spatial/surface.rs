@@ -18,7 +18,7 @@
 //! threads nor on the order of the queries.
 
 use super::band::{closest_by_tree, prefetch_bytes, Band, BandOptions, BandStats, Spot};
-use super::normals::Normals;
+use super::normals::{add_scaled, unit, Normals};
 use super::triangle::{Location, Triangle};
 use crate::error::{CoreError, Result};
 use crate::geometry::{cross, dot, sub};
@@ -153,19 +153,6 @@ type V = [f64; 3];
 
 fn norm(a: V) -> f64 {
     dot(a, a).sqrt()
-}
-fn unit(a: V) -> V {
-    let n = norm(a);
-    if n > 0.0 {
-        [a[0] / n, a[1] / n, a[2] / n]
-    } else {
-        [0.0; 3]
-    }
-}
-fn add_scaled(acc: &mut V, v: V, s: f64) {
-    for k in 0..3 {
-        acc[k] += v[k] * s;
-    }
 }
 
 /// One id per distinct position (+0 and -0 alike), numbered in the order the positions first
