@@ -12,7 +12,7 @@ from .._checks import ArrayLike
 
 __all__ = ["EchoDetector", "Echoes", "METHODS", "gaussian_pulse", "barker_pulse"]
 
-METHODS = ("onset", "peak", "matched")
+METHODS = ("onset", "peak", "matched", "twente")
 ENVELOPES = ("rectified", "hilbert")
 
 
@@ -48,6 +48,9 @@ class Echoes:
 
 
 _I16 = np.dtype(np.int16)
+#: the settings ``method="twente"`` does not use, at their defaults (giving another is an error)
+_DEFAULTS = dict(highpass=3.5e6, lowpass=1e6, tgc=0.0, ring_down=2.0, threshold=6.0, dominance=0.5, envelope="rectified",
+                 zero_phase=False, relative=0.5, history=16)
 
 
 def _frames(frames, name: str = "frame") -> np.ndarray:
@@ -107,6 +110,20 @@ class EchoDetector:
     benches/RESULTS.md gives the rates on an independent tissue simulator and on
     :func:`simulate_rf`.
 
+    - ``"twente"``: the University of Twente lab's own detection (its MATLAB toolbox,
+      dennisaprilla/amodeUSprocess_toolbox, as it made its published detections), as
+      ``plus_compatible`` is PLUS's arithmetic for reconstruction: each line's window alone
+      high-passed (Chebyshev I, 3.5 MHz) forward and backward, its 30-sample RMS envelope
+      low-passed (Chebyshev I, 10 MHz) forward and backward, the highest local maximum taken;
+      depth = the window's lower bound + its 1-based position in the window x the depth step,
+      as the lab reports it. ``windows`` are required (the lab's own:
+      :func:`echovox.amode.read_window_table`); the lab used 1540 m/s at 50 MHz. It reproduces
+      every one of the lab's depths on its two test2 recordings (benches/RESULTS.md). The
+      lab's rule has no noise level, threshold or levels: ``confidence`` and ``sharpness`` are
+      both its "sharpness" (the smoothed envelope's peak, in RF units), an echo is valid
+      wherever the window has a local maximum, and the filter settings below do not apply
+      (giving one is an error).
+
     ``zero_phase=True`` filters each line forward and backward instead (both the high-pass and
     the envelope's low-pass, exactly as ``scipy.signal.sosfiltfilt`` with its default odd
     padding: the response is the filter's squared magnitude, with no delay), so the peak of a
@@ -149,17 +166,32 @@ class EchoDetector:
         self.template = template
         self._settings = dict(highpass=float(highpass), lowpass=float(lowpass), tgc=float(tgc), ring_down=float(ring_down),
                               threshold=float(threshold), dominance=float(dominance))
+        if method == "twente":
+            given = dict(self._settings, envelope=envelope, zero_phase=self.zero_phase, relative=self.relative, history=self.history)
+            changed = sorted(k for k, v in given.items() if v != _DEFAULTS[k])
+            if changed:
+                raise ValueError(f"method 'twente' uses the lab's own filters and peak rule: {', '.join(changed)} do not apply to it")
+            if windows is None:
+                raise ValueError("method 'twente' needs the lab's windows (n_transducers, 2) mm (echovox.amode.read_window_table"
+                                 " reads the lab's window table, Brace.from_ini its rig INI)")
+            if not np.isfinite(windows).all():
+                raise ValueError("method 'twente' needs finite windows: the lab clips each line to its window")
         self._offset = float(offset)
         self._core = None
         if windows is not None:
-            # checks every setting now rather than at the first frame (any line length will do)
-            self._engine(len(windows), 1500)
+            # checks every setting now rather than at the first frame (any line length will do;
+            # the lab's method needs one that holds the windows)
+            self._engine(len(windows), 1500 if method != "twente" else int(np.floor(windows[:, 1].max() / self.depth_step + 1)) + 1)
             self._core = None
 
     def _engine(self, lines: int, samples: int):
         if self._core is None or self._shape != (lines, samples):
             if self.windows is not None and len(self.windows) != lines:
                 raise ValueError(f"a frame must hold one line per window ({len(self.windows)}), got {lines}")
+            if self.method == "twente":
+                self._core = _core.TwenteDetector(np.ascontiguousarray(self.windows), samples, self.sampling_rate, self.depth_step)
+                self._shape = (lines, samples)
+                return self._core
             s = self._settings
             self._core = _core.EchoDetector(lines, samples, self.sampling_rate, self.speed_of_sound, self.method, self.envelope, s["highpass"],
                                             s["lowpass"], s["tgc"], s["ring_down"], s["threshold"], s["dominance"], self._offset,
@@ -178,7 +210,7 @@ class EchoDetector:
         if not np.isfinite(v):
             raise ValueError(f"offset must be finite, got {value!r}")
         self._offset = v
-        if self._core is not None:
+        if self._core is not None and self.method != "twente":
             self._core.offset = v
 
     @property
@@ -205,18 +237,26 @@ class EchoDetector:
         core = self._core
         if core is None or self._shape != f.shape:
             core = self._engine(*f.shape)
+        if self.method == "twente":
+            return self._lab(*core.detect(f))
         return Echoes(*core.detect(f))
+
+    def _lab(self, depth: np.ndarray, sharpness: np.ndarray) -> Echoes:
+        valid = np.isfinite(depth)
+        if self._offset:
+            depth = depth + self._offset
+        return Echoes(depth, sharpness, sharpness.copy(), valid)
 
     def reset_statistics(self) -> None:
         """Forgets the recording's levels (a new recording, another brace position)."""
-        if self._core is not None:
+        if self._core is not None and self.method != "twente":
             self._core.reset_levels()
 
     @property
     def bone_level(self) -> float | None:
         """The recording's frame level of confidence so far (see ``relative``), None before the
         first frame or with ``relative=0``."""
-        return None if self._core is None else self._core.frame_level
+        return None if self._core is None or self.method == "twente" else self._core.frame_level
 
     def detect_many(self, frames: ArrayLike) -> Echoes:
         """The echoes of a recording, (F, n_transducers, n_samples): arrays of shape (F, n_transducers)."""
@@ -224,13 +264,21 @@ class EchoDetector:
         if f.ndim != 3:
             raise ValueError(f"frames must have shape (F, n_transducers, n_samples), got {f.shape}")
         out = self._engine(*f.shape[1:]).detect(f)
+        if self.method == "twente":
+            e = self._lab(*out)
+            return Echoes(*(a.reshape(f.shape[:2]) for a in (e.depth, e.confidence, e.sharpness, e.valid)))
         return Echoes(*(a.reshape(f.shape[:2]) for a in out))
 
     def filtered(self, frame: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """The high-passed, gain-compensated lines of ``frame`` and their envelopes (for plots
-        and for checking a setting)."""
+        and for checking a setting). With ``method="twente"``: the lines as given and each
+        window's envelope (zero outside the windows)."""
         f = as_float_array(frame, "frame", ndim=2)
-        return self._engine(*f.shape).filtered(f)
+        core = self._engine(*f.shape)
+        if self.method == "twente":
+            # the lab's method filters each window alone: the lines as given, the envelope over the window
+            return f.copy(), core.envelopes(np.ascontiguousarray(f))
+        return core.filtered(f)
 
     def calibrate_offset(self, frames: ArrayLike, true_depths: ArrayLike) -> float:
         """Sets :attr:`offset` so that the median depth error over the valid echoes of ``frames``

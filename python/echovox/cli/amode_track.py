@@ -36,7 +36,12 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--output-dir", default="amode-track", help="where to write poses.csv and BoneToBrace.igs.mha (default ./amode-track)")
     p.add_argument("--sampling-rate", type=finite_float, default=50e6, help="RF sampling rate, Hz (default 50e6)")
     p.add_argument("--speed-of-sound", type=finite_float, default=1590.0, help="m/s (default 1590)")
-    p.add_argument("--method", choices=("onset", "peak"), default="onset", help="echo position (default onset)")
+    p.add_argument("--method", choices=("onset", "peak", "twente"), default="onset",
+                   help="echo position (default onset; twente: the Twente lab's own detection, as its MATLAB toolbox made its "
+                        "published depths; it uses no --threshold, --relative or --history)")
+    p.add_argument("--windows", metavar="FILE",
+                   help="the depth windows to use instead of the brace's: the lab's window table (*_windowUS.mat) or a text file of "
+                        "one 'lower upper' row (mm) per transducer")
     p.add_argument("--envelope", choices=("rectified", "hilbert"), default="rectified")
     p.add_argument("--threshold", type=finite_float, default=6.0, help="least echo confidence (default 6)")
     p.add_argument("--relative", type=finite_float, default=0.5,
@@ -74,7 +79,14 @@ def run(args: "argparse.Namespace") -> int:
     input_file(args.mesh, "the mesh")
     init = read_pose(args.init)
     brace = amode.read_brace(args.brace, geometry=args.geometry)
+    if args.windows:
+        brace = brace.with_windows(_read_windows(input_file(args.windows, "the windows file"), len(brace)))
     model = SurfaceModel.from_file(args.mesh)
+    if args.method == "twente":
+        given = [name for name, v, default in (("--threshold", args.threshold, 6.0), ("--relative", args.relative, 0.5),
+                                               ("--history", args.history, 16), ("--envelope", args.envelope, "rectified")) if v != default]
+        if given:
+            raise CliError(f"--method twente uses the lab's own filters and peak rule: {', '.join(given)} do not apply")
     if not 0.0 <= args.relative < 1.0:
         raise CliError(f"--relative must be a fraction in [0, 1), got {args.relative}")
     anatomy = read_pose(args.anatomy_to_bone) if args.anatomy_to_bone else None
@@ -93,12 +105,31 @@ def run(args: "argparse.Namespace") -> int:
         raise
 
 
+def _read_windows(path: Path, n: int) -> np.ndarray:
+    """(n, 2) windows (mm) from the lab's window table or a text file of rows."""
+    from .. import amode
+
+    if path.suffix.lower() == ".mat":
+        w = amode.read_window_table(path)
+    else:
+        try:
+            w = np.loadtxt(path, ndmin=2, comments="#", delimiter=None)
+        except ValueError as exc:
+            raise CliError(f"{path}: not rows of two numbers (lower upper, mm): {exc}") from None
+    if w.shape != (n, 2):
+        raise CliError(f"{path}: {w.shape[0]} windows of {w.shape[1]} values for a brace of {n} transducers; give one 'lower upper' row each")
+    return w
+
+
 def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
     from .. import amode
     from ..registration import STATUSES
 
-    det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method=args.method, windows=brace.windows, envelope=args.envelope,
-                             threshold=args.threshold, offset=args.offset, relative=args.relative, history=args.history)
+    if args.method == "twente":
+        det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method="twente", windows=brace.windows, offset=args.offset)
+    else:
+        det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method=args.method, windows=brace.windows, envelope=args.envelope,
+                                 threshold=args.threshold, offset=args.offset, relative=args.relative, history=args.history)
     read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}
     csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
     server, streamed = None, [0]

@@ -278,6 +278,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<render::PyPixelGrid>()?;
     m.add_class::<track::PyBoneTracker>()?;
     m.add_class::<amode::PyEchoDetector>()?;
+    m.add_class::<amode::PyTwenteDetector>()?;
     m.add_function(wrap_pyfunction!(prereg::landmark_preregister, m)?)?;
     m.add_function(wrap_pyfunction!(prereg::multistart_icp, m)?)?;
     m.add_function(wrap_pyfunction!(track::track_status_names, m)?)?;

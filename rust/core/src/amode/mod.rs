@@ -4,4 +4,5 @@
 pub mod detect;
 pub mod filters;
 pub mod levels;
+pub mod twente;
 pub mod zero_phase;

@@ -50,8 +50,14 @@ fn pass(sections: &[Biquad], zi: &[[f64; 2]], x: &mut [f64]) {
 /// `x` filtered forward and backward by `sections` into `out` (the same length);
 /// `scratch` is reused between calls. `x` must be longer than [`pad_length`].
 pub fn filtfilt(sections: &[Biquad], x: &[f64], out: &mut [f64], scratch: &mut Vec<f64>) {
+    filtfilt_padded(sections, pad_length(sections.len()), x, out, scratch)
+}
+
+/// [`filtfilt`] with `edge` samples of odd reflection at each end (MATLAB's `filtfilt` pads a
+/// single second-order section with 6, three times its order; scipy with 9). `x` must be
+/// longer than `edge`.
+pub fn filtfilt_padded(sections: &[Biquad], edge: usize, x: &[f64], out: &mut [f64], scratch: &mut Vec<f64>) {
     let n = x.len();
-    let edge = pad_length(sections.len());
     debug_assert!(n > edge && out.len() == n);
     scratch.clear();
     scratch.extend((0..edge).map(|i| 2.0 * x[0] - x[edge - i]));
