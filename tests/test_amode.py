@@ -131,7 +131,7 @@ def test_brace_files_round_trip_and_bad_ones_name_file_and_line(tmp_path):
                      "2;2;3.0;8,25;-90;0;0;0;10;0;anterior\n")
     b = Brace.from_table(table)
     assert list(b.ids) == [1, 2] and b.groups == ["1", "2"]
-    assert np.allclose(b.windows, [[5.5, 15.5], [3.0, 11.25]])
+    assert np.allclose(b.windows, [[0.5, 10.5], [0.0, 7.125]])  # centred on the position, cut at the face
     assert np.allclose(b.directions, [[1, 0, 0], [0, 1, 0]], atol=1e-12)
     ini = tmp_path / "rig.ini"
     ini.write_text('[Transducer_01]\nLowerBound = "6,5"\nUpperBound = 14,0\nGroup = 3\nRoll = 0,0\nPitch = 2,5\nPadding = 1,5\n'
@@ -187,7 +187,7 @@ def test_the_twente_labs_own_ini_and_holder_table_read(tmp_path, ending):
     table.write_bytes(TWENTE_TABLE.replace("\r", ending).encode("utf-8"))
     b = Brace.from_table(table)
     assert list(b.ids) == [1, 2] and b.groups == ["Tibia-Malleolus", "Tibia-Shaft"]
-    assert np.allclose(b.windows, [[5.5, 15.5], [3.0, 11.25]])
+    assert np.allclose(b.windows, [[0.5, 10.5], [0.0, 7.125]])  # centred on the position, cut at the face
     ini = tmp_path / "rig.ini"
     ini.write_bytes(TWENTE_INI.replace("\r\n", ending).encode("cp1252"))
     alone = Brace.from_ini(ini)

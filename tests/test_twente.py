@@ -141,3 +141,17 @@ def test_bad_input_to_the_labs_method_is_refused_with_a_reason(tmp_path):
         read_window_table(plain)
     with pytest.raises(FormatError, match="no allpeaks"):
         read_lab_detections(plain)
+
+
+def test_the_mocap_trials_holder_table_holds_its_windows(twente):
+    """The example code's holder table (transducerconfig.csv) carries the mocap trial's windows:
+    centred on WindowPosition, WindowWidth wide, equal to the trial's window table, so the lab's
+    detections of that trial come again from the brace alone."""
+    d = twente / "mocap_testAmode2"
+    brace = ev.amode.Brace.from_table(d / "transducerconfig.csv")
+    assert brace.has_poses and len(brace) == 30
+    assert np.allclose(brace.windows, read_window_table(d / "guillaume_test1_window.mat"), atol=1e-12)
+    rec = ev.amode.read_recording(d)
+    lab, _ = read_lab_detections(d / "guillaume_test1_depth.mat")
+    e = ev.amode.EchoDetector(50e6, 1500.0, "twente", windows=brace.windows).detect_many(rec.frames[:50])
+    assert np.abs(e.depth - lab[:50]).max() < 1e-9

@@ -245,7 +245,9 @@ class Brace:
         ``GroupName`` (the group's name, taken over ``Group`` when given) and ``Pitch;Roll;Padding``
         (more columns, such as ``Setup_Rx``, are ignored). Rotations in degrees, R = Rz Ry Rx
         (about the fixed x, then y, then z axes); translations and windows in mm (the window is
-        [WindowPosition, WindowPosition + WindowWidth]); decimals with a point or a comma.
+        centred on WindowPosition, WindowWidth wide: [position - width / 2, position + width / 2],
+        its lower bound at least 0; the Twente lab's detections of its mocap trial lie in those
+        windows, see tests/test_twente.py); decimals with a point or a comma.
 
         Read as spreadsheets export tables: LF, CRLF or bare CR line ends, a BOM, spaces around
         fields, rows of empty fields (skipped). A row with some of the needed fields and not
@@ -275,7 +277,7 @@ class Brace:
                                      [get("Local_tx"), get("Local_ty"), get("Local_tz")], degrees=True)
                 pos, width = get("WindowPosition"), get("WindowWidth")
                 extra = {k.lower(): get(k) for k in ("Pitch", "Roll", "Padding") if k in col and col[k] < len(cells)}
-                out.append(Transducer(_whole(get("Number"), path, f"line {ln}, Number"), pose, group, window=(pos, pos + width), **extra))
+                out.append(Transducer(_whole(get("Number"), path, f"line {ln}, Number"), pose, group, window=(max(pos - width / 2, 0.0), pos + width / 2), **extra))
             except ValueError as exc:
                 if isinstance(exc, FormatError):
                     raise
