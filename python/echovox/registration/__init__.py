@@ -3,6 +3,7 @@ casting, nearest vertices), paired-point rigid registration, ICP, pre-registrati
 first frame and the real-time bone tracker. The work runs in Rust (echovox._core)."""
 
 from .bone_tracker import STATUSES, BoneTracker, TrackState, TrackStates, anatomical_frame
+from .uncertainty import PoseUncertainty, pose_uncertainty
 from .icp import KERNELS, IcpResult, icp
 from .prereg import LandmarkCandidate, StartCandidate, landmark_preregister, multistart_icp, region_points
 from .rigid import RigidRegistration, rigid_register
@@ -10,4 +11,4 @@ from .surface import BandStats, ClosestPoints, NearestVertices, RayHits, Surface
 
 __all__ = ["SurfaceModel", "BandStats", "ClosestPoints", "NearestVertices", "RayHits", "rigid_register", "RigidRegistration", "icp", "IcpResult",
            "KERNELS", "landmark_preregister", "LandmarkCandidate", "multistart_icp", "StartCandidate", "region_points", "BoneTracker",
-           "TrackState", "TrackStates", "STATUSES", "anatomical_frame"]
+           "TrackState", "TrackStates", "STATUSES", "anatomical_frame", "PoseUncertainty", "pose_uncertainty"]

@@ -11,6 +11,7 @@ from .. import _core
 from .. import transforms as tf
 from .._checks import as_float_array, as_int, as_poses, as_positive, as_weights
 from .icp import _icp_options, _model_and_pose, _new
+from .uncertainty import PoseUncertainty, pose_uncertainty
 from .._repr import summarised
 from .._checks import ArrayLike
 from typing import TYPE_CHECKING
@@ -48,7 +49,10 @@ class TrackState(NamedTuple):
     the largest displacement of the frame's points from the last accepted pose over the time
     since it; 0 on the first frame), ``inliers`` the points paired, ``converged`` whether ICP
     met its tolerance. ``anatomy_to_points`` is the tracker's anatomical frame in the points'
-    frame (None without one); its translation is the tracked origin."""
+    frame (None without one); its translation is the tracked origin. ``uncertainty`` (with the
+    tracker's ``uncertainty=True`` or ``max_uncertainty``): the :class:`PoseUncertainty` of an
+    accepted frame's pose (None otherwise); ``uncertain``: its uncertainty exceeds the
+    tracker's ``max_uncertainty``."""
 
     transform: np.ndarray
     status: str
@@ -60,6 +64,8 @@ class TrackState(NamedTuple):
     inliers: int
     converged: bool
     anatomy_to_points: np.ndarray | None = None
+    uncertainty: PoseUncertainty | None = None
+    uncertain: bool = False
 
 
 @summarised
@@ -79,6 +85,11 @@ class TrackStates:
     inliers: np.ndarray
     converged: np.ndarray
     anatomy_to_points: np.ndarray | None = None
+    #: per frame, with the tracker's ``uncertainty``: the pose's uncertainty (mm; NaN for a frame
+    #: not accepted), its 6x6 covariance and whether it exceeds ``max_uncertainty``
+    uncertainty: np.ndarray | None = None
+    covariance: np.ndarray | None = None
+    uncertain: np.ndarray | None = None
 
     @property
     def statuses(self) -> list[str]:
@@ -137,12 +148,25 @@ class BoneTracker:
     ``tolerance`` to 0.01 mm (a frame's pose is no better than its echoes' noise, tenths of a
     millimetre; a tighter tolerance costs iterations and changes no pose by more than it).
     ``anatomy``, a 4x4 AnatomyToModel frame (see :func:`anatomical_frame`), adds its pose in
-    the points' frame to every state. Deterministic: the same frames give the same bits."""
+    the points' frame to every state. ``uncertainty=True`` adds each accepted pose's
+    :class:`PoseUncertainty` (:func:`pose_uncertainty` under the tracker's kernel: its
+    covariance, its weakest direction; one more pairing of the points a frame); with
+    ``max_uncertainty`` (mm) a pose whose uncertainty exceeds it is flagged ``uncertain`` (it
+    is still the pose given: what to do with it is the caller's). Deterministic: the same
+    frames give the same bits."""
 
     def __init__(self, model: SurfaceModel, init: ArrayLike, max_speed: float = 100.0, jitter: float = 1.0, max_iterations: int = 20, max_distance: float = 10.0,
                  kernel: str = "l2", kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh",
-                 tolerance: float = 0.01, min_points: int = 6, anatomy: ArrayLike | None = None):
+                 tolerance: float = 0.01, min_points: int = 6, anatomy: ArrayLike | None = None, uncertainty: bool = False,
+                 max_uncertainty: float | None = None):
         model, m = _model_and_pose(model, init)
+        if not isinstance(uncertainty, (bool, np.bool_)):
+            raise TypeError(f"uncertainty must be True or False, got {uncertainty!r}")
+        if max_uncertainty is not None:
+            max_uncertainty = as_positive(max_uncertainty, "max_uncertainty")
+        self.max_uncertainty = max_uncertainty
+        self.uncertainty = bool(uncertainty) or max_uncertainty is not None
+        self._pairing = dict(max_distance=float(max_distance), kernel=kernel, kernel_scale=float(kernel_scale))
         opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
         if correspondence == "mesh" and not model.has_surface:
             raise ValueError("correspondence 'mesh' needs a model with triangles; this one is a point cloud: use correspondence='vertex'")
@@ -188,9 +212,17 @@ class BoneTracker:
             if p.shape[1:] != (3,):
                 raise ValueError(f"points must have shape (N, 3), got {p.shape}") from None
             state = self._core.update(np.ascontiguousarray(p), as_weights(weights, len(p)), float(timestamp))
-        if self.anatomy is None:
-            return _new(TrackState, state)
-        return _new(TrackState, state[:9] + (self._anatomy(state[0]),))
+        anatomy = None if self.anatomy is None else self._anatomy(state[0])
+        u = self._uncertainty(points, weights, state[0], state[1]) if self.uncertainty else None
+        return _new(TrackState, tuple(state[:9]) + (anatomy, u, u is not None and self._exceeds(u)))
+
+    def _uncertainty(self, points, weights, transform, status) -> PoseUncertainty | None:
+        if status not in ("tracked", "speed_limited"):
+            return None
+        return pose_uncertainty(self.model, points, transform, weights, **self._pairing)
+
+    def _exceeds(self, u: PoseUncertainty) -> bool:
+        return self.max_uncertainty is not None and u.exceeds(self.max_uncertainty)
 
     def update_many(self, points: ArrayLike, timestamps: ArrayLike, weights: ArrayLike | None = None) -> TrackStates:
         """A recorded series in one call: (F, N, 3) points, (F,) timestamps (s) and optional
@@ -210,5 +242,11 @@ class BoneTracker:
                 raise ValueError("weights must be >= 0")
             w = np.ascontiguousarray(w)
         m, status, rms, it, kept, speed, inl, conv = self._core.update_many(np.ascontiguousarray(p), w, np.ascontiguousarray(t))
+        extra = {}
+        if self.uncertainty:
+            us = [self._uncertainty(p[i], None if w is None else w[i], m[i], STATUSES[c]) for i, c in enumerate(status)]
+            extra = dict(uncertainty=np.array([np.nan if u is None else u.uncertainty for u in us]),
+                         covariance=np.array([np.full((6, 6), np.nan) if u is None else u.covariance for u in us]).reshape(-1, 6, 6),
+                         uncertain=np.array([u is not None and self._exceeds(u) for u in us], bool))
         return TrackStates(transform=m, status=status, timestamp=t.copy(), rms=rms, iterations=it, kept_previous=kept, speed=speed,
-                           inliers=inl, converged=conv, anatomy_to_points=self._anatomy(m) if len(m) else None)
+                           inliers=inl, converged=conv, anatomy_to_points=self._anatomy(m) if len(m) else None, **extra)
