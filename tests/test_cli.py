@@ -58,6 +58,14 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     seq = ev.io.read_sequence(tmp_path / "out" / "BoneToBrace.igs.mha")
     demo_poses = np.loadtxt(d / "poses.csv", delimiter=",", skiprows=1, usecols=range(5, 21)).reshape(-1, 4, 4)
     assert np.allclose(seq.transforms["BoneToBrace"], demo_poses, atol=1e-6)
+    # --max-uncertainty: each pose's uncertainty in poses.csv, the poses above it flagged
+    assert main(args + ["--max-uncertainty", "0.01", "--output-dir", str(tmp_path / "out4")]) == 0
+    assert "pose uncertainty: median" in capsys.readouterr().out
+    head, *body = (tmp_path / "out4" / "poses.csv").read_text().splitlines()
+    assert head.split(",")[-2:] == ["uncertainty_mm", "uncertain"]
+    u = np.array([float(r.split(",")[-2]) for r in body])
+    flagged = np.array([r.split(",")[-1] == "1" for r in body])
+    assert len(body) == 80 and np.all(np.isfinite(u) & (u > 0)) and np.array_equal(flagged, u > 0.01)
     # --search from a rough start reaches the same track
     rough = tf.compose(tf.from_rotvec([0.0, 0.0, np.radians(8)], [4.0, -3.0, 2.0]), np.loadtxt(d / "init_BoneToBrace.txt"))
     np.savetxt(tmp_path / "rough.txt", rough)

@@ -104,6 +104,7 @@ def _cases(d):
         (["amode-track", d / "rf"] + amode + ["--windows", d / "missing.mat"], 2, "does not exist"),
         (["amode-track", d / "rf"] + amode + ["--windows", d / "notes.txt"], 2, "notes.txt"),
         (["amode-track", d / "rf"] + amode + ["--windows", d / "init.txt"], 2, "for a brace of"),
+        (["amode-track", d / "rf"] + amode + ["--max-uncertainty", "0"], 2, "--max-uncertainty must be > 0"),
         (["amode-track", d / "rf"] + amode + ["--output-dir", d / "afile" / "out"], 2, "is a file"),
         (["amode-track", d / "rf"] + amode + ["--quiet"], 2, "rf"),
         (["track", "--camera", d / "missing.yml", "--rig", rig, "--video", d / "v.avi"], 2, "does not exist"),

@@ -53,7 +53,8 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
     around that pose first (a rough initial pose: within about 10 mm and 30 degrees).
 
     Writes ``out_csv`` (per frame: time, index, status, rms, valid echoes, then BoneToBrace row
-    by row; flushed after every chunk of frames, so that an interrupted run keeps what it
+    by row, then, when the tracker options ask for it (``uncertainty`` or ``max_uncertainty``),
+    the pose's uncertainty in mm and whether it exceeds the bound; flushed after every chunk of frames, so that an interrupted run keeps what it
     tracked) and, at the end, ``out_sequence`` (a PLUS sequence of the ``BoneToBrace`` transform,
     invalid where the tracker kept the previous pose; written to a temporary name, then
     renamed). Their folders are made once the recording has given its first frame, so that a
@@ -78,8 +79,9 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
         if ok.sum() < 6:
             raise ValueError(f"the first frame has {ok.sum()} valid echoes: too few to search for the initial pose")
         init = multistart_icp(model, pts[ok], init)[0].transform
-    pipe = Pipeline(brace, detector, BoneTracker(model, init, **opts))
-    times, indices, poses, status, rms, valid = [], [], [], [], [], []
+    tracker = BoneTracker(model, init, **opts)
+    pipe = Pipeline(brace, detector, tracker)
+    times, indices, poses, status, rms, valid, uncertainty = [], [], [], [], [], [], []
     for out in (out_csv, out_sequence):
         if out:
             Path(out).parent.mkdir(parents=True, exist_ok=True)
@@ -87,7 +89,8 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
     csv_file = open(outputs.enter_context(atomic_path(out_csv)), "w", newline="") if out_csv else None
     writer = csv.writer(csv_file) if csv_file else None
     if writer:
-        writer.writerow(["time", "index", "status", "rms", "valid_echoes"] + [f"BoneToBrace_{r}{c}" for r in range(4) for c in range(4)])
+        writer.writerow(["time", "index", "status", "rms", "valid_echoes"] + [f"BoneToBrace_{r}{c}" for r in range(4) for c in range(4)]
+                        + (["uncertainty_mm", "uncertain"] if tracker.uncertainty else []))
     elapsed = 0.0
     wall = time.perf_counter()
     bar = tqdm(desc="amode-track", unit="frame", disable=not progress)
@@ -107,8 +110,13 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
             status.append(int(res.states.status[k]))
             rms.append(float(res.states.rms[k]))
             valid.append(int(res.valid_points[k]))
+            extra = []
+            if tracker.uncertainty:
+                uncertainty.append(float(res.states.uncertainty[k]))
+                extra = [f"{uncertainty[-1]:.6g}", int(res.states.uncertain[k])]
             if writer:
-                writer.writerow([repr(float(t[k])), batch[k][2], STATUSES[status[-1]], f"{rms[-1]:.6g}", valid[-1]] + [repr(float(v)) for v in b2b[k].ravel()])
+                writer.writerow([repr(float(t[k])), batch[k][2], STATUSES[status[-1]], f"{rms[-1]:.6g}", valid[-1]] + [repr(float(v)) for v in b2b[k].ravel()]
+                                + extra)
         if csv_file:
             csv_file.flush()
         if on_chunk is not None:
@@ -148,4 +156,7 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
     good = np.array([STATUSES[s] == "tracked" for s in status])
     return dict(frames=len(poses), dropped=dropped, rate=len(poses) / max(elapsed, 1e-12), wall_rate=len(poses) / max(wall, 1e-12), valid_echoes=float(np.median(valid)),
                 rms_median=float(np.nanmedian(np.array(rms)[good])) if good.any() else float("nan"), statuses=dict(counts),
-                poses=np.stack(poses), times=np.array(times), initial_pose=tf.invert(init))
+                poses=np.stack(poses), times=np.array(times), initial_pose=tf.invert(init),
+                **(dict(uncertainty_median=float(np.nanmedian(uncertainty)) if np.isfinite(uncertainty).any() else float("nan"),
+                        uncertain=int(sum(np.array(uncertainty) > tracker.max_uncertainty)) if tracker.max_uncertainty else 0)
+                   if tracker.uncertainty else {}))

@@ -52,6 +52,9 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--max-speed", type=finite_float, default=100.0, help="speed gate, mm/s (default 100)")
     p.add_argument("--kernel", choices=("l2", "huber", "tukey", "cauchy"), default="tukey", help="ICP's robust kernel (default tukey)")
     p.add_argument("--kernel-scale", type=finite_float, default=2.0, help="mm (default 2)")
+    p.add_argument("--max-uncertainty", type=finite_float, metavar="MM",
+                   help="add each pose's uncertainty (mm, along its least constrained direction, from the registration's normal "
+                        "equations and residuals) to poses.csv and flag the poses above MM")
     p.add_argument("--samples-per-line", type=positive_int, help="for TDMS files without that property")
     p.add_argument("--frame-rate", type=finite_float, help="for TDMS files without a Time channel, frames/s")
     p.add_argument("--igtl-port", type=int, help="stream BoneToBrace over OpenIGTLink from a server on this port as it tracks "
@@ -87,6 +90,8 @@ def run(args: "argparse.Namespace") -> int:
                                                ("--history", args.history, 16), ("--envelope", args.envelope, "rectified")) if v != default]
         if given:
             raise CliError(f"--method twente uses the lab's own filters and peak rule: {', '.join(given)} do not apply")
+    if args.max_uncertainty is not None and not args.max_uncertainty > 0:
+        raise CliError(f"--max-uncertainty must be > 0 mm, got {args.max_uncertainty:g}")
     if not 0.0 <= args.relative < 1.0:
         raise CliError(f"--relative must be a fraction in [0, 1), got {args.relative}")
     anatomy = read_pose(args.anatomy_to_bone) if args.anatomy_to_bone else None
@@ -155,7 +160,8 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
     try:
         summary = amode.track_recording(recording, brace, model, init, det, out_csv=csv_path, out_sequence=seq_path,
                                         search=args.search, progress=not args.quiet, on_chunk=stream if server is not None else None,
-                                        tracker_options=dict(max_speed=args.max_speed, kernel=args.kernel, kernel_scale=args.kernel_scale), **read)
+                                        tracker_options=dict(max_speed=args.max_speed, kernel=args.kernel, kernel_scale=args.kernel_scale,
+                                                             max_uncertainty=args.max_uncertainty), **read)
         if server is not None:
             server.flush(10.0)
             peers = server.stats()["peers"]
@@ -168,5 +174,7 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
     print(f"{summary['frames']} frames ({summary['dropped']} dropped in the recording): {summary['rate']:,.0f} frames/s in the pipeline, "
           f"{summary['wall_rate']:,.0f} with reading and writing the files; "
           f"median {summary['valid_echoes']:.0f} valid echoes of {len(brace)} per frame, median rms {summary['rms_median']:.3f} mm; {counts}")
+    if args.max_uncertainty is not None:
+        print(f"pose uncertainty: median {summary['uncertainty_median']:.3f} mm; {summary['uncertain']} poses above {args.max_uncertainty:g} mm")
     print(f"wrote {csv_path} and {seq_path}")
     return 0
