@@ -1,6 +1,7 @@
 """A-mode ultrasound: echo detection in RF lines, brace geometry, RF simulation, recordings
 and live bone tracking."""
 
+from .bones import BonesPipeline, BonesResult
 from .brace import Brace, Transducer
 from .detector import METHODS, EchoDetector, Echoes, barker_pulse, gaussian_pulse
 from .lab_files import read_lab_detections, read_window_table
@@ -11,4 +12,5 @@ from .simulate import SimulatedFrame, brace_on_bone, simulate_rf
 
 __all__ = ["Brace", "Transducer", "EchoDetector", "Echoes", "METHODS", "gaussian_pulse", "barker_pulse", "simulate_rf", "SimulatedFrame", "brace_on_bone", "Pipeline", "PipelineResult",
            "Recording", "read_recording", "iter_recording", "write_tiff_folder", "write_tdms", "write_csv",
-           "track_recording", "read_brace", "read_window_table", "read_lab_detections"]
+           "track_recording", "read_brace", "read_window_table", "read_lab_detections", "BonesPipeline",
+           "BonesResult"]

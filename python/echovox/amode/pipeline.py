@@ -38,6 +38,28 @@ class PipelineResult:
         return self.echoes.valid.sum(axis=1)
 
 
+def check_brace_and_detector(brace: Brace, detector: EchoDetector) -> None:
+    """Refuses a brace or detector of the wrong type, or a detector with another number of windows."""
+    if not isinstance(brace, Brace):
+        raise TypeError(f"brace must be an echovox.amode.Brace, got {type(brace).__name__}")
+    if not isinstance(detector, EchoDetector):
+        raise TypeError(f"detector must be an echovox.amode.EchoDetector, got {type(detector).__name__}")
+    if detector.windows is not None and len(detector.windows) != len(brace):
+        raise ValueError(f"the detector has {len(detector.windows)} windows for a brace of {len(brace)} transducers")
+
+
+def echo_points(origins: np.ndarray, directions: np.ndarray, echoes: Echoes, cap: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """The valid echoes as points along their transducers' beams (NaN elsewhere) and their
+    weights: 1 (0 where invalid), or with ``cap`` the confidence over ``cap``, at most 1."""
+    d = np.where(echoes.valid, echoes.depth, np.nan)
+    pts = origins + d[..., None] * directions
+    if cap is not None:
+        w = np.where(echoes.valid, np.minimum(echoes.confidence, cap) / cap, 0.0)
+    else:
+        w = echoes.valid.astype(np.float64)
+    return pts, w
+
+
 class Pipeline:
     """Turns A-mode RF frames into bone poses: ``detector`` finds each transducer's echo, the
     ``brace`` turns the valid ones into brace-frame points, and ``tracker`` (a
@@ -47,27 +69,15 @@ class Pipeline:
     ``max_weight`` times the threshold), so that weak echoes count less."""
 
     def __init__(self, brace: Brace, detector: EchoDetector, tracker: BoneTracker, weighted: bool = False, max_weight: float = 3.0):
-        if not isinstance(brace, Brace):
-            raise TypeError(f"brace must be an echovox.amode.Brace, got {type(brace).__name__}")
-        if not isinstance(detector, EchoDetector):
-            raise TypeError(f"detector must be an echovox.amode.EchoDetector, got {type(detector).__name__}")
+        check_brace_and_detector(brace, detector)
         if not isinstance(tracker, BoneTracker):
             raise TypeError(f"tracker must be an echovox.BoneTracker, got {type(tracker).__name__}")
-        if detector.windows is not None and len(detector.windows) != len(brace):
-            raise ValueError(f"the detector has {len(detector.windows)} windows for a brace of {len(brace)} transducers")
         self.brace, self.detector, self.tracker = brace, detector, tracker
         self.weighted, self.max_weight = bool(weighted), float(max_weight)
         self._origins, self._directions = brace.origins, brace.directions
 
     def _points(self, echoes: Echoes) -> tuple[np.ndarray, np.ndarray]:
-        d = np.where(echoes.valid, echoes.depth, np.nan)
-        pts = self._origins + d[..., None] * self._directions
-        if self.weighted:
-            cap = self.max_weight * max(self.detector.threshold, 1e-12)
-            w = np.where(echoes.valid, np.minimum(echoes.confidence, cap) / cap, 0.0)
-        else:
-            w = echoes.valid.astype(np.float64)
-        return pts, w
+        return echo_points(self._origins, self._directions, echoes, self.max_weight * max(self.detector.threshold, 1e-12) if self.weighted else None)
 
     def reset(self, brace_to_bone: ArrayLike) -> None:
         """Starts a new recording: the tracker again from ``brace_to_bone`` (4x4), and the
