@@ -66,6 +66,18 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     u = np.array([float(r.split(",")[-2]) for r in body])
     flagged = np.array([r.split(",")[-1] == "1" for r in body])
     assert len(body) == 80 and np.all(np.isfinite(u) & (u > 0)) and np.array_equal(flagged, u > 0.01)
+    # --self-calibrate: a first pass refines the holders (the demo's brace is exact: they stay), then the same track
+    assert main(args + ["--self-calibrate", "--output-dir", str(tmp_path / "out5")]) == 0
+    assert "self-calibration: 3 holders refined" in capsys.readouterr().out
+    refined = ev.amode.Brace.from_json(tmp_path / "out5" / "brace_refined.json")
+    exact = ev.amode.Brace.from_json(d / "brace.json")
+    assert np.abs(refined.origins - exact.origins).max() < 0.5
+    calibrated = ev.io.read_sequence(tmp_path / "out5" / "BoneToBrace.igs.mha").transforms["BoneToBrace"]
+    # the brace frame is the reference holder's (the others moved by the echoes' own biases):
+    # compare the bone's motion since the first frame, which no rigid move of the brace changes
+    moved = np.einsum("ij,fjk->fik", tf.invert(calibrated[0]), calibrated)
+    truth = np.einsum("ij,fjk->fik", tf.invert(demo_poses[0]), demo_poses)
+    assert np.abs(moved[:, :3, 3] - truth[:, :3, 3]).max() < 0.5
     # --search from a rough start reaches the same track
     rough = tf.compose(tf.from_rotvec([0.0, 0.0, np.radians(8)], [4.0, -3.0, 2.0]), np.loadtxt(d / "init_BoneToBrace.txt"))
     np.savetxt(tmp_path / "rough.txt", rough)

@@ -55,6 +55,9 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--max-uncertainty", type=finite_float, metavar="MM",
                    help="add each pose's uncertainty (mm, along its least constrained direction, from the registration's normal "
                         "equations and residuals) to poses.csv and flag the poses above MM")
+    p.add_argument("--self-calibrate", action="store_true",
+                   help="first refine each holder's pose on the brace (its transducer groups) from this recording and the mesh "
+                        "(written to brace_refined.json), then track with it; the bone must move in the brace during the recording")
     p.add_argument("--samples-per-line", type=positive_int, help="for TDMS files without that property")
     p.add_argument("--frame-rate", type=finite_float, help="for TDMS files without a Time channel, frames/s")
     p.add_argument("--igtl-port", type=int, help="stream BoneToBrace over OpenIGTLink from a server on this port as it tracks "
@@ -126,6 +129,42 @@ def _read_windows(path: Path, n: int) -> np.ndarray:
     return w
 
 
+def _self_calibrate(args, out, recording, brace, model, init, det, read):
+    """The brace refined from the recording (a first pass: every frame's valid echoes), written
+    to out/brace_refined.json; the first frame's refined pose as the new initial one."""
+    from .. import amode
+    from .. import transforms as tf
+    from ..io.atomic import atomic_path
+
+    if len(set(brace.groups)) < 2:
+        raise CliError("--self-calibrate places the brace's holders relative to each other: the brace needs at least two groups "
+                       f"(its transducers are all in {brace.groups[0]!r})")
+    depths = []
+    for chunk in _chunks(amode.iter_recording(recording, **read), 256):
+        e = det.detect_many(np.stack([c[0] for c in chunk]))
+        depths.append(np.where(e.valid, e.depth, np.nan))
+    det.reset_statistics()
+    if not depths:
+        raise CliError(f"{recording}: no frames")
+    result = amode.self_calibrate(brace, model, np.concatenate(depths), tf.invert(init), kernel=args.kernel, kernel_scale=args.kernel_scale)
+    with atomic_path(out / "brace_refined.json") as tmp:
+        result.brace.to_json(tmp)
+    print(f"self-calibration: {len(set(brace.groups)) - 1} holders refined against {result.reference!r} in {result.iterations} steps; "
+          f"residual rms {result.rms_before:.3f} -> {result.rms:.3f} mm; wrote {out / 'brace_refined.json'}", flush=True)
+    return result.brace, tf.invert(result.points_to_model[0])
+
+
+def _chunks(items, size: int):
+    batch = []
+    for item in items:
+        batch.append(item)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
+
+
 def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
     from .. import amode
     from ..registration import STATUSES
@@ -136,6 +175,8 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
         det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method=args.method, windows=brace.windows, envelope=args.envelope,
                                  threshold=args.threshold, offset=args.offset, relative=args.relative, history=args.history)
     read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}
+    if args.self_calibrate:
+        brace, init = _self_calibrate(args, out, recording, brace, model, init, det, read)
     csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
     server, streamed = None, [0]
     if args.igtl_port is not None:
