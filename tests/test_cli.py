@@ -78,6 +78,25 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     moved = np.einsum("ij,fjk->fik", tf.invert(calibrated[0]), calibrated)
     truth = np.einsum("ij,fjk->fik", tf.invert(demo_poses[0]), demo_poses)
     assert np.abs(moved[:, :3, 3] - truth[:, :3, 3]).max() < 0.5
+    # --bone: two groups of the brace each track the bone on their own
+    from dataclasses import replace
+
+    exact = ev.amode.Brace.from_json(d / "brace.json")
+    halves = ev.amode.Brace([replace(t, group="low" if t.id % 2 else "high") for t in exact.transducers])  # every other one: both span the bone
+    halves.to_json(tmp_path / "halves.json")
+    bones_args = [a for a in args if a not in ("--mesh", str(d / "bone.stl"))]
+    bones_args[bones_args.index("--brace") + 1] = str(tmp_path / "halves.json")
+    assert main(bones_args + ["--bone", f"low={d / 'bone.stl'}", "--bone", f"high={d / 'bone.stl'}", "--output-dir", str(tmp_path / "out6")]) == 0
+    out = capsys.readouterr().out
+    assert "low: median" in out and "high: median" in out
+    seq = ev.io.read_sequence(tmp_path / "out6" / "BoneToBrace.igs.mha")
+    assert set(seq.transforms) == {"lowToBrace", "highToBrace"}
+    for g in ("low", "high"):
+        rows = (tmp_path / "out6" / f"poses_{g}.csv").read_text().splitlines()
+        assert len(rows) == 81 and rows[0].split(",")[5] == f"{g}ToBrace_00"
+        assert sum(r.split(",")[2] == "tracked" for r in rows[1:]) >= 70
+        ok = seq.transform_valid[f"{g}ToBrace"]
+        assert np.median(np.abs(seq.transforms[f"{g}ToBrace"][ok, :3, 3] - demo_poses[ok, :3, 3])) < 1.0
     # --search from a rough start reaches the same track
     rough = tf.compose(tf.from_rotvec([0.0, 0.0, np.radians(8)], [4.0, -3.0, 2.0]), np.loadtxt(d / "init_BoneToBrace.txt"))
     np.savetxt(tmp_path / "rough.txt", rough)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import sys
 
-from typing import Callable
+from typing import Callable, Mapping
 
 import csv
 import time
@@ -22,6 +22,7 @@ from ..registration.prereg import multistart_icp
 from ..registration.bone_tracker import STATUSES, BoneTracker
 from .brace import Brace
 from .detector import EchoDetector
+from .bones import BonesPipeline
 from .pipeline import Pipeline
 from .recording import iter_recording
 from .._checks import ArrayLike, PathLike
@@ -45,7 +46,7 @@ def read_brace(path: PathLike, geometry: PathLike | Brace | None = None) -> Brac
     return Brace.from_table(p)
 
 
-def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, detector: EchoDetector, *, out_csv: PathLike | None = None, out_sequence: PathLike | None = None,
+def track_recording(recording: PathLike, brace: Brace, model: "SurfaceModel | Mapping[str, SurfaceModel]", bone_to_brace: ArrayLike, detector: EchoDetector, *, out_csv: PathLike | None = None, out_sequence: PathLike | None = None,
                     search: bool = False, chunk: int = 256, progress: bool = True, tracker_options: dict | None = None, on_chunk: "Callable | None" = None, **read_options) -> dict:
     """Runs the A-mode pipeline over a recording (a TIFF folder, TDMS or CSV file, as
     :func:`echovox.amode.read_recording` reads them) from the initial ``bone_to_brace`` pose
@@ -63,11 +64,20 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
     the count of each status. ``rate`` counts the pipeline's time (frames/s), ``wall_rate`` the
     whole run, reading the files and writing the outputs included. ``on_chunk(times, poses,
     statuses)``, when given, is called after each chunk of frames with their times (K,),
-    BoneToBrace poses (K, 4, 4) and status names (e.g. to stream them as they come)."""
+    BoneToBrace poses (K, 4, 4) and status names (e.g. to stream them as they come).
+
+    With ``model`` a mapping of brace groups to bone models, each group tracks its own bone
+    (:class:`BonesPipeline`; all from ``bone_to_brace``, e.g. the tibia and fibula meshes in one
+    frame): ``out_csv`` becomes one file per group (``poses_<group>.csv``), the sequence holds a
+    ``<group>ToBrace`` transform each, and the summary a ``bones`` entry per group (no search,
+    no streaming)."""
     from tqdm import tqdm
 
     opts = dict(kernel="tukey", kernel_scale=2.0) | dict(tracker_options or {})
     init = tf.invert(np.asarray(bone_to_brace, float))
+    bones = dict(model) if isinstance(model, Mapping) else None
+    if bones is not None and (search or on_chunk is not None):
+        raise ValueError("tracking several bones (a model per group) does not search for the initial pose or stream poses; give one model")
     stream = iter_recording(recording, chunk=chunk, **read_options)
     first = next(stream, None)
     if first is None:
@@ -79,18 +89,27 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
         if ok.sum() < 6:
             raise ValueError(f"the first frame has {ok.sum()} valid echoes: too few to search for the initial pose")
         init = multistart_icp(model, pts[ok], init)[0].transform
-    tracker = BoneTracker(model, init, **opts)
-    pipe = Pipeline(brace, detector, tracker)
-    times, indices, poses, status, rms, valid, uncertainty = [], [], [], [], [], [], []
+    if bones is None:
+        names = ["Bone"]
+        pipe = Pipeline(brace, detector, BoneTracker(model, init, **opts))
+        trackers = {"Bone": pipe.tracker}
+    else:
+        names = list(bones)
+        trackers = {g: BoneTracker(m, init, **opts) for g, m in bones.items()}
+        pipe = BonesPipeline(brace, detector, trackers)
+    times, indices = [], []
+    poses, status, rms, valid, uncertainty = ({g: [] for g in names} for _ in range(5))
     for out in (out_csv, out_sequence):
         if out:
             Path(out).parent.mkdir(parents=True, exist_ok=True)
     outputs = contextlib.ExitStack()  # poses.csv under a temporary name, moved into place when complete
-    csv_file = open(outputs.enter_context(atomic_path(out_csv)), "w", newline="") if out_csv else None
-    writer = csv.writer(csv_file) if csv_file else None
-    if writer:
-        writer.writerow(["time", "index", "status", "rms", "valid_echoes"] + [f"BoneToBrace_{r}{c}" for r in range(4) for c in range(4)]
-                        + (["uncertainty_mm", "uncertain"] if tracker.uncertainty else []))
+    csv_paths = {g: (Path(out_csv) if bones is None else Path(out_csv).with_name(f"{Path(out_csv).stem}_{g}{Path(out_csv).suffix}"))
+                 for g in names} if out_csv else {}
+    csv_files = {g: open(outputs.enter_context(atomic_path(p)), "w", newline="") for g, p in csv_paths.items()}
+    writers = {g: csv.writer(f) for g, f in csv_files.items()}
+    for g, writer in writers.items():
+        writer.writerow(["time", "index", "status", "rms", "valid_echoes"] + [f"{g}ToBrace_{r}{c}" for r in range(4) for c in range(4)]
+                        + (["uncertainty_mm", "uncertain"] if trackers[g].uncertainty else []))
     elapsed = 0.0
     wall = time.perf_counter()
     bar = tqdm(desc="amode-track", unit="frame", disable=not progress)
@@ -102,25 +121,28 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
         t0 = time.perf_counter()
         res = pipe.process_many(frames, t)
         elapsed += time.perf_counter() - t0
-        b2b = res.bone_to_brace
+        per = {"Bone": (res.states, res.bone_to_brace, res.valid_points)} if bones is None else \
+            {g: (res.states[g], res.bone_to_brace(g), _valid(res, brace, g)) for g in names}
         for k in range(len(batch)):
             times.append(t[k])
             indices.append(batch[k][2])
-            poses.append(b2b[k])
-            status.append(int(res.states.status[k]))
-            rms.append(float(res.states.rms[k]))
-            valid.append(int(res.valid_points[k]))
-            extra = []
-            if tracker.uncertainty:
-                uncertainty.append(float(res.states.uncertainty[k]))
-                extra = [f"{uncertainty[-1]:.6g}", int(res.states.uncertain[k])]
-            if writer:
-                writer.writerow([repr(float(t[k])), batch[k][2], STATUSES[status[-1]], f"{rms[-1]:.6g}", valid[-1]] + [repr(float(v)) for v in b2b[k].ravel()]
-                                + extra)
-        if csv_file:
-            csv_file.flush()
+        for g, (states, b2b, nvalid) in per.items():
+            for k in range(len(batch)):
+                poses[g].append(b2b[k])
+                status[g].append(int(states.status[k]))
+                rms[g].append(float(states.rms[k]))
+                valid[g].append(int(nvalid[k]))
+                extra = []
+                if trackers[g].uncertainty:
+                    uncertainty[g].append(float(states.uncertainty[k]))
+                    extra = [f"{uncertainty[g][-1]:.6g}", int(states.uncertain[k])]
+                if g in writers:
+                    writers[g].writerow([repr(float(t[k])), batch[k][2], STATUSES[status[g][-1]], f"{rms[g][-1]:.6g}", valid[g][-1]]
+                                        + [repr(float(v)) for v in b2b[k].ravel()] + extra)
+        for f in csv_files.values():
+            f.flush()
         if on_chunk is not None:
-            on_chunk(t, b2b, [STATUSES[int(v)] for v in res.states.status])
+            on_chunk(t, per["Bone"][1], [STATUSES[int(v)] for v in per["Bone"][0].status])
         bar.update(len(batch))
         mark("progress amode-track")
 
@@ -134,29 +156,42 @@ def track_recording(recording: PathLike, brace: Brace, model: SurfaceModel, bone
         if batch:
             run(batch)
     except BaseException:
-        if csv_file:
-            csv_file.close()
+        for f in csv_files.values():
+            f.close()
         outputs.__exit__(*sys.exc_info())
         raise
     finally:
         bar.close()
-    if csv_file:
-        csv_file.close()
+    for f in csv_files.values():
+        f.close()
     outputs.close()
     idx = np.array(indices)
-    counts = Counter(STATUSES[s] for s in status)
     if out_sequence:
-        n = len(poses)
-        kept = np.array([STATUSES[s] not in ("tracked", "speed_limited") for s in status])
-        seq = io.TrackedSequence(images=np.zeros((n, 0, 0), np.uint8), timestamps=np.array(times), transforms={"BoneToBrace": np.stack(poses)},
-                                 transform_valid={"BoneToBrace": ~kept}, frame_numbers=idx.astype(np.int64))
+        n = len(times)
+        kept = {g: np.array([STATUSES[s] not in ("tracked", "speed_limited") for s in status[g]]) for g in names}
+        seq = io.TrackedSequence(images=np.zeros((n, 0, 0), np.uint8), timestamps=np.array(times),
+                                 transforms={f"{g}ToBrace": np.stack(poses[g]) for g in names},
+                                 transform_valid={f"{g}ToBrace": ~kept[g] for g in names}, frame_numbers=idx.astype(np.int64))
         io.write_sequence(out_sequence, seq)
     wall = time.perf_counter() - wall
     dropped = int(idx[-1] - idx[0] + 1 - len(idx)) if len(idx) else 0
-    good = np.array([STATUSES[s] == "tracked" for s in status])
-    return dict(frames=len(poses), dropped=dropped, rate=len(poses) / max(elapsed, 1e-12), wall_rate=len(poses) / max(wall, 1e-12), valid_echoes=float(np.median(valid)),
-                rms_median=float(np.nanmedian(np.array(rms)[good])) if good.any() else float("nan"), statuses=dict(counts),
-                poses=np.stack(poses), times=np.array(times), initial_pose=tf.invert(init),
-                **(dict(uncertainty_median=float(np.nanmedian(uncertainty)) if np.isfinite(uncertainty).any() else float("nan"),
-                        uncertain=int(sum(np.array(uncertainty) > tracker.max_uncertainty)) if tracker.max_uncertainty else 0)
-                   if tracker.uncertainty else {}))
+
+    def summary(g):
+        good = np.array([STATUSES[s] == "tracked" for s in status[g]])
+        u = np.array(uncertainty[g])
+        return dict(valid_echoes=float(np.median(valid[g])), statuses=dict(Counter(STATUSES[s] for s in status[g])),
+                    rms_median=float(np.nanmedian(np.array(rms[g])[good])) if good.any() else float("nan"), poses=np.stack(poses[g]),
+                    **(dict(uncertainty_median=float(np.nanmedian(u)) if np.isfinite(u).any() else float("nan"),
+                            uncertain=int(np.sum(u > trackers[g].max_uncertainty)) if trackers[g].max_uncertainty else 0)
+                       if trackers[g].uncertainty else {}))
+
+    out = dict(frames=len(times), dropped=dropped, rate=len(times) / max(elapsed, 1e-12), wall_rate=len(times) / max(wall, 1e-12),
+               times=np.array(times), initial_pose=tf.invert(init))
+    if bones is None:
+        return out | summary("Bone")
+    return out | dict(bones={g: summary(g) for g in names}, csv={g: str(p) for g, p in csv_paths.items()})
+
+
+def _valid(res, brace: Brace, group: str) -> np.ndarray:
+    """The valid echoes per frame of ``group``'s transducers."""
+    return res.echoes.valid[:, np.array(brace.groups) == group].sum(1)

@@ -29,7 +29,11 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("recording", help="a folder of <unix_time>_<index>.tiff frames, a .tdms file or a .csv export")
     p.add_argument("--brace", required=True, help="brace geometry: .json, a ;-separated holder table, or a LabVIEW .ini (with --geometry)")
     p.add_argument("--geometry", help="for an .ini brace: the JSON or holder table with the transducers' nominal poses")
-    p.add_argument("--mesh", required=True, help="bone model (STL, PLY, OBJ), in mm")
+    p.add_argument("--mesh", help="bone model (STL, PLY, OBJ), in mm")
+    p.add_argument("--bone", action="append", metavar="GROUP=MESH", default=[],
+                   help="instead of --mesh, several bones: the brace group GROUP's transducers track the bone MESH (repeat it, e.g. "
+                        "--bone tibia=tibia.stl --bone fibula=fibula.stl; the meshes in one frame, all from --init-bone-to-brace); "
+                        "writes poses_<GROUP>.csv and a <GROUP>ToBrace transform each")
     p.add_argument("--init-bone-to-brace", "--init", dest="init", required=True, metavar="FILE",
                    help="initial BoneToBrace pose (p_brace = T @ p_bone): a text (or .npy) file of one 4x4 matrix")
     p.add_argument("--search", action="store_true", help="refine a rough initial pose on the first frame by multi-start ICP")
@@ -82,12 +86,29 @@ def run(args: "argparse.Namespace") -> int:
     input_file(args.brace, "the brace file")
     if args.geometry:
         input_file(args.geometry, "the geometry file")
-    input_file(args.mesh, "the mesh")
+    if bool(args.mesh) == bool(args.bone):
+        raise CliError("give the bone model: --mesh BONE.stl, or --bone GROUP=MESH for each bone")
+    bones = {}
+    for item in args.bone:
+        group, _, mesh = item.partition("=")
+        if not group or not mesh:
+            raise CliError(f"--bone takes GROUP=MESH (a brace group and its bone's mesh), got {item!r}")
+        if group in bones:
+            raise CliError(f"--bone names group {group!r} twice")
+        bones[group] = input_file(mesh, f"the mesh of {group!r}")
+    if args.mesh:
+        input_file(args.mesh, "the mesh")
+    if bones and (args.search or args.self_calibrate or args.igtl_port is not None):
+        raise CliError("--bone tracks each bone from --init-bone-to-brace as given: it does not combine with --search, "
+                       "--self-calibrate or --igtl-port yet")
     init = read_pose(args.init)
     brace = amode.read_brace(args.brace, geometry=args.geometry)
+    missing = sorted(set(bones) - set(brace.groups))
+    if missing:
+        raise CliError(f"the brace has no group {missing[0]!r} (--bone); its groups: {sorted(set(brace.groups))}")
     if args.windows:
         brace = brace.with_windows(_read_windows(input_file(args.windows, "the windows file"), len(brace)))
-    model = SurfaceModel.from_file(args.mesh)
+    model = SurfaceModel.from_file(args.mesh) if args.mesh else {g: SurfaceModel.from_file(m) for g, m in bones.items()}
     if args.method == "twente":
         given = [name for name, v, default in (("--threshold", args.threshold, 6.0), ("--relative", args.relative, 0.5),
                                                ("--history", args.history, 16), ("--envelope", args.envelope, "rectified")) if v != default]
@@ -211,11 +232,17 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
     finally:
         if server is not None:
             server.close()
-    counts = ", ".join(f"{summary['statuses'].get(s, 0)} {s}" for s in STATUSES if summary["statuses"].get(s))
     print(f"{summary['frames']} frames ({summary['dropped']} dropped in the recording): {summary['rate']:,.0f} frames/s in the pipeline, "
-          f"{summary['wall_rate']:,.0f} with reading and writing the files; "
-          f"median {summary['valid_echoes']:.0f} valid echoes of {len(brace)} per frame, median rms {summary['rms_median']:.3f} mm; {counts}")
-    if args.max_uncertainty is not None:
-        print(f"pose uncertainty: median {summary['uncertainty_median']:.3f} mm; {summary['uncertain']} poses above {args.max_uncertainty:g} mm")
-    print(f"wrote {csv_path} and {seq_path}")
+          f"{summary['wall_rate']:,.0f} with reading and writing the files")
+    groups = np.array(brace.groups)
+    for name, s in (summary["bones"].items() if "bones" in summary else [(None, summary)]):
+        counts = ", ".join(f"{s['statuses'].get(k, 0)} {k}" for k in STATUSES if s["statuses"].get(k))
+        n = len(brace) if name is None else int((groups == name).sum())
+        print(f"{'' if name is None else name + ': '}median {s['valid_echoes']:.0f} valid echoes of {n} per frame, "
+              f"median rms {s['rms_median']:.3f} mm; {counts}")
+        if args.max_uncertainty is not None:
+            print(f"{'' if name is None else name + ': '}pose uncertainty: median {s['uncertainty_median']:.3f} mm; "
+                  f"{s['uncertain']} poses above {args.max_uncertainty:g} mm")
+    written = ", ".join(summary["csv"].values()) if "csv" in summary else str(csv_path)
+    print(f"wrote {written} and {seq_path}")
     return 0
