@@ -442,16 +442,25 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg
                 unsafe { unit_runs_u8_avx2(offsets, bytes, &mut scratch.starts, &mut scratch.sums8) }
             };
             let starts = &scratch.starts[..runs + 1];
+            let sums8 = &scratch.sums8[..pixels.len() + 1];
+            let (data, sum, acc) = (&mut *slab.data, &mut *slab.sum, &mut *slab.acc);
+            debug_assert!(offsets.iter().all(|&o| (o as usize) < acc.len() && (o as usize) < data.len() && (MODE == LATEST || (o as usize) < sum.len())));
             for j in 0..runs {
-                let (p, q) = (starts[j] as usize, starts[j + 1] as usize);
-                let v = offsets[p] as usize;
-                if MODE == LATEST {
-                    slab.data[v] = pixels[q - 1];
-                } else {
-                    // an exact integer below 2^24, so the same f32 as through i64 and f64
-                    slab.sum[v] += (scratch.sums8[q] - scratch.sums8[p]) as f32;
+                // SAFETY: the starts increase from 0 to the segment's length (`run_starts_fast`,
+                // `unit_runs_u8_*`), so p < q <= len indexes the offsets, the pixels and the
+                // prefix sums (len + 1 of them); every offset lies in the slab (the caller's
+                // `exact_span` keeps every pixel inside it; checked above in debug builds)
+                unsafe {
+                    let (p, q) = (*starts.get_unchecked(j) as usize, *starts.get_unchecked(j + 1) as usize);
+                    let v = *offsets.get_unchecked(p) as usize;
+                    if MODE == LATEST {
+                        *data.get_unchecked_mut(v) = *pixels.get_unchecked(q - 1);
+                    } else {
+                        // an exact integer below 2^24, so the same f32 as through i64 and f64
+                        *sum.get_unchecked_mut(v) += (*sums8.get_unchecked(q) - *sums8.get_unchecked(p)) as f32;
+                    }
+                    *acc.get_unchecked_mut(v) += (q - p) as f32;
                 }
-                slab.acc[v] += (q - p) as f32;
             }
             return;
         }
