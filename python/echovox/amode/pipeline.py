@@ -60,21 +60,65 @@ def echo_points(origins: np.ndarray, directions: np.ndarray, echoes: Echoes, cap
     return pts, w
 
 
+def _stack_states(states: list[TrackState], t: np.ndarray) -> TrackStates:
+    """Frame-by-frame states as one TrackStates."""
+    from ..registration.bone_tracker import STATUSES
+
+    def col(name, dtype=float):
+        return np.array([getattr(s, name) for s in states], dtype)
+
+    n = len(states)
+    extra = {}
+    if n and states[0].uncertainty is not None or any(s.uncertainty is not None for s in states):
+        extra = dict(uncertainty=np.array([np.nan if s.uncertainty is None else s.uncertainty.uncertainty for s in states]),
+                     covariance=np.array([np.full((6, 6), np.nan) if s.uncertainty is None else s.uncertainty.covariance for s in states]),
+                     uncertain=col("uncertain", bool))
+    return TrackStates(transform=np.array([s.transform for s in states]).reshape(n, 4, 4), status=np.array([STATUSES.index(s.status) for s in states]),
+                       timestamp=t.copy(), rms=col("rms"), iterations=col("iterations", np.int64), kept_previous=col("kept_previous", bool),
+                       speed=col("speed"), inliers=col("inliers", np.int64), converged=col("converged", bool),
+                       anatomy_to_points=None if not n or states[0].anatomy_to_points is None else np.array([s.anatomy_to_points for s in states]),
+                       **extra)
+
+
 class Pipeline:
     """Turns A-mode RF frames into bone poses: ``detector`` finds each transducer's echo, the
     ``brace`` turns the valid ones into brace-frame points, and ``tracker`` (a
     :class:`echovox.BoneTracker` started at the bone's BraceToBone pose) registers them to the
     bone model. Transducers without a valid echo are left out of the frame (weight 0). With
     ``weighted=True`` each point is weighted by its echo's confidence (capped at
-    ``max_weight`` times the threshold), so that weak echoes count less."""
+    ``max_weight`` times the threshold), so that weak echoes count less.
 
-    def __init__(self, brace: Brace, detector: EchoDetector, tracker: BoneTracker, weighted: bool = False, max_weight: float = 3.0):
+    With ``gate`` (mm) an echo also has to agree with the registered bone model: each beam is
+    cast on the model at the tracker's last accepted pose, and an echo counts only if its beam
+    meets the model and its depth lies within ``gate`` of where it does (a beam that misses the
+    bone, or a line that has lost its bone echo and reports a tissue interface instead, is
+    dropped). Frames are then tracked one at a time (:meth:`process_many` as :meth:`process`)."""
+
+    def __init__(self, brace: Brace, detector: EchoDetector, tracker: BoneTracker, weighted: bool = False, max_weight: float = 3.0,
+                 gate: float | None = None):
         check_brace_and_detector(brace, detector)
         if not isinstance(tracker, BoneTracker):
             raise TypeError(f"tracker must be an echovox.BoneTracker, got {type(tracker).__name__}")
+        if gate is not None and not (np.isfinite(gate) and gate > 0):
+            raise ValueError(f"gate must be > 0 mm, got {gate!r}")
         self.brace, self.detector, self.tracker = brace, detector, tracker
         self.weighted, self.max_weight = bool(weighted), float(max_weight)
+        self.gate = None if gate is None else float(gate)
         self._origins, self._directions = brace.origins, brace.directions
+
+    def predicted_depths(self) -> np.ndarray:
+        """(n,) where each beam meets the bone model at the tracker's last accepted pose (mm
+        from the face; NaN where it misses)."""
+        m = self.tracker.pose
+        o = self._origins @ m[:3, :3].T + m[:3, 3]
+        u = self._directions @ m[:3, :3].T
+        h = self.tracker.model.raycast(o, u, cull_back_faces=True)
+        return np.where(h.found, h.distance, np.nan)
+
+    def _gated(self, e: Echoes) -> Echoes:
+        predicted = self.predicted_depths()
+        agree = np.isfinite(predicted) & (np.abs(e.depth - predicted) <= self.gate)
+        return Echoes(e.depth, e.confidence, e.sharpness, e.valid & agree)
 
     def _points(self, echoes: Echoes) -> tuple[np.ndarray, np.ndarray]:
         return echo_points(self._origins, self._directions, echoes, self.max_weight * max(self.detector.threshold, 1e-12) if self.weighted else None)
@@ -90,6 +134,8 @@ class Pipeline:
         e = self.detector.detect(frame)
         if len(e) != len(self.brace):
             raise ValueError(f"the frame holds {len(e)} lines for a brace of {len(self.brace)} transducers")
+        if self.gate is not None:
+            e = self._gated(e)
         pts, w = self._points(e)
         return self.tracker.update(pts, w, timestamp)
 
@@ -98,5 +144,18 @@ class Pipeline:
         e = self.detector.detect_many(frames)
         if e.depth.shape[1] != len(self.brace):
             raise ValueError(f"the frames hold {e.depth.shape[1]} lines for a brace of {len(self.brace)} transducers")
-        pts, w = self._points(e)
-        return PipelineResult(self.tracker.update_many(pts, timestamps, w), e, pts)
+        if self.gate is None:
+            pts, w = self._points(e)
+            return PipelineResult(self.tracker.update_many(pts, timestamps, w), e, pts)
+        t = np.asarray(timestamps, float)
+        if t.shape != (len(e.depth),):
+            raise ValueError(f"timestamps must hold one time per frame ({len(e.depth)}), got shape {t.shape}")
+        gated, states, points = [], [], []
+        for k in range(len(t)):
+            g = self._gated(Echoes(e.depth[k], e.confidence[k], e.sharpness[k], e.valid[k]))
+            pts, w = self._points(g)
+            states.append(self.tracker.update(pts, w, float(t[k])))
+            gated.append(g.valid)
+            points.append(pts)
+        return PipelineResult(_stack_states(states, t), Echoes(e.depth, e.confidence, e.sharpness, np.array(gated).reshape(e.valid.shape)),
+                              np.array(points).reshape(len(t), len(self.brace), 3))

@@ -1,0 +1,70 @@
+"""Echo validity from the registered bone model (``Pipeline(gate=)``): beams that miss the bone
+and lines that lose their bone echo mid-recording are dropped, the bone echoes kept."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import echovox as ev
+from echovox import transforms as tf
+from echovox.demo.amode import swing
+from echovox.demo.samples import sample_bone
+
+
+def recording(frames=60, loss=25):
+    """simulate_rf's swinging sample bone, 26 beams on it plus 2 turned away from it (never
+    bone), and 3 lines whose bone echo is gone from frame ``loss`` on (tissue RF: the bone moved
+    300 mm away for them)."""
+    model = ev.SurfaceModel(*sample_bone())
+    brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
+    away_beams = [replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0])) for t in brace.transducers[:2]]
+    brace = ev.amode.Brace(brace.transducers + away_beams, "brace", brace.frequency)
+    _, poses = swing(rest, frames)
+    lost = [5, 12, 19]
+    rf, truth = [], []
+    for i, p in enumerate(poses):
+        s = ev.amode.simulate_rf(brace, model, p, seed=i)
+        f, d = s.frame.copy(), s.depth.copy()
+        if i >= loss:
+            f[lost] = ev.amode.simulate_rf(brace, model, tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p, seed=10_000 + i).frame[lost]
+            d[lost] = np.nan
+        rf.append(f)
+        truth.append(d)
+    return model, brace, rest, poses, np.stack(rf), np.array(truth), lost
+
+
+def test_the_model_gate_drops_lines_without_bone_and_keeps_the_bone_echoes():
+    model, brace, rest, poses, rf, truth, lost = recording()
+    has = np.isfinite(truth)
+    assert np.isnan(truth[:, 26:]).all() and np.isnan(truth[25:, lost]).all()
+    t = np.arange(len(rf)) / 100.0
+    out = {}
+    for gate in (None, 2.0):
+        det = ev.amode.EchoDetector(50e6, windows=brace.windows)
+        det.calibrate_offset(rf[:10], truth[:10])
+        det.reset_statistics()
+        pipe = ev.amode.Pipeline(brace, det, ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0), gate=gate)
+        out[gate] = pipe.process_many(rf, t)
+    gated, plain = out[2.0], out[None]
+    v = gated.echoes.valid
+    assert not v[:, 26:].any() and not v[30:, lost].any()  # never bone, and lost for 5 frames or more: all invalid
+    bone = lambda r: r.echoes.valid & has & (np.abs(r.echoes.depth - truth) < 1.0)  # noqa: E731
+    assert bone(gated).sum() >= 0.99 * bone(plain).sum()
+    assert gated.states.statuses.count("tracked") == len(rf)
+    err = np.linalg.norm(tf.invert(gated.states.transform)[:, :3, 3] - poses[:, :3, 3], axis=1)
+    assert np.median(err) < 0.2
+    # frame by frame gives the same
+    det = ev.amode.EchoDetector(50e6, windows=brace.windows, offset=pipe.detector.offset)
+    one = ev.amode.Pipeline(brace, det, ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0), gate=2.0)
+    states = [one.process(rf[k], t[k]) for k in range(len(rf))]
+    assert np.allclose(np.array([s.transform for s in states]), gated.states.transform)
+
+
+def test_a_bad_gate_is_refused():
+    model = ev.SurfaceModel(*sample_bone())
+    brace, rest = ev.amode.brace_on_bone(model, n=12)
+    with pytest.raises(ValueError, match="gate must be > 0"):
+        ev.amode.Pipeline(brace, ev.amode.EchoDetector(50e6, windows=brace.windows), ev.BoneTracker(model, tf.invert(rest)), gate=0.0)
