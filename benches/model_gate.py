@@ -1,0 +1,48 @@
+"""Echo validity with and without the model gate (``Pipeline(gate=)``) on tests/test_model_gate.py's
+recording: never-bone and contact-loss lines beside the bone echoes.
+
+    python benches/model_gate.py [--frames 120] [--loss 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import echovox as ev  # noqa: E402
+from echovox import transforms as tf  # noqa: E402
+from test_model_gate import recording  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--loss", type=int, default=40)
+    args = ap.parse_args()
+    model, brace, rest, poses, rf, truth, lost = recording(args.frames, args.loss)
+    has = np.isfinite(truth)
+    t = np.arange(len(rf)) / 100.0
+    after = np.arange(len(rf))[:, None] >= 20
+    print("| gate | no-bone frames invalid | never-bone lines valid | lost lines valid (5 frames after the loss on) | bone echoes valid | tracked |"
+          " pose error median / max (mm) |")
+    print("|---|---|---|---|---|---|---|")
+    for gate in (None, 1.0, 2.0):
+        det = ev.amode.EchoDetector(50e6, windows=brace.windows)
+        det.calibrate_offset(rf[:10], truth[:10])
+        det.reset_statistics()
+        res = ev.amode.Pipeline(brace, det, ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0), gate=gate).process_many(rf, t)
+        v = res.echoes.valid
+        invalid = 1 - (v & ~has & after).sum() / (~has & after).sum()
+        bone = (v & has & (np.abs(res.echoes.depth - truth) < 1.0)).sum() / has.sum()
+        err = np.linalg.norm(tf.invert(res.states.transform)[:, :3, 3] - poses[:, :3, 3], axis=1)
+        print(f"| {'none' if gate is None else f'{gate:g} mm'} | {invalid:.1%} | {v[20:, 26:].mean():.1%} | {v[args.loss + 5:, lost].mean():.1%} | {bone:.1%} | "
+              f"{res.states.statuses.count('tracked')} / {len(rf)} | {np.median(err):.3f} / {err.max():.3f} |")
+
+
+if __name__ == "__main__":
+    main()
