@@ -376,17 +376,27 @@ def test_live_interrupted_closes_recordings_and_writes_the_volume(tmp_path, trac
     check_folder(tmp_path, {})
 
 
-def test_amode_track_interrupted(tmp_path):
+@pytest.mark.parametrize("mode", ["one bone", "self-calibrate", "bones"])
+def test_amode_track_interrupted(tmp_path, mode):
+    """Interrupted while tracking, while self-calibrating (its first pass) and while tracking
+    two bones: a prompt stop, exit 130, nothing left behind."""
     import shlex
 
     from echovox.demo.amode import run_amode_demo
 
     r = run_amode_demo(tmp_path, frames=300, quiet=True)
-    words = shlex.split(r["command"])
+    words = shlex.split(r["command"])[1:]
+    stage = "progress amode-track"
+    if mode == "self-calibrate":
+        words.append("--self-calibrate")
+        stage = "progress amode-track self-calibration"
+    elif mode == "bones":
+        mesh = words[words.index("--mesh") + 1]
+        words = [w for w in words if w not in ("--mesh", mesh)] + ["--bone", f"1={mesh}", "--bone", f"2={mesh}"]
     before = snapshot(tmp_path)
     out = tmp_path / "track-out"
-    run = Run(words[1:] + ["--output-dir", str(out)], tmp_path)
-    run.wait_for("progress amode-track")
+    run = Run(words + ["--output-dir", str(out)], tmp_path)
+    run.wait_for(stage)
     status, _, err, seconds, running = run.stop(signal.SIGINT)
     check_stopped(status, err, seconds, running, command="amode-track")
     check_folder(tmp_path, before)

@@ -60,8 +60,9 @@ def echo_points(origins: np.ndarray, directions: np.ndarray, echoes: Echoes, cap
     return pts, w
 
 
-def _stack_states(states: list[TrackState], t: np.ndarray) -> TrackStates:
-    """Frame-by-frame states as one TrackStates."""
+def _stack_states(states: list[TrackState], t: np.ndarray, uncertainty: bool) -> TrackStates:
+    """Frame-by-frame states as one TrackStates (with the uncertainty columns when the tracker
+    gives them)."""
     from ..registration.bone_tracker import STATUSES
 
     def col(name, dtype=float):
@@ -69,7 +70,7 @@ def _stack_states(states: list[TrackState], t: np.ndarray) -> TrackStates:
 
     n = len(states)
     extra = {}
-    if n and states[0].uncertainty is not None or any(s.uncertainty is not None for s in states):
+    if uncertainty:
         extra = dict(uncertainty=np.array([np.nan if s.uncertainty is None else s.uncertainty.uncertainty for s in states]),
                      covariance=np.array([np.full((6, 6), np.nan) if s.uncertainty is None else s.uncertainty.covariance for s in states]),
                      uncertain=col("uncertain", bool))
@@ -157,5 +158,5 @@ class Pipeline:
             states.append(self.tracker.update(pts, w, float(t[k])))
             gated.append(g.valid)
             points.append(pts)
-        return PipelineResult(_stack_states(states, t), Echoes(e.depth, e.confidence, e.sharpness, np.array(gated).reshape(e.valid.shape)),
+        return PipelineResult(_stack_states(states, t, self.tracker.uncertainty), Echoes(e.depth, e.confidence, e.sharpness, np.array(gated).reshape(e.valid.shape)),
                               np.array(points).reshape(len(t), len(self.brace), 3))

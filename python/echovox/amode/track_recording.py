@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import sys
 
 from typing import Callable, Mapping
@@ -32,6 +33,18 @@ if TYPE_CHECKING:  # names used in annotations only
     from ..registration.surface import SurfaceModel
 
 __all__ = ["track_recording", "read_brace"]
+
+
+def batches(items, size: int):
+    """Lists of ``size`` consecutive items (the last one shorter)."""
+    batch = []
+    for item in items:
+        batch.append(item)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
 
 
 def read_brace(path: PathLike, geometry: PathLike | Brace | None = None) -> Brace:
@@ -147,13 +160,7 @@ def track_recording(recording: PathLike, brace: Brace, model: "SurfaceModel | Ma
         mark("progress amode-track")
 
     try:
-        batch = [first]
-        for item in stream:
-            batch.append(item)
-            if len(batch) == chunk:
-                run(batch)
-                batch = []
-        if batch:
+        for batch in batches(itertools.chain([first], stream), chunk):
             run(batch)
     except BaseException:
         for f in csv_files.values():

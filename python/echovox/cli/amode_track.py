@@ -160,10 +160,18 @@ def _self_calibrate(args, out, recording, brace, model, init, det, read):
     if len(set(brace.groups)) < 2:
         raise CliError("--self-calibrate places the brace's holders relative to each other: the brace needs at least two groups "
                        f"(its transducers are all in {brace.groups[0]!r})")
+    from tqdm import tqdm
+
+    from .._stages import mark
+    from ..amode.track_recording import batches
+
     depths = []
-    for chunk in _chunks(amode.iter_recording(recording, **read), 256):
-        e = det.detect_many(np.stack([c[0] for c in chunk]))
-        depths.append(np.where(e.valid, e.depth, np.nan))
+    with tqdm(desc="self-calibration: echoes", unit="frame", disable=args.quiet) as bar:
+        for chunk in batches(amode.iter_recording(recording, **read), 256):
+            e = det.detect_many(np.stack([c[0] for c in chunk]))
+            depths.append(np.where(e.valid, e.depth, np.nan))
+            bar.update(len(chunk))
+            mark("progress amode-track self-calibration")
     det.reset_statistics()
     if not depths:
         raise CliError(f"{recording}: no frames")
@@ -173,17 +181,6 @@ def _self_calibrate(args, out, recording, brace, model, init, det, read):
     print(f"self-calibration: {len(set(brace.groups)) - 1} holders refined against {result.reference!r} in {result.iterations} steps; "
           f"residual rms {result.rms_before:.3f} -> {result.rms:.3f} mm; wrote {out / 'brace_refined.json'}", flush=True)
     return result.brace, tf.invert(result.points_to_model[0])
-
-
-def _chunks(items, size: int):
-    batch = []
-    for item in items:
-        batch.append(item)
-        if len(batch) == size:
-            yield batch
-            batch = []
-    if batch:
-        yield batch
 
 
 def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
