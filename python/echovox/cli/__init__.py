@@ -57,13 +57,15 @@ def main(argv: "list[str] | None" = None) -> int:
         status = _main(argv)
         return status
     finally:
+        # first of all: a signal from here on ends the process quietly (one that came while this
+        # block imported what it needs raised KeyboardInterrupt with a traceback)
+        quiet_interrupts_while_exiting()
         from .. import interrupt
 
         interrupt._command_line[0] = False  # in-process callers (tests, notebooks) are a library again
         interrupt._pending.clear()
         if sys.unraisablehook is interrupt._unraisable:
             sys.unraisablehook = sys.__unraisablehook__
-        quiet_interrupts_while_exiting()
         if status in (130, 143):  # interrupted: nothing is left to do but end
             exit_at_once(status)
 
