@@ -303,14 +303,86 @@ def test_every_hand_eye_method_is_exact_without_noise_and_matches_opencv_with_it
 def test_hand_eye_is_at_least_as_accurate_as_the_best_of_opencvs_methods():
     """OpenCV's own synthetic protocol, 60 trials of 10 noisy poses, the same data for all."""
     pytest.importorskip("cv2")
-    result = load_bench("hand_eye").compare(60)
-    ours = result["echovox park_martin + refinement"]
+    bench = load_bench("hand_eye")
+    result = bench.compare(60)
+    ours = result[bench.DEFAULT]
     theirs = {k: v for k, v in result.items() if k.startswith("OpenCV")}
     assert ours["rot"] <= min(v["rot"] for v in theirs.values())
     assert ours["trans"] <= min(v["trans"] for v in theirs.values())
     # the closed form alone is OpenCV's Park-Martin
     closed = result["echovox park_martin, closed form"]
     assert abs(closed["rot"] - result["OpenCV PARK"]["rot"]) < 1e-6 and abs(closed["trans"] - result["OpenCV PARK"]["trans"]) < 1e-6
+
+
+CLOSED_FORMS = tuple(f"echovox {m}, closed form" for m in ("park_martin", "tsai", "horaud", "andreff", "daniilidis"))
+
+
+@pytest.mark.parametrize("protocol", [1, 2, 3, 4])
+def test_hand_eye_default_is_never_behind_the_best_closed_form_wherever_the_noise_enters(protocol):
+    """The millimetre rig of benches/hand_eye.py, 60 trials of 12 stations: noise at the camera,
+    at the tracker, at both, and the camera's poses from solvePnP on noisy corners; the default
+    (the maximum-likelihood refinement with the noise estimated from the residuals) at least as
+    accurate as every closed form in rotation and in translation (medians), and its predicted
+    error within 30% of the observed RMS error."""
+    pytest.importorskip("cv2")
+    bench = load_bench("hand_eye")
+    name = list(bench.PROTOCOLS)[protocol]
+    result = bench.compare(60, seed=protocol, protocol=name, names=CLOSED_FORMS + ("echovox maximum likelihood",))
+    ours = result[bench.DEFAULT]
+    closed = [result[k] for k in CLOSED_FORMS]
+    assert ours["rot"] <= min(v["rot"] for v in closed), (name, ours, closed)
+    assert ours["trans"] <= min(v["trans"] for v in closed), (name, ours, closed)
+    for row in (v for v in result.values() if "predicted_rot" in v):
+        assert 0.7 < row["predicted_rot"] / row["observed_rot"] < 1.3, row
+        assert 0.7 < row["predicted_trans"] / row["observed_trans"] < 1.3, row
+
+
+def test_hand_eye_refinement_with_the_noise_given_and_its_checks():
+    bench = load_bench("hand_eye")
+    rng = np.random.default_rng(21)
+    x, g, c = bench.simulate_rig(rng, (0.1, 0.3), (0.05, 0.25))
+    r = ev.calibration.hand_eye_from_poses(g, c, camera_noise=(0.1, 0.3), tracker_noise=(0.05, 0.25))
+    assert r.covariance.shape == (6, 6) and np.allclose(r.covariance, r.covariance.T) and np.linalg.eigvalsh(r.covariance).min() > 0
+    assert r.noise["camera"] is not None and r.target.shape == (4, 4) and "predicted error" in r.table()
+    u = r.uncertainty
+    assert 0.02 < u["rotation_deg"] < 0.5 and 0.1 < u["translation"] < 5.0
+    # the target's fitted pose is the truth's: target2base = G X C for every station
+    rot, trans = bench.errors(g[0] @ x @ c[0], r.target)
+    assert np.degrees(rot) < 1.0 and trans < 10.0
+    # a full covariance gives the same as the per-axis form
+    full = np.diag([np.radians(0.1) ** 2] * 3 + [0.3 ** 2] * 3)
+    same = ev.calibration.hand_eye_from_poses(g, c, camera_noise=full, tracker_noise=(0.05, 0.25))
+    assert np.allclose(same.transform, r.transform, atol=1e-9)
+    # estimated noise is reported by component, and closed forms carry no covariance
+    est = ev.calibration.hand_eye_from_poses(g, c)
+    assert any("translation" in k for k in est.noise) and all(v >= 0 for v in est.noise.values())
+    closed = ev.calibration.hand_eye_from_poses(g, c, refine=False)
+    assert closed.covariance is None and closed.uncertainty is None and "predicted" not in closed.table()
+    for bad, match in (((0.1,), "rotation sd"), ((-0.1, 0.3), "rotation sd"), ((0.0, 0.0), "not both 0"),
+                       (np.ones((3, 3)), r"\(6, 6\)"), (-np.eye(6), "positive semi-definite"), ((np.nan, 1.0), "finite")):
+        with pytest.raises(ValueError, match=match):
+            ev.calibration.hand_eye_from_poses(g, c, camera_noise=bad)
+    with pytest.raises(ValueError, match="tracker_noise"):
+        ev.calibration.hand_eye_from_poses(g, c, tracker_noise=np.eye(6) * [1, 1, 1, 1, 1, -1])
+
+
+def test_hand_eye_refinement_eye_to_hand_with_noise():
+    """The camera fixed in the world and the target on the gripper, noise at both: the refined
+    result beats the closed form's median errors over 20 trials."""
+    bench = load_bench("hand_eye")
+    rng = np.random.default_rng(8)
+    rows = {"refined": [], "closed": []}
+    for _ in range(20):
+        cam_to_base = bench.random_pose(rng, (10, 50), (200, 600))
+        target_to_gripper = bench.random_pose(rng, (10, 50), (20, 60))
+        g = np.stack([bench.random_pose(rng, (5, 45), (50, 150)) for _ in range(12)])
+        c = np.stack([tf.invert(cam_to_base) @ gi @ target_to_gripper for gi in g])
+        g = np.stack([gi @ tf.from_rotvec(rng.normal(0, np.radians(0.05), 3), rng.normal(0, 0.25, 3)) for gi in g])
+        c = np.stack([ci @ tf.from_rotvec(rng.normal(0, np.radians(0.1), 3), rng.normal(0, 0.3, 3)) for ci in c])
+        for key, refine in (("refined", True), ("closed", False)):
+            rows[key].append(bench.errors(cam_to_base, ev.calibration.hand_eye_from_poses(g, c, setup="eye_to_hand", refine=refine).transform))
+    refined, closed = np.median(rows["refined"], axis=0), np.median(rows["closed"], axis=0)
+    assert refined[0] < closed[0] and refined[1] < closed[1], (refined, closed)
 
 
 def test_hand_eye_refuses_parallel_rotation_axes_and_bad_input():

@@ -94,6 +94,27 @@ def test_hand_eye_from_pose_files_and_from_a_sequence(tmp_path, capsys):
     report = json.loads((tmp_path / "he2.json").read_text())
     assert status == 0 and 3 not in report["inputs"]["frames"] and np.allclose(report["result"]["transform"], x, atol=1e-5)
     assert report["left_out"]["invalid_pose"] == [3] and "1 frames with an invalid pose left out" in out
+    # noisy poses: the refinement's predicted error and the noise it weighed by, estimated or given
+    x, g, c = bench.simulate_rig(np.random.default_rng(7), (0.1, 0.3), (0.05, 0.25))
+    np.savetxt(tmp_path / "gripper.txt", g.reshape(-1, 16))
+    np.savetxt(tmp_path / "target.txt", c.reshape(-1, 16))
+    files = ["calibrate", "hand-eye", "--marker-poses", tmp_path / "gripper.txt", "--target-poses", tmp_path / "target.txt"]
+    status, out = run(files + ["--report", tmp_path / "he3.json"], capsys)
+    report = json.loads((tmp_path / "he3.json").read_text())["result"]
+    assert status == 0 and "maximum-likelihood refinement" in out and "predicted error (RMS)" in out
+    assert np.array(report["covariance"]).shape == (6, 6) and report["predicted_error"]["translation"] > 0
+    assert any("translation" in k for k in report["noise"])
+    status, out = run(files + ["--camera-noise", "0.1", "0.3", "--tracker-noise", "0.05", "0.25", "--report", tmp_path / "he4.json"],
+                      capsys)
+    given = json.loads((tmp_path / "he4.json").read_text())["result"]
+    assert status == 0 and np.allclose(np.array(given["noise"]["camera"]).diagonal()[3:], 0.09)
+    assert bench.errors(x, np.array(given["transform"]))[1] < 5.0
+    status = main([str(a) for a in files + ["--camera-noise", "-1", "0.3"]])
+    err = capsys.readouterr().err
+    assert status == 2 and "camera_noise" in err and "Traceback" not in err
+    status = main([str(a) for a in files + ["--no-refine", "--tracker-noise", "0.1", "0.3"]])
+    err = capsys.readouterr().err
+    assert status == 2 and "--no-refine" in err
 
 
 def test_extrinsics_from_png_files(tmp_path, capsys):

@@ -16,6 +16,7 @@ from .._repr import summarised
 from ._poses import tracker_poses
 from ..verdict import FAILED, WEAK, Verdict, grade, judge
 from .hand_eye_methods import SOLVERS
+from .hand_eye_ml import noise_covariance, refine_from_poses
 
 __all__ = ["HandEyeResult", "hand_eye", "hand_eye_from_poses"]
 
@@ -39,8 +40,12 @@ class HandEyeResult:
     cam2gripper, CameraToMarker); ``rotation_residuals`` (K,) the angle (deg) of each pair's
     A_i X (X B_i)^-1 and ``translation_residuals`` (K,) the length of its translation (units of
     the input); ``pairs`` (K, 2) the absolute poses each pair came from (from poses) or None;
-    ``method`` the closed form it started from and ``refined`` whether the joint refinement
-    followed."""
+    ``method`` the closed form it started from and ``refined`` whether the refinement followed.
+    From :func:`hand_eye_from_poses` refined (its maximum-likelihood refinement): ``covariance``
+    (6, 6) X's predicted covariance (a right perturbation ``X exp(d)``: rotation vector in rad,
+    then translation, units of the input), ``target`` the calibration target's fitted pose
+    (eye in hand TargetToTracker, eye to hand TargetToMarker) and ``noise`` the noise the
+    weights came from (estimated or given); otherwise None."""
 
     transform: np.ndarray
     rotation_residuals: np.ndarray
@@ -50,6 +55,19 @@ class HandEyeResult:
     refined: bool = True
     #: ok / weak / failed with its reasons (axes too close to parallel, motions too small)
     verdict: Verdict | None = field(default=None, kw_only=True)
+    covariance: np.ndarray | None = field(default=None, kw_only=True)
+    target: np.ndarray | None = field(default=None, kw_only=True)
+    noise: dict | None = field(default=None, kw_only=True)
+
+    @property
+    def uncertainty(self) -> dict | None:
+        """X's predicted error: ``rotation_deg`` and ``translation`` (units of the input), the
+        root mean square of the angle and of the length of its error (the square roots of the
+        traces of the covariance's blocks); None without a covariance."""
+        if self.covariance is None:
+            return None
+        return {"rotation_deg": float(np.degrees(np.sqrt(np.trace(self.covariance[:3, :3])))),
+                "translation": float(np.sqrt(np.trace(self.covariance[3:, 3:])))}
 
     @property
     def parameters(self) -> dict:
@@ -65,6 +83,9 @@ class HandEyeResult:
         lines = [f"{'parameter':<10}{'value':>14}"] + [f"{k:<10}{v:>14.6f}" for k, v in p.items()]
         lines.append(f"rotation residual (deg): mean {self.rotation_residuals.mean():.6f}, max {self.rotation_residuals.max():.6f}")
         lines.append(f"translation residual: mean {self.translation_residuals.mean():.6f}, max {self.translation_residuals.max():.6f}")
+        if self.covariance is not None:
+            u = self.uncertainty
+            lines.append(f"predicted error (RMS): rotation {u['rotation_deg']:.6f} deg, translation {u['translation']:.6f}")
         return "\n".join(lines)
 
 
@@ -77,7 +98,10 @@ def hand_eye(a: ArrayLike, b: ArrayLike, method: str = "park_martin", refine: bo
     ``"daniilidis"`` (Daniilidis 1999, dual quaternions); all but Daniilidis's take the
     translation from (R_A - I) t_X = R_X t_B - t_A by least squares. With ``refine`` a joint
     nonlinear least squares of rotation and translation over all pairs follows (the same from
-    every start; rotation residuals weighted by the motions' translation scale; in the engine). ValueError when the
+    every start; rotation residuals weighted by the motions' translation scale; in the engine).
+    Relative motions alone do not say where the noise entered, so this refinement can lose to
+    the best closed form; with the absolute poses, :func:`hand_eye_from_poses` refines by
+    maximum likelihood and does not (benches/hand_eye.py). ValueError when the
     motions rotate about (nearly) parallel axes, which leaves X undetermined, naming the
     pairs."""
     return _hand_eye(a, b, method, refine, None)
@@ -143,14 +167,24 @@ def _verdict(alpha: np.ndarray, rotation_residuals: np.ndarray) -> Verdict:
 
 
 def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLike, method: str = "park_martin", refine: bool = True,
-                        setup: str = "eye_in_hand") -> HandEyeResult:
+                        setup: str = "eye_in_hand", camera_noise: ArrayLike | None = None,
+                        tracker_noise: ArrayLike | None = None) -> HandEyeResult:
     """Hand-eye calibration from absolute poses as OpenCV's ``calibrateHandEye`` takes them:
     ``marker_to_tracker`` (N, 4, 4) its gripper2base, ``target_to_camera`` (N, 4, 4) its
     target2cam (a calibration target fixed in the tracker's world, seen by the camera). The
-    result's ``transform`` is OpenCV's cam2gripper (CameraToMarker). Every pair of poses forms
-    one motion (A = G_j^-1 G_i, B = C_j C_i^-1). ``setup="eye_to_hand"`` (the camera fixed in the
-    world, the target on the gripper) inverts the gripper poses first, as OpenCV's users pass
-    base2gripper, and the result is then cam2base (CameraToTracker)."""
+    result's ``transform`` is OpenCV's cam2gripper (CameraToMarker). ``method`` the closed form
+    (see :func:`hand_eye`; every pair of poses forms one motion, A = G_j^-1 G_i, B = C_j
+    C_i^-1); with ``refine`` the maximum-likelihood refinement follows: X and the target's pose
+    fitted to every station's observed target pose, each station weighted by the covariance of
+    the noise of its two poses. ``camera_noise`` the noise of the camera's target pose (in the
+    target's frame: ``C exp(xi)``) and ``tracker_noise`` of the marker's pose (in the marker's
+    frame), each as (rotation sd in deg, translation sd) per axis or a (6, 6) covariance
+    (rotation vector in rad^2, then translation); when neither is given both are estimated from
+    the residuals (see :mod:`echovox.calibration.hand_eye_ml`), so the weights follow where the
+    noise entered. The refined result carries X's predicted covariance. ``setup="eye_to_hand"``
+    (the camera fixed in the world, the target on the gripper): ``marker_to_tracker`` is still
+    gripper2base (MarkerToTracker; the inversion OpenCV's users make themselves is made here)
+    and the result is cam2base (CameraToTracker)."""
     g = tracker_poses(marker_to_tracker, "marker_to_tracker")
     c = tracker_poses(target_to_camera, "target_to_camera")
     if len(g) != len(c):
@@ -159,19 +193,37 @@ def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLik
         raise ValueError(f"hand-eye calibration needs at least 3 poses, got {len(g)}")
     if setup not in ("eye_in_hand", "eye_to_hand"):
         raise ValueError(f"setup must be 'eye_in_hand' or 'eye_to_hand', got {setup!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    camera = None if camera_noise is None else noise_covariance(camera_noise, "camera_noise")
+    tracker = None if tracker_noise is None else noise_covariance(tracker_noise, "tracker_noise")
     if setup == "eye_to_hand":
         g = tf.invert(g)
     pairs = np.array(list(combinations(range(len(g)), 2)))
+    start = None
     if method == "park_martin":
-        # the whole default path in the engine: pairs, closed form, refinement, residuals
+        # the closed form in the engine: pairs, Park-Martin, residuals
         try:
-            x, rot_res, trans_res, alpha = _core.hand_eye_poses(g, c, bool(refine))
+            x, rot_res, trans_res, alpha = _core.hand_eye_poses(g, c, False)
         except ValueError:
-            x = None  # degenerate motions: the checks below name them
+            pass  # degenerate motions: the checks below name them
         else:
             _check_axes(alpha, pairs)
-            return HandEyeResult(x, rot_res, trans_res, pairs, method, bool(refine), verdict=_verdict(alpha, rot_res))
+            start = HandEyeResult(x, rot_res, trans_res, pairs, method, False, verdict=_verdict(alpha, rot_res))
     i, j = pairs[:, 0], pairs[:, 1]
     a = tf.invert(g[j]) @ g[i]
     b = c[j] @ tf.invert(c[i])
-    return _hand_eye(a, b, method, refine, pairs)
+    if start is None:
+        start = _hand_eye(a, b, method, False, pairs)  # the closed form and its checks
+    if not refine:
+        return start
+    # the marker's own pose (gripper2base) is what the tracker measured, whichever the setup
+    fit = refine_from_poses(tf.invert(g) if setup == "eye_to_hand" else g, c, start.transform, setup == "eye_in_hand",
+                            camera, tracker)
+    ra, ta, rb, tb = (np.ascontiguousarray(v) for v in (a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]))
+    x, rot_res, trans_res = _core.hand_eye_motions(ra, ta, rb, tb, fit.x, False)
+    noise = fit.components if fit.components is not None else {"camera": camera.tolist() if camera is not None else None,
+                                                               "tracker": tracker.tolist() if tracker is not None else None}
+    verdict = _verdict(Rotation.from_matrix(a[:, :3, :3]).as_rotvec(), rot_res)
+    return HandEyeResult(x, rot_res, trans_res, pairs, method, True, verdict=verdict, covariance=fit.covariance[:6, :6],
+                         target=fit.y, noise=noise)

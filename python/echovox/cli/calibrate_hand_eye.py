@@ -27,7 +27,12 @@ def add(procedures) -> None:
     p.add_argument("--target-poses", help="text file of TargetToCamera poses, one a line")
     p.add_argument("--method", choices=("park_martin", "tsai", "horaud", "andreff", "daniilidis"), default="park_martin",
                    help="the closed form to start from (default park_martin)")
-    p.add_argument("--no-refine", action="store_true", help="the closed form only, without the joint refinement")
+    p.add_argument("--no-refine", action="store_true", help="the closed form only, without the maximum-likelihood refinement")
+    p.add_argument("--camera-noise", nargs=2, type=float, metavar=("DEG", "LENGTH"),
+                   help="the noise of the camera's target poses per axis (in the target's frame); with --tracker-noise the "
+                        "refinement's weights (default: both estimated from the residuals)")
+    p.add_argument("--tracker-noise", nargs=2, type=float, metavar=("DEG", "LENGTH"),
+                   help="the noise of the marker's poses per axis (in the marker's frame)")
     p.add_argument("--setup", choices=("eye_in_hand", "eye_to_hand"), default="eye_in_hand", help="where the camera is")
     p.add_argument("--report", help="write a JSON report (inputs, X, six parameters, per-pair residuals)")
 
@@ -66,13 +71,16 @@ def run(args: "argparse.Namespace") -> int:
 
     report = output_file(args.report, "--report", (".json",)) if args.report else None
     g, c, frames, source, invalid = _poses(args)
-    r = hand_eye_from_poses(g, c, method=args.method, refine=not args.no_refine, setup=args.setup)
+    if args.no_refine and (args.camera_noise or args.tracker_noise):
+        raise CliError("--camera-noise and --tracker-noise weight the refinement; leave them out with --no-refine")
+    r = hand_eye_from_poses(g, c, method=args.method, refine=not args.no_refine, setup=args.setup,
+                            camera_noise=args.camera_noise, tracker_noise=args.tracker_noise)
     what = "CameraToMarker (cam2gripper)" if args.setup == "eye_in_hand" else "CameraToTracker (cam2base)"
     if r.verdict.failed and report is not None:
         write_json(report, {"procedure": "hand-eye", "inputs": {"source": source, "poses": len(frames)}, "verdict": r.verdict.as_dict()})
     fail_on_verdict(r.verdict, "the hand-eye calibration")
     print(f"{source}: {len(frames)} poses" + (f" ({len(invalid)} frames with an invalid pose left out)" if invalid else "")
-          + f", {len(r.pairs)} motion pairs; {args.method}" + ("" if args.no_refine else " + joint refinement"))
+          + f", {len(r.pairs)} motion pairs; {args.method}" + ("" if args.no_refine else " + maximum-likelihood refinement"))
     print(f"{what}:")
     print(matrix_text(r.transform))
     print(r.table())
@@ -81,7 +89,10 @@ def run(args: "argparse.Namespace") -> int:
         write_json(report, {"procedure": "hand-eye", "inputs": {"source": source, "poses": len(frames), "frames": frames.tolist(),
                                                                  "method": args.method, "refine": not args.no_refine,
                                                                  "setup": args.setup},
-                            "result": {"transform": r.transform.tolist(), "meaning": what, "parameters": r.parameters},
+                            "result": {"transform": r.transform.tolist(), "meaning": what, "parameters": r.parameters,
+                                       "covariance": None if r.covariance is None else r.covariance.tolist(),
+                                       "predicted_error": r.uncertainty, "noise": r.noise,
+                                       "target": None if r.target is None else r.target.tolist()},
                             "left_out": {"invalid_pose": invalid},
                             "residuals": {"pairs": [[int(frames[i]), int(frames[j])] for i, j in r.pairs],
                                           "rotation_deg": r.rotation_residuals.tolist(),
