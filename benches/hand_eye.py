@@ -65,24 +65,31 @@ def board_points() -> np.ndarray:
     return np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], axis=1)
 
 
-def pnp_pose(rng, target_to_camera, pixel_noise) -> np.ndarray:
-    """The target's pose as solvePnP finds it from the board's corners seen with noise."""
+def camera():
+    from echovox.tracking import Camera
+
+    return Camera(np.array([[FOCAL, 0, CENTRE[0]], [0, FOCAL, CENTRE[1]], [0, 0, 1.0]]), np.zeros(5), (1280, 960))
+
+
+def pnp_pose(rng, target_to_camera, pixel_noise) -> tuple[np.ndarray, np.ndarray]:
+    """The target's pose as solvePnP finds it from the board's corners seen with noise, and
+    those corners (M, 2)."""
     import cv2
 
-    k = np.array([[FOCAL, 0, CENTRE[0]], [0, FOCAL, CENTRE[1]], [0, 0, 1.0]])
     pts = board_points()
     cam = pts @ target_to_camera[:3, :3].T + target_to_camera[:3, 3]
     px = cam[:, :2] / cam[:, 2:] * FOCAL + np.array(CENTRE) + rng.normal(0, pixel_noise, (len(pts), 2))
-    ok, rvec, tvec = cv2.solvePnP(pts, px, k, None, flags=cv2.SOLVEPNP_ITERATIVE)
+    ok, rvec, tvec = cv2.solvePnP(pts, px, camera().matrix, None, flags=cv2.SOLVEPNP_ITERATIVE)
     out = np.eye(4)
     out[:3, :3], out[:3, 3] = cv2.Rodrigues(rvec)[0], tvec.ravel()
-    return out
+    return out, px
 
 
 def simulate_rig(rng, camera=(0.1, 0.3), tracker=(0.0, 0.0), pixel_noise=None, n=12):
     """(true cam2gripper, gripper2base, target2cam) of the millimetre eye-in-hand rig: the noise
     of the camera's estimate (deg, mm per axis, in the target's frame) or, with
-    ``pixel_noise``, solvePnP's from the corners; the tracker's in the marker's frame."""
+    ``pixel_noise``, solvePnP's from the corners (which come fourth, (n, M, 2) pixels); the
+    tracker's in the marker's frame."""
     from echovox import transforms as tf
 
     x = random_pose(rng, (10, 50), (20, 60))
@@ -101,10 +108,9 @@ def simulate_rig(rng, camera=(0.1, 0.3), tracker=(0.0, 0.0), pixel_noise=None, n
 
     g = np.stack([gi @ noise(*tracker) for gi in g])
     if pixel_noise is None:
-        c = np.stack([ci @ noise(*camera) for ci in c])
-    else:
-        c = np.stack([pnp_pose(rng, ci, pixel_noise) for ci in c])
-    return x, g, c
+        return x, g, np.stack([ci @ noise(*camera) for ci in c])
+    seen = [pnp_pose(rng, ci, pixel_noise) for ci in c]
+    return x, g, np.stack([s[0] for s in seen]), np.stack([s[1] for s in seen])
 
 
 PROTOCOLS = {
@@ -129,7 +135,7 @@ def solvers(known=None):
     import cv2
 
     from echovox import transforms as tf
-    from echovox.calibration import hand_eye, hand_eye_from_poses
+    from echovox.calibration import hand_eye, hand_eye_from_corners, hand_eye_from_poses
 
     def opencv(method):
         def solve(g, c):
@@ -148,6 +154,8 @@ def solvers(known=None):
     if known is not None:
         out["echovox maximum likelihood, the noise given"] = lambda g, c: hand_eye_from_poses(
             g, c, camera_noise=known[0], tracker_noise=known[1])
+    out["echovox from the corners (maximum likelihood)"] = lambda g, c, corners: hand_eye_from_corners(g, corners, board_points(),
+                                                                                                     camera())
     out["echovox motion-pair refinement (hand_eye)"] = motion_pairs
     for method in ("park_martin", "tsai", "horaud", "andreff", "daniilidis"):
         out[f"echovox {method}, closed form"] = (lambda m: lambda g, c: hand_eye_from_poses(g, c, method=m, refine=False).transform)(method)
@@ -169,10 +177,12 @@ def compare(trials: int, seed: int = 0, protocol: str | None = None, names=None)
     rows = {name: {"rot": [], "trans": [], "time": []} for name in runs}
     predicted = {}
     for _ in range(trials):
-        x, g, c = make(rng)
+        x, g, c, *corners = make(rng)
         for name, solve in runs.items():  # in turns, the same data
+            if "corners" in name and not corners:
+                continue
             start = time.perf_counter()
-            est = solve(g, c)
+            est = solve(g, c, *corners) if "corners" in name else solve(g, c)
             rows[name]["time"].append(time.perf_counter() - start)
             if not isinstance(est, np.ndarray):  # a result with its predicted covariance
                 predicted.setdefault(name, []).append([np.trace(est.covariance[:3, :3]), np.trace(est.covariance[3:, 3:])])
@@ -180,7 +190,7 @@ def compare(trials: int, seed: int = 0, protocol: str | None = None, names=None)
             r, t = errors(x, est)
             rows[name]["rot"].append(r)
             rows[name]["trans"].append(t)
-    out = {name: {k: statistics.median(v) for k, v in row.items()} for name, row in rows.items()}
+    out = {name: {k: statistics.median(v) for k, v in row.items()} for name, row in rows.items() if row["rot"]}
     for name, values in predicted.items():
         p = np.mean(values, axis=0) ** 0.5
         d = rows[name]

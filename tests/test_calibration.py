@@ -438,3 +438,49 @@ def test_calibrate_pivot_command_on_scikit_surgerys_recording(shared_data, tmp_p
     assert np.allclose(report["result"]["tip_in_marker_mm"], [-14.476, 395.143, -7.558], atol=5e-4)
     assert report["left_out"]["invalid_transform"] == [len(m), len(m) + 1] and report["inputs"]["transform"] == "StylusToTracker"
     assert len(report["residuals_mm"]["per_frame"]) == len(m)
+
+
+def test_hand_eye_from_corners_is_the_most_accurate_on_solvepnps_protocol():
+    """The rig's camera poses from noisy chessboard corners: the adjustment of X, the target and
+    the marker poses to the corners beats the pose refinement and every closed form (medians
+    over 30 trials), its noise estimates near the truth (0.3 px), its predicted error within 30%."""
+    pytest.importorskip("cv2")
+    bench = load_bench("hand_eye")
+    name = list(bench.PROTOCOLS)[4]
+    result = bench.compare(30, seed=40, protocol=name, names=CLOSED_FORMS + ("echovox from the corners",))
+    corners, default = result["echovox from the corners (maximum likelihood)"], result[bench.DEFAULT]
+    for key in ("rot", "trans"):
+        assert corners[key] <= default[key] and corners[key] <= min(result[k][key] for k in CLOSED_FORMS), (key, result)
+        assert 0.7 < corners[f"predicted_{key}"] / corners[f"observed_{key}"] < 1.3, corners
+
+
+def test_hand_eye_from_corners_exact_distorted_partial_and_its_checks():
+    cv2 = pytest.importorskip("cv2")
+    bench = load_bench("hand_eye")
+    rng = np.random.default_rng(12)
+    x, g, c, _ = bench.simulate_rig(rng, (0, 0), (0, 0), pixel_noise=0.0)
+    cam = ev.tracking.Camera(bench.camera().matrix, np.array([-0.2, 0.05, 0.001, -0.001, 0.0]), (1280, 960))
+    board = (9, 6, 25.0)
+    pts = ev.calibration.target_points(board)
+    assert pts.shape == (54, 3) and np.allclose(pts[10], [25.0, 25.0, 0.0])
+    corners = np.stack([cv2.projectPoints(pts, cv2.Rodrigues(ci[:3, :3])[0], ci[:3, 3], cam.matrix, cam.distortion)[0][:, 0]
+                        for ci in c])
+    corners[0, :20] = np.nan  # a station that saw part of the board
+    r = ev.calibration.hand_eye_from_corners(g, corners, board, cam)
+    rot, trans = bench.errors(x, r.transform)
+    assert rot < 1e-6 and trans < 1e-4 and r.noise["reprojection rms (px)"] < 1e-4, (rot, trans, r.noise)
+    assert r.covariance.shape == (6, 6) and r.target.shape == (4, 4) and r.pairs.shape == (66, 2)
+    given = ev.calibration.hand_eye_from_corners(g, corners, pts, cam, pixel_noise=0.3, tracker_noise=(0.05, 0.25))
+    assert bench.errors(x, given.transform)[1] < 1e-4 and not given.noise["pixel sd estimated"]
+    with pytest.raises(ValueError, match="at least 4"):
+        bad = corners.copy()
+        bad[2, 3:] = np.nan
+        ev.calibration.hand_eye_from_corners(g, bad, board, cam)
+    with pytest.raises(ValueError, match=r"shape \(N, 54, 2\)"):
+        ev.calibration.hand_eye_from_corners(g, corners[:, :50], board, cam)
+    with pytest.raises(TypeError, match="Camera"):
+        ev.calibration.hand_eye_from_corners(g, corners, board, cam.matrix)
+    with pytest.raises(ValueError, match="pixel_noise"):
+        ev.calibration.hand_eye_from_corners(g, corners, board, cam, pixel_noise=-1.0)
+    with pytest.raises(ValueError, match="pair up"):
+        ev.calibration.hand_eye_from_corners(g[:-1], corners, board, cam)

@@ -210,9 +210,7 @@ def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLik
         else:
             _check_axes(alpha, pairs)
             start = HandEyeResult(x, rot_res, trans_res, pairs, method, False, verdict=_verdict(alpha, rot_res))
-    i, j = pairs[:, 0], pairs[:, 1]
-    a = tf.invert(g[j]) @ g[i]
-    b = c[j] @ tf.invert(c[i])
+    a, b = _motions(g, c, pairs)
     if start is None:
         start = _hand_eye(a, b, method, False, pairs)  # the closed form and its checks
     if not refine:
@@ -220,10 +218,30 @@ def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLik
     # the marker's own pose (gripper2base) is what the tracker measured, whichever the setup
     fit = refine_from_poses(tf.invert(g) if setup == "eye_to_hand" else g, c, start.transform, setup == "eye_in_hand",
                             camera, tracker)
-    ra, ta, rb, tb = (np.ascontiguousarray(v) for v in (a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]))
-    x, rot_res, trans_res = _core.hand_eye_motions(ra, ta, rb, tb, fit.x, False)
+    x, rot_res, trans_res = _at(a, b, fit.x)
     noise = fit.components if fit.components is not None else {"camera": camera.tolist() if camera is not None else None,
                                                                "tracker": tracker.tolist() if tracker is not None else None}
     verdict = _verdict(Rotation.from_matrix(a[:, :3, :3]).as_rotvec(), rot_res)
     return HandEyeResult(x, rot_res, trans_res, pairs, method, True, verdict=verdict, covariance=fit.covariance[:6, :6],
                          target=fit.y, noise=noise)
+
+
+def _motions(g: np.ndarray, c: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The motions of the pose pairs: A = G_j^-1 G_i, B = C_j C_i^-1."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    return tf.invert(g[j]) @ g[i], c[j] @ tf.invert(c[i])
+
+
+def _at(a: np.ndarray, b: np.ndarray, x: np.ndarray):
+    """(X, rotation residuals, translation residuals) of the motions at X (in the engine)."""
+    ra, ta, rb, tb = (np.ascontiguousarray(v) for v in (a[:, :3, :3], a[:, :3, 3], b[:, :3, :3], b[:, :3, 3]))
+    return _core.hand_eye_motions(ra, ta, rb, tb, x, False)
+
+
+def pair_residuals(marker_to_tracker: np.ndarray, target_to_camera: np.ndarray, pairs: np.ndarray, x: np.ndarray,
+                   setup: str = "eye_in_hand") -> tuple[np.ndarray, np.ndarray]:
+    """Each pose pair's (rotation residual in deg, translation residual) at X, as
+    :class:`HandEyeResult` reports them (the poses checked already)."""
+    g = tf.invert(marker_to_tracker) if setup == "eye_to_hand" else marker_to_tracker
+    _, rot_res, trans_res = _at(*_motions(g, target_to_camera, pairs), x)
+    return rot_res, trans_res

@@ -23,7 +23,6 @@ import numpy as np
 from scipy.optimize import nnls
 from scipy.spatial.transform import Rotation
 
-from .. import transforms as tf
 
 __all__ = ["PoseRefinement", "refine_from_poses", "noise_covariance"]
 
@@ -89,7 +88,20 @@ def _adjoint(m: np.ndarray) -> np.ndarray:
 
 
 def _exp(p: np.ndarray) -> np.ndarray:
-    return tf.from_rotvec(p[..., :3], p[..., 3:])
+    """(..., 4, 4) rigid transforms [R(rotation vector), translation] of (..., 6) parameters
+    (Rodrigues' formula; no checks: internal)."""
+    w = p[..., :3]
+    theta = np.linalg.norm(w, axis=-1)[..., None, None]
+    k = _skew(w)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta ** 2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta ** 2 / 24.0, (1.0 - np.cos(safe)) / safe ** 2)
+    out = np.zeros(p.shape[:-1] + (4, 4))
+    out[..., :3, :3] = np.eye(3) + a * k + b * (k @ k)
+    out[..., :3, 3] = p[..., 3:]
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def _inv(m: np.ndarray) -> np.ndarray:
