@@ -41,7 +41,19 @@ def mass_mesh(images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike
     seed 001's label volume, which grows the surface by up to a voxel), then
     :func:`extract_mesh` at level 0.5 with ``smooth`` Taubin steps, largest piece only.
     ``progress(done)`` is called per frame segmented. No frame seeing the mass gives
-    ValueError."""
+    ValueError.
+
+    What the segmentation assumes: each frame cuts at most one mass, inside ``roi``, of the
+    given ``polarity`` (brighter than its surroundings, or darker), whose mean echo stands out
+    of the ring around it by ``min_contrast`` of the ring's standard deviation, and which is
+    the largest component near the roi's centre after Otsu's threshold (or ``threshold``). A
+    frame that breaks this (no component of ``min_area``, or too little contrast: a frame past
+    the mass, a mass as echoic as the tissue, a bright reflector larger than the mass near the
+    centre) is reported in ``segmentations`` as not found, with its ``contrast`` and
+    ``confidence``, and adds an empty mask: the compounded volume takes it as seeing no mass
+    there, so frames through the mass that fail pull its surface in. Check
+    ``frames_with_mass`` against the sweep and the segmentations' contrast before trusting
+    the mesh."""
     from ..volume import VolumeReconstructor
 
     frames = np.asarray(images)
