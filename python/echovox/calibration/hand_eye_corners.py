@@ -8,6 +8,7 @@ the adjustments unless given), by Helmert's variance components."""
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,13 +17,16 @@ from ._poses import tracker_poses
 from .hand_eye import HandEyeResult, hand_eye_from_poses, pair_residuals
 from .hand_eye_ml import _exp, _inv, noise_covariance
 
+if TYPE_CHECKING:
+    from ..tracking.camera import Camera
+
 __all__ = ["hand_eye_from_corners", "target_points"]
 
 #: Gauss-Newton steps at most (each with the variance components' update)
 MAX_ITERATIONS = 50
 
 
-def target_points(board) -> np.ndarray:
+def target_points(board: tuple) -> np.ndarray:
     """(M, 3) a chessboard's inner corners in its own frame as :func:`chessboard_corners`
     numbers them (row by row; corner (row i, column j) at (j, i, 0) x square), from (inner
     corners per row, per column, square size)."""
@@ -38,7 +42,7 @@ def _project(matrix: np.ndarray, pose: np.ndarray, points: np.ndarray) -> np.nda
     return uv @ matrix[:2, :2].T + matrix[:2, 2]
 
 
-def hand_eye_from_corners(marker_to_tracker: ArrayLike, corners: ArrayLike, target, camera, setup: str = "eye_in_hand",
+def hand_eye_from_corners(marker_to_tracker: ArrayLike, corners: ArrayLike, target: ArrayLike | tuple, camera: "Camera", setup: str = "eye_in_hand",
                           method: str = "park_martin", pixel_noise: float | None = None,
                           tracker_noise: ArrayLike | None = None) -> HandEyeResult:
     """X from the target's corners seen at every station: ``marker_to_tracker`` (N, 4, 4) as

@@ -23,6 +23,8 @@ import numpy as np
 from scipy.optimize import nnls
 from scipy.spatial.transform import Rotation
 
+from .._repr import summarised
+
 
 __all__ = ["PoseRefinement", "refine_from_poses", "noise_covariance"]
 
@@ -36,6 +38,7 @@ MAX_ITERATIONS = 100
 STEP_OF_SD, WEIGHT_CHANGE = 1e-3, 1e-3
 
 
+@summarised
 @dataclass(frozen=True)
 class PoseRefinement:
     """``x`` the 4x4 X, ``y`` the 4x4 target pose (eye in hand: TargetToTracker; eye to hand:
