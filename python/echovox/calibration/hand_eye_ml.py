@@ -24,6 +24,7 @@ from scipy.optimize import nnls
 from scipy.spatial.transform import Rotation
 
 from .._repr import summarised
+from .hand_eye_methods import _skew
 
 
 __all__ = ["PoseRefinement", "refine_from_poses", "noise_covariance"]
@@ -73,13 +74,6 @@ def noise_covariance(value, name: str) -> np.ndarray:
     return m
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
-    return out
-
-
 def _adjoint(m: np.ndarray) -> np.ndarray:
     """(..., 6, 6) adjoints of (..., 4, 4) rigid transforms for twists (rotation, translation)."""
     r, t = m[..., :3, :3], m[..., :3, 3]
@@ -117,14 +111,10 @@ def _inv(m: np.ndarray) -> np.ndarray:
     return out
 
 
-def _log_rotation(r: np.ndarray) -> np.ndarray:
-    return Rotation.from_matrix(r).as_rotvec()
-
-
 def _residuals(x, y, h, c_inv) -> tuple[np.ndarray, np.ndarray]:
     """(N, 6) residuals (rotation vector, translation) and the (N, 4, 4) transforms they are of."""
     e = c_inv @ _inv(x) @ h @ y
-    return np.concatenate([_log_rotation(e[:, :3, :3]), e[:, :3, 3]], axis=1), e
+    return np.concatenate([Rotation.from_matrix(e[:, :3, :3]).as_rotvec(), e[:, :3, 3]], axis=1), e
 
 
 def _jacobian(x, y, c_inv, r, e) -> np.ndarray:
@@ -224,7 +214,6 @@ def refine_from_poses(g: np.ndarray, c: np.ndarray, x0: np.ndarray, eye_in_hand:
     h = _inv(g) if eye_in_hand else g
     c_inv = _inv(c)
     x, y = x0.copy(), _start_y(x0, h, c)
-    n = len(g)
     estimate = camera is None and tracker is None
     if not estimate:
         camera = np.zeros((6, 6)) if camera is None else camera
