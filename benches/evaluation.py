@@ -20,7 +20,10 @@ kept and with their bands built, against trimesh's
 `proximity.closest_point` both ways on the same points (its meshes and trees built inside the
 timing too), and the largest difference of their distances.
 
-    python benches/evaluation.py [--rounds 7]
+Mass surfaces (issue 32): every mass phantom at three levels of pose noise, echovox's
+segmentation beside the plain baseline (Otsu in the roi, the component nearest its centre).
+
+    python benches/evaluation.py [--rounds 7] [--phantoms]   (--phantoms: the phantom table only)
 """
 
 from __future__ import annotations
@@ -183,12 +186,45 @@ def mass_table() -> list[dict]:
     return rows
 
 
+#: issue 32's pose-noise levels (per frame, normal): mm, degrees
+POSE_NOISE = ((0.0, 0.0), (0.5, 0.5), (1.5, 1.5))
+
+
+def phantom_table(names: "list[str] | None" = None, methods: tuple = ("refined", "otsu")) -> list[dict]:
+    """Every mass phantom (echovox's bright and dark, and ``echovox.demo.phantoms.PHANTOMS``) at
+    each of POSE_NOISE, segmented by each of ``methods`` on the same frames: the surface's RMSE
+    against the true ellipsoid before and after ICP, the frames that saw the mass."""
+    from echovox.demo.mass import evaluate_mass_sweep, simulate_mass_sweep
+    from echovox.demo.phantoms import PHANTOMS, simulate_phantom_sweep
+
+    rows = []
+    for name in names or ["echovox bright", "echovox dark", *PHANTOMS]:
+        for mm, deg in POSE_NOISE:
+            if name.startswith("echovox "):
+                sweep = simulate_mass_sweep(polarity=name.split()[1], tracking_noise_mm=mm, tracking_noise_deg=deg)
+            else:
+                sweep = simulate_phantom_sweep(name, tracking_noise_mm=mm, tracking_noise_deg=deg)
+            for method in methods:
+                try:
+                    r = evaluate_mass_sweep(sweep, "recorded", method=method)
+                except ValueError as e:  # no frame saw the mass
+                    r = dict(frames_with_mass=0, rmse_mm=float("nan"), rmse_after_icp_mm=float("nan"), error=str(e))
+                rows.append(dict(phantom=name, noise_mm=mm, noise_deg=deg, method=method, frames=len(sweep.sequence.images), **r))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--threads", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--isosurface", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--phantoms", action="store_true", help="print the mass phantoms' table only")
     args = ap.parse_args()
+    if args.phantoms:
+        for r in phantom_table():
+            print(f"| {r['phantom']} | {r['noise_mm']:g} mm / {r['noise_deg']:g} deg | {r['method']} | {r['frames_with_mass']} of {r['frames']} | "
+                  f"{r['rmse_mm']:.3f} | {r['rmse_after_icp_mm']:.3f} |", flush=True)
+        return
     if args.isosurface:
         print(json.dumps(isosurfaces(args.rounds)))
         return
@@ -238,6 +274,11 @@ def main() -> None:
               + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in t.items())
               + f" ({t['scikit-image marching_cubes'] / t['echovox extract_mesh']:.2f}x); triangles {iso['triangles']}; RMS from the ellipsoid "
               + ", ".join(f"{k} {v:.4f} mm" for k, v in iso["rms"].items()))
+    print("mass phantoms (0.5 mm voxels, MEAN compounding), RMSE against the true ellipsoid before / after ICP, by pose noise, "
+          "echovox's segmentation (refined) beside the plain baseline (otsu):")
+    for r in phantom_table():
+        print(f"| {r['phantom']} | {r['noise_mm']:g} mm / {r['noise_deg']:g} deg | {r['method']} | {r['frames_with_mass']} of {r['frames']} | "
+              f"{r['rmse_mm']:.3f} | {r['rmse_after_icp_mm']:.3f} |")
     print("mass phantom (0.5 mm voxels), RMSE against the true ellipsoid, before / after ICP:")
     for r in mass_table():
         print(f"| {r['polarity']} | {r['source']} | {r['compounding']} | {r['frames_with_mass']} | {r['rmse_mm']:.3f} | {r['rmse_after_icp_mm']:.3f} | "

@@ -380,9 +380,111 @@ def test_a_mass_phantom_is_segmented_reconstructed_and_meshed_within_half_a_mill
     for name, mm, deg in (("ideal", 0.0, 0.0), ("poor", 0.5, 0.3)):
         sweep = ideal if name == "ideal" else simulate_mass_sweep(polarity=polarity, tracking_noise_mm=mm, tracking_noise_deg=deg)
         rows[name] = evaluate_mass_sweep(sweep, "recorded", polarity=polarity)
-    assert rows["ideal"]["rmse_after_icp_mm"] < 0.5
+    assert rows["ideal"]["rmse_after_icp_mm"] < 0.5 and rows["ideal"]["rmse_mm"] <= 0.4
     assert rows["ideal"]["rmse_after_icp_mm"] < rows["poor"]["rmse_after_icp_mm"]
     assert abs(rows["ideal"]["volume_mm3"] / rows["ideal"]["true_volume_mm3"] - 1) < 0.05
+
+
+@pytest.fixture(scope="module")
+def phantom_rows():
+    """Each new phantom swept with exact poses and with 1.5 mm / 1.5 degree pose noise, its
+    surface by echovox's segmentation and by the plain baseline on the same frames."""
+    from echovox.demo.mass import evaluate_mass_sweep
+    from echovox.demo.phantoms import PHANTOMS, simulate_phantom_sweep
+
+    rows = {}
+    for name in PHANTOMS:
+        for noise in (0.0, 1.5):
+            sweep = simulate_phantom_sweep(name, tracking_noise_mm=noise, tracking_noise_deg=noise)
+            for method in ("refined", "otsu"):
+                if noise and method == "otsu":
+                    continue
+                try:
+                    rows[name, noise, method] = evaluate_mass_sweep(sweep, "recorded", method=method)
+                except ValueError as e:
+                    # the plain baseline can find too little to mesh; echovox's must not
+                    assert method == "otsu" and "never reach a half" in str(e), (name, noise, method, e)
+                    rows[name, noise, method] = {"rmse_mm": float("inf")}
+    return rows
+
+
+@pytest.mark.parametrize("name", ["speckle-volume", "faint-attenuating", "hypoechoic-shadowed", "bright-at-edge"])
+def test_a_phantom_of_another_make_is_what_it_says(name):
+    from echovox.demo.phantoms import PHANTOMS, simulate_phantom_sweep
+    from echovox.demo.sweep import HEIGHT, WIDTH
+
+    spec = PHANTOMS[name]
+    sweep = simulate_phantom_sweep(name, frames=12)
+    again = simulate_phantom_sweep(name, frames=12)
+    np.testing.assert_array_equal(sweep.sequence.images, again.sequence.images)
+    assert sweep.sequence.images.shape == (12, HEIGHT, WIDTH) and sweep.polarity == spec.polarity
+    x, y, w, h = sweep.roi
+    assert 0 <= x and 0 <= y and x + w <= WIDTH and y + h <= HEIGHT
+    # the mass echoes as the phantom says (the frame through its middle, grey levels inside
+    # against the tissue just around it, above any reflector)
+    u, v = np.meshgrid(np.arange(WIDTH, dtype=float), np.arange(HEIGHT, dtype=float))
+    pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
+    p = (sweep.true_image_to_reference[6] @ pix)[:3].T
+    q = ((p - sweep.centre) @ sweep.rotation / sweep.axes)
+    s = np.sqrt((q * q).sum(axis=1)).reshape(HEIGHT, WIDTH)
+    image = sweep.sequence.images[6].astype(float)
+    inside, around = image[s < 0.8].mean(), image[(s > 1.2) & (s < 1.6)].mean()
+    assert (inside > around) == (spec.contrast > 1)
+    if spec.roi is None:
+        # a mass touching the search rectangle's edges: the frames' cuts through it reach them
+        cuts = np.zeros((HEIGHT, WIDTH), bool)
+        for m in sweep.true_image_to_reference:
+            q = ((m @ pix)[:3].T - sweep.centre) @ sweep.rotation / sweep.axes
+            cuts |= ((q * q).sum(axis=1) < 1).reshape(HEIGHT, WIDTH)
+        rows, cols = np.nonzero(cuts)
+        assert (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1) == (x, y, x + w, y + h)
+
+
+def test_echovox_segmentation_on_phantoms_of_other_makes(phantom_rows):
+    from echovox.demo.phantoms import PHANTOMS
+
+    for name in PHANTOMS:
+        exact, noisy, plain = (phantom_rows[name, 0.0, "refined"], phantom_rows[name, 1.5, "refined"], phantom_rows[name, 0.0, "otsu"])
+        # the surface's error grows with the pose noise, and echovox's is below the plain baseline's
+        # issue 32: at most 0.4 mm at exact poses at 0.5 mm voxels on every phantom
+        assert exact["rmse_mm"] <= 0.4, (name, exact)
+        assert exact["rmse_mm"] < noisy["rmse_mm"], name
+        # never behind the plain baseline on the same frames, far ahead where it breaks
+        assert exact["rmse_mm"] <= plain["rmse_mm"] + 0.02, (name, exact, plain)
+        if name != "speckle-volume":
+            assert exact["rmse_mm"] < 0.7 * plain["rmse_mm"], (name, exact, plain)
+
+
+def test_the_grey_levels_compression_is_judged_from_the_speckle():
+    rng = np.random.default_rng(4)
+    envelope = np.abs(rng.normal(size=(200, 200)) + 1j * rng.normal(size=(200, 200))) / np.sqrt(2)
+    tissue = np.ones((200, 200), bool)
+    linear = np.clip(40 * envelope, 0, 255).astype(np.uint8)
+    assert evl.compression_of(linear, tissue) == ("amplitude", 0.0)
+    for db in (45.0, 60.0, 80.0):
+        grey = np.clip(255 * (20 * np.log10(envelope) + 0.6 * db) / db, 0, 255).astype(np.uint8)
+        kind, found = evl.compression_of(grey, tissue)
+        assert kind == "log" and abs(found - db) < 0.08 * db, (db, found)
+
+
+def test_the_blur_of_the_compounded_volume_is_undone_on_the_surface():
+    from scipy import ndimage
+
+    from echovox.evaluation.mass_mesh import _unblur
+
+    n, spacing, radius, blur = 48, 0.5, 6.0, 1.0
+    ax = (np.arange(n) - n / 2 + 0.5) * spacing
+    z, y, x = np.meshgrid(ax, ax, ax, indexing="ij")
+    r = np.sqrt(x * x + y * y + z * z)
+    # a ball's indicator, its boundary sampled finely, then blurred as mass_mesh blurs
+    inside = np.clip(0.5 - (r - radius) / spacing, 0, 1).astype(np.float32)
+    volume = ev.io.Volume(ndimage.gaussian_filter(inside, blur / spacing, mode="constant"), np.full(3, ax[0]), np.full(3, spacing))
+    mesh = evl.extract_mesh(volume, 0.5, smooth=10)
+    before = np.linalg.norm(mesh.vertices, axis=1).mean()
+    after = np.linalg.norm(_unblur(mesh, blur * blur).vertices, axis=1).mean()
+    # the blurred ball's half level lies inside by about blur^2 / radius; moved back out
+    assert radius - before > 0.6 * blur * blur / radius
+    assert abs(after - radius) < 0.3 * abs(before - radius)
 
 
 def test_bad_frames_for_segmentation_raise_clear_errors():
@@ -398,6 +500,16 @@ def test_bad_frames_for_segmentation_raise_clear_errors():
         evl.segment_mass(np.zeros((4, 4, 3), np.uint8))
     with pytest.raises(ValueError, match="min_area"):
         evl.segment_mass(image, min_area=0)
+    with pytest.raises(ValueError, match="method"):
+        evl.segment_mass(image, method="watershed")
+    with pytest.raises(ValueError, match="compression"):
+        evl.segment_mass(image, compression="loud")
+    with pytest.raises(ValueError, match="blur"):
+        evl.mass_mesh(np.zeros((2, 60, 80), np.uint8), np.tile(np.eye(4), (2, 1, 1)), blur=-1)
+    with pytest.raises(ValueError, match="hysteresis"):
+        evl.mass_mesh(np.zeros((2, 60, 80), np.uint8), np.tile(np.eye(4), (2, 1, 1)), hysteresis=0)
+    with pytest.raises(ValueError, match="bridge"):
+        evl.mass_mesh(np.zeros((2, 60, 80), np.uint8), np.tile(np.eye(4), (2, 1, 1)), bridge=-1)
 
 
 def test_the_trajectory_table_of_a_tracked_probe(tmp_path):

@@ -67,11 +67,28 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     s.add_argument("--compounding", choices=("mean", "max"), default="mean",
                    help="mean (default: the fraction of mask pixels per voxel, an unbiased surface) or max (seed 001's label volume)")
     s.add_argument("--smooth", type=int, default=10, help="Taubin smoothing steps (default 10)")
-    s.add_argument("--min-contrast", type=finite_float, default=3.0, help="frames whose blob has less contrast do not see the mass (default 3)")
+    s.add_argument("--method", choices=("refined", "otsu"), default="refined",
+                   help="refined: echovox's segmentation (default); otsu: the plain baseline (Otsu in the roi, the component nearest its centre)")
+    s.add_argument("--compression", type=_compression, default="auto",
+                   help="how the grey levels relate to the echo: auto (judged from the speckle, default), none, amplitude (the envelope "
+                        "shown linearly) or the log compression's dynamic range in dB")
+    s.add_argument("--min-contrast", type=finite_float, default=1.5, help="frames whose blob has less contrast do not see the mass (default 1.5)")
     s.add_argument("--mesh", required=True, help="write the mass's surface (.stl, .ply or .obj)")
     s.add_argument("--reference-mesh", help="a mesh of the true mass (e.g. from CT) to align to and compare with")
     s.add_argument("--report", help="write a JSON report")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _compression(text: str) -> "str | float":
+    if text in ("auto", "none", "amplitude"):
+        return text
+    try:
+        db = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto, none, amplitude or a dynamic range in dB, got {text!r}") from None
+    if not 0 < db <= 200:
+        raise argparse.ArgumentTypeError(f"a dynamic range must be in (0, 200] dB, got {text}")
+    return db
 
 
 def _mesh(args: "argparse.Namespace") -> int:
@@ -202,10 +219,12 @@ def _mass(args: "argparse.Namespace") -> int:
     i2r, valid = repo.get(f"ImageTo{args.reference}")
     with ProgressBar("segment", quiet=args.quiet) as bar:
         found = mass_mesh(seq.images, i2r, valid, roi=roi, polarity=args.polarity, spacing=args.spacing, compounding=args.compounding,
-                          smooth=args.smooth, min_contrast=args.min_contrast, progress=lambda i: bar(i, len(seq.images)))
+                          smooth=args.smooth, min_contrast=args.min_contrast, method=args.method, compression=args.compression, progress=lambda i: bar(i, len(seq.images)))
     io.write_mesh(mesh_path, found.mesh)
-    print(f"the mass in {found.frames_with_mass} of {len(seq.images)} frames; its surface: {len(found.mesh.faces)} triangles; wrote {mesh_path}")
-    doc = {"sequence": str(path), "frames": len(seq.images), "frames_with_mass": found.frames_with_mass, "mesh": str(mesh_path),
+    missed = f" ({found.frames_left_out} missing it between frames that saw it left out)" if found.frames_left_out else ""
+    print(f"the mass in {found.frames_with_mass} of {len(seq.images)} frames{missed}; its surface: {len(found.mesh.faces)} triangles; wrote {mesh_path}")
+    doc = {"sequence": str(path), "frames": len(seq.images), "frames_with_mass": found.frames_with_mass, "frames_left_out": found.frames_left_out,
+           "method": args.method, "compression": args.compression, "mesh": str(mesh_path),
            "triangles": len(found.mesh.faces), "spacing_mm": args.spacing, "compounding": args.compounding}
     if reference is not None:
         before = mesh_distance(found.mesh, reference)

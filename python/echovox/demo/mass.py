@@ -27,7 +27,8 @@ FLOOR = 42.0
 class MassSweep:
     """The tracked sequence (ProbeToTracker with the tracking noise asked for,
     ReferenceToTracker), the true ImageToReference of each frame and of the recorded poses, and
-    the ellipsoid (centre, semi-axes, rotation matrix) in Reference mm."""
+    the ellipsoid (centre, semi-axes, rotation matrix) in Reference mm, the search rectangle
+    ``roi`` (x, y, width, height px) and ``polarity`` that fit the phantom, and its ``name``."""
 
     sequence: io.TrackedSequence
     true_image_to_reference: np.ndarray
@@ -35,6 +36,9 @@ class MassSweep:
     centre: np.ndarray
     axes: np.ndarray
     rotation: np.ndarray
+    roi: tuple = (20, 40, 160, 140)
+    polarity: str = "bright"
+    name: str = "echovox"
 
 
 def inclusion(points: np.ndarray) -> np.ndarray:
@@ -42,6 +46,21 @@ def inclusion(points: np.ndarray) -> np.ndarray:
     r = transforms.from_rotvec(TILT)[:3, :3]
     q = (points - CENTRE) @ r / AXES
     return np.sqrt((q * q).sum(axis=-1))
+
+
+def tracked_sequence(images: np.ndarray, probe_to_ref: np.ndarray, ref_to_tracker: np.ndarray, rng: np.random.Generator,
+                     tracking_noise_mm: float, tracking_noise_deg: float, phantom: str) -> tuple[io.TrackedSequence, np.ndarray]:
+    """The sweep's frames as a PLUS sequence (30 frames/s) with ProbeToTracker (normal tracking
+    noise per frame added) and ReferenceToTracker, and the recorded ImageToReference poses."""
+    frames = len(images)
+    noise = transforms.from_rotvec(rng.normal(0, np.radians(tracking_noise_deg), (frames, 3)), rng.normal(0, tracking_noise_mm, (frames, 3)))
+    probe_to_tracker = ref_to_tracker @ probe_to_ref @ noise
+    seq = io.TrackedSequence(images=images, timestamps=10.0 + np.arange(frames) / 30.0,
+                             transforms={"ProbeToTracker": probe_to_tracker, "ReferenceToTracker": np.tile(ref_to_tracker, (frames, 1, 1))},
+                             frame_numbers=np.arange(frames, dtype=np.int64), orientation="MF", image_type="BRIGHTNESS",
+                             fields={"Phantom": phantom})
+    recorded = np.linalg.inv(np.tile(ref_to_tracker, (frames, 1, 1))) @ probe_to_tracker @ image_to_probe()
+    return seq, recorded
 
 
 def simulate_mass_sweep(frames: int = 140, polarity: str = "bright", tracking_noise_mm: float = 0.0, tracking_noise_deg: float = 0.0,
@@ -71,14 +90,10 @@ def simulate_mass_sweep(frames: int = 140, polarity: str = "bright", tracking_no
         shadow = np.where(d > 0.7, 0.15, 1.0)
         speckle = rng.gamma(2.0, 0.5, size=len(p))
         images[i] = np.clip((level * shadow + echo) * speckle, 0, 255).reshape(HEIGHT, WIDTH).astype(np.uint8)
-    noise = transforms.from_rotvec(rng.normal(0, np.radians(tracking_noise_deg), (frames, 3)), rng.normal(0, tracking_noise_mm, (frames, 3)))
-    probe_to_tracker = ref_to_tracker @ probe_to_ref @ noise
-    seq = io.TrackedSequence(images=images, timestamps=10.0 + np.arange(frames) / 30.0,
-                             transforms={"ProbeToTracker": probe_to_tracker, "ReferenceToTracker": np.tile(ref_to_tracker, (frames, 1, 1))},
-                             frame_numbers=np.arange(frames, dtype=np.int64), orientation="MF", image_type="BRIGHTNESS",
-                             fields={"Phantom": f"echovox {polarity} ellipsoidal mass"})
-    recorded = np.linalg.inv(np.tile(ref_to_tracker, (frames, 1, 1))) @ probe_to_tracker @ image_to_probe()
-    return MassSweep(seq, true_i2r, recorded, CENTRE.copy(), AXES.copy(), transforms.from_rotvec(TILT)[:3, :3])
+    seq, recorded = tracked_sequence(images, probe_to_ref, ref_to_tracker, rng, tracking_noise_mm, tracking_noise_deg,
+                                     f"echovox {polarity} ellipsoidal mass")
+    return MassSweep(seq, true_i2r, recorded, CENTRE.copy(), AXES.copy(), transforms.from_rotvec(TILT)[:3, :3], polarity=polarity,
+                     name=f"echovox {polarity}")
 
 
 def ellipsoid_mesh(centre, axes, rotation, rings: int = 90, around: int = 180) -> tuple[np.ndarray, np.ndarray]:
@@ -103,16 +118,18 @@ def ellipsoid_mesh(centre, axes, rotation, rings: int = 90, around: int = 180) -
     return vertices, np.array(faces, dtype=np.int64)
 
 
-def evaluate_mass_sweep(sweep: MassSweep, poses: str = "recorded", spacing: float = 0.5, polarity: str = "bright",
-                        roi: tuple = (20, 40, 160, 140), smooth: int = 10, compounding: str = "mean") -> dict:
+def evaluate_mass_sweep(sweep: MassSweep, poses: str = "recorded", spacing: float = 0.5, polarity: str | None = None,
+                        roi: tuple | None = None, smooth: int = 10, compounding: str = "mean", **segmentation) -> dict:
     """Seed 001's evaluation of a mass sweep: :func:`echovox.evaluation.mass_mesh` through the
     ``poses`` ("recorded": the tracked ones, "true": the simulation's) with ``compounding``
-    (MEAN by default; seed 001's MAXIMUM grows the surface by up to a voxel), then the surface
-    aligned by ICP to the true ellipsoid and compared with it (RMSE before and after)."""
+    (MEAN by default; seed 001's MAXIMUM grows the surface by up to a voxel), the sweep's
+    ``roi`` and ``polarity`` unless given and the other ``segmentation`` options, then the
+    surface aligned by ICP to the true ellipsoid and compared with it (RMSE before and after)."""
     from ..evaluation import mass_mesh, mesh_distance, register_meshes
 
     i2r = sweep.recorded_image_to_reference if poses == "recorded" else sweep.true_image_to_reference
-    found = mass_mesh(sweep.sequence.images, i2r, roi=roi, polarity=polarity, spacing=spacing, compounding=compounding, smooth=smooth)
+    found = mass_mesh(sweep.sequence.images, i2r, roi=sweep.roi if roi is None else roi, polarity=sweep.polarity if polarity is None else polarity,
+                      spacing=spacing, compounding=compounding, smooth=smooth, **segmentation)
     mesh = found.mesh
     truth = ellipsoid_mesh(sweep.centre, sweep.axes, sweep.rotation)
     before = mesh_distance(mesh, truth)
