@@ -554,6 +554,7 @@ def test_the_command_line_meshes_a_mass_from_a_tracked_sweep(tmp_path):
                  "--quiet"]) == 0
     report = json.loads((tmp_path / "m.json").read_text())
     assert report["rmse_after_icp_mm"] < 0.5 and 40 < report["frames_with_mass"] < 100
+    assert report["method"] == "refined" and report["compression"] == "auto" and report["frames_left_out"] >= 0
     assert len(ev.io.read_mesh(tmp_path / "out" / "mass.stl").faces) == report["triangles"]
 
 

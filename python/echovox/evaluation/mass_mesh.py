@@ -111,8 +111,8 @@ def mass_mesh(images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike
     """The surface of the mass in the (N, H, W) ``images`` posed by ``image_to_reference`` (N, 4,
     4; ``valid`` frames only): :func:`segment_mass` in each (``roi``, ``polarity`` and the other
     ``segmentation`` options, e.g. ``method`` "otsu" for the plain baseline), each frame's
-    membership (the refined method: 0..1, the share of the way from the tissue's level to the
-    mass's) or mask compounded at ``spacing`` mm (``compounding`` "mean": each voxel the mean of
+    membership (the refined method: the echo's share of the way from the tissue's level to the
+    mass's, 0 the tissue, 1 the mass) or mask compounded at ``spacing`` mm (``compounding`` "mean": each voxel the mean of
     what reached it, whose 0.5 level is unbiased; "max": seed 001's label volume, which grows
     the surface by up to a voxel), blurred by a Gaussian of ``blur`` mm (the memberships'
     noise averaged over neighbouring voxels and frames), then :func:`extract_mesh` at level
@@ -172,7 +172,7 @@ def mass_mesh(images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike
                        for i in range(len(frames))], bool)
     ok = ok & ~failed
     empty = np.zeros(frames.shape[1:], np.float32)
-    # each frame's membership (0..1, the refined method) or its mask; frames without the mass add zeros
+    # each frame's membership (the refined method) or its mask; frames without the mass add zeros
     masks = np.stack([empty if s is None or not s.found else s.membership if s.membership is not None else s.mask.astype(np.float32)
                       for s in segs])
     rec = VolumeReconstructor(spacing, interpolation="nearest", compounding=compounding)

@@ -29,9 +29,10 @@ class MassSegmentation:
     smoothed image's means inside the mass and in a ring around it, over the ring's standard
     deviation) and ``confidence`` in [0, 1]: the contrast's share of 3, times the share of the
     fitted ellipse the mask fills (a round, well separated blob scores near 1). ``membership``
-    (H, W) float32 in 0..1 (the "refined" method, found frames): each pixel's share of the way
-    from the tissue's level to the mass's, 0 away from the mass; ``mask`` is where it passes
-    a half."""
+    (H, W) float32 (the "refined" method, found frames): each pixel's echo intensity's share of
+    the way from the tissue's local level to the mass's, 0 the tissue and 1 the mass, noisy
+    (linear, so it averages out over frames; clipped to -2..4), 0 away from the mass; ``mask``
+    is the filled piece where the grey levels pass halfway."""
 
     found: bool
     area: int
@@ -104,7 +105,7 @@ def _refine(g: np.ndarray, echo: np.ndarray, mask: np.ndarray, allowed: np.ndarr
     """One pass of the mass's boundary on the smoothed grey levels ``g`` (the mass the higher)
     and their ``echo`` intensity: the levels inside the mass and in a ring around it, each
     local (a depth's attenuation, a shadow beside it), and every pixel's membership, its echo
-    intensity between the two mapped to 0..1 (a blurred edge is halfway where the boundary
+    intensity between the two mapped to 0..1 and beyond (a blurred edge is halfway where the boundary
     is, and stays so under more blur). Ring pixels that are no tissue for the mass to stand
     out of (a shadow, a reflector: beyond three robust spreads of the ring's grey levels) are
     left out, and pixels beyond the mass by twice its contrast are no mass."""
