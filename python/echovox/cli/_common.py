@@ -133,12 +133,16 @@ def _probe_writable(folder: Path, what: str) -> None:
     mounts and permissions alike."""
     import tempfile
 
-    try:
-        fd, name = tempfile.mkstemp(dir=folder, prefix=".echovox-probe-")
-    except OSError as exc:
-        raise CliError(f"{what}: cannot write in the folder {folder} ({exc.strerror or exc})") from None
-    os.close(fd)
-    os.remove(name)
+    from ..interrupt import deferred
+
+    # an interrupt between making the probe and removing it would leave it behind: held back
+    with deferred():
+        try:
+            fd, name = tempfile.mkstemp(dir=folder, prefix=".echovox-probe-")
+        except OSError as exc:
+            raise CliError(f"{what}: cannot write in the folder {folder} ({exc.strerror or exc})") from None
+        os.close(fd)
+        os.remove(name)
 
 
 def claim_output(p: Path, what: str) -> None:
