@@ -155,13 +155,14 @@ def mass_mesh(images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike
     if isinstance(hysteresis, bool) or not (isinstance(hysteresis, (int, float, np.integer, np.floating)) and 0 < hysteresis <= 1):
         raise ValueError(f"hysteresis must be a number in (0, 1], got {hysteresis!r}")
     high = segmentation.pop("min_contrast", inspect.signature(segment_mass).parameters["min_contrast"].default)
+    low = high * hysteresis if high > 0 else high
     segs: list[MassSegmentation | None] = []
     for i, image in enumerate(frames):
-        segs.append(segment_mass(image, roi=roi, polarity=polarity, min_contrast=high * hysteresis if high > 0 else high, **segmentation)
+        segs.append(segment_mass(image, roi=roi, polarity=polarity, min_contrast=low, **segmentation)
                     if ok[i] else None)
         if progress is not None:
             progress(i + 1)
-    segs = _track(frames, segs, high, high * hysteresis if high > 0 else high, roi, polarity, segmentation)
+    segs = _track(frames, segs, high, low, roi, polarity, segmentation)
     found = np.array([s is not None and s.found for s in segs])
     if not found.any():
         raise ValueError("no frame sees the mass (check roi, polarity and min_contrast)")

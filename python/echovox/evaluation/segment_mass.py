@@ -101,6 +101,22 @@ def _local_mean(values: np.ndarray, where: np.ndarray, sigma: float, fallback: f
     return out
 
 
+def _tissue_ring(g: np.ndarray, mask: np.ndarray, gap: int, ring: int):
+    """The ring from ``gap`` to ``ring`` px around ``mask`` (and the mask grown by ``ring``), its
+    grey levels' median and robust spread, and its tissue: the ring's pixels within three
+    spreads of the median (a shadow or a reflector left out)."""
+    import cv2
+
+    near = cv2.dilate(mask.astype(np.uint8), _disc(ring)).astype(bool)
+    band = near & ~cv2.dilate(mask.astype(np.uint8), _disc(gap)).astype(bool)
+    if band.sum() < 10:
+        return near, band, 0.0, 0.0, band
+    values = g[band]
+    median = float(np.median(values))
+    spread = 1.4826 * float(np.median(np.abs(values - median))) + 1e-6
+    return near, band, median, spread, band & (np.abs(g - median) < 3 * spread)
+
+
 def _refine(g: np.ndarray, echo: np.ndarray, mask: np.ndarray, allowed: np.ndarray, gap: int, ring: int, sigma: float):
     """One pass of the mass's boundary on the smoothed grey levels ``g`` (the mass the higher)
     and their ``echo`` intensity: the levels inside the mass and in a ring around it, each
@@ -114,15 +130,10 @@ def _refine(g: np.ndarray, echo: np.ndarray, mask: np.ndarray, allowed: np.ndarr
     core = cv2.erode(mask.astype(np.uint8), _disc(gap)).astype(bool)
     if core.sum() < 10:
         core = mask
-    near = cv2.dilate(mask.astype(np.uint8), _disc(ring)).astype(bool)
-    band = near & ~cv2.dilate(mask.astype(np.uint8), _disc(gap)).astype(bool)
+    near, band, median, spread, tissue = _tissue_ring(g, mask, gap, ring)
     if band.sum() < 10:
         return None
     inside = float(np.median(g[core]))
-    ring_values = g[band]
-    median = float(np.median(ring_values))
-    spread = 1.4826 * float(np.median(np.abs(ring_values - median))) + 1e-6
-    tissue = band & (np.abs(g - median) < 3 * spread)
     if tissue.sum() < 10 or not inside > median:
         return None
     echo_in = _local_mean(echo, core, sigma, float(np.mean(echo[core])))
@@ -219,25 +230,19 @@ def compression_of(image: ArrayLike, tissue: ArrayLike) -> tuple[str, float]:
     return "log", float(np.clip(SPECKLE_DB * _full_scale(img.astype(np.float32), img.dtype) / max(spread, 1e-9), 30.0, 100.0))
 
 
-def _compression(raw: np.ndarray, smoothed: np.ndarray, mask: np.ndarray, gap: int, ring: int, compression, dtype) -> tuple[str, float]:
-    """``compression`` as (kind, dB): "auto" judged from the speckle of the tissue around
+def _compression(image: np.ndarray, smoothed: np.ndarray, mask: np.ndarray, gap: int, ring: int, compression) -> tuple[str, float]:
+    """``compression`` as (kind, dB): "auto" judged from ``image``'s speckle in the tissue around
     ``mask`` (:func:`compression_of`)."""
-    import cv2
-
     if compression == "none":
         return "none", 0.0
     if compression == "amplitude":
         return "amplitude", 0.0
     if compression != "auto":
         return "log", float(compression)
-    near = cv2.dilate(mask.astype(np.uint8), _disc(ring)).astype(bool)
-    band = near & ~cv2.dilate(mask.astype(np.uint8), _disc(gap)).astype(bool)
-    values = smoothed[band]
-    if values.size < 20:
+    _, band, _, _, tissue = _tissue_ring(smoothed, mask, gap, ring)
+    if band.sum() < 20:
         return "none", 0.0
-    median = float(np.median(values))
-    spread = 1.4826 * float(np.median(np.abs(values - median))) + 1e-6
-    return compression_of(raw if dtype == raw.dtype else raw.astype(dtype), band & (np.abs(smoothed - median) < 3 * spread))
+    return compression_of(image, tissue)
 
 
 def _echo(smoothed: np.ndarray, kind: str, db: float, full_scale: float) -> np.ndarray:
@@ -316,7 +321,7 @@ def segment_mass(image: ArrayLike, roi: tuple | None = None, polarity: str = "br
     if method == "otsu":
         coarse = fine
     else:
-        coarse = cv2.GaussianBlur(f, (0, 0), 4.0 * float(smooth)) if smooth > 0 else f
+        coarse = blurred = cv2.GaussianBlur(f, (0, 0), 4.0 * float(smooth)) if smooth > 0 else f
         if sharpen > 0:
             wide = cv2.GaussianBlur(coarse, (0, 0), 4.0 * max(4.0 * float(smooth), 1.0))
             coarse = coarse + float(sharpen) * (coarse - wide)
@@ -362,7 +367,7 @@ def segment_mass(image: ArrayLike, roi: tuple | None = None, polarity: str = "br
         # the boundary is where the echo's mean intensity is halfway between the mass's and the
         # tissue's (where a blurred edge lies), found through the grey levels' compression
         smoothed = cv2.GaussianBlur(raw, (0, 0), float(smooth)) if smooth > 0 else raw
-        kind, db = _compression(raw, smoothed, mask, gap, ring, compression, img.dtype)
+        kind, db = _compression(img, smoothed, mask, gap, ring, compression)
         echo = _echo(smoothed, kind, db, _full_scale(raw, img.dtype))
         sigma = max(4.0 * float(smooth), 4.0)
         # the mask settled on the grey levels (their noise even on both sides of the edge) ...
@@ -381,14 +386,14 @@ def segment_mass(image: ArrayLike, roi: tuple | None = None, polarity: str = "br
         if membership is not None:
             # ... the membership then taken on the echo's intensity, around that mask
             if kind != "none":
-                membership = _refine(fine, echo if polarity == "bright" else -echo, mask, allowed, gap, ring, sigma)
+                membership = _refine(fine, echo, mask, allowed, gap, ring, sigma)
             if membership is not None:
                 near = cv2.dilate(mask.astype(np.uint8), _disc(ring)).astype(bool)
                 membership = np.where(near, membership, 0.0).astype(np.float32)
     ellipse = None
     if len(contour) >= 5:
         ellipse = cv2.fitEllipse(contour)
-    contrast_image = fine if method == "otsu" else cv2.GaussianBlur(f, (0, 0), 4.0 * float(smooth)) if smooth > 0 else f
+    contrast_image = fine if method == "otsu" else blurred
     contrast = _contrast(contrast_image, mask)
     area = int(mask.sum())
     fill = float(area / (np.pi * ellipse[1][0] * ellipse[1][1] / 4)) if ellipse and ellipse[1][0] * ellipse[1][1] > 0 else 0.0
