@@ -51,14 +51,22 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--cells", action="store_true", help="measure the cell size's trade-off as well")
     args = ap.parse_args()
-    path = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+    path = (
+        Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data"))
+        / "meshes"
+        / "VHF_Left_Bone_Tibia_smooth.stl"
+    )
     model = ev.SurfaceModel.from_file(path)
     plain = ev.SurfaceModel.from_file(path, band=None)
-    print(f"CPU: {cpu_features()}; RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'all')}; ECHOVOX_SIMD={os.environ.get('ECHOVOX_SIMD', 'best')}")
+    print(
+        f"CPU: {cpu_features()}; RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'all')}; ECHOVOX_SIMD={os.environ.get('ECHOVOX_SIMD', 'best')}"
+    )
     t0 = time.perf_counter()
     stats = model.build_band()
-    print(f"band: built in {time.perf_counter() - t0:.2f} s; {stats.cells} cells of {stats.cell:.3f} mm reaching {stats.reach} mm, "
-          f"{stats.mean_candidates:.1f} triangles per cell (at most {stats.max_candidates}), {stats.bytes / 2**20:.1f} MiB")
+    print(
+        f"band: built in {time.perf_counter() - t0:.2f} s; {stats.cells} cells of {stats.cell:.3f} mm reaching {stats.reach} mm, "
+        f"{stats.mean_candidates:.1f} triangles per cell (at most {stats.max_candidates}), {stats.bytes / 2**20:.1f} MiB"
+    )
 
     rng = np.random.default_rng(1)
     v, f = model.vertices, model.faces
@@ -77,20 +85,29 @@ def main() -> None:
                 banded = out
             else:
                 same = all(np.array_equal(getattr(banded, k), getattr(out, k), equal_nan=True) for k in vars(out))
-    print(f"closest points within 5 mm, {n} random queries: band {statistics.median(rates['band']) / 1e6:.2f} M/s, "
-          f"BVH {statistics.median(rates['BVH']) / 1e6:.3f} M/s ({statistics.median(rates['band']) / statistics.median(rates['BVH']):.1f}x), "
-          f"same bits: {same}")
+    print(
+        f"closest points within 5 mm, {n} random queries: band {statistics.median(rates['band']) / 1e6:.2f} M/s, "
+        f"BVH {statistics.median(rates['BVH']) / 1e6:.3f} M/s ({statistics.median(rates['band']) / statistics.median(rates['BVH']):.1f}x), "
+        f"same bits: {same}"
+    )
 
     nan = np.full((25, 3), np.nan)
     tracker = ev.BoneTracker(model, np.eye(4))
     calls = 5_000 if args.quick else 20_000
-    print(f"empty call: echovox.icp {per_call(lambda: ev.icp(model, nan, np.eye(4)), calls) * 1e6:.2f} us, "
-          f"BoneTracker.update {per_call(lambda: tracker.update(nan, timestamp=0.0), calls) * 1e6:.2f} us, "
-          f"Python's empty call {per_call(lambda: None, calls) * 1e6:.2f} us")
+    print(
+        f"empty call: echovox.icp {per_call(lambda: ev.icp(model, nan, np.eye(4)), calls) * 1e6:.2f} us, "
+        f"BoneTracker.update {per_call(lambda: tracker.update(nan, timestamp=0.0), calls) * 1e6:.2f} us, "
+        f"Python's empty call {per_call(lambda: None, calls) * 1e6:.2f} us"
+    )
 
-    tools = {"echovox icp (band)": lambda pts, init: ev.icp(model, pts, init, tolerance=1e-4).transform,
-             "echovox icp (BVH)": lambda pts, init: ev.icp(plain, pts, init, tolerance=1e-4).transform}
-    tools |= {k: (lambda run: lambda pts, init: run(pts, init, 10.0, 1e-4))(run) for k, run in registration_peers(model).items()}
+    tools = {
+        "echovox icp (band)": lambda pts, init: ev.icp(model, pts, init, tolerance=1e-4).transform,
+        "echovox icp (BVH)": lambda pts, init: ev.icp(plain, pts, init, tolerance=1e-4).transform,
+    }
+    tools |= {
+        k: (lambda run: lambda pts, init: run(pts, init, 10.0, 1e-4))(run)
+        for k, run in registration_peers(model).items()
+    }
     for mm in (1.0, 5.0):
         problems = _tibia_problems(model, 30 if args.quick else 100, 25, 0.3, mm, mm, seed=25 + int(mm))
         times = {k: [] for k in tools}
@@ -104,9 +121,13 @@ def main() -> None:
                     run(pts, init)
                     times[name].append(time.perf_counter() - t0)
         med = {k: statistics.median(t) for k, t in times.items()}
-        print(f"25-point ICP from {mm:g} mm / {mm:g} deg (mean {np.mean(iterations):.2f} steps): "
-              + ", ".join(f"{k} {t * 1e6:.0f} us" for k, t in med.items())
-              + "".join(f"; band vs {k} {med[k] / med['echovox icp (band)']:.2f}x" for k in med if not k.startswith("echovox")))
+        print(
+            f"25-point ICP from {mm:g} mm / {mm:g} deg (mean {np.mean(iterations):.2f} steps): "
+            + ", ".join(f"{k} {t * 1e6:.0f} us" for k, t in med.items())
+            + "".join(
+                f"; band vs {k} {med[k] / med['echovox icp (band)']:.2f}x" for k in med if not k.startswith("echovox")
+            )
+        )
 
     if args.cells:
         cell_sizes(path, q, _tibia_problems(model, 30 if args.quick else 100, 25, 0.3, 1.0, 1.0, seed=26))
@@ -123,8 +144,10 @@ def main() -> None:
         for fr, tt in zip(frames, t):
             tr.update(fr, timestamp=tt)
         rates["update"].append(len(t) / (time.perf_counter() - t0))
-    print(f"BoneTracker, {len(t)} frames of 25 points: update_many {statistics.median(rates['update_many']):,.0f} frames/s, "
-          f"update frame by frame {statistics.median(rates['update']):,.0f} frames/s")
+    print(
+        f"BoneTracker, {len(t)} frames of 25 points: update_many {statistics.median(rates['update_many']):,.0f} frames/s, "
+        f"update frame by frame {statistics.median(rates['update']):,.0f} frames/s"
+    )
 
 
 def cell_sizes(path: Path, q: np.ndarray, problems: list) -> None:
@@ -132,7 +155,9 @@ def cell_sizes(path: Path, q: np.ndarray, problems: list) -> None:
     candidates per cell, random queries and 1 mm ICP calls (each problem in turn), per cell of
     0.5 to 1.4 times the mean edge."""
     mean_edge = ev.SurfaceModel.from_file(path)._core.mean_edge
-    print("cell (x mean edge) | cell mm | build s | MiB | candidates per cell (most) | random queries M/s | 1 mm ICP us")
+    print(
+        "cell (x mean edge) | cell mm | build s | MiB | candidates per cell (most) | random queries M/s | 1 mm ICP us"
+    )
     for factor in (0.5, 0.7, 1.0, 1.4):
         m = ev.SurfaceModel.from_file(path, band_cell=factor * mean_edge)
         t0 = time.perf_counter()
@@ -149,8 +174,10 @@ def cell_sizes(path: Path, q: np.ndarray, problems: list) -> None:
                 t0 = time.perf_counter()
                 ev.icp(m, pts, init, tolerance=1e-4)
                 icp.append(time.perf_counter() - t0)
-        print(f"{factor:g} | {stats.cell:.3f} | {build:.1f} | {stats.bytes / 2**20:.0f} | {stats.mean_candidates:.1f} ({stats.max_candidates}) | "
-              f"{statistics.median(rate) / 1e6:.2f} | {statistics.median(icp) * 1e6:.0f}")
+        print(
+            f"{factor:g} | {stats.cell:.3f} | {build:.1f} | {stats.bytes / 2**20:.0f} | {stats.mean_candidates:.1f} ({stats.max_candidates}) | "
+            f"{statistics.median(rate) / 1e6:.2f} | {statistics.median(icp) * 1e6:.0f}"
+        )
         del m
 
 

@@ -41,23 +41,43 @@ def main() -> None:
 """)
         print(f"CPU: {cpu_features()}; {args.sweeps} sweeps of {args.frames} frames")
         results = {}
-        for label, workers in (("serial, this process", 0), ("LocalCluster, 1 worker", 1), ("LocalCluster, 2 workers", 2), ("serial again", 0)):
+        for label, workers in (
+            ("serial, this process", 0),
+            ("LocalCluster, 1 worker", 1),
+            ("LocalCluster, 2 workers", 2),
+            ("serial again", 0),
+        ):
             out = d / f"out-{label.replace(' ', '_').replace(',', '')}"
-            r = ev.batch.run("reconstruct", sorted(d.glob("sweep*.igs.mha")), out, {"config": str(cfg)}, workers=workers, progress=False)
+            r = ev.batch.run(
+                "reconstruct",
+                sorted(d.glob("sweep*.igs.mha")),
+                out,
+                {"config": str(cfg)},
+                workers=workers,
+                progress=False,
+            )
             assert not r.failed, r.failed
             results[label] = (r, out)
             per = sum(row["seconds"] for row in r.rows) / len(r.rows)
-            print(f"{label}: {r.seconds:.2f} s for the batch (cluster start-up included), {per:.2f} s per reconstruction inside its task, "
-                  f"engine threads {sorted({row['engine_threads'] for row in r.rows})}")
+            print(
+                f"{label}: {r.seconds:.2f} s for the batch (cluster start-up included), {per:.2f} s per reconstruction inside its task, "
+                f"engine threads {sorted({row['engine_threads'] for row in r.rows})}"
+            )
         base = results["serial, this process"][1]
 
         def same(a, b) -> bool:
             va, vb = ev.io.read_volume(a), ev.io.read_volume(b)
-            return va.data.tobytes() == vb.data.tobytes() and va.origin.tobytes() == vb.origin.tobytes() and va.spacing.tobytes() == vb.spacing.tobytes()
+            return (
+                va.data.tobytes() == vb.data.tobytes()
+                and va.origin.tobytes() == vb.origin.tobytes()
+                and va.spacing.tobytes() == vb.spacing.tobytes()
+            )
 
         for label, (_, out) in results.items():
             equal = all(same(out / f"sweep{k}.nrrd", base / f"sweep{k}.nrrd") for k in range(args.sweeps))
-            print(f"  {label}: voxels, origin and spacing equal to the serial run bit for bit: {equal} (the files differ only in pynrrd's date line)")
+            print(
+                f"  {label}: voxels, origin and spacing equal to the serial run bit for bit: {equal} (the files differ only in pynrrd's date line)"
+            )
         one, two = results["LocalCluster, 1 worker"][0].seconds, results["LocalCluster, 2 workers"][0].seconds
         print(f"one worker / two workers: {one / two:.2f}x")
 

@@ -51,16 +51,25 @@ def timed(cmd: list[str], env: dict[str, str]) -> float:
 def bench_binaries(target: Path) -> dict[str, Path]:
     found = {}
     for name in BENCHES:
-        exes = [p for p in (target / "release" / "deps").glob(f"{name}-*") if p.is_file() and os.access(p, os.X_OK) and p.suffix == ""]
+        exes = [
+            p
+            for p in (target / "release" / "deps").glob(f"{name}-*")
+            if p.is_file() and os.access(p, os.X_OK) and p.suffix == ""
+        ]
         found[name] = max(exes, key=lambda p: p.stat().st_mtime)
     return found
 
 
 def run_bench(exe: Path, out: Path) -> dict[str, float]:
     """Criterion's point estimates of the median (ns) for each bench function of ``exe``."""
-    subprocess.run([str(exe), "--bench", "--warm-up-time", "1", "--measurement-time", "2", "--noplot"],
-                   cwd=ROOT, env=dict(os.environ, CRITERION_HOME=str(out)), check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(
+        [str(exe), "--bench", "--warm-up-time", "1", "--measurement-time", "2", "--noplot"],
+        cwd=ROOT,
+        env=dict(os.environ, CRITERION_HOME=str(out)),
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     medians = {}
     for est in out.glob("**/new/estimates.json"):
         bench = json.loads((est.parent / "benchmark.json").read_text())
@@ -96,12 +105,19 @@ def main() -> int:
     for name in SETTINGS:
         cells = []
         for bench in BENCHES:
-            ratios = [statistics.median(v) / statistics.median(times[base][key]) for key, v in times[name].items() if key[0] == bench]
+            ratios = [
+                statistics.median(v) / statistics.median(times[base][key])
+                for key, v in times[name].items()
+                if key[0] == bench
+            ]
             cells.append(f"{statistics.geometric_mean(ratios):.3f}x the time ({len(ratios)})")
         print(f"| {name} | {builds[name]:.0f} s | " + " | ".join(cells) + " |")
     print("\nper bench function (median ns over the rounds):")
     for key in sorted(times[base]):
-        print(f"  {key[0]} {key[1]}: " + ", ".join(f"{name.split(',')[0]} {statistics.median(times[name][key]):,.0f}" for name in SETTINGS))
+        print(
+            f"  {key[0]} {key[1]}: "
+            + ", ".join(f"{name.split(',')[0]} {statistics.median(times[name][key]):,.0f}" for name in SETTINGS)
+        )
     return 0
 
 

@@ -74,8 +74,13 @@ def case_resample(repeats, quick):
     assert diff < 1e-9, diff
     a = median_time(lambda: ev.resample_poses(t, poses, q, max_gap=1.0), repeats)
     b = median_time(lambda: scipy_resample(t, poses, q), repeats)
-    return dict(case=f"resample_poses: {len(t):,} poses at 200 Hz -> {n_query:,} query times",
-                peer="scipy Slerp + np.interp", ours=a, theirs=b, diff=diff)
+    return dict(
+        case=f"resample_poses: {len(t):,} poses at 200 Hz -> {n_query:,} query times",
+        peer="scipy Slerp + np.interp",
+        ours=a,
+        theirs=b,
+        diff=diff,
+    )
 
 
 def case_savgol(repeats, quick):
@@ -87,8 +92,14 @@ def case_savgol(repeats, quick):
     assert diff < 1e-12, diff
     a = median_time(lambda: ev.savgol(x, 21, 3, axis=0), repeats)
     b = median_time(lambda: savgol_filter(x, 21, 3, axis=0, mode="interp"), repeats)
-    return dict(case=f"savgol: {n:,} x 3 samples, window 21, order 3", peer="scipy.signal.savgol_filter",
-                ours=a, theirs=b, diff=diff, diff_kind="relative")
+    return dict(
+        case=f"savgol: {n:,} x 3 samples, window 21, order 3",
+        peer="scipy.signal.savgol_filter",
+        ours=a,
+        theirs=b,
+        diff=diff,
+        diff_kind="relative",
+    )
 
 
 def case_savgol_stream(repeats, quick):
@@ -107,7 +118,7 @@ def case_savgol_stream(repeats, quick):
             j = i % w
             ring[j] = row
             ring[j + w] = row  # the window is always one contiguous slice
-            out.append(dot(coeffs, ring[j + 1:j + 1 + w]))
+            out.append(dot(coeffs, ring[j + 1 : j + 1 + w]))
         return np.array(out)
 
     a_out, b_out = ours(), theirs()
@@ -115,9 +126,14 @@ def case_savgol_stream(repeats, quick):
     assert diff < 1e-12, diff
     a = median_time(ours, max(3, repeats // 2))
     b = median_time(theirs, max(3, repeats // 2))
-    return dict(case=f"SavgolStream.push: {n:,} live samples of dim 3, window 21, one call per sample",
-                peer="scipy savgol_coeffs once, then a numpy dot on a ring of the last 21 samples, per sample", ours=a, theirs=b, diff=diff,
-                diff_kind="relative")
+    return dict(
+        case=f"SavgolStream.push: {n:,} live samples of dim 3, window 21, one call per sample",
+        peer="scipy savgol_coeffs once, then a numpy dot on a ring of the last 21 samples, per sample",
+        ours=a,
+        theirs=b,
+        diff=diff,
+        diff_kind="relative",
+    )
 
 
 def _spine():
@@ -129,7 +145,9 @@ def _spine():
     seq_path = data / "TestImages" / "SpinePhantomFreehand.igs.mha"
     if seq_path.is_file():
         seq = ev.io.read_sequence(seq_path)
-        cfg = ev.io.read_plus_config(data / "ConfigFiles" / "Testing" / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml")
+        cfg = ev.io.read_plus_config(
+            data / "ConfigFiles" / "Testing" / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml"
+        )
         repo = ev.TransformRepository()
         repo.set_from_sequence(seq)
         repo.set("ImageToProbe", cfg.transforms["ImageToProbe"])
@@ -137,8 +155,10 @@ def _spine():
         return seq.images, mats[valid], "SpinePhantomFreehand (PLUS test data)"
     rng = np.random.default_rng(0)
     images = rng.integers(0, 255, (21, 616, 820), dtype=np.uint8)
-    poses = tf.from_rotvec(np.column_stack([np.linspace(0, 0.4, 21), np.zeros(21), np.zeros(21)]),
-                           np.column_stack([np.zeros(21), np.linspace(0, 30, 21), np.zeros(21)]))
+    poses = tf.from_rotvec(
+        np.column_stack([np.linspace(0, 0.4, 21), np.zeros(21), np.zeros(21)]),
+        np.column_stack([np.zeros(21), np.linspace(0, 30, 21), np.zeros(21)]),
+    )
     return images, poses @ np.diag([0.08, 0.08, 0.08, 1.0]), "synthetic 820 x 616 sweep"
 
 
@@ -227,7 +247,14 @@ def plus_quoted():
             ms.setdefault(row["case"], []).append(row["plus_ms"])
     per_frame = {case: statistics.median(v) for case, v in ms.items() if not case.startswith("STICK")}
     stick = {0.5: statistics.median(v) for case, v in ms.items() if case.startswith("STICK")}
-    return per_frame, stick, f"a 2-core AMD EPYC with AVX2 ({path.name}, {len(runs)} runs side by side)", "avx512f" not in cpu_features()
+    return (
+        per_frame,
+        stick,
+        f"a 2-core AMD EPYC with AVX2 ({path.name}, {len(runs)} runs side by side)",
+        "avx512f" not in cpu_features(),
+    )
+
+
 TRUS_FAN = dict(origin=(380, 20), angles_deg=(-45, 45), radius_start=120, radius_stop=360)
 TRUS_CLIP = (192, 16, 420, 580)
 
@@ -257,16 +284,36 @@ def reconstruction_cases(repeats, quick):
     full = images.shape[1] * images.shape[2]
     rows = []
     setups = [
-        ("NN-MEAN", dict(interpolation="nearest", compounding="mean"), full,
-         lambda: numpy_nn(images, mats, origin, dims, spacing, "mean")),
-        ("NN-LATE", dict(interpolation="nearest", compounding="latest"), full,
-         lambda: numpy_nn(images, mats, origin, dims, spacing, "latest")),
-        ("NN-LATE fan", dict(interpolation="nearest", compounding="latest", **fan_opts), int(mask.sum()),
-         lambda: numpy_nn(images, mats, origin, dims, spacing, "latest", mask)),
-        ("LN-MEAN", dict(interpolation="linear", compounding="mean"), full,
-         lambda: numpy_linear_mean(images, mats, origin, dims, spacing)),
-        ("LN-MEAN fan", dict(interpolation="linear", compounding="mean", **fan_opts), int(mask.sum()),
-         lambda: numpy_linear_mean(images, mats, origin, dims, spacing, mask)),
+        (
+            "NN-MEAN",
+            dict(interpolation="nearest", compounding="mean"),
+            full,
+            lambda: numpy_nn(images, mats, origin, dims, spacing, "mean"),
+        ),
+        (
+            "NN-LATE",
+            dict(interpolation="nearest", compounding="latest"),
+            full,
+            lambda: numpy_nn(images, mats, origin, dims, spacing, "latest"),
+        ),
+        (
+            "NN-LATE fan",
+            dict(interpolation="nearest", compounding="latest", **fan_opts),
+            int(mask.sum()),
+            lambda: numpy_nn(images, mats, origin, dims, spacing, "latest", mask),
+        ),
+        (
+            "LN-MEAN",
+            dict(interpolation="linear", compounding="mean"),
+            full,
+            lambda: numpy_linear_mean(images, mats, origin, dims, spacing),
+        ),
+        (
+            "LN-MEAN fan",
+            dict(interpolation="linear", compounding="mean", **fan_opts),
+            int(mask.sum()),
+            lambda: numpy_linear_mean(images, mats, origin, dims, spacing, mask),
+        ),
         ("LN-MAX", dict(interpolation="linear", compounding="max"), full, None),
     ]
     for name, opts, pixels, peer in setups:
@@ -278,13 +325,15 @@ def reconstruction_cases(repeats, quick):
             for threads in (1, os.cpu_count() or 1):
                 # (the loop's values bound now: the samplers run after the loop)
                 def fresh(plus=plus, threads=threads, opts=opts):
-                    return ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=plus,
-                                                  threads=threads, **opts)
+                    return ev.VolumeReconstructor(
+                        spacing, origin=origin, dimensions=dims, plus_compatible=plus, threads=threads, **opts
+                    )
 
                 def sweep(fresh=fresh):
                     r = fresh()
                     r.insert_many(images, mats)
                     return r
+
                 r = sweep()
                 diff = ""
                 if ref is not None and not plus:
@@ -301,10 +350,19 @@ def reconstruction_cases(repeats, quick):
                     t0 = time.perf_counter()
                     live.insert_many(images, mats)
                     return time.perf_counter() - t0
+
                 quoted = plus_quoted()[0].get(name) if threads == 1 else None
-                rows.append(dict(
-                    case=f"{name} {'PLUS-compatible' if plus else 'double'}, {threads} thread{'s' if threads > 1 else ''}",
-                    pixels=pixels, sweep=t_sweep, peer=peer_time, diff=diff, sample=live_sample, quoted=quoted))
+                rows.append(
+                    dict(
+                        case=f"{name} {'PLUS-compatible' if plus else 'double'}, {threads} thread{'s' if threads > 1 else ''}",
+                        pixels=pixels,
+                        sweep=t_sweep,
+                        peer=peer_time,
+                        diff=diff,
+                        sample=live_sample,
+                        quoted=quoted,
+                    )
+                )
     # the per-frame samples of all cases in turns, so that a slow spell of the shared machine
     # (they last seconds) is spread over every case instead of falling on one
     samples = round_robin([r.pop("sample") for r in rows], max(repeats, 15))
@@ -312,7 +370,11 @@ def reconstruction_cases(repeats, quick):
         r["frame"] = statistics.median(times) / nframes
         quoted = r.pop("quoted")
         same_kind = plus_quoted()[3]
-        r["plus"] = (f"{quoted:.2f} ms ({quoted / 1e3 / r['frame']:.1f}x)" if same_kind else f"{quoted:.2f} ms (another CPU)") if quoted else "-"
+        r["plus"] = (
+            (f"{quoted:.2f} ms ({quoted / 1e3 / r['frame']:.1f}x)" if same_kind else f"{quoted:.2f} ms (another CPU)")
+            if quoted
+            else "-"
+        )
     return rows, dict(frames=nframes, source=source, dims=dims)
 
 
@@ -332,7 +394,7 @@ def stick_cases(repeats, quick):
     images, mats, source = _spine()
     rows, samplers = [], []
     stick = [ev.HoleFilling("stick", stick_length_limit=9, sticks=1)]
-    for sp in ((0.5,) if quick else (0.5, 0.2)):
+    for sp in (0.5,) if quick else (0.5, 0.2):
         spacing = np.array([sp] * 3)
         origin, dims = ev.grid_from_frames(mats, (images.shape[2], images.shape[1]), spacing)
         for threads in (1, os.cpu_count() or 1):
@@ -345,19 +407,34 @@ def stick_cases(repeats, quick):
                 for _ in range(n):
                     r.fill_holes(stick)
                 return (time.perf_counter() - t0) / n
+
             samplers.append(sample)
-            rows.append(dict(case=f"STICK (9, 1) on the PLUS-compatible NN-MEAN volume, {sp} mm, "
-                                  f"{dims[0]}x{dims[1]}x{dims[2]} voxels, {threads} thread{'s' if threads > 1 else ''}", sp=sp))
+            rows.append(
+                dict(
+                    case=f"STICK (9, 1) on the PLUS-compatible NN-MEAN volume, {sp} mm, "
+                    f"{dims[0]}x{dims[1]}x{dims[2]} voxels, {threads} thread{'s' if threads > 1 else ''}",
+                    sp=sp,
+                )
+            )
     for r, times in zip(rows, round_robin(samplers, max(repeats, 15))):
         t = statistics.median(times)
         quoted = plus_quoted()[1].get(r.pop("sp"))
         same_kind = plus_quoted()[3]
-        r.update(ours=t, plus=(f"{quoted:.0f} ms ({quoted / 1e3 / t:.1f}x)" if same_kind else f"{quoted:.0f} ms (another CPU)") if quoted else "-")
+        r.update(
+            ours=t,
+            plus=(f"{quoted:.0f} ms ({quoted / 1e3 / t:.1f}x)" if same_kind else f"{quoted:.0f} ms (another CPU)")
+            if quoted
+            else "-",
+        )
     return rows
 
 
-PLUS_CONFIGS = [("SpinePhantom_NN_MEAN", "SpinePhantomFreehand.igs.mha"), ("SpinePhantom_LN_MAXI", "SpinePhantomFreehand.igs.mha"),
-                ("SonixRP_TRUS_D70mm_NN_LATE", "SpinePhantomFreehand.igs.mha"), ("SonixRP_TRUS_D70mm_LN_MEAN", "SpinePhantomFreehand.igs.mha")]
+PLUS_CONFIGS = [
+    ("SpinePhantom_NN_MEAN", "SpinePhantomFreehand.igs.mha"),
+    ("SpinePhantom_LN_MAXI", "SpinePhantomFreehand.igs.mha"),
+    ("SonixRP_TRUS_D70mm_NN_LATE", "SpinePhantomFreehand.igs.mha"),
+    ("SonixRP_TRUS_D70mm_LN_MEAN", "SpinePhantomFreehand.igs.mha"),
+]
 
 
 def plus_cases(repeats):
@@ -384,20 +461,43 @@ def plus_cases(repeats):
             config = data / "ConfigFiles" / "Testing" / f"PlusDeviceSet_VolumeReconstructionOnly_{name}.xml"
             source = data / "TestImages" / seq
             theirs_out, ours_out = Path(tmp) / f"plus_{name}.mha", Path(tmp) / f"echovox_{name}.mha"
-            plus_cmd = [exe, f"--config-file={config}", f"--source-seq-file={source}", f"--output-volume-file={theirs_out}",
-                        "--image-to-reference-transform=ImageToReference"]
-            ours_cmd = [ours_exe, "reconstruct", "--config-file", str(config), "--source-seq-file", str(source),
-                        "--output-volume-file", str(ours_out), "--image-to-reference-transform", "ImageToReference", "--quiet"]
+            plus_cmd = [
+                exe,
+                f"--config-file={config}",
+                f"--source-seq-file={source}",
+                f"--output-volume-file={theirs_out}",
+                "--image-to-reference-transform=ImageToReference",
+            ]
+            ours_cmd = [
+                ours_exe,
+                "reconstruct",
+                "--config-file",
+                str(config),
+                "--source-seq-file",
+                str(source),
+                "--output-volume-file",
+                str(ours_out),
+                "--image-to-reference-transform",
+                "ImageToReference",
+                "--quiet",
+            ]
 
             def run(cmd):
                 return lambda: subprocess.run(cmd, check=True, capture_output=True)
+
             t_plus = median_time(run(plus_cmd), max(3, repeats // 2))
             t_ours = median_time(run(ours_cmd), max(3, repeats // 2))
             a, b = ev.io.read_volume(theirs_out), ev.io.read_volume(ours_out)
             same_grid = a.data.shape == b.data.shape and np.allclose(a.origin, b.origin)
             diff = int(np.max(np.abs(a.data.astype(np.int64) - b.data.astype(np.int64)))) if same_grid else None
-            rows.append(dict(case=name, plus=t_plus, ours=t_ours,
-                             diff="grids differ" if diff is None else f"max voxel difference {diff}"))
+            rows.append(
+                dict(
+                    case=name,
+                    plus=t_plus,
+                    ours=t_ours,
+                    diff="grids differ" if diff is None else f"max voxel difference {diff}",
+                )
+            )
     return rows
 
 
@@ -416,7 +516,9 @@ def _tibia_problems(model, count, points, noise, mm, deg, seed):
     s = (centres - v.mean(axis=0)) @ axis
     radial = centres - v.mean(axis=0) - np.outer(s, axis)
     posterior = radial @ [0.0, 1.0, 0.0] > np.cos(np.radians(45)) * np.linalg.norm(radial, axis=1)
-    region = np.flatnonzero((s > s.max() - 0.4 * (s.max() - s.min())) & ~posterior) if points < 1000 else np.arange(len(f))
+    region = (
+        np.flatnonzero((s > s.max() - 0.4 * (s.max() - s.min())) & ~posterior) if points < 1000 else np.arange(len(f))
+    )
     out = []
     for _ in range(count):
         tri = rng.choice(region, points, replace=points > len(region))
@@ -432,8 +534,11 @@ def _tibia_problems(model, count, points, noise, mm, deg, seed):
         c = noisy.mean(axis=0)
         ax = rng.normal(size=3)
         d = rng.normal(size=3)
-        move = tf.compose(tf.from_rotvec(np.zeros(3), c + mm * d / np.linalg.norm(d)),
-                          tf.from_rotvec(np.radians(deg) * ax / np.linalg.norm(ax)), tf.from_rotvec(np.zeros(3), -c))
+        move = tf.compose(
+            tf.from_rotvec(np.zeros(3), c + mm * d / np.linalg.norm(d)),
+            tf.from_rotvec(np.radians(deg) * ax / np.linalg.norm(ax)),
+            tf.from_rotvec(np.zeros(3), -c),
+        )
         out.append((np.ascontiguousarray(pts), truth, tf.compose(move, truth), noisy))
     return out
 
@@ -454,23 +559,43 @@ def registration_peers(model):
     tools = {}
     try:
         import small_gicp as sg
+
         target = sg.PointCloud(verts)
         tree = sg.KdTree(target)
         sg.estimate_normals(target, tree, num_neighbors=20)
-        tools["small_gicp"] = lambda pts, init, md, tol: sg.align(
-            target, sg.PointCloud(pts), tree, init_T_target_source=init, registration_type="PLANE_ICP", max_correspondence_distance=md,
-            num_threads=1, max_iterations=30, translation_epsilon=tol, rotation_epsilon=tol / 30.0).T_target_source
+        tools["small_gicp"] = lambda pts, init, md, tol: (
+            sg.align(
+                target,
+                sg.PointCloud(pts),
+                tree,
+                init_T_target_source=init,
+                registration_type="PLANE_ICP",
+                max_correspondence_distance=md,
+                num_threads=1,
+                max_iterations=30,
+                translation_epsilon=tol,
+                rotation_epsilon=tol / 30.0,
+            ).T_target_source
+        )
     except ImportError:
         pass
     try:
         import open3d as o3d
+
         reg = o3d.pipelines.registration
         o3_target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(verts))
         o3_target.normals = o3d.utility.Vector3dVector(normals)
         criteria = reg.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=30)
-        tools["Open3D"] = lambda pts, init, md, tol: np.asarray(reg.registration_icp(
-            o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)), o3_target, md, init, reg.TransformationEstimationPointToPlane(),
-            criteria).transformation)
+        tools["Open3D"] = lambda pts, init, md, tol: np.asarray(
+            reg.registration_icp(
+                o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)),
+                o3_target,
+                md,
+                init,
+                reg.TransformationEstimationPointToPlane(),
+                criteria,
+            ).transformation
+        )
         # registration_icp builds a KD-tree of the target in every call (its API takes no
         # prebuilt one): what that costs, for its time without the build
         tools["Open3D"].tree_build = lambda: o3d.geometry.KDTreeFlann(o3_target)
@@ -488,16 +613,31 @@ def swinging_tibia(model, n: int):
     nrm = model.closest_points(on).normal
     t = np.arange(n) / 100.0
     c0 = pts0.mean(axis=0)
-    poses = np.stack([tf.compose(truth0, tf.from_rotvec(np.zeros(3), c0), tf.from_rotvec([np.radians(5) * np.sin(np.pi * tt), 0.0, 0.0]),
-                                 tf.from_rotvec(np.zeros(3), [10 * np.sin(0.5 * np.pi * tt) - c0[0], -c0[1], -c0[2]])) for tt in t])
-    frames = np.stack([(on + rng.normal(scale=0.3, size=(25, 1)) * nrm) @ tf.invert(m)[:3, :3].T + tf.invert(m)[:3, 3] for m in poses])
+    poses = np.stack(
+        [
+            tf.compose(
+                truth0,
+                tf.from_rotvec(np.zeros(3), c0),
+                tf.from_rotvec([np.radians(5) * np.sin(np.pi * tt), 0.0, 0.0]),
+                tf.from_rotvec(np.zeros(3), [10 * np.sin(0.5 * np.pi * tt) - c0[0], -c0[1], -c0[2]]),
+            )
+            for tt in t
+        ]
+    )
+    frames = np.stack(
+        [(on + rng.normal(scale=0.3, size=(25, 1)) * nrm) @ tf.invert(m)[:3, :3].T + tf.invert(m)[:3, 3] for m in poses]
+    )
     return frames, t, poses
 
 
 def registration_cases(repeats, quick):
     """Per-frame registration of 25 points on the VHF tibia, a 20,000-point cloud, and the
     BoneTracker loop, beside small_gicp and Open3D when they are installed."""
-    data = Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data")) / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+    data = (
+        Path(os.environ.get("ECHOVOX_DATA", HERE.parent.parent / "shared" / "data"))
+        / "meshes"
+        / "VHF_Left_Bone_Tibia_smooth.stl"
+    )
     model = ev.SurfaceModel.from_file(data)
     # the narrow band built before the clocks start: these are the warm figures (a fresh
     # model's first calls, with the band's blocks built as queries ask for them, are
@@ -506,13 +646,20 @@ def registration_cases(repeats, quick):
     tools = registration_peers(model)
     tol = 1e-4
     rows = []
-    for label, count, points, mm, deg, md in (("25 points, start 1 mm / 1 deg off (a frame of tracking)", 20 if quick else 100, 25, 1.0, 1.0, 10.0),
-                                              ("25 points, start 5 mm / 5 deg off", 20 if quick else 100, 25, 5.0, 5.0, 10.0),
-                                              ("20,000-point cloud, start 2 mm / 2 deg off", 2 if quick else 6, 20000, 2.0, 2.0, 10.0)):
+    for label, count, points, mm, deg, md in (
+        ("25 points, start 1 mm / 1 deg off (a frame of tracking)", 20 if quick else 100, 25, 1.0, 1.0, 10.0),
+        ("25 points, start 5 mm / 5 deg off", 20 if quick else 100, 25, 5.0, 5.0, 10.0),
+        ("20,000-point cloud, start 2 mm / 2 deg off", 2 if quick else 6, 20000, 2.0, 2.0, 10.0),
+    ):
         problems = _tibia_problems(model, count, points, 0.3, mm, deg, seed=points + int(mm))
-        runners = {"echovox icp (exact mesh)": lambda pts, init, md, tol: ev.icp(model, pts, init, max_distance=md, tolerance=tol).transform,
-                   "echovox icp (nearest vertex)": lambda pts, init, md, tol: ev.icp(model, pts, init, max_distance=md, tolerance=tol,
-                                                                                     correspondence="vertex").transform}
+        runners = {
+            "echovox icp (exact mesh)": lambda pts, init, md, tol: (
+                ev.icp(model, pts, init, max_distance=md, tolerance=tol).transform
+            ),
+            "echovox icp (nearest vertex)": lambda pts, init, md, tol: (
+                ev.icp(model, pts, init, max_distance=md, tolerance=tol, correspondence="vertex").transform
+            ),
+        }
         if points > 1000:
             runners.pop("echovox icp (nearest vertex)")
         runners |= tools
@@ -524,7 +671,7 @@ def registration_cases(repeats, quick):
             # (the machine's slow spells fall on all alike; one tool's call between two of
             # another's would leave that one a cold cache: Open3D's 9 ms calls evict the data of
             # a 0.1 ms call)
-            for name, run in (list(runners.items())[::-1] if r % 2 else runners.items()):
+            for name, run in list(runners.items())[::-1] if r % 2 else runners.items():
                 for pts, truth, init, noisy in problems:
                     t0 = time.perf_counter()
                     m = run(pts, init, md, tol)
@@ -533,20 +680,32 @@ def registration_cases(repeats, quick):
                         errors[name].append(_pose_error(m, pts, noisy, truth))
         for name in runners:
             e = np.median(errors[name], axis=0)
-            rows.append(dict(case=label, tool=name, time=statistics.median(times[name]), error=e[0], angle=e[1], problems=count))
+            rows.append(
+                dict(case=label, tool=name, time=statistics.median(times[name]), error=e[0], angle=e[1], problems=count)
+            )
             build = getattr(runners[name], "tree_build", None)
             if build is not None:
                 tree = median_time(build, 20)
-                rows.append(dict(case=label, tool=f"{name} less its KD-tree build in each call ({tree * 1e6:.0f} us, timed apart)",
-                                 time=statistics.median(times[name]) - tree, error=e[0], angle=e[1], problems=count))
+                rows.append(
+                    dict(
+                        case=label,
+                        tool=f"{name} less its KD-tree build in each call ({tree * 1e6:.0f} us, timed apart)",
+                        time=statistics.median(times[name]) - tree,
+                        error=e[0],
+                        angle=e[1],
+                        problems=count,
+                    )
+                )
     # pre-registration: five landmarks (0.5 mm noise) in 10 mm regions about points 3 mm off
     # them, and multi-start ICP of 25 points from 10 mm / 25 degrees off
     rng = np.random.default_rng(7)
     dv = model.distinct_vertices
     z, span = dv[:, 2], dv[:, 2].max() - dv[:, 2].min()
+
     def at(fraction, direction):
         band = dv[np.abs(z - (z.min() + fraction * span)) < 3]
         return band[np.argmax(band[:, :2] @ direction)]
+
     lm = np.stack([at(0.05, [1, 0]), at(0.12, [-1, 0]), at(0.25, [0, 1]), at(0.35, [0, -1]), at(0.3, [1, 1])])
     pre = {"landmarks": [], "multistart": []}
     for pts, truth, _, noisy in _tibia_problems(model, 3 if quick else 10, 25, 0.3, 10.0, 25.0, seed=77):
@@ -557,8 +716,12 @@ def registration_cases(repeats, quick):
         ev.landmark_preregister(measured, regions)
         pre["landmarks"].append(time.perf_counter() - t0)
         c = noisy.mean(axis=0)
-        start = tf.compose(tf.from_rotvec(np.zeros(3), c + [10.0, 0.0, 0.0]), tf.from_rotvec(np.radians([25.0, 0.0, 0.0])),
-                           tf.from_rotvec(np.zeros(3), -c), truth)
+        start = tf.compose(
+            tf.from_rotvec(np.zeros(3), c + [10.0, 0.0, 0.0]),
+            tf.from_rotvec(np.radians([25.0, 0.0, 0.0])),
+            tf.from_rotvec(np.zeros(3), -c),
+            truth,
+        )
         t0 = time.perf_counter()
         ev.multistart_icp(model, pts, start)
         pre["multistart"].append(time.perf_counter() - t0)
@@ -572,15 +735,25 @@ def registration_cases(repeats, quick):
         states = tracker.update_many(frames, t)
         tracker_times.append(time.perf_counter() - t0)
     tracked = np.mean(states.status == 0)
-    err = np.median([_pose_error(m, f, (f @ p[:3, :3].T + p[:3, 3]), p)[0] for m, f, p in zip(states.transform, frames, poses)])
+    err = np.median(
+        [_pose_error(m, f, (f @ p[:3, :3].T + p[:3, 3]), p)[0] for m, f, p in zip(states.transform, frames, poses)]
+    )
     one = ev.BoneTracker(model, poses[0])
     t0 = time.perf_counter()
     for f, tt in zip(frames, t):
         one.update(f, timestamp=tt)
     per_call = (time.perf_counter() - t0) / n
-    tracker_row = dict(vertices=len(model.distinct_vertices), frames=n, rate=n / statistics.median(tracker_times), per_call=per_call, tracked=tracked, error=err,
-                       iterations=float(np.median(states.iterations)), landmarks=statistics.median(pre["landmarks"]),
-                       multistart=statistics.median(pre["multistart"]))
+    tracker_row = dict(
+        vertices=len(model.distinct_vertices),
+        frames=n,
+        rate=n / statistics.median(tracker_times),
+        per_call=per_call,
+        tracked=tracked,
+        error=err,
+        iterations=float(np.median(states.iterations)),
+        landmarks=statistics.median(pre["landmarks"]),
+        multistart=statistics.median(pre["multistart"]),
+    )
     return rows, tracker_row, sorted(tools)
 
 
@@ -589,6 +762,7 @@ def amode_setup():
     their scipy.signal + numpy peers: (model, frame, det, onset, scipy_peak, scipy_onset)."""
     import scipy.signal as ss
     from echovox.demo.samples import sample_bone
+
     model = ev.SurfaceModel(*sample_bone())
     brace30, rest30 = ev.amode.brace_on_bone(model, n=30, window=4.0, seed=1)
     frame = ev.amode.simulate_rf(brace30, model, rest30, seed=1).frame
@@ -602,7 +776,9 @@ def amode_setup():
     step = det.depth_step
     n = np.arange(frame.shape[1])
     ring = n < np.ceil(2.0 / step)
-    inside = (n[None, :] >= np.maximum(np.ceil(win[:, :1] / step), np.ceil(2.0 / step))) & (n[None, :] <= np.floor(win[:, 1:] / step))
+    inside = (n[None, :] >= np.maximum(np.ceil(win[:, :1] / step), np.ceil(2.0 / step))) & (
+        n[None, :] <= np.floor(win[:, 1:] / step)
+    )
 
     def scipy_peak():
         y = ss.sosfilt(hp, frame.astype(np.float64), axis=1)
@@ -627,7 +803,7 @@ def amode_setup():
         e = ss.sosfilt(lp, np.abs(y), axis=1)
         s0 = int(np.ceil(2.0 / step))
         nb = (e.shape[1] - s0) // 96
-        blocks = e[:, s0:s0 + nb * 96].reshape(len(e), nb, 96)
+        blocks = e[:, s0 : s0 + nb * 96].reshape(len(e), nb, 96)
         mean = blocks.mean(axis=2)
         sd = np.sqrt(np.maximum((blocks * blocks).mean(axis=2) - mean * mean, 0.0))
         level, spread = np.sort(mean, axis=1)[:, nb // 2], np.sort(sd, axis=1)[:, nb // 2]
@@ -683,17 +859,37 @@ def amode_cases(repeats, quick):
     b, a, b_onset, a_onset = (statistics.median(x) for x in spent)
     # and each repeated on its own (warm caches, as in a loop doing nothing else)
     warm = [median_time(c, 200, seconds=1.0) for c in (lambda: onset.detect(frame), scipy_onset)]
-    detect_row = dict(case="echo detection, one 30 x 1500 int16 frame, peak method: the filters (high-pass, ring-down blanking, 4th-order envelope low-pass) and the peak in each window",
-                      peer="scipy.signal.sosfilt + numpy, the same filters and peak search (no confidence)", ours=a, theirs=b, diff=diff)
-    onset_row = dict(case="echo detection, one 30 x 1500 int16 frame, the default onset method: depth, confidence and validity",
-                     peer="scipy.signal.sosfilt + numpy, the same filters, noise statistics, dominance test and onset search (vectorised)", ours=a_onset,
-                     theirs=b_onset, diff=onset_diff, warm=warm)
+    detect_row = dict(
+        case="echo detection, one 30 x 1500 int16 frame, peak method: the filters (high-pass, ring-down blanking, 4th-order envelope low-pass) and the peak in each window",
+        peer="scipy.signal.sosfilt + numpy, the same filters and peak search (no confidence)",
+        ours=a,
+        theirs=b,
+        diff=diff,
+    )
+    onset_row = dict(
+        case="echo detection, one 30 x 1500 int16 frame, the default onset method: depth, confidence and validity",
+        peer="scipy.signal.sosfilt + numpy, the same filters, noise statistics, dominance test and onset search (vectorised)",
+        ours=a_onset,
+        theirs=b_onset,
+        diff=onset_diff,
+        warm=warm,
+    )
     # the pipeline: 26 transducers on the sample bone, a swing at 100 frames/s
     brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
     frames_n = 100 if quick else 500
     t = np.arange(frames_n) / 100.0
-    poses = np.stack([tf.compose(tf.from_rotvec([np.radians(3) * np.sin(np.pi * s), np.radians(2) * np.sin(0.7 * np.pi * s), 0.0],
-                                                [2 * np.sin(0.5 * np.pi * s), 1.5 * np.sin(np.pi * s), 0.5]), rest) for s in t])
+    poses = np.stack(
+        [
+            tf.compose(
+                tf.from_rotvec(
+                    [np.radians(3) * np.sin(np.pi * s), np.radians(2) * np.sin(0.7 * np.pi * s), 0.0],
+                    [2 * np.sin(0.5 * np.pi * s), 1.5 * np.sin(np.pi * s), 0.5],
+                ),
+                rest,
+            )
+            for s in t
+        ]
+    )
     sims = [ev.amode.simulate_rf(brace, model, p, seed=i) for i, p in enumerate(poses)]
     frames = np.stack([x.frame for x in sims])
     detector = ev.amode.EchoDetector(50e6, windows=brace.windows, offset=-0.095)
@@ -702,7 +898,9 @@ def amode_cases(repeats, quick):
     model.build_band()
 
     def pipeline():
-        return ev.amode.Pipeline(brace, detector, ev.BoneTracker(model, tf.invert(poses[0]), kernel="tukey", kernel_scale=2.0))
+        return ev.amode.Pipeline(
+            brace, detector, ev.BoneTracker(model, tf.invert(poses[0]), kernel="tukey", kernel_scale=2.0)
+        )
 
     many = []
     for _ in range(3):
@@ -721,8 +919,14 @@ def amode_cases(repeats, quick):
         h = x.points[x.hit]
         ea, qa = tf.invert(e), tf.invert(q)
         err.append(np.mean(np.linalg.norm((h @ ea[:3, :3].T + ea[:3, 3]) - (h @ qa[:3, :3].T + qa[:3, 3]), axis=1)))
-    pipe_row = dict(frames=frames_n, rate=frames_n / statistics.median(many), per_frame=per_frame, tracked=float(np.mean(res.states.status == 0)),
-                    error=float(np.median(err)), valid=float(np.median(res.valid_points)))
+    pipe_row = dict(
+        frames=frames_n,
+        rate=frames_n / statistics.median(many),
+        per_frame=per_frame,
+        tracked=float(np.mean(res.states.status == 0)),
+        error=float(np.median(err)),
+        valid=float(np.median(res.valid_points)),
+    )
     return [onset_row, detect_row], pipe_row
 
 
@@ -755,8 +959,17 @@ def tracking_cases(repeats, quick):
             det_t.append(median_time(lambda: t.detect(img), n))
             seen = t.detect(img)[key]
             pose_t.append(median_time(lambda: t.pose(rig, seen), n))
-        rows.append(dict(refine=refine, pos=float(np.median(pos)), rot=float(np.median(rot)), tracked=len(pos) / len(frames),
-                         detect=statistics.median(det_t), pose=statistics.median(pose_t), frames=len(frames)))
+        rows.append(
+            dict(
+                refine=refine,
+                pos=float(np.median(pos)),
+                rot=float(np.median(rot)),
+                tracked=len(pos) / len(frames),
+                detect=statistics.median(det_t),
+                pose=statistics.median(pose_t),
+                frames=len(frames),
+            )
+        )
     return rows
 
 
@@ -775,14 +988,23 @@ def simd_section(rounds: int) -> list[str]:
     import subprocess
 
     levels = list(dict.fromkeys(["avx2", ev.best_simd_level()])) if ev.best_simd_level() != "scalar" else ["scalar"]
-    run = subprocess.run([sys.executable, str(HERE / "simd_levels.py"), "--rounds", str(rounds), "--levels", ",".join(levels)],
-                         capture_output=True, text=True, check=True)
+    run = subprocess.run(
+        [sys.executable, str(HERE / "simd_levels.py"), "--rounds", str(rounds), "--levels", ",".join(levels)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     header, *table = run.stdout.strip().splitlines()
-    return ["", "## Each target at the AVX2 level beside the best level", "",
-            f"`python benches/simd_levels.py --levels {','.join(levels)}` run by compare.py in a process of its own: `ECHOVOX_SIMD`'s",
-            f"levels set in-process, every level in turns ({header}); the best level here is {ev.best_simd_level()} (CPU features:",
-            f"{cpu_features()}). PLUS's figures are quoted from PLUS/IGSIO's C++ reconstructor on a 2-core AVX2 EPYC, one",
-            "thread; scipy is timed in the same turns.", ""] + table
+    return [
+        "",
+        "## Each target at the AVX2 level beside the best level",
+        "",
+        f"`python benches/simd_levels.py --levels {','.join(levels)}` run by compare.py in a process of its own: `ECHOVOX_SIMD`'s",
+        f"levels set in-process, every level in turns ({header}); the best level here is {ev.best_simd_level()} (CPU features:",
+        f"{cpu_features()}). PLUS's figures are quoted from PLUS/IGSIO's C++ reconstructor on a 2-core AVX2 EPYC, one",
+        "thread; scipy is timed in the same turns.",
+        "",
+    ] + table
 
 
 def cpu_features() -> str:
@@ -791,7 +1013,10 @@ def cpu_features() -> str:
         flags = next(line.split(":", 1)[1].split() for line in open("/proc/cpuinfo") if line.startswith("flags"))
     except (OSError, StopIteration):
         return "unknown"
-    return ", ".join(f for f in ("avx2", "fma", "avx512f", "avx512dq", "avx512bw", "avx512vl") if f in flags) or "none of AVX2 / AVX-512"
+    return (
+        ", ".join(f for f in ("avx2", "fma", "avx512f", "avx512dq", "avx512bw", "avx512vl") if f in flags)
+        or "none of AVX2 / AVX-512"
+    )
 
 
 def machine() -> str:
@@ -803,9 +1028,11 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    return (f"{cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}; "
-            f"Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
-            f"echovox {ev.__version__}; SIMD: {cpu_features()}, engine level {ev.simd_level()}")
+    return (
+        f"{cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}; "
+        f"Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
+        f"echovox {ev.__version__}; SIMD: {cpu_features()}, engine level {ev.simd_level()}"
+    )
 
 
 def write_results(out: Path, lines: list[str]) -> None:
@@ -831,7 +1058,10 @@ def main(argv=None) -> int:
     # 30-50% slower, the peers less so
     detect_rows, pipe_row = amode_cases(args.repeats, args.quick)
     for d in detect_rows:
-        print(f"{d['case']}: echovox {d['ours'] * 1e6:.0f} us, {d['peer']} {d['theirs'] * 1e6:.0f} us, {d['theirs'] / d['ours']:.1f}x", flush=True)
+        print(
+            f"{d['case']}: echovox {d['ours'] * 1e6:.0f} us, {d['peer']} {d['theirs'] * 1e6:.0f} us, {d['theirs'] / d['ours']:.1f}x",
+            flush=True,
+        )
     print(f"A-mode pipeline: {pipe_row}", flush=True)
     track_rows = tracking_cases(args.repeats, args.quick)
     for r in track_rows:
@@ -840,23 +1070,34 @@ def main(argv=None) -> int:
     for case in CASES:
         r = case(args.repeats, args.quick)
         r["ratio"] = r["theirs"] / r["ours"]
-        print(f"{r['case']}: echovox {r['ours'] * 1e3:.2f} ms, {r['peer']} {r['theirs'] * 1e3:.2f} ms, "
-              f"{r['ratio']:.1f}x, max diff {r['diff']:.1e}", flush=True)
+        print(
+            f"{r['case']}: echovox {r['ours'] * 1e3:.2f} ms, {r['peer']} {r['theirs'] * 1e3:.2f} ms, "
+            f"{r['ratio']:.1f}x, max diff {r['diff']:.1e}",
+            flush=True,
+        )
         rows.append(r)
     recon, info = reconstruction_cases(args.repeats, args.quick)
     for r in recon:
         peer = "-" if r["peer"] is None else f"{r['peer'] * 1e3:.1f} ms"
-        print(f"{r['case']}: {r['frame'] * 1e3:.3f} ms/frame live, sweep {r['sweep'] * 1e3:.1f} ms, "
-              f"peer {peer}, PLUS quoted {r['plus']} {r['diff']}", flush=True)
+        print(
+            f"{r['case']}: {r['frame'] * 1e3:.3f} ms/frame live, sweep {r['sweep'] * 1e3:.1f} ms, "
+            f"peer {peer}, PLUS quoted {r['plus']} {r['diff']}",
+            flush=True,
+        )
     sticks = stick_cases(args.repeats, args.quick)
     for r in sticks:
         print(f"{r['case']}: {r['ours'] * 1e3:.1f} ms, PLUS quoted {r['plus']}", flush=True)
     plus_rows = plus_cases(args.repeats)
     for r in plus_rows:
-        print(f"PLUS side by side {r['case']}: PLUS {r['plus']:.2f} s, echovox {r['ours']:.2f} s, {r['diff']}", flush=True)
+        print(
+            f"PLUS side by side {r['case']}: PLUS {r['plus']:.2f} s, echovox {r['ours']:.2f} s, {r['diff']}", flush=True
+        )
     reg_rows, tracker_row, peers = registration_cases(args.repeats, args.quick)
     for r in reg_rows:
-        print(f"{r['case']}: {r['tool']} {r['time'] * 1e6:.0f} us, error {r['error']:.3f} mm / {r['angle']:.3f} deg", flush=True)
+        print(
+            f"{r['case']}: {r['tool']} {r['time'] * 1e6:.0f} us, error {r['error']:.3f} mm / {r['angle']:.3f} deg",
+            flush=True,
+        )
     print(f"BoneTracker: {tracker_row}", flush=True)
     bandwidth = memory_bandwidth()
     if args.quick:
@@ -878,21 +1119,23 @@ def main(argv=None) -> int:
     ]
     for r in rows:
         kind = f" ({r['diff_kind']})" if "diff_kind" in r else ""
-        lines.append(f"| {r['case']} | {r['peer']} | {r['ours'] * 1e3:.2f} ms | {r['theirs'] * 1e3:.2f} ms | "
-                     f"{r['ratio']:.1f}x | {r['diff']:.1e}{kind} |")
+        lines.append(
+            f"| {r['case']} | {r['peer']} | {r['ours'] * 1e3:.2f} ms | {r['theirs'] * 1e3:.2f} ms | "
+            f"{r['ratio']:.1f}x | {r['diff']:.1e}{kind} |"
+        )
     dims = info["dims"]
     lines += [
         "",
         "## Volume reconstruction",
         "",
         f"Input: {info['frames']} frames of 820 x 616 uint8 ({info['source']}), grid sized from the frames at",
-        f"0.5 mm ({dims[0]} x {dims[1]} x {dims[2]} voxels). \"per frame\" is the steady-state insertion time",
+        f'0.5 mm ({dims[0]} x {dims[1]} x {dims[2]} voxels). "per frame" is the steady-state insertion time',
         "(`insert_many` of the whole sweep into a reconstruction that already holds it once, divided",
         "by the frames: the live case, and what PLUS's per-frame figures measure; a new reconstruction",
         "each time, so that PLUS's accumulation never saturates; the median of 15 such sweeps taken",
         "in turns with every other case, so that the shared machine's slow spells fall on all cases",
         "alike); its pixel rate counts",
-        "the pixels a frame contributes (inside the fan and clip rectangle where given). \"sweep\" is",
+        'the pixels a frame contributes (inside the fan and clip rectangle where given). "sweep" is',
         "the whole reconstruction from an empty volume, setup included, beside the numpy peer, which",
         "maps all pixels of a frame at once and accumulates with np.bincount (MEAN) or fancy",
         "assignment (LATEST); the agreement column compares it with echovox's double-precision path.",
@@ -900,7 +1143,11 @@ def main(argv=None) -> int:
         f"The PLUS column is PLUS's C++ reconstructor's per-frame time measured side by side with echovox on {plus_quoted()[2]}",
         "(one thread, each configuration's own grid: ../shared/data/plus/peer_timings.json; the median of its runs), and in brackets",
         "how many times faster echovox's one-thread per-frame time is, only where this CPU is of that kind. PLUS itself was not run in this process"
-        + (": see the side-by-side table below." if plus_rows else " (set ECHOVOX_PLUS_BIN to the folder of PLUS's VolumeReconstructor to add a side-by-side run)."),
+        + (
+            ": see the side-by-side table below."
+            if plus_rows
+            else " (set ECHOVOX_PLUS_BIN to the folder of PLUS's VolumeReconstructor to add a side-by-side run)."
+        ),
         "",
         "| case | per frame | pixel rate | ns per pixel | PLUS quoted (echovox faster by) | sweep | numpy sweep | ratio | agreement with numpy |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -908,8 +1155,10 @@ def main(argv=None) -> int:
     for r in recon:
         peer = "-" if r["peer"] is None else f"{r['peer'] * 1e3:.0f} ms"
         ratio = "-" if r["peer"] is None else f"{r['peer'] / r['sweep']:.1f}x"
-        lines.append(f"| {r['case']} | {r['frame'] * 1e3:.3f} ms | {r['pixels'] / r['frame'] / 1e6:.0f} Mpx/s | "
-                     f"{r['frame'] / r['pixels'] * 1e9:.2f} | {r['plus']} | {r['sweep'] * 1e3:.1f} ms | {peer} | {ratio} | {r['diff'] or '-'} |")
+        lines.append(
+            f"| {r['case']} | {r['frame'] * 1e3:.3f} ms | {r['pixels'] / r['frame'] / 1e6:.0f} Mpx/s | "
+            f"{r['frame'] / r['pixels'] * 1e9:.2f} | {r['plus']} | {r['sweep'] * 1e3:.1f} ms | {peer} | {ratio} | {r['diff'] or '-'} |"
+        )
     lines += [
         "",
         "### Hole filling",
@@ -924,8 +1173,13 @@ def main(argv=None) -> int:
     ]
     lines += [f"| {r['case']} | {r['ours'] * 1e3:.1f} ms | {r['plus']} |" for r in sticks]
     if plus_rows:
-        lines += ["", "### Side by side with PLUS's VolumeReconstructor (whole processes)", "",
-                  "| config | PLUS | echovox | output |", "|---|---|---|---|"]
+        lines += [
+            "",
+            "### Side by side with PLUS's VolumeReconstructor (whole processes)",
+            "",
+            "| config | PLUS | echovox | output |",
+            "|---|---|---|---|",
+        ]
         lines += [f"| {r['case']} | {r['plus']:.2f} s | {r['ours']:.2f} s | {r['diff']} |" for r in plus_rows]
     lines += [
         "",
@@ -943,15 +1197,21 @@ def main(argv=None) -> int:
         "threads (both cores), echovox on one thread for 25 points and both cores for clouds of 512 points",
         "or more. Error: median over the problems of the mean",
         "distance of the points from where the true pose puts them, and of the rotation error."
-        + ("" if peers else " small_gicp and Open3D were not installed (`pip install small_gicp open3d`; Open3D needs libusb-1.0-0)."),
+        + (
+            ""
+            if peers
+            else " small_gicp and Open3D were not installed (`pip install small_gicp open3d`; Open3D needs libusb-1.0-0)."
+        ),
         "",
         "| problem | tool | median time | ratio to echovox (exact mesh) | median error | median rotation error |",
         "|---|---|---|---|---|---|",
     ]
     for r in reg_rows:
         base = next(x for x in reg_rows if x["case"] == r["case"] and x["tool"] == "echovox icp (exact mesh)")
-        lines.append(f"| {r['case']} ({r['problems']} problems) | {r['tool']} | {r['time'] * 1e6:.0f} us | {r['time'] / base['time']:.2f} | "
-                     f"{r['error']:.3f} mm | {r['angle']:.3f} deg |")
+        lines.append(
+            f"| {r['case']} ({r['problems']} problems) | {r['tool']} | {r['time'] * 1e6:.0f} us | {r['time'] / base['time']:.2f} | "
+            f"{r['error']:.3f} mm | {r['angle']:.3f} deg |"
+        )
     tr = tracker_row
     lines += [
         "",
@@ -975,8 +1235,10 @@ def main(argv=None) -> int:
         "| case | peer | echovox median | peer median | ratio | max diff |",
         "|---|---|---|---|---|---|",
     ]
-    lines += [f"| {d['case']} | {d['peer']} | {d['ours'] * 1e6:.0f} us | {d['theirs'] * 1e6:.0f} us | {d['theirs'] / d['ours']:.1f}x | {d['diff']:.1e} mm |"
-              for d in detect_rows]
+    lines += [
+        f"| {d['case']} | {d['peer']} | {d['ours'] * 1e6:.0f} us | {d['theirs'] * 1e6:.0f} us | {d['theirs'] / d['ours']:.1f}x | {d['diff']:.1e} mm |"
+        for d in detect_rows
+    ]
     lines += [
         "",
         "Both peers give the same depths (max diff) and, for the onset method, the same valid flags; both are numpy",
@@ -1004,8 +1266,11 @@ def main(argv=None) -> int:
         "| refinement | detection | pose | total | frames tracked | median position error | median rotation error |",
         "|---|---|---|---|---|---|---|",
     ]
-    lines += [f"| {r['refine']} | {r['detect'] * 1e3:.2f} ms | {r['pose'] * 1e3:.2f} ms | {(r['detect'] + r['pose']) * 1e3:.2f} ms | "
-              f"{r['tracked'] * 100:.0f}% | {r['pos']:.3f} mm | {r['rot']:.3f} deg |" for r in track_rows]
+    lines += [
+        f"| {r['refine']} | {r['detect'] * 1e3:.2f} ms | {r['pose'] * 1e3:.2f} ms | {(r['detect'] + r['pose']) * 1e3:.2f} ms | "
+        f"{r['tracked'] * 100:.0f}% | {r['pos']:.3f} mm | {r['rot']:.3f} deg |"
+        for r in track_rows
+    ]
     nn = next(r for r in recon if r["case"] == "NN-MEAN double, 1 thread")
     rate = nn["pixels"] / nn["frame"]
     # bytes per pixel: the pixel, and a 4-byte sum and a 4-byte weight read and written per run

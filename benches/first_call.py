@@ -22,7 +22,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 TIBIA = HERE.parent.parent / "shared" / "data" / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
 
-CASE = r'''
+CASE = r"""
 import json, sys, time
 sys.path.insert(0, {here!r})
 import numpy as np
@@ -112,7 +112,7 @@ elif case == "detector":
         t = clock(); det.detect(rf); each.append(clock() - t)
     out["first_ms"], out["second_ms"], out["warm_ms"] = each[0] * 1e3, each[1] * 1e3, sorted(each[2:])[len(each[2:]) // 2] * 1e3
 print(json.dumps(out))
-'''
+"""
 
 
 def run_case(case: str, engine: str | None = None) -> dict:
@@ -125,9 +125,16 @@ def run_case(case: str, engine: str | None = None) -> dict:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", type=int, default=3)
-    p.add_argument("--cases", default="closest,icp,tracker,reconstructor,detector", help="also: model (its making alone, page faults, CPU time)")
-    p.add_argument("--engines", help="folders holding an echovox package each (PYTHONPATH), comma-separated: each case runs "
-                                     "in every one of them, in turns, process by process")
+    p.add_argument(
+        "--cases",
+        default="closest,icp,tracker,reconstructor,detector",
+        help="also: model (its making alone, page faults, CPU time)",
+    )
+    p.add_argument(
+        "--engines",
+        help="folders holding an echovox package each (PYTHONPATH), comma-separated: each case runs "
+        "in every one of them, in turns, process by process",
+    )
     a = p.parse_args()
     engines = a.engines.split(",") if a.engines else [None]
     for case in a.cases.split(","):
@@ -143,7 +150,10 @@ def main() -> int:
 def report(label: str, runs: list) -> None:
     """Prints each figure's median (range) over the runs, and the flags true in all."""
     keys = [k for k in runs[0] if not isinstance(runs[0][k], bool)]
-    cells = ", ".join(f"{k} {statistics.median(r[k] for r in runs):.1f} ({min(r[k] for r in runs):.1f}-{max(r[k] for r in runs):.1f})" for k in keys)
+    cells = ", ".join(
+        f"{k} {statistics.median(r[k] for r in runs):.1f} ({min(r[k] for r in runs):.1f}-{max(r[k] for r in runs):.1f})"
+        for k in keys
+    )
     flags = {k: all(r[k] for r in runs) for k in runs[0] if isinstance(runs[0][k], bool)}
     print(f"{label}: {cells}" + (f"; {flags}" if flags else ""), flush=True)
 

@@ -114,19 +114,29 @@ def simulate_rig(rng, camera=(0.1, 0.3), tracker=(0.0, 0.0), pixel_noise=None, n
 
 
 PROTOCOLS = {
-    "OpenCV's synthetic protocol (noise at both, in the camera's and tracker's frames)": (lambda rng: simulate(rng), None),
+    "OpenCV's synthetic protocol (noise at both, in the camera's and tracker's frames)": (
+        lambda rng: simulate(rng),
+        None,
+    ),
     "rig, noise at the camera (0.1 deg, 0.3 mm)": (lambda rng: simulate_rig(rng, (0.1, 0.3)), ((0.1, 0.3), None)),
-    "rig, noise at the tracker (0.05 deg, 0.25 mm)": (lambda rng: simulate_rig(rng, (0.0, 0.0), (0.05, 0.25)), (None, (0.05, 0.25))),
+    "rig, noise at the tracker (0.05 deg, 0.25 mm)": (
+        lambda rng: simulate_rig(rng, (0.0, 0.0), (0.05, 0.25)),
+        (None, (0.05, 0.25)),
+    ),
     "rig, noise at both": (lambda rng: simulate_rig(rng, (0.1, 0.3), (0.05, 0.25)), ((0.1, 0.3), (0.05, 0.25))),
-    "rig, camera from corners (0.3 px, solvePnP) and the tracker": (lambda rng: simulate_rig(rng, tracker=(0.05, 0.25), pixel_noise=0.3),
-                                                                    None),
+    "rig, camera from corners (0.3 px, solvePnP) and the tracker": (
+        lambda rng: simulate_rig(rng, tracker=(0.05, 0.25), pixel_noise=0.3),
+        None,
+    ),
 }
 
 
 def errors(x, transform):
     """(rotation error in rad, translation error) of an estimated cam2gripper."""
-    return (float(np.linalg.norm(Rotation.from_matrix(transform[:3, :3] @ x[:3, :3].T).as_rotvec())),
-            float(np.linalg.norm(transform[:3, 3] - x[:3, 3])))
+    return (
+        float(np.linalg.norm(Rotation.from_matrix(transform[:3, :3] @ x[:3, :3].T).as_rotvec())),
+        float(np.linalg.norm(transform[:3, 3] - x[:3, 3])),
+    )
 
 
 def solvers(known=None):
@@ -143,22 +153,31 @@ def solvers(known=None):
             out = np.eye(4)
             out[:3, :3], out[:3, 3] = r, t.ravel()
             return out
+
         return solve
 
     def motion_pairs(g, c):  # the engine's refinement of AX = XB over the pairs (the former default)
         i, j = np.triu_indices(len(g), 1)
         return hand_eye(tf.invert(g[j]) @ g[i], c[j] @ tf.invert(c[i])).transform
 
-    out = {DEFAULT: lambda g, c: hand_eye_from_poses(g, c),
-           "echovox daniilidis + maximum likelihood": lambda g, c: hand_eye_from_poses(g, c, method="daniilidis").transform}
+    out = {
+        DEFAULT: lambda g, c: hand_eye_from_poses(g, c),
+        "echovox daniilidis + maximum likelihood": lambda g, c: (
+            hand_eye_from_poses(g, c, method="daniilidis").transform
+        ),
+    }
     if known is not None:
         out["echovox maximum likelihood, the noise given"] = lambda g, c: hand_eye_from_poses(
-            g, c, camera_noise=known[0], tracker_noise=known[1])
-    out["echovox from the corners (maximum likelihood)"] = lambda g, c, corners: hand_eye_from_corners(g, corners, board_points(),
-                                                                                                     camera())
+            g, c, camera_noise=known[0], tracker_noise=known[1]
+        )
+    out["echovox from the corners (maximum likelihood)"] = lambda g, c, corners: hand_eye_from_corners(
+        g, corners, board_points(), camera()
+    )
     out["echovox motion-pair refinement (hand_eye)"] = motion_pairs
     for method in ("park_martin", "tsai", "horaud", "andreff", "daniilidis"):
-        out[f"echovox {method}, closed form"] = (lambda m: lambda g, c: hand_eye_from_poses(g, c, method=m, refine=False).transform)(method)
+        out[f"echovox {method}, closed form"] = (
+            lambda m: lambda g, c: hand_eye_from_poses(g, c, method=m, refine=False).transform
+        )(method)
     for name in ("TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS"):
         out[f"OpenCV {name}"] = opencv(getattr(cv2, f"CALIB_HAND_EYE_{name}"))
     return out
@@ -185,7 +204,9 @@ def compare(trials: int, seed: int = 0, protocol: str | None = None, names=None)
             est = solve(g, c, *corners) if "corners" in name else solve(g, c)
             rows[name]["time"].append(time.perf_counter() - start)
             if not isinstance(est, np.ndarray):  # a result with its predicted covariance
-                predicted.setdefault(name, []).append([np.trace(est.covariance[:3, :3]), np.trace(est.covariance[3:, 3:])])
+                predicted.setdefault(name, []).append(
+                    [np.trace(est.covariance[:3, :3]), np.trace(est.covariance[3:, 3:])]
+                )
                 est = est.transform
             r, t = errors(x, est)
             rows[name]["rot"].append(r)
@@ -194,8 +215,12 @@ def compare(trials: int, seed: int = 0, protocol: str | None = None, names=None)
     for name, values in predicted.items():
         p = np.mean(values, axis=0) ** 0.5
         d = rows[name]
-        out[name].update(predicted_rot=float(p[0]), predicted_trans=float(p[1]), observed_rot=float(np.mean(np.square(d["rot"])) ** 0.5),
-                         observed_trans=float(np.mean(np.square(d["trans"])) ** 0.5))
+        out[name].update(
+            predicted_rot=float(p[0]),
+            predicted_trans=float(p[1]),
+            observed_rot=float(np.mean(np.square(d["rot"])) ** 0.5),
+            observed_trans=float(np.mean(np.square(d["trans"])) ** 0.5),
+        )
     return out
 
 
@@ -213,13 +238,17 @@ def main() -> int:
             print(f"| {name} | {np.degrees(r['rot']):.4f} deg | {r['trans']:.4g}{unit} | {r['time'] * 1e3:.2f} ms |")
         d = result[DEFAULT]
         closed = [v for name, v in result.items() if "closed form" in name or name.startswith("OpenCV")]
-        print(f"\ndefault against the best closed form: rotation {d['rot'] / min(v['rot'] for v in closed):.3f}x, "
-              f"translation {d['trans'] / min(v['trans'] for v in closed):.3f}x")
+        print(
+            f"\ndefault against the best closed form: rotation {d['rot'] / min(v['rot'] for v in closed):.3f}x, "
+            f"translation {d['trans'] / min(v['trans'] for v in closed):.3f}x"
+        )
         for name, r in result.items():
             if "predicted_rot" in r:
-                print(f"{name}: predicted RMS error {np.degrees(r['predicted_rot']):.4f} deg / {r['predicted_trans']:.4g}{unit}, "
-                      f"observed {np.degrees(r['observed_rot']):.4f} deg / {r['observed_trans']:.4g}{unit} "
-                      f"({r['predicted_rot'] / r['observed_rot']:.2f}x, {r['predicted_trans'] / r['observed_trans']:.2f}x)")
+                print(
+                    f"{name}: predicted RMS error {np.degrees(r['predicted_rot']):.4f} deg / {r['predicted_trans']:.4g}{unit}, "
+                    f"observed {np.degrees(r['observed_rot']):.4f} deg / {r['observed_trans']:.4g}{unit} "
+                    f"({r['predicted_rot'] / r['observed_rot']:.2f}x, {r['predicted_trans'] / r['observed_trans']:.2f}x)"
+                )
     return 0
 
 

@@ -79,7 +79,9 @@ def pyigtl_round_trips(n: int) -> list[float]:
         while not stop.is_set():
             m = server.wait_for_message("Ping", timeout=0.1)
             if m is not None:
-                server.send_message(pyigtl.TransformMessage(m.matrix, timestamp=m.timestamp, device_name="Pong"), wait=False)
+                server.send_message(
+                    pyigtl.TransformMessage(m.matrix, timestamp=m.timestamp, device_name="Pong"), wait=False
+                )
 
     t = threading.Thread(target=echo, daemon=True)
     t.start()
@@ -104,7 +106,10 @@ def pyigtl_round_trips(n: int) -> list[float]:
 
 def echovox_images(n: int) -> tuple[float, int]:
     # queues deep enough that no frame is dropped: the rate is of frames delivered
-    with ev.stream.IgtlServer(port=0, send_depth=n + 1) as server, ev.stream.IgtlClient(port=server.port, queue_depth=n + 1) as client:
+    with (
+        ev.stream.IgtlServer(port=0, send_depth=n + 1) as server,
+        ev.stream.IgtlClient(port=server.port, queue_depth=n + 1) as client,
+    ):
         server.wait_for_clients(1, 5)
         got = [0]
         done = threading.Event()
@@ -174,7 +179,9 @@ def main() -> None:
     args = ap.parse_args()
     import pyigtl
 
-    print(f"CPU: {cpu_features()}; pyigtl {getattr(pyigtl, '__version__', '?')}; loopback, one process per pair of endpoints")
+    print(
+        f"CPU: {cpu_features()}; pyigtl {getattr(pyigtl, '__version__', '?')}; loopback, one process per pair of endpoints"
+    )
     trips = {"echovox": [], "pyigtl": []}
     rates = {"echovox": [], "pyigtl": []}
     counts = {"echovox": [], "pyigtl": []}
@@ -187,12 +194,18 @@ def main() -> None:
             counts[name].append(c)
     for name, t in trips.items():
         t = np.array(t) * 1e6
-        print(f"TRANSFORM round trip, {name}: median {np.median(t):.0f} us, p99 {np.percentile(t, 99):.0f} us over {len(t)}")
+        print(
+            f"TRANSFORM round trip, {name}: median {np.median(t):.0f} us, p99 {np.percentile(t, 99):.0f} us over {len(t)}"
+        )
     for name in rates:
-        print(f"IMAGE 820 x 616 uint8, {name}: {statistics.median(rates[name]):.0f} frames/s (rounds {', '.join(f'{r:.0f}' for r in rates[name])}); "
-              f"frames the reader received of {args.frames}: {counts[name]}")
+        print(
+            f"IMAGE 820 x 616 uint8, {name}: {statistics.median(rates[name]):.0f} frames/s (rounds {', '.join(f'{r:.0f}' for r in rates[name])}); "
+            f"frames the reader received of {args.frames}: {counts[name]}"
+        )
     e, p = np.median(np.array(trips["echovox"])), np.median(np.array(trips["pyigtl"]))
-    print(f"ratios: round trip pyigtl / echovox {p / e:.1f}x; frames/s echovox / pyigtl {statistics.median(rates['echovox']) / statistics.median(rates['pyigtl']):.1f}x")
+    print(
+        f"ratios: round trip pyigtl / echovox {p / e:.1f}x; frames/s echovox / pyigtl {statistics.median(rates['echovox']) / statistics.median(rates['pyigtl']):.1f}x"
+    )
 
 
 if __name__ == "__main__":

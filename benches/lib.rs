@@ -10,10 +10,22 @@ pub fn trajectory(n: usize) -> (Vec<f64>, Vec<f64>) {
         let (sb, cb) = b.sin_cos();
         // R = Rz(a) * Rx(b)
         poses.extend_from_slice(&[
-            ca, -sa * cb, sa * sb, 100.0 * t.sin(),
-            sa, ca * cb, -ca * sb, 50.0 * t.cos(),
-            0.0, sb, cb, 10.0 * t,
-            0.0, 0.0, 0.0, 1.0,
+            ca,
+            -sa * cb,
+            sa * sb,
+            100.0 * t.sin(),
+            sa,
+            ca * cb,
+            -ca * sb,
+            50.0 * t.cos(),
+            0.0,
+            sb,
+            cb,
+            10.0 * t,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
         ]);
     }
     (times, poses)
@@ -39,7 +51,12 @@ pub fn sweep(frames: usize) -> (Vec<u8>, Vec<[f64; 16]>) {
 pub fn grid_for(poses: &[[f64; 16]], width: usize, height: usize, spacing: f64) -> echovox_core::volume::Grid {
     let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
     for m in poses {
-        for (u, v) in [(0.0, 0.0), ((width - 1) as f64, 0.0), (0.0, (height - 1) as f64), ((width - 1) as f64, (height - 1) as f64)] {
+        for (u, v) in [
+            (0.0, 0.0),
+            ((width - 1) as f64, 0.0),
+            (0.0, (height - 1) as f64),
+            ((width - 1) as f64, (height - 1) as f64),
+        ] {
             for r in 0..3 {
                 let p = m[4 * r] * u + m[4 * r + 1] * v + m[4 * r + 3];
                 lo[r] = lo[r].min(p);
@@ -64,7 +81,8 @@ pub fn amode_frame() -> Vec<i16> {
         let t0 = 2.0 * (5.0 + 0.5 * l as f64) / 1590e3;
         for n in 0..samples {
             let t = n as f64 / rate - t0;
-            let v = 3000.0 * (-0.5 * (t / 0.083e-6).powi(2)).exp() * (2.0 * std::f64::consts::PI * 7.5e6 * t).cos() + noise();
+            let v = 3000.0 * (-0.5 * (t / 0.083e-6).powi(2)).exp() * (2.0 * std::f64::consts::PI * 7.5e6 * t).cos()
+                + noise();
             f[l * samples + n] = v as i16;
         }
     }

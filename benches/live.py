@@ -38,8 +38,10 @@ def main() -> None:
     rig = MarkerRig.dodecahedron(40.0, 25.0)
     n = int(args.seconds * RATE)
     t = np.arange(n) / RATE
-    truth = tf.from_rotvec(np.column_stack([0.3 * np.sin(0.8 * t), 0.2 * np.sin(1.1 * t), 0.1 * np.sin(0.6 * t)]),
-                           np.column_stack([30 * np.sin(0.9 * t), 15 * np.sin(1.3 * t), 320 + 10 * np.sin(0.7 * t)]))
+    truth = tf.from_rotvec(
+        np.column_stack([0.3 * np.sin(0.8 * t), 0.2 * np.sin(1.1 * t), 0.1 * np.sin(0.6 * t)]),
+        np.column_stack([30 * np.sin(0.9 * t), 15 * np.sin(1.3 * t), 320 + 10 * np.sin(0.7 * t)]),
+    )
     video = [(render_rig(camera, rig, truth[i], seed=i), t[i]) for i in range(n)]
     rng = np.random.default_rng(1)
     us = [((rng.random((616, 820)) * 200).astype(np.uint8), float(s)) for s in np.arange(0.1, t[-3], 1 / US_RATE)]
@@ -52,7 +54,15 @@ def main() -> None:
     out.wait_for_clients(1, 5)
     with tempfile.TemporaryDirectory() as tmp:
         recorder = ev.stream.Recorder(Path(tmp) / "live.igs.mha", ["ProbeToReference", "ImageToReference"])
-        pipe = LivePipeline(ArucoTracker(camera, [rig]), rig.name, image_to_probe, rec, server=out, recorder=recorder, snapshot_every=1.0)
+        pipe = LivePipeline(
+            ArucoTracker(camera, [rig]),
+            rig.name,
+            image_to_probe,
+            rec,
+            server=out,
+            recorder=recorder,
+            snapshot_every=1.0,
+        )
         start = time.monotonic() + 0.3
 
         def feed():
@@ -70,8 +80,10 @@ def main() -> None:
     slicer.close()
     source.close()
     out.close()
-    print(f"CPU: {cpu_features()}; {n} camera frames (640 x 480) at {RATE:g}/s, {len(us)} ultrasound frames (820 x 616) at {US_RATE:g}/s; "
-          f"volume {' x '.join(map(str, rec.dimensions))} at 0.5 mm")
+    print(
+        f"CPU: {cpu_features()}; {n} camera frames (640 x 480) at {RATE:g}/s, {len(us)} ultrasound frames (820 x 616) at {US_RATE:g}/s; "
+        f"volume {' x '.join(map(str, rec.dimensions))} at 0.5 mm"
+    )
     print(report.text())
 
 

@@ -28,20 +28,26 @@ def main() -> None:
     has = np.isfinite(truth)
     t = np.arange(len(rf)) / 100.0
     after = np.arange(len(rf))[:, None] >= 20
-    print("| gate | no-bone frames invalid | never-bone lines valid | lost lines valid (5 frames after the loss on) | bone echoes valid | tracked |"
-          " pose error median / max (mm) |")
+    print(
+        "| gate | no-bone frames invalid | never-bone lines valid | lost lines valid (5 frames after the loss on) | bone echoes valid | tracked |"
+        " pose error median / max (mm) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for gate in (None, 1.0, 2.0):
         det = ev.amode.EchoDetector(50e6, windows=brace.windows)
         det.calibrate_offset(rf[:10], truth[:10])
         det.reset_statistics()
-        res = ev.amode.Pipeline(brace, det, ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0), gate=gate).process_many(rf, t)
+        res = ev.amode.Pipeline(
+            brace, det, ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0), gate=gate
+        ).process_many(rf, t)
         v = res.echoes.valid
         invalid = 1 - (v & ~has & after).sum() / (~has & after).sum()
         bone = (v & has & (np.abs(res.echoes.depth - truth) < 1.0)).sum() / has.sum()
         err = np.linalg.norm(tf.invert(res.states.transform)[:, :3, 3] - poses[:, :3, 3], axis=1)
-        print(f"| {'none' if gate is None else f'{gate:g} mm'} | {invalid:.1%} | {v[20:, 26:].mean():.1%} | {v[args.loss + 5:, lost].mean():.1%} | {bone:.1%} | "
-              f"{res.states.statuses.count('tracked')} / {len(rf)} | {np.median(err):.3f} / {err.max():.3f} |")
+        print(
+            f"| {'none' if gate is None else f'{gate:g} mm'} | {invalid:.1%} | {v[20:, 26:].mean():.1%} | {v[args.loss + 5 :, lost].mean():.1%} | {bone:.1%} | "
+            f"{res.states.statuses.count('tracked')} / {len(rf)} | {np.median(err):.3f} / {err.max():.3f} |"
+        )
 
 
 if __name__ == "__main__":

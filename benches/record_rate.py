@@ -45,8 +45,25 @@ def main() -> int:
         writer.write(np.clip(colour, 0, 255).astype(np.uint8))
     writer.release()
     start = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "echovox", "track", "--camera", str(d / "camera.yml"), "--rig", str(d / "rig.json"),
-                        "--video", str(d / "probe.avi"), "--record", str(d / "probe.igs.mha"), "--quiet"], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "echovox",
+            "track",
+            "--camera",
+            str(d / "camera.yml"),
+            "--rig",
+            str(d / "rig.json"),
+            "--video",
+            str(d / "probe.avi"),
+            "--record",
+            str(d / "probe.igs.mha"),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+    )
     wall = time.perf_counter() - start
     if r.returncode != 0:
         print(r.stderr, file=sys.stderr)
@@ -62,10 +79,12 @@ def main() -> int:
     overall = float(re.search(r"\(([\d.]+) frames/s overall\)", r.stdout).group(1))
     tracking = float(re.search(r"tracking ([\d.]+) frames/s", r.stdout).group(1))
     writing = float(re.search(r"written at ([\d.]+) frames/s", r.stdout).group(1))
-    print(f"{args.frames} colour frames of 1280 x 720: overall {overall:.0f} frames/s in the command "
-          f"({args.frames / wall:.0f} with start-up and finishing), tracking {tracking:.0f} frames/s, background writer "
-          f"{writing:.0f} frames/s; recording {size / 2**20:.0f} MiB ({100 * size / seq.images.nbytes:.0f}% of the raw pixels), "
-          f"read back bit for bit as {seq.images.shape}")
+    print(
+        f"{args.frames} colour frames of 1280 x 720: overall {overall:.0f} frames/s in the command "
+        f"({args.frames / wall:.0f} with start-up and finishing), tracking {tracking:.0f} frames/s, background writer "
+        f"{writing:.0f} frames/s; recording {size / 2**20:.0f} MiB ({100 * size / seq.images.nbytes:.0f}% of the raw pixels), "
+        f"read back bit for bit as {seq.images.shape}"
+    )
     print(r.stdout.strip().splitlines()[-2])
     print(r.stdout.strip().splitlines()[-1])
     return 0

@@ -31,8 +31,12 @@ def fcal_figures() -> dict:
     root = ET.parse(images / "FreehandCalibration3NWires.results.xml").getroot()
     plus = np.array(root.find(".//CalibrationResults/Transform").get("Matrix").split(), float).reshape(4, 4)
     plus_error = float(root.find(".//ReprojectionError3DStatistics").get("CalibrationMeanMm"))
-    plus_points = np.array([[[float(v) for v in p.get("Position").split()[:2]] for p in f.find("SegmentedPoints").findall("Point")]
-                            for f in root.find(".//CalibrationData").findall("Frame")])
+    plus_points = np.array(
+        [
+            [[float(v) for v in p.get("Position").split()[:2]] for p in f.find("SegmentedPoints").findall("Point")]
+            for f in root.find(".//CalibrationData").findall("Frame")
+        ]
+    )
     sequence = io.read_sequence(images / "fCal_Test_Calibration_3NWires.igs.mha")
     config = DATA / "ConfigFiles" / "Testing" / "PlusDeviceSet_fCal_Sim_SpatialCalibration_1.2.xml"
     t0 = time.perf_counter()
@@ -40,13 +44,23 @@ def fcal_figures() -> dict:
     seconds = time.perf_counter() - t0
     d = np.linalg.norm(r.points_px - plus_points, axis=2)
     corner_mm = np.linalg.norm((CORNERS @ (r.image_to_probe - plus).T)[:, :3], axis=1).max()
-    return dict(frames=len(sequence), segmented=int(r.segmented.sum()), median_px=float(np.median(d)), p95_px=float(np.percentile(d, 95)),
-                corner_mm=float(corner_mm), error_mm=float(r.reprojection_3d_mean), plus_error_mm=plus_error, seconds=seconds)
+    return dict(
+        frames=len(sequence),
+        segmented=int(r.segmented.sum()),
+        median_px=float(np.median(d)),
+        p95_px=float(np.percentile(d, 95)),
+        corner_mm=float(corner_mm),
+        error_mm=float(r.reprojection_3d_mean),
+        plus_error_mm=plus_error,
+        seconds=seconds,
+    )
 
 
 def temporal_figures() -> list[dict]:
     images = DATA / "TestImages"
-    plus_lag = float(re.search(r'TrackerLagSec="([^"]+)"', (images / "TemporalCalibrationResultsBaseline.xml").read_text()).group(1))
+    plus_lag = float(
+        re.search(r'TrackerLagSec="([^"]+)"', (images / "TemporalCalibrationResultsBaseline.xml").read_text()).group(1)
+    )
     video = io.read_sequence(images / "WaterTankBottomTranslationVideoBuffer.igs.mha")
     rows = []
     for name in ("WaterTankBottomTranslationTrackerBuffer", "WaterTankBottomTranslationTrackerBuffer-trimmed"):
@@ -59,12 +73,16 @@ def temporal_figures() -> list[dict]:
 
 def main() -> int:
     f = fcal_figures()
-    print(f"fCal N-wire ({f['frames']} frames, {f['seconds']:.1f} s): {f['segmented']} segmented; points {f['median_px']:.3f} px "
-          f"from fCal's (median; 95th percentile {f['p95_px']:.3f} px); ImageToProbe {f['corner_mm']:.4f} mm from fCal's at the "
-          f"image corners; 3D reprojection error {f['error_mm']:.4f} mm (fCal: {f['plus_error_mm']:.4f} mm)")
+    print(
+        f"fCal N-wire ({f['frames']} frames, {f['seconds']:.1f} s): {f['segmented']} segmented; points {f['median_px']:.3f} px "
+        f"from fCal's (median; 95th percentile {f['p95_px']:.3f} px); ImageToProbe {f['corner_mm']:.4f} mm from fCal's at the "
+        f"image corners; 3D reprojection error {f['error_mm']:.4f} mm (fCal: {f['plus_error_mm']:.4f} mm)"
+    )
     for r in temporal_figures():
-        print(f"temporal calibration, {r['tracker']} ({r['seconds']:.1f} s): TrackerLagSec {r['lag']:.4f} s "
-              f"(PLUS: {r['plus_lag']:.4f} s, difference {1e3 * abs(r['lag'] - r['plus_lag']):.1f} ms; PLUS's tolerance 5 ms)")
+        print(
+            f"temporal calibration, {r['tracker']} ({r['seconds']:.1f} s): TrackerLagSec {r['lag']:.4f} s "
+            f"(PLUS: {r['plus_lag']:.4f} s, difference {1e3 * abs(r['lag'] - r['plus_lag']):.1f} ms; PLUS's tolerance 5 ms)"
+        )
     return 0
 
 

@@ -36,8 +36,11 @@ REFINEMENTS = ("none", "subpix", "contour", "apriltag", "edges")
 def realsense_like():
     from echovox.tracking import Camera
 
-    return Camera(np.array([[647.2, 0, 638.4], [0, 646.5, 361.2], [0, 0, 1]]), np.array([-0.055, 0.063, 0.0005, 0.001, -0.021]),
-                  (1280, 720))
+    return Camera(
+        np.array([[647.2, 0, 638.4], [0, 646.5, 361.2], [0, 0, 1]]),
+        np.array([-0.055, 0.063, 0.0005, 0.001, -0.021]),
+        (1280, 720),
+    )
 
 
 def small_marker_frames(n: int = 30, seed: int = 0, blur: float = 1.6, quality: int = 80):
@@ -54,10 +57,15 @@ def small_marker_frames(n: int = 30, seed: int = 0, blur: float = 1.6, quality: 
     out = []
     for k in range(n):
         m = tf.from_rotvec(rng.normal(0, 1.2, 3), [rng.uniform(-60, 60), rng.uniform(-40, 40), rng.uniform(330, 410)])
-        g = render_rig(cam, rig, m, blur=blur, noise=2.0, light=(rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0), ambient=0.4, seed=k)
+        g = render_rig(
+            cam, rig, m, blur=blur, noise=2.0, light=(rng.uniform(-1, 1), rng.uniform(-1, 1), 1.0), ambient=0.4, seed=k
+        )
         g = np.clip(g * (0.75 + 0.35 * xx / cam.size[0]), 0, 255).astype(np.uint8)  # light falling off across the frame
-        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(g, cv2.COLOR_GRAY2BGR),
-                               [cv2.IMWRITE_JPEG_QUALITY, quality, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420])
+        ok, buf = cv2.imencode(
+            ".jpg",
+            cv2.cvtColor(g, cv2.COLOR_GRAY2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, quality, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420],
+        )
         out.append((cv2.imdecode(buf, cv2.IMREAD_COLOR), m))
     return cam, rig, out
 
@@ -91,7 +99,7 @@ def dodecapen(refine: str, sizes=np.arange(19.2, 21.21, 0.1)) -> dict:
         local = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], float)
         layout = {int(k): (np.array(v["R"]) @ local.T).T + np.array(v["t"]) for k, v in poses.items()}
         e = np.concatenate([_pnp(cam, layout, f)[2] for f in found])
-        return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))), len(e)
+        return float(np.sqrt(np.mean(np.sum(e**2, axis=1)))), len(e)
 
     nominal, corners = rms(20.0)
     best = min(((float(s), rms(s)[0]) for s in sizes), key=lambda x: x[1])
@@ -106,7 +114,10 @@ def _dodecapen_corners(refine: str):
     d = DATA / "aruco" / "dodecapen_realsense"
     cam = Camera.read(d / "realsense_color_intrinsics_1280x720.yaml")
     poses = json.loads((d / "optimized_marker_object_poses_SQPNP.json").read_text())
-    found = [detect_markers(cv2.imread(str(f)), "DICT_6X6_250", refine=refine, camera=cam) for f in sorted((d / "images").glob("*.jpg"))]
+    found = [
+        detect_markers(cv2.imread(str(f)), "DICT_6X6_250", refine=refine, camera=cam)
+        for f in sorted((d / "images").glob("*.jpg"))
+    ]
     return cam, poses, found
 
 
@@ -130,15 +141,19 @@ def dodecapen_held_out(refine: str) -> dict:
 
     cam, poses, found = _dodecapen_corners(refine)
     local = np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]], float)
-    rig = MarkerRig("dodecapen", {int(k): (np.array(v["R"]) @ local.T).T + np.array(v["t"]) for k, v in poses.items()}, "DICT_6X6_250")
+    rig = MarkerRig(
+        "dodecapen",
+        {int(k): (np.array(v["R"]) @ local.T).T + np.array(v["t"]) for k, v in poses.items()},
+        "DICT_6X6_250",
+    )
     e = []
     for k, f in enumerate(found):
-        rest = found[:k] + found[k + 1:]
+        rest = found[:k] + found[k + 1 :]
         seen = {i for g in rest for i in g}
         lay = adjust_rig(rig, cam, rest, fixed=0).rig.markers
         e.append(_pnp(cam, lay, {i: c for i, c in f.items() if i in seen})[2])
     e = np.concatenate(e)
-    return {"rms": float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))), "corners": len(e)}
+    return {"rms": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))), "corners": len(e)}
 
 
 def multipattern(refine: str) -> dict:
@@ -187,14 +202,18 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=30)
     args = ap.parse_args()
     cam, rig, frames = small_marker_frames(args.frames)
-    print("| refinement | rendered: corner RMS | rendered: radial offset | dodecapen: RMS at 20 mm | dodecapen: best size, RMS | "
-          "dodecapen: held out, own layout | multipattern: median RMS (fallbacks) | tutorial: max / mean corner error |")
+    print(
+        "| refinement | rendered: corner RMS | rendered: radial offset | dodecapen: RMS at 20 mm | dodecapen: best size, RMS | "
+        "dodecapen: held out, own layout | multipattern: median RMS (fallbacks) | tutorial: max / mean corner error |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for refine in REFINEMENTS:
         r, dp, mp, tu = rendered(refine, cam, rig, frames), dodecapen(refine), multipattern(refine), tutorial(refine)
         ho = dodecapen_held_out(refine)
-        print(f"| {refine} | {r['rms']:.3f} px | {r['radial']:+.3f} px | {dp['nominal']:.3f} px | {dp['best_size']:.1f} mm, "
-              f"{dp['best']:.3f} px | {ho['rms']:.3f} px ({ho['corners']}) | {mp['median']:.3f} px ({mp['fallbacks']}) | {tu['max']:.2f} / {tu['mean']:.2f} px |")
+        print(
+            f"| {refine} | {r['rms']:.3f} px | {r['radial']:+.3f} px | {dp['nominal']:.3f} px | {dp['best_size']:.1f} mm, "
+            f"{dp['best']:.3f} px | {ho['rms']:.3f} px ({ho['corners']}) | {mp['median']:.3f} px ({mp['fallbacks']}) | {tu['max']:.2f} / {tu['mean']:.2f} px |"
+        )
     return 0
 
 

@@ -86,7 +86,12 @@ def rates(detector, data) -> dict:
         false_valid += int((e.valid & ~has).sum())
         bone += int(has.sum())
         true_valid += int((e.valid & has & (np.abs(e.depth - truth) < 1.0)).sum())
-    return {"absent_valid": false_valid / max(no_bone, 1), "bone_valid": true_valid / max(bone, 1), "absent": no_bone, "bone": bone}
+    return {
+        "absent_valid": false_valid / max(no_bone, 1),
+        "bone_valid": true_valid / max(bone, 1),
+        "absent": no_bone,
+        "bone": bone,
+    }
 
 
 def simulate_rf_kept(relative: float, frames: int = 120) -> float:

@@ -44,7 +44,12 @@ def pipeline(folder: Path, offset: float) -> tuple:
         frames.append(frame)
         times.append(t)
     frames, times = np.stack(frames), np.array(times)
-    return (lambda model: amode.Pipeline(brace, det, ev.BoneTracker(model, init, kernel="tukey", kernel_scale=2.0))), built, frames, times
+    return (
+        (lambda model: amode.Pipeline(brace, det, ev.BoneTracker(model, init, kernel="tukey", kernel_scale=2.0))),
+        built,
+        frames,
+        times,
+    )
 
 
 def main() -> int:
@@ -58,7 +63,9 @@ def main() -> int:
         make, built, frames, times = pipeline(folder, demo["offset_mm"])
         words = shlex.split(demo["command"])
         command = [sys.executable, "-m", "echovox"] + words[1:] + ["--quiet"]
-        rates = {f"{way}, {kind}": [] for kind in ("fresh model", "band built") for way in ("frame by frame", "batched")}
+        rates = {
+            f"{way}, {kind}": [] for kind in ("fresh model", "band built") for way in ("frame by frame", "batched")
+        }
         rates |= {"command, pipeline": [], "command, with its files": [], "command, whole run": []}
         for _ in range(a.runs):
             for kind in ("fresh model", "band built"):
@@ -75,13 +82,18 @@ def main() -> int:
             t0 = time.perf_counter()
             out = subprocess.run(command, capture_output=True, text=True, check=True).stdout
             whole = time.perf_counter() - t0
-            m = re.search(r"(\d+) frames \(.*?\): ([\d,]+) frames/s in the pipeline, ([\d,]+) with reading and writing the files", out)
+            m = re.search(
+                r"(\d+) frames \(.*?\): ([\d,]+) frames/s in the pipeline, ([\d,]+) with reading and writing the files",
+                out,
+            )
             assert m and int(m.group(1)) == len(frames), out
             rates["command, pipeline"].append(float(m.group(2).replace(",", "")))
             rates["command, with its files"].append(float(m.group(3).replace(",", "")))
             rates["command, whole run"].append(len(frames) / whole)
-    print(f"RF to pose, {len(frames)} frames of {frames.shape[1]} x {frames.shape[2]} int16 (median of {a.runs}; range), "
-          f"engine level {ev.simd_level()}:")
+    print(
+        f"RF to pose, {len(frames)} frames of {frames.shape[1]} x {frames.shape[2]} int16 (median of {a.runs}; range), "
+        f"engine level {ev.simd_level()}:"
+    )
     for name, r in rates.items():
         print(f"  {name}: {statistics.median(r):,.0f} frames/s ({min(r):,.0f}-{max(r):,.0f})")
     return 0

@@ -29,7 +29,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=200)
     args = ap.parse_args()
     model = ev.SurfaceModel.from_file(MESH)
-    print("| seed | true geometry (mm) | CAD (mm) | self-calibrated (mm) | calibrated - true (mm) | residual rms before / after (mm) | steps | time (s) |")
+    print(
+        "| seed | true geometry (mm) | CAD (mm) | self-calibrated (mm) | calibrated - true (mm) | residual rms before / after (mm) | steps | time (s) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     diffs = []
     for seed in range(args.seeds):
@@ -38,8 +40,10 @@ def main() -> None:
         dt = time.perf_counter() - t0
         res = r["result"]
         diffs.append(r["calibrated"] - r["true"])
-        print(f"| {seed} | {r['true']:.3f} | {r['cad']:.3f} | {r['calibrated']:.3f} | {diffs[-1]:+.3f} | {res.rms_before:.3f} / {res.rms:.3f} | "
-              f"{res.iterations} | {dt:.1f} |")
+        print(
+            f"| {seed} | {r['true']:.3f} | {r['cad']:.3f} | {r['calibrated']:.3f} | {diffs[-1]:+.3f} | {res.rms_before:.3f} / {res.rms:.3f} | "
+            f"{res.iterations} | {dt:.1f} |"
+        )
     print(f"\nlargest calibrated - true: {max(diffs):+.3f} mm")
 
 

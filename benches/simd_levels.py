@@ -33,7 +33,7 @@ BURST = 20
 
 def levels() -> list[str]:
     best = ev.simd.LEVELS.index(ev.best_simd_level())
-    return list(ev.simd.LEVELS[:best + 1])
+    return list(ev.simd.LEVELS[: best + 1])
 
 
 def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dict], str]:
@@ -46,36 +46,60 @@ def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dic
     spacing = np.array([0.5, 0.5, 0.5])
     origin, dims = ev.grid_from_frames(mats, (images.shape[2], images.shape[1]), spacing)
     fan_opts = dict(fan=ev.Fan(**compare.TRUS_FAN), clip_rectangle=compare.TRUS_CLIP)
-    setups = [("NN-MEAN", dict(interpolation="nearest", compounding="mean")),
-              ("LN-MAX", dict(interpolation="linear", compounding="max")),
-              ("NN-LATE fan", dict(interpolation="nearest", compounding="latest", **fan_opts)),
-              ("LN-MEAN fan", dict(interpolation="linear", compounding="mean", **fan_opts))]
+    setups = [
+        ("NN-MEAN", dict(interpolation="nearest", compounding="mean")),
+        ("LN-MAX", dict(interpolation="linear", compounding="max")),
+        ("NN-LATE fan", dict(interpolation="nearest", compounding="latest", **fan_opts)),
+        ("LN-MEAN fan", dict(interpolation="linear", compounding="mean", **fan_opts)),
+    ]
     rows, samplers = [], []
     for name, opts in setups:
         for plus in (True, False):
             for level in lv:
+
                 def sample(opts=opts, plus=plus, level=level):
                     _core.set_simd_level(level)
-                    r = ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=plus, threads=1, **opts)
+                    r = ev.VolumeReconstructor(
+                        spacing, origin=origin, dimensions=dims, plus_compatible=plus, threads=1, **opts
+                    )
                     r.insert_many(images, mats)
                     t0 = time.perf_counter()
                     r.insert_many(images, mats)
                     return (time.perf_counter() - t0) / len(images)
+
                 samplers.append(sample)
-                rows.append(dict(case=name, path="PLUS-compatible" if plus else "double", level=level, peer=PLUS_AVX2[name] / 1e3,
-                                 peer_name="PLUS (AVX2 EPYC, quoted)", unit="ms/frame"))
+                rows.append(
+                    dict(
+                        case=name,
+                        path="PLUS-compatible" if plus else "double",
+                        level=level,
+                        peer=PLUS_AVX2[name] / 1e3,
+                        peer_name="PLUS (AVX2 EPYC, quoted)",
+                        unit="ms/frame",
+                    )
+                )
     stick = [ev.HoleFilling("stick", stick_length_limit=9, sticks=1)]
     filled = ev.VolumeReconstructor(spacing, origin=origin, dimensions=dims, plus_compatible=True, threads=1)
     filled.insert_many(images, mats)
     for level in lv:
+
         def stick_sample(level=level):
             _core.set_simd_level(level)
             t0 = time.perf_counter()
             filled.fill_holes(stick)
             return time.perf_counter() - t0
+
         samplers.append(stick_sample)
-        rows.append(dict(case="STICK (9, 1)", path="PLUS-compatible", level=level, peer=PLUS_STICK_AVX2 / 1e3, peer_name="PLUS (AVX2 EPYC, quoted)",
-                         unit="ms"))
+        rows.append(
+            dict(
+                case="STICK (9, 1)",
+                path="PLUS-compatible",
+                level=level,
+                peer=PLUS_STICK_AVX2 / 1e3,
+                peer_name="PLUS (AVX2 EPYC, quoted)",
+                unit="ms",
+            )
+        )
     # the peers timed in the same turns, so that the machine's spells fall on both alike
     peers = []
     # compare.py's resampling case: 120,000 poses at 200 Hz, 1,000,000 sorted random query times
@@ -83,6 +107,7 @@ def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dic
     q = np.sort(np.random.default_rng(1).uniform(t[0], t[-1], 1_000_000))
     resample_rows = []
     for level in lv:
+
         def resample_sample(level=level):
             _core.set_simd_level(level)
             # the second of two calls: the first after another case pays the page faults of a
@@ -91,8 +116,17 @@ def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dic
             t0 = time.perf_counter()
             ev.resample_poses(t, poses, q, max_gap=1.0)
             return time.perf_counter() - t0
+
         samplers.append(resample_sample)
-        rows.append(dict(case=f"resample_poses ({len(t):,} poses -> {len(q):,})", path="-", level=level, peer_name="scipy Slerp + np.interp", unit="ms"))
+        rows.append(
+            dict(
+                case=f"resample_poses ({len(t):,} poses -> {len(q):,})",
+                path="-",
+                level=level,
+                peer_name="scipy Slerp + np.interp",
+                unit="ms",
+            )
+        )
         resample_rows.append(rows[-1])
 
     def scipy_resample():
@@ -100,19 +134,30 @@ def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dic
         t0 = time.perf_counter()
         compare.scipy_resample(t, poses, q)
         return time.perf_counter() - t0
+
     peers.append((scipy_resample, resample_rows))
     # compare.py's echo detection case: one 30 x 1500 int16 frame, the default onset method
     _, frame, _, onset, _, scipy_onset = compare.amode_setup()
     detect_rows = []
     for level in lv:
+
         def detect_sample(level=level):
             _core.set_simd_level(level)
             t0 = time.perf_counter()
             for _ in range(BURST):
                 onset.detect(frame)
             return (time.perf_counter() - t0) / BURST
+
         samplers.append(detect_sample)
-        rows.append(dict(case="echo detection (30 x 1500 int16, onset)", path="-", level=level, peer_name="scipy.signal + numpy", unit="us"))
+        rows.append(
+            dict(
+                case="echo detection (30 x 1500 int16, onset)",
+                path="-",
+                level=level,
+                peer_name="scipy.signal + numpy",
+                unit="us",
+            )
+        )
         detect_rows.append(rows[-1])
 
     def scipy_detect():
@@ -120,15 +165,19 @@ def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dic
         for _ in range(BURST):
             scipy_onset()
         return (time.perf_counter() - t0) / BURST
+
     peers.append((scipy_detect, detect_rows))
     times = compare.round_robin(samplers + [p for p, _ in peers], rounds)
-    for (_, owners), ts in zip(peers, times[len(samplers):]):
+    for (_, owners), ts in zip(peers, times[len(samplers) :]):
         for r in owners:
             r["peer"] = statistics.median(ts)
     for r, ts in zip(rows, times):
         r["ours"] = statistics.median(ts)
     _core.set_simd_level(before)
-    return rows, f"{source}, {len(images)} frames, one thread; medians of {rounds} turns; CPU best level {ev.best_simd_level()}"
+    return (
+        rows,
+        f"{source}, {len(images)} frames, one thread; medians of {rounds} turns; CPU best level {ev.best_simd_level()}",
+    )
 
 
 def table(rows: list[dict]) -> list[str]:
@@ -138,8 +187,10 @@ def table(rows: list[dict]) -> list[str]:
     for r in rows:
         k = scale[r["unit"]]
         peer_unit = "ms" if r["unit"] == "ms/frame" else r["unit"]
-        out.append(f"| {r['case']} | {r['path']} | {r['level']} | {r['ours'] * k:.2f} {r['unit']} | {r['peer_name']} | "
-                   f"{r['peer'] * k:.2f} {peer_unit} | {r['peer'] / r['ours']:.1f}x |")
+        out.append(
+            f"| {r['case']} | {r['path']} | {r['level']} | {r['ours'] * k:.2f} {r['unit']} | {r['peer_name']} | "
+            f"{r['peer'] * k:.2f} {peer_unit} | {r['peer'] / r['ours']:.1f}x |"
+        )
     return out
 
 

@@ -25,7 +25,9 @@ from band import per_call  # noqa: E402
 def main() -> None:
     for n in (20_000, 120_000):
         t = np.arange(n) / 200.0
-        p = tf.from_rotvec(np.column_stack([np.sin(t), np.cos(0.3 * t), 0.1 * t]), np.column_stack([t, 2 * t, np.sin(t)]))
+        p = tf.from_rotvec(
+            np.column_stack([np.sin(t), np.cos(0.3 * t), 0.1 * t]), np.column_stack([t, 2 * t, np.sin(t)])
+        )
         tr = ev.Trajectory(t, p, max_gap=0.1)
         q = float(t[n // 2] + 0.001)
         qa = np.array([q])
@@ -35,8 +37,10 @@ def main() -> None:
         b = per_call(lambda: tr.at(qa), 20_000)
         c = per_call(lambda: ev.resample_poses(t, p, qa, max_gap=0.1), n=200)
         d = per_call(lambda: (slerp(qa).as_matrix(), [np.interp(qa, t, p[:, k, 3]) for k in range(3)]), n=2000)
-        print(f"{n} poses, one query: Trajectory.at {a * 1e6:.2f} us (a float), {b * 1e6:.2f} us (an array); "
-              f"resample_poses {c * 1e3:.2f} ms; scipy prebuilt Slerp + np.interp {d * 1e6:.1f} us; same bits: True")
+        print(
+            f"{n} poses, one query: Trajectory.at {a * 1e6:.2f} us (a float), {b * 1e6:.2f} us (an array); "
+            f"resample_poses {c * 1e3:.2f} ms; scipy prebuilt Slerp + np.interp {d * 1e6:.1f} us; same bits: True"
+        )
     grow = ev.Trajectory(max_gap=0.5)
     eye = np.eye(4)
     t0 = time.perf_counter()

@@ -28,8 +28,13 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "amode" / "twen
 def agreement(depth: np.ndarray, lab: np.ndarray, step: float) -> dict:
     err = np.abs(depth - lab)
     ok = np.isfinite(err)
-    return dict(found=float(np.mean(np.isfinite(depth))), within=float(np.mean(err[ok] <= step * (1 + 1e-9)) * ok.mean()),
-                exact=float(np.mean(err[ok] < 1e-9) * ok.mean()), median=float(np.median(err[ok])), p90=float(np.percentile(err[ok], 90)))
+    return dict(
+        found=float(np.mean(np.isfinite(depth))),
+        within=float(np.mean(err[ok] <= step * (1 + 1e-9)) * ok.mean()),
+        exact=float(np.mean(err[ok] < 1e-9) * ok.mean()),
+        median=float(np.median(err[ok])),
+        p90=float(np.percentile(err[ok], 90)),
+    )
 
 
 def main() -> None:
@@ -48,7 +53,9 @@ def main() -> None:
         step = lab_method.depth_step
         for name, det in (("twente", lab_method), ("onset (default)", default)):
             a = agreement(det.detect_many(rec.frames).depth, lab, step)
-            print(f"| {folder} | {len(rec)} | {name} | {a['found']:.1%} | {a['within']:.2%} | {a['exact']:.2%} | {a['median']:.4f} mm | {a['p90']:.3f} mm |")
+            print(
+                f"| {folder} | {len(rec)} | {name} | {a['found']:.1%} | {a['within']:.2%} | {a['exact']:.2%} | {a['median']:.4f} mm | {a['p90']:.3f} mm |"
+            )
         timing.append((folder, rec.frames[:60], w, speed, step))
     print()
     print("| recording | echovox twente (ms/frame) | scipy, the lab's steps (ms/frame) | ratio |")

@@ -28,18 +28,24 @@ def main() -> None:
     g = r["groups"]
     ok = np.isfinite(r["predicted"])
     q = r["relative"][ok] / r["predicted"][ok]
-    print(f"{args.frames} frames at 100 frames/s; {int((g == 'tibia').sum())} tibia and {int((g == 'fibula').sum())} fibula transducers; "
-          f"statuses {({k: s.statuses.count('tracked') for k, s in r['states'].items()})} tracked")
+    print(
+        f"{args.frames} frames at 100 frames/s; {int((g == 'tibia').sum())} tibia and {int((g == 'fibula').sum())} fibula transducers; "
+        f"statuses { ({k: s.statuses.count('tracked') for k, s in r['states'].items()}) } tracked"
+    )
     print("| quantity | median (mm) | max (mm) |")
     print("|---|---|---|")
-    for name, v in (("fibula's true motion against the tibia, at its echoes", r["motion"]),
-                    ("independent: fibula-to-tibia pose error", r["relative"]),
-                    ("independent: its predicted uncertainty (both poses)", r["predicted"]),
-                    ("independent: tibia pose error", r["tibia"]),
-                    ("rigid tibia-fibula model: tibia pose error", r["rigid_tibia"])):
+    for name, v in (
+        ("fibula's true motion against the tibia, at its echoes", r["motion"]),
+        ("independent: fibula-to-tibia pose error", r["relative"]),
+        ("independent: its predicted uncertainty (both poses)", r["predicted"]),
+        ("independent: tibia pose error", r["tibia"]),
+        ("rigid tibia-fibula model: tibia pose error", r["rigid_tibia"]),
+    ):
         print(f"| {name} | {np.nanmedian(v):.3f} | {np.nanmax(v):.3f} |")
-    print(f"\nrelative error over predicted uncertainty: median {np.median(q):.2f}, 90th percentile {np.percentile(q, 90):.2f}, "
-          f"95th {np.percentile(q, 95):.2f}")
+    print(
+        f"\nrelative error over predicted uncertainty: median {np.median(q):.2f}, 90th percentile {np.percentile(q, 90):.2f}, "
+        f"95th {np.percentile(q, 95):.2f}"
+    )
 
 
 if __name__ == "__main__":

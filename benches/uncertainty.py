@@ -23,14 +23,25 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--trials", type=int, default=400)
     args = ap.parse_args()
-    print("| transducers | echo noise (mm) | kernel | predicted std, weakest direction (mm) | observed (mm) | observed / predicted, each direction (weakest first) |")
+    print(
+        "| transducers | echo noise (mm) | kernel | predicted std, weakest direction (mm) | observed (mm) | observed / predicted, each direction (weakest first) |"
+    )
     print("|---|---|---|---|---|---|")
-    for n, sigma, kernel, scale in [(26, 0.1, "tukey", 2.0), (26, 0.3, "tukey", 2.0), (26, 0.6, "tukey", 2.0), (12, 0.3, "tukey", 2.0),
-                                    (40, 0.3, "tukey", 2.0), (26, 0.3, "l2", 1.0), (26, 0.3, "huber", 0.5)]:
+    for n, sigma, kernel, scale in [
+        (26, 0.1, "tukey", 2.0),
+        (26, 0.3, "tukey", 2.0),
+        (26, 0.6, "tukey", 2.0),
+        (12, 0.3, "tukey", 2.0),
+        (40, 0.3, "tukey", 2.0),
+        (26, 0.3, "l2", 1.0),
+        (26, 0.3, "huber", 0.5),
+    ]:
         predicted, observed, _ = spread(n, sigma, args.trials, kernel, scale)
         r = ratios(predicted, observed)
         top = np.sqrt(np.linalg.eigvalsh(predicted).max())
-        print(f"| {n} | {sigma} | {kernel} ({scale} mm) | {top:.3f} | {top * r[0]:.3f} | {' '.join(f'{v:.2f}' for v in r)} |")
+        print(
+            f"| {n} | {sigma} | {kernel} ({scale} mm) | {top:.3f} | {top * r[0]:.3f} | {' '.join(f'{v:.2f}' for v in r)} |"
+        )
 
 
 if __name__ == "__main__":

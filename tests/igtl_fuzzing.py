@@ -29,15 +29,24 @@ U32 = [0, 1, 12, 0x7FFFFFFF, 0x80000000, 0xFFFFFFFF]
 U64 = [0, 1, 57, 58, 1 << 30, (1 << 63) - 1, 1 << 63, (1 << 64) - 1]
 F32 = [0.0, -0.0, float("nan"), float("inf"), -float("inf"), 3.4e38, 1e-45, -1.0]
 #: the IMAGE header (codec.IMAGE_HEADER, 72 bytes): (format, offset, extremes) of its fields
-IMAGE_FIELDS = ([(">H", 0, U16), (">B", 2, [0, 1, 3, 255]), (">B", 3, [0, 1, 3, 9, 11, 12, 255]), (">B", 4, [0, 1, 2, 3]), (">B", 5, [0, 1, 2, 255])]
-                + [(">H", o, U16) for o in (6, 8, 10)] + [(">f", 12 + 4 * k, F32) for k in range(12)]
-                + [(">H", o, U16) for o in (60, 62, 64, 66, 68, 70)])
+IMAGE_FIELDS = (
+    [
+        (">H", 0, U16),
+        (">B", 2, [0, 1, 3, 255]),
+        (">B", 3, [0, 1, 3, 9, 11, 12, 255]),
+        (">B", 4, [0, 1, 2, 3]),
+        (">B", 5, [0, 1, 2, 255]),
+    ]
+    + [(">H", o, U16) for o in (6, 8, 10)]
+    + [(">f", 12 + 4 * k, F32) for k in range(12)]
+    + [(">H", o, U16) for o in (60, 62, 64, 66, 68, 70)]
+)
 
 
 def _v2(packed: bytes, metadata: dict) -> bytes:
     """``packed`` (version 1) as version 2: extended header, content, metadata."""
     version, t, n, sec, frac, size, crc = codec.HEADER.unpack_from(packed)
-    content = packed[codec.HEADER_SIZE:]
+    content = packed[codec.HEADER_SIZE :]
     entries, values = b"", b""
     for k, v in metadata.items():
         kb, vb = k.encode(), v.encode()
@@ -60,14 +69,21 @@ def seeds() -> list[bytes]:
     rng = np.random.default_rng(0)
     m = np.eye(4)
     m[:3, 3] = [1.5, -2.0, 300.0]
-    out = [codec.pack_transform("ProbeToTracker", m, 1_700_000_000.5),
-           codec.pack_string("Note", "tracked", 2.0), codec.pack_string("U", "naïve", 2.0),
-           codec.pack_status("Status", 1, "ok", 3, "none", 3.0), codec.pack_message("POSITION", "Tip", b"\0" * 28, 4.0),
-           codec.pack_message("GET_STATUS", "Q", b"", 5.0), _sub_volume("Part")]
+    out = [
+        codec.pack_transform("ProbeToTracker", m, 1_700_000_000.5),
+        codec.pack_string("Note", "tracked", 2.0),
+        codec.pack_string("U", "naïve", 2.0),
+        codec.pack_status("Status", 1, "ok", 3, "none", 3.0),
+        codec.pack_message("POSITION", "Tip", b"\0" * 28, 4.0),
+        codec.pack_message("GET_STATUS", "Q", b"", 5.0),
+        _sub_volume("Part"),
+    ]
     for dtype in codec.SCALAR_CODES:
         out.append(codec.pack_image("Frame", (rng.random((6, 5)) * 100).astype(dtype), (0.2, 0.3, 1.0), None, 6.0))
     out.append(codec.pack_image("Volume", rng.random((3, 4, 5)).astype(np.float32), (1.0, 2.0, 3.0), m, 7.0))
-    out.append(codec.pack_image("RGB", (rng.random((4, 5, 3)) * 255).astype(np.uint8)[None], (1.0, 1.0, 1.0), None, 8.0))
+    out.append(
+        codec.pack_image("RGB", (rng.random((4, 5, 3)) * 255).astype(np.uint8)[None], (1.0, 1.0, 1.0), None, 8.0)
+    )
     out += [_v2(p, {"Units": "mm", "Status": "OK"}) for p in out[:8]]
     out.append(_v2(out[0], {}))
     return out
@@ -77,16 +93,22 @@ def decode(data: bytes):
     """What a connection does with ``data`` (a header and its body): the message, or an
     IgtlFormatError; None when the body is shorter than the header declares (the connection
     would wait for the rest)."""
-    version, type_, name, timestamp, size, crc = codec.parse_header(data[:codec.HEADER_SIZE])
+    version, type_, name, timestamp, size, crc = codec.parse_header(data[: codec.HEADER_SIZE])
     if size > LIMIT:
         raise codec.IgtlFormatError("over the limit")
-    body = data[codec.HEADER_SIZE:codec.HEADER_SIZE + size]
+    body = data[codec.HEADER_SIZE : codec.HEADER_SIZE + size]
     if len(body) < size:
         return None
     if _core.crc64(body) != crc:
         raise codec.IgtlFormatError("CRC mismatch")
-    return codec.unpack_body(version, type_, name, timestamp, np.frombuffer(body, np.uint8).copy() if type_ == "IMAGE" else body,
-                             max_image_bytes=LIMIT)
+    return codec.unpack_body(
+        version,
+        type_,
+        name,
+        timestamp,
+        np.frombuffer(body, np.uint8).copy() if type_ == "IMAGE" else body,
+        max_image_bytes=LIMIT,
+    )
 
 
 def _fix(head: bytearray, body: bytearray, rng, size_p: float = 0.8, crc_p: float = 0.85) -> bytes:
@@ -110,7 +132,7 @@ def _set(buf: bytearray, fmt: str, offset: int, value) -> None:
 
 def mutate(seed: bytes, rng) -> bytes:
     """One damaged message made from ``seed``."""
-    head, body = bytearray(seed[:codec.HEADER_SIZE]), bytearray(seed[codec.HEADER_SIZE:])
+    head, body = bytearray(seed[: codec.HEADER_SIZE]), bytearray(seed[codec.HEADER_SIZE :])
     version = struct.unpack_from(">H", head)[0]
     type_ = bytes(head[2:14]).split(b"\0")[0]
     start = 12 if version == 2 else 0  # the content after a version-2 extended header
@@ -125,17 +147,23 @@ def mutate(seed: bytes, rng) -> bytes:
             elif field == 2:
                 _set(head, ">Q", 50, pick(rng, U64))
             else:
-                head[2:14] = pick(rng, [b"IMAGE", b"TRANSFORM", b"STRING", b"STATUS", b"\xff\xfe", b"", b"\x01IMAGE"]).ljust(12, b"\0")[:12]
-        elif kind in (1, 2) and type_ == b"IMAGE":  # an IMAGE header field: sizes, sub-volume, offsets, type, endian, components
+                head[2:14] = pick(
+                    rng, [b"IMAGE", b"TRANSFORM", b"STRING", b"STATUS", b"\xff\xfe", b"", b"\x01IMAGE"]
+                ).ljust(12, b"\0")[:12]
+        elif (
+            kind in (1, 2) and type_ == b"IMAGE"
+        ):  # an IMAGE header field: sizes, sub-volume, offsets, type, endian, components
             fmt, offset, values = IMAGE_FIELDS[int(rng.integers(0, len(IMAGE_FIELDS)))]
             _set(body, fmt, start + offset, pick(rng, values) if fmt == ">f" else pick(rng, values))
-        elif kind == 3 and version == 2:  # the extended header: its size, the metadata header's and the metadata's sizes
+        elif (
+            kind == 3 and version == 2
+        ):  # the extended header: its size, the metadata header's and the metadata's sizes
             fmt, offset, values = [(">H", 0, U16), (">H", 2, U16), (">I", 4, U32)][int(rng.integers(0, 3))]
             _set(body, fmt, offset, pick(rng, values))
         elif kind == 4 and type_ in (b"STRING", b"STATUS"):  # a STRING's length or encoding, a STATUS code
             _set(body, ">H", start + int(rng.integers(0, 2)) * 2, pick(rng, U16))
         elif kind == 5:  # truncate
-            del body[int(rng.integers(0, len(body) + 1)):]
+            del body[int(rng.integers(0, len(body) + 1)) :]
         elif kind == 6:  # extend
             body += bytes(rng.integers(0, 256, int(rng.integers(1, 64)), dtype=np.uint8))
         elif kind == 7 and body:  # flip bytes
@@ -144,7 +172,7 @@ def mutate(seed: bytes, rng) -> bytes:
         elif kind == 8 and body:  # a random run of bytes
             at = int(rng.integers(0, len(body)))
             n = int(rng.integers(1, 16))
-            body[at:at + n] = bytes(rng.integers(0, 256, n, dtype=np.uint8))
+            body[at : at + n] = bytes(rng.integers(0, 256, n, dtype=np.uint8))
         elif kind == 9:  # header bytes flipped (the size and CRC kept as they are)
             head[int(rng.integers(0, codec.HEADER_SIZE))] ^= 1 << int(rng.integers(0, 8))
             return bytes(head) + bytes(body)
@@ -184,8 +212,10 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=1)
     a = p.parse_args()
     r = campaign(inputs=a.inputs, seed=a.seed)
-    print(f"{r['inputs']} inputs in {r['seconds']:.1f} s (seed {a.seed}): {r['decoded']} decoded, {r['refused']} refused with IgtlFormatError, "
-          f"{r['incomplete']} shorter than declared; {len(r['findings'])} findings")
+    print(
+        f"{r['inputs']} inputs in {r['seconds']:.1f} s (seed {a.seed}): {r['decoded']} decoded, {r['refused']} refused with IgtlFormatError, "
+        f"{r['incomplete']} shorter than declared; {len(r['findings'])} findings"
+    )
     for name, message, data in r["findings"]:
         print(f"  {name}: {message[:200]}\n    input {data[:400]}")
     return 1 if r["findings"] else 0

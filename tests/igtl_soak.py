@@ -56,10 +56,12 @@ def _hostile(port: int, stop: threading.Event, rng, tally: Counter) -> None:
                 s.sendall(codec.HEADER.pack(1, b"IMAGE", b"Huge", 0, 0, (1 << 30) - 1, 0) + os.urandom(4096))
                 stop.wait(0.3)
             elif kind == "half":
-                s.sendall(codec.pack_transform("Half", np.eye(4), 1.0)[:int(rng.integers(1, 100))])
+                s.sendall(codec.pack_transform("Half", np.eye(4), 1.0)[: int(rng.integers(1, 100))])
                 stop.wait(0.3)
             elif kind == "names":
-                s.sendall(b"".join(codec.pack_string(f"N{int(rng.integers(0, 1 << 30))}", "x", 0.0) for _ in range(500)))
+                s.sendall(
+                    b"".join(codec.pack_string(f"N{int(rng.integers(0, 1 << 30))}", "x", 0.0) for _ in range(500))
+                )
             elif kind == "garbage":
                 s.sendall(os.urandom(int(rng.integers(1, 4096))))
             elif kind == "fuzz":
@@ -88,8 +90,10 @@ def soak(seconds: float, good: int = 3, hostile: int = 3, rate: float = 200.0, s
 
     readers = [threading.Thread(target=read, args=(k,), daemon=True) for k in range(good)]
     tally: Counter = Counter()
-    attackers = [threading.Thread(target=_hostile, args=(server.port, stop, np.random.default_rng(seed + k), tally), daemon=True)
-                 for k in range(hostile)]
+    attackers = [
+        threading.Thread(target=_hostile, args=(server.port, stop, np.random.default_rng(seed + k), tally), daemon=True)
+        for k in range(hostile)
+    ]
     for t in readers + attackers:
         t.start()
     rng = np.random.default_rng(seed)
@@ -114,13 +118,17 @@ def soak(seconds: float, good: int = 3, hostile: int = 3, rate: float = 200.0, s
     written = [stats["peers"].get(n, {}).get("sent", 0) for n in names]
     server_dropped = [stats["peers"].get(n, {}).get("dropped", 0) for n in names]
     end = time.monotonic() + 30
-    while time.monotonic() < end and any(got[k] + sum(clients[k].stats()["dropped"].values()) < written[k] for k in range(good)):
+    while time.monotonic() < end and any(
+        got[k] + sum(clients[k].stats()["dropped"].values()) < written[k] for k in range(good)
+    ):
         time.sleep(0.05)
     done.set()
     for t in readers:
         t.join(5)
     client_dropped = [sum(c.stats()["dropped"].values()) for c in clients]
-    reasons = Counter(r.split(":")[0] if not r.startswith("malformed") else "malformed message" for _, r in server.closed_reasons)
+    reasons = Counter(
+        r.split(":")[0] if not r.startswith("malformed") else "malformed message" for _, r in server.closed_reasons
+    )
     for c in clients:
         c.close()
     peak_buffered = server.stats()["buffered_peak_bytes"]
@@ -132,10 +140,21 @@ def soak(seconds: float, good: int = 3, hostile: int = 3, rate: float = 200.0, s
         if leaked == (0, 0):
             break
         time.sleep(0.05)
-    return {"seconds": seconds, "messages_sent": sent, "written": written, "received": list(got), "client_dropped": client_dropped,
-            "server_dropped": server_dropped, "hostile": dict(tally), "closed_reasons_last_256": dict(reasons),
-            "rss_start_mib": rss0 / 2**20, "rss_peak_mib": peak / 2**20, "buffered_peak_mib": peak_buffered / 2**20,
-            "budget_mib": BUDGET / 2**20, "leaked_threads_fds": leaked}
+    return {
+        "seconds": seconds,
+        "messages_sent": sent,
+        "written": written,
+        "received": list(got),
+        "client_dropped": client_dropped,
+        "server_dropped": server_dropped,
+        "hostile": dict(tally),
+        "closed_reasons_last_256": dict(reasons),
+        "rss_start_mib": rss0 / 2**20,
+        "rss_peak_mib": peak / 2**20,
+        "buffered_peak_mib": peak_buffered / 2**20,
+        "budget_mib": BUDGET / 2**20,
+        "leaked_threads_fds": leaked,
+    }
 
 
 def main() -> int:
@@ -149,7 +168,9 @@ def main() -> int:
     r = soak(a.seconds, seed=a.seed)
     for k, v in r.items():
         print(f"{k}: {v:.1f}" if isinstance(v, float) else f"{k}: {v}")
-    ok = all(g + d == w for g, d, w in zip(r["received"], r["client_dropped"], r["written"])) and r["leaked_threads_fds"] == (0, 0)
+    ok = all(g + d == w for g, d, w in zip(r["received"], r["client_dropped"], r["written"])) and r[
+        "leaked_threads_fds"
+    ] == (0, 0)
     return 0 if ok else 1
 
 

@@ -80,8 +80,14 @@ def test_a_frame_in_any_memory_layout_gives_the_same_echoes(bone):
     want = det.detect(frame)
     assert want.valid.all()
     wider = np.zeros((frame.shape[0], frame.shape[1] + 37), np.int16)
-    wider[:, 5:5 + frame.shape[1]] = frame
-    for f in (np.asfortranarray(frame), wider[:, 5:5 + frame.shape[1]], frame[::-1][::-1], frame.astype(np.float64), frame.tolist()):
+    wider[:, 5 : 5 + frame.shape[1]] = frame
+    for f in (
+        np.asfortranarray(frame),
+        wider[:, 5 : 5 + frame.shape[1]],
+        frame[::-1][::-1],
+        frame.astype(np.float64),
+        frame.tolist(),
+    ):
         got = det.detect(f)
         for name in ("depth", "confidence", "sharpness", "valid"):
             assert np.array_equal(getattr(got, name), getattr(want, name), equal_nan=True), name
@@ -126,16 +132,20 @@ def test_pitch_and_roll_follow_the_stated_convention():
 
 def test_brace_files_round_trip_and_bad_ones_name_file_and_line(tmp_path):
     table = tmp_path / "holders.csv"
-    table.write_text("Number;Group;WindowPosition;WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;Local_ty;Local_tz;Comment\n"
-                     "1;1;5,5;10;0;90;0;10;0;0;lateral\n"
-                     "2;2;3.0;8,25;-90;0;0;0;10;0;anterior\n")
+    table.write_text(
+        "Number;Group;WindowPosition;WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;Local_ty;Local_tz;Comment\n"
+        "1;1;5,5;10;0;90;0;10;0;0;lateral\n"
+        "2;2;3.0;8,25;-90;0;0;0;10;0;anterior\n"
+    )
     b = Brace.from_table(table)
     assert list(b.ids) == [1, 2] and b.groups == ["1", "2"]
     assert np.allclose(b.windows, [[0.5, 10.5], [0.0, 7.125]])  # centred on the position, cut at the face
     assert np.allclose(b.directions, [[1, 0, 0], [0, 1, 0]], atol=1e-12)
     ini = tmp_path / "rig.ini"
-    ini.write_text('[Transducer_01]\nLowerBound = "6,5"\nUpperBound = 14,0\nGroup = 3\nRoll = 0,0\nPitch = 2,5\nPadding = 1,5\n'
-                   "[Transducer_02]\nLowerBound = 2\nUpperBound = 9\nGroup = 2\nRoll = -1,25\nPitch = 0\nPadding = 0\n")
+    ini.write_text(
+        '[Transducer_01]\nLowerBound = "6,5"\nUpperBound = 14,0\nGroup = 3\nRoll = 0,0\nPitch = 2,5\nPadding = 1,5\n'
+        "[Transducer_02]\nLowerBound = 2\nUpperBound = 9\nGroup = 2\nRoll = -1,25\nPitch = 0\nPadding = 0\n"
+    )
     r = Brace.from_ini(ini, geometry=table)
     assert np.allclose(r.windows, [[6.5, 14.0], [2.0, 9.0]])
     one = r.transducers[0]
@@ -171,11 +181,13 @@ Roll = "-1,25"\r
 Pitch = "0"\r
 Padding = "0"\r
 """
-TWENTE_TABLE = ("\ufeffNumber;Group;GroupName;WindowPosition;WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;Local_ty;Local_tz;"
-                "Setup_Rx;Setup_Ry;Setup_Rz\r"
-                "1;1;Tibia-Malleolus;5,5;10;0;90;0;10;0;0;0;0;0\r"
-                "2;2;Tibia-Shaft;3,0;8,25;-90;0;0;0;10;0;0;0;0\r"
-                ";;;;;;;;;;;;;\r")
+TWENTE_TABLE = (
+    "\ufeffNumber;Group;GroupName;WindowPosition;WindowWidth;Local_Rx;Local_Ry;Local_Rz;Local_tx;Local_ty;Local_tz;"
+    "Setup_Rx;Setup_Ry;Setup_Rz\r"
+    "1;1;Tibia-Malleolus;5,5;10;0;90;0;10;0;0;0;0;0\r"
+    "2;2;Tibia-Shaft;3,0;8,25;-90;0;0;0;10;0;0;0;0\r"
+    ";;;;;;;;;;;;;\r"
+)
 
 
 @pytest.mark.parametrize("ending", ["\r", "\r\n", "\n"])
@@ -225,8 +237,18 @@ def test_brace_ini_errors_name_the_file_once(tmp_path):
 
 def swing(rest, n, rate=100.0):
     t = np.arange(n) / rate
-    return t, np.stack([tf.compose(tf.from_rotvec([np.radians(3) * np.sin(np.pi * s), np.radians(2) * np.sin(0.7 * np.pi * s), 0.0],
-                                                  [2 * np.sin(0.5 * np.pi * s), 1.5 * np.sin(np.pi * s), 0.5]), rest) for s in t])
+    return t, np.stack(
+        [
+            tf.compose(
+                tf.from_rotvec(
+                    [np.radians(3) * np.sin(np.pi * s), np.radians(2) * np.sin(0.7 * np.pi * s), 0.0],
+                    [2 * np.sin(0.5 * np.pi * s), 1.5 * np.sin(np.pi * s), 0.5],
+                ),
+                rest,
+            )
+            for s in t
+        ]
+    )
 
 
 def pose_errors(estimated, truth, points):
@@ -315,6 +337,7 @@ def test_tdms_recordings_stream_in_chunks(tmp_path):
     chunks = list(ev.amode.iter_recording(tmp_path / "rf.tdms", chunk=3))
     assert np.array_equal(np.stack([c[0] for c in chunks]), frames)
     from nptdms import ChannelObject, TdmsWriter
+
     with TdmsWriter(tmp_path / "bad.tdms") as w:
         w.write_segment([ChannelObject("RF", "T01", np.zeros(1000, np.int16))])
     with pytest.raises(FormatError, match="bad.tdms.*samples_per_line"):
@@ -343,10 +366,15 @@ def test_csv_exports_read_and_bad_rows_name_the_line(tmp_path):
 def test_qualisys_6dof_rotations_are_column_major(tmp_path):
     r = tf.from_euler("xyz", [10.0, -20.0, 35.0], degrees=True)[:3, :3]
     rot = "\t".join(f"{v:.9f}" for v in r.T.ravel())  # Rot[0..8], column-major
-    text = ("NO_OF_FRAMES\t3\nNO_OF_CAMERAS\t8\nNO_OF_BODIES\t2\nFREQUENCY\t100\nNO_OF_ANALOG\t0\nDATA_INCLUDED\t6D\n"
-            "BODY_NAMES\tbrace\tshank\n"
-            "Frame\tTime\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\t" + "\t".join(f"Rot[{k}]" for k in range(9)) +
-            "\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\t" + "\t".join(f"Rot[{k}]" for k in range(9)) + "\n")
+    text = (
+        "NO_OF_FRAMES\t3\nNO_OF_CAMERAS\t8\nNO_OF_BODIES\t2\nFREQUENCY\t100\nNO_OF_ANALOG\t0\nDATA_INCLUDED\t6D\n"
+        "BODY_NAMES\tbrace\tshank\n"
+        "Frame\tTime\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\t"
+        + "\t".join(f"Rot[{k}]" for k in range(9))
+        + "\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\t"
+        + "\t".join(f"Rot[{k}]" for k in range(9))
+        + "\n"
+    )
     eye = "\t".join(["1", "0", "0", "0", "1", "0", "0", "0", "1"])
     for f in range(3):
         second = "\t".join(["0"] * 16) if f == 1 else f"5\t6\t7\t0\t0\t0\t0.5\t{eye}"
@@ -374,11 +402,13 @@ def test_trc_markers_give_rigid_body_poses(tmp_path):
         if k == 2:
             cells[3:6] = ["", "", ""]  # marker 2 missing
         rows.append("\t".join([str(k + 1), f"{k / 100:.2f}"] + cells))
-    text = ("PathFileType\t4\t(X/Y/Z)\ttake.trc\n"
-            "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n"
-            "100\t100\t4\t4\tm\t100\t1\t4\n"
-            "Frame#\tTime\tA\t\t\tB\t\t\tC\t\t\tD\n"
-            "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\tX3\tY3\tZ3\tX4\tY4\tZ4\n\n" + "\n".join(rows) + "\n")
+    text = (
+        "PathFileType\t4\t(X/Y/Z)\ttake.trc\n"
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n"
+        "100\t100\t4\t4\tm\t100\t1\t4\n"
+        "Frame#\tTime\tA\t\t\tB\t\t\tC\t\t\tD\n"
+        "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\tX3\tY3\tZ3\tX4\tY4\tZ4\n\n" + "\n".join(rows) + "\n"
+    )
     (tmp_path / "take.trc").write_text(text)
     m = ev.io.read_trc(tmp_path / "take.trc")
     assert m.names == ["A", "B", "C", "D"] and np.isnan(m.positions[2, 1]).all()
@@ -399,6 +429,6 @@ def test_a_brace_with_and_without_windows_feeds_the_detector():
     pulse = ev.amode.gaussian_pulse(7.5e6, 50e6)
     for i, z in enumerate((6.0, 20.0)):
         n = int(round(z / step))
-        frame[i, n - len(pulse) // 2: n + len(pulse) // 2 + 1] += 1000 * pulse
+        frame[i, n - len(pulse) // 2 : n + len(pulse) // 2 + 1] += 1000 * pulse
     e = det.detect(frame)
     assert e.valid.all() and abs(e.depth[1] - e.depth[0] - 14.0) < 0.05

@@ -11,8 +11,21 @@ import numpy as np
 import echovox as ev
 import echovox.demo  # noqa: F401 (echovox does not import its demo)
 
-PACKAGES = ["echovox", "echovox.io", "echovox.amode", "echovox.tracking", "echovox.registration", "echovox.volume",
-            "echovox.stream", "echovox.demo", "echovox.transforms", "echovox.cli", "echovox.calibration", "echovox.evaluation", "echovox.batch"]
+PACKAGES = [
+    "echovox",
+    "echovox.io",
+    "echovox.amode",
+    "echovox.tracking",
+    "echovox.registration",
+    "echovox.volume",
+    "echovox.stream",
+    "echovox.demo",
+    "echovox.transforms",
+    "echovox.cli",
+    "echovox.calibration",
+    "echovox.evaluation",
+    "echovox.batch",
+]
 
 
 def _public():
@@ -45,7 +58,11 @@ def test_every_public_callable_has_a_docstring_and_annotated_parameters():
         if inspect.isclass(fn) or not inspect.isfunction(fn):
             continue
         for p in inspect.signature(fn).parameters.values():
-            if p.name not in ("self", "cls") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD) and p.annotation is p.empty:
+            if (
+                p.name not in ("self", "cls")
+                and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+                and p.annotation is p.empty
+            ):
                 unannotated.append(f"{qual}({p.name})")
     assert not undocumented, f"no docstring: {undocumented}"
     assert not unannotated, f"parameters without annotations: {unannotated}"
@@ -78,7 +95,12 @@ def test_layers_import_downward_only():
                     target = package  # a sibling in its own package
                 if package == "io":
                     assert target not in above_io, f"{path}: io imports {node.module}"
-                if package not in ("demo", "cli") and node.level >= 1 and target in ("demo", "cli") and package != target:
+                if (
+                    package not in ("demo", "cli")
+                    and node.level >= 1
+                    and target in ("demo", "cli")
+                    and package != target
+                ):
                     assert package == "__main__.py", f"{path}: imports {node.module}"
 
 
@@ -89,14 +111,20 @@ def test_engine_files_import_in_no_circle():
 
     core = Path(__file__).resolve().parents[1] / "rust" / "core" / "src"
     for folder in [p for p in core.iterdir() if p.is_dir()]:
-        files = {p.stem: p.read_text().split("#[cfg(test)]")[0] for p in folder.glob("*.rs") if p.stem not in ("mod", "tests")}
+        files = {
+            p.stem: p.read_text().split("#[cfg(test)]")[0]
+            for p in folder.glob("*.rs")
+            if p.stem not in ("mod", "tests")
+        }
         graph = {n: (set(re.findall(r"super::(\w+)", t)) & set(files)) - {n} for n, t in files.items()}
         state = {}
 
         def visit(n, path):
             state[n] = "open"
             for m in graph[n]:
-                assert state.get(m) != "open", f"{folder.name}: files import each other in a circle: {' -> '.join(path + [m])}"
+                assert state.get(m) != "open", (
+                    f"{folder.name}: files import each other in a circle: {' -> '.join(path + [m])}"
+                )
                 if m not in state:
                     visit(m, path + [m])
             state[n] = "done"

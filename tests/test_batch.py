@@ -17,7 +17,7 @@ pytest.importorskip("dask.distributed")
 def config(tmp_path, seq) -> str:
     p = tmp_path / "recon.xml"
     p.write_text(f"""<PlusConfiguration version="2.1">
-  <CoordinateDefinitions><Transform From="Image" To="Probe" Matrix="{seq.fields['ImageToProbeTransform']}"/></CoordinateDefinitions>
+  <CoordinateDefinitions><Transform From="Image" To="Probe" Matrix="{seq.fields["ImageToProbeTransform"]}"/></CoordinateDefinitions>
   <VolumeReconstruction OutputSpacing="0.5 0.5 0.5" ImageCoordinateFrame="Image" ReferenceCoordinateFrame="Reference"
     Interpolation="LINEAR" Optimization="NONE" CompoundingMode="MEAN" FillHoles="OFF" NumberOfThreads="0"/>
 </PlusConfiguration>
@@ -36,14 +36,21 @@ def sweeps(tmp_path_factory):
 
 def test_two_workers_give_the_serial_runs_bits(sweeps, tmp_path):
     d, cfg = sweeps
-    serial = ev.batch.run("reconstruct", str(d / "sweep*.igs.mha"), tmp_path / "serial", {"config": cfg}, workers=0, progress=False)
-    cluster = ev.batch.run("reconstruct", sorted(d.glob("sweep*.igs.mha")), tmp_path / "dask", {"config": cfg}, workers=2, progress=False)
+    serial = ev.batch.run(
+        "reconstruct", str(d / "sweep*.igs.mha"), tmp_path / "serial", {"config": cfg}, workers=0, progress=False
+    )
+    cluster = ev.batch.run(
+        "reconstruct", sorted(d.glob("sweep*.igs.mha")), tmp_path / "dask", {"config": cfg}, workers=2, progress=False
+    )
     assert serial.workers == 0 and cluster.workers == 2
     assert [r["status"] for r in serial.rows] == ["done"] * 4 == [r["status"] for r in cluster.rows]
     # each worker's engine got its share of the two cores
     assert {r["engine_threads"] for r in cluster.rows} == {"1"}
     for k in range(4):
-        a, b = ev.io.read_volume(tmp_path / "serial" / f"sweep{k}.nrrd"), ev.io.read_volume(tmp_path / "dask" / f"sweep{k}.nrrd")
+        a, b = (
+            ev.io.read_volume(tmp_path / "serial" / f"sweep{k}.nrrd"),
+            ev.io.read_volume(tmp_path / "dask" / f"sweep{k}.nrrd"),
+        )
         assert a.data.tobytes() == b.data.tobytes() and np.array_equal(a.origin, b.origin)
         assert serial.rows[k]["frames"] == cluster.rows[k]["frames"] > 0
     text = cluster.table()
@@ -68,15 +75,42 @@ def test_a_failure_is_reported_alone_and_a_rerun_resumes(sweeps, tmp_path):
 
 def test_the_batch_command(sweeps, tmp_path, capsys):
     d, cfg = sweeps
-    status = main(["batch", "reconstruct", "--inputs", str(d / "sweep*.igs.mha"), "--output-dir", str(tmp_path / "o"), "--config-file", cfg,
-                   "--workers", "0", "--quiet"])
+    status = main(
+        [
+            "batch",
+            "reconstruct",
+            "--inputs",
+            str(d / "sweep*.igs.mha"),
+            "--output-dir",
+            str(tmp_path / "o"),
+            "--config-file",
+            cfg,
+            "--workers",
+            "0",
+            "--quiet",
+        ]
+    )
     out = capsys.readouterr().out
     assert status == 0 and "4 done" in out and "sweep3.igs.mha" in out
     assert (tmp_path / "o" / "batch-reconstruct.json").is_file()
     # a failing input: status 1, the others written
     (tmp_path / "bad.igs.mha").write_text("NDims = 3\n")
-    status = main(["batch", "reconstruct", "--inputs", str(d / "sweep0.igs.mha"), str(tmp_path / "bad.igs.mha"), "--output-dir", str(tmp_path / "p"),
-                   "--config-file", cfg, "--workers", "0", "--quiet"])
+    status = main(
+        [
+            "batch",
+            "reconstruct",
+            "--inputs",
+            str(d / "sweep0.igs.mha"),
+            str(tmp_path / "bad.igs.mha"),
+            "--output-dir",
+            str(tmp_path / "p"),
+            "--config-file",
+            cfg,
+            "--workers",
+            "0",
+            "--quiet",
+        ]
+    )
     assert status == 1 and (tmp_path / "p" / "sweep0.nrrd").is_file() and "1 failed" in capsys.readouterr().out
 
 
@@ -90,7 +124,11 @@ def test_calibrate_task_matches_the_library(tmp_path):
         m[:3, :3] = rot
         m[:3, 3] = pivot - rot @ tip + rng.normal(scale=0.05, size=3)
         poses.append(m)
-    seq = ev.io.TrackedSequence(images=np.zeros((40, 0, 0), np.uint8), timestamps=np.arange(40) / 20.0, transforms={"StylusToTracker": np.stack(poses)})
+    seq = ev.io.TrackedSequence(
+        images=np.zeros((40, 0, 0), np.uint8),
+        timestamps=np.arange(40) / 20.0,
+        transforms={"StylusToTracker": np.stack(poses)},
+    )
     ev.io.write_sequence(tmp_path / "pivot.igs.mha", seq)
     r = ev.batch.run("calibrate", [tmp_path / "pivot.igs.mha"], tmp_path / "cal", workers=0, progress=False)
     want = ev.calibration.pivot(np.stack(poses))
@@ -108,12 +146,23 @@ def test_an_existing_cluster_by_its_schedulers_address(sweeps, tmp_path):
 
     d, cfg = sweeps
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        r = ev.batch.run("reconstruct", sorted(d.glob("sweep*.igs.mha"))[:2], tmp_path / "o", {"config": cfg}, scheduler=cluster.scheduler_address,
-                         progress=False)
+        r = ev.batch.run(
+            "reconstruct",
+            sorted(d.glob("sweep*.igs.mha"))[:2],
+            tmp_path / "o",
+            {"config": cfg},
+            scheduler=cluster.scheduler_address,
+            progress=False,
+        )
     assert r.workers == 1 and [row["status"] for row in r.rows] == ["done", "done"]
-    serial = ev.batch.run("reconstruct", sorted(d.glob("sweep*.igs.mha"))[:2], tmp_path / "s", {"config": cfg}, workers=0, progress=False)
+    serial = ev.batch.run(
+        "reconstruct", sorted(d.glob("sweep*.igs.mha"))[:2], tmp_path / "s", {"config": cfg}, workers=0, progress=False
+    )
     for k in range(2):
-        assert ev.io.read_volume(tmp_path / "o" / f"sweep{k}.nrrd").data.tobytes() == ev.io.read_volume(tmp_path / "s" / f"sweep{k}.nrrd").data.tobytes()
+        assert (
+            ev.io.read_volume(tmp_path / "o" / f"sweep{k}.nrrd").data.tobytes()
+            == ev.io.read_volume(tmp_path / "s" / f"sweep{k}.nrrd").data.tobytes()
+        )
 
 
 def test_amode_track_and_track_tasks(tmp_path):
@@ -128,24 +177,45 @@ def test_amode_track_and_track_tasks(tmp_path):
     r = run_amode_demo(tmp_path / "a", frames=30, quiet=True)
     words = shlex.split(r["command"])
     opt = lambda flag: words[words.index(flag) + 1]  # noqa: E731
-    res = ev.batch.run("amode-track", [words[2]], tmp_path / "amode", {"brace": opt("--brace"), "mesh": opt("--mesh"), "init": opt("--init-bone-to-brace"),
-                                                                        "offset": float(opt("--offset"))}, workers=0, progress=False)
+    res = ev.batch.run(
+        "amode-track",
+        [words[2]],
+        tmp_path / "amode",
+        {
+            "brace": opt("--brace"),
+            "mesh": opt("--mesh"),
+            "init": opt("--init-bone-to-brace"),
+            "offset": float(opt("--offset")),
+        },
+        workers=0,
+        progress=False,
+    )
     row = res.rows[0]
     assert row["status"] == "done" and row["frames"] == 30 and row["tracked"] == 30
     name = words[2].rstrip("/").split("/")[-1].split(".")[0]
-    assert (tmp_path / "amode" / name / "poses.csv").is_file() and (tmp_path / "amode" / name / "BoneToBrace.igs.mha").is_file()
+    assert (tmp_path / "amode" / name / "poses.csv").is_file() and (
+        tmp_path / "amode" / name / "BoneToBrace.igs.mha"
+    ).is_file()
     # track: a short rendered video of a rig
     cam = Camera([[700.0, 0, 319.5], [0, 700, 239.5], [0, 0, 1]], [0, 0, 0, 0, 0], (640, 480))
     rig = MarkerRig.dodecahedron(40.0, 25.0)
     cam.write(tmp_path / "cam.yml")
     rig.to_json(tmp_path / "rig.json")
-    writer = cv2.VideoWriter(str(tmp_path / "probe.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, cam.size, isColor=False)
+    writer = cv2.VideoWriter(
+        str(tmp_path / "probe.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, cam.size, isColor=False
+    )
     poses = [ev.transforms.from_rotvec([0.2, 0.1 * k, 0.0], [5.0 * k, 0.0, 320.0]) for k in range(5)]
     for m in poses:
         writer.write(render_rig(cam, rig, m))
     writer.release()
-    res = ev.batch.run("track", [tmp_path / "probe.avi"], tmp_path / "track", {"camera": str(tmp_path / "cam.yml"), "rigs": [str(tmp_path / "rig.json")]},
-                       workers=0, progress=False)
+    res = ev.batch.run(
+        "track",
+        [tmp_path / "probe.avi"],
+        tmp_path / "track",
+        {"camera": str(tmp_path / "cam.yml"), "rigs": [str(tmp_path / "rig.json")]},
+        workers=0,
+        progress=False,
+    )
     assert res.rows[0]["status"] == "done" and res.rows[0]["frames"] == 5 and res.rows[0][f"tracked_{rig.name}"] == 5
     rows = np.genfromtxt(tmp_path / "track" / "probe.poses.csv", delimiter=",", skip_header=1, usecols=range(5, 21))
     assert np.allclose(rows[:, [3, 7, 11]], np.array([m[:3, 3] for m in poses]), atol=1.0)

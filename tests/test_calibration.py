@@ -72,7 +72,9 @@ def test_pivot_matches_lsqrrecipes_on_its_recording(shared_data):
     d = np.loadtxt(shared_data / "calib" / "lsqrrecipes" / "pivotCalibrationData.txt")
     q = d[:, 3:] / np.linalg.norm(d[:, 3:], axis=1, keepdims=True)
     r = pivot(tf.from_quaternion(q, d[:, :3]))
-    assert np.allclose(np.concatenate([r.tip, r.pivot]), [-17.7799, 1.1113, -156.865, 146.901, -62.9689, -1042.14], atol=1e-3)
+    assert np.allclose(
+        np.concatenate([r.tip, r.pivot]), [-17.7799, 1.1113, -156.865, 146.901, -62.9689, -1042.14], atol=1e-3
+    )
 
 
 def test_fit_sphere_matches_scikit_surgery_on_its_segmented_spheres(shared_data):
@@ -105,8 +107,10 @@ def test_expected_tre_and_fre_match_scikit_surgerys_cases(shared_data):
 
     anchors = json.loads((shared_data / "calib" / "registration_sksurgerycore" / "anchors.json").read_text())
     fre = anchors["fre_from_fle"]
-    assert np.isclose(ev.calibration.expected_fre(len(fre["fiducials"]), np.sqrt(fre["mean_fle_squared"])) ** 2,
-                      fre["expected_mean_fre_squared"])
+    assert np.isclose(
+        ev.calibration.expected_fre(len(fre["fiducials"]), np.sqrt(fre["mean_fle_squared"])) ** 2,
+        fre["expected_mean_fre_squared"],
+    )
     cases = [c for c in anchors["tre_from_fle"] if "target" in c]
     assert len(cases) == 3
     for c in cases:
@@ -157,7 +161,9 @@ def test_rigid_register_reproduces_scikit_surgerys_paired_point_cases(shared_dat
     anchors = json.loads((shared_data / "calib" / "registration_sksurgerycore" / "anchors.json").read_text())
     case = anchors["reflection_test"]
     r = ev.rigid_register(case["moving"], case["fixed"])  # fixed ~= R @ moving + t
-    assert np.allclose(r.transform[:3, :3], case["expected_R"], atol=1e-9) and np.allclose(r.transform[:3, 3], case["expected_t"], atol=1e-9)
+    assert np.allclose(r.transform[:3, :3], case["expected_R"], atol=1e-9) and np.allclose(
+        r.transform[:3, 3], case["expected_t"], atol=1e-9
+    )
     assert r.fre < case["expected_FRE_max"]
     bard = anchors["BARD_reflection_test"]
     r = ev.rigid_register(bard["moving_ct"], bard["fixed_world"])
@@ -268,12 +274,17 @@ def test_hand_eye_recovers_opencvs_regression_case_exactly(shared_data):
         for refine in (False, True):
             r = ev.calibration.hand_eye_from_poses(g, c, method=method, refine=refine)
             assert np.linalg.norm(r.transform - truth) < 1e-9, (method, refine)
-            assert r.rotation_residuals.max() < 1e-9 and r.translation_residuals.max() < 1e-9 and r.pairs.shape == (6, 2)
+            assert (
+                r.rotation_residuals.max() < 1e-9 and r.translation_residuals.max() < 1e-9 and r.pairs.shape == (6, 2)
+            )
             assert r.method == method and r.refined == refine
     # the six parameters give the transform back
     p = r.parameters
-    assert np.allclose(tf.from_euler("ZYX", [p["yaw"], p["pitch"], p["roll"]], [p["tx"], p["ty"], p["tz"]], degrees=True), truth,
-                       atol=1e-9)
+    assert np.allclose(
+        tf.from_euler("ZYX", [p["yaw"], p["pitch"], p["roll"]], [p["tx"], p["ty"], p["tz"]], degrees=True),
+        truth,
+        atol=1e-9,
+    )
     assert "yaw" in r.table() and "translation residual" in r.table()
 
 
@@ -287,7 +298,9 @@ def test_every_hand_eye_method_is_exact_without_noise_and_matches_opencv_with_it
     for _ in range(5):
         x, g, c = bench.simulate(rng, noisy=False)
         for method in ("park_martin", "tsai", "horaud", "andreff", "daniilidis"):
-            assert np.abs(ev.calibration.hand_eye_from_poses(g, c, method=method, refine=False).transform - x).max() < 1e-9
+            assert (
+                np.abs(ev.calibration.hand_eye_from_poses(g, c, method=method, refine=False).transform - x).max() < 1e-9
+            )
         x, g, c = bench.simulate(rng)
         for method in ("tsai", "park_martin", "horaud", "andreff", "daniilidis"):
             est = ev.calibration.hand_eye_from_poses(g, c, method=method, refine=False).transform
@@ -295,8 +308,9 @@ def test_every_hand_eye_method_is_exact_without_noise_and_matches_opencv_with_it
             assert rot < (2e-2 if method in ("tsai", "park_martin", "horaud") else 1e-2) and trans < 5e-2
             if method in ("horaud", "andreff", "daniilidis", "park_martin"):
                 name = "PARK" if method == "park_martin" else method.upper()
-                r, t = cv2.calibrateHandEye(g[:, :3, :3], g[:, :3, 3], c[:, :3, :3], c[:, :3, 3],
-                                            method=getattr(cv2, f"CALIB_HAND_EYE_{name}"))
+                r, t = cv2.calibrateHandEye(
+                    g[:, :3, :3], g[:, :3, 3], c[:, :3, :3], c[:, :3, 3], method=getattr(cv2, f"CALIB_HAND_EYE_{name}")
+                )
                 assert np.abs(est[:3, :3] - r).max() < 1e-9 and np.abs(est[:3, 3] - t.ravel()).max() < 1e-9, method
 
 
@@ -311,7 +325,10 @@ def test_hand_eye_is_at_least_as_accurate_as_the_best_of_opencvs_methods():
     assert ours["trans"] <= min(v["trans"] for v in theirs.values())
     # the closed form alone is OpenCV's Park-Martin
     closed = result["echovox park_martin, closed form"]
-    assert abs(closed["rot"] - result["OpenCV PARK"]["rot"]) < 1e-6 and abs(closed["trans"] - result["OpenCV PARK"]["trans"]) < 1e-6
+    assert (
+        abs(closed["rot"] - result["OpenCV PARK"]["rot"]) < 1e-6
+        and abs(closed["trans"] - result["OpenCV PARK"]["trans"]) < 1e-6
+    )
 
 
 CLOSED_FORMS = tuple(f"echovox {m}, closed form" for m in ("park_martin", "tsai", "horaud", "andreff", "daniilidis"))
@@ -342,7 +359,11 @@ def test_hand_eye_refinement_with_the_noise_given_and_its_checks():
     rng = np.random.default_rng(21)
     x, g, c = bench.simulate_rig(rng, (0.1, 0.3), (0.05, 0.25))
     r = ev.calibration.hand_eye_from_poses(g, c, camera_noise=(0.1, 0.3), tracker_noise=(0.05, 0.25))
-    assert r.covariance.shape == (6, 6) and np.allclose(r.covariance, r.covariance.T) and np.linalg.eigvalsh(r.covariance).min() > 0
+    assert (
+        r.covariance.shape == (6, 6)
+        and np.allclose(r.covariance, r.covariance.T)
+        and np.linalg.eigvalsh(r.covariance).min() > 0
+    )
     assert r.noise["camera"] is not None and r.target.shape == (4, 4) and "predicted error" in r.table()
     u = r.uncertainty
     assert 0.02 < u["rotation_deg"] < 0.5 and 0.1 < u["translation"] < 5.0
@@ -350,7 +371,7 @@ def test_hand_eye_refinement_with_the_noise_given_and_its_checks():
     rot, trans = bench.errors(g[0] @ x @ c[0], r.target)
     assert np.degrees(rot) < 1.0 and trans < 10.0
     # a full covariance gives the same as the per-axis form
-    full = np.diag([np.radians(0.1) ** 2] * 3 + [0.3 ** 2] * 3)
+    full = np.diag([np.radians(0.1) ** 2] * 3 + [0.3**2] * 3)
     same = ev.calibration.hand_eye_from_poses(g, c, camera_noise=full, tracker_noise=(0.05, 0.25))
     assert np.allclose(same.transform, r.transform, atol=1e-9)
     # estimated noise is reported by component, and closed forms carry no covariance
@@ -358,8 +379,14 @@ def test_hand_eye_refinement_with_the_noise_given_and_its_checks():
     assert any("translation" in k for k in est.noise) and all(v >= 0 for v in est.noise.values())
     closed = ev.calibration.hand_eye_from_poses(g, c, refine=False)
     assert closed.covariance is None and closed.uncertainty is None and "predicted" not in closed.table()
-    for bad, match in (((0.1,), "rotation sd"), ((-0.1, 0.3), "rotation sd"), ((0.0, 0.0), "not both 0"),
-                       (np.ones((3, 3)), r"\(6, 6\)"), (-np.eye(6), "positive semi-definite"), ((np.nan, 1.0), "finite")):
+    for bad, match in (
+        ((0.1,), "rotation sd"),
+        ((-0.1, 0.3), "rotation sd"),
+        ((0.0, 0.0), "not both 0"),
+        (np.ones((3, 3)), r"\(6, 6\)"),
+        (-np.eye(6), "positive semi-definite"),
+        ((np.nan, 1.0), "finite"),
+    ):
         with pytest.raises(ValueError, match=match):
             ev.calibration.hand_eye_from_poses(g, c, camera_noise=bad)
     with pytest.raises(ValueError, match="tracker_noise"):
@@ -380,7 +407,11 @@ def test_hand_eye_refinement_eye_to_hand_with_noise():
         g = np.stack([gi @ tf.from_rotvec(rng.normal(0, np.radians(0.05), 3), rng.normal(0, 0.25, 3)) for gi in g])
         c = np.stack([ci @ tf.from_rotvec(rng.normal(0, np.radians(0.1), 3), rng.normal(0, 0.3, 3)) for ci in c])
         for key, refine in (("refined", True), ("closed", False)):
-            rows[key].append(bench.errors(cam_to_base, ev.calibration.hand_eye_from_poses(g, c, setup="eye_to_hand", refine=refine).transform))
+            rows[key].append(
+                bench.errors(
+                    cam_to_base, ev.calibration.hand_eye_from_poses(g, c, setup="eye_to_hand", refine=refine).transform
+                )
+            )
     refined, closed = np.median(rows["refined"], axis=0), np.median(rows["closed"], axis=0)
     assert refined[0] < closed[0] and refined[1] < closed[1], (refined, closed)
 
@@ -427,16 +458,25 @@ def test_calibrate_pivot_command_on_scikit_surgerys_recording(shared_data, tmp_p
     m = np.stack([np.loadtxt(f) for f in sorted(folder.glob("*.txt"))])
     spoiled = np.concatenate([m, tf.from_rotvec(np.zeros((2, 3)), [[500.0, 0, 0], [0, 500.0, 0]])])
     valid = np.r_[np.ones(len(m), bool), False, False]
-    seq = ev.io.TrackedSequence(np.zeros((len(spoiled), 0, 0), np.uint8), np.arange(len(spoiled)) / 20.0,
-                                {"StylusToTracker": spoiled}, {"StylusToTracker": valid})
+    seq = ev.io.TrackedSequence(
+        np.zeros((len(spoiled), 0, 0), np.uint8),
+        np.arange(len(spoiled)) / 20.0,
+        {"StylusToTracker": spoiled},
+        {"StylusToTracker": valid},
+    )
     ev.io.write_sequence(tmp_path / "pivot.igs.mha", seq)
     (tmp_path / "out").mkdir()
-    status = main(["calibrate", "pivot", str(tmp_path / "pivot.igs.mha"), "--report", str(tmp_path / "out" / "pivot.json")])
+    status = main(
+        ["calibrate", "pivot", str(tmp_path / "pivot.igs.mha"), "--report", str(tmp_path / "out" / "pivot.json")]
+    )
     out = capsys.readouterr().out
     assert status == 0 and "(-14.476, 395.143, -7.558) mm" in out and "2 invalid left out" in out
     report = json.loads((tmp_path / "out" / "pivot.json").read_text())
     assert np.allclose(report["result"]["tip_in_marker_mm"], [-14.476, 395.143, -7.558], atol=5e-4)
-    assert report["left_out"]["invalid_transform"] == [len(m), len(m) + 1] and report["inputs"]["transform"] == "StylusToTracker"
+    assert (
+        report["left_out"]["invalid_transform"] == [len(m), len(m) + 1]
+        and report["inputs"]["transform"] == "StylusToTracker"
+    )
     assert len(report["residuals_mm"]["per_frame"]) == len(m)
 
 
@@ -463,8 +503,12 @@ def test_hand_eye_from_corners_exact_distorted_partial_and_its_checks():
     board = (9, 6, 25.0)
     pts = ev.calibration.target_points(board)
     assert pts.shape == (54, 3) and np.allclose(pts[10], [25.0, 25.0, 0.0])
-    corners = np.stack([cv2.projectPoints(pts, cv2.Rodrigues(ci[:3, :3])[0], ci[:3, 3], cam.matrix, cam.distortion)[0][:, 0]
-                        for ci in c])
+    corners = np.stack(
+        [
+            cv2.projectPoints(pts, cv2.Rodrigues(ci[:3, :3])[0], ci[:3, 3], cam.matrix, cam.distortion)[0][:, 0]
+            for ci in c
+        ]
+    )
     corners[0, :20] = np.nan  # a station that saw part of the board
     r = ev.calibration.hand_eye_from_corners(g, corners, board, cam)
     rot, trans = bench.errors(x, r.transform)

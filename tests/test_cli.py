@@ -46,7 +46,9 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     import shlex
 
     words = shlex.split(r["command"])
-    assert words[:2] == ["echovox", "amode-track"] and "--init-bone-to-brace" in words and f"{r['offset_mm']:.6f}" in words
+    assert (
+        words[:2] == ["echovox", "amode-track"] and "--init-bone-to-brace" in words and f"{r['offset_mm']:.6f}" in words
+    )
     args = words[1:]
     args[args.index("--output-dir") + 1] = str(tmp_path / "out")
     args.append("--quiet")
@@ -82,11 +84,26 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     from dataclasses import replace
 
     exact = ev.amode.Brace.from_json(d / "brace.json")
-    halves = ev.amode.Brace([replace(t, group="low" if t.id % 2 else "high") for t in exact.transducers])  # every other one: both span the bone
+    halves = ev.amode.Brace(
+        [replace(t, group="low" if t.id % 2 else "high") for t in exact.transducers]
+    )  # every other one: both span the bone
     halves.to_json(tmp_path / "halves.json")
     bones_args = [a for a in args if a not in ("--mesh", str(d / "bone.stl"))]
     bones_args[bones_args.index("--brace") + 1] = str(tmp_path / "halves.json")
-    assert main(bones_args + ["--bone", f"low={d / 'bone.stl'}", "--bone", f"high={d / 'bone.stl'}", "--output-dir", str(tmp_path / "out6")]) == 0
+    assert (
+        main(
+            bones_args
+            + [
+                "--bone",
+                f"low={d / 'bone.stl'}",
+                "--bone",
+                f"high={d / 'bone.stl'}",
+                "--output-dir",
+                str(tmp_path / "out6"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "low: median" in out and "high: median" in out
     seq = ev.io.read_sequence(tmp_path / "out6" / "BoneToBrace.igs.mha")
@@ -98,15 +115,33 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
         ok = seq.transform_valid[f"{g}ToBrace"]
         assert np.median(np.abs(seq.transforms[f"{g}ToBrace"][ok, :3, 3] - demo_poses[ok, :3, 3])) < 1.0
     # --search from a rough start reaches the same track
-    rough = tf.compose(tf.from_rotvec([0.0, 0.0, np.radians(8)], [4.0, -3.0, 2.0]), np.loadtxt(d / "init_BoneToBrace.txt"))
+    rough = tf.compose(
+        tf.from_rotvec([0.0, 0.0, np.radians(8)], [4.0, -3.0, 2.0]), np.loadtxt(d / "init_BoneToBrace.txt")
+    )
     np.savetxt(tmp_path / "rough.txt", rough)
     args[args.index("--init-bone-to-brace") + 1] = str(tmp_path / "rough.txt")
     assert main(args + ["--search", "--output-dir", str(tmp_path / "out2")]) == 0
     searched = ev.io.read_sequence(tmp_path / "out2" / "BoneToBrace.igs.mha").transforms["BoneToBrace"]
     assert np.abs(searched[:, :3, 3] - demo_poses[:, :3, 3]).max() < 0.5
     # errors name the file, and leave no output folder behind
-    assert main(["amode-track", str(tmp_path / "missing"), "--brace", str(d / "brace.json"), "--mesh", str(d / "bone.stl"),
-                 "--init", str(d / "init_BoneToBrace.txt"), "--quiet", "--output-dir", str(tmp_path / "out3")]) == 2
+    assert (
+        main(
+            [
+                "amode-track",
+                str(tmp_path / "missing"),
+                "--brace",
+                str(d / "brace.json"),
+                "--mesh",
+                str(d / "bone.stl"),
+                "--init",
+                str(d / "init_BoneToBrace.txt"),
+                "--quiet",
+                "--output-dir",
+                str(tmp_path / "out3"),
+            ]
+        )
+        == 2
+    )
     assert "missing" in capsys.readouterr().err
     assert not (tmp_path / "out3").exists()
 
@@ -118,8 +153,19 @@ def test_track_replays_a_video_and_records_a_plus_sequence(shared_data, tmp_path
     Camera.from_matrix_file(base / "calibration.txt", (640, 480)).write(tmp_path / "camera.yml")
     MarkerRig.single(0, 50.0, "DICT_4X4_50", name="tag").to_json(tmp_path / "tag.json")
     out = tmp_path / "tracked.igs.mha"
-    args = ["track", "--camera", str(tmp_path / "camera.yml"), "--rig", str(tmp_path / "tag.json"), "--video", str(base / "output.avi"),
-            "--record", str(out), "--refine", "none"]
+    args = [
+        "track",
+        "--camera",
+        str(tmp_path / "camera.yml"),
+        "--rig",
+        str(tmp_path / "tag.json"),
+        "--video",
+        str(base / "output.avi"),
+        "--record",
+        str(out),
+        "--refine",
+        "none",
+    ]
     assert main(args) == 0
     text = capsys.readouterr().out
     assert "10 frames" in text and "tag in 10" in text
@@ -130,6 +176,7 @@ def test_track_replays_a_video_and_records_a_plus_sequence(shared_data, tmp_path
     assert not (tmp_path / "tracked.igs.mha.frames").exists()
     # frame 1 as scikit-surgery found it (its 5 mm criterion on a 500 mm cube)
     import json
+
     want = np.array(json.loads((base / "expected_results_from_tests.json").read_text())["output.avi"]["frame1_pose"])
     cube = np.array([[x, y, z, 1.0] for x in (-250, 250) for y in (-250, 250) for z in (0, 500)])
     assert np.abs(cube @ seq.transforms["TagToCamera"][1].T - cube @ want.T).max() < 5.0
@@ -201,8 +248,23 @@ def test_tracking_demo_then_track_from_its_files(tmp_path, capsys):
     assert demo.shape == (30, 4, 4) and np.median(np.linalg.norm(demo[:, :3, 3] - truth[:, :3, 3], axis=1)) <= 0.2
     # the command on the demo's files records the same poses
     out = tmp_path / "again.igs.mha"
-    assert main(["track", "--camera", str(d / "camera.yml"), "--rig", str(d / "rig.json"), "--video", str(d / "probe.avi"), "--record", str(out),
-                 "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "track",
+                "--camera",
+                str(d / "camera.yml"),
+                "--rig",
+                str(d / "rig.json"),
+                "--video",
+                str(d / "probe.avi"),
+                "--record",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     again = ev.io.read_sequence(out)
     assert np.allclose(again.transforms["DodecahedronToCamera"], demo, atol=1e-6)
 
@@ -224,8 +286,23 @@ def test_amode_track_streams_bone_to_brace_over_openigtlink(tmp_path, capsys):
     anatomy = tf.from_rotvec([0.0, 0.2, 0.0], [5.0, 0.0, -3.0])
     np.savetxt(tmp_path / "anatomy.txt", anatomy)
     status = {}
-    run = threading.Thread(target=lambda: status.setdefault("run", main(args + ["--quiet", "--igtl-port", str(port), "--igtl-wait", "20",
-                                                                                "--anatomy-to-bone", str(tmp_path / "anatomy.txt")])))
+    run = threading.Thread(
+        target=lambda: status.setdefault(
+            "run",
+            main(
+                args
+                + [
+                    "--quiet",
+                    "--igtl-port",
+                    str(port),
+                    "--igtl-wait",
+                    "20",
+                    "--anatomy-to-bone",
+                    str(tmp_path / "anatomy.txt"),
+                ]
+            ),
+        )
+    )
     run.start()
     deadline = time.time() + 20
     while True:
@@ -241,7 +318,9 @@ def test_amode_track_streams_bone_to_brace_over_openigtlink(tmp_path, capsys):
     anat = [client.receive("AnatomyToBrace", timeout=5) for _ in range(40)]
     client.close()
     assert "streamed 40 poses to 1 client(s)" in capsys.readouterr().out
-    poses = np.loadtxt(tmp_path / "out" / "poses.csv", delimiter=",", skiprows=1, usecols=range(5, 21)).reshape(-1, 4, 4)
+    poses = np.loadtxt(tmp_path / "out" / "poses.csv", delimiter=",", skiprows=1, usecols=range(5, 21)).reshape(
+        -1, 4, 4
+    )
     times = np.loadtxt(tmp_path / "out" / "poses.csv", delimiter=",", skiprows=1, usecols=0)
     for k in range(40):
         np.testing.assert_allclose(got[k].matrix, poses[k], atol=1e-4)

@@ -34,7 +34,7 @@ def files(tmp_path_factory):
     ev.io.write_png(d / "grey.png", np.zeros((4, 4), np.uint8))
     (d / "bad.mha").write_text("NDims = 3\nDimSize = 1e308 2 3\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n")
     (d / "bad.xml").write_text("<PlusConfiguration><VolumeReconstruction ")
-    (d / "bad.json").write_text("{\"transducers\": [1, 2")
+    (d / "bad.json").write_text('{"transducers": [1, 2')
     (d / "bad.ini").write_text("[Transducer 1]\nWindow = abc\n")
     (d / "bad.yml").write_text("camera_matrix: [1, 2\n  bad: : :\n")
     (d / "fifteen.txt").write_text(" ".join(["1"] * 15))
@@ -46,11 +46,16 @@ def files(tmp_path_factory):
     still.transform_valid = {"StylusToTracker": np.ones(6, bool)}
     ev.io.write_sequence(d / "still.igs.mha", still)
     (d / "nophantom.xml").write_text("<PlusConfiguration/>")
-    wires = "".join(f'<Pattern Type="NWire"><Wire EndPointFront="20 0 {z}" EndPointBack="20 40 {z}"/><Wire EndPointFront="40 0 {z}" '
-                    f'EndPointBack="25 40 {z}"/><Wire EndPointFront="45 0 {z}" EndPointBack="45 40 {z}"/></Pattern>' for z in (10, 5, 0))
-    (d / "phantom.xml").write_text('<PlusConfiguration><CoordinateDefinitions><Transform From="Phantom" To="Reference" '
-                                   'Matrix="1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"/></CoordinateDefinitions><PhantomDefinition><Geometry>'
-                                   f"{wires}</Geometry></PhantomDefinition></PlusConfiguration>")
+    wires = "".join(
+        f'<Pattern Type="NWire"><Wire EndPointFront="20 0 {z}" EndPointBack="20 40 {z}"/><Wire EndPointFront="40 0 {z}" '
+        f'EndPointBack="25 40 {z}"/><Wire EndPointFront="45 0 {z}" EndPointBack="45 40 {z}"/></Pattern>'
+        for z in (10, 5, 0)
+    )
+    (d / "phantom.xml").write_text(
+        '<PlusConfiguration><CoordinateDefinitions><Transform From="Phantom" To="Reference" '
+        'Matrix="1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"/></CoordinateDefinitions><PhantomDefinition><Geometry>'
+        f"{wires}</Geometry></PhantomDefinition></PlusConfiguration>"
+    )
     np.savetxt(d / "pts6.txt", np.arange(12.0).reshape(6, 2))
     np.savetxt(d / "pts3.txt", np.arange(6.0).reshape(3, 2))
     np.savetxt(d / "poses3.txt", np.tile(np.eye(4).reshape(1, 16), (3, 1)))
@@ -73,30 +78,179 @@ def _cases(d):
         (["info", seq, "--resample", "FooToBar"], 2, "no transform named 'FooToBar'"),
         (["info", vol, "--resample"], 2, "holds a volume"),
         (["info", "--output-dir", d / "afile" / "x"], 2, "is a file"),
-        (["reconstruct", "--config-file", d / "missing.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.nrrd"], 2, "does not exist"),
-        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.nrrd"], 2, "bad.xml"),
-        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", d / "missing.mha", "--output-volume-file", d / "o.nrrd"], 2,
-         "does not exist"),
-        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.png"], 2,
-         "unsupported file type"),
-        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "afile" / "o.nrrd"], 2,
-         "is a file"),
-        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.nrrd", "--threads", "0"], 2,
-         "at least 1"),
-        (["reconstruct", "--config-file", d / "bad.xml", "--source-seq-file", seq, "--output-volume-file", d / "o.nrrd", "--max-bytes", "lots"], 2,
-         "not a size"),
+        (
+            [
+                "reconstruct",
+                "--config-file",
+                d / "missing.xml",
+                "--source-seq-file",
+                seq,
+                "--output-volume-file",
+                d / "o.nrrd",
+            ],
+            2,
+            "does not exist",
+        ),
+        (
+            [
+                "reconstruct",
+                "--config-file",
+                d / "bad.xml",
+                "--source-seq-file",
+                seq,
+                "--output-volume-file",
+                d / "o.nrrd",
+            ],
+            2,
+            "bad.xml",
+        ),
+        (
+            [
+                "reconstruct",
+                "--config-file",
+                d / "bad.xml",
+                "--source-seq-file",
+                d / "missing.mha",
+                "--output-volume-file",
+                d / "o.nrrd",
+            ],
+            2,
+            "does not exist",
+        ),
+        (
+            [
+                "reconstruct",
+                "--config-file",
+                d / "bad.xml",
+                "--source-seq-file",
+                seq,
+                "--output-volume-file",
+                d / "o.png",
+            ],
+            2,
+            "unsupported file type",
+        ),
+        (
+            [
+                "reconstruct",
+                "--config-file",
+                d / "bad.xml",
+                "--source-seq-file",
+                seq,
+                "--output-volume-file",
+                d / "afile" / "o.nrrd",
+            ],
+            2,
+            "is a file",
+        ),
+        (
+            [
+                "reconstruct",
+                "--config-file",
+                d / "bad.xml",
+                "--source-seq-file",
+                seq,
+                "--output-volume-file",
+                d / "o.nrrd",
+                "--threads",
+                "0",
+            ],
+            2,
+            "at least 1",
+        ),
+        (
+            [
+                "reconstruct",
+                "--config-file",
+                d / "bad.xml",
+                "--source-seq-file",
+                seq,
+                "--output-volume-file",
+                d / "o.nrrd",
+                "--max-bytes",
+                "lots",
+            ],
+            2,
+            "not a size",
+        ),
         (["amode-track", d / "rf"] + amode + ["--anatomy-to-bone", d / "init.txt"], 2, "give both"),
-        (["amode-track", d / "rf"] + amode + ["--igtl-port", "0", "--igtl-host", "0.0.0.0"], 2, "not a loopback address"),
+        (
+            ["amode-track", d / "rf"] + amode + ["--igtl-port", "0", "--igtl-host", "0.0.0.0"],
+            2,
+            "not a loopback address",
+        ),
         (["amode-track", d / "rf"] + amode + ["--igtl-port", "0", "--igtl-wait", "-1"], 2, "--igtl-wait"),
         (["amode-track", d / "missing-rf"] + amode, 2, "does not exist"),
-        (["amode-track", d / "rf", "--brace", d / "bad.json", "--mesh", d / "bone.stl", "--init-bone-to-brace", d / "init.txt"], 2, "bad.json"),
-        (["amode-track", d / "rf", "--brace", d / "bad.ini", "--mesh", d / "bone.stl", "--init-bone-to-brace", d / "init.txt"], 2, "bad.ini"),
-        (["amode-track", d / "rf", "--brace", d / "brace.json", "--mesh", d / "missing.stl", "--init-bone-to-brace", d / "init.txt"], 2,
-         "does not exist"),
-        (["amode-track", d / "rf", "--brace", d / "brace.json", "--mesh", d / "notes.txt", "--init-bone-to-brace", d / "init.txt"], 2,
-         "notes.txt"),
-        (["amode-track", d / "rf", "--brace", d / "brace.json", "--mesh", d / "bone.stl", "--init-bone-to-brace", d / "fifteen.txt"], 2,
-         "16 numbers"),
+        (
+            [
+                "amode-track",
+                d / "rf",
+                "--brace",
+                d / "bad.json",
+                "--mesh",
+                d / "bone.stl",
+                "--init-bone-to-brace",
+                d / "init.txt",
+            ],
+            2,
+            "bad.json",
+        ),
+        (
+            [
+                "amode-track",
+                d / "rf",
+                "--brace",
+                d / "bad.ini",
+                "--mesh",
+                d / "bone.stl",
+                "--init-bone-to-brace",
+                d / "init.txt",
+            ],
+            2,
+            "bad.ini",
+        ),
+        (
+            [
+                "amode-track",
+                d / "rf",
+                "--brace",
+                d / "brace.json",
+                "--mesh",
+                d / "missing.stl",
+                "--init-bone-to-brace",
+                d / "init.txt",
+            ],
+            2,
+            "does not exist",
+        ),
+        (
+            [
+                "amode-track",
+                d / "rf",
+                "--brace",
+                d / "brace.json",
+                "--mesh",
+                d / "notes.txt",
+                "--init-bone-to-brace",
+                d / "init.txt",
+            ],
+            2,
+            "notes.txt",
+        ),
+        (
+            [
+                "amode-track",
+                d / "rf",
+                "--brace",
+                d / "brace.json",
+                "--mesh",
+                d / "bone.stl",
+                "--init-bone-to-brace",
+                d / "fifteen.txt",
+            ],
+            2,
+            "16 numbers",
+        ),
         (["amode-track", d / "rf"] + amode + ["--threshold", "high"], 2, "not a number"),
         (["amode-track", d / "rf"] + amode + ["--relative", "1.5"], 2, "--relative must be a fraction"),
         (["amode-track", d / "rf"] + amode + ["--history", "0"], 2, "history"),
@@ -105,15 +259,69 @@ def _cases(d):
         (["amode-track", d / "rf"] + amode + ["--windows", d / "notes.txt"], 2, "notes.txt"),
         (["amode-track", d / "rf"] + amode + ["--windows", d / "init.txt"], 2, "for a brace of"),
         (["amode-track", d / "rf"] + amode + ["--max-uncertainty", "0"], 2, "--max-uncertainty must be > 0"),
-        (["amode-track", d / "rf", "--brace", d / "brace.json", "--init-bone-to-brace", d / "init.txt"], 2, "give the bone model"),
+        (
+            ["amode-track", d / "rf", "--brace", d / "brace.json", "--init-bone-to-brace", d / "init.txt"],
+            2,
+            "give the bone model",
+        ),
         (["amode-track", d / "rf"] + amode + ["--bone", f"1={d / 'bone.stl'}"], 2, "give the bone model"),
-        (["amode-track", d / "rf", "--brace", d / "brace.json", "--init-bone-to-brace", d / "init.txt", "--bone", "tibia"], 2, "GROUP=MESH"),
-        (["amode-track", d / "rf", "--brace", d / "brace.json", "--init-bone-to-brace", d / "init.txt", "--bone", f"knee={d / 'bone.stl'}"], 2,
-         "no group 'knee'"),
-        (["amode-track", d / "rf", "--brace", d / "brace.json", "--init-bone-to-brace", d / "init.txt", "--bone", f"1={d / 'missing.stl'}"], 2,
-         "missing.stl"),
-        (["amode-track", d / "rf", "--brace", d / "brace.json", "--init-bone-to-brace", d / "init.txt", "--bone", f"1={d / 'bone.stl'}",
-          "--search"], 2, "does not combine"),
+        (
+            [
+                "amode-track",
+                d / "rf",
+                "--brace",
+                d / "brace.json",
+                "--init-bone-to-brace",
+                d / "init.txt",
+                "--bone",
+                "tibia",
+            ],
+            2,
+            "GROUP=MESH",
+        ),
+        (
+            [
+                "amode-track",
+                d / "rf",
+                "--brace",
+                d / "brace.json",
+                "--init-bone-to-brace",
+                d / "init.txt",
+                "--bone",
+                f"knee={d / 'bone.stl'}",
+            ],
+            2,
+            "no group 'knee'",
+        ),
+        (
+            [
+                "amode-track",
+                d / "rf",
+                "--brace",
+                d / "brace.json",
+                "--init-bone-to-brace",
+                d / "init.txt",
+                "--bone",
+                f"1={d / 'missing.stl'}",
+            ],
+            2,
+            "missing.stl",
+        ),
+        (
+            [
+                "amode-track",
+                d / "rf",
+                "--brace",
+                d / "brace.json",
+                "--init-bone-to-brace",
+                d / "init.txt",
+                "--bone",
+                f"1={d / 'bone.stl'}",
+                "--search",
+            ],
+            2,
+            "does not combine",
+        ),
         (["amode-track", d / "rf"] + amode + ["--output-dir", d / "afile" / "out"], 2, "is a file"),
         (["amode-track", d / "rf"] + amode + ["--quiet"], 2, "rf"),
         (["track", "--camera", d / "missing.yml", "--rig", rig, "--video", d / "v.avi"], 2, "does not exist"),
@@ -122,8 +330,16 @@ def _cases(d):
         (["track", "--camera", cam, "--rig", rig, "--video", d / "missing.avi"], 2, "does not exist"),
         (["track", "--camera", cam, "--rig", rig, "--video", d / "notes.txt"], 1, "cannot open"),
         (["track", "--camera", cam, "--rig", rig, "--device", "57"], 1, "cannot open camera 57"),
-        (["track", "--camera", cam, "--rig", rig, "--device", "0", "--record", d / "x.avi"], 2, "unsupported file type"),
-        (["track", "--camera", cam, "--rig", rig, "--device", "0", "--record", d / "afile" / "x.igs.mha"], 2, "is a file"),
+        (
+            ["track", "--camera", cam, "--rig", rig, "--device", "0", "--record", d / "x.avi"],
+            2,
+            "unsupported file type",
+        ),
+        (
+            ["track", "--camera", cam, "--rig", rig, "--device", "0", "--record", d / "afile" / "x.igs.mha"],
+            2,
+            "is a file",
+        ),
         (["track", "--camera", cam, "--rig", rig, "--device", "zero"], 2, "invalid int value"),
         (["track", "--camera", cam, "--rig", rig, "--rig", rig, "--device", "0"], 2, "different names"),
         (["demo", "--output-dir", d / "afile" / "demo"], 2, "is a file"),
@@ -136,30 +352,88 @@ def _cases(d):
         (["calibrate", "pivot", d / "bad.mha"], 2, "DimSize"),
         (["calibrate", "pivot", seq, "--transform", "FooToBar"], 2, "no transform named 'FooToBar'"),
         (["calibrate", "pivot", seq], 2, "say which with --transform"),
-        (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--report", d / "r.txt"], 2, "unsupported file type"),
-        (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--report", d / "afile" / "r.json"], 2, "is a file"),
+        (
+            ["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--report", d / "r.txt"],
+            2,
+            "unsupported file type",
+        ),
+        (
+            ["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--report", d / "afile" / "r.json"],
+            2,
+            "is a file",
+        ),
         (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--ransac", "-2"], 2, "must be a distance"),
         (["calibrate", "pivot", seq, "--transform", "ProbeToTracker", "--method", "svd"], 2, "invalid choice"),
         (["calibrate", "pivot", d / "still.igs.mha"], 2, "rank deficient"),
         (["calibrate", "probe", seq], 2, "needs --config-file"),
         (["calibrate", "probe", seq, "--config-file", d / "bad.xml"], 2, "not a readable XML"),
         (["calibrate", "probe", seq, "--config-file", d / "nophantom.xml"], 2, "no PhantomDefinition"),
-        (["calibrate", "probe", seq, "--config-file", d / "nophantom.xml", "--snippet", d / "s.txt"], 2, "unsupported file type"),
+        (
+            ["calibrate", "probe", seq, "--config-file", d / "nophantom.xml", "--snippet", d / "s.txt"],
+            2,
+            "unsupported file type",
+        ),
         (["calibrate", "probe", seq, "--method", "crosswire"], 2, "needs --points"),
         (["calibrate", "probe", seq, "--points", d / "fifteen.txt"], 2, "expected 2 or 3 numbers"),
         (["calibrate", "probe", seq, "--points", d / "pts3.txt"], 2, "has 3 lines for 6 frames"),
-        (["calibrate", "probe", seq, "--points", d / "pts6.txt", "--transform", "FooToBar"], 2, "no transform named 'FooToBar'"),
+        (
+            ["calibrate", "probe", seq, "--points", d / "pts6.txt", "--transform", "FooToBar"],
+            2,
+            "no transform named 'FooToBar'",
+        ),
         (["calibrate", "probe", seq, "--points", d / "pts6.txt", "--outlier-threshold", "0"], 2, "must be a distance"),
         (["calibrate", "probe", seq, "--method", "mirror"], 2, "invalid choice"),
         (["calibrate", "probe", seq, "--config-file", d / "phantom.xml", "--quiet"], 2, "0 of 6 frames have it"),
-        (["calibrate", "hand-eye", "--marker-poses", d / "poses3.txt", "--target-poses", d / "poses3.txt"], 2,
-         "at least two motions that rotate"),
-        (["calibrate", "hand-eye", "--marker-poses", d / "poses3.txt", "--target-poses", d / "poses3.txt", "--camera-noise", "-1", "0.3"],
-         2, "camera_noise must be"),
-        (["calibrate", "hand-eye", "--marker-poses", d / "poses3.txt", "--target-poses", d / "poses3.txt", "--no-refine",
-          "--tracker-noise", "0.1", "0.3"], 2, "leave them out with --no-refine"),
-        (["calibrate", "hand-eye", "--marker-poses", d / "poses3.txt", "--target-poses", d / "poses3.txt", "--tracker-noise", "0.1"],
-         2, "expected 2 arguments"),
+        (
+            ["calibrate", "hand-eye", "--marker-poses", d / "poses3.txt", "--target-poses", d / "poses3.txt"],
+            2,
+            "at least two motions that rotate",
+        ),
+        (
+            [
+                "calibrate",
+                "hand-eye",
+                "--marker-poses",
+                d / "poses3.txt",
+                "--target-poses",
+                d / "poses3.txt",
+                "--camera-noise",
+                "-1",
+                "0.3",
+            ],
+            2,
+            "camera_noise must be",
+        ),
+        (
+            [
+                "calibrate",
+                "hand-eye",
+                "--marker-poses",
+                d / "poses3.txt",
+                "--target-poses",
+                d / "poses3.txt",
+                "--no-refine",
+                "--tracker-noise",
+                "0.1",
+                "0.3",
+            ],
+            2,
+            "leave them out with --no-refine",
+        ),
+        (
+            [
+                "calibrate",
+                "hand-eye",
+                "--marker-poses",
+                d / "poses3.txt",
+                "--target-poses",
+                d / "poses3.txt",
+                "--tracker-noise",
+                "0.1",
+            ],
+            2,
+            "expected 2 arguments",
+        ),
         (["calibrate", "temporal", seq], 2, "required"),
         (["calibrate", "temporal", seq, seq, "--max-lag", "0"], 2, "must be > 0"),
         (["calibrate", "temporal", seq, seq, "--clip", "0", "0", "0", "5"], 2, "--clip needs"),
@@ -167,57 +441,360 @@ def _cases(d):
         (["calibrate", "temporal", seq, d / "missing.mha"], 2, "does not exist"),
         (["calibrate", "hand-eye"], 2, "give a PLUS sequence"),
         (["calibrate", "hand-eye", seq], 2, "--marker-transform is needed"),
-        (["calibrate", "hand-eye", seq, "--marker-transform", "FooToBar", "--target-transform", "ProbeToTracker"], 2,
-         "no transform named 'FooToBar'"),
+        (
+            ["calibrate", "hand-eye", seq, "--marker-transform", "FooToBar", "--target-transform", "ProbeToTracker"],
+            2,
+            "no transform named 'FooToBar'",
+        ),
         (["calibrate", "hand-eye", seq, "--marker-poses", d / "poses3.txt"], 2, "not both"),
-        (["calibrate", "hand-eye", "--marker-poses", d / "fifteen.txt", "--target-poses", d / "poses3.txt"], 2, "expected 16 or 12"),
-        (["calibrate", "hand-eye", "--marker-poses", d / "poses2.txt", "--target-poses", d / "poses3.txt"], 2, "must pair up"),
-        (["calibrate", "hand-eye", "--marker-poses", d / "poses2.txt", "--target-poses", d / "poses2.txt"], 2, "at least 3 poses"),
-        (["calibrate", "hand-eye", "--marker-poses", d / "poses3.txt", "--target-poses", d / "poses3.txt", "--method", "shah"], 2,
-         "invalid choice"),
+        (
+            ["calibrate", "hand-eye", "--marker-poses", d / "fifteen.txt", "--target-poses", d / "poses3.txt"],
+            2,
+            "expected 16 or 12",
+        ),
+        (
+            ["calibrate", "hand-eye", "--marker-poses", d / "poses2.txt", "--target-poses", d / "poses3.txt"],
+            2,
+            "must pair up",
+        ),
+        (
+            ["calibrate", "hand-eye", "--marker-poses", d / "poses2.txt", "--target-poses", d / "poses2.txt"],
+            2,
+            "at least 3 poses",
+        ),
+        (
+            [
+                "calibrate",
+                "hand-eye",
+                "--marker-poses",
+                d / "poses3.txt",
+                "--target-poses",
+                d / "poses3.txt",
+                "--method",
+                "shah",
+            ],
+            2,
+            "invalid choice",
+        ),
         (["calibrate", "extrinsics", "--left-camera", cam], 2, "required"),
-        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "l2r.txt", "--left",
-          d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6", "--board-poses", d / "l2r.txt"], 2, "COLSxROWSxSQUARE"),
-        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "fifteen.txt", "--left",
-          d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6x25", "--board-poses", d / "l2r.txt"], 2, "expected 16 or 12"),
-        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "l2r.txt", "--left",
-          d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6x25", "--board-poses", d / "l2r.txt"], 2,
-         "not an image OpenCV can read"),
-        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "l2r.txt", "--left",
-          d / "notes.txt", d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6x25", "--board-poses", d / "l2r.txt"], 2,
-         "must pair up"),
-        (["calibrate", "extrinsics", "--left-camera", cam, "--right-camera", cam, "--left-to-right", d / "l2r.txt", "--left",
-          d / "notes.txt", "--right", d / "notes.txt", "--board", "9x6x25", "--board-poses", d / "poses3.txt"], 2,
-         "holds 3 poses for 1 viewpoints"),
+        (
+            [
+                "calibrate",
+                "extrinsics",
+                "--left-camera",
+                cam,
+                "--right-camera",
+                cam,
+                "--left-to-right",
+                d / "l2r.txt",
+                "--left",
+                d / "notes.txt",
+                "--right",
+                d / "notes.txt",
+                "--board",
+                "9x6",
+                "--board-poses",
+                d / "l2r.txt",
+            ],
+            2,
+            "COLSxROWSxSQUARE",
+        ),
+        (
+            [
+                "calibrate",
+                "extrinsics",
+                "--left-camera",
+                cam,
+                "--right-camera",
+                cam,
+                "--left-to-right",
+                d / "fifteen.txt",
+                "--left",
+                d / "notes.txt",
+                "--right",
+                d / "notes.txt",
+                "--board",
+                "9x6x25",
+                "--board-poses",
+                d / "l2r.txt",
+            ],
+            2,
+            "expected 16 or 12",
+        ),
+        (
+            [
+                "calibrate",
+                "extrinsics",
+                "--left-camera",
+                cam,
+                "--right-camera",
+                cam,
+                "--left-to-right",
+                d / "l2r.txt",
+                "--left",
+                d / "notes.txt",
+                "--right",
+                d / "notes.txt",
+                "--board",
+                "9x6x25",
+                "--board-poses",
+                d / "l2r.txt",
+            ],
+            2,
+            "not an image OpenCV can read",
+        ),
+        (
+            [
+                "calibrate",
+                "extrinsics",
+                "--left-camera",
+                cam,
+                "--right-camera",
+                cam,
+                "--left-to-right",
+                d / "l2r.txt",
+                "--left",
+                d / "notes.txt",
+                d / "notes.txt",
+                "--right",
+                d / "notes.txt",
+                "--board",
+                "9x6x25",
+                "--board-poses",
+                d / "l2r.txt",
+            ],
+            2,
+            "must pair up",
+        ),
+        (
+            [
+                "calibrate",
+                "extrinsics",
+                "--left-camera",
+                cam,
+                "--right-camera",
+                cam,
+                "--left-to-right",
+                d / "l2r.txt",
+                "--left",
+                d / "notes.txt",
+                "--right",
+                d / "notes.txt",
+                "--board",
+                "9x6x25",
+                "--board-poses",
+                d / "poses3.txt",
+            ],
+            2,
+            "holds 3 poses for 1 viewpoints",
+        ),
         (["evaluate"], 2, "required"),
         (["evaluate", "mesh", d / "missing.stl", d / "bone.stl"], 2, "does not exist"),
         (["evaluate", "mesh", d / "notes.txt", d / "bone.stl"], 2, "unknown mesh format"),
         (["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--report", d / "r.txt"], 2, "unsupported file type"),
         (["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--init", d / "init.txt"], 2, "add --register"),
-        (["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--register", "--init", d / "fifteen.txt"], 2, "16 numbers"),
-        (["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--register", "--max-distance", "0"], 2, "--max-distance"),
+        (
+            ["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--register", "--init", d / "fifteen.txt"],
+            2,
+            "16 numbers",
+        ),
+        (
+            ["evaluate", "mesh", d / "bone.stl", d / "bone.stl", "--register", "--max-distance", "0"],
+            2,
+            "--max-distance",
+        ),
         (["evaluate", "depth", d / "depth.png", "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "required"),
-        (["evaluate", "depth", d / "missing.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "does not exist"),
-        (["evaluate", "depth", d / "notes.txt", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "not a PNG"),
-        (["evaluate", "depth", d / "grey.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "16-bit"),
-        (["evaluate", "depth", d / "depth.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt", "--model", d / "bone.stl"], 2,
-         "one --pose per --model"),
-        (["evaluate", "depth", d / "small_depth.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "640 x 480"),
-        (["evaluate", "depth", d / "depth.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt", "--depth-scale", "0"], 2,
-         "--depth-scale"),
-        (["evaluate", "depth", d / "depth.png", "--camera", d / "bad.yml", "--model", d / "bone.stl", "--pose", d / "init.txt"], 2, "bad.yml"),
+        (
+            [
+                "evaluate",
+                "depth",
+                d / "missing.png",
+                "--camera",
+                cam,
+                "--model",
+                d / "bone.stl",
+                "--pose",
+                d / "init.txt",
+            ],
+            2,
+            "does not exist",
+        ),
+        (
+            [
+                "evaluate",
+                "depth",
+                d / "notes.txt",
+                "--camera",
+                cam,
+                "--model",
+                d / "bone.stl",
+                "--pose",
+                d / "init.txt",
+            ],
+            2,
+            "not a PNG",
+        ),
+        (
+            ["evaluate", "depth", d / "grey.png", "--camera", cam, "--model", d / "bone.stl", "--pose", d / "init.txt"],
+            2,
+            "16-bit",
+        ),
+        (
+            [
+                "evaluate",
+                "depth",
+                d / "depth.png",
+                "--camera",
+                cam,
+                "--model",
+                d / "bone.stl",
+                "--pose",
+                d / "init.txt",
+                "--model",
+                d / "bone.stl",
+            ],
+            2,
+            "one --pose per --model",
+        ),
+        (
+            [
+                "evaluate",
+                "depth",
+                d / "small_depth.png",
+                "--camera",
+                cam,
+                "--model",
+                d / "bone.stl",
+                "--pose",
+                d / "init.txt",
+            ],
+            2,
+            "640 x 480",
+        ),
+        (
+            [
+                "evaluate",
+                "depth",
+                d / "depth.png",
+                "--camera",
+                cam,
+                "--model",
+                d / "bone.stl",
+                "--pose",
+                d / "init.txt",
+                "--depth-scale",
+                "0",
+            ],
+            2,
+            "--depth-scale",
+        ),
+        (
+            [
+                "evaluate",
+                "depth",
+                d / "depth.png",
+                "--camera",
+                d / "bad.yml",
+                "--model",
+                d / "bone.stl",
+                "--pose",
+                d / "init.txt",
+            ],
+            2,
+            "bad.yml",
+        ),
         (["evaluate", "mass", seq, "--mesh", d / "m.stl"], 2, "required"),
-        (["evaluate", "mass", d / "missing.mha", "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl"], 2, "does not exist"),
-        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.vtk"], 2, "unsupported file type"),
+        (
+            ["evaluate", "mass", d / "missing.mha", "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl"],
+            2,
+            "does not exist",
+        ),
+        (
+            ["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.vtk"],
+            2,
+            "unsupported file type",
+        ),
         (["evaluate", "mass", seq, "--image-to-probe", d / "fifteen.txt", "--mesh", d / "m.stl"], 2, "16 numbers"),
-        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--roi", "1,2,3"], 2, "--roi"),
-        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--roi", "0,0,400,400"], 2, "roi must be"),
-        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--polarity", "grey"], 2, "invalid choice"),
-        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--method", "watershed"], 2, "invalid choice"),
-        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--compression", "loud"], 2, "dynamic range"),
-        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--compression", "0"], 2, "(0, 200]"),
-        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--spacing", "0"], 2, "--spacing"),
-        (["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--reference", "Nowhere"], 2, "Nowhere"),
+        (
+            ["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--roi", "1,2,3"],
+            2,
+            "--roi",
+        ),
+        (
+            [
+                "evaluate",
+                "mass",
+                seq,
+                "--image-to-probe",
+                d / "init.txt",
+                "--mesh",
+                d / "m.stl",
+                "--roi",
+                "0,0,400,400",
+            ],
+            2,
+            "roi must be",
+        ),
+        (
+            ["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--polarity", "grey"],
+            2,
+            "invalid choice",
+        ),
+        (
+            [
+                "evaluate",
+                "mass",
+                seq,
+                "--image-to-probe",
+                d / "init.txt",
+                "--mesh",
+                d / "m.stl",
+                "--method",
+                "watershed",
+            ],
+            2,
+            "invalid choice",
+        ),
+        (
+            [
+                "evaluate",
+                "mass",
+                seq,
+                "--image-to-probe",
+                d / "init.txt",
+                "--mesh",
+                d / "m.stl",
+                "--compression",
+                "loud",
+            ],
+            2,
+            "dynamic range",
+        ),
+        (
+            ["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--compression", "0"],
+            2,
+            "(0, 200]",
+        ),
+        (
+            ["evaluate", "mass", seq, "--image-to-probe", d / "init.txt", "--mesh", d / "m.stl", "--spacing", "0"],
+            2,
+            "--spacing",
+        ),
+        (
+            [
+                "evaluate",
+                "mass",
+                seq,
+                "--image-to-probe",
+                d / "init.txt",
+                "--mesh",
+                d / "m.stl",
+                "--reference",
+                "Nowhere",
+            ],
+            2,
+            "Nowhere",
+        ),
         (["replay", d / "missing.mha"], 2, "does not exist"),
         (["replay", seq, "--rate", "0"], 2, "--rate must be > 0"),
         (["replay", seq, "--image-to", "Nowhere"], 2, "cannot resolve ImageToNowhere"),
@@ -230,21 +807,147 @@ def _cases(d):
         (["receive", "--record", d / "rec.igs.mha", "--port", "1", "--connect-timeout", "0.3"], 1, "cannot connect"),
         (["receive", "--record", d / "rec.igs.mha", "--idle", "0"], 2, "--idle must be > 0"),
         (["batch", "frobnicate", "--inputs", seq, "--output-dir", d / "b"], 2, "invalid choice"),
-        (["batch", "reconstruct", "--inputs", d / "nothing*.mha", "--output-dir", d / "b", "--config-file", d / "bad.xml"], 2, "bad.xml"),
+        (
+            [
+                "batch",
+                "reconstruct",
+                "--inputs",
+                d / "nothing*.mha",
+                "--output-dir",
+                d / "b",
+                "--config-file",
+                d / "bad.xml",
+            ],
+            2,
+            "bad.xml",
+        ),
         (["batch", "calibrate", "--inputs", str(d / "nothing*.mha"), "--output-dir", d / "b"], 2, "no input matches"),
-        (["batch", "reconstruct", "--inputs", seq, "--output-dir", d / "b"], 2, "batch reconstruct needs --config-file"),
-        (["batch", "amode-track", "--inputs", seq, "--output-dir", d / "b", "--brace", d / "brace.json"], 2, "needs --mesh, --init-bone-to-brace"),
+        (
+            ["batch", "reconstruct", "--inputs", seq, "--output-dir", d / "b"],
+            2,
+            "batch reconstruct needs --config-file",
+        ),
+        (
+            ["batch", "amode-track", "--inputs", seq, "--output-dir", d / "b", "--brace", d / "brace.json"],
+            2,
+            "needs --mesh, --init-bone-to-brace",
+        ),
         (["batch", "calibrate", "--inputs", seq, "--output-dir", d / "afile" / "x"], 2, "is a file"),
-        (["live", "--camera", d / "missing.yml", "--rig", rig, "--image-to-probe", d / "init.txt", "--video", d / "v.avi", "--us-port", "1",
-          "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "10", "10", "10"], 2, "does not exist"),
-        (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--video", d / "v.avi", "--us-port", "1",
-          "--spacing", "0", "--volume-origin", "0", "0", "0", "--volume-size", "10", "10", "10"], 2, "must be positive"),
-        (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--video", d / "missing.avi", "--us-port", "1",
-          "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "10", "10", "10", "--port", "-1"], 2, "does not exist"),
+        (
+            [
+                "live",
+                "--camera",
+                d / "missing.yml",
+                "--rig",
+                rig,
+                "--image-to-probe",
+                d / "init.txt",
+                "--video",
+                d / "v.avi",
+                "--us-port",
+                "1",
+                "--spacing",
+                "1",
+                "--volume-origin",
+                "0",
+                "0",
+                "0",
+                "--volume-size",
+                "10",
+                "10",
+                "10",
+            ],
+            2,
+            "does not exist",
+        ),
+        (
+            [
+                "live",
+                "--camera",
+                cam,
+                "--rig",
+                rig,
+                "--image-to-probe",
+                d / "init.txt",
+                "--video",
+                d / "v.avi",
+                "--us-port",
+                "1",
+                "--spacing",
+                "0",
+                "--volume-origin",
+                "0",
+                "0",
+                "0",
+                "--volume-size",
+                "10",
+                "10",
+                "10",
+            ],
+            2,
+            "must be positive",
+        ),
+        (
+            [
+                "live",
+                "--camera",
+                cam,
+                "--rig",
+                rig,
+                "--image-to-probe",
+                d / "init.txt",
+                "--video",
+                d / "missing.avi",
+                "--us-port",
+                "1",
+                "--spacing",
+                "1",
+                "--volume-origin",
+                "0",
+                "0",
+                "0",
+                "--volume-size",
+                "10",
+                "10",
+                "10",
+                "--port",
+                "-1",
+            ],
+            2,
+            "does not exist",
+        ),
         (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--device", "0"], 2, "required"),
-        (["live", "--camera", cam, "--rig", rig, "--image-to-probe", d / "init.txt", "--video", d / "v.avi", "--us-port", "1",
-          "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "10", "10", "10", "--host", "0.0.0.0", "--port", "0"], 2,
-         "--host 0.0.0.0 is not a loopback address; add --allow-remote"),
+        (
+            [
+                "live",
+                "--camera",
+                cam,
+                "--rig",
+                rig,
+                "--image-to-probe",
+                d / "init.txt",
+                "--video",
+                d / "v.avi",
+                "--us-port",
+                "1",
+                "--spacing",
+                "1",
+                "--volume-origin",
+                "0",
+                "0",
+                "0",
+                "--volume-size",
+                "10",
+                "10",
+                "10",
+                "--host",
+                "0.0.0.0",
+                "--port",
+                "0",
+            ],
+            2,
+            "--host 0.0.0.0 is not a loopback address; add --allow-remote",
+        ),
     ]
 
 
@@ -266,13 +969,41 @@ def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys, monkeypatc
             failures.append((argv, status, got, "made ./amode-track"))
             (files / "amode-track").rmdir()
         lines = [ln for ln in err.splitlines() if ln.strip()]
-        command = str(argv[0]) if argv and str(argv[0]) in ("info", "reconstruct", "amode-track", "track", "demo", "calibrate", "evaluate", "replay", "receive", "batch", "live") else None
-        if command == "calibrate" and len(argv) > 1 and str(argv[1]) in ("pivot", "probe", "hand-eye", "extrinsics", "temporal"):
+        command = (
+            str(argv[0])
+            if argv
+            and str(argv[0])
+            in (
+                "info",
+                "reconstruct",
+                "amode-track",
+                "track",
+                "demo",
+                "calibrate",
+                "evaluate",
+                "replay",
+                "receive",
+                "batch",
+                "live",
+            )
+            else None
+        )
+        if (
+            command == "calibrate"
+            and len(argv) > 1
+            and str(argv[1]) in ("pivot", "probe", "hand-eye", "extrinsics", "temporal")
+        ):
             command = f"calibrate {argv[1]}"
         if command == "evaluate" and len(argv) > 1 and str(argv[1]) in ("mesh", "depth", "mass"):
             command = f"evaluate {argv[1]}"
         prefix = f"echovox {command}: error: " if command else "echovox: error: "
-        ok = got == status and len(lines) == 1 and lines[0].startswith(prefix) and words in lines[0] and "Traceback" not in err
+        ok = (
+            got == status
+            and len(lines) == 1
+            and lines[0].startswith(prefix)
+            and words in lines[0]
+            and "Traceback" not in err
+        )
         if not ok:
             failures.append((argv, status, got, err))
     assert not failures, "\n".join(f"{a}: expected {s}, got {g}: {e!r}" for a, s, g, e in failures)
@@ -281,10 +1012,28 @@ def test_every_bad_input_ends_in_one_line_and_a_status(files, capsys, monkeypatc
 
 
 def test_a_real_process_prints_no_traceback_and_no_opencv_log(files):
-    r = subprocess.run([sys.executable, "-m", "echovox", "track", "--camera", str(files / "camera.yml"), "--rig", str(files / "rig.json"),
-                        "--device", "57"], capture_output=True, text=True)
-    assert r.returncode == 1 and r.stderr.strip().splitlines() == ["echovox track: error: cannot open camera 57"], r.stderr
-    r = subprocess.run([sys.executable, "-m", "echovox", "info", str(files / "bad.mha")], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "echovox",
+            "track",
+            "--camera",
+            str(files / "camera.yml"),
+            "--rig",
+            str(files / "rig.json"),
+            "--device",
+            "57",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 1 and r.stderr.strip().splitlines() == ["echovox track: error: cannot open camera 57"], (
+        r.stderr
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "echovox", "info", str(files / "bad.mha")], capture_output=True, text=True
+    )
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
 
 
@@ -303,11 +1052,21 @@ def test_info_summarises_a_volume_as_a_volume(files, capsys):
     assert "timestamp" not in out
 
 
-def test_reconstruct_refuses_a_missing_output_folder_then_writes_into_an_existing_one(plus_images, shared_data, tmp_path, capsys):
+def test_reconstruct_refuses_a_missing_output_folder_then_writes_into_an_existing_one(
+    plus_images, shared_data, tmp_path, capsys
+):
     plus_configs = shared_data / "plus" / "ConfigFiles" / "Testing"
     out = tmp_path / "new" / "folder" / "v.nrrd"
-    args = ["reconstruct", "--config-file", str(plus_configs / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml"),
-            "--source-seq-file", str(plus_images / "SpinePhantomFreehand.igs.mha"), "--output-volume-file", str(out), "--quiet"]
+    args = [
+        "reconstruct",
+        "--config-file",
+        str(plus_configs / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml"),
+        "--source-seq-file",
+        str(plus_images / "SpinePhantomFreehand.igs.mha"),
+        "--output-volume-file",
+        str(out),
+        "--quiet",
+    ]
     assert main(args) == 2
     err = capsys.readouterr().err
     assert f"the folder {out.parent} does not exist (make it first)" in err and not (tmp_path / "new").exists()
@@ -315,6 +1074,8 @@ def test_reconstruct_refuses_a_missing_output_folder_then_writes_into_an_existin
     assert main(args) == 0
     text = capsys.readouterr().out
     assert out.is_file() and "MiB" in text or "KiB" in text
-    read, insert, rest, write, total = (float(text.split(k)[1].split()[0]) for k in ("read ", "insert ", "the rest ", "write ", "total "))
+    read, insert, rest, write, total = (
+        float(text.split(k)[1].split()[0]) for k in ("read ", "insert ", "the rest ", "write ", "total ")
+    )
     assert total >= read + insert + rest + write - 0.02
     assert sorted(p.name for p in out.parent.iterdir()) == ["v.nrrd"]  # no temporary file left beside it

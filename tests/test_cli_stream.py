@@ -48,7 +48,9 @@ def test_replay_then_receive_gives_the_recording_back(tmp_path, capsys):
     ev.io.write_sequence(src, seq)
     port = free_port()
     status = {}
-    replay = threading.Thread(target=lambda: status.setdefault("replay", main(["replay", str(src), "--port", str(port), "--rate", "60"])))
+    replay = threading.Thread(
+        target=lambda: status.setdefault("replay", main(["replay", str(src), "--port", str(port), "--rate", "60"]))
+    )
     replay.start()
     status["receive"] = main(["receive", "--port", str(port), "--record", str(out), "--idle", "5"])
     replay.join(20)
@@ -58,7 +60,10 @@ def test_replay_then_receive_gives_the_recording_back(tmp_path, capsys):
     # valid transforms only) leaves such a frame out, and so does replay
     keep = seq.transform_valid["ProbeToTracker"]
     assert keep.sum() == 11
-    assert "sent 11 frames to 1 client(s)" in printed and "1 frames without a valid image or ImageToReference not sent" in printed
+    assert (
+        "sent 11 frames to 1 client(s)" in printed
+        and "1 frames without a valid image or ImageToReference not sent" in printed
+    )
     assert "recorded 11 frames" in printed
     back = ev.io.read_sequence(out)
     assert len(back) == 11 and np.array_equal(back.images, seq.images[keep])
@@ -77,7 +82,9 @@ def test_pyigtl_sees_replay_as_from_plus_server(tmp_path):
     ev.io.write_sequence(src, seq)
     port = free_port()
     status = {}
-    replay = threading.Thread(target=lambda: status.setdefault("replay", main(["replay", str(src), "--port", str(port), "--rate", "20"])))
+    replay = threading.Thread(
+        target=lambda: status.setdefault("replay", main(["replay", str(src), "--port", str(port), "--rate", "20"]))
+    )
     replay.start()
     wait_for_port(port, 10)
     client = pyigtl.OpenIGTLinkClient("127.0.0.1", port)
@@ -124,16 +131,27 @@ def test_replay_of_plus_recording_with_its_configuration_as_plus_server_sends_it
     example is this command. Without the configuration it says to give it."""
     pyigtl = pytest.importorskip("pyigtl")
     src = plus_images / "SpinePhantomFreehand.igs.mha"
-    config = shared_data / "plus" / "ConfigFiles" / "Testing" / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml"
+    config = (
+        shared_data
+        / "plus"
+        / "ConfigFiles"
+        / "Testing"
+        / "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml"
+    )
     assert main(["replay", str(src), "--port", str(free_port()), "--wait", "0.1"]) == 2
     assert "give the PLUS configuration with --config-file" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["replay", "--help"])
-    assert f"echovox replay {src.name} --config-file {config.name} --realtime" in " ".join(capsys.readouterr().out.split())
+    assert f"echovox replay {src.name} --config-file {config.name} --realtime" in " ".join(
+        capsys.readouterr().out.split()
+    )
     port = free_port()
     status = {}
-    replay = threading.Thread(target=lambda: status.setdefault("replay", main(["replay", str(src), "--config-file", str(config), "--port", str(port),
-                                                                               "--rate", "40"])))
+    replay = threading.Thread(
+        target=lambda: status.setdefault(
+            "replay", main(["replay", str(src), "--config-file", str(config), "--port", str(port), "--rate", "40"])
+        )
+    )
     replay.start()
     wait_for_port(port, 20)
     client = pyigtl.OpenIGTLinkClient("127.0.0.1", port)

@@ -18,7 +18,11 @@ DISTORTED = Camera(PINHOLE.matrix, np.array([-0.28, 0.09, 0.001, -0.0015, -0.01]
 def bone_in_view(model, distance=200.0, tilt=(1.3, 0.2, 0.1)):
     """ModelToCamera putting the model's centre `distance` mm ahead, tilted."""
     c = model.vertices.mean(axis=0)
-    return tf.compose(tf.from_rotvec(np.zeros(3), [0.0, 0.0, distance]), tf.from_rotvec(np.array(tilt)), tf.from_rotvec(np.zeros(3), -c))
+    return tf.compose(
+        tf.from_rotvec(np.zeros(3), [0.0, 0.0, distance]),
+        tf.from_rotvec(np.array(tilt)),
+        tf.from_rotvec(np.zeros(3), -c),
+    )
 
 
 def ray_cast_depth(model, camera, model_to_camera):
@@ -84,9 +88,13 @@ def test_the_tibia_renders_as_open3d_casts_it(shared_data):
     o3d = pytest.importorskip("open3d")
     model = ev.SurfaceModel.from_file(shared_data / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl", band=None)
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(model.vertices.astype(np.float32)), o3d.core.Tensor(model.faces.astype(np.uint32)))
+    scene.add_triangles(
+        o3d.core.Tensor(model.vertices.astype(np.float32)), o3d.core.Tensor(model.faces.astype(np.uint32))
+    )
     for w, h, f in ((640, 480, 600.0), (1280, 720, 900.0)):
-        camera = Camera(np.array([[f, 0, (w - 1) / 2 + 3.3], [0, f, (h - 1) / 2 - 2.1], [0, 0, 1]]), np.zeros(5), (w, h))
+        camera = Camera(
+            np.array([[f, 0, (w - 1) / 2 + 3.3], [0, f, (h - 1) / 2 - 2.1], [0, 0, 1]]), np.zeros(5), (w, h)
+        )
         pose = bone_in_view(model, 400.0, tilt=(1.2, 0.3, 0.2))
         depth = model.render_depth(camera, pose).astype(np.float64)
         inv = tf.invert(pose)
@@ -128,7 +136,9 @@ def test_vbse_is_the_median_of_the_known_error():
     rng = np.random.default_rng(4)
     # sensor-like: noise growing with depth, outliers (flying pixels), quantisation to 0.1 mm,
     # holes written as 0, and background where the model has no surface
-    error = rng.normal(scale=0.002 * rendered) + np.where(rng.random(rendered.shape) < 0.02, rng.normal(scale=15.0, size=rendered.shape), 0.0)
+    error = rng.normal(scale=0.002 * rendered) + np.where(
+        rng.random(rendered.shape) < 0.02, rng.normal(scale=15.0, size=rendered.shape), 0.0
+    )
     measured = np.round((rendered + error) * 10) / 10
     holes = rng.random(rendered.shape) < 0.1
     measured[holes] = 0.0
@@ -137,7 +147,11 @@ def test_vbse_is_the_median_of_the_known_error():
     both = np.isfinite(rendered) & ~holes
     known = measured[both] - rendered[both]
     assert s.vbse == pytest.approx(np.median(np.abs(known)), abs=1e-12)
-    assert s.valid_both == both.sum() and s.valid_rendered == np.isfinite(rendered).sum() and s.valid_measured == (measured > 0).sum()
+    assert (
+        s.valid_both == both.sum()
+        and s.valid_rendered == np.isfinite(rendered).sum()
+        and s.valid_measured == (measured > 0).sum()
+    )
     assert 0.2 < s.vbse < 0.4 and s.percentiles[50.0] == pytest.approx(s.vbse)
     assert s.bias == pytest.approx(np.median(known))
     np.testing.assert_array_equal(np.isfinite(s.signed), both)
@@ -162,8 +176,14 @@ def closest_on_triangles(p, a, b, c):
         e_ab = a + ab * (d1 / (d1 - d3))[:, None]
         e_ac = a + ac * (d2 / (d2 - d6))[:, None]
         e_bc = b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]
-    regions = [(d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6), (vc <= 0) & (d1 >= 0) & (d3 <= 0),
-               (vb <= 0) & (d2 >= 0) & (d6 <= 0), (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)]
+    regions = [
+        (d1 <= 0) & (d2 <= 0),
+        (d3 >= 0) & (d4 <= d3),
+        (d6 >= 0) & (d5 <= d6),
+        (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+        (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+        (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+    ]
     q = np.select([r[:, None] for r in regions], [a, b, c, e_ab, e_ac, e_bc], q)
     return np.linalg.norm(p - q, axis=1)
 
@@ -177,7 +197,11 @@ def test_mesh_distances_equal_brute_force():
         want = np.array([closest_on_triangles(p, v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]).min() for p in pts])
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
     both = np.concatenate([d.distances_ab, d.distances_ba])
-    assert d.hausdorff == both.max() and d.rmse == pytest.approx(np.sqrt(np.mean(both**2))) and d.mean == pytest.approx(both.mean())
+    assert (
+        d.hausdorff == both.max()
+        and d.rmse == pytest.approx(np.sqrt(np.mean(both**2)))
+        and d.mean == pytest.approx(both.mean())
+    )
     assert d.hausdorff_ab == d.distances_ab.max() and d.percentiles[50.0] == pytest.approx(np.median(both))
     assert evl.mesh_distance((va, fa), (va, fa)).hausdorff == 0.0
 
@@ -195,7 +219,9 @@ def test_mesh_distances_are_the_same_bits_from_arrays_models_and_bands():
         m.build_band()
     bands = evl.mesh_distance(*banded)
     for other in (models, bands):
-        assert np.array_equal(arrays.distances_ab, other.distances_ab) and np.array_equal(arrays.distances_ba, other.distances_ba)
+        assert np.array_equal(arrays.distances_ab, other.distances_ab) and np.array_equal(
+            arrays.distances_ba, other.distances_ba
+        )
     with pytest.raises(ValueError, match="faces must index"):
         evl.mesh_distance((va, fa), (vb, fb + len(vb)))
 
@@ -257,12 +283,16 @@ def test_target_errors_per_target_and_axis():
     reference = rng.uniform(-50, 50, size=(12, 3))
     offset = rng.normal(scale=[0.5, 0.2, 1.0], size=(12, 3)) + [0.3, 0.0, -0.2]
     measured = reference + offset
-    measured[4] = np.nan                                   # a pin not found
+    measured[4] = np.nan  # a pin not found
     t = evl.target_errors(measured, reference)
     keep = np.arange(12) != 4
     d = np.linalg.norm(offset[keep], axis=1)
     assert t.count == 11 and np.isnan(t.distances[4])
-    assert t.mean == pytest.approx(d.mean()) and t.rms == pytest.approx(np.sqrt(np.mean(d**2))) and t.max == pytest.approx(d.max())
+    assert (
+        t.mean == pytest.approx(d.mean())
+        and t.rms == pytest.approx(np.sqrt(np.mean(d**2)))
+        and t.max == pytest.approx(d.max())
+    )
     np.testing.assert_allclose(t.axis_mean, offset[keep].mean(axis=0))
     np.testing.assert_allclose(t.axis_std, offset[keep].std(axis=0, ddof=1))
     with pytest.raises(ValueError, match="pair up"):
@@ -287,9 +317,28 @@ def test_the_command_line_evaluates_depth_images_and_meshes(tmp_path, capsys):
     rendered = model.render_depth(camera, pose).astype(np.float64)
     measured = rendered + np.random.default_rng(1).normal(scale=1.0, size=rendered.shape)
     ev.io.write_depth_png(tmp_path / "depth.png", measured)
-    assert main(["evaluate", "depth", str(tmp_path / "depth.png"), "--camera", str(tmp_path / "camera.yml"), "--model", str(tmp_path / "bone.stl"),
-                 "--pose", str(tmp_path / "pose.txt"), "--report", str(tmp_path / "vbse.json"), "--error-image", str(tmp_path / "err.npy"),
-                 "--plot", str(tmp_path / "err.png")]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "depth",
+                str(tmp_path / "depth.png"),
+                "--camera",
+                str(tmp_path / "camera.yml"),
+                "--model",
+                str(tmp_path / "bone.stl"),
+                "--pose",
+                str(tmp_path / "pose.txt"),
+                "--report",
+                str(tmp_path / "vbse.json"),
+                "--error-image",
+                str(tmp_path / "err.npy"),
+                "--plot",
+                str(tmp_path / "err.png"),
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "err.png").stat().st_size > 1000
     report = json.loads((tmp_path / "vbse.json").read_text())
     want = evl.surface_error(ev.io.read_depth_png(tmp_path / "depth.png"), model.render_depth(camera, pose))
@@ -298,14 +347,44 @@ def test_the_command_line_evaluates_depth_images_and_meshes(tmp_path, capsys):
     # a mesh moved 1 mm / 1 degree: its distance before, and after ICP onto the original
     truth = tf.compose(tf.from_rotvec(np.zeros(3), [1.0, 0.0, 0.0]), tf.from_rotvec(np.radians([1.0, 0.0, 0.0])))
     trimesh.Trimesh(v @ truth[:3, :3].T + truth[:3, 3], f, process=False).export(tmp_path / "moved.stl")
-    assert main(["evaluate", "mesh", str(tmp_path / "moved.stl"), str(tmp_path / "bone.stl"), "--report", str(tmp_path / "before.json")]) == 0
-    assert main(["evaluate", "mesh", str(tmp_path / "moved.stl"), str(tmp_path / "bone.stl"), "--register", "--report", str(tmp_path / "after.json"),
-                 "--distances", str(tmp_path / "d.npz"), "--plot", str(tmp_path / "d.svg")]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "mesh",
+                str(tmp_path / "moved.stl"),
+                str(tmp_path / "bone.stl"),
+                "--report",
+                str(tmp_path / "before.json"),
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "evaluate",
+                "mesh",
+                str(tmp_path / "moved.stl"),
+                str(tmp_path / "bone.stl"),
+                "--register",
+                "--report",
+                str(tmp_path / "after.json"),
+                "--distances",
+                str(tmp_path / "d.npz"),
+                "--plot",
+                str(tmp_path / "d.svg"),
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "d.svg").read_text().startswith("<?xml")
     before, after = (json.loads((tmp_path / n).read_text()) for n in ("before.json", "after.json"))
     assert before["distances_mm"]["rmse"] > 0.3 and after["distances_mm"]["rmse"] < 1e-3
     np.testing.assert_allclose(np.array(after["registration"]["moving_to_reference"]), tf.invert(truth), atol=1e-4)
-    assert len(np.load(tmp_path / "d.npz")["distances_ab"]) == len(trimesh.load(tmp_path / "moved.stl", process=False).vertices)
+    assert len(np.load(tmp_path / "d.npz")["distances_ab"]) == len(
+        trimesh.load(tmp_path / "moved.stl", process=False).vertices
+    )
     assert "VBSE" in capsys.readouterr().out
 
 
@@ -378,7 +457,11 @@ def test_a_mass_phantom_is_segmented_reconstructed_and_meshed_within_half_a_mill
             assert not seg.found and not seg.mask.any()
     rows = {}
     for name, mm, deg in (("ideal", 0.0, 0.0), ("poor", 0.5, 0.3)):
-        sweep = ideal if name == "ideal" else simulate_mass_sweep(polarity=polarity, tracking_noise_mm=mm, tracking_noise_deg=deg)
+        sweep = (
+            ideal
+            if name == "ideal"
+            else simulate_mass_sweep(polarity=polarity, tracking_noise_mm=mm, tracking_noise_deg=deg)
+        )
         rows[name] = evaluate_mass_sweep(sweep, "recorded", polarity=polarity)
     assert rows["ideal"]["rmse_after_icp_mm"] < 0.5 and rows["ideal"]["rmse_mm"] <= 0.4
     assert rows["ideal"]["rmse_after_icp_mm"] < rows["poor"]["rmse_after_icp_mm"]
@@ -425,7 +508,7 @@ def test_a_phantom_of_another_make_is_what_it_says(name):
     u, v = np.meshgrid(np.arange(WIDTH, dtype=float), np.arange(HEIGHT, dtype=float))
     pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
     p = (sweep.true_image_to_reference[6] @ pix)[:3].T
-    q = ((p - sweep.centre) @ sweep.rotation / sweep.axes)
+    q = (p - sweep.centre) @ sweep.rotation / sweep.axes
     s = np.sqrt((q * q).sum(axis=1)).reshape(HEIGHT, WIDTH)
     image = sweep.sequence.images[6].astype(float)
     inside, around = image[s < 0.8].mean(), image[(s > 1.2) & (s < 1.6)].mean()
@@ -444,7 +527,11 @@ def test_echovox_segmentation_on_phantoms_of_other_makes(phantom_rows):
     from echovox.demo.phantoms import PHANTOMS
 
     for name in PHANTOMS:
-        exact, noisy, plain = (phantom_rows[name, 0.0, "refined"], phantom_rows[name, 1.5, "refined"], phantom_rows[name, 0.0, "otsu"])
+        exact, noisy, plain = (
+            phantom_rows[name, 0.0, "refined"],
+            phantom_rows[name, 1.5, "refined"],
+            phantom_rows[name, 0.0, "otsu"],
+        )
         # the surface's error grows with the pose noise, and echovox's is below the plain baseline's
         # issue 32: at most 0.4 mm at exact poses at 0.5 mm voxels on every phantom
         assert exact["rmse_mm"] <= 0.4, (name, exact)
@@ -478,7 +565,9 @@ def test_the_blur_of_the_compounded_volume_is_undone_on_the_surface():
     r = np.sqrt(x * x + y * y + z * z)
     # a ball's indicator, its boundary sampled finely, then blurred as mass_mesh blurs
     inside = np.clip(0.5 - (r - radius) / spacing, 0, 1).astype(np.float32)
-    volume = ev.io.Volume(ndimage.gaussian_filter(inside, blur / spacing, mode="constant"), np.full(3, ax[0]), np.full(3, spacing))
+    volume = ev.io.Volume(
+        ndimage.gaussian_filter(inside, blur / spacing, mode="constant"), np.full(3, ax[0]), np.full(3, spacing)
+    )
     mesh = evl.extract_mesh(volume, 0.5, smooth=10)
     before = np.linalg.norm(mesh.vertices, axis=1).mean()
     after = np.linalg.norm(_unblur(mesh, blur * blur).vertices, axis=1).mean()
@@ -518,7 +607,10 @@ def test_the_trajectory_table_of_a_tracked_probe(tmp_path):
 
     rng = np.random.default_rng(5)
     t = np.arange(200) / 30.0
-    truth = tf.from_rotvec(np.column_stack([0.3 * np.sin(t), 0.2 * np.cos(t), 0.1 * t]), np.column_stack([40 * np.sin(t), 30 * np.cos(0.7 * t), 5 * t]))
+    truth = tf.from_rotvec(
+        np.column_stack([0.3 * np.sin(t), 0.2 * np.cos(t), 0.1 * t]),
+        np.column_stack([40 * np.sin(t), 30 * np.cos(0.7 * t), 5 * t]),
+    )
     tracked = truth @ tf.from_rotvec(np.zeros((200, 3)), rng.normal(scale=0.3, size=(200, 3)) + [0.5, 0.0, 0.0])
     corners = ev.tracking.image_corners(40.0, 60.0)
     err = ev.tracking.compare_trajectories(t, tracked, t, truth, points=corners, time_offset_s=0.0, register=False)
@@ -549,9 +641,27 @@ def test_the_command_line_meshes_a_mass_from_a_tracked_sweep(tmp_path):
     np.savetxt(tmp_path / "itp.txt", image_to_probe())
     ev.io.write_mesh(tmp_path / "truth.ply", ellipsoid_mesh(sweep.centre, sweep.axes, sweep.rotation))
     (tmp_path / "out").mkdir()
-    assert main(["evaluate", "mass", str(tmp_path / "mass.igs.mha"), "--image-to-probe", str(tmp_path / "itp.txt"), "--roi", "20,40,160,140",
-                 "--mesh", str(tmp_path / "out" / "mass.stl"), "--reference-mesh", str(tmp_path / "truth.ply"), "--report", str(tmp_path / "m.json"),
-                 "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "mass",
+                str(tmp_path / "mass.igs.mha"),
+                "--image-to-probe",
+                str(tmp_path / "itp.txt"),
+                "--roi",
+                "20,40,160,140",
+                "--mesh",
+                str(tmp_path / "out" / "mass.stl"),
+                "--reference-mesh",
+                str(tmp_path / "truth.ply"),
+                "--report",
+                str(tmp_path / "m.json"),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     report = json.loads((tmp_path / "m.json").read_text())
     assert report["rmse_after_icp_mm"] < 0.5 and 40 < report["frames_with_mass"] < 100
     assert report["method"] == "refined" and report["compression"] == "auto" and report["frames_left_out"] >= 0
@@ -569,7 +679,15 @@ def render_pins(camera, points, radius=2.0, supersample=8, noise=3.0, seed=0):
     px = camera.distort_points((points[:, :2] / points[:, 2:]) @ camera.matrix[:2, :2].T + camera.matrix[:2, 2])
     for (u, v), z in zip(px, points[:, 2]):
         r = camera.matrix[0, 0] * radius / z
-        cv2.circle(big, (int(round((u + 0.5) * s - 0.5) * 16), int(round((v + 0.5) * s - 0.5) * 16)), int(round(r * s * 16)), 220, -1, cv2.LINE_AA, 4)
+        cv2.circle(
+            big,
+            (int(round((u + 0.5) * s - 0.5) * 16), int(round((v + 0.5) * s - 0.5) * 16)),
+            int(round(r * s * 16)),
+            220,
+            -1,
+            cv2.LINE_AA,
+            4,
+        )
     img = cv2.resize(big.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
     img = cv2.GaussianBlur(img, (0, 0), 0.7) + np.random.default_rng(seed).normal(scale=noise, size=img.shape)
     return np.clip(img, 0, 255).astype(np.uint8)
@@ -604,7 +722,9 @@ def test_seed_003s_protocol_takes_the_first_frames_of_each_recording():
     r = evl.recording_errors(recordings, first=4)
     assert all(len(v) == 4 for v in r.frames.values())
     for k in scales:
-        assert r.vbse[k] == pytest.approx(np.median([evl.surface_error(recordings[k][0][i], rendered[i]).vbse for i in range(4)]))
+        assert r.vbse[k] == pytest.approx(
+            np.median([evl.surface_error(recordings[k][0][i], rendered[i]).vbse for i in range(4)])
+        )
     assert r.vbse["cam0"] < r.vbse["cam1"] < r.vbse["cam2"] and r.median == pytest.approx(r.vbse["cam1"])
     assert len(evl.recording_errors(recordings).frames["cam0"]) == 6
     with pytest.raises(ValueError, match="pairs 6 measured frames with 2"):

@@ -12,7 +12,9 @@ from echovox.calibration.extrinsics import orient_corners
 from echovox.registration import rigid_register
 from echovox.tracking import Camera, StereoCamera, render_chessboard, triangulate
 
-LEFT = Camera(np.array([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]]), np.array([0.05, -0.1, 0.001, -0.001, 0]), (1280, 720))
+LEFT = Camera(
+    np.array([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]]), np.array([0.05, -0.1, 0.001, -0.001, 0]), (1280, 720)
+)
 RIGHT = Camera(np.array([[905.0, 0, 630], [0, 903, 365], [0, 0, 1]]), np.array([0.04, -0.08, 0, 0.001, 0]), (1280, 720))
 LEFT_TO_RIGHT = tf.from_euler("xyz", [0.5, -4, 0.2], [-60, 0.5, 1], degrees=True)
 STEREO = StereoCamera(LEFT, RIGHT, LEFT_TO_RIGHT)
@@ -23,16 +25,25 @@ TRACKER_TO_CAMERA = tf.from_euler("xyz", [170, 20, -30], [100, -50, 900], degree
 def view(tilt, yaw, roll, distance=600.0):
     """BoardToCamera: the board's centre on the optical axis ``distance`` mm away, turned."""
     cx, cy = (BOARD[0] - 1) * BOARD[2] / 2, (BOARD[1] - 1) * BOARD[2] / 2
-    return tf.from_euler("xyz", [tilt, yaw, roll], [-20, 10, distance], degrees=True) @ tf.from_rotvec([0, 0, 0], [-cx, -cy, 0])
+    return tf.from_euler("xyz", [tilt, yaw, roll], [-20, 10, distance], degrees=True) @ tf.from_rotvec(
+        [0, 0, 0], [-cx, -cy, 0]
+    )
 
 
-VIEWS = {"front": view(10, 0, 3), "left side": view(15, 28, -5), "right side": view(12, -28, 4), "half round": view(8, 5, 180)}
+VIEWS = {
+    "front": view(10, 0, 3),
+    "left side": view(15, 28, -5),
+    "right side": view(12, -28, 4),
+    "half round": view(8, 5, 180),
+}
 
 
 def stereo_pair(board_to_camera, seed):
     kw = dict(blur=0.9, noise=2.0, ambient=0.5)
-    return (render_chessboard(LEFT, BOARD, board_to_camera, seed=seed, **kw),
-            render_chessboard(RIGHT, BOARD, LEFT_TO_RIGHT @ board_to_camera, seed=seed + 100, **kw))
+    return (
+        render_chessboard(LEFT, BOARD, board_to_camera, seed=seed, **kw),
+        render_chessboard(RIGHT, BOARD, LEFT_TO_RIGHT @ board_to_camera, seed=seed + 100, **kw),
+    )
 
 
 def errors(estimate):
@@ -46,9 +57,15 @@ def opencv_reference(left_image, right_image, board_to_tracker):
     cols, rows, sq = BOARD
     pts = []
     for img in (left_image, right_image):
-        ok, c = cv2.findChessboardCorners(img, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        ok, c = cv2.findChessboardCorners(
+            img, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        )
         assert ok
-        pts.append(cv2.cornerSubPix(img, c, (11, 11), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)).reshape(-1, 2))
+        pts.append(
+            cv2.cornerSubPix(
+                img, c, (11, 11), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
+            ).reshape(-1, 2)
+        )
     xyz = triangulate(LEFT, RIGHT, LEFT_TO_RIGHT, pts[0], pts[1])
     jj, ii = np.meshgrid(np.arange(cols), np.arange(rows))
     local = np.column_stack([jj.ravel() * sq, ii.ravel() * sq, np.zeros(cols * rows), np.ones(cols * rows)])

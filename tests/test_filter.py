@@ -7,7 +7,9 @@ from scipy.signal import savgol_filter
 import echovox as ev
 
 
-@pytest.mark.parametrize("window,polyorder,deriv", [(5, 2, 0), (11, 3, 0), (21, 4, 1), (7, 2, 2), (21, 5, 0), (3, 0, 0)])
+@pytest.mark.parametrize(
+    "window,polyorder,deriv", [(5, 2, 0), (11, 3, 0), (21, 4, 1), (7, 2, 2), (21, 5, 0), (3, 0, 0)]
+)
 def test_equals_scipy_interp_mode(window, polyorder, deriv):
     rng = np.random.default_rng(window)
     x = np.cumsum(rng.normal(size=(400, 3)), axis=0) * 10
@@ -23,7 +25,9 @@ def _exact_weights(window, polyorder, pos):
 
     a = [[Fraction(k - pos) ** j for j in range(polyorder + 1)] for k in range(window)]
     m = polyorder + 1
-    ata = [[sum(a[k][i] * a[k][j] for k in range(window)) for j in range(m)] + [Fraction(int(i == 0))] for i in range(m)]
+    ata = [
+        [sum(a[k][i] * a[k][j] for k in range(window)) for j in range(m)] + [Fraction(int(i == 0))] for i in range(m)
+    ]
     for c in range(m):  # Gauss-Jordan on the normal equations: solve (A^T A) y = e0
         piv = next(r for r in range(c, m) if ata[r][c] != 0)
         ata[c], ata[piv] = ata[piv], ata[c]
@@ -42,7 +46,7 @@ def test_large_windows_use_exact_weights(window, polyorder):
     n, half = 2 * window + 1, window // 2
     response = ev.savgol(np.eye(n), window, polyorder, axis=0)  # response[i, j]: weight of x[j] in y[i]
     for row, start, pos in ((window, window - half, half), (0, 0, 0), (n - 1, n - window, window - 1)):
-        weights = response[row, start:start + window]
+        weights = response[row, start : start + window]
         np.testing.assert_allclose(weights, _exact_weights(window, polyorder, pos), atol=1e-14, rtol=0)
 
 
@@ -53,11 +57,14 @@ def test_any_axis_and_shape():
     np.testing.assert_allclose(ev.savgol(x[0, :, 0], 9, 3), savgol_filter(x[0, :, 0], 9, 3), atol=1e-12)
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    (dict(window=4, polyorder=2), "odd"),
-    (dict(window=5, polyorder=5), "polyorder"),
-    (dict(window=101, polyorder=2), "exceed"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(window=4, polyorder=2), "odd"),
+        (dict(window=5, polyorder=5), "polyorder"),
+        (dict(window=101, polyorder=2), "exceed"),
+    ],
+)
 def test_bad_parameters(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ev.savgol(np.zeros(50), **kwargs)
@@ -77,7 +84,7 @@ def test_stream_equals_last_point_of_a_causal_fit():
     for i in range(len(x)):
         y = s.push(x[i])
         k = min(i + 1, 9)
-        seg = x[i + 1 - k: i + 1]
+        seg = x[i + 1 - k : i + 1]
         order = min(2, k - 1)
         tt = np.arange(k)
         ref = np.array([np.polyval(np.polyfit(tt, seg[:, c], order), k - 1) for c in range(3)])
@@ -101,7 +108,9 @@ def test_stream_reset_and_bad_samples():
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.integers(1, 7).map(lambda h: 2 * h + 1), st.integers(0, 4), st.lists(st.floats(-5, 5), min_size=5, max_size=5))
+@given(
+    st.integers(1, 7).map(lambda h: 2 * h + 1), st.integers(0, 4), st.lists(st.floats(-5, 5), min_size=5, max_size=5)
+)
 def test_polynomials_pass_through(window, polyorder, coef):
     polyorder = min(polyorder, window - 1)
     t = np.linspace(-1, 1, 40)
@@ -115,8 +124,14 @@ def test_savgol_stream_push_takes_any_vector_form_alike():
     as it was."""
     rng = np.random.default_rng(5)
     x = rng.normal(size=(30, 3))
-    forms = [lambda r: r.copy(), lambda r: r.tolist(), lambda r: tuple(r), lambda r: np.repeat(r, 2)[::2],
-             lambda r: r.astype(">f8"), lambda r: r.reshape(3, 1)]
+    forms = [
+        lambda r: r.copy(),
+        lambda r: r.tolist(),
+        lambda r: tuple(r),
+        lambda r: np.repeat(r, 2)[::2],
+        lambda r: r.astype(">f8"),
+        lambda r: r.reshape(3, 1),
+    ]
     want = None
     for form in forms:
         s = ev.SavgolStream(7, 2, dim=3)
@@ -126,7 +141,12 @@ def test_savgol_stream_push_takes_any_vector_form_alike():
         assert np.array_equal(got, want)
     s = ev.SavgolStream(7, 2, dim=3)
     s.push(x[0])
-    for bad, error in (([1.0, 2.0], ValueError), (np.array([1.0, np.inf, 2.0]), ValueError), ("abc", TypeError), (np.zeros(4), ValueError)):
+    for bad, error in (
+        ([1.0, 2.0], ValueError),
+        (np.array([1.0, np.inf, 2.0]), ValueError),
+        ("abc", TypeError),
+        (np.zeros(4), ValueError),
+    ):
         with pytest.raises(error):
             s.push(bad)
     assert s.count == 1 and np.array_equal(s.push(x[1]), want[1])

@@ -78,7 +78,9 @@ def test_shaft_points_are_weak_in_rotation_about_the_long_axis(tibia):
     assert abs(shaft_fit.weakest_rotation_axis @ axis) > 0.9
     # points on either end of the bone (condyles, malleolus) pin that rotation far better
     for end in (1, -1):
-        end_fit = ev.icp(tibia, surface_points(tibia, 25, rng, lambda c: end * ((c - centre) @ axis) > 0.35 * span), np.eye(4))
+        end_fit = ev.icp(
+            tibia, surface_points(tibia, 25, rng, lambda c: end * ((c - centre) @ axis) > 0.35 * span), np.eye(4)
+        )
         assert shaft_fit.condition > 3 * end_fit.condition
 
 
@@ -93,7 +95,9 @@ def test_outliers_are_left_out_and_kernels_work(tibia):
     assert not res.inliers[:3].any() and res.inliers[3:].all()
     assert point_error(res.transform, np.eye(4), on_bone[3:]) < 1e-5
     for kernel in ("huber", "tukey", "cauchy"):
-        r = ev.icp(tibia, pts, init, max_distance=20.0, kernel=kernel, kernel_scale=0.5, tolerance=1e-9, max_iterations=100)
+        r = ev.icp(
+            tibia, pts, init, max_distance=20.0, kernel=kernel, kernel_scale=0.5, tolerance=1e-9, max_iterations=100
+        )
         assert point_error(r.transform, np.eye(4), on_bone[3:]) < (0.05 if kernel != "huber" else 0.5), kernel
     trimmed = ev.icp(tibia, pts, init, max_distance=20.0, trim_fraction=0.2, tolerance=1e-9, max_iterations=60)
     assert not trimmed.inliers[:3].any()
@@ -112,18 +116,21 @@ def test_stop_reasons_and_bad_frames(tibia):
     assert not res.inliers[0] and res.inliers[1:].all()
 
 
-@pytest.mark.parametrize("kwargs, error, message", [
-    (dict(init=np.eye(3)), ValueError, "init"),
-    (dict(init=np.diag([1.0, 1.0, -1.0, 1.0])), ValueError, "rigid"),
-    (dict(kernel="l1"), ValueError, "kernel"),
-    (dict(correspondence="nearest"), ValueError, "correspondence"),
-    (dict(max_distance=0.0), ValueError, "max_distance"),
-    (dict(trim_fraction=1.0), ValueError, "trim_fraction"),
-    (dict(max_iterations=0), ValueError, "max_iterations"),
-    (dict(weights=np.ones(3)), ValueError, "weights"),
-    (dict(points=np.zeros((5, 2))), ValueError, "points"),
-    (dict(model="tibia"), TypeError, "SurfaceModel"),
-])
+@pytest.mark.parametrize(
+    "kwargs, error, message",
+    [
+        (dict(init=np.eye(3)), ValueError, "init"),
+        (dict(init=np.diag([1.0, 1.0, -1.0, 1.0])), ValueError, "rigid"),
+        (dict(kernel="l1"), ValueError, "kernel"),
+        (dict(correspondence="nearest"), ValueError, "correspondence"),
+        (dict(max_distance=0.0), ValueError, "max_distance"),
+        (dict(trim_fraction=1.0), ValueError, "trim_fraction"),
+        (dict(max_iterations=0), ValueError, "max_iterations"),
+        (dict(weights=np.ones(3)), ValueError, "weights"),
+        (dict(points=np.zeros((5, 2))), ValueError, "points"),
+        (dict(model="tibia"), TypeError, "SurfaceModel"),
+    ],
+)
 def test_bad_arguments_raise_clear_errors(tibia, kwargs, error, message):
     args = dict(model=tibia, points=np.zeros((10, 3)), init=np.eye(4))
     args.update(kwargs)
@@ -176,7 +183,10 @@ def test_brace_like_points_reach_the_optimum_from_five_mm_and_five_degrees(tibia
         init = perturb(truth, rng, rng.uniform(0, 5), rng.uniform(0, 5), noisy.mean(axis=0))
         res = ev.icp(tibia, pts, init)
         centre = pts.mean(axis=0)[None]
-        reached += point_error(res.transform, ref.transform, centre) < 0.1 and rotation_angle(res.transform, ref.transform) < 0.1
+        reached += (
+            point_error(res.transform, ref.transform, centre) < 0.1
+            and rotation_angle(res.transform, ref.transform) < 0.1
+        )
         err = lambda m: (np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - noisy, axis=1).mean(), rotation_angle(m, truth))
         errors.append(err(res.transform))
         ref_errors.append(err(ref.transform))
@@ -192,7 +202,9 @@ def test_rms_surface_is_the_true_distance_to_the_surface_at_the_final_pose(tibia
     rng = np.random.default_rng(21)
     on_bone = surface_points(tibia, 25, rng)
     pts = on_bone + rng.normal(scale=0.5, size=(25, 1)) * tibia.closest_points(on_bone).normal
-    res = ev.icp(tibia, pts, perturb(np.eye(4), rng, 1.0, 1.0, pts.mean(axis=0)), correspondence=correspondence, tolerance=1e-4)
+    res = ev.icp(
+        tibia, pts, perturb(np.eye(4), rng, 1.0, 1.0, pts.mean(axis=0)), correspondence=correspondence, tolerance=1e-4
+    )
     moved = pts @ res.transform[:3, :3].T + res.transform[:3, 3]
     d = tibia.closest_points(moved).distance[res.inliers]
-    assert res.rms_surface == pytest.approx(np.sqrt(np.mean(d ** 2)), rel=1e-9)
+    assert res.rms_surface == pytest.approx(np.sqrt(np.mean(d**2)), rel=1e-9)

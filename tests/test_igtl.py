@@ -41,7 +41,11 @@ def test_crc64_equals_pyigtls():
         data = os.urandom(n)
         assert ev._core.crc64(data) == pyigtl.messages.CRC64(data)
     arr = np.frombuffer(os.urandom(4099), np.uint8)
-    assert ev._core.crc64(arr) == ev._core.crc64(arr.tobytes()) == ev._core.crc64(arr[2000:].tobytes(), ev._core.crc64(arr[:2000].tobytes()))
+    assert (
+        ev._core.crc64(arr)
+        == ev._core.crc64(arr.tobytes())
+        == ev._core.crc64(arr[2000:].tobytes(), ev._core.crc64(arr[:2000].tobytes()))
+    )
 
 
 def test_pyigtl_client_receives_what_echovox_sends(server):
@@ -112,7 +116,9 @@ def test_echovox_to_echovox_every_type_and_dtype(server):
         server.send_string("Text", "déjà vu")
         for dtype in (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.uint32, np.float32, np.float64):
             got = c.receive(f"V{np.dtype(dtype).name}", timeout=5)
-            assert got.image.dtype == dtype and np.array_equal(got.image, (np.arange(60) - 20).astype(dtype).reshape(3, 4, 5))
+            assert got.image.dtype == dtype and np.array_equal(
+                got.image, (np.arange(60) - 20).astype(dtype).reshape(3, 4, 5)
+            )
             want = rigid(4) @ np.diag([0.3, 0.4, 0.5, 1.0])
             np.testing.assert_allclose(got.matrix, want, atol=1e-4)
         assert np.array_equal(c.receive("Color", timeout=5).image, rgb[0])
@@ -167,8 +173,10 @@ def test_malformed_headers_and_bodies_close_only_that_connection(garbage):
             bad.sendall(struct.pack(">H12s20sIIQQ", 1, b"IMAGE", b"huge", 0, 0, 1 << 30, 0))
             reason = "over the limit"
         else:
-            body = codec.pack_image("Short", FRAME[:10, :10])[codec.HEADER_SIZE:][:-5]
-            bad.sendall(struct.pack(">H12s20sIIQQ", 1, b"IMAGE", b"Short", 0, 0, len(body), ev._core.crc64(body)) + body)
+            body = codec.pack_image("Short", FRAME[:10, :10])[codec.HEADER_SIZE :][:-5]
+            bad.sendall(
+                struct.pack(">H12s20sIIQQ", 1, b"IMAGE", b"Short", 0, 0, len(body), ev._core.crc64(body)) + body
+            )
             reason = "pixels need"
         deadline = time.time() + 5
         while len(server.clients) > 1 and time.time() < deadline:

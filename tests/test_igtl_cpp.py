@@ -25,10 +25,19 @@ EXAMPLES = Path("/usr/share/doc/openigtlink-examples/examples")
 
 @pytest.fixture(scope="module")
 def programs(tmp_path_factory) -> Path:
-    if shutil.which("cmake") is None or not (EXAMPLES / "Tracker" / "TrackerServer.cxx").exists() or not list(Path("/usr/lib").glob("**/OpenIGTLinkConfig.cmake")):
-        pytest.skip("the C++ OpenIGTLink library, its examples or cmake are not installed (apt-get install cmake libopenigtlink-dev openigtlink-examples)")
+    if (
+        shutil.which("cmake") is None
+        or not (EXAMPLES / "Tracker" / "TrackerServer.cxx").exists()
+        or not list(Path("/usr/lib").glob("**/OpenIGTLinkConfig.cmake"))
+    ):
+        pytest.skip(
+            "the C++ OpenIGTLink library, its examples or cmake are not installed (apt-get install cmake libopenigtlink-dev openigtlink-examples)"
+        )
     build = tmp_path_factory.mktemp("igtl_cpp")
-    for cmd in (["cmake", "-S", str(HERE / "igtl_cpp"), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release"], ["cmake", "--build", str(build), "-j", "2"]):
+    for cmd in (
+        ["cmake", "-S", str(HERE / "igtl_cpp"), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release"],
+        ["cmake", "--build", str(build), "-j", "2"],
+    ):
         r = subprocess.run(cmd, capture_output=True, text=True)
         assert r.returncode == 0, r.stdout + r.stderr
     return build
@@ -59,7 +68,12 @@ def printed_matrices(text: str) -> list[np.ndarray]:
 
 def test_echovox_receives_the_example_tracker_servers_transforms(programs):
     port = free_port()
-    proc = subprocess.Popen(["stdbuf", "-o0", str(programs / "TrackerServer"), str(port), "100"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        ["stdbuf", "-o0", str(programs / "TrackerServer"), str(port), "100"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         c = connect_when_listening(port)
         got = [c.receive("Tracker", timeout=5) for _ in range(20)]
@@ -78,7 +92,11 @@ def test_echovox_receives_the_example_tracker_servers_transforms(programs):
 def test_echovox_receives_the_example_imager_servers_images(programs):
     port = free_port()
     images = EXAMPLES / "Imager" / "img"
-    proc = subprocess.Popen([str(programs / "ImagerServer"), str(port), "50", str(images)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [str(programs / "ImagerServer"), str(port), "50", str(images)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         c = connect_when_listening(port)
         got = [c.receive("ImagerClient", timeout=5) for _ in range(6)]
@@ -98,7 +116,12 @@ def test_echovox_receives_the_example_imager_servers_images(programs):
 
 def test_the_example_receive_client_reads_what_echovox_sends(programs):
     with ev.stream.IgtlServer(port=0) as server:
-        proc = subprocess.Popen([str(programs / "ReceiveClient"), "127.0.0.1", str(server.port)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        proc = subprocess.Popen(
+            [str(programs / "ReceiveClient"), "127.0.0.1", str(server.port)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         try:
             assert server.wait_for_clients(1, 10)
             m = np.array([[0.0, -1, 0, 12.5], [1, 0, 0, -3.25], [0, 0, 1, 100.0], [0, 0, 0, 1]])
@@ -116,7 +139,11 @@ def test_the_example_receive_client_reads_what_echovox_sends(programs):
     assert "Receiving TRANSFORM data type." in out and "Receiving IMAGE data type." in out
     np.testing.assert_allclose(printed_matrices(out)[0], m, atol=1e-6)
     assert "Time stamp: 1700000000.500000000" in out
-    assert "Device Name           : Image" in out and "Dimensions            : (820, 616, 1)" in out and "Spacing               : (0.2, 0.25, 1)" in out
+    assert (
+        "Device Name           : Image" in out
+        and "Dimensions            : (820, 616, 1)" in out
+        and "Spacing               : (0.2, 0.25, 1)" in out
+    )
     assert "Code      : 1" in out and "Error Name: OK" in out and "Status    : tracking" in out
     assert "String: recorded" in out
 
@@ -138,7 +165,12 @@ def test_the_library_decodes_echovox_messages_bit_for_bit(programs, tmp_path):
     ijk[:3, :3] = m[:3, :3]
     ijk[:3, 3] = [10.0, -20.0, 30.0]
     with ev.stream.IgtlServer(port=0) as server:
-        proc = subprocess.Popen([str(programs / "igtl_dump"), "127.0.0.1", str(server.port), "6", str(tmp_path / "px")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [str(programs / "igtl_dump"), "127.0.0.1", str(server.port), "6", str(tmp_path / "px")],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         assert server.wait_for_clients(1, 10)
         server.send_transform("ProbeToTracker", m, timestamp=1_700_000_123.125)
         server.send_image("Frame", frame, spacing=(0.2, 0.3, 1.0), image_to_reference=ijk)
@@ -152,11 +184,23 @@ def test_the_library_decodes_echovox_messages_bit_for_bit(programs, tmp_path):
     f = {k: v for k, v in (tok.split("=", 1) for tok in lines[0].split()[1:])}
     assert f["crc"] == "ok" and f["name"] == "ProbeToTracker" and f["ts"] == f"1700000123:{2**29}"
     assert f["m"] == float_bits(np.concatenate([m[:3, :3].T.ravel(), m[:3, 3]]))
-    for line, (name, image, spacing, to_ref) in zip(lines[1:4], [("Frame", frame, (0.2, 0.3, 1.0), ijk), ("Volume", volume, (0.5, 0.5, 0.8), np.eye(4)),
-                                                                ("Shorts", shorts, (1.0, 1.0, 1.0), np.eye(4))]):
+    for line, (name, image, spacing, to_ref) in zip(
+        lines[1:4],
+        [
+            ("Frame", frame, (0.2, 0.3, 1.0), ijk),
+            ("Volume", volume, (0.5, 0.5, 0.8), np.eye(4)),
+            ("Shorts", shorts, (1.0, 1.0, 1.0), np.eye(4)),
+        ],
+    ):
         f = {k: v for k, v in (tok.split("=", 1) for tok in line.split()[1:])}
         size = (image.shape[1], image.shape[0], 1) if image.ndim == 2 else image.shape[::-1]
-        assert f["crc"] == "ok" and f["name"] == name and f["size"] == ",".join(map(str, size)) and f["comps"] == "1" and f["endian"] == "2"
+        assert (
+            f["crc"] == "ok"
+            and f["name"] == name
+            and f["size"] == ",".join(map(str, size))
+            and f["comps"] == "1"
+            and f["endian"] == "2"
+        )
         assert Path(f["pixels"]).read_bytes() == image.tobytes()
         full = to_ref @ np.diag([*spacing, 1.0])
         centre = full @ np.array([(size[0] - 1) / 2, (size[1] - 1) / 2, (size[2] - 1) / 2, 1.0])

@@ -77,7 +77,9 @@ def test_headers_declaring_huge_bodies_cost_only_what_arrives(server, listener):
     assert wait_until(lambda: len(server.clients) == 4)
     time.sleep(0.3)
     grown = rss_bytes() - before
-    assert grown < 64 << 20, f"resident memory grew by {grown / 2**20:.0f} MiB"  # three 256 KiB first buffers, not 3 GiB
+    assert grown < 64 << 20, (
+        f"resident memory grew by {grown / 2**20:.0f} MiB"
+    )  # three 256 KiB first buffers, not 3 GiB
     assert server.stats()["buffered_bytes"] <= 3 * (256 << 10)
     still_serves(server, listener)
     for s in peers:
@@ -124,7 +126,12 @@ def test_thousands_of_device_names_stay_within_the_caps():
         assert capped.wait_for_clients(2, 5)
         for k, f in enumerate(flooders):
             f.sendall(b"".join(codec.pack_string(f"D{k}-{i}", "x", 0.0) for i in range(2500)))
-        assert wait_until(lambda: capped.stats()["received"] + sum(p["refused_devices"] for p in capped.stats()["peers"].values()) == 5000, 20)
+        assert wait_until(
+            lambda: (
+                capped.stats()["received"] + sum(p["refused_devices"] for p in capped.stats()["peers"].values()) == 5000
+            ),
+            20,
+        )
         st = capped.stats()
         assert st["devices"] <= 64 and st["received"] == 32  # each peer its quarter of the names
         assert sorted(p["refused_devices"] for p in st["peers"].values()) == [2484, 2484]
@@ -226,7 +233,11 @@ def test_close_leaves_no_thread_and_no_socket(listener):
     for c in clients:
         c.close()
     srv.close()
-    assert wait_until(lambda: threading.active_count() == threads0 and fds() == fds0), (threading.enumerate(), fds(), fds0)
+    assert wait_until(lambda: threading.active_count() == threads0 and fds() == fds0), (
+        threading.enumerate(),
+        fds(),
+        fds0,
+    )
 
 
 def test_the_decoder_raises_only_its_format_error_on_mutated_messages():
@@ -258,7 +269,13 @@ def test_mutated_messages_through_a_live_socket_close_only_their_peer(server, li
         if i % 50 == 49:
             still_serves(server, listener, f"Check{i}")
     assert wait_until(lambda: len(server.clients) == 1, 10)
-    expected = ("malformed message", "closed by the peer", "no byte in the middle of a message", "receive failed: [Errno", "send failed: [Errno")
+    expected = (
+        "malformed message",
+        "closed by the peer",
+        "no byte in the middle of a message",
+        "receive failed: [Errno",
+        "send failed: [Errno",
+    )
     unexpected = [r for r in reasons(server) if not r.startswith(expected)]
     assert not unexpected, unexpected[:3]
     still_serves(server, listener)
@@ -283,11 +300,19 @@ def test_a_soak_with_hostile_peers_serves_the_good_ones_in_bounded_memory(caplog
     assert r["leaked_threads_fds"] == (0, 0), r
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    (dict(max_buffered_bytes=0), "max_buffered_bytes"), (dict(max_devices=0), "max_devices"), (dict(max_clients=0), "max_clients"),
-    (dict(message_timeout=0), "message_timeout"), (dict(message_timeout=float("nan")), "message_timeout"),
-    (dict(message_timeout=float("inf")), "message_timeout"), (dict(idle_timeout=-1), "idle_timeout"), (dict(max_devices=2.5), "max_devices"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(max_buffered_bytes=0), "max_buffered_bytes"),
+        (dict(max_devices=0), "max_devices"),
+        (dict(max_clients=0), "max_clients"),
+        (dict(message_timeout=0), "message_timeout"),
+        (dict(message_timeout=float("nan")), "message_timeout"),
+        (dict(message_timeout=float("inf")), "message_timeout"),
+        (dict(idle_timeout=-1), "idle_timeout"),
+        (dict(max_devices=2.5), "max_devices"),
+    ],
+)
 def test_bad_limits_are_refused_before_anything_listens(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ev.stream.IgtlServer(port=0, **kwargs)

@@ -42,7 +42,9 @@ def test_depth_pngs_round_trip_and_match_opencv(tmp_path):
     ev.io.write_depth_png(path, depth, depth_scale=0.25)
     units = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     assert units.dtype == np.uint16
-    np.testing.assert_array_equal(units, np.where(np.isnan(depth), 0, np.rint(np.nan_to_num(depth) / 0.25)).astype(np.uint16))
+    np.testing.assert_array_equal(
+        units, np.where(np.isnan(depth), 0, np.rint(np.nan_to_num(depth) / 0.25)).astype(np.uint16)
+    )
     back = ev.io.read_depth_png(path, depth_scale=0.25)
     np.testing.assert_array_equal(np.isnan(back), np.isnan(depth))
     assert np.nanmax(np.abs(back - depth)) <= 0.125

@@ -10,14 +10,26 @@ from echovox.io.orientation import from_mf, to_mf
 from echovox.demo.samples import sample_sequence
 
 SEQUENCE_FILES = [
-    "ColorNrrdSample.igs.nrrd", "NrrdSample.igs.nrrd", "NwirePhantomFreehand.igs.mha",
-    "NwirePhantomFreehand.igs.nrrd", "NwirePhantomFreehandCropped.igs.mha", "Prostate10_tracker.igs.mha",
-    "Prostate10_video.igs.mhd", "SpinePhantomFreehand.igs.mha", "SyntheticTrackerBuffer20.igs.mha",
-    "SyntheticVideoBuffer20.igs.mha", "TimestampFilteringTest.igs.mha", "TransformInterpolationTest.igs.mha",
-    "WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha", "WaterTankBottomTranslationTrackerBuffer.igs.mha",
-    "WaterTankBottomTranslationVideoBuffer.igs.mha", "fCal_Test_Calibration_3NWires.igs.mha",
-    "vtkVolumeReconstructorTestLNMAXIvolumeRef.mha", "vtkVolumeReconstructorTestLNMEANvolumeRef.mha",
-    "vtkVolumeReconstructorTestNNLATEvolumeRef.mha", "vtkVolumeReconstructorTestNNMEANvolumeRef.mha",
+    "ColorNrrdSample.igs.nrrd",
+    "NrrdSample.igs.nrrd",
+    "NwirePhantomFreehand.igs.mha",
+    "NwirePhantomFreehand.igs.nrrd",
+    "NwirePhantomFreehandCropped.igs.mha",
+    "Prostate10_tracker.igs.mha",
+    "Prostate10_video.igs.mhd",
+    "SpinePhantomFreehand.igs.mha",
+    "SyntheticTrackerBuffer20.igs.mha",
+    "SyntheticVideoBuffer20.igs.mha",
+    "TimestampFilteringTest.igs.mha",
+    "TransformInterpolationTest.igs.mha",
+    "WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha",
+    "WaterTankBottomTranslationTrackerBuffer.igs.mha",
+    "WaterTankBottomTranslationVideoBuffer.igs.mha",
+    "fCal_Test_Calibration_3NWires.igs.mha",
+    "vtkVolumeReconstructorTestLNMAXIvolumeRef.mha",
+    "vtkVolumeReconstructorTestLNMEANvolumeRef.mha",
+    "vtkVolumeReconstructorTestNNLATEvolumeRef.mha",
+    "vtkVolumeReconstructorTestNNMEANvolumeRef.mha",
 ]
 
 
@@ -122,8 +134,9 @@ def test_writes_requested_orientation(tmp_path):
 def test_float_text_round_trip_is_lossless(tmp_path):
     rng = np.random.default_rng(0)
     poses = ev.transforms.from_rotvec(rng.normal(size=(5, 3)), rng.normal(size=(5, 3)) * 1e3)
-    seq = TrackedSequence(images=np.zeros((5, 2, 2), np.float32), timestamps=rng.uniform(0, 1e6, 5),
-                          transforms={"ProbeToTracker": poses})
+    seq = TrackedSequence(
+        images=np.zeros((5, 2, 2), np.float32), timestamps=rng.uniform(0, 1e6, 5), transforms={"ProbeToTracker": poses}
+    )
     for suffix in (".mha", ".nrrd"):
         write_sequence(tmp_path / f"f{suffix}", seq)
         back = read_sequence(tmp_path / f"f{suffix}")
@@ -189,23 +202,66 @@ def _mha(tmp_path, header: str, data: bytes = b"", name="bad.mha") -> Path:
 BASE = "ObjectType = Image\nNDims = 3\nDimSize = 4 3 2\nElementType = MET_UCHAR\n"
 
 
-@pytest.mark.parametrize("header,data,field,message", [
-    (BASE + "ElementDataFile = LOCAL\n", bytes(10), "ElementDataFile", "holds only 10"),
-    (BASE.replace("MET_UCHAR", "MET_QUAD") + "ElementDataFile = LOCAL\n", bytes(24), "ElementType", "unknown element type"),
-    (BASE + "CompressedData = True\nCompressedDataSize = 5000\nElementDataFile = LOCAL\n", zlib.compress(bytes(24)), "CompressedDataSize", "holds only"),
-    (BASE.replace("4 3 2", "4000 3000 2000") + "CompressedData = True\nElementDataFile = LOCAL\n", zlib.compress(bytes(24)), "ElementDataFile", "more than"),
-    (BASE + "CompressedData = True\nElementDataFile = LOCAL\n", b"not zlib at all" * 4, "ElementDataFile", "corrupt"),
-    (BASE + "CompressedData = True\nElementDataFile = LOCAL\n", zlib.compress(bytes(20)), "ElementDataFile", "holds only 20"),
-    (BASE + "Seq_Frame0000_ProbeToTrackerTransform = 1 0 0\nElementDataFile = LOCAL\n", bytes(24), "Seq_Frame0000_ProbeToTrackerTransform", "16 numbers"),
-    (BASE + "Seq_Frame0000_Timestamp = soon\nElementDataFile = LOCAL\n", bytes(24), "Seq_Frame0000_Timestamp", "numbers"),
-    (BASE + "Seq_Frame0005_Timestamp = 1\nElementDataFile = LOCAL\n", bytes(24), "Seq_Frame0005", "beyond"),
-    (BASE, b"", "ElementDataFile", "ends without"),
-    ("ObjectType = Image\nthis line is wrong\n", b"", "line 2", "Key = Value"),
-    (BASE.replace("4 3 2", "4 3") + "ElementDataFile = LOCAL\n", bytes(24), "DimSize", "expected 3 numbers"),
-    (BASE + "ElementDataFile = ../outside.raw\n", b"", "ElementDataFile", "outside"),
-    (BASE + "ElementDataFile = missing.raw\n", b"", "ElementDataFile", "does not exist"),
-    (BASE + "UltrasoundImageOrientation = QZ\nElementDataFile = LOCAL\n", bytes(24), "UltrasoundImageOrientation", "orientation"),
-])
+@pytest.mark.parametrize(
+    "header,data,field,message",
+    [
+        (BASE + "ElementDataFile = LOCAL\n", bytes(10), "ElementDataFile", "holds only 10"),
+        (
+            BASE.replace("MET_UCHAR", "MET_QUAD") + "ElementDataFile = LOCAL\n",
+            bytes(24),
+            "ElementType",
+            "unknown element type",
+        ),
+        (
+            BASE + "CompressedData = True\nCompressedDataSize = 5000\nElementDataFile = LOCAL\n",
+            zlib.compress(bytes(24)),
+            "CompressedDataSize",
+            "holds only",
+        ),
+        (
+            BASE.replace("4 3 2", "4000 3000 2000") + "CompressedData = True\nElementDataFile = LOCAL\n",
+            zlib.compress(bytes(24)),
+            "ElementDataFile",
+            "more than",
+        ),
+        (
+            BASE + "CompressedData = True\nElementDataFile = LOCAL\n",
+            b"not zlib at all" * 4,
+            "ElementDataFile",
+            "corrupt",
+        ),
+        (
+            BASE + "CompressedData = True\nElementDataFile = LOCAL\n",
+            zlib.compress(bytes(20)),
+            "ElementDataFile",
+            "holds only 20",
+        ),
+        (
+            BASE + "Seq_Frame0000_ProbeToTrackerTransform = 1 0 0\nElementDataFile = LOCAL\n",
+            bytes(24),
+            "Seq_Frame0000_ProbeToTrackerTransform",
+            "16 numbers",
+        ),
+        (
+            BASE + "Seq_Frame0000_Timestamp = soon\nElementDataFile = LOCAL\n",
+            bytes(24),
+            "Seq_Frame0000_Timestamp",
+            "numbers",
+        ),
+        (BASE + "Seq_Frame0005_Timestamp = 1\nElementDataFile = LOCAL\n", bytes(24), "Seq_Frame0005", "beyond"),
+        (BASE, b"", "ElementDataFile", "ends without"),
+        ("ObjectType = Image\nthis line is wrong\n", b"", "line 2", "Key = Value"),
+        (BASE.replace("4 3 2", "4 3") + "ElementDataFile = LOCAL\n", bytes(24), "DimSize", "expected 3 numbers"),
+        (BASE + "ElementDataFile = ../outside.raw\n", b"", "ElementDataFile", "outside"),
+        (BASE + "ElementDataFile = missing.raw\n", b"", "ElementDataFile", "does not exist"),
+        (
+            BASE + "UltrasoundImageOrientation = QZ\nElementDataFile = LOCAL\n",
+            bytes(24),
+            "UltrasoundImageOrientation",
+            "orientation",
+        ),
+    ],
+)
 def test_bad_files_raise_format_error_naming_file_and_field(tmp_path, header, data, field, message):
     (tmp_path / "sub").mkdir()
     p = _mha(tmp_path / "sub", header, data)
@@ -237,7 +293,9 @@ def test_bad_nrrd_headers(tmp_path):
     p.write_bytes(b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 2 1\nencoding: hex\n\n" + bytes(4))
     with pytest.raises(FormatError, match="encoding"):
         read_sequence(p)
-    p.write_bytes(b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 2 5\nkinds: domain domain list\nencoding: raw\n\n" + bytes(4))
+    p.write_bytes(
+        b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 2 5\nkinds: domain domain list\nencoding: raw\n\n" + bytes(4)
+    )
     with pytest.raises(FormatError, match="holds only 4"):
         read_sequence(p)
     p.write_bytes(b"PNG not nrrd\n")
@@ -256,8 +314,12 @@ def test_sequence_validation_errors():
     with pytest.raises(ValueError, match="timestamps"):
         TrackedSequence(images=np.zeros((2, 2, 2), np.uint8), timestamps=[0.0])
     with pytest.raises(ValueError, match="ProbeToTracker"):
-        TrackedSequence(images=np.zeros((2, 2, 2), np.uint8), timestamps=[0.0, 1.0],
-                        transforms={"ProbeToTracker": np.eye(4)})
+        TrackedSequence(
+            images=np.zeros((2, 2, 2), np.uint8), timestamps=[0.0, 1.0], transforms={"ProbeToTracker": np.eye(4)}
+        )
     with pytest.raises(ValueError, match="suffix"):
-        TrackedSequence(images=np.zeros((1, 2, 2), np.uint8), timestamps=[0.0],
-                        transforms={"ProbeToTrackerTransform": np.eye(4)[None]})
+        TrackedSequence(
+            images=np.zeros((1, 2, 2), np.uint8),
+            timestamps=[0.0],
+            transforms={"ProbeToTrackerTransform": np.eye(4)[None]},
+        )

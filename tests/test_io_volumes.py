@@ -20,8 +20,13 @@ def test_reads_plus_reference_volume_geometry(plus_images):
 def test_round_trip_with_accumulation(tmp_path, suffix, compress):
     rng = np.random.default_rng(2)
     rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    vol = Volume(rng.integers(0, 255, (4, 5, 6), dtype=np.uint8), [1.5, -2.25, 30.0], [0.5, 0.25, 1.0], rot,
-                 accumulation=rng.integers(0, 65535, (4, 5, 6), dtype=np.uint16))
+    vol = Volume(
+        rng.integers(0, 255, (4, 5, 6), dtype=np.uint8),
+        [1.5, -2.25, 30.0],
+        [0.5, 0.25, 1.0],
+        rot,
+        accumulation=rng.integers(0, 65535, (4, 5, 6), dtype=np.uint16),
+    )
     write_volume(tmp_path / f"v{suffix}", vol, accumulation_path=tmp_path / f"a{suffix}", compress=compress)
     back = read_volume(tmp_path / f"v{suffix}", accumulation_path=tmp_path / f"a{suffix}")
     np.testing.assert_array_equal(back.data, vol.data)
@@ -56,7 +61,10 @@ def test_bad_volumes(tmp_path):
     with pytest.raises(ValueError, match="accumulation"):
         Volume(np.zeros((2, 2, 2)), [0, 0, 0], [1, 1, 1], accumulation=np.zeros((2, 2)))
     p = tmp_path / "bad.mha"
-    p.write_bytes(b"ObjectType = Image\nNDims = 3\nDimSize = 10 10 10\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n" + bytes(100))
+    p.write_bytes(
+        b"ObjectType = Image\nNDims = 3\nDimSize = 10 10 10\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n"
+        + bytes(100)
+    )
     with pytest.raises(FormatError, match="holds only 100"):
         read_volume(p)
     q = tmp_path / "bad.nrrd"
@@ -64,4 +72,8 @@ def test_bad_volumes(tmp_path):
     with pytest.raises(FormatError, match="bad.nrrd"):
         read_volume(q)
     with pytest.raises(ValueError, match="no accumulation"):
-        write_volume(tmp_path / "x.nrrd", Volume(np.zeros((2, 2, 2)), [0, 0, 0], [1, 1, 1]), accumulation_path=tmp_path / "a.nrrd")
+        write_volume(
+            tmp_path / "x.nrrd",
+            Volume(np.zeros((2, 2, 2)), [0, 0, 0], [1, 1, 1]),
+            accumulation_path=tmp_path / "a.nrrd",
+        )

@@ -50,14 +50,22 @@ def reconstructor_for(truth):
 
 def test_live_pipeline_from_a_plus_like_server_to_slicer(scene, tmp_path):
     rig, truth, video, us = scene
-    plus = ev.stream.IgtlServer(port=0)                     # the ultrasound source, as PLUS Server
-    out = ev.stream.IgtlServer(port=0)                      # what Slicer connects to
+    plus = ev.stream.IgtlServer(port=0)  # the ultrasound source, as PLUS Server
+    out = ev.stream.IgtlServer(port=0)  # what Slicer connects to
     source = ev.stream.IgtlClient(port=plus.port)
     slicer = ev.stream.IgtlClient(port=out.port, queue_depth=500)
     assert plus.wait_for_clients(1, 5) and out.wait_for_clients(1, 5)
     recorder = ev.stream.Recorder(tmp_path / "live.igs.mha", ["ProbeToReference", "ImageToReference"])
-    pipe = LivePipeline(ArucoTracker(CAMERA, [rig]), rig.name, IMAGE_TO_PROBE, reconstructor_for(truth), server=out, recorder=recorder,
-                        snapshot_every=0.5, smoothing=None)
+    pipe = LivePipeline(
+        ArucoTracker(CAMERA, [rig]),
+        rig.name,
+        IMAGE_TO_PROBE,
+        reconstructor_for(truth),
+        server=out,
+        recorder=recorder,
+        snapshot_every=0.5,
+        smoothing=None,
+    )
     start = time.monotonic() + 0.2
 
     def feed():
@@ -65,7 +73,7 @@ def test_live_pipeline_from_a_plus_like_server_to_slicer(scene, tmp_path):
             plus.send_image("Image", image, timestamp=t)
         plus.flush(5)
         time.sleep(0.3)
-        plus.close()                                        # the source stops
+        plus.close()  # the source stops
 
     feeder = threading.Thread(target=feed)
     feeder.start()
@@ -86,7 +94,7 @@ def test_live_pipeline_from_a_plus_like_server_to_slicer(scene, tmp_path):
     err = np.linalg.norm(seq.transforms["ProbeToReference"][:, :3, 3] - want[:, :3, 3], axis=1)
     assert np.median(err) < 0.5 and err.max() < 2.0
     us_times = np.array([t for _, t in us])
-    for k in (0, len(seq) - 1):   # the frames themselves (their times through OpenIGTLink's 2^-32 s)
+    for k in (0, len(seq) - 1):  # the frames themselves (their times through OpenIGTLink's 2^-32 s)
         assert np.array_equal(seq.images[k], us[int(np.argmin(np.abs(us_times - seq.timestamps[k])))][0])
     # Slicer saw poses, images and volume snapshots
     got = [slicer.receive("ProbeToReference", timeout=2) for _ in range(report.sent)]
@@ -107,8 +115,16 @@ def test_a_slow_stage_drops_frames_and_a_client_comes_back(scene):
     slicer = ev.stream.IgtlClient(port=out.port, queue_depth=500)
     assert out.wait_for_clients(1, 5)
     # reconstruction takes 0.15 s a frame while frames come every 0.05 s: its queue of 3 drops
-    pipe = LivePipeline(ArucoTracker(CAMERA, [rig]), rig.name, IMAGE_TO_PROBE, reconstructor_for(truth), server=out, queue_depth=3,
-                        stage_delay={"reconstruction": 0.15}, snapshot_every=100.0)
+    pipe = LivePipeline(
+        ArucoTracker(CAMERA, [rig]),
+        rig.name,
+        IMAGE_TO_PROBE,
+        reconstructor_for(truth),
+        server=out,
+        queue_depth=3,
+        stage_delay={"reconstruction": 0.15},
+        snapshot_every=100.0,
+    )
     start = time.monotonic() + 0.2
     events = {}
 
@@ -127,7 +143,7 @@ def test_a_slow_stage_drops_frames_and_a_client_comes_back(scene):
     assert report.dropped["reconstruction"] > 0
     assert report.inserted + report.no_pose + report.dropped["reconstruction"] == len(us)
     back = events["client"]
-    assert back.receive("ProbeToReference", timeout=5) is not None      # streaming went on to the new client
+    assert back.receive("ProbeToReference", timeout=5) is not None  # streaming went on to the new client
     back.close()
     out.close()
 
@@ -139,8 +155,15 @@ def test_an_interrupt_ends_the_run_at_once_and_counts_what_was_left(scene):
     import _thread
 
     rig, truth, video, us = scene
-    pipe = LivePipeline(ArucoTracker(CAMERA, [rig]), rig.name, IMAGE_TO_PROBE, reconstructor_for(truth), queue_depth=20,
-                        stage_delay={"tracking": 0.1, "reconstruction": 0.1}, smoothing=None)
+    pipe = LivePipeline(
+        ArucoTracker(CAMERA, [rig]),
+        rig.name,
+        IMAGE_TO_PROBE,
+        reconstructor_for(truth),
+        queue_depth=20,
+        stage_delay={"tracking": 0.1, "reconstruction": 0.1},
+        smoothing=None,
+    )
     timer = threading.Timer(0.8, _thread.interrupt_main)
     start = time.monotonic()
     timer.start()
@@ -150,10 +173,20 @@ def test_an_interrupt_ends_the_run_at_once_and_counts_what_was_left(scene):
     assert ended < 0.5, f"run() took {ended:.2f} s after the interrupt"
     left = report.unprocessed
     assert left["tracking"] > 0 and left["reconstruction"] > 0
-    assert f"left unprocessed at the interrupt: tracking {left['tracking']}, reconstruction {left['reconstruction']}" in report.text()
+    assert (
+        f"left unprocessed at the interrupt: tracking {left['tracking']}, reconstruction {left['reconstruction']}"
+        in report.text()
+    )
     # each frame was processed (the one in a stage's hands finished), dropped, or left in a queue
-    assert report.camera_frames - 3 <= report.tracked + report.dropped["tracking"] + left["tracking"] <= report.camera_frames
-    assert report.inserted + report.no_pose + report.dropped["reconstruction"] + left["reconstruction"] == report.ultrasound_frames
+    assert (
+        report.camera_frames - 3
+        <= report.tracked + report.dropped["tracking"] + left["tracking"]
+        <= report.camera_frames
+    )
+    assert (
+        report.inserted + report.no_pose + report.dropped["reconstruction"] + left["reconstruction"]
+        == report.ultrasound_frames
+    )
 
 
 def test_bad_setups_are_refused(scene):
@@ -175,7 +208,9 @@ def test_the_live_command_from_files_and_a_server(scene, tmp_path, capsys):
     CAMERA.write(tmp_path / "camera.yml")
     rig.to_json(tmp_path / "rig.json")
     np.savetxt(tmp_path / "i2p.txt", IMAGE_TO_PROBE)
-    writer = cv2.VideoWriter(str(tmp_path / "probe.avi"), cv2.VideoWriter_fourcc(*"FFV1"), RATE, CAMERA.size, isColor=False)
+    writer = cv2.VideoWriter(
+        str(tmp_path / "probe.avi"), cv2.VideoWriter_fourcc(*"FFV1"), RATE, CAMERA.size, isColor=False
+    )
     for image, _ in video:
         writer.write(image)
     writer.release()
@@ -195,10 +230,35 @@ def test_the_live_command_from_files_and_a_server(scene, tmp_path, capsys):
 
     feeder = threading.Thread(target=feed)
     feeder.start()
-    status = main(["live", "--camera", str(tmp_path / "camera.yml"), "--rig", str(tmp_path / "rig.json"), "--image-to-probe", str(tmp_path / "i2p.txt"),
-                   "--video", str(tmp_path / "probe.avi"), "--us-port", str(plus.port), "--spacing", "1", "--volume-origin", *map(str, lo),
-                   "--volume-size", *map(str, size), "--port", "-1", "--record", str(tmp_path / "live.igs.mha"), "--volume-out", str(tmp_path / "v.nrrd"),
-                   "--record-camera", str(tmp_path / "camera.igs.mha")])
+    status = main(
+        [
+            "live",
+            "--camera",
+            str(tmp_path / "camera.yml"),
+            "--rig",
+            str(tmp_path / "rig.json"),
+            "--image-to-probe",
+            str(tmp_path / "i2p.txt"),
+            "--video",
+            str(tmp_path / "probe.avi"),
+            "--us-port",
+            str(plus.port),
+            "--spacing",
+            "1",
+            "--volume-origin",
+            *map(str, lo),
+            "--volume-size",
+            *map(str, size),
+            "--port",
+            "-1",
+            "--record",
+            str(tmp_path / "live.igs.mha"),
+            "--volume-out",
+            str(tmp_path / "v.nrrd"),
+            "--record-camera",
+            str(tmp_path / "camera.igs.mha"),
+        ]
+    )
     feeder.join()
     out = capsys.readouterr().out
     assert status == 0, out
@@ -208,7 +268,9 @@ def test_the_live_command_from_files_and_a_server(scene, tmp_path, capsys):
     # every camera frame recorded with the probe's pose
     cam = ev.io.read_sequence(tmp_path / "camera.igs.mha")
     name = rig.name[:1].upper() + rig.name[1:] + "ToCamera"
-    assert len(cam) == len(video) and np.array_equal(cam.images[5][..., 0], video[5][0])  # the video reads back as BGR and cam.transform_valid[name].sum() >= len(video) - 2
+    assert len(cam) == len(video) and np.array_equal(
+        cam.images[5][..., 0], video[5][0]
+    )  # the video reads back as BGR and cam.transform_valid[name].sum() >= len(video) - 2
     np.testing.assert_allclose(cam.transforms[name][10][:3, 3], truth[10][:3, 3], atol=1.0)
 
 

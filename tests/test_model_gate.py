@@ -20,7 +20,10 @@ def recording(frames=60, loss=25):
     300 mm away for them)."""
     model = ev.SurfaceModel(*sample_bone())
     brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
-    away_beams = [replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0])) for t in brace.transducers[:2]]
+    away_beams = [
+        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
+        for t in brace.transducers[:2]
+    ]
     brace = ev.amode.Brace(brace.transducers + away_beams, "brace", brace.frequency)
     _, poses = swing(rest, frames)
     lost = [5, 12, 19]
@@ -29,7 +32,9 @@ def recording(frames=60, loss=25):
         s = ev.amode.simulate_rf(brace, model, p, seed=i)
         f, d = s.frame.copy(), s.depth.copy()
         if i >= loss:
-            f[lost] = ev.amode.simulate_rf(brace, model, tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p, seed=10_000 + i).frame[lost]
+            f[lost] = ev.amode.simulate_rf(
+                brace, model, tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p, seed=10_000 + i
+            ).frame[lost]
             d[lost] = np.nan
         rf.append(f)
         truth.append(d)
@@ -46,7 +51,9 @@ def test_the_model_gate_drops_lines_without_bone_and_keeps_the_bone_echoes():
         det = ev.amode.EchoDetector(50e6, windows=brace.windows)
         det.calibrate_offset(rf[:10], truth[:10])
         det.reset_statistics()
-        pipe = ev.amode.Pipeline(brace, det, ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0), gate=gate)
+        pipe = ev.amode.Pipeline(
+            brace, det, ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0), gate=gate
+        )
         out[gate] = pipe.process_many(rf, t)
     gated, plain = out[2.0], out[None]
     v = gated.echoes.valid
@@ -58,7 +65,9 @@ def test_the_model_gate_drops_lines_without_bone_and_keeps_the_bone_echoes():
     assert np.median(err) < 0.2
     # frame by frame gives the same
     det = ev.amode.EchoDetector(50e6, windows=brace.windows, offset=pipe.detector.offset)
-    one = ev.amode.Pipeline(brace, det, ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0), gate=2.0)
+    one = ev.amode.Pipeline(
+        brace, det, ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0), gate=2.0
+    )
     states = [one.process(rf[k], t[k]) for k in range(len(rf))]
     assert np.allclose(np.array([s.transform for s in states]), gated.states.transform)
 
@@ -67,4 +76,6 @@ def test_a_bad_gate_is_refused():
     model = ev.SurfaceModel(*sample_bone())
     brace, rest = ev.amode.brace_on_bone(model, n=12)
     with pytest.raises(ValueError, match="gate must be > 0"):
-        ev.amode.Pipeline(brace, ev.amode.EchoDetector(50e6, windows=brace.windows), ev.BoneTracker(model, tf.invert(rest)), gate=0.0)
+        ev.amode.Pipeline(
+            brace, ev.amode.EchoDetector(50e6, windows=brace.windows), ev.BoneTracker(model, tf.invert(rest)), gate=0.0
+        )

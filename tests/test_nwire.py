@@ -13,8 +13,14 @@ from echovox import transforms as tf
 from echovox.calibration import WireSegmentation, nwire, nwire_validate, segment_wires
 from echovox.io import TrackedSequence
 
-PLUS_IMAGE_TO_PROBE = np.array([[0.00183186, 0.0729281, -0.0100928, 11.1551], [-0.0777188, 0.00280788, 0.00822424, 45.9713],
-                                [0.008793, 0.00953226, 0.0747944, -7.35909], [0, 0, 0, 1]])
+PLUS_IMAGE_TO_PROBE = np.array(
+    [
+        [0.00183186, 0.0729281, -0.0100928, 11.1551],
+        [-0.0777188, 0.00280788, 0.00822424, 45.9713],
+        [0.008793, 0.00953226, 0.0747944, -7.35909],
+        [0, 0, 0, 1],
+    ]
+)
 CORNERS = np.array([[0, 0, 0, 1], [820, 0, 0, 1], [0, 616, 0, 1], [820, 616, 0, 1]], float)
 
 PHANTOM_XML = """<PlusConfiguration version="2.1">
@@ -51,7 +57,9 @@ def fcal(plus_images):
     def frames(tag):
         pts, probe, ref = [], [], []
         for f in root.find(f".//{tag}").findall("Frame"):
-            pts.append([[float(v) for v in p.get("Position").split()[:2]] for p in f.find("SegmentedPoints").findall("Point")])
+            pts.append(
+                [[float(v) for v in p.get("Position").split()[:2]] for p in f.find("SegmentedPoints").findall("Point")]
+            )
             fields = {c.get("Name"): c.get("Value") for c in f.find("TrackedFrame").findall("CustomFrameField")}
             probe.append(np.array(fields["ProbeToTrackerTransform"].split(), float).reshape(4, 4))
             ref.append(np.array(fields["ReferenceToTrackerTransform"].split(), float).reshape(4, 4))
@@ -59,8 +67,14 @@ def fcal(plus_images):
 
     stats = root.find(".//ReprojectionError3DStatistics").attrib
     wires = {w.get("Name"): w.attrib for w in root.find(".//ReprojectionError2DStatistics").findall("Wire")}
-    return {"config": config, "sequence": io.read_sequence(plus_images / "fCal_Test_Calibration_3NWires.igs.mha"),
-            "calibration": frames("CalibrationData"), "validation": frames("ValidationData"), "stats": stats, "wires": wires}
+    return {
+        "config": config,
+        "sequence": io.read_sequence(plus_images / "fCal_Test_Calibration_3NWires.igs.mha"),
+        "calibration": frames("CalibrationData"),
+        "validation": frames("ValidationData"),
+        "stats": stats,
+        "wires": wires,
+    }
 
 
 def corner_distance(a, b):
@@ -91,20 +105,29 @@ def test_plus_fcal_recording_calibrates_as_plus_does(fcal):
         assert np.allclose(same.errors.wire_mean_px[k], plus_mean, atol=0.01)
     snippet = r.to_plus_config()
     assert snippet.startswith('<Transform From="Image" To="Probe" Matrix="')
-    assert np.allclose(np.array(snippet.split('Matrix="')[1].split('"')[0].split(), float).reshape(4, 4), r.image_to_probe, atol=1e-6)
+    assert np.allclose(
+        np.array(snippet.split('Matrix="')[1].split('"')[0].split(), float).reshape(4, 4), r.image_to_probe, atol=1e-6
+    )
 
 
 def test_plus_validation_frames_give_plus_validation_errors(fcal):
     pts, probe, ref = fcal["validation"]
     n = len(pts)
-    seq = TrackedSequence(images=np.zeros((n, 0, 0), np.uint8), timestamps=np.arange(n) * 0.08,
-                          transforms={"ProbeToTracker": probe, "ReferenceToTracker": ref})
+    seq = TrackedSequence(
+        images=np.zeros((n, 0, 0), np.uint8),
+        timestamps=np.arange(n) * 0.08,
+        transforms={"ProbeToTracker": probe, "ReferenceToTracker": ref},
+    )
     v = nwire_validate(seq, fcal["config"], PLUS_IMAGE_TO_PROBE, points_px=pts)
     assert abs(v.reprojection_3d_mean - float(fcal["stats"]["ValidationMeanMm"])) < 1e-3
     assert abs(v.reprojection_3d_std - float(fcal["stats"]["ValidationStdDevMm"])) < 1e-3
     for k, name in enumerate(v.wire_names):
-        assert np.allclose(v.wire_mean_px[k], [float(x) for x in fcal["wires"][name]["ValidationMeanPx"].split()], atol=0.01)
-        assert np.allclose(v.wire_std_px[k], [float(x) for x in fcal["wires"][name]["ValidationStdDevPx"].split()], atol=0.01)
+        assert np.allclose(
+            v.wire_mean_px[k], [float(x) for x in fcal["wires"][name]["ValidationMeanPx"].split()], atol=0.01
+        )
+        assert np.allclose(
+            v.wire_std_px[k], [float(x) for x in fcal["wires"][name]["ValidationStdDevPx"].split()], atol=0.01
+        )
     # our calibration from our segmentation validates as well as PLUS's
     ours = nwire(fcal["sequence"], fcal["config"])
     assert nwire_validate(seq, fcal["config"], ours, points_px=pts).reprojection_3d_mean < v.reprojection_3d_mean * 1.02
@@ -168,9 +191,14 @@ def render(config_path, n=40, hard=False, seed=0):
             img = cv2.GaussianBlur(img, (0, 0), 1.2)
             img = img * rng.rayleigh(0.8, img.shape) + rng.rayleigh(6.0, img.shape)
         images[i] = np.clip(img, 0, 255).astype(np.uint8)
-    seq = TrackedSequence(images=images, timestamps=np.arange(n) * 0.05,
-                          transforms={"ProbeToTracker": np.array(probe_to_tracker),
-                                      "ReferenceToTracker": np.broadcast_to(reference_to_tracker, (n, 4, 4)).copy()})
+    seq = TrackedSequence(
+        images=images,
+        timestamps=np.arange(n) * 0.05,
+        transforms={
+            "ProbeToTracker": np.array(probe_to_tracker),
+            "ReferenceToTracker": np.broadcast_to(reference_to_tracker, (n, 4, 4)).copy(),
+        },
+    )
     return seq, truth
 
 
@@ -199,8 +227,14 @@ def test_hard_rendered_phantom_within_a_few_tenths(phantom_config):
     assert np.median(d) < 1.0 and d.max() < 2.5  # the reverberation tails pull the centroids down (as in fCal)
     assert corner_distance(r.image_to_probe, IMAGE_TO_PROBE) < 0.5
     for i in np.flatnonzero(lost):
-        assert segment_wires(seq.images[i], io.read_plus_config(phantom_config).phantom,
-                             WireSegmentation.from_plus(io.read_plus_config(phantom_config).segmentation)) is None
+        assert (
+            segment_wires(
+                seq.images[i],
+                io.read_plus_config(phantom_config).phantom,
+                WireSegmentation.from_plus(io.read_plus_config(phantom_config).segmentation),
+            )
+            is None
+        )
 
 
 def test_nwire_refuses_bad_input(phantom_config, tmp_path):
@@ -233,27 +267,46 @@ def test_nwire_refuses_bad_input(phantom_config, tmp_path):
         segment_wires(np.zeros((2, 3, 4, 5)), io.read_plus_config(phantom_config).phantom)
 
 
-@pytest.mark.parametrize("pattern, message", [
-    ('<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/></Pattern>', "has 3 wires"),
-    ('<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" EndPointBack="9 40 3"/>'
-     '<Wire EndPointFront="10 0 0" EndPointBack="10 40 0"/></Pattern>', "one plane"),
-    ('<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" EndPointBack="9 40 0"/>'
-     '<Wire EndPointFront="10 0 0" EndPointBack="14 40 0"/></Pattern>', "parallel"),
-    ('<Pattern Type="NWire"><Wire EndPointFront="0 0 nan" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" EndPointBack="9 40 0"/>'
-     '<Wire EndPointFront="10 0 0" EndPointBack="10 40 0"/></Pattern>', "non-finite"),
-    ('<Pattern Type="CIRS"/>', "only NWire"),
-])
+@pytest.mark.parametrize(
+    "pattern, message",
+    [
+        ('<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/></Pattern>', "has 3 wires"),
+        (
+            '<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" EndPointBack="9 40 3"/>'
+            '<Wire EndPointFront="10 0 0" EndPointBack="10 40 0"/></Pattern>',
+            "one plane",
+        ),
+        (
+            '<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" EndPointBack="9 40 0"/>'
+            '<Wire EndPointFront="10 0 0" EndPointBack="14 40 0"/></Pattern>',
+            "parallel",
+        ),
+        (
+            '<Pattern Type="NWire"><Wire EndPointFront="0 0 nan" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" EndPointBack="9 40 0"/>'
+            '<Wire EndPointFront="10 0 0" EndPointBack="10 40 0"/></Pattern>',
+            "non-finite",
+        ),
+        ('<Pattern Type="CIRS"/>', "only NWire"),
+    ],
+)
 def test_phantom_definitions_that_are_not_n_wires_are_refused(tmp_path, pattern, message):
     p = tmp_path / "p.xml"
-    p.write_text(f"<PlusConfiguration><PhantomDefinition><Geometry>{pattern}</Geometry></PhantomDefinition></PlusConfiguration>")
+    p.write_text(
+        f"<PlusConfiguration><PhantomDefinition><Geometry>{pattern}</Geometry></PhantomDefinition></PlusConfiguration>"
+    )
     with pytest.raises(io.FormatError, match=message):
         io.read_plus_config(p)
 
 
 def test_a_calibration_config_has_no_reconstruction(phantom_config):
     from echovox.volume import reconstruct
+
     cfg = io.read_plus_config(phantom_config)
-    assert not cfg.has_reconstruction and cfg.phantom.patterns == 3 and cfg.segmentation["ApproximateSpacingMmPerPixel"] == 0.08
+    assert (
+        not cfg.has_reconstruction
+        and cfg.phantom.patterns == 3
+        and cfg.segmentation["ApproximateSpacingMmPerPixel"] == 0.08
+    )
     seq, _ = render(phantom_config, n=2)
     with pytest.raises(io.FormatError, match="no VolumeReconstruction"):
         reconstruct(seq, cfg)

@@ -86,13 +86,19 @@ def test_multistart_icp_finds_the_optimum_where_plain_icp_fails(tibia):
         ref = ev.icp(tibia, pts, truth)
         c = noisy.mean(axis=0)
         ax, d = rng.normal(size=3), rng.normal(size=3)
-        init = tf.compose(tf.from_rotvec(np.zeros(3), c + 10 * d / np.linalg.norm(d)), tf.from_rotvec(np.radians(25) * ax / np.linalg.norm(ax)),
-                          tf.from_rotvec(np.zeros(3), -c), truth)
+        init = tf.compose(
+            tf.from_rotvec(np.zeros(3), c + 10 * d / np.linalg.norm(d)),
+            tf.from_rotvec(np.radians(25) * ax / np.linalg.norm(ax)),
+            tf.from_rotvec(np.zeros(3), -c),
+            truth,
+        )
         err = lambda m: np.linalg.norm(moved(pts, m) - moved(pts, ref.transform), axis=1).max()
         plain_failed += err(ev.icp(tibia, pts, init).transform) > 0.1
         candidates = ev.multistart_icp(tibia, pts, init)
         assert 1 <= len(candidates) <= 5
-        assert all((a.inlier_fraction, -a.rms) >= (b.inlier_fraction, -b.rms) for a, b in zip(candidates, candidates[1:]))
+        assert all(
+            (a.inlier_fraction, -a.rms) >= (b.inlier_fraction, -b.rms) for a, b in zip(candidates, candidates[1:])
+        )
         found += err(candidates[0].transform) < 0.1
     assert plain_failed >= 3, plain_failed  # the problem is hard for plain ICP
     assert found == trials
@@ -104,7 +110,9 @@ def test_same_input_same_bits(tibia):
     measured = moved(lm + rng.normal(scale=0.5, size=lm.shape), tf.from_rotvec([0.2, 0.1, 0.0], [5.0, 0.0, 0.0]))
     regions = [ev.region_points(tibia, p, 8.0) for p in lm]
     a, b = ev.landmark_preregister(measured, regions), ev.landmark_preregister(measured, regions)
-    assert [x.fre for x in a] == [x.fre for x in b] and all(np.array_equal(x.transform, y.transform) for x, y in zip(a, b))
+    assert [x.fre for x in a] == [x.fre for x in b] and all(
+        np.array_equal(x.transform, y.transform) for x, y in zip(a, b)
+    )
     pts = moved(brace_points(tibia, rng), tf.invert(a[0].transform))
     m1, m2 = ev.multistart_icp(tibia, pts, a[0].transform), ev.multistart_icp(tibia, pts, a[0].transform)
     assert all(np.array_equal(x.transform, y.transform) and x.votes == y.votes for x, y in zip(m1, m2))

@@ -10,8 +10,10 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 #: a number as the documents write it (11,900, 0.0658, 3.0; a leading minus is the text's), a
 #: range's end if it starts one, and its unit
-FIGURE = re.compile(r"(?<![\w.])(\d[\d,]*(?:\.\d+)?)(?:-(\d[\d,]*(?:\.\d+)?))?"
-                    r"(?:\s?(frames/s|Mpx/s|M/s|GB/s|ms|µs|us|mm|px|deg|dB|MiB|Hz|x|%|s)(?![\w/]))?")
+FIGURE = re.compile(
+    r"(?<![\w.])(\d[\d,]*(?:\.\d+)?)(?:-(\d[\d,]*(?:\.\d+)?))?"
+    r"(?:\s?(frames/s|Mpx/s|M/s|GB/s|ms|µs|us|mm|px|deg|dB|MiB|Hz|x|%|s)(?![\w/]))?"
+)
 
 
 def numbers(text: str) -> set[tuple[str, str]]:
@@ -38,7 +40,7 @@ def measured_rows() -> list[tuple[str, str]]:
     lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
     head = next(i for i, line in enumerate(lines) if line.startswith("|") and line.rstrip("| ").endswith("measured"))
     rows = []
-    for line in lines[head + 2:]:
+    for line in lines[head + 2 :]:
         if not line.startswith("|"):
             break
         cells = [c.strip() for c in line.strip().strip("|").split("|")]

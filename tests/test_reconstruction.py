@@ -132,10 +132,13 @@ def test_snapshot_while_inserting_and_hole_filling_methods():
     later = r.volume()
     assert np.count_nonzero(first.accumulation) < np.count_nonzero(later.accumulation)
     holes_before = np.count_nonzero(later.accumulation == 0)
-    for methods in ([ev.HoleFilling("stick")], [ev.HoleFilling("gaussian", size=5, stdev=1.0, min_ratio=0.1)],
-                    [ev.HoleFilling("nearest_neighbor", size=5, min_ratio=0.0)],
-                    [{"kind": "distance_weight_inverse", "size": 5, "min_ratio": 0.0}],
-                    [ev.HoleFilling("gaussian_accumulation", size=3, stdev=1.0, min_ratio=0.9), ev.HoleFilling("stick")]):
+    for methods in (
+        [ev.HoleFilling("stick")],
+        [ev.HoleFilling("gaussian", size=5, stdev=1.0, min_ratio=0.1)],
+        [ev.HoleFilling("nearest_neighbor", size=5, min_ratio=0.0)],
+        [{"kind": "distance_weight_inverse", "size": 5, "min_ratio": 0.0}],
+        [ev.HoleFilling("gaussian_accumulation", size=3, stdev=1.0, min_ratio=0.9), ev.HoleFilling("stick")],
+    ):
         filled = r.fill_holes(methods)
         assert filled.info["holes_left"] < holes_before
         hit = later.accumulation > 0
@@ -199,7 +202,12 @@ def test_every_plus_test_config_reads(plus_images):
         cfg = ev.io.read_plus_config(path)
         assert cfg.options["spacing"]
     nn = ev.io.read_plus_config(config_path(plus_images, "SonixRP_TRUS_D70mm_NN_LATE"))
-    assert nn.options["fan"] == {"origin": (380.0, 20.0), "angles_deg": (-45.0, 45.0), "radius_start": 120.0, "radius_stop": 360.0}
+    assert nn.options["fan"] == {
+        "origin": (380.0, 20.0),
+        "angles_deg": (-45.0, 45.0),
+        "radius_start": 120.0,
+        "radius_stop": 360.0,
+    }
     assert nn.options["clip_rectangle"] == (192.0, 16.0, 420.0, 580.0)
     assert nn.options["compounding"] == "latest" and nn.options["plus_compatible"] is True
     im = ev.io.read_plus_config(config_path(plus_images, "ImportanceMaskNNFull"))
@@ -210,16 +218,25 @@ def test_every_plus_test_config_reads(plus_images):
 
 def test_deprecated_attributes_and_errors(tmp_path):
     p = tmp_path / "old.xml"
-    p.write_text('<PlusConfiguration><VolumeReconstruction OutputSpacing="1 1 1" FanAngles="-30 30" FanOrigin="10 0" '
-                 'FanDepth="200" Compounding="OFF" Optimization="NONE" ImageCoordinateFrame="Img" '
-                 'ReferenceCoordinateFrame="World"/></PlusConfiguration>')
+    p.write_text(
+        '<PlusConfiguration><VolumeReconstruction OutputSpacing="1 1 1" FanAngles="-30 30" FanOrigin="10 0" '
+        'FanDepth="200" Compounding="OFF" Optimization="NONE" ImageCoordinateFrame="Img" '
+        'ReferenceCoordinateFrame="World"/></PlusConfiguration>'
+    )
     cfg = ev.io.read_plus_config(p)
-    assert cfg.options["fan"] == {"origin": (10.0, 0.0), "angles_deg": (-30.0, 30.0), "radius_start": 0.0, "radius_stop": 200.0}
+    assert cfg.options["fan"] == {
+        "origin": (10.0, 0.0),
+        "angles_deg": (-30.0, 30.0),
+        "radius_start": 0.0,
+        "radius_stop": 200.0,
+    }
     assert cfg.options["compounding"] == "latest" and cfg.image_to_reference_name == "ImgToWorld"
     p.write_text('<PlusConfiguration><VolumeReconstruction OutputSpacing="1 1" /></PlusConfiguration>')
     with pytest.raises(FormatError, match="OutputSpacing"):
         ev.io.read_plus_config(p)
-    p.write_text('<PlusConfiguration><VolumeReconstruction OutputSpacing="1 1 1" Interpolation="CUBIC"/></PlusConfiguration>')
+    p.write_text(
+        '<PlusConfiguration><VolumeReconstruction OutputSpacing="1 1 1" Interpolation="CUBIC"/></PlusConfiguration>'
+    )
     with pytest.raises(FormatError, match="Interpolation"):
         ev.io.read_plus_config(p)
     p.write_text('<PlusConfiguration><VolumeReconstruction OutputSpacing="1 1 1" FillHoles="ON"/></PlusConfiguration>')
@@ -243,9 +260,20 @@ def test_cli_reconstruct_writes_the_baseline(plus_images, tmp_path, capsys):
     from echovox.cli import main
 
     out, acc = tmp_path / "v.nrrd", tmp_path / "acc.nrrd"
-    rc = main(["reconstruct", "--config-file", str(config_path(plus_images, "SonixRP_TRUS_D70mm_NN_LATE")),
-               "--source-seq-file", str(plus_images / "SpinePhantomFreehand.igs.mha"),
-               "--output-volume-file", str(out), "--output-volume-accumulation-file", str(acc), "--quiet"])
+    rc = main(
+        [
+            "reconstruct",
+            "--config-file",
+            str(config_path(plus_images, "SonixRP_TRUS_D70mm_NN_LATE")),
+            "--source-seq-file",
+            str(plus_images / "SpinePhantomFreehand.igs.mha"),
+            "--output-volume-file",
+            str(out),
+            "--output-volume-accumulation-file",
+            str(acc),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "21 used, 0 skipped" in text and "80 x 93 x 98 voxels" in text
@@ -253,8 +281,20 @@ def test_cli_reconstruct_writes_the_baseline(plus_images, tmp_path, capsys):
     got = ev.io.read_volume(out, accumulation_path=acc)
     np.testing.assert_array_equal(got.data, ref.data)
     assert got.accumulation.dtype == np.uint16 and set(np.unique(got.accumulation)) <= {0, 256}
-    assert main(["reconstruct", "--config-file", str(tmp_path / "missing.xml"), "--source-seq-file", "x.mha",
-                 "--output-volume-file", str(out)]) == 2
+    assert (
+        main(
+            [
+                "reconstruct",
+                "--config-file",
+                str(tmp_path / "missing.xml"),
+                "--source-seq-file",
+                "x.mha",
+                "--output-volume-file",
+                str(out),
+            ]
+        )
+        == 2
+    )
 
 
 def test_demo_reconstructs_the_phantom(tmp_path):
@@ -310,8 +350,14 @@ def test_importance_mask_weights_pixels(plus):
     m = np.eye(4)
     mask = np.zeros((4, 8), np.uint8)
     mask[:, :4] = 255
-    r = ev.VolumeReconstructor(1.0, origin=[0, 0, 0], dimensions=[8, 4, 1], compounding="importance",
-                               importance_mask=mask, plus_compatible=plus)
+    r = ev.VolumeReconstructor(
+        1.0,
+        origin=[0, 0, 0],
+        dimensions=[8, 4, 1],
+        compounding="importance",
+        importance_mask=mask,
+        plus_compatible=plus,
+    )
     r.insert(np.full((4, 8), 100, np.uint8), m)
     vol = r.volume()
     assert (vol.data[0, :, :4] == 100).all() and (vol.accumulation[0, :, 4:] == 0).all()
@@ -320,5 +366,6 @@ def test_importance_mask_weights_pixels(plus):
     assert (vol.data[0, :, :4] == 150).all()  # equal weights: the mean
     assert (vol.accumulation[0, :, 4:] == 0).all()
     with pytest.raises(ValueError, match="importance_mask must have shape"):
-        ev.VolumeReconstructor(1.0, origin=[0, 0, 0], dimensions=[8, 4, 1], compounding="importance",
-                               importance_mask=mask).insert(np.zeros((5, 8), np.uint8), m)
+        ev.VolumeReconstructor(
+            1.0, origin=[0, 0, 0], dimensions=[8, 4, 1], compounding="importance", importance_mask=mask
+        ).insert(np.zeros((5, 8), np.uint8), m)

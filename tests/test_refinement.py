@@ -45,7 +45,10 @@ def test_real_realsense_dodecahedron_frames(shared_data, monkeypatch):
     # edges' held-out corners fit better than any refinement's do against any layout
     held = {k: b.dodecapen_held_out(k) for k in kinds}
     assert held["edges"]["corners"] == held["none"]["corners"] >= 170
-    assert all(held["edges"]["rms"] < 0.8 * min(held[k]["rms"], res[k]["nominal"]) for k in kinds if k != "edges"), (held, res)
+    assert all(held["edges"]["rms"] < 0.8 * min(held[k]["rms"], res[k]["nominal"]) for k in kinds if k != "edges"), (
+        held,
+        res,
+    )
     assert held["edges"]["rms"] < 0.3
 
 
@@ -69,13 +72,20 @@ def test_a_marker_whose_refinement_fits_worse_falls_back_and_says_so():
     assert len(refined) >= 3
     spoiled_id = sorted(refined)[0]
     spoiled = dict(refined)
-    spoiled[spoiled_id] = refined[spoiled_id] + [[3.0, 0.0], [0.0, 3.0], [-3.0, 0.0], [0.0, -3.0]]  # a refinement gone wrong
+    spoiled[spoiled_id] = refined[spoiled_id] + [
+        [3.0, 0.0],
+        [0.0, 3.0],
+        [-3.0, 0.0],
+        [0.0, -3.0],
+    ]  # a refinement gone wrong
     plain = tracker.pose(rig, spoiled)
     assert plain.fallbacks == () and max(plain.marker_rms, key=plain.marker_rms.get) == spoiled_id
     p = tracker.pose(rig, spoiled, unrefined=raw)
     assert p.fallbacks == (spoiled_id,) and p.tracked
     assert p.marker_rms[spoiled_id] < plain.marker_rms[spoiled_id] and p.rms < plain.rms
-    assert np.linalg.norm(p.rig_to_camera[:3, 3] - truth[:3, 3]) < np.linalg.norm(plain.rig_to_camera[:3, 3] - truth[:3, 3])
+    assert np.linalg.norm(p.rig_to_camera[:3, 3] - truth[:3, 3]) < np.linalg.norm(
+        plain.rig_to_camera[:3, 3] - truth[:3, 3]
+    )
     # well refined corners do not fall back, and every marker's fit is reported
     good = tracker.pose(rig, refined, unrefined=raw)
     assert good.fallbacks == () and set(good.marker_rms) == set(good.markers) and max(good.marker_rms.values()) < 0.5

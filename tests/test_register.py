@@ -100,18 +100,21 @@ def test_coplanar_points_and_a_mirrored_target_give_a_rotation():
     assert fit.fre > 0  # a reflection cannot be fitted exactly by a rotation
 
 
-@pytest.mark.parametrize("source, target, kwargs, message", [
-    (np.zeros((2, 3)), np.zeros((2, 3)), {}, "at least 3"),
-    ([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 0, 0], [1, 0, 0], [2, 0, 0]], {}, "collinear"),
-    ([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 0], [1, 0, 0], [3, 0, 0]], {}, "collinear"),
-    (np.ones((4, 3)), np.ones((4, 3)), {}, "one place"),
-    (np.eye(3), np.eye(3)[:2], {}, "pair up"),
-    (np.eye(3), np.eye(3), {"weights": [1, 1, 0]}, "at least 3"),
-    (np.eye(3), np.eye(3), {"weights": [1, -1, 1]}, ">= 0"),
-    (np.eye(3), np.eye(3), {"weights": [1, 1]}, "shape"),
-    (np.zeros((3, 2)), np.zeros((3, 2)), {}, "shape"),
-    ([[0, 0, np.nan], [1, 0, 0], [0, 1, 0]], np.eye(3), {}, "non-finite"),
-])
+@pytest.mark.parametrize(
+    "source, target, kwargs, message",
+    [
+        (np.zeros((2, 3)), np.zeros((2, 3)), {}, "at least 3"),
+        ([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 0, 0], [1, 0, 0], [2, 0, 0]], {}, "collinear"),
+        ([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 0], [1, 0, 0], [3, 0, 0]], {}, "collinear"),
+        (np.ones((4, 3)), np.ones((4, 3)), {}, "one place"),
+        (np.eye(3), np.eye(3)[:2], {}, "pair up"),
+        (np.eye(3), np.eye(3), {"weights": [1, 1, 0]}, "at least 3"),
+        (np.eye(3), np.eye(3), {"weights": [1, -1, 1]}, ">= 0"),
+        (np.eye(3), np.eye(3), {"weights": [1, 1]}, "shape"),
+        (np.zeros((3, 2)), np.zeros((3, 2)), {}, "shape"),
+        ([[0, 0, np.nan], [1, 0, 0], [0, 1, 0]], np.eye(3), {}, "non-finite"),
+    ],
+)
 def test_bad_input_raises_a_clear_error(source, target, kwargs, message):
     with pytest.raises(ValueError, match=message):
         ev.rigid_register(source, target, **kwargs)

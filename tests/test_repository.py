@@ -65,7 +65,9 @@ def test_from_a_real_sequence(plus_images):
     probe_to_ref, valid = repo.get("ProbeToReference")
     expect = np.matmul(np.linalg.inv(seq.transforms["ReferenceToTracker"]), seq.transforms["ProbeToTracker"])
     np.testing.assert_allclose(probe_to_ref, expect, atol=1e-9)
-    np.testing.assert_array_equal(valid, seq.transform_valid["ProbeToTracker"] & seq.transform_valid["ReferenceToTracker"])
+    np.testing.assert_array_equal(
+        valid, seq.transform_valid["ProbeToTracker"] & seq.transform_valid["ReferenceToTracker"]
+    )
     # a chain through the stylus is invalid wherever the stylus is
     _, v = repo.get("StylusToProbe")
     assert (v <= seq.transform_valid["StylusToTracker"]).all()

@@ -149,7 +149,7 @@ def test_a_trajectory_grown_sample_by_sample_gives_the_bits_of_resample_poses():
 
     rng = np.random.default_rng(3)
     t = np.cumsum(rng.uniform(0.004, 0.006, 3000))
-    t[2000:] += 0.5                                         # a gap
+    t[2000:] += 0.5  # a gap
     p = tf.from_rotvec(np.column_stack([np.sin(t), np.cos(0.3 * t), 0.1 * t]), np.column_stack([t, 2 * t, np.sin(t)]))
     q = rng.uniform(t[0] - 0.2, t[-1] + 0.2, 5000)
     want, want_ok = ev.resample_poses(t, p, q, max_gap=0.1)

@@ -46,15 +46,25 @@ def test_a_perturbed_layout_is_brought_back_to_the_true_one(views):
     # the markers seen in at least three views (the corners' noise is about 0.35 px)
     seen = [i for i in rig.ids if sum(i in f for f in found) >= 3]
     assert len(seen) >= 10
-    before = kabsch_residual(np.concatenate([start.markers[i] for i in seen]), np.concatenate([rig.markers[i] for i in seen]))
-    after = kabsch_residual(np.concatenate([fit.rig.markers[i] for i in seen]), np.concatenate([rig.markers[i] for i in seen]))
+    before = kabsch_residual(
+        np.concatenate([start.markers[i] for i in seen]), np.concatenate([rig.markers[i] for i in seen])
+    )
+    after = kabsch_residual(
+        np.concatenate([fit.rig.markers[i] for i in seen]), np.concatenate([rig.markers[i] for i in seen])
+    )
     assert before > 1.0 and after < 0.3, (before, after)
     truth = ev.tracking.adjust_rig(rig, cam, found).rms_before
-    assert fit.rms_after < 0.25 * fit.rms_before and fit.rms_after < truth + 0.02, (fit.rms_before, fit.rms_after, truth)
+    assert fit.rms_after < 0.25 * fit.rms_before and fit.rms_after < truth + 0.02, (
+        fit.rms_before,
+        fit.rms_after,
+        truth,
+    )
     # the fixed marker keeps its corners; every marker stays its square
     assert np.array_equal(fit.rig.markers[fit.fixed], start.markers[fit.fixed])
     for i in rig.ids:
-        assert np.allclose(np.linalg.norm(np.diff(fit.rig.markers[i], axis=0, append=fit.rig.markers[i][:1]), axis=1), 25.0)
+        assert np.allclose(
+            np.linalg.norm(np.diff(fit.rig.markers[i], axis=0, append=fit.rig.markers[i][:1]), axis=1), 25.0
+        )
 
 
 def test_bad_input_is_refused(views):

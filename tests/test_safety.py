@@ -44,8 +44,15 @@ class Run:
     def __init__(self, args, cwd: Path, env: dict | None = None):
         self.log = cwd / f".stages-{time.monotonic_ns()}.log"
         e = dict(os.environ, ECHOVOX_STAGE_LOG=str(self.log), PYTHONUNBUFFERED="1", **(env or {}))
-        self.proc = subprocess.Popen([sys.executable, "-m", "echovox", *map(str, args)], cwd=cwd, env=e,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "echovox", *map(str, args)],
+            cwd=cwd,
+            env=e,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
 
     def stages(self) -> list[str]:
         return self.log.read_text().splitlines() if self.log.exists() else []
@@ -74,7 +81,9 @@ class Run:
 def readable(path: Path) -> None:
     """Reads ``path`` with the reader of its kind (raises if it is not complete)."""
     name = path.name.lower()
-    if name.endswith((".igs.mha", ".seq.nrrd", ".igs.nrrd")) or (name.endswith((".mha", ".nrrd")) and not ev.io.is_volume_file(path)):
+    if name.endswith((".igs.mha", ".seq.nrrd", ".igs.nrrd")) or (
+        name.endswith((".mha", ".nrrd")) and not ev.io.is_volume_file(path)
+    ):
         ev.io.read_sequence(path)
     elif name.endswith((".nrrd", ".mha", ".mhd")):
         ev.io.read_volume(path)
@@ -113,7 +122,9 @@ def check_folder(folder: Path, before: dict) -> None:
 
 
 def check_stopped(status, err, seconds, running, sig=signal.SIGINT, command="", within: float = EXIT_WITHIN_S) -> None:
-    print(f"echovox {command}: {signal.Signals(sig).name} -> status {status} after {seconds:.3f} s (running: {running})")
+    print(
+        f"echovox {command}: {signal.Signals(sig).name} -> status {status} after {seconds:.3f} s (running: {running})"
+    )
     if not running:  # it had finished before the signal: its outputs are complete (checked by the caller)
         assert status == 0, err
         return
@@ -137,7 +148,7 @@ def work(tmp_path_factory):
     seq = sample_sequence(frames=60, width=320, height=240, seed=1)
     ev.io.write_sequence(d / "sweep.igs.mha", seq)
     (d / "recon.xml").write_text(f"""<PlusConfiguration version="2.1">
-  <CoordinateDefinitions><Transform From="Image" To="Probe" Matrix="{seq.fields['ImageToProbeTransform']}"/></CoordinateDefinitions>
+  <CoordinateDefinitions><Transform From="Image" To="Probe" Matrix="{seq.fields["ImageToProbeTransform"]}"/></CoordinateDefinitions>
   <VolumeReconstruction OutputSpacing="0.15 0.15 0.15" ImageCoordinateFrame="Image" ReferenceCoordinateFrame="Reference"
     Interpolation="NEAREST_NEIGHBOR" Optimization="NONE" CompoundingMode="MEAN" FillHoles="ON" NumberOfThreads="0">
     <HoleFilling><HoleFillingElement Type="STICK" StickLengthLimit="9" NumberOfSticksToUse="1"/></HoleFilling>
@@ -156,8 +167,21 @@ def test_reconstruct_interrupted(work, tmp_path, moment):
     old = ev.io.Volume(np.ones((3, 4, 5), np.uint8), np.zeros(3), np.ones(3))
     ev.io.write_volume(out, old)  # the previous version
     before = snapshot(tmp_path)
-    run = Run(["reconstruct", "--config-file", work / "recon.xml", "--source-seq-file", work / "sweep.igs.mha",
-               "--output-volume-file", out, "--output-volume-accumulation-file", tmp_path / "acc.nrrd", "--quiet"], tmp_path)
+    run = Run(
+        [
+            "reconstruct",
+            "--config-file",
+            work / "recon.xml",
+            "--source-seq-file",
+            work / "sweep.igs.mha",
+            "--output-volume-file",
+            out,
+            "--output-volume-accumulation-file",
+            tmp_path / "acc.nrrd",
+            "--quiet",
+        ],
+        tmp_path,
+    )
     run.wait_for(moment)
     status, _, err, seconds, running = run.stop(signal.SIGINT)
     check_stopped(status, err, seconds, running, command="reconstruct")
@@ -168,8 +192,21 @@ def test_reconstruct_interrupted(work, tmp_path, moment):
 
 @pytest.mark.parametrize("moment", ["start", "progress filling holes", "writing volume"])
 def test_demo_interrupted(tmp_path, moment):
-    run = Run(["demo", "--output-dir", tmp_path / "d", "--spacing", "0.15", "--amode-frames", "0", "--tracking-frames", "0", "--quiet"],
-              tmp_path)
+    run = Run(
+        [
+            "demo",
+            "--output-dir",
+            tmp_path / "d",
+            "--spacing",
+            "0.15",
+            "--amode-frames",
+            "0",
+            "--tracking-frames",
+            "0",
+            "--quiet",
+        ],
+        tmp_path,
+    )
     run.wait_for(moment)
     status, _, err, seconds, running = run.stop(signal.SIGINT)
     check_stopped(status, err, seconds, running, command="demo")
@@ -184,8 +221,23 @@ def test_batch_stops_its_cluster_quietly_and_leaves_no_scratch(work, tmp_path, s
     stale = out / ".old.reconstruct.partial-999999999-deadbeef"
     stale.mkdir()
     (stale / "old.nrrd").write_bytes(b"half")
-    run = Run(["batch", "reconstruct", "--inputs", work / "sweep.igs.mha", work / "small.igs.mha", "--config-file", work / "recon.xml",
-               "--output-dir", out, "--workers", "2", "--quiet"], tmp_path)
+    run = Run(
+        [
+            "batch",
+            "reconstruct",
+            "--inputs",
+            work / "sweep.igs.mha",
+            work / "small.igs.mha",
+            "--config-file",
+            work / "recon.xml",
+            "--output-dir",
+            out,
+            "--workers",
+            "2",
+            "--quiet",
+        ],
+        tmp_path,
+    )
     run.wait_for("progress batch")
     time.sleep(1.0)  # the workers are inside their tasks
     status, _, err, seconds, running = run.stop(sig)
@@ -206,8 +258,21 @@ def tracking_files(tmp_path_factory):
 
 def _track(files: Path, record: Path, cwd: Path) -> Run:
     # the video paced at its frame rate by --realtime would be slower still; --frames keeps it bounded
-    return Run(["track", "--camera", files / "camera.yml", "--rig", files / "rig.json", "--video", files / "probe.avi",
-                "--record", record, "--quiet"], cwd)
+    return Run(
+        [
+            "track",
+            "--camera",
+            files / "camera.yml",
+            "--rig",
+            files / "rig.json",
+            "--video",
+            files / "probe.avi",
+            "--record",
+            record,
+            "--quiet",
+        ],
+        cwd,
+    )
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -237,9 +302,15 @@ def test_track_record_killed_is_recovered_through_the_command_line(tracking_file
     assert main(["info", str(record)]) == 2
     assert main(["recover", str(record)]) == 0
     seq = ev.io.read_sequence(record)
-    assert len(seq) > 0 and not Path(str(record) + ".journal.csv").exists() and not Path(str(record) + ".frames.z").exists()
+    assert (
+        len(seq) > 0
+        and not Path(str(record) + ".journal.csv").exists()
+        and not Path(str(record) + ".frames.z").exists()
+    )
     truth = ev.io.read_sequence(tracking_files / "tracked.igs.mha")
-    assert np.allclose(seq.transforms["DodecahedronToCamera"][:5], truth.transforms["DodecahedronToCamera"][:5], atol=1e-6)
+    assert np.allclose(
+        seq.transforms["DodecahedronToCamera"][:5], truth.transforms["DodecahedronToCamera"][:5], atol=1e-6
+    )
     assert main(["recover", str(record)]) == 2  # nothing left to recover
 
 
@@ -255,8 +326,22 @@ def test_info_points_to_recover(tracking_files, tmp_path, capsys):
     assert main(["info", str(record)]) == 2
     assert f"`echovox recover {record}`" in capsys.readouterr().err
     # a new recording at that name is refused until the old one is recovered
-    assert main(["track", "--camera", str(tracking_files / "camera.yml"), "--rig", str(tracking_files / "rig.json"),
-                 "--video", str(tracking_files / "probe.avi"), "--record", str(record)]) == 2
+    assert (
+        main(
+            [
+                "track",
+                "--camera",
+                str(tracking_files / "camera.yml"),
+                "--rig",
+                str(tracking_files / "rig.json"),
+                "--video",
+                str(tracking_files / "probe.avi"),
+                "--record",
+                str(record),
+            ]
+        )
+        == 2
+    )
     assert "unfinished recording" in capsys.readouterr().err
 
 
@@ -358,10 +443,38 @@ def test_live_interrupted_closes_recordings_and_writes_the_volume(tmp_path, trac
     feeder = Feeder()
     np.savetxt(tmp_path / "i2p.txt", np.diag([0.2, 0.2, 0.2, 1.0]))
     try:
-        run = Run(["live", "--camera", tracking_files / "camera.yml", "--rig", tracking_files / "rig.json", "--image-to-probe",
-                   tmp_path / "i2p.txt", "--video", tracking_files / "probe.avi", "--us-port", feeder.port, "--spacing", "2",
-                   "--volume-origin", "-300", "-300", "0", "--volume-size", "600", "600", "900", "--port", "-1",
-                   "--record-camera", tmp_path / "cam.igs.mha", "--volume-out", tmp_path / "v.nrrd"], tmp_path)
+        run = Run(
+            [
+                "live",
+                "--camera",
+                tracking_files / "camera.yml",
+                "--rig",
+                tracking_files / "rig.json",
+                "--image-to-probe",
+                tmp_path / "i2p.txt",
+                "--video",
+                tracking_files / "probe.avi",
+                "--us-port",
+                feeder.port,
+                "--spacing",
+                "2",
+                "--volume-origin",
+                "-300",
+                "-300",
+                "0",
+                "--volume-size",
+                "600",
+                "600",
+                "900",
+                "--port",
+                "-1",
+                "--record-camera",
+                tmp_path / "cam.igs.mha",
+                "--volume-out",
+                tmp_path / "v.nrrd",
+            ],
+            tmp_path,
+        )
         run.wait_for("recording")
         time.sleep(1.0)
         status, out, err, seconds, running = run.stop(sig)
@@ -404,8 +517,21 @@ def test_amode_track_interrupted(tmp_path, mode):
 
 def test_calibrate_probe_interrupted_while_segmenting(plus_images, tmp_path):
     config = plus_images.parent / "ConfigFiles" / "Testing" / "PlusDeviceSet_fCal_Sim_SpatialCalibration_1.2.xml"
-    run = Run(["calibrate", "probe", plus_images / "fCal_Test_Calibration_3NWires.igs.mha", "--config-file", config,
-               "--report", tmp_path / "probe.json", "--snippet", tmp_path / "probe.xml", "--quiet"], tmp_path)
+    run = Run(
+        [
+            "calibrate",
+            "probe",
+            plus_images / "fCal_Test_Calibration_3NWires.igs.mha",
+            "--config-file",
+            config,
+            "--report",
+            tmp_path / "probe.json",
+            "--snippet",
+            tmp_path / "probe.xml",
+            "--quiet",
+        ],
+        tmp_path,
+    )
     run.wait_for("progress")
     time.sleep(0.3)
     status, _, err, seconds, running = run.stop(signal.SIGINT)
@@ -422,8 +548,23 @@ def test_evaluate_mass_interrupted_while_segmenting(tmp_path):
     ev.io.write_sequence(tmp_path / "mass.igs.mha", sweep.sequence)
     np.savetxt(tmp_path / "itp.txt", image_to_probe())
     before = snapshot(tmp_path)
-    run = Run(["evaluate", "mass", tmp_path / "mass.igs.mha", "--image-to-probe", tmp_path / "itp.txt", "--roi", "20,40,160,140",
-               "--mesh", tmp_path / "mass.stl", "--report", tmp_path / "m.json", "--quiet"], tmp_path)
+    run = Run(
+        [
+            "evaluate",
+            "mass",
+            tmp_path / "mass.igs.mha",
+            "--image-to-probe",
+            tmp_path / "itp.txt",
+            "--roi",
+            "20,40,160,140",
+            "--mesh",
+            tmp_path / "mass.stl",
+            "--report",
+            tmp_path / "m.json",
+            "--quiet",
+        ],
+        tmp_path,
+    )
     run.wait_for("progress")
     status, _, err, seconds, running = run.stop(signal.SIGINT)
     check_stopped(status, err, seconds, running, command="evaluate")
@@ -435,29 +576,99 @@ def test_same_path_outputs_are_refused_before_any_work(work, tmp_path, capsys):
     from echovox.cli import main
 
     v = tmp_path / "v.nrrd"
-    ev.io.write_mesh(work / "a.stl", (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]), np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])))
+    ev.io.write_mesh(
+        work / "a.stl",
+        (
+            np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]),
+            np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]),
+        ),
+    )
     cases = [
-        ["reconstruct", "--config-file", work / "recon.xml", "--source-seq-file", work / "sweep.igs.mha", "--output-volume-file", v,
-         "--output-volume-accumulation-file", v],
-        ["reconstruct", "--config-file", work / "recon.xml", "--source-seq-file", work / "sweep.igs.mha",
-         "--output-volume-file", work / "sweep.igs.mha"],
-        ["live", "--camera", work / "recon.xml", "--rig", work / "recon.xml", "--image-to-probe", work / "recon.xml",
-         "--video", work / "sweep.igs.mha", "--us-port", "1", "--spacing", "1", "--volume-origin", "0", "0", "0",
-         "--volume-size", "1", "1", "1", "--record", tmp_path / "r.igs.mha", "--record-camera", tmp_path / "r.igs.mha"],
-        ["evaluate", "mass", work / "sweep.igs.mha", "--image-to-probe", work / "recon.xml", "--mesh", work / "a.stl",
-         "--reference-mesh", work / "a.stl"],
+        [
+            "reconstruct",
+            "--config-file",
+            work / "recon.xml",
+            "--source-seq-file",
+            work / "sweep.igs.mha",
+            "--output-volume-file",
+            v,
+            "--output-volume-accumulation-file",
+            v,
+        ],
+        [
+            "reconstruct",
+            "--config-file",
+            work / "recon.xml",
+            "--source-seq-file",
+            work / "sweep.igs.mha",
+            "--output-volume-file",
+            work / "sweep.igs.mha",
+        ],
+        [
+            "live",
+            "--camera",
+            work / "recon.xml",
+            "--rig",
+            work / "recon.xml",
+            "--image-to-probe",
+            work / "recon.xml",
+            "--video",
+            work / "sweep.igs.mha",
+            "--us-port",
+            "1",
+            "--spacing",
+            "1",
+            "--volume-origin",
+            "0",
+            "0",
+            "0",
+            "--volume-size",
+            "1",
+            "1",
+            "1",
+            "--record",
+            tmp_path / "r.igs.mha",
+            "--record-camera",
+            tmp_path / "r.igs.mha",
+        ],
+        [
+            "evaluate",
+            "mass",
+            work / "sweep.igs.mha",
+            "--image-to-probe",
+            work / "recon.xml",
+            "--mesh",
+            work / "a.stl",
+            "--reference-mesh",
+            work / "a.stl",
+        ],
     ]
     for argv in cases:
         before = snapshot(tmp_path)
         assert main([str(a) for a in argv]) == 2, argv
         err = capsys.readouterr().err
-        assert ("both name" in err or "is also the input" in err or "is also the output" in err) and err.count("\n") == 1, err
+        assert ("both name" in err or "is also the input" in err or "is also the output" in err) and err.count(
+            "\n"
+        ) == 1, err
         assert snapshot(tmp_path) == before
     assert ev.io.read_sequence(work / "sweep.igs.mha").images.shape[0] == 60  # the input was not touched
 
 
-@pytest.mark.parametrize("command", ["reconstruct", "track", "receive", "calibrate pivot", "evaluate mesh", "demo", "batch",
-                                     "amode-track", "live", "info"])
+@pytest.mark.parametrize(
+    "command",
+    [
+        "reconstruct",
+        "track",
+        "receive",
+        "calibrate pivot",
+        "evaluate mesh",
+        "demo",
+        "batch",
+        "amode-track",
+        "live",
+        "info",
+    ],
+)
 def test_unwritable_and_missing_output_folders(work, tmp_path, capsys, command):
     """Output files need an existing folder one can write in (checked before any work, named
     by the user's path); output folders (--output-dir) are made, but not inside /proc or a file."""
@@ -466,36 +677,105 @@ def test_unwritable_and_missing_output_folders(work, tmp_path, capsys, command):
     a_file = tmp_path / "plain.txt"
     a_file.write_text("x")
     file_outputs = {
-        "reconstruct": lambda o: ["reconstruct", "--config-file", work / "recon.xml", "--source-seq-file", work / "sweep.igs.mha",
-                                  "--output-volume-file", o / "v.nrrd"],
-        "track": lambda o: ["track", "--camera", work / "recon.xml", "--rig", work / "recon.xml", "--video", work / "sweep.igs.mha",
-                            "--record", o / "r.igs.mha"],
+        "reconstruct": lambda o: [
+            "reconstruct",
+            "--config-file",
+            work / "recon.xml",
+            "--source-seq-file",
+            work / "sweep.igs.mha",
+            "--output-volume-file",
+            o / "v.nrrd",
+        ],
+        "track": lambda o: [
+            "track",
+            "--camera",
+            work / "recon.xml",
+            "--rig",
+            work / "recon.xml",
+            "--video",
+            work / "sweep.igs.mha",
+            "--record",
+            o / "r.igs.mha",
+        ],
         "receive": lambda o: ["receive", "--port", "1", "--record", o / "r.igs.mha"],
         "calibrate pivot": lambda o: ["calibrate", "pivot", work / "sweep.igs.mha", "--report", o / "p.json"],
         "evaluate mesh": lambda o: ["evaluate", "mesh", work / "a.stl", work / "a.stl", "--report", o / "m.json"],
-        "live": lambda o: ["live", "--camera", work / "recon.xml", "--rig", work / "recon.xml", "--image-to-probe", work / "recon.xml",
-                           "--video", work / "sweep.igs.mha", "--us-port", "1", "--spacing", "1", "--volume-origin", "0", "0", "0",
-                           "--volume-size", "1", "1", "1", "--record", o / "r.igs.mha"],
+        "live": lambda o: [
+            "live",
+            "--camera",
+            work / "recon.xml",
+            "--rig",
+            work / "recon.xml",
+            "--image-to-probe",
+            work / "recon.xml",
+            "--video",
+            work / "sweep.igs.mha",
+            "--us-port",
+            "1",
+            "--spacing",
+            "1",
+            "--volume-origin",
+            "0",
+            "0",
+            "0",
+            "--volume-size",
+            "1",
+            "1",
+            "1",
+            "--record",
+            o / "r.igs.mha",
+        ],
     }
     folder_outputs = {
         "demo": lambda o: ["demo", "--output-dir", o, "--frames", "3"],
-        "batch": lambda o: ["batch", "reconstruct", "--inputs", work / "small.igs.mha", "--config-file", work / "recon.xml", "--output-dir", o],
-        "amode-track": lambda o: ["amode-track", work / "small.igs.mha", "--brace", work / "recon.xml", "--mesh", work / "a.stl",
-                                  "--init-bone-to-brace", work / "recon.xml", "--output-dir", o],
+        "batch": lambda o: [
+            "batch",
+            "reconstruct",
+            "--inputs",
+            work / "small.igs.mha",
+            "--config-file",
+            work / "recon.xml",
+            "--output-dir",
+            o,
+        ],
+        "amode-track": lambda o: [
+            "amode-track",
+            work / "small.igs.mha",
+            "--brace",
+            work / "recon.xml",
+            "--mesh",
+            work / "a.stl",
+            "--init-bone-to-brace",
+            work / "recon.xml",
+            "--output-dir",
+            o,
+        ],
         "info": lambda o: ["info", "--output-dir", o],
     }
-    ev.io.write_mesh(work / "a.stl", (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]), np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])))
+    ev.io.write_mesh(
+        work / "a.stl",
+        (
+            np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]),
+            np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]),
+        ),
+    )
     if command in file_outputs:
         make = file_outputs[command]
-        for folder, words in ((tmp_path / "missing", "does not exist"), (Path("/proc"), "cannot write in the folder /proc"),
-                              (a_file, "is a file")):
+        for folder, words in (
+            (tmp_path / "missing", "does not exist"),
+            (Path("/proc"), "cannot write in the folder /proc"),
+            (a_file, "is a file"),
+        ):
             assert main([str(a) for a in make(folder)]) == 2
             err = capsys.readouterr().err
             assert words in err and str(folder) in err and ".echovox-tmp-" not in err and err.count("\n") == 1, err
         assert not (tmp_path / "missing").exists()
     else:
         make = folder_outputs[command]
-        for folder, words in ((Path("/proc/echovox-out"), "cannot write in the folder /proc"), (a_file / "out", "is a file")):
+        for folder, words in (
+            (Path("/proc/echovox-out"), "cannot write in the folder /proc"),
+            (a_file / "out", "is a file"),
+        ):
             assert main([str(a) for a in make(folder)]) == 2
             err = capsys.readouterr().err
             assert words in err and err.count("\n") == 1, err
@@ -541,18 +821,28 @@ def test_every_public_result_and_container_type_has_a_short_repr(plus_images):
             continue
         mod = importlib.import_module(m.name)
         for name, cls in vars(mod).items():
-            if not inspect.isclass(cls) or cls.__module__ != m.name or name.startswith("_") or issubclass(cls, BaseException):
+            if (
+                not inspect.isclass(cls)
+                or cls.__module__ != m.name
+                or name.startswith("_")
+                or issubclass(cls, BaseException)
+            ):
                 continue
             if (dataclasses.is_dataclass(cls) or hasattr(cls, "_fields")) and name not in own:
                 if getattr(cls.__repr__, "__module__", "") != "echovox._repr":
                     unbounded.append(f"{m.name}.{name}")
     assert not unbounded, unbounded
     seq = ev.io.read_sequence(plus_images / "SpinePhantomFreehand.igs.mha")
-    samples = [seq, ev.io.read_volume(plus_images / "vtkVolumeReconstructorTestNNMEANvolumeRef.mha"),
-               ev.io.metaimage.read_header(plus_images / "SpinePhantomFreehand.igs.mha"),
-               ev.stream.igtl.codec.IgtlMessage("STRING", "x" * 200, 0.0, text="y" * 5000) if hasattr(ev.stream, "igtl") else seq,
-               ev.calibration.pivot(seq.transforms["ProbeToTracker"][seq.transform_valid["ProbeToTracker"]]),
-               ev.amode.EchoDetector(50e6).detect(np.random.default_rng(0).normal(size=(30, 1500)).astype(np.float32))]
+    samples = [
+        seq,
+        ev.io.read_volume(plus_images / "vtkVolumeReconstructorTestNNMEANvolumeRef.mha"),
+        ev.io.metaimage.read_header(plus_images / "SpinePhantomFreehand.igs.mha"),
+        ev.stream.igtl.codec.IgtlMessage("STRING", "x" * 200, 0.0, text="y" * 5000)
+        if hasattr(ev.stream, "igtl")
+        else seq,
+        ev.calibration.pivot(seq.transforms["ProbeToTracker"][seq.transform_valid["ProbeToTracker"]]),
+        ev.amode.EchoDetector(50e6).detect(np.random.default_rng(0).normal(size=(30, 1500)).astype(np.float32)),
+    ]
     for s in samples:
         assert len(repr(s)) < 400, (type(s).__name__, len(repr(s)))
 
@@ -586,39 +876,131 @@ def test_plus_reconstructed_volumes_are_volumes_and_sequences_stay_sequences(plu
         assert main(["info", str(path)]) == 0
         out = capsys.readouterr().out
         assert "volume of" in out and "frame" not in out
-    for name in ("SpinePhantomFreehand.igs.mha", "fCal_Test_Calibration_3NWires.igs.mha", "NwirePhantomFreehand.igs.nrrd"):
+    for name in (
+        "SpinePhantomFreehand.igs.mha",
+        "fCal_Test_Calibration_3NWires.igs.mha",
+        "NwirePhantomFreehand.igs.nrrd",
+    ):
         assert not ev.io.is_volume_file(plus_images / name)
 
 
 def test_the_demo_fails_a_part_it_cannot_measure(tmp_path, capsys):
     from echovox.cli import main
 
-    assert main(["demo", "--output-dir", str(tmp_path / "d"), "--spacing", "50", "--amode-frames", "0", "--tracking-frames", "0", "--quiet"]) == 1
+    assert (
+        main(
+            [
+                "demo",
+                "--output-dir",
+                str(tmp_path / "d"),
+                "--spacing",
+                "50",
+                "--amode-frames",
+                "0",
+                "--tracking-frames",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 1
+    )
     err = capsys.readouterr().err
     assert "self-check failed" in err and "the sweep part's surface_median_mm is nan" in err and err.count("\n") == 1
 
 
-@pytest.mark.parametrize("command", ["reconstruct", "demo", "track", "calibrate", "evaluate", "receive", "replay", "live", "batch",
-                                     "amode-track", "info", "recover"])
+@pytest.mark.parametrize(
+    "command",
+    [
+        "reconstruct",
+        "demo",
+        "track",
+        "calibrate",
+        "evaluate",
+        "receive",
+        "replay",
+        "live",
+        "batch",
+        "amode-track",
+        "info",
+        "recover",
+    ],
+)
 @pytest.mark.parametrize("moment", ["importing", "start"])
 def test_every_command_interrupted_at_its_start(work, tracking_files, tmp_path, command, moment):
     """SIGINT while the package is still importing, and as the command begins: one line, 130,
     nothing written (but for the frames a recording command had already written, closed whole)."""
     f = tracking_files
     argv = {
-        "reconstruct": ["reconstruct", "--config-file", work / "recon.xml", "--source-seq-file", work / "sweep.igs.mha",
-                        "--output-volume-file", tmp_path / "v.nrrd"],
+        "reconstruct": [
+            "reconstruct",
+            "--config-file",
+            work / "recon.xml",
+            "--source-seq-file",
+            work / "sweep.igs.mha",
+            "--output-volume-file",
+            tmp_path / "v.nrrd",
+        ],
         "demo": ["demo", "--output-dir", tmp_path / "d"],
-        "track": ["track", "--camera", f / "camera.yml", "--rig", f / "rig.json", "--video", f / "probe.avi", "--record", tmp_path / "r.igs.mha"],
+        "track": [
+            "track",
+            "--camera",
+            f / "camera.yml",
+            "--rig",
+            f / "rig.json",
+            "--video",
+            f / "probe.avi",
+            "--record",
+            tmp_path / "r.igs.mha",
+        ],
         "calibrate": ["calibrate", "pivot", work / "sweep.igs.mha", "--report", tmp_path / "p.json"],
         "evaluate": ["evaluate", "mesh", f / "rig.json", f / "rig.json", "--report", tmp_path / "m.json"],
         "receive": ["receive", "--port", free_port(), "--record", tmp_path / "r.igs.mha", "--connect-timeout", "30"],
         "replay": ["replay", work / "sweep.igs.mha", "--port", free_port(), "--wait", "30"],
-        "live": ["live", "--camera", f / "camera.yml", "--rig", f / "rig.json", "--image-to-probe", work / "i2p.txt", "--video",
-                 f / "probe.avi", "--us-port", free_port(), "--spacing", "1", "--volume-origin", "0", "0", "0", "--volume-size", "9", "9", "9"],
-        "batch": ["batch", "reconstruct", "--inputs", work / "sweep.igs.mha", "--config-file", work / "recon.xml", "--output-dir", tmp_path / "b"],
-        "amode-track": ["amode-track", work / "sweep.igs.mha", "--brace", work / "recon.xml", "--mesh", f / "rig.json",
-                        "--init-bone-to-brace", work / "recon.xml", "--output-dir", tmp_path / "a"],
+        "live": [
+            "live",
+            "--camera",
+            f / "camera.yml",
+            "--rig",
+            f / "rig.json",
+            "--image-to-probe",
+            work / "i2p.txt",
+            "--video",
+            f / "probe.avi",
+            "--us-port",
+            free_port(),
+            "--spacing",
+            "1",
+            "--volume-origin",
+            "0",
+            "0",
+            "0",
+            "--volume-size",
+            "9",
+            "9",
+            "9",
+        ],
+        "batch": [
+            "batch",
+            "reconstruct",
+            "--inputs",
+            work / "sweep.igs.mha",
+            "--config-file",
+            work / "recon.xml",
+            "--output-dir",
+            tmp_path / "b",
+        ],
+        "amode-track": [
+            "amode-track",
+            work / "sweep.igs.mha",
+            "--brace",
+            work / "recon.xml",
+            "--mesh",
+            f / "rig.json",
+            "--init-bone-to-brace",
+            work / "recon.xml",
+            "--output-dir",
+            tmp_path / "a",
+        ],
         "info": ["info", "--output-dir", tmp_path / "i"],
         "recover": ["recover", tmp_path / "r.igs.mha"],
     }[command]
@@ -646,14 +1028,20 @@ def test_an_interrupt_while_the_command_shuts_down_is_one_status_not_a_traceback
     """After the command's last line, a Ctrl-C that lands in Python's own clean-up (logging's
     shutdown, here a slow atexit step) ends the process with 130 and nothing more on stderr."""
     script = tmp_path / "echovox"  # the process is the echovox command: its name is argv[0]
-    script.write_text("import atexit, sys, time\n"
-                      "from echovox.cli import main\n"
-                      "atexit.register(lambda: time.sleep(5))\n"
-                      "status = main(['recover', sys.argv[1]])\n"
-                      "print('main returned', flush=True)\n"
-                      "sys.exit(status)\n")
-    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path / "missing.igs.mha")], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    script.write_text(
+        "import atexit, sys, time\n"
+        "from echovox.cli import main\n"
+        "atexit.register(lambda: time.sleep(5))\n"
+        "status = main(['recover', sys.argv[1]])\n"
+        "print('main returned', flush=True)\n"
+        "sys.exit(status)\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(tmp_path / "missing.igs.mha")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert proc.stdout.readline() == "main returned\n"
     time.sleep(0.3)  # in the atexit step
     t0 = time.monotonic()
@@ -669,10 +1057,36 @@ def test_live_killed_is_recovered(tmp_path, tracking_files):
     feeder = Feeder()
     np.savetxt(tmp_path / "i2p.txt", np.diag([0.2, 0.2, 0.2, 1.0]))
     try:
-        run = Run(["live", "--camera", tracking_files / "camera.yml", "--rig", tracking_files / "rig.json", "--image-to-probe",
-                   tmp_path / "i2p.txt", "--video", tracking_files / "probe.avi", "--us-port", feeder.port, "--spacing", "2",
-                   "--volume-origin", "-300", "-300", "0", "--volume-size", "600", "600", "900", "--port", "-1",
-                   "--record-camera", tmp_path / "cam.igs.mha"], tmp_path)
+        run = Run(
+            [
+                "live",
+                "--camera",
+                tracking_files / "camera.yml",
+                "--rig",
+                tracking_files / "rig.json",
+                "--image-to-probe",
+                tmp_path / "i2p.txt",
+                "--video",
+                tracking_files / "probe.avi",
+                "--us-port",
+                feeder.port,
+                "--spacing",
+                "2",
+                "--volume-origin",
+                "-300",
+                "-300",
+                "0",
+                "--volume-size",
+                "600",
+                "600",
+                "900",
+                "--port",
+                "-1",
+                "--record-camera",
+                tmp_path / "cam.igs.mha",
+            ],
+            tmp_path,
+        )
         run.wait_for("recording")
         time.sleep(1.5)
         run.stop(signal.SIGKILL)

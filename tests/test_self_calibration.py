@@ -28,7 +28,11 @@ def perturbed(brace, rng, shift=(1.0, 2.0), turn=(2.0, 5.0)):
         m[:3, :3] = r
         m[:3, 3] = c - r @ c + t / np.linalg.norm(t) * rng.uniform(*shift)
         moves[g] = m
-    return ev.amode.Brace([replace(t, local_to_brace=moves[t.group] @ t.local_to_brace) for t in brace.transducers], "CAD", brace.frequency)
+    return ev.amode.Brace(
+        [replace(t, local_to_brace=moves[t.group] @ t.local_to_brace) for t in brace.transducers],
+        "CAD",
+        brace.frequency,
+    )
 
 
 def recording(model, brace, b2b, frames, rng, noise=0.2):
@@ -36,11 +40,18 @@ def recording(model, brace, b2b, frames, rng, noise=0.2):
     and 3 mm, two frequencies) plus N(0, noise) mm, and the true PointsToModel poses."""
     t = np.arange(frames) / 100.0
     a, b = np.sin(2 * np.pi * 0.5 * t), np.sin(2 * np.pi * 0.8 * t + 1)
-    poses = np.array([tf.from_rotvec(np.radians([4 * x, 3 * y, 5 * x * y]), [3 * y, 2 * x, 2.5 * x]) @ b2b for x, y in zip(a, b)])
+    poses = np.array(
+        [tf.from_rotvec(np.radians([4 * x, 3 * y, 5 * x * y]), [3 * y, 2 * x, 2.5 * x]) @ b2b for x, y in zip(a, b)]
+    )
     depths = []
     for p in poses:
         inv = tf.invert(p)
-        h = model.raycast(brace.origins @ inv[:3, :3].T + inv[:3, 3], brace.directions @ inv[:3, :3].T, max_distance=60, cull_back_faces=True)
+        h = model.raycast(
+            brace.origins @ inv[:3, :3].T + inv[:3, 3],
+            brace.directions @ inv[:3, :3].T,
+            max_distance=60,
+            cull_back_faces=True,
+        )
         depths.append(np.where(h.found, h.distance, np.nan) + rng.normal(0, noise, len(brace)))
     return np.array(depths), t, tf.invert(poses)
 
@@ -50,7 +61,11 @@ def motion_error(model, brace, depths, times, truth, est_brace):
     the first frame, tracked with ``est_brace`` (the frame-invariant part of tracking: a rigid
     error of the whole brace moves no motion)."""
     pts = np.array([est_brace.points(d) for d in depths])
-    est = ev.BoneTracker(model, truth[0], kernel="tukey", kernel_scale=2.0, max_speed=1e4).update_many(pts, times).transform
+    est = (
+        ev.BoneTracker(model, truth[0], kernel="tukey", kernel_scale=2.0, max_speed=1e4)
+        .update_many(pts, times)
+        .transform
+    )
     on = model.closest_points(brace.points(np.nanmedian(depths, 0)) @ truth[0][:3, :3].T + truth[0][:3, 3]).points
     e = np.einsum("fij,jk->fik", est, tf.invert(est[0]))
     t = np.einsum("fij,jk->fik", truth, tf.invert(truth[0]))
@@ -65,8 +80,12 @@ def trial(model, seed, frames=200):
     cad = perturbed(brace, rng)
     depths, times, truth = recording(model, brace, b2b, frames, rng)
     result = ev.amode.self_calibrate(cad, model, depths, truth[0])
-    return dict(true=motion_error(model, brace, depths, times, truth, brace), cad=motion_error(model, brace, depths, times, truth, cad),
-                calibrated=motion_error(model, brace, depths, times, truth, result.brace), result=result)
+    return dict(
+        true=motion_error(model, brace, depths, times, truth, brace),
+        cad=motion_error(model, brace, depths, times, truth, cad),
+        calibrated=motion_error(model, brace, depths, times, truth, result.brace),
+        result=result,
+    )
 
 
 @pytest.fixture(scope="module")

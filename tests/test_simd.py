@@ -44,13 +44,23 @@ def same_bits(results):
 
 def test_the_environment_caps_the_level_at_import():
     env = dict(os.environ)
-    for wanted, expect in (("scalar", "scalar"), ("AVX2", min("avx2", ev.best_simd_level(), key=ev.simd.LEVELS.index)),
-                           ("avx512", ev.best_simd_level())):
+    for wanted, expect in (
+        ("scalar", "scalar"),
+        ("AVX2", min("avx2", ev.best_simd_level(), key=ev.simd.LEVELS.index)),
+        ("avx512", ev.best_simd_level()),
+    ):
         env["ECHOVOX_SIMD"] = wanted
-        r = subprocess.run([sys.executable, "-c", "import echovox; print(echovox.simd_level())"], env=env, capture_output=True, text=True)
+        r = subprocess.run(
+            [sys.executable, "-c", "import echovox; print(echovox.simd_level())"],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         assert r.returncode == 0 and r.stdout.strip() == expect, (wanted, r.stdout, r.stderr)
     env["ECHOVOX_SIMD"] = "sse4"
-    r = subprocess.run([sys.executable, "-c", "import echovox; print(echovox.simd_level())"], env=env, capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-c", "import echovox; print(echovox.simd_level())"], env=env, capture_output=True, text=True
+    )
     assert r.returncode == 0 and r.stdout.strip() == ev.best_simd_level() and "ECHOVOX_SIMD must be one of" in r.stderr
     with pytest.raises(ValueError, match="scalar, avx2 or avx512"):
         _core.set_simd_level("neon")
@@ -67,8 +77,14 @@ def test_reconstruction_is_the_same_at_every_level(at_level):
         for interp in ("nearest", "linear"):
             for comp in ("mean", "max", "latest"):
                 cases.append(dict(interpolation=interp, compounding=comp, plus_compatible=plus))
-        cases.append(dict(interpolation="linear", compounding="mean", plus_compatible=plus,
-                          fan={"origin": (48, -10), "angles_deg": (-30, 30), "radius_start": 10, "radius_stop": 90}))
+        cases.append(
+            dict(
+                interpolation="linear",
+                compounding="mean",
+                plus_compatible=plus,
+                fan={"origin": (48, -10), "angles_deg": (-30, 30), "radius_start": 10, "radius_stop": 90},
+            )
+        )
 
     def build():
         out = []
@@ -92,8 +108,11 @@ def test_echo_detection_is_the_same_at_every_level(at_level):
     brace, bone_to_brace = ev.amode.brace_on_bone(model, n=12, seed=2)
     frames = [ev.amode.simulate_rf(brace, model, bone_to_brace, seed=k).frame for k in range(3)]
     pulse = ev.amode.barker_pulse(5e6, 50e6, 13)
-    detectors = [ev.amode.EchoDetector(50e6, method=m, envelope=e, **({"template": pulse} if m == "matched" else {}))
-                 for m in ("onset", "peak", "matched") for e in ("rectified", "hilbert")]
+    detectors = [
+        ev.amode.EchoDetector(50e6, method=m, envelope=e, **({"template": pulse} if m == "matched" else {}))
+        for m in ("onset", "peak", "matched")
+        for e in ("rectified", "hilbert")
+    ]
     detectors += [ev.amode.EchoDetector(50e6, method=m, zero_phase=True) for m in ("onset", "peak")]
 
     def detect():
@@ -123,7 +142,16 @@ def test_closest_points_icp_and_tracking_are_the_same_at_every_level(at_level):
         c = model.closest_points(q, 3.0)
         r = ev.icp(model, pts, start, tolerance=1e-6)
         states = ev.BoneTracker(model, np.eye(4)).update_many(frames, np.arange(30) * 0.01)
-        return (c.points, c.distance, c.triangle, c.smooth_normal, r.transform, r.iterations, states.transform, states.status)
+        return (
+            c.points,
+            c.distance,
+            c.triangle,
+            c.smooth_normal,
+            r.transform,
+            r.iterations,
+            states.transform,
+            states.status,
+        )
 
     same_bits(at_level(run))
 
@@ -135,14 +163,22 @@ def test_recording_codec_is_the_same_at_every_level(at_level):
     flat = frame.reshape(-1)
 
     def encode():
-        return [np.frombuffer(_core.deflate_frame(flat, strips, 1, rgb, 1)[0], np.uint8) for strips in (1, 3) for rgb in (False, True)]
+        return [
+            np.frombuffer(_core.deflate_frame(flat, strips, 1, rgb, 1)[0], np.uint8)
+            for strips in (1, 3)
+            for rgb in (False, True)
+        ]
 
     same_bits(at_level(encode))
 
 
 def test_reconstruction_of_plus_data_is_the_same_at_every_level(at_level, plus_images):
     seq = ev.io.read_sequence(plus_images / "SpinePhantomFreehand.igs.mha")
-    configs = sorted((plus_images.parent / "ConfigFiles" / "Testing").glob("PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_*.xml"))
+    configs = sorted(
+        (plus_images.parent / "ConfigFiles" / "Testing").glob(
+            "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_*.xml"
+        )
+    )
     assert len(configs) >= 4
 
     def build():

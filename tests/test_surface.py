@@ -48,7 +48,9 @@ def test_closest_points_equal_brute_force_on_the_tibia(tibia):
     rng = np.random.default_rng(1)
     # near the surface (both sides), and farther away
     base = v[rng.choice(len(v), 150)]
-    queries = np.vstack([base + rng.normal(scale=1.5, size=base.shape), base[:50] + rng.normal(scale=25.0, size=(50, 3))])
+    queries = np.vstack(
+        [base + rng.normal(scale=1.5, size=base.shape), base[:50] + rng.normal(scale=25.0, size=(50, 3))]
+    )
     got = tibia.closest_points(queries)
     assert got.found.all()
     normals = np.cross(b - a, c - a)
@@ -67,7 +69,10 @@ def test_closest_points_equal_brute_force_on_the_tibia(tibia):
             assert np.allclose(got.normal[i], normals[got.triangle[i]], atol=1e-12)
         seen.add(int(got.feature[i]))
         # the sign: the query lies on the side of the feature's normal it says
-        assert np.sign(np.dot(p - got.points[i], got.normal[i])) == np.sign(got.distance[i]) or abs(got.distance[i]) < 1e-12
+        assert (
+            np.sign(np.dot(p - got.points[i], got.normal[i])) == np.sign(got.distance[i])
+            or abs(got.distance[i]) < 1e-12
+        )
     assert seen == {ev.registration.surface.FACE, ev.registration.surface.EDGE, ev.registration.surface.VERTEX}
 
 
@@ -121,13 +126,16 @@ def test_degenerate_triangles_and_duplicate_vertices():
     assert m.closest_points([[0.1, 0.1, 0.1]]).distance[0] < 0
 
 
-@pytest.mark.parametrize("vertices, faces, error, message", [
-    (np.zeros((3, 3)), [[0, 1, 2]], ValueError, "positive area"),
-    (np.eye(3), [[0, 1, 3]], ValueError, "index"),
-    (np.eye(3), [[0, 1]], ValueError, "shape"),
-    (np.eye(3), [[0.0, 1.0, 2.0]], TypeError, "integers"),
-    ([[np.inf, 0, 0], [0, 1, 0], [0, 0, 1]], [[0, 1, 2]], ValueError, "non-finite"),
-])
+@pytest.mark.parametrize(
+    "vertices, faces, error, message",
+    [
+        (np.zeros((3, 3)), [[0, 1, 2]], ValueError, "positive area"),
+        (np.eye(3), [[0, 1, 3]], ValueError, "index"),
+        (np.eye(3), [[0, 1]], ValueError, "shape"),
+        (np.eye(3), [[0.0, 1.0, 2.0]], TypeError, "integers"),
+        ([[np.inf, 0, 0], [0, 1, 0], [0, 0, 1]], [[0, 1, 2]], ValueError, "non-finite"),
+    ],
+)
 def test_bad_meshes_raise_clear_errors(vertices, faces, error, message):
     with pytest.raises(error, match=message):
         ev.SurfaceModel(vertices, faces)
@@ -146,7 +154,11 @@ def test_read_mesh_formats_and_errors(tmp_path, shared_data):
         t.export(path, file_type="stl_ascii" if ext == "stl" else ext)
         back = ev.io.read_mesh(path)
         tri = back.vertices[back.faces]
-        assert np.allclose(np.sort(tri.reshape(-1, 9), axis=0), np.sort(mesh.vertices[mesh.faces[:100]].reshape(-1, 9), axis=0), atol=1e-5)
+        assert np.allclose(
+            np.sort(tri.reshape(-1, 9), axis=0),
+            np.sort(mesh.vertices[mesh.faces[:100]].reshape(-1, 9), axis=0),
+            atol=1e-5,
+        )
     bad = tmp_path / "bad.stl"
     bad.write_text("solid nonsense\n facet normal 0 0 x\n")
     with pytest.raises(FormatError, match="bad.stl"):
@@ -243,8 +255,22 @@ def test_smooth_normals_interpolate_the_corner_normals(tibia):
     corners = v[f]
     n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    angle = np.stack([np.arccos(np.clip(np.sum(_unit(corners[:, (k + 1) % 3] - corners[:, k]) * _unit(corners[:, (k + 2) % 3] - corners[:, k]), 1), -1, 1))
-                      for k in range(3)], 1)
+    angle = np.stack(
+        [
+            np.arccos(
+                np.clip(
+                    np.sum(
+                        _unit(corners[:, (k + 1) % 3] - corners[:, k]) * _unit(corners[:, (k + 2) % 3] - corners[:, k]),
+                        1,
+                    ),
+                    -1,
+                    1,
+                )
+            )
+            for k in range(3)
+        ],
+        1,
+    )
     at = {}
     for t, tri in enumerate(position[f]):
         for k, p in enumerate(tri):
@@ -272,8 +298,25 @@ def _unit(x):
 
 
 def test_smooth_normals_keep_a_box_flat():
-    v = np.array([[0, 0, 0], [40, 0, 0], [40, 30, 0], [0, 30, 0], [0, 0, 20], [40, 0, 20], [40, 30, 20], [0, 30, 20]], float)
-    f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
+    v = np.array(
+        [[0, 0, 0], [40, 0, 0], [40, 30, 0], [0, 30, 0], [0, 0, 20], [40, 0, 20], [40, 30, 20], [0, 30, 20]], float
+    )
+    f = np.array(
+        [
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ]
+    )
     box = ev.SurfaceModel(v, f)
     got = box.closest_points([[10.0, 10.0, 25.0], [39.0, 1.0, 21.0], [-3.0, 15.0, 10.0]])
     assert np.allclose(got.smooth_normal, [[0, 0, 1], [0, 0, 1], [-1, 0, 0]], atol=1e-12)
@@ -296,6 +339,7 @@ def test_point_cloud_models_pair_by_nearest_point(tibia):
         cloud.raycast(q, np.tile([0.0, 0.0, 1.0], (200, 1)))
     # ICP by nearest point recovers the pose of some of the cloud's own points
     from echovox import transforms as tf
+
     truth = tf.from_rotvec([0.1, -0.2, 0.05], [3.0, -2.0, 1.0])
     own = points[rng.choice(len(points), 400, replace=False)]
     local = own @ tf.invert(truth)[:3, :3].T + tf.invert(truth)[:3, 3]
@@ -345,10 +389,16 @@ def test_the_band_gives_the_bits_of_the_bvh_on_the_tibia(tibia, shared_data):
             assert np.array_equal(getattr(got, name), getattr(reference, name), equal_nan=True), name
     stats = small.band_stats
     assert stats.reach == 2.0 and stats.cell == 0.6 and stats.build_after == 0
-    assert 0 < stats.blocks_built <= stats.blocks and stats.cells > 0 and 1 <= stats.mean_candidates <= stats.max_candidates
+    assert (
+        0 < stats.blocks_built <= stats.blocks
+        and stats.cells > 0
+        and 1 <= stats.mean_candidates <= stats.max_candidates
+    )
     assert stats.blocks_over_budget > 0 and stats.bytes <= 2_000_000
     stats = tibia.band_stats
-    assert stats.reach == 5.0 and np.isclose(stats.cell, np.mean(np.linalg.norm(v[f] - v[np.roll(f, -1, axis=1)], axis=2)))
+    assert stats.reach == 5.0 and np.isclose(
+        stats.cell, np.mean(np.linalg.norm(v[f] - v[np.roll(f, -1, axis=1)], axis=2))
+    )
     assert stats.build_after == ev.registration.surface.BAND_BUILD_AFTER
     assert "BandStats(reach=5" in repr(stats)
 
@@ -380,16 +430,19 @@ def test_a_fresh_model_s_first_query_gives_the_bits_of_the_built_band(shared_dat
             assert np.array_equal(getattr(warm, name), getattr(first, name), equal_nan=True), name
 
 
-@pytest.mark.parametrize("kwargs, error, message", [
-    (dict(band=-1.0), ValueError, "band must be"),
-    (dict(band="far"), TypeError, "band and band_cell"),
-    (dict(band_cell=0.0), ValueError, "band_cell must be"),
-    (dict(band_cell=float("nan")), ValueError, "band_cell must be"),
-    (dict(band_memory=-5), ValueError, "band_memory"),
-    (dict(band_build_after=-1), ValueError, "band_build_after"),
-    (dict(band_build_after=2.5), ValueError, "band_build_after"),
-    (dict(band=1.0, band_cell=1e-4), ValueError, "larger cells"),
-])
+@pytest.mark.parametrize(
+    "kwargs, error, message",
+    [
+        (dict(band=-1.0), ValueError, "band must be"),
+        (dict(band="far"), TypeError, "band and band_cell"),
+        (dict(band_cell=0.0), ValueError, "band_cell must be"),
+        (dict(band_cell=float("nan")), ValueError, "band_cell must be"),
+        (dict(band_memory=-5), ValueError, "band_memory"),
+        (dict(band_build_after=-1), ValueError, "band_build_after"),
+        (dict(band_build_after=2.5), ValueError, "band_build_after"),
+        (dict(band=1.0, band_cell=1e-4), ValueError, "larger cells"),
+    ],
+)
 def test_bad_band_settings_raise_clear_errors(kwargs, error, message):
     v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
     with pytest.raises(error, match=message):

@@ -16,11 +16,13 @@ from echovox.io import TrackedSequence
 
 @pytest.fixture(scope="module")
 def water_tank(plus_images):
-    return {"video": io.read_sequence(plus_images / "WaterTankBottomTranslationVideoBuffer.igs.mha"),
-            "tracker": io.read_sequence(plus_images / "WaterTankBottomTranslationTrackerBuffer.igs.mha"),
-            "trimmed": io.read_sequence(plus_images / "WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha"),
-            "baseline": (plus_images / "TemporalCalibrationResultsBaseline.xml").read_text(),
-            "lines": (plus_images / "LineSegmentationResultsBaseline.xml").read_text()}
+    return {
+        "video": io.read_sequence(plus_images / "WaterTankBottomTranslationVideoBuffer.igs.mha"),
+        "tracker": io.read_sequence(plus_images / "WaterTankBottomTranslationTrackerBuffer.igs.mha"),
+        "trimmed": io.read_sequence(plus_images / "WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha"),
+        "baseline": (plus_images / "TemporalCalibrationResultsBaseline.xml").read_text(),
+        "lines": (plus_images / "LineSegmentationResultsBaseline.xml").read_text(),
+    }
 
 
 def test_plus_water_tank_gives_plus_tracker_lag(water_tank):
@@ -31,12 +33,16 @@ def test_plus_water_tank_gives_plus_tracker_lag(water_tank):
         assert abs(r.lag - plus_lag) < 0.005  # PLUS's own tolerance
         assert r.error_mm < 2.0 and r.max_error_mm < 6.0
         assert np.isfinite(r.lines[:, 0]).all() and len(r.video_signal) == len(water_tank["video"])
-        assert len(r.lags) == len(r.metric) and -0.1 < r.metric.max() < 0  # normalised mean squared difference at the lag
+        assert (
+            len(r.lags) == len(r.metric) and -0.1 < r.metric.max() < 0
+        )  # normalised mean squared difference at the lag
 
 
 def test_reflector_lines_match_plus_line_segmentation(water_tank):
-    rows = re.findall(r'Index="(\d+)" SegmentationStatus="OK" LineOriginPointPx="([^"]*)" LineDirectionVectorPx="([^"]*)"',
-                      water_tank["lines"])
+    rows = re.findall(
+        r'Index="(\d+)" SegmentationStatus="OK" LineOriginPointPx="([^"]*)" LineDirectionVectorPx="([^"]*)"',
+        water_tank["lines"],
+    )
     assert len(rows) == 201
     dy, da = [], []
     for index, origin, direction in rows:
@@ -64,7 +70,9 @@ def sweep(lag, seed=0, hard=False, n_video=180, video_rate=12.0, tracker_rate=50
     tt = 99.0 + np.arange(int((n_video / video_rate + 2) * tracker_rate)) / tracker_rate
     axis = np.array([0.3, -0.2, 0.93])
     axis /= np.linalg.norm(axis)
-    probe = np.stack([tf.from_rotvec([0.1, 0.2, 0.3], [10, 20, 30] + depth(t - lag) * axis + rng.normal(0, 0.05, 3)) for t in tt])
+    probe = np.stack(
+        [tf.from_rotvec([0.1, 0.2, 0.3], [10, 20, 30] + depth(t - lag) * axis + rng.normal(0, 0.05, 3)) for t in tt]
+    )
     h, w = 300, 400
     images = np.zeros((n_video, h, w), np.uint8)
     valid = np.ones(n_video, bool)
@@ -81,8 +89,11 @@ def sweep(lag, seed=0, hard=False, n_video=180, video_rate=12.0, tracker_rate=50
                 img[:] = 0
         images[i] = np.clip(img, 0, 255).astype(np.uint8)
     video = TrackedSequence(images=images, timestamps=tv, image_valid=valid)
-    tracker = TrackedSequence(images=np.zeros((len(tt), 0, 0), np.uint8), timestamps=tt,
-                              transforms={"ProbeToTracker": probe, "ReferenceToTracker": np.broadcast_to(np.eye(4), (len(tt), 4, 4)).copy()})
+    tracker = TrackedSequence(
+        images=np.zeros((len(tt), 0, 0), np.uint8),
+        timestamps=tt,
+        transforms={"ProbeToTracker": probe, "ReferenceToTracker": np.broadcast_to(np.eye(4), (len(tt), 4, 4)).copy()},
+    )
     return tracker, video
 
 
@@ -112,9 +123,14 @@ def test_temporal_refuses_bad_input():
     late = TrackedSequence(images=tracker.images, timestamps=tracker.timestamps + 1000, transforms=tracker.transforms)
     with pytest.raises(ValueError, match="overlap"):
         temporal(late, video)
-    still = TrackedSequence(images=tracker.images, timestamps=tracker.timestamps,
-                            transforms={"ProbeToTracker": np.broadcast_to(np.eye(4), tracker.transforms["ProbeToTracker"].shape).copy(),
-                                        "ReferenceToTracker": tracker.transforms["ReferenceToTracker"]})
+    still = TrackedSequence(
+        images=tracker.images,
+        timestamps=tracker.timestamps,
+        transforms={
+            "ProbeToTracker": np.broadcast_to(np.eye(4), tracker.transforms["ProbeToTracker"].shape).copy(),
+            "ReferenceToTracker": tracker.transforms["ReferenceToTracker"],
+        },
+    )
     with pytest.raises(ValueError, match="moves 0.00 mm"):
         temporal(still, video)
     dark = TrackedSequence(images=np.zeros_like(video.images), timestamps=video.timestamps)

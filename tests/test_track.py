@@ -26,7 +26,12 @@ def motion(frames, rate=100.0, speed=20.0):
     amplitude = np.radians(5.0)
     angle = amplitude * np.sin(2 * np.pi * 0.5 * t)  # peak angular speed 2 pi 0.5 amplitude
     base = tf.from_rotvec([0.1, -0.2, 0.3], [5.0, -3.0, 2.0])
-    poses = np.stack([tf.compose(base, tf.from_rotvec([a, 0.3 * a, 0.0], [0.5 * speed * np.sin(np.pi * tt), 0.0, 0.0])) for a, tt in zip(angle, t)])
+    poses = np.stack(
+        [
+            tf.compose(base, tf.from_rotvec([a, 0.3 * a, 0.0], [0.5 * speed * np.sin(np.pi * tt), 0.0, 0.0]))
+            for a, tt in zip(angle, t)
+        ]
+    )
     return t, poses
 
 
@@ -97,8 +102,12 @@ def test_the_speed_gate_rejects_an_implausible_jump_and_recovers(tibia):
     assert bad.status in ("speed_limited", "implausible"), bad.status
     assert bad.speed > 100.0
     # the pose given moves the points no faster than the gate allows
-    moved = np.linalg.norm(frames[10] @ bad.transform[:3, :3].T + bad.transform[:3, 3]
-                           - (frames[10] @ states[9].transform[:3, :3].T + states[9].transform[:3, 3]), axis=1).max()
+    moved = np.linalg.norm(
+        frames[10] @ bad.transform[:3, :3].T
+        + bad.transform[:3, 3]
+        - (frames[10] @ states[9].transform[:3, :3].T + states[9].transform[:3, 3]),
+        axis=1,
+    ).max()
     assert moved <= 100.0 * (t[10] - t[9]) + 1e-9
     if bad.status == "implausible":
         assert bad.kept_previous and np.array_equal(bad.transform, states[9].transform)

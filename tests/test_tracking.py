@@ -49,7 +49,9 @@ def test_the_custom_dictionary_decodes_its_grid_board(tutorial, tmp_path):
 
 def test_charuco_calibration_lands_near_the_reference_intrinsics(tutorial):
     ref = Camera.read(tutorial / "tutorial_camera_charuco.yml")
-    cal = calibrate_camera([imread(tutorial / f"img_0{i}.jpg") for i in range(4)], CharucoBoard((5, 7), 40.0, 20.0, "DICT_6X6_250"))
+    cal = calibrate_camera(
+        [imread(tutorial / f"img_0{i}.jpg") for i in range(4)], CharucoBoard((5, 7), 40.0, 20.0, "DICT_6X6_250")
+    )
     assert cal.corners == [24, 24, 24, 24]
     assert cal.rms < 0.3
     (fx, fy), (cx, cy) = cal.camera.focal, cal.camera.centre
@@ -67,11 +69,27 @@ def test_camera_files_round_trip_and_bad_ones_are_named(tutorial, tmp_path):
     for suffix in (".yml", ".json"):
         cam.write(tmp_path / f"c{suffix}")
         back = Camera.read(tmp_path / f"c{suffix}")
-        assert np.allclose(back.matrix, cam.matrix) and np.allclose(back.distortion, cam.distortion) and back.size == cam.size
-    rs = Camera.from_realsense({"fx": 900.0, "fy": 901.0, "ppx": 640.5, "ppy": 360.2, "width": 1280, "height": 720, "coeffs": [0.1, 0, 0, 0, 0]})
+        assert (
+            np.allclose(back.matrix, cam.matrix)
+            and np.allclose(back.distortion, cam.distortion)
+            and back.size == cam.size
+        )
+    rs = Camera.from_realsense(
+        {
+            "fx": 900.0,
+            "fy": 901.0,
+            "ppx": 640.5,
+            "ppy": 360.2,
+            "width": 1280,
+            "height": 720,
+            "coeffs": [0.1, 0, 0, 0, 0],
+        }
+    )
     assert rs.size == (1280, 720) and rs.centre == (640.5, 360.2)
     with pytest.raises(ValueError, match="distortion model"):
-        Camera.from_realsense({"fx": 9, "fy": 9, "ppx": 1, "ppy": 1, "width": 2, "height": 2, "model": "inverse_brown_conrady"})
+        Camera.from_realsense(
+            {"fx": 9, "fy": 9, "ppx": 1, "ppy": 1, "width": 2, "height": 2, "model": "inverse_brown_conrady"}
+        )
     (tmp_path / "bad.yml").write_text("%YAML:1.0\n---\nimage_width: 640\n")
     with pytest.raises(FormatError, match="bad.yml: camera_matrix"):
         Camera.read(tmp_path / "bad.yml")
@@ -122,7 +140,9 @@ def test_the_dodecahedron_is_exact():
 
 
 def test_tag_files_grids_and_rig_json(shared_data, tmp_path):
-    ref = MarkerRig.from_tag_file(shared_data / "aruco" / "sksurgeryarucotracker" / "reference.txt", "DICT_ARUCO_ORIGINAL")
+    ref = MarkerRig.from_tag_file(
+        shared_data / "aruco" / "sksurgeryarucotracker" / "reference.txt", "DICT_ARUCO_ORIGINAL"
+    )
     assert len(ref.markers) == 12 and ref.name == "reference"
     assert np.allclose(ref.markers[860], [[0, 0, 0], [14.5, 0, 0], [14.5, 14.5, 0], [0, 14.5, 0]])
     g = MarkerRig.grid(3, 2, 10.0, 2.0, first_id=4)
@@ -183,7 +203,9 @@ def test_the_reference_body_in_multipattern_matches_scikit_surgery(sks, case):
     cam = Camera(np.array(want["K"]), np.array(want["dist"]), (640, 480))
     rigs = [MarkerRig.from_tag_file(base / f, "DICT_ARUCO_ORIGINAL") for f in ("reference.txt", "pointer.txt")]
     # upstream's corners are OpenCV's unrefined ones
-    poses = ev.tracking.ArucoTracker(cam, rigs, refine="none").track(imread(base / "multipattern_frame0.png"), timestamp=0.0)
+    poses = ev.tracking.ArucoTracker(cam, rigs, refine="none").track(
+        imread(base / "multipattern_frame0.png"), timestamp=0.0
+    )
     ref = poses["reference"]
     assert ref.tracked and len(ref.markers) == 11 and ref.timestamp == 0.0
     assert cube_error(ref.rig_to_camera, want["T"]) < 5.0
@@ -203,7 +225,10 @@ def project(cam, rig, rig_to_camera):
     import cv2
 
     r, _ = cv2.Rodrigues(rig_to_camera[:3, :3])
-    return {k: cv2.projectPoints(c, r, rig_to_camera[:3, 3], cam.matrix, cam.distortion)[0].reshape(4, 2) for k, c in rig.markers.items()}
+    return {
+        k: cv2.projectPoints(c, r, rig_to_camera[:3, 3], cam.matrix, cam.distortion)[0].reshape(4, 2)
+        for k, c in rig.markers.items()
+    }
 
 
 def test_exact_corners_give_the_exact_pose_and_midpoints_are_biased():
@@ -212,9 +237,16 @@ def test_exact_corners_give_the_exact_pose_and_midpoints_are_biased():
     truth = ev.transforms.from_rotvec([0.5, -0.4, 0.3], [10.0, -5.0, 300.0])
     corners = project(cam, rig, truth)
     # the faces the camera sees
-    seen = {k: c for k, c in corners.items() if (truth[:3, :3] @ rig.markers[k].mean(axis=0) + truth[:3, 3])[2] > 0
-            and np.dot(truth[:3, :3] @ (rig.markers[k].mean(axis=0) / np.linalg.norm(rig.markers[k].mean(axis=0))),
-                       truth[:3, :3] @ rig.markers[k].mean(axis=0) + truth[:3, 3]) < 0}
+    seen = {
+        k: c
+        for k, c in corners.items()
+        if (truth[:3, :3] @ rig.markers[k].mean(axis=0) + truth[:3, 3])[2] > 0
+        and np.dot(
+            truth[:3, :3] @ (rig.markers[k].mean(axis=0) / np.linalg.norm(rig.markers[k].mean(axis=0))),
+            truth[:3, :3] @ rig.markers[k].mean(axis=0) + truth[:3, 3],
+        )
+        < 0
+    }
     assert len(seen) >= 4
     results = {}
     for how in (None, "centers", "midpoints"):
@@ -257,6 +289,7 @@ def test_a_rendered_dodecahedron_is_tracked_to_tenths_of_a_millimetre():
     rng = np.random.default_rng(3)
     err = {k: ([], [], []) for k in trackers}
     import cv2
+
     for i in range(12):
         rv = rng.normal(size=3)
         rv *= rng.uniform(0, np.pi) / np.linalg.norm(rv)
@@ -286,7 +319,10 @@ def test_stereo_triangulation_and_the_direct_and_concatenated_probe_poses():
     left_to_right = ev.transforms.from_rotvec([0.0, -0.05, 0.0], [-60.0, 0.0, 0.0])
     rig = MarkerRig.dodecahedron(40.0, 25.0)
     truth = ev.transforms.from_rotvec([0.4, 0.2, 0.1], [5.0, 0.0, 300.0])
-    imgs = [ev.tracking.render_rig(c, rig, m, blur=0.8, noise=1.0, seed=k) for k, (c, m) in enumerate(((left, truth), (right, left_to_right @ truth)))]
+    imgs = [
+        ev.tracking.render_rig(c, rig, m, blur=0.8, noise=1.0, seed=k)
+        for k, (c, m) in enumerate(((left, truth), (right, left_to_right @ truth)))
+    ]
     stereo = ev.tracking.StereoCamera(left, right, left_to_right)
     for mono in (False, True):
         p = stereo.track(imgs[0], imgs[1], rig, mono_rotation=mono)
@@ -297,7 +333,12 @@ def test_stereo_triangulation_and_the_direct_and_concatenated_probe_poses():
     cam_pts = pts @ truth[:3, :3].T + truth[:3, 3]
     uv = lambda c, x: (x @ c.matrix.T)[:, :2] / x[:, 2:]  # noqa: E731
     right_pts = cam_pts @ left_to_right[:3, :3].T + left_to_right[:3, 3]
-    assert np.abs(ev.tracking.triangulate(left, right, left_to_right, uv(left, cam_pts), uv(right, right_pts)) - cam_pts).max() < 1e-6
+    assert (
+        np.abs(
+            ev.tracking.triangulate(left, right, left_to_right, uv(left, cam_pts), uv(right, right_pts)) - cam_pts
+        ).max()
+        < 1e-6
+    )
     # the probe: concatenation and direct PnP agree
     rig_to_probe = ev.transforms.from_rotvec([0.0, 0.3, 0.0], [0.0, 0.0, -120.0])
     mono = ev.tracking.ArucoTracker(left, rig).track(imgs[0])["dodecahedron"]
@@ -309,8 +350,12 @@ def test_smoothing_never_spans_a_gap():
     t = np.arange(60) / 30.0
     t[30:] += 1.0  # a second of lost tracking
     rng = np.random.default_rng(0)
-    poses = ev.transforms.from_rotvec(np.zeros((60, 3)), np.c_[np.where(np.arange(60) < 30, 0.0, 50.0) + rng.normal(scale=0.3, size=60),
-                                                              np.zeros(60), np.full(60, 300.0)])
+    poses = ev.transforms.from_rotvec(
+        np.zeros((60, 3)),
+        np.c_[
+            np.where(np.arange(60) < 30, 0.0, 50.0) + rng.normal(scale=0.3, size=60), np.zeros(60), np.full(60, 300.0)
+        ],
+    )
     valid = np.ones(60, bool)
     valid[10] = False
     out = ev.tracking.smooth_translations(t, poses, valid, window=9, polyorder=2, max_gap=0.1)
@@ -326,8 +371,10 @@ def test_smoothing_never_spans_a_gap():
 def test_trajectory_metrics_recover_the_time_offset_and_the_error():
     rng = np.random.default_rng(4)
     rt = np.arange(0, 10, 0.005)  # a 200 Hz reference tracker
-    ref = ev.transforms.from_rotvec(np.c_[0.3 * np.sin(rt), 0.2 * np.cos(0.7 * rt), 0.1 * rt],
-                                    np.c_[80 * np.sin(0.9 * rt), 40 * np.cos(1.3 * rt), 30 * np.sin(0.5 * rt)])
+    ref = ev.transforms.from_rotvec(
+        np.c_[0.3 * np.sin(rt), 0.2 * np.cos(0.7 * rt), 0.1 * rt],
+        np.c_[80 * np.sin(0.9 * rt), 40 * np.cos(1.3 * rt), 30 * np.sin(0.5 * rt)],
+    )
     camera_to_tracker = ev.transforms.from_rotvec([0.2, -1.0, 0.4], [500.0, -200.0, 1000.0])
     t = np.arange(0.5, 9.5, 1 / 30)  # the 30 Hz camera, 40 ms late
     at, _ = ev.resample_poses(rt, ref, t + 0.04)
@@ -350,8 +397,10 @@ def test_trajectory_metrics_recover_the_time_offset_and_the_error():
 
 def test_through_a_distorting_lens_the_edges_are_fitted_where_they_are_straight():
     from echovox.tracking.edges import refine_edges
+
     # strong barrel distortion, the rig near the image's corners where the sides curve most
     import cv2
+
     cam = Camera([[900.0, 0, 640], [0, 900, 360], [0, 0, 1]], np.array([-0.3, 0.12, 0.0, 0.0, 0.0]), (1280, 720))
     grid = np.stack(np.meshgrid(np.arange(0, 1280, 7.0), np.arange(0, 720, 7.0)), axis=-1)
     assert np.abs(cam.distort_points(cam.undistort_points(grid)) - grid).max() < 1e-6
@@ -378,8 +427,13 @@ def test_through_a_distorting_lens_the_edges_are_fitted_where_they_are_straight(
         from echovox.tracking.detect import EDGE_SAMPLES
         from echovox.tracking.edges import marker_bits
 
-        mine = {k: refine_edges(img, c, cam, samples=EDGE_SAMPLES, bits=marker_bits(rig.aruco_dictionary, k)) for k, c in raw.items()}
-        assert np.allclose(tracker.track(img)[rig.name].rig_to_camera, tracker.pose(rig, mine, unrefined=raw).rig_to_camera)
+        mine = {
+            k: refine_edges(img, c, cam, samples=EDGE_SAMPLES, bits=marker_bits(rig.aruco_dictionary, k))
+            for k, c in raw.items()
+        }
+        assert np.allclose(
+            tracker.track(img)[rig.name].rig_to_camera, tracker.pose(rig, mine, unrefined=raw).rig_to_camera
+        )
     med = {k: [float(np.median(x)) for x in v] for k, v in err.items()}
     assert med["ideal"][0] <= 0.3 and med["ideal"][1] <= 0.25, med
     # lines fitted in the distorted image itself miss the curved sides
@@ -389,13 +443,17 @@ def test_through_a_distorting_lens_the_edges_are_fitted_where_they_are_straight(
 def test_camera_files_are_read_by_echovox_in_every_filestorage_format(tmp_path):
     """Camera files go through echovox's own FileStorage parser (OpenCV's double-freed on a
     damaged file): what OpenCV writes as YAML, JSON or XML reads back exactly."""
-    cam = ev.tracking.Camera([[612.5, 0, 330.25], [0, 611.0, 241.5], [0, 0, 1]], [0.11, -0.21, 0.001, -0.002, 0.05], (640, 480))
+    cam = ev.tracking.Camera(
+        [[612.5, 0, 330.25], [0, 611.0, 241.5], [0, 0, 1]], [0.11, -0.21, 0.001, -0.002, 0.05], (640, 480)
+    )
     for suffix in (".yml", ".json", ".xml"):
         path = tmp_path / f"camera{suffix}"
         cam.write(path)
         back = ev.tracking.Camera.read(path)
         assert back.size == (640, 480) and np.array_equal(back.matrix, cam.matrix), suffix
         assert np.array_equal(np.ravel(back.distortion), np.ravel(cam.distortion)), suffix
-    (tmp_path / "bad.yml").write_text("%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1, 2,\n")
+    (tmp_path / "bad.yml").write_text(
+        "%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1, 2,\n"
+    )
     with pytest.raises(FormatError, match="never closes"):
         ev.tracking.Camera.read(tmp_path / "bad.yml")

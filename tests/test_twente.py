@@ -13,9 +13,11 @@ from echovox.amode import read_lab_detections, read_window_table
 from echovox.io.errors import FormatError
 
 #: (folder, window table, detections, sound speed the lab used (m/s))
-TRIALS = [("test2_static", "static_windowUS.mat", "static_depth.mat", 1540.0),
-          ("test2_dorsiflexion", "dorsiflexion_windowUS.mat", "dorsiflexion_depth.mat", 1540.0),
-          ("mocap_testAmode2", "guillaume_test1_window.mat", "guillaume_test1_depth.mat", 1500.0)]
+TRIALS = [
+    ("test2_static", "static_windowUS.mat", "static_depth.mat", 1540.0),
+    ("test2_dorsiflexion", "dorsiflexion_windowUS.mat", "dorsiflexion_depth.mat", 1540.0),
+    ("mocap_testAmode2", "guillaume_test1_window.mat", "guillaume_test1_depth.mat", 1500.0),
+]
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +72,7 @@ def _lab_steps(line: np.ndarray, lo: float, hi: float, step: float, rate: float)
     bh, ah = ss.cheby1(2, 0.2, 3.5e6, btype="highpass", fs=rate)
     bl, al = ss.cheby1(2, 0.3, 10e6, btype="lowpass", fs=rate)
     a, b = int(np.floor(lo / step + 1)), int(np.floor(hi / step + 1))
-    x = line[a - 1:b].astype(float)
+    x = line[a - 1 : b].astype(float)
     h = ss.filtfilt(bh, ah, x, padtype="odd", padlen=6)
     m = h.mean()
     cs = np.concatenate([[0.0], np.cumsum((h - m) ** 2)])
@@ -99,7 +101,7 @@ def test_the_method_is_the_labs_steps_on_simulated_rf():
         for line in f:
             for _ in range(3):
                 c, amp = rng.uniform(80, 1400) / rate, rng.uniform(200, 3000)
-                line += amp * np.sin(2 * np.pi * 7.5e6 * (t - c)) * np.exp(-((t - c) * 5e6) ** 2)
+                line += amp * np.sin(2 * np.pi * 7.5e6 * (t - c)) * np.exp(-(((t - c) * 5e6) ** 2))
         frames.append(np.round(f).astype(np.int16))
     frames = np.stack(frames)
     lo = rng.uniform(0.5, 8.0, n)
@@ -135,6 +137,7 @@ def test_bad_input_to_the_labs_method_is_refused_with_a_reason(tmp_path):
     with pytest.raises(FormatError):
         read_lab_detections(bad)
     import scipy.io
+
     plain = tmp_path / "plain.mat"
     scipy.io.savemat(plain, {"x": np.ones(3)})
     with pytest.raises(FormatError, match="no MATLAB object"):

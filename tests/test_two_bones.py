@@ -20,8 +20,14 @@ def two_bone_brace(tibia, fibula, n=24):
     bt, b2b = ev.amode.brace_on_bone(tibia, n=n, seed=1)
     bf, b2bf = ev.amode.brace_on_bone(fibula, n=n, seed=2, span=(0.3, 0.7))
     move = b2b @ tf.invert(b2bf)
-    ts = [ev.amode.Transducer(t.id, t.local_to_brace, "tibia", t.pitch, t.roll, t.padding, t.window) for t in bt.transducers]
-    fs = [ev.amode.Transducer(100 + t.id, move @ t.local_to_brace, "fibula", t.pitch, t.roll, t.padding, t.window) for t in bf.transducers]
+    ts = [
+        ev.amode.Transducer(t.id, t.local_to_brace, "tibia", t.pitch, t.roll, t.padding, t.window)
+        for t in bt.transducers
+    ]
+    fs = [
+        ev.amode.Transducer(100 + t.id, move @ t.local_to_brace, "fibula", t.pitch, t.roll, t.padding, t.window)
+        for t in bf.transducers
+    ]
     brace = ev.amode.Brace(ts + fs, "tibia and fibula", bt.frequency)
     inv = tf.invert(b2b)
     o = brace.origins @ inv[:3, :3].T + inv[:3, 3]
@@ -72,22 +78,37 @@ def run(meshes, frames=60):
     det = ev.amode.EchoDetector(50e6, 1590.0, windows=brace.windows)
     det.calibrate_offset(rf[:10], depth[:10])
     init = tf.invert(b2b)
-    trackers = {name: ev.BoneTracker(model, init, kernel="tukey", kernel_scale=2.0, uncertainty=True) for name, model in
-                (("tibia", tibia), ("fibula", fibula))}
+    trackers = {
+        name: ev.BoneTracker(model, init, kernel="tukey", kernel_scale=2.0, uncertainty=True)
+        for name, model in (("tibia", tibia), ("fibula", fibula))
+    }
     res = ev.amode.BonesPipeline(brace, det, trackers).process_many(rf, t)
     g = np.array(brace.groups)
     # the bones' surface points the beams meet at rest, in the bone frame
-    on = {name: (brace.origins[g == name] + brace.directions[g == name] * np.nanmedian(depth[:, g == name], 0)[:, None]) @ init[:3, :3].T
-          + init[:3, 3] for name in ("tibia", "fibula")}
-    a, b = ev.io.read_mesh(meshes / "VHF_Left_Bone_Tibia_smooth.stl"), ev.io.read_mesh(meshes / "VHF_Left_Bone_Fibula_smooth.stl")
+    on = {
+        name: (brace.origins[g == name] + brace.directions[g == name] * np.nanmedian(depth[:, g == name], 0)[:, None])
+        @ init[:3, :3].T
+        + init[:3, 3]
+        for name in ("tibia", "fibula")
+    }
+    a, b = (
+        ev.io.read_mesh(meshes / "VHF_Left_Bone_Tibia_smooth.stl"),
+        ev.io.read_mesh(meshes / "VHF_Left_Bone_Fibula_smooth.stl"),
+    )
     both = ev.SurfaceModel(np.vstack([a.vertices, b.vertices]), np.vstack([a.faces, b.faces + len(a.vertices)]))
     det.reset_statistics()
-    rigid = ev.amode.Pipeline(brace, det, ev.BoneTracker(both, init, kernel="tukey", kernel_scale=2.0)).process_many(rf, t)
-    return dict(states=res.states, tibia=pose_error(res.bone_to_brace("tibia"), truth, on["tibia"]),
-                relative=pose_error(res.relative("tibia", "fibula"), rel, on["fibula"]),
-                motion=pose_error(rel, np.broadcast_to(np.eye(4), rel.shape), on["fibula"]),
-                predicted=np.hypot(res.states["tibia"].uncertainty, res.states["fibula"].uncertainty),
-                rigid_tibia=pose_error(rigid.bone_to_brace, truth, on["tibia"]), groups=g)
+    rigid = ev.amode.Pipeline(brace, det, ev.BoneTracker(both, init, kernel="tukey", kernel_scale=2.0)).process_many(
+        rf, t
+    )
+    return dict(
+        states=res.states,
+        tibia=pose_error(res.bone_to_brace("tibia"), truth, on["tibia"]),
+        relative=pose_error(res.relative("tibia", "fibula"), rel, on["fibula"]),
+        motion=pose_error(rel, np.broadcast_to(np.eye(4), rel.shape), on["fibula"]),
+        predicted=np.hypot(res.states["tibia"].uncertainty, res.states["fibula"].uncertainty),
+        rigid_tibia=pose_error(rigid.bone_to_brace, truth, on["tibia"]),
+        groups=g,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +126,10 @@ def test_the_fibulas_motion_against_the_tibia_is_recovered_within_the_noise(mesh
         assert s.statuses.count("tracked") >= 38
     assert r["motion"].max() > 0.9  # the fibula really moves, about 1 mm at its echoes
     ok = np.isfinite(r["predicted"])
-    assert np.median(r["relative"][ok] / r["predicted"][ok]) < 1.0 and np.percentile(r["relative"][ok] / r["predicted"][ok], 90) < 2.0
+    assert (
+        np.median(r["relative"][ok] / r["predicted"][ok]) < 1.0
+        and np.percentile(r["relative"][ok] / r["predicted"][ok], 90) < 2.0
+    )
     assert np.median(r["relative"]) < 0.1 * np.max(r["motion"])
     assert np.median(r["rigid_tibia"]) > 5 * np.median(r["tibia"])
 

@@ -31,7 +31,9 @@ def spread(n: int, sigma: float, trials: int, kernel: str = "tukey", scale: floa
         u = pose_uncertainty(model, points, r.transform, kernel=kernel, kernel_scale=scale)
         d = r.transform @ np.linalg.inv(truth)
         s = np.r_[np.full(3, u.radius), np.ones(3)]
-        errors.append(np.r_[Rotation.from_matrix(d[:3, :3]).as_rotvec() * u.radius, d[:3, :3] @ u.centre + d[:3, 3] - u.centre])
+        errors.append(
+            np.r_[Rotation.from_matrix(d[:3, :3]).as_rotvec() * u.radius, d[:3, :3] @ u.centre + d[:3, 3] - u.centre]
+        )
         predicted.append(u.covariance * s[:, None] * s[None, :])
         uncertainty.append(u.uncertainty)
     return np.mean(predicted, 0), np.cov(np.array(errors).T), np.array(uncertainty)
@@ -68,10 +70,20 @@ def test_the_tracker_carries_and_flags_its_uncertainty():
         assert a.status == "tracked" and not a.uncertain and b.uncertain
         assert 0.05 < a.uncertainty.uncertainty < 50 and a.uncertainty.covariance.shape == (6, 6)
         assert np.isclose(np.linalg.norm(a.uncertainty.weakest), 1.0) and a.uncertainty.points == 26
-    many = ev.BoneTracker(model, tf.invert(bone_to_brace), kernel="tukey", kernel_scale=2.0, max_uncertainty=0.05).update_many(
-        frames, np.arange(5.0))
+    many = ev.BoneTracker(
+        model, tf.invert(bone_to_brace), kernel="tukey", kernel_scale=2.0, max_uncertainty=0.05
+    ).update_many(frames, np.arange(5.0))
     assert many.statuses == ["tracked"] * 5 and many.uncertain.all() and many.covariance.shape == (5, 6, 6)
-    assert np.allclose(many.uncertainty, [u.uncertainty for u in (ev.registration.pose_uncertainty(model, f, m, kernel="tukey", kernel_scale=2.0) for f, m in zip(frames, many.transform))])
+    assert np.allclose(
+        many.uncertainty,
+        [
+            u.uncertainty
+            for u in (
+                ev.registration.pose_uncertainty(model, f, m, kernel="tukey", kernel_scale=2.0)
+                for f, m in zip(frames, many.transform)
+            )
+        ],
+    )
     plain = ev.BoneTracker(model, tf.invert(bone_to_brace)).update(frames[0], timestamp=0.0)
     assert plain.uncertainty is None and not plain.uncertain
 

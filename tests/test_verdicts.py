@@ -53,16 +53,27 @@ def test_pivot_verdicts_on_reference_and_spoiled_recordings(sksurgery_pivot, sha
 
 
 def test_pivot_command_fails_with_the_reason_and_reports_it(plus_images, tmp_path, capsys):
-    status, out, err = run(["calibrate", "pivot", plus_images / "SpinePhantomFreehand.igs.mha", "--report", tmp_path / "p.json"], capsys)
-    assert status == 1 and "pivot calibration from StylusToTracker failed" in err and "record again" in err and err.count("\n") == 1
+    status, out, err = run(
+        ["calibrate", "pivot", plus_images / "SpinePhantomFreehand.igs.mha", "--report", tmp_path / "p.json"], capsys
+    )
+    assert (
+        status == 1
+        and "pivot calibration from StylusToTracker failed" in err
+        and "record again" in err
+        and err.count("\n") == 1
+    )
     assert "tip in the marker frame" not in out  # no number it cannot stand behind
     report = json.loads((tmp_path / "p.json").read_text())
     assert report["verdict"]["status"] == "failed" and "result" not in report
 
 
 def test_pivot_command_passes_scikit_surgerys_recording_with_its_verdict(sksurgery_pivot, tmp_path, capsys):
-    seq = ev.io.TrackedSequence(np.zeros((len(sksurgery_pivot), 0, 0), np.uint8), np.arange(len(sksurgery_pivot)) / 20.0,
-                                {"StylusToTracker": sksurgery_pivot}, {"StylusToTracker": np.ones(len(sksurgery_pivot), bool)})
+    seq = ev.io.TrackedSequence(
+        np.zeros((len(sksurgery_pivot), 0, 0), np.uint8),
+        np.arange(len(sksurgery_pivot)) / 20.0,
+        {"StylusToTracker": sksurgery_pivot},
+        {"StylusToTracker": np.ones(len(sksurgery_pivot), bool)},
+    )
     ev.io.write_sequence(tmp_path / "p.igs.mha", seq)
     status, out, _ = run(["calibrate", "pivot", tmp_path / "p.igs.mha", "--report", tmp_path / "p.json"], capsys)
     assert status == 0 and "verdict: ok" in out
@@ -76,14 +87,23 @@ def test_temporal_verdicts(plus_images, capsys):
     assert ev.calibration.temporal(tracker, video).verdict.status == "ok"
     # a tracker whose samples are shuffled in time shows no motion the video shows
     order = np.random.default_rng(0).permutation(len(tracker))
-    shuffled = ev.io.TrackedSequence(tracker.images, tracker.timestamps, {k: v[order] for k, v in tracker.transforms.items()},
-                                     {k: v[order] for k, v in tracker.transform_valid.items()})
+    shuffled = ev.io.TrackedSequence(
+        tracker.images,
+        tracker.timestamps,
+        {k: v[order] for k, v in tracker.transforms.items()},
+        {k: v[order] for k, v in tracker.transform_valid.items()},
+    )
     v = ev.calibration.temporal(shuffled, video).verdict
     assert v.failed and any("do not show the same motion" in r for r in v.reasons)
     # one file given as both streams (the case): the lag pinned at the search's edge from 9 samples
     spine = plus_images / "SpinePhantomFreehand.igs.mha"
     status, out, err = run(["calibrate", "temporal", spine, spine, "--quiet"], capsys)
-    assert status == 1 and "at the limit of the search" in err and "9 tracker samples" in err and "TrackerLagSec" not in out
+    assert (
+        status == 1
+        and "at the limit of the search" in err
+        and "9 tracker samples" in err
+        and "TrackerLagSec" not in out
+    )
 
 
 # -- probe calibrations ---------------------------------------------------------------------------
@@ -93,9 +113,23 @@ def test_nwire_verdicts_and_the_phantom_hint(plus_images, capsys):
     r = ev.calibration.nwire(seq, configs / "Testing" / "PlusDeviceSet_fCal_Sim_SpatialCalibration_1.2.xml")
     assert r.verdict.status == "ok"
     # the other fCal configuration's phantom is not the one recorded: said, with the wires it expected
-    status, _, err = run(["calibrate", "probe", plus_images / "fCal_Test_Calibration_3NWires.igs.mha", "--config-file",
-                          configs / "PlusDeviceSet_fCal_Sim_SpatialCalibration_2.0.xml", "--quiet"], capsys)
-    assert status == 2 and "0 of 188 frames" in err and "phantom definition" in err and "may not match the recording" in err
+    status, _, err = run(
+        [
+            "calibrate",
+            "probe",
+            plus_images / "fCal_Test_Calibration_3NWires.igs.mha",
+            "--config-file",
+            configs / "PlusDeviceSet_fCal_Sim_SpatialCalibration_2.0.xml",
+            "--quiet",
+        ],
+        capsys,
+    )
+    assert (
+        status == 2
+        and "0 of 188 frames" in err
+        and "phantom definition" in err
+        and "may not match the recording" in err
+    )
     assert "1:H5_h5" in err or "G1_g1" in err
 
 
@@ -108,16 +142,36 @@ def test_crosswire_verdicts(shared_data, tmp_path, capsys):
     # the probe held at nearly one orientation (translated, turned by a degree or two): the scales
     # and the crossing are hardly separable
     still = poses.copy()
-    jitter = tf.from_rotvec(np.random.default_rng(0).normal(scale=np.radians(1.0), size=(len(poses), 3)), np.zeros((len(poses), 3)))
+    jitter = tf.from_rotvec(
+        np.random.default_rng(0).normal(scale=np.radians(1.0), size=(len(poses), 3)), np.zeros((len(poses), 3))
+    )
     still[:, :3, :3] = jitter[:, :3, :3] @ poses[0, :3, :3]
     v = ev.calibration.crosswire(pixels, still).verdict
     assert v.failed and any("orientation varies" in r and "at least 10 deg" in r for r in v.reasons), v
-    seq = ev.io.TrackedSequence(np.zeros((len(still), 0, 0), np.uint8), np.arange(len(still)) * 0.1, {"ProbeToTracker": still},
-                                {"ProbeToTracker": np.ones(len(still), bool)})
+    seq = ev.io.TrackedSequence(
+        np.zeros((len(still), 0, 0), np.uint8),
+        np.arange(len(still)) * 0.1,
+        {"ProbeToTracker": still},
+        {"ProbeToTracker": np.ones(len(still), bool)},
+    )
     ev.io.write_sequence(tmp_path / "cw.igs.mha", seq)
     np.savetxt(tmp_path / "px.txt", pixels)
-    status, out, err = run(["calibrate", "probe", tmp_path / "cw.igs.mha", "--method", "crosswire", "--points", tmp_path / "px.txt",
-                            "--transform", "ProbeToTracker", "--snippet", tmp_path / "s.xml"], capsys)
+    status, out, err = run(
+        [
+            "calibrate",
+            "probe",
+            tmp_path / "cw.igs.mha",
+            "--method",
+            "crosswire",
+            "--points",
+            tmp_path / "px.txt",
+            "--transform",
+            "ProbeToTracker",
+            "--snippet",
+            tmp_path / "s.xml",
+        ],
+        capsys,
+    )
     assert status == 1 and "crosswire probe calibration failed" in err and "tilted" in err
     assert "ImageToProbe" not in out and not (tmp_path / "s.xml").exists()
 
@@ -154,8 +208,19 @@ def test_hand_eye_verdicts(shared_data, tmp_path, capsys):
     assert v.failed and any("about any other" in r for r in v.reasons), v
     np.savetxt(tmp_path / "g.txt", np.stack(gs).reshape(-1, 16))
     np.savetxt(tmp_path / "c.txt", np.stack(cs).reshape(-1, 16))
-    status, out, err = run(["calibrate", "hand-eye", "--marker-poses", tmp_path / "g.txt", "--target-poses", tmp_path / "c.txt",
-                            "--report", tmp_path / "he.json"], capsys)
+    status, out, err = run(
+        [
+            "calibrate",
+            "hand-eye",
+            "--marker-poses",
+            tmp_path / "g.txt",
+            "--target-poses",
+            tmp_path / "c.txt",
+            "--report",
+            tmp_path / "he.json",
+        ],
+        capsys,
+    )
     assert status == 1 and "hand-eye calibration failed" in err and "different axes" in err and "yaw" not in out
     assert json.loads((tmp_path / "he.json").read_text())["verdict"]["status"] == "failed"
 

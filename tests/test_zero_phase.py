@@ -16,7 +16,11 @@ def reference(x, highpass, lowpass, tgc, ring_down=2.0, speed=1590.0):
     step = speed * 1e3 / (2 * FS)
     n = np.arange(x.shape[1])
     gain = np.where(n < np.ceil(ring_down / step), 0.0, 10 ** (tgc * n * step / 20))
-    y = sosfiltfilt(butter(2, highpass, "highpass", fs=FS, output="sos"), x, axis=1) if highpass > 0 else x.astype(float)
+    y = (
+        sosfiltfilt(butter(2, highpass, "highpass", fs=FS, output="sos"), x, axis=1)
+        if highpass > 0
+        else x.astype(float)
+    )
     y = y * gain
     return y, sosfiltfilt(butter(4, lowpass, fs=FS, output="sos"), np.abs(y), axis=1)
 
@@ -33,7 +37,9 @@ def test_filtered_lines_equal_sosfiltfilt(highpass, lowpass, tgc):
         ry, re = reference(np.asarray(frame, float), highpass, lowpass, tgc)
         assert np.abs(y - ry).max() <= 1e-12 * np.abs(ry).max() and np.abs(e - re).max() <= 1e-12 * np.abs(re).max()
     # the Hilbert envelope is of the zero-phase signal
-    y, _ = ev.amode.EchoDetector(FS, envelope="hilbert", highpass=highpass, lowpass=lowpass, tgc=tgc, zero_phase=True).filtered(x)
+    y, _ = ev.amode.EchoDetector(
+        FS, envelope="hilbert", highpass=highpass, lowpass=lowpass, tgc=tgc, zero_phase=True
+    ).filtered(x)
     assert np.abs(y - ref_y).max() <= 1e-12 * np.abs(ref_y).max()
     causal, _ = ev.amode.EchoDetector(FS, highpass=highpass, lowpass=lowpass, tgc=tgc).filtered(x)
     if highpass > 0:
@@ -74,7 +80,9 @@ def test_recording_relative_validity_on_an_independent_tissue_simulator():
     import importlib.util
     from pathlib import Path
 
-    spec = importlib.util.spec_from_file_location("rf_tissue", Path(__file__).resolve().parents[1] / "benches" / "rf_tissue.py")
+    spec = importlib.util.spec_from_file_location(
+        "rf_tissue", Path(__file__).resolve().parents[1] / "benches" / "rf_tissue.py"
+    )
     sim = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(sim)
     data = sim.frames(32, seed=7)

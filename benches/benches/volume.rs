@@ -23,7 +23,19 @@ fn bench(c: &mut Criterion) {
                 let label = format!("{name}/{}/{threads}t", if plus { "plus" } else { "clean" });
                 g.bench_function(&label, |b| {
                     b.iter_batched_ref(
-                        || Reconstructor::<u8>::new(grid, opts.clone(), 820, 616, 1, None, Some(threads), DEFAULT_MAX_BYTES).unwrap(),
+                        || {
+                            Reconstructor::<u8>::new(
+                                grid,
+                                opts.clone(),
+                                820,
+                                616,
+                                1,
+                                None,
+                                Some(threads),
+                                DEFAULT_MAX_BYTES,
+                            )
+                            .unwrap()
+                        },
                         |r| {
                             for p in &poses {
                                 r.insert(&frame, p).unwrap();
@@ -37,7 +49,17 @@ fn bench(c: &mut Criterion) {
         }
     }
     g.finish();
-    let mut r = Reconstructor::<u8>::new(grid, Options { plus_compatible: true, ..Options::default() }, 820, 616, 1, None, Some(1), DEFAULT_MAX_BYTES).unwrap();
+    let mut r = Reconstructor::<u8>::new(
+        grid,
+        Options { plus_compatible: true, ..Options::default() },
+        820,
+        616,
+        1,
+        None,
+        Some(1),
+        DEFAULT_MAX_BYTES,
+    )
+    .unwrap();
     for p in &poses {
         r.insert(&frame, p).unwrap();
     }

@@ -22,5 +22,10 @@ fn main() {
         t.push(t0.elapsed().as_secs_f64() * 1e6);
     }
     t.sort_by(|a, b| a.total_cmp(b));
-    println!("{:?}: median {:.1} us per frame over {repeats}, {} of 30 valid", method, t[t.len() / 2], out.iter().filter(|e| e.valid).count());
+    println!(
+        "{:?}: median {:.1} us per frame over {repeats}, {} of 30 valid",
+        method,
+        t[t.len() / 2],
+        out.iter().filter(|e| e.valid).count()
+    );
 }

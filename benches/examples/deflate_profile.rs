@@ -37,7 +37,8 @@ fn main() {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    let (best, ours_med, zlib_med) = (ours.iter().cloned().fold(f64::INFINITY, f64::min), median(&mut ours), median(&mut zlib));
+    let (best, ours_med, zlib_med) =
+        (ours.iter().cloned().fold(f64::INFINITY, f64::min), median(&mut ours), median(&mut zlib));
     let t = Instant::now();
     let a = echovox_core::codec::adler32(1, &frame);
     println!("adler32 alone {:.2} ms ({a:x})", t.elapsed().as_secs_f64() * 1e3);

@@ -54,11 +54,18 @@ fn main() {
     let mm = args.get(2).map_or("1", |s| s.as_str());
     let repeats: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(20);
     let v: Vec<[f64; 3]> = read_f64(&format!("{dir}/v.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let f: Vec<[u32; 3]> = std::fs::read(format!("{dir}/f.bin")).unwrap().chunks_exact(12).map(|b| std::array::from_fn(|k| u32::from_le_bytes(b[4 * k..4 * k + 4].try_into().unwrap()))).collect();
-    let pts: Vec<[f64; 3]> = read_f64(&format!("{dir}/p{mm}.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let inits: Vec<[f64; 16]> = read_f64(&format!("{dir}/i{mm}.bin")).chunks_exact(16).map(|c| c.try_into().unwrap()).collect();
+    let f: Vec<[u32; 3]> = std::fs::read(format!("{dir}/f.bin"))
+        .unwrap()
+        .chunks_exact(12)
+        .map(|b| std::array::from_fn(|k| u32::from_le_bytes(b[4 * k..4 * k + 4].try_into().unwrap())))
+        .collect();
+    let pts: Vec<[f64; 3]> =
+        read_f64(&format!("{dir}/p{mm}.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let inits: Vec<[f64; 16]> =
+        read_f64(&format!("{dir}/i{mm}.bin")).chunks_exact(16).map(|c| c.try_into().unwrap()).collect();
     let mut model = SurfaceModel::new(&v, &f).unwrap();
-    let cell = model.mean_edge() * std::env::var("ECHOVOX_CELL").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(1.0);
+    let cell =
+        model.mean_edge() * std::env::var("ECHOVOX_CELL").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(1.0);
     model.set_band(Some(BandOptions { reach: 5.0, cell, memory_limit: 1 << 30, build_after: 0 })).unwrap();
     // ECHOVOX_PROFILE_PROBLEMS=k: the first k problems only, the band built where they reach
     // (for callgrind)
@@ -66,10 +73,17 @@ fn main() {
     if limit.is_none() {
         let t0 = Instant::now();
         let st = model.build_band().unwrap();
-        println!("band built in {:.2} s: {} cells, {:.1} candidates per cell, {:.1} MiB", t0.elapsed().as_secs_f64(), st.cells, st.candidates as f64 / st.cells as f64, st.bytes as f64 / 1048576.0);
+        println!(
+            "band built in {:.2} s: {} cells, {:.1} candidates per cell, {:.1} MiB",
+            t0.elapsed().as_secs_f64(),
+            st.cells,
+            st.candidates as f64 / st.cells as f64,
+            st.bytes as f64 / 1048576.0
+        );
     }
     let o = IcpOptions { tolerance: 1e-4, ..Default::default() };
-    let problems: Vec<(&[[f64; 3]], [f64; 16])> = pts.chunks_exact(25).zip(inits.iter().copied()).take(limit.unwrap_or(usize::MAX)).collect();
+    let problems: Vec<(&[[f64; 3]], [f64; 16])> =
+        pts.chunks_exact(25).zip(inits.iter().copied()).take(limit.unwrap_or(usize::MAX)).collect();
     // a first pass builds the blocks the problems reach (when the band is built on use)
     for (p, m) in &problems {
         black_box(icp(&model, p, m, None, &o).unwrap());
@@ -85,7 +99,11 @@ fn main() {
         }
         t.push(t0.elapsed().as_secs_f64() * 1e9 / (problems.len() * 25) as f64);
     }
-    println!("closest, the first pairing's queries: {:.0} ns per query (least pass {:.0} ns)", median(t.clone()), least(&t));
+    println!(
+        "closest, the first pairing's queries: {:.0} ns per query (least pass {:.0} ns)",
+        median(t.clone()),
+        least(&t)
+    );
     if args.get(4).is_some_and(|s| s == "random") {
         // 200,000 points within 5 mm of the surface: a triangle's centre and a random direction
         let mut seed = 1u64;
@@ -96,7 +114,8 @@ fn main() {
         let q: Vec<[f64; 3]> = (0..200_000)
             .map(|_| {
                 let t = f[(next() * f.len() as f64) as usize];
-                let c: [f64; 3] = std::array::from_fn(|k| (v[t[0] as usize][k] + v[t[1] as usize][k] + v[t[2] as usize][k]) / 3.0);
+                let c: [f64; 3] =
+                    std::array::from_fn(|k| (v[t[0] as usize][k] + v[t[1] as usize][k] + v[t[2] as usize][k]) / 3.0);
                 let (z, a) = (next() * 2.0 - 1.0, next() * std::f64::consts::TAU);
                 let r = (1.0 - z * z).sqrt();
                 let s = next() * 5.0;
@@ -142,7 +161,8 @@ fn main() {
     let only_warm = args.get(4).is_some_and(|s| s == "warm");
     if args.get(4).is_some_and(|s| s == "track") {
         // compare.py's swinging tibia (DIR/frames.bin k x 25 x 3, t.bin, pose0.bin)
-        let frames: Vec<[f64; 3]> = read_f64(&format!("{dir}/frames.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let frames: Vec<[f64; 3]> =
+            read_f64(&format!("{dir}/frames.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         let t = read_f64(&format!("{dir}/t.bin"));
         let pose0: [f64; 16] = read_f64(&format!("{dir}/pose0.bin")).try_into().unwrap();
         let mut passes = Vec::new();
@@ -171,6 +191,11 @@ fn main() {
             }
             passes.push(start.elapsed().as_secs_f64() * 1e6 / (problems.len() * each) as f64);
         }
-        println!("icp {}: median {:.1} us per call, least pass {:.1} us", if warm { "each problem 10 times" } else { "problems in turn" }, median(t), least(&passes));
+        println!(
+            "icp {}: median {:.1} us per call, least pass {:.1} us",
+            if warm { "each problem 10 times" } else { "problems in turn" },
+            median(t),
+            least(&passes)
+        );
     }
 }

@@ -25,7 +25,8 @@ fn main() {
     };
     let clip = fan.map(|_| [192.0, 16.0, 420.0, 580.0]);
     let opts = Options { interpolation, compounding, fan, clip, plus_compatible: plus, ..Options::default() };
-    let mut r = Reconstructor::<u8>::new(grid, opts.clone(), 820, 616, 1, None, Some(threads), DEFAULT_MAX_BYTES).unwrap();
+    let mut r =
+        Reconstructor::<u8>::new(grid, opts.clone(), 820, 616, 1, None, Some(threads), DEFAULT_MAX_BYTES).unwrap();
     if case == "STICK" {
         for p in &poses {
             r.insert(&frame, p).unwrap();
@@ -42,7 +43,8 @@ fn main() {
         let _ = t;
         // the sweep inserted again into a new reconstruction that holds it once (so that
         // PLUS's accumulation never saturates), as benches/compare.py measures
-        let mut r = Reconstructor::<u8>::new(grid, opts.clone(), 820, 616, 1, None, Some(threads), DEFAULT_MAX_BYTES).unwrap();
+        let mut r =
+            Reconstructor::<u8>::new(grid, opts.clone(), 820, 616, 1, None, Some(threads), DEFAULT_MAX_BYTES).unwrap();
         for p in &poses {
             r.insert(&frame, p).unwrap();
         }
@@ -53,5 +55,10 @@ fn main() {
         times.push(t.elapsed().as_secs_f64() * 1e3 / poses.len() as f64);
     }
     times.sort_by(f64::total_cmp);
-    println!("{case} {} {threads}t: median {:.3} ms{}", if plus { "plus" } else { "clean" }, times[times.len() / 2], if case == "STICK" { "" } else { " per frame" });
+    println!(
+        "{case} {} {threads}t: median {:.3} ms{}",
+        if plus { "plus" } else { "clean" },
+        times[times.len() / 2],
+        if case == "STICK" { "" } else { " per frame" }
+    );
 }

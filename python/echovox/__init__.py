@@ -13,9 +13,25 @@ from . import amode, batch, calibration, evaluation, io, registration, stream, t
 from ._core import __version__
 from .simd import best_simd_level, simd_level
 from .filter import SavgolStream, savgol
-from .registration import (BoneTracker, ClosestPoints, IcpResult, LandmarkCandidate, NearestVertices, RayHits, RigidRegistration,
-                           StartCandidate, SurfaceModel, TrackState, TrackStates, anatomical_frame, icp, landmark_preregister,
-                           multistart_icp, region_points, rigid_register)
+from .registration import (
+    BoneTracker,
+    ClosestPoints,
+    IcpResult,
+    LandmarkCandidate,
+    NearestVertices,
+    RayHits,
+    RigidRegistration,
+    StartCandidate,
+    SurfaceModel,
+    TrackState,
+    TrackStates,
+    anatomical_frame,
+    icp,
+    landmark_preregister,
+    multistart_icp,
+    region_points,
+    rigid_register,
+)
 from .repository import TransformRepository
 from .resample import Trajectory, nearest_indices, resample_poses, resample_sequence_transform
 from .volume import Fan, HoleFilling, VolumeReconstructor, grid_from_frames, reconstruct

@@ -78,7 +78,9 @@ def as_chessboard(board) -> tuple[int, int, float]:
         cols, rows, square = board
         cols, rows, square = int(cols), int(rows), float(square)
     except (TypeError, ValueError):
-        raise ValueError(f"board must be (inner corners per row, inner corners per column, square size in mm), got {board!r}") from None
+        raise ValueError(
+            f"board must be (inner corners per row, inner corners per column, square size in mm), got {board!r}"
+        ) from None
     if cols < 2 or rows < 2 or not (np.isfinite(square) and square > 0):
         raise ValueError(f"board needs at least 2 x 2 inner corners and a positive square size, got {board!r}")
     return cols, rows, square

@@ -63,7 +63,12 @@ class Reconstructor:
     def threads(self) -> int: ...
 
 class SurfaceModel:
-    def __init__(self, vertices: NDArray[np.float64], faces: NDArray[np.uint32], band: tuple[float, float, int, int] | None = None) -> None: ...
+    def __init__(
+        self,
+        vertices: NDArray[np.float64],
+        faces: NDArray[np.uint32],
+        band: tuple[float, float, int, int] | None = None,
+    ) -> None: ...
     @property
     def band_options(self) -> tuple[float, float, int, int] | None: ...
     def build_band(self) -> tuple[int, int, int, int, int, int, int] | None: ...
@@ -74,7 +79,13 @@ class SurfaceModel:
     def closest_points(
         self, points: NDArray[np.float64], max_distance: float, use_band: bool = True
     ) -> tuple[
-        NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.int8], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.int64],
+        NDArray[np.int8],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.float64],
     ]: ...
     def nearest_vertices(
         self, points: NDArray[np.float64], max_distance: float
@@ -82,7 +93,12 @@ class SurfaceModel:
     def raycast(
         self, origins: NDArray[np.float64], directions: NDArray[np.float64], max_distance: float, cull_back_faces: bool
     ) -> tuple[
-        NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.int64],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
     ]: ...
     @staticmethod
     def from_points(points: NDArray[np.float64], normals: NDArray[np.float64]) -> SurfaceModel: ...
@@ -124,8 +140,14 @@ class BoneTracker:
     def update_many(
         self, points: NDArray[np.float64], weights: NDArray[np.float64] | None, timestamps: NDArray[np.float64]
     ) -> tuple[
-        NDArray[np.float64], NDArray[np.int8], NDArray[np.float64], NDArray[np.uint32], NDArray[np.bool_], NDArray[np.float64],
-        NDArray[np.uint32], NDArray[np.bool_]
+        NDArray[np.float64],
+        NDArray[np.int8],
+        NDArray[np.float64],
+        NDArray[np.uint32],
+        NDArray[np.bool_],
+        NDArray[np.float64],
+        NDArray[np.uint32],
+        NDArray[np.bool_],
     ]: ...
     @property
     def pose(self) -> NDArray[np.float64]: ...
@@ -186,10 +208,20 @@ class EchoDetector:
     @property
     def ranges(self) -> list[tuple[int, int]]: ...
 
-def deflate_frame(data: np.ndarray, strips: int, level: int, reverse_triplets: bool, adler: int) -> tuple[bytes, int]: ...
-def hand_eye_motions(ra: NDArray[np.float64], ta: NDArray[np.float64], rb: NDArray[np.float64], tb: NDArray[np.float64],
-                     start: NDArray[np.float64] | None, refine: bool) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...
-def point_target_refine(uv: NDArray[np.float64], poses: NDArray[np.float64], start: NDArray[np.float64]) -> NDArray[np.float64]: ...
+def deflate_frame(
+    data: np.ndarray, strips: int, level: int, reverse_triplets: bool, adler: int
+) -> tuple[bytes, int]: ...
+def hand_eye_motions(
+    ra: NDArray[np.float64],
+    ta: NDArray[np.float64],
+    rb: NDArray[np.float64],
+    tb: NDArray[np.float64],
+    start: NDArray[np.float64] | None,
+    refine: bool,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...
+def point_target_refine(
+    uv: NDArray[np.float64], poses: NDArray[np.float64], start: NDArray[np.float64]
+) -> NDArray[np.float64]: ...
 def simd_level() -> str: ...
 def set_simd_level(name: str) -> str: ...
 def best_simd_level() -> str: ...
@@ -197,4 +229,6 @@ def install_interrupt_hook() -> list[str]: ...
 def stop_requested() -> bool: ...
 def request_stop() -> None: ...
 def call_progress() -> tuple[int, int]: ...
-def hand_eye_poses(g: NDArray[np.float64], c: NDArray[np.float64], refine: bool) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...
+def hand_eye_poses(
+    g: NDArray[np.float64], c: NDArray[np.float64], refine: bool
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...

@@ -18,7 +18,12 @@ def _value(v) -> str:
     if isinstance(v, (list, tuple)) and len(v) > 6:
         return f"{type(v).__name__}(len {len(v)})"
     if isinstance(v, dict) and (len(v) > 6 or any(isinstance(x, np.ndarray) for x in v.values())):
-        return "{" + ", ".join(f"{k!r}: {_value(x)}" for k, x in list(v.items())[:6]) + (", ..." if len(v) > 6 else "") + "}"
+        return (
+            "{"
+            + ", ".join(f"{k!r}: {_value(x)}" for k, x in list(v.items())[:6])
+            + (", ..." if len(v) > 6 else "")
+            + "}"
+        )
     if isinstance(v, float):
         return f"{v:.6g}"
     text = repr(v)
@@ -38,7 +43,7 @@ def summary(obj, fields) -> str:
     while len(text) > MAX_REPR and parts:
         parts.pop()
         text = head + ", ".join(parts + ["..."]) + ")"
-    return text if len(text) <= MAX_REPR else text[:MAX_REPR - 4] + "...)"
+    return text if len(text) <= MAX_REPR else text[: MAX_REPR - 4] + "...)"
 
 
 def summarised(cls):

@@ -16,7 +16,9 @@ def _is_the_command() -> bool:
     if os.path.basename(argv0) == "echovox":  # the console script
         return True
     orig = list(getattr(sys, "orig_argv", []))  # python -m echovox (argv[0] is "-m", then __main__.py's path)
-    return any(a == "-m" and b == "echovox" for a, b in zip(orig, orig[1:])) and (argv0 == "-m" or argv0.endswith("__main__.py"))
+    return any(a == "-m" and b == "echovox" for a, b in zip(orig, orig[1:])) and (
+        argv0 == "-m" or argv0.endswith("__main__.py")
+    )
 
 
 def quiet_interrupts_while_importing() -> None:

@@ -11,7 +11,9 @@ from ._checks import ArrayLike
 __all__ = ["savgol", "SavgolStream"]
 
 
-def savgol(x: ArrayLike, window: int, polyorder: int, deriv: int = 0, axis: int = 0, *, delta: float = 1.0) -> np.ndarray:
+def savgol(
+    x: ArrayLike, window: int, polyorder: int, deriv: int = 0, axis: int = 0, *, delta: float = 1.0
+) -> np.ndarray:
     """Savitzky–Golay filter of ``x`` along ``axis``, equal to
     ``scipy.signal.savgol_filter(x, window, polyorder, deriv, delta, axis, mode="interp")``
     (``delta`` is keyword-only here).
@@ -55,7 +57,10 @@ class SavgolStream:
         """The filtered value of the newest sample (dim,), from the window so far (causal)."""
         try:  # a contiguous float64 vector goes straight to the engine, which checks its size and values
             return self._inner.push(sample)
-        except (TypeError, ValueError):  # anything else (a list, another dtype or shape, a bad value): converted and checked here
+        except (
+            TypeError,
+            ValueError,
+        ):  # anything else (a list, another dtype or shape, a bad value): converted and checked here
             pass
         s = np.ascontiguousarray(as_float_array(sample, "sample", finite=False).reshape(-1))
         if s.shape != (self._inner.dim,):

@@ -32,8 +32,11 @@ def _from_environment() -> None:
         return
     if wanted.strip().lower() not in LEVELS:
         # a typo in the environment must not stop every program that imports echovox
-        warnings.warn(f"ECHOVOX_SIMD must be one of {', '.join(LEVELS)}, got {wanted!r}; running {_core.simd_level()}",
-                      RuntimeWarning, stacklevel=2)
+        warnings.warn(
+            f"ECHOVOX_SIMD must be one of {', '.join(LEVELS)}, got {wanted!r}; running {_core.simd_level()}",
+            RuntimeWarning,
+            stacklevel=2,
+        )
         return
     _core.set_simd_level(wanted.strip().lower())
 

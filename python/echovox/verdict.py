@@ -36,8 +36,12 @@ class Verdict:
 
     def as_dict(self) -> dict:
         """The verdict as JSON-ready data (for reports)."""
-        return {"status": self.status, "reasons": list(self.reasons), "advice": self.advice,
-                "measures": {k: (float(v) if isinstance(v, (int, float)) else v) for k, v in self.measures.items()}}
+        return {
+            "status": self.status,
+            "reasons": list(self.reasons),
+            "advice": self.advice,
+            "measures": {k: (float(v) if isinstance(v, (int, float)) else v) for k, v in self.measures.items()},
+        }
 
     def line(self) -> str:
         """One line for a printed summary."""
@@ -60,7 +64,9 @@ def judge(checks, advice: dict | None = None, measures: dict | None = None) -> V
     return Verdict(worst, reasons, (advice or {}).get(worst, ""), dict(measures or {}))
 
 
-def grade(value: float, failed: float, weak: float, failed_reason: str, weak_reason: str, high_is_bad: bool = False) -> list:
+def grade(
+    value: float, failed: float, weak: float, failed_reason: str, weak_reason: str, high_is_bad: bool = False
+) -> list:
     """The check of one measure against its two thresholds: ``[(FAILED, failed_reason)]`` past
     ``failed``, ``[(WEAK, weak_reason)]`` past ``weak``, else ``[]``; "past" is below (or above,
     with ``high_is_bad``)."""

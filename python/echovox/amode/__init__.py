@@ -11,7 +11,31 @@ from .recording import Recording, iter_recording, read_recording, write_csv, wri
 from .track_recording import read_brace, track_recording
 from .simulate import SimulatedFrame, brace_on_bone, simulate_rf
 
-__all__ = ["Brace", "Transducer", "EchoDetector", "Echoes", "METHODS", "gaussian_pulse", "barker_pulse", "simulate_rf", "SimulatedFrame", "brace_on_bone", "Pipeline", "PipelineResult",
-           "Recording", "read_recording", "iter_recording", "write_tiff_folder", "write_tdms", "write_csv",
-           "track_recording", "read_brace", "read_window_table", "read_lab_detections", "BonesPipeline",
-           "BonesResult", "SelfCalibration", "self_calibrate"]
+__all__ = [
+    "Brace",
+    "Transducer",
+    "EchoDetector",
+    "Echoes",
+    "METHODS",
+    "gaussian_pulse",
+    "barker_pulse",
+    "simulate_rf",
+    "SimulatedFrame",
+    "brace_on_bone",
+    "Pipeline",
+    "PipelineResult",
+    "Recording",
+    "read_recording",
+    "iter_recording",
+    "write_tiff_folder",
+    "write_tdms",
+    "write_csv",
+    "track_recording",
+    "read_brace",
+    "read_window_table",
+    "read_lab_detections",
+    "BonesPipeline",
+    "BonesResult",
+    "SelfCalibration",
+    "self_calibrate",
+]

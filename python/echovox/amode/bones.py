@@ -48,7 +48,14 @@ class BonesPipeline:
     single rigid model of both cannot do. ``weighted`` and ``max_weight`` as for
     :class:`Pipeline`."""
 
-    def __init__(self, brace: Brace, detector: EchoDetector, trackers: Mapping[str, BoneTracker], weighted: bool = False, max_weight: float = 3.0):
+    def __init__(
+        self,
+        brace: Brace,
+        detector: EchoDetector,
+        trackers: Mapping[str, BoneTracker],
+        weighted: bool = False,
+        max_weight: float = 3.0,
+    ):
         check_brace_and_detector(brace, detector)
         if not trackers:
             raise ValueError("trackers must name at least one group of the brace")
@@ -59,7 +66,9 @@ class BonesPipeline:
         self._groups: dict[str, tuple[np.ndarray, BoneTracker]] = {}
         for name, tracker in trackers.items():
             if not isinstance(tracker, BoneTracker):
-                raise TypeError(f"the tracker of group {name!r} must be an echovox.BoneTracker, got {type(tracker).__name__}")
+                raise TypeError(
+                    f"the tracker of group {name!r} must be an echovox.BoneTracker, got {type(tracker).__name__}"
+                )
             idx = np.flatnonzero(groups == name)
             if len(idx) == 0:
                 raise ValueError(f"the brace has no group {name!r}; its groups: {sorted(set(brace.groups))}")
@@ -91,4 +100,10 @@ class BonesPipeline:
     def process_many(self, frames: ArrayLike, timestamps: ArrayLike) -> BonesResult:
         """A recording (F, n_transducers, n_samples) with (F,) timestamps."""
         e, pts, w = self._points(frames, True)
-        return BonesResult({name: tracker.update_many(pts[:, idx], timestamps, w[:, idx]) for name, (idx, tracker) in self._groups.items()}, e)
+        return BonesResult(
+            {
+                name: tracker.update_many(pts[:, idx], timestamps, w[:, idx])
+                for name, (idx, tracker) in self._groups.items()
+            },
+            e,
+        )

@@ -104,8 +104,10 @@ class Transducer:
     def adjusted(self) -> np.ndarray:
         """The local-to-brace pose with the holder's pitch and roll."""
         if self.local_to_brace is None:
-            raise ValueError(f"transducer {self.id} has no nominal pose: its rig file holds no geometry "
-                             "(read an INI with geometry=, a brace or holder table)")
+            raise ValueError(
+                f"transducer {self.id} has no nominal pose: its rig file holds no geometry "
+                "(read an INI with geometry=, a brace or holder table)"
+            )
         r = tf.from_euler("XYZ", [self.pitch, self.roll, 0.0], degrees=True)
         return self.local_to_brace @ r
 
@@ -153,8 +155,10 @@ class Brace:
         """(n, 4, 4) adjusted local-to-brace poses."""
         if not self.has_poses:
             missing = [t.id for t in self.transducers if t.local_to_brace is None]
-            raise ValueError(f"brace {self.name!r}: transducers {missing} have no nominal pose: the rig file holds no geometry "
-                             "(read an INI with geometry=, a brace or holder table)")
+            raise ValueError(
+                f"brace {self.name!r}: transducers {missing} have no nominal pose: the rig file holds no geometry "
+                "(read an INI with geometry=, a brace or holder table)"
+            )
         if "adjusted" not in self._cache:
             self._cache["adjusted"] = np.stack([t.adjusted for t in self.transducers])
         return self._cache["adjusted"]
@@ -204,9 +208,22 @@ class Brace:
 
     def to_json(self, path: PathLike) -> None:
         """Writes the brace as JSON (read back by :meth:`from_json`)."""
-        doc = {"name": self.name, "frequency": self.frequency, "transducers": [
-            {"id": t.id, "group": t.group, "local_to_brace": None if t.local_to_brace is None else t.local_to_brace.tolist(), "pitch": t.pitch, "roll": t.roll,
-             "padding": t.padding, **({"window": list(t.window)} if t.window is not None else {})} for t in self.transducers]}
+        doc = {
+            "name": self.name,
+            "frequency": self.frequency,
+            "transducers": [
+                {
+                    "id": t.id,
+                    "group": t.group,
+                    "local_to_brace": None if t.local_to_brace is None else t.local_to_brace.tolist(),
+                    "pitch": t.pitch,
+                    "roll": t.roll,
+                    "padding": t.padding,
+                    **({"window": list(t.window)} if t.window is not None else {}),
+                }
+                for t in self.transducers
+            ],
+        }
         Path(path).write_text(json.dumps(doc, indent=1))
 
     @classmethod
@@ -228,9 +245,17 @@ class Brace:
         for i, t in enumerate(doc["transducers"]):
             try:
                 pose = None if t["local_to_brace"] is None else np.array(t["local_to_brace"], dtype=float)
-                out.append(Transducer(int(t["id"]), pose, _group_name(t.get("group", "")),
-                                      float(t.get("pitch", 0.0)), float(t.get("roll", 0.0)), float(t.get("padding", 0.0)),
-                                      tuple(t["window"]) if t.get("window") is not None else None))
+                out.append(
+                    Transducer(
+                        int(t["id"]),
+                        pose,
+                        _group_name(t.get("group", "")),
+                        float(t.get("pitch", 0.0)),
+                        float(t.get("roll", 0.0)),
+                        float(t.get("padding", 0.0)),
+                        tuple(t["window"]) if t.get("window") is not None else None,
+                    )
+                )
             except (KeyError, TypeError, ValueError) as exc:
                 raise FormatError(path, f"transducers[{i}]", f"{type(exc).__name__}: {exc}") from None
         try:
@@ -257,7 +282,18 @@ class Brace:
         if not rows:
             raise FormatError(path, None, "empty holder table")
         header = [h.strip() for h in rows[0][1].split(";")]
-        need = ["Number", "Group", "WindowPosition", "WindowWidth", "Local_Rx", "Local_Ry", "Local_Rz", "Local_tx", "Local_ty", "Local_tz"]
+        need = [
+            "Number",
+            "Group",
+            "WindowPosition",
+            "WindowWidth",
+            "Local_Rx",
+            "Local_Ry",
+            "Local_Rz",
+            "Local_tx",
+            "Local_ty",
+            "Local_tz",
+        ]
         missing = [h for h in need if h not in header]
         if missing:
             raise FormatError(path, "line 1", f"the header lacks {missing}")
@@ -271,13 +307,29 @@ class Brace:
             if len(cells) <= last:
                 raise FormatError(path, f"line {ln}", f"{len(cells)} fields, the header has {len(header)}")
             get = lambda h: _number(cells[col[h]], path, f"line {ln}, {h}")  # noqa: E731
-            group = cells[col["GroupName"]] if "GroupName" in col and col["GroupName"] < len(cells) and cells[col["GroupName"]] else cells[col["Group"]]
+            group = (
+                cells[col["GroupName"]]
+                if "GroupName" in col and col["GroupName"] < len(cells) and cells[col["GroupName"]]
+                else cells[col["Group"]]
+            )
             try:
-                pose = tf.from_euler("xyz", [get("Local_Rx"), get("Local_Ry"), get("Local_Rz")],
-                                     [get("Local_tx"), get("Local_ty"), get("Local_tz")], degrees=True)
+                pose = tf.from_euler(
+                    "xyz",
+                    [get("Local_Rx"), get("Local_Ry"), get("Local_Rz")],
+                    [get("Local_tx"), get("Local_ty"), get("Local_tz")],
+                    degrees=True,
+                )
                 pos, width = get("WindowPosition"), get("WindowWidth")
                 extra = {k.lower(): get(k) for k in ("Pitch", "Roll", "Padding") if k in col and col[k] < len(cells)}
-                out.append(Transducer(_whole(get("Number"), path, f"line {ln}, Number"), pose, group, window=(max(pos - width / 2, 0.0), pos + width / 2), **extra))
+                out.append(
+                    Transducer(
+                        _whole(get("Number"), path, f"line {ln}, Number"),
+                        pose,
+                        group,
+                        window=(max(pos - width / 2, 0.0), pos + width / 2),
+                        **extra,
+                    )
+                )
             except ValueError as exc:
                 if isinstance(exc, FormatError):
                     raise
@@ -320,8 +372,12 @@ class Brace:
             sec = parser[s]
             get = lambda key, default=None: _number(sec[key], path, f"[{s}] {key}") if key in sec else default  # noqa: E731
             if all(f"Local_{k}" in sec for k in ("Rx", "Ry", "Rz", "tx", "ty", "tz")):
-                pose = tf.from_euler("xyz", [get("Local_Rx"), get("Local_Ry"), get("Local_Rz")],
-                                     [get("Local_tx"), get("Local_ty"), get("Local_tz")], degrees=True)
+                pose = tf.from_euler(
+                    "xyz",
+                    [get("Local_Rx"), get("Local_Ry"), get("Local_Rz")],
+                    [get("Local_tx"), get("Local_ty"), get("Local_tz")],
+                    degrees=True,
+                )
             elif number in nominal:
                 pose = nominal[number].local_to_brace
             elif geometry is None:
@@ -334,16 +390,27 @@ class Brace:
             base = nominal.get(number)
             try:
                 group = _group_name(sec["Group"]) if "Group" in sec else (base.group if base else "")
-                out.append(Transducer(number, pose, group, float(get("Pitch", 0.0)),
-                                      float(get("Roll", 0.0)), float(get("Padding", base.padding if base else 0.0)),
-                                      (get("LowerBound"), get("UpperBound"))))
+                out.append(
+                    Transducer(
+                        number,
+                        pose,
+                        group,
+                        float(get("Pitch", 0.0)),
+                        float(get("Roll", 0.0)),
+                        float(get("Padding", base.padding if base else 0.0)),
+                        (get("LowerBound"), get("UpperBound")),
+                    )
+                )
             except FormatError:
                 raise
             except ValueError as exc:
                 raise FormatError(path, f"[{s}]", str(exc)) from None
         try:
-            return cls(out, name or (geometry.name if geometry is not None else Path(path).stem),
-                       geometry.frequency if geometry is not None else 7.5e6)
+            return cls(
+                out,
+                name or (geometry.name if geometry is not None else Path(path).stem),
+                geometry.frequency if geometry is not None else 7.5e6,
+            )
         except ValueError as exc:
             raise FormatError(path, None, str(exc)) from None
 

@@ -49,8 +49,18 @@ class Echoes:
 
 _I16 = np.dtype(np.int16)
 #: the settings ``method="twente"`` does not use, at their defaults (giving another is an error)
-_DEFAULTS = dict(highpass=3.5e6, lowpass=1e6, tgc=0.0, ring_down=2.0, threshold=6.0, dominance=0.5, envelope="rectified",
-                 zero_phase=False, relative=0.5, history=16)
+_DEFAULTS = dict(
+    highpass=3.5e6,
+    lowpass=1e6,
+    tgc=0.0,
+    ring_down=2.0,
+    threshold=6.0,
+    dominance=0.5,
+    envelope="rectified",
+    zero_phase=False,
+    relative=0.5,
+    history=16,
+)
 
 
 def _frames(frames, name: str = "frame") -> np.ndarray:
@@ -131,10 +141,26 @@ class EchoDetector:
     they are processed, so nothing waits for later samples. It costs more than the fused causal
     path (benches/RESULTS.md); lines must be longer than 15 samples."""
 
-    def __init__(self, sampling_rate: float, speed_of_sound: float = 1590.0, method: str = "onset", windows: ArrayLike | None = None, *,
-                 envelope: str = "rectified", highpass: float = 3.5e6, lowpass: float = 1e6, tgc: float = 0.0,
-                 ring_down: float = 2.0, threshold: float = 6.0, dominance: float = 0.5, offset: float = 0.0, template: ArrayLike | None = None,
-                 zero_phase: bool = False, relative: float = 0.5, history: int = 16):
+    def __init__(
+        self,
+        sampling_rate: float,
+        speed_of_sound: float = 1590.0,
+        method: str = "onset",
+        windows: ArrayLike | None = None,
+        *,
+        envelope: str = "rectified",
+        highpass: float = 3.5e6,
+        lowpass: float = 1e6,
+        tgc: float = 0.0,
+        ring_down: float = 2.0,
+        threshold: float = 6.0,
+        dominance: float = 0.5,
+        offset: float = 0.0,
+        template: ArrayLike | None = None,
+        zero_phase: bool = False,
+        relative: float = 0.5,
+        history: int = 16,
+    ):
         if not (isinstance(relative, (int, float, np.floating)) and 0.0 <= relative < 1.0):
             raise ValueError(f"relative must be a fraction in [0, 1), got {relative!r}")
         if isinstance(history, bool) or not isinstance(history, (int, np.integer)) or history < 1:
@@ -159,21 +185,39 @@ class EchoDetector:
         self.windows = windows
         if method == "matched":
             if template is None:
-                raise ValueError("method 'matched' needs a template (e.g. echovox.amode.gaussian_pulse or barker_pulse)")
+                raise ValueError(
+                    "method 'matched' needs a template (e.g. echovox.amode.gaussian_pulse or barker_pulse)"
+                )
             template = as_float_array(template, "template", ndim=1)
         elif template is not None:
             raise ValueError(f"template is only used by method 'matched', not {method!r}")
         self.template = template
-        self._settings = dict(highpass=float(highpass), lowpass=float(lowpass), tgc=float(tgc), ring_down=float(ring_down),
-                              threshold=float(threshold), dominance=float(dominance))
+        self._settings = dict(
+            highpass=float(highpass),
+            lowpass=float(lowpass),
+            tgc=float(tgc),
+            ring_down=float(ring_down),
+            threshold=float(threshold),
+            dominance=float(dominance),
+        )
         if method == "twente":
-            given = dict(self._settings, envelope=envelope, zero_phase=self.zero_phase, relative=self.relative, history=self.history)
+            given = dict(
+                self._settings,
+                envelope=envelope,
+                zero_phase=self.zero_phase,
+                relative=self.relative,
+                history=self.history,
+            )
             changed = sorted(k for k, v in given.items() if v != _DEFAULTS[k])
             if changed:
-                raise ValueError(f"method 'twente' uses the lab's own filters and peak rule: {', '.join(changed)} do not apply to it")
+                raise ValueError(
+                    f"method 'twente' uses the lab's own filters and peak rule: {', '.join(changed)} do not apply to it"
+                )
             if windows is None:
-                raise ValueError("method 'twente' needs the lab's windows (n_transducers, 2) mm (echovox.amode.read_window_table"
-                                 " reads the lab's window table, Brace.from_ini its rig INI)")
+                raise ValueError(
+                    "method 'twente' needs the lab's windows (n_transducers, 2) mm (echovox.amode.read_window_table"
+                    " reads the lab's window table, Brace.from_ini its rig INI)"
+                )
             if not np.isfinite(windows).all():
                 raise ValueError("method 'twente' needs finite windows: the lab clips each line to its window")
         self._offset = float(offset)
@@ -181,7 +225,10 @@ class EchoDetector:
         if windows is not None:
             # checks every setting now rather than at the first frame (any line length will do;
             # the lab's method needs one that holds the windows)
-            self._engine(len(windows), 1500 if method != "twente" else int(np.floor(windows[:, 1].max() / self.depth_step + 1)) + 1)
+            self._engine(
+                len(windows),
+                1500 if method != "twente" else int(np.floor(windows[:, 1].max() / self.depth_step + 1)) + 1,
+            )
             self._core = None
 
     def _engine(self, lines: int, samples: int):
@@ -189,13 +236,32 @@ class EchoDetector:
             if self.windows is not None and len(self.windows) != lines:
                 raise ValueError(f"a frame must hold one line per window ({len(self.windows)}), got {lines}")
             if self.method == "twente":
-                self._core = _core.TwenteDetector(np.ascontiguousarray(self.windows), samples, self.sampling_rate, self.depth_step)
+                self._core = _core.TwenteDetector(
+                    np.ascontiguousarray(self.windows), samples, self.sampling_rate, self.depth_step
+                )
                 self._shape = (lines, samples)
                 return self._core
             s = self._settings
-            self._core = _core.EchoDetector(lines, samples, self.sampling_rate, self.speed_of_sound, self.method, self.envelope, s["highpass"],
-                                            s["lowpass"], s["tgc"], s["ring_down"], s["threshold"], s["dominance"], self._offset,
-                                            self.template, self.windows, self.zero_phase, self.relative, self.history)
+            self._core = _core.EchoDetector(
+                lines,
+                samples,
+                self.sampling_rate,
+                self.speed_of_sound,
+                self.method,
+                self.envelope,
+                s["highpass"],
+                s["lowpass"],
+                s["tgc"],
+                s["ring_down"],
+                s["threshold"],
+                s["dominance"],
+                self._offset,
+                self.template,
+                self.windows,
+                self.zero_phase,
+                self.relative,
+                self.history,
+            )
             self._shape = (lines, samples)
         return self._core
 
@@ -318,8 +384,15 @@ def _pulse_sigma(f0: float, bandwidth: float) -> float:
     return 1.0 / (2 * np.pi * s_f)
 
 
-BARKER = {2: [1, -1], 3: [1, 1, -1], 4: [1, 1, -1, 1], 5: [1, 1, 1, -1, 1], 7: [1, 1, 1, -1, -1, 1, -1],
-          11: [1, 1, 1, -1, -1, -1, 1, -1, -1, 1, -1], 13: [1, 1, 1, 1, 1, -1, -1, 1, 1, -1, 1, -1, 1]}
+BARKER = {
+    2: [1, -1],
+    3: [1, 1, -1],
+    4: [1, 1, -1, 1],
+    5: [1, 1, 1, -1, 1],
+    7: [1, 1, 1, -1, -1, 1, -1],
+    11: [1, 1, 1, -1, -1, -1, 1, -1, -1, 1, -1],
+    13: [1, 1, 1, 1, 1, -1, -1, 1, 1, -1, 1, -1, 1],
+}
 
 
 def barker_pulse(frequency: float, sampling_rate: float, length: int = 13, cycles_per_chip: int = 1) -> np.ndarray:

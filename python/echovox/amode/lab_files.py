@@ -132,14 +132,35 @@ def _table(path: Path) -> dict[str, np.ndarray]:
     s = _Stream(data, path)
     tree = [s.value(*e) for e in s.elements(8, len(data))]
     cells = _cells(tree, [])
-    names = next((c for c in cells if len(c) >= 2 and all(isinstance(i, tuple) and i[0] == "char" for i in c)
-                  and len({i[1] for i in c}) == len(c) and all(i[1].startswith("Window") for i in c)), None)
+    names = next(
+        (
+            c
+            for c in cells
+            if len(c) >= 2
+            and all(isinstance(i, tuple) and i[0] == "char" for i in c)
+            and len({i[1] for i in c}) == len(c)
+            and all(i[1].startswith("Window") for i in c)
+        ),
+        None,
+    )
     if names is None:
-        raise FormatError(path, None, "holds no table with Window... columns (the lab's window tool saves WindowLowerBound/WindowUpperBound"
-                                      " or WindowPosition/WindowWidth)")
+        raise FormatError(
+            path,
+            None,
+            "holds no table with Window... columns (the lab's window tool saves WindowLowerBound/WindowUpperBound"
+            " or WindowPosition/WindowWidth)",
+        )
     k = len(names)
-    columns = next((c for c in cells if len(c) == k and all(isinstance(i, tuple) and i[0] == "num" for i in c)
-                    and len({i[1].size for i in c}) == 1), None)
+    columns = next(
+        (
+            c
+            for c in cells
+            if len(c) == k
+            and all(isinstance(i, tuple) and i[0] == "num" for i in c)
+            and len({i[1].size for i in c}) == 1
+        ),
+        None,
+    )
     if columns is None:
         raise FormatError(path, None, f"the table's {k} columns {[n[1] for n in names]} hold no numbers of one length")
     return {n[1]: c[1].ravel() for n, c in zip(names, columns)}

@@ -48,7 +48,9 @@ def check_brace_and_detector(brace: Brace, detector: EchoDetector) -> None:
         raise ValueError(f"the detector has {len(detector.windows)} windows for a brace of {len(brace)} transducers")
 
 
-def echo_points(origins: np.ndarray, directions: np.ndarray, echoes: Echoes, cap: float | None) -> tuple[np.ndarray, np.ndarray]:
+def echo_points(
+    origins: np.ndarray, directions: np.ndarray, echoes: Echoes, cap: float | None
+) -> tuple[np.ndarray, np.ndarray]:
     """The valid echoes as points along their transducers' beams (NaN elsewhere) and their
     weights: 1 (0 where invalid), or with ``cap`` the confidence over ``cap``, at most 1."""
     d = np.where(echoes.valid, echoes.depth, np.nan)
@@ -71,14 +73,28 @@ def _stack_states(states: list[TrackState], t: np.ndarray, uncertainty: bool) ->
     n = len(states)
     extra = {}
     if uncertainty:
-        extra = dict(uncertainty=np.array([np.nan if s.uncertainty is None else s.uncertainty.uncertainty for s in states]),
-                     covariance=np.array([np.full((6, 6), np.nan) if s.uncertainty is None else s.uncertainty.covariance for s in states]),
-                     uncertain=col("uncertain", bool))
-    return TrackStates(transform=np.array([s.transform for s in states]).reshape(n, 4, 4), status=np.array([STATUSES.index(s.status) for s in states]),
-                       timestamp=t.copy(), rms=col("rms"), iterations=col("iterations", np.int64), kept_previous=col("kept_previous", bool),
-                       speed=col("speed"), inliers=col("inliers", np.int64), converged=col("converged", bool),
-                       anatomy_to_points=None if not n or states[0].anatomy_to_points is None else np.array([s.anatomy_to_points for s in states]),
-                       **extra)
+        extra = dict(
+            uncertainty=np.array([np.nan if s.uncertainty is None else s.uncertainty.uncertainty for s in states]),
+            covariance=np.array(
+                [np.full((6, 6), np.nan) if s.uncertainty is None else s.uncertainty.covariance for s in states]
+            ),
+            uncertain=col("uncertain", bool),
+        )
+    return TrackStates(
+        transform=np.array([s.transform for s in states]).reshape(n, 4, 4),
+        status=np.array([STATUSES.index(s.status) for s in states]),
+        timestamp=t.copy(),
+        rms=col("rms"),
+        iterations=col("iterations", np.int64),
+        kept_previous=col("kept_previous", bool),
+        speed=col("speed"),
+        inliers=col("inliers", np.int64),
+        converged=col("converged", bool),
+        anatomy_to_points=None
+        if not n or states[0].anatomy_to_points is None
+        else np.array([s.anatomy_to_points for s in states]),
+        **extra,
+    )
 
 
 class Pipeline:
@@ -95,8 +111,15 @@ class Pipeline:
     bone, or a line that has lost its bone echo and reports a tissue interface instead, is
     dropped). Frames are then tracked one at a time (:meth:`process_many` as :meth:`process`)."""
 
-    def __init__(self, brace: Brace, detector: EchoDetector, tracker: BoneTracker, weighted: bool = False, max_weight: float = 3.0,
-                 gate: float | None = None):
+    def __init__(
+        self,
+        brace: Brace,
+        detector: EchoDetector,
+        tracker: BoneTracker,
+        weighted: bool = False,
+        max_weight: float = 3.0,
+        gate: float | None = None,
+    ):
         check_brace_and_detector(brace, detector)
         if not isinstance(tracker, BoneTracker):
             raise TypeError(f"tracker must be an echovox.BoneTracker, got {type(tracker).__name__}")
@@ -122,7 +145,12 @@ class Pipeline:
         return Echoes(e.depth, e.confidence, e.sharpness, e.valid & agree)
 
     def _points(self, echoes: Echoes) -> tuple[np.ndarray, np.ndarray]:
-        return echo_points(self._origins, self._directions, echoes, self.max_weight * max(self.detector.threshold, 1e-12) if self.weighted else None)
+        return echo_points(
+            self._origins,
+            self._directions,
+            echoes,
+            self.max_weight * max(self.detector.threshold, 1e-12) if self.weighted else None,
+        )
 
     def reset(self, brace_to_bone: ArrayLike) -> None:
         """Starts a new recording: the tracker again from ``brace_to_bone`` (4x4), and the
@@ -158,5 +186,8 @@ class Pipeline:
             states.append(self.tracker.update(pts, w, float(t[k])))
             gated.append(g.valid)
             points.append(pts)
-        return PipelineResult(_stack_states(states, t, self.tracker.uncertainty), Echoes(e.depth, e.confidence, e.sharpness, np.array(gated).reshape(e.valid.shape)),
-                              np.array(points).reshape(len(t), len(self.brace), 3))
+        return PipelineResult(
+            _stack_states(states, t, self.tracker.uncertainty),
+            Echoes(e.depth, e.confidence, e.sharpness, np.array(gated).reshape(e.valid.shape)),
+            np.array(points).reshape(len(t), len(self.brace), 3),
+        )

@@ -57,9 +57,17 @@ def _dropped(indices: np.ndarray, path=None) -> np.ndarray:
     seen = np.unique(indices)
     gaps = np.diff(seen) - 1
     if gaps.sum(dtype=np.float64) > MAX_DROPPED:
-        raise FormatError(path, "Index", f"the frame indices leave {gaps.sum(dtype=np.float64):.0f} frames out: not a recording's indices")
+        raise FormatError(
+            path,
+            "Index",
+            f"the frame indices leave {gaps.sum(dtype=np.float64):.0f} frames out: not a recording's indices",
+        )
     starts = seen[:-1][gaps > 0] + 1
-    return np.concatenate([np.arange(a, a + g) for a, g in zip(starts, gaps[gaps > 0])]) if len(starts) else np.zeros(0, np.int64)
+    return (
+        np.concatenate([np.arange(a, a + g) for a, g in zip(starts, gaps[gaps > 0])])
+        if len(starts)
+        else np.zeros(0, np.int64)
+    )
 
 
 def _kind(path: Path) -> str:
@@ -72,7 +80,11 @@ def _kind(path: Path) -> str:
         return "tdms"
     if suffix in (".csv", ".txt"):
         return "csv"
-    raise FormatError(path, None, "unknown recording format: give a .tdms file, a .csv export or a folder of <unix_time>_<index>.tiff frames")
+    raise FormatError(
+        path,
+        None,
+        "unknown recording format: give a .tdms file, a .csv export or a folder of <unix_time>_<index>.tiff frames",
+    )
 
 
 def iter_recording(path: PathLike, chunk: int = 64, **options):
@@ -163,7 +175,9 @@ def _iter_tiff(folder: Path):
         yield np.ascontiguousarray(img).view(np.int16), t, index
 
 
-def write_tiff_folder(folder: PathLike, frames: ArrayLike, timestamps: ArrayLike, indices: ArrayLike | None = None) -> list[Path]:
+def write_tiff_folder(
+    folder: PathLike, frames: ArrayLike, timestamps: ArrayLike, indices: ArrayLike | None = None
+) -> list[Path]:
     """Writes int16 frames (F, n, s) as ``<unix_time>_<index>.tiff`` files (the samples' bits as
     uint16, as the rigs store them), times in milliseconds; returns the paths."""
     import cv2
@@ -209,7 +223,9 @@ def _tdms_layout(tdms, path, group=None, samples_per_line=None, frame_rate=None)
     for c in [c for gg in groups for c in gg.channels()]:
         itemsize = getattr(getattr(c, "dtype", None), "itemsize", 1) or 1
         if len(c) * itemsize > size:
-            raise FormatError(path, f"channel {c.name!r}", f"declares {len(c)} values, more than the file's {size} bytes can hold")
+            raise FormatError(
+                path, f"channel {c.name!r}", f"declares {len(c)} values, more than the file's {size} bytes can hold"
+            )
     lengths = {len(c) for c in rf}
     if len(lengths) != 1:
         raise FormatError(path, f"group {g.name!r}", f"the RF channels differ in length ({sorted(lengths)})")
@@ -262,9 +278,11 @@ def _iter_tdms(path: Path, chunk: int, group=None, samples_per_line=None, frame_
         for a in range(0, n_frames, chunk):
             b = min(a + chunk, n_frames)
             try:
-                block = np.stack([np.asarray(c[a * ns:b * ns]).reshape(b - a, ns) for c in rf], axis=1)
+                block = np.stack([np.asarray(c[a * ns : b * ns]).reshape(b - a, ns) for c in rf], axis=1)
             except Exception as exc:  # data cut short or damaged inside a segment
-                raise FormatError(path, f"frames {a}-{b - 1}", f"unreadable RF data: {type(exc).__name__}: {exc}") from None
+                raise FormatError(
+                    path, f"frames {a}-{b - 1}", f"unreadable RF data: {type(exc).__name__}: {exc}"
+                ) from None
             for k in range(b - a):
                 yield block[k], float(t[a + k]), int(idx[a + k])
 
@@ -277,10 +295,23 @@ def write_tdms(path: PathLike, frames: ArrayLike, timestamps: ArrayLike, group: 
     frames = np.asarray(frames)
     ns = frames.shape[2]
     with TdmsWriter(path) as w:
-        chans = [ChannelObject(group, f"T{i + 1:02d}", np.ascontiguousarray(frames[:, i, :]).ravel(), properties={"samples_per_line": ns})
-                 for i in range(frames.shape[1])]
-        w.write_segment([GroupObject(group)] + chans + [ChannelObject(group, "Time", np.asarray(timestamps, np.float64)),
-                                                        ChannelObject(group, "Index", np.arange(len(frames), dtype=np.int64))])
+        chans = [
+            ChannelObject(
+                group,
+                f"T{i + 1:02d}",
+                np.ascontiguousarray(frames[:, i, :]).ravel(),
+                properties={"samples_per_line": ns},
+            )
+            for i in range(frames.shape[1])
+        ]
+        w.write_segment(
+            [GroupObject(group)]
+            + chans
+            + [
+                ChannelObject(group, "Time", np.asarray(timestamps, np.float64)),
+                ChannelObject(group, "Index", np.arange(len(frames), dtype=np.int64)),
+            ]
+        )
 
 
 # --- CSV -------------------------------------------------------------------------------
@@ -347,4 +378,6 @@ def write_csv(path: PathLike, frames: ArrayLike, timestamps: ArrayLike) -> None:
         w.writerow(["time", "transducer"] + [f"s{k}" for k in range(frames.shape[2])])
         for f, t in zip(frames, timestamps):
             for i, line in enumerate(f):
-                w.writerow([repr(float(t)), i + 1] + [int(v) if frames.dtype.kind == "i" else repr(float(v)) for v in line])
+                w.writerow(
+                    [repr(float(t)), i + 1] + [int(v) if frames.dtype.kind == "i" else repr(float(v)) for v in line]
+                )

@@ -50,7 +50,9 @@ def _rotation(w: np.ndarray) -> np.ndarray:
     return tf.from_rotvec(w, [0.0, 0.0, 0.0])[:3, :3]
 
 
-def _track(model, points: np.ndarray, poses: np.ndarray, kernel: str, scale: float, max_distance: float) -> tuple[np.ndarray, float]:
+def _track(
+    model, points: np.ndarray, poses: np.ndarray, kernel: str, scale: float, max_distance: float
+) -> tuple[np.ndarray, float]:
     """Each frame's pose by ICP from its previous estimate; the RMS residual over all."""
     out = poses.copy()
     ss, n = 0.0, 0
@@ -59,11 +61,20 @@ def _track(model, points: np.ndarray, poses: np.ndarray, kernel: str, scale: flo
         ok = np.isfinite(p).all(1)
         if ok.sum() < 6:
             continue
-        r = icp(model, p[ok], out[f], kernel=kernel, kernel_scale=scale, max_distance=max_distance, tolerance=1e-4, max_iterations=30)
+        r = icp(
+            model,
+            p[ok],
+            out[f],
+            kernel=kernel,
+            kernel_scale=scale,
+            max_distance=max_distance,
+            tolerance=1e-4,
+            max_iterations=30,
+        )
         if r.stop in ("too_few_correspondences", "degenerate"):
             continue
         out[f] = r.transform
-        ss += r.rms_plane ** 2 * int(r.inliers.sum())
+        ss += r.rms_plane**2 * int(r.inliers.sum())
         n += int(r.inliers.sum())
     return out, float(np.sqrt(ss / n)) if n else float("nan")
 
@@ -172,9 +183,19 @@ def _about(w: np.ndarray, t: np.ndarray, centre: np.ndarray) -> np.ndarray:
     return m
 
 
-def self_calibrate(brace: Brace, model: "SurfaceModel", depths: ArrayLike, init: ArrayLike, *, reference: str | None = None,
-                   iterations: int = 30, tolerance: float = 1e-3, kernel: str = "tukey", kernel_scale: float = 2.0,
-                   max_distance: float = 10.0) -> SelfCalibration:
+def self_calibrate(
+    brace: Brace,
+    model: "SurfaceModel",
+    depths: ArrayLike,
+    init: ArrayLike,
+    *,
+    reference: str | None = None,
+    iterations: int = 30,
+    tolerance: float = 1e-3,
+    kernel: str = "tukey",
+    kernel_scale: float = 2.0,
+    max_distance: float = 10.0,
+) -> SelfCalibration:
     """Refines the pose of each holder of ``brace`` (its transducer groups) on the brace from a
     recording: ``depths`` (F, n) mm, each frame's echo depths (NaN where no valid echo, e.g.
     ``EchoDetector.detect_many``'s depths where valid) and ``init``, the first frame's
@@ -243,8 +264,12 @@ def self_calibrate(brace: Brace, model: "SurfaceModel", depths: ArrayLike, init:
         dp, dh, cf, ch = step
         accepted = False
         for scale in (1.0, 0.5, 0.25, 0.125):
-            new_poses = np.array([_about(scale * dp[k, :3], scale * dp[k, 3:], cf[k]) @ poses[k] for k in range(len(poses))])
-            trial = {g: _about(scale * dh[i, :3], scale * dh[i, 3:], ch[i]) @ corrections[g] for i, g in enumerate(order)}
+            new_poses = np.array(
+                [_about(scale * dp[k, :3], scale * dp[k, 3:], cf[k]) @ poses[k] for k in range(len(poses))]
+            )
+            trial = {
+                g: _about(scale * dh[i, :3], scale * dh[i, 3:], ch[i]) @ corrections[g] for i, g in enumerate(order)
+            }
             saved = dict(corrections)
             corrections.update(trial)
             new_pts = points_now()
@@ -259,5 +284,9 @@ def self_calibrate(brace: Brace, model: "SurfaceModel", depths: ArrayLike, init:
             converged = accepted or moved < tolerance
             break
     poses, rms = _track(model, points_now(), poses, kernel, kernel_scale, max_distance)
-    refined = Brace([replace(t, local_to_brace=corrections[t.group] @ t.local_to_brace) for t in brace.transducers], brace.name, brace.frequency)
+    refined = Brace(
+        [replace(t, local_to_brace=corrections[t.group] @ t.local_to_brace) for t in brace.transducers],
+        brace.name,
+        brace.frequency,
+    )
     return SelfCalibration(refined, corrections, poses, rms_before, rms, done, converged, reference)

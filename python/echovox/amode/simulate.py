@@ -49,10 +49,27 @@ class SimulatedFrame:
     noise: float
 
 
-def simulate_rf(brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, *, sampling_rate: float = 50e6, n_samples: int = 1500,
-                speed_of_sound: float = 1590.0, snr: float = 20.0, bandwidth: float = 0.6, skin: float = 1.5, fat_fraction: float = 0.3,
-                scatterers_per_mm: float = 20.0, speckle: float = 0.004, specular_width: float = 10.0, diffuse: float = 0.15,
-                ring_down: float = 2.0, drift: float = 0.3, full_scale: float = 2.5, seed: int | None = None) -> SimulatedFrame:
+def simulate_rf(
+    brace: Brace,
+    model: SurfaceModel,
+    bone_to_brace: ArrayLike,
+    *,
+    sampling_rate: float = 50e6,
+    n_samples: int = 1500,
+    speed_of_sound: float = 1590.0,
+    snr: float = 20.0,
+    bandwidth: float = 0.6,
+    skin: float = 1.5,
+    fat_fraction: float = 0.3,
+    scatterers_per_mm: float = 20.0,
+    speckle: float = 0.004,
+    specular_width: float = 10.0,
+    diffuse: float = 0.15,
+    ring_down: float = 2.0,
+    drift: float = 0.3,
+    full_scale: float = 2.5,
+    seed: int | None = None,
+) -> SimulatedFrame:
     """Simulates the RF frame of ``brace`` on the bone ``model`` at ``bone_to_brace`` (4x4: the
     model frame to the brace frame).
 
@@ -81,7 +98,9 @@ def simulate_rf(brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, *, 
     record = n_samples * step
     to_bone = tf.invert(m)
     o, u = brace.origins, brace.directions
-    hits = model.raycast(o @ to_bone[:3, :3].T + to_bone[:3, 3], u @ to_bone[:3, :3].T, max_distance=record, cull_back_faces=True)
+    hits = model.raycast(
+        o @ to_bone[:3, :3].T + to_bone[:3, 3], u @ to_bone[:3, :3].T, max_distance=record, cull_back_faces=True
+    )
     hit = hits.found.copy()
     depth = np.where(hit, hits.distance, np.nan)
     normal_brace = hits.normal @ m[:3, :3].T
@@ -98,7 +117,7 @@ def simulate_rf(brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, *, 
         """Adds a Gaussian pulse from depth z (mm) of reflection amplitude amp to line."""
         two_bz = 2 * beta * z
         a = amp * np.exp(-two_bz * f0 + 0.5 * (two_bz * sigma_f) ** 2)
-        fc = (f0 - two_bz * sigma_f ** 2) * 1e6
+        fc = (f0 - two_bz * sigma_f**2) * 1e6
         tc = 2 * z / (v * 1e3)
         k0, k1 = max(int((tc - 5 * sigma_t) * fs), 0), min(int((tc + 5 * sigma_t) * fs) + 2, n_samples)
         if k0 >= k1:
@@ -136,7 +155,7 @@ def simulate_rf(brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, *, 
         line += np.convolve(impulses, kernel, mode="same")
         if hit[i]:
             th = np.radians(incidence[i])
-            angular = (1 - diffuse) * np.exp(-(incidence[i] / specular_width) ** 2) + diffuse * max(np.cos(th), 0.0)
+            angular = (1 - diffuse) * np.exp(-((incidence[i] / specular_width) ** 2)) + diffuse * max(np.cos(th), 0.0)
             amplitude[i] = pulse_at(depth[i], r_bone * through * angular, line)
         phase = rng.uniform(0, 2 * np.pi)
         line += drift * np.sin(2 * np.pi * 0.2e6 * t + phase) + drift * rng.uniform(-0.5, 0.5)
@@ -146,9 +165,19 @@ def simulate_rf(brace: Brace, model: SurfaceModel, bone_to_brace: ArrayLike, *, 
     return SimulatedFrame(frame, hit, depth, points, incidence, amplitude * scale, noise * scale)
 
 
-def brace_on_bone(model: SurfaceModel, n: int = 26, *, levels: int = 4, span: tuple[float, float] = (0.15, 0.45), arc: float = 270.0,
-                  soft_tissue: tuple[float, float] = (6.0, 20.0), tilt: float = 0.0, window: float = 6.0, frequency: float = 7.5e6,
-                  seed: int = 0) -> tuple[Brace, np.ndarray]:
+def brace_on_bone(
+    model: SurfaceModel,
+    n: int = 26,
+    *,
+    levels: int = 4,
+    span: tuple[float, float] = (0.15, 0.45),
+    arc: float = 270.0,
+    soft_tissue: tuple[float, float] = (6.0, 20.0),
+    tilt: float = 0.0,
+    window: float = 6.0,
+    frequency: float = 7.5e6,
+    seed: int = 0,
+) -> tuple[Brace, np.ndarray]:
     """A brace of ``n`` transducers around the bone ``model``, as a rig would place them: on
     ``levels`` rings across the fraction ``span`` of the bone's long axis (from its distal end),
     spread over an ``arc`` (degrees) that leaves the posterior side free, each on the skin
@@ -162,7 +191,7 @@ def brace_on_bone(model: SurfaceModel, n: int = 26, *, levels: int = 4, span: tu
     _, _, vt = np.linalg.svd(pts - centre, full_matrices=False)
     axis, side, front = vt[0], vt[1], vt[2]
     along = (pts - centre) @ axis
-    if np.mean(along ** 3) < 0:  # the heavier end (the knee, for a tibia) on +axis: distal is -axis
+    if np.mean(along**3) < 0:  # the heavier end (the knee, for a tibia) on +axis: distal is -axis
         axis, side = -axis, -side
         along = -along
     lo, hi = along.min(), along.max()
@@ -197,5 +226,9 @@ def brace_on_bone(model: SurfaceModel, n: int = 26, *, levels: int = 4, span: tu
     brace_to_bone[:3, :3] = np.column_stack([side, np.cross(axis, side), axis])
     brace_to_bone[:3, 3] = faces.mean(axis=0)
     bone_to_brace = tf.invert(brace_to_bone)
-    brace = Brace([Transducer(i, bone_to_brace @ local, g, p, r, 0.0, w) for i, g, local, p, r, w in transducers], "simulated", frequency)
+    brace = Brace(
+        [Transducer(i, bone_to_brace @ local, g, p, r, 0.0, w) for i, g, local, p, r, w in transducers],
+        "simulated",
+        frequency,
+    )
     return brace, bone_to_brace

@@ -59,8 +59,22 @@ def read_brace(path: PathLike, geometry: PathLike | Brace | None = None) -> Brac
     return Brace.from_table(p)
 
 
-def track_recording(recording: PathLike, brace: Brace, model: "SurfaceModel | Mapping[str, SurfaceModel]", bone_to_brace: ArrayLike, detector: EchoDetector, *, out_csv: PathLike | None = None, out_sequence: PathLike | None = None,
-                    search: bool = False, chunk: int = 256, progress: bool = True, tracker_options: dict | None = None, on_chunk: "Callable | None" = None, **read_options) -> dict:
+def track_recording(
+    recording: PathLike,
+    brace: Brace,
+    model: "SurfaceModel | Mapping[str, SurfaceModel]",
+    bone_to_brace: ArrayLike,
+    detector: EchoDetector,
+    *,
+    out_csv: PathLike | None = None,
+    out_sequence: PathLike | None = None,
+    search: bool = False,
+    chunk: int = 256,
+    progress: bool = True,
+    tracker_options: dict | None = None,
+    on_chunk: "Callable | None" = None,
+    **read_options,
+) -> dict:
     """Runs the A-mode pipeline over a recording (a TIFF folder, TDMS or CSV file, as
     :func:`echovox.amode.read_recording` reads them) from the initial ``bone_to_brace`` pose
     (4x4). With ``search`` the first frame is registered by :func:`echovox.multistart_icp`
@@ -90,7 +104,9 @@ def track_recording(recording: PathLike, brace: Brace, model: "SurfaceModel | Ma
     init = tf.invert(np.asarray(bone_to_brace, float))
     bones = dict(model) if isinstance(model, Mapping) else None
     if bones is not None and (search or on_chunk is not None):
-        raise ValueError("tracking several bones (a model per group) does not search for the initial pose or stream poses; give one model")
+        raise ValueError(
+            "tracking several bones (a model per group) does not search for the initial pose or stream poses; give one model"
+        )
     stream = iter_recording(recording, chunk=chunk, **read_options)
     first = next(stream, None)
     if first is None:
@@ -116,13 +132,26 @@ def track_recording(recording: PathLike, brace: Brace, model: "SurfaceModel | Ma
         if out:
             Path(out).parent.mkdir(parents=True, exist_ok=True)
     outputs = contextlib.ExitStack()  # poses.csv under a temporary name, moved into place when complete
-    csv_paths = {g: (Path(out_csv) if bones is None else Path(out_csv).with_name(f"{Path(out_csv).stem}_{g}{Path(out_csv).suffix}"))
-                 for g in names} if out_csv else {}
+    csv_paths = (
+        {
+            g: (
+                Path(out_csv)
+                if bones is None
+                else Path(out_csv).with_name(f"{Path(out_csv).stem}_{g}{Path(out_csv).suffix}")
+            )
+            for g in names
+        }
+        if out_csv
+        else {}
+    )
     csv_files = {g: open(outputs.enter_context(atomic_path(p)), "w", newline="") for g, p in csv_paths.items()}
     writers = {g: csv.writer(f) for g, f in csv_files.items()}
     for g, writer in writers.items():
-        writer.writerow(["time", "index", "status", "rms", "valid_echoes"] + [f"{g}ToBrace_{r}{c}" for r in range(4) for c in range(4)]
-                        + (["uncertainty_mm", "uncertain"] if trackers[g].uncertainty else []))
+        writer.writerow(
+            ["time", "index", "status", "rms", "valid_echoes"]
+            + [f"{g}ToBrace_{r}{c}" for r in range(4) for c in range(4)]
+            + (["uncertainty_mm", "uncertain"] if trackers[g].uncertainty else [])
+        )
     elapsed = 0.0
     wall = time.perf_counter()
     bar = tqdm(desc="amode-track", unit="frame", disable=not progress)
@@ -134,8 +163,11 @@ def track_recording(recording: PathLike, brace: Brace, model: "SurfaceModel | Ma
         t0 = time.perf_counter()
         res = pipe.process_many(frames, t)
         elapsed += time.perf_counter() - t0
-        per = {"Bone": (res.states, res.bone_to_brace, res.valid_points)} if bones is None else \
-            {g: (res.states[g], res.bone_to_brace(g), _valid(res, brace, g)) for g in names}
+        per = (
+            {"Bone": (res.states, res.bone_to_brace, res.valid_points)}
+            if bones is None
+            else {g: (res.states[g], res.bone_to_brace(g), _valid(res, brace, g)) for g in names}
+        )
         for k in range(len(batch)):
             times.append(t[k])
             indices.append(batch[k][2])
@@ -150,8 +182,11 @@ def track_recording(recording: PathLike, brace: Brace, model: "SurfaceModel | Ma
                     uncertainty[g].append(float(states.uncertainty[k]))
                     extra = [f"{uncertainty[g][-1]:.6g}", int(states.uncertain[k])]
                 if g in writers:
-                    writers[g].writerow([repr(float(t[k])), batch[k][2], STATUSES[status[g][-1]], f"{rms[g][-1]:.6g}", valid[g][-1]]
-                                        + [repr(float(v)) for v in b2b[k].ravel()] + extra)
+                    writers[g].writerow(
+                        [repr(float(t[k])), batch[k][2], STATUSES[status[g][-1]], f"{rms[g][-1]:.6g}", valid[g][-1]]
+                        + [repr(float(v)) for v in b2b[k].ravel()]
+                        + extra
+                    )
         for f in csv_files.values():
             f.flush()
         if on_chunk is not None:
@@ -176,9 +211,13 @@ def track_recording(recording: PathLike, brace: Brace, model: "SurfaceModel | Ma
     if out_sequence:
         n = len(times)
         kept = {g: np.array([STATUSES[s] not in ("tracked", "speed_limited") for s in status[g]]) for g in names}
-        seq = io.TrackedSequence(images=np.zeros((n, 0, 0), np.uint8), timestamps=np.array(times),
-                                 transforms={f"{g}ToBrace": np.stack(poses[g]) for g in names},
-                                 transform_valid={f"{g}ToBrace": ~kept[g] for g in names}, frame_numbers=idx.astype(np.int64))
+        seq = io.TrackedSequence(
+            images=np.zeros((n, 0, 0), np.uint8),
+            timestamps=np.array(times),
+            transforms={f"{g}ToBrace": np.stack(poses[g]) for g in names},
+            transform_valid={f"{g}ToBrace": ~kept[g] for g in names},
+            frame_numbers=idx.astype(np.int64),
+        )
         io.write_sequence(out_sequence, seq)
     wall = time.perf_counter() - wall
     dropped = int(idx[-1] - idx[0] + 1 - len(idx)) if len(idx) else 0
@@ -186,14 +225,29 @@ def track_recording(recording: PathLike, brace: Brace, model: "SurfaceModel | Ma
     def summary(g):
         good = np.array([STATUSES[s] == "tracked" for s in status[g]])
         u = np.array(uncertainty[g])
-        return dict(valid_echoes=float(np.median(valid[g])), statuses=dict(Counter(STATUSES[s] for s in status[g])),
-                    rms_median=float(np.nanmedian(np.array(rms[g])[good])) if good.any() else float("nan"), poses=np.stack(poses[g]),
-                    **(dict(uncertainty_median=float(np.nanmedian(u)) if np.isfinite(u).any() else float("nan"),
-                            uncertain=int(np.sum(u > trackers[g].max_uncertainty)) if trackers[g].max_uncertainty else 0)
-                       if trackers[g].uncertainty else {}))
+        return dict(
+            valid_echoes=float(np.median(valid[g])),
+            statuses=dict(Counter(STATUSES[s] for s in status[g])),
+            rms_median=float(np.nanmedian(np.array(rms[g])[good])) if good.any() else float("nan"),
+            poses=np.stack(poses[g]),
+            **(
+                dict(
+                    uncertainty_median=float(np.nanmedian(u)) if np.isfinite(u).any() else float("nan"),
+                    uncertain=int(np.sum(u > trackers[g].max_uncertainty)) if trackers[g].max_uncertainty else 0,
+                )
+                if trackers[g].uncertainty
+                else {}
+            ),
+        )
 
-    out = dict(frames=len(times), dropped=dropped, rate=len(times) / max(elapsed, 1e-12), wall_rate=len(times) / max(wall, 1e-12),
-               times=np.array(times), initial_pose=tf.invert(init))
+    out = dict(
+        frames=len(times),
+        dropped=dropped,
+        rate=len(times) / max(elapsed, 1e-12),
+        wall_rate=len(times) / max(wall, 1e-12),
+        times=np.array(times),
+        initial_pose=tf.invert(init),
+    )
     if bones is None:
         return out | summary("Bone")
     return out | dict(bones={g: summary(g) for g in names}, csv={g: str(p) for g, p in csv_paths.items()})

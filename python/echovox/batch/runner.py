@@ -83,8 +83,14 @@ def run_one(task: str, input_path: str, output_dir: str, options: dict) -> dict:
             if o.is_dir():
                 shutil.rmtree(o)
             os.replace(made, o)
-        row = {"input": str(path), "task": task, "outputs": [str(o) for o in outputs], "seconds": round(seconds, 4),
-               "engine_threads": os.environ.get("RAYON_NUM_THREADS", "all"), **figures}
+        row = {
+            "input": str(path),
+            "task": task,
+            "outputs": [str(o) for o in outputs],
+            "seconds": round(seconds, 4),
+            "engine_threads": os.environ.get("RAYON_NUM_THREADS", "all"),
+            **figures,
+        }
         tmp = record.with_name(record.name + ".tmp")
         tmp.write_text(json.dumps(row, indent=2, default=str) + "\n")
         os.replace(tmp, record)
@@ -113,7 +119,11 @@ class BatchResult:
 
     def table(self) -> str:
         """The summary table, one line per recording."""
-        keys = [k for k in dict.fromkeys(k for r in self.rows for k in r) if k not in ("input", "status", "task", "outputs", "error", "engine_threads")]
+        keys = [
+            k
+            for k in dict.fromkeys(k for r in self.rows for k in r)
+            if k not in ("input", "status", "task", "outputs", "error", "engine_threads")
+        ]
         head = ["recording", "status"] + keys
         lines = [head]
         for r in self.rows:
@@ -122,7 +132,9 @@ class BatchResult:
                 cells = [Path(r["input"]).name, "failed: " + r.get("error", "")]
             lines.append(cells)
         width = [max(len(row[i]) for row in lines if i < len(row)) for i in range(len(head))]
-        return "\n".join("  ".join(c.ljust(width[i]) if i < len(width) else c for i, c in enumerate(row)).rstrip() for row in lines)
+        return "\n".join(
+            "  ".join(c.ljust(width[i]) if i < len(width) else c for i, c in enumerate(row)).rstrip() for row in lines
+        )
 
 
 def _inputs(inputs) -> list[Path]:
@@ -141,12 +153,21 @@ def _inputs(inputs) -> list[Path]:
     names = [stem(p) for p in paths]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
-        raise ValueError(f"inputs must have different names (their outputs are named after them); repeated: {', '.join(twice)}")
+        raise ValueError(
+            f"inputs must have different names (their outputs are named after them); repeated: {', '.join(twice)}"
+        )
     return paths
 
 
-def run(task: str, inputs: "str | os.PathLike | list", output_dir: "str | os.PathLike", options: dict | None = None, scheduler: str | None = None, workers: int | None = None,
-        progress: bool = True) -> BatchResult:
+def run(
+    task: str,
+    inputs: "str | os.PathLike | list",
+    output_dir: "str | os.PathLike",
+    options: dict | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> BatchResult:
     """Runs ``task`` ("reconstruct", "amode-track", "track" or "calibrate") on each of
     ``inputs`` (paths, or a glob pattern) into ``output_dir``, one Dask task per recording.
 
@@ -202,7 +223,9 @@ def run(task: str, inputs: "str | os.PathLike | list", output_dir: "str | os.Pat
         raise
     finally:
         bar.close()
-    return BatchResult(task=task, rows=[rows[i] for i in range(len(paths))], seconds=time.perf_counter() - start, workers=used)
+    return BatchResult(
+        task=task, rows=[rows[i] for i in range(len(paths))], seconds=time.perf_counter() - start, workers=used
+    )
 
 
 def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
@@ -212,15 +235,26 @@ def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
     if scheduler is None:
         n = workers or max(1, min(len(paths), os.cpu_count() or 1))
         share = max(1, (os.cpu_count() or 1) // n)
-        cluster = _start_cluster(lambda: LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                                                      env={"RAYON_NUM_THREADS": str(share)}))
+        cluster = _start_cluster(
+            lambda: LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                env={"RAYON_NUM_THREADS": str(share)},
+            )
+        )
         client = Client(cluster)
     else:
         client = Client(scheduler, timeout="10s")
     try:
         used = len(client.scheduler_info().get("workers", {}))
-        futures = {client.submit(run_one, task, str(p), str(out), options, key=f"{task}-{stem(p)}-{uuid.uuid4().hex[:6]}", pure=False): i
-                   for i, p in enumerate(paths)}
+        futures = {
+            client.submit(
+                run_one, task, str(p), str(out), options, key=f"{task}-{stem(p)}-{uuid.uuid4().hex[:6]}", pure=False
+            ): i
+            for i, p in enumerate(paths)
+        }
         from .._stages import mark
 
         mark("progress batch")

@@ -48,12 +48,22 @@ def _reconstruct(path: Path, scratch: Path, options: dict) -> dict:
     from .. import io, reconstruct
 
     seq = io.read_sequence(path)
-    vol = reconstruct(seq, options["config"], image_to_reference=options.get("image_to_reference"), threads=options.get("threads"))
+    vol = reconstruct(
+        seq, options["config"], image_to_reference=options.get("image_to_reference"), threads=options.get("threads")
+    )
     io.write_volume(scratch / f"{stem(path)}.nrrd", vol)
     info = vol.info
-    filled = float(np.count_nonzero(vol.accumulation) / max(vol.accumulation.size, 1)) if vol.accumulation is not None else float("nan")
-    return {"frames": int(info.get("frames_used", len(seq))), "skipped_frames": int(len(seq) - info.get("frames_used", len(seq))),
-            "volume": "x".join(str(n) for n in vol.dimensions), "filled": round(filled, 4)}
+    filled = (
+        float(np.count_nonzero(vol.accumulation) / max(vol.accumulation.size, 1))
+        if vol.accumulation is not None
+        else float("nan")
+    )
+    return {
+        "frames": int(info.get("frames_used", len(seq))),
+        "skipped_frames": int(len(seq) - info.get("frames_used", len(seq))),
+        "volume": "x".join(str(n) for n in vol.dimensions),
+        "filled": round(filled, 4),
+    }
 
 
 def _check_reconstruct(options: dict) -> None:
@@ -71,13 +81,30 @@ def _amode_track(path: Path, scratch: Path, options: dict) -> dict:
     brace = amode.read_brace(options["brace"], geometry=options.get("geometry"))
     model = SurfaceModel.from_file(options["mesh"])
     init = np.loadtxt(options["init"]).reshape(4, 4)
-    det = amode.EchoDetector(options.get("sampling_rate", 50e6), options.get("speed_of_sound", 1590.0), windows=brace.windows,
-                             offset=options.get("offset", 0.0))
+    det = amode.EchoDetector(
+        options.get("sampling_rate", 50e6),
+        options.get("speed_of_sound", 1590.0),
+        windows=brace.windows,
+        offset=options.get("offset", 0.0),
+    )
     out = scratch / stem(path)
-    r = amode.track_recording(path, brace, model, init, det, out_csv=out / "poses.csv", out_sequence=out / "BoneToBrace.igs.mha",
-                              search=bool(options.get("search", False)), progress=False)
-    return {"frames": r["frames"], "tracked": int(r["statuses"].get("tracked", 0)), "rms_median_mm": round(r["rms_median"], 5),
-            "valid_echoes": r["valid_echoes"]}
+    r = amode.track_recording(
+        path,
+        brace,
+        model,
+        init,
+        det,
+        out_csv=out / "poses.csv",
+        out_sequence=out / "BoneToBrace.igs.mha",
+        search=bool(options.get("search", False)),
+        progress=False,
+    )
+    return {
+        "frames": r["frames"],
+        "tracked": int(r["statuses"].get("tracked", 0)),
+        "rms_median_mm": round(r["rms_median"], 5),
+        "valid_echoes": r["valid_echoes"],
+    }
 
 
 def _check_amode(options: dict) -> None:
@@ -99,13 +126,17 @@ def _track(path: Path, scratch: Path, options: dict) -> dict:
             for name, p in poses.items():
                 tracked[name] += bool(p.tracked)
                 m = p.rig_to_camera if p.tracked else np.full((4, 4), np.nan)
-                rows.append([repr(float(t)), frames, name, p.status, f"{p.rms:.6g}"] + [repr(float(v)) for v in m.ravel()])
+                rows.append(
+                    [repr(float(t)), frames, name, p.status, f"{p.rms:.6g}"] + [repr(float(v)) for v in m.ravel()]
+                )
             frames += 1
     import csv
 
     with open(scratch / f"{stem(path)}.poses.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["time", "frame", "rig", "status", "rms_px"] + [f"RigToCamera_{r}{c}" for r in range(4) for c in range(4)])
+        w.writerow(
+            ["time", "frame", "rig", "status", "rms_px"] + [f"RigToCamera_{r}{c}" for r in range(4) for c in range(4)]
+        )
         w.writerows(rows)
     return {"frames": frames} | {f"tracked_{n}": k for n, k in tracked.items()}
 
@@ -124,9 +155,17 @@ def _calibrate(path: Path, scratch: Path, options: dict) -> dict:
     if name not in seq.transforms:
         raise ValueError(f"{path}: no transform {name!r} (it has {', '.join(seq.transforms) or 'none'})")
     valid = seq.transform_valid[name]
-    r = pivot(seq.transforms[name][valid], method=options.get("method", "algebraic"), ransac_threshold=options.get("ransac"))
-    doc = {"input": str(path), "transform": name, "frames": int(valid.sum()), "tip_mm": np.asarray(r.tip).tolist(),
-           "pivot_mm": np.asarray(r.pivot).tolist(), "rms_mm": float(r.rms)}
+    r = pivot(
+        seq.transforms[name][valid], method=options.get("method", "algebraic"), ransac_threshold=options.get("ransac")
+    )
+    doc = {
+        "input": str(path),
+        "transform": name,
+        "frames": int(valid.sum()),
+        "tip_mm": np.asarray(r.tip).tolist(),
+        "pivot_mm": np.asarray(r.pivot).tolist(),
+        "rms_mm": float(r.rms),
+    }
     (scratch / f"{stem(path)}.pivot.json").write_text(json.dumps(doc, indent=2) + "\n")
     return {"frames": doc["frames"], "rms_mm": round(doc["rms_mm"], 5), "tip_mm": [round(v, 4) for v in doc["tip_mm"]]}
 
@@ -142,4 +181,3 @@ TASKS = {
     "track": Task("track", lambda s: [f"{s}.poses.csv"], _track, _check_track),
     "calibrate": Task("calibrate", lambda s: [f"{s}.pivot.json"], _calibrate, _check_calibrate),
 }
-

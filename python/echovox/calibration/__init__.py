@@ -20,6 +20,31 @@ from .temporal import TemporalCalibration, find_line, temporal
 from .tre import expected_fre, expected_tre
 from .wire_segmentation import WireSegmentation, segment_wires
 
-__all__ = ["pivot", "PivotResult", "fit_sphere", "SphereFit", "expected_tre", "expected_fre", "crosswire", "single_point", "ProbeCalibration", "hand_eye", "hand_eye_from_poses", "hand_eye_from_corners", "target_points",
-           "HandEyeResult", "nwire", "nwire_validate", "NWireCalibration", "NWireValidation", "segment_wires", "WireSegmentation", "temporal",
-           "TemporalCalibration", "find_line", "chessboard_extrinsics", "chessboard_corners", "ExtrinsicsResult"]
+__all__ = [
+    "pivot",
+    "PivotResult",
+    "fit_sphere",
+    "SphereFit",
+    "expected_tre",
+    "expected_fre",
+    "crosswire",
+    "single_point",
+    "ProbeCalibration",
+    "hand_eye",
+    "hand_eye_from_poses",
+    "hand_eye_from_corners",
+    "target_points",
+    "HandEyeResult",
+    "nwire",
+    "nwire_validate",
+    "NWireCalibration",
+    "NWireValidation",
+    "segment_wires",
+    "WireSegmentation",
+    "temporal",
+    "TemporalCalibration",
+    "find_line",
+    "chessboard_extrinsics",
+    "chessboard_corners",
+    "ExtrinsicsResult",
+]

@@ -24,8 +24,12 @@ def tracker_poses(value: ArrayLike, name: str) -> np.ndarray:
     bottom = m[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])
     u, _, vt = np.linalg.svd(r)
     d = np.linalg.det(u @ vt)  # the sign of det(R): a reflection is refused
-    bad = (err > TRACKER_RIGIDITY) | (np.abs(bottom).max(axis=1) > TRACKER_RIGIDITY) | (d < 0) | \
-        ~np.all(np.abs(bottom) <= 1e-8 + 1e-5 * np.array([0.0, 0.0, 0.0, 1.0]), axis=1)
+    bad = (
+        (err > TRACKER_RIGIDITY)
+        | (np.abs(bottom).max(axis=1) > TRACKER_RIGIDITY)
+        | (d < 0)
+        | ~np.all(np.abs(bottom) <= 1e-8 + 1e-5 * np.array([0.0, 0.0, 0.0, 1.0]), axis=1)
+    )
     if bad.any():
         raise ValueError(f"{name} must be rigid transforms; poses {np.flatnonzero(bad)[:10].tolist()} are not")
     out = m.copy()

@@ -52,10 +52,18 @@ def extrinsics_verdict(rms: float, square: float, views: int) -> Verdict:
     """The verdict of a tracked-chessboard extrinsic calibration."""
     ratio = rms / square
     off = f"the corners lie {rms:.3g} mm RMS from where the calibration puts them, {ratio:.2f} of a square"
-    checks = grade(ratio, FAILED_RMS_SQUARES, WEAK_RMS_SQUARES, f"{off} (more than {FAILED_RMS_SQUARES:g}): the board's size, its poses "
-                   "or the stereo calibration do not match", f"{off} (more than {WEAK_RMS_SQUARES:g})", high_is_bad=True)
-    advice = {FAILED: "check --board (columns x rows x square mm), the board's poses and the stereo calibration",
-              WEAK: "add viewpoints, or leave out the farthest rows (--drop-rows)"}
+    checks = grade(
+        ratio,
+        FAILED_RMS_SQUARES,
+        WEAK_RMS_SQUARES,
+        f"{off} (more than {FAILED_RMS_SQUARES:g}): the board's size, its poses or the stereo calibration do not match",
+        f"{off} (more than {WEAK_RMS_SQUARES:g})",
+        high_is_bad=True,
+    )
+    advice = {
+        FAILED: "check --board (columns x rows x square mm), the board's poses and the stereo calibration",
+        WEAK: "add viewpoints, or leave out the farthest rows (--drop-rows)",
+    }
     return judge(checks, advice, {"rms_mm": rms, "rms_squares": ratio, "views": views})
 
 
@@ -85,25 +93,32 @@ def chessboard_corners(image: ArrayLike, board: tuple) -> tuple[np.ndarray, bool
 
     cols, rows, _ = as_chessboard(board)
     if (cols + rows) % 2 == 0:
-        raise ValueError(f"a {cols} x {rows} inner-corner board looks the same turned half round (its corner squares share one "
-                         "colour); use one with an odd number of squares along one side and an even number along the other")
+        raise ValueError(
+            f"a {cols} x {rows} inner-corner board looks the same turned half round (its corner squares share one "
+            "colour); use one with an odd number of squares along one side and an even number along the other"
+        )
     img = _grey(image, "image")
-    found, corners = cv2.findChessboardCorners(img, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    found, corners = cv2.findChessboardCorners(
+        img, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    )
     if not found:
         return None
-    corners = cv2.cornerSubPix(img, corners, (11, 11), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3))
+    corners = cv2.cornerSubPix(
+        img, corners, (11, 11), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
+    )
     return orient_corners(img, corners.reshape(rows, cols, 2).astype(np.float64))
 
 
 def orient_corners(image: np.ndarray, grid: np.ndarray) -> tuple[np.ndarray, bool]:
     """Corners (rows, cols, 2) as a detector numbered them, renumbered so that the first is the
     one whose outward diagonal square is black: (rows x cols, 2) and whether they were turned."""
+
     def outward(g):
         p = g[0, 0] + 0.5 * (g[0, 0] - g[1, 1])
         x, y = int(round(p[0])), int(round(p[1]))
         if not (0 <= x < image.shape[1] and 0 <= y < image.shape[0]):
             return None
-        return float(image[max(0, y - 1):y + 2, max(0, x - 1):x + 2].mean())
+        return float(image[max(0, y - 1) : y + 2, max(0, x - 1) : x + 2].mean())
 
     a, b = outward(grid), outward(grid[::-1, ::-1])
     if a is None and b is None:
@@ -120,15 +135,26 @@ def _views(left_image, right_image, board_to_tracker) -> tuple[list, list, np.nd
     rights = list(right_image) if isinstance(right_image, (list, tuple)) else [right_image]
     if len(lefts) != len(rights):
         raise ValueError(f"left and right images must pair up, got {len(lefts)} and {len(rights)}")
-    poses = tracker_poses(np.asarray(board_to_tracker, float).reshape(-1, 4, 4) if np.ndim(board_to_tracker) in (2, 3)
-                          else board_to_tracker, "board_to_tracker")
+    poses = tracker_poses(
+        np.asarray(board_to_tracker, float).reshape(-1, 4, 4)
+        if np.ndim(board_to_tracker) in (2, 3)
+        else board_to_tracker,
+        "board_to_tracker",
+    )
     if len(poses) != len(lefts):
         raise ValueError(f"board_to_tracker must hold one 4x4 pose per viewpoint ({len(lefts)}), got {len(poses)}")
     return lefts, rights, poses
 
 
-def chessboard_extrinsics(stereo: StereoCamera, left_image: ArrayLike | Sequence, right_image: ArrayLike | Sequence, board: tuple,
-                          board_to_tracker: ArrayLike, drop_rows: int = 0, weights: str = "uniform") -> ExtrinsicsResult:
+def chessboard_extrinsics(
+    stereo: StereoCamera,
+    left_image: ArrayLike | Sequence,
+    right_image: ArrayLike | Sequence,
+    board: tuple,
+    board_to_tracker: ArrayLike,
+    drop_rows: int = 0,
+    weights: str = "uniform",
+) -> ExtrinsicsResult:
     """TrackerToCamera (the stereo pair's left camera) from a tracked chessboard seen by both
     cameras: the inner corners found in both images (:func:`chessboard_corners`, numbered in
     the board's frame), triangulated with the pair's calibration; the same corners in the
@@ -143,7 +169,9 @@ def chessboard_extrinsics(stereo: StereoCamera, left_image: ArrayLike | Sequence
         raise TypeError(f"stereo must be an echovox.tracking.StereoCamera, got {type(stereo).__name__}")
     cols, rows, square = as_chessboard(board)
     if isinstance(drop_rows, bool) or not isinstance(drop_rows, (int, np.integer)) or not 0 <= drop_rows <= rows - 2:
-        raise ValueError(f"drop_rows must be a whole number from 0 to {rows - 2} (two rows must stay), got {drop_rows!r}")
+        raise ValueError(
+            f"drop_rows must be a whole number from 0 to {rows - 2} (two rows must stay), got {drop_rows!r}"
+        )
     if weights not in ("uniform", "depth"):
         raise ValueError(f"weights must be 'uniform' or 'depth', got {weights!r}")
     lefts, rights, poses = _views(left_image, right_image, board_to_tracker)
@@ -155,12 +183,15 @@ def chessboard_extrinsics(stereo: StereoCamera, left_image: ArrayLike | Sequence
         for side, img in (("left", li), ("right", ri)):
             got = chessboard_corners(img, board)
             if got is None:
-                raise ValueError(f"the {cols} x {rows} chessboard was not found in the {side} image" + (f" of viewpoint {v}" if len(lefts) > 1 else ""))
+                raise ValueError(
+                    f"the {cols} x {rows} chessboard was not found in the {side} image"
+                    + (f" of viewpoint {v}" if len(lefts) > 1 else "")
+                )
             found.append(got)
         (cl, fl), (cr, _) = found
         xyz = triangulate(stereo.left, stereo.right, stereo.left_to_right, cl, cr)
         depth = xyz[:, 2].reshape(rows, cols).mean(axis=1)
-        keep_rows = np.sort(np.argsort(depth, kind="stable")[:rows - drop_rows])
+        keep_rows = np.sort(np.argsort(depth, kind="stable")[: rows - drop_rows])
         keep = np.isin(ii.ravel(), keep_rows)
         cam_pts.append(xyz[keep])
         trk_pts.append((local[keep] @ pose.T)[:, :3])
@@ -172,5 +203,14 @@ def chessboard_extrinsics(stereo: StereoCamera, left_image: ArrayLike | Sequence
     reg = rigid_register(trk, cam, weights=w)
     res = np.linalg.norm((np.column_stack([trk, np.ones(len(trk))]) @ reg.transform.T)[:, :3] - cam, axis=1)
     rms = float(np.sqrt(np.mean(res**2)))
-    return ExtrinsicsResult(reg.transform, res, rms, cam, trk, np.concatenate(views), rows_used, flips,
-                            verdict=extrinsics_verdict(rms, square, len(lefts)))
+    return ExtrinsicsResult(
+        reg.transform,
+        res,
+        rms,
+        cam,
+        trk,
+        np.concatenate(views),
+        rows_used,
+        flips,
+        verdict=extrinsics_verdict(rms, square, len(lefts)),
+    )

@@ -66,8 +66,10 @@ class HandEyeResult:
         traces of the covariance's blocks); None without a covariance."""
         if self.covariance is None:
             return None
-        return {"rotation_deg": float(np.degrees(np.sqrt(np.trace(self.covariance[:3, :3])))),
-                "translation": float(np.sqrt(np.trace(self.covariance[3:, 3:])))}
+        return {
+            "rotation_deg": float(np.degrees(np.sqrt(np.trace(self.covariance[:3, :3])))),
+            "translation": float(np.sqrt(np.trace(self.covariance[3:, 3:]))),
+        }
 
     @property
     def parameters(self) -> dict:
@@ -75,17 +77,30 @@ class HandEyeResult:
         aerospace z-y'-x'' convention) and Tx, Ty, Tz (units of the input)."""
         yaw, pitch, roll = Rotation.from_matrix(self.transform[:3, :3]).as_euler("ZYX", degrees=True)
         tx, ty, tz = self.transform[:3, 3]
-        return {"yaw": float(yaw), "pitch": float(pitch), "roll": float(roll), "tx": float(tx), "ty": float(ty), "tz": float(tz)}
+        return {
+            "yaw": float(yaw),
+            "pitch": float(pitch),
+            "roll": float(roll),
+            "tx": float(tx),
+            "ty": float(ty),
+            "tz": float(tz),
+        }
 
     def table(self) -> str:
         """The six parameters and the residuals' statistics as a plain-text table."""
         p = self.parameters
         lines = [f"{'parameter':<10}{'value':>14}"] + [f"{k:<10}{v:>14.6f}" for k, v in p.items()]
-        lines.append(f"rotation residual (deg): mean {self.rotation_residuals.mean():.6f}, max {self.rotation_residuals.max():.6f}")
-        lines.append(f"translation residual: mean {self.translation_residuals.mean():.6f}, max {self.translation_residuals.max():.6f}")
+        lines.append(
+            f"rotation residual (deg): mean {self.rotation_residuals.mean():.6f}, max {self.rotation_residuals.max():.6f}"
+        )
+        lines.append(
+            f"translation residual: mean {self.translation_residuals.mean():.6f}, max {self.translation_residuals.max():.6f}"
+        )
         if self.covariance is not None:
             u = self.uncertainty
-            lines.append(f"predicted error (RMS): rotation {u['rotation_deg']:.6f} deg, translation {u['translation']:.6f}")
+            lines.append(
+                f"predicted error (RMS): rotation {u['rotation_deg']:.6f} deg, translation {u['translation']:.6f}"
+            )
         return "\n".join(lines)
 
 
@@ -111,16 +126,20 @@ def _check_axes(alpha: np.ndarray, pairs: np.ndarray | None) -> None:
     """ValueError unless at least two motions rotate, about axes not all (nearly) parallel;
     ``alpha`` (K, 3) the motions' rotation vectors, the message names the pairs."""
     turn = np.linalg.norm(alpha, axis=1)
-    label = (lambda k: f"{k}" if pairs is None else f"{k} (poses {pairs[k][0]}, {pairs[k][1]})")
+    label = lambda k: f"{k}" if pairs is None else f"{k} (poses {pairs[k][0]}, {pairs[k][1]})"
     moving = turn > np.radians(0.5)
     if moving.sum() < 2:
-        raise ValueError(f"hand-eye calibration needs at least two motions that rotate; {moving.sum()} of {len(alpha)} do")
+        raise ValueError(
+            f"hand-eye calibration needs at least two motions that rotate; {moving.sum()} of {len(alpha)} do"
+        )
     axes = alpha[moving] / turn[moving, None]
     cos = np.abs(axes @ axes.T)
     if cos.min() > np.cos(np.radians(PARALLEL_DEG)):
         names = ", ".join(label(k) for k in np.flatnonzero(moving)[:10])
-        raise ValueError(f"the motions rotate about (nearly) parallel axes (all within {PARALLEL_DEG} deg): X is not determined; "
-                         f"pairs {names}")
+        raise ValueError(
+            f"the motions rotate about (nearly) parallel axes (all within {PARALLEL_DEG} deg): X is not determined; "
+            f"pairs {names}"
+        )
 
 
 def _hand_eye(a, b, method: str, refine: bool, pairs: np.ndarray | None) -> HandEyeResult:
@@ -151,24 +170,48 @@ def _verdict(alpha: np.ndarray, rotation_residuals: np.ndarray) -> Verdict:
     first, second = float(s[0]), float(s[1])
     largest = float(turn.max())
     turning = f"the motions rotate {first:.1f} deg (RMS) about one axis and {second:.1f} deg about any other"
-    checks = grade(second, MIN_SECOND_AXIS_DEG, GOOD_SECOND_AXIS_DEG,
-                   f"{turning}: at least {MIN_SECOND_AXIS_DEG:g} deg (better {GOOD_SECOND_AXIS_DEG:g}) about a second axis is needed",
-                   f"{turning} (better {GOOD_SECOND_AXIS_DEG:g})")
-    checks += grade(largest, MIN_TURN_DEG, GOOD_TURN_DEG,
-                    f"the largest motion rotates {largest:.1f} deg; at least {MIN_TURN_DEG:g} deg (better {GOOD_TURN_DEG:g}) is needed",
-                    f"the largest motion rotates {largest:.1f} deg (better {GOOD_TURN_DEG:g} or more)")
+    checks = grade(
+        second,
+        MIN_SECOND_AXIS_DEG,
+        GOOD_SECOND_AXIS_DEG,
+        f"{turning}: at least {MIN_SECOND_AXIS_DEG:g} deg (better {GOOD_SECOND_AXIS_DEG:g}) about a second axis is needed",
+        f"{turning} (better {GOOD_SECOND_AXIS_DEG:g})",
+    )
+    checks += grade(
+        largest,
+        MIN_TURN_DEG,
+        GOOD_TURN_DEG,
+        f"the largest motion rotates {largest:.1f} deg; at least {MIN_TURN_DEG:g} deg (better {GOOD_TURN_DEG:g}) is needed",
+        f"the largest motion rotates {largest:.1f} deg (better {GOOD_TURN_DEG:g} or more)",
+    )
     mean_res = float(np.mean(rotation_residuals)) if len(rotation_residuals) else 0.0
     if mean_res > WEAK_RESIDUAL_DEG:
         checks.append((WEAK, f"the pairs disagree by {mean_res:.2f} deg on average (more than {WEAK_RESIDUAL_DEG:g})"))
-    advice = {FAILED: "record stations that turn the marker about different axes, by tens of degrees each",
-              WEAK: "add stations with larger rotations about other axes"}
-    return judge(checks, advice, {"first_axis_deg": first, "second_axis_deg": second, "largest_rotation_deg": largest,
-                                  "mean_rotation_residual_deg": mean_res})
+    advice = {
+        FAILED: "record stations that turn the marker about different axes, by tens of degrees each",
+        WEAK: "add stations with larger rotations about other axes",
+    }
+    return judge(
+        checks,
+        advice,
+        {
+            "first_axis_deg": first,
+            "second_axis_deg": second,
+            "largest_rotation_deg": largest,
+            "mean_rotation_residual_deg": mean_res,
+        },
+    )
 
 
-def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLike, method: str = "park_martin", refine: bool = True,
-                        setup: str = "eye_in_hand", camera_noise: ArrayLike | None = None,
-                        tracker_noise: ArrayLike | None = None) -> HandEyeResult:
+def hand_eye_from_poses(
+    marker_to_tracker: ArrayLike,
+    target_to_camera: ArrayLike,
+    method: str = "park_martin",
+    refine: bool = True,
+    setup: str = "eye_in_hand",
+    camera_noise: ArrayLike | None = None,
+    tracker_noise: ArrayLike | None = None,
+) -> HandEyeResult:
     """Hand-eye calibration from absolute poses as OpenCV's ``calibrateHandEye`` takes them:
     ``marker_to_tracker`` (N, 4, 4) its gripper2base, ``target_to_camera`` (N, 4, 4) its
     target2cam (a calibration target fixed in the tracker's world, seen by the camera). The
@@ -216,14 +259,31 @@ def hand_eye_from_poses(marker_to_tracker: ArrayLike, target_to_camera: ArrayLik
     if not refine:
         return start
     # the marker's own pose (gripper2base) is what the tracker measured, whichever the setup
-    fit = refine_from_poses(tf.invert(g) if setup == "eye_to_hand" else g, c, start.transform, setup == "eye_in_hand",
-                            camera, tracker)
+    fit = refine_from_poses(
+        tf.invert(g) if setup == "eye_to_hand" else g, c, start.transform, setup == "eye_in_hand", camera, tracker
+    )
     x, rot_res, trans_res = _at(a, b, fit.x)
-    noise = fit.components if fit.components is not None else {"camera": camera.tolist() if camera is not None else None,
-                                                               "tracker": tracker.tolist() if tracker is not None else None}
+    noise = (
+        fit.components
+        if fit.components is not None
+        else {
+            "camera": camera.tolist() if camera is not None else None,
+            "tracker": tracker.tolist() if tracker is not None else None,
+        }
+    )
     verdict = _verdict(Rotation.from_matrix(a[:, :3, :3]).as_rotvec(), rot_res)
-    return HandEyeResult(x, rot_res, trans_res, pairs, method, True, verdict=verdict, covariance=fit.covariance[:6, :6],
-                         target=fit.y, noise=noise)
+    return HandEyeResult(
+        x,
+        rot_res,
+        trans_res,
+        pairs,
+        method,
+        True,
+        verdict=verdict,
+        covariance=fit.covariance[:6, :6],
+        target=fit.y,
+        noise=noise,
+    )
 
 
 def _motions(g: np.ndarray, c: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -238,8 +298,13 @@ def _at(a: np.ndarray, b: np.ndarray, x: np.ndarray):
     return _core.hand_eye_motions(ra, ta, rb, tb, x, False)
 
 
-def pair_residuals(marker_to_tracker: np.ndarray, target_to_camera: np.ndarray, pairs: np.ndarray, x: np.ndarray,
-                   setup: str = "eye_in_hand") -> tuple[np.ndarray, np.ndarray]:
+def pair_residuals(
+    marker_to_tracker: np.ndarray,
+    target_to_camera: np.ndarray,
+    pairs: np.ndarray,
+    x: np.ndarray,
+    setup: str = "eye_in_hand",
+) -> tuple[np.ndarray, np.ndarray]:
     """Each pose pair's (rotation residual in deg, translation residual) at X, as
     :class:`HandEyeResult` reports them (the poses checked already)."""
     g = tf.invert(marker_to_tracker) if setup == "eye_to_hand" else marker_to_tracker

@@ -42,9 +42,16 @@ def _project(matrix: np.ndarray, pose: np.ndarray, points: np.ndarray) -> np.nda
     return uv @ matrix[:2, :2].T + matrix[:2, 2]
 
 
-def hand_eye_from_corners(marker_to_tracker: ArrayLike, corners: ArrayLike, target: ArrayLike | tuple, camera: "Camera", setup: str = "eye_in_hand",
-                          method: str = "park_martin", pixel_noise: float | None = None,
-                          tracker_noise: ArrayLike | None = None) -> HandEyeResult:
+def hand_eye_from_corners(
+    marker_to_tracker: ArrayLike,
+    corners: ArrayLike,
+    target: ArrayLike | tuple,
+    camera: "Camera",
+    setup: str = "eye_in_hand",
+    method: str = "park_martin",
+    pixel_noise: float | None = None,
+    tracker_noise: ArrayLike | None = None,
+) -> HandEyeResult:
     """X from the target's corners seen at every station: ``marker_to_tracker`` (N, 4, 4) as
     for :func:`hand_eye_from_poses`, ``corners`` (N, M, 2) the image pixels of the target's M
     points at each station (NaN where a point was not seen; at least 4 a station), ``target``
@@ -65,14 +72,20 @@ def hand_eye_from_corners(marker_to_tracker: ArrayLike, corners: ArrayLike, targ
         raise TypeError(f"camera must be an echovox.tracking.Camera, got {type(camera).__name__}")
     points = target_points(target) if isinstance(target, tuple) else as_float_array(target, "target", ndim=2)
     if points.shape[1:] != (3,) or len(points) < 4 or not np.isfinite(points).all():
-        raise ValueError(f"target must be (M, 3) finite points (M >= 4) or a chessboard tuple, got shape {points.shape}")
+        raise ValueError(
+            f"target must be (M, 3) finite points (M >= 4) or a chessboard tuple, got shape {points.shape}"
+        )
     px = as_float_array(corners, "corners", ndim=3, finite=False)
     if px.shape[1:] != (len(points), 2):
-        raise ValueError(f"corners must have shape (N, {len(points)}, 2): each station's pixel of each target point, got {px.shape}")
+        raise ValueError(
+            f"corners must have shape (N, {len(points)}, 2): each station's pixel of each target point, got {px.shape}"
+        )
     seen = np.isfinite(px).all(axis=2)
     few = np.flatnonzero(seen.sum(axis=1) < 4)
     if len(few):
-        raise ValueError(f"every station needs at least 4 of the target's points seen; stations {few[:10].tolist()} have fewer")
+        raise ValueError(
+            f"every station needs at least 4 of the target's points seen; stations {few[:10].tolist()} have fewer"
+        )
     if pixel_noise is not None and not (np.isfinite(pixel_noise) and pixel_noise > 0):
         raise ValueError(f"pixel_noise must be a positive number of pixels, got {pixel_noise!r}")
     tracker = None if tracker_noise is None else noise_covariance(tracker_noise, "tracker_noise")
@@ -116,16 +129,19 @@ def hand_eye_from_corners(marker_to_tracker: ArrayLike, corners: ArrayLike, targ
             args_minus[slot] = args_minus[slot] - e
             d = ((predicted(*args_plus) - predicted(*args_minus)) / (2 * eps)).reshape(-1)
             if slot < 2:
-                out[:2 * len(obs), 6 * slot + c_ % 6] = d
+                out[: 2 * len(obs), 6 * slot + c_ % 6] = d
             else:
                 cols = 12 + 6 * np.repeat(station, 2) + c_ % 6
                 out[np.arange(2 * len(obs)), cols] = d
-        out[2 * len(obs):, 12:] = np.eye(6 * n)
+        out[2 * len(obs) :, 12:] = np.eye(6 * n)
         return out
 
     sigma_px = pixel_noise
     if sigma_px is None:  # start from solvePnP's reprojection RMS
-        sigma_px = max(float(np.sqrt(np.mean(np.sum((predicted(np.zeros(6), np.zeros(6), np.zeros((n, 6))) - obs) ** 2, axis=1)))), 1e-6)
+        sigma_px = max(
+            float(np.sqrt(np.mean(np.sum((predicted(np.zeros(6), np.zeros(6), np.zeros((n, 6))) - obs) ** 2, axis=1)))),
+            1e-6,
+        )
     # the tracker's rotation and translation variances start from the pose refinement's: all of
     # its rotation and its translation (the estimate then only falls, in few steps)
     comps = None
@@ -139,7 +155,7 @@ def hand_eye_from_corners(marker_to_tracker: ArrayLike, corners: ArrayLike, targ
         cov = tracker if tracker is not None else np.diag([comps[0]] * 3 + [comps[1]] * 3)
         vals, vecs = np.linalg.eigh(cov)
         vals = np.maximum(vals, 1e-12 * max(vals.max(), 1e-300))  # a zero variance: a very large weight
-        return np.full(2 * len(obs), 1.0 / sigma_px), vecs @ np.diag(vals ** -0.5) @ vecs.T
+        return np.full(2 * len(obs), 1.0 / sigma_px), vecs @ np.diag(vals**-0.5) @ vecs.T
 
     def residuals(p):
         return np.concatenate([(predicted(p[:6], p[6:12], p[12:].reshape(n, 6)) - obs).ravel(), p[12:]])
@@ -152,23 +168,25 @@ def hand_eye_from_corners(marker_to_tracker: ArrayLike, corners: ArrayLike, targ
         j = jacobian(p)
         # whitened Jacobian and residuals: pixels by 1/sigma, each marker's prior by root
         jw = np.empty_like(j)
-        jw[:2 * len(obs)] = j[:2 * len(obs)] * pix_w[:, None]
-        jw[2 * len(obs):] = np.einsum("ab,nbc->nac", root, j[2 * len(obs):].reshape(n, 6, -1)).reshape(6 * n, -1)
-        rw = np.concatenate([r[:2 * len(obs)] * pix_w, (r[2 * len(obs):].reshape(n, 6) @ root.T).ravel()])
+        jw[: 2 * len(obs)] = j[: 2 * len(obs)] * pix_w[:, None]
+        jw[2 * len(obs) :] = np.einsum("ab,nbc->nac", root, j[2 * len(obs) :].reshape(n, 6, -1)).reshape(6 * n, -1)
+        rw = np.concatenate([r[: 2 * len(obs)] * pix_w, (r[2 * len(obs) :].reshape(n, 6) @ root.T).ravel()])
         normal = jw.T @ jw
         normal_inv = np.linalg.inv(normal)
         step = -normal_inv @ (jw.T @ rw)
         p = p + step
         r = residuals(p)
-        rw = np.concatenate([r[:2 * len(obs)] * pix_w, (r[2 * len(obs):].reshape(n, 6) @ root.T).ravel()])
+        rw = np.concatenate([r[: 2 * len(obs)] * pix_w, (r[2 * len(obs) :].reshape(n, 6) @ root.T).ravel()])
         hat = ((jw @ normal_inv) * jw).sum(axis=1)  # each residual's share of the fit
         old = (sigma_px, None if comps is None else comps.copy())
         pix = slice(0, 2 * len(obs))
         if pixel_noise is None:  # Helmert: each group's variance from its residuals and redundancy
-            sigma_px = max(sigma_px * float(np.sqrt(np.sum(rw[pix] ** 2) / max(2 * len(obs) - hat[pix].sum(), 1.0))), 1e-9)
+            sigma_px = max(
+                sigma_px * float(np.sqrt(np.sum(rw[pix] ** 2) / max(2 * len(obs) - hat[pix].sum(), 1.0))), 1e-9
+            )
         if comps is not None:
-            prior = rw[2 * len(obs):].reshape(n, 6)
-            hp = hat[2 * len(obs):].reshape(n, 6)
+            prior = rw[2 * len(obs) :].reshape(n, 6)
+            hp = hat[2 * len(obs) :].reshape(n, 6)
             for c_, cols in enumerate((slice(0, 3), slice(3, 6))):
                 red = 3 * n - hp[:, cols].sum()
                 if red > 1e-6 and np.sum(prior[:, cols] ** 2) > 0:
@@ -181,10 +199,21 @@ def hand_eye_from_corners(marker_to_tracker: ArrayLike, corners: ArrayLike, targ
     x = start.transform @ _exp(p[:6])
     y = start.target @ _exp(p[6:12])
     cov = normal_inv[:6, :6]
-    reprojection = float(np.sqrt(np.mean(np.sum(r[:2 * len(obs)].reshape(-1, 2) ** 2, axis=1))))
-    noise = {"pixel sd (px)": float(sigma_px), "pixel sd estimated": pixel_noise is None,
-             "tracker covariance": (tracker if tracker is not None else np.diag([comps[0]] * 3 + [comps[1]] * 3)).tolist(),
-             "tracker noise estimated": tracker is None, "reprojection rms (px)": reprojection}
+    reprojection = float(np.sqrt(np.mean(np.sum(r[: 2 * len(obs)].reshape(-1, 2) ** 2, axis=1))))
+    noise = {
+        "pixel sd (px)": float(sigma_px),
+        "pixel sd estimated": pixel_noise is None,
+        "tracker covariance": (tracker if tracker is not None else np.diag([comps[0]] * 3 + [comps[1]] * 3)).tolist(),
+        "tracker noise estimated": tracker is None,
+        "reprojection rms (px)": reprojection,
+    }
     rot_res, trans_res = pair_residuals(g, np.stack(poses), start.pairs, x, setup)
-    return replace(start, transform=x, rotation_residuals=rot_res, translation_residuals=trans_res,
-                   covariance=0.5 * (cov + cov.T), target=y, noise=noise)
+    return replace(
+        start,
+        transform=x,
+        rotation_residuals=rot_res,
+        translation_residuals=trans_res,
+        covariance=0.5 * (cov + cov.T),
+        target=y,
+        noise=noise,
+    )

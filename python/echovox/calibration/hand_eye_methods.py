@@ -34,6 +34,7 @@ def _translation(ra, ta, rb, tb, rot) -> np.ndarray:
 def tsai(ra, ta, rb, tb):
     """Tsai and Lenz (1989): modified Rodrigues vectors P = 2 sin(theta/2) n;
     skew(P_A + P_B) P' = P_B - P_A by least squares, then P_X = 2 P' / sqrt(1 + |P'|^2)."""
+
     def rodrigues(r):
         rv = Rotation.from_matrix(r).as_rotvec()
         angle = np.linalg.norm(rv, axis=1, keepdims=True)
@@ -57,14 +58,28 @@ def _quaternions(r: np.ndarray) -> np.ndarray:
 
 def _left(q):
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, -z, y], -1),
-                     np.stack([y, z, w, -x], -1), np.stack([z, -y, x, w], -1)], -2)
+    return np.stack(
+        [
+            np.stack([w, -x, -y, -z], -1),
+            np.stack([x, w, -z, y], -1),
+            np.stack([y, z, w, -x], -1),
+            np.stack([z, -y, x, w], -1),
+        ],
+        -2,
+    )
 
 
 def _right(q):
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, z, -y], -1),
-                     np.stack([y, -z, w, x], -1), np.stack([z, y, -x, w], -1)], -2)
+    return np.stack(
+        [
+            np.stack([w, -x, -y, -z], -1),
+            np.stack([x, w, z, -y], -1),
+            np.stack([y, -z, w, x], -1),
+            np.stack([z, y, -x, w], -1),
+        ],
+        -2,
+    )
 
 
 def _rotation(q: np.ndarray) -> np.ndarray:
@@ -89,7 +104,9 @@ def andreff(ra, ta, rb, tb):
     a = np.zeros((k, 12, 12))
     b = np.zeros((k, 12))
     # row-major vec: vec(R_A X) = (R_A kron I) vec X, vec(X R_B) = (I kron R_B^T) vec X
-    a[:, :9, :9] = np.einsum("kij,lm->kiljm", ra, eye).reshape(k, 9, 9) - np.einsum("ij,kml->kiljm", eye, rb).reshape(k, 9, 9)
+    a[:, :9, :9] = np.einsum("kij,lm->kiljm", ra, eye).reshape(k, 9, 9) - np.einsum("ij,kml->kiljm", eye, rb).reshape(
+        k, 9, 9
+    )
     a[:, 9:, :9] = np.einsum("ij,kl->kijl", eye, tb).reshape(k, 3, 9)
     a[:, 9:, 9:] = eye - ra
     b[:, 9:] = ta
@@ -106,6 +123,7 @@ def daniilidis(ra, ta, rb, tb):
     [[a - b, [a + b]x, 0, 0], [a' - b', [a' + b']x, a - b, [a + b]x]] (vector parts) times
     (q, q') is zero; q, q' from the two-dimensional null space of the stacked blocks with
     |q| = 1 and q . q' = 0."""
+
     def dual(r, t):
         q = _quaternions(r)
         tq = np.concatenate([np.zeros((len(t), 1)), t], axis=1)

@@ -31,8 +31,13 @@ __all__ = ["PoseRefinement", "refine_from_poses", "noise_covariance"]
 
 #: components estimated when no covariance is given: (who, what, frame)
 #: (an isotropic translation is the same in every frame, so the camera's and the marker's are one)
-COMPONENTS = (("camera", "rotation", "target"), ("camera", "rotation", "camera"), ("camera and tracker", "translation", "target"),
-              ("tracker", "rotation", "marker"), ("tracker", "rotation", "tracker"))
+COMPONENTS = (
+    ("camera", "rotation", "target"),
+    ("camera", "rotation", "camera"),
+    ("camera and tracker", "translation", "target"),
+    ("tracker", "rotation", "marker"),
+    ("tracker", "rotation", "tracker"),
+)
 MAX_ITERATIONS = 100
 #: convergence: every step below this fraction of the parameter's standard deviation, and the
 #: stations' covariances moving by less than this fraction, twice in a row
@@ -64,12 +69,20 @@ def noise_covariance(value, name: str) -> np.ndarray:
     m = np.asarray(value, dtype=float)
     if m.shape == (2,):
         if not (np.isfinite(m).all() and (m >= 0).all() and m.sum() > 0):
-            raise ValueError(f"{name} must be (rotation sd in deg, translation sd), finite, >= 0 and not both 0, got {m.tolist()}")
+            raise ValueError(
+                f"{name} must be (rotation sd in deg, translation sd), finite, >= 0 and not both 0, got {m.tolist()}"
+            )
         return np.diag([np.radians(m[0]) ** 2] * 3 + [m[1] ** 2] * 3)
     if m.shape != (6, 6):
-        raise ValueError(f"{name} must be (rotation sd in deg, translation sd) or a (6, 6) covariance, got shape {m.shape}")
-    if not np.isfinite(m).all() or np.abs(m - m.T).max() > 1e-9 * max(np.abs(m).max(), 1e-300) \
-            or np.linalg.eigvalsh(m).min() < -1e-12 * np.abs(m).max() or np.trace(m) <= 0:
+        raise ValueError(
+            f"{name} must be (rotation sd in deg, translation sd) or a (6, 6) covariance, got shape {m.shape}"
+        )
+    if (
+        not np.isfinite(m).all()
+        or np.abs(m - m.T).max() > 1e-9 * max(np.abs(m).max(), 1e-300)
+        or np.linalg.eigvalsh(m).min() < -1e-12 * np.abs(m).max()
+        or np.trace(m) <= 0
+    ):
         raise ValueError(f"{name} must be a finite symmetric positive semi-definite (6, 6) covariance, not zero")
     return m
 
@@ -92,8 +105,8 @@ def _exp(p: np.ndarray) -> np.ndarray:
     k = _skew(w)
     small = theta < 1e-8
     safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta ** 2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta ** 2 / 24.0, (1.0 - np.cos(safe)) / safe ** 2)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
     out = np.zeros(p.shape[:-1] + (4, 4))
     out[..., :3, :3] = np.eye(3) + a * k + b * (k @ k)
     out[..., :3, 3] = p[..., 3:]
@@ -126,7 +139,7 @@ def _jacobian(x, y, c_inv, r, e) -> np.ndarray:
     k = _skew(phi)
     small = theta < 1e-6
     safe = np.where(small, 1.0, theta)
-    coef = np.where(small, 1.0 / 12.0, 1.0 / safe ** 2 - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    coef = np.where(small, 1.0 / 12.0, 1.0 / safe**2 - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
     d = np.zeros((len(r), 6, 6))
     d[:, :3, :3] = np.eye(3) - 0.5 * k + coef[:, None, None] * (k @ k)
     d[:, 3:, :3] = -_skew(r[:, 3:])
@@ -155,8 +168,12 @@ def _components(x, y, h, c, eye_in_hand: bool) -> np.ndarray:
     out = np.empty((n, len(COMPONENTS), 6, 6))
     for k, (_, what, frame) in enumerate(COMPONENTS):
         unit = rot if what == "rotation" else trans
-        ad = {"target": np.broadcast_to(np.eye(6), (n, 6, 6)), "camera": _adjoint(camera),
-              "marker": _adjoint(marker), "tracker": _adjoint(tracker)}[frame]
+        ad = {
+            "target": np.broadcast_to(np.eye(6), (n, 6, 6)),
+            "camera": _adjoint(camera),
+            "marker": _adjoint(marker),
+            "tracker": _adjoint(tracker),
+        }[frame]
         out[:, k] = ad @ unit @ np.swapaxes(ad, 1, 2)
     return out
 
@@ -205,8 +222,14 @@ def _start_y(x, h, c) -> np.ndarray:
     return out
 
 
-def refine_from_poses(g: np.ndarray, c: np.ndarray, x0: np.ndarray, eye_in_hand: bool = True,
-                      camera: np.ndarray | None = None, tracker: np.ndarray | None = None) -> PoseRefinement:
+def refine_from_poses(
+    g: np.ndarray,
+    c: np.ndarray,
+    x0: np.ndarray,
+    eye_in_hand: bool = True,
+    camera: np.ndarray | None = None,
+    tracker: np.ndarray | None = None,
+) -> PoseRefinement:
     """X (and the target's pose) by maximum likelihood from marker poses ``g`` (N, 4, 4)
     (gripper2base), the camera's target poses ``c`` (N, 4, 4) (target2cam) and a start ``x0``;
     ``camera`` / ``tracker`` (6, 6) the covariances of their noise (see the module), estimated
@@ -220,7 +243,7 @@ def refine_from_poses(g: np.ndarray, c: np.ndarray, x0: np.ndarray, eye_in_hand:
         tracker = np.zeros((6, 6)) if tracker is None else tracker
     r, e = _residuals(x, y, h, c_inv)
     # the components start equal in their effect, at the start's residual level
-    s = np.full(len(COMPONENTS), max(float(np.mean(r ** 2)), 1e-24))
+    s = np.full(len(COMPONENTS), max(float(np.mean(r**2)), 1e-24))
     q = _components(x, y, h, c, eye_in_hand)
     s /= np.array([max(np.trace(q[:, k], axis1=1, axis2=2).mean(), 1e-300) for k in range(len(COMPONENTS))]) / 6
     converged_steps, iterations = 0, 0
@@ -264,6 +287,12 @@ def refine_from_poses(g: np.ndarray, c: np.ndarray, x0: np.ndarray, eye_in_hand:
     w = np.linalg.inv(sigma)
     j = _jacobian(x, y, c_inv, r, e)
     cov = np.linalg.inv(np.einsum("nba,nbc,ncd->ad", j, w, j))
-    components = {f"{who} {what} ({'about the ' + frame if what == 'rotation' else 'in the ' + frame + ' frame'})": float(v)
-                  for (who, what, frame), v in zip(COMPONENTS, s)} if estimate else None
+    components = (
+        {
+            f"{who} {what} ({'about the ' + frame if what == 'rotation' else 'in the ' + frame + ' frame'})": float(v)
+            for (who, what, frame), v in zip(COMPONENTS, s)
+        }
+        if estimate
+        else None
+    )
     return PoseRefinement(x, y, 0.5 * (cov + cov.T), r, components, iterations)

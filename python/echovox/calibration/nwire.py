@@ -71,18 +71,24 @@ def _config(config) -> PlusConfig:
         return config
     if isinstance(config, (str, os.PathLike)):
         return read_plus_config(config)
-    raise TypeError(f"config must be a PLUS configuration path or an echovox.io.PlusConfig, got {type(config).__name__}")
+    raise TypeError(
+        f"config must be a PLUS configuration path or an echovox.io.PlusConfig, got {type(config).__name__}"
+    )
 
 
 def _phantom(cfg: PlusConfig) -> tuple[NWirePhantom, np.ndarray]:
     if cfg.phantom is None:
         raise ValueError(f"{cfg.path}: the configuration has no PhantomDefinition with N-wire patterns")
     if "PhantomToReference" not in cfg.transforms:
-        raise ValueError(f"{cfg.path}: the configuration has no PhantomToReference transform (register the phantom first)")
+        raise ValueError(
+            f"{cfg.path}: the configuration has no PhantomToReference transform (register the phantom first)"
+        )
     return cfg.phantom, cfg.transforms["PhantomToReference"]
 
 
-def _probe_to_phantom(sequence: TrackedSequence, cfg: PlusConfig, probe_to_reference: str) -> tuple[np.ndarray, np.ndarray]:
+def _probe_to_phantom(
+    sequence: TrackedSequence, cfg: PlusConfig, probe_to_reference: str
+) -> tuple[np.ndarray, np.ndarray]:
     """(N, 4, 4) ProbeToPhantom per frame and (N,) its validity."""
     repo = TransformRepository()
     for name, m in cfg.transforms.items():
@@ -92,19 +98,29 @@ def _probe_to_phantom(sequence: TrackedSequence, cfg: PlusConfig, probe_to_refer
             repo.set(name, traj, sequence.transform_valid[name])
     probe, ref = probe_to_reference.split("To", 1) if "To" in probe_to_reference else (None, None)
     if not probe or not ref:
-        raise ValueError(f"probe_to_reference must name a transform like 'ProbeToReference', got {probe_to_reference!r}")
+        raise ValueError(
+            f"probe_to_reference must name a transform like 'ProbeToReference', got {probe_to_reference!r}"
+        )
     try:
         mats, valid = repo.get(f"{probe}ToPhantom")
     except KeyError as exc:
-        raise ValueError(f"cannot resolve {probe}ToPhantom from the sequence and the configuration: {exc.args[0]}") from None
+        raise ValueError(
+            f"cannot resolve {probe}ToPhantom from the sequence and the configuration: {exc.args[0]}"
+        ) from None
     n = len(sequence)
     if np.ndim(valid) == 0:
         mats, valid = np.broadcast_to(mats, (n, 4, 4)).copy(), np.full(n, bool(valid))
     return mats, valid
 
 
-def _points(points_px: ArrayLike | None, sequence: TrackedSequence, phantom: NWirePhantom, settings: WireSegmentation,
-            use: np.ndarray, progress) -> np.ndarray:
+def _points(
+    points_px: ArrayLike | None,
+    sequence: TrackedSequence,
+    phantom: NWirePhantom,
+    settings: WireSegmentation,
+    use: np.ndarray,
+    progress,
+) -> np.ndarray:
     n, k = len(sequence), 3 * phantom.patterns
     if points_px is not None:
         pts = as_float_array(points_px, "points_px", finite=False)
@@ -171,12 +187,19 @@ def _best_mean(errors: np.ndarray) -> tuple[float, float]:
     e = np.sort(errors[np.isfinite(errors)])
     if len(e) == 0:
         return float("nan"), float("nan")
-    e = e[:max(1, int(np.floor(len(e) * ERROR_FRACTION + 0.5)))]
+    e = e[: max(1, int(np.floor(len(e) * ERROR_FRACTION + 0.5)))]
     return float(e.mean()), float(e.std())
 
 
-def _errors(image_to_probe: np.ndarray, pts: np.ndarray, middle: np.ndarray, probe_to_phantom: np.ndarray,
-            phantom: NWirePhantom, names: tuple, segmented: np.ndarray) -> NWireValidation:
+def _errors(
+    image_to_probe: np.ndarray,
+    pts: np.ndarray,
+    middle: np.ndarray,
+    probe_to_phantom: np.ndarray,
+    phantom: NWirePhantom,
+    names: tuple,
+    segmented: np.ndarray,
+) -> NWireValidation:
     uv = pts[:, 1::3]
     local = uv[..., 0:1] * image_to_probe[:3, 0] + uv[..., 1:2] * image_to_probe[:3, 1] + image_to_probe[:3, 3]
     e3 = np.linalg.norm(local - middle, axis=2)
@@ -239,17 +262,27 @@ def _why_unsegmented(sequence: TrackedSequence, config, phantom: NWirePhantom, s
     wires = ", ".join(phantom.wire_names[:need]) if hasattr(phantom, "wire_names") else f"{need} wires"
     where = config if isinstance(config, (str, os.PathLike)) else getattr(config, "path", None) or "the configuration"
     if have < need:
-        return (f"; the frames that failed show a median of {have} dots where the phantom definition has {need} wires ({wires}): "
-                "the wires are missing from the images (out of view, too faint for the Segmentation threshold), or the "
-                f"phantom definition in {where} is not the phantom recorded")
-    return (f"; the frames that failed show {have} dots (median) and {int(np.median(lines))} lines of three, but no arrangement "
-            f"that fits the phantom definition's {phantom.patterns} N-wires ({wires}): the phantom definition in {where} "
-            "may not match the recording (check its PhantomDefinition and Segmentation elements)")
+        return (
+            f"; the frames that failed show a median of {have} dots where the phantom definition has {need} wires ({wires}): "
+            "the wires are missing from the images (out of view, too faint for the Segmentation threshold), or the "
+            f"phantom definition in {where} is not the phantom recorded"
+        )
+    return (
+        f"; the frames that failed show {have} dots (median) and {int(np.median(lines))} lines of three, but no arrangement "
+        f"that fits the phantom definition's {phantom.patterns} N-wires ({wires}): the phantom definition in {where} "
+        "may not match the recording (check its PhantomDefinition and Segmentation elements)"
+    )
 
 
-def nwire(sequence: TrackedSequence, config: PathLike | PlusConfig, *, points_px: ArrayLike | None = None,
-          probe_to_reference: str = "ProbeToReference", segmentation: WireSegmentation | None = None,
-          progress: Callable[[int, int], object] | None = None) -> NWireCalibration:
+def nwire(
+    sequence: TrackedSequence,
+    config: PathLike | PlusConfig,
+    *,
+    points_px: ArrayLike | None = None,
+    probe_to_reference: str = "ProbeToReference",
+    segmentation: WireSegmentation | None = None,
+    progress: Callable[[int, int], object] | None = None,
+) -> NWireCalibration:
     """ImageToProbe from a tracked recording of a multi-N-wire phantom, PLUS fCal's method.
 
     ``config`` is the fCal configuration (a path or :class:`~echovox.io.PlusConfig`): its
@@ -262,11 +295,15 @@ def nwire(sequence: TrackedSequence, config: PathLike | PlusConfig, *, points_px
     them (e.g. the points PLUS segmented). ``progress(done, total)`` is called per frame.
 
     ValueError when fewer than 10 frames are segmented (fCal's minimum), naming how many were."""
-    phantom, probe_to_phantom, pts, segmented, middle = _prepare(sequence, config, points_px, probe_to_reference, segmentation,
-                                                                 progress)
+    phantom, probe_to_phantom, pts, segmented, middle = _prepare(
+        sequence, config, points_px, probe_to_reference, segmentation, progress
+    )
     if segmented.sum() < MIN_FRAMES:
-        raise ValueError(f"N-wire calibration needs at least {MIN_FRAMES} frames with the wire pattern found; "
-                         f"{int(segmented.sum())} of {len(sequence)} frames have it" + _why_unsegmented(sequence, config, phantom, segmentation, segmented))
+        raise ValueError(
+            f"N-wire calibration needs at least {MIN_FRAMES} frames with the wire pattern found; "
+            f"{int(segmented.sum())} of {len(sequence)} frames have it"
+            + _why_unsegmented(sequence, config, phantom, segmentation, segmented)
+        )
     uv = pts[segmented][:, 1::3].reshape(-1, 2)
     target = middle[segmented].reshape(-1, 3)
     image_to_probe, kept = _fit(uv, target)
@@ -277,14 +314,31 @@ def nwire(sequence: TrackedSequence, config: PathLike | PlusConfig, *, points_px
     scales = np.linalg.norm(image_to_probe[:3, :2], axis=0)
     rms = float(np.sqrt(np.mean(used**2)))
     verdict = probe_verdict(rms, int(segmented.sum()), int(len(sequence)), minimum=MIN_FRAMES)
-    return NWireCalibration(image_to_probe, scales, None, errors.reprojection_3d, rms,
-                            errors.reprojection_3d_mean, inliers, errors, segmented, pts, verdict=verdict)
+    return NWireCalibration(
+        image_to_probe,
+        scales,
+        None,
+        errors.reprojection_3d,
+        rms,
+        errors.reprojection_3d_mean,
+        inliers,
+        errors,
+        segmented,
+        pts,
+        verdict=verdict,
+    )
 
 
-def nwire_validate(sequence: TrackedSequence, config: PathLike | PlusConfig, result: ProbeCalibration | ArrayLike, *,
-                   points_px: ArrayLike | None = None, probe_to_reference: str = "ProbeToReference",
-                   segmentation: WireSegmentation | None = None,
-                   progress: Callable[[int, int], object] | None = None) -> NWireValidation:
+def nwire_validate(
+    sequence: TrackedSequence,
+    config: PathLike | PlusConfig,
+    result: ProbeCalibration | ArrayLike,
+    *,
+    points_px: ArrayLike | None = None,
+    probe_to_reference: str = "ProbeToReference",
+    segmentation: WireSegmentation | None = None,
+    progress: Callable[[int, int], object] | None = None,
+) -> NWireValidation:
     """The 3D (mm) and per-wire 2D (px) reprojection errors of a calibration (``result``, a
     :class:`ProbeCalibration` or a 4x4 ImageToProbe) on a second recording of the phantom, as
     fCal's validation reports them; the other arguments as for :func:`nwire`."""
@@ -293,11 +347,14 @@ def nwire_validate(sequence: TrackedSequence, config: PathLike | PlusConfig, res
     else:
         image_to_probe = as_float_array(result, "result")
         if image_to_probe.shape != (4, 4):
-            raise ValueError(f"result must be a ProbeCalibration or a 4x4 ImageToProbe, got shape {image_to_probe.shape}")
+            raise ValueError(
+                f"result must be a ProbeCalibration or a 4x4 ImageToProbe, got shape {image_to_probe.shape}"
+            )
     if abs(np.linalg.det(image_to_probe[:3, :3])) < 1e-12:
         raise ValueError("the ImageToProbe is singular (its third column must be set, as fCal sets it)")
-    phantom, probe_to_phantom, pts, segmented, middle = _prepare(sequence, config, points_px, probe_to_reference, segmentation,
-                                                                 progress)
+    phantom, probe_to_phantom, pts, segmented, middle = _prepare(
+        sequence, config, points_px, probe_to_reference, segmentation, progress
+    )
     if not segmented.any():
         raise ValueError(f"no frame of the {len(sequence)} has the wire pattern; nothing to validate")
     return _errors(image_to_probe, pts, middle, probe_to_phantom, phantom, phantom.wire_names, segmented)

@@ -58,8 +58,10 @@ def _solve(r: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]
     s = np.linalg.svd(a, compute_uv=False)
     condition = float(s[0] / s[-1]) if len(s) == 6 and s[-1] > 0 else np.inf
     if len(s) < 6 or s[-1] <= _RANK_TOLERANCE * s[0]:
-        raise ValueError(f"the pivot system is rank deficient ({n} poses, condition {condition:.3g}): the tool must rotate "
-                         "about the pivot in at least two directions (and needs 2 or more poses)")
+        raise ValueError(
+            f"the pivot system is rank deficient ({n} poses, condition {condition:.3g}): the tool must rotate "
+            "about the pivot in at least two directions (and needs 2 or more poses)"
+        )
     x, *_ = np.linalg.lstsq(a, -t.reshape(-1), rcond=None)
     return x[:3], x[3:], condition
 
@@ -75,8 +77,14 @@ def _fit(r, t, method):
     return tip, centre, condition
 
 
-def pivot(tool_to_tracker: ArrayLike, method: str = "algebraic", ransac_threshold: float | None = None, *,
-          iterations: int = 200, seed: int = 0) -> PivotResult:
+def pivot(
+    tool_to_tracker: ArrayLike,
+    method: str = "algebraic",
+    ransac_threshold: float | None = None,
+    *,
+    iterations: int = 200,
+    seed: int = 0,
+) -> PivotResult:
     """The pointer's tip and its pivot from (N, 4, 4) ``ToolToTracker`` poses recorded while the
     tip rests in a divot. ``method``: ``"algebraic"`` (the least squares of all tip equations,
     as scikit-surgery and PLUS compute it) or ``"sphere"`` (a sphere fitted to the tool's
@@ -113,7 +121,15 @@ def pivot(tool_to_tracker: ArrayLike, method: str = "algebraic", ransac_threshol
     tip, piv, condition = _fit(r[inliers], t[inliers], method)
     residuals = np.linalg.norm(np.einsum("nij,j->ni", r, tip) + t - piv, axis=1)
     rms = float(np.sqrt(np.mean(residuals[inliers] ** 2)))
-    return PivotResult(tip, piv, rms, residuals, inliers, condition, pivot_verdict(r[inliers], t[inliers], rms, float(np.linalg.norm(tip))))
+    return PivotResult(
+        tip,
+        piv,
+        rms,
+        residuals,
+        inliers,
+        condition,
+        pivot_verdict(r[inliers], t[inliers], rms, float(np.linalg.norm(tip))),
+    )
 
 
 def _largest_angle_deg(r: np.ndarray) -> float:
@@ -136,16 +152,33 @@ def pivot_verdict(r: np.ndarray, t: np.ndarray, rms: float, tip_length: float = 
     angle, path = _largest_angle_deg(r), _largest_distance(t)
     weak_rms = max(WEAK_RMS_MM, WEAK_RMS_FRACTION * tip_length)
     failed_rms = max(FAILED_RMS_MM, FAILED_RMS_FRACTION * tip_length)
-    checks = grade(angle, MIN_ROTATION_DEG, GOOD_ROTATION_DEG,
-                   f"the tool rotates {angle:.1f} deg about its tip; at least {MIN_ROTATION_DEG:g} deg (better {GOOD_ROTATION_DEG:g}) "
-                   "in two directions is needed",
-                   f"the tool rotates {angle:.1f} deg about its tip; {GOOD_ROTATION_DEG:g} deg or more fixes the tip well")
+    checks = grade(
+        angle,
+        MIN_ROTATION_DEG,
+        GOOD_ROTATION_DEG,
+        f"the tool rotates {angle:.1f} deg about its tip; at least {MIN_ROTATION_DEG:g} deg (better {GOOD_ROTATION_DEG:g}) "
+        "in two directions is needed",
+        f"the tool rotates {angle:.1f} deg about its tip; {GOOD_ROTATION_DEG:g} deg or more fixes the tip well",
+    )
     if path < MIN_PATH_MM:
-        checks.append((FAILED, f"the tool's origin moves {path:.1f} mm in all; a pivoting tool moves tens of mm "
-                               f"(at least {MIN_PATH_MM:g}): this does not look like a pivot recording"))
+        checks.append(
+            (
+                FAILED,
+                f"the tool's origin moves {path:.1f} mm in all; a pivoting tool moves tens of mm "
+                f"(at least {MIN_PATH_MM:g}): this does not look like a pivot recording",
+            )
+        )
     scatter = f"the tip positions scatter {rms:.2f} mm RMS about the pivot"
-    checks += grade(rms, failed_rms, weak_rms, f"{scatter} (more than {failed_rms:.3g} mm): the tip slipped or the poses are not of "
-                    "one rigid tool", f"{scatter} (more than {weak_rms:.3g} mm)", high_is_bad=True)
-    advice = {FAILED: "record again, pivoting the tool at least 20 degrees each way in two directions with the tip kept in the divot",
-              WEAK: "check the result, or record again with more rotation and the tip kept still"}
+    checks += grade(
+        rms,
+        failed_rms,
+        weak_rms,
+        f"{scatter} (more than {failed_rms:.3g} mm): the tip slipped or the poses are not of one rigid tool",
+        f"{scatter} (more than {weak_rms:.3g} mm)",
+        high_is_bad=True,
+    )
+    advice = {
+        FAILED: "record again, pivoting the tool at least 20 degrees each way in two directions with the tip kept in the divot",
+        WEAK: "check the result, or record again with more rotation and the tip kept still",
+    }
     return judge(checks, advice, {"rotation_deg": angle, "path_mm": path, "rms_mm": rms})

@@ -63,17 +63,34 @@ def probe_verdict(rms: float, used: int, total: int, tilt_deg: float | None = No
     those given and (point targets) how far the probe's orientation varied."""
     checks = []
     if tilt_deg is not None and tilt_deg < MIN_TILT_DEG:
-        checks.append((FAILED, f"the probe's orientation varies {tilt_deg:.1f} deg over the frames; at least {MIN_TILT_DEG:g} deg "
-                               "in several directions is needed to separate the scales from the target"))
-    checks += grade(rms, FAILED_RMS_MM, WEAK_RMS_MM, f"the residuals are {rms:.2f} mm RMS (more than {FAILED_RMS_MM:g} mm)",
-                    f"the residuals are {rms:.2f} mm RMS (more than {WEAK_RMS_MM:g} mm)", high_is_bad=True)
+        checks.append(
+            (
+                FAILED,
+                f"the probe's orientation varies {tilt_deg:.1f} deg over the frames; at least {MIN_TILT_DEG:g} deg "
+                "in several directions is needed to separate the scales from the target",
+            )
+        )
+    checks += grade(
+        rms,
+        FAILED_RMS_MM,
+        WEAK_RMS_MM,
+        f"the residuals are {rms:.2f} mm RMS (more than {FAILED_RMS_MM:g} mm)",
+        f"the residuals are {rms:.2f} mm RMS (more than {WEAK_RMS_MM:g} mm)",
+        high_is_bad=True,
+    )
     if used < max(minimum, total // 2):
         checks.append((WEAK, f"only {used} of {total} frames were used"))
-    advice = {FAILED: "record again with the target in view while the probe is tilted and turned in several directions, "
-                      "and check the points or the phantom definition",
-              WEAK: "check the frames with the largest residuals (the report lists them)"}
-    return judge(checks, advice, {"rms_mm": rms, "frames_used": used, "frames": total}
-                 | ({"tilt_deg": tilt_deg} if tilt_deg is not None else {}))
+    advice = {
+        FAILED: "record again with the target in view while the probe is tilted and turned in several directions, "
+        "and check the points or the phantom definition",
+        WEAK: "check the frames with the largest residuals (the report lists them)",
+    }
+    return judge(
+        checks,
+        advice,
+        {"rms_mm": rms, "frames_used": used, "frames": total}
+        | ({"tilt_deg": tilt_deg} if tilt_deg is not None else {}),
+    )
 
 
 def _pixels(points_px: ArrayLike, n: int) -> np.ndarray:
@@ -98,8 +115,10 @@ def _point_target_start(uv: np.ndarray, m: np.ndarray) -> np.ndarray:
     a, b = a.reshape(3 * n, 12), b.reshape(-1)
     s = np.linalg.svd(a, compute_uv=False)
     if s[-1] <= 1e-10 * s[0]:
-        raise ValueError("the poses do not fix the calibration (rank deficient): image the target from poses that rotate "
-                         "the probe about at least two axes and place the point across the image")
+        raise ValueError(
+            "the poses do not fix the calibration (rank deficient): image the target from poses that rotate "
+            "the probe about at least two axes and place the point across the image"
+        )
     x, *_ = np.linalg.lstsq(a, b, rcond=None)
     m1, m2, t_x, p = x[0:3], x[3:6], x[6:9], x[9:12]
     sx, sy = np.linalg.norm(m1), np.linalg.norm(m2)
@@ -124,7 +143,9 @@ def _point_residuals(x: np.ndarray, uv: np.ndarray, m: np.ndarray) -> np.ndarray
     return np.einsum("nij,nj->ni", m[:, :3, :3], local) + m[:, :3, 3] - x[8:11]
 
 
-def crosswire(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None = None) -> ProbeCalibration:
+def crosswire(
+    points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None = None
+) -> ProbeCalibration:
     """Calibration on a cross-wire phantom: ``points_px`` (N, 2) the crossing's pixel (u, v) in
     each image, ``probe_to_tracker`` (N, 4, 4) the probe's pose for it. The unknowns,
     ImageToProbe, the two pixel scales and the crossing in the tracker frame, start from the
@@ -135,7 +156,9 @@ def crosswire(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_thresho
     return _point_target(points_px, probe_to_tracker, outlier_threshold)
 
 
-def single_point(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None = None) -> ProbeCalibration:
+def single_point(
+    points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None = None
+) -> ProbeCalibration:
     """Calibration on one fixed point target (a sphere or bead glued to a tank bottom) imaged
     from many poses: ``points_px`` (N, 2) the target's pixel in each image, ``probe_to_tracker``
     (N, 4, 4). Every image plane passes through the one target point, which makes the problem
@@ -146,7 +169,9 @@ def single_point(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_thre
     return _point_target(points_px, probe_to_tracker, outlier_threshold)
 
 
-def _point_target(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None) -> ProbeCalibration:
+def _point_target(
+    points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_threshold: float | None
+) -> ProbeCalibration:
     if outlier_threshold is not None:
         outlier_threshold = as_positive(outlier_threshold, "outlier_threshold")
     m = tracker_poses(probe_to_tracker, "probe_to_tracker")
@@ -172,5 +197,6 @@ def _point_target(points_px: ArrayLike, probe_to_tracker: ArrayLike, outlier_thr
     from .pivot import _largest_angle_deg
 
     verdict = probe_verdict(rms, int(inliers.sum()), len(m), _largest_angle_deg(m[inliers, :3, :3]))
-    return ProbeCalibration(itp, np.abs(x[6:8]).copy(), x[8:11].copy(), residuals, rms, float(used.mean()), inliers,
-                            verdict=verdict)
+    return ProbeCalibration(
+        itp, np.abs(x[6:8]).copy(), x[8:11].copy(), residuals, rms, float(used.mean()), inliers, verdict=verdict
+    )

@@ -44,7 +44,9 @@ def fit_sphere(points: ArrayLike, radius: float | None = None) -> SphereFit:
         raise ValueError(f"points must have shape (N, 3), got {p.shape}")
     need = 3 if radius is not None else 4
     if len(p) < need:
-        raise ValueError(f"a sphere {'of fixed radius ' if radius is not None else ''}needs at least {need} points, got {len(p)}")
+        raise ValueError(
+            f"a sphere {'of fixed radius ' if radius is not None else ''}needs at least {need} points, got {len(p)}"
+        )
     if radius is not None and not (np.isfinite(radius) and radius > 0):
         raise ValueError(f"radius must be a positive number (mm), got {radius}")
     spread = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
@@ -52,7 +54,9 @@ def fit_sphere(points: ArrayLike, radius: float | None = None) -> SphereFit:
         raise ValueError("the points lie in one plane: their sphere is not determined (fix its radius)")
     c0, r0 = _algebraic_centre(p)
     if radius is None:
-        fit = least_squares(lambda x: np.linalg.norm(p - x[:3], axis=1) - x[3], np.append(c0, r0), method="lm", xtol=1e-12, ftol=1e-12)
+        fit = least_squares(
+            lambda x: np.linalg.norm(p - x[:3], axis=1) - x[3], np.append(c0, r0), method="lm", xtol=1e-12, ftol=1e-12
+        )
         centre, r = fit.x[:3], float(fit.x[3])
     else:
         fit = least_squares(lambda x: np.linalg.norm(p - x, axis=1) - radius, c0, method="lm", xtol=1e-12, ftol=1e-12)

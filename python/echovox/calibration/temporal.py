@@ -75,7 +75,7 @@ def _scanline_peak(profile: np.ndarray) -> float | None:
     c = np.concatenate([[0.0], np.cumsum(profile, dtype=np.float64)])
     area = c[stops] - c[starts]
     k = int(np.argmax(area))
-    seg = profile[starts[k]:stops[k]].astype(np.float64)
+    seg = profile[starts[k] : stops[k]].astype(np.float64)
     return float(starts[k] + (seg @ np.arange(len(seg))) / seg.sum())
 
 
@@ -149,7 +149,9 @@ def _normalised(x: np.ndarray) -> tuple[np.ndarray, float]:
     return (x - x.mean()) / s, s
 
 
-def _metric(lag: float, tt: np.ndarray, ts: np.ndarray, vt: np.ndarray, vs: np.ndarray) -> tuple[float, float, np.ndarray]:
+def _metric(
+    lag: float, tt: np.ndarray, ts: np.ndarray, vt: np.ndarray, vs: np.ndarray
+) -> tuple[float, float, np.ndarray]:
     """-(mean squared difference) of the normalised signals with the tracker shifted by lag,
     over the video samples whose shifted time the tracker covers; the tracker's scale (mm per
     unit) and the per-sample differences."""
@@ -177,9 +179,16 @@ def _search(tt, ts, vt, vs, max_lag: float, step: float, resolution: float):
     return float(fine[k]), float(fm[k]), lags[order], metric[order]
 
 
-def temporal(tracker_sequence: TrackedSequence, video_sequence: TrackedSequence, *, probe_to_reference: str = "ProbeToReference",
-             max_lag: float = 0.5, resolution: float = 0.001, clip_rectangle: tuple | None = None,
-             progress: Callable[[int, int], object] | None = None) -> TemporalCalibration:
+def temporal(
+    tracker_sequence: TrackedSequence,
+    video_sequence: TrackedSequence,
+    *,
+    probe_to_reference: str = "ProbeToReference",
+    max_lag: float = 0.5,
+    resolution: float = 0.001,
+    clip_rectangle: tuple | None = None,
+    progress: Callable[[int, int], object] | None = None,
+) -> TemporalCalibration:
     """The tracker's lag behind the video (PLUS's TrackerLagSec) from a recording of the probe
     moved up and down over a flat reflector. ``tracker_sequence`` supplies the probe's poses
     (``probe_to_reference``, chained from its transforms, e.g. ProbeToTracker and
@@ -207,18 +216,24 @@ def temporal(tracker_sequence: TrackedSequence, video_sequence: TrackedSequence,
     vtimes = np.asarray(video_sequence.timestamps, dtype=np.float64)
     vok = np.asarray(video_sequence.image_valid, dtype=bool) & np.isfinite(vtimes)
     if len(tt) < 2 or vok.sum() < 2:
-        raise ValueError(f"need timestamps on both streams: {len(tt)} tracker samples and {int(vok.sum())} video frames usable")
+        raise ValueError(
+            f"need timestamps on both streams: {len(tt)} tracker samples and {int(vok.sum())} video frames usable"
+        )
     lo = max(tt.min(), vtimes[vok].min())
     hi = min(tt.max(), vtimes[vok].max())
     if lo + max_lag >= hi - max_lag:
-        raise ValueError(f"the streams overlap over {max(0.0, hi - lo):.3f} s ({tt.min():.3f}-{tt.max():.3f} s tracker, "
-                         f"{vtimes[vok].min():.3f}-{vtimes[vok].max():.3f} s video); more than 2 x max_lag = {2 * max_lag} s is needed")
+        raise ValueError(
+            f"the streams overlap over {max(0.0, hi - lo):.3f} s ({tt.min():.3f}-{tt.max():.3f} s tracker, "
+            f"{vtimes[vok].min():.3f}-{vtimes[vok].max():.3f} s video); more than 2 x max_lag = {2 * max_lag} s is needed"
+        )
     order = np.argsort(tt, kind="stable")
     tt, positions = tt[order], positions[order]
     keep = (tt >= lo + max_lag) & (tt <= hi - max_lag)
     tt, ts = tt[keep], _principal(positions[keep])
     if np.ptp(ts) < MIN_TRACKER_SWING_MM:
-        raise ValueError(f"the probe moves {np.ptp(ts):.2f} mm along its main axis; at least {MIN_TRACKER_SWING_MM} mm is needed")
+        raise ValueError(
+            f"the probe moves {np.ptp(ts):.2f} mm along its main axis; at least {MIN_TRACKER_SWING_MM} mm is needed"
+        )
 
     n = len(video_sequence)
     lines = np.full((n, 4), np.nan)
@@ -231,7 +246,9 @@ def temporal(tracker_sequence: TrackedSequence, video_sequence: TrackedSequence,
             progress(done + 1, len(frames))
     got = frames[np.isfinite(lines[frames, 0])]
     if len(got) < 3:
-        raise ValueError(f"the reflector's line was found in {len(got)} of {len(frames)} video frames; at least 3 are needed")
+        raise ValueError(
+            f"the reflector's line was found in {len(got)} of {len(frames)} video frames; at least 3 are needed"
+        )
     h, w = video_sequence.frame_size[1], video_sequence.frame_size[0]
     x0, _, cw, _ = (0, 0, w, h) if clip_rectangle is None else clip_rectangle
     mid = x0 + 0.5 * cw
@@ -250,24 +267,63 @@ def temporal(tracker_sequence: TrackedSequence, video_sequence: TrackedSequence,
     signal = -ts if inverted else ts
     _, scale, d = _metric(lag, tt, signal, vt, vs)
     verdict = _verdict(lag, max_lag, step, len(tt), len(vt), float(np.sqrt(np.mean(d * d))))
-    return TemporalCalibration(lag, float(np.sqrt(np.mean(d * d)) * scale), float(np.abs(d).max() * scale), lags, metric, tt,
-                               signal, vt, vs, lines, inverted, verdict)
+    return TemporalCalibration(
+        lag,
+        float(np.sqrt(np.mean(d * d)) * scale),
+        float(np.abs(d).max() * scale),
+        lags,
+        metric,
+        tt,
+        signal,
+        vt,
+        vs,
+        lines,
+        inverted,
+        verdict,
+    )
 
 
 def _verdict(lag: float, max_lag: float, step: float, tracker_samples: int, video_samples: int, fit: float) -> Verdict:
     checks = []
     edge = max_lag - abs(lag)
     if edge <= EDGE_FRAMES * step:
-        checks.append((FAILED, f"the lag {lag:+.4f} s is at the limit of the search (+-{max_lag:g} s, {edge / step:.1f} video frames "
-                               "from it): no minimum was found inside it"))
+        checks.append(
+            (
+                FAILED,
+                f"the lag {lag:+.4f} s is at the limit of the search (+-{max_lag:g} s, {edge / step:.1f} video frames "
+                "from it): no minimum was found inside it",
+            )
+        )
     if min(tracker_samples, video_samples) < MIN_SAMPLES:
-        checks.append((FAILED, f"{tracker_samples} tracker samples and {video_samples} video samples were compared; at least "
-                               f"{MIN_SAMPLES} of each are needed"))
+        checks.append(
+            (
+                FAILED,
+                f"{tracker_samples} tracker samples and {video_samples} video samples were compared; at least "
+                f"{MIN_SAMPLES} of each are needed",
+            )
+        )
     differ = f"the aligned signals differ by {fit:.2f} of their spread"
-    checks += grade(fit, FAILED_FIT, WEAK_FIT, f"{differ} (RMS; more than {FAILED_FIT:g}): the two recordings do not show the same motion",
-                    f"{differ} (RMS; more than {WEAK_FIT:g})", high_is_bad=True)
-    advice = {FAILED: "check that the files are the tracker and the video of one recording of the probe moved up and down "
-                      "over the reflector, several times; give a larger --max-lag if the lag can be larger",
-              WEAK: "check the signals' plot, or record again with slower, larger up-and-down motion"}
-    return judge(checks, advice, {"lag_s": lag, "edge_frames": edge / step, "tracker_samples": tracker_samples,
-                                  "video_samples": video_samples, "fit": fit})
+    checks += grade(
+        fit,
+        FAILED_FIT,
+        WEAK_FIT,
+        f"{differ} (RMS; more than {FAILED_FIT:g}): the two recordings do not show the same motion",
+        f"{differ} (RMS; more than {WEAK_FIT:g})",
+        high_is_bad=True,
+    )
+    advice = {
+        FAILED: "check that the files are the tracker and the video of one recording of the probe moved up and down "
+        "over the reflector, several times; give a larger --max-lag if the lag can be larger",
+        WEAK: "check the signals' plot, or record again with slower, larger up-and-down motion",
+    }
+    return judge(
+        checks,
+        advice,
+        {
+            "lag_s": lag,
+            "edge_frames": edge / step,
+            "tracker_samples": tracker_samples,
+            "video_samples": video_samples,
+            "fit": fit,
+        },
+    )

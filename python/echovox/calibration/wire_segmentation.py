@@ -51,31 +51,46 @@ class WireSegmentation:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
-        for name in ("threshold_percent", "opening_radius_mm", "max_angle_difference_deg", "line_distance_error_percent"):
+        for name in (
+            "threshold_percent",
+            "opening_radius_mm",
+            "max_angle_difference_deg",
+            "line_distance_error_percent",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")
         if not self.threshold_percent < 100:
             raise ValueError(f"threshold_percent must be below 100, got {self.threshold_percent}")
         if not (-90 <= self.min_theta_deg < self.max_theta_deg <= 90):
-            raise ValueError(f"need -90 <= min_theta_deg < max_theta_deg <= 90, got {self.min_theta_deg}, {self.max_theta_deg}")
+            raise ValueError(
+                f"need -90 <= min_theta_deg < max_theta_deg <= 90, got {self.min_theta_deg}, {self.max_theta_deg}"
+            )
         if not (isinstance(self.max_candidates, (int, np.integer)) and self.max_candidates >= 3):
             raise ValueError(f"max_candidates must be a whole number >= 3, got {self.max_candidates!r}")
         if self.clip_rectangle is not None:
             r = tuple(self.clip_rectangle)
             if len(r) != 4 or not all(np.isfinite(v) for v in r) or r[2] <= 0 or r[3] <= 0 or r[0] < 0 or r[1] < 0:
-                raise ValueError(f"clip_rectangle must be (x >= 0, y >= 0, width > 0, height > 0), got {self.clip_rectangle!r}")
+                raise ValueError(
+                    f"clip_rectangle must be (x >= 0, y >= 0, width > 0, height > 0), got {self.clip_rectangle!r}"
+                )
             object.__setattr__(self, "clip_rectangle", tuple(int(round(v)) for v in r))
 
     @classmethod
     def from_plus(cls, attributes: dict) -> "WireSegmentation":
         """The settings of a PLUS ``<Segmentation>`` element (:attr:`echovox.io.PlusConfig.segmentation`);
         attributes it does not give keep their defaults."""
-        keys = {"ApproximateSpacingMmPerPixel": "spacing_mm", "ThresholdImagePercent": "threshold_percent",
-                "MorphologicalOpeningCircleRadiusMm": "opening_radius_mm", "CollinearPointsMaxDistanceFromLineMm": "collinear_mm",
-                "MaxAngleDifferenceDegrees": "max_angle_difference_deg", "MinThetaDegrees": "min_theta_deg",
-                "MaxThetaDegrees": "max_theta_deg", "MaxLineShiftMm": "max_line_shift_mm",
-                "MaxLinePairDistanceErrorPercent": "line_distance_error_percent"}
+        keys = {
+            "ApproximateSpacingMmPerPixel": "spacing_mm",
+            "ThresholdImagePercent": "threshold_percent",
+            "MorphologicalOpeningCircleRadiusMm": "opening_radius_mm",
+            "CollinearPointsMaxDistanceFromLineMm": "collinear_mm",
+            "MaxAngleDifferenceDegrees": "max_angle_difference_deg",
+            "MinThetaDegrees": "min_theta_deg",
+            "MaxThetaDegrees": "max_theta_deg",
+            "MaxLineShiftMm": "max_line_shift_mm",
+            "MaxLinePairDistanceErrorPercent": "line_distance_error_percent",
+        }
         out = cls()
         for key, name in keys.items():
             if key in attributes:
@@ -95,7 +110,7 @@ def _dots(image: np.ndarray, s: WireSegmentation) -> np.ndarray:
     x0, y0 = 0, 0
     if s.clip_rectangle is not None:
         x0, y0, w, h = s.clip_rectangle
-        image = image[y0:y0 + h, x0:x0 + w]
+        image = image[y0 : y0 + h, x0 : x0 + w]
     sub = image.astype(np.float32)
     if sub.size == 0:
         return np.zeros((0, 3))
@@ -118,7 +133,7 @@ def _dots(image: np.ndarray, s: WireSegmentation) -> np.ndarray:
     total = np.bincount(lab, w, n)[1:]
     cx = np.bincount(lab, w * xs, n)[1:] / total + x0
     cy = np.bincount(lab, w * ys, n)[1:] / total + y0
-    order = np.argsort(-total, kind="stable")[:s.max_candidates]
+    order = np.argsort(-total, kind="stable")[: s.max_candidates]
     return np.column_stack([cx, cy, total])[order]
 
 
@@ -153,7 +168,9 @@ def _lines(dots: np.ndarray, s: WireSegmentation) -> list:
     return out
 
 
-def segment_wires(image: np.ndarray, phantom: NWirePhantom, settings: WireSegmentation | None = None) -> np.ndarray | None:
+def segment_wires(
+    image: np.ndarray, phantom: NWirePhantom, settings: WireSegmentation | None = None
+) -> np.ndarray | None:
     """The phantom's wires in one MF-oriented B-mode ``image`` (H, W): (3P, 2) pixel positions
     (x right, y down) in the phantom's wire order, or None when the pattern is not found.
 
@@ -219,8 +236,12 @@ def _fits_phantom(pts: np.ndarray, phantom: NWirePhantom, s: WireSegmentation) -
     if np.any(side <= 0):
         return False
     # the side wires are parallel: one plane cuts every pattern's pair at the same obliquity
-    perpendicular = np.array([np.linalg.norm(np.cross(f[2] - f[0], (b[0] - f[0]) / np.linalg.norm(b[0] - f[0])))
-                              for f, b in zip(phantom.front, phantom.back)])
+    perpendicular = np.array(
+        [
+            np.linalg.norm(np.cross(f[2] - f[0], (b[0] - f[0]) / np.linalg.norm(b[0] - f[0])))
+            for f, b in zip(phantom.front, phantom.back)
+        ]
+    )
     ratio = side * s.spacing_mm / perpendicular
     slack = s.line_distance_error_percent / 100
     if ratio.max() > ratio.min() * (1 + slack) or ratio.min() < 1 - slack:

@@ -12,16 +12,30 @@ from ._common import BAD_INPUT, FAILED, CliError, Parser, quiet_opencv, reset_cl
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: The subcommands, by name.
-COMMANDS = {"info": info, "reconstruct": reconstruct, "demo": demo, "amode-track": amode_track, "track": track, "calibrate": calibrate, "evaluate": evaluate,
-            "replay": replay, "receive": receive, "live": live, "batch": batch, "recover": recover}
+COMMANDS = {
+    "info": info,
+    "reconstruct": reconstruct,
+    "demo": demo,
+    "amode-track": amode_track,
+    "track": track,
+    "calibrate": calibrate,
+    "evaluate": evaluate,
+    "replay": replay,
+    "receive": receive,
+    "live": live,
+    "batch": batch,
+    "recover": recover,
+}
 
 
 def build_parser() -> Parser:
     """The argument parser of ``echovox`` and all its subcommands."""
     from .. import __version__
 
-    parser = Parser(prog="echovox", description="echovox: tracked-ultrasound engine (volumes, A-mode bone tracking, optical "
-                                                 "tracking, PLUS files).")
+    parser = Parser(
+        prog="echovox",
+        description="echovox: tracked-ultrasound engine (volumes, A-mode bone tracking, optical tracking, PLUS files).",
+    )
     parser.add_argument("--version", action="version", version=f"echovox {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
     for module in COMMANDS.values():
@@ -44,7 +58,16 @@ def _status(exc: BaseException) -> int:
 
     if isinstance(exc, CliError):
         return exc.status
-    bad_input = (FormatError, FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError, ValueError, TypeError, KeyError)
+    bad_input = (
+        FormatError,
+        FileNotFoundError,
+        IsADirectoryError,
+        NotADirectoryError,
+        PermissionError,
+        ValueError,
+        TypeError,
+        KeyError,
+    )
     return BAD_INPUT if isinstance(exc, bad_input) else FAILED
 
 

@@ -35,8 +35,13 @@ class Parser(argparse.ArgumentParser):
 
 def add_command(sub, name: str, summary: str, description: str, example: str) -> argparse.ArgumentParser:
     """A subcommand's parser with a description line and an example in its ``--help``."""
-    return sub.add_parser(name, help=summary, description=description, epilog=f"example:\n  {example}",
-                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    return sub.add_parser(
+        name,
+        help=summary,
+        description=description,
+        epilog=f"example:\n  {example}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
 
 
 def quiet_opencv() -> None:
@@ -116,8 +121,10 @@ def input_file(path, what: str) -> Path:
         raise CliError(f"{what} {p} is a folder, not a file")
     if not p.is_file():
         if Path(str(p) + ".journal.csv").is_file():
-            raise CliError(f"{what} {p} does not exist, but an unfinished recording of it does: "
-                           f"`echovox recover {p}` writes it from its working files")
+            raise CliError(
+                f"{what} {p} does not exist, but an unfinished recording of it does: "
+                f"`echovox recover {p}` writes it from its working files"
+            )
         raise CliError(f"{what} {p} does not exist")
     if p.stat().st_size == 0:
         raise CliError(f"{what} {p} is an empty file")
@@ -174,8 +181,10 @@ def output_file(path, what: str, suffixes: tuple[str, ...]) -> Path:
         raise CliError(f"{what} {p}: {folder} is a file, not a folder")
     _probe_writable(folder, what)
     if Path(str(p) + ".journal.csv").is_file():
-        raise CliError(f"{what} {p}: an unfinished recording of that name is there (its working files beside it); "
-                       f"`echovox recover {p}` writes it, or remove {p.name}.journal.csv and {p.name}.frames.z")
+        raise CliError(
+            f"{what} {p}: an unfinished recording of that name is there (its working files beside it); "
+            f"`echovox recover {p}` writes it, or remove {p.name}.journal.csv and {p.name}.frames.z"
+        )
     claim_output(p, what)
     if name.endswith(".mhd"):  # its pixels go to a file of their own beside it
         for data in (p.with_suffix(".raw"), p.with_suffix(".zraw")):
@@ -224,7 +233,9 @@ def print_verdict(verdict) -> None:
 def fail_on_verdict(verdict, what: str) -> None:
     """Ends the command with exit status 1, the reasons and the advice, when ``verdict`` failed."""
     if verdict is not None and verdict.failed:
-        raise CliError(f"{what} failed: " + "; ".join(verdict.reasons) + (f"; {verdict.advice}" if verdict.advice else ""), FAILED)
+        raise CliError(
+            f"{what} failed: " + "; ".join(verdict.reasons) + (f"; {verdict.advice}" if verdict.advice else ""), FAILED
+        )
 
 
 def matrix_text(m) -> str:
@@ -255,5 +266,7 @@ def serving_host(host: str, allow_remote: bool, flag: str = "--host") -> str:
     try:
         return _check_host(host, allow_remote)
     except ValueError:
-        raise CliError(f"{flag} {host} is not a loopback address; add --allow-remote to listen on another interface "
-                       "(anyone who can reach it may connect)") from None
+        raise CliError(
+            f"{flag} {host} is not a loopback address; add --allow-remote to listen on another interface "
+            "(anyone who can reach it may connect)"
+        ) from None

@@ -21,56 +21,124 @@ from ._common import (
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``amode-track`` to the subcommands."""
-    p = add_command(sub, "amode-track", "track a bone through an A-mode RF recording (TIFF folder, TDMS or CSV)",
-                    "Detect the bone's echo on every transducer of every RF frame, place the echoes through the brace "
-                    "geometry and track the bone model by ICP frame to frame; write poses.csv and a PLUS sequence of "
-                    "BoneToBrace (the bone's pose in the brace frame: p_brace = BoneToBrace @ p_bone).",
-                    "echovox amode-track rf/ --brace brace.json --mesh bone.stl --init-bone-to-brace init_BoneToBrace.txt")
+    p = add_command(
+        sub,
+        "amode-track",
+        "track a bone through an A-mode RF recording (TIFF folder, TDMS or CSV)",
+        "Detect the bone's echo on every transducer of every RF frame, place the echoes through the brace "
+        "geometry and track the bone model by ICP frame to frame; write poses.csv and a PLUS sequence of "
+        "BoneToBrace (the bone's pose in the brace frame: p_brace = BoneToBrace @ p_bone).",
+        "echovox amode-track rf/ --brace brace.json --mesh bone.stl --init-bone-to-brace init_BoneToBrace.txt",
+    )
     p.add_argument("recording", help="a folder of <unix_time>_<index>.tiff frames, a .tdms file or a .csv export")
-    p.add_argument("--brace", required=True, help="brace geometry: .json, a ;-separated holder table, or a LabVIEW .ini (with --geometry)")
+    p.add_argument(
+        "--brace",
+        required=True,
+        help="brace geometry: .json, a ;-separated holder table, or a LabVIEW .ini (with --geometry)",
+    )
     p.add_argument("--geometry", help="for an .ini brace: the JSON or holder table with the transducers' nominal poses")
     p.add_argument("--mesh", help="bone model (STL, PLY, OBJ), in mm")
-    p.add_argument("--bone", action="append", metavar="GROUP=MESH", default=[],
-                   help="instead of --mesh, several bones: the brace group GROUP's transducers track the bone MESH (repeat it, e.g. "
-                        "--bone tibia=tibia.stl --bone fibula=fibula.stl; the meshes in one frame, all from --init-bone-to-brace); "
-                        "writes poses_<GROUP>.csv and a <GROUP>ToBrace transform each")
-    p.add_argument("--init-bone-to-brace", "--init", dest="init", required=True, metavar="FILE",
-                   help="initial BoneToBrace pose (p_brace = T @ p_bone): a text (or .npy) file of one 4x4 matrix")
-    p.add_argument("--search", action="store_true", help="refine a rough initial pose on the first frame by multi-start ICP")
-    p.add_argument("--output-dir", default="amode-track", help="where to write poses.csv and BoneToBrace.igs.mha (default ./amode-track)")
+    p.add_argument(
+        "--bone",
+        action="append",
+        metavar="GROUP=MESH",
+        default=[],
+        help="instead of --mesh, several bones: the brace group GROUP's transducers track the bone MESH (repeat it, e.g. "
+        "--bone tibia=tibia.stl --bone fibula=fibula.stl; the meshes in one frame, all from --init-bone-to-brace); "
+        "writes poses_<GROUP>.csv and a <GROUP>ToBrace transform each",
+    )
+    p.add_argument(
+        "--init-bone-to-brace",
+        "--init",
+        dest="init",
+        required=True,
+        metavar="FILE",
+        help="initial BoneToBrace pose (p_brace = T @ p_bone): a text (or .npy) file of one 4x4 matrix",
+    )
+    p.add_argument(
+        "--search", action="store_true", help="refine a rough initial pose on the first frame by multi-start ICP"
+    )
+    p.add_argument(
+        "--output-dir",
+        default="amode-track",
+        help="where to write poses.csv and BoneToBrace.igs.mha (default ./amode-track)",
+    )
     p.add_argument("--sampling-rate", type=finite_float, default=50e6, help="RF sampling rate, Hz (default 50e6)")
     p.add_argument("--speed-of-sound", type=finite_float, default=1590.0, help="m/s (default 1590)")
-    p.add_argument("--method", choices=("onset", "peak", "twente"), default="onset",
-                   help="echo position (default onset; twente: the Twente lab's own detection, as its MATLAB toolbox made its "
-                        "published depths; it uses no --threshold, --relative or --history)")
-    p.add_argument("--windows", metavar="FILE",
-                   help="the depth windows to use instead of the brace's: the lab's window table (*_windowUS.mat) or a text file of "
-                        "one 'lower upper' row (mm) per transducer")
+    p.add_argument(
+        "--method",
+        choices=("onset", "peak", "twente"),
+        default="onset",
+        help="echo position (default onset; twente: the Twente lab's own detection, as its MATLAB toolbox made its "
+        "published depths; it uses no --threshold, --relative or --history)",
+    )
+    p.add_argument(
+        "--windows",
+        metavar="FILE",
+        help="the depth windows to use instead of the brace's: the lab's window table (*_windowUS.mat) or a text file of "
+        "one 'lower upper' row (mm) per transducer",
+    )
     p.add_argument("--envelope", choices=("rectified", "hilbert"), default="rectified")
     p.add_argument("--threshold", type=finite_float, default=6.0, help="least echo confidence (default 6)")
-    p.add_argument("--relative", type=finite_float, default=0.5,
-                   help="an echo's least confidence as a fraction of the recording's own level over --history frames "
-                        "(the frame's, or the line's if lower; default 0.5, 0 turns it off)")
-    p.add_argument("--history", type=positive_int, default=16, help="frames the recording's level is taken over (default 16)")
-    p.add_argument("--offset", type=finite_float, default=0.0, help="mm added to every depth: the method's calibrated offset (default 0)")
+    p.add_argument(
+        "--relative",
+        type=finite_float,
+        default=0.5,
+        help="an echo's least confidence as a fraction of the recording's own level over --history frames "
+        "(the frame's, or the line's if lower; default 0.5, 0 turns it off)",
+    )
+    p.add_argument(
+        "--history", type=positive_int, default=16, help="frames the recording's level is taken over (default 16)"
+    )
+    p.add_argument(
+        "--offset",
+        type=finite_float,
+        default=0.0,
+        help="mm added to every depth: the method's calibrated offset (default 0)",
+    )
     p.add_argument("--max-speed", type=finite_float, default=100.0, help="speed gate, mm/s (default 100)")
-    p.add_argument("--kernel", choices=("l2", "huber", "tukey", "cauchy"), default="tukey", help="ICP's robust kernel (default tukey)")
+    p.add_argument(
+        "--kernel",
+        choices=("l2", "huber", "tukey", "cauchy"),
+        default="tukey",
+        help="ICP's robust kernel (default tukey)",
+    )
     p.add_argument("--kernel-scale", type=finite_float, default=2.0, help="mm (default 2)")
-    p.add_argument("--max-uncertainty", type=finite_float, metavar="MM",
-                   help="add each pose's uncertainty (mm, along its least constrained direction, from the registration's normal "
-                        "equations and residuals) to poses.csv and flag the poses above MM")
-    p.add_argument("--self-calibrate", action="store_true",
-                   help="first refine each holder's pose on the brace (its transducer groups) from this recording and the mesh "
-                        "(written to brace_refined.json), then track with it; the bone must move in the brace during the recording")
+    p.add_argument(
+        "--max-uncertainty",
+        type=finite_float,
+        metavar="MM",
+        help="add each pose's uncertainty (mm, along its least constrained direction, from the registration's normal "
+        "equations and residuals) to poses.csv and flag the poses above MM",
+    )
+    p.add_argument(
+        "--self-calibrate",
+        action="store_true",
+        help="first refine each holder's pose on the brace (its transducer groups) from this recording and the mesh "
+        "(written to brace_refined.json), then track with it; the bone must move in the brace during the recording",
+    )
     p.add_argument("--samples-per-line", type=positive_int, help="for TDMS files without that property")
     p.add_argument("--frame-rate", type=finite_float, help="for TDMS files without a Time channel, frames/s")
-    p.add_argument("--igtl-port", type=int, help="stream BoneToBrace over OpenIGTLink from a server on this port as it tracks "
-                                               "(tracked frames only, stamped with the frame's time)")
-    p.add_argument("--igtl-host", default="127.0.0.1", help="the server's interface (default loopback; another needs --allow-remote)")
+    p.add_argument(
+        "--igtl-port",
+        type=int,
+        help="stream BoneToBrace over OpenIGTLink from a server on this port as it tracks "
+        "(tracked frames only, stamped with the frame's time)",
+    )
+    p.add_argument(
+        "--igtl-host",
+        default="127.0.0.1",
+        help="the server's interface (default loopback; another needs --allow-remote)",
+    )
     p.add_argument("--allow-remote", action="store_true", help="allow an --igtl-host that is not a loopback address")
-    p.add_argument("--igtl-wait", type=finite_float, default=0.0, help="seconds to wait for a client before tracking (default 0)")
-    p.add_argument("--anatomy-to-bone", metavar="FILE",
-                   help="a 4x4 AnatomyToBone (text): also stream AnatomyToBrace, the bone's anatomical frame")
+    p.add_argument(
+        "--igtl-wait", type=finite_float, default=0.0, help="seconds to wait for a client before tracking (default 0)"
+    )
+    p.add_argument(
+        "--anatomy-to-bone",
+        metavar="FILE",
+        help="a 4x4 AnatomyToBone (text): also stream AnatomyToBrace, the bone's anatomical frame",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -99,8 +167,10 @@ def run(args: "argparse.Namespace") -> int:
     if args.mesh:
         input_file(args.mesh, "the mesh")
     if bones and (args.search or args.self_calibrate or args.igtl_port is not None):
-        raise CliError("--bone tracks each bone from --init-bone-to-brace as given: it does not combine with --search, "
-                       "--self-calibrate or --igtl-port yet")
+        raise CliError(
+            "--bone tracks each bone from --init-bone-to-brace as given: it does not combine with --search, "
+            "--self-calibrate or --igtl-port yet"
+        )
     init = read_pose(args.init)
     brace = amode.read_brace(args.brace, geometry=args.geometry)
     missing = sorted(set(bones) - set(brace.groups))
@@ -110,8 +180,16 @@ def run(args: "argparse.Namespace") -> int:
         brace = brace.with_windows(_read_windows(input_file(args.windows, "the windows file"), len(brace)))
     model = SurfaceModel.from_file(args.mesh) if args.mesh else {g: SurfaceModel.from_file(m) for g, m in bones.items()}
     if args.method == "twente":
-        given = [name for name, v, default in (("--threshold", args.threshold, 6.0), ("--relative", args.relative, 0.5),
-                                               ("--history", args.history, 16), ("--envelope", args.envelope, "rectified")) if v != default]
+        given = [
+            name
+            for name, v, default in (
+                ("--threshold", args.threshold, 6.0),
+                ("--relative", args.relative, 0.5),
+                ("--history", args.history, 16),
+                ("--envelope", args.envelope, "rectified"),
+            )
+            if v != default
+        ]
         if given:
             raise CliError(f"--method twente uses the lab's own filters and peak rule: {', '.join(given)} do not apply")
     if args.max_uncertainty is not None and not args.max_uncertainty > 0:
@@ -146,7 +224,9 @@ def _read_windows(path: Path, n: int) -> np.ndarray:
         except ValueError as exc:
             raise CliError(f"{path}: not rows of two numbers (lower upper, mm): {exc}") from None
     if w.shape != (n, 2):
-        raise CliError(f"{path}: {w.shape[0]} windows of {w.shape[1]} values for a brace of {n} transducers; give one 'lower upper' row each")
+        raise CliError(
+            f"{path}: {w.shape[0]} windows of {w.shape[1]} values for a brace of {n} transducers; give one 'lower upper' row each"
+        )
     return w
 
 
@@ -158,8 +238,10 @@ def _self_calibrate(args, out, recording, brace, model, init, det, read):
     from ..io.atomic import atomic_path
 
     if len(set(brace.groups)) < 2:
-        raise CliError("--self-calibrate places the brace's holders relative to each other: the brace needs at least two groups "
-                       f"(its transducers are all in {brace.groups[0]!r})")
+        raise CliError(
+            "--self-calibrate places the brace's holders relative to each other: the brace needs at least two groups "
+            f"(its transducers are all in {brace.groups[0]!r})"
+        )
     from tqdm import tqdm
 
     from .._stages import mark
@@ -175,11 +257,16 @@ def _self_calibrate(args, out, recording, brace, model, init, det, read):
     det.reset_statistics()
     if not depths:
         raise CliError(f"{recording}: no frames")
-    result = amode.self_calibrate(brace, model, np.concatenate(depths), tf.invert(init), kernel=args.kernel, kernel_scale=args.kernel_scale)
+    result = amode.self_calibrate(
+        brace, model, np.concatenate(depths), tf.invert(init), kernel=args.kernel, kernel_scale=args.kernel_scale
+    )
     with atomic_path(out / "brace_refined.json") as tmp:
         result.brace.to_json(tmp)
-    print(f"self-calibration: {len(set(brace.groups)) - 1} holders refined against {result.reference!r} in {result.iterations} steps; "
-          f"residual rms {result.rms_before:.3f} -> {result.rms:.3f} mm; wrote {out / 'brace_refined.json'}", flush=True)
+    print(
+        f"self-calibration: {len(set(brace.groups)) - 1} holders refined against {result.reference!r} in {result.iterations} steps; "
+        f"residual rms {result.rms_before:.3f} -> {result.rms:.3f} mm; wrote {out / 'brace_refined.json'}",
+        flush=True,
+    )
     return result.brace, tf.invert(result.points_to_model[0])
 
 
@@ -188,11 +275,24 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
     from ..registration import STATUSES
 
     if args.method == "twente":
-        det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method="twente", windows=brace.windows, offset=args.offset)
+        det = amode.EchoDetector(
+            args.sampling_rate, args.speed_of_sound, method="twente", windows=brace.windows, offset=args.offset
+        )
     else:
-        det = amode.EchoDetector(args.sampling_rate, args.speed_of_sound, method=args.method, windows=brace.windows, envelope=args.envelope,
-                                 threshold=args.threshold, offset=args.offset, relative=args.relative, history=args.history)
-    read = {k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None}
+        det = amode.EchoDetector(
+            args.sampling_rate,
+            args.speed_of_sound,
+            method=args.method,
+            windows=brace.windows,
+            envelope=args.envelope,
+            threshold=args.threshold,
+            offset=args.offset,
+            relative=args.relative,
+            history=args.history,
+        )
+    read = {
+        k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None
+    }
     if args.self_calibrate:
         brace, init = _self_calibrate(args, out, recording, brace, model, init, det, read)
     csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
@@ -203,7 +303,10 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
         # poses come a chunk (256 frames) at a time: room for several chunks per client before a
         # slow one loses the oldest (a TRANSFORM is 106 bytes)
         server = IgtlServer(host=host, port=args.igtl_port, allow_remote=args.allow_remote, send_depth=8192)
-        print(f"streaming BoneToBrace{' and AnatomyToBrace' if anatomy is not None else ''} on {args.igtl_host}:{server.port}", flush=True)
+        print(
+            f"streaming BoneToBrace{' and AnatomyToBrace' if anatomy is not None else ''} on {args.igtl_host}:{server.port}",
+            flush=True,
+        )
         if args.igtl_wait > 0 and not server.wait_for_clients(1, args.igtl_wait):
             print(f"no OpenIGTLink client within {args.igtl_wait:g} s; tracking anyway", flush=True)
 
@@ -217,29 +320,53 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
                 streamed[0] += 1
 
     try:
-        summary = amode.track_recording(recording, brace, model, init, det, out_csv=csv_path, out_sequence=seq_path,
-                                        search=args.search, progress=not args.quiet, on_chunk=stream if server is not None else None,
-                                        tracker_options=dict(max_speed=args.max_speed, kernel=args.kernel, kernel_scale=args.kernel_scale,
-                                                             max_uncertainty=args.max_uncertainty), **read)
+        summary = amode.track_recording(
+            recording,
+            brace,
+            model,
+            init,
+            det,
+            out_csv=csv_path,
+            out_sequence=seq_path,
+            search=args.search,
+            progress=not args.quiet,
+            on_chunk=stream if server is not None else None,
+            tracker_options=dict(
+                max_speed=args.max_speed,
+                kernel=args.kernel,
+                kernel_scale=args.kernel_scale,
+                max_uncertainty=args.max_uncertainty,
+            ),
+            **read,
+        )
         if server is not None:
             server.flush(10.0)
             peers = server.stats()["peers"]
             dropped = sum(p["dropped"] for p in peers.values())
-            print(f"streamed {streamed[0]} poses to {len(peers)} client(s)" + (f", {dropped} messages dropped for slow clients" if dropped else ""))
+            print(
+                f"streamed {streamed[0]} poses to {len(peers)} client(s)"
+                + (f", {dropped} messages dropped for slow clients" if dropped else "")
+            )
     finally:
         if server is not None:
             server.close()
-    print(f"{summary['frames']} frames ({summary['dropped']} dropped in the recording): {summary['rate']:,.0f} frames/s in the pipeline, "
-          f"{summary['wall_rate']:,.0f} with reading and writing the files")
+    print(
+        f"{summary['frames']} frames ({summary['dropped']} dropped in the recording): {summary['rate']:,.0f} frames/s in the pipeline, "
+        f"{summary['wall_rate']:,.0f} with reading and writing the files"
+    )
     groups = np.array(brace.groups)
-    for name, s in (summary["bones"].items() if "bones" in summary else [(None, summary)]):
+    for name, s in summary["bones"].items() if "bones" in summary else [(None, summary)]:
         counts = ", ".join(f"{s['statuses'].get(k, 0)} {k}" for k in STATUSES if s["statuses"].get(k))
         n = len(brace) if name is None else int((groups == name).sum())
-        print(f"{'' if name is None else name + ': '}median {s['valid_echoes']:.0f} valid echoes of {n} per frame, "
-              f"median rms {s['rms_median']:.3f} mm; {counts}")
+        print(
+            f"{'' if name is None else name + ': '}median {s['valid_echoes']:.0f} valid echoes of {n} per frame, "
+            f"median rms {s['rms_median']:.3f} mm; {counts}"
+        )
         if args.max_uncertainty is not None:
-            print(f"{'' if name is None else name + ': '}pose uncertainty: median {s['uncertainty_median']:.3f} mm; "
-                  f"{s['uncertain']} poses above {args.max_uncertainty:g} mm")
+            print(
+                f"{'' if name is None else name + ': '}pose uncertainty: median {s['uncertainty_median']:.3f} mm; "
+                f"{s['uncertain']} poses above {args.max_uncertainty:g} mm"
+            )
     written = ", ".join(summary["csv"].values()) if "csv" in summary else str(csv_path)
     print(f"wrote {written} and {seq_path}")
     return 0

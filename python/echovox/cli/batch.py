@@ -12,18 +12,24 @@ from ._common import FAILED, CliError, add_command, finite_float, input_file, wr
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``batch`` to the subcommands."""
-    p = add_command(sub, "batch", "run many recordings through reconstruct, amode-track, track or calibrate on Dask",
-                    "Run each input recording as one Dask task (a LocalCluster of worker processes by default, an existing "
-                    "cluster with --scheduler), with a progress bar over recordings and a summary table. Resumable: an input "
-                    "whose outputs are complete is skipped; outputs are written atomically; a failing recording is reported "
-                    "with its reason while the others finish (exit status 1 if any failed). The summary is also written as "
-                    "batch-<task>.json in the output folder.",
-                    "echovox batch reconstruct --inputs 'sweeps/*.igs.mha' --output-dir volumes --config-file recon.xml --workers 2")
+    p = add_command(
+        sub,
+        "batch",
+        "run many recordings through reconstruct, amode-track, track or calibrate on Dask",
+        "Run each input recording as one Dask task (a LocalCluster of worker processes by default, an existing "
+        "cluster with --scheduler), with a progress bar over recordings and a summary table. Resumable: an input "
+        "whose outputs are complete is skipped; outputs are written atomically; a failing recording is reported "
+        "with its reason while the others finish (exit status 1 if any failed). The summary is also written as "
+        "batch-<task>.json in the output folder.",
+        "echovox batch reconstruct --inputs 'sweeps/*.igs.mha' --output-dir volumes --config-file recon.xml --workers 2",
+    )
     p.add_argument("task", choices=("reconstruct", "amode-track", "track", "calibrate"))
     p.add_argument("--inputs", nargs="+", required=True, help="recordings, or a quoted glob pattern")
     p.add_argument("--output-dir", required=True, help="where the outputs go (made if needed)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler (default: a LocalCluster)")
-    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one per core; 0: one after the other here)")
+    p.add_argument(
+        "--workers", type=int, help="LocalCluster worker processes (default: one per core; 0: one after the other here)"
+    )
     p.add_argument("--config-file", help="reconstruct: the PLUS configuration (VolumeReconstruction)")
     p.add_argument("--image-to-reference-transform", help="reconstruct: the chain to use (default the config's)")
     p.add_argument("--brace", help="amode-track: brace geometry")
@@ -39,9 +45,19 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
 
 
 #: the batch tasks' option names and the flags that give them
-_FLAGS = {"config": "--config-file", "image_to_reference": "--image-to-reference-transform", "brace": "--brace",
-          "geometry": "--geometry", "mesh": "--mesh", "init": "--init-bone-to-brace", "offset": "--offset", "camera": "--camera",
-          "rigs": "--rig", "transform": "--transform", "method": "--method"}
+_FLAGS = {
+    "config": "--config-file",
+    "image_to_reference": "--image-to-reference-transform",
+    "brace": "--brace",
+    "geometry": "--geometry",
+    "mesh": "--mesh",
+    "init": "--init-bone-to-brace",
+    "offset": "--offset",
+    "camera": "--camera",
+    "rigs": "--rig",
+    "transform": "--transform",
+    "method": "--method",
+}
 
 
 def run(args: "argparse.Namespace") -> int:
@@ -50,9 +66,17 @@ def run(args: "argparse.Namespace") -> int:
     from ..batch.tasks import TASKS
 
     options = {
-        "reconstruct": lambda: {"config": args.config_file and str(input_file(args.config_file, "the config file")),
-                                "image_to_reference": args.image_to_reference_transform},
-        "amode-track": lambda: {"brace": args.brace, "geometry": args.geometry, "mesh": args.mesh, "init": args.init_bone_to_brace, "offset": args.offset},
+        "reconstruct": lambda: {
+            "config": args.config_file and str(input_file(args.config_file, "the config file")),
+            "image_to_reference": args.image_to_reference_transform,
+        },
+        "amode-track": lambda: {
+            "brace": args.brace,
+            "geometry": args.geometry,
+            "mesh": args.mesh,
+            "init": args.init_bone_to_brace,
+            "offset": args.offset,
+        },
         "track": lambda: {"camera": args.camera, "rigs": args.rig},
         "calibrate": lambda: {"transform": args.transform, "method": args.method},
     }[args.task]()
@@ -67,12 +91,23 @@ def run(args: "argparse.Namespace") -> int:
     inputs = args.inputs[0] if len(args.inputs) == 1 and any(c in args.inputs[0] for c in "*?[") else args.inputs
     if args.workers is not None and args.workers < 0:
         raise CliError(f"--workers must be >= 0, got {args.workers}")
-    result = run_batch(args.task, inputs, out, options, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet)
+    result = run_batch(
+        args.task, inputs, out, options, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet
+    )
     print(result.table())
     counts = {s: sum(r["status"] == s for r in result.rows) for s in ("done", "skipped", "failed")}
     where = f"{result.workers} Dask workers" if result.workers else "this process"
-    print(f"batch {args.task}: {len(result.rows)} recordings in {result.seconds:.1f} s on {where}: "
-          + ", ".join(f"{n} {s}" for s, n in counts.items() if n))
-    write_text(out / f"batch-{args.task}.json", json.dumps({"task": args.task, "seconds": result.seconds, "workers": result.workers,
-                                                             "rows": result.rows}, indent=2, default=str) + "\n")
+    print(
+        f"batch {args.task}: {len(result.rows)} recordings in {result.seconds:.1f} s on {where}: "
+        + ", ".join(f"{n} {s}" for s, n in counts.items() if n)
+    )
+    write_text(
+        out / f"batch-{args.task}.json",
+        json.dumps(
+            {"task": args.task, "seconds": result.seconds, "workers": result.workers, "rows": result.rows},
+            indent=2,
+            default=str,
+        )
+        + "\n",
+    )
     return FAILED if result.failed else 0

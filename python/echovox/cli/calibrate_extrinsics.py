@@ -17,30 +17,42 @@ def _board(text: str) -> tuple[int, int, float]:
         if len(parts) != 3:
             raise ValueError
     except (ValueError, IndexError):
-        raise argparse.ArgumentTypeError(f"expected COLSxROWSxSQUARE (inner corners per row, per column, square mm), "
-                                         f"e.g. 9x6x25, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected COLSxROWSxSQUARE (inner corners per row, per column, square mm), e.g. 9x6x25, got {text!r}"
+        ) from None
     return cols, rows, square
 
 
 def add(procedures) -> None:
-    p = procedures.add_parser("extrinsics", help="TrackerToCamera from a tracked chessboard seen in stereo",
-                              description="Co-calibration of a stereo or RGB-D camera with a tracker: the chessboard's inner "
-                                          "corners found in both images (numbered from the board's black corner), "
-                                          "triangulated, and registered (Horn) to the same corners placed by the board's "
-                                          "tracked pose. Several viewpoints: give --left, --right and --board-poses lines in "
-                                          "the same order.",
-                              epilog="example: echovox calibrate extrinsics --left-camera left.yml --right-camera right.yml "
-                                     "--left-to-right stereo.txt --left l0.png l1.png --right r0.png r1.png --board 9x6x25 "
-                                     "--board-poses board.txt --drop-rows 3 --report extrinsics.json")
+    p = procedures.add_parser(
+        "extrinsics",
+        help="TrackerToCamera from a tracked chessboard seen in stereo",
+        description="Co-calibration of a stereo or RGB-D camera with a tracker: the chessboard's inner "
+        "corners found in both images (numbered from the board's black corner), "
+        "triangulated, and registered (Horn) to the same corners placed by the board's "
+        "tracked pose. Several viewpoints: give --left, --right and --board-poses lines in "
+        "the same order.",
+        epilog="example: echovox calibrate extrinsics --left-camera left.yml --right-camera right.yml "
+        "--left-to-right stereo.txt --left l0.png l1.png --right r0.png r1.png --board 9x6x25 "
+        "--board-poses board.txt --drop-rows 3 --report extrinsics.json",
+    )
     p.add_argument("--left-camera", required=True, help="the left camera's calibration (OpenCV .yml / .json)")
     p.add_argument("--right-camera", required=True, help="the right camera's calibration")
     p.add_argument("--left-to-right", required=True, help="text file with the 4x4 LeftToRight transform (mm)")
     p.add_argument("--left", nargs="+", required=True, help="left images (PNG, JPEG), one per viewpoint")
     p.add_argument("--right", nargs="+", required=True, help="right images, in the same order")
-    p.add_argument("--board", type=_board, required=True, metavar="COLSxROWSxMM", help="inner corners per row and column, square size")
+    p.add_argument(
+        "--board",
+        type=_board,
+        required=True,
+        metavar="COLSxROWSxMM",
+        help="inner corners per row and column, square size",
+    )
     p.add_argument("--board-poses", required=True, help="text file of BoardToTracker poses, one a line per viewpoint")
     p.add_argument("--drop-rows", type=int, default=0, help="leave out this many corner rows farthest from the camera")
-    p.add_argument("--weights", choices=("uniform", "depth"), default="uniform", help="weight corners equally or by 1/z^4")
+    p.add_argument(
+        "--weights", choices=("uniform", "depth"), default="uniform", help="weight corners equally or by 1/z^4"
+    )
     p.add_argument("--report", help="write a JSON report (inputs, TrackerToCamera, per-corner residuals)")
 
 
@@ -73,7 +85,10 @@ def run(args: "argparse.Namespace") -> int:
     stereo = StereoCamera(left_cam, right_cam, l2r[0])
     lefts, rights = [_image(p) for p in args.left], [_image(p) for p in args.right]
     r = chessboard_extrinsics(stereo, lefts, rights, args.board, poses, drop_rows=args.drop_rows, weights=args.weights)
-    print(f"{len(lefts)} viewpoint(s), {len(r.residuals)} corners used" + (f" ({args.drop_rows} far rows left out each)" if args.drop_rows else ""))
+    print(
+        f"{len(lefts)} viewpoint(s), {len(r.residuals)} corners used"
+        + (f" ({args.drop_rows} far rows left out each)" if args.drop_rows else "")
+    )
     if r.verdict.failed and report is not None:
         write_json(report, {"procedure": "extrinsics", "verdict": r.verdict.as_dict()})
     fail_on_verdict(r.verdict, "the extrinsic calibration")
@@ -82,10 +97,22 @@ def run(args: "argparse.Namespace") -> int:
     print(f"corner residuals: RMS {r.rms:.3f} mm, median {np.median(r.residuals):.3f}, max {r.residuals.max():.3f}")
     print_verdict(r.verdict)
     if report is not None:
-        write_json(report, {"procedure": "extrinsics", "inputs": {"left": args.left, "right": args.right, "board": list(args.board),
-                                                                   "drop_rows": args.drop_rows, "weights": args.weights},
-                            "result": {"tracker_to_camera": r.tracker_to_camera.tolist(), "rms_mm": r.rms},
-                            "rows_used": r.rows_used, "numbering_reversed": r.reversed,
-                            "residuals_mm": [{"view": int(v), "mm": float(e)} for v, e in zip(r.views, r.residuals)],
-                            "verdict": r.verdict.as_dict()})
+        write_json(
+            report,
+            {
+                "procedure": "extrinsics",
+                "inputs": {
+                    "left": args.left,
+                    "right": args.right,
+                    "board": list(args.board),
+                    "drop_rows": args.drop_rows,
+                    "weights": args.weights,
+                },
+                "result": {"tracker_to_camera": r.tracker_to_camera.tolist(), "rms_mm": r.rms},
+                "rows_used": r.rows_used,
+                "numbering_reversed": r.reversed,
+                "residuals_mm": [{"view": int(v), "mm": float(e)} for v, e in zip(r.views, r.residuals)],
+                "verdict": r.verdict.as_dict(),
+            },
+        )
     return 0

@@ -10,26 +10,35 @@ from ._common import FAILED, CliError, add_command, finite_float, positive_int, 
 def _count(text: str) -> int:
     value = int(text) if text.strip().lstrip("-").isdigit() else -1
     if value < 0:
-
         raise argparse.ArgumentTypeError(f"must be a whole number of frames (0 skips the part), got {text!r}")
     return value
 
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``demo`` to the subcommands."""
-    p = add_command(sub, "demo", "simulate, reconstruct and track on built-in data, and check the results against the truth",
-                    "Simulate a tracked freehand sweep over a built-in bone phantom and reconstruct it; simulate a 26-transducer "
-                    "A-mode brace on a bone swinging in it and track the bone from the RF files; render an ArUco dodecahedron "
-                    "through a distorting webcam and track it; print each part's error against the simulated truth and write "
-                    "overview.png.",
-                    "echovox demo --output-dir echovox-demo")
+    p = add_command(
+        sub,
+        "demo",
+        "simulate, reconstruct and track on built-in data, and check the results against the truth",
+        "Simulate a tracked freehand sweep over a built-in bone phantom and reconstruct it; simulate a 26-transducer "
+        "A-mode brace on a bone swinging in it and track the bone from the RF files; render an ArUco dodecahedron "
+        "through a distorting webcam and track it; print each part's error against the simulated truth and write "
+        "overview.png.",
+        "echovox demo --output-dir echovox-demo",
+    )
     p.add_argument("--output-dir", default="echovox-demo", help="where to write everything (default ./echovox-demo)")
     p.add_argument("--frames", type=positive_int, default=120, help="frames in the sweep (default 120)")
     p.add_argument("--spacing", type=finite_float, default=0.4, help="voxel size in mm (default 0.4)")
     p.add_argument("--threads", type=positive_int, help="worker threads (default all cores)")
-    p.add_argument("--amode-frames", type=_count, default=300, help="frames of the A-mode tracking part (default 300; 0 skips it)")
-    p.add_argument("--tracking-frames", type=_count, default=90,
-                   help="camera frames of the optical (ArUco) tracking part (default 90; 0 skips it)")
+    p.add_argument(
+        "--amode-frames", type=_count, default=300, help="frames of the A-mode tracking part (default 300; 0 skips it)"
+    )
+    p.add_argument(
+        "--tracking-frames",
+        type=_count,
+        default=90,
+        help="camera frames of the optical (ArUco) tracking part (default 90; 0 skips it)",
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing")
 
 
@@ -54,14 +63,20 @@ def run(args: "argparse.Namespace") -> int:
         print(f"wrote {picture}; the demo took {time.perf_counter() - start:.1f} s")
     broken = _self_check(results)
     if broken:
-        raise CliError("the demo's self-check failed: " + "; ".join(broken) + " (its outputs are in "
-                       f"{out}; a coarser --spacing or more --frames gives each part data to measure)", FAILED)
+        raise CliError(
+            "the demo's self-check failed: " + "; ".join(broken) + " (its outputs are in "
+            f"{out}; a coarser --spacing or more --frames gives each part data to measure)",
+            FAILED,
+        )
     return 0
 
 
 #: each part's figures that must be finite numbers for the demo to pass
-_CHECKED = {"sweep": ("surface_median_mm", "surface_p95_mm"), "amode": ("error_median_mm", "rotation_median_deg"),
-            "tracking": ("position_median_mm",)}
+_CHECKED = {
+    "sweep": ("surface_median_mm", "surface_p95_mm"),
+    "amode": ("error_median_mm", "rotation_median_deg"),
+    "tracking": ("position_median_mm",),
+}
 
 
 def _self_check(results: dict) -> list[str]:

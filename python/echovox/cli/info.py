@@ -14,15 +14,26 @@ from ._common import CliError, add_command, input_file, writable_folder
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``info`` to the subcommands."""
-    p = add_command(sub, "info", "summarise a tracked sequence or a volume file (default: a built-in sample)",
-                    "Summarise a tracked sequence (frames, time span and rate, transforms and their validity, path lengths, "
-                    "which chains resolve) or a 3D volume (dimensions, spacing, origin, value range). Without a file, write "
-                    "and summarise a small built-in sample sequence.",
-                    "echovox info SpinePhantomFreehand.igs.mha --resample ProbeToTracker")
-    p.add_argument("path", nargs="?", help=".mha / .mhd / .nrrd / .seq.nrrd sequence or volume; omitted: the built-in sample")
+    p = add_command(
+        sub,
+        "info",
+        "summarise a tracked sequence or a volume file (default: a built-in sample)",
+        "Summarise a tracked sequence (frames, time span and rate, transforms and their validity, path lengths, "
+        "which chains resolve) or a 3D volume (dimensions, spacing, origin, value range). Without a file, write "
+        "and summarise a small built-in sample sequence.",
+        "echovox info SpinePhantomFreehand.igs.mha --resample ProbeToTracker",
+    )
+    p.add_argument(
+        "path", nargs="?", help=".mha / .mhd / .nrrd / .seq.nrrd sequence or volume; omitted: the built-in sample"
+    )
     p.add_argument("--output-dir", help="where to write the built-in sample (default: a new temporary folder)")
-    p.add_argument("--resample", nargs="?", const=True, metavar="TRANSFORM",
-                   help="also resample a transform (default: the first) at 5x the frame rate")
+    p.add_argument(
+        "--resample",
+        nargs="?",
+        const=True,
+        metavar="TRANSFORM",
+        help="also resample a transform (default: the first) at 5x the frame rate",
+    )
 
 
 def _volume_summary(path: Path) -> None:
@@ -39,11 +50,15 @@ def _volume_summary(path: Path) -> None:
     nonzero = int(np.count_nonzero(data if comps == 1 else data.any(axis=3)))
     print(f"{path} (read in {elapsed * 1000:.1f} ms)")
     print(f"volume of {nx} x {ny} x {nz} voxels" + (f" x {comps} components" if comps > 1 else "") + f", {data.dtype}")
-    print(f"  spacing {' x '.join(f'{s:g}' for s in vol.spacing)} mm, origin ({', '.join(f'{o:.4g}' for o in vol.origin)}) mm, "
-          f"extent {' x '.join(f'{(n - 1) * s:.1f}' for n, s in zip(vol.dimensions, vol.spacing))} mm")
+    print(
+        f"  spacing {' x '.join(f'{s:g}' for s in vol.spacing)} mm, origin ({', '.join(f'{o:.4g}' for o in vol.origin)}) mm, "
+        f"extent {' x '.join(f'{(n - 1) * s:.1f}' for n, s in zip(vol.dimensions, vol.spacing))} mm"
+    )
     if not np.allclose(vol.direction, np.eye(3)):
         print("  direction " + "; ".join(" ".join(f"{v:.4g}" for v in row) for row in vol.direction))
-    print(f"  values {lo:g} to {hi:g}; {nonzero} of {nx * ny * nz} voxels non-zero ({100 * nonzero / max(nx * ny * nz, 1):.1f}%)")
+    print(
+        f"  values {lo:g} to {hi:g}; {nonzero} of {nx * ny * nz} voxels non-zero ({100 * nonzero / max(nx * ny * nz, 1):.1f}%)"
+    )
     print("  array axes: Volume.data is (z, y, x" + (", c)" if comps > 1 else ")"))
 
 
@@ -62,8 +77,9 @@ def run(args: "argparse.Namespace") -> int:
         with tempfile.TemporaryDirectory(prefix="echovox-") as folder:  # removed when done
             path = Path(folder) / "sample.igs.mha"
             io.write_sequence(path, sample_sequence())
-            return _sequence_summary(path, args, "the built-in sample sequence (give --output-dir to keep its file)",
-                                     "the built-in sample")
+            return _sequence_summary(
+                path, args, "the built-in sample sequence (give --output-dir to keep its file)", "the built-in sample"
+            )
     else:
         path = input_file(args.path, "the file")
         if io.is_volume_file(path):
@@ -74,7 +90,9 @@ def run(args: "argparse.Namespace") -> int:
     return _sequence_summary(path, args)
 
 
-def _sequence_summary(path: Path, args: "argparse.Namespace", banner: str | None = None, label: str | None = None) -> int:
+def _sequence_summary(
+    path: Path, args: "argparse.Namespace", banner: str | None = None, label: str | None = None
+) -> int:
     """Prints the summary of the sequence at ``path`` (after ``banner``), naming it ``label``
     in errors (default: its path); returns the exit status."""
     from .. import io, resample

@@ -16,20 +16,28 @@ RECORD_SUFFIXES = (".mha", ".mhd", ".nrrd")
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``live`` to the subcommands."""
-    p = add_command(sub, "live", "the live freehand loop: track the probe, reconstruct, stream to Slicer, record",
-                    "Track the probe's ArUco rig in camera frames, smooth its pose, resample it at each ultrasound frame's "
-                    "time, map the frame through the calibration and insert it into the volume; stream ProbeToReference, "
-                    "the live image and volume snapshots over OpenIGTLink (to 3D Slicer) and record every inserted frame. "
-                    "Ultrasound frames come from an OpenIGTLink server (a PLUS Server) or a video capture device. Each stage "
-                    "runs in its own thread with a bounded queue; the per-stage latency report is printed at the end and on "
-                    "SIGUSR1.",
-                    "echovox live --camera cam.yml --rig probe.json --image-to-probe ImageToProbe.txt --device 0 "
-                    "--us-port 18944 --spacing 0.5 --volume-origin -60 -60 200 --volume-size 120 120 120 --port 18945")
+    p = add_command(
+        sub,
+        "live",
+        "the live freehand loop: track the probe, reconstruct, stream to Slicer, record",
+        "Track the probe's ArUco rig in camera frames, smooth its pose, resample it at each ultrasound frame's "
+        "time, map the frame through the calibration and insert it into the volume; stream ProbeToReference, "
+        "the live image and volume snapshots over OpenIGTLink (to 3D Slicer) and record every inserted frame. "
+        "Ultrasound frames come from an OpenIGTLink server (a PLUS Server) or a video capture device. Each stage "
+        "runs in its own thread with a bounded queue; the per-stage latency report is printed at the end and on "
+        "SIGUSR1.",
+        "echovox live --camera cam.yml --rig probe.json --image-to-probe ImageToProbe.txt --device 0 "
+        "--us-port 18944 --spacing 0.5 --volume-origin -60 -60 200 --volume-size 120 120 120 --port 18945",
+    )
     p.add_argument("--camera", required=True, help="camera calibration (OpenCV FileStorage YAML/JSON)")
-    p.add_argument("--rig", required=True, action="append", help="marker rig JSON; the first is the probe's unless --probe")
+    p.add_argument(
+        "--rig", required=True, action="append", help="marker rig JSON; the first is the probe's unless --probe"
+    )
     p.add_argument("--probe", help="the probe's rig name (default the first rig)")
     p.add_argument("--reference", help="a rig whose frame is the reference (default the camera)")
-    p.add_argument("--image-to-probe", required=True, help="the probe calibration, a 4x4 ImageToProbe (pixels to mm) in text")
+    p.add_argument(
+        "--image-to-probe", required=True, help="the probe calibration, a 4x4 ImageToProbe (pixels to mm) in text"
+    )
     cam = p.add_mutually_exclusive_group(required=True)
     cam.add_argument("--device", type=int, help="camera device index")
     cam.add_argument("--video", help="a camera video file, replayed at its frame rate as if live")
@@ -38,19 +46,47 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     us.add_argument("--us-device", type=int, help="a video capture device giving the ultrasound frames")
     p.add_argument("--us-host", default="127.0.0.1", help="the ultrasound server's address (default loopback)")
     p.add_argument("--us-image-name", default="Image", help="the ultrasound images' device name (default Image)")
-    p.add_argument("--us-time-offset", type=finite_float, default=0.0, help="seconds added to the ultrasound frames' times (clock alignment)")
+    p.add_argument(
+        "--us-time-offset",
+        type=finite_float,
+        default=0.0,
+        help="seconds added to the ultrasound frames' times (clock alignment)",
+    )
     p.add_argument("--spacing", type=finite_float, required=True, help="voxel size, mm")
-    p.add_argument("--volume-origin", type=finite_float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="the volume's corner, mm, reference frame")
-    p.add_argument("--volume-size", type=finite_float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="the volume's extent, mm")
+    p.add_argument(
+        "--volume-origin",
+        type=finite_float,
+        nargs=3,
+        required=True,
+        metavar=("X", "Y", "Z"),
+        help="the volume's corner, mm, reference frame",
+    )
+    p.add_argument(
+        "--volume-size",
+        type=finite_float,
+        nargs=3,
+        required=True,
+        metavar=("X", "Y", "Z"),
+        help="the volume's extent, mm",
+    )
     p.add_argument("--port", type=int, default=18944, help="port Slicer connects to (default 18944); -1: no streaming")
     p.add_argument("--host", default="127.0.0.1", help="interface to listen on for Slicer (default loopback)")
     p.add_argument("--allow-remote", action="store_true", help="allow a --host that is not a loopback address")
-    p.add_argument("--snapshot-every", type=finite_float, default=2.0, help="seconds between volume snapshots sent (default 2)")
+    p.add_argument(
+        "--snapshot-every", type=finite_float, default=2.0, help="seconds between volume snapshots sent (default 2)"
+    )
     p.add_argument("--record", help="record the inserted frames and poses to this PLUS sequence")
-    p.add_argument("--record-camera", help="record every camera frame with the rigs' poses (<Rig>ToCamera) to this PLUS sequence")
+    p.add_argument(
+        "--record-camera", help="record every camera frame with the rigs' poses (<Rig>ToCamera) to this PLUS sequence"
+    )
     p.add_argument("--volume-out", help="write the volume here at the end (.nrrd, .mha)")
     p.add_argument("--duration", type=finite_float, help="stop after this many seconds")
-    p.add_argument("--queue-depth", type=int, default=8, help="frames a stage may fall behind before the oldest is dropped (default 8)")
+    p.add_argument(
+        "--queue-depth",
+        type=int,
+        default=8,
+        help="frames a stage may fall behind before the oldest is dropped (default 8)",
+    )
 
 
 def _shifted(frames, offset: float):
@@ -81,7 +117,9 @@ def run(args: "argparse.Namespace") -> int:
         raise CliError(f"a volume of {dims[0]} x {dims[1]} x {dims[2]} voxels is too large; use larger --spacing")
     if args.video is not None:
         input_file(args.video, "the video")
-    rec = VolumeReconstructor(args.spacing, origin=args.volume_origin, dimensions=dims, interpolation="nearest", compounding="mean")
+    rec = VolumeReconstructor(
+        args.spacing, origin=args.volume_origin, dimensions=dims, interpolation="nearest", compounding="mean"
+    )
     server = IgtlServer(host=host, port=args.port, allow_remote=args.allow_remote) if args.port != -1 else None
     client = camera = ultrasound = None
     recorder = camera_recorder = None
@@ -95,8 +133,18 @@ def run(args: "argparse.Namespace") -> int:
             recorder = Recorder(record, ["ProbeToReference", "ImageToReference"])
         if record_camera is not None:
             camera_recorder = Recorder(record_camera, [rig_pose_name(r.name) for r in rigs])
-        pipe = LivePipeline(ArucoTracker(cam, rigs), probe, image_to_probe, rec, reference=args.reference, server=server, recorder=recorder,
-                            camera_recorder=camera_recorder, snapshot_every=args.snapshot_every, queue_depth=args.queue_depth)
+        pipe = LivePipeline(
+            ArucoTracker(cam, rigs),
+            probe,
+            image_to_probe,
+            rec,
+            reference=args.reference,
+            server=server,
+            recorder=recorder,
+            camera_recorder=camera_recorder,
+            snapshot_every=args.snapshot_every,
+            queue_depth=args.queue_depth,
+        )
         camera = CameraSource(args.device if args.video is None else args.video)
         frames = paced(camera) if args.video is not None else camera
         if server is not None:

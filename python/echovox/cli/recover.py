@@ -13,12 +13,16 @@ SUFFIXES = (".mha", ".mhd", ".nrrd")
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``recover`` to the subcommands."""
-    p = add_command(sub, "recover", "finish a recording that a crash or kill left unfinished",
-                    "Write the PLUS sequence of a recording (echovox track --record, receive --record, live --record or "
-                    "--record-camera) that ended without closing, from the working files it keeps beside it "
-                    "(<file>.frames.z and <file>.journal.csv): every frame whose pixels are wholly on disk. The working "
-                    "files are removed once the sequence is written.",
-                    "echovox recover probe.igs.mha")
+    p = add_command(
+        sub,
+        "recover",
+        "finish a recording that a crash or kill left unfinished",
+        "Write the PLUS sequence of a recording (echovox track --record, receive --record, live --record or "
+        "--record-camera) that ended without closing, from the working files it keeps beside it "
+        "(<file>.frames.z and <file>.journal.csv): every frame whose pixels are wholly on disk. The working "
+        "files are removed once the sequence is written.",
+        "echovox recover probe.igs.mha",
+    )
     p.add_argument("recording", help="the recording's file name as it was given to --record (.mha, .mhd, .nrrd)")
 
 
@@ -39,6 +43,9 @@ def run(args: "argparse.Namespace") -> int:
     images = Path(str(path) + ".frames.z").is_file()
     Recorder.recover(path, images=images)
     seq = io.read_sequence(path)
-    print(f"recovered {path}: {len(seq)} frames" + ("" if images else " (poses only)")
-          + (f", {seq.timestamps[0]:.3f} to {seq.timestamps[-1]:.3f} s" if len(seq) else ""))
+    print(
+        f"recovered {path}: {len(seq)} frames"
+        + ("" if images else " (poses only)")
+        + (f", {seq.timestamps[0]:.3f} to {seq.timestamps[-1]:.3f} s" if len(seq) else "")
+    )
     return 0

@@ -12,13 +12,17 @@ from ._common import CliError, add_command, finite_float, input_file, serving_ho
 
 def add_parser(sub: "argparse._SubParsersAction") -> None:
     """Adds ``replay`` to the subcommands."""
-    p = add_command(sub, "replay", "stream a recorded PLUS sequence over OpenIGTLink (as PLUS Server does)",
-                    "Serve a tracked sequence over OpenIGTLink so that 3D Slicer (or any client) sees it as from PLUS "
-                    "Server: for each frame every valid transform as a TRANSFORM named as in the file (ProbeToTracker, ...) "
-                    "and the image as an IMAGE whose matrix is ImageToReference (or the chain asked for), stamped with the "
-                    "frame's timestamp, paced as recorded (or at a fixed rate). Waits for the first client before starting.",
-                    "echovox replay SpinePhantomFreehand.igs.mha --config-file "
-                    "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml --realtime --port 18944")
+    p = add_command(
+        sub,
+        "replay",
+        "stream a recorded PLUS sequence over OpenIGTLink (as PLUS Server does)",
+        "Serve a tracked sequence over OpenIGTLink so that 3D Slicer (or any client) sees it as from PLUS "
+        "Server: for each frame every valid transform as a TRANSFORM named as in the file (ProbeToTracker, ...) "
+        "and the image as an IMAGE whose matrix is ImageToReference (or the chain asked for), stamped with the "
+        "frame's timestamp, paced as recorded (or at a fixed rate). Waits for the first client before starting.",
+        "echovox replay SpinePhantomFreehand.igs.mha --config-file "
+        "PlusDeviceSet_VolumeReconstructionOnly_SpinePhantom_NN_MEAN.xml --realtime --port 18944",
+    )
     p.add_argument("sequence", help="PLUS sequence (.mha / .mhd / .nrrd)")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--realtime", action="store_true", help="pace frames by their timestamps (the default)")
@@ -26,13 +30,20 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--port", type=int, default=18944, help="port to listen on (default 18944, Slicer's)")
     p.add_argument("--host", default="127.0.0.1", help="interface to listen on (default loopback)")
     p.add_argument("--allow-remote", action="store_true", help="allow a --host that is not a loopback address")
-    p.add_argument("--config-file", metavar="CONFIG",
-                   help="a PLUS device-set configuration whose CoordinateDefinitions (ImageToProbe, ...) join the file's "
-                        "transforms, as PLUS Server's replay uses them")
+    p.add_argument(
+        "--config-file",
+        metavar="CONFIG",
+        help="a PLUS device-set configuration whose CoordinateDefinitions (ImageToProbe, ...) join the file's "
+        "transforms, as PLUS Server's replay uses them",
+    )
     p.add_argument("--image-name", default="Image", help="device name of the images (default Image)")
-    p.add_argument("--image-to", default="Reference", metavar="FRAME",
-                   help="the images' matrix is ImageTo<FRAME> resolved through the file's transforms (default Reference); "
-                        "'none' sends the image's own axes")
+    p.add_argument(
+        "--image-to",
+        default="Reference",
+        metavar="FRAME",
+        help="the images' matrix is ImageTo<FRAME> resolved through the file's transforms (default Reference); "
+        "'none' sends the image's own axes",
+    )
     p.add_argument("--wait", type=finite_float, default=60.0, help="seconds to wait for the first client (default 60)")
     p.add_argument("--clients", type=int, default=1, help="clients to wait for before starting (default 1)")
 
@@ -56,8 +67,10 @@ def _image_poses(seq, path, frame: str, fixed: dict):
     if not repo.has(name):
         known = list(seq.transforms) + [n for n in fixed if n not in seq.transforms]
         hint = "" if fixed else "; give the PLUS configuration with --config-file (its ImageToProbe),"
-        raise CliError(f"{path}: cannot resolve {name} from its transforms ({', '.join(known) or 'none'}){hint} "
-                       "or --image-to FRAME or --image-to none")
+        raise CliError(
+            f"{path}: cannot resolve {name} from its transforms ({', '.join(known) or 'none'}){hint} "
+            "or --image-to FRAME or --image-to none"
+        )
     poses, valid = repo.get(name)
     if np.ndim(valid) == 0:
         poses, valid = np.broadcast_to(poses, (len(seq), 4, 4)), np.full(len(seq), bool(valid))
@@ -74,12 +87,23 @@ def run(args: "argparse.Namespace") -> int:
         raise CliError(f"--rate must be > 0 frames per second, got {args.rate:g}")
     if args.clients < 1 or args.wait < 0:
         raise CliError(f"--clients must be >= 1 and --wait >= 0, got {args.clients} and {args.wait:g}")
-    fixed = io.read_plus_config(input_file(args.config_file, "the configuration")).transforms if args.config_file else {}
+    fixed = (
+        io.read_plus_config(input_file(args.config_file, "the configuration")).transforms if args.config_file else {}
+    )
     seq = io.read_sequence(path)
     if len(seq) == 0:
         raise CliError(f"{path} holds no frames")
     images = not seq.tracking_only
-    if images and seq.images.dtype not in (np.uint8, np.int8, np.uint16, np.int16, np.uint32, np.int32, np.float32, np.float64):
+    if images and seq.images.dtype not in (
+        np.uint8,
+        np.int8,
+        np.uint16,
+        np.int16,
+        np.uint32,
+        np.int32,
+        np.float32,
+        np.float64,
+    ):
         raise CliError(f"{path}: {seq.images.dtype} pixels cannot go in an OpenIGTLink IMAGE")
     long = [n for n in list(seq.transforms) + [args.image_name] if len(n.encode()) > 20 or not n.isascii()]
     if long:
@@ -98,8 +122,11 @@ def run(args: "argparse.Namespace") -> int:
         due = np.arange(len(seq)) / args.rate
     server = IgtlServer(host=serving_host(args.host, args.allow_remote), port=args.port, allow_remote=args.allow_remote)
     try:
-        print(f"replay: serving {path.name} ({len(seq)} frames) on {args.host}:{server.port}; waiting for "
-              f"{args.clients} client(s)", flush=True)
+        print(
+            f"replay: serving {path.name} ({len(seq)} frames) on {args.host}:{server.port}; waiting for "
+            f"{args.clients} client(s)",
+            flush=True,
+        )
         if not server.wait_for_clients(args.clients, args.wait):
             raise CliError(f"no client connected to port {server.port} within {args.wait:g} s", status=1)
         start = time.monotonic()
@@ -126,9 +153,11 @@ def run(args: "argparse.Namespace") -> int:
         stats = server.stats()["peers"]
         dropped = sum(p["dropped"] for p in stats.values())
         what = "frames" if images else "tracking frames"
-        print(f"replay: sent {sent} {what} to {len(stats)} client(s) in {elapsed:.2f} s ({sent / max(elapsed, 1e-9):.1f} frames/s)"
-              + (f"; {skipped} frames without a valid image or ImageTo{args.image_to} not sent" if skipped else "")
-              + (f"; {dropped} messages dropped for slow clients" if dropped else ""))
+        print(
+            f"replay: sent {sent} {what} to {len(stats)} client(s) in {elapsed:.2f} s ({sent / max(elapsed, 1e-9):.1f} frames/s)"
+            + (f"; {skipped} frames without a valid image or ImageTo{args.image_to} not sent" if skipped else "")
+            + (f"; {dropped} messages dropped for slow clients" if dropped else "")
+        )
     finally:
         server.close()
     return 0

@@ -19,8 +19,13 @@ def swing(rest: np.ndarray, frames: int, rate: float = 100.0) -> tuple[np.ndarra
     """Times and BoneToBrace poses of a bone swinging in the brace: 3 and 2 degrees about two
     axes at 0.5 and 0.35 Hz, 2 and 1.5 mm of slide, at ``rate`` frames/s."""
     t = np.arange(frames) / rate
-    moves = [tf.from_rotvec([np.radians(3) * np.sin(np.pi * s), np.radians(2) * np.sin(0.7 * np.pi * s), 0.0],
-                            [2 * np.sin(0.5 * np.pi * s), 1.5 * np.sin(np.pi * s), 0.5]) for s in t]
+    moves = [
+        tf.from_rotvec(
+            [np.radians(3) * np.sin(np.pi * s), np.radians(2) * np.sin(0.7 * np.pi * s), 0.0],
+            [2 * np.sin(0.5 * np.pi * s), 1.5 * np.sin(np.pi * s), 0.5],
+        )
+        for s in t
+    ]
     return t, np.stack([tf.compose(m, rest) for m in moves])
 
 
@@ -46,16 +51,28 @@ def run_amode_demo(out_dir: PathLike, frames: int = 300, snr: float = 20.0, quie
         sims.append(amode.simulate_rf(brace, model, p, snr=snr, seed=i))
     amode.write_tiff_folder(out / "rf", np.stack([s.frame for s in sims]), 1_765_000_000.0 + t)
     np.savetxt(out / "init_BoneToBrace.txt", truth[0])
-    io.write_sequence(out / "truth_BoneToBrace.igs.mha", io.TrackedSequence(images=np.zeros((frames, 0, 0), np.uint8), timestamps=t,
-                                                                            transforms={"BoneToBrace": truth}))
-    say(f"wrote {out}: bone.stl, brace.json ({len(brace)} transducers), rf/ ({frames} frames of {len(brace)} x 1500 int16 at "
-        f"{snr:.0f} dB SNR), init_BoneToBrace.txt, truth_BoneToBrace.igs.mha")
+    io.write_sequence(
+        out / "truth_BoneToBrace.igs.mha",
+        io.TrackedSequence(images=np.zeros((frames, 0, 0), np.uint8), timestamps=t, transforms={"BoneToBrace": truth}),
+    )
+    say(
+        f"wrote {out}: bone.stl, brace.json ({len(brace)} transducers), rf/ ({frames} frames of {len(brace)} x 1500 int16 at "
+        f"{snr:.0f} dB SNR), init_BoneToBrace.txt, truth_BoneToBrace.igs.mha"
+    )
     # the onset's offset, calibrated on frames of known depth (a rig uses a water-tank target)
     det = amode.EchoDetector(50e6, windows=brace.windows)
     cal = [amode.simulate_rf(brace, model, rest, snr=snr, seed=10_000 + i) for i in range(4)]
     offset = det.calibrate_offset(np.stack([c.frame for c in cal]), np.stack([c.depth for c in cal]))
-    summary = amode.track_recording(out / "rf", amode.Brace.from_json(out / "brace.json"), model, np.loadtxt(out / "init_BoneToBrace.txt"), det,
-                                    out_csv=out / "poses.csv", out_sequence=out / "BoneToBrace.igs.mha", progress=not quiet)
+    summary = amode.track_recording(
+        out / "rf",
+        amode.Brace.from_json(out / "brace.json"),
+        model,
+        np.loadtxt(out / "init_BoneToBrace.txt"),
+        det,
+        out_csv=out / "poses.csv",
+        out_sequence=out / "BoneToBrace.igs.mha",
+        progress=not quiet,
+    )
     est = summary["poses"]
     mm, deg = [], []
     for e, p, s in zip(est, truth, sims):
@@ -63,15 +80,31 @@ def run_amode_demo(out_dir: PathLike, frames: int = 300, snr: float = 20.0, quie
         a, b = tf.invert(e), tf.invert(p)
         mm.append(np.mean(np.linalg.norm((h @ a[:3, :3].T + a[:3, 3]) - (h @ b[:3, :3].T + b[:3, 3]), axis=1)))
         deg.append(np.degrees(np.arccos(np.clip((np.trace(e[:3, :3] @ p[:3, :3].T) - 1) / 2, -1, 1))))
-    command = (f"echovox amode-track {out / 'rf'} --brace {out / 'brace.json'} --mesh {out / 'bone.stl'} "
-               f"--init-bone-to-brace {out / 'init_BoneToBrace.txt'} --offset {offset:.6f} --output-dir {out / 'again'}")
-    result = dict(frames=summary["frames"], rate=summary["rate"], valid_echoes=summary["valid_echoes"], offset_mm=offset,
-                  error_mm=np.array(mm), rotation_deg=np.array(deg), command=command,
-                  error_median_mm=float(np.median(mm)), error_max_mm=float(np.max(mm)), rotation_median_deg=float(np.median(deg)),
-                  rotation_max_deg=float(np.max(deg)), statuses=summary["statuses"])
-    say(f"A-mode: tracked {result['frames']} frames at {result['rate']:,.0f} frames/s (the rig delivers 100), median "
-        f"{result['valid_echoes']:.0f} valid echoes of {len(brace)}; onset offset {offset:.3f} mm")
-    say(f"bone pose vs simulated truth: median {result['error_median_mm']:.2f} mm (max {result['error_max_mm']:.2f}), "
-        f"{result['rotation_median_deg']:.2f} deg (max {result['rotation_max_deg']:.2f}); statuses {result['statuses']}")
+    command = (
+        f"echovox amode-track {out / 'rf'} --brace {out / 'brace.json'} --mesh {out / 'bone.stl'} "
+        f"--init-bone-to-brace {out / 'init_BoneToBrace.txt'} --offset {offset:.6f} --output-dir {out / 'again'}"
+    )
+    result = dict(
+        frames=summary["frames"],
+        rate=summary["rate"],
+        valid_echoes=summary["valid_echoes"],
+        offset_mm=offset,
+        error_mm=np.array(mm),
+        rotation_deg=np.array(deg),
+        command=command,
+        error_median_mm=float(np.median(mm)),
+        error_max_mm=float(np.max(mm)),
+        rotation_median_deg=float(np.median(deg)),
+        rotation_max_deg=float(np.max(deg)),
+        statuses=summary["statuses"],
+    )
+    say(
+        f"A-mode: tracked {result['frames']} frames at {result['rate']:,.0f} frames/s (the rig delivers 100), median "
+        f"{result['valid_echoes']:.0f} valid echoes of {len(brace)}; onset offset {offset:.3f} mm"
+    )
+    say(
+        f"bone pose vs simulated truth: median {result['error_median_mm']:.2f} mm (max {result['error_max_mm']:.2f}), "
+        f"{result['rotation_median_deg']:.2f} deg (max {result['rotation_max_deg']:.2f}); statuses {result['statuses']}"
+    )
     say(f"wrote {out / 'poses.csv'} and {out / 'BoneToBrace.igs.mha'}; the same from the command line:\n  {command}")
     return result

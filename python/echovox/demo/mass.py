@@ -48,23 +48,42 @@ def inclusion(points: np.ndarray) -> np.ndarray:
     return np.sqrt((q * q).sum(axis=-1))
 
 
-def tracked_sequence(images: np.ndarray, probe_to_ref: np.ndarray, ref_to_tracker: np.ndarray, rng: np.random.Generator,
-                     tracking_noise_mm: float, tracking_noise_deg: float, phantom: str) -> tuple[io.TrackedSequence, np.ndarray]:
+def tracked_sequence(
+    images: np.ndarray,
+    probe_to_ref: np.ndarray,
+    ref_to_tracker: np.ndarray,
+    rng: np.random.Generator,
+    tracking_noise_mm: float,
+    tracking_noise_deg: float,
+    phantom: str,
+) -> tuple[io.TrackedSequence, np.ndarray]:
     """The sweep's frames as a PLUS sequence (30 frames/s) with ProbeToTracker (normal tracking
     noise per frame added) and ReferenceToTracker, and the recorded ImageToReference poses."""
     frames = len(images)
-    noise = transforms.from_rotvec(rng.normal(0, np.radians(tracking_noise_deg), (frames, 3)), rng.normal(0, tracking_noise_mm, (frames, 3)))
+    noise = transforms.from_rotvec(
+        rng.normal(0, np.radians(tracking_noise_deg), (frames, 3)), rng.normal(0, tracking_noise_mm, (frames, 3))
+    )
     probe_to_tracker = ref_to_tracker @ probe_to_ref @ noise
-    seq = io.TrackedSequence(images=images, timestamps=10.0 + np.arange(frames) / 30.0,
-                             transforms={"ProbeToTracker": probe_to_tracker, "ReferenceToTracker": np.tile(ref_to_tracker, (frames, 1, 1))},
-                             frame_numbers=np.arange(frames, dtype=np.int64), orientation="MF", image_type="BRIGHTNESS",
-                             fields={"Phantom": phantom})
+    seq = io.TrackedSequence(
+        images=images,
+        timestamps=10.0 + np.arange(frames) / 30.0,
+        transforms={"ProbeToTracker": probe_to_tracker, "ReferenceToTracker": np.tile(ref_to_tracker, (frames, 1, 1))},
+        frame_numbers=np.arange(frames, dtype=np.int64),
+        orientation="MF",
+        image_type="BRIGHTNESS",
+        fields={"Phantom": phantom},
+    )
     recorded = np.linalg.inv(np.tile(ref_to_tracker, (frames, 1, 1))) @ probe_to_tracker @ image_to_probe()
     return seq, recorded
 
 
-def simulate_mass_sweep(frames: int = 140, polarity: str = "bright", tracking_noise_mm: float = 0.0, tracking_noise_deg: float = 0.0,
-                        seed: int = 3) -> MassSweep:
+def simulate_mass_sweep(
+    frames: int = 140,
+    polarity: str = "bright",
+    tracking_noise_mm: float = 0.0,
+    tracking_noise_deg: float = 0.0,
+    seed: int = 3,
+) -> MassSweep:
     """A sweep along y over the inclusion (0.2 mm per pixel, 40 x 60 mm images), with gentle hand
     tremor; the inclusion echoes 2.2x (bright) or 0.4x (dark) the tissue around it, its
     boundary soft over about 0.4 mm; fully developed speckle; a bright floor with shadow under
@@ -90,10 +109,25 @@ def simulate_mass_sweep(frames: int = 140, polarity: str = "bright", tracking_no
         shadow = np.where(d > 0.7, 0.15, 1.0)
         speckle = rng.gamma(2.0, 0.5, size=len(p))
         images[i] = np.clip((level * shadow + echo) * speckle, 0, 255).reshape(HEIGHT, WIDTH).astype(np.uint8)
-    seq, recorded = tracked_sequence(images, probe_to_ref, ref_to_tracker, rng, tracking_noise_mm, tracking_noise_deg,
-                                     f"echovox {polarity} ellipsoidal mass")
-    return MassSweep(seq, true_i2r, recorded, CENTRE.copy(), AXES.copy(), transforms.from_rotvec(TILT)[:3, :3], polarity=polarity,
-                     name=f"echovox {polarity}")
+    seq, recorded = tracked_sequence(
+        images,
+        probe_to_ref,
+        ref_to_tracker,
+        rng,
+        tracking_noise_mm,
+        tracking_noise_deg,
+        f"echovox {polarity} ellipsoidal mass",
+    )
+    return MassSweep(
+        seq,
+        true_i2r,
+        recorded,
+        CENTRE.copy(),
+        AXES.copy(),
+        transforms.from_rotvec(TILT)[:3, :3],
+        polarity=polarity,
+        name=f"echovox {polarity}",
+    )
 
 
 def ellipsoid_mesh(centre, axes, rotation, rings: int = 90, around: int = 180) -> tuple[np.ndarray, np.ndarray]:
@@ -118,8 +152,16 @@ def ellipsoid_mesh(centre, axes, rotation, rings: int = 90, around: int = 180) -
     return vertices, np.array(faces, dtype=np.int64)
 
 
-def evaluate_mass_sweep(sweep: MassSweep, poses: str = "recorded", spacing: float = 0.5, polarity: str | None = None,
-                        roi: tuple | None = None, smooth: int = 10, compounding: str = "mean", **segmentation) -> dict:
+def evaluate_mass_sweep(
+    sweep: MassSweep,
+    poses: str = "recorded",
+    spacing: float = 0.5,
+    polarity: str | None = None,
+    roi: tuple | None = None,
+    smooth: int = 10,
+    compounding: str = "mean",
+    **segmentation,
+) -> dict:
     """Seed 001's evaluation of a mass sweep: :func:`echovox.evaluation.mass_mesh` through the
     ``poses`` ("recorded": the tracked ones, "true": the simulation's) with ``compounding``
     (MEAN by default; seed 001's MAXIMUM grows the surface by up to a voxel), the sweep's
@@ -128,13 +170,35 @@ def evaluate_mass_sweep(sweep: MassSweep, poses: str = "recorded", spacing: floa
     from ..evaluation import mass_mesh, mesh_distance, register_meshes
 
     i2r = sweep.recorded_image_to_reference if poses == "recorded" else sweep.true_image_to_reference
-    found = mass_mesh(sweep.sequence.images, i2r, roi=sweep.roi if roi is None else roi, polarity=sweep.polarity if polarity is None else polarity,
-                      spacing=spacing, compounding=compounding, smooth=smooth, **segmentation)
+    found = mass_mesh(
+        sweep.sequence.images,
+        i2r,
+        roi=sweep.roi if roi is None else roi,
+        polarity=sweep.polarity if polarity is None else polarity,
+        spacing=spacing,
+        compounding=compounding,
+        smooth=smooth,
+        **segmentation,
+    )
     mesh = found.mesh
     truth = ellipsoid_mesh(sweep.centre, sweep.axes, sweep.rotation)
     before = mesh_distance(mesh, truth)
     aligned = register_meshes(mesh, truth, max_distance=5.0)
-    return dict(frames_with_mass=found.frames_with_mass, rmse_mm=before.rmse, rmse_after_icp_mm=aligned.distance.rmse,
-                hausdorff_mm=before.hausdorff, triangles=len(mesh.faces), volume_mm3=float(np.abs(np.einsum(
-                    "ij,ij->i", mesh.vertices[mesh.faces[:, 0]], np.cross(mesh.vertices[mesh.faces[:, 1]], mesh.vertices[mesh.faces[:, 2]])).sum() / 6)),
-                true_volume_mm3=float(4 / 3 * np.pi * np.prod(sweep.axes)))
+    return dict(
+        frames_with_mass=found.frames_with_mass,
+        rmse_mm=before.rmse,
+        rmse_after_icp_mm=aligned.distance.rmse,
+        hausdorff_mm=before.hausdorff,
+        triangles=len(mesh.faces),
+        volume_mm3=float(
+            np.abs(
+                np.einsum(
+                    "ij,ij->i",
+                    mesh.vertices[mesh.faces[:, 0]],
+                    np.cross(mesh.vertices[mesh.faces[:, 1]], mesh.vertices[mesh.faces[:, 2]]),
+                ).sum()
+                / 6
+            )
+        ),
+        true_volume_mm3=float(4 / 3 * np.pi * np.prod(sweep.axes)),
+    )

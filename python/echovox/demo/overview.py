@@ -23,7 +23,9 @@ def _text(img, text, xy, scale=0.5, colour=_WHITE, thickness=1):
     cv2.putText(img, text, (int(xy[0]), int(xy[1])), _FONT, scale, colour, thickness, cv2.LINE_AA)
 
 
-def _slice_panel(plane: np.ndarray, pixel_mm: tuple[float, float], title: str, right: str, down: str, height: int = 340) -> np.ndarray:
+def _slice_panel(
+    plane: np.ndarray, pixel_mm: tuple[float, float], title: str, right: str, down: str, height: int = 340
+) -> np.ndarray:
     """One slice as a grey panel ``height`` px high, square voxels, with its title, the
     directions of its two axes and a 10 mm scale bar."""
     import cv2
@@ -36,7 +38,7 @@ def _slice_panel(plane: np.ndarray, pixel_mm: tuple[float, float], title: str, r
     width = max(int(round(w_mm * scale)), 200)
     body = cv2.resize(grey, (int(round(w_mm * scale)), height - 50), interpolation=cv2.INTER_NEAREST)
     panel = np.zeros((height, width + 24, 3), np.uint8)
-    panel[30:30 + body.shape[0], 10:10 + body.shape[1]] = body[..., None]
+    panel[30 : 30 + body.shape[0], 10 : 10 + body.shape[1]] = body[..., None]
     _text(panel, title, (10, 20), 0.55)
     bar = int(round(10 * scale))
     y = height - 10
@@ -101,28 +103,55 @@ def write_overview(out_dir, results: dict) -> Path:
     nz, ny, nx = data.shape
     sx, sy, sz = vol.spacing
     bone_plane = int(np.argmax(data.mean(axis=(1, 2))))
-    slices = _row([
-        _slice_panel(data[:, ny // 2, :], (sz, sx), f"axial, y = {int(round(vol.origin[1] + sy * (ny // 2))):d} mm", "x", "z"),
-        _slice_panel(data[:, :, nx // 2], (sz, sy), f"sagittal, x = {int(round(vol.origin[0] + sx * (nx // 2))):d} mm", "y", "z"),
-        _slice_panel(data[bone_plane], (sy, sx), f"coronal, z = {int(round(vol.origin[2] + sz * bone_plane)):d} mm", "x", "y"),
-    ])
+    slices = _row(
+        [
+            _slice_panel(
+                data[:, ny // 2, :], (sz, sx), f"axial, y = {int(round(vol.origin[1] + sy * (ny // 2))):d} mm", "x", "z"
+            ),
+            _slice_panel(
+                data[:, :, nx // 2],
+                (sz, sy),
+                f"sagittal, x = {int(round(vol.origin[0] + sx * (nx // 2))):d} mm",
+                "y",
+                "z",
+            ),
+            _slice_panel(
+                data[bone_plane], (sy, sx), f"coronal, z = {int(round(vol.origin[2] + sz * bone_plane)):d} mm", "x", "y"
+            ),
+        ]
+    )
     sweep = results.get("sweep", {})
     rows = [slices]
     plots = []
     if "amode" in results:
         a = results["amode"]
-        plots.append(_plot({"position error (mm)": a["error_mm"], "rotation error (deg)": a["rotation_deg"]},
-                           f"A-mode bone tracking, {a['frames']} frames vs simulated truth", "mm / deg"))
+        plots.append(
+            _plot(
+                {"position error (mm)": a["error_mm"], "rotation error (deg)": a["rotation_deg"]},
+                f"A-mode bone tracking, {a['frames']} frames vs simulated truth",
+                "mm / deg",
+            )
+        )
     if "tracking" in results:
         t = results["tracking"]
-        plots.append(_plot({"echovox edges": t["edges"]["error_mm"], "OpenCV sub-pixel": t["subpix"]["error_mm"]},
-                           f"ArUco dodecahedron, {t['frames']} frames: position error vs truth", "mm"))
+        plots.append(
+            _plot(
+                {"echovox edges": t["edges"]["error_mm"], "OpenCV sub-pixel": t["subpix"]["error_mm"]},
+                f"ArUco dodecahedron, {t['frames']} frames: position error vs truth",
+                "mm",
+            )
+        )
     if plots:
         rows.append(_row(plots, background=255))
     width = max(r.shape[1] for r in rows)
     header = np.zeros((40, width, 3), np.uint8)
-    _text(header, f"echovox demo: freehand sweep reconstructed into {sweep.get('volume', '')}; bone surface vs phantom: median "
-                  f"{sweep.get('surface_median_mm', float('nan')):.2f} mm", (10, 26), 0.6)
+    _text(
+        header,
+        f"echovox demo: freehand sweep reconstructed into {sweep.get('volume', '')}; bone surface vs phantom: median "
+        f"{sweep.get('surface_median_mm', float('nan')):.2f} mm",
+        (10, 26),
+        0.6,
+    )
     rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in [header] + rows]
     picture = np.concatenate(rows, axis=0)
     path = out / "overview.png"

@@ -72,26 +72,69 @@ class PhantomSpec:
         return "bright" if self.contrast > 1 else "dark"
 
 
-PHANTOMS: dict[str, PhantomSpec] = {s.name: s for s in (
-    PhantomSpec("speckle-volume", "seed 001's phantom of another make: a speckle volume at 0.2 mm every frame samples, a mass echoing "
-                "2x the tissue, a bright floor below with its shadow, 80 frames, the envelope shown linearly at a low gain (the tissue's mean "
-                "about 30 of 255)", 2.0, linear_gain=33.0),
-    PhantomSpec("faint-attenuating", "a faint mass (1.5x) seen by a high-frequency probe (speckle correlated over 0.25 mm laterally, "
-                "0.5 mm in elevation, 0.12 mm axially), attenuation 0.1 dB/mm with a time-gain compensation undoing 80% of it, 50 dB log "
-                "compression, a noise floor", 1.5, psf=(0.25, 0.5, 0.12), attenuation=0.1, tgc=0.8, dynamic_range=50.0, noise_db=45.0),
-    PhantomSpec("hypoechoic-shadowed", "a hypoechoic mass (0.5x) with posterior enhancement, a strong reflector beside it and above "
-                "(a plate at 14 mm from 7 mm lateral) shadowing the tissue next to it, K-distributed speckle (few scatterers a cell) "
-                "correlated over 0.35 / 0.6 / 0.2 mm, attenuation 0.08 dB/mm, TGC 70%, 55 dB log compression", 0.5, statistics="k",
-                k_shape=3.0, centre=(-2.0, 0.0, 25.0), axes=(6.0, 5.0, 4.0),
-                tilt=(-0.2, 0.3, -0.5), psf=(0.35, 0.6, 0.2), attenuation=0.08, tgc=0.7, mass_attenuation=-0.06,
-                reflectors=((14.0, 7.0, 100.0, 10.0, 0.1), (44.0, -100.0, 100.0, 6.0, 0.2)), dynamic_range=55.0, noise_db=50.0,
-                roi=(10, 40, 180, 150)),
-    PhantomSpec("bright-at-edge", "a strongly echoing mass (3x) touching the search rectangle's edges, a reflector 2 mm beneath it with "
-                "its shadow, the coarse speckle of a low-frequency probe (0.45 / 0.9 / 0.25 mm), attenuation 0.06 dB/mm fully "
-                "compensated, 60 dB log compression", 3.0, centre=(3.0, 0.5, 22.0), axes=(6.5, 5.0, 4.0), tilt=(0.1, 0.35, 0.2),
-                psf=(0.45, 0.9, 0.25), attenuation=0.06, tgc=1.0, reflectors=((28.4, -100.0, 100.0, 9.0, 0.25),), dynamic_range=60.0,
-                noise_db=55.0, roi=None, roi_margin=0.0),
-)}
+PHANTOMS: dict[str, PhantomSpec] = {
+    s.name: s
+    for s in (
+        PhantomSpec(
+            "speckle-volume",
+            "seed 001's phantom of another make: a speckle volume at 0.2 mm every frame samples, a mass echoing "
+            "2x the tissue, a bright floor below with its shadow, 80 frames, the envelope shown linearly at a low gain (the tissue's mean "
+            "about 30 of 255)",
+            2.0,
+            linear_gain=33.0,
+        ),
+        PhantomSpec(
+            "faint-attenuating",
+            "a faint mass (1.5x) seen by a high-frequency probe (speckle correlated over 0.25 mm laterally, "
+            "0.5 mm in elevation, 0.12 mm axially), attenuation 0.1 dB/mm with a time-gain compensation undoing 80% of it, 50 dB log "
+            "compression, a noise floor",
+            1.5,
+            psf=(0.25, 0.5, 0.12),
+            attenuation=0.1,
+            tgc=0.8,
+            dynamic_range=50.0,
+            noise_db=45.0,
+        ),
+        PhantomSpec(
+            "hypoechoic-shadowed",
+            "a hypoechoic mass (0.5x) with posterior enhancement, a strong reflector beside it and above "
+            "(a plate at 14 mm from 7 mm lateral) shadowing the tissue next to it, K-distributed speckle (few scatterers a cell) "
+            "correlated over 0.35 / 0.6 / 0.2 mm, attenuation 0.08 dB/mm, TGC 70%, 55 dB log compression",
+            0.5,
+            statistics="k",
+            k_shape=3.0,
+            centre=(-2.0, 0.0, 25.0),
+            axes=(6.0, 5.0, 4.0),
+            tilt=(-0.2, 0.3, -0.5),
+            psf=(0.35, 0.6, 0.2),
+            attenuation=0.08,
+            tgc=0.7,
+            mass_attenuation=-0.06,
+            reflectors=((14.0, 7.0, 100.0, 10.0, 0.1), (44.0, -100.0, 100.0, 6.0, 0.2)),
+            dynamic_range=55.0,
+            noise_db=50.0,
+            roi=(10, 40, 180, 150),
+        ),
+        PhantomSpec(
+            "bright-at-edge",
+            "a strongly echoing mass (3x) touching the search rectangle's edges, a reflector 2 mm beneath it with "
+            "its shadow, the coarse speckle of a low-frequency probe (0.45 / 0.9 / 0.25 mm), attenuation 0.06 dB/mm fully "
+            "compensated, 60 dB log compression",
+            3.0,
+            centre=(3.0, 0.5, 22.0),
+            axes=(6.5, 5.0, 4.0),
+            tilt=(0.1, 0.35, 0.2),
+            psf=(0.45, 0.9, 0.25),
+            attenuation=0.06,
+            tgc=1.0,
+            reflectors=((28.4, -100.0, 100.0, 9.0, 0.25),),
+            dynamic_range=60.0,
+            noise_db=55.0,
+            roi=None,
+            roi_margin=0.0,
+        ),
+    )
+}
 
 
 def _rotation(spec: PhantomSpec) -> np.ndarray:
@@ -133,7 +176,9 @@ def _scatterers(spec: PhantomSpec, rng, lo: np.ndarray, shape: tuple) -> np.ndar
     g = spec.grid
     z, y, x = (lo[i] + g * np.arange(shape[2 - i]) for i in (2, 1, 0))
     r, c, a = _rotation(spec), np.asarray(spec.centre, float), np.asarray(spec.axes, float)
-    field = (rng.standard_normal(shape, dtype=np.float32) + 1j * rng.standard_normal(shape, dtype=np.float32)).astype(np.complex64)
+    field = (rng.standard_normal(shape, dtype=np.float32) + 1j * rng.standard_normal(shape, dtype=np.float32)).astype(
+        np.complex64
+    )
     if spec.statistics == "k":
         field *= np.sqrt(rng.gamma(spec.k_shape, 1.0 / spec.k_shape, size=shape)).astype(np.float32)
     # the echogenicity, plane by plane (z) to keep the memory small
@@ -151,8 +196,13 @@ def _scatterers(spec: PhantomSpec, rng, lo: np.ndarray, shape: tuple) -> np.ndar
     return field
 
 
-def simulate_phantom_sweep(phantom: "str | PhantomSpec", frames: int | None = None, tracking_noise_mm: float = 0.0,
-                           tracking_noise_deg: float = 0.0, seed: int = 11) -> MassSweep:
+def simulate_phantom_sweep(
+    phantom: "str | PhantomSpec",
+    frames: int | None = None,
+    tracking_noise_mm: float = 0.0,
+    tracking_noise_deg: float = 0.0,
+    seed: int = 11,
+) -> MassSweep:
     """A tracked sweep over ``phantom`` (a name of :data:`PHANTOMS` or a :class:`PhantomSpec`):
     ``frames`` (the phantom's by default) along y over +-``span`` mm with hand tremor, each
     frame sampling the phantom's scatterer volume; normal tracking noise per frame
@@ -172,7 +222,9 @@ def simulate_phantom_sweep(phantom: "str | PhantomSpec", frames: int | None = No
     true_i2r = probe_to_ref @ image_to_probe()
     u, v = np.meshgrid(np.arange(WIDTH, dtype=float), np.arange(HEIGHT, dtype=float))
     pix = np.stack([u.ravel(), v.ravel(), np.zeros(u.size), np.ones(u.size)])
-    corners = np.array([[0, 0, 0, 1], [WIDTH - 1, 0, 0, 1], [0, HEIGHT - 1, 0, 1], [WIDTH - 1, HEIGHT - 1, 0, 1]], float).T
+    corners = np.array(
+        [[0, 0, 0, 1], [WIDTH - 1, 0, 0, 1], [0, HEIGHT - 1, 0, 1], [WIDTH - 1, HEIGHT - 1, 0, 1]], float
+    ).T
     reach = np.concatenate([(m @ corners)[:3].T for m in true_i2r])
     lo = reach.min(axis=0) - 1.0
     shape = tuple(int(np.ceil(n)) + 1 for n in ((reach.max(axis=0) + 1.0 - lo) / spec.grid)[::-1])
@@ -185,12 +237,14 @@ def simulate_phantom_sweep(phantom: "str | PhantomSpec", frames: int | None = No
     for i in range(frames):
         p = (true_i2r[i] @ pix)[:3].T
         idx = ((p - lo) / spec.grid)[:, ::-1].T
-        s = ndimage.map_coordinates(field.real, idx, order=1, mode="nearest") + 1j * ndimage.map_coordinates(field.imag, idx, order=1, mode="nearest")
+        s = ndimage.map_coordinates(field.real, idx, order=1, mode="nearest") + 1j * ndimage.map_coordinates(
+            field.imag, idx, order=1, mode="nearest"
+        )
         if not any(spec.psf):
             # between independent lattice scatterers, interpolation lowers the variance by the
             # weights' sum of squares: undone, so every pixel's speckle has the lattice's statistics
             t = idx - np.floor(idx)
-            s /= np.sqrt(np.prod((1 - t) ** 2 + t ** 2, axis=0))
+            s /= np.sqrt(np.prod((1 - t) ** 2 + t**2, axis=0))
         q = (p - c) @ r / a
         inside = ((q * q).sum(axis=1) < 1).reshape(HEIGHT, WIDTH)
         # the mass's own attenuation along each column above a pixel (posterior enhancement or shadow)
@@ -205,7 +259,9 @@ def simulate_phantom_sweep(phantom: "str | PhantomSpec", frames: int | None = No
             echo += across * strength * np.exp(-0.5 * (d / 0.4) ** 2) * (0.8 + 0.4 * rng.random(len(p)))
             shade *= np.where(across & (d > 0.6), shadow, 1.0)
         # the reflector's echo and the tissue's, attenuated; the noise floor added before the gain
-        rx = (s * shade + echo) * 10 ** (-spec.attenuation * depth / 20) + noise * (rng.standard_normal(len(p)) + 1j * rng.standard_normal(len(p))) / np.sqrt(2)
+        rx = (s * shade + echo) * 10 ** (-spec.attenuation * depth / 20) + noise * (
+            rng.standard_normal(len(p)) + 1j * rng.standard_normal(len(p))
+        ) / np.sqrt(2)
         env = np.abs(rx) * amp * 10 ** (spec.attenuation * depth / 20) / np.sqrt(2)
         if spec.dynamic_range is None:
             img = env * spec.linear_gain
@@ -214,5 +270,9 @@ def simulate_phantom_sweep(phantom: "str | PhantomSpec", frames: int | None = No
             db = 20 * np.log10(np.maximum(env, 1e-12))
             img = 255.0 * (db + 0.6 * spec.dynamic_range) / spec.dynamic_range
         images[i] = np.clip(img, 0, 255).reshape(HEIGHT, WIDTH).astype(np.uint8)
-    seq, recorded = tracked_sequence(images, probe_to_ref, ref_to_tracker, rng, tracking_noise_mm, tracking_noise_deg, f"echovox {spec.name}")
-    return MassSweep(seq, true_i2r, recorded, c.copy(), a.copy(), r, roi=_roi(spec, true_i2r), polarity=spec.polarity, name=spec.name)
+    seq, recorded = tracked_sequence(
+        images, probe_to_ref, ref_to_tracker, rng, tracking_noise_mm, tracking_noise_deg, f"echovox {spec.name}"
+    )
+    return MassSweep(
+        seq, true_i2r, recorded, c.copy(), a.copy(), r, roi=_roi(spec, true_i2r), polarity=spec.polarity, name=spec.name
+    )

@@ -18,8 +18,11 @@ def sample_sequence(frames: int = 60, width: int = 128, height: int = 96, seed: 
     t = 10.0 + np.arange(frames) / 30.0
     sweep = np.linspace(-15.0, 15.0, frames)  # mm along the elevational axis
     tilt = np.deg2rad(5.0) * np.sin(np.linspace(0, np.pi, frames))
-    probe = transforms.from_euler("xyz", np.column_stack([tilt, np.zeros(frames), np.zeros(frames)]),
-                                  np.column_stack([np.zeros(frames), np.zeros(frames), sweep]) + [100.0, 50.0, -20.0])
+    probe = transforms.from_euler(
+        "xyz",
+        np.column_stack([tilt, np.zeros(frames), np.zeros(frames)]),
+        np.column_stack([np.zeros(frames), np.zeros(frames), sweep]) + [100.0, 50.0, -20.0],
+    )
     reference = np.tile(transforms.from_euler("zyx", [0.3, 0.0, 0.0], [200.0, 0.0, 0.0]), (frames, 1, 1))
     scale = 0.2
     xs = (np.arange(width) - width / 2) * scale
@@ -34,7 +37,7 @@ def sample_sequence(frames: int = 60, width: int = 128, height: int = 96, seed: 
         r2 = 36.0 - z * z  # sphere of radius 6 mm centred at depth 10 mm
         if r2 > 0:
             ring = np.abs(np.hypot(gx, gy - 10.0) - np.sqrt(r2))
-            img += 120.0 * np.exp(-(ring ** 2) / 0.2)
+            img += 120.0 * np.exp(-(ring**2) / 0.2)
         images[i] = np.clip(img, 0, 255).astype(np.uint8)
     valid = np.ones(frames, bool)
     valid[frames // 3] = False  # one frame where the probe marker was occluded

@@ -36,7 +36,7 @@ def image_to_probe() -> np.ndarray:
 
 def _smooth_noise(rng, n, scale, smooth):
     k = np.exp(-0.5 * (np.arange(-3 * smooth, 3 * smooth + 1) / smooth) ** 2)
-    x = np.convolve(rng.normal(size=n + len(k)), k / np.linalg.norm(k), mode="same")[len(k) // 2: len(k) // 2 + n]
+    x = np.convolve(rng.normal(size=n + len(k)), k / np.linalg.norm(k), mode="same")[len(k) // 2 : len(k) // 2 + n]
     return scale * x
 
 
@@ -47,7 +47,9 @@ class Sweep:
     true_image_to_reference: np.ndarray
 
 
-def hand_sweep(rng, frames: int, span: float, wobble: tuple = (1.0, 0.4, 0.5), tilt_deg: tuple = (2.5, 2.0, 1.5)) -> np.ndarray:
+def hand_sweep(
+    rng, frames: int, span: float, wobble: tuple = (1.0, 0.4, 0.5), tilt_deg: tuple = (2.5, 2.0, 1.5)
+) -> np.ndarray:
     """ProbeToReference (frames, 4, 4) of a hand-held sweep along y over -span..span mm with
     smooth tremor: lateral, along-track and pressure wobble (mm: x, y, z) and tilt (degrees
     about x, y, z)."""
@@ -58,8 +60,13 @@ def hand_sweep(rng, frames: int, span: float, wobble: tuple = (1.0, 0.4, 0.5), t
     return transforms.from_rotvec(tilt, np.column_stack([x, y, z]))
 
 
-def simulate_sweep(frames: int = 120, seed: int = 7, tracking_noise_mm: float = 0.15,
-                   tracking_noise_deg: float = 0.1, progress: Callable[[int], object] | None = None) -> Sweep:
+def simulate_sweep(
+    frames: int = 120,
+    seed: int = 7,
+    tracking_noise_mm: float = 0.15,
+    tracking_noise_deg: float = 0.1,
+    progress: Callable[[int], object] | None = None,
+) -> Sweep:
     """A hand-held sweep along y at ~15 mm/s, 30 frames/s, with smooth hand tremor (tilt up to a
     few degrees, lateral and pressure wobble of about a millimetre) and tracking noise on the
     recorded ProbeToTracker poses. Images: speckled soft tissue, a bright bone surface with
@@ -85,8 +92,9 @@ def simulate_sweep(frames: int = 120, seed: int = 7, tracking_noise_mm: float = 
         images[i] = np.clip(val, 0, 255).reshape(HEIGHT, WIDTH).astype(np.uint8)
         if progress is not None:
             progress(i + 1)
-    noise = transforms.from_rotvec(rng.normal(0, np.radians(tracking_noise_deg), (frames, 3)),
-                                   rng.normal(0, tracking_noise_mm, (frames, 3)))
+    noise = transforms.from_rotvec(
+        rng.normal(0, np.radians(tracking_noise_deg), (frames, 3)), rng.normal(0, tracking_noise_mm, (frames, 3))
+    )
     probe_to_tracker = ref_to_tracker @ probe_to_ref @ noise
     seq = io.TrackedSequence(
         images=images,
@@ -122,7 +130,9 @@ def _slice_png(path, img):
     io.write_png(path, np.clip(img / hi * 255.0, 0, 255).astype(np.uint8))
 
 
-def run_demo(out_dir: PathLike, frames: int = 120, spacing: float = 0.4, threads: int | None = None, quiet: bool = False) -> dict:
+def run_demo(
+    out_dir: PathLike, frames: int = 120, spacing: float = 0.4, threads: int | None = None, quiet: bool = False
+) -> dict:
     """The freehand part of ``echovox demo``: simulates a tracked sweep over the bone phantom,
     writes it as a PLUS sequence, reconstructs it from the file, writes the volume and slices to
     ``out_dir`` and returns the figures (surface error against the phantom, insertion speed).
@@ -174,10 +184,14 @@ def run_demo(out_dir: PathLike, frames: int = 120, spacing: float = 0.4, threads
         surface_columns=int(err.size),
         output=str(out),
     )
-    say(f"reconstructed {result['volume']} from {used} frames: {result['insert_ms_per_frame']:.2f} ms/frame "
+    say(
+        f"reconstructed {result['volume']} from {used} frames: {result['insert_ms_per_frame']:.2f} ms/frame "
         f"({result['mpx_per_s']:.0f} Mpx/s), hole filling {result['hole_filling_s'] * 1e3:.0f} ms, "
-        f"{100 * result['filled']:.1f}% of voxels hit")
-    say(f"bone surface vs phantom over {err.size} columns: median {result['surface_median_mm']:.2f} mm, "
-        f"95th percentile {result['surface_p95_mm']:.2f} mm (voxel {spacing} mm, tracking noise 0.15 mm / 0.1 deg)")
+        f"{100 * result['filled']:.1f}% of voxels hit"
+    )
+    say(
+        f"bone surface vs phantom over {err.size} columns: median {result['surface_median_mm']:.2f} mm, "
+        f"95th percentile {result['surface_p95_mm']:.2f} mm (voxel {spacing} mm, tracking noise 0.15 mm / 0.1 deg)"
+    )
     say(f"wrote {vol_path} (+ accumulation) and slice_axial/sagittal/coronal.png in {out}")
     return result

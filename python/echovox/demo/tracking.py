@@ -23,8 +23,12 @@ def freehand(frames: int, seed: int = 5) -> np.ndarray:
     rng = np.random.default_rng(seed)
     t = np.arange(frames) / RATE
     phase = rng.uniform(0, 2 * np.pi, 6)
-    xyz = np.column_stack([90 * np.sin(0.9 * t + phase[0]), 45 * np.sin(1.3 * t + phase[1]), 300 + 40 * np.sin(0.7 * t + phase[2])])
-    rot = np.column_stack([0.9 * np.sin(0.8 * t + phase[3]), 0.7 * np.sin(1.1 * t + phase[4]), 0.5 * np.sin(0.6 * t + phase[5])])
+    xyz = np.column_stack(
+        [90 * np.sin(0.9 * t + phase[0]), 45 * np.sin(1.3 * t + phase[1]), 300 + 40 * np.sin(0.7 * t + phase[2])]
+    )
+    rot = np.column_stack(
+        [0.9 * np.sin(0.8 * t + phase[3]), 0.7 * np.sin(1.1 * t + phase[4]), 0.5 * np.sin(0.6 * t + phase[5])]
+    )
     return tf.from_rotvec(rot, xyz)
 
 
@@ -63,8 +67,10 @@ def run_tracking_demo(out_dir: PathLike, frames: int = 90, quiet: bool = False) 
         writer.write(render_rig(camera, rig, m, blur=1.0, noise=2.0, seed=i))
     writer.release()
     np.save(out / "true_RigToCamera.npy", truth)
-    say(f"wrote {out}: camera.yml (1280 x 720, f = 900 px, barrel distortion), rig.json (dodecahedron, 12 markers of 25 mm), "
-        f"probe.avi ({frames} lossless frames at {RATE:.0f} frames/s), true_RigToCamera.npy")
+    say(
+        f"wrote {out}: camera.yml (1280 x 720, f = 900 px, barrel distortion), rig.json (dodecahedron, 12 markers of 25 mm), "
+        f"probe.avi ({frames} lossless frames at {RATE:.0f} frames/s), true_RigToCamera.npy"
+    )
 
     # tracked from the files, as `echovox track --camera camera.yml --rig rig.json --video probe.avi --record ...` does
     cam, rig = Camera.read(out / "camera.yml"), MarkerRig.from_json(out / "rig.json")
@@ -90,13 +96,23 @@ def run_tracking_demo(out_dir: PathLike, frames: int = 90, quiet: bool = False) 
         e = np.stack(est[k])
         mm, deg = _errors(e, truth[: len(e)])
         valid = np.isfinite(e).all(axis=(1, 2))
-        result[k] = dict(tracked=metrics.success_rate(valid), error_mm=mm, position_median_mm=float(np.median(mm)), position_p95_mm=float(np.percentile(mm, 95)),
-                         rotation_median_deg=float(np.median(deg)), ms_per_frame=1e3 * spent[k] / max(len(e), 1))
+        result[k] = dict(
+            tracked=metrics.success_rate(valid),
+            error_mm=mm,
+            position_median_mm=float(np.median(mm)),
+            position_p95_mm=float(np.percentile(mm, 95)),
+            rotation_median_deg=float(np.median(deg)),
+            ms_per_frame=1e3 * spent[k] / max(len(e), 1),
+        )
     r = result["edges"]
-    say(f"tracking (echovox edges): {100 * r['tracked']:.0f}% of {result['frames']} frames, position vs truth median {r['position_median_mm']:.2f} mm "
-        f"(95th percentile {r['position_p95_mm']:.2f}), rotation {r['rotation_median_deg']:.2f} deg, {r['ms_per_frame']:.1f} ms per frame")
+    say(
+        f"tracking (echovox edges): {100 * r['tracked']:.0f}% of {result['frames']} frames, position vs truth median {r['position_median_mm']:.2f} mm "
+        f"(95th percentile {r['position_p95_mm']:.2f}), rotation {r['rotation_median_deg']:.2f} deg, {r['ms_per_frame']:.1f} ms per frame"
+    )
     s = result["subpix"]
-    say(f"  OpenCV sub-pixel corners on the same frames: median {s['position_median_mm']:.2f} mm (95th {s['position_p95_mm']:.2f}), "
-        f"{s['rotation_median_deg']:.2f} deg, {s['ms_per_frame']:.1f} ms per frame; the published dodecahedron: 2.9 mm")
+    say(
+        f"  OpenCV sub-pixel corners on the same frames: median {s['position_median_mm']:.2f} mm (95th {s['position_p95_mm']:.2f}), "
+        f"{s['rotation_median_deg']:.2f} deg, {s['ms_per_frame']:.1f} ms per frame; the published dodecahedron: 2.9 mm"
+    )
     say(f"wrote {out / 'tracked.igs.mha'} ({name} per frame)")
     return result

@@ -37,7 +37,9 @@ class SurfaceRender:
         return self.target >= 0
 
 
-def render_surface(camera: Camera, targets: list, max_depth: float | None = None, normals: bool = False) -> SurfaceRender:
+def render_surface(
+    camera: Camera, targets: list, max_depth: float | None = None, normals: bool = False
+) -> SurfaceRender:
     """Renders the ``targets``, a list of (:class:`echovox.SurfaceModel`, model_to_camera 4x4)
     pairs, into one depth buffer as ``camera`` (an :class:`echovox.tracking.Camera`, its lens
     distortion included) sees them: at each pixel the nearest surface within ``max_depth`` mm
@@ -74,7 +76,9 @@ def _depth_image(depth, camera, name: str = "depth") -> np.ndarray:
     return d.astype(np.float64, copy=False)
 
 
-def depth_to_points(depth: ArrayLike, camera: Camera, mask: ArrayLike | None = None, colour: ArrayLike | None = None) -> DepthCloud:
+def depth_to_points(
+    depth: ArrayLike, camera: Camera, mask: ArrayLike | None = None, colour: ArrayLike | None = None
+) -> DepthCloud:
     """The point cloud of a z-depth map (H, W) in mm (NaN, infinite, zero and negative depths
     are no depth, as RGB-D sensors write 0) seen by ``camera``: each pixel's ray (its lens
     distortion included) scaled to its depth; only where ``mask`` (H, W) is True when given;
@@ -84,7 +88,9 @@ def depth_to_points(depth: ArrayLike, camera: Camera, mask: ArrayLike | None = N
     if mask is not None:
         m = np.asarray(mask)
         if m.shape != d.shape or m.dtype != bool:
-            raise ValueError(f"mask must be a boolean array of the depth map's shape {d.shape}, got {m.dtype} {m.shape}")
+            raise ValueError(
+                f"mask must be a boolean array of the depth map's shape {d.shape}, got {m.dtype} {m.shape}"
+            )
         ok &= m
     v, u = np.nonzero(ok)
     rays = camera.rays()[v, u]
@@ -94,7 +100,9 @@ def depth_to_points(depth: ArrayLike, camera: Camera, mask: ArrayLike | None = N
     if colour is not None:
         c = np.asarray(colour)
         if c.shape[:2] != d.shape or c.ndim not in (2, 3):
-            raise ValueError(f"colour must be an (H, W) or (H, W, C) image of the depth map's size {d.shape}, got {c.shape}")
+            raise ValueError(
+                f"colour must be an (H, W) or (H, W, C) image of the depth map's size {d.shape}, got {c.shape}"
+            )
         colours = c[v, u].reshape(len(v), -1)
     return DepthCloud(points, np.column_stack([u, v]).astype(np.int64), colours)
 

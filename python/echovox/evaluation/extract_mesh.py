@@ -68,7 +68,9 @@ def extract_mesh(volume: Volume, level: float, smooth: int = 0, largest: bool = 
     # the engine refuses non-finite values (and says which voxel)
     index_vertices, faces = _core.isosurface(values, level)
     if len(faces) == 0:
-        raise ValueError(f"the volume's values (from {values.min():g} to {values.max():g}) never cross the level {level:g}")
+        raise ValueError(
+            f"the volume's values (from {values.min():g} to {values.max():g}) never cross the level {level:g}"
+        )
     vertices = volume.origin + (index_vertices * volume.spacing) @ volume.direction.T
     if np.linalg.det(volume.direction) < 0:
         faces = faces[:, [0, 2, 1]]  # a mirrored frame turns the winding: outward again

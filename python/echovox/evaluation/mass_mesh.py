@@ -94,20 +94,39 @@ def _track(frames, segs: list, high: float, low: float, roi, polarity: str, opti
             near = segs[j].found and segs[j].contrast >= low and _overlaps(segs[i].mask, segs[j].mask)
             if not near and not tried[j]:
                 tried[j] = True
-                again = segment_mass(frames[j], roi=_around(segs[i].mask, roi), polarity=polarity, min_contrast=low, **options)
+                again = segment_mass(
+                    frames[j], roi=_around(segs[i].mask, roi), polarity=polarity, min_contrast=low, **options
+                )
                 if again.found and _overlaps(segs[i].mask, again.mask):
                     segs[j], near = again, True
             if near:
                 sure[j] = True
                 todo.append(j)
-    return [dataclasses.replace(s, found=False, area=0, ellipse=None, mask=np.zeros_like(s.mask), contour=None, membership=None)
-            if s is not None and s.found and not sure[i] else s for i, s in enumerate(segs)]
+    return [
+        dataclasses.replace(
+            s, found=False, area=0, ellipse=None, mask=np.zeros_like(s.mask), contour=None, membership=None
+        )
+        if s is not None and s.found and not sure[i]
+        else s
+        for i, s in enumerate(segs)
+    ]
 
 
-def mass_mesh(images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike | None = None, roi: tuple | None = None, polarity: str = "bright",
-              spacing: float = 0.5, compounding: str = "mean", smooth: int = 10, bridge: int = 5, blur: float = 1.0, hysteresis: float = 0.8,
-              progress: "Callable[[int], object] | None" = None,
-              **segmentation) -> MassMesh:
+def mass_mesh(
+    images: ArrayLike,
+    image_to_reference: ArrayLike,
+    valid: ArrayLike | None = None,
+    roi: tuple | None = None,
+    polarity: str = "bright",
+    spacing: float = 0.5,
+    compounding: str = "mean",
+    smooth: int = 10,
+    bridge: int = 5,
+    blur: float = 1.0,
+    hysteresis: float = 0.8,
+    progress: "Callable[[int], object] | None" = None,
+    **segmentation,
+) -> MassMesh:
     """The surface of the mass in the (N, H, W) ``images`` posed by ``image_to_reference`` (N, 4,
     4; ``valid`` frames only): :func:`segment_mass` in each (``roi``, ``polarity`` and the other
     ``segmentation`` options, e.g. ``method`` "otsu" for the plain baseline), each frame's
@@ -145,21 +164,26 @@ def mass_mesh(images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike
     m = np.asarray(image_to_reference, dtype=np.float64)
     if m.shape != (len(frames), 4, 4):
         raise ValueError(f"image_to_reference must hold one 4x4 pose per frame ({len(frames)}), got shape {m.shape}")
-    if isinstance(blur, bool) or not (isinstance(blur, (int, float, np.integer, np.floating)) and np.isfinite(blur) and blur >= 0):
+    if isinstance(blur, bool) or not (
+        isinstance(blur, (int, float, np.integer, np.floating)) and np.isfinite(blur) and blur >= 0
+    ):
         raise ValueError(f"blur must be a finite number of mm >= 0, got {blur!r}")
     if isinstance(bridge, bool) or not isinstance(bridge, (int, np.integer)) or bridge < 0:
         raise ValueError(f"bridge must be a whole number of frames >= 0, got {bridge!r}")
     ok = np.ones(len(frames), bool) if valid is None else np.asarray(valid, bool)
     if ok.shape != (len(frames),):
         raise ValueError(f"valid must hold one flag per frame ({len(frames)}), got shape {ok.shape}")
-    if isinstance(hysteresis, bool) or not (isinstance(hysteresis, (int, float, np.integer, np.floating)) and 0 < hysteresis <= 1):
+    if isinstance(hysteresis, bool) or not (
+        isinstance(hysteresis, (int, float, np.integer, np.floating)) and 0 < hysteresis <= 1
+    ):
         raise ValueError(f"hysteresis must be a number in (0, 1], got {hysteresis!r}")
     high = segmentation.pop("min_contrast", inspect.signature(segment_mass).parameters["min_contrast"].default)
     low = high * hysteresis if high > 0 else high
     segs: list[MassSegmentation | None] = []
     for i, image in enumerate(frames):
-        segs.append(segment_mass(image, roi=roi, polarity=polarity, min_contrast=low, **segmentation)
-                    if ok[i] else None)
+        segs.append(
+            segment_mass(image, roi=roi, polarity=polarity, min_contrast=low, **segmentation) if ok[i] else None
+        )
         if progress is not None:
             progress(i + 1)
     segs = _track(frames, segs, high, low, roi, polarity, segmentation)
@@ -169,13 +193,29 @@ def mass_mesh(images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike
     # a frame that misses the mass between frames that see it (within `bridge` frames on each
     # side) failed to segment it: left out rather than taken as seeing no mass there
     seen = np.flatnonzero(found)
-    failed = np.array([not found[i] and ok[i] and bool(seen[(seen < i) & (seen >= i - bridge)].size) and bool(seen[(seen > i) & (seen <= i + bridge)].size)
-                       for i in range(len(frames))], bool)
+    failed = np.array(
+        [
+            not found[i]
+            and ok[i]
+            and bool(seen[(seen < i) & (seen >= i - bridge)].size)
+            and bool(seen[(seen > i) & (seen <= i + bridge)].size)
+            for i in range(len(frames))
+        ],
+        bool,
+    )
     ok = ok & ~failed
     empty = np.zeros(frames.shape[1:], np.float32)
     # each frame's membership (the refined method) or its mask; frames without the mass add zeros
-    masks = np.stack([empty if s is None or not s.found else s.membership if s.membership is not None else s.mask.astype(np.float32)
-                      for s in segs])
+    masks = np.stack(
+        [
+            empty
+            if s is None or not s.found
+            else s.membership
+            if s.membership is not None
+            else s.mask.astype(np.float32)
+            for s in segs
+        ]
+    )
     rec = VolumeReconstructor(spacing, interpolation="nearest", compounding=compounding)
     rec.fit_grid(m, (frames.shape[2], frames.shape[1]), ok)
     rec.insert_many(masks, m, ok)
@@ -185,10 +225,14 @@ def mass_mesh(images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike
 
         # the memberships' noise averaged over neighbouring voxels and frames (the 0.5 level of a
         # smoothed step stays in place, a curved one moves in by about blur^2 / radius)
-        volume = dataclasses.replace(volume, data=ndimage.gaussian_filter(volume.data.astype(np.float32), blur / spacing, mode="constant"))
+        volume = dataclasses.replace(
+            volume, data=ndimage.gaussian_filter(volume.data.astype(np.float32), blur / spacing, mode="constant")
+        )
     if not float(volume.data.max()) > 0.5:
-        raise ValueError(f"the compounded masks never reach a half ({float(volume.data.max()):.2f} at most): the {int(found.sum())} of "
-                         f"{len(frames)} frames that see the mass agree too little on where it is (check roi, polarity and min_contrast)")
+        raise ValueError(
+            f"the compounded masks never reach a half ({float(volume.data.max()):.2f} at most): the {int(found.sum())} of "
+            f"{len(frames)} frames that see the mass agree too little on where it is (check roi, polarity and min_contrast)"
+        )
     mesh = extract_mesh(volume, 0.5, smooth=smooth)
     if blur > 0:
         mesh = _unblur(mesh, blur * blur)

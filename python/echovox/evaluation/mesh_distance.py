@@ -53,7 +53,9 @@ def _arrays(mesh, name: str) -> tuple[np.ndarray, np.ndarray]:
         try:
             v, f = mesh
         except (TypeError, ValueError):
-            raise TypeError(f"{name} must be a SurfaceModel, an echovox.io.Mesh or (vertices, faces), got {type(mesh).__name__}") from None
+            raise TypeError(
+                f"{name} must be a SurfaceModel, an echovox.io.Mesh or (vertices, faces), got {type(mesh).__name__}"
+            ) from None
     return mesh_arrays(v, f)
 
 
@@ -108,9 +110,20 @@ def mesh_distance(a: MeshLike, b: MeshLike, percentiles: tuple = PERCENTILES) ->
     ab, ba = _one_way(ma, mb), _one_way(mb, ma)
     both = np.concatenate([ab, ba])
     rms = lambda d: float(np.sqrt(np.mean(d * d)))  # noqa: E731
-    return MeshDistance(mean=float(both.mean()), rmse=rms(both), hausdorff=float(both.max()), mean_ab=float(ab.mean()), mean_ba=float(ba.mean()),
-                        rmse_ab=rms(ab), rmse_ba=rms(ba), hausdorff_ab=float(ab.max()), hausdorff_ba=float(ba.max()),
-                        percentiles={p: float(np.percentile(both, p)) for p in ps}, distances_ab=ab, distances_ba=ba)
+    return MeshDistance(
+        mean=float(both.mean()),
+        rmse=rms(both),
+        hausdorff=float(both.max()),
+        mean_ab=float(ab.mean()),
+        mean_ba=float(ba.mean()),
+        rmse_ab=rms(ab),
+        rmse_ba=rms(ba),
+        hausdorff_ab=float(ab.max()),
+        hausdorff_ba=float(ba.max()),
+        percentiles={p: float(np.percentile(both, p)) for p in ps},
+        distances_ab=ab,
+        distances_ba=ba,
+    )
 
 
 @summarised
@@ -125,8 +138,15 @@ class MeshRegistration:
     distance: MeshDistance
 
 
-def register_meshes(moving: MeshLike, fixed: MeshLike, init: ArrayLike | None = None, max_distance: float = 10.0, tolerance: float = 1e-6, max_iterations: int = 100,
-                    **icp_options) -> MeshRegistration:
+def register_meshes(
+    moving: MeshLike,
+    fixed: MeshLike,
+    init: ArrayLike | None = None,
+    max_distance: float = 10.0,
+    tolerance: float = 1e-6,
+    max_iterations: int = 100,
+    **icp_options,
+) -> MeshRegistration:
     """Aligns ``moving`` onto ``fixed`` (each a SurfaceModel, an io.Mesh or (vertices, faces)):
     point-to-plane ICP (:func:`echovox.icp`, exact closest points) of moving's distinct vertices
     against fixed's surface from ``init`` (4x4 MovingToFixed, identity by default), then the
@@ -139,7 +159,9 @@ def register_meshes(moving: MeshLike, fixed: MeshLike, init: ArrayLike | None = 
         vertices, faces = _arrays(moving, "moving")
     start = np.eye(4) if init is None else init
     points = _Distances(moving, "moving").positions()[0]
-    result = icp(mf, points, start, max_distance=max_distance, tolerance=tolerance, max_iterations=max_iterations, **icp_options)
+    result = icp(
+        mf, points, start, max_distance=max_distance, tolerance=tolerance, max_iterations=max_iterations, **icp_options
+    )
     t = result.transform
     moved = (vertices @ t[:3, :3].T + t[:3, 3], faces)
     return MeshRegistration(transform=t, icp=result, distance=mesh_distance(moved, mf))

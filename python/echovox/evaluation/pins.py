@@ -14,8 +14,14 @@ from ..tracking.stereo import StereoCamera
 __all__ = ["detect_pins", "triangulate_pins", "PinTriangulation"]
 
 
-def detect_pins(image: ArrayLike, polarity: str = "bright", min_area: int = 6, max_area: int = 5000, min_circularity: float = 0.6,
-                threshold: float | None = None) -> np.ndarray:
+def detect_pins(
+    image: ArrayLike,
+    polarity: str = "bright",
+    min_area: int = 6,
+    max_area: int = 5000,
+    min_circularity: float = 0.6,
+    threshold: float | None = None,
+) -> np.ndarray:
     """The centres (N, 2) in pixels (OpenCV's convention) of the round blobs in a greyscale or
     colour ``image``, brighter ("bright") or darker ("dark") than the background: the image
     thresholded (``threshold`` in image units; by default half way from the background's median
@@ -32,8 +38,14 @@ def detect_pins(image: ArrayLike, polarity: str = "bright", min_area: int = 6, m
         raise TypeError(f"image must be an (H, W) or (H, W, 3) array of numbers, got {img.dtype} {img.shape}")
     if polarity not in ("bright", "dark"):
         raise ValueError(f"polarity must be 'bright' or 'dark', got {polarity!r}")
-    if not (isinstance(min_area, (int, np.integer)) and isinstance(max_area, (int, np.integer)) and 1 <= min_area <= max_area):
-        raise ValueError(f"min_area and max_area must be whole pixel counts with 1 <= min_area <= max_area, got {min_area!r}, {max_area!r}")
+    if not (
+        isinstance(min_area, (int, np.integer))
+        and isinstance(max_area, (int, np.integer))
+        and 1 <= min_area <= max_area
+    ):
+        raise ValueError(
+            f"min_area and max_area must be whole pixel counts with 1 <= min_area <= max_area, got {min_area!r}, {max_area!r}"
+        )
     f = img.astype(np.float32)
     if polarity == "dark":
         f = f.max() - f
@@ -55,7 +67,7 @@ def detect_pins(image: ArrayLike, polarity: str = "bright", min_area: int = 6, m
         if not (min_area <= area <= max_area):
             continue
         x, y, w, h = stats[k, :4]
-        blob = (labels[y:y + h, x:x + w] == k).astype(np.uint8)
+        blob = (labels[y : y + h, x : x + w] == k).astype(np.uint8)
         contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         perimeter = cv2.arcLength(contours[0], True)
         if perimeter <= 0 or 4 * np.pi * area / perimeter**2 < min_circularity:
@@ -64,8 +76,10 @@ def detect_pins(image: ArrayLike, polarity: str = "bright", min_area: int = 6, m
         x0, y0, x1, y1 = max(x - 1, 0), max(y - 1, 0), min(x + w + 1, f.shape[1]), min(y + h + 1, f.shape[0])
         weight = np.clip(f[y0:y1, x0:x1] - background, 0, None)
         own = np.zeros_like(weight, bool)
-        own[y - y0:y - y0 + h, x - x0:x - x0 + w] = blob.astype(bool)
-        own = cv2.dilate(own.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ((labels[y0:y1, x0:x1] == k) | (labels[y0:y1, x0:x1] == 0))
+        own[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = blob.astype(bool)
+        own = cv2.dilate(own.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & (
+            (labels[y0:y1, x0:x1] == k) | (labels[y0:y1, x0:x1] == 0)
+        )
         weight = np.where(own, weight, 0.0)
         total = weight.sum()
         if total <= 0:
@@ -91,7 +105,9 @@ class PinTriangulation:
     epipolar: np.ndarray = field(repr=False)
 
 
-def triangulate_pins(stereo: "StereoCamera", left_image: ArrayLike, right_image: ArrayLike, max_epipolar: float = 2.0, **detection) -> PinTriangulation:
+def triangulate_pins(
+    stereo: "StereoCamera", left_image: ArrayLike, right_image: ArrayLike, max_epipolar: float = 2.0, **detection
+) -> PinTriangulation:
     """The pins seen by both cameras of ``stereo`` (an :class:`echovox.tracking.StereoCamera`):
     :func:`detect_pins` in each image (``detection`` options), matched across the two by the
     epipolar constraint (each left blob to the right blob nearest its epipolar line within
@@ -114,7 +130,7 @@ def triangulate_pins(stereo: "StereoCamera", left_image: ArrayLike, right_image:
     ra, rb = rays(left_cam, a), rays(right_cam, b)
     r, t = l2r[:3, :3], l2r[:3, 3]
     essential = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ r
-    lines = ra @ essential.T                                   # epipolar lines in the right's normalised plane
+    lines = ra @ essential.T  # epipolar lines in the right's normalised plane
     k = right_cam.matrix
     # distances in right-image pixels (the normalised distance scaled by the focal length)
     cost = np.abs(rb @ lines.T).T / np.linalg.norm(lines[:, :2], axis=1)[:, None] * np.sqrt(k[0, 0] * k[1, 1])
@@ -124,7 +140,7 @@ def triangulate_pins(stereo: "StereoCamera", left_image: ArrayLike, right_image:
             break
         if i in used_a or j in used_b:
             continue
-        p = triangulate(left_cam, right_cam, l2r, a[i:i + 1], b[j:j + 1])[0]
+        p = triangulate(left_cam, right_cam, l2r, a[i : i + 1], b[j : j + 1])[0]
         if p[2] <= 0 or (l2r[:3, :3] @ p + l2r[:3, 3])[2] <= 0:
             continue
         pairs.append((i, j, p, cost[i, j]))
@@ -134,4 +150,6 @@ def triangulate_pins(stereo: "StereoCamera", left_image: ArrayLike, right_image:
         return empty
     pairs.sort(key=lambda q: (a[q[0], 1], a[q[0], 0]))
     i, j = np.array([q[0] for q in pairs]), np.array([q[1] for q in pairs])
-    return PinTriangulation(np.array([q[2] for q in pairs]), len(a) - len(i), len(b) - len(j), a[i], b[j], np.array([q[3] for q in pairs]))
+    return PinTriangulation(
+        np.array([q[2] for q in pairs]), len(a) - len(i), len(b) - len(j), a[i], b[j], np.array([q[3] for q in pairs])
+    )

@@ -23,7 +23,9 @@ def _pyplot():
     return plt
 
 
-def plot_distances(path: PathLike, distances_ab: ArrayLike, distances_ba: ArrayLike, title: str = "surface distances") -> None:
+def plot_distances(
+    path: PathLike, distances_ab: ArrayLike, distances_ba: ArrayLike, title: str = "surface distances"
+) -> None:
     """Writes a histogram of two meshes' per-vertex distances (mm) both ways, with their RMSEs,
     to an image file (.png, .pdf or .svg)."""
     plt = _pyplot()
@@ -45,7 +47,9 @@ def plot_distances(path: PathLike, distances_ab: ArrayLike, distances_ba: ArrayL
     plt.close(fig)
 
 
-def plot_depth_error(path: PathLike, signed: ArrayLike, title: str = "measured - rendered depth", limit: float | None = None) -> None:
+def plot_depth_error(
+    path: PathLike, signed: ArrayLike, title: str = "measured - rendered depth", limit: float | None = None
+) -> None:
     """Writes the signed depth error image (mm; NaN where either map has no depth) with a
     diverging colour scale (+-``limit``, by default its 98th percentile of |error|)."""
     plt = _pyplot()

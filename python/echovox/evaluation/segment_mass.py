@@ -58,7 +58,9 @@ def _rect(roi, shape) -> tuple[int, int, int, int]:
 
 
 def _number(name, v, low=0.0):
-    if isinstance(v, bool) or not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v >= low):
+    if isinstance(v, bool) or not (
+        isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v >= low
+    ):
         raise ValueError(f"{name} must be a finite number >= {low:g}, got {v!r}")
 
 
@@ -161,7 +163,7 @@ def _otsu(values: np.ndarray) -> float:
 
 def _embed(part: np.ndarray, shape: tuple, x: int, y: int) -> np.ndarray:
     out = np.zeros(shape, bool)
-    out[y:y + part.shape[0], x:x + part.shape[1]] = part
+    out[y : y + part.shape[0], x : x + part.shape[1]] = part
     return out
 
 
@@ -192,7 +194,7 @@ def _otsu3(values: np.ndarray, bins: int = 128) -> tuple[float, float]:
         w0, m0 = w[i], m[i]
         w1, m1 = w[j] - w[i], m[j] - m[i]
         w2, m2 = 1 - w[j], m[-1] - m[j]
-        score = m0 ** 2 / w0 + m1 ** 2 / w1 + m2 ** 2 / w2
+        score = m0**2 / w0 + m1**2 / w1 + m2**2 / w2
     score = np.where((j > i) & (w0 > 0) & (w1 > 0) & (w2 > 0), score, -np.inf)
     k = np.unravel_index(int(np.argmax(score)), score.shape)
     edge = lambda n: lo + (n + 1) * (hi - lo) / bins  # noqa: E731
@@ -227,10 +229,14 @@ def compression_of(image: ArrayLike, tissue: ArrayLike) -> tuple[str, float]:
     spread = values.std()
     if spread / values.mean() > 0.4:
         return "amplitude", 0.0
-    return "log", float(np.clip(SPECKLE_DB * _full_scale(img.astype(np.float32), img.dtype) / max(spread, 1e-9), 30.0, 100.0))
+    return "log", float(
+        np.clip(SPECKLE_DB * _full_scale(img.astype(np.float32), img.dtype) / max(spread, 1e-9), 30.0, 100.0)
+    )
 
 
-def _compression(image: np.ndarray, smoothed: np.ndarray, mask: np.ndarray, gap: int, ring: int, compression) -> tuple[str, float]:
+def _compression(
+    image: np.ndarray, smoothed: np.ndarray, mask: np.ndarray, gap: int, ring: int, compression
+) -> tuple[str, float]:
     """``compression`` as (kind, dB): "auto" judged from ``image``'s speckle in the tissue around
     ``mask`` (:func:`compression_of`)."""
     if compression == "none":
@@ -257,9 +263,18 @@ def _echo(smoothed: np.ndarray, kind: str, db: float, full_scale: float) -> np.n
     return np.power(10.0, (smoothed - float(smoothed.max())) * k).astype(np.float32)
 
 
-def segment_mass(image: ArrayLike, roi: tuple | None = None, polarity: str = "bright", smooth: float = 2.0, sharpen: float = 1.0,
-                 threshold: float | None = None, min_area: int = 50, min_contrast: float = 1.5, method: str = "refined",
-                 compression: "str | float" = "auto") -> MassSegmentation:
+def segment_mass(
+    image: ArrayLike,
+    roi: tuple | None = None,
+    polarity: str = "bright",
+    smooth: float = 2.0,
+    sharpen: float = 1.0,
+    threshold: float | None = None,
+    min_area: int = 50,
+    min_contrast: float = 1.5,
+    method: str = "refined",
+    compression: "str | float" = "auto",
+) -> MassSegmentation:
     """Segments the mass in one B-mode ``image`` (H, W) uint8 / uint16 / float, searching the
     ``roi`` (x, y, width, height) in pixels (the whole image by default). ``polarity``: "bright"
     for a mass that echoes more than its surroundings, "dark" for one that echoes less.
@@ -297,17 +312,29 @@ def segment_mass(image: ArrayLike, roi: tuple | None = None, polarity: str = "br
         raise ValueError(f"polarity must be one of {POLARITIES}, got {polarity!r}")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if not (compression in ("auto", "none", "amplitude") or (isinstance(compression, (int, float, np.integer, np.floating))
-                                                             and not isinstance(compression, bool) and 0 < compression <= 200)):
-        raise ValueError(f"compression must be 'auto', 'none', 'amplitude' or a log compression's dynamic range in dB (0..200], got {compression!r}")
+    if not (
+        compression in ("auto", "none", "amplitude")
+        or (
+            isinstance(compression, (int, float, np.integer, np.floating))
+            and not isinstance(compression, bool)
+            and 0 < compression <= 200
+        )
+    ):
+        raise ValueError(
+            f"compression must be 'auto', 'none', 'amplitude' or a log compression's dynamic range in dB (0..200], got {compression!r}"
+        )
     _number("smooth", smooth)
     _number("sharpen", sharpen)
     if not (isinstance(min_contrast, (int, float, np.floating, np.integer)) and np.isfinite(min_contrast)):
         raise ValueError(f"min_contrast must be a finite number, got {min_contrast!r}")
     if isinstance(min_area, bool) or not isinstance(min_area, (int, np.integer)) or min_area < 1:
         raise ValueError(f"min_area must be a whole number of pixels >= 1, got {min_area!r}")
-    if threshold is not None and not (isinstance(threshold, (int, float, np.floating, np.integer)) and 0 <= threshold <= 255):
-        raise ValueError(f"threshold must be a number in 0..255 (of the processed image scaled to 0..255), got {threshold!r}")
+    if threshold is not None and not (
+        isinstance(threshold, (int, float, np.floating, np.integer)) and 0 <= threshold <= 255
+    ):
+        raise ValueError(
+            f"threshold must be a number in 0..255 (of the processed image scaled to 0..255), got {threshold!r}"
+        )
     x, y, w, h = _rect(roi, img.shape)
     f = img.astype(np.float32)
     if not np.isfinite(f).all():
@@ -316,7 +343,7 @@ def segment_mass(image: ArrayLike, roi: tuple | None = None, polarity: str = "br
     if polarity == "dark":
         f = f.max() - f
     inroi = np.zeros(img.shape, bool)
-    inroi[y:y + h, x:x + w] = True
+    inroi[y : y + h, x : x + w] = True
     fine = cv2.GaussianBlur(f, (0, 0), float(smooth)) if smooth > 0 else f
     if method == "otsu":
         coarse = fine
@@ -325,7 +352,7 @@ def segment_mass(image: ArrayLike, roi: tuple | None = None, polarity: str = "br
         if sharpen > 0:
             wide = cv2.GaussianBlur(coarse, (0, 0), 4.0 * max(4.0 * float(smooth), 1.0))
             coarse = coarse + float(sharpen) * (coarse - wide)
-    part = coarse[y:y + h, x:x + w]
+    part = coarse[y : y + h, x : x + w]
     if threshold is not None:
         lo, hi = float(part.min()), float(part.max())
         levels = [lo + threshold * (hi - lo) / 255.0]
@@ -358,7 +385,7 @@ def segment_mass(image: ArrayLike, roi: tuple | None = None, polarity: str = "br
         score = np.maximum(np.nan_to_num(standing), 0.0) * np.sqrt(areas) / (1.0 + (d / (0.1 * min(w, h))) ** 2)
         best = int(np.argmax(score))
     blob = np.zeros(img.shape, bool)
-    blob[y:y + h, x:x + w] = candidates[best][0]
+    blob[y : y + h, x : x + w] = candidates[best][0]
     mask, contour = _filled(blob)
     membership = None
     if method == "refined":
@@ -396,8 +423,16 @@ def segment_mass(image: ArrayLike, roi: tuple | None = None, polarity: str = "br
     contrast_image = fine if method == "otsu" else blurred
     contrast = _contrast(contrast_image, mask)
     area = int(mask.sum())
-    fill = float(area / (np.pi * ellipse[1][0] * ellipse[1][1] / 4)) if ellipse and ellipse[1][0] * ellipse[1][1] > 0 else 0.0
-    confidence = float(np.clip(contrast / 3.0, 0, 1) * np.clip(min(fill, 1 / max(fill, 1e-9)), 0, 1)) if np.isfinite(contrast) else 0.0
+    fill = (
+        float(area / (np.pi * ellipse[1][0] * ellipse[1][1] / 4))
+        if ellipse and ellipse[1][0] * ellipse[1][1] > 0
+        else 0.0
+    )
+    confidence = (
+        float(np.clip(contrast / 3.0, 0, 1) * np.clip(min(fill, 1 / max(fill, 1e-9)), 0, 1))
+        if np.isfinite(contrast)
+        else 0.0
+    )
     if not (contrast >= min_contrast):
         return MassSegmentation(False, 0, None, contrast, confidence, np.zeros(img.shape, bool))
     return MassSegmentation(True, area, ellipse, contrast, confidence, mask, contour.reshape(-1, 2), membership)

@@ -41,7 +41,9 @@ def _valid(d: np.ndarray) -> np.ndarray:
     return np.isfinite(d) & (d > 0)
 
 
-def surface_error(measured: ArrayLike, rendered: ArrayLike, mask: ArrayLike | None = None, percentiles: tuple = PERCENTILES) -> SurfaceError:
+def surface_error(
+    measured: ArrayLike, rendered: ArrayLike, mask: ArrayLike | None = None, percentiles: tuple = PERCENTILES
+) -> SurfaceError:
     """The visible-surface error of the ``measured`` depth map (H, W) against the ``rendered``
     one (same shape and units, e.g. :func:`echovox.evaluation.render_depth` of the tracked
     models): NaN, infinite, zero or negative depths are missing (RGB-D sensors write 0); only
@@ -67,11 +69,22 @@ def surface_error(measured: ArrayLike, rendered: ArrayLike, mask: ArrayLike | No
     diff = signed[both]
     absd = np.abs(diff)
     if len(diff):
-        stats = dict(vbse=float(np.median(absd)), mean=float(absd.mean()), rmse=float(np.sqrt(np.mean(diff**2))), bias=float(np.median(diff)),
-                     percentiles={p: float(np.percentile(absd, p)) for p in ps})
+        stats = dict(
+            vbse=float(np.median(absd)),
+            mean=float(absd.mean()),
+            rmse=float(np.sqrt(np.mean(diff**2))),
+            bias=float(np.median(diff)),
+            percentiles={p: float(np.percentile(absd, p)) for p in ps},
+        )
     else:
         stats = dict(vbse=np.nan, mean=np.nan, rmse=np.nan, bias=np.nan, percentiles={p: np.nan for p in ps})
-    return SurfaceError(**stats, valid_measured=int(va.sum()), valid_rendered=int(vb.sum()), valid_both=int(both.sum()), signed=signed.astype(np.float32))
+    return SurfaceError(
+        **stats,
+        valid_measured=int(va.sum()),
+        valid_rendered=int(vb.sum()),
+        valid_both=int(both.sum()),
+        signed=signed.astype(np.float32),
+    )
 
 
 @summarised
@@ -105,7 +118,9 @@ def recording_errors(recordings: dict, first: int | None = None, mask: ArrayLike
         except (TypeError, ValueError):
             raise TypeError(f"recordings[{name!r}] must be a (measured frames, rendered frames) pair") from None
         if len(measured) != len(rendered):
-            raise ValueError(f"recordings[{name!r}] pairs {len(measured)} measured frames with {len(rendered)} rendered ones")
+            raise ValueError(
+                f"recordings[{name!r}] pairs {len(measured)} measured frames with {len(rendered)} rendered ones"
+            )
         n = len(measured) if first is None else min(first, len(measured))
         values = np.array([surface_error(measured[i], rendered[i], mask=mask).vbse for i in range(n)])
         frames[name] = values
@@ -113,4 +128,10 @@ def recording_errors(recordings: dict, first: int | None = None, mask: ArrayLike
     medians = np.array([v for v in per.values() if np.isfinite(v)])
     if len(medians) == 0:
         return RecordingErrors(per, float("nan"), float("nan"), float("nan"), frames)
-    return RecordingErrors(per, float(np.median(medians)), float(medians.mean()), float(medians.std(ddof=1)) if len(medians) > 1 else 0.0, frames)
+    return RecordingErrors(
+        per,
+        float(np.median(medians)),
+        float(medians.mean()),
+        float(medians.std(ddof=1)) if len(medians) > 1 else 0.0,
+        frames,
+    )

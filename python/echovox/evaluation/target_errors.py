@@ -50,8 +50,19 @@ def target_errors(measured: ArrayLike, reference: ArrayLike) -> TargetErrors:
     e, d = errors[ok], distances[ok]
     if len(d) == 0:
         nan3 = np.full(3, np.nan)
-        return TargetErrors(np.nan, np.nan, np.nan, np.nan, np.nan, 0, nan3, nan3.copy(), nan3.copy(), errors, distances)
-    return TargetErrors(mean=float(d.mean()), rms=float(np.sqrt(np.mean(d**2))), std=float(d.std(ddof=1)) if len(d) > 1 else 0.0,
-                        median=float(np.median(d)), max=float(d.max()), count=int(len(d)), axis_mean=e.mean(axis=0),
-                        axis_std=e.std(axis=0, ddof=1) if len(d) > 1 else np.zeros(3), axis_rms=np.sqrt(np.mean(e**2, axis=0)),
-                        errors=errors, distances=distances)
+        return TargetErrors(
+            np.nan, np.nan, np.nan, np.nan, np.nan, 0, nan3, nan3.copy(), nan3.copy(), errors, distances
+        )
+    return TargetErrors(
+        mean=float(d.mean()),
+        rms=float(np.sqrt(np.mean(d**2))),
+        std=float(d.std(ddof=1)) if len(d) > 1 else 0.0,
+        median=float(np.median(d)),
+        max=float(d.max()),
+        count=int(len(d)),
+        axis_mean=e.mean(axis=0),
+        axis_std=e.std(axis=0, ddof=1) if len(d) > 1 else np.zeros(3),
+        axis_rms=np.sqrt(np.mean(e**2, axis=0)),
+        errors=errors,
+        distances=distances,
+    )

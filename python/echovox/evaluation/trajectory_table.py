@@ -23,7 +23,9 @@ CORNER_NAMES = ("near left", "near right", "far right", "far left")
 
 def _rows(error: TrajectoryError, names) -> list[dict]:
     if not isinstance(error, TrajectoryError):
-        raise TypeError(f"error must be an echovox.tracking.TrajectoryError (from compare_trajectories), got {type(error).__name__}")
+        raise TypeError(
+            f"error must be an echovox.tracking.TrajectoryError (from compare_trajectories), got {type(error).__name__}"
+        )
     n = len(error.points)
     if names is None:
         names = CORNER_NAMES if n == 4 else tuple(f"point {i + 1}" for i in range(n))
@@ -49,11 +51,16 @@ def trajectory_table(error: TrajectoryError, names: "list[str] | None" = None) -
     head = f"{'point':<{width}}" + "".join(f"{c:>18}" for c in ("x (mm)", "y (mm)", "z (mm)", "|error| (mm)"))
     lines = [head, "-" * len(head)]
     for r in rows:
-        cells = [f"{r[f'{a}_mean_mm']:+.3f} ± {r[f'{a}_std_mm']:.3f}" for a in "xyz"] + [f"{r['norm_mean_mm']:.3f} ± {r['norm_std_mm']:.3f}"]
+        cells = [f"{r[f'{a}_mean_mm']:+.3f} ± {r[f'{a}_std_mm']:.3f}" for a in "xyz"] + [
+            f"{r['norm_mean_mm']:.3f} ± {r['norm_std_mm']:.3f}"
+        ]
         lines.append(f"{r['point']:<{width}}" + "".join(f"{c:>18}" for c in cells))
     lines.append("-" * len(head))
-    lines.append(f"{'mean':<{width}}" + "".join(f"{np.mean([r[f'{a}_mean_mm'] for r in rows]):>+18.3f}" for a in "xyz")
-                 + f"{np.mean([r['norm_mean_mm'] for r in rows]):>18.3f}")
+    lines.append(
+        f"{'mean':<{width}}"
+        + "".join(f"{np.mean([r[f'{a}_mean_mm'] for r in rows]):>+18.3f}" for a in "xyz")
+        + f"{np.mean([r['norm_mean_mm'] for r in rows]):>18.3f}"
+    )
     lines.append(f"{error.frames} frames compared, time offset {error.time_offset * 1e3:+.1f} ms")
     return "\n".join(lines)
 
@@ -69,8 +76,22 @@ def write_trajectory_table(path: PathLike, error: TrajectoryError, names: "list[
         raise ValueError(f"write the table as .csv or .json, got {p.name}")
     if ext == ".csv":
         keys = list(rows[0])
-        text = ",".join(keys) + "\n" + "".join(",".join(str(r[k]) if k == "point" else f"{r[k]:.6f}" for k in keys) + "\n" for r in rows)
+        text = (
+            ",".join(keys)
+            + "\n"
+            + "".join(",".join(str(r[k]) if k == "point" else f"{r[k]:.6f}" for k in keys) + "\n" for r in rows)
+        )
         write_text(p, text)
     else:
-        write_text(p, json.dumps({"rows": rows, "frames": error.frames, "time_offset_s": error.time_offset,
-                                 "registration": np.asarray(error.registration).tolist()}, indent=1))
+        write_text(
+            p,
+            json.dumps(
+                {
+                    "rows": rows,
+                    "frames": error.frames,
+                    "time_offset_s": error.time_offset,
+                    "registration": np.asarray(error.registration).tolist(),
+                },
+                indent=1,
+            ),
+        )

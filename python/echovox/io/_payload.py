@@ -32,8 +32,15 @@ def detached_path(header_path: Path, name: str, field: str) -> Path:
     return candidate
 
 
-def read_payload(path: Path, field: str, source: Path, offset: int, expected: int, codec: str | None,
-                 compressed_size: int | None = None) -> bytes:
+def read_payload(
+    path: Path,
+    field: str,
+    source: Path,
+    offset: int,
+    expected: int,
+    codec: str | None,
+    compressed_size: int | None = None,
+) -> bytes:
     """``expected`` bytes of pixel data from ``source`` starting at ``offset``, decompressed
     with ``codec`` (None, "zlib", "gzip" or "bzip2")."""
     available = os.path.getsize(source) - offset
@@ -41,17 +48,29 @@ def read_payload(path: Path, field: str, source: Path, offset: int, expected: in
         raise FormatError(path, field, "data starts beyond the end of the file")
     if codec is None:
         if available < expected:
-            raise FormatError(path, field, f"header declares {expected} bytes of pixel data, the file holds only {available}")
+            raise FormatError(
+                path, field, f"header declares {expected} bytes of pixel data, the file holds only {available}"
+            )
         with open(source, "rb") as fh:
             fh.seek(offset)
             return fh.read(expected)
     if compressed_size is not None:
         if compressed_size > available:
-            raise FormatError(path, "CompressedDataSize", f"declares {compressed_size} bytes, the file holds only {available}")
+            raise FormatError(
+                path, "CompressedDataSize", f"declares {compressed_size} bytes, the file holds only {available}"
+            )
         available = compressed_size
     if expected > _MAX_RATIO[codec] * available + 1024:
-        raise FormatError(path, field, f"header declares {expected} bytes of pixel data, more than {available} compressed bytes can hold")
-    dec = bz2.BZ2Decompressor() if codec == "bzip2" else zlib.decompressobj(zlib.MAX_WBITS | (16 if codec == "gzip" else 0))
+        raise FormatError(
+            path,
+            field,
+            f"header declares {expected} bytes of pixel data, more than {available} compressed bytes can hold",
+        )
+    dec = (
+        bz2.BZ2Decompressor()
+        if codec == "bzip2"
+        else zlib.decompressobj(zlib.MAX_WBITS | (16 if codec == "gzip" else 0))
+    )
     out = bytearray()
     remaining = available
     tail = b""
@@ -69,7 +88,9 @@ def read_payload(path: Path, field: str, source: Path, offset: int, expected: in
     except (zlib.error, OSError, EOFError, ValueError) as exc:
         raise FormatError(path, field, f"corrupt {codec} stream: {exc}") from None
     if len(out) < expected:
-        raise FormatError(path, field, f"header declares {expected} bytes of pixel data, the {codec} stream holds only {len(out)}")
+        raise FormatError(
+            path, field, f"header declares {expected} bytes of pixel data, the {codec} stream holds only {len(out)}"
+        )
     if len(out) > expected:
         raise FormatError(path, field, f"the {codec} stream holds more than the {expected} bytes the header declares")
     return bytes(out)
@@ -91,7 +112,7 @@ def compress(data, codec: str, level: int = 6, progress=None) -> bytes:
     view = memoryview(data).cast("B")
     n = len(view)
     starts = list(range(0, n, _CHUNK)) or [0]
-    pieces = [view[a:a + _CHUNK] for a in starts]
+    pieces = [view[a : a + _CHUNK] for a in starts]
     parts: list[bytes] = []
     if len(pieces) == 1 or (os.cpu_count() or 1) == 1:
         for i, piece in enumerate(pieces):
@@ -105,7 +126,9 @@ def compress(data, codec: str, level: int = 6, progress=None) -> bytes:
         pool = ThreadPoolExecutor(max_workers=os.cpu_count(), thread_name_prefix="echovox deflate")
         try:
             checksum = pool.submit(zlib.crc32 if codec == "gzip" else zlib.adler32, view)
-            futures = [pool.submit(_deflate_piece, piece, level, i == len(pieces) - 1) for i, piece in enumerate(pieces)]
+            futures = [
+                pool.submit(_deflate_piece, piece, level, i == len(pieces) - 1) for i, piece in enumerate(pieces)
+            ]
             for i, f in enumerate(futures):
                 parts.append(f.result())
                 if progress is not None:
@@ -114,7 +137,11 @@ def compress(data, codec: str, level: int = 6, progress=None) -> bytes:
         finally:
             pool.shutdown(wait=False, cancel_futures=True)
     if codec == "gzip":  # RFC 1952: header (no name, no time, unknown OS), deflate, CRC-32, size mod 2^32
-        head = b"\x1f\x8b\x08\x00\x00\x00\x00\x00" + (b"\x02" if level >= 9 else b"\x04" if level <= 1 else b"\x00") + b"\xff"
+        head = (
+            b"\x1f\x8b\x08\x00\x00\x00\x00\x00"
+            + (b"\x02" if level >= 9 else b"\x04" if level <= 1 else b"\x00")
+            + b"\xff"
+        )
         tail = check.to_bytes(4, "little") + (n & 0xFFFFFFFF).to_bytes(4, "little")
     else:  # RFC 1950: header (32K window, the level's class), deflate, Adler-32
         flevel = 0 if level <= 1 else 1 if level <= 5 else 2 if level == 6 else 3

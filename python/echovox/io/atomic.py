@@ -20,7 +20,11 @@ TEMP_MARK = ".echovox-tmp-"
 
 def _temporary(path: Path) -> Path:
     # the real suffix last, for writers that choose the format by it (pynrrd, trimesh, OpenCV)
-    suffix = "".join(path.suffixes[-2:]) if path.name.lower().endswith((".seq.nrrd", ".igs.mha", ".igs.nrrd")) else path.suffix
+    suffix = (
+        "".join(path.suffixes[-2:])
+        if path.name.lower().endswith((".seq.nrrd", ".igs.mha", ".igs.nrrd"))
+        else path.suffix
+    )
     return path.with_name(f".{path.name}{TEMP_MARK}{secrets.token_hex(4)}{suffix}")
 
 
@@ -67,4 +71,3 @@ def write_text(path: PathLike, text: str) -> None:
     """Writes ``text`` to ``path`` whole or not at all."""
     with atomic_path(path) as tmp:
         tmp.write_text(text)
-

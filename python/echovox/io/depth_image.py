@@ -29,7 +29,9 @@ def read_depth_png(path: PathLike, depth_scale: float = 1.0) -> np.ndarray:
     s = _scale(depth_scale)
     image = read_png(path)
     if image.dtype != np.uint16 or image.ndim != 2:
-        raise FormatError(path, "IHDR", f"a depth image is 16-bit greyscale; this one is {image.dtype} with shape {image.shape}")
+        raise FormatError(
+            path, "IHDR", f"a depth image is 16-bit greyscale; this one is {image.dtype} with shape {image.shape}"
+        )
     depth = image.astype(np.float32) * np.float32(s)
     depth[image == 0] = np.nan
     return depth

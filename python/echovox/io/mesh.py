@@ -45,7 +45,9 @@ def read_mesh(path: PathLike) -> Mesh:
     try:
         mesh = trimesh.load(path, file_type=ext, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds of errors for malformed files
-        raise FormatError(path, None, f"cannot read the {ext.upper()} mesh: {' '.join(str(exc).split())[:200]}") from None
+        raise FormatError(
+            path, None, f"cannot read the {ext.upper()} mesh: {' '.join(str(exc).split())[:200]}"
+        ) from None
     finally:
         log.setLevel(level)
     vertices = np.ascontiguousarray(np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64))
@@ -70,8 +72,15 @@ def write_mesh(path: PathLike, mesh: "Mesh | tuple[ArrayLike, ArrayLike]") -> No
     v, f = (mesh.vertices, mesh.faces) if isinstance(mesh, Mesh) else mesh
     vertices = as_float_array(v, "vertices", ndim=2)
     faces = np.asarray(f)
-    if vertices.shape[1:] != (3,) or faces.ndim != 2 or faces.shape[1:] != (3,) or not np.issubdtype(faces.dtype, np.integer):
-        raise ValueError(f"a mesh is vertices (N, 3) and integer faces (M, 3), got {vertices.shape} and {faces.dtype} {faces.shape}")
+    if (
+        vertices.shape[1:] != (3,)
+        or faces.ndim != 2
+        or faces.shape[1:] != (3,)
+        or not np.issubdtype(faces.dtype, np.integer)
+    ):
+        raise ValueError(
+            f"a mesh is vertices (N, 3) and integer faces (M, 3), got {vertices.shape} and {faces.dtype} {faces.shape}"
+        )
     if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
         raise ValueError(f"faces must index the {len(vertices)} vertices, got indices {faces.min()}..{faces.max()}")
     path = os.fspath(path)
@@ -79,8 +88,10 @@ def write_mesh(path: PathLike, mesh: "Mesh | tuple[ArrayLike, ArrayLike]") -> No
     if ext not in ("stl", "ply", "obj"):
         raise ValueError(f"unknown mesh format {ext!r}: write .stl, .ply or .obj")
     if ext == "ply":
-        header = (f"ply\nformat binary_little_endian 1.0\ncomment echovox\nelement vertex {len(vertices)}\nproperty double x\nproperty double y\n"
-                  f"property double z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
+        header = (
+            f"ply\nformat binary_little_endian 1.0\ncomment echovox\nelement vertex {len(vertices)}\nproperty double x\nproperty double y\n"
+            f"property double z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+        )
         rows = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])
         rows["n"], rows["i"] = 3, faces
         write_bytes(path, header.encode("ascii") + vertices.astype("<f8").tobytes() + rows.tobytes())

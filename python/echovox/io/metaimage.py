@@ -16,13 +16,30 @@ from .._repr import summarised
 
 # sizes as in MetaIO's metaTypes.h (MET_LONG is 4 bytes there)
 MET_TO_DTYPE = {
-    "MET_UCHAR": "u1", "MET_CHAR": "i1", "MET_USHORT": "u2", "MET_SHORT": "i2",
-    "MET_UINT": "u4", "MET_INT": "i4", "MET_ULONG": "u4", "MET_LONG": "i4",
-    "MET_ULONG_LONG": "u8", "MET_LONG_LONG": "i8", "MET_FLOAT": "f4", "MET_DOUBLE": "f8",
+    "MET_UCHAR": "u1",
+    "MET_CHAR": "i1",
+    "MET_USHORT": "u2",
+    "MET_SHORT": "i2",
+    "MET_UINT": "u4",
+    "MET_INT": "i4",
+    "MET_ULONG": "u4",
+    "MET_LONG": "i4",
+    "MET_ULONG_LONG": "u8",
+    "MET_LONG_LONG": "i8",
+    "MET_FLOAT": "f4",
+    "MET_DOUBLE": "f8",
 }
 DTYPE_TO_MET = {
-    "u1": "MET_UCHAR", "i1": "MET_CHAR", "u2": "MET_USHORT", "i2": "MET_SHORT", "u4": "MET_UINT",
-    "i4": "MET_INT", "u8": "MET_ULONG_LONG", "i8": "MET_LONG_LONG", "f4": "MET_FLOAT", "f8": "MET_DOUBLE",
+    "u1": "MET_UCHAR",
+    "i1": "MET_CHAR",
+    "u2": "MET_USHORT",
+    "i2": "MET_SHORT",
+    "u4": "MET_UINT",
+    "i4": "MET_INT",
+    "u8": "MET_ULONG_LONG",
+    "i8": "MET_LONG_LONG",
+    "f4": "MET_FLOAT",
+    "f8": "MET_DOUBLE",
 }
 _MAX_LINE = 1 << 20
 
@@ -148,8 +165,9 @@ def read_pixels(header: MetaHeader, count: int, dtype: np.dtype) -> np.ndarray:
     csize = None
     if compressed and header.get("CompressedDataSize") is not None:
         csize = header.ints("CompressedDataSize", 1)[0]
-    raw = read_payload(header.path, "ElementDataFile", source, offset, count * dtype.itemsize,
-                       "zlib" if compressed else None, csize)
+    raw = read_payload(
+        header.path, "ElementDataFile", source, offset, count * dtype.itemsize, "zlib" if compressed else None, csize
+    )
     return np.frombuffer(raw, dtype=dtype).astype(dtype.newbyteorder("="), copy=False)
 
 
@@ -185,7 +203,10 @@ def write(path, fields: list[tuple[str, str]], data: np.ndarray, compressed: boo
     rest = [kv for kv in fields if kv[0] != "NDims"]
     detached = path.suffix.lower() == ".mhd"
     data_name = path.with_suffix(".zraw" if compressed else ".raw").name if detached else "LOCAL"
-    text = "".join(f"{k} = {v}\n" for k, v in head + layout + rest + [("ElementType", DTYPE_TO_MET[key]), ("ElementDataFile", data_name)])
+    text = "".join(
+        f"{k} = {v}\n"
+        for k, v in head + layout + rest + [("ElementType", DTYPE_TO_MET[key]), ("ElementDataFile", data_name)]
+    )
     put = (lambda fh: payload.copy_to(fh)) if stream is not None else (lambda fh: fh.write(payload))
     if detached:  # the data first: a header never names data that is not there
         with atomic_path(path.with_name(data_name)) as data_tmp, open(data_tmp, "wb") as fh:

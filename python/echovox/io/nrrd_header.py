@@ -26,8 +26,18 @@ _TYPES = {
     "f8": ("double",),
 }
 NRRD_TYPE = {alias: code for code, names in _TYPES.items() for alias in names}
-DTYPE_NAME = {"i1": "int8", "u1": "uint8", "i2": "int16", "u2": "uint16", "i4": "int32", "u4": "uint32",
-              "i8": "int64", "u8": "uint64", "f4": "float", "f8": "double"}
+DTYPE_NAME = {
+    "i1": "int8",
+    "u1": "uint8",
+    "i2": "int16",
+    "u2": "uint16",
+    "i4": "int32",
+    "u4": "uint32",
+    "i8": "int64",
+    "u8": "uint64",
+    "f4": "float",
+    "f8": "double",
+}
 _CODEC = {"raw": None, "gzip": "gzip", "gz": "gzip", "bzip2": "bzip2", "bz2": "bzip2"}
 _MAX_LINE = 1 << 20
 
@@ -36,7 +46,7 @@ _MAX_LINE = 1 << 20
 @dataclass
 class NrrdHeader:
     path: Path
-    fields: dict[str, str] = field(default_factory=dict)      # "key: value"
+    fields: dict[str, str] = field(default_factory=dict)  # "key: value"
     key_values: dict[str, str] = field(default_factory=dict)  # "key:=value"
     data_offset: int = 0
 
@@ -99,9 +109,9 @@ def read_header(path) -> NrrdHeader:
                 continue
             kv, fd = text.find(":="), text.find(": ")
             if kv >= 0 and (fd < 0 or kv < fd):
-                header.key_values[text[:kv].strip()] = text[kv + 2:]
+                header.key_values[text[:kv].strip()] = text[kv + 2 :]
             elif fd >= 0:
-                header.fields[text[:fd].strip().lower()] = text[fd + 2:].strip()
+                header.fields[text[:fd].strip().lower()] = text[fd + 2 :].strip()
             else:
                 raise FormatError(path, f"line {lineno}", f"expected 'field: value' or 'key:=value', got {text[:80]!r}")
         header.data_offset = fh.tell()
@@ -113,7 +123,9 @@ def read_data(header: NrrdHeader) -> np.ndarray:
     sizes = header.ints("sizes")
     dims = header.ints("dimension")
     if len(dims) != 1 or not 1 <= dims[0] <= 16:
-        raise FormatError(header.path, "dimension", f"expected one number from 1 to 16, got {header.fields['dimension']!r}")
+        raise FormatError(
+            header.path, "dimension", f"expected one number from 1 to 16, got {header.fields['dimension']!r}"
+        )
     dim = dims[0]
     if len(sizes) != dim or any(s < 0 for s in sizes):
         raise FormatError(header.path, "sizes", f"expected {dim} non-negative sizes, got {sizes}")
@@ -142,6 +154,7 @@ def read_data(header: NrrdHeader) -> np.ndarray:
         if _CODEC[encoding] is not None:
             raise FormatError(header.path, "byte skip", "-1 is only valid for raw data")
         import os
+
         offset = os.path.getsize(source) - count * dt.itemsize
     else:
         offset += skip

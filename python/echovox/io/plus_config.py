@@ -126,21 +126,42 @@ def read_plus_config(path: PathLike) -> PlusConfig:
             origin = _numbers(path, el, "FanOriginPixel", a.get("FanOriginPixel", a.get("FanOrigin", "0 0")), 2)
             start = _numbers(path, el, "FanRadiusStartPixel", a.get("FanRadiusStartPixel", "0"), 1)[0]
             stop = _numbers(path, el, "FanRadiusStopPixel", a.get("FanRadiusStopPixel", a.get("FanDepth", "500")), 1)[0]
-            opts["fan"] = {"origin": tuple(origin), "angles_deg": tuple(ang), "radius_start": start, "radius_stop": stop}
+            opts["fan"] = {
+                "origin": tuple(origin),
+                "angles_deg": tuple(ang),
+                "radius_start": start,
+                "radius_stop": stop,
+            }
 
     if "PixelRejectionThreshold" in a:
-        opts["pixel_rejection_threshold"] = _numbers(path, el, "PixelRejectionThreshold", a["PixelRejectionThreshold"], 1)[0]
+        opts["pixel_rejection_threshold"] = _numbers(
+            path, el, "PixelRejectionThreshold", a["PixelRejectionThreshold"], 1
+        )[0]
     if "SkipInterval" in a:
         cfg.skip_interval = max(1, _numbers(path, el, "SkipInterval", a["SkipInterval"], 1, int)[0])
 
-    opts["interpolation"] = _enum(path, "Interpolation", a.get("Interpolation", "NEAREST_NEIGHBOR"),
-                                  {"NEAREST_NEIGHBOR": "nearest", "LINEAR": "linear"})
-    opts["plus_compatible"] = _enum(path, "Optimization", a.get("Optimization", "FULL"),
-                                    {"FULL": True, "PARTIAL": False, "NONE": False, "GPU": False})
+    opts["interpolation"] = _enum(
+        path,
+        "Interpolation",
+        a.get("Interpolation", "NEAREST_NEIGHBOR"),
+        {"NEAREST_NEIGHBOR": "nearest", "LINEAR": "linear"},
+    )
+    opts["plus_compatible"] = _enum(
+        path,
+        "Optimization",
+        a.get("Optimization", "FULL"),
+        {"FULL": True, "PARTIAL": False, "NONE": False, "GPU": False},
+    )
     if "CompoundingMode" in a:
-        opts["compounding"] = _enum(path, "CompoundingMode", a["CompoundingMode"],
-                                    {"MEAN": "mean", "MAXIMUM": "max", "LATEST": "latest", "IMPORTANCE_MASK": "importance"})
-    elif "Calculation" in a and _enum(path, "Calculation", a["Calculation"], {"WEIGHTED_AVERAGE": 0, "MAXIMUM": 1}) == 1:
+        opts["compounding"] = _enum(
+            path,
+            "CompoundingMode",
+            a["CompoundingMode"],
+            {"MEAN": "mean", "MAXIMUM": "max", "LATEST": "latest", "IMPORTANCE_MASK": "importance"},
+        )
+    elif (
+        "Calculation" in a and _enum(path, "Calculation", a["Calculation"], {"WEIGHTED_AVERAGE": 0, "MAXIMUM": 1}) == 1
+    ):
         opts["compounding"] = "max"
     elif "Compounding" in a and not _enum(path, "Compounding", a["Compounding"], {"ON": True, "OFF": False}):
         opts["compounding"] = "latest"
@@ -169,20 +190,40 @@ def read_plus_config(path: PathLike) -> PlusConfig:
                 return _numbers(path, where, key, e.get(key), 1, kind_)[0]
 
             if kind == "STICK":
-                cfg.hole_filling.append({"kind": "stick", "stick_length_limit": need("StickLengthLimit", int),
-                                         "sticks": need("NumberOfSticksToUse", int)})
+                cfg.hole_filling.append(
+                    {
+                        "kind": "stick",
+                        "stick_length_limit": need("StickLengthLimit", int),
+                        "sticks": need("NumberOfSticksToUse", int),
+                    }
+                )
             elif kind in ("GAUSSIAN", "GAUSSIAN_ACCUMULATION"):
-                cfg.hole_filling.append({"kind": kind.lower(), "size": need("Size", int), "stdev": need("Stdev"),
-                                         "min_ratio": need("MinimumKnownVoxelsRatio")})
+                cfg.hole_filling.append(
+                    {
+                        "kind": kind.lower(),
+                        "size": need("Size", int),
+                        "stdev": need("Stdev"),
+                        "min_ratio": need("MinimumKnownVoxelsRatio"),
+                    }
+                )
             elif kind in ("DISTANCE_WEIGHT_INVERSE", "NEAREST_NEIGHBOR"):
-                cfg.hole_filling.append({"kind": kind.lower(), "size": need("Size", int),
-                                         "min_ratio": need("MinimumKnownVoxelsRatio")})
+                cfg.hole_filling.append(
+                    {"kind": kind.lower(), "size": need("Size", int), "min_ratio": need("MinimumKnownVoxelsRatio")}
+                )
             elif not kind:
-                raise FormatError(path, f"{where}/@Type", "required attribute is missing (STICK, GAUSSIAN, GAUSSIAN_ACCUMULATION, "
-                                                          "DISTANCE_WEIGHT_INVERSE or NEAREST_NEIGHBOR)")
+                raise FormatError(
+                    path,
+                    f"{where}/@Type",
+                    "required attribute is missing (STICK, GAUSSIAN, GAUSSIAN_ACCUMULATION, "
+                    "DISTANCE_WEIGHT_INVERSE or NEAREST_NEIGHBOR)",
+                )
             else:
-                raise FormatError(path, f"{where}/@Type", f"unknown hole filling type {e.get('Type')!r} (STICK, GAUSSIAN, "
-                                                          "GAUSSIAN_ACCUMULATION, DISTANCE_WEIGHT_INVERSE or NEAREST_NEIGHBOR)")
+                raise FormatError(
+                    path,
+                    f"{where}/@Type",
+                    f"unknown hole filling type {e.get('Type')!r} (STICK, GAUSSIAN, "
+                    "GAUSSIAN_ACCUMULATION, DISTANCE_WEIGHT_INVERSE or NEAREST_NEIGHBOR)",
+                )
         if not cfg.hole_filling:
             raise FormatError(path, f"{el}/HoleFilling", "FillHoles is ON but no HoleFillingElement is given")
     cfg.options = opts

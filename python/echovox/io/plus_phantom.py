@@ -58,15 +58,21 @@ def read_phantom(path, root) -> NWirePhantom | None:
         wires = pattern.findall("Wire")
         if len(wires) != 3:
             raise FormatError(path, where, f"an N-wire pattern has 3 wires, this one has {len(wires)}")
-        f = np.array([_vector(path, f"{where}/Wire[{k}]/@EndPointFront", w.get("EndPointFront"), 3) for k, w in enumerate(wires)])
-        b = np.array([_vector(path, f"{where}/Wire[{k}]/@EndPointBack", w.get("EndPointBack"), 3) for k, w in enumerate(wires)])
+        f = np.array(
+            [_vector(path, f"{where}/Wire[{k}]/@EndPointFront", w.get("EndPointFront"), 3) for k, w in enumerate(wires)]
+        )
+        b = np.array(
+            [_vector(path, f"{where}/Wire[{k}]/@EndPointBack", w.get("EndPointBack"), 3) for k, w in enumerate(wires)]
+        )
         if np.any(np.linalg.norm(b - f, axis=1) < 1e-9):
             raise FormatError(path, where, "a wire's two end points coincide")
         normal = np.cross(b[0] - f[0], f[2] - f[0])
         scale = np.linalg.norm(normal)
         if scale < 1e-9 or np.max(np.abs((np.vstack([f, b]) - f[0]) @ (normal / scale))) > 1e-3:
             raise FormatError(path, where, "the pattern's wires do not lie in one plane")
-        if np.linalg.norm(np.cross(b[0] - f[0], b[2] - f[2])) > 1e-6 * np.linalg.norm(b[0] - f[0]) * np.linalg.norm(b[2] - f[2]):
+        if np.linalg.norm(np.cross(b[0] - f[0], b[2] - f[2])) > 1e-6 * np.linalg.norm(b[0] - f[0]) * np.linalg.norm(
+            b[2] - f[2]
+        ):
             raise FormatError(path, where, "the side wires (first and third) of an N-wire must be parallel")
         fronts.append(f)
         backs.append(b)
@@ -77,7 +83,9 @@ def read_phantom(path, root) -> NWirePhantom | None:
     for k, lm in enumerate(geometry.findall(".//Landmarks/Landmark")):
         landmarks[lm.get("Name") or f"#{k + 1}"] = _vector(path, f"Landmark[{k}]/@Position", lm.get("Position"), 3)
     desc = root.find(".//PhantomDefinition/Description")
-    return NWirePhantom(np.array(fronts), np.array(backs), tuple(names), landmarks, desc.get("Name", "") if desc is not None else "")
+    return NWirePhantom(
+        np.array(fronts), np.array(backs), tuple(names), landmarks, desc.get("Name", "") if desc is not None else ""
+    )
 
 
 def read_segmentation(path, root) -> dict:

@@ -25,8 +25,8 @@ def read_png(path: PathLike) -> np.ndarray:
         raise FormatError(path, "signature", "not a PNG file")
     pos, header, idat = 8, None, []
     while pos + 8 <= len(data):
-        length, kind = struct.unpack(">I4s", data[pos:pos + 8])
-        body = data[pos + 8:pos + 8 + length]
+        length, kind = struct.unpack(">I4s", data[pos : pos + 8])
+        body = data[pos + 8 : pos + 8 + length]
         if len(body) != length:
             raise FormatError(path, kind.decode("latin-1"), "chunk is truncated")
         pos += 12 + length
@@ -100,8 +100,12 @@ def write_png(path: PathLike, image: ArrayLike) -> None:
     as depth sensors write them), filter 0, zlib level 6."""
     img = np.ascontiguousarray(image)
     sixteen = img.dtype == np.uint16 and img.ndim == 2
-    if not sixteen and (img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4))):
-        raise ValueError(f"write_png takes (H, W) or (H, W, 3|4) uint8 arrays or (H, W) uint16 ones, got {img.dtype} {img.shape}")
+    if not sixteen and (
+        img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4))
+    ):
+        raise ValueError(
+            f"write_png takes (H, W) or (H, W, 3|4) uint8 arrays or (H, W) uint16 ones, got {img.dtype} {img.shape}"
+        )
     h, w = img.shape[:2]
     color = 0 if img.ndim == 2 else (2 if img.shape[2] == 3 else 6)
     rows = img.astype(">u2").view(np.uint8).reshape(h, -1) if sixteen else img.reshape(h, -1)

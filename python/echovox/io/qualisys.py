@@ -69,7 +69,9 @@ def read_qualisys(path: PathLike) -> dict[str, PoseTrajectory]:
     if not names:
         names = [f"body{i + 1}" for i in range(len(starts))]
     if len(names) != len(starts):
-        raise FormatError(path, f"line {start + 1}", f"BODY_NAMES lists {len(names)} bodies, the columns hold {len(starts)}")
+        raise FormatError(
+            path, f"line {start + 1}", f"BODY_NAMES lists {len(names)} bodies, the columns hold {len(starts)}"
+        )
     layout = []
     for b, s in enumerate(starts):
         end = starts[b + 1] if b + 1 < len(starts) else len(base)
@@ -132,7 +134,9 @@ class MarkerTrajectories:
     names: list[str]
     positions: np.ndarray
 
-    def poses(self, names: Sequence[str] | None = None, reference: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def poses(
+        self, names: Sequence[str] | None = None, reference: ArrayLike | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The rigid body the markers ``names`` (default: all) form, as (N, 4, 4) BodyToGlobal
         poses and (N,) validity: each frame's markers registered (Horn's closed form, as :func:`echovox.rigid_register`)
         from ``reference`` ((k, 3) coordinates in the body frame; default: their positions in
@@ -196,9 +200,9 @@ def read_trc(path: PathLike) -> MarkerTrajectories:
         if len(cells) < 2:
             raise FormatError(path, f"line {ln}", "a data row needs Frame# and Time")
         times[r] = _float(cells[1], path, f"line {ln}, Time")
-        vals = cells[2:2 + 3 * m]
+        vals = cells[2 : 2 + 3 * m]
         vals += [""] * (3 * m - len(vals))
         for k in range(m):
-            xyz = [_float(v, path, f"line {ln}, {names[k]}") for v in vals[3 * k:3 * k + 3]]
+            xyz = [_float(v, path, f"line {ln}, {names[k]}") for v in vals[3 * k : 3 * k + 3]]
             pos[r, k] = np.array(xyz) * scale
     return MarkerTrajectories(times, names, pos)

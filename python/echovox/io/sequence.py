@@ -62,12 +62,22 @@ def read_sequence(path: PathLike) -> TrackedSequence:
         return reader(path)
     except FormatError:
         raise
-    except (ValueError, TypeError, OverflowError, MemoryError) as exc:  # a TrackedSequence check failing on file content
+    except (
+        ValueError,
+        TypeError,
+        OverflowError,
+        MemoryError,
+    ) as exc:  # a TrackedSequence check failing on file content
         raise FormatError(path, None, str(exc)) from None
 
 
-def write_sequence(path: PathLike, seq: TrackedSequence, orientation: str | None = None, compress: bool = True,
-                   layout: str | None = None) -> None:
+def write_sequence(
+    path: PathLike,
+    seq: TrackedSequence,
+    orientation: str | None = None,
+    compress: bool = True,
+    layout: str | None = None,
+) -> None:
     """Writes ``seq`` as .mha (data inline), .mhd (+ .raw, or .zraw when compressed), .nrrd or
     .seq.nrrd (gzip when compressed). Images are stored in ``orientation`` (default: the
     sequence's own ``orientation``). ``layout`` (NRRD only): "plus" (the default for .nrrd) or

@@ -13,9 +13,20 @@ from .tracked_sequence import TrackedSequence, decode_frames, encode_frames, spl
 
 # fields this module writes itself from the data; everything else is kept verbatim
 _LAYOUT = {
-    "ObjectType", "NDims", "BinaryData", "BinaryDataByteOrderMSB", "ElementByteOrderMSB", "CompressedData",
-    "CompressedDataSize", "DimSize", "ElementType", "ElementNumberOfChannels", "ElementDataFile",
-    "UltrasoundImageOrientation", "UltrasoundImageType", "Kinds",
+    "ObjectType",
+    "NDims",
+    "BinaryData",
+    "BinaryDataByteOrderMSB",
+    "ElementByteOrderMSB",
+    "CompressedData",
+    "CompressedDataSize",
+    "DimSize",
+    "ElementType",
+    "ElementNumberOfChannels",
+    "ElementDataFile",
+    "UltrasoundImageOrientation",
+    "UltrasoundImageType",
+    "Kinds",
 }
 _DEFAULTS = [
     ("AnatomicalOrientation", "RAI"),

@@ -15,8 +15,21 @@ from .orientation import from_mf, to_mf
 from .tracked_sequence import TrackedSequence, decode_frames, encode_frames, fmt, fmt_list, split_frame_fields
 from .metaimage import parse_numbers
 
-_COMPONENT_KINDS = {"vector", "covariant-vector", "normal", "rgb-color", "rgba-color", "3-color", "4-color",
-                    "scalar", "2-vector", "3-vector", "4-vector", "complex", "point"}
+_COMPONENT_KINDS = {
+    "vector",
+    "covariant-vector",
+    "normal",
+    "rgb-color",
+    "rgba-color",
+    "3-color",
+    "4-color",
+    "scalar",
+    "2-vector",
+    "3-vector",
+    "4-vector",
+    "complex",
+    "point",
+}
 _ORIENTATION_KEY, _TYPE_KEY = "ultrasound image orientation", "ultrasound image type"
 _AXIS_KEY_PREFIX = "axis "
 
@@ -51,10 +64,19 @@ def read(path) -> TrackedSequence:
     lists = [a for a, k in enumerate(kinds) if k in ("list", "time")]
     domains = [a for a, k in enumerate(kinds) if k in ("domain", "space")]
     comps = [a for a, k in enumerate(kinds) if k in _COMPONENT_KINDS]
-    if len(lists) > 1 or len(comps) > 1 or len(domains) not in (2, 3) or len(lists) + len(comps) + len(domains) != len(kinds):
-        raise FormatError(path, "kinds", f"expected 2 or 3 domain axes, at most one list and one component axis, got {kinds}")
+    if (
+        len(lists) > 1
+        or len(comps) > 1
+        or len(domains) not in (2, 3)
+        or len(lists) + len(comps) + len(domains) != len(kinds)
+    ):
+        raise FormatError(
+            path, "kinds", f"expected 2 or 3 domain axes, at most one list and one component axis, got {kinds}"
+        )
     if len(domains) == 3 and sizes[domains[2]] != 1:
-        raise FormatError(path, "sizes", f"frames of a tracked sequence are 2D; this holds volumes of depth {sizes[domains[2]]}")
+        raise FormatError(
+            path, "sizes", f"frames of a tracked sequence are 2D; this holds volumes of depth {sizes[domains[2]]}"
+        )
     flat = read_data(header)
     arr = flat.reshape(sizes[::-1])
     npax = lambda a: len(sizes) - 1 - a  # noqa: E731  (numpy axis of NRRD axis a)
@@ -107,26 +129,41 @@ def write(path, seq: TrackedSequence, orientation: str, compress: bool, layout: 
         raise TypeError(f"pixel type {images.dtype} cannot be written to NRRD")
     fields = dict(seq.fields)
     # the pixel spacing goes into the space directions; the full ElementSpacing text is kept too
-    sx, sy = (parse_numbers(path, "ElementSpacing", fields["ElementSpacing"]) + [1.0, 1.0])[:2] \
-        if "ElementSpacing" in fields else (1.0, 1.0)
+    sx, sy = (
+        (parse_numbers(path, "ElementSpacing", fields["ElementSpacing"]) + [1.0, 1.0])[:2]
+        if "ElementSpacing" in fields
+        else (1.0, 1.0)
+    )
     comp_kind, comp_size, comp_dir = (["vector"], [str(seq.components)], ["none"]) if comp else ([], [], [])
     if layout == "plus":
         kinds = comp_kind + ["domain", "domain", "list"]
         sizes = comp_size + [str(width), str(height), str(n)]
-        space = ["space dimension: 2", "space directions: " + " ".join(comp_dir + [f"({fmt(sx)},0)", f"(0,{fmt(sy)})", "none"]),
-                 "space origin: (0,0)"]
+        space = [
+            "space dimension: 2",
+            "space directions: " + " ".join(comp_dir + [f"({fmt(sx)},0)", f"(0,{fmt(sy)})", "none"]),
+            "space origin: (0,0)",
+        ]
     else:
         kinds = comp_kind + ["domain", "domain", "domain", "list"]
         sizes = comp_size + [str(width), str(height), "1", str(n)]
-        space = ["space: left-posterior-superior",
-                 "space directions: " + " ".join(comp_dir + [f"({fmt(sx)},0,0)", f"(0,{fmt(sy)},0)", "(0,0,1)", "none"]),
-                 "space origin: (0,0,0)"]
+        space = [
+            "space: left-posterior-superior",
+            "space directions: " + " ".join(comp_dir + [f"({fmt(sx)},0,0)", f"(0,{fmt(sy)},0)", "(0,0,1)", "none"]),
+            "space origin: (0,0,0)",
+        ]
     list_axis = len(kinds) - 1
-    lines = ["NRRD0004", "# Complete NRRD file format specification at:",
-             "# http://teem.sourceforge.net/nrrd/format.html",
-             f"type: {DTYPE_NAME[key]}", f"dimension: {len(kinds)}", *space,
-             f"sizes: {' '.join(sizes)}", f"kinds: {' '.join(kinds)}",
-             f"encoding: {'gzip' if compress else 'raw'}", "endian: little"]
+    lines = [
+        "NRRD0004",
+        "# Complete NRRD file format specification at:",
+        "# http://teem.sourceforge.net/nrrd/format.html",
+        f"type: {DTYPE_NAME[key]}",
+        f"dimension: {len(kinds)}",
+        *space,
+        f"sizes: {' '.join(sizes)}",
+        f"kinds: {' '.join(kinds)}",
+        f"encoding: {'gzip' if compress else 'raw'}",
+        "endian: little",
+    ]
     kvs: list[tuple[str, str]] = []
     if orientation:
         kvs.append((_ORIENTATION_KEY, orientation))
@@ -134,9 +171,13 @@ def write(path, seq: TrackedSequence, orientation: str, compress: bool, layout: 
         kvs.append((_TYPE_KEY, seq.image_type))
     if layout == "slicer":
         ts = np.where(np.isfinite(seq.timestamps), seq.timestamps, np.arange(n, dtype=float))
-        kvs += [(f"axis {list_axis} index type", "numeric"), (f"axis {list_axis} index values", fmt_list(ts)),
-                (f"axis {list_axis} quantity", "time"), (f"axis {list_axis} unit", "s"),
-                ("DataNodeClassName", fields.pop("DataNodeClassName", "vtkMRMLScalarVolumeNode"))]
+        kvs += [
+            (f"axis {list_axis} index type", "numeric"),
+            (f"axis {list_axis} index values", fmt_list(ts)),
+            (f"axis {list_axis} quantity", "time"),
+            (f"axis {list_axis} unit", "s"),
+            ("DataNodeClassName", fields.pop("DataNodeClassName", "vtkMRMLScalarVolumeNode")),
+        ]
     kvs += list(fields.items()) + encode_frames(seq, "Status")
     for k, v in kvs:
         if "\n" in k + v or ":=" in k:

@@ -32,7 +32,9 @@ def read_table(path: PathLike, widths: tuple[int, ...]) -> np.ndarray:
             raise FormatError(path, f"line {k}", f"expected numbers, got {text[:60]!r}") from None
         if width is None:
             if len(values) not in widths:
-                raise FormatError(path, f"line {k}", f"expected {' or '.join(map(str, widths))} numbers a line, got {len(values)}")
+                raise FormatError(
+                    path, f"line {k}", f"expected {' or '.join(map(str, widths))} numbers a line, got {len(values)}"
+                )
             width = len(values)
         elif len(values) != width:
             raise FormatError(path, f"line {k}", f"expected {width} numbers like the lines before, got {len(values)}")

@@ -136,8 +136,14 @@ class TrackedSequence:
     def summary(self) -> str:
         """A few lines for people: frames, size, time span, transforms and their validity."""
         n = len(self)
-        lines = [f"{n} frames" + (" (tracking only)" if self.tracking_only else
-                 f" of {self.frame_size[0]} x {self.frame_size[1]} px x {self.components} component(s), {self.images.dtype}")]
+        lines = [
+            f"{n} frames"
+            + (
+                " (tracking only)"
+                if self.tracking_only
+                else f" of {self.frame_size[0]} x {self.frame_size[1]} px x {self.components} component(s), {self.images.dtype}"
+            )
+        ]
         ts = self.timestamps[np.isfinite(self.timestamps)]
         if len(ts):
             span = ts[-1] - ts[0]
@@ -145,8 +151,10 @@ class TrackedSequence:
             lines.append(f"time {ts[0]:.6f} .. {ts[-1]:.6f} s ({span:.3f} s, {rate:.2f} frames/s)")
         if len(ts) < n:
             lines.append(f"{n - len(ts)} frame(s) without a timestamp")
-        lines.append(f"orientation {self.orientation or 'none'}, image type {self.image_type or 'none'}, "
-                     f"{int(np.sum(~self.image_valid))} invalid image(s)")
+        lines.append(
+            f"orientation {self.orientation or 'none'}, image type {self.image_type or 'none'}, "
+            f"{int(np.sum(~self.image_valid))} invalid image(s)"
+        )
         for name, t in self.transforms.items():
             v = self.transform_valid[name]
             lines.append(f"{name}: {int(v.sum())}/{n} valid")

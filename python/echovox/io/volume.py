@@ -96,7 +96,11 @@ def read_volume(path: PathLike, accumulation_path: PathLike | None = None) -> Vo
         raise FormatError(path, None, str(exc)) from None
     if accumulation_path is not None:
         acc = read_volume(accumulation_path)
-        if acc.data.shape != vol.data.shape[:3] or not np.allclose(acc.origin, vol.origin) or not np.allclose(acc.spacing, vol.spacing):
+        if (
+            acc.data.shape != vol.data.shape[:3]
+            or not np.allclose(acc.origin, vol.origin)
+            or not np.allclose(acc.spacing, vol.spacing)
+        ):
             raise FormatError(accumulation_path, None, "accumulation volume is not on the grid of the volume")
         vol.accumulation = acc.data
     return vol
@@ -152,7 +156,11 @@ def _read_mha(path: Path) -> Volume:
     data = metaimage.read_pixels(header, nx * ny * nz * channels, dtype)
     shape = (nz, ny, nx) + ((channels,) if channels > 1 else ())
     spacing = header.numbers("ElementSpacing", 3) if header.get("ElementSpacing") else [1.0, 1.0, 1.0]
-    origin = header.numbers("Offset", 3) if header.get("Offset") else (header.numbers("Origin", 3) if header.get("Origin") else [0.0] * 3)
+    origin = (
+        header.numbers("Offset", 3)
+        if header.get("Offset")
+        else (header.numbers("Origin", 3) if header.get("Origin") else [0.0] * 3)
+    )
     tm = header.numbers("TransformMatrix", 9) if header.get("TransformMatrix") else [1, 0, 0, 0, 1, 0, 0, 0, 1]
     try:
         # MetaIO stores the axis direction vectors one after another: columns of `direction`
@@ -161,8 +169,13 @@ def _read_mha(path: Path) -> Volume:
         raise FormatError(path, "TransformMatrix", str(exc)) from None
 
 
-def write_volume(path: PathLike, volume: Volume, accumulation_path: PathLike | None = None, compress: bool = True,
-                 progress: Callable[[int, int], object] | None = None) -> None:
+def write_volume(
+    path: PathLike,
+    volume: Volume,
+    accumulation_path: PathLike | None = None,
+    compress: bool = True,
+    progress: Callable[[int, int], object] | None = None,
+) -> None:
     """Writes ``volume`` as NRRD (gzip when ``compress``) or MetaImage (.mha / .mhd). Its
     accumulation array, if any, goes to ``accumulation_path`` when given (same grid). Each file
     is written under a temporary name and moved into place when complete (an interrupt leaves
@@ -186,12 +199,26 @@ def write_volume(path: PathLike, volume: Volume, accumulation_path: PathLike | N
     else:
         _write_mha(path, volume.data, volume, compress, scaled)
     if accumulation_path is not None:
-        write_volume(accumulation_path, Volume(volume.accumulation, volume.origin, volume.spacing, volume.direction),
-                     compress=compress, progress=progress)
+        write_volume(
+            accumulation_path,
+            Volume(volume.accumulation, volume.origin, volume.spacing, volume.direction),
+            compress=compress,
+            progress=progress,
+        )
 
 
-_NRRD_TYPES = {"i1": "int8", "u1": "uint8", "i2": "int16", "u2": "uint16", "i4": "int32", "u4": "uint32", "i8": "int64",
-               "u8": "uint64", "f4": "float", "f8": "double"}
+_NRRD_TYPES = {
+    "i1": "int8",
+    "u1": "uint8",
+    "i2": "int16",
+    "u2": "uint16",
+    "i4": "int32",
+    "u4": "uint32",
+    "i8": "int64",
+    "u8": "uint64",
+    "f4": "float",
+    "f8": "double",
+}
 
 
 def _vector(v) -> str:
@@ -209,12 +236,23 @@ def _write_nrrd(path: Path, data: np.ndarray, volume: Volume, compress: bool, pr
     if key not in _NRRD_TYPES:
         raise TypeError(f"pixel type {data.dtype} cannot be written to NRRD")
     sizes = list(arr.shape[::-1])
-    lines = ["NRRD0004", f"type: {_NRRD_TYPES[key]}", f"dimension: {arr.ndim}", "space: left-posterior-superior",
-             "sizes: " + " ".join(str(n) for n in sizes),
-             "space directions: " + ("none " if arr.ndim == 4 else "") + " ".join(_vector(d) for d in dirs),
-             "kinds: " + ("vector " if arr.ndim == 4 else "") + "domain domain domain",
-             "endian: little", f"encoding: {'gzip' if compress else 'raw'}", f"space origin: {_vector(volume.origin)}"]
-    payload = deflate(arr.reshape(-1).view(np.uint8), "gzip", level=1, progress=progress) if compress else arr.reshape(-1).view(np.uint8)
+    lines = [
+        "NRRD0004",
+        f"type: {_NRRD_TYPES[key]}",
+        f"dimension: {arr.ndim}",
+        "space: left-posterior-superior",
+        "sizes: " + " ".join(str(n) for n in sizes),
+        "space directions: " + ("none " if arr.ndim == 4 else "") + " ".join(_vector(d) for d in dirs),
+        "kinds: " + ("vector " if arr.ndim == 4 else "") + "domain domain domain",
+        "endian: little",
+        f"encoding: {'gzip' if compress else 'raw'}",
+        f"space origin: {_vector(volume.origin)}",
+    ]
+    payload = (
+        deflate(arr.reshape(-1).view(np.uint8), "gzip", level=1, progress=progress)
+        if compress
+        else arr.reshape(-1).view(np.uint8)
+    )
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write(("\n".join(lines) + "\n\n").encode("ascii"))
         fh.write(payload)

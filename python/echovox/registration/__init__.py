@@ -9,6 +9,27 @@ from .prereg import LandmarkCandidate, StartCandidate, landmark_preregister, mul
 from .rigid import RigidRegistration, rigid_register
 from .surface import BandStats, ClosestPoints, NearestVertices, RayHits, SurfaceModel
 
-__all__ = ["SurfaceModel", "BandStats", "ClosestPoints", "NearestVertices", "RayHits", "rigid_register", "RigidRegistration", "icp", "IcpResult",
-           "KERNELS", "landmark_preregister", "LandmarkCandidate", "multistart_icp", "StartCandidate", "region_points", "BoneTracker",
-           "TrackState", "TrackStates", "STATUSES", "anatomical_frame", "PoseUncertainty", "pose_uncertainty"]
+__all__ = [
+    "SurfaceModel",
+    "BandStats",
+    "ClosestPoints",
+    "NearestVertices",
+    "RayHits",
+    "rigid_register",
+    "RigidRegistration",
+    "icp",
+    "IcpResult",
+    "KERNELS",
+    "landmark_preregister",
+    "LandmarkCandidate",
+    "multistart_icp",
+    "StartCandidate",
+    "region_points",
+    "BoneTracker",
+    "TrackState",
+    "TrackStates",
+    "STATUSES",
+    "anatomical_frame",
+    "PoseUncertainty",
+    "pose_uncertainty",
+]

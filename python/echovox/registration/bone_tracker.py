@@ -111,7 +111,10 @@ def anatomical_frame(origin: ArrayLike, axis_point: ArrayLike, reference_point: 
     ankle centre to the knee centre along a tibia), x towards ``reference_point`` made
     perpendicular to z (e.g. the lateral malleolus), y = z x x. ValueError when the three
     points are (nearly) collinear."""
-    o, a, r = (as_float_array(v, n, ndim=1) for v, n in ((origin, "origin"), (axis_point, "axis_point"), (reference_point, "reference_point")))
+    o, a, r = (
+        as_float_array(v, n, ndim=1)
+        for v, n in ((origin, "origin"), (axis_point, "axis_point"), (reference_point, "reference_point"))
+    )
     for v, n in ((o, "origin"), (a, "axis_point"), (r, "reference_point")):
         if v.shape != (3,):
             raise ValueError(f"{n} must be one point (3,), got shape {v.shape}")
@@ -155,10 +158,24 @@ class BoneTracker:
     is still the pose given: what to do with it is the caller's). Deterministic: the same
     frames give the same bits."""
 
-    def __init__(self, model: SurfaceModel, init: ArrayLike, max_speed: float = 100.0, jitter: float = 1.0, max_iterations: int = 20, max_distance: float = 10.0,
-                 kernel: str = "l2", kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh",
-                 tolerance: float = 0.01, min_points: int = 6, anatomy: ArrayLike | None = None, uncertainty: bool = False,
-                 max_uncertainty: float | None = None):
+    def __init__(
+        self,
+        model: SurfaceModel,
+        init: ArrayLike,
+        max_speed: float = 100.0,
+        jitter: float = 1.0,
+        max_iterations: int = 20,
+        max_distance: float = 10.0,
+        kernel: str = "l2",
+        kernel_scale: float = 1.0,
+        trim_fraction: float = 0.0,
+        correspondence: str = "mesh",
+        tolerance: float = 0.01,
+        min_points: int = 6,
+        anatomy: ArrayLike | None = None,
+        uncertainty: bool = False,
+        max_uncertainty: float | None = None,
+    ):
         model, m = _model_and_pose(model, init)
         if not isinstance(uncertainty, (bool, np.bool_)):
             raise TypeError(f"uncertainty must be True or False, got {uncertainty!r}")
@@ -167,9 +184,13 @@ class BoneTracker:
         self.max_uncertainty = max_uncertainty
         self.uncertainty = bool(uncertainty) or max_uncertainty is not None
         self._pairing = dict(max_distance=float(max_distance), kernel=kernel, kernel_scale=float(kernel_scale))
-        opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
+        opts = _icp_options(
+            max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance
+        )
         if correspondence == "mesh" and not model.has_surface:
-            raise ValueError("correspondence 'mesh' needs a model with triangles; this one is a point cloud: use correspondence='vertex'")
+            raise ValueError(
+                "correspondence 'mesh' needs a model with triangles; this one is a point cloud: use correspondence='vertex'"
+            )
         self.anatomy = None
         if anatomy is not None:
             a, one = as_poses(anatomy, "anatomy")
@@ -177,8 +198,14 @@ class BoneTracker:
                 raise ValueError(f"anatomy must be one 4x4 frame, got shape {a.shape}")
             self.anatomy = a[0]
         self.model = model
-        self._core = _core.BoneTracker(model._core, m, as_positive(max_speed, "max_speed"), float(jitter),
-                                       as_int(min_points, "min_points", minimum=6), opts)
+        self._core = _core.BoneTracker(
+            model._core,
+            m,
+            as_positive(max_speed, "max_speed"),
+            float(jitter),
+            as_int(min_points, "min_points", minimum=6),
+            opts,
+        )
 
     @property
     def pose(self) -> np.ndarray:
@@ -241,12 +268,29 @@ class BoneTracker:
             if np.any(w < 0):
                 raise ValueError("weights must be >= 0")
             w = np.ascontiguousarray(w)
-        m, status, rms, it, kept, speed, inl, conv = self._core.update_many(np.ascontiguousarray(p), w, np.ascontiguousarray(t))
+        m, status, rms, it, kept, speed, inl, conv = self._core.update_many(
+            np.ascontiguousarray(p), w, np.ascontiguousarray(t)
+        )
         extra = {}
         if self.uncertainty:
             us = [self._uncertainty(p[i], None if w is None else w[i], m[i], STATUSES[c]) for i, c in enumerate(status)]
-            extra = dict(uncertainty=np.array([np.nan if u is None else u.uncertainty for u in us]),
-                         covariance=np.array([np.full((6, 6), np.nan) if u is None else u.covariance for u in us]).reshape(-1, 6, 6),
-                         uncertain=np.array([u is not None and self._exceeds(u) for u in us], bool))
-        return TrackStates(transform=m, status=status, timestamp=t.copy(), rms=rms, iterations=it, kept_previous=kept, speed=speed,
-                           inliers=inl, converged=conv, anatomy_to_points=self._anatomy(m) if len(m) else None, **extra)
+            extra = dict(
+                uncertainty=np.array([np.nan if u is None else u.uncertainty for u in us]),
+                covariance=np.array([np.full((6, 6), np.nan) if u is None else u.covariance for u in us]).reshape(
+                    -1, 6, 6
+                ),
+                uncertain=np.array([u is not None and self._exceeds(u) for u in us], bool),
+            )
+        return TrackStates(
+            transform=m,
+            status=status,
+            timestamp=t.copy(),
+            rms=rms,
+            iterations=it,
+            kept_previous=kept,
+            speed=speed,
+            inliers=inl,
+            converged=conv,
+            anatomy_to_points=self._anatomy(m) if len(m) else None,
+            **extra,
+        )

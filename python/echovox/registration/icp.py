@@ -87,8 +87,15 @@ def _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fracti
         raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
     if correspondence not in ("mesh", "vertex"):
         raise ValueError(f"correspondence must be 'mesh' or 'vertex', got {correspondence!r}")
-    return (as_int(max_iterations, "max_iterations", minimum=1), float(max_distance), KERNELS.index(kernel), float(kernel_scale),
-            float(trim_fraction), ("mesh", "vertex").index(correspondence), float(tolerance))
+    return (
+        as_int(max_iterations, "max_iterations", minimum=1),
+        float(max_distance),
+        KERNELS.index(kernel),
+        float(kernel_scale),
+        float(trim_fraction),
+        ("mesh", "vertex").index(correspondence),
+        float(tolerance),
+    )
 
 
 def _points(points) -> np.ndarray:
@@ -98,8 +105,19 @@ def _points(points) -> np.ndarray:
     return p
 
 
-def icp(model: SurfaceModel, points: ArrayLike, init: ArrayLike, weights: ArrayLike | None = None, max_iterations: int = 30, max_distance: float = 10.0, kernel: str = "l2",
-        kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh", tolerance: float = 1e-6) -> IcpResult:
+def icp(
+    model: SurfaceModel,
+    points: ArrayLike,
+    init: ArrayLike,
+    weights: ArrayLike | None = None,
+    max_iterations: int = 30,
+    max_distance: float = 10.0,
+    kernel: str = "l2",
+    kernel_scale: float = 1.0,
+    trim_fraction: float = 0.0,
+    correspondence: str = "mesh",
+    tolerance: float = 1e-6,
+) -> IcpResult:
     """Weighted point-to-plane ICP of the (N, 3) ``points`` (in their own frame, e.g. a brace's)
     against a :class:`echovox.SurfaceModel`, starting from ``init`` (4x4 PointsToModel).
 

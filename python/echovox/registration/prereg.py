@@ -43,8 +43,16 @@ def region_points(model: SurfaceModel, centre: ArrayLike, radius: float) -> np.n
     return v[np.linalg.norm(v - c, axis=1) <= float(radius)]
 
 
-def landmark_preregister(points: ArrayLike, regions: Sequence[ArrayLike], weights: ArrayLike | None = None, grid: float = 3.0, tolerance: float = 3.0, refine_radius: float = 4.0,
-                         keep: int = 10, max_combinations: int = 2_000_000) -> list[LandmarkCandidate]:
+def landmark_preregister(
+    points: ArrayLike,
+    regions: Sequence[ArrayLike],
+    weights: ArrayLike | None = None,
+    grid: float = 3.0,
+    tolerance: float = 3.0,
+    refine_radius: float = 4.0,
+    keep: int = 10,
+    max_combinations: int = 2_000_000,
+) -> list[LandmarkCandidate]:
     """Poses of K >= 3 measured landmark ``points`` ((K, 3), their own frame, e.g. echoes of
     chosen transducers of a brace) from the model region each lies in (``regions``: K arrays
     of candidate model points, (M_k, 3), e.g. from :func:`region_points`), best first.
@@ -70,10 +78,25 @@ def landmark_preregister(points: ArrayLike, regions: Sequence[ArrayLike], weight
             raise ValueError(f"regions[{k}] must have shape (M, 3), got {a.shape}")
         r.append(a)
     w = as_weights(weights, len(p))
-    found = _core.landmark_preregister(p, r, w, float(grid), float(tolerance), float(refine_radius), as_int(keep, "keep", minimum=1),
-                                       as_int(max_combinations, "max_combinations", minimum=1))
-    return [LandmarkCandidate(transform=t, fre=float(fre), matches=np.asarray(m, dtype=np.int64),
-                              model_points=np.stack([r[k][i] for k, i in enumerate(m)])) for t, fre, m in found]
+    found = _core.landmark_preregister(
+        p,
+        r,
+        w,
+        float(grid),
+        float(tolerance),
+        float(refine_radius),
+        as_int(keep, "keep", minimum=1),
+        as_int(max_combinations, "max_combinations", minimum=1),
+    )
+    return [
+        LandmarkCandidate(
+            transform=t,
+            fre=float(fre),
+            matches=np.asarray(m, dtype=np.int64),
+            model_points=np.stack([r[k][i] for k, i in enumerate(m)]),
+        )
+        for t, fre, m in found
+    ]
 
 
 @summarised
@@ -89,10 +112,25 @@ class StartCandidate:
     votes: int
 
 
-def multistart_icp(model: SurfaceModel, points: ArrayLike, init: ArrayLike, weights: ArrayLike | None = None, max_angle: float = 30.0, angle_steps: int = 2, max_shift: float = 10.0,
-                   shift_steps: int = 1, merge: float = 0.1, keep: int = 5, max_iterations: int = 30, max_distance: float = 10.0,
-                   kernel: str = "l2", kernel_scale: float = 1.0, trim_fraction: float = 0.0, correspondence: str = "mesh",
-                   tolerance: float = 1e-6) -> list[StartCandidate]:
+def multistart_icp(
+    model: SurfaceModel,
+    points: ArrayLike,
+    init: ArrayLike,
+    weights: ArrayLike | None = None,
+    max_angle: float = 30.0,
+    angle_steps: int = 2,
+    max_shift: float = 10.0,
+    shift_steps: int = 1,
+    merge: float = 0.1,
+    keep: int = 5,
+    max_iterations: int = 30,
+    max_distance: float = 10.0,
+    kernel: str = "l2",
+    kernel_scale: float = 1.0,
+    trim_fraction: float = 0.0,
+    correspondence: str = "mesh",
+    tolerance: float = 1e-6,
+) -> list[StartCandidate]:
     """ICP (:func:`echovox.icp`, same options) from many starts around a rough ``init`` (4x4
     PointsToModel): ``init`` itself, rotated about the points' centre about 26 axes (a cube's
     faces, edges and corners) by ``angle_steps`` angles up to ``max_angle`` degrees, and
@@ -104,7 +142,19 @@ def multistart_icp(model: SurfaceModel, points: ArrayLike, init: ArrayLike, weig
     p = _points(points)
     w = as_weights(weights, len(p))
     opts = _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance)
-    found = _core.multistart_icp(model._core, p, m, w, opts,
-                                 np.radians(float(max_angle)), as_int(angle_steps, "angle_steps"), float(max_shift),
-                                 as_int(shift_steps, "shift_steps"), float(merge), as_int(keep, "keep", minimum=1))
-    return [StartCandidate(transform=t, rms=float(rms), inlier_fraction=float(f), votes=int(v)) for t, rms, f, v in found]
+    found = _core.multistart_icp(
+        model._core,
+        p,
+        m,
+        w,
+        opts,
+        np.radians(float(max_angle)),
+        as_int(angle_steps, "angle_steps"),
+        float(max_shift),
+        as_int(shift_steps, "shift_steps"),
+        float(merge),
+        as_int(keep, "keep", minimum=1),
+    )
+    return [
+        StartCandidate(transform=t, rms=float(rms), inlier_fraction=float(f), votes=int(v)) for t, rms, f, v in found
+    ]

@@ -56,4 +56,6 @@ def render_models(camera, targets, max_depth: float | None, normals: bool):
         max_depth = np.inf
     if not (isinstance(max_depth, (int, float, np.floating, np.integer)) and max_depth > 0):
         raise ValueError(f"max_depth must be a number > 0 mm (or None), got {max_depth!r}")
-    return _core.render_depth([m._core for m, _ in pairs], np.ascontiguousarray(poses), pixel_grid(camera), float(max_depth), bool(normals))
+    return _core.render_depth(
+        [m._core for m, _ in pairs], np.ascontiguousarray(poses), pixel_grid(camera), float(max_depth), bool(normals)
+    )

@@ -41,7 +41,9 @@ class RigidRegistration:
     verdict: Verdict | None = field(default=None, kw_only=True)
 
 
-def rigid_register(source: ArrayLike, target: ArrayLike, weights: ArrayLike | None = None, scale: bool = False) -> RigidRegistration:
+def rigid_register(
+    source: ArrayLike, target: ArrayLike, weights: ArrayLike | None = None, scale: bool = False
+) -> RigidRegistration:
     """The rigid transform (rotation and translation, and a uniform scale when ``scale``) that
     best maps the (N, 3) ``source`` points onto their paired ``target`` points in the weighted
     least-squares sense (Horn / Umeyama closed form). Always a rotation, never a reflection,
@@ -59,8 +61,13 @@ def rigid_register(source: ArrayLike, target: ArrayLike, weights: ArrayLike | No
     if not isinstance(scale, (bool, np.bool_)):
         raise TypeError(f"scale must be True or False, got {scale!r}")
     m, s, fre, residuals = _core.rigid_register(src, dst, w, bool(scale))
-    return RigidRegistration(transform=m, scale=float(s), fre=float(fre), residuals=residuals,
-                             verdict=_verdict(dst if w is None else dst[np.asarray(w) > 0], float(fre)))
+    return RigidRegistration(
+        transform=m,
+        scale=float(s),
+        fre=float(fre),
+        residuals=residuals,
+        verdict=_verdict(dst if w is None else dst[np.asarray(w) > 0], float(fre)),
+    )
 
 
 def _verdict(target: np.ndarray, fre: float) -> Verdict:
@@ -70,10 +77,23 @@ def _verdict(target: np.ndarray, fre: float) -> Verdict:
     flat = float(spread_axes[1] / spread_axes[0]) if spread_axes[0] > 0 else 0.0
     checks = []
     if flat < MIN_FLATNESS:
-        checks.append((FAILED, f"the points lie (nearly) on a line (spread across {flat:.3g} of along): the rotation about it is not fixed"))
+        checks.append(
+            (
+                FAILED,
+                f"the points lie (nearly) on a line (spread across {flat:.3g} of along): the rotation about it is not fixed",
+            )
+        )
     share = f"the FRE {fre:.3g} mm is {ratio:.2f} of the points' spread {spread:.3g} mm"
-    checks += grade(ratio, FAILED_FRE_RATIO, WEAK_FRE_RATIO, f"{share} (more than {FAILED_FRE_RATIO:g}): the points are paired wrongly "
-                    "or do not belong to one rigid body", f"{share} (more than {WEAK_FRE_RATIO:g})", high_is_bad=True)
-    advice = {FAILED: "check the pairing of the points and that they are spread over the body in three dimensions",
-              WEAK: "check the points with the largest residuals"}
+    checks += grade(
+        ratio,
+        FAILED_FRE_RATIO,
+        WEAK_FRE_RATIO,
+        f"{share} (more than {FAILED_FRE_RATIO:g}): the points are paired wrongly or do not belong to one rigid body",
+        f"{share} (more than {WEAK_FRE_RATIO:g})",
+        high_is_bad=True,
+    )
+    advice = {
+        FAILED: "check the pairing of the points and that they are spread over the body in three dimensions",
+        WEAK: "check the points with the largest residuals",
+    }
     return judge(checks, advice, {"fre_mm": fre, "spread_mm": spread, "fre_ratio": ratio, "flatness": flat})

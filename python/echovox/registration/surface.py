@@ -166,8 +166,15 @@ class SurfaceModel:
     The model itself is made in about 0.1 s for the tibia's 59,456 triangles; the kd-tree of
     its vertices (for :meth:`nearest_vertices` and vertex ICP) on their first query."""
 
-    def __init__(self, vertices: ArrayLike, faces: ArrayLike, band: float | None = 5.0, band_cell: float | None = None,
-                 band_memory: int = BAND_MEMORY, band_build_after: int = BAND_BUILD_AFTER):
+    def __init__(
+        self,
+        vertices: ArrayLike,
+        faces: ArrayLike,
+        band: float | None = 5.0,
+        band_cell: float | None = None,
+        band_memory: int = BAND_MEMORY,
+        band_build_after: int = BAND_BUILD_AFTER,
+    ):
         v, f = mesh_arrays(vertices, faces)
         options = _band_options(band, band_cell, band_memory, band_build_after, len(f))
         self._core = _core.SurfaceModel(v, np.ascontiguousarray(f, dtype=np.uint32), options)
@@ -175,14 +182,27 @@ class SurfaceModel:
         self.faces = f.astype(np.int64)
 
     @classmethod
-    def from_file(cls, path: PathLike, band: float | None = 5.0, band_cell: float | None = None, band_memory: int = BAND_MEMORY,
-                  band_build_after: int = BAND_BUILD_AFTER) -> "SurfaceModel":
+    def from_file(
+        cls,
+        path: PathLike,
+        band: float | None = 5.0,
+        band_cell: float | None = None,
+        band_memory: int = BAND_MEMORY,
+        band_build_after: int = BAND_BUILD_AFTER,
+    ) -> "SurfaceModel":
         """The model of a mesh file (STL ascii or binary, PLY, OBJ; see echovox.io.read_mesh);
         the band settings as for the constructor."""
         from ..io.mesh import read_mesh
 
         mesh = read_mesh(path)
-        model = cls(mesh.vertices, mesh.faces, band=band, band_cell=band_cell, band_memory=band_memory, band_build_after=band_build_after)
+        model = cls(
+            mesh.vertices,
+            mesh.faces,
+            band=band,
+            band_cell=band_cell,
+            band_memory=band_memory,
+            band_build_after=band_build_after,
+        )
         model.path = os.fspath(path)
         return model
 
@@ -259,7 +279,9 @@ class SurfaceModel:
 
         return render_models(camera, [(self, model_to_camera)], max_depth, False)[0].astype(np.float32)
 
-    def raycast(self, origins: ArrayLike, directions: ArrayLike, max_distance: float = np.inf, cull_back_faces: bool = False) -> RayHits:
+    def raycast(
+        self, origins: ArrayLike, directions: ArrayLike, max_distance: float = np.inf, cull_back_faces: bool = False
+    ) -> RayHits:
         """The first point where each ray (origins and directions (N, 3) or (3,), directions of
         any non-zero length; one origin or one direction is shared by all rays) meets the surface
         within ``max_distance`` mm: for A-mode beams and depth maps. With ``cull_back_faces``

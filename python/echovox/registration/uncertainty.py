@@ -21,8 +21,10 @@ __all__ = ["PoseUncertainty", "pose_uncertainty"]
 _KERNELS = {
     "l2": (lambda r, c: r, lambda r, c: np.ones_like(r)),
     "huber": (lambda r, c: np.clip(r, -c, c), lambda r, c: (np.abs(r) <= c).astype(float)),
-    "tukey": (lambda r, c: np.where(np.abs(r) < c, r * (1.0 - (r / c) ** 2) ** 2, 0.0),
-              lambda r, c: np.where(np.abs(r) < c, (1.0 - (r / c) ** 2) * (1.0 - 5.0 * (r / c) ** 2), 0.0)),
+    "tukey": (
+        lambda r, c: np.where(np.abs(r) < c, r * (1.0 - (r / c) ** 2) ** 2, 0.0),
+        lambda r, c: np.where(np.abs(r) < c, (1.0 - (r / c) ** 2) * (1.0 - 5.0 * (r / c) ** 2), 0.0),
+    ),
     "cauchy": (lambda r, c: r / (1.0 + (r / c) ** 2), lambda r, c: (1.0 - (r / c) ** 2) / (1.0 + (r / c) ** 2) ** 2),
 }
 
@@ -60,11 +62,27 @@ class PoseUncertainty:
 
 def _infinite(points: int) -> PoseUncertainty:
     inf = np.full((6, 6), np.inf)
-    return PoseUncertainty(inf, np.full(3, np.nan), float("nan"), float("nan"), float("inf"), np.full(6, np.nan), np.full(6, np.inf), points)
+    return PoseUncertainty(
+        inf,
+        np.full(3, np.nan),
+        float("nan"),
+        float("nan"),
+        float("inf"),
+        np.full(6, np.nan),
+        np.full(6, np.inf),
+        points,
+    )
 
 
-def pose_uncertainty(model: "SurfaceModel", points: ArrayLike, transform: ArrayLike, weights: ArrayLike | None = None,
-                     max_distance: float = 10.0, kernel: str = "l2", kernel_scale: float = 1.0) -> PoseUncertainty:
+def pose_uncertainty(
+    model: "SurfaceModel",
+    points: ArrayLike,
+    transform: ArrayLike,
+    weights: ArrayLike | None = None,
+    max_distance: float = 10.0,
+    kernel: str = "l2",
+    kernel_scale: float = 1.0,
+) -> PoseUncertainty:
     """The uncertainty of ``transform`` (4x4 PointsToModel, e.g. :func:`echovox.icp`'s or a
     :class:`BoneTracker`'s pose) registering ``points`` (N, 3; NaN rows left out) to
     ``model``: the points paired with their closest surface points within ``max_distance``
@@ -116,7 +134,7 @@ def pose_uncertainty(model: "SurfaceModel", points: ArrayLike, transform: ArrayL
     slope = float((wt * dpsi(r, kernel_scale)).sum() / wt.sum())
     if not slope > 0:
         return _infinite(k)
-    sigma2 = float((wt * psi(r, kernel_scale) ** 2).sum() / (k - 6)) / slope ** 2
+    sigma2 = float((wt * psi(r, kernel_scale) ** 2).sum() / (k - 6)) / slope**2
     try:
         scaled = sigma2 * np.linalg.inv(H)
     except np.linalg.LinAlgError:
@@ -129,5 +147,13 @@ def pose_uncertainty(model: "SurfaceModel", points: ArrayLike, transform: ArrayL
     vals, vecs = np.clip(vals[order], 0, None), vecs[:, order]
     s = np.r_[np.full(3, 1.0 / radius), np.ones(3)]
     weakest = vecs[:, 0] * np.sign(vecs[np.argmax(np.abs(vecs[:, 0])), 0])
-    return PoseUncertainty(scaled * s[:, None] * s[None, :], centre, radius, float(np.sqrt(sigma2)), float(np.sqrt(vals[0])), weakest,
-                           np.sqrt(vals), k)
+    return PoseUncertainty(
+        scaled * s[:, None] * s[None, :],
+        centre,
+        radius,
+        float(np.sqrt(sigma2)),
+        float(np.sqrt(vals[0])),
+        weakest,
+        np.sqrt(vals),
+        k,
+    )

@@ -7,4 +7,14 @@ from .igtl import IgtlClient, IgtlMessage, IgtlServer
 from .live import LivePipeline, LiveReport, igtl_frames, paced
 from .recorder import Recorder
 
-__all__ = ["CameraSource", "Recorder", "IgtlServer", "IgtlClient", "IgtlMessage", "LivePipeline", "LiveReport", "igtl_frames", "paced"]
+__all__ = [
+    "CameraSource",
+    "Recorder",
+    "IgtlServer",
+    "IgtlClient",
+    "IgtlMessage",
+    "LivePipeline",
+    "LiveReport",
+    "igtl_frames",
+    "paced",
+]

@@ -74,7 +74,12 @@ def _stats(values: list) -> dict:
     a = np.asarray(values, float) * 1e3
     if a.size == 0:
         return {"count": 0}
-    return {"count": int(a.size), "median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "max_ms": float(a.max())}
+    return {
+        "count": int(a.size),
+        "median_ms": float(np.median(a)),
+        "p95_ms": float(np.percentile(a, 95)),
+        "max_ms": float(a.max()),
+    }
 
 
 @summarised
@@ -105,16 +110,24 @@ class LiveReport:
 
     def text(self) -> str:
         """The report for people: counts, drops and each stage's latency."""
-        lines = [f"{self.camera_frames} camera frames ({self.tracked} with the probe tracked), {self.ultrasound_frames} ultrasound frames: "
-                 f"{self.inserted} inserted, {self.no_pose} without a pose in time, {self.sent} sent, {self.snapshots} volume snapshots, "
-                 f"in {self.seconds:.1f} s"]
+        lines = [
+            f"{self.camera_frames} camera frames ({self.tracked} with the probe tracked), {self.ultrasound_frames} ultrasound frames: "
+            f"{self.inserted} inserted, {self.no_pose} without a pose in time, {self.sent} sent, {self.snapshots} volume snapshots, "
+            f"in {self.seconds:.1f} s"
+        ]
         if any(self.dropped.values()):
-            lines.append("dropped by stages that fell behind: " + ", ".join(f"{k} {v}" for k, v in self.dropped.items() if v))
+            lines.append(
+                "dropped by stages that fell behind: " + ", ".join(f"{k} {v}" for k, v in self.dropped.items() if v)
+            )
         for k, s in self.latency.items():
             if s.get("count"):
-                lines.append(f"latency {k}: median {s['median_ms']:.1f} ms, p95 {s['p95_ms']:.1f} ms, max {s['max_ms']:.1f} ms ({s['count']} frames)")
+                lines.append(
+                    f"latency {k}: median {s['median_ms']:.1f} ms, p95 {s['p95_ms']:.1f} ms, max {s['max_ms']:.1f} ms ({s['count']} frames)"
+                )
         if any(self.unprocessed.values()):
-            lines.append("left unprocessed at the interrupt: " + ", ".join(f"{k} {v}" for k, v in self.unprocessed.items() if v))
+            lines.append(
+                "left unprocessed at the interrupt: " + ", ".join(f"{k} {v}" for k, v in self.unprocessed.items() if v)
+            )
         for k, e in self.errors.items():
             lines.append(f"{k} failed: {e}")
         return "\n".join(lines)
@@ -136,16 +149,32 @@ class LivePipeline:
     its tracked poses (None where a rig was not seen).
     ``queue_depth`` frames each stage may fall behind before its queue drops the oldest."""
 
-    def __init__(self, tracker: "ArucoTracker", probe: str, image_to_probe: ArrayLike, reconstructor: "VolumeReconstructor", *,
-                 reference: str | None = None, smoothing: tuple | None = (5, 2), max_lag: float = 0.5, max_gap: float = 0.2,
-                 server: "IgtlServer | None" = None, snapshot_every: float = 1.0, recorder: "Recorder | None" = None,
-                 camera_recorder: "Recorder | None" = None, queue_depth: int = 8, stage_delay: dict | None = None):
+    def __init__(
+        self,
+        tracker: "ArucoTracker",
+        probe: str,
+        image_to_probe: ArrayLike,
+        reconstructor: "VolumeReconstructor",
+        *,
+        reference: str | None = None,
+        smoothing: tuple | None = (5, 2),
+        max_lag: float = 0.5,
+        max_gap: float = 0.2,
+        server: "IgtlServer | None" = None,
+        snapshot_every: float = 1.0,
+        recorder: "Recorder | None" = None,
+        camera_recorder: "Recorder | None" = None,
+        queue_depth: int = 8,
+        stage_delay: dict | None = None,
+    ):
         from ..filter import SavgolStream
         from ..resample import Trajectory
 
         names = {r.name for r in tracker.rigs}
         if probe not in names or (reference is not None and reference not in names):
-            raise ValueError(f"probe {probe!r} and reference {reference!r} must be rigs of the tracker ({', '.join(sorted(names))})")
+            raise ValueError(
+                f"probe {probe!r} and reference {reference!r} must be rigs of the tracker ({', '.join(sorted(names))})"
+            )
         self.tracker, self.probe, self.reference = tracker, probe, reference
         self.image_to_probe = np.asarray(image_to_probe, float)
         if self.image_to_probe.shape != (4, 4) or not np.isfinite(self.image_to_probe).all():
@@ -153,7 +182,12 @@ class LivePipeline:
         self.reconstructor = reconstructor
         self.smoother = SavgolStream(*smoothing, dim=3) if smoothing else None
         self.trajectory = Trajectory(max_gap=max_gap)
-        self.max_lag, self.server, self.recorder, self.camera_recorder = float(max_lag), server, recorder, camera_recorder
+        self.max_lag, self.server, self.recorder, self.camera_recorder = (
+            float(max_lag),
+            server,
+            recorder,
+            camera_recorder,
+        )
         self.snapshot_every = float(snapshot_every)
         if not isinstance(queue_depth, int) or queue_depth < 1:
             raise ValueError(f"queue_depth must be an int >= 1, got {queue_depth!r}")
@@ -182,7 +216,9 @@ class LivePipeline:
             self._delay("tracking")
             poses = self.tracker.track(image, t)
             if self.camera_recorder is not None:
-                self.camera_recorder.write(t, {rig_pose_name(n): (q.rig_to_camera if q.tracked else None) for n, q in poses.items()}, image)
+                self.camera_recorder.write(
+                    t, {rig_pose_name(n): (q.rig_to_camera if q.tracked else None) for n, q in poses.items()}, image
+                )
             p = poses[self.probe]
             if self.reference is not None:
                 r = poses[self.reference]
@@ -212,8 +248,10 @@ class LivePipeline:
                 self._delay("reconstruction")
                 with self._pose_lock:
                     # wait until the trajectory reaches the frame's time (or max_lag passes)
-                    self._pose_lock.wait_for(lambda: self._tracking_done or (self.trajectory.last_time or -np.inf) >= t,
-                                             max(0.0, arrived + self.max_lag - time.monotonic()))
+                    self._pose_lock.wait_for(
+                        lambda: self._tracking_done or (self.trajectory.last_time or -np.inf) >= t,
+                        max(0.0, arrived + self.max_lag - time.monotonic()),
+                    )
                     pose, valid = self.trajectory.at(t) if len(self.trajectory) else (None, False)
                 if not valid:
                     report.no_pose += 1
@@ -256,7 +294,9 @@ class LivePipeline:
         m = np.eye(4)
         m[:3, :3] = vol.direction
         m[:3, 3] = vol.origin
-        self.server.send_image("Volume", np.ascontiguousarray(data), spacing=tuple(vol.spacing), image_to_reference=m, timestamp=stamp)
+        self.server.send_image(
+            "Volume", np.ascontiguousarray(data), spacing=tuple(vol.spacing), image_to_reference=m, timestamp=stamp
+        )
 
     def status(self) -> LiveReport:
         """The report so far, while :meth:`run` runs (an empty one before)."""
@@ -311,16 +351,27 @@ class LivePipeline:
                     stop.set()
                     for q in queues.values():
                         q.put(_END)
+
             return threading.Thread(target=body, name=f"live {name}", daemon=True)
 
-        threads = [guarded("camera", self._capture, camera_frames, queues["tracking"], cam_count, stop),
-                   guarded("ultrasound", self._capture, ultrasound_frames, queues["reconstruction"], us_count, stop),
-                   guarded("tracking", self._track, queues["tracking"], report, lat["camera to pose"]),
-                   guarded("reconstruction", self._insert, queues["reconstruction"], queues["sending"], report, lat["ultrasound to insertion"]),
-                   guarded("sending", self._send, queues["sending"], report, lat["ultrasound to sent"])]
+        threads = [
+            guarded("camera", self._capture, camera_frames, queues["tracking"], cam_count, stop),
+            guarded("ultrasound", self._capture, ultrasound_frames, queues["reconstruction"], us_count, stop),
+            guarded("tracking", self._track, queues["tracking"], report, lat["camera to pose"]),
+            guarded(
+                "reconstruction",
+                self._insert,
+                queues["reconstruction"],
+                queues["sending"],
+                report,
+                lat["ultrasound to insertion"],
+            ),
+            guarded("sending", self._send, queues["sending"], report, lat["ultrasound to sent"]),
+        ]
         start = time.monotonic()
         for t in threads:
             t.start()
+
         def join(t: threading.Thread, until: float | None = None) -> None:
             # in short waits: a signal's handler runs between them, whichever thread the signal reached
             while t.is_alive() and (until is None or time.monotonic() < until):

@@ -69,7 +69,9 @@ class Recorder:
     (the writer's busy time) and :attr:`write_rate` say how fast the writer goes, apart from the
     caller's own rate; ``wait_seconds`` is the time :meth:`write` spent waiting for room."""
 
-    def __init__(self, path: PathLike, transforms: Sequence[str], images: bool = True, queue_frames: int = 32, threads: int = 2):
+    def __init__(
+        self, path: PathLike, transforms: Sequence[str], images: bool = True, queue_frames: int = 32, threads: int = 2
+    ):
         self.path = Path(path)
         if not self.path.name.lower().endswith(_SUFFIXES):
             raise ValueError(f"a recording is a PLUS sequence file ({', '.join(_SUFFIXES)}), got {self.path.name!r}")
@@ -93,8 +95,10 @@ class Recorder:
                 self._chunks = open(self._chunks_path, "wb")
                 self._journal = open(self._journal_path, "w", newline="")
                 self._csv = csv.writer(self._journal)
-                self._csv.writerow(["timestamp", "shape", "dtype", "end", "adler32"]
-                                   + [f"{n}.{k}" for n in self.names for k in ["valid"] + [f"m{i}" for i in range(16)]])
+                self._csv.writerow(
+                    ["timestamp", "shape", "dtype", "end", "adler32"]
+                    + [f"{n}.{k}" for n in self.names for k in ["valid"] + [f"m{i}" for i in range(16)]]
+                )
                 self._journal.flush()
                 self._shape = None
                 self.count = 0
@@ -211,8 +215,10 @@ class Recorder:
             self._chunks.close()
             self._journal.close()
             if self._error is not None:
-                raise OSError(f"the recorder's writer failed after {self.frames_written} frames: {self._error}; "
-                              f"`echovox recover {self.path}` writes what was stored") from self._error
+                raise OSError(
+                    f"the recorder's writer failed after {self.frames_written} frames: {self._error}; "
+                    f"`echovox recover {self.path}` writes what was stored"
+                ) from self._error
             if self.count == 0:
                 for p in _working_files(self.path):
                     if p.exists():
@@ -247,14 +253,20 @@ class Recorder:
         for k, name in enumerate(names):
             base = 5 + 17 * k
             valid[name] = np.array([r[base] == "1" for r in rows], bool)
-            transforms[name] = np.array([[float(v) for v in r[base + 1:base + 17]] for r in rows]).reshape(n, 4, 4) if n else np.zeros((0, 4, 4))
+            transforms[name] = (
+                np.array([[float(v) for v in r[base + 1 : base + 17]] for r in rows]).reshape(n, 4, 4)
+                if n
+                else np.zeros((0, 4, 4))
+            )
         stream = None
         if images and n:
             shape = tuple(int(v) for v in rows[0][1].split("x"))
             dtype = np.dtype(rows[0][2])
             if len(shape) == 3 and shape[2] == 1:
                 shape = shape[:2]
-            frames = np.broadcast_to(np.zeros((), dtype.newbyteorder("=")), (n,) + shape)  # shapes only: the pixels are in the chunks
+            frames = np.broadcast_to(
+                np.zeros((), dtype.newbyteorder("=")), (n,) + shape
+            )  # shapes only: the pixels are in the chunks
             stream = _Stream(chunks_path, int(rows[-1][3]), int(rows[-1][4]))
         else:
             frames = np.zeros((n, 0, 0), np.uint8)
@@ -263,9 +275,13 @@ class Recorder:
             sequence_mha.write(path, seq, "MF", True, stream=stream)
         elif stream is not None:  # NRRD: decompress the chunks and write as usual
             with open(chunks_path, "rb") as fh:
-                buf = zlib.decompress(_ZLIB_HEADER + fh.read(stream.end) + _FINAL_BLOCK + stream.adler.to_bytes(4, "big"))
+                buf = zlib.decompress(
+                    _ZLIB_HEADER + fh.read(stream.end) + _FINAL_BLOCK + stream.adler.to_bytes(4, "big")
+                )
             pixels = np.frombuffer(buf, dtype=dtype.newbyteorder("<")).reshape((n,) + shape)
-            write_sequence(path, TrackedSequence(images=pixels, timestamps=t, transforms=transforms, transform_valid=valid))
+            write_sequence(
+                path, TrackedSequence(images=pixels, timestamps=t, transforms=transforms, transform_valid=valid)
+            )
         else:
             write_sequence(path, seq)
         for p in (chunks_path, journal_path):
@@ -276,4 +292,3 @@ class Recorder:
 
 def _working_files(path: Path) -> tuple[Path, Path]:
     return Path(str(path) + ".frames.z"), Path(str(path) + ".journal.csv")
-

@@ -31,14 +31,20 @@ class CharucoBoard:
         if c < 2 or r < 2:
             raise ValueError(f"a ChArUco board needs at least 2 x 2 squares, got {self.squares}")
         if not (0 < self.marker_length < self.square_length):
-            raise ValueError(f"marker_length must be in (0, square_length), got {self.marker_length} and {self.square_length}")
+            raise ValueError(
+                f"marker_length must be in (0, square_length), got {self.marker_length} and {self.square_length}"
+            )
 
     def opencv(self):
         """The board as OpenCV's ``aruco.CharucoBoard``."""
         import cv2
 
-        return cv2.aruco.CharucoBoard((int(self.squares[0]), int(self.squares[1])), float(self.square_length), float(self.marker_length),
-                                      get_dictionary(self.dictionary))
+        return cv2.aruco.CharucoBoard(
+            (int(self.squares[0]), int(self.squares[1])),
+            float(self.square_length),
+            float(self.marker_length),
+            get_dictionary(self.dictionary),
+        )
 
 
 @summarised

@@ -33,7 +33,9 @@ class Camera:
     def __post_init__(self):
         m = as_float_array(self.matrix, "matrix", ndim=2)
         if m.shape != (3, 3) or not (m[0, 0] > 0 and m[1, 1] > 0) or np.any(m[2] != [0, 0, 1]) or m[1, 0] != 0:
-            raise ValueError(f"matrix must be a 3x3 camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {m.tolist()}")
+            raise ValueError(
+                f"matrix must be a 3x3 camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {m.tolist()}"
+            )
         d = as_float_array(self.distortion, "distortion").ravel()
         if len(d) not in DISTORTION_LENGTHS:
             raise ValueError(f"distortion must hold {DISTORTION_LENGTHS[1:]} coefficients (or none), got {len(d)}")
@@ -118,7 +120,9 @@ class Camera:
         if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] not in (1, 3, 4)):
             raise ValueError(f"image must have shape (H, W) or (H, W, 1|3|4), got {a.shape}")
         if (a.shape[1], a.shape[0]) != self.size:
-            raise ValueError(f"image is {a.shape[1]} x {a.shape[0]} px but the camera was calibrated at {self.size[0]} x {self.size[1]}")
+            raise ValueError(
+                f"image is {a.shape[1]} x {a.shape[0]} px but the camera was calibrated at {self.size[0]} x {self.size[1]}"
+            )
         return a
 
     # --- files ---------------------------------------------------------------------------
@@ -160,14 +164,22 @@ class Camera:
         else:
             sname, dims = first("image_size", "imageSize")
             if dims is None and size is None:
-                raise FormatError(p, "image_width", "missing (image_width and image_height, or image_size): give size=(width, height)")
+                raise FormatError(
+                    p, "image_width", "missing (image_width and image_height, or image_size): give size=(width, height)"
+                )
         if dims is not None:
             try:
                 values = np.ravel(np.asarray(dims, dtype=float))[:2]
-                if values.size != 2 or not np.all((values >= 1) & (values <= 1 << 16)) or np.any(values != np.round(values)):
+                if (
+                    values.size != 2
+                    or not np.all((values >= 1) & (values <= 1 << 16))
+                    or np.any(values != np.round(values))
+                ):
                     raise ValueError
             except (TypeError, ValueError):
-                raise FormatError(p, "image_width", f"the image size must be two whole numbers of pixels, got {dims!r}") from None
+                raise FormatError(
+                    p, "image_width", f"the image size must be two whole numbers of pixels, got {dims!r}"
+                ) from None
             size = (int(values[0]), int(values[1]))
         try:
             return cls(matrix, np.asarray(dist, dtype=float), size)
@@ -199,8 +211,12 @@ class Camera:
             raise ValueError(f"RealSense intrinsics lack {missing}")
         model = str(intrinsics.get("model", "brown_conrady")).lower().replace(" ", "_")
         if model not in ("brown_conrady", "none", "distortion.brown_conrady", "distortion.none"):
-            raise ValueError(f"distortion model {intrinsics.get('model')!r} is not OpenCV's; only brown_conrady (or none) maps directly")
-        m = np.array([[intrinsics["fx"], 0, intrinsics["ppx"]], [0, intrinsics["fy"], intrinsics["ppy"]], [0, 0, 1]], float)
+            raise ValueError(
+                f"distortion model {intrinsics.get('model')!r} is not OpenCV's; only brown_conrady (or none) maps directly"
+            )
+        m = np.array(
+            [[intrinsics["fx"], 0, intrinsics["ppx"]], [0, intrinsics["fy"], intrinsics["ppy"]], [0, 0, 1]], float
+        )
         coeffs = np.asarray(intrinsics.get("coeffs", [0, 0, 0, 0, 0]), float)
         return cls(m, coeffs, (int(intrinsics["width"]), int(intrinsics["height"])))
 

@@ -68,7 +68,13 @@ def gray_image(image) -> np.ndarray:
     return a
 
 
-def detect_markers(image: ArrayLike, dictionary: str | cv2.aruco.Dictionary, refine: str = "none", parameters: cv2.aruco.DetectorParameters | None = None, camera: Camera | None = None) -> dict[int, np.ndarray]:
+def detect_markers(
+    image: ArrayLike,
+    dictionary: str | cv2.aruco.Dictionary,
+    refine: str = "none",
+    parameters: cv2.aruco.DetectorParameters | None = None,
+    camera: Camera | None = None,
+) -> dict[int, np.ndarray]:
     """The markers of ``dictionary`` (a name, a file or a cv2.aruco.Dictionary) in ``image``
     (BGR or grey, uint8 or uint16): {marker id: (4, 2) corners in pixels, OpenCV order}, with
     the corner ``refine``-ment ("none" as OpenCV's default, "subpix", "contour", "apriltag", or

@@ -86,8 +86,16 @@ def _fit_with_bar_offset(where, strong, ts, a, d, n, bits):
     return centre, direction / np.linalg.norm(direction, axis=-1, keepdims=True)
 
 
-def refine_edges(gray, corners, camera=None, samples: int = 24, reach: float = 2.5, step: float = 0.1, margin: float = 0.05,
-                 bits=None) -> np.ndarray:
+def refine_edges(
+    gray,
+    corners,
+    camera=None,
+    samples: int = 24,
+    reach: float = 2.5,
+    step: float = 0.1,
+    margin: float = 0.05,
+    bits=None,
+) -> np.ndarray:
     """Refined (4, 2) corners of one marker in the grey image ``gray`` from its approximate
     ``corners`` (OpenCV order): along each side, at ``samples`` points between ``margin`` and
     1 - ``margin`` of its length, the intensity profile across the side is sampled every ``step``
@@ -104,11 +112,21 @@ def refine_edges(gray, corners, camera=None, samples: int = 24, reach: float = 2
     beside white inner cells (see the module's note), so that the points beside black cells
     place the sides and all of them their directions. :func:`refine_edges_many` does many markers at once."""
     b = None if bits is None else np.asarray(bits, bool)[None]
-    return refine_edges_many(gray, np.asarray(corners, np.float64).reshape(1, 4, 2), camera, samples, reach, step, margin, b)[0]
+    return refine_edges_many(
+        gray, np.asarray(corners, np.float64).reshape(1, 4, 2), camera, samples, reach, step, margin, b
+    )[0]
 
 
-def refine_edges_many(gray, corners, camera=None, samples: int = 24, reach: float = 2.5, step: float = 0.1, margin: float = 0.05,
-                      bits=None) -> np.ndarray:
+def refine_edges_many(
+    gray,
+    corners,
+    camera=None,
+    samples: int = 24,
+    reach: float = 2.5,
+    step: float = 0.1,
+    margin: float = 0.05,
+    bits=None,
+) -> np.ndarray:
     """:func:`refine_edges` for (M, 4, 2) corners of M markers, in one vectorised pass; ``bits``
     (M, n, n) bool or None."""
     img = np.asarray(gray, np.float64)
@@ -129,7 +147,9 @@ def refine_edges_many(gray, corners, camera=None, samples: int = 24, reach: floa
     if lens:
         # the profile through the lens: its image at -reach, 0 and +reach, and quadratic
         # between them (the distortion is smooth: exact to ~1e-4 px over a few pixels)
-        ends = lens.distort_points(base[..., None, :] + np.array([-reach, 0.0, reach])[:, None] * n[:, :, None, None, :])
+        ends = lens.distort_points(
+            base[..., None, :] + np.array([-reach, 0.0, reach])[:, None] * n[:, :, None, None, :]
+        )
         q = offs / reach
         wts = np.stack([q * (q - 1) / 2, 1 - q * q, q * (q + 1) / 2])
         at = np.einsum("kj,mlskd->mlsjd", wts, ends)

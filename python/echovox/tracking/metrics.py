@@ -14,7 +14,14 @@ from ..resample import resample_poses
 from .._repr import summarised
 from .._checks import ArrayLike
 
-__all__ = ["success_rate", "consecutive_motion", "time_offset", "compare_trajectories", "TrajectoryError", "image_corners"]
+__all__ = [
+    "success_rate",
+    "consecutive_motion",
+    "time_offset",
+    "compare_trajectories",
+    "TrajectoryError",
+    "image_corners",
+]
 
 
 def success_rate(valid: ArrayLike) -> float:
@@ -37,8 +44,13 @@ def consecutive_motion(poses: ArrayLike, valid: ArrayLike | None = None) -> dict
     d = np.linalg.norm(b[:, :3, 3] - a[:, :3, 3], axis=1)
     r = np.einsum("nij,nkj->nik", b[:, :3, :3], a[:, :3, :3])
     ang = np.degrees(np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1, 1)))
-    return dict(displacement_mean=float(d.mean()), displacement_std=float(d.std()), rotation_mean=float(ang.mean()),
-                rotation_std=float(ang.std()), pairs=int(len(pairs)))
+    return dict(
+        displacement_mean=float(d.mean()),
+        displacement_std=float(d.std()),
+        rotation_mean=float(ang.mean()),
+        rotation_std=float(ang.std()),
+        pairs=int(len(pairs)),
+    )
 
 
 def _speed(times, poses, grid, window: int = 9):
@@ -57,7 +69,14 @@ def _speed(times, poses, grid, window: int = 9):
     return np.interp(grid, times, np.linalg.norm(v, axis=1))
 
 
-def time_offset(times: ArrayLike, poses: ArrayLike, ref_times: ArrayLike, ref_poses: ArrayLike, search: float = 0.5, step: float = 0.001) -> float:
+def time_offset(
+    times: ArrayLike,
+    poses: ArrayLike,
+    ref_times: ArrayLike,
+    ref_poses: ArrayLike,
+    search: float = 0.5,
+    step: float = 0.001,
+) -> float:
     """The shift ``dt`` (s) that best aligns the tracked stream with the reference in time
     (reference time = tracked time + dt), from their speed profiles (which do not depend on
     either tracker's frame): the ``dt`` in [-search, search] minimising the squared difference
@@ -102,8 +121,17 @@ class TrajectoryError:
     frames: int
 
 
-def compare_trajectories(times: ArrayLike, poses: ArrayLike, ref_times: ArrayLike, ref_poses: ArrayLike, points: ArrayLike | None = None, valid: ArrayLike | None = None, time_offset_s: float | None = None, register: bool = True,
-                         max_gap: float = 0.1) -> TrajectoryError:
+def compare_trajectories(
+    times: ArrayLike,
+    poses: ArrayLike,
+    ref_times: ArrayLike,
+    ref_poses: ArrayLike,
+    points: ArrayLike | None = None,
+    valid: ArrayLike | None = None,
+    time_offset_s: float | None = None,
+    register: bool = True,
+    max_gap: float = 0.1,
+) -> TrajectoryError:
     """The error of tracked ``poses`` (N, 4, 4, e.g. ProbeToCamera) against ``ref_poses`` (e.g.
     ProbeToTracker of an optical tracker): the reference is resampled (SLERP) at the tracked
     times shifted by ``time_offset_s`` (found by :func:`time_offset` when None); with
@@ -126,4 +154,6 @@ def compare_trajectories(times: ArrayLike, poses: ArrayLike, ref_times: ArrayLik
     ref = np.einsum("njk,pk->npj", ref_at[use], hom)[:, :, :3]
     err = est - ref
     norms = np.linalg.norm(err, axis=2)
-    return TrajectoryError(pts, err.mean(axis=0), err.std(axis=0), norms.mean(axis=0), norms.std(axis=0), dt, reg, int(use.sum()))
+    return TrajectoryError(
+        pts, err.mean(axis=0), err.std(axis=0), norms.mean(axis=0), norms.std(axis=0), dt, reg, int(use.sum())
+    )

@@ -45,8 +45,10 @@ def _ray_map(camera: Camera, s: int):
     x0, y0 = float(np.floor(look[..., 0].min()) - 2), float(np.floor(look[..., 1].min()) - 2)
     cw, ch = int(np.ceil(look[..., 0].max() - x0)) + 3, int(np.ceil(look[..., 1].max() - y0)) + 3
     if cw * ch > 9 * w * h:
-        raise ValueError("render_rig: the camera's distortion spreads its image over more than 3x its size in ideal pixels "
-                         "(a fisheye-like lens this renderer does not model)")
+        raise ValueError(
+            "render_rig: the camera's distortion spreads its image over more than 3x its size in ideal pixels "
+            "(a fisheye-like lens this renderer does not model)"
+        )
     fine = cv2.resize(look, (w * s, h * s), interpolation=cv2.INTER_LINEAR)
     fine -= np.array([x0, y0], np.float32)
     fine *= s
@@ -57,8 +59,20 @@ def _ray_map(camera: Camera, s: int):
     return _RAY_MAPS[key]
 
 
-def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera: ArrayLike, *, background: int = 90, quiet_zone: float = 0.2, supersample: int = 4,
-               blur: float = 0.0, noise: float = 0.0, light: ArrayLike | None = (0.3, -0.5, 1.0), ambient: float = 0.35, seed: int | None = None) -> np.ndarray:
+def render_rig(
+    camera: Camera,
+    rig: MarkerRig,
+    rig_to_camera: ArrayLike,
+    *,
+    background: int = 90,
+    quiet_zone: float = 0.2,
+    supersample: int = 4,
+    blur: float = 0.0,
+    noise: float = 0.0,
+    light: ArrayLike | None = (0.3, -0.5, 1.0),
+    ambient: float = 0.35,
+    seed: int | None = None,
+) -> np.ndarray:
     """The grey image (uint8, the camera's size) of ``rig`` at ``rig_to_camera`` (4x4, mm):
     each marker facing the camera drawn in its dictionary's bits on a white quiet zone
     ``quiet_zone`` times its side wide, shaded by the angle to a directional ``light`` (the
@@ -91,11 +105,14 @@ def render_rig(camera: Camera, rig: MarkerRig, rig_to_camera: ArrayLike, *, back
         # texture sample t (OpenCV coordinates) <-> marker plane x = (t + 0.5) span / n - span / 2
         a = np.array([[span / n, 0, span / 2 / n - span / 2], [0, -span / n, span / 2 - span / 2 / n], [0, 0, 1.0]])
         planes.append((centre[2], tex * shade, a, frame))
-    return _render_planes(camera, planes, background=background, supersample=supersample, blur=blur, noise=noise, seed=seed)
+    return _render_planes(
+        camera, planes, background=background, supersample=supersample, blur=blur, noise=noise, seed=seed
+    )
 
 
-def _render_planes(camera: Camera, planes: list, *, background: float, supersample: int, blur: float, noise: float,
-                   seed: int | None) -> np.ndarray:
+def _render_planes(
+    camera: Camera, planes: list, *, background: float, supersample: int, blur: float, noise: float, seed: int | None
+) -> np.ndarray:
     """Draws textured planes, far to near: each (depth, texture (n, m) grey levels, the 3x3 map
     from texture samples (x, y, 1) to the plane's (x, y, 1) in mm, PlaneToCamera 4x4)."""
     import cv2
@@ -132,13 +149,24 @@ def _render_planes(camera: Camera, planes: list, *, background: float, supersamp
             continue
         box = np.array([[1.0, 0, -bx0], [0, 1, -by0], [0, 0, 1]]) @ hom
         roi = (bx1 - bx0, by1 - by0)
-        warped = cv2.warpPerspective(tex, box, roi, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
-        mask = cv2.warpPerspective(np.ones_like(tex), box, roi, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        warped = cv2.warpPerspective(
+            tex, box, roi, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0
+        )
+        mask = cv2.warpPerspective(
+            np.ones_like(tex), box, roi, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0
+        )
         under = canvas[by0:by1, bx0:bx1]
         canvas[by0:by1, bx0:bx1] = np.where(mask > 0, mask * np.maximum(warped, 0) + (1 - mask) * under, under)
     if ray_map is not None:
         # each fine image pixel samples the fine pinhole canvas where its ray lands
-        canvas = cv2.remap(canvas, ray_map[0], ray_map[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
+        canvas = cv2.remap(
+            canvas,
+            ray_map[0],
+            ray_map[1],
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=float(background),
+        )
     out = cv2.resize(canvas, (w, h), interpolation=cv2.INTER_AREA) if s > 1 else canvas
     if blur > 0:
         out = cv2.GaussianBlur(out, (0, 0), blur)
@@ -147,9 +175,20 @@ def _render_planes(camera: Camera, planes: list, *, background: float, supersamp
     return np.clip(np.round(out), 0, 255).astype(np.uint8)
 
 
-def render_chessboard(camera: Camera, board: tuple, board_to_camera: ArrayLike, *, background: int = 90, margin: float = 1.0,
-                      supersample: int = 4, blur: float = 0.0, noise: float = 0.0, light: ArrayLike | None = (0.3, -0.5, 1.0),
-                      ambient: float = 0.35, seed: int | None = None) -> np.ndarray:
+def render_chessboard(
+    camera: Camera,
+    board: tuple,
+    board_to_camera: ArrayLike,
+    *,
+    background: int = 90,
+    margin: float = 1.0,
+    supersample: int = 4,
+    blur: float = 0.0,
+    noise: float = 0.0,
+    light: ArrayLike | None = (0.3, -0.5, 1.0),
+    ambient: float = 0.35,
+    seed: int | None = None,
+) -> np.ndarray:
     """The grey image (uint8) of a chessboard at ``board_to_camera`` (4x4, mm), the other
     arguments as for :func:`render_rig`. ``board`` = (inner corners per row, inner corners per
     column, square size in mm); the board frame has its origin at the first inner corner, x
@@ -171,4 +210,6 @@ def render_chessboard(camera: Camera, board: tuple, board_to_camera: ArrayLike, 
     off = (pad + px) * step - 0.5 * step
     a = np.array([[step, 0, -off], [0, step, -off], [0, 0, 1.0]])
     planes = [(m[2, 3], tex * shade, a, m)]
-    return _render_planes(camera, planes, background=background, supersample=supersample, blur=blur, noise=noise, seed=seed)
+    return _render_planes(
+        camera, planes, background=background, supersample=supersample, blur=blur, noise=noise, seed=seed
+    )

@@ -37,8 +37,23 @@ if TYPE_CHECKING:  # names used in annotations only
 __all__ = ["MarkerRig", "dodecahedron_faces"]
 
 PHI = (1 + math.sqrt(5)) / 2
-FACE_NORMALS = np.array([(0, PHI, 1), (0, -PHI, 1), (0, PHI, -1), (0, -PHI, -1), (1, 0, PHI), (-1, 0, PHI), (1, 0, -PHI), (-1, 0, -PHI),
-                         (PHI, 1, 0), (-PHI, 1, 0), (PHI, -1, 0), (-PHI, -1, 0)], float)
+FACE_NORMALS = np.array(
+    [
+        (0, PHI, 1),
+        (0, -PHI, 1),
+        (0, PHI, -1),
+        (0, -PHI, -1),
+        (1, 0, PHI),
+        (-1, 0, PHI),
+        (1, 0, -PHI),
+        (-1, 0, -PHI),
+        (PHI, 1, 0),
+        (-PHI, 1, 0),
+        (PHI, -1, 0),
+        (-PHI, -1, 0),
+    ],
+    float,
+)
 FACE_NORMALS /= np.linalg.norm(FACE_NORMALS, axis=1, keepdims=True)
 #: inradius and pentagon apothem per unit edge
 INRADIUS = 0.5 * math.sqrt((25 + 11 * math.sqrt(5)) / 10)
@@ -80,7 +95,12 @@ def dodecahedron_faces(edge: float, reference_edges: Iterable[tuple[int, int]] |
         mids = [(v[a] + v[b]) / 2 for a, b in _edges(v, n)]
         best = max(range(5), key=lambda k: float(np.dot(mids[k], up)))
         # counterclockwise about n from the best edge
-        order = sorted(range(5), key=lambda k: (math.atan2(np.dot(mids[k], np.cross(n, mids[best])), np.dot(mids[k], mids[best]))) % (2 * math.pi))
+        order = sorted(
+            range(5),
+            key=lambda k: (
+                (math.atan2(np.dot(mids[k], np.cross(n, mids[best])), np.dot(mids[k], mids[best]))) % (2 * math.pi)
+            ),
+        )
         y = mids[order[ref[i]]]
         y /= np.linalg.norm(y)
         x = np.cross(y, n)
@@ -164,13 +184,23 @@ class MarkerRig:
         m = np.asarray(transform, float)
         if m.shape != (4, 4):
             raise ValueError(f"transform must be 4x4, got {m.shape}")
-        return MarkerRig(name or self.name, {k: c @ m[:3, :3].T + m[:3, 3] for k, c in self.markers.items()}, self.dictionary)
+        return MarkerRig(
+            name or self.name, {k: c @ m[:3, :3].T + m[:3, 3] for k, c in self.markers.items()}, self.dictionary
+        )
 
     # --- builders --------------------------------------------------------------------------
 
     @classmethod
-    def dodecahedron(cls, edge: float, marker_size: float = 25.0, edge_gap: float = 2.5, ids: Iterable[int] | None = None, dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250",
-                     reference_edges: Iterable[tuple[int, int]] | None = None, name: str = "dodecahedron") -> "MarkerRig":
+    def dodecahedron(
+        cls,
+        edge: float,
+        marker_size: float = 25.0,
+        edge_gap: float = 2.5,
+        ids: Iterable[int] | None = None,
+        dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250",
+        reference_edges: Iterable[tuple[int, int]] | None = None,
+        name: str = "dodecahedron",
+    ) -> "MarkerRig":
         """The 12 markers (or fewer: None in ``ids`` leaves a face bare, e.g. for the handle) of
         a regular dodecahedron of ``edge`` mm, one centred on each face (see the module's
         conventions), corners exact. A marker that does not fit its face ``edge_gap`` mm inside
@@ -182,7 +212,9 @@ class MarkerRig:
             raise ValueError(f"edge_gap must be >= 0, got {edge_gap!r}")
         need = _min_edge(marker_size, edge_gap)
         if edge < need * (1 - 1e-12):
-            raise ValueError(f"a {marker_size} mm marker with {edge_gap} mm to the edges needs a dodecahedron edge of at least {need:.2f} mm, got {edge}")
+            raise ValueError(
+                f"a {marker_size} mm marker with {edge_gap} mm to the edges needs a dodecahedron edge of at least {need:.2f} mm, got {edge}"
+            )
         ids = list(range(12)) if ids is None else list(ids)
         if len(ids) != 12:
             raise ValueError(f"ids must name a marker (or None) for each of the 12 faces, got {len(ids)}")
@@ -195,8 +227,16 @@ class MarkerRig:
         return cls(name, markers, dictionary)
 
     @classmethod
-    def grid(cls, columns: int, rows: int, marker_size: float, separation: float, first_id: int = 0, dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250",
-             name: str = "grid") -> "MarkerRig":
+    def grid(
+        cls,
+        columns: int,
+        rows: int,
+        marker_size: float,
+        separation: float,
+        first_id: int = 0,
+        dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250",
+        name: str = "grid",
+    ) -> "MarkerRig":
         """A planar grid of markers laid out as OpenCV's GridBoard: z = 0, x right, y down from
         the first marker's top-left corner, ids row by row from ``first_id``."""
         import cv2
@@ -208,7 +248,13 @@ class MarkerRig:
         return cls(name, {int(i): p for i, p in zip(board.getIds().ravel(), pts)}, d)
 
     @classmethod
-    def single(cls, marker_id: int, size: float, dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250", name: str | None = None) -> "MarkerRig":
+    def single(
+        cls,
+        marker_id: int,
+        size: float,
+        dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250",
+        name: str | None = None,
+    ) -> "MarkerRig":
         """One square marker of side ``size`` mm in OpenCV's single-marker frame: centred at the
         origin, x right, y up, z out of the marker (as estimatePoseSingleMarkers and
         SOLVEPNP_IPPE_SQUARE)."""
@@ -217,7 +263,9 @@ class MarkerRig:
         return cls(name or f"marker{marker_id}", {int(marker_id): _square(float(size))}, dictionary)
 
     @classmethod
-    def planar(cls, markers: dict, dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250", name: str = "planar") -> "MarkerRig":
+    def planar(
+        cls, markers: dict, dictionary: str | cv2.aruco.Dictionary = "DICT_6X6_250", name: str = "planar"
+    ) -> "MarkerRig":
         """Square markers in the z = 0 plane: ``markers`` {id: (centre x, centre y, size[, angle in
         degrees])}, corners in OpenCV order with x right and y down (as OpenCV's boards)."""
         out = {}
@@ -231,7 +279,9 @@ class MarkerRig:
         return cls(name, out, dictionary)
 
     @classmethod
-    def from_tag_file(cls, path: PathLike, dictionary: str | cv2.aruco.Dictionary, name: str | None = None) -> "MarkerRig":
+    def from_tag_file(
+        cls, path: PathLike, dictionary: str | cv2.aruco.Dictionary, name: str | None = None
+    ) -> "MarkerRig":
         """scikit-surgeryarucotracker's tag geometry file: one marker per line, ``id  x y z`` of
         its centre then its four corners ``x y z`` (16 numbers; tabs or spaces), in mm."""
         markers = {}
@@ -240,7 +290,9 @@ class MarkerRig:
                 continue
             cells = line.split()
             if len(cells) != 16:
-                raise FormatError(path, f"line {ln}", f"expected 16 numbers (id, centre, four corners), got {len(cells)}")
+                raise FormatError(
+                    path, f"line {ln}", f"expected 16 numbers (id, centre, four corners), got {len(cells)}"
+                )
             try:
                 v = [float(c) for c in cells]
             except ValueError:

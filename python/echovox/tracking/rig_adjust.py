@@ -48,7 +48,9 @@ def _rms(camera: Camera, markers: dict, views: list[dict]) -> float:
     return float(np.sqrt(np.mean(np.sum(np.concatenate(e) ** 2, axis=1))))
 
 
-def adjust_rig(rig: MarkerRig, camera: Camera, detections: list[dict], fixed: int | None = None, max_iterations: int = 200) -> RigAdjustment:
+def adjust_rig(
+    rig: MarkerRig, camera: Camera, detections: list[dict], fixed: int | None = None, max_iterations: int = 200
+) -> RigAdjustment:
     """Adjusts ``rig``'s layout to ``detections`` (one dict a view, marker id -> (4, 2) corners in
     pixels, as :func:`detect_markers` returns them; markers not in the rig are ignored).
 
@@ -90,25 +92,41 @@ def adjust_rig(rig: MarkerRig, camera: Camera, detections: list[dict], fixed: in
     def layout(x: np.ndarray) -> dict:
         out = dict(rig.markers)
         for j, i in enumerate(moving):
-            r = cv2.Rodrigues(x[6 * j:6 * j + 3])[0]
-            out[i] = (rig.markers[i] - centre[i]) @ r.T + centre[i] + x[6 * j + 3:6 * j + 6]
+            r = cv2.Rodrigues(x[6 * j : 6 * j + 3])[0]
+            out[i] = (rig.markers[i] - centre[i]) @ r.T + centre[i] + x[6 * j + 3 : 6 * j + 6]
         return out
 
     n = 6 * len(moving)
-    start = np.concatenate([np.zeros(n)] + [np.concatenate(_pnp(camera, np.concatenate([rig.markers[i] for i in v]),
-                                                                np.concatenate([v[i] for i in v]))) for v in views])
+    start = np.concatenate(
+        [np.zeros(n)]
+        + [
+            np.concatenate(_pnp(camera, np.concatenate([rig.markers[i] for i in v]), np.concatenate([v[i] for i in v])))
+            for v in views
+        ]
+    )
 
     def residuals(x: np.ndarray) -> np.ndarray:
         lay = layout(x[:n])
         out = []
         for k, v in enumerate(views):
-            r, t = x[n + 6 * k:n + 6 * k + 3], x[n + 6 * k + 3:n + 6 * k + 6]
+            r, t = x[n + 6 * k : n + 6 * k + 3], x[n + 6 * k + 3 : n + 6 * k + 6]
             obj = np.concatenate([lay[i] for i in v])
-            out.append((cv2.projectPoints(obj, r, t, camera.matrix, camera.distortion)[0].reshape(-1, 2) - np.concatenate([v[i] for i in v])).ravel())
+            out.append(
+                (
+                    cv2.projectPoints(obj, r, t, camera.matrix, camera.distortion)[0].reshape(-1, 2)
+                    - np.concatenate([v[i] for i in v])
+                ).ravel()
+            )
         return np.concatenate(out)
 
     fit = least_squares(residuals, start, x_scale="jac", max_nfev=max_iterations * len(start))
     adjusted = layout(fit.x[:n])
     out = MarkerRig(rig.name, adjusted, rig.dictionary)
-    return RigAdjustment(out, int(fixed), _rms(camera, rig.markers, views), _rms(camera, adjusted, views), len(views),
-                         sum(4 * len(v) for v in views))
+    return RigAdjustment(
+        out,
+        int(fixed),
+        _rms(camera, rig.markers, views),
+        _rms(camera, adjusted, views),
+        len(views),
+        sum(4 * len(v) for v in views),
+    )

@@ -31,7 +31,14 @@ def _segments(times: np.ndarray, valid: np.ndarray, max_gap: float) -> list[tupl
     return out
 
 
-def smooth_translations(times: ArrayLike, poses: ArrayLike, valid: ArrayLike | None = None, window: int = 9, polyorder: int = 2, max_gap: float = 0.1) -> np.ndarray:
+def smooth_translations(
+    times: ArrayLike,
+    poses: ArrayLike,
+    valid: ArrayLike | None = None,
+    window: int = 9,
+    polyorder: int = 2,
+    max_gap: float = 0.1,
+) -> np.ndarray:
     """The poses (N, 4, 4) with their translation Savitzky-Golay filtered (:func:`echovox.savgol`)
     over each run of valid frames separated by at most ``max_gap`` s; a run shorter than the
     window is filtered with the largest odd window it holds (order lowered to fit), and the

@@ -18,7 +18,9 @@ from .._checks import ArrayLike
 __all__ = ["StereoCamera", "triangulate"]
 
 
-def triangulate(left: Camera, right: Camera, left_to_right: ArrayLike, pts_left: ArrayLike, pts_right: ArrayLike) -> np.ndarray:
+def triangulate(
+    left: Camera, right: Camera, left_to_right: ArrayLike, pts_left: ArrayLike, pts_right: ArrayLike
+) -> np.ndarray:
     """3D points (N, 3) in the left camera's frame (mm) from matched image points (N, 2) of both
     cameras; ``left_to_right`` (4x4) maps left-camera coordinates to right-camera ones."""
     import cv2
@@ -55,8 +57,15 @@ class StereoCamera:
             raise ValueError("left_to_right must be one 4x4 transform")
         self.left_to_right = m[0]
 
-    def track(self, left_image: ArrayLike, right_image: ArrayLike, rig: MarkerRig, refine: str = "edges", mono_rotation: bool = False,
-              timestamp: float | None = None) -> PoseEstimate:
+    def track(
+        self,
+        left_image: ArrayLike,
+        right_image: ArrayLike,
+        rig: MarkerRig,
+        refine: str = "edges",
+        mono_rotation: bool = False,
+        timestamp: float | None = None,
+    ) -> PoseEstimate:
         """The rig's pose in the left camera from one stereo pair: corners detected in both images,
         triangulated and registered to the rig (Horn); with ``mono_rotation`` the rotation from
         the left image's PnP.
@@ -64,7 +73,11 @@ class StereoCamera:
         # the detectors are built once per rig and refinement, not per frame
         key = (id(rig), refine)
         if key not in self._trackers:
-            self._trackers[key] = (rig, ArucoTracker(self.left, rig, refine=refine), ArucoTracker(self.right, rig, refine=refine))
+            self._trackers[key] = (
+                rig,
+                ArucoTracker(self.left, rig, refine=refine),
+                ArucoTracker(self.right, rig, refine=refine),
+            )
         _, tl, tr = self._trackers[key]
         key = id(rig.aruco_dictionary)
         seen_l, seen_r = tl.detect(left_image)[key], tr.detect(right_image)[key]
@@ -72,8 +85,13 @@ class StereoCamera:
         nan = np.full((4, 4), np.nan)
         if not both:
             return PoseEstimate(nan, [], 0, 0, float("nan"), "not_seen", timestamp)
-        xyz = triangulate(self.left, self.right, self.left_to_right, np.concatenate([seen_l[i] for i in both]),
-                          np.concatenate([seen_r[i] for i in both]))
+        xyz = triangulate(
+            self.left,
+            self.right,
+            self.left_to_right,
+            np.concatenate([seen_l[i] for i in both]),
+            np.concatenate([seen_r[i] for i in both]),
+        )
         obj = rig.object_points(both)
         reg = rigid_register(obj, xyz)
         m = reg.transform.copy()

@@ -47,7 +47,9 @@ def _matrix(path, name: str, rows, cols, dt, data) -> np.ndarray:
         r, c = int(rows), int(cols)
         values = np.asarray([float(v) for v in data], dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
-        raise FormatError(path, name, "an opencv-matrix needs whole rows and cols and a list of numbers as data") from None
+        raise FormatError(
+            path, name, "an opencv-matrix needs whole rows and cols and a list of numbers as data"
+        ) from None
     channels = int(str(dt).strip()[0]) if str(dt).strip()[:1].isdigit() else 1
     if not (0 < r <= 4096 and 0 < c <= 4096 and 0 < channels <= 4) or r * c * channels > _MAX_ELEMENTS:
         raise FormatError(path, name, f"implausible matrix size {r} x {c} x {channels}")
@@ -94,8 +96,14 @@ def _from_xml(path, text: str) -> dict:
         name = el.tag
         if el.get("type_id") == "opencv-matrix":
             parts = {c.tag: (c.text or "") for c in el}
-            out[name] = _matrix(path, name, parts.get("rows", "").strip() or None, parts.get("cols", "").strip() or None,
-                                parts.get("dt", "d"), parts.get("data", "").split())
+            out[name] = _matrix(
+                path,
+                name,
+                parts.get("rows", "").strip() or None,
+                parts.get("cols", "").strip() or None,
+                parts.get("dt", "d"),
+                parts.get("data", "").split(),
+            )
         elif len(el):
             raise FormatError(path, name, "only numbers, strings and opencv-matrix nodes are read")
         else:
@@ -166,7 +174,9 @@ def _from_yaml(path, text: str) -> dict:
                     block[key] = value[1:-1].replace(",", " ").split()
                 else:
                     block[key] = value
-            out[name] = _matrix(path, name, block.get("rows"), block.get("cols"), block.get("dt", "d"), block.get("data") or [])
+            out[name] = _matrix(
+                path, name, block.get("rows"), block.get("cols"), block.get("dt", "d"), block.get("data") or []
+            )
         elif rest.startswith("["):
             rest, i = _bracketed(path, name, rest, lines, i)
             out[name] = _scalar_or_list(rest)

@@ -73,7 +73,10 @@ def augment_points(obj: np.ndarray, img: np.ndarray, how: str) -> tuple[np.ndarr
     if how is None:
         return obj, img
     if how == "midpoints":
-        return (np.vstack([obj, (obj + np.roll(obj, -1, axis=0)) / 2]), np.vstack([img, (img + np.roll(img, -1, axis=0)) / 2]))
+        return (
+            np.vstack([obj, (obj + np.roll(obj, -1, axis=0)) / 2]),
+            np.vstack([img, (img + np.roll(img, -1, axis=0)) / 2]),
+        )
     if how == "centers":
         return np.vstack([obj, obj.mean(axis=0)]), np.vstack([img, _diagonal_centre(img)])
     raise ValueError(f"augment must be one of {AUGMENTS}, got {how!r}")
@@ -143,12 +146,24 @@ class ArucoTracker:
     def track(self, image: ArrayLike, timestamp: float | None = None) -> dict[str, PoseEstimate]:
         """The pose of every rig in ``image``: {rig name: PoseEstimate}."""
         seen = self._detect_both(image)
-        return {r.name: self.pose(r, seen[id(r.aruco_dictionary)][1], timestamp,
-                                  unrefined=seen[id(r.aruco_dictionary)][0] if self.refine == "edges" else None)
-                for key, (_, rigs) in self._detectors.items() for r in rigs}
+        return {
+            r.name: self.pose(
+                r,
+                seen[id(r.aruco_dictionary)][1],
+                timestamp,
+                unrefined=seen[id(r.aruco_dictionary)][0] if self.refine == "edges" else None,
+            )
+            for key, (_, rigs) in self._detectors.items()
+            for r in rigs
+        }
 
-    def pose(self, rig: MarkerRig, found: dict[int, np.ndarray], timestamp: float | None = None,
-             unrefined: dict[int, np.ndarray] | None = None) -> PoseEstimate:
+    def pose(
+        self,
+        rig: MarkerRig,
+        found: dict[int, np.ndarray],
+        timestamp: float | None = None,
+        unrefined: dict[int, np.ndarray] | None = None,
+    ) -> PoseEstimate:
         """The pose of ``rig`` from detected markers {id: (4, 2) corners}. With ``unrefined``
         (the same markers' corners before refinement), a marker whose refined corners fit the
         pose worse than its unrefined ones falls back to them and the pose is fitted again;
@@ -174,7 +189,9 @@ class ArucoTracker:
         ids = estimate.markers
         rvec = cv2.Rodrigues(estimate.rig_to_camera[:3, :3])[0]
         corners = np.concatenate([rig.markers[i] for i in ids]).astype(np.float64)
-        proj = cv2.projectPoints(corners, rvec, estimate.rig_to_camera[:3, 3], self.camera.matrix, self.camera.distortion)[0]
+        proj = cv2.projectPoints(
+            corners, rvec, estimate.rig_to_camera[:3, 3], self.camera.matrix, self.camera.distortion
+        )[0]
         projected = dict(zip(ids, proj.reshape(len(ids), 4, 2)))
         return replace(estimate, marker_rms={i: _rms(p, found[i]) for i, p in projected.items()}), projected
 
@@ -196,8 +213,16 @@ class ArucoTracker:
             if len(ids) == 1 and self.augment is None:
                 ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE_SQUARE)
             else:
-                ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, k, d, reprojectionError=float(self.ransac_px), iterationsCount=200,
-                                                         confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
+                ok, rvec, tvec, inl = cv2.solvePnPRansac(
+                    obj,
+                    img,
+                    k,
+                    d,
+                    reprojectionError=float(self.ransac_px),
+                    iterationsCount=200,
+                    confidence=0.999,
+                    flags=cv2.SOLVEPNP_ITERATIVE,
+                )
                 if ok and inl is not None:
                     inliers = np.asarray(inl).ravel()
             if not ok:

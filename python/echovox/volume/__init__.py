@@ -7,4 +7,12 @@ from .grid import grid_from_frames
 from .options import HOLE_FILLING_KINDS, Fan, HoleFilling
 from .reconstructor import DEFAULT_MAX_BYTES, VolumeReconstructor
 
-__all__ = ["VolumeReconstructor", "Fan", "HoleFilling", "HOLE_FILLING_KINDS", "grid_from_frames", "reconstruct", "DEFAULT_MAX_BYTES"]
+__all__ = [
+    "VolumeReconstructor",
+    "Fan",
+    "HoleFilling",
+    "HOLE_FILLING_KINDS",
+    "grid_from_frames",
+    "reconstruct",
+    "DEFAULT_MAX_BYTES",
+]

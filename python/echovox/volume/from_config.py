@@ -34,12 +34,22 @@ def _importance_mask(cfg: PlusConfig, sequence_dir: Path | None) -> np.ndarray:
                 mask = mask[..., 0]
             # PLUS flips the mask vertically before use (VTK images start at the bottom row)
             return np.ascontiguousarray(mask[::-1].astype(np.uint8))
-    raise FileNotFoundError(f"importance mask {name.name} not found (looked in: {', '.join(str(c.parent) for c in candidates)})")
+    raise FileNotFoundError(
+        f"importance mask {name.name} not found (looked in: {', '.join(str(c.parent) for c in candidates)})"
+    )
 
 
-def reconstruct(sequence: TrackedSequence, config: PathLike | PlusConfig, image_to_reference: str | None = None,
-                plus_compatible: bool | None = None, threads: int | None = None, progress: Callable[[int], object] | None = None,
-                importance_mask: np.ndarray | None = None, sequence_path: PathLike | None = None, max_bytes: int | None = None) -> Volume:
+def reconstruct(
+    sequence: TrackedSequence,
+    config: PathLike | PlusConfig,
+    image_to_reference: str | None = None,
+    plus_compatible: bool | None = None,
+    threads: int | None = None,
+    progress: Callable[[int], object] | None = None,
+    importance_mask: np.ndarray | None = None,
+    sequence_path: PathLike | None = None,
+    max_bytes: int | None = None,
+) -> Volume:
     """Reconstructs ``sequence`` as the PLUS configuration ``config`` (a path or a
     :class:`~echovox.io.PlusConfig`) says: the CoordinateDefinitions and the sequence's
     transforms go into a TransformRepository, ImageToReference (or ``image_to_reference``) is
@@ -79,7 +89,7 @@ def reconstruct(sequence: TrackedSequence, config: PathLike | PlusConfig, image_
     use = valid & sequence.image_valid
     if cfg.skip_interval > 1:
         every = np.zeros(n, bool)
-        every[::cfg.skip_interval] = True
+        every[:: cfg.skip_interval] = True
         use &= every
     opts = dict(cfg.options)
     if plus_compatible is not None:
@@ -97,7 +107,9 @@ def reconstruct(sequence: TrackedSequence, config: PathLike | PlusConfig, image_
     elif use.any():
         rec.fit_grid(mats, sequence.frame_size, use)
     else:
-        raise ValueError(f"no frame has a valid {name} (invalid chains: {int(np.sum(~valid))} of {n}); nothing to reconstruct")
+        raise ValueError(
+            f"no frame has a valid {name} (invalid chains: {int(np.sum(~valid))} of {n}); nothing to reconstruct"
+        )
     images = sequence.images
     if images.dtype.name not in ("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64"):
         images = images.astype(np.float32)

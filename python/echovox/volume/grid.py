@@ -25,8 +25,15 @@ def _clip_corners(frame_size, clip, plus_compatible):
     return np.array([[x0, y0, 0, 1], [x0, y1, 0, 1], [x1, y0, 0, 1], [x1, y1, 0, 1]], dtype=float).T
 
 
-def grid_from_frames(image_to_reference: ArrayLike, frame_size: tuple[int, int], spacing: ArrayLike, clip_rectangle: ArrayLike | None = None, valid: ArrayLike | None = None,
-                     plus_compatible: bool = False, pixel_spacing: ArrayLike = (1.0, 1.0)):
+def grid_from_frames(
+    image_to_reference: ArrayLike,
+    frame_size: tuple[int, int],
+    spacing: ArrayLike,
+    clip_rectangle: ArrayLike | None = None,
+    valid: ArrayLike | None = None,
+    plus_compatible: bool = False,
+    pixel_spacing: ArrayLike = (1.0, 1.0),
+):
     """(origin, dimensions) of the grid that holds every valid frame, as PLUS sizes it: the
     origin is the minimum corner of the (clipped) frame corners in Reference, the extent
     round((max - min) / spacing) (PLUS) or ceil (the default path, so that no pixel falls off)."""

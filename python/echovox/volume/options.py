@@ -12,8 +12,13 @@ INTERPOLATIONS = {"nearest": "NEAREST_NEIGHBOR", "linear": "LINEAR"}
 #: compounding: short name -> PLUS's CompoundingMode (both accepted, in any letter case)
 COMPOUNDINGS = {"mean": "MEAN", "max": "MAXIMUM", "latest": "LATEST", "importance": "IMPORTANCE_MASK"}
 #: hole filling kinds: short name -> PLUS's HoleFillingElement Type (both accepted, in any letter case)
-HOLE_FILLING_KINDS = {"gaussian": "GAUSSIAN", "gaussian_accumulation": "GAUSSIAN_ACCUMULATION",
-                      "distance_weight_inverse": "DISTANCE_WEIGHT_INVERSE", "nearest_neighbor": "NEAREST_NEIGHBOR", "stick": "STICK"}
+HOLE_FILLING_KINDS = {
+    "gaussian": "GAUSSIAN",
+    "gaussian_accumulation": "GAUSSIAN_ACCUMULATION",
+    "distance_weight_inverse": "DISTANCE_WEIGHT_INVERSE",
+    "nearest_neighbor": "NEAREST_NEIGHBOR",
+    "stick": "STICK",
+}
 
 
 def option_name(value, names: dict, what: str) -> str:
@@ -43,8 +48,14 @@ class Fan:
 
     def as_tuple(self) -> list[float]:
         """The fan in the engine's order: origin x, y, angles (deg), start and stop radius."""
-        return [float(self.origin[0]), float(self.origin[1]), float(self.angles_deg[0]), float(self.angles_deg[1]),
-                float(self.radius_start), float(self.radius_stop)]
+        return [
+            float(self.origin[0]),
+            float(self.origin[1]),
+            float(self.angles_deg[0]),
+            float(self.angles_deg[1]),
+            float(self.radius_start),
+            float(self.radius_stop),
+        ]
 
 
 @dataclass(frozen=True)

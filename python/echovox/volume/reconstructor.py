@@ -57,9 +57,22 @@ class VolumeReconstructor:
     map pixels and keep the default (1, 1).
     """
 
-    def __init__(self, spacing: ArrayLike, origin: ArrayLike | None = None, dimensions: ArrayLike | None = None, interpolation: str = "nearest", compounding: str = "mean",
-                 clip_rectangle: ArrayLike | None = None, fan: Fan | dict | None = None, importance_mask: ArrayLike | None = None, pixel_rejection_threshold: float | None = None,
-                 plus_compatible: bool = False, threads: int | None = None, max_bytes: int | None = None, pixel_spacing: ArrayLike = (1.0, 1.0)):
+    def __init__(
+        self,
+        spacing: ArrayLike,
+        origin: ArrayLike | None = None,
+        dimensions: ArrayLike | None = None,
+        interpolation: str = "nearest",
+        compounding: str = "mean",
+        clip_rectangle: ArrayLike | None = None,
+        fan: Fan | dict | None = None,
+        importance_mask: ArrayLike | None = None,
+        pixel_rejection_threshold: float | None = None,
+        plus_compatible: bool = False,
+        threads: int | None = None,
+        max_bytes: int | None = None,
+        pixel_spacing: ArrayLike = (1.0, 1.0),
+    ):
         sp = as_float_array(spacing, "spacing", ndim=(0, 1)).reshape(-1)
         if sp.size == 1:
             sp = np.repeat(sp, 3)
@@ -83,7 +96,9 @@ class VolumeReconstructor:
         if clip_rectangle is not None:
             clip = as_float_array(clip_rectangle, "clip_rectangle", ndim=1)
             if clip.shape != (4,) or clip[2] <= 0 or clip[3] <= 0:
-                raise ValueError(f"clip_rectangle must be (x, y, width, height) with a positive size, got {clip_rectangle!r}")
+                raise ValueError(
+                    f"clip_rectangle must be (x, y, width, height) with a positive size, got {clip_rectangle!r}"
+                )
             clip_rectangle = tuple(float(v) for v in clip)
         self.clip_rectangle = clip_rectangle
         if isinstance(fan, dict):
@@ -117,9 +132,15 @@ class VolumeReconstructor:
         (origin, dimensions). Must come before the first insertion."""
         if self._core is not None:
             raise RuntimeError("the grid is fixed once frames have been inserted")
-        self.origin, self.dimensions = grid_from_frames(image_to_reference, frame_size, self.spacing,
-                                                        self.clip_rectangle, valid, self.plus_compatible,
-                                                        self.pixel_spacing)
+        self.origin, self.dimensions = grid_from_frames(
+            image_to_reference,
+            frame_size,
+            self.spacing,
+            self.clip_rectangle,
+            valid,
+            self.plus_compatible,
+            self.pixel_spacing,
+        )
         return self.origin, self.dimensions
 
     def _ensure(self, image: np.ndarray):
@@ -130,8 +151,10 @@ class VolumeReconstructor:
         key = (h, w, c, image.dtype.name)
         if self._core is not None:
             if key != self._frame:
-                raise ValueError(f"frames must all be {self._frame[1]} x {self._frame[0]} x {self._frame[2]} "
-                                 f"{self._frame[3]}, got {w} x {h} x {c} {image.dtype.name}")
+                raise ValueError(
+                    f"frames must all be {self._frame[1]} x {self._frame[0]} x {self._frame[2]} "
+                    f"{self._frame[3]}, got {w} x {h} x {c} {image.dtype.name}"
+                )
             return
         if image.dtype.name not in _DTYPES:
             raise TypeError(f"pixel type {image.dtype} is not supported (use one of {', '.join(_DTYPES)})")
@@ -140,12 +163,24 @@ class VolumeReconstructor:
         if self.importance_mask is not None and self.importance_mask.shape != (h, w):
             raise ValueError(f"importance_mask must have shape ({h}, {w}), got {self.importance_mask.shape}")
         self._core = _core.Reconstructor(
-            image.dtype.name, [float(v) for v in self.origin], [float(v) for v in self.spacing],
-            [int(v) for v in self.dimensions], w, h, c, self.interpolation, self.compounding,
+            image.dtype.name,
+            [float(v) for v in self.origin],
+            [float(v) for v in self.spacing],
+            [int(v) for v in self.dimensions],
+            w,
+            h,
+            c,
+            self.interpolation,
+            self.compounding,
             None if self.clip_rectangle is None else list(self.clip_rectangle),
-            None if self.fan is None else self.fan.as_tuple(), self.pixel_rejection_threshold,
-            self.plus_compatible, [float(v) for v in self.pixel_spacing], self.importance_mask, self.threads,
-            self.max_bytes)
+            None if self.fan is None else self.fan.as_tuple(),
+            self.pixel_rejection_threshold,
+            self.plus_compatible,
+            [float(v) for v in self.pixel_spacing],
+            self.importance_mask,
+            self.threads,
+            self.max_bytes,
+        )
         self._frame = key
 
     # -- inserting ---------------------------------------------------------------------------
@@ -169,7 +204,13 @@ class VolumeReconstructor:
             return False
         return self._core.insert_many(image[None], np.ascontiguousarray(m[None]), np.ones(1, bool)) == 1
 
-    def insert_many(self, images: ArrayLike, image_to_reference: ArrayLike, valid: ArrayLike | None = None, progress: Callable[[int], object] | None = None) -> int:
+    def insert_many(
+        self,
+        images: ArrayLike,
+        image_to_reference: ArrayLike,
+        valid: ArrayLike | None = None,
+        progress: Callable[[int], object] | None = None,
+    ) -> int:
         """Inserts a batch of frames in order. ``valid`` (N,) excludes frames (e.g. an invalid
         transform chain); frames with unusable transforms are skipped too. Sizes the grid from
         the batch if it is not set. ``progress``: a callable taking the number of frames done,
@@ -230,8 +271,11 @@ class VolumeReconstructor:
         data, acc = self._core.snapshot()
         return self._volume(data, acc)
 
-    def fill_holes(self, methods: Iterable[HoleFilling | dict] = (HoleFilling("stick"),),
-                   progress: Callable[[int, int], object] | None = None) -> Volume:
+    def fill_holes(
+        self,
+        methods: Iterable[HoleFilling | dict] = (HoleFilling("stick"),),
+        progress: Callable[[int, int], object] | None = None,
+    ) -> Volume:
         """The volume with its holes (voxels no pixel reached) filled by the first method of
         ``methods`` that succeeds for each (PLUS's order of HoleFillingElements); reads only
         the unfilled volume. ``info["holes_left"]`` on the result counts the holes still empty.

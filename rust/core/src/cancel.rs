@@ -38,4 +38,3 @@ pub fn check() -> crate::Result<()> {
         Ok(())
     }
 }
-

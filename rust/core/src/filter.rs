@@ -131,7 +131,6 @@ fn filter_rows(x: &[f64], y: &mut [f64], m: usize, weights: &[Vec<f64>]) {
 
 const BLOCK: usize = 512;
 
-
 /// Causal Savitzky–Golay filter over a stream of `dim`-dimensional samples: each `push` returns
 /// the least-squares polynomial through the last `window` samples evaluated at the newest one.
 /// Until `window` samples have arrived, the fit uses those there are, with the polynomial order
@@ -222,7 +221,12 @@ mod tests {
     #[test]
     fn polynomials_of_the_order_pass_unchanged() {
         let n = 40;
-        let x: Vec<f64> = (0..n).map(|i| { let t = i as f64 * 0.1; 1.0 - 2.0 * t + 0.5 * t * t * t }).collect();
+        let x: Vec<f64> = (0..n)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                1.0 - 2.0 * t + 0.5 * t * t * t
+            })
+            .collect();
         let mut out = vec![0.0; n];
         savgol(&x, n, 1, 9, 3, 0, 1.0, &mut out).unwrap();
         assert!(x.iter().zip(&out).all(|(a, b)| (a - b).abs() < 1e-11));

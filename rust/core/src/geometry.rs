@@ -54,8 +54,7 @@ pub fn check_rigid(m: &Pose, what: &str, index: usize) -> Result<()> {
 }
 
 fn det3(m: &Pose) -> f64 {
-    m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8])
-        + m[2] * (m[4] * m[9] - m[5] * m[8])
+    m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) + m[2] * (m[4] * m[9] - m[5] * m[8])
 }
 
 /// `a - b`.
@@ -194,12 +193,7 @@ pub fn slerp(a: &Quat, b: &Quat, alpha: f64) -> Quat {
         let theta = sin_theta.atan2(dot);
         (((1.0 - alpha) * theta).sin() / sin_theta, (alpha * theta).sin() / sin_theta)
     };
-    let q = [
-        wa * a[0] + wb * b[0],
-        wa * a[1] + wb * b[1],
-        wa * a[2] + wb * b[2],
-        wa * a[3] + wb * b[3],
-    ];
+    let q = [wa * a[0] + wb * b[0], wa * a[1] + wb * b[1], wa * a[2] + wb * b[2], wa * a[3] + wb * b[3]];
     let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
     [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
 }

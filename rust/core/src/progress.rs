@@ -26,4 +26,3 @@ pub fn get() -> (u64, u64) {
     let total = TOTAL.load(Ordering::Relaxed);
     (DONE.load(Ordering::Relaxed).min(total), total)
 }
-

@@ -190,7 +190,9 @@ impl Trajectory {
         }
         if let Some(&last) = self.times.last() {
             if time <= last {
-                return Err(CoreError::new(format!("samples must come in time order: {time} is not after the last sample's {last}")));
+                return Err(CoreError::new(format!(
+                    "samples must come in time order: {time} is not after the last sample's {last}"
+                )));
             }
         }
         check_rigid(pose, "pose", self.times.len())?;
@@ -212,7 +214,8 @@ impl Trajectory {
         if !rest.is_empty() || out.len() != query.len() || out_valid.len() != query.len() {
             return Err(CoreError::new("output buffers must match the number of query times"));
         }
-        let stream = PoseStream { times: &self.times, poses: &self.poses, quats: std::borrow::Cow::Borrowed(&self.quats) };
+        let stream =
+            PoseStream { times: &self.times, poses: &self.poses, quats: std::borrow::Cow::Borrowed(&self.quats) };
         let mut cursor = Cursor::default();
         for ((q, o), v) in query.iter().zip(out.iter_mut()).zip(out_valid.iter_mut()) {
             (*o, *v) = stream.at_with(*q, max_gap, &mut cursor);
@@ -326,12 +329,7 @@ pub fn resample_poses(
 
 /// For each query time, the index of the nearest sample in `times` (ties go to the earlier
 /// sample) and `times[index] - query`.
-pub fn nearest_indices(
-    times: &[f64],
-    query: &[f64],
-    out_index: &mut [usize],
-    out_dt: &mut [f64],
-) -> Result<()> {
+pub fn nearest_indices(times: &[f64], query: &[f64], out_index: &mut [usize], out_dt: &mut [f64]) -> Result<()> {
     if times.is_empty() {
         return Err(CoreError::new("times must hold at least one sample"));
     }
@@ -386,7 +384,8 @@ mod tests {
 
     #[test]
     fn a_trajectory_grown_sample_by_sample_gives_the_bits_of_resample_poses() {
-        let poses: Vec<Pose> = (0..200).map(|i| pose(0.03 * i as f64 + 0.2 * (i as f64 * 0.7).sin(), 0.5 * i as f64)).collect();
+        let poses: Vec<Pose> =
+            (0..200).map(|i| pose(0.03 * i as f64 + 0.2 * (i as f64 * 0.7).sin(), 0.5 * i as f64)).collect();
         let times: Vec<f64> = (0..200).map(|i| 0.01 * i as f64 + if i > 120 { 0.3 } else { 0.0 }).collect();
         let q: Vec<f64> = (0..500).map(|i| -0.05 + 0.0051 * i as f64).collect();
         let mut grown = Trajectory::default();
@@ -398,7 +397,10 @@ mod tests {
         for tr in [&grown, &whole] {
             let (mut got, mut ok) = (vec![0.0; 16 * q.len()], vec![false; q.len()]);
             tr.at(&q, 0.05, &mut got, &mut ok).unwrap();
-            assert_eq!(got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), want.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+            assert_eq!(
+                got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                want.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
             assert_eq!(ok, want_ok);
         }
         assert!(grown.clone().append(times[199], &poses[0]).is_err());

@@ -2,7 +2,9 @@
 
 use echovox_core::amode::detect::{DetectorOptions, Echo, EchoDetector, Envelope, Method, Sample};
 use echovox_core::amode::twente::{LabEcho, TwenteDetector};
-use numpy::{PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
@@ -16,7 +18,8 @@ pub struct PyEchoDetector {
 }
 
 /// (depth, confidence, sharpness, valid), each of the leading shape.
-type Echoes<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>);
+type Echoes<'py> =
+    (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>);
 
 fn method_of(name: &str) -> PyResult<Method> {
     match name {
@@ -71,7 +74,14 @@ impl Frames for TwenteDetector {
 fn each<'py, D: Frames>(d: &mut D, py: Python<'py>, frames: &Bound<'py, PyAny>, out: &mut Vec<D::Out>) -> PyResult<()> {
     let (lines, samples) = d.shape();
     let per = lines * samples;
-    fn run<D: Frames, T: Sample + numpy::Element + Copy>(d: &mut D, py: Python<'_>, a: &Bound<'_, PyArrayDyn<T>>, out: &mut [D::Out], lines: usize, per: usize) -> PyResult<()> {
+    fn run<D: Frames, T: Sample + numpy::Element + Copy>(
+        d: &mut D,
+        py: Python<'_>,
+        a: &Bound<'_, PyArrayDyn<T>>,
+        out: &mut [D::Out],
+        lines: usize,
+        per: usize,
+    ) -> PyResult<()> {
         // SAFETY: the samples are only read, during this call; no code of this extension
         // ever holds a user's array mutably (rust-numpy's borrow tracking, which costs a
         // few microseconds per frame, guards against nothing more: writes from Python
@@ -93,7 +103,8 @@ fn each<'py, D: Frames>(d: &mut D, py: Python<'py>, frames: &Bound<'py, PyAny>, 
         })
         .map_err(value_error)
     }
-    let array = frames.cast::<numpy::PyUntypedArray>().map_err(|_| PyTypeError::new_err("frame must be a numpy array"))?;
+    let array =
+        frames.cast::<numpy::PyUntypedArray>().map_err(|_| PyTypeError::new_err("frame must be a numpy array"))?;
     let shape = array.shape();
     let n = shape.len();
     if n < 2 || shape[n - 2] != lines || shape[n - 1] != samples {
@@ -113,7 +124,11 @@ fn each<'py, D: Frames>(d: &mut D, py: Python<'py>, frames: &Bound<'py, PyAny>, 
 
 /// One field of every echo as a new numpy array, written in place (no intermediate vector, no
 /// owner object besides the array).
-fn column<'py, E, T: numpy::Element + Copy>(py: Python<'py>, out: &[E], field: impl Fn(&E) -> T) -> Bound<'py, PyArray1<T>> {
+fn column<'py, E, T: numpy::Element + Copy>(
+    py: Python<'py>,
+    out: &[E],
+    field: impl Fn(&E) -> T,
+) -> Bound<'py, PyArray1<T>> {
     // SAFETY: the new array is C-contiguous, of out.len() elements, and every one is written
     // before it is handed to Python
     unsafe {
@@ -172,29 +187,49 @@ impl PyEchoDetector {
         let w = match &windows {
             Some(w) => {
                 if w.shape()[1] != 2 {
-                    return Err(PyValueError::new_err(format!("windows must have shape (n_transducers, 2), got {:?}", w.shape())));
+                    return Err(PyValueError::new_err(format!(
+                        "windows must have shape (n_transducers, 2), got {:?}",
+                        w.shape()
+                    )));
                 }
                 Some(slice_of(w, "windows")?.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>())
             }
             None => None,
         };
-        Ok(PyEchoDetector { inner: EchoDetector::new(o, n_lines, n_samples, w.as_deref()).map_err(value_error)?, out: Vec::new() })
+        Ok(PyEchoDetector {
+            inner: EchoDetector::new(o, n_lines, n_samples, w.as_deref()).map_err(value_error)?,
+            out: Vec::new(),
+        })
     }
 
     /// The echoes of every frame of `frames` ((..., n_lines, n_samples)), flat.
     fn detect<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>) -> PyResult<Echoes<'py>> {
         let mut out = std::mem::take(&mut self.out);
         let done = each(&mut self.inner, py, frames, &mut out);
-        let arrays = done.map(|_| (column(py, &out, |e| e.depth), column(py, &out, |e| e.confidence), column(py, &out, |e| e.sharpness), column(py, &out, |e| e.valid)));
+        let arrays = done.map(|_| {
+            (
+                column(py, &out, |e| e.depth),
+                column(py, &out, |e| e.confidence),
+                column(py, &out, |e| e.sharpness),
+                column(py, &out, |e| e.valid),
+            )
+        });
         self.out = out;
         arrays
     }
 
     /// The high-passed, gain-compensated lines and their envelopes.
-    fn filtered<'py>(&mut self, py: Python<'py>, frame: PyReadonlyArray2<'py, f64>) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    fn filtered<'py>(
+        &mut self,
+        py: Python<'py>,
+        frame: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
         let (lines, samples) = self.inner.shape();
         if frame.shape() != [lines, samples] {
-            return Err(PyValueError::new_err(format!("frame must have shape ({lines}, {samples}), got {:?}", frame.shape())));
+            return Err(PyValueError::new_err(format!(
+                "frame must have shape ({lines}, {samples}), got {:?}",
+                frame.shape()
+            )));
         }
         let f = slice_of(&frame, "frame")?;
         let (mut s, mut e) = (vec![0.0; f.len()], vec![0.0; f.len()]);
@@ -246,16 +281,31 @@ pub struct PyTwenteDetector {
 #[pymethods]
 impl PyTwenteDetector {
     #[new]
-    fn new(windows: PyReadonlyArray2<'_, f64>, n_samples: usize, sampling_rate: f64, depth_step: f64) -> PyResult<Self> {
+    fn new(
+        windows: PyReadonlyArray2<'_, f64>,
+        n_samples: usize,
+        sampling_rate: f64,
+        depth_step: f64,
+    ) -> PyResult<Self> {
         if windows.shape()[1] != 2 {
-            return Err(PyValueError::new_err(format!("windows must have shape (n_transducers, 2), got {:?}", windows.shape())));
+            return Err(PyValueError::new_err(format!(
+                "windows must have shape (n_transducers, 2), got {:?}",
+                windows.shape()
+            )));
         }
         let w: Vec<[f64; 2]> = slice_of(&windows, "windows")?.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
-        Ok(PyTwenteDetector { inner: TwenteDetector::new(&w, n_samples, sampling_rate, depth_step).map_err(value_error)?, out: Vec::new() })
+        Ok(PyTwenteDetector {
+            inner: TwenteDetector::new(&w, n_samples, sampling_rate, depth_step).map_err(value_error)?,
+            out: Vec::new(),
+        })
     }
 
     /// (depth, sharpness) of every frame of `frames` ((..., n_lines, n_samples)), flat.
-    fn detect<'py>(&mut self, py: Python<'py>, frames: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn detect<'py>(
+        &mut self,
+        py: Python<'py>,
+        frames: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
         let mut out = std::mem::take(&mut self.out);
         let done = each(&mut self.inner, py, frames, &mut out);
         let arrays = done.map(|_| (column(py, &out, |e| e.depth), column(py, &out, |e| e.sharpness)));
@@ -264,10 +314,17 @@ impl PyTwenteDetector {
     }
 
     /// The envelope of every line over its window (zero elsewhere).
-    fn envelopes<'py>(&mut self, py: Python<'py>, frame: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn envelopes<'py>(
+        &mut self,
+        py: Python<'py>,
+        frame: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (lines, samples) = self.inner.shape();
         if frame.shape() != [lines, samples] {
-            return Err(PyValueError::new_err(format!("frame must have shape ({lines}, {samples}), got {:?}", frame.shape())));
+            return Err(PyValueError::new_err(format!(
+                "frame must have shape ({lines}, {samples}), got {:?}",
+                frame.shape()
+            )));
         }
         let f = slice_of(&frame, "frame")?;
         let mut e = vec![0.0; f.len()];

@@ -3,7 +3,9 @@
 
 use crate::{slice_of, value_error};
 use echovox_core::calib::{hand_eye, point_target, so3};
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -13,17 +15,22 @@ fn mat3(s: &[f64]) -> [[f64; 3]; 3] {
 
 fn fixed<const N: usize>(a: &PyReadonlyArray1<'_, f64>, name: &str) -> PyResult<[f64; N]> {
     let s = slice_of(a, name)?;
-    s.try_into().map_err(|_| {
-        PyValueError::new_err(format!("{name} must hold {N} numbers, got {}", s.len()))
-    })
+    s.try_into().map_err(|_| PyValueError::new_err(format!("{name} must hold {N} numbers, got {}", s.len())))
 }
 
 type Solved<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 fn solved<'py>(py: Python<'py>, s: hand_eye::Solution) -> PyResult<Solved<'py>> {
     let (r, t) = (s.rotation, s.translation);
-    let x = [r[0][0], r[0][1], r[0][2], t[0], r[1][0], r[1][1], r[1][2], t[1], r[2][0], r[2][1], r[2][2], t[2], 0.0, 0.0, 0.0, 1.0];
-    Ok((crate::matrix4(py, &x), PyArray1::from_vec(py, s.rotation_residuals_deg), PyArray1::from_vec(py, s.translation_residuals)))
+    let x = [
+        r[0][0], r[0][1], r[0][2], t[0], r[1][0], r[1][1], r[1][2], t[1], r[2][0], r[2][1], r[2][2], t[2], 0.0, 0.0,
+        0.0, 1.0,
+    ];
+    Ok((
+        crate::matrix4(py, &x),
+        PyArray1::from_vec(py, s.rotation_residuals_deg),
+        PyArray1::from_vec(py, s.translation_residuals),
+    ))
 }
 
 /// Hand-eye calibration of paired motions (rotations (K, 3, 3), translations (K, 3)): from
@@ -95,9 +102,7 @@ pub(crate) fn point_target_refine<'py>(
     let pix: Vec<[f64; 2]> = u.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
     let mats: Vec<[f64; 16]> = p.chunks_exact(16).map(|c| c.try_into().unwrap()).collect();
     let x0 = fixed::<11>(&start, "start")?;
-    let x = py
-        .detach(|| point_target::refine(&pix, &mats, x0))
-        .map_err(value_error)?;
+    let x = py.detach(|| point_target::refine(&pix, &mats, x0)).map_err(value_error)?;
     Ok(PyArray1::from_slice(py, &x))
 }
 
@@ -112,10 +117,19 @@ pub(crate) fn hand_eye_poses<'py>(
     g: PyReadonlyArray3<'py, f64>,
     c: PyReadonlyArray3<'py, f64>,
     refine: bool,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+) -> PyResult<(
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray2<f64>>,
+)> {
     let n = g.shape()[0];
     if g.shape() != [n, 4, 4] || c.shape() != [n, 4, 4] {
-        return Err(PyValueError::new_err(format!("g and c must both be (N, 4, 4), got {:?} and {:?}", g.shape(), c.shape())));
+        return Err(PyValueError::new_err(format!(
+            "g and c must both be (N, 4, 4), got {:?} and {:?}",
+            g.shape(),
+            c.shape()
+        )));
     }
     let poses = |s: &[f64]| -> Vec<[f64; 16]> { s.chunks_exact(16).map(|m| m.try_into().unwrap()).collect() };
     let (gs, cs) = (poses(slice_of(&g, "g")?), poses(slice_of(&c, "c")?));

@@ -21,7 +21,8 @@ pub fn deflate_frame<'py>(
     adler: u32,
 ) -> PyResult<(Bound<'py, PyBytes>, u32)> {
     let d = slice_of(&data, "data")?;
-    let (chunk, sum) = py.detach(|| codec::deflate_frame(d, strips, level, reverse_triplets, adler)).map_err(value_error)?;
+    let (chunk, sum) =
+        py.detach(|| codec::deflate_frame(d, strips, level, reverse_triplets, adler)).map_err(value_error)?;
     Ok((PyBytes::new(py, &chunk), sum))
 }
 
@@ -33,7 +34,9 @@ pub fn crc64(py: Python<'_>, data: &Bound<'_, PyAny>, crc: u64) -> PyResult<u64>
         let bytes = b.as_bytes();
         return Ok(py.detach(|| codec::crc64(crc, bytes)));
     }
-    let a: PyReadonlyArray1<'_, u8> = data.extract().map_err(|_| pyo3::exceptions::PyTypeError::new_err("data must be bytes or a 1-D uint8 array"))?;
+    let a: PyReadonlyArray1<'_, u8> = data
+        .extract()
+        .map_err(|_| pyo3::exceptions::PyTypeError::new_err("data must be bytes or a 1-D uint8 array"))?;
     let bytes = slice_of(&a, "data")?;
     Ok(py.detach(|| codec::crc64(crc, bytes)))
 }

@@ -23,13 +23,21 @@ impl PyDistanceModel {
     }
 
     /// (distinct positions (K, 3), each vertex's position index (N,))
-    fn distinct_positions<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, numpy::PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
+    fn distinct_positions<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, numpy::PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
         let (p, ids) = self.inner.distinct_positions();
         positions_out(py, p, ids)
     }
 
     /// The unsigned distance of each point to the surface within max_distance (NaN beyond).
-    fn distances<'py>(&self, py: Python<'py>, points: PyReadonlyArray2<'py, f64>, max_distance: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn distances<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        max_distance: f64,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let p = points_of(&points, "points")?;
         crate::interrupt::begin(py)?;
         let d = py.detach(|| self.inner.distances(p, max_distance)).map_err(value_error)?;

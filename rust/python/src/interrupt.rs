@@ -44,7 +44,10 @@ pub fn install_interrupt_hook() -> Vec<&'static str> {
                 hooked.push(if k == 0 { "SIGINT" } else { "SIGTERM" });
                 continue;
             }
-            if old.sa_sigaction == libc::SIG_DFL || old.sa_sigaction == libc::SIG_IGN || old.sa_flags & libc::SA_SIGINFO != 0 {
+            if old.sa_sigaction == libc::SIG_DFL
+                || old.sa_sigaction == libc::SIG_IGN
+                || old.sa_flags & libc::SA_SIGINFO != 0
+            {
                 continue;
             }
             PREVIOUS[k].store(old.sa_sigaction, Ordering::Relaxed);

@@ -3,7 +3,10 @@
 //! into a Python `ValueError`. No algorithm lives here.
 
 use echovox_core::{filter, register, resample, CoreError};
-use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -82,9 +85,14 @@ impl PyTrajectory {
     fn new(times: PyReadonlyArray1<'_, f64>, poses: PyReadonlyArray3<'_, f64>) -> PyResult<Self> {
         let shape = poses.shape();
         if shape[1] != 4 || shape[2] != 4 || shape[0] != times.len() {
-            return Err(PyValueError::new_err(format!("poses must have shape ({}, 4, 4) to match times, got {:?}", times.len(), shape)));
+            return Err(PyValueError::new_err(format!(
+                "poses must have shape ({}, 4, 4) to match times, got {:?}",
+                times.len(),
+                shape
+            )));
         }
-        let inner = resample::Trajectory::new(slice_of(&times, "times")?, slice_of(&poses, "poses")?).map_err(value_error)?;
+        let inner =
+            resample::Trajectory::new(slice_of(&times, "times")?, slice_of(&poses, "poses")?).map_err(value_error)?;
         Ok(PyTrajectory { inner })
     }
 
@@ -105,7 +113,12 @@ impl PyTrajectory {
         self.inner.append(time, &p).map_err(value_error)
     }
 
-    fn at<'py>(&self, py: Python<'py>, query_times: PyReadonlyArray1<'py, f64>, max_gap: f64) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray1<bool>>)> {
+    fn at<'py>(
+        &self,
+        py: Python<'py>,
+        query_times: PyReadonlyArray1<'py, f64>,
+        max_gap: f64,
+    ) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray1<bool>>)> {
         let q = slice_of(&query_times, "query_times")?;
         let nq = q.len();
         let out = PyArray3::<f64>::zeros(py, [nq, 4, 4], false);
@@ -176,13 +189,21 @@ impl PySavgolStream {
     /// face converts it). Called once per sample in live loops, so it skips numpy's borrow
     /// bookkeeping: the sample is copied before anything else runs, with the GIL held.
     fn push<'py>(&mut self, py: Python<'py>, sample: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let a = sample.cast::<PyArray1<f64>>().map_err(|_| pyo3::exceptions::PyTypeError::new_err("sample must be a float64 vector"))?;
+        let a = sample
+            .cast::<PyArray1<f64>>()
+            .map_err(|_| pyo3::exceptions::PyTypeError::new_err("sample must be a float64 vector"))?;
         let dim = self.inner.dim();
         let mut input = [0.0f64; 8];
         let mut heap = Vec::new();
-        let s: &mut [f64] = if dim <= 8 { &mut input[..dim] } else { heap.resize(dim, 0.0); &mut heap };
+        let s: &mut [f64] = if dim <= 8 {
+            &mut input[..dim]
+        } else {
+            heap.resize(dim, 0.0);
+            &mut heap
+        };
         // SAFETY: read while the GIL is held and nothing else runs; its length is checked below
-        let src = unsafe { a.as_slice() }.map_err(|_| pyo3::exceptions::PyTypeError::new_err("sample must be contiguous"))?;
+        let src =
+            unsafe { a.as_slice() }.map_err(|_| pyo3::exceptions::PyTypeError::new_err("sample must be contiguous"))?;
         if src.len() != dim {
             return Err(PyValueError::new_err(format!("sample must hold {dim} values, got {}", src.len())));
         }

@@ -25,7 +25,11 @@ pub fn landmark_preregister<'py>(
     max_combinations: usize,
 ) -> PyResult<Vec<(Pose<'py>, f64, Vec<usize>)>> {
     let p = points_of(&points, "points")?;
-    let r = regions.iter().enumerate().map(|(k, a)| points_of(a, &format!("regions[{k}]")).map(<[_]>::to_vec)).collect::<PyResult<Vec<_>>>()?;
+    let r = regions
+        .iter()
+        .enumerate()
+        .map(|(k, a)| points_of(a, &format!("regions[{k}]")).map(<[_]>::to_vec))
+        .collect::<PyResult<Vec<_>>>()?;
     let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
     let o = LandmarkOptions { grid, tolerance, refine_radius, keep, max_combinations };
     let found = py.detach(|| prereg::landmark_search(p, &r, w, &o)).map_err(value_error)?;

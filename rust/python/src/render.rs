@@ -22,7 +22,13 @@ impl PyPixelGrid {
     /// pinhole matrix's own.
     #[new]
     #[pyo3(signature = (width, height, camera, rays=None))]
-    fn new(py: Python<'_>, width: usize, height: usize, camera: (f64, f64, f64, f64, f64), rays: Option<PyReadonlyArray2<'_, f64>>) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        width: usize,
+        height: usize,
+        camera: (f64, f64, f64, f64, f64),
+        rays: Option<PyReadonlyArray2<'_, f64>>,
+    ) -> PyResult<Self> {
         let (fx, fy, cx, cy, skew) = camera;
         let k = Pinhole { fx, fy, cx, cy, skew };
         let rays: Option<&[[f64; 2]]> = match &rays {
@@ -53,14 +59,26 @@ pub fn render_depth<'py>(
     normals: bool,
 ) -> PyResult<(Image<'py, f64>, Image<'py, i32>, Image<'py, i32>, Option<Bound<'py, PyArray3<f64>>>)> {
     if poses.shape() != [models.len(), 4, 4] {
-        return Err(PyValueError::new_err(format!("poses must have shape ({}, 4, 4), got {:?}", models.len(), poses.shape())));
+        return Err(PyValueError::new_err(format!(
+            "poses must have shape ({}, 4, 4), got {:?}",
+            models.len(),
+            poses.shape()
+        )));
     }
     let p = slice_of(&poses, "poses")?;
-    let targets: Vec<Target> = models.iter().enumerate().map(|(i, m)| Target { model: &m.inner, model_to_camera: p[16 * i..16 * i + 16].try_into().expect("4 x 4") }).collect();
+    let targets: Vec<Target> = models
+        .iter()
+        .enumerate()
+        .map(|(i, m)| Target { model: &m.inner, model_to_camera: p[16 * i..16 * i + 16].try_into().expect("4 x 4") })
+        .collect();
     let out = py.detach(|| render(&targets, &grid.inner, max_depth, normals)).map_err(value_error)?;
     let (width, height) = grid.inner.size();
     let shape = (height, width);
-    let normal = out.normal.map(|n| Array3::from_shape_vec((height, width, 3), n.into_iter().flatten().collect()).expect("three per pixel").into_pyarray(py));
+    let normal = out.normal.map(|n| {
+        Array3::from_shape_vec((height, width, 3), n.into_iter().flatten().collect())
+            .expect("three per pixel")
+            .into_pyarray(py)
+    });
     Ok((
         Array2::from_shape_vec(shape, out.depth).expect("one per pixel").into_pyarray(py),
         Array2::from_shape_vec(shape, out.target).expect("one per pixel").into_pyarray(py),

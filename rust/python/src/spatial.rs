@@ -44,7 +44,10 @@ pub(crate) fn faces_of<'a>(faces: &'a PyReadonlyArray2<'_, u32>) -> PyResult<&'a
 
 /// Distinct positions (K, 3) and each vertex's position index (N,), as Python gets them.
 pub(crate) fn positions_out<'py>(py: Python<'py>, p: &[[f64; 3]], ids: &[u32]) -> PyResult<(Rows<'py>, Col<'py, i64>)> {
-    Ok((rows3(py, p.iter().flatten().copied().collect())?, PyArray1::from_vec(py, ids.iter().map(|&i| i as i64).collect())))
+    Ok((
+        rows3(py, p.iter().flatten().copied().collect())?,
+        PyArray1::from_vec(py, ids.iter().map(|&i| i as i64).collect()),
+    ))
 }
 
 /// x, y, z after each other as points, in place.
@@ -60,7 +63,12 @@ impl PySurfaceModel {
     /// build at the first), or None for no narrow band.
     #[new]
     #[pyo3(signature = (vertices, faces, band=None))]
-    fn new(py: Python<'_>, vertices: PyReadonlyArray2<'_, f64>, faces: PyReadonlyArray2<'_, u32>, band: Option<(f64, f64, usize, u32)>) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        vertices: PyReadonlyArray2<'_, f64>,
+        faces: PyReadonlyArray2<'_, u32>,
+        band: Option<(f64, f64, usize, u32)>,
+    ) -> PyResult<Self> {
         let v = points_of(&vertices, "vertices")?;
         let f = faces_of(&faces)?;
         let mut inner = py.detach(|| SurfaceModel::new(v, &f)).map_err(value_error)?;
@@ -99,7 +107,11 @@ impl PySurfaceModel {
 
     /// A model of a point cloud with normals (no triangles).
     #[staticmethod]
-    fn from_points(py: Python<'_>, points: PyReadonlyArray2<'_, f64>, normals: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+    fn from_points(
+        py: Python<'_>,
+        points: PyReadonlyArray2<'_, f64>,
+        normals: PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<Self> {
         let (p, n) = (points_of(&points, "points")?, points_of(&normals, "normals")?);
         let inner = py.detach(|| SurfaceModel::from_points(p, n)).map_err(value_error)?;
         Ok(PySurfaceModel { inner })
@@ -126,15 +138,7 @@ impl PySurfaceModel {
         points: PyReadonlyArray2<'py, f64>,
         max_distance: f64,
         use_band: bool,
-    ) -> PyResult<(
-        Rows<'py>,
-        Col<'py, f64>,
-        Col<'py, i64>,
-        Col<'py, i8>,
-        Rows<'py>,
-        Col<'py, bool>,
-        Rows<'py>,
-    )> {
+    ) -> PyResult<(Rows<'py>, Col<'py, f64>, Col<'py, i64>, Col<'py, i8>, Rows<'py>, Col<'py, bool>, Rows<'py>)> {
         let p = points_of(&points, "points")?;
         crate::interrupt::begin(py)?;
         let c = py.detach(|| self.inner.closest_columns(p, max_distance, use_band)).map_err(value_error)?;
@@ -160,7 +164,8 @@ impl PySurfaceModel {
         let p = points_of(&points, "points")?;
         let found = py.detach(|| self.inner.nearest_vertices(p, max_distance)).map_err(value_error)?;
         let n = found.len();
-        let (mut q, mut d, mut k, mut nn, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![f64::NAN; 3 * n], vec![false; n]);
+        let (mut q, mut d, mut k, mut nn, mut ok) =
+            (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![f64::NAN; 3 * n], vec![false; n]);
         for (i, c) in found.iter().enumerate() {
             if let Some(c) = c {
                 q[3 * i..3 * i + 3].copy_from_slice(&c.point);
@@ -168,7 +173,13 @@ impl PySurfaceModel {
                 (d[i], k[i], ok[i]) = (c.distance, c.vertex as i64, true);
             }
         }
-        Ok((rows3(py, q)?, PyArray1::from_vec(py, d), PyArray1::from_vec(py, k), rows3(py, nn)?, PyArray1::from_vec(py, ok)))
+        Ok((
+            rows3(py, q)?,
+            PyArray1::from_vec(py, d),
+            PyArray1::from_vec(py, k),
+            rows3(py, nn)?,
+            PyArray1::from_vec(py, ok),
+        ))
     }
 
     /// (points, distances, triangles (-1: none), normals, front, found)
@@ -180,18 +191,18 @@ impl PySurfaceModel {
         directions: PyReadonlyArray2<'py, f64>,
         max_distance: f64,
         cull_back_faces: bool,
-    ) -> PyResult<(
-        Rows<'py>,
-        Col<'py, f64>,
-        Col<'py, i64>,
-        Rows<'py>,
-        Col<'py, bool>,
-        Col<'py, bool>,
-    )> {
+    ) -> PyResult<(Rows<'py>, Col<'py, f64>, Col<'py, i64>, Rows<'py>, Col<'py, bool>, Col<'py, bool>)> {
         let (o, d) = (points_of(&origins, "origins")?, points_of(&directions, "directions")?);
         let hits = py.detach(|| self.inner.raycast_many(o, d, max_distance, cull_back_faces)).map_err(value_error)?;
         let n = hits.len();
-        let (mut q, mut dist, mut t, mut nn, mut front, mut ok) = (vec![f64::NAN; 3 * n], vec![f64::NAN; n], vec![-1i64; n], vec![f64::NAN; 3 * n], vec![false; n], vec![false; n]);
+        let (mut q, mut dist, mut t, mut nn, mut front, mut ok) = (
+            vec![f64::NAN; 3 * n],
+            vec![f64::NAN; n],
+            vec![-1i64; n],
+            vec![f64::NAN; 3 * n],
+            vec![false; n],
+            vec![false; n],
+        );
         for (i, h) in hits.iter().enumerate() {
             if let Some(h) = h {
                 q[3 * i..3 * i + 3].copy_from_slice(&h.point);
@@ -252,12 +263,20 @@ pub(crate) fn icp_options(args: IcpArgs) -> PyResult<IcpOptions> {
         1 => Kernel::Huber,
         2 => Kernel::Tukey,
         3 => Kernel::Cauchy,
-        _ => return Err(PyValueError::new_err(format!("kernel code must be 0..3 (l2, huber, tukey, cauchy), got {kernel}"))),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "kernel code must be 0..3 (l2, huber, tukey, cauchy), got {kernel}"
+            )))
+        }
     };
     let correspondence = match correspondence {
         0 => Correspondence::Mesh,
         1 => Correspondence::Vertex,
-        _ => return Err(PyValueError::new_err(format!("correspondence code must be 0 (mesh) or 1 (vertex), got {correspondence}"))),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "correspondence code must be 0 (mesh) or 1 (vertex), got {correspondence}"
+            )))
+        }
     };
     Ok(IcpOptions { max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance })
 }

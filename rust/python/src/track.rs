@@ -23,10 +23,18 @@ fn status_name(s: TrackStatus) -> &'static str {
 /// The status names, by code (the codes `update_many` returns).
 #[pyfunction]
 pub fn track_status_names() -> Vec<&'static str> {
-    [TrackStatus::Tracked, TrackStatus::SpeedLimited, TrackStatus::Implausible, TrackStatus::TooFewPoints, TrackStatus::TooFewCorrespondences, TrackStatus::Degenerate, TrackStatus::BadTimestamp]
-        .into_iter()
-        .map(status_name)
-        .collect()
+    [
+        TrackStatus::Tracked,
+        TrackStatus::SpeedLimited,
+        TrackStatus::Implausible,
+        TrackStatus::TooFewPoints,
+        TrackStatus::TooFewCorrespondences,
+        TrackStatus::Degenerate,
+        TrackStatus::BadTimestamp,
+    ]
+    .into_iter()
+    .map(status_name)
+    .collect()
 }
 
 #[pyclass(module = "echovox._core", name = "BoneTracker")]
@@ -37,21 +45,36 @@ pub struct PyBoneTracker {
 
 /// A frame's state as Python's TrackState holds it (the anatomical frame, None here, is added
 /// there).
-type State<'py> = (Bound<'py, numpy::PyArray2<f64>>, &'static str, f64, f64, usize, bool, f64, usize, bool, Option<bool>);
+type State<'py> =
+    (Bound<'py, numpy::PyArray2<f64>>, &'static str, f64, f64, usize, bool, f64, usize, bool, Option<bool>);
 
 #[pymethods]
 impl PyBoneTracker {
     #[new]
     #[pyo3(signature = (model, init, max_speed, jitter, min_points, options))]
-    fn new(model: Py<PySurfaceModel>, init: PyReadonlyArray2<'_, f64>, max_speed: f64, jitter: f64, min_points: usize, options: IcpArgs) -> PyResult<Self> {
+    fn new(
+        model: Py<PySurfaceModel>,
+        init: PyReadonlyArray2<'_, f64>,
+        max_speed: f64,
+        jitter: f64,
+        min_points: usize,
+        options: IcpArgs,
+    ) -> PyResult<Self> {
         let icp = icp_options(options)?;
-        let inner = BoneTracker::new(&pose_of(&init, "init")?, TrackerOptions { icp, max_speed, jitter, min_points }).map_err(value_error)?;
+        let inner = BoneTracker::new(&pose_of(&init, "init")?, TrackerOptions { icp, max_speed, jitter, min_points })
+            .map_err(value_error)?;
         Ok(PyBoneTracker { model, inner })
     }
 
     /// (transform, status, timestamp, rms, iterations, kept_previous, speed, inliers, converged)
     #[pyo3(signature = (points, weights, timestamp))]
-    fn update<'py>(&mut self, py: Python<'py>, points: PyReadonlyArray2<'py, f64>, weights: Option<PyReadonlyArray1<'py, f64>>, timestamp: f64) -> PyResult<State<'py>> {
+    fn update<'py>(
+        &mut self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        weights: Option<PyReadonlyArray1<'py, f64>>,
+        timestamp: f64,
+    ) -> PyResult<State<'py>> {
         let p = points_of(&points, "points")?;
         let w = weights.as_ref().map(|w| slice_of(w, "weights")).transpose()?;
         let model = &self.model.get().inner;
@@ -98,7 +121,10 @@ impl PyBoneTracker {
         }
         let (f, n) = (shape[0], shape[1]);
         if timestamps.len() != f {
-            return Err(PyValueError::new_err(format!("timestamps must hold one time per frame ({f}), got {}", timestamps.len())));
+            return Err(PyValueError::new_err(format!(
+                "timestamps must hold one time per frame ({f}), got {}",
+                timestamps.len()
+            )));
         }
         if let Some(w) = &weights {
             if w.shape() != [f, n] {
@@ -111,7 +137,11 @@ impl PyBoneTracker {
         let model = &self.model.get().inner;
         let inner = &mut self.inner;
         let states: Vec<TrackState> = py
-            .detach(|| (0..f).map(|k| inner.update(model, &pts[k * n..(k + 1) * n], w.map(|w| &w[k * n..(k + 1) * n]), t[k])).collect::<Result<Vec<_>, _>>())
+            .detach(|| {
+                (0..f)
+                    .map(|k| inner.update(model, &pts[k * n..(k + 1) * n], w.map(|w| &w[k * n..(k + 1) * n]), t[k]))
+                    .collect::<Result<Vec<_>, _>>()
+            })
             .map_err(value_error)?;
         let mut m = Vec::with_capacity(16 * f);
         for s in &states {

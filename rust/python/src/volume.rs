@@ -1,8 +1,13 @@
 //! Bindings of echovox_core::volume: one Python class over every pixel type.
 
-use echovox_core::volume::{self, Accumulation, Compounding, Fan, Grid, HoleFill, Interpolation, Options, Reconstructor};
+use echovox_core::volume::{
+    self, Accumulation, Compounding, Fan, Grid, HoleFill, Interpolation, Options, Reconstructor,
+};
 use numpy::ndarray::IxDyn;
-use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    IntoPyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyAny;
@@ -24,14 +29,46 @@ enum Inner {
 macro_rules! each {
     ($inner:expr, $r:ident, $t:ident => $body:expr) => {
         match $inner {
-            Inner::U8($r) => { #[allow(dead_code)] type $t = u8; $body }
-            Inner::I8($r) => { #[allow(dead_code)] type $t = i8; $body }
-            Inner::U16($r) => { #[allow(dead_code)] type $t = u16; $body }
-            Inner::I16($r) => { #[allow(dead_code)] type $t = i16; $body }
-            Inner::U32($r) => { #[allow(dead_code)] type $t = u32; $body }
-            Inner::I32($r) => { #[allow(dead_code)] type $t = i32; $body }
-            Inner::F32($r) => { #[allow(dead_code)] type $t = f32; $body }
-            Inner::F64($r) => { #[allow(dead_code)] type $t = f64; $body }
+            Inner::U8($r) => {
+                #[allow(dead_code)]
+                type $t = u8;
+                $body
+            }
+            Inner::I8($r) => {
+                #[allow(dead_code)]
+                type $t = i8;
+                $body
+            }
+            Inner::U16($r) => {
+                #[allow(dead_code)]
+                type $t = u16;
+                $body
+            }
+            Inner::I16($r) => {
+                #[allow(dead_code)]
+                type $t = i16;
+                $body
+            }
+            Inner::U32($r) => {
+                #[allow(dead_code)]
+                type $t = u32;
+                $body
+            }
+            Inner::I32($r) => {
+                #[allow(dead_code)]
+                type $t = i32;
+                $body
+            }
+            Inner::F32($r) => {
+                #[allow(dead_code)]
+                type $t = f32;
+                $body
+            }
+            Inner::F64($r) => {
+                #[allow(dead_code)]
+                type $t = f64;
+                $body
+            }
         }
     };
 }
@@ -56,7 +93,9 @@ fn parse_compounding(s: &str) -> PyResult<Compounding> {
         "max" => Ok(Compounding::Maximum),
         "latest" => Ok(Compounding::Latest),
         "importance" => Ok(Compounding::Importance),
-        _ => Err(PyValueError::new_err(format!("compounding must be 'mean', 'max', 'latest' or 'importance', got {s:?}"))),
+        _ => Err(PyValueError::new_err(format!(
+            "compounding must be 'mean', 'max', 'latest' or 'importance', got {s:?}"
+        ))),
     }
 }
 
@@ -95,7 +134,12 @@ impl PyReconstructor {
             interpolation: parse_interpolation(interpolation)?,
             compounding: parse_compounding(compounding)?,
             clip,
-            fan: fan.map(|f| Fan { origin: [f[0], f[1]], angles_deg: [f[2], f[3]], radius_start: f[4], radius_stop: f[5] }),
+            fan: fan.map(|f| Fan {
+                origin: [f[0], f[1]],
+                angles_deg: [f[2], f[3]],
+                radius_start: f[4],
+                radius_stop: f[5],
+            }),
             pixel_rejection,
             plus_compatible,
             pixel_spacing,
@@ -104,7 +148,10 @@ impl PyReconstructor {
         let mask = match importance {
             Some(m) => {
                 if m.shape() != [height, width] {
-                    return Err(PyValueError::new_err(format!("importance_mask must have shape ({height}, {width}), got {:?}", m.shape())));
+                    return Err(PyValueError::new_err(format!(
+                        "importance_mask must have shape ({height}, {width}), got {:?}",
+                        m.shape()
+                    )));
                 }
                 Some(m.as_array().iter().copied().collect())
             }
@@ -112,7 +159,10 @@ impl PyReconstructor {
         };
         macro_rules! make {
             ($v:ident, $t:ty) => {
-                Inner::$v(Reconstructor::<$t>::new(grid, opts, width, height, comps, mask, threads, max_bytes).map_err(value_error)?)
+                Inner::$v(
+                    Reconstructor::<$t>::new(grid, opts, width, height, comps, mask, threads, max_bytes)
+                        .map_err(value_error)?,
+                )
             };
         }
         let inner = match dtype {
@@ -130,7 +180,13 @@ impl PyReconstructor {
     }
 
     /// Inserts frames[i] with matrices[i] where valid[i]; returns how many were inserted.
-    fn insert_many(&mut self, py: Python<'_>, frames: &Bound<'_, PyAny>, matrices: PyReadonlyArray3<'_, f64>, valid: PyReadonlyArray1<'_, bool>) -> PyResult<usize> {
+    fn insert_many(
+        &mut self,
+        py: Python<'_>,
+        frames: &Bound<'_, PyAny>,
+        matrices: PyReadonlyArray3<'_, f64>,
+        valid: PyReadonlyArray1<'_, bool>,
+    ) -> PyResult<usize> {
         let m = matrices.as_slice().map_err(|_| PyValueError::new_err("matrices must be C-contiguous"))?;
         let v = valid.as_slice().map_err(|_| PyValueError::new_err("valid must be C-contiguous"))?;
         let (h, w, c) = self.shape;
@@ -213,13 +269,19 @@ impl PyReconstructor {
     /// methods: list of (name, a, b, c) with name in gaussian, gaussian_accumulation,
     /// distance_weight_inverse, nearest_neighbor (a = size, b = stdev, c = min_ratio) or stick
     /// (a = length limit, b = number of sticks). Returns (filled values, holes left).
-    fn fill_holes<'py>(&self, py: Python<'py>, methods: Vec<(String, f64, f64, f64)>) -> PyResult<(Bound<'py, PyAny>, usize)> {
+    fn fill_holes<'py>(
+        &self,
+        py: Python<'py>,
+        methods: Vec<(String, f64, f64, f64)>,
+    ) -> PyResult<(Bound<'py, PyAny>, usize)> {
         let mut list = Vec::new();
         for (name, a, b, c) in methods {
             let size = a as usize;
             list.push(match name.as_str() {
                 "gaussian" => HoleFill::Gaussian { size, stdev: b as f32, min_ratio: c as f32 },
-                "gaussian_accumulation" => HoleFill::GaussianAccumulation { size, stdev: b as f32, min_ratio: c as f32 },
+                "gaussian_accumulation" => {
+                    HoleFill::GaussianAccumulation { size, stdev: b as f32, min_ratio: c as f32 }
+                }
                 "distance_weight_inverse" => HoleFill::DistanceWeightInverse { size, min_ratio: c as f32 },
                 "nearest_neighbor" => HoleFill::NearestNeighbor { size, min_ratio: c as f32 },
                 "stick" => HoleFill::Stick { length_limit: size, sticks: b as usize },
@@ -270,21 +332,33 @@ pub fn isosurface<'py>(
     let v = crate::slice_of(&values, "values")?;
     let mesh = py.detach(|| volume::isosurface::isosurface(v, dims, level)).map_err(value_error)?;
     let (nv, nf) = (mesh.vertices.len(), mesh.faces.len());
-    let vertices = numpy::ndarray::Array2::from_shape_vec((nv, 3), mesh.vertices.into_iter().flatten().collect()).expect("three per vertex");
-    let faces = numpy::ndarray::Array2::from_shape_vec((nf, 3), mesh.faces.into_iter().flatten().map(i64::from).collect()).expect("three per face");
+    let vertices = numpy::ndarray::Array2::from_shape_vec((nv, 3), mesh.vertices.into_iter().flatten().collect())
+        .expect("three per vertex");
+    let faces =
+        numpy::ndarray::Array2::from_shape_vec((nf, 3), mesh.faces.into_iter().flatten().map(i64::from).collect())
+            .expect("three per face");
     Ok((vertices.into_pyarray(py), faces.into_pyarray(py)))
 }
 
 /// The indices of the faces of the largest connected piece (see
 /// echovox_core::volume::isosurface::largest_piece), the GIL released.
 #[pyfunction]
-pub fn largest_piece<'py>(py: Python<'py>, n_vertices: usize, faces: numpy::PyReadonlyArray2<'py, i64>) -> PyResult<Bound<'py, numpy::PyArray1<i64>>> {
+pub fn largest_piece<'py>(
+    py: Python<'py>,
+    n_vertices: usize,
+    faces: numpy::PyReadonlyArray2<'py, i64>,
+) -> PyResult<Bound<'py, numpy::PyArray1<i64>>> {
     if faces.shape()[1] != 3 {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!("faces must have shape (M, 3), got {:?}", faces.shape())));
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "faces must have shape (M, 3), got {:?}",
+            faces.shape()
+        )));
     }
     let flat = crate::slice_of(&faces, "faces")?;
     if let Some(v) = flat.iter().find(|&&v| v < 0 || v > u32::MAX as i64) {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!("faces must index vertices 0..{n_vertices}, got {v}")));
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "faces must index vertices 0..{n_vertices}, got {v}"
+        )));
     }
     let f: Vec<[u32; 3]> = flat.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect();
     let keep = py.detach(|| volume::isosurface::largest_piece(n_vertices, &f)).map_err(value_error)?;

@@ -23,12 +23,24 @@ class IgtlClient(Endpoint):
     reason stays in ``reason``. The limits on what the server may make it hold are those of
     :class:`IgtlServer`."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 18944, connect_timeout: float = 5.0, reconnect: float | None = None,
-                 queue_depth: int = DEFAULTS["queue_depth"], send_depth: int = DEFAULTS["send_depth"],
-                 max_message_bytes: int = DEFAULTS["max_message_bytes"], check_crc: bool = True,
-                 max_buffered_bytes: int = DEFAULTS["max_buffered_bytes"], max_devices: int = DEFAULTS["max_devices"],
-                 message_timeout: float = DEFAULTS["message_timeout"], idle_timeout: float | None = None):
-        super().__init__(queue_depth, send_depth, max_message_bytes, max_buffered_bytes, max_devices, message_timeout, idle_timeout)
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 18944,
+        connect_timeout: float = 5.0,
+        reconnect: float | None = None,
+        queue_depth: int = DEFAULTS["queue_depth"],
+        send_depth: int = DEFAULTS["send_depth"],
+        max_message_bytes: int = DEFAULTS["max_message_bytes"],
+        check_crc: bool = True,
+        max_buffered_bytes: int = DEFAULTS["max_buffered_bytes"],
+        max_devices: int = DEFAULTS["max_devices"],
+        message_timeout: float = DEFAULTS["message_timeout"],
+        idle_timeout: float | None = None,
+    ):
+        super().__init__(
+            queue_depth, send_depth, max_message_bytes, max_buffered_bytes, max_devices, message_timeout, idle_timeout
+        )
         if not isinstance(host, str) or not host:
             raise ValueError(f"host must be a non-empty str, got {host!r}")
         if not (isinstance(connect_timeout, (int, float)) and connect_timeout > 0):
@@ -45,16 +57,28 @@ class IgtlClient(Endpoint):
         self._watcher = None
         self._connect()
         if reconnect is not None:
-            self._watcher = threading.Thread(target=self._reconnect_loop, name=f"igtl-reconnect {host}:{port}", daemon=True)
+            self._watcher = threading.Thread(
+                target=self._reconnect_loop, name=f"igtl-reconnect {host}:{port}", daemon=True
+            )
             self._watcher.start()
 
     def _connect(self) -> None:
         try:
             sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout)
         except OSError as exc:
-            raise ConnectionError(f"cannot connect to the OpenIGTLink server at {self.host}:{self.port}: {exc}") from None
-        c = Connection(sock, f"{self.host}:{self.port}", self._inbox, self._limits, self._budget, self.send_depth, on_close=self._lost,
-                       check_crc=self.check_crc)
+            raise ConnectionError(
+                f"cannot connect to the OpenIGTLink server at {self.host}:{self.port}: {exc}"
+            ) from None
+        c = Connection(
+            sock,
+            f"{self.host}:{self.port}",
+            self._inbox,
+            self._limits,
+            self._budget,
+            self.send_depth,
+            on_close=self._lost,
+            check_crc=self.check_crc,
+        )
         with self._lock:
             if self._stop.is_set():  # closed while this connection was being made: it is not kept
                 stale = c

@@ -25,8 +25,20 @@ import numpy as np
 
 from ... import _core
 
-__all__ = ["IgtlMessage", "IgtlFormatError", "HEADER_SIZE", "pack_transform", "pack_image", "pack_string", "pack_status", "pack_message", "parse_header",
-           "unpack_body", "ijk_to_ras_of", "STATUS_OK"]
+__all__ = [
+    "IgtlMessage",
+    "IgtlFormatError",
+    "HEADER_SIZE",
+    "pack_transform",
+    "pack_image",
+    "pack_string",
+    "pack_status",
+    "pack_message",
+    "parse_header",
+    "unpack_body",
+    "ijk_to_ras_of",
+    "STATUS_OK",
+]
 
 HEADER = struct.Struct(">H12s20sIIQQ")
 HEADER_SIZE = HEADER.size  # 58
@@ -36,7 +48,16 @@ _TWELVE_FLOATS = struct.Struct(">12f")  # a TRANSFORM body
 STATUS_OK = 1
 
 #: OpenIGTLink scalar type codes
-SCALAR_TYPES = {2: np.int8, 3: np.uint8, 4: np.int16, 5: np.uint16, 6: np.int32, 7: np.uint32, 10: np.float32, 11: np.float64}
+SCALAR_TYPES = {
+    2: np.int8,
+    3: np.uint8,
+    4: np.int16,
+    5: np.uint16,
+    6: np.int32,
+    7: np.uint32,
+    10: np.float32,
+    11: np.float64,
+}
 SCALAR_CODES = {np.dtype(t): c for c, t in SCALAR_TYPES.items()}
 ENDIAN_BIG, ENDIAN_LITTLE = 1, 2
 ASCII, UTF8 = 3, 106
@@ -73,8 +94,12 @@ class IgtlMessage:
         def short(text):
             return repr(text if text is None or len(text) <= 80 else text[:77] + "...")
 
-        what = {"TRANSFORM": lambda: "matrix", "IMAGE": lambda: f"image {self.image.shape} {self.image.dtype}", "STRING": lambda: short(self.text),
-                "STATUS": lambda: f"code {self.code} {self.error_name!r} {short(self.text)}"}.get(self.type, lambda: f"{len(self.body or b'')} bytes")()
+        what = {
+            "TRANSFORM": lambda: "matrix",
+            "IMAGE": lambda: f"image {self.image.shape} {self.image.dtype}",
+            "STRING": lambda: short(self.text),
+            "STATUS": lambda: f"code {self.code} {self.error_name!r} {short(self.text)}",
+        }.get(self.type, lambda: f"{len(self.body or b'')} bytes")()
         return f"IgtlMessage({self.type} {self.name[:40]!r} at {self.timestamp:.6f}: {what})"
 
 
@@ -149,7 +174,9 @@ def _image_axes(image) -> tuple[np.ndarray, tuple[int, int, int], int]:
     return np.ascontiguousarray(a), size, comps
 
 
-def pack_image(name: str, image, spacing=(1.0, 1.0, 1.0), image_to_reference=None, timestamp: float | None = None) -> bytes:
+def pack_image(
+    name: str, image, spacing=(1.0, 1.0, 1.0), image_to_reference=None, timestamp: float | None = None
+) -> bytes:
     """An IMAGE message of ``image`` ((H, W) frame, (z, y, x) volume or (z, y, x, c) with
     components; uint8, int8, uint16, int16, uint32, int32, float32 or float64, sent in this
     machine's byte order), its IJK-to-RAS matrix ``image_to_reference @ diag(spacing, 1)``
@@ -167,7 +194,22 @@ def pack_image(name: str, image, spacing=(1.0, 1.0, 1.0), image_to_reference=Non
     centre = ijk @ np.array([(size[0] - 1) / 2, (size[1] - 1) / 2, (size[2] - 1) / 2, 1.0])
     directions = [ijk[:3, k] for k in range(3)]
     endian = ENDIAN_LITTLE if sys.byteorder == "little" else ENDIAN_BIG
-    head = IMAGE_HEADER.pack(1, comps, SCALAR_CODES[a.dtype], endian, 1, *size, *directions[0], *directions[1], *directions[2], *centre[:3], 0, 0, 0, *size)
+    head = IMAGE_HEADER.pack(
+        1,
+        comps,
+        SCALAR_CODES[a.dtype],
+        endian,
+        1,
+        *size,
+        *directions[0],
+        *directions[1],
+        *directions[2],
+        *centre[:3],
+        0,
+        0,
+        0,
+        *size,
+    )
     return pack_message("IMAGE", name, head + a.tobytes(), timestamp)
 
 
@@ -181,14 +223,25 @@ def pack_string(name: str, text: str, timestamp: float | None = None) -> bytes:
     return pack_message("STRING", name, struct.pack(">HH", ASCII if text.isascii() else UTF8, len(b)) + b, timestamp)
 
 
-def pack_status(name: str, code: int = STATUS_OK, text: str = "", subcode: int = 0, error_name: str = "", timestamp: float | None = None) -> bytes:
+def pack_status(
+    name: str,
+    code: int = STATUS_OK,
+    text: str = "",
+    subcode: int = 0,
+    error_name: str = "",
+    timestamp: float | None = None,
+) -> bytes:
     """A STATUS message: ``code`` (1 OK, 0 invalid, 2 unknown error, ...), ``subcode``, an
     ``error_name`` of at most 20 characters and the status ``text``."""
     if not 0 <= int(code) < 65536:
         raise ValueError(f"code must be 0..65535, got {code}")
     if not isinstance(text, str):
         raise TypeError(f"text must be a str, got {type(text).__name__}")
-    body = struct.pack(">Hq20s", int(code), int(subcode), _name(error_name, 20, "error_name")) + text.encode("utf-8") + b"\0"
+    body = (
+        struct.pack(">Hq20s", int(code), int(subcode), _name(error_name, 20, "error_name"))
+        + text.encode("utf-8")
+        + b"\0"
+    )
     return pack_message("STATUS", name, body, timestamp)
 
 
@@ -221,7 +274,7 @@ def _metadata(raw: bytes, count_and_entries: bytes) -> dict:
         raise IgtlFormatError("the metadata header is shorter than its entry count")
     for i in range(count):
         ksize, encoding, vsize = struct.unpack_from(">HHI", count_and_entries, 2 + 8 * i)
-        key, value = raw[at:at + ksize], raw[at + ksize:at + ksize + vsize]
+        key, value = raw[at : at + ksize], raw[at + ksize : at + ksize + vsize]
         if at + ksize + vsize > len(raw):
             raise IgtlFormatError("metadata runs past the end of the message")
         at += ksize + vsize
@@ -254,20 +307,26 @@ def _image(content, where: str, max_image_bytes: int) -> dict:
     dtype = np.dtype(SCALAR_TYPES[scalar]).newbyteorder(">" if endian == ENDIAN_BIG else "<")
     n = sub[0] * sub[1] * sub[2] * comps
     if len(content) - IMAGE_HEADER.size != n * dtype.itemsize:
-        raise IgtlFormatError(f"{where}: {sub[0]} x {sub[1]} x {sub[2]} x {comps} {dtype.name} pixels need {n * dtype.itemsize} bytes, "
-                              f"the body holds {len(content) - IMAGE_HEADER.size}")
+        raise IgtlFormatError(
+            f"{where}: {sub[0]} x {sub[1]} x {sub[2]} x {comps} {dtype.name} pixels need {n * dtype.itemsize} bytes, "
+            f"the body holds {len(content) - IMAGE_HEADER.size}"
+        )
     full_bytes = size[0] * size[1] * size[2] * comps * dtype.itemsize
     if full_bytes > max_image_bytes:
-        raise IgtlFormatError(f"{where}: a {size[0]} x {size[1]} x {size[2]} x {comps} {dtype.name} image of {full_bytes} bytes "
-                              f"is over the limit of {max_image_bytes}")
+        raise IgtlFormatError(
+            f"{where}: a {size[0]} x {size[1]} x {size[2]} x {comps} {dtype.name} image of {full_bytes} bytes "
+            f"is over the limit of {max_image_bytes}"
+        )
     pixels = np.frombuffer(content, dtype=dtype, count=n, offset=IMAGE_HEADER.size)
-    if not (pixels.flags.writeable and pixels.flags.aligned and pixels.dtype.isnative):  # else the received buffer is the image
+    if not (
+        pixels.flags.writeable and pixels.flags.aligned and pixels.dtype.isnative
+    ):  # else the received buffer is the image
         pixels = pixels.astype(dtype.newbyteorder("="), copy=True)
     shape = (sub[2], sub[1], sub[0]) + ((comps,) if comps > 1 else ())
     image = pixels.reshape(shape)
     if tuple(sub) != tuple(size):
         full = np.zeros((size[2], size[1], size[0]) + ((comps,) if comps > 1 else ()), dtype=image.dtype)
-        full[offset[2]:offset[2] + sub[2], offset[1]:offset[1] + sub[1], offset[0]:offset[0] + sub[0]] = image
+        full[offset[2] : offset[2] + sub[2], offset[1] : offset[1] + sub[1], offset[0] : offset[0] + sub[0]] = image
         image = full
     if size[2] == 1:
         image = image[0]
@@ -276,7 +335,9 @@ def _image(content, where: str, max_image_bytes: int) -> dict:
     return {"image": image, "matrix": matrix, "spacing": spacing}
 
 
-def unpack_body(version: int, type_: str, name: str, timestamp: float, body, max_image_bytes: int = 1 << 30) -> IgtlMessage:
+def unpack_body(
+    version: int, type_: str, name: str, timestamp: float, body, max_image_bytes: int = 1 << 30
+) -> IgtlMessage:
     """The message of a body (bytes, or a uint8 array that an IMAGE's pixels may then share)
     whose header (and CRC) were checked. An IMAGE whose whole image (a sub-volume is filled out
     to it) would be over ``max_image_bytes`` is refused before anything is allocated."""
@@ -287,18 +348,24 @@ def unpack_body(version: int, type_: str, name: str, timestamp: float, body, max
     content = body
     if version == 2:
         if len(body) < EXTENDED_HEADER.size:
-            raise IgtlFormatError(f"{where}: a version-2 body starts with a 12-byte extended header, got {len(body)} bytes")
+            raise IgtlFormatError(
+                f"{where}: a version-2 body starts with a 12-byte extended header, got {len(body)} bytes"
+            )
         ext_size, meta_header, meta_size, _ = EXTENDED_HEADER.unpack_from(body)
         end = len(body) - meta_header - meta_size
         if ext_size < EXTENDED_HEADER.size or end < ext_size:
-            raise IgtlFormatError(f"{where}: extended header of {ext_size} bytes and metadata of {meta_header} + {meta_size} do not fit a {len(body)}-byte body")
+            raise IgtlFormatError(
+                f"{where}: extended header of {ext_size} bytes and metadata of {meta_header} + {meta_size} do not fit a {len(body)}-byte body"
+            )
         content = body[ext_size:end]
-        metadata = _metadata(bytes(body[end + meta_header:]), bytes(body[end:end + meta_header]))
+        metadata = _metadata(bytes(body[end + meta_header :]), bytes(body[end : end + meta_header]))
     fields: dict = {}
     if type_ == "TRANSFORM":
         if len(content) < 48:
             raise IgtlFormatError(f"{where}: a TRANSFORM body is 48 bytes, got {len(content)}")
-        v = np.array(_TWELVE_FLOATS.unpack_from(content))  # through Python floats: a NaN sent is a NaN received, without a warning
+        v = np.array(
+            _TWELVE_FLOATS.unpack_from(content)
+        )  # through Python floats: a NaN sent is a NaN received, without a warning
         m = np.eye(4)
         m[:3, :3] = v[:9].reshape(3, 3).T
         m[:3, 3] = v[9:]
@@ -307,17 +374,23 @@ def unpack_body(version: int, type_: str, name: str, timestamp: float, body, max
         fields = _image(content, where, max_image_bytes)
     elif type_ == "STRING":
         if len(content) < 4:
-            raise IgtlFormatError(f"{where}: a STRING body starts with 4 bytes of encoding and length, got {len(content)}")
+            raise IgtlFormatError(
+                f"{where}: a STRING body starts with 4 bytes of encoding and length, got {len(content)}"
+            )
         encoding, length = struct.unpack_from(">HH", content)
         if len(content) < 4 + length:
             raise IgtlFormatError(f"{where}: says {length} bytes of text, holds {len(content) - 4}")
-        fields["text"] = content[4:4 + length].decode("utf-8" if encoding == UTF8 else "ascii", "replace")
+        fields["text"] = content[4 : 4 + length].decode("utf-8" if encoding == UTF8 else "ascii", "replace")
     elif type_ == "STATUS":
         if len(content) < 30:
             raise IgtlFormatError(f"{where}: a STATUS body is at least 30 bytes, got {len(content)}")
         code, subcode, error = struct.unpack_from(">Hq20s", content)
-        fields.update(code=code, subcode=subcode, error_name=error.split(b"\0", 1)[0].decode("ascii", "replace"),
-                      text=content[30:].split(b"\0", 1)[0].decode("utf-8", "replace"))
+        fields.update(
+            code=code,
+            subcode=subcode,
+            error_name=error.split(b"\0", 1)[0].decode("ascii", "replace"),
+            text=content[30:].split(b"\0", 1)[0].decode("utf-8", "replace"),
+        )
     else:
         fields["body"] = bytes(content)
     return IgtlMessage(type=type_, name=name, timestamp=timestamp, metadata=metadata, **fields)

@@ -47,15 +47,29 @@ class Limits:
     no limit), ``max_devices`` device names of its own."""
 
     def __init__(self, max_message_bytes: int, message_timeout: float, idle_timeout: float | None, max_devices: int):
-        self.max_message_bytes, self.message_timeout, self.idle_timeout, self.max_devices = max_message_bytes, message_timeout, idle_timeout, max_devices
+        self.max_message_bytes, self.message_timeout, self.idle_timeout, self.max_devices = (
+            max_message_bytes,
+            message_timeout,
+            idle_timeout,
+            max_devices,
+        )
 
 
 class Connection:
     """A connected socket with its reader and writer threads. ``on_close(connection, reason)``
     is called once when it closes (by either side, on a malformed message or any fault)."""
 
-    def __init__(self, sock: socket.socket, peer: str, inbox: Inbox, limits: Limits, budget: Budget, send_depth: int, on_close=None,
-                 check_crc: bool = True):
+    def __init__(
+        self,
+        sock: socket.socket,
+        peer: str,
+        inbox: Inbox,
+        limits: Limits,
+        budget: Budget,
+        send_depth: int,
+        on_close=None,
+        check_crc: bool = True,
+    ):
         self.sock, self.peer, self.inbox = sock, peer, inbox
         self.limits, self.budget, self.check_crc = limits, budget, check_crc
         self.on_close = on_close
@@ -95,7 +109,10 @@ class Connection:
         """Waits until every queued message is written (True) or the connection closes or
         ``timeout`` passes (False)."""
         with self._wake:
-            return self._wake.wait_for(lambda: (not self._outgoing and not self._writing) or self.closed.is_set(), timeout) and not self.closed.is_set()
+            return (
+                self._wake.wait_for(lambda: (not self._outgoing and not self._writing) or self.closed.is_set(), timeout)
+                and not self.closed.is_set()
+            )
 
     def join(self, timeout: float | None = None) -> None:
         """Waits for the connection's threads to end (after it closed)."""
@@ -136,7 +153,9 @@ class Connection:
         got, n = 0, len(view)
         while got < n:
             try:
-                if got == 0 and first_timeout is None:  # no limit: wait in the call (close() wakes it by shutting the socket)
+                if (
+                    got == 0 and first_timeout is None
+                ):  # no limit: wait in the call (close() wakes it by shutting the socket)
                     k = self.sock.recv_into(view, n)
                 else:  # what has arrived already, without a poll
                     k = self.sock.recv_into(view[got:], n - got, socket.MSG_DONTWAIT)
@@ -161,7 +180,9 @@ class Connection:
                 raise _Closed(f"over the buffer budget of {self.budget.limit} bytes reading a {type_} message {name!r}")
             small = bytearray(size)
             try:
-                if not self._read_into(memoryview(small), self.limits.message_timeout, "no byte in the middle of a message"):
+                if not self._read_into(
+                    memoryview(small), self.limits.message_timeout, "no byte in the middle of a message"
+                ):
                     raise _Closed(f"closed by the peer in the middle of a {type_} message")
             except BaseException:
                 self.budget.give(size)
@@ -175,7 +196,9 @@ class Connection:
             buf = np.empty(cap, np.uint8)
             got = 0
             while True:
-                if not self._read_into(memoryview(buf)[got:cap], self.limits.message_timeout, "no byte in the middle of a message"):
+                if not self._read_into(
+                    memoryview(buf)[got:cap], self.limits.message_timeout, "no byte in the middle of a message"
+                ):
                     raise _Closed(f"closed by the peer in the middle of a {type_} message")
                 got = cap
                 if got == size:
@@ -183,7 +206,9 @@ class Connection:
                     return buf, held
                 new = min(size, cap * 2)
                 if not self.budget.take(new):
-                    raise _Closed(f"over the buffer budget of {self.budget.limit} bytes reading a {type_} message {name!r} of {size} bytes")
+                    raise _Closed(
+                        f"over the buffer budget of {self.budget.limit} bytes reading a {type_} message {name!r} of {size} bytes"
+                    )
                 held += new
                 grown = np.empty(new, np.uint8)
                 grown[:cap] = buf
@@ -202,19 +227,29 @@ class Connection:
                     raise _Closed("closed by the peer")
                 version, type_, name, timestamp, size, crc = parse_header(bytes(header))
                 if size > self.limits.max_message_bytes:
-                    raise IgtlFormatError(f"{type_} message {name!r} of {size} bytes is over the limit of {self.limits.max_message_bytes}")
+                    raise IgtlFormatError(
+                        f"{type_} message {name!r} of {size} bytes is over the limit of {self.limits.max_message_bytes}"
+                    )
                 body, held = self._read_body(size, type_, name) if size else (np.empty(0, np.uint8), 0)
                 try:
                     if self.check_crc and _core.crc64(body) != crc:
-                        raise IgtlFormatError(f"{type_} message {name!r}: CRC mismatch (header {crc:#018x}, body {_core.crc64(body):#018x})")
-                    message = unpack_body(version, type_, name, timestamp, body, max_image_bytes=self.limits.max_message_bytes)
+                        raise IgtlFormatError(
+                            f"{type_} message {name!r}: CRC mismatch (header {crc:#018x}, body {_core.crc64(body):#018x})"
+                        )
+                    message = unpack_body(
+                        version, type_, name, timestamp, body, max_image_bytes=self.limits.max_message_bytes
+                    )
                 except BaseException:
                     self.budget.give(held)
                     raise
-                if message.image is not None and message.image.nbytes > held:  # a sub-volume filled out to its whole image
+                if (
+                    message.image is not None and message.image.nbytes > held
+                ):  # a sub-volume filled out to its whole image
                     if not self.budget.take(message.image.nbytes - held):
                         self.budget.give(held)
-                        raise _Closed(f"over the buffer budget of {self.budget.limit} bytes with the {message.image.nbytes}-byte image {name!r}")
+                        raise _Closed(
+                            f"over the buffer budget of {self.budget.limit} bytes with the {message.image.nbytes}-byte image {name!r}"
+                        )
                     held = message.image.nbytes
                 if name not in self._names and len(self._names) >= self.limits.max_devices:
                     self.refused_devices += 1

@@ -22,7 +22,13 @@ def _positive_int(value, what: str) -> int:
 def _seconds(value, what: str, none_ok: bool) -> float | None:
     if value is None and none_ok:
         return None
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0 or value != value or value == float("inf"):
+    if (
+        not isinstance(value, (int, float))
+        or isinstance(value, bool)
+        or not value > 0
+        or value != value
+        or value == float("inf")
+    ):
         raise ValueError(f"{what} must be {'None or ' if none_ok else ''}a positive number of seconds, got {value!r}")
     return float(value)
 
@@ -31,8 +37,16 @@ class Endpoint(ABC):
     """The send and receive methods of :class:`IgtlServer` and :class:`IgtlClient`, and the
     limits on what their peers may make them hold (see :data:`DEFAULTS`)."""
 
-    def __init__(self, queue_depth: int, send_depth: int, max_message_bytes: int, max_buffered_bytes: int, max_devices: int,
-                 message_timeout: float, idle_timeout: float | None):
+    def __init__(
+        self,
+        queue_depth: int,
+        send_depth: int,
+        max_message_bytes: int,
+        max_buffered_bytes: int,
+        max_devices: int,
+        message_timeout: float,
+        idle_timeout: float | None,
+    ):
         self.queue_depth = _positive_int(queue_depth, "queue_depth")
         self.send_depth = _positive_int(send_depth, "send_depth")
         self.max_message_bytes = _positive_int(max_message_bytes, "max_message_bytes")
@@ -43,7 +57,9 @@ class Endpoint(ABC):
         self._budget = Budget(self.max_buffered_bytes)
         self._inbox = Inbox(queue_depth, self.max_devices, self._budget)
         # a connection may hold a quarter of the device names (a peer cannot take them all)
-        self._limits = Limits(self.max_message_bytes, self.message_timeout, self.idle_timeout, max(1, self.max_devices // 4))
+        self._limits = Limits(
+            self.max_message_bytes, self.message_timeout, self.idle_timeout, max(1, self.max_devices // 4)
+        )
 
     @abstractmethod
     def _connections(self) -> list:
@@ -60,7 +76,9 @@ class Endpoint(ABC):
         (seconds since 1970; now when None); returns the number of peers it went to."""
         return self._broadcast(pack_transform(name, matrix, timestamp))
 
-    def send_image(self, name: str, image, spacing=(1.0, 1.0, 1.0), image_to_reference=None, timestamp: float | None = None) -> int:
+    def send_image(
+        self, name: str, image, spacing=(1.0, 1.0, 1.0), image_to_reference=None, timestamp: float | None = None
+    ) -> int:
         """Sends an IMAGE: ``image`` (H, W) frame or (z, y, x) volume (a last axis for
         components), its IJK-to-RAS matrix ``image_to_reference @ diag(spacing, 1)`` (see
         :mod:`echovox.stream.igtl.codec`); returns the number of peers it went to."""
@@ -70,7 +88,15 @@ class Endpoint(ABC):
         """Sends a STRING; returns the number of peers it went to."""
         return self._broadcast(pack_string(name, text, timestamp))
 
-    def send_status(self, name: str, code: int = STATUS_OK, text: str = "", subcode: int = 0, error_name: str = "", timestamp: float | None = None) -> int:
+    def send_status(
+        self,
+        name: str,
+        code: int = STATUS_OK,
+        text: str = "",
+        subcode: int = 0,
+        error_name: str = "",
+        timestamp: float | None = None,
+    ) -> int:
         """Sends a STATUS (``code`` 1 is OK); returns the number of peers it went to."""
         return self._broadcast(pack_status(name, code, text, subcode, error_name, timestamp))
 
@@ -92,7 +118,10 @@ class Endpoint(ABC):
         behind) / refused_devices (over its quarter of ``max_devices``), and the bytes
         buffered now and at most."""
         s = self._inbox.stats()
-        s["peers"] = {c.peer: {"sent": c.sent, "dropped": c.dropped, "refused_devices": c.refused_devices} for c in self._connections()}
+        s["peers"] = {
+            c.peer: {"sent": c.sent, "dropped": c.dropped, "refused_devices": c.refused_devices}
+            for c in self._connections()
+        }
         s["buffered_bytes"], s["buffered_peak_bytes"] = self._budget.used, self._budget.peak
         return s
 
@@ -114,5 +143,12 @@ class Endpoint(ABC):
 #: each peer a quarter of them); seconds without a byte in the middle of a message
 #: (``message_timeout``); a server's clients (``max_clients``). ``idle_timeout`` (seconds
 #: without a message) is off: a client such as Slicer may only listen.
-DEFAULTS = dict(queue_depth=64, send_depth=64, max_message_bytes=DEFAULT_MAX_MESSAGE_BYTES, max_buffered_bytes=2 << 30, max_devices=1024,
-                message_timeout=10.0, max_clients=32)
+DEFAULTS = dict(
+    queue_depth=64,
+    send_depth=64,
+    max_message_bytes=DEFAULT_MAX_MESSAGE_BYTES,
+    max_buffered_bytes=2 << 30,
+    max_devices=1024,
+    message_timeout=10.0,
+    max_clients=32,
+)

@@ -52,7 +52,9 @@ class Inbox:
             q = self._queues.get(message.name)
             if q is None:
                 if len(self._queues) >= self.max_devices:
-                    for name in [n for n, waiting in self._queues.items() if not waiting]:  # forget devices with nothing waiting
+                    for name in [
+                        n for n, waiting in self._queues.items() if not waiting
+                    ]:  # forget devices with nothing waiting
                         del self._queues[name]
                         self._dropped_forgotten += self._dropped.pop(name, 0)
                 if len(self._queues) >= self.max_devices:
@@ -116,5 +118,10 @@ class Inbox:
             dropped = dict(self._dropped)
             if self._dropped_forgotten:
                 dropped["(forgotten devices)"] = self._dropped_forgotten
-            return {"received": self._received, "dropped": dropped, "waiting": {n: len(q) for n, q in self._queues.items() if q},
-                    "devices": len(self._queues), "refused_devices": self._refused_devices}
+            return {
+                "received": self._received,
+                "dropped": dropped,
+                "waiting": {n: len(q) for n, q in self._queues.items() if q},
+                "devices": len(self._queues),
+                "refused_devices": self._refused_devices,
+            }

@@ -23,7 +23,9 @@ def _check_host(host: str, allow_remote: bool) -> str:
     except ValueError:
         loopback = False
     if not loopback and not allow_remote:
-        raise ValueError(f"host {host!r} is not a loopback address; pass allow_remote=True to listen on another interface")
+        raise ValueError(
+            f"host {host!r} is not a loopback address; pass allow_remote=True to listen on another interface"
+        )
     return host
 
 
@@ -48,11 +50,24 @@ class IgtlServer(Endpoint):
     256). At most ``max_clients`` clients: more are refused, with a reason there too. The
     limits and their defaults: :data:`echovox.stream.igtl.endpoint.DEFAULTS`."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 18944, allow_remote: bool = False, queue_depth: int = DEFAULTS["queue_depth"],
-                 send_depth: int = DEFAULTS["send_depth"], max_message_bytes: int = DEFAULTS["max_message_bytes"], check_crc: bool = True,
-                 max_buffered_bytes: int = DEFAULTS["max_buffered_bytes"], max_devices: int = DEFAULTS["max_devices"],
-                 message_timeout: float = DEFAULTS["message_timeout"], idle_timeout: float | None = None, max_clients: int = DEFAULTS["max_clients"]):
-        super().__init__(queue_depth, send_depth, max_message_bytes, max_buffered_bytes, max_devices, message_timeout, idle_timeout)
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 18944,
+        allow_remote: bool = False,
+        queue_depth: int = DEFAULTS["queue_depth"],
+        send_depth: int = DEFAULTS["send_depth"],
+        max_message_bytes: int = DEFAULTS["max_message_bytes"],
+        check_crc: bool = True,
+        max_buffered_bytes: int = DEFAULTS["max_buffered_bytes"],
+        max_devices: int = DEFAULTS["max_devices"],
+        message_timeout: float = DEFAULTS["message_timeout"],
+        idle_timeout: float | None = None,
+        max_clients: int = DEFAULTS["max_clients"],
+    ):
+        super().__init__(
+            queue_depth, send_depth, max_message_bytes, max_buffered_bytes, max_devices, message_timeout, idle_timeout
+        )
         self.host = _check_host(host, allow_remote)
         self.check_crc = bool(check_crc)
         self.max_clients = _positive_int(max_clients, "max_clients")
@@ -79,13 +94,24 @@ class IgtlServer(Endpoint):
             with self._connected:
                 full = len(self._clients) >= self.max_clients
                 if full:
-                    self.closed_reasons.append((peer, f"refused: {self.max_clients} clients connected already (max_clients)"))
+                    self.closed_reasons.append(
+                        (peer, f"refused: {self.max_clients} clients connected already (max_clients)")
+                    )
             if full:
                 log.warning("OpenIGTLink client %s refused: %d clients connected already", peer, self.max_clients)
                 sock.close()
                 continue
             try:
-                c = Connection(sock, peer, self._inbox, self._limits, self._budget, self.send_depth, on_close=self._forget, check_crc=self.check_crc)
+                c = Connection(
+                    sock,
+                    peer,
+                    self._inbox,
+                    self._limits,
+                    self._budget,
+                    self.send_depth,
+                    on_close=self._forget,
+                    check_crc=self.check_crc,
+                )
             except Exception as exc:  # no thread to be had, the socket gone already: this client only
                 log.warning("OpenIGTLink client %s not served: %s", peer, exc)
                 sock.close()

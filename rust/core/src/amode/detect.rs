@@ -242,17 +242,25 @@ struct ZeroPhase {
 impl EchoDetector {
     /// `windows`: per line, [near, far] depth bounds in mm (None: the whole line).
     pub fn new(o: DetectorOptions, n_lines: usize, n_samples: usize, windows: Option<&[[f64; 2]]>) -> Result<Self> {
-        for (name, v) in [("sampling_rate", o.sampling_rate), ("speed_of_sound", o.speed_of_sound), ("lowpass", o.lowpass)] {
+        for (name, v) in
+            [("sampling_rate", o.sampling_rate), ("speed_of_sound", o.speed_of_sound), ("lowpass", o.lowpass)]
+        {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(CoreError::new(format!("{name} must be > 0, got {v}")));
             }
         }
         let nyquist = o.sampling_rate / 2.0;
         if !(o.highpass >= 0.0 && o.highpass < nyquist) {
-            return Err(CoreError::new(format!("highpass must be in [0, {nyquist}) Hz (half the sampling rate), got {}", o.highpass)));
+            return Err(CoreError::new(format!(
+                "highpass must be in [0, {nyquist}) Hz (half the sampling rate), got {}",
+                o.highpass
+            )));
         }
         if o.lowpass >= nyquist {
-            return Err(CoreError::new(format!("lowpass must be below {nyquist} Hz (half the sampling rate), got {}", o.lowpass)));
+            return Err(CoreError::new(format!(
+                "lowpass must be below {nyquist} Hz (half the sampling rate), got {}",
+                o.lowpass
+            )));
         }
         for (name, v) in [("tgc", o.tgc), ("offset", o.offset)] {
             if !v.is_finite() {
@@ -268,15 +276,23 @@ impl EchoDetector {
             }
         }
         if o.method == Method::Matched {
-            if o.template.len() < 2 || !o.template.iter().all(|v| v.is_finite()) || o.template.iter().all(|v| *v == 0.0) {
-                return Err(CoreError::new("the matched method needs a template of at least 2 finite samples, not all zero"));
+            if o.template.len() < 2 || !o.template.iter().all(|v| v.is_finite()) || o.template.iter().all(|v| *v == 0.0)
+            {
+                return Err(CoreError::new(
+                    "the matched method needs a template of at least 2 finite samples, not all zero",
+                ));
             }
             if o.template.len() > n_samples {
-                return Err(CoreError::new(format!("the template ({} samples) is longer than a line ({n_samples})", o.template.len())));
+                return Err(CoreError::new(format!(
+                    "the template ({} samples) is longer than a line ({n_samples})",
+                    o.template.len()
+                )));
             }
         }
         if n_lines == 0 || n_samples < 8 {
-            return Err(CoreError::new(format!("a frame needs at least 1 line of 8 samples, got {n_lines} x {n_samples}")));
+            return Err(CoreError::new(format!(
+                "a frame needs at least 1 line of 8 samples, got {n_lines} x {n_samples}"
+            )));
         }
         if o.zero_phase && n_samples <= zero_phase::pad_length(2) {
             return Err(CoreError::new(format!(
@@ -290,12 +306,17 @@ impl EchoDetector {
             None => vec![(start, n_samples); n_lines],
             Some(w) => {
                 if w.len() != n_lines {
-                    return Err(CoreError::new(format!("windows must hold one [near, far] pair per line ({n_lines}), got {}", w.len())));
+                    return Err(CoreError::new(format!(
+                        "windows must hold one [near, far] pair per line ({n_lines}), got {}",
+                        w.len()
+                    )));
                 }
                 let mut r = Vec::with_capacity(n_lines);
                 for (i, [a, b]) in w.iter().enumerate() {
                     if !(a.is_finite() && *a >= 0.0 && a < b) {
-                        return Err(CoreError::new(format!("window {i} must be depths 0 <= near < far (mm; far may be infinite), got [{a}, {b}]")));
+                        return Err(CoreError::new(format!(
+                            "window {i} must be depths 0 <= near < far (mm; far may be infinite), got [{a}, {b}]"
+                        )));
                     }
                     // samples whose depth lies in [a, b], clipped to the record and the ring-down
                     let lo = ((a / step).ceil() as usize).max(start).min(n_samples);
@@ -305,8 +326,15 @@ impl EchoDetector {
                 r
             }
         };
-        let unit = |b: Biquad| b.unit().ok_or_else(|| CoreError::new(format!("internal: a Butterworth section without the unit form: {b:?}")));
-        let (hp_gain, hp) = if o.highpass > 0.0 { unit(Biquad::highpass(o.highpass, o.sampling_rate))? } else { (1.0, Unit::identity()) };
+        let unit = |b: Biquad| {
+            b.unit()
+                .ok_or_else(|| CoreError::new(format!("internal: a Butterworth section without the unit form: {b:?}")))
+        };
+        let (hp_gain, hp) = if o.highpass > 0.0 {
+            unit(Biquad::highpass(o.highpass, o.sampling_rate))?
+        } else {
+            (1.0, Unit::identity())
+        };
         let [lp1, lp2] = Biquad::lowpass4(o.lowpass, o.sampling_rate);
         let ((g1, lp1), (g2, lp2)) = (unit(lp1)?, unit(lp2)?);
         let mut gains = vec![0.0; 2 * n_samples];
@@ -321,7 +349,9 @@ impl EchoDetector {
         let zero_phase = o.zero_phase.then(|| ZeroPhase {
             highpass: if o.highpass > 0.0 { vec![Biquad::highpass(o.highpass, o.sampling_rate)] } else { Vec::new() },
             lowpass: Biquad::lowpass4(o.lowpass, o.sampling_rate),
-            tgc: (0..n_samples).map(|n| if n < start { 0.0 } else { 10f64.powf(o.tgc * n as f64 * step / 20.0) }).collect(),
+            tgc: (0..n_samples)
+                .map(|n| if n < start { 0.0 } else { 10f64.powf(o.tgc * n as f64 * step / 20.0) })
+                .collect(),
             line: vec![0.0; n_samples * LANES],
             out: vec![0.0; n_samples * LANES],
             scratch: Vec::with_capacity((n_samples + 2 * zero_phase::pad_length(2)) * LANES),
@@ -380,7 +410,12 @@ impl EchoDetector {
 
     fn check<T: Sample>(&self, frame: &[T]) -> Result<()> {
         if frame.len() != self.n_lines * self.n_samples {
-            return Err(CoreError::new(format!("a frame must hold {} x {} samples, got {}", self.n_lines, self.n_samples, frame.len())));
+            return Err(CoreError::new(format!(
+                "a frame must hold {} x {} samples, got {}",
+                self.n_lines,
+                self.n_samples,
+                frame.len()
+            )));
         }
         Ok(())
     }
@@ -415,9 +450,31 @@ impl EchoDetector {
                 // SAFETY: the CPU has AVX-512F and DQ (and so AVX2)
                 unsafe {
                     if keep_signal {
-                        fused_avx512::<T, true>(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                        fused_avx512::<T, true>(
+                            &lines,
+                            &mut self.y,
+                            &mut self.e,
+                            &self.gains,
+                            self.start,
+                            &filters,
+                            rectified,
+                            &mut self.stats,
+                            &bounds,
+                            &mut self.peaks,
+                        )
                     } else {
-                        fused_avx512::<T, false>(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                        fused_avx512::<T, false>(
+                            &lines,
+                            &mut self.y,
+                            &mut self.e,
+                            &self.gains,
+                            self.start,
+                            &filters,
+                            rectified,
+                            &mut self.stats,
+                            &bounds,
+                            &mut self.peaks,
+                        )
                     }
                 };
                 done = true;
@@ -425,16 +482,49 @@ impl EchoDetector {
                 // SAFETY: the CPU has AVX2 and FMA
                 unsafe {
                     if keep_signal {
-                        fused_avx2::<T, true>(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                        fused_avx2::<T, true>(
+                            &lines,
+                            &mut self.y,
+                            &mut self.e,
+                            &self.gains,
+                            self.start,
+                            &filters,
+                            rectified,
+                            &mut self.stats,
+                            &bounds,
+                            &mut self.peaks,
+                        )
                     } else {
-                        fused_avx2::<T, false>(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks)
+                        fused_avx2::<T, false>(
+                            &lines,
+                            &mut self.y,
+                            &mut self.e,
+                            &self.gains,
+                            self.start,
+                            &filters,
+                            rectified,
+                            &mut self.stats,
+                            &bounds,
+                            &mut self.peaks,
+                        )
                     }
                 };
                 done = true;
             }
         }
         if !done {
-            fused(&lines, &mut self.y, &mut self.e, &self.gains, self.start, &filters, rectified, &mut self.stats, &bounds, &mut self.peaks);
+            fused(
+                &lines,
+                &mut self.y,
+                &mut self.e,
+                &self.gains,
+                self.start,
+                &filters,
+                rectified,
+                &mut self.stats,
+                &bounds,
+                &mut self.peaks,
+            );
         }
         if !rectified {
             analytic_envelope(&self.y, &mut self.e, &self.hilbert, ns);
@@ -492,7 +582,6 @@ impl EchoDetector {
         self.zero_phase = Some(zp);
     }
 
-
     /// The matched filter's output and its envelope over `lo..hi` of the block (and the
     /// Hilbert transformer's reach about it).
     fn matched_block(&mut self, lo: usize, hi: usize) {
@@ -523,7 +612,11 @@ impl EchoDetector {
     pub fn detect<T: Sample>(&mut self, frame: &[T], out: &mut [Echo]) -> Result<()> {
         self.check(frame)?;
         if out.len() != self.n_lines {
-            return Err(CoreError::new(format!("out must hold one echo per line ({}), got {}", self.n_lines, out.len())));
+            return Err(CoreError::new(format!(
+                "out must hold one echo per line ({}), got {}",
+                self.n_lines,
+                out.len()
+            )));
         }
         let mut first = 0;
         while first < self.n_lines {
@@ -726,7 +819,13 @@ impl EchoDetector {
             }
         }
         let per_us2 = (self.o.sampling_rate / 1e6).powi(2);
-        let sharpness = if !(d2m > 0.0) { 0.0 } else if spread > 0.0 { d2m * per_us2 / spread } else { f64::INFINITY };
+        let sharpness = if !(d2m > 0.0) {
+            0.0
+        } else if spread > 0.0 {
+            d2m * per_us2 / spread
+        } else {
+            f64::INFINITY
+        };
         let position = match self.o.method {
             Method::Peak | Method::Matched => k as f64 + vertex(at(k - 1), at(k), at(k + 1)),
             Method::Onset => {
@@ -901,8 +1000,17 @@ unsafe fn fused_avx2_set<T: Sample, const KEEP_SIGNAL: bool>(
     /// One sample `x` (the set's four lanes) at `n`; `yp`, `ep` point at the set's first lane.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn sample<const KEEP_SIGNAL: bool>(st: &mut State, k: &[[__m256d; 3]; 3], n: usize, x: __m256d, g: *const f64, start: usize, rectified: bool,
-                                              yp: *mut f64, ep: *mut f64) {
+    unsafe fn sample<const KEEP_SIGNAL: bool>(
+        st: &mut State,
+        k: &[[__m256d; 3]; 3],
+        n: usize,
+        x: __m256d,
+        g: *const f64,
+        start: usize,
+        rectified: bool,
+        yp: *mut f64,
+        ep: *mut f64,
+    ) {
         let u = step(&k[0], &mut st.s[0], x);
         if KEEP_SIGNAL {
             _mm256_storeu_pd(yp.add(n * LANES), _mm256_mul_pd(u, _mm256_set1_pd(*g.add(2 * n))));
@@ -954,11 +1062,31 @@ unsafe fn fused_avx2_set<T: Sample, const KEEP_SIGNAL: bool>(
                     if n + i == edges.next {
                         st.inside = at_edge(&mut edges, &mut mask, n + i, first);
                     }
-                    sample::<KEEP_SIGNAL>(&mut st, &k, n + i, _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)), gp, start, rectified, yp, ep);
+                    sample::<KEEP_SIGNAL>(
+                        &mut st,
+                        &k,
+                        n + i,
+                        _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)),
+                        gp,
+                        start,
+                        rectified,
+                        yp,
+                        ep,
+                    );
                 }
             } else {
                 for (i, w) in v.into_iter().enumerate() {
-                    sample::<KEEP_SIGNAL>(&mut st, &k, n + i, _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)), gp, start, rectified, yp, ep);
+                    sample::<KEEP_SIGNAL>(
+                        &mut st,
+                        &k,
+                        n + i,
+                        _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)),
+                        gp,
+                        start,
+                        rectified,
+                        yp,
+                        ep,
+                    );
                 }
             }
             n += 4;
@@ -992,7 +1120,14 @@ struct RangeEdges {
 impl RangeEdges {
     fn new(bounds: &[[f64; LANES]; 2]) -> Self {
         const _: () = assert!(LANES <= 32);
-        let mut r = RangeEdges { at: [0; 2 * LANES], on: [0; 2 * LANES], off: [0; 2 * LANES], count: 0, next: usize::MAX, i: 0 };
+        let mut r = RangeEdges {
+            at: [0; 2 * LANES],
+            on: [0; 2 * LANES],
+            off: [0; 2 * LANES],
+            count: 0,
+            next: usize::MAX,
+            i: 0,
+        };
         // (sample, lane, whether the range begins); a range's beginning sorts before its end at
         // the same sample (an empty range), so that it ends up off
         let mut ev: [(usize, bool, usize); 2 * LANES] = [(usize::MAX, false, 0); 2 * LANES];
@@ -1064,7 +1199,8 @@ unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
     let mut s = [[[zero; 2]; 3]; H];
     let mut acc = [[zero; 2]; H];
     let ld = |a: &[f64; LANES], h: usize| _mm512_loadu_pd(a.as_ptr().add(8 * h));
-    let mut pk: [[__m512d; 3]; H] = std::array::from_fn(|h| [ld(&peaks.inside, h), ld(&peaks.at, h), ld(&peaks.outside, h)]);
+    let mut pk: [[__m512d; 3]; H] =
+        std::array::from_fn(|h| [ld(&peaks.inside, h), ld(&peaks.at, h), ld(&peaks.outside, h)]);
     let mut edges = RangeEdges::new(bounds);
     let mut inside = 0u32;
     // the sample number in every lane
@@ -1080,7 +1216,12 @@ unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
     }
     let (yp, ep, gp) = (y.as_mut_ptr(), e.as_mut_ptr(), gains.as_ptr());
     let mut block_end = (start + BLOCK).min(ns);
-    let mut one = |n: usize, x: [__m512d; H], inside: u32, nv: __m512d, s: &mut [[[__m512d; 2]; 3]; H], acc: &mut [[__m512d; 2]; H]| {
+    let mut one = |n: usize,
+                   x: [__m512d; H],
+                   inside: u32,
+                   nv: __m512d,
+                   s: &mut [[[__m512d; 2]; 3]; H],
+                   acc: &mut [[__m512d; 2]; H]| {
         let mut u = [_mm512_setzero_pd(); H];
         for h in 0..H {
             u[h] = step(&k[0], &mut s[h][0], x[h]);
@@ -1135,20 +1276,33 @@ unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
             // eight samples of each set's eight lines, transposed: one vector per sample and set
             let mut w = [[_mm_setzero_si128(); 8]; H];
             for h in 0..H {
-                let r: [__m128i; 8] = std::array::from_fn(|l| _mm_loadu_si128(q[8 * h + l].as_ptr().add(n) as *const __m128i));
+                let r: [__m128i; 8] =
+                    std::array::from_fn(|l| _mm_loadu_si128(q[8 * h + l].as_ptr().add(n) as *const __m128i));
                 let a: [__m128i; 8] = std::array::from_fn(|i| {
                     let (x, z) = (r[2 * (i / 2)], r[2 * (i / 2) + 1]);
-                    if i % 2 == 0 { _mm_unpacklo_epi16(x, z) } else { _mm_unpackhi_epi16(x, z) }
+                    if i % 2 == 0 {
+                        _mm_unpacklo_epi16(x, z)
+                    } else {
+                        _mm_unpackhi_epi16(x, z)
+                    }
                 });
                 // b: lines 0-3 then 4-7, samples (0,1), (2,3), (4,5), (6,7)
                 let b: [__m128i; 8] = std::array::from_fn(|i| {
                     let (g, j) = (i / 4, i % 4);
                     let (x, z) = (a[4 * g + j / 2], a[4 * g + 2 + j / 2]);
-                    if j % 2 == 0 { _mm_unpacklo_epi32(x, z) } else { _mm_unpackhi_epi32(x, z) }
+                    if j % 2 == 0 {
+                        _mm_unpacklo_epi32(x, z)
+                    } else {
+                        _mm_unpackhi_epi32(x, z)
+                    }
                 });
                 w[h] = std::array::from_fn(|i| {
                     let (x, z) = (b[i / 2], b[4 + i / 2]);
-                    if i % 2 == 0 { _mm_unpacklo_epi64(x, z) } else { _mm_unpackhi_epi64(x, z) }
+                    if i % 2 == 0 {
+                        _mm_unpacklo_epi64(x, z)
+                    } else {
+                        _mm_unpackhi_epi64(x, z)
+                    }
                 });
             }
             for i in 0..8 {
@@ -1345,7 +1499,10 @@ mod tests {
                 d.detect(&frame, &mut out).unwrap();
                 let off: Vec<f64> = out.iter().zip(depths).map(|(e, z)| e.depth - z).collect();
                 assert!(out.iter().all(|e| e.valid), "{method:?} {envelope:?} {out:?}");
-                assert!((off[0] - off[1]).abs() < 0.01 && (off[0] - off[2]).abs() < 0.01, "{method:?} {envelope:?} {off:?}");
+                assert!(
+                    (off[0] - off[1]).abs() < 0.01 && (off[0] - off[2]).abs() < 0.01,
+                    "{method:?} {envelope:?} {off:?}"
+                );
                 // the onset precedes the peak
                 if method == Method::Onset {
                     let mut p = detector(Method::Peak, 3, None);
@@ -1432,7 +1589,8 @@ mod tests {
         // the high-pass on, then off (the identity)
         for f in [[hp, l1.1, l2.1], [Unit::identity(), l1.1, l2.1]] {
             let gains: Vec<f64> = tgc.iter().flat_map(|g| [g * hg, g * hg * l1.0 * l2.0]).collect();
-            let bounds: [[f64; LANES]; 2] = [std::array::from_fn(|l| (60 + 37 * l) as f64), std::array::from_fn(|l| (300 + 41 * l) as f64)];
+            let bounds: [[f64; LANES]; 2] =
+                [std::array::from_fn(|l| (60 + 37 * l) as f64), std::array::from_fn(|l| (300 + 41 * l) as f64)];
             let (size, blocks) = (ns * LANES, (ns - 40).div_ceil(BLOCK) * LANES);
             type Out = (Vec<f64>, Vec<f64>, Vec<[f64; 2]>, Peaks);
             let fresh = || -> Out { (vec![0.0; size], vec![0.0; size], vec![[0.0; 2]; blocks], Peaks::new()) };
@@ -1448,23 +1606,57 @@ mod tests {
             if crate::simd::avx2() && crate::simd::fma() {
                 let mut got = fresh();
                 // SAFETY: the CPU has AVX2 and FMA
-                unsafe { fused_avx2::<T, true>(lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
+                unsafe {
+                    fused_avx2::<T, true>(
+                        lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3,
+                    )
+                };
                 check(&got);
                 let mut lean = fresh();
                 // SAFETY: as above
-                unsafe { fused_avx2::<T, false>(lines, &mut lean.0, &mut lean.1, &gains, 40, &f, true, &mut lean.2, &bounds, &mut lean.3) };
+                unsafe {
+                    fused_avx2::<T, false>(
+                        lines,
+                        &mut lean.0,
+                        &mut lean.1,
+                        &gains,
+                        40,
+                        &f,
+                        true,
+                        &mut lean.2,
+                        &bounds,
+                        &mut lean.3,
+                    )
+                };
                 lean.0 = want.0.clone();
                 check(&lean);
             }
             if crate::simd::avx512f() && crate::simd::avx512dq() {
                 let mut got = fresh();
                 // SAFETY: the CPU has AVX-512F and DQ
-                unsafe { fused_avx512::<T, true>(lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3) };
+                unsafe {
+                    fused_avx512::<T, true>(
+                        lines, &mut got.0, &mut got.1, &gains, 40, &f, true, &mut got.2, &bounds, &mut got.3,
+                    )
+                };
                 check(&got);
                 // without the signal: the rest unchanged
                 let mut lean = fresh();
                 // SAFETY: as above
-                unsafe { fused_avx512::<T, false>(lines, &mut lean.0, &mut lean.1, &gains, 40, &f, true, &mut lean.2, &bounds, &mut lean.3) };
+                unsafe {
+                    fused_avx512::<T, false>(
+                        lines,
+                        &mut lean.0,
+                        &mut lean.1,
+                        &gains,
+                        40,
+                        &f,
+                        true,
+                        &mut lean.2,
+                        &bounds,
+                        &mut lean.3,
+                    )
+                };
                 lean.0 = want.0.clone();
                 check(&lean);
             }
@@ -1480,7 +1672,10 @@ mod tests {
         same_bits_in_every_loop(&std::array::from_fn(|l| &x[l][..]), &gains);
         // int16 lines (the transposed loads), an odd length for the scalar tail
         let q: Vec<Vec<i16>> = (0..LANES).map(|_| (0..701).map(|_| (3000.0 * rng.normal()) as i16).collect()).collect();
-        same_bits_in_every_loop(&std::array::from_fn(|l| &q[l][..]), &(0..701).map(|n| if n < 40 { 0.0 } else { 1.5 }).collect::<Vec<_>>());
+        same_bits_in_every_loop(
+            &std::array::from_fn(|l| &q[l][..]),
+            &(0..701).map(|n| if n < 40 { 0.0 } else { 1.5 }).collect::<Vec<_>>(),
+        );
         // no TGC: gains of 1 beyond the ring-down
         let ones: Vec<f64> = (0..701).map(|n| if n < 40 { 0.0 } else { 1.0 }).collect();
         same_bits_in_every_loop(&std::array::from_fn(|l| &q[l][..]), &ones);
@@ -1514,7 +1709,10 @@ mod tests {
             for l in 0..LANES {
                 let want = block_medians(&env[l * ns + d.start..(l + 1) * ns]);
                 let (a, b) = (noise[l], [want.0, want.1]);
-                assert!((a[0] - b[0]).abs() <= 1e-9 * b[0].abs() && (a[1] - b[1]).abs() <= 1e-9 * b[1].abs(), "{ns} {l}: {a:?} vs {b:?}");
+                assert!(
+                    (a[0] - b[0]).abs() <= 1e-9 * b[0].abs() && (a[1] - b[1]).abs() <= 1e-9 * b[1].abs(),
+                    "{ns} {l}: {a:?} vs {b:?}"
+                );
             }
         }
     }

@@ -179,12 +179,16 @@ mod tests {
         let [f, g] = Biquad::lowpass4(1e6, rate);
         let gain = |nu: f64| {
             let w = 2.0 * std::f64::consts::PI * nu / rate;
-            [f, g].iter().map(|f| {
-                let (c1, s1, c2, s2) = (w.cos(), w.sin(), (2.0 * w).cos(), (2.0 * w).sin());
-                let num = ((f.b[0] + f.b[1] * c1 + f.b[2] * c2).powi(2) + (f.b[1] * s1 + f.b[2] * s2).powi(2)).sqrt();
-                let den = ((1.0 + f.a[0] * c1 + f.a[1] * c2).powi(2) + (f.a[0] * s1 + f.a[1] * s2).powi(2)).sqrt();
-                num / den
-            }).product::<f64>()
+            [f, g]
+                .iter()
+                .map(|f| {
+                    let (c1, s1, c2, s2) = (w.cos(), w.sin(), (2.0 * w).cos(), (2.0 * w).sin());
+                    let num =
+                        ((f.b[0] + f.b[1] * c1 + f.b[2] * c2).powi(2) + (f.b[1] * s1 + f.b[2] * s2).powi(2)).sqrt();
+                    let den = ((1.0 + f.a[0] * c1 + f.a[1] * c2).powi(2) + (f.a[0] * s1 + f.a[1] * s2).powi(2)).sqrt();
+                    num / den
+                })
+                .product::<f64>()
         };
         assert!((gain(1e6) - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-9);
         assert!((gain(0.0) - 1.0).abs() < 1e-12);
@@ -195,12 +199,19 @@ mod tests {
     #[test]
     fn unit_sections_filter_as_their_biquads_and_the_identity_is_exact() {
         let mut rng = 7u64;
-        let x: Vec<f64> = (0..500).map(|_| {
-            rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        }).collect();
+        let x: Vec<f64> = (0..500)
+            .map(|_| {
+                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect();
         let rate = 50e6;
-        for f in [Biquad::highpass(3.5e6, rate), Biquad::lowpass(1e6, rate), Biquad::lowpass4(1e6, rate)[0], Biquad::lowpass4(1e6, rate)[1]] {
+        for f in [
+            Biquad::highpass(3.5e6, rate),
+            Biquad::lowpass(1e6, rate),
+            Biquad::lowpass4(1e6, rate)[0],
+            Biquad::lowpass4(1e6, rate)[1],
+        ] {
             let (gain, u) = f.unit().expect("a Butterworth section has the unit form");
             let (mut a, mut b) = (Lanes::new(), Lanes::new());
             for &v in &x {

@@ -105,7 +105,9 @@ impl TwenteDetector {
     /// the lab's 1540 m/s at 50 MHz: 0.0154), for lines of `samples` samples at `rate` Hz.
     pub fn new(windows: &[[f64; 2]], samples: usize, rate: f64, step: f64) -> Result<Self> {
         if !(rate.is_finite() && rate > 2.0 * 10e6) {
-            return Err(CoreError::new(format!("the lab's method needs a sampling rate above 20 MHz (its 10 MHz low-pass), got {rate} Hz")));
+            return Err(CoreError::new(format!(
+                "the lab's method needs a sampling rate above 20 MHz (its 10 MHz low-pass), got {rate} Hz"
+            )));
         }
         if !(step.is_finite() && step > 0.0) {
             return Err(CoreError::new(format!("the depth step must be > 0 mm, got {step}")));
@@ -116,7 +118,9 @@ impl TwenteDetector {
         let mut out = Vec::with_capacity(windows.len());
         for (t, &[lo, hi]) in windows.iter().enumerate() {
             if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi) {
-                return Err(CoreError::new(format!("window {t} must be finite depths with 0 <= lower < upper mm, got [{lo}, {hi}]")));
+                return Err(CoreError::new(format!(
+                    "window {t} must be finite depths with 0 <= lower < upper mm, got [{lo}, {hi}]"
+                )));
             }
             // 1-based sample numbers, both included, as the lab computes them
             let (a, b) = ((lo / step + 1.0).floor(), (hi / step + 1.0).floor());
@@ -128,7 +132,9 @@ impl TwenteDetector {
             }
             let len = (b - a) as usize + 1;
             if len <= EDGE {
-                return Err(CoreError::new(format!("window {t} [{lo}, {hi}] mm holds {len} samples; the lab's filters need more than {EDGE}")));
+                return Err(CoreError::new(format!(
+                    "window {t} [{lo}, {hi}] mm holds {len} samples; the lab's filters need more than {EDGE}"
+                )));
             }
             out.push(Window { first: a as usize - 1, len, lower: lo });
         }

@@ -139,7 +139,9 @@ mod tests {
     #[test]
     fn the_lanes_give_each_line_alone() {
         let n = 300;
-        let lines: Vec<Vec<f64>> = (0..LANES).map(|l| (0..n).map(|i| ((i * (l + 3)) as f64 * 0.37).sin() * (l as f64 + 1.0)).collect()).collect();
+        let lines: Vec<Vec<f64>> = (0..LANES)
+            .map(|l| (0..n).map(|i| ((i * (l + 3)) as f64 * 0.37).sin() * (l as f64 + 1.0)).collect())
+            .collect();
         let mut x = vec![0.0; n * LANES];
         for (l, line) in lines.iter().enumerate() {
             for i in 0..n {

@@ -22,29 +22,17 @@ pub fn discrepancy(m: &Motion, rx: &Mat3, tx: [f64; 3]) -> ([f64; 3], [f64; 3]) 
     let a = apply(&m.ra, tx);
     let xb = apply(rx, m.tb);
     let b = apply(&rd, [xb[0] + tx[0], xb[1] + tx[1], xb[2] + tx[2]]);
-    (
-        log(&rd),
-        [
-            a[0] + m.ta[0] - b[0],
-            a[1] + m.ta[1] - b[1],
-            a[2] + m.ta[2] - b[2],
-        ],
-    )
+    (log(&rd), [a[0] + m.ta[0] - b[0], a[1] + m.ta[1] - b[1], a[2] + m.ta[2] - b[2]])
 }
 
 /// Refines X = (rotation vector, translation) `x0` (6) with rotation residuals weighted by
 /// `scale` (a length: the motions' typical translation). Returns the refined 6 parameters.
 pub fn refine_from(motions: &[Motion], x0: [f64; 6], scale: f64) -> Result<[f64; 6]> {
     if motions.len() < 2 {
-        return Err(CoreError::new(format!(
-            "the refinement needs at least 2 motion pairs, got {}",
-            motions.len()
-        )));
+        return Err(CoreError::new(format!("the refinement needs at least 2 motion pairs, got {}", motions.len())));
     }
     if !(scale.is_finite() && scale > 0.0) || x0.iter().any(|v| !v.is_finite()) {
-        return Err(CoreError::new(
-            "the refinement's start and scale must be finite (scale > 0)",
-        ));
+        return Err(CoreError::new("the refinement's start and scale must be finite (scale > 0)"));
     }
     let f = |p: &[f64], out: &mut [f64]| {
         let rx = exp([p[0], p[1], p[2]]);
@@ -65,7 +53,9 @@ pub fn refine_from(motions: &[Motion], x0: [f64; 6], scale: f64) -> Result<[f64;
 /// `A = G_j^-1 G_i` (gripper or marker motion) and `B = C_j C_i^-1` (target seen by the camera).
 /// The poses are rigid (checked by the caller).
 pub fn pairs_from_poses(g: &[Pose], c: &[Pose]) -> Vec<Motion> {
-    let split = |m: &Pose| -> (Mat3, [f64; 3]) { ([[m[0], m[1], m[2]], [m[4], m[5], m[6]], [m[8], m[9], m[10]]], [m[3], m[7], m[11]]) };
+    let split = |m: &Pose| -> (Mat3, [f64; 3]) {
+        ([[m[0], m[1], m[2]], [m[4], m[5], m[6]], [m[8], m[9], m[10]]], [m[3], m[7], m[11]])
+    };
     let gs: Vec<_> = g.iter().map(split).collect();
     let cs: Vec<_> = c.iter().map(split).collect();
     let mut out = Vec::with_capacity(g.len() * g.len().saturating_sub(1) / 2);
@@ -103,9 +93,12 @@ pub fn park_martin(motions: &[Motion]) -> Option<(Mat3, [f64; 3])> {
     if eig.eigenvalues.iter().any(|&w| w.is_nan() || w <= 0.0) {
         return None;
     }
-    let inv_sqrt = eig.eigenvectors * Matrix3::from_diagonal(&eig.eigenvalues.map(|w| w.powf(-0.5))) * eig.eigenvectors.transpose();
+    let inv_sqrt = eig.eigenvectors
+        * Matrix3::from_diagonal(&eig.eigenvalues.map(|w| w.powf(-0.5)))
+        * eig.eigenvectors.transpose();
     let r = inv_sqrt * m.transpose();
-    let rot: Mat3 = [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]];
+    let rot: Mat3 =
+        [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]];
     let (mut lhs, mut rhs) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
     for mo in motions {
         let a = Matrix3::from_fn(|i, j| mo.ra[i][j] - if i == j { 1.0 } else { 0.0 });
@@ -133,13 +126,21 @@ pub struct Solution {
 pub fn solve(motions: &[Motion], start: Option<(Mat3, [f64; 3])>, refine: bool) -> Result<Solution> {
     let (mut rot, mut t) = match start {
         Some(s) => s,
-        None => park_martin(motions).ok_or_else(|| CoreError::new("the motions' rotation axes do not span space: X is not determined"))?,
+        None => park_martin(motions)
+            .ok_or_else(|| CoreError::new("the motions' rotation axes do not span space: X is not determined"))?,
     };
     if refine {
-        let mut norms: Vec<f64> = motions.iter().map(|m| (m.ta[0] * m.ta[0] + m.ta[1] * m.ta[1] + m.ta[2] * m.ta[2]).sqrt()).collect();
+        let mut norms: Vec<f64> =
+            motions.iter().map(|m| (m.ta[0] * m.ta[0] + m.ta[1] * m.ta[1] + m.ta[2] * m.ta[2]).sqrt()).collect();
         norms.sort_by(f64::total_cmp);
         let k = norms.len();
-        let median = if k == 0 { 0.0 } else if k % 2 == 1 { norms[k / 2] } else { 0.5 * (norms[k / 2 - 1] + norms[k / 2]) };
+        let median = if k == 0 {
+            0.0
+        } else if k % 2 == 1 {
+            norms[k / 2]
+        } else {
+            0.5 * (norms[k / 2 - 1] + norms[k / 2])
+        };
         let w = log(&rot);
         let p = refine_from(motions, [w[0], w[1], w[2], t[0], t[1], t[2]], median.max(1e-12))?;
         rot = exp([p[0], p[1], p[2]]);
@@ -169,21 +170,13 @@ mod tests {
         for k in 0..12 {
             let f = k as f64;
             let (ra, ta) = pose(
-                [
-                    0.4 * (f * 0.7).sin(),
-                    0.5 * (f * 1.3).cos(),
-                    0.3 * (f * 0.4).sin() + 0.1,
-                ],
+                [0.4 * (f * 0.7).sin(), 0.5 * (f * 1.3).cos(), 0.3 * (f * 0.4).sin() + 0.1],
                 [f, 20.0 - f, 3.0 * f],
             );
             // B = X^-1 A X
             let rb = mul(&mul(&transpose(&rx), &ra), &rx);
             let at = apply(&ra, tx);
-            let q = [
-                at[0] + ta[0] - tx[0],
-                at[1] + ta[1] - tx[1],
-                at[2] + ta[2] - tx[2],
-            ];
+            let q = [at[0] + ta[0] - tx[0], at[1] + ta[1] - tx[1], at[2] + ta[2] - tx[2]];
             let tb = apply(&transpose(&rx), q);
             motions.push(Motion { ra, ta, rb, tb });
         }
@@ -191,10 +184,7 @@ mod tests {
         let x = refine_from(&motions, start, 10.0).unwrap();
         let truth = log(&rx);
         for k in 0..3 {
-            assert!(
-                (x[k] - truth[k]).abs() < 1e-10 && (x[3 + k] - tx[k]).abs() < 1e-8,
-                "{x:?}"
-            );
+            assert!((x[k] - truth[k]).abs() < 1e-10 && (x[3 + k] - tx[k]).abs() < 1e-8, "{x:?}");
         }
         assert!(refine_from(&motions[..1], start, 10.0).is_err());
         assert!(refine_from(&motions, start, 0.0).is_err());

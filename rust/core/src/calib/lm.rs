@@ -16,12 +16,7 @@ pub struct Options {
 
 impl Default for Options {
     fn default() -> Self {
-        Options {
-            max_iterations: 200,
-            xtol: 1e-14,
-            ftol: 1e-14,
-            gtol: 1e-15,
-        }
+        Options { max_iterations: 200, xtol: 1e-14, ftol: 1e-14, gtol: 1e-15 }
     }
 }
 
@@ -38,12 +33,7 @@ fn cost_of(r: &[f64]) -> f64 {
 }
 
 /// Minimises the sum of squares of `residuals(x, out)` (`m` residuals) from `x0`.
-pub fn minimise<F: Fn(&[f64], &mut [f64])>(
-    residuals: F,
-    x0: &[f64],
-    m: usize,
-    opts: Options,
-) -> Solution {
+pub fn minimise<F: Fn(&[f64], &mut [f64])>(residuals: F, x0: &[f64], m: usize, opts: Options) -> Solution {
     let n = x0.len();
     let mut x = x0.to_vec();
     let mut r = vec![0.0; m];
@@ -52,20 +42,19 @@ pub fn minimise<F: Fn(&[f64], &mut [f64])>(
     let mut jac = DMatrix::<f64>::zeros(m, n);
     let mut trial = vec![0.0; m];
     let mut xt = vec![0.0; n];
-    let jacobian =
-        |x: &[f64], r: &[f64], jac: &mut DMatrix<f64>, xt: &mut Vec<f64>, trial: &mut Vec<f64>| {
-            xt.copy_from_slice(x);
-            for j in 0..n {
-                let h = f64::EPSILON.sqrt() * x[j].abs().max(1.0);
-                xt[j] = x[j] + h;
-                let h = xt[j] - x[j]; // the step as represented
-                residuals(xt, trial);
-                for i in 0..m {
-                    jac[(i, j)] = (trial[i] - r[i]) / h;
-                }
-                xt[j] = x[j];
+    let jacobian = |x: &[f64], r: &[f64], jac: &mut DMatrix<f64>, xt: &mut Vec<f64>, trial: &mut Vec<f64>| {
+        xt.copy_from_slice(x);
+        for j in 0..n {
+            let h = f64::EPSILON.sqrt() * x[j].abs().max(1.0);
+            xt[j] = x[j] + h;
+            let h = xt[j] - x[j]; // the step as represented
+            residuals(xt, trial);
+            for i in 0..m {
+                jac[(i, j)] = (trial[i] - r[i]) / h;
             }
-        };
+            xt[j] = x[j];
+        }
+    };
     jacobian(&x, &r, &mut jac, &mut xt, &mut trial);
     let mut a = jac.transpose() * &jac;
     let mut g = jac.transpose() * DVector::from_column_slice(&r);
@@ -106,11 +95,7 @@ pub fn minimise<F: Fn(&[f64], &mut [f64])>(
             predicted += step[j] * (mu * scale[j] * step[j] - g[j]);
         }
         predicted *= 0.5;
-        let rho = if predicted > 0.0 {
-            (cost - new_cost) / predicted
-        } else {
-            -1.0
-        };
+        let rho = if predicted > 0.0 { (cost - new_cost) / predicted } else { -1.0 };
         if rho > 0.0 && new_cost.is_finite() {
             let reduction = cost - new_cost;
             x.copy_from_slice(&xt);
@@ -135,11 +120,7 @@ pub fn minimise<F: Fn(&[f64], &mut [f64])>(
             }
         }
     }
-    Solution {
-        x,
-        cost,
-        iterations,
-    }
+    Solution { x, cost, iterations }
 }
 
 #[cfg(test)]
@@ -153,11 +134,7 @@ mod tests {
             out[1] = 1.0 - x[0];
         };
         let s = minimise(f, &[-1.2, 1.0], 2, Options::default());
-        assert!(
-            (s.x[0] - 1.0).abs() < 1e-8 && (s.x[1] - 1.0).abs() < 1e-8,
-            "{:?}",
-            s
-        );
+        assert!((s.x[0] - 1.0).abs() < 1e-8 && (s.x[1] - 1.0).abs() < 1e-8, "{:?}", s);
     }
 
     #[test]
@@ -174,11 +151,7 @@ mod tests {
             }
         };
         let s = minimise(f, &[1.0, 0.1], t.len(), Options::default());
-        assert!(
-            (s.x[0] - 2.5).abs() < 0.05 && (s.x[1] - 1.3).abs() < 0.05,
-            "{:?}",
-            s
-        );
+        assert!((s.x[0] - 2.5).abs() < 0.05 && (s.x[1] - 1.3).abs() < 0.05, "{:?}", s);
         // the gradient vanishes at the answer
         let mut r = vec![0.0; t.len()];
         f(&s.x, &mut r);

@@ -73,7 +73,7 @@ pub(super) fn put_literals(w: &mut BitWriter, data: &[u8], pair: &[u32; 1 << 16]
         n += p >> 24;
         acc |= ((r & 0xff_ffff) as u64) << n;
         n += r >> 24; // n < 8 + 48
-        // SAFETY: pos + 8 <= out.len() by the assertion, as pos grows by at most 6 a step
+                      // SAFETY: pos + 8 <= out.len() by the assertion, as pos grows by at most 6 a step
         unsafe { out.add(pos).cast::<u64>().write_unaligned(acc.to_le()) };
         let bytes = n / 8;
         pos += bytes as usize;

@@ -12,7 +12,8 @@ const LITLEN: usize = 286;
 const END_OF_BLOCK: usize = 256;
 /// The order in which deflate stores the code-length code's lengths.
 const CL_ORDER: [usize; 19] = [16, 17, 18, 0, 8, 7, 9, 6, 10, 5, 11, 4, 12, 3, 13, 2, 14, 1, 15];
-const LENGTH_BASE: [u16; 29] = [3, 4, 5, 6, 7, 8, 9, 10, 11, 13, 15, 17, 19, 23, 27, 31, 35, 43, 51, 59, 67, 83, 99, 115, 131, 163, 195, 227, 258];
+const LENGTH_BASE: [u16; 29] =
+    [3, 4, 5, 6, 7, 8, 9, 10, 11, 13, 15, 17, 19, 23, 27, 31, 35, 43, 51, 59, 67, 83, 99, 115, 131, 163, 195, 227, 258];
 const LENGTH_EXTRA: [u8; 29] = [0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 4, 4, 4, 4, 5, 5, 5, 5, 0];
 
 /// The longest literal/length code: four literals (48 bits) fit the accumulator between flushes.
@@ -21,7 +22,13 @@ const LIT_LIMIT: u8 = 12;
 /// One dynamic-Huffman block of ``data`` (not final): literals, and runs of a repeated byte as
 /// matches at distance 1 (how image rows of one value compress).
 #[inline(always)]
-fn write_block(w: &mut BitWriter, data: &[u8], length_code: &[(u16, u8, u16); 259], runs: &mut Vec<(usize, usize)>, pair: &mut [u32; 1 << 16]) {
+fn write_block(
+    w: &mut BitWriter,
+    data: &[u8],
+    length_code: &[(u16, u8, u16); 259],
+    runs: &mut Vec<(usize, usize)>,
+    pair: &mut [u32; 1 << 16],
+) {
     runs.clear();
     find_runs(data, runs);
     // literal counts include the bytes runs cover: a little off for the code, never zero for a
@@ -35,7 +42,7 @@ fn write_block(w: &mut BitWriter, data: &[u8], length_code: &[(u16, u8, u16); 25
     let lit_len = code_lengths(&freq, LIT_LIMIT, true);
     let lit_code = canonical(&lit_len);
     let dist_len = [1u8]; // the one distance used: 1 (a code of one bit, 0)
-    // the code-length code over the literal/length and distance lengths, written plainly
+                          // the code-length code over the literal/length and distance lengths, written plainly
     let mut cl_freq = [0u32; 19];
     for &l in lit_len.iter().chain(dist_len.iter()) {
         cl_freq[l as usize] += 1;
@@ -144,7 +151,11 @@ mod tests {
         let data: Vec<u8> = (0..300_000u32)
             .map(|i| {
                 x = x.wrapping_mul(1103515245).wrapping_add(12345);
-                if i % 5000 < 900 { 40 } else { (x >> 26) as u8 + 100 }
+                if i % 5000 < 900 {
+                    40
+                } else {
+                    (x >> 26) as u8 + 100
+                }
             })
             .collect();
         for reverse in [false, true] {

@@ -15,8 +15,8 @@ use rayon::prelude::*;
 
 use crate::error::{CoreError, Result};
 pub use adler::{adler32, adler32_combine};
-pub use crc64::crc64;
 use block::deflate_strip;
+pub use crc64::crc64;
 
 /// A frame's pixels as raw deflate in ``strips`` byte-aligned parts compressed on the rayon pool
 /// (Huffman codes of at most 12 bits fitted to each block of 65,535 bytes, runs of a repeated
@@ -24,12 +24,21 @@ use block::deflate_strip;
 /// reserved and checked), concatenated in order (the same bytes whatever the thread count),
 /// with the stream's Adler-32 continued from ``adler``. ``reverse_triplets`` stores each 3-byte
 /// pixel reversed (OpenCV's BGR frames as RGB), a block at a time, without a copy of the frame.
-pub fn deflate_frame(data: &[u8], strips: usize, level: u32, reverse_triplets: bool, adler: u32) -> Result<(Vec<u8>, u32)> {
+pub fn deflate_frame(
+    data: &[u8],
+    strips: usize,
+    level: u32,
+    reverse_triplets: bool,
+    adler: u32,
+) -> Result<(Vec<u8>, u32)> {
     if !(1..=9).contains(&level) {
         return Err(CoreError::new(format!("level must be 1 to 9, got {level}")));
     }
     if reverse_triplets && data.len() % 3 != 0 {
-        return Err(CoreError::new(format!("a frame of 3-byte pixels needs a multiple of 3 bytes, got {}", data.len())));
+        return Err(CoreError::new(format!(
+            "a frame of 3-byte pixels needs a multiple of 3 bytes, got {}",
+            data.len()
+        )));
     }
     let strips = strips.clamp(1, 64);
     let step = (data.len().div_ceil(strips).max(1 << 16)).div_ceil(3) * 3;

@@ -160,7 +160,13 @@ mod tests {
                 x ^= x >> 7;
                 x ^= x << 17;
                 let v = (x >> 40) as u8 % 4; // few values: many short runs by chance
-                let copies = match (x >> 20) % 9 { 0 => 300, 1 => 258, 2 => 259, 3..=5 => 3 + (x >> 4) as usize % 5, _ => 1 };
+                let copies = match (x >> 20) % 9 {
+                    0 => 300,
+                    1 => 258,
+                    2 => 259,
+                    3..=5 => 3 + (x >> 4) as usize % 5,
+                    _ => 1,
+                };
                 data.extend(std::iter::repeat_n(v, copies.min(len - data.len())));
             }
             cases.push(data);

@@ -53,7 +53,15 @@ pub struct IcpOptions {
 
 impl Default for IcpOptions {
     fn default() -> Self {
-        IcpOptions { max_iterations: 30, max_distance: 10.0, kernel: Kernel::L2, kernel_scale: 1.0, trim_fraction: 0.0, correspondence: Correspondence::Mesh, tolerance: 1e-6 }
+        IcpOptions {
+            max_iterations: 30,
+            max_distance: 10.0,
+            kernel: Kernel::L2,
+            kernel_scale: 1.0,
+            trim_fraction: 0.0,
+            correspondence: Correspondence::Mesh,
+            tolerance: 1e-6,
+        }
     }
 }
 
@@ -109,7 +117,16 @@ struct Pairs {
 
 impl Pairs {
     fn new() -> Self {
-        Pairs { q: Vec::new(), c: Vec::new(), n: Vec::new(), w: Vec::new(), inlier: Vec::new(), dist: Vec::new(), moved: Vec::new(), spots: Vec::new() }
+        Pairs {
+            q: Vec::new(),
+            c: Vec::new(),
+            n: Vec::new(),
+            w: Vec::new(),
+            inlier: Vec::new(),
+            dist: Vec::new(),
+            moved: Vec::new(),
+            spots: Vec::new(),
+        }
     }
 
     fn resize(&mut self, n: usize) {
@@ -204,7 +221,11 @@ fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &Icp
     }
     if let Some(w) = weights {
         if w.len() != points.len() {
-            return Err(CoreError::new(format!("weights must hold one value per point ({}), got {}", points.len(), w.len())));
+            return Err(CoreError::new(format!(
+                "weights must hold one value per point ({}), got {}",
+                points.len(),
+                w.len()
+            )));
         }
         if let Some(i) = w.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
             return Err(CoreError::new(format!("weights must be finite and >= 0, got {} at index {i}", w[i])));
@@ -218,7 +239,16 @@ fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &Icp
 /// `prefetch`: fetch the points' memory in a pass of its own first (worth it when it is not
 /// in cache: a call's first pairing, not a tracker's, whose last frame read the same).
 #[allow(clippy::too_many_arguments)]
-fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, hints: &mut [Hint], pairs: &mut Pairs, prefetch: bool) {
+fn pair(
+    model: &SurfaceModel,
+    points: &[[f64; 3]],
+    m: &[f64; 16],
+    weights: Option<&[f64]>,
+    o: &IcpOptions,
+    hints: &mut [Hint],
+    pairs: &mut Pairs,
+    prefetch: bool,
+) {
     let n = points.len();
     pairs.resize(n);
     // the scratch out of `pairs` while `put` writes them
@@ -231,22 +261,31 @@ fn pair(model: &SurfaceModel, points: &[[f64; 3]], m: &[f64; 16], weights: Optio
         let q = Vector3::from(q);
         let found = match o.correspondence {
             Correspondence::Mesh => model.pair_hinted([q[0], q[1], q[2]], o.max_distance, hint),
-            Correspondence::Vertex => model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance)),
+            Correspondence::Vertex => {
+                model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance))
+            }
         };
         found.map(|(c, nrm, d)| (q, c, nrm, d))
     };
     let mut put = |i: usize, f: Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)>| {
-        (pairs.q[i], pairs.c[i], pairs.n[i], pairs.w[i], pairs.inlier[i], pairs.dist[i]) = (Vector3::zeros(), Vector3::zeros(), Vector3::zeros(), 0.0, false, f64::INFINITY);
+        (pairs.q[i], pairs.c[i], pairs.n[i], pairs.w[i], pairs.inlier[i], pairs.dist[i]) =
+            (Vector3::zeros(), Vector3::zeros(), Vector3::zeros(), 0.0, false, f64::INFINITY);
         if let Some((q, c, nrm, d)) = f {
             let nv = Vector3::new(nrm[0], nrm[1], nrm[2]);
             if nv.norm() != 0.0 {
-                (pairs.q[i], pairs.c[i], pairs.n[i], pairs.inlier[i], pairs.dist[i]) = (q, Vector3::new(c[0], c[1], c[2]), nv, true, d);
+                (pairs.q[i], pairs.c[i], pairs.n[i], pairs.inlier[i], pairs.dist[i]) =
+                    (q, Vector3::new(c[0], c[1], c[2]), nv, true, d);
             }
         }
     };
     // large clouds are paired in parallel (each point on its own: the same result)
     if n >= PARALLEL {
-        let found: Vec<_> = hints.par_iter_mut().enumerate().with_min_len(PARALLEL / 2).map(|(i, h)| one(i, transform_point(m, &points[i]), h)).collect();
+        let found: Vec<_> = hints
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(PARALLEL / 2)
+            .map(|(i, h)| one(i, transform_point(m, &points[i]), h))
+            .collect();
         for (i, f) in found.into_iter().enumerate() {
             put(i, f);
         }
@@ -312,7 +351,24 @@ fn moved_pose(m: &[f64; 16], w: &Vector3<f64>, t: &Vector3<f64>, mu: &Vector3<f6
     let cur = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
     let nr = r * cur;
     let nt = r * Vector3::new(m[3], m[7], m[11]) + shift;
-    [nr[(0, 0)], nr[(0, 1)], nr[(0, 2)], nt[0], nr[(1, 0)], nr[(1, 1)], nr[(1, 2)], nt[1], nr[(2, 0)], nr[(2, 1)], nr[(2, 2)], nt[2], 0.0, 0.0, 0.0, 1.0]
+    [
+        nr[(0, 0)],
+        nr[(0, 1)],
+        nr[(0, 2)],
+        nt[0],
+        nr[(1, 0)],
+        nr[(1, 1)],
+        nr[(1, 2)],
+        nt[1],
+        nr[(2, 0)],
+        nr[(2, 1)],
+        nr[(2, 2)],
+        nt[2],
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    ]
 }
 
 fn iterate(m: &[f64; 16], iteration: usize, cost: f64, pairs: &Pairs) -> Iterate {
@@ -329,7 +385,13 @@ fn iterate(m: &[f64; 16], iteration: usize, cost: f64, pairs: &Pairs) -> Iterate
 }
 
 /// Registers `points` (in their own frame) to the model, starting from `init` (PointsToModel).
-pub fn icp(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions) -> Result<IcpResult> {
+pub fn icp(
+    model: &SurfaceModel,
+    points: &[[f64; 3]],
+    init: &[f64; 16],
+    weights: Option<&[f64]>,
+    o: &IcpOptions,
+) -> Result<IcpResult> {
     icp_visiting(model, points, init, weights, o, &mut |_| {})
 }
 
@@ -347,14 +409,29 @@ pub struct Iterate {
 }
 
 /// `icp`, calling `visit` with every pose it goes through (the start included).
-pub fn icp_visiting(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, visit: &mut dyn FnMut(&Iterate)) -> Result<IcpResult> {
+pub fn icp_visiting(
+    model: &SurfaceModel,
+    points: &[[f64; 3]],
+    init: &[f64; 16],
+    weights: Option<&[f64]>,
+    o: &IcpOptions,
+    visit: &mut dyn FnMut(&Iterate),
+) -> Result<IcpResult> {
     icp_hinted(model, points, init, weights, o, &mut Vec::new(), visit)
 }
 
 /// `icp_visiting` with a hint per point (`SurfaceModel::closest_hinted`) kept from call to
 /// call (a tracker's frames): the same result, sooner when the points move little. `hints`
 /// is resized to the points (new hints know nothing).
-pub fn icp_hinted(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, hints: &mut Vec<Hint>, visit: &mut dyn FnMut(&Iterate)) -> Result<IcpResult> {
+pub fn icp_hinted(
+    model: &SurfaceModel,
+    points: &[[f64; 3]],
+    init: &[f64; 16],
+    weights: Option<&[f64]>,
+    o: &IcpOptions,
+    hints: &mut Vec<Hint>,
+    visit: &mut dyn FnMut(&Iterate),
+) -> Result<IcpResult> {
     icp_run(model, points, init, weights, o, hints, visit, true, true)
 }
 
@@ -364,7 +441,17 @@ pub fn icp_hinted(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], w
 /// needs, without an eigen-decomposition per call. `cold`: the model's memory near the points
 /// is likely not in cache (prefetched for the first pairing).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn icp_run(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &IcpOptions, hints: &mut Vec<Hint>, visit: &mut dyn FnMut(&Iterate), exact_condition: bool, cold: bool) -> Result<IcpResult> {
+pub(crate) fn icp_run(
+    model: &SurfaceModel,
+    points: &[[f64; 3]],
+    init: &[f64; 16],
+    weights: Option<&[f64]>,
+    o: &IcpOptions,
+    hints: &mut Vec<Hint>,
+    visit: &mut dyn FnMut(&Iterate),
+    exact_condition: bool,
+    cold: bool,
+) -> Result<IcpResult> {
     check(points, init, weights, o)?;
     hints.resize(points.len(), Hint::default());
     if o.correspondence == Correspondence::Mesh {
@@ -392,7 +479,8 @@ pub(crate) fn icp_run(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16
         iterations += 1;
         let total: f64 = used.iter().map(|&i| pairs.w[i]).sum();
         let mu = used.iter().fold(Vector3::zeros(), |a, &i| a + pairs.q[i] * pairs.w[i]) / total;
-        let radius = (used.iter().map(|&i| pairs.w[i] * (pairs.q[i] - mu).norm_squared()).sum::<f64>() / total).sqrt().max(1e-9);
+        let radius =
+            (used.iter().map(|&i| pairs.w[i] * (pairs.q[i] - mu).norm_squared()).sum::<f64>() / total).sqrt().max(1e-9);
         // the normal equations, their upper triangle summed and mirrored
         let (mut a, mut b) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
         for &i in &used {
@@ -442,7 +530,9 @@ pub(crate) fn icp_run(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16
         };
         // a step that would move the points by less than the tolerance is not taken: converged
         // (this saves pairing the points once more for nothing)
-        if (Vector3::new(step[0], step[1], step[2]).norm() * 2.0 + Vector3::new(step[3], step[4], step[5]).norm()) < o.tolerance {
+        if (Vector3::new(step[0], step[1], step[2]).norm() * 2.0 + Vector3::new(step[3], step[4], step[5]).norm())
+            < o.tolerance
+        {
             iterations -= 1;
             stop = Stop::Converged;
             break;
@@ -490,9 +580,9 @@ pub(crate) fn icp_run(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16
                 Correspondence::Mesh => pairs.dist[i],
                 // the nearest vertex lies on the surface, so the surface is no farther than it:
                 // that bound keeps the search small
-                Correspondence::Vertex => {
-                    model.closest([pairs.q[i][0], pairs.q[i][1], pairs.q[i][2]], pairs.dist[i] * (1.0 + 1e-12) + 1e-12).map_or(f64::NAN, |c| c.signed_distance)
-                }
+                Correspondence::Vertex => model
+                    .closest([pairs.q[i][0], pairs.q[i][1], pairs.q[i][2]], pairs.dist[i] * (1.0 + 1e-12) + 1e-12)
+                    .map_or(f64::NAN, |c| c.signed_distance),
             };
             ss += pairs.w[i] * d * d;
             sw += pairs.w[i];
@@ -501,4 +591,3 @@ pub(crate) fn icp_run(model: &SurfaceModel, points: &[[f64; 3]], init: &[f64; 16
     let rms_surface = if sw > 0.0 { (ss / sw).sqrt() } else { f64::NAN };
     Ok(IcpResult { transform: m, iterations, stop, rms_plane, rms_surface, inliers: pairs.inlier, condition, weakest })
 }
-

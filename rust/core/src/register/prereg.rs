@@ -75,7 +75,14 @@ fn thin(points: &[V], grid: f64) -> (Vec<usize>, f64) {
     for (i, p) in points.iter().enumerate() {
         let k = key(p);
         let c = centre(&k);
-        cells.entry(k).and_modify(|j| if dist(p, &c) < dist(&points[*j], &c) { *j = i }).or_insert(i);
+        cells
+            .entry(k)
+            .and_modify(|j| {
+                if dist(p, &c) < dist(&points[*j], &c) {
+                    *j = i
+                }
+            })
+            .or_insert(i);
     }
     let mut picks: Vec<usize> = cells.values().copied().collect();
     picks.sort_unstable();
@@ -102,8 +109,17 @@ struct Search<'a> {
 impl<'a> Search<'a> {
     /// The `keep` combinations (one candidate index per landmark) whose distances fit best,
     /// best first.
-    fn shortlist(points: &'a [V], regions: &'a [Vec<V>], cands: Vec<Vec<usize>>, order: &'a [usize], tolerance: f64, keep: usize, budget: usize) -> Result<Vec<Vec<usize>>> {
-        let mut s = Search { points, regions, cands, order, tolerance, keep, budget, visited: 0, best: BinaryHeap::new() };
+    fn shortlist(
+        points: &'a [V],
+        regions: &'a [Vec<V>],
+        cands: Vec<Vec<usize>>,
+        order: &'a [usize],
+        tolerance: f64,
+        keep: usize,
+        budget: usize,
+    ) -> Result<Vec<Vec<usize>>> {
+        let mut s =
+            Search { points, regions, cands, order, tolerance, keep, budget, visited: 0, best: BinaryHeap::new() };
         s.run(&mut Vec::new())?;
         Ok(s.best.into_sorted_vec().into_iter().map(|(_, m)| m).collect())
     }
@@ -153,7 +169,9 @@ impl<'a> Search<'a> {
         }
         for &k in &self.order[3..] {
             let q = transform_point(&fit.transform, &self.points[k]);
-            let near = self.cands[k].iter().copied().min_by(|&a, &b| dist(&self.regions[k][a], &q).total_cmp(&dist(&self.regions[k][b], &q)).then(a.cmp(&b)));
+            let near = self.cands[k].iter().copied().min_by(|&a, &b| {
+                dist(&self.regions[k][a], &q).total_cmp(&dist(&self.regions[k][b], &q)).then(a.cmp(&b))
+            });
             match near {
                 Some(c) if dist(&self.regions[k][c], &q) <= self.tolerance => matches[k] = c,
                 _ => return,
@@ -162,7 +180,8 @@ impl<'a> Search<'a> {
         let mut mismatch = 0.0;
         for a in 0..self.points.len() {
             for b in 0..a {
-                let e = dist(&self.regions[a][matches[a]], &self.regions[b][matches[b]]) - dist(&self.points[a], &self.points[b]);
+                let e = dist(&self.regions[a][matches[a]], &self.regions[b][matches[b]])
+                    - dist(&self.points[a], &self.points[b]);
                 mismatch += e * e;
             }
         }
@@ -183,7 +202,8 @@ fn search_order(points: &[V]) -> Vec<usize> {
     for a in 0..n {
         for b in a + 1..n {
             for c in b + 1..n {
-                let (u, v) = ([0, 1, 2].map(|k| points[b][k] - points[a][k]), [0, 1, 2].map(|k| points[c][k] - points[a][k]));
+                let (u, v) =
+                    ([0, 1, 2].map(|k| points[b][k] - points[a][k]), [0, 1, 2].map(|k| points[c][k] - points[a][k]));
                 let x = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
                 let area = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
                 if area > best.0 {
@@ -199,12 +219,24 @@ fn search_order(points: &[V]) -> Vec<usize> {
 
 /// Ranked candidate poses (best first) of `points` (their own frame) from each landmark's
 /// region of model points.
-pub fn landmark_search(points: &[V], regions: &[Vec<V>], weights: Option<&[f64]>, o: &LandmarkOptions) -> Result<Vec<LandmarkCandidate>> {
+pub fn landmark_search(
+    points: &[V],
+    regions: &[Vec<V>],
+    weights: Option<&[f64]>,
+    o: &LandmarkOptions,
+) -> Result<Vec<LandmarkCandidate>> {
     if points.len() < 3 {
-        return Err(CoreError::new(format!("landmark pre-registration needs at least 3 landmarks, got {}", points.len())));
+        return Err(CoreError::new(format!(
+            "landmark pre-registration needs at least 3 landmarks, got {}",
+            points.len()
+        )));
     }
     if regions.len() != points.len() {
-        return Err(CoreError::new(format!("one region per landmark is needed ({}), got {}", points.len(), regions.len())));
+        return Err(CoreError::new(format!(
+            "one region per landmark is needed ({}), got {}",
+            points.len(),
+            regions.len()
+        )));
     }
     for (name, v) in [("grid", o.grid), ("tolerance", o.tolerance)] {
         if !(v > 0.0 && v.is_finite()) {
@@ -240,11 +272,23 @@ pub fn landmark_search(points: &[V], regions: &[Vec<V>], weights: Option<&[f64]>
     // the weighted Horn fit of some matches (collinear or coincident ones fix no pose: none)
     let fit = |matches: Vec<usize>| {
         let target: Vec<V> = matches.iter().enumerate().map(|(k, &i)| regions[k][i]).collect();
-        rigid::register(points, &target, weights, false).ok().map(|f| LandmarkCandidate { transform: f.transform, fre: f.fre, matches })
+        rigid::register(points, &target, weights, false).ok().map(|f| LandmarkCandidate {
+            transform: f.transform,
+            fre: f.fre,
+            matches,
+        })
     };
     // the combinations whose distances fit best, then the best of those by a weighted Horn fit
     let cands = thinned.into_iter().map(|t| t.0).collect();
-    let coarse = Search::shortlist(points, regions, cands, &order, o.tolerance + 2.0 * spread, o.keep * SHORTLIST, o.max_combinations)?;
+    let coarse = Search::shortlist(
+        points,
+        regions,
+        cands,
+        &order,
+        o.tolerance + 2.0 * spread,
+        o.keep * SHORTLIST,
+        o.max_combinations,
+    )?;
     let mut fitted: Vec<LandmarkCandidate> = coarse.into_iter().filter_map(fit).collect();
     fitted.sort_by(|a, b| a.fre.total_cmp(&b.fre).then_with(|| a.matches.cmp(&b.matches)));
     fitted.truncate(o.keep);
@@ -260,7 +304,8 @@ pub fn landmark_search(points: &[V], regions: &[Vec<V>], weights: Option<&[f64]>
             })
             .collect();
         // the same search among all those points, at the measured tolerance
-        let fine = Search::shortlist(points, regions, near.clone(), &order, o.tolerance, SHORTLIST, o.max_combinations)?;
+        let fine =
+            Search::shortlist(points, regions, near.clone(), &order, o.tolerance, SHORTLIST, o.max_combinations)?;
         let mut best = c.clone();
         for f in fine.into_iter().filter_map(fit) {
             if f.fre < best.fre {
@@ -312,7 +357,14 @@ pub struct MultiStartOptions {
 
 impl Default for MultiStartOptions {
     fn default() -> Self {
-        MultiStartOptions { max_angle: 30f64.to_radians(), angle_steps: 2, max_shift: 10.0, shift_steps: 1, merge: 0.1, keep: 5 }
+        MultiStartOptions {
+            max_angle: 30f64.to_radians(),
+            angle_steps: 2,
+            max_shift: 10.0,
+            shift_steps: 1,
+            merge: 0.1,
+            keep: 5,
+        }
     }
 }
 
@@ -348,7 +400,11 @@ fn motion(axis: &V, angle: f64, centre: &V, shift: &V) -> [f64; 16] {
     let (s, c) = angle.sin_cos();
     let [x, y, z] = *axis;
     let t = 1.0 - c;
-    let r = [[t * x * x + c, t * x * y - s * z, t * x * z + s * y], [t * x * y + s * z, t * y * y + c, t * y * z - s * x], [t * x * z - s * y, t * y * z + s * x, t * z * z + c]];
+    let r = [
+        [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+        [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+        [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
+    ];
     let mut m = [0.0; 16];
     for i in 0..3 {
         m[4 * i..4 * i + 3].copy_from_slice(&r[i]);
@@ -369,7 +425,9 @@ fn starts(init: &[f64; 16], centre: &V, o: &MultiStartOptions) -> Vec<[f64; 16]>
             moves.push(motion(&axis, o.max_angle * k as f64 / o.angle_steps as f64, centre, &still));
         }
     }
-    for axis in [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]] {
+    for axis in
+        [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]
+    {
         for k in 1..=o.shift_steps {
             let d = o.max_shift * k as f64 / o.shift_steps as f64;
             moves.push(motion(&axis, 0.0, centre, &axis.map(|a| a * d)));
@@ -380,9 +438,19 @@ fn starts(init: &[f64; 16], centre: &V, o: &MultiStartOptions) -> Vec<[f64; 16]>
 
 /// ICP from many starts around `init`, merged and ranked: most points paired first, then
 /// lowest RMS distance.
-pub fn multistart_icp(model: &SurfaceModel, points: &[V], init: &[f64; 16], weights: Option<&[f64]>, icp_o: &IcpOptions, o: &MultiStartOptions) -> Result<Vec<MultiStartCandidate>> {
+pub fn multistart_icp(
+    model: &SurfaceModel,
+    points: &[V],
+    init: &[f64; 16],
+    weights: Option<&[f64]>,
+    icp_o: &IcpOptions,
+    o: &MultiStartOptions,
+) -> Result<Vec<MultiStartCandidate>> {
     if !(o.max_angle >= 0.0 && o.max_angle.is_finite() && o.max_shift >= 0.0 && o.max_shift.is_finite()) {
-        return Err(CoreError::new(format!("max_angle and max_shift must be finite and >= 0, got {} and {}", o.max_angle, o.max_shift)));
+        return Err(CoreError::new(format!(
+            "max_angle and max_shift must be finite and >= 0, got {} and {}",
+            o.max_angle, o.max_shift
+        )));
     }
     if !(o.merge > 0.0) || o.keep == 0 {
         return Err(CoreError::new("merge must be > 0 and keep >= 1"));
@@ -391,21 +459,34 @@ pub fn multistart_icp(model: &SurfaceModel, points: &[V], init: &[f64; 16], weig
     if finite.is_empty() {
         return Err(CoreError::new("no finite point to register"));
     }
-    let centre_local = finite.iter().fold([0.0; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]).map(|c| c / finite.len() as f64);
+    let centre_local =
+        finite.iter().fold([0.0; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]).map(|c| c / finite.len() as f64);
     let centre = transform_point(init, &centre_local);
-    let runs: Vec<Result<_>> = starts(init, &centre, o).par_iter().map(|s| icp(model, points, s, weights, icp_o)).collect();
+    let runs: Vec<Result<_>> =
+        starts(init, &centre, o).par_iter().map(|s| icp(model, points, s, weights, icp_o)).collect();
     let mut results = Vec::new();
     for r in runs {
         let r = r?;
         if matches!(r.stop, Stop::Converged | Stop::MaxIterations) && r.rms_surface.is_finite() {
             let fraction = r.inliers.iter().filter(|&&b| b).count() as f64 / points.len() as f64;
-            results.push(MultiStartCandidate { transform: r.transform, rms: r.rms_surface, inlier_fraction: fraction, votes: 1 });
+            results.push(MultiStartCandidate {
+                transform: r.transform,
+                rms: r.rms_surface,
+                inlier_fraction: fraction,
+                votes: 1,
+            });
         }
     }
     results.sort_by(|a, b| b.inlier_fraction.total_cmp(&a.inlier_fraction).then(a.rms.total_cmp(&b.rms)));
     let mut merged: Vec<MultiStartCandidate> = Vec::new();
     for r in results {
-        let same = merged.iter_mut().find(|m| finite.iter().map(|p| dist(&transform_point(&m.transform, p), &transform_point(&r.transform, p))).fold(0.0, f64::max) < o.merge);
+        let same = merged.iter_mut().find(|m| {
+            finite
+                .iter()
+                .map(|p| dist(&transform_point(&m.transform, p), &transform_point(&r.transform, p)))
+                .fold(0.0, f64::max)
+                < o.merge
+        });
         match same {
             Some(m) => m.votes += 1,
             None => merged.push(r),
@@ -448,11 +529,15 @@ mod tests {
 
     #[test]
     fn exact_landmarks_give_the_exact_pose() {
-        let model: Vec<V> = vec![[0.0, 0.0, 0.0], [40.0, 0.0, 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 25.0], [20.0, 20.0, 10.0]];
+        let model: Vec<V> =
+            vec![[0.0, 0.0, 0.0], [40.0, 0.0, 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 25.0], [20.0, 20.0, 10.0]];
         let truth = pose();
         // the landmarks in their own frame: the inverse pose of the model points
         let r = [[truth[0], truth[4], truth[8]], [truth[1], truth[5], truth[9]], [truth[2], truth[6], truth[10]]];
-        let measured: Vec<V> = model.iter().map(|p| std::array::from_fn(|i| (0..3).map(|k| r[i][k] * (p[k] - truth[4 * k + 3])).sum())).collect();
+        let measured: Vec<V> = model
+            .iter()
+            .map(|p| std::array::from_fn(|i| (0..3).map(|k| r[i][k] * (p[k] - truth[4 * k + 3])).sum()))
+            .collect();
         let regions: Vec<Vec<V>> = model.iter().enumerate().map(|(k, &c)| region(c, 3.0, k as u64)).collect();
         let o = LandmarkOptions { tolerance: 0.5, refine_radius: 2.0, keep: 3, ..LandmarkOptions::default() };
         let found = landmark_search(&measured, &regions, None, &o).unwrap();
@@ -471,8 +556,14 @@ mod tests {
         let o = LandmarkOptions::default();
         assert!(landmark_search(&p[..2], &r[..2], None, &o).unwrap_err().to_string().contains("at least 3"));
         assert!(landmark_search(&p, &r[..2], None, &o).unwrap_err().to_string().contains("one region per landmark"));
-        assert!(landmark_search(&p, &[r[0].clone(), vec![], r[2].clone()], None, &o).unwrap_err().to_string().contains("region 1"));
-        assert!(landmark_search(&p, &r, None, &LandmarkOptions { grid: 0.0, ..o }).unwrap_err().to_string().contains("grid"));
+        assert!(landmark_search(&p, &[r[0].clone(), vec![], r[2].clone()], None, &o)
+            .unwrap_err()
+            .to_string()
+            .contains("region 1"));
+        assert!(landmark_search(&p, &r, None, &LandmarkOptions { grid: 0.0, ..o })
+            .unwrap_err()
+            .to_string()
+            .contains("grid"));
         // all matches at one point: collinear, no candidate, no error
         assert!(landmark_search(&p, &r, None, &LandmarkOptions { tolerance: 10.0, ..o }).unwrap().is_empty());
     }

@@ -31,7 +31,10 @@ const COLLINEAR: f64 = 1e-9;
 pub fn register(source: &[[f64; 3]], target: &[[f64; 3]], weights: Option<&[f64]>, scale: bool) -> Result<Rigid> {
     let n = source.len();
     if target.len() != n {
-        return Err(CoreError::new(format!("source and target must hold the same number of points, got {n} and {}", target.len())));
+        return Err(CoreError::new(format!(
+            "source and target must hold the same number of points, got {n} and {}",
+            target.len()
+        )));
     }
     if let Some(w) = weights {
         if w.len() != n {
@@ -49,7 +52,9 @@ pub fn register(source: &[[f64; 3]], target: &[[f64; 3]], weights: Option<&[f64]
     let w = |i: usize| weights.map_or(1.0, |w| w[i]);
     let used = (0..n).filter(|&i| w(i) > 0.0).count();
     if used < 3 {
-        return Err(CoreError::new(format!("rigid registration needs at least 3 points with positive weight, got {used}")));
+        return Err(CoreError::new(format!(
+            "rigid registration needs at least 3 points with positive weight, got {used}"
+        )));
     }
     let total: f64 = (0..n).map(w).sum();
     let v = |p: &[f64; 3]| Vector3::new(p[0], p[1], p[2]);
@@ -87,7 +92,24 @@ pub fn register(source: &[[f64; 3]], target: &[[f64; 3]], weights: Option<&[f64]
     };
     let t = mu_t - r * mu_s * c;
     let m = r * c;
-    let transform = [m[(0, 0)], m[(0, 1)], m[(0, 2)], t[0], m[(1, 0)], m[(1, 1)], m[(1, 2)], t[1], m[(2, 0)], m[(2, 1)], m[(2, 2)], t[2], 0.0, 0.0, 0.0, 1.0];
+    let transform = [
+        m[(0, 0)],
+        m[(0, 1)],
+        m[(0, 2)],
+        t[0],
+        m[(1, 0)],
+        m[(1, 1)],
+        m[(1, 2)],
+        t[1],
+        m[(2, 0)],
+        m[(2, 1)],
+        m[(2, 2)],
+        t[2],
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    ];
     let residuals: Vec<f64> = (0..n).map(|i| (m * v(&source[i]) + t - v(&target[i])).norm()).collect();
     let fre = ((0..n).map(|i| w(i) * residuals[i] * residuals[i]).sum::<f64>() / total).sqrt();
     Ok(Rigid { transform, scale: c, fre, residuals })
@@ -113,7 +135,8 @@ mod tests {
         // a mirrored target is fitted by a rotation (det +1), with a residual
         let mirrored: Vec<[f64; 3]> = src.iter().map(|p| [p[0], p[1], -p[2] + 1.0]).collect();
         let m = register(&src, &mirrored, None, false).unwrap().transform;
-        let det = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) + m[2] * (m[4] * m[9] - m[5] * m[8]);
+        let det = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8])
+            + m[2] * (m[4] * m[9] - m[5] * m[8]);
         assert!((det - 1.0).abs() < 1e-12);
     }
 

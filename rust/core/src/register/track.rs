@@ -33,7 +33,12 @@ pub struct TrackerOptions {
 
 impl Default for TrackerOptions {
     fn default() -> Self {
-        TrackerOptions { icp: IcpOptions { max_iterations: 20, tolerance: 0.01, ..IcpOptions::default() }, max_speed: 100.0, jitter: 1.0, min_points: 6 }
+        TrackerOptions {
+            icp: IcpOptions { max_iterations: 20, tolerance: 0.01, ..IcpOptions::default() },
+            max_speed: 100.0,
+            jitter: 1.0,
+            min_points: 6,
+        }
     }
 }
 
@@ -95,7 +100,10 @@ impl BoneTracker {
             return Err(CoreError::new(format!("jitter must be finite and >= 0 mm, got {}", o.jitter)));
         }
         if o.min_points < 6 {
-            return Err(CoreError::new(format!("min_points must be >= 6 (a pose has 6 unknowns), got {}", o.min_points)));
+            return Err(CoreError::new(format!(
+                "min_points must be >= 6 (a pose has 6 unknowns), got {}",
+                o.min_points
+            )));
         }
         check_options(&o.icp)?;
         Ok(BoneTracker { pose: *init, last_time: None, o, hints: Vec::new() })
@@ -124,10 +132,20 @@ impl BoneTracker {
     /// One frame: its points (their own frame), optional weights (one per point, >= 0) and its
     /// time in seconds. Errors only for weights of the wrong length or negative/non-finite ones
     /// (a caller's mistake, not a bad frame).
-    pub fn update(&mut self, model: &SurfaceModel, points: &[[f64; 3]], weights: Option<&[f64]>, timestamp: f64) -> Result<TrackState> {
+    pub fn update(
+        &mut self,
+        model: &SurfaceModel,
+        points: &[[f64; 3]],
+        weights: Option<&[f64]>,
+        timestamp: f64,
+    ) -> Result<TrackState> {
         if let Some(w) = weights {
             if w.len() != points.len() {
-                return Err(CoreError::new(format!("weights must hold one value per point ({}), got {}", points.len(), w.len())));
+                return Err(CoreError::new(format!(
+                    "weights must hold one value per point ({}), got {}",
+                    points.len(),
+                    w.len()
+                )));
             }
             if let Some(i) = w.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
                 return Err(CoreError::new(format!("weights must be finite and >= 0, got {} at index {i}", w[i])));
@@ -150,24 +168,40 @@ impl BoneTracker {
             Some(t) => Some(timestamp - t),
             None => None,
         };
-        let used: Vec<usize> = (0..points.len()).filter(|&i| points[i].iter().all(|v| v.is_finite()) && weights.is_none_or(|w| w[i] > 0.0)).collect();
+        let used: Vec<usize> = (0..points.len())
+            .filter(|&i| points[i].iter().all(|v| v.is_finite()) && weights.is_none_or(|w| w[i] > 0.0))
+            .collect();
         if used.len() < self.o.min_points {
             return Ok(keep(TrackStatus::TooFewPoints, f64::NAN, 0, f64::NAN, 0));
         }
         let start = self.pose;
-        let moved = |m: &[f64; 16]| used.iter().map(|&i| {
-            let (a, b) = (transform_point(m, &points[i]), transform_point(&start, &points[i]));
-            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-        }).fold(0.0, f64::max);
+        let moved = |m: &[f64; 16]| {
+            used.iter()
+                .map(|&i| {
+                    let (a, b) = (transform_point(m, &points[i]), transform_point(&start, &points[i]));
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+                })
+                .fold(0.0, f64::max)
+        };
         let limit = dt.map_or(f64::INFINITY, |dt| self.o.max_speed * dt + self.o.jitter);
         // the plausible pose of lowest cost so far (the latest of equal cost)
         let mut best: Option<Iterate> = None;
         // the condition number matters only above the threshold (`icp_run`)
-        let r = icp_run(model, points, &start, weights, &self.o.icp, &mut self.hints, &mut |it| {
-            if moved(&it.transform) <= limit && best.is_none_or(|b| it.cost <= b.cost) {
-                best = Some(*it);
-            }
-        }, false, false)?;
+        let r = icp_run(
+            model,
+            points,
+            &start,
+            weights,
+            &self.o.icp,
+            &mut self.hints,
+            &mut |it| {
+                if moved(&it.transform) <= limit && best.is_none_or(|b| it.cost <= b.cost) {
+                    best = Some(*it);
+                }
+            },
+            false,
+            false,
+        )?;
         let (shift, inliers) = (moved(&r.transform), r.inliers.iter().filter(|&&b| b).count());
         let speed = dt.map_or(0.0, |dt| shift / dt);
         let failed = match r.stop {
@@ -186,12 +220,30 @@ impl BoneTracker {
             match best {
                 Some(b) if b.iteration > 0 => (b.transform, TrackStatus::SpeedLimited, b.rms, b.inliers),
                 // only the start was plausible
-                b => return Ok(keep(TrackStatus::Implausible, b.map_or(f64::NAN, |b| b.rms), r.iterations, speed, b.map_or(0, |b| b.inliers))),
+                b => {
+                    return Ok(keep(
+                        TrackStatus::Implausible,
+                        b.map_or(f64::NAN, |b| b.rms),
+                        r.iterations,
+                        speed,
+                        b.map_or(0, |b| b.inliers),
+                    ))
+                }
             }
         };
         self.pose = transform;
         self.last_time = Some(timestamp);
-        Ok(TrackState { transform, status, timestamp, rms, iterations: r.iterations, kept_previous: false, speed, inliers, converged })
+        Ok(TrackState {
+            transform,
+            status,
+            timestamp,
+            rms,
+            iterations: r.iterations,
+            kept_previous: false,
+            speed,
+            inliers,
+            converged,
+        })
     }
 }
 
@@ -202,8 +254,30 @@ mod tests {
     /// A closed 40 x 30 x 20 mm box, outward wound.
     fn cuboid() -> SurfaceModel {
         let (a, b, c) = (40.0, 30.0, 20.0);
-        let v = [[0.0, 0.0, 0.0], [a, 0.0, 0.0], [a, b, 0.0], [0.0, b, 0.0], [0.0, 0.0, c], [a, 0.0, c], [a, b, c], [0.0, b, c]];
-        let f = [[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]];
+        let v = [
+            [0.0, 0.0, 0.0],
+            [a, 0.0, 0.0],
+            [a, b, 0.0],
+            [0.0, b, 0.0],
+            [0.0, 0.0, c],
+            [a, 0.0, c],
+            [a, b, c],
+            [0.0, b, c],
+        ];
+        let f = [
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ];
         SurfaceModel::new(&v, &f).unwrap()
     }
 
@@ -287,14 +361,18 @@ mod tests {
         use crate::spatial::band::BandOptions;
         let (v, f) = bumpy();
         let mut banded = SurfaceModel::new(&v, &f).unwrap();
-        banded.set_band(Some(BandOptions { reach: 3.0, cell: banded.mean_edge(), memory_limit: 1 << 30, build_after: 0 })).unwrap();
+        banded
+            .set_band(Some(BandOptions { reach: 3.0, cell: banded.mean_edge(), memory_limit: 1 << 30, build_after: 0 }))
+            .unwrap();
         let plain = SurfaceModel::new(&v, &f).unwrap();
         // 25 points on the upper half (0.2 mm off the surface), seen from a frame that turns
         // and slides a little each frame
         let pts: Vec<[f64; 3]> = (0..25)
             .map(|k| {
                 let (th, ph) = (0.3 + 0.05 * k as f64, 0.7 * k as f64);
-                let q = banded.closest([30.0 * th.sin() * ph.cos(), 30.0 * th.sin() * ph.sin(), 30.0 * th.cos()], 50.0).unwrap();
+                let q = banded
+                    .closest([30.0 * th.sin() * ph.cos(), 30.0 * th.sin() * ph.sin(), 30.0 * th.cos()], 50.0)
+                    .unwrap();
                 std::array::from_fn(|a| q.point[a] + 0.2 * (k as f64 * 1.7).sin() * q.normal[a])
             })
             .collect();
@@ -302,7 +380,10 @@ mod tests {
             let (a, x) = (0.002 * k as f64, 0.03 * k as f64);
             [a.cos(), -a.sin(), 0.0, x, a.sin(), a.cos(), 0.0, 0.5 * x, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
         };
-        let (mut a, mut b) = (BoneTracker::new(&pose(0), TrackerOptions::default()).unwrap(), BoneTracker::new(&pose(0), TrackerOptions::default()).unwrap());
+        let (mut a, mut b) = (
+            BoneTracker::new(&pose(0), TrackerOptions::default()).unwrap(),
+            BoneTracker::new(&pose(0), TrackerOptions::default()).unwrap(),
+        );
         let mut tracked = 0;
         for k in 0..60 {
             // the points as seen: the inverse of the pose applied to them
@@ -311,10 +392,17 @@ mod tests {
                 .iter()
                 .map(|p| {
                     let d = [p[0] - m[3], p[1] - m[7], p[2] - m[11]];
-                    [m[0] * d[0] + m[4] * d[1] + m[8] * d[2], m[1] * d[0] + m[5] * d[1] + m[9] * d[2], m[2] * d[0] + m[6] * d[1] + m[10] * d[2]]
+                    [
+                        m[0] * d[0] + m[4] * d[1] + m[8] * d[2],
+                        m[1] * d[0] + m[5] * d[1] + m[9] * d[2],
+                        m[2] * d[0] + m[6] * d[1] + m[10] * d[2],
+                    ]
                 })
                 .collect();
-            let (sa, sb) = (a.update(&banded, &seen, None, k as f64 * 0.01).unwrap(), b.update(&plain, &seen, None, k as f64 * 0.01).unwrap());
+            let (sa, sb) = (
+                a.update(&banded, &seen, None, k as f64 * 0.01).unwrap(),
+                b.update(&plain, &seen, None, k as f64 * 0.01).unwrap(),
+            );
             assert_eq!(sa, sb, "frame {k}");
             tracked += (sa.status == TrackStatus::Tracked) as usize;
         }

@@ -32,8 +32,8 @@
 //! for a handful of times, by one call, is never built. With `build_after` 0 the first query to
 //! reach a block builds it and waits for it.
 
-use super::triangle::{Location, Triangle};
 use super::tree::TriangleTree;
+use super::triangle::{Location, Triangle};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, OnceLock, Weak};
@@ -123,7 +123,11 @@ impl Block {
 /// `lift` and by 1e-5 of `g`: more than the rounding of the f32 arithmetic.
 #[inline(always)]
 fn bounds(group: &Group, d: [f32; 3], lift: f32) -> [f32; LANES] {
-    std::array::from_fn(|k| group.g[k] * (1.0 - 1e-5) + (group.u[0][k] as f32 * d[0] + group.u[1][k] as f32 * d[1] + group.u[2][k] as f32 * d[2]) - lift)
+    std::array::from_fn(|k| {
+        group.g[k] * (1.0 - 1e-5)
+            + (group.u[0][k] as f32 * d[0] + group.u[1][k] as f32 * d[1] + group.u[2][k] as f32 * d[2])
+            - lift
+    })
 }
 
 /// The lanes whose bound is at most `t`, as bits.
@@ -142,12 +146,17 @@ fn lanes_at_most(below: &[f32; LANES], t: f32) -> u32 {
 #[inline]
 unsafe fn bounds_avx2(group: &Group, d: [f32; 3], lift: f32) -> [f32; LANES] {
     use std::arch::x86_64::*;
-    let u = |a: usize| unsafe { _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(group.u[a].as_ptr() as *const __m128i))) };
+    let u = |a: usize| unsafe {
+        _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(group.u[a].as_ptr() as *const __m128i)))
+    };
     unsafe {
         let mut s = _mm256_mul_ps(u(0), _mm256_set1_ps(d[0]));
         s = _mm256_fmadd_ps(u(1), _mm256_set1_ps(d[1]), s);
         s = _mm256_fmadd_ps(u(2), _mm256_set1_ps(d[2]), s);
-        let below = _mm256_sub_ps(_mm256_fmadd_ps(_mm256_loadu_ps(group.g.as_ptr()), _mm256_set1_ps(1.0 - 1e-5), s), _mm256_set1_ps(lift));
+        let below = _mm256_sub_ps(
+            _mm256_fmadd_ps(_mm256_loadu_ps(group.g.as_ptr()), _mm256_set1_ps(1.0 - 1e-5), s),
+            _mm256_set1_ps(lift),
+        );
         let mut out = [0f32; LANES];
         _mm256_storeu_ps(out.as_mut_ptr(), below);
         out
@@ -160,7 +169,9 @@ unsafe fn bounds_avx2(group: &Group, d: [f32; 3], lift: f32) -> [f32; LANES] {
 #[inline]
 unsafe fn lanes_at_most_avx2(below: &[f32; LANES], t: f32) -> u32 {
     use std::arch::x86_64::*;
-    unsafe { _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_loadu_ps(below.as_ptr()), _mm256_set1_ps(t))) as u32 }
+    unsafe {
+        _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_loadu_ps(below.as_ptr()), _mm256_set1_ps(t))) as u32
+    }
 }
 
 /// `bounds`, with AVX2 when asked.
@@ -310,7 +321,11 @@ fn scan<const AVX2: bool, const CERTIFY: bool>(groups: &[Group], tris: &[Triangl
             bound_rest = bound_rest.min(group_least_untested::<AVX2>(&below, tested) as f64);
         }
     }
-    let clear = if CERTIFY { (((exact_rest - best_distance) / 2.0).min((bound_rest - best_distance) / 2.77) * (1.0 - 1e-9) - 1e-10).max(0.0) } else { 0.0 };
+    let clear = if CERTIFY {
+        (((exact_rest - best_distance) / 2.0).min((bound_rest - best_distance) / 2.77) * (1.0 - 1e-9) - 1e-10).max(0.0)
+    } else {
+        0.0
+    };
     Found { d2: best.0, part: best.1, foot: best.2, at: best.3, clear }
 }
 
@@ -425,7 +440,8 @@ impl Band {
     pub fn new(tree: Arc<TriangleTree>, tris: Arc<Vec<Triangle>>, lo: V, hi: V, o: BandOptions) -> Band {
         let pad = o.reach + o.cell;
         let origin = [lo[0] - pad, lo[1] - pad, lo[2] - pad];
-        let cells: [usize; 3] = std::array::from_fn(|k| (((hi[k] - lo[k] + 2.0 * pad) / o.cell).ceil() as usize).max(1));
+        let cells: [usize; 3] =
+            std::array::from_fn(|k| (((hi[k] - lo[k] + 2.0 * pad) / o.cell).ceil() as usize).max(1));
         let blocks_along = cells.map(|n| n.div_ceil(BLOCK));
         let count = blocks_along.iter().product();
         let grid = Grid {
@@ -667,7 +683,11 @@ impl Grid {
     }
 
     fn centre(&self, b: usize, c: usize) -> V {
-        let (bx, by, bz) = (b % self.blocks_along[0], (b / self.blocks_along[0]) % self.blocks_along[1], b / (self.blocks_along[0] * self.blocks_along[1]));
+        let (bx, by, bz) = (
+            b % self.blocks_along[0],
+            (b / self.blocks_along[0]) % self.blocks_along[1],
+            b / (self.blocks_along[0] * self.blocks_along[1]),
+        );
         let (cx, cy, cz) = (c % BLOCK, (c / BLOCK) % BLOCK, c / (BLOCK * BLOCK));
         self.centre_of([bx * BLOCK + cx, by * BLOCK + cy, bz * BLOCK + cz])
     }
@@ -707,7 +727,10 @@ impl Grid {
             };
             s.bytes += block.bytes();
             for w in block.offsets.windows(2) {
-                let n: usize = block.groups[w[0] as usize..w[1] as usize].iter().map(|g| g.g.iter().filter(|x| !x.is_nan()).count()).sum();
+                let n: usize = block.groups[w[0] as usize..w[1] as usize]
+                    .iter()
+                    .map(|g| g.g.iter().filter(|x| !x.is_nan()).count())
+                    .sum();
                 if n > 0 {
                     s.cells += 1;
                     s.candidates += n;
@@ -745,12 +768,18 @@ fn cell_candidates(tree: &TriangleTree, tris: &[Triangle], c: V, h: f64, reach: 
         [c[0] + s(0), c[1] + s(1), c[2] + s(2)]
     });
     // the competitors' distances at the corners
-    let rivals: Vec<[f64; 8]> = near.iter().take(COMPETITORS).map(|&(_, t, _)| corners.map(|k| tris[t as usize].distance_squared(k).sqrt())).collect();
+    let rivals: Vec<[f64; 8]> = near
+        .iter()
+        .take(COMPETITORS)
+        .map(|&(_, t, _)| corners.map(|k| tris[t as usize].distance_squared(k).sqrt()))
+        .collect();
     for &(g, t, foot) in &near {
         let u = if g > 1e-12 { [(c[0] - foot[0]) / g, (c[1] - foot[1]) / g, (c[2] - foot[2]) / g] } else { [0.0; 3] };
         let margin = 1e-9 * (1.0 + g);
         // the tangent plane of g_t at the centre, at each corner
-        let below: [f64; 8] = std::array::from_fn(|k| g + u[0] * (corners[k][0] - c[0]) + u[1] * (corners[k][1] - c[1]) + u[2] * (corners[k][2] - c[2]) - margin);
+        let below: [f64; 8] = std::array::from_fn(|k| {
+            g + u[0] * (corners[k][0] - c[0]) + u[1] * (corners[k][1] - c[1]) + u[2] * (corners[k][2] - c[2]) - margin
+        });
         let beaten = rivals.iter().any(|rival| (0..8).all(|k| below[k] > rival[k]));
         if !beaten {
             // g rounded down to f32, the gradient to the nearest 1/127

@@ -5,9 +5,9 @@
 //! for bit: the same triangles, tree, rule and projection.
 
 use super::band::closest_by_tree;
-use super::surface::{answers_in_order, check_mesh, mesh_parts, merge_positions, space_order, MeshParts};
-use super::triangle::Triangle;
+use super::surface::{answers_in_order, check_mesh, merge_positions, mesh_parts, space_order, MeshParts};
 use super::tree::TriangleTree;
+use super::triangle::Triangle;
 use crate::error::{CoreError, Result};
 use crate::geometry::{dot, sub};
 
@@ -37,7 +37,14 @@ impl DistanceModel {
                 positions[m as usize] = *v;
             }
         }
-        Ok(DistanceModel { tris, tree, positions, position_ids: merged, n_triangles: faces.len(), degenerate: faces.len() - kept.len() })
+        Ok(DistanceModel {
+            tris,
+            tree,
+            positions,
+            position_ids: merged,
+            n_triangles: faces.len(),
+            degenerate: faces.len() - kept.len(),
+        })
     }
 
     /// The distinct vertex positions and, per input vertex, its position's index among them.
@@ -89,7 +96,10 @@ mod tests {
         let mut v = Vec::new();
         for i in 0..=n_lat {
             for j in 0..n_lon {
-                let (th, ph) = (std::f64::consts::PI * i as f64 / n_lat as f64, 2.0 * std::f64::consts::PI * j as f64 / n_lon as f64);
+                let (th, ph) = (
+                    std::f64::consts::PI * i as f64 / n_lat as f64,
+                    2.0 * std::f64::consts::PI * j as f64 / n_lon as f64,
+                );
                 let r = 5.0 + 0.3 * (3.0 * ph).sin() * th.sin();
                 v.push([r * th.sin() * ph.cos(), r * th.sin() * ph.sin(), r * th.cos()]);
             }
@@ -97,7 +107,12 @@ mod tests {
         let mut f = Vec::new();
         for i in 0..n_lat {
             for j in 0..n_lon {
-                let (a, b, c, d) = (i * n_lon + j, i * n_lon + (j + 1) % n_lon, (i + 1) * n_lon + j, (i + 1) * n_lon + (j + 1) % n_lon);
+                let (a, b, c, d) = (
+                    i * n_lon + j,
+                    i * n_lon + (j + 1) % n_lon,
+                    (i + 1) * n_lon + j,
+                    (i + 1) * n_lon + (j + 1) % n_lon,
+                );
                 f.push([a as u32, c as u32, b as u32]);
                 f.push([b as u32, c as u32, d as u32]);
             }
@@ -112,7 +127,10 @@ mod tests {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
-        let q: Vec<V> = (0..6000).map(|_| [r() * 16.0 - 8.0, r() * 16.0 - 8.0, r() * 16.0 - 8.0]).chain(v.iter().copied()).collect();
+        let q: Vec<V> = (0..6000)
+            .map(|_| [r() * 16.0 - 8.0, r() * 16.0 - 8.0, r() * 16.0 - 8.0])
+            .chain(v.iter().copied())
+            .collect();
         for max in [f64::INFINITY, 1.0] {
             let ours = light.distances(&q, max).unwrap();
             let theirs = model.closest_many(&q, max, false).unwrap();

@@ -106,7 +106,10 @@ impl<T> Chunked<T> {
     /// Item `i` when its chunk is made already.
     fn made(&self, i: usize) -> Option<&T> {
         // SAFETY: as in `get`: the chunk's `Once` completed before the read
-        self.done.get(i / CHUNK).filter(|d| d.is_completed()).map(|_| unsafe { (*self.items[i].get()).assume_init_ref() })
+        self.done
+            .get(i / CHUNK)
+            .filter(|d| d.is_completed())
+            .map(|_| unsafe { (*self.items[i].get()).assume_init_ref() })
     }
 
     /// Makes every chunk not made yet, on all cores.
@@ -165,7 +168,14 @@ impl Normals {
                 *slot += 1;
             }
         }
-        Normals { corner, around_start, around, angles: Chunked::new(n), vertices: Chunked::new(positions), parts: Chunked::new(n) }
+        Normals {
+            corner,
+            around_start,
+            around,
+            angles: Chunked::new(n),
+            vertices: Chunked::new(positions),
+            parts: Chunked::new(n),
+        }
     }
 
     /// No triangles (a point cloud's model).
@@ -236,6 +246,11 @@ impl Normals {
                 }
             }
         }
-        PartNormals { face: own, edges: edges.map(unit), vertices: m.map(|l| self.at_position(tris, l)), corners: corners.map(unit) }
+        PartNormals {
+            face: own,
+            edges: edges.map(unit),
+            vertices: m.map(|l| self.at_position(tris, l)),
+            corners: corners.map(unit),
+        }
     }
 }

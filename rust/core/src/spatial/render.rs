@@ -108,7 +108,9 @@ impl PixelGrid {
     /// pixel's ray (x, y), row by row (a distorting lens's), None the matrix's own.
     pub fn new(k: Pinhole, width: usize, height: usize, rays: Option<&[[f64; 2]]>) -> Result<PixelGrid> {
         if width == 0 || height == 0 || width * height > u32::MAX as usize / 2 {
-            return Err(CoreError::new(format!("the image must have at least one pixel and fewer than 2^31, got {width} x {height}")));
+            return Err(CoreError::new(format!(
+                "the image must have at least one pixel and fewer than 2^31, got {width} x {height}"
+            )));
         }
         for (name, v) in [("fx", k.fx), ("fy", k.fy)] {
             if !(v > 0.0 && v.is_finite()) {
@@ -120,11 +122,28 @@ impl PixelGrid {
         }
         let n = width * height;
         let Some(rays) = rays else {
-            let rays = (0..n).into_par_iter().with_min_len(4096).map(|i| k.ray((i % width) as f64, (i / width) as f64)).collect();
-            return Ok(PixelGrid { width, height, k, origin: [0.0; 2], along: [width, height], offsets: (0..=n).collect(), pixels: None, rays, scratch: Default::default() });
+            let rays = (0..n)
+                .into_par_iter()
+                .with_min_len(4096)
+                .map(|i| k.ray((i % width) as f64, (i / width) as f64))
+                .collect();
+            return Ok(PixelGrid {
+                width,
+                height,
+                k,
+                origin: [0.0; 2],
+                along: [width, height],
+                offsets: (0..=n).collect(),
+                pixels: None,
+                rays,
+                scratch: Default::default(),
+            });
         };
         if rays.len() != n {
-            return Err(CoreError::new(format!("rays must hold one (x, y) per pixel ({width} x {height}), got {}", rays.len())));
+            return Err(CoreError::new(format!(
+                "rays must hold one (x, y) per pixel ({width} x {height}), got {}",
+                rays.len()
+            )));
         }
         if let Some(i) = rays.iter().position(|p| !(p[0].is_finite() && p[1].is_finite())) {
             return Err(CoreError::new(format!("rays must be finite, got {:?} at pixel {i}", rays[i])));
@@ -138,7 +157,8 @@ impl PixelGrid {
             }
         }
         let origin = [(lo[0] + 0.5).floor(), (lo[1] + 0.5).floor()];
-        let along = [((hi[0] + 0.5).floor() - origin[0]) as usize + 1, ((hi[1] + 0.5).floor() - origin[1]) as usize + 1];
+        let along =
+            [((hi[0] + 0.5).floor() - origin[0]) as usize + 1, ((hi[1] + 0.5).floor() - origin[1]) as usize + 1];
         if (along[0] as f64) * (along[1] as f64) > 16.0 * n as f64 {
             return Err(CoreError::new(format!(
                 "the rays spread over {} x {} ideal pixels, more than 16 times the {width} x {height} image (a fisheye-like lens this renderer does not model)",
@@ -164,7 +184,17 @@ impl PixelGrid {
             fill[c] += 1;
         }
         let rays = pixels.iter().map(|&i| rays[i as usize]).collect();
-        Ok(PixelGrid { width, height, k, origin, along, offsets, pixels: Some(pixels), rays, scratch: Default::default() })
+        Ok(PixelGrid {
+            width,
+            height,
+            k,
+            origin,
+            along,
+            offsets,
+            pixels: Some(pixels),
+            rays,
+            scratch: Default::default(),
+        })
     }
 
     /// (width, height) in pixels.
@@ -240,23 +270,18 @@ pub fn render(targets: &[Target], grid: &PixelGrid, max_depth: f64, normals: boo
     setups.clear();
     for (ti, t) in targets.iter().enumerate() {
         let (tris, ids) = t.model.parts();
-        setups.par_extend(
-            tris.par_iter()
-            .zip(ids)
-            .with_min_len(1024)
-            .map(|(tri, &id)| {
-                let [a, b, c] = tri.corners.map(|p| transform_point(&t.model_to_camera, &p));
-                let (ab, bc, ca) = (cross(a, b), cross(b, c), cross(c, a));
-                let det = dot(a, bc);
-                // a plane through the eye is seen edge on
-                if det == 0.0 || !det.is_finite() {
-                    return None;
-                }
-                let (lo, hi) = projected_box([a, b, c], k)?;
-                let cover = grid.cover(lo, hi)?;
-                Some(Setup { ab, bc, ca, det, target: ti as u32, id, cells: cover.map(|c| c as u32) })
-            }),
-        );
+        setups.par_extend(tris.par_iter().zip(ids).with_min_len(1024).map(|(tri, &id)| {
+            let [a, b, c] = tri.corners.map(|p| transform_point(&t.model_to_camera, &p));
+            let (ab, bc, ca) = (cross(a, b), cross(b, c), cross(c, a));
+            let det = dot(a, bc);
+            // a plane through the eye is seen edge on
+            if det == 0.0 || !det.is_finite() {
+                return None;
+            }
+            let (lo, hi) = projected_box([a, b, c], k)?;
+            let cover = grid.cover(lo, hi)?;
+            Some(Setup { ab, bc, ca, det, target: ti as u32, id, cells: cover.map(|c| c as u32) })
+        }));
     }
     let setups = &*setups;
     // the triangles of each strip of cell rows
@@ -360,8 +385,25 @@ mod tests {
 
     /// A closed box from -a to a, outward wound.
     fn cube(a: f64) -> SurfaceModel {
-        let v: Vec<V> = (0..8).map(|k| [if k & 1 == 1 { a } else { -a }, if k & 2 == 2 { a } else { -a }, if k & 4 == 4 { a } else { -a }]).collect();
-        let f = [[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4], [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]];
+        let v: Vec<V> = (0..8)
+            .map(|k| {
+                [if k & 1 == 1 { a } else { -a }, if k & 2 == 2 { a } else { -a }, if k & 4 == 4 { a } else { -a }]
+            })
+            .collect();
+        let f = [
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
         SurfaceModel::new(&v, &f).unwrap()
     }
 
@@ -375,14 +417,20 @@ mod tests {
         let (w, h) = (64, 48);
         let near = cube(10.0);
         let far = cube(30.0);
-        let targets = [Target { model: &far, model_to_camera: shifted(120.0) }, Target { model: &near, model_to_camera: shifted(60.0) }];
+        let targets = [
+            Target { model: &far, model_to_camera: shifted(120.0) },
+            Target { model: &near, model_to_camera: shifted(60.0) },
+        ];
         let grid = PixelGrid::new(k, w, h, None).unwrap();
         let r = render(&targets, &grid, f64::INFINITY, true).unwrap();
         let (mut hits, mut near_hits) = (0, 0);
         for p in 0..w * h {
             let [x, y] = k.ray((p % w) as f64, (p / w) as f64);
             // the reference: both models' float64 ray casts, the nearest
-            let cast = |m: &SurfaceModel, z: f64| m.raycast([0.0, 0.0, -z], [x, y, 1.0], f64::INFINITY, false).map(|hit| hit.distance / (x * x + y * y + 1.0).sqrt());
+            let cast = |m: &SurfaceModel, z: f64| {
+                m.raycast([0.0, 0.0, -z], [x, y, 1.0], f64::INFINITY, false)
+                    .map(|hit| hit.distance / (x * x + y * y + 1.0).sqrt())
+            };
             let (a, b) = (cast(&far, 120.0), cast(&near, 60.0));
             let want = match (a, b) {
                 (Some(a), Some(b)) => Some(if b <= a { (b, 1) } else { (a, 0) }),
@@ -406,7 +454,9 @@ mod tests {
         // the same with every ray given, and the far box alone within 100 mm: nothing
         let rays: Vec<[f64; 2]> = (0..w * h).map(|p| k.ray((p % w) as f64, (p / w) as f64)).collect();
         let given = render(&targets, &PixelGrid::new(k, w, h, Some(&rays)).unwrap(), f64::INFINITY, true).unwrap();
-        let bits = |r: &Rendered| (r.depth.iter().map(|z| z.to_bits()).collect::<Vec<_>>(), r.target.clone(), r.triangle.clone());
+        let bits = |r: &Rendered| {
+            (r.depth.iter().map(|z| z.to_bits()).collect::<Vec<_>>(), r.target.clone(), r.triangle.clone())
+        };
         assert_eq!(bits(&given), bits(&r));
         let only_far = render(&targets[..1], &grid, 80.0, false).unwrap();
         assert!(only_far.depth.iter().all(|z| z.is_nan()));
@@ -416,7 +466,13 @@ mod tests {
     fn a_camera_inside_a_box_sees_its_walls() {
         let k = Pinhole { fx: 20.0, fy: 20.0, cx: 15.5, cy: 11.5, skew: 0.0 };
         let m = cube(10.0);
-        let r = render(&[Target { model: &m, model_to_camera: shifted(0.0) }], &PixelGrid::new(k, 32, 24, None).unwrap(), f64::INFINITY, false).unwrap();
+        let r = render(
+            &[Target { model: &m, model_to_camera: shifted(0.0) }],
+            &PixelGrid::new(k, 32, 24, None).unwrap(),
+            f64::INFINITY,
+            false,
+        )
+        .unwrap();
         for p in 0..32 * 24 {
             let [x, y] = k.ray((p % 32) as f64, (p / 32) as f64);
             // the wall ahead: z = 10, unless the ray leaves by a side first
@@ -437,7 +493,13 @@ mod tests {
         assert!(render(&t, &PixelGrid::new(k, 4, 4, None).unwrap(), 0.0, false).is_err());
         let mut skewed = shifted(10.0);
         skewed[0] = 2.0;
-        assert!(render(&[Target { model: &m, model_to_camera: skewed }], &PixelGrid::new(k, 4, 4, None).unwrap(), 1.0, false).is_err());
+        assert!(render(
+            &[Target { model: &m, model_to_camera: skewed }],
+            &PixelGrid::new(k, 4, 4, None).unwrap(),
+            1.0,
+            false
+        )
+        .is_err());
         let spread: Vec<[f64; 2]> = (0..16).map(|i| [i as f64 * 10.0, 0.0]).collect();
         assert!(PixelGrid::new(k, 4, 4, Some(&spread)).err().unwrap().to_string().contains("fisheye"));
     }

@@ -19,16 +19,16 @@
 
 use super::band::{closest_by_tree, prefetch_bytes, Band, BandOptions, BandStats, Spot};
 use super::normals::{add_scaled, unit, Normals};
+use super::tree::TriangleTree;
 use super::triangle::{Location, Triangle};
 use crate::error::{CoreError, Result};
+use crate::fast_hash::FastMap;
 use crate::geometry::{cross, dot, sub};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use parry3d_f64::math::Vector;
 use parry3d_f64::query::{Ray, RayCast, RayCullingMode};
 use parry3d_f64::shape::{TriMesh, TriMeshFlags};
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
-use super::tree::TriangleTree;
-use crate::fast_hash::FastMap;
 use std::sync::{Arc, OnceLock};
 
 /// Where on its triangle a closest point lies.
@@ -163,7 +163,10 @@ pub(crate) fn merge_positions(vertices: &[V]) -> (Vec<u32>, usize) {
     const SHARD_BITS: u32 = 6;
     let key = |v: &V| v.map(|c| if c == 0.0 { 0 } else { c.to_bits() });
     // a mix of its own (the maps' hash keys their buckets and tags by other bits)
-    let shard_of = |k: &[u64; 3]| ((k[0] ^ k[1].rotate_left(21) ^ k[2].rotate_left(42)).wrapping_mul(0x9e37_79b9_7f4a_7c15) >> (64 - SHARD_BITS)) as usize;
+    let shard_of = |k: &[u64; 3]| {
+        ((k[0] ^ k[1].rotate_left(21) ^ k[2].rotate_left(42)).wrapping_mul(0x9e37_79b9_7f4a_7c15) >> (64 - SHARD_BITS))
+            as usize
+    };
     let shard: Vec<u8> = vertices.par_iter().with_min_len(4096).map(|v| shard_of(&key(v)) as u8).collect();
     let mut start = vec![0u32; (1 << SHARD_BITS) + 1];
     for &s in &shard {
@@ -223,7 +226,8 @@ fn distinct_positions(vertices: &[V], merged: &[u32], distinct: usize) -> (Vec<V
 /// A kd-tree over `positions` (at most `MAX_VERTICES` of them: kiddo's item numbers are u32,
 /// its one construction error).
 fn vertex_tree(positions: &[V]) -> ImmutableKdTree<f64, 3> {
-    ImmutableKdTree::new_from_slice(positions).expect("no more positions than u32 numbers (checked when the model is made)")
+    ImmutableKdTree::new_from_slice(positions)
+        .expect("no more positions than u32 numbers (checked when the model is made)")
 }
 
 /// Most vertices (or points) a model takes: their numbers are u32.
@@ -248,11 +252,17 @@ fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V + Sync) -> Vec<u6
     let (lo, hi) = items
         .par_iter()
         .with_min_len(4096)
-        .fold(|| bounds(std::iter::empty()), |(lo, hi), &t| {
-            let p = position(t);
-            (std::array::from_fn(|k| lo[k].min(p[k])), std::array::from_fn(|k| hi[k].max(p[k])))
-        })
-        .reduce(|| bounds(std::iter::empty()), |a, b| (std::array::from_fn(|k| a.0[k].min(b.0[k])), std::array::from_fn(|k| a.1[k].max(b.1[k]))));
+        .fold(
+            || bounds(std::iter::empty()),
+            |(lo, hi), &t| {
+                let p = position(t);
+                (std::array::from_fn(|k| lo[k].min(p[k])), std::array::from_fn(|k| hi[k].max(p[k])))
+            },
+        )
+        .reduce(
+            || bounds(std::iter::empty()),
+            |a, b| (std::array::from_fn(|k| a.0[k].min(b.0[k])), std::array::from_fn(|k| a.1[k].max(b.1[k]))),
+        );
     let span = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max).max(1e-300);
     let spread = |mut x: u64| {
         // 21 bits to every third bit of 63
@@ -302,7 +312,11 @@ pub(crate) fn check_mesh(vertices: &[V], faces: &[[u32; 3]]) -> Result<()> {
         return Err(CoreError::new(format!("vertices must be finite, got {:?} at index {i}", vertices[i])));
     }
     if let Some(i) = faces.iter().position(|f| f.iter().any(|&k| k as usize >= vertices.len())) {
-        return Err(CoreError::new(format!("faces index vertices 0..{}, got {:?} at index {i}", vertices.len(), faces[i])));
+        return Err(CoreError::new(format!(
+            "faces index vertices 0..{}, got {:?} at index {i}",
+            vertices.len(),
+            faces[i]
+        )));
     }
     Ok(())
 }
@@ -336,7 +350,9 @@ pub(crate) fn mesh_parts(vertices: &[V], faces: &[[u32; 3]]) -> Result<MeshParts
     let mut ids = kept.clone();
     let codes = morton_order(&mut ids, |t| {
         let f = faces[t as usize];
-        std::array::from_fn(|k| (vertices[f[0] as usize][k] + vertices[f[1] as usize][k] + vertices[f[2] as usize][k]) / 3.0)
+        std::array::from_fn(|k| {
+            (vertices[f[0] as usize][k] + vertices[f[1] as usize][k] + vertices[f[2] as usize][k]) / 3.0
+        })
     });
     let tris: Vec<Triangle> = ids
         .par_iter()
@@ -352,10 +368,18 @@ pub(crate) fn mesh_parts(vertices: &[V], faces: &[[u32; 3]]) -> Result<MeshParts
 /// `answer(i)` for each of `n` queries, in parallel, taken in `order` (queries near each other
 /// in turn, so that each finds what its neighbours read in cache) and returned in the order
 /// given.
-pub(crate) fn answers_in_order<T: Send + Sync + Clone>(order: &[u32], n: usize, fill: T, answer: impl Fn(usize) -> T + Sync) -> Result<Vec<T>> {
+pub(crate) fn answers_in_order<T: Send + Sync + Clone>(
+    order: &[u32],
+    n: usize,
+    fill: T,
+    answer: impl Fn(usize) -> T + Sync,
+) -> Result<Vec<T>> {
     // once a stop is asked for, the remaining queries are skipped and the call ends cancelled
-    let answers: Vec<T> =
-        order.par_iter().with_min_len(64).map(|&i| if crate::cancel::requested() { fill.clone() } else { answer(i as usize) }).collect();
+    let answers: Vec<T> = order
+        .par_iter()
+        .with_min_len(64)
+        .map(|&i| if crate::cancel::requested() { fill.clone() } else { answer(i as usize) })
+        .collect();
     crate::cancel::check()?;
     let mut out = vec![fill; n];
     for (&i, a) in order.iter().zip(answers) {
@@ -429,13 +453,20 @@ impl SurfaceModel {
             return Err(CoreError::new("the point cloud is empty"));
         }
         if normals.len() != points.len() {
-            return Err(CoreError::new(format!("normals must pair up with the points ({}), got {}", points.len(), normals.len())));
+            return Err(CoreError::new(format!(
+                "normals must pair up with the points ({}), got {}",
+                points.len(),
+                normals.len()
+            )));
         }
         if let Some(i) = points.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
             return Err(CoreError::new(format!("points must be finite, got {:?} at index {i}", points[i])));
         }
         if let Some(i) = normals.iter().position(|n| !(n.iter().all(|c| c.is_finite()) && norm(*n) > 0.0)) {
-            return Err(CoreError::new(format!("normals must be finite and not zero, got {:?} at index {i}", normals[i])));
+            return Err(CoreError::new(format!(
+                "normals must be finite and not zero, got {:?} at index {i}",
+                normals[i]
+            )));
         }
         if points.len() > MAX_VERTICES {
             return Err(CoreError::new(format!("a model takes at most {MAX_VERTICES} points, got {}", points.len())));
@@ -444,7 +475,8 @@ impl SurfaceModel {
         let (positions, first_vertex) = distinct_positions(points, &merged, distinct);
         let tree = OnceLock::from(vertex_tree(&positions));
         // every point takes the normal of the first point at its position
-        let position_normals = OnceLock::from(first_vertex.iter().map(|&i| unit(normals[i as usize])).collect::<Vec<V>>());
+        let position_normals =
+            OnceLock::from(first_vertex.iter().map(|&i| unit(normals[i as usize])).collect::<Vec<V>>());
         Ok(SurfaceModel {
             mesh: OnceLock::new(),
             triangle_tree: Arc::default(),
@@ -534,7 +566,17 @@ impl SurfaceModel {
     pub fn pair_hinted(&self, p: V, max_distance: f64, hint: &mut Hint) -> Option<(V, V, f64)> {
         let (part, point, _) = self.hinted(p, max_distance, hint)?;
         let distance = norm(sub(p, point));
-        (distance <= max_distance).then(|| (point, interpolated_normal(&self.tris[part as usize].corners, &self.normals.part(&self.tris, part).corners, point), distance))
+        (distance <= max_distance).then(|| {
+            (
+                point,
+                interpolated_normal(
+                    &self.tris[part as usize].corners,
+                    &self.normals.part(&self.tris, part).corners,
+                    point,
+                ),
+                distance,
+            )
+        })
     }
 
     /// The closest triangle to `p` by the band with `hint` (or by the tree), its foot and
@@ -580,7 +622,11 @@ impl SurfaceModel {
         }
         for (s, h) in spots.iter().zip(hints) {
             let Some(s) = s else { continue };
-            let part = if h.model == self.id && h.holds() && s.key() == h.key { Some(h.part) } else { band.first_candidate(s) };
+            let part = if h.model == self.id && h.holds() && s.key() == h.key {
+                Some(h.part)
+            } else {
+                band.first_candidate(s)
+            };
             if let Some(t) = part {
                 prefetch_bytes(&self.tris[t as usize]);
                 if let Some(n) = self.normals.made(t) {
@@ -635,7 +681,10 @@ impl SurfaceModel {
         let (lo, hi) = bounds(self.tris.iter().flat_map(|t| t.corners));
         let cells: f64 = (0..3).map(|k| (hi[k] - lo[k] + 2.0 * (o.reach + o.cell)) / o.cell).product();
         if cells > 4e9 {
-            return Err(CoreError::new(format!("a band of {} mm cells reaching {} mm spans {cells:.3e} cells; use larger cells", o.cell, o.reach)));
+            return Err(CoreError::new(format!(
+                "a band of {} mm cells reaching {} mm spans {cells:.3e} cells; use larger cells",
+                o.cell, o.reach
+            )));
         }
         self.band = Some(Band::new(Arc::clone(&self.triangle_tree), Arc::clone(&self.tris), lo, hi, o));
         self.id = next_model_id();
@@ -681,7 +730,12 @@ impl SurfaceModel {
         if !p.iter().all(|c| c.is_finite()) {
             return None;
         }
-        let found = self.tree.get_or_init(|| vertex_tree(&self.positions)).query(&p).nearest_one::<SquaredEuclidean<f64>>().execute();
+        let found = self
+            .tree
+            .get_or_init(|| vertex_tree(&self.positions))
+            .query(&p)
+            .nearest_one::<SquaredEuclidean<f64>>()
+            .execute();
         let k = found.item as usize;
         let point = self.positions[k];
         let distance = norm(sub(p, point));
@@ -721,7 +775,11 @@ impl SurfaceModel {
         };
         let t = self.ids[hit.subshape as usize];
         let normal = self.tris[hit.subshape as usize].normal;
-        let point = [origin[0] + d[0] * hit.time_of_impact, origin[1] + d[1] * hit.time_of_impact, origin[2] + d[2] * hit.time_of_impact];
+        let point = [
+            origin[0] + d[0] * hit.time_of_impact,
+            origin[1] + d[1] * hit.time_of_impact,
+            origin[2] + d[2] * hit.time_of_impact,
+        ];
         Some(Hit { distance: hit.time_of_impact, point, triangle: t, normal, front: dot(d, normal) < 0.0 })
     }
 
@@ -732,24 +790,40 @@ impl SurfaceModel {
         }
         Some(self.mesh.get_or_init(|| {
             // each triangle its own three corners: parry's triangle i is part i
-            let points: Vec<Vector> = self.tris.iter().flat_map(|t| t.corners).map(|v| Vector::new(v[0], v[1], v[2])).collect();
+            let points: Vec<Vector> =
+                self.tris.iter().flat_map(|t| t.corners).map(|v| Vector::new(v[0], v[1], v[2])).collect();
             let indices: Vec<[u32; 3]> = (0..self.tris.len() as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
             TriMesh::with_flags(points, indices, TriMeshFlags::empty()).expect("a non-empty mesh of checked indices")
         }))
     }
 
     /// `raycast` for many rays, in parallel (the same result whatever the thread count).
-    pub fn raycast_many(&self, origins: &[V], directions: &[V], max_distance: f64, cull_back_faces: bool) -> Result<Vec<Option<Hit>>> {
+    pub fn raycast_many(
+        &self,
+        origins: &[V],
+        directions: &[V],
+        max_distance: f64,
+        cull_back_faces: bool,
+    ) -> Result<Vec<Option<Hit>>> {
         self.need_surface("ray casts")?;
         if origins.len() != directions.len() {
-            return Err(CoreError::new(format!("origins and directions must pair up, got {} and {}", origins.len(), directions.len())));
+            return Err(CoreError::new(format!(
+                "origins and directions must pair up, got {} and {}",
+                origins.len(),
+                directions.len()
+            )));
         }
         if !(max_distance >= 0.0) {
             return Err(CoreError::new(format!("max_distance must be >= 0, got {max_distance}")));
         }
         // parry's mesh made before the parallel loop (see `position_normals`)
         self.ray_mesh();
-        Ok(origins.par_iter().zip(directions).with_min_len(64).map(|(&o, &d)| self.raycast(o, d, max_distance, cull_back_faces)).collect())
+        Ok(origins
+            .par_iter()
+            .zip(directions)
+            .with_min_len(64)
+            .map(|(&o, &d)| self.raycast(o, d, max_distance, cull_back_faces))
+            .collect())
     }
 
     /// The triangles ready for tests (in the model's own order) and each one's input number.
@@ -772,7 +846,12 @@ impl SurfaceModel {
     /// parallel loop inside the initialisation could, while it waits, be handed another query
     /// of the same model by rayon, which would wait on this very initialisation.
     fn position_normals(&self) -> &[V] {
-        self.position_normals.get_or_init(|| self.local.iter().map(|&l| if l == u32::MAX { [0.0; 3] } else { self.normals.at_position(&self.tris, l) }).collect())
+        self.position_normals.get_or_init(|| {
+            self.local
+                .iter()
+                .map(|&l| if l == u32::MAX { [0.0; 3] } else { self.normals.at_position(&self.tris, l) })
+                .collect()
+        })
     }
 
     /// Makes every triangle's normals now (on all cores) rather than as queries first read them
@@ -784,7 +863,9 @@ impl SurfaceModel {
     /// An error for a query that needs triangles, on a point cloud.
     pub fn need_surface(&self, what: &str) -> Result<()> {
         if self.tris.is_empty() {
-            return Err(CoreError::new(format!("{what} need a model with triangles; this one is a point cloud (built from points)")));
+            return Err(CoreError::new(format!(
+                "{what} need a model with triangles; this one is a point cloud (built from points)"
+            )));
         }
         Ok(())
     }
@@ -806,7 +887,8 @@ impl SurfaceModel {
         let sorted: Vec<V> = order.iter().map(|&i| points[i as usize]).collect();
         let mut out = ClosestColumns::unfound(points.len());
         let chunk = 1024;
-        out.point.par_chunks_mut(3 * chunk)
+        out.point
+            .par_chunks_mut(3 * chunk)
             .zip(out.signed_distance.par_chunks_mut(chunk))
             .zip(out.triangle.par_chunks_mut(chunk))
             .zip(out.feature.par_chunks_mut(chunk))
@@ -823,7 +905,8 @@ impl SurfaceModel {
                         point[3 * j..3 * j + 3].copy_from_slice(&c.point);
                         normal[3 * j..3 * j + 3].copy_from_slice(&c.normal);
                         smooth[3 * j..3 * j + 3].copy_from_slice(&c.smooth_normal);
-                        (distance[j], triangle[j], feature[j], found[j]) = (c.signed_distance, c.triangle as i64, c.feature as i8, true);
+                        (distance[j], triangle[j], feature[j], found[j]) =
+                            (c.signed_distance, c.triangle as i64, c.feature as i8, true);
                     }
                 }
             });
@@ -942,7 +1025,11 @@ const ORDERED: usize = 4096;
 
 impl std::fmt::Debug for SurfaceModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "SurfaceModel({} vertices, {} triangles, {} degenerate)", self.n_vertices, self.n_faces, self.degenerate)
+        write!(
+            f,
+            "SurfaceModel({} vertices, {} triangles, {} degenerate)",
+            self.n_vertices, self.n_faces, self.degenerate
+        )
     }
 }
 
@@ -992,7 +1079,8 @@ mod tests {
     /// An octahedron, each triangle with its own vertices (as in STL), wound outward, plus a
     /// degenerate triangle.
     fn octahedron() -> (Vec<V>, Vec<[u32; 3]>) {
-        let p = [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
+        let p =
+            [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
         let tris = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
         let mut v = Vec::new();
         let mut f = Vec::new();
@@ -1018,7 +1106,11 @@ mod tests {
         for _ in 0..3000 {
             let p = [next(), next(), next()];
             let got = model.closest(p, f64::INFINITY).unwrap();
-            let best = f[..8].iter().map(|t| closest_on_triangle(p, v[t[0] as usize], v[t[1] as usize], v[t[2] as usize])).map(|q| norm(sub(p, q))).fold(f64::INFINITY, f64::min);
+            let best = f[..8]
+                .iter()
+                .map(|t| closest_on_triangle(p, v[t[0] as usize], v[t[1] as usize], v[t[2] as usize]))
+                .map(|q| norm(sub(p, q)))
+                .fold(f64::INFINITY, f64::min);
             assert!((got.signed_distance.abs() - best).abs() < 1e-12, "{p:?}");
             // the octahedron |x| + |y| + |z| = 1: inside is behind every normal
             let inside = p.iter().map(|c| c.abs()).sum::<f64>() < 1.0;
@@ -1111,7 +1203,8 @@ mod tests {
         for (name, v, f) in hard_meshes() {
             let (lo, hi) = bounds(v.iter().copied());
             let mut next = rng(name.len() as u64);
-            let points: Vec<V> = (0..4000).map(|_| std::array::from_fn(|a| lo[a] - 1.0 + next() * (hi[a] - lo[a] + 2.0))).collect();
+            let points: Vec<V> =
+                (0..4000).map(|_| std::array::from_fn(|a| lo[a] - 1.0 + next() * (hi[a] - lo[a] + 2.0))).collect();
             // all at once, on every core
             let made = SurfaceModel::new(&v, &f).unwrap();
             made.make_normals();
@@ -1161,13 +1254,25 @@ mod tests {
                     }
                     assert_eq!(got.triangle, model.ids[best.1 as usize], "{name}: {p:?}");
                     // and an independent routine for the distance
-                    let exact = model.tris.iter().map(|t| t.corners).map(|t| norm(sub(p, closest_on_triangle(p, t[0], t[1], t[2])))).fold(f64::INFINITY, f64::min);
-                    assert!((got.signed_distance.abs() - exact).abs() < 1e-9, "{name}: {p:?} {} vs {exact}", got.signed_distance);
+                    let exact = model
+                        .tris
+                        .iter()
+                        .map(|t| t.corners)
+                        .map(|t| norm(sub(p, closest_on_triangle(p, t[0], t[1], t[2]))))
+                        .fold(f64::INFINITY, f64::min);
+                    assert!(
+                        (got.signed_distance.abs() - exact).abs() < 1e-9,
+                        "{name}: {p:?} {} vs {exact}",
+                        got.signed_distance
+                    );
                     tests += 1;
                     banded += (got.signed_distance.abs() <= 2.0) as usize;
                 }
                 let stats = model.band_stats().unwrap();
-                assert!(banded > tests / 3 && stats.cells > 0 && stats.max_candidates >= 1, "{name}: {banded} of {tests} in the band, {stats:?}");
+                assert!(
+                    banded > tests / 3 && stats.cells > 0 && stats.max_candidates >= 1,
+                    "{name}: {banded} of {tests} in the band, {stats:?}"
+                );
             }
         }
     }
@@ -1252,7 +1357,9 @@ mod tests {
         model.set_band(Some(BandOptions { reach: 1.5, cell: 0.5, memory_limit: 1 << 30, build_after: 0 })).unwrap();
         let (lo, hi) = bounds(v.iter().copied());
         let mut next = rng(21);
-        let mut q: Vec<V> = (0..ORDERED + 1500).map(|_| std::array::from_fn(|a| lo[a] - 4.0 + next() * (hi[a] - lo[a] + 8.0))).collect();
+        let mut q: Vec<V> = (0..ORDERED + 1500)
+            .map(|_| std::array::from_fn(|a| lo[a] - 4.0 + next() * (hi[a] - lo[a] + 8.0)))
+            .collect();
         q[7] = [f64::NAN, 0.0, 0.0];
         for use_band in [true, false] {
             let many = model.closest_many(&q, 3.0, use_band).unwrap();
@@ -1265,7 +1372,10 @@ mod tests {
                         assert_eq!(&cols.point[3 * i..3 * i + 3], &c.point);
                         assert_eq!(&cols.normal[3 * i..3 * i + 3], &c.normal);
                         assert_eq!(&cols.smooth_normal[3 * i..3 * i + 3], &c.smooth_normal);
-                        assert_eq!((cols.signed_distance[i], cols.triangle[i], cols.feature[i]), (c.signed_distance, c.triangle as i64, c.feature as i8));
+                        assert_eq!(
+                            (cols.signed_distance[i], cols.triangle[i], cols.feature[i]),
+                            (c.signed_distance, c.triangle as i64, c.feature as i8)
+                        );
                     }
                     None => assert!(cols.point[3 * i].is_nan() && cols.triangle[i] == -1 && cols.feature[i] == -1),
                 }
@@ -1343,7 +1453,8 @@ mod tests {
     fn merged_positions_are_numbered_in_the_order_they_first_appear() {
         // many repeats (an STL's), +0 and -0, and enough vertices for every shard
         let mut next = rng(11);
-        let distinct: Vec<V> = (0..7000).map(|_| [(next() * 50.0).round() / 4.0, (next() * 50.0).round() / 4.0 - 6.25, next()]).collect();
+        let distinct: Vec<V> =
+            (0..7000).map(|_| [(next() * 50.0).round() / 4.0, (next() * 50.0).round() / 4.0 - 6.25, next()]).collect();
         let mut vertices: Vec<V> = (0..40_000).map(|_| distinct[(next() * distinct.len() as f64) as usize]).collect();
         vertices.push([0.0, -0.0, 1.0]);
         vertices.push([-0.0, 0.0, 1.0]);
@@ -1376,7 +1487,11 @@ mod tests {
         }
         assert!(model.set_band(Some(BandOptions { reach: -1.0, cell: 0.4, memory_limit: 1, build_after: 0 })).is_err());
         assert!(model.set_band(Some(BandOptions { reach: 1.0, cell: 0.0, memory_limit: 1, build_after: 0 })).is_err());
-        assert!(model.set_band(Some(BandOptions { reach: 1.0, cell: 1e-6, memory_limit: 1, build_after: 0 })).unwrap_err().0.contains("cells"));
+        assert!(model
+            .set_band(Some(BandOptions { reach: 1.0, cell: 1e-6, memory_limit: 1, build_after: 0 }))
+            .unwrap_err()
+            .0
+            .contains("cells"));
     }
 
     #[test]

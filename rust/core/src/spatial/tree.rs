@@ -98,8 +98,10 @@ fn build_parallel(tris: &[Triangle], codes: &[u64], first: usize, end: usize, de
         return (tree.nodes, root, b);
     }
     let split = split_at(codes, first, end);
-    let ((left, l, lb), (right, r, rb)) =
-        rayon::join(|| build_parallel(tris, codes, first, split, depth - 1), || build_parallel(tris, codes, split, end, depth - 1));
+    let ((left, l, lb), (right, r, rb)) = rayon::join(
+        || build_parallel(tris, codes, first, split, depth - 1),
+        || build_parallel(tris, codes, split, end, depth - 1),
+    );
     let moved = |at: u32, by: usize| if at & LEAF_BIT != 0 { at } else { at + by as u32 };
     let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
     nodes.push(Inner { lo: [lb.0, rb.0], hi: [lb.1, rb.1], child: [moved(l, 1), moved(r, 1 + left.len())] });
@@ -172,7 +174,8 @@ impl TriangleTree {
                 let n = &self.nodes[at as usize];
                 let d0 = box_distance2(&n.lo[0], &n.hi[0], &p);
                 let d1 = box_distance2(&n.lo[1], &n.hi[1], &p);
-                let (near, dn, far, df) = if d1 < d0 { (n.child[1], d1, n.child[0], d0) } else { (n.child[0], d0, n.child[1], d1) };
+                let (near, dn, far, df) =
+                    if d1 < d0 { (n.child[1], d1, n.child[0], d0) } else { (n.child[0], d0, n.child[1], d1) };
                 if !beyond(dn, best.0) {
                     if !beyond(df, best.0) {
                         stack[top] = (far, df);
@@ -241,7 +244,9 @@ mod tests {
             let c = [lcg(&mut s) * 50.0, lcg(&mut s) * 50.0, lcg(&mut s) * 20.0];
             let size = if lcg(&mut s) < 0.2 { 1e-3 } else { 2.0 };
             let sliver = if lcg(&mut s) < 0.2 { 10.0 } else { 1.0 };
-            let v = |s: &mut u64, k: f64| [c[0] + (lcg(s) - 0.5) * size * k, c[1] + (lcg(s) - 0.5) * size, c[2] + (lcg(s) - 0.5) * size];
+            let v = |s: &mut u64, k: f64| {
+                [c[0] + (lcg(s) - 0.5) * size * k, c[1] + (lcg(s) - 0.5) * size, c[2] + (lcg(s) - 0.5) * size]
+            };
             let (a, b, d) = (v(&mut s, sliver), v(&mut s, sliver), v(&mut s, 1.0));
             let t = Triangle::new(a, b, d);
             if t.normal.iter().all(|x| x.is_finite()) {
@@ -251,7 +256,11 @@ mod tests {
                 }
             }
         }
-        let mut keyed: Vec<(u64, usize)> = tris.iter().enumerate().map(|(i, t)| ((t.corners[0][0] * 1e3) as u64 >> 3 << 20 | (t.corners[0][1] * 10.0) as u64, i)).collect();
+        let mut keyed: Vec<(u64, usize)> = tris
+            .iter()
+            .enumerate()
+            .map(|(i, t)| ((t.corners[0][0] * 1e3) as u64 >> 3 << 20 | (t.corners[0][1] * 10.0) as u64, i))
+            .collect();
         keyed.sort_unstable();
         (keyed.iter().map(|&(_, i)| tris[i]).collect(), keyed.iter().map(|&(c, _)| c).collect())
     }
@@ -275,7 +284,11 @@ mod tests {
             let mut serial = TriangleTree::default();
             let (root, root_box) = serial.build(&tris, &codes, 0, tris.len());
             assert!(tree.nodes.len() > 1000);
-            assert_eq!(format!("{:?}", (root, root_box, &serial.nodes)), format!("{:?}", (tree.root, tree.root_box, &tree.nodes)), "{n}");
+            assert_eq!(
+                format!("{:?}", (root, root_box, &serial.nodes)),
+                format!("{:?}", (tree.root, tree.root_box, &tree.nodes)),
+                "{n}"
+            );
         }
     }
 

@@ -42,7 +42,12 @@ impl Triangle {
         let n = cross(edges[0], sub(c, a));
         let len = dot(n, n).sqrt();
         let normal = [n[0] / len, n[1] / len, n[2] / len];
-        Triangle { corners: [a, b, c], normal, inverse_lengths: edges.map(|e| 1.0 / dot(e, e)), inward: edges.map(|e| cross(normal, e)) }
+        Triangle {
+            corners: [a, b, c],
+            normal,
+            inverse_lengths: edges.map(|e| 1.0 / dot(e, e)),
+            inward: edges.map(|e| cross(normal, e)),
+        }
     }
 
     #[inline(always)]
@@ -109,7 +114,10 @@ impl Triangle {
                 (self.corners[k], Location::Vertex(k as u8))
             } else {
                 let e = edges[k];
-                ([self.corners[k][0] + s * e[0], self.corners[k][1] + s * e[1], self.corners[k][2] + s * e[2]], Location::Edge(k as u8))
+                (
+                    [self.corners[k][0] + s * e[0], self.corners[k][1] + s * e[1], self.corners[k][2] + s * e[2]],
+                    Location::Edge(k as u8),
+                )
             };
             let d = sub(p, q);
             let d2 = dot(d, d);

@@ -4,10 +4,10 @@
 //! volume. MEAN and IMPORTANCE keep a float weighted sum and weight per voxel, so there is no
 //! saturation and no rounding until the volume is read.
 
-use super::options::mode::{IMPORTANCE, MAXIMUM, MEAN};
-use super::options::{dispatch, Options};
 use super::linear_runs;
 use super::nearest_runs;
+use super::options::mode::{IMPORTANCE, MAXIMUM, MEAN};
+use super::options::{dispatch, Options};
 use super::pixel::Pixel;
 use super::slab::{row_range, Segment, Slab};
 use super::span::span_where;
@@ -23,13 +23,19 @@ impl CleanRows {
         let [psx, psy] = opts.pixel_spacing;
         let (cx0, cx1, cy0, cy1) = match opts.clip {
             // the clip rectangle covers pixels origin .. origin + size - 1
-            Some(c) => (c[0].ceil() as i64, (c[0] + c[2]).ceil() as i64 - 1, c[1].ceil() as i64, (c[1] + c[3]).ceil() as i64 - 1),
+            Some(c) => (
+                c[0].ceil() as i64,
+                (c[0] + c[2]).ceil() as i64 - 1,
+                c[1].ceil() as i64,
+                (c[1] + c[3]).ceil() as i64 - 1,
+            ),
             None => (0, width as i64 - 1, 0, height as i64 - 1),
         };
         let (x0, x1) = (cx0.max(0), cx1.min(width as i64 - 1));
         let (y0, y1) = (cy0.max(0), cy1.min(height as i64 - 1));
         let fan = opts.fan.map(|f| {
-            let (a0, a1) = (f.angles_deg[0].min(f.angles_deg[1]).to_radians(), f.angles_deg[0].max(f.angles_deg[1]).to_radians());
+            let (a0, a1) =
+                (f.angles_deg[0].min(f.angles_deg[1]).to_radians(), f.angles_deg[0].max(f.angles_deg[1]).to_radians());
             (f, a0, a1)
         });
         let spans = (0..height as i64)
@@ -110,7 +116,6 @@ fn floor_i(x: f64) -> i32 {
     i - ((x < i as f64) as i32)
 }
 
-
 /// Inserts one frame into the slab. `m` is the row-major ImagePixel -> VolumeVoxel matrix.
 #[allow(clippy::too_many_arguments)]
 pub fn insert<T: Pixel>(
@@ -140,7 +145,8 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
     let comps = slab.comps;
     let max = [slab.nx - 1, slab.ny - 1, nz - 1];
     let reject = opts.pixel_rejection.map(|t| t * comps as f64);
-    let mut scratch = (!LINEAR && comps == 1 && nearest_runs::fits(slab)).then(|| nearest_runs::Scratch::<T>::new(width));
+    let mut scratch =
+        (!LINEAR && comps == 1 && nearest_runs::fits(slab)).then(|| nearest_runs::Scratch::<T>::new(width));
     let mut linear = (LINEAR && comps == 1).then(|| linear_runs::Scratch::new(width));
     for (row, spans) in rows.spans.iter().enumerate() {
         let v = row as f64;
@@ -219,7 +225,12 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
 /// The weight a pixel enters with (its importance for IMPORTANCE, else 1), or None when it is
 /// rejected (darker than the threshold summed over components, or of zero importance).
 #[inline(always)]
-fn pixel_weight<T: Pixel, const MODE: u8>(px: &[T], imp_line: Option<&[u8]>, i: i32, reject: Option<f64>) -> Option<f64> {
+fn pixel_weight<T: Pixel, const MODE: u8>(
+    px: &[T],
+    imp_line: Option<&[u8]>,
+    i: i32,
+    reject: Option<f64>,
+) -> Option<f64> {
     if let Some(t) = reject {
         if px.iter().map(|v| v.to_f64()).sum::<f64>() < t {
             return None;
@@ -421,7 +432,11 @@ impl Cube {
                 if !self.corners[j].any {
                     continue;
                 }
-                let (x, y, z) = (self.base[0] + ((j as i32 >> 2) & 1), self.base[1] + ((j as i32 >> 1) & 1), self.base[2] + (j as i32 & 1));
+                let (x, y, z) = (
+                    self.base[0] + ((j as i32 >> 2) & 1),
+                    self.base[1] + ((j as i32 >> 1) & 1),
+                    self.base[2] + (j as i32 & 1),
+                );
                 if x < 0 || y < 0 || z < 0 || x > max[0] || y > max[1] || z > max[2] || !slab.owns(z) {
                     continue;
                 }
@@ -437,7 +452,15 @@ impl Cube {
 /// to voxel (x, y, z). MAXIMUM and LATEST with trilinear splatting update only the voxels
 /// that get at least 1/8 of the pixel, as PLUS does.
 #[inline(always)]
-fn apply<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, px: &[T], x: i32, y: i32, z: i32, weight: f32, frac: f64) {
+fn apply<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, f32>,
+    px: &[T],
+    x: i32,
+    y: i32,
+    z: i32,
+    weight: f32,
+    frac: f64,
+) {
     let v = slab.voxel(x, y, z);
     let comps = slab.comps;
     match MODE {
@@ -478,10 +501,26 @@ mod tests {
     #[test]
     fn fan_spans_equal_the_pixel_test() {
         let fans = [
-            (Fan { origin: [380.0, 20.0], angles_deg: [-45.0, 45.0], radius_start: 120.0, radius_stop: 360.0 }, [1.0, 1.0], None),
-            (Fan { origin: [100.5, -30.25], angles_deg: [-70.0, 10.0], radius_start: 0.0, radius_stop: 150.0 }, [0.3, 0.45], Some([5.0, 3.0, 180.0, 140.0])),
-            (Fan { origin: [64.0, 0.0], angles_deg: [-30.0, 30.0], radius_start: 40.0, radius_stop: 41.0 }, [1.0, 1.0], None),
-            (Fan { origin: [64.0, 10.0], angles_deg: [0.0, 0.0], radius_start: 0.0, radius_stop: 100.0 }, [1.0, 2.0], None),
+            (
+                Fan { origin: [380.0, 20.0], angles_deg: [-45.0, 45.0], radius_start: 120.0, radius_stop: 360.0 },
+                [1.0, 1.0],
+                None,
+            ),
+            (
+                Fan { origin: [100.5, -30.25], angles_deg: [-70.0, 10.0], radius_start: 0.0, radius_stop: 150.0 },
+                [0.3, 0.45],
+                Some([5.0, 3.0, 180.0, 140.0]),
+            ),
+            (
+                Fan { origin: [64.0, 0.0], angles_deg: [-30.0, 30.0], radius_start: 40.0, radius_stop: 41.0 },
+                [1.0, 1.0],
+                None,
+            ),
+            (
+                Fan { origin: [64.0, 10.0], angles_deg: [0.0, 0.0], radius_start: 0.0, radius_stop: 100.0 },
+                [1.0, 2.0],
+                None,
+            ),
         ];
         for (fan, ps, clip) in fans {
             let opts = Options { fan: Some(fan), pixel_spacing: ps, clip, ..Options::default() };
@@ -492,9 +531,19 @@ mod tests {
                 for col in 0..w {
                     let dx = (col as f64 - fan.origin[0]) * ps[0];
                     let dy = (row as f64 - fan.origin[1]) * ps[1];
-                    let in_clip = clip.is_none_or(|c: [f64; 4]| col as f64 >= c[0].ceil() && (col as f64) < (c[0] + c[2]).ceil() && row as f64 >= c[1].ceil() && (row as f64) < (c[1] + c[3]).ceil());
+                    let in_clip = clip.is_none_or(|c: [f64; 4]| {
+                        col as f64 >= c[0].ceil()
+                            && (col as f64) < (c[0] + c[2]).ceil()
+                            && row as f64 >= c[1].ceil()
+                            && (row as f64) < (c[1] + c[3]).ceil()
+                    });
                     let angle = dx.atan2(dy);
-                    let want = in_clip && dy >= 0.0 && dx.hypot(dy) >= fan.radius_start && dx.hypot(dy) <= fan.radius_stop && angle >= a0 && angle <= a1;
+                    let want = in_clip
+                        && dy >= 0.0
+                        && dx.hypot(dy) >= fan.radius_start
+                        && dx.hypot(dy) <= fan.radius_stop
+                        && angle >= a0
+                        && angle <= a1;
                     let got = rows.spans[row].iter().any(|&(a, b)| col as i32 >= a && col as i32 <= b);
                     assert_eq!(got, want, "{fan:?} row {row} col {col}");
                 }

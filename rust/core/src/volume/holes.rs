@@ -110,7 +110,6 @@ impl Weight for u16 {
     }
 }
 
-
 /// 1 where some voxel of `mask` lies within `r` voxels along every axis (a cube dilation, by
 /// running counts along x, y and z). A hole outside it cannot be filled by a method that looks
 /// no further than `r`, so it is skipped at once.
@@ -136,7 +135,10 @@ fn dilate(mask: &[u8], dims: [usize; 3], r: usize) -> Vec<u8> {
     // along y (within each plane, planes in parallel) and then z: the same running count with
     // whole rows (planes) as elements, so the inner loops run over contiguous memory
     let mut along_y = vec![0u8; mask.len()];
-    along_y.par_chunks_mut(nx * ny).zip(along_x.par_chunks(nx * ny)).for_each(|(out, plane)| dilate_lines(plane, out, nx, ny, r));
+    along_y
+        .par_chunks_mut(nx * ny)
+        .zip(along_x.par_chunks(nx * ny))
+        .for_each(|(out, plane)| dilate_lines(plane, out, nx, ny, r));
     let mut along_z = vec![0u8; mask.len()];
     let plane = nx * ny;
     let chunk = plane.div_ceil(rayon::current_num_threads().max(1) * 4).max(1024);
@@ -180,7 +182,6 @@ fn dilate_lines(src: &[u8], out: &mut [u8], width: usize, n: usize, r: usize) {
     }
 }
 
-
 /// STICK scan buffers kept from one hole filling to the next (up to STICK_TABLE_BYTES a
 /// thread: fresh pages would cost more than the scans that fill them).
 #[derive(Default)]
@@ -206,7 +207,13 @@ impl Drop for Spare<'_> {
 /// Fills the holes of `data` (voxels with `acc == 0`) with the first method of `methods` that
 /// succeeds for each; holes no method fills stay 0. Returns the filled volume and the number
 /// of holes left.
-pub fn fill_holes<T: Pixel, A: Weight>(data: &[T], acc: &[A], dims: [usize; 3], comps: usize, methods: &[HoleFill]) -> Result<(Vec<T>, usize)> {
+pub fn fill_holes<T: Pixel, A: Weight>(
+    data: &[T],
+    acc: &[A],
+    dims: [usize; 3],
+    comps: usize,
+    methods: &[HoleFill],
+) -> Result<(Vec<T>, usize)> {
     fill_holes_with(data, acc, dims, comps, methods, &HoleScratch::default())
 }
 
@@ -260,7 +267,11 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
         .collect();
     let plane = dims[0] * dims[1];
     // chunks of z planes (the scans of a chunk cover the planes its sticks reach, its halo)
-    let halo = methods.iter().map(|m| if let HoleFill::Stick { length_limit, .. } = *m { length_limit - 1 } else { 0 }).max().unwrap_or(0);
+    let halo = methods
+        .iter()
+        .map(|m| if let HoleFill::Stick { length_limit, .. } = *m { length_limit - 1 } else { 0 })
+        .max()
+        .unwrap_or(0);
     let threads = rayon::current_num_threads().max(1);
     // a few chunks per thread, each at least two halos deep, and thin enough that a thread's
     // scan tables (26 bytes a voxel, halo included) stay within STICK_TABLE_BYTES
@@ -275,8 +286,17 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
         .enumerate()
         .map_init(
             || {
-                let spare = scratch.0.lock().ok().and_then(|mut s| s.pop()).filter(|s: &Vec<Option<StickChunk>>| s.len() == setups.len());
-                Spare { sticks: spare.unwrap_or_else(|| setups.iter().map(|s| s.as_ref().map(|_| StickChunk::new())).collect()), home: scratch }
+                let spare = scratch
+                    .0
+                    .lock()
+                    .ok()
+                    .and_then(|mut s| s.pop())
+                    .filter(|s: &Vec<Option<StickChunk>>| s.len() == setups.len());
+                Spare {
+                    sticks: spare
+                        .unwrap_or_else(|| setups.iter().map(|s| s.as_ref().map(|_| StickChunk::new())).collect()),
+                    home: scratch,
+                }
             },
             |spare, (ci, slice)| {
                 if cancel::requested() {
@@ -284,7 +304,7 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
                 }
                 let sticks = &mut spare.sticks;
                 let (z0, z1) = (ci * chunk, ((ci + 1) * chunk).min(dims[2]));
-                
+
                 for (st, setup) in sticks.iter_mut().zip(&setups) {
                     if let (Some(st), Some(setup)) = (st, setup) {
                         st.prepare(setup, &filled, dims, z0, z1);
@@ -323,7 +343,7 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
                             }
                         }
                     }
-                    
+
                     return left;
                 }
                 for z in z0..z1 {
@@ -351,11 +371,12 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
                             let pos = [x as i32, y as i32, z as i32];
                             let mut all = true;
                             for (c, oc) in o.iter_mut().enumerate() {
-                                let got = methods.iter().enumerate().find_map(|(k, m)| match (&sticks[k], &setups[k]) {
-                                    (Some(st), Some(setup)) => st.estimate(setup, &vol, v, x, c),
-                                    _ if reach[k][v] == 0 => None,
-                                    _ => estimate(&vol, m, &kernels[k], pos, c),
-                                });
+                                let got =
+                                    methods.iter().enumerate().find_map(|(k, m)| match (&sticks[k], &setups[k]) {
+                                        (Some(st), Some(setup)) => st.estimate(setup, &vol, v, x, c),
+                                        _ if reach[k][v] == 0 => None,
+                                        _ => estimate(&vol, m, &kernels[k], pos, c),
+                                    });
                                 *oc = got.unwrap_or_default();
                                 all &= got.is_some();
                             }
@@ -374,7 +395,13 @@ pub fn fill_holes_with<T: Pixel, A: Weight>(
     Ok((out, left))
 }
 
-fn estimate<T: Pixel, A: Weight>(vol: &Volume<'_, T, A>, method: &HoleFill, kernel: &[f32], p: [i32; 3], c: usize) -> Option<T> {
+fn estimate<T: Pixel, A: Weight>(
+    vol: &Volume<'_, T, A>,
+    method: &HoleFill,
+    kernel: &[f32],
+    p: [i32; 3],
+    c: usize,
+) -> Option<T> {
     match *method {
         HoleFill::Gaussian { size, min_ratio, .. } | HoleFill::DistanceWeightInverse { size, min_ratio } => {
             weighted(vol, kernel, size, min_ratio, p, c, false)
@@ -408,7 +435,8 @@ fn weighted<T: Pixel, A: Weight>(
                 if a == 0.0 {
                     continue;
                 }
-                let k = (size as i32 * size as i32 * (z - p[2] + r) + size as i32 * (y - p[1] + r) + (x - p[0] + r)) as usize;
+                let k = (size as i32 * size as i32 * (z - p[2] + r) + size as i32 * (y - p[1] + r) + (x - p[0] + r))
+                    as usize;
                 let w = if by_acc { a as f64 * kernel[k] as f64 } else { kernel[k] as f64 };
                 sum += vol.data[v * vol.comps + c].to_f64() * w;
                 wsum += w;
@@ -422,7 +450,13 @@ fn weighted<T: Pixel, A: Weight>(
     Some(T::from_f64_trunc(sum / wsum))
 }
 
-fn nearest<T: Pixel, A: Weight>(vol: &Volume<'_, T, A>, size: usize, min_ratio: f32, p: [i32; 3], c: usize) -> Option<T> {
+fn nearest<T: Pixel, A: Weight>(
+    vol: &Volume<'_, T, A>,
+    size: usize,
+    min_ratio: f32,
+    p: [i32; 3],
+    c: usize,
+) -> Option<T> {
     let (mut sum, mut count) = (0.0f64, 0usize);
     for r in 1..=(size as i32 - 1) / 2 {
         for x in p[0] - r..=p[0] + r {
@@ -459,7 +493,8 @@ mod tests {
         // x=2 gets 10/4 + 40 * 3/4 = 32.5 -> 32
         let data: Vec<u8> = vec![10, 0, 0, 40, 50];
         let acc = vec![1.0, 0.0, 0.0, 1.0, 1.0];
-        let (out, left) = fill_holes(&data, &acc, [5, 1, 1], 1, &[HoleFill::Stick { length_limit: 9, sticks: 1 }]).unwrap();
+        let (out, left) =
+            fill_holes(&data, &acc, [5, 1, 1], 1, &[HoleFill::Stick { length_limit: 9, sticks: 1 }]).unwrap();
         assert_eq!(out, vec![10, 25, 32, 40, 50]);
         assert_eq!(left, 0);
     }
@@ -471,7 +506,8 @@ mod tests {
         data[0] = 90;
         acc[0] = 1.0;
         // a stick needs filled voxels on both sides: fails; the nearest neighbour fills
-        let methods = [HoleFill::Stick { length_limit: 5, sticks: 1 }, HoleFill::NearestNeighbor { size: 3, min_ratio: 0.0 }];
+        let methods =
+            [HoleFill::Stick { length_limit: 5, sticks: 1 }, HoleFill::NearestNeighbor { size: 3, min_ratio: 0.0 }];
         let (out, left) = fill_holes(&data, &acc, [3, 3, 3], 1, &methods).unwrap();
         assert_eq!(out[1], 90); // (1,0,0) sees (0,0,0) at radius 1
         assert_eq!(out[26], 0); // (2,2,2) is two voxels away along every axis

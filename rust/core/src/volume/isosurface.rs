@@ -12,12 +12,13 @@
 
 use crate::error::{CoreError, Result};
 use crate::fast_hash::FastMap;
-use rayon::prelude::*;
 use crate::geometry::{cross, dot, sub};
+use rayon::prelude::*;
 
 /// The corners of a cell (bit 0: +x, bit 1: +y, bit 2: +z) of its six tetrahedra, each
 /// (0, 7, a, b) with a, b consecutive around the diagonal.
-const TETRAHEDRA: [[usize; 4]; 6] = [[0, 7, 1, 3], [0, 7, 3, 2], [0, 7, 2, 6], [0, 7, 6, 4], [0, 7, 4, 5], [0, 7, 5, 1]];
+const TETRAHEDRA: [[usize; 4]; 6] =
+    [[0, 7, 1, 3], [0, 7, 3, 2], [0, 7, 2, 6], [0, 7, 6, 4], [0, 7, 4, 5], [0, 7, 5, 1]];
 
 /// A triangle mesh in voxel index coordinates (x, y, z), outward wound.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,7 +32,11 @@ pub struct IndexMesh {
 pub fn isosurface(values: &[f32], dims: [usize; 3], level: f64) -> Result<IndexMesh> {
     let [nx, ny, nz] = dims;
     if values.len() != nx * ny * nz {
-        return Err(CoreError::new(format!("values must hold {nx} x {ny} x {nz} = {} voxels, got {}", nx * ny * nz, values.len())));
+        return Err(CoreError::new(format!(
+            "values must hold {nx} x {ny} x {nz} = {} voxels, got {}",
+            nx * ny * nz,
+            values.len()
+        )));
     }
     if !level.is_finite() {
         return Err(CoreError::new(format!("level must be finite, got {level}")));
@@ -59,7 +64,12 @@ pub fn isosurface(values: &[f32], dims: [usize; 3], level: f64) -> Result<IndexM
     for p in planes {
         match p {
             Ok(b) => inside_bits.extend(b),
-            Err(i) => return Err(CoreError::new(format!("values must be finite; a non-finite value {} at voxel {i}", values[i]))),
+            Err(i) => {
+                return Err(CoreError::new(format!(
+                    "values must be finite; a non-finite value {} at voxel {i}",
+                    values[i]
+                )))
+            }
         }
     }
     let mut mesh = IndexMesh { vertices: Vec::new(), faces: Vec::new() };
@@ -69,7 +79,10 @@ pub fn isosurface(values: &[f32], dims: [usize; 3], level: f64) -> Result<IndexM
     // each row of cells (one z) on its own, in parallel; then the rows in order, a vertex met
     // again (on the plane two rows share) taking the number it got first: the numbering, and
     // so the bits, of one pass over the cells in order, whatever the threads
-    let rows: Vec<Row> = (0..nz - 1).into_par_iter().map_init(|| vec![u32::MAX; 2 * nx * ny * 7], |slots, z| row(values, &inside_bits, dims, level, z, slots)).collect();
+    let rows: Vec<Row> = (0..nz - 1)
+        .into_par_iter()
+        .map_init(|| vec![u32::MAX; 2 * nx * ny * 7], |slots, z| row(values, &inside_bits, dims, level, z, slots))
+        .collect();
     let mut global: FastMap<(u64, u64), u32> = FastMap::default();
     let mut local = Vec::new();
     for r in rows {
@@ -112,7 +125,13 @@ fn row(values: &[f32], inside_bits: &[u64], dims: [usize; 3], level: f64, z: usi
         let mut mixed = Vec::with_capacity(words);
         for w in 0..words {
             let r = [bits(y, z, w), bits(y + 1, z, w), bits(y, z + 1, w), bits(y + 1, z + 1, w)];
-            let next = |k: usize| if w + 1 < words { r[k] >> 1 | bits([y, y + 1, y, y + 1][k], [z, z, z + 1, z + 1][k], w + 1) << 63 } else { r[k] >> 1 };
+            let next = |k: usize| {
+                if w + 1 < words {
+                    r[k] >> 1 | bits([y, y + 1, y, y + 1][k], [z, z, z + 1, z + 1][k], w + 1) << 63
+                } else {
+                    r[k] >> 1
+                }
+            };
             let any = r[0] | r[1] | r[2] | r[3] | next(0) | next(1) | next(2) | next(3);
             let all = r[0] & r[1] & r[2] & r[3] & next(0) & next(1) & next(2) & next(3);
             mixed.push(any & !all);
@@ -157,15 +176,28 @@ fn row(values: &[f32], inside_bits: &[u64], dims: [usize; 3], level: f64, z: usi
                 }
                 match (ni, no) {
                     (1, 3) => {
-                        cut[n_cut] = ([vertex(inner[0], outer[0]), vertex(inner[0], outer[1]), vertex(inner[0], outer[2])], inner[0], outer[0]);
+                        cut[n_cut] = (
+                            [vertex(inner[0], outer[0]), vertex(inner[0], outer[1]), vertex(inner[0], outer[2])],
+                            inner[0],
+                            outer[0],
+                        );
                         n_cut += 1;
                     }
                     (3, 1) => {
-                        cut[n_cut] = ([vertex(inner[0], outer[0]), vertex(inner[1], outer[0]), vertex(inner[2], outer[0])], inner[0], outer[0]);
+                        cut[n_cut] = (
+                            [vertex(inner[0], outer[0]), vertex(inner[1], outer[0]), vertex(inner[2], outer[0])],
+                            inner[0],
+                            outer[0],
+                        );
                         n_cut += 1;
                     }
                     (2, 2) => {
-                        let (a, b, c, d) = (vertex(inner[0], outer[0]), vertex(inner[0], outer[1]), vertex(inner[1], outer[1]), vertex(inner[1], outer[0]));
+                        let (a, b, c, d) = (
+                            vertex(inner[0], outer[0]),
+                            vertex(inner[0], outer[1]),
+                            vertex(inner[1], outer[1]),
+                            vertex(inner[1], outer[0]),
+                        );
                         // the quad a-b-c-d (around the cut), as two triangles
                         cut[n_cut] = ([a, b, c], inner[0], outer[0]);
                         cut[n_cut + 1] = ([a, c, d], inner[0], outer[0]);
@@ -226,7 +258,9 @@ pub fn largest_piece(n_vertices: usize, faces: &[[u32; 3]]) -> Result<Vec<u32>> 
     for (i, &p) in piece.iter().enumerate() {
         count.entry(p).or_insert((0, i)).0 += 1;
     }
-    let Some((&best, _)) = count.iter().max_by(|a, b| a.1 .0.cmp(&b.1 .0).then(b.1 .1.cmp(&a.1 .1))) else { return Ok(Vec::new()) };
+    let Some((&best, _)) = count.iter().max_by(|a, b| a.1 .0.cmp(&b.1 .0).then(b.1 .1.cmp(&a.1 .1))) else {
+        return Ok(Vec::new());
+    };
     Ok((0..faces.len() as u32).filter(|&i| piece[i as usize] == best).collect())
 }
 
@@ -255,12 +289,19 @@ mod tests {
                 *edges.entry((f[k], f[(k + 1) % 3])).or_default() += 1;
             }
         }
-        assert!(edges.iter().all(|(&(a, b), &c)| c == 1 && edges.get(&(b, a)) == Some(&1)), "not closed or not consistently wound");
+        assert!(
+            edges.iter().all(|(&(a, b), &c)| c == 1 && edges.get(&(b, a)) == Some(&1)),
+            "not closed or not consistently wound"
+        );
         // outward: the divergence theorem gives the enclosed volume, positive
-        let volume: f64 = m.faces.iter().map(|f| {
-            let [a, b, c] = f.map(|i| m.vertices[i as usize]);
-            dot(a, cross(b, c)) / 6.0
-        }).sum();
+        let volume: f64 = m
+            .faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| m.vertices[i as usize]);
+                dot(a, cross(b, c)) / 6.0
+            })
+            .sum();
         let want = 4.0 / 3.0 * std::f64::consts::PI * r[0] * r[1] * r[2];
         assert!((volume - want).abs() < 0.02 * want, "volume {volume} vs {want}");
         // vertices on the ellipsoid (the field is quadratic: linear interpolation is close)
@@ -295,7 +336,11 @@ mod tests {
                 let (x, y, z) = (i % nx, i / nx % ny, i / (nx * ny));
                 s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                 let border = x == 0 || y == 0 || z == 0 || x == nx - 1 || y == ny - 1 || z == nz - 1;
-                if border { -1.0 } else { ((s >> 11) as f64 / (1u64 << 53) as f64) as f32 }
+                if border {
+                    -1.0
+                } else {
+                    ((s >> 11) as f64 / (1u64 << 53) as f64) as f32
+                }
             })
             .collect();
         let m = isosurface(&values, [nx, ny, nz], 0.5).unwrap();
@@ -305,9 +350,13 @@ mod tests {
         for z in 0..nz - 1 {
             for y in 0..ny - 1 {
                 for x in 0..nx - 1 {
-                    let ins: Vec<bool> = (0..8).map(|c| values[index(x + (c & 1), y + (c >> 1 & 1), z + (c >> 2 & 1))] >= 0.5).collect();
+                    let ins: Vec<bool> =
+                        (0..8).map(|c| values[index(x + (c & 1), y + (c >> 1 & 1), z + (c >> 2 & 1))] >= 0.5).collect();
                     if ins.iter().any(|&b| b) && !ins.iter().all(|&b| b) {
-                        let near = m.vertices.iter().any(|v| (0..3).all(|k| v[k] >= [x, y, z][k] as f64 && v[k] <= [x, y, z][k] as f64 + 1.0));
+                        let near = m
+                            .vertices
+                            .iter()
+                            .any(|v| (0..3).all(|k| v[k] >= [x, y, z][k] as f64 && v[k] <= [x, y, z][k] as f64 + 1.0));
                         assert!(near, "cell {x} {y} {z} has no vertex");
                     }
                 }

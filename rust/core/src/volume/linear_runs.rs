@@ -9,8 +9,8 @@
 
 use super::options::mode::{IMPORTANCE, MAXIMUM, MEAN};
 use super::pixel::Pixel;
-use super::span::position_span;
 use super::slab::{Segment, Slab};
+use super::span::position_span;
 
 /// Buffers reused across the rows of a frame: per pixel the cube (floor of the position) and
 /// the fractions, one array per axis.
@@ -21,7 +21,10 @@ pub struct Scratch {
 
 impl Scratch {
     pub fn new(width: usize) -> Self {
-        Scratch { cube: [vec![0; width], vec![0; width], vec![0; width]], frac: [vec![0.0; width], vec![0.0; width], vec![0.0; width]] }
+        Scratch {
+            cube: [vec![0; width], vec![0; width], vec![0; width]],
+            frac: [vec![0.0; width], vec![0.0; width], vec![0.0; width]],
+        }
     }
 }
 
@@ -64,7 +67,16 @@ impl Corners {
     fn add<const MODE: u8>(&mut self, v: f64, weight: f32, t: &[f64; 3]) {
         let (wx, wy, wz) = ([1.0 - t[0], t[0]], [1.0 - t[1], t[1]], [1.0 - t[2], t[2]]);
         let xy = [wx[0] * wy[0], wx[0] * wy[1], wx[1] * wy[0], wx[1] * wy[1]];
-        let frac = [xy[0] * wz[0], xy[0] * wz[1], xy[1] * wz[0], xy[1] * wz[1], xy[2] * wz[0], xy[2] * wz[1], xy[3] * wz[0], xy[3] * wz[1]];
+        let frac = [
+            xy[0] * wz[0],
+            xy[0] * wz[1],
+            xy[1] * wz[0],
+            xy[1] * wz[1],
+            xy[2] * wz[0],
+            xy[2] * wz[1],
+            xy[3] * wz[0],
+            xy[3] * wz[1],
+        ];
         match MODE {
             MEAN | IMPORTANCE => {
                 // a zero weight (a rejected pixel, or a corner the pixel does not reach) adds
@@ -110,13 +122,23 @@ impl Corners {
     /// The value corner `j` contributes.
     #[inline(always)]
     fn value(&self, j: usize) -> f64 {
-        if self.nan_first[j] { f64::NAN } else { self.value[j] }
+        if self.nan_first[j] {
+            f64::NAN
+        } else {
+            self.value[j]
+        }
     }
 
     /// Applies the corners of the cube at `base` that lie inside the slab.
     #[inline(always)]
     fn flush<T: Pixel, const MODE: u8>(&self, slab: &mut Slab<'_, T, f32>, base: [i32; 3], max: &[i32; 3]) {
-        if base[0] >= 0 && base[1] >= 0 && base[0] < max[0] && base[1] < max[1] && base[2] >= slab.z0 && base[2] + 1 < slab.z1 {
+        if base[0] >= 0
+            && base[1] >= 0
+            && base[0] < max[0]
+            && base[1] < max[1]
+            && base[2] >= slab.z0
+            && base[2] + 1 < slab.z1
+        {
             // the whole cube is inside: every corner is updated without a branch (a corner
             // of weight 0 gets 0 added, and keeps its value)
             let v0 = slab.voxel(base[0], base[1], base[2]);
@@ -129,7 +151,8 @@ impl Corners {
                     _ => {
                         let old = slab.data[v];
                         let value = self.value(j);
-                        let replace = self.weight[j] > 0.0 && (MODE != MAXIMUM || slab.acc[v] == 0.0 || old.to_f64() < value);
+                        let replace =
+                            self.weight[j] > 0.0 && (MODE != MAXIMUM || slab.acc[v] == 0.0 || old.to_f64() < value);
                         slab.data[v] = if replace { T::from_f64_trunc(value) } else { old };
                     }
                 }
@@ -141,7 +164,8 @@ impl Corners {
             if !(self.weight[j] > 0.0) {
                 continue;
             }
-            let (x, y, z) = (base[0] + ((j as i32 >> 2) & 1), base[1] + ((j as i32 >> 1) & 1), base[2] + (j as i32 & 1));
+            let (x, y, z) =
+                (base[0] + ((j as i32 >> 2) & 1), base[1] + ((j as i32 >> 1) & 1), base[2] + (j as i32 & 1));
             if x < 0 || y < 0 || x > max[0] || y > max[1] || !slab.owns(z) {
                 continue;
             }
@@ -161,7 +185,12 @@ impl Corners {
 }
 
 /// Splats the pixels of `seg` into the slab.
-pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, max: &[i32; 3], scratch: &mut Scratch) {
+pub fn insert_segment<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, f32>,
+    seg: &Segment<'_, T>,
+    max: &[i32; 3],
+    scratch: &mut Scratch,
+) {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above)
@@ -177,18 +206,33 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn insert_segment_avx512<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, max: &[i32; 3], scratch: &mut Scratch) {
+unsafe fn insert_segment_avx512<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, f32>,
+    seg: &Segment<'_, T>,
+    max: &[i32; 3],
+    scratch: &mut Scratch,
+) {
     insert_segment_body::<T, MODE>(slab, seg, max, scratch)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn insert_segment_avx2<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, max: &[i32; 3], scratch: &mut Scratch) {
+unsafe fn insert_segment_avx2<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, f32>,
+    seg: &Segment<'_, T>,
+    max: &[i32; 3],
+    scratch: &mut Scratch,
+) {
     insert_segment_body::<T, MODE>(slab, seg, max, scratch)
 }
 
 #[inline(always)]
-fn insert_segment_body<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, max: &[i32; 3], scratch: &mut Scratch) {
+fn insert_segment_body<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, f32>,
+    seg: &Segment<'_, T>,
+    max: &[i32; 3],
+    scratch: &mut Scratch,
+) {
     let Segment { line, importance, base, step, a, b, reject } = *seg;
     // only pixels whose cube reaches the slab: cube corners at floor(p) and floor(p) + 1
     let (a, b) = position_span(base[0], step[0], -1.0, (max[0] + 1) as f64, a, b);

@@ -53,8 +53,11 @@ pub const DEFAULT_MAX_BYTES: u64 = 4 << 30;
 pub fn required_bytes(grid: &Grid, opts: &Options, pixel_bytes: usize, comps: usize) -> u64 {
     let n = grid.dims.iter().map(|&d| d as u64).product::<u64>();
     let acc = if opts.plus_compatible { 2 } else { 4 };
-    let sum =
-        if !opts.plus_compatible && matches!(opts.compounding, Compounding::Mean | Compounding::Importance) { 4 * comps as u64 } else { 0 };
+    let sum = if !opts.plus_compatible && matches!(opts.compounding, Compounding::Mean | Compounding::Importance) {
+        4 * comps as u64
+    } else {
+        0
+    };
     n * (pixel_bytes as u64 * comps as u64 + acc + sum)
 }
 
@@ -117,7 +120,8 @@ pub fn check_affine(m: &[f64; 16], what: &str) -> Result<()> {
     if m[12] != 0.0 || m[13] != 0.0 || m[14] != 0.0 || (m[15] - 1.0).abs() > 1e-12 {
         return Err(CoreError::new(format!("{what} is not affine: its bottom row must be [0, 0, 0, 1]")));
     }
-    let det = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) + m[2] * (m[4] * m[9] - m[5] * m[8]);
+    let det =
+        m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) + m[2] * (m[4] * m[9] - m[5] * m[8]);
     let scale = (0..3).map(|c| (m[c] * m[c] + m[4 + c] * m[4 + c] + m[8 + c] * m[8 + c]).sqrt()).product::<f64>();
     if !(det.abs() > 1e-9 * scale.max(f64::MIN_POSITIVE)) {
         return Err(CoreError::new(format!("{what} is singular (its image axes are degenerate)")));
@@ -142,15 +146,22 @@ impl<T: Pixel> Reconstructor<T> {
         grid.check()?;
         opts.check()?;
         if width == 0 || height == 0 || comps == 0 {
-            return Err(CoreError::new(format!("frames must have at least one pixel and component, got {width} x {height} x {comps}")));
+            return Err(CoreError::new(format!(
+                "frames must have at least one pixel and component, got {width} x {height} x {comps}"
+            )));
         }
         if width > i32::MAX as usize / 4 || height > i32::MAX as usize / 4 {
             return Err(CoreError::new("frame size is too large"));
         }
         match (&importance, opts.compounding) {
-            (None, Compounding::Importance) => return Err(CoreError::new("IMPORTANCE compounding needs an importance mask")),
+            (None, Compounding::Importance) => {
+                return Err(CoreError::new("IMPORTANCE compounding needs an importance mask"))
+            }
             (Some(m), _) if m.len() != width * height => {
-                return Err(CoreError::new(format!("importance mask must have one value per pixel ({width} x {height}), got {}", m.len())))
+                return Err(CoreError::new(format!(
+                    "importance mask must have one value per pixel ({width} x {height}), got {}",
+                    m.len()
+                )))
             }
             _ => {}
         }
@@ -183,7 +194,11 @@ impl<T: Pixel> Reconstructor<T> {
         // the clean masks also count the pixels a frame contributes (for the PLUS path too)
         let clean_rows = clean_insert::CleanRows::new(&opts, width, height);
         let work = clean_rows.pixels() * if opts.interpolation == Interpolation::Linear { 8 } else { 1 };
-        let rows = if opts.plus_compatible { Rows::Plus(plus_insert::PlusRows::new(&opts, width, height)) } else { Rows::Clean(clean_rows) };
+        let rows = if opts.plus_compatible {
+            Rows::Plus(plus_insert::PlusRows::new(&opts, width, height))
+        } else {
+            Rows::Clean(clean_rows)
+        };
         Ok(Reconstructor {
             grid,
             opts,
@@ -260,7 +275,8 @@ impl<T: Pixel> Reconstructor<T> {
         let (z0, z1) = frame_z_range(&m, self.width, self.height, nz);
         let tasks = if self.threads == 1 || self.work < PARALLEL_WORK { 1 } else { self.threads * 2 };
         let bounds: Vec<usize> = (0..=tasks).map(|k| z0 + (z1 - z0) * k / tasks).collect();
-        let bounds: Vec<usize> = bounds.iter().enumerate().filter(|&(k, &b)| k == 0 || b > bounds[k - 1]).map(|(_, &b)| b).collect();
+        let bounds: Vec<usize> =
+            bounds.iter().enumerate().filter(|&(k, &b)| k == 0 || b > bounds[k - 1]).map(|(_, &b)| b).collect();
         let comps = self.comps;
         let (width, height) = (self.width, self.height);
         let importance = self.importance.as_deref();
@@ -270,12 +286,16 @@ impl<T: Pixel> Reconstructor<T> {
             (Accumulation::Plus(acc), Rows::Plus(plus_rows)) => {
                 let plan = plus_insert::PlusFrame::new(&m, plus_rows, height, self.grid.dims);
                 let mut slabs = make_slabs(&mut self.data, acc, &mut [], nx, ny, comps, &bounds);
-                Self::run_slabs(&self.pool, &mut slabs, |s| plus_insert::insert(s, frame, importance, width, &plan, opts, nz as i32));
+                Self::run_slabs(&self.pool, &mut slabs, |s| {
+                    plus_insert::insert(s, frame, importance, width, &plan, opts, nz as i32)
+                });
                 slabs.iter().map(|s| s.overflow).sum()
             }
             (Accumulation::Weight(acc), Rows::Clean(clean_rows)) => {
                 let mut slabs = make_slabs(&mut self.data, acc, &mut self.sum, nx, ny, comps, &bounds);
-                Self::run_slabs(&self.pool, &mut slabs, |s| clean_insert::insert(s, frame, importance, width, &m, clean_rows, opts, nz as i32));
+                Self::run_slabs(&self.pool, &mut slabs, |s| {
+                    clean_insert::insert(s, frame, importance, width, &m, clean_rows, opts, nz as i32)
+                });
                 0
             }
             _ => unreachable!("the accumulation and the rows are built for the same path"),
@@ -314,7 +334,11 @@ impl<T: Pixel> Reconstructor<T> {
 
     /// [`Reconstructor::snapshot`] that a stop request ends (see [`Reconstructor::accumulation_cancellable`]).
     pub fn snapshot_cancellable(&self) -> Result<(Vec<T>, Accumulation)> {
-        let values = if self.sum.is_empty() { self.pool.install(|| copy_cancellable(&self.data))? } else { self.values_cancellable()? };
+        let values = if self.sum.is_empty() {
+            self.pool.install(|| copy_cancellable(&self.data))?
+        } else {
+            self.values_cancellable()?
+        };
         Ok((values, self.accumulation_cancellable()?))
     }
 
@@ -349,18 +373,20 @@ impl<T: Pixel> Reconstructor<T> {
         let comps = self.comps;
         let mut out = vec![T::default(); self.data.len()];
         self.pool.install(|| {
-            out.par_chunks_mut(comps * 4096).zip(self.sum.par_chunks(comps * 4096)).zip(w.par_chunks(4096)).for_each(|((o, s), w)| {
-                if stop() {
-                    return;
-                }
-                for (v, wv) in w.iter().enumerate() {
-                    if *wv > 0.0 {
-                        for c in 0..comps {
-                            o[v * comps + c] = T::from_f64_round(s[v * comps + c] as f64 / *wv as f64);
+            out.par_chunks_mut(comps * 4096).zip(self.sum.par_chunks(comps * 4096)).zip(w.par_chunks(4096)).for_each(
+                |((o, s), w)| {
+                    if stop() {
+                        return;
+                    }
+                    for (v, wv) in w.iter().enumerate() {
+                        if *wv > 0.0 {
+                            for c in 0..comps {
+                                o[v * comps + c] = T::from_f64_round(s[v * comps + c] as f64 / *wv as f64);
+                            }
                         }
                     }
-                }
-            });
+                },
+            );
         });
         out
     }
@@ -371,9 +397,15 @@ impl<T: Pixel> Reconstructor<T> {
         let dims = self.grid.dims;
         self.pool.install(|| match &self.acc {
             // the voxel values are the volume itself: no copy
-            Accumulation::Plus(acc) => holes::fill_holes_with(&self.data, acc, dims, self.comps, methods, &self.hole_scratch),
-            Accumulation::Weight(acc) if self.sum.is_empty() => holes::fill_holes_with(&self.data, acc, dims, self.comps, methods, &self.hole_scratch),
-            Accumulation::Weight(acc) => holes::fill_holes_with(&self.values_cancellable()?, acc, dims, self.comps, methods, &self.hole_scratch),
+            Accumulation::Plus(acc) => {
+                holes::fill_holes_with(&self.data, acc, dims, self.comps, methods, &self.hole_scratch)
+            }
+            Accumulation::Weight(acc) if self.sum.is_empty() => {
+                holes::fill_holes_with(&self.data, acc, dims, self.comps, methods, &self.hole_scratch)
+            }
+            Accumulation::Weight(acc) => {
+                holes::fill_holes_with(&self.values_cancellable()?, acc, dims, self.comps, methods, &self.hole_scratch)
+            }
         })
     }
 }
@@ -419,13 +451,28 @@ fn make_slabs<'a, T: Pixel, A>(
     let mut out = Vec::new();
     let Some(&first) = bounds.first() else { return out };
     let has_sum = !sum.is_empty();
-    let (mut data, mut acc, mut sum) = (&mut data[first * plane * comps..], &mut acc[first * plane..], if has_sum { &mut sum[first * plane * comps..] } else { sum });
+    let (mut data, mut acc, mut sum) = (
+        &mut data[first * plane * comps..],
+        &mut acc[first * plane..],
+        if has_sum { &mut sum[first * plane * comps..] } else { sum },
+    );
     for w in bounds.windows(2) {
         let k = w[1] - w[0];
         let (d, dr) = std::mem::take(&mut data).split_at_mut(k * plane * comps);
         let (a, ar) = std::mem::take(&mut acc).split_at_mut(k * plane);
-        let (s, sr) = if has_sum { std::mem::take(&mut sum).split_at_mut(k * plane * comps) } else { (&mut [][..], &mut [][..]) };
-        out.push(Slab { z0: w[0] as i32, z1: w[1] as i32, nx: nx as i32, ny: ny as i32, comps, data: d, acc: a, sum: s, overflow: 0 });
+        let (s, sr) =
+            if has_sum { std::mem::take(&mut sum).split_at_mut(k * plane * comps) } else { (&mut [][..], &mut [][..]) };
+        out.push(Slab {
+            z0: w[0] as i32,
+            z1: w[1] as i32,
+            nx: nx as i32,
+            ny: ny as i32,
+            comps,
+            data: d,
+            acc: a,
+            sum: s,
+            overflow: 0,
+        });
         data = dr;
         acc = ar;
         sum = sr;

@@ -139,7 +139,13 @@ unsafe fn run_starts_avx2(offsets: &[u32], starts: &mut [u32], mut chunk: impl F
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn compress_starts(cur: std::arch::x86_64::__m512i, prev: std::arch::x86_64::__m512i, k: usize, starts: &mut [u32], n: usize) -> usize {
+unsafe fn compress_starts(
+    cur: std::arch::x86_64::__m512i,
+    prev: std::arch::x86_64::__m512i,
+    k: usize,
+    starts: &mut [u32],
+    n: usize,
+) -> usize {
     use std::arch::x86_64::*;
     let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
     let changed = _mm512_cmpneq_epi32_mask(cur, _mm512_alignr_epi32::<15>(cur, prev));
@@ -269,7 +275,8 @@ unsafe fn unit_runs_u8_avx2(offsets: &[u32], pixels: &[u8], starts: &mut [u32], 
     sums[1] = pixels[0] as i32;
     let sp = sums.as_mut_ptr();
     let mut total = _mm256_set1_epi32(pixels[0] as i32);
-    let (zero, low_last, last) = (_mm256_setzero_si256(), _mm256_setr_epi32(0, 0, 0, 0, 3, 3, 3, 3), _mm256_set1_epi32(7));
+    let (zero, low_last, last) =
+        (_mm256_setzero_si256(), _mm256_setr_epi32(0, 0, 0, 0, 3, 3, 3, 3), _mm256_set1_epi32(7));
     let mut done = 1usize;
     let n = run_starts_avx2(offsets, starts, |k| {
         // SAFETY: k + 8 <= len bounds the 8-byte load and the store at k + 1..k + 9
@@ -344,7 +351,8 @@ fn voxel_offsets_body(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32, nx: i32,
         let qy = (base[1] + step[1] * u) + 0.5;
         let qz = (base[2] + step[2] * u) + 0.5;
         // SAFETY: every q lies in [0, dim) (guaranteed by the caller), so it fits an i32
-        let (x, y, z): (i32, i32, i32) = unsafe { (qx.to_int_unchecked(), qy.to_int_unchecked(), qz.to_int_unchecked()) };
+        let (x, y, z): (i32, i32, i32) =
+            unsafe { (qx.to_int_unchecked(), qy.to_int_unchecked(), qz.to_int_unchecked()) };
         *o = (((z - z0) * ny + y) * nx + x) as u32;
     }
 }
@@ -377,7 +385,12 @@ fn voxel_offsets(base: &[f64; 3], step: [f64; 3], a: i32, z0: i32, nx: i32, ny: 
 
 /// Folds the pixels into runs of equal offset; returns the number of records.
 #[inline(always)]
-fn fold_runs<T: Pixel, const MODE: u8>(pixels: &[T], offsets: &[u32], records: &mut [Record<T::Run>], weight: impl Fn(usize) -> u32) -> usize {
+fn fold_runs<T: Pixel, const MODE: u8>(
+    pixels: &[T],
+    offsets: &[u32],
+    records: &mut [Record<T::Run>],
+    weight: impl Fn(usize) -> u32,
+) -> usize {
     let records = &mut records[..offsets.len() + 1];
     let mut current = offsets[0];
     let mut value = T::Run::default();
@@ -417,7 +430,11 @@ fn fold_runs<T: Pixel, const MODE: u8>(pixels: &[T], offsets: &[u32], records: &
 }
 
 /// Inserts the pixels of `seg` (every one inside the slab).
-pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg: &Segment<'_, T>, scratch: &mut Scratch<T>) {
+pub fn insert_segment<T: Pixel, const MODE: u8>(
+    slab: &mut Slab<'_, T, f32>,
+    seg: &Segment<'_, T>,
+    scratch: &mut Scratch<T>,
+) {
     let Segment { line, importance, base, step, a, b, reject } = *seg;
     let base = &base;
     let (s, e) = (a as usize, b as usize + 1);
@@ -444,7 +461,9 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg
             let starts = &scratch.starts[..runs + 1];
             let sums8 = &scratch.sums8[..pixels.len() + 1];
             let (data, sum, acc) = (&mut *slab.data, &mut *slab.sum, &mut *slab.acc);
-            debug_assert!(offsets.iter().all(|&o| (o as usize) < acc.len() && (o as usize) < data.len() && (MODE == LATEST || (o as usize) < sum.len())));
+            debug_assert!(offsets.iter().all(|&o| (o as usize) < acc.len()
+                && (o as usize) < data.len()
+                && (MODE == LATEST || (o as usize) < sum.len())));
             for j in 0..runs {
                 // SAFETY: the starts increase from 0 to the segment's length (`run_starts_fast`,
                 // `unit_runs_u8_*`), so p < q <= len indexes the offsets, the pixels and the
@@ -479,14 +498,22 @@ pub fn insert_segment<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, f32>, seg
         if MODE != LATEST {
             match (MODE == IMPORTANCE, reject) {
                 (false, None) => prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |_| 1),
-                (false, Some(t)) => prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |k| (pixels[k].to_f64() >= t) as u32),
+                (false, Some(t)) => prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |k| {
+                    (pixels[k].to_f64() >= t) as u32
+                }),
                 (true, None) => {
                     let imp = &importance.expect("IMPORTANCE has a mask")[s..e];
                     prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |k| imp[k] as u32)
                 }
                 (true, Some(t)) => {
                     let imp = &importance.expect("IMPORTANCE has a mask")[s..e];
-                    prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |k| if pixels[k].to_f64() >= t { imp[k] as u32 } else { 0 })
+                    prefix_sums::<T>(pixels, &mut scratch.sums, &mut scratch.weights, |k| {
+                        if pixels[k].to_f64() >= t {
+                            imp[k] as u32
+                        } else {
+                            0
+                        }
+                    })
                 }
             }
         }
@@ -569,7 +596,10 @@ mod tests {
     #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     /// Checks a vector run pass (`unit_runs_u8_*`) and run-start pass against the scalar ones
     /// on rows of many lengths and run lengths.
-    fn same_runs(runs: impl Fn(&[u32], &[u8], &mut [u32], &mut [i32]) -> usize, starts: impl Fn(&[u32], &mut [u32]) -> usize) {
+    fn same_runs(
+        runs: impl Fn(&[u32], &[u8], &mut [u32], &mut [i32]) -> usize,
+        starts: impl Fn(&[u32], &mut [u32]) -> usize,
+    ) {
         for (i, len) in [1usize, 2, 7, 8, 9, 15, 16, 17, 31, 32, 33, 100, 820].into_iter().enumerate() {
             for longest in [1u32, 3, 8, 20] {
                 let (offsets, pixels) = random_row(3 + i as u64 * 31 + longest as u64, len, longest);
@@ -609,7 +639,10 @@ mod tests {
                 return;
             }
             // SAFETY: AVX2 is present (checked above), the rows are not empty and the buffers are sized
-            same_runs(|o, p, s, q| unsafe { unit_runs_u8_avx2(o, p, s, q) }, |o, s| unsafe { run_starts_avx2(o, s, |_| {}) });
+            same_runs(
+                |o, p, s, q| unsafe { unit_runs_u8_avx2(o, p, s, q) },
+                |o, s| unsafe { run_starts_avx2(o, s, |_| {}) },
+            );
         }
     }
 }

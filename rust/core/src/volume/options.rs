@@ -102,7 +102,10 @@ impl Options {
                 return Err(CoreError::new(format!("fan parameters must be finite, got {f:?}")));
             }
             if f.angles_deg.iter().any(|a| a.abs() >= 90.0) {
-                return Err(CoreError::new(format!("fan angles must lie in (-90, 90) degrees, got {:?}", f.angles_deg)));
+                return Err(CoreError::new(format!(
+                    "fan angles must lie in (-90, 90) degrees, got {:?}",
+                    f.angles_deg
+                )));
             }
             if f.radius_start < 0.0 || f.radius_stop <= f.radius_start {
                 return Err(CoreError::new(format!(

@@ -125,7 +125,25 @@ mod tests {
                 assert_eq!(i8::plus_saturated_blend(i, o), blend_reference(i, o), "{i} {o}");
             }
         }
-        let edges16: Vec<i16> = vec![i16::MIN, i16::MIN + 1, -32000, -257, -256, -255, -129, -128, -1, 0, 1, 127, 255, 256, 257, 32000, i16::MAX];
+        let edges16: Vec<i16> = vec![
+            i16::MIN,
+            i16::MIN + 1,
+            -32000,
+            -257,
+            -256,
+            -255,
+            -129,
+            -128,
+            -1,
+            0,
+            1,
+            127,
+            255,
+            256,
+            257,
+            32000,
+            i16::MAX,
+        ];
         for &i in &edges16 {
             for o in (i16::MIN..=i16::MAX).step_by(97).chain(edges16.iter().copied()) {
                 assert_eq!(i16::plus_saturated_blend(i, o), blend_reference(i, o), "{i} {o}");
@@ -133,7 +151,8 @@ mod tests {
                 assert_eq!(u16::plus_saturated_blend(iu, ou), blend_reference(iu, ou), "{iu} {ou}");
             }
         }
-        let edges32 = [i32::MIN, i32::MIN + 1, -16777217, -256, -255, -1, 0, 1, 255, 256, 16777217, i32::MAX - 1, i32::MAX];
+        let edges32 =
+            [i32::MIN, i32::MIN + 1, -16777217, -256, -255, -1, 0, 1, 255, 256, 16777217, i32::MAX - 1, i32::MAX];
         for &i in &edges32 {
             for &o in &edges32 {
                 assert_eq!(i32::plus_saturated_blend(i, o), blend_reference(i, o), "{i} {o}");

@@ -29,7 +29,14 @@ fn estimate(point: &[Fixed; 3], axis: &[Fixed; 3], limit: i32, ai: usize, ext: [
 }
 
 /// First pixel (in the direction of `sign`) whose rounded position reaches `limit[ai]`.
-fn intersection_low(point: &[Fixed; 3], axis: &[Fixed; 3], sign: &[i32; 3], limit: &[i32; 3], ai: usize, ext: [i32; 2]) -> i32 {
+fn intersection_low(
+    point: &[Fixed; 3],
+    axis: &[Fixed; 3],
+    sign: &[i32; 3],
+    limit: &[i32; 3],
+    ai: usize,
+    ext: [i32; 2],
+) -> i32 {
     let s = sign[ai];
     let mut r = estimate(point, axis, limit[ai], ai, ext);
     while ((s < 0 && r > ext[0]) || (s > 0 && r < ext[1])) && rounded(point, axis, ai, r) < limit[ai] {
@@ -42,7 +49,14 @@ fn intersection_low(point: &[Fixed; 3], axis: &[Fixed; 3], sign: &[i32; 3], limi
 }
 
 /// Last pixel (in the direction of `sign`) whose rounded position stays within `limit[ai]`.
-fn intersection_high(point: &[Fixed; 3], axis: &[Fixed; 3], sign: &[i32; 3], limit: &[i32; 3], ai: usize, ext: [i32; 2]) -> i32 {
+fn intersection_high(
+    point: &[Fixed; 3],
+    axis: &[Fixed; 3],
+    sign: &[i32; 3],
+    limit: &[i32; 3],
+    ai: usize,
+    ext: [i32; 2],
+) -> i32 {
     let s = sign[ai];
     let mut r = estimate(point, axis, limit[ai], ai, ext);
     while ((s > 0 && r > ext[0]) || (s < 0 && r < ext[1])) && rounded(point, axis, ai, r) > limit[ai] {

@@ -184,7 +184,6 @@ impl PlusFrame {
     }
 }
 
-
 /// Inserts one frame (`width * height * comps` pixels, row-major) into the slab.
 #[allow(clippy::too_many_arguments)]
 pub fn insert<T: Pixel>(
@@ -223,7 +222,8 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
         && matches!(MODE, MEAN | mode::MAXIMUM | LATEST)
         && std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>()
         && super::plus_linear_runs::available();
-    let mut scratch = PlusScratch::new::<T, LINEAR, MODE>(if (!LINEAR && comps == 1) || linear_lanes { width } else { 0 });
+    let mut scratch =
+        PlusScratch::new::<T, LINEAR, MODE>(if (!LINEAR && comps == 1) || linear_lanes { width } else { 0 });
     for (row, (p1, segments)) in plan.rows.iter().enumerate() {
         for &(s, e) in segments {
             if s > e {
@@ -237,7 +237,14 @@ fn insert_impl<T: Pixel, const LINEAR: bool, const MODE: u8>(
             let line = &frame[row * width * comps..(row + 1) * width * comps];
             let imp_line = importance.map(|im| &im[row * width..(row + 1) * width]);
             if !LINEAR && comps == 1 && runs_fit {
-                nearest_segment::<T, MODE>(slab, line, imp_line, &Placement { p1: *p1, x: *x, a, max, reject }, b, &mut scratch);
+                nearest_segment::<T, MODE>(
+                    slab,
+                    line,
+                    imp_line,
+                    &Placement { p1: *p1, x: *x, a, max, reject },
+                    b,
+                    &mut scratch,
+                );
                 continue;
             }
             #[cfg(target_arch = "x86_64")]
@@ -272,7 +279,13 @@ fn nearest<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], imp:
     }
     let v = slab.voxel(x, y, z);
     let comps = slab.comps;
-    update_nearest::<T, MODE>(&mut slab.data[v * comps..(v + 1) * comps], &mut slab.acc[v], px, imp, &mut slab.overflow);
+    update_nearest::<T, MODE>(
+        &mut slab.data[v * comps..(v + 1) * comps],
+        &mut slab.acc[v],
+        px,
+        imp,
+        &mut slab.overflow,
+    );
 }
 
 /// PLUS's update of one voxel (`out`, `acc`) by one pixel in nearest-neighbour insertion.
@@ -343,10 +356,18 @@ impl PlusScratch {
     /// Buffers for rows of `width` pixels: the fractions for trilinear splatting, the run
     /// lanes for nearest-neighbour 8-bit MEAN.
     pub fn new<T: Pixel, const LINEAR: bool, const MODE: u8>(width: usize) -> Self {
-        let lanes = !LINEAR && MODE == MEAN && std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>() && super::plus_nearest_mean::available();
+        let lanes = !LINEAR
+            && MODE == MEAN
+            && std::any::TypeId::of::<T>() == std::any::TypeId::of::<u8>()
+            && super::plus_nearest_mean::available();
         let f = if LINEAR { width } else { 0 };
         let fractions = [vec![0; f], vec![0; f], vec![0; f]];
-        PlusScratch { offsets: vec![0; width], starts: vec![0; width + 17], fractions, runs: lanes.then(|| super::plus_nearest_mean::Runs::new(width)) }
+        PlusScratch {
+            offsets: vec![0; width],
+            starts: vec![0; width + 17],
+            fractions,
+            runs: lanes.then(|| super::plus_nearest_mean::Runs::new(width)),
+        }
     }
 }
 
@@ -403,7 +424,8 @@ fn nearest_segment<T: Pixel, const MODE: u8>(
             // SAFETY: PlusScratch only holds runs for u8 pixels on a CPU with AVX-512F
             // (`available`); the runs lie in the segment, their voxels in the slab, and no two
             // share a voxel (the row is straight and no voxel repeats after a gap)
-            let (data, px) = unsafe { (&mut *(&mut *slab.data as *mut [T] as *mut [u8]), &*(pixels as *const [T] as *const [u8])) };
+            let (data, px) =
+                unsafe { (&mut *(&mut *slab.data as *mut [T] as *mut [u8]), &*(pixels as *const [T] as *const [u8])) };
             slab.overflow += unsafe {
                 super::plus_nearest_mean::mean_runs_u8(data, slab.acc, px, runs, m, |o, a, p, ov| {
                     update_nearest::<u8, MEAN>(std::slice::from_mut(o), a, &[p], 0, ov)
@@ -468,12 +490,44 @@ fn linear_segment<T: Pixel, const MODE: u8>(
             v => {
                 // SAFETY: `linear_lanes` allows this path only for u8 pixels on a CPU that has
                 // AVX-512F and AVX2; the cube of a non-edge run lies wholly in the slab
-                let (data, px) = unsafe { (&mut *(&mut *slab.data as *mut [T] as *mut [u8]), &*(pixels as *const [T] as *const [u8])) };
+                let (data, px) = unsafe {
+                    (&mut *(&mut *slab.data as *mut [T] as *mut [u8]), &*(pixels as *const [T] as *const [u8]))
+                };
                 slab.overflow += unsafe {
                     match MODE {
-                        MEAN => super::plus_linear_runs::run_u8::<MEAN>(data, slab.acc, v as usize, nx, plane, &px[s..e], &fx[s..e], &fy[s..e], &fz[s..e]),
-                        mode::MAXIMUM => super::plus_linear_runs::run_u8::<{ mode::MAXIMUM }>(data, slab.acc, v as usize, nx, plane, &px[s..e], &fx[s..e], &fy[s..e], &fz[s..e]),
-                        _ => super::plus_linear_runs::run_u8::<LATEST>(data, slab.acc, v as usize, nx, plane, &px[s..e], &fx[s..e], &fy[s..e], &fz[s..e]),
+                        MEAN => super::plus_linear_runs::run_u8::<MEAN>(
+                            data,
+                            slab.acc,
+                            v as usize,
+                            nx,
+                            plane,
+                            &px[s..e],
+                            &fx[s..e],
+                            &fy[s..e],
+                            &fz[s..e],
+                        ),
+                        mode::MAXIMUM => super::plus_linear_runs::run_u8::<{ mode::MAXIMUM }>(
+                            data,
+                            slab.acc,
+                            v as usize,
+                            nx,
+                            plane,
+                            &px[s..e],
+                            &fx[s..e],
+                            &fy[s..e],
+                            &fz[s..e],
+                        ),
+                        _ => super::plus_linear_runs::run_u8::<LATEST>(
+                            data,
+                            slab.acc,
+                            v as usize,
+                            nx,
+                            plane,
+                            &px[s..e],
+                            &fx[s..e],
+                            &fy[s..e],
+                            &fz[s..e],
+                        ),
                     }
                 };
             }
@@ -508,7 +562,14 @@ struct Placement {
 /// its voxel (SKIP when outside the slab or the volume, rejected, or of zero importance);
 /// trilinear, the slab offset of the first corner of its cube (EDGE when the cube is not wholly
 /// inside the slab, SKIP when rejected) and its position fractions in `fractions`.
-fn pixel_offsets<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: &[T], imps: Option<&[u8]>, at: &Placement, out: &mut [u32], fractions: &mut [Vec<i32>; 3]) {
+fn pixel_offsets<T: Pixel, const LINEAR: bool>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    imps: Option<&[u8]>,
+    at: &Placement,
+    out: &mut [u32],
+    fractions: &mut [Vec<i32>; 3],
+) {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above)
@@ -524,24 +585,48 @@ fn pixel_offsets<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: 
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn pixel_offsets_avx512<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: &[T], imps: Option<&[u8]>, at: &Placement, out: &mut [u32], fractions: &mut [Vec<i32>; 3]) {
+unsafe fn pixel_offsets_avx512<T: Pixel, const LINEAR: bool>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    imps: Option<&[u8]>,
+    at: &Placement,
+    out: &mut [u32],
+    fractions: &mut [Vec<i32>; 3],
+) {
     pixel_offsets_body::<T, LINEAR>(slab, pixels, imps, at, out, fractions)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn pixel_offsets_avx2<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: &[T], imps: Option<&[u8]>, at: &Placement, out: &mut [u32], fractions: &mut [Vec<i32>; 3]) {
+unsafe fn pixel_offsets_avx2<T: Pixel, const LINEAR: bool>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    imps: Option<&[u8]>,
+    at: &Placement,
+    out: &mut [u32],
+    fractions: &mut [Vec<i32>; 3],
+) {
     pixel_offsets_body::<T, LINEAR>(slab, pixels, imps, at, out, fractions)
 }
 
 #[inline(always)]
-fn pixel_offsets_body<T: Pixel, const LINEAR: bool>(slab: &Slab<'_, T, u16>, pixels: &[T], imps: Option<&[u8]>, at: &Placement, out: &mut [u32], fractions: &mut [Vec<i32>; 3]) {
+fn pixel_offsets_body<T: Pixel, const LINEAR: bool>(
+    slab: &Slab<'_, T, u16>,
+    pixels: &[T],
+    imps: Option<&[u8]>,
+    at: &Placement,
+    out: &mut [u32],
+    fractions: &mut [Vec<i32>; 3],
+) {
     let (z0, z1, nx, ny) = (slab.z0, slab.z1, slab.nx, slab.ny);
     let (x, max) = (&at.x, &at.max);
-    let offset = |vx: i32, vy: i32, vz: i32| ((vz.wrapping_sub(z0)).wrapping_mul(ny).wrapping_add(vy)).wrapping_mul(nx).wrapping_add(vx) as u32;
+    let offset = |vx: i32, vy: i32, vz: i32| {
+        ((vz.wrapping_sub(z0)).wrapping_mul(ny).wrapping_add(vy)).wrapping_mul(nx).wrapping_add(vx) as u32
+    };
     // the positions of the per-pixel loop, p1 + x * i, wrapping as PLUS's 32-bit ints do; the
     // same values step by step (wrapping addition is exact modulo 2^32)
-    let mut p = [at.p1[0].add(x[0].mul_int(at.a)).0, at.p1[1].add(x[1].mul_int(at.a)).0, at.p1[2].add(x[2].mul_int(at.a)).0];
+    let mut p =
+        [at.p1[0].add(x[0].mul_int(at.a)).0, at.p1[1].add(x[1].mul_int(at.a)).0, at.p1[2].add(x[2].mul_int(at.a)).0];
     if LINEAR {
         let [fx, fy, fz] = fractions;
         for (((o, f_x), f_y), f_z) in out.iter_mut().zip(fx.iter_mut()).zip(fy.iter_mut()).zip(fz.iter_mut()) {
@@ -590,7 +675,16 @@ fn trilinear<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], im
     let one = Fixed::from_int(1);
     let (rx, ry, rz) = (one.sub(fx), one.sub(fy), one.sub(fz));
     let (ryrz, ryfz, fyrz, fyfz) = (ry.mul(rz), ry.mul(fz), fy.mul(rz), fy.mul(fz));
-    let w = [rx.mul(ryrz), rx.mul(ryfz), rx.mul(fyrz), rx.mul(fyfz), fx.mul(ryrz), fx.mul(ryfz), fx.mul(fyrz), fx.mul(fyfz)];
+    let w = [
+        rx.mul(ryrz),
+        rx.mul(ryfz),
+        rx.mul(fyrz),
+        rx.mul(fyfz),
+        fx.mul(ryrz),
+        fx.mul(ryfz),
+        fx.mul(fyrz),
+        fx.mul(fyfz),
+    ];
     let min_weight = Fixed::from_f64(0.125);
     let comps = slab.comps;
     for j in (0..8).rev() {
@@ -598,7 +692,8 @@ fn trilinear<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], im
         if f.0 == 0 {
             continue;
         }
-        let (x, y, z) = (if j & 4 != 0 { x1 } else { x0 }, if j & 2 != 0 { y1 } else { y0 }, if j & 1 != 0 { z1 } else { z0 });
+        let (x, y, z) =
+            (if j & 4 != 0 { x1 } else { x0 }, if j & 2 != 0 { y1 } else { y0 }, if j & 1 != 0 { z1 } else { z0 });
         if !slab.owns(z) {
             continue;
         }
@@ -631,8 +726,15 @@ fn trilinear<T: Pixel, const MODE: u8>(slab: &mut Slab<'_, T, u16>, px: &[T], im
                         continue;
                     }
                     a = f.mul_int(imp as i32).add(Fixed::from_int(acc_now as i32));
-                    let val = f.mul_int(i.to_f64() as i32 * imp as i32).div(a).add(Fixed::from_int(acc_now as i32).div(a).mul_int(o.to_f64() as i32));
-                    *o = if T::IS_FLOAT { T::from_f64_trunc(val.to_f64()) } else { T::from_f64_trunc(round_fixed(val) as f64) };
+                    let val = f
+                        .mul_int(i.to_f64() as i32 * imp as i32)
+                        .div(a)
+                        .add(Fixed::from_int(acc_now as i32).div(a).mul_int(o.to_f64() as i32));
+                    *o = if T::IS_FLOAT {
+                        T::from_f64_trunc(val.to_f64())
+                    } else {
+                        T::from_f64_trunc(round_fixed(val) as f64)
+                    };
                 }
             }
         }
@@ -650,7 +752,14 @@ mod tests {
 
     /// Inserts `frames` into a volume of `dims` cut into slabs at `cuts`, by runs or pixel by
     /// pixel; returns the voxels, accumulation and overflow count.
-    fn reconstruct(opts: &Options, frames: &[(Vec<u8>, [f64; 16])], importance: &[u8], dims: [usize; 3], cuts: &[usize], runs: bool) -> (Vec<u8>, Vec<u16>, u64) {
+    fn reconstruct(
+        opts: &Options,
+        frames: &[(Vec<u8>, [f64; 16])],
+        importance: &[u8],
+        dims: [usize; 3],
+        cuts: &[usize],
+        runs: bool,
+    ) -> (Vec<u8>, Vec<u16>, u64) {
         let (w, h) = (64usize, 48usize);
         let rows = PlusRows::new(opts, w, h);
         let plane = dims[0] * dims[1];
@@ -664,7 +773,17 @@ mod tests {
             for &cut in cuts.iter().chain([dims[2]].iter()) {
                 let (d0, d1) = d.split_at_mut((cut - z) * plane);
                 let (a0, a1) = a.split_at_mut((cut - z) * plane);
-                let mut slab = Slab { z0: z as i32, z1: cut as i32, nx: dims[0] as i32, ny: dims[1] as i32, comps: 1, data: d0, acc: a0, sum: &mut [], overflow: 0 };
+                let mut slab = Slab {
+                    z0: z as i32,
+                    z1: cut as i32,
+                    nx: dims[0] as i32,
+                    ny: dims[1] as i32,
+                    comps: 1,
+                    data: d0,
+                    acc: a0,
+                    sum: &mut [],
+                    overflow: 0,
+                };
                 let imp = (opts.compounding == Compounding::Importance).then_some(importance);
                 dispatch!(opts, insert_impl::<u8>(&mut slab, frame, imp, w, &plan, opts, dims[2] as i32, runs));
                 overflow += slab.overflow;
@@ -687,7 +806,24 @@ mod tests {
         let mut frames = Vec::new();
         for f in 0..12 {
             let t = f as f64 * 0.37;
-            let m = [0.11 + 0.05 * t.sin(), 0.03, 0.0, -2.0 + t, 0.02 * t.cos(), 0.31, 0.0, -1.5 + 0.5 * t, 0.05, 0.09 + 0.01 * t, 0.0, 1.3 + t, 0.0, 0.0, 0.0, 1.0];
+            let m = [
+                0.11 + 0.05 * t.sin(),
+                0.03,
+                0.0,
+                -2.0 + t,
+                0.02 * t.cos(),
+                0.31,
+                0.0,
+                -1.5 + 0.5 * t,
+                0.05,
+                0.09 + 0.01 * t,
+                0.0,
+                1.3 + t,
+                0.0,
+                0.0,
+                0.0,
+                1.0,
+            ];
             let frame: Vec<u8> = (0..64 * 48).map(|_| next() as u8).collect();
             for _ in 0..if f < 2 { 40 } else { 1 } {
                 frames.push((frame.clone(), m));
@@ -703,13 +839,28 @@ mod tests {
         let mut checked = 0;
         for interpolation in [Interpolation::Nearest, Interpolation::Linear] {
             for compounding in [Compounding::Mean, Compounding::Maximum, Compounding::Latest, Compounding::Importance] {
-                for (fan, clip, reject) in [(None, None, None), (Some(fan), Some([3.0, 2.0, 50.0, 40.0]), None), (None, None, Some(60.0))] {
-                    let opts = Options { interpolation, compounding, fan, clip, pixel_rejection: reject, plus_compatible: true, ..Options::default() };
+                for (fan, clip, reject) in
+                    [(None, None, None), (Some(fan), Some([3.0, 2.0, 50.0, 40.0]), None), (None, None, Some(60.0))]
+                {
+                    let opts = Options {
+                        interpolation,
+                        compounding,
+                        fan,
+                        clip,
+                        pixel_rejection: reject,
+                        plus_compatible: true,
+                        ..Options::default()
+                    };
                     for cuts in [&[][..], &[6][..], &[1, 2, 9][..]] {
                         let by_runs = reconstruct(&opts, &frames, &importance, dims, cuts, true);
                         let by_pixels = reconstruct(&opts, &frames, &importance, dims, cuts, false);
                         assert!(by_pixels.1.iter().any(|&a| a != 0), "the frames must reach the volume");
-                        assert_eq!(by_runs, by_pixels, "{interpolation:?} {compounding:?} fan {} reject {reject:?} cuts {cuts:?}", fan.is_some());
+                        assert_eq!(
+                            by_runs,
+                            by_pixels,
+                            "{interpolation:?} {compounding:?} fan {} reject {reject:?} cuts {cuts:?}",
+                            fan.is_some()
+                        );
                         checked += (by_pixels.2 > 0) as usize;
                     }
                 }

@@ -65,8 +65,12 @@ pub unsafe fn run_u8<const MODE: u8>(
 /// `(r ov + w_in) / a + 1.5 * 2^38` (every operand an integer below 2^31, exact in double).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn mean_raw_avx512(r: std::arch::x86_64::__m256i, ov: std::arch::x86_64::__m256i, w_in: std::arch::x86_64::__m256i,
-                          a: std::arch::x86_64::__m256i) -> std::arch::x86_64::__m256i {
+unsafe fn mean_raw_avx512(
+    r: std::arch::x86_64::__m256i,
+    ov: std::arch::x86_64::__m256i,
+    w_in: std::arch::x86_64::__m256i,
+    a: std::arch::x86_64::__m256i,
+) -> std::arch::x86_64::__m256i {
     use std::arch::x86_64::*;
     let num = _mm512_fmadd_pd(_mm512_cvtepi32_pd(r), _mm512_cvtepi32_pd(ov), _mm512_cvtepi32_pd(w_in));
     let quot = _mm512_div_pd(num, _mm512_cvtepi32_pd(a));
@@ -76,8 +80,12 @@ unsafe fn mean_raw_avx512(r: std::arch::x86_64::__m256i, ov: std::arch::x86_64::
 /// [`mean_raw_avx512`] in two halves of four lanes.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn mean_raw_avx2(r: std::arch::x86_64::__m256i, ov: std::arch::x86_64::__m256i, w_in: std::arch::x86_64::__m256i,
-                        a: std::arch::x86_64::__m256i) -> std::arch::x86_64::__m256i {
+unsafe fn mean_raw_avx2(
+    r: std::arch::x86_64::__m256i,
+    ov: std::arch::x86_64::__m256i,
+    w_in: std::arch::x86_64::__m256i,
+    a: std::arch::x86_64::__m256i,
+) -> std::arch::x86_64::__m256i {
     use std::arch::x86_64::*;
     let magic = _mm256_set1_pd(412_316_860_416.0);
     let lo = |v: __m256i| _mm256_cvtepi32_pd(_mm256_castsi256_si128(v));
@@ -144,12 +152,19 @@ macro_rules! run_loop {
                         let a = _mm256_add_epi32(w, r);
                         // Fixed::from_f64 of (w in + r out) / a: then Round and the conversion to 8 bits
                         let raw = $mean_raw(r, ov, _mm256_mullo_epi32(w, input), a);
-                        let value = _mm256_and_si256(_mm256_srai_epi32::<14>(_mm256_add_epi32(raw, half)), _mm256_set1_epi32(0xff));
+                        let value = _mm256_and_si256(
+                            _mm256_srai_epi32::<14>(_mm256_add_epi32(raw, half)),
+                            _mm256_set1_epi32(0xff),
+                        );
                         let a256 = _mm256_slli_epi32::<8>(a);
-                        let over = _mm256_and_si256(_mm256_and_si256(hit, _mm256_cmpgt_epi32(a256, threshold_fixed)), _mm256_xor_si256(_mm256_cmpgt_epi32(av, threshold), _mm256_set1_epi32(-1)));
+                        let over = _mm256_and_si256(
+                            _mm256_and_si256(hit, _mm256_cmpgt_epi32(a256, threshold_fixed)),
+                            _mm256_xor_si256(_mm256_cmpgt_epi32(av, threshold), _mm256_set1_epi32(-1)),
+                        );
                         overflow += (_mm256_movemask_ps(_mm256_castsi256_ps(over)) as u32).count_ones() as u64;
                         let below = _mm256_cmpgt_epi32(saturated_fixed, a256);
-                        let new_acc = _mm256_blendv_epi8(saturated, _mm256_srai_epi32::<14>(_mm256_add_epi32(a256, half)), below);
+                        let new_acc =
+                            _mm256_blendv_epi8(saturated, _mm256_srai_epi32::<14>(_mm256_add_epi32(a256, half)), below);
                         ov = _mm256_blendv_epi8(ov, value, hit);
                         av = _mm256_blendv_epi8(av, new_acc, hit);
                     }

@@ -162,7 +162,12 @@ unsafe fn mean_runs_u8_avx512(
             for q in 0..GROUPS {
                 let act = _mm512_mask_cmpgt_epu32_mask(simple[q], l[q], jv);
                 let idx = _mm512_add_epi32(s[q], jv);
-                let inp = _mm512_mask_i32gather_epi32::<4>(_mm512_setzero_si512(), act, idx, runs.wide.as_ptr() as *const i32);
+                let inp = _mm512_mask_i32gather_epi32::<4>(
+                    _mm512_setzero_si512(),
+                    act,
+                    idx,
+                    runs.wide.as_ptr() as *const i32,
+                );
                 let n = _mm512_add_epi32(inp, _mm512_mullo_epi32(ov[q], kv[q]));
                 let d = _mm512_add_epi32(kv[q], one);
                 let quot = _mm512_cvttps_epi32(_mm512_div_ps(_mm512_cvtepi32_ps(n), _mm512_cvtepi32_ps(d)));
@@ -185,8 +190,18 @@ unsafe fn mean_runs_u8_avx512(
 /// its value and count, any other by the per-pixel update over its run. Returns the voxels
 /// whose accumulation passed the threshold.
 #[allow(clippy::too_many_arguments)]
-fn write_back(data: &mut [u8], acc: &mut [u16], pixels: &[u8], runs: &Runs, g0: usize, lanes: usize, o: &[u32], k: &[u32],
-              followed: impl Fn(usize) -> bool, scalar: &mut impl FnMut(&mut u8, &mut u16, u8, &mut u64)) -> u64 {
+fn write_back(
+    data: &mut [u8],
+    acc: &mut [u16],
+    pixels: &[u8],
+    runs: &Runs,
+    g0: usize,
+    lanes: usize,
+    o: &[u32],
+    k: &[u32],
+    followed: impl Fn(usize) -> bool,
+    scalar: &mut impl FnMut(&mut u8, &mut u16, u8, &mut u64),
+) -> u64 {
     let mut overflow = 0;
     for r in 0..lanes {
         let vx = runs.voxel[g0 + r] as usize;
@@ -281,9 +296,13 @@ unsafe fn mean_runs_u8_avx2(
             kv[q] = _mm256_srli_epi32::<8>(a);
             // every step stays at or below the threshold: k + len <= 255 hits in the end (all
             // values are small enough for signed comparisons)
-            let below = _mm256_xor_si256(_mm256_cmpgt_epi32(a, _mm256_set1_epi32(THRESHOLD as i32)), _mm256_set1_epi32(-1));
+            let below =
+                _mm256_xor_si256(_mm256_cmpgt_epi32(a, _mm256_set1_epi32(THRESHOLD as i32)), _mm256_set1_epi32(-1));
             let whole = _mm256_cmpeq_epi32(_mm256_and_si256(a, _mm256_set1_epi32(0xff)), _mm256_setzero_si256());
-            let fits = _mm256_xor_si256(_mm256_cmpgt_epi32(_mm256_add_epi32(kv[q], l[q]), _mm256_set1_epi32(255)), _mm256_set1_epi32(-1));
+            let fits = _mm256_xor_si256(
+                _mm256_cmpgt_epi32(_mm256_add_epi32(kv[q], l[q]), _mm256_set1_epi32(255)),
+                _mm256_set1_epi32(-1),
+            );
             simple[q] = _mm256_and_si256(_mm256_and_si256(live, below), _mm256_and_si256(whole, fits));
             simple_bits[q] = _mm256_movemask_ps(_mm256_castsi256_ps(simple[q])) as u32;
             let mut len = [0u32; W];
@@ -295,7 +314,12 @@ unsafe fn mean_runs_u8_avx2(
             for q in 0..G {
                 let act = _mm256_and_si256(simple[q], _mm256_cmpgt_epi32(l[q], jv));
                 let idx = _mm256_add_epi32(s[q], jv);
-                let inp = _mm256_mask_i32gather_epi32::<4>(_mm256_setzero_si256(), runs.wide.as_ptr() as *const i32, idx, act);
+                let inp = _mm256_mask_i32gather_epi32::<4>(
+                    _mm256_setzero_si256(),
+                    runs.wide.as_ptr() as *const i32,
+                    idx,
+                    act,
+                );
                 let n = _mm256_add_epi32(inp, _mm256_mullo_epi32(ov[q], kv[q]));
                 let d = _mm256_add_epi32(kv[q], one);
                 let quot = _mm256_cvttps_epi32(_mm256_div_ps(_mm256_cvtepi32_ps(n), _mm256_cvtepi32_ps(d)));
@@ -360,7 +384,12 @@ mod tests {
                 let voxels = 3 * m + 5;
                 let data: Vec<u8> = (0..voxels).map(|_| next() as u8).collect();
                 // empty, mid-way, near and past the threshold, saturated
-                let acc: Vec<u16> = (0..voxels).map(|_| [0u16, 256, 256 * (next() % 255) as u16, 256 * 250, 256 * 254, 65280, 65535][next() as usize % 7]).collect();
+                let acc: Vec<u16> = (0..voxels)
+                    .map(|_| {
+                        [0u16, 256, 256 * (next() % 255) as u16, 256 * 250, 256 * 254, 65280, 65535]
+                            [next() as usize % 7]
+                    })
+                    .collect();
                 let mut runs = super::Runs::new(40 * m);
                 let mut pixels = Vec::new();
                 let mut used: Vec<u32> = (0..voxels as u32).collect();

@@ -56,7 +56,11 @@ pub struct Segment<'a, T> {
 /// (one pixel and a little rounding slack either side): callers still check each pixel.
 pub fn row_range(pz_start: f64, dz: f64, start: i32, end: i32, z0: i32, z1: i32, linear: bool) -> (i32, i32) {
     const SLACK: f64 = 1e-3;
-    let (lo, hi) = if linear { (z0 as f64 - 1.0 - SLACK, z1 as f64 + SLACK) } else { (z0 as f64 - 0.5 - SLACK, z1 as f64 - 0.5 + SLACK) };
+    let (lo, hi) = if linear {
+        (z0 as f64 - 1.0 - SLACK, z1 as f64 + SLACK)
+    } else {
+        (z0 as f64 - 0.5 - SLACK, z1 as f64 - 0.5 + SLACK)
+    };
     if dz.abs() < 1e-12 {
         return if pz_start >= lo && pz_start <= hi { (start, end) } else { (start, start - 1) };
     }

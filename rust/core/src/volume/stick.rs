@@ -8,8 +8,8 @@
 //! ranked for a whole row at once, and only the best sticks of each hole are evaluated. The result is the
 //! same, bit for bit, as walking (tested against the walks).
 
-use super::volume_view::Volume;
 use super::pixel::Pixel;
+use super::volume_view::Volume;
 
 #[rustfmt::skip]
 const STICKS: [[i32; 3]; 13] = [
@@ -48,11 +48,13 @@ impl StickSetup {
             }
         }
         let longest = 2 * max_steps as usize + 1;
-        let by_total = [[1, 0, 0], [1, 1, 0], [1, 1, 1]]
-            .map(|d| (0..=longest).map(|t| if t >= 3 { stick_estimate::<u8>(&d, 1, t as i32 - 2, 0, 0).0 } else { 0.0 }).collect());
+        let by_total = [[1, 0, 0], [1, 1, 0], [1, 1, 1]].map(|d| {
+            (0..=longest)
+                .map(|t| if t >= 3 { stick_estimate::<u8>(&d, 1, t as i32 - 2, 0, 0).0 } else { 0.0 })
+                .collect()
+        });
         StickSetup { limit, use_sticks, max_steps, w_fwd, l, by_total }
     }
-
 }
 
 /// The step tables of a z-range of the volume (and of the planes its sticks can reach on
@@ -116,7 +118,13 @@ impl StickChunk {
                 dz if dz > 0 => (z0, (z1 + halo).min(dims[2])),
                 _ => (z0.saturating_sub(halo), z1),
             };
-            steps_to_filled(&filled[ze0 * plane..ze1 * plane], [dims[0], dims[1], ze1 - ze0], d, setup.max_steps, table);
+            steps_to_filled(
+                &filled[ze0 * plane..ze1 * plane],
+                [dims[0], dims[1], ze1 - ze0],
+                d,
+                setup.max_steps,
+                table,
+            );
             self.base[k] = ze0;
         }
         self.sums.clear();
@@ -128,7 +136,14 @@ impl StickChunk {
     /// Sticks, best sticks and holes with a stick of rows `ys` of plane z (`filled` is those
     /// rows), in passes over the rows; returns the holes without a stick. A voxel of the rows
     /// is then named by its index among them.
-    pub fn prepare_rows(&mut self, setup: &StickSetup, dims: [usize; 3], z: usize, ys: std::ops::Range<usize>, filled: &[u8]) -> usize {
+    pub fn prepare_rows(
+        &mut self,
+        setup: &StickSetup,
+        dims: [usize; 3],
+        z: usize,
+        ys: std::ops::Range<usize>,
+        filled: &[u8],
+    ) -> usize {
         #[cfg(target_arch = "x86_64")]
         if crate::simd::avx2() {
             // SAFETY: the CPU supports AVX2 (checked just above)
@@ -139,12 +154,26 @@ impl StickChunk {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn prepare_rows_avx2(&mut self, setup: &StickSetup, dims: [usize; 3], z: usize, ys: std::ops::Range<usize>, filled: &[u8]) -> usize {
+    unsafe fn prepare_rows_avx2(
+        &mut self,
+        setup: &StickSetup,
+        dims: [usize; 3],
+        z: usize,
+        ys: std::ops::Range<usize>,
+        filled: &[u8],
+    ) -> usize {
         self.prepare_rows_body(setup, dims, z, ys, filled)
     }
 
     #[inline(always)]
-    fn prepare_rows_body(&mut self, setup: &StickSetup, dims: [usize; 3], z: usize, ys: std::ops::Range<usize>, filled: &[u8]) -> usize {
+    fn prepare_rows_body(
+        &mut self,
+        setup: &StickSetup,
+        dims: [usize; 3],
+        z: usize,
+        ys: std::ops::Range<usize>,
+        filled: &[u8],
+    ) -> usize {
         // `nx` is the span of rows from here on
         let nx = dims[0] * ys.len();
         for k in 0..26 {
@@ -212,7 +241,14 @@ impl StickChunk {
     }
 
     /// PLUS's stick estimate of component `c` of hole `v` (voxel `x` of the prepared rows).
-    pub fn estimate<T: Pixel, A>(&self, setup: &StickSetup, vol: &Volume<'_, T, A>, v: usize, x: usize, c: usize) -> Option<T> {
+    pub fn estimate<T: Pixel, A>(
+        &self,
+        setup: &StickSetup,
+        vol: &Volume<'_, T, A>,
+        v: usize,
+        x: usize,
+        c: usize,
+    ) -> Option<T> {
         let ties = self.ties[x];
         if ties == 0 {
             return None;
@@ -221,7 +257,10 @@ impl StickChunk {
         let stick = |i: usize| -> (f64, T) {
             let d = STICKS[i];
             let off = d[0] as isize + d[1] as isize * nx + d[2] as isize * nx * ny;
-            let (fwd, rvs) = (self.tables[2 * i][self.row[2 * i] + x] as usize, self.tables[2 * i + 1][self.row[2 * i + 1] + x] as usize);
+            let (fwd, rvs) = (
+                self.tables[2 * i][self.row[2 * i] + x] as usize,
+                self.tables[2 * i + 1][self.row[2 * i + 1] + x] as usize,
+            );
             let fv = vol.data[(v as isize + fwd as isize * off) as usize * vol.comps + c];
             let rv = vol.data[(v as isize - rvs as isize * off) as usize * vol.comps + c];
             let w_fwd = setup.w_fwd[fwd * setup.l + rvs];
@@ -289,7 +328,13 @@ fn steps_to_filled_body(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps:
             next
         }
     };
-    let order = |n: usize, step: i32| -> Vec<usize> { if step > 0 { (0..n).rev().collect() } else { (0..n).collect() } };
+    let order = |n: usize, step: i32| -> Vec<usize> {
+        if step > 0 {
+            (0..n).rev().collect()
+        } else {
+            (0..n).collect()
+        }
+    };
     // x range whose neighbour x + dx is inside the row
     let dx = d[0] as isize;
     let (x0, x1) = (0isize.max(-dx) as usize, (nx as isize).min(nx as isize - dx).max(0) as usize);
@@ -352,7 +397,8 @@ fn steps_to_filled_body(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps:
                 row.fill(0);
                 if max_steps <= 16 {
                     for k in 1..=(max_steps as usize).min(nx - 1) {
-                        let (dst, src) = if dx > 0 { (&mut row[..nx - k], &f2[k..]) } else { (&mut row[k..], &f2[..nx - k]) };
+                        let (dst, src) =
+                            if dx > 0 { (&mut row[..nx - k], &f2[k..]) } else { (&mut row[k..], &f2[..nx - k]) };
                         for (o, &f) in dst.iter_mut().zip(src) {
                             *o = if *o == 0 && f != 0 { k as u8 } else { *o };
                         }
@@ -391,7 +437,14 @@ fn steps_to_filled_body(filled: &[u8], dims: [usize; 3], d: [i32; 3], max_steps:
 }
 
 /// The first filled voxel within `max_steps` along `sign * d` from `p`: (steps, value).
-fn walk<T: Pixel, A>(vol: &Volume<'_, T, A>, p: [i32; 3], d: &[i32; 3], sign: i32, max_steps: i32, c: usize) -> Option<(i32, T)> {
+fn walk<T: Pixel, A>(
+    vol: &Volume<'_, T, A>,
+    p: [i32; 3],
+    d: &[i32; 3],
+    sign: i32,
+    max_steps: i32,
+    c: usize,
+) -> Option<(i32, T)> {
     let (mut x, mut y, mut z) = (p[0], p[1], p[2]);
     for j in 1..=max_steps {
         x += sign * d[0];
@@ -409,7 +462,13 @@ fn walk<T: Pixel, A>(vol: &Volume<'_, T, A>, p: [i32; 3], d: &[i32; 3], sign: i3
 }
 
 /// PLUS's stick along `d` through `p`: forward up to the limit, then back within what is left.
-fn walk_stick<T: Pixel, A>(vol: &Volume<'_, T, A>, d: &[i32; 3], limit: i32, p: [i32; 3], c: usize) -> Option<(f64, T)> {
+fn walk_stick<T: Pixel, A>(
+    vol: &Volume<'_, T, A>,
+    d: &[i32; 3],
+    limit: i32,
+    p: [i32; 3],
+    c: usize,
+) -> Option<(f64, T)> {
     let (fwd, fv) = walk(vol, p, d, 1, limit - 1, c)?;
     let (rvs, rv) = walk(vol, p, d, -1, limit - fwd - 1, c)?;
     Some(stick_estimate(d, fwd, rvs, fv, rv))
@@ -450,7 +509,13 @@ fn pick_sticks<T: Pixel>(weights: &mut [f64; 13], values: &[T; 13], use_sticks: 
 
 /// PLUS's stick estimate by walking all 13 directions (the reference form; what runs is
 /// [`StickChunk::estimate`], which gives the same result).
-pub(super) fn stick<T: Pixel, A>(vol: &Volume<'_, T, A>, limit: i32, use_sticks: usize, p: [i32; 3], c: usize) -> Option<T> {
+pub(super) fn stick<T: Pixel, A>(
+    vol: &Volume<'_, T, A>,
+    limit: i32,
+    use_sticks: usize,
+    p: [i32; 3],
+    c: usize,
+) -> Option<T> {
     let mut values = [T::default(); 13];
     let mut weights = [0.0f64; 13];
     for (i, d) in STICKS.iter().enumerate() {
@@ -491,7 +556,8 @@ mod tests {
                         for z in z0..z1 {
                             // row by row, and a whole plane at once
                             for whole in [false, true] {
-                                let spans: Vec<std::ops::Range<usize>> = if whole { vec![0..dims[1]] } else { (0..dims[1]).map(|y| y..y + 1).collect() };
+                                let spans: Vec<std::ops::Range<usize>> =
+                                    if whole { vec![0..dims[1]] } else { (0..dims[1]).map(|y| y..y + 1).collect() };
                                 for ys in spans {
                                     let (a, b) = ((z * dims[1] + ys.start) * dims[0], (z * dims[1] + ys.end) * dims[0]);
                                     let without = ch.prepare_rows(&setup, dims, z, ys.clone(), &filled[a..b]);
@@ -502,7 +568,11 @@ mod tests {
                                         }
                                         let p = [(v % dims[0]) as i32, ((v / dims[0]) % dims[1]) as i32, z as i32];
                                         let got = ch.estimate(&setup, &vol, v, v - a, 0);
-                                        assert_eq!(got, stick(&vol, limit as i32, sticks, p, 0), "voxel {p:?}, limit {limit}, sticks {sticks}, chunk {chunk}");
+                                        assert_eq!(
+                                            got,
+                                            stick(&vol, limit as i32, sticks, p, 0),
+                                            "voxel {p:?}, limit {limit}, sticks {sticks}, chunk {chunk}"
+                                        );
                                         if got.is_some() {
                                             with.push((v - a) as u32);
                                         }
@@ -535,7 +605,8 @@ mod tests {
                     let mut s = vec![77u8; n];
                     steps_to_filled(&filled, dims, [sign * d[0], sign * d[1], sign * d[2]], max_steps, &mut s);
                     for v in 0..n {
-                        let p = [(v % dims[0]) as i32, ((v / dims[0]) % dims[1]) as i32, (v / (dims[0] * dims[1])) as i32];
+                        let p =
+                            [(v % dims[0]) as i32, ((v / dims[0]) % dims[1]) as i32, (v / (dims[0] * dims[1])) as i32];
                         let walked = walk(&vol, p, &d, sign, max_steps as i32, 0).map_or(0, |w| w.0);
                         assert_eq!(s[v] as i32, walked, "{d:?} {sign} {v} {max_steps}");
                     }

@@ -15,7 +15,17 @@ fn opts(plus: bool, interpolation: Interpolation, compounding: Compounding) -> O
 #[test]
 fn frame_in_a_plane_lands_on_that_plane() {
     for plus in [false, true] {
-        let mut r = Reconstructor::<u8>::new(grid(), opts(plus, Interpolation::Nearest, Compounding::Mean), 4, 3, 1, None, Some(2), DEFAULT_MAX_BYTES).unwrap();
+        let mut r = Reconstructor::<u8>::new(
+            grid(),
+            opts(plus, Interpolation::Nearest, Compounding::Mean),
+            4,
+            3,
+            1,
+            None,
+            Some(2),
+            DEFAULT_MAX_BYTES,
+        )
+        .unwrap();
         let frame: Vec<u8> = (1..=12).collect();
         r.insert(&frame, &translate(2.0, 1.0, 3.0)).unwrap();
         let (data, acc) = r.snapshot();
@@ -34,7 +44,17 @@ fn frame_in_a_plane_lands_on_that_plane() {
 #[test]
 fn mean_of_two_frames() {
     for plus in [false, true] {
-        let mut r = Reconstructor::<u8>::new(grid(), opts(plus, Interpolation::Nearest, Compounding::Mean), 2, 2, 1, None, None, DEFAULT_MAX_BYTES).unwrap();
+        let mut r = Reconstructor::<u8>::new(
+            grid(),
+            opts(plus, Interpolation::Nearest, Compounding::Mean),
+            2,
+            2,
+            1,
+            None,
+            None,
+            DEFAULT_MAX_BYTES,
+        )
+        .unwrap();
         r.insert(&[10, 20, 30, 40], &translate(1.0, 1.0, 1.0)).unwrap();
         r.insert(&[20, 40, 60, 81], &translate(1.0, 1.0, 1.0)).unwrap();
         let (data, _) = r.snapshot();
@@ -60,7 +80,17 @@ fn thread_count_does_not_change_a_bit() {
         for interp in [Interpolation::Nearest, Interpolation::Linear] {
             for comp in [Compounding::Mean, Compounding::Maximum, Compounding::Latest] {
                 let run = |threads| {
-                    let mut r = Reconstructor::<u16>::new(g, opts(plus, interp, comp), 40, 30, 1, None, Some(threads), DEFAULT_MAX_BYTES).unwrap();
+                    let mut r = Reconstructor::<u16>::new(
+                        g,
+                        opts(plus, interp, comp),
+                        40,
+                        30,
+                        1,
+                        None,
+                        Some(threads),
+                        DEFAULT_MAX_BYTES,
+                    )
+                    .unwrap();
                     for p in &poses {
                         r.insert(&frame, p).unwrap();
                     }
@@ -78,10 +108,29 @@ fn thread_count_does_not_change_a_bit() {
 #[test]
 fn bad_input_is_refused() {
     let o = Options::default();
-    assert!(Reconstructor::<u8>::new(Grid { dims: [0, 1, 1], ..grid() }, o.clone(), 2, 2, 1, None, None, DEFAULT_MAX_BYTES).is_err());
-    let err = Reconstructor::<u8>::new(Grid { spacing: [0.001; 3], dims: [100_000, 100_000, 40_000], ..grid() }, o.clone(), 2, 2, 1, None, None, DEFAULT_MAX_BYTES)
-        .err()
-        .unwrap();
+    assert!(Reconstructor::<u8>::new(
+        Grid { dims: [0, 1, 1], ..grid() },
+        o.clone(),
+        2,
+        2,
+        1,
+        None,
+        None,
+        DEFAULT_MAX_BYTES
+    )
+    .is_err());
+    let err = Reconstructor::<u8>::new(
+        Grid { spacing: [0.001; 3], dims: [100_000, 100_000, 40_000], ..grid() },
+        o.clone(),
+        2,
+        2,
+        1,
+        None,
+        None,
+        DEFAULT_MAX_BYTES,
+    )
+    .err()
+    .unwrap();
     assert!(err.0.contains("100000 x 100000 x 40000") && err.0.contains("coarser spacing"), "{}", err.0);
     let mut r = Reconstructor::<u8>::new(grid(), o, 2, 2, 1, None, None, DEFAULT_MAX_BYTES).unwrap();
     assert!(r.insert(&[1, 2, 3], &translate(0.0, 0.0, 0.0)).unwrap_err().0.contains("frame must hold"));
@@ -91,7 +140,17 @@ fn bad_input_is_refused() {
     let mut flat = translate(0.0, 0.0, 0.0);
     flat[5] = 0.0;
     assert!(r.insert(&[1, 2, 3, 4], &flat).unwrap_err().0.contains("singular"));
-    assert!(Reconstructor::<u8>::new(grid(), opts(false, Interpolation::Nearest, Compounding::Importance), 2, 2, 1, None, None, DEFAULT_MAX_BYTES).is_err());
+    assert!(Reconstructor::<u8>::new(
+        grid(),
+        opts(false, Interpolation::Nearest, Compounding::Importance),
+        2,
+        2,
+        1,
+        None,
+        None,
+        DEFAULT_MAX_BYTES
+    )
+    .is_err());
 }
 
 #[test]
@@ -103,6 +162,7 @@ fn fan_and_clip_masks() {
     let n = rows.pixels();
     // area of the annular sector: (pi/3) / 2 * (15^2 - 5^2) ~ 104.7 pixels
     assert!((90..=120).contains(&n), "{n}");
-    let clipped = clean_insert::CleanRows::new(&Options { clip: Some([2.0, 3.0, 4.0, 5.0]), ..Options::default() }, 21, 21);
+    let clipped =
+        clean_insert::CleanRows::new(&Options { clip: Some([2.0, 3.0, 4.0, 5.0]), ..Options::default() }, 21, 21);
     assert_eq!(clipped.pixels(), 20);
 }
