@@ -59,13 +59,16 @@ def main() -> None:
     model = ev.SurfaceModel.from_file(path)
     plain = ev.SurfaceModel.from_file(path, band=None)
     print(
-        f"CPU: {cpu_features()}; RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'all')}; ECHOVOX_SIMD={os.environ.get('ECHOVOX_SIMD', 'best')}"
+        f"CPU: {cpu_features()}; RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'all')}; "
+        f"ECHOVOX_SIMD={os.environ.get('ECHOVOX_SIMD', 'best')}"
     )
     t0 = time.perf_counter()
     stats = model.build_band()
     print(
-        f"band: built in {time.perf_counter() - t0:.2f} s; {stats.cells} cells of {stats.cell:.3f} mm reaching {stats.reach} mm, "
-        f"{stats.mean_candidates:.1f} triangles per cell (at most {stats.max_candidates}), {stats.bytes / 2**20:.1f} MiB"
+        f"band: built in {time.perf_counter() - t0:.2f} s; {stats.cells} cells of {stats.cell:.3f} mm reaching "
+        f"{stats.reach} mm, "
+        f"{stats.mean_candidates:.1f} triangles per cell (at most {stats.max_candidates}), {stats.bytes / 2**20:.1f} "
+        f"MiB"
     )
 
     rng = np.random.default_rng(1)
@@ -87,7 +90,8 @@ def main() -> None:
                 same = all(np.array_equal(getattr(banded, k), getattr(out, k), equal_nan=True) for k in vars(out))
     print(
         f"closest points within 5 mm, {n} random queries: band {statistics.median(rates['band']) / 1e6:.2f} M/s, "
-        f"BVH {statistics.median(rates['BVH']) / 1e6:.3f} M/s ({statistics.median(rates['band']) / statistics.median(rates['BVH']):.1f}x), "
+        f"BVH {statistics.median(rates['BVH']) / 1e6:.3f} M/s "
+        f"({statistics.median(rates['band']) / statistics.median(rates['BVH']):.1f}x), "
         f"same bits: {same}"
     )
 
@@ -145,7 +149,8 @@ def main() -> None:
             tr.update(fr, timestamp=tt)
         rates["update"].append(len(t) / (time.perf_counter() - t0))
     print(
-        f"BoneTracker, {len(t)} frames of 25 points: update_many {statistics.median(rates['update_many']):,.0f} frames/s, "
+        f"BoneTracker, {len(t)} frames of 25 points: update_many {statistics.median(rates['update_many']):,.0f} "
+        f"frames/s, "
         f"update frame by frame {statistics.median(rates['update']):,.0f} frames/s"
     )
 
@@ -175,7 +180,8 @@ def cell_sizes(path: Path, q: np.ndarray, problems: list) -> None:
                 ev.icp(m, pts, init, tolerance=1e-4)
                 icp.append(time.perf_counter() - t0)
         print(
-            f"{factor:g} | {stats.cell:.3f} | {build:.1f} | {stats.bytes / 2**20:.0f} | {stats.mean_candidates:.1f} ({stats.max_candidates}) | "
+            f"{factor:g} | {stats.cell:.3f} | {build:.1f} | {stats.bytes / 2**20:.0f} | {stats.mean_candidates:.1f} "
+            f"({stats.max_candidates}) | "
             f"{statistics.median(rate) / 1e6:.2f} | {statistics.median(icp) * 1e6:.0f}"
         )
         del m

@@ -60,7 +60,8 @@ def main() -> None:
             results[label] = (r, out)
             per = sum(row["seconds"] for row in r.rows) / len(r.rows)
             print(
-                f"{label}: {r.seconds:.2f} s for the batch (cluster start-up included), {per:.2f} s per reconstruction inside its task, "
+                f"{label}: {r.seconds:.2f} s for the batch (cluster start-up included), {per:.2f} s per reconstruction "
+                f"inside its task, "
                 f"engine threads {sorted({row['engine_threads'] for row in r.rows})}"
             )
         base = results["serial, this process"][1]
@@ -76,7 +77,8 @@ def main() -> None:
         for label, (_, out) in results.items():
             equal = all(same(out / f"sweep{k}.nrrd", base / f"sweep{k}.nrrd") for k in range(args.sweeps))
             print(
-                f"  {label}: voxels, origin and spacing equal to the serial run bit for bit: {equal} (the files differ only in pynrrd's date line)"
+                f"  {label}: voxels, origin and spacing equal to the serial run bit for bit: {equal} (the files differ "
+                f"only in pynrrd's date line)"
             )
         one, two = results["LocalCluster, 1 worker"][0].seconds, results["LocalCluster, 2 workers"][0].seconds
         print(f"one worker / two workers: {one / two:.2f}x")

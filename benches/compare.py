@@ -111,7 +111,8 @@ def case_savgol_stream(repeats, quick):
         push = ev.SavgolStream(21, 3, dim=3).push
         return np.array([push(row) for row in x])
 
-    def theirs():  # without echovox: the coefficients computed once, a ring of the last 21 samples, one numpy dot a sample
+    # without echovox: the coefficients computed once, a ring of the last 21 samples, one numpy dot a sample
+    def theirs():
         w = len(coeffs)
         ring, out, dot = np.zeros((2 * w, x.shape[1])), [], np.dot
         for i, row in enumerate(x):
@@ -246,7 +247,8 @@ def plus_quoted():
         for row in run["rows"]:
             ms.setdefault(row["case"], []).append(row["plus_ms"])
     per_frame = {case: statistics.median(v) for case, v in ms.items() if not case.startswith("STICK")}
-    stick = {0.5: statistics.median(v) for case, v in ms.items() if case.startswith("STICK")}
+    # the one STICK case PLUS was timed on: its 0.5 mm grid
+    stick = {0.5: statistics.median(v) for case, v in ms.items() if case.startswith("STICK")}  # noqa: B035
     return (
         per_frame,
         stick,
@@ -354,7 +356,8 @@ def reconstruction_cases(repeats, quick):
                 quoted = plus_quoted()[0].get(name) if threads == 1 else None
                 rows.append(
                     dict(
-                        case=f"{name} {'PLUS-compatible' if plus else 'double'}, {threads} thread{'s' if threads > 1 else ''}",
+                        case=f"{name} {'PLUS-compatible' if plus else 'double'}, {threads} "
+                        f"thread{'s' if threads > 1 else ''}",
                         pixels=pixels,
                         sweep=t_sweep,
                         peer=peer_time,
@@ -860,7 +863,8 @@ def amode_cases(repeats, quick):
     # and each repeated on its own (warm caches, as in a loop doing nothing else)
     warm = [median_time(c, 200, seconds=1.0) for c in (lambda: onset.detect(frame), scipy_onset)]
     detect_row = dict(
-        case="echo detection, one 30 x 1500 int16 frame, peak method: the filters (high-pass, ring-down blanking, 4th-order envelope low-pass) and the peak in each window",
+        case="echo detection, one 30 x 1500 int16 frame, peak method: the filters (high-pass, ring-down blanking, "
+        "4th-order envelope low-pass) and the peak in each window",
         peer="scipy.signal.sosfilt + numpy, the same filters and peak search (no confidence)",
         ours=a,
         theirs=b,
@@ -868,7 +872,8 @@ def amode_cases(repeats, quick):
     )
     onset_row = dict(
         case="echo detection, one 30 x 1500 int16 frame, the default onset method: depth, confidence and validity",
-        peer="scipy.signal.sosfilt + numpy, the same filters, noise statistics, dominance test and onset search (vectorised)",
+        peer="scipy.signal.sosfilt + numpy, the same filters, noise statistics, dominance test and onset search "
+        "(vectorised)",
         ours=a_onset,
         theirs=b_onset,
         diff=onset_diff,
@@ -999,8 +1004,10 @@ def simd_section(rounds: int) -> list[str]:
         "",
         "## Each target at the AVX2 level beside the best level",
         "",
-        f"`python benches/simd_levels.py --levels {','.join(levels)}` run by compare.py in a process of its own: `ECHOVOX_SIMD`'s",
-        f"levels set in-process, every level in turns ({header}); the best level here is {ev.best_simd_level()} (CPU features:",
+        f"`python benches/simd_levels.py --levels {','.join(levels)}` run by compare.py in a process of its own: "
+        f"`ECHOVOX_SIMD`'s",
+        f"levels set in-process, every level in turns ({header}); the best level here is {ev.best_simd_level()} (CPU "
+        f"features:",
         f"{cpu_features()}). PLUS's figures are quoted from PLUS/IGSIO's C++ reconstructor on a 2-core AVX2 EPYC, one",
         "thread; scipy is timed in the same turns.",
         "",
@@ -1059,7 +1066,8 @@ def main(argv=None) -> int:
     detect_rows, pipe_row = amode_cases(args.repeats, args.quick)
     for d in detect_rows:
         print(
-            f"{d['case']}: echovox {d['ours'] * 1e6:.0f} us, {d['peer']} {d['theirs'] * 1e6:.0f} us, {d['theirs'] / d['ours']:.1f}x",
+            f"{d['case']}: echovox {d['ours'] * 1e6:.0f} us, {d['peer']} {d['theirs'] * 1e6:.0f} us, "
+            f"{d['theirs'] / d['ours']:.1f}x",
             flush=True,
         )
     print(f"A-mode pipeline: {pipe_row}", flush=True)
@@ -1105,7 +1113,8 @@ def main(argv=None) -> int:
     lines = [
         "# Benchmarks: echovox beside its peers",
         "",
-        "Written by `python benches/compare.py` down to the last sections, which say where their figures come from. Each row runs both tools in one",
+        "Written by `python benches/compare.py` down to the last sections, which say where their figures come from. "
+        "Each row runs both tools in one",
         "process on the same input, checks that the results agree (max diff column), then times each",
         f"call {args.repeats} times after a warm-up; the table quotes medians. ratio = peer time / echovox time.",
         "The machine is shared and noisy: compare ratios, not absolute times.",
@@ -1140,16 +1149,20 @@ def main(argv=None) -> int:
         "maps all pixels of a frame at once and accumulates with np.bincount (MEAN) or fancy",
         "assignment (LATEST); the agreement column compares it with echovox's double-precision path.",
         "",
-        f"The PLUS column is PLUS's C++ reconstructor's per-frame time measured side by side with echovox on {plus_quoted()[2]}",
-        "(one thread, each configuration's own grid: ../shared/data/plus/peer_timings.json; the median of its runs), and in brackets",
-        "how many times faster echovox's one-thread per-frame time is, only where this CPU is of that kind. PLUS itself was not run in this process"
+        f"The PLUS column is PLUS's C++ reconstructor's per-frame time measured side by side with echovox on "
+        f"{plus_quoted()[2]}",
+        "(one thread, each configuration's own grid: ../shared/data/plus/peer_timings.json; the median of its runs), "
+        "and in brackets",
+        "how many times faster echovox's one-thread per-frame time is, only where this CPU is of that kind. PLUS "
+        "itself was not run in this process"
         + (
             ": see the side-by-side table below."
             if plus_rows
             else " (set ECHOVOX_PLUS_BIN to the folder of PLUS's VolumeReconstructor to add a side-by-side run)."
         ),
         "",
-        "| case | per frame | pixel rate | ns per pixel | PLUS quoted (echovox faster by) | sweep | numpy sweep | ratio | agreement with numpy |",
+        "| case | per frame | pixel rate | ns per pixel | PLUS quoted (echovox faster by) | sweep | numpy sweep | "
+        "ratio | agreement with numpy |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in recon:
@@ -1157,7 +1170,8 @@ def main(argv=None) -> int:
         ratio = "-" if r["peer"] is None else f"{r['peer'] / r['sweep']:.1f}x"
         lines.append(
             f"| {r['case']} | {r['frame'] * 1e3:.3f} ms | {r['pixels'] / r['frame'] / 1e6:.0f} Mpx/s | "
-            f"{r['frame'] / r['pixels'] * 1e9:.2f} | {r['plus']} | {r['sweep'] * 1e3:.1f} ms | {peer} | {ratio} | {r['diff'] or '-'} |"
+            f"{r['frame'] / r['pixels'] * 1e9:.2f} | {r['plus']} | {r['sweep'] * 1e3:.1f} ms | {peer} | {ratio} | "
+            f"{r['diff'] or '-'} |"
         )
     lines += [
         "",
@@ -1186,7 +1200,8 @@ def main(argv=None) -> int:
         "## Registration",
         "",
         "ICP of noisy points (0.3 mm along the normal) on the VHF tibia model (59,456 triangles, its",
-        f"{tracker_row['vertices']:,} distinct vertices the peers' target cloud, with echovox's vertex normals for Open3D and",
+        f"{tracker_row['vertices']:,} distinct vertices the peers' target cloud, with echovox's vertex normals for "
+        f"Open3D and",
         "small_gicp's own 20-neighbour normals for small_gicp), each problem in a random frame with a",
         "start off about the points' centre; the tools take turns, each over all the problems at a time",
         "(a call between two of another tool's would leave it a cold cache: Open3D's evicts the others'",
@@ -1200,7 +1215,8 @@ def main(argv=None) -> int:
         + (
             ""
             if peers
-            else " small_gicp and Open3D were not installed (`pip install small_gicp open3d`; Open3D needs libusb-1.0-0)."
+            else " small_gicp and Open3D were not installed (`pip install small_gicp open3d`; Open3D needs "
+            "libusb-1.0-0)."
         ),
         "",
         "| problem | tool | median time | ratio to echovox (exact mesh) | median error | median rotation error |",
@@ -1209,19 +1225,24 @@ def main(argv=None) -> int:
     for r in reg_rows:
         base = next(x for x in reg_rows if x["case"] == r["case"] and x["tool"] == "echovox icp (exact mesh)")
         lines.append(
-            f"| {r['case']} ({r['problems']} problems) | {r['tool']} | {r['time'] * 1e6:.0f} us | {r['time'] / base['time']:.2f} | "
+            f"| {r['case']} ({r['problems']} problems) | {r['tool']} | {r['time'] * 1e6:.0f} us | "
+            f"{r['time'] / base['time']:.2f} | "
             f"{r['error']:.3f} mm | {r['angle']:.3f} deg |"
         )
     tr = tracker_row
     lines += [
         "",
-        f"BoneTracker (`update_many`, one thread, its defaults: ICP to 0.01 mm) over {tr['frames']} frames of a swinging tibia at 100 frames/s, 25 points",
-        f"per frame: {tr['rate']:,.0f} frames/s (median of 3 runs), {tr['per_call'] * 1e6:.0f} us per frame when `update` is called from",
-        f"Python frame by frame; {tr['tracked'] * 100:.1f}% of frames tracked, median {tr['iterations']:.0f} ICP iterations, median mean point error",
+        f"BoneTracker (`update_many`, one thread, its defaults: ICP to 0.01 mm) over {tr['frames']} frames of a "
+        f"swinging tibia at 100 frames/s, 25 points",
+        f"per frame: {tr['rate']:,.0f} frames/s (median of 3 runs), {tr['per_call'] * 1e6:.0f} us per frame when "
+        f"`update` is called from",
+        f"Python frame by frame; {tr['tracked'] * 100:.1f}% of frames tracked, median {tr['iterations']:.0f} ICP "
+        f"iterations, median mean point error",
         f"{tr['error']:.3f} mm.",
         "",
         "Pre-registration (no starting pose): `landmark_preregister` of five landmarks (0.5 mm noise) in 10 mm",
-        f"model regions, median {tr['landmarks'] * 1e3:.0f} ms; `multistart_icp` of 25 points from 10 mm / 25 degrees off (59",
+        f"model regions, median {tr['landmarks'] * 1e3:.0f} ms; `multistart_icp` of 25 points from 10 mm / 25 degrees "
+        f"off (59",
         f"ICP starts on both cores), median {tr['multistart'] * 1e3:.0f} ms.",
     ]
     pr = pipe_row
@@ -1236,7 +1257,8 @@ def main(argv=None) -> int:
         "|---|---|---|---|---|---|",
     ]
     lines += [
-        f"| {d['case']} | {d['peer']} | {d['ours'] * 1e6:.0f} us | {d['theirs'] * 1e6:.0f} us | {d['theirs'] / d['ours']:.1f}x | {d['diff']:.1e} mm |"
+        f"| {d['case']} | {d['peer']} | {d['ours'] * 1e6:.0f} us | {d['theirs'] * 1e6:.0f} us | "
+        f"{d['theirs'] / d['ours']:.1f}x | {d['diff']:.1e} mm |"
         for d in detect_rows
     ]
     lines += [
@@ -1245,29 +1267,39 @@ def main(argv=None) -> int:
         "vectorised over the 30 lines throughout (no Python loop). echovox runs one call from Python on one thread",
         "(AVX-512 or AVX2 with FMA where the CPU has them). The four calls take turns, one each per round, 600",
         "rounds, each echovox call right after a peer's (so with the caches the peer left); medians. Each repeated",
-        f"on its own instead (warm caches), the onset detector takes {detect_rows[0]['warm'][0] * 1e6:.0f} us and its peer "
-        f"{detect_rows[0]['warm'][1] * 1e6:.0f} us ({detect_rows[0]['warm'][1] / detect_rows[0]['warm'][0]:.1f}x). These cases run first in the",
-        "process: after the multithreaded reconstruction cases the echovox call measured 30-50% slower (the peers about 15%).",
+        f"on its own instead (warm caches), the onset detector takes {detect_rows[0]['warm'][0] * 1e6:.0f} us and its "
+        f"peer "
+        f"{detect_rows[0]['warm'][1] * 1e6:.0f} us ({detect_rows[0]['warm'][1] / detect_rows[0]['warm'][0]:.1f}x). "
+        f"These cases run first in the",
+        "process: after the multithreaded reconstruction cases the echovox call measured 30-50% slower (the peers "
+        "about 15%).",
         "",
-        f"RF to pose (`Pipeline.process_many`: detection, brace points, BoneTracker with a Tukey kernel) over {pr['frames']} frames",
-        f"of 26 transducers on a swinging bone: {pr['rate']:,.0f} frames/s (median of 3 runs; the study's system reached 10 Hz),",
-        f"{pr['per_frame'] * 1e6:.0f} us per frame when `process` is called from Python frame by frame; {pr['tracked'] * 100:.1f}% of frames",
+        f"RF to pose (`Pipeline.process_many`: detection, brace points, BoneTracker with a Tukey kernel) over "
+        f"{pr['frames']} frames",
+        f"of 26 transducers on a swinging bone: {pr['rate']:,.0f} frames/s (median of 3 runs; the study's system "
+        f"reached 10 Hz),",
+        f"{pr['per_frame'] * 1e6:.0f} us per frame when `process` is called from Python frame by frame; "
+        f"{pr['tracked'] * 100:.1f}% of frames",
         f"tracked with a median of {pr['valid']:.0f} valid echoes, median mean point error {pr['error']:.3f} mm.",
     ]
     lines += [
         "",
         "## Optical tracking",
         "",
-        "ArUco tracking (`echovox.tracking.ArucoTracker`) of a 12-marker dodecahedron (40 mm edge, 25 mm DICT_6X6_250 markers)",
-        f"rendered by `render_rig` at 1280 x 720 (f = 900 px, 300 mm away, blur 1 px, noise 2 grey levels), {track_rows[0]['frames']} random",
-        "poses; errors against the rendered truth (position of the rig's centre, rotation). Detection is OpenCV's ArucoDetector",
+        "ArUco tracking (`echovox.tracking.ArucoTracker`) of a 12-marker dodecahedron (40 mm edge, 25 mm DICT_6X6_250 "
+        "markers)",
+        f"rendered by `render_rig` at 1280 x 720 (f = 900 px, 300 mm away, blur 1 px, noise 2 grey levels), "
+        f"{track_rows[0]['frames']} random",
+        "poses; errors against the rendered truth (position of the rig's centre, rotation). Detection is OpenCV's "
+        "ArucoDetector",
         "with that corner refinement; pose is RANSAC PnP then Levenberg-Marquardt. Medians per frame.",
         "",
         "| refinement | detection | pose | total | frames tracked | median position error | median rotation error |",
         "|---|---|---|---|---|---|---|",
     ]
     lines += [
-        f"| {r['refine']} | {r['detect'] * 1e3:.2f} ms | {r['pose'] * 1e3:.2f} ms | {(r['detect'] + r['pose']) * 1e3:.2f} ms | "
+        f"| {r['refine']} | {r['detect'] * 1e3:.2f} ms | {r['pose'] * 1e3:.2f} ms | "
+        f"{(r['detect'] + r['pose']) * 1e3:.2f} ms | "
         f"{r['tracked'] * 100:.0f}% | {r['pos']:.3f} mm | {r['rot']:.3f} deg |"
         for r in track_rows
     ]
@@ -1283,8 +1315,10 @@ def main(argv=None) -> int:
         f"Memory bandwidth here (numpy copy of 256 MiB, read + write): {bandwidth:.1f} GB/s. Nearest-neighbour",
         "MEAN reads each pixel once (1 byte) and updates one voxel per run of about six pixels (a 4-byte",
         f"sum and a 4-byte weight, read and written): about {per_pixel:.1f} bytes per pixel, so its one-thread rate",
-        f"of {rate / 1e6:.0f} Mpx/s ({nn['frame'] / nn['pixels'] * 1e9:.2f} ns, about {nn['frame'] / nn['pixels'] * 2.6e9:.0f} cycles at 2.6 GHz, per pixel) moves",
-        f"{rate * per_pixel / 1e9:.1f} GB/s, {rate * per_pixel / 1e9 / bandwidth * 100:.0f}% of the bandwidth. The voxels a frame touches (a slab",
+        f"of {rate / 1e6:.0f} Mpx/s ({nn['frame'] / nn['pixels'] * 1e9:.2f} ns, about "
+        f"{nn['frame'] / nn['pixels'] * 2.6e9:.0f} cycles at 2.6 GHz, per pixel) moves",
+        f"{rate * per_pixel / 1e9:.1f} GB/s, {rate * per_pixel / 1e9 / bandwidth * 100:.0f}% of the bandwidth. The "
+        f"voxels a frame touches (a slab",
         "of a few hundred KiB) stay in the 2 MiB L2 cache, so insertion is bound by the instructions",
         "per pixel (index arithmetic, run detection), not by memory.",
     ]

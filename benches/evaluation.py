@@ -269,7 +269,8 @@ def main() -> None:
     if args.phantoms:
         for r in phantom_table():
             print(
-                f"| {r['phantom']} | {r['noise_mm']:g} mm / {r['noise_deg']:g} deg | {r['method']} | {r['frames_with_mass']} of {r['frames']} | "
+                f"| {r['phantom']} | {r['noise_mm']:g} mm / {r['noise_deg']:g} deg | {r['method']} | "
+                f"{r['frames_with_mass']} of {r['frames']} | "
                 f"{r['rmse_mm']:.3f} | {r['rmse_after_icp_mm']:.3f} |",
                 flush=True,
             )
@@ -284,7 +285,8 @@ def main() -> None:
     from compare import cpu_features
 
     print(
-        f"CPU: {cpu_features()}; ECHOVOX_SIMD={os.environ.get('ECHOVOX_SIMD', 'best')} (the rasteriser has no SIMD path of its own)"
+        f"CPU: {cpu_features()}; ECHOVOX_SIMD={os.environ.get('ECHOVOX_SIMD', 'best')} (the rasteriser has no SIMD "
+        f"path of its own)"
     )
     for threads in (1, 0):
         env = dict(os.environ)
@@ -307,16 +309,19 @@ def main() -> None:
             print(
                 f"{size}, {label}: "
                 + ", ".join(f"{k} {v * 1e3:.2f} ms ({v / base:.2f}x)" for k, v in t.items())
-                + f"; max |echovox - Open3D| {r['max_diff']:.4f} mm over {r['both']} pixels both hit, only echovox {r['only_ours']}, only Open3D {r['only_theirs']}"
+                + f"; max |echovox - Open3D| {r['max_diff']:.4f} mm over {r['both']} pixels both hit, only echovox "
+                f"{r['only_ours']}, only Open3D {r['only_theirs']}"
             )
     m = mesh_distances(max(3, args.rounds // 2))
     t = m["times"]
+    kept = t["trimesh closest_point, meshes and trees kept"]
     print(
         f"mesh distances, {m['points']} distinct vertices both ways (RMSE {m['rmse']:.3f} mm), all threads: "
         + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in t.items())
-        + f"; trimesh / echovox {t['trimesh closest_point, both ways'] / t['echovox mesh_distance']:.1f}x built in the call, "
+        + f"; trimesh / echovox {t['trimesh closest_point, both ways'] / t['echovox mesh_distance']:.1f}x built in the "
+        f"call, "
         f"{t['trimesh closest_point, meshes and trees kept'] / t['echovox mesh_distance, models kept']:.1f}x kept, "
-        f"{t['trimesh closest_point, meshes and trees kept'] / t['echovox mesh_distance, models kept with their bands built']:.1f}x kept with bands "
+        f"{kept / t['echovox mesh_distance, models kept with their bands built']:.1f}x kept with bands "
         f"(each band built once in {m['band_build']:.1f} s); "
         f"largest distance difference on a sample {m['max_diff']:.1e} mm"
     )
@@ -341,22 +346,25 @@ def main() -> None:
         print(
             f"isosurface of a 160^3 ellipsoid field, {'one thread' if threads else 'all threads'} (scikit-image: one): "
             + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in t.items())
-            + f" ({t['scikit-image marching_cubes'] / t['echovox extract_mesh']:.2f}x); triangles {iso['triangles']}; RMS from the ellipsoid "
-            + ", ".join(f"{k} {v:.4f} mm" for k, v in iso["rms"].items())
+            + f" ({t['scikit-image marching_cubes'] / t['echovox extract_mesh']:.2f}x); triangles {iso['triangles']}; "
+            f"RMS from the ellipsoid " + ", ".join(f"{k} {v:.4f} mm" for k, v in iso["rms"].items())
         )
     print(
-        "mass phantoms (0.5 mm voxels, MEAN compounding), RMSE against the true ellipsoid before / after ICP, by pose noise, "
+        "mass phantoms (0.5 mm voxels, MEAN compounding), RMSE against the true ellipsoid before / after ICP, by pose "
+        "noise, "
         "echovox's segmentation (refined) beside the plain baseline (otsu):"
     )
     for r in phantom_table():
         print(
-            f"| {r['phantom']} | {r['noise_mm']:g} mm / {r['noise_deg']:g} deg | {r['method']} | {r['frames_with_mass']} of {r['frames']} | "
+            f"| {r['phantom']} | {r['noise_mm']:g} mm / {r['noise_deg']:g} deg | {r['method']} | "
+            f"{r['frames_with_mass']} of {r['frames']} | "
             f"{r['rmse_mm']:.3f} | {r['rmse_after_icp_mm']:.3f} |"
         )
     print("mass phantom (0.5 mm voxels), RMSE against the true ellipsoid, before / after ICP:")
     for r in mass_table():
         print(
-            f"| {r['polarity']} | {r['source']} | {r['compounding']} | {r['frames_with_mass']} | {r['rmse_mm']:.3f} | {r['rmse_after_icp_mm']:.3f} | "
+            f"| {r['polarity']} | {r['source']} | {r['compounding']} | {r['frames_with_mass']} | {r['rmse_mm']:.3f} | "
+            f"{r['rmse_after_icp_mm']:.3f} | "
             f"{r['hausdorff_mm']:.2f} | {r['volume_mm3'] / r['true_volume_mm3']:.3f} |"
         )
 

@@ -4,7 +4,8 @@ then the median of the next ones. Cases: a SurfaceModel of the VHF tibia and its
 closest points (surface vertices moved 0.5 mm along their normals) beside trimesh's
 `proximity.closest_point` on the same points (it too builds what it needs in its first call); a
 fresh model and one 26-point ICP; a fresh BoneTracker's first frames on compare.py's swinging
-tibia (and its frames 2000-3000, once the band's blocks it uses are built); a VolumeReconstructor's first frames of compare.py's sweep; an EchoDetector's first frame.
+tibia (and its frames 2000-3000, once the band's blocks it uses are built); a VolumeReconstructor's first frames of
+compare.py's sweep; an EchoDetector's first frame.
 
     python benches/first_call.py [--runs 3] [--cases model,icp] [--engines old_tree/python,python]
 """
@@ -50,7 +51,8 @@ if case == "closest":
     for _ in range(5):
         t = clock(); r3 = m.closest_points(q); warm.append(clock() - t)
     out["warm_built_ms"] = sorted(warm)[2] * 1e3
-    out["same_bits"] = out["same_bits"] and bool(np.array_equal(r.points, r3.points) and np.array_equal(r.distance, r3.distance))
+    same = np.array_equal(r.points, r3.points) and np.array_equal(r.distance, r3.distance)
+    out["same_bits"] = out["same_bits"] and bool(same)
     plain = ev.SurfaceModel(v, f, band=None)
     t = clock(); plain.closest_points(q); out["tree_only_ms"] = (clock() - t) * 1e3
     try:
@@ -103,14 +105,16 @@ elif case == "reconstructor":
     each = []
     for k in range(len(frames)):
         t = clock(); rec.insert(frames[k], i2r[k]); each.append(clock() - t)
-    out["first_ms"], out["second_ms"], out["warm_ms"] = each[0] * 1e3, each[1] * 1e3, sorted(each[2:])[len(each[2:]) // 2] * 1e3
+    out["first_ms"], out["second_ms"] = each[0] * 1e3, each[1] * 1e3
+    out["warm_ms"] = sorted(each[2:])[len(each[2:]) // 2] * 1e3
 elif case == "detector":
     rf = np.random.default_rng(1).normal(size=(30, 1500)).astype(np.float32)
     det = ev.amode.EchoDetector(50e6, 1540.0)
     each = []
     for _ in range(30):
         t = clock(); det.detect(rf); each.append(clock() - t)
-    out["first_ms"], out["second_ms"], out["warm_ms"] = each[0] * 1e3, each[1] * 1e3, sorted(each[2:])[len(each[2:]) // 2] * 1e3
+    out["first_ms"], out["second_ms"] = each[0] * 1e3, each[1] * 1e3
+    out["warm_ms"] = sorted(each[2:])[len(each[2:]) // 2] * 1e3
 print(json.dumps(out))
 """
 

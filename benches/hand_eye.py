@@ -245,9 +245,11 @@ def main() -> int:
         for name, r in result.items():
             if "predicted_rot" in r:
                 print(
-                    f"{name}: predicted RMS error {np.degrees(r['predicted_rot']):.4f} deg / {r['predicted_trans']:.4g}{unit}, "
+                    f"{name}: predicted RMS error {np.degrees(r['predicted_rot']):.4f} deg / "
+                    f"{r['predicted_trans']:.4g}{unit}, "
                     f"observed {np.degrees(r['observed_rot']):.4f} deg / {r['observed_trans']:.4g}{unit} "
-                    f"({r['predicted_rot'] / r['observed_rot']:.2f}x, {r['predicted_trans'] / r['observed_trans']:.2f}x)"
+                    f"({r['predicted_rot'] / r['observed_rot']:.2f}x, "
+                    f"{r['predicted_trans'] / r['observed_trans']:.2f}x)"
                 )
     return 0
 

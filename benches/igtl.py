@@ -180,7 +180,8 @@ def main() -> None:
     import pyigtl
 
     print(
-        f"CPU: {cpu_features()}; pyigtl {getattr(pyigtl, '__version__', '?')}; loopback, one process per pair of endpoints"
+        f"CPU: {cpu_features()}; pyigtl {getattr(pyigtl, '__version__', '?')}; loopback, one process per pair of "
+        f"endpoints"
     )
     trips = {"echovox": [], "pyigtl": []}
     rates = {"echovox": [], "pyigtl": []}
@@ -195,16 +196,19 @@ def main() -> None:
     for name, t in trips.items():
         t = np.array(t) * 1e6
         print(
-            f"TRANSFORM round trip, {name}: median {np.median(t):.0f} us, p99 {np.percentile(t, 99):.0f} us over {len(t)}"
+            f"TRANSFORM round trip, {name}: median {np.median(t):.0f} us, p99 {np.percentile(t, 99):.0f} us over "
+            f"{len(t)}"
         )
     for name in rates:
         print(
-            f"IMAGE 820 x 616 uint8, {name}: {statistics.median(rates[name]):.0f} frames/s (rounds {', '.join(f'{r:.0f}' for r in rates[name])}); "
+            f"IMAGE 820 x 616 uint8, {name}: {statistics.median(rates[name]):.0f} frames/s (rounds "
+            f"{', '.join(f'{r:.0f}' for r in rates[name])}); "
             f"frames the reader received of {args.frames}: {counts[name]}"
         )
     e, p = np.median(np.array(trips["echovox"])), np.median(np.array(trips["pyigtl"]))
     print(
-        f"ratios: round trip pyigtl / echovox {p / e:.1f}x; frames/s echovox / pyigtl {statistics.median(rates['echovox']) / statistics.median(rates['pyigtl']):.1f}x"
+        f"ratios: round trip pyigtl / echovox {p / e:.1f}x; frames/s echovox / pyigtl "
+        f"{statistics.median(rates['echovox']) / statistics.median(rates['pyigtl']):.1f}x"
     )
 
 

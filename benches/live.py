@@ -81,7 +81,8 @@ def main() -> None:
     source.close()
     out.close()
     print(
-        f"CPU: {cpu_features()}; {n} camera frames (640 x 480) at {RATE:g}/s, {len(us)} ultrasound frames (820 x 616) at {US_RATE:g}/s; "
+        f"CPU: {cpu_features()}; {n} camera frames (640 x 480) at {RATE:g}/s, {len(us)} ultrasound frames (820 x 616) "
+        f"at {US_RATE:g}/s; "
         f"volume {' x '.join(map(str, rec.dimensions))} at 0.5 mm"
     )
     print(report.text())

@@ -29,7 +29,8 @@ def main() -> None:
     t = np.arange(len(rf)) / 100.0
     after = np.arange(len(rf))[:, None] >= 20
     print(
-        "| gate | no-bone frames invalid | never-bone lines valid | lost lines valid (5 frames after the loss on) | bone echoes valid | tracked |"
+        "| gate | no-bone frames invalid | never-bone lines valid | lost lines valid (5 frames after the loss on) | "
+        "bone echoes valid | tracked |"
         " pose error median / max (mm) |"
     )
     print("|---|---|---|---|---|---|---|")
@@ -45,7 +46,8 @@ def main() -> None:
         bone = (v & has & (np.abs(res.echoes.depth - truth) < 1.0)).sum() / has.sum()
         err = np.linalg.norm(tf.invert(res.states.transform)[:, :3, 3] - poses[:, :3, 3], axis=1)
         print(
-            f"| {'none' if gate is None else f'{gate:g} mm'} | {invalid:.1%} | {v[20:, 26:].mean():.1%} | {v[args.loss + 5 :, lost].mean():.1%} | {bone:.1%} | "
+            f"| {'none' if gate is None else f'{gate:g} mm'} | {invalid:.1%} | {v[20:, 26:].mean():.1%} | "
+            f"{v[args.loss + 5 :, lost].mean():.1%} | {bone:.1%} | "
             f"{res.states.statuses.count('tracked')} / {len(rf)} | {np.median(err):.3f} / {err.max():.3f} |"
         )
 

@@ -82,7 +82,8 @@ def main() -> int:
     print(
         f"{args.frames} colour frames of 1280 x 720: overall {overall:.0f} frames/s in the command "
         f"({args.frames / wall:.0f} with start-up and finishing), tracking {tracking:.0f} frames/s, background writer "
-        f"{writing:.0f} frames/s; recording {size / 2**20:.0f} MiB ({100 * size / seq.images.nbytes:.0f}% of the raw pixels), "
+        f"{writing:.0f} frames/s; recording {size / 2**20:.0f} MiB ({100 * size / seq.images.nbytes:.0f}% of the raw "
+        f"pixels), "
         f"read back bit for bit as {seq.images.shape}"
     )
     print(r.stdout.strip().splitlines()[-2])

@@ -74,14 +74,17 @@ def temporal_figures() -> list[dict]:
 def main() -> int:
     f = fcal_figures()
     print(
-        f"fCal N-wire ({f['frames']} frames, {f['seconds']:.1f} s): {f['segmented']} segmented; points {f['median_px']:.3f} px "
-        f"from fCal's (median; 95th percentile {f['p95_px']:.3f} px); ImageToProbe {f['corner_mm']:.4f} mm from fCal's at the "
+        f"fCal N-wire ({f['frames']} frames, {f['seconds']:.1f} s): {f['segmented']} segmented; points "
+        f"{f['median_px']:.3f} px "
+        f"from fCal's (median; 95th percentile {f['p95_px']:.3f} px); ImageToProbe {f['corner_mm']:.4f} mm from fCal's "
+        f"at the "
         f"image corners; 3D reprojection error {f['error_mm']:.4f} mm (fCal: {f['plus_error_mm']:.4f} mm)"
     )
     for r in temporal_figures():
         print(
             f"temporal calibration, {r['tracker']} ({r['seconds']:.1f} s): TrackerLagSec {r['lag']:.4f} s "
-            f"(PLUS: {r['plus_lag']:.4f} s, difference {1e3 * abs(r['lag'] - r['plus_lag']):.1f} ms; PLUS's tolerance 5 ms)"
+            f"(PLUS: {r['plus_lag']:.4f} s, difference {1e3 * abs(r['lag'] - r['plus_lag']):.1f} ms; PLUS's tolerance "
+            f"5 ms)"
         )
     return 0
 

@@ -89,11 +89,11 @@ def rendered(refine: str, cam, rig, frames) -> dict:
     return {"rms": float(np.sqrt(np.mean(np.square(err)))), "radial": float(np.mean(rad)), "corners": len(err)}
 
 
-def dodecapen(refine: str, sizes=np.arange(19.2, 21.21, 0.1)) -> dict:
+def dodecapen(refine: str, sizes=None) -> dict:
+    sizes = np.arange(19.2, 21.21, 0.1) if sizes is None else sizes
     cam, poses, found = _dodecapen_corners(refine)
 
     def rms(size):
-        import cv2
 
         h = size / 2
         local = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], float)
@@ -203,7 +203,8 @@ def main() -> int:
     args = ap.parse_args()
     cam, rig, frames = small_marker_frames(args.frames)
     print(
-        "| refinement | rendered: corner RMS | rendered: radial offset | dodecapen: RMS at 20 mm | dodecapen: best size, RMS | "
+        "| refinement | rendered: corner RMS | rendered: radial offset | dodecapen: RMS at 20 mm | dodecapen: best "
+        "size, RMS | "
         "dodecapen: held out, own layout | multipattern: median RMS (fallbacks) | tutorial: max / mean corner error |"
     )
     print("|---|---|---|---|---|---|---|---|")
@@ -211,8 +212,10 @@ def main() -> int:
         r, dp, mp, tu = rendered(refine, cam, rig, frames), dodecapen(refine), multipattern(refine), tutorial(refine)
         ho = dodecapen_held_out(refine)
         print(
-            f"| {refine} | {r['rms']:.3f} px | {r['radial']:+.3f} px | {dp['nominal']:.3f} px | {dp['best_size']:.1f} mm, "
-            f"{dp['best']:.3f} px | {ho['rms']:.3f} px ({ho['corners']}) | {mp['median']:.3f} px ({mp['fallbacks']}) | {tu['max']:.2f} / {tu['mean']:.2f} px |"
+            f"| {refine} | {r['rms']:.3f} px | {r['radial']:+.3f} px | {dp['nominal']:.3f} px | {dp['best_size']:.1f} "
+            f"mm, "
+            f"{dp['best']:.3f} px | {ho['rms']:.3f} px ({ho['corners']}) | {mp['median']:.3f} px ({mp['fallbacks']}) | "
+            f"{tu['max']:.2f} / {tu['mean']:.2f} px |"
         )
     return 0
 

@@ -13,7 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
@@ -30,7 +29,8 @@ def main() -> None:
     args = ap.parse_args()
     model = ev.SurfaceModel.from_file(MESH)
     print(
-        "| seed | true geometry (mm) | CAD (mm) | self-calibrated (mm) | calibrated - true (mm) | residual rms before / after (mm) | steps | time (s) |"
+        "| seed | true geometry (mm) | CAD (mm) | self-calibrated (mm) | calibrated - true (mm) | residual rms before "
+        "/ after (mm) | steps | time (s) |"
     )
     print("|---|---|---|---|---|---|---|---|")
     diffs = []
@@ -41,7 +41,8 @@ def main() -> None:
         res = r["result"]
         diffs.append(r["calibrated"] - r["true"])
         print(
-            f"| {seed} | {r['true']:.3f} | {r['cad']:.3f} | {r['calibrated']:.3f} | {diffs[-1]:+.3f} | {res.rms_before:.3f} / {res.rms:.3f} | "
+            f"| {seed} | {r['true']:.3f} | {r['cad']:.3f} | {r['calibrated']:.3f} | {diffs[-1]:+.3f} | "
+            f"{res.rms_before:.3f} / {res.rms:.3f} | "
             f"{res.iterations} | {dt:.1f} |"
         )
     print(f"\nlargest calibrated - true: {max(diffs):+.3f} mm")

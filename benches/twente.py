@@ -54,7 +54,8 @@ def main() -> None:
         for name, det in (("twente", lab_method), ("onset (default)", default)):
             a = agreement(det.detect_many(rec.frames).depth, lab, step)
             print(
-                f"| {folder} | {len(rec)} | {name} | {a['found']:.1%} | {a['within']:.2%} | {a['exact']:.2%} | {a['median']:.4f} mm | {a['p90']:.3f} mm |"
+                f"| {folder} | {len(rec)} | {name} | {a['found']:.1%} | {a['within']:.2%} | {a['exact']:.2%} | "
+                f"{a['median']:.4f} mm | {a['p90']:.3f} mm |"
             )
         timing.append((folder, rec.frames[:60], w, speed, step))
     print()

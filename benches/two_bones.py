@@ -29,7 +29,8 @@ def main() -> None:
     ok = np.isfinite(r["predicted"])
     q = r["relative"][ok] / r["predicted"][ok]
     print(
-        f"{args.frames} frames at 100 frames/s; {int((g == 'tibia').sum())} tibia and {int((g == 'fibula').sum())} fibula transducers; "
+        f"{args.frames} frames at 100 frames/s; {int((g == 'tibia').sum())} tibia and {int((g == 'fibula').sum())} "
+        f"fibula transducers; "
         f"statuses { ({k: s.statuses.count('tracked') for k, s in r['states'].items()}) } tracked"
     )
     print("| quantity | median (mm) | max (mm) |")
@@ -43,7 +44,8 @@ def main() -> None:
     ):
         print(f"| {name} | {np.nanmedian(v):.3f} | {np.nanmax(v):.3f} |")
     print(
-        f"\nrelative error over predicted uncertainty: median {np.median(q):.2f}, 90th percentile {np.percentile(q, 90):.2f}, "
+        f"\nrelative error over predicted uncertainty: median {np.median(q):.2f}, 90th percentile "
+        f"{np.percentile(q, 90):.2f}, "
         f"95th {np.percentile(q, 95):.2f}"
     )
 

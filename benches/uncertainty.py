@@ -24,7 +24,8 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=400)
     args = ap.parse_args()
     print(
-        "| transducers | echo noise (mm) | kernel | predicted std, weakest direction (mm) | observed (mm) | observed / predicted, each direction (weakest first) |"
+        "| transducers | echo noise (mm) | kernel | predicted std, weakest direction (mm) | observed (mm) | observed / "
+        "predicted, each direction (weakest first) |"
     )
     print("|---|---|---|---|---|---|")
     for n, sigma, kernel, scale in [
@@ -40,7 +41,8 @@ def main() -> None:
         r = ratios(predicted, observed)
         top = np.sqrt(np.linalg.eigvalsh(predicted).max())
         print(
-            f"| {n} | {sigma} | {kernel} ({scale} mm) | {top:.3f} | {top * r[0]:.3f} | {' '.join(f'{v:.2f}' for v in r)} |"
+            f"| {n} | {sigma} | {kernel} ({scale} mm) | {top:.3f} | {top * r[0]:.3f} | "
+            f"{' '.join(f'{v:.2f}' for v in r)} |"
         )
 
 

@@ -164,7 +164,8 @@ def make_seeds(folder: Path, data: Path | None = None) -> list[tuple[str, str, b
     add("camera_matrix", "calibration.txt")
     (folder / "take_6D.tsv").write_text(
         "NO_OF_FRAMES\t2\nNO_OF_BODIES\t1\nFREQUENCY\t100\nBODY_NAMES\tbrace\n"
-        "Frame\tTime\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\tRot[0]\tRot[1]\tRot[2]\tRot[3]\tRot[4]\tRot[5]\tRot[6]\tRot[7]\tRot[8]\n"
+        "Frame\tTime\tX\tY\tZ\tRoll\tPitch\tYaw\tResidual\t"
+        "Rot[0]\tRot[1]\tRot[2]\tRot[3]\tRot[4]\tRot[5]\tRot[6]\tRot[7]\tRot[8]\n"
         "1\t0.00\t1\t2\t3\t0\t0\t0\t0.1\t1\t0\t0\t0\t1\t0\t0\t0\t1\n"
         "2\t0.01\t1\t2\t3\t0\t0\t0\t0.1\t1\t0\t0\t0\t1\t0\t0\t0\t1\n"
     )
@@ -306,7 +307,8 @@ def main(argv=None) -> int:
         report=lambda n, s, f: print(f"  {n} inputs, {s:.0f} s, {f} findings", flush=True),
     )
     print(
-        f"{r['inputs']} inputs from {r['seeds']} seed files (reference data: {'yes' if data else 'no'}) in {r['seconds']:.0f} s "
+        f"{r['inputs']} inputs from {r['seeds']} seed files (reference data: {'yes' if data else 'no'}) in "
+        f"{r['seconds']:.0f} s "
         f"({r['inputs'] / r['seconds']:.0f}/s): {len(r['findings'])} findings"
     )
     for f in r["findings"][:50]:

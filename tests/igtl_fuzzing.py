@@ -213,7 +213,8 @@ def main() -> int:
     a = p.parse_args()
     r = campaign(inputs=a.inputs, seed=a.seed)
     print(
-        f"{r['inputs']} inputs in {r['seconds']:.1f} s (seed {a.seed}): {r['decoded']} decoded, {r['refused']} refused with IgtlFormatError, "
+        f"{r['inputs']} inputs in {r['seconds']:.1f} s (seed {a.seed}): {r['decoded']} decoded, {r['refused']} refused "
+        f"with IgtlFormatError, "
         f"{r['incomplete']} shorter than declared; {len(r['findings'])} findings"
     )
     for name, message, data in r["findings"]:

@@ -17,7 +17,9 @@ pytest.importorskip("dask.distributed")
 def config(tmp_path, seq) -> str:
     p = tmp_path / "recon.xml"
     p.write_text(f"""<PlusConfiguration version="2.1">
-  <CoordinateDefinitions><Transform From="Image" To="Probe" Matrix="{seq.fields["ImageToProbeTransform"]}"/></CoordinateDefinitions>
+  <CoordinateDefinitions>
+    <Transform From="Image" To="Probe" Matrix="{seq.fields["ImageToProbeTransform"]}"/>
+  </CoordinateDefinitions>
   <VolumeReconstruction OutputSpacing="0.5 0.5 0.5" ImageCoordinateFrame="Image" ReferenceCoordinateFrame="Reference"
     Interpolation="LINEAR" Optimization="NONE" CompoundingMode="MEAN" FillHoles="OFF" NumberOfThreads="0"/>
 </PlusConfiguration>
@@ -155,7 +157,7 @@ def test_an_existing_cluster_by_its_schedulers_address(sweeps, tmp_path):
             progress=False,
         )
     assert r.workers == 1 and [row["status"] for row in r.rows] == ["done", "done"]
-    serial = ev.batch.run(
+    ev.batch.run(
         "reconstruct", sorted(d.glob("sweep*.igs.mha"))[:2], tmp_path / "s", {"config": cfg}, workers=0, progress=False
     )
     for k in range(2):

@@ -47,7 +47,8 @@ def files(tmp_path_factory):
     ev.io.write_sequence(d / "still.igs.mha", still)
     (d / "nophantom.xml").write_text("<PlusConfiguration/>")
     wires = "".join(
-        f'<Pattern Type="NWire"><Wire EndPointFront="20 0 {z}" EndPointBack="20 40 {z}"/><Wire EndPointFront="40 0 {z}" '
+        f'<Pattern Type="NWire"><Wire EndPointFront="20 0 {z}" EndPointBack="20 40 {z}"/><Wire EndPointFront="40 0 '
+        f'{z}" '
         f'EndPointBack="25 40 {z}"/><Wire EndPointFront="45 0 {z}" EndPointBack="45 40 {z}"/></Pattern>'
         for z in (10, 5, 0)
     )

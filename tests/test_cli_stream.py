@@ -155,7 +155,7 @@ def test_replay_of_plus_recording_with_its_configuration_as_plus_server_sends_it
     replay.start()
     wait_for_port(port, 20)
     client = pyigtl.OpenIGTLinkClient("127.0.0.1", port)
-    images, probes = [], []
+    images, _probes = [], []
     try:
         end = time.time() + 20
         while len(images) < 5 and time.time() < end:

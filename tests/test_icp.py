@@ -45,7 +45,7 @@ def test_noise_free_points_recover_the_pose_to_a_micrometre_fraction(tibia):
     truth = tf.from_rotvec([0.3, -0.2, 0.5], [10.0, -20.0, 5.0])  # PointsToModel
     local = tf.invert(truth)
     pts = on_bone @ local[:3, :3].T + local[:3, 3]
-    for k in range(5):
+    for _k in range(5):
         init = perturb(truth, rng, 2.0, 2.0, on_bone.mean(axis=0))
         res = ev.icp(tibia, pts, init, max_iterations=100, tolerance=1e-10, max_distance=20.0)
         assert res.stop == "converged", res
@@ -187,7 +187,10 @@ def test_brace_like_points_reach_the_optimum_from_five_mm_and_five_degrees(tibia
             point_error(res.transform, ref.transform, centre) < 0.1
             and rotation_angle(res.transform, ref.transform) < 0.1
         )
-        err = lambda m: (np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - noisy, axis=1).mean(), rotation_angle(m, truth))
+
+        def err(m):
+            return (np.linalg.norm(pts @ m[:3, :3].T + m[:3, 3] - noisy, axis=1).mean(), rotation_angle(m, truth))
+
         errors.append(err(res.transform))
         ref_errors.append(err(ref.transform))
     assert reached >= 0.99 * trials, reached

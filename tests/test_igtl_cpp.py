@@ -31,7 +31,8 @@ def programs(tmp_path_factory) -> Path:
         or not list(Path("/usr/lib").glob("**/OpenIGTLinkConfig.cmake"))
     ):
         pytest.skip(
-            "the C++ OpenIGTLink library, its examples or cmake are not installed (apt-get install cmake libopenigtlink-dev openigtlink-examples)"
+            "the C++ OpenIGTLink library, its examples or cmake are not installed (apt-get install cmake "
+            "libopenigtlink-dev openigtlink-examples)"
         )
     build = tmp_path_factory.mktemp("igtl_cpp")
     for cmd in (

@@ -7,7 +7,6 @@ and every other peer go on."""
 from __future__ import annotations
 
 import socket
-import struct
 import threading
 import time
 
@@ -193,7 +192,7 @@ def test_any_fault_in_a_connection_closes_it_with_its_reason(server, listener, m
 
 
 def test_closed_reasons_are_a_bounded_ring(server):
-    for i in range(300):
+    for _i in range(300):
         s = socket.create_connection(("127.0.0.1", server.port))
         s.sendall(b"\xff" * 58)  # a bad header version
         s.close()

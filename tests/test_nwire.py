@@ -272,17 +272,20 @@ def test_nwire_refuses_bad_input(phantom_config, tmp_path):
     [
         ('<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/></Pattern>', "has 3 wires"),
         (
-            '<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" EndPointBack="9 40 3"/>'
+            '<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" '
+            'EndPointBack="9 40 3"/>'
             '<Wire EndPointFront="10 0 0" EndPointBack="10 40 0"/></Pattern>',
             "one plane",
         ),
         (
-            '<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" EndPointBack="9 40 0"/>'
+            '<Pattern Type="NWire"><Wire EndPointFront="0 0 0" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" '
+            'EndPointBack="9 40 0"/>'
             '<Wire EndPointFront="10 0 0" EndPointBack="14 40 0"/></Pattern>',
             "parallel",
         ),
         (
-            '<Pattern Type="NWire"><Wire EndPointFront="0 0 nan" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" EndPointBack="9 40 0"/>'
+            '<Pattern Type="NWire"><Wire EndPointFront="0 0 nan" EndPointBack="0 40 0"/><Wire EndPointFront="5 0 0" '
+            'EndPointBack="9 40 0"/>'
             '<Wire EndPointFront="10 0 0" EndPointBack="10 40 0"/></Pattern>',
             "non-finite",
         ),

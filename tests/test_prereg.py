@@ -92,7 +92,10 @@ def test_multistart_icp_finds_the_optimum_where_plain_icp_fails(tibia):
             tf.from_rotvec(np.zeros(3), -c),
             truth,
         )
-        err = lambda m: np.linalg.norm(moved(pts, m) - moved(pts, ref.transform), axis=1).max()
+
+        def err(m):
+            return np.linalg.norm(moved(pts, m) - moved(pts, ref.transform), axis=1).max()
+
         plain_failed += err(ev.icp(tibia, pts, init).transform) > 0.1
         candidates = ev.multistart_icp(tibia, pts, init)
         assert 1 <= len(candidates) <= 5

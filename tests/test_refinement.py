@@ -7,7 +7,6 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 import echovox as ev
 from echovox import transforms as tf

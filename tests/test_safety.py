@@ -132,7 +132,7 @@ def check_stopped(status, err, seconds, running, sig=signal.SIGINT, command="", 
     # finalises) is what a shell reports as the same status
     want = {130, -signal.SIGINT} if sig == signal.SIGINT else {143, -signal.SIGTERM}
     # progress bars (tqdm's "[00:01, ...]") aside, one line
-    lines = [l for l in err.replace("\r", "\n").splitlines() if l.strip() and not re.search(r"\[\d\d:\d\d", l)]
+    lines = [s for s in err.replace("\r", "\n").splitlines() if s.strip() and not re.search(r"\[\d\d:\d\d", s)]
     assert status in want, err
     assert "Traceback" not in err, err
     assert len(lines) == 1 and lines[0].startswith(f"echovox {command}"), lines
@@ -148,7 +148,9 @@ def work(tmp_path_factory):
     seq = sample_sequence(frames=60, width=320, height=240, seed=1)
     ev.io.write_sequence(d / "sweep.igs.mha", seq)
     (d / "recon.xml").write_text(f"""<PlusConfiguration version="2.1">
-  <CoordinateDefinitions><Transform From="Image" To="Probe" Matrix="{seq.fields["ImageToProbeTransform"]}"/></CoordinateDefinitions>
+  <CoordinateDefinitions>
+    <Transform From="Image" To="Probe" Matrix="{seq.fields["ImageToProbeTransform"]}"/>
+  </CoordinateDefinitions>
   <VolumeReconstruction OutputSpacing="0.15 0.15 0.15" ImageCoordinateFrame="Image" ReferenceCoordinateFrame="Reference"
     Interpolation="NEAREST_NEIGHBOR" Optimization="NONE" CompoundingMode="MEAN" FillHoles="ON" NumberOfThreads="0">
     <HoleFilling><HoleFillingElement Type="STICK" StickLengthLimit="9" NumberOfSticksToUse="1"/></HoleFilling>
@@ -1014,7 +1016,7 @@ def test_every_command_interrupted_at_its_start(work, tracking_files, tmp_path, 
         check_stopped(status, err, seconds, running, command=command)
     else:  # it ended before the signal (a bad input found at once): one line, no traceback
         assert "Traceback" not in err and status in (0, 1, 2), err
-    assert len([l for l in err.splitlines() if l.strip()]) == 1, err
+    assert len([s for s in err.splitlines() if s.strip()]) == 1, err
     left = [p for p in tmp_path.rglob("*") if p.is_file() and not p.name.startswith(".stages-")]
     if command in ("track", "receive", "live"):  # a recording keeps the frames written before the signal, whole
         check_folder(tmp_path, {})

@@ -107,7 +107,7 @@ def test_the_dodecahedron_is_exact():
     assert rig.ids == list(range(12))
     inradius = edge / 2 * math.sqrt((25 + 11 * math.sqrt(5)) / 10)
     normals = []
-    for k, c in rig.markers.items():
+    for _k, c in rig.markers.items():
         centre = c.mean(axis=0)
         n = centre / np.linalg.norm(centre)
         normals.append(n)
@@ -126,7 +126,7 @@ def test_the_dodecahedron_is_exact():
     # edge (in the face plane) is at least the gap
     frames = ev.tracking.dodecahedron_faces(edge)
     apothem = edge / (2 * math.tan(math.pi / 5))
-    for f, (k, c) in zip(frames, sorted(rig.markers.items())):
+    for f, (_k, c) in zip(frames, sorted(rig.markers.items())):
         local = (np.linalg.inv(f) @ np.c_[c, np.ones(4)].T).T[:, :2]
         for j in range(5):
             a = math.radians(90 + 72 * j)

@@ -42,7 +42,15 @@ fn main() {
     let t = Instant::now();
     let a = echovox_core::codec::adler32(1, &frame);
     println!("adler32 alone {:.2} ms ({a:x})", t.elapsed().as_secs_f64() * 1e3);
-    println!("{strips} strips: {:.2} ms per frame median, {:.2} at best ({:.0} MB/s), {:.1}% of the pixels; zlib level 1 (one thread) {:.2} ms median, {:.1}%; ratio {:.1}x",
-             ours_med * 1e3, best * 1e3, frame.len() as f64 / best / 1e6, 100.0 * size as f64 / frame.len() as f64,
-             zlib_med * 1e3, 100.0 * zsize as f64 / frame.len() as f64, zlib_med / ours_med);
+    println!(
+        "{strips} strips: {:.2} ms per frame median, {:.2} at best ({:.0} MB/s), {:.1}% of the pixels; \
+        zlib level 1 (one thread) {:.2} ms median, {:.1}%; ratio {:.1}x",
+        ours_med * 1e3,
+        best * 1e3,
+        frame.len() as f64 / best / 1e6,
+        100.0 * size as f64 / frame.len() as f64,
+        zlib_med * 1e3,
+        100.0 * zsize as f64 / frame.len() as f64,
+        zlib_med / ours_med
+    );
 }

@@ -154,7 +154,13 @@ fn main() {
                 }
             }
             let warm = t0.elapsed().as_secs_f64() / 0.2;
-            println!("random within 5 mm: closest_many {:.2} M/s, bare queries in cell order {:.2} M/s, 2,000 of them 100 times {:.2} M/s", 0.2 / many, 0.2 / bare, 1.0 / warm);
+            println!(
+                "random within 5 mm: closest_many {:.2} M/s, bare queries in cell order {:.2} M/s, 2,000 \
+                of them 100 times {:.2} M/s",
+                0.2 / many,
+                0.2 / bare,
+                1.0 / warm
+            );
         }
         return;
     }

@@ -1,15 +1,18 @@
 """echovox: a Rust-accelerated point-cloud and volume engine for tracked ultrasound.
 
 Conventions: millimetres, seconds, radians; poses are 4x4 float64 matrices named
-``FromToTo`` (``p_to = T @ p_from``); quaternions are scalar-last (x, y, z, w). ``ECHOVOX_SIMD=scalar|avx2|avx512`` caps the SIMD
-level of the hot paths (see :func:`simd_level`).
+``FromToTo`` (``p_to = T @ p_from``); quaternions are scalar-last (x, y, z, w).
+``ECHOVOX_SIMD=scalar|avx2|avx512`` caps the SIMD level of the hot paths (see :func:`simd_level`).
 """
 
 from ._startup import quiet_interrupts_while_importing
 
 quiet_interrupts_while_importing()  # before anything heavy: see echovox._startup
 from . import interrupt  # noqa: E402  (first: long engine calls can be interrupted from here on)
-from . import amode, batch, calibration, evaluation, io, registration, stream, tracking, transforms, volume
+
+# the capabilities' packages, as attributes of the package (ev.amode, ev.io, ...)
+from . import amode, batch, calibration, evaluation, io, registration, stream  # noqa: F401
+from . import tracking, transforms, volume  # noqa: F401
 from ._core import __version__
 from .simd import best_simd_level, simd_level
 from .filter import SavgolStream, savgol

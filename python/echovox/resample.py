@@ -92,7 +92,8 @@ class Trajectory:
 
     def __repr__(self) -> str:
         last = self._core.last_time
-        return f"Trajectory({len(self)} samples{'' if last is None else f', last at {last:.6g} s'}, max_gap={self.max_gap:g})"
+        at = "" if last is None else f", last at {last:.6g} s"
+        return f"Trajectory({len(self)} samples{at}, max_gap={self.max_gap:g})"
 
     @property
     def last_time(self) -> float | None:

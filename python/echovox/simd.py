@@ -1,5 +1,6 @@
 """The SIMD level the engine runs: ``ECHOVOX_SIMD=scalar|avx2|avx512`` in the environment caps it
-(read at import, never above what the CPU has; another value is warned about and ignored); every level gives the same results, bit for
+(read at import, never above what the CPU has; another value is warned about and ignored); every level gives the same
+results, bit for
 bit, only the speed differs."""
 
 from __future__ import annotations

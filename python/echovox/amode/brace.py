@@ -229,7 +229,8 @@ class Brace:
     @classmethod
     def from_json(cls, path: PathLike) -> "Brace":
         """A brace written by :meth:`to_json`: ``{"name", "frequency" (Hz), "transducers": [{"id",
-        "group" (a name; a number reads as its text), "local_to_brace" (4x4, or null: no pose), "pitch", "roll" (degrees), "padding" (mm), "window"
+        "group" (a name; a number reads as its text), "local_to_brace" (4x4, or null: no pose), "pitch", "roll"
+        (degrees), "padding" (mm), "window"
         ([near, far] mm, optional)}]}``."""
         try:
             doc = json.loads(Path(path).read_bytes().decode("utf-8-sig"))
@@ -278,7 +279,7 @@ class Brace:
         fields, rows of empty fields (skipped). A row with some of the needed fields and not
         others is a FormatError naming its line."""
         lines = read_text_lines(path)
-        rows = [(i, l) for i, l in enumerate(lines, 1) if l.strip() and not l.lstrip().startswith("#")]
+        rows = [(i, s) for i, s in enumerate(lines, 1) if s.strip() and not s.lstrip().startswith("#")]
         if not rows:
             raise FormatError(path, None, "empty holder table")
         header = [h.strip() for h in rows[0][1].split(";")]
@@ -370,7 +371,10 @@ class Brace:
         for s in sections:
             number = int(re.search(r"\d+", s).group())
             sec = parser[s]
-            get = lambda key, default=None: _number(sec[key], path, f"[{s}] {key}") if key in sec else default  # noqa: E731
+
+            def get(key, default=None, sec=sec, s=s):
+                return _number(sec[key], path, f"[{s}] {key}") if key in sec else default
+
             if all(f"Local_{k}" in sec for k in ("Rx", "Ry", "Rz", "tx", "ty", "tz")):
                 pose = tf.from_euler(
                     "xyz",

@@ -25,7 +25,8 @@ class Echoes:
     ``confidence``: the echo's envelope peak above the line's noise level over the noise
     envelope's spread (medians of the means and standard deviations of blocks of 96 samples:
     noise alone stays below about 4), 0 where no echo; ``sharpness``: the second-derivative peak
-    of the envelope on the echo's rising slope over the noise's spread, per microsecond squared; ``valid``: an echo with at least the detector's
+    of the envelope on the echo's rising slope over the noise's spread, per microsecond squared; ``valid``: an echo
+    with at least the detector's
     threshold confidence (depth is still given for weaker ones).
 
     A plain record (slots, no checks: it is made once per frame in real-time loops)."""

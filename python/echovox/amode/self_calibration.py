@@ -257,7 +257,7 @@ def self_calibrate(
     pts = points_now()
     cost = total(pts, poses)
     converged, done = False, 0
-    for done in range(1, iterations + 1):
+    for done in range(1, iterations + 1):  # noqa: B007 (the count is reported after the loop)
         step = _joint_step(model, pts, poses, holder, free, kernel, kernel_scale, max_distance)
         if step is None:
             break

@@ -82,7 +82,8 @@ def track_recording(
 
     Writes ``out_csv`` (per frame: time, index, status, rms, valid echoes, then BoneToBrace row
     by row, then, when the tracker options ask for it (``uncertainty`` or ``max_uncertainty``),
-    the pose's uncertainty in mm and whether it exceeds the bound; flushed after every chunk of frames, so that an interrupted run keeps what it
+    the pose's uncertainty in mm and whether it exceeds the bound; flushed after every chunk of frames, so that an
+    interrupted run keeps what it
     tracked) and, at the end, ``out_sequence`` (a PLUS sequence of the ``BoneToBrace`` transform,
     invalid where the tracker kept the previous pose; written to a temporary name, then
     renamed). Their folders are made once the recording has given its first frame, so that a
@@ -105,7 +106,8 @@ def track_recording(
     bones = dict(model) if isinstance(model, Mapping) else None
     if bones is not None and (search or on_chunk is not None):
         raise ValueError(
-            "tracking several bones (a model per group) does not search for the initial pose or stream poses; give one model"
+            "tracking several bones (a model per group) does not search for the initial pose or stream poses; give one "
+            "model"
         )
     stream = iter_recording(recording, chunk=chunk, **read_options)
     first = next(stream, None)

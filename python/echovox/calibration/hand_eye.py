@@ -91,10 +91,12 @@ class HandEyeResult:
         p = self.parameters
         lines = [f"{'parameter':<10}{'value':>14}"] + [f"{k:<10}{v:>14.6f}" for k, v in p.items()]
         lines.append(
-            f"rotation residual (deg): mean {self.rotation_residuals.mean():.6f}, max {self.rotation_residuals.max():.6f}"
+            f"rotation residual (deg): mean {self.rotation_residuals.mean():.6f}, max "
+            f"{self.rotation_residuals.max():.6f}"
         )
         lines.append(
-            f"translation residual: mean {self.translation_residuals.mean():.6f}, max {self.translation_residuals.max():.6f}"
+            f"translation residual: mean {self.translation_residuals.mean():.6f}, max "
+            f"{self.translation_residuals.max():.6f}"
         )
         if self.covariance is not None:
             u = self.uncertainty
@@ -126,7 +128,10 @@ def _check_axes(alpha: np.ndarray, pairs: np.ndarray | None) -> None:
     """ValueError unless at least two motions rotate, about axes not all (nearly) parallel;
     ``alpha`` (K, 3) the motions' rotation vectors, the message names the pairs."""
     turn = np.linalg.norm(alpha, axis=1)
-    label = lambda k: f"{k}" if pairs is None else f"{k} (poses {pairs[k][0]}, {pairs[k][1]})"
+
+    def label(k):
+        return f"{k}" if pairs is None else f"{k} (poses {pairs[k][0]}, {pairs[k][1]})"
+
     moving = turn > np.radians(0.5)
     if moving.sum() < 2:
         raise ValueError(
@@ -174,14 +179,16 @@ def _verdict(alpha: np.ndarray, rotation_residuals: np.ndarray) -> Verdict:
         second,
         MIN_SECOND_AXIS_DEG,
         GOOD_SECOND_AXIS_DEG,
-        f"{turning}: at least {MIN_SECOND_AXIS_DEG:g} deg (better {GOOD_SECOND_AXIS_DEG:g}) about a second axis is needed",
+        f"{turning}: at least {MIN_SECOND_AXIS_DEG:g} deg (better {GOOD_SECOND_AXIS_DEG:g}) about a second axis is "
+        f"needed",
         f"{turning} (better {GOOD_SECOND_AXIS_DEG:g})",
     )
     checks += grade(
         largest,
         MIN_TURN_DEG,
         GOOD_TURN_DEG,
-        f"the largest motion rotates {largest:.1f} deg; at least {MIN_TURN_DEG:g} deg (better {GOOD_TURN_DEG:g}) is needed",
+        f"the largest motion rotates {largest:.1f} deg; at least {MIN_TURN_DEG:g} deg (better {GOOD_TURN_DEG:g}) is "
+        f"needed",
         f"the largest motion rotates {largest:.1f} deg (better {GOOD_TURN_DEG:g} or more)",
     )
     mean_res = float(np.mean(rotation_residuals)) if len(rotation_residuals) else 0.0

@@ -247,7 +247,7 @@ def refine_from_poses(
     q = _components(x, y, h, c, eye_in_hand)
     s /= np.array([max(np.trace(q[:, k], axis1=1, axis2=2).mean(), 1e-300) for k in range(len(COMPONENTS))]) / 6
     converged_steps, iterations = 0, 0
-    for iterations in range(1, MAX_ITERATIONS + 1):
+    for iterations in range(1, MAX_ITERATIONS + 1):  # noqa: B007 (the count is reported after the loop)
         if estimate:
             q = _components(x, y, h, c, eye_in_hand)
             sigma = np.einsum("k,nkij->nij", s, q)

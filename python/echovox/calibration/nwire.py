@@ -263,12 +263,14 @@ def _why_unsegmented(sequence: TrackedSequence, config, phantom: NWirePhantom, s
     where = config if isinstance(config, (str, os.PathLike)) else getattr(config, "path", None) or "the configuration"
     if have < need:
         return (
-            f"; the frames that failed show a median of {have} dots where the phantom definition has {need} wires ({wires}): "
+            f"; the frames that failed show a median of {have} dots where the phantom definition has {need} wires "
+            f"({wires}): "
             "the wires are missing from the images (out of view, too faint for the Segmentation threshold), or the "
             f"phantom definition in {where} is not the phantom recorded"
         )
     return (
-        f"; the frames that failed show {have} dots (median) and {int(np.median(lines))} lines of three, but no arrangement "
+        f"; the frames that failed show {have} dots (median) and {int(np.median(lines))} lines of three, but no "
+        f"arrangement "
         f"that fits the phantom definition's {phantom.patterns} N-wires ({wires}): the phantom definition in {where} "
         "may not match the recording (check its PhantomDefinition and Segmentation elements)"
     )

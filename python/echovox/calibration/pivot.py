@@ -156,7 +156,8 @@ def pivot_verdict(r: np.ndarray, t: np.ndarray, rms: float, tip_length: float = 
         angle,
         MIN_ROTATION_DEG,
         GOOD_ROTATION_DEG,
-        f"the tool rotates {angle:.1f} deg about its tip; at least {MIN_ROTATION_DEG:g} deg (better {GOOD_ROTATION_DEG:g}) "
+        f"the tool rotates {angle:.1f} deg about its tip; at least {MIN_ROTATION_DEG:g} deg (better "
+        f"{GOOD_ROTATION_DEG:g}) "
         "in two directions is needed",
         f"the tool rotates {angle:.1f} deg about its tip; {GOOD_ROTATION_DEG:g} deg or more fixes the tip well",
     )
@@ -178,7 +179,8 @@ def pivot_verdict(r: np.ndarray, t: np.ndarray, rms: float, tip_length: float = 
         high_is_bad=True,
     )
     advice = {
-        FAILED: "record again, pivoting the tool at least 20 degrees each way in two directions with the tip kept in the divot",
+        FAILED: "record again, pivoting the tool at least 20 degrees each way in two directions with the tip kept in "
+        "the divot",
         WEAK: "check the result, or record again with more rotation and the tip kept still",
     }
     return judge(checks, advice, {"rotation_deg": angle, "path_mm": path, "rms_mm": rms})

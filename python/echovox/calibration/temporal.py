@@ -224,7 +224,8 @@ def temporal(
     if lo + max_lag >= hi - max_lag:
         raise ValueError(
             f"the streams overlap over {max(0.0, hi - lo):.3f} s ({tt.min():.3f}-{tt.max():.3f} s tracker, "
-            f"{vtimes[vok].min():.3f}-{vtimes[vok].max():.3f} s video); more than 2 x max_lag = {2 * max_lag} s is needed"
+            f"{vtimes[vok].min():.3f}-{vtimes[vok].max():.3f} s video); more than 2 x max_lag = {2 * max_lag} s is "
+            f"needed"
         )
     order = np.argsort(tt, kind="stable")
     tt, positions = tt[order], positions[order]
@@ -252,8 +253,8 @@ def temporal(
     h, w = video_sequence.frame_size[1], video_sequence.frame_size[0]
     x0, _, cw, _ = (0, 0, w, h) if clip_rectangle is None else clip_rectangle
     mid = x0 + 0.5 * cw
-    l = lines[got]
-    vs = np.abs(l[:, 1] + (mid - l[:, 0]) / l[:, 2] * l[:, 3])
+    seen = lines[got]
+    vs = np.abs(seen[:, 1] + (mid - seen[:, 0]) / seen[:, 2] * seen[:, 3])
     vt = vtimes[got]
     if np.ptp(vs) < MIN_VIDEO_SWING_PX:
         raise ValueError(f"the reflector's line moves {np.ptp(vs):.1f} px; at least {MIN_VIDEO_SWING_PX} px is needed")

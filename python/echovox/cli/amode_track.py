@@ -43,7 +43,8 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         action="append",
         metavar="GROUP=MESH",
         default=[],
-        help="instead of --mesh, several bones: the brace group GROUP's transducers track the bone MESH (repeat it, e.g. "
+        help="instead of --mesh, several bones: the brace group GROUP's transducers track the bone MESH (repeat it, "
+        "e.g. "
         "--bone tibia=tibia.stl --bone fibula=fibula.stl; the meshes in one frame, all from --init-bone-to-brace); "
         "writes poses_<GROUP>.csv and a <GROUP>ToBrace transform each",
     )
@@ -75,7 +76,8 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument(
         "--windows",
         metavar="FILE",
-        help="the depth windows to use instead of the brace's: the lab's window table (*_windowUS.mat) or a text file of "
+        help="the depth windows to use instead of the brace's: the lab's window table (*_windowUS.mat) or a text file "
+        "of "
         "one 'lower upper' row (mm) per transducer",
     )
     p.add_argument("--envelope", choices=("rectified", "hilbert"), default="rectified")
@@ -225,7 +227,8 @@ def _read_windows(path: Path, n: int) -> np.ndarray:
             raise CliError(f"{path}: not rows of two numbers (lower upper, mm): {exc}") from None
     if w.shape != (n, 2):
         raise CliError(
-            f"{path}: {w.shape[0]} windows of {w.shape[1]} values for a brace of {n} transducers; give one 'lower upper' row each"
+            f"{path}: {w.shape[0]} windows of {w.shape[1]} values for a brace of {n} transducers; give one 'lower "
+            f"upper' row each"
         )
     return w
 
@@ -263,7 +266,8 @@ def _self_calibrate(args, out, recording, brace, model, init, det, read):
     with atomic_path(out / "brace_refined.json") as tmp:
         result.brace.to_json(tmp)
     print(
-        f"self-calibration: {len(set(brace.groups)) - 1} holders refined against {result.reference!r} in {result.iterations} steps; "
+        f"self-calibration: {len(set(brace.groups)) - 1} holders refined against {result.reference!r} in "
+        f"{result.iterations} steps; "
         f"residual rms {result.rms_before:.3f} -> {result.rms:.3f} mm; wrote {out / 'brace_refined.json'}",
         flush=True,
     )
@@ -304,7 +308,8 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
         # slow one loses the oldest (a TRANSFORM is 106 bytes)
         server = IgtlServer(host=host, port=args.igtl_port, allow_remote=args.allow_remote, send_depth=8192)
         print(
-            f"streaming BoneToBrace{' and AnatomyToBrace' if anatomy is not None else ''} on {args.igtl_host}:{server.port}",
+            f"streaming BoneToBrace{' and AnatomyToBrace' if anatomy is not None else ''} on "
+            f"{args.igtl_host}:{server.port}",
             flush=True,
         )
         if args.igtl_wait > 0 and not server.wait_for_clients(1, args.igtl_wait):
@@ -351,7 +356,8 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
         if server is not None:
             server.close()
     print(
-        f"{summary['frames']} frames ({summary['dropped']} dropped in the recording): {summary['rate']:,.0f} frames/s in the pipeline, "
+        f"{summary['frames']} frames ({summary['dropped']} dropped in the recording): {summary['rate']:,.0f} frames/s "
+        f"in the pipeline, "
         f"{summary['wall_rate']:,.0f} with reading and writing the files"
     )
     groups = np.array(brace.groups)

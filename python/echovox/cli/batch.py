@@ -21,7 +21,8 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         "whose outputs are complete is skipped; outputs are written atomically; a failing recording is reported "
         "with its reason while the others finish (exit status 1 if any failed). The summary is also written as "
         "batch-<task>.json in the output folder.",
-        "echovox batch reconstruct --inputs 'sweeps/*.igs.mha' --output-dir volumes --config-file recon.xml --workers 2",
+        "echovox batch reconstruct --inputs 'sweeps/*.igs.mha' --output-dir volumes "
+        "--config-file recon.xml --workers 2",
     )
     p.add_argument("task", choices=("reconstruct", "amode-track", "track", "calibrate"))
     p.add_argument("--inputs", nargs="+", required=True, help="recordings, or a quoted glob pattern")

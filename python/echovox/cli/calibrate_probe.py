@@ -99,7 +99,8 @@ def _nwire(args, seq, path) -> tuple[object, dict]:
         with ProgressBar("validating", quiet=args.quiet) as bar:
             v = nwire_validate(vseq, config, r, progress=bar)
         print(
-            f"validation on {vpath}: {int(v.segmented.sum())} of {len(vseq)} frames, 3D error {v.reprojection_3d_mean:.3f} mm "
+            f"validation on {vpath}: {int(v.segmented.sum())} of {len(vseq)} frames, 3D error "
+            f"{v.reprojection_3d_mean:.3f} mm "
             f"(sd {v.reprojection_3d_std:.3f}, best 95%)"
         )
         doc["validation"] = {

@@ -111,20 +111,23 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         "--compounding",
         choices=("mean", "max"),
         default="mean",
-        help="mean (default: the fraction of mask pixels per voxel, an unbiased surface) or max (seed 001's label volume)",
+        help="mean (default: the fraction of mask pixels per voxel, an unbiased surface) or max (seed 001's label "
+        "volume)",
     )
     s.add_argument("--smooth", type=int, default=10, help="Taubin smoothing steps (default 10)")
     s.add_argument(
         "--method",
         choices=("refined", "otsu"),
         default="refined",
-        help="refined: echovox's segmentation (default); otsu: the plain baseline (Otsu in the roi, the component nearest its centre)",
+        help="refined: echovox's segmentation (default); otsu: the plain baseline (Otsu in the roi, the component "
+        "nearest its centre)",
     )
     s.add_argument(
         "--compression",
         type=_compression,
         default="auto",
-        help="how the grey levels relate to the echo: auto (judged from the speckle, default), none, amplitude (the envelope "
+        help="how the grey levels relate to the echo: auto (judged from the speckle, default), none, amplitude (the "
+        "envelope "
         "shown linearly) or the log compression's dynamic range in dB",
     )
     s.add_argument(
@@ -235,7 +238,8 @@ def _depth(args: "argparse.Namespace") -> int:
     camera = Camera.read(input_file(args.camera, "the camera file"), size=(measured.shape[1], measured.shape[0]))
     if camera.size != (measured.shape[1], measured.shape[0]):
         raise CliError(
-            f"the depth image is {measured.shape[1]} x {measured.shape[0]} px but the camera's images are {camera.size[0]} x {camera.size[1]}"
+            f"the depth image is {measured.shape[1]} x {measured.shape[0]} px but the camera's images are "
+            f"{camera.size[0]} x {camera.size[1]}"
         )
     report = output_file(args.report, "--report", (".json",)) if args.report else None
     error_image = output_file(args.error_image, "--error-image", (".npy",)) if args.error_image else None
@@ -247,7 +251,8 @@ def _depth(args: "argparse.Namespace") -> int:
     rendered = render_depth(camera, targets, max_depth=args.max_depth)
     e = surface_error(measured, rendered)
     print(
-        f"VBSE {e.vbse:.3f} mm over {e.valid_both} pixels valid in both ({e.valid_measured} measured, {e.valid_rendered} rendered); "
+        f"VBSE {e.vbse:.3f} mm over {e.valid_both} pixels valid in both ({e.valid_measured} measured, "
+        f"{e.valid_rendered} rendered); "
         f"mean {e.mean:.3f} mm, RMSE {e.rmse:.3f} mm, bias {e.bias:+.3f} mm"
     )
     if error_image:
@@ -332,7 +337,8 @@ def _mass(args: "argparse.Namespace") -> int:
         f" ({found.frames_left_out} missing it between frames that saw it left out)" if found.frames_left_out else ""
     )
     print(
-        f"the mass in {found.frames_with_mass} of {len(seq.images)} frames{missed}; its surface: {len(found.mesh.faces)} triangles; wrote {mesh_path}"
+        f"the mass in {found.frames_with_mass} of {len(seq.images)} frames{missed}; its surface: "
+        f"{len(found.mesh.faces)} triangles; wrote {mesh_path}"
     )
     doc = {
         "sequence": str(path),

@@ -51,13 +51,15 @@ def _volume_summary(path: Path) -> None:
     print(f"{path} (read in {elapsed * 1000:.1f} ms)")
     print(f"volume of {nx} x {ny} x {nz} voxels" + (f" x {comps} components" if comps > 1 else "") + f", {data.dtype}")
     print(
-        f"  spacing {' x '.join(f'{s:g}' for s in vol.spacing)} mm, origin ({', '.join(f'{o:.4g}' for o in vol.origin)}) mm, "
+        f"  spacing {' x '.join(f'{s:g}' for s in vol.spacing)} mm, origin "
+        f"({', '.join(f'{o:.4g}' for o in vol.origin)}) mm, "
         f"extent {' x '.join(f'{(n - 1) * s:.1f}' for n, s in zip(vol.dimensions, vol.spacing))} mm"
     )
     if not np.allclose(vol.direction, np.eye(3)):
         print("  direction " + "; ".join(" ".join(f"{v:.4g}" for v in row) for row in vol.direction))
     print(
-        f"  values {lo:g} to {hi:g}; {nonzero} of {nx * ny * nz} voxels non-zero ({100 * nonzero / max(nx * ny * nz, 1):.1f}%)"
+        f"  values {lo:g} to {hi:g}; {nonzero} of {nx * ny * nz} voxels non-zero "
+        f"({100 * nonzero / max(nx * ny * nz, 1):.1f}%)"
     )
     print("  array axes: Volume.data is (z, y, x" + (", c)" if comps > 1 else ")"))
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import signal
-import time
 
 import numpy as np
 

@@ -123,6 +123,7 @@ def run(args: "argparse.Namespace") -> int:
     if recorder is None:
         raise CliError(f"no image arrived ({why}); nothing recorded", status=1)
     print(
-        f"receive: recorded {frames} frames with {', '.join(recorder.names)} to {out} in {elapsed:.2f} s; stopped: {why}"
+        f"receive: recorded {frames} frames with {', '.join(recorder.names)} to {out} in {elapsed:.2f} s; stopped: "
+        f"{why}"
     )
     return 0

@@ -88,7 +88,8 @@ def run(args: "argparse.Namespace") -> int:
     nx, ny, nz = vol.dimensions
     print(
         f"frames: {i['frames_used']} used, {i['frames_skipped']} skipped of {i['frames_total']} "
-        f"({i['frames_invalid_transform']} with an invalid {i['image_to_reference']}, {i['frames_invalid_image']} invalid images)"
+        f"({i['frames_invalid_transform']} with an invalid {i['image_to_reference']}, {i['frames_invalid_image']} "
+        f"invalid images)"
     )
     holes = f", {i['holes_left']} holes left after hole filling" if i.get("holes_left") is not None else ""
     print(

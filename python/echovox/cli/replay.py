@@ -154,7 +154,8 @@ def run(args: "argparse.Namespace") -> int:
         dropped = sum(p["dropped"] for p in stats.values())
         what = "frames" if images else "tracking frames"
         print(
-            f"replay: sent {sent} {what} to {len(stats)} client(s) in {elapsed:.2f} s ({sent / max(elapsed, 1e-9):.1f} frames/s)"
+            f"replay: sent {sent} {what} to {len(stats)} client(s) in {elapsed:.2f} s ({sent / max(elapsed, 1e-9):.1f} "
+            f"frames/s)"
             + (f"; {skipped} frames without a valid image or ImageTo{args.image_to} not sent" if skipped else "")
             + (f"; {dropped} messages dropped for slow clients" if dropped else "")
         )

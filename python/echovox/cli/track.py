@@ -95,7 +95,8 @@ def run(args: "argparse.Namespace") -> int:
                         parts.append(
                             f"{n}: "
                             + (
-                                f"({xyz[0]:.1f}, {xyz[1]:.1f}, {xyz[2]:.1f}) mm, {len(p.markers)} markers, {p.rms:.2f} px"
+                                f"({xyz[0]:.1f}, {xyz[1]:.1f}, {xyz[2]:.1f}) mm, {len(p.markers)} markers, {p.rms:.2f} "
+                                f"px"
                                 if p.tracked
                                 else p.status
                             )
@@ -114,12 +115,14 @@ def run(args: "argparse.Namespace") -> int:
         raise CliError("the source gave no frames", FAILED)
     wall = max(time.perf_counter() - start, 1e-9)
     print(
-        f"{frames} frames in {wall:.1f} s ({frames / wall:.0f} frames/s overall); tracking {frames / max(track_seconds, 1e-9):.0f} "
+        f"{frames} frames in {wall:.1f} s ({frames / wall:.0f} frames/s overall); tracking "
+        f"{frames / max(track_seconds, 1e-9):.0f} "
         f"frames/s; tracked " + ", ".join(f"{n} in {seen[n]}" for n in seen)
     )
     if recorder:
         print(
-            f"recording: {recorder.frames_written} frames written at {recorder.write_rate:.0f} frames/s by the background writer "
+            f"recording: {recorder.frames_written} frames written at {recorder.write_rate:.0f} frames/s by the "
+            f"background writer "
             f"(waited {recorder.wait_seconds:.1f} s for it); wrote {record}"
         )
     return 0

@@ -56,7 +56,8 @@ def run_amode_demo(out_dir: PathLike, frames: int = 300, snr: float = 20.0, quie
         io.TrackedSequence(images=np.zeros((frames, 0, 0), np.uint8), timestamps=t, transforms={"BoneToBrace": truth}),
     )
     say(
-        f"wrote {out}: bone.stl, brace.json ({len(brace)} transducers), rf/ ({frames} frames of {len(brace)} x 1500 int16 at "
+        f"wrote {out}: bone.stl, brace.json ({len(brace)} transducers), rf/ ({frames} frames of {len(brace)} x 1500 "
+        f"int16 at "
         f"{snr:.0f} dB SNR), init_BoneToBrace.txt, truth_BoneToBrace.igs.mha"
     )
     # the onset's offset, calibrated on frames of known depth (a rig uses a water-tank target)

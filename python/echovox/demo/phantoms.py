@@ -78,7 +78,8 @@ PHANTOMS: dict[str, PhantomSpec] = {
         PhantomSpec(
             "speckle-volume",
             "seed 001's phantom of another make: a speckle volume at 0.2 mm every frame samples, a mass echoing "
-            "2x the tissue, a bright floor below with its shadow, 80 frames, the envelope shown linearly at a low gain (the tissue's mean "
+            "2x the tissue, a bright floor below with its shadow, 80 frames, the envelope shown linearly at a low gain "
+            "(the tissue's mean "
             "about 30 of 255)",
             2.0,
             linear_gain=33.0,
@@ -86,7 +87,8 @@ PHANTOMS: dict[str, PhantomSpec] = {
         PhantomSpec(
             "faint-attenuating",
             "a faint mass (1.5x) seen by a high-frequency probe (speckle correlated over 0.25 mm laterally, "
-            "0.5 mm in elevation, 0.12 mm axially), attenuation 0.1 dB/mm with a time-gain compensation undoing 80% of it, 50 dB log "
+            "0.5 mm in elevation, 0.12 mm axially), attenuation 0.1 dB/mm with a time-gain compensation undoing 80% of "
+            "it, 50 dB log "
             "compression, a noise floor",
             1.5,
             psf=(0.25, 0.5, 0.12),
@@ -98,7 +100,8 @@ PHANTOMS: dict[str, PhantomSpec] = {
         PhantomSpec(
             "hypoechoic-shadowed",
             "a hypoechoic mass (0.5x) with posterior enhancement, a strong reflector beside it and above "
-            "(a plate at 14 mm from 7 mm lateral) shadowing the tissue next to it, K-distributed speckle (few scatterers a cell) "
+            "(a plate at 14 mm from 7 mm lateral) shadowing the tissue next to it, K-distributed speckle (few "
+            "scatterers a cell) "
             "correlated over 0.35 / 0.6 / 0.2 mm, attenuation 0.08 dB/mm, TGC 70%, 55 dB log compression",
             0.5,
             statistics="k",
@@ -118,7 +121,8 @@ PHANTOMS: dict[str, PhantomSpec] = {
         PhantomSpec(
             "bright-at-edge",
             "a strongly echoing mass (3x) touching the search rectangle's edges, a reflector 2 mm beneath it with "
-            "its shadow, the coarse speckle of a low-frequency probe (0.45 / 0.9 / 0.25 mm), attenuation 0.06 dB/mm fully "
+            "its shadow, the coarse speckle of a low-frequency probe (0.45 / 0.9 / 0.25 mm), attenuation 0.06 dB/mm "
+            "fully "
             "compensated, 60 dB log compression",
             3.0,
             centre=(3.0, 0.5, 22.0),

@@ -68,7 +68,8 @@ def run_tracking_demo(out_dir: PathLike, frames: int = 90, quiet: bool = False) 
     writer.release()
     np.save(out / "true_RigToCamera.npy", truth)
     say(
-        f"wrote {out}: camera.yml (1280 x 720, f = 900 px, barrel distortion), rig.json (dodecahedron, 12 markers of 25 mm), "
+        f"wrote {out}: camera.yml (1280 x 720, f = 900 px, barrel distortion), rig.json (dodecahedron, 12 markers of "
+        f"25 mm), "
         f"probe.avi ({frames} lossless frames at {RATE:.0f} frames/s), true_RigToCamera.npy"
     )
 
@@ -106,12 +107,15 @@ def run_tracking_demo(out_dir: PathLike, frames: int = 90, quiet: bool = False) 
         )
     r = result["edges"]
     say(
-        f"tracking (echovox edges): {100 * r['tracked']:.0f}% of {result['frames']} frames, position vs truth median {r['position_median_mm']:.2f} mm "
-        f"(95th percentile {r['position_p95_mm']:.2f}), rotation {r['rotation_median_deg']:.2f} deg, {r['ms_per_frame']:.1f} ms per frame"
+        f"tracking (echovox edges): {100 * r['tracked']:.0f}% of {result['frames']} frames, position vs truth median "
+        f"{r['position_median_mm']:.2f} mm "
+        f"(95th percentile {r['position_p95_mm']:.2f}), rotation {r['rotation_median_deg']:.2f} deg, "
+        f"{r['ms_per_frame']:.1f} ms per frame"
     )
     s = result["subpix"]
     say(
-        f"  OpenCV sub-pixel corners on the same frames: median {s['position_median_mm']:.2f} mm (95th {s['position_p95_mm']:.2f}), "
+        f"  OpenCV sub-pixel corners on the same frames: median {s['position_median_mm']:.2f} mm (95th "
+        f"{s['position_p95_mm']:.2f}), "
         f"{s['rotation_median_deg']:.2f} deg, {s['ms_per_frame']:.1f} ms per frame; the published dodecahedron: 2.9 mm"
     )
     say(f"wrote {out / 'tracked.igs.mha'} ({name} per frame)")

@@ -1,6 +1,8 @@
 """Evaluation of registrations and reconstructions: depth maps of posed models and RGB-D point
-clouds, the visible-surface error of a measured depth map (VBSE), target registration errors (push-pins found and triangulated in stereo pairs), trajectory tables,
-masses segmented in ultrasound frames, meshes of reconstructed volumes, and mesh-to-mesh distances and registration. Ray casting and distance queries run in Rust (echovox._core)."""
+clouds, the visible-surface error of a measured depth map (VBSE), target registration errors (push-pins found and
+triangulated in stereo pairs), trajectory tables,
+masses segmented in ultrasound frames, meshes of reconstructed volumes, and mesh-to-mesh distances and registration.
+Ray casting and distance queries run in Rust (echovox._core)."""
 
 from .depth import SurfaceRender, depth_to_points, DepthCloud, points_to_depth, render_depth, render_surface
 from .extract_mesh import extract_mesh

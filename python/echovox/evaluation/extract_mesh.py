@@ -46,7 +46,8 @@ def extract_mesh(volume: Volume, level: float, smooth: int = 0, largest: bool = 
     """The surface where ``volume``'s values cross ``level`` (values at or above it inside), as a
     closed, outward-wound triangle mesh with vertices in mm in the volume's frame (its origin,
     spacing and direction): marching tetrahedra in Rust (rows of cells in parallel, the same
-    mesh whatever the threads), each vertex interpolated linearly on its voxel edge. ``smooth`` Taubin steps smooth a label volume's voxel steps; ``largest``
+    mesh whatever the threads), each vertex interpolated linearly on its voxel edge. ``smooth`` Taubin steps smooth a
+    label volume's voxel steps; ``largest``
     keeps only the connected piece with the most triangles. A volume whose values never cross
     the level gives ValueError."""
     if not isinstance(volume, Volume):

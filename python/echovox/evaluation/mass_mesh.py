@@ -131,7 +131,8 @@ def mass_mesh(
     4; ``valid`` frames only): :func:`segment_mass` in each (``roi``, ``polarity`` and the other
     ``segmentation`` options, e.g. ``method`` "otsu" for the plain baseline), each frame's
     membership (the refined method: the echo's share of the way from the tissue's level to the
-    mass's, 0 the tissue, 1 the mass) or mask compounded at ``spacing`` mm (``compounding`` "mean": each voxel the mean of
+    mass's, 0 the tissue, 1 the mass) or mask compounded at ``spacing`` mm (``compounding`` "mean": each voxel the
+    mean of
     what reached it, whose 0.5 level is unbiased; "max": seed 001's label volume, which grows
     the surface by up to a voxel), blurred by a Gaussian of ``blur`` mm (the memberships'
     noise averaged over neighbouring voxels and frames), then :func:`extract_mesh` at level
@@ -230,8 +231,10 @@ def mass_mesh(
         )
     if not float(volume.data.max()) > 0.5:
         raise ValueError(
-            f"the compounded masks never reach a half ({float(volume.data.max()):.2f} at most): the {int(found.sum())} of "
-            f"{len(frames)} frames that see the mass agree too little on where it is (check roi, polarity and min_contrast)"
+            f"the compounded masks never reach a half ({float(volume.data.max()):.2f} at most): the {int(found.sum())} "
+            f"of "
+            f"{len(frames)} frames that see the mass agree too little on where it is (check roi, polarity and "
+            f"min_contrast)"
         )
     mesh = extract_mesh(volume, 0.5, smooth=smooth)
     if blur > 0:

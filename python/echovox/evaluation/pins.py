@@ -44,7 +44,8 @@ def detect_pins(
         and 1 <= min_area <= max_area
     ):
         raise ValueError(
-            f"min_area and max_area must be whole pixel counts with 1 <= min_area <= max_area, got {min_area!r}, {max_area!r}"
+            f"min_area and max_area must be whole pixel counts with 1 <= min_area <= max_area, got {min_area!r}, "
+            f"{max_area!r}"
         )
     f = img.astype(np.float32)
     if polarity == "dark":

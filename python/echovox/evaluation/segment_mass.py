@@ -321,7 +321,8 @@ def segment_mass(
         )
     ):
         raise ValueError(
-            f"compression must be 'auto', 'none', 'amplitude' or a log compression's dynamic range in dB (0..200], got {compression!r}"
+            f"compression must be 'auto', 'none', 'amplitude' or a log compression's dynamic range in dB (0..200], got "
+            f"{compression!r}"
         )
     _number("smooth", smooth)
     _number("sharpen", sharpen)

@@ -89,7 +89,8 @@ def write_mesh(path: PathLike, mesh: "Mesh | tuple[ArrayLike, ArrayLike]") -> No
         raise ValueError(f"unknown mesh format {ext!r}: write .stl, .ply or .obj")
     if ext == "ply":
         header = (
-            f"ply\nformat binary_little_endian 1.0\ncomment echovox\nelement vertex {len(vertices)}\nproperty double x\nproperty double y\n"
+            f"ply\nformat binary_little_endian 1.0\ncomment echovox\nelement vertex {len(vertices)}\nproperty double "
+            f"x\nproperty double y\n"
             f"property double z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
         )
         rows = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])

@@ -26,7 +26,8 @@ class PlusConfig:
     """What a PLUS configuration says about reconstruction. ``options`` holds the keyword
     arguments of :class:`echovox.VolumeReconstructor` (spacing, interpolation, compounding,
     clip_rectangle, fan, plus_compatible, ...); ``hole_filling`` the hole-filling methods in
-    order, each a dict of :class:`echovox.HoleFilling`'s fields (empty when FillHoles is OFF); ``transforms`` the CoordinateDefinitions by name
+    order, each a dict of :class:`echovox.HoleFilling`'s fields (empty when FillHoles is OFF); ``transforms`` the
+    CoordinateDefinitions by name
     ("ImageToProbe": 4x4); ``attributes`` every attribute of the element as written;
     ``has_reconstruction`` whether the file has a VolumeReconstruction element at all (an fCal
     calibration configuration may not). ``phantom`` the fCal ``PhantomDefinition``

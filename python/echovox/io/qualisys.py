@@ -192,7 +192,7 @@ def read_trc(path: PathLike) -> MarkerTrajectories:
     if len(head) < 3 or head[0].strip() != "Frame#":
         raise FormatError(path, "line 4", "expected 'Frame#<tab>Time<tab>marker names'")
     names = [h.strip() for h in head[2:] if h.strip()]
-    rows = [(i + 1, l.split("\t")) for i, l in enumerate(lines[5:], start=5) if l.strip()]
+    rows = [(i + 1, s.split("\t")) for i, s in enumerate(lines[5:], start=5) if s.strip()]
     n, m = len(rows), len(names)
     times = np.empty(n)
     pos = np.full((n, m, 3), np.nan)

@@ -141,7 +141,8 @@ class TrackedSequence:
             + (
                 " (tracking only)"
                 if self.tracking_only
-                else f" of {self.frame_size[0]} x {self.frame_size[1]} px x {self.components} component(s), {self.images.dtype}"
+                else f" of {self.frame_size[0]} x {self.frame_size[1]} px x {self.components} component(s), "
+                f"{self.images.dtype}"
             )
         ]
         ts = self.timestamps[np.isfinite(self.timestamps)]
@@ -155,7 +156,7 @@ class TrackedSequence:
             f"orientation {self.orientation or 'none'}, image type {self.image_type or 'none'}, "
             f"{int(np.sum(~self.image_valid))} invalid image(s)"
         )
-        for name, t in self.transforms.items():
+        for name in self.transforms:
             v = self.transform_valid[name]
             lines.append(f"{name}: {int(v.sum())}/{n} valid")
         if self.frame_fields:

@@ -189,7 +189,8 @@ class BoneTracker:
         )
         if correspondence == "mesh" and not model.has_surface:
             raise ValueError(
-                "correspondence 'mesh' needs a model with triangles; this one is a point cloud: use correspondence='vertex'"
+                "correspondence 'mesh' needs a model with triangles; this one is a point cloud: use "
+                "correspondence='vertex'"
             )
         self.anatomy = None
         if anatomy is not None:

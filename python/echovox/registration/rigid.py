@@ -80,7 +80,8 @@ def _verdict(target: np.ndarray, fre: float) -> Verdict:
         checks.append(
             (
                 FAILED,
-                f"the points lie (nearly) on a line (spread across {flat:.3g} of along): the rotation about it is not fixed",
+                f"the points lie (nearly) on a line (spread across {flat:.3g} of along): the rotation about it is not "
+                f"fixed",
             )
         )
     share = f"the FRE {fre:.3g} mm is {ratio:.2f} of the points' spread {spread:.3g} mm"

@@ -84,7 +84,8 @@ class RayHits:
 @dataclass(frozen=True)
 class BandStats:
     """What a model's narrow band holds (see :class:`SurfaceModel`): its settings (``reach``,
-    ``cell`` in mm, ``memory_limit`` in bytes, ``build_after`` queries), its blocks of 8 x 8 x 8 cells (``blocks`` in all,
+    ``cell`` in mm, ``memory_limit`` in bytes, ``build_after`` queries), its blocks of 8 x 8 x 8 cells (``blocks`` in
+    all,
     ``blocks_built`` so far, ``blocks_over_budget`` built but not kept for the memory limit),
     the ``cells`` of the built blocks within the band, the triangles they list
     (``candidates`` in all, ``max_candidates`` in one cell) and the ``bytes`` they take."""

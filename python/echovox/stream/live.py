@@ -111,8 +111,10 @@ class LiveReport:
     def text(self) -> str:
         """The report for people: counts, drops and each stage's latency."""
         lines = [
-            f"{self.camera_frames} camera frames ({self.tracked} with the probe tracked), {self.ultrasound_frames} ultrasound frames: "
-            f"{self.inserted} inserted, {self.no_pose} without a pose in time, {self.sent} sent, {self.snapshots} volume snapshots, "
+            f"{self.camera_frames} camera frames ({self.tracked} with the probe tracked), {self.ultrasound_frames} "
+            f"ultrasound frames: "
+            f"{self.inserted} inserted, {self.no_pose} without a pose in time, {self.sent} sent, {self.snapshots} "
+            f"volume snapshots, "
             f"in {self.seconds:.1f} s"
         ]
         if any(self.dropped.values()):
@@ -122,7 +124,8 @@ class LiveReport:
         for k, s in self.latency.items():
             if s.get("count"):
                 lines.append(
-                    f"latency {k}: median {s['median_ms']:.1f} ms, p95 {s['p95_ms']:.1f} ms, max {s['max_ms']:.1f} ms ({s['count']} frames)"
+                    f"latency {k}: median {s['median_ms']:.1f} ms, p95 {s['p95_ms']:.1f} ms, max {s['max_ms']:.1f} ms "
+                    f"({s['count']} frames)"
                 )
         if any(self.unprocessed.values()):
             lines.append(

@@ -34,7 +34,8 @@ class Camera:
         m = as_float_array(self.matrix, "matrix", ndim=2)
         if m.shape != (3, 3) or not (m[0, 0] > 0 and m[1, 1] > 0) or np.any(m[2] != [0, 0, 1]) or m[1, 0] != 0:
             raise ValueError(
-                f"matrix must be a 3x3 camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {m.tolist()}"
+                f"matrix must be a 3x3 camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got "
+                f"{m.tolist()}"
             )
         d = as_float_array(self.distortion, "distortion").ravel()
         if len(d) not in DISTORTION_LENGTHS:
@@ -121,7 +122,8 @@ class Camera:
             raise ValueError(f"image must have shape (H, W) or (H, W, 1|3|4), got {a.shape}")
         if (a.shape[1], a.shape[0]) != self.size:
             raise ValueError(
-                f"image is {a.shape[1]} x {a.shape[0]} px but the camera was calibrated at {self.size[0]} x {self.size[1]}"
+                f"image is {a.shape[1]} x {a.shape[0]} px but the camera was calibrated at {self.size[0]} x "
+                f"{self.size[1]}"
             )
         return a
 
@@ -212,7 +214,8 @@ class Camera:
         model = str(intrinsics.get("model", "brown_conrady")).lower().replace(" ", "_")
         if model not in ("brown_conrady", "none", "distortion.brown_conrady", "distortion.none"):
             raise ValueError(
-                f"distortion model {intrinsics.get('model')!r} is not OpenCV's; only brown_conrady (or none) maps directly"
+                f"distortion model {intrinsics.get('model')!r} is not OpenCV's; only brown_conrady (or none) maps "
+                f"directly"
             )
         m = np.array(
             [[intrinsics["fx"], 0, intrinsics["ppx"]], [0, intrinsics["fy"], intrinsics["ppy"]], [0, 0, 1]], float

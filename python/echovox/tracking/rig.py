@@ -213,7 +213,8 @@ class MarkerRig:
         need = _min_edge(marker_size, edge_gap)
         if edge < need * (1 - 1e-12):
             raise ValueError(
-                f"a {marker_size} mm marker with {edge_gap} mm to the edges needs a dodecahedron edge of at least {need:.2f} mm, got {edge}"
+                f"a {marker_size} mm marker with {edge_gap} mm to the edges needs a dodecahedron edge of at least "
+                f"{need:.2f} mm, got {edge}"
             )
         ids = list(range(12)) if ids is None else list(ids)
         if len(ids) != 12:

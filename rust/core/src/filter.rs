@@ -42,7 +42,7 @@ pub fn savgol_weights(window: usize, polyorder: usize, deriv: usize, delta: f64,
 
 /// Checks the filter parameters shared by the offline and the causal filter.
 fn check_params(window: usize, polyorder: usize) -> Result<()> {
-    if window == 0 || window % 2 == 0 {
+    if window == 0 || window.is_multiple_of(2) {
         return Err(CoreError::new(format!("window must be a positive odd integer, got {window}")));
     }
     if polyorder >= window {

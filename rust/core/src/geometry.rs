@@ -234,7 +234,7 @@ mod tests {
     #[test]
     fn quaternion_round_trip_covers_all_branches() {
         // angles near pi exercise the non-trace branches of Shepperd's method
-        for &a in &[0.0, 0.3, 1.5, 3.0, 3.14159, -2.9] {
+        for &a in &[0.0, 0.3, 1.5, 3.0, std::f64::consts::PI - 2.65e-6, -2.9] {
             for m in [rot_z(a, [0.0; 3]), rot_x(a), compose(&rot_x(a), &rot_z(0.5 * a, [0.0; 3]))] {
                 let q = rotation_to_quat(&m);
                 let mut back = IDENTITY;

@@ -144,7 +144,10 @@ fn column<'py, E, T: numpy::Element + Copy>(
 #[pymethods]
 impl PyEchoDetector {
     #[new]
-    #[pyo3(signature = (n_lines, n_samples, sampling_rate, speed_of_sound, method, envelope, highpass, lowpass, tgc, ring_down, threshold, dominance, offset, template, windows, zero_phase=false, relative=0.0, history=16))]
+    #[pyo3(signature = (
+        n_lines, n_samples, sampling_rate, speed_of_sound, method, envelope, highpass, lowpass, tgc, ring_down,
+        threshold, dominance, offset, template, windows, zero_phase=false, relative=0.0, history=16
+    ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         n_lines: usize,
@@ -330,6 +333,6 @@ impl PyTwenteDetector {
         let mut e = vec![0.0; f.len()];
         let d = &mut self.inner;
         py.detach(|| d.envelopes(f, &mut e)).map_err(value_error)?;
-        Ok(PyArray1::from_vec(py, e).reshape([lines, samples])?)
+        PyArray1::from_vec(py, e).reshape([lines, samples])
     }
 }

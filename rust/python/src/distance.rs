@@ -18,7 +18,7 @@ impl PyDistanceModel {
     fn new(py: Python<'_>, vertices: PyReadonlyArray2<'_, f64>, faces: PyReadonlyArray2<'_, u32>) -> PyResult<Self> {
         let v = points_of(&vertices, "vertices")?;
         let f = faces_of(&faces)?;
-        let inner = py.detach(|| DistanceModel::new(v, &f)).map_err(value_error)?;
+        let inner = py.detach(|| DistanceModel::new(v, f)).map_err(value_error)?;
         Ok(PyDistanceModel { inner })
     }
 

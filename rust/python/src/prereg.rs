@@ -38,7 +38,9 @@ pub fn landmark_preregister<'py>(
 
 /// Ranked multi-start ICP candidates: [(transform, rms, inlier_fraction, votes)].
 #[pyfunction]
-#[pyo3(signature = (model, points, init, weights, options, max_angle, angle_steps, max_shift, shift_steps, merge, keep))]
+#[pyo3(signature = (
+    model, points, init, weights, options, max_angle, angle_steps, max_shift, shift_steps, merge, keep
+))]
 #[allow(clippy::too_many_arguments)]
 pub fn multistart_icp<'py>(
     py: Python<'py>,

@@ -71,7 +71,7 @@ impl PySurfaceModel {
     ) -> PyResult<Self> {
         let v = points_of(&vertices, "vertices")?;
         let f = faces_of(&faces)?;
-        let mut inner = py.detach(|| SurfaceModel::new(v, &f)).map_err(value_error)?;
+        let mut inner = py.detach(|| SurfaceModel::new(v, f)).map_err(value_error)?;
         if let Some((reach, cell, memory_limit, build_after)) = band {
             let cell = if cell > 0.0 { cell } else { inner.mean_edge() };
             inner.set_band(Some(BandOptions { reach, cell, memory_limit, build_after })).map_err(value_error)?;

@@ -192,7 +192,9 @@ impl PyReconstructor {
         let (h, w, c) = self.shape;
         let per = h * w * c;
         each!(&mut self.inner, r, T => {
-            let arr = frames.cast::<PyArrayDyn<T>>().map_err(|_| PyTypeError::new_err(format!("frames must be {} arrays", <T as volume::Pixel>::NAME)))?;
+            let arr = frames
+                .cast::<PyArrayDyn<T>>()
+                .map_err(|_| PyTypeError::new_err(format!("frames must be {} arrays", <T as volume::Pixel>::NAME)))?;
             let ro = arr.readonly();
             let data = ro.as_slice().map_err(|_| PyValueError::new_err("frames must be C-contiguous"))?;
             let n = v.len();
@@ -229,10 +231,13 @@ impl PyReconstructor {
             if c > 1 {
                 shape.push(c);
             }
-            let d = numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), data).expect("sized by the grid").into_pyarray(py).into_any();
+            let d = numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), data)
+                    .expect("sized by the grid").into_pyarray(py).into_any();
             let a = match acc {
-                Accumulation::Plus(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&acc_shape), a).expect("sized").into_pyarray(py).into_any(),
-                Accumulation::Weight(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&acc_shape), a).expect("sized").into_pyarray(py).into_any(),
+                Accumulation::Plus(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&acc_shape), a)
+                    .expect("sized").into_pyarray(py).into_any(),
+                Accumulation::Weight(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&acc_shape), a)
+                    .expect("sized").into_pyarray(py).into_any(),
             };
             Ok((d, a))
         })
@@ -249,7 +254,8 @@ impl PyReconstructor {
             }
             crate::interrupt::begin(py)?;
             let data = py.detach(|| r.values_cancellable()).map_err(value_error)?;
-            Ok(numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), data).expect("sized by the grid").into_pyarray(py).into_any())
+            Ok(numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), data)
+                    .expect("sized by the grid").into_pyarray(py).into_any())
         })
     }
 
@@ -260,8 +266,10 @@ impl PyReconstructor {
             let shape = vec![g.dims[2], g.dims[1], g.dims[0]];
             crate::interrupt::begin(py)?;
             Ok(match py.detach(|| r.accumulation_cancellable()).map_err(value_error)? {
-                Accumulation::Plus(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), a).expect("sized").into_pyarray(py).into_any(),
-                Accumulation::Weight(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), a).expect("sized").into_pyarray(py).into_any(),
+                Accumulation::Plus(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), a)
+                    .expect("sized").into_pyarray(py).into_any(),
+                Accumulation::Weight(a) => numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), a)
+                    .expect("sized").into_pyarray(py).into_any(),
             })
         })
     }
@@ -297,7 +305,8 @@ impl PyReconstructor {
             if c > 1 {
                 shape.push(c);
             }
-            Ok((numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), data).expect("sized").into_pyarray(py).into_any(), left))
+            Ok((numpy::ndarray::ArrayD::from_shape_vec(IxDyn(&shape), data)
+                    .expect("sized").into_pyarray(py).into_any(), left))
         })
     }
 

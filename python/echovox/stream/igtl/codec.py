@@ -355,7 +355,8 @@ def unpack_body(
         end = len(body) - meta_header - meta_size
         if ext_size < EXTENDED_HEADER.size or end < ext_size:
             raise IgtlFormatError(
-                f"{where}: extended header of {ext_size} bytes and metadata of {meta_header} + {meta_size} do not fit a {len(body)}-byte body"
+                f"{where}: extended header of {ext_size} bytes and metadata of {meta_header} + {meta_size} do not fit "
+                f"a {len(body)}-byte body"
             )
         content = body[ext_size:end]
         metadata = _metadata(bytes(body[end + meta_header :]), bytes(body[end : end + meta_header]))

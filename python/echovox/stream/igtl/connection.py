@@ -18,7 +18,6 @@ import logging
 import select
 import socket
 import threading
-import time
 from collections import deque
 
 import numpy as np
@@ -207,7 +206,8 @@ class Connection:
                 new = min(size, cap * 2)
                 if not self.budget.take(new):
                     raise _Closed(
-                        f"over the buffer budget of {self.budget.limit} bytes reading a {type_} message {name!r} of {size} bytes"
+                        f"over the buffer budget of {self.budget.limit} bytes reading a {type_} message {name!r} of "
+                        f"{size} bytes"
                     )
                 held += new
                 grown = np.empty(new, np.uint8)
@@ -234,7 +234,8 @@ class Connection:
                 try:
                     if self.check_crc and _core.crc64(body) != crc:
                         raise IgtlFormatError(
-                            f"{type_} message {name!r}: CRC mismatch (header {crc:#018x}, body {_core.crc64(body):#018x})"
+                            f"{type_} message {name!r}: CRC mismatch (header {crc:#018x}, body "
+                            f"{_core.crc64(body):#018x})"
                         )
                     message = unpack_body(
                         version, type_, name, timestamp, body, max_image_bytes=self.limits.max_message_bytes
@@ -248,7 +249,8 @@ class Connection:
                     if not self.budget.take(message.image.nbytes - held):
                         self.budget.give(held)
                         raise _Closed(
-                            f"over the buffer budget of {self.budget.limit} bytes with the {message.image.nbytes}-byte image {name!r}"
+                            f"over the buffer budget of {self.budget.limit} bytes with the {message.image.nbytes}-byte "
+                            f"image {name!r}"
                         )
                     held = message.image.nbytes
                 if name not in self._names and len(self._names) >= self.limits.max_devices:

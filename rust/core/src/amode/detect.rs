@@ -296,7 +296,8 @@ impl EchoDetector {
         }
         if o.zero_phase && n_samples <= zero_phase::pad_length(2) {
             return Err(CoreError::new(format!(
-                "zero-phase filtering needs lines longer than {} samples (the reflection it pads with), got {n_samples}",
+                "zero-phase filtering needs lines longer than {} samples (the reflection it pads with), got \
+                    {n_samples}",
                 zero_phase::pad_length(2)
             )));
         }
@@ -889,7 +890,7 @@ fn fused<T: Sample>(
             sum[l] += x[l];
             sq[l] = x[l].mul_add(x[l], sq[l]);
         }
-        if (n + 1 - start) % BLOCK == 0 || n + 1 == ns {
+        if (n + 1 - start).is_multiple_of(BLOCK) || n + 1 == ns {
             let b = (n - start) / BLOCK;
             for l in 0..LANES {
                 stats[b * LANES + l] = [sum[l], sq[l]];
@@ -943,16 +944,19 @@ unsafe fn fused_avx2<T: Sample, const KEEP_SIGNAL: bool>(
     bounds: &[[f64; LANES]; 2],
     peaks: &mut Peaks,
 ) {
-    const _: () = assert!(LANES % 4 == 0);
-    let ns = gains.len() / 2;
-    assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
-    let blocks = (ns - start.min(ns)).div_ceil(BLOCK) * LANES;
-    assert!(stats.len() >= blocks);
-    for set in 0..LANES / 4 {
-        fused_avx2_set::<T, KEEP_SIGNAL>(lines, set, y, e, gains, start, f, rectified, bounds, peaks);
-    }
-    if rectified {
-        block_stats(e, start, ns, &mut stats[..blocks]);
+    // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+    unsafe {
+        const _: () = assert!(LANES.is_multiple_of(4));
+        let ns = gains.len() / 2;
+        assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
+        let blocks = (ns - start.min(ns)).div_ceil(BLOCK) * LANES;
+        assert!(stats.len() >= blocks);
+        for set in 0..LANES / 4 {
+            fused_avx2_set::<T, KEEP_SIGNAL>(lines, set, y, e, gains, start, f, rectified, bounds, peaks);
+        }
+        if rectified {
+            block_stats(e, start, ns, &mut stats[..blocks]);
+        }
     }
 }
 
@@ -972,137 +976,147 @@ unsafe fn fused_avx2_set<T: Sample, const KEEP_SIGNAL: bool>(
     bounds: &[[f64; LANES]; 2],
     peaks: &mut Peaks,
 ) {
-    use std::arch::x86_64::*;
-    let ns = gains.len() / 2;
-    let first = 4 * set;
-    let c = |v: f64| _mm256_set1_pd(v);
-    let k = f.map(|q| [c(q.c1), c(q.a[0]), c(q.a[1])]);
-    let zero = _mm256_setzero_pd();
-    struct State {
-        s: [[__m256d; 2]; 3],
-        /// the peak inside the range and where, the peak outside
-        pk: [__m256d; 3],
-        /// all ones in the lanes whose range holds the sample
-        inside: __m256d,
-    }
-    let ld = |a: &[f64; LANES]| _mm256_loadu_pd(a.as_ptr().add(first));
-    let mut st = State { s: [[zero; 2]; 3], pk: [ld(&peaks.inside), ld(&peaks.at), ld(&peaks.outside)], inside: zero };
-    let mut edges = RangeEdges::new(bounds);
-    let mut mask = 0u32;
-    #[inline(always)]
-    unsafe fn step(k: &[__m256d; 3], s: &mut [__m256d; 2], x: __m256d) -> __m256d {
-        // y = x + s1; s1 = (c1 x + s2) - a1 y; s2 = x - a2 y, fused as in `Lanes::unit_step`
-        let yv = _mm256_add_pd(x, s[0]);
-        s[0] = _mm256_fnmadd_pd(k[1], yv, _mm256_fmadd_pd(k[0], x, s[1]));
-        s[1] = _mm256_fnmadd_pd(k[2], yv, x);
-        yv
-    }
-    /// One sample `x` (the set's four lanes) at `n`; `yp`, `ep` point at the set's first lane.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn sample<const KEEP_SIGNAL: bool>(
-        st: &mut State,
-        k: &[[__m256d; 3]; 3],
-        n: usize,
-        x: __m256d,
-        g: *const f64,
-        start: usize,
-        rectified: bool,
-        yp: *mut f64,
-        ep: *mut f64,
-    ) {
-        let u = step(&k[0], &mut st.s[0], x);
-        if KEEP_SIGNAL {
-            _mm256_storeu_pd(yp.add(n * LANES), _mm256_mul_pd(u, _mm256_set1_pd(*g.add(2 * n))));
+    // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+    unsafe {
+        use std::arch::x86_64::*;
+        let ns = gains.len() / 2;
+        let first = 4 * set;
+        let c = |v: f64| _mm256_set1_pd(v);
+        let k = f.map(|q| [c(q.c1), c(q.a[0]), c(q.a[1])]);
+        let zero = _mm256_setzero_pd();
+        struct State {
+            s: [[__m256d; 2]; 3],
+            /// the peak inside the range and where, the peak outside
+            pk: [__m256d; 3],
+            /// all ones in the lanes whose range holds the sample
+            inside: __m256d,
         }
-        if !rectified {
-            return;
-        }
-        if n < start {
-            // blanked: the low-pass input is zero and so is its state
-            _mm256_storeu_pd(ep.add(n * LANES), _mm256_setzero_pd());
-            return;
-        }
-        let ge = _mm256_set1_pd(*g.add(2 * n + 1));
-        let a = _mm256_andnot_pd(_mm256_set1_pd(-0.0), _mm256_mul_pd(u, ge));
-        let l1 = step(&k[1], &mut st.s[1], a);
-        let l2 = step(&k[2], &mut st.s[2], l1);
-        _mm256_storeu_pd(ep.add(n * LANES), l2);
-        // the peaks as `Peaks::take` has them: inside the range the first largest value and
-        // where (max_pd(a, b) is a > b ? a : b), outside it the largest
-        let pk = &mut st.pk;
-        let gt = _mm256_and_pd(st.inside, _mm256_cmp_pd::<_CMP_GT_OQ>(l2, pk[0]));
-        pk[1] = _mm256_blendv_pd(pk[1], _mm256_set1_pd(n as f64), gt);
-        pk[0] = _mm256_max_pd(_mm256_blendv_pd(pk[0], l2, st.inside), pk[0]);
-        pk[2] = _mm256_max_pd(pk[2], _mm256_blendv_pd(l2, pk[2], st.inside));
-    }
-    /// The mask from sample `n` on, at a range edge (rare: out of the loop's way).
-    #[cold]
-    #[inline(never)]
-    #[target_feature(enable = "avx2")]
-    unsafe fn at_edge(edges: &mut RangeEdges, mask: &mut u32, n: usize, first: usize) -> __m256d {
-        edges.update(n, mask);
-        let bits = _mm256_set1_epi64x(((*mask >> first) & 0xf) as i64);
-        let lane_bits = _mm256_set_epi64x(8, 4, 2, 1);
-        _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(bits, lane_bits), lane_bits))
-    }
-    let (yp, ep, gp) = (y.as_mut_ptr().add(first), e.as_mut_ptr().add(first), gains.as_ptr());
-    let mut n = 0;
-    let i16s: [Option<&[i16]>; 4] = std::array::from_fn(|l| T::as_i16(lines[first + l]));
-    if i16s.iter().all(|l| l.is_some()) {
-        let q: [&[i16]; 4] = i16s.map(|l| l.unwrap_or(&[]));
-        while n + 4 <= ns {
-            // four samples of the set's four lines, transposed: one vector per sample
-            let r: [__m128i; 4] = std::array::from_fn(|l| _mm_loadl_epi64(q[l].as_ptr().add(n) as *const __m128i));
-            let (t0, t1) = (_mm_unpacklo_epi16(r[0], r[1]), _mm_unpacklo_epi16(r[2], r[3]));
-            let (u0, u1) = (_mm_unpacklo_epi32(t0, t1), _mm_unpackhi_epi32(t0, t1));
-            let v = [u0, _mm_srli_si128::<8>(u0), u1, _mm_srli_si128::<8>(u1)];
-            if edges.next < n + 4 {
-                for (i, w) in v.into_iter().enumerate() {
-                    if n + i == edges.next {
-                        st.inside = at_edge(&mut edges, &mut mask, n + i, first);
-                    }
-                    sample::<KEEP_SIGNAL>(
-                        &mut st,
-                        &k,
-                        n + i,
-                        _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)),
-                        gp,
-                        start,
-                        rectified,
-                        yp,
-                        ep,
-                    );
-                }
-            } else {
-                for (i, w) in v.into_iter().enumerate() {
-                    sample::<KEEP_SIGNAL>(
-                        &mut st,
-                        &k,
-                        n + i,
-                        _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)),
-                        gp,
-                        start,
-                        rectified,
-                        yp,
-                        ep,
-                    );
-                }
+        let ld = |a: &[f64; LANES]| _mm256_loadu_pd(a.as_ptr().add(first));
+        let mut st =
+            State { s: [[zero; 2]; 3], pk: [ld(&peaks.inside), ld(&peaks.at), ld(&peaks.outside)], inside: zero };
+        let mut edges = RangeEdges::new(bounds);
+        let mut mask = 0u32;
+        #[inline(always)]
+        unsafe fn step(k: &[__m256d; 3], s: &mut [__m256d; 2], x: __m256d) -> __m256d {
+            // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+            unsafe {
+                // y = x + s1; s1 = (c1 x + s2) - a1 y; s2 = x - a2 y, fused as in `Lanes::unit_step`
+                let yv = _mm256_add_pd(x, s[0]);
+                s[0] = _mm256_fnmadd_pd(k[1], yv, _mm256_fmadd_pd(k[0], x, s[1]));
+                s[1] = _mm256_fnmadd_pd(k[2], yv, x);
+                yv
             }
-            n += 4;
         }
-    }
-    while n < ns {
-        let v = |l: usize| lines[first + l].get_unchecked(n).value();
-        while n == edges.next {
-            st.inside = at_edge(&mut edges, &mut mask, n, first);
+        /// One sample `x` (the set's four lanes) at `n`; `yp`, `ep` point at the set's first lane.
+        #[inline(always)]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn sample<const KEEP_SIGNAL: bool>(
+            st: &mut State,
+            k: &[[__m256d; 3]; 3],
+            n: usize,
+            x: __m256d,
+            g: *const f64,
+            start: usize,
+            rectified: bool,
+            yp: *mut f64,
+            ep: *mut f64,
+        ) {
+            // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+            unsafe {
+                let u = step(&k[0], &mut st.s[0], x);
+                if KEEP_SIGNAL {
+                    _mm256_storeu_pd(yp.add(n * LANES), _mm256_mul_pd(u, _mm256_set1_pd(*g.add(2 * n))));
+                }
+                if !rectified {
+                    return;
+                }
+                if n < start {
+                    // blanked: the low-pass input is zero and so is its state
+                    _mm256_storeu_pd(ep.add(n * LANES), _mm256_setzero_pd());
+                    return;
+                }
+                let ge = _mm256_set1_pd(*g.add(2 * n + 1));
+                let a = _mm256_andnot_pd(_mm256_set1_pd(-0.0), _mm256_mul_pd(u, ge));
+                let l1 = step(&k[1], &mut st.s[1], a);
+                let l2 = step(&k[2], &mut st.s[2], l1);
+                _mm256_storeu_pd(ep.add(n * LANES), l2);
+                // the peaks as `Peaks::take` has them: inside the range the first largest value and
+                // where (max_pd(a, b) is a > b ? a : b), outside it the largest
+                let pk = &mut st.pk;
+                let gt = _mm256_and_pd(st.inside, _mm256_cmp_pd::<_CMP_GT_OQ>(l2, pk[0]));
+                pk[1] = _mm256_blendv_pd(pk[1], _mm256_set1_pd(n as f64), gt);
+                pk[0] = _mm256_max_pd(_mm256_blendv_pd(pk[0], l2, st.inside), pk[0]);
+                pk[2] = _mm256_max_pd(pk[2], _mm256_blendv_pd(l2, pk[2], st.inside));
+            }
         }
-        sample::<KEEP_SIGNAL>(&mut st, &k, n, _mm256_set_pd(v(3), v(2), v(1), v(0)), gp, start, rectified, yp, ep);
-        n += 1;
+        /// The mask from sample `n` on, at a range edge (rare: out of the loop's way).
+        #[cold]
+        #[inline(never)]
+        #[target_feature(enable = "avx2")]
+        unsafe fn at_edge(edges: &mut RangeEdges, mask: &mut u32, n: usize, first: usize) -> __m256d {
+            edges.update(n, mask);
+            let bits = _mm256_set1_epi64x(((*mask >> first) & 0xf) as i64);
+            let lane_bits = _mm256_set_epi64x(8, 4, 2, 1);
+            _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(bits, lane_bits), lane_bits))
+        }
+        let (yp, ep, gp) = (y.as_mut_ptr().add(first), e.as_mut_ptr().add(first), gains.as_ptr());
+        let mut n = 0;
+        let i16s: [Option<&[i16]>; 4] = std::array::from_fn(|l| T::as_i16(lines[first + l]));
+        if i16s.iter().all(|l| l.is_some()) {
+            let q: [&[i16]; 4] = i16s.map(|l| l.unwrap_or(&[]));
+            while n + 4 <= ns {
+                // four samples of the set's four lines, transposed: one vector per sample
+                let r: [__m128i; 4] = std::array::from_fn(|l| _mm_loadl_epi64(q[l].as_ptr().add(n) as *const __m128i));
+                let (t0, t1) = (_mm_unpacklo_epi16(r[0], r[1]), _mm_unpacklo_epi16(r[2], r[3]));
+                let (u0, u1) = (_mm_unpacklo_epi32(t0, t1), _mm_unpackhi_epi32(t0, t1));
+                let v = [u0, _mm_srli_si128::<8>(u0), u1, _mm_srli_si128::<8>(u1)];
+                if edges.next < n + 4 {
+                    for (i, w) in v.into_iter().enumerate() {
+                        if n + i == edges.next {
+                            st.inside = at_edge(&mut edges, &mut mask, n + i, first);
+                        }
+                        sample::<KEEP_SIGNAL>(
+                            &mut st,
+                            &k,
+                            n + i,
+                            _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)),
+                            gp,
+                            start,
+                            rectified,
+                            yp,
+                            ep,
+                        );
+                    }
+                } else {
+                    for (i, w) in v.into_iter().enumerate() {
+                        sample::<KEEP_SIGNAL>(
+                            &mut st,
+                            &k,
+                            n + i,
+                            _mm256_cvtepi32_pd(_mm_cvtepi16_epi32(w)),
+                            gp,
+                            start,
+                            rectified,
+                            yp,
+                            ep,
+                        );
+                    }
+                }
+                n += 4;
+            }
+        }
+        while n < ns {
+            let v = |l: usize| lines[first + l].get_unchecked(n).value();
+            while n == edges.next {
+                st.inside = at_edge(&mut edges, &mut mask, n, first);
+            }
+            sample::<KEEP_SIGNAL>(&mut st, &k, n, _mm256_set_pd(v(3), v(2), v(1), v(0)), gp, start, rectified, yp, ep);
+            n += 1;
+        }
+        _mm256_storeu_pd(peaks.inside.as_mut_ptr().add(first), st.pk[0]);
+        _mm256_storeu_pd(peaks.at.as_mut_ptr().add(first), st.pk[1]);
+        _mm256_storeu_pd(peaks.outside.as_mut_ptr().add(first), st.pk[2]);
     }
-    _mm256_storeu_pd(peaks.inside.as_mut_ptr().add(first), st.pk[0]);
-    _mm256_storeu_pd(peaks.at.as_mut_ptr().add(first), st.pk[1]);
-    _mm256_storeu_pd(peaks.outside.as_mut_ptr().add(first), st.pk[2]);
 }
 
 /// Where the lanes' search ranges begin and end, in order: the mask of the lanes whose range
@@ -1187,147 +1201,153 @@ unsafe fn fused_avx512<T: Sample, const KEEP_SIGNAL: bool>(
     bounds: &[[f64; LANES]; 2],
     peaks: &mut Peaks,
 ) {
-    use std::arch::x86_64::*;
-    const H: usize = LANES / 8;
-    const _: () = assert!(LANES % 8 == 0);
-    let ns = gains.len() / 2;
-    assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
-    assert!(stats.len() >= (ns - start.min(ns)).div_ceil(BLOCK) * LANES);
-    let c = |v: f64| _mm512_set1_pd(v);
-    let k = f.map(|q| [c(q.c1), c(q.a[0]), c(q.a[1])]);
-    let zero = _mm512_setzero_pd();
-    let mut s = [[[zero; 2]; 3]; H];
-    let mut acc = [[zero; 2]; H];
-    let ld = |a: &[f64; LANES], h: usize| _mm512_loadu_pd(a.as_ptr().add(8 * h));
-    let mut pk: [[__m512d; 3]; H] =
-        std::array::from_fn(|h| [ld(&peaks.inside, h), ld(&peaks.at, h), ld(&peaks.outside, h)]);
-    let mut edges = RangeEdges::new(bounds);
-    let mut inside = 0u32;
-    // the sample number in every lane
-    let mut nv = zero;
-    let one_more = _mm512_set1_pd(1.0);
-    #[inline(always)]
-    unsafe fn step(k: &[__m512d; 3], s: &mut [__m512d; 2], x: __m512d) -> __m512d {
-        // y = x + s1; s1 = (c1 x + s2) - a1 y; s2 = x - a2 y, fused as in `Lanes::unit_step`
-        let yv = _mm512_add_pd(x, s[0]);
-        s[0] = _mm512_fnmadd_pd(k[1], yv, _mm512_fmadd_pd(k[0], x, s[1]));
-        s[1] = _mm512_fnmadd_pd(k[2], yv, x);
-        yv
-    }
-    let (yp, ep, gp) = (y.as_mut_ptr(), e.as_mut_ptr(), gains.as_ptr());
-    let mut block_end = (start + BLOCK).min(ns);
-    let mut one = |n: usize,
-                   x: [__m512d; H],
-                   inside: u32,
-                   nv: __m512d,
-                   s: &mut [[[__m512d; 2]; 3]; H],
-                   acc: &mut [[__m512d; 2]; H]| {
-        let mut u = [_mm512_setzero_pd(); H];
-        for h in 0..H {
-            u[h] = step(&k[0], &mut s[h][0], x[h]);
-            if KEEP_SIGNAL {
-                _mm512_storeu_pd(yp.add(n * LANES + 8 * h), _mm512_mul_pd(u[h], _mm512_set1_pd(*gp.add(2 * n))));
+    // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+    unsafe {
+        use std::arch::x86_64::*;
+        const H: usize = LANES / 8;
+        const _: () = assert!(LANES.is_multiple_of(8));
+        let ns = gains.len() / 2;
+        assert!(y.len() >= ns * LANES && e.len() >= ns * LANES && lines.iter().all(|l| l.len() >= ns));
+        assert!(stats.len() >= (ns - start.min(ns)).div_ceil(BLOCK) * LANES);
+        let c = |v: f64| _mm512_set1_pd(v);
+        let k = f.map(|q| [c(q.c1), c(q.a[0]), c(q.a[1])]);
+        let zero = _mm512_setzero_pd();
+        let mut s = [[[zero; 2]; 3]; H];
+        let mut acc = [[zero; 2]; H];
+        let ld = |a: &[f64; LANES], h: usize| _mm512_loadu_pd(a.as_ptr().add(8 * h));
+        let mut pk: [[__m512d; 3]; H] =
+            std::array::from_fn(|h| [ld(&peaks.inside, h), ld(&peaks.at, h), ld(&peaks.outside, h)]);
+        let mut edges = RangeEdges::new(bounds);
+        let mut inside = 0u32;
+        // the sample number in every lane
+        let mut nv = zero;
+        let one_more = _mm512_set1_pd(1.0);
+        #[inline(always)]
+        unsafe fn step(k: &[__m512d; 3], s: &mut [__m512d; 2], x: __m512d) -> __m512d {
+            // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+            unsafe {
+                // y = x + s1; s1 = (c1 x + s2) - a1 y; s2 = x - a2 y, fused as in `Lanes::unit_step`
+                let yv = _mm512_add_pd(x, s[0]);
+                s[0] = _mm512_fnmadd_pd(k[1], yv, _mm512_fmadd_pd(k[0], x, s[1]));
+                s[1] = _mm512_fnmadd_pd(k[2], yv, x);
+                yv
             }
         }
-        if !rectified {
-            return;
-        }
-        if n < start {
+        let (yp, ep, gp) = (y.as_mut_ptr(), e.as_mut_ptr(), gains.as_ptr());
+        let mut block_end = (start + BLOCK).min(ns);
+        let mut one = |n: usize,
+                       x: [__m512d; H],
+                       inside: u32,
+                       nv: __m512d,
+                       s: &mut [[[__m512d; 2]; 3]; H],
+                       acc: &mut [[__m512d; 2]; H]| {
+            let mut u = [_mm512_setzero_pd(); H];
             for h in 0..H {
-                _mm512_storeu_pd(ep.add(n * LANES + 8 * h), _mm512_setzero_pd());
-            }
-            return;
-        }
-        let ge = _mm512_set1_pd(*gp.add(2 * n + 1));
-        for h in 0..H {
-            let a = _mm512_abs_pd(_mm512_mul_pd(u[h], ge));
-            let l1 = step(&k[1], &mut s[h][1], a);
-            let l2 = step(&k[2], &mut s[h][2], l1);
-            _mm512_storeu_pd(ep.add(n * LANES + 8 * h), l2);
-            acc[h][0] = _mm512_add_pd(acc[h][0], l2);
-            acc[h][1] = _mm512_fmadd_pd(l2, l2, acc[h][1]);
-            let m = (inside >> (8 * h)) as __mmask8;
-            let gt = _mm512_mask_cmp_pd_mask::<_CMP_GT_OQ>(m, l2, pk[h][0]);
-            pk[h][0] = _mm512_mask_blend_pd(gt, pk[h][0], l2);
-            pk[h][1] = _mm512_mask_blend_pd(gt, pk[h][1], nv);
-            pk[h][2] = _mm512_mask_max_pd(pk[h][2], !m, pk[h][2], l2);
-        }
-        if n + 1 == block_end {
-            // a block of the statistics ends (BLOCK samples, or the line)
-            let b = (n - start) / BLOCK;
-            block_end = (block_end + BLOCK).min(ns);
-            for h in 0..H {
-                let mut v = [[0.0; 8]; 2];
-                for (q, a) in v.iter_mut().zip(acc[h].iter()) {
-                    _mm512_storeu_pd(q.as_mut_ptr(), *a);
+                u[h] = step(&k[0], &mut s[h][0], x[h]);
+                if KEEP_SIGNAL {
+                    _mm512_storeu_pd(yp.add(n * LANES + 8 * h), _mm512_mul_pd(u[h], _mm512_set1_pd(*gp.add(2 * n))));
                 }
-                for l in 0..8 {
-                    stats[b * LANES + 8 * h + l] = [v[0][l], v[1][l]];
+            }
+            if !rectified {
+                return;
+            }
+            if n < start {
+                for h in 0..H {
+                    _mm512_storeu_pd(ep.add(n * LANES + 8 * h), _mm512_setzero_pd());
                 }
-                acc[h] = [_mm512_setzero_pd(); 2];
+                return;
             }
-        }
-    };
-    let mut n = 0;
-    let i16s = lines.map(|l| T::as_i16(l));
-    if i16s.iter().all(|l| l.is_some()) {
-        let q: [&[i16]; LANES] = i16s.map(|l| l.unwrap_or(&[]));
-        while n + 8 <= ns {
-            // eight samples of each set's eight lines, transposed: one vector per sample and set
-            let mut w = [[_mm_setzero_si128(); 8]; H];
+            let ge = _mm512_set1_pd(*gp.add(2 * n + 1));
             for h in 0..H {
-                let r: [__m128i; 8] =
-                    std::array::from_fn(|l| _mm_loadu_si128(q[8 * h + l].as_ptr().add(n) as *const __m128i));
-                let a: [__m128i; 8] = std::array::from_fn(|i| {
-                    let (x, z) = (r[2 * (i / 2)], r[2 * (i / 2) + 1]);
-                    if i % 2 == 0 {
-                        _mm_unpacklo_epi16(x, z)
-                    } else {
-                        _mm_unpackhi_epi16(x, z)
-                    }
-                });
-                // b: lines 0-3 then 4-7, samples (0,1), (2,3), (4,5), (6,7)
-                let b: [__m128i; 8] = std::array::from_fn(|i| {
-                    let (g, j) = (i / 4, i % 4);
-                    let (x, z) = (a[4 * g + j / 2], a[4 * g + 2 + j / 2]);
-                    if j % 2 == 0 {
-                        _mm_unpacklo_epi32(x, z)
-                    } else {
-                        _mm_unpackhi_epi32(x, z)
-                    }
-                });
-                w[h] = std::array::from_fn(|i| {
-                    let (x, z) = (b[i / 2], b[4 + i / 2]);
-                    if i % 2 == 0 {
-                        _mm_unpacklo_epi64(x, z)
-                    } else {
-                        _mm_unpackhi_epi64(x, z)
-                    }
-                });
+                let a = _mm512_abs_pd(_mm512_mul_pd(u[h], ge));
+                let l1 = step(&k[1], &mut s[h][1], a);
+                let l2 = step(&k[2], &mut s[h][2], l1);
+                _mm512_storeu_pd(ep.add(n * LANES + 8 * h), l2);
+                acc[h][0] = _mm512_add_pd(acc[h][0], l2);
+                acc[h][1] = _mm512_fmadd_pd(l2, l2, acc[h][1]);
+                let m = (inside >> (8 * h)) as __mmask8;
+                let gt = _mm512_mask_cmp_pd_mask::<_CMP_GT_OQ>(m, l2, pk[h][0]);
+                pk[h][0] = _mm512_mask_blend_pd(gt, pk[h][0], l2);
+                pk[h][1] = _mm512_mask_blend_pd(gt, pk[h][1], nv);
+                pk[h][2] = _mm512_mask_max_pd(pk[h][2], !m, pk[h][2], l2);
             }
-            for i in 0..8 {
-                let x: [__m512d; H] = std::array::from_fn(|h| _mm512_cvtepi64_pd(_mm512_cvtepi16_epi64(w[h][i])));
-                edges.update(n + i, &mut inside);
-                one(n + i, x, inside, nv, &mut s, &mut acc);
-                nv = _mm512_add_pd(nv, one_more);
+            if n + 1 == block_end {
+                // a block of the statistics ends (BLOCK samples, or the line)
+                let b = (n - start) / BLOCK;
+                block_end = (block_end + BLOCK).min(ns);
+                for h in 0..H {
+                    let mut v = [[0.0; 8]; 2];
+                    for (q, a) in v.iter_mut().zip(acc[h].iter()) {
+                        _mm512_storeu_pd(q.as_mut_ptr(), *a);
+                    }
+                    for l in 0..8 {
+                        stats[b * LANES + 8 * h + l] = [v[0][l], v[1][l]];
+                    }
+                    acc[h] = [_mm512_setzero_pd(); 2];
+                }
             }
-            n += 8;
+        };
+        let mut n = 0;
+        let i16s = lines.map(|l| T::as_i16(l));
+        if i16s.iter().all(|l| l.is_some()) {
+            let q: [&[i16]; LANES] = i16s.map(|l| l.unwrap_or(&[]));
+            while n + 8 <= ns {
+                // eight samples of each set's eight lines, transposed: one vector per sample and set
+                let mut w = [[_mm_setzero_si128(); 8]; H];
+                for h in 0..H {
+                    let r: [__m128i; 8] =
+                        std::array::from_fn(|l| _mm_loadu_si128(q[8 * h + l].as_ptr().add(n) as *const __m128i));
+                    let a: [__m128i; 8] = std::array::from_fn(|i| {
+                        let (x, z) = (r[2 * (i / 2)], r[2 * (i / 2) + 1]);
+                        if i % 2 == 0 {
+                            _mm_unpacklo_epi16(x, z)
+                        } else {
+                            _mm_unpackhi_epi16(x, z)
+                        }
+                    });
+                    // b: lines 0-3 then 4-7, samples (0,1), (2,3), (4,5), (6,7)
+                    let b: [__m128i; 8] = std::array::from_fn(|i| {
+                        let (g, j) = (i / 4, i % 4);
+                        let (x, z) = (a[4 * g + j / 2], a[4 * g + 2 + j / 2]);
+                        if j % 2 == 0 {
+                            _mm_unpacklo_epi32(x, z)
+                        } else {
+                            _mm_unpackhi_epi32(x, z)
+                        }
+                    });
+                    w[h] = std::array::from_fn(|i| {
+                        let (x, z) = (b[i / 2], b[4 + i / 2]);
+                        if i % 2 == 0 {
+                            _mm_unpacklo_epi64(x, z)
+                        } else {
+                            _mm_unpackhi_epi64(x, z)
+                        }
+                    });
+                }
+                for i in 0..8 {
+                    let x: [__m512d; H] = std::array::from_fn(|h| _mm512_cvtepi64_pd(_mm512_cvtepi16_epi64(w[h][i])));
+                    edges.update(n + i, &mut inside);
+                    one(n + i, x, inside, nv, &mut s, &mut acc);
+                    nv = _mm512_add_pd(nv, one_more);
+                }
+                n += 8;
+            }
         }
-    }
-    while n < ns {
-        let x: [__m512d; H] = std::array::from_fn(|h| {
-            let v = |l: usize| lines[8 * h + l].get_unchecked(n).value();
-            _mm512_set_pd(v(7), v(6), v(5), v(4), v(3), v(2), v(1), v(0))
-        });
-        edges.update(n, &mut inside);
-        one(n, x, inside, nv, &mut s, &mut acc);
-        nv = _mm512_add_pd(nv, one_more);
-        n += 1;
-    }
-    for h in 0..H {
-        _mm512_storeu_pd(peaks.inside.as_mut_ptr().add(8 * h), pk[h][0]);
-        _mm512_storeu_pd(peaks.at.as_mut_ptr().add(8 * h), pk[h][1]);
-        _mm512_storeu_pd(peaks.outside.as_mut_ptr().add(8 * h), pk[h][2]);
+        while n < ns {
+            let x: [__m512d; H] = std::array::from_fn(|h| {
+                let v = |l: usize| lines[8 * h + l].get_unchecked(n).value();
+                _mm512_set_pd(v(7), v(6), v(5), v(4), v(3), v(2), v(1), v(0))
+            });
+            edges.update(n, &mut inside);
+            one(n, x, inside, nv, &mut s, &mut acc);
+            nv = _mm512_add_pd(nv, one_more);
+            n += 1;
+        }
+        for h in 0..H {
+            _mm512_storeu_pd(peaks.inside.as_mut_ptr().add(8 * h), pk[h][0]);
+            _mm512_storeu_pd(peaks.at.as_mut_ptr().add(8 * h), pk[h][1]);
+            _mm512_storeu_pd(peaks.outside.as_mut_ptr().add(8 * h), pk[h][2]);
+        }
     }
 }
 

@@ -34,7 +34,7 @@ pub fn deflate_frame(
     if !(1..=9).contains(&level) {
         return Err(CoreError::new(format!("level must be 1 to 9, got {level}")));
     }
-    if reverse_triplets && data.len() % 3 != 0 {
+    if reverse_triplets && !data.len().is_multiple_of(3) {
         return Err(CoreError::new(format!(
             "a frame of 3-byte pixels needs a multiple of 3 bytes, got {}",
             data.len()

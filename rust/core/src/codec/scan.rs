@@ -83,7 +83,7 @@ pub(super) fn histogram(data: &[u8]) -> [u32; 256] {
 /// ``src``'s 3-byte pixels reversed into ``dst`` (the same length): five pixels a shuffle where
 /// the CPU has SSSE3.
 pub(super) fn reverse_pixels(src: &[u8], dst: &mut [u8]) {
-    assert!(src.len() == dst.len() && src.len() % 3 == 0);
+    assert!(src.len() == dst.len() && src.len().is_multiple_of(3));
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     {
@@ -104,16 +104,19 @@ pub(super) fn reverse_pixels(src: &[u8], dst: &mut [u8]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "ssse3")]
 unsafe fn reverse_pixels_ssse3(src: &[u8], dst: &mut [u8]) -> usize {
-    use std::arch::x86_64::*;
-    let order = _mm_setr_epi8(2, 1, 0, 5, 4, 3, 8, 7, 6, 11, 10, 9, 14, 13, 12, 15);
-    let mut i = 0;
-    while i + 16 <= src.len() {
-        // SAFETY: both 16-byte accesses end at i + 16 <= len
-        let v = _mm_loadu_si128(src.as_ptr().add(i) as *const __m128i);
-        _mm_storeu_si128(dst.as_mut_ptr().add(i) as *mut __m128i, _mm_shuffle_epi8(v, order));
-        i += 15;
+    // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+    unsafe {
+        use std::arch::x86_64::*;
+        let order = _mm_setr_epi8(2, 1, 0, 5, 4, 3, 8, 7, 6, 11, 10, 9, 14, 13, 12, 15);
+        let mut i = 0;
+        while i + 16 <= src.len() {
+            // SAFETY: both 16-byte accesses end at i + 16 <= len
+            let v = _mm_loadu_si128(src.as_ptr().add(i) as *const __m128i);
+            _mm_storeu_si128(dst.as_mut_ptr().add(i) as *mut __m128i, _mm_shuffle_epi8(v, order));
+            i += 15;
+        }
+        i
     }
-    i
 }
 
 #[cfg(test)]

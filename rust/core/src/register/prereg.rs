@@ -133,7 +133,8 @@ impl<'a> Search<'a> {
             self.visited += 1;
             if self.visited > self.budget {
                 return Err(CoreError::new(format!(
-                    "the landmark search would weigh more than {} combinations: give smaller regions, a coarser grid or a smaller tolerance",
+                    "the landmark search would weigh more than {} combinations: give smaller regions, a coarser \
+                        grid or a smaller tolerance",
                     self.budget
                 )));
             }

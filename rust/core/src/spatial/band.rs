@@ -579,7 +579,7 @@ impl Grid {
                     // a block queued after the pop and before the store finds the flag still
                     // set: take it up, unless another builder has started since
                     let waiting = !grid.queue.lock().unwrap_or_else(|e| e.into_inner()).is_empty();
-                    if !(waiting && !grid.building.swap(true, Ordering::AcqRel)) {
+                    if !waiting || grid.building.swap(true, Ordering::AcqRel) {
                         return;
                     }
                 }

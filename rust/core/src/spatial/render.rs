@@ -161,7 +161,8 @@ impl PixelGrid {
             [((hi[0] + 0.5).floor() - origin[0]) as usize + 1, ((hi[1] + 0.5).floor() - origin[1]) as usize + 1];
         if (along[0] as f64) * (along[1] as f64) > 16.0 * n as f64 {
             return Err(CoreError::new(format!(
-                "the rays spread over {} x {} ideal pixels, more than 16 times the {width} x {height} image (a fisheye-like lens this renderer does not model)",
+                "the rays spread over {} x {} ideal pixels, more than 16 times the {width} x {height} image (a \
+                    fisheye-like lens this renderer does not model)",
                 along[0], along[1]
             )));
         }

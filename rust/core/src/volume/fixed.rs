@@ -17,6 +17,9 @@ const FLOOR_OFFSET: f64 = 103_079_215_104.0 + FLOOR_TOL;
 const ROUND_OFFSET: f64 = 103_079_215_104.5 + FLOOR_TOL;
 const INT_OFFSET: i64 = 103_079_215_104;
 
+// add, sub, mul and div spelled as methods, as PLUS's fixed-point helpers are (its multiply is not exact, so the
+// operators would read as the ordinary arithmetic they are not).
+#[allow(clippy::should_implement_trait)]
 impl Fixed {
     pub const ZERO: Fixed = Fixed(0);
 

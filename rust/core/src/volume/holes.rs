@@ -538,7 +538,7 @@ mod tests {
         let mask: Vec<u8> = (0..dims[0] * dims[1] * dims[2])
             .map(|_| {
                 seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                ((seed >> 33) % 50 == 0) as u8
+                (seed >> 33).is_multiple_of(50) as u8
             })
             .collect();
         for r in [0usize, 1, 3, 8, 30] {

@@ -102,33 +102,36 @@ pub(super) fn run_starts_fast(offsets: &[u32], starts: &mut [u32]) -> usize {
 #[target_feature(enable = "avx2")]
 #[inline]
 unsafe fn run_starts_avx2(offsets: &[u32], starts: &mut [u32], mut chunk: impl FnMut(usize)) -> usize {
-    use std::arch::x86_64::*;
-    let len = offsets.len();
-    let starts = &mut starts[..len + 1];
-    // the first pixel begins a run
-    starts[0] = 0;
-    let (mut n, mut k) = (1usize, 1usize);
-    while k + 8 <= len {
-        // SAFETY: 1 <= k and k + 8 <= len bound both loads
-        let cur = _mm256_loadu_si256(offsets.as_ptr().add(k) as *const __m256i);
-        let before = _mm256_loadu_si256(offsets.as_ptr().add(k - 1) as *const __m256i);
-        let mut differ = !(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(cur, before))) as u32) & 0xff;
-        while differ != 0 {
-            starts[n] = (k + differ.trailing_zeros() as usize) as u32;
-            n += 1;
-            differ &= differ - 1;
+    // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+    unsafe {
+        use std::arch::x86_64::*;
+        let len = offsets.len();
+        let starts = &mut starts[..len + 1];
+        // the first pixel begins a run
+        starts[0] = 0;
+        let (mut n, mut k) = (1usize, 1usize);
+        while k + 8 <= len {
+            // SAFETY: 1 <= k and k + 8 <= len bound both loads
+            let cur = _mm256_loadu_si256(offsets.as_ptr().add(k) as *const __m256i);
+            let before = _mm256_loadu_si256(offsets.as_ptr().add(k - 1) as *const __m256i);
+            let mut differ = !(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(cur, before))) as u32) & 0xff;
+            while differ != 0 {
+                starts[n] = (k + differ.trailing_zeros() as usize) as u32;
+                n += 1;
+                differ &= differ - 1;
+            }
+            chunk(k);
+            k += 8;
         }
-        chunk(k);
-        k += 8;
-    }
-    for k in k..len {
-        if offsets[k] != offsets[k - 1] {
-            starts[n] = k as u32;
-            n += 1;
+        for k in k..len {
+            if offsets[k] != offsets[k - 1] {
+                starts[n] = k as u32;
+                n += 1;
+            }
         }
+        starts[n] = len as u32;
+        n
     }
-    starts[n] = len as u32;
-    n
 }
 
 /// Stores the lane numbers (plus `k`) of the 16 offsets `cur` that differ from their
@@ -146,14 +149,17 @@ unsafe fn compress_starts(
     starts: &mut [u32],
     n: usize,
 ) -> usize {
-    use std::arch::x86_64::*;
-    let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    let changed = _mm512_cmpneq_epi32_mask(cur, _mm512_alignr_epi32::<15>(cur, prev));
-    let index = _mm512_add_epi32(lanes, _mm512_set1_epi32(k as i32));
-    debug_assert!(starts.len() >= n + 16);
-    // SAFETY: the caller guarantees 16 values of room past n
-    _mm512_storeu_si512(starts.as_mut_ptr().add(n) as *mut _, _mm512_maskz_compress_epi32(changed, index));
-    n + changed.count_ones() as usize
+    // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+    unsafe {
+        use std::arch::x86_64::*;
+        let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        let changed = _mm512_cmpneq_epi32_mask(cur, _mm512_alignr_epi32::<15>(cur, prev));
+        let index = _mm512_add_epi32(lanes, _mm512_set1_epi32(k as i32));
+        debug_assert!(starts.len() >= n + 16);
+        // SAFETY: the caller guarantees 16 values of room past n
+        _mm512_storeu_si512(starts.as_mut_ptr().add(n) as *mut _, _mm512_maskz_compress_epi32(changed, index));
+        n + changed.count_ones() as usize
+    }
 }
 
 /// # Safety
@@ -161,29 +167,32 @@ unsafe fn compress_starts(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn run_starts_avx512(offsets: &[u32], starts: &mut [u32]) -> usize {
-    use std::arch::x86_64::*;
-    let len = offsets.len();
-    assert!(starts.len() >= len + 17);
-    let mut prev = _mm512_set1_epi32((offsets[0] ^ 1) as i32);
-    let mut n = 0usize;
-    let mut k = 0usize;
-    while k + 16 <= len {
-        // SAFETY: k + 16 <= len bounds the load; `starts` has 16 spare values past n <= k
-        let cur = _mm512_loadu_si512(offsets.as_ptr().add(k) as *const _);
-        n = compress_starts(cur, prev, k, starts, n);
-        prev = cur;
-        k += 16;
-    }
-    let mut prev = if k == 0 { offsets[0] ^ 1 } else { offsets[k - 1] };
-    for (k, &o) in offsets.iter().enumerate().skip(k) {
-        if o != prev {
-            starts[n] = k as u32;
-            n += 1;
+    // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+    unsafe {
+        use std::arch::x86_64::*;
+        let len = offsets.len();
+        assert!(starts.len() >= len + 17);
+        let mut prev = _mm512_set1_epi32((offsets[0] ^ 1) as i32);
+        let mut n = 0usize;
+        let mut k = 0usize;
+        while k + 16 <= len {
+            // SAFETY: k + 16 <= len bounds the load; `starts` has 16 spare values past n <= k
+            let cur = _mm512_loadu_si512(offsets.as_ptr().add(k) as *const _);
+            n = compress_starts(cur, prev, k, starts, n);
+            prev = cur;
+            k += 16;
         }
-        prev = o;
+        let mut prev = if k == 0 { offsets[0] ^ 1 } else { offsets[k - 1] };
+        for (k, &o) in offsets.iter().enumerate().skip(k) {
+            if o != prev {
+                starts[n] = k as u32;
+                n += 1;
+            }
+            prev = o;
+        }
+        starts[n] = len as u32;
+        n
     }
-    starts[n] = len as u32;
-    n
 }
 
 /// Run starts (as `run_starts`) and prefix sums of the values, in one pass, for pixels that
@@ -217,44 +226,47 @@ fn unit_runs<T: Pixel>(offsets: &[u32], pixels: &[T], starts: &mut [u32], sums: 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn unit_runs_u8_avx512(offsets: &[u32], pixels: &[u8], starts: &mut [u32], sums: &mut [i32]) -> usize {
-    use std::arch::x86_64::*;
-    let len = offsets.len().min(pixels.len());
-    assert!(starts.len() >= len + 17 && sums.len() > len);
-    let (zero, last) = (_mm512_setzero_si512(), _mm512_set1_epi32(15));
-    let mut prev = _mm512_set1_epi32((offsets[0] ^ 1) as i32);
-    let mut total = zero;
-    let mut n = 0usize;
-    sums[0] = 0;
-    let mut k = 0usize;
-    while k + 16 <= len {
-        // SAFETY: k + 16 <= len bounds every 16-lane load; `starts` has 16 spare values past
-        // n <= k, and `sums` holds k + 16 + 1 values
-        let cur = _mm512_loadu_si512(offsets.as_ptr().add(k) as *const _);
-        n = compress_starts(cur, prev, k, starts, n);
-        prev = cur;
-        let mut x = _mm512_cvtepu8_epi32(_mm_loadu_si128(pixels.as_ptr().add(k) as *const __m128i));
-        x = _mm512_add_epi32(x, _mm512_alignr_epi32::<15>(x, zero));
-        x = _mm512_add_epi32(x, _mm512_alignr_epi32::<14>(x, zero));
-        x = _mm512_add_epi32(x, _mm512_alignr_epi32::<12>(x, zero));
-        x = _mm512_add_epi32(x, _mm512_alignr_epi32::<8>(x, zero));
-        x = _mm512_add_epi32(x, total);
-        _mm512_storeu_si512(sums.as_mut_ptr().add(k + 1) as *mut _, x);
-        total = _mm512_permutexvar_epi32(last, x);
-        k += 16;
-    }
-    let mut prev = if k == 0 { offsets[0] ^ 1 } else { offsets[k - 1] };
-    let mut s = sums[k];
-    for k in k..len {
-        if offsets[k] != prev {
-            starts[n] = k as u32;
-            n += 1;
+    // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+    unsafe {
+        use std::arch::x86_64::*;
+        let len = offsets.len().min(pixels.len());
+        assert!(starts.len() >= len + 17 && sums.len() > len);
+        let (zero, last) = (_mm512_setzero_si512(), _mm512_set1_epi32(15));
+        let mut prev = _mm512_set1_epi32((offsets[0] ^ 1) as i32);
+        let mut total = zero;
+        let mut n = 0usize;
+        sums[0] = 0;
+        let mut k = 0usize;
+        while k + 16 <= len {
+            // SAFETY: k + 16 <= len bounds every 16-lane load; `starts` has 16 spare values past
+            // n <= k, and `sums` holds k + 16 + 1 values
+            let cur = _mm512_loadu_si512(offsets.as_ptr().add(k) as *const _);
+            n = compress_starts(cur, prev, k, starts, n);
+            prev = cur;
+            let mut x = _mm512_cvtepu8_epi32(_mm_loadu_si128(pixels.as_ptr().add(k) as *const __m128i));
+            x = _mm512_add_epi32(x, _mm512_alignr_epi32::<15>(x, zero));
+            x = _mm512_add_epi32(x, _mm512_alignr_epi32::<14>(x, zero));
+            x = _mm512_add_epi32(x, _mm512_alignr_epi32::<12>(x, zero));
+            x = _mm512_add_epi32(x, _mm512_alignr_epi32::<8>(x, zero));
+            x = _mm512_add_epi32(x, total);
+            _mm512_storeu_si512(sums.as_mut_ptr().add(k + 1) as *mut _, x);
+            total = _mm512_permutexvar_epi32(last, x);
+            k += 16;
         }
-        prev = offsets[k];
-        s += pixels[k] as i32;
-        sums[k + 1] = s;
+        let mut prev = if k == 0 { offsets[0] ^ 1 } else { offsets[k - 1] };
+        let mut s = sums[k];
+        for k in k..len {
+            if offsets[k] != prev {
+                starts[n] = k as u32;
+                n += 1;
+            }
+            prev = offsets[k];
+            s += pixels[k] as i32;
+            sums[k + 1] = s;
+        }
+        starts[n] = len as u32;
+        n
     }
-    starts[n] = len as u32;
-    n
 }
 
 /// `unit_runs` for 8-bit pixels with AVX2: run starts as `run_starts_avx2`, prefix sums eight
@@ -267,34 +279,37 @@ unsafe fn unit_runs_u8_avx512(offsets: &[u32], pixels: &[u8], starts: &mut [u32]
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn unit_runs_u8_avx2(offsets: &[u32], pixels: &[u8], starts: &mut [u32], sums: &mut [i32]) -> usize {
-    use std::arch::x86_64::*;
-    let len = offsets.len().min(pixels.len());
-    let offsets = &offsets[..len];
-    let sums = &mut sums[..len + 1];
-    sums[0] = 0;
-    sums[1] = pixels[0] as i32;
-    let sp = sums.as_mut_ptr();
-    let mut total = _mm256_set1_epi32(pixels[0] as i32);
-    let (zero, low_last, last) =
-        (_mm256_setzero_si256(), _mm256_setr_epi32(0, 0, 0, 0, 3, 3, 3, 3), _mm256_set1_epi32(7));
-    let mut done = 1usize;
-    let n = run_starts_avx2(offsets, starts, |k| {
-        // SAFETY: k + 8 <= len bounds the 8-byte load and the store at k + 1..k + 9
-        let mut x = _mm256_cvtepu8_epi32(_mm_loadl_epi64(pixels.as_ptr().add(k) as *const __m128i));
-        x = _mm256_add_epi32(x, _mm256_slli_si256::<4>(x));
-        x = _mm256_add_epi32(x, _mm256_slli_si256::<8>(x));
-        x = _mm256_add_epi32(x, _mm256_blend_epi32::<0xf0>(zero, _mm256_permutevar8x32_epi32(x, low_last)));
-        x = _mm256_add_epi32(x, total);
-        _mm256_storeu_si256(sp.add(k + 1) as *mut __m256i, x);
-        total = _mm256_permutevar8x32_epi32(x, last);
-        done = k + 8;
-    });
-    let mut s = sums[done];
-    for k in done..len {
-        s += pixels[k] as i32;
-        sums[k + 1] = s;
+    // SAFETY: the caller upholds this function's contract (its target features present, its indices in bounds).
+    unsafe {
+        use std::arch::x86_64::*;
+        let len = offsets.len().min(pixels.len());
+        let offsets = &offsets[..len];
+        let sums = &mut sums[..len + 1];
+        sums[0] = 0;
+        sums[1] = pixels[0] as i32;
+        let sp = sums.as_mut_ptr();
+        let mut total = _mm256_set1_epi32(pixels[0] as i32);
+        let (zero, low_last, last) =
+            (_mm256_setzero_si256(), _mm256_setr_epi32(0, 0, 0, 0, 3, 3, 3, 3), _mm256_set1_epi32(7));
+        let mut done = 1usize;
+        let n = run_starts_avx2(offsets, starts, |k| {
+            // SAFETY: k + 8 <= len bounds the 8-byte load and the store at k + 1..k + 9
+            let mut x = _mm256_cvtepu8_epi32(_mm_loadl_epi64(pixels.as_ptr().add(k) as *const __m128i));
+            x = _mm256_add_epi32(x, _mm256_slli_si256::<4>(x));
+            x = _mm256_add_epi32(x, _mm256_slli_si256::<8>(x));
+            x = _mm256_add_epi32(x, _mm256_blend_epi32::<0xf0>(zero, _mm256_permutevar8x32_epi32(x, low_last)));
+            x = _mm256_add_epi32(x, total);
+            _mm256_storeu_si256(sp.add(k + 1) as *mut __m256i, x);
+            total = _mm256_permutevar8x32_epi32(x, last);
+            done = k + 8;
+        });
+        let mut s = sums[done];
+        for k in done..len {
+            s += pixels[k] as i32;
+            sums[k + 1] = s;
+        }
+        n
     }
-    n
 }
 
 /// Which vector run pass applies to a row of `len` pixels of type T: 8-bit pixels in a non-empty

@@ -25,7 +25,7 @@ impl Grid {
         if self.spacing.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return Err(CoreError::new(format!("spacing must be finite and > 0, got {:?}", self.spacing)));
         }
-        if self.dims.iter().any(|&d| d == 0) {
+        if self.dims.contains(&0) {
             return Err(CoreError::new(format!("dimensions must all be >= 1, got {:?}", self.dims)));
         }
         if self.dims.iter().any(|&d| d > i32::MAX as usize / 2) {

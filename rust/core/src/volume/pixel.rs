@@ -99,7 +99,7 @@ static RECIPROCAL: [u32; 256] = {
     let mut t = [0u32; 256];
     let mut d = 1;
     while d < 256 {
-        t[d] = (((1u64 << 24) + d as u64 - 1) / d as u64) as u32;
+        t[d] = (1u64 << 24).div_ceil(d as u64) as u32;
         d += 1;
     }
     t

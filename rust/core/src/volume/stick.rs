@@ -556,8 +556,11 @@ mod tests {
                         for z in z0..z1 {
                             // row by row, and a whole plane at once
                             for whole in [false, true] {
-                                let spans: Vec<std::ops::Range<usize>> =
-                                    if whole { vec![0..dims[1]] } else { (0..dims[1]).map(|y| y..y + 1).collect() };
+                                let spans: Vec<std::ops::Range<usize>> = if whole {
+                                    std::iter::once(0..dims[1]).collect()
+                                } else {
+                                    (0..dims[1]).map(|y| y..y + 1).collect()
+                                };
                                 for ys in spans {
                                     let (a, b) = ((z * dims[1] + ys.start) * dims[0], (z * dims[1] + ys.end) * dims[0]);
                                     let without = ch.prepare_rows(&setup, dims, z, ys.clone(), &filled[a..b]);
