@@ -11,7 +11,7 @@ quiet_interrupts_while_importing()  # before anything heavy: see echovox._startu
 from . import interrupt  # noqa: E402  (first: long engine calls can be interrupted from here on)
 
 # the capabilities' packages, as attributes of the package (ev.amode, ev.io, ...)
-from . import amode, batch, calibration, evaluation, io, registration, stream  # noqa: F401
+from . import amode, batch, calibration, data, evaluation, io, registration, stream  # noqa: F401
 from . import tracking, transforms, volume  # noqa: F401
 from ._core import __version__
 from .simd import best_simd_level, simd_level

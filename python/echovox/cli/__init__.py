@@ -6,7 +6,21 @@ from __future__ import annotations
 
 import sys
 
-from . import amode_track, batch, calibrate, demo, evaluate, info, live, receive, reconstruct, recover, replay, track
+from . import (
+    amode_track,
+    batch,
+    calibrate,
+    data,
+    demo,
+    evaluate,
+    info,
+    live,
+    receive,
+    reconstruct,
+    recover,
+    replay,
+    track,
+)
 from ._common import BAD_INPUT, FAILED, CliError, Parser, quiet_opencv, reset_claims
 
 __all__ = ["main", "build_parser", "COMMANDS"]
@@ -25,6 +39,7 @@ COMMANDS = {
     "live": live,
     "batch": batch,
     "recover": recover,
+    "data": data,
 }
 
 
