@@ -925,6 +925,8 @@ def test_the_demo_fails_a_part_it_cannot_measure(tmp_path, capsys):
         "amode-track",
         "info",
         "recover",
+        "view",
+        "data",
     ],
 )
 @pytest.mark.parametrize("moment", ["importing", "start"])
@@ -1005,6 +1007,8 @@ def test_every_command_interrupted_at_its_start(work, tracking_files, tmp_path, 
         ],
         "info": ["info", "--output-dir", tmp_path / "i"],
         "recover": ["recover", tmp_path / "r.igs.mha"],
+        "view": ["view", work / "sweep.igs.mha", "--html", "--output", tmp_path / "s.html"],
+        "data": ["data", "fetch", "lsqrrecipes", "--mirror", f"http://127.0.0.1:{free_port()}", "--quiet"],
     }[command]
     run = Run(argv, tmp_path)
     if moment == "importing":

@@ -12,7 +12,7 @@ from . import interrupt  # noqa: E402  (first: long engine calls can be interrup
 
 # the capabilities' packages, as attributes of the package (ev.amode, ev.io, ...)
 from . import amode, batch, calibration, data, evaluation, io, registration, stream  # noqa: F401
-from . import tracking, transforms, volume  # noqa: F401
+from . import tracking, transforms, view, volume  # noqa: F401
 from ._core import __version__
 from .simd import best_simd_level, simd_level
 from .filter import SavgolStream, savgol

@@ -20,6 +20,7 @@ from . import (
     recover,
     replay,
     track,
+    view,
 )
 from ._common import BAD_INPUT, FAILED, CliError, Parser, quiet_opencv, reset_claims
 
@@ -39,6 +40,7 @@ COMMANDS = {
     "live": live,
     "batch": batch,
     "recover": recover,
+    "view": view,
     "data": data,
 }
 

@@ -4,6 +4,7 @@ before any work starts, human-readable sizes and a quiet OpenCV."""
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -86,6 +87,19 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
+
+
+def numbers(text: str, count: int, flag: str, what: str) -> list[float]:
+    """``count`` finite numbers written with commas (the command line's one style for points,
+    rectangles and pairs: ``1.5,-2,30``), else a CliError that shows the form."""
+    parts = [t.strip() for t in str(text).split(",")]
+    try:
+        values = [float(t) for t in parts]
+    except ValueError:
+        values = []
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise CliError(f"{flag} must be {what} ({count} numbers with commas, no spaces), got {text!r}")
+    return values
 
 
 def finite_float(text: str) -> float:

@@ -170,6 +170,9 @@ def run_demo(
     _slice_png(out / "slice_axial.png", vol.data[:, ny // 2, :])
     _slice_png(out / "slice_sagittal.png", vol.data[:, :, nx // 2])
     _slice_png(out / "slice_coronal.png", vol.data[int(np.argmax(vol.data.mean(axis=(1, 2)))), :, :])
+    from ..view import html_page
+
+    html_page(vol, out / "volume.html", title="echovox demo: the reconstructed bone phantom")
     err = surface_error(vol)
     px = used * WIDTH * HEIGHT
     result = dict(
@@ -193,5 +196,8 @@ def run_demo(
         f"bone surface vs phantom over {err.size} columns: median {result['surface_median_mm']:.2f} mm, "
         f"95th percentile {result['surface_p95_mm']:.2f} mm (voxel {spacing} mm, tracking noise 0.15 mm / 0.1 deg)"
     )
-    say(f"wrote {vol_path} (+ accumulation) and slice_axial/sagittal/coronal.png in {out}")
+    say(
+        f"wrote {vol_path} (+ accumulation), slice_axial/sagittal/coronal.png and volume.html (open it in a browser: "
+        f"a slider through each axis) in {out}"
+    )
     return result
