@@ -183,16 +183,16 @@ def test_hand_eye_from_pose_files_and_from_a_sequence(tmp_path, capsys):
     assert np.array(report["covariance"]).shape == (6, 6) and report["predicted_error"]["translation"] > 0
     assert any("translation" in k for k in report["noise"])
     status, out = run(
-        files + ["--camera-noise", "0.1", "0.3", "--tracker-noise", "0.05", "0.25", "--report", tmp_path / "he4.json"],
+        files + ["--camera-noise", "0.1,0.3", "--tracker-noise", "0.05,0.25", "--report", tmp_path / "he4.json"],
         capsys,
     )
     given = json.loads((tmp_path / "he4.json").read_text())["result"]
     assert status == 0 and np.allclose(np.array(given["noise"]["camera"]).diagonal()[3:], 0.09)
     assert bench.errors(x, np.array(given["transform"]))[1] < 5.0
-    status = main([str(a) for a in files + ["--camera-noise", "-1", "0.3"]])
+    status = main([str(a) for a in files + ["--camera-noise", "-1,0.3"]])
     err = capsys.readouterr().err
     assert status == 2 and "camera_noise" in err and "Traceback" not in err
-    status = main([str(a) for a in files + ["--no-refine", "--tracker-noise", "0.1", "0.3"]])
+    status = main([str(a) for a in files + ["--no-refine", "--tracker-noise", "0.1,0.3"]])
     err = capsys.readouterr().err
     assert status == 2 and "--no-refine" in err
 
@@ -228,7 +228,7 @@ def test_extrinsics_from_png_files(tmp_path, capsys):
             tmp_path / "r0.png",
             tmp_path / "r1.png",
             "--board",
-            "9x6x25",
+            "9,6,25",
             "--board-poses",
             tmp_path / "board.txt",
             "--drop-rows",

@@ -651,7 +651,7 @@ def test_the_command_line_meshes_a_mass_from_a_tracked_sweep(tmp_path):
                 str(tmp_path / "itp.txt"),
                 "--roi",
                 "20,40,160,140",
-                "--mesh",
+                "--output-mesh",
                 str(tmp_path / "out" / "mass.stl"),
                 "--reference-mesh",
                 str(tmp_path / "truth.ply"),

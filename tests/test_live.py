@@ -246,9 +246,9 @@ def test_the_live_command_from_files_and_a_server(scene, tmp_path, capsys):
             "--spacing",
             "1",
             "--volume-origin",
-            *map(str, lo),
+            ",".join(map(str, lo)),
             "--volume-size",
-            *map(str, size),
+            ",".join(map(str, size)),
             "--port",
             "-1",
             "--record",
@@ -268,9 +268,8 @@ def test_the_live_command_from_files_and_a_server(scene, tmp_path, capsys):
     # every camera frame recorded with the probe's pose
     cam = ev.io.read_sequence(tmp_path / "camera.igs.mha")
     name = rig.name[:1].upper() + rig.name[1:] + "ToCamera"
-    assert len(cam) == len(video) and np.array_equal(
-        cam.images[5][..., 0], video[5][0]
-    )  # the video reads back as BGR and cam.transform_valid[name].sum() >= len(video) - 2
+    assert len(cam) == len(video) and np.array_equal(cam.images[5][..., 0], video[5][0])  # the video reads back as BGR
+    assert cam.transform_valid[name].sum() >= len(video) - 2
     np.testing.assert_allclose(cam.transforms[name][10][:3, 3], truth[10][:3, 3], atol=1.0)
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -27,8 +28,17 @@ class CliError(Exception):
         self.status = status
 
 
+#: a number, or numbers with commas, that starts with a minus: a value, not an option
+_NEGATIVE = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+]?[\d.eE+-]*)*$")
+
+
 class Parser(argparse.ArgumentParser):
-    """argparse with usage errors as one line, ``echovox <command>: error: ...``, exit status 2."""
+    """argparse with usage errors as one line, ``echovox <command>: error: ...``, exit status 2;
+    ``-10,0,5`` read as a value (the command line's groups of numbers are written with commas)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE
 
     def error(self, message: str):  # noqa: D102 (argparse's own hook)
         self.exit(BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -89,17 +99,38 @@ def positive_int(text: str) -> int:
     return value
 
 
-def numbers(text: str, count: int, flag: str, what: str) -> list[float]:
-    """``count`` finite numbers written with commas (the command line's one style for points,
-    rectangles and pairs: ``1.5,-2,30``), else a CliError that shows the form."""
-    parts = [t.strip() for t in str(text).split(",")]
+def numbers(text, count: int, flag: str, what: str, kind=float) -> list:
+    """``count`` finite numbers written with commas: the command line's one style for points,
+    rectangles, sizes and pairs (``--clip 10,20,300,200``, ``--point -1.5,2,30``). ``text`` is the
+    option's value (a string, or the words of an ``nargs="+"`` option); the older spellings (the
+    numbers as separate words, or joined by ``x`` as in ``9x6x25``) are refused with the form to use."""
+    words = [text] if isinstance(text, str) else [str(w) for w in text]
+    if len(words) > 1 or (len(words) == 1 and "x" in words[0].lower() and "," not in words[0]):
+        parts = words if len(words) > 1 else re.split(r"[xX]", words[0])
+        raise CliError(f"{flag} takes {what} as one word with commas: {flag} {','.join(p.strip() for p in parts)}")
+    parts = [t.strip() for t in words[0].split(",")] if words else []
     try:
-        values = [float(t) for t in parts]
+        values = [kind(t) for t in parts]
     except ValueError:
         values = []
     if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise CliError(f"{flag} must be {what} ({count} numbers with commas, no spaces), got {text!r}")
+        raise CliError(f"{flag} must be {what} ({count} numbers with commas, no spaces), got {' '.join(words)!r}")
     return values
+
+
+def hyphenated(choices: tuple[str, ...]):
+    """An argparse type for choice values spelled with hyphens (``park-martin``, ``eye-in-hand``): the
+    same name with underscores is taken too (Python's spelling), and the value given back is the
+    Python name (underscores)."""
+
+    def parse(text: str) -> str:
+        key = text.strip().lower().replace("_", "-")
+        if key not in choices:
+            raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(choices)})")
+        return key.replace("-", "_")
+
+    parse.__name__ = "choice"
+    return parse
 
 
 def finite_float(text: str) -> float:

@@ -7,20 +7,14 @@ import argparse
 
 import numpy as np
 
-from ._common import CliError, fail_on_verdict, input_file, matrix_text, output_file, print_verdict, write_json
+from ._common import CliError, fail_on_verdict, input_file, matrix_text, output_file, print_verdict, write_json, numbers
 
 
-def _board(text: str) -> tuple[int, int, float]:
-    parts = text.lower().replace("*", "x").split("x")
-    try:
-        cols, rows, square = int(parts[0]), int(parts[1]), float(parts[2])
-        if len(parts) != 3:
-            raise ValueError
-    except (ValueError, IndexError):
-        raise argparse.ArgumentTypeError(
-            f"expected COLSxROWSxSQUARE (inner corners per row, per column, square mm), e.g. 9x6x25, got {text!r}"
-        ) from None
-    return cols, rows, square
+def _board(words) -> tuple[int, int, float]:
+    cols, rows, square = numbers(words, 3, "--board", "columns,rows,square (inner corners per row, per column; mm)")
+    if cols != int(cols) or rows != int(rows) or cols < 2 or rows < 2 or not square > 0:
+        raise CliError(f"--board needs whole numbers of inner corners (2 or more) and a square > 0 mm, got {words}")
+    return int(cols), int(rows), float(square)
 
 
 def add(procedures) -> None:
@@ -33,7 +27,7 @@ def add(procedures) -> None:
         "tracked pose. Several viewpoints: give --left, --right and --board-poses lines in "
         "the same order.",
         epilog="example: echovox calibrate extrinsics --left-camera left.yml --right-camera right.yml "
-        "--left-to-right stereo.txt --left l0.png l1.png --right r0.png r1.png --board 9x6x25 "
+        "--left-to-right stereo.txt --left l0.png l1.png --right r0.png r1.png --board 9,6,25 "
         "--board-poses board.txt --drop-rows 3 --report extrinsics.json",
     )
     p.add_argument("--left-camera", required=True, help="the left camera's calibration (OpenCV .yml / .json)")
@@ -43,10 +37,10 @@ def add(procedures) -> None:
     p.add_argument("--right", nargs="+", required=True, help="right images, in the same order")
     p.add_argument(
         "--board",
-        type=_board,
+        nargs="+",
         required=True,
-        metavar="COLSxROWSxMM",
-        help="inner corners per row and column, square size",
+        metavar="COLS,ROWS,MM",
+        help="inner corners per row and column, and the square's size in mm, e.g. 9,6,25",
     )
     p.add_argument("--board-poses", required=True, help="text file of BoardToTracker poses, one a line per viewpoint")
     p.add_argument("--drop-rows", type=int, default=0, help="leave out this many corner rows farthest from the camera")
@@ -71,6 +65,7 @@ def run(args: "argparse.Namespace") -> int:
     from ..calibration import chessboard_extrinsics
     from ..tracking import Camera, StereoCamera
 
+    args.board = _board(args.board)
     report = output_file(args.report, "--report", (".json",)) if args.report else None
     if len(args.left) != len(args.right):
         raise CliError(f"{len(args.left)} left and {len(args.right)} right images: they must pair up")

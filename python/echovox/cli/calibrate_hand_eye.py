@@ -7,7 +7,17 @@ import argparse
 
 import numpy as np
 
-from ._common import CliError, fail_on_verdict, input_file, matrix_text, output_file, print_verdict, write_json
+from ._common import (
+    CliError,
+    fail_on_verdict,
+    input_file,
+    matrix_text,
+    output_file,
+    print_verdict,
+    write_json,
+    numbers,
+    hyphenated,
+)
 
 
 def add(procedures) -> None:
@@ -17,7 +27,7 @@ def add(procedures) -> None:
         description="Hand-eye calibration with OpenCV's calibrateHandEye conventions: the marker's "
         "pose in the tracker (gripper2base) and a fixed target's pose in the camera "
         "(target2cam), frame by frame; the result is CameraToMarker (cam2gripper), or "
-        "CameraToTracker with --setup eye_to_hand. Poses come from a PLUS sequence "
+        "CameraToTracker with --setup eye-to-hand. Poses come from a PLUS sequence "
         "(--marker-transform, --target-transform; frames where either is invalid are left "
         "out) or from text files with one pose a line (16 numbers, or 12: the top rows).",
         epilog="example: echovox calibrate hand-eye --marker-poses gripper.txt --target-poses target.txt "
@@ -30,29 +40,34 @@ def add(procedures) -> None:
     p.add_argument("--target-poses", help="text file of TargetToCamera poses, one a line")
     p.add_argument(
         "--method",
-        choices=("park_martin", "tsai", "horaud", "andreff", "daniilidis"),
+        type=hyphenated(("park-martin", "tsai", "horaud", "andreff", "daniilidis")),
+        metavar="{park-martin,tsai,horaud,andreff,daniilidis}",
         default="park_martin",
-        help="the closed form to start from (default park_martin)",
+        help="the closed form to start from (default park-martin)",
     )
     p.add_argument(
         "--no-refine", action="store_true", help="the closed form only, without the maximum-likelihood refinement"
     )
     p.add_argument(
         "--camera-noise",
-        nargs=2,
-        type=float,
-        metavar=("DEG", "LENGTH"),
+        nargs="+",
+        metavar="DEG,LENGTH",
         help="the noise of the camera's target poses per axis (in the target's frame); with --tracker-noise the "
         "refinement's weights (default: both estimated from the residuals)",
     )
     p.add_argument(
         "--tracker-noise",
-        nargs=2,
-        type=float,
-        metavar=("DEG", "LENGTH"),
+        nargs="+",
+        metavar="DEG,LENGTH",
         help="the noise of the marker's poses per axis (in the marker's frame)",
     )
-    p.add_argument("--setup", choices=("eye_in_hand", "eye_to_hand"), default="eye_in_hand", help="where the camera is")
+    p.add_argument(
+        "--setup",
+        type=hyphenated(("eye-in-hand", "eye-to-hand")),
+        metavar="{eye-in-hand,eye-to-hand}",
+        default="eye_in_hand",
+        help="where the camera is: on the tracked marker (eye-in-hand, default) or fixed (eye-to-hand)",
+    )
     p.add_argument("--report", help="write a JSON report (inputs, X, six parameters, per-pair residuals)")
 
 
@@ -105,6 +120,9 @@ def run(args: "argparse.Namespace") -> int:
 
     report = output_file(args.report, "--report", (".json",)) if args.report else None
     g, c, frames, source, invalid = _poses(args)
+    for flag in ("camera_noise", "tracker_noise"):
+        if getattr(args, flag) is not None:
+            setattr(args, flag, numbers(getattr(args, flag), 2, f"--{flag.replace('_', '-')}", "degrees,length"))
     if args.no_refine and (args.camera_noise or args.tracker_noise):
         raise CliError("--camera-noise and --tracker-noise weight the refinement; leave them out with --no-refine")
     r = hand_eye_from_poses(

@@ -13,6 +13,7 @@ from ._common import (
     fail_on_verdict,
     finite_float,
     input_file,
+    numbers,
     output_file,
     print_verdict,
     write_json,
@@ -41,7 +42,7 @@ def add(procedures) -> None:
         "--resolution", type=finite_float, default=0.001, metavar="S", help="fine search step (default 0.001 s)"
     )
     p.add_argument(
-        "--clip", type=int, nargs=4, metavar=("X", "Y", "W", "H"), help="search the line in this rectangle (pixels)"
+        "--clip", nargs="+", metavar="X,Y,W,H", help="search the line in this rectangle x,y,width,height (pixels)"
     )
     p.add_argument("--report", help="write a JSON report (inputs, lag, errors, both signals)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -57,8 +58,10 @@ def run(args: "argparse.Namespace") -> int:
     for name in ("max_lag", "resolution"):
         if getattr(args, name) <= 0:
             raise CliError(f"--{name.replace('_', '-')} must be > 0 seconds, got {getattr(args, name)}")
-    if args.clip is not None and (args.clip[2] <= 0 or args.clip[3] <= 0 or min(args.clip[:2]) < 0):
-        raise CliError(f"--clip needs X, Y >= 0 and W, H > 0, got {' '.join(map(str, args.clip))}")
+    if args.clip is not None:
+        args.clip = numbers(args.clip, 4, "--clip", "x,y,width,height in pixels", int)
+        if args.clip[2] <= 0 or args.clip[3] <= 0 or min(args.clip[:2]) < 0:
+            raise CliError(f"--clip needs x, y >= 0 and width, height > 0, got {','.join(map(str, args.clip))}")
     tracker = io.read_sequence(tpath)
     video = tracker if vpath.resolve() == tpath.resolve() else io.read_sequence(vpath)
     with ProgressBar("finding the line", quiet=args.quiet) as bar:

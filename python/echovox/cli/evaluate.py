@@ -19,6 +19,7 @@ from ._common import (
     finite_float,
     input_file,
     matrix_text,
+    numbers,
     output_file,
     read_pose,
     write_json,
@@ -30,11 +31,12 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p = add_command(
         sub,
         "evaluate",
-        "accuracy of registrations and reconstructions (mesh distances, depth-map VBSE)",
+        "accuracy of registrations and reconstructions (mesh distances, depth-map VBSE, a mass's surface)",
         "Evaluate a result. mesh: the symmetric surface distances between two meshes (every vertex of each to "
         "the exact closest point of the other), optionally after ICP of the first onto the second. depth: the "
         "visible-surface error of a measured 16-bit depth image against the depth map rendered from a model "
-        "posed in the camera.",
+        "posed in the camera. mass: a mass's surface from a tracked sweep (segmented in each frame, compounded, "
+        "meshed), compared with a reference mesh.",
         "echovox evaluate mesh reconstructed.stl ct.stl --register --report mesh.json",
     )
     procedures = p.add_subparsers(dest="procedure", required=True, metavar="PROCEDURE", parser_class=Parser)
@@ -95,14 +97,19 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         "its surface and writes it; with --reference-mesh, aligns it by ICP to that mesh and reports "
         "the distances (seed 001's RMSE).",
         epilog="example: echovox evaluate mass sweep.igs.mha --image-to-probe ImageToProbe.txt --roi 20,40,160,140 "
-        "--mesh mass.stl --reference-mesh ct_mass.stl --report mass.json",
+        "--output-mesh mass.stl --reference-mesh ct_mass.stl --report mass.json",
     )
     s.add_argument(
         "sequence", help="tracked PLUS sequence (.igs.mha / .igs.nrrd) with ProbeToTracker and ReferenceToTracker"
     )
     s.add_argument("--image-to-probe", required=True, help="the probe calibration's 4x4 ImageToProbe (text or .npy)")
     s.add_argument("--reference", default="Reference", help="the frame the mesh is built in (default Reference)")
-    s.add_argument("--roi", help="search rectangle x,y,width,height in pixels (default the whole frame)")
+    s.add_argument(
+        "--roi",
+        nargs="+",
+        metavar="X,Y,W,H",
+        help="search rectangle x,y,width,height in pixels (default the whole frame)",
+    )
     s.add_argument(
         "--polarity", choices=("bright", "dark"), default="bright", help="the mass echoes more (bright) or less (dark)"
     )
@@ -136,7 +143,8 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         default=1.5,
         help="frames whose blob has less contrast do not see the mass (default 1.5)",
     )
-    s.add_argument("--mesh", required=True, help="write the mass's surface (.stl, .ply or .obj)")
+    s.add_argument("--output-mesh", help="write the mass's surface here (.stl, .ply or .obj; required)")
+    s.add_argument("--mesh", help=argparse.SUPPRESS)  # the output's old name: refused with the new one
     s.add_argument("--reference-mesh", help="a mesh of the true mass (e.g. from CT) to align to and compare with")
     s.add_argument("--report", help="write a JSON report")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -285,13 +293,10 @@ def _depth(args: "argparse.Namespace") -> int:
     return 0
 
 
-def _roi(text: str | None):
-    if text is None:
+def _roi(words):
+    if words is None:
         return None
-    try:
-        x, y, w, h = (int(v) for v in text.split(","))
-    except ValueError:
-        raise CliError(f"--roi must be x,y,width,height in pixels, got {text!r}") from None
+    x, y, w, h = numbers(words, 4, "--roi", "x,y,width,height in pixels", int)
     return x, y, w, h
 
 
@@ -302,7 +307,13 @@ def _mass(args: "argparse.Namespace") -> int:
     from ._common import ProgressBar
 
     path = input_file(args.sequence, "the sequence")
-    mesh_path = output_file(args.mesh, "--mesh", (".stl", ".ply", ".obj"))
+    if args.mesh is not None:
+        raise CliError(
+            f"the mass's surface is an output: write it with --output-mesh {args.mesh} (--mesh names inputs)"
+        )
+    if args.output_mesh is None:
+        raise CliError("--output-mesh is required: the file the mass's surface is written to (.stl, .ply or .obj)")
+    mesh_path = output_file(args.output_mesh, "--output-mesh", (".stl", ".ply", ".obj"))
     report = output_file(args.report, "--report", (".json",)) if args.report else None
     roi = _roi(args.roi)
     if not args.spacing > 0:

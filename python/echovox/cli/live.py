@@ -8,7 +8,7 @@ import signal
 
 import numpy as np
 
-from ._common import CliError, add_command, finite_float, input_file, output_file, read_pose, serving_host
+from ._common import CliError, add_command, finite_float, input_file, output_file, read_pose, serving_host, numbers
 
 RECORD_SUFFIXES = (".mha", ".mhd", ".nrrd")
 
@@ -54,19 +54,17 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--spacing", type=finite_float, required=True, help="voxel size, mm")
     p.add_argument(
         "--volume-origin",
-        type=finite_float,
-        nargs=3,
+        nargs="+",
         required=True,
-        metavar=("X", "Y", "Z"),
-        help="the volume's corner, mm, reference frame",
+        metavar="X,Y,Z",
+        help="the volume's corner x,y,z, mm, reference frame",
     )
     p.add_argument(
         "--volume-size",
-        type=finite_float,
-        nargs=3,
+        nargs="+",
         required=True,
-        metavar=("X", "Y", "Z"),
-        help="the volume's extent, mm",
+        metavar="X,Y,Z",
+        help="the volume's extent x,y,z, mm",
     )
     p.add_argument("--port", type=int, default=18944, help="port Slicer connects to (default 18944); -1: no streaming")
     p.add_argument("--host", default="127.0.0.1", help="interface to listen on for Slicer (default loopback)")
@@ -101,6 +99,8 @@ def run(args: "argparse.Namespace") -> int:
     from ..tracking import ArucoTracker, Camera, MarkerRig
     from ..volume import VolumeReconstructor
 
+    args.volume_origin = numbers(args.volume_origin, 3, "--volume-origin", "x,y,z in mm")
+    args.volume_size = numbers(args.volume_size, 3, "--volume-size", "x,y,z in mm")
     host = serving_host(args.host, args.allow_remote) if args.port != -1 else None
     record = output_file(args.record, "--record", RECORD_SUFFIXES) if args.record else None
     record_camera = output_file(args.record_camera, "--record-camera", RECORD_SUFFIXES) if args.record_camera else None

@@ -7,10 +7,12 @@ import argparse
 import time
 
 from ._common import (
+    CliError,
     ProgressBar,
     add_command,
     human_bytes,
     input_file,
+    numbers,
     output_file,
     parse_bytes,
     positive_int,
@@ -40,11 +42,25 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         "--image-to-reference-transform", help="transform name to use (default: from the config, ImageToReference)"
     )
     p.add_argument(
-        "--arithmetic",
-        choices=("config", "plus", "double"),
-        default="config",
-        help="config: as Optimization says (FULL = PLUS-compatible); plus or double to override",
+        "--plus-compatible",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="PLUS's fixed-point arithmetic (--plus-compatible) or double precision (--no-plus-compatible); "
+        "default: as the config's Optimization says (FULL = PLUS-compatible), as plus_compatible=None in Python",
     )
+    p.add_argument("--arithmetic", help=argparse.SUPPRESS)  # the old spelling: refused with the new one
+    p.add_argument(
+        "--spacing",
+        nargs="+",
+        metavar="S|SX,SY,SZ",
+        help="override the config's OutputSpacing: one voxel size or x,y,z in mm (a fixed OutputExtent keeps its mm)",
+    )
+    p.add_argument("--interpolation", choices=("nearest", "linear"), help="override the config's Interpolation")
+    p.add_argument("--compounding", choices=("mean", "max", "latest"), help="override the config's CompoundingMode")
+    p.add_argument(
+        "--clip", nargs="+", metavar="X,Y,W,H", help="override the config's clip rectangle x,y,width,height (pixels)"
+    )
+    p.add_argument("--no-fill-holes", action="store_true", help="skip the config's hole filling (FillHoles OFF)")
     p.add_argument("--threads", type=positive_int, help="worker threads (default: the config's, else all cores)")
     p.add_argument(
         "--max-bytes", type=parse_bytes, metavar="SIZE", help="memory budget for the volume, e.g. 8G (default 4G)"
@@ -66,10 +82,17 @@ def run(args: "argparse.Namespace") -> int:
         acc_out = output_file(
             args.output_volume_accumulation_file, "--output-volume-accumulation-file", VOLUME_SUFFIXES
         )
+    if args.arithmetic is not None:
+        new = {"plus": "--plus-compatible", "double": "--no-plus-compatible"}.get(args.arithmetic, "neither flag")
+        raise CliError(
+            f"--arithmetic is now --plus-compatible / --no-plus-compatible: use {new} (as plus_compatible in Python)"
+        )
+    overrides = _overrides(args)
     cfg = io.read_plus_config(config)
+    _apply(cfg, overrides)
     seq = io.read_sequence(source)
     t_read = time.perf_counter() - t0
-    plus = None if args.arithmetic == "config" else args.arithmetic == "plus"
+    plus = args.plus_compatible
     with ProgressBar("inserting frames", quiet=args.quiet) as bar:
         vol = reconstruct(
             seq,
@@ -105,3 +128,41 @@ def run(args: "argparse.Namespace") -> int:
     )
     print(f"wrote {out}" + (f" and {acc_out}" if acc_out else ""))
     return 0
+
+
+def _overrides(args) -> dict:
+    """The flags that override the configuration's VolumeReconstruction attributes, checked."""
+    out = {}
+    if args.spacing is not None:
+        words = args.spacing if len(args.spacing) != 1 or "," in args.spacing[0] else [",".join(args.spacing * 3)]
+        spacing = numbers(words, 3, "--spacing", "one size or x,y,z in mm")
+        if min(spacing) <= 0:
+            raise CliError(f"--spacing must be > 0 mm, got {','.join(f'{s:g}' for s in spacing)}")
+        out["spacing"] = spacing
+    if args.interpolation:
+        out["interpolation"] = args.interpolation
+    if args.compounding:
+        out["compounding"] = args.compounding
+    if args.clip is not None:
+        x, y, w, h = numbers(args.clip, 4, "--clip", "x,y,width,height in pixels")
+        if min(x, y) < 0 or w <= 0 or h <= 0:
+            raise CliError(f"--clip needs x, y >= 0 and width, height > 0, got {x:g},{y:g},{w:g},{h:g}")
+        out["clip_rectangle"] = (x, y, w, h)
+    if args.no_fill_holes:
+        out["fill_holes"] = False
+    return out
+
+
+def _apply(cfg, overrides: dict) -> None:
+    """Sets the overrides on the configuration; a fixed OutputExtent keeps its millimetres at a new spacing."""
+    import numpy as np
+
+    if "spacing" in overrides and cfg.output_extent is not None:
+        old = np.repeat(np.asarray(cfg.options["spacing"], float), 2)
+        new = np.repeat(np.asarray(overrides["spacing"], float), 2)
+        cfg.output_extent = np.round(cfg.output_extent * old / new).astype(int)
+    for key in ("spacing", "interpolation", "compounding", "clip_rectangle"):
+        if key in overrides:
+            cfg.options[key] = overrides[key]
+    if overrides.get("fill_holes") is False:
+        cfg.hole_filling = []

@@ -30,8 +30,18 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         "--output", help="the picture (.png) or page (.html); default <input name>.png / .html in the working folder"
     )
     p.add_argument("--html", action="store_true", help="write an HTML page with sliders instead of a PNG")
-    p.add_argument("--point", help="the slices' point x,y,z in mm (default the volume's or mesh's centre)")
-    p.add_argument("--window", help="the colour map's low,high voxel values (default the values' range)")
+    p.add_argument(
+        "--point",
+        nargs="+",
+        metavar="X,Y,Z",
+        help="the slices' point x,y,z in mm (default the volume's or mesh's centre)",
+    )
+    p.add_argument(
+        "--window",
+        nargs="+",
+        metavar="LOW,HIGH",
+        help="the colour map's low,high voxel values (default the values' range)",
+    )
     p.add_argument("--mesh", help="a mesh (.stl / .ply / .obj, mm) to draw over a volume's slices")
     p.add_argument(
         "--frames", type=positive_int, default=6, help="frames in a sequence's strip (default 6, at most 12)"
