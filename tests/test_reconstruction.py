@@ -297,6 +297,33 @@ def test_cli_reconstruct_writes_the_baseline(plus_images, tmp_path, capsys):
     )
 
 
+def test_cli_reconstruct_overrides_the_configuration(plus_images, tmp_path, capsys):
+    """--spacing, --interpolation, --compounding, --clip, --no-fill-holes and --no-plus-compatible give
+    what the same changes to the configuration give in Python."""
+    from echovox.cli import main
+
+    config = config_path(plus_images, "SpinePhantom_NN_MEAN")
+    sweep = str(plus_images / "SpinePhantomFreehand.igs.mha")
+    seq = ev.io.read_sequence(sweep)
+    rc = main(
+        ["reconstruct", "--config-file", str(config), "--source-seq-file", sweep,
+         "--output-volume-file", str(tmp_path / "v.nrrd"), "--spacing", "1.5", "--interpolation", "linear",
+         "--compounding", "max", "--clip", "100,50,600,500", "--no-fill-holes", "--no-plus-compatible", "--quiet"]
+    )  # fmt: skip
+    assert rc == 0 and "double precision" in capsys.readouterr().out
+    cfg = ev.io.read_plus_config(config)
+    cfg.options.update(spacing=[1.5] * 3, interpolation="linear", compounding="max", clip_rectangle=(100, 50, 600, 500))
+    cfg.hole_filling = []
+    want = ev.reconstruct(seq, cfg, plus_compatible=False)
+    got = ev.io.read_volume(tmp_path / "v.nrrd")
+    assert np.allclose(got.spacing, 1.5) and got.data.shape == want.data.shape
+    np.testing.assert_array_equal(got.data, want.data)
+    for extra, message in ((["--spacing", "1,2"], "one size or x,y,z"), (["--clip", "0,0,0,5"], "--clip needs")):
+        rc = main(["reconstruct", "--config-file", str(config), "--source-seq-file", "x.mha", "--output-volume-file",
+                   str(tmp_path / "w.nrrd"), *extra])  # fmt: skip
+        assert rc == 2 and message in capsys.readouterr().err
+
+
 def test_demo_reconstructs_the_phantom(tmp_path):
     from echovox.demo import run_demo
 

@@ -74,6 +74,12 @@ def run(args: "argparse.Namespace") -> int:
     from ..volume import reconstruct
 
     t0 = time.perf_counter()
+    if args.arithmetic is not None:
+        new = {"plus": "--plus-compatible", "double": "--no-plus-compatible"}.get(args.arithmetic, "neither flag")
+        raise CliError(
+            f"--arithmetic is now --plus-compatible / --no-plus-compatible: use {new} (as plus_compatible in Python)"
+        )
+    overrides = _overrides(args)
     config = input_file(args.config_file, "the configuration")
     source = input_file(args.source_seq_file, "the sequence")
     out = output_file(args.output_volume_file, "--output-volume-file", VOLUME_SUFFIXES)
@@ -82,12 +88,6 @@ def run(args: "argparse.Namespace") -> int:
         acc_out = output_file(
             args.output_volume_accumulation_file, "--output-volume-accumulation-file", VOLUME_SUFFIXES
         )
-    if args.arithmetic is not None:
-        new = {"plus": "--plus-compatible", "double": "--no-plus-compatible"}.get(args.arithmetic, "neither flag")
-        raise CliError(
-            f"--arithmetic is now --plus-compatible / --no-plus-compatible: use {new} (as plus_compatible in Python)"
-        )
-    overrides = _overrides(args)
     cfg = io.read_plus_config(config)
     _apply(cfg, overrides)
     seq = io.read_sequence(source)
