@@ -4,6 +4,7 @@ redoes what is not; outputs appear whole or not at all."""
 
 from __future__ import annotations
 
+import json
 import numpy as np
 import pytest
 
@@ -221,3 +222,108 @@ def test_amode_track_and_track_tasks(tmp_path):
     assert res.rows[0]["status"] == "done" and res.rows[0]["frames"] == 5 and res.rows[0][f"tracked_{rig.name}"] == 5
     rows = np.genfromtxt(tmp_path / "track" / "probe.poses.csv", delimiter=",", skip_header=1, usecols=range(5, 21))
     assert np.allclose(rows[:, [3, 7, 11]], np.array([m[:3, 3] for m in poses]), atol=1.0)
+
+
+def _hand_eye_sequences(folder, n=2):
+    from test_calibration import load_bench
+
+    bench = load_bench("hand_eye")
+    paths, truth = [], []
+    for k in range(n):
+        x, g, c = bench.simulate(np.random.default_rng(10 + k), noisy=False)
+        seq = ev.io.TrackedSequence(
+            np.zeros((len(g), 0, 0), np.uint8),
+            np.arange(len(g)) * 0.1,
+            {"MarkerToTracker": g, "TargetToCamera": c},
+            {"MarkerToTracker": np.ones(len(g), bool), "TargetToCamera": np.ones(len(g), bool)},
+        )
+        paths.append(folder / f"station{k}.igs.mha")
+        ev.io.write_sequence(paths[-1], seq)
+        truth.append(x)
+    return paths, truth
+
+
+def test_batch_calibrate_hand_eye_and_a_recording_that_cannot_calibrate(tmp_path):
+    """`batch calibrate --procedure hand-eye`: each recording through the command's own procedure, its
+    report and printout written; a recording whose verdict fails gives no result, its row says why."""
+    paths, truth = _hand_eye_sequences(tmp_path)
+    still = ev.io.read_sequence(paths[0])
+    for name in still.transforms:  # nothing moves: AX = XB cannot be solved
+        still.transforms[name] = np.repeat(still.transforms[name][:1], len(still), axis=0)
+    ev.io.write_sequence(tmp_path / "still.igs.mha", still)
+    args = ["--marker-transform", "MarkerToTracker", "--target-transform", "TargetToCamera", "--method", "tsai"]
+    r = ev.batch.run(
+        "calibrate-hand-eye",
+        [*paths, tmp_path / "still.igs.mha"],
+        tmp_path / "he",
+        {"args": args},
+        workers=0,
+        progress=False,
+    )
+    rows = {row["input"].split("/")[-1]: row for row in r.rows}
+    for p, x in zip(paths, truth):
+        assert rows[p.name]["status"] == "done"
+        report = json.loads((tmp_path / "he" / f"{p.name.split('.')[0]}.hand-eye.json").read_text())
+        assert np.allclose(report["result"]["transform"], x, atol=1e-6)
+        assert "CameraToMarker" in (tmp_path / "he" / f"{p.name.split('.')[0]}.hand-eye.txt").read_text()
+    assert rows["still.igs.mha"]["status"] == "failed" and "motions that rotate" in rows["still.igs.mha"]["error"]
+    assert not (tmp_path / "he" / "still.hand-eye.json").exists()
+    with pytest.raises(ValueError, match="unrecognized arguments"):
+        ev.batch.run("calibrate-hand-eye", paths, tmp_path / "x", {"args": ["--no-such-flag"]}, workers=0)
+
+
+def test_batch_calibrate_from_the_command_line(tmp_path, plus_images, capsys):
+    """The command line: --procedure with the command's own arguments after --procedure-args; probe on fCal's own
+    recording, hand-eye on two stations, temporal on a tracked video holding both streams."""
+    from echovox.cli import main
+
+    paths, _ = _hand_eye_sequences(tmp_path)
+    common = ["--workers", "0", "--quiet"]
+    status = main(
+        ["batch", "calibrate", "--procedure", "hand-eye", "--inputs", *map(str, paths),
+         "--output-dir", str(tmp_path / "o"), *common,
+         "--procedure-args", "--marker-transform", "MarkerToTracker", "--target-transform", "TargetToCamera"]
+    )  # fmt: skip
+    out = capsys.readouterr().out
+    assert status == 0 and "2 done" in out and (tmp_path / "o" / "batch-calibrate-hand-eye.json").is_file()
+    fcal = plus_images.parent / "ConfigFiles" / "Testing" / "PlusDeviceSet_fCal_Sim_SpatialCalibration_1.2.xml"
+    recording = str(plus_images / "fCal_Test_Calibration_3NWires.igs.mha")
+    status = main(
+        ["batch", "calibrate", "--procedure", "probe", "--inputs", recording, "--output-dir", str(tmp_path / "p"),
+         *common, "--procedure-args", "--config-file", str(fcal)]
+    )  # fmt: skip
+    assert status == 0, capsys.readouterr().err
+    report = json.loads((tmp_path / "p" / "fCal_Test_Calibration_3NWires.probe.json").read_text())
+    assert abs(report["calibration_3d_error_mm"]["mean_best_95pct"] - 1.155) < 0.01
+    # temporal: the water tank's tracker poses resampled at its video frames' times, into one recording
+    video = ev.io.read_sequence(plus_images / "WaterTankBottomTranslationVideoBuffer.igs.mha")
+    tracker = ev.io.read_sequence(plus_images / "WaterTankBottomTranslationTrackerBuffer.igs.mha")
+    video.transforms, video.transform_valid = {}, {}
+    for name in ("ProbeToTracker", "ReferenceToTracker"):  # what the lag is measured on
+        poses, v = tracker.transforms[name].copy(), tracker.transform_valid[name]
+        u, _, vt = np.linalg.svd(poses[:, :3, :3])  # the file's rotations to their nearest orthonormal ones
+        poses[:, :3, :3] = u @ vt
+        at, ok = ev.resample_poses(tracker.timestamps[v], poses[v], video.timestamps, max_gap=0.5)
+        video.transforms[name], video.transform_valid[name] = at, ok
+    ev.io.write_sequence(tmp_path / "tank.igs.mha", video)
+    status = main(
+        ["batch", "calibrate", "--procedure", "temporal", "--inputs", str(tmp_path / "tank.igs.mha"),
+         "--output-dir", str(tmp_path / "t"), "--workers", "0", "--quiet"]
+    )  # fmt: skip
+    assert status == 0, capsys.readouterr().err
+    lag = json.loads((tmp_path / "t" / "tank.temporal.json").read_text())["result"]["tracker_lag_s"]
+    assert abs(lag - -0.0648266) < 0.005  # PLUS's TrackerLagSec on these recordings, its tolerance
+    capsys.readouterr()
+    status = main(
+        [
+            "batch",
+            "reconstruct",
+            "--inputs",
+            str(paths[0]),
+            "--output-dir",
+            str(tmp_path / "r"),
+            "--procedure-args",
+            "x",
+        ]
+    )
+    assert status == 2 and "takes no --procedure-args" in capsys.readouterr().err

@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Task", "TASKS", "stem"]
+__all__ = ["Task", "TASKS", "PROCEDURES", "stem"]
 
 
 def stem(path: Path) -> str:
@@ -158,6 +158,12 @@ def _calibrate(path: Path, scratch: Path, options: dict) -> dict:
     r = pivot(
         seq.transforms[name][valid], method=options.get("method", "algebraic"), ransac_threshold=options.get("ransac")
     )
+    if r.verdict is not None and r.verdict.failed:  # no tip from a recording that cannot give one
+        raise ValueError(
+            f"{path}: the pivot calibration failed: "
+            + "; ".join(r.verdict.reasons)
+            + (f"; {r.verdict.advice}" if r.verdict.advice else "")
+        )
     doc = {
         "input": str(path),
         "transform": name,
@@ -165,9 +171,15 @@ def _calibrate(path: Path, scratch: Path, options: dict) -> dict:
         "tip_mm": np.asarray(r.tip).tolist(),
         "pivot_mm": np.asarray(r.pivot).tolist(),
         "rms_mm": float(r.rms),
+        "verdict": r.verdict.status if r.verdict is not None else None,
     }
     (scratch / f"{stem(path)}.pivot.json").write_text(json.dumps(doc, indent=2) + "\n")
-    return {"frames": doc["frames"], "rms_mm": round(doc["rms_mm"], 5), "tip_mm": [round(v, 4) for v in doc["tip_mm"]]}
+    return {
+        "frames": doc["frames"],
+        "rms_mm": round(doc["rms_mm"], 5),
+        "tip_mm": [round(v, 4) for v in doc["tip_mm"]],
+        "verdict": doc["verdict"],
+    }
 
 
 def _check_calibrate(options: dict) -> None:
@@ -175,9 +187,79 @@ def _check_calibrate(options: dict) -> None:
         raise ValueError(f"method must be algebraic or sphere, got {options.get('method')!r}")
 
 
+# -- calibrate probe | hand-eye | temporal: the command line's own procedure, one recording each ---------
+#: the calibrations that take one recording, besides the pivot: their command's arguments come in
+#: options["args"] (as `echovox calibrate PROCEDURE RECORDING ...` takes them)
+PROCEDURES = ("probe", "hand-eye", "temporal")
+
+
+def _procedure_argv(procedure: str, path, options: dict, report) -> list[str]:
+    inputs = [str(path), str(path)] if procedure == "temporal" else [str(path)]  # temporal: both streams in one
+    quiet = ["--quiet"] if procedure in ("probe", "temporal") else []
+    return ["calibrate", procedure, *inputs, *map(str, options.get("args") or []), *quiet, "--report", str(report)]
+
+
+def _procedure(procedure: str):
+    def work(path: Path, scratch: Path, options: dict) -> dict:
+        import contextlib
+        import io as text_io
+
+        from ..cli import COMMANDS, build_parser
+        from ..cli._common import CliError, reset_claims
+
+        report = scratch / f"{stem(path)}.{procedure}.json"
+        args = build_parser().parse_args(_procedure_argv(procedure, path, options, report))
+        printed = text_io.StringIO()
+        reset_claims()
+        try:
+            with contextlib.redirect_stdout(printed):
+                COMMANDS["calibrate"].run(args)
+        except CliError as exc:  # a verdict that failed, or an input the procedure refuses: the row's reason
+            raise ValueError(str(exc)) from None
+        finally:
+            reset_claims()
+        (scratch / f"{stem(path)}.{procedure}.txt").write_text(printed.getvalue())
+        doc = json.loads(report.read_text())
+        verdict = doc.get("verdict") or {}
+        frames = doc.get("frames", doc.get("pairs", doc.get("segmented")))
+        return {"frames": frames if isinstance(frames, int) else None, "verdict": verdict.get("status")}
+
+    return work
+
+
+def _check_procedure(procedure: str):
+    def check(options: dict) -> None:
+        import contextlib
+        import io as text_io
+
+        from ..cli import build_parser
+
+        args = options.get("args") or []
+        if not isinstance(args, (list, tuple)) or not all(isinstance(a, (str, Path)) for a in args):
+            raise ValueError(f"args must be the calibrate {procedure} command's arguments, a list of strings")
+        err = text_io.StringIO()
+        try:  # the arguments as the command takes them, with a stand-in recording
+            with contextlib.redirect_stderr(err):
+                build_parser().parse_args(_procedure_argv(procedure, "recording", options, "report.json"))
+        except SystemExit:
+            line = err.getvalue().strip().splitlines()[-1] if err.getvalue().strip() else "bad arguments"
+            raise ValueError(line.replace("echovox calibrate", "batch calibrate")) from None
+
+    return check
+
+
 TASKS = {
     "reconstruct": Task("reconstruct", lambda s: [f"{s}.nrrd"], _reconstruct, _check_reconstruct),
     "amode-track": Task("amode-track", lambda s: [s], _amode_track, _check_amode),
     "track": Task("track", lambda s: [f"{s}.poses.csv"], _track, _check_track),
     "calibrate": Task("calibrate", lambda s: [f"{s}.pivot.json"], _calibrate, _check_calibrate),
+    **{
+        f"calibrate-{p}": Task(
+            f"calibrate-{p}",
+            (lambda p: lambda s: [f"{s}.{p}.json", f"{s}.{p}.txt"])(p),
+            _procedure(p),
+            _check_procedure(p),
+        )
+        for p in PROCEDURES
+    },
 }

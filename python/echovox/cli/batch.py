@@ -25,6 +25,15 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         "--config-file recon.xml --workers 2",
     )
     p.add_argument("task", choices=("reconstruct", "amode-track", "track", "calibrate"))
+    p.add_argument(
+        "--procedure-args",
+        nargs=argparse.REMAINDER,
+        default=[],
+        metavar="ARGS",
+        help="calibrate --procedure probe | hand-eye | temporal: the rest of the line is that command's own "
+        "arguments, as `echovox calibrate PROCEDURE RECORDING ARGS` takes them (each recording goes where the "
+        "command takes its sequence; temporal: the tracker and video streams in one sequence); give it last",
+    )
     p.add_argument("--inputs", nargs="+", required=True, help="recordings, or a quoted glob pattern")
     p.add_argument("--output-dir", required=True, help="where the outputs go (made if needed)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler (default: a LocalCluster)")
@@ -40,6 +49,13 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--offset", type=finite_float, default=0.0, help="amode-track: mm added to every depth")
     p.add_argument("--camera", help="track: camera calibration")
     p.add_argument("--rig", action="append", help="track: marker rig JSON (repeat for several)")
+    p.add_argument(
+        "--procedure",
+        choices=("pivot", "probe", "hand-eye", "temporal"),
+        default="pivot",
+        help="calibrate: which calibration (default pivot; extrinsics takes image pairs and a pose file, not one "
+        "recording: run it with echovox calibrate extrinsics)",
+    )
     p.add_argument("--transform", help="calibrate: the pivoting tool's transform (default the first)")
     p.add_argument("--method", choices=("algebraic", "sphere"), default="algebraic", help="calibrate: pivot method")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -81,8 +97,16 @@ def run(args: "argparse.Namespace") -> int:
         "track": lambda: {"camera": args.camera, "rigs": args.rig},
         "calibrate": lambda: {"transform": args.transform, "method": args.method},
     }[args.task]()
+    task = args.task
+    if args.task == "calibrate" and args.procedure != "pivot":
+        task, options = f"calibrate-{args.procedure}", {"args": list(args.procedure_args)}
+    elif args.procedure_args:
+        raise CliError(
+            f"batch {args.task} takes no --procedure-args"
+            + (" (they are for calibrate --procedure probe | hand-eye | temporal)" if args.task == "calibrate" else "")
+        )
     try:  # the task's options, named by their flags, before anything is made
-        TASKS[args.task].check(options)
+        TASKS[task].check(options)
     except (ValueError, FileNotFoundError) as exc:
         message = str(exc)
         for key, flag in _FLAGS.items():
@@ -93,7 +117,7 @@ def run(args: "argparse.Namespace") -> int:
     if args.workers is not None and args.workers < 0:
         raise CliError(f"--workers must be >= 0, got {args.workers}")
     result = run_batch(
-        args.task, inputs, out, options, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet
+        task, inputs, out, options, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet
     )
     print(result.table())
     counts = {s: sum(r["status"] == s for r in result.rows) for s in ("done", "skipped", "failed")}
@@ -103,9 +127,9 @@ def run(args: "argparse.Namespace") -> int:
         + ", ".join(f"{n} {s}" for s, n in counts.items() if n)
     )
     write_text(
-        out / f"batch-{args.task}.json",
+        out / f"batch-{task}.json",
         json.dumps(
-            {"task": args.task, "seconds": result.seconds, "workers": result.workers, "rows": result.rows},
+            {"task": task, "seconds": result.seconds, "workers": result.workers, "rows": result.rows},
             indent=2,
             default=str,
         )
