@@ -13,7 +13,7 @@ import pytest
 
 from conftest import ROOT
 
-PYTHON_TREES = ["python", "tests", "benches"]
+PYTHON_TREES = ["python", "tests", "benches", "docs"]
 WIDTH = 120
 
 

@@ -1,5 +1,6 @@
 """The README's Python blocks run, in order and in one namespace, with the working folder set
-to the reference data's PLUS test images (files they write go to a temporary folder)."""
+to the reference data's PLUS test images (files they write go to a temporary folder); the README
+stays short and its links into docs/ resolve."""
 
 import os
 import re
@@ -15,7 +16,7 @@ def _blocks() -> list[str]:
 
 def test_the_readme_python_blocks_run(plus_images, tmp_path, monkeypatch, capsys):
     blocks = _blocks()
-    assert len(blocks) >= 3
+    assert len(blocks) >= 1
     work = tmp_path / "TestImages"
     work.mkdir()
     for name in ("SpinePhantomFreehand.igs.mha",):
@@ -26,10 +27,16 @@ def test_the_readme_python_blocks_run(plus_images, tmp_path, monkeypatch, capsys
     for i, code in enumerate(blocks):
         exec(compile(code, f"README.md python block {i + 1}", "exec"), namespace)
     out = capsys.readouterr().out
-    assert "(21, 616, 820)" in out and "tracked" in out
-    assert (work / "spine.nrrd").is_file()
-    assert namespace["state"].status == "tracked" and namespace["pose"].status == "tracked"
-    assert float(np.linalg.norm(namespace["pose"].rig_to_camera[:3, 3] - namespace["rig_to_camera"][:3, 3])) < 1.0
+    assert "(105, 106, 147) True" in out
+    assert (work / "spine.nrrd").is_file() and (work / "spine.html").is_file()
+
+
+def test_the_readme_fits_on_a_screen_or_two():
+    """What a newcomer needs: at most about 150 lines, the rest in docs/."""
+    lines = README.read_text().splitlines()
+    assert len(lines) <= 150, len(lines)
+    for target in re.findall(r"\]\((docs/[^)#]+)", README.read_text()):
+        assert (README.parent / target).exists(), target
 
 
 def test_the_readme_commands_are_the_ci_commands():
@@ -38,6 +45,3 @@ def test_the_readme_commands_are_the_ci_commands():
     test_command = 'bash .ci/system-packages && pip install ".[test]" && python -m pytest && cargo test --workspace'
     assert f"```bash\n{test_command}\n```" in text and test_command in ci
     assert "```bash\npip install . && echovox demo\n```" in text
-
-
-import numpy as np  # noqa: E402  (used by the assertions above)

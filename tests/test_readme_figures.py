@@ -1,6 +1,6 @@
-"""Every figure in the README's table of measured results is in benches/RESULTS.md, where the
-bench that produced it, the machine and the date are written beside it: a README figure that no
-bench printed fails here."""
+"""Every figure in the tables of measured results (the README's and the documentation's benchmarks
+page) is in benches/RESULTS.md, where the bench that produced it, the machine and the date are written
+beside it: a figure that no bench printed fails here."""
 
 import re
 from pathlib import Path
@@ -34,10 +34,13 @@ def held(figure: tuple[str, str], results: set[tuple[str, str]]) -> bool:
     return (number, unit) in results or (number, "") in results or (not unit and any(n == number for n, _ in results))
 
 
-def measured_rows() -> list[tuple[str, str]]:
-    """(capability, measured) of each row of the README's table whose last column is
+DOCUMENTS = ("README.md", "docs/benchmarks.md")
+
+
+def measured_rows(document: str = "README.md") -> list[tuple[str, str]]:
+    """(capability, measured) of each row of the document's table whose last column is
     "measured"."""
-    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    lines = (ROOT / document).read_text(encoding="utf-8").splitlines()
     head = next(i for i, line in enumerate(lines) if line.startswith("|") and line.rstrip("| ").endswith("measured"))
     rows = []
     for line in lines[head + 2 :]:
@@ -48,12 +51,14 @@ def measured_rows() -> list[tuple[str, str]]:
     return rows
 
 
-def test_the_readme_has_its_table_of_measured_results():
-    rows = measured_rows()
-    assert len(rows) >= 15 and all(measured for _, measured in rows)
+def test_the_tables_of_measured_results():
+    assert len(measured_rows("README.md")) >= 8 and len(measured_rows("docs/benchmarks.md")) >= 20
+    assert all(measured for d in DOCUMENTS for _, measured in measured_rows(d))
 
 
-@pytest.mark.parametrize("capability, measured", measured_rows(), ids=lambda x: x[:40])
+@pytest.mark.parametrize(
+    "capability, measured", [row for d in DOCUMENTS for row in measured_rows(d)], ids=lambda x: x[:40]
+)
 def test_each_readme_figure_is_in_the_results(capability, measured):
     results = numbers((ROOT / "benches" / "RESULTS.md").read_text(encoding="utf-8"))
     missing = sorted(f for f in numbers(measured) if not held(f, results))
