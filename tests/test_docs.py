@@ -26,7 +26,13 @@ def blocks(page: Path) -> list[str]:
 def test_the_site_builds_with_warnings_as_errors(tmp_path):
     pytest.importorskip("mkdocs")
     pytest.importorskip("mkdocstrings")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "python"), os.environ.get("PYTHONPATH", "")]))
+    # the hooks import echovox as this process does (the installed package, or the tree on PYTHONPATH)
+    import echovox
+
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join([str(Path(echovox.__file__).parents[1]), os.environ.get("PYTHONPATH", "")]),
+    )
     site = tmp_path / "site"
     r = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)],
@@ -71,6 +77,8 @@ def test_the_guides_python_blocks_run(page, tmp_path, monkeypatch, capsys, reque
     work.mkdir()
     if page.name in NEEDS_DATA:
         plus = request.getfixturevalue("plus_images")
+        # the working folder moves below: name the data folder as a user without ../shared/data would
+        monkeypatch.setenv("ECHOVOX_DATA", str(request.getfixturevalue("shared_data")))
         for f in plus.iterdir():
             os.symlink(f, work / f.name)
         shutil.copytree(plus.parent / "ConfigFiles", tmp_path / "ConfigFiles", symlinks=True)
