@@ -28,7 +28,7 @@ def wheel(tmp_path_factory) -> Path:
 
 
 def test_one_abi3_manylinux_wheel(wheel):
-    assert re.fullmatch(r"echovox-[\d.]+-cp310-abi3-manylinux_2_\d+_x86_64\.whl", wheel.name), wheel.name
+    assert re.fullmatch(r"echovox-[\d.]+-cp39-abi3-manylinux_2_\d+_x86_64\.whl", wheel.name), wheel.name
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in (
         "echovox/_core.abi3.so",
@@ -40,9 +40,27 @@ def test_one_abi3_manylinux_wheel(wheel):
         assert needed in names, needed
 
 
-def test_installs_and_runs_without_rust(wheel, tmp_path):
+def interpreters() -> list[str]:
+    """This Python, and the oldest the wheel is for (3.9) where the machine has it (pyenv's, say)."""
+    out = [sys.executable]
+    for candidate in (
+        shutil.which("python3.9"),
+        str(Path.home() / ".pyenv" / "versions" / "3.9.18" / "bin" / "python"),
+    ):
+        if candidate and Path(candidate).is_file():
+            r = subprocess.run(
+                [candidate, "-c", "import sys; print(sys.version_info[:2])"], capture_output=True, text=True
+            )
+            if r.returncode == 0 and r.stdout.strip() == "(3, 9)":
+                out.append(candidate)
+                break
+    return out
+
+
+@pytest.mark.parametrize("python", interpreters(), ids=lambda p: "this-python" if p == sys.executable else "python3.9")
+def test_installs_and_runs_without_rust(wheel, tmp_path, python):
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    subprocess.run([python, "-m", "venv", str(venv)], check=True, timeout=300)
     py = venv / "bin" / "python"
     r = subprocess.run(
         [str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check", str(wheel)],

@@ -5,7 +5,7 @@ board's geometry and pose, registered by Horn's absolute orientation."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,7 +39,7 @@ class ExtrinsicsResult:
     views: np.ndarray
     rows_used: list
     reversed: list
-    verdict: Verdict | None = field(default=None, kw_only=True)
+    verdict: Verdict | None = None
 
 
 #: the verdict's thresholds: the corners' RMS residual as a fraction of a board square above

@@ -3,7 +3,7 @@ gripper) and a camera rigidly fixed to it, from motions seen by both."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
@@ -54,10 +54,10 @@ class HandEyeResult:
     method: str = "park_martin"
     refined: bool = True
     #: ok / weak / failed with its reasons (axes too close to parallel, motions too small)
-    verdict: Verdict | None = field(default=None, kw_only=True)
-    covariance: np.ndarray | None = field(default=None, kw_only=True)
-    target: np.ndarray | None = field(default=None, kw_only=True)
-    noise: dict | None = field(default=None, kw_only=True)
+    verdict: Verdict | None = None
+    covariance: np.ndarray | None = None
+    target: np.ndarray | None = None
+    noise: dict | None = None
 
     @property
     def uncertainty(self) -> dict | None:

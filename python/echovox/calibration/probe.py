@@ -3,7 +3,7 @@ ultrasound probe, from images of a phantom whose geometry fixes points in the tr
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -37,7 +37,7 @@ class ProbeCalibration:
     rms: float
     reprojection_3d_mean: float
     inliers: np.ndarray
-    verdict: Verdict | None = field(default=None, kw_only=True)
+    verdict: Verdict | None = None
 
     @property
     def fre(self) -> float:

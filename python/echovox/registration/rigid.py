@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -38,7 +38,7 @@ class RigidRegistration:
     fre: float
     residuals: np.ndarray
     #: ok / weak / failed with its reasons (FRE against the points' spread, collinear points)
-    verdict: Verdict | None = field(default=None, kw_only=True)
+    verdict: Verdict | None = None
 
 
 def rigid_register(
