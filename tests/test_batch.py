@@ -327,3 +327,41 @@ def test_batch_calibrate_from_the_command_line(tmp_path, plus_images, capsys):
         ]
     )
     assert status == 2 and "takes no --procedure-args" in capsys.readouterr().err
+
+
+def test_batch_calibrate_extrinsics_sessions(tmp_path):
+    """--procedure extrinsics: each input a session's folder (its image pairs and board poses); a folder
+    without its poses file is that row's reason."""
+    import cv2
+    from test_extrinsics import LEFT, LEFT_TO_RIGHT, RIGHT, TRACKER_TO_CAMERA, VIEWS, errors, stereo_pair
+
+    LEFT.write(tmp_path / "left.yml")
+    RIGHT.write(tmp_path / "right.yml")
+    np.savetxt(tmp_path / "l2r.txt", LEFT_TO_RIGHT.reshape(1, 16))
+    names = ["front", "left side"]
+    for session in ("monday", "tuesday"):
+        d = tmp_path / "sessions" / session
+        d.mkdir(parents=True)
+        for k, n in enumerate(names):
+            li, ri = stereo_pair(VIEWS[n], seed=k + (session == "tuesday"))
+            cv2.imwrite(str(d / f"left{k}.png"), li)
+            cv2.imwrite(str(d / f"right{k}.png"), ri)
+        if session == "monday":
+            poses = np.stack([ev.transforms.invert(TRACKER_TO_CAMERA) @ VIEWS[n] for n in names])
+            np.savetxt(d / "board_poses.txt", poses.reshape(-1, 16))
+    args = ["--left-camera", tmp_path / "left.yml", "--right-camera", tmp_path / "right.yml"]
+    args += ["--left-to-right", tmp_path / "l2r.txt", "--board", "9,6,25", "--drop-rows", "1"]
+    r = ev.batch.run(
+        "calibrate-extrinsics",
+        sorted((tmp_path / "sessions").iterdir()),
+        tmp_path / "out",
+        {"args": [str(a) for a in args]},
+        workers=0,
+        progress=False,
+    )
+    rows = {row["input"].split("/")[-1]: row for row in r.rows}
+    assert rows["monday"]["status"] == "done" and rows["tuesday"]["status"] == "failed"
+    assert "board_poses.txt" in rows["tuesday"]["error"]
+    report = json.loads((tmp_path / "out" / "monday.extrinsics.json").read_text())
+    mm, deg = errors(np.array(report["result"]["tracker_to_camera"]))
+    assert mm < 0.5 and deg < 0.1

@@ -188,15 +188,54 @@ def _check_calibrate(options: dict) -> None:
 
 
 # -- calibrate probe | hand-eye | temporal: the command line's own procedure, one recording each ---------
-#: the calibrations that take one recording, besides the pivot: their command's arguments come in
-#: options["args"] (as `echovox calibrate PROCEDURE RECORDING ...` takes them)
-PROCEDURES = ("probe", "hand-eye", "temporal")
+#: the calibrations besides the pivot: their command's arguments come in options["args"] (as `echovox
+#: calibrate PROCEDURE RECORDING ...` takes them). Extrinsics takes a folder a session: its left*.png /
+#: right*.png (or .jpg) image pairs in name order and its board_poses.txt.
+PROCEDURES = ("probe", "hand-eye", "temporal", "extrinsics")
+
+_IMAGES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+def _session(folder) -> tuple[list[str], list[str], str]:
+    """The image pairs and the board poses of an extrinsics session's folder."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"{folder}: an extrinsics session is a folder (left*.png, right*.png, board_poses.txt)")
+
+    def pick(side):
+        return sorted(
+            str(p) for p in folder.iterdir() if p.name.lower().startswith(side) and p.suffix.lower() in _IMAGES
+        )
+
+    left, right = pick("left"), pick("right")
+    if not left or len(left) != len(right):
+        raise ValueError(f"{folder}: {len(left)} left and {len(right)} right images; give one pair a viewpoint")
+    poses = folder / "board_poses.txt"
+    if not poses.is_file():
+        raise ValueError(f"{folder}: no board_poses.txt (one BoardToTracker pose a line, a viewpoint each)")
+    return left, right, str(poses)
 
 
 def _procedure_argv(procedure: str, path, options: dict, report) -> list[str]:
+    args = [*map(str, options.get("args") or [])]
+    if procedure == "extrinsics":
+        left, right, poses = _session(path) if Path(path).exists() else (["l"], ["r"], "poses")  # a stand-in to check
+        return [
+            "calibrate",
+            "extrinsics",
+            *args,
+            "--left",
+            *left,
+            "--right",
+            *right,
+            "--board-poses",
+            poses,
+            "--report",
+            str(report),
+        ]
     inputs = [str(path), str(path)] if procedure == "temporal" else [str(path)]  # temporal: both streams in one
     quiet = ["--quiet"] if procedure in ("probe", "temporal") else []
-    return ["calibrate", procedure, *inputs, *map(str, options.get("args") or []), *quiet, "--report", str(report)]
+    return ["calibrate", procedure, *inputs, *args, *quiet, "--report", str(report)]
 
 
 def _procedure(procedure: str):

@@ -30,8 +30,8 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         nargs=argparse.REMAINDER,
         default=[],
         metavar="ARGS",
-        help="calibrate --procedure probe | hand-eye | temporal: the rest of the line is that command's own "
-        "arguments, as `echovox calibrate PROCEDURE RECORDING ARGS` takes them (each recording goes where the "
+        help="calibrate --procedure probe | hand-eye | temporal | extrinsics: the rest of the line is that command's "
+        "own arguments, as `echovox calibrate PROCEDURE RECORDING ARGS` takes them (each recording goes where the "
         "command takes its sequence; temporal: the tracker and video streams in one sequence); give it last",
     )
     p.add_argument("--inputs", nargs="+", required=True, help="recordings, or a quoted glob pattern")
@@ -51,10 +51,10 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--rig", action="append", help="track: marker rig JSON (repeat for several)")
     p.add_argument(
         "--procedure",
-        choices=("pivot", "probe", "hand-eye", "temporal"),
+        choices=("pivot", "probe", "hand-eye", "temporal", "extrinsics"),
         default="pivot",
-        help="calibrate: which calibration (default pivot; extrinsics takes image pairs and a pose file, not one "
-        "recording: run it with echovox calibrate extrinsics)",
+        help="calibrate: which calibration (default pivot); for extrinsics each input is a session's folder holding "
+        "left*.png / right*.png pairs and board_poses.txt",
     )
     p.add_argument("--transform", help="calibrate: the pivoting tool's transform (default the first)")
     p.add_argument("--method", choices=("algebraic", "sphere"), default="algebraic", help="calibrate: pivot method")
@@ -103,7 +103,11 @@ def run(args: "argparse.Namespace") -> int:
     elif args.procedure_args:
         raise CliError(
             f"batch {args.task} takes no --procedure-args"
-            + (" (they are for calibrate --procedure probe | hand-eye | temporal)" if args.task == "calibrate" else "")
+            + (
+                " (they are for calibrate --procedure probe | hand-eye | temporal | extrinsics)"
+                if args.task == "calibrate"
+                else ""
+            )
         )
     try:  # the task's options, named by their flags, before anything is made
         TASKS[task].check(options)
