@@ -208,3 +208,25 @@ def test_readme_names_the_fetch_command():
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     assert "echovox data fetch" in text
     assert data_dir() is None or ev.data.local_folder() is not None
+
+
+def test_a_folder_split_between_the_local_copy_and_the_mirror(isolated, monkeypatch):
+    """A folder the local data folder holds only in part: its path is the cache's, holding every file
+    (the local ones copied, the others downloaded)."""
+    src = evd.sources.source_of(SMALL)
+    contents = {"calib/lsqrrecipes/a.txt": b"1 2 3\n" * 50, "calib/lsqrrecipes/b.txt": b"4 5 6\n" * 70}
+    reg = {n: evd.DataFile(n, hashlib.sha256(c).hexdigest(), len(c), src) for n, c in contents.items()}
+    monkeypatch.setattr(evd, "_FILES", reg)
+    local, mirror = isolated / "no-data", isolated / "mirror"
+    (local / "calib/lsqrrecipes").mkdir(parents=True)
+    (local / "calib/lsqrrecipes/a.txt").write_bytes(contents["calib/lsqrrecipes/a.txt"])
+    (mirror / "calib/lsqrrecipes").mkdir(parents=True)
+    (mirror / "calib/lsqrrecipes/b.txt").write_bytes(contents["calib/lsqrrecipes/b.txt"])
+    with pytest.raises(FileNotFoundError, match="b.txt is not here"):
+        evd.path("lsqrrecipes", download=False)
+    with serving(mirror) as url:
+        got = evd.path("lsqrrecipes", mirror=url)
+    assert got == isolated / "cache" / "calib" / "lsqrrecipes"
+    assert {p.name: p.read_bytes() for p in got.iterdir()} == {n.split("/")[-1]: c for n, c in contents.items()}
+    (local / "calib/lsqrrecipes/b.txt").write_bytes(contents["calib/lsqrrecipes/b.txt"])
+    assert evd.path("lsqrrecipes", download=False) == local / "calib" / "lsqrrecipes"  # whole: the local copy

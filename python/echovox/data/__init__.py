@@ -198,33 +198,45 @@ def _download(f: DataFile, mirror: str | None) -> Path:
 
 
 def path(name: str, download: bool = True, mirror: str | None = None) -> Path:
-    """The local path of the registered file ``name`` (or of the folder holding every file a folder
-    or dataset name covers, each fetched), downloading what is missing when ``download``. Raises
-    FileNotFoundError when a file is missing and cannot be downloaded (with what to do),
-    ConnectionError when a download fails, ValueError when a downloaded file's hash is wrong."""
+    """The local path of the registered file ``name``, or of the folder holding every file a folder or
+    dataset name covers: the local data folder's when it holds them all, else the cache's, where the
+    missing files are downloaded (when ``download``) and the ones only the local folder has are copied,
+    so that the folder returned holds every one. Raises FileNotFoundError when a file is missing and
+    cannot be downloaded (with what to do), ConnectionError when a download fails, ValueError when a
+    downloaded file's hash is wrong."""
     chosen = files(name)
-    got = None
-    for f in chosen:
-        p = present(f)
-        if p is None:
+    single = len(chosen) == 1 and chosen[0].name == name.strip().strip("/")
+    local = local_folder()
+    if local is not None and all((local / f.name).is_file() for f in chosen):
+        root = local
+    else:
+        root = cache_folder()
+        m = _mirror(mirror)
+        for f in chosen:
+            if (root / f.name).is_file():
+                continue
+            if local is not None and (local / f.name).is_file():
+                _copy(local / f.name, root / f.name)
+                continue
             if not download:
                 raise FileNotFoundError(
                     f"{f.name} is not here: `echovox data fetch {name}` downloads it (or set ECHOVOX_DATA)"
                 )
-            m = _mirror(mirror)
             if m is None and f.url is None:
                 raise FileNotFoundError(_no_address(f))
-            p = _download(f, m)
-        got = p
-    if len(chosen) == 1 and chosen[0].name == name.strip().strip("/"):
-        return got
-    return _root_of(got, chosen[-1].name) / _common_folder([f.name for f in chosen])
+            _download(f, m)
+    return root / chosen[0].name if single else root / _common_folder([f.name for f in chosen])
 
 
-def _root_of(p: Path, name: str) -> Path:
-    for _ in name.split("/"):
-        p = p.parent
-    return p
+def _copy(src: Path, dst: Path) -> None:
+    """``src`` copied to ``dst`` under a temporary name first (nothing half-copied under its name)."""
+    import shutil
+
+    from ..io.atomic import atomic_path
+
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(dst) as tmp:
+        shutil.copyfile(src, tmp)
 
 
 def _common_folder(names: list[str]) -> str:
