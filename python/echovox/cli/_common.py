@@ -32,11 +32,23 @@ class CliError(Exception):
 _NEGATIVE = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+]?[\d.eE+-]*)*$")
 
 
+class Formatter(argparse.RawDescriptionHelpFormatter):
+    """Help as written (descriptions and examples keep their lines); a group of numbers with commas
+    (``--point X,Y,Z``) shown as the one word it is, not as a list of them."""
+
+    def _format_args(self, action, default_metavar):
+        metavar = action.metavar if isinstance(action.metavar, str) else ""
+        if action.nargs == "+" and "," in metavar:
+            return metavar
+        return super()._format_args(action, default_metavar)
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with usage errors as one line, ``echovox <command>: error: ...``, exit status 2;
     ``-10,0,5`` read as a value (the command line's groups of numbers are written with commas)."""
 
     def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", Formatter)
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = _NEGATIVE
 
@@ -51,7 +63,7 @@ def add_command(sub, name: str, summary: str, description: str, example: str) ->
         help=summary,
         description=description,
         epilog=f"example:\n  {example}",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=Formatter,
     )
 
 
