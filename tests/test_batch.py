@@ -10,6 +10,7 @@ import pytest
 
 import echovox as ev
 from echovox.cli import main
+from echovox.cli.batch_procedures import CALIBRATIONS
 from echovox.demo.samples import sample_sequence
 
 pytest.importorskip("dask.distributed")
@@ -253,7 +254,7 @@ def test_batch_calibrate_hand_eye_and_a_recording_that_cannot_calibrate(tmp_path
     ev.io.write_sequence(tmp_path / "still.igs.mha", still)
     args = ["--marker-transform", "MarkerToTracker", "--target-transform", "TargetToCamera", "--method", "tsai"]
     r = ev.batch.run(
-        "calibrate-hand-eye",
+        CALIBRATIONS["hand-eye"],
         [*paths, tmp_path / "still.igs.mha"],
         tmp_path / "he",
         {"args": args},
@@ -269,7 +270,7 @@ def test_batch_calibrate_hand_eye_and_a_recording_that_cannot_calibrate(tmp_path
     assert rows["still.igs.mha"]["status"] == "failed" and "motions that rotate" in rows["still.igs.mha"]["error"]
     assert not (tmp_path / "he" / "still.hand-eye.json").exists()
     with pytest.raises(ValueError, match="unrecognized arguments"):
-        ev.batch.run("calibrate-hand-eye", paths, tmp_path / "x", {"args": ["--no-such-flag"]}, workers=0)
+        ev.batch.run(CALIBRATIONS["hand-eye"], paths, tmp_path / "x", {"args": ["--no-such-flag"]}, workers=0)
 
 
 def test_batch_calibrate_from_the_command_line(tmp_path, plus_images, capsys):
@@ -352,7 +353,7 @@ def test_batch_calibrate_extrinsics_sessions(tmp_path):
     args = ["--left-camera", tmp_path / "left.yml", "--right-camera", tmp_path / "right.yml"]
     args += ["--left-to-right", tmp_path / "l2r.txt", "--board", "9,6,25", "--drop-rows", "1"]
     r = ev.batch.run(
-        "calibrate-extrinsics",
+        CALIBRATIONS["extrinsics"],
         sorted((tmp_path / "sessions").iterdir()),
         tmp_path / "out",
         {"args": [str(a) for a in args]},

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .._repr import summarised
-from .tasks import TASKS, stem
+from .tasks import TASKS, Task, stem
 
 __all__ = ["run", "BatchResult", "run_one"]
 
@@ -58,11 +58,12 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def run_one(task: str, input_path: str, output_dir: str, options: dict) -> dict:
+def run_one(task: "str | Task", input_path: str, output_dir: str, options: dict) -> dict:
     """One recording through ``task``: skipped when its outputs and completion record exist,
     else done in a scratch folder and moved into ``output_dir``. Returns its row (input,
     status "done" or "skipped", seconds, the task's figures, the engine's thread count)."""
-    spec = TASKS[task]
+    spec = task if isinstance(task, Task) else TASKS[task]
+    task = spec.name
     path, out = Path(input_path), Path(output_dir)
     name = stem(path)
     outputs = [out / o for o in spec.outputs(name)]
@@ -160,7 +161,7 @@ def _inputs(inputs) -> list[Path]:
 
 
 def run(
-    task: str,
+    task: "str | Task",
     inputs: "str | os.PathLike | list",
     output_dir: "str | os.PathLike",
     options: dict | None = None,
@@ -168,7 +169,8 @@ def run(
     workers: int | None = None,
     progress: bool = True,
 ) -> BatchResult:
-    """Runs ``task`` ("reconstruct", "amode-track", "track" or "calibrate") on each of
+    """Runs ``task`` ("reconstruct", "amode-track", "track" or "calibrate", or a :class:`Task`, such as
+    the command line's calibrations in ``echovox.cli.batch_procedures.CALIBRATIONS``) on each of
     ``inputs`` (paths, or a glob pattern) into ``output_dir``, one Dask task per recording.
 
     ``workers``: with no ``scheduler``, a LocalCluster of that many worker processes (default:
@@ -186,10 +188,11 @@ def run(
     :class:`BatchResult`; ``progress`` shows a bar over the recordings."""
     from tqdm import tqdm
 
-    if task not in TASKS:
-        raise ValueError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
+    if not isinstance(task, Task) and task not in TASKS:
+        raise ValueError(f"task must be one of {', '.join(TASKS)} or a batch Task, got {task!r}")
+    spec = task if isinstance(task, Task) else TASKS[task]
     options = dict(options or {})
-    TASKS[task].check(options)
+    spec.check(options)
     paths = _inputs(inputs)
     out = Path(output_dir)
     if out.exists() and not out.is_dir():
@@ -200,7 +203,7 @@ def run(
         raise ValueError(f"workers must be an int >= 0, got {workers!r}")
     rows: dict[int, dict] = {}
     start = time.perf_counter()
-    bar = tqdm(total=len(paths), desc=f"batch {task}", unit="recording", disable=not progress)
+    bar = tqdm(total=len(paths), desc=f"batch {spec.name}", unit="recording", disable=not progress)
 
     def done(i: int, row: dict) -> None:
         rows[i] = row
@@ -224,7 +227,7 @@ def run(
     finally:
         bar.close()
     return BatchResult(
-        task=task, rows=[rows[i] for i in range(len(paths))], seconds=time.perf_counter() - start, workers=used
+        task=spec.name, rows=[rows[i] for i in range(len(paths))], seconds=time.perf_counter() - start, workers=used
     )
 
 
@@ -251,7 +254,13 @@ def _run_dask(task, paths, out, options, scheduler, workers, done) -> int:
         used = len(client.scheduler_info().get("workers", {}))
         futures = {
             client.submit(
-                run_one, task, str(p), str(out), options, key=f"{task}-{stem(p)}-{uuid.uuid4().hex[:6]}", pure=False
+                run_one,
+                task,
+                str(p),
+                str(out),
+                options,
+                key=f"{getattr(task, 'name', task)}-{stem(p)}-{uuid.uuid4().hex[:6]}",
+                pure=False,
             ): i
             for i, p in enumerate(paths)
         }

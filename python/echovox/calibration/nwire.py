@@ -324,10 +324,10 @@ def nwire(
         rms,
         errors.reprojection_3d_mean,
         inliers,
-        errors,
-        segmented,
-        pts,
         verdict=verdict,
+        errors=errors,
+        segmented=segmented,
+        points_px=pts,
     )
 
 

@@ -99,7 +99,9 @@ def run(args: "argparse.Namespace") -> int:
     }[args.task]()
     task = args.task
     if args.task == "calibrate" and args.procedure != "pivot":
-        task, options = f"calibrate-{args.procedure}", {"args": list(args.procedure_args)}
+        from .batch_procedures import CALIBRATIONS
+
+        task, options = CALIBRATIONS[args.procedure], {"args": list(args.procedure_args)}
     elif args.procedure_args:
         raise CliError(
             f"batch {args.task} takes no --procedure-args"
@@ -110,7 +112,7 @@ def run(args: "argparse.Namespace") -> int:
             )
         )
     try:  # the task's options, named by their flags, before anything is made
-        TASKS[task].check(options)
+        (TASKS[task] if isinstance(task, str) else task).check(options)
     except (ValueError, FileNotFoundError) as exc:
         message = str(exc)
         for key, flag in _FLAGS.items():
@@ -131,9 +133,9 @@ def run(args: "argparse.Namespace") -> int:
         + ", ".join(f"{n} {s}" for s, n in counts.items() if n)
     )
     write_text(
-        out / f"batch-{task}.json",
+        out / f"batch-{result.task}.json",
         json.dumps(
-            {"task": task, "seconds": result.seconds, "workers": result.workers, "rows": result.rows},
+            {"task": result.task, "seconds": result.seconds, "workers": result.workers, "rows": result.rows},
             indent=2,
             default=str,
         )
