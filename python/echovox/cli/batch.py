@@ -51,6 +51,7 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     p.add_argument("--rig", action="append", help="track: marker rig JSON (repeat for several)")
     p.add_argument(
         "--procedure",
+        dest="calibration",  # not "procedure": that names a command's subcommand in its messages
         choices=("pivot", "probe", "hand-eye", "temporal", "extrinsics"),
         default="pivot",
         help="calibrate: which calibration (default pivot); for extrinsics each input is a session's folder holding "
@@ -98,10 +99,10 @@ def run(args: "argparse.Namespace") -> int:
         "calibrate": lambda: {"transform": args.transform, "method": args.method},
     }[args.task]()
     task = args.task
-    if args.task == "calibrate" and args.procedure != "pivot":
+    if args.task == "calibrate" and args.calibration != "pivot":
         from .batch_procedures import CALIBRATIONS
 
-        task, options = CALIBRATIONS[args.procedure], {"args": list(args.procedure_args)}
+        task, options = CALIBRATIONS[args.calibration], {"args": list(args.procedure_args)}
     elif args.procedure_args:
         raise CliError(
             f"batch {args.task} takes no --procedure-args"
