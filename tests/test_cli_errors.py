@@ -260,6 +260,9 @@ def _cases(d):
         (["amode-track", d / "rf"] + amode + ["--windows", d / "notes.txt"], 2, "notes.txt"),
         (["amode-track", d / "rf"] + amode + ["--windows", d / "init.txt"], 2, "for a brace of"),
         (["amode-track", d / "rf"] + amode + ["--max-uncertainty", "0"], 2, "--max-uncertainty must be > 0"),
+        (["amode-track", d / "rf"] + amode + ["--auto-windows", "--windows", d / "init.txt"], 2, "not both"),
+        (["amode-track", d / "rf"] + amode + ["--auto-windows", "0"], 2, "--auto-windows takes the seconds"),
+        (["amode-track", d / "rf"] + amode + ["--auto-windows", "soon"], 2, "not a number"),
         (
             ["amode-track", d / "rf", "--brace", d / "brace.json", "--init-bone-to-brace", d / "init.txt"],
             2,

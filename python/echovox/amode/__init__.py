@@ -10,6 +10,7 @@ from .self_calibration import SelfCalibration, self_calibrate
 from .recording import Recording, iter_recording, read_recording, write_csv, write_tdms, write_tiff_folder
 from .track_recording import read_brace, track_recording
 from .simulate import SimulatedFrame, brace_on_bone, simulate_rf
+from .windows import BoneWindows, find_windows
 
 __all__ = [
     "Brace",
@@ -38,4 +39,6 @@ __all__ = [
     "BonesResult",
     "SelfCalibration",
     "self_calibrate",
+    "find_windows",
+    "BoneWindows",
 ]

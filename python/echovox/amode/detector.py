@@ -87,7 +87,8 @@ class EchoDetector:
     at ``lowpass`` Hz of the rectified line; ``"hilbert"``: magnitude of the analytic signal).
     Depths up to ``ring_down`` mm (the transducer's near-field ring-down) are blanked. The echo
     is sought in the transducer's window (``windows``: (n_transducers, 2) depth bounds in mm,
-    a far bound may be ``inf``; None: the whole line) beyond them:
+    a far bound may be ``inf``; a row of NaN: a line without bone, as :func:`echovox.amode.find_windows`
+    reports it, left out and reported as no echo; None: the whole line) beyond them:
 
     - ``method="onset"``: where the envelope's second derivative peaks on the echo's rising
       slope (the interface's arrival, least affected by the echo's length); it needs the
@@ -181,9 +182,19 @@ class EchoDetector:
             windows = as_float_array(windows, "windows", ndim=2, finite=False)
             if windows.shape[1] != 2:
                 raise ValueError(f"windows must have shape (n_transducers, 2), got {windows.shape}")
-            if np.isnan(windows).any():
-                raise ValueError("windows must not hold NaN (a far bound may be inf)")
+            unused = np.isnan(windows).all(axis=1)
+            if np.isnan(windows[~unused]).any():
+                raise ValueError(
+                    "windows must not hold NaN but in whole rows (a line without bone: find_windows); a far bound may "
+                    "be inf"
+                )
+            if unused.all():
+                raise ValueError("every window is NaN: no line to detect an echo on")
+        else:
+            unused = None
         self.windows = windows
+        #: the lines detected (None: all); a row of NaN windows is a line without bone, reported as no echo
+        self._used = None if unused is None or not unused.any() else np.flatnonzero(~unused)
         if method == "matched":
             if template is None:
                 raise ValueError(
@@ -219,7 +230,7 @@ class EchoDetector:
                     "method 'twente' needs the lab's windows (n_transducers, 2) mm (echovox.amode.read_window_table"
                     " reads the lab's window table, Brace.from_ini its rig INI)"
                 )
-            if not np.isfinite(windows).all():
+            if not np.isfinite(windows[~unused]).all():
                 raise ValueError("method 'twente' needs finite windows: the lab clips each line to its window")
         self._offset = float(offset)
         self._core = None
@@ -228,7 +239,7 @@ class EchoDetector:
             # the lab's method needs one that holds the windows)
             self._engine(
                 len(windows),
-                1500 if method != "twente" else int(np.floor(windows[:, 1].max() / self.depth_step + 1)) + 1,
+                1500 if method != "twente" else int(np.floor(np.nanmax(windows[:, 1]) / self.depth_step + 1)) + 1,
             )
             self._core = None
 
@@ -236,15 +247,17 @@ class EchoDetector:
         if self._core is None or self._shape != (lines, samples):
             if self.windows is not None and len(self.windows) != lines:
                 raise ValueError(f"a frame must hold one line per window ({len(self.windows)}), got {lines}")
+            windows = self.windows if self._used is None else self.windows[self._used]
+            detected = lines if self._used is None else len(self._used)
             if self.method == "twente":
                 self._core = _core.TwenteDetector(
-                    np.ascontiguousarray(self.windows), samples, self.sampling_rate, self.depth_step
+                    np.ascontiguousarray(windows), samples, self.sampling_rate, self.depth_step
                 )
                 self._shape = (lines, samples)
                 return self._core
             s = self._settings
             self._core = _core.EchoDetector(
-                lines,
+                detected,
                 samples,
                 self.sampling_rate,
                 self.speed_of_sound,
@@ -258,7 +271,7 @@ class EchoDetector:
                 s["dominance"],
                 self._offset,
                 self.template,
-                self.windows,
+                windows,
                 self.zero_phase,
                 self.relative,
                 self.history,
@@ -304,6 +317,9 @@ class EchoDetector:
         core = self._core
         if core is None or self._shape != f.shape:
             core = self._engine(*f.shape)
+        if self._used is not None:  # lines without bone: the others detected, these reported as no echo
+            e = self.detect_many(f[None])
+            return Echoes(e.depth[0], e.confidence[0], e.sharpness[0], e.valid[0])
         if self.method == "twente":
             return self._lab(*core.detect(f))
         return Echoes(*core.detect(f))
@@ -330,11 +346,22 @@ class EchoDetector:
         f = _frames(frames, "frames")
         if f.ndim != 3:
             raise ValueError(f"frames must have shape (F, n_transducers, n_samples), got {f.shape}")
-        out = self._engine(*f.shape[1:]).detect(f)
+        core = self._engine(*f.shape[1:])
+        used = self._used
+        g = f if used is None else np.ascontiguousarray(f[:, used])
+        out = core.detect(g)
         if self.method == "twente":
             e = self._lab(*out)
-            return Echoes(*(a.reshape(f.shape[:2]) for a in (e.depth, e.confidence, e.sharpness, e.valid)))
-        return Echoes(*(a.reshape(f.shape[:2]) for a in out))
+            out = (e.depth, e.confidence, e.sharpness, e.valid)
+        out = [a.reshape(g.shape[:2]) for a in out]
+        if used is None:
+            return Echoes(*out)
+        full = []
+        for a, empty in zip(out, (np.nan, 0.0, 0.0, False)):
+            b = np.full(f.shape[:2], empty, dtype=a.dtype)
+            b[:, used] = a
+            full.append(b)
+        return Echoes(*full)
 
     def filtered(self, frame: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """The high-passed, gain-compensated lines of ``frame`` and their envelopes (for plots
@@ -342,10 +369,17 @@ class EchoDetector:
         window's envelope (zero outside the windows)."""
         f = as_float_array(frame, "frame", ndim=2)
         core = self._engine(*f.shape)
+        g = f if self._used is None else np.ascontiguousarray(f[self._used])
         if self.method == "twente":
             # the lab's method filters each window alone: the lines as given, the envelope over the window
-            return f.copy(), core.envelopes(np.ascontiguousarray(f))
-        return core.filtered(f)
+            lines, env = g.copy(), core.envelopes(np.ascontiguousarray(g))
+        else:
+            lines, env = core.filtered(g)
+        if self._used is None:
+            return lines, env
+        full = np.zeros((2,) + f.shape)  # lines without bone: zero
+        full[0, self._used], full[1, self._used] = lines, env
+        return full[0], full[1]
 
     def calibrate_offset(self, frames: ArrayLike, true_depths: ArrayLike) -> float:
         """Sets :attr:`offset` so that the median depth error over the valid echoes of ``frames``

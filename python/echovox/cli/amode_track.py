@@ -80,6 +80,16 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         "of "
         "one 'lower upper' row (mm) per transducer",
     )
+    p.add_argument(
+        "--auto-windows",
+        nargs="?",
+        const=3.0,
+        type=finite_float,
+        metavar="SECONDS",
+        help="find each transducer's bone window from the recording's first SECONDS (default 3) instead of the "
+        "brace's or --windows (echovox.amode.find_windows); a line with no bone echo is left out; the windows are "
+        "written to windows_found.txt",
+    )
     p.add_argument("--envelope", choices=("rectified", "hilbert"), default="rectified")
     p.add_argument("--threshold", type=finite_float, default=6.0, help="least echo confidence (default 6)")
     p.add_argument(
@@ -178,6 +188,12 @@ def run(args: "argparse.Namespace") -> int:
     missing = sorted(set(bones) - set(brace.groups))
     if missing:
         raise CliError(f"the brace has no group {missing[0]!r} (--bone); its groups: {sorted(set(brace.groups))}")
+    if args.auto_windows is not None and args.windows:
+        raise CliError("give --windows (the lab's) or --auto-windows (found from the recording), not both")
+    if args.auto_windows is not None and not args.auto_windows > 0:
+        raise CliError(
+            f"--auto-windows takes the seconds of recording to find the windows from (> 0), got {args.auto_windows:g}"
+        )
     if args.windows:
         brace = brace.with_windows(_read_windows(input_file(args.windows, "the windows file"), len(brace)))
     model = SurfaceModel.from_file(args.mesh) if args.mesh else {g: SurfaceModel.from_file(m) for g, m in bones.items()}
@@ -274,29 +290,73 @@ def _self_calibrate(args, out, recording, brace, model, init, det, read):
     return result.brace, tf.invert(result.points_to_model[0])
 
 
+def _auto_windows(args, out, recording, brace, read) -> np.ndarray:
+    """The bone windows found from the recording's first args.auto_windows seconds, written to
+    out/windows_found.txt (NaN rows: lines without bone)."""
+    from .. import amode
+    from ..io.atomic import atomic_path
+
+    frames, t0 = [], None
+    for frame, t, _ in amode.iter_recording(recording, **read):
+        t0 = t if t0 is None else t0
+        if frames and t - t0 > args.auto_windows:
+            break
+        frames.append(frame)
+    if not frames:
+        raise CliError(f"{recording}: no frames")
+    if frames[0].shape[0] != len(brace):
+        raise CliError(f"{recording}: frames of {frames[0].shape[0]} lines for a brace of {len(brace)} transducers")
+    try:
+        found = amode.find_windows(np.stack(frames), args.sampling_rate, args.speed_of_sound)
+    except ValueError as exc:
+        raise CliError(f"--auto-windows: {exc}") from None
+    ids = brace.ids
+    if not found.found.any():
+        raise CliError(
+            f"--auto-windows: no transducer's line holds a bone echo in the first {len(frames)} frames: check the "
+            "brace's contact (gel) and --sampling-rate, or give the windows with --windows"
+        )
+    with atomic_path(out / "windows_found.txt") as tmp:
+        np.savetxt(
+            tmp,
+            np.column_stack([ids, found.windows, found.depth, found.level]),
+            fmt=["%d", "%.4f", "%.4f", "%.4f", "%.1f"],
+            header="transducer lower_mm upper_mm echo_depth_mm level_over_noise (nan: no bone echo on the line)",
+        )
+    none = ids[~found.found]
+    print(
+        f"automatic windows from {len(frames)} frames: bone on {int(found.found.sum())} of {len(brace)} transducers"
+        + (f"; none on {', '.join(str(i) for i in none)} (left out)" if len(none) else "")
+        + f"; wrote {out / 'windows_found.txt'}",
+        flush=True,
+    )
+    return found.windows
+
+
 def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
     from .. import amode
     from ..registration import STATUSES
 
+    read = {
+        k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None
+    }
+    windows = _auto_windows(args, out, recording, brace, read) if args.auto_windows is not None else brace.windows
     if args.method == "twente":
         det = amode.EchoDetector(
-            args.sampling_rate, args.speed_of_sound, method="twente", windows=brace.windows, offset=args.offset
+            args.sampling_rate, args.speed_of_sound, method="twente", windows=windows, offset=args.offset
         )
     else:
         det = amode.EchoDetector(
             args.sampling_rate,
             args.speed_of_sound,
             method=args.method,
-            windows=brace.windows,
+            windows=windows,
             envelope=args.envelope,
             threshold=args.threshold,
             offset=args.offset,
             relative=args.relative,
             history=args.history,
         )
-    read = {
-        k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None
-    }
     if args.self_calibrate:
         brace, init = _self_calibrate(args, out, recording, brace, model, init, det, read)
     csv_path, seq_path = out / "poses.csv", out / "BoneToBrace.igs.mha"
