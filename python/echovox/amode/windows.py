@@ -86,8 +86,9 @@ def find_windows(
 
     Per line: the 90th percentile over the frames of the RMS envelope (:func:`envelopes`: where a
     moving echo sits in at least a tenth of the frames); its noise floor, the 20th percentile of
-    that envelope beyond ``ring_down`` (the quiet part of a line: the shadow behind bone); the envelope's peaks beyond ``ring_down`` mm that stand
-    out of their surroundings by at least ``prominence`` times that floor. A line with none holds
+    that envelope beyond ``ring_down`` mm (the quiet part of a line: the shadow behind bone); the
+    envelope's peaks beyond ``ring_down`` that stand out of their surroundings by at least
+    ``prominence`` times that floor. A line with none holds
     no bone echo (no window: the transducer lost contact, meets no bone, or is not connected).
     Bone is the strong reflector with shadow behind it: of the peaks, the one with the largest
     ``amplitude * sqrt(amplitude / mean envelope 0.5-3 mm behind it)`` is the bone. It is followed
