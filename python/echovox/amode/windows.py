@@ -82,7 +82,7 @@ def find_windows(
     prominence: float = 10.0,
 ) -> BoneWindows:
     """Each transducer's bone window from ``frames`` ((F, n_transducers, n_samples) RF, a few
-    seconds of a recording: e.g. 200 frames at the Twente rig's 64 frames/s).
+    seconds of a recording: e.g. 140 frames, 3 s of the Twente rig's).
 
     Per line: the 90th percentile over the frames of the RMS envelope (:func:`envelopes`: where a
     moving echo sits in at least a tenth of the frames); its noise floor, the 20th percentile of
