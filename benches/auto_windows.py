@@ -63,14 +63,16 @@ def real(seconds: float) -> None:
     print("|---|---|---|---|---|---|")
     for folder, rec, w, bw, speed in validity:
         lab, _ = read_lab_detections(DATA / folder / dict((t[0], t[2]) for t in TRIALS)[folder])
-        for name, windows in (("the lab's", w), ("found", bw.windows)):
-            for method in ("onset", "twente"):
-                e = ev.amode.EchoDetector(50e6, speed, method, windows=windows).detect_many(rec.frames)
-                near = e.valid & (np.abs(e.depth - lab) < 0.5)
-                print(
-                    f"| {folder} | {name} | {method} | {e.valid[:, :15].mean():.1%} | {e.valid[:, 15:].mean():.1%} | "
-                    f"{near[:, 15:].mean():.1%} |"
-                )
+        ways = [(n, win, m, {}) for n, win in (("the lab's", w), ("found", bw.windows)) for m in ("onset", "twente")]
+        ways.append(("found", bw.windows, "twente, noise floor x3", dict(noise_floor=bw.floor)))
+        for name, windows, method, kw in ways:
+            det = ev.amode.EchoDetector(50e6, speed, method.split(",")[0], windows=windows, **kw)
+            e = det.detect_many(rec.frames)
+            near = e.valid & (np.abs(e.depth - lab) < 0.5)
+            print(
+                f"| {folder} | {name} | {method} | {e.valid[:, :15].mean():.1%} | {e.valid[:, 15:].mean():.1%} | "
+                f"{near[:, 15:].mean():.1%} |"
+            )
     print()
     print("Share of the lab's detections (all frames) inside each found window, transducers 16-30:")
     print()
@@ -106,6 +108,48 @@ def simulated() -> None:
         )
 
 
+def lost_contact() -> None:
+    """26 beams on the swinging bone, 2 turned away, 3 lines losing their bone echo at frame 100 of
+    200 (their RF that of the bone moved 300 mm away: tissue only); windows and floors from the
+    first 100 frames."""
+    model = ev.SurfaceModel(*sample_bone())
+    brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
+    away = [
+        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
+        for t in brace.transducers[:2]
+    ]
+    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    _, poses = swing(rest, 200)
+    lost, loss = [5, 12, 19], 100
+    print()
+    print(
+        "| simulate_rf, lost contact at frame 100 of 200 | detector | lost lines invalid (from frame 105) | "
+        "never-bone lines invalid | bone echoes found within 1 mm that are valid |"
+    )
+    print("|---|---|---|---|---|")
+    for snr in (40.0, 30.0):
+        rf, truth = [], []
+        for i, p in enumerate(poses):
+            s = ev.amode.simulate_rf(brace, model, p, seed=i, snr=snr)
+            f, d = s.frame.copy(), s.depth.copy()
+            if i >= loss:
+                gone = tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p
+                f[lost] = ev.amode.simulate_rf(brace, model, gone, seed=10_000 + i, snr=snr).frame[lost]
+                d[lost] = np.nan
+            rf.append(f)
+            truth.append(d)
+        rf, truth = np.stack(rf), np.array(truth)
+        bw = ev.amode.find_windows(rf[:loss], 50e6, 1590.0)
+        for name, kw in (("twente", {}), ("twente, noise floor x3", dict(noise_floor=bw.floor))):
+            e = ev.amode.EchoDetector(50e6, 1590.0, "twente", windows=bw.windows, **kw).detect_many(rf)
+            near = np.isfinite(truth) & (np.abs(e.depth - truth) < 1.0)
+            print(
+                f"| {snr:g} dB ({int(bw.found.sum())} of 28 lines given a window) | {name} | "
+                f"{1 - e.valid[loss + 5 :, lost].mean():.1%} | {1 - e.valid[:, 26:].mean():.1%} | "
+                f"{e.valid[near].mean():.1%} |"
+            )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=3.0)
@@ -115,6 +159,7 @@ def main() -> None:
     else:
         print(f"({DATA} is not here: the lab's recordings skipped)")
     simulated()
+    lost_contact()
 
 
 if __name__ == "__main__":

@@ -135,7 +135,8 @@ def test_amode_track_auto_windows_on_the_labs_recording(shared_data, tmp_path):
     assert r.returncode == 0, r.stderr
     assert "automatic windows from" in r.stdout and "bone on 15 of 30 transducers" in r.stdout
     table = np.loadtxt(out / "windows_found.txt")
-    assert table.shape == (30, 5) and np.isnan(table[:15, 1]).all() and np.isfinite(table[15:, 1:3]).all()
+    assert table.shape == (30, 6) and np.isnan(table[:15, 1]).all() and np.isfinite(table[15:, 1:3]).all()
+    assert (table[:, 5] > 0).all()
     assert (out / "poses.csv").is_file() and not list(out.glob("*.tmp*"))
 
 
@@ -168,3 +169,69 @@ def test_found_windows_hold_the_true_depth_on_simulated_rf():
         np.stack([ev.amode.simulate_rf(brace, model, p, seed=i).frame for i, p in enumerate(poses[:40])]), 50e6, 1590.0
     )
     assert not quiet.found.any()  # 20 dB: nothing stands 10 times the floor
+
+
+@pytest.mark.parametrize("folder", list(HELD))
+def test_the_noise_floor_keeps_the_labs_bone_lines_valid(found, shared_data, folder):
+    """The lab's method in the found windows, an echo valid at 3 times its line's floor: >= 99% of
+    the frames of the 15 bone lines valid in every trial (the unused lines left out: none)."""
+    speed = dict((t[0], t[3]) for t in TRIALS)[folder]
+    rec = ev.amode.read_recording(shared_data / "amode" / "twente" / folder)
+    bw = found[folder][0]
+    e = ev.amode.EchoDetector(50e6, speed, "twente", windows=bw.windows, noise_floor=bw.floor).detect_many(rec.frames)
+    assert not e.valid[:, :15].any() and e.valid[:, 15:].mean() >= 0.99
+
+
+def test_a_lost_contact_is_invalid_by_the_noise_floor():
+    """simulate_rf at 40 dB: 3 lines lose their bone echo at frame 60 (tissue RF only after), 2 beams
+    never meet bone. Windows and floors found from the first 60 frames; the lab's method with the
+    floor rule: the lost lines invalid in >= 95% of the frames after, the never-bone lines left out,
+    >= 98% of the bone echoes it finds within 1 mm valid (benches/RESULTS.md: the rest are
+    oblique-incidence echoes under 2 times the floor)."""
+    from dataclasses import replace
+
+    from echovox import transforms as tf
+    from echovox.demo.amode import swing
+    from echovox.demo.samples import sample_bone
+
+    model = ev.SurfaceModel(*sample_bone())
+    brace, rest = ev.amode.brace_on_bone(model, n=16, tilt=3.0, window=4.0, seed=2)
+    away = [
+        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
+        for t in brace.transducers[:2]
+    ]
+    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    _, poses = swing(rest, 120)
+    lost, loss = [3, 8, 11], 60
+    rf, truth = [], []
+    for i, p in enumerate(poses):
+        s = ev.amode.simulate_rf(brace, model, p, seed=i, snr=40.0)
+        f, d = s.frame.copy(), s.depth.copy()
+        if i >= loss:
+            gone = tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p
+            f[lost] = ev.amode.simulate_rf(brace, model, gone, seed=10_000 + i, snr=40.0).frame[lost]
+            d[lost] = np.nan
+        rf.append(f)
+        truth.append(d)
+    rf, truth = np.stack(rf), np.array(truth)
+    bw = ev.amode.find_windows(rf[:loss], 50e6, 1590.0)
+    assert not bw.found[16:].any() and bw.found[lost].all()
+    e = ev.amode.EchoDetector(50e6, 1590.0, "twente", windows=bw.windows, noise_floor=bw.floor).detect_many(rf)
+    assert 1 - e.valid[loss + 2 :, lost].mean() >= 0.95 and not e.valid[:, 16:].any()
+    near = np.isfinite(truth) & (np.abs(e.depth - truth) < 1.0)
+    assert e.valid[near].mean() >= 0.98
+    # without the floor rule the lab's method calls every lost frame valid
+    plain = ev.amode.EchoDetector(50e6, 1590.0, "twente", windows=bw.windows).detect_many(rf)
+    assert plain.valid[loss:, lost].all()
+
+
+def test_the_noise_floor_refuses_bad_input():
+    w = [[2.0, 5.0], [3.0, 6.0]]
+    with pytest.raises(ValueError, match="is for method 'twente'"):
+        ev.amode.EchoDetector(50e6, windows=w, noise_floor=[1.0, 1.0])
+    with pytest.raises(ValueError, match="one level > 0 per window"):
+        ev.amode.EchoDetector(50e6, 1540, "twente", windows=w, noise_floor=[1.0])
+    with pytest.raises(ValueError, match="one level > 0 per window"):
+        ev.amode.EchoDetector(50e6, 1540, "twente", windows=w, noise_floor=[1.0, 0.0])
+    with pytest.raises(ValueError, match="min_level must be > 0"):
+        ev.amode.EchoDetector(50e6, 1540, "twente", windows=w, noise_floor=[1.0, 1.0], min_level=0.0)

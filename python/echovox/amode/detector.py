@@ -134,7 +134,10 @@ class EchoDetector:
       lab's rule has no noise level, threshold or levels: ``confidence`` and ``sharpness`` are
       both its "sharpness" (the smoothed envelope's peak, in RF units), an echo is valid
       wherever the window has a local maximum, and the filter settings below do not apply
-      (giving one is an error).
+      (giving one is an error). Given ``noise_floor`` (one envelope level per line, as
+      :func:`echovox.amode.find_windows` measures it in ``BoneWindows.floor``), an echo is valid
+      only where its peak is at least ``min_level`` times its line's floor: a line that loses
+      its bone echo (contact lost) shows only noise in its window.
 
     ``zero_phase=True`` filters each line forward and backward instead (both the high-pass and
     the envelope's low-pass, exactly as ``scipy.signal.sosfiltfilt`` with its default odd
@@ -162,6 +165,8 @@ class EchoDetector:
         zero_phase: bool = False,
         relative: float = 0.5,
         history: int = 16,
+        noise_floor: ArrayLike | None = None,
+        min_level: float = 3.0,
     ):
         if not (isinstance(relative, (int, float, np.floating)) and 0.0 <= relative < 1.0):
             raise ValueError(f"relative must be a fraction in [0, 1), got {relative!r}")
@@ -234,6 +239,20 @@ class EchoDetector:
                 raise ValueError("method 'twente' needs finite windows: the lab clips each line to its window")
         self._offset = float(offset)
         self._core = None
+        self.noise_floor, self.min_level, self._least = None, float(min_level), None
+        if noise_floor is not None:
+            if method != "twente":
+                raise ValueError(
+                    "noise_floor is for method 'twente' (its peak is an envelope in the RF's units; the other methods "
+                    "judge the line's noise themselves)"
+                )
+            floor = as_float_array(noise_floor, "noise_floor", ndim=1)
+            if len(floor) != len(windows) or not (floor > 0).all():
+                raise ValueError(f"noise_floor must hold one level > 0 per window ({len(windows)}), got {floor.shape}")
+            if not (np.isfinite(min_level) and min_level > 0):
+                raise ValueError(f"min_level must be > 0 (times the line's noise floor), got {min_level!r}")
+            self.noise_floor = floor
+            self._least = self.min_level * (floor if self._used is None else floor[self._used])
         if windows is not None:
             # checks every setting now rather than at the first frame (any line length will do;
             # the lab's method needs one that holds the windows)
@@ -326,6 +345,8 @@ class EchoDetector:
 
     def _lab(self, depth: np.ndarray, sharpness: np.ndarray) -> Echoes:
         valid = np.isfinite(depth)
+        if self._least is not None:  # the peak must stand min_level times the line's noise floor
+            valid &= (sharpness.reshape(-1, len(self._least)) >= self._least).reshape(valid.shape)
         if self._offset:
             depth = depth + self._offset
         return Echoes(depth, sharpness, sharpness.copy(), valid)

@@ -21,12 +21,15 @@ class BoneWindows:
     ``windows``: (n, 2) depth bounds in mm, both NaN where the line holds no bone echo (an
     :class:`~echovox.amode.EchoDetector` given such a row reports no echo on that line);
     ``depth``: (n,) the bone echo's median depth over the frames (NaN where none); ``level``:
-    (n,) that echo's envelope over the line's noise floor (0 where none); ``found``: (n,) bool."""
+    (n,) that echo's envelope over the line's noise floor (0 where none); ``found``: (n,) bool;
+    ``floor``: (n,) each line's noise floor, in the envelope's (the RF's) units, for
+    ``EchoDetector(method="twente", noise_floor=...)``."""
 
     windows: np.ndarray
     depth: np.ndarray
     level: np.ndarray
     found: np.ndarray
+    floor: np.ndarray
 
     def __len__(self) -> int:
         return len(self.windows)
@@ -122,12 +125,12 @@ def find_windows(
     n, samples = f.shape[1], f.shape[2]
     d = (np.arange(samples) + 1) * step  # the lab's depth of a sample (its 1-based position)
     out_w = np.full((n, 2), np.nan)
-    depth, level = np.full(n, np.nan), np.zeros(n)
+    depth, level, floors = np.full(n, np.nan), np.zeros(n), np.zeros(n)
     for i in range(n):
         env = envelopes(f[:, i], rate)
         m = np.percentile(env, 90, axis=0)
         beyond = m[d > ring_down]
-        floor = max(float(np.percentile(beyond if len(beyond) else m, 20)), 1e-12)
+        floor = floors[i] = max(float(np.percentile(beyond if len(beyond) else m, 20)), 1e-12)
         peaks, _ = ss.find_peaks(m, prominence=prominence * floor)
         peaks = peaks[(d[peaks] > ring_down) & (d[peaks] < d[-1] - 0.5)]
         if len(peaks) == 0:
@@ -147,4 +150,4 @@ def find_windows(
         a = max(centre - span / 2, step)
         out_w[i] = (a, min(a + span, d[-1]))
         depth[i], level[i] = float(np.median(where)), float(m[p] / floor)
-    return BoneWindows(out_w, depth, level, np.isfinite(out_w[:, 0]))
+    return BoneWindows(out_w, depth, level, np.isfinite(out_w[:, 0]), floors)

@@ -88,7 +88,8 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         metavar="SECONDS",
         help="find each transducer's bone window from the recording's first SECONDS (default 3) instead of the "
         "brace's or --windows (echovox.amode.find_windows); a line with no bone echo is left out; the windows are "
-        "written to windows_found.txt",
+        "written to windows_found.txt; with --method twente an echo is then valid only at 3 times its line's noise "
+        "floor or more (a lost contact)",
     )
     p.add_argument("--envelope", choices=("rectified", "hilbert"), default="rectified")
     p.add_argument("--threshold", type=finite_float, default=6.0, help="least echo confidence (default 6)")
@@ -319,9 +320,10 @@ def _auto_windows(args, out, recording, brace, read) -> np.ndarray:
     with atomic_path(out / "windows_found.txt") as tmp:
         np.savetxt(
             tmp,
-            np.column_stack([ids, found.windows, found.depth, found.level]),
-            fmt=["%d", "%.4f", "%.4f", "%.4f", "%.1f"],
-            header="transducer lower_mm upper_mm echo_depth_mm level_over_noise (nan: no bone echo on the line)",
+            np.column_stack([ids, found.windows, found.depth, found.level, found.floor]),
+            fmt=["%d", "%.4f", "%.4f", "%.4f", "%.1f", "%.6g"],
+            header="transducer lower_mm upper_mm echo_depth_mm level_over_noise noise_floor (nan: no bone echo on "
+            "the line)",
         )
     none = ids[~found.found]
     print(
@@ -330,7 +332,7 @@ def _auto_windows(args, out, recording, brace, read) -> np.ndarray:
         + f"; wrote {out / 'windows_found.txt'}",
         flush=True,
     )
-    return found.windows
+    return found
 
 
 def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
@@ -340,10 +342,16 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
     read = {
         k: v for k, v in (("samples_per_line", args.samples_per_line), ("frame_rate", args.frame_rate)) if v is not None
     }
-    windows = _auto_windows(args, out, recording, brace, read) if args.auto_windows is not None else brace.windows
+    found = _auto_windows(args, out, recording, brace, read) if args.auto_windows is not None else None
+    windows = brace.windows if found is None else found.windows
     if args.method == "twente":
         det = amode.EchoDetector(
-            args.sampling_rate, args.speed_of_sound, method="twente", windows=windows, offset=args.offset
+            args.sampling_rate,
+            args.speed_of_sound,
+            method="twente",
+            windows=windows,
+            offset=args.offset,
+            noise_floor=None if found is None else found.floor,
         )
     else:
         det = amode.EchoDetector(
