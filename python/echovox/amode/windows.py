@@ -55,19 +55,19 @@ def envelopes(lines: np.ndarray, sampling_rate: float) -> np.ndarray:
     return ss.filtfilt(bl, al, rms, axis=-1, padtype="odd", padlen=6)
 
 
-def _follow(env: np.ndarray, peak: int, search: int, follow: int) -> np.ndarray:
+def _follow(env: np.ndarray, peak: int, search: int, follow: int, first: int) -> np.ndarray:
     """The echo's sample in each frame: from the frame where the envelope within ``search``
     samples of ``peak`` is highest, the envelope's maximum within ``follow`` samples of the
-    previous frame's, forward and backward."""
+    previous frame's, forward and backward, never before sample ``first`` (the ring-down)."""
     n = env.shape[1]
-    lo, hi = max(peak - search, 0), min(peak + search + 1, n)
+    lo, hi = max(peak - search, first), min(peak + search + 1, n)
     start = int(np.argmax(env[:, lo:hi].max(axis=1)))
     out = np.empty(len(env), dtype=np.int64)
     out[start] = lo + int(np.argmax(env[start, lo:hi]))
     for order in (range(start + 1, len(env)), range(start - 1, -1, -1)):
         at = out[start]
         for k in order:
-            a, b = max(at - follow, 0), min(at + follow + 1, n)
+            a, b = max(at - follow, first), min(at + follow + 1, n)
             at = a + int(np.argmax(env[k, a:b]))
             out[k] = at
     return out
@@ -141,9 +141,10 @@ def find_windows(
             shadow = m[p] / max(float(behind.mean()), floor) if len(behind) else m[p] / floor
             score.append(m[p] * np.sqrt(shadow))
         p = peaks[int(np.argmax(score))]
-        near = (d > d[p] - search) & (d < d[p] + search)
+        near = (d > max(d[p] - search, ring_down)) & (d < d[p] + search)
         around = d[near][np.argmax(env[:, near], axis=1)]  # each frame's strongest near the peak
-        where = d[_follow(env, p, max(1, int(round(search / step))), max(1, int(round(follow / step))))]
+        first = int(np.searchsorted(d, ring_down, side="right"))
+        where = d[_follow(env, p, max(1, int(round(search / step))), max(1, int(round(follow / step))), first)]
         lo, hi = np.percentile(np.stack([where, around]), [2, 98], axis=1)
         lo, hi = lo.min(), hi.max()
         centre, span = (lo + hi) / 2, max(hi - lo + 1.0, width)
