@@ -63,6 +63,53 @@ def rows(frames: int, seed: int) -> list[tuple[str, dict]]:
     return out
 
 
+def gated(frames: int = 200, seed: int = 1) -> None:
+    """The layers under a brace on the sample bone (tests/layered_rf.on_bone): 24 beams on the
+    swinging bone (4 of them losing contact halfway) and 4 turned away from it (never bone),
+    tracked through Pipeline with and without the model gate (2 mm)."""
+    from dataclasses import replace
+
+    from echovox import transforms as tf
+    from echovox.demo.amode import swing
+    from echovox.demo.samples import sample_bone
+
+    model = ev.SurfaceModel(*sample_bone())
+    brace, rest = ev.amode.brace_on_bone(model, n=24, tilt=3.0, window=4.0, seed=2)
+    away = [
+        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
+        for t in brace.transducers[:4]
+    ]
+    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    _, poses = swing(rest, frames)
+    lost, loss, never = [3, 9, 15, 21], frames // 2, list(range(24, 28))
+    rf, truth = layered_rf.on_bone(model, brace, poses, lost=lost, loss_frame=loss, seed=seed)
+    floor = ev.amode.find_windows(rf[:loss], 50e6, layered_rf.SPEED).floor
+    windows = np.minimum(brace.windows, 22.5)  # the brace's windows (the nominal depth -+ 4 mm) within the record
+    has = np.isfinite(truth)
+    print()
+    print(
+        "| layers on the sample bone (seed 1) | gate | never-bone lines' frames invalid | lost contact, frames "
+        "invalid after it | bone echoes valid | valid and within 1 mm | tracked | pose error median / max |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    ways = [
+        ("onset (default), the brace's windows", dict()),
+        ("twente, the brace's windows, noise floor x3", dict(method="twente", noise_floor=floor)),
+    ]
+    for name, kw in ways:
+        for gate in (None, 2.0):
+            det = ev.amode.EchoDetector(50e6, layered_rf.SPEED, windows=windows, **kw)
+            tracker = ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0)
+            r = ev.amode.Pipeline(brace, det, tracker, gate=gate).process_many(rf, np.arange(frames) / 100.0)
+            v, near = r.echoes.valid, np.abs(r.echoes.depth - truth) < 1.0
+            err = np.linalg.norm(tf.invert(r.states.transform)[:, :3, 3] - poses[:, :3, 3], axis=1)
+            print(
+                f"| {name} | {'none' if gate is None else f'{gate:g} mm'} | {1 - v[:, never].mean():.1%} | "
+                f"{1 - v[loss + 5 :, lost].mean():.1%} | {v[has].mean():.1%} | {(v & near)[has].mean():.1%} | "
+                f"{r.states.statuses.count('tracked')} of {frames} | {np.median(err):.2f} / {err.max():.2f} mm |"
+            )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=200)
@@ -79,6 +126,7 @@ def main() -> None:
                 f"| {seed} | {name} | {r['never']:.1%} | {r['lost']:.1%} | {r['bone']:.1%} | {r['near']:.1%} | "
                 f"{r['found']} of 4 | {r['held']:.1%} |"
             )
+    gated(args.frames)
 
 
 if __name__ == "__main__":

@@ -199,3 +199,34 @@ def recording(
         lost=list(range(bone_lines + never, n)),
     )
     return rf, truth, groups
+
+
+def on_bone(model, brace, bone_to_brace: np.ndarray, lost=(), loss_frame: int = 0, seed: int = 0, noise: float = 8.0):
+    """Layered RF of a brace's beams on a bone model, frame by frame: each beam's bone depth is
+    where it meets the model (a ray cast), under layers of gel, skin and fat of its own and the
+    muscle that makes up the rest; a beam that misses the bone sees 40 mm of muscle; the beams
+    ``lost`` lose contact from ``loss_frame`` on. ``bone_to_brace``: (F, 4, 4). Returns (F, n,
+    SAMPLES) int16 RF and (F, n) true depths (NaN: no bone echo)."""
+    from echovox import transforms as tf
+
+    rng = np.random.default_rng(seed)
+    n = len(brace)
+    layers = [(rng.uniform(0.3, 0.6), rng.uniform(1.0, 1.5), rng.uniform(0.5, 2.0)) for _ in range(n)]
+    record = SAMPLES * SPEED * 1e3 / (2 * FS)
+    rf = np.zeros((len(bone_to_brace), n, SAMPLES), np.int16)
+    truth = np.full((len(bone_to_brace), n), np.nan)
+    for f, m in enumerate(bone_to_brace):
+        to_bone = tf.invert(m)
+        o = brace.origins @ to_bone[:3, :3].T + to_bone[:3, 3]
+        hits = model.raycast(o, brace.directions @ to_bone[:3, :3].T, max_distance=record, cull_back_faces=True)
+        for i in range(n):
+            gel, skin, fat = layers[i]
+            above = sum(h * SPEED / LAYERS[k][0] for h, k in ((gel, "gel"), (skin, "skin"), (fat, "fat")))
+            if hits.found[i] and hits.distance[i] > above + 0.5:
+                muscle = (hits.distance[i] - above) * LAYERS["muscle"][0] / SPEED
+                line = Line(gel, skin, fat, muscle)
+            else:
+                line = Line(gel, skin, fat, 40.0, bone=False)
+            contact = not (i in lost and f >= loss_frame)
+            rf[f, i], truth[f, i] = line_rf(line, rng, contact=contact, noise=noise)
+    return rf, truth

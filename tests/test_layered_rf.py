@@ -40,3 +40,39 @@ def test_found_windows_and_the_noise_floor_on_the_third_simulator():
     has = np.isfinite(truth)
     assert (e.valid & (np.abs(e.depth - truth) < 1.0))[has].mean() >= 0.99
     assert 1 - e.valid[35:, g["lost"]].mean() >= 0.95
+
+
+def test_the_floor_and_the_model_gate_on_the_third_simulator():
+    """The layers under a brace on the swinging sample bone: 2 beams turned away (never bone), 2
+    losing contact at frame 30 of 60. The lab's method in the brace's windows with the floor rule,
+    through Pipeline with the model gate: >= 95% of the frames without a bone echo invalid (both
+    kinds), >= 99% of the bone echoes valid; without the gate the never-bone lines pass."""
+    from dataclasses import replace
+
+    from echovox import transforms as tf
+    from echovox.demo.amode import swing
+    from echovox.demo.samples import sample_bone
+
+    model = ev.SurfaceModel(*sample_bone())
+    brace, rest = ev.amode.brace_on_bone(model, n=12, tilt=3.0, window=4.0, seed=2)
+    away = [
+        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
+        for t in brace.transducers[:2]
+    ]
+    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    _, poses = swing(rest, 60)
+    lost, never = [4, 9], [12, 13]
+    rf, truth = layered_rf.on_bone(model, brace, poses, lost=lost, loss_frame=30, seed=3)
+    assert np.isnan(truth[:, never]).all() and np.isnan(truth[30:, lost]).all() and np.isfinite(truth[:, :4]).all()
+    floor = ev.amode.find_windows(rf[:30], 50e6, layered_rf.SPEED).floor
+    windows = np.minimum(brace.windows, 22.5)
+    valid = {}
+    for gate in (None, 2.0):
+        det = ev.amode.EchoDetector(50e6, layered_rf.SPEED, "twente", windows=windows, noise_floor=floor)
+        tracker = ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0)
+        r = ev.amode.Pipeline(brace, det, tracker, gate=gate).process_many(rf, np.arange(60) / 100.0)
+        valid[gate] = r.echoes.valid
+        assert r.states.statuses.count("tracked") >= 57
+    v, has = valid[2.0], np.isfinite(truth)
+    assert 1 - v[:, never].mean() >= 0.95 and 1 - v[35:, lost].mean() >= 0.95 and v[has].mean() >= 0.99
+    assert valid[None][:, never].mean() > 0.3  # the floor alone does not see that those lines meet no bone
