@@ -50,6 +50,38 @@ def main() -> None:
             f"{v[args.loss + 5 :, lost].mean():.1%} | {bone:.1%} | "
             f"{res.states.statuses.count('tracked')} / {len(rf)} | {np.median(err):.3f} / {err.max():.3f} |"
         )
+    floor_and_gate(args.frames, args.loss)
+
+
+def floor_and_gate(frames: int, loss: int) -> None:
+    """The lab's method in the brace's windows with the floor rule (floors from find_windows over
+    the frames before the loss) beside the onset detector, both gated (2 mm), at two noise levels."""
+    print()
+    print(
+        "| simulate_rf | detector (gate 2 mm) | no-bone frames invalid | never-bone lines valid | lost lines valid "
+        "(5 frames after the loss on) | bone echoes valid | tracked |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for snr in (20.0, 40.0):
+        model, brace, rest, poses, rf, truth, lost = recording(frames, loss, snr=snr)
+        has, t = np.isfinite(truth), np.arange(len(rf)) / 100.0
+        floor = ev.amode.find_windows(rf[:loss], 50e6, 1590.0).floor
+        windows = np.minimum(brace.windows, 23.0)
+        for name in ("onset (default)", "twente, noise floor x3"):
+            if name.startswith("onset"):
+                det = ev.amode.EchoDetector(50e6, windows=windows)
+                det.calibrate_offset(rf[:10], truth[:10])
+                det.reset_statistics()
+            else:
+                det = ev.amode.EchoDetector(50e6, 1590.0, "twente", windows=windows, noise_floor=floor)
+            tracker = ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0)
+            r = ev.amode.Pipeline(brace, det, tracker, gate=2.0).process_many(rf, t)
+            v = r.echoes.valid
+            bone = (v & has & (np.abs(r.echoes.depth - truth) < 1.0))[has].mean()
+            print(
+                f"| {snr:g} dB | {name} | {1 - v[~has].mean():.1%} | {v[:, 26:].mean():.1%} | "
+                f"{v[loss + 5 :, lost].mean():.1%} | {bone:.1%} | {r.states.statuses.count('tracked')} of {len(rf)} |"
+            )
 
 
 if __name__ == "__main__":

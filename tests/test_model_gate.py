@@ -14,7 +14,7 @@ from echovox.demo.amode import swing
 from echovox.demo.samples import sample_bone
 
 
-def recording(frames=60, loss=25):
+def recording(frames=60, loss=25, snr=20.0):
     """simulate_rf's swinging sample bone, 26 beams on it plus 2 turned away from it (never
     bone), and 3 lines whose bone echo is gone from frame ``loss`` on (tissue RF: the bone moved
     300 mm away for them)."""
@@ -29,11 +29,11 @@ def recording(frames=60, loss=25):
     lost = [5, 12, 19]
     rf, truth = [], []
     for i, p in enumerate(poses):
-        s = ev.amode.simulate_rf(brace, model, p, seed=i)
+        s = ev.amode.simulate_rf(brace, model, p, seed=i, snr=snr)
         f, d = s.frame.copy(), s.depth.copy()
         if i >= loss:
             f[lost] = ev.amode.simulate_rf(
-                brace, model, tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p, seed=10_000 + i
+                brace, model, tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p, seed=10_000 + i, snr=snr
             ).frame[lost]
             d[lost] = np.nan
         rf.append(f)
