@@ -114,6 +114,13 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
         assert sum(r.split(",")[2] == "tracked" for r in rows[1:]) >= 70
         ok = seq.transform_valid[f"{g}ToBrace"]
         assert np.median(np.abs(seq.transforms[f"{g}ToBrace"][ok, :3, 3] - demo_poses[ok, :3, 3])) < 1.0
+    # the model gate: the same track (every echo of the demo's brace meets the bone)
+    assert main(args + ["--model-gate", "2", "--output-dir", str(tmp_path / "out7")]) == 0
+    gated = ev.io.read_sequence(tmp_path / "out7" / "BoneToBrace.igs.mha")
+    ok = gated.transform_valid["BoneToBrace"]
+    assert (
+        ok.mean() > 0.9 and np.median(np.abs(gated.transforms["BoneToBrace"][ok, :3, 3] - demo_poses[ok, :3, 3])) < 1.0
+    )
     # --search from a rough start reaches the same track
     rough = tf.compose(
         tf.from_rotvec([0.0, 0.0, np.radians(8)], [4.0, -3.0, 2.0]), np.loadtxt(d / "init_BoneToBrace.txt")

@@ -263,6 +263,7 @@ def _cases(d):
         (["amode-track", d / "rf"] + amode + ["--auto-windows", "--windows", d / "init.txt"], 2, "not both"),
         (["amode-track", d / "rf"] + amode + ["--auto-windows", "0"], 2, "--auto-windows takes the seconds"),
         (["amode-track", d / "rf"] + amode + ["--auto-windows", "soon"], 2, "not a number"),
+        (["amode-track", d / "rf"] + amode + ["--model-gate", "0"], 2, "--model-gate must be > 0"),
         (
             ["amode-track", d / "rf", "--brace", d / "brace.json", "--init-bone-to-brace", d / "init.txt"],
             2,

@@ -73,6 +73,7 @@ def track_recording(
     progress: bool = True,
     tracker_options: dict | None = None,
     on_chunk: "Callable | None" = None,
+    gate: float | None = None,
     **read_options,
 ) -> dict:
     """Runs the A-mode pipeline over a recording (a TIFF folder, TDMS or CSV file, as
@@ -92,7 +93,9 @@ def track_recording(
     the count of each status. ``rate`` counts the pipeline's time (frames/s), ``wall_rate`` the
     whole run, reading the files and writing the outputs included. ``on_chunk(times, poses,
     statuses)``, when given, is called after each chunk of frames with their times (K,),
-    BoneToBrace poses (K, 4, 4) and status names (e.g. to stream them as they come).
+    BoneToBrace poses (K, 4, 4) and status names (e.g. to stream them as they come). ``gate``
+    (mm): an echo counts only within that distance of where its beam meets the bone model at the
+    last accepted pose (:class:`Pipeline`'s model gate; one model only).
 
     With ``model`` a mapping of brace groups to bone models, each group tracks its own bone
     (:class:`BonesPipeline`; all from ``bone_to_brace``, e.g. the tibia and fibula meshes in one
@@ -104,6 +107,8 @@ def track_recording(
     opts = dict(kernel="tukey", kernel_scale=2.0) | dict(tracker_options or {})
     init = tf.invert(np.asarray(bone_to_brace, float))
     bones = dict(model) if isinstance(model, Mapping) else None
+    if bones is not None and gate is not None:
+        raise ValueError("the model gate works with one model (Pipeline's gate); track several bones without it")
     if bones is not None and (search or on_chunk is not None):
         raise ValueError(
             "tracking several bones (a model per group) does not search for the initial pose or stream poses; give one "
@@ -122,7 +127,7 @@ def track_recording(
         init = multistart_icp(model, pts[ok], init)[0].transform
     if bones is None:
         names = ["Bone"]
-        pipe = Pipeline(brace, detector, BoneTracker(model, init, **opts))
+        pipe = Pipeline(brace, detector, BoneTracker(model, init, **opts), gate=gate)
         trackers = {"Bone": pipe.tracker}
     else:
         names = list(bones)

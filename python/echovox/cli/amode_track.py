@@ -111,6 +111,13 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     )
     p.add_argument("--max-speed", type=finite_float, default=100.0, help="speed gate, mm/s (default 100)")
     p.add_argument(
+        "--model-gate",
+        type=finite_float,
+        metavar="MM",
+        help="an echo counts only within MM of where its beam meets the bone model at the last tracked pose (a beam "
+        "that misses the model is dropped): lines that see no bone, or lose contact",
+    )
+    p.add_argument(
         "--kernel",
         choices=("l2", "huber", "tukey", "cauchy"),
         default="tukey",
@@ -179,11 +186,13 @@ def run(args: "argparse.Namespace") -> int:
         bones[group] = input_file(mesh, f"the mesh of {group!r}")
     if args.mesh:
         input_file(args.mesh, "the mesh")
-    if bones and (args.search or args.self_calibrate or args.igtl_port is not None):
+    if bones and (args.search or args.self_calibrate or args.igtl_port is not None or args.model_gate is not None):
         raise CliError(
             "--bone tracks each bone from --init-bone-to-brace as given: it does not combine with --search, "
-            "--self-calibrate or --igtl-port yet"
+            "--self-calibrate, --igtl-port or --model-gate yet"
         )
+    if args.model_gate is not None and not args.model_gate > 0:
+        raise CliError(f"--model-gate must be > 0 mm, got {args.model_gate:g}")
     init = read_pose(args.init)
     brace = amode.read_brace(args.brace, geometry=args.geometry)
     missing = sorted(set(bones) - set(brace.groups))
@@ -404,6 +413,7 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
             search=args.search,
             progress=not args.quiet,
             on_chunk=stream if server is not None else None,
+            gate=args.model_gate,
             tracker_options=dict(
                 max_speed=args.max_speed,
                 kernel=args.kernel,
