@@ -16,7 +16,7 @@ from test_twente import TRIALS
 
 #: per trial, how many of the 15 transducers the lab set windows for (16-30) hold >= 95% of the
 #: lab's detections in the found window (measured: benches/RESULTS.md, "Automatic windows")
-HELD = {"test2_static": 10, "test2_dorsiflexion": 13, "mocap_testAmode2": 12}
+HELD = {"test2_static": 10, "test2_dorsiflexion": 14, "mocap_testAmode2": 13}
 
 
 @pytest.fixture(scope="module")

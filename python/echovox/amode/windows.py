@@ -98,7 +98,8 @@ def find_windows(
     through the frames (from the frame where it is strongest within ``search`` mm, each frame's
     envelope maximum within ``follow`` mm of the frame before, forward and backward); its window
     spans where it was (2nd to 98th percentile, 0.5 mm of margin each side), at least ``width``
-    mm, centred on that span.
+    mm, centred on that span but starting no nearer than ``ring_down - 0.5`` mm (the ring-down's
+    own peaks stay out of it).
 
     The rule and its defaults were chosen on the Twente lab's three published recordings
     (benches/RESULTS.md, "Automatic windows"): not a held-out test. There the bone echoes stand
@@ -148,7 +149,7 @@ def find_windows(
         lo, hi = np.percentile(np.stack([where, around]), [2, 98], axis=1)
         lo, hi = lo.min(), hi.max()
         centre, span = (lo + hi) / 2, max(hi - lo + 1.0, width)
-        a = max(centre - span / 2, step)
+        a = max(centre - span / 2, ring_down - 0.5, step)  # not into the ring-down (the lab: from 1 mm)
         out_w[i] = (a, min(a + span, d[-1]))
         depth[i], level[i] = float(np.median(where)), float(m[p] / floor)
     return BoneWindows(out_w, depth, level, np.isfinite(out_w[:, 0]), floors)
