@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,7 @@ import echovox as ev  # noqa: E402
 from echovox import transforms as tf  # noqa: E402
 from echovox.amode import read_lab_detections, read_window_table  # noqa: E402
 from echovox.demo.amode import swing  # noqa: E402
-from echovox.demo.samples import sample_bone  # noqa: E402
+from test_model_gate import brace_with_beams_away  # noqa: E402
 from test_twente import TRIALS  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "amode" / "twente"
@@ -83,13 +82,7 @@ def real(seconds: float) -> None:
 
 
 def simulated() -> None:
-    model = ev.SurfaceModel(*sample_bone())
-    brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
-    away = [
-        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
-        for t in brace.transducers[:2]
-    ]
-    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    model, brace, rest = brace_with_beams_away(26, 2)
     _, poses = swing(rest, 300)
     print()
     print(
@@ -112,13 +105,7 @@ def lost_contact() -> None:
     """26 beams on the swinging bone, 2 turned away, 3 lines losing their bone echo at frame 100 of
     200 (their RF that of the bone moved 300 mm away: tissue only); windows and floors from the
     first 100 frames."""
-    model = ev.SurfaceModel(*sample_bone())
-    brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
-    away = [
-        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
-        for t in brace.transducers[:2]
-    ]
-    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    model, brace, rest = brace_with_beams_away(26, 2)
     _, poses = swing(rest, 200)
     lost, loss = [5, 12, 19], 100
     print()

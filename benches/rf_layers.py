@@ -20,6 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import echovox as ev  # noqa: E402
 import layered_rf  # noqa: E402
+from test_model_gate import brace_with_beams_away  # noqa: E402
 
 
 def rows(frames: int, seed: int) -> list[tuple[str, dict]]:
@@ -67,19 +68,11 @@ def gated(frames: int = 200, seed: int = 1) -> None:
     """The layers under a brace on the sample bone (tests/layered_rf.on_bone): 24 beams on the
     swinging bone (4 of them losing contact halfway) and 4 turned away from it (never bone),
     tracked through Pipeline with and without the model gate (2 mm)."""
-    from dataclasses import replace
 
     from echovox import transforms as tf
     from echovox.demo.amode import swing
-    from echovox.demo.samples import sample_bone
 
-    model = ev.SurfaceModel(*sample_bone())
-    brace, rest = ev.amode.brace_on_bone(model, n=24, tilt=3.0, window=4.0, seed=2)
-    away = [
-        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
-        for t in brace.transducers[:4]
-    ]
-    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    model, brace, rest = brace_with_beams_away(24, 4)
     _, poses = swing(rest, frames)
     lost, loss, never = [3, 9, 15, 21], frames // 2, list(range(24, 28))
     rf, truth = layered_rf.on_bone(model, brace, poses, lost=lost, loss_frame=loss, seed=seed)

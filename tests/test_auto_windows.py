@@ -7,11 +7,11 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import echovox as ev
 import numpy as np
 import pytest
-
-import echovox as ev
 from echovox.amode import read_lab_detections, read_window_table
+from test_model_gate import brace_with_beams_away
 from test_twente import TRIALS
 
 #: per trial, how many of the 15 transducers the lab set windows for (16-30) hold >= 95% of the
@@ -115,7 +115,6 @@ def test_amode_track_auto_windows_on_the_labs_recording(shared_data, tmp_path):
     if not rf.is_dir():
         pytest.skip("the Twente lab's recordings are not in ../shared/data/amode/twente")
     import trimesh
-
     from echovox.demo.samples import sample_bone
 
     v, f = sample_bone()
@@ -145,19 +144,10 @@ def test_found_windows_hold_the_true_depth_on_simulated_rf():
     the lab's recordings): every beam on the bone gets a window holding its true depth in >= 95%
     of the frames, the two beams turned away from it none. At the simulator's default 20 dB no
     line passes (benches/RESULTS.md)."""
-    from dataclasses import replace
 
-    from echovox import transforms as tf
     from echovox.demo.amode import swing
-    from echovox.demo.samples import sample_bone
 
-    model = ev.SurfaceModel(*sample_bone())
-    brace, rest = ev.amode.brace_on_bone(model, n=12, tilt=3.0, window=4.0, seed=2)
-    away = [
-        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
-        for t in brace.transducers[:2]
-    ]
-    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    model, brace, rest = brace_with_beams_away(12, 2)
     _, poses = swing(rest, 150)
     sims = [ev.amode.simulate_rf(brace, model, p, seed=i, snr=40.0) for i, p in enumerate(poses)]
     rf, truth = np.stack([s.frame for s in sims]), np.array([s.depth for s in sims])
@@ -188,19 +178,11 @@ def test_a_lost_contact_is_invalid_by_the_noise_floor():
     floor rule: the lost lines invalid in >= 95% of the frames after, the never-bone lines left out,
     >= 98% of the bone echoes it finds within 1 mm valid (benches/RESULTS.md: the rest are
     oblique-incidence echoes under 2 times the floor)."""
-    from dataclasses import replace
 
     from echovox import transforms as tf
     from echovox.demo.amode import swing
-    from echovox.demo.samples import sample_bone
 
-    model = ev.SurfaceModel(*sample_bone())
-    brace, rest = ev.amode.brace_on_bone(model, n=16, tilt=3.0, window=4.0, seed=2)
-    away = [
-        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
-        for t in brace.transducers[:2]
-    ]
-    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    model, brace, rest = brace_with_beams_away(16, 2)
     _, poses = swing(rest, 120)
     lost, loss = [3, 8, 11], 60
     rf, truth = [], []

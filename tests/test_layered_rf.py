@@ -3,10 +3,10 @@ benches/rf_tissue.py): what holds there (benches/RESULTS.md, "A third simulator"
 
 from __future__ import annotations
 
-import numpy as np
-
 import echovox as ev
 import layered_rf
+import numpy as np
+from test_model_gate import brace_with_beams_away
 
 
 def test_the_layered_simulator_places_bone_where_its_layers_say():
@@ -47,19 +47,11 @@ def test_the_floor_and_the_model_gate_on_the_third_simulator():
     losing contact at frame 30 of 60. The lab's method in the brace's windows with the floor rule,
     through Pipeline with the model gate: >= 95% of the frames without a bone echo invalid (both
     kinds), >= 99% of the bone echoes valid; without the gate the never-bone lines pass."""
-    from dataclasses import replace
 
     from echovox import transforms as tf
     from echovox.demo.amode import swing
-    from echovox.demo.samples import sample_bone
 
-    model = ev.SurfaceModel(*sample_bone())
-    brace, rest = ev.amode.brace_on_bone(model, n=12, tilt=3.0, window=4.0, seed=2)
-    away = [
-        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
-        for t in brace.transducers[:2]
-    ]
-    brace = ev.amode.Brace(brace.transducers + away, "brace", brace.frequency)
+    model, brace, rest = brace_with_beams_away(12, 2)
     _, poses = swing(rest, 60)
     lost, never = [4, 9], [12, 13]
     rf, truth = layered_rf.on_bone(model, brace, poses, lost=lost, loss_frame=30, seed=3)

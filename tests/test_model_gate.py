@@ -5,26 +5,32 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import echovox as ev
 import numpy as np
 import pytest
-
-import echovox as ev
 from echovox import transforms as tf
 from echovox.demo.amode import swing
 from echovox.demo.samples import sample_bone
+
+
+def brace_with_beams_away(on_bone: int = 26, away: int = 2):
+    """The sample bone's model, a brace of ``on_bone`` beams on it (brace_on_bone, seed 2) and
+    ``away`` more (copies of the first ones) turned away from it, which never meet bone; and the
+    bone's resting pose in the brace."""
+    model = ev.SurfaceModel(*sample_bone())
+    brace, rest = ev.amode.brace_on_bone(model, n=on_bone, tilt=3.0, window=4.0, seed=2)
+    turned = [
+        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
+        for t in brace.transducers[:away]
+    ]
+    return model, ev.amode.Brace(brace.transducers + turned, "brace", brace.frequency), rest
 
 
 def recording(frames=60, loss=25, snr=20.0):
     """simulate_rf's swinging sample bone, 26 beams on it plus 2 turned away from it (never
     bone), and 3 lines whose bone echo is gone from frame ``loss`` on (tissue RF: the bone moved
     300 mm away for them)."""
-    model = ev.SurfaceModel(*sample_bone())
-    brace, rest = ev.amode.brace_on_bone(model, n=26, tilt=3.0, window=4.0, seed=2)
-    away_beams = [
-        replace(t, id=100 + t.id, local_to_brace=t.local_to_brace @ tf.from_rotvec([np.pi, 0, 0]))
-        for t in brace.transducers[:2]
-    ]
-    brace = ev.amode.Brace(brace.transducers + away_beams, "brace", brace.frequency)
+    model, brace, rest = brace_with_beams_away()
     _, poses = swing(rest, frames)
     lost = [5, 12, 19]
     rf, truth = [], []
