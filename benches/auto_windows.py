@@ -18,10 +18,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import echovox as ev  # noqa: E402
-from echovox import transforms as tf  # noqa: E402
 from echovox.amode import read_lab_detections, read_window_table  # noqa: E402
 from echovox.demo.amode import swing  # noqa: E402
-from test_model_gate import brace_with_beams_away  # noqa: E402
+from test_model_gate import brace_with_beams_away, recording  # noqa: E402
 from test_twente import TRIALS  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "amode" / "twente"
@@ -102,12 +101,10 @@ def simulated() -> None:
 
 
 def lost_contact() -> None:
-    """26 beams on the swinging bone, 2 turned away, 3 lines losing their bone echo at frame 100 of
-    200 (their RF that of the bone moved 300 mm away: tissue only); windows and floors from the
-    first 100 frames."""
-    model, brace, rest = brace_with_beams_away(26, 2)
-    _, poses = swing(rest, 200)
-    lost, loss = [5, 12, 19], 100
+    """test_model_gate's recording: 26 beams on the swinging bone, 2 turned away, 3 lines losing
+    their bone echo at frame 100 of 200 (their RF that of the bone moved 300 mm away: tissue only);
+    windows and floors from the first 100 frames."""
+    loss = 100
     print()
     print(
         "| simulate_rf, lost contact at frame 100 of 200 | detector | lost lines invalid (from frame 105) | "
@@ -115,17 +112,7 @@ def lost_contact() -> None:
     )
     print("|---|---|---|---|---|")
     for snr in (40.0, 30.0):
-        rf, truth = [], []
-        for i, p in enumerate(poses):
-            s = ev.amode.simulate_rf(brace, model, p, seed=i, snr=snr)
-            f, d = s.frame.copy(), s.depth.copy()
-            if i >= loss:
-                gone = tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p
-                f[lost] = ev.amode.simulate_rf(brace, model, gone, seed=10_000 + i, snr=snr).frame[lost]
-                d[lost] = np.nan
-            rf.append(f)
-            truth.append(d)
-        rf, truth = np.stack(rf), np.array(truth)
+        _, _, _, _, rf, truth, lost = recording(200, loss, snr=snr)
         bw = ev.amode.find_windows(rf[:loss], 50e6, 1590.0)
         for name, kw in (("twente", {}), ("twente, noise floor x3", dict(noise_floor=bw.floor))):
             e = ev.amode.EchoDetector(50e6, 1590.0, "twente", windows=bw.windows, **kw).detect_many(rf)

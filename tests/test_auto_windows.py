@@ -11,7 +11,7 @@ import echovox as ev
 import numpy as np
 import pytest
 from echovox.amode import read_lab_detections, read_window_table
-from test_model_gate import brace_with_beams_away
+from test_model_gate import brace_with_beams_away, recording
 from test_twente import TRIALS
 
 #: per trial, how many of the 15 transducers the lab set windows for (16-30) hold >= 95% of the
@@ -173,33 +173,17 @@ def test_the_noise_floor_keeps_the_labs_bone_lines_valid(found, shared_data, fol
 
 
 def test_a_lost_contact_is_invalid_by_the_noise_floor():
-    """simulate_rf at 40 dB: 3 lines lose their bone echo at frame 60 (tissue RF only after), 2 beams
-    never meet bone. Windows and floors found from the first 60 frames; the lab's method with the
-    floor rule: the lost lines invalid in >= 95% of the frames after, the never-bone lines left out,
-    >= 98% of the bone echoes it finds within 1 mm valid (benches/RESULTS.md: the rest are
-    oblique-incidence echoes under 2 times the floor)."""
-
-    from echovox import transforms as tf
-    from echovox.demo.amode import swing
-
-    model, brace, rest = brace_with_beams_away(16, 2)
-    _, poses = swing(rest, 120)
-    lost, loss = [3, 8, 11], 60
-    rf, truth = [], []
-    for i, p in enumerate(poses):
-        s = ev.amode.simulate_rf(brace, model, p, seed=i, snr=40.0)
-        f, d = s.frame.copy(), s.depth.copy()
-        if i >= loss:
-            gone = tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p
-            f[lost] = ev.amode.simulate_rf(brace, model, gone, seed=10_000 + i, snr=40.0).frame[lost]
-            d[lost] = np.nan
-        rf.append(f)
-        truth.append(d)
-    rf, truth = np.stack(rf), np.array(truth)
+    """simulate_rf at 40 dB (test_model_gate's recording): 3 lines lose their bone echo at frame 60
+    of 120 (tissue RF only after), 2 beams never meet bone. Windows and floors found from the first
+    60 frames; the lab's method with the floor rule: the lost lines invalid in >= 95% of the frames
+    after, the never-bone lines left out, >= 98% of the bone echoes it finds within 1 mm valid
+    (benches/RESULTS.md: the rest are oblique-incidence echoes under 2 times the floor)."""
+    loss = 60
+    model, brace, rest, poses, rf, truth, lost = recording(120, loss, snr=40.0)
     bw = ev.amode.find_windows(rf[:loss], 50e6, 1590.0)
-    assert not bw.found[16:].any() and bw.found[lost].all()
+    assert not bw.found[26:].any() and bw.found[lost].all()
     e = ev.amode.EchoDetector(50e6, 1590.0, "twente", windows=bw.windows, noise_floor=bw.floor).detect_many(rf)
-    assert 1 - e.valid[loss + 2 :, lost].mean() >= 0.95 and not e.valid[:, 16:].any()
+    assert 1 - e.valid[loss + 2 :, lost].mean() >= 0.95 and not e.valid[:, 26:].any()
     near = np.isfinite(truth) & (np.abs(e.depth - truth) < 1.0)
     assert e.valid[near].mean() >= 0.98
     # without the floor rule the lab's method calls every lost frame valid
