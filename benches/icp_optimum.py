@@ -4,7 +4,7 @@ stop reason, the RMS distance to the surface at the pose reached and at the opti
 true pose), how far apart the two are, and whether ICP restarted from the pose reached (tolerance
 1e-9, 200 iterations) moves on.
 
-    python benches/icp_optimum.py [--trials 2000]
+    python benches/icp_optimum.py [--trials 2000] [--bone tibia|fibula]
 """
 
 from __future__ import annotations
@@ -21,14 +21,15 @@ import echovox as ev  # noqa: E402
 from echovox import transforms as tf  # noqa: E402
 from test_icp import long_axis, perturb, point_error, rotation_angle  # noqa: E402
 
-MESH = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes" / "VHF_Left_Bone_Tibia_smooth.stl"
+MESHES = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--trials", type=int, default=2000)
+    ap.add_argument("--bone", choices=("tibia", "fibula"), default="tibia", help="the VHF bone (default tibia)")
     args = ap.parse_args()
-    tibia = ev.SurfaceModel.from_file(MESH)
+    tibia = ev.SurfaceModel.from_file(MESHES / f"VHF_Left_Bone_{args.bone.title()}_smooth.stl")
     rng = np.random.default_rng(11)
     axis, mid = long_axis(tibia), tibia.vertices.mean(axis=0)
     centres = tibia.vertices[tibia.faces].mean(axis=1)
@@ -41,9 +42,12 @@ def main() -> None:
     def rms(m, pts):
         return float(np.sqrt(np.mean(tibia.closest_points(pts @ m[:3, :3].T + m[:3, 3]).distance ** 2)))
 
-    print("| trial | start mm / deg | stop | iterations | RMS reached / optimum (mm) | apart (mm / deg) | restarted |")
+    print(
+        "| trial | start mm / deg | stop | iterations | RMS reached / optimum (mm) | apart (mm / deg) | "
+        "ICP restarted there |"
+    )
     print("|---|---|---|---|---|---|---|")
-    missed = 0
+    missed, kinds = 0, {"as deep": 0, "shallower": 0, "wrong basin": 0, "restart reaches the optimum": 0}
     for k in range(args.trials):
         on_bone = centres[rng.choice(where, 25, replace=False)]
         noisy = on_bone + rng.normal(scale=0.3, size=(25, 1)) * tibia.closest_points(on_bone).normal
@@ -59,13 +63,20 @@ def main() -> None:
             continue
         missed += 1
         again = ev.icp(tibia, pts, res.transform, max_iterations=200, tolerance=1e-9)
-        moved = point_error(again.transform, res.transform, c)
+        moved = point_error(again.transform, res.transform, c), rotation_angle(again.transform, res.transform)
+        reached, best = rms(res.transform, pts), rms(ref.transform, pts)
+        again_d = point_error(again.transform, ref.transform, c), rotation_angle(again.transform, ref.transform)
+        kinds["as deep" if reached <= best + 0.005 else "wrong basin" if reached > 1.5 * best else "shallower"] += 1
+        kinds["restart reaches the optimum"] += again_d[0] < 0.1 and again_d[1] < 0.1
         print(
-            f"| {k} | {mm:.2f} / {deg:.2f} | {res.stop} | {res.iterations} | {rms(res.transform, pts):.3f} / "
-            f"{rms(ref.transform, pts):.3f} | {d:.3f} / {r:.2f} | moved {moved:.4f} mm |"
+            f"| {k} | {mm:.2f} / {deg:.2f} | {res.stop} | {res.iterations} | {reached:.3f} / {best:.3f} | "
+            f"{d:.3f} / {r:.2f} | moved {moved[0]:.3f} mm / {moved[1]:.2f} deg |"
         )
     print()
-    print(f"reached the optimum in {args.trials - missed} of {args.trials} ({1 - missed / args.trials:.2%})")
+    print(
+        f"reached the optimum in {args.trials - missed} of {args.trials} ({1 - missed / args.trials:.2%}); misses: "
+        + ", ".join(f"{v} {k}" for k, v in kinds.items())
+    )
 
 
 if __name__ == "__main__":
