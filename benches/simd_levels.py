@@ -24,9 +24,11 @@ import compare  # noqa: E402  (the sweep, the fan and the timing helpers)
 import echovox as ev  # noqa: E402
 from echovox import _core  # noqa: E402
 
-#: PLUS/IGSIO's C++ reconstructor, one thread, ms per 820 x 616 frame, on the AVX2-only EPYC
-PLUS_AVX2 = compare.PLUS_QUOTED_AVX2
-PLUS_STICK_AVX2 = compare.PLUS_STICK_QUOTED_AVX2[0.5]  # ms, STICK (9, 1) at 0.5 mm
+#: PLUS/IGSIO's C++ reconstructor, one thread, ms per 820 x 616 frame, timed side by side with
+#: echovox on the AVX2-only EPYC (../shared/data/plus/peer_timings.json; empty without it)
+PLUS_AVX2, _PLUS_STICK, _, _ = compare.plus_quoted()
+PLUS_STICK_AVX2 = _PLUS_STICK.get(0.5)  # ms, STICK (9, 1) at 0.5 mm
+PLUS_NAME = "PLUS (AVX2 EPYC, side by side, peer_timings.json)"
 #: echo detection calls per turn (one call is too short to time alone between the long cases)
 BURST = 20
 
@@ -73,8 +75,8 @@ def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dic
                         case=name,
                         path="PLUS-compatible" if plus else "double",
                         level=level,
-                        peer=PLUS_AVX2[name] / 1e3,
-                        peer_name="PLUS (AVX2 EPYC, quoted)",
+                        peer=PLUS_AVX2[name] / 1e3 if name in PLUS_AVX2 else None,
+                        peer_name=PLUS_NAME,
                         unit="ms/frame",
                     )
                 )
@@ -95,8 +97,8 @@ def measure(rounds: int, level_names: list[str] | None = None) -> tuple[list[dic
                 case="STICK (9, 1)",
                 path="PLUS-compatible",
                 level=level,
-                peer=PLUS_STICK_AVX2 / 1e3,
-                peer_name="PLUS (AVX2 EPYC, quoted)",
+                peer=PLUS_STICK_AVX2 / 1e3 if PLUS_STICK_AVX2 else None,
+                peer_name=PLUS_NAME,
                 unit="ms",
             )
         )
@@ -187,6 +189,9 @@ def table(rows: list[dict]) -> list[str]:
     for r in rows:
         k = scale[r["unit"]]
         peer_unit = "ms" if r["unit"] == "ms/frame" else r["unit"]
+        if r["peer"] is None:  # no peer_timings.json here
+            out.append(f"| {r['case']} | {r['path']} | {r['level']} | {r['ours'] * k:.2f} {r['unit']} | - | - | - |")
+            continue
         out.append(
             f"| {r['case']} | {r['path']} | {r['level']} | {r['ours'] * k:.2f} {r['unit']} | {r['peer_name']} | "
             f"{r['peer'] * k:.2f} {peer_unit} | {r['peer'] / r['ours']:.1f}x |"

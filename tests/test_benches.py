@@ -51,3 +51,22 @@ def test_the_plus_column_comes_from_the_side_by_side_timings(monkeypatch, tmp_pa
     # without the file there is no PLUS column to print
     monkeypatch.setenv("ECHOVOX_DATA", str(tmp_path))
     assert compare.plus_quoted()[:2] == ({}, {})
+
+
+def test_simd_levels_reads_plus_from_the_side_by_side_timings():
+    """benches/simd_levels.py (run by compare.py in a process of its own) imports, takes PLUS's
+    figures from peer_timings.json through compare.plus_quoted, and writes a row with or without a
+    peer."""
+    import sys
+
+    sys.path.insert(0, str(BENCHES))
+    try:
+        spec = importlib.util.spec_from_file_location("simd_levels", BENCHES / "simd_levels.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(BENCHES))
+    assert module.PLUS_AVX2 == module.compare.plus_quoted()[0]
+    row = dict(case="NN-MEAN", path="double", level="avx2", ours=1.5e-3, unit="ms/frame", peer_name="PLUS")
+    with_peer, without = module.table([dict(row, peer=7.0e-3), dict(row, peer=None)])[2:]
+    assert with_peer.endswith("| 7.00 ms | 4.7x |") and without.endswith("| - | - | - |")
