@@ -137,6 +137,19 @@ def test_amode_track_auto_windows_on_the_labs_recording(shared_data, tmp_path):
     assert table.shape == (30, 6) and np.isnan(table[:15, 1]).all() and np.isfinite(table[15:, 1:3]).all()
     assert (table[:, 5] > 0).all()
     assert (out / "poses.csv").is_file() and not list(out.glob("*.tmp*"))
+    # the lab's method with the floor rule and the model gate: this brace's geometry is not the lab's,
+    # so the gate keeps no echo, and the command says so instead of printing a residual of nothing
+    r = subprocess.run(
+        [sys.executable, "-m", "echovox", "amode-track", str(rf), "--brace", str(tmp_path / "brace.json")]
+        + ["--mesh", str(tmp_path / "bone.stl"), "--init-bone-to-brace", str(tmp_path / "init.txt")]
+        + ["--auto-windows", "2", "--method", "twente", "--model-gate", "2", "--speed-of-sound", "1540"]
+        + ["--output-dir", str(tmp_path / "gated"), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "no frame tracked" in r.stdout and "check the windows" in r.stdout and "nan" not in r.stdout
 
 
 def test_found_windows_hold_the_true_depth_on_simulated_rf():

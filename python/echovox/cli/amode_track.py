@@ -442,9 +442,17 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
     for name, s in summary["bones"].items() if "bones" in summary else [(None, summary)]:
         counts = ", ".join(f"{s['statuses'].get(k, 0)} {k}" for k in STATUSES if s["statuses"].get(k))
         n = len(brace) if name is None else int((groups == name).sum())
+        who = "" if name is None else name + ": "
+        if not np.isfinite(s["rms_median"]):  # no frame tracked: no residual to report
+            print(
+                f"{who}no frame tracked ({counts}; median {s['valid_echoes']:.0f} valid echoes of {n} per frame): "
+                "check the windows (--windows, --auto-windows), the brace's geometry and the initial pose "
+                "(--init-bone-to-brace, or --search)"
+            )
+            continue
         print(
-            f"{'' if name is None else name + ': '}median {s['valid_echoes']:.0f} valid echoes of {n} per frame, "
-            f"median rms {s['rms_median']:.3f} mm; {counts}"
+            f"{who}median {s['valid_echoes']:.0f} valid echoes of {n} per frame, median rms {s['rms_median']:.3f} mm; "
+            f"{counts}"
         )
         if args.max_uncertainty is not None:
             print(
