@@ -91,9 +91,10 @@ def find_windows(
     moving echo sits in at least a tenth of the frames); its noise floor, the 20th percentile of
     that envelope beyond ``ring_down`` mm (the quiet part of a line: the shadow behind bone); the
     envelope's peaks beyond ``ring_down`` that stand out of their surroundings by at least
-    ``prominence`` times that floor. A line with none holds
-    no bone echo (no window: the transducer lost contact, meets no bone, or is not connected).
-    Bone is the strong reflector with shadow behind it: of the peaks, the one with the largest
+    ``prominence`` times that floor. A line with none holds no bone echo (no window: the
+    transducer lost contact, sees only its ring-down, or is not connected); a line that meets only
+    soft tissue can still get a window at a tissue interface (benches/RESULTS.md, "A third
+    simulator": the model gate, ``Pipeline(gate=)``, tells those apart). Bone is the strong reflector with shadow behind it: of the peaks, the one with the largest
     ``amplitude * sqrt(amplitude / mean envelope 0.5-3 mm behind it)`` is the bone. It is followed
     through the frames (from the frame where it is strongest within ``search`` mm, each frame's
     envelope maximum within ``follow`` mm of the frame before, forward and backward); its window
@@ -103,7 +104,7 @@ def find_windows(
 
     The rule and its defaults were chosen on the Twente lab's three published recordings
     (benches/RESULTS.md, "Automatic windows"): not a held-out test. There the bone echoes stand
-    at least 14 times their line's floor and the ring-down's tail at most 8 times; on RF as noisy
+    at least 13 times their line's floor and the ring-down's tail at most 8 times; on RF as noisy
     as :func:`echovox.amode.simulate_rf`'s default 20 dB (bone at 1-4 times the floor) no line
     passes, and no lower ``prominence`` separates bone from tissue there."""
     from .detector import _frames
