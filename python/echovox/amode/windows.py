@@ -94,13 +94,14 @@ def find_windows(
     ``prominence`` times that floor. A line with none holds no bone echo (no window: the
     transducer lost contact, sees only its ring-down, or is not connected); a line that meets only
     soft tissue can still get a window at a tissue interface (benches/RESULTS.md, "A third
-    simulator": the model gate, ``Pipeline(gate=)``, tells those apart). Bone is the strong reflector with shadow behind it: of the peaks, the one with the largest
-    ``amplitude * sqrt(amplitude / mean envelope 0.5-3 mm behind it)`` is the bone. It is followed
-    through the frames (from the frame where it is strongest within ``search`` mm, each frame's
-    envelope maximum within ``follow`` mm of the frame before, forward and backward); its window
-    spans where it was (2nd to 98th percentile, 0.5 mm of margin each side), at least ``width``
-    mm, centred on that span but starting no nearer than ``ring_down - 0.5`` mm (the ring-down's
-    own peaks stay out of it).
+    simulator": the model gate, ``Pipeline(gate=)``, tells those apart). Bone is the strong
+    reflector with shadow behind it: of the peaks, the one with the largest ``amplitude *
+    sqrt(amplitude / mean envelope 0.5-3 mm behind it)`` is the bone. It is followed through
+    the frames (from the frame where it is strongest within ``search`` mm, each frame's
+    envelope maximum within ``follow`` mm of the frame before, forward and backward); its
+    window spans where it was (2nd to 98th percentile, 0.5 mm of margin each side), at least
+    ``width`` mm, centred on that span but starting no nearer than ``ring_down - 0.5`` mm (the
+    ring-down's own peaks stay out of it).
 
     The rule and its defaults were chosen on the Twente lab's three published recordings
     (benches/RESULTS.md, "Automatic windows"): not a held-out test. There the bone echoes stand
