@@ -214,3 +214,26 @@ def test_the_noise_floor_refuses_bad_input():
         ev.amode.EchoDetector(50e6, 1540, "twente", windows=w, noise_floor=[1.0, 0.0])
     with pytest.raises(ValueError, match="min_level must be > 0"):
         ev.amode.EchoDetector(50e6, 1540, "twente", windows=w, noise_floor=[1.0, 1.0], min_level=0.0)
+
+
+def test_amode_track_auto_windows_on_rf_without_a_bone_echo(tmp_path):
+    """The demo's recording at 20 dB, where no line's echo stands 10 times its floor: one line on
+    stderr naming what to do, exit 2, no output folder left."""
+    from echovox.demo.amode import run_amode_demo
+
+    r = run_amode_demo(tmp_path, frames=40, quiet=True)
+    import shlex
+
+    out = tmp_path / "auto"
+    p = subprocess.run(
+        [sys.executable, "-m", "echovox"]
+        + shlex.split(r["command"])[1:]
+        + ["--auto-windows", "--output-dir", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "no transducer's line holds a bone echo" in p.stderr
+    assert not out.exists()

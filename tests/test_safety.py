@@ -487,18 +487,22 @@ def test_live_interrupted_closes_recordings_and_writes_the_volume(tmp_path, trac
     check_folder(tmp_path, {})
 
 
-@pytest.mark.parametrize("mode", ["one bone", "self-calibrate", "bones"])
+@pytest.mark.parametrize("mode", ["one bone", "self-calibrate", "bones", "auto-windows"])
 def test_amode_track_interrupted(tmp_path, mode):
-    """Interrupted while tracking, while self-calibrating (its first pass) and while tracking
-    two bones: a prompt stop, exit 130, nothing left behind."""
+    """Interrupted while tracking, while self-calibrating (its first pass), while tracking two
+    bones and while finding the windows: a prompt stop, exit 130, nothing left behind."""
     import shlex
 
     from echovox.demo.amode import run_amode_demo
 
-    r = run_amode_demo(tmp_path, frames=300, quiet=True)
+    # 40 dB for the found windows: at the demo's 20 dB no line stands out of its floor
+    r = run_amode_demo(tmp_path, frames=300, quiet=True, snr=40.0 if mode == "auto-windows" else 20.0)
     words = shlex.split(r["command"])[1:]
     stage = "progress amode-track"
-    if mode == "self-calibrate":
+    if mode == "auto-windows":
+        words += ["--auto-windows", "3"]
+        stage = "progress amode-track auto-windows"
+    elif mode == "self-calibrate":
         words.append("--self-calibrate")
         stage = "progress amode-track self-calibration"
     elif mode == "bones":

@@ -304,6 +304,7 @@ def _auto_windows(args, out, recording, brace, read) -> np.ndarray:
     """The bone windows found from the recording's first args.auto_windows seconds, written to
     out/windows_found.txt (NaN rows: lines without bone)."""
     from .. import amode
+    from .._stages import mark
     from ..io.atomic import atomic_path
 
     frames, t0 = [], None
@@ -312,6 +313,7 @@ def _auto_windows(args, out, recording, brace, read) -> np.ndarray:
         if frames and t - t0 > args.auto_windows:
             break
         frames.append(frame)
+        mark("progress amode-track auto-windows")
     if not frames:
         raise CliError(f"{recording}: no frames")
     if frames[0].shape[0] != len(brace):
