@@ -39,7 +39,10 @@ def envelopes(lines: np.ndarray, sampling_rate: float) -> np.ndarray:
     """The smoothed RMS envelope of RF lines (..., samples), as the Twente lab takes it over a
     whole line: a second-order Chebyshev high-pass at 3.5 MHz forward and backward, a 0.6 µs
     moving RMS, a second-order Chebyshev low-pass at 10 MHz (at most 0.4 of the sampling rate)
-    forward and backward."""
+    forward and backward. Not the lab method's own envelope (the engine's, per window), which adds
+    the window's mean back and is cut at the window's ends: over a whole line, ring-down included,
+    that lifts the quiet part and found fewer windows on the lab's recordings (9, 14 and 12 of 15
+    held; 13 of 15 unused lines without a window), measured."""
     import scipy.signal as ss
 
     x = np.asarray(lines, dtype=float)
