@@ -70,3 +70,21 @@ def test_simd_levels_reads_plus_from_the_side_by_side_timings():
     row = dict(case="NN-MEAN", path="double", level="avx2", ours=1.5e-3, unit="ms/frame", peer_name="PLUS")
     with_peer, without = module.table([dict(row, peer=7.0e-3), dict(row, peer=None)])[2:]
     assert with_peer.endswith("| 7.00 ms | 4.7x |") and without.endswith("| - | - | - |")
+
+
+def test_engine_ab_times_two_builds_in_one_process():
+    """benches/engine_ab.py loads a second copy of the engine beside the installed one, runs each
+    case with both in turns and compares their outputs (the same build twice: the same bits)."""
+    import subprocess
+    import sys
+
+    from echovox import _core
+
+    cmd = [sys.executable, str(BENCHES / "engine_ab.py"), "--before", _core.__file__, "--rounds", "1"]
+    r = subprocess.run([*cmd, "--cases", "nn-late"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    rows = [line for line in r.stdout.splitlines() if line.startswith("| nn-late |")]
+    assert [row.split("|")[2].strip() for row in rows] == ["PLUS-compatible", "double"]
+    assert all(row.rstrip(" |").endswith("yes") for row in rows), r.stdout
+    bad = subprocess.run([*cmd[:3], "/nonexistent/_core.so"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode != 0 and "no engine library at /nonexistent/_core.so" in bad.stderr
