@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import compare  # noqa: E402  (the sweep, the fan and the swinging tibia)
+import compare  # noqa: E402  (the sweep, the fan, the swinging tibia and the rounds in turns)
 
 import echovox as ev  # noqa: E402
 from echovox import _core as installed  # noqa: E402
@@ -127,17 +127,21 @@ def main() -> None:
                 for plus in (True, False):
                     path = "PLUS-compatible" if plus else "double"
                     samplers.append((case, path, "ms/frame", reconstruction_sampler(case, plus)))
-        times = {(k, tag): [] for k in range(len(samplers)) for tag in engines}
         outputs = {}
-        for _ in range(args.rounds):
-            for k, (_, _, _, sample) in enumerate(samplers):
-                for tag, engine in engines.items():
-                    use(engine)
-                    t, out = sample(engine)
-                    times[(k, tag)].append(t)
-                    outputs[(k, tag)] = out
+
+        def timed(k, tag, sample):
+            def run():
+                use(engines[tag])
+                t, outputs[(k, tag)] = sample(engines[tag])
+                return t
+
+            return run
+
+        keys = [(k, tag) for k in range(len(samplers)) for tag in engines]
+        runs = [timed(k, tag, samplers[k][3]) for k, tag in keys]
+        times = dict(zip(keys, compare.round_robin(runs, args.rounds)))
         use(installed)
-        print(f"{args.rounds} rounds in turns, medians; CPU level {ev.simd_level()}")
+        print(f"{args.rounds} rounds in turns after a warm-up round, medians; CPU level {ev.simd_level()}")
         print("| case | path | before | after | before / after | same output |")
         print("|---|---|---|---|---|---|")
         for k, (case, path, unit, _) in enumerate(samplers):

@@ -23,7 +23,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -43,17 +42,6 @@ STARTS = [
 ]
 
 
-def twist(m: np.ndarray) -> np.ndarray:
-    return np.r_[Rotation.from_matrix(m[:3, :3]).as_rotvec(), m[:3, 3]]
-
-
-def motion(tw: np.ndarray) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = Rotation.from_rotvec(tw[:3]).as_matrix()
-    out[:3, 3] = tw[3:]
-    return out
-
-
 def track(model, frames, truth, weight: float | None) -> dict:
     """Each frame from the last pose (weight 0), from it moved on by the smoothed velocity, or
     (weight None) from the frame's true pose."""
@@ -63,9 +51,9 @@ def track(model, frames, truth, weight: float | None) -> dict:
         start = truth[k] if weight is None else pose
         if weight and before is not None:
             # the model-frame motion from the frame before last to the last one
-            tw = twist(pose @ tf.invert(before))
+            tw = np.concatenate(tf.to_rotvec(pose @ tf.invert(before)))
             vel = tw if k == 2 else weight * tw + (1 - weight) * vel
-            start = motion(vel) @ pose
+            start = tf.from_rotvec(vel[:3], vel[3:]) @ pose
         r = ev.icp(model, pts, start, max_iterations=20, tolerance=0.01, max_distance=10.0)
         before, pose = pose, r.transform
         steps.append(r.iterations)
