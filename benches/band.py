@@ -9,8 +9,10 @@ registration calls, side by side in one process on the VHF tibia (59,456 triangl
 - 25-point ICP from 1 mm / 1 deg and 5 mm / 5 deg off (compare.py's problems) with the band,
   without it, and small_gicp / Open3D when installed, in turns (each tool over all problems,
   three rounds);
+- the same with `correspondence="walk"` (closest points walked on the mesh between steps, exact
+  at the end), and how many of the walked results are the exact ones' bits;
 - BoneTracker over compare.py's swinging tibia (25 points, 100 frames/s): `update_many` and
-  `update` called frame by frame;
+  `update` called frame by frame, with exact pairs and walked ones;
 - with --cells, the cell size's trade-off: for cells of 0.5 to 1.4 times the mean edge, the
   build time, memory and candidates per cell, the random queries and the 1 mm ICP calls.
 
@@ -107,6 +109,9 @@ def main() -> None:
     tools = {
         "echovox icp (band)": lambda pts, init: ev.icp(model, pts, init, tolerance=1e-4).transform,
         "echovox icp (BVH)": lambda pts, init: ev.icp(plain, pts, init, tolerance=1e-4).transform,
+        "echovox icp (walk)": lambda pts, init: (
+            ev.icp(model, pts, init, tolerance=1e-4, correspondence="walk").transform
+        ),
     }
     tools |= {
         k: (lambda run: lambda pts, init: run(pts, init, 10.0, 1e-4))(run)
@@ -116,6 +121,10 @@ def main() -> None:
         problems = _tibia_problems(model, 30 if args.quick else 100, 25, 0.3, mm, mm, seed=25 + int(mm))
         times = {k: [] for k in tools}
         iterations = [ev.icp(model, pts, init, tolerance=1e-4).iterations for pts, _, init, _ in problems]
+        walked_same = sum(
+            np.array_equal(tools["echovox icp (band)"](pts, init), tools["echovox icp (walk)"](pts, init))
+            for pts, _, init, _ in problems
+        )
         # the tools in turns, each over every problem at a time (one tool's call between two
         # of another's would leave it a cold cache: Open3D's 9 ms calls evict the others' data)
         for _ in range(3):
@@ -131,28 +140,35 @@ def main() -> None:
             + "".join(
                 f"; band vs {k} {med[k] / med['echovox icp (band)']:.2f}x" for k in med if not k.startswith("echovox")
             )
+            + "".join(
+                f"; walk vs {k} {med[k] / med['echovox icp (walk)']:.2f}x" for k in med if not k.startswith("echovox")
+            )
+            + f"; walk vs band {med['echovox icp (band)'] / med['echovox icp (walk)']:.2f}x, the same bits in "
+            f"{walked_same} of {len(problems)}"
         )
 
     if args.cells:
         cell_sizes(path, q, _tibia_problems(model, 30 if args.quick else 100, 25, 0.3, 1.0, 1.0, seed=26))
 
     frames, t, poses = swinging_tibia(model, 1000 if args.quick else 5000)
-    rates = {"update_many": [], "update": []}
+    rates = {(c, k): [] for c in ("mesh", "walk") for k in ("update_many", "update")}
     for _ in range(3):
-        tr = ev.BoneTracker(model, poses[0])
-        t0 = time.perf_counter()
-        tr.update_many(frames, t)
-        rates["update_many"].append(len(t) / (time.perf_counter() - t0))
-        tr = ev.BoneTracker(model, poses[0])
-        t0 = time.perf_counter()
-        for fr, tt in zip(frames, t):
-            tr.update(fr, timestamp=tt)
-        rates["update"].append(len(t) / (time.perf_counter() - t0))
-    print(
-        f"BoneTracker, {len(t)} frames of 25 points: update_many {statistics.median(rates['update_many']):,.0f} "
-        f"frames/s, "
-        f"update frame by frame {statistics.median(rates['update']):,.0f} frames/s"
-    )
+        for c in ("mesh", "walk"):
+            tr = ev.BoneTracker(model, poses[0], correspondence=c)
+            t0 = time.perf_counter()
+            tr.update_many(frames, t)
+            rates[c, "update_many"].append(len(t) / (time.perf_counter() - t0))
+            tr = ev.BoneTracker(model, poses[0], correspondence=c)
+            t0 = time.perf_counter()
+            for fr, tt in zip(frames, t):
+                tr.update(fr, timestamp=tt)
+            rates[c, "update"].append(len(t) / (time.perf_counter() - t0))
+    for c in ("mesh", "walk"):
+        print(
+            f"BoneTracker ({c}), {len(t)} frames of 25 points: update_many "
+            f"{statistics.median(rates[c, 'update_many']):,.0f} frames/s, "
+            f"update frame by frame {statistics.median(rates[c, 'update']):,.0f} frames/s"
+        )
 
 
 def cell_sizes(path: Path, q: np.ndarray, problems: list) -> None:

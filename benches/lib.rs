@@ -1,4 +1,21 @@
-//! Shared inputs of the criterion benches (see benches/benches/*.rs).
+//! Shared inputs of the criterion benches (see benches/benches/*.rs) and the examples.
+
+/// f64 values from a file written by numpy's `tofile`.
+pub fn read_f64(path: &str) -> Vec<f64> {
+    std::fs::read(path).unwrap().chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap())).collect()
+}
+
+/// A mesh from DIR/v.bin (f64 n x 3) and DIR/f.bin (u32 m x 3), written by numpy's `tofile`.
+#[allow(clippy::type_complexity)]
+pub fn read_mesh(dir: &str) -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
+    let v = read_f64(&format!("{dir}/v.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let f = std::fs::read(format!("{dir}/f.bin"))
+        .unwrap()
+        .chunks_exact(12)
+        .map(|b| std::array::from_fn(|k| u32::from_le_bytes(b[4 * k..4 * k + 4].try_into().unwrap())))
+        .collect();
+    (v, f)
+}
 
 /// A smooth 200 Hz trajectory of `n` rigid poses (row-major 4x4, flattened) and its times.
 pub fn trajectory(n: usize) -> (Vec<f64>, Vec<f64>) {

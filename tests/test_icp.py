@@ -157,31 +157,57 @@ def rotation_angle(a, b):
     return np.degrees(np.arccos(np.clip((np.trace(a[:3, :3] @ b[:3, :3].T) - 1) / 2, -1, 1)))
 
 
-def test_brace_like_points_reach_the_optimum_from_five_mm_and_five_degrees(tibia):
+def brace_problems(model, trials, seed=11):
+    """tests/test_icp.py's brace-like problems: (points, noisy model points, truth, start) a trial."""
+    rng = np.random.default_rng(seed)
+    axis, mid = long_axis(model), model.vertices.mean(axis=0)
+    centres = model.vertices[model.faces].mean(axis=1)
+    s = (centres - mid) @ axis
+    distal = s > s.max() - 0.4 * (s.max() - s.min())
+    radial = centres - mid - np.outer(s, axis)
+    posterior = radial @ [0.0, 1.0, 0.0] > np.cos(np.radians(45)) * np.linalg.norm(radial, axis=1)
+    where = np.flatnonzero(distal & ~posterior)
+    for _ in range(trials):
+        on_bone = centres[rng.choice(where, 25, replace=False)]
+        noisy = on_bone + rng.normal(scale=0.3, size=(25, 1)) * model.closest_points(on_bone).normal
+        truth = tf.from_rotvec(rng.normal(size=3) * 0.5, rng.normal(size=3) * 30)
+        local = tf.invert(truth)
+        pts = noisy @ local[:3, :3].T + local[:3, 3]
+        yield pts, noisy, truth, perturb(truth, rng, rng.uniform(0, 5), rng.uniform(0, 5), noisy.mean(axis=0))
+
+
+def test_walked_pairs_stop_where_exact_icp_stops(tibia):
+    # issue 34's first design: closest points walked on the mesh between steps, paired exactly
+    # where ICP stops. Run to its fixed point (1e-10 mm), walked ICP must end where exact ICP
+    # does within 1e-9 mm whenever both converge, most often with the same bits
+    apart, same = [], 0
+    for pts, _, _, init in brace_problems(tibia, 60):
+        mesh, walk = (
+            ev.icp(tibia, pts, init, correspondence=c, tolerance=1e-10, max_iterations=200) for c in ("mesh", "walk")
+        )
+        if mesh.stop == walk.stop == "converged":
+            apart.append(point_error(mesh.transform, walk.transform, pts))
+            same += np.array_equal(mesh.transform, walk.transform)
+        # the walked result is an exact one: its pairs at the end are exact ICP's there
+        exact_there = ev.icp(tibia, pts, walk.transform, correspondence="mesh", max_iterations=1, tolerance=1e-10)
+        assert exact_there.rms_surface == walk.rms_surface and np.array_equal(exact_there.inliers, walk.inliers)
+    assert len(apart) >= 55 and max(apart) <= 1e-9, (len(apart), max(apart))
+    assert same >= 0.9 * len(apart), (same, len(apart))
+
+
+@pytest.mark.parametrize("correspondence", ["mesh", "walk"])
+def test_brace_like_points_reach_the_optimum_from_five_mm_and_five_degrees(tibia, correspondence):
     # 25 points on the distal 40% of the tibia, not on its posterior quarter (where a brace
     # sits), 0.3 mm noise along the normal, starts up to 5 mm and 5 degrees off about the
     # points' centre: ICP must reach the optimum it reaches from the true pose (noisy
     # 25-point problems have nearby minima: the mesh's facets ripple the cost) in 99% of trials
-    rng = np.random.default_rng(11)
-    axis = long_axis(tibia)
-    mid = tibia.vertices.mean(axis=0)
     centres = tibia.vertices[tibia.faces].mean(axis=1)
-    s = (centres - mid) @ axis
-    distal = s > s.max() - 0.4 * (s.max() - s.min())
-    assert centres[distal, 2].mean() < mid[2]  # the distal end is at -z in this model
-    radial = centres - mid - np.outer(s, axis)
-    posterior = radial @ [0.0, 1.0, 0.0] > np.cos(np.radians(45)) * np.linalg.norm(radial, axis=1)
-    where = distal & ~posterior
+    s = (centres - tibia.vertices.mean(axis=0)) @ long_axis(tibia)
+    assert centres[s > s.max() - 0.4 * (s.max() - s.min()), 2].mean() < tibia.vertices[:, 2].mean()  # distal: -z
     trials, reached, errors, ref_errors = 300, 0, [], []
-    for _ in range(trials):
-        on_bone = centres[rng.choice(np.flatnonzero(where), 25, replace=False)]
-        noisy = on_bone + rng.normal(scale=0.3, size=(25, 1)) * tibia.closest_points(on_bone).normal
-        truth = tf.from_rotvec(rng.normal(size=3) * 0.5, rng.normal(size=3) * 30)  # PointsToModel
-        local = tf.invert(truth)
-        pts = noisy @ local[:3, :3].T + local[:3, 3]
+    for pts, noisy, truth, init in brace_problems(tibia, trials):
         ref = ev.icp(tibia, pts, truth)
-        init = perturb(truth, rng, rng.uniform(0, 5), rng.uniform(0, 5), noisy.mean(axis=0))
-        res = ev.icp(tibia, pts, init)
+        res = ev.icp(tibia, pts, init, correspondence=correspondence)
         centre = pts.mean(axis=0)[None]
         reached += (
             point_error(res.transform, ref.transform, centre) < 0.1
@@ -200,7 +226,7 @@ def test_brace_like_points_reach_the_optimum_from_five_mm_and_five_degrees(tibia
     assert median[0] < 0.4 and median[1] < 0.8, median
 
 
-@pytest.mark.parametrize("correspondence", ["mesh", "vertex"])
+@pytest.mark.parametrize("correspondence", ["mesh", "vertex", "walk"])
 def test_rms_surface_is_the_true_distance_to_the_surface_at_the_final_pose(tibia, correspondence):
     rng = np.random.default_rng(21)
     on_bone = surface_points(tibia, 25, rng)

@@ -66,6 +66,26 @@ def test_follows_a_swinging_bone_at_the_noise_level(tibia):
     assert np.array_equal(tracker.pose, states[-1].transform) and tracker.last_time == t[-1]
 
 
+def test_walked_pairs_track_as_exact_ones_do(tibia):
+    # the default correspondence "walk" against "mesh": the same errors and statuses, and each
+    # walked pose one exact ICP stops at (its pairs there are exact ICP's: the same residual)
+    rng = np.random.default_rng(3)
+    on, normals = brace_points(tibia, rng)
+    t, poses = motion(300, speed=40.0)
+    frames = frames_for(on, normals, poses, rng)
+    runs = {c: ev.BoneTracker(tibia, poses[0], correspondence=c).update_many(frames, t) for c in ("walk", "mesh")}
+    errors = {
+        c: np.array([point_errors(m, p, f) for m, p, f in zip(r.transform, poses, frames)]) for c, r in runs.items()
+    }
+    assert runs["walk"].statuses == runs["mesh"].statuses
+    assert abs(np.median(errors["walk"]) - np.median(errors["mesh"])) < 0.01
+    assert np.abs(errors["walk"] - errors["mesh"]).max() < 0.05
+    walk = runs["walk"]
+    for k in range(0, 300, 30):
+        exact = ev.icp(tibia, frames[k], walk.transform[k], max_iterations=1, tolerance=0.01)
+        assert exact.rms_plane == pytest.approx(walk.rms[k], rel=1e-12), k
+
+
 def test_update_many_equals_update_and_is_deterministic(tibia):
     rng = np.random.default_rng(1)
     on, normals = brace_points(tibia, rng)

@@ -3,17 +3,14 @@
 //! initial poses (f64 k x 16):
 //! `cargo run --release -p echovox-benches --example icp_profile -- DIR [mm] [repeats]`
 //! (DIR/v.bin, f.bin, p{mm}.bin, i{mm}.bin).
+use echovox_benches::{read_f64, read_mesh};
 use echovox_core::geometry::transform_point;
-use echovox_core::register::icp::{icp, IcpOptions};
+use echovox_core::register::icp::{icp, Correspondence, IcpOptions};
 use echovox_core::register::track::{BoneTracker, TrackerOptions};
 use echovox_core::spatial::band::BandOptions;
 use echovox_core::spatial::surface::SurfaceModel;
 use std::hint::black_box;
 use std::time::Instant;
-
-fn read_f64(path: &str) -> Vec<f64> {
-    std::fs::read(path).unwrap().chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap())).collect()
-}
 
 /// One timed ICP call (a function of its own, for `callgrind --toggle-collect=*timed_icp*`).
 #[inline(never)]
@@ -23,8 +20,8 @@ fn timed_icp(model: &SurfaceModel, p: &[[f64; 3]], m: &[f64; 16], o: &IcpOptions
 
 /// One tracker over the frames (a function of its own, for callgrind).
 #[inline(never)]
-fn timed_track(model: &SurfaceModel, frames: &[[f64; 3]], t: &[f64], pose0: &[f64; 16]) {
-    let mut tracker = BoneTracker::new(pose0, TrackerOptions::default()).unwrap();
+fn timed_track(model: &SurfaceModel, frames: &[[f64; 3]], t: &[f64], pose0: &[f64; 16], o: TrackerOptions) {
+    let mut tracker = BoneTracker::new(pose0, o).unwrap();
     for (f, &tt) in frames.chunks_exact(25).zip(t) {
         black_box(tracker.update(model, f, None, tt).unwrap());
     }
@@ -53,12 +50,7 @@ fn main() {
     let dir = &args[1];
     let mm = args.get(2).map_or("1", |s| s.as_str());
     let repeats: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(20);
-    let v: Vec<[f64; 3]> = read_f64(&format!("{dir}/v.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let f: Vec<[u32; 3]> = std::fs::read(format!("{dir}/f.bin"))
-        .unwrap()
-        .chunks_exact(12)
-        .map(|b| std::array::from_fn(|k| u32::from_le_bytes(b[4 * k..4 * k + 4].try_into().unwrap())))
-        .collect();
+    let (v, f) = read_mesh(dir);
     let pts: Vec<[f64; 3]> =
         read_f64(&format!("{dir}/p{mm}.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     let inits: Vec<[f64; 16]> =
@@ -171,13 +163,24 @@ fn main() {
             read_f64(&format!("{dir}/frames.bin")).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         let t = read_f64(&format!("{dir}/t.bin"));
         let pose0: [f64; 16] = read_f64(&format!("{dir}/pose0.bin")).try_into().unwrap();
-        let mut passes = Vec::new();
+        // walked pairs (the default) and exact ones in turns; ECHOVOX_PROFILE_PAIRS=walk or mesh:
+        // that one alone (for a profiler)
+        let only = std::env::var("ECHOVOX_PROFILE_PAIRS").ok();
+        let ways = [("walk", Correspondence::Walk), ("mesh", Correspondence::Mesh)];
+        let ways: Vec<_> = ways.into_iter().filter(|(name, _)| only.as_deref().is_none_or(|o| o == *name)).collect();
+        let mut passes = vec![Vec::new(); ways.len()];
         for _ in 0..repeats {
-            let start = Instant::now();
-            timed_track(&model, &frames, &t, &pose0);
-            passes.push(start.elapsed().as_secs_f64() * 1e6 / t.len() as f64);
+            for (k, (_, c)) in ways.iter().enumerate() {
+                let mut o = TrackerOptions::default();
+                o.icp.correspondence = *c;
+                let start = Instant::now();
+                timed_track(&model, &frames, &t, &pose0, o);
+                passes[k].push(start.elapsed().as_secs_f64() * 1e6 / t.len() as f64);
+            }
         }
-        println!("BoneTracker: least pass {:.1} us per frame, median {:.1}", least(&passes), median(passes));
+        for ((name, _), p) in ways.iter().zip(passes) {
+            println!("BoneTracker ({name}): least pass {:.1} us per frame, median {:.1}", least(&p), median(p));
+        }
         return;
     }
     for warm in [false, true] {

@@ -147,9 +147,14 @@ class BoneTracker:
     not after the last accepted one) never raises: it keeps the last pose and says why in the
     :class:`TrackState`. Only accepted frames move the clock the speed is measured from.
 
-    The ICP options are those of :func:`echovox.icp`; here ``max_iterations`` defaults to 20 and
+    The ICP options are those of :func:`echovox.icp`; here ``max_iterations`` defaults to 20,
     ``tolerance`` to 0.01 mm (a frame's pose is no better than its echoes' noise, tenths of a
-    millimetre; a tighter tolerance costs iterations and changes no pose by more than it).
+    millimetre; a tighter tolerance costs iterations and changes no pose by more than it) and
+    ``correspondence`` to "walk": each point's closest point is followed across the mesh from
+    frame to frame and step to step, and paired exactly where ICP stops, so every pose is one
+    exact ICP (``correspondence="mesh"``) stops at too; on benches/band.py's swinging tibia it
+    tracks 1.2x as many frames a second, with the same errors (benches/RESULTS.md). Within the
+    tolerance the two can stop at different poses.
     ``anatomy``, a 4x4 AnatomyToModel frame (see :func:`anatomical_frame`), adds its pose in
     the points' frame to every state. ``uncertainty=True`` adds each accepted pose's
     :class:`PoseUncertainty` (:func:`pose_uncertainty` under the tracker's kernel: its
@@ -169,7 +174,7 @@ class BoneTracker:
         kernel: str = "l2",
         kernel_scale: float = 1.0,
         trim_fraction: float = 0.0,
-        correspondence: str = "mesh",
+        correspondence: str = "walk",
         tolerance: float = 0.01,
         min_points: int = 6,
         anatomy: ArrayLike | None = None,
@@ -187,9 +192,9 @@ class BoneTracker:
         opts = _icp_options(
             max_iterations, max_distance, kernel, kernel_scale, trim_fraction, correspondence, tolerance
         )
-        if correspondence == "mesh" and not model.has_surface:
+        if correspondence in ("mesh", "walk") and not model.has_surface:
             raise ValueError(
-                "correspondence 'mesh' needs a model with triangles; this one is a point cloud: use "
+                f"correspondence {correspondence!r} needs a model with triangles; this one is a point cloud: use "
                 "correspondence='vertex'"
             )
         self.anatomy = None

@@ -49,6 +49,8 @@ class IcpResult(NamedTuple):
 
 
 KERNELS = ("l2", "huber", "tukey", "cauchy")
+#: the ways to pair a point, in the engine's code order
+CORRESPONDENCES = ("mesh", "vertex", "walk")
 
 
 def _model_and_pose(model, init) -> tuple[SurfaceModel, np.ndarray]:
@@ -85,15 +87,15 @@ def _icp_options(max_iterations, max_distance, kernel, kernel_scale, trim_fracti
     """The ICP options checked and in the engine's order (its bindings take them as they are)."""
     if kernel not in KERNELS:
         raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-    if correspondence not in ("mesh", "vertex"):
-        raise ValueError(f"correspondence must be 'mesh' or 'vertex', got {correspondence!r}")
+    if correspondence not in CORRESPONDENCES:
+        raise ValueError(f"correspondence must be 'mesh', 'vertex' or 'walk', got {correspondence!r}")
     return (
         as_int(max_iterations, "max_iterations", minimum=1),
         float(max_distance),
         KERNELS.index(kernel),
         float(kernel_scale),
         float(trim_fraction),
-        ("mesh", "vertex").index(correspondence),
+        CORRESPONDENCES.index(correspondence),
         float(tolerance),
     )
 
@@ -122,7 +124,13 @@ def icp(
     against a :class:`echovox.SurfaceModel`, starting from ``init`` (4x4 PointsToModel).
 
     Each iteration pairs every point with its closest point on the surface
-    (``correspondence="mesh"``, exact) or its nearest vertex (``"vertex"``), keeps pairs within
+    (``correspondence="mesh"``, exact) or its nearest vertex (``"vertex"``), or walks to the
+    closest point from the triangle of the point's last one (``"walk"``: across the edges and
+    corners towards a closer neighbour; when ICP stops, every point is paired exactly, and where
+    a pair differs ICP goes on from there with exact pairs, so the result is always a pose exact
+    ICP stops at too, and most often the same bits; the walk pays where points move little
+    between pairings, as a :class:`BoneTracker`'s do, and costs time on single calls from
+    millimetres off: benches/RESULTS.md), keeps pairs within
     ``max_distance`` mm (and the best ``1 - trim_fraction`` of them), weighs them by ``weights``
     times the robust ``kernel`` ("l2", "huber", "tukey", "cauchy" with ``kernel_scale`` mm),
     and takes one Gauss–Newton step of the point-to-plane residuals; it stops when the next step

@@ -244,7 +244,7 @@ fn stats_tuple(s: BandStats) -> StatsTuple {
 
 /// The ICP options as Python passes them: (max_iterations, max_distance, kernel code,
 /// kernel_scale, trim_fraction, correspondence code, tolerance); the codes index
-/// ("l2", "huber", "tukey", "cauchy") and ("mesh", "vertex").
+/// ("l2", "huber", "tukey", "cauchy") and ("mesh", "vertex", "walk").
 pub(crate) type IcpArgs = (usize, f64, u8, f64, f64, u8, f64);
 
 /// A 4x4 pose from Python.
@@ -272,9 +272,10 @@ pub(crate) fn icp_options(args: IcpArgs) -> PyResult<IcpOptions> {
     let correspondence = match correspondence {
         0 => Correspondence::Mesh,
         1 => Correspondence::Vertex,
+        2 => Correspondence::Walk,
         _ => {
             return Err(PyValueError::new_err(format!(
-                "correspondence code must be 0 (mesh) or 1 (vertex), got {correspondence}"
+                "correspondence code must be 0 (mesh), 1 (vertex) or 2 (walk), got {correspondence}"
             )))
         }
     };

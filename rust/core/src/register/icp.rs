@@ -36,6 +36,12 @@ pub enum Correspondence {
     Mesh,
     /// the nearest vertex (faster, approximate)
     Vertex,
+    /// the exact closest point at the result, walked to between iterations: each point's
+    /// closest point is followed across the mesh's edges from the triangle of its last one
+    /// (`SurfaceModel::pair_walked`), and when ICP stops, every point is paired exactly; where
+    /// any pair differs ICP goes on from there with exact pairs, so the result is always one
+    /// exact ICP could stop at
+    Walk,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -110,6 +116,8 @@ struct Pairs {
     inlier: Vec<bool>,
     /// distance of each paired point from its pair (to the surface itself for mesh pairs)
     dist: Vec<f64>,
+    /// each point's triangle (the surface model's order, `u32::MAX` for none) for mesh pairs
+    parts: Vec<u32>,
     /// scratch for prefetching: the points moved, and their band cells
     moved: Vec<[f64; 3]>,
     spots: Vec<Option<Spot>>,
@@ -124,6 +132,7 @@ impl Pairs {
             w: Vec::new(),
             inlier: Vec::new(),
             dist: Vec::new(),
+            parts: Vec::new(),
             moved: Vec::new(),
             spots: Vec::new(),
         }
@@ -136,6 +145,19 @@ impl Pairs {
         self.w.resize(n, 0.0);
         self.inlier.resize(n, false);
         self.dist.resize(n, f64::INFINITY);
+        self.parts.resize(n, u32::MAX);
+    }
+
+    /// Whether both hold the same pairs, bit for bit (triangles, points, normals, weights).
+    fn same_as(&self, other: &Pairs) -> bool {
+        let bits = |v: &Vector3<f64>| v.map(f64::to_bits);
+        (0..self.q.len()).all(|i| {
+            self.inlier[i] == other.inlier[i]
+                && self.parts[i] == other.parts[i]
+                && self.w[i].to_bits() == other.w[i].to_bits()
+                && bits(&self.c[i]) == bits(&other.c[i])
+                && bits(&self.n[i]) == bits(&other.n[i])
+        })
     }
 }
 
@@ -261,6 +283,7 @@ fn pair(
         let q = Vector3::from(q);
         let found = match o.correspondence {
             Correspondence::Mesh => model.pair_hinted([q[0], q[1], q[2]], o.max_distance, hint),
+            Correspondence::Walk => model.pair_walked([q[0], q[1], q[2]], o.max_distance, hint),
             Correspondence::Vertex => {
                 model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance))
             }
@@ -294,7 +317,7 @@ fn pair(
         // overlap, 10-25% off a call whose model is not in cache), then the queries
         moved.clear();
         moved.extend(points.iter().map(|p| transform_point(m, p)));
-        if prefetch && o.correspondence == Correspondence::Mesh {
+        if prefetch && o.correspondence != Correspondence::Vertex {
             model.prefetch(&moved, hints, &mut spots);
         }
         for (i, h) in hints.iter_mut().enumerate() {
@@ -302,6 +325,12 @@ fn pair(
         }
     }
     (pairs.moved, pairs.spots) = (moved, spots);
+    if o.correspondence != Correspondence::Vertex {
+        for (i, h) in hints.iter().enumerate() {
+            let queried = points[i].iter().all(|v| v.is_finite()) && weights.map_or(1.0, |w| w[i]) != 0.0;
+            pairs.parts[i] = if queried { h.last() } else { u32::MAX };
+        }
+    }
     if o.trim_fraction > 0.0 {
         let mut order: Vec<usize> = (0..n).filter(|&i| pairs.inlier[i]).collect();
         order.sort_by(|&a, &b| pairs.dist[a].total_cmp(&pairs.dist[b]).then(a.cmp(&b)));
@@ -454,8 +483,10 @@ pub(crate) fn icp_run(
 ) -> Result<IcpResult> {
     check(points, init, weights, o)?;
     hints.resize(points.len(), Hint::default());
-    if o.correspondence == Correspondence::Mesh {
-        model.need_surface("correspondence 'mesh' (closest points on the surface)")?;
+    match o.correspondence {
+        Correspondence::Mesh => model.need_surface("correspondence 'mesh' (closest points on the surface)")?,
+        Correspondence::Walk => model.need_surface("correspondence 'walk' (closest points on the surface)")?,
+        Correspondence::Vertex => {}
     }
     let mut m = *init;
     let mut stop = Stop::MaxIterations;
@@ -469,103 +500,126 @@ pub(crate) fn icp_run(
     // the last step's normal equations, and whether their condition was taken there
     let (mut last, mut conditioned) = (None, false);
     visit(&iterate(&m, 0, cost, &pairs));
-    for _ in 0..o.max_iterations {
-        used.clear();
-        used.extend((0..points.len()).filter(|&i| pairs.inlier[i] && pairs.w[i] > 0.0));
-        if used.len() < MIN_PAIRS {
-            stop = Stop::TooFewCorrespondences;
-            break;
-        }
-        iterations += 1;
-        let total: f64 = used.iter().map(|&i| pairs.w[i]).sum();
-        let mu = used.iter().fold(Vector3::zeros(), |a, &i| a + pairs.q[i] * pairs.w[i]) / total;
-        let radius =
-            (used.iter().map(|&i| pairs.w[i] * (pairs.q[i] - mu).norm_squared()).sum::<f64>() / total).sqrt().max(1e-9);
-        // the normal equations, their upper triangle summed and mirrored
-        let (mut a, mut b) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
-        for &i in &used {
-            let (q, n) = (pairs.q[i] - mu, pairs.n[i]);
-            let rot = q.cross(&n) / radius;
-            let j = [rot[0], rot[1], rot[2], n[0], n[1], n[2]];
-            let r = n.dot(&(pairs.q[i] - pairs.c[i]));
-            let w = pairs.w[i];
-            for r_ in 0..6 {
-                let wj = j[r_] * w;
-                for c_ in r_..6 {
-                    a[(r_, c_)] += wj * j[c_];
-                }
-                b[r_] -= wj * r;
-            }
-        }
-        for r_ in 1..6 {
-            for c_ in 0..r_ {
-                a[(r_, c_)] = a[(c_, r_)];
-            }
-        }
-        last = Some(a);
-        // the condition number bounded from above cheaply (trace(A) trace(A^-1), at most 36
-        // times too high) decides when it is surely below the damping threshold; otherwise
-        // the eigen-decomposition decides, as it always did (the same step either way)
-        let plain = a.cholesky().map(|c| (a.trace() * c.inverse().trace(), c)).filter(|(k, _)| *k <= ILL);
-        let step = if let Some((bound, c)) = plain {
-            conditioned = false;
-            if !exact_condition {
-                (condition, weakest) = (bound, [f64::NAN; 6]);
-            }
-            c.solve(&b)
-        } else {
-            conditioned = true;
-            let (k, w, emax) = conditioning(&a);
-            if !(emax > 0.0) {
-                stop = Stop::Degenerate;
+    // walked pairs until ICP stops, then the exact ones there (see `Correspondence::Walk`)
+    let exact = IcpOptions { correspondence: Correspondence::Mesh, ..*o };
+    let mut walking = o.correspondence == Correspondence::Walk;
+    let mut passes = 0;
+    loop {
+        let po = if walking || o.correspondence != Correspondence::Walk { o } else { &exact };
+        while passes < o.max_iterations {
+            passes += 1;
+            used.clear();
+            used.extend((0..points.len()).filter(|&i| pairs.inlier[i] && pairs.w[i] > 0.0));
+            if used.len() < MIN_PAIRS {
+                stop = Stop::TooFewCorrespondences;
                 break;
             }
-            (condition, weakest) = (k, w);
-            let damped = if condition > ILL { a + Matrix6::identity() * (emax / ILL) } else { a };
-            let Some(step) = damped.cholesky().map(|c| c.solve(&b)) else {
-                stop = Stop::Degenerate;
+            iterations += 1;
+            let total: f64 = used.iter().map(|&i| pairs.w[i]).sum();
+            let mu = used.iter().fold(Vector3::zeros(), |a, &i| a + pairs.q[i] * pairs.w[i]) / total;
+            let radius = (used.iter().map(|&i| pairs.w[i] * (pairs.q[i] - mu).norm_squared()).sum::<f64>() / total)
+                .sqrt()
+                .max(1e-9);
+            // the normal equations, their upper triangle summed and mirrored
+            let (mut a, mut b) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
+            for &i in &used {
+                let (q, n) = (pairs.q[i] - mu, pairs.n[i]);
+                let rot = q.cross(&n) / radius;
+                let j = [rot[0], rot[1], rot[2], n[0], n[1], n[2]];
+                let r = n.dot(&(pairs.q[i] - pairs.c[i]));
+                let w = pairs.w[i];
+                for r_ in 0..6 {
+                    let wj = j[r_] * w;
+                    for c_ in r_..6 {
+                        a[(r_, c_)] += wj * j[c_];
+                    }
+                    b[r_] -= wj * r;
+                }
+            }
+            for r_ in 1..6 {
+                for c_ in 0..r_ {
+                    a[(r_, c_)] = a[(c_, r_)];
+                }
+            }
+            last = Some(a);
+            // the condition number bounded from above cheaply (trace(A) trace(A^-1), at most 36
+            // times too high) decides when it is surely below the damping threshold; otherwise
+            // the eigen-decomposition decides, as it always did (the same step either way)
+            let plain = a.cholesky().map(|c| (a.trace() * c.inverse().trace(), c)).filter(|(k, _)| *k <= ILL);
+            let step = if let Some((bound, c)) = plain {
+                conditioned = false;
+                if !exact_condition {
+                    (condition, weakest) = (bound, [f64::NAN; 6]);
+                }
+                c.solve(&b)
+            } else {
+                conditioned = true;
+                let (k, w, emax) = conditioning(&a);
+                if !(emax > 0.0) {
+                    stop = Stop::Degenerate;
+                    break;
+                }
+                (condition, weakest) = (k, w);
+                let damped = if condition > ILL { a + Matrix6::identity() * (emax / ILL) } else { a };
+                let Some(step) = damped.cholesky().map(|c| c.solve(&b)) else {
+                    stop = Stop::Degenerate;
+                    break;
+                };
+                step
+            };
+            // a step that would move the points by less than the tolerance is not taken: converged
+            // (this saves pairing the points once more for nothing)
+            if (Vector3::new(step[0], step[1], step[2]).norm() * 2.0 + Vector3::new(step[3], step[4], step[5]).norm())
+                < o.tolerance
+            {
+                iterations -= 1;
+                stop = Stop::Converged;
+                break;
+            }
+            // the Gauss-Newton step, halved until it lowers the cost with the new pairs (the
+            // pairs change with the pose, so a full step can overshoot and cycle)
+            let mut accepted = None;
+            let mut scale = 1.0;
+            for _ in 0..8 {
+                let w = Vector3::new(step[0], step[1], step[2]) * (scale / radius);
+                let t = Vector3::new(step[3], step[4], step[5]) * scale;
+                let candidate = moved_pose(&m, &w, &t, &mu);
+                pair(model, points, &candidate, weights, po, hints, &mut next, false);
+                let next_cost = total_cost(&next, points, weights, o);
+                if next_cost <= cost * (1.0 + RIPPLE) {
+                    accepted = Some((candidate, next_cost, w.norm() * radius * 2.0 + t.norm()));
+                    break;
+                }
+                scale *= 0.5;
+            }
+            let Some((candidate, next_cost, moved)) = accepted else {
+                // no step lowers the cost: a minimum, as far as these steps can tell
+                stop = Stop::Converged;
                 break;
             };
-            step
-        };
-        // a step that would move the points by less than the tolerance is not taken: converged
-        // (this saves pairing the points once more for nothing)
-        if (Vector3::new(step[0], step[1], step[2]).norm() * 2.0 + Vector3::new(step[3], step[4], step[5]).norm())
-            < o.tolerance
-        {
-            iterations -= 1;
-            stop = Stop::Converged;
-            break;
-        }
-        // the Gauss-Newton step, halved until it lowers the cost with the new pairs (the
-        // pairs change with the pose, so a full step can overshoot and cycle)
-        let mut accepted = None;
-        let mut scale = 1.0;
-        for _ in 0..8 {
-            let w = Vector3::new(step[0], step[1], step[2]) * (scale / radius);
-            let t = Vector3::new(step[3], step[4], step[5]) * scale;
-            let candidate = moved_pose(&m, &w, &t, &mu);
-            pair(model, points, &candidate, weights, o, hints, &mut next, false);
-            let next_cost = total_cost(&next, points, weights, o);
-            if next_cost <= cost * (1.0 + RIPPLE) {
-                accepted = Some((candidate, next_cost, w.norm() * radius * 2.0 + t.norm()));
+            (m, cost) = (candidate, next_cost);
+            std::mem::swap(&mut pairs, &mut next);
+            visit(&iterate(&m, iterations, cost, &pairs));
+            // how far the step moved the points at most: rotation over their radius, translation
+            if moved < o.tolerance {
+                stop = Stop::Converged;
                 break;
             }
-            scale *= 0.5;
         }
-        let Some((candidate, next_cost, moved)) = accepted else {
-            // no step lowers the cost: a minimum, as far as these steps can tell
-            stop = Stop::Converged;
+        if !walking {
             break;
-        };
-        (m, cost) = (candidate, next_cost);
+        }
+        // the exact pairs where ICP stopped: the same bits, and it stops as exact ICP would there;
+        // otherwise it goes on from them with exact pairs
+        walking = false;
+        pair(model, points, &m, weights, &exact, hints, &mut next, false);
+        if next.same_as(&pairs) {
+            break;
+        }
         std::mem::swap(&mut pairs, &mut next);
+        cost = total_cost(&pairs, points, weights, o);
         visit(&iterate(&m, iterations, cost, &pairs));
-        // how far the step moved the points at most: rotation over their radius, translation
-        if moved < o.tolerance {
-            stop = Stop::Converged;
-            break;
-        }
+        stop = Stop::MaxIterations;
     }
     if let (Some(a), false, true) = (last, conditioned, exact_condition) {
         (condition, weakest, _) = conditioning(&a);
@@ -577,7 +631,7 @@ pub(crate) fn icp_run(
     for i in 0..points.len() {
         if pairs.inlier[i] && pairs.w[i] > 0.0 {
             let d = match o.correspondence {
-                Correspondence::Mesh => pairs.dist[i],
+                Correspondence::Mesh | Correspondence::Walk => pairs.dist[i],
                 // the nearest vertex lies on the surface, so the surface is no farther than it:
                 // that bound keeps the search small
                 Correspondence::Vertex => model

@@ -14,7 +14,7 @@
 
 use crate::error::{CoreError, Result};
 use crate::geometry::{rigidity_defect, transform_point, RIGID_TOLERANCE};
-use crate::register::icp::{check_options, icp_run, IcpOptions, Iterate, Stop, ILL};
+use crate::register::icp::{check_options, icp_run, Correspondence, IcpOptions, Iterate, Stop, ILL};
 use crate::spatial::surface::Hint;
 use crate::spatial::surface::SurfaceModel;
 
@@ -34,7 +34,12 @@ pub struct TrackerOptions {
 impl Default for TrackerOptions {
     fn default() -> Self {
         TrackerOptions {
-            icp: IcpOptions { max_iterations: 20, tolerance: 0.01, ..IcpOptions::default() },
+            icp: IcpOptions {
+                max_iterations: 20,
+                tolerance: 0.01,
+                correspondence: Correspondence::Walk,
+                ..IcpOptions::default()
+            },
             max_speed: 100.0,
             jitter: 1.0,
             min_points: 6,

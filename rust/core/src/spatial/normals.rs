@@ -189,8 +189,43 @@ impl Normals {
         self.angles.get(i, |j| std::array::from_fn(|k| corner_angle(&tris[j], k)))[k]
     }
 
-    fn around_of(&self, position: u32) -> &[u32] {
+    /// The triangles at a position (`triangle << 2 | corner`, in input triangle order).
+    #[inline(always)]
+    pub(crate) fn around_of(&self, position: u32) -> &[u32] {
         &self.around[self.around_start[position as usize] as usize..self.around_start[position as usize + 1] as usize]
+    }
+
+    /// Triangle `i`'s corners as position numbers.
+    #[inline(always)]
+    pub(crate) fn corners_of(&self, i: u32) -> [u32; 3] {
+        self.corner[i as usize]
+    }
+
+    /// Per triangle, the triangle across each edge (AB, BC, CA): the one other triangle with
+    /// both its ends, or `u32::MAX` where no other or more than one has them (an open or
+    /// non-manifold edge).
+    pub(crate) fn edge_neighbours(&self) -> Vec<[u32; 3]> {
+        (0..self.corner.len())
+            .into_par_iter()
+            .with_min_len(4096)
+            .map(|i| {
+                let m = self.corner[i];
+                std::array::from_fn(|k| {
+                    let (a, b) = (m[k], m[(k + 1) % 3]);
+                    let mut across = u32::MAX;
+                    for &e in self.around_of(a) {
+                        let u = e >> 2;
+                        if u as usize != i && self.corner[u as usize].contains(&b) {
+                            if across != u32::MAX {
+                                return u32::MAX;
+                            }
+                            across = u;
+                        }
+                    }
+                    across
+                })
+            })
+            .collect()
     }
 
     /// The angle-weighted pseudo-normal of a position: its triangles' normals weighted by their

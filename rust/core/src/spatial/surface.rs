@@ -31,6 +31,8 @@ use parry3d_f64::shape::{TriMesh, TriMeshFlags};
 use rayon::prelude::*;
 use std::sync::{Arc, OnceLock};
 
+mod walk;
+
 /// Where on its triangle a closest point lies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Feature {
@@ -58,19 +60,22 @@ pub struct Closest {
 
 /// What a query leaves for the next one near it (`SurfaceModel::closest_hinted`): its band
 /// cell, the closest triangle and the radius about the query point within which, inside
-/// that cell, the triangle stays the closest.
+/// that cell, the triangle stays the closest; and the triangle of the point's last answer,
+/// however it was found, where a walk on the surface starts (`SurfaceModel::pair_walked`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hint {
     model: u64,
     key: u64,
     part: u32,
+    /// the last answer's triangle (`u32::MAX`: none)
+    last: u32,
     at: V,
     clear: f64,
 }
 
 impl Default for Hint {
     fn default() -> Self {
-        Hint { model: u64::MAX, key: u64::MAX, part: 0, at: [0.0; 3], clear: 0.0 }
+        Hint { model: u64::MAX, key: u64::MAX, part: 0, last: u32::MAX, at: [0.0; 3], clear: 0.0 }
     }
 }
 
@@ -84,6 +89,18 @@ impl Hint {
     /// Whether the hint can spare a later query its search.
     pub fn holds(&self) -> bool {
         self.clear > 0.0
+    }
+
+    /// The triangle of the last answer (in its model's order; `u32::MAX`: none).
+    #[inline(always)]
+    pub(crate) fn last(&self) -> u32 {
+        self.last
+    }
+
+    /// The triangle of the last answer for `model` (in its own order), if any.
+    #[inline(always)]
+    pub(crate) fn last_of(&self, model: u64) -> Option<u32> {
+        (self.model == model && self.last != u32::MAX).then_some(self.last)
     }
 }
 
@@ -144,6 +161,8 @@ pub struct SurfaceModel {
     /// per triangle of `tris` (in its order): the normals a closest point needs, made a few
     /// triangles at a time on first use
     normals: Normals,
+    /// what a walk on the surface reads beside the triangles, made on the first walk
+    walk_mesh: OnceLock<walk::WalkMesh>,
     n_faces: usize,
     degenerate: usize,
     n_vertices: usize,
@@ -430,6 +449,7 @@ impl SurfaceModel {
             id: next_model_id(),
             band: None,
             normals,
+            walk_mesh: OnceLock::new(),
             tree: OnceLock::new(),
             positions,
             first_vertex,
@@ -484,6 +504,7 @@ impl SurfaceModel {
             id: next_model_id(),
             band: None,
             normals: Normals::empty(),
+            walk_mesh: OnceLock::new(),
             tree,
             positions,
             first_vertex,
@@ -565,6 +586,13 @@ impl SurfaceModel {
     #[inline]
     pub fn pair_hinted(&self, p: V, max_distance: f64, hint: &mut Hint) -> Option<(V, V, f64)> {
         let (part, point, _) = self.hinted(p, max_distance, hint)?;
+        self.pair_on(p, part, point, max_distance)
+    }
+
+    /// The pair of `p` whose closest point on triangle `part` is `point`: that point, the
+    /// smooth normal there and the distance, or None beyond `max_distance`.
+    #[inline(always)]
+    fn pair_on(&self, p: V, part: u32, point: V, max_distance: f64) -> Option<(V, V, f64)> {
         let distance = norm(sub(p, point));
         (distance <= max_distance).then(|| {
             (
@@ -592,16 +620,18 @@ impl SurfaceModel {
                 let m = sub(p, hint.at);
                 if dot(m, m) < hint.clear * hint.clear {
                     let (_, foot, at) = self.tris[hint.part as usize].project(p);
+                    hint.last = hint.part;
                     return Some((hint.part, foot, at));
                 }
             }
             if let Some((f, key)) = spot.and_then(|s| band.closest_in::<true>(&s, p).map(|f| (f, s.key()))) {
-                *hint = Hint { model: self.id, key, part: f.part, at: p, clear: f.clear };
+                *hint = Hint { model: self.id, key, part: f.part, last: f.part, at: p, clear: f.clear };
                 return Some((f.part, f.foot, f.at));
             }
         }
-        *hint = Hint::default();
-        self.by_tree(p, max_distance)
+        let found = self.by_tree(p, max_distance);
+        *hint = Hint { model: self.id, last: found.map_or(u32::MAX, |f| f.0), ..Hint::default() };
+        found
     }
 
     /// Starts loading what `closest_hinted` will read for each of `points` (with its
@@ -1328,6 +1358,45 @@ mod tests {
             let p = [0.1, 0.2, 0.3];
             model.closest_hinted(p, 50.0, &mut hint);
             assert_eq!(other.closest_hinted(p, 50.0, &mut hint), other.closest(p, 50.0));
+        }
+    }
+
+    #[test]
+    fn walks_end_at_the_closest_point_or_farther_and_mostly_on_it() {
+        for (name, v, f) in hard_meshes() {
+            let mut model = SurfaceModel::new(&v, &f).unwrap();
+            model.set_band(Some(BandOptions { reach: 2.0, cell: 0.6, memory_limit: 1 << 30, build_after: 0 })).unwrap();
+            let (lo, hi) = bounds(v.iter().copied());
+            let mut next = rng(9);
+            let (mut queries, mut same, mut walked) = (0, 0, 0);
+            for walk in 0..60 {
+                let mut p: V = std::array::from_fn(|a| lo[a] - 0.5 + next() * (hi[a] - lo[a] + 1.0));
+                let mut hint = Hint::default();
+                // steps from 1e-4 mm to half a millimetre between a point's pairings
+                let step = 10f64.powf(-4.0 + 3.7 * (walk as f64 / 59.0));
+                for _ in 0..40 {
+                    let started = hint.last_of(model.id).is_some();
+                    let got = model.pair_walked(p, 50.0, &mut hint);
+                    let exact = model.pair_hinted(p, 50.0, &mut Hint::default());
+                    match (got, exact) {
+                        (Some(g), Some(e)) => {
+                            // a point of the mesh, no closer than the closest one
+                            assert!(g.2 >= e.2, "{name}: walked {} closer than exact {}", g.2, e.2);
+                            let on = model.closest(g.0, 1e-9);
+                            assert!(on.is_some_and(|c| c.signed_distance.abs() < 1e-9), "{name}: {g:?} off the mesh");
+                            same += (g == e) as usize;
+                        }
+                        (None, None) => same += 1,
+                        (g, e) => panic!("{name}: walked {g:?}, exact {e:?}"),
+                    }
+                    queries += 1;
+                    walked += started as usize;
+                    p = std::array::from_fn(|a| p[a] + step * (2.0 * next() - 1.0));
+                }
+            }
+            // the holed sheet's open edges send some walks to the exact query
+            assert!(walked > queries * 9 / 10, "{name}: {walked} of {queries} walked");
+            assert!(same > queries * 97 / 100, "{name}: {same} of {queries} the exact pair");
         }
     }
 

@@ -128,6 +128,14 @@ impl Triangle {
         best
     }
 
+    /// The point's height over the triangle's plane (along the normal) and, per edge, its
+    /// side of the edge's line in the plane (times the edge's length: positive inside).
+    #[inline(always)]
+    pub fn sides(&self, p: V) -> (f64, [f64; 3]) {
+        let w = [sub(p, self.corners[0]), sub(p, self.corners[1]), sub(p, self.corners[2])];
+        (dot(self.normal, w[0]), std::array::from_fn(|k| dot(self.inward[k], w[k])))
+    }
+
     /// The squared distance alone (the same bits as `project`'s).
     #[inline(always)]
     pub fn distance_squared(&self, p: V) -> f64 {
