@@ -4,7 +4,10 @@ stop reason, the RMS distance to the surface at the pose reached and at the opti
 true pose), how far apart the two are, and whether ICP restarted from the pose reached (tolerance
 1e-9, 200 iterations) moves on.
 
-    python benches/icp_optimum.py [--trials 2000] [--bone tibia|fibula]
+With --correspondence walk, the registrations from the perturbed starts walk their closest
+points on the mesh between steps (issue 34's first design; the optimum stays exact ICP's).
+
+    python benches/icp_optimum.py [--trials 2000] [--bone tibia|fibula] [--correspondence mesh|walk]
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--trials", type=int, default=2000)
     ap.add_argument("--bone", choices=("tibia", "fibula"), default="tibia", help="the VHF bone (default tibia)")
+    ap.add_argument("--correspondence", choices=("mesh", "walk"), default="mesh", help="for the perturbed starts")
     args = ap.parse_args()
     tibia = ev.SurfaceModel.from_file(MESHES / f"VHF_Left_Bone_{args.bone.title()}_smooth.stl")
     rng = np.random.default_rng(11)
@@ -56,7 +60,7 @@ def main() -> None:
         pts = noisy @ local[:3, :3].T + local[:3, 3]
         ref = ev.icp(tibia, pts, truth)
         mm, deg = rng.uniform(0, 5), rng.uniform(0, 5)
-        res = ev.icp(tibia, pts, perturb(truth, rng, mm, deg, noisy.mean(axis=0)))
+        res = ev.icp(tibia, pts, perturb(truth, rng, mm, deg, noisy.mean(axis=0)), correspondence=args.correspondence)
         c = pts.mean(axis=0)[None]
         d, r = point_error(res.transform, ref.transform, c), rotation_angle(res.transform, ref.transform)
         if d < 0.1 and r < 0.1:

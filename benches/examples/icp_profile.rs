@@ -73,7 +73,10 @@ fn main() {
             st.bytes as f64 / 1048576.0
         );
     }
-    let o = IcpOptions { tolerance: 1e-4, ..Default::default() };
+    // ECHOVOX_PROFILE_PAIRS=walk: walked pairs (exact ones otherwise)
+    let walk = std::env::var("ECHOVOX_PROFILE_PAIRS").is_ok_and(|s| s == "walk");
+    let correspondence = if walk { Correspondence::Walk } else { Correspondence::Mesh };
+    let o = IcpOptions { tolerance: 1e-4, correspondence, ..Default::default() };
     let problems: Vec<(&[[f64; 3]], [f64; 16])> =
         pts.chunks_exact(25).zip(inits.iter().copied()).take(limit.unwrap_or(usize::MAX)).collect();
     // a first pass builds the blocks the problems reach (when the band is built on use)

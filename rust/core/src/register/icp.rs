@@ -105,6 +105,10 @@ const MIN_PAIRS: usize = 6;
 /// constrained directions (0.1–1 degree apart for 25 points on a tibia) that a strictly
 /// descending step would stop in.
 const RIPPLE: f64 = 1e-3;
+/// With walked pairs, a step moving the points by less than this many tolerances pairs them
+/// exactly: ICP is likely to stop there, and its pairs then need no check (10 measured the
+/// fastest on benches/band.py's swinging tibia, against 1, 3, 30, 100 and every step).
+const NEARLY_CONVERGED: f64 = 10.0;
 /// Condition number above which the step is damped (and a tracker calls the frame degenerate).
 pub const ILL: f64 = 1e8;
 
@@ -260,6 +264,8 @@ fn check(points: &[[f64; 3]], init: &[f64; 16], weights: Option<&[f64]>, o: &Icp
 /// which are inliers.
 /// `prefetch`: fetch the points' memory in a pass of its own first (worth it when it is not
 /// in cache: a call's first pairing, not a tracker's, whose last frame read the same).
+/// `check`: walked pairs are paired exactly instead, from the triangles the walks left in the
+/// hints (`SurfaceModel::pair_checked`).
 #[allow(clippy::too_many_arguments)]
 fn pair(
     model: &SurfaceModel,
@@ -270,6 +276,7 @@ fn pair(
     hints: &mut [Hint],
     pairs: &mut Pairs,
     prefetch: bool,
+    check: bool,
 ) {
     let n = points.len();
     pairs.resize(n);
@@ -283,6 +290,7 @@ fn pair(
         let q = Vector3::from(q);
         let found = match o.correspondence {
             Correspondence::Mesh => model.pair_hinted([q[0], q[1], q[2]], o.max_distance, hint),
+            Correspondence::Walk if check => model.pair_checked([q[0], q[1], q[2]], o.max_distance, hint),
             Correspondence::Walk => model.pair_walked([q[0], q[1], q[2]], o.max_distance, hint),
             Correspondence::Vertex => {
                 model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance))
@@ -363,6 +371,27 @@ fn conditioning(a: &Matrix6<f64>) -> (f64, [f64; 6], f64) {
     let (emin, emax) = (eig.eigenvalues[lo].max(0.0), eig.eigenvalues[hi]);
     let v = eig.eigenvectors.column(lo);
     (if emin > 0.0 { emax / emin } else { f64::INFINITY }, [v[0], v[1], v[2], v[3], v[4], v[5]], emax)
+}
+
+/// trace(A^-1) from A's Cholesky factor L: the squared Frobenius norm of L^-1 (a triangular
+/// inverse, a seventh of the work of A's inverse).
+fn inverse_trace(c: &nalgebra::Cholesky<f64, nalgebra::U6>) -> f64 {
+    let l = c.l_dirty();
+    let mut inv = [[0.0f64; 6]; 6];
+    let mut sum = 0.0;
+    for j in 0..6 {
+        inv[j][j] = 1.0 / l[(j, j)];
+        sum += inv[j][j] * inv[j][j];
+        for i in j + 1..6 {
+            let mut acc = 0.0;
+            for k in j..i {
+                acc += l[(i, k)] * inv[k][j];
+            }
+            inv[i][j] = -acc / l[(i, i)];
+            sum += inv[i][j] * inv[i][j];
+        }
+    }
+    sum
 }
 
 /// Rotation by the vector `w` (axis times angle), exactly orthonormal.
@@ -494,7 +523,7 @@ pub(crate) fn icp_run(
     let (mut condition, mut weakest) = (f64::INFINITY, [0.0; 6]);
     let mut pairs = Pairs::new();
     let mut next = Pairs::new();
-    pair(model, points, &m, weights, o, hints, &mut pairs, cold);
+    pair(model, points, &m, weights, o, hints, &mut pairs, cold, false);
     let mut used: Vec<usize> = Vec::with_capacity(points.len());
     let mut cost = total_cost(&pairs, points, weights, o);
     // the last step's normal equations, and whether their condition was taken there
@@ -503,6 +532,8 @@ pub(crate) fn icp_run(
     // walked pairs until ICP stops, then the exact ones there (see `Correspondence::Walk`)
     let exact = IcpOptions { correspondence: Correspondence::Mesh, ..*o };
     let mut walking = o.correspondence == Correspondence::Walk;
+    // whether `pairs` are exact ones (a walk's last step pairs exactly: see below)
+    let mut checked = !walking;
     let mut passes = 0;
     loop {
         let po = if walking || o.correspondence != Correspondence::Walk { o } else { &exact };
@@ -545,7 +576,7 @@ pub(crate) fn icp_run(
             // the condition number bounded from above cheaply (trace(A) trace(A^-1), at most 36
             // times too high) decides when it is surely below the damping threshold; otherwise
             // the eigen-decomposition decides, as it always did (the same step either way)
-            let plain = a.cholesky().map(|c| (a.trace() * c.inverse().trace(), c)).filter(|(k, _)| *k <= ILL);
+            let plain = a.cholesky().map(|c| (a.trace() * inverse_trace(&c), c)).filter(|(k, _)| *k <= ILL);
             let step = if let Some((bound, c)) = plain {
                 conditioned = false;
                 if !exact_condition {
@@ -584,20 +615,25 @@ pub(crate) fn icp_run(
                 let w = Vector3::new(step[0], step[1], step[2]) * (scale / radius);
                 let t = Vector3::new(step[3], step[4], step[5]) * scale;
                 let candidate = moved_pose(&m, &w, &t, &mu);
-                pair(model, points, &candidate, weights, po, hints, &mut next, false);
+                let moved = w.norm() * radius * 2.0 + t.norm();
+                // a step this short is likely the last or the one before it (the next is then
+                // below the tolerance): walked pairs are paired exactly there at once (from the
+                // walks' triangles) rather than walked and then checked when ICP stops
+                let last_step = walking && moved < o.tolerance * NEARLY_CONVERGED;
+                pair(model, points, &candidate, weights, po, hints, &mut next, false, last_step);
                 let next_cost = total_cost(&next, points, weights, o);
                 if next_cost <= cost * (1.0 + RIPPLE) {
-                    accepted = Some((candidate, next_cost, w.norm() * radius * 2.0 + t.norm()));
+                    accepted = Some((candidate, next_cost, moved, last_step || !walking));
                     break;
                 }
                 scale *= 0.5;
             }
-            let Some((candidate, next_cost, moved)) = accepted else {
+            let Some((candidate, next_cost, moved, exact_pairs)) = accepted else {
                 // no step lowers the cost: a minimum, as far as these steps can tell
                 stop = Stop::Converged;
                 break;
             };
-            (m, cost) = (candidate, next_cost);
+            (m, cost, checked) = (candidate, next_cost, exact_pairs);
             std::mem::swap(&mut pairs, &mut next);
             visit(&iterate(&m, iterations, cost, &pairs));
             // how far the step moved the points at most: rotation over their radius, translation
@@ -606,13 +642,13 @@ pub(crate) fn icp_run(
                 break;
             }
         }
-        if !walking {
+        if !walking || checked {
             break;
         }
         // the exact pairs where ICP stopped: the same bits, and it stops as exact ICP would there;
         // otherwise it goes on from them with exact pairs
         walking = false;
-        pair(model, points, &m, weights, &exact, hints, &mut next, false);
+        pair(model, points, &m, weights, o, hints, &mut next, false, true);
         if next.same_as(&pairs) {
             break;
         }
@@ -644,4 +680,27 @@ pub(crate) fn icp_run(
     }
     let rms_surface = if sw > 0.0 { (ss / sw).sqrt() } else { f64::NAN };
     Ok(IcpResult { transform: m, iterations, stop, rms_plane, rms_surface, inliers: pairs.inlier, condition, weakest })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_inverse_trace_from_the_cholesky_factor_is_the_inverse_s_trace() {
+        let mut seed = 3u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for scale in [1e-6, 1.0, 1e6] {
+            for _ in 0..50 {
+                let m = Matrix6::from_fn(|_, _| next() * scale);
+                let a = m * m.transpose() + Matrix6::identity() * (1e-3 * scale * scale);
+                let c = a.cholesky().unwrap();
+                let want = c.inverse().trace();
+                assert!((inverse_trace(&c) - want).abs() <= 1e-9 * want, "{} against {want}", inverse_trace(&c));
+            }
+        }
+    }
 }

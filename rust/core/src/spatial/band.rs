@@ -266,8 +266,18 @@ fn least_untested(below: &[f32; LANES], tested: u32) -> f32 {
 /// most 1 + 1/127 per component plus |.|_1 / 254, fall by at most 1.76 times the move), and
 /// the winner's rises by at most the move: it stays strictly closest while the point moves
 /// less than (next exact - best) / 2 and (next bound - best) / 2.77.
+///
+/// `seed`: a triangle already known and its `project` answer, the best so far (a candidate
+/// farther than it is passed over); the answer is the same as without it when the seed is the
+/// closest or a triangle of the surface (every closer one is among the candidates).
 #[inline(always)]
-fn scan<const AVX2: bool, const CERTIFY: bool>(groups: &[Group], tris: &[Triangle], p: V, d: V) -> Found {
+fn scan<const AVX2: bool, const CERTIFY: bool>(
+    groups: &[Group],
+    tris: &[Triangle],
+    p: V,
+    d: V,
+    seed: Option<&Found>,
+) -> Found {
     let l1 = d[0].abs() + d[1].abs() + d[2].abs();
     let slack = l1 / 254.0 + BOUND_MARGIN;
     // the candidates come by their distance from the centre: once that, less the most the
@@ -277,8 +287,8 @@ fn scan<const AVX2: bool, const CERTIFY: bool>(groups: &[Group], tris: &[Triangl
     // the f32 bound: lower than the f64 one by more than its rounding (< 1e-6 (g + |d|_1))
     let lift = (slack + 1e-5 * (1.0 + l1)) as f32;
     let d32 = d.map(|x| (x / 127.0) as f32);
-    let mut best = (f64::INFINITY, u32::MAX, p, Location::Face);
-    let mut best_distance = f64::INFINITY;
+    let mut best = seed.map_or((f64::INFINITY, u32::MAX, p, Location::Face), |s| (s.d2, s.part, s.foot, s.at));
+    let mut best_distance = best.0.sqrt();
     let (mut exact_rest, mut bound_rest) = (f64::INFINITY, f64::INFINITY);
     for group in groups {
         if group.g[0] as f64 - reach > best_distance * (1.0 + 1e-12) {
@@ -297,6 +307,10 @@ fn scan<const AVX2: bool, const CERTIFY: bool>(groups: &[Group], tris: &[Triangl
             lanes &= lanes - 1;
             tested |= 1 << k;
             let t = group.triangle[k];
+            if t == best.1 {
+                // the seed itself
+                continue;
+            }
             match tris[t as usize].project_within(p, best.0) {
                 Err(bound) => {
                     if CERTIFY {
@@ -331,20 +345,33 @@ fn scan<const AVX2: bool, const CERTIFY: bool>(groups: &[Group], tris: &[Triangl
 
 /// `scan` with AVX2 when `avx2` (which the caller has checked the CPU for).
 #[inline(always)]
-fn scan_at<const CERTIFY: bool>(groups: &[Group], tris: &[Triangle], p: V, d: V, avx2: bool) -> Found {
+fn scan_at<const CERTIFY: bool>(
+    groups: &[Group],
+    tris: &[Triangle],
+    p: V,
+    d: V,
+    avx2: bool,
+    seed: Option<&Found>,
+) -> Found {
     #[cfg(target_arch = "x86_64")]
     if avx2 {
         // SAFETY: `avx2` is true only below the level the CPU has
-        return unsafe { scan_avx2::<CERTIFY>(groups, tris, p, d) };
+        return unsafe { scan_avx2::<CERTIFY>(groups, tris, p, d, seed) };
     }
     let _ = avx2;
-    scan::<false, CERTIFY>(groups, tris, p, d)
+    scan::<false, CERTIFY>(groups, tris, p, d, seed)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn scan_avx2<const CERTIFY: bool>(groups: &[Group], tris: &[Triangle], p: V, d: V) -> Found {
-    scan::<true, CERTIFY>(groups, tris, p, d)
+unsafe fn scan_avx2<const CERTIFY: bool>(
+    groups: &[Group],
+    tris: &[Triangle],
+    p: V,
+    d: V,
+    seed: Option<&Found>,
+) -> Found {
+    scan::<true, CERTIFY>(groups, tris, p, d, seed)
 }
 
 /// Starts loading the cache line of `x` (nothing where the CPU has no prefetch).
@@ -510,12 +537,26 @@ impl Band {
     /// `closest` for a `p` whose cell is `spot`.
     #[inline]
     pub fn closest_in<const CERTIFY: bool>(&self, spot: &Spot, p: V) -> Option<Found> {
-        self.closest_at_level::<CERTIFY>(spot, p, crate::simd::level() >= crate::simd::Level::Avx2)
+        self.closest_at_level::<CERTIFY>(spot, p, crate::simd::level() >= crate::simd::Level::Avx2, None)
+    }
+
+    /// `closest_in` (the same answer, no certificate) when `seed`, a triangle of the surface
+    /// with its `Triangle::project` answer for `p`, is known: the candidates farther than it are
+    /// passed over, so checking that it is the closest costs less than finding it.
+    #[inline]
+    pub fn closest_seeded(&self, spot: &Spot, p: V, seed: &Found) -> Option<Found> {
+        self.closest_at_level::<false>(spot, p, crate::simd::level() >= crate::simd::Level::Avx2, Some(seed))
     }
 
     /// `closest_in` with AVX2 or not (`avx2` only where the CPU has it).
     #[inline(always)]
-    fn closest_at_level<const CERTIFY: bool>(&self, spot: &Spot, p: V, avx2: bool) -> Option<Found> {
+    fn closest_at_level<const CERTIFY: bool>(
+        &self,
+        spot: &Spot,
+        p: V,
+        avx2: bool,
+        seed: Option<&Found>,
+    ) -> Option<Found> {
         let (b, c) = (spot.block, spot.cell);
         let block = match self.blocks[b].get() {
             Some(built) => built.as_ref()?,
@@ -534,7 +575,7 @@ impl Band {
         }
         let centre = self.centre_of(spot.at);
         let d = [p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]];
-        Some(scan_at::<CERTIFY>(groups, &self.tris, p, d, avx2))
+        Some(scan_at::<CERTIFY>(groups, &self.tris, p, d, avx2, seed))
     }
 
     /// `closest` by the portable loops and, where the CPU has it, by AVX2 (for tests: the
@@ -543,7 +584,10 @@ impl Band {
     pub(crate) fn closest_both_ways<const CERTIFY: bool>(&self, p: V) -> (Option<Found>, Option<Found>) {
         let Some(spot) = self.spot(p) else { return (None, None) };
         let avx2 = crate::simd::best() >= crate::simd::Level::Avx2;
-        (self.closest_at_level::<CERTIFY>(&spot, p, false), self.closest_at_level::<CERTIFY>(&spot, p, avx2))
+        (
+            self.closest_at_level::<CERTIFY>(&spot, p, false, None),
+            self.closest_at_level::<CERTIFY>(&spot, p, avx2, None),
+        )
     }
 
     /// The builder's queue, held (for tests: a lock that another thread, or a forked-away one,

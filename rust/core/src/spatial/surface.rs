@@ -630,7 +630,7 @@ impl SurfaceModel {
             }
         }
         let found = self.by_tree(p, max_distance);
-        *hint = Hint { model: self.id, last: found.map_or(u32::MAX, |f| f.0), ..Hint::default() };
+        *hint = Hint { model: self.id, last: found.map_or(u32::MAX, |f| f.0), at: p, ..Hint::default() };
         found
     }
 
@@ -1362,7 +1362,7 @@ mod tests {
     }
 
     #[test]
-    fn walks_end_at_the_closest_point_or_farther_and_mostly_on_it() {
+    fn walks_end_at_the_closest_point_or_farther_and_mostly_on_it_and_checks_find_it() {
         for (name, v, f) in hard_meshes() {
             let mut model = SurfaceModel::new(&v, &f).unwrap();
             model.set_band(Some(BandOptions { reach: 2.0, cell: 0.6, memory_limit: 1 << 30, build_after: 0 })).unwrap();
@@ -1376,8 +1376,17 @@ mod tests {
                 let step = 10f64.powf(-4.0 + 3.7 * (walk as f64 / 59.0));
                 for _ in 0..40 {
                     let started = hint.last_of(model.id).is_some();
+                    let before = hint;
                     let got = model.pair_walked(p, 50.0, &mut hint);
                     let exact = model.pair_hinted(p, 50.0, &mut Hint::default());
+                    // checked from the walk's triangle, and from the one before it (a triangle
+                    // that need not be the closest, nor a candidate of the cell): the exact bits
+                    let far =
+                        Hint { model: model.id, last: (next() * model.tris.len() as f64) as u32, ..Hint::default() };
+                    for from in [hint, before, far] {
+                        let mut h = from;
+                        assert_eq!(model.pair_checked(p, 50.0, &mut h), exact, "{name}: {p:?}");
+                    }
                     match (got, exact) {
                         (Some(g), Some(e)) => {
                             // a point of the mesh, no closer than the closest one

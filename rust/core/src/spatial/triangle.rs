@@ -128,12 +128,20 @@ impl Triangle {
         best
     }
 
-    /// The point's height over the triangle's plane (along the normal) and, per edge, its
-    /// side of the edge's line in the plane (times the edge's length: positive inside).
+    /// `project` (the same bits) and, when the closest point is on the face, the point's
+    /// height over the plane (along the normal) and its side of each edge's line in the plane
+    /// (times the edge's length: positive inside).
     #[inline(always)]
-    pub fn sides(&self, p: V) -> (f64, [f64; 3]) {
+    pub fn project_sides(&self, p: V) -> ((f64, V, Location), Option<(f64, [f64; 3])>) {
         let w = [sub(p, self.corners[0]), sub(p, self.corners[1]), sub(p, self.corners[2])];
-        (dot(self.normal, w[0]), std::array::from_fn(|k| dot(self.inward[k], w[k])))
+        let inward = &self.inward;
+        let s = [dot(inward[0], w[0]), dot(inward[1], w[1]), dot(inward[2], w[2])];
+        if s[0] >= 0.0 && s[1] >= 0.0 && s[2] >= 0.0 {
+            let h = dot(self.normal, w[0]);
+            let q = [p[0] - h * self.normal[0], p[1] - h * self.normal[1], p[2] - h * self.normal[2]];
+            return ((h * h, q, Location::Face), Some((h, s)));
+        }
+        (self.project_off_face(p, &w), None)
     }
 
     /// The squared distance alone (the same bits as `project`'s).

@@ -7,6 +7,7 @@
 
 use super::{Hint, SurfaceModel, V};
 use crate::geometry::{cross, dot, sub};
+use crate::spatial::band::Found;
 use crate::spatial::normals::Normals;
 use crate::spatial::triangle::{Location, Triangle};
 use rayon::prelude::*;
@@ -26,10 +27,13 @@ pub(crate) struct WalkMesh {
     /// the neighbour is no closer than the face (its half-plane's closest point is on the edge,
     /// or farther than h).
     fold: Vec<[f64; 3]>,
+    /// the squared distance from its last query beyond which a point is queried rather than
+    /// walked (the mean edge: a walk that long costs what a query does)
+    reach2: f64,
 }
 
 impl WalkMesh {
-    pub(crate) fn new(tris: &[Triangle], normals: &Normals) -> WalkMesh {
+    pub(crate) fn new(tris: &[Triangle], normals: &Normals, mean_edge: f64) -> WalkMesh {
         let across = normals.edge_neighbours();
         let fold = (0..tris.len())
             .into_par_iter()
@@ -62,7 +66,7 @@ impl WalkMesh {
                 })
             })
             .collect();
-        WalkMesh { across, fold }
+        WalkMesh { across, fold, reach2: mean_edge * mean_edge }
     }
 }
 
@@ -80,18 +84,45 @@ fn before(e2: f64, u: u32, d2: f64, part: u32) -> bool {
 impl SurfaceModel {
     /// `pair_hinted`'s kind of pair (closest point, smooth normal there, distance) by a walk
     /// from the triangle of `hint`'s last answer; an exact query (`pair_hinted`) when the hint
-    /// has none, when the walk meets an edge with no single neighbour, and when it runs past its
-    /// step budget. The triangle found is left in `hint`, the hint's certificate untouched.
+    /// has none, when the point lies more than the mean edge from where that answer was asked
+    /// for, when the walk meets an edge with no single neighbour, and when it runs past its
+    /// step budget. The triangle found and the point are left in `hint` (its certificate
+    /// dropped).
     #[inline]
     pub fn pair_walked(&self, p: V, max_distance: f64, hint: &mut Hint) -> Option<(V, V, f64)> {
         if !p.iter().all(|c| c.is_finite()) || self.tris.is_empty() {
             return None;
         }
-        let Some(start) = hint.last_of(self.id) else { return self.pair_hinted(p, max_distance, hint) };
-        match self.walk(p, start) {
+        let mesh = self.walk_mesh.get_or_init(|| WalkMesh::new(&self.tris, &self.normals, self.mean_edge()));
+        let m = sub(p, hint.at);
+        let start = hint.last_of(self.id).filter(|_| dot(m, m) <= mesh.reach2);
+        let Some(start) = start else { return self.pair_hinted(p, max_distance, hint) };
+        match self.walk(mesh, p, start) {
             Some((part, point)) => {
-                hint.last = part;
+                (hint.last, hint.at, hint.clear) = (part, p, 0.0);
                 self.pair_on(p, part, point, max_distance)
+            }
+            None => self.pair_hinted(p, max_distance, hint),
+        }
+    }
+
+    /// `pair_hinted`'s answer, the same bits, checked from the triangle of `hint`'s last answer
+    /// (a walk's): the band's candidates farther than it are passed over, so confirming a
+    /// walk's answer costs less than a query (`Band::closest_seeded`). The triangle found is
+    /// left in `hint`.
+    #[inline]
+    pub fn pair_checked(&self, p: V, max_distance: f64, hint: &mut Hint) -> Option<(V, V, f64)> {
+        if !p.iter().all(|c| c.is_finite()) || self.tris.is_empty() {
+            return None;
+        }
+        let known = hint.last_of(self.id).zip(self.band.as_ref()).and_then(|(t, b)| Some((t, b, b.spot(p)?)));
+        let Some((start, band, spot)) = known else { return self.pair_hinted(p, max_distance, hint) };
+        let (d2, foot, at) = self.tris[start as usize].project(p);
+        let seed = Found { d2, part: start, foot, at, clear: 0.0 };
+        match band.closest_seeded(&spot, p, &seed) {
+            Some(f) => {
+                hint.last = f.part;
+                self.pair_on(p, f.part, f.foot, max_distance)
             }
             None => self.pair_hinted(p, max_distance, hint),
         }
@@ -103,10 +134,9 @@ impl SurfaceModel {
     /// an edge, to the closest of the three neighbours; from a corner, to the closest of the
     /// triangles there; each only when strictly closer in the exact query's order, so a walk
     /// never cycles.
-    fn walk(&self, p: V, start: u32) -> Option<(u32, V)> {
-        let mesh = self.walk_mesh.get_or_init(|| WalkMesh::new(&self.tris, &self.normals));
+    fn walk(&self, mesh: &WalkMesh, p: V, start: u32) -> Option<(u32, V)> {
         let mut part = start;
-        let (mut d2, mut point, mut at) = self.tris[part as usize].project(p);
+        let ((mut d2, mut point, mut at), mut sides) = self.tris[part as usize].project_sides(p);
         for _ in 0..STEPS {
             let mut best = (d2, part, point, at);
             let consider = |u: u32, best: &mut (f64, u32, V, Location)| {
@@ -118,7 +148,7 @@ impl SurfaceModel {
             };
             match at {
                 Location::Face => {
-                    let (h, s) = self.tris[part as usize].sides(p);
+                    let (h, s) = sides.expect("a closest point on the face comes with its sides");
                     let (across, fold) = (&mesh.across[part as usize], &mesh.fold[part as usize]);
                     for k in 0..3 {
                         // NaN folds (a neighbour in the plane) are always looked at
@@ -150,6 +180,9 @@ impl SurfaceModel {
                 return Some((part, point));
             }
             (d2, part, point, at) = best;
+            // the step's answer was `project_within`'s; its sides, where the walk goes on from
+            // the face, are taken again
+            sides = (at == Location::Face).then(|| self.tris[part as usize].project_sides(p).1).flatten();
         }
         None
     }
