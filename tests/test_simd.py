@@ -141,7 +141,9 @@ def test_closest_points_icp_and_tracking_are_the_same_at_every_level(at_level):
         model = ev.SurfaceModel(v, f, band=3.0)
         c = model.closest_points(q, 3.0)
         r = ev.icp(model, pts, start, tolerance=1e-6)
+        walked = ev.icp(model, pts, start, tolerance=1e-6, correspondence="walk")
         states = ev.BoneTracker(model, np.eye(4)).update_many(frames, np.arange(30) * 0.01)
+        exact = ev.BoneTracker(model, np.eye(4), correspondence="mesh").update_many(frames, np.arange(30) * 0.01)
         return (
             c.points,
             c.distance,
@@ -149,8 +151,11 @@ def test_closest_points_icp_and_tracking_are_the_same_at_every_level(at_level):
             c.smooth_normal,
             r.transform,
             r.iterations,
+            walked.transform,
+            walked.iterations,
             states.transform,
             states.status,
+            exact.transform,
         )
 
     same_bits(at_level(run))

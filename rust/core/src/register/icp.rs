@@ -120,7 +120,7 @@ struct Pairs {
     inlier: Vec<bool>,
     /// distance of each paired point from its pair (to the surface itself for mesh pairs)
     dist: Vec<f64>,
-    /// each point's triangle (the surface model's order, `u32::MAX` for none) for mesh pairs
+    /// each point's triangle (the surface model's order, `u32::MAX` for none) for walked pairs
     parts: Vec<u32>,
     /// scratch for prefetching: the points moved, and their band cells
     moved: Vec<[f64; 3]>,
@@ -283,8 +283,9 @@ fn pair(
     // the scratch out of `pairs` while `put` writes them
     let (mut moved, mut spots) = (std::mem::take(&mut pairs.moved), std::mem::take(&mut pairs.spots));
     // point i moved to q
+    let skip = |i: usize| !points[i].iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0;
     let one = |i: usize, q: [f64; 3], hint: &mut Hint| -> Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)> {
-        if !points[i].iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0 {
+        if skip(i) {
             return None;
         }
         let q = Vector3::from(q);
@@ -333,10 +334,10 @@ fn pair(
         }
     }
     (pairs.moved, pairs.spots) = (moved, spots);
-    if o.correspondence != Correspondence::Vertex {
+    // the triangles, which only a walk's check compares
+    if o.correspondence == Correspondence::Walk {
         for (i, h) in hints.iter().enumerate() {
-            let queried = points[i].iter().all(|v| v.is_finite()) && weights.map_or(1.0, |w| w[i]) != 0.0;
-            pairs.parts[i] = if queried { h.last() } else { u32::MAX };
+            pairs.parts[i] = if skip(i) { u32::MAX } else { h.last() };
         }
     }
     if o.trim_fraction > 0.0 {

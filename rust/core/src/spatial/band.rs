@@ -271,7 +271,7 @@ fn least_untested(below: &[f32; LANES], tested: u32) -> f32 {
 /// farther than it is passed over); the answer is the same as without it when the seed is the
 /// closest or a triangle of the surface (every closer one is among the candidates).
 #[inline(always)]
-fn scan<const AVX2: bool, const CERTIFY: bool>(
+fn scan<const AVX2: bool, const CERTIFY: bool, const SEEDED: bool>(
     groups: &[Group],
     tris: &[Triangle],
     p: V,
@@ -307,7 +307,7 @@ fn scan<const AVX2: bool, const CERTIFY: bool>(
             lanes &= lanes - 1;
             tested |= 1 << k;
             let t = group.triangle[k];
-            if t == best.1 {
+            if SEEDED && t == best.1 {
                 // the seed itself
                 continue;
             }
@@ -356,22 +356,30 @@ fn scan_at<const CERTIFY: bool>(
     #[cfg(target_arch = "x86_64")]
     if avx2 {
         // SAFETY: `avx2` is true only below the level the CPU has
-        return unsafe { scan_avx2::<CERTIFY>(groups, tris, p, d, seed) };
+        return unsafe {
+            match seed {
+                Some(_) => scan_avx2::<CERTIFY, true>(groups, tris, p, d, seed),
+                None => scan_avx2::<CERTIFY, false>(groups, tris, p, d, None),
+            }
+        };
     }
     let _ = avx2;
-    scan::<false, CERTIFY>(groups, tris, p, d, seed)
+    match seed {
+        Some(_) => scan::<false, CERTIFY, true>(groups, tris, p, d, seed),
+        None => scan::<false, CERTIFY, false>(groups, tris, p, d, None),
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn scan_avx2<const CERTIFY: bool>(
+unsafe fn scan_avx2<const CERTIFY: bool, const SEEDED: bool>(
     groups: &[Group],
     tris: &[Triangle],
     p: V,
     d: V,
     seed: Option<&Found>,
 ) -> Found {
-    scan::<true, CERTIFY>(groups, tris, p, d, seed)
+    scan::<true, CERTIFY, SEEDED>(groups, tris, p, d, seed)
 }
 
 /// Starts loading the cache line of `x` (nothing where the CPU has no prefetch).

@@ -594,17 +594,11 @@ impl SurfaceModel {
     #[inline(always)]
     fn pair_on(&self, p: V, part: u32, point: V, max_distance: f64) -> Option<(V, V, f64)> {
         let distance = norm(sub(p, point));
-        (distance <= max_distance).then(|| {
-            (
-                point,
-                interpolated_normal(
-                    &self.tris[part as usize].corners,
-                    &self.normals.part(&self.tris, part).corners,
-                    point,
-                ),
-                distance,
-            )
-        })
+        if distance > max_distance {
+            return None;
+        }
+        let corners = &self.normals.part(&self.tris, part).corners;
+        Some((point, interpolated_normal(&self.tris[part as usize].corners, corners, point), distance))
     }
 
     /// The closest triangle to `p` by the band with `hint` (or by the tree), its foot and
@@ -614,9 +608,8 @@ impl SurfaceModel {
         if !p.iter().all(|c| c.is_finite()) || self.tris.is_empty() {
             return None;
         }
-        if let Some(band) = self.band.as_ref() {
-            let spot = band.spot(p);
-            if spot.is_some_and(|s| hint.holds() && hint.model == self.id && s.key() == hint.key) {
+        if let Some((band, s)) = self.band.as_ref().and_then(|b| Some((b, b.spot(p)?))) {
+            if hint.holds() && hint.model == self.id && s.key() == hint.key {
                 let m = sub(p, hint.at);
                 if dot(m, m) < hint.clear * hint.clear {
                     let (_, foot, at) = self.tris[hint.part as usize].project(p);
@@ -624,8 +617,8 @@ impl SurfaceModel {
                     return Some((hint.part, foot, at));
                 }
             }
-            if let Some((f, key)) = spot.and_then(|s| band.closest_in::<true>(&s, p).map(|f| (f, s.key()))) {
-                *hint = Hint { model: self.id, key, part: f.part, last: f.part, at: p, clear: f.clear };
+            if let Some(f) = band.closest_in::<true>(&s, p) {
+                *hint = Hint { model: self.id, key: s.key(), part: f.part, last: f.part, at: p, clear: f.clear };
                 return Some((f.part, f.foot, f.at));
             }
         }
