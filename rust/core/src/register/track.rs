@@ -180,10 +180,13 @@ impl BoneTracker {
             return Ok(keep(TrackStatus::TooFewPoints, f64::NAN, 0, f64::NAN, 0));
         }
         let start = self.pose;
+        // the points where the last pose puts them, once, and how far a pose moves them from there
+        let before: Vec<[f64; 3]> = used.iter().map(|&i| transform_point(&start, &points[i])).collect();
         let moved = |m: &[f64; 16]| {
             used.iter()
-                .map(|&i| {
-                    let (a, b) = (transform_point(m, &points[i]), transform_point(&start, &points[i]));
+                .zip(&before)
+                .map(|(&i, b)| {
+                    let a = transform_point(m, &points[i]);
                     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
                 })
                 .fold(0.0, f64::max)

@@ -1,7 +1,8 @@
 //! The normals a closest point needs, made for a few triangles at a time on their first use.
 //!
 //! A surface model's triangles each carry ten normals (the face's, three edges' and three
-//! corners' pseudo-normals, three corners' smooth-surface normals: 240 bytes a triangle).
+//! corners' pseudo-normals, three corners' smooth-surface normals) and the four numbers that
+//! interpolating the smooth normals needs of the triangle: 272 bytes a triangle.
 //! Making them all with the model took half of its making, for queries that often read a few
 //! dozen triangles (a first registration). Here the model keeps, with its making, only what
 //! they are made from: each triangle's corners as position numbers, and the triangles at each
@@ -30,13 +31,35 @@ const CREASE: f64 = 30.0 * std::f64::consts::PI / 180.0;
 const CHUNK: usize = 8;
 
 /// The normals of one triangle: its face, its edges AB, BC, CA, its corners' pseudo-normals and
-/// its corners' smooth-surface normals.
+/// its corners' smooth-surface normals; and what interpolating those at a point needs of the
+/// triangle alone (`Bary`).
 #[derive(Clone, Copy, Debug)]
 pub struct PartNormals {
     pub face: V,
     pub edges: [V; 3],
     pub vertices: [V; 3],
     pub corners: [V; 3],
+    pub bary: Bary,
+}
+
+/// The dot products of a triangle's edge vectors from its first corner, e0 = B - A and
+/// e1 = C - A, and the determinant of the barycentric equations (`interpolated_normal` of
+/// surface.rs computes a point's barycentric coordinates from these: the same bits as from the
+/// corners every time).
+#[derive(Clone, Copy, Debug)]
+pub struct Bary {
+    pub d00: f64,
+    pub d01: f64,
+    pub d11: f64,
+    pub den: f64,
+}
+
+impl Bary {
+    pub fn of(p: &[V; 3]) -> Bary {
+        let (e0, e1) = (sub(p[1], p[0]), sub(p[2], p[0]));
+        let (d00, d01, d11) = (dot(e0, e0), dot(e0, e1), dot(e1, e1));
+        Bary { d00, d01, d11, den: d00 * d11 - d01 * d01 }
+    }
 }
 
 /// `a` made unit length (zero stays zero).
@@ -286,6 +309,7 @@ impl Normals {
             edges: edges.map(unit),
             vertices: m.map(|l| self.at_position(tris, l)),
             corners: corners.map(unit),
+            bary: Bary::of(&tris[i].corners),
         }
     }
 }

@@ -18,7 +18,7 @@
 //! threads nor on the order of the queries.
 
 use super::band::{closest_by_tree, prefetch_bytes, Band, BandOptions, BandStats, Spot};
-use super::normals::{add_scaled, unit, Normals};
+use super::normals::{add_scaled, unit, Bary, Normals, PartNormals};
 use super::tree::TriangleTree;
 use super::triangle::{Location, Triangle};
 use crate::error::{CoreError, Result};
@@ -308,16 +308,18 @@ fn morton_order(items: &mut [u32], position: impl Fn(u32) -> V + Sync) -> Vec<u6
     keyed.into_iter().map(|(c, _)| c).collect()
 }
 
-/// The corner normals of the triangle `p` interpolated at `point` (on it), barycentrically.
-fn interpolated_normal(p: &[V; 3], corners: &[V; 3], point: V) -> V {
+/// The corner normals of triangle `p` (`normals` its own) interpolated at `point` (on it),
+/// barycentrically.
+#[inline(always)]
+fn interpolated_normal(p: &[V; 3], normals: &PartNormals, point: V) -> V {
+    let Bary { d00, d01, d11, den } = normals.bary;
     let (e0, e1, e2) = (sub(p[1], p[0]), sub(p[2], p[0]), sub(point, p[0]));
-    let (d00, d01, d11, d20, d21) = (dot(e0, e0), dot(e0, e1), dot(e1, e1), dot(e2, e0), dot(e2, e1));
-    let den = d00 * d11 - d01 * d01;
+    let (d20, d21) = (dot(e2, e0), dot(e2, e1));
     let (v, w) = ((d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den);
     let u = 1.0 - v - w;
     let mut n = [0.0; 3];
     for (k, b) in [u, v, w].into_iter().enumerate() {
-        add_scaled(&mut n, corners[k], b.clamp(0.0, 1.0));
+        add_scaled(&mut n, normals.corners[k], b.clamp(0.0, 1.0));
     }
     unit(n)
 }
@@ -597,8 +599,8 @@ impl SurfaceModel {
         if distance > max_distance {
             return None;
         }
-        let corners = &self.normals.part(&self.tris, part).corners;
-        Some((point, interpolated_normal(&self.tris[part as usize].corners, corners, point), distance))
+        let normals = self.normals.part(&self.tris, part);
+        Some((point, interpolated_normal(&self.tris[part as usize].corners, normals, point), distance))
     }
 
     /// The closest triangle to `p` by the band with `hint` (or by the tree), its foot and
@@ -682,7 +684,7 @@ impl SurfaceModel {
             Location::Face => (Feature::Face, normals.face),
         };
         let signed_distance = if dot(d, normal) < 0.0 { -distance } else { distance };
-        let smooth_normal = interpolated_normal(&self.tris[part as usize].corners, &normals.corners, point);
+        let smooth_normal = interpolated_normal(&self.tris[part as usize].corners, normals, point);
         Some(Closest { point, signed_distance, triangle: self.ids[part as usize], feature, normal, smooth_normal })
     }
 
