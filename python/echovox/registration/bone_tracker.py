@@ -153,7 +153,7 @@ class BoneTracker:
     ``correspondence`` to "walk": each point's closest point is followed across the mesh from
     frame to frame and step to step, and paired exactly where ICP stops, so every pose is one
     exact ICP (``correspondence="mesh"``) stops at too; on benches/band.py's swinging tibia it
-    tracks 1.2x as many frames a second, with the same errors (benches/RESULTS.md). Within the
+    tracks 1.3x as many frames a second, with the same errors (benches/RESULTS.md). Within the
     tolerance the two can stop at different poses.
     ``anatomy``, a 4x4 AnatomyToModel frame (see :func:`anatomical_frame`), adds its pose in
     the points' frame to every state. ``uncertainty=True`` adds each accepted pose's
