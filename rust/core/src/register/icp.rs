@@ -552,8 +552,9 @@ pub(crate) fn icp_run(
             let radius = (used.iter().map(|&i| pairs.w[i] * (pairs.q[i] - mu).norm_squared()).sum::<f64>() / total)
                 .sqrt()
                 .max(1e-9);
-            // the normal equations, their upper triangle summed and mirrored
-            let (mut a, mut b) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
+            // the normal equations, their upper triangle summed (in plain arrays: the same sums
+            // in the same order as into the matrix, without its indexing) and mirrored
+            let (mut upper, mut rhs) = ([[0.0f64; 6]; 6], [0.0f64; 6]);
             for &i in &used {
                 let (q, n) = (pairs.q[i] - mu, pairs.n[i]);
                 let rot = q.cross(&n) / radius;
@@ -563,16 +564,13 @@ pub(crate) fn icp_run(
                 for r_ in 0..6 {
                     let wj = j[r_] * w;
                     for c_ in r_..6 {
-                        a[(r_, c_)] += wj * j[c_];
+                        upper[r_][c_] += wj * j[c_];
                     }
-                    b[r_] -= wj * r;
+                    rhs[r_] -= wj * r;
                 }
             }
-            for r_ in 1..6 {
-                for c_ in 0..r_ {
-                    a[(r_, c_)] = a[(c_, r_)];
-                }
-            }
+            let a = Matrix6::from_fn(|r_, c_| if c_ >= r_ { upper[r_][c_] } else { upper[c_][r_] });
+            let b = Vector6::from(rhs);
             last = Some(a);
             // the condition number bounded from above cheaply (trace(A) trace(A^-1), at most 36
             // times too high) decides when it is surely below the damping threshold; otherwise
