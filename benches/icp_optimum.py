@@ -21,8 +21,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import echovox as ev  # noqa: E402
-from echovox import transforms as tf  # noqa: E402
-from test_icp import long_axis, perturb, point_error, rotation_angle  # noqa: E402
+from test_icp import brace_problems, point_error, rotation_angle  # noqa: E402
 
 MESHES = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes"
 
@@ -34,14 +33,6 @@ def main() -> None:
     ap.add_argument("--correspondence", choices=("mesh", "walk"), default="mesh", help="for the perturbed starts")
     args = ap.parse_args()
     tibia = ev.SurfaceModel.from_file(MESHES / f"VHF_Left_Bone_{args.bone.title()}_smooth.stl")
-    rng = np.random.default_rng(11)
-    axis, mid = long_axis(tibia), tibia.vertices.mean(axis=0)
-    centres = tibia.vertices[tibia.faces].mean(axis=1)
-    s = (centres - mid) @ axis
-    distal = s > s.max() - 0.4 * (s.max() - s.min())
-    radial = centres - mid - np.outer(s, axis)
-    posterior = radial @ [0.0, 1.0, 0.0] > np.cos(np.radians(45)) * np.linalg.norm(radial, axis=1)
-    where = np.flatnonzero(distal & ~posterior)
 
     def rms(m, pts):
         return float(np.sqrt(np.mean(tibia.closest_points(pts @ m[:3, :3].T + m[:3, 3]).distance ** 2)))
@@ -52,15 +43,11 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|")
     missed, kinds = 0, {"as deep": 0, "shallower": 0, "wrong basin": 0, "restart reaches the optimum": 0}
-    for k in range(args.trials):
-        on_bone = centres[rng.choice(where, 25, replace=False)]
-        noisy = on_bone + rng.normal(scale=0.3, size=(25, 1)) * tibia.closest_points(on_bone).normal
-        truth = tf.from_rotvec(rng.normal(size=3) * 0.5, rng.normal(size=3) * 30)
-        local = tf.invert(truth)
-        pts = noisy @ local[:3, :3].T + local[:3, 3]
+    for k, (pts, _, truth, init) in enumerate(brace_problems(tibia, args.trials)):
         ref = ev.icp(tibia, pts, truth)
-        mm, deg = rng.uniform(0, 5), rng.uniform(0, 5)
-        res = ev.icp(tibia, pts, perturb(truth, rng, mm, deg, noisy.mean(axis=0)), correspondence=args.correspondence)
+        res = ev.icp(tibia, pts, init, correspondence=args.correspondence)
+        # the start's offset: its shift moves the points' centre, its turn is about it
+        mm, deg = point_error(init, truth, pts.mean(axis=0)[None]), rotation_angle(init, truth)
         c = pts.mean(axis=0)[None]
         d, r = point_error(res.transform, ref.transform, c), rotation_angle(res.transform, ref.transform)
         if d < 0.1 and r < 0.1:

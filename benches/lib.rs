@@ -1,5 +1,27 @@
 //! Shared inputs of the criterion benches (see benches/benches/*.rs) and the examples.
 
+/// A stream of uniform numbers in [0, 1) (a 64-bit LCG) from `seed`.
+pub fn uniform(seed: u64) -> impl FnMut() -> f64 {
+    let mut seed = seed;
+    move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// The centre of a triangle of the mesh picked by `next` (uniform).
+pub fn triangle_centre(v: &[[f64; 3]], f: &[[u32; 3]], next: &mut impl FnMut() -> f64) -> [f64; 3] {
+    let t = f[(next() * f.len() as f64) as usize];
+    std::array::from_fn(|k| (v[t[0] as usize][k] + v[t[1] as usize][k] + v[t[2] as usize][k]) / 3.0)
+}
+
+/// A unit direction picked by `next` (uniform over the sphere).
+pub fn direction(next: &mut impl FnMut() -> f64) -> [f64; 3] {
+    let (z, a) = (next() * 2.0 - 1.0, next() * std::f64::consts::TAU);
+    let r = (1.0 - z * z).sqrt();
+    [r * a.cos(), r * a.sin(), z]
+}
+
 /// f64 values from a file written by numpy's `tofile`.
 pub fn read_f64(path: &str) -> Vec<f64> {
     std::fs::read(path).unwrap().chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap())).collect()

@@ -3,7 +3,7 @@
 //! initial poses (f64 k x 16):
 //! `cargo run --release -p echovox-benches --example icp_profile -- DIR [mm] [repeats]`
 //! (DIR/v.bin, f.bin, p{mm}.bin, i{mm}.bin).
-use echovox_benches::{read_f64, read_mesh};
+use echovox_benches::{direction, read_f64, read_mesh, triangle_centre, uniform};
 use echovox_core::geometry::transform_point;
 use echovox_core::register::icp::{icp, Correspondence, IcpOptions};
 use echovox_core::register::track::{BoneTracker, TrackerOptions};
@@ -101,20 +101,13 @@ fn main() {
     );
     if args.get(4).is_some_and(|s| s == "random") {
         // 200,000 points within 5 mm of the surface: a triangle's centre and a random direction
-        let mut seed = 1u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = uniform(1);
         let q: Vec<[f64; 3]> = (0..200_000)
             .map(|_| {
-                let t = f[(next() * f.len() as f64) as usize];
-                let c: [f64; 3] =
-                    std::array::from_fn(|k| (v[t[0] as usize][k] + v[t[1] as usize][k] + v[t[2] as usize][k]) / 3.0);
-                let (z, a) = (next() * 2.0 - 1.0, next() * std::f64::consts::TAU);
-                let r = (1.0 - z * z).sqrt();
+                let c = triangle_centre(&v, &f, &mut next);
+                let u = direction(&mut next);
                 let s = next() * 5.0;
-                [c[0] + s * r * a.cos(), c[1] + s * r * a.sin(), c[2] + s * z]
+                std::array::from_fn(|k| c[k] + s * u[k])
             })
             .collect();
         if std::env::var("ECHOVOX_PROFILE_WARM").is_ok() {

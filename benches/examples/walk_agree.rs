@@ -5,7 +5,7 @@
 //! (`tofile`): vertices (f64 n x 3) and faces (u32 m x 3):
 //! `cargo run --release -p echovox-benches --example walk_agree -- DIR [step]` (DIR/v.bin,
 //! f.bin).
-use echovox_benches::read_mesh;
+use echovox_benches::{direction, read_mesh, triangle_centre, uniform};
 use echovox_core::spatial::band::BandOptions;
 use echovox_core::spatial::surface::{Hint, SurfaceModel};
 
@@ -13,9 +13,8 @@ type V = [f64; 3];
 
 /// `from` moved by `s` in a random direction.
 fn towards(from: V, s: f64, next: &mut impl FnMut() -> f64) -> V {
-    let (z, a) = (next() * 2.0 - 1.0, next() * std::f64::consts::TAU);
-    let r = (1.0 - z * z).sqrt();
-    [from[0] + s * r * a.cos(), from[1] + s * r * a.sin(), from[2] + s * z]
+    let u = direction(next);
+    std::array::from_fn(|k| from[k] + s * u[k])
 }
 
 fn main() {
@@ -25,18 +24,13 @@ fn main() {
     let mut model = SurfaceModel::new(&v, &f).unwrap();
     let cell = model.mean_edge();
     model.set_band(Some(BandOptions { reach: 5.0, cell, memory_limit: 1 << 30, build_after: 0 })).unwrap();
-    let mut seed = 1u64;
-    let mut next = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (seed >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut next = uniform(1);
     // a point `s` mm from a random triangle's centre, and it moved by `step`, with the hint of
     // its exact pair (None when that is beyond 10 mm)
     let mut moves = |n: usize| -> Vec<(V, V, Hint)> {
         let mut out = Vec::new();
         for _ in 0..n {
-            let t = f[(next() * f.len() as f64) as usize];
-            let c: V = std::array::from_fn(|k| (v[t[0] as usize][k] + v[t[1] as usize][k] + v[t[2] as usize][k]) / 3.0);
+            let c = triangle_centre(&v, &f, &mut next);
             let s = 0.3 + next() * 4.7;
             let p0 = towards(c, s, &mut next);
             let p1 = towards(p0, step, &mut next);

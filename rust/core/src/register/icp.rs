@@ -530,14 +530,15 @@ pub(crate) fn icp_run(
     // the last step's normal equations, and whether their condition was taken there
     let (mut last, mut conditioned) = (None, false);
     visit(&iterate(&m, 0, cost, &pairs));
-    // walked pairs until ICP stops, then the exact ones there (see `Correspondence::Walk`)
-    let exact = IcpOptions { correspondence: Correspondence::Mesh, ..*o };
+    // walked pairs until ICP stops, then the exact ones there (see `Correspondence::Walk`);
+    // `exact`: the options once nothing is walked any more
     let mut walking = o.correspondence == Correspondence::Walk;
+    let exact = if walking { IcpOptions { correspondence: Correspondence::Mesh, ..*o } } else { *o };
     // whether `pairs` are exact ones (a walk's last step pairs exactly: see below)
     let mut checked = !walking;
     let mut passes = 0;
     loop {
-        let po = if walking || o.correspondence != Correspondence::Walk { o } else { &exact };
+        let po = if walking { o } else { &exact };
         while passes < o.max_iterations {
             passes += 1;
             used.clear();
