@@ -12,8 +12,8 @@
 //! at once, in any order of queries and threads.
 
 use super::triangle::Triangle;
-use crate::geometry::dot;
 use crate::geometry::sub;
+use crate::geometry::{cross, dot};
 use rayon::prelude::*;
 use std::cell::UnsafeCell;
 use std::mem::MaybeUninit;
@@ -31,8 +31,8 @@ const CREASE: f64 = 30.0 * std::f64::consts::PI / 180.0;
 const CHUNK: usize = 8;
 
 /// The normals of one triangle: its face, its edges AB, BC, CA, its corners' pseudo-normals and
-/// its corners' smooth-surface normals; and what interpolating those at a point needs of the
-/// triangle alone (`Bary`).
+/// its corners' smooth-surface normals; what interpolating those at a point needs of the
+/// triangle alone (`Bary`); and its neighbours across its edges, as a walk reads them.
 #[derive(Clone, Copy, Debug)]
 pub struct PartNormals {
     pub face: V,
@@ -40,6 +40,17 @@ pub struct PartNormals {
     pub vertices: [V; 3],
     pub corners: [V; 3],
     pub bary: Bary,
+    /// the triangle across each edge: the one other triangle with both its ends, or `u32::MAX`
+    /// where no other or more than one has them (an open or non-manifold edge)
+    pub across: [u32; 3],
+    /// per edge, for a walk on the surface (surface/walk.rs): tan(bend / 2) times the edge's
+    /// length, positive where the neighbour across rises to the normal's side (the edge is
+    /// concave seen from there), negative where it falls, NaN where it lies in the plane, 0
+    /// without a neighbour. A point at height h over the face, inside the edge's line by s, can
+    /// be closer to the neighbour's plane than to the face only on the concave side and when
+    /// s |e| < |h| |fold|: otherwise the neighbour is no closer than the face (its
+    /// half-plane's closest point is on the edge, or farther than h).
+    pub fold: [f64; 3],
 }
 
 /// The dot products of a triangle's edge vectors from its first corner, e0 = B - A and
@@ -224,33 +235,6 @@ impl Normals {
         self.corner[i as usize]
     }
 
-    /// Per triangle, the triangle across each edge (AB, BC, CA): the one other triangle with
-    /// both its ends, or `u32::MAX` where no other or more than one has them (an open or
-    /// non-manifold edge).
-    pub(crate) fn edge_neighbours(&self) -> Vec<[u32; 3]> {
-        (0..self.corner.len())
-            .into_par_iter()
-            .with_min_len(4096)
-            .map(|i| {
-                let m = self.corner[i];
-                std::array::from_fn(|k| {
-                    let (a, b) = (m[k], m[(k + 1) % 3]);
-                    let mut across = u32::MAX;
-                    for &e in self.around_of(a) {
-                        let u = e >> 2;
-                        if u as usize != i && self.corner[u as usize].contains(&b) {
-                            if across != u32::MAX {
-                                return u32::MAX;
-                            }
-                            across = u;
-                        }
-                    }
-                    across
-                })
-            })
-            .collect()
-    }
-
     /// The angle-weighted pseudo-normal of a position: its triangles' normals weighted by their
     /// angles there (zero for a position of no triangle).
     pub fn at_position(&self, tris: &[Triangle], position: u32) -> V {
@@ -291,6 +275,8 @@ impl Normals {
         let cos_crease = CREASE.cos();
         let (m, own) = (self.corner[i], tris[i].normal);
         let (mut edges, mut corners) = ([[0.0; 3]; 3], [[0.0; 3]; 3]);
+        // the one other triangle on each edge (`u32::MAX - 1` while a second is seen)
+        let mut across = [u32::MAX; 3];
         for k in 0..3 {
             let next = m[(k + 1) % 3];
             for &e in self.around_of(m[k]) {
@@ -298,6 +284,9 @@ impl Normals {
                 let n = tris[u].normal;
                 if self.corner[u].contains(&next) {
                     add_scaled(&mut edges[k], n, 1.0);
+                    if u != i {
+                        across[k] = if across[k] == u32::MAX { u as u32 } else { u32::MAX - 1 };
+                    }
                 }
                 if dot(n, own) >= cos_crease {
                     add_scaled(&mut corners[k], n, self.angle(tris, u, (e & 3) as usize));
@@ -310,6 +299,35 @@ impl Normals {
             vertices: m.map(|l| self.at_position(tris, l)),
             corners: corners.map(unit),
             bary: Bary::of(&tris[i].corners),
+            across: across.map(|u| if u == u32::MAX - 1 { u32::MAX } else { u }),
+            fold: std::array::from_fn(|k| self.fold(tris, i, k, across[k])),
+        }
+    }
+
+    /// `PartNormals::fold` of triangle `i`'s edge `k`, whose neighbour across is `u`.
+    fn fold(&self, tris: &[Triangle], i: usize, k: usize, u: u32) -> f64 {
+        if u >= u32::MAX - 1 {
+            return 0.0;
+        }
+        let (a, b, m) = (&tris[i], &tris[u as usize], self.corner[i]);
+        // the neighbour's corner off the shared edge, and its side of this plane
+        let ends = [m[k], m[(k + 1) % 3]];
+        let far = (0..3).find(|&j| !ends.contains(&self.corner[u as usize][j])).unwrap_or(0);
+        let rise = dot(a.normal, sub(b.corners[far], a.corners[k]));
+        let bend = cross(a.normal, b.normal);
+        let (s, c) = (dot(bend, bend).sqrt(), dot(a.normal, b.normal));
+        let edge = sub(a.corners[(k + 1) % 3], a.corners[k]);
+        let e = dot(edge, edge).sqrt();
+        // tan(bend / 2) = sin / (1 + cos), widened past its rounding
+        let t = if c > -1.0 + 1e-12 { s / (1.0 + c) } else { f64::INFINITY };
+        let wide = t * e * (1.0 + 1e-6) + 1e-9;
+        if rise > 0.0 {
+            wide
+        } else if rise < 0.0 {
+            -wide
+        } else {
+            // in the plane: either side may see it
+            f64::NAN
         }
     }
 }

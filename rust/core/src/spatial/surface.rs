@@ -161,8 +161,9 @@ pub struct SurfaceModel {
     /// per triangle of `tris` (in its order): the normals a closest point needs, made a few
     /// triangles at a time on first use
     normals: Normals,
-    /// what a walk on the surface reads beside the triangles, made on the first walk
-    walk_mesh: OnceLock<walk::WalkMesh>,
+    /// the mean edge, beyond which from its last query a point is queried rather than walked
+    /// (made on the first walk)
+    walk_reach: OnceLock<f64>,
     n_faces: usize,
     degenerate: usize,
     n_vertices: usize,
@@ -451,7 +452,7 @@ impl SurfaceModel {
             id: next_model_id(),
             band: None,
             normals,
-            walk_mesh: OnceLock::new(),
+            walk_reach: OnceLock::new(),
             tree: OnceLock::new(),
             positions,
             first_vertex,
@@ -506,7 +507,7 @@ impl SurfaceModel {
             id: next_model_id(),
             band: None,
             normals: Normals::empty(),
-            walk_mesh: OnceLock::new(),
+            walk_reach: OnceLock::new(),
             tree,
             positions,
             first_vertex,

@@ -6,73 +6,13 @@
 //! it with a query (`SurfaceModel::pair_hinted`) at the end, as ICP's walking inner loop does.
 
 use super::{Hint, SurfaceModel, V};
-use crate::geometry::{cross, dot, sub};
+use crate::geometry::{dot, sub};
 use crate::spatial::band::Found;
-use crate::spatial::normals::Normals;
-use crate::spatial::triangle::{Location, Triangle};
-use rayon::prelude::*;
+use crate::spatial::triangle::Location;
 
 /// The most triangles a walk steps over before it leaves the point to an exact query (a walk
 /// that long has met a point far from its last one: the query is as quick there).
 const STEPS: usize = 8;
-
-/// What a walk reads of each triangle beside the triangle itself.
-pub(crate) struct WalkMesh {
-    /// the triangle across each edge (`Normals::edge_neighbours`)
-    across: Vec<[u32; 3]>,
-    /// per edge: tan(bend / 2) times the edge's length, positive where the neighbour rises to
-    /// the normal's side (the edge is concave seen from there), negative where it falls. A point
-    /// at height h over the face, inside the edge's line by s, can be closer to the neighbour's
-    /// plane than to the face only on the concave side and when s |e| < |h| |fold|: otherwise
-    /// the neighbour is no closer than the face (its half-plane's closest point is on the edge,
-    /// or farther than h).
-    fold: Vec<[f64; 3]>,
-    /// the squared distance from its last query beyond which a point is queried rather than
-    /// walked (the mean edge: a walk that long costs what a query does)
-    reach2: f64,
-}
-
-impl WalkMesh {
-    pub(crate) fn new(tris: &[Triangle], normals: &Normals, mean_edge: f64) -> WalkMesh {
-        let across = normals.edge_neighbours();
-        let fold = (0..tris.len())
-            .into_par_iter()
-            .with_min_len(4096)
-            .map(|i| {
-                let (a, m) = (&tris[i], normals.corners_of(i as u32));
-                std::array::from_fn(|k| {
-                    let u = across[i][k];
-                    if u == u32::MAX {
-                        return 0.0;
-                    }
-                    let b = &tris[u as usize];
-                    // the neighbour's corner off the shared edge, and its side of this plane
-                    let ends = [m[k], m[(k + 1) % 3]];
-                    let far = (0..3).find(|&j| !ends.contains(&normals.corners_of(u)[j])).unwrap_or(0);
-                    let rise = dot(a.normal, sub(b.corners[far], a.corners[k]));
-                    let (s, c) = (norm(cross(a.normal, b.normal)), dot(a.normal, b.normal));
-                    let e = norm(sub(a.corners[(k + 1) % 3], a.corners[k]));
-                    // tan(bend / 2) = sin / (1 + cos), widened past its rounding
-                    let t = if c > -1.0 + 1e-12 { s / (1.0 + c) } else { f64::INFINITY };
-                    let wide = t * e * (1.0 + 1e-6) + 1e-9;
-                    if rise > 0.0 {
-                        wide
-                    } else if rise < 0.0 {
-                        -wide
-                    } else {
-                        // in the plane: either side may see it
-                        f64::NAN
-                    }
-                })
-            })
-            .collect();
-        WalkMesh { across, fold, reach2: mean_edge * mean_edge }
-    }
-}
-
-fn norm(a: V) -> f64 {
-    dot(a, a).sqrt()
-}
 
 /// Whether `(d2, part)` comes before `(e2, u)`: the exact query's order (the smaller squared
 /// distance, then the lower triangle).
@@ -93,11 +33,13 @@ impl SurfaceModel {
         if !p.iter().all(|c| c.is_finite()) || self.tris.is_empty() {
             return None;
         }
-        let mesh = self.walk_mesh.get_or_init(|| WalkMesh::new(&self.tris, &self.normals, self.mean_edge()));
+        // past the mean edge from its last query (made once: one pass over the triangles), a
+        // walk costs what a query does
+        let reach = *self.walk_reach.get_or_init(|| self.mean_edge());
         let m = sub(p, hint.at);
-        let start = hint.last_of(self.id).filter(|_| dot(m, m) <= mesh.reach2);
+        let start = hint.last_of(self.id).filter(|_| dot(m, m) <= reach * reach);
         let Some(start) = start else { return self.pair_hinted(p, max_distance, hint) };
-        match self.walk(mesh, p, start) {
+        match self.walk(p, start) {
             Some((part, point)) => {
                 (hint.last, hint.at, hint.clear) = (part, p, 0.0);
                 self.pair_on(p, part, point, max_distance)
@@ -130,11 +72,11 @@ impl SurfaceModel {
 
     /// The triangle (and the point on it) where a walk from `start` towards `p` ends, or None
     /// when it needs an exact query instead. From a closest point on the face, a step goes to
-    /// a neighbour across a concave edge that could be closer (`WalkMesh::fold`); from one on
+    /// a neighbour across a concave edge that could be closer (`PartNormals::fold`); from one on
     /// an edge, to the closest of the three neighbours; from a corner, to the closest of the
     /// triangles there; each only when strictly closer in the exact query's order, so a walk
     /// never cycles.
-    fn walk(&self, mesh: &WalkMesh, p: V, start: u32) -> Option<(u32, V)> {
+    fn walk(&self, p: V, start: u32) -> Option<(u32, V)> {
         let mut part = start;
         let ((mut d2, mut point, mut at), mut sides) = self.tris[part as usize].project_sides(p);
         for _ in 0..STEPS {
@@ -149,7 +91,8 @@ impl SurfaceModel {
             match at {
                 Location::Face => {
                     let (h, s) = sides.expect("a closest point on the face comes with its sides");
-                    let (across, fold) = (&mesh.across[part as usize], &mesh.fold[part as usize]);
+                    let edges = self.normals.part(&self.tris, part);
+                    let (across, fold) = (&edges.across, &edges.fold);
                     for k in 0..3 {
                         // NaN folds (a neighbour in the plane) are always looked at
                         let concave = !(h * fold[k] <= 0.0) && !(s[k] >= h.abs() * fold[k].abs());
@@ -159,7 +102,7 @@ impl SurfaceModel {
                     }
                 }
                 Location::Edge(k) => {
-                    for (j, &u) in mesh.across[part as usize].iter().enumerate() {
+                    for (j, &u) in self.normals.part(&self.tris, part).across.iter().enumerate() {
                         if u != u32::MAX {
                             consider(u, &mut best);
                         } else if j == k as usize {
