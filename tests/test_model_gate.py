@@ -26,25 +26,38 @@ def brace_with_beams_away(on_bone: int = 26, away: int = 2):
     return model, ev.amode.Brace(brace.transducers + turned, "brace", brace.frequency), rest
 
 
-def recording(frames=60, loss=25, snr=20.0):
+# validity led by the model: the gate decides (0.5 mm), a low threshold, no recording levels
+# and no dominance rule (a strong echo outside the window does not void the one in it)
+# (benches/RESULTS.md, "Echo validity from the registered bone model": the rule for noisy RF)
+MODEL_LED = (dict(threshold=3.0, relative=0.0, dominance=0.0), 0.5)
+
+
+def recording(frames=60, loss=25, snr=20.0, seed=0):
     """simulate_rf's swinging sample bone, 26 beams on it plus 2 turned away from it (never
     bone), and 3 lines whose bone echo is gone from frame ``loss`` on (tissue RF: the bone moved
-    300 mm away for them)."""
+    300 mm away for them); ``seed`` picks the frames' noise."""
+    return recording_with_snr(frames, loss, snr, seed)[:7]
+
+
+def recording_with_snr(frames=60, loss=25, snr=20.0, seed=0):
+    """``recording``'s seven and each line's bone echo over the noise in each frame (the echo's
+    peak amplitude over the noise RMS, simulate_rf's truth; NaN where the line has no bone)."""
     model, brace, rest = brace_with_beams_away()
     _, poses = swing(rest, frames)
     lost = [5, 12, 19]
-    rf, truth = [], []
+    rf, truth, echo = [], [], []
     for i, p in enumerate(poses):
-        s = ev.amode.simulate_rf(brace, model, p, seed=i, snr=snr)
+        s = ev.amode.simulate_rf(brace, model, p, seed=seed * 100_000 + i, snr=snr)
         f, d = s.frame.copy(), s.depth.copy()
         if i >= loss:
             f[lost] = ev.amode.simulate_rf(
-                brace, model, tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p, seed=10_000 + i, snr=snr
+                brace, model, tf.from_rotvec([0, 0, 0], [0, 0, 300.0]) @ p, seed=seed * 100_000 + 10_000 + i, snr=snr
             ).frame[lost]
             d[lost] = np.nan
         rf.append(f)
         truth.append(d)
-    return model, brace, rest, poses, np.stack(rf), np.array(truth), lost
+        echo.append(np.where(np.isfinite(d), s.amplitude / s.noise, np.nan))
+    return model, brace, rest, poses, np.stack(rf), np.array(truth), lost, np.array(echo)
 
 
 def test_the_model_gate_drops_lines_without_bone_and_keeps_the_bone_echoes():
@@ -85,3 +98,28 @@ def test_a_bad_gate_is_refused():
         ev.amode.Pipeline(
             brace, ev.amode.EchoDetector(50e6, windows=brace.windows), ev.BoneTracker(model, tf.invert(rest)), gate=0.0
         )
+
+
+def test_validity_led_by_the_model_holds_on_noisy_rf_for_every_echo_above_the_noise():
+    # simulate_rf's default 20 dB: a quarter of the bone echoes stand under 4 times the noise RMS
+    # (oblique beams), where no rule can tell them from noise in one frame; the others must stay
+    # valid, and the lines without bone must not
+    model, brace, rest, poses, rf, truth, lost, echo = recording_with_snr(60, 25, 20.0)
+    has = np.isfinite(truth)
+    settings, gate = MODEL_LED
+    det = ev.amode.EchoDetector(50e6, windows=np.minimum(brace.windows, 23.0), **settings)
+    det.calibrate_offset(rf[:10], truth[:10])
+    det.reset_statistics()
+    tracker = ev.BoneTracker(model, tf.invert(rest), kernel="tukey", kernel_scale=2.0)
+    r = ev.amode.Pipeline(brace, det, tracker, gate=gate).process_many(rf, np.arange(len(rf)) / 100.0)
+    v = r.echoes.valid
+    assert not v[:, 26:].any()  # never bone
+    assert 1 - v[30:, lost].mean() >= 0.95  # contact lost 5 frames before or more
+    strong = has & (echo >= 4.0)
+    assert 0.6 < strong.sum() / has.sum() < 0.9
+    assert (v & (np.abs(r.echoes.depth - truth) < 1.0))[strong].mean() >= 0.99
+    assert r.states.statuses.count("tracked") == len(rf)
+    # without the model, the same settings let the lines without bone through
+    plain = ev.amode.EchoDetector(50e6, windows=np.minimum(brace.windows, 23.0), offset=det.offset, **settings)
+    e = plain.detect_many(rf)
+    assert e.valid[30:, lost].mean() > 0.15 and e.valid[:, 26:].mean() > 0.5
