@@ -121,6 +121,12 @@ def test_amode_demo_then_amode_track_from_its_files(tmp_path, capsys):
     assert (
         ok.mean() > 0.9 and np.median(np.abs(gated.transforms["BoneToBrace"][ok, :3, 3] - demo_poses[ok, :3, 3])) < 1.0
     )
+    # the model-led rule for noisy RF (tight gate, low threshold, no levels, no dominance): the same track
+    led = ["--model-gate", "0.5", "--threshold", "3", "--relative", "0", "--dominance", "0"]
+    assert main(args + led + ["--output-dir", str(tmp_path / "out8")]) == 0
+    seq = ev.io.read_sequence(tmp_path / "out8" / "BoneToBrace.igs.mha")
+    ok = seq.transform_valid["BoneToBrace"]
+    assert ok.mean() > 0.9 and np.median(np.abs(seq.transforms["BoneToBrace"][ok, :3, 3] - demo_poses[ok, :3, 3])) < 1.0
     # --search from a rough start reaches the same track
     rough = tf.compose(
         tf.from_rotvec([0.0, 0.0, np.radians(8)], [4.0, -3.0, 2.0]), np.loadtxt(d / "init_BoneToBrace.txt")

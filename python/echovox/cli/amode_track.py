@@ -71,7 +71,7 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
         choices=("onset", "peak", "twente"),
         default="onset",
         help="echo position (default onset; twente: the Twente lab's own detection, as its MATLAB toolbox made its "
-        "published depths; it uses no --threshold, --relative or --history)",
+        "published depths; it uses no --threshold, --relative, --history or --dominance)",
     )
     p.add_argument(
         "--windows",
@@ -102,6 +102,14 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     )
     p.add_argument(
         "--history", type=positive_int, default=16, help="frames the recording's level is taken over (default 16)"
+    )
+    p.add_argument(
+        "--dominance",
+        type=finite_float,
+        default=0.5,
+        help="an echo in the window weaker than this fraction of the line's strongest envelope outside it is no echo "
+        "(default 0.5, 0 turns it off); on noisy RF, --model-gate 0.5 --threshold 3 --relative 0 --dominance 0 "
+        "lets the bone model decide (benches/RESULTS.md)",
     )
     p.add_argument(
         "--offset",
@@ -214,6 +222,7 @@ def run(args: "argparse.Namespace") -> int:
                 ("--threshold", args.threshold, 6.0),
                 ("--relative", args.relative, 0.5),
                 ("--history", args.history, 16),
+                ("--dominance", args.dominance, 0.5),
                 ("--envelope", args.envelope, "rectified"),
             )
             if v != default
@@ -224,6 +233,8 @@ def run(args: "argparse.Namespace") -> int:
         raise CliError(f"--max-uncertainty must be > 0 mm, got {args.max_uncertainty:g}")
     if not 0.0 <= args.relative < 1.0:
         raise CliError(f"--relative must be a fraction in [0, 1), got {args.relative}")
+    if not 0.0 <= args.dominance <= 1.0:
+        raise CliError(f"--dominance must be a fraction in [0, 1], got {args.dominance:g}")
     anatomy = read_pose(args.anatomy_to_bone) if args.anatomy_to_bone else None
     if anatomy is not None and args.igtl_port is None:
         raise CliError("--anatomy-to-bone is streamed with --igtl-port; give both")
@@ -375,6 +386,7 @@ def _track(args, out, recording, brace, model, init, anatomy, host) -> int:
             offset=args.offset,
             relative=args.relative,
             history=args.history,
+            dominance=args.dominance,
         )
     if args.self_calibrate:
         brace, init = _self_calibrate(args, out, recording, brace, model, init, det, read)
