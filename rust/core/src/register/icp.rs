@@ -22,6 +22,8 @@ use crate::spatial::surface::{Hint, SurfaceModel};
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 use rayon::prelude::*;
 
+type V = [f64; 3];
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kernel {
     L2,
@@ -112,6 +114,16 @@ const NEARLY_CONVERGED: f64 = 10.0;
 /// Condition number above which the step is damped (and a tracker calls the frame degenerate).
 pub const ILL: f64 = 1e8;
 
+/// What ICP works in, kept by a caller that runs it frame after frame (a tracker) so that no
+/// call allocates it again; `Default` for one call. Only speed depends on what it held before.
+#[derive(Default)]
+pub(crate) struct Scratch {
+    pairs: Pairs,
+    next: Pairs,
+    used: Vec<usize>,
+}
+
+#[derive(Default)]
 struct Pairs {
     q: Vec<Vector3<f64>>,
     c: Vec<Vector3<f64>>,
@@ -125,23 +137,16 @@ struct Pairs {
     /// scratch for prefetching: the points moved, and their band cells
     moved: Vec<[f64; 3]>,
     spots: Vec<Option<Spot>>,
+    /// scratch: the points left out (not finite, or of weight 0)
+    skip: Vec<bool>,
+    /// the robust cost the steps lower (unpaired points counted at the maximum distance), and
+    /// the weighted point-to-plane RMS and count of the weighted inliers: made with the pairs
+    cost: f64,
+    rms: f64,
+    counted: usize,
 }
 
 impl Pairs {
-    fn new() -> Self {
-        Pairs {
-            q: Vec::new(),
-            c: Vec::new(),
-            n: Vec::new(),
-            w: Vec::new(),
-            inlier: Vec::new(),
-            dist: Vec::new(),
-            parts: Vec::new(),
-            moved: Vec::new(),
-            spots: Vec::new(),
-        }
-    }
-
     fn resize(&mut self, n: usize) {
         self.q.resize(n, Vector3::zeros());
         self.c.resize(n, Vector3::zeros());
@@ -211,19 +216,6 @@ fn kernel_cost(k: Kernel, scale: f64, cap: f64, r: f64) -> f64 {
 
 /// The cost the steps must lower: robust costs of the point-to-plane residuals, points without
 /// a pair (or trimmed) at the cap, each times its given weight.
-fn total_cost(pairs: &Pairs, points: &[[f64; 3]], weights: Option<&[f64]>, o: &IcpOptions) -> f64 {
-    let mut c = 0.0;
-    for i in 0..points.len() {
-        let given = weights.map_or(1.0, |w| w[i]);
-        if given == 0.0 || !points[i].iter().all(|v| v.is_finite()) {
-            continue;
-        }
-        let r = if pairs.inlier[i] { pairs.n[i].dot(&(pairs.q[i] - pairs.c[i])) } else { o.max_distance };
-        c += given * kernel_cost(o.kernel, o.kernel_scale, o.max_distance, r);
-    }
-    c
-}
-
 /// Checks the options alone (for callers that run ICP many times).
 pub fn check_options(o: &IcpOptions) -> Result<()> {
     if o.max_iterations == 0 {
@@ -280,33 +272,33 @@ fn pair(
 ) {
     let n = points.len();
     pairs.resize(n);
+    // the points left out: not finite, or of weight 0
+    pairs.skip.clear();
+    pairs.skip.extend((0..n).map(|i| !points[i].iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0));
     // the scratch out of `pairs` while `put` writes them
-    let (mut moved, mut spots) = (std::mem::take(&mut pairs.moved), std::mem::take(&mut pairs.spots));
-    // point i moved to q
-    let skip = |i: usize| !points[i].iter().all(|v| v.is_finite()) || weights.map_or(1.0, |w| w[i]) == 0.0;
-    let one = |i: usize, q: [f64; 3], hint: &mut Hint| -> Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)> {
-        if skip(i) {
-            return None;
+    let (mut moved, mut spots, skip) =
+        (std::mem::take(&mut pairs.moved), std::mem::take(&mut pairs.spots), std::mem::take(&mut pairs.skip));
+    // the pair of point q (a point left out has none)
+    #[inline(always)]
+    fn find(model: &SurfaceModel, o: &IcpOptions, check: bool, q: V, hint: &mut Hint) -> Option<(V, V, f64)> {
+        match o.correspondence {
+            Correspondence::Mesh => model.pair_hinted(q, o.max_distance, hint),
+            Correspondence::Walk if check => model.pair_checked(q, o.max_distance, hint),
+            Correspondence::Walk => model.pair_walked(q, o.max_distance, hint),
+            Correspondence::Vertex => model.nearest_vertex(q, o.max_distance).map(|c| (c.point, c.normal, c.distance)),
         }
-        let q = Vector3::from(q);
-        let found = match o.correspondence {
-            Correspondence::Mesh => model.pair_hinted([q[0], q[1], q[2]], o.max_distance, hint),
-            Correspondence::Walk if check => model.pair_checked([q[0], q[1], q[2]], o.max_distance, hint),
-            Correspondence::Walk => model.pair_walked([q[0], q[1], q[2]], o.max_distance, hint),
-            Correspondence::Vertex => {
-                model.nearest_vertex([q[0], q[1], q[2]], o.max_distance).map(|c| (c.point, c.normal, c.distance))
-            }
-        };
-        found.map(|(c, nrm, d)| (q, c, nrm, d))
-    };
-    let mut put = |i: usize, f: Option<(Vector3<f64>, [f64; 3], [f64; 3], f64)>| {
-        (pairs.q[i], pairs.c[i], pairs.n[i], pairs.w[i], pairs.inlier[i], pairs.dist[i]) =
-            (Vector3::zeros(), Vector3::zeros(), Vector3::zeros(), 0.0, false, f64::INFINITY);
-        if let Some((q, c, nrm, d)) = f {
-            let nv = Vector3::new(nrm[0], nrm[1], nrm[2]);
-            if nv.norm() != 0.0 {
+    }
+    // the weight is set with the cost below (0 for a point without a pair)
+    let mut put = |i: usize, q: V, f: Option<(V, V, f64)>| {
+        pairs.w[i] = 0.0;
+        match f {
+            Some((c, nrm, d)) if Vector3::new(nrm[0], nrm[1], nrm[2]).norm() != 0.0 => {
                 (pairs.q[i], pairs.c[i], pairs.n[i], pairs.inlier[i], pairs.dist[i]) =
-                    (q, Vector3::new(c[0], c[1], c[2]), nv, true, d);
+                    (Vector3::from(q), Vector3::from(c), Vector3::from(nrm), true, d);
+            }
+            _ => {
+                (pairs.q[i], pairs.c[i], pairs.n[i], pairs.inlier[i], pairs.dist[i]) =
+                    (Vector3::zeros(), Vector3::zeros(), Vector3::zeros(), false, f64::INFINITY);
             }
         }
     };
@@ -316,10 +308,13 @@ fn pair(
             .par_iter_mut()
             .enumerate()
             .with_min_len(PARALLEL / 2)
-            .map(|(i, h)| one(i, transform_point(m, &points[i]), h))
+            .map(|(i, h)| {
+                let q = transform_point(m, &points[i]);
+                (q, if skip[i] { None } else { find(model, o, check, q, h) })
+            })
             .collect();
-        for (i, f) in found.into_iter().enumerate() {
-            put(i, f);
+        for (i, (q, f)) in found.into_iter().enumerate() {
+            put(i, q, f);
         }
     } else {
         // the points moved first (and with `prefetch` their memory fetched at once: the loads
@@ -330,14 +325,15 @@ fn pair(
             model.prefetch(&moved, hints, &mut spots);
         }
         for (i, h) in hints.iter_mut().enumerate() {
-            put(i, one(i, moved[i], h));
+            let q = moved[i];
+            put(i, q, if skip[i] { None } else { find(model, o, check, q, h) });
         }
     }
     (pairs.moved, pairs.spots) = (moved, spots);
     // the triangles, which only a walk's check compares
     if o.correspondence == Correspondence::Walk {
         for (i, h) in hints.iter().enumerate() {
-            pairs.parts[i] = if skip(i) { u32::MAX } else { h.last() };
+            pairs.parts[i] = if skip[i] { u32::MAX } else { h.last() };
         }
     }
     if o.trim_fraction > 0.0 {
@@ -348,12 +344,27 @@ fn pair(
             pairs.inlier[i] = false;
         }
     }
+    // the weights, and with them the robust cost and the RMS (in the point order, as they
+    // always were summed)
+    let (mut cost, mut sp, mut sw, mut counted) = (0.0, 0.0, 0.0, 0);
     for i in 0..n {
+        let given = weights.map_or(1.0, |w| w[i]);
         if pairs.inlier[i] {
             let r = pairs.n[i].dot(&(pairs.q[i] - pairs.c[i]));
-            pairs.w[i] = weights.map_or(1.0, |w| w[i]) * kernel_weight(o.kernel, o.kernel_scale, r);
+            let w = given * kernel_weight(o.kernel, o.kernel_scale, r);
+            pairs.w[i] = w;
+            cost += given * kernel_cost(o.kernel, o.kernel_scale, o.max_distance, r);
+            if w > 0.0 {
+                sp += w * r * r;
+                sw += w;
+                counted += 1;
+            }
+        } else if !skip[i] {
+            cost += given * kernel_cost(o.kernel, o.kernel_scale, o.max_distance, o.max_distance);
         }
     }
+    (pairs.cost, pairs.rms, pairs.counted) = (cost, if sw > 0.0 { (sp / sw).sqrt() } else { f64::NAN }, counted);
+    pairs.skip = skip;
 }
 
 /// The condition number of the normal equations, their weakest direction and largest
@@ -430,17 +441,8 @@ fn moved_pose(m: &[f64; 16], w: &Vector3<f64>, t: &Vector3<f64>, mu: &Vector3<f6
     ]
 }
 
-fn iterate(m: &[f64; 16], iteration: usize, cost: f64, pairs: &Pairs) -> Iterate {
-    let (mut sp, mut sw, mut inliers) = (0.0, 0.0, 0);
-    for i in 0..pairs.q.len() {
-        if pairs.inlier[i] && pairs.w[i] > 0.0 {
-            let r = pairs.n[i].dot(&(pairs.q[i] - pairs.c[i]));
-            sp += pairs.w[i] * r * r;
-            sw += pairs.w[i];
-            inliers += 1;
-        }
-    }
-    Iterate { transform: *m, iteration, cost, rms: if sw > 0.0 { (sp / sw).sqrt() } else { f64::NAN }, inliers }
+fn iterate(m: &[f64; 16], iteration: usize, pairs: &Pairs) -> Iterate {
+    Iterate { transform: *m, iteration, cost: pairs.cost, rms: pairs.rms, inliers: pairs.counted }
 }
 
 /// Registers `points` (in their own frame) to the model, starting from `init` (PointsToModel).
@@ -491,7 +493,7 @@ pub fn icp_hinted(
     hints: &mut Vec<Hint>,
     visit: &mut dyn FnMut(&Iterate),
 ) -> Result<IcpResult> {
-    icp_run(model, points, init, weights, o, hints, visit, true, true)
+    icp_run(model, points, init, weights, o, hints, &mut Scratch::default(), visit, true, true)
 }
 
 /// ICP itself. Without `exact_condition` the result's condition is exact only where it is
@@ -507,6 +509,7 @@ pub(crate) fn icp_run(
     weights: Option<&[f64]>,
     o: &IcpOptions,
     hints: &mut Vec<Hint>,
+    scratch: &mut Scratch,
     visit: &mut dyn FnMut(&Iterate),
     exact_condition: bool,
     cold: bool,
@@ -522,14 +525,12 @@ pub(crate) fn icp_run(
     let mut stop = Stop::MaxIterations;
     let mut iterations = 0;
     let (mut condition, mut weakest) = (f64::INFINITY, [0.0; 6]);
-    let mut pairs = Pairs::new();
-    let mut next = Pairs::new();
-    pair(model, points, &m, weights, o, hints, &mut pairs, cold, false);
-    let mut used: Vec<usize> = Vec::with_capacity(points.len());
-    let mut cost = total_cost(&pairs, points, weights, o);
+    let Scratch { pairs, next, used } = scratch;
+    pair(model, points, &m, weights, o, hints, pairs, cold, false);
+    let mut cost = pairs.cost;
     // the last step's normal equations, and whether their condition was taken there
     let (mut last, mut conditioned) = (None, false);
-    visit(&iterate(&m, 0, cost, &pairs));
+    visit(&iterate(&m, 0, pairs));
     // walked pairs until ICP stops, then the exact ones there (see `Correspondence::Walk`);
     // `exact`: the options once nothing is walked any more
     let mut walking = o.correspondence == Correspondence::Walk;
@@ -556,7 +557,7 @@ pub(crate) fn icp_run(
             // the normal equations, their upper triangle summed (in plain arrays: the same sums
             // in the same order as into the matrix, without its indexing) and mirrored
             let (mut upper, mut rhs) = ([[0.0f64; 6]; 6], [0.0f64; 6]);
-            for &i in &used {
+            for &i in used.iter() {
                 let (q, n) = (pairs.q[i] - mu, pairs.n[i]);
                 let rot = q.cross(&n) / radius;
                 let j = [rot[0], rot[1], rot[2], n[0], n[1], n[2]];
@@ -620,8 +621,8 @@ pub(crate) fn icp_run(
                 // below the tolerance): walked pairs are paired exactly there at once (from the
                 // walks' triangles) rather than walked and then checked when ICP stops
                 let last_step = walking && moved < o.tolerance * NEARLY_CONVERGED;
-                pair(model, points, &candidate, weights, po, hints, &mut next, false, last_step);
-                let next_cost = total_cost(&next, points, weights, o);
+                pair(model, points, &candidate, weights, po, hints, next, false, last_step);
+                let next_cost = next.cost;
                 if next_cost <= cost * (1.0 + RIPPLE) {
                     accepted = Some((candidate, next_cost, moved, last_step || !walking));
                     break;
@@ -634,8 +635,8 @@ pub(crate) fn icp_run(
                 break;
             };
             (m, cost, checked) = (candidate, next_cost, exact_pairs);
-            std::mem::swap(&mut pairs, &mut next);
-            visit(&iterate(&m, iterations, cost, &pairs));
+            std::mem::swap(pairs, next);
+            visit(&iterate(&m, iterations, pairs));
             // how far the step moved the points at most: rotation over their radius, translation
             if moved < o.tolerance {
                 stop = Stop::Converged;
@@ -648,13 +649,13 @@ pub(crate) fn icp_run(
         // the exact pairs where ICP stopped: the same bits, and it stops as exact ICP would there;
         // otherwise it goes on from them with exact pairs
         walking = false;
-        pair(model, points, &m, weights, o, hints, &mut next, false, true);
-        if next.same_as(&pairs) {
+        pair(model, points, &m, weights, o, hints, next, false, true);
+        if next.same_as(pairs) {
             break;
         }
-        std::mem::swap(&mut pairs, &mut next);
-        cost = total_cost(&pairs, points, weights, o);
-        visit(&iterate(&m, iterations, cost, &pairs));
+        std::mem::swap(pairs, next);
+        cost = pairs.cost;
+        visit(&iterate(&m, iterations, pairs));
         stop = Stop::MaxIterations;
     }
     if let (Some(a), false, true) = (last, conditioned, exact_condition) {
@@ -662,7 +663,7 @@ pub(crate) fn icp_run(
     }
     // the residuals at the final pose (`pairs` are those of `m`): point-to-plane as for every
     // iterate, and the true distance to the surface
-    let rms_plane = iterate(&m, iterations, cost, &pairs).rms;
+    let rms_plane = pairs.rms;
     let (mut ss, mut sw) = (0.0, 0.0);
     for i in 0..points.len() {
         if pairs.inlier[i] && pairs.w[i] > 0.0 {
@@ -679,7 +680,16 @@ pub(crate) fn icp_run(
         }
     }
     let rms_surface = if sw > 0.0 { (ss / sw).sqrt() } else { f64::NAN };
-    Ok(IcpResult { transform: m, iterations, stop, rms_plane, rms_surface, inliers: pairs.inlier, condition, weakest })
+    Ok(IcpResult {
+        transform: m,
+        iterations,
+        stop,
+        rms_plane,
+        rms_surface,
+        inliers: pairs.inlier.clone(),
+        condition,
+        weakest,
+    })
 }
 
 #[cfg(test)]

@@ -14,7 +14,7 @@
 
 use crate::error::{CoreError, Result};
 use crate::geometry::{rigidity_defect, transform_point, RIGID_TOLERANCE};
-use crate::register::icp::{check_options, icp_run, Correspondence, IcpOptions, Iterate, Stop, ILL};
+use crate::register::icp::{check_options, icp_run, Correspondence, IcpOptions, Iterate, Scratch, Stop, ILL};
 use crate::spatial::surface::Hint;
 use crate::spatial::surface::SurfaceModel;
 
@@ -91,6 +91,8 @@ pub struct BoneTracker {
     o: TrackerOptions,
     /// each point's closest-point hint from the last frame (the same answers, sooner)
     hints: Vec<Hint>,
+    /// ICP's buffers, kept from frame to frame
+    scratch: Scratch,
 }
 
 impl BoneTracker {
@@ -111,7 +113,7 @@ impl BoneTracker {
             )));
         }
         check_options(&o.icp)?;
-        Ok(BoneTracker { pose: *init, last_time: None, o, hints: Vec::new() })
+        Ok(BoneTracker { pose: *init, last_time: None, o, hints: Vec::new(), scratch: Scratch::default() })
     }
 
     /// The last accepted pose (PointsToModel).
@@ -182,14 +184,17 @@ impl BoneTracker {
         let start = self.pose;
         // the points where the last pose puts them, once, and how far a pose moves them from there
         let before: Vec<[f64; 3]> = used.iter().map(|&i| transform_point(&start, &points[i])).collect();
+        // the largest distance a point moved (the square root of the largest square: the same
+        // bits, one root instead of one a point)
         let moved = |m: &[f64; 16]| {
             used.iter()
                 .zip(&before)
                 .map(|(&i, b)| {
                     let a = transform_point(m, &points[i]);
-                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+                    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
                 })
                 .fold(0.0, f64::max)
+                .sqrt()
         };
         let limit = dt.map_or(f64::INFINITY, |dt| self.o.max_speed * dt + self.o.jitter);
         // the plausible pose of lowest cost so far (the latest of equal cost)
@@ -202,6 +207,7 @@ impl BoneTracker {
             weights,
             &self.o.icp,
             &mut self.hints,
+            &mut self.scratch,
             &mut |it| {
                 if moved(&it.transform) <= limit && best.is_none_or(|b| it.cost <= b.cost) {
                     best = Some(*it);
