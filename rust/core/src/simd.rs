@@ -34,6 +34,7 @@ impl Level {
         }
     }
 
+    #[inline]
     fn from_u8(v: u8) -> Level {
         match v {
             0 => Level::Scalar,
@@ -69,11 +70,19 @@ pub fn set_level(wanted: Level) -> Level {
 }
 
 /// The level that runs.
+#[inline]
 pub fn level() -> Level {
     let v = CHOSEN.load(Ordering::Relaxed);
     if v != UNSET {
         return Level::from_u8(v);
     }
+    first_level()
+}
+
+/// The level on first use: `ECHOVOX_SIMD`'s, or the best.
+#[cold]
+#[inline(never)]
+fn first_level() -> Level {
     let wanted = std::env::var("ECHOVOX_SIMD").ok().and_then(|s| Level::parse(&s).ok()).unwrap_or(Level::Avx512);
     set_level(wanted)
 }

@@ -91,8 +91,11 @@ pub struct BoneTracker {
     o: TrackerOptions,
     /// each point's closest-point hint from the last frame (the same answers, sooner)
     hints: Vec<Hint>,
-    /// ICP's buffers, kept from frame to frame
+    /// ICP's buffers and the poses it went through, kept from frame to frame
     scratch: Scratch,
+    seen: Vec<Iterate>,
+    used: Vec<usize>,
+    before: Vec<[f64; 3]>,
 }
 
 impl BoneTracker {
@@ -113,7 +116,16 @@ impl BoneTracker {
             )));
         }
         check_options(&o.icp)?;
-        Ok(BoneTracker { pose: *init, last_time: None, o, hints: Vec::new(), scratch: Scratch::default() })
+        Ok(BoneTracker {
+            pose: *init,
+            last_time: None,
+            o,
+            hints: Vec::new(),
+            scratch: Scratch::default(),
+            seen: Vec::new(),
+            used: Vec::new(),
+            before: Vec::new(),
+        })
     }
 
     /// The last accepted pose (PointsToModel).
@@ -175,15 +187,21 @@ impl BoneTracker {
             Some(t) => Some(timestamp - t),
             None => None,
         };
-        let used: Vec<usize> = (0..points.len())
-            .filter(|&i| points[i].iter().all(|v| v.is_finite()) && weights.is_none_or(|w| w[i] > 0.0))
-            .collect();
+        // (the buffers kept from frame to frame)
+        let (mut used, mut before, mut seen) =
+            (std::mem::take(&mut self.used), std::mem::take(&mut self.before), std::mem::take(&mut self.seen));
+        used.clear();
+        used.extend(
+            (0..points.len())
+                .filter(|&i| points[i].iter().all(|v| v.is_finite()) && weights.is_none_or(|w| w[i] > 0.0)),
+        );
         if used.len() < self.o.min_points {
             return Ok(keep(TrackStatus::TooFewPoints, f64::NAN, 0, f64::NAN, 0));
         }
         let start = self.pose;
         // the points where the last pose puts them, once, and how far a pose moves them from there
-        let before: Vec<[f64; 3]> = used.iter().map(|&i| transform_point(&start, &points[i])).collect();
+        before.clear();
+        before.extend(used.iter().map(|&i| transform_point(&start, &points[i])));
         // the largest distance a point moved (the square root of the largest square: the same
         // bits, one root instead of one a point)
         let moved = |m: &[f64; 16]| {
@@ -197,8 +215,9 @@ impl BoneTracker {
                 .sqrt()
         };
         let limit = dt.map_or(f64::INFINITY, |dt| self.o.max_speed * dt + self.o.jitter);
-        // the plausible pose of lowest cost so far (the latest of equal cost)
-        let mut best: Option<Iterate> = None;
+        // every pose ICP goes through, for the plausible one of lowest cost should its result
+        // move too far (rare: so the moves are measured only then)
+        seen.clear();
         // the condition number matters only above the threshold (`icp_run`)
         let r = icp_run(
             model,
@@ -208,15 +227,23 @@ impl BoneTracker {
             &self.o.icp,
             &mut self.hints,
             &mut self.scratch,
-            &mut |it| {
-                if moved(&it.transform) <= limit && best.is_none_or(|b| it.cost <= b.cost) {
-                    best = Some(*it);
-                }
-            },
+            &mut |it| seen.push(*it),
             false,
             false,
         )?;
-        let (shift, inliers) = (moved(&r.transform), r.inliers.iter().filter(|&&b| b).count());
+        let shift = moved(&r.transform);
+        // the plausible pose of lowest cost (the latest of equal cost), should the result be
+        // too far
+        let mut best: Option<Iterate> = None;
+        if shift > limit {
+            for it in &seen {
+                if moved(&it.transform) <= limit && best.is_none_or(|b| it.cost <= b.cost) {
+                    best = Some(*it);
+                }
+            }
+        }
+        (self.used, self.before, self.seen) = (used, before, seen);
+        let inliers = r.inliers.iter().filter(|&&b| b).count();
         let speed = dt.map_or(0.0, |dt| shift / dt);
         let failed = match r.stop {
             Stop::TooFewCorrespondences => Some(TrackStatus::TooFewCorrespondences),

@@ -604,6 +604,16 @@ impl SurfaceModel {
         Some((point, interpolated_normal(&self.tris[part as usize].corners, normals, point), distance))
     }
 
+    /// `pair_on` with triangle `part`'s normals already at hand (a walk read them).
+    #[inline(always)]
+    fn pair_with(&self, p: V, part: u32, point: V, normals: &PartNormals, max_distance: f64) -> Option<(V, V, f64)> {
+        let distance = norm(sub(p, point));
+        if distance > max_distance {
+            return None;
+        }
+        Some((point, interpolated_normal(&self.tris[part as usize].corners, normals, point), distance))
+    }
+
     /// The closest triangle to `p` by the band with `hint` (or by the tree), its foot and
     /// where that lies.
     #[inline(always)]

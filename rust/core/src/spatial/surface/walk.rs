@@ -5,7 +5,7 @@
 //! (another part of the surface may be closer), so a caller that needs the exact answer checks
 //! it with a query (`SurfaceModel::pair_hinted`) at the end, as ICP's walking inner loop does.
 
-use super::{Hint, SurfaceModel, V};
+use super::{Hint, PartNormals, SurfaceModel, V};
 use crate::geometry::{dot, sub};
 use crate::spatial::band::Found;
 use crate::spatial::triangle::Location;
@@ -40,9 +40,9 @@ impl SurfaceModel {
         let start = hint.last_of(self.id).filter(|_| dot(m, m) <= reach * reach);
         let Some(start) = start else { return self.pair_hinted(p, max_distance, hint) };
         match self.walk(p, start) {
-            Some((part, point)) => {
+            Some((part, point, normals)) => {
                 (hint.last, hint.at, hint.clear) = (part, p, 0.0);
-                self.pair_on(p, part, point, max_distance)
+                self.pair_with(p, part, point, normals, max_distance)
             }
             None => self.pair_hinted(p, max_distance, hint),
         }
@@ -76,7 +76,7 @@ impl SurfaceModel {
     /// an edge, to the closest of the three neighbours; from a corner, to the closest of the
     /// triangles there; each only when strictly closer in the exact query's order, so a walk
     /// never cycles.
-    fn walk(&self, p: V, start: u32) -> Option<(u32, V)> {
+    fn walk(&self, p: V, start: u32) -> Option<(u32, V, &PartNormals)> {
         let mut part = start;
         let ((mut d2, mut point, mut at), mut sides) = self.tris[part as usize].project_sides(p);
         for _ in 0..STEPS {
@@ -88,11 +88,12 @@ impl SurfaceModel {
                     }
                 }
             };
+            // this triangle's normals (its neighbours, and the smooth normal where the walk ends)
+            let normals = self.normals.part(&self.tris, part);
             match at {
                 Location::Face => {
                     let (h, s) = sides.expect("a closest point on the face comes with its sides");
-                    let edges = self.normals.part(&self.tris, part);
-                    let (across, fold) = (&edges.across, &edges.fold);
+                    let (across, fold) = (&normals.across, &normals.fold);
                     for k in 0..3 {
                         // NaN folds (a neighbour in the plane) are always looked at
                         let concave = !(h * fold[k] <= 0.0) && !(s[k] >= h.abs() * fold[k].abs());
@@ -102,7 +103,7 @@ impl SurfaceModel {
                     }
                 }
                 Location::Edge(k) => {
-                    for (j, &u) in self.normals.part(&self.tris, part).across.iter().enumerate() {
+                    for (j, &u) in normals.across.iter().enumerate() {
                         if u != u32::MAX {
                             consider(u, &mut best);
                         } else if j == k as usize {
@@ -120,7 +121,7 @@ impl SurfaceModel {
                 }
             }
             if best.1 == part {
-                return Some((part, point));
+                return Some((part, point, normals));
             }
             (d2, part, point, at) = best;
             // the step's answer was `project_within`'s; its sides, where the walk goes on from
