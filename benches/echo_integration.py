@@ -49,10 +49,7 @@ def tracked(frames: int, loss: int, snr: float):
 
 def read(e: np.ndarray, z: np.ndarray, step: float) -> np.ndarray:
     """Envelope line `e` at depths `z` (mm), linearly interpolated."""
-    x = z / step
-    i = np.clip(np.floor(x).astype(int), 0, len(e) - 2)
-    f = x - i
-    return e[i] * (1 - f) + e[i + 1] * f
+    return np.interp(z, np.arange(len(e)) * step, e)
 
 
 def summed(env, before, after, step, frames_summed, u):

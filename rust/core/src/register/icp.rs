@@ -139,8 +139,9 @@ struct Pairs {
     spots: Vec<Option<Spot>>,
     /// scratch: the points left out (not finite, or of weight 0)
     skip: Vec<bool>,
-    /// the robust cost the steps lower (unpaired points counted at the maximum distance), and
-    /// the weighted point-to-plane RMS and count of the weighted inliers: made with the pairs
+    /// the cost the steps lower (robust costs of the point-to-plane residuals, points without a
+    /// pair or trimmed at the cap, each times its given weight), and the weighted
+    /// point-to-plane RMS and count of the weighted inliers: made with the pairs
     cost: f64,
     rms: f64,
     counted: usize,
@@ -214,8 +215,6 @@ fn kernel_cost(k: Kernel, scale: f64, cap: f64, r: f64) -> f64 {
     rho(r.abs().min(cap))
 }
 
-/// The cost the steps must lower: robust costs of the point-to-plane residuals, points without
-/// a pair (or trimmed) at the cap, each times its given weight.
 /// Checks the options alone (for callers that run ICP many times).
 pub fn check_options(o: &IcpOptions) -> Result<()> {
     if o.max_iterations == 0 {

@@ -596,22 +596,30 @@ impl SurfaceModel {
     /// smooth normal there and the distance, or None beyond `max_distance`.
     #[inline(always)]
     fn pair_on(&self, p: V, part: u32, point: V, max_distance: f64) -> Option<(V, V, f64)> {
-        let distance = norm(sub(p, point));
-        if distance > max_distance {
-            return None;
-        }
-        let normals = self.normals.part(&self.tris, part);
-        Some((point, interpolated_normal(&self.tris[part as usize].corners, normals, point), distance))
+        self.pair_within(p, part, point, max_distance, || self.normals.part(&self.tris, part))
     }
 
     /// `pair_on` with triangle `part`'s normals already at hand (a walk read them).
     #[inline(always)]
     fn pair_with(&self, p: V, part: u32, point: V, normals: &PartNormals, max_distance: f64) -> Option<(V, V, f64)> {
+        self.pair_within(p, part, point, max_distance, || normals)
+    }
+
+    /// Both: the triangle's normals are read only for a point within `max_distance`.
+    #[inline(always)]
+    fn pair_within<'a>(
+        &'a self,
+        p: V,
+        part: u32,
+        point: V,
+        max_distance: f64,
+        normals: impl FnOnce() -> &'a PartNormals,
+    ) -> Option<(V, V, f64)> {
         let distance = norm(sub(p, point));
         if distance > max_distance {
             return None;
         }
-        Some((point, interpolated_normal(&self.tris[part as usize].corners, normals, point), distance))
+        Some((point, interpolated_normal(&self.tris[part as usize].corners, normals(), point), distance))
     }
 
     /// The closest triangle to `p` by the band with `hint` (or by the tree), its foot and
